@@ -1,0 +1,1 @@
+"""The filter core: generic over quaternion-block states, it knows nothing of any vehicle."""

@@ -1,0 +1,195 @@
+"""Scalar quaternion kernels, compiled by numba and shared by every other layer.
+
+Conventions (SPEC §1): scalar first ``q = [w, x, y, z]``, Hamilton product, ``q`` rotates body
+vectors into the world, rotation vectors ``p = angle * axis`` in radians, and the manifold
+operators are a *left* (global) perturbation ``q ⊕ p = exp(p) ⊗ q``.
+
+The kernels take and return plain floats (tuples), or write into a caller-provided ``out``
+array, so that the filter's hot loop allocates nothing. The public, vectorised functions in
+:mod:`qukf.quaternion` loop over leading axes and call these same kernels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qukf._jit import jit
+
+# Below this rotation angle (rad) the exponential map uses its Taylor series. The truncation
+# error of the series kept below is O(angle^6) ~ 1e-24, far under double precision, while the
+# closed form sin(a/2)/a would be 0/0 at exactly zero.
+SMALL_ANGLE_RAD = 1e-4
+# Below this norm of the vector part, log() uses the series of atan2(n, w)/n around n = 0.
+SMALL_VECTOR_NORM = 1e-8
+
+
+@jit
+def mul4(
+    pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
+) -> tuple[float, float, float, float]:
+    """Hamilton product ``p ⊗ q`` on components (paper eq. (8))."""
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+@jit
+def exp3(vx: float, vy: float, vz: float) -> tuple[float, float, float, float]:
+    """Unit quaternion of the rotation vector ``v`` (rad): ``[cos(|v|/2), sin(|v|/2) v/|v|]``."""
+    a2 = vx * vx + vy * vy + vz * vz
+    a = math.sqrt(a2)
+    if a < SMALL_ANGLE_RAD:
+        # cos(a/2) = 1 - a^2/8 + a^4/384,  sin(a/2)/a = 1/2 - a^2/48 + a^4/3840.
+        c = 1.0 - a2 / 8.0 + a2 * a2 / 384.0
+        s = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0
+    else:
+        c = math.cos(0.5 * a)
+        s = math.sin(0.5 * a) / a
+    return c, s * vx, s * vy, s * vz
+
+
+@jit
+def log4(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Rotation vector (rad) of ``q``, the shortest one: ``|result| <= pi``.
+
+    ``q`` is first flipped to ``w >= 0`` (``q`` and ``-q`` are the same rotation). The angle
+    ``2 atan2(|q_v|, w)`` is well conditioned everywhere, including near pi where ``w -> 0``,
+    and it does not need ``q`` to be exactly unit. Near the identity ``atan2(n, w)/n`` is
+    replaced by its series ``(1 - n^2/(3 w^2)) / w``.
+    """
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < SMALL_VECTOR_NORM:
+        k = 2.0 / w * (1.0 - n * n / (3.0 * w * w))
+    else:
+        k = 2.0 * math.atan2(n, w) / n
+    return k * x, k * y, k * z
+
+
+@jit
+def boxplus_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """``out = q ⊕ v = exp(v) ⊗ q`` (eq. (12)), renormalised; ``q`` (4,), ``v`` (3,) rad."""
+    ew, ex, ey, ez = exp3(v[0], v[1], v[2])
+    w, x, y, z = mul4(ew, ex, ey, ez, q[0], q[1], q[2], q[3])
+    inv = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    out[0] = w * inv
+    out[1] = x * inv
+    out[2] = y * inv
+    out[3] = z * inv
+
+
+@jit
+def boxminus_into(q1: np.ndarray, q2: np.ndarray, out: np.ndarray) -> None:
+    """``out = q1 ⊖ q2 = log(q1 ⊗ q2^-1)`` (eq. (13)), rad; independent of the signs of q1, q2."""
+    w, x, y, z = mul4(q1[0], q1[1], q1[2], q1[3], q2[0], -q2[1], -q2[2], -q2[3])
+    out[0], out[1], out[2] = log4(w, x, y, z)
+
+
+@jit
+def to_matrix_into(q: np.ndarray, out: np.ndarray) -> None:
+    """Body-to-world rotation ``R = I + 2 w [v]x + 2 [v]x^2`` (second line of eq. (9))."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    out[0, 1] = 2.0 * (x * y - w * z)
+    out[0, 2] = 2.0 * (x * z + w * y)
+    out[1, 0] = 2.0 * (x * y + w * z)
+    out[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    out[1, 2] = 2.0 * (y * z - w * x)
+    out[2, 0] = 2.0 * (x * z - w * y)
+    out[2, 1] = 2.0 * (y * z + w * x)
+    out[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@jit
+def rotate3(q: np.ndarray, vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """``R(q) v`` for a body vector ``v``, without forming the matrix."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    # v + 2 w (q_v x v) + 2 q_v x (q_v x v), the expansion of R = I + 2w[v]x + 2[v]x^2.
+    tx = y * vz - z * vy
+    ty = z * vx - x * vz
+    tz = x * vy - y * vx
+    return (
+        vx + 2.0 * (w * tx + y * tz - z * ty),
+        vy + 2.0 * (w * ty + z * tx - x * tz),
+        vz + 2.0 * (w * tz + x * ty - y * tx),
+    )
+
+
+@jit
+def from_matrix_into(R: np.ndarray, out: np.ndarray) -> None:
+    """Unit quaternion (``w >= 0``) of a rotation matrix, by Shepperd's method.
+
+    Eq. (10) divides by ``4 w`` and fails for rotations near pi. Shepperd's method takes the
+    largest of ``4w^2, 4x^2, 4y^2, 4z^2`` (all computable from the trace and diagonal) and
+    divides only by that one, which is at least 1.
+    """
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr >= R[0, 0] and tr >= R[1, 1] and tr >= R[2, 2]:
+        s = 2.0 * math.sqrt(max(1.0 + tr, 0.0))
+        w = 0.25 * s
+        x = (R[2, 1] - R[1, 2]) / s
+        y = (R[0, 2] - R[2, 0]) / s
+        z = (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
+        s = 2.0 * math.sqrt(max(1.0 + R[0, 0] - R[1, 1] - R[2, 2], 0.0))
+        w = (R[2, 1] - R[1, 2]) / s
+        x = 0.25 * s
+        y = (R[0, 1] + R[1, 0]) / s
+        z = (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] >= R[2, 2]:
+        s = 2.0 * math.sqrt(max(1.0 + R[1, 1] - R[0, 0] - R[2, 2], 0.0))
+        w = (R[0, 2] - R[2, 0]) / s
+        x = (R[0, 1] + R[1, 0]) / s
+        y = 0.25 * s
+        z = (R[1, 2] + R[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + R[2, 2] - R[0, 0] - R[1, 1], 0.0))
+        w = (R[1, 0] - R[0, 1]) / s
+        x = (R[0, 2] + R[2, 0]) / s
+        y = (R[1, 2] + R[2, 1]) / s
+        z = 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    inv = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    out[0] = w * inv
+    out[1] = x * inv
+    out[2] = y * inv
+    out[3] = z * inv
+
+
+@jit
+def weighted_mean_into(qs: np.ndarray, weights: np.ndarray, out: np.ndarray) -> None:
+    """Weighted quaternion mean (eq. (14)), Markley's eigenvector method.
+
+    ``qs`` (m, 4), ``weights`` (m,). The mean is the unit eigenvector of
+    ``A = sum_i w_i q_i q_i^T`` with the largest eigenvalue; ``A`` is unchanged when any
+    ``q_i`` changes sign, so the mean does not depend on the signs of the inputs. Of the two
+    eigenvector signs, the one with ``out . qs[0] >= 0`` is returned.
+    """
+    A = np.zeros((4, 4))
+    for i in range(qs.shape[0]):
+        wi = weights[i]
+        for r in range(4):
+            a = wi * qs[i, r]
+            for c in range(r, 4):
+                A[r, c] += a * qs[i, c]
+    for r in range(4):
+        for c in range(r):
+            A[r, c] = A[c, r]
+    _, vecs = np.linalg.eigh(A)  # eigenvalues ascending: the last column is the mean
+    d = 0.0
+    for r in range(4):
+        d += vecs[r, 3] * qs[0, r]
+    sgn = 1.0 if d >= 0.0 else -1.0
+    nrm = 0.0
+    for r in range(4):
+        nrm += vecs[r, 3] * vecs[r, 3]
+    inv = sgn / math.sqrt(nrm)
+    for r in range(4):
+        out[r] = vecs[r, 3] * inv
