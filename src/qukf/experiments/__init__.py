@@ -1,0 +1,1 @@
+"""Experiments: the only layer that wires simulation, control and estimators together."""
