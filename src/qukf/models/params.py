@@ -1,0 +1,181 @@
+"""Parameters of the estimation models: the physical constants and the estimator's tuning.
+
+* :class:`ModelParams` holds what the estimators assume about the lumped rigid body (SPEC §2):
+  mass, inertia, gravity and the sample time. The experiment layer fills it from the plant's
+  configuration, so that truth and model agree unless a study wants them not to.
+* :class:`EstimatorConfig` holds the filter's tuning (SPEC §7, §7b; the paper's Table II): the
+  observer gain ``delta``, the sigma-point parameters and, per model mode, the diagonals of the
+  continuous process noise ``Q`` (discretised as ``Q_k = Q T``, paper below eq. (42)), of the
+  measurement noise ``R`` and of the initial covariance ``P0``. It reads from TOML through
+  :mod:`qukf.configio`; every field is validated.
+
+The error state the diagonals refer to (18 numbers; the paper's constant ``1`` is not part of
+it, see :mod:`qukf.models.transport`):
+``[phi (3) rad, r (3) m, v (3) m/s, omega (3) rad/s, w_force (3) N, w_torque (3) N m]``,
+where ``w`` is ``Upsilon`` in the paper mode and ``[F_h (world), M_h (body)]`` in the coupled
+mode. The measurement residual (9 numbers) is ``[attitude (3) rad, position (3) m,
+rate (3) rad/s]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qukf.configio import ConfigError, positive, require
+
+Array = NDArray[np.float64]
+Mode = Literal["paper", "coupled"]
+MODES: tuple[Mode, ...] = ("paper", "coupled")
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+
+# An inertia matrix is accepted as symmetric when |J - J^T| is below this, relative to |J|.
+INERTIA_SYMMETRY_RTOL = 1e-12
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Physical constants the estimation models assume (SPEC §2, Section V-A of the paper).
+
+    mass_kg : total mass ``m_s`` of the lumped system, kg.
+    inertia : ``J`` about the centre of mass in the body frame, kg m^2, a symmetric positive
+        definite 3x3 given as rows; need not be diagonal.
+    g : gravity, m/s^2, along ``-E_z`` of the world.
+    T : sample time of the filter, s.
+    """
+
+    mass_kg: float = 3.49
+    inertia: Mat3 = ((3.227, 0.0, 0.0), (0.0, 0.061, 0.0), (0.0, 0.0, 3.277))
+    g: float = 9.81
+    T: float = 0.01
+
+    def __post_init__(self) -> None:
+        J = np.array(self.inertia, dtype=np.float64)
+        require(J.shape == (3, 3), "inertia", f"must be 3x3, got shape {J.shape}")
+        # Accept any nested sequence or array, but store plain tuples (hashable, TOML-ready).
+        object.__setattr__(self, "inertia", tuple(tuple(float(v) for v in row) for row in J))
+        positive(self.mass_kg, "mass_kg")
+        positive(self.T, "T")
+        require(math.isfinite(self.g) and self.g >= 0.0, "g", f"must be finite and >= 0, got {self.g!r}")
+        require(bool(np.all(np.isfinite(J))), "inertia", "must be finite")
+        require(bool(np.allclose(J, J.T, rtol=0.0, atol=INERTIA_SYMMETRY_RTOL * np.abs(J).max())),
+                "inertia", "must be symmetric")
+        require(bool(np.all(np.linalg.eigvalsh(J) > 0.0)), "inertia", "must be positive definite")
+
+    @property
+    def J(self) -> Array:
+        """The inertia matrix (3, 3), kg m^2, body frame."""
+        return np.array(self.inertia, dtype=np.float64)
+
+
+def _positive_triples(obj: object) -> None:
+    """Every field of ``obj`` is a triple of finite positive numbers."""
+    for f in dataclasses.fields(obj):  # type: ignore[arg-type]
+        value = getattr(obj, f.name)
+        require(len(value) == 3, f.name, f"must have 3 elements, got {len(value)}")
+        for i, v in enumerate(value):
+            positive(v, f"{f.name}[{i}]")
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Noise and initial-covariance diagonals of one model mode, per axis.
+
+    Defaults are the paper's Table II (the paper mode). ``q_*`` are the continuous process
+    noise densities (per second: ``Q_k = Q T``), ``r_*`` the measurement variances, ``p0_*``
+    the initial variances. ``*_force`` / ``*_torque`` refer to the first / last three wrench
+    states: ``Upsilon``'s in the paper mode, ``F_h`` (N, world) and ``M_h`` (N m, body) in the
+    coupled mode.
+    """
+
+    q_rot: Vec3 = (1e-4, 1e-4, 1e-4)  # rad^2/s
+    q_pos: Vec3 = (1e-4, 1e-4, 1e-4)  # m^2/s
+    q_vel: Vec3 = (1e-1, 1e-1, 1e-1)  # (m/s)^2/s
+    q_angvel: Vec3 = (1e-3, 1e-3, 1e-3)  # (rad/s)^2/s
+    q_force: Vec3 = (1e-2, 1e-2, 1e-2)  # N^2/s
+    q_torque: Vec3 = (1e-2, 1e-2, 1e-2)  # (N m)^2/s
+    r_att: Vec3 = (1e-4, 1e-4, 1e-4)  # rad^2
+    r_pos: Vec3 = (1e-4, 1e-4, 1e-4)  # m^2
+    r_rate: Vec3 = (1e-3, 1e-3, 1e-3)  # (rad/s)^2
+    p0_rot: Vec3 = (1e-4, 1e-4, 1e-4)  # rad^2
+    p0_pos: Vec3 = (1e-2, 1e-2, 1e-2)  # m^2
+    p0_vel: Vec3 = (1e-2, 1e-2, 1e-2)  # (m/s)^2
+    p0_angvel: Vec3 = (1e-2, 1e-2, 1e-2)  # (rad/s)^2
+    p0_force: Vec3 = (1.0, 1.0, 1.0)  # N^2
+    p0_torque: Vec3 = (1.0, 1.0, 1.0)  # (N m)^2
+
+    def __post_init__(self) -> None:
+        _positive_triples(self)
+
+    def q_continuous(self) -> Array:
+        """Diagonal of the continuous process noise ``Q`` (18,), in error-state order, per s."""
+        return np.concatenate([self.q_rot, self.q_pos, self.q_vel, self.q_angvel,
+                               self.q_force, self.q_torque])
+
+    def q_discrete(self, T: float) -> Array:
+        """The per-step process noise ``Q_k = Q T`` (18, 18) for the sample time ``T`` (s)."""
+        return np.diag(self.q_continuous() * T)
+
+    def r_matrix(self) -> Array:
+        """Measurement noise ``R`` (9, 9): attitude, position, body rate."""
+        return np.diag(np.concatenate([self.r_att, self.r_pos, self.r_rate]))
+
+    def p0_matrix(self) -> Array:
+        """Initial error-state covariance ``P0`` (18, 18)."""
+        return np.diag(np.concatenate([self.p0_rot, self.p0_pos, self.p0_vel, self.p0_angvel,
+                                       self.p0_force, self.p0_torque]))
+
+
+@dataclass(frozen=True)
+class CoupledNoiseConfig(NoiseConfig):
+    """:class:`NoiseConfig` with the coupled mode's starting points (SPEC §7b).
+
+    Velocity and rate are nearly deterministic once the wrench drives them; the wrench is a
+    random walk. ``R`` and ``P0`` are Table II's.
+    """
+
+    q_vel: Vec3 = (1e-4, 1e-4, 1e-4)  # (m/s)^2/s
+    q_angvel: Vec3 = (1e-4, 1e-4, 1e-4)  # (rad/s)^2/s
+    q_force: Vec3 = (1e-1, 1e-1, 1e-1)  # N^2/s
+    q_torque: Vec3 = (1e-3, 1e-3, 1e-3)  # (N m)^2/s
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Tuning of the four estimators (SPEC §7, §7b; Table II).
+
+    delta : observer gain of the paper mode, ``Gamma = delta chi_dot``, ``A = delta M^-1``
+        (eq. (36)); unused by the coupled mode.
+    alpha, beta, kappa : sigma-point parameters, the paper's ``phi, gamma, sigma`` (eq. (52)).
+    paper, coupled : the noise diagonals of each mode.
+    """
+
+    delta: float = 72.0
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+    paper: NoiseConfig = field(default_factory=NoiseConfig)
+    coupled: CoupledNoiseConfig = field(default_factory=CoupledNoiseConfig)
+
+    def __post_init__(self) -> None:
+        positive(self.delta, "delta")
+        positive(self.alpha, "alpha")
+        require(math.isfinite(self.beta), "beta", f"must be finite, got {self.beta!r}")
+        require(math.isfinite(self.kappa), "kappa", f"must be finite, got {self.kappa!r}")
+        # The sigma-point spread c = alpha^2 (n + kappa) must be > 0 for the 18-dim error state.
+        require(18 + self.kappa > 0.0, "kappa", f"must be > -18 (the error-state size), got {self.kappa!r}")
+
+    def noise(self, mode: Mode) -> NoiseConfig:
+        """The noise diagonals of ``mode`` ("paper" or "coupled")."""
+        if mode == "paper":
+            return self.paper
+        if mode == "coupled":
+            return self.coupled
+        raise ConfigError(f"mode: must be one of {list(MODES)}, got {mode!r}")
