@@ -1,0 +1,31 @@
+"""Controllers of the aerial transport system (SPEC §3): admittance outer loop, backstepping
+position loop, FNTSMC attitude loop. Compiled kernels on packed float64 parameters; see
+:mod:`qukf.control.config` for the gains and the parameter layout.
+
+This package never imports the estimator layer (``qukf.filters``, ``qukf.estimators``,
+``qukf.models``): the controllers see only arrays of estimates.
+"""
+
+from qukf.control.admittance import (
+    N_REF,
+    admittance_accel_into,
+    admittance_advance,
+    initial_reference,
+    reference_response,
+)
+from qukf.control.backstepping import backstepping_into, desired_attitude_into
+from qukf.control.config import ControlConfig, pack_control_params
+from qukf.control.fntsmc import fntsmc_into
+
+__all__ = [
+    "N_REF",
+    "ControlConfig",
+    "admittance_accel_into",
+    "admittance_advance",
+    "backstepping_into",
+    "desired_attitude_into",
+    "fntsmc_into",
+    "initial_reference",
+    "pack_control_params",
+    "reference_response",
+]

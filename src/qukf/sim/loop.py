@@ -1,0 +1,386 @@
+"""The closed-loop simulation: plant, sensors, estimators, controllers, allocation.
+
+Per step ``k`` (``t_k = k T``, ``k = 0..N-1``):
+
+1. measure ``y_k`` (10,) from the true state (SPEC §5);
+2. every estimator: ``predict(u_{k-1})`` if ``k > 0``, then ``update(y_k)``; all see the same
+   ``y_k`` and ``u_{k-1}`` (the input rebuilt from the measured rotor speeds). An estimator
+   with a ``set_truth(x, wrench)`` method is handed the true state and wrench first;
+3. record the truth, the reference and each estimator's posterior;
+4. the in-loop estimator's posterior (state and wrench) feeds admittance -> backstepping ->
+   FNTSMC -> allocation -> clipped rotor thrusts -> applied ``[F_th, U_tau]``;
+5. integrate the plant over ``[t_k, t_k + T]`` with the applied input held.
+
+The numerics of steps 1, 3, 4 and 5 are compiled kernels; the Python loop only calls the
+estimators and two kernels per step. All noise is drawn up front from one
+``numpy.random.Generator(seed)``, so a run is bit-for-bit repeatable from its seed.
+
+An *estimator* is any object with ``predict(u)`` (``u`` (4,) = ``[F_th, U_tau]`` applied over
+the last step) and ``update(y)`` and, after ``update``, the attributes ``name`` (str),
+``q_wb`` (4,), ``r_w`` (3, m), ``v_w`` (3, m/s), ``omega_b`` (3, rad/s) and ``wrench`` (6,:
+``F_h`` world N, then ``M_h`` body N m). The arrays handed to ``predict``/``update`` are rows of
+the run's records: read them, do not modify them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from tqdm import tqdm
+
+from qukf._jit import jit
+from qukf.control.admittance import (
+    REF_PSI,
+    REF_PSI_DOT,
+    REF_R,
+    REF_V,
+    admittance_accel_into,
+    admittance_advance,
+)
+from qukf.control.admittance import initial_reference as _initial_reference
+from qukf.control.backstepping import backstepping_into, desired_attitude_into
+from qukf.control.config import pack_control_params
+from qukf.control.fntsmc import fntsmc_into
+from qukf.sim.allocation import N_ROTOR, allocate_into, allocation_arrays, wrench_from_rotors_into
+from qukf.sim.config import SimConfig
+from qukf.sim.plant import N_STATE, X_Q, X_R, X_V, X_W, initial_state, integrate_zoh, plant_params
+from qukf.sim.scenario import Scenario, wrench_at_into
+from qukf.sim.sensors import N_MEAS, draw_noise, measure_into, measured_input_into
+
+# Columns of an estimator's record: q_wb (4), r_w (3), v_w (3), omega_b (3), wrench (6).
+E_Q, E_R, E_V, E_W, E_WRENCH = 0, 4, 7, 10, 13
+N_EST = 19
+ESTIMATE_FIELDS = (("q", E_Q, 4), ("r", E_R, 3), ("v", E_V, 3), ("omega", E_W, 3), ("wrench", E_WRENCH, 6))
+
+
+class Estimator(Protocol):
+    """What the loop needs of an estimator (see the module docstring)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def q_wb(self) -> np.ndarray: ...
+
+    @property
+    def r_w(self) -> np.ndarray: ...
+
+    @property
+    def v_w(self) -> np.ndarray: ...
+
+    @property
+    def omega_b(self) -> np.ndarray: ...
+
+    @property
+    def wrench(self) -> np.ndarray: ...
+
+    def predict(self, u: np.ndarray) -> None: ...
+
+    def update(self, y: np.ndarray) -> None: ...
+
+
+class TruthEstimator:
+    """The pass-through "estimator": reports the true state and the true human wrench.
+
+    The loop calls :meth:`set_truth` before every ``update``; ``predict`` and ``update`` do
+    nothing. With it in the loop, the controllers see perfect information.
+    """
+
+    name = "truth"
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        r0 = (config or SimConfig()).r0_m
+        self._x = initial_state(r0)
+        self._wrench = np.zeros(6)
+
+    def set_truth(self, x: np.ndarray, wrench: np.ndarray) -> None:
+        """Take the true state ``x`` (13,) and true wrench (6,) of the current sample."""
+        self._x[:] = x
+        self._wrench[:] = wrench
+
+    def predict(self, u: np.ndarray) -> None:
+        """Nothing to predict: the truth arrives with :meth:`set_truth`."""
+
+    def update(self, y: np.ndarray) -> None:
+        """Nothing to update: the truth arrives with :meth:`set_truth`."""
+
+    @property
+    def q_wb(self) -> np.ndarray:
+        return self._x[X_Q : X_Q + 4]
+
+    @property
+    def r_w(self) -> np.ndarray:
+        return self._x[X_R : X_R + 3]
+
+    @property
+    def v_w(self) -> np.ndarray:
+        return self._x[X_V : X_V + 3]
+
+    @property
+    def omega_b(self) -> np.ndarray:
+        return self._x[X_W : X_W + 3]
+
+    @property
+    def wrench(self) -> np.ndarray:
+        return self._wrench
+
+
+@jit
+def cascade_into(est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray, p_adm: np.ndarray, p_bs: np.ndarray,
+                 p_smc: np.ndarray, acc_out: np.ndarray, q_d_out: np.ndarray, w_cmd_out: np.ndarray) -> None:
+    """The controller cascade on one estimate ``est`` (19,) (layout ``E_*``).
+
+    Admittance accelerations ``acc_out`` (4,) of the reference ``ref`` (8,), backstepping thrust,
+    desired attitude ``q_d_out`` (4,), FNTSMC moments; ``w_cmd_out`` = ``[F_th, U_tau]`` (4,).
+    """
+    admittance_accel_into(ref, est[E_WRENCH : E_WRENCH + 3], est[E_WRENCH + 5], r0_w, p_adm, acc_out)
+    f_w = np.empty(3)
+    w_cmd_out[0] = backstepping_into(est[E_R : E_R + 3], est[E_V : E_V + 3], est[E_Q : E_Q + 4],
+                                     ref[REF_R : REF_R + 3], ref[REF_V : REF_V + 3], acc_out[0:3],
+                                     est[E_WRENCH : E_WRENCH + 3], p_bs, f_w)
+    desired_attitude_into(f_w, ref[REF_PSI], q_d_out)
+    fntsmc_into(est[E_Q : E_Q + 4], est[E_W : E_W + 3], q_d_out, ref[REF_PSI_DOT], acc_out[3],
+                est[E_WRENCH + 3 : E_WRENCH + 6], p_smc, w_cmd_out[1:4])
+
+
+@jit
+def observe(k: int, T: float, x: np.ndarray, ref: np.ndarray, noise: np.ndarray, table: np.ndarray,
+            ramp: float, x_log: np.ndarray, ref_log: np.ndarray, wrench_log: np.ndarray,
+            y_log: np.ndarray) -> None:
+    """Record the true state, reference and wrench at ``t_k``, and the measurement ``y_k``."""
+    x_log[k] = x
+    ref_log[k] = ref
+    wrench_at_into(k * T, table, ramp, wrench_log[k])
+    measure_into(x, noise[k], y_log[k])
+
+
+@jit
+def record_estimate(k: int, q_wb: np.ndarray, r_w: np.ndarray, v_w: np.ndarray, omega_b: np.ndarray,
+                    wrench: np.ndarray, log: np.ndarray) -> None:
+    """``log[k]`` (layout ``E_*``) = one estimator's posterior."""
+    row = log[k]
+    row[E_Q : E_Q + 4] = q_wb
+    row[E_R : E_R + 3] = r_w
+    row[E_V : E_V + 3] = v_w
+    row[E_W : E_W + 3] = omega_b
+    row[E_WRENCH : E_WRENCH + 6] = wrench
+
+
+@jit
+def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray,
+            p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, C: np.ndarray,
+            B: np.ndarray, mix: np.ndarray, unmix: np.ndarray, f_max_n: float, k_t: float, table: np.ndarray,
+            ramp: float, noise: np.ndarray, cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray,
+            u_meas_log: np.ndarray) -> int:
+    """Control on the estimate ``est`` (19,), allocate, then advance plant and reference one step.
+
+    Writes row ``k`` of the command, rotor-thrust, applied-input and measured-input records;
+    returns the number of rotors clipped at this step.
+    """
+    acc = np.empty(4)
+    q_d = np.empty(4)
+    cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
+    n_clip = allocate_into(cmd_log[k], B, unmix, f_max_n, f_log[k])
+    wrench_from_rotors_into(f_log[k], C, mix, u_log[k])
+    measured_input_into(f_log[k], noise[k], k_t, C, mix, u_meas_log[k])
+    integrate_zoh(x, u_log[k], k * T, T, n_sub, table, ramp, pp)
+    admittance_advance(ref, acc, T)
+    return n_clip
+
+
+def _key(name: str) -> str:
+    return name.replace("-", "_")
+
+
+@dataclass
+class EstimateSeries:
+    """One estimator's posterior over a run; time along axis 0."""
+
+    name: str
+    q: np.ndarray  # (N, 4) q_wb
+    r: np.ndarray  # (N, 3) m, world
+    v: np.ndarray  # (N, 3) m/s, world
+    omega: np.ndarray  # (N, 3) rad/s, body
+    wrench: np.ndarray  # (N, 6) F_h (N, world), M_h (N m, body)
+    update_us: np.ndarray  # (N,) wall time of predict + update (microseconds)
+
+
+@dataclass
+class SimResult:
+    """Everything recorded in one run; time along axis 0 of every series."""
+
+    t: np.ndarray  # (N,) s
+    r_true: np.ndarray  # (N, 3) m, world
+    v_true: np.ndarray  # (N, 3) m/s, world
+    q_true: np.ndarray  # (N, 4) q_wb
+    omega_true: np.ndarray  # (N, 3) rad/s, body
+    wrench_true: np.ndarray  # (N, 6) F_h (N, world), M_h (N m, body)
+    r_ref: np.ndarray  # (N, 3) m, admittance reference
+    v_ref: np.ndarray  # (N, 3) m/s
+    psi_ref: np.ndarray  # (N,) rad, reference yaw
+    u_command: np.ndarray  # (N, 4) controller's [F_th, U_tau] before saturation
+    rotor_thrust: np.ndarray  # (N, 8) clipped rotor thrusts (N), [UAV 1 rotors 1-4, UAV 2 rotors 1-4]
+    u_applied: np.ndarray  # (N, 4) [F_th, U_tau] the plant felt over [t_k, t_k + T]
+    u_measured: np.ndarray  # (N, 4) [F_th, U_tau] rebuilt from measured rotor speeds
+    y_meas: np.ndarray  # (N, 10) [q_meas, r_meas, omega_meas]
+    estimates: dict[str, EstimateSeries] = field(default_factory=dict)
+    in_loop: str = ""
+    saturation_count: int = 0  # steps with at least one rotor clipped
+    clipped_rotor_count: int = 0  # rotor-steps clipped
+    rotor_limit_n: float = 0.0  # u_max / 4
+    seed: int = 0
+
+    def tracking_error_rms_m(self) -> float:
+        """RMS over the run of the position tracking error ``|r - r_ref|`` (m)."""
+        return float(np.sqrt(np.mean(np.sum((self.r_true - self.r_ref) ** 2, axis=1))))
+
+    def peak_rotor_thrust_n(self) -> float:
+        """Largest rotor thrust over the run (N)."""
+        return float(np.max(self.rotor_thrust))
+
+    _SERIES = ("t", "r_true", "v_true", "q_true", "omega_true", "wrench_true", "r_ref", "v_ref", "psi_ref",
+               "u_command", "rotor_thrust", "u_applied", "u_measured", "y_meas")
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The flat key -> array layout of :meth:`save_npz`."""
+        out: dict[str, np.ndarray] = {k: getattr(self, k) for k in self._SERIES}
+        for name, est in self.estimates.items():
+            for part, _, _ in ESTIMATE_FIELDS:
+                out[f"{_key(name)}_{part}"] = getattr(est, part)
+            out[f"{_key(name)}_update_us"] = est.update_us
+        out["estimator_names"] = np.array(list(self.estimates), dtype=str)
+        out["in_loop"] = np.array(self.in_loop)
+        out["saturation_count"] = np.array(self.saturation_count)
+        out["clipped_rotor_count"] = np.array(self.clipped_rotor_count)
+        out["rotor_limit_n"] = np.array(self.rotor_limit_n)
+        out["seed"] = np.array(self.seed)
+        return out
+
+    def save_npz(self, path: str | Path) -> None:
+        """Write every series (keys as in :meth:`to_arrays`) to an uncompressed ``.npz``."""
+        np.savez(Path(path), **self.to_arrays())  # type: ignore[arg-type]
+
+
+def load_npz(path: str | Path) -> SimResult:
+    """Read a :class:`SimResult` written by :meth:`SimResult.save_npz`."""
+    with np.load(Path(path), allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files}
+    estimates = {}
+    for name in data["estimator_names"].tolist():
+        kn = _key(name)
+        parts = {part: data[f"{kn}_{part}"] for part, _, _ in ESTIMATE_FIELDS}
+        estimates[name] = EstimateSeries(name=name, update_us=data[f"{kn}_update_us"], **parts)
+    return SimResult(
+        **{k: data[k] for k in SimResult._SERIES},
+        estimates=estimates,
+        in_loop=str(data["in_loop"]),
+        saturation_count=int(data["saturation_count"]),
+        clipped_rotor_count=int(data["clipped_rotor_count"]),
+        rotor_limit_n=float(data["rotor_limit_n"]),
+        seed=int(data["seed"]),
+    )
+
+
+def _check_estimate(est: Any) -> None:
+    for attr, n in (("q_wb", 4), ("r_w", 3), ("v_w", 3), ("omega_b", 3), ("wrench", 6)):
+        a = getattr(est, attr, None)
+        if a is None or np.shape(a) != (n,):
+            raise TypeError(f"estimator {getattr(est, 'name', est)!r}: {attr} must have shape ({n},), "
+                            f"got {None if a is None else np.shape(a)}")
+
+
+def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: tuple[Estimator, ...] = (),
+             progress: bool = True) -> SimResult:
+    """Run the closed loop with ``in_loop`` feeding the controllers and ``beside`` watching.
+
+    ``config``: plant, sensors, gains, duration, start point and seed; ``scenario``: the human
+    wrench over time. Returns the records of the run (:class:`SimResult`).
+    """
+    estimators = [in_loop, *beside]
+    names = [e.name for e in estimators]
+    if len(set(names)) != len(names):
+        raise ValueError(f"estimator names must be unique, got {names}")
+    plant = config.plant
+    T = plant.sample_time_s
+    n_sub = plant.rk4_substeps
+    N = config.n_steps
+    noise = draw_noise(np.random.default_rng(config.seed), N, config.sensors)
+    alloc = allocation_arrays(plant)
+    pp = plant_params(plant)
+    cp = pack_control_params(config.control, plant.mass_kg, plant.gravity_m_s2, plant.inertia)
+    table = scenario.table()
+    ramp = scenario.ramp_s
+    r0 = np.asarray(config.r0_m, dtype=float)
+    x = initial_state(r0)
+    ref = _initial_reference(r0)
+
+    x_log = np.empty((N, N_STATE))
+    ref_log = np.empty((N, ref.shape[0]))
+    wrench_log = np.empty((N, 6))
+    y_log = np.empty((N, N_MEAS))
+    cmd_log = np.empty((N, 4))
+    f_log = np.empty((N, N_ROTOR))
+    u_log = np.empty((N, 4))
+    u_meas_log = np.empty((N, 4))
+    est_logs = [np.empty((N, N_EST)) for _ in estimators]
+    dt_us = np.empty((len(estimators), N))
+    setters = [getattr(e, "set_truth", None) for e in estimators]
+    in_loop_log = est_logs[0]
+    saturated_steps = 0
+    clipped = 0
+    perf = time.perf_counter_ns
+
+    for k in tqdm(range(N), disable=not progress, desc="simulate", unit="step", mininterval=0.25):
+        observe(k, T, x, ref, noise, table, ramp, x_log, ref_log, wrench_log, y_log)
+        y = y_log[k]
+        u_prev = u_meas_log[k - 1] if k > 0 else None
+        for j, est in enumerate(estimators):
+            setter = setters[j]
+            if setter is not None:
+                setter(x_log[k], wrench_log[k])
+            t0 = perf()
+            if u_prev is not None:
+                est.predict(u_prev)
+            est.update(y)
+            dt_us[j, k] = (perf() - t0) * 1e-3
+            if k == 0:
+                _check_estimate(est)
+            record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
+        n_clip = actuate(k, T, n_sub, x, in_loop_log[k], ref, r0, *cp, pp, alloc.C, alloc.B, alloc.mix,
+                         alloc.unmix, alloc.f_max_n, alloc.k_t, table, ramp, noise, cmd_log, f_log, u_log,
+                         u_meas_log)
+        if n_clip:
+            saturated_steps += 1
+            clipped += n_clip
+
+    estimates = {}
+    for j, est in enumerate(estimators):
+        log = est_logs[j]
+        parts = {part: log[:, c : c + n].copy() for part, c, n in ESTIMATE_FIELDS}
+        estimates[est.name] = EstimateSeries(name=est.name, update_us=dt_us[j].copy(), **parts)
+    return SimResult(
+        t=np.arange(N) * T,
+        r_true=x_log[:, X_R : X_R + 3].copy(),
+        v_true=x_log[:, X_V : X_V + 3].copy(),
+        q_true=x_log[:, X_Q : X_Q + 4].copy(),
+        omega_true=x_log[:, X_W : X_W + 3].copy(),
+        wrench_true=wrench_log,
+        r_ref=ref_log[:, REF_R : REF_R + 3].copy(),
+        v_ref=ref_log[:, REF_V : REF_V + 3].copy(),
+        psi_ref=ref_log[:, REF_PSI].copy(),
+        u_command=cmd_log,
+        rotor_thrust=f_log,
+        u_applied=u_log,
+        u_measured=u_meas_log,
+        y_meas=y_log,
+        estimates=estimates,
+        in_loop=in_loop.name,
+        saturation_count=saturated_steps,
+        clipped_rotor_count=clipped,
+        rotor_limit_n=alloc.f_max_n,
+        seed=config.seed,
+    )

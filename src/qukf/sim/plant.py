@@ -1,0 +1,152 @@
+"""The plant: the lumped rigid body (18) under the rotors' wrench and the human's.
+
+State ``x`` (13,) = ``[q_wb (4), r_w (3, m), v_w (3, m/s), omega_b (3, rad/s)]``: the unit
+quaternion (scalar first) rotating body vectors into the world, the centre-of-mass position and
+velocity in the world frame, and the body angular rate. Input ``u = [F_th (N), U_tau (3, N m)]``
+(body frame). Human wrench ``[F_h (3, N, world), M_h (3, N m, body)]``.
+
+    q_dot     = 1/2 q ⊗ [0, omega]
+    r_dot     = v
+    v_dot     = R(q) E_z F_th / m_s - g E_z + F_h / m_s
+    omega_dot = J^-1 (U_tau - omega x J omega + M_h)
+
+Integration: classical RK4 with step ``T / n_sub``, the input ``u`` held over the whole ``T``
+(zero-order hold), the human wrench evaluated at each RK4 stage time from the scenario table,
+and ``q`` renormalised after every substep.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from qukf._jit import jit
+from qukf.quaternion._kernels import rotate3
+from qukf.sim.scenario import wrench_at_into
+
+if TYPE_CHECKING:
+    from qukf.sim.config import PlantConfig
+    from qukf.sim.scenario import Scenario
+
+X_Q = 0  # q_wb, 4
+X_R = 4  # r_w, 3
+X_V = 7  # v_w, 3
+X_W = 10  # omega_b, 3
+N_STATE = 13
+
+# Layout of the packed plant parameters.
+PP_MASS = 0  # m_s (kg)
+PP_G = 1  # g (m/s^2)
+PP_J = 2  # J, 9 numbers row-major (kg m^2)
+PP_JINV = 11  # J^-1, 9 numbers row-major
+N_PLANT_PARAMS = 20
+
+
+def plant_params(plant: PlantConfig) -> np.ndarray:
+    """The float64 array (N_PLANT_PARAMS,) ``[m_s, g, J (9), J^-1 (9)]`` for the kernels."""
+    J = plant.inertia
+    p = np.empty(N_PLANT_PARAMS)
+    p[PP_MASS] = plant.mass_kg
+    p[PP_G] = plant.gravity_m_s2
+    p[PP_J : PP_J + 9] = J.reshape(9)
+    p[PP_JINV : PP_JINV + 9] = np.linalg.inv(J).reshape(9)
+    return p
+
+
+def initial_state(r0_m: np.ndarray | tuple[float, float, float]) -> np.ndarray:
+    """At rest and level at ``r0_m`` (m, world): ``x`` (13,)."""
+    x = np.zeros(N_STATE)
+    x[X_Q] = 1.0
+    x[X_R : X_R + 3] = r0_m
+    return x
+
+
+@jit
+def derivative_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndarray,
+                    out: np.ndarray) -> None:
+    """``out = x_dot`` (13,) of eq. (18) for input ``u`` (4,) and human wrench ``wrench`` (6,)."""
+    qw, qx, qy, qz = x[0], x[1], x[2], x[3]
+    wx, wy, wz = x[10], x[11], x[12]
+    # q_dot = 1/2 q ⊗ [0, omega]  (eq. (15), omega in the body frame)
+    out[0] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[1] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[2] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    out[3] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    out[4] = x[7]
+    out[5] = x[8]
+    out[6] = x[9]
+    m = p[PP_MASS]
+    bx, by, bz = rotate3(x[0:4], 0.0, 0.0, 1.0)  # body z axis in the world
+    out[7] = (bx * u[0] + wrench[0]) / m
+    out[8] = (by * u[0] + wrench[1]) / m
+    out[9] = (bz * u[0] + wrench[2]) / m - p[PP_G]
+    J = p[PP_J : PP_J + 9]
+    Ji = p[PP_JINV : PP_JINV + 9]
+    hx = J[0] * wx + J[1] * wy + J[2] * wz
+    hy = J[3] * wx + J[4] * wy + J[5] * wz
+    hz = J[6] * wx + J[7] * wy + J[8] * wz
+    tx = u[1] + wrench[3] - (wy * hz - wz * hy)
+    ty = u[2] + wrench[4] - (wz * hx - wx * hz)
+    tz = u[3] + wrench[5] - (wx * hy - wy * hx)
+    out[10] = Ji[0] * tx + Ji[1] * ty + Ji[2] * tz
+    out[11] = Ji[3] * tx + Ji[4] * ty + Ji[5] * tz
+    out[12] = Ji[6] * tx + Ji[7] * ty + Ji[8] * tz
+
+
+@jit
+def _axpy_into(x: np.ndarray, a: float, k: np.ndarray, out: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        out[i] = x[i] + a * k[i]
+
+
+@jit
+def normalize_quaternion(x: np.ndarray) -> None:
+    """Rescale ``x[0:4]`` to unit norm in place."""
+    inv = 1.0 / math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+    for i in range(4):
+        x[i] *= inv
+
+
+@jit
+def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int, table: np.ndarray,
+                  ramp: float, p: np.ndarray) -> None:
+    """Advance ``x`` (13,) in place from ``t0`` to ``t0 + T`` (s) with ``u`` (4,) held.
+
+    ``n_sub`` RK4 substeps; the human wrench is evaluated from the scenario ``table`` at
+    each stage time ``t, t + h/2, t + h``; ``q`` is renormalised after every substep.
+    """
+    h = T / n_sub
+    k1 = np.empty(N_STATE)
+    k2 = np.empty(N_STATE)
+    k3 = np.empty(N_STATE)
+    k4 = np.empty(N_STATE)
+    xs = np.empty(N_STATE)
+    w0 = np.empty(6)
+    wm = np.empty(6)
+    w1 = np.empty(6)
+    wrench_at_into(t0, table, ramp, w1)
+    for s in range(n_sub):
+        t = t0 + s * h
+        w0[:] = w1
+        wrench_at_into(t + 0.5 * h, table, ramp, wm)
+        wrench_at_into(t + h, table, ramp, w1)
+        derivative_into(x, u, w0, p, k1)
+        _axpy_into(x, 0.5 * h, k1, xs)
+        derivative_into(xs, u, wm, p, k2)
+        _axpy_into(x, 0.5 * h, k2, xs)
+        derivative_into(xs, u, wm, p, k3)
+        _axpy_into(x, h, k3, xs)
+        derivative_into(xs, u, w1, p, k4)
+        for i in range(N_STATE):
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        normalize_quaternion(x)
+
+
+def step(x: np.ndarray, u: np.ndarray, t0: float, plant: PlantConfig, scenario: Scenario) -> np.ndarray:
+    """Convenience wrapper: the state (13,) one sample time ``T`` after ``x`` at ``t0``."""
+    out = np.array(x, dtype=float)
+    integrate_zoh(out, np.asarray(u, dtype=float), float(t0), plant.sample_time_s, plant.rk4_substeps,
+                  scenario.table(), scenario.ramp_s, plant_params(plant))
+    return out

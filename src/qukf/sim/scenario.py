@@ -1,0 +1,155 @@
+"""The human-guidance scenario (SPEC §4) as data: segments of constant wrench with smooth ramps.
+
+A scenario is a list of segments ``[start_s, end_s]`` that do not overlap. Inside each, the
+wrench components it names rise over the first ``ramp_s`` seconds by a raised cosine
+``(1 - cos(pi tau)) / 2`` (``tau`` from 0 to 1), hold, and fall by the mirror image over its
+last ``ramp_s`` seconds; outside every segment the wrench is zero. The raised cosine has zero
+slope at both ends, so the wrench is continuous with a continuous first derivative (C1).
+
+Components: ``Fx, Fy, Fz`` are the human force ``F_h`` in the world frame (N); ``Mx, My, Mz``
+the human torque ``M_h`` in the body frame (N m). The wrench array is ``[F_h (3), M_h (3)]``.
+
+TOML layout (the default ships as ``qukf/data/default_scenario.toml``)::
+
+    ramp_s = 1.0
+    [[segment]]
+    name = "push forward"
+    start_s = 5.0
+    end_s = 13.0
+    Fx = 2.0
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from qukf._jit import jit
+from qukf.configio import load_toml, positive, require
+
+COMPONENTS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+# Columns of the packed segment table: start, end, then the six components.
+TABLE_COLS = 2 + len(COMPONENTS)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One push or twist: constant wrench components between ``start_s`` and ``end_s`` (s)."""
+
+    name: str = ""
+    start_s: float = 0.0
+    end_s: float = 0.0
+    Fx: float = 0.0  # world-frame force (N)
+    Fy: float = 0.0
+    Fz: float = 0.0
+    Mx: float = 0.0  # body-frame torque (N m)
+    My: float = 0.0
+    Mz: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("start_s", "end_s", *COMPONENTS):
+            v = getattr(self, name)
+            require(math.isfinite(v), name, f"must be finite, got {v!r}")
+        require(self.start_s >= 0.0, "start_s", f"must be >= 0, got {self.start_s}")
+        require(self.end_s >= self.start_s, "end_s",
+                f"negative duration: ends at {self.end_s} s before it starts at {self.start_s} s")
+
+    @property
+    def wrench(self) -> tuple[float, ...]:
+        """The held wrench ``[Fx, Fy, Fz, Mx, My, Mz]`` (N, N m)."""
+        return tuple(getattr(self, c) for c in COMPONENTS)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Segments in time order, each at least two ramps long; no two overlap."""
+
+    ramp_s: float = 1.0
+    segment: tuple[Segment, ...] = ()
+
+    def __post_init__(self) -> None:
+        positive(self.ramp_s, "ramp_s")
+        for i, seg in enumerate(self.segment):
+            where = f"segment[{i}]"
+            active = any(w != 0.0 for w in seg.wrench)
+            length = seg.end_s - seg.start_s
+            require(not active or length >= 2.0 * self.ramp_s, where,
+                    f"'{seg.name}' lasts {length:g} s, shorter than its two {self.ramp_s:g} s ramps")
+            if i > 0:
+                prev = self.segment[i - 1]
+                require(seg.start_s >= prev.end_s, where,
+                        f"'{seg.name}' ({seg.start_s:g}-{seg.end_s:g} s) overlaps or precedes "
+                        f"segment[{i - 1}] '{prev.name}' ({prev.start_s:g}-{prev.end_s:g} s)")
+
+    @property
+    def end_s(self) -> float:
+        """End of the last segment (s); 0 for an empty scenario."""
+        return max((s.end_s for s in self.segment), default=0.0)
+
+    def table(self) -> np.ndarray:
+        """The segments packed for the compiled evaluator: (n_segments, 8) float64,
+        columns ``[start_s, end_s, Fx, Fy, Fz, Mx, My, Mz]``."""
+        tab = np.zeros((len(self.segment), TABLE_COLS))
+        for i, seg in enumerate(self.segment):
+            tab[i, 0] = seg.start_s
+            tab[i, 1] = seg.end_s
+            tab[i, 2:] = seg.wrench
+        return tab
+
+    def wrench(self, t_s: np.ndarray | float) -> np.ndarray:
+        """The wrench ``[F_h world (N), M_h body (N m)]`` at times ``t_s``: shape (..., 6)."""
+        t = np.asarray(t_s, dtype=float)
+        out = np.empty((*t.shape, 6))
+        wrench_series_into(t.reshape(-1), self.table(), self.ramp_s, out.reshape(-1, 6))
+        return out
+
+
+@jit
+def ramp_profile(t: float, start: float, end: float, ramp: float) -> float:
+    """Envelope in [0, 1] of a segment at time ``t`` (s): raised-cosine up, hold, down; C1."""
+    if t <= start or t >= end:
+        return 0.0
+    rise = (t - start) / ramp
+    fall = (end - t) / ramp
+    tau = min(rise, fall, 1.0)
+    return 0.5 * (1.0 - math.cos(math.pi * tau))
+
+
+@jit
+def wrench_at_into(t: float, table: np.ndarray, ramp: float, out: np.ndarray) -> None:
+    """``out`` (6,) = the scenario wrench at time ``t`` (s); ``table`` from :meth:`Scenario.table`."""
+    for c in range(6):
+        out[c] = 0.0
+    for i in range(table.shape[0]):
+        a = ramp_profile(t, table[i, 0], table[i, 1], ramp)
+        if a != 0.0:
+            for c in range(6):
+                out[c] += a * table[i, 2 + c]
+
+
+@jit
+def wrench_series_into(t: np.ndarray, table: np.ndarray, ramp: float, out: np.ndarray) -> None:
+    """``out[k]`` (n, 6) = the wrench at ``t[k]`` (n,)."""
+    for k in range(t.shape[0]):
+        wrench_at_into(t[k], table, ramp, out[k])
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario from a TOML file (clear :class:`~qukf.configio.ConfigError` on bad files)."""
+    return load_toml(Scenario, path)
+
+
+def default_scenario() -> Scenario:
+    """The default human-guidance profile of SPEC §4, shipped as package data."""
+    ref = resources.files("qukf") / "data" / "default_scenario.toml"
+    with resources.as_file(ref) as p:
+        return load_scenario(p)
+
+
+def hover_scenario() -> Scenario:
+    """No human wrench at all."""
+    return Scenario(segment=())
