@@ -1,0 +1,113 @@
+"""``qukf simulate`` and ``qukf demo``: outputs, the summary, and one-line errors (exit 2)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qukf.cli import ESTIMATORS, main
+from qukf.sim import SimConfig
+
+EXIT_BAD_INPUT = 2
+SHORT_CONFIG = "duration_s = 6.0\nseed = 4\n"
+
+
+def _short_config(tmp_path: Path) -> Path:
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT_CONFIG)
+    return path
+
+
+def test_simulate_writes_the_timeseries_and_prints_the_summary(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    rc = main(["simulate", "--config", str(_short_config(tmp_path)), "--in-loop", "truth", "--out", str(out)])
+    assert rc == 0
+    captured = capsys.readouterr()
+    assert "RMS position tracking error:" in captured.out
+    assert "peak rotor thrust:" in captured.out and "limit u_max/4 = 8.75 N" in captured.out
+    assert "rotor saturation: 0 steps" in captured.out
+    assert "wall time:" in captured.out
+    assert "simulate" in captured.err and "600/600" in captured.err  # the progress bar
+    with np.load(out / "timeseries.npz") as z:
+        assert z["t"].shape == (600,)
+        assert int(z["seed"]) == 4
+        assert z["truth_wrench"].shape == (600, 6)
+
+
+def test_seed_option_overrides_the_config(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    assert main(["simulate", "--config", str(_short_config(tmp_path)), "--seed", "9", "--out", str(out),
+                 "--no-progress"]) == 0
+    with np.load(out / "timeseries.npz") as z:
+        assert int(z["seed"]) == 9
+
+
+def test_a_scenario_file_is_used(tmp_path: Path) -> None:
+    sc = tmp_path / "sc.toml"
+    sc.write_text("[[segment]]\nname = 'lift'\nstart_s = 1.0\nend_s = 4.0\nFz = 1.0\n")
+    out = tmp_path / "o"
+    args = ["--config", str(_short_config(tmp_path)), "--scenario", str(sc), "--out", str(out)]
+    assert main(["simulate", *args, "--no-progress"]) == 0
+    with np.load(out / "timeseries.npz") as z:
+        assert z["wrench_true"][250, 2] == pytest.approx(1.0)
+        assert np.all(z["wrench_true"][:, :2] == 0.0)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--config", "missing.toml"], "missing.toml: no such file"),
+        (["--scenario", "missing.toml"], "missing.toml: no such file"),
+        (["--in-loop", "nope"], "--in-loop: unknown estimator 'nope'"),
+        (["--seed", "-1"], "--seed: seed: must be >= 0"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str],
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", *args, "--no-progress"]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("qukf: error: ") and message in err
+    assert len(err.splitlines()) == 1
+
+
+def test_invalid_config_names_the_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[plant]\ninertia_kg_m2 = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]\n")
+    assert main(["simulate", "--config", str(bad), "--no-progress"]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert "plant.inertia_kg_m2: must be positive definite" in err and len(err.splitlines()) == 1
+
+
+def test_unknown_subcommand_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["fly"]) == EXIT_BAD_INPUT
+
+
+def test_in_loop_choices_live_in_one_registry() -> None:
+    assert "truth" in ESTIMATORS
+    est = ESTIMATORS["truth"](SimConfig())
+    assert est.name == "truth"
+
+
+def test_demo_writes_results(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                             monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    assert "qukf demo" in out and "rotor saturation: 0 steps" in out
+    with np.load(tmp_path / "results" / "timeseries.npz") as z:
+        assert z["t"].shape == (6500,)
+
+
+def test_the_installed_command_reports_errors_without_a_traceback(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "qukf.cli", "simulate", "--config", "nope.toml"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == EXIT_BAD_INPUT
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == "qukf: error: nope.toml: no such file"
