@@ -23,6 +23,7 @@ from qukf.sim import (
     simulate,
 )
 from qukf.sim.allocation import allocation_arrays
+from qukf.sim.sensors import draw_noise
 
 HOVER_TOL_M = 1e-3  # issue 3: hovers 10 s within 1 mm
 TRACKING_RMS_LIMIT_M = 0.05  # issue 3: RMS position tracking error below 5 cm
@@ -149,6 +150,18 @@ def test_measurements_have_the_configured_noise() -> None:
     np.testing.assert_allclose(np.linalg.norm(y[:, 0:4], axis=1), 1.0, atol=EXACT_TOL)
     # exact rotor speeds (the default): the estimator input is what the rotors applied
     np.testing.assert_allclose(res.u_measured, res.u_applied, atol=EXACT_TOL)
+
+
+def test_measurements_are_the_truth_plus_the_seeded_draws() -> None:
+    # Every draw comes from Generator(seed); q_meas = exp(n) ⊗ q is a left perturbation, so
+    # q_meas ⊖ q (= log(q_meas ⊗ q^-1)) returns n itself, not n rotated by q.
+    res = _default_run()
+    cfg = SimConfig()
+    noise = draw_noise(np.random.default_rng(cfg.seed), cfg.n_steps, cfg.sensors)
+    np.testing.assert_allclose(quat.boxminus(res.y_meas[:, 0:4], res.q_true), noise[:, 0:3], atol=EXACT_TOL)
+    np.testing.assert_allclose(res.y_meas[:, 4:7] - res.r_true, noise[:, 3:6], atol=EXACT_TOL)
+    np.testing.assert_allclose(res.y_meas[:, 7:10] - res.omega_true, noise[:, 6:9], atol=EXACT_TOL)
+    assert np.max(np.abs(quat.to_rotvec(res.q_true))) > 0.5  # the attitude moved: the check bites
 
 
 def test_estimator_input_comes_from_noisy_rotor_speeds() -> None:
