@@ -28,3 +28,16 @@ def is_compiled(fn: object) -> bool:
 def python_version(fn: F) -> F:
     """The plain-Python body of a :func:`jit` function (itself when JIT is disabled)."""
     return getattr(fn, "py_func", fn)  # type: ignore[return-value,no-any-return]
+
+
+def jit_uncached(fn: F) -> F:
+    """:func:`jit` without the on-disk cache, for functions that take compiled functions as
+    arguments.
+
+    numba records such arguments in the cache index by identity, so a disk entry is never hit
+    by a later process (each process would append a new, useless entry), and reading the
+    index imports the modules of the argument functions (a crash when that module is a test
+    file). Keep these functions thin: put the arithmetic into array-only :func:`jit` kernels,
+    which are cached.
+    """
+    return numba.njit(cache=False, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value,no-any-return]

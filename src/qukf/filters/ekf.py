@@ -13,13 +13,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.filters.ekf_core import ekf_predict, ekf_update
-from qukf.filters.ukf import _EMPTY, _matrix, check_quaternion_blocks
+from qukf.filters.base import ManifoldFilter
+from qukf.filters.ekf_core import ekf_predict, ekf_update_gated
 
 Array = NDArray[np.float64]
 
 
-class EKF:
+class EKF(ManifoldFilter):
     """Error-state (multiplicative) EKF on a state of unit-quaternion blocks followed by numbers.
 
     Parameters
@@ -34,6 +34,8 @@ class EKF:
     Q : (n, n) process noise covariance per step.
     R : (m, m) measurement noise covariance, ``m = ny - y_quaternions``.
     x_quaternions, y_quaternions : number of leading quaternion blocks in ``x`` and ``y``.
+    groups, gates, strict : measurement groups, their chi-square gates, and what a non-finite
+        sample does (see :class:`~qukf.filters.base.ManifoldFilter`).
 
     The Jacobians are those of the left perturbation ``q = exp(phi) ⊗ q_hat`` used by ⊕ / ⊖
     (see :mod:`qukf.filters.ekf_core`). When all four functions are numba functions the steps
@@ -54,29 +56,17 @@ class EKF:
         R: ArrayLike,
         x_quaternions: int = 0,
         y_quaternions: int = 0,
+        groups: ArrayLike | None = None,
+        gates: ArrayLike | None = None,
+        strict: bool = True,
     ) -> None:
-        nq, nqy = int(x_quaternions), int(y_quaternions)
-        if nq < 0 or nqy < 0:
-            raise ValueError("x_quaternions and y_quaternions must be >= 0")
-        x = np.array(x0, dtype=np.float64)
-        if x.ndim != 1 or x.shape[0] < 4 * nq:
-            raise ValueError(f"x0 must be a flat array of at least {4 * nq} numbers, got shape {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError("x0 must be finite")
-        self.nq, self.nqy = nq, nqy
-        self.x = check_quaternion_blocks(x, nq, "x0")
-        n = x.shape[0] - nq
-        self.P = _matrix(P0, "P0", n)
-        self.Q = _matrix(Q, "Q", n)
-        self.R = _matrix(R, "R", None)
+        self._init_state(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict)
         self.f, self.h, self.F_jac, self.H_jac = f, h, F_jac, H_jac
         self.f_args = np.asarray(f_args, dtype=np.float64)
         self.h_args = np.asarray(h_args, dtype=np.float64)
         self._compiled = all(is_compiled(g) for g in (f, h, F_jac, H_jac))
         self._predict = ekf_predict if self._compiled else python_version(ekf_predict)
-        self._update = ekf_update if self._compiled else python_version(ekf_update)
-        self.innovation: Array | None = None
-        self.S: Array | None = None
+        self._update = ekf_update_gated if self._compiled else python_version(ekf_update_gated)
 
     @classmethod
     def from_inplace(cls, *args: Any, **kwargs: Any) -> EKF:
@@ -94,21 +84,9 @@ class EKF:
         """
         return self._compiled
 
-    def predict(self, u: ArrayLike | None = None) -> None:
-        """Propagate ``(x, P)`` over one step with input ``u`` (``None`` for no input)."""
-        ua = _EMPTY if u is None else np.asarray(u, dtype=np.float64)
-        self.x, self.P = self._predict(self.x, self.P, ua, self.Q, self.f, self.F_jac, self.f_args, self.nq)
+    def _predict_step(self, u: Array) -> tuple[Array, Array, int]:
+        return self._predict(self.x, self.P, u, self.Q, self.f, self.F_jac, self.f_args, self.nq)  # type: ignore[no-any-return]
 
-    def update(self, y: ArrayLike) -> None:
-        """Correct ``(x, P)`` with the measurement ``y`` (ny,), quaternion blocks first."""
-        ya = np.asarray(y, dtype=np.float64)
-        if ya.ndim != 1 or ya.shape[0] - self.nqy != self.R.shape[0]:
-            raise ValueError(
-                f"y must have {self.R.shape[0] + self.nqy} numbers to match R and y_quaternions, "
-                f"got shape {ya.shape}"
-            )
-        if self.nqy:
-            ya = check_quaternion_blocks(ya, self.nqy, "y")
-        self.x, self.P, self.innovation, self.S = self._update(
-            self.x, self.P, ya, self.R, self.h, self.H_jac, self.h_args, self.nq, self.nqy
-        )
+    def _update_step(self, y: Array, present: NDArray[np.bool_]) -> tuple[Any, ...]:
+        return self._update(self.x, self.P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
+                            self.nqy, self.groups, present, self.gates)

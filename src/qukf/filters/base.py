@@ -1,0 +1,198 @@
+"""What every filter wrapper shares: input checks, measurement groups, gates and counters.
+
+The UKF and EKF wrappers are thin: they hold ``(x, P)`` and call pure step functions. This
+base class does the rest once, the same way for both:
+
+* it checks its construction arguments and every ``u`` and ``y`` (shapes, finiteness,
+  quaternion norms) and raises :class:`FilterInputError` (a ``ValueError``) naming the
+  argument, leaving the state unchanged;
+* it splits the measurement residual into groups (each with an optional chi-square gate) and
+  takes, with each ``y``, which groups are present: a missing group is not used, a missing
+  ``y`` (``None``) means prediction only;
+* it counts covariance repairs, rejected groups and skipped samples.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+EMPTY = np.zeros(0)
+
+# A quaternion block whose norm differs from 1 by more than this is refused rather than
+# silently renormalised: it is almost certainly not a quaternion (wrong layout, scalar last...).
+QUATERNION_NORM_TOLERANCE = 1e-6
+
+
+class FilterInputError(ValueError):
+    """A malformed argument of a filter: the message names it; the filter state is unchanged."""
+
+
+def checked_matrix(a: ArrayLike, name: str, n: int | None) -> Array:
+    """``a`` as a symmetric positive-definite (n, n) matrix (any square size if ``n`` is None)."""
+    m = np.array(a, dtype=np.float64)
+    if n is None and m.ndim == 2:
+        n = m.shape[0]
+    if m.shape != (n, n):
+        raise FilterInputError(f"{name} must have shape ({n}, {n}), got {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise FilterInputError(f"{name} must be finite")
+    if not np.allclose(m, m.T, rtol=1e-12, atol=1e-15):
+        raise FilterInputError(f"{name} must be symmetric")
+    try:
+        np.linalg.cholesky(m)
+    except np.linalg.LinAlgError:
+        raise FilterInputError(f"{name} must be positive definite") from None
+    return m
+
+
+def check_quaternion_blocks(x: Array, nq: int, name: str, skip: Sequence[int] = ()) -> Array:
+    """A copy of ``x`` with its ``nq`` leading quaternion blocks renormalised.
+
+    Blocks whose norm is off by more than :data:`QUATERNION_NORM_TOLERANCE` are refused;
+    blocks listed in ``skip`` are left as they are.
+    """
+    x = x.copy()
+    for b in range(nq):
+        if b in skip:
+            continue
+        blk = x[4 * b : 4 * b + 4]
+        nrm = float(np.linalg.norm(blk))
+        if not abs(nrm - 1.0) <= QUATERNION_NORM_TOLERANCE:
+            raise FilterInputError(f"{name}[{4 * b}:{4 * b + 4}] must be a unit quaternion, its norm is {nrm:.6g}")
+        x[4 * b : 4 * b + 4] = blk / nrm
+    return x
+
+
+class ManifoldFilter:
+    """State, covariance, checks and counters of a filter on quaternion-block states.
+
+    Parameters (keyword arguments of both :class:`~qukf.filters.ukf.UKF` and
+    :class:`~qukf.filters.ekf.EKF`)
+    ----------
+    x0, P0, Q, R, x_quaternions, y_quaternions : as documented by the filters.
+    groups : (m,) ints, the group of each measurement-residual dimension (default: one group).
+    gates : (G,) NIS thresholds per group, e.g. ``scipy.stats.chi2.ppf(0.999, dof)``;
+        ``inf`` (the default) disables a gate.
+    strict : if True (default), a non-finite ``u`` or ``y`` raises :class:`FilterInputError`;
+        if False, such a sample is skipped (the step is not taken) and counted in ``skipped``.
+    """
+
+    def _init_state(
+        self,
+        x0: ArrayLike,
+        P0: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
+        x_quaternions: int,
+        y_quaternions: int,
+        groups: ArrayLike | None,
+        gates: ArrayLike | None,
+        strict: bool,
+    ) -> None:
+        nq, nqy = int(x_quaternions), int(y_quaternions)
+        if nq < 0 or nqy < 0:
+            raise FilterInputError("x_quaternions and y_quaternions must be >= 0")
+        x = np.array(x0, dtype=np.float64)
+        if x.ndim != 1 or x.shape[0] < 4 * nq:
+            raise FilterInputError(f"x0 must be a flat array of at least {4 * nq} numbers, got shape {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise FilterInputError("x0 must be finite")
+        self.nq, self.nqy = nq, nqy
+        self.x = check_quaternion_blocks(x, nq, "x0")
+        n = x.shape[0] - nq
+        self.P = checked_matrix(P0, "P0", n)
+        self.Q = checked_matrix(Q, "Q", n)
+        self.R = checked_matrix(R, "R", None)
+        my = self.R.shape[0]
+        g = np.zeros(my, dtype=np.int64) if groups is None else np.array(groups, dtype=np.int64)
+        if g.shape != (my,) or (my and (g.min() < 0)):
+            raise FilterInputError(f"groups must be {my} non-negative ints, one per residual dimension, got {g}")
+        n_groups = int(g.max()) + 1 if my else 0
+        if my and set(np.unique(g)) != set(range(n_groups)):
+            raise FilterInputError(f"groups must number the groups 0..G-1 without gaps, got {g}")
+        for b in range(nqy):
+            if len(set(g[3 * b : 3 * b + 3])) != 1:
+                raise FilterInputError(f"groups: the 3 residual dimensions of quaternion block {b} must share a group")
+        gt = np.full(n_groups, np.inf) if gates is None else np.array(gates, dtype=np.float64)
+        if gt.shape != (n_groups,) or np.any(np.isnan(gt)) or np.any(gt <= 0):
+            raise FilterInputError(f"gates must be {n_groups} positive thresholds (inf: no gate), got {gt}")
+        self.groups, self.gates, self.strict = g, gt, bool(strict)
+        self.n_groups = n_groups
+        self._all_present = np.ones(n_groups, dtype=np.bool_)
+        # The group of each number of y: quaternion block b is residual 3b..3b+2.
+        self._y_group = np.r_[np.repeat(g[: 3 * nqy : 3], 4), g[3 * nqy :]].astype(np.int64)
+        self.innovation: Array | None = None
+        self.S: Array | None = None
+        self.nis = np.full(n_groups, np.nan)
+        self.accepted = np.zeros(n_groups, dtype=np.bool_)
+        self.repairs = 0
+        self.rejected = np.zeros(n_groups, dtype=np.int64)
+        self.consecutive_rejections = np.zeros(n_groups, dtype=np.int64)
+        self.skipped = 0
+
+    # --- the two steps the filters implement --------------------------------------------
+    def _predict_step(self, u: Array) -> tuple[Array, Array, int]:
+        raise NotImplementedError
+
+    def _update_step(self, y: Array, present: NDArray[np.bool_]) -> tuple[Any, ...]:
+        raise NotImplementedError
+
+    # --- public API ------------------------------------------------------------------------
+    def predict(self, u: ArrayLike | None = None) -> None:
+        """Propagate ``(x, P)`` over one step with input ``u`` (``None`` for no input)."""
+        ua = EMPTY if u is None else np.asarray(u, dtype=np.float64)
+        if ua.ndim != 1:
+            raise FilterInputError(f"u must be a flat array, got shape {ua.shape}")
+        if not np.all(np.isfinite(ua)):
+            if self.strict:
+                raise FilterInputError("u must be finite")
+            self.skipped += 1
+            return
+        self.x, self.P, repairs = self._predict_step(ua)
+        self.repairs += int(repairs)
+
+    def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
+        """Correct ``(x, P)`` with the measurement ``y`` (ny,), quaternion blocks first.
+
+        ``y = None`` does nothing (a dropout: prediction only). ``present`` (G,) bool says
+        which measurement groups ``y`` holds; the values of absent groups are ignored and may
+        be NaN. Present groups that fail their gate are rejected and counted.
+        """
+        if y is None:
+            return
+        ya = np.array(y, dtype=np.float64)
+        ny = self.R.shape[0] + self.nqy
+        if ya.ndim != 1 or ya.shape[0] != ny:
+            raise FilterInputError(f"y must have {ny} numbers to match R and y_quaternions, got shape {ya.shape}")
+        if present is None:
+            pres = self._all_present
+        else:
+            pres = np.array(present, dtype=np.bool_)
+            if pres.shape != (self.n_groups,):
+                raise FilterInputError(f"present must be {self.n_groups} booleans, one per group, got {pres}")
+        absent = ~pres[self._y_group]
+        if not np.all(np.isfinite(ya[~absent])):
+            if self.strict:
+                raise FilterInputError("y must be finite in its present groups")
+            self.skipped += 1
+            return
+        if not pres.any():
+            return
+        ya[absent] = 0.0
+        skip = [b for b in range(self.nqy) if absent[4 * b]]
+        for b in skip:
+            ya[4 * b] = 1.0  # a placeholder unit quaternion; an absent block is never used
+        ya = check_quaternion_blocks(ya, self.nqy, "y", skip)
+        x, P, nu, S, nis, accepted, repairs = self._update_step(ya, pres)
+        self.x, self.P, self.innovation, self.S = x, P, nu, S
+        self.nis, self.accepted = nis, accepted
+        self.repairs += int(repairs)
+        rejected = pres & ~accepted
+        self.rejected += rejected
+        c = self.consecutive_rejections
+        self.consecutive_rejections = np.where(rejected, c + 1, np.where(accepted, 0, c))

@@ -1,0 +1,65 @@
+"""Covariance health, shared by the UKF and EKF cores (SPEC §10).
+
+Every covariance a step returns is symmetrised. One that fails its Cholesky factorisation is
+repaired by a documented strategy, symmetrise and then floor the eigenvalues, and the repair
+is counted; a ``LinAlgError`` never reaches the user.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qukf._jit import jit
+
+# A covariance that fails Cholesky has its eigenvalues floored at this fraction of its largest
+# one (and at least EIGENVALUE_FLOOR_ABS): it keeps P's orientation and scale while making it
+# safely positive definite (a condition number of at most 1e12).
+EIGENVALUE_FLOOR_REL = 1e-12
+EIGENVALUE_FLOOR_ABS = 1e-15
+
+
+@jit
+def symmetrize(P: np.ndarray) -> np.ndarray:
+    """``(P + P^T) / 2``: removes the round-off asymmetry that would make Cholesky fail."""
+    return 0.5 * (P + P.T)
+
+
+@jit
+def repair_covariance(P: np.ndarray) -> np.ndarray:
+    """A positive-definite stand-in for a broken ``P``: symmetrise, then floor the eigenvalues.
+
+    Eigenvalues below ``max(EIGENVALUE_FLOOR_REL * lambda_max, EIGENVALUE_FLOOR_ABS)`` are
+    raised to that floor. A non-finite ``P`` is beyond repair: it becomes the identity scaled
+    by its largest finite diagonal entry (at least 1), which keeps the filter alive and honest
+    about its ignorance.
+    """
+    n = P.shape[0]
+    if not np.all(np.isfinite(P)):
+        scale = 1.0
+        for i in range(n):
+            if np.isfinite(P[i, i]) and P[i, i] > scale:
+                scale = P[i, i]
+        return scale * np.eye(n)
+    S = symmetrize(P)
+    lam, V = np.linalg.eigh(S)
+    floor = max(EIGENVALUE_FLOOR_REL * max(lam[-1], 0.0), EIGENVALUE_FLOOR_ABS)
+    lam = np.maximum(lam, floor)
+    return symmetrize((V * lam) @ V.T)
+
+
+@jit
+def cholesky_repaired(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(L, P_used, repairs)``: the lower Cholesky factor of ``P``, repairing ``P`` first if the
+    factorisation fails (``repairs`` is then 1, and ``P_used`` the repaired matrix)."""
+    try:
+        return np.linalg.cholesky(P), P, 0
+    except Exception:  # numba raises LinAlgError; it must not reach the user
+        Pr = repair_covariance(P)
+        return np.linalg.cholesky(Pr), Pr, 1
+
+
+@jit
+def ensure_positive_definite(P: np.ndarray) -> tuple[np.ndarray, int]:
+    """``(P, 0)`` if ``P`` factorises, else ``(repaired P, 1)``."""
+    _, Pu, repairs = cholesky_repaired(P)
+    return Pu, repairs
