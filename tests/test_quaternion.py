@@ -181,7 +181,11 @@ def test_boxminus_is_sign_independent(a: np.ndarray, b: np.ndarray) -> None:
     q1, q2 = unit(a), unit(b)
     d = qt.boxminus(q1, q2)
     for s1, s2 in ((-1, 1), (1, -1), (-1, -1)):
-        np.testing.assert_allclose(qt.boxminus(s1 * q1, s2 * q2), d, atol=1e-12)
+        d2 = qt.boxminus(s1 * q1, s2 * q2)
+        if np.linalg.norm(d) < np.pi - 1e-6:
+            np.testing.assert_allclose(d2, d, atol=1e-12)
+        else:  # a half turn: +pi and -pi about the axis are the same rotation
+            same_rotation(qt.from_rotvec(d2), qt.from_rotvec(d), 1e-12)
 
 
 @given(quat_raw, rotvec_any)

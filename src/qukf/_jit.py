@@ -7,12 +7,46 @@ source uncompiled, so the compiled path and the plain path can never drift apart
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numba
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+_PACKAGE = Path(__file__).resolve().parent
+_STAMP = _PACKAGE / "__pycache__" / "numba-sources.sha1"
+
+
+def purge_stale_cache() -> bool:
+    """Delete numba's on-disk cache when any source file of the package has changed.
+
+    numba keys a cache entry on the file of the cached function only, so editing a kernel in
+    one file leaves the callers cached in other files running the old code. A digest of all
+    of qukf's sources, kept beside the cache, detects any edit; the whole cache is then
+    dropped and rebuilt on first use. Returns True when it purged. A read-only installation
+    is left alone (its sources do not change).
+    """
+    digest = hashlib.sha1()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        digest.update(path.relative_to(_PACKAGE).as_posix().encode())
+        digest.update(path.read_bytes())
+    hexdigest = digest.hexdigest()
+    try:
+        if _STAMP.exists() and _STAMP.read_text() == hexdigest:
+            return False
+        for path in list(_PACKAGE.rglob("*.nbi")) + list(_PACKAGE.rglob("*.nbc")):
+            path.unlink(missing_ok=True)
+        _STAMP.parent.mkdir(exist_ok=True)
+        _STAMP.write_text(hexdigest)
+    except OSError:
+        return False
+    return True
+
+
+purge_stale_cache()
 
 
 def jit(fn: F) -> F:
