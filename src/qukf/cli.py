@@ -1,33 +1,36 @@
 """The ``qukf`` command line.
 
 ``qukf simulate [--config FILE] [--scenario FILE] [--seed N] [--in-loop NAME] [--out DIR]``
-runs one closed-loop simulation and writes ``DIR/timeseries.npz``; ``qukf demo`` runs the
-default one. Bad input (a missing file, an invalid configuration) prints one line to stderr and
+runs the human-guidance scenario with one estimator in the loop and all four QUKF/EKF
+estimators beside it, prints Table III and the convergence times, and writes
+``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
+runs the default one. Bad input (a missing file, an invalid configuration) prints one line to stderr and
 exits with status 2.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from qukf.configio import ConfigError
-from qukf.sim.config import SimConfig, load_sim_config
-from qukf.sim.loop import Estimator, SimResult, TruthEstimator, simulate
-from qukf.sim.scenario import default_scenario, load_scenario
+from qukf.experiments.run import (
+    DEFAULT_IN_LOOP,
+    RUN_ESTIMATORS,
+    RunConfig,
+    build_metrics,
+    load_run_config,
+    report_markdown,
+    run_scenario,
+    scenario_or_default,
+    with_seed,
+    write_outputs,
+)
+from qukf.sim.loop import SimResult
 
-# The estimators the command knows, by name: each factory builds one from the run's config.
-# The in-loop one feeds the controllers; every other registered estimator except "truth" runs
-# beside it on the same measurement stream.
-ESTIMATORS: dict[str, Callable[[SimConfig], Estimator]] = {
-    "truth": TruthEstimator,
-}
-DEFAULT_IN_LOOP = "truth"
 DEFAULT_OUT = "results"
 EXIT_BAD_INPUT = 2
 
@@ -44,65 +47,48 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
     sim.add_argument("--seed", type=int, help="seed of the run's random generator (overrides the config)")
     sim.add_argument("--in-loop", default=DEFAULT_IN_LOOP,
-                     help=f"estimator feeding the controllers, one of: {', '.join(ESTIMATORS)}")
+                     help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), one of: {', '.join(RUN_ESTIMATORS)}")
     sim.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help="output directory")
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    sub.add_parser("demo", help=f"simulate the default scenario with truth in the loop into {DEFAULT_OUT}/")
+    sub.add_parser("demo", help=f"simulate the default scenario with {DEFAULT_IN_LOOP} in the loop into {DEFAULT_OUT}/")
     return parser
 
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
-                   out_dir: Path, progress: bool = True) -> tuple[SimResult, float, Path]:
-    """Load the inputs, run, write ``out_dir/timeseries.npz``; returns (result, wall s, path)."""
-    if in_loop not in ESTIMATORS:
-        raise BadInput(f"--in-loop: unknown estimator {in_loop!r} (choose from: {', '.join(ESTIMATORS)})")
-    config = load_sim_config(config_path) if config_path is not None else SimConfig()
-    if seed is not None:
-        try:
-            config = dataclasses.replace(config, seed=seed)
-        except ConfigError as exc:
-            raise BadInput(f"--seed: {exc}") from None
-    scenario = load_scenario(scenario_path) if scenario_path is not None else default_scenario()
-    loop_est = ESTIMATORS[in_loop](config)
-    beside = tuple(f(config) for name, f in ESTIMATORS.items() if name not in (in_loop, "truth"))
-    t0 = time.perf_counter()
-    result = simulate(config, scenario, loop_est, beside, progress=progress)
-    wall_s = time.perf_counter() - t0
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "timeseries.npz"
-    result.save_npz(path)
-    return result, wall_s, path
+                   out_dir: Path, progress: bool = True) -> tuple[SimResult, dict[str, Any], list[Path]]:
+    """Load the inputs, run, score, and write every output into ``out_dir``."""
+    if in_loop not in RUN_ESTIMATORS:
+        raise BadInput(f"--in-loop: unknown estimator {in_loop!r} (choose from: {', '.join(RUN_ESTIMATORS)})")
+    config = load_run_config(config_path) if config_path is not None else RunConfig()
+    try:
+        config = with_seed(config, seed)
+    except ConfigError as exc:
+        raise BadInput(f"--seed: {exc}") from None
+    scenario = scenario_or_default(scenario_path)
+    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress)
+    metrics = build_metrics(result, config, wall_s)
+    paths = write_outputs(result, metrics, out_dir)
+    return result, metrics, paths
 
 
-def summary_lines(result: SimResult, wall_s: float) -> list[str]:
-    """The printed summary of a run."""
-    n = result.t.shape[0]
-    dt = float(result.t[1] - result.t[0]) if n > 1 else 0.0
-    return [
-        f"in the loop: {result.in_loop}; seed {result.seed}; {n * dt:g} s ({n} steps)",
-        f"RMS position tracking error: {result.tracking_error_rms_m():.4f} m",
-        f"peak rotor thrust: {result.peak_rotor_thrust_n():.2f} N "
-        f"(limit u_max/4 = {result.rotor_limit_n:.2f} N)",
-        f"rotor saturation: {result.saturation_count} steps ({result.clipped_rotor_count} rotor clips)",
-        f"wall time: {wall_s:.2f} s",
-    ]
+def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
+    """Table III, the convergence times, the closed-loop summary and the files written."""
+    print(report_markdown(metrics))
+    print("wrote " + ", ".join(str(p) for p in paths))
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    result, wall_s, path = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
-                                          progress=not args.no_progress)
-    for line in summary_lines(result, wall_s):
-        print(line)
-    print(f"wrote {path}")
+    _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
+                                       progress=not args.no_progress)
+    print_report(metrics, paths)
     return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    result, wall_s, path = run_simulation(None, None, None, DEFAULT_IN_LOOP, Path(DEFAULT_OUT))
-    print("qukf demo: the default human-guidance scenario, truth in the loop")
-    for line in summary_lines(result, wall_s):
-        print(f"  {line}")
-    print(f"  wrote {path}")
+    print(f"qukf demo: the default human-guidance scenario, {DEFAULT_IN_LOOP} in the loop, all four "
+          f"estimators beside it, seed {RunConfig().seed}")
+    _, metrics, paths = run_simulation(None, None, None, DEFAULT_IN_LOOP, Path(DEFAULT_OUT))
+    print_report(metrics, paths)
     return 0
 
 

@@ -1,0 +1,192 @@
+"""The main experiment: the human-guidance scenario with one estimator in the loop and the rest
+beside it, scored and reported like the paper's Section V (Table III, Figures 3-6).
+
+This is the only module that wires the simulation and control layer to the estimators.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+import qukf
+from qukf.configio import ConfigError, load_toml, to_mapping
+from qukf.estimators import ESTIMATOR_NAMES, WrenchEstimator, initial_state_from_measurement, make_estimator
+from qukf.experiments import metrics as mx
+from qukf.experiments.figures import write_figures
+from qukf.experiments.report import convergence_markdown, table_iii_markdown
+from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.sim.config import PlantConfig, SimConfig
+from qukf.sim.loop import Estimator, SimResult, TruthEstimator, simulate
+from qukf.sim.scenario import Scenario, default_scenario, load_scenario
+
+Array = NDArray[np.float64]
+DEFAULT_IN_LOOP = "qukf-coupled"
+
+
+@dataclass(frozen=True)
+class RunConfig(SimConfig):
+    """A whole run: the simulation (plant, sensors, control, duration, start, seed) and the
+    estimators' tuning, in one TOML file (tables ``[plant]``, ``[sensors]``, ``[control]``,
+    ``[estimator]``, and top-level ``duration_s``, ``r0_m``, ``seed``)."""
+
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+
+def load_run_config(path: str | Path) -> RunConfig:
+    """Read a :class:`RunConfig` from TOML; missing keys keep their defaults."""
+    return load_toml(RunConfig, path)
+
+
+def model_params(plant: PlantConfig) -> ModelParams:
+    """What the estimators assume of the plant: its mass, inertia, gravity and sample time."""
+    return ModelParams(mass_kg=plant.mass_kg, inertia=tuple(map(tuple, plant.inertia)),  # type: ignore[arg-type]
+                       g=plant.gravity_m_s2, T=plant.sample_time_s)
+
+
+class InitFromFirstMeasurement:
+    """An estimator that starts from its first measurement.
+
+    The first ``update(y)`` builds the filter at ``[q, r, 0, omega, 0]`` from ``y`` (with the
+    configured ``P0``) instead of correcting; every later call goes to the filter.
+    """
+
+    def __init__(self, name: str, factory: Callable[[Array], WrenchEstimator]) -> None:
+        self.name = name
+        self._factory = factory
+        self.filter: WrenchEstimator | None = None
+
+    def predict(self, u: ArrayLike) -> None:
+        if self.filter is not None:
+            self.filter.predict(u)
+
+    def update(self, y: ArrayLike) -> None:
+        if self.filter is None:
+            self.filter = self._factory(initial_state_from_measurement(y))
+        else:
+            self.filter.update(y)
+
+    def _get(self) -> WrenchEstimator:
+        if self.filter is None:
+            raise RuntimeError(f"{self.name}: no measurement yet")
+        return self.filter
+
+    q_wb = property(lambda self: self._get().q_wb)
+    r_w = property(lambda self: self._get().r_w)
+    v_w = property(lambda self: self._get().v_w)
+    omega_b = property(lambda self: self._get().omega_b)
+    wrench = property(lambda self: self._get().wrench)
+
+
+def make_run_estimator(name: str, config: RunConfig) -> Estimator:
+    """The estimator ``name`` (``truth`` or one of :data:`ESTIMATOR_NAMES`) for a run."""
+    if name == "truth":
+        return TruthEstimator(config)
+    if name not in ESTIMATOR_NAMES:
+        raise ConfigError(f"in_loop: unknown estimator {name!r} (choose from: truth, {', '.join(ESTIMATOR_NAMES)})")
+    params = model_params(config.plant)
+    return InitFromFirstMeasurement(name, lambda x0: make_estimator(name, params, config.estimator, x0))
+
+
+RUN_ESTIMATORS = ("truth", *ESTIMATOR_NAMES)
+
+
+def scenario_or_default(path: str | Path | None) -> Scenario:
+    return load_scenario(path) if path is not None else default_scenario()
+
+
+def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_IN_LOOP,
+                 progress: bool = True) -> tuple[SimResult, float]:
+    """Simulate with ``in_loop`` feeding the controllers and every QUKF/EKF beside it.
+
+    Returns the result and the wall time (s) of the simulation.
+    """
+    loop_est = make_run_estimator(in_loop, config)
+    beside = tuple(make_run_estimator(n, config) for n in ESTIMATOR_NAMES if n != in_loop)
+    t0 = time.perf_counter()
+    result = simulate(config, scenario, loop_est, beside, progress=progress)
+    return result, time.perf_counter() - t0
+
+
+def _jsonable(v: Any) -> Any:
+    """Floats as JSON allows: ``inf``/``nan`` become ``null`` (documented in the README)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+def score(ts: Mapping[str, Array], names: list[str]) -> dict[str, dict[str, Any]]:
+    """RMSE, convergence times and median update time of each estimator in ``names``."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in names:
+        tc, ramps = mx.convergence_times(ts, name)
+        out[name] = {"rmse": mx.rmse(ts, name), "t_c": tc, "t_c_ramps": ramps,
+                     "update_us_median": mx.update_time_median_us(ts, name)}
+    return out
+
+
+def build_metrics(result: SimResult, config: RunConfig, wall_s: float) -> dict[str, Any]:
+    """Everything ``qukf simulate`` prints, in the ``metrics.json`` layout of the README."""
+    ts = result.to_arrays()
+    names = [n for n in ESTIMATOR_NAMES if n in result.estimates]
+    return {
+        "seed": config.seed,
+        "in_loop": result.in_loop,
+        "version": qukf.__version__,
+        "config": to_mapping(config),
+        "filters": score(ts, names),
+        "closed_loop": {
+            "tracking_rms_m": result.tracking_error_rms_m(),
+            "peak_rotor_thrust_n": result.peak_rotor_thrust_n(),
+            "rotor_limit_n": result.rotor_limit_n,
+            "saturation_steps": result.saturation_count,
+            "simulate_wall_s": wall_s,
+        },
+        "units": {"rmse": mx.RMSE_UNITS, "t_c": "s", "update_us_median": "µs"},
+    }
+
+
+def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
+    """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [out_dir / "timeseries.npz", out_dir / "metrics.json", out_dir / "table.md"]
+    result.save_npz(paths[0])
+    paths[1].write_text(json.dumps(_jsonable(metrics), indent=2, ensure_ascii=False) + "\n")
+    paths[2].write_text(report_markdown(metrics))
+    names = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
+    names += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in names]
+    paths += write_figures(result.to_arrays(), names, out_dir)
+    return paths
+
+
+def report_markdown(metrics: Mapping[str, Any]) -> str:
+    """Table III and the convergence table, as written to ``table.md`` and printed."""
+    cl = metrics["closed_loop"]
+    return (
+        f"RMSE on the scenario, seed {metrics['seed']}, {metrics['in_loop']} in the loop "
+        "(paper columns: the paper's Table III, for reference)\n\n"
+        + table_iii_markdown(metrics["filters"])
+        + "\nConvergence after each wrench ramp (SPEC §9) and time per update\n\n"
+        + convergence_markdown(metrics["filters"])
+        + f"\nClosed loop: RMS tracking error {cl['tracking_rms_m']:.4f} m, peak rotor thrust "
+        f"{cl['peak_rotor_thrust_n']:.2f} N of {cl['rotor_limit_n']:.2f} N, "
+        f"{cl['saturation_steps']} saturated steps, simulation wall time {cl['simulate_wall_s']:.2f} s\n"
+    )
+
+
+def with_seed(config: RunConfig, seed: int | None) -> RunConfig:
+    """``config`` with its seed replaced (when ``seed`` is given)."""
+    return config if seed is None else dataclasses.replace(config, seed=seed)
