@@ -15,6 +15,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qukf._jit import is_compiled
+from qukf.estimators import steps
 from qukf.filters.ekf import EKF
 from qukf.filters.ukf import UKF
 from qukf.models.params import EstimatorConfig, Mode, ModelParams
@@ -96,12 +98,17 @@ class WrenchEstimator:
         noise = config.noise(mode)
         Qk, R, P0 = noise.q_discrete(params.T), noise.r_matrix(), noise.p0_matrix()
         self._filter: UKF | EKF
+        # The model-bound steps are the generic ones with the functions bound in, cacheable by numba.
+        compiled = is_compiled(steps.qukf_predict)
         if kind == "qukf":
+            bound = (steps.qukf_predict, steps.qukf_update) if compiled else None
             self._filter = UKF.from_inplace(f_transport, h_pose_rate, self._args, self._args, x_model, P0,
-                                            Qk, R, config.alpha, config.beta, config.kappa, 1, 1)
+                                            Qk, R, config.alpha, config.beta, config.kappa, 1, 1,
+                                            bound_steps=bound)
         else:
+            bound = (steps.ekf_predict, steps.ekf_update) if compiled else None
             self._filter = EKF.from_inplace(f_transport, h_pose_rate, F_transport, H_pose_rate, self._args,
-                                            self._args, x_model, P0, Qk, R, 1, 1)
+                                            self._args, x_model, P0, Qk, R, 1, 1, bound_steps=bound)
         self._wrench_map = wrench_jacobian(self._args)
         self._wrench = np.empty(NW)
         self._refresh()

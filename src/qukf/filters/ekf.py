@@ -36,6 +36,8 @@ class EKF(ManifoldFilter):
     x_quaternions, y_quaternions : number of leading quaternion blocks in ``x`` and ``y``.
     groups, gates, strict : measurement groups, their chi-square gates, and what a non-finite
         sample does (see :class:`~qukf.filters.base.ManifoldFilter`).
+    bound_steps : optional ``(predict, update)`` compiled with the model bound in (see
+        :meth:`qukf.filters.ukf.UKF.from_inplace`).
 
     The Jacobians are those of the left perturbation ``q = exp(phi) ⊗ q_hat`` used by ⊕ / ⊖
     (see :mod:`qukf.filters.ekf_core`). When all four functions are numba functions the steps
@@ -59,8 +61,10 @@ class EKF(ManifoldFilter):
         groups: ArrayLike | None = None,
         gates: ArrayLike | None = None,
         strict: bool = True,
+        bound_steps: tuple[Callable[..., Any], Callable[..., Any]] | None = None,
     ) -> None:
         self._init_state(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict)
+        self._bound = bound_steps
         self.f, self.h, self.F_jac, self.H_jac = f, h, F_jac, H_jac
         self.f_args = np.asarray(f_args, dtype=np.float64)
         self.h_args = np.asarray(h_args, dtype=np.float64)
@@ -85,8 +89,13 @@ class EKF(ManifoldFilter):
         return self._compiled
 
     def _predict_step(self, u: Array) -> tuple[Array, Array, int]:
+        if self._bound is not None:
+            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq)  # type: ignore[no-any-return]
         return self._predict(self.x, self.P, u, self.Q, self.f, self.F_jac, self.f_args, self.nq)  # type: ignore[no-any-return]
 
     def _update_step(self, y: Array, present: NDArray[np.bool_]) -> tuple[Any, ...]:
+        if self._bound is not None:
+            return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
+                                  self.groups, present, self.gates)
         return self._update(self.x, self.P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
                             self.nqy, self.groups, present, self.gates)

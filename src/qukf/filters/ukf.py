@@ -107,6 +107,9 @@ class UKF(ManifoldFilter):
         """A filter on the core's in-place model form ``f(x, u, f_args, out)``, ``h(x, h_args, out)``.
 
         The form the compiled models of :mod:`qukf.models` use: no allocation per sigma point.
+        ``bound_steps=(predict, update)`` (optional) are compiled steps with ``f``/``h`` bound
+        in, of the generic steps' signatures without the functions; they must compute the
+        same thing (see :mod:`qukf.estimators.steps`), and exist so that numba can cache them.
         """
         self = cls.__new__(cls)
         self._setup(f, h, np.asarray(f_args, dtype=np.float64), np.asarray(h_args, dtype=np.float64),
@@ -118,6 +121,7 @@ class UKF(ManifoldFilter):
                kappa: float, nq: int, nqy: int, options: dict[str, Any]) -> None:
         self._init_state(x0, P0, Q, R, nq, nqy, options.pop("groups", None), options.pop("gates", None),
                          options.pop("strict", True))
+        bound = options.pop("bound_steps", None)
         if options:
             raise TypeError(f"unexpected keyword arguments: {sorted(options)}")
         n = self.P.shape[0]
@@ -131,6 +135,7 @@ class UKF(ManifoldFilter):
         self._compiled = is_compiled(f) and is_compiled(h)
         self._predict = ukf_predict if self._compiled else python_version(ukf_predict)
         self._update = ukf_update_gated if self._compiled else python_version(ukf_update_gated)
+        self._bound = bound
 
     @property
     def compiled(self) -> bool:
@@ -141,9 +146,15 @@ class UKF(ManifoldFilter):
         return self._compiled
 
     def _predict_step(self, u: Array) -> tuple[Array, Array, int]:
+        if self._bound is not None:
+            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.wm, self.wc,  # type: ignore[no-any-return]
+                                  self.c)
         return self._predict(self.x, self.P, u, self.Q, self.f, self.f_args, self.nq, self.wm, self.wc,  # type: ignore[no-any-return]
                              self.c)
 
     def _update_step(self, y: Array, present: NDArray[np.bool_]) -> tuple[Any, ...]:
+        if self._bound is not None:
+            return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
+                                  self.wm, self.wc, self.c, self.groups, present, self.gates)
         return self._update(self.x, self.P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
                             self.wm, self.wc, self.c, self.groups, present, self.gates)
