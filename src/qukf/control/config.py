@@ -73,11 +73,17 @@ class ControlConfig:
     compensate_force: bool = True
     # Subtract the estimated human torque M_h_hat in the attitude loop.
     compensate_torque: bool = True
+    # Warm-up (s): the estimated wrench enters the admittance and the feed-forward scaled by
+    # min(1, t / wrench_warmup_s), while the estimator settles from its initial covariance
+    # (Table II's P0 gives the wrench 1 N^2: its first estimates jump by tenths of a N and N m,
+    # which fed forward at once saturate the rotors). 0 uses the estimate from the start.
+    wrench_warmup_s: float = 1.0
 
     def __post_init__(self) -> None:
         positive(self.admittance_mass_kg, "admittance_mass_kg")
         positive(self.admittance_damping_n_s_m, "admittance_damping_n_s_m")
         nonnegative(self.admittance_stiffness_n_m, "admittance_stiffness_n_m")
+        nonnegative(self.wrench_warmup_s, "wrench_warmup_s")
         positive(self.yaw_inertia_kg_m2, "yaw_inertia_kg_m2")
         positive(self.yaw_damping_n_m_s, "yaw_damping_n_m_s")
         positive(self.backstepping_k1, "backstepping_k1")

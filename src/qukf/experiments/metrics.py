@@ -31,6 +31,11 @@ WRENCH_NAMES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 RAMP_SLOPE_THRESHOLD = 1e-9
 # SPEC §9: converged once the error stays within this fraction of the ramp's height.
 CONVERGENCE_FRACTION = 0.10
+# The error is judged after a centred moving average over this window (s). Unsmoothed, a
+# single noise sample outside the band (the coupled QUKF's force noise is ~0.06 N per sample
+# against a 0.1-0.2 N band) would make "stays within" fail seconds later, so t_c would measure
+# the noise's extremes rather than the convergence. The raw value is reported beside it.
+CONVERGENCE_SMOOTHING_S = 0.1
 
 
 def key(name: str) -> str:
@@ -77,17 +82,36 @@ class Ramp:
 
 
 def find_ramps(t: Array, wrench_true: Array) -> list[Ramp]:
-    """The ramps of each wrench component, found from the true wrench (N, 6) itself."""
-    ramps: list[Ramp] = []
-    for c, name in enumerate(WRENCH_NAMES):
+    """The ramps of each wrench component, found from the true wrench (N, 6) itself.
+
+    A ramp's convergence window ends where the next ramp of any component starts (that ramp
+    disturbs the estimate of every coupled component), or at the end of the run.
+    """
+    spans: list[tuple[int, int, int]] = []  # (component, first step, last step + 1)
+    for c in range(len(WRENCH_NAMES)):
         moving = np.abs(np.diff(wrench_true[:, c])) > RAMP_SLOPE_THRESHOLD  # (N-1,), step i -> i+1
         edges = np.flatnonzero(np.diff(np.r_[0, moving.astype(np.int8), 0]))
-        runs = list(zip(edges[::2], edges[1::2], strict=True))  # [first step, last step + 1)
-        for j, (a, b) in enumerate(runs):
-            window_end = t[runs[j + 1][0]] if j + 1 < len(runs) else t[-1]
-            ramps.append(Ramp(name, float(t[a]), float(t[b]), float(wrench_true[b, c] - wrench_true[a, c]),
-                              float(window_end)))
+        spans += [(c, int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    starts = np.array(sorted({a for _, a, _ in spans}), dtype=np.int64)
+    ramps = []
+    for c, a, b in sorted(spans, key=lambda s: (s[0], s[1])):
+        later = starts[starts >= b]
+        window_end = t[later[0]] if later.size else t[-1]
+        ramps.append(Ramp(WRENCH_NAMES[c], float(t[a]), float(t[b]), float(wrench_true[b, c] - wrench_true[a, c]),
+                          float(window_end)))
     return ramps
+
+
+def smooth(err: Array, t: Array, window_s: float) -> Array:
+    """Centred moving average of ``err`` (N,) over ``window_s`` (s); unchanged if shorter than 2 samples."""
+    if t.size < 2:
+        return err
+    n = int(round(window_s / float(t[1] - t[0])))
+    if n < 2:
+        return err
+    kernel = np.ones(n) / n
+    padded = np.pad(err, (n // 2, n - 1 - n // 2), mode="edge")
+    return np.convolve(padded, kernel, mode="valid")
 
 
 def convergence_time(t: Array, err: Array, ramp: Ramp) -> float:
@@ -111,16 +135,20 @@ def convergence_time(t: Array, err: Array, ramp: Ramp) -> float:
 RampResult = dict[str, float | str]
 
 
-def convergence_times(ts: Mapping[str, Array], name: str) -> tuple[dict[str, float], list[RampResult]]:
-    """Per-component mean ``t_c`` (s) and the mean over components, plus each ramp's ``t_c``."""
+def convergence_times(ts: Mapping[str, Array], name: str,
+                      smoothing_s: float = CONVERGENCE_SMOOTHING_S) -> tuple[dict[str, float], list[RampResult]]:
+    """Per-component mean ``t_c`` (s) and the mean over components, plus each ramp's ``t_c``
+    (on the error smoothed over ``smoothing_s``) and ``t_c_raw`` (unsmoothed)."""
     t = ts["t"]
     err = ts[f"{key(name)}_wrench"] - ts["wrench_true"]
     per_ramp: list[RampResult] = []
     by_comp: dict[str, list[float]] = {}
     for ramp in find_ramps(t, ts["wrench_true"]):
         c = WRENCH_NAMES.index(ramp.component)
-        tc = convergence_time(t, err[:, c], ramp)
-        per_ramp.append({"component": ramp.component, "t_end": ramp.t_end, "height": ramp.height, "t_c": tc})
+        tc = convergence_time(t, smooth(err[:, c], t, smoothing_s), ramp)
+        raw = convergence_time(t, err[:, c], ramp)
+        per_ramp.append({"component": ramp.component, "t_end": ramp.t_end, "height": ramp.height, "t_c": tc,
+                         "t_c_raw": raw})
         by_comp.setdefault(ramp.component, []).append(tc)
     summary = {comp: float(np.mean(v)) for comp, v in by_comp.items()}
     summary["mean"] = float(np.mean(list(summary.values()))) if summary else float("nan")

@@ -333,6 +333,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     saturated_steps = 0
     clipped = 0
     perf = time.perf_counter_ns
+    warmup_s = config.control.wrench_warmup_s
 
     for k in tqdm(range(N), disable=not progress, desc="simulate", unit="step", mininterval=0.25):
         observe(k, T, x, ref, noise, table, ramp, x_log, ref_log, wrench_log, y_log)
@@ -350,7 +351,11 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             if k == 0:
                 _check_estimate(est)
             record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
-        n_clip = actuate(k, T, n_sub, x, in_loop_log[k], ref, r0, *cp, pp, alloc.C, alloc.B, alloc.mix,
+        est_ctrl = in_loop_log[k]
+        if k * T < warmup_s:  # the wrench estimate is ramped in (ControlConfig.wrench_warmup_s)
+            est_ctrl = est_ctrl.copy()
+            est_ctrl[E_WRENCH:] *= k * T / warmup_s
+        n_clip = actuate(k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.C, alloc.B, alloc.mix,
                          alloc.unmix, alloc.f_max_n, alloc.k_t, table, ramp, noise, cmd_log, f_log, u_log,
                          u_meas_log)
         if n_clip:
