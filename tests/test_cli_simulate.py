@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qukf.cli import ESTIMATORS, main
-from qukf.sim import SimConfig
+from qukf.cli import main
+from qukf.experiments.run import RUN_ESTIMATORS, RunConfig, make_run_estimator
 
 EXIT_BAD_INPUT = 2
 SHORT_CONFIG = "duration_s = 6.0\nseed = 4\n"
@@ -28,10 +28,11 @@ def test_simulate_writes_the_timeseries_and_prints_the_summary(tmp_path: Path,
     rc = main(["simulate", "--config", str(_short_config(tmp_path)), "--in-loop", "truth", "--out", str(out)])
     assert rc == 0
     captured = capsys.readouterr()
-    assert "RMS position tracking error:" in captured.out
-    assert "peak rotor thrust:" in captured.out and "limit u_max/4 = 8.75 N" in captured.out
-    assert "rotor saturation: 0 steps" in captured.out
-    assert "wall time:" in captured.out
+    assert "Closed loop: RMS tracking error" in captured.out
+    assert "peak rotor thrust" in captured.out and "of 8.75 N" in captured.out
+    assert ", 0 saturated steps" in captured.out
+    assert "simulation wall time" in captured.out
+    assert "| Fx (N) |" in captured.out and "| Mz (N m) |" in captured.out  # the Table III layout
     assert "simulate" in captured.err and "600/600" in captured.err  # the progress bar
     with np.load(out / "timeseries.npz") as z:
         assert z["t"].shape == (600,)
@@ -90,9 +91,9 @@ def test_unknown_subcommand_is_a_usage_error(capsys: pytest.CaptureFixture[str])
 
 
 def test_in_loop_choices_live_in_one_registry() -> None:
-    assert "truth" in ESTIMATORS
-    est = ESTIMATORS["truth"](SimConfig())
-    assert est.name == "truth"
+    assert RUN_ESTIMATORS == ("truth", "qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")
+    for name in RUN_ESTIMATORS:
+        assert make_run_estimator(name, RunConfig()).name == name
 
 
 def test_demo_writes_results(tmp_path: Path, capsys: pytest.CaptureFixture[str],
@@ -100,9 +101,12 @@ def test_demo_writes_results(tmp_path: Path, capsys: pytest.CaptureFixture[str],
     monkeypatch.chdir(tmp_path)
     assert main(["demo"]) == 0
     out = capsys.readouterr().out
-    assert "qukf demo" in out and "rotor saturation: 0 steps" in out
+    assert "qukf demo" in out and "qukf-coupled in the loop" in out
     with np.load(tmp_path / "results" / "timeseries.npz") as z:
         assert z["t"].shape == (6500,)
+        assert str(z["in_loop"]) == "qukf-coupled"
+    for name in ("metrics.json", "table.md", "fig3_trajectory.png", "fig6_wrench.png"):
+        assert (tmp_path / "results" / name).stat().st_size > 0
 
 
 def test_the_installed_command_reports_errors_without_a_traceback(tmp_path: Path) -> None:
