@@ -18,18 +18,26 @@ from qukf.experiments.metrics import key
 
 Array = NDArray[np.float64]
 DPI = 110
+# The paper-mode estimates are an order of magnitude noisier: drawn first, thin and light, so
+# that the coupled ones stay visible; each QUKF is drawn over its EKF, which it nearly equals.
 STYLE = {
-    "qukf-coupled": {"color": "tab:blue", "ls": "-"},
-    "qukf-paper": {"color": "tab:cyan", "ls": "--"},
-    "ekf-coupled": {"color": "tab:red", "ls": "-"},
-    "ekf-paper": {"color": "tab:orange", "ls": "--"},
+    "ekf-paper": {"color": "tab:orange", "ls": "-", "lw": 0.5, "alpha": 0.55, "zorder": 1},
+    "qukf-paper": {"color": "tab:green", "ls": "-", "lw": 0.5, "alpha": 0.55, "zorder": 2},
+    "ekf-coupled": {"color": "tab:red", "ls": "-", "lw": 1.4, "zorder": 3},
+    "qukf-coupled": {"color": "tab:blue", "ls": "--", "lw": 1.0, "zorder": 4},
 }
-TRUTH = {"color": "k", "lw": 1.6, "label": "truth"}
+TRUTH = {"color": "k", "lw": 1.2, "label": "truth", "zorder": 5}
 MEAS = {"color": "0.65", "lw": 0.5, "label": "measured"}
 
 
 def _style(name: str) -> dict[str, object]:
     return {"lw": 0.9, "label": name, **STYLE.get(name, {})}
+
+
+def draw_order(names: Sequence[str]) -> list[str]:
+    """``names`` in the order they are drawn (see :data:`STYLE`); unknown names last."""
+    rank = list(STYLE)
+    return sorted(names, key=lambda n: rank.index(n) if n in rank else len(rank))
 
 
 def _legend(fig: Figure) -> None:
@@ -191,6 +199,6 @@ def write_figures(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path) 
     paths = []
     for fname, draw in FIGURES.items():
         p = out_dir / fname
-        draw(ts, names, p)
+        draw(ts, names if draw is fig3_trajectory else draw_order(names), p)
         paths.append(p)
     return paths
