@@ -109,3 +109,19 @@ def test_outputs_have_the_documented_layout(default_run: tuple[SimResult, dict],
         if p.suffix == ".png":
             img = matplotlib.image.imread(p)[..., :3]
             assert img.std() > MIN_PIXEL_STD, p.name
+
+
+def test_run_config_round_trips_through_toml(tmp_path: Path) -> None:
+    from qukf.configio import ConfigError, dump_toml
+    from qukf.experiments.run import load_run_config
+
+    path = tmp_path / "run.toml"
+    path.write_text("seed = 7\n[estimator]\ndelta = 50.0\n[estimator.coupled]\nq_force = [0.2, 0.2, 0.2]\n")
+    cfg = load_run_config(path)
+    assert cfg.seed == 7 and cfg.estimator.delta == 50.0 and cfg.estimator.coupled.q_force == (0.2, 0.2, 0.2)
+    assert cfg.estimator.coupled.q_torque == RunConfig().estimator.coupled.q_torque  # the rest: defaults
+    dump_toml(cfg, tmp_path / "again.toml")
+    assert load_run_config(tmp_path / "again.toml") == cfg
+    path.write_text("[estimator]\ndeltaa = 50.0\n")
+    with pytest.raises(ConfigError, match=r"estimator\.deltaa: unknown key"):
+        load_run_config(path)
