@@ -19,6 +19,8 @@ PAPER_TABLE_III: dict[str, tuple[float, float]] = {
 PAPER_UPDATE_MS = 0.7656  # MATLAB, i7-1355U laptop
 
 MODES = ("paper", "coupled")
+# The convergence table counts the ramps after which the estimate settles within this time (s).
+FAST_CONVERGENCE_S = 1.0
 ROW_LABELS = {"att_deg": "attitude"}
 
 
@@ -55,13 +57,17 @@ def table_iii_markdown(filters: Mapping[str, Mapping[str, Any]]) -> str:
 
 
 def convergence_markdown(filters: Mapping[str, Mapping[str, Any]]) -> str:
-    """Markdown table of the convergence times ``t_c`` (s) per wrench component and their mean."""
+    """Markdown table of the convergence times ``t_c`` (s) per wrench component (the mean over
+    its ramps; "not converged" if any ramp's estimate never settles) and their mean."""
     comps = sorted({c for f in filters.values() for c in f.get("t_c", {}) if c != "mean"},
                    key=lambda c: list(RMSE_UNITS).index(c))
-    head = ["estimator", *[f"t_c {c} (s)" for c in comps], "mean t_c (s)", "median update (µs)"]
+    head = ["estimator", *[f"t_c {c} (s)" for c in comps], "mean t_c (s)",
+            f"ramps with t_c < {FAST_CONVERGENCE_S:g} s", "median update (µs)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, f in filters.items():
         tc = f.get("t_c", {})
+        ramps = f.get("t_c_ramps", [])
+        fast = sum(1 for r in ramps if r["t_c"] is not None and r["t_c"] < FAST_CONVERGENCE_S)
         lines.append("| " + " | ".join([name, *[_num(tc.get(c)) for c in comps], _num(tc.get("mean")),
-                                        _num(f.get("update_us_median"))]) + " |")
+                                        f"{fast} of {len(ramps)}", _num(f.get("update_us_median"))]) + " |")
     return "\n".join(lines) + "\n"
