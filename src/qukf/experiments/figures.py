@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -26,11 +27,11 @@ STYLE = {
     "ekf-coupled": {"color": "tab:red", "ls": "-", "lw": 1.4, "zorder": 3},
     "qukf-coupled": {"color": "tab:blue", "ls": "--", "lw": 1.0, "zorder": 4},
 }
-TRUTH = {"color": "k", "lw": 1.2, "label": "truth", "zorder": 5}
-MEAS = {"color": "0.65", "lw": 0.5, "label": "measured"}
+TRUTH: dict[str, Any] = {"color": "k", "lw": 1.2, "label": "truth", "zorder": 5}
+MEAS: dict[str, Any] = {"color": "0.65", "lw": 0.5, "label": "measured"}
 
 
-def _style(name: str) -> dict[str, object]:
+def _style(name: str) -> dict[str, Any]:
     return {"lw": 0.9, "label": name, **STYLE.get(name, {})}
 
 
@@ -78,6 +79,21 @@ def fig3_trajectory(ts: Mapping[str, Array], names: Sequence[str], path: Path) -
 Row = tuple[str, str, str, Sequence[str], str]
 
 
+def _component(ax: plt.Axes, axe: plt.Axes, t: Array, truth: Array, meas: Array | None,
+               estimates: Mapping[str, Array], label: str, unit: str) -> None:
+    """One component: measurement, truth and estimates on ``ax``, estimation errors on ``axe``."""
+    if meas is not None:
+        ax.plot(t, meas, **MEAS)
+    ax.plot(t, truth, **TRUTH)
+    for name, est in estimates.items():
+        ax.plot(t, est, **_style(name))
+        axe.plot(t, est - truth, **_style(name))
+    ax.set_ylabel(f"{label} ({unit})")
+    axe.set_ylabel(f"{label} error ({unit})")
+    ax.grid(alpha=0.3)
+    axe.grid(alpha=0.3)
+
+
 def _grid(ts: Mapping[str, Array], names: Sequence[str], rows: Sequence[Row], title: str, path: Path,
           meas: Mapping[str, Array] | None = None) -> None:
     """Rows of (true key, estimate suffix, quantity, component labels, unit), each followed by
@@ -89,18 +105,9 @@ def _grid(ts: Mapping[str, Array], names: Sequence[str], rows: Sequence[Row], ti
     for i, (true_key, suffix, quantity, comps, unit) in enumerate(rows):
         truth = ts[true_key]
         for j, comp in enumerate(comps):
-            ax, axe = axes[2 * i, j], axes[2 * i + 1, j]
-            if meas is not None and true_key in meas:
-                ax.plot(t, meas[true_key][:, j], **MEAS)
-            ax.plot(t, truth[:, j], **TRUTH)
-            for name in names:
-                est = ts[f"{key(name)}_{suffix}"]
-                ax.plot(t, est[:, j], **_style(name))
-                axe.plot(t, est[:, j] - truth[:, j], **_style(name))
-            ax.set_ylabel(f"{comp} ({unit})")
-            axe.set_ylabel(f"{comp} error ({unit})")
-            ax.grid(alpha=0.3)
-            axe.grid(alpha=0.3)
+            m = meas[true_key][:, j] if meas is not None and true_key in meas else None
+            _component(axes[2 * i, j], axes[2 * i + 1, j], t, truth[:, j], m,
+                       {name: ts[f"{key(name)}_{suffix}"][:, j] for name in names}, f"{comp}", unit)
         for j in range(len(comps), ncol):
             axes[2 * i, j].set_visible(False)
             axes[2 * i + 1, j].set_visible(False)
@@ -149,17 +156,8 @@ def fig5_attitude_rates(ts: Mapping[str, Array], names: Sequence[str], path: Pat
         ax.grid(alpha=0.3)
     w_true, w_meas = ts["omega_true"], ts["y_meas"][:, 7:10]
     for j, comp in enumerate("pqr"):
-        ax, axe = axes[2, j], axes[3, j]
-        ax.plot(t, w_meas[:, j], **MEAS)
-        ax.plot(t, w_true[:, j], **TRUTH)
-        for name in names:
-            we = ts[f"{key(name)}_omega"]
-            ax.plot(t, we[:, j], **_style(name))
-            axe.plot(t, we[:, j] - w_true[:, j], **_style(name))
-        ax.set_ylabel(f"{comp} (rad/s)")
-        axe.set_ylabel(f"{comp} error (rad/s)")
-        ax.grid(alpha=0.3)
-        axe.grid(alpha=0.3)
+        _component(axes[2, j], axes[3, j], t, w_true[:, j], w_meas[:, j],
+                   {name: ts[f"{key(name)}_omega"][:, j] for name in names}, comp, "rad/s")
     axes[2, 3].set_visible(False)
     axes[3, 3].set_visible(False)
     axes[0, 0].set_title("quaternion", loc="left", fontsize=10)
