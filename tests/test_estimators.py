@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -12,6 +13,7 @@ import pytest
 from qukf import quaternion as qt
 from qukf.estimators import ESTIMATOR_NAMES, initial_state_from_measurement, make_estimator, parse_name
 from qukf.models import EstimatorConfig, ModelParams, f_transport, pack_args
+from qukf.models.params import FaultConfig
 
 PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
@@ -115,7 +117,9 @@ def test_initial_wrench_is_the_physical_one_in_both_modes(rng: np.random.Generat
     ],
 )
 def test_malformed_input_is_refused_and_state_untouched(method: str, value: list, match: str) -> None:
-    est = make_estimator("qukf-coupled", PARAMS, CONFIG, hover_truth())
+    # strict: a non-finite sample raises (by default a stream skips it; see tests/test_faults.py)
+    strict = dataclasses.replace(CONFIG, faults=FaultConfig(strict=True))
+    est = make_estimator("qukf-coupled", PARAMS, strict, hover_truth())
     x, P = est.x, est.P
     with pytest.raises(ValueError, match=match):
         getattr(est, method)(value)

@@ -8,6 +8,10 @@
   continuous process noise ``Q`` (discretised as ``Q_k = Q T``, paper below eq. (42)), of the
   measurement noise ``R`` and of the initial covariance ``P0``. It reads from TOML through
   :mod:`qukf.configio`; every field is validated.
+* :class:`FaultConfig` (``EstimatorConfig.faults``) holds how the estimators protect
+  themselves (SPEC §10): a chi-square gate per measurement group, the number of consecutive
+  rejections after which a group's states are reset to the measurement, and what a
+  non-finite sample in a stream does.
 
 The error state the diagonals refer to (18 numbers; the paper's constant ``1`` is not part of
 it, see :mod:`qukf.models.transport`):
@@ -25,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import scipy.stats
 from numpy.typing import NDArray
 
 from qukf.configio import ConfigError, positive, require
@@ -35,6 +40,14 @@ MODES: tuple[Mode, ...] = ("paper", "coupled")
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
+
+# The measurement groups of y = [q, r, omega]: their residual dimensions are 3 each.
+GROUP_NAMES: tuple[str, str, str] = ("attitude", "position", "rate")
+GROUP_DOF = 3
+# Default gate: the 99.9 % quantile of chi-square with 3 degrees of freedom (NIS 16.27).
+DEFAULT_GATE_PROBABILITY = 0.999
+# Default number of consecutive rejections of a group before its states are reset (0.1 s at 100 Hz).
+DEFAULT_RESET_AFTER = 10
 
 # An inertia matrix is accepted as symmetric when |J - J^T| is below this, relative to |J|.
 INERTIA_SYMMETRY_RTOL = 1e-12
@@ -148,6 +161,47 @@ class CoupledNoiseConfig(NoiseConfig):
 
 
 @dataclass(frozen=True)
+class FaultConfig:
+    """Outlier gates, resets and the stream behaviour of the estimators (SPEC §10).
+
+    gate_probability : per group (attitude, position, rate), the probability of the
+        chi-square gate on the group's normalised innovation squared
+        ``NIS_g = nu_g^T S_gg^-1 nu_g`` (3 degrees of freedom): a group whose NIS exceeds
+        ``chi2.ppf(p, 3)`` is rejected (left out of the update) and counted. ``1.0`` turns
+        the gate off. Default 0.999, the threshold 16.27.
+    reset_after : after this many consecutive rejections of a group (a persistent jump, not a
+        spike), the group's states are reset to the measurement (attitude -> ``q_wb``,
+        position -> ``r_w``, rate -> ``omega_b``), their covariance rows and columns to ``R``'s
+        block with zero cross terms. ``0``: never reset.
+    strict : what a non-finite ``u`` or ``y`` does. False (default, the stream behaviour): the
+        sample is skipped (a non-finite input is replaced by the last finite one, a
+        non-finite measurement group is left out of the update) and counted; True: it raises
+        a ``ValueError`` naming the argument, the state unchanged.
+    """
+
+    gate_probability: Vec3 = (DEFAULT_GATE_PROBABILITY,) * 3
+    reset_after: int = DEFAULT_RESET_AFTER
+    strict: bool = False
+
+    def __post_init__(self) -> None:
+        require(len(self.gate_probability) == len(GROUP_NAMES), "gate_probability",
+                f"must have {len(GROUP_NAMES)} elements, one per group {list(GROUP_NAMES)}, "
+                f"got {len(self.gate_probability)}")
+        for name, p in zip(GROUP_NAMES, self.gate_probability, strict=True):
+            require(math.isfinite(p) and 0.0 < p <= 1.0, "gate_probability",
+                    f"must lie in (0, 1] (1: no gate), got {p!r} for the {name} group")
+        require(isinstance(self.reset_after, int) and not isinstance(self.reset_after, bool)
+                and self.reset_after >= 0, "reset_after",
+                f"must be an integer >= 0 (0: never reset), got {self.reset_after!r}")
+        require(isinstance(self.strict, bool), "strict", f"must be true or false, got {self.strict!r}")
+
+    def gates(self) -> Array:
+        """The NIS thresholds (3,) of the groups, ``chi2.ppf(p, 3)``; ``inf`` where ``p = 1``."""
+        return np.asarray(scipy.stats.chi2.ppf(np.asarray(self.gate_probability, dtype=np.float64), GROUP_DOF),
+                          dtype=np.float64)
+
+
+@dataclass(frozen=True)
 class EstimatorConfig:
     """Tuning of the four estimators (SPEC §7, §7b; Table II).
 
@@ -155,6 +209,7 @@ class EstimatorConfig:
         (eq. (36)); unused by the coupled mode.
     alpha, beta, kappa : sigma-point parameters, the paper's ``phi, gamma, sigma`` (eq. (52)).
     paper, coupled : the noise diagonals of each mode.
+    faults : gates, resets and the stream behaviour (:class:`FaultConfig`).
     """
 
     delta: float = 72.0
@@ -163,6 +218,7 @@ class EstimatorConfig:
     kappa: float = 0.0
     paper: NoiseConfig = field(default_factory=NoiseConfig)
     coupled: CoupledNoiseConfig = field(default_factory=CoupledNoiseConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     def __post_init__(self) -> None:
         positive(self.delta, "delta")
