@@ -6,11 +6,18 @@ model functions as arguments, which numba cannot cache across processes (see
 four estimators. Here the same few lines of glue call :func:`~qukf.models.transport.f_transport`
 and :func:`~qukf.models.transport.h_pose_rate` (and their Jacobians) by name, so numba caches
 them like any kernel. The algorithm itself lives in the shared array-only kernels
-(:func:`~qukf.filters.ukf_core.sigma_points`, :func:`~qukf.filters.ukf_core.predicted_moments`,
-:func:`~qukf.filters.ukf_core.unscented_correct`, :func:`~qukf.filters.ekf_core.ekf_correct`);
-``tests/test_steps.py`` checks that these steps equal the generic ones to round-off.
+(:func:`~qukf.filters.ukf_core.sigma_points_into`,
+:func:`~qukf.filters.ukf_core.predicted_moments_into`,
+:func:`~qukf.filters.ukf_core.unscented_correct_into`,
+:func:`~qukf.filters.ekf_core.ekf_covariance_predict_into`,
+:func:`~qukf.filters.ekf_core.ekf_correct_into`); ``tests/test_steps.py`` checks that these
+steps equal the generic ones to round-off.
 
-The signatures are those of the generic steps without the function arguments.
+Each step comes in the two calling conventions of the cores: ``*_into`` (a workspace and
+output arrays; what the filter wrappers call) and the functional form (allocates and returns;
+the signature of the generic step without the function arguments). The pairs are registered
+with :func:`qukf.filters.base.register_bound_steps`, so a filter given the functional pair as
+``bound_steps`` runs the ``*_into`` one.
 """
 
 from __future__ import annotations
@@ -18,24 +25,83 @@ from __future__ import annotations
 import numpy as np
 
 from qukf._jit import jit
-from qukf.filters.ekf_core import ekf_correct, ekf_covariance_predict
+from qukf.filters.base import register_bound_steps
+from qukf.filters.ekf_core import ekf_correct_into, ekf_covariance_predict_into, ekf_views, ekf_workspace
 from qukf.filters.manifold import state_boxminus
-from qukf.filters.ukf_core import predicted_moments, sigma_points, unscented_correct
+from qukf.filters.ukf_core import (
+    predicted_moments_into,
+    sigma_points_into,
+    ukf_views,
+    ukf_workspace,
+    unscented_correct_into,
+)
 from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_rate
+
+
+@jit
+def qukf_predict_into(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
+                      wm: np.ndarray, wc: np.ndarray, c: float, ws: np.ndarray, x_out: np.ndarray,
+                      P_out: np.ndarray) -> int:
+    """:func:`qukf.filters.ukf_core.ukf_predict_into` with ``f = f_transport``."""
+    nx, n = x.shape[0], P.shape[0]
+    L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
+    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
+    for i in range(X.shape[0]):
+        f_transport(X[i], u, args, Xp[i])
+    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
+    return repairs
+
+
+@jit
+def qukf_update_into(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
+                     nqy: int, wm: np.ndarray, wc: np.ndarray, c: float, groups: np.ndarray, present: np.ndarray,
+                     gates: np.ndarray, ws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray, nu_out: np.ndarray,
+                     S_out: np.ndarray, nis_out: np.ndarray, acc_out: np.ndarray) -> int:
+    """:func:`qukf.filters.ukf_core.ukf_update_into` with ``h = h_pose_rate``."""
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, ny - nqy)
+    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
+    for i in range(X.shape[0]):
+        h_pose_rate(X[i], args, Y[i])
+    unscented_correct_into(x, Pu, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates, ws,
+                           x_out, P_out, nu_out, S_out, nis_out, acc_out)
+    return repairs
+
+
+@jit
+def ekf_predict_into(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
+                     ws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`qukf.filters.ekf_core.ekf_predict_into` with ``f = f_transport``, ``F_jac = F_transport``."""
+    F = ekf_views(ws, P.shape[0], 0, 0)[0]
+    f_transport(x, u, args, x_out)
+    F_transport(x, u, args, F)
+    return ekf_covariance_predict_into(P, F, Q, ws, P_out)
+
+
+@jit
+def ekf_update_into(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
+                    nqy: int, groups: np.ndarray, present: np.ndarray, gates: np.ndarray, ws: np.ndarray,
+                    x_out: np.ndarray, P_out: np.ndarray, nu_out: np.ndarray, S_out: np.ndarray,
+                    nis_out: np.ndarray, acc_out: np.ndarray) -> int:
+    """:func:`qukf.filters.ekf_core.ekf_update_into` with ``h = h_pose_rate``, ``H_jac = H_pose_rate``."""
+    ny = y.shape[0]
+    views = ekf_views(ws, P.shape[0], ny, ny - nqy)
+    yh, H = views[5], views[6]
+    h_pose_rate(x, args, yh)
+    H_pose_rate(x, args, H)
+    state_boxminus(y, yh, nqy, nu_out)
+    return ekf_correct_into(x, P, nu_out, H, R, nq, groups, present, gates, ws, x_out, P_out, S_out, nis_out,
+                            acc_out)
 
 
 @jit
 def qukf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
                  wm: np.ndarray, wc: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray, int]:
     """:func:`qukf.filters.ukf_core.ukf_predict` with ``f = f_transport``."""
-    m = 2 * P.shape[0] + 1
-    X = np.empty((m, x.shape[0]))
-    _, repairs = sigma_points(x, P, nq, c, X)
-    Xp = np.empty_like(X)
-    for i in range(m):
-        f_transport(X[i], u, args, Xp[i])
-    xm, Pp = predicted_moments(Xp, Q, nq, wm, wc)
-    return xm, Pp, repairs
+    nx, n = x.shape[0], P.shape[0]
+    x_out, P_out = np.empty(nx), np.empty((n, n))
+    repairs = qukf_predict_into(x, P, u, Q, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
+    return x_out, P_out, repairs
 
 
 @jit
@@ -44,14 +110,13 @@ def qukf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args
                 gates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                             np.ndarray, int]:
     """:func:`qukf.filters.ukf_core.ukf_update_gated` with ``h = h_pose_rate``."""
-    m = 2 * P.shape[0] + 1
-    X = np.empty((m, x.shape[0]))
-    P_used, repairs = sigma_points(x, P, nq, c, X)
-    Y = np.empty((m, y.shape[0]))
-    for i in range(m):
-        h_pose_rate(X[i], args, Y[i])
-    xp, Pp, nu, S, nis, acc = unscented_correct(x, P_used, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates)
-    return xp, Pp, nu, S, nis, acc, repairs
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    x_out, P_out, nu, S, nis = np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
+    acc = np.zeros(G, dtype=np.bool_)
+    repairs = qukf_update_into(x, P, y, R, args, nq, nqy, wm, wc, c, groups, present, gates,
+                               ukf_workspace(nx, n, ny, my), x_out, P_out, nu, S, nis, acc)
+    return x_out, P_out, nu, S, nis, acc, repairs
 
 
 @jit
@@ -59,12 +124,9 @@ def ekf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args
                 nq: int) -> tuple[np.ndarray, np.ndarray, int]:
     """:func:`qukf.filters.ekf_core.ekf_predict` with ``f = f_transport``, ``F_jac = F_transport``."""
     n = P.shape[0]
-    xp = np.empty(x.shape[0])
-    f_transport(x, u, args, xp)
-    F = np.empty((n, n))
-    F_transport(x, u, args, F)
-    Pp, repairs = ekf_covariance_predict(P, F, Q)
-    return xp, Pp, repairs
+    x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
+    repairs = ekf_predict_into(x, P, u, Q, args, nq, ekf_workspace(n, 0, 0), x_out, P_out)
+    return x_out, P_out, repairs
 
 
 @jit
@@ -72,13 +134,14 @@ def ekf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args:
                groups: np.ndarray, present: np.ndarray, gates: np.ndarray) -> tuple[
                    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """:func:`qukf.filters.ekf_core.ekf_update_gated` with ``h = h_pose_rate``, ``H_jac = H_pose_rate``."""
-    ny = y.shape[0]
-    my = ny - nqy
-    yh = np.empty(ny)
-    h_pose_rate(x, args, yh)
-    H = np.empty((my, P.shape[0]))
-    H_pose_rate(x, args, H)
-    nu = np.empty(my)
-    state_boxminus(y, yh, nqy, nu)
-    x_post, P_post, S, nis, accepted, repairs = ekf_correct(x, P, nu, H, R, nq, groups, present, gates)
-    return x_post, P_post, nu, S, nis, accepted, repairs
+    n, ny = P.shape[0], y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    x_out, P_out, nu, S, nis = np.empty(x.shape[0]), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
+    acc = np.zeros(G, dtype=np.bool_)
+    repairs = ekf_update_into(x, P, y, R, args, nq, nqy, groups, present, gates, ekf_workspace(n, ny, my),
+                              x_out, P_out, nu, S, nis, acc)
+    return x_out, P_out, nu, S, nis, acc, repairs
+
+
+register_bound_steps((qukf_predict, qukf_update), (qukf_predict_into, qukf_update_into))
+register_bound_steps((ekf_predict, ekf_update), (ekf_predict_into, ekf_update_into))

@@ -10,15 +10,24 @@ base class does the rest once, the same way for both:
   takes, with each ``y``, which groups are present: a missing group is not used, a missing
   ``y`` (``None``) means prediction only;
 * it counts covariance repairs, rejected groups and skipped samples.
+
+The hot path is lean: the per-sample checks run compiled (:mod:`qukf.filters.checks`) and
+report a status that is turned into the same errors; the steps write into a workspace and
+into the new ``x``, ``P`` (the only arrays allocated per step), and the last update's
+innovation, ``S``, NIS and acceptances into buffers of the filter, which the properties hand
+out as copies.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, MEASUREMENT_NOT_FINITE, all_finite, prepare_measurement
+from qukf.filters.gating import tally_gates
 
 Array = NDArray[np.float64]
 EMPTY = np.zeros(0)
@@ -30,6 +39,30 @@ QUATERNION_NORM_TOLERANCE = 1e-6
 
 class FilterInputError(ValueError):
     """A malformed argument of a filter: the message names it; the filter state is unchanged."""
+
+
+# Model-bound steps (see qukf.estimators.steps): each functional (predict, update) pair, and
+# each in-place pair itself, maps to its in-place pair.
+_BOUND_STEPS: dict[tuple[Any, Any], tuple[Callable[..., Any], Callable[..., Any]]] = {}
+
+
+def register_bound_steps(functional: tuple[Callable[..., Any], Callable[..., Any]],
+                         inplace: tuple[Callable[..., Any], Callable[..., Any]]) -> None:
+    """Declare ``inplace = (predict_into, update_into)`` the workspace form of the model-bound
+    steps ``functional = (predict, update)``; a filter given either pair as ``bound_steps``
+    then runs ``inplace``. Both pairs must compute what the generic steps compute."""
+    pair = (inplace[0], inplace[1])
+    _BOUND_STEPS[(functional[0], functional[1])] = pair
+    _BOUND_STEPS[pair] = pair
+
+
+def inplace_bound_steps(bound: Sequence[Callable[..., Any]]) -> tuple[Callable[..., Any], Callable[..., Any]]:
+    """The registered in-place pair of ``bound_steps`` (a ``TypeError`` if there is none)."""
+    try:
+        return _BOUND_STEPS[(bound[0], bound[1])]
+    except (KeyError, TypeError, IndexError):
+        raise TypeError("bound_steps must be a (predict, update) pair registered with "
+                        "qukf.filters.base.register_bound_steps") from None
 
 
 def checked_matrix(a: ArrayLike, name: str, n: int | None) -> Array:
@@ -126,21 +159,48 @@ class ManifoldFilter:
         self._all_present = np.ones(n_groups, dtype=np.bool_)
         # The group of each number of y: quaternion block b is residual 3b..3b+2.
         self._y_group = np.r_[np.repeat(g[: 3 * nqy : 3], 4), g[3 * nqy :]].astype(np.int64)
-        self.innovation: Array | None = None
-        self.S: Array | None = None
-        self.nis = np.full(n_groups, np.nan)
-        self.accepted = np.zeros(n_groups, dtype=np.bool_)
+        self._ny = my + nqy
+        self._y = np.empty(self._ny)  # the measurement as the step sees it (prepare_measurement)
+        self._nu = np.zeros(my)
+        self._S = np.zeros((my, my))
+        self._nis = np.full(n_groups, np.nan)
+        self._accepted = np.zeros(n_groups, dtype=np.bool_)
+        self._updated = False
         self.repairs = 0
         self.rejected = np.zeros(n_groups, dtype=np.int64)
         self.consecutive_rejections = np.zeros(n_groups, dtype=np.int64)
         self.skipped = 0
 
     # --- the two steps the filters implement --------------------------------------------
-    def _predict_step(self, u: Array) -> tuple[Array, Array, int]:
+    def _predict_into(self, u: Array, x_out: Array, P_out: Array) -> int:
+        """Write the prediction from ``(self.x, self.P)`` into ``x_out``, ``P_out``; return repairs."""
         raise NotImplementedError
 
-    def _update_step(self, y: Array, present: NDArray[np.bool_]) -> tuple[Any, ...]:
+    def _update_into(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
+        """Write the posterior into ``x_out``, ``P_out`` and the innovation, ``S``, NIS and
+        acceptances into ``self._nu``, ``self._S``, ``self._nis``, ``self._accepted``; return repairs."""
         raise NotImplementedError
+
+    # --- the last update's diagnostics ---------------------------------------------------
+    @property
+    def innovation(self) -> Array | None:
+        """The last update's innovation ``y ⊖ y_hat`` (m,) (a copy), or None before the first."""
+        return self._nu.copy() if self._updated else None
+
+    @property
+    def S(self) -> Array | None:
+        """The last update's innovation covariance (m, m) (a copy), or None before the first."""
+        return self._S.copy() if self._updated else None
+
+    @property
+    def nis(self) -> Array:
+        """The last update's NIS per group (G,) (NaN for an absent group or before the first)."""
+        return self._nis.copy()
+
+    @property
+    def accepted(self) -> NDArray[np.bool_]:
+        """Which groups the last update used (G,)."""
+        return self._accepted.copy()
 
     # --- public API ------------------------------------------------------------------------
     def predict(self, u: ArrayLike | None = None) -> None:
@@ -148,51 +208,55 @@ class ManifoldFilter:
         ua = EMPTY if u is None else np.asarray(u, dtype=np.float64)
         if ua.ndim != 1:
             raise FilterInputError(f"u must be a flat array, got shape {ua.shape}")
-        if not np.all(np.isfinite(ua)):
+        if not all_finite(ua):
             if self.strict:
                 raise FilterInputError("u must be finite")
             self.skipped += 1
             return
-        self.x, self.P, repairs = self._predict_step(ua)
-        self.repairs += int(repairs)
+        x_out = np.empty(self.x.shape[0])
+        P_out = np.empty(self.P.shape)
+        repairs = self._predict_into(ua, x_out, P_out)
+        self.x, self.P = x_out, P_out
+        self.repairs += repairs
 
     def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
         """Correct ``(x, P)`` with the measurement ``y`` (ny,), quaternion blocks first.
 
         ``y = None`` does nothing (a dropout: prediction only). ``present`` (G,) bool says
         which measurement groups ``y`` holds; the values of absent groups are ignored and may
-        be NaN. Present groups that fail their gate are rejected and counted.
+        be NaN. Present groups that fail their gate are rejected and counted. Checks, in
+        order: the shapes; a non-finite value in a present group (an error, or a skipped
+        sample when not strict); no group present (nothing to do); a present quaternion block
+        that is not unit within :data:`QUATERNION_NORM_TOLERANCE` (an error; it is
+        renormalised otherwise).
         """
         if y is None:
             return
-        ya = np.array(y, dtype=np.float64)
-        ny = self.R.shape[0] + self.nqy
-        if ya.ndim != 1 or ya.shape[0] != ny:
-            raise FilterInputError(f"y must have {ny} numbers to match R and y_quaternions, got shape {ya.shape}")
+        ya = np.asarray(y, dtype=np.float64)
+        if ya.ndim != 1 or ya.shape[0] != self._ny:
+            raise FilterInputError(f"y must have {self._ny} numbers to match R and y_quaternions, got shape {ya.shape}")
         if present is None:
             pres = self._all_present
         else:
             pres = np.array(present, dtype=np.bool_)
             if pres.shape != (self.n_groups,):
                 raise FilterInputError(f"present must be {self.n_groups} booleans, one per group, got {pres}")
-        absent = ~pres[self._y_group]
-        if not np.all(np.isfinite(ya[~absent])):
-            if self.strict:
-                raise FilterInputError("y must be finite in its present groups")
-            self.skipped += 1
-            return
-        if not pres.any():
-            return
-        ya[absent] = 0.0
-        skip = [b for b in range(self.nqy) if absent[4 * b]]
-        for b in skip:
-            ya[4 * b] = 1.0  # a placeholder unit quaternion; an absent block is never used
-        ya = check_quaternion_blocks(ya, self.nqy, "y", skip)
-        x, P, nu, S, nis, accepted, repairs = self._update_step(ya, pres)
-        self.x, self.P, self.innovation, self.S = x, P, nu, S
-        self.nis, self.accepted = nis, accepted
-        self.repairs += int(repairs)
-        rejected = pres & ~accepted
-        self.rejected += rejected
-        c = self.consecutive_rejections
-        self.consecutive_rejections = np.where(rejected, c + 1, np.where(accepted, 0, c))
+        status = prepare_measurement(ya, pres, self._y_group, self.nqy, QUATERNION_NORM_TOLERANCE, self._y)
+        if status != 0:
+            if status == MEASUREMENT_NOT_FINITE:
+                if self.strict:
+                    raise FilterInputError("y must be finite in its present groups")
+                self.skipped += 1
+                return
+            if status == MEASUREMENT_NONE_PRESENT:
+                return
+            b = status - 1
+            nrm = float(np.linalg.norm(ya[4 * b : 4 * b + 4]))
+            raise FilterInputError(f"y[{4 * b}:{4 * b + 4}] must be a unit quaternion, its norm is {nrm:.6g}")
+        x_out = np.empty(self.x.shape[0])
+        P_out = np.empty(self.P.shape)
+        repairs = self._update_into(self._y, pres, x_out, P_out)
+        self.x, self.P = x_out, P_out
+        self._updated = True
+        self.repairs += repairs
+        tally_gates(pres, self._accepted, self.rejected, self.consecutive_rejections)

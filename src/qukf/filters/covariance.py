@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from qukf._jit import jit
+from qukf.filters.linalg import cholesky_into
 
 # A covariance that fails Cholesky has its eigenvalues floored at this fraction of its largest
 # one (and at least EIGENVALUE_FLOOR_ABS): it keeps P's orientation and scale while making it
@@ -25,6 +26,19 @@ def symmetrize(P: np.ndarray) -> np.ndarray:
 
 
 @jit
+def _scaled_identity_into(P: np.ndarray) -> None:
+    """``P <- s I`` with ``s`` the largest finite diagonal entry of ``P`` (at least 1)."""
+    n = P.shape[0]
+    scale = 1.0
+    for i in range(n):
+        if np.isfinite(P[i, i]) and P[i, i] > scale:
+            scale = P[i, i]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = scale if i == j else 0.0
+
+
+@jit
 def repair_covariance(P: np.ndarray) -> np.ndarray:
     """A positive-definite stand-in for a broken ``P``: symmetrise, then floor the eigenvalues.
 
@@ -33,13 +47,10 @@ def repair_covariance(P: np.ndarray) -> np.ndarray:
     by its largest finite diagonal entry (at least 1), which keeps the filter alive and honest
     about its ignorance.
     """
-    n = P.shape[0]
     if not np.all(np.isfinite(P)):
-        scale = 1.0
-        for i in range(n):
-            if np.isfinite(P[i, i]) and P[i, i] > scale:
-                scale = P[i, i]
-        return scale * np.eye(n)
+        S = P.copy()
+        _scaled_identity_into(S)
+        return S
     S = symmetrize(P)
     lam, V = np.linalg.eigh(S)
     floor = max(EIGENVALUE_FLOOR_REL * max(lam[-1], 0.0), EIGENVALUE_FLOOR_ABS)
@@ -48,14 +59,34 @@ def repair_covariance(P: np.ndarray) -> np.ndarray:
 
 
 @jit
+def factor_or_repair(P: np.ndarray, L: np.ndarray) -> int:
+    """Factor ``P`` (n, n) into its lower Cholesky factor ``L``, repairing ``P`` in place first
+    if the factorisation fails. Returns the number of repairs (0 or 1).
+
+    The repair is :func:`repair_covariance` (the only allocation, on this rare path). Should
+    even the repaired matrix fail to factorise (a floor at round-off level), ``P`` becomes
+    the identity scaled by its largest finite diagonal entry, which always factorises.
+    """
+    if cholesky_into(P, L):
+        return 0
+    P[:, :] = repair_covariance(P)
+    if not cholesky_into(P, L):
+        _scaled_identity_into(P)
+        cholesky_into(P, L)
+    return 1
+
+
+@jit
 def cholesky_repaired(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """``(L, P_used, repairs)``: the lower Cholesky factor of ``P``, repairing ``P`` first if the
-    factorisation fails (``repairs`` is then 1, and ``P_used`` the repaired matrix)."""
-    try:
-        return np.linalg.cholesky(P), P, 0
-    except Exception:  # numba raises LinAlgError; it must not reach the user
-        Pr = repair_covariance(P)
-        return np.linalg.cholesky(Pr), Pr, 1
+    factorisation fails (``repairs`` is then 1, and ``P_used`` the repaired matrix).
+
+    The allocating form of :func:`factor_or_repair`; ``P`` itself is not modified.
+    """
+    P_used = P.copy()
+    L = np.empty_like(P_used)
+    repairs = factor_or_repair(P_used, L)
+    return L, P_used, repairs
 
 
 @jit

@@ -11,43 +11,114 @@ from __future__ import annotations
 import numpy as np
 
 from qukf._jit import jit
+from qukf.filters.linalg import lu_solve_into
 
 
 @jit
-def gate_groups(
-    nu: np.ndarray, S: np.ndarray, groups: np.ndarray, present: np.ndarray, gates: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Decide which residual dimensions an update uses.
+def gate_groups_into(
+    nu: np.ndarray,
+    S: np.ndarray,
+    groups: np.ndarray,
+    present: np.ndarray,
+    gates: np.ndarray,
+    A: np.ndarray,
+    b: np.ndarray,
+    nis: np.ndarray,
+    accepted: np.ndarray,
+) -> None:
+    """Decide which measurement groups an update uses.
 
     ``nu`` (m,) innovation, ``S`` (m, m) its covariance, ``groups`` (m,) the group (``0..G-1``)
     of each dimension, ``present`` (G,) bool, ``gates`` (G,) NIS thresholds (``inf``: no gate).
-    Returns ``(nis, accepted, idx)``: ``nis`` (G,) (NaN where absent), ``accepted`` (G,) bool,
-    and ``idx`` the indices of the dimensions to use, in order.
+    Writes ``nis`` (G,) (NaN where absent) and ``accepted`` (G,) bool. ``A`` (m, m) and
+    ``b`` (m, 1) are scratch. ``NIS_g = nu_g^T S_gg^-1 nu_g`` comes from a solve with the
+    block ``S_gg`` (partial pivoting, as ``np.linalg.solve``); a singular block gives NaN, and
+    a NaN NIS never passes a gate.
     """
-    G = present.shape[0]
-    nis = np.full(G, np.nan)
-    accepted = np.zeros(G, dtype=np.bool_)
-    for g in range(G):
+    m = nu.shape[0]
+    for g in range(present.shape[0]):
+        nis[g] = np.nan
+        accepted[g] = False
         if not present[g]:
             continue
-        sel = np.flatnonzero(groups == g)
-        nu_g = nu[sel]
-        S_g = np.ascontiguousarray(S[sel][:, sel])
-        v = nu_g @ np.linalg.solve(S_g, nu_g)
+        k = 0
+        for i in range(m):
+            if groups[i] == g:
+                col = 0
+                for j in range(m):
+                    if groups[j] == g:
+                        A[k, col] = S[i, j]
+                        col += 1
+                b[k, 0] = nu[i]
+                k += 1
+        ok = lu_solve_into(A[:k, :k], b[:k])
+        v = 0.0
+        row = 0
+        for i in range(m):
+            if groups[i] == g:
+                v += nu[i] * b[row, 0]
+                row += 1
+        if not ok:
+            v = np.nan
         nis[g] = v
         accepted[g] = np.isfinite(v) and v <= gates[g]
-    m = nu.shape[0]
-    use = np.zeros(m, dtype=np.bool_)
-    for j in range(m):
-        use[j] = accepted[groups[j]]
-    return nis, accepted, np.flatnonzero(use)
 
 
 @jit
-def take(M: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """``M[rows][:, cols]`` as a contiguous array (numba lacks fancy indexing on two axes)."""
-    out = np.empty((rows.shape[0], cols.shape[0]))
-    for i in range(rows.shape[0]):
-        for j in range(cols.shape[0]):
-            out[i, j] = M[rows[i], cols[j]]
-    return out
+def count_used(groups: np.ndarray, accepted: np.ndarray) -> int:
+    """The number of residual dimensions whose group is accepted."""
+    k = 0
+    for j in range(groups.shape[0]):
+        if accepted[groups[j]]:
+            k += 1
+    return k
+
+
+@jit
+def gather_used(M: np.ndarray, groups: np.ndarray, accepted: np.ndarray, out: np.ndarray) -> None:
+    """``out[:k, :k] = M[u][:, u]`` with ``u`` the dimensions of the accepted groups, in order."""
+    m = groups.shape[0]
+    r = 0
+    for i in range(m):
+        if accepted[groups[i]]:
+            c = 0
+            for j in range(m):
+                if accepted[groups[j]]:
+                    out[r, c] = M[i, j]
+                    c += 1
+            r += 1
+
+
+@jit
+def gather_used_rows(M: np.ndarray, groups: np.ndarray, accepted: np.ndarray, out: np.ndarray) -> None:
+    """``out[:k, :] = M[u, :]`` for ``M`` (m, n): the used rows of ``M`` (of a cross-covariance
+    ``C`` (n, m), ``M = C.T`` gives its used columns as rows)."""
+    r = 0
+    for i in range(groups.shape[0]):
+        if accepted[groups[i]]:
+            for j in range(M.shape[1]):
+                out[r, j] = M[i, j]
+            r += 1
+
+
+@jit
+def gather_used_vector(v: np.ndarray, groups: np.ndarray, accepted: np.ndarray, out: np.ndarray) -> None:
+    """``out[:k] = v[u]``."""
+    r = 0
+    for j in range(groups.shape[0]):
+        if accepted[groups[j]]:
+            out[r] = v[j]
+            r += 1
+
+
+@jit
+def tally_gates(present: np.ndarray, accepted: np.ndarray, rejected: np.ndarray, consecutive: np.ndarray) -> None:
+    """Count, in place, each present group that failed its gate: ``rejected`` (G,) in total and
+    ``consecutive`` (G,) since that group's last acceptance (reset by an acceptance; an
+    absent group keeps its count)."""
+    for g in range(present.shape[0]):
+        if present[g] and not accepted[g]:
+            rejected[g] += 1
+            consecutive[g] += 1
+        elif accepted[g]:
+            consecutive[g] = 0

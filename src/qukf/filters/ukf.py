@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.filters.base import EMPTY, FilterInputError, ManifoldFilter
-from qukf.filters.ukf_core import ukf_predict, ukf_update_gated, ukf_weights
+from qukf.filters.base import EMPTY, FilterInputError, ManifoldFilter, inplace_bound_steps
+from qukf.filters.ukf_core import ukf_predict_into, ukf_update_into, ukf_weights, ukf_workspace
 
 Array = NDArray[np.float64]
 
@@ -110,6 +110,8 @@ class UKF(ManifoldFilter):
         ``bound_steps=(predict, update)`` (optional) are compiled steps with ``f``/``h`` bound
         in, of the generic steps' signatures without the functions; they must compute the
         same thing (see :mod:`qukf.estimators.steps`), and exist so that numba can cache them.
+        They must be registered (:func:`qukf.filters.base.register_bound_steps`) with their
+        workspace forms, which are what the filter runs.
         """
         self = cls.__new__(cls)
         self._setup(f, h, np.asarray(f_args, dtype=np.float64), np.asarray(h_args, dtype=np.float64),
@@ -133,9 +135,10 @@ class UKF(ManifoldFilter):
         self.f, self.h = f, h
         self.f_args, self.h_args = f_args, h_args
         self._compiled = is_compiled(f) and is_compiled(h)
-        self._predict = ukf_predict if self._compiled else python_version(ukf_predict)
-        self._update = ukf_update_gated if self._compiled else python_version(ukf_update_gated)
-        self._bound = bound
+        self._predict = ukf_predict_into if self._compiled else python_version(ukf_predict_into)
+        self._update = ukf_update_into if self._compiled else python_version(ukf_update_into)
+        self._bound = None if bound is None else inplace_bound_steps(bound)
+        self._ws = ukf_workspace(self.x.shape[0], n, self._ny, self.R.shape[0])
 
     @property
     def compiled(self) -> bool:
@@ -145,16 +148,18 @@ class UKF(ManifoldFilter):
         """
         return self._compiled
 
-    def _predict_step(self, u: Array) -> tuple[Array, Array, int]:
+    def _predict_into(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
-            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.wm, self.wc,  # type: ignore[no-any-return]
-                                  self.c)
-        return self._predict(self.x, self.P, u, self.Q, self.f, self.f_args, self.nq, self.wm, self.wc,  # type: ignore[no-any-return]
-                             self.c)
+            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.wm,  # type: ignore[no-any-return]
+                                  self.wc, self.c, self._ws, x_out, P_out)
+        return self._predict(self.x, self.P, u, self.Q, self.f, self.f_args, self.nq, self.wm,  # type: ignore[no-any-return]
+                             self.wc, self.c, self._ws, x_out, P_out)
 
-    def _update_step(self, y: Array, present: NDArray[np.bool_]) -> tuple[Any, ...]:
+    def _update_into(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                                  self.wm, self.wc, self.c, self.groups, present, self.gates)
+                                  self.wm, self.wc, self.c, self.groups, present, self.gates, self._ws,
+                                  x_out, P_out, self._nu, self._S, self._nis, self._accepted)
         return self._update(self.x, self.P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                            self.wm, self.wc, self.c, self.groups, present, self.gates)
+                            self.wm, self.wc, self.c, self.groups, present, self.gates, self._ws,
+                            x_out, P_out, self._nu, self._S, self._nis, self._accepted)

@@ -18,15 +18,27 @@ Two choices differ from the paper's Algorithm 1 and are deliberate (SPEC §7):
 * the constant ``1`` the paper appends to the state (N = 20) is not part of the state: it has
   zero variance and would make the covariance singular.
 
-Structure, for speed and for numba's cache: the arithmetic lives in array-only kernels
-(:func:`sigma_points`, :func:`predicted_moments`, :func:`unscented_correct`) that numba
-caches on disk. The two steps that call the model functions are thin and compiled per process
-(:func:`qukf._jit.jit_uncached`). A model can bind its own functions into equally thin,
-cacheable steps by writing the same few lines with its functions called by name.
+Structure, for speed and for numba's cache:
+
+* the arithmetic lives in array-only kernels that numba caches on disk
+  (:func:`sigma_points_into`, :func:`predicted_moments_into`, :func:`unscented_correct_into`);
+* they write into a caller-provided flat workspace (:func:`ukf_workspace`, carved into views
+  by :func:`ukf_views`) and output arrays, so a step allocates nothing per sigma point, and
+  the filter wrapper allocates only the new ``x`` and ``P`` per step;
+* the two steps that call the model functions (:func:`ukf_predict_into`,
+  :func:`ukf_update_into`) are thin and compiled per process (:func:`qukf._jit.jit_uncached`).
+  A model can bind its own functions into equally thin, cacheable steps by writing the same
+  few lines with its functions called by name (:mod:`qukf.estimators.steps`);
+* :func:`ukf_predict`, :func:`ukf_update_gated`, :func:`ukf_update` and the other
+  functional forms allocate a workspace and their outputs and call the ``*_into`` forms:
+  one implementation, two calling conventions.
 
 Covariance health (SPEC §10): every returned covariance is symmetrised; a covariance whose
 Cholesky factorisation fails is repaired (:mod:`qukf.filters.covariance`) and the repair is
-counted in the steps' ``repairs`` output.
+counted in the steps' ``repairs`` output. The gain is computed with a solve, never an
+explicit inverse: ``K^T = S_u^-1 Pxy_u^T`` by Gaussian elimination with partial pivoting
+(:func:`qukf.filters.linalg.lu_solve_into`); should ``S_u`` be exactly singular, the update
+is not applied and every group counts as rejected.
 """
 
 from __future__ import annotations
@@ -36,8 +48,15 @@ import math
 import numpy as np
 
 from qukf._jit import is_compiled, jit, jit_uncached, python_version
-from qukf.filters.covariance import cholesky_repaired, symmetrize
-from qukf.filters.gating import gate_groups, take
+from qukf.filters.covariance import factor_or_repair
+from qukf.filters.gating import (
+    count_used,
+    gate_groups_into,
+    gather_used,
+    gather_used_rows,
+    gather_used_vector,
+)
+from qukf.filters.linalg import lu_solve_into, scale_rows_into, symmetrize_inplace, take_view
 from qukf.filters.manifold import state_boxminus, state_boxplus, state_mean
 
 
@@ -59,17 +78,78 @@ def ukf_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[np.nda
 
 
 @jit
-def sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, X: np.ndarray) -> tuple[np.ndarray, int]:
+def ukf_workspace(nx: int, n: int, ny: int, my: int) -> np.ndarray:
+    """The flat float64 scratch of one filter, (size,): see :func:`ukf_views` for its layout.
+
+    ``nx``, ``n``: state and error-state sizes; ``ny``, ``my``: measurement and residual sizes
+    (0, 0 for a workspace that only predicts). About 26 kB for the 19-state transport model.
+    """
+    m = 2 * n + 1
+    prefix = 3 * n * n + 2 * m * nx + 2 * m * n + n
+    suffix = m * ny + 2 * m * my + n * my + 2 * my * my + 2 * my * n + my + ny + my
+    return np.zeros(prefix + suffix)
+
+
+@jit
+def ukf_views(ws: np.ndarray, nx: int, n: int, ny: int, my: int) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+        np.ndarray, np.ndarray, np.ndarray]:
+    """The named scratch arrays inside a workspace of :func:`ukf_workspace` (views, no copies).
+
+    Returns ``(L, Pu, T, X, Xp, D, Dw, d, Y, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu)`` with
+    ``m = 2n + 1``: ``L, Pu, T`` (n, n) Cholesky factor, covariance used and product scratch;
+    ``X, Xp`` (m, nx) sigma points and their images under ``f``; ``D, Dw`` (m, n) state
+    residuals, weighted; ``d`` (n,) an offset. Then the update's: ``Y`` (m, ny) images under
+    ``h``; ``Dy, Dwy`` (m, my) measurement residuals, weighted; ``Pxy`` (n, my); ``Ag, Su``
+    (my, my) gate block and used innovation covariance; ``KT, Cu`` (my, n) the gain and the
+    cross-covariance, transposed; ``gb`` (my, 1) gate right-hand side; ``ym`` (ny,) predicted
+    measurement; ``nuu`` (my,) used innovation. The predict-only views come first, so
+    ``ny = my = 0`` gives the same ones.
+    """
+    m = 2 * n + 1
+    o = 0
+    L, o = take_view(ws, o, n, n)
+    Pu, o = take_view(ws, o, n, n)
+    T, o = take_view(ws, o, n, n)
+    X, o = take_view(ws, o, m, nx)
+    Xp, o = take_view(ws, o, m, nx)
+    D, o = take_view(ws, o, m, n)
+    Dw, o = take_view(ws, o, m, n)
+    d = ws[o : o + n]
+    o += n
+    Y, o = take_view(ws, o, m, ny)
+    Dy, o = take_view(ws, o, m, my)
+    Dwy, o = take_view(ws, o, m, my)
+    Pxy, o = take_view(ws, o, n, my)
+    Ag, o = take_view(ws, o, my, my)
+    Su, o = take_view(ws, o, my, my)
+    KT, o = take_view(ws, o, my, n)
+    Cu, o = take_view(ws, o, my, n)
+    gb, o = take_view(ws, o, my, 1)
+    ym = ws[o : o + ny]
+    o += ny
+    nuu = ws[o : o + my]
+    o += my
+    if o > ws.shape[0]:
+        raise ValueError("workspace too small: make it with ukf_workspace(nx, n, ny, my)")
+    return L, Pu, T, X, Xp, D, Dw, d, Y, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu
+
+
+@jit
+def sigma_points_into(x: np.ndarray, P: np.ndarray, nq: int, c: float, L: np.ndarray, P_used: np.ndarray,
+                      d: np.ndarray, X: np.ndarray) -> int:
     """The ``2n + 1`` sigma points (eqs. (48)-(50)) written into ``X`` (2n+1, nx).
 
     ``X[0] = x``, ``X[1+j] = x ⊕ s_j``, ``X[1+n+j] = x ⊕ (-s_j)``, with ``s_j`` the columns of
-    ``sqrt(c) chol(P)``. Returns ``(P_used, repairs)``: ``P`` itself, or its repair when its
-    Cholesky factorisation failed (``repairs`` = 1).
+    ``sqrt(c) chol(P)``. ``P_used`` (n, n) receives ``P``, or its repair when its Cholesky
+    factorisation failed; ``L`` (n, n) its factor; ``d`` (n,) is scratch. Returns the number
+    of repairs (0 or 1).
     """
     n = P.shape[0]
-    L, P_used, repairs = cholesky_repaired(P)
+    P_used[:, :] = P
+    repairs = factor_or_repair(P_used, L)
     s = math.sqrt(c)
-    d = np.empty(n)
     X[0, :] = x
     for j in range(n):
         for i in range(n):
@@ -78,33 +158,141 @@ def sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, X: np.ndarray)
         for i in range(n):
             d[i] = -d[i]
         state_boxplus(x, d, nq, X[1 + n + j])
-    return P_used, repairs
+    return repairs
 
 
 @jit
-def weighted_outer(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``sum_i w_i A_i B_i^T`` over the rows of ``A`` (m, a) and ``B`` (m, b): (a, b)."""
-    Aw = np.ascontiguousarray(A.T) * w  # (a, m); each column scaled by its weight
-    return Aw @ B
+def predicted_moments_into(Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarray, wc: np.ndarray,
+                           D: np.ndarray, Dw: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
+    """Mean and covariance of the propagated sigma points ``Xp`` (m, nx) (eqs. (54)-(56)).
+
+    The quaternion blocks are averaged by eq. (14), the rest by the weighted sum; the
+    covariance ``sum_i wc_i D_i D_i^T + Q`` is built from the ``⊖`` residuals ``D`` (m, n),
+    ``Q`` (n, n), and symmetrised. ``D, Dw`` are scratch; results in ``x_out`` (nx,),
+    ``P_out`` (n, n).
+    """
+    state_mean(Xp, wm, nq, x_out)
+    for i in range(Xp.shape[0]):
+        state_boxminus(Xp[i], x_out, nq, D[i])
+    scale_rows_into(D, wc, Dw)
+    np.dot(Dw.T, D, P_out)
+    n = Q.shape[0]
+    for i in range(n):
+        for j in range(n):
+            P_out[i, j] += Q[i, j]
+    symmetrize_inplace(P_out)
+
+
+@jit
+def unscented_correct_into(
+    x: np.ndarray,
+    P: np.ndarray,
+    X: np.ndarray,
+    Y: np.ndarray,
+    y: np.ndarray,
+    R: np.ndarray,
+    nq: int,
+    nqy: int,
+    wm: np.ndarray,
+    wc: np.ndarray,
+    groups: np.ndarray,
+    present: np.ndarray,
+    gates: np.ndarray,
+    ws: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+    nu_out: np.ndarray,
+    S_out: np.ndarray,
+    nis_out: np.ndarray,
+    acc_out: np.ndarray,
+) -> None:
+    """The measurement correction (eqs. (58)-(62)) from sigma points ``X`` and their images ``Y``.
+
+    ``X`` (m, nx) were drawn from ``(x, P)``; ``Y`` (m, ny) ``= h(X)``; ``y`` (ny,) begins with
+    ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``; ``ws`` a workspace of
+    :func:`ukf_workspace` (its ``X``/``Y`` views may be the ``X``, ``Y`` given).
+
+    Gating and partial updates: each residual dimension belongs to a group, ``groups`` (my,)
+    of ints in ``0..G-1``. A group takes part only if it is ``present`` (G,) and its
+    normalised innovation squared ``NIS_g = nu_g^T S_gg^-1 nu_g`` does not exceed ``gates[g]``
+    (``inf`` disables the gate). Writes ``x_out`` (nx,), ``P_out`` (n, n), the innovation
+    ``nu_out = y ⊖ y_hat`` (my,) and its covariance ``S_out`` (my, my) of the full
+    measurement, ``nis_out`` (G,) (NaN for absent groups) and ``acc_out`` (G,).
+
+    With ``u`` the used dimensions: ``K = Pxy_u S_u^-1``, ``x_out = x ⊕ K nu_u`` and
+    ``P_out = P - K S_u K^T = P - K Pxy_u^T`` (since ``K S_u = Pxy_u``), symmetrised.
+    """
+    n = P.shape[0]
+    nx = x.shape[0]
+    ny = Y.shape[1]
+    my = ny - nqy
+    _, _, T, _, _, D, _, d, _, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu = ukf_views(ws, nx, n, ny, my)
+    state_mean(Y, wm, nqy, ym)
+    for i in range(X.shape[0]):
+        state_boxminus(X[i], x, nq, D[i])
+        state_boxminus(Y[i], ym, nqy, Dy[i])
+    # One weighted copy of the measurement residuals serves both sums:
+    # S = sum wc_i Dy_i Dy_i^T + R and Pxy = sum wc_i D_i Dy_i^T.
+    scale_rows_into(Dy, wc, Dwy)
+    np.dot(Dwy.T, Dy, S_out)
+    for i in range(my):
+        for j in range(my):
+            S_out[i, j] += R[i, j]
+    symmetrize_inplace(S_out)
+    np.dot(D.T, Dwy, Pxy)
+    state_boxminus(y, ym, nqy, nu_out)
+
+    gate_groups_into(nu_out, S_out, groups, present, gates, Ag, gb, nis_out, acc_out)
+    k = count_used(groups, acc_out)
+    if k > 0:
+        Sk, Kk, Ck = Su[:k, :k], KT[:k], Cu[:k]
+        gather_used(S_out, groups, acc_out, Sk)
+        gather_used_rows(Pxy.T, groups, acc_out, Kk)
+        gather_used_rows(Pxy.T, groups, acc_out, Ck)
+        gather_used_vector(nu_out, groups, acc_out, nuu)
+        if not lu_solve_into(Sk, Kk):  # Kk = S_u^-1 Pxy_u^T = K^T
+            for g in range(acc_out.shape[0]):
+                acc_out[g] = False
+            k = 0
+    if k == 0:
+        x_out[:] = x
+        P_out[:, :] = P
+        return
+    # d = K nu_u, accumulated row by row of K^T.
+    d[:] = 0.0
+    for l in range(k):
+        a = nuu[l]
+        for i in range(n):
+            d[i] += a * Kk[l, i]
+    state_boxplus(x, d, nq, x_out)
+    np.dot(Kk.T, Ck, T)  # K Pxy_u^T (n, n)
+    for i in range(n):
+        for j in range(n):
+            P_out[i, j] = P[i, j] - T[i, j]
+    symmetrize_inplace(P_out)
+
+
+@jit
+def sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, X: np.ndarray) -> tuple[np.ndarray, int]:
+    """Functional form of :func:`sigma_points_into`: fills ``X``, returns ``(P_used, repairs)``."""
+    n = P.shape[0]
+    L = np.empty((n, n))
+    P_used = np.empty((n, n))
+    repairs = sigma_points_into(x, P, nq, c, L, P_used, np.empty(n), X)
+    return P_used, repairs
 
 
 @jit
 def predicted_moments(
     Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarray, wc: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and covariance of the propagated sigma points ``Xp`` (m, nx) (eqs. (54)-(56)).
-
-    The quaternion blocks are averaged by eq. (14), the rest by the weighted sum; the
-    covariance is built from the ``⊖`` residuals, plus ``Q`` (n, n), and symmetrised.
-    """
+    """Functional form of :func:`predicted_moments_into`: returns ``(x_mean, P)``."""
     m, nx = Xp.shape
     n = Q.shape[0]
-    xm = np.empty(nx)
-    state_mean(Xp, wm, nq, xm)
-    D = np.empty((m, n))
-    for i in range(m):
-        state_boxminus(Xp[i], xm, nq, D[i])
-    return xm, symmetrize(weighted_outer(D, D, wc) + Q)
+    x_out = np.empty(nx)
+    P_out = np.empty((n, n))
+    predicted_moments_into(Xp, Q, nq, wm, wc, np.empty((m, n)), np.empty((m, n)), x_out, P_out)
+    return x_out, P_out
 
 
 @jit
@@ -123,45 +311,88 @@ def unscented_correct(
     present: np.ndarray,
     gates: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The measurement correction (eqs. (58)-(62)) from sigma points ``X`` and their images ``Y``.
-
-    ``X`` (m, nx) were drawn from ``(x, P)``; ``Y`` (m, ny) ``= h(X)``; ``y`` (ny,) begins with
-    ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``.
-
-    Gating and partial updates: each residual dimension belongs to a group, ``groups`` (my,)
-    of ints in ``0..G-1``. A group takes part only if it is ``present`` (G,) and its
-    normalised innovation squared ``NIS_g = nu_g^T S_gg^-1 nu_g`` does not exceed ``gates[g]``
-    (``inf`` disables the gate). Returns ``(x_post, P_post, nu, S, nis, accepted)``: the
-    innovation ``nu = y ⊖ y_hat`` (my,) and its covariance ``S`` (my, my) of the full
-    measurement, ``nis`` (G,) (NaN for absent groups) and ``accepted`` (G,).
-    """
-    m, nx = X.shape
-    n = P.shape[0]
-    ny = Y.shape[1]
+    """Functional form of :func:`unscented_correct_into`: returns ``(x_post, P_post, nu, S, nis, accepted)``."""
+    nx, n, ny = x.shape[0], P.shape[0], Y.shape[1]
     my = ny - nqy
-    ym = np.empty(ny)
-    state_mean(Y, wm, nqy, ym)
-    Dx = np.empty((m, n))
-    Dy = np.empty((m, my))
-    for i in range(m):
-        state_boxminus(X[i], x, nq, Dx[i])
-        state_boxminus(Y[i], ym, nqy, Dy[i])
-    S = symmetrize(weighted_outer(Dy, Dy, wc) + R)
-    Pxy = weighted_outer(Dx, Dy, wc)
-    nu = np.empty(my)
-    state_boxminus(y, ym, nqy, nu)
+    xo, Po, nu, S, nis, acc = _update_outputs(nx, n, my, present.shape[0])
+    unscented_correct_into(x, P, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates,
+                           ukf_workspace(nx, n, ny, my), xo, Po, nu, S, nis, acc)
+    return xo, Po, nu, S, nis, acc
 
-    nis, accepted, idx = gate_groups(nu, S, groups, present, gates)
-    if idx.shape[0] == 0:
-        return x.copy(), P.copy(), nu, S, nis, accepted
-    S_u = take(S, idx, idx)
-    Pxy_u = take(Pxy, np.arange(n), idx)
-    # K = Pxy S^-1, computed as a solve with the symmetric S rather than an explicit inverse.
-    K = np.ascontiguousarray(np.linalg.solve(S_u, Pxy_u.T).T)
-    x_post = np.empty(nx)
-    state_boxplus(x, K @ nu[idx], nq, x_post)
-    P_post = symmetrize(P - K @ S_u @ K.T)
-    return x_post, P_post, nu, S, nis, accepted
+
+@jit
+def _update_outputs(nx: int, n: int, my: int, G: int) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Fresh ``(x, P, nu, S, nis, accepted)`` output arrays of an update."""
+    return (np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G),
+            np.zeros(G, dtype=np.bool_))
+
+
+@jit_uncached
+def ukf_predict_into(
+    x: np.ndarray,
+    P: np.ndarray,
+    u: np.ndarray,
+    Q: np.ndarray,
+    f,  # a numba or Python function f(x, u, args, out)
+    args: np.ndarray,
+    nq: int,
+    wm: np.ndarray,
+    wc: np.ndarray,
+    c: float,
+    ws: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+) -> int:
+    """Time update (eqs. (51), (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n); returns repairs.
+
+    ``x`` (nx,), ``P`` (n, n) error-state covariance, ``u`` input passed to ``f``, ``Q`` (n, n)
+    process noise for this step, ``args`` model parameters passed to ``f``, ``ws`` a
+    workspace of :func:`ukf_workspace`.
+    """
+    nx, n = x.shape[0], P.shape[0]
+    L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
+    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
+    for i in range(X.shape[0]):
+        f(X[i], u, args, Xp[i])
+    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
+    return repairs
+
+
+@jit_uncached
+def ukf_update_into(
+    x: np.ndarray,
+    P: np.ndarray,
+    y: np.ndarray,
+    R: np.ndarray,
+    h,  # a numba or Python function h(x, args, out)
+    args: np.ndarray,
+    nq: int,
+    nqy: int,
+    wm: np.ndarray,
+    wc: np.ndarray,
+    c: float,
+    groups: np.ndarray,
+    present: np.ndarray,
+    gates: np.ndarray,
+    ws: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+    nu_out: np.ndarray,
+    S_out: np.ndarray,
+    nis_out: np.ndarray,
+    acc_out: np.ndarray,
+) -> int:
+    """Measurement update with groups, gates and missing groups (see :func:`unscented_correct_into`),
+    sigma points drawn afresh from ``(x, P)``. Returns the number of covariance repairs."""
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, ny - nqy)
+    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
+    for i in range(X.shape[0]):
+        h(X[i], args, Y[i])
+    unscented_correct_into(x, Pu, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates, ws,
+                           x_out, P_out, nu_out, S_out, nis_out, acc_out)
+    return repairs
 
 
 @jit_uncached
@@ -179,17 +410,13 @@ def ukf_predict(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Time update (eqs. (51), (54)-(56)): ``(x, P) -> (x_pred, P_pred, repairs)``.
 
-    ``x`` (nx,), ``P`` (n, n) error-state covariance, ``u`` input passed to ``f``, ``Q`` (n, n)
-    process noise for this step, ``args`` model parameters passed to ``f``.
+    The functional form of :func:`ukf_predict_into` (allocates its workspace and outputs).
     """
-    m = 2 * P.shape[0] + 1
-    X = np.empty((m, x.shape[0]))
-    _, repairs = sigma_points(x, P, nq, c, X)
-    Xp = np.empty_like(X)
-    for i in range(m):
-        f(X[i], u, args, Xp[i])
-    xm, Pp = predicted_moments(Xp, Q, nq, wm, wc)
-    return xm, Pp, repairs
+    nx, n = x.shape[0], P.shape[0]
+    x_out = np.empty(nx)
+    P_out = np.empty((n, n))
+    repairs = ukf_predict_into(x, P, u, Q, f, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
+    return x_out, P_out, repairs
 
 
 @jit_uncached
@@ -209,20 +436,17 @@ def ukf_update_gated(
     present: np.ndarray,
     gates: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Measurement update with groups, gates and missing groups (see :func:`unscented_correct`).
+    """Measurement update with groups, gates and missing groups (see :func:`unscented_correct_into`).
 
-    Returns ``(x_post, P_post, nu, S, nis, accepted, repairs)``.
+    Returns ``(x_post, P_post, nu, S, nis, accepted, repairs)``; the functional form of
+    :func:`ukf_update_into`.
     """
-    m = 2 * P.shape[0] + 1
-    X = np.empty((m, x.shape[0]))
-    P_used, repairs = sigma_points(x, P, nq, c, X)
-    Y = np.empty((m, y.shape[0]))
-    for i in range(m):
-        h(X[i], args, Y[i])
-    xp, Pp, nu, S, nis, acc = unscented_correct(x, P_used, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates)
-    return xp, Pp, nu, S, nis, acc, repairs
-
-
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    my = ny - nqy
+    xo, Po, nu, S, nis, acc = _update_outputs(nx, n, my, present.shape[0])
+    repairs = ukf_update_into(x, P, y, R, h, args, nq, nqy, wm, wc, c, groups, present, gates,
+                              ukf_workspace(nx, n, ny, my), xo, Po, nu, S, nis, acc)
+    return xo, Po, nu, S, nis, acc, repairs
 def ukf_update(
     x: np.ndarray,
     P: np.ndarray,

@@ -163,6 +163,72 @@ def from_matrix_into(R: np.ndarray, out: np.ndarray) -> None:
     out[3] = z * inv
 
 
+# Cyclic Jacobi on the symmetric 4x4 matrix of the quaternion mean: a sweep annihilates each of
+# the 6 off-diagonal entries once; convergence is quadratic, so 3-5 sweeps bring the
+# off-diagonal mass below round-off. Stop when it is below JACOBI_REL_TOL^2 of the whole
+# (squared Frobenius norms); JACOBI_MAX_SWEEPS bounds the loop for a non-finite input.
+JACOBI_REL_TOL = 1e-17
+JACOBI_MAX_SWEEPS = 30
+
+
+@jit
+def symmetric_eig4_into(A: np.ndarray, V: np.ndarray) -> None:
+    """Eigen-decomposition of a symmetric 4x4 ``A`` in place by cyclic Jacobi rotations.
+
+    On return the diagonal of ``A`` holds the eigenvalues (unordered) and the columns of
+    ``V`` (4, 4) the orthonormal eigenvectors. Jacobi is used rather than LAPACK's ``syevd``
+    because for a 4x4 it needs no workspace, no copies and no call overhead: about 24
+    plane rotations of a few dozen flops each. Each rotation zeroes ``A[p, q]`` with the
+    angle of Numerical Recipes' ``jacobi`` (``t = tan``, chosen of modulus <= 1, which keeps
+    the rotation accurate).
+    """
+    for r in range(4):
+        for c in range(4):
+            V[r, c] = 1.0 if r == c else 0.0
+    for _ in range(JACOBI_MAX_SWEEPS):
+        off = 0.0
+        total = 0.0
+        for r in range(4):
+            total += A[r, r] * A[r, r]
+            for c in range(r + 1, 4):
+                off += A[r, c] * A[r, c]
+        total += 2.0 * off
+        if not off > JACOBI_REL_TOL * JACOBI_REL_TOL * total:  # also stops on NaN
+            return
+        for p in range(3):
+            for q in range(p + 1, 4):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                # t = sgn(theta) / (|theta| + sqrt(theta^2 + 1)), the smaller root of
+                # t^2 + 2 theta t - 1 = 0; for a huge theta, t ~ 1 / (2 theta).
+                if abs(theta) > 1e150:
+                    t = 0.5 / theta
+                else:
+                    t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                    if theta < 0.0:
+                        t = -t
+                cs = 1.0 / math.sqrt(t * t + 1.0)
+                sn = t * cs
+                tau = sn / (1.0 + cs)
+                A[p, p] -= t * apq
+                A[q, q] += t * apq
+                A[p, q] = 0.0
+                A[q, p] = 0.0
+                for r in range(4):
+                    if r != p and r != q:
+                        arp, arq = A[r, p], A[r, q]
+                        A[r, p] = arp - sn * (arq + tau * arp)
+                        A[p, r] = A[r, p]
+                        A[r, q] = arq + sn * (arp - tau * arq)
+                        A[q, r] = A[r, q]
+                for r in range(4):
+                    vrp, vrq = V[r, p], V[r, q]
+                    V[r, p] = vrp - sn * (vrq + tau * vrp)
+                    V[r, q] = vrq + sn * (vrp - tau * vrq)
+
+
 @jit
 def weighted_mean_into(qs: np.ndarray, weights: np.ndarray, out: np.ndarray) -> None:
     """Weighted quaternion mean (eq. (14)), Markley's eigenvector method.
@@ -170,7 +236,8 @@ def weighted_mean_into(qs: np.ndarray, weights: np.ndarray, out: np.ndarray) -> 
     ``qs`` (m, 4), ``weights`` (m,). The mean is the unit eigenvector of
     ``A = sum_i w_i q_i q_i^T`` with the largest eigenvalue; ``A`` is unchanged when any
     ``q_i`` changes sign, so the mean does not depend on the signs of the inputs. Of the two
-    eigenvector signs, the one with ``out . qs[0] >= 0`` is returned.
+    eigenvector signs, the one with ``out . qs[0] >= 0`` is returned. The eigenvector comes
+    from :func:`symmetric_eig4_into` (two 4x4 scratch arrays, nothing per sample).
     """
     A = np.zeros((4, 4))
     for i in range(qs.shape[0]):
@@ -182,14 +249,19 @@ def weighted_mean_into(qs: np.ndarray, weights: np.ndarray, out: np.ndarray) -> 
     for r in range(4):
         for c in range(r):
             A[r, c] = A[c, r]
-    _, vecs = np.linalg.eigh(A)  # eigenvalues ascending: the last column is the mean
+    V = np.empty((4, 4))
+    symmetric_eig4_into(A, V)
+    top = 0
+    for r in range(1, 4):
+        if A[r, r] > A[top, top]:
+            top = r
     d = 0.0
     for r in range(4):
-        d += vecs[r, 3] * qs[0, r]
+        d += V[r, top] * qs[0, r]
     sgn = 1.0 if d >= 0.0 else -1.0
     nrm = 0.0
     for r in range(4):
-        nrm += vecs[r, 3] * vecs[r, 3]
+        nrm += V[r, top] * V[r, top]
     inv = sgn / math.sqrt(nrm)
     for r in range(4):
-        out[r] = vecs[r, 3] * inv
+        out[r] = V[r, top] * inv
