@@ -4,8 +4,10 @@
 runs the human-guidance scenario with one estimator in the loop and all four QUKF/EKF
 estimators beside it, prints Table III and the convergence times, and writes
 ``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
-runs the default one. Bad input (a missing file, an invalid configuration) prints one line to stderr and
-exits with status 2.
+runs the default one. ``qukf consistency [--runs N] [--estimator NAME] [--seed S] [--tuning T]
+[--json FILE] [--out DIR]`` measures NEES and NIS over Monte Carlo runs
+(:mod:`qukf.experiments.consistency`). Bad input (a missing file, an invalid configuration)
+prints one line to stderr and exits with status 2.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from qukf.configio import ConfigError
+from qukf.experiments import consistency
 from qukf.experiments.run import (
     DEFAULT_IN_LOOP,
     RUN_ESTIMATORS,
@@ -47,10 +50,12 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
     sim.add_argument("--seed", type=int, help="seed of the run's random generator (overrides the config)")
     sim.add_argument("--in-loop", default=DEFAULT_IN_LOOP,
-                     help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), one of: {', '.join(RUN_ESTIMATORS)}")
+                     help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), "
+                     f"one of: {', '.join(RUN_ESTIMATORS)}")
     sim.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help="output directory")
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sub.add_parser("demo", help=f"simulate the default scenario with {DEFAULT_IN_LOOP} in the loop into {DEFAULT_OUT}/")
+    consistency.add_parser(sub, DEFAULT_OUT)
     return parser
 
 
@@ -92,7 +97,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo}
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
+                                                              "consistency": consistency.command}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -37,6 +37,8 @@ from qukf.configio import ConfigError, positive, require
 Array = NDArray[np.float64]
 Mode = Literal["paper", "coupled"]
 MODES: tuple[Mode, ...] = ("paper", "coupled")
+Tuning = Literal["paper", "consistent"]
+TUNINGS: tuple[Tuning, ...] = ("paper", "consistent")
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -228,6 +230,22 @@ class EstimatorConfig:
         # The sigma-point spread c = alpha^2 (n + kappa) must be > 0 for the 18-dim error state.
         require(18 + self.kappa > 0.0, "kappa", f"must be > -18 (the error-state size), got {self.kappa!r}")
 
+    @staticmethod
+    def tuned(tuning: Tuning, base: EstimatorConfig | None = None) -> EstimatorConfig:
+        """``base`` (default: the defaults) with the noise of the named tuning (:data:`TUNINGS`).
+
+        ``"paper"``: ``base`` itself (Table II for the paper mode, SPEC §7b's starting points
+        for the coupled mode). ``"consistent"``: :data:`CONSISTENT_PAPER` and
+        :data:`CONSISTENT_COUPLED`, chosen so that NEES and NIS match their chi-square
+        statistics on the default scenario (see :mod:`qukf.experiments.consistency`).
+        """
+        cfg = base if base is not None else EstimatorConfig()
+        if tuning == "paper":
+            return cfg
+        if tuning == "consistent":
+            return dataclasses.replace(cfg, paper=CONSISTENT_PAPER, coupled=CONSISTENT_COUPLED)
+        raise ConfigError(f"tuning: must be one of {list(TUNINGS)}, got {tuning!r}")
+
     def noise(self, mode: Mode) -> NoiseConfig:
         """The noise diagonals of ``mode`` ("paper" or "coupled")."""
         if mode == "paper":
@@ -235,3 +253,24 @@ class EstimatorConfig:
         if mode == "coupled":
             return self.coupled
         raise ConfigError(f"mode: must be one of {list(MODES)}, got {mode!r}")
+
+
+# The consistent tuning (EstimatorConfig.tuned("consistent")), for the coupled mode. The truth
+# of the default scenario has no process noise on attitude, position, velocity or rate (the
+# plant is deterministic, the rotor speeds exact): their Q is tiny, only to keep P well
+# conditioned. The wrench is not a random walk but piecewise constant with 1 s raised-cosine
+# ramps; its Q is the scenario's mean squared wrench rate per axis, (1/t_end) int (d tau/dt)^2 dt
+# (a ramp of height h adds pi^2 h^2 / 8 per second of ramp). P0 is the spread of the first
+# measurement (R) for the measured states and small for the velocity and wrench (the system
+# starts at rest, untouched).
+CONSISTENT_KINEMATIC_Q = (1e-8, 1e-8, 1e-8)
+CONSISTENT_COUPLED = CoupledNoiseConfig(
+    q_rot=CONSISTENT_KINEMATIC_Q, q_pos=CONSISTENT_KINEMATIC_Q, q_vel=CONSISTENT_KINEMATIC_Q,
+    q_angvel=CONSISTENT_KINEMATIC_Q, q_force=(0.24, 0.24, 0.076), q_torque=(1e-6, 1e-6, 2.4e-3),
+    p0_pos=(1e-4, 1e-4, 1e-4), p0_vel=(1e-4, 1e-4, 1e-4), p0_angvel=(1e-3, 1e-3, 1e-3),
+    p0_force=(1e-2, 1e-2, 1e-2), p0_torque=(1e-2, 1e-2, 1e-2))
+# The paper mode: the same for the measured states; its velocity model lacks the human force,
+# so q_vel must cover F_h / m_s, and Upsilon keeps Table II's.
+CONSISTENT_PAPER = NoiseConfig(
+    q_rot=CONSISTENT_KINEMATIC_Q, q_pos=CONSISTENT_KINEMATIC_Q, q_angvel=CONSISTENT_KINEMATIC_Q,
+    p0_pos=(1e-4, 1e-4, 1e-4), p0_angvel=(1e-3, 1e-3, 1e-3))
