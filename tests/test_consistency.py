@@ -64,6 +64,19 @@ def test_error_states_invert_boxplus(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(cs.error_states(x_true, x_hat), e, atol=EXACT_TOL)
 
 
+def test_the_initial_estimate_is_drawn_from_p0(rng: np.random.Generator) -> None:
+    config = short_config()
+    x = np.r_[qt.from_rotvec([0.1, -0.2, 0.3]), 1, 2, 3, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03, np.zeros(6)]
+    for name in cs.CONSISTENCY_ESTIMATORS:
+        probe = make_estimator(name, model_params(config.plant), config.estimator, x)
+        x_model, P0 = probe.x, probe.P
+        e = np.array([cs.error_states(x_model[None, :],
+                                      cs.model_truth(cs.initial_estimate(x_model, P0, probe.args, rng)[None, :],
+                                                     probe.args))[0] for _ in range(STEPS)])
+        nees = cs.normalised_squares(e, np.broadcast_to(P0, (STEPS, *P0.shape)))
+        assert np.mean(nees) == pytest.approx(P0.shape[0], rel=NEES_MEAN_REL_TOL)
+
+
 def test_the_streams_are_the_closed_loops_own_measurements() -> None:
     """Measuring the recorded truth with the noise of Generator(seed) gives exactly what the
     closed loop measured with that seed: the Monte Carlo runs see the loop's sensor model."""

@@ -4,8 +4,11 @@ The truth is simulated once: the default human-guidance scenario flown with the 
 the loop (:class:`~qukf.sim.loop.TruthEstimator`), so every run follows the same trajectory.
 Each of ``N`` runs then draws fresh sensor noise from its own seeded generator,
 ``numpy.random.default_rng([seed, run])``, measures the recorded truth with it (SPEC §5:
-attitude, position, rate, and the input rebuilt from the rotor speeds) and runs one estimator
-on that stream, started from its first measurement as in ``qukf simulate``.
+attitude, position, rate, and the input rebuilt from the rotor speeds, exactly as the closed
+loop does with that generator) and runs one estimator on that stream. As the test requires
+(Bar-Shalom et al., §5.4.2), the initial estimate is drawn from the filter's own prior,
+``x_true(0) ⊕ e`` with ``e ~ N(0, P0)`` (the same generator, after the sensor noise): its
+``P0`` is then the covariance of its initial error.
 
 Per time step ``k >= 1`` and run ``i`` (Bar-Shalom, Li, Kirubarajan, *Estimation with
 Applications to Tracking and Navigation*, §5.4):
@@ -45,7 +48,8 @@ from tqdm import tqdm
 from qukf import quaternion as qt
 from qukf._jit import jit
 from qukf.configio import ConfigError
-from qukf.estimators import initial_state_from_measurement, make_estimator, parse_name
+from qukf.estimators import make_estimator, parse_name
+from qukf.estimators.wrench import wrench_of
 from qukf.experiments.run import RunConfig, load_run_config, model_params
 from qukf.models.params import TUNINGS, EstimatorConfig, Tuning
 from qukf.models.transport import (
@@ -137,15 +141,23 @@ class RunStatistics:
     health: dict[str, Any]
 
 
-def run_estimator(name: str, config: RunConfig, x_true_model: Array, wrench_true: Array, ys: Array,
-                  us: Array) -> RunStatistics:
-    """Run ``name`` on one stream (started from ``ys[0]``) and score it against the truth.
+def initial_estimate(x_true_model: Array, P0: Array, args: Array, rng: np.random.Generator) -> Array:
+    """A physical initial estimate (19,) drawn around the true model state (19,): ``x ⊕ e``,
+    ``e ~ N(0, P0)`` (18,), so that the filter's ``P0`` is the initial error's covariance."""
+    e = np.linalg.cholesky(P0) @ rng.standard_normal(NE)
+    x = np.concatenate([qt.boxplus(x_true_model[0:4], e[0:3]), x_true_model[4:] + e[3:]])
+    return np.concatenate([x[:13], wrench_of(x, args)])
 
-    ``x_true_model`` (N, 19) true states in the estimator's model layout, ``wrench_true``
-    (N, 6) the true wrench, ``ys`` (N, 10), ``us`` (N, 4): ``us[k - 1]`` acts over step k.
+
+def run_estimator(name: str, config: RunConfig, x0: Array, x_true_model: Array, ys: Array,
+                  us: Array) -> RunStatistics:
+    """Run ``name`` from the physical initial state ``x0`` (19,) on one stream and score it.
+
+    ``x_true_model`` (N, 19) true states in the estimator's model layout, ``ys`` (N, 10),
+    ``us`` (N, 4): ``us[k - 1]`` acts over step k.
     """
     n = ys.shape[0]
-    est = make_estimator(name, model_params(config.plant), config.estimator, initial_state_from_measurement(ys[0]))
+    est = make_estimator(name, model_params(config.plant), config.estimator, x0)
     xs, Ps = np.empty((n, 19)), np.empty((n, NE, NE))
     nus, Ss = np.full((n, NR), np.nan), np.full((n, NR, NR), np.nan)
     Ss[0] = np.eye(NR)
@@ -251,11 +263,14 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
     x_phys = true_physical_states(truth)
     probe = make_estimator(estimator, model_params(cfg.plant), cfg.estimator, x_phys[0])
     x_model = model_truth(x_phys, probe.args)
+    P0 = probe.P
     sums = {k: np.zeros(x_phys.shape[0]) for k in (*STATISTICS, *BLOCKS)}
     healths = []
     for i in tqdm(range(runs), disable=not progress, desc="consistency", unit="run"):
-        ys, us = draw_stream(truth, cfg, np.random.default_rng([seed, i]))
-        r = run_estimator(estimator, cfg, x_model, truth.wrench_true, ys, us)
+        rng = np.random.default_rng([seed, i])
+        ys, us = draw_stream(truth, cfg, rng)
+        x0 = initial_estimate(x_model[0], P0, probe.args, rng)
+        r = run_estimator(estimator, cfg, x0, x_model, ys, us)
         for k in STATISTICS:
             sums[k] += getattr(r, k)
         for b in BLOCKS:

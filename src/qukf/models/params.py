@@ -255,22 +255,31 @@ class EstimatorConfig:
         raise ConfigError(f"mode: must be one of {list(MODES)}, got {mode!r}")
 
 
-# The consistent tuning (EstimatorConfig.tuned("consistent")), for the coupled mode. The truth
-# of the default scenario has no process noise on attitude, position, velocity or rate (the
-# plant is deterministic, the rotor speeds exact): their Q is tiny, only to keep P well
-# conditioned. The wrench is not a random walk but piecewise constant with 1 s raised-cosine
-# ramps; its Q is the scenario's mean squared wrench rate per axis, (1/t_end) int (d tau/dt)^2 dt
-# (a ramp of height h adds pi^2 h^2 / 8 per second of ramp). P0 is the spread of the first
-# measurement (R) for the measured states and small for the velocity and wrench (the system
-# starts at rest, untouched).
+# The consistent tuning (EstimatorConfig.tuned("consistent")), calibrated on the default
+# scenario with `qukf consistency` (50 runs, seed 0) so that the time-averaged NEES of the full
+# state and of the wrench come out near their dimensions (18 and 6); the README gives the
+# numbers. Step by step it cannot be consistent there: the truth has no process noise, so any
+# Q > 0 makes the filter conservative where the wrench is steady, while the wrench's 1 s ramps
+# are far from a random walk and make it overconfident there.
+#
+# Coupled mode: the truth's attitude, position, velocity and rate follow the model exactly (the
+# plant is deterministic, the rotor speeds exact), so their Q is tiny, only to keep P well
+# conditioned. The wrench's Q is 0.3 times the scenario's mean squared wrench rate per axis,
+# (1/t_end) int (d tau/dt)^2 dt, where a raised-cosine ramp of height h adds pi^2 h^2 / 8 per
+# second of ramp (x, y: 0.24 N^2/s, z: 0.076 N^2/s; M_z: 2.4e-3 (N m)^2/s, M_x, M_y: none).
+# P0 is R for the measured states (the filter starts from a measurement) and small for the
+# velocity and the wrench (the system starts at rest, untouched).
 CONSISTENT_KINEMATIC_Q = (1e-8, 1e-8, 1e-8)
 CONSISTENT_COUPLED = CoupledNoiseConfig(
     q_rot=CONSISTENT_KINEMATIC_Q, q_pos=CONSISTENT_KINEMATIC_Q, q_vel=CONSISTENT_KINEMATIC_Q,
-    q_angvel=CONSISTENT_KINEMATIC_Q, q_force=(0.24, 0.24, 0.076), q_torque=(1e-6, 1e-6, 2.4e-3),
+    q_angvel=CONSISTENT_KINEMATIC_Q,
+    q_force=(0.072, 0.072, 0.0228), q_torque=(3e-7, 3e-7, 7.2e-4),
     p0_pos=(1e-4, 1e-4, 1e-4), p0_vel=(1e-4, 1e-4, 1e-4), p0_angvel=(1e-3, 1e-3, 1e-3),
     p0_force=(1e-2, 1e-2, 1e-2), p0_torque=(1e-2, 1e-2, 1e-2))
-# The paper mode: the same for the measured states; its velocity model lacks the human force,
-# so q_vel must cover F_h / m_s, and Upsilon keeps Table II's.
+# Paper mode: its velocity and rate models lack the human wrench, so their Q must stay large
+# enough to cover it; Table II's Q divided by 10 balances the two, with the same P0 as above
+# for the measured states.
 CONSISTENT_PAPER = NoiseConfig(
-    q_rot=CONSISTENT_KINEMATIC_Q, q_pos=CONSISTENT_KINEMATIC_Q, q_angvel=CONSISTENT_KINEMATIC_Q,
+    q_rot=(1e-5, 1e-5, 1e-5), q_pos=(1e-5, 1e-5, 1e-5), q_vel=(1e-2, 1e-2, 1e-2), q_angvel=(1e-4, 1e-4, 1e-4),
+    q_force=(1e-3, 1e-3, 1e-3), q_torque=(1e-3, 1e-3, 1e-3),
     p0_pos=(1e-4, 1e-4, 1e-4), p0_angvel=(1e-3, 1e-3, 1e-3))
