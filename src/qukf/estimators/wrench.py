@@ -24,6 +24,7 @@ Faults (SPEC §10; tuned by :class:`~qukf.models.params.FaultConfig`, ``config.f
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any, Literal
 
 import numpy as np
@@ -235,8 +236,9 @@ class WrenchEstimator:
         self._last_u: Array | None = None
         self._T = params.T
         self._step = 0  # predict calls so far: the time index of the innovations below
-        # The position innovations (3,) of the current streak of rejections, with their steps.
-        self._streak: list[tuple[int, Array]] = []
+        # The position innovations (3,) of the current streak of rejections, with their steps
+        # (the last reset_after of them: all that a reset looks at).
+        self._streak: deque[tuple[int, Array]] = deque(maxlen=max(self._reset_after, 1))
         self._skipped = 0
         self._missing = np.zeros(len(GROUP_NAMES), dtype=np.int64)
         self._resets = np.zeros(len(GROUP_NAMES), dtype=np.int64)
@@ -303,7 +305,7 @@ class WrenchEstimator:
 
     def _track_position_streak(self, present: NDArray[np.bool_]) -> None:
         """Keep the innovations of the position group's current streak of rejections."""
-        if not present[POSITION]:
+        if self._reset_after == 0 or not present[POSITION]:
             return
         f = self._filter
         if f.accepted[POSITION]:

@@ -76,7 +76,8 @@ DEFAULT_ESTIMATOR = "qukf-coupled"
 CONSISTENCY_ESTIMATORS = ("qukf-paper", "qukf-coupled")
 CONFIDENCE = 0.95
 STATISTICS: dict[str, int] = {"nees_full": NE, "nees_wrench": NW, "nis": NR}  # name -> dof
-# The blocks of the error state, for the diagnostic NEES per block (3 dof each).
+# The blocks of the error state, for the diagnostic NEES per block (3 dof each); "force" and
+# "torque" are the wrench states: Upsilon's halves in the paper mode.
 BLOCKS: dict[str, slice] = {"attitude": E_ROT, "position": E_R, "velocity": E_V, "rate": E_OMEGA,
                             "force": slice(12, 15), "torque": slice(15, 18)}
 DPI = 110
