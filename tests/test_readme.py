@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 
@@ -23,7 +24,7 @@ def test_readme_example_runs(index: int) -> None:
 TOML_BLOCKS = re.findall(r"```toml\n(.*?)```", (REPO / "README.md").read_text(), flags=re.S)
 
 
-def test_readme_config_and_scenario_examples_load(tmp_path) -> None:  # noqa: ANN001
+def test_readme_config_and_scenario_examples_load(tmp_path: Path) -> None:
     from qukf.experiments.run import load_run_config
     from qukf.sim.scenario import load_scenario
 

@@ -106,7 +106,7 @@ def smooth(err: Array, t: Array, window_s: float) -> Array:
     """Centred moving average of ``err`` (N,) over ``window_s`` (s); unchanged if shorter than 2 samples."""
     if t.size < 2:
         return err
-    n = int(round(window_s / float(t[1] - t[0])))
+    n = round(window_s / float(t[1] - t[0]))
     if n < 2:
         return err
     kernel = np.ones(n) / n
