@@ -33,8 +33,9 @@ SEED = 0
 @pytest.fixture(scope="module")
 def default_run() -> tuple[SimResult, dict]:
     config = RunConfig(seed=SEED)
-    result, wall_s = run_scenario(config, default_scenario(), "qukf-coupled", progress=False)
-    return result, build_metrics(result, config, wall_s)
+    health: dict = {}
+    result, wall_s = run_scenario(config, default_scenario(), "qukf-coupled", progress=False, health_out=health)
+    return result, build_metrics(result, config, wall_s, health)
 
 
 def test_coupled_qukf_accuracy_on_the_default_scenario(default_run: tuple[SimResult, dict]) -> None:
@@ -96,6 +97,7 @@ def test_outputs_have_the_documented_layout(default_run: tuple[SimResult, dict],
                                    "Fx", "Fy", "Fz", "Mx", "My", "Mz"]
         assert {"Fx", "Fy", "Fz", "Mz", "mean"} <= set(f["t_c"])
         assert f["update_us_median"] > 0.0
+        assert set(f["health"]) >= {"rejected", "resets", "repairs", "skipped"}
     table = (tmp_path / "table.md").read_text()
     assert "| Mx (N m) |" in table and "| attitude (deg) |" in table
     with np.load(tmp_path / "timeseries.npz") as z:

@@ -70,8 +70,9 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
     except ConfigError as exc:
         raise BadInput(f"--seed: {exc}") from None
     scenario = scenario_or_default(scenario_path)
-    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress)
-    metrics = build_metrics(result, config, wall_s)
+    health: dict[str, dict[str, Any]] = {}
+    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health)
+    metrics = build_metrics(result, config, wall_s, health)
     paths = write_outputs(result, metrics, out_dir)
     return result, metrics, paths
 

@@ -105,16 +105,23 @@ def scenario_or_default(path: str | Path | None) -> Scenario:
 
 
 def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_IN_LOOP,
-                 progress: bool = True) -> tuple[SimResult, float]:
+                 progress: bool = True,
+                 health_out: dict[str, dict[str, Any]] | None = None) -> tuple[SimResult, float]:
     """Simulate with ``in_loop`` feeding the controllers and every QUKF/EKF beside it.
 
-    Returns the result and the wall time (s) of the simulation.
+    Returns the result and the wall time (s) of the simulation. ``health_out``, if given,
+    receives each filter's fault counters (gate rejections, resets, repairs, skipped samples).
     """
     loop_est = make_run_estimator(in_loop, config)
     beside = tuple(make_run_estimator(n, config) for n in ESTIMATOR_NAMES if n != in_loop)
     t0 = time.perf_counter()
     result = simulate(config, scenario, loop_est, beside, progress=progress)
-    return result, time.perf_counter() - t0
+    wall_s = time.perf_counter() - t0
+    if health_out is not None:
+        for est in (loop_est, *beside):
+            if isinstance(est, InitFromFirstMeasurement) and est.filter is not None:
+                health_out[est.name] = est.filter.health
+    return result, wall_s
 
 
 def _jsonable(v: Any) -> Any:
@@ -138,16 +145,22 @@ def score(ts: Mapping[str, Array], names: list[str]) -> dict[str, dict[str, Any]
     return out
 
 
-def build_metrics(result: SimResult, config: RunConfig, wall_s: float) -> dict[str, Any]:
-    """Everything ``qukf simulate`` prints, in the ``metrics.json`` layout of the README."""
+def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
+                  health: Mapping[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Everything ``qukf simulate`` prints, in the ``metrics.json`` layout of the README;
+    ``health`` (optional, from :func:`run_scenario`) adds each filter's fault counters."""
     ts = result.to_arrays()
     names = [n for n in ESTIMATOR_NAMES if n in result.estimates]
+    filters = score(ts, names)
+    for name, h in (health or {}).items():
+        if name in filters:
+            filters[name]["health"] = h
     return {
         "seed": config.seed,
         "in_loop": result.in_loop,
         "version": qukf.__version__,
         "config": to_mapping(config),
-        "filters": score(ts, names),
+        "filters": filters,
         "closed_loop": {
             "tracking_rms_m": result.tracking_error_rms_m(),
             "peak_rotor_thrust_n": result.peak_rotor_thrust_n(),
