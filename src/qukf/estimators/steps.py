@@ -13,11 +13,12 @@ them like any kernel. The algorithm itself lives in the shared array-only kernel
 :func:`~qukf.filters.ekf_core.ekf_correct_into`); ``tests/test_steps.py`` checks that these
 steps equal the generic ones to round-off.
 
-Each step comes in the two calling conventions of the cores: ``*_into`` (a workspace and
-output arrays; what the filter wrappers call) and the functional form (allocates and returns;
-the signature of the generic step without the function arguments). The pairs are registered
-with :func:`qukf.filters.base.register_bound_steps`, so a filter given the functional pair as
-``bound_steps`` runs the ``*_into`` one.
+Each step comes in the two calling conventions of the cores: ``*_checked`` (a workspace and
+output arrays, behind the filter wrapper's input checks, with its gate counts: what the
+wrappers call) and the functional form (allocates and returns; the signature of the generic
+step without the function arguments). The pairs are registered with
+:func:`qukf.filters.base.register_bound_steps`, so a filter given the functional pair as
+``bound_steps`` runs the ``*_checked`` one.
 """
 
 from __future__ import annotations
@@ -26,8 +27,20 @@ import numpy as np
 
 from qukf._jit import jit
 from qukf.filters.base import register_bound_steps
+from qukf.filters.checks import (
+    MEASUREMENT_OK,
+    NOT_FINITE,
+    all_finite,
+    prepare_measurement,
+    settle_functional_predict,
+    settle_functional_update,
+    y_groups,
+)
+from qukf.filters.ekf_core import Workspace as EKFWorkspace
 from qukf.filters.ekf_core import ekf_correct_into, ekf_covariance_predict_into, ekf_views, ekf_workspace
+from qukf.filters.gating import tally_gates
 from qukf.filters.manifold import state_boxminus
+from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
     predicted_moments_into,
     sigma_points_into,
@@ -39,10 +52,12 @@ from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_
 
 
 @jit
-def qukf_predict_into(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
-                      wm: np.ndarray, wc: np.ndarray, c: float, ws: np.ndarray, x_out: np.ndarray,
-                      P_out: np.ndarray) -> int:
-    """:func:`qukf.filters.ukf_core.ukf_predict_into` with ``f = f_transport``."""
+def qukf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
+                         wm: np.ndarray, wc: np.ndarray, c: float, ws: UKFWorkspace, x_out: np.ndarray,
+                         P_out: np.ndarray) -> int:
+    """:func:`qukf.filters.ukf_core.ukf_predict_checked` with ``f = f_transport``."""
+    if not all_finite(u):
+        return NOT_FINITE
     nx, n = x.shape[0], P.shape[0]
     L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
@@ -53,25 +68,33 @@ def qukf_predict_into(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray
 
 
 @jit
-def qukf_update_into(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
-                     nqy: int, wm: np.ndarray, wc: np.ndarray, c: float, groups: np.ndarray, present: np.ndarray,
-                     gates: np.ndarray, ws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray, nu_out: np.ndarray,
-                     S_out: np.ndarray, nis_out: np.ndarray, acc_out: np.ndarray) -> int:
-    """:func:`qukf.filters.ukf_core.ukf_update_into` with ``h = h_pose_rate``."""
+def qukf_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
+                        nqy: int, wm: np.ndarray, wc: np.ndarray, c: float, groups: np.ndarray, present: np.ndarray,
+                        gates: np.ndarray, y_group: np.ndarray, tol: float, y_work: np.ndarray, ws: UKFWorkspace,
+                        x_out: np.ndarray, P_out: np.ndarray, nu_out: np.ndarray, S_out: np.ndarray,
+                        nis_out: np.ndarray, acc_out: np.ndarray, rejected: np.ndarray,
+                        consecutive: np.ndarray) -> int:
+    """:func:`qukf.filters.ukf_core.ukf_update_checked` with ``h = h_pose_rate``."""
+    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    if status != MEASUREMENT_OK:
+        return status
     nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
     L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, ny - nqy)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
     for i in range(X.shape[0]):
         h_pose_rate(X[i], args, Y[i])
-    unscented_correct_into(x, Pu, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates, ws,
+    unscented_correct_into(x, Pu, X, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
                            x_out, P_out, nu_out, S_out, nis_out, acc_out)
+    tally_gates(present, acc_out, rejected, consecutive)
     return repairs
 
 
 @jit
-def ekf_predict_into(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
-                     ws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
-    """:func:`qukf.filters.ekf_core.ekf_predict_into` with ``f = f_transport``, ``F_jac = F_transport``."""
+def ekf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
+                        ws: EKFWorkspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`qukf.filters.ekf_core.ekf_predict_checked` with ``f = f_transport``, ``F_jac = F_transport``."""
+    if not all_finite(u):
+        return NOT_FINITE
     F = ekf_views(ws, P.shape[0], 0, 0)[0]
     f_transport(x, u, args, x_out)
     F_transport(x, u, args, F)
@@ -79,19 +102,25 @@ def ekf_predict_into(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray,
 
 
 @jit
-def ekf_update_into(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
-                    nqy: int, groups: np.ndarray, present: np.ndarray, gates: np.ndarray, ws: np.ndarray,
-                    x_out: np.ndarray, P_out: np.ndarray, nu_out: np.ndarray, S_out: np.ndarray,
-                    nis_out: np.ndarray, acc_out: np.ndarray) -> int:
-    """:func:`qukf.filters.ekf_core.ekf_update_into` with ``h = h_pose_rate``, ``H_jac = H_pose_rate``."""
+def ekf_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
+                       nqy: int, groups: np.ndarray, present: np.ndarray, gates: np.ndarray, y_group: np.ndarray,
+                       tol: float, y_work: np.ndarray, ws: EKFWorkspace, x_out: np.ndarray, P_out: np.ndarray,
+                       nu_out: np.ndarray, S_out: np.ndarray, nis_out: np.ndarray, acc_out: np.ndarray,
+                       rejected: np.ndarray, consecutive: np.ndarray) -> int:
+    """:func:`qukf.filters.ekf_core.ekf_update_checked` with ``h = h_pose_rate``, ``H_jac = H_pose_rate``."""
+    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    if status != MEASUREMENT_OK:
+        return status
     ny = y.shape[0]
     views = ekf_views(ws, P.shape[0], ny, ny - nqy)
-    yh, H = views[5], views[6]
+    yh, H = views[16], views[4]
     h_pose_rate(x, args, yh)
     H_pose_rate(x, args, H)
-    state_boxminus(y, yh, nqy, nu_out)
-    return ekf_correct_into(x, P, nu_out, H, R, nq, groups, present, gates, ws, x_out, P_out, S_out, nis_out,
-                            acc_out)
+    state_boxminus(y_work, yh, nqy, nu_out)
+    repairs = ekf_correct_into(x, P, nu_out, H, R, nq, groups, present, gates, ws, x_out, P_out, S_out, nis_out,
+                               acc_out)
+    tally_gates(present, acc_out, rejected, consecutive)
+    return repairs
 
 
 @jit
@@ -100,8 +129,8 @@ def qukf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, arg
     """:func:`qukf.filters.ukf_core.ukf_predict` with ``f = f_transport``."""
     nx, n = x.shape[0], P.shape[0]
     x_out, P_out = np.empty(nx), np.empty((n, n))
-    repairs = qukf_predict_into(x, P, u, Q, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
-    return x_out, P_out, repairs
+    status = qukf_predict_checked(x, P, u, Q, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
+    return x_out, P_out, settle_functional_predict(status)
 
 
 @jit
@@ -114,9 +143,11 @@ def qukf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args
     my, G = ny - nqy, present.shape[0]
     x_out, P_out, nu, S, nis = np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
     acc = np.zeros(G, dtype=np.bool_)
-    repairs = qukf_update_into(x, P, y, R, args, nq, nqy, wm, wc, c, groups, present, gates,
-                               ukf_workspace(nx, n, ny, my), x_out, P_out, nu, S, nis, acc)
-    return x_out, P_out, nu, S, nis, acc, repairs
+    status = qukf_update_checked(x, P, y, R, args, nq, nqy, wm, wc, c, groups, present, gates,
+                                 y_groups(groups, nqy, ny), np.inf, np.empty(ny), ukf_workspace(nx, n, ny, my),
+                                 x_out, P_out, nu, S, nis, acc, np.zeros(G, dtype=np.int64),
+                                 np.zeros(G, dtype=np.int64))
+    return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
 
 
 @jit
@@ -125,8 +156,8 @@ def ekf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args
     """:func:`qukf.filters.ekf_core.ekf_predict` with ``f = f_transport``, ``F_jac = F_transport``."""
     n = P.shape[0]
     x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
-    repairs = ekf_predict_into(x, P, u, Q, args, nq, ekf_workspace(n, 0, 0), x_out, P_out)
-    return x_out, P_out, repairs
+    status = ekf_predict_checked(x, P, u, Q, args, nq, ekf_workspace(n, 0, 0), x_out, P_out)
+    return x_out, P_out, settle_functional_predict(status)
 
 
 @jit
@@ -138,10 +169,11 @@ def ekf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args:
     my, G = ny - nqy, present.shape[0]
     x_out, P_out, nu, S, nis = np.empty(x.shape[0]), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
     acc = np.zeros(G, dtype=np.bool_)
-    repairs = ekf_update_into(x, P, y, R, args, nq, nqy, groups, present, gates, ekf_workspace(n, ny, my),
-                              x_out, P_out, nu, S, nis, acc)
-    return x_out, P_out, nu, S, nis, acc, repairs
+    status = ekf_update_checked(x, P, y, R, args, nq, nqy, groups, present, gates, y_groups(groups, nqy, ny), np.inf,
+                                np.empty(ny), ekf_workspace(n, ny, my), x_out, P_out, nu, S, nis, acc,
+                                np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64))
+    return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
 
 
-register_bound_steps((qukf_predict, qukf_update), (qukf_predict_into, qukf_update_into))
-register_bound_steps((ekf_predict, ekf_update), (ekf_predict_into, ekf_update_into))
+register_bound_steps((qukf_predict, qukf_update), (qukf_predict_checked, qukf_update_checked))
+register_bound_steps((ekf_predict, ekf_update), (ekf_predict_checked, ekf_update_checked))

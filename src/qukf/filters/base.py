@@ -11,11 +11,11 @@ base class does the rest once, the same way for both:
   ``y`` (``None``) means prediction only;
 * it counts covariance repairs, rejected groups and skipped samples.
 
-The hot path is lean: the per-sample checks run compiled (:mod:`qukf.filters.checks`) and
-report a status that is turned into the same errors; the steps write into a workspace and
-into the new ``x``, ``P`` (the only arrays allocated per step), and the last update's
-innovation, ``S``, NIS and acceptances into buffers of the filter, which the properties hand
-out as copies.
+The hot path is lean: each ``predict`` and ``update`` is one compiled call (a "checked" step:
+the per-sample checks of :mod:`qukf.filters.checks`, the step, the gate counts) whose status
+is turned into the same errors and counts as before; the step writes into a workspace and into
+the new ``x``, ``P`` (the only arrays allocated per step), and the last update's innovation,
+``S``, NIS and acceptances into buffers of the filter, which the properties hand out as copies.
 """
 
 from __future__ import annotations
@@ -26,8 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, MEASUREMENT_NOT_FINITE, all_finite, prepare_measurement
-from qukf.filters.gating import tally_gates
+from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, y_groups
 
 Array = NDArray[np.float64]
 EMPTY = np.zeros(0)
@@ -158,7 +157,7 @@ class ManifoldFilter:
         self.n_groups = n_groups
         self._all_present = np.ones(n_groups, dtype=np.bool_)
         # The group of each number of y: quaternion block b is residual 3b..3b+2.
-        self._y_group = np.r_[np.repeat(g[: 3 * nqy : 3], 4), g[3 * nqy :]].astype(np.int64)
+        self._y_group = y_groups(g, nqy, my + nqy)
         self._ny = my + nqy
         self._y = np.empty(self._ny)  # the measurement as the step sees it (prepare_measurement)
         self._nu = np.zeros(my)
@@ -172,13 +171,16 @@ class ManifoldFilter:
         self.skipped = 0
 
     # --- the two steps the filters implement --------------------------------------------
-    def _predict_into(self, u: Array, x_out: Array, P_out: Array) -> int:
-        """Write the prediction from ``(self.x, self.P)`` into ``x_out``, ``P_out``; return repairs."""
+    def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
+        """Write the prediction from ``(self.x, self.P)`` into ``x_out``, ``P_out``; return the
+        repairs, or :data:`~qukf.filters.checks.NOT_FINITE` for a non-finite ``u``."""
         raise NotImplementedError
 
-    def _update_into(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
-        """Write the posterior into ``x_out``, ``P_out`` and the innovation, ``S``, NIS and
-        acceptances into ``self._nu``, ``self._S``, ``self._nis``, ``self._accepted``; return repairs."""
+    def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
+        """Check ``y`` into ``self._y`` and, if it passes, write the posterior into ``x_out``,
+        ``P_out``, the innovation, ``S``, NIS and acceptances into ``self._nu``, ``self._S``,
+        ``self._nis``, ``self._accepted``, and count the gates; return the repairs or a
+        negative status of :mod:`qukf.filters.checks`."""
         raise NotImplementedError
 
     # --- the last update's diagnostics ---------------------------------------------------
@@ -208,16 +210,16 @@ class ManifoldFilter:
         ua = EMPTY if u is None else np.asarray(u, dtype=np.float64)
         if ua.ndim != 1:
             raise FilterInputError(f"u must be a flat array, got shape {ua.shape}")
-        if not all_finite(ua):
+        x_out = np.empty(self.x.shape[0])
+        P_out = np.empty(self.P.shape)
+        status = self._predict_checked(ua, x_out, P_out)
+        if status < 0:  # NOT_FINITE, the only refusal
             if self.strict:
                 raise FilterInputError("u must be finite")
             self.skipped += 1
             return
-        x_out = np.empty(self.x.shape[0])
-        P_out = np.empty(self.P.shape)
-        repairs = self._predict_into(ua, x_out, P_out)
         self.x, self.P = x_out, P_out
-        self.repairs += repairs
+        self.repairs += status
 
     def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
         """Correct ``(x, P)`` with the measurement ``y`` (ny,), quaternion blocks first.
@@ -241,22 +243,20 @@ class ManifoldFilter:
             pres = np.array(present, dtype=np.bool_)
             if pres.shape != (self.n_groups,):
                 raise FilterInputError(f"present must be {self.n_groups} booleans, one per group, got {pres}")
-        status = prepare_measurement(ya, pres, self._y_group, self.nqy, QUATERNION_NORM_TOLERANCE, self._y)
-        if status != 0:
-            if status == MEASUREMENT_NOT_FINITE:
+        x_out = np.empty(self.x.shape[0])
+        P_out = np.empty(self.P.shape)
+        status = self._update_checked(ya, pres, x_out, P_out)
+        if status < 0:
+            if status == NOT_FINITE:
                 if self.strict:
                     raise FilterInputError("y must be finite in its present groups")
                 self.skipped += 1
                 return
             if status == MEASUREMENT_NONE_PRESENT:
                 return
-            b = status - 1
+            b = bad_quaternion_block(status)
             nrm = float(np.linalg.norm(ya[4 * b : 4 * b + 4]))
             raise FilterInputError(f"y[{4 * b}:{4 * b + 4}] must be a unit quaternion, its norm is {nrm:.6g}")
-        x_out = np.empty(self.x.shape[0])
-        P_out = np.empty(self.P.shape)
-        repairs = self._update_into(self._y, pres, x_out, P_out)
         self.x, self.P = x_out, P_out
         self._updated = True
-        self.repairs += repairs
-        tally_gates(pres, self._accepted, self.rejected, self.consecutive_rejections)
+        self.repairs += status

@@ -5,6 +5,10 @@ with NumPy calls these checks cost more than a compiled filter step (each ``np.a
 microseconds of call overhead); here they run in one compiled pass that reports a status
 code, and the wrapper turns a code into the same :class:`~qukf.filters.base.FilterInputError`
 (or skipped-sample count) as before. Nothing here raises.
+
+The filters run these checks inside their compiled "checked" steps (``*_checked`` in
+:mod:`qukf.filters.ukf_core`, :mod:`qukf.filters.ekf_core` and :mod:`qukf.estimators.steps`):
+check, step and gate counting in one call from Python, whose status says what happened.
 """
 
 from __future__ import annotations
@@ -15,11 +19,17 @@ import numpy as np
 
 from qukf._jit import jit
 
-# Status codes of prepare_measurement; a positive code b + 1 names the quaternion block b
-# whose norm is off.
+# Status codes of the checks, and of the checked steps (which return the number of covariance
+# repairs, >= 0, when they ran). BAD_QUATERNION_BLOCK - b names quaternion block b of y.
 MEASUREMENT_OK = 0
-MEASUREMENT_NOT_FINITE = -1
+NOT_FINITE = -1
 MEASUREMENT_NONE_PRESENT = -2
+BAD_QUATERNION_BLOCK = -3
+
+
+def bad_quaternion_block(status: int) -> int:
+    """The block ``b`` that the status ``BAD_QUATERNION_BLOCK - b`` names."""
+    return BAD_QUATERNION_BLOCK - status
 
 
 @jit
@@ -40,10 +50,10 @@ def prepare_measurement(y: np.ndarray, present: np.ndarray, y_group: np.ndarray,
     holds; ``y_group`` (ny,) the group of each number of ``y``. In order, as the checks are
     documented in :meth:`~qukf.filters.base.ManifoldFilter.update`:
 
-    1. a non-finite value in a present group: :data:`MEASUREMENT_NOT_FINITE`;
+    1. a non-finite value in a present group: :data:`NOT_FINITE`;
     2. no group present: :data:`MEASUREMENT_NONE_PRESENT`;
-    3. a present quaternion block whose norm differs from 1 by more than ``tol``: ``b + 1``
-       for block ``b``;
+    3. a present quaternion block whose norm differs from 1 by more than ``tol``:
+       ``BAD_QUATERNION_BLOCK - b`` for block ``b``;
     4. otherwise :data:`MEASUREMENT_OK`, and ``out`` holds ``y`` with absent values set to 0,
        absent quaternion blocks set to the identity (placeholders, never used) and present
        ones renormalised.
@@ -52,7 +62,7 @@ def prepare_measurement(y: np.ndarray, present: np.ndarray, y_group: np.ndarray,
     for j in range(ny):
         if present[y_group[j]]:
             if not np.isfinite(y[j]):
-                return MEASUREMENT_NOT_FINITE
+                return NOT_FINITE
             out[j] = y[j]
         else:
             out[j] = 0.0
@@ -69,7 +79,48 @@ def prepare_measurement(y: np.ndarray, present: np.ndarray, y_group: np.ndarray,
             continue
         nrm = math.sqrt(out[o] * out[o] + out[o + 1] * out[o + 1] + out[o + 2] * out[o + 2] + out[o + 3] * out[o + 3])
         if not abs(nrm - 1.0) <= tol:
-            return b + 1
+            return BAD_QUATERNION_BLOCK - b
         for i in range(4):
             out[o + i] = out[o + i] / nrm
     return MEASUREMENT_OK
+
+
+@jit
+def y_groups(groups: np.ndarray, nqy: int, ny: int) -> np.ndarray:
+    """The group (ny,) of each number of a measurement ``y`` from the group (my,) of each
+    residual dimension: quaternion block ``b`` (4 numbers) is residual ``3b .. 3b+2``."""
+    out = np.empty(ny, dtype=np.int64)
+    for b in range(nqy):
+        for i in range(4):
+            out[4 * b + i] = groups[3 * b]
+    for j in range(ny - 4 * nqy):
+        out[4 * nqy + j] = groups[3 * nqy + j]
+    return out
+
+
+@jit
+def settle_functional_update(status: int, x: np.ndarray, P: np.ndarray, x_out: np.ndarray, P_out: np.ndarray,
+                             nu: np.ndarray, S: np.ndarray, nis: np.ndarray, accepted: np.ndarray) -> int:
+    """The outcome of a checked update for the functional (allocating) forms: the repairs, or,
+    when no group is present, the prior in ``x_out``, ``P_out`` with NaN ``nu``, ``S``, ``nis``
+    and nothing accepted (0 repairs). A non-finite present value raises ``ValueError``."""
+    if status == NOT_FINITE:
+        raise ValueError("y must be finite in its present groups")
+    if status != MEASUREMENT_NONE_PRESENT:
+        return status
+    x_out[:] = x
+    P_out[:, :] = P
+    nu[:] = np.nan
+    S[:, :] = np.nan
+    nis[:] = np.nan
+    accepted[:] = False
+    return 0
+
+
+@jit
+def settle_functional_predict(status: int) -> int:
+    """The repairs of a checked prediction for the functional forms (``ValueError`` for a
+    non-finite input)."""
+    if status == NOT_FINITE:
+        raise ValueError("u must be finite")
+    return status

@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.filters.base import ManifoldFilter, inplace_bound_steps
-from qukf.filters.ekf_core import ekf_predict_into, ekf_update_into, ekf_workspace
+from qukf.filters.base import QUATERNION_NORM_TOLERANCE, ManifoldFilter, inplace_bound_steps
+from qukf.filters.ekf_core import ekf_predict_checked, ekf_update_checked, ekf_workspace
 
 Array = NDArray[np.float64]
 
@@ -70,8 +70,8 @@ class EKF(ManifoldFilter):
         self.f_args = np.asarray(f_args, dtype=np.float64)
         self.h_args = np.asarray(h_args, dtype=np.float64)
         self._compiled = all(is_compiled(g) for g in (f, h, F_jac, H_jac))
-        self._predict = ekf_predict_into if self._compiled else python_version(ekf_predict_into)
-        self._update = ekf_update_into if self._compiled else python_version(ekf_update_into)
+        self._predict = ekf_predict_checked if self._compiled else python_version(ekf_predict_checked)
+        self._update = ekf_update_checked if self._compiled else python_version(ekf_update_checked)
 
     @classmethod
     def from_inplace(cls, *args: Any, **kwargs: Any) -> EKF:
@@ -89,18 +89,20 @@ class EKF(ManifoldFilter):
         """
         return self._compiled
 
-    def _predict_into(self, u: Array, x_out: Array, P_out: Array) -> int:
+    def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self._ws,  # type: ignore[no-any-return]
                                   x_out, P_out)
         return self._predict(self.x, self.P, u, self.Q, self.f, self.F_jac, self.f_args, self.nq,  # type: ignore[no-any-return]
                              self._ws, x_out, P_out)
 
-    def _update_into(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
+    def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                                  self.groups, present, self.gates, self._ws, x_out, P_out, self._nu, self._S,
-                                  self._nis, self._accepted)
+                                  self.groups, present, self.gates, self._y_group, QUATERNION_NORM_TOLERANCE,
+                                  self._y, self._ws, x_out, P_out, self._nu, self._S, self._nis, self._accepted,
+                                  self.rejected, self.consecutive_rejections)
         return self._update(self.x, self.P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
-                            self.nqy, self.groups, present, self.gates, self._ws, x_out, P_out, self._nu,
-                            self._S, self._nis, self._accepted)
+                            self.nqy, self.groups, present, self.gates, self._y_group, QUATERNION_NORM_TOLERANCE,
+                            self._y, self._ws, x_out, P_out, self._nu, self._S, self._nis, self._accepted,
+                            self.rejected, self.consecutive_rejections)

@@ -29,23 +29,32 @@ the same source runs through :func:`qukf._jit.python_version`.
 
 Structure (as in :mod:`qukf.filters.ukf_core`): the linear algebra lives in array-only kernels
 cached on disk (:func:`ekf_covariance_predict_into`, :func:`ekf_correct_into`) that write into
-a flat workspace (:func:`ekf_workspace`, :func:`ekf_views`) and output arrays; the two steps
-that call the model functions (:func:`ekf_predict_into`, :func:`ekf_update_into`) are thin and
-compiled per process without a disk cache (:func:`qukf._jit.jit_uncached`: numba records
+a workspace (:func:`ekf_workspace`, :func:`ekf_views`) and output arrays; the two steps
+that call the model functions (:func:`ekf_predict_checked`, :func:`ekf_update_checked`, which
+include the filter wrapper's per-sample checks and gate counts) are thin and compiled per
+process without a disk cache (:func:`qukf._jit.jit_uncached`: numba records
 function arguments by identity, so such an entry is never hit by a later process). The
 functional forms (:func:`ekf_predict`, :func:`ekf_update_gated`, :func:`ekf_correct`,
 :func:`ekf_covariance_predict`) allocate and call them.
 
-The products skip the zero entries of the Jacobians (:func:`qukf.filters.linalg.sandwich_into`):
-``F`` is mostly identity and zero blocks and ``H`` a selection, so ``F P F^T`` costs a fraction
-of a dense product, exactly.
+The matrix products go to BLAS through ``np.dot`` with ``out`` arrays: at 18 x 18 a dense
+product there is faster than a loop that skips the zeros of the sparse Jacobians.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from qukf._jit import jit, jit_uncached
+from qukf._jit import is_compiled, jit, jit_uncached, python_version
+from qukf.filters.checks import (
+    MEASUREMENT_OK,
+    NOT_FINITE,
+    all_finite,
+    prepare_measurement,
+    settle_functional_predict,
+    settle_functional_update,
+    y_groups,
+)
 from qukf.filters.covariance import factor_or_repair
 from qukf.filters.gating import (
     count_used,
@@ -53,76 +62,63 @@ from qukf.filters.gating import (
     gather_used,
     gather_used_rows,
     gather_used_vector,
+    tally_gates,
 )
-from qukf.filters.linalg import (
-    lu_solve_into,
-    sandwich_into,
-    sparse_matmul_into,
-    symmetrize_inplace,
-    take_view,
-    transpose_into,
-)
+from qukf.filters.linalg import lu_solve_into, symmetric_sum_into
 from qukf.filters.manifold import state_boxminus, state_boxplus
 
-
-@jit
-def ekf_workspace(n: int, ny: int, my: int) -> np.ndarray:
-    """The flat float64 scratch of one EKF, (size,): see :func:`ekf_views` for its layout."""
-    return np.zeros(5 * n * n + 6 * my * n + 3 * my * my + 2 * my + ny)
+Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @jit
-def ekf_views(ws: np.ndarray, n: int, ny: int, my: int) -> tuple[
+def ekf_workspace(n: int, ny: int, my: int) -> Workspace:
+    """The scratch of one EKF: see :func:`ekf_views` for its layout (one 2-D buffer per row
+    width, as :func:`qukf.filters.ukf_core.ukf_workspace`, and one flat buffer)."""
+    return (np.zeros((4 * n + 5 * my, n)), np.zeros((2 * my, my)), np.zeros((my, 1)),
+            np.zeros(my * my + 2 * n * my + my + ny))
+
+
+@jit
+def ekf_views(ws: Workspace, n: int, ny: int, my: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
         np.ndarray]:
     """The named scratch arrays inside a workspace of :func:`ekf_workspace` (views, no copies).
 
-    Returns ``(F, T1, T2, L, A, yh, H, HP, Pxy, Ag, Su, Ru, KT, K, Hu, gb, nuu)``: ``F`` (n, n)
-    the Jacobian of ``f``, ``T1, T2`` (n, n) product scratch, ``L`` (n, n) a Cholesky factor,
-    ``A`` (n, n) ``I - K H``; ``yh`` (ny,) predicted measurement, ``H``, ``HP`` (my, n) the
-    Jacobian of ``h`` and ``H P``, ``Pxy`` (n, my) ``P H^T``, ``Ag, Su, Ru`` (my, my) gate block,
-    used ``S`` and ``R``, ``KT`` (my, n) the gain transposed, ``K`` (n, my), ``Hu`` (my, n) used
-    rows of ``H``, ``gb`` (my, 1) gate right-hand side, ``nuu`` (my,) used innovation.
+    Returns ``(F, T1, T2, L, H, HP, KT, Cu, Hu, Ag, Su, Rf, Nf, Wf, gb, nuu, yh)``: ``F`` (n, n)
+    the Jacobian of ``f``, ``T1, T2`` (n, n) product scratch, ``L`` (n, n) a Cholesky factor;
+    ``H``, ``HP`` (my, n) the Jacobian of ``h`` and ``H P``; ``KT``, ``Cu``, ``Hu`` (my, n) the
+    gain transposed, the used rows of ``H P`` and of ``H``; ``Ag``, ``Su`` (my, my) gate block and
+    used ``S``; flat ``Rf`` (my * my,), ``Nf``, ``Wf`` (n * my,) for the matrices whose shape
+    depends on how many dimensions are used (reshaped there, so they stay contiguous for
+    BLAS); ``gb`` (my, 1) gate right-hand side, ``nuu`` (my,) used innovation, ``yh`` (ny,)
+    predicted measurement.
     """
-    o = 0
-    F, o = take_view(ws, o, n, n)
-    T1, o = take_view(ws, o, n, n)
-    T2, o = take_view(ws, o, n, n)
-    L, o = take_view(ws, o, n, n)
-    A, o = take_view(ws, o, n, n)
-    H, o = take_view(ws, o, my, n)
-    HP, o = take_view(ws, o, my, n)
-    Pxy, o = take_view(ws, o, n, my)
-    Ag, o = take_view(ws, o, my, my)
-    Su, o = take_view(ws, o, my, my)
-    Ru, o = take_view(ws, o, my, my)
-    KT, o = take_view(ws, o, my, n)
-    K, o = take_view(ws, o, n, my)
-    Hu, o = take_view(ws, o, my, n)
-    gb, o = take_view(ws, o, my, 1)
-    nuu = ws[o : o + my]
-    o += my
-    yh = ws[o : o + ny]  # last, so that ny = 0 leaves every other view where it is
-    o += ny
-    if o > ws.shape[0]:
-        raise ValueError("workspace too small: make it with ekf_workspace(n, ny, my)")
-    return F, T1, T2, L, A, yh, H, HP, Pxy, Ag, Su, Ru, KT, K, Hu, gb, nuu
+    Wn, Wmy, W1, v = ws
+    F, T1, T2, L = Wn[0:n], Wn[n : 2 * n], Wn[2 * n : 3 * n], Wn[3 * n : 4 * n]
+    o = 4 * n
+    H, HP, KT = Wn[o : o + my], Wn[o + my : o + 2 * my], Wn[o + 2 * my : o + 3 * my]
+    Cu, Hu = Wn[o + 3 * my : o + 4 * my], Wn[o + 4 * my : o + 5 * my]
+    Ag, Su = Wmy[0:my], Wmy[my : 2 * my]
+    gb = W1[0:my]
+    o = my * my
+    Rf, Nf, Wf = v[0:o], v[o : o + n * my], v[o + n * my : o + 2 * n * my]
+    o += 2 * n * my
+    nuu, yh = v[o : o + my], v[o + my : o + my + ny]
+    return F, T1, T2, L, H, HP, KT, Cu, Hu, Ag, Su, Rf, Nf, Wf, gb, nuu, yh
 
 
 @jit
-def ekf_covariance_predict_into(P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws: np.ndarray,
+def ekf_covariance_predict_into(P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws: Workspace,
                                 P_out: np.ndarray) -> int:
     """``P_out = F P F^T + Q`` (n, n), symmetrised and repaired if it is not positive definite;
     returns the number of repairs. ``ws`` a workspace of :func:`ekf_workspace` (its ``F`` view
     may be the ``F`` given)."""
     n = P.shape[0]
-    _, T1, T2, L, _, _, _, _, _, _, _, _, _, _, _, _, _ = ekf_views(ws, n, 0, 0)
-    sandwich_into(F, P, T1, T2, P_out)
-    for i in range(n):
-        for j in range(n):
-            P_out[i, j] += Q[i, j]
-    symmetrize_inplace(P_out)
+    _, T1, _, L, _, _, _, _, _, _, _, _, _, _, _, _, _ = ekf_views(ws, n, 0, 0)
+    np.dot(F, P, T1)
+    np.dot(T1, F.T, P_out)
+    symmetric_sum_into(P_out, Q, 1.0, P_out)
     return factor_or_repair(P_out, L)
 
 
@@ -137,7 +133,7 @@ def ekf_correct_into(
     groups: np.ndarray,
     present: np.ndarray,
     gates: np.ndarray,
-    ws: np.ndarray,
+    ws: Workspace,
     x_out: np.ndarray,
     P_out: np.ndarray,
     S_out: np.ndarray,
@@ -147,29 +143,29 @@ def ekf_correct_into(
     """The Kalman correction for an innovation ``nu`` (m,); returns the number of repairs.
 
     ``H`` (m, n) the error-state measurement Jacobian, ``R`` (m, m), ``ws`` a workspace of
-    :func:`ekf_workspace`. ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x <- x ⊕ K nu``, Joseph
-    form ``P_post = (I - K H) P (I - K H)^T + K R K^T``, on the residual dimensions whose
-    group is present and passes its gate (:func:`qukf.filters.gating.gate_groups_into`).
-    Writes ``x_out``, ``P_out``, ``S_out`` (that of the full measurement), ``nis_out`` and
+    :func:`ekf_workspace` (its ``H`` view may be the ``H`` given). ``S = H P H^T + R``,
+    ``K = P H^T S^-1``, ``x <- x ⊕ K nu``, Joseph form
+    ``P_post = (I - K H) P (I - K H)^T + K R K^T``, on the residual dimensions whose group is
+    present and passes its gate (:func:`qukf.filters.gating.gate_groups_into`). Writes
+    ``x_out``, ``P_out``, ``S_out`` (that of the full measurement), ``nis_out`` and
     ``acc_out``. Should the used ``S`` be exactly singular, nothing is applied and every
     group counts as rejected.
+
+    The Joseph form is evaluated as ``M + (K R - M H^T) K^T`` with ``M = P - K H P``: the
+    same sum, expanded, in four matrix products.
     """
     n, m = P.shape[0], nu.shape[0]
-    _, T1, T2, L, A, _, _, HP, Pxy, Ag, Su, Ru, KT, K, Hu, gb, nuu = ekf_views(ws, n, 0, m)
-    sparse_matmul_into(H, P, HP)
-    transpose_into(HP, Pxy)  # P H^T, P being symmetric
-    sparse_matmul_into(H, Pxy, S_out)
-    for i in range(m):
-        for j in range(m):
-            S_out[i, j] += R[i, j]
-    symmetrize_inplace(S_out)
+    _, T1, T2, L, _, HP, KT, Cu, Hu, Ag, Su, Rf, Nf, Wf, gb, nuu, _ = ekf_views(ws, n, 0, m)
+    np.dot(H, P, HP)
+    np.dot(HP, H.T, S_out)
+    symmetric_sum_into(S_out, R, 1.0, S_out)
     gate_groups_into(nu, S_out, groups, present, gates, Ag, gb, nis_out, acc_out)
     k = count_used(groups, acc_out)
     if k > 0:
         Sk, Kt = Su[:k, :k], KT[:k]
         gather_used(S_out, groups, acc_out, Sk)
-        gather_used_rows(HP, groups, acc_out, Kt)  # (P H^T)^T = H P
-        # K^T = S_u^-1 (P H_u^T)^T, a solve with S rather than an explicit inverse.
+        gather_used_rows(HP, groups, acc_out, Kt)  # (P H_u^T)^T = H_u P
+        # K^T = S_u^-1 H_u P, a solve with S rather than an explicit inverse.
         if not lu_solve_into(Sk, Kt):
             for g in range(acc_out.shape[0]):
                 acc_out[g] = False
@@ -178,37 +174,37 @@ def ekf_correct_into(
         x_out[:] = x
         P_out[:, :] = P
         return 0
-    Kt, Kk, Hk, Rk = KT[:k], K[:, :k], Hu[:k], Ru[:k, :k]
-    transpose_into(Kt, Kk)
+    Kt, HPk, Hk = KT[:k], Cu[:k], Hu[:k]
+    Rk = Rf[: k * k].reshape((k, k))
+    Nk = Nf[: n * k].reshape((n, k))
+    Wk = Wf[: n * k].reshape((n, k))
+    gather_used_rows(HP, groups, acc_out, HPk)
     gather_used_rows(H, groups, acc_out, Hk)
     gather_used(R, groups, acc_out, Rk)
     gather_used_vector(nu, groups, acc_out, nuu)
-    dx = T1[0]  # scratch row (n,): T1 is free until the Joseph products below
-    for i in range(n):
-        s = 0.0
-        for l in range(k):
-            s += Kk[i, l] * nuu[l]
-        dx[i] = s
+    dx = T2[0]  # scratch row (n,): T2 is free until the last product below
+    dx[:] = 0.0
+    for l in range(k):
+        a = nuu[l]
+        for i in range(n):
+            dx[i] += a * Kt[l, i]
     state_boxplus(x, dx, nq, x_out)
-    # A = I - K H_u, row by row: A[i, :] = e_i - sum_l K[i, l] H_u[l, :].
+    np.dot(Kt.T, HPk, T1)  # K H_u P
     for i in range(n):
         for j in range(n):
-            A[i, j] = 1.0 if i == j else 0.0
-        for l in range(k):
-            a = Kk[i, l]
-            if a != 0.0:
-                for j in range(n):
-                    A[i, j] -= a * Hk[l, j]
-    sandwich_into(A, P, T1, T2, P_out)  # (I - K H) P (I - K H)^T
-    # K R K^T into T1, with Pxy and HP (no longer needed) as the product scratch.
-    sandwich_into(Kk, Rk, Pxy[:, :k], HP[:k], T1)
+            T1[i, j] = P[i, j] - T1[i, j]  # M = (I - K H_u) P
+    np.dot(T1, Hk.T, Nk)  # M H_u^T
+    np.dot(Kt.T, Rk, Wk)  # K R_u
     for i in range(n):
-        for j in range(n):
-            P_out[i, j] += T1[i, j]
-    symmetrize_inplace(P_out)
+        for j in range(k):
+            Wk[i, j] -= Nk[i, j]
+    np.dot(Wk, Kt, T2)  # (K R_u - M H_u^T) K^T
+    symmetric_sum_into(T1, T2, 1.0, P_out)
     return factor_or_repair(P_out, L)
+
+
 @jit_uncached
-def ekf_predict_into(
+def ekf_predict_checked(
     x: np.ndarray,
     P: np.ndarray,
     u: np.ndarray,
@@ -217,18 +213,21 @@ def ekf_predict_into(
     F_jac,  # its error-state Jacobian F_jac(x, u, args, out)
     args: np.ndarray,
     nq: int,
-    ws: np.ndarray,
+    ws: Workspace,
     x_out: np.ndarray,
     P_out: np.ndarray,
 ) -> int:
-    """Time update: ``x_out = f(x, u)``, ``P_out = F P F^T + Q``; returns the number of repairs.
+    """Time update: ``x_out = f(x, u)``, ``P_out = F P F^T + Q``.
 
     ``x`` (nx,) with ``nq`` leading quaternion blocks, ``P`` (n, n) error-state covariance,
     ``u`` the input passed to ``f`` and ``F_jac``, ``Q`` (n, n) process noise for this step,
     ``args`` the model parameters, ``ws`` a workspace of :func:`ekf_workspace`. ``nq`` is
     unused by the arithmetic (the model's ``f`` handles the manifold) and kept for a
-    signature parallel to the UKF core's.
+    signature parallel to the UKF core's. Returns the number of repairs, or
+    :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``.
     """
+    if not all_finite(u):
+        return NOT_FINITE
     F = ekf_views(ws, P.shape[0], 0, 0)[0]
     f(x, u, args, x_out)
     F_jac(x, u, args, F)
@@ -236,7 +235,7 @@ def ekf_predict_into(
 
 
 @jit_uncached
-def ekf_update_into(
+def ekf_update_checked(
     x: np.ndarray,
     P: np.ndarray,
     y: np.ndarray,
@@ -249,28 +248,40 @@ def ekf_update_into(
     groups: np.ndarray,
     present: np.ndarray,
     gates: np.ndarray,
-    ws: np.ndarray,
+    y_group: np.ndarray,
+    tol: float,
+    y_work: np.ndarray,
+    ws: Workspace,
     x_out: np.ndarray,
     P_out: np.ndarray,
     nu_out: np.ndarray,
     S_out: np.ndarray,
     nis_out: np.ndarray,
     acc_out: np.ndarray,
+    rejected: np.ndarray,
+    consecutive: np.ndarray,
 ) -> int:
-    """Measurement update with groups, gates and missing groups; returns the number of repairs.
+    """Measurement update with groups, gates and missing groups, behind the filter's
+    measurement check (as :func:`qukf.filters.ukf_core.ukf_update_checked`).
 
     ``y`` (ny,) begins with ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``.
     Writes the posterior, the innovation ``nu_out = y ⊖ h(x)`` (my,), ``S_out = H P H^T + R``
-    (my, my) of the full measurement, ``nis_out`` and ``acc_out`` (G,).
+    (my, my) of the full measurement, ``nis_out`` and ``acc_out`` (G,), and counts the gates;
+    returns the number of repairs or a negative status of :mod:`qukf.filters.checks`.
     """
+    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    if status != MEASUREMENT_OK:
+        return status
     ny = y.shape[0]
     views = ekf_views(ws, P.shape[0], ny, ny - nqy)
-    yh, H = views[5], views[6]
+    yh, H = views[16], views[4]
     h(x, args, yh)
     H_jac(x, args, H)
-    state_boxminus(y, yh, nqy, nu_out)
-    return ekf_correct_into(x, P, nu_out, H, R, nq, groups, present, gates, ws, x_out, P_out, S_out, nis_out,
-                            acc_out)
+    state_boxminus(y_work, yh, nqy, nu_out)
+    repairs = ekf_correct_into(x, P, nu_out, H, R, nq, groups, present, gates, ws, x_out, P_out, S_out, nis_out,
+                               acc_out)
+    tally_gates(present, acc_out, rejected, consecutive)
+    return repairs
 
 
 @jit
@@ -303,7 +314,6 @@ def ekf_correct(
     return x_out, P_out, S, nis, acc, repairs
 
 
-@jit_uncached
 def ekf_predict(
     x: np.ndarray,
     P: np.ndarray,
@@ -315,15 +325,15 @@ def ekf_predict(
     nq: int,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Time update: ``(x, P) -> (f(x, u), F P F^T + Q, repairs)``; the functional form of
-    :func:`ekf_predict_into`."""
+    :func:`ekf_predict_checked` (compiled when ``f`` and ``F_jac`` are numba functions). A
+    non-finite ``u`` raises ``ValueError``."""
     n = P.shape[0]
-    x_out = np.empty(x.shape[0])
-    P_out = np.empty((n, n))
-    repairs = ekf_predict_into(x, P, u, Q, f, F_jac, args, nq, ekf_workspace(n, 0, 0), x_out, P_out)
-    return x_out, P_out, repairs
+    x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
+    step = ekf_predict_checked if is_compiled(f) and is_compiled(F_jac) else python_version(ekf_predict_checked)
+    status = step(x, P, u, Q, f, F_jac, args, nq, ekf_workspace(n, 0, 0), x_out, P_out)
+    return x_out, P_out, settle_functional_predict(status)
 
 
-@jit_uncached
 def ekf_update_gated(
     x: np.ndarray,
     P: np.ndarray,
@@ -339,7 +349,7 @@ def ekf_update_gated(
     gates: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Measurement update with groups, gates and missing groups; the functional form of
-    :func:`ekf_update_into`.
+    :func:`ekf_update_checked` (see :func:`qukf.filters.ukf_core.ukf_update_gated`).
 
     Returns ``(x_post, P_post, nu, S, nis, accepted, repairs)``.
     """
@@ -347,6 +357,8 @@ def ekf_update_gated(
     my, G = ny - nqy, present.shape[0]
     x_out, P_out, nu, S, nis = np.empty(x.shape[0]), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
     acc = np.zeros(G, dtype=np.bool_)
-    repairs = ekf_update_into(x, P, y, R, h, H_jac, args, nq, nqy, groups, present, gates,
-                              ekf_workspace(n, ny, my), x_out, P_out, nu, S, nis, acc)
-    return x_out, P_out, nu, S, nis, acc, repairs
+    step = ekf_update_checked if is_compiled(h) and is_compiled(H_jac) else python_version(ekf_update_checked)
+    status = step(x, P, y, R, h, H_jac, args, nq, nqy, groups, present, gates, y_groups(groups, nqy, ny), np.inf,
+                  np.empty(ny), ekf_workspace(n, ny, my), x_out, P_out, nu, S, nis, acc,
+                  np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64))
+    return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)

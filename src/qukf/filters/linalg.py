@@ -3,9 +3,8 @@
 The filters work on matrices of a few tens of rows (18 x 18 covariances, 9 x 9 innovation
 covariances, 37 sigma points). At that size LAPACK through numba costs more in copies,
 workspace allocation and call overhead than in arithmetic, so the factorisations and solves
-are written out here; they allocate nothing. The one product large enough for BLAS to win, the
-weighted Gram matrix of the sigma-point residuals (see :func:`scale_rows_into`), calls it
-through ``np.dot`` with an ``out`` array.
+are written out here; they allocate nothing. Matrix products, where BLAS wins already at
+this size, go to ``np.dot`` with an ``out`` array (see :func:`scale_rows_into`).
 
 Conventions: ``*_into`` functions write their result into their last arguments and never
 allocate; inputs are not modified unless the docstring says "in place". Loops are ordered so
@@ -21,13 +20,6 @@ import math
 import numpy as np
 
 from qukf._jit import jit
-
-
-@jit
-def take_view(ws: np.ndarray, o: int, rows: int, cols: int) -> tuple[np.ndarray, int]:
-    """``ws[o : o + rows * cols]`` of a flat workspace as a C-contiguous (rows, cols) view, and
-    the offset after it."""
-    return ws[o : o + rows * cols].reshape((rows, cols)), o + rows * cols
 
 
 @jit
@@ -103,56 +95,20 @@ def lu_solve_into(A: np.ndarray, B: np.ndarray) -> bool:
 
 
 @jit
-def symmetrize_inplace(P: np.ndarray) -> None:
-    """``P <- (P + P^T) / 2`` in place: removes the round-off asymmetry that would make
-    Cholesky fail."""
-    n = P.shape[0]
+def symmetric_sum_into(A: np.ndarray, B: np.ndarray, s: float, out: np.ndarray) -> None:
+    """``out = (C + C^T) / 2`` with ``C = A + s B`` (n, n), in one pass; ``out`` may be ``A``.
+
+    The covariance updates ``P + Q`` and ``P - K Pxy^T`` each end with a symmetrisation, which
+    removes the round-off asymmetry that would make Cholesky fail; fused, they read each pair
+    ``(i, j), (j, i)`` once. ``s`` is ``+1`` or ``-1`` (exact).
+    """
+    n = A.shape[0]
     for i in range(n):
+        out[i, i] = A[i, i] + s * B[i, i]
         for j in range(i + 1, n):
-            a = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = a
-            P[j, i] = a
-
-
-@jit
-def transpose_into(A: np.ndarray, out: np.ndarray) -> None:
-    """``out = A^T``; ``A`` (p, q), ``out`` (q, p)."""
-    for i in range(A.shape[0]):
-        for j in range(A.shape[1]):
-            out[j, i] = A[i, j]
-
-
-@jit
-def sparse_matmul_into(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
-    """``out = A B`` for ``A`` (p, q), ``B`` (q, r), skipping the zero entries of ``A``.
-
-    Row ``i`` of the product is accumulated as ``sum_k A[i, k] B[k, :]``, one contiguous
-    ``axpy`` per nonzero ``A[i, k]``. Exact for any ``A``; fast when ``A`` is sparse, as the
-    models' Jacobians are (mostly identity and zero blocks). A zero ``A[i, k]`` contributes
-    nothing even where ``B[k, :]`` is not finite (exact arithmetic, not IEEE's ``0 * inf``).
-    """
-    p, q = A.shape
-    r = B.shape[1]
-    for i in range(p):
-        for j in range(r):
-            out[i, j] = 0.0
-        for k in range(q):
-            a = A[i, k]
-            if a != 0.0:
-                for j in range(r):
-                    out[i, j] += a * B[k, j]
-
-
-@jit
-def sandwich_into(A: np.ndarray, B: np.ndarray, AB: np.ndarray, ABt: np.ndarray, out: np.ndarray) -> None:
-    """``out = A B A^T`` for a symmetric ``B`` (q, q) and ``A`` (p, q), skipping zeros of ``A``.
-
-    ``AB`` (p, q) and ``ABt`` (q, p) are scratch. Uses ``A (A B)^T = A B^T A^T``, which is
-    ``A B A^T`` because ``B`` is symmetric, so both products run along rows.
-    """
-    sparse_matmul_into(A, B, AB)
-    transpose_into(AB, ABt)
-    sparse_matmul_into(A, ABt, out)
+            a = 0.5 * ((A[i, j] + s * B[i, j]) + (A[j, i] + s * B[j, i]))
+            out[i, j] = a
+            out[j, i] = a
 
 
 @jit

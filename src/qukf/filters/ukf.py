@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.filters.base import EMPTY, FilterInputError, ManifoldFilter, inplace_bound_steps
-from qukf.filters.ukf_core import ukf_predict_into, ukf_update_into, ukf_weights, ukf_workspace
+from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, FilterInputError, ManifoldFilter, inplace_bound_steps
+from qukf.filters.ukf_core import ukf_predict_checked, ukf_update_checked, ukf_weights, ukf_workspace
 
 Array = NDArray[np.float64]
 
@@ -135,8 +135,8 @@ class UKF(ManifoldFilter):
         self.f, self.h = f, h
         self.f_args, self.h_args = f_args, h_args
         self._compiled = is_compiled(f) and is_compiled(h)
-        self._predict = ukf_predict_into if self._compiled else python_version(ukf_predict_into)
-        self._update = ukf_update_into if self._compiled else python_version(ukf_update_into)
+        self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
+        self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
         self._bound = None if bound is None else inplace_bound_steps(bound)
         self._ws = ukf_workspace(self.x.shape[0], n, self._ny, self.R.shape[0])
 
@@ -148,18 +148,20 @@ class UKF(ManifoldFilter):
         """
         return self._compiled
 
-    def _predict_into(self, u: Array, x_out: Array, P_out: Array) -> int:
+    def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.wm,  # type: ignore[no-any-return]
                                   self.wc, self.c, self._ws, x_out, P_out)
         return self._predict(self.x, self.P, u, self.Q, self.f, self.f_args, self.nq, self.wm,  # type: ignore[no-any-return]
                              self.wc, self.c, self._ws, x_out, P_out)
 
-    def _update_into(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
+    def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                                  self.wm, self.wc, self.c, self.groups, present, self.gates, self._ws,
-                                  x_out, P_out, self._nu, self._S, self._nis, self._accepted)
+                                  self.wm, self.wc, self.c, self.groups, present, self.gates, self._y_group,
+                                  QUATERNION_NORM_TOLERANCE, self._y, self._ws, x_out, P_out, self._nu, self._S,
+                                  self._nis, self._accepted, self.rejected, self.consecutive_rejections)
         return self._update(self.x, self.P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                            self.wm, self.wc, self.c, self.groups, present, self.gates, self._ws,
-                            x_out, P_out, self._nu, self._S, self._nis, self._accepted)
+                            self.wm, self.wc, self.c, self.groups, present, self.gates, self._y_group,
+                            QUATERNION_NORM_TOLERANCE, self._y, self._ws, x_out, P_out, self._nu, self._S,
+                            self._nis, self._accepted, self.rejected, self.consecutive_rejections)

@@ -22,15 +22,17 @@ Structure, for speed and for numba's cache:
 
 * the arithmetic lives in array-only kernels that numba caches on disk
   (:func:`sigma_points_into`, :func:`predicted_moments_into`, :func:`unscented_correct_into`);
-* they write into a caller-provided flat workspace (:func:`ukf_workspace`, carved into views
-  by :func:`ukf_views`) and output arrays, so a step allocates nothing per sigma point, and
+* they write into a caller-provided workspace (:func:`ukf_workspace`, named views by
+  :func:`ukf_views`) and output arrays, so a step allocates nothing per sigma point, and
   the filter wrapper allocates only the new ``x`` and ``P`` per step;
-* the two steps that call the model functions (:func:`ukf_predict_into`,
-  :func:`ukf_update_into`) are thin and compiled per process (:func:`qukf._jit.jit_uncached`).
+* the two steps that call the model functions (:func:`ukf_predict_checked`,
+  :func:`ukf_update_checked`) are thin and compiled per process (:func:`qukf._jit.jit_uncached`),
+  and include the filter wrapper's per-sample checks and gate counts
+  (:mod:`qukf.filters.checks`), so that one ``predict`` or ``update`` is one call from Python.
   A model can bind its own functions into equally thin, cacheable steps by writing the same
   few lines with its functions called by name (:mod:`qukf.estimators.steps`);
 * :func:`ukf_predict`, :func:`ukf_update_gated`, :func:`ukf_update` and the other
-  functional forms allocate a workspace and their outputs and call the ``*_into`` forms:
+  functional forms allocate a workspace and their outputs and call the same kernels:
   one implementation, two calling conventions.
 
 Covariance health (SPEC §10): every returned covariance is symmetrised; a covariance whose
@@ -48,6 +50,15 @@ import math
 import numpy as np
 
 from qukf._jit import is_compiled, jit, jit_uncached, python_version
+from qukf.filters.checks import (
+    MEASUREMENT_OK,
+    NOT_FINITE,
+    all_finite,
+    prepare_measurement,
+    settle_functional_predict,
+    settle_functional_update,
+    y_groups,
+)
 from qukf.filters.covariance import factor_or_repair
 from qukf.filters.gating import (
     count_used,
@@ -55,8 +66,9 @@ from qukf.filters.gating import (
     gather_used,
     gather_used_rows,
     gather_used_vector,
+    tally_gates,
 )
-from qukf.filters.linalg import lu_solve_into, scale_rows_into, symmetrize_inplace, take_view
+from qukf.filters.linalg import lu_solve_into, scale_rows_into, symmetric_sum_into
 from qukf.filters.manifold import state_boxminus, state_boxplus, state_mean
 
 
@@ -77,21 +89,26 @@ def ukf_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[np.nda
     return wm, wc, c
 
 
+Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
 @jit
-def ukf_workspace(nx: int, n: int, ny: int, my: int) -> np.ndarray:
-    """The flat float64 scratch of one filter, (size,): see :func:`ukf_views` for its layout.
+def ukf_workspace(nx: int, n: int, ny: int, my: int) -> Workspace:
+    """The scratch of one filter: see :func:`ukf_views` for its layout.
 
     ``nx``, ``n``: state and error-state sizes; ``ny``, ``my``: measurement and residual sizes
-    (0, 0 for a workspace that only predicts). About 26 kB for the 19-state transport model.
+    (0, 0 for a workspace that only predicts). One 2-D buffer per row width (``n``, ``nx``,
+    ``ny``, ``my``, 1) and one flat buffer, so that every matrix view is a slice of whole rows:
+    C-contiguous, as BLAS wants it, and made without ``reshape`` (which costs a call into
+    numba's runtime per view). About 26 kB for the 19-state transport model.
     """
     m = 2 * n + 1
-    prefix = 3 * n * n + 2 * m * nx + 2 * m * n + n
-    suffix = m * ny + 2 * m * my + n * my + 2 * my * my + 2 * my * n + my + ny + my
-    return np.zeros(prefix + suffix)
+    return (np.zeros((3 * n + 2 * m + 2 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
+            np.zeros((2 * m + n + 2 * my, my)), np.zeros((my, 1)), np.zeros(n + ny + my))
 
 
 @jit
-def ukf_views(ws: np.ndarray, nx: int, n: int, ny: int, my: int) -> tuple[
+def ukf_views(ws: Workspace, nx: int, n: int, ny: int, my: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
         np.ndarray, np.ndarray, np.ndarray]:
@@ -104,35 +121,22 @@ def ukf_views(ws: np.ndarray, nx: int, n: int, ny: int, my: int) -> tuple[
     ``h``; ``Dy, Dwy`` (m, my) measurement residuals, weighted; ``Pxy`` (n, my); ``Ag, Su``
     (my, my) gate block and used innovation covariance; ``KT, Cu`` (my, n) the gain and the
     cross-covariance, transposed; ``gb`` (my, 1) gate right-hand side; ``ym`` (ny,) predicted
-    measurement; ``nuu`` (my,) used innovation. The predict-only views come first, so
-    ``ny = my = 0`` gives the same ones.
+    measurement; ``nuu`` (my,) used innovation.
     """
     m = 2 * n + 1
-    o = 0
-    L, o = take_view(ws, o, n, n)
-    Pu, o = take_view(ws, o, n, n)
-    T, o = take_view(ws, o, n, n)
-    X, o = take_view(ws, o, m, nx)
-    Xp, o = take_view(ws, o, m, nx)
-    D, o = take_view(ws, o, m, n)
-    Dw, o = take_view(ws, o, m, n)
-    d = ws[o : o + n]
-    o += n
-    Y, o = take_view(ws, o, m, ny)
-    Dy, o = take_view(ws, o, m, my)
-    Dwy, o = take_view(ws, o, m, my)
-    Pxy, o = take_view(ws, o, n, my)
-    Ag, o = take_view(ws, o, my, my)
-    Su, o = take_view(ws, o, my, my)
-    KT, o = take_view(ws, o, my, n)
-    Cu, o = take_view(ws, o, my, n)
-    gb, o = take_view(ws, o, my, 1)
-    ym = ws[o : o + ny]
-    o += ny
-    nuu = ws[o : o + my]
-    o += my
-    if o > ws.shape[0]:
-        raise ValueError("workspace too small: make it with ukf_workspace(nx, n, ny, my)")
+    Wn, Wnx, Wny, Wmy, W1, v = ws
+    L, Pu, T = Wn[0:n], Wn[n : 2 * n], Wn[2 * n : 3 * n]
+    o = 3 * n
+    D, Dw = Wn[o : o + m], Wn[o + m : o + 2 * m]
+    o += 2 * m
+    KT, Cu = Wn[o : o + my], Wn[o + my : o + 2 * my]
+    X, Xp = Wnx[0:m], Wnx[m : 2 * m]
+    Y = Wny[0:m]
+    Dy, Dwy, Pxy = Wmy[0:m], Wmy[m : 2 * m], Wmy[2 * m : 2 * m + n]
+    o = 2 * m + n
+    Ag, Su = Wmy[o : o + my], Wmy[o + my : o + 2 * my]
+    gb = W1[0:my]
+    d, ym, nuu = v[0:n], v[n : n + ny], v[n + ny : n + ny + my]
     return L, Pu, T, X, Xp, D, Dw, d, Y, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu
 
 
@@ -176,11 +180,7 @@ def predicted_moments_into(Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarra
         state_boxminus(Xp[i], x_out, nq, D[i])
     scale_rows_into(D, wc, Dw)
     np.dot(Dw.T, D, P_out)
-    n = Q.shape[0]
-    for i in range(n):
-        for j in range(n):
-            P_out[i, j] += Q[i, j]
-    symmetrize_inplace(P_out)
+    symmetric_sum_into(P_out, Q, 1.0, P_out)
 
 
 @jit
@@ -198,7 +198,7 @@ def unscented_correct_into(
     groups: np.ndarray,
     present: np.ndarray,
     gates: np.ndarray,
-    ws: np.ndarray,
+    ws: Workspace,
     x_out: np.ndarray,
     P_out: np.ndarray,
     nu_out: np.ndarray,
@@ -235,10 +235,7 @@ def unscented_correct_into(
     # S = sum wc_i Dy_i Dy_i^T + R and Pxy = sum wc_i D_i Dy_i^T.
     scale_rows_into(Dy, wc, Dwy)
     np.dot(Dwy.T, Dy, S_out)
-    for i in range(my):
-        for j in range(my):
-            S_out[i, j] += R[i, j]
-    symmetrize_inplace(S_out)
+    symmetric_sum_into(S_out, R, 1.0, S_out)
     np.dot(D.T, Dwy, Pxy)
     state_boxminus(y, ym, nqy, nu_out)
 
@@ -266,10 +263,7 @@ def unscented_correct_into(
             d[i] += a * Kk[l, i]
     state_boxplus(x, d, nq, x_out)
     np.dot(Kk.T, Ck, T)  # K Pxy_u^T (n, n)
-    for i in range(n):
-        for j in range(n):
-            P_out[i, j] = P[i, j] - T[i, j]
-    symmetrize_inplace(P_out)
+    symmetric_sum_into(P, T, -1.0, P_out)
 
 
 @jit
@@ -329,7 +323,7 @@ def _update_outputs(nx: int, n: int, my: int, G: int) -> tuple[
 
 
 @jit_uncached
-def ukf_predict_into(
+def ukf_predict_checked(
     x: np.ndarray,
     P: np.ndarray,
     u: np.ndarray,
@@ -340,16 +334,19 @@ def ukf_predict_into(
     wm: np.ndarray,
     wc: np.ndarray,
     c: float,
-    ws: np.ndarray,
+    ws: Workspace,
     x_out: np.ndarray,
     P_out: np.ndarray,
 ) -> int:
-    """Time update (eqs. (51), (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n); returns repairs.
+    """Time update (eqs. (51), (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n).
 
     ``x`` (nx,), ``P`` (n, n) error-state covariance, ``u`` input passed to ``f``, ``Q`` (n, n)
     process noise for this step, ``args`` model parameters passed to ``f``, ``ws`` a
-    workspace of :func:`ukf_workspace`.
+    workspace of :func:`ukf_workspace`. Returns the number of repairs, or
+    :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``.
     """
+    if not all_finite(u):
+        return NOT_FINITE
     nx, n = x.shape[0], P.shape[0]
     L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
@@ -360,7 +357,7 @@ def ukf_predict_into(
 
 
 @jit_uncached
-def ukf_update_into(
+def ukf_update_checked(
     x: np.ndarray,
     P: np.ndarray,
     y: np.ndarray,
@@ -375,27 +372,43 @@ def ukf_update_into(
     groups: np.ndarray,
     present: np.ndarray,
     gates: np.ndarray,
-    ws: np.ndarray,
+    y_group: np.ndarray,
+    tol: float,
+    y_work: np.ndarray,
+    ws: Workspace,
     x_out: np.ndarray,
     P_out: np.ndarray,
     nu_out: np.ndarray,
     S_out: np.ndarray,
     nis_out: np.ndarray,
     acc_out: np.ndarray,
+    rejected: np.ndarray,
+    consecutive: np.ndarray,
 ) -> int:
-    """Measurement update with groups, gates and missing groups (see :func:`unscented_correct_into`),
-    sigma points drawn afresh from ``(x, P)``. Returns the number of covariance repairs."""
+    """Measurement update with groups, gates and missing groups, sigma points drawn afresh from
+    ``(x, P)`` (see :func:`unscented_correct_into`), behind the filter's measurement check.
+
+    :func:`~qukf.filters.checks.prepare_measurement` checks ``y`` against ``present``,
+    ``y_group`` (the group of each number of ``y``) and the quaternion tolerance ``tol`` into
+    ``y_work``; a negative status (see :mod:`qukf.filters.checks`) is returned with nothing
+    written. Otherwise the update runs on ``y_work``,
+    :func:`~qukf.filters.gating.tally_gates` counts the rejections into ``rejected`` and
+    ``consecutive`` (G,), and the number of repairs is returned.
+    """
+    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    if status != MEASUREMENT_OK:
+        return status
     nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
     L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, ny - nqy)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
     for i in range(X.shape[0]):
         h(X[i], args, Y[i])
-    unscented_correct_into(x, Pu, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates, ws,
+    unscented_correct_into(x, Pu, X, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
                            x_out, P_out, nu_out, S_out, nis_out, acc_out)
+    tally_gates(present, acc_out, rejected, consecutive)
     return repairs
 
 
-@jit_uncached
 def ukf_predict(
     x: np.ndarray,
     P: np.ndarray,
@@ -410,16 +423,16 @@ def ukf_predict(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Time update (eqs. (51), (54)-(56)): ``(x, P) -> (x_pred, P_pred, repairs)``.
 
-    The functional form of :func:`ukf_predict_into` (allocates its workspace and outputs).
+    The functional form of :func:`ukf_predict_checked` (allocates its workspace and outputs;
+    compiled when ``f`` is a numba function). A non-finite ``u`` raises ``ValueError``.
     """
     nx, n = x.shape[0], P.shape[0]
-    x_out = np.empty(nx)
-    P_out = np.empty((n, n))
-    repairs = ukf_predict_into(x, P, u, Q, f, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
-    return x_out, P_out, repairs
+    x_out, P_out = np.empty(nx), np.empty((n, n))
+    step = ukf_predict_checked if is_compiled(f) else python_version(ukf_predict_checked)
+    status = step(x, P, u, Q, f, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
+    return x_out, P_out, settle_functional_predict(status)
 
 
-@jit_uncached
 def ukf_update_gated(
     x: np.ndarray,
     P: np.ndarray,
@@ -439,14 +452,20 @@ def ukf_update_gated(
     """Measurement update with groups, gates and missing groups (see :func:`unscented_correct_into`).
 
     Returns ``(x_post, P_post, nu, S, nis, accepted, repairs)``; the functional form of
-    :func:`ukf_update_into`.
+    :func:`ukf_update_checked` (compiled when ``h`` is a numba function; present quaternion
+    blocks of ``y`` are renormalised, not checked; see
+    :func:`~qukf.filters.checks.settle_functional_update` for the other outcomes).
     """
     nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    my = ny - nqy
-    xo, Po, nu, S, nis, acc = _update_outputs(nx, n, my, present.shape[0])
-    repairs = ukf_update_into(x, P, y, R, h, args, nq, nqy, wm, wc, c, groups, present, gates,
-                              ukf_workspace(nx, n, ny, my), xo, Po, nu, S, nis, acc)
-    return xo, Po, nu, S, nis, acc, repairs
+    my, G = ny - nqy, present.shape[0]
+    x_out, P_out, nu, S, nis, acc = _update_outputs(nx, n, my, G)
+    step = ukf_update_checked if is_compiled(h) else python_version(ukf_update_checked)
+    status = step(x, P, y, R, h, args, nq, nqy, wm, wc, c, groups, present, gates, y_groups(groups, nqy, ny),
+                  np.inf, np.empty(ny), ukf_workspace(nx, n, ny, my), x_out, P_out, nu, S, nis, acc,
+                  np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64))
+    return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
+
+
 def ukf_update(
     x: np.ndarray,
     P: np.ndarray,
@@ -468,7 +487,7 @@ def ukf_update(
     group, always present, no gate. Runs compiled when ``h`` is a numba function.
     """
     my = R.shape[0]
-    step = ukf_update_gated if is_compiled(h) else python_version(ukf_update_gated)
-    xp, Pp, nu, S, _, _, repairs = step(x, P, y, R, h, args, nq, nqy, wm, wc, c, np.zeros(my, dtype=np.int64),
-                                        np.ones(1, dtype=np.bool_), np.full(1, np.inf))
+    xp, Pp, nu, S, _, _, repairs = ukf_update_gated(x, P, y, R, h, args, nq, nqy, wm, wc, c,
+                                                    np.zeros(my, dtype=np.int64), np.ones(1, dtype=np.bool_),
+                                                    np.full(1, np.inf))
     return xp, Pp, nu, S, repairs

@@ -1,0 +1,167 @@
+"""The compiled and the uncompiled paths are the same source and give the same numbers.
+
+Each run happens in a fresh interpreter, once as usual (numba-compiled) and once with
+``NUMBA_DISABLE_JIT=1`` (every kernel, step and loop as plain Python), and every recorded
+number of the two runs must agree to :data:`AGREEMENT_TOL`. The runs cover:
+
+* a short closed-loop run of the default scenario: plant, controllers and all four
+  estimators (``qukf-paper``, ``qukf-coupled``, ``ekf-paper``, ``ekf-coupled``);
+* the four estimators on a stream with faults: a dropout of a group, a spike that the gate
+  rejects, a non-finite group that is skipped, a missing sample;
+* the UKF and EKF cores repairing a covariance that is not positive definite.
+
+Timing never enters: the per-update wall times the loop records are left out.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+# Same source, so the only differences are LLVM's instruction selection (fused multiply-adds,
+# vectorised element-wise loops) against NumPy's: round-off, amplified a little by 50 steps of
+# a stable filter. Absolute below 1, relative above.
+AGREEMENT_TOL = 1e-10
+# A plain-Python run of this length takes seconds.
+SIM_DURATION_S = 0.3
+STREAM_STEPS = 40
+SUBPROCESS_TIMEOUT_S = 600
+
+
+def _sim_arrays() -> dict[str, np.ndarray]:
+    from qukf.experiments.run import RunConfig, run_scenario
+    from qukf.sim.scenario import default_scenario
+
+    result, _ = run_scenario(RunConfig(duration_s=SIM_DURATION_S), default_scenario(), progress=False)
+    return {f"sim/{k}": np.asarray(v) for k, v in result.to_arrays().items()
+            if not k.endswith("update_us") and np.asarray(v).dtype.kind in "fiub"}
+
+
+def _stream_arrays() -> dict[str, np.ndarray]:
+    from qukf import quaternion as qt
+    from qukf.estimators import ESTIMATOR_NAMES, make_estimator
+    from qukf.models.params import EstimatorConfig, ModelParams
+
+    params = ModelParams()
+    rng = np.random.default_rng(7)
+    x0 = np.r_[qt.from_rotvec([0.05, -0.02, 0.3]), 0.1, -0.2, 1.0, np.zeros(3), 0.01, 0.0, -0.02, np.zeros(6)]
+    u = np.array([params.mass_kg * params.g, 0.01, -0.02, 0.0])
+    ys = []
+    for k in range(STREAM_STEPS):
+        y = np.r_[qt.boxplus(x0[:4], 0.01 * rng.normal(size=3)), x0[4:7] + 0.01 * rng.normal(size=3),
+                  x0[10:13] + 0.03 * rng.normal(size=3)]
+        if k == 15:
+            y[4:7] += 1.0  # a position spike: rejected by the gate
+        if k == 20:
+            y[8] = np.nan  # a non-finite rate: that group is skipped
+        ys.append(y)
+    out: dict[str, np.ndarray] = {}
+    for name in ESTIMATOR_NAMES:
+        est = make_estimator(name, params, EstimatorConfig(), x0)
+        xs, Ps, nus = [], [], []
+        for k, y in enumerate(ys):
+            est.predict(u)
+            if k == 25:
+                est.update(None)  # a missing sample
+            elif k == 10:
+                est.update(y, np.array([True, False, True]))  # a dropout of the position
+            else:
+                est.update(y)
+            xs.append(est.x)
+            Ps.append(est.P)
+            nus.append(est.innovation)
+        out[f"stream/{name}/x"] = np.array(xs)
+        out[f"stream/{name}/P"] = np.array(Ps)
+        out[f"stream/{name}/innovation"] = np.array(nus)
+        out[f"stream/{name}/wrench"] = est.wrench
+        for key, value in est.health.items():
+            out[f"stream/{name}/health/{key}"] = np.array(list(value.values()) if isinstance(value, dict) else value)
+    return out
+
+
+def _repair_arrays() -> dict[str, np.ndarray]:
+    from qukf import quaternion as qt
+    from qukf.estimators import steps
+    from qukf.filters.ukf_core import ukf_weights
+    from qukf.models.params import EstimatorConfig, ModelParams
+    from qukf.models.transport import pack_args
+
+    params, cfg = ModelParams(), EstimatorConfig()
+    args = pack_args(params, cfg, "coupled")
+    noise = cfg.noise("coupled")
+    Q, R = noise.q_discrete(params.T), noise.r_matrix()
+    P = noise.p0_matrix()
+    P[5, 5] = -1e-3  # not positive definite: the steps repair it and count the repair
+    x = np.r_[qt.from_rotvec([0.1, 0.2, -0.1]), np.linspace(-1.0, 1.0, 15)]
+    u = np.array([34.0, 0.0, 0.1, 0.0])
+    wm, wc, c = ukf_weights(18, 1.0, 2.0, 0.0)
+    groups = np.repeat(np.arange(3), 3).astype(np.int64)
+    present, gates = np.ones(3, dtype=np.bool_), np.full(3, np.inf)
+    y = np.r_[x[:4], x[4:7], x[10:13]]
+    out: dict[str, np.ndarray] = {}
+    for label, result in (("qukf_predict", steps.qukf_predict(x, P, u, Q, args, 1, wm, wc, c)),
+                          ("qukf_update", steps.qukf_update(x, P, y, R, args, 1, 1, wm, wc, c, groups, present,
+                                                            gates)),
+                          ("ekf_update", steps.ekf_update(x, P, y, R, args, 1, 1, groups, present, gates))):
+        for i, value in enumerate(result):
+            out[f"repair/{label}/{i}"] = np.asarray(value)
+    return out
+
+
+def write_run(path: Path) -> None:
+    """Everything compared, into the ``.npz`` at ``path``."""
+    np.savez(path, **_sim_arrays(), **_stream_arrays(), **_repair_arrays())
+
+
+def _run(tmp_path: Path, disable_jit: bool) -> dict[str, np.ndarray]:
+    path = tmp_path / f"run-{'python' if disable_jit else 'compiled'}.npz"
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1" if disable_jit else "0"}
+    subprocess.run([sys.executable, __file__, str(path)], env=env, check=True, timeout=SUBPROCESS_TIMEOUT_S)
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    tmp = tmp_path_factory.mktemp("agreement")
+    return _run(tmp, disable_jit=False), _run(tmp, disable_jit=True)
+
+
+def test_both_runs_record_the_same_things(runs: tuple[dict[str, np.ndarray], dict[str, np.ndarray]]) -> None:
+    compiled, plain = runs
+    assert sorted(compiled) == sorted(plain)
+    assert any(k.startswith("sim/") for k in compiled) and any(k.startswith("stream/") for k in compiled)
+
+
+def test_compiled_and_plain_paths_agree(runs: tuple[dict[str, np.ndarray], dict[str, np.ndarray]]) -> None:
+    compiled, plain = runs
+    worst = 0.0
+    for key in compiled:
+        a, b = compiled[key].astype(np.float64), plain[key].astype(np.float64)
+        assert a.shape == b.shape, key
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=key)
+        ok = ~np.isnan(a)
+        err = np.abs(a[ok] - b[ok]) / np.maximum(1.0, np.abs(b[ok]))
+        if err.size:
+            worst = max(worst, float(err.max()))
+            assert err.max() <= AGREEMENT_TOL, f"{key}: differs by {err.max():.3g}"
+    assert worst <= AGREEMENT_TOL
+
+
+def test_the_fault_stream_exercised_every_path(runs: tuple[dict[str, np.ndarray], dict[str, np.ndarray]]) -> None:
+    compiled, _ = runs
+    for name in ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled"):
+        health = f"stream/{name}/health"
+        assert compiled[f"{health}/rejected"][1] >= 1, name  # the position spike
+        assert compiled[f"{health}/skipped"] >= 1, name  # the non-finite rate
+        assert compiled[f"{health}/missing"].min() >= 1, name  # the missing sample
+    assert compiled["repair/qukf_predict/2"] == 1 and compiled["repair/qukf_update/6"] == 1
+
+
+if __name__ == "__main__":
+    write_run(Path(sys.argv[1]))
