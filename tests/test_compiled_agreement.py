@@ -10,7 +10,9 @@ number of the two runs must agree to :data:`AGREEMENT_TOL`. The runs cover:
   rejects, a non-finite group that is skipped, a missing sample;
 * the UKF and EKF cores repairing a covariance that is not positive definite.
 
-Timing never enters: the per-update wall times the loop records are left out.
+Timing never enters: the per-update wall times the loop records are left out. Two more checks
+keep ``qukf bench`` honest without timing anything: the NumPy model it hands FilterPy is our
+compiled model, and its JSON has the layout of issue 5.
 """
 
 from __future__ import annotations
@@ -165,3 +167,26 @@ def test_the_fault_stream_exercised_every_path(runs: tuple[dict[str, np.ndarray]
 
 if __name__ == "__main__":
     write_run(Path(sys.argv[1]))
+
+
+def test_the_benchmarks_numpy_model_is_the_compiled_model() -> None:
+    """``qukf bench`` times FilterPy on a NumPy rewrite of the model: it must be the same model."""
+    from qukf.experiments import bench
+
+    assert bench.check_numpy_model(np.random.default_rng(3)) <= 1e-12
+
+
+def test_the_benchmark_json_has_the_issue_layout() -> None:
+    from qukf.experiments import bench
+
+    result = bench.BenchResult(qukf_us=1.0, qukf_coupled_us=1.0, qukf_python_us=100.0, ekf_us=0.5, ekf_coupled_us=0.5,
+                               filterpy_us=None, ratio_filterpy_over_qukf=None,
+                               scaling=[{"n": 25, "us": 8.0}, {"n": 50, "us": 64.0}, {"n": 100, "us": 512.0}],
+                               scaling_exponent=3.0, simulate_s=1.0, peak_rss_mb=100.0)
+    assert list(result.to_json()) == list(bench.JSON_KEYS)
+    assert list(bench.JSON_KEYS) == ["qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us",
+                                     "filterpy_us", "ratio_filterpy_over_qukf", "scaling", "scaling_exponent",
+                                     "simulate_s", "peak_rss_mb"]
+    # time = c N^p with N = n + 3 is fitted exactly
+    pts = [{"n": n, "us": 2.0 * (n + 3) ** 2.5} for n in (25, 50, 100)]
+    assert abs(bench.fit_exponent(pts) - 2.5) < 1e-12

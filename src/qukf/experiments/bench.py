@@ -1,0 +1,571 @@
+"""``qukf bench``: the time per update of our filters and of FilterPy's, side by side (issue 5).
+
+Every time is the median, over ``--updates`` (default 5000) predict+update pairs after
+:data:`WARMUP_UPDATES` of warm-up, of the wall time of one ``predict(u)`` followed by one
+``update(y)``, timed one pair at a time with ``time.perf_counter_ns`` on one core (the process
+is pinned to one CPU; at these sizes BLAS runs single-threaded). The rows:
+
+* ``qukf_us`` / ``qukf_coupled_us``: our QUKF (:class:`~qukf.filters.ukf.UKF`) on the
+  19-state transport model in the paper and the coupled mode, compiled, exactly as the
+  estimators build it (the model-bound cached steps, the three measurement groups and their
+  chi-square gates);
+* ``qukf_python_us``: the same filter with ``NUMBA_DISABLE_JIT=1`` (every kernel as plain
+  Python: the same source), in a child process;
+* ``ekf_us`` / ``ekf_coupled_us``: our error-state EKF on the same model;
+* ``filterpy_us``: FilterPy's ``UnscentedKalmanFilter`` on the same 19-state model written
+  as a user would, a NumPy function (:func:`numpy_transport_fx`, checked against our
+  compiled model), with the quaternion as 4 plain numbers (19 x 19 covariance);
+  ``ratio_filterpy_over_qukf = filterpy_us / qukf_us``. FilterPy is in the ``bench`` extra;
+  without it the row is skipped (``null``) and the command says so;
+* ``scaling``: our compiled UKF on a state of one quaternion and ``n`` numbers
+  (:func:`scaling_model`), ``n`` up to 100, and the exponent ``p`` of the least-squares fit
+  ``time ∝ (n + 3)^p`` over the larger sizes (:data:`SCALING_FIT_MIN_N`), plotted;
+* ``simulate_s``: the wall time of the 65 s closed-loop run (6500 steps, plant with RK4 at
+  T/10, controllers, all four estimators), compilation excluded by a short warm-up run;
+* ``peak_rss_mb``: the peak resident memory of this process (``getrusage``), MB.
+
+The printed table also shows, for reference, the time through the estimator layer
+(:class:`~qukf.estimators.wrench.WrenchEstimator`, with its own input checks and fault
+handling), which is what the simulation records per estimator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from qukf import quaternion as qt
+from qukf._jit import is_compiled, jit
+from qukf.estimators import make_estimator, parse_name, steps
+from qukf.estimators.wrench import RESIDUAL_GROUPS
+from qukf.filters.ekf import EKF
+from qukf.filters.ukf import UKF
+from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.models.transport import (
+    A_DELTA,
+    A_EF,
+    A_EM,
+    A_G,
+    A_J,
+    A_JINV,
+    A_MASS,
+    A_MODE,
+    MODE_COUPLED,
+    NX,
+    F_transport,
+    H_pose_rate,
+    f_transport,
+    h_pose_rate,
+    pack_args,
+    state_from_physical,
+)
+from qukf.quaternion._kernels import exp3, mul4
+
+Array = NDArray[np.float64]
+
+DEFAULT_UPDATES = 5000
+WARMUP_UPDATES = 300
+# The scaling study: the number of Euclidean states beside the quaternion, and how many
+# updates each size is timed over (the large sizes take a while; medians settle quickly).
+SCALING_N = (3, 6, 12, 25, 50, 75, 100)
+SCALING_UPDATES = 1000
+SCALING_FIT_MIN_N = 25
+SEED = 5
+# The measurement of the y stream: measurement noise standard deviations (rad, m, rad/s), as
+# the default sensors (SPEC §5), around a hover at 1 m.
+STREAM_NOISE = (0.01, 0.01, 0.03)
+HOVER_R_M = (0.0, 0.0, 1.0)
+
+JSON_KEYS = ("qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us", "filterpy_us",
+             "ratio_filterpy_over_qukf", "scaling", "scaling_exponent", "simulate_s", "peak_rss_mb")
+
+
+@dataclass
+class BenchResult:
+    """What ``qukf bench`` measures; :meth:`to_json` is the JSON layout of issue 5."""
+
+    qukf_us: float
+    qukf_coupled_us: float
+    qukf_python_us: float
+    ekf_us: float
+    ekf_coupled_us: float
+    filterpy_us: float | None
+    ratio_filterpy_over_qukf: float | None
+    scaling: list[dict[str, float]]
+    scaling_exponent: float
+    simulate_s: float
+    peak_rss_mb: float
+    # For the table only: the estimator layer's time, the machine, the counts.
+    estimator_us: dict[str, float] = field(default_factory=dict)
+    machine: str = ""
+    updates: int = DEFAULT_UPDATES
+    cpu: int = -1
+
+    def to_json(self) -> dict[str, Any]:
+        """The issue's layout, exactly its keys."""
+        d = asdict(self)
+        return {k: d[k] for k in JSON_KEYS}
+
+
+# --- the workload ---------------------------------------------------------------------------
+
+
+def hover_state() -> Array:
+    """The physical state (19,) of a hover at :data:`HOVER_R_M`: level, at rest, no wrench."""
+    x = np.zeros(NX)
+    x[0] = 1.0
+    x[4:7] = HOVER_R_M
+    return x
+
+
+def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
+    """``(u, ys)``: the hover input (4,) and ``n`` measurements (n, 10) of the hover with noise."""
+    params = ModelParams()
+    rng = np.random.default_rng(seed)
+    x = hover_state()
+    s_att, s_pos, s_rate = STREAM_NOISE
+    ys = np.empty((n, 10))
+    for k in range(n):
+        ys[k, 0:4] = qt.boxplus(x[0:4], s_att * rng.normal(size=3))
+        ys[k, 4:7] = x[4:7] + s_pos * rng.normal(size=3)
+        ys[k, 7:10] = x[10:13] + s_rate * rng.normal(size=3)
+    return np.array([params.mass_kg * params.g, 0.0, 0.0, 0.0]), ys
+
+
+def build_filter(name: str) -> UKF | EKF:
+    """The filter of the estimator ``name`` (e.g. ``"qukf-paper"``), built as the estimators
+    build it: model-bound cached steps (when compiled), three groups, their gates."""
+    kind, mode = parse_name(name)
+    params, cfg = ModelParams(), EstimatorConfig()
+    args = pack_args(params, cfg, mode)
+    noise = cfg.noise(mode)
+    Q, R, P0 = noise.q_discrete(params.T), noise.r_matrix(), noise.p0_matrix()
+    x0 = state_from_physical(hover_state(), args)
+    gating: dict[str, Any] = {"groups": RESIDUAL_GROUPS, "gates": cfg.faults.gates()}
+    compiled = is_compiled(steps.qukf_predict)
+    if kind == "qukf":
+        return UKF.from_inplace(f_transport, h_pose_rate, args, args, x0, P0, Q, R, cfg.alpha, cfg.beta, cfg.kappa,
+                                1, 1, bound_steps=(steps.qukf_predict, steps.qukf_update) if compiled else None,
+                                **gating)
+    return EKF.from_inplace(f_transport, h_pose_rate, F_transport, H_pose_rate, args, args, x0, P0, Q, R, 1, 1,
+                            bound_steps=(steps.ekf_predict, steps.ekf_update) if compiled else None, **gating)
+
+
+def time_pairs(predict: Callable[[Array], None], update: Callable[[Array], None], u: Array, ys: Array,
+               n: int, warmup: int = WARMUP_UPDATES, tick: Callable[[int], None] | None = None) -> Array:
+    """The wall time (µs) of each of ``n`` predict+update pairs after ``warmup`` untimed ones.
+
+    ``ys`` is cycled through. ``tick(k)`` (a progress bar) is called every 250 pairs, outside
+    the timed intervals.
+    """
+    m = ys.shape[0]
+    for k in range(warmup):
+        predict(u)
+        update(ys[k % m])
+    out = np.empty(n)
+    perf = time.perf_counter_ns
+    for k in range(n):
+        y = ys[(warmup + k) % m]
+        t0 = perf()
+        predict(u)
+        update(y)
+        out[k] = (perf() - t0) * 1e-3
+        if tick is not None and (k + 1) % 250 == 0:
+            tick(250)
+    if tick is not None:
+        tick(n % 250)
+    return out
+
+
+def filter_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
+    """Median µs per predict+update of :func:`build_filter` ``(name)``."""
+    f = build_filter(name)
+    u, ys = measurement_stream(1000)
+    return float(np.median(time_pairs(f.predict, f.update, u, ys, n, tick=tick)))
+
+
+def estimator_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
+    """Median µs per predict+update through the estimator layer (``make_estimator(name)``)."""
+    est = make_estimator(name, ModelParams(), EstimatorConfig(), hover_state())
+    u, ys = measurement_stream(1000)
+    return float(np.median(time_pairs(est.predict, est.update, u, ys, n, tick=tick)))
+
+
+# --- FilterPy on the same model, as a user would write it ------------------------------------
+
+
+def _qmul(p: Array, q: Array) -> Array:
+    """Hamilton product of two quaternions [w, x, y, z] (NumPy)."""
+    pw, pv, qw, qv = p[0], p[1:], q[0], q[1:]
+    return np.r_[pw * qw - pv @ qv, pw * qv + qw * pv + np.cross(pv, qv)]
+
+
+def _rotmat(q: Array) -> Array:
+    """Body-to-world rotation matrix of a unit quaternion (NumPy)."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def numpy_transport_fx(x: Array, dt: float, u: Array, args: Array) -> Array:
+    """The transport model (SPEC §7 / §7b) over one step ``dt``, written plainly with NumPy.
+
+    The same equations as :func:`qukf.models.transport.f_transport` (paper or coupled mode,
+    from ``args``), the way a FilterPy user would write them: array slices, ``@``, a
+    quaternion product on 4-vectors. Returns the new state (19,).
+    """
+    m, g = args[A_MASS], args[A_G]
+    J = args[A_J : A_J + 9].reshape(3, 3)
+    Jinv = args[A_JINV : A_JINV + 9].reshape(3, 3)
+    coupled = args[A_MODE] == MODE_COUPLED
+    q = x[0:4] / np.linalg.norm(x[0:4])
+    r, v, w, wr = x[4:7], x[7:10], x[10:13], x[13:19]
+    angle = np.linalg.norm(w) * dt
+    dq = np.r_[1.0, 0.5 * w * dt] if angle < 1e-12 else np.r_[np.cos(angle / 2), np.sin(angle / 2) * w * dt / angle]
+    q_next = _qmul(q, dq)
+    thrust = _rotmat(q) @ np.array([0.0, 0.0, u[0]])
+    a = thrust / m - np.array([0.0, 0.0, g])
+    torque = u[1:4] - np.cross(w, J @ w)
+    if coupled:
+        a = a + wr[0:3] / m
+        torque = torque + wr[3:6]
+        wr_next = wr
+    else:
+        delta = args[A_DELTA]
+        eF, EM = args[A_EF], args[A_EM : A_EM + 9].reshape(3, 3)
+        cF = np.array([0.0, 0.0, m * g]) - thrust - delta * v
+        cM = np.cross(w, J @ w) - u[1:4] - delta * w
+        wr_next = np.r_[eF * wr[0:3] + (1 - eF) * cF, cM + EM @ (wr[3:6] - cM)]
+    return np.r_[q_next / np.linalg.norm(q_next), r + dt * v + 0.5 * dt * dt * a, v + dt * a,
+                 w + dt * (Jinv @ torque), wr_next]
+
+
+def numpy_pose_rate_hx(x: Array) -> Array:
+    """The measurement ``[q, r, omega]`` (10,) of the state (19,) (NumPy)."""
+    return np.r_[x[0:7], x[10:13]]
+
+
+def _quaternion_jacobian(q: Array) -> Array:
+    """``d (exp(phi) ⊗ q) / d phi`` at ``phi = 0`` (4, 3): how a rotation vector moves ``q``."""
+    w, x, y, z = q
+    return 0.5 * np.array([[-x, -y, -z], [w, z, -y], [-z, w, x], [y, -x, w]])
+
+
+def filterpy_filter(mode: str) -> Any:
+    """FilterPy's ``UnscentedKalmanFilter`` on :func:`numpy_transport_fx` in ``mode``.
+
+    The quaternion is 4 plain numbers, so the covariances are 19 x 19 (and 10 x 10): ours
+    mapped through the Jacobian of ⊕, plus a 1e-9 floor on the quaternion's unobservable norm
+    direction. The same sigma-point parameters. Raises ``ImportError`` without FilterPy.
+    """
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    params, cfg = ModelParams(), EstimatorConfig()
+    args = pack_args(params, cfg, mode)  # type: ignore[arg-type]
+    noise = cfg.noise(mode)  # type: ignore[arg-type]
+    x0 = state_from_physical(hover_state(), args)
+    G = np.zeros((19, 18))
+    G[0:4, 0:3] = _quaternion_jacobian(x0[0:4])
+    G[4:, 3:] = np.eye(15)
+    Gy = np.zeros((10, 9))
+    Gy[0:4, 0:3] = _quaternion_jacobian(x0[0:4])
+    Gy[4:, 3:] = np.eye(6)
+    floor = np.zeros(19)
+    floor[0:4] = 1e-9
+    points = MerweScaledSigmaPoints(19, alpha=cfg.alpha, beta=cfg.beta, kappa=cfg.kappa)
+    ukf = UnscentedKalmanFilter(dim_x=19, dim_z=10, dt=params.T, hx=numpy_pose_rate_hx,
+                                fx=lambda x, dt, u: numpy_transport_fx(x, dt, u, args), points=points)
+    ukf.x = x0.copy()
+    ukf.P = G @ noise.p0_matrix() @ G.T + np.diag(floor)
+    ukf.Q = G @ noise.q_discrete(params.T) @ G.T + np.diag(floor)
+    ukf.R = Gy @ noise.r_matrix() @ Gy.T + np.diag(floor[:10])
+    return ukf
+
+
+def check_numpy_model(rng: np.random.Generator) -> float:
+    """Largest difference between :func:`numpy_transport_fx` and the compiled model over random
+    states of both modes (a guard that FilterPy runs the same model)."""
+    params, cfg = ModelParams(), EstimatorConfig()
+    worst = 0.0
+    for mode in ("paper", "coupled"):
+        args = pack_args(params, cfg, mode)  # type: ignore[arg-type]
+        for _ in range(20):
+            x = np.r_[qt.from_rotvec(rng.normal(size=3)), rng.normal(size=15)]
+            u = np.r_[34.0, rng.normal(size=3)]
+            ref = np.empty(NX)
+            f_transport(x, u, args, ref)
+            worst = max(worst, float(np.abs(numpy_transport_fx(x, params.T, u, args) - ref).max()))
+    return worst
+
+
+def filterpy_median_us(n: int, tick: Callable[[int], None] | None = None) -> float:
+    """Median µs per ``predict(u=u); update(z)`` of :func:`filterpy_filter` (paper mode)."""
+    ukf = filterpy_filter("paper")
+    u, ys = measurement_stream(1000)
+    return float(np.median(time_pairs(lambda uu: ukf.predict(u=uu), ukf.update, u, ys, n, tick=tick)))
+
+
+# --- scaling with the state dimension --------------------------------------------------------
+
+
+@jit
+def _scaling_f(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
+    """State ``[q, w (3), e (n - 3)]``: ``q <- q ⊗ exp(w T)`` (T = ``args[0]``), the rest held."""
+    T = args[0]
+    ew, ex, ey, ez = exp3(x[4] * T, x[5] * T, x[6] * T)
+    out[0], out[1], out[2], out[3] = mul4(x[0], x[1], x[2], x[3], ew, ex, ey, ez)
+    for i in range(4, x.shape[0]):
+        out[i] = x[i]
+
+
+@jit
+def _scaling_h(x: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
+    """The measurement ``[q, w]`` (7,)."""
+    for i in range(7):
+        out[i] = x[i]
+
+
+def scaling_model(n: int) -> UKF:
+    """Our compiled UKF on one quaternion and ``n >= 3`` numbers (error state ``n + 3``).
+
+    The model is the simplest that keeps the quaternion moving (:func:`_scaling_f`), so that
+    the time is the filter's: sigma points, the model per point, the ⊕/⊖ residuals, the
+    moments, the 6-dimensional update (attitude and rate measured).
+    """
+    d = n + 3
+    x0 = np.r_[qt.identity(), 0.1, -0.05, 0.02, np.zeros(n - 3)]
+    return UKF.from_inplace(_scaling_f, _scaling_h, np.array([0.01]), np.zeros(1), x0, 0.01 * np.eye(d),
+                            1e-6 * np.eye(d), 1e-4 * np.eye(6), 1.0, 2.0, 0.0, 1, 1)
+
+
+def scaling_median_us(n: int, updates: int, tick: Callable[[int], None] | None = None) -> float:
+    """Median µs per predict+update of :func:`scaling_model` ``(n)``."""
+    f = scaling_model(n)
+    rng = np.random.default_rng(SEED)
+    ys = np.array([np.r_[qt.boxplus(qt.identity(), 0.01 * rng.normal(size=3)), 0.1, -0.05, 0.02]
+                   for _ in range(200)])
+    return float(np.median(time_pairs(f.predict, f.update, np.zeros(0), ys, updates, warmup=50, tick=tick)))
+
+
+def fit_exponent(scaling: list[dict[str, float]], min_n: int = SCALING_FIT_MIN_N) -> float:
+    """Slope of ``log(us)`` against ``log(n + 3)`` (the error-state dimension) for ``n >= min_n``."""
+    pts = [(math.log(s["n"] + 3), math.log(s["us"])) for s in scaling if s["n"] >= min_n]
+    a, b = np.array(pts).T
+    return float(np.polyfit(a, b, 1)[0])
+
+
+def plot_scaling(scaling: list[dict[str, float]], exponent: float, path: Path) -> Path:
+    """Log-log plot of the time per update against the error-state dimension, with the fit."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = np.array([s["n"] + 3 for s in scaling], dtype=float)
+    us = np.array([s["us"] for s in scaling])
+    big = d >= SCALING_FIT_MIN_N + 3
+    c = math.exp(float(np.mean(np.log(us[big]) - exponent * np.log(d[big]))))
+    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    ax.loglog(d, us, "o-", label="QUKF predict + update (median)")
+    ax.loglog(d[big], c * d[big] ** exponent, "k--", lw=1, label=f"fit: time ∝ N^{exponent:.2f}")
+    ax.set_xlabel("error-state dimension N = 3 + n  (one quaternion + n numbers)")
+    ax.set_ylabel("time per update (µs)")
+    ax.set_title("Compiled QUKF: time per update against state dimension")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# --- the plain-Python row, in a child process -------------------------------------------------
+
+
+def _pin_to(cpu: int) -> Callable[[], None]:
+    def pin() -> None:
+        os.sched_setaffinity(0, {cpu})
+
+    return pin
+
+
+def python_median_us(name: str, n: int, cpu: int) -> float:
+    """Median µs of :func:`filter_median_us` ``(name)`` in a child with ``NUMBA_DISABLE_JIT=1``
+    (pinned to ``cpu``)."""
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-m", "qukf.experiments.bench", "--worker", name, "--updates", str(n)],
+                         env=env, check=True, capture_output=True, text=True, preexec_fn=_pin_to(cpu))
+    return float(json.loads(out.stdout.strip().splitlines()[-1])["us"])
+
+
+# --- the whole benchmark ------------------------------------------------------------------------
+
+
+def machine_description() -> str:
+    """CPU model and core count (from ``/proc/cpuinfo`` where there is one)."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}"
+
+
+def simulate_wall_s() -> float:
+    """Wall time (s) of the default 65 s closed-loop run, after a 0.2 s run that loads and
+    compiles everything."""
+    import dataclasses
+
+    from qukf.experiments.run import RunConfig, run_scenario
+    from qukf.sim.scenario import default_scenario
+
+    config = RunConfig()
+    run_scenario(dataclasses.replace(config, duration_s=0.2), default_scenario(), progress=False)
+    _, wall = run_scenario(config, default_scenario(), progress=False)
+    return wall
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process, MB (``ru_maxrss`` is in kB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def have_filterpy() -> bool:
+    try:
+        import filterpy  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
+              log: Callable[[str], None] = print) -> BenchResult:
+    """Measure every row (see the module docstring) and return them."""
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    filterpy_ok = have_filterpy()
+    if not filterpy_ok:
+        log("qukf bench: FilterPy is not installed (pip install 'qukf[bench]'): its row is skipped")
+    else:
+        err = check_numpy_model(np.random.default_rng(SEED))
+        if err > 1e-9:
+            raise RuntimeError(f"the NumPy model for FilterPy differs from ours by {err:.3g}")
+    n_python = updates
+    total = 6 * updates + n_python + (updates if filterpy_ok else 0) + SCALING_UPDATES * len(SCALING_N)
+    bar = tqdm(total=total, disable=not progress, desc="bench", unit="update", mininterval=0.5)
+
+    def step(label: str) -> Callable[[int], None]:
+        bar.set_postfix_str(label)
+        return bar.update
+
+    us = {name: filter_median_us(name, updates, step(name))
+          for name in ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")}
+    est = {name: estimator_median_us(name, updates // 2, step(f"{name} (estimator)"))
+           for name in ("qukf-paper", "ekf-paper")}
+    bar.set_postfix_str("qukf-paper, NUMBA_DISABLE_JIT=1")
+    python_us = python_median_us("qukf-paper", n_python, cpu)
+    bar.update(n_python)
+    fp_us = filterpy_median_us(updates, step("FilterPy")) if filterpy_ok else None
+    scaling = [{"n": n, "us": scaling_median_us(n, SCALING_UPDATES, step(f"scaling n={n}"))} for n in SCALING_N]
+    bar.set_postfix_str("simulate 65 s")
+    sim_s = simulate_wall_s()
+    bar.close()
+    return BenchResult(
+        qukf_us=us["qukf-paper"], qukf_coupled_us=us["qukf-coupled"], qukf_python_us=python_us,
+        ekf_us=us["ekf-paper"], ekf_coupled_us=us["ekf-coupled"], filterpy_us=fp_us,
+        ratio_filterpy_over_qukf=None if fp_us is None else fp_us / us["qukf-paper"],
+        scaling=scaling, scaling_exponent=fit_exponent(scaling), simulate_s=sim_s, peak_rss_mb=peak_rss_mb(),
+        estimator_us=est, machine=machine_description(), updates=updates, cpu=cpu)
+
+
+def table_text(r: BenchResult) -> str:
+    """The printed report: every row with its unit, and the ratios to our QUKF."""
+    def row(label: str, value: float | None, unit: str = "µs", ratio: bool = True) -> str:
+        if value is None:
+            return f"{label:<58} {'skipped (no FilterPy)':>12}"
+        rel = f"{value / r.qukf_us:10.2f} x" if ratio else ""
+        return f"{label:<58} {value:10.1f} {unit:<3}{rel}"
+
+    lines = [f"qukf bench: median of {r.updates} predict+update pairs after {WARMUP_UPDATES} warm-up, "
+             f"one core (CPU {r.cpu}); {r.machine}",
+             "",
+             f"{'filter (19-state transport model, 10 measurements)':<58} {'time':>10}     {'vs QUKF':>8}",
+             row("QUKF, paper mode, compiled", r.qukf_us),
+             row("QUKF, coupled mode, compiled", r.qukf_coupled_us),
+             row("QUKF, paper mode, plain Python (NUMBA_DISABLE_JIT=1)", r.qukf_python_us),
+             row("EKF, paper mode, compiled", r.ekf_us),
+             row("EKF, coupled mode, compiled", r.ekf_coupled_us),
+             row("FilterPy UnscentedKalmanFilter, NumPy model, paper mode", r.filterpy_us)]
+    for name, value in r.estimator_us.items():
+        lines.append(row(f"  ({name} through the estimator layer, for reference)", value))
+    lines += ["", "scaling of the compiled UKF (one quaternion + n numbers; error state N = n + 3):",
+              "  " + "  ".join(f"n={s['n']:g}: {s['us']:.1f} µs" for s in r.scaling),
+              f"  fitted exponent over n >= {SCALING_FIT_MIN_N}: time ∝ N^{r.scaling_exponent:.2f}",
+              "",
+              f"closed-loop simulate, 65 s (6500 steps, 4 estimators), compiled code cached: {r.simulate_s:.2f} s wall",
+              f"peak resident memory of this process: {r.peak_rss_mb:.0f} MB"]
+    return "\n".join(lines)
+
+
+def add_parser(sub: Any) -> None:
+    """Add the ``bench`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
+    p = sub.add_parser("bench", help="time per update of our QUKF and EKF, FilterPy's UKF, scaling, simulate")
+    p.add_argument("--json", type=Path, help="write the results (issue 5 layout) to this file")
+    p.add_argument("--plot", type=Path,
+                   help="scaling plot (PNG); default: beside --json as *_scaling.png, else results/bench_scaling.png")
+    p.add_argument("--updates", type=int, default=DEFAULT_UPDATES,
+                   help=f"timed predict+update pairs per row (default {DEFAULT_UPDATES})")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def command(args: argparse.Namespace) -> int:
+    """``qukf bench``: measure, print the table, write the JSON and the scaling plot."""
+    if args.updates < 1:
+        print("qukf: error: --updates must be at least 1", file=sys.stderr)
+        return 2
+    result = run_bench(args.updates, progress=not args.no_progress)
+    print(table_text(result))
+    written = []
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        written.append(args.json)
+    plot = args.plot or (args.json.with_name(args.json.stem + "_scaling.png") if args.json is not None
+                         else Path("results") / "bench_scaling.png")
+    written.append(plot_scaling(result.scaling, result.scaling_exponent, plot))
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _worker(argv: list[str]) -> None:
+    """``python -m qukf.experiments.bench --worker NAME --updates N``: prints one JSON line
+    ``{"us": median, "compiled": bool}`` (the child of :func:`python_median_us`)."""
+    p = argparse.ArgumentParser()
+    p.add_argument("--worker", required=True)
+    p.add_argument("--updates", type=int, default=DEFAULT_UPDATES)
+    a = p.parse_args(argv)
+    print(json.dumps({"us": filter_median_us(a.worker, a.updates), "compiled": is_compiled(steps.qukf_predict)}))
+
+
+if __name__ == "__main__":
+    _worker(sys.argv[1:])
