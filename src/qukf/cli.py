@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from qukf.configio import ConfigError
-from qukf.experiments import consistency
+from qukf.experiments import bench, consistency
 from qukf.experiments.run import (
     DEFAULT_IN_LOOP,
     RUN_ESTIMATORS,
@@ -56,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sub.add_parser("demo", help=f"simulate the default scenario with {DEFAULT_IN_LOOP} in the loop into {DEFAULT_OUT}/")
     consistency.add_parser(sub, DEFAULT_OUT)
+    bench.add_parser(sub)
     return parser
 
 
@@ -99,7 +100,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
-                                                              "consistency": consistency.command}
+                                                              "consistency": consistency.command,
+                                                              "bench": bench.command}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
