@@ -31,21 +31,29 @@ from qukf.filters.checks import (
     MEASUREMENT_OK,
     NOT_FINITE,
     all_finite,
+    int_views,
     prepare_measurement,
     settle_functional_predict,
     settle_functional_update,
-    y_groups,
 )
 from qukf.filters.ekf_core import Workspace as EKFWorkspace
-from qukf.filters.ekf_core import ekf_correct_into, ekf_covariance_predict_into, ekf_views, ekf_workspace
+from qukf.filters.ekf_core import (
+    ekf_correct_into,
+    ekf_covariance_predict_into,
+    ekf_filter_views,
+    ekf_filter_workspace,
+    ekf_views,
+    ekf_workspace,
+)
 from qukf.filters.gating import tally_gates
 from qukf.filters.manifold import state_boxminus
 from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
     predicted_moments_into,
     sigma_points_into,
+    ukf_filter_views,
+    ukf_filter_workspace,
     ukf_views,
-    ukf_workspace,
     unscented_correct_into,
 )
 from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_rate
@@ -53,13 +61,13 @@ from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_
 
 @jit
 def qukf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
-                         wm: np.ndarray, wc: np.ndarray, c: float, ws: UKFWorkspace, x_out: np.ndarray,
-                         P_out: np.ndarray) -> int:
+                         c: float, ws: UKFWorkspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
     """:func:`qukf.filters.ukf_core.ukf_predict_checked` with ``f = f_transport``."""
     if not all_finite(u):
         return NOT_FINITE
     nx, n = x.shape[0], P.shape[0]
     L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
+    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
     for i in range(X.shape[0]):
         f_transport(X[i], u, args, Xp[i])
@@ -69,23 +77,23 @@ def qukf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndar
 
 @jit
 def qukf_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
-                        nqy: int, wm: np.ndarray, wc: np.ndarray, c: float, groups: np.ndarray, present: np.ndarray,
-                        gates: np.ndarray, y_group: np.ndarray, tol: float, y_work: np.ndarray, ws: UKFWorkspace,
-                        x_out: np.ndarray, P_out: np.ndarray, nu_out: np.ndarray, S_out: np.ndarray,
-                        nis_out: np.ndarray, acc_out: np.ndarray, rejected: np.ndarray,
-                        consecutive: np.ndarray) -> int:
+                        nqy: int, c: float, present: np.ndarray, tol: float, ws: UKFWorkspace, iws: np.ndarray,
+                        x_out: np.ndarray, P_out: np.ndarray) -> int:
     """:func:`qukf.filters.ukf_core.ukf_update_checked` with ``h = h_pose_rate``."""
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
+    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
     status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
     if status != MEASUREMENT_OK:
         return status
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, ny - nqy)
+    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, my)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
     for i in range(X.shape[0]):
         h_pose_rate(X[i], args, Y[i])
     unscented_correct_into(x, Pu, X, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
-                           x_out, P_out, nu_out, S_out, nis_out, acc_out)
-    tally_gates(present, acc_out, rejected, consecutive)
+                           x_out, P_out, nu, S, nis, acc)
+    tally_gates(present, acc, rejected, consecutive)
     return repairs
 
 
@@ -103,23 +111,23 @@ def ekf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarr
 
 @jit
 def ekf_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
-                       nqy: int, groups: np.ndarray, present: np.ndarray, gates: np.ndarray, y_group: np.ndarray,
-                       tol: float, y_work: np.ndarray, ws: EKFWorkspace, x_out: np.ndarray, P_out: np.ndarray,
-                       nu_out: np.ndarray, S_out: np.ndarray, nis_out: np.ndarray, acc_out: np.ndarray,
-                       rejected: np.ndarray, consecutive: np.ndarray) -> int:
+                       nqy: int, present: np.ndarray, tol: float, ws: EKFWorkspace, iws: np.ndarray,
+                       x_out: np.ndarray, P_out: np.ndarray) -> int:
     """:func:`qukf.filters.ekf_core.ekf_update_checked` with ``h = h_pose_rate``, ``H_jac = H_pose_rate``."""
+    n, ny = P.shape[0], y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    gates, y_work, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
+    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
     status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
     if status != MEASUREMENT_OK:
         return status
-    ny = y.shape[0]
-    views = ekf_views(ws, P.shape[0], ny, ny - nqy)
+    views = ekf_views(ws, n, ny, my)
     yh, H = views[16], views[4]
     h_pose_rate(x, args, yh)
     H_pose_rate(x, args, H)
-    state_boxminus(y_work, yh, nqy, nu_out)
-    repairs = ekf_correct_into(x, P, nu_out, H, R, nq, groups, present, gates, ws, x_out, P_out, S_out, nis_out,
-                               acc_out)
-    tally_gates(present, acc_out, rejected, consecutive)
+    state_boxminus(y_work, yh, nqy, nu)
+    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ws, x_out, P_out, S, nis, acc)
+    tally_gates(present, acc, rejected, consecutive)
     return repairs
 
 
@@ -129,7 +137,8 @@ def qukf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, arg
     """:func:`qukf.filters.ukf_core.ukf_predict` with ``f = f_transport``."""
     nx, n = x.shape[0], P.shape[0]
     x_out, P_out = np.empty(nx), np.empty((n, n))
-    status = qukf_predict_checked(x, P, u, Q, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
+    ws, _ = ukf_filter_workspace(nx, n, 0, 0, wm, wc, np.zeros(0, dtype=np.int64), np.zeros(0), 0)
+    status = qukf_predict_checked(x, P, u, Q, args, nq, c, ws, x_out, P_out)
     return x_out, P_out, settle_functional_predict(status)
 
 
@@ -141,12 +150,11 @@ def qukf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args
     """:func:`qukf.filters.ukf_core.ukf_update_gated` with ``h = h_pose_rate``."""
     nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    x_out, P_out, nu, S, nis = np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
-    acc = np.zeros(G, dtype=np.bool_)
-    status = qukf_update_checked(x, P, y, R, args, nq, nqy, wm, wc, c, groups, present, gates,
-                                 y_groups(groups, nqy, ny), np.inf, np.empty(ny), ukf_workspace(nx, n, ny, my),
-                                 x_out, P_out, nu, S, nis, acc, np.zeros(G, dtype=np.int64),
-                                 np.zeros(G, dtype=np.int64))
+    x_out, P_out = np.empty(nx), np.empty((n, n))
+    ws, iws = ukf_filter_workspace(nx, n, ny, my, wm, wc, groups, gates, nqy)
+    status = qukf_update_checked(x, P, y, R, args, nq, nqy, c, present, np.inf, ws, iws, x_out, P_out)
+    _, _, _, _, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
+    nu, S, nis, acc = nu.copy(), S.copy(), nis.copy(), int_views(iws, my, ny, G)[2] == 1
     return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
 
 
@@ -156,7 +164,7 @@ def ekf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args
     """:func:`qukf.filters.ekf_core.ekf_predict` with ``f = f_transport``, ``F_jac = F_transport``."""
     n = P.shape[0]
     x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
-    status = ekf_predict_checked(x, P, u, Q, args, nq, ekf_workspace(n, 0, 0), x_out, P_out)
+    status = ekf_predict_checked(x, P, u, Q, args, nq, ekf_workspace(n, 0, 0, 0), x_out, P_out)
     return x_out, P_out, settle_functional_predict(status)
 
 
@@ -167,11 +175,11 @@ def ekf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args:
     """:func:`qukf.filters.ekf_core.ekf_update_gated` with ``h = h_pose_rate``, ``H_jac = H_pose_rate``."""
     n, ny = P.shape[0], y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    x_out, P_out, nu, S, nis = np.empty(x.shape[0]), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
-    acc = np.zeros(G, dtype=np.bool_)
-    status = ekf_update_checked(x, P, y, R, args, nq, nqy, groups, present, gates, y_groups(groups, nqy, ny), np.inf,
-                                np.empty(ny), ekf_workspace(n, ny, my), x_out, P_out, nu, S, nis, acc,
-                                np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64))
+    x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
+    ws, iws = ekf_filter_workspace(n, ny, my, groups, gates, nqy)
+    status = ekf_update_checked(x, P, y, R, args, nq, nqy, present, np.inf, ws, iws, x_out, P_out)
+    _, _, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
+    nu, S, nis, acc = nu.copy(), S.copy(), nis.copy(), int_views(iws, my, ny, G)[2] == 1
     return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
 
 

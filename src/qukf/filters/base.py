@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, y_groups
+from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, int_views
 
 Array = NDArray[np.float64]
 EMPTY = np.zeros(0)
@@ -156,19 +156,23 @@ class ManifoldFilter:
         self.groups, self.gates, self.strict = g, gt, bool(strict)
         self.n_groups = n_groups
         self._all_present = np.ones(n_groups, dtype=np.bool_)
-        # The group of each number of y: quaternion block b is residual 3b..3b+2.
-        self._y_group = y_groups(g, nqy, my + nqy)
         self._ny = my + nqy
-        self._y = np.empty(self._ny)  # the measurement as the step sees it (prepare_measurement)
-        self._nu = np.zeros(my)
-        self._S = np.zeros((my, my))
-        self._nis = np.full(n_groups, np.nan)
-        self._accepted = np.zeros(n_groups, dtype=np.bool_)
         self._updated = False
         self.repairs = 0
-        self.rejected = np.zeros(n_groups, dtype=np.int64)
-        self.consecutive_rejections = np.zeros(n_groups, dtype=np.int64)
         self.skipped = 0
+
+    def _bind_buffers(self, iws: NDArray[np.int64], gates: Array, y_work: Array, nu: Array, nis: Array,
+                      S: Array) -> None:
+        """Take the filter's buffers, views into its workspaces (made by the subclass): the
+        integer one of :func:`~qukf.filters.checks.int_workspace` (groups, acceptances, gate
+        counts), and the gates, the checked measurement and the last update's innovation, NIS
+        and ``S``. ``groups``, ``gates``, ``rejected`` and ``consecutive_rejections`` stay
+        public attributes: they are these views (modify them in place)."""
+        my, G = self.R.shape[0], self.n_groups
+        self._iws = iws
+        self.groups, self._y_group, self._accepted, self.rejected, self.consecutive_rejections = int_views(
+            iws, my, self._ny, G)
+        self.gates, self._y, self._nu, self._nis, self._S = gates, y_work, nu, nis, S
 
     # --- the two steps the filters implement --------------------------------------------
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
@@ -178,9 +182,9 @@ class ManifoldFilter:
 
     def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         """Check ``y`` into ``self._y`` and, if it passes, write the posterior into ``x_out``,
-        ``P_out``, the innovation, ``S``, NIS and acceptances into ``self._nu``, ``self._S``,
-        ``self._nis``, ``self._accepted``, and count the gates; return the repairs or a
-        negative status of :mod:`qukf.filters.checks`."""
+        ``P_out``, the innovation, ``S``, NIS and acceptances into the buffers of
+        :meth:`_bind_buffers`, and count the gates; return the repairs or a negative status of
+        :mod:`qukf.filters.checks`."""
         raise NotImplementedError
 
     # --- the last update's diagnostics ---------------------------------------------------
@@ -202,7 +206,7 @@ class ManifoldFilter:
     @property
     def accepted(self) -> NDArray[np.bool_]:
         """Which groups the last update used (G,)."""
-        return self._accepted.copy()
+        return self._accepted == 1
 
     # --- public API ------------------------------------------------------------------------
     def predict(self, u: ArrayLike | None = None) -> None:

@@ -99,6 +99,30 @@ def y_groups(groups: np.ndarray, nqy: int, ny: int) -> np.ndarray:
 
 
 @jit
+def int_workspace(groups: np.ndarray, nqy: int, ny: int, G: int) -> np.ndarray:
+    """A filter's integer buffer (my + ny + 3 G,): see :func:`int_views`; groups filled in."""
+    my = groups.shape[0]
+    iws = np.zeros(my + ny + 3 * G, dtype=np.int64)
+    iws[0:my] = groups
+    iws[my : my + ny] = y_groups(groups, nqy, ny)
+    return iws
+
+
+@jit
+def int_views(iws: np.ndarray, my: int, ny: int, G: int) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(groups, y_group, accepted, rejected, consecutive)``: views of a filter's integer buffer.
+
+    ``groups`` (my,) the group of each residual dimension, ``y_group`` (ny,) of each number of
+    ``y``; per group (G,): ``accepted`` (0/1) by the last update, ``rejected`` in total and
+    ``consecutive`` rejections since the last acceptance. One array, so that a step takes
+    them in one argument (each array argument costs a compiled call tens of nanoseconds).
+    """
+    o = my + ny
+    return iws[0:my], iws[my:o], iws[o : o + G], iws[o + G : o + 2 * G], iws[o + 2 * G : o + 3 * G]
+
+
+@jit
 def settle_functional_update(status: int, x: np.ndarray, P: np.ndarray, x_out: np.ndarray, P_out: np.ndarray,
                              nu: np.ndarray, S: np.ndarray, nis: np.ndarray, accepted: np.ndarray) -> int:
     """The outcome of a checked update for the functional (allocating) forms: the repairs, or,

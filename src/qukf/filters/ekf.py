@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
 from qukf.filters.base import QUATERNION_NORM_TOLERANCE, ManifoldFilter, inplace_bound_steps
-from qukf.filters.ekf_core import ekf_predict_checked, ekf_update_checked, ekf_workspace
+from qukf.filters.ekf_core import ekf_filter_views, ekf_filter_workspace, ekf_predict_checked, ekf_update_checked
 
 Array = NDArray[np.float64]
 
@@ -65,7 +65,9 @@ class EKF(ManifoldFilter):
     ) -> None:
         self._init_state(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict)
         self._bound = None if bound_steps is None else inplace_bound_steps(bound_steps)
-        self._ws = ekf_workspace(self.P.shape[0], self._ny, self.R.shape[0])
+        n, ny, my = self.P.shape[0], self._ny, self.R.shape[0]
+        self._ws, iws = ekf_filter_workspace(n, ny, my, self.groups, self.gates, self.nqy)
+        self._bind_buffers(iws, *ekf_filter_views(self._ws, n, ny, my, self.n_groups))
         self.f, self.h, self.F_jac, self.H_jac = f, h, F_jac, H_jac
         self.f_args = np.asarray(f_args, dtype=np.float64)
         self.h_args = np.asarray(h_args, dtype=np.float64)
@@ -99,10 +101,6 @@ class EKF(ManifoldFilter):
     def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                                  self.groups, present, self.gates, self._y_group, QUATERNION_NORM_TOLERANCE,
-                                  self._y, self._ws, x_out, P_out, self._nu, self._S, self._nis, self._accepted,
-                                  self.rejected, self.consecutive_rejections)
+                                  present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
         return self._update(self.x, self.P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
-                            self.nqy, self.groups, present, self.gates, self._y_group, QUATERNION_NORM_TOLERANCE,
-                            self._y, self._ws, x_out, P_out, self._nu, self._S, self._nis, self._accepted,
-                            self.rejected, self.consecutive_rejections)
+                            self.nqy, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)

@@ -50,10 +50,11 @@ from qukf.filters.checks import (
     MEASUREMENT_OK,
     NOT_FINITE,
     all_finite,
+    int_views,
+    int_workspace,
     prepare_measurement,
     settle_functional_predict,
     settle_functional_update,
-    y_groups,
 )
 from qukf.filters.covariance import factor_or_repair
 from qukf.filters.gating import (
@@ -71,11 +72,24 @@ Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @jit
-def ekf_workspace(n: int, ny: int, my: int) -> Workspace:
-    """The scratch of one EKF: see :func:`ekf_views` for its layout (one 2-D buffer per row
-    width, as :func:`qukf.filters.ukf_core.ukf_workspace`, and one flat buffer)."""
-    return (np.zeros((4 * n + 5 * my, n)), np.zeros((2 * my, my)), np.zeros((my, 1)),
-            np.zeros(my * my + 2 * n * my + my + ny))
+def ekf_workspace(n: int, ny: int, my: int, G: int) -> Workspace:
+    """The float buffers of one EKF: see :func:`ekf_views` and :func:`ekf_filter_views` (one
+    2-D buffer per row width, as :func:`qukf.filters.ukf_core.ukf_workspace`, and one flat
+    buffer, which also holds the gates and the last update's outputs)."""
+    return (np.zeros((4 * n + 5 * my, n)), np.zeros((3 * my, my)), np.zeros((my, 1)),
+            np.zeros(my * my + 2 * n * my + my + ny + G + ny + my + G))
+
+
+@jit
+def ekf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The filter's own arrays inside a workspace of :func:`ekf_workspace` (views):
+    ``(gates, y_work, nu, nis, S)`` as in :func:`qukf.filters.ukf_core.ukf_filter_views`."""
+    Wmy, v = ws[1], ws[3]
+    o = my * my + 2 * n * my + my + ny
+    gates, y_work = v[o : o + G], v[o + G : o + G + ny]
+    o += G + ny
+    return gates, y_work, v[o : o + my], v[o + my : o + my + G], Wmy[2 * my : 3 * my]
 
 
 @jit
@@ -245,43 +259,50 @@ def ekf_update_checked(
     args: np.ndarray,
     nq: int,
     nqy: int,
-    groups: np.ndarray,
     present: np.ndarray,
-    gates: np.ndarray,
-    y_group: np.ndarray,
     tol: float,
-    y_work: np.ndarray,
     ws: Workspace,
+    iws: np.ndarray,
     x_out: np.ndarray,
     P_out: np.ndarray,
-    nu_out: np.ndarray,
-    S_out: np.ndarray,
-    nis_out: np.ndarray,
-    acc_out: np.ndarray,
-    rejected: np.ndarray,
-    consecutive: np.ndarray,
 ) -> int:
     """Measurement update with groups, gates and missing groups, behind the filter's
     measurement check (as :func:`qukf.filters.ukf_core.ukf_update_checked`).
 
     ``y`` (ny,) begins with ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``.
-    Writes the posterior, the innovation ``nu_out = y ⊖ h(x)`` (my,), ``S_out = H P H^T + R``
-    (my, my) of the full measurement, ``nis_out`` and ``acc_out`` (G,), and counts the gates;
-    returns the number of repairs or a negative status of :mod:`qukf.filters.checks`.
+    Writes the posterior, and into ``ws`` (:func:`ekf_filter_views`) the innovation
+    ``nu = y ⊖ h(x)`` (my,), ``S = H P H^T + R`` (my, my) of the full measurement and the NIS,
+    into ``iws`` the acceptances and gate counts; returns the number of repairs or a negative
+    status of :mod:`qukf.filters.checks`.
     """
+    n, ny = P.shape[0], y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    gates, y_work, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
+    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
     status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
     if status != MEASUREMENT_OK:
         return status
-    ny = y.shape[0]
-    views = ekf_views(ws, P.shape[0], ny, ny - nqy)
+    views = ekf_views(ws, n, ny, my)
     yh, H = views[16], views[4]
     h(x, args, yh)
     H_jac(x, args, H)
-    state_boxminus(y_work, yh, nqy, nu_out)
-    repairs = ekf_correct_into(x, P, nu_out, H, R, nq, groups, present, gates, ws, x_out, P_out, S_out, nis_out,
-                               acc_out)
-    tally_gates(present, acc_out, rejected, consecutive)
+    state_boxminus(y_work, yh, nqy, nu)
+    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ws, x_out, P_out, S, nis, acc)
+    tally_gates(present, acc, rejected, consecutive)
     return repairs
+
+
+@jit
+def ekf_filter_workspace(n: int, ny: int, my: int, groups: np.ndarray, gates: np.ndarray,
+                         nqy: int) -> tuple[Workspace, np.ndarray]:
+    """``(ws, iws)`` of an EKF: :func:`ekf_workspace` with the gates written in, and
+    :func:`~qukf.filters.checks.int_workspace` with the groups."""
+    G = gates.shape[0]
+    ws = ekf_workspace(n, ny, my, G)
+    gates_v, _, _, nis_v, _ = ekf_filter_views(ws, n, ny, my, G)
+    gates_v[:] = gates
+    nis_v[:] = np.nan
+    return ws, int_workspace(groups, nqy, ny, G)
 
 
 @jit
@@ -289,7 +310,7 @@ def ekf_covariance_predict(P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple
     """``(F P F^T + Q, repairs)``: the functional form of :func:`ekf_covariance_predict_into`."""
     n = P.shape[0]
     P_out = np.empty((n, n))
-    repairs = ekf_covariance_predict_into(P, F, Q, ekf_workspace(n, 0, 0), P_out)
+    repairs = ekf_covariance_predict_into(P, F, Q, ekf_workspace(n, 0, 0, 0), P_out)
     return P_out, repairs
 
 
@@ -308,10 +329,10 @@ def ekf_correct(
     """``(x_post, P_post, S, nis, accepted, repairs)``: the functional form of :func:`ekf_correct_into`."""
     n, m, G = P.shape[0], nu.shape[0], present.shape[0]
     x_out, P_out, S, nis = np.empty(x.shape[0]), np.empty((n, n)), np.empty((m, m)), np.empty(G)
-    acc = np.zeros(G, dtype=np.bool_)
-    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ekf_workspace(n, 0, m), x_out, P_out,
-                               S, nis, acc)
-    return x_out, P_out, S, nis, acc, repairs
+    acc = np.zeros(G, dtype=np.int64)
+    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ekf_workspace(n, 0, m, 0), x_out,
+                               P_out, S, nis, acc)
+    return x_out, P_out, S, nis, acc == 1, repairs
 
 
 def ekf_predict(
@@ -330,7 +351,7 @@ def ekf_predict(
     n = P.shape[0]
     x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
     step = ekf_predict_checked if is_compiled(f) and is_compiled(F_jac) else python_version(ekf_predict_checked)
-    status = step(x, P, u, Q, f, F_jac, args, nq, ekf_workspace(n, 0, 0), x_out, P_out)
+    status = step(x, P, u, Q, f, F_jac, args, nq, ekf_workspace(n, 0, 0, 0), x_out, P_out)
     return x_out, P_out, settle_functional_predict(status)
 
 
@@ -355,10 +376,10 @@ def ekf_update_gated(
     """
     n, ny = P.shape[0], y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    x_out, P_out, nu, S, nis = np.empty(x.shape[0]), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G)
-    acc = np.zeros(G, dtype=np.bool_)
+    x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
+    ws, iws = ekf_filter_workspace(n, ny, my, groups, gates, nqy)
     step = ekf_update_checked if is_compiled(h) and is_compiled(H_jac) else python_version(ekf_update_checked)
-    status = step(x, P, y, R, h, H_jac, args, nq, nqy, groups, present, gates, y_groups(groups, nqy, ny), np.inf,
-                  np.empty(ny), ekf_workspace(n, ny, my), x_out, P_out, nu, S, nis, acc,
-                  np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64))
+    status = step(x, P, y, R, h, H_jac, args, nq, nqy, present, np.inf, ws, iws, x_out, P_out)
+    _, _, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
+    nu, S, nis, acc = nu.copy(), S.copy(), nis.copy(), int_views(iws, my, ny, G)[2].astype(np.bool_)
     return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)

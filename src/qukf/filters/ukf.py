@@ -11,7 +11,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
 from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, FilterInputError, ManifoldFilter, inplace_bound_steps
-from qukf.filters.ukf_core import ukf_predict_checked, ukf_update_checked, ukf_weights, ukf_workspace
+from qukf.filters.ukf_core import (
+    ukf_filter_views,
+    ukf_filter_workspace,
+    ukf_predict_checked,
+    ukf_update_checked,
+    ukf_weights,
+)
 
 Array = NDArray[np.float64]
 
@@ -131,14 +137,17 @@ class UKF(ManifoldFilter):
             raise FilterInputError(f"alpha must be > 0, got {alpha}")
         if not alpha * alpha * (n + kappa) > 0.0:
             raise FilterInputError(f"alpha^2 (n + kappa) must be > 0, got n={n}, kappa={kappa}")
-        self.wm, self.wc, self.c = ukf_weights(n, float(alpha), float(beta), float(kappa))
+        wm, wc, self.c = ukf_weights(n, float(alpha), float(beta), float(kappa))
         self.f, self.h = f, h
         self.f_args, self.h_args = f_args, h_args
         self._compiled = is_compiled(f) and is_compiled(h)
         self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
         self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
         self._bound = None if bound is None else inplace_bound_steps(bound)
-        self._ws = ukf_workspace(self.x.shape[0], n, self._ny, self.R.shape[0])
+        ny, my = self._ny, self.R.shape[0]
+        self._ws, iws = ukf_filter_workspace(self.x.shape[0], n, ny, my, wm, wc, self.groups, self.gates, nqy)
+        self.wm, self.wc, gates, y_work, nu, nis, S = ukf_filter_views(self._ws, n, ny, my, self.n_groups)
+        self._bind_buffers(iws, gates, y_work, nu, nis, S)
 
     @property
     def compiled(self) -> bool:
@@ -150,18 +159,14 @@ class UKF(ManifoldFilter):
 
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
-            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.wm,  # type: ignore[no-any-return]
-                                  self.wc, self.c, self._ws, x_out, P_out)
-        return self._predict(self.x, self.P, u, self.Q, self.f, self.f_args, self.nq, self.wm,  # type: ignore[no-any-return]
-                             self.wc, self.c, self._ws, x_out, P_out)
+            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
+                                  self._ws, x_out, P_out)
+        return self._predict(self.x, self.P, u, self.Q, self.f, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
+                             self._ws, x_out, P_out)
 
     def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                                  self.wm, self.wc, self.c, self.groups, present, self.gates, self._y_group,
-                                  QUATERNION_NORM_TOLERANCE, self._y, self._ws, x_out, P_out, self._nu, self._S,
-                                  self._nis, self._accepted, self.rejected, self.consecutive_rejections)
+                                  self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
         return self._update(self.x, self.P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                            self.wm, self.wc, self.c, self.groups, present, self.gates, self._y_group,
-                            QUATERNION_NORM_TOLERANCE, self._y, self._ws, x_out, P_out, self._nu, self._S,
-                            self._nis, self._accepted, self.rejected, self.consecutive_rejections)
+                            self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)

@@ -54,10 +54,11 @@ from qukf.filters.checks import (
     MEASUREMENT_OK,
     NOT_FINITE,
     all_finite,
+    int_views,
+    int_workspace,
     prepare_measurement,
     settle_functional_predict,
     settle_functional_update,
-    y_groups,
 )
 from qukf.filters.covariance import factor_or_repair
 from qukf.filters.gating import (
@@ -93,18 +94,21 @@ Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np
 
 
 @jit
-def ukf_workspace(nx: int, n: int, ny: int, my: int) -> Workspace:
-    """The scratch of one filter: see :func:`ukf_views` for its layout.
+def ukf_workspace(nx: int, n: int, ny: int, my: int, G: int) -> Workspace:
+    """The float buffers of one filter: see :func:`ukf_views` and :func:`ukf_filter_views`.
 
-    ``nx``, ``n``: state and error-state sizes; ``ny``, ``my``: measurement and residual sizes
-    (0, 0 for a workspace that only predicts). One 2-D buffer per row width (``n``, ``nx``,
-    ``ny``, ``my``, 1) and one flat buffer, so that every matrix view is a slice of whole rows:
-    C-contiguous, as BLAS wants it, and made without ``reshape`` (which costs a call into
-    numba's runtime per view). About 26 kB for the 19-state transport model.
+    ``nx``, ``n``: state and error-state sizes; ``ny``, ``my``: measurement and residual sizes;
+    ``G`` measurement groups (0, 0, 0 for a workspace that only predicts). One 2-D buffer per
+    row width (``n``, ``nx``, ``ny``, ``my``, 1) and one flat buffer, so that every matrix view
+    is a slice of whole rows: C-contiguous, as BLAS wants it, and made without ``reshape``
+    (which costs a call into numba's runtime per view). Besides the scratch it holds the
+    filter's weights, gates and last update's outputs, so that a step takes all of them in
+    one argument. About 30 kB for the 19-state transport model.
     """
     m = 2 * n + 1
     return (np.zeros((3 * n + 2 * m + 2 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
-            np.zeros((2 * m + n + 2 * my, my)), np.zeros((my, 1)), np.zeros(n + ny + my))
+            np.zeros((2 * m + n + 3 * my, my)), np.zeros((my, 1)),
+            np.zeros(2 * m + n + ny + my + G + ny + my + G))
 
 
 @jit
@@ -136,8 +140,29 @@ def ukf_views(ws: Workspace, nx: int, n: int, ny: int, my: int) -> tuple[
     o = 2 * m + n
     Ag, Su = Wmy[o : o + my], Wmy[o + my : o + 2 * my]
     gb = W1[0:my]
-    d, ym, nuu = v[0:n], v[n : n + ny], v[n + ny : n + ny + my]
+    o = 2 * m
+    d, ym, nuu = v[o : o + n], v[o + n : o + n + ny], v[o + n + ny : o + n + ny + my]
     return L, Pu, T, X, Xp, D, Dw, d, Y, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu
+
+
+@jit
+def ukf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The filter's own arrays inside a workspace of :func:`ukf_workspace` (views).
+
+    ``(wm, wc, gates, y_work, nu, nis, S)``: the weights (m,), the gates (G,), the checked
+    measurement (ny,), and the last update's innovation (my,), NIS (G,) and ``S`` (my, my).
+    The weights come first, so that a predict-only view (``ny = my = G = 0``) finds them.
+    """
+    m = 2 * n + 1
+    Wmy, v = ws[3], ws[5]
+    wm, wc = v[0:m], v[m : 2 * m]
+    o = 2 * m + n + ny + my
+    gates, y_work = v[o : o + G], v[o + G : o + G + ny]
+    o += G + ny
+    nu, nis = v[o : o + my], v[o + my : o + my + G]
+    o = 2 * m + n + 2 * my
+    return wm, wc, gates, y_work, nu, nis, Wmy[o : o + my]
 
 
 @jit
@@ -310,16 +335,17 @@ def unscented_correct(
     my = ny - nqy
     xo, Po, nu, S, nis, acc = _update_outputs(nx, n, my, present.shape[0])
     unscented_correct_into(x, P, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates,
-                           ukf_workspace(nx, n, ny, my), xo, Po, nu, S, nis, acc)
-    return xo, Po, nu, S, nis, acc
+                           ukf_workspace(nx, n, ny, my, 0), xo, Po, nu, S, nis, acc)
+    return xo, Po, nu, S, nis, acc == 1
 
 
 @jit
 def _update_outputs(nx: int, n: int, my: int, G: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Fresh ``(x, P, nu, S, nis, accepted)`` output arrays of an update."""
+    """Fresh ``(x, P, nu, S, nis, accepted)`` output arrays of an update (``accepted`` 0/1,
+    integers as in :func:`~qukf.filters.checks.int_views`)."""
     return (np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G),
-            np.zeros(G, dtype=np.bool_))
+            np.zeros(G, dtype=np.int64))
 
 
 @jit_uncached
@@ -331,8 +357,6 @@ def ukf_predict_checked(
     f,  # a numba or Python function f(x, u, args, out)
     args: np.ndarray,
     nq: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
     c: float,
     ws: Workspace,
     x_out: np.ndarray,
@@ -341,14 +365,16 @@ def ukf_predict_checked(
     """Time update (eqs. (51), (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n).
 
     ``x`` (nx,), ``P`` (n, n) error-state covariance, ``u`` input passed to ``f``, ``Q`` (n, n)
-    process noise for this step, ``args`` model parameters passed to ``f``, ``ws`` a
-    workspace of :func:`ukf_workspace`. Returns the number of repairs, or
-    :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``.
+    process noise for this step, ``args`` model parameters passed to ``f``, ``c`` the squared
+    spread of :func:`ukf_weights`, ``ws`` a workspace of :func:`ukf_workspace` holding the
+    weights. Returns the number of repairs, or :data:`~qukf.filters.checks.NOT_FINITE`
+    (nothing written) for a non-finite ``u``.
     """
     if not all_finite(u):
         return NOT_FINITE
     nx, n = x.shape[0], P.shape[0]
     L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
+    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
     for i in range(X.shape[0]):
         f(X[i], u, args, Xp[i])
@@ -366,47 +392,56 @@ def ukf_update_checked(
     args: np.ndarray,
     nq: int,
     nqy: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
     c: float,
-    groups: np.ndarray,
     present: np.ndarray,
-    gates: np.ndarray,
-    y_group: np.ndarray,
     tol: float,
-    y_work: np.ndarray,
     ws: Workspace,
+    iws: np.ndarray,
     x_out: np.ndarray,
     P_out: np.ndarray,
-    nu_out: np.ndarray,
-    S_out: np.ndarray,
-    nis_out: np.ndarray,
-    acc_out: np.ndarray,
-    rejected: np.ndarray,
-    consecutive: np.ndarray,
 ) -> int:
     """Measurement update with groups, gates and missing groups, sigma points drawn afresh from
     ``(x, P)`` (see :func:`unscented_correct_into`), behind the filter's measurement check.
 
-    :func:`~qukf.filters.checks.prepare_measurement` checks ``y`` against ``present``,
-    ``y_group`` (the group of each number of ``y``) and the quaternion tolerance ``tol`` into
-    ``y_work``; a negative status (see :mod:`qukf.filters.checks`) is returned with nothing
-    written. Otherwise the update runs on ``y_work``,
-    :func:`~qukf.filters.gating.tally_gates` counts the rejections into ``rejected`` and
-    ``consecutive`` (G,), and the number of repairs is returned.
+    ``ws`` (:func:`ukf_workspace`) holds the weights and gates and receives the innovation,
+    ``S`` and NIS (:func:`ukf_filter_views`); ``iws``
+    (:func:`~qukf.filters.checks.int_workspace`) the groups and receives the acceptances and
+    the gate counts. :func:`~qukf.filters.checks.prepare_measurement` checks ``y`` against
+    ``present`` and the quaternion tolerance ``tol``; a negative status (see
+    :mod:`qukf.filters.checks`) is returned with nothing written. Otherwise the update runs
+    on the checked ``y``, :func:`~qukf.filters.gating.tally_gates` counts the rejections, and
+    the number of repairs is returned.
     """
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
+    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
     status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
     if status != MEASUREMENT_OK:
         return status
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, ny - nqy)
+    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, my)
     repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
     for i in range(X.shape[0]):
         h(X[i], args, Y[i])
     unscented_correct_into(x, Pu, X, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
-                           x_out, P_out, nu_out, S_out, nis_out, acc_out)
-    tally_gates(present, acc_out, rejected, consecutive)
+                           x_out, P_out, nu, S, nis, acc)
+    tally_gates(present, acc, rejected, consecutive)
     return repairs
+
+
+@jit
+def ukf_filter_workspace(nx: int, n: int, ny: int, my: int, wm: np.ndarray, wc: np.ndarray, groups: np.ndarray,
+                         gates: np.ndarray, nqy: int) -> tuple[Workspace, np.ndarray]:
+    """``(ws, iws)`` of a filter: :func:`ukf_workspace` with the weights and gates written in,
+    and :func:`~qukf.filters.checks.int_workspace` with the groups."""
+    G = gates.shape[0]
+    ws = ukf_workspace(nx, n, ny, my, G)
+    wm_v, wc_v, gates_v, _, _, nis_v, _ = ukf_filter_views(ws, n, ny, my, G)
+    wm_v[:] = wm
+    wc_v[:] = wc
+    gates_v[:] = gates
+    nis_v[:] = np.nan
+    return ws, int_workspace(groups, nqy, ny, G)
 
 
 def ukf_predict(
@@ -428,8 +463,9 @@ def ukf_predict(
     """
     nx, n = x.shape[0], P.shape[0]
     x_out, P_out = np.empty(nx), np.empty((n, n))
+    ws, _ = ukf_filter_workspace(nx, n, 0, 0, wm, wc, np.zeros(0, dtype=np.int64), np.zeros(0), 0)
     step = ukf_predict_checked if is_compiled(f) else python_version(ukf_predict_checked)
-    status = step(x, P, u, Q, f, args, nq, wm, wc, c, ukf_workspace(nx, n, 0, 0), x_out, P_out)
+    status = step(x, P, u, Q, f, args, nq, c, ws, x_out, P_out)
     return x_out, P_out, settle_functional_predict(status)
 
 
@@ -458,11 +494,12 @@ def ukf_update_gated(
     """
     nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    x_out, P_out, nu, S, nis, acc = _update_outputs(nx, n, my, G)
+    x_out, P_out = np.empty(nx), np.empty((n, n))
+    ws, iws = ukf_filter_workspace(nx, n, ny, my, wm, wc, groups, gates, nqy)
     step = ukf_update_checked if is_compiled(h) else python_version(ukf_update_checked)
-    status = step(x, P, y, R, h, args, nq, nqy, wm, wc, c, groups, present, gates, y_groups(groups, nqy, ny),
-                  np.inf, np.empty(ny), ukf_workspace(nx, n, ny, my), x_out, P_out, nu, S, nis, acc,
-                  np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64))
+    status = step(x, P, y, R, h, args, nq, nqy, c, present, np.inf, ws, iws, x_out, P_out)
+    _, _, _, _, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
+    nu, S, nis, acc = nu.copy(), S.copy(), nis.copy(), int_views(iws, my, ny, G)[2].astype(np.bool_)
     return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
 
 
