@@ -229,6 +229,48 @@ def symmetric_eig4_into(A: np.ndarray, V: np.ndarray) -> None:
                     V[r, q] = vrq + sn * (vrp - tau * vrq)
 
 
+# The quaternion mean first tries power iteration from the first sample (the sigma points'
+# centre, already close), at most MEAN_POWER_ITERATIONS steps, and accepts its vector once the
+# residual bound certifies it to MEAN_CERTIFIED_RAD (see _power_mean4_into); otherwise, or
+# with a negative weight, Jacobi decides.
+MEAN_POWER_ITERATIONS = 12
+MEAN_CERTIFIED_RAD = 1e-12
+
+
+@jit
+def _power_mean4_into(A: np.ndarray, v0: np.ndarray, out: np.ndarray) -> bool:
+    """Top eigenvector of the positive semi-definite 4x4 ``A`` by power iteration from ``v0``.
+
+    Returns True, with the unit vector in ``out``, once it is certified: for a unit ``v``,
+    ``mu = v^T A v`` and ``r = |A v - mu v|``, some eigenvalue lies within ``r`` of ``mu``; as
+    every eigenvalue but the largest is at most ``tr A - lambda_1`` (``A`` is PSD), when
+    ``g = 2 mu - tr A - r > r`` that eigenvalue is the largest and the angle to its
+    eigenvector is at most ``r / g`` (Davis-Kahan). Accepts when ``r <= MEAN_CERTIFIED_RAD g``;
+    returns False when that does not happen within ``MEAN_POWER_ITERATIONS`` steps (a small
+    eigenvalue gap: widely spread samples).
+    """
+    tr = A[0, 0] + A[1, 1] + A[2, 2] + A[3, 3]
+    nrm = math.sqrt(v0[0] * v0[0] + v0[1] * v0[1] + v0[2] * v0[2] + v0[3] * v0[3])
+    v0_, v1_, v2_, v3_ = v0[0] / nrm, v0[1] / nrm, v0[2] / nrm, v0[3] / nrm
+    for _ in range(MEAN_POWER_ITERATIONS):
+        w0 = A[0, 0] * v0_ + A[0, 1] * v1_ + A[0, 2] * v2_ + A[0, 3] * v3_
+        w1 = A[1, 0] * v0_ + A[1, 1] * v1_ + A[1, 2] * v2_ + A[1, 3] * v3_
+        w2 = A[2, 0] * v0_ + A[2, 1] * v1_ + A[2, 2] * v2_ + A[2, 3] * v3_
+        w3 = A[3, 0] * v0_ + A[3, 1] * v1_ + A[3, 2] * v2_ + A[3, 3] * v3_
+        mu = v0_ * w0 + v1_ * w1 + v2_ * w2 + v3_ * w3
+        r0, r1, r2, r3 = w0 - mu * v0_, w1 - mu * v1_, w2 - mu * v2_, w3 - mu * v3_
+        r = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3)
+        nw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3)
+        if not nw > 0.0:
+            return False
+        v0_, v1_, v2_, v3_ = w0 / nw, w1 / nw, w2 / nw, w3 / nw
+        g = 2.0 * mu - tr - r
+        if g > r and r <= MEAN_CERTIFIED_RAD * g:
+            out[0], out[1], out[2], out[3] = v0_, v1_, v2_, v3_
+            return True
+    return False
+
+
 @jit
 def weighted_mean_into(qs: np.ndarray, weights: np.ndarray, out: np.ndarray) -> None:
     """Weighted quaternion mean (eq. (14)), Markley's eigenvector method.
@@ -237,11 +279,17 @@ def weighted_mean_into(qs: np.ndarray, weights: np.ndarray, out: np.ndarray) -> 
     ``A = sum_i w_i q_i q_i^T`` with the largest eigenvalue; ``A`` is unchanged when any
     ``q_i`` changes sign, so the mean does not depend on the signs of the inputs. Of the two
     eigenvector signs, the one with ``out . qs[0] >= 0`` is returned. The eigenvector comes
-    from :func:`symmetric_eig4_into` (two 4x4 scratch arrays, nothing per sample).
+    from certified power iteration (:func:`_power_mean4_into`; for samples a few degrees
+    apart, a handful of 4x4 products) when every weight is non-negative, else, or when that
+    does not certify, from Jacobi (:func:`symmetric_eig4_into`). Two 4x4 scratch arrays,
+    nothing per sample.
     """
     A = np.zeros((4, 4))
+    nonneg = True
     for i in range(qs.shape[0]):
         wi = weights[i]
+        if wi < 0.0:
+            nonneg = False
         for r in range(4):
             a = wi * qs[i, r]
             for c in range(r, 4):
@@ -249,19 +297,20 @@ def weighted_mean_into(qs: np.ndarray, weights: np.ndarray, out: np.ndarray) -> 
     for r in range(4):
         for c in range(r):
             A[r, c] = A[c, r]
-    V = np.empty((4, 4))
-    symmetric_eig4_into(A, V)
-    top = 0
-    for r in range(1, 4):
-        if A[r, r] > A[top, top]:
-            top = r
+    if not (nonneg and _power_mean4_into(A, qs[0], out)):
+        V = np.empty((4, 4))
+        symmetric_eig4_into(A, V)
+        top = 0
+        for r in range(1, 4):
+            if A[r, r] > A[top, top]:
+                top = r
+        for r in range(4):
+            out[r] = V[r, top]
     d = 0.0
-    for r in range(4):
-        d += V[r, top] * qs[0, r]
-    sgn = 1.0 if d >= 0.0 else -1.0
     nrm = 0.0
     for r in range(4):
-        nrm += V[r, top] * V[r, top]
-    inv = sgn / math.sqrt(nrm)
+        d += out[r] * qs[0, r]
+        nrm += out[r] * out[r]
+    inv = (1.0 if d >= 0.0 else -1.0) / math.sqrt(nrm)
     for r in range(4):
-        out[r] = V[r, top] * inv
+        out[r] *= inv
