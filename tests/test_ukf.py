@@ -164,3 +164,13 @@ def test_wrong_measurement_length_leaves_state_unchanged() -> None:
         filt.update(np.zeros(3))
     np.testing.assert_array_equal(filt.x, x)
     np.testing.assert_array_equal(filt.P, P)
+
+
+def test_input_of_the_wrong_length_is_refused() -> None:
+    filt = UKF(attitude_f, attitude_h, np.r_[1.0, 0, 0, 0, 0, 0, 0], np.eye(6), np.eye(6) * 1e-3,
+               np.eye(3), x_quaternions=1, y_quaternions=1, input_dim=2)
+    x = filt.x.copy()
+    with pytest.raises(ValueError, match=r"u must have 2 numbers \(input_dim\)"):
+        filt.predict(np.zeros(3))
+    np.testing.assert_array_equal(filt.x, x)
+    filt.predict(np.zeros(2))

@@ -226,11 +226,12 @@ class WrenchEstimator:
             bound = (steps.qukf_predict, steps.qukf_update) if compiled else None
             self._filter = UKF.from_inplace(f_transport, h_pose_rate, self._args, self._args, x_model, P0,
                                             Qk, R, config.alpha, config.beta, config.kappa, 1, 1,
-                                            bound_steps=bound, **gating)
+                                            bound_steps=bound, input_dim=NU, **gating)
         else:
             bound = (steps.ekf_predict, steps.ekf_update) if compiled else None
             self._filter = EKF.from_inplace(f_transport, h_pose_rate, F_transport, H_pose_rate, self._args,
-                                            self._args, x_model, P0, Qk, R, 1, 1, bound_steps=bound, **gating)
+                                            self._args, x_model, P0, Qk, R, 1, 1, bound_steps=bound, input_dim=NU,
+                                            **gating)
         self._strict = faults.strict
         self._reset_after = faults.reset_after
         self._last_u: Array | None = None

@@ -110,9 +110,13 @@ class ManifoldFilter:
     groups : (m,) ints, the group of each measurement-residual dimension (default: one group).
     gates : (G,) NIS thresholds per group, e.g. ``scipy.stats.chi2.ppf(0.999, dof)``;
         ``inf`` (the default) disables a gate.
+    input_dim : the length every ``u`` must have (None: not checked). Give it for compiled
+        models, which would read a short ``u`` past its end.
     strict : if True (default), a non-finite ``u`` or ``y`` raises :class:`FilterInputError`;
         if False, such a sample is skipped (the step is not taken) and counted in ``skipped``.
     """
+
+    input_dim: int | None = None
 
     def _init_state(
         self,
@@ -214,6 +218,9 @@ class ManifoldFilter:
         ua = EMPTY if u is None else np.asarray(u, dtype=np.float64)
         if ua.ndim != 1:
             raise FilterInputError(f"u must be a flat array, got shape {ua.shape}")
+        # A compiled model indexes u without bounds checks: a short u would be read past its end.
+        if self.input_dim is not None and ua.shape[0] != self.input_dim:
+            raise FilterInputError(f"u must have {self.input_dim} numbers (input_dim), got shape {ua.shape}")
         x_out = np.empty(self.x.shape[0])
         P_out = np.empty(self.P.shape)
         status = self._predict_checked(ua, x_out, P_out)

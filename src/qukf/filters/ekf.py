@@ -62,8 +62,10 @@ class EKF(ManifoldFilter):
         gates: ArrayLike | None = None,
         strict: bool = True,
         bound_steps: tuple[Callable[..., Any], Callable[..., Any]] | None = None,
+        input_dim: int | None = None,
     ) -> None:
         self._init_state(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict)
+        self.input_dim = input_dim
         self._bound = None if bound_steps is None else inplace_bound_steps(bound_steps)
         n, ny, my = self.P.shape[0], self._ny, self.R.shape[0]
         self._ws, iws = ekf_filter_workspace(n, ny, my, self.groups, self.gates, self.nqy)

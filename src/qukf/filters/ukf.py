@@ -130,6 +130,7 @@ class UKF(ManifoldFilter):
         self._init_state(x0, P0, Q, R, nq, nqy, options.pop("groups", None), options.pop("gates", None),
                          options.pop("strict", True))
         bound = options.pop("bound_steps", None)
+        self.input_dim = options.pop("input_dim", None)
         if options:
             raise TypeError(f"unexpected keyword arguments: {sorted(options)}")
         n = self.P.shape[0]
