@@ -117,6 +117,16 @@ class ManifoldFilter:
     """
 
     input_dim: int | None = None
+    _compiled = False
+
+    @property
+    def compiled(self) -> bool:
+        """True when the steps run compiled (every model function is a numba function).
+
+        False under ``NUMBA_DISABLE_JIT=1``, where nothing is compiled.
+        """
+        return self._compiled
+
 
     def _init_state(
         self,

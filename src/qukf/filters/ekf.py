@@ -85,14 +85,6 @@ class EKF(ManifoldFilter):
         """
         return cls(*args, **kwargs)
 
-    @property
-    def compiled(self) -> bool:
-        """True when the steps run as compiled code (all four model functions are numba functions).
-
-        False under ``NUMBA_DISABLE_JIT=1``, where nothing is compiled.
-        """
-        return self._compiled
-
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self._ws,  # type: ignore[no-any-return]

@@ -150,14 +150,6 @@ class UKF(ManifoldFilter):
         self.wm, self.wc, gates, y_work, nu, nis, S = ukf_filter_views(self._ws, n, ny, my, self.n_groups)
         self._bind_buffers(iws, gates, y_work, nu, nis, S)
 
-    @property
-    def compiled(self) -> bool:
-        """True when the steps run compiled (both model functions are numba functions).
-
-        False under ``NUMBA_DISABLE_JIT=1``, where nothing is compiled.
-        """
-        return self._compiled
-
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
             return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
