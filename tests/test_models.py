@@ -42,6 +42,13 @@ EXACT_TOL = 1e-11
 OBSERVER_TOL = 1e-8
 STATES_PER_CASE = 5
 RK4_SUBSTEPS = 2000
+# The element-wise Jacobian against the same formulas in NumPy matrix form: only the order of
+# the floating-point operations differs, on entries of magnitude up to ~1e2.
+REFERENCE_TOL = 1e-12
+# Rates (rad/s) that put |omega T| on both sides of the series threshold of J_r, and far past it.
+RATE_SCALES = (1e-4, 0.5, 3.0, 40.0)
+# Terms of the power series of J_r used by the reference; the first dropped one is below 1e-30.
+SO3_SERIES_TERMS = 25
 
 
 def full_inertia(rng: np.random.Generator) -> ModelParams:
@@ -97,6 +104,60 @@ def test_process_jacobian_matches_finite_differences(rng: np.random.Generator, m
             F_transport(x, u, args, F)
             F_num = numeric_jacobian(lambda z, u=u, args=args: step(z, u, args), x, NE, 1)
             np.testing.assert_allclose(F, F_num, atol=JACOBIAN_ATOL, rtol=JACOBIAN_RTOL)
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def reference_process_jacobian(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: float,
+                               mode: str) -> np.ndarray:
+    """The Jacobian of F_transport's docstring, block by block, as plain NumPy matrix algebra."""
+    m, T, J = params.mass_kg, params.T, params.J
+    Jinv = np.linalg.inv(J)
+    q, omega = x[0:4], x[10:13]
+    theta = omega * T
+    # J_r = sum_k (-[theta]x)^k / (k + 1)!, valid at any angle with no small-angle branch.
+    Jr, term = np.zeros((3, 3)), np.eye(3)
+    for k in range(SO3_SERIES_TERMS):
+        Jr += term
+        term = term @ (-skew(theta)) / (k + 2)
+    R_k = qt.to_matrix(qt.multiply(q, qt.from_rotvec(theta)))
+    b = qt.to_matrix(q) @ np.array([0.0, 0.0, u[0]])
+    C = skew(omega) @ J - skew(J @ omega)
+    F = np.eye(NE)
+    F[0:3, 9:12] = T * R_k @ Jr
+    F[3:6, 0:3] = -T * T / (2.0 * m) * skew(b)
+    F[3:6, 6:9] = T * np.eye(3)
+    F[6:9, 0:3] = -T / m * skew(b)
+    F[9:12, 9:12] = np.eye(3) - T * Jinv @ C
+    if mode == "coupled":
+        F[3:6, 12:15] = T * T / (2.0 * m) * np.eye(3)
+        F[6:9, 12:15] = T / m * np.eye(3)
+        F[9:12, 15:18] = T * Jinv
+        return F
+    E = scipy.linalg.expm(-delta * T * scipy.linalg.block_diag(np.eye(3) / m, Jinv))
+    dc = np.zeros((6, NE))
+    dc[0:3, 0:3] = skew(b)
+    dc[0:3, 6:9] = -delta * np.eye(3)
+    dc[3:6, 9:12] = C - delta * np.eye(3)
+    F[12:18, :] = (np.eye(6) - E) @ dc
+    F[12:18, 12:18] = E
+    return F
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_process_jacobian_matches_a_matrix_form_reference(rng: np.random.Generator, mode: str) -> None:
+    config = EstimatorConfig()
+    for params in params_cases(rng):
+        args = pack_args(params, config, mode)  # type: ignore[arg-type]
+        for scale in RATE_SCALES:
+            x, u = random_state(rng)
+            x[10:13] = scale * rng.normal(size=3)
+            F = np.full((NE, NE), np.nan)
+            F_transport(x, u, args, F)
+            F_ref = reference_process_jacobian(x, u, params, config.delta, mode)
+            np.testing.assert_allclose(F, F_ref, rtol=0.0, atol=REFERENCE_TOL)
 
 
 @pytest.mark.parametrize("mode", MODES)

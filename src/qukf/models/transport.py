@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import jit
 from qukf.models.params import MODES, EstimatorConfig, Mode, ModelParams
-from qukf.quaternion._kernels import exp3, mul4, rotate3, to_matrix_into
+from qukf.quaternion._kernels import exp3, mul4, rotate3
 
 Array = NDArray[np.float64]
 
@@ -235,6 +235,19 @@ def wrench_from_state(x: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
             out[i] = x[13 + i] + delta * x[7 + i]
 
 
+# A 3x3 matrix as nine floats, row-major, so that the Jacobian helpers allocate nothing.
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]
+
+
+@jit
+def _so3_jacobian_coefficients(a2: float) -> tuple[float, float]:
+    """``((1 - cos a)/a^2, (a - sin a)/a^3)`` at ``a^2 = |theta|^2``, by series for small ``a``."""
+    a = math.sqrt(a2)
+    if a < SMALL_ANGLE_JACOBIAN_RAD:
+        return 0.5 - a2 / 24.0 + a2 * a2 / 720.0, 1.0 / 6.0 - a2 / 120.0 + a2 * a2 / 5040.0
+    return (1.0 - math.cos(a)) / a2, (a - math.sin(a)) / (a2 * a)
+
+
 @jit
 def so3_right_jacobian_into(tx: float, ty: float, tz: float, out: np.ndarray) -> None:
     """Right Jacobian of SO(3) at the rotation vector ``theta`` (rad), into ``out`` (3, 3).
@@ -243,13 +256,7 @@ def so3_right_jacobian_into(tx: float, ty: float, tz: float, out: np.ndarray) ->
     that ``exp(theta + d) = exp(theta) ⊗ exp(J_r d)`` to first order in ``d``.
     """
     a2 = tx * tx + ty * ty + tz * tz
-    a = math.sqrt(a2)
-    if a < SMALL_ANGLE_JACOBIAN_RAD:
-        b = 0.5 - a2 / 24.0 + a2 * a2 / 720.0
-        c = 1.0 / 6.0 - a2 / 120.0 + a2 * a2 / 5040.0
-    else:
-        b = (1.0 - math.cos(a)) / a2
-        c = (a - math.sin(a)) / (a2 * a)
+    b, c = _so3_jacobian_coefficients(a2)
     # [t]x^2 = t t^T - a^2 I.
     t = (tx, ty, tz)
     for i in range(3):
@@ -276,30 +283,45 @@ def _add_skew(out: np.ndarray, r0: int, c0: int, s: float, vx: float, vy: float,
 
 
 @jit
-def _gyroscopic_jacobian(x: np.ndarray, args: np.ndarray) -> np.ndarray:
-    """``d (omega x J omega) / d omega = [omega]x J - [J omega]x`` (3, 3)."""
-    J = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            J[i, j] = args[A_J + 3 * i + j]
-    C = np.zeros((3, 3))
+def _gyroscopic_jacobian(x: np.ndarray, args: np.ndarray) -> Mat3:
+    """``d (omega x J omega) / d omega = [omega]x J - [J omega]x`` (3, 3), as nine floats."""
     wx, wy, wz = x[10], x[11], x[12]
-    for j in range(3):
-        # column j of [omega]x J is omega x J[:, j]
-        C[0, j], C[1, j], C[2, j] = _cross(wx, wy, wz, J[0, j], J[1, j], J[2, j])
+    # Column j of [omega]x J is omega x J[:, j].
+    c00, c10, c20 = _cross(wx, wy, wz, args[A_J], args[A_J + 3], args[A_J + 6])
+    c01, c11, c21 = _cross(wx, wy, wz, args[A_J + 1], args[A_J + 4], args[A_J + 7])
+    c02, c12, c22 = _cross(wx, wy, wz, args[A_J + 2], args[A_J + 5], args[A_J + 8])
     jx, jy, jz = _mv3(args, A_J, wx, wy, wz)
-    _add_skew(C, 0, 0, -1.0, jx, jy, jz)
-    return C
+    return (c00, c01 + jz, c02 - jy,
+            c10 - jz, c11, c12 + jx,
+            c20 + jy, c21 - jx, c22)
 
 
 @jit
-def _matrix3(args: np.ndarray, base: int) -> np.ndarray:
-    """The 3x3 matrix stored row-major at ``args[base : base + 9]``, as a new array."""
-    M = np.empty((3, 3))
+def _add_product3(out: np.ndarray, r0: int, c0: int, s: float, args: np.ndarray, base: int, m: Mat3) -> None:
+    """``out[r0:r0+3, c0:c0+3] += s A m``, ``A`` the 3x3 matrix row-major at ``args[base : base + 9]``."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
     for i in range(3):
-        for j in range(3):
-            M[i, j] = args[base + 3 * i + j]
-    return M
+        a0, a1, a2 = args[base + 3 * i], args[base + 3 * i + 1], args[base + 3 * i + 2]
+        out[r0 + i, c0] += s * (a0 * m00 + a1 * m10 + a2 * m20)
+        out[r0 + i, c0 + 1] += s * (a0 * m01 + a1 * m11 + a2 * m21)
+        out[r0 + i, c0 + 2] += s * (a0 * m02 + a1 * m12 + a2 * m22)
+
+
+@jit
+def _set_column3(out: np.ndarray, r0: int, c: int, s: float, vx: float, vy: float, vz: float) -> None:
+    """``out[r0:r0+3, c] = s v``."""
+    out[r0, c] = s * vx
+    out[r0 + 1, c] = s * vy
+    out[r0 + 2, c] = s * vz
+
+
+@jit
+def _set_block3(out: np.ndarray, r0: int, c0: int, m: Mat3) -> None:
+    """``out[r0:r0+3, c0:c0+3] = m``."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
+    _set_column3(out, r0, c0, 1.0, m00, m10, m20)
+    _set_column3(out, r0, c0 + 1, 1.0, m01, m11, m21)
+    _set_column3(out, r0, c0 + 2, 1.0, m02, m12, m22)
 
 
 @jit
@@ -309,7 +331,8 @@ def F_transport(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray)
     With the left perturbation ``q = exp(phi) ⊗ q_hat`` and ``b = R(q) E_z F_th`` (world):
 
     * attitude: ``d phi_k/d phi = I``, ``d phi_k / d omega = T R(q_k) J_r(omega T)`` with
-      ``q_k = q ⊗ exp(omega T)`` and ``J_r`` the SO(3) right Jacobian;
+      ``q_k = q ⊗ exp(omega T)`` and ``J_r`` the SO(3) right Jacobian; evaluated as
+      ``T R(q) J_l(omega T)``, since ``R(exp(theta)) J_r(theta) = J_l(theta) = J_r(theta)^T``;
     * ``d b / d phi = -[b]x``, so ``d v_k/d phi = -T/m [b]x``, ``d r_k/d phi = -T^2/(2m) [b]x``;
     * ``d omega_k / d omega = I - T J^-1 ([omega]x J - [J omega]x)``;
     * coupled: ``d v_k / d F_h = T/m I``, ``d r_k / d F_h = T^2/(2m) I``,
@@ -317,48 +340,56 @@ def F_transport(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray)
     * paper: ``d Upsilon_k / d Upsilon = E``, and ``(I - E)`` times the derivatives of
       ``c = G + W u - Gamma``: ``d c_F/d phi = [b]x``, ``d c_F/d v = -delta I``,
       ``d c_M / d omega = [omega]x J - [J omega]x - delta I``.
+
+    Allocates nothing: every 3x3 product is written element by element into ``out``.
     """
     m, T = args[A_MASS], args[A_T]
     coupled = args[A_MODE] == MODE_COUPLED
     out[:, :] = 0.0
     for i in range(NE):
         out[i, i] = 1.0
-    wx, wy, wz = x[10], x[11], x[12]
-    # Attitude w.r.t. omega.
-    ew, ex, ey, ez = exp3(wx * T, wy * T, wz * T)
-    qk = np.empty(4)
-    qk[0], qk[1], qk[2], qk[3] = mul4(x[0], x[1], x[2], x[3], ew, ex, ey, ez)
-    Rk = np.empty((3, 3))
-    to_matrix_into(qk, Rk)
-    Jr = np.empty((3, 3))
-    so3_right_jacobian_into(wx * T, wy * T, wz * T, Jr)
-    out[0:3, 9:12] = T * (Rk @ Jr)
+    q = x[0:4]
+    # Attitude w.r.t. omega, as R(q) J_l(theta): no q_k and no R(q_k) to form. Column j of
+    # J_l = (1 - c a^2) I + b [theta]x + c theta theta^T, rotated by rotate3.
+    tx, ty, tz = x[10] * T, x[11] * T, x[12] * T
+    a2 = tx * tx + ty * ty + tz * tz
+    b, c = _so3_jacobian_coefficients(a2)
+    d = 1.0 - c * a2
+    rx, ry, rz = rotate3(q, d + c * tx * tx, b * tz + c * ty * tx, -b * ty + c * tz * tx)
+    _set_column3(out, 0, 9, T, rx, ry, rz)
+    rx, ry, rz = rotate3(q, -b * tz + c * tx * ty, d + c * ty * ty, b * tx + c * tz * ty)
+    _set_column3(out, 0, 10, T, rx, ry, rz)
+    rx, ry, rz = rotate3(q, b * ty + c * tx * tz, -b * tx + c * ty * tz, d + c * tz * tz)
+    _set_column3(out, 0, 11, T, rx, ry, rz)
     # Translation w.r.t. attitude and velocity.
-    bx, by, bz = rotate3(x[0:4], 0.0, 0.0, u[0])
+    bx, by, bz = rotate3(q, 0.0, 0.0, u[0])
     _add_skew(out, 3, 0, -0.5 * T * T / m, bx, by, bz)
     _add_skew(out, 6, 0, -T / m, bx, by, bz)
     for i in range(3):
         out[3 + i, 6 + i] = T
     # Rotation rate w.r.t. rate.
     C = _gyroscopic_jacobian(x, args)
-    Jinv = _matrix3(args, A_JINV)
-    out[9:12, 9:12] -= T * (Jinv @ C)
+    _add_product3(out, 9, 9, -T, args, A_JINV, C)
     if coupled:
         for i in range(3):
             out[3 + i, 12 + i] = 0.5 * T * T / m
             out[6 + i, 12 + i] = T / m
-        out[9:12, 15:18] = T * Jinv
+            for j in range(3):
+                out[9 + i, 15 + j] = T * args[A_JINV + 3 * i + j]
         return
     delta = args[A_DELTA]
     eF = args[A_EF]
-    EM = _matrix3(args, A_EM)
     _add_skew(out, 12, 0, 1.0 - eF, bx, by, bz)
     for i in range(3):
         out[12 + i, 6 + i] = -(1.0 - eF) * delta
         out[12 + i, 12 + i] = eF
-        C[i, i] -= delta
-    out[15:18, 9:12] = (np.eye(3) - EM) @ C
-    out[15:18, 15:18] = EM
+        for j in range(3):
+            out[15 + i, 15 + j] = args[A_EM + 3 * i + j]
+    # (I - E_M)(C - delta I) = D - E_M D with D = C - delta I.
+    c00, c01, c02, c10, c11, c12, c20, c21, c22 = C
+    D = (c00 - delta, c01, c02, c10, c11 - delta, c12, c20, c21, c22 - delta)
+    _set_block3(out, 15, 9, D)
+    _add_product3(out, 15, 9, -1.0, args, A_EM, D)
 
 
 @jit
