@@ -18,6 +18,8 @@ ORACLE_TOL = 1e-12
 ROUNDTRIP_TOL = 1e-9
 # The brute-force minimiser of the chordal cost stops at this gradient tolerance.
 MINIMISER_TOL = 1e-7
+# The Taylor branches of exp and log against the closed forms, both rounded: about 4 ulps.
+SERIES_RTOL = 1e-15
 
 
 def to_scipy(q: np.ndarray) -> Rotation:
@@ -149,6 +151,28 @@ def test_small_angle_series_is_continuous(v: np.ndarray) -> None:
         ref = np.r_[np.cos(a / 2), np.sin(a / 2) * direction]
         np.testing.assert_allclose(q, ref, atol=1e-16)
         np.testing.assert_allclose(qt.to_rotvec(q), a * direction, rtol=1e-12, atol=1e-20)
+
+
+@given(rotvec_any, st.floats(1e-6, 1.0))
+def test_log_series_is_continuous(v: np.ndarray, scale: float) -> None:
+    """Across the series threshold of log (t^2 = tan^2(a/2)), and at a spread of angles below
+    it, the series equals the closed form 2 atan2(|q_v|, w) q_v / |q_v| on the same q to
+    round-off; the quaternion need not be unit."""
+    direction = unit(v) if np.linalg.norm(v) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    a_edge = 2.0 * np.arctan(np.sqrt(qt.SMALL_TAN_HALF_ANGLE_SQ))
+    for a in (a_edge * (1 - 1e-9), a_edge * (1 + 1e-9), a_edge * scale):
+        q = np.r_[np.cos(a / 2), np.sin(a / 2) * direction] * (0.5 + scale)
+        n = np.linalg.norm(q[1:])
+        np.testing.assert_allclose(qt.to_rotvec(q), 2.0 * np.arctan2(n, q[0]) / n * q[1:], rtol=SERIES_RTOL,
+                                   atol=1e-300)
+
+
+def test_exp_series_matches_closed_form_below_threshold() -> None:
+    """The exponential's series, over its whole range, equals cos/sin to round-off."""
+    a = np.linspace(0.0, qt.SMALL_ANGLE_RAD * (1 - 1e-12), 2001)
+    q = qt.from_rotvec(a[:, None] * np.array([0.0, 0.6, 0.8]))
+    np.testing.assert_allclose(q[:, 0], np.cos(a / 2), rtol=SERIES_RTOL, atol=0)
+    np.testing.assert_allclose(np.linalg.norm(q[:, 1:], axis=1), np.sin(a / 2), rtol=SERIES_RTOL, atol=0)
 
 
 def test_to_rotvec_is_shortest(rng: np.random.Generator) -> None:

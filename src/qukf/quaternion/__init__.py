@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from qukf._jit import jit
 from qukf.quaternion._kernels import (
     SMALL_ANGLE_RAD,
-    SMALL_VECTOR_NORM,
+    SMALL_TAN_HALF_ANGLE_SQ,
     boxminus_into,
     boxplus_into,
     exp3,
@@ -35,7 +35,7 @@ from qukf.quaternion._kernels import (
 
 __all__ = [
     "SMALL_ANGLE_RAD",
-    "SMALL_VECTOR_NORM",
+    "SMALL_TAN_HALF_ANGLE_SQ",
     "boxminus",
     "boxplus",
     "conjugate",

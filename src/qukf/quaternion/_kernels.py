@@ -17,12 +17,16 @@ import numpy as np
 
 from qukf._jit import jit
 
-# Below this rotation angle (rad) the exponential map uses its Taylor series. The truncation
-# error of the series kept below is O(angle^6) ~ 1e-24, far under double precision, while the
-# closed form sin(a/2)/a would be 0/0 at exactly zero.
-SMALL_ANGLE_RAD = 1e-4
-# Below this norm of the vector part, log() uses the series of atan2(n, w)/n around n = 0.
-SMALL_VECTOR_NORM = 1e-8
+# Below this rotation angle (rad) the exponential map uses its Taylor series in a^2 through
+# a^8: the first term left out, a^10 / 3715891200 (cos) and a^10 / 81749606400 (sin), is below
+# 3e-20 at the threshold, far under double precision. The series needs neither the square root
+# nor sin/cos (most rotations a filter applies are this small: rates times one sample time,
+# sigma-point spreads), and the closed form sin(a/2)/a would be 0/0 at exactly zero.
+SMALL_ANGLE_RAD = 0.1
+# log() uses the series of atan(t)/t in t^2 = |q_v|^2 / w^2 through t^10 below this t^2
+# (about 3.6 deg): the first term left out, t^12 / 13, is below 1e-19. Below it the angle needs
+# no square root and no atan2.
+SMALL_TAN_HALF_ANGLE_SQ = 1e-3
 
 
 @jit
@@ -42,12 +46,16 @@ def mul4(
 def exp3(vx: float, vy: float, vz: float) -> tuple[float, float, float, float]:
     """Unit quaternion of the rotation vector ``v`` (rad): ``[cos(|v|/2), sin(|v|/2) v/|v|]``."""
     a2 = vx * vx + vy * vy + vz * vz
-    a = math.sqrt(a2)
-    if a < SMALL_ANGLE_RAD:
-        # cos(a/2) = 1 - a^2/8 + a^4/384,  sin(a/2)/a = 1/2 - a^2/48 + a^4/3840.
-        c = 1.0 - a2 / 8.0 + a2 * a2 / 384.0
-        s = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0
+    if a2 < SMALL_ANGLE_RAD * SMALL_ANGLE_RAD:
+        # cos(a/2) = sum (-1)^k a^2k / (4^k (2k)!),  sin(a/2)/a = sum (-1)^k a^2k / (2^(2k+1) (2k+1)!),
+        # by Horner in a^2, multiplying by the reciprocals (folded into constants): a chain of
+        # divisions would cost more than the sin and cos it replaces.
+        c = 1.0 - a2 * (1.0 / 8.0) * (1.0 - a2 * (1.0 / 48.0) * (1.0 - a2 * (1.0 / 120.0)
+                                                                  * (1.0 - a2 * (1.0 / 224.0))))
+        s = 0.5 * (1.0 - a2 * (1.0 / 24.0) * (1.0 - a2 * (1.0 / 80.0) * (1.0 - a2 * (1.0 / 168.0)
+                                                                          * (1.0 - a2 * (1.0 / 288.0)))))
     else:
+        a = math.sqrt(a2)
         c = math.cos(0.5 * a)
         s = math.sin(0.5 * a) / a
     return c, s * vx, s * vy, s * vz
@@ -59,36 +67,56 @@ def log4(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
 
     ``q`` is first flipped to ``w >= 0`` (``q`` and ``-q`` are the same rotation). The angle
     ``2 atan2(|q_v|, w)`` is well conditioned everywhere, including near pi where ``w -> 0``,
-    and it does not need ``q`` to be exactly unit. Near the identity ``atan2(n, w)/n`` is
-    replaced by its series ``(1 - n^2/(3 w^2)) / w``.
+    and it does not need ``q`` to be exactly unit. For small angles (``t = |q_v| / w`` below
+    ``sqrt(SMALL_TAN_HALF_ANGLE_SQ)``) ``atan2(n, w)/n = atan(t) / (t w)`` is replaced by its
+    series ``(1 - t^2/3 + t^4/5 - ...) / w``.
     """
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
-    n = math.sqrt(x * x + y * y + z * z)
-    if n < SMALL_VECTOR_NORM:
-        k = 2.0 / w * (1.0 - n * n / (3.0 * w * w))
+    n2 = x * x + y * y + z * z
+    if n2 < SMALL_TAN_HALF_ANGLE_SQ * (w * w):
+        inv_w = 1.0 / w  # the only division on this branch
+        t2 = n2 * inv_w * inv_w
+        series = 1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0 - t2 * (1.0 / 7.0 - t2 * (1.0 / 9.0 - t2 * (1.0 / 11.0)))))
+        k = 2.0 * inv_w * series
     else:
+        n = math.sqrt(n2)
         k = 2.0 * math.atan2(n, w) / n
     return k * x, k * y, k * z
 
 
 @jit
+def boxplus4(qw: float, qx: float, qy: float, qz: float, vx: float, vy: float,
+             vz: float) -> tuple[float, float, float, float]:
+    """``q ⊕ v = exp(v) ⊗ q`` (eq. (12)) on components, renormalised; ``v`` rad.
+
+    The scalar form the filters' loops call with indices into their arrays: passing slices
+    instead would build an array view per call, which costs more than the arithmetic.
+    """
+    ew, ex, ey, ez = exp3(vx, vy, vz)
+    w, x, y, z = mul4(ew, ex, ey, ez, qw, qx, qy, qz)
+    inv = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    return w * inv, x * inv, y * inv, z * inv
+
+
+@jit
+def boxminus4(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float,
+              bz: float) -> tuple[float, float, float]:
+    """``a ⊖ b = log(a ⊗ b^-1)`` (eq. (13)) on components, rad; independent of the signs of a, b."""
+    w, x, y, z = mul4(aw, ax, ay, az, bw, -bx, -by, -bz)
+    return log4(w, x, y, z)
+
+
+@jit
 def boxplus_into(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """``out = q ⊕ v = exp(v) ⊗ q`` (eq. (12)), renormalised; ``q`` (4,), ``v`` (3,) rad."""
-    ew, ex, ey, ez = exp3(v[0], v[1], v[2])
-    w, x, y, z = mul4(ew, ex, ey, ez, q[0], q[1], q[2], q[3])
-    inv = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-    out[0] = w * inv
-    out[1] = x * inv
-    out[2] = y * inv
-    out[3] = z * inv
+    out[0], out[1], out[2], out[3] = boxplus4(q[0], q[1], q[2], q[3], v[0], v[1], v[2])
 
 
 @jit
 def boxminus_into(q1: np.ndarray, q2: np.ndarray, out: np.ndarray) -> None:
     """``out = q1 ⊖ q2 = log(q1 ⊗ q2^-1)`` (eq. (13)), rad; independent of the signs of q1, q2."""
-    w, x, y, z = mul4(q1[0], q1[1], q1[2], q1[3], q2[0], -q2[1], -q2[2], -q2[3])
-    out[0], out[1], out[2] = log4(w, x, y, z)
+    out[0], out[1], out[2] = boxminus4(q1[0], q1[1], q1[2], q1[3], q2[0], q2[1], q2[2], q2[3])
 
 
 @jit
