@@ -6,9 +6,8 @@ model functions as arguments, which numba cannot cache across processes (see
 four estimators. Here the same few lines of glue call :func:`~qukf.models.transport.f_transport`
 and :func:`~qukf.models.transport.h_pose_rate` (and their Jacobians) by name, so numba caches
 them like any kernel. The algorithm itself lives in the shared array-only kernels
-(:func:`~qukf.filters.ukf_core.sigma_points_into`,
-:func:`~qukf.filters.ukf_core.predicted_moments_into`,
-:func:`~qukf.filters.ukf_core.unscented_correct_into`,
+(:func:`~qukf.filters.ukf_core.ukf_predict_begin`, :func:`~qukf.filters.ukf_core.ukf_predict_end`,
+:func:`~qukf.filters.ukf_core.ukf_update_begin`, :func:`~qukf.filters.ukf_core.ukf_update_end`,
 :func:`~qukf.filters.ekf_core.ekf_covariance_predict_into`,
 :func:`~qukf.filters.ekf_core.ekf_correct_into`); ``tests/test_steps.py`` checks that these
 steps equal the generic ones to round-off.
@@ -32,29 +31,28 @@ from qukf.filters.checks import (
     NOT_FINITE,
     all_finite,
     int_views,
-    prepare_measurement,
     settle_functional_predict,
     settle_functional_update,
 )
 from qukf.filters.ekf_core import Workspace as EKFWorkspace
 from qukf.filters.ekf_core import (
-    ekf_correct_into,
     ekf_covariance_predict_into,
     ekf_filter_views,
     ekf_filter_workspace,
-    ekf_views,
+    ekf_model_views,
+    ekf_update_begin,
+    ekf_update_end,
     ekf_workspace,
 )
-from qukf.filters.gating import tally_gates
-from qukf.filters.manifold import state_boxminus
 from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
-    predicted_moments_into,
-    sigma_points_into,
     ukf_filter_views,
     ukf_filter_workspace,
-    ukf_views,
-    unscented_correct_into,
+    ukf_predict_begin,
+    ukf_predict_end,
+    ukf_sigma_views,
+    ukf_update_begin,
+    ukf_update_end,
 )
 from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_rate
 
@@ -63,16 +61,13 @@ from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_
 def qukf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
                          c: float, ws: UKFWorkspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
     """:func:`qukf.filters.ukf_core.ukf_predict_checked` with ``f = f_transport``."""
-    if not all_finite(u):
-        return NOT_FINITE
-    nx, n = x.shape[0], P.shape[0]
-    L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
-    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
-    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
-    for i in range(X.shape[0]):
-        f_transport(X[i], u, args, Xp[i])
-    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
-    return repairs
+    status = ukf_predict_begin(x, P, u, nq, c, ws)
+    if status >= 0:
+        X, Xp, _ = ukf_sigma_views(ws, x.shape[0], P.shape[0], 0)
+        for i in range(X.shape[0]):
+            f_transport(X[i], u, args, Xp[i])
+        ukf_predict_end(Q, nq, ws, x_out, P_out)
+    return status
 
 
 @jit
@@ -80,21 +75,13 @@ def qukf_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarr
                         nqy: int, c: float, present: np.ndarray, tol: float, ws: UKFWorkspace, iws: np.ndarray,
                         x_out: np.ndarray, P_out: np.ndarray) -> int:
     """:func:`qukf.filters.ukf_core.ukf_update_checked` with ``h = h_pose_rate``."""
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    my, G = ny - nqy, present.shape[0]
-    wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
-    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
-    if status != MEASUREMENT_OK:
-        return status
-    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, my)
-    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
-    for i in range(X.shape[0]):
-        h_pose_rate(X[i], args, Y[i])
-    unscented_correct_into(x, Pu, X, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
-                           x_out, P_out, nu, S, nis, acc)
-    tally_gates(present, acc, rejected, consecutive)
-    return repairs
+    status = ukf_update_begin(x, P, y, nq, nqy, c, present, tol, ws, iws)
+    if status >= 0:
+        X, _, Y = ukf_sigma_views(ws, x.shape[0], P.shape[0], y.shape[0])
+        for i in range(X.shape[0]):
+            h_pose_rate(X[i], args, Y[i])
+        ukf_update_end(x, R, nq, nqy, present, ws, iws, x_out, P_out)
+    return status
 
 
 @jit
@@ -103,7 +90,7 @@ def ekf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarr
     """:func:`qukf.filters.ekf_core.ekf_predict_checked` with ``f = f_transport``, ``F_jac = F_transport``."""
     if not all_finite(u):
         return NOT_FINITE
-    F = ekf_views(ws, P.shape[0], 0, 0)[0]
+    F = ekf_model_views(ws, P.shape[0], 0, 0)[0]
     f_transport(x, u, args, x_out)
     F_transport(x, u, args, F)
     return ekf_covariance_predict_into(P, F, Q, ws, P_out)
@@ -114,21 +101,14 @@ def ekf_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarra
                        nqy: int, present: np.ndarray, tol: float, ws: EKFWorkspace, iws: np.ndarray,
                        x_out: np.ndarray, P_out: np.ndarray) -> int:
     """:func:`qukf.filters.ekf_core.ekf_update_checked` with ``h = h_pose_rate``, ``H_jac = H_pose_rate``."""
-    n, ny = P.shape[0], y.shape[0]
-    my, G = ny - nqy, present.shape[0]
-    gates, y_work, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
-    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    n = P.shape[0]
+    status = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
     if status != MEASUREMENT_OK:
         return status
-    views = ekf_views(ws, n, ny, my)
-    yh, H = views[16], views[4]
+    _, yh, H = ekf_model_views(ws, n, y.shape[0], R.shape[0])
     h_pose_rate(x, args, yh)
     H_pose_rate(x, args, H)
-    state_boxminus(y_work, yh, nqy, nu)
-    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ws, x_out, P_out, S, nis, acc)
-    tally_gates(present, acc, rejected, consecutive)
-    return repairs
+    return ekf_update_end(x, P, R, nq, nqy, present, ws, iws, x_out, P_out)
 
 
 @jit

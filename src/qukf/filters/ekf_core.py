@@ -188,14 +188,17 @@ def ekf_correct_into(
         x_out[:] = x
         P_out[:, :] = P
         return 0
-    Kt, HPk, Hk = KT[:k], Cu[:k], Hu[:k]
-    Rk = Rf[: k * k].reshape((k, k))
+    Kt = KT[:k]
     Nk = Nf[: n * k].reshape((n, k))
     Wk = Wf[: n * k].reshape((n, k))
-    gather_used_rows(HP, groups, acc_out, HPk)
-    gather_used_rows(H, groups, acc_out, Hk)
-    gather_used(R, groups, acc_out, Rk)
-    gather_used_vector(nu, groups, acc_out, nuu)
+    if k == m:  # every group used (the usual case): the full matrices, no gathering
+        HPk, Hk, Rk, nuu = HP, H, R, nu
+    else:
+        HPk, Hk, Rk, nuu = Cu[:k], Hu[:k], Rf[: k * k].reshape((k, k)), nuu[:k]
+        gather_used_rows(HP, groups, acc_out, HPk)
+        gather_used_rows(H, groups, acc_out, Hk)
+        gather_used(R, groups, acc_out, Rk)
+        gather_used_vector(nu, groups, acc_out, nuu)
     dx = T2[0]  # scratch row (n,): T2 is free until the last product below
     dx[:] = 0.0
     for l in range(k):
@@ -242,10 +245,50 @@ def ekf_predict_checked(
     """
     if not all_finite(u):
         return NOT_FINITE
-    F = ekf_views(ws, P.shape[0], 0, 0)[0]
+    F = ekf_model_views(ws, P.shape[0], 0, 0)[0]
     f(x, u, args, x_out)
     F_jac(x, u, args, F)
     return ekf_covariance_predict_into(P, F, Q, ws, P_out)
+
+
+@jit
+def ekf_model_views(ws: Workspace, n: int, ny: int, my: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(F, yh, H)``: where a step's model calls write the Jacobian of ``f`` (n, n), the
+    predicted measurement (ny,) and the Jacobian of ``h`` (my, n); views into ``ws``."""
+    Wn, v = ws[0], ws[3]
+    o = my * my + 2 * n * my + my
+    return Wn[0:n], v[o : o + ny], Wn[4 * n : 4 * n + my]
+
+
+@jit
+def ekf_update_begin(y: np.ndarray, present: np.ndarray, nqy: int, tol: float, ws: Workspace,
+                     iws: np.ndarray, n: int) -> int:
+    """The measurement update up to the model: check ``y`` into the filter's ``y_work``
+    (:func:`~qukf.filters.checks.prepare_measurement`, against ``present`` and the quaternion
+    tolerance ``tol``; ``n`` the error-state size). Returns its status; on
+    :data:`~qukf.filters.checks.MEASUREMENT_OK` the caller writes ``h(x)`` and its Jacobian
+    into the views of :func:`ekf_model_views` and calls :func:`ekf_update_end`."""
+    ny = y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    _, y_work, _, _, _ = ekf_filter_views(ws, n, ny, my, G)
+    _, y_group, _, _, _ = int_views(iws, my, ny, G)
+    return prepare_measurement(y, present, y_group, nqy, tol, y_work)
+
+
+@jit
+def ekf_update_end(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.ndarray,
+                   ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """The measurement update after the model: ``nu = y ⊖ h(x)``, the correction
+    (:func:`ekf_correct_into`) and the gate counts; returns the number of repairs."""
+    n, my, G = P.shape[0], R.shape[0], present.shape[0]
+    ny = my + nqy
+    gates, y_work, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
+    groups, _, acc, rejected, consecutive = int_views(iws, my, ny, G)
+    _, yh, H = ekf_model_views(ws, n, ny, my)
+    state_boxminus(y_work, yh, nqy, nu)
+    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ws, x_out, P_out, S, nis, acc)
+    tally_gates(present, acc, rejected, consecutive)
+    return repairs
 
 
 @jit_uncached
@@ -273,23 +316,17 @@ def ekf_update_checked(
     Writes the posterior, and into ``ws`` (:func:`ekf_filter_views`) the innovation
     ``nu = y ⊖ h(x)`` (my,), ``S = H P H^T + R`` (my, my) of the full measurement and the NIS,
     into ``iws`` the acceptances and gate counts; returns the number of repairs or a negative
-    status of :mod:`qukf.filters.checks`.
+    status of :mod:`qukf.filters.checks`. The glue between :func:`ekf_update_begin`, the
+    model and :func:`ekf_update_end`: a model-bound step repeats just these lines.
     """
-    n, ny = P.shape[0], y.shape[0]
-    my, G = ny - nqy, present.shape[0]
-    gates, y_work, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
-    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    n = P.shape[0]
+    status = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
     if status != MEASUREMENT_OK:
         return status
-    views = ekf_views(ws, n, ny, my)
-    yh, H = views[16], views[4]
+    _, yh, H = ekf_model_views(ws, n, y.shape[0], R.shape[0])
     h(x, args, yh)
     H_jac(x, args, H)
-    state_boxminus(y_work, yh, nqy, nu)
-    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ws, x_out, P_out, S, nis, acc)
-    tally_gates(present, acc, rejected, consecutive)
-    return repairs
+    return ekf_update_end(x, P, R, nq, nqy, present, ws, iws, x_out, P_out)
 
 
 @jit

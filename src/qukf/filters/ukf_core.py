@@ -70,7 +70,7 @@ from qukf.filters.gating import (
     tally_gates,
 )
 from qukf.filters.linalg import lu_solve_into, scale_rows_into, symmetric_sum_into
-from qukf.filters.manifold import state_boxminus, state_boxplus, state_mean
+from qukf.filters.manifold import rows_boxminus, rows_boxplus, state_boxminus, state_boxplus, state_mean
 
 
 @jit
@@ -167,26 +167,27 @@ def ukf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
 
 @jit
 def sigma_points_into(x: np.ndarray, P: np.ndarray, nq: int, c: float, L: np.ndarray, P_used: np.ndarray,
-                      d: np.ndarray, X: np.ndarray) -> int:
+                      D: np.ndarray, X: np.ndarray) -> int:
     """The ``2n + 1`` sigma points (eqs. (48)-(50)) written into ``X`` (2n+1, nx).
 
     ``X[0] = x``, ``X[1+j] = x ⊕ s_j``, ``X[1+n+j] = x ⊕ (-s_j)``, with ``s_j`` the columns of
-    ``sqrt(c) chol(P)``. ``P_used`` (n, n) receives ``P``, or its repair when its Cholesky
-    factorisation failed; ``L`` (n, n) its factor; ``d`` (n,) is scratch. Returns the number
-    of repairs (0 or 1).
+    ``sqrt(c) chol(P)``; their offsets ``0, s_j, -s_j`` are written into the rows of ``D``
+    (2n+1, n): the state residuals ``X_i ⊖ x`` the measurement update needs, exactly (no
+    round trip through ⊖). ``P_used`` (n, n) receives ``P``, or its repair when its Cholesky
+    factorisation failed; ``L`` (n, n) its factor. Returns the number of repairs (0 or 1).
     """
     n = P.shape[0]
     P_used[:, :] = P
     repairs = factor_or_repair(P_used, L)
     s = math.sqrt(c)
-    X[0, :] = x
+    D[0, :] = 0.0
     for j in range(n):
         for i in range(n):
-            d[i] = s * L[i, j]
-        state_boxplus(x, d, nq, X[1 + j])
-        for i in range(n):
-            d[i] = -d[i]
-        state_boxplus(x, d, nq, X[1 + n + j])
+            v = s * L[i, j]
+            D[1 + j, i] = v
+            D[1 + n + j, i] = -v
+    rows_boxplus(x, D, nq, X)
+    X[0, :] = x  # exactly x, not x renormalised by ⊕ 0
     return repairs
 
 
@@ -201,8 +202,7 @@ def predicted_moments_into(Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarra
     ``P_out`` (n, n).
     """
     state_mean(Xp, wm, nq, x_out)
-    for i in range(Xp.shape[0]):
-        state_boxminus(Xp[i], x_out, nq, D[i])
+    rows_boxminus(Xp, x_out, nq, D)
     scale_rows_into(D, wc, Dw)
     np.dot(Dw.T, D, P_out)
     symmetric_sum_into(P_out, Q, 1.0, P_out)
@@ -212,7 +212,6 @@ def predicted_moments_into(Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarra
 def unscented_correct_into(
     x: np.ndarray,
     P: np.ndarray,
-    X: np.ndarray,
     Y: np.ndarray,
     y: np.ndarray,
     R: np.ndarray,
@@ -233,9 +232,10 @@ def unscented_correct_into(
 ) -> None:
     """The measurement correction (eqs. (58)-(62)) from sigma points ``X`` and their images ``Y``.
 
-    ``X`` (m, nx) were drawn from ``(x, P)``; ``Y`` (m, ny) ``= h(X)``; ``y`` (ny,) begins with
-    ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``; ``ws`` a workspace of
-    :func:`ukf_workspace` (its ``X``/``Y`` views may be the ``X``, ``Y`` given).
+    ``X`` (m, nx) were drawn from ``(x, P)`` and their residuals ``X_i ⊖ x`` are in the ``D``
+    view (m, n) of ``ws`` (a workspace of :func:`ukf_workspace`; :func:`sigma_points_into`
+    writes both); ``Y`` (m, ny) ``= h(X)`` (it may be the ``Y`` view); ``y`` (ny,) begins with
+    ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``.
 
     Gating and partial updates: each residual dimension belongs to a group, ``groups`` (my,)
     of ints in ``0..G-1``. A group takes part only if it is ``present`` (G,) and its
@@ -253,9 +253,7 @@ def unscented_correct_into(
     my = ny - nqy
     _, _, T, _, _, D, _, d, _, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu = ukf_views(ws, nx, n, ny, my)
     state_mean(Y, wm, nqy, ym)
-    for i in range(X.shape[0]):
-        state_boxminus(X[i], x, nq, D[i])
-        state_boxminus(Y[i], ym, nqy, Dy[i])
+    rows_boxminus(Y, ym, nqy, Dy)
     # One weighted copy of the measurement residuals serves both sums:
     # S = sum wc_i Dy_i Dy_i^T + R and Pxy = sum wc_i D_i Dy_i^T.
     scale_rows_into(Dy, wc, Dwy)
@@ -297,7 +295,7 @@ def sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, X: np.ndarray)
     n = P.shape[0]
     L = np.empty((n, n))
     P_used = np.empty((n, n))
-    repairs = sigma_points_into(x, P, nq, c, L, P_used, np.empty(n), X)
+    repairs = sigma_points_into(x, P, nq, c, L, P_used, np.empty((2 * n + 1, n)), X)
     return P_used, repairs
 
 
@@ -334,8 +332,9 @@ def unscented_correct(
     nx, n, ny = x.shape[0], P.shape[0], Y.shape[1]
     my = ny - nqy
     xo, Po, nu, S, nis, acc = _update_outputs(nx, n, my, present.shape[0])
-    unscented_correct_into(x, P, X, Y, y, R, nq, nqy, wm, wc, groups, present, gates,
-                           ukf_workspace(nx, n, ny, my, 0), xo, Po, nu, S, nis, acc)
+    ws = ukf_workspace(nx, n, ny, my, 0)
+    rows_boxminus(X, x, nq, ukf_views(ws, nx, n, ny, my)[5])
+    unscented_correct_into(x, P, Y, y, R, nq, nqy, wm, wc, groups, present, gates, ws, xo, Po, nu, S, nis, acc)
     return xo, Po, nu, S, nis, acc == 1
 
 
@@ -346,6 +345,79 @@ def _update_outputs(nx: int, n: int, my: int, G: int) -> tuple[
     integers as in :func:`~qukf.filters.checks.int_views`)."""
     return (np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G),
             np.zeros(G, dtype=np.int64))
+
+
+@jit
+def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
+    """The time update up to the model: check ``u``, draw the sigma points into ``ws``.
+
+    Returns the number of repairs of ``P`` (0 or 1), or
+    :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``. Then
+    the caller writes ``f(X_i)`` into the ``Xp`` rows (:func:`ukf_sigma_views`) and calls
+    :func:`ukf_predict_end`.
+    """
+    if not all_finite(u):
+        return NOT_FINITE
+    L, Pu, _, X, _, D, _, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, x.shape[0], P.shape[0], 0, 0)
+    return sigma_points_into(x, P, nq, c, L, Pu, D, X)
+
+
+@jit
+def ukf_predict_end(Q: np.ndarray, nq: int, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> None:
+    """The time update after the model: the moments of the propagated sigma points
+    (eqs. (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n)."""
+    nx, n = x_out.shape[0], Q.shape[0]
+    _, _, _, _, Xp, D, Dw, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
+    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
+    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
+
+
+@jit
+def ukf_sigma_views(ws: Workspace, nx: int, n: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(X, Xp, Y)``: the sigma points (m, nx), their images under ``f`` (m, nx) and under
+    ``h`` (m, ny), views into ``ws``; the rows a step's model calls read and write."""
+    m = 2 * n + 1
+    Wnx, Wny = ws[1], ws[2]
+    return Wnx[0:m], Wnx[m : 2 * m], Wny[0:m, 0:ny]
+
+
+@jit
+def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: int, c: float,
+                     present: np.ndarray, tol: float, ws: Workspace, iws: np.ndarray) -> int:
+    """The measurement update up to the model: check ``y``, draw the sigma points afresh.
+
+    :func:`~qukf.filters.checks.prepare_measurement` checks ``y`` against ``present`` and the
+    quaternion tolerance ``tol`` into the filter's ``y_work``; a negative status (see
+    :mod:`qukf.filters.checks`) is returned with nothing else written. Otherwise the sigma
+    points of ``(x, P)`` and their residuals go into ``ws`` and the number of repairs (0 or 1)
+    is returned; the caller writes ``h(X_i)`` into the ``Y`` rows (:func:`ukf_sigma_views`)
+    and calls :func:`ukf_update_end`.
+    """
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    _, _, _, y_work, _, _, _ = ukf_filter_views(ws, n, ny, my, G)
+    _, y_group, _, _, _ = int_views(iws, my, ny, G)
+    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    if status != MEASUREMENT_OK:
+        return status
+    L, Pu, _, X, _, D, _, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, my)
+    return sigma_points_into(x, P, nq, c, L, Pu, D, X)
+
+
+@jit
+def ukf_update_end(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.ndarray, ws: Workspace,
+                   iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
+    """The measurement update after the model: the correction (:func:`unscented_correct_into`)
+    into ``x_out``, ``P_out`` and the filter's innovation, ``S``, NIS and acceptances, and the
+    gate counts (:func:`~qukf.filters.gating.tally_gates`)."""
+    nx, n, my, G = x.shape[0], P_out.shape[0], R.shape[0], present.shape[0]
+    ny = my + nqy
+    wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
+    groups, _, acc, rejected, consecutive = int_views(iws, my, ny, G)
+    Pu, Y = ukf_views(ws, nx, n, ny, my)[1], ukf_sigma_views(ws, nx, n, ny)[2]
+    unscented_correct_into(x, Pu, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
+                           x_out, P_out, nu, S, nis, acc)
+    tally_gates(present, acc, rejected, consecutive)
 
 
 @jit_uncached
@@ -368,18 +440,16 @@ def ukf_predict_checked(
     process noise for this step, ``args`` model parameters passed to ``f``, ``c`` the squared
     spread of :func:`ukf_weights`, ``ws`` a workspace of :func:`ukf_workspace` holding the
     weights. Returns the number of repairs, or :data:`~qukf.filters.checks.NOT_FINITE`
-    (nothing written) for a non-finite ``u``.
+    (nothing written) for a non-finite ``u``. The glue between :func:`ukf_predict_begin`,
+    the model and :func:`ukf_predict_end`: a model-bound step repeats just these lines.
     """
-    if not all_finite(u):
-        return NOT_FINITE
-    nx, n = x.shape[0], P.shape[0]
-    L, Pu, _, X, Xp, D, Dw, d, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
-    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
-    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
-    for i in range(X.shape[0]):
-        f(X[i], u, args, Xp[i])
-    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
-    return repairs
+    status = ukf_predict_begin(x, P, u, nq, c, ws)
+    if status >= 0:
+        X, Xp, _ = ukf_sigma_views(ws, x.shape[0], P.shape[0], 0)
+        for i in range(X.shape[0]):
+            f(X[i], u, args, Xp[i])
+        ukf_predict_end(Q, nq, ws, x_out, P_out)
+    return status
 
 
 @jit_uncached
@@ -406,27 +476,17 @@ def ukf_update_checked(
     ``ws`` (:func:`ukf_workspace`) holds the weights and gates and receives the innovation,
     ``S`` and NIS (:func:`ukf_filter_views`); ``iws``
     (:func:`~qukf.filters.checks.int_workspace`) the groups and receives the acceptances and
-    the gate counts. :func:`~qukf.filters.checks.prepare_measurement` checks ``y`` against
-    ``present`` and the quaternion tolerance ``tol``; a negative status (see
-    :mod:`qukf.filters.checks`) is returned with nothing written. Otherwise the update runs
-    on the checked ``y``, :func:`~qukf.filters.gating.tally_gates` counts the rejections, and
-    the number of repairs is returned.
+    the gate counts. Returns the number of repairs, or the negative status of
+    :func:`ukf_update_begin` with nothing written. The glue between
+    :func:`ukf_update_begin`, the model and :func:`ukf_update_end`.
     """
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    my, G = ny - nqy, present.shape[0]
-    wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
-    groups, y_group, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
-    if status != MEASUREMENT_OK:
-        return status
-    L, Pu, _, X, _, _, _, d, Y, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, my)
-    repairs = sigma_points_into(x, P, nq, c, L, Pu, d, X)
-    for i in range(X.shape[0]):
-        h(X[i], args, Y[i])
-    unscented_correct_into(x, Pu, X, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
-                           x_out, P_out, nu, S, nis, acc)
-    tally_gates(present, acc, rejected, consecutive)
-    return repairs
+    status = ukf_update_begin(x, P, y, nq, nqy, c, present, tol, ws, iws)
+    if status >= 0:
+        X, _, Y = ukf_sigma_views(ws, x.shape[0], P.shape[0], y.shape[0])
+        for i in range(X.shape[0]):
+            h(X[i], args, Y[i])
+        ukf_update_end(x, R, nq, nqy, present, ws, iws, x_out, P_out)
+    return status
 
 
 @jit
