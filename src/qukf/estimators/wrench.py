@@ -30,9 +30,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qukf._jit import is_compiled
+from qukf._jit import is_compiled, jit
 from qukf.estimators import steps
-from qukf.filters.base import FilterInputError
+from qukf.filters.base import FilterInputError, NonFiniteInputError
 from qukf.filters.ekf import EKF
 from qukf.filters.ukf import UKF
 from qukf.models.params import GROUP_NAMES, EstimatorConfig, Mode, ModelParams
@@ -86,15 +86,21 @@ def parse_name(name: str) -> tuple[FilterKind, Mode]:
     return kind, mode  # type: ignore[return-value]
 
 
-def as_vector(a: ArrayLike, n: int, name: str) -> Array:
-    """``a`` as a float64 vector (a copy) of shape ``(n,)``, or a :class:`FilterInputError` naming it."""
+def vector_view(a: ArrayLike, n: int, name: str) -> Array:
+    """``a`` as a float64 vector of shape ``(n,)``, without a copy where it already is one (the
+    filters copy what they keep), or a :class:`FilterInputError` naming it."""
     try:
-        v = np.array(a, dtype=np.float64)
+        v = np.asarray(a, dtype=np.float64)
     except (TypeError, ValueError):
         raise FilterInputError(f"{name} must be an array of {n} numbers, got {a!r}") from None
     if v.shape != (n,):
         raise FilterInputError(f"{name} must have shape ({n},), got {v.shape}")
     return v
+
+
+def as_vector(a: ArrayLike, n: int, name: str) -> Array:
+    """:func:`vector_view`, always a copy."""
+    return vector_view(a, n, name).copy()
 
 
 def finite_vector(a: ArrayLike, n: int, name: str) -> Array:
@@ -133,6 +139,16 @@ def initial_state_from_measurement(y: ArrayLike) -> Array:
     if nrm < MIN_QUATERNION_NORM:
         raise FilterInputError(f"y[0:4] must be a quaternion, its norm is {nrm:.3g}")
     return np.concatenate([ya[0:4] / nrm, ya[4:7], np.zeros(3), ya[7:10], np.zeros(NW)])
+
+
+@jit
+def physical_state_into(x: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (19,) = the physical state ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` of the model
+    state ``x`` (19,): the first 13 numbers as they are, the wrench by
+    :func:`~qukf.models.transport.wrench_from_state` (eq. (35) in the paper mode)."""
+    for i in range(NX - NW):
+        out[i] = x[i]
+    wrench_from_state(x, args, out[NX - NW : NX])
 
 
 def wrench_of(x: Array, args: Array) -> Array:
@@ -244,11 +260,6 @@ class WrenchEstimator:
         self._missing = np.zeros(len(GROUP_NAMES), dtype=np.int64)
         self._resets = np.zeros(len(GROUP_NAMES), dtype=np.int64)
         self._wrench_map = wrench_jacobian(self._args)
-        self._wrench = np.empty(NW)
-        self._refresh()
-
-    def _refresh(self) -> None:
-        wrench_from_state(self._filter.x, self._args, self._wrench)
 
     def predict(self, u: ArrayLike) -> None:
         """Propagate over one step under ``u = [F_th (N), U_tau (N m, body)]`` (4,) held over it.
@@ -258,18 +269,18 @@ class WrenchEstimator:
         ``health["skipped"]`` and the last finite input is held over the step instead (with
         none yet, the step is not taken).
         """
-        ua = as_vector(u, NU, "u")
+        ua = vector_view(u, NU, "u")
         self._step += 1
-        if not np.all(np.isfinite(ua)):
+        try:
+            self._filter.predict(ua)  # checks finiteness in its compiled step
+        except NonFiniteInputError:
             if self._strict:
-                raise FilterInputError(f"u must be finite, got {ua}")
+                raise FilterInputError(f"u must be finite, got {ua}") from None
             self._skipped += 1
-            if self._last_u is None:
-                return
-            ua = self._last_u
-        self._filter.predict(ua)
-        self._last_u = ua
-        self._refresh()
+            if self._last_u is not None:
+                self._filter.predict(self._last_u)
+            return
+        self._last_u = ua.copy()
 
     def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
         """Correct with ``y = [q_wb (4), r_w (3) m, omega_b (3) rad/s]`` (10,).
@@ -289,30 +300,48 @@ class WrenchEstimator:
         if y is None:
             self._missing += 1
             return
-        ya = as_vector(y, NY, "y")
-        pres = group_mask(present)
-        bad = pres & ~finite_groups(ya)
-        if bad.any():
-            if self._strict:
-                names = [n for n, b in zip(GROUP_NAMES, bad, strict=True) if b]
-                raise FilterInputError(f"y must be finite in its present groups; not finite: {names}")
-            pres = pres & ~bad
-        self._filter.update(ya, pres)  # raises, state untouched, on a non-unit quaternion
-        self._skipped += int(bad.any())
-        self._missing += ~pres & ~bad
-        self._track_position_streak(pres)
-        self._reset_persistent(ya)
-        self._refresh()
+        ya = vector_view(y, NY, "y")
+        requested = None if present is None else group_mask(present)
+        used = requested
+        try:
+            # The filter checks finiteness in its compiled step: a clean sample costs nothing
+            # here; only a bad one takes the slow path.
+            self._filter.update(ya, requested)  # raises, state untouched, on a non-unit quaternion
+        except NonFiniteInputError:
+            used = self._drop_non_finite(ya, group_mask(requested))
+        if requested is not None:
+            self._missing += ~requested
+        if self._reset_after:
+            streaks = self._filter.consecutive_rejections.tolist()
+            self._track_position_streak(used, streaks[POSITION])
+            if max(streaks) >= self._reset_after:
+                self._reset_persistent(ya)
 
-    def _track_position_streak(self, present: NDArray[np.bool_]) -> None:
-        """Keep the innovations of the position group's current streak of rejections."""
-        if self._reset_after == 0 or not present[POSITION]:
+    def _drop_non_finite(self, y: Array, present: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """The update of a sample with non-finite numbers in present groups: raise when strict,
+        else update with those groups left out (counted in ``skipped``); returns the groups
+        used."""
+        bad = present & ~finite_groups(y)
+        if self._strict:
+            names = [n for n, b in zip(GROUP_NAMES, bad, strict=True) if b]
+            raise FilterInputError(f"y must be finite in its present groups; not finite: {names}")
+        self._skipped += 1
+        used = present & ~bad
+        self._filter.update(y, used)
+        return used
+
+    def _track_position_streak(self, present: NDArray[np.bool_] | None, streak: int) -> None:
+        """Keep the innovations of the position group's current streak of rejections
+        (``streak``: its consecutive rejections after this update; 0 when it was accepted)."""
+        if present is not None and not present[POSITION]:
             return
-        f = self._filter
-        if f.accepted[POSITION]:
-            self._streak.clear()
-        elif f.innovation is not None:
-            self._streak.append((self._step, f.innovation[3 * POSITION : 3 * POSITION + 3].copy()))
+        if streak == 0:
+            if self._streak:
+                self._streak.clear()
+        else:
+            nu = self._filter.innovation
+            if nu is not None:
+                self._streak.append((self._step, nu[3 * POSITION : 3 * POSITION + 3]))
 
     def _reset_persistent(self, y: Array) -> None:
         """Reset every group rejected ``reset_after`` times in a row to the measurement ``y``."""
@@ -410,7 +439,12 @@ class WrenchEstimator:
 
         Paper mode: ``Upsilon + delta [v, omega]`` (eq. (35)); coupled mode: the wrench states.
         """
-        return self._wrench.copy()
+        return wrench_of(self._filter.x, self._args)
+
+    def estimate_into(self, out: Array) -> None:
+        """Write the physical estimate ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,) into ``out``:
+        every property above in one compiled call (what the simulation records per step)."""
+        physical_state_into(self._filter.x, self._args, out)
 
     @property
     def wrench_cov(self) -> Array:

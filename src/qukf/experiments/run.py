@@ -80,6 +80,9 @@ class InitFromFirstMeasurement:
             raise RuntimeError(f"{self.name}: no measurement yet")
         return self.filter
 
+    def estimate_into(self, out: Array) -> None:
+        self._get().estimate_into(out)
+
     q_wb = property(lambda self: self._get().q_wb)
     r_w = property(lambda self: self._get().r_w)
     v_w = property(lambda self: self._get().v_w)

@@ -40,6 +40,14 @@ class FilterInputError(ValueError):
     """A malformed argument of a filter: the message names it; the filter state is unchanged."""
 
 
+class NonFiniteInputError(FilterInputError):
+    """A strict filter's ``u``, or a present group of its ``y``, holds NaN or inf.
+
+    A subclass of :class:`FilterInputError`, so that a caller with its own policy for such
+    samples (drop the bad groups, hold the last input) can catch just this case.
+    """
+
+
 # Model-bound steps (see qukf.estimators.steps): each functional (predict, update) pair, and
 # each in-place pair itself, maps to its in-place pair.
 _BOUND_STEPS: dict[tuple[Any, Any], tuple[Callable[..., Any], Callable[..., Any]]] = {}
@@ -236,7 +244,7 @@ class ManifoldFilter:
         status = self._predict_checked(ua, x_out, P_out)
         if status < 0:  # NOT_FINITE, the only refusal
             if self.strict:
-                raise FilterInputError("u must be finite")
+                raise NonFiniteInputError("u must be finite")
             self.skipped += 1
             return
         self.x, self.P = x_out, P_out
@@ -270,7 +278,7 @@ class ManifoldFilter:
         if status < 0:
             if status == NOT_FINITE:
                 if self.strict:
-                    raise FilterInputError("y must be finite in its present groups")
+                    raise NonFiniteInputError("y must be finite in its present groups")
                 self.skipped += 1
                 return
             if status == MEASUREMENT_NONE_PRESENT:

@@ -18,8 +18,10 @@ estimators and two kernels per step. All noise is drawn up front from one
 An *estimator* is any object with ``predict(u)`` (``u`` (4,) = ``[F_th, U_tau]`` applied over
 the last step) and ``update(y)`` and, after ``update``, the attributes ``name`` (str),
 ``q_wb`` (4,), ``r_w`` (3, m), ``v_w`` (3, m/s), ``omega_b`` (3, rad/s) and ``wrench`` (6,:
-``F_h`` world N, then ``M_h`` body N m). The arrays handed to ``predict``/``update`` are rows of
-the run's records: read them, do not modify them.
+``F_h`` world N, then ``M_h`` body N m). It may also have ``estimate_into(out)``, which writes
+all five into ``out`` (19,) in that order (the layout ``E_*``) in one call; the loop then uses
+it instead of the attributes. The arrays handed to ``predict``/``update`` are rows of the run's
+records: read them, do not modify them.
 """
 
 from __future__ import annotations
@@ -127,6 +129,11 @@ class TruthEstimator:
     @property
     def wrench(self) -> np.ndarray:
         return self._wrench
+
+    def estimate_into(self, out: np.ndarray) -> None:
+        """``out`` (19,) = ``[q_wb, r_w, v_w, omega_b, wrench]`` (layout ``E_*``)."""
+        out[0:N_STATE] = self._x
+        out[E_WRENCH : E_WRENCH + 6] = self._wrench
 
 
 @jit
@@ -329,6 +336,9 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     est_logs = [np.empty((N, N_EST)) for _ in estimators]
     dt_us = np.empty((len(estimators), N))
     setters = [getattr(e, "set_truth", None) for e in estimators]
+    # An estimator may write its whole estimate in one call (estimate_into(row), the layout
+    # E_*); otherwise its five properties are read and recorded.
+    writers = [getattr(e, "estimate_into", None) for e in estimators]
     in_loop_log = est_logs[0]
     saturated_steps = 0
     clipped = 0
@@ -350,7 +360,11 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             dt_us[j, k] = (perf() - t0) * 1e-3
             if k == 0:
                 _check_estimate(est)
-            record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
+            writer = writers[j]
+            if writer is not None:
+                writer(est_logs[j][k])
+            else:
+                record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
         est_ctrl = in_loop_log[k]
         if k * T < warmup_s:  # the wrench estimate is ramped in (ControlConfig.wrench_warmup_s)
             est_ctrl = est_ctrl.copy()
