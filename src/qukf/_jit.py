@@ -54,6 +54,16 @@ def jit(fn: F) -> F:
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value,no-any-return]
 
 
+def jit_inline(fn: F) -> F:
+    """:func:`jit`, inlined into its compiled callers at numba's IR level.
+
+    For the small accessors that hand out views of a workspace: a called function must build
+    every view it returns (tens of nanoseconds each, used or not), while inlined, the views
+    the caller does not use vanish and the rest cost nothing measurable.
+    """
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)  # type: ignore[return-value,no-any-return]
+
+
 def is_compiled(fn: object) -> bool:
     """True if ``fn`` is a numba dispatcher that nopython code can call."""
     return isinstance(fn, numba.core.registry.CPUDispatcher)

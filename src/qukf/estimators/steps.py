@@ -14,10 +14,10 @@ steps equal the generic ones to round-off.
 
 Each step comes in the two calling conventions of the cores: ``*_checked`` (a workspace and
 output arrays, behind the filter wrapper's input checks, with its gate counts: what the
-wrappers call) and the functional form (allocates and returns; the signature of the generic
-step without the function arguments). The pairs are registered with
-:func:`qukf.filters.base.register_bound_steps`, so a filter given the functional pair as
-``bound_steps`` runs the ``*_checked`` one.
+wrappers call; ``*_step_checked`` is predict and update in one call) and the functional form
+(allocates and returns; the signature of the generic step without the function arguments).
+They are registered with :func:`qukf.filters.base.register_bound_steps`, so a filter given
+the functional pair as ``bound_steps`` runs the ``*_checked`` triple.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numpy as np
 from qukf._jit import jit
 from qukf.filters.base import register_bound_steps
 from qukf.filters.checks import (
+    MEASUREMENT_NONE_PRESENT,
     MEASUREMENT_OK,
     NOT_FINITE,
     all_finite,
@@ -48,11 +49,13 @@ from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
     ukf_filter_views,
     ukf_filter_workspace,
+    ukf_measurement_check,
     ukf_predict_begin,
     ukf_predict_end,
     ukf_sigma_views,
     ukf_update_begin,
     ukf_update_end,
+    ukf_update_sigma,
 )
 from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_rate
 
@@ -112,6 +115,58 @@ def ekf_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarra
 
 
 @jit
+def qukf_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                      f_args: np.ndarray, h_args: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
+                      tol: float, ws: UKFWorkspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray,
+                      x_out: np.ndarray, P_out: np.ndarray) -> tuple[int, int]:
+    """:func:`qukf.filters.ukf_core.ukf_step_checked` with ``f = f_transport``, ``h = h_pose_rate``."""
+    if not all_finite(u):
+        return NOT_FINITE, 0
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    sy = ukf_measurement_check(y, present, nqy, tol, ws, iws, n)
+    if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
+        return 0, sy
+    sp = ukf_predict_begin(x, P, u, nq, c, ws)
+    X, Xp, Y = ukf_sigma_views(ws, nx, n, ny)
+    for i in range(X.shape[0]):
+        f_transport(X[i], u, f_args, Xp[i])
+    if sy == MEASUREMENT_NONE_PRESENT:
+        ukf_predict_end(Q, nq, ws, x_out, P_out)
+        return sp, sy
+    ukf_predict_end(Q, nq, ws, x_mid, P_mid)
+    su = ukf_update_sigma(x_mid, P_mid, nq, c, ws)
+    for i in range(X.shape[0]):
+        h_pose_rate(X[i], h_args, Y[i])
+    ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+    return sp, su
+
+
+@jit
+def ekf_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                     f_args: np.ndarray, h_args: np.ndarray, nq: int, nqy: int, present: np.ndarray, tol: float,
+                     ws: EKFWorkspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray, x_out: np.ndarray,
+                     P_out: np.ndarray) -> tuple[int, int]:
+    """:func:`qukf.filters.ekf_core.ekf_step_checked` with the transport model and its Jacobians."""
+    if not all_finite(u):
+        return NOT_FINITE, 0
+    n, ny, my = P.shape[0], y.shape[0], R.shape[0]
+    sy = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
+        return 0, sy
+    F, yh, H = ekf_model_views(ws, n, ny, my)
+    if sy == MEASUREMENT_NONE_PRESENT:
+        f_transport(x, u, f_args, x_out)
+        F_transport(x, u, f_args, F)
+        return ekf_covariance_predict_into(P, F, Q, ws, P_out), sy
+    f_transport(x, u, f_args, x_mid)
+    F_transport(x, u, f_args, F)
+    sp = ekf_covariance_predict_into(P, F, Q, ws, P_mid)
+    h_pose_rate(x_mid, h_args, yh)
+    H_pose_rate(x_mid, h_args, H)
+    return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+
+
+@jit
 def qukf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
                  wm: np.ndarray, wc: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray, int]:
     """:func:`qukf.filters.ukf_core.ukf_predict` with ``f = f_transport``."""
@@ -163,5 +218,5 @@ def ekf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args:
     return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
 
 
-register_bound_steps((qukf_predict, qukf_update), (qukf_predict_checked, qukf_update_checked))
-register_bound_steps((ekf_predict, ekf_update), (ekf_predict_checked, ekf_update_checked))
+register_bound_steps((qukf_predict, qukf_update), (qukf_predict_checked, qukf_update_checked, qukf_step_checked))
+register_bound_steps((ekf_predict, ekf_update), (ekf_predict_checked, ekf_update_checked, ekf_step_checked))

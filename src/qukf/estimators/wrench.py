@@ -309,13 +309,40 @@ class WrenchEstimator:
             self._filter.update(ya, requested)  # raises, state untouched, on a non-unit quaternion
         except NonFiniteInputError:
             used = self._drop_non_finite(ya, group_mask(requested))
+        self._after_update(ya, requested, used)
+
+    def step(self, u: ArrayLike, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
+        """``predict(u)`` then ``update(y, present)``: the same result, counts and errors, in one
+        compiled filter call for a clean sample (what the simulation calls every step after
+        the first). A sample with a non-finite number takes the two calls."""
+        if y is None:
+            self.predict(u)
+            self.update(None)
+            return
+        ua = vector_view(u, NU, "u")
+        ya = vector_view(y, NY, "y")
+        requested = None if present is None else group_mask(present)
+        try:
+            self._filter.step(ua, ya, requested)  # raises, state untouched, on a non-unit quaternion
+        except NonFiniteInputError:  # nothing was written: the two calls know what to do
+            self.predict(ua)
+            self.update(ya, present)
+            return
+        self._step += 1
+        self._last_u = ua.copy()
+        self._after_update(ya, requested, requested)
+
+    def _after_update(self, y: Array, requested: NDArray[np.bool_] | None, used: NDArray[np.bool_] | None) -> None:
+        """The bookkeeping of an update with ``y``: the groups missing (not ``requested``), the
+        position streak and the resets of persistently rejected groups (``used``: the groups
+        the filter was given)."""
         if requested is not None:
             self._missing += ~requested
         if self._reset_after:
             streaks = self._filter.consecutive_rejections.tolist()
             self._track_position_streak(used, streaks[POSITION])
             if max(streaks) >= self._reset_after:
-                self._reset_persistent(ya)
+                self._reset_persistent(y)
 
     def _drop_non_finite(self, y: Array, present: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """The update of a sample with non-finite numbers in present groups: raise when strict,

@@ -80,6 +80,12 @@ class InitFromFirstMeasurement:
             raise RuntimeError(f"{self.name}: no measurement yet")
         return self.filter
 
+    def step(self, u: ArrayLike, y: ArrayLike) -> None:
+        if self.filter is None:  # nothing to predict yet
+            self.update(y)
+        else:
+            self.filter.step(u, y)
+
     def estimate_into(self, out: Array) -> None:
         self._get().estimate_into(out)
 

@@ -49,25 +49,26 @@ class NonFiniteInputError(FilterInputError):
 
 
 # Model-bound steps (see qukf.estimators.steps): each functional (predict, update) pair, and
-# each in-place pair itself, maps to its in-place pair.
-_BOUND_STEPS: dict[tuple[Any, Any], tuple[Callable[..., Any], Callable[..., Any]]] = {}
+# each in-place triple itself, maps to its in-place (predict, update, step) triple.
+_BOUND_STEPS: dict[tuple[Any, ...], tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]] = {}
 
 
 def register_bound_steps(functional: tuple[Callable[..., Any], Callable[..., Any]],
-                         inplace: tuple[Callable[..., Any], Callable[..., Any]]) -> None:
-    """Declare ``inplace = (predict_into, update_into)`` the workspace form of the model-bound
-    steps ``functional = (predict, update)``; a filter given either pair as ``bound_steps``
-    then runs ``inplace``. Both pairs must compute what the generic steps compute."""
-    pair = (inplace[0], inplace[1])
-    _BOUND_STEPS[(functional[0], functional[1])] = pair
-    _BOUND_STEPS[pair] = pair
+                         inplace: tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]) -> None:
+    """Declare ``inplace = (predict_into, update_into, step_into)`` the workspace form of the
+    model-bound steps ``functional = (predict, update)``; a filter given either as
+    ``bound_steps`` then runs ``inplace``. They must compute what the generic steps compute."""
+    triple = (inplace[0], inplace[1], inplace[2])
+    _BOUND_STEPS[(functional[0], functional[1])] = triple
+    _BOUND_STEPS[triple] = triple
 
 
-def inplace_bound_steps(bound: Sequence[Callable[..., Any]]) -> tuple[Callable[..., Any], Callable[..., Any]]:
-    """The registered in-place pair of ``bound_steps`` (a ``TypeError`` if there is none)."""
+def inplace_bound_steps(bound: Sequence[Callable[..., Any]]) -> tuple[Callable[..., Any], Callable[..., Any],
+                                                                       Callable[..., Any]]:
+    """The registered in-place triple of ``bound_steps`` (a ``TypeError`` if there is none)."""
     try:
-        return _BOUND_STEPS[(bound[0], bound[1])]
-    except (KeyError, TypeError, IndexError):
+        return _BOUND_STEPS[tuple(bound)]
+    except (KeyError, TypeError):
         raise TypeError("bound_steps must be a (predict, update) pair registered with "
                         "qukf.filters.base.register_bound_steps") from None
 
@@ -230,22 +231,72 @@ class ManifoldFilter:
         """Which groups the last update used (G,)."""
         return self._accepted == 1
 
-    # --- public API ------------------------------------------------------------------------
-    def predict(self, u: ArrayLike | None = None) -> None:
-        """Propagate ``(x, P)`` over one step with input ``u`` (``None`` for no input)."""
+    def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+                      P_out: Array) -> tuple[int, int]:
+        """Predict with ``u`` and update with ``y`` from ``(self.x, self.P)`` in one compiled call
+        (through the mid-step buffers of :meth:`_init_step_buffers`) into ``x_out``, ``P_out``.
+
+        Returns ``(predict status, update status)``: ``(NOT_FINITE, 0)`` for a non-finite
+        ``u`` and ``(0, status)`` for a ``y`` that :meth:`update` would refuse (except
+        ``MEASUREMENT_NONE_PRESENT``), with nothing written; else the repairs of each half, the
+        second being ``MEASUREMENT_NONE_PRESENT`` when only the prediction was made."""
+        raise NotImplementedError
+
+    def _init_step_buffers(self) -> None:
+        """The predicted state and covariance inside :meth:`step`, allocated once."""
+        self._x_mid = np.empty(self.x.shape[0])
+        self._P_mid = np.empty(self.P.shape)
+
+    # --- the per-sample checks, shared by predict, update and step ---------------------------
+    def _checked_u(self, u: ArrayLike | None) -> Array:
         ua = EMPTY if u is None else np.asarray(u, dtype=np.float64)
         if ua.ndim != 1:
             raise FilterInputError(f"u must be a flat array, got shape {ua.shape}")
         # A compiled model indexes u without bounds checks: a short u would be read past its end.
         if self.input_dim is not None and ua.shape[0] != self.input_dim:
             raise FilterInputError(f"u must have {self.input_dim} numbers (input_dim), got shape {ua.shape}")
+        return ua
+
+    def _checked_y(self, y: ArrayLike, present: ArrayLike | None) -> tuple[Array, NDArray[np.bool_]]:
+        ya = np.asarray(y, dtype=np.float64)
+        if ya.ndim != 1 or ya.shape[0] != self._ny:
+            raise FilterInputError(f"y must have {self._ny} numbers to match R and y_quaternions, got shape {ya.shape}")
+        if present is None:
+            return ya, self._all_present
+        pres = np.array(present, dtype=np.bool_)
+        if pres.shape != (self.n_groups,):
+            raise FilterInputError(f"present must be {self.n_groups} booleans, one per group, got {pres}")
+        return ya, pres
+
+    def _refuse_u(self) -> None:
+        """A non-finite ``u``: raise when strict, else count the skipped sample."""
+        if self.strict:
+            raise NonFiniteInputError("u must be finite")
+        self.skipped += 1
+
+    def _refuse_y(self, status: int, y: Array) -> None:
+        """A ``y`` the checked update refused (a negative ``status``): raise, count it as
+        skipped (non-finite, not strict) or nothing (no group present)."""
+        if status == NOT_FINITE:
+            if self.strict:
+                raise NonFiniteInputError("y must be finite in its present groups")
+            self.skipped += 1
+            return
+        if status == MEASUREMENT_NONE_PRESENT:
+            return
+        b = bad_quaternion_block(status)
+        nrm = float(np.linalg.norm(y[4 * b : 4 * b + 4]))
+        raise FilterInputError(f"y[{4 * b}:{4 * b + 4}] must be a unit quaternion, its norm is {nrm:.6g}")
+
+    # --- public API ------------------------------------------------------------------------
+    def predict(self, u: ArrayLike | None = None) -> None:
+        """Propagate ``(x, P)`` over one step with input ``u`` (``None`` for no input)."""
+        ua = self._checked_u(u)
         x_out = np.empty(self.x.shape[0])
         P_out = np.empty(self.P.shape)
         status = self._predict_checked(ua, x_out, P_out)
         if status < 0:  # NOT_FINITE, the only refusal
-            if self.strict:
-                raise NonFiniteInputError("u must be finite")
-            self.skipped += 1
+            self._refuse_u()
             return
         self.x, self.P = x_out, P_out
         self.repairs += status
@@ -263,29 +314,44 @@ class ManifoldFilter:
         """
         if y is None:
             return
-        ya = np.asarray(y, dtype=np.float64)
-        if ya.ndim != 1 or ya.shape[0] != self._ny:
-            raise FilterInputError(f"y must have {self._ny} numbers to match R and y_quaternions, got shape {ya.shape}")
-        if present is None:
-            pres = self._all_present
-        else:
-            pres = np.array(present, dtype=np.bool_)
-            if pres.shape != (self.n_groups,):
-                raise FilterInputError(f"present must be {self.n_groups} booleans, one per group, got {pres}")
+        ya, pres = self._checked_y(y, present)
         x_out = np.empty(self.x.shape[0])
         P_out = np.empty(self.P.shape)
         status = self._update_checked(ya, pres, x_out, P_out)
         if status < 0:
-            if status == NOT_FINITE:
-                if self.strict:
-                    raise NonFiniteInputError("y must be finite in its present groups")
-                self.skipped += 1
-                return
-            if status == MEASUREMENT_NONE_PRESENT:
-                return
-            b = bad_quaternion_block(status)
-            nrm = float(np.linalg.norm(ya[4 * b : 4 * b + 4]))
-            raise FilterInputError(f"y[{4 * b}:{4 * b + 4}] must be a unit quaternion, its norm is {nrm:.6g}")
+            self._refuse_y(status, ya)
+            return
         self.x, self.P = x_out, P_out
         self._updated = True
         self.repairs += status
+
+    def step(self, u: ArrayLike | None, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
+        """``predict(u)`` then ``update(y, present)``, in one compiled call.
+
+        The same result, counts and errors as the two calls, at about half the call overhead:
+        for a filter in a real-time loop, where one sample brings both an input and a
+        measurement. One difference: a ``y`` that is refused with an error (a quaternion off
+        unit norm, a non-finite value when strict) is refused before the prediction, so the
+        state is left as it was, where the two calls would have kept the prediction.
+        """
+        if y is None:
+            self.predict(u)
+            return
+        ua = self._checked_u(u)
+        ya, pres = self._checked_y(y, present)
+        x_out = np.empty(self.x.shape[0])
+        P_out = np.empty(self.P.shape)
+        sp, su = self._step_checked(ua, ya, pres, x_out, P_out)
+        if sp < 0:  # u not finite, nothing written: what predict(u) would do, then update(y)
+            self._refuse_u()
+            self.update(ya, pres)
+            return
+        if su < 0 and su != MEASUREMENT_NONE_PRESENT:  # y refused before the prediction
+            self._refuse_y(su, ya)  # raises, unless a non-finite y is to be skipped
+            self.predict(ua)
+            return
+        self.x, self.P = x_out, P_out
+        self.repairs += sp
+        if su >= 0:
+            self._updated = True
+            self.repairs += su

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from qukf._jit import jit
+from qukf._jit import jit, jit_inline
 
 # Status codes of the checks, and of the checked steps (which return the number of covariance
 # repairs, >= 0, when they ran). BAD_QUATERNION_BLOCK - b names quaternion block b of y.
@@ -108,7 +108,7 @@ def int_workspace(groups: np.ndarray, nqy: int, ny: int, G: int) -> np.ndarray:
     return iws
 
 
-@jit
+@jit_inline
 def int_views(iws: np.ndarray, my: int, ny: int, G: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(groups, y_group, accepted, rejected, consecutive)``: views of a filter's integer buffer.

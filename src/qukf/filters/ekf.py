@@ -1,7 +1,7 @@
 """A thin stateful wrapper over the pure error-state EKF steps of :mod:`qukf.filters.ekf_core`.
 
 It mirrors :class:`qukf.filters.ukf.UKF` (same attributes ``x``, ``P``, ``innovation``, ``S``,
-``compiled`` and methods ``predict``, ``update``), so that the estimators can hold either.
+``compiled`` and methods ``predict``, ``update``, ``step``), so that the estimators can hold either.
 """
 
 from __future__ import annotations
@@ -14,7 +14,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
 from qukf.filters.base import QUATERNION_NORM_TOLERANCE, ManifoldFilter, inplace_bound_steps
-from qukf.filters.ekf_core import ekf_filter_views, ekf_filter_workspace, ekf_predict_checked, ekf_update_checked
+from qukf.filters.ekf_core import (
+    ekf_filter_views,
+    ekf_filter_workspace,
+    ekf_predict_checked,
+    ekf_step_checked,
+    ekf_update_checked,
+)
 
 Array = NDArray[np.float64]
 
@@ -76,6 +82,8 @@ class EKF(ManifoldFilter):
         self._compiled = all(is_compiled(g) for g in (f, h, F_jac, H_jac))
         self._predict = ekf_predict_checked if self._compiled else python_version(ekf_predict_checked)
         self._update = ekf_update_checked if self._compiled else python_version(ekf_update_checked)
+        self._step = ekf_step_checked if self._compiled else python_version(ekf_step_checked)
+        self._init_step_buffers()
 
     @classmethod
     def from_inplace(cls, *args: Any, **kwargs: Any) -> EKF:
@@ -98,3 +106,13 @@ class EKF(ManifoldFilter):
                                   present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
         return self._update(self.x, self.P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
                             self.nqy, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
+
+    def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+                      P_out: Array) -> tuple[int, int]:
+        if self._bound is not None:
+            return self._bound[2](self.x, self.P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
+                                  self.nq, self.nqy, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws,
+                                  self._x_mid, self._P_mid, x_out, P_out)
+        return self._step(self.x, self.P, u, y, self.Q, self.R, self.f, self.F_jac, self.h,  # type: ignore[no-any-return]
+                          self.H_jac, self.f_args, self.h_args, self.nq, self.nqy, present, QUATERNION_NORM_TOLERANCE,
+                          self._ws, self._iws, self._x_mid, self._P_mid, x_out, P_out)

@@ -45,8 +45,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from qukf._jit import is_compiled, jit, jit_uncached, python_version
+from qukf._jit import is_compiled, jit, jit_inline, jit_uncached, python_version
 from qukf.filters.checks import (
+    MEASUREMENT_NONE_PRESENT,
     MEASUREMENT_OK,
     NOT_FINITE,
     all_finite,
@@ -80,7 +81,7 @@ def ekf_workspace(n: int, ny: int, my: int, G: int) -> Workspace:
             np.zeros(my * my + 2 * n * my + my + ny + G + ny + my + G))
 
 
-@jit
+@jit_inline
 def ekf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The filter's own arrays inside a workspace of :func:`ekf_workspace` (views):
@@ -92,7 +93,7 @@ def ekf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
     return gates, y_work, v[o : o + my], v[o + my : o + my + G], Wmy[2 * my : 3 * my]
 
 
-@jit
+@jit_inline
 def ekf_views(ws: Workspace, n: int, ny: int, my: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -129,7 +130,8 @@ def ekf_covariance_predict_into(P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws:
     returns the number of repairs. ``ws`` a workspace of :func:`ekf_workspace` (its ``F`` view
     may be the ``F`` given)."""
     n = P.shape[0]
-    _, T1, _, L, _, _, _, _, _, _, _, _, _, _, _, _, _ = ekf_views(ws, n, 0, 0)
+    Wn = ws[0]
+    T1, L = Wn[n : 2 * n], Wn[3 * n : 4 * n]  # views of ekf_views (just these two: views cost)
     np.dot(F, P, T1)
     np.dot(T1, F.T, P_out)
     symmetric_sum_into(P_out, Q, 1.0, P_out)
@@ -251,7 +253,7 @@ def ekf_predict_checked(
     return ekf_covariance_predict_into(P, F, Q, ws, P_out)
 
 
-@jit
+@jit_inline
 def ekf_model_views(ws: Workspace, n: int, ny: int, my: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(F, yh, H)``: where a step's model calls write the Jacobian of ``f`` (n, n), the
     predicted measurement (ny,) and the Jacobian of ``h`` (my, n); views into ``ws``."""
@@ -270,9 +272,8 @@ def ekf_update_begin(y: np.ndarray, present: np.ndarray, nqy: int, tol: float, w
     into the views of :func:`ekf_model_views` and calls :func:`ekf_update_end`."""
     ny = y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    _, y_work, _, _, _ = ekf_filter_views(ws, n, ny, my, G)
-    _, y_group, _, _, _ = int_views(iws, my, ny, G)
-    return prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    o = my * my + 2 * n * my + my + ny + G  # y_work of ekf_filter_views, y_group of int_views
+    return prepare_measurement(y, present, iws[my : my + ny], nqy, tol, ws[3][o : o + ny])
 
 
 @jit
@@ -327,6 +328,54 @@ def ekf_update_checked(
     h(x, args, yh)
     H_jac(x, args, H)
     return ekf_update_end(x, P, R, nq, nqy, present, ws, iws, x_out, P_out)
+
+
+@jit_uncached
+def ekf_step_checked(
+    x: np.ndarray,
+    P: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    f,  # a numba or Python function f(x, u, args, out)
+    F_jac,  # its error-state Jacobian F_jac(x, u, args, out)
+    h,  # a numba or Python function h(x, args, out)
+    H_jac,  # its error-state Jacobian H_jac(x, args, out)
+    f_args: np.ndarray,
+    h_args: np.ndarray,
+    nq: int,
+    nqy: int,
+    present: np.ndarray,
+    tol: float,
+    ws: Workspace,
+    iws: np.ndarray,
+    x_mid: np.ndarray,
+    P_mid: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+) -> tuple[int, int]:
+    """:func:`ekf_predict_checked` then :func:`ekf_update_checked` in one call, through the
+    predicted ``x_mid`` (nx,), ``P_mid`` (n, n), into ``x_out``, ``P_out``; the statuses as
+    in :func:`qukf.filters.ukf_core.ukf_step_checked` (inputs checked first, ``u`` then
+    ``y``, nothing written when one is refused)."""
+    if not all_finite(u):
+        return NOT_FINITE, 0
+    n, ny, my = P.shape[0], y.shape[0], R.shape[0]
+    sy = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
+        return 0, sy
+    F, yh, H = ekf_model_views(ws, n, ny, my)
+    if sy == MEASUREMENT_NONE_PRESENT:
+        f(x, u, f_args, x_out)
+        F_jac(x, u, f_args, F)
+        return ekf_covariance_predict_into(P, F, Q, ws, P_out), sy
+    f(x, u, f_args, x_mid)
+    F_jac(x, u, f_args, F)
+    sp = ekf_covariance_predict_into(P, F, Q, ws, P_mid)
+    h(x_mid, h_args, yh)
+    H_jac(x_mid, h_args, H)
+    return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
 
 
 @jit

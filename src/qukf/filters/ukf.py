@@ -15,6 +15,7 @@ from qukf.filters.ukf_core import (
     ukf_filter_views,
     ukf_filter_workspace,
     ukf_predict_checked,
+    ukf_step_checked,
     ukf_update_checked,
     ukf_weights,
 )
@@ -144,6 +145,8 @@ class UKF(ManifoldFilter):
         self._compiled = is_compiled(f) and is_compiled(h)
         self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
         self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
+        self._step = ukf_step_checked if self._compiled else python_version(ukf_step_checked)
+        self._init_step_buffers()
         self._bound = None if bound is None else inplace_bound_steps(bound)
         ny, my = self._ny, self.R.shape[0]
         self._ws, iws = ukf_filter_workspace(self.x.shape[0], n, ny, my, wm, wc, self.groups, self.gates, nqy)
@@ -163,3 +166,13 @@ class UKF(ManifoldFilter):
                                   self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
         return self._update(self.x, self.P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
                             self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
+
+    def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+                      P_out: Array) -> tuple[int, int]:
+        if self._bound is not None:
+            return self._bound[2](self.x, self.P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
+                                  self.nq, self.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws,
+                                  self._x_mid, self._P_mid, x_out, P_out)
+        return self._step(self.x, self.P, u, y, self.Q, self.R, self.f, self.h, self.f_args,  # type: ignore[no-any-return]
+                          self.h_args, self.nq, self.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, self._ws,
+                          self._iws, self._x_mid, self._P_mid, x_out, P_out)

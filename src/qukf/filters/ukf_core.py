@@ -21,16 +21,21 @@ Two choices differ from the paper's Algorithm 1 and are deliberate (SPEC §7):
 Structure, for speed and for numba's cache:
 
 * the arithmetic lives in array-only kernels that numba caches on disk
-  (:func:`sigma_points_into`, :func:`predicted_moments_into`, :func:`unscented_correct_into`);
+  (:func:`sigma_points_into`, :func:`predicted_moments_into`, :func:`unscented_correct_into`),
+  called through the kernels before and after the model calls (:func:`ukf_predict_begin`,
+  :func:`ukf_predict_end`, :func:`ukf_update_begin`, :func:`ukf_update_end`);
 * they write into a caller-provided workspace (:func:`ukf_workspace`, named views by
-  :func:`ukf_views`) and output arrays, so a step allocates nothing per sigma point, and
-  the filter wrapper allocates only the new ``x`` and ``P`` per step;
-* the two steps that call the model functions (:func:`ukf_predict_checked`,
-  :func:`ukf_update_checked`) are thin and compiled per process (:func:`qukf._jit.jit_uncached`),
-  and include the filter wrapper's per-sample checks and gate counts
-  (:mod:`qukf.filters.checks`), so that one ``predict`` or ``update`` is one call from Python.
-  A model can bind its own functions into equally thin, cacheable steps by writing the same
-  few lines with its functions called by name (:mod:`qukf.estimators.steps`);
+  :func:`ukf_views`, inlined so that unused views cost nothing) and output arrays, so a step
+  allocates nothing per sigma point, and the filter wrapper allocates only the new ``x`` and
+  ``P`` per step; the sigma-point loops go through the row-wise ⊕/⊖ of
+  :mod:`qukf.filters.manifold` (no array view per row);
+* the steps that call the model functions (:func:`ukf_predict_checked`,
+  :func:`ukf_update_checked`, and :func:`ukf_step_checked`, both in one call) are a few
+  lines of glue around those kernels, compiled per process (:func:`qukf._jit.jit_uncached`);
+  they include the filter wrapper's per-sample checks and gate counts
+  (:mod:`qukf.filters.checks`), so that one ``predict``, ``update`` or ``step`` is one call
+  from Python. A model can bind its own functions into equally thin, cacheable steps by
+  writing the same few lines with its functions called by name (:mod:`qukf.estimators.steps`);
 * :func:`ukf_predict`, :func:`ukf_update_gated`, :func:`ukf_update` and the other
   functional forms allocate a workspace and their outputs and call the same kernels:
   one implementation, two calling conventions.
@@ -49,8 +54,9 @@ import math
 
 import numpy as np
 
-from qukf._jit import is_compiled, jit, jit_uncached, python_version
+from qukf._jit import is_compiled, jit, jit_inline, jit_uncached, python_version
 from qukf.filters.checks import (
+    MEASUREMENT_NONE_PRESENT,
     MEASUREMENT_OK,
     NOT_FINITE,
     all_finite,
@@ -111,7 +117,7 @@ def ukf_workspace(nx: int, n: int, ny: int, my: int, G: int) -> Workspace:
             np.zeros(2 * m + n + ny + my + G + ny + my + G))
 
 
-@jit
+@jit_inline
 def ukf_views(ws: Workspace, nx: int, n: int, ny: int, my: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -145,7 +151,7 @@ def ukf_views(ws: Workspace, nx: int, n: int, ny: int, my: int) -> tuple[
     return L, Pu, T, X, Xp, D, Dw, d, Y, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu
 
 
-@jit
+@jit_inline
 def ukf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The filter's own arrays inside a workspace of :func:`ukf_workspace` (views).
@@ -163,6 +169,39 @@ def ukf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
     nu, nis = v[o : o + my], v[o + my : o + my + G]
     o = 2 * m + n + 2 * my
     return wm, wc, gates, y_work, nu, nis, Wmy[o : o + my]
+
+
+# The views a step needs, a few at a time: building a view costs about as much as a dozen
+# flops, and numba does not drop the unused ones of a big tuple, so the hot kernels take only
+# theirs (the offsets are those of ukf_views and ukf_filter_views).
+
+
+@jit_inline
+def _factor_views(ws: Workspace, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(L, Pu)`` of :func:`ukf_views`."""
+    Wn = ws[0]
+    return Wn[0:n], Wn[n : 2 * n]
+
+
+@jit_inline
+def _residual_views(ws: Workspace, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(D, Dw)`` of :func:`ukf_views`."""
+    Wn, m = ws[0], 2 * n + 1
+    return Wn[3 * n : 3 * n + m], Wn[3 * n + m : 3 * n + 2 * m]
+
+
+@jit_inline
+def _weight_views(ws: Workspace, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(wm, wc)`` of :func:`ukf_filter_views`."""
+    v, m = ws[5], 2 * n + 1
+    return v[0:m], v[m : 2 * m]
+
+
+@jit_inline
+def _y_work_view(ws: Workspace, n: int, ny: int, my: int, G: int) -> np.ndarray:
+    """``y_work`` of :func:`ukf_filter_views`."""
+    o = 2 * (2 * n + 1) + n + ny + my + G
+    return ws[5][o : o + ny]
 
 
 @jit
@@ -358,21 +397,23 @@ def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: f
     """
     if not all_finite(u):
         return NOT_FINITE
-    L, Pu, _, X, _, D, _, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, x.shape[0], P.shape[0], 0, 0)
-    return sigma_points_into(x, P, nq, c, L, Pu, D, X)
+    n = P.shape[0]
+    L, Pu = _factor_views(ws, n)
+    return sigma_points_into(x, P, nq, c, L, Pu, _residual_views(ws, n)[0], ws[1][0 : 2 * n + 1])
 
 
 @jit
 def ukf_predict_end(Q: np.ndarray, nq: int, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> None:
     """The time update after the model: the moments of the propagated sigma points
     (eqs. (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n)."""
-    nx, n = x_out.shape[0], Q.shape[0]
-    _, _, _, _, Xp, D, Dw, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
-    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
-    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
+    n = Q.shape[0]
+    m = 2 * n + 1
+    D, Dw = _residual_views(ws, n)
+    wm, wc = _weight_views(ws, n)
+    predicted_moments_into(ws[1][m : 2 * m], Q, nq, wm, wc, D, Dw, x_out, P_out)
 
 
-@jit
+@jit_inline
 def ukf_sigma_views(ws: Workspace, nx: int, n: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(X, Xp, Y)``: the sigma points (m, nx), their images under ``f`` (m, nx) and under
     ``h`` (m, ny), views into ``ws``; the rows a step's model calls read and write."""
@@ -382,26 +423,40 @@ def ukf_sigma_views(ws: Workspace, nx: int, n: int, ny: int) -> tuple[np.ndarray
 
 
 @jit
+def ukf_measurement_check(y: np.ndarray, present: np.ndarray, nqy: int, tol: float, ws: Workspace,
+                          iws: np.ndarray, n: int) -> int:
+    """Check ``y`` into the filter's ``y_work`` (:func:`~qukf.filters.checks.prepare_measurement`,
+    against ``present`` and the quaternion tolerance ``tol``; ``n`` the error-state size) and
+    return its status. It depends on nothing but the measurement: :func:`ukf_step_checked`
+    runs it before the prediction, so that a refused ``y`` leaves everything unchanged."""
+    ny = y.shape[0]
+    my, G = ny - nqy, present.shape[0]
+    return prepare_measurement(y, present, iws[my : my + ny], nqy, tol, _y_work_view(ws, n, ny, my, G))
+
+
+@jit
+def ukf_update_sigma(x: np.ndarray, P: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
+    """The sigma points of ``(x, P)`` and their residuals into ``ws`` for an update; returns the
+    number of repairs (0 or 1)."""
+    n = P.shape[0]
+    L, Pu = _factor_views(ws, n)
+    return sigma_points_into(x, P, nq, c, L, Pu, _residual_views(ws, n)[0], ws[1][0 : 2 * n + 1])
+
+
+@jit
 def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: int, c: float,
                      present: np.ndarray, tol: float, ws: Workspace, iws: np.ndarray) -> int:
-    """The measurement update up to the model: check ``y``, draw the sigma points afresh.
+    """The measurement update up to the model: :func:`ukf_measurement_check`, then, if it
+    passed, the sigma points of ``(x, P)`` drawn afresh (:func:`ukf_update_sigma`).
 
-    :func:`~qukf.filters.checks.prepare_measurement` checks ``y`` against ``present`` and the
-    quaternion tolerance ``tol`` into the filter's ``y_work``; a negative status (see
-    :mod:`qukf.filters.checks`) is returned with nothing else written. Otherwise the sigma
-    points of ``(x, P)`` and their residuals go into ``ws`` and the number of repairs (0 or 1)
-    is returned; the caller writes ``h(X_i)`` into the ``Y`` rows (:func:`ukf_sigma_views`)
-    and calls :func:`ukf_update_end`.
+    Returns a negative status of :mod:`qukf.filters.checks` (nothing else written), or the
+    number of repairs (0 or 1); then the caller writes ``h(X_i)`` into the ``Y`` rows
+    (:func:`ukf_sigma_views`) and calls :func:`ukf_update_end`.
     """
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    my, G = ny - nqy, present.shape[0]
-    _, _, _, y_work, _, _, _ = ukf_filter_views(ws, n, ny, my, G)
-    _, y_group, _, _, _ = int_views(iws, my, ny, G)
-    status = prepare_measurement(y, present, y_group, nqy, tol, y_work)
+    status = ukf_measurement_check(y, present, nqy, tol, ws, iws, P.shape[0])
     if status != MEASUREMENT_OK:
         return status
-    L, Pu, _, X, _, D, _, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, ny, my)
-    return sigma_points_into(x, P, nq, c, L, Pu, D, X)
+    return ukf_update_sigma(x, P, nq, c, ws)
 
 
 @jit
@@ -410,11 +465,11 @@ def ukf_update_end(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.
     """The measurement update after the model: the correction (:func:`unscented_correct_into`)
     into ``x_out``, ``P_out`` and the filter's innovation, ``S``, NIS and acceptances, and the
     gate counts (:func:`~qukf.filters.gating.tally_gates`)."""
-    nx, n, my, G = x.shape[0], P_out.shape[0], R.shape[0], present.shape[0]
+    n, my, G = P_out.shape[0], R.shape[0], present.shape[0]
     ny = my + nqy
     wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
     groups, _, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    Pu, Y = ukf_views(ws, nx, n, ny, my)[1], ukf_sigma_views(ws, nx, n, ny)[2]
+    Pu, Y = _factor_views(ws, n)[1], ws[2][0 : 2 * n + 1]
     unscented_correct_into(x, Pu, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
                            x_out, P_out, nu, S, nis, acc)
     tally_gates(present, acc, rejected, consecutive)
@@ -487,6 +542,59 @@ def ukf_update_checked(
             h(X[i], args, Y[i])
         ukf_update_end(x, R, nq, nqy, present, ws, iws, x_out, P_out)
     return status
+
+
+@jit_uncached
+def ukf_step_checked(
+    x: np.ndarray,
+    P: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    f,  # a numba or Python function f(x, u, args, out)
+    h,  # a numba or Python function h(x, args, out)
+    f_args: np.ndarray,
+    h_args: np.ndarray,
+    nq: int,
+    nqy: int,
+    c: float,
+    present: np.ndarray,
+    tol: float,
+    ws: Workspace,
+    iws: np.ndarray,
+    x_mid: np.ndarray,
+    P_mid: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+) -> tuple[int, int]:
+    """:func:`ukf_predict_checked` then :func:`ukf_update_checked` in one call, through the
+    predicted ``x_mid`` (nx,), ``P_mid`` (n, n), into ``x_out``, ``P_out``.
+
+    The inputs are checked first, ``u`` then ``y``: ``(NOT_FINITE, 0)`` or ``(0, status)``
+    of a refused ``y`` return with nothing written. Otherwise returns the repairs of the
+    prediction and of the update, or ``(repairs, MEASUREMENT_NONE_PRESENT)`` when no group is
+    present (then ``x_out``, ``P_out`` hold the prediction).
+    """
+    if not all_finite(u):
+        return NOT_FINITE, 0
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    sy = ukf_measurement_check(y, present, nqy, tol, ws, iws, n)
+    if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
+        return 0, sy
+    sp = ukf_predict_begin(x, P, u, nq, c, ws)
+    X, Xp, Y = ukf_sigma_views(ws, nx, n, ny)
+    for i in range(X.shape[0]):
+        f(X[i], u, f_args, Xp[i])
+    if sy == MEASUREMENT_NONE_PRESENT:
+        ukf_predict_end(Q, nq, ws, x_out, P_out)
+        return sp, sy
+    ukf_predict_end(Q, nq, ws, x_mid, P_mid)
+    su = ukf_update_sigma(x_mid, P_mid, nq, c, ws)
+    for i in range(X.shape[0]):
+        h(X[i], h_args, Y[i])
+    ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+    return sp, su
 
 
 @jit

@@ -19,9 +19,9 @@ An *estimator* is any object with ``predict(u)`` (``u`` (4,) = ``[F_th, U_tau]``
 the last step) and ``update(y)`` and, after ``update``, the attributes ``name`` (str),
 ``q_wb`` (4,), ``r_w`` (3, m), ``v_w`` (3, m/s), ``omega_b`` (3, rad/s) and ``wrench`` (6,:
 ``F_h`` world N, then ``M_h`` body N m). It may also have ``estimate_into(out)``, which writes
-all five into ``out`` (19,) in that order (the layout ``E_*``) in one call; the loop then uses
-it instead of the attributes. The arrays handed to ``predict``/``update`` are rows of the run's
-records: read them, do not modify them.
+all five into ``out`` (19,) in that order (the layout ``E_*``) in one call, and ``step(u, y)``,
+which must equal ``predict(u)`` then ``update(y)``; the loop then uses them. The arrays handed
+to ``predict``/``update`` are rows of the run's records: read them, do not modify them.
 """
 
 from __future__ import annotations
@@ -339,6 +339,8 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     # An estimator may write its whole estimate in one call (estimate_into(row), the layout
     # E_*); otherwise its five properties are read and recorded.
     writers = [getattr(e, "estimate_into", None) for e in estimators]
+    # And it may take predict(u) and update(y) in one step(u, y) (one compiled filter call).
+    steppers = [getattr(e, "step", None) for e in estimators]
     in_loop_log = est_logs[0]
     saturated_steps = 0
     clipped = 0
@@ -354,9 +356,14 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             if setter is not None:
                 setter(x_log[k], wrench_log[k])
             t0 = perf()
-            if u_prev is not None:
+            stepper = steppers[j]
+            if u_prev is None:
+                est.update(y)
+            elif stepper is not None:
+                stepper(u_prev, y)
+            else:
                 est.predict(u_prev)
-            est.update(y)
+                est.update(y)
             dt_us[j, k] = (perf() - t0) * 1e-3
             if k == 0:
                 _check_estimate(est)
