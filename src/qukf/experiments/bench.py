@@ -1,17 +1,20 @@
 """``qukf bench``: the time per update of our filters and of FilterPy's, side by side (issue 5).
 
 Every time is the median, over ``--updates`` (default 5000) predict+update pairs after
-:data:`WARMUP_UPDATES` of warm-up, of the wall time of one ``predict(u)`` followed by one
-``update(y)``, timed one pair at a time with ``time.perf_counter_ns`` on one core (the process
-is pinned to one CPU; at these sizes BLAS runs single-threaded). The rows:
+:data:`WARMUP_UPDATES` of warm-up, of the wall time of one predict and one update, timed one
+pair at a time with ``time.perf_counter_ns`` on one core (the process is pinned to one CPU;
+at these sizes BLAS runs single-threaded). Our filters are timed both ways a caller can run a
+sample: ``step(u, y)``, the predict and the update in one compiled call (what the estimators
+and the simulation run), and ``predict(u)`` followed by ``update(y)``, two calls (the
+``*_two_calls_us`` rows; the difference is the cost of one more call from Python). The rows:
 
 * ``qukf_us`` / ``qukf_coupled_us``: our QUKF (:class:`~qukf.filters.ukf.UKF`) on the
   19-state transport model in the paper and the coupled mode, compiled, exactly as the
   estimators build it (the model-bound cached steps, the three measurement groups and their
-  chi-square gates);
+  chi-square gates), through ``step``;
 * ``qukf_python_us``: the same filter with ``NUMBA_DISABLE_JIT=1`` (every kernel as plain
   Python: the same source), in a child process;
-* ``ekf_us`` / ``ekf_coupled_us``: our error-state EKF on the same model;
+* ``ekf_us`` / ``ekf_coupled_us``: our error-state EKF on the same model, through ``step``;
 * ``filterpy_us``: FilterPy's ``UnscentedKalmanFilter`` on the same 19-state model written
   as a user would, a NumPy function (:func:`numpy_transport_fx`, checked against our
   compiled model), with the quaternion as 4 plain numbers (19 x 19 covariance);
@@ -66,6 +69,7 @@ from qukf.models.transport import (
     A_MASS,
     A_MODE,
     MODE_COUPLED,
+    NU,
     NX,
     F_transport,
     H_pose_rate,
@@ -92,7 +96,8 @@ STREAM_NOISE = (0.01, 0.01, 0.03)
 HOVER_R_M = (0.0, 0.0, 1.0)
 
 JSON_KEYS = ("qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us", "filterpy_us",
-             "ratio_filterpy_over_qukf", "scaling", "scaling_exponent", "simulate_s", "peak_rss_mb")
+             "ratio_filterpy_over_qukf", "scaling", "scaling_exponent", "simulate_s", "peak_rss_mb",
+             "qukf_two_calls_us", "qukf_coupled_two_calls_us", "ekf_two_calls_us", "ekf_coupled_two_calls_us")
 
 
 @dataclass
@@ -110,6 +115,10 @@ class BenchResult:
     scaling_exponent: float
     simulate_s: float
     peak_rss_mb: float
+    qukf_two_calls_us: float
+    qukf_coupled_two_calls_us: float
+    ekf_two_calls_us: float
+    ekf_coupled_two_calls_us: float
     # For the table only: the estimator layer's time, the machine, the counts.
     estimator_us: dict[str, float] = field(default_factory=dict)
     machine: str = ""
@@ -117,7 +126,7 @@ class BenchResult:
     cpu: int = -1
 
     def to_json(self) -> dict[str, Any]:
-        """The issue's layout, exactly its keys."""
+        """The issue's layout, its keys and the two-call rows."""
         d = asdict(self)
         return {k: d[k] for k in JSON_KEYS}
 
@@ -156,7 +165,7 @@ def build_filter(name: str) -> UKF | EKF:
     noise = cfg.noise(mode)
     Q, R, P0 = noise.q_discrete(params.T), noise.r_matrix(), noise.p0_matrix()
     x0 = state_from_physical(hover_state(), args)
-    gating: dict[str, Any] = {"groups": RESIDUAL_GROUPS, "gates": cfg.faults.gates()}
+    gating: dict[str, Any] = {"groups": RESIDUAL_GROUPS, "gates": cfg.faults.gates(), "input_dim": NU}
     compiled = is_compiled(steps.qukf_predict)
     if kind == "qukf":
         return UKF.from_inplace(f_transport, h_pose_rate, args, args, x0, P0, Q, R, cfg.alpha, cfg.beta, cfg.kappa,
@@ -173,17 +182,26 @@ def time_pairs(predict: Callable[[Array], None], update: Callable[[Array], None]
     ``ys`` is cycled through. ``tick(k)`` (a progress bar) is called every 250 pairs, outside
     the timed intervals.
     """
+    def pair(uu: Array, y: Array) -> None:
+        predict(uu)
+        update(y)
+
+    return time_steps(pair, u, ys, n, warmup, tick)
+
+
+def time_steps(step: Callable[[Array, Array], None], u: Array, ys: Array, n: int, warmup: int = WARMUP_UPDATES,
+               tick: Callable[[int], None] | None = None) -> Array:
+    """The wall time (µs) of each of ``n`` calls ``step(u, y)`` after ``warmup`` untimed ones
+    (``ys`` cycled through; ``tick`` as in :func:`time_pairs`)."""
     m = ys.shape[0]
     for k in range(warmup):
-        predict(u)
-        update(ys[k % m])
+        step(u, ys[k % m])
     out = np.empty(n)
     perf = time.perf_counter_ns
     for k in range(n):
         y = ys[(warmup + k) % m]
         t0 = perf()
-        predict(u)
-        update(y)
+        step(u, y)
         out[k] = (perf() - t0) * 1e-3
         if tick is not None and (k + 1) % 250 == 0:
             tick(250)
@@ -192,18 +210,21 @@ def time_pairs(predict: Callable[[Array], None], update: Callable[[Array], None]
     return out
 
 
-def filter_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
-    """Median µs per predict+update of :func:`build_filter` ``(name)``."""
+def filter_median_us(name: str, n: int, tick: Callable[[int], None] | None = None, two_calls: bool = False) -> float:
+    """Median µs per predict+update of :func:`build_filter` ``(name)``: one ``step(u, y)``, or
+    ``predict(u)`` then ``update(y)`` when ``two_calls``."""
     f = build_filter(name)
     u, ys = measurement_stream(1000)
-    return float(np.median(time_pairs(f.predict, f.update, u, ys, n, tick=tick)))
+    if two_calls:
+        return float(np.median(time_pairs(f.predict, f.update, u, ys, n, tick=tick)))
+    return float(np.median(time_steps(f.step, u, ys, n, tick=tick)))
 
 
 def estimator_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
-    """Median µs per predict+update through the estimator layer (``make_estimator(name)``)."""
+    """Median µs per ``step(u, y)`` through the estimator layer (``make_estimator(name)``)."""
     est = make_estimator(name, ModelParams(), EstimatorConfig(), hover_state())
     u, ys = measurement_stream(1000)
-    return float(np.median(time_pairs(est.predict, est.update, u, ys, n, tick=tick)))
+    return float(np.median(time_steps(est.step, u, ys, n, tick=tick)))
 
 
 # --- FilterPy on the same model, as a user would write it ------------------------------------
@@ -355,12 +376,12 @@ def scaling_model(n: int) -> UKF:
 
 
 def scaling_median_us(n: int, updates: int, tick: Callable[[int], None] | None = None) -> float:
-    """Median µs per predict+update of :func:`scaling_model` ``(n)``."""
+    """Median µs per ``step(u, y)`` (predict+update) of :func:`scaling_model` ``(n)``."""
     f = scaling_model(n)
     rng = np.random.default_rng(SEED)
     ys = np.array([np.r_[qt.boxplus(qt.identity(), 0.01 * rng.normal(size=3)), 0.1, -0.05, 0.02]
                    for _ in range(200)])
-    return float(np.median(time_pairs(f.predict, f.update, np.zeros(0), ys, updates, warmup=50, tick=tick)))
+    return float(np.median(time_steps(f.step, np.zeros(0), ys, updates, warmup=50, tick=tick)))
 
 
 def fit_exponent(scaling: list[dict[str, float]], min_n: int = SCALING_FIT_MIN_N) -> float:
@@ -471,15 +492,16 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         if err > 1e-9:
             raise RuntimeError(f"the NumPy model for FilterPy differs from ours by {err:.3g}")
     n_python = updates
-    total = 6 * updates + n_python + (updates if filterpy_ok else 0) + SCALING_UPDATES * len(SCALING_N)
+    total = 10 * updates + n_python + (updates if filterpy_ok else 0) + SCALING_UPDATES * len(SCALING_N)
     bar = tqdm(total=total, disable=not progress, desc="bench", unit="update", mininterval=0.5)
 
     def step(label: str) -> Callable[[int], None]:
         bar.set_postfix_str(label)
         return bar.update
 
-    us = {name: filter_median_us(name, updates, step(name))
-          for name in ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")}
+    names = ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")
+    us = {name: filter_median_us(name, updates, step(name)) for name in names}
+    two = {name: filter_median_us(name, updates, step(f"{name}, two calls"), two_calls=True) for name in names}
     est = {name: estimator_median_us(name, updates // 2, step(f"{name} (estimator)"))
            for name in ("qukf-paper", "ekf-paper")}
     bar.set_postfix_str("qukf-paper, NUMBA_DISABLE_JIT=1")
@@ -495,6 +517,8 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         ekf_us=us["ekf-paper"], ekf_coupled_us=us["ekf-coupled"], filterpy_us=fp_us,
         ratio_filterpy_over_qukf=None if fp_us is None else fp_us / us["qukf-paper"],
         scaling=scaling, scaling_exponent=fit_exponent(scaling), simulate_s=sim_s, peak_rss_mb=peak_rss_mb(),
+        qukf_two_calls_us=two["qukf-paper"], qukf_coupled_two_calls_us=two["qukf-coupled"],
+        ekf_two_calls_us=two["ekf-paper"], ekf_coupled_two_calls_us=two["ekf-coupled"],
         estimator_us=est, machine=machine_description(), updates=updates, cpu=cpu)
 
 
@@ -510,11 +534,15 @@ def table_text(r: BenchResult) -> str:
              f"one core (CPU {r.cpu}); {r.machine}",
              "",
              f"{'filter (19-state transport model, 10 measurements)':<58} {'time':>10}     {'vs QUKF':>8}",
-             row("QUKF, paper mode, compiled", r.qukf_us),
-             row("QUKF, coupled mode, compiled", r.qukf_coupled_us),
+             row("QUKF, paper mode, compiled, step(u, y)", r.qukf_us),
+             row("QUKF, coupled mode, compiled, step(u, y)", r.qukf_coupled_us),
+             row("QUKF, paper mode, compiled, predict(u); update(y)", r.qukf_two_calls_us),
+             row("QUKF, coupled mode, compiled, predict(u); update(y)", r.qukf_coupled_two_calls_us),
              row("QUKF, paper mode, plain Python (NUMBA_DISABLE_JIT=1)", r.qukf_python_us),
-             row("EKF, paper mode, compiled", r.ekf_us),
-             row("EKF, coupled mode, compiled", r.ekf_coupled_us),
+             row("EKF, paper mode, compiled, step(u, y)", r.ekf_us),
+             row("EKF, coupled mode, compiled, step(u, y)", r.ekf_coupled_us),
+             row("EKF, paper mode, compiled, predict(u); update(y)", r.ekf_two_calls_us),
+             row("EKF, coupled mode, compiled, predict(u); update(y)", r.ekf_coupled_two_calls_us),
              row("FilterPy UnscentedKalmanFilter, NumPy model, paper mode", r.filterpy_us)]
     for name, value in r.estimator_us.items():
         lines.append(row(f"  ({name} through the estimator layer, for reference)", value))
