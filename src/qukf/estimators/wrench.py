@@ -433,32 +433,32 @@ class WrenchEstimator:
     @property
     def x(self) -> Array:
         """The filter's state (19,) in the model's layout (a copy)."""
-        return self._filter.x.copy()
+        return self._filter.live_state()[0].copy()
 
     @property
     def P(self) -> Array:
         """The error-state covariance (18, 18) (a copy)."""
-        return self._filter.P.copy()
+        return self._filter.live_state()[1].copy()
 
     @property
     def q_wb(self) -> Array:
         """Attitude, unit quaternion ``[w, x, y, z]`` rotating body into world (4,)."""
-        return self._filter.x[X_Q].copy()
+        return self._filter.live_state()[0][X_Q].copy()
 
     @property
     def r_w(self) -> Array:
         """Position of the centre of mass, m, world (3,)."""
-        return self._filter.x[X_R].copy()
+        return self._filter.live_state()[0][X_R].copy()
 
     @property
     def v_w(self) -> Array:
         """Velocity, m/s, world (3,)."""
-        return self._filter.x[X_V].copy()
+        return self._filter.live_state()[0][X_V].copy()
 
     @property
     def omega_b(self) -> Array:
         """Body angular rate, rad/s, body (3,)."""
-        return self._filter.x[X_OMEGA].copy()
+        return self._filter.live_state()[0][X_OMEGA].copy()
 
     @property
     def wrench(self) -> Array:
@@ -466,18 +466,18 @@ class WrenchEstimator:
 
         Paper mode: ``Upsilon + delta [v, omega]`` (eq. (35)); coupled mode: the wrench states.
         """
-        return wrench_of(self._filter.x, self._args)
+        return wrench_of(self._filter.live_state()[0], self._args)
 
     def estimate_into(self, out: Array) -> None:
         """Write the physical estimate ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,) into ``out``:
         every property above in one compiled call (what the simulation records per step)."""
-        physical_state_into(self._filter.x, self._args, out)
+        physical_state_into(self._filter.live_state()[0], self._args, out)
 
     @property
     def wrench_cov(self) -> Array:
         """Covariance (6, 6) of :attr:`wrench`, ``W P W^T`` with the linear map ``W`` (6, 18)."""
         W = self._wrench_map
-        return W @ self._filter.P @ W.T
+        return W @ self._filter.live_state()[1] @ W.T
 
     @property
     def innovation(self) -> Array | None:

@@ -158,9 +158,14 @@ class ManifoldFilter:
         if not np.all(np.isfinite(x)):
             raise FilterInputError("x0 must be finite")
         self.nq, self.nqy = nq, nqy
-        self.x = check_quaternion_blocks(x, nq, "x0")
         n = x.shape[0] - nq
-        self.P = checked_matrix(P0, "P0", n)
+        # The state and covariance live in two pairs of buffers: a step writes its result into
+        # the spare pair and the pairs swap, so that a step allocates nothing from Python (two
+        # fresh arrays per step cost about half a microsecond here). The public x and P are
+        # copies; see the properties.
+        self._x = check_quaternion_blocks(x, nq, "x0")
+        self._P = checked_matrix(P0, "P0", n)
+        self._x_next, self._P_next = np.empty_like(self._x), np.empty_like(self._P)
         self.Q = checked_matrix(Q, "Q", n)
         self.R = checked_matrix(R, "R", None)
         my = self.R.shape[0]
@@ -199,7 +204,7 @@ class ManifoldFilter:
 
     # --- the two steps the filters implement --------------------------------------------
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
-        """Write the prediction from ``(self.x, self.P)`` into ``x_out``, ``P_out``; return the
+        """Write the prediction from ``(self._x, self._P)`` into ``x_out``, ``P_out``; return the
         repairs, or :data:`~qukf.filters.checks.NOT_FINITE` for a non-finite ``u``."""
         raise NotImplementedError
 
@@ -233,7 +238,7 @@ class ManifoldFilter:
 
     def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
-        """Predict with ``u`` and update with ``y`` from ``(self.x, self.P)`` in one compiled call
+        """Predict with ``u`` and update with ``y`` from ``(self._x, self._P)`` in one compiled call
         (through the mid-step buffers of :meth:`_init_step_buffers`) into ``x_out``, ``P_out``.
 
         Returns ``(predict status, update status)``: ``(NOT_FINITE, 0)`` for a non-finite
@@ -244,8 +249,52 @@ class ManifoldFilter:
 
     def _init_step_buffers(self) -> None:
         """The predicted state and covariance inside :meth:`step`, allocated once."""
-        self._x_mid = np.empty(self.x.shape[0])
-        self._P_mid = np.empty(self.P.shape)
+        self._x_mid = np.empty_like(self._x)
+        self._P_mid = np.empty_like(self._P)
+
+    def _commit(self) -> None:
+        """Make the spare pair, which the step just wrote, the state."""
+        self._x, self._x_next = self._x_next, self._x
+        self._P, self._P_next = self._P_next, self._P
+
+    # --- the state ----------------------------------------------------------------------
+    @property
+    def x(self) -> Array:
+        """The state estimate (nx,), quaternion blocks first: a read-only copy.
+
+        Assign to change it (``f.x = x_new``, same shape); the copy is read-only so that an
+        in-place edit such as ``f.x[0] = 1`` fails loudly instead of changing nothing.
+        """
+        out = self._x.copy()
+        out.flags.writeable = False
+        return out
+
+    @x.setter
+    def x(self, value: ArrayLike) -> None:
+        v = np.asarray(value, dtype=np.float64)
+        if v.shape != self._x.shape:
+            raise FilterInputError(f"x must have shape {self._x.shape}, got {v.shape}")
+        self._x[:] = v
+
+    def live_state(self) -> tuple[Array, Array]:
+        """``(x, P)`` as the filter holds them, without a copy: for a loop that reads the state
+        every step. Do not modify them, and do not keep them past the next step, which
+        reuses these buffers."""
+        return self._x, self._P
+
+    @property
+    def P(self) -> Array:
+        """The error-state covariance (n, n): a read-only copy (assign to change it, as :attr:`x`)."""
+        out = self._P.copy()
+        out.flags.writeable = False
+        return out
+
+    @P.setter
+    def P(self, value: ArrayLike) -> None:
+        v = np.asarray(value, dtype=np.float64)
+        if v.shape != self._P.shape:
+            raise FilterInputError(f"P must have shape {self._P.shape}, got {v.shape}")
+        self._P[:, :] = v
 
     # --- the per-sample checks, shared by predict, update and step ---------------------------
     def _checked_u(self, u: ArrayLike | None) -> Array:
@@ -292,13 +341,11 @@ class ManifoldFilter:
     def predict(self, u: ArrayLike | None = None) -> None:
         """Propagate ``(x, P)`` over one step with input ``u`` (``None`` for no input)."""
         ua = self._checked_u(u)
-        x_out = np.empty(self.x.shape[0])
-        P_out = np.empty(self.P.shape)
-        status = self._predict_checked(ua, x_out, P_out)
+        status = self._predict_checked(ua, self._x_next, self._P_next)
         if status < 0:  # NOT_FINITE, the only refusal
             self._refuse_u()
             return
-        self.x, self.P = x_out, P_out
+        self._commit()
         self.repairs += status
 
     def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
@@ -315,13 +362,11 @@ class ManifoldFilter:
         if y is None:
             return
         ya, pres = self._checked_y(y, present)
-        x_out = np.empty(self.x.shape[0])
-        P_out = np.empty(self.P.shape)
-        status = self._update_checked(ya, pres, x_out, P_out)
+        status = self._update_checked(ya, pres, self._x_next, self._P_next)
         if status < 0:
             self._refuse_y(status, ya)
             return
-        self.x, self.P = x_out, P_out
+        self._commit()
         self._updated = True
         self.repairs += status
 
@@ -339,9 +384,7 @@ class ManifoldFilter:
             return
         ua = self._checked_u(u)
         ya, pres = self._checked_y(y, present)
-        x_out = np.empty(self.x.shape[0])
-        P_out = np.empty(self.P.shape)
-        sp, su = self._step_checked(ua, ya, pres, x_out, P_out)
+        sp, su = self._step_checked(ua, ya, pres, self._x_next, self._P_next)
         if sp < 0:  # u not finite, nothing written: what predict(u) would do, then update(y)
             self._refuse_u()
             self.update(ya, pres)
@@ -350,7 +393,7 @@ class ManifoldFilter:
             self._refuse_y(su, ya)  # raises, unless a non-finite y is to be skipped
             self.predict(ua)
             return
-        self.x, self.P = x_out, P_out
+        self._commit()
         self.repairs += sp
         if su >= 0:
             self._updated = True

@@ -73,7 +73,7 @@ class EKF(ManifoldFilter):
         self._init_state(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict)
         self.input_dim = input_dim
         self._bound = None if bound_steps is None else inplace_bound_steps(bound_steps)
-        n, ny, my = self.P.shape[0], self._ny, self.R.shape[0]
+        n, ny, my = self._P.shape[0], self._ny, self.R.shape[0]
         self._ws, iws = ekf_filter_workspace(n, ny, my, self.groups, self.gates, self.nqy)
         self._bind_buffers(iws, *ekf_filter_views(self._ws, n, ny, my, self.n_groups))
         self.f, self.h, self.F_jac, self.H_jac = f, h, F_jac, H_jac
@@ -95,24 +95,24 @@ class EKF(ManifoldFilter):
 
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
-            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self._ws,  # type: ignore[no-any-return]
+            return self._bound[0](self._x, self._P, u, self.Q, self.f_args, self.nq, self._ws,  # type: ignore[no-any-return]
                                   x_out, P_out)
-        return self._predict(self.x, self.P, u, self.Q, self.f, self.F_jac, self.f_args, self.nq,  # type: ignore[no-any-return]
+        return self._predict(self._x, self._P, u, self.Q, self.f, self.F_jac, self.f_args, self.nq,  # type: ignore[no-any-return]
                              self._ws, x_out, P_out)
 
     def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
-            return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
+            return self._bound[1](self._x, self._P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
                                   present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
-        return self._update(self.x, self.P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
+        return self._update(self._x, self._P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
                             self.nqy, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
 
     def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
         if self._bound is not None:
-            return self._bound[2](self.x, self.P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
+            return self._bound[2](self._x, self._P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
                                   self.nq, self.nqy, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws,
                                   self._x_mid, self._P_mid, x_out, P_out)
-        return self._step(self.x, self.P, u, y, self.Q, self.R, self.f, self.F_jac, self.h,  # type: ignore[no-any-return]
+        return self._step(self._x, self._P, u, y, self.Q, self.R, self.f, self.F_jac, self.h,  # type: ignore[no-any-return]
                           self.H_jac, self.f_args, self.h_args, self.nq, self.nqy, present, QUATERNION_NORM_TOLERANCE,
                           self._ws, self._iws, self._x_mid, self._P_mid, x_out, P_out)

@@ -134,7 +134,7 @@ class UKF(ManifoldFilter):
         self.input_dim = options.pop("input_dim", None)
         if options:
             raise TypeError(f"unexpected keyword arguments: {sorted(options)}")
-        n = self.P.shape[0]
+        n = self._P.shape[0]
         if not alpha > 0.0:
             raise FilterInputError(f"alpha must be > 0, got {alpha}")
         if not alpha * alpha * (n + kappa) > 0.0:
@@ -149,30 +149,30 @@ class UKF(ManifoldFilter):
         self._init_step_buffers()
         self._bound = None if bound is None else inplace_bound_steps(bound)
         ny, my = self._ny, self.R.shape[0]
-        self._ws, iws = ukf_filter_workspace(self.x.shape[0], n, ny, my, wm, wc, self.groups, self.gates, nqy)
+        self._ws, iws = ukf_filter_workspace(self._x.shape[0], n, ny, my, wm, wc, self.groups, self.gates, nqy)
         self.wm, self.wc, gates, y_work, nu, nis, S = ukf_filter_views(self._ws, n, ny, my, self.n_groups)
         self._bind_buffers(iws, gates, y_work, nu, nis, S)
 
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
-            return self._bound[0](self.x, self.P, u, self.Q, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
+            return self._bound[0](self._x, self._P, u, self.Q, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
                                   self._ws, x_out, P_out)
-        return self._predict(self.x, self.P, u, self.Q, self.f, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
+        return self._predict(self._x, self._P, u, self.Q, self.f, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
                              self._ws, x_out, P_out)
 
     def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
         if self._bound is not None:
-            return self._bound[1](self.x, self.P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
+            return self._bound[1](self._x, self._P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
                                   self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
-        return self._update(self.x, self.P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
+        return self._update(self._x, self._P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
                             self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
 
     def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
         if self._bound is not None:
-            return self._bound[2](self.x, self.P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
+            return self._bound[2](self._x, self._P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
                                   self.nq, self.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws,
                                   self._x_mid, self._P_mid, x_out, P_out)
-        return self._step(self.x, self.P, u, y, self.Q, self.R, self.f, self.h, self.f_args,  # type: ignore[no-any-return]
+        return self._step(self._x, self._P, u, y, self.Q, self.R, self.f, self.h, self.f_args,  # type: ignore[no-any-return]
                           self.h_args, self.nq, self.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, self._ws,
                           self._iws, self._x_mid, self._P_mid, x_out, P_out)
