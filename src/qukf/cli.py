@@ -8,31 +8,25 @@ runs the default one. ``qukf consistency [--runs N] [--estimator NAME] [--seed S
 [--json FILE] [--out DIR]`` measures NEES and NIS over Monte Carlo runs
 (:mod:`qukf.experiments.consistency`). Bad input (a missing file, an invalid configuration)
 prints one line to stderr and exits with status 2.
+
+A subcommand's module is imported only when that subcommand runs (or when the full help is
+asked for), so that the command starts without loading the estimators, matplotlib or scipy it
+does not need.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from qukf.configio import ConfigError
-from qukf.experiments import bench, consistency
-from qukf.experiments.run import (
-    DEFAULT_IN_LOOP,
-    RUN_ESTIMATORS,
-    RunConfig,
-    build_metrics,
-    load_run_config,
-    report_markdown,
-    run_scenario,
-    scenario_or_default,
-    with_seed,
-    write_outputs,
-)
-from qukf.sim.loop import SimResult
+
+if TYPE_CHECKING:
+    from qukf.sim.loop import SimResult
 
 DEFAULT_OUT = "results"
 EXIT_BAD_INPUT = 2
@@ -42,9 +36,9 @@ class BadInput(Exception):
     """A usage error to report in one line (exit status 2)."""
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="qukf", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_simulate(sub: Any) -> None:
+    from qukf.experiments.run import DEFAULT_IN_LOOP, RUN_ESTIMATORS
+
     sim = sub.add_parser("simulate", help="run one closed-loop simulation")
     sim.add_argument("--config", type=Path, help="simulation configuration (TOML); default: built-in")
     sim.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
@@ -54,15 +48,59 @@ def _parser() -> argparse.ArgumentParser:
                      f"one of: {', '.join(RUN_ESTIMATORS)}")
     sim.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help="output directory")
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _add_demo(sub: Any) -> None:
+    from qukf.experiments.run import DEFAULT_IN_LOOP
+
     sub.add_parser("demo", help=f"simulate the default scenario with {DEFAULT_IN_LOOP} in the loop into {DEFAULT_OUT}/")
+
+
+def _add_consistency(sub: Any) -> None:
+    from qukf.experiments import consistency
+
     consistency.add_parser(sub, DEFAULT_OUT)
+
+
+def _add_bench(sub: Any) -> None:
+    from qukf.experiments import bench
+
     bench.add_parser(sub)
+
+
+# Each subcommand's parser, in the order of the help; each imports its module when called.
+PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
+                                             "consistency": _add_consistency, "bench": _add_bench}
+
+
+def _parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of the ``qukf`` command: with ``command``, only that subcommand's options are
+    built (the others are bare placeholders, so that nothing else is imported); without, all of
+    them (for the help and usage errors)."""
+    parser = argparse.ArgumentParser(prog="qukf", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, add in PARSERS.items():
+        if command is None or name == command:
+            add(sub)
+        else:
+            sub.add_parser(name)
     return parser
 
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
                    out_dir: Path, progress: bool = True) -> tuple[SimResult, dict[str, Any], list[Path]]:
     """Load the inputs, run, score, and write every output into ``out_dir``."""
+    from qukf.experiments.run import (
+        RUN_ESTIMATORS,
+        RunConfig,
+        build_metrics,
+        load_run_config,
+        run_scenario,
+        scenario_or_default,
+        with_seed,
+        write_outputs,
+    )
+
     if in_loop not in RUN_ESTIMATORS:
         raise BadInput(f"--in-loop: unknown estimator {in_loop!r} (choose from: {', '.join(RUN_ESTIMATORS)})")
     config = load_run_config(config_path) if config_path is not None else RunConfig()
@@ -80,6 +118,8 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
 
 def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
     """Table III, the convergence times, the closed-loop summary and the files written."""
+    from qukf.experiments.run import report_markdown
+
     print(report_markdown(metrics))
     print("wrote " + ", ".join(str(p) for p in paths))
 
@@ -92,6 +132,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from qukf.experiments.run import DEFAULT_IN_LOOP, RunConfig
+
     print(f"qukf demo: the default human-guidance scenario, {DEFAULT_IN_LOOP} in the loop, all four "
           f"estimators beside it, seed {RunConfig().seed}")
     _, metrics, paths = run_simulation(None, None, None, DEFAULT_IN_LOOP, Path(DEFAULT_OUT))
@@ -99,14 +141,45 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_consistency(args: argparse.Namespace) -> int:
+    from qukf.experiments import consistency
+
+    return consistency.command(args)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from qukf.experiments import bench
+
+    return bench.command(args)
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
-                                                              "consistency": consistency.command,
-                                                              "bench": bench.command}
+                                                              "consistency": _cmd_consistency, "bench": _cmd_bench}
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` starts with, if it is one (``qukf -h simulate`` is not: its help
+    lists every subcommand)."""
+    return argv[0] if argv and argv[0] in PARSERS else None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``qukf`` command; returns the exit status."""
-    parser = _parser()
+    """Entry point of the ``qukf`` command; returns the exit status.
+
+    Called as the program (``argv`` None: the ``qukf`` script, ``python -m qukf.cli``), it
+    freezes the objects left (:func:`gc.freeze`) before returning: the interpreter's shutdown
+    then does not garbage-collect them (the process's memory is released as a whole anyway),
+    which took ~0.3 s after a simulation.
+    """
+    try:
+        return _run(sys.argv[1:] if argv is None else list(argv))
+    finally:
+        if argv is None:
+            gc.freeze()
+
+
+def _run(argv: list[str]) -> int:
+    parser = _parser(_command_of(argv))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its message

@@ -41,7 +41,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-import scipy.stats
 from numpy.typing import NDArray
 from tqdm import tqdm
 
@@ -189,8 +188,11 @@ def model_truth(x_phys: Array, args: Array) -> Array:
 # --- bounds and summary --------------------------------------------------------------------
 def chi2_bounds(runs: int, dof: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Two-sided bounds of the run average of ``runs`` chi-square(``dof``) statistics."""
+    # chi2.ppf(p, k) is 2 gammaincinv(k / 2, p), bit for bit, without importing scipy.stats.
+    from scipy.special import gammaincinv
+
     a = 0.5 * (1.0 - confidence)
-    lo, hi = scipy.stats.chi2.ppf([a, 1.0 - a], runs * dof) / runs
+    lo, hi = 2 * gammaincinv((runs * dof) / 2, np.array([a, 1.0 - a])) / runs
     return float(lo), float(hi)
 
 
@@ -356,7 +358,7 @@ def write_json(summary: Mapping[str, Any], path: Path) -> Path:
 # --- the command line: ``qukf consistency`` --------------------------------------------------
 def add_parser(sub: Any, default_out: str) -> None:
     """Add the ``consistency`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
-    p = sub.add_parser("consistency", help="NEES and NIS over seeded Monte Carlo runs, against 95 % "
+    p = sub.add_parser("consistency", help="NEES and NIS over seeded Monte Carlo runs, against 95 %% "
                        "chi-square bounds")
     p.add_argument("--runs", type=int, default=DEFAULT_RUNS, help=f"Monte Carlo runs (default {DEFAULT_RUNS})")
     p.add_argument("--estimator", default=DEFAULT_ESTIMATOR,

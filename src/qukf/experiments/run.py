@@ -22,7 +22,6 @@ import qukf
 from qukf.configio import ConfigError, load_toml, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES, WrenchEstimator, initial_state_from_measurement, make_estimator
 from qukf.experiments import metrics as mx
-from qukf.experiments.figures import write_figures
 from qukf.experiments.report import convergence_markdown, table_iii_markdown
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.sim.config import PlantConfig, SimConfig
@@ -190,6 +189,8 @@ def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> 
     paths[2].write_text(report_markdown(metrics))
     names = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
     names += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in names]
+    from qukf.experiments.figures import write_figures  # matplotlib only when figures are drawn
+
     paths += write_figures(result.to_arrays(), names, out_dir)
     return paths
 

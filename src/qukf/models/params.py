@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import scipy.stats
 from numpy.typing import NDArray
 
 from qukf.configio import ConfigError, positive, require
@@ -199,8 +198,12 @@ class FaultConfig:
 
     def gates(self) -> Array:
         """The NIS thresholds (3,) of the groups, ``chi2.ppf(p, 3)``; ``inf`` where ``p = 1``."""
-        return np.asarray(scipy.stats.chi2.ppf(np.asarray(self.gate_probability, dtype=np.float64), GROUP_DOF),
-                          dtype=np.float64)
+        # chi2.ppf(p, k) is 2 gammaincinv(k / 2, p), bit for bit; scipy.special is imported
+        # here, not at module level, to keep it (and scipy.stats) out of the start-up time.
+        from scipy.special import gammaincinv
+
+        p = np.asarray(self.gate_probability, dtype=np.float64)
+        return np.asarray(2.0 * gammaincinv(0.5 * GROUP_DOF, p), dtype=np.float64)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,220 @@
+"""Start-up and figure cost (issue 5): what ``import qukf.cli`` and the simulate path load, the
+light chi-square quantiles that replace ``scipy.stats``, the lazy subcommand parsers, and the
+figures (fixed layout, M4-reduced lines, drawn in forked workers) written the same either way.
+
+No timings here: those belong to ``qukf bench``.
+"""
+
+from __future__ import annotations
+
+import gc
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from qukf.cli import main
+from qukf.experiments import consistency as cs
+from qukf.experiments import figures
+from qukf.experiments.metrics import key
+from qukf.models.params import GROUP_DOF, FaultConfig
+
+EXACT_TOL = 1e-12
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+SUBCOMMANDS = ("simulate", "demo", "consistency", "bench")
+ESTIMATORS = ("qukf-coupled", "qukf-paper", "ekf-paper", "ekf-coupled")
+SUBPROCESS_TIMEOUT_S = 300
+
+
+def _modules_after(code: str) -> set[str]:
+    """The modules loaded by a fresh interpreter after running ``code``."""
+    probe = f"{code}\nimport sys\nprint('\\n'.join(sorted(sys.modules)))"
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                          timeout=SUBPROCESS_TIMEOUT_S)
+    return set(proc.stdout.split())
+
+
+def _loaded(modules: set[str], *prefixes: str) -> list[str]:
+    return sorted(m for m in modules if any(m == p or m.startswith(p + ".") for p in prefixes))
+
+
+# --- chi-square quantiles without scipy.stats ------------------------------------------------
+@pytest.mark.parametrize("p", [0.5, 0.9, 0.99, 0.999, 0.9999, 1.0 - 1e-9, 1e-6, 1.0])
+def test_gates_equal_scipy_stats_chi2_ppf(p: float) -> None:
+    gates = FaultConfig(gate_probability=(p, 0.999, 1.0)).gates()
+    expected = scipy.stats.chi2.ppf([p, 0.999, 1.0], GROUP_DOF)
+    assert gates.dtype == np.float64 and gates.shape == (3,)
+    np.testing.assert_allclose(gates, expected, rtol=EXACT_TOL, atol=0.0)
+    assert gates[2] == np.inf
+
+
+def test_default_gate_is_the_documented_threshold() -> None:
+    assert FaultConfig().gates() == pytest.approx([16.266] * 3, abs=1e-3)
+
+
+@pytest.mark.parametrize(("runs", "dof", "confidence"), [(1, 3, 0.95), (50, 18, 0.95), (200, 9, 0.99), (7, 1, 0.5)])
+def test_consistency_bounds_equal_scipy_stats(runs: int, dof: int, confidence: float) -> None:
+    a = 0.5 * (1.0 - confidence)
+    expected = scipy.stats.chi2.ppf([a, 1.0 - a], runs * dof) / runs
+    np.testing.assert_allclose(cs.chi2_bounds(runs, dof, confidence), expected, rtol=EXACT_TOL, atol=0.0)
+
+
+# --- what start-up loads ---------------------------------------------------------------------
+def test_import_cli_loads_no_subcommand_module() -> None:
+    heavy = _loaded(_modules_after("import qukf.cli"), "matplotlib", "scipy", "numba", "qukf.experiments",
+                    "qukf.estimators")
+    assert heavy == []
+
+
+def test_the_simulate_path_avoids_scipy_stats_and_pyplot(tmp_path: Path) -> None:
+    code = ("from qukf.cli import main\n"
+            f"assert main(['simulate', '--config', {str(tmp_path / 'c.toml')!r}, '--out', "
+            f"{str(tmp_path / 'out')!r}, '--no-progress']) == 0")
+    (tmp_path / "c.toml").write_text("duration_s = 1.0\nseed = 3\n")
+    modules = _modules_after(code)
+    assert "matplotlib" in modules  # the figures were drawn ...
+    assert _loaded(modules, "scipy.stats", "matplotlib.pyplot") == []  # ... without these
+
+
+def test_parsing_a_subcommand_loads_only_its_module() -> None:
+    modules = _modules_after("from qukf.cli import _parser\n_parser('consistency').parse_args(['consistency'])")
+    assert "qukf.experiments.consistency" in modules
+    assert _loaded(modules, "qukf.experiments.bench") == []
+
+
+# --- the command line --------------------------------------------------------------------------
+def test_usage_lists_every_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([]) == 2
+    assert "{" + ",".join(SUBCOMMANDS) + "}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", SUBCOMMANDS)
+def test_each_subcommand_has_its_help(command: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([command, "--help"]) == 0
+    assert capsys.readouterr().out.startswith(f"usage: qukf {command} [-h]")
+
+
+def test_help_lists_every_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for command in SUBCOMMANDS:
+        assert f"    {command}" in out
+
+
+def test_bad_option_of_a_subcommand_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--no-such-option"]) == 2
+    assert "unrecognized arguments: --no-such-option" in capsys.readouterr().err
+
+
+def test_only_the_program_freezes_its_objects_for_a_quick_exit(monkeypatch: pytest.MonkeyPatch) -> None:
+    before = gc.get_freeze_count()
+    try:
+        assert main(["fly"]) == 2  # called with arguments (tests, scripts): nothing frozen
+        assert gc.get_freeze_count() == before
+        monkeypatch.setattr(sys, "argv", ["qukf", "fly"])
+        assert main() == 2  # as the program: the shutdown will skip collecting what is left
+        assert gc.get_freeze_count() > before
+    finally:
+        gc.unfreeze()
+
+
+# --- figures -----------------------------------------------------------------------------------
+def _series(n: int = 3000, seed: int = 5) -> dict[str, np.ndarray]:
+    """A synthetic time series with every key the figures read (noisy, like the paper mode)."""
+    rng = np.random.default_rng(seed)
+    t = 0.01 * np.arange(n)
+
+    def noisy(cols: int, scale: float) -> np.ndarray:
+        return np.cumsum(rng.normal(0.0, 0.01, (n, cols)), axis=0) + rng.normal(0.0, scale, (n, cols))
+
+    def quats() -> np.ndarray:
+        q = np.concatenate([np.ones((n, 1)), 0.02 * noisy(3, 0.01)], axis=1)
+        return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+    q_true = quats()
+    ts = {"t": t, "r_true": noisy(3, 0.0), "v_true": noisy(3, 0.0), "q_true": q_true, "omega_true": noisy(3, 0.0),
+          "wrench_true": noisy(6, 0.0)}
+    ts["y_meas"] = np.concatenate([quats(), ts["r_true"] + noisy(3, 0.01), ts["omega_true"] + noisy(3, 0.01)], axis=1)
+    for name in ESTIMATORS:
+        k = key(name)
+        ts[f"{k}_q"] = quats()
+        for part, cols in (("r", 3), ("v", 3), ("omega", 3), ("wrench", 6)):
+            base = ts["wrench_true"] if part == "wrench" else ts[f"{part}_true"]
+            ts[f"{k}_{part}"] = base + noisy(cols, 0.05)
+    return ts
+
+
+def test_write_figures_writes_four_pngs_the_same_serial_and_forked(tmp_path: Path) -> None:
+    ts = _series()
+    serial = figures.write_figures(ts, ESTIMATORS, _mkdir(tmp_path / "serial"), workers=1)
+    forked = figures.write_figures(ts, ESTIMATORS, _mkdir(tmp_path / "forked"), workers=2)
+    assert [p.name for p in serial] == [p.name for p in forked] == list(figures.FIGURES)
+    for a, b in zip(serial, forked, strict=True):
+        data = a.read_bytes()
+        assert data[:8] == PNG_MAGIC and len(data) > 10_000
+        assert b.read_bytes() == data, f"{a.name} differs between serial and forked drawing"
+
+
+def _mkdir(path: Path) -> Path:
+    path.mkdir()
+    return path
+
+
+def test_an_error_in_a_worker_surfaces_unchanged_with_the_figure_named(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(ts: object, names: object, path: Path) -> None:
+        raise ValueError("cannot draw this")
+
+    monkeypatch.setitem(figures.FIGURES, "fig4_position_velocity.png", broken)
+    with pytest.raises(ValueError, match="cannot draw this") as info:
+        figures.write_figures(_series(600), ESTIMATORS, tmp_path, workers=2)
+    assert any("fig4_position_velocity.png" in note for note in getattr(info.value, "__notes__", []))
+
+
+def test_an_unwritable_output_is_an_os_error(tmp_path: Path) -> None:
+    # The command line reports OSError in one line: a worker's must arrive as one too.
+    with pytest.raises(OSError, match="missing"):
+        figures.write_figures(_series(600), ESTIMATORS, tmp_path / "missing", workers=2)
+
+
+def test_m4_keeps_the_ends_and_every_bins_extremes(rng: np.random.Generator) -> None:
+    n, bins = 6500, 400
+    t = 0.01 * np.arange(n)
+    y = np.cumsum(rng.normal(size=n)) + rng.normal(0.0, 3.0, n)
+    tr, yr = figures._m4(t, y, bins)
+    assert len(yr) <= 4 * bins and len(yr) < n // 3
+    assert np.all(np.diff(tr) > 0)  # time order, no repeats
+    idx = np.searchsorted(t, tr)
+    np.testing.assert_array_equal(y[idx], yr)  # only original samples
+    assert idx[0] == 0 and idx[-1] == n - 1
+    per = -(-n // bins)
+    for start in range(0, n, per):
+        run = y[start:start + per]
+        kept = yr[(idx >= start) & (idx < start + per)]
+        assert kept.min() == run.min() and kept.max() == run.max()
+
+
+def test_m4_leaves_short_or_gappy_series_alone() -> None:
+    t = np.arange(100.0)
+    y = np.sin(t)
+    assert figures._m4(t, y, 80)[1] is y  # fewer than 3 samples a bin
+    y_gap = np.sin(10 * np.arange(5000.0))
+    y_gap[1234] = np.nan
+    assert figures._m4(np.arange(5000.0), y_gap, 100)[1] is y_gap
+
+
+def test_visible_ticks_are_the_default_ticks_inside_the_view() -> None:
+    from matplotlib.ticker import AutoLocator
+
+    _fig, axes = figures._grid_figure(2, 2, 8.0, 6.0)
+    ax = axes[0, 0]
+    ax.plot([0.0, 65.0], [-0.0137, 0.0151])
+    lo, hi = ax.get_ylim()
+    default = AutoLocator()
+    default.set_axis(ax.yaxis)
+    expected = [v for v in default() if lo <= v <= hi]
+    np.testing.assert_array_equal(ax.yaxis.get_majorticklocs(), expected)
+    assert list(ax.xaxis.get_majorticklocs()) == [0.0, 20.0, 40.0, 60.0]
