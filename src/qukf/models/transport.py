@@ -27,8 +27,8 @@ Discretisation over ``T`` (eq. (42), SPEC §7), everything evaluated at the star
 * paper: ``Upsilon_k = E Upsilon + (I - E)(G + W u - Gamma)`` with ``E = expm(-A T)``,
   ``A = delta M^-1``, the exact solution of ``Upsilon_dot = A (-Upsilon + G + W u - Gamma)``
   (eq. (35)) for inputs held over the step. An explicit Euler step would diverge: on the pitch
-  axis ``T A = 0.01 * 72 / 0.061 = 11.8``. ``E`` is computed once, by ``scipy.linalg.expm``,
-  when the parameters are packed; it is exact for a full (non-diagonal) ``J``;
+  axis ``T A = 0.01 * 72 / 0.061 = 11.8``. ``E`` is computed once, when the parameters are
+  packed, from the eigen-decomposition of ``J``; it is exact for a full (non-diagonal) ``J``;
 * coupled: ``w_k = w``.
 
 All parameters travel in one float64 array ``args`` built by :func:`pack_args`; the compiled
@@ -41,7 +41,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import jit
@@ -99,7 +98,12 @@ def upsilon_transition(params: ModelParams, delta: float) -> Array:
     """
     E = np.zeros((6, 6))
     E[:3, :3] = math.exp(-delta * params.T / params.mass_kg) * np.eye(3)
-    E[3:, 3:] = scipy.linalg.expm(-delta * params.T * np.linalg.inv(params.J))
+    # J is symmetric positive definite (ModelParams checks it), so J = V diag(lam) V^T with V
+    # orthogonal and expm(-delta T J^-1) = V diag(exp(-delta T / lam)) V^T exactly: no general
+    # matrix exponential (and no scipy.linalg import) needed.
+    J = np.asarray(params.J, dtype=np.float64)
+    lam, V = np.linalg.eigh(0.5 * (J + J.T))
+    E[3:, 3:] = (V * np.exp(-delta * params.T / lam)) @ V.T
     return E
 
 
