@@ -11,11 +11,13 @@ base class does the rest once, the same way for both:
   ``y`` (``None``) means prediction only;
 * it counts covariance repairs, rejected groups and skipped samples.
 
-The hot path is lean: each ``predict`` and ``update`` is one compiled call (a "checked" step:
-the per-sample checks of :mod:`qukf.filters.checks`, the step, the gate counts) whose status
-is turned into the same errors and counts as before; the step writes into a workspace and into
-the new ``x``, ``P`` (the only arrays allocated per step), and the last update's innovation,
-``S``, NIS and acceptances into buffers of the filter, which the properties hand out as copies.
+The hot path is lean: each ``predict``, ``update`` or ``step`` (both at once) is one compiled
+call (a "checked" step: the per-sample checks of :mod:`qukf.filters.checks`, the step, the
+gate counts) whose status is turned into errors and counts here; the step writes into a
+workspace, into the spare one of two ``(x, P)`` buffer pairs (which then becomes the state:
+nothing is allocated per step), and the last update's innovation, ``S``, NIS and acceptances
+into buffers of the filter, which the properties hand out as copies. A call from Python costs
+about 60 ns per array argument on top of the arithmetic, which is why the steps take few.
 """
 
 from __future__ import annotations
