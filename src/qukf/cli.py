@@ -36,6 +36,9 @@ class BadInput(Exception):
     """A usage error to report in one line (exit status 2)."""
 
 
+DESCRIPTION = ("Quaternion UKF estimation of the state and the human wrench of a two-quadrotor "
+               "payload transport: simulate, demo, consistency study, benchmark.")
+
 def _add_simulate(sub: Any) -> None:
     from qukf.experiments.run import DEFAULT_IN_LOOP, RUN_ESTIMATORS
 
@@ -77,7 +80,7 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser of the ``qukf`` command: with ``command``, only that subcommand's options are
     built (the others are bare placeholders, so that nothing else is imported); without, all of
     them (for the help and usage errors)."""
-    parser = argparse.ArgumentParser(prog="qukf", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="qukf", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", required=True)
     for name, add in PARSERS.items():
         if command is None or name == command:
