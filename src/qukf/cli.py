@@ -39,6 +39,7 @@ class BadInput(Exception):
 DESCRIPTION = ("Quaternion UKF estimation of the state and the human wrench of a two-quadrotor "
                "payload transport: simulate, demo, consistency study, benchmark.")
 
+
 def _add_simulate(sub: Any) -> None:
     from qukf.experiments.run import DEFAULT_IN_LOOP, RUN_ESTIMATORS
 
