@@ -193,3 +193,18 @@ def test_the_benchmark_json_has_the_issue_layout() -> None:
     # time = c N^p with N = n + 3 is fitted exactly
     pts = [{"n": n, "us": 2.0 * (n + 3) ** 2.5} for n in (25, 50, 100)]
     assert abs(bench.fit_exponent(pts) - 2.5) < 1e-12
+
+
+def test_best_of_rounds_takes_each_rows_lowest_value_in_round_robin() -> None:
+    from qukf.experiments import bench
+
+    calls: list[str] = []
+    values = {"a": iter([3.0, 1.0, 2.0]), "b": iter([5.0, 6.0, 4.0])}
+
+    def row(name: str) -> float:
+        calls.append(name)
+        return next(values[name])
+
+    rows = {name: (lambda name=name: row(name)) for name in ("a", "b")}
+    assert bench.best_of_rounds(rows, 3) == {"a": 1.0, "b": 4.0}
+    assert calls == ["a", "b", "a", "b", "a", "b"]  # rounds, not repeats back to back

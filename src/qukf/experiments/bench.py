@@ -3,10 +3,13 @@
 Every time is the median, over ``--updates`` (default 5000) predict+update pairs after
 :data:`WARMUP_UPDATES` of warm-up, of the wall time of one predict and one update, timed one
 pair at a time with ``time.perf_counter_ns`` on one core (the process is pinned to one CPU;
-at these sizes BLAS runs single-threaded). Our filters are timed both ways a caller can run a
-sample: ``step(u, y)``, the predict and the update in one compiled call (what the estimators
-and the simulation run), and ``predict(u)`` followed by ``update(y)``, two calls (the
-``*_two_calls_us`` rows; the difference is the cost of one more call from Python). The rows:
+at these sizes BLAS runs single-threaded); for our compiled filters, the estimator layer,
+FilterPy (its updates split over the rounds) and the scaling sizes, the lowest of
+:data:`REPEATS` such medians, taken in rounds spread over the run (:func:`best_of_rounds`).
+Our filters are timed both ways a caller can run a sample: ``step(u, y)``, the predict and the
+update in one compiled call (what the estimators and the simulation run), and ``predict(u)``
+followed by ``update(y)``, two calls (the ``*_two_calls_us`` rows; the difference is the cost
+of one more call from Python). The rows:
 
 * ``qukf_us`` / ``qukf_coupled_us``: our QUKF (:class:`~qukf.filters.ukf.UKF`) on the
   19-state transport model in the paper and the coupled mode, compiled, exactly as the
@@ -24,8 +27,10 @@ and the simulation run), and ``predict(u)`` followed by ``update(y)``, two calls
   (:func:`scaling_model`), ``n`` up to 100, and the exponent ``p`` of the least-squares fit
   ``time ∝ (n + 3)^p`` over the larger sizes (:data:`SCALING_FIT_MIN_N`), plotted;
 * ``simulate_s``: the wall time of the 65 s closed-loop run (6500 steps, plant with RK4 at
-  T/10, controllers, all four estimators), compilation excluded by a short warm-up run;
-* ``peak_rss_mb``: the peak resident memory of this process (``getrusage``), MB.
+  T/10, controllers, all four estimators), compilation excluded by a short warm-up run, the
+  lowest of :data:`SIMULATE_RUNS` runs;
+* ``peak_rss_mb``: the peak resident memory of this process (``getrusage``), MiB; with a cold
+  numba cache it includes the compilation (about twice as much).
 
 The printed table also shows, for reference, the time through the estimator layer
 (:class:`~qukf.estimators.wrench.WrenchEstimator`, with its own input checks and fault
@@ -45,6 +50,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +89,13 @@ from qukf.quaternion._kernels import exp3, mul4
 Array = NDArray[np.float64]
 
 DEFAULT_UPDATES = 5000
+# Our compiled rows take a few tens of milliseconds each, so that a stretch of other load on a
+# shared machine can shift a whole median: each is timed in REPEATS rounds spread over the run
+# and the lowest median is reported (as timeit reports the best of its repeats: the slower
+# ones measure the machine's other load).
+REPEATS = 5
+# The simulate row (0.6 s a run) is the lowest of this many runs.
+SIMULATE_RUNS = 3
 WARMUP_UPDATES = 300
 # The scaling study: the number of Euclidean states beside the quaternion, and how many
 # updates each size is timed over (the large sizes take a while; medians settle quickly).
@@ -218,6 +231,19 @@ def filter_median_us(name: str, n: int, tick: Callable[[int], None] | None = Non
     if two_calls:
         return float(np.median(time_pairs(f.predict, f.update, u, ys, n, tick=tick)))
     return float(np.median(time_steps(f.step, u, ys, n, tick=tick)))
+
+
+def best_of_rounds(rows: dict[str, Callable[[], float]], rounds: int) -> dict[str, float]:
+    """Each row's lowest value over ``rounds`` rounds, every round timing all rows in turn.
+
+    Spread over the run this way, a stretch of other load on a shared machine (it can last
+    seconds) slows one round of a row, not all its repeats.
+    """
+    best = {name: math.inf for name in rows}
+    for _ in range(rounds):
+        for name, measure in rows.items():
+            best[name] = min(best[name], measure())
+    return best
 
 
 def estimator_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
@@ -452,9 +478,9 @@ def machine_description() -> str:
     return f"{model}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}"
 
 
-def simulate_wall_s() -> float:
+def simulate_wall_s(runs: int = SIMULATE_RUNS) -> float:
     """Wall time (s) of the default 65 s closed-loop run, after a 0.2 s run that loads and
-    compiles everything."""
+    compiles everything: the lowest of ``runs`` runs (as for the other rows)."""
     import dataclasses
 
     from qukf.experiments.run import RunConfig, run_scenario
@@ -462,8 +488,7 @@ def simulate_wall_s() -> float:
 
     config = RunConfig()
     run_scenario(dataclasses.replace(config, duration_s=0.2), default_scenario(), progress=False)
-    _, wall = run_scenario(config, default_scenario(), progress=False)
-    return wall
+    return min(run_scenario(config, default_scenario(), progress=False)[1] for _ in range(runs))
 
 
 def peak_rss_mb() -> float:
@@ -492,7 +517,8 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         if err > 1e-9:
             raise RuntimeError(f"the NumPy model for FilterPy differs from ours by {err:.3g}")
     n_python = updates
-    total = 10 * updates + n_python + (updates if filterpy_ok else 0) + SCALING_UPDATES * len(SCALING_N)
+    total = (9 * REPEATS * updates + n_python + (REPEATS * max(updates // REPEATS, 1) if filterpy_ok else 0)
+             + REPEATS * SCALING_UPDATES * len(SCALING_N))
     bar = tqdm(total=total, disable=not progress, desc="bench", unit="update", mininterval=0.5)
 
     def step(label: str) -> Callable[[int], None]:
@@ -500,15 +526,31 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         return bar.update
 
     names = ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")
-    us = {name: filter_median_us(name, updates, step(name)) for name in names}
-    two = {name: filter_median_us(name, updates, step(f"{name}, two calls"), two_calls=True) for name in names}
-    est = {name: estimator_median_us(name, updates // 2, step(f"{name} (estimator)"))
-           for name in ("qukf-paper", "ekf-paper")}
+    rows: dict[str, Callable[[], float]] = {}
+    for name in names:
+        rows[name] = partial(filter_median_us, name, updates, bar.update)
+        rows[f"{name}, two calls"] = partial(filter_median_us, name, updates, bar.update, two_calls=True)
+    for name in ("qukf-paper", "ekf-paper"):
+        rows[f"{name} (estimator)"] = partial(estimator_median_us, name, updates // 2, bar.update)
+    bar.set_postfix_str(f"our filters, {REPEATS} rounds")
+    best = best_of_rounds(rows, REPEATS)
+    us = {name: best[name] for name in names}
+    two = {name: best[f"{name}, two calls"] for name in names}
+    est = {name: best[f"{name} (estimator)"] for name in ("qukf-paper", "ekf-paper")}
     bar.set_postfix_str("qukf-paper, NUMBA_DISABLE_JIT=1")
     python_us = python_median_us("qukf-paper", n_python, cpu)
     bar.update(n_python)
-    fp_us = filterpy_median_us(updates, step("FilterPy")) if filterpy_ok else None
-    scaling = [{"n": n, "us": scaling_median_us(n, SCALING_UPDATES, step(f"scaling n={n}"))} for n in SCALING_N]
+    # FilterPy and the scaling sizes get the same best-of-rounds treatment as our rows (FilterPy
+    # with its updates split over the rounds, so that the row does not take minutes).
+    fp_us = None
+    if filterpy_ok:
+        bar.set_postfix_str(f"FilterPy, {REPEATS} rounds")
+        fp_us = best_of_rounds({"fp": partial(filterpy_median_us, max(updates // REPEATS, 1), bar.update)},
+                               REPEATS)["fp"]
+    bar.set_postfix_str(f"scaling, {REPEATS} rounds")
+    best_scaling = best_of_rounds({str(n): partial(scaling_median_us, n, SCALING_UPDATES, bar.update)
+                                   for n in SCALING_N}, REPEATS)
+    scaling = [{"n": n, "us": best_scaling[str(n)]} for n in SCALING_N]
     bar.set_postfix_str("simulate 65 s")
     sim_s = simulate_wall_s()
     bar.close()
@@ -530,8 +572,8 @@ def table_text(r: BenchResult) -> str:
         rel = f"{value / r.qukf_us:10.2f} x" if ratio else ""
         return f"{label:<58} {value:10.1f} {unit:<3}{rel}"
 
-    lines = [f"qukf bench: median of {r.updates} predict+update pairs after {WARMUP_UPDATES} warm-up, "
-             f"one core (CPU {r.cpu}); {r.machine}",
+    lines = [f"qukf bench: median of {r.updates} predict+update pairs after {WARMUP_UPDATES} warm-up (all but the "
+             f"plain-Python row: the lowest of {REPEATS} medians, in rounds), one core (CPU {r.cpu}); {r.machine}",
              "",
              f"{'filter (19-state transport model, 10 measurements)':<58} {'time':>10}     {'vs QUKF':>8}",
              row("QUKF, paper mode, compiled, step(u, y)", r.qukf_us),
