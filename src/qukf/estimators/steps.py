@@ -47,6 +47,7 @@ from qukf.filters.ekf_core import (
 )
 from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
+    ukf_draw_sigma_points,
     ukf_filter_views,
     ukf_filter_workspace,
     ukf_measurement_check,
@@ -55,7 +56,6 @@ from qukf.filters.ukf_core import (
     ukf_sigma_views,
     ukf_update_begin,
     ukf_update_end,
-    ukf_update_sigma,
 )
 from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_rate
 
@@ -134,7 +134,7 @@ def qukf_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray
         ukf_predict_end(Q, nq, ws, x_out, P_out)
         return sp, sy
     ukf_predict_end(Q, nq, ws, x_mid, P_mid)
-    su = ukf_update_sigma(x_mid, P_mid, nq, c, ws)
+    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
     for i in range(X.shape[0]):
         h_pose_rate(X[i], h_args, Y[i])
     ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)

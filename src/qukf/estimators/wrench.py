@@ -98,14 +98,9 @@ def vector_view(a: ArrayLike, n: int, name: str) -> Array:
     return v
 
 
-def as_vector(a: ArrayLike, n: int, name: str) -> Array:
-    """:func:`vector_view`, always a copy."""
-    return vector_view(a, n, name).copy()
-
-
 def finite_vector(a: ArrayLike, n: int, name: str) -> Array:
     """``a`` as a finite float64 vector of shape ``(n,)``, or a :class:`FilterInputError` naming it."""
-    v = as_vector(a, n, name)
+    v = vector_view(a, n, name)
     if not np.all(np.isfinite(v)):
         raise FilterInputError(f"{name} must be finite, got {v}")
     return v

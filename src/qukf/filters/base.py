@@ -111,6 +111,20 @@ def check_quaternion_blocks(x: Array, nq: int, name: str, skip: Sequence[int] = 
     return x
 
 
+def _read_only_copy(a: Array) -> Array:
+    out = a.copy()
+    out.flags.writeable = False
+    return out
+
+
+def _assign(buffer: Array, value: ArrayLike, name: str) -> None:
+    """Write ``value`` into ``buffer`` in place, refusing another shape."""
+    v = np.asarray(value, dtype=np.float64)
+    if v.shape != buffer.shape:
+        raise FilterInputError(f"{name} must have shape {buffer.shape}, got {v.shape}")
+    buffer[...] = v
+
+
 class ManifoldFilter:
     """State, covariance, checks and counters of a filter on quaternion-block states.
 
@@ -168,6 +182,8 @@ class ManifoldFilter:
         self._x = check_quaternion_blocks(x, nq, "x0")
         self._P = checked_matrix(P0, "P0", n)
         self._x_next, self._P_next = np.empty_like(self._x), np.empty_like(self._P)
+        # Where step() keeps the predicted pair before its update.
+        self._x_mid, self._P_mid = np.empty_like(self._x), np.empty_like(self._P)
         self.Q = checked_matrix(Q, "Q", n)
         self.R = checked_matrix(R, "R", None)
         my = self.R.shape[0]
@@ -241,18 +257,13 @@ class ManifoldFilter:
     def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
         """Predict with ``u`` and update with ``y`` from ``(self._x, self._P)`` in one compiled call
-        (through the mid-step buffers of :meth:`_init_step_buffers`) into ``x_out``, ``P_out``.
+        (through the mid-step buffers ``_x_mid``, ``_P_mid``) into ``x_out``, ``P_out``.
 
         Returns ``(predict status, update status)``: ``(NOT_FINITE, 0)`` for a non-finite
         ``u`` and ``(0, status)`` for a ``y`` that :meth:`update` would refuse (except
         ``MEASUREMENT_NONE_PRESENT``), with nothing written; else the repairs of each half, the
         second being ``MEASUREMENT_NONE_PRESENT`` when only the prediction was made."""
         raise NotImplementedError
-
-    def _init_step_buffers(self) -> None:
-        """The predicted state and covariance inside :meth:`step`, allocated once."""
-        self._x_mid = np.empty_like(self._x)
-        self._P_mid = np.empty_like(self._P)
 
     def _commit(self) -> None:
         """Make the spare pair, which the step just wrote, the state."""
@@ -267,16 +278,11 @@ class ManifoldFilter:
         Assign to change it (``f.x = x_new``, same shape); the copy is read-only so that an
         in-place edit such as ``f.x[0] = 1`` fails loudly instead of changing nothing.
         """
-        out = self._x.copy()
-        out.flags.writeable = False
-        return out
+        return _read_only_copy(self._x)
 
     @x.setter
     def x(self, value: ArrayLike) -> None:
-        v = np.asarray(value, dtype=np.float64)
-        if v.shape != self._x.shape:
-            raise FilterInputError(f"x must have shape {self._x.shape}, got {v.shape}")
-        self._x[:] = v
+        _assign(self._x, value, "x")
 
     def live_state(self) -> tuple[Array, Array]:
         """``(x, P)`` as the filter holds them, without a copy: for a loop that reads the state
@@ -287,16 +293,11 @@ class ManifoldFilter:
     @property
     def P(self) -> Array:
         """The error-state covariance (n, n): a read-only copy (assign to change it, as :attr:`x`)."""
-        out = self._P.copy()
-        out.flags.writeable = False
-        return out
+        return _read_only_copy(self._P)
 
     @P.setter
     def P(self, value: ArrayLike) -> None:
-        v = np.asarray(value, dtype=np.float64)
-        if v.shape != self._P.shape:
-            raise FilterInputError(f"P must have shape {self._P.shape}, got {v.shape}")
-        self._P[:, :] = v
+        _assign(self._P, value, "P")
 
     # --- the per-sample checks, shared by predict, update and step ---------------------------
     def _checked_u(self, u: ArrayLike | None) -> Array:

@@ -83,7 +83,6 @@ class EKF(ManifoldFilter):
         self._predict = ekf_predict_checked if self._compiled else python_version(ekf_predict_checked)
         self._update = ekf_update_checked if self._compiled else python_version(ekf_update_checked)
         self._step = ekf_step_checked if self._compiled else python_version(ekf_step_checked)
-        self._init_step_buffers()
 
     @classmethod
     def from_inplace(cls, *args: Any, **kwargs: Any) -> EKF:

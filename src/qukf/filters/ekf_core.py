@@ -130,8 +130,7 @@ def ekf_covariance_predict_into(P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws:
     returns the number of repairs. ``ws`` a workspace of :func:`ekf_workspace` (its ``F`` view
     may be the ``F`` given)."""
     n = P.shape[0]
-    Wn = ws[0]
-    T1, L = Wn[n : 2 * n], Wn[3 * n : 4 * n]  # views of ekf_views (just these two: views cost)
+    _, T1, _, L, _, _, _, _, _, _, _, _, _, _, _, _, _ = ekf_views(ws, n, 0, 0)
     np.dot(F, P, T1)
     np.dot(T1, F.T, P_out)
     symmetric_sum_into(P_out, Q, 1.0, P_out)
@@ -272,8 +271,9 @@ def ekf_update_begin(y: np.ndarray, present: np.ndarray, nqy: int, tol: float, w
     into the views of :func:`ekf_model_views` and calls :func:`ekf_update_end`."""
     ny = y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    o = my * my + 2 * n * my + my + ny + G  # y_work of ekf_filter_views, y_group of int_views
-    return prepare_measurement(y, present, iws[my : my + ny], nqy, tol, ws[3][o : o + ny])
+    _, y_work, _, _, _ = ekf_filter_views(ws, n, ny, my, G)
+    _, y_group, _, _, _ = int_views(iws, my, ny, G)
+    return prepare_measurement(y, present, y_group, nqy, tol, y_work)
 
 
 @jit

@@ -146,7 +146,6 @@ class UKF(ManifoldFilter):
         self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
         self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
         self._step = ukf_step_checked if self._compiled else python_version(ukf_step_checked)
-        self._init_step_buffers()
         self._bound = None if bound is None else inplace_bound_steps(bound)
         ny, my = self._ny, self.R.shape[0]
         self._ws, iws = ukf_filter_workspace(self._x.shape[0], n, ny, my, wm, wc, self.groups, self.gates, nqy)

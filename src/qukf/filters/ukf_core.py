@@ -171,39 +171,6 @@ def ukf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
     return wm, wc, gates, y_work, nu, nis, Wmy[o : o + my]
 
 
-# The views a step needs, a few at a time: building a view costs about as much as a dozen
-# flops, and numba does not drop the unused ones of a big tuple, so the hot kernels take only
-# theirs (the offsets are those of ukf_views and ukf_filter_views).
-
-
-@jit_inline
-def _factor_views(ws: Workspace, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(L, Pu)`` of :func:`ukf_views`."""
-    Wn = ws[0]
-    return Wn[0:n], Wn[n : 2 * n]
-
-
-@jit_inline
-def _residual_views(ws: Workspace, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(D, Dw)`` of :func:`ukf_views`."""
-    Wn, m = ws[0], 2 * n + 1
-    return Wn[3 * n : 3 * n + m], Wn[3 * n + m : 3 * n + 2 * m]
-
-
-@jit_inline
-def _weight_views(ws: Workspace, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(wm, wc)`` of :func:`ukf_filter_views`."""
-    v, m = ws[5], 2 * n + 1
-    return v[0:m], v[m : 2 * m]
-
-
-@jit_inline
-def _y_work_view(ws: Workspace, n: int, ny: int, my: int, G: int) -> np.ndarray:
-    """``y_work`` of :func:`ukf_filter_views`."""
-    o = 2 * (2 * n + 1) + n + ny + my + G
-    return ws[5][o : o + ny]
-
-
 @jit
 def sigma_points_into(x: np.ndarray, P: np.ndarray, nq: int, c: float, L: np.ndarray, P_used: np.ndarray,
                       D: np.ndarray, X: np.ndarray) -> int:
@@ -397,20 +364,17 @@ def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: f
     """
     if not all_finite(u):
         return NOT_FINITE
-    n = P.shape[0]
-    L, Pu = _factor_views(ws, n)
-    return sigma_points_into(x, P, nq, c, L, Pu, _residual_views(ws, n)[0], ws[1][0 : 2 * n + 1])
+    return ukf_draw_sigma_points(x, P, nq, c, ws)
 
 
 @jit
 def ukf_predict_end(Q: np.ndarray, nq: int, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> None:
     """The time update after the model: the moments of the propagated sigma points
     (eqs. (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n)."""
-    n = Q.shape[0]
-    m = 2 * n + 1
-    D, Dw = _residual_views(ws, n)
-    wm, wc = _weight_views(ws, n)
-    predicted_moments_into(ws[1][m : 2 * m], Q, nq, wm, wc, D, Dw, x_out, P_out)
+    nx, n = x_out.shape[0], Q.shape[0]
+    _, _, _, _, Xp, D, Dw, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
+    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
+    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
 
 
 @jit_inline
@@ -431,23 +395,24 @@ def ukf_measurement_check(y: np.ndarray, present: np.ndarray, nqy: int, tol: flo
     runs it before the prediction, so that a refused ``y`` leaves everything unchanged."""
     ny = y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    return prepare_measurement(y, present, iws[my : my + ny], nqy, tol, _y_work_view(ws, n, ny, my, G))
+    _, _, _, y_work, _, _, _ = ukf_filter_views(ws, n, ny, my, G)
+    _, y_group, _, _, _ = int_views(iws, my, ny, G)
+    return prepare_measurement(y, present, y_group, nqy, tol, y_work)
 
 
 @jit
-def ukf_update_sigma(x: np.ndarray, P: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
-    """The sigma points of ``(x, P)`` and their residuals into ``ws`` for an update; returns the
-    number of repairs (0 or 1)."""
-    n = P.shape[0]
-    L, Pu = _factor_views(ws, n)
-    return sigma_points_into(x, P, nq, c, L, Pu, _residual_views(ws, n)[0], ws[1][0 : 2 * n + 1])
+def ukf_draw_sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
+    """The sigma points of ``(x, P)`` and their residuals into ``ws`` (for a prediction or an
+    update); returns the number of repairs (0 or 1)."""
+    L, Pu, _, X, _, D, _, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, x.shape[0], P.shape[0], 0, 0)
+    return sigma_points_into(x, P, nq, c, L, Pu, D, X)
 
 
 @jit
 def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: int, c: float,
                      present: np.ndarray, tol: float, ws: Workspace, iws: np.ndarray) -> int:
     """The measurement update up to the model: :func:`ukf_measurement_check`, then, if it
-    passed, the sigma points of ``(x, P)`` drawn afresh (:func:`ukf_update_sigma`).
+    passed, the sigma points of ``(x, P)`` drawn afresh (:func:`ukf_draw_sigma_points`).
 
     Returns a negative status of :mod:`qukf.filters.checks` (nothing else written), or the
     number of repairs (0 or 1); then the caller writes ``h(X_i)`` into the ``Y`` rows
@@ -456,7 +421,7 @@ def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: 
     status = ukf_measurement_check(y, present, nqy, tol, ws, iws, P.shape[0])
     if status != MEASUREMENT_OK:
         return status
-    return ukf_update_sigma(x, P, nq, c, ws)
+    return ukf_draw_sigma_points(x, P, nq, c, ws)
 
 
 @jit
@@ -469,7 +434,7 @@ def ukf_update_end(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.
     ny = my + nqy
     wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
     groups, _, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    Pu, Y = _factor_views(ws, n)[1], ws[2][0 : 2 * n + 1]
+    Pu, Y = ukf_views(ws, x.shape[0], n, ny, my)[1], ukf_sigma_views(ws, x.shape[0], n, ny)[2]
     unscented_correct_into(x, Pu, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
                            x_out, P_out, nu, S, nis, acc)
     tally_gates(present, acc, rejected, consecutive)
@@ -590,7 +555,7 @@ def ukf_step_checked(
         ukf_predict_end(Q, nq, ws, x_out, P_out)
         return sp, sy
     ukf_predict_end(Q, nq, ws, x_mid, P_mid)
-    su = ukf_update_sigma(x_mid, P_mid, nq, c, ws)
+    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
     for i in range(X.shape[0]):
         h(X[i], h_args, Y[i])
     ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
