@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 from qukf.cli import main
+from qukf.configio import ConfigError
 from qukf.experiments.run import RUN_ESTIMATORS, RunConfig, make_run_estimator
 
 EXIT_BAD_INPUT = 2
@@ -115,3 +117,20 @@ def test_the_installed_command_reports_errors_without_a_traceback(tmp_path: Path
     assert proc.returncode == EXIT_BAD_INPUT
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip() == "qukf: error: nope.toml: no such file"
+
+
+def test_run_scenario_takes_a_generator_and_an_estimator_selection() -> None:
+    from qukf.experiments.run import run_scenario
+    from qukf.sim.scenario import default_scenario
+
+    cfg = dataclasses.replace(RunConfig(), duration_s=0.5, seed=7)
+    a, _ = run_scenario(cfg, default_scenario(), "qukf-coupled", progress=False, estimators=["qukf-coupled"])
+    assert list(a.estimates) == ["qukf-coupled"]
+    b, _ = run_scenario(cfg, default_scenario(), "qukf-coupled", progress=False, estimators=["qukf-coupled"],
+                        rng=np.random.default_rng(7))
+    np.testing.assert_array_equal(a.y_meas, b.y_meas)  # default: default_rng(config.seed)
+    c, _ = run_scenario(cfg, default_scenario(), "qukf-coupled", progress=False, estimators=["qukf-coupled"],
+                        rng=np.random.default_rng([7, 1]))
+    assert not np.array_equal(a.y_meas, c.y_meas)
+    with pytest.raises(ConfigError, match="estimators: unknown estimator 'ukf'"):
+        run_scenario(cfg, default_scenario(), progress=False, estimators=["ukf"])

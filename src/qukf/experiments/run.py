@@ -10,7 +10,7 @@ import dataclasses
 import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -114,16 +114,25 @@ def scenario_or_default(path: str | Path | None) -> Scenario:
 
 def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_IN_LOOP,
                  progress: bool = True,
-                 health_out: dict[str, dict[str, Any]] | None = None) -> tuple[SimResult, float]:
-    """Simulate with ``in_loop`` feeding the controllers and every QUKF/EKF beside it.
+                 health_out: dict[str, dict[str, Any]] | None = None,
+                 estimators: Sequence[str] | None = None,
+                 rng: np.random.Generator | None = None) -> tuple[SimResult, float]:
+    """Simulate with ``in_loop`` feeding the controllers and the ``estimators`` beside it.
 
-    Returns the result and the wall time (s) of the simulation. ``health_out``, if given,
-    receives each filter's fault counters (gate rejections, resets, repairs, skipped samples).
+    ``estimators``: the names of :data:`ESTIMATOR_NAMES` that run beside the one in the loop
+    (default: all of them); ``rng``: the run's generator (default ``default_rng(config.seed)``,
+    see :func:`~qukf.sim.loop.simulate`). Returns the result and the wall time (s) of the
+    simulation. ``health_out``, if given, receives each filter's fault counters (gate
+    rejections, resets, repairs, skipped samples).
     """
+    names = ESTIMATOR_NAMES if estimators is None else tuple(estimators)
+    unknown = [n for n in names if n not in ESTIMATOR_NAMES]
+    if unknown:
+        raise ConfigError(f"estimators: unknown estimator {unknown[0]!r} (choose from: {', '.join(ESTIMATOR_NAMES)})")
     loop_est = make_run_estimator(in_loop, config)
-    beside = tuple(make_run_estimator(n, config) for n in ESTIMATOR_NAMES if n != in_loop)
+    beside = tuple(make_run_estimator(n, config) for n in names if n != in_loop)
     t0 = time.perf_counter()
-    result = simulate(config, scenario, loop_est, beside, progress=progress)
+    result = simulate(config, scenario, loop_est, beside, progress=progress, rng=rng)
     wall_s = time.perf_counter() - t0
     if health_out is not None:
         for est in (loop_est, *beside):

@@ -301,11 +301,13 @@ def _check_estimate(est: Any) -> None:
 
 
 def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: tuple[Estimator, ...] = (),
-             progress: bool = True) -> SimResult:
+             progress: bool = True, rng: np.random.Generator | None = None) -> SimResult:
     """Run the closed loop with ``in_loop`` feeding the controllers and ``beside`` watching.
 
     ``config``: plant, sensors, gains, duration, start point and seed; ``scenario``: the human
-    wrench over time. Returns the records of the run (:class:`SimResult`).
+    wrench over time. ``rng``: the generator of every random draw of the run (default
+    ``numpy.random.default_rng(config.seed)``; a Monte Carlo campaign passes
+    ``default_rng([seed, run])``). Returns the records of the run (:class:`SimResult`).
     """
     estimators = [in_loop, *beside]
     names = [e.name for e in estimators]
@@ -315,7 +317,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     T = plant.sample_time_s
     n_sub = plant.rk4_substeps
     N = config.n_steps
-    noise = draw_noise(np.random.default_rng(config.seed), N, config.sensors)
+    noise = draw_noise(rng if rng is not None else np.random.default_rng(config.seed), N, config.sensors)
     alloc = allocation_arrays(plant)
     pp = plant_params(plant)
     cp = pack_control_params(config.control, plant.mass_kg, plant.gravity_m_s2, plant.inertia)
