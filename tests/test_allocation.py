@@ -1,4 +1,5 @@
-"""Allocation (19)-(25), rotor mixing (16), saturation and the wrench the clipped rotors apply."""
+"""Allocation for any vehicle: the transport's eqs. (19)-(25) and (16) (today's numbers),
+minimum-norm rotor thrusts, saturation and the wrench the clipped rotors apply."""
 
 from __future__ import annotations
 
@@ -10,20 +11,61 @@ from hypothesis import strategies as st
 from qukf.sim.allocation import (
     allocate,
     allocation_arrays,
-    configuration_matrix,
-    min_norm_matrix,
-    mixing_matrix,
     rotor_speeds_into,
     split_into,
     wrench_from_rotors_into,
 )
 from qukf.sim.config import PlantConfig
+from qukf.vehicles import preset, rotor_allocation_matrix
 
 # Round-off level for maps built from a handful of products and one 4x4 inverse.
 EXACT_TOL = 1e-10
+# The transport's rotor thrusts against the paper's own maps: its preset writes the rotor
+# positions from the centre of mass (1.2 - 1.0 = 0.19999999999999996 m, not 0.2 m), so the two
+# differ by round-off of the ~10 N thrusts.
+TODAY_TOL_N = 1e-13
 PLANT = PlantConfig()
-ARR = allocation_arrays(PLANT)
-HOVER_N = PLANT.mass_kg * PLANT.gravity_m_s2
+TRANSPORT = preset("transport")
+ARR = allocation_arrays(TRANSPORT, PLANT)
+HOVER_N = TRANSPORT.mass_kg * PLANT.gravity_m_s2
+
+
+# --- the paper's maps, as written before vehicles were data (the reference) ------------------
+def configuration_matrix(l1_m: np.ndarray, l2_m: np.ndarray) -> np.ndarray:
+    """``C`` (4, 8) of eq. (21): ``[F_th, U_tau] = C u_c``."""
+    C = np.zeros((4, 8))
+    for i, l_m in enumerate((l1_m, l2_m)):
+        c0 = 4 * i
+        C[0, c0] = 1.0
+        C[1, c0] = l_m[1]
+        C[2, c0] = -l_m[0]
+        C[1, c0 + 1] = 1.0
+        C[2, c0 + 2] = 1.0
+        C[3, c0 + 3] = 1.0
+    return C
+
+
+def mixing_matrix(iota_m: float, nu_m: float) -> np.ndarray:
+    """Eq. (16): rotors 1, 3 on the +x/-x arms, 2, 4 on +y/-y, the drag of 1 and 3 gives +z."""
+    return np.array([[1.0, 1.0, 1.0, 1.0], [0.0, iota_m, 0.0, -iota_m], [-iota_m, 0.0, iota_m, 0.0],
+                     [nu_m, -nu_m, nu_m, -nu_m]])
+
+
+def paper_rotor_thrusts(w: np.ndarray) -> np.ndarray:
+    """Today's allocation (SPEC §2 defaults): ``u_c = L^-2 C^T (C L^-2 C^T)^-1 w`` (25), kappa = 1,
+    then each UAV's ``M^-1`` (16)."""
+    C = configuration_matrix(np.array([0.0, 1.0, 0.0]), np.array([0.0, -1.0, 0.0]))
+    u_c = C.T @ np.linalg.solve(C @ C.T, w)
+    unmix = np.linalg.inv(mixing_matrix(0.2, 1.6e-7 / 1.0e-5))
+    return np.concatenate([unmix @ u_c[:4], unmix @ u_c[4:]])
+
+
+def paper_wrench(f: np.ndarray) -> np.ndarray:
+    """Today's applied ``[F_th, U_tau]`` of rotor thrusts ``f`` (8,): (16) then (21)."""
+    C = configuration_matrix(np.array([0.0, 1.0, 0.0]), np.array([0.0, -1.0, 0.0]))
+    M = mixing_matrix(0.2, 0.016)
+    return C @ np.concatenate([M @ f[:4], M @ f[4:]])
+
 
 # Commands near hover that no rotor saturates: thrust +-10 %, moments well inside the authority.
 unsaturated_commands = st.tuples(
@@ -34,80 +76,65 @@ unsaturated_commands = st.tuples(
 ).map(np.array)
 
 
-def test_configuration_matrix_is_eq_21() -> None:
-    l1, l2 = np.array([0.3, 1.0, 0.0]), np.array([-0.2, -1.0, 0.0])
-    expected = np.array(
-        [
-            [1, 0, 0, 0, 1, 0, 0, 0],
-            [l1[1], 1, 0, 0, l2[1], 1, 0, 0],
-            [-l1[0], 0, 1, 0, -l2[0], 0, 1, 0],
-            [0, 0, 0, 1, 0, 0, 0, 1],
-        ]
-    )
-    np.testing.assert_array_equal(configuration_matrix(l1, l2), expected)
+def test_the_transport_preset_allocates_as_the_paper(rng: np.random.Generator) -> None:
+    # Random commands, saturating ones included (the clipping comes after): the same rotor
+    # thrusts as eqs. (19)-(25) and (16) with the SPEC §2 parameters, to round-off.
+    f = np.empty(8)
+    for _ in range(500):
+        w = np.array([rng.uniform(0.0, 2.0 * HOVER_N), *rng.normal(scale=[2.0, 2.0, 0.3])])
+        split_into(w, ARR.B, ARR.unmix, f)
+        np.testing.assert_allclose(f, paper_rotor_thrusts(w), rtol=0, atol=TODAY_TOL_N)
+    # and the rotor-space form is the weighted pseudo-inverse with W = M^T M
+    M = np.zeros((8, 8))
+    M[:4, :4] = M[4:, 4:] = mixing_matrix(0.2, 0.016)
+    W = M.T @ M
+    E4 = TRANSPORT.effectiveness()[2:6]
+    Winv = np.linalg.inv(W)
+    A = Winv @ E4.T @ np.linalg.inv(E4 @ Winv @ E4.T)
+    np.testing.assert_allclose(rotor_allocation_matrix(TRANSPORT), A, atol=EXACT_TOL)
+    # which is not the plain minimum-norm solution (W = I) for this geometry
+    assert not np.allclose(A, np.linalg.pinv(E4), atol=1e-3)
 
 
-def test_configuration_matrix_is_the_moment_of_the_uav_thrusts() -> None:
-    # A thrust u at l_i along body z gives the moment l_i x [0, 0, u] = [l_y u, -l_x u, 0].
-    l1, l2 = np.array([0.3, 1.0, 0.0]), np.array([-0.2, -1.0, 0.0])
-    C = configuration_matrix(l1, l2)
-    for i, l_m in enumerate((l1, l2)):
-        u_c = np.zeros(8)
-        u_c[4 * i] = 2.0
-        np.testing.assert_allclose(C[1:, :] @ u_c, np.cross(l_m, [0.0, 0.0, 2.0]), atol=EXACT_TOL)
+def test_the_transport_applies_the_papers_wrench(rng: np.random.Generator) -> None:
+    f = rng.uniform(0.0, ARR.f_max_n, size=(50, 8))
+    w = np.empty(6)
+    for fk in f:
+        wrench_from_rotors_into(fk, ARR.mix, ARR.config, w)
+        assert w[0] == 0.0 and w[1] == 0.0  # exact zeros: no lateral force
+        np.testing.assert_allclose(w[2:], paper_wrench(fk), rtol=0, atol=TODAY_TOL_N)
 
 
-def test_mixing_matrix_is_eq_16() -> None:
-    iota, nu = 0.2, 0.016
-    f = np.array([1.0, 2.0, 3.0, 4.5])
-    u = mixing_matrix(iota, nu) @ f
-    expected = [f.sum(), iota * (f[1] - f[3]), iota * (f[2] - f[0]), nu * (f[0] - f[1] + f[2] - f[3])]
-    np.testing.assert_allclose(u, expected, atol=EXACT_TOL)
-
-
-@given(st.lists(st.floats(0.0, 8.0), min_size=4, max_size=4))
-def test_mixing_round_trips(f_list: list[float]) -> None:
-    f = np.array(f_list)
-    np.testing.assert_allclose(ARR.unmix @ (ARR.mix @ f), f, atol=EXACT_TOL)
-    u = np.array([17.0, 0.3, -0.2, 0.05])
-    np.testing.assert_allclose(ARR.mix @ (ARR.unmix @ u), u, atol=EXACT_TOL)
+def test_the_wrench_maps_are_the_effectiveness_matrix() -> None:
+    for name in ("transport", "acsl-x8", "jmavsim-quad"):
+        arr = allocation_arrays(preset(name), PLANT)
+        np.testing.assert_allclose(arr.config @ arr.mix, preset(name).effectiveness(), atol=EXACT_TOL)
 
 
 @given(unsaturated_commands)
 def test_allocation_reproduces_the_command_when_unsaturated(w_cmd: np.ndarray) -> None:
-    u_c = ARR.B @ w_cmd
-    np.testing.assert_allclose(ARR.C @ u_c, w_cmd, atol=EXACT_TOL)
     f, w_applied, n_clipped = allocate(w_cmd, ARR)
     assert n_clipped == 0
     assert np.all(f > 0.0) and np.all(f < ARR.f_max_n)
-    np.testing.assert_allclose(w_applied, w_cmd, atol=EXACT_TOL)
+    np.testing.assert_allclose(w_applied[2:], w_cmd, atol=EXACT_TOL)
+    np.testing.assert_array_equal(w_applied[:2], 0.0)
 
 
-def _weighted_lstsq(C: np.ndarray, kappa: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """min ||diag(kappa) u|| s.t. C u = w, by least squares in z = diag(kappa) u."""
-    z, *_ = np.linalg.lstsq(C / kappa, w, rcond=None)
-    return z / kappa
-
-
-@given(unsaturated_commands, st.lists(st.floats(0.2, 5.0), min_size=8, max_size=8))
-def test_allocation_is_the_weighted_minimum_norm_solution(w_cmd: np.ndarray, kappa_list: list[float]) -> None:
-    kappa = np.array(kappa_list)
-    C = configuration_matrix(np.array(PLANT.l1), np.array(PLANT.l2))
-    u_c = min_norm_matrix(C, kappa) @ w_cmd
-    np.testing.assert_allclose(u_c, _weighted_lstsq(C, kappa, w_cmd), rtol=1e-9, atol=EXACT_TOL)
-
-
-def test_minimum_norm_beats_every_other_solution(rng: np.random.Generator) -> None:
-    kappa = np.array([1.0, 2.0, 2.0, 3.0, 1.0, 2.0, 2.0, 3.0])
-    C = configuration_matrix(np.array(PLANT.l1), np.array(PLANT.l2))
-    w = np.array([HOVER_N, 0.5, -0.3, 0.1])
-    u_star = min_norm_matrix(C, kappa) @ w
-    null = np.linalg.svd(C)[2][4:].T  # (8, 4) basis of C's null space
-    cost = float(np.sum((kappa * u_star) ** 2))
-    for _ in range(50):
-        u = u_star + null @ rng.normal(size=4)
-        np.testing.assert_allclose(C @ u, w, atol=EXACT_TOL)
-        assert np.sum((kappa * u) ** 2) > cost
+@pytest.mark.parametrize("name", ["acsl-x8", "jmavsim-quad"])
+def test_without_sub_vehicles_the_thrusts_are_minimum_norm(name: str, rng: np.random.Generator) -> None:
+    v = preset(name)
+    arr = allocation_arrays(v, PLANT)
+    E4 = v.effectiveness()[2:6]
+    f = np.empty(v.n_rotors)
+    null = np.linalg.svd(E4)[2][4:].T  # basis of E_4's null space (empty for a quadrotor)
+    for _ in range(20):
+        w = np.array([rng.uniform(0.5, 1.5) * v.mass_kg * 9.81, *rng.normal(scale=0.05, size=3)])
+        split_into(w, arr.B, arr.unmix, f)
+        np.testing.assert_allclose(E4 @ f, w, atol=EXACT_TOL)
+        np.testing.assert_allclose(f, np.linalg.lstsq(E4, w, rcond=None)[0], atol=EXACT_TOL)
+        for _ in range(5):  # every other solution is longer
+            other = f + null @ rng.normal(size=null.shape[1])
+            assert null.shape[1] == 0 or np.sum(other**2) > np.sum(f**2)
 
 
 def test_hover_loads_every_rotor_equally() -> None:
@@ -120,33 +147,30 @@ def test_saturation_clips_and_the_applied_wrench_comes_from_the_clipped_thrusts(
     w_cmd = np.array([HOVER_N, 0.0, 0.0, 0.9])  # yaw beyond the drag authority
     f_raw = np.empty(8)
     split_into(w_cmd, ARR.B, ARR.unmix, f_raw)
-    assert f_raw.min() < 0.0 or f_raw.max() > ARR.f_max_n
+    assert f_raw.min() < 0.0 or f_raw.max() > ARR.f_max_n.max()
     f, w_applied, n_clipped = allocate(w_cmd, ARR)
-    assert n_clipped == int(np.sum((f_raw < 0.0) | (f_raw > ARR.f_max_n))) > 0
-    np.testing.assert_array_equal(f, np.clip(f_raw, 0.0, ARR.f_max_n))
-    # The applied wrench, recomputed by hand through (16) and (21) from the clipped thrusts.
-    u_c = np.concatenate([ARR.mix @ f[:4], ARR.mix @ f[4:]])
-    np.testing.assert_allclose(w_applied, ARR.C @ u_c, atol=EXACT_TOL)
-    assert abs(w_applied[3]) < abs(w_cmd[3])
+    assert n_clipped == int(np.sum((f_raw < ARR.f_min_n) | (f_raw > ARR.f_max_n))) > 0
+    np.testing.assert_array_equal(f, np.clip(f_raw, ARR.f_min_n, ARR.f_max_n))
+    # The applied wrench, recomputed through the full effectiveness from the clipped thrusts.
+    np.testing.assert_allclose(w_applied, TRANSPORT.effectiveness() @ f, atol=EXACT_TOL)
+    assert abs(w_applied[5]) < abs(w_cmd[3])
 
 
-def test_thrust_beyond_the_limit_is_capped() -> None:
-    f, w, n = allocate(np.array([100.0, 0.0, 0.0, 0.0]), ARR)
+def test_clipping_honours_each_rotors_own_limits() -> None:
+    v = preset("acsl-x8")  # thrust 0.3 to 9.5 N
+    arr = allocation_arrays(v, PLANT)
+    f, _, n = allocate(np.array([0.0, 0.0, 0.0, 0.0]), arr)
     assert n == 8
-    np.testing.assert_array_equal(f, ARR.f_max_n)
-    assert w[0] == pytest.approx(8 * ARR.f_max_n, abs=EXACT_TOL)
+    np.testing.assert_array_equal(f, 0.3)
+    f, w, n = allocate(np.array([1000.0, 0.0, 0.0, 0.0]), arr)
+    assert n == 8
+    np.testing.assert_array_equal(f, 9.5)
+    assert w[2] == pytest.approx(8 * 9.5, abs=EXACT_TOL)
 
 
 def test_rotor_speeds_give_back_the_thrusts() -> None:
-    f = np.linspace(0.0, ARR.f_max_n, 8)
+    f = np.linspace(0.0, 8.75, 8)
     speed = np.empty(8)
     rotor_speeds_into(f, ARR.k_t, speed)
     np.testing.assert_allclose(speed, np.sqrt(f / PLANT.thrust_constant_n_s2), rtol=EXACT_TOL)
     np.testing.assert_allclose(ARR.k_t * speed**2, f, atol=EXACT_TOL)
-
-
-def test_wrench_from_rotors_matches_matrix_products(rng: np.random.Generator) -> None:
-    f = rng.uniform(0.0, ARR.f_max_n, size=8)
-    w = np.empty(4)
-    wrench_from_rotors_into(f, ARR.C, ARR.mix, w)
-    np.testing.assert_allclose(w, ARR.C @ np.concatenate([ARR.mix @ f[:4], ARR.mix @ f[4:]]), atol=EXACT_TOL)

@@ -68,6 +68,8 @@ def test_a_scenario_file_is_used(tmp_path: Path) -> None:
         (["--scenario", "missing.toml"], "missing.toml: no such file"),
         (["--in-loop", "nope"], "--in-loop: unknown estimator 'nope'"),
         (["--seed", "-1"], "--seed: seed: must be >= 0"),
+        (["--vehicle", "nope"], "--vehicle: nope: no such preset or file (presets: acsl-x8, jmavsim-quad, transport"),
+        (["--vehicle", "missing.toml"], "--vehicle: missing.toml: no such preset or file"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path,
@@ -82,10 +84,19 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_pat
 
 def test_invalid_config_names_the_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.toml"
-    bad.write_text("[plant]\ninertia_kg_m2 = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]\n")
+    bad.write_text("[plant]\nrk4_substeps = 0\n")
     assert main(["simulate", "--config", str(bad), "--no-progress"]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err.strip()
-    assert "plant.inertia_kg_m2: must be positive definite" in err and len(err.splitlines()) == 1
+    assert "plant.rk4_substeps: must be >= 1" in err and len(err.splitlines()) == 1
+    bad.write_text("[vehicle]\nname = 'v'\nmass_kg = 1.0\nrotor = []\n"
+                   "inertia_kg_m2 = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]\n")
+    assert main(["simulate", "--config", str(bad), "--no-progress"]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert "vehicle.inertia_kg_m2: must be positive definite" in err and len(err.splitlines()) == 1
+    bad.write_text("[plant]\nmass_kg = 3.6\n")
+    assert main(["simulate", "--config", str(bad), "--no-progress"]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"qukf: error: {bad}: plant.mass_kg: moved to the vehicle") and len(err.splitlines()) == 1
 
 
 def test_unknown_subcommand_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:

@@ -52,7 +52,7 @@ def _stream_arrays() -> dict[str, np.ndarray]:
     params = ModelParams()
     rng = np.random.default_rng(7)
     x0 = np.r_[qt.from_rotvec([0.05, -0.02, 0.3]), 0.1, -0.2, 1.0, np.zeros(3), 0.01, 0.0, -0.02, np.zeros(6)]
-    u = np.array([params.mass_kg * params.g, 0.01, -0.02, 0.0])
+    u = np.array([0.0, 0.0, params.mass_kg * params.g, 0.01, -0.02, 0.0])
     ys = []
     for k in range(STREAM_STEPS):
         y = np.r_[qt.boxplus(x0[:4], 0.01 * rng.normal(size=3)), x0[4:7] + 0.01 * rng.normal(size=3),
@@ -100,7 +100,7 @@ def _repair_arrays() -> dict[str, np.ndarray]:
     P = noise.p0_matrix()
     P[5, 5] = -1e-3  # not positive definite: the steps repair it and count the repair
     x = np.r_[qt.from_rotvec([0.1, 0.2, -0.1]), np.linspace(-1.0, 1.0, 15)]
-    u = np.array([34.0, 0.0, 0.1, 0.0])
+    u = np.array([0.0, 0.0, 34.0, 0.0, 0.1, 0.0])
     wm, wc, c = ukf_weights(18, 1.0, 2.0, 0.0)
     groups = np.repeat(np.arange(3), 3).astype(np.int64)
     present, gates = np.ones(3, dtype=np.bool_), np.full(3, np.inf)

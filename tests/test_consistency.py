@@ -68,7 +68,7 @@ def test_the_initial_estimate_is_drawn_from_p0(rng: np.random.Generator) -> None
     config = short_config()
     x = np.r_[qt.from_rotvec([0.1, -0.2, 0.3]), 1, 2, 3, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03, np.zeros(6)]
     for name in cs.CONSISTENCY_ESTIMATORS:
-        probe = make_estimator(name, model_params(config.plant), config.estimator, x)
+        probe = make_estimator(name, model_params(config), config.estimator, x)
         x_model, P0 = probe.x, probe.P
         e = np.array([cs.error_states(x_model[None, :],
                                       cs.model_truth(cs.initial_estimate(x_model, P0, probe.args, rng)[None, :],
@@ -92,7 +92,7 @@ def test_the_streams_are_the_closed_loops_own_measurements() -> None:
 def test_the_paper_modes_true_upsilon_is_tau_minus_delta_chi_dot() -> None:
     config = short_config()
     x = np.r_[1.0, 0, 0, 0, 1, 2, 3, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03, 1.0, 2.0, 3.0, 0.1, 0.2, 0.3][None, :]
-    args = make_estimator("qukf-paper", model_params(config.plant), config.estimator, x[0]).args
+    args = make_estimator("qukf-paper", model_params(config), config.estimator, x[0]).args
     upsilon = cs.model_truth(x, args)[0, 13:]
     np.testing.assert_allclose(upsilon, x[0, 13:] - config.estimator.delta * x[0, 7:13], atol=EXACT_TOL)
 

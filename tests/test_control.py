@@ -15,6 +15,7 @@ from qukf.control.fntsmc import error_quaternion, fntsmc_into, sig
 from qukf.sim.config import PlantConfig
 from qukf.sim.plant import X_Q, X_W, initial_state, integrate_zoh, plant_params
 from qukf.sim.scenario import hover_scenario
+from qukf.vehicles import preset
 
 STEADY_SPEED_RTOL = 0.02  # issue 3: steady reference speed within 2 %
 EXACT_TOL = 1e-12
@@ -25,9 +26,10 @@ SETTLE_S = 20.0  # the yaw loop is slow by design (poles -1 and -2 1/s)
 TERMINAL_TOL = 1e-9
 
 PLANT = PlantConfig()
+VEHICLE = preset("transport")
 T = PLANT.sample_time_s
-CFG = ControlConfig()
-P = pack_control_params(CFG, PLANT.mass_kg, PLANT.gravity_m_s2, PLANT.inertia)
+CFG = ControlConfig().resolved(VEHICLE.mass_kg, VEHICLE.inertia)  # every gain filled
+P = pack_control_params(CFG, VEHICLE.mass_kg, PLANT.gravity_m_s2, VEHICLE.inertia)
 R0 = np.array([0.0, 0.0, 1.0])
 
 
@@ -62,7 +64,7 @@ def test_yaw_admittance_steady_rate() -> None:
 
 def test_admittance_stiffness_settles_at_the_spring_deflection() -> None:
     cfg = dataclasses.replace(CFG, admittance_stiffness_n_m=4.0)
-    p = pack_control_params(cfg, PLANT.mass_kg, PLANT.gravity_m_s2, PLANT.inertia)
+    p = pack_control_params(cfg, VEHICLE.mass_kg, PLANT.gravity_m_s2, VEHICLE.inertia)
     n = round(30.0 / T)
     ref = reference_response(_constant_wrench(n, 2, 2.0), initial_reference(R0), R0, p.admittance, T)
     assert ref[-1, REF_R + 2] == pytest.approx(R0[2] + 2.0 / 4.0, rel=1e-3)
@@ -78,7 +80,7 @@ def _backstepping(r: np.ndarray, v: np.ndarray, q: np.ndarray, r_ref: np.ndarray
 def test_backstepping_at_the_reference_asks_for_hover_thrust() -> None:
     z = np.zeros(3)
     f, thrust = _backstepping(R0, z, quat.identity(), R0, z, z, z, P.backstepping)
-    mg = PLANT.mass_kg * PLANT.gravity_m_s2
+    mg = VEHICLE.mass_kg * PLANT.gravity_m_s2
     np.testing.assert_allclose(f, [0.0, 0.0, mg], atol=EXACT_TOL)
     assert thrust == pytest.approx(mg, abs=EXACT_TOL)
 
@@ -91,12 +93,12 @@ def test_backstepping_law_and_force_compensation() -> None:
     e1 = r - r_ref
     e2 = v - (v_ref - k1 * e1)
     a = a_ref - k1 * (v - v_ref) - e1 - k2 * e2
-    m, g = PLANT.mass_kg, PLANT.gravity_m_s2
+    m, g = VEHICLE.mass_kg, PLANT.gravity_m_s2
     q = quat.from_rotvec([0.1, -0.2, 0.3])
     f, thrust = _backstepping(r, v, q, r_ref, v_ref, a_ref, f_h, P.backstepping)
     np.testing.assert_allclose(f, m * (a + [0.0, 0.0, g]) - f_h, atol=EXACT_TOL)
     assert thrust == pytest.approx(float(f @ quat.to_matrix(q)[:, 2]), abs=EXACT_TOL)
-    off = pack_control_params(dataclasses.replace(CFG, compensate_force=False), m, g, PLANT.inertia)
+    off = pack_control_params(dataclasses.replace(CFG, compensate_force=False), m, g, VEHICLE.inertia)
     f_off, _ = _backstepping(r, v, q, r_ref, v_ref, a_ref, f_h, off.backstepping)
     np.testing.assert_allclose(f_off, m * (a + [0.0, 0.0, g]), atol=EXACT_TOL)
 
@@ -140,8 +142,8 @@ def test_fntsmc_on_target_only_cancels_the_human_torque() -> None:
     q = quat.from_rotvec([0.1, 0.2, -0.3])
     m_h = np.array([0.05, -0.02, 0.1])
     np.testing.assert_allclose(_fntsmc(q, np.zeros(3), q, m_h, P.fntsmc), -m_h, atol=TERMINAL_TOL)
-    off = pack_control_params(dataclasses.replace(CFG, compensate_torque=False), PLANT.mass_kg,
-                              PLANT.gravity_m_s2, PLANT.inertia)
+    off = pack_control_params(dataclasses.replace(CFG, compensate_torque=False), VEHICLE.mass_kg,
+                              PLANT.gravity_m_s2, VEHICLE.inertia)
     np.testing.assert_allclose(_fntsmc(q, np.zeros(3), q, m_h, off.fntsmc), 0.0, atol=TERMINAL_TOL)
 
 
@@ -155,16 +157,46 @@ def test_fntsmc_pushes_back_against_an_error_and_ignores_the_quaternion_sign() -
 
 
 def test_fntsmc_regulates_the_plant_attitude() -> None:
-    pp = plant_params(PLANT)
+    pp = plant_params(VEHICLE, PLANT)
     sc = hover_scenario()
     q_d = quat.from_rotvec([0.05, -0.1, 0.3])
     x = initial_state(R0)
     x[X_Q : X_Q + 4] = quat.from_rotvec([0.4, 0.3, -0.3])
-    u = np.array([PLANT.mass_kg * PLANT.gravity_m_s2, 0.0, 0.0, 0.0])
+    u = np.array([0.0, 0.0, VEHICLE.mass_kg * PLANT.gravity_m_s2, 0.0, 0.0, 0.0])
     table = sc.table()
     for k in range(round(SETTLE_S / T)):
-        fntsmc_into(x[X_Q : X_Q + 4], x[X_W : X_W + 3], q_d, 0.0, 0.0, np.zeros(3), P.fntsmc, u[1:])
+        fntsmc_into(x[X_Q : X_Q + 4], x[X_W : X_W + 3], q_d, 0.0, 0.0, np.zeros(3), P.fntsmc, u[3:])
         integrate_zoh(x, u, k * T, T, PLANT.rk4_substeps, table, sc.ramp_s, pp)
     err = np.linalg.norm(quat.boxminus(x[X_Q : X_Q + 4], q_d))
     assert err < ATTITUDE_SETTLED_RAD
     np.testing.assert_allclose(x[X_W : X_W + 3], 0.0, atol=ATTITUDE_SETTLED_RAD)
+
+
+def test_unset_gains_are_scaled_to_the_vehicle_when_packed() -> None:
+    # pack_control_params fills what is not given: the admittance by m / 3.49 kg and J_zz / 3.277
+    # kg m^2, the rest as for the transport.
+    v = preset("acsl-x8")
+    p = pack_control_params(ControlConfig(), v.mass_kg, PLANT.gravity_m_s2, v.inertia)
+    np.testing.assert_allclose(p.admittance, [v.mass_kg / 3.49, 1.59 * v.mass_kg / 3.49, 0.0,
+                                              v.inertia[2, 2] / 3.277, 1.59 * v.inertia[2, 2] / 3.277], rtol=1e-15)
+    np.testing.assert_array_equal(p.backstepping, [2.5, 2.5, 1.0, v.mass_kg, PLANT.gravity_m_s2])
+    ref = pack_control_params(CFG, v.mass_kg, PLANT.gravity_m_s2, v.inertia).fntsmc
+    np.testing.assert_array_equal(p.fntsmc, ref)  # the same gains, times the vehicle's own J
+    np.testing.assert_array_equal(p.fntsmc[-9:], v.inertia.ravel())
+
+
+@pytest.mark.parametrize("name", ["acsl-x8", "jmavsim-quad"])
+def test_fntsmc_regulates_every_presets_attitude_with_the_default_gains(name: str) -> None:
+    # The same acceleration gains on another vehicle (full J for the X8): the same response.
+    v = preset(name)
+    p = pack_control_params(ControlConfig(), v.mass_kg, PLANT.gravity_m_s2, v.inertia)
+    pp = plant_params(v, PLANT)
+    table = hover_scenario().table()
+    q_d = quat.from_rotvec([0.05, -0.1, 0.3])
+    x = initial_state(R0)
+    x[X_Q : X_Q + 4] = quat.from_rotvec([0.4, 0.3, -0.3])
+    u = np.array([0.0, 0.0, v.mass_kg * PLANT.gravity_m_s2, 0.0, 0.0, 0.0])
+    for k in range(round(SETTLE_S / T)):
+        fntsmc_into(x[X_Q : X_Q + 4], x[X_W : X_W + 3], q_d, 0.0, 0.0, np.zeros(3), p.fntsmc, u[3:])
+        integrate_zoh(x, u, k * T, T, PLANT.rk4_substeps, table, 1.0, pp)
+    assert np.linalg.norm(quat.boxminus(x[X_Q : X_Q + 4], q_d)) < ATTITUDE_SETTLED_RAD

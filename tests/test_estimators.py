@@ -17,7 +17,7 @@ from qukf.models.params import FaultConfig
 
 PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
-HOVER_U = np.array([PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
 HOVER_STEPS = 200
 # Measurement noise standard deviations, Table II's R: attitude rad, position m, rate rad/s.
 SIGMA_ATT, SIGMA_POS, SIGMA_RATE = 1e-2, 1e-2, np.sqrt(1e-3)
@@ -110,8 +110,8 @@ def test_initial_wrench_is_the_physical_one_in_both_modes(rng: np.random.Generat
 @pytest.mark.parametrize(
     ("method", "value", "match"),
     [
-        ("predict", [np.nan, 0.0, 0.0, 0.0], "u must be finite"),
-        ("predict", [1.0, 0.0, 0.0], r"u must have shape \(4,\)"),
+        ("predict", [np.nan, 0.0, 0.0, 0.0, 0.0, 0.0], "u must be finite"),
+        ("predict", [1.0, 0.0, 0.0], r"u must have shape \(6,\)"),
         ("update", np.r_[1.0, 0, 0, 0, 0, 0, np.inf, 0, 0, 0], "y must be finite"),
         ("update", np.zeros(9), r"y must have shape \(10,\)"),
     ],

@@ -25,7 +25,7 @@ PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
 STRICT = dataclasses.replace(CONFIG, faults=FaultConfig(strict=True))
 NO_GATES = dataclasses.replace(CONFIG, faults=FaultConfig(gate_probability=(1.0, 1.0, 1.0)))
-HOVER_U = np.array([PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
 # Measurement noise standard deviations, Table II's R: attitude (rad), position (m), rate (rad/s).
 SIGMA = np.r_[np.full(3, 1e-2), np.full(3, 1e-2), np.full(3, np.sqrt(1e-3))]
 SIGMA_POS = 1e-2
@@ -245,7 +245,7 @@ def test_nan_samples_are_skipped_and_counted_by_default(rng: np.random.Generator
             e.predict(HOVER_U)
             e.update(ys[k])
     # A NaN input: the last finite one is held over the step.
-    est.predict([np.nan, 0.0, 0.0, 0.0])
+    est.predict([np.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
     twin.predict(HOVER_U)
     np.testing.assert_array_equal(est.x, twin.x)
     # An all-NaN measurement: nothing to update with.
@@ -268,14 +268,14 @@ def test_nan_samples_are_skipped_and_counted_by_default(rng: np.random.Generator
 def test_an_input_nan_before_any_finite_input_skips_the_step() -> None:
     est = make_estimator("qukf-coupled", PARAMS, CONFIG, push_truth(0)[0])
     before = est.x, est.P
-    est.predict(np.full(4, np.nan))
+    est.predict(np.full(6, np.nan))
     np.testing.assert_array_equal(est.x, before[0])
     np.testing.assert_array_equal(est.P, before[1])
     assert est.health["skipped"] == 1
 
 
 @pytest.mark.parametrize(("method", "value", "match"), [
-    ("predict", [np.nan, 0.0, 0.0, 0.0], r"u must be finite"),
+    ("predict", [np.nan, 0.0, 0.0, 0.0, 0.0, 0.0], r"u must be finite"),
     ("update", np.r_[1.0, 0, 0, 0, 0, np.nan, 1, 0, 0, 0], r"y must be finite .*'position'"),
     ("update", np.r_[np.nan, 0, 0, 0, 0, 0, 1, 0, 0, 0], r"y must be finite .*'attitude'"),
 ])
@@ -323,13 +323,13 @@ def test_a_90_degree_initial_attitude_error_converges(rng: np.random.Generator, 
 def test_quaternion_stays_unit_over_1e5_steps(rng: np.random.Generator) -> None:
     """A torque-free tumble with no thrust, the human holding the weight (F_h = m g up)."""
     weight = np.r_[0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0]
-    xs = push_truth(LONG_STEPS, wrench=weight, u=np.zeros(4), omega=TUMBLE_OMEGA)
+    xs = push_truth(LONG_STEPS, wrench=weight, u=np.zeros(6), omega=TUMBLE_OMEGA)
     ys = measurements(xs, rng)
     x0 = xs[0].copy()
     est = make_estimator("qukf-coupled", PARAMS, CONFIG, x0)
     if not est.compiled:
         pytest.skip("10^5 steps need the compiled estimator (NUMBA_DISABLE_JIT is set)")
-    u = np.zeros(4)
+    u = np.zeros(6)
     worst = 0.0
     for k in range(1, LONG_STEPS + 1):
         est.predict(u)
@@ -380,9 +380,9 @@ Y_OK = np.r_[1.0, 0, 0, 0, 0, 0, 1.0, 0, 0, 0]
 
 
 @pytest.mark.parametrize(("method", "args", "match"), [
-    ("predict", ([1.0, 0.0, 0.0],), r"u must have shape \(4,\), got \(3,\)"),
-    ("predict", (np.zeros((1, 4)),), r"u must have shape \(4,\)"),
-    ("predict", (["a", "b", "c", "d"],), r"u must be an array of 4 numbers"),
+    ("predict", ([1.0, 0.0, 0.0],), r"u must have shape \(6,\), got \(3,\)"),
+    ("predict", (np.zeros((1, 6)),), r"u must have shape \(6,\)"),
+    ("predict", (["a", "b", "c", "d", "e", "f"],), r"u must be an array of 6 numbers"),
     ("update", (np.zeros(9),), r"y must have shape \(10,\), got \(9,\)"),
     ("update", (np.r_[1.1, Y_OK[1:]],), r"y\[0:4\] must be a unit quaternion, its norm is 1.1"),
     ("update", (np.r_[0.0, Y_OK[1:]],), r"y\[0:4\] must be a unit quaternion, its norm is 0"),

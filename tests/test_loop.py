@@ -12,7 +12,6 @@ import pytest
 
 from qukf import quaternion as quat
 from qukf.sim import (
-    PlantConfig,
     SensorConfig,
     SimConfig,
     SimResult,
@@ -22,8 +21,8 @@ from qukf.sim import (
     load_npz,
     simulate,
 )
-from qukf.sim.allocation import allocation_arrays
 from qukf.sim.sensors import draw_noise
+from qukf.vehicles import preset
 
 HOVER_TOL_M = 1e-3  # issue 3: hovers 10 s within 1 mm
 TRACKING_RMS_LIMIT_M = 0.05  # issue 3: RMS position tracking error below 5 cm
@@ -157,7 +156,7 @@ def test_measurements_are_the_truth_plus_the_seeded_draws() -> None:
     # q_meas ⊖ q (= log(q_meas ⊗ q^-1)) returns n itself, not n rotated by q.
     res = _default_run()
     cfg = SimConfig()
-    noise = draw_noise(np.random.default_rng(cfg.seed), cfg.n_steps, cfg.sensors)
+    noise = draw_noise(np.random.default_rng(cfg.seed), cfg.n_steps, cfg.sensors, cfg.vehicle.n_rotors)
     np.testing.assert_allclose(quat.boxminus(res.y_meas[:, 0:4], res.q_true), noise[:, 0:3], atol=EXACT_TOL)
     np.testing.assert_allclose(res.y_meas[:, 4:7] - res.r_true, noise[:, 3:6], atol=EXACT_TOL)
     np.testing.assert_allclose(res.y_meas[:, 7:10] - res.omega_true, noise[:, 6:9], atol=EXACT_TOL)
@@ -167,8 +166,9 @@ def test_measurements_are_the_truth_plus_the_seeded_draws() -> None:
 def test_estimator_input_comes_from_noisy_rotor_speeds() -> None:
     cfg = SimConfig(duration_s=SHORT_S, sensors=SensorConfig(rotor_speed_var_rad2_s2=100.0))
     res = simulate(cfg, default_scenario(), TruthEstimator(cfg), progress=False)
-    diff = res.u_measured - res.u_applied
+    diff = (res.u_measured - res.u_applied)[:, 2:]  # F_z and the torques; F_x = F_y = 0 exactly
     assert np.all(np.std(diff, axis=0) > 0.0)
+    np.testing.assert_array_equal(res.u_measured[:, :2], 0.0)
     # thrust noise: 8 rotors, df = 2 k_t varpi dvarpi with varpi = sqrt(f / k_t) ~ 654 rad/s
     k_t = cfg.plant.thrust_constant_n_s2
     expected = np.sqrt(8) * 2 * np.sqrt(k_t * res.rotor_thrust.mean()) * 10.0
@@ -176,17 +176,20 @@ def test_estimator_input_comes_from_noisy_rotor_speeds() -> None:
 
 
 def test_the_plant_feels_the_clipped_thrusts() -> None:
-    # Rotors weak enough (u_max/4 = 5 N, hover 4.28 N) for the default pushes to saturate them.
-    cfg = SimConfig(duration_s=20.0, plant=PlantConfig(u_max_n=20.0))
+    # Rotors weak enough (5 N each, hover 4.28 N) for the default pushes to saturate them.
+    t = preset("transport")
+    weak = dataclasses.replace(t, rotor=tuple(dataclasses.replace(r, thrust_max_n=5.0) for r in t.rotor))
+    cfg = SimConfig(duration_s=20.0, vehicle=weak)
     res = simulate(cfg, default_scenario(), TruthEstimator(cfg), progress=False)
-    assert res.saturation_count > 0
-    assert res.rotor_thrust.max() <= cfg.plant.rotor_limit_n and res.rotor_thrust.min() >= 0.0
-    arr = allocation_arrays(cfg.plant)
+    assert res.saturation_count > 0 and res.saturation_count == np.count_nonzero(res.clipped_rotors)
+    assert res.clipped_rotor_count == res.clipped_rotors.sum()
+    assert res.rotor_thrust.max() <= 5.0 and res.rotor_thrust.min() >= 0.0
     f = res.rotor_thrust
-    u_c = np.concatenate([f[:, :4] @ arr.mix.T, f[:, 4:] @ arr.mix.T], axis=1)
-    np.testing.assert_allclose(res.u_applied, u_c @ arr.C.T, atol=EXACT_TOL)
-    sat = np.any((f <= 0.0) | (f >= cfg.plant.rotor_limit_n), axis=1)
-    assert not np.allclose(res.u_applied[sat], res.u_command[sat])
+    np.testing.assert_allclose(res.u_applied, f @ weak.effectiveness().T, atol=EXACT_TOL)
+    sat = np.any((f <= 0.0) | (f >= 5.0), axis=1)
+    np.testing.assert_array_equal(sat, res.clipped_rotors > 0)
+    assert not np.allclose(res.u_applied[sat][:, 2:], res.u_command[sat])
+    assert res.last_saturation_s() == res.t[np.flatnonzero(sat)[-1]]
 
 
 def test_save_and_load_npz(tmp_path: Path) -> None:
@@ -199,14 +202,16 @@ def test_save_and_load_npz(tmp_path: Path) -> None:
         keys = set(z.files)
         n = res.t.shape[0]
         for key, width in [("r_true", 3), ("v_true", 3), ("q_true", 4), ("omega_true", 3), ("wrench_true", 6),
-                           ("r_ref", 3), ("rotor_thrust", 8), ("u_applied", 4), ("y_meas", 10)]:
+                           ("r_ref", 3), ("rotor_thrust", 8), ("u_applied", 6), ("u_measured", 6),
+                           ("u_command", 4), ("y_meas", 10)]:
             assert z[key].shape == (n, width), key
         assert z["t"].shape == (n,)
         for name in ("truth", "qukf_coupled"):
             for part, width in [("r", 3), ("v", 3), ("q", 4), ("omega", 3), ("wrench", 6)]:
                 assert z[f"{name}_{part}"].shape == (n, width)
             assert z[f"{name}_update_us"].shape == (n,)
-        assert int(z["saturation_count"]) == 0 and int(z["seed"]) == 5
+        assert int(z["saturation_count"]) == 0 and int(z["seed"]) == 5 and str(z["vehicle"]) == "transport"
+        assert z["clipped_rotors"].shape == (n,)
     assert "qukf-coupled_r" not in keys
     back = load_npz(path)
     assert back.seed == 5 and back.in_loop == "truth" and list(back.estimates) == ["truth", "qukf-coupled"]

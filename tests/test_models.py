@@ -63,7 +63,7 @@ def random_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     q = qt.from_rotvec(rng.uniform(-2.0, 2.0, size=3))
     x = np.concatenate([q, rng.normal(size=3), rng.normal(size=3), rng.normal(size=3),
                         rng.normal(scale=2.0, size=6)])
-    u = np.concatenate([[rng.uniform(20.0, 50.0)], rng.normal(scale=0.5, size=3)])
+    u = np.concatenate([rng.normal(scale=0.5, size=2), [rng.uniform(20.0, 50.0)], rng.normal(scale=0.5, size=3)])
     return x, u
 
 
@@ -123,7 +123,7 @@ def reference_process_jacobian(x: np.ndarray, u: np.ndarray, params: ModelParams
         Jr += term
         term = term @ (-skew(theta)) / (k + 2)
     R_k = qt.to_matrix(qt.multiply(q, qt.from_rotvec(theta)))
-    b = qt.to_matrix(q) @ np.array([0.0, 0.0, u[0]])
+    b = qt.to_matrix(q) @ u[0:3]
     C = skew(omega) @ J - skew(J @ omega)
     F = np.eye(NE)
     F[0:3, 9:12] = T * R_k @ Jr
@@ -226,9 +226,9 @@ def upsilon_reference(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: 
     augmented 7x7 system ``[Upsilon; 1]`` (the paper's constant state, eqs. (41)-(42))."""
     m, g, J = params.mass_kg, params.g, params.J
     v, omega = x[7:10], x[10:13]
-    b = qt.to_matrix(x[0:4]) @ np.array([0.0, 0.0, u[0]])
+    b = qt.to_matrix(x[0:4]) @ u[0:3]
     c = np.concatenate([np.array([0.0, 0.0, m * g]) - b - delta * v,
-                        np.cross(omega, J @ omega) - u[1:4] - delta * omega])
+                        np.cross(omega, J @ omega) - u[3:6] - delta * omega])
     A = delta * np.linalg.inv(scipy.linalg.block_diag(m * np.eye(3), J))
     aug = np.zeros((7, 7))
     aug[:6, :6] = -A
@@ -266,8 +266,8 @@ def test_upsilon_step_is_stable_where_euler_diverges(rng: np.random.Generator) -
         x_next = step(x, u, args)
         assert np.abs(x_next[13:19]).max() <= start
         x[13:19] = x_next[13:19]
-    c = np.concatenate([np.array([0.0, 0.0, params.mass_kg * params.g]) - qt.to_matrix(x[0:4]) @ [0, 0, u[0]],
-                        -u[1:4]])
+    c = np.concatenate([np.array([0.0, 0.0, params.mass_kg * params.g]) - qt.to_matrix(x[0:4]) @ u[0:3],
+                        -u[3:6]])
     np.testing.assert_allclose(x[13:19], c, atol=EXACT_TOL * start)
 
 
@@ -284,7 +284,7 @@ def test_paper_observer_converges_to_a_constant_wrench(rng: np.random.Generator)
     q = qt.from_rotvec(np.cross([0.0, 0.0, 1.0], z) / np.linalg.norm(np.cross([0.0, 0.0, 1.0], z))
                        * np.arccos(z[2]))
     omega = np.array([0.0, 0.0, 0.3])  # about the body z axis: the thrust direction stays put
-    u = np.concatenate([[np.linalg.norm(thrust)], np.cross(omega, params.J @ omega) - M_h])
+    u = np.concatenate([[0.0, 0.0, np.linalg.norm(thrust)], np.cross(omega, params.J @ omega) - M_h])
     truth = np.concatenate([q, [0.0, 0.0, 1.0], [0.4, -0.2, 0.1], omega, F_h, M_h])
     coupled, paper = pack_args(params, config, "coupled"), pack_args(params, config, "paper")
     obs = state_from_physical(np.concatenate([truth[:13], np.zeros(6)]), paper)  # wrench guess 0

@@ -144,3 +144,31 @@ def test_segments_may_touch_and_sum() -> None:
     sc = Scenario(segment=(Segment(start_s=0.0, end_s=2.0, Fx=1.0), Segment(start_s=2.0, end_s=4.0, Fx=1.0)))
     t = np.array([0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
     np.testing.assert_allclose(sc.wrench(t)[:, 0], [0.5, 1.0, 0.5, 0.0, 0.5, 1.0], atol=EXACT_TOL)
+
+
+def test_the_default_scenario_is_scaled_to_the_vehicle() -> None:
+    from qukf.vehicles import preset
+
+    base = default_scenario()
+    assert default_scenario(preset("transport")) == base  # factors exactly 1
+    for name in ("acsl-x8", "jmavsim-quad"):
+        v = preset(name)
+        sc = default_scenario(v)
+        m = v.mass_kg / 3.49
+        jj = np.diag(v.inertia) / np.array([3.227, 0.061, 3.277])
+        t = np.linspace(0.0, 65.0, 6501)
+        np.testing.assert_allclose(sc.wrench(t)[:, :3], base.wrench(t)[:, :3] * m, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(sc.wrench(t)[:, 3:], base.wrench(t)[:, 3:] * jj, rtol=1e-14, atol=1e-15)
+        turn = next(s for s in sc.segment if s.name == "turn")
+        assert turn.Mz == pytest.approx(0.2 * v.inertia[2, 2] / 3.277)
+        push = next(s for s in sc.segment if s.name == "push forward")
+        assert push.Fx == pytest.approx(2.0 * v.mass_kg / 3.49)
+        assert [(s.start_s, s.end_s) for s in sc.segment] == [(s.start_s, s.end_s) for s in base.segment]
+
+
+def test_scaled_multiplies_each_component() -> None:
+    sc = Scenario(segment=(Segment(name="a", start_s=0.0, end_s=3.0, Fx=1.0, Fy=-2.0, Fz=3.0, Mx=0.1, My=0.2,
+                                   Mz=-0.3),))
+    s = sc.scaled(0.5, (2.0, 3.0, 4.0)).segment[0]
+    assert s.wrench == (1.0 * 0.5, -2.0 * 0.5, 3.0 * 0.5, 0.1 * 2.0, 0.2 * 3.0, -0.3 * 4.0)
+    assert s.name == "a" and (s.start_s, s.end_s) == (0.0, 3.0)

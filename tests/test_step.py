@@ -188,7 +188,7 @@ def test_generic_compiled_step_equals_bound_step(name: str, rng: np.random.Gener
     equals the model-bound, cached one."""
     from qukf.estimators.wrench import RESIDUAL_GROUPS
     from qukf.models.params import EstimatorConfig, ModelParams
-    from qukf.models.transport import F_transport, H_pose_rate, f_transport, h_pose_rate, pack_args
+    from qukf.models.transport import NU, F_transport, H_pose_rate, f_transport, h_pose_rate, pack_args
 
     bound = build_filter(name)
     kind, mode = name.split("-")
@@ -197,7 +197,7 @@ def test_generic_compiled_step_equals_bound_step(name: str, rng: np.random.Gener
     noise = cfg.noise(mode)  # type: ignore[arg-type]
     Q, R, P0 = noise.q_discrete(params.T), noise.r_matrix(), noise.p0_matrix()
     x0 = bound.x.copy()
-    opts: dict[str, Any] = {"groups": RESIDUAL_GROUPS, "gates": cfg.faults.gates(), "input_dim": 4}
+    opts: dict[str, Any] = {"groups": RESIDUAL_GROUPS, "gates": cfg.faults.gates(), "input_dim": NU}
     generic: UKF | EKF
     if kind == "qukf":
         generic = UKF.from_inplace(f_transport, h_pose_rate, args, args, x0, P0, Q, R, cfg.alpha, cfg.beta,

@@ -28,7 +28,7 @@ def test_bound_steps_equal_generic_steps(rng: np.random.Generator, mode: str) ->
     for _ in range(5):
         x = np.r_[qt.from_rotvec(0.3 * rng.normal(size=3)), rng.normal(size=15)]
         P = noise.p0_matrix() * rng.uniform(0.5, 2.0)
-        u = np.r_[34.0, 0.1 * rng.normal(size=3)]
+        u = np.r_[0.1 * rng.normal(size=2), 34.0, 0.1 * rng.normal(size=3)]
         y = np.r_[qt.boxplus(x[:4], 0.01 * rng.normal(size=3)), x[4:7] + 0.01 * rng.normal(size=3),
                   x[10:13] + 0.03 * rng.normal(size=3)]
         present = rng.uniform(size=3) < 0.8

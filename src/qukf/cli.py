@@ -1,13 +1,14 @@
 """The ``qukf`` command line.
 
-``qukf simulate [--config FILE] [--scenario FILE] [--seed N] [--in-loop NAME] [--out DIR]``
-runs the human-guidance scenario with one estimator in the loop and all four QUKF/EKF
+``qukf simulate [--config FILE] [--vehicle NAME|FILE] [--scenario FILE] [--seed N] [--in-loop NAME]
+[--out DIR]`` runs the human-guidance scenario with one estimator in the loop and all four QUKF/EKF
 estimators beside it, prints Table III and the convergence times, and writes
 ``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
 runs the default one. ``qukf consistency [--runs N] [--estimator NAME] [--seed S] [--tuning T]
 [--json FILE] [--out DIR]`` measures NEES and NIS over Monte Carlo runs
-(:mod:`qukf.experiments.consistency`). Bad input (a missing file, an invalid configuration)
-prints one line to stderr and exits with status 2.
+(:mod:`qukf.experiments.consistency`). ``qukf vehicles [NAME|FILE]`` lists the vehicle presets,
+or shows one vehicle (a preset or a vehicle file, which it validates) in full. Bad input (a
+missing file, an invalid configuration) prints one line to stderr and exits with status 2.
 
 A subcommand's module is imported only when that subcommand runs (or when the full help is
 asked for), so that the command starts without loading the estimators, matplotlib or scipy it
@@ -37,7 +38,10 @@ class BadInput(Exception):
 
 
 DESCRIPTION = ("Quaternion UKF estimation of the state and the human wrench of a two-quadrotor "
-               "payload transport: simulate, demo, consistency study, benchmark.")
+               "payload transport, or any multirotor from a vehicle file: simulate, demo, consistency "
+               "study, benchmark, vehicles.")
+VEHICLE_HELP = ("vehicle: a preset name (see `qukf vehicles`) or a vehicle file (TOML); overrides the "
+                "config's (default transport)")
 
 
 def _add_simulate(sub: Any) -> None:
@@ -45,7 +49,9 @@ def _add_simulate(sub: Any) -> None:
 
     sim = sub.add_parser("simulate", help="run one closed-loop simulation")
     sim.add_argument("--config", type=Path, help="simulation configuration (TOML); default: built-in")
-    sim.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
+    sim.add_argument("--vehicle", help=VEHICLE_HELP)
+    sim.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML), used as written; default: "
+                     "the built-in one, scaled to the vehicle's mass and inertia")
     sim.add_argument("--seed", type=int, help="seed of the run's random generator (overrides the config)")
     sim.add_argument("--in-loop", default=DEFAULT_IN_LOOP,
                      help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), "
@@ -72,9 +78,15 @@ def _add_bench(sub: Any) -> None:
     bench.add_parser(sub)
 
 
+def _add_vehicles(sub: Any) -> None:
+    p = sub.add_parser("vehicles", help="list the vehicle presets, or show (and check) one vehicle in full")
+    p.add_argument("vehicle", nargs="?", help="a preset name or a vehicle file (TOML) to show")
+
+
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
-                                             "consistency": _add_consistency, "bench": _add_bench}
+                                             "consistency": _add_consistency, "bench": _add_bench,
+                                             "vehicles": _add_vehicles}
 
 
 def _parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -92,8 +104,12 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
-                   out_dir: Path, progress: bool = True) -> tuple[SimResult, dict[str, Any], list[Path]]:
-    """Load the inputs, run, score, and write every output into ``out_dir``."""
+                   out_dir: Path, progress: bool = True,
+                   vehicle: str | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
+    """Load the inputs, run, score, and write every output into ``out_dir``.
+
+    ``vehicle`` (``NAME|FILE``) replaces the configuration's vehicle; without ``scenario_path``
+    the default scenario is scaled to the vehicle."""
     from qukf.experiments.run import (
         RUN_ESTIMATORS,
         RunConfig,
@@ -104,6 +120,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         with_seed,
         write_outputs,
     )
+    from qukf.sim.config import with_vehicle
 
     if in_loop not in RUN_ESTIMATORS:
         raise BadInput(f"--in-loop: unknown estimator {in_loop!r} (choose from: {', '.join(RUN_ESTIMATORS)})")
@@ -112,7 +129,11 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         config = with_seed(config, seed)
     except ConfigError as exc:
         raise BadInput(f"--seed: {exc}") from None
-    scenario = scenario_or_default(scenario_path)
+    try:
+        config = with_vehicle(config, vehicle)
+    except ConfigError as exc:
+        raise BadInput(f"--vehicle: {exc}") from None
+    scenario = scenario_or_default(scenario_path, config)
     health: dict[str, dict[str, Any]] = {}
     result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health)
     metrics = build_metrics(result, config, wall_s, health)
@@ -130,7 +151,7 @@ def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
-                                       progress=not args.no_progress)
+                                       progress=not args.no_progress, vehicle=args.vehicle)
     print_report(metrics, paths)
     return 0
 
@@ -157,8 +178,28 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return bench.command(args)
 
 
+def _cmd_vehicles(args: argparse.Namespace) -> int:
+    from qukf.sim.config import vehicle_control
+    from qukf.vehicles import preset, preset_names, resolve_vehicle
+    from qukf.vehicles.text import preset_table, vehicle_text
+
+    if args.vehicle is None:
+        print(preset_table([preset(n) for n in preset_names()]), end="")
+        print("Show one in full (or check a vehicle file): qukf vehicles NAME|FILE")
+        return 0
+    v = resolve_vehicle(args.vehicle)
+    is_preset = args.vehicle in preset_names()
+    try:
+        vehicle_control(v)
+    except ConfigError as exc:
+        raise BadInput(f"{args.vehicle}: {exc}") from None
+    print(vehicle_text(v, "preset" if is_preset else f"file {args.vehicle}"), end="")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
-                                                              "consistency": _cmd_consistency, "bench": _cmd_bench}
+                                                              "consistency": _cmd_consistency, "bench": _cmd_bench,
+                                                              "vehicles": _cmd_vehicles}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:

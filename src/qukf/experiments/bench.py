@@ -156,7 +156,7 @@ def hover_state() -> Array:
 
 
 def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
-    """``(u, ys)``: the hover input (4,) and ``n`` measurements (n, 10) of the hover with noise."""
+    """``(u, ys)``: the hover input (6,) and ``n`` measurements (n, 10) of the hover with noise."""
     params = ModelParams()
     rng = np.random.default_rng(seed)
     x = hover_state()
@@ -166,7 +166,7 @@ def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
         ys[k, 0:4] = qt.boxplus(x[0:4], s_att * rng.normal(size=3))
         ys[k, 4:7] = x[4:7] + s_pos * rng.normal(size=3)
         ys[k, 7:10] = x[10:13] + s_rate * rng.normal(size=3)
-    return np.array([params.mass_kg * params.g, 0.0, 0.0, 0.0]), ys
+    return np.array([0.0, 0.0, params.mass_kg * params.g, 0.0, 0.0, 0.0]), ys
 
 
 def build_filter(name: str) -> UKF | EKF:
@@ -286,9 +286,9 @@ def numpy_transport_fx(x: Array, dt: float, u: Array, args: Array) -> Array:
     angle = np.linalg.norm(w) * dt
     dq = np.r_[1.0, 0.5 * w * dt] if angle < 1e-12 else np.r_[np.cos(angle / 2), np.sin(angle / 2) * w * dt / angle]
     q_next = _qmul(q, dq)
-    thrust = _rotmat(q) @ np.array([0.0, 0.0, u[0]])
+    thrust = _rotmat(q) @ u[0:3]
     a = thrust / m - np.array([0.0, 0.0, g])
-    torque = u[1:4] - np.cross(w, J @ w)
+    torque = u[3:6] - np.cross(w, J @ w)
     if coupled:
         a = a + wr[0:3] / m
         torque = torque + wr[3:6]
@@ -297,7 +297,7 @@ def numpy_transport_fx(x: Array, dt: float, u: Array, args: Array) -> Array:
         delta = args[A_DELTA]
         eF, EM = args[A_EF], args[A_EM : A_EM + 9].reshape(3, 3)
         cF = np.array([0.0, 0.0, m * g]) - thrust - delta * v
-        cM = np.cross(w, J @ w) - u[1:4] - delta * w
+        cM = np.cross(w, J @ w) - u[3:6] - delta * w
         wr_next = np.r_[eF * wr[0:3] + (1 - eF) * cF, cM + EM @ (wr[3:6] - cM)]
     return np.r_[q_next / np.linalg.norm(q_next), r + dt * v + 0.5 * dt * dt * a, v + dt * a,
                  w + dt * (Jinv @ torque), wr_next]
@@ -354,7 +354,7 @@ def check_numpy_model(rng: np.random.Generator) -> float:
         args = pack_args(params, cfg, mode)  # type: ignore[arg-type]
         for _ in range(20):
             x = np.r_[qt.from_rotvec(rng.normal(size=3)), rng.normal(size=15)]
-            u = np.r_[34.0, rng.normal(size=3)]
+            u = np.r_[rng.normal(size=2), 34.0, rng.normal(size=3)]
             ref = np.empty(NX)
             f_transport(x, u, args, ref)
             worst = max(worst, float(np.abs(numpy_transport_fx(x, params.T, u, args) - ref).max()))

@@ -62,7 +62,8 @@ from qukf.models.transport import (
     state_from_physical,
     wrench_jacobian,
 )
-from qukf.sim.allocation import allocation_arrays
+from qukf.sim.allocation import N_WRENCH, allocation_arrays
+from qukf.sim.config import with_vehicle
 from qukf.sim.loop import SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario
 from qukf.sim.sensors import N_MEAS, draw_noise, measure_into, measured_input_into
@@ -95,25 +96,25 @@ def true_physical_states(truth: SimResult) -> Array:
 
 
 @jit
-def measure_stream(x_true: Array, f_rotor: Array, noise: Array, k_t: float, C: Array, mix: Array,
+def measure_stream(x_true: Array, f_rotor: Array, noise: Array, k_t: float, mix: Array, config: Array,
                    ys: Array, us: Array) -> None:
     """Measurements ``ys`` (N, 10) of the true states ``x_true`` (N, >= 13, layout
-    ``[q, r, v, omega, ...]``) and estimator inputs ``us`` (N, 4) rebuilt from the measured
-    speeds of the rotor thrusts ``f_rotor`` (N, 8), with the noise rows ``noise`` (N, ·) of
+    ``[q, r, v, omega, ...]``) and estimator inputs ``us`` (N, 6) rebuilt from the measured
+    speeds of the rotor thrusts ``f_rotor`` (N, n), with the noise rows ``noise`` (N, ·) of
     :func:`qukf.sim.sensors.draw_noise` (exactly what the closed loop does, SPEC §5)."""
     for k in range(x_true.shape[0]):
         measure_into(x_true[k, :13], noise[k], ys[k])
-        measured_input_into(f_rotor[k], noise[k], k_t, C, mix, us[k])
+        measured_input_into(f_rotor[k], noise[k], k_t, mix, config, us[k])
 
 
 def draw_stream(truth: SimResult, config: RunConfig, rng: np.random.Generator) -> tuple[Array, Array]:
-    """One run's measurements ``y`` (N, 10) and inputs ``u`` (N, 4) of ``truth``, noise from ``rng``."""
+    """One run's measurements ``y`` (N, 10) and inputs ``u`` (N, 6) of ``truth``, noise from ``rng``."""
     n = truth.t.shape[0]
-    noise = draw_noise(rng, n, config.sensors)
-    alloc = allocation_arrays(config.plant)
-    ys, us = np.empty((n, N_MEAS)), np.empty((n, 4))
+    alloc = allocation_arrays(config.vehicle, config.plant)
+    noise = draw_noise(rng, n, config.sensors, alloc.n_rotors)
+    ys, us = np.empty((n, N_MEAS)), np.empty((n, N_WRENCH))
     x_true = true_physical_states(truth)
-    measure_stream(x_true, truth.rotor_thrust, noise, alloc.k_t, alloc.C, alloc.mix, ys, us)
+    measure_stream(x_true, truth.rotor_thrust, noise, alloc.k_t, alloc.mix, alloc.config, ys, us)
     return ys, us
 
 
@@ -154,10 +155,10 @@ def run_estimator(name: str, config: RunConfig, x0: Array, x_true_model: Array, 
     """Run ``name`` from the physical initial state ``x0`` (19,) on one stream and score it.
 
     ``x_true_model`` (N, 19) true states in the estimator's model layout, ``ys`` (N, 10),
-    ``us`` (N, 4): ``us[k - 1]`` acts over step k.
+    ``us`` (N, 6): ``us[k - 1]`` acts over step k.
     """
     n = ys.shape[0]
-    est = make_estimator(name, model_params(config.plant), config.estimator, x0)
+    est = make_estimator(name, model_params(config), config.estimator, x0)
     xs, Ps = np.empty((n, 19)), np.empty((n, NE, NE))
     nus, Ss = np.full((n, NR), np.nan), np.full((n, NR, NR), np.nan)
     Ss[0] = np.eye(NR)
@@ -262,9 +263,9 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
         raise ConfigError(f"tuning: must be one of {list(TUNINGS)}, got {tuning!r}")
     t0 = time.perf_counter()
     cfg = with_tuning(config if config is not None else RunConfig(), tuning)
-    truth = simulate_truth(cfg, scenario if scenario is not None else default_scenario())
+    truth = simulate_truth(cfg, scenario if scenario is not None else default_scenario(cfg.vehicle))
     x_phys = true_physical_states(truth)
-    probe = make_estimator(estimator, model_params(cfg.plant), cfg.estimator, x_phys[0])
+    probe = make_estimator(estimator, model_params(cfg), cfg.estimator, x_phys[0])
     x_model = model_truth(x_phys, probe.args)
     P0 = probe.P
     sums = {k: np.zeros(x_phys.shape[0]) for k in (*STATISTICS, *BLOCKS)}
@@ -295,6 +296,7 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
         "steps": int(np.sum(np.isfinite(means["nis"]))),
         "ramp_steps": int(np.sum(ramps[1:])),
         "nees_block_mean": block_means({b: sums[b] / runs for b in BLOCKS}, ramps),
+        "vehicle": cfg.vehicle.name,
         "duration_s": float(truth.t[-1] + cfg.plant.sample_time_s),
         "noise": dataclasses.asdict(cfg.estimator.noise(parse_name(estimator)[1])),
         "health": sum_health(healths),
@@ -367,6 +369,8 @@ def add_parser(sub: Any, default_out: str) -> None:
                    help=f"run i draws its noise from default_rng([seed, i]) (default {DEFAULT_SEED})")
     p.add_argument("--tuning", default="paper", help=f"noise tuning, one of: {', '.join(TUNINGS)} (default paper)")
     p.add_argument("--config", type=Path, help="run configuration (TOML); default: built-in")
+    p.add_argument("--vehicle", help="vehicle: a preset name (see `qukf vehicles`) or a vehicle file (TOML); "
+                   "overrides the config's (default transport)")
     p.add_argument("--duration", type=float, help="seconds of the scenario to use (default: all of it)")
     p.add_argument("--json", type=Path, help="summary file (default: OUT/consistency-ESTIMATOR-TUNING.json)")
     p.add_argument("--out", type=Path, default=Path(default_out), help="output directory of the plot")
@@ -381,6 +385,11 @@ def output_stem(estimator: str, tuning: str) -> str:
 def command(args: argparse.Namespace) -> int:
     """``qukf consistency``: run, print the summary, write the JSON and the plot."""
     config = load_run_config(args.config) if args.config is not None else RunConfig()
+    if args.vehicle is not None:
+        try:
+            config = with_vehicle(config, args.vehicle)
+        except ConfigError as exc:
+            raise ConfigError(f"--vehicle: {exc}") from None
     if args.duration is not None:
         config = dataclasses.replace(config, duration_s=args.duration)
     result = run_consistency(args.runs, args.estimator, args.seed, args.tuning, config=config,

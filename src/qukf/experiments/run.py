@@ -19,14 +19,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import qukf
-from qukf.configio import ConfigError, load_toml, to_mapping
+from qukf.configio import ConfigError, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES, WrenchEstimator, initial_state_from_measurement, make_estimator
 from qukf.experiments import metrics as mx
 from qukf.experiments.report import convergence_markdown, table_iii_markdown
 from qukf.models.params import EstimatorConfig, ModelParams
-from qukf.sim.config import PlantConfig, SimConfig
+from qukf.sim.config import SimConfig, load_config_file
 from qukf.sim.loop import Estimator, SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario, load_scenario
+from qukf.vehicles import describe
 
 Array = NDArray[np.float64]
 DEFAULT_IN_LOOP = "qukf-coupled"
@@ -34,21 +35,25 @@ DEFAULT_IN_LOOP = "qukf-coupled"
 
 @dataclass(frozen=True)
 class RunConfig(SimConfig):
-    """A whole run: the simulation (plant, sensors, control, duration, start, seed) and the
-    estimators' tuning, in one TOML file (tables ``[plant]``, ``[sensors]``, ``[control]``,
-    ``[estimator]``, and top-level ``duration_s``, ``r0_m``, ``seed``)."""
+    """A whole run: the simulation (plant, vehicle, sensors, control, duration, start, seed) and
+    the estimators' tuning, in one TOML file (tables ``[plant]``, ``[sensors]``, ``[control]``,
+    ``[estimator]``, and top-level ``vehicle``, ``duration_s``, ``r0_m``, ``seed``)."""
 
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
 
 def load_run_config(path: str | Path) -> RunConfig:
-    """Read a :class:`RunConfig` from TOML; missing keys keep their defaults."""
-    return load_toml(RunConfig, path)
+    """Read a :class:`RunConfig` from TOML; missing keys keep their defaults (``vehicle`` may name
+    a preset or a vehicle file, relative to the run file's folder)."""
+    return load_config_file(RunConfig, path)
 
 
-def model_params(plant: PlantConfig) -> ModelParams:
-    """What the estimators assume of the plant: its mass, inertia, gravity and sample time."""
-    return ModelParams(mass_kg=plant.mass_kg, inertia=tuple(map(tuple, plant.inertia)),  # type: ignore[arg-type]
+def model_params(config: SimConfig) -> ModelParams:
+    """What the estimators assume: the vehicle's mass and inertia, the plant's gravity and sample
+    time. (The vehicle's linear drag is not in the estimation models yet: they see it as part
+    of the external force.)"""
+    v, plant = config.vehicle, config.plant
+    return ModelParams(mass_kg=v.mass_kg, inertia=tuple(map(tuple, v.inertia)),  # type: ignore[arg-type]
                        g=plant.gravity_m_s2, T=plant.sample_time_s)
 
 
@@ -101,15 +106,19 @@ def make_run_estimator(name: str, config: RunConfig) -> Estimator:
         return TruthEstimator(config)
     if name not in ESTIMATOR_NAMES:
         raise ConfigError(f"in_loop: unknown estimator {name!r} (choose from: truth, {', '.join(ESTIMATOR_NAMES)})")
-    params = model_params(config.plant)
+    params = model_params(config)
     return InitFromFirstMeasurement(name, lambda x0: make_estimator(name, params, config.estimator, x0))
 
 
 RUN_ESTIMATORS = ("truth", *ESTIMATOR_NAMES)
 
 
-def scenario_or_default(path: str | Path | None) -> Scenario:
-    return load_scenario(path) if path is not None else default_scenario()
+def scenario_or_default(path: str | Path | None, config: SimConfig | None = None) -> Scenario:
+    """The scenario file ``path`` as written, else the default scenario scaled to the vehicle of
+    ``config`` (:func:`qukf.sim.scenario.default_scenario`)."""
+    if path is not None:
+        return load_scenario(path)
+    return default_scenario(config.vehicle if config is not None else None)
 
 
 def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_IN_LOOP,
@@ -176,13 +185,18 @@ def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
         "seed": config.seed,
         "in_loop": result.in_loop,
         "version": qukf.__version__,
+        "vehicle": {"name": config.vehicle.name,
+                    "description": describe(config.vehicle, config.plant.gravity_m_s2)},
         "config": to_mapping(config),
+        "control_gains": to_mapping(config.control_gains()),
         "filters": filters,
         "closed_loop": {
             "tracking_rms_m": result.tracking_error_rms_m(),
             "peak_rotor_thrust_n": result.peak_rotor_thrust_n(),
             "rotor_limit_n": result.rotor_limit_n,
             "saturation_steps": result.saturation_count,
+            "saturation_steps_after_1s": result.saturation_steps_after(1.0),
+            "last_saturation_s": result.last_saturation_s(),
             "simulate_wall_s": wall_s,
         },
         "units": {"rmse": mx.RMSE_UNITS, "t_c": "s", "update_us_median": "µs"},
@@ -216,7 +230,22 @@ def report_markdown(metrics: Mapping[str, Any]) -> str:
         + f"\nClosed loop: RMS tracking error {cl['tracking_rms_m']:.4f} m, peak rotor thrust "
         f"{cl['peak_rotor_thrust_n']:.2f} N of {cl['rotor_limit_n']:.2f} N, "
         f"{cl['saturation_steps']} saturated steps, simulation wall time {cl['simulate_wall_s']:.2f} s\n"
+        + vehicle_summary(metrics)
     )
+
+
+def vehicle_summary(metrics: Mapping[str, Any]) -> str:
+    """One line: the vehicle flown and when its rotors last saturated ("" for metrics without it)."""
+    v = metrics.get("vehicle")
+    if not v:
+        return ""
+    d, cl = v["description"], metrics["closed_loop"]
+    lo = min(r["thrust_min_n"] for r in d["rotor"])
+    hi = max(r["thrust_max_n"] for r in d["rotor"])
+    last = cl.get("last_saturation_s")
+    sat = ("no rotor saturated" if last is None else
+           f"rotors last saturated at {last:.2f} s, {cl['saturation_steps_after_1s']} saturated steps after 1 s")
+    return f"Vehicle {v['name']}: {d['mass_kg']:g} kg, {d['n_rotors']} rotors of {lo:g}-{hi:g} N; {sat}\n"
 
 
 def with_seed(config: RunConfig, seed: int | None) -> RunConfig:

@@ -16,14 +16,14 @@ exponential, eqs. (41)-(42). That entry has zero variance, so with it the covari
 singular; it is left out of the state and of the covariance here, and the affine terms it
 carries are written out explicitly.
 
-Input ``u = [F_th (N, along body z), U_tau (N m, body)]`` (4,), held over the step.
+Input ``u = [F_b (3, N, body), M_b (3, N m, body)]`` (6,): the rotors' body wrench, held over the step.
 Measurement ``y = [q_wb (4), r_w (3), omega_b (3)]`` (10,), residual ``y ⊖ h(x)`` (9,) (eq. (58)).
 
 Discretisation over ``T`` (eq. (42), SPEC §7), everything evaluated at the start of the step:
 
 * ``q_k = q ⊗ exp(omega T) = exp(1/2 Xi(omega) T) q``, exact for constant ``omega``;
-* ``a = R(q) E_z F_th / m - g E_z (+ F_h / m)``, ``r_k = r + T v + T^2/2 a``, ``v_k = v + T a``;
-* ``omega_k = omega + T J^-1 (U_tau - omega x J omega (+ M_h))``;
+* ``a = R(q) F_b / m - g E_z (+ F_h / m)``, ``r_k = r + T v + T^2/2 a``, ``v_k = v + T a``;
+* ``omega_k = omega + T J^-1 (M_b - omega x J omega (+ M_h))``;
 * paper: ``Upsilon_k = E Upsilon + (I - E)(G + W u - Gamma)`` with ``E = expm(-A T)``,
   ``A = delta M^-1``, the exact solution of ``Upsilon_dot = A (-Upsilon + G + W u - Gamma)``
   (eq. (35)) for inputs held over the step. An explicit Euler step would diverge: on the pitch
@@ -52,7 +52,7 @@ Array = NDArray[np.float64]
 # Sizes: state, error state, input, measurement, measurement residual, wrench.
 NX = 19
 NE = 18
-NU = 4
+NU = 6
 NY = 10
 NR = 9
 NW = 6
@@ -159,7 +159,7 @@ def _gyroscopic(x: np.ndarray, args: np.ndarray) -> tuple[float, float, float]:
 def f_transport(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
     """One step of the process model (eqs. (40)-(42), SPEC §7 / §7b), ``x`` (19,) -> ``out`` (19,).
 
-    ``u = [F_th, U_tau]`` (4,) held over ``T``; ``args`` from :func:`pack_args` selects the
+    ``u = [F_b, M_b]`` (6,) held over ``T``; ``args`` from :func:`pack_args` selects the
     mode. ``out`` must not alias ``x``. See the module docstring for the discretisation.
     """
     m, g, T = args[A_MASS], args[A_G], args[A_T]
@@ -170,12 +170,12 @@ def f_transport(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray)
     qw, qx, qy, qz = mul4(x[0], x[1], x[2], x[3], ew, ex, ey, ez)
     inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     out[0], out[1], out[2], out[3] = qw * inv, qx * inv, qy * inv, qz * inv
-    # Translation: thrust R(q) E_z F_th in the world, constant acceleration over the step.
-    bx, by, bz = rotate3(x[0:4], 0.0, 0.0, u[0])
+    # Translation: the rotors' force R(q) F_b in the world, constant acceleration over the step.
+    bx, by, bz = rotate3(x[0:4], u[0], u[1], u[2])
     ax, ay, az = bx / m, by / m, bz / m - g
-    # Rotation: body torque U_tau - omega x J omega.
+    # Rotation: body torque M_b - omega x J omega.
     cx, cy, cz = _gyroscopic(x, args)
-    tx, ty, tz = u[1] - cx, u[2] - cy, u[3] - cz
+    tx, ty, tz = u[3] - cx, u[4] - cy, u[5] - cz
     if coupled:
         ax += x[13] / m
         ay += x[14] / m
@@ -199,14 +199,14 @@ def f_transport(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray)
             out[i] = x[i]
         return
     # Paper mode: Upsilon_k = E Upsilon + (I - E) c with c = G + W u - Gamma (eq. (35)):
-    # force part  c_F = m g E_z - R(q) E_z F_th - delta v,
-    # torque part c_M = omega x J omega - U_tau - delta omega.
+    # force part  c_F = m g E_z - R(q) F_b - delta v,
+    # torque part c_M = omega x J omega - M_b - delta omega.
     delta = args[A_DELTA]
     eF = args[A_EF]
     out[13] = eF * x[13] + (1.0 - eF) * (-bx - delta * x[7])
     out[14] = eF * x[14] + (1.0 - eF) * (-by - delta * x[8])
     out[15] = eF * x[15] + (1.0 - eF) * (m * g - bz - delta * x[9])
-    mx, my, mz = cx - u[1] - delta * wx, cy - u[2] - delta * wy, cz - u[3] - delta * wz
+    mx, my, mz = cx - u[3] - delta * wx, cy - u[4] - delta * wy, cz - u[5] - delta * wz
     # E_M Upsilon_M + (I - E_M) c_M = c_M + E_M (Upsilon_M - c_M).
     px, py, pz = _mv3(args, A_EM, x[16] - mx, x[17] - my, x[18] - mz)
     out[16] = mx + px
@@ -332,7 +332,7 @@ def _set_block3(out: np.ndarray, r0: int, c0: int, m: Mat3) -> None:
 def F_transport(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
     """Error-state Jacobian of :func:`f_transport`, ``d (f(x ⊕ dx) ⊖ f(x)) / d dx`` (18, 18).
 
-    With the left perturbation ``q = exp(phi) ⊗ q_hat`` and ``b = R(q) E_z F_th`` (world):
+    With the left perturbation ``q = exp(phi) ⊗ q_hat`` and ``b = R(q) F_b`` (world):
 
     * attitude: ``d phi_k/d phi = I``, ``d phi_k / d omega = T R(q_k) J_r(omega T)`` with
       ``q_k = q ⊗ exp(omega T)`` and ``J_r`` the SO(3) right Jacobian; evaluated as
@@ -366,7 +366,7 @@ def F_transport(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray)
     rx, ry, rz = rotate3(q, b * ty + c * tx * tz, -b * tx + c * ty * tz, d + c * tz * tz)
     _set_column3(out, 0, 11, T, rx, ry, rz)
     # Translation w.r.t. attitude and velocity.
-    bx, by, bz = rotate3(q, 0.0, 0.0, u[0])
+    bx, by, bz = rotate3(q, u[0], u[1], u[2])
     _add_skew(out, 3, 0, -0.5 * T * T / m, bx, by, bz)
     _add_skew(out, 6, 0, -T / m, bx, by, bz)
     for i in range(3):

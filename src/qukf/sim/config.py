@@ -1,122 +1,81 @@
-"""Configuration of the simulated world: plant (SPEC §2), sensors (SPEC §5) and the run.
+"""Configuration of the simulated world: plant (simulation settings), vehicle, sensors (SPEC §5)
+and the run.
 
 Each class is a frozen dataclass that validates itself and raises
 :class:`qukf.configio.ConfigError` naming the offending field; :func:`load_sim_config` reads a
 :class:`SimConfig` from TOML (unknown keys are refused) and :func:`qukf.configio.dump_toml`
 writes one back.
+
+The vehicle (mass, inertia, drag, rotors, :mod:`qukf.vehicles`) is the run's top-level
+``vehicle``: in a TOML file either ``vehicle = "NAME|FILE"`` (a preset name, or a vehicle file,
+relative to the run file's folder) or the whole vehicle as a ``[vehicle]`` table (as
+:func:`qukf.configio.dump_toml` writes it). ``[plant]`` keeps only the simulation settings.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, TypeVar
 
-import numpy as np
-
-from qukf.configio import ConfigError, load_toml, nonnegative, positive, require
+from qukf.configio import ConfigError, from_mapping, nonnegative, positive, require, to_mapping
 from qukf.control.config import ControlConfig
-from qukf.sim.allocation import configuration_matrix, min_norm_matrix, mixing_matrix
+from qukf.vehicles import DEFAULT_VEHICLE, Vehicle, check_hover, preset, resolve_vehicle, vehicle_from_mapping
 
 Vec3 = tuple[float, float, float]
-Mat3 = tuple[Vec3, Vec3, Vec3]
+C = TypeVar("C", bound="SimConfig")
 
-# An inertia matrix counts as symmetric when J - J^T is below this (kg m^2), relative to |J|.
-SYMMETRY_RTOL = 1e-9
+# Keys that [plant] had before vehicles were data, and where each lives now.
+MOVED_PLANT_KEYS = {
+    "mass_kg": "the vehicle's mass_kg",
+    "inertia_kg_m2": "the vehicle's inertia_kg_m2",
+    "beam_length_m": "the vehicle's rotor positions",
+    "u_max_n": "each rotor's thrust_max_n",
+    "l1_m": "the vehicle's rotor positions",
+    "l2_m": "the vehicle's rotor positions",
+    "rotor_arm_m": "the vehicle's rotor positions",
+    "drag_constant_n_m_s2": "each rotor's torque_per_thrust_m (k_m / k_t)",
+    "allocation_weights": "the vehicle's allocation (weights 1)",
+}
 
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """The lumped rigid body (18) and its actuators (Section V-A and SPEC §2 defaults)."""
+    """Simulation settings of the world the vehicle flies in (SPEC §2 defaults).
 
-    # Total mass m_s of both UAVs and the beam (kg).
-    mass_kg: float = 3.49
-    # Inertia J about the centre of mass, body frame (kg m^2); the beam lies along body y.
-    inertia_kg_m2: Mat3 = ((3.227, 0.0, 0.0), (0.0, 0.061, 0.0), (0.0, 0.0, 3.277))
+    Everything about the vehicle itself (mass, inertia, drag, rotors) is the run's
+    ``vehicle`` (:class:`qukf.vehicles.Vehicle`).
+    """
+
     # Gravity g (m/s^2), along -E_z of the world.
     gravity_m_s2: float = 9.81
-    # Beam length L (m); sets the default UAV positions +-L/2 along body y.
-    beam_length_m: float = 2.0
     # Sample time T (s) of sensors, estimators and controllers.
     sample_time_s: float = 0.01
     # RK4 substeps per T (the plant integrates at T / rk4_substeps).
     rk4_substeps: int = 10
-    # Maximum total thrust of one UAV, u_max (N); each rotor is limited to u_max / 4.
-    u_max_n: float = 35.0
-    # UAV 1 and UAV 2 positions from the centre of mass, body frame (m); None: [0, +-L/2, 0].
-    l1_m: Vec3 | None = None
-    l2_m: Vec3 | None = None
-    # Rotor arm iota (m): distance from a UAV's centre to each rotor axis.
-    rotor_arm_m: float = 0.2
-    # Thrust constant k_t (N s^2): rotor thrust f = k_t varpi^2.
+    # Thrust constant k_t (N s^2) of the rotor-speed sensing: rotor speed varpi = sqrt(T / k_t).
     thrust_constant_n_s2: float = 1.0e-5
-    # Drag constant k_m (N m s^2): rotor drag moment k_m varpi^2; nu = k_m / k_t.
-    drag_constant_n_m_s2: float = 1.6e-7
-    # Allocation weights kappa_ij (-) of the cost (23), [u_11..u_14, u_21..u_24].
-    allocation_weights: tuple[float, ...] = (1.0,) * 8
 
     def __post_init__(self) -> None:
-        positive(self.mass_kg, "mass_kg")
-        J = np.asarray(self.inertia_kg_m2, dtype=float)
-        require(J.shape == (3, 3) and bool(np.all(np.isfinite(J))), "inertia_kg_m2",
-                "must be a finite 3x3 matrix")
-        scale = float(np.max(np.abs(J))) or 1.0
-        require(bool(np.all(np.abs(J - J.T) <= SYMMETRY_RTOL * scale)), "inertia_kg_m2",
-                f"must be symmetric, got {J.tolist()}")
-        require(bool(np.all(np.linalg.eigvalsh(J) > 0.0)), "inertia_kg_m2",
-                f"must be positive definite, got eigenvalues {np.linalg.eigvalsh(J).tolist()}")
         positive(self.gravity_m_s2, "gravity_m_s2")
-        positive(self.beam_length_m, "beam_length_m")
         positive(self.sample_time_s, "sample_time_s")
         require(self.rk4_substeps >= 1, "rk4_substeps", f"must be >= 1, got {self.rk4_substeps}")
-        positive(self.u_max_n, "u_max_n")
-        for name in ("l1_m", "l2_m"):
-            v = getattr(self, name)
-            require(v is None or all(math.isfinite(c) for c in v), name, f"must be finite, got {v!r}")
-        positive(self.rotor_arm_m, "rotor_arm_m")
         positive(self.thrust_constant_n_s2, "thrust_constant_n_s2")
-        positive(self.drag_constant_n_m_s2, "drag_constant_n_m_s2")
-        require(len(self.allocation_weights) == 8, "allocation_weights",
-                f"must have 8 elements, got {len(self.allocation_weights)}")
-        for i, k in enumerate(self.allocation_weights):
-            positive(k, f"allocation_weights[{i}]")
-        weight_n = self.mass_kg * self.gravity_m_s2
-        require(8 * self.rotor_limit_n > weight_n, "u_max_n",
-                f"rotor limit below hover thrust: 8 rotors x u_max/4 = {8 * self.rotor_limit_n:g} N "
-                f"cannot lift m g = {weight_n:g} N")
-        f_hover = self.hover_rotor_thrusts_n()
-        require(bool(np.all(f_hover < self.rotor_limit_n)), "u_max_n",
-                f"rotor limit below hover thrust: u_max/4 = {self.rotor_limit_n:g} N, but hovering "
-                f"needs up to {float(np.max(f_hover)):g} N on one rotor")
 
-    @property
-    def l1(self) -> Vec3:
-        """UAV 1 position from the centre of mass, body frame (m)."""
-        return self.l1_m if self.l1_m is not None else (0.0, 0.5 * self.beam_length_m, 0.0)
 
-    @property
-    def l2(self) -> Vec3:
-        """UAV 2 position from the centre of mass, body frame (m)."""
-        return self.l2_m if self.l2_m is not None else (0.0, -0.5 * self.beam_length_m, 0.0)
+def default_vehicle() -> Vehicle:
+    """The default vehicle: the ``transport`` preset (the paper's system)."""
+    return preset(DEFAULT_VEHICLE)
 
-    @property
-    def rotor_limit_n(self) -> float:
-        """Per-rotor thrust limit u_max / 4 (N)."""
-        return 0.25 * self.u_max_n
 
-    @property
-    def inertia(self) -> np.ndarray:
-        """J (3, 3) as an array (kg m^2, body frame)."""
-        return np.asarray(self.inertia_kg_m2, dtype=float)
-
-    def hover_rotor_thrusts_n(self) -> np.ndarray:
-        """Rotor thrusts (8, N) that the allocation asks for to hover level: [m g, 0, 0, 0]."""
-        C = configuration_matrix(np.asarray(self.l1), np.asarray(self.l2))
-        B = min_norm_matrix(C, np.asarray(self.allocation_weights))
-        unmix = np.linalg.inv(mixing_matrix(self.rotor_arm_m,
-                                            self.drag_constant_n_m_s2 / self.thrust_constant_n_s2))
-        u_c = B @ np.array([self.mass_kg * self.gravity_m_s2, 0.0, 0.0, 0.0])
-        return np.asarray((unmix @ u_c.reshape(2, 4).T).T.reshape(8))
+def vehicle_control(vehicle: Vehicle) -> ControlConfig:
+    """The vehicle's ``[control]`` table as a validated :class:`ControlConfig` (errors name
+    ``control.FIELD``)."""
+    return from_mapping(ControlConfig, vehicle.control, "control")
 
 
 @dataclass(frozen=True)
@@ -145,7 +104,11 @@ class SimConfig:
 
     plant: PlantConfig = field(default_factory=PlantConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
+    # Overrides of the controller gains; they win over the vehicle's [control] table, which
+    # wins over the defaults (scaled to the vehicle, see qukf.control.config).
     control: ControlConfig = field(default_factory=ControlConfig)
+    # The vehicle: a preset or a vehicle file (see the module docstring).
+    vehicle: Vehicle = field(default_factory=default_vehicle)
     # Length of the run (s); the run has round(duration_s / T) steps.
     duration_s: float = 65.0
     # Start point r_0 (m, world): the system starts at rest, level, hovering here.
@@ -159,6 +122,18 @@ class SimConfig:
                 f"must be at least one sample time T = {self.plant.sample_time_s}, got {self.duration_s}")
         require(all(math.isfinite(c) for c in self.r0_m), "r0_m", f"must be finite, got {self.r0_m!r}")
         require(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
+        require(isinstance(self.vehicle, Vehicle), "vehicle", f"must be a Vehicle, got {type(self.vehicle).__name__}")
+        try:
+            check_hover(self.vehicle, self.plant.gravity_m_s2)
+            vehicle_control(self.vehicle)
+        except ConfigError as exc:
+            raise ConfigError(f"vehicle {self.vehicle.name!r}: {exc}") from None
+
+    def control_gains(self) -> ControlConfig:
+        """Every controller gain in effect: ``control`` over the vehicle's ``[control]`` over the
+        defaults scaled to the vehicle (:meth:`ControlConfig.resolved`)."""
+        v = self.vehicle
+        return self.control.over(vehicle_control(v)).resolved(v.mass_kg, v.inertia)
 
     @property
     def n_steps(self) -> int:
@@ -166,9 +141,63 @@ class SimConfig:
         return round(self.duration_s / self.plant.sample_time_s)
 
 
+def config_from_mapping(cls: type[C], data: Mapping[str, Any], base_dir: str | Path | None = None) -> C:
+    """Build ``cls`` (:class:`SimConfig` or a subclass) from the tables of a run file.
+
+    ``vehicle`` may be a preset name or a vehicle file (relative to ``base_dir``) or a whole
+    ``[vehicle]`` table; a ``[plant]`` key that moved to the vehicle is refused with its new place.
+    """
+    data = dict(data)
+    plant = data.get("plant")
+    if isinstance(plant, Mapping):
+        for key in plant:
+            if key in MOVED_PLANT_KEYS:
+                raise ConfigError(f"plant.{key}: moved to the vehicle ({MOVED_PLANT_KEYS[key]}); name the vehicle "
+                                  "with the top-level key vehicle = \"NAME|FILE\" (see `qukf vehicles`)")
+    spec = data.pop("vehicle", None)
+    vehicle: Vehicle | None = None
+    if isinstance(spec, str):
+        try:
+            vehicle = resolve_vehicle(spec, base_dir)
+        except ConfigError as exc:
+            raise ConfigError(f"vehicle: {exc}") from None
+    elif isinstance(spec, Mapping):
+        try:
+            vehicle = vehicle_from_mapping(spec)
+        except ConfigError as exc:
+            raise ConfigError(f"vehicle.{exc}") from None
+    elif spec is not None:
+        raise ConfigError(f"vehicle: must be a preset name, a file name or a table, got {spec!r}")
+    if vehicle is not None:  # as a table again (checked), for from_mapping to build in place
+        data["vehicle"] = to_mapping(vehicle)
+    return from_mapping(cls, data)
+
+
+def load_config_file(cls: type[C], path: str | Path) -> C:
+    """Read ``cls`` from a TOML run file (see :func:`config_from_mapping`); errors name the file."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    try:
+        return config_from_mapping(cls, data, p.parent)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+
+
 def load_sim_config(path: str | Path) -> SimConfig:
     """Read a :class:`SimConfig` from TOML; missing keys keep their defaults."""
-    return load_toml(SimConfig, path)
+    return load_config_file(SimConfig, path)
 
 
-__all__ = ["ConfigError", "PlantConfig", "SensorConfig", "SimConfig", "load_sim_config"]
+def with_vehicle(config: C, spec: str | None) -> C:
+    """``config`` with its vehicle replaced by the one ``spec`` names (``NAME|FILE``), if given."""
+    return config if spec is None else dataclasses.replace(config, vehicle=resolve_vehicle(spec))
+
+
+__all__ = ["ConfigError", "PlantConfig", "SensorConfig", "SimConfig", "config_from_mapping", "load_config_file",
+           "load_sim_config", "vehicle_control", "with_vehicle"]

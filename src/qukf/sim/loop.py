@@ -8,19 +8,21 @@ Per step ``k`` (``t_k = k T``, ``k = 0..N-1``):
    with a ``set_truth(x, wrench)`` method is handed the true state and wrench first;
 3. record the truth, the reference and each estimator's posterior;
 4. the in-loop estimator's posterior (state and wrench) feeds admittance -> backstepping ->
-   FNTSMC -> allocation -> clipped rotor thrusts -> applied ``[F_th, U_tau]``;
+   FNTSMC -> the command ``[F_th, U_tau]`` -> allocation -> clipped rotor thrusts -> the applied
+   body wrench ``u = [F_b, M_b]`` (6,, through the vehicle's effectiveness);
 5. integrate the plant over ``[t_k, t_k + T]`` with the applied input held.
 
 The numerics of steps 1, 3, 4 and 5 are compiled kernels; the Python loop only calls the
 estimators and two kernels per step. All noise is drawn up front from one
 ``numpy.random.Generator(seed)``, so a run is bit-for-bit repeatable from its seed.
 
-An *estimator* is any object with ``predict(u)`` (``u`` (4,) = ``[F_th, U_tau]`` applied over
-the last step) and ``update(y)`` and, after ``update``, the attributes ``name`` (str),
-``q_wb`` (4,), ``r_w`` (3, m), ``v_w`` (3, m/s), ``omega_b`` (3, rad/s) and ``wrench`` (6,:
-``F_h`` world N, then ``M_h`` body N m). It may also have ``estimate_into(out)``, which writes
-all five into ``out`` (19,) in that order (the layout ``E_*``) in one call, and ``step(u, y)``,
-which must equal ``predict(u)`` then ``update(y)``; the loop then uses them. The arrays handed
+An *estimator* is any object with ``predict(u)`` (``u`` (6,) = ``[F_b (N), M_b (N m)]``, the
+rotors' body wrench over the last step, rebuilt from the measured rotor speeds) and
+``update(y)`` and, after ``update``, the attributes ``name`` (str), ``q_wb`` (4,), ``r_w``
+(3, m), ``v_w`` (3, m/s), ``omega_b`` (3, rad/s) and ``wrench`` (6,: ``F_h`` world N, then
+``M_h`` body N m). It may also have ``estimate_into(out)``, which writes all five into ``out``
+(19,) in that order (the layout ``E_*``) in one call, and ``step(u, y)``, which must equal
+``predict(u)`` then ``update(y)``; the loop then uses them. The arrays handed
 to ``predict``/``update`` are rows of the run's records: read them, do not modify them.
 """
 
@@ -47,7 +49,7 @@ from qukf.control.admittance import initial_reference as _initial_reference
 from qukf.control.backstepping import backstepping_into, desired_attitude_into
 from qukf.control.config import pack_control_params
 from qukf.control.fntsmc import fntsmc_into
-from qukf.sim.allocation import N_ROTOR, allocate_into, allocation_arrays, wrench_from_rotors_into
+from qukf.sim.allocation import N_WRENCH, allocate_into, allocation_arrays, wrench_from_rotors_into
 from qukf.sim.config import SimConfig
 from qukf.sim.plant import N_STATE, X_Q, X_R, X_V, X_W, initial_state, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario, wrench_at_into
@@ -179,21 +181,22 @@ def record_estimate(k: int, q_wb: np.ndarray, r_w: np.ndarray, v_w: np.ndarray, 
 
 @jit
 def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray,
-            p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, C: np.ndarray,
-            B: np.ndarray, mix: np.ndarray, unmix: np.ndarray, f_max_n: float, k_t: float, table: np.ndarray,
-            ramp: float, noise: np.ndarray, cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray,
-            u_meas_log: np.ndarray) -> int:
+            p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, B: np.ndarray,
+            unmix: np.ndarray, mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray,
+            k_t: float, table: np.ndarray, ramp: float, noise: np.ndarray, cmd_log: np.ndarray, f_log: np.ndarray,
+            u_log: np.ndarray, u_meas_log: np.ndarray) -> int:
     """Control on the estimate ``est`` (19,), allocate, then advance plant and reference one step.
 
-    Writes row ``k`` of the command, rotor-thrust, applied-input and measured-input records;
-    returns the number of rotors clipped at this step.
+    Writes row ``k`` of the command (4,), rotor-thrust (n,), applied-input (6,) and
+    measured-input (6,) records; returns the number of rotors clipped at this step. The
+    allocation arrays are those of :class:`qukf.sim.allocation.AllocationArrays`.
     """
     acc = np.empty(4)
     q_d = np.empty(4)
     cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
-    n_clip = allocate_into(cmd_log[k], B, unmix, f_max_n, f_log[k])
-    wrench_from_rotors_into(f_log[k], C, mix, u_log[k])
-    measured_input_into(f_log[k], noise[k], k_t, C, mix, u_meas_log[k])
+    n_clip = allocate_into(cmd_log[k], B, unmix, f_min_n, f_max_n, f_log[k])
+    wrench_from_rotors_into(f_log[k], mix, config, u_log[k])
+    measured_input_into(f_log[k], noise[k], k_t, mix, config, u_meas_log[k])
     integrate_zoh(x, u_log[k], k * T, T, n_sub, table, ramp, pp)
     admittance_advance(ref, acc, T)
     return n_clip
@@ -229,17 +232,20 @@ class SimResult:
     r_ref: np.ndarray  # (N, 3) m, admittance reference
     v_ref: np.ndarray  # (N, 3) m/s
     psi_ref: np.ndarray  # (N,) rad, reference yaw
-    u_command: np.ndarray  # (N, 4) controller's [F_th, U_tau] before saturation
-    rotor_thrust: np.ndarray  # (N, 8) clipped rotor thrusts (N), [UAV 1 rotors 1-4, UAV 2 rotors 1-4]
-    u_applied: np.ndarray  # (N, 4) [F_th, U_tau] the plant felt over [t_k, t_k + T]
-    u_measured: np.ndarray  # (N, 4) [F_th, U_tau] rebuilt from measured rotor speeds
+    u_command: np.ndarray  # (N, 4) controller's [F_th (N), U_tau (N m)] before saturation
+    rotor_thrust: np.ndarray  # (N, n) clipped rotor thrusts (N), in the vehicle's rotor order
+    u_applied: np.ndarray  # (N, 6) [F_b (N), M_b (N m)] (body) the plant felt over [t_k, t_k + T]
+    u_measured: np.ndarray  # (N, 6) [F_b, M_b] rebuilt from measured rotor speeds
     y_meas: np.ndarray  # (N, 10) [q_meas, r_meas, omega_meas]
     estimates: dict[str, EstimateSeries] = field(default_factory=dict)
     in_loop: str = ""
     saturation_count: int = 0  # steps with at least one rotor clipped
     clipped_rotor_count: int = 0  # rotor-steps clipped
-    rotor_limit_n: float = 0.0  # u_max / 4
+    rotor_limit_n: float = 0.0  # the largest rotor thrust limit (N)
     seed: int = 0
+    vehicle: str = ""  # the vehicle's name
+    # (N,) rotors clipped at each step (empty when read from a file written without it)
+    clipped_rotors: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def tracking_error_rms_m(self) -> float:
         """RMS over the run of the position tracking error ``|r - r_ref|`` (m)."""
@@ -248,6 +254,15 @@ class SimResult:
     def peak_rotor_thrust_n(self) -> float:
         """Largest rotor thrust over the run (N)."""
         return float(np.max(self.rotor_thrust))
+
+    def last_saturation_s(self) -> float | None:
+        """Time (s) of the last step with a clipped rotor; None if no rotor was ever clipped."""
+        steps = np.flatnonzero(self.clipped_rotors)
+        return float(self.t[steps[-1]]) if steps.size else None
+
+    def saturation_steps_after(self, t_s: float) -> int:
+        """Steps at or after ``t_s`` (s) with at least one rotor clipped."""
+        return int(np.count_nonzero(self.clipped_rotors[self.t >= t_s - 1e-12]))
 
     _SERIES = ("t", "r_true", "v_true", "q_true", "omega_true", "wrench_true", "r_ref", "v_ref", "psi_ref",
                "u_command", "rotor_thrust", "u_applied", "u_measured", "y_meas")
@@ -265,6 +280,8 @@ class SimResult:
         out["clipped_rotor_count"] = np.array(self.clipped_rotor_count)
         out["rotor_limit_n"] = np.array(self.rotor_limit_n)
         out["seed"] = np.array(self.seed)
+        out["vehicle"] = np.array(self.vehicle)
+        out["clipped_rotors"] = self.clipped_rotors
         return out
 
     def save_npz(self, path: str | Path) -> None:
@@ -289,6 +306,8 @@ def load_npz(path: str | Path) -> SimResult:
         clipped_rotor_count=int(data["clipped_rotor_count"]),
         rotor_limit_n=float(data["rotor_limit_n"]),
         seed=int(data["seed"]),
+        vehicle=str(data["vehicle"]) if "vehicle" in data else "",
+        clipped_rotors=data.get("clipped_rotors", np.zeros(0, dtype=np.int64)),
     )
 
 
@@ -314,13 +333,16 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     if len(set(names)) != len(names):
         raise ValueError(f"estimator names must be unique, got {names}")
     plant = config.plant
+    vehicle = config.vehicle
     T = plant.sample_time_s
     n_sub = plant.rk4_substeps
     N = config.n_steps
-    noise = draw_noise(rng if rng is not None else np.random.default_rng(config.seed), N, config.sensors)
-    alloc = allocation_arrays(plant)
-    pp = plant_params(plant)
-    cp = pack_control_params(config.control, plant.mass_kg, plant.gravity_m_s2, plant.inertia)
+    alloc = allocation_arrays(vehicle, plant)
+    noise = draw_noise(rng if rng is not None else np.random.default_rng(config.seed), N, config.sensors,
+                       alloc.n_rotors)
+    pp = plant_params(vehicle, plant)
+    gains = config.control_gains()
+    cp = pack_control_params(gains, vehicle.mass_kg, plant.gravity_m_s2, vehicle.inertia)
     table = scenario.table()
     ramp = scenario.ramp_s
     r0 = np.asarray(config.r0_m, dtype=float)
@@ -332,9 +354,10 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     wrench_log = np.empty((N, 6))
     y_log = np.empty((N, N_MEAS))
     cmd_log = np.empty((N, 4))
-    f_log = np.empty((N, N_ROTOR))
-    u_log = np.empty((N, 4))
-    u_meas_log = np.empty((N, 4))
+    f_log = np.empty((N, alloc.n_rotors))
+    u_log = np.empty((N, N_WRENCH))
+    u_meas_log = np.empty((N, N_WRENCH))
+    clip_log = np.zeros(N, dtype=np.int64)
     est_logs = [np.empty((N, N_EST)) for _ in estimators]
     dt_us = np.empty((len(estimators), N))
     setters = [getattr(e, "set_truth", None) for e in estimators]
@@ -347,7 +370,8 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     saturated_steps = 0
     clipped = 0
     perf = time.perf_counter_ns
-    warmup_s = config.control.wrench_warmup_s
+    warmup_s = gains.wrench_warmup_s
+    assert warmup_s is not None  # control_gains() fills every gain
 
     for k in tqdm(range(N), disable=not progress, desc="simulate", unit="step", mininterval=0.25):
         observe(k, T, x, ref, noise, table, ramp, x_log, ref_log, wrench_log, y_log)
@@ -378,9 +402,10 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         if k * T < warmup_s:  # the wrench estimate is ramped in (ControlConfig.wrench_warmup_s)
             est_ctrl = est_ctrl.copy()
             est_ctrl[E_WRENCH:] *= k * T / warmup_s
-        n_clip = actuate(k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.C, alloc.B, alloc.mix,
-                         alloc.unmix, alloc.f_max_n, alloc.k_t, table, ramp, noise, cmd_log, f_log, u_log,
-                         u_meas_log)
+        n_clip = actuate(k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix,
+                         alloc.config, alloc.f_min_n, alloc.f_max_n, alloc.k_t, table, ramp, noise, cmd_log, f_log,
+                         u_log, u_meas_log)
+        clip_log[k] = n_clip
         if n_clip:
             saturated_steps += 1
             clipped += n_clip
@@ -409,6 +434,8 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         in_loop=in_loop.name,
         saturation_count=saturated_steps,
         clipped_rotor_count=clipped,
-        rotor_limit_n=alloc.f_max_n,
+        rotor_limit_n=float(np.max(alloc.f_max_n)),
         seed=config.seed,
+        vehicle=vehicle.name,
+        clipped_rotors=clip_log,
     )

@@ -1,14 +1,20 @@
-"""The plant: the lumped rigid body (18) under the rotors' wrench and the human's.
+"""The plant: a rigid body (the paper's eq. (18) for the transport) under the rotors' wrench,
+linear drag and the human's wrench.
 
 State ``x`` (13,) = ``[q_wb (4), r_w (3, m), v_w (3, m/s), omega_b (3, rad/s)]``: the unit
 quaternion (scalar first) rotating body vectors into the world, the centre-of-mass position and
-velocity in the world frame, and the body angular rate. Input ``u = [F_th (N), U_tau (3, N m)]``
-(body frame). Human wrench ``[F_h (3, N, world), M_h (3, N m, body)]``.
+velocity in the world frame, and the body angular rate. Input ``u = [F_b (3, N), M_b (3, N m)]``
+(body frame): the rotors' wrench through the effectiveness matrix. Human wrench
+``[F_h (3, N, world), M_h (3, N m, body)]``. Linear drag ``D = diag(d)`` (N per m/s, body axes).
 
     q_dot     = 1/2 q ⊗ [0, omega]
     r_dot     = v
-    v_dot     = R(q) E_z F_th / m_s - g E_z + F_h / m_s
-    omega_dot = J^-1 (U_tau - omega x J omega + M_h)
+    v_dot     = R(q) (F_b - D R(q)^T v) / m - g E_z + F_h / m
+    omega_dot = J^-1 (M_b - omega x J omega + M_h)
+
+The world force is ``R e_x F_x + R e_y F_y + R e_z F_z`` with each column of ``R`` from
+``rotate3``: for the transport (``F_x = F_y = 0``, no drag) the extra terms are exact zeros and
+the arithmetic is that of eq. (18).
 
 Integration: classical RK4 with step ``T / n_sub``, the input ``u`` held over the whole ``T``
 (zero-order hold), the human wrench evaluated at each RK4 stage time from the scenario table,
@@ -29,6 +35,7 @@ from qukf.sim.scenario import wrench_at_into
 if TYPE_CHECKING:
     from qukf.sim.config import PlantConfig
     from qukf.sim.scenario import Scenario
+    from qukf.vehicles import Vehicle
 
 X_Q = 0  # q_wb, 4
 X_R = 4  # r_w, 3
@@ -41,17 +48,20 @@ PP_MASS = 0  # m_s (kg)
 PP_G = 1  # g (m/s^2)
 PP_J = 2  # J, 9 numbers row-major (kg m^2)
 PP_JINV = 11  # J^-1, 9 numbers row-major
-N_PLANT_PARAMS = 20
+PP_DRAG = 20  # linear drag d (3, N per m/s, body axes)
+N_PLANT_PARAMS = 23
 
 
-def plant_params(plant: PlantConfig) -> np.ndarray:
-    """The float64 array (N_PLANT_PARAMS,) ``[m_s, g, J (9), J^-1 (9)]`` for the kernels."""
-    J = plant.inertia
+def plant_params(vehicle: Vehicle, plant: PlantConfig) -> np.ndarray:
+    """The float64 array (N_PLANT_PARAMS,) ``[m, g, J (9), J^-1 (9), d (3)]`` for the kernels:
+    the vehicle's mass, inertia and drag, the world's gravity."""
+    J = vehicle.inertia
     p = np.empty(N_PLANT_PARAMS)
-    p[PP_MASS] = plant.mass_kg
+    p[PP_MASS] = vehicle.mass_kg
     p[PP_G] = plant.gravity_m_s2
     p[PP_J : PP_J + 9] = J.reshape(9)
     p[PP_JINV : PP_JINV + 9] = np.linalg.inv(J).reshape(9)
+    p[PP_DRAG : PP_DRAG + 3] = vehicle.drag
     return p
 
 
@@ -66,7 +76,7 @@ def initial_state(r0_m: np.ndarray | tuple[float, float, float]) -> np.ndarray:
 @jit
 def derivative_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndarray,
                     out: np.ndarray) -> None:
-    """``out = x_dot`` (13,) of eq. (18) for input ``u`` (4,) and human wrench ``wrench`` (6,)."""
+    """``out = x_dot`` (13,) for the rotors' body wrench ``u`` (6,) and the human wrench ``wrench`` (6,)."""
     qw, qx, qy, qz = x[0], x[1], x[2], x[3]
     wx, wy, wz = x[10], x[11], x[12]
     # q_dot = 1/2 q ⊗ [0, omega]  (eq. (15), omega in the body frame)
@@ -78,18 +88,27 @@ def derivative_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndar
     out[5] = x[8]
     out[6] = x[9]
     m = p[PP_MASS]
-    bx, by, bz = rotate3(x[0:4], 0.0, 0.0, 1.0)  # body z axis in the world
-    out[7] = (bx * u[0] + wrench[0]) / m
-    out[8] = (by * u[0] + wrench[1]) / m
-    out[9] = (bz * u[0] + wrench[2]) / m - p[PP_G]
+    q = x[0:4]
+    # The body axes in the world: the columns of R(q).
+    ax, ay, az = rotate3(q, 1.0, 0.0, 0.0)
+    cx, cy, cz = rotate3(q, 0.0, 1.0, 0.0)
+    bx, by, bz = rotate3(q, 0.0, 0.0, 1.0)
+    # Body force: the rotors' minus the linear drag of the body velocity v_b = R^T v.
+    vx, vy, vz = x[7], x[8], x[9]
+    fx = u[0] - p[PP_DRAG] * (ax * vx + ay * vy + az * vz)
+    fy = u[1] - p[PP_DRAG + 1] * (cx * vx + cy * vy + cz * vz)
+    fz = u[2] - p[PP_DRAG + 2] * (bx * vx + by * vy + bz * vz)
+    out[7] = (ax * fx + cx * fy + bx * fz + wrench[0]) / m
+    out[8] = (ay * fx + cy * fy + by * fz + wrench[1]) / m
+    out[9] = (az * fx + cz * fy + bz * fz + wrench[2]) / m - p[PP_G]
     J = p[PP_J : PP_J + 9]
     Ji = p[PP_JINV : PP_JINV + 9]
     hx = J[0] * wx + J[1] * wy + J[2] * wz
     hy = J[3] * wx + J[4] * wy + J[5] * wz
     hz = J[6] * wx + J[7] * wy + J[8] * wz
-    tx = u[1] + wrench[3] - (wy * hz - wz * hy)
-    ty = u[2] + wrench[4] - (wz * hx - wx * hz)
-    tz = u[3] + wrench[5] - (wx * hy - wy * hx)
+    tx = u[3] + wrench[3] - (wy * hz - wz * hy)
+    ty = u[4] + wrench[4] - (wz * hx - wx * hz)
+    tz = u[5] + wrench[5] - (wx * hy - wy * hx)
     out[10] = Ji[0] * tx + Ji[1] * ty + Ji[2] * tz
     out[11] = Ji[3] * tx + Ji[4] * ty + Ji[5] * tz
     out[12] = Ji[6] * tx + Ji[7] * ty + Ji[8] * tz
@@ -112,7 +131,7 @@ def normalize_quaternion(x: np.ndarray) -> None:
 @jit
 def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int, table: np.ndarray,
                   ramp: float, p: np.ndarray) -> None:
-    """Advance ``x`` (13,) in place from ``t0`` to ``t0 + T`` (s) with ``u`` (4,) held.
+    """Advance ``x`` (13,) in place from ``t0`` to ``t0 + T`` (s) with ``u`` (6,) held.
 
     ``n_sub`` RK4 substeps; the human wrench is evaluated from the scenario ``table`` at
     each stage time ``t, t + h/2, t + h``; ``q`` is renormalised after every substep.
@@ -144,9 +163,11 @@ def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int,
         normalize_quaternion(x)
 
 
-def step(x: np.ndarray, u: np.ndarray, t0: float, plant: PlantConfig, scenario: Scenario) -> np.ndarray:
-    """Convenience wrapper: the state (13,) one sample time ``T`` after ``x`` at ``t0``."""
+def step(x: np.ndarray, u: np.ndarray, t0: float, vehicle: Vehicle, plant: PlantConfig,
+         scenario: Scenario) -> np.ndarray:
+    """Convenience wrapper: the state (13,) one sample time ``T`` after ``x`` at ``t0`` under the
+    rotors' body wrench ``u`` (6,)."""
     out = np.array(x, dtype=float)
     integrate_zoh(out, np.asarray(u, dtype=float), float(t0), plant.sample_time_s, plant.rk4_substeps,
-                  scenario.table(), scenario.ramp_s, plant_params(plant))
+                  scenario.table(), scenario.ramp_s, plant_params(vehicle, plant))
     return out

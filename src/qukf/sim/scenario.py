@@ -9,6 +9,12 @@ slope at both ends, so the wrench is continuous with a continuous first derivati
 Components: ``Fx, Fy, Fz`` are the human force ``F_h`` in the world frame (N); ``Mx, My, Mz``
 the human torque ``M_h`` in the body frame (N m). The wrench array is ``[F_h (3), M_h (3)]``.
 
+The default scenario is written for the paper's transport system; for another vehicle it is
+scaled to it (:func:`default_scenario`, :meth:`Scenario.scaled`): every force by
+``m / m_transport``, every torque about body axis ``i`` by ``J_ii / J_transport,ii`` (the
+diagonal of the inertia), so that the pushes ask of every vehicle the accelerations they ask
+of the transport. A scenario file given by the user (``--scenario``) is used as written.
+
 TOML layout (the default ships as ``qukf/data/default_scenario.toml``)::
 
     ramp_s = 1.0
@@ -21,15 +27,24 @@ TOML layout (the default ships as ``qukf/data/default_scenario.toml``)::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from qukf._jit import jit
 from qukf.configio import load_toml, positive, require
+
+if TYPE_CHECKING:
+    from qukf.vehicles import Vehicle
+
+# The vehicle the default scenario is written for (SPEC §4): its mass and inertia are the
+# reference of the scaling.
+SCENARIO_REFERENCE_VEHICLE = "transport"
 
 COMPONENTS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 # Columns of the packed segment table: start, end, then the six components.
@@ -90,6 +105,15 @@ class Scenario:
         """End of the last segment (s); 0 for an empty scenario."""
         return max((s.end_s for s in self.segment), default=0.0)
 
+    def scaled(self, force_factor: float, torque_factors: tuple[float, float, float]) -> Scenario:
+        """Every force component times ``force_factor``, torque ``M_i`` times ``torque_factors[i]``."""
+        def seg(s: Segment) -> Segment:
+            return dataclasses.replace(s, Fx=s.Fx * force_factor, Fy=s.Fy * force_factor, Fz=s.Fz * force_factor,
+                                       Mx=s.Mx * torque_factors[0], My=s.My * torque_factors[1],
+                                       Mz=s.Mz * torque_factors[2])
+
+        return dataclasses.replace(self, segment=tuple(seg(s) for s in self.segment))
+
     def table(self) -> np.ndarray:
         """The segments packed for the compiled evaluator: (n_segments, 8) float64,
         columns ``[start_s, end_s, Fx, Fy, Fz, Mx, My, Mz]``."""
@@ -143,11 +167,28 @@ def load_scenario(path: str | Path) -> Scenario:
     return load_toml(Scenario, path)
 
 
-def default_scenario() -> Scenario:
-    """The default human-guidance profile of SPEC §4, shipped as package data."""
+def scenario_scale(vehicle: Vehicle) -> tuple[float, tuple[float, float, float]]:
+    """``(m / m_ref, (J_xx / J_ref,xx, J_yy / J_ref,yy, J_zz / J_ref,zz))``: the factors that scale
+    the default scenario to ``vehicle`` (the reference: the transport preset). Exactly 1 for
+    the transport."""
+    from qukf.vehicles import preset
+
+    ref = preset(SCENARIO_REFERENCE_VEHICLE)
+    J, J_ref = vehicle.inertia, ref.inertia
+    tf = (float(J[0, 0] / J_ref[0, 0]), float(J[1, 1] / J_ref[1, 1]), float(J[2, 2] / J_ref[2, 2]))
+    return vehicle.mass_kg / ref.mass_kg, tf
+
+
+def default_scenario(vehicle: Vehicle | None = None) -> Scenario:
+    """The default human-guidance profile of SPEC §4, shipped as package data, scaled to
+    ``vehicle`` (see the module docstring; default: the transport, as written)."""
     ref = resources.files("qukf") / "data" / "default_scenario.toml"
     with resources.as_file(ref) as p:
-        return load_scenario(p)
+        sc = load_scenario(p)
+    if vehicle is None:
+        return sc
+    force, torques = scenario_scale(vehicle)
+    return sc.scaled(force, torques)
 
 
 def hover_scenario() -> Scenario:

@@ -3,9 +3,10 @@ from the measured rotor speeds.
 
 Measurement ``y`` (10,) = ``[q_meas (4), r_meas (3, m, world), omega_meas (3, rad/s, body)]``
 with ``q_meas = exp(n) ⊗ q`` (a left, world-frame perturbation, ``n ~ N(0, var I_3)`` rad).
-The estimator input ``u = [F_th, U_tau]`` comes from the rotor speeds ``varpi = sqrt(f / k_t)``
-plus noise, mapped to thrusts ``k_t varpi^2`` and through (16) and (21): what the rotors really
-produced, not the controller's unsaturated command.
+The estimator input ``u = [F_b (3, N), M_b (3, N m)]`` (6,, body) comes from the rotor speeds
+``varpi = sqrt(f / k_t)`` plus noise, mapped to thrusts ``k_t varpi^2`` and through the
+vehicle's effectiveness (for the transport (16) and (21)): what the rotors really produced, not
+the controller's unsaturated command.
 
 All noise comes from one seeded :class:`numpy.random.Generator` passed in. :func:`draw_noise`
 draws the whole run's noise at once (so the draws do not depend on anything the estimators
@@ -21,7 +22,7 @@ import numpy as np
 
 from qukf._jit import jit
 from qukf.quaternion._kernels import boxplus_into
-from qukf.sim.allocation import N_ROTOR, rotor_speeds_into, wrench_from_rotors_into
+from qukf.sim.allocation import rotor_speeds_into, wrench_from_rotors_into
 
 if TYPE_CHECKING:
     from qukf.sim.config import SensorConfig
@@ -30,14 +31,13 @@ if TYPE_CHECKING:
 N_ATT = 0  # 3: attitude rotation vector (rad)
 N_POS = 3  # 3: position (m)
 N_RATE = 6  # 3: body rate (rad/s)
-N_ROTOR_SPEED = 9  # 8: rotor speeds (rad/s)
-N_NOISE = N_ROTOR_SPEED + N_ROTOR
+N_ROTOR_SPEED = 9  # n_rotors: rotor speeds (rad/s)
 N_MEAS = 10
 
 
-def noise_std(sensors: SensorConfig) -> np.ndarray:
-    """Standard deviation (N_NOISE,) of each column of a noise row."""
-    std = np.empty(N_NOISE)
+def noise_std(sensors: SensorConfig, n_rotors: int) -> np.ndarray:
+    """Standard deviation (N_ROTOR_SPEED + n_rotors,) of each column of a noise row."""
+    std = np.empty(N_ROTOR_SPEED + n_rotors)
     std[N_ATT : N_ATT + 3] = math.sqrt(sensors.attitude_var_rad2)
     std[N_POS : N_POS + 3] = math.sqrt(sensors.position_var_m2)
     std[N_RATE : N_RATE + 3] = math.sqrt(sensors.rate_var_rad2_s2)
@@ -45,14 +45,16 @@ def noise_std(sensors: SensorConfig) -> np.ndarray:
     return std
 
 
-def draw_noise(rng: np.random.Generator, n_steps: int, sensors: SensorConfig) -> np.ndarray:
-    """All sensor noise of a run, (n_steps, N_NOISE), from ``rng`` (the only random source)."""
-    return rng.standard_normal((n_steps, N_NOISE)) * noise_std(sensors)
+def draw_noise(rng: np.random.Generator, n_steps: int, sensors: SensorConfig, n_rotors: int) -> np.ndarray:
+    """All sensor noise of a run, (n_steps, N_ROTOR_SPEED + n_rotors), from ``rng`` (the only
+    random source)."""
+    std = noise_std(sensors, n_rotors)
+    return rng.standard_normal((n_steps, std.shape[0])) * std
 
 
 @jit
 def measure_into(x: np.ndarray, noise: np.ndarray, y_out: np.ndarray) -> None:
-    """``y_out`` (10,) from the true state ``x`` (13,) and one noise row (N_NOISE,)."""
+    """``y_out`` (10,) from the true state ``x`` (13,) and one noise row."""
     boxplus_into(x[0:4], noise[N_ATT : N_ATT + 3], y_out[0:4])  # exp(n) ⊗ q
     for i in range(3):
         y_out[4 + i] = x[4 + i] + noise[N_POS + i]
@@ -60,16 +62,18 @@ def measure_into(x: np.ndarray, noise: np.ndarray, y_out: np.ndarray) -> None:
 
 
 @jit
-def measured_input_into(f_rotor: np.ndarray, noise: np.ndarray, k_t: float, C: np.ndarray,
-                        mix: np.ndarray, u_out: np.ndarray) -> None:
-    """The estimator input ``u_out = [F_th, U_tau]`` (4,) from the measured rotor speeds.
+def measured_input_into(f_rotor: np.ndarray, noise: np.ndarray, k_t: float, mix: np.ndarray,
+                        config: np.ndarray, u_out: np.ndarray) -> None:
+    """The estimator input ``u_out = [F_b, M_b]`` (6,) from the measured rotor speeds.
 
-    ``f_rotor`` (8,) are the true (clipped) rotor thrusts (N); each speed
-    ``sqrt(f / k_t)`` gets its noise, then ``f_meas = k_t varpi_meas^2``.
+    ``f_rotor`` (n,) are the true (clipped) rotor thrusts (N); each speed
+    ``sqrt(f / k_t)`` gets its noise, then ``f_meas = k_t varpi_meas^2``, mapped through the
+    vehicle's ``mix`` and ``config`` (:class:`qukf.sim.allocation.AllocationArrays`).
     """
-    f_meas = np.empty(N_ROTOR)
+    n = f_rotor.shape[0]
+    f_meas = np.empty(n)
     rotor_speeds_into(f_rotor, k_t, f_meas)
-    for j in range(N_ROTOR):
+    for j in range(n):
         speed = f_meas[j] + noise[N_ROTOR_SPEED + j]
         f_meas[j] = k_t * speed * speed
-    wrench_from_rotors_into(f_meas, C, mix, u_out)
+    wrench_from_rotors_into(f_meas, mix, config, u_out)
