@@ -19,6 +19,7 @@ from qukf.experiments.run import RunConfig, model_params
 from qukf.models import EstimatorConfig
 from qukf.models.params import TUNINGS
 from qukf.sim.scenario import default_scenario
+from qukf.vehicles import preset
 
 SHORT_S = 2.0
 SHORT_RUNS = 3
@@ -132,9 +133,26 @@ def test_qukf_consistency_writes_the_json_and_the_plot(tmp_path: Path, capsys: p
     (["--estimator", "ekf-coupled"], "estimator: must be one of"),
     (["--tuning", "loose"], "tuning: must be one of"),
     (["--duration", "-1"], "duration_s: must be finite and > 0"),
+    (["--vehicle", "nope"], "--vehicle: nope: no such preset or file"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                 args: list[str], match: str) -> None:
     assert main(["consistency", *args, "--out", str(tmp_path), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and match in err
+
+
+def test_qukf_consistency_flies_the_named_vehicle(tmp_path: Path) -> None:
+    json_path = tmp_path / "c.json"
+    assert main(["consistency", "--runs", "2", "--vehicle", "jmavsim-quad", "--duration", str(SHORT_S), "--json",
+                 str(json_path), "--out", str(tmp_path), "--no-progress"]) == 0
+    data = json.loads(json_path.read_text())
+    assert data["vehicle"] == "jmavsim-quad" and data["runs"] == 2
+    for k in cs.STATISTICS:
+        assert np.isfinite(data["mean"][k])
+    # the streams are the vehicle's: four rotors, a 6-vector input
+    cfg = dataclasses.replace(RunConfig(), vehicle=preset("jmavsim-quad"), duration_s=SHORT_S)
+    truth = cs.simulate_truth(cfg, default_scenario(cfg.vehicle))
+    ys, us = cs.draw_stream(truth, cfg, np.random.default_rng(0))
+    assert truth.rotor_thrust.shape[1] == 4 and us.shape == (ys.shape[0], 6)
+    np.testing.assert_array_equal(us, truth.u_measured)  # exact rotor speeds: the loop's own input

@@ -342,3 +342,14 @@ def test_describe_spells_out_every_field() -> None:
                                   "thrust_max_n", "uav"}
     assert d["drag_n_per_m_s"] == [0.0, 0.0, 0.0] and d["control"] == {} and d["n_rotors"] == 4
     assert d["hover_thrusts_n"] == pytest.approx([0.8 * G / 4] * 4)
+
+
+def test_the_vehicles_package_is_plain_data() -> None:
+    # qukf.vehicles imports only qukf.configio and numpy (the simulation, the controllers and
+    # the estimators may all read a vehicle).
+    probe = ("import qukf.vehicles, qukf.vehicles.text, sys\n"
+             "print('\\n'.join(m for m in sys.modules if m.startswith('qukf') or m in ('numba', 'scipy')))")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120)
+    loaded = set(proc.stdout.split())
+    assert loaded <= {"qukf", "qukf.configio", "qukf.vehicles", "qukf.vehicles.files", "qukf.vehicles.model",
+                      "qukf.vehicles.text"}, loaded

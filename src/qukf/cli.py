@@ -179,7 +179,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_vehicles(args: argparse.Namespace) -> int:
-    from qukf.sim.config import vehicle_control
     from qukf.vehicles import preset, preset_names, resolve_vehicle
     from qukf.vehicles.text import preset_table, vehicle_text
 
@@ -187,6 +186,8 @@ def _cmd_vehicles(args: argparse.Namespace) -> int:
         print(preset_table([preset(n) for n in preset_names()]), end="")
         print("Show one in full (or check a vehicle file): qukf vehicles NAME|FILE")
         return 0
+    from qukf.sim.config import vehicle_control  # the controllers' gains check the [control] table
+
     v = resolve_vehicle(args.vehicle)
     is_preset = args.vehicle in preset_names()
     try:

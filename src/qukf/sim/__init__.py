@@ -1,8 +1,11 @@
-"""The simulated world: two quadrotors rigidly carrying a beam, guided by a person (SPEC §2-§5).
+"""The simulated world: a multirotor (:mod:`qukf.vehicles`; by default the paper's two quadrotors
+rigidly carrying a beam) guided by a person (SPEC §2-§5).
 
-- :mod:`qukf.sim.config`: plant, sensor and run configuration;
-- :mod:`qukf.sim.plant`: the rigid body (18), RK4 with zero-order hold;
-- :mod:`qukf.sim.allocation`: allocation (19)-(25) and rotor mixing (16) with saturation;
+- :mod:`qukf.sim.config`: plant (simulation settings), vehicle, sensor and run configuration;
+- :mod:`qukf.sim.plant`: the rigid body (18) under the rotors' wrench and linear drag, RK4 with
+  zero-order hold;
+- :mod:`qukf.sim.allocation`: the vehicle's allocation (for the transport (19)-(25) and rotor
+  mixing (16)) with saturation, and the wrench of the clipped rotors;
 - :mod:`qukf.sim.sensors`: noisy measurements from one seeded generator;
 - :mod:`qukf.sim.scenario`: the human wrench as data;
 - :mod:`qukf.sim.loop`: the closed loop, :class:`TruthEstimator` and :class:`SimResult`.
