@@ -1,0 +1,253 @@
+"""The qukf flight-log CSV: one row per sample, in our conventions; its writer and reader.
+
+Schema (version 1). A header row, then one row per time step, cells separated by ``,``. Names
+carry their frame and unit; column order is free (the writer uses the order below). An empty
+cell, or ``nan``, means "no sample" of that sensor in that row (the reader keeps NaN, the
+replay skips that sensor's sample). Frames are ours: world z up, body FLU (x forward, y left,
+z up) at the centre of mass; quaternions scalar first, Hamilton, ``q_wb`` rotating body vectors
+into the world.
+
+=====================================================  ========  ================================
+columns                                                required  meaning
+=====================================================  ========  ================================
+``t_s``                                                yes       time (s), non-decreasing; the
+                                                                 first row's is the log's origin
+``q_wb_w, q_wb_x, q_wb_y, q_wb_z``                     yes       attitude, unit quaternion
+``r_w_x_m, r_w_y_m, r_w_z_m``                          yes       position (m), world
+``v_w_x_m_s, v_w_y_m_s, v_w_z_m_s``                    no        velocity (m/s), world
+``omega_b_x_rad_s, omega_b_y_rad_s, omega_b_z_rad_s``  yes       body rate (rad/s), body
+``T1_n, ..., Tk_n``                                    one of    thrust of rotor i (N) along its
+                                                       these     axis (rotor order and geometry
+                                                       two       are the vehicle's)
+``thrust_b_z_n, torque_b_x_n_m, torque_b_y_n_m,``                total thrust along body +z (N)
+``torque_b_z_n_m``                                               and rotor torques (N m), body
+``acc_b_x_m_s2, acc_b_y_m_s2, acc_b_z_m_s2``           no        accelerometer: specific force
+                                                                 (m/s^2), body (+9.81 z at rest)
+``gyro_b_x_rad_s, gyro_b_y_rad_s, gyro_b_z_rad_s``     no        raw gyro (rad/s), body
+``f_h_w_x_n, f_h_w_y_n, f_h_w_z_n,``                   no        the true external wrench
+``m_h_b_x_n_m, m_h_b_y_n_m, m_h_b_z_n_m``                        (simulations): force (N) world,
+                                                                 torque (N m) body
+=====================================================  ========  ================================
+
+The measurement columns of a row are samples taken at ``t_s``; the actuation columns (rotor
+thrusts, or total thrust and torques) are what was applied from ``t_s`` until the next row's.
+A group of columns (the three of a vector) is all present or all absent; an unknown column is
+an error (a misspelt optional column would otherwise be ignored). Rotor columns run
+``T1_n .. Tk_n`` without gaps. :func:`write_csv` writes each number in the shortest form that
+reads back to the same float64 (or with ``significant_digits``), so :func:`read_csv` returns
+exactly what was written; NaN is written as an empty cell. The reader gives every row
+``fresh`` True (a CSV holds samples, not repeats) and subtracts the first ``t_s``, so a file
+whose first ``t_s`` is 0 comes back bit for bit. Quaternions are not renormalised (a row
+farther than 1 % from unit is NaN).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from qukf.logs.core import Array, FlightLog, LogError, make_stream
+from qukf.logs.frames import unit_quaternions_or_nan
+from qukf.logs.text import parse_float, read_text_lines
+
+T_COLUMN = "t_s"
+# Stream name -> its columns, in the writer's order (rotor_thrust: T1_n .. Tk_n, see ROTOR_COLUMN).
+CSV_GROUPS: dict[str, tuple[str, ...]] = {
+    "attitude": ("q_wb_w", "q_wb_x", "q_wb_y", "q_wb_z"),
+    "position": ("r_w_x_m", "r_w_y_m", "r_w_z_m"),
+    "velocity": ("v_w_x_m_s", "v_w_y_m_s", "v_w_z_m_s"),
+    "rate": ("omega_b_x_rad_s", "omega_b_y_rad_s", "omega_b_z_rad_s"),
+    "thrust_torque": ("thrust_b_z_n", "torque_b_x_n_m", "torque_b_y_n_m", "torque_b_z_n_m"),
+    "accelerometer": ("acc_b_x_m_s2", "acc_b_y_m_s2", "acc_b_z_m_s2"),
+    "gyro": ("gyro_b_x_rad_s", "gyro_b_y_rad_s", "gyro_b_z_rad_s"),
+    "true_wrench": ("f_h_w_x_n", "f_h_w_y_n", "f_h_w_z_n", "m_h_b_x_n_m", "m_h_b_y_n_m", "m_h_b_z_n_m"),
+}
+REQUIRED_GROUPS = ("attitude", "position", "rate")
+ACTUATION_GROUPS = ("rotor_thrust", "thrust_torque")
+ROTOR_COLUMN = re.compile(r"^T([1-9][0-9]*)_n$")
+# The writer's column order: t, then these streams (rotor_thrust's columns after rate's).
+WRITE_ORDER = ("attitude", "position", "velocity", "rate", "rotor_thrust", "thrust_torque",
+               "accelerometer", "gyro", "true_wrench")
+
+
+def rotor_columns(k: int) -> tuple[str, ...]:
+    """``("T1_n", ..., "Tk_n")``."""
+    return tuple(f"T{i}_n" for i in range(1, k + 1))
+
+
+def _format(x: float, digits: int | None) -> str:
+    if math.isnan(x):
+        return ""
+    return repr(x) if digits is None else f"{x:.{digits}g}"
+
+
+def _as_2d(name: str, a: ArrayLike, n: int, width: int | None) -> Array:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[0] != n or (width is not None and arr.shape[1] != width):
+        want = f"({n}, {width})" if width is not None else f"({n}, k)"
+        raise LogError(f"write_csv: {name} must have shape {want}, got {arr.shape}")
+    return arr
+
+
+def write_csv(path: str | Path, t_s: ArrayLike, q_wb: ArrayLike, r_w: ArrayLike, omega_b: ArrayLike, *,
+              v_w: ArrayLike | None = None, rotor_thrust_n: ArrayLike | None = None,
+              thrust_torque: ArrayLike | None = None, accelerometer: ArrayLike | None = None,
+              gyro: ArrayLike | None = None, true_wrench: ArrayLike | None = None,
+              significant_digits: int | None = None) -> None:
+    """Write a flight log in the schema of this module (see the module docstring).
+
+    ``t_s`` (N,) s, non-decreasing; ``q_wb`` (N, 4); ``r_w`` (N, 3) m world; ``omega_b``
+    (N, 3) rad/s body; optional ``v_w`` (N, 3) m/s world, ``rotor_thrust_n`` (N, k) N,
+    ``thrust_torque`` (N, 4) ``[F_th N, Mx, My, Mz N m]`` body, ``accelerometer`` (N, 3) m/s^2
+    body specific force, ``gyro`` (N, 3) rad/s body, ``true_wrench`` (N, 6) ``[F_h world N,
+    M_h body N m]``; at least one of ``rotor_thrust_n`` and ``thrust_torque``. NaN is written as
+    an empty cell. ``significant_digits`` (default: the shortest exact form) rounds every
+    number. The file is written aside and moved into place: never half-written.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.ndim != 1:
+        raise LogError(f"write_csv: t_s must have shape (N,), got {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise LogError("write_csv: t_s must be finite")
+    if np.any(np.diff(t) < 0.0):
+        raise LogError(f"write_csv: t_s goes backwards at row {int(np.argmax(np.diff(t) < 0.0)) + 1}")
+    if rotor_thrust_n is None and thrust_torque is None:
+        raise LogError("write_csv: give rotor_thrust_n or thrust_torque (or both)")
+    if significant_digits is not None and not 1 <= significant_digits <= 17:
+        raise LogError(f"write_csv: significant_digits must be 1..17, got {significant_digits}")
+    n = t.shape[0]
+    given: dict[str, ArrayLike | None] = {
+        "attitude": q_wb, "position": r_w, "velocity": v_w, "rate": omega_b, "rotor_thrust": rotor_thrust_n,
+        "thrust_torque": thrust_torque, "accelerometer": accelerometer, "gyro": gyro, "true_wrench": true_wrench}
+    header = [T_COLUMN]
+    blocks = [t[:, None]]
+    for name in WRITE_ORDER:
+        a = given[name]
+        if a is None:
+            continue
+        if name == "rotor_thrust":
+            arr = _as_2d("rotor_thrust_n", a, n, None)
+            header.extend(rotor_columns(arr.shape[1]))
+        else:
+            arr = _as_2d(name, a, n, len(CSV_GROUPS[name]))
+            header.extend(CSV_GROUPS[name])
+        blocks.append(arr)
+    table = np.concatenate(blocks, axis=1)
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(",".join(header) + "\n")
+            for row in table.tolist():
+                f.write(",".join(_format(x, significant_digits) for x in row) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _groups_of(header: Sequence[str], path: str) -> tuple[dict[str, list[int]], int]:
+    """Stream name -> the header indices of its columns (in the schema's order); the index of t_s."""
+    index: dict[str, int] = {}
+    for i, name in enumerate(header):
+        if not name:
+            raise LogError(f"{path}: line 1: empty column name (column {i + 1})")
+        if name in index:
+            raise LogError(f"{path}: line 1: column {name!r} appears twice")
+        index[name] = i
+    if T_COLUMN not in index:
+        raise LogError(f"{path}: missing column {T_COLUMN!r}")
+    known = {T_COLUMN} | {c for cols in CSV_GROUPS.values() for c in cols}
+    rotors = {}
+    for name in index:
+        m = ROTOR_COLUMN.match(name)
+        if m is not None:
+            rotors[int(m.group(1))] = name
+        elif name not in known:
+            raise LogError(f"{path}: unknown column {name!r} (the schema is in qukf.logs.csvlog)")
+    groups: dict[str, list[int]] = {}
+    for gname, cols in CSV_GROUPS.items():
+        present = [c for c in cols if c in index]
+        if not present:
+            if gname in REQUIRED_GROUPS:
+                raise LogError(f"{path}: missing column {cols[0]!r}")
+            continue
+        for c in cols:
+            if c not in index:
+                raise LogError(f"{path}: missing column {c!r} ({gname} needs {', '.join(cols)})")
+        groups[gname] = [index[c] for c in cols]
+    if rotors:
+        k = max(rotors)
+        for i in range(1, k + 1):
+            if i not in rotors:
+                raise LogError(f"{path}: missing column 'T{i}_n' (rotor columns run T1_n .. T{k}_n)")
+        groups["rotor_thrust"] = [index[rotors[i]] for i in range(1, k + 1)]
+    if not any(g in groups for g in ACTUATION_GROUPS):
+        raise LogError(f"{path}: missing column 'T1_n' or 'thrust_b_z_n' (per-rotor thrusts or total thrust "
+                       f"and torques)")
+    return groups, index[T_COLUMN]
+
+
+def read_csv(path: str | Path) -> FlightLog:
+    """Read a flight-log CSV (the schema of this module) into a :class:`FlightLog`.
+
+    :class:`LogError` for an unreadable file, a missing or unknown column (named), a row with
+    the wrong number of cells, a cell that is not a number, or an empty or decreasing ``t_s``
+    (the line named). A last line with fewer cells than the header (a write cut short) is
+    skipped and counted in ``truncated_lines``.
+    """
+    text = read_text_lines(path)
+    numbered = [(i + 1, ln) for i, ln in enumerate(text.lines) if ln.strip()]
+    if not numbered:
+        raise LogError(f"{path}: empty file")
+    header = [c.strip() for c in numbered[0][1].split(",")]
+    groups, t_index = _groups_of(header, str(path))
+    rows: list[tuple[int, list[str]]] = []
+    truncated = 0
+    last_no = numbered[-1][0]
+    for line_no, line in numbered[1:]:
+        cells = line.split(",")
+        if len(cells) != len(header):
+            if line_no == last_no and len(cells) < len(header):
+                truncated += 1
+                continue
+            raise LogError(f"{path}: line {line_no}: {len(cells)} cells, the header has {len(header)}")
+        rows.append((line_no, cells))
+    table = np.array([[parse_float(c, path, ln, header[j]) for j, c in enumerate(cells)] for ln, cells in rows],
+                     dtype=np.float64).reshape(len(rows), len(header))
+    t = table[:, t_index]
+    for j in np.nonzero(np.isnan(t))[0][:1]:
+        raise LogError(f"{path}: line {rows[j][0]}: {T_COLUMN} is empty")
+    for j in np.nonzero(~np.isfinite(t))[0][:1]:
+        raise LogError(f"{path}: line {rows[j][0]}: {T_COLUMN} is not finite")
+    back = np.nonzero(np.diff(t) < 0.0)[0]
+    if back.size:
+        j = int(back[0]) + 1
+        raise LogError(f"{path}: line {rows[j][0]}: time goes backwards ({T_COLUMN} {t[j]!r} after {t[j - 1]!r})")
+    t0 = float(t[0]) if t.size else 0.0
+    notes = []
+    streams = {}
+    fresh = np.ones(t.shape, dtype=np.bool_)
+    for name in WRITE_ORDER:
+        if name not in groups:
+            continue
+        values = table[:, groups[name]]
+        if name == "attitude":
+            values, n_bad = unit_quaternions_or_nan(values, normalise=False)
+            if n_bad:
+                notes.append(f"{n_bad} quaternion(s) are not unit (norm off by more than 1 %): NaN")
+        cols = tuple(header[j] for j in groups[name])
+        streams[name] = make_stream(name, t - t0, values, fresh, f"{path}: {', '.join(cols)}",
+                                    columns=cols if name == "rotor_thrust" else None)
+    if t0 != 0.0:
+        notes.append(f"the first row's t_s is {t0!r} s: every t is t_s minus that")
+    return FlightLog(path=str(path), format="csv", streams=streams, parameters={},
+                     time_origin=f"the first row (t_s = {t0!r} s)", time_origin_unix_us=None,
+                     truncated_lines=truncated, dropped_rows=0, notes=tuple(notes))

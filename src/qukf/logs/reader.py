@@ -1,0 +1,55 @@
+"""Which format a log is, from its content, and one entry point that reads any of them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from qukf.logs.acsl import ACSL_PREFIX, read_acsl
+from qukf.logs.core import LOG_FORMATS, FlightLog, LogError, LogFormat
+from qukf.logs.csvlog import T_COLUMN, read_csv
+from qukf.logs.text import read_bytes
+from qukf.logs.ulog import ULOG_MAGIC, read_ulog
+
+# Enough of the file to hold a header line of either text format (ACSL's has about 215 columns).
+HEAD_BYTES = 65536
+
+
+def detect_format(path: str | Path) -> LogFormat:
+    """``"ulog"`` (the file starts with ``ULog`` and ``\\x01\\x12\\x35``), ``"acsl"`` (the first
+    line opens with five bracketed fields) or ``"csv"`` (the first line is a header whose first
+    cell is ``t_s``). :class:`LogError` for an unreadable, empty or unknown file."""
+    head = read_bytes(path)[:HEAD_BYTES]
+    if not head:
+        raise LogError(f"{path}: empty file")
+    if head.startswith(ULOG_MAGIC):
+        return "ulog"
+    first = head.split(b"\n", 1)[0].decode("utf-8", errors="replace").lstrip("\ufeff")
+    if ACSL_PREFIX.match(first):
+        return "acsl"
+    if first.split(",", 1)[0].strip() == T_COLUMN:
+        return "csv"
+    raise LogError(f"{path}: unknown log format (not a ULog, an ACSL flight-stack log or a qukf CSV "
+                   f"whose header starts with {T_COLUMN!r})")
+
+
+def read_log(path: str | Path, format: str | None = None, mocap: str | Path | None = None) -> FlightLog:
+    """Read the flight log ``path`` into our conventions.
+
+    ``format``: ``"acsl"``, ``"csv"`` or ``"ulog"``; ``None`` detects it from the content
+    (:func:`detect_format`). ``mocap``: an ACSL motion-capture log to merge into an ACSL
+    controller log (see :mod:`qukf.logs.acsl`). Errors are :class:`LogError` with one line
+    naming what is wrong.
+    """
+    if format is None:
+        fmt = detect_format(path)
+    elif format in LOG_FORMATS:
+        fmt = format  # type: ignore[assignment]
+    else:
+        raise LogError(f"unknown log format {format!r} (choose from: {', '.join(LOG_FORMATS)})")
+    if mocap is not None and fmt != "acsl":
+        raise LogError(f"{path}: mocap= merges an ACSL mocap log into an ACSL controller log, not a {fmt} log")
+    if fmt == "acsl":
+        return read_acsl(path, mocap=mocap)
+    if fmt == "ulog":
+        return read_ulog(path)
+    return read_csv(path)

@@ -1,0 +1,52 @@
+"""Reading a text log: its lines with their numbers, and whether the last one was cut short."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from qukf.logs.core import LogError
+
+
+@dataclass(frozen=True)
+class TextLines:
+    """The lines of a text file without their line ends (``lines[i]`` is line ``i + 1``), and
+    whether the file ended with a line end (a writer that stopped mid-line leaves none)."""
+
+    lines: list[str]
+    ends_with_newline: bool
+
+
+def read_bytes(path: str | Path) -> bytes:
+    """The file's bytes; :class:`LogError` naming the file when it cannot be read."""
+    try:
+        return Path(path).read_bytes()
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+
+
+def read_text_lines(path: str | Path) -> TextLines:
+    """The file as UTF-8 text split into lines (``\\n`` or ``\\r\\n``)."""
+    data = read_bytes(path)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise LogError(f"{path}: not a text log (byte {exc.start} is not UTF-8)") from None
+    ends = text.endswith("\n")
+    lines = text.split("\n")
+    if ends:
+        lines.pop()
+    return TextLines([ln[:-1] if ln.endswith("\r") else ln for ln in lines], ends)
+
+
+def parse_float(cell: str, path: str | Path, line_no: int, column: str) -> float:
+    """A number cell: empty, ``nan`` or ``-nan`` (as C++ prints it) is NaN; anything else that
+    is not a number is a :class:`LogError` naming the line and column."""
+    s = cell.strip()
+    if not s:
+        return math.nan
+    try:
+        return float(s)
+    except ValueError:
+        raise LogError(f"{path}: line {line_no}: column {column!r}: not a number: {s!r}") from None

@@ -1,0 +1,238 @@
+"""PX4 ULog files (``../shared/data/px4-sitl/``), read through ``pyulog`` (the ``ulog`` extra).
+
+Topics (instance 0 of each) and the streams they become, all turned from NED/FRD into ours
+(:mod:`qukf.logs.frames`):
+
+* ``vehicle_attitude`` ``q[0..3]`` -> ``attitude`` (normalised; PX4's ``q`` rotates FRD body
+  vectors into NED);
+* ``vehicle_local_position`` ``x y z`` -> ``position``, ``vx vy vz`` -> ``velocity``; a
+  component PX4 flags invalid (``xy_valid``, ``z_valid``, ``v_xy_valid``, ``v_z_valid`` 0)
+  is NaN;
+* ``vehicle_angular_velocity`` ``xyz[0..2]`` -> ``rate``;
+* ``sensor_combined`` ``gyro_rad[0..2]`` -> ``gyro`` (at ``timestamp``) and
+  ``accelerometer_m_s2[0..2]`` -> ``accelerometer`` (specific force, at ``timestamp +
+  accelerometer_timestamp_relative``; NaN where that is PX4's "invalid" marker);
+* ``actuator_motors`` ``control[0..n-1]`` -> ``motor_command`` (normalised 0..1, ``n`` =
+  ``CA_ROTOR_COUNT``); PX4 writes NaN for a stopped (disarmed) motor: it becomes 0;
+* ``vehicle_land_detected`` ``landed``, ``ground_contact``, ``maybe_landed`` ->
+  ``land_detected`` (0/1; optional).
+
+``attitude``, ``position``, ``rate`` and ``motor_command`` are required (a missing topic is a
+:class:`LogError` naming it); the others are read when the log has them. Times are each
+message's ``timestamp_sample`` where the topic has one, else its ``timestamp`` (microseconds
+of PX4's boot clock), in seconds from the earliest sample of the streams read
+(:attr:`FlightLog.time_origin_unix_us` is ``None``: PX4's clock is not unix time). A message
+whose sample time equals the previous one's republishes that sample: not fresh. A time
+earlier than the previous message's is a :class:`LogError` naming the topic and message.
+
+Parameters: all of the log's initial parameters (``FlightLog.parameters``), among them
+``CA_ROTOR_COUNT``, ``CA_ROTOR{i}_PX/PY/PZ``, ``CA_ROTOR{i}_KM``, ``CA_ROTOR{i}_CT`` and
+``MPC_THR_HOVER``; :func:`qukf.logs.geometry.px4_rotor_geometry` turns the ``CA_ROTOR*`` ones
+into the rotors in our body frame. The notes list the estimator's resets (``*_reset_counter``)
+and the stretches where its position is flagged invalid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qukf.logs.core import Array, BoolArray, FlightLog, LogError, make_stream
+from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours, unit_quaternions_or_nan
+from qukf.logs.text import read_bytes
+
+PYULOG_MISSING = "reading ULog needs pyulog: pip install qukf[ulog]"
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+# sensor_combined.accelerometer_timestamp_relative when the accelerometer sample is invalid.
+RELATIVE_TIMESTAMP_INVALID = 2147483647
+
+TOPICS = ("vehicle_attitude", "vehicle_local_position", "vehicle_angular_velocity", "sensor_combined",
+          "actuator_motors", "vehicle_land_detected")
+REQUIRED_TOPICS = ("vehicle_attitude", "vehicle_local_position", "vehicle_angular_velocity", "actuator_motors")
+RESET_COUNTERS = {"vehicle_local_position": ("xy_reset_counter", "z_reset_counter", "vxy_reset_counter",
+                                             "vz_reset_counter", "heading_reset_counter"),
+                  "vehicle_attitude": ("quat_reset_counter",)}
+
+
+def _import_ulog() -> Callable[..., Any]:
+    try:
+        from pyulog import ULog
+    except ImportError:
+        raise LogError(PYULOG_MISSING) from None
+    return ULog  # type: ignore[no-any-return]
+
+
+class _Topic:
+    """One topic's fields (``data[name]`` arrays), its sample times (us) and checks."""
+
+    def __init__(self, path: str, name: str, data: dict[str, np.ndarray]) -> None:
+        self.path, self.name, self.data = path, name, data
+        key = "timestamp_sample" if "timestamp_sample" in data else "timestamp"
+        self.time_key = key
+        self.t_us = data[key].astype(np.int64)
+        back = np.nonzero(np.diff(self.t_us) < 0)[0]
+        if back.size:
+            k = int(back[0]) + 1
+            raise LogError(f"{path}: {name}: time goes backwards at message {k} "
+                           f"({key} {self.t_us[k]} us after {self.t_us[k - 1]} us)")
+
+    def field(self, name: str) -> Array:
+        if name not in self.data:
+            raise LogError(f"{self.path}: {self.name}: missing field {name!r}")
+        return np.asarray(self.data[name], dtype=np.float64)
+
+    def fields(self, names: Sequence[str]) -> Array:
+        return np.stack([self.field(n) for n in names], axis=1)
+
+    def fresh(self) -> BoolArray:
+        out = np.ones(self.t_us.shape, dtype=np.bool_)
+        out[1:] = self.t_us[1:] > self.t_us[:-1]
+        return out
+
+
+def _load(path: str, ulog_class: Callable[..., Any]) -> Any:
+    try:
+        return ulog_class(path, list(TOPICS))
+    except Exception as exc:  # pyulog raises assorted errors on a damaged file
+        raise LogError(f"{path}: cannot parse the ULog: {exc}") from None
+
+
+def _flag_notes(topic: _Topic, origin_us: int) -> list[str]:
+    notes = []
+    for counter in RESET_COUNTERS.get(topic.name, ()):
+        if counter not in topic.data:
+            continue
+        c = topic.data[counter].astype(np.int64)
+        for k in np.nonzero(np.diff(c) != 0)[0]:
+            notes.append(f"{topic.name}.{counter} changes at t = {(topic.t_us[k + 1] - origin_us) / 1e6:.3f} s "
+                         f"(a reset of PX4's estimator)")
+    return notes
+
+
+def _invalid_note(topic: _Topic, flag: str, origin_us: int) -> list[str]:
+    if flag not in topic.data:
+        return []
+    bad = topic.data[flag] == 0
+    if not np.any(bad):
+        return []
+    t = (topic.t_us[bad] - origin_us) / 1e6
+    return [f"{topic.name}.{flag} is 0 on {int(np.count_nonzero(bad))} messages ({t[0]:.3f} .. {t[-1]:.3f} s): NaN"]
+
+
+def read_ulog(path: str | Path) -> FlightLog:
+    """Read a PX4 ULog (see the module docstring); needs ``pyulog`` (``pip install qukf[ulog]``)."""
+    path = str(path)
+    ulog_class = _import_ulog()
+    head = read_bytes(path)[: len(ULOG_MAGIC)]
+    if head != ULOG_MAGIC:
+        raise LogError(f"{path}: not a ULog (the file does not start with the ULog magic bytes)")
+    ulog = _load(path, ulog_class)
+    found: dict[str, _Topic] = {}
+    others: dict[str, int] = {}
+    for d in ulog.data_list:
+        if d.name not in TOPICS:
+            continue
+        if d.multi_id == 0:
+            found[d.name] = _Topic(path, d.name, d.data)
+        else:
+            others[d.name] = others.get(d.name, 0) + 1
+    for name in REQUIRED_TOPICS:
+        if name not in found:
+            raise LogError(f"{path}: missing topic {name!r}")
+    params = {k: float(v) for k, v in ulog.initial_parameters.items()}
+    notes: list[str] = [f"{name} has {n} more instance(s); instance 0 is read" for name, n in others.items()]
+    changed = sorted({name for _, name, _ in ulog.changed_parameters
+                      if name.startswith("CA_") or name.startswith("MPC_THR")})
+    if changed:
+        notes.append(f"parameters changed during the log (initial values kept): {', '.join(changed)}")
+    if getattr(ulog, "file_corruption", False):
+        notes.append("pyulog reports a corrupt stretch in the file (messages skipped)")
+
+    att, lpos = found["vehicle_attitude"], found["vehicle_local_position"]
+    rate, motors = found["vehicle_angular_velocity"], found["actuator_motors"]
+    sc, land = found.get("sensor_combined"), found.get("vehicle_land_detected")
+    t_us: dict[str, np.ndarray] = {}
+    raw: dict[str, tuple[Array, BoolArray, str]] = {}  # name -> (values, fresh, source)
+
+    q, n_bad = unit_quaternions_or_nan(ned_frd_quaternions_to_ours(att.fields([f"q[{i}]" for i in range(4)])),
+                                       normalise=True)
+    if n_bad:
+        notes.append(f"{n_bad} vehicle_attitude quaternion(s) are not unit (norm off by more than 1 %): NaN")
+    t_us["attitude"], raw["attitude"] = att.t_us, (q, att.fresh(), f"vehicle_attitude q[0..3] ({att.time_key})")
+
+    pos = lpos.fields(["x", "y", "z"])
+    vel = lpos.fields(["vx", "vy", "vz"])
+    for arr, flag_xy, flag_z in ((pos, "xy_valid", "z_valid"), (vel, "v_xy_valid", "v_z_valid")):
+        if flag_xy in lpos.data:
+            arr[lpos.data[flag_xy] == 0, :2] = np.nan
+        if flag_z in lpos.data:
+            arr[lpos.data[flag_z] == 0, 2] = np.nan
+    src = f"vehicle_local_position ({lpos.time_key})"
+    t_us["position"], raw["position"] = lpos.t_us, (ned_frd_vectors_to_ours(pos), lpos.fresh(), src + " x y z")
+    t_us["velocity"], raw["velocity"] = lpos.t_us, (ned_frd_vectors_to_ours(vel), lpos.fresh(), src + " vx vy vz")
+
+    t_us["rate"], raw["rate"] = rate.t_us, (ned_frd_vectors_to_ours(rate.fields([f"xyz[{i}]" for i in range(3)])),
+                                            rate.fresh(), f"vehicle_angular_velocity xyz[0..2] ({rate.time_key})")
+
+    if "CA_ROTOR_COUNT" in params:
+        n_rotors = int(params["CA_ROTOR_COUNT"])
+    else:
+        n_rotors = sum(1 for i in range(16) if f"control[{i}]" in motors.data
+                       and not np.all(np.isnan(motors.data[f"control[{i}]"])))
+        notes.append(f"no CA_ROTOR_COUNT parameter: {n_rotors} motors with commands")
+    cmd = motors.fields([f"control[{i}]" for i in range(n_rotors)])
+    stopped = np.isnan(cmd)
+    if np.any(stopped):
+        notes.append(f"actuator_motors: {int(np.count_nonzero(stopped))} NaN commands (PX4: motor stopped) set to 0")
+        cmd[stopped] = 0.0
+    t_us["motor_command"], raw["motor_command"] = motors.t_us, (
+        cmd, motors.fresh(), f"actuator_motors control[0..{n_rotors - 1}] ({motors.time_key})")
+
+    if sc is not None:
+        gyro = ned_frd_vectors_to_ours(sc.fields([f"gyro_rad[{i}]" for i in range(3)]))
+        t_us["gyro"], raw["gyro"] = sc.t_us, (gyro, sc.fresh(), "sensor_combined gyro_rad[0..2] (timestamp)")
+        acc = ned_frd_vectors_to_ours(sc.fields([f"accelerometer_m_s2[{i}]" for i in range(3)]))
+        rel = sc.data.get("accelerometer_timestamp_relative")
+        rel_us = np.zeros(sc.t_us.shape, dtype=np.int64) if rel is None else rel.astype(np.int64)
+        invalid = rel_us == RELATIVE_TIMESTAMP_INVALID
+        acc[invalid] = np.nan
+        rel_us[invalid] = 0
+        t_acc = sc.t_us + rel_us
+        if np.any(np.diff(t_acc) < 0):
+            k = int(np.argmax(np.diff(t_acc) < 0)) + 1
+            raise LogError(f"{path}: sensor_combined: accelerometer time goes backwards at message {k}")
+        fresh_acc = np.ones(t_acc.shape, dtype=np.bool_)
+        fresh_acc[1:] = t_acc[1:] > t_acc[:-1]
+        t_us["accelerometer"], raw["accelerometer"] = t_acc, (
+            acc, fresh_acc, "sensor_combined accelerometer_m_s2[0..2] (timestamp + accelerometer_timestamp_relative)")
+    else:
+        notes.append("no sensor_combined topic: no accelerometer or gyro stream")
+
+    if land is not None:
+        names = [n for n in ("landed", "ground_contact", "maybe_landed") if n in land.data]
+        t_us["land_detected"], raw["land_detected"] = land.t_us, (
+            land.fields(names), land.fresh(), f"vehicle_land_detected {' '.join(names)} ({land.time_key})")
+
+    origin_us = int(min(int(t[0]) for t in t_us.values() if t.size))
+    streams = {}
+    for name, (values, fresh, source) in raw.items():
+        cols = unit = frame = None
+        if name == "motor_command":
+            cols = tuple(f"m{i}" for i in range(values.shape[1]))
+        if name == "land_detected":
+            cols = tuple(n for n in ("landed", "ground_contact", "maybe_landed") if n in land.data)  # type: ignore[union-attr]
+            unit, frame = "0/1", "PX4 land detector flags"
+        streams[name] = make_stream(name, (t_us[name] - origin_us) / 1e6, values, fresh, source,
+                                    columns=cols, unit=unit, frame=frame)
+    notes.extend(_invalid_note(lpos, "xy_valid", origin_us) + _invalid_note(lpos, "z_valid", origin_us))
+    notes.extend(_flag_notes(att, origin_us) + _flag_notes(lpos, origin_us))
+    info = ulog.msg_info_dict
+    metadata = {k: str(info[k]) for k in ("ver_hw", "ver_sw", "sys_name") if k in info}
+    metadata["start_timestamp_us"] = str(ulog.start_timestamp)
+    return FlightLog(path=path, format="ulog", streams=streams, parameters=params,
+                     time_origin=f"the earliest sample of the streams read, {origin_us} us on PX4's boot clock "
+                                 f"({(origin_us - ulog.start_timestamp) / 1e6:+.3f} s from the log's start)",
+                     time_origin_unix_us=None, metadata=metadata, notes=tuple(notes))
