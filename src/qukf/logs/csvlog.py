@@ -90,7 +90,7 @@ def _format(x: float, digits: int | None) -> str:
 
 def _as_2d(name: str, a: ArrayLike, n: int, width: int | None) -> Array:
     arr = np.asarray(a, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[0] != n or (width is not None and arr.shape[1] != width):
+    if arr.ndim != 2 or arr.shape[0] != n or (arr.shape[1] != width if width is not None else arr.shape[1] < 1):
         want = f"({n}, {width})" if width is not None else f"({n}, k)"
         raise LogError(f"write_csv: {name} must have shape {want}, got {arr.shape}")
     return arr
@@ -123,20 +123,22 @@ def write_csv(path: str | Path, t_s: ArrayLike, q_wb: ArrayLike, r_w: ArrayLike,
     if significant_digits is not None and not 1 <= significant_digits <= 17:
         raise LogError(f"write_csv: significant_digits must be 1..17, got {significant_digits}")
     n = t.shape[0]
-    given: dict[str, ArrayLike | None] = {
-        "attitude": q_wb, "position": r_w, "velocity": v_w, "rate": omega_b, "rotor_thrust": rotor_thrust_n,
-        "thrust_torque": thrust_torque, "accelerometer": accelerometer, "gyro": gyro, "true_wrench": true_wrench}
+    given: dict[str, tuple[str, ArrayLike | None]] = {  # stream -> (argument, array)
+        "attitude": ("q_wb", q_wb), "position": ("r_w", r_w), "velocity": ("v_w", v_w),
+        "rate": ("omega_b", omega_b), "rotor_thrust": ("rotor_thrust_n", rotor_thrust_n),
+        "thrust_torque": ("thrust_torque", thrust_torque), "accelerometer": ("accelerometer", accelerometer),
+        "gyro": ("gyro", gyro), "true_wrench": ("true_wrench", true_wrench)}
     header = [T_COLUMN]
     blocks = [t[:, None]]
     for name in WRITE_ORDER:
-        a = given[name]
+        arg, a = given[name]
         if a is None:
             continue
         if name == "rotor_thrust":
-            arr = _as_2d("rotor_thrust_n", a, n, None)
+            arr = _as_2d(arg, a, n, None)
             header.extend(rotor_columns(arr.shape[1]))
         else:
-            arr = _as_2d(name, a, n, len(CSV_GROUPS[name]))
+            arr = _as_2d(arg, a, n, len(CSV_GROUPS[name]))
             header.extend(CSV_GROUPS[name])
         blocks.append(arr)
     table = np.concatenate(blocks, axis=1)

@@ -34,6 +34,8 @@ and the stretches where its position is flagged invalid.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -93,11 +95,16 @@ class _Topic:
         return out
 
 
-def _load(path: str, ulog_class: Callable[..., Any]) -> Any:
+def _load(path: str, ulog_class: Callable[..., Any]) -> tuple[Any, str]:
+    """The parsed ULog and the first line pyulog printed (it reports damage on stdout)."""
+    printed = io.StringIO()
     try:
-        return ulog_class(path, list(TOPICS))
+        with contextlib.redirect_stdout(printed):
+            ulog = ulog_class(path, list(TOPICS))
     except Exception as exc:  # pyulog raises assorted errors on a damaged file
         raise LogError(f"{path}: cannot parse the ULog: {exc}") from None
+    lines = [ln.strip() for ln in printed.getvalue().splitlines() if ln.strip()]
+    return ulog, lines[0] if lines else ""
 
 
 def _flag_notes(topic: _Topic, origin_us: int) -> list[str]:
@@ -129,7 +136,8 @@ def read_ulog(path: str | Path) -> FlightLog:
     head = read_bytes(path)[: len(ULOG_MAGIC)]
     if head != ULOG_MAGIC:
         raise LogError(f"{path}: not a ULog (the file does not start with the ULog magic bytes)")
-    ulog = _load(path, ulog_class)
+    ulog, complaint = _load(path, ulog_class)
+    damaged = bool(getattr(ulog, "file_corruption", False))
     found: dict[str, _Topic] = {}
     others: dict[str, int] = {}
     for d in ulog.data_list:
@@ -141,15 +149,16 @@ def read_ulog(path: str | Path) -> FlightLog:
             others[d.name] = others.get(d.name, 0) + 1
     for name in REQUIRED_TOPICS:
         if name not in found:
-            raise LogError(f"{path}: missing topic {name!r}")
+            why = f" (pyulog reports the file damaged: {complaint or 'file corruption'})" if damaged else ""
+            raise LogError(f"{path}: missing topic {name!r}{why}")
     params = {k: float(v) for k, v in ulog.initial_parameters.items()}
     notes: list[str] = [f"{name} has {n} more instance(s); instance 0 is read" for name, n in others.items()]
     changed = sorted({name for _, name, _ in ulog.changed_parameters
                       if name.startswith("CA_") or name.startswith("MPC_THR")})
     if changed:
         notes.append(f"parameters changed during the log (initial values kept): {', '.join(changed)}")
-    if getattr(ulog, "file_corruption", False):
-        notes.append("pyulog reports a corrupt stretch in the file (messages skipped)")
+    if damaged:
+        notes.append(f"pyulog reports a damaged stretch in the file (messages skipped): {complaint}")
 
     att, lpos = found["vehicle_attitude"], found["vehicle_local_position"]
     rate, motors = found["vehicle_angular_velocity"], found["actuator_motors"]
@@ -232,6 +241,7 @@ def read_ulog(path: str | Path) -> FlightLog:
     info = ulog.msg_info_dict
     metadata = {k: str(info[k]) for k in ("ver_hw", "ver_sw", "sys_name") if k in info}
     metadata["start_timestamp_us"] = str(ulog.start_timestamp)
+    metadata["time_origin_boot_us"] = str(origin_us)
     return FlightLog(path=path, format="ulog", streams=streams, parameters=params,
                      time_origin=f"the earliest sample of the streams read, {origin_us} us on PX4's boot clock "
                                  f"({(origin_us - ulog.start_timestamp) / 1e6:+.3f} s from the log's start)",

@@ -1,0 +1,176 @@
+"""The qukf flight-log CSV: an exact round trip, NaN as "no sample", and every bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from qukf.logs import CSV_GROUPS, LogError, read_log, rotor_columns, write_csv
+from qukf.logs.csvlog import T_COLUMN
+
+EXAMPLE = REPO / "examples" / "flight-example.csv"
+EXAMPLE_MAX_BYTES = 100_000
+N = 40
+
+
+def _arrays(rng: np.random.Generator, n: int = N) -> dict[str, np.ndarray]:
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return {
+        "t_s": np.cumsum(np.r_[0.0, rng.uniform(0.001, 0.02, n - 1)]),
+        "q_wb": q,
+        "r_w": rng.normal(size=(n, 3)),
+        "omega_b": rng.normal(size=(n, 3)),
+        "v_w": rng.normal(size=(n, 3)),
+        "rotor_thrust_n": rng.uniform(0.0, 9.0, size=(n, 8)),
+        "thrust_torque": rng.normal(size=(n, 4)),
+        "accelerometer": rng.normal(size=(n, 3)),
+        "gyro": rng.normal(size=(n, 3)),
+        "true_wrench": rng.normal(size=(n, 6)),
+    }
+
+
+STREAM_OF = {"q_wb": "attitude", "r_w": "position", "omega_b": "rate", "v_w": "velocity",
+             "rotor_thrust_n": "rotor_thrust", "thrust_torque": "thrust_torque",
+             "accelerometer": "accelerometer", "gyro": "gyro", "true_wrench": "true_wrench"}
+
+
+def test_the_csv_round_trips_exactly(tmp_path: Path, rng: np.random.Generator) -> None:
+    a = _arrays(rng)
+    a["r_w"][3, 1] = np.nan  # no position sample in row 3
+    a["accelerometer"][5:8] = np.nan
+    a["q_wb"][10] = np.nan
+    path = tmp_path / "flight.csv"
+    write_csv(path, **a)
+    log = read_log(path)
+    assert log.format == "csv" and log.truncated_lines == 0
+    np.testing.assert_array_equal(log["rate"].t, a["t_s"])
+    for key, name in STREAM_OF.items():
+        np.testing.assert_array_equal(log[name].values, a[key], err_msg=name)  # NaN == NaN here
+        assert np.all(log[name].fresh)
+    assert log.counts["position"].nan == 1 and log.counts["accelerometer"].nan == 3
+    assert log.counts["attitude"].nan == 1 and log.counts["rate"].nan == 0
+    assert log["rotor_thrust"].columns == rotor_columns(8)
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[0] == T_COLUMN and header[1:5] == list(CSV_GROUPS["attitude"])
+
+
+def test_the_optional_columns_may_be_left_out(tmp_path: Path, rng: np.random.Generator) -> None:
+    a = _arrays(rng)
+    path = tmp_path / "flight.csv"
+    write_csv(path, a["t_s"], a["q_wb"], a["r_w"], a["omega_b"], thrust_torque=a["thrust_torque"])
+    log = read_log(path)
+    assert set(log.streams) == {"attitude", "position", "rate", "thrust_torque"}
+
+
+def test_significant_digits_round_every_number(tmp_path: Path, rng: np.random.Generator) -> None:
+    a = _arrays(rng, 5)
+    path = tmp_path / "flight.csv"
+    write_csv(path, **a, significant_digits=6)
+    log = read_log(path)
+    rounded = np.array([float(f"{x:.6g}") for x in a["r_w"].ravel()]).reshape(a["r_w"].shape)
+    np.testing.assert_array_equal(log["position"].values, rounded)
+    assert not np.array_equal(log["position"].values, a["r_w"])
+
+
+def test_a_time_origin_other_than_zero_is_subtracted_and_noted(tmp_path: Path, rng: np.random.Generator) -> None:
+    a = _arrays(rng, 5)
+    a["t_s"] = a["t_s"] + 100.0
+    path = tmp_path / "flight.csv"
+    write_csv(path, **a)
+    log = read_log(path)
+    np.testing.assert_array_equal(log["rate"].t, a["t_s"] - 100.0)
+    assert any("first row's t_s is 100.0" in n for n in log.notes)
+
+
+def test_an_empty_cell_is_no_sample_of_that_sensor(tmp_path: Path) -> None:
+    path = tmp_path / "flight.csv"
+    path.write_text("t_s,q_wb_w,q_wb_x,q_wb_y,q_wb_z,r_w_x_m,r_w_y_m,r_w_z_m,omega_b_x_rad_s,omega_b_y_rad_s,"
+                    "omega_b_z_rad_s,T1_n\n"
+                    "0,1,0,0,0,1,2,3,0.1,0.2,0.3,5\n"
+                    "0.01,1,0,0,0,,2,3,0.1,0.2,0.3,5\n"
+                    "0.02,1,0,0,0,1,2,3,nan,0.2,0.3,5\n")
+    log = read_log(path)
+    np.testing.assert_array_equal(log["position"].valid, [True, False, True])
+    np.testing.assert_array_equal(log["rate"].valid, [True, True, False])
+    assert log["position"].values[1, 1] == 2.0
+
+
+def test_the_writer_checks_its_arrays_and_writes_nothing_on_error(tmp_path: Path, rng: np.random.Generator) -> None:
+    a = _arrays(rng, 5)
+    path = tmp_path / "flight.csv"
+    with pytest.raises(LogError, match=r"r_w must have shape \(5, 3\)"):
+        write_csv(path, a["t_s"], a["q_wb"], a["r_w"][:, :2], a["omega_b"], thrust_torque=a["thrust_torque"])
+    with pytest.raises(LogError, match="give rotor_thrust_n or thrust_torque"):
+        write_csv(path, a["t_s"], a["q_wb"], a["r_w"], a["omega_b"])
+    with pytest.raises(LogError, match="t_s goes backwards at row 2"):
+        write_csv(path, a["t_s"][[0, 2, 1, 3, 4]], a["q_wb"], a["r_w"], a["omega_b"], thrust_torque=a["thrust_torque"])
+    assert list(tmp_path.iterdir()) == []
+
+
+def _csv(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "flight.csv"
+    path.write_text(text)
+    return path
+
+
+HEADER = "t_s,q_wb_w,q_wb_x,q_wb_y,q_wb_z,r_w_x_m,r_w_y_m,r_w_z_m,omega_b_x_rad_s,omega_b_y_rad_s,omega_b_z_rad_s,T1_n"
+ROW = ",1,0,0,0,1,2,3,0.1,0.2,0.3,5"
+
+
+def test_a_missing_column_is_named(tmp_path: Path) -> None:
+    text = HEADER.replace(",omega_b_y_rad_s", "") + "\n" + "0" + ROW.replace(",0.2", "", 1) + "\n"
+    with pytest.raises(LogError, match=r"missing column 'omega_b_y_rad_s'"):
+        read_log(_csv(tmp_path, text))
+    with pytest.raises(LogError, match=r"missing column 'T1_n' or 'thrust_b_z_n'"):
+        read_log(_csv(tmp_path, HEADER.replace(",T1_n", "") + "\n"), format="csv")
+    with pytest.raises(LogError, match=r"missing column 'T2_n'"):
+        read_log(_csv(tmp_path, HEADER + ",T3_n\n0" + ROW + ",5\n"))
+    with pytest.raises(LogError, match=r"missing column 't_s'"):
+        read_log(_csv(tmp_path, "time," + HEADER[4:] + "\n"), format="csv")
+
+
+def test_an_unknown_or_repeated_column_is_named(tmp_path: Path) -> None:
+    with pytest.raises(LogError, match=r"unknown column 'v_w_x_ms'"):
+        read_log(_csv(tmp_path, HEADER + ",v_w_x_ms\n0" + ROW + ",1\n"))
+    with pytest.raises(LogError, match=r"column 'T1_n' appears twice"):
+        read_log(_csv(tmp_path, HEADER + ",T1_n\n0" + ROW + ",1\n"))
+
+
+def test_a_truncated_last_line_is_skipped_and_counted(tmp_path: Path) -> None:
+    text = HEADER + "\n0" + ROW + "\n0.01" + ROW + "\n0.02,1,0,0"
+    log = read_log(_csv(tmp_path, text))
+    assert log.truncated_lines == 1 and log["position"].n == 2
+
+
+def test_time_going_backwards_names_the_line(tmp_path: Path) -> None:
+    text = HEADER + "\n0" + ROW + "\n0.02" + ROW + "\n0.01" + ROW + "\n"
+    with pytest.raises(LogError, match=r"line 4: time goes backwards"):
+        read_log(_csv(tmp_path, text))
+
+
+def test_bad_rows_name_their_line(tmp_path: Path) -> None:
+    with pytest.raises(LogError, match=r"line 2: 11 cells, the header has 12"):
+        read_log(_csv(tmp_path, HEADER + "\n0,1,0,0,0,1,2,3,0.1,0.2,0.3\n0.01" + ROW + "\n"))
+    with pytest.raises(LogError, match=r"line 3: column 'r_w_y_m': not a number: 'two'"):
+        read_log(_csv(tmp_path, HEADER + "\n0" + ROW + "\n0.01" + ROW.replace(",2,", ",two,") + "\n"))
+    with pytest.raises(LogError, match=r"line 3: t_s is empty"):
+        read_log(_csv(tmp_path, HEADER + "\n0" + ROW + "\n" + ROW + "\n"))
+
+
+def test_a_quaternion_far_from_unit_is_no_sample(tmp_path: Path) -> None:
+    log = read_log(_csv(tmp_path, HEADER + "\n0" + ROW + "\n0.01" + ROW.replace(",1,", ",2,", 1) + "\n"))
+    np.testing.assert_array_equal(log["attitude"].valid, [True, False])
+
+
+def test_the_example_file_reads_and_is_small() -> None:
+    assert EXAMPLE.stat().st_size < EXAMPLE_MAX_BYTES
+    log = read_log(EXAMPLE)
+    assert {"attitude", "position", "rate", "rotor_thrust", "thrust_torque", "true_wrench"} <= set(log.streams)
+    assert all(s.nan_count == 0 for s in log.streams.values())
+    assert log["rate"].rate_hz() == pytest.approx(100.0, rel=1e-3)  # the simulation's 10 ms step
+    assert np.max(log["true_wrench"].values[:, 0]) > 1.9  # the first push (2 N forward) is in it
+    assert np.all(log["thrust_torque"].values[:, 0] > 0.0)  # thrust along body +z
