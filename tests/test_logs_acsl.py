@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
-from qukf.logs import LogError, acsl_x8_geometry, acsl_x8_mixer_frd, read_log
+from qukf.logs import LogError, acsl_x8_geometry, acsl_x8_mixer_frd, body_wrench_from_thrust_torque, read_log
 from qukf.logs.acsl import (
     CTRL_INITIAL,
     CTRL_POS,
@@ -308,8 +308,7 @@ def test_the_motor_thrusts_reproduce_u1_to_u4_through_the_x8_geometry_to_the_pri
         log = read_log(path)
         w = acsl_x8_geometry().wrench(log["rotor_thrust"].values)
         tt = log["thrust_torque"].values
-        np.testing.assert_allclose(w[:, [2, 3, 4, 5]], tt, rtol=0, atol=float(np.max(bound)) * slack)
-        np.testing.assert_array_equal(w[:, :2], 0.0)
+        np.testing.assert_allclose(w, body_wrench_from_thrust_torque(tt), rtol=0, atol=float(np.max(bound)) * slack)
 
 
 def test_the_nominal_flights_mean_thrust_in_the_air_is_the_readmes_26_4_n_against_m_g_18_8_n() -> None:

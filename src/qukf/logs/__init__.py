@@ -32,6 +32,7 @@ from qukf.logs.geometry import (
     acsl_x8_geometry,
     acsl_x8_inertia_flu,
     acsl_x8_mixer_frd,
+    body_wrench_from_thrust_torque,
     px4_rotor_geometry,
 )
 from qukf.logs.reader import detect_format, read_log
@@ -54,6 +55,7 @@ __all__ = [
     "acsl_x8_geometry",
     "acsl_x8_inertia_flu",
     "acsl_x8_mixer_frd",
+    "body_wrench_from_thrust_torque",
     "detect_format",
     "ned_frd_quaternions_to_ours",
     "ned_frd_vectors_to_ours",

@@ -110,6 +110,18 @@ class RotorGeometry:
         return out
 
 
+def body_wrench_from_thrust_torque(thrust_torque: ArrayLike) -> Array:
+    """THE 4 -> 6 INPUT CONVERSION. (..., 4) ``[F_th, Mx, My, Mz]`` (total thrust along body +z
+    in N, torques in N m, body FLU: the ``thrust_torque`` stream) -> (..., 6) ``[F_b, M_b]`` =
+    ``[0, 0, F_th, Mx, My, Mz]``, the estimators' generalised input."""
+    tt = np.asarray(thrust_torque, dtype=np.float64)
+    if tt.shape[-1:] != (4,):
+        raise ValueError(f"thrust_torque must have shape (..., 4), got {tt.shape}")
+    out = np.zeros(tt.shape[:-1] + (6,))
+    out[..., 2:] = tt
+    return out
+
+
 # --- The ACSL X8 (facts from ../shared/data/acsl-x8/README.md and the flight stack's mixer) ---
 ACSL_X8_LX_M = 0.0881269  # motor arm offset along x (m)
 ACSL_X8_LY_M = 0.1083450  # motor arm offset along y (m)
