@@ -32,8 +32,8 @@ come from the motion capture at its own time stamps (``Mocap Quaternion``, ``Moc
 about 350 rows/s of which about 100/s are new poses; repeats are not fresh; a row with an
 all-zero pose, written when the tracking is lost, becomes NaN); the odometry's own become
 ``attitude_odometry`` and ``position_odometry``. Velocity and rate stay the controller's: the
-mocap's angular velocity and velocity are zero on about 78 % of its rows and spike to hundreds
-of rad/s on the others.
+mocap's angular velocity and velocity are zero on three rows in four and spike to hundreds of
+rad/s on the others.
 
 Time: the controller log's ``Initial timestamp`` (unix microseconds, the same on every row) is
 the instant its ``Current time [s]`` counts from; the mocap log's ``Mocap timestamp`` is the
@@ -360,7 +360,10 @@ def read_acsl(path: str | Path, mocap: str | Path | None = None) -> FlightLog:
             notes.extend(_jump_notes(streams[name], POSITION_JUMP_M))
     ref_us = parts[0].ref_us
     origin_us = None if ref_us is None else ref_us + round(float(origin) * 1e6)
-    what = "the mocap log's first row" if _is_mocap(table) else "the earliest row of the controller and mocap logs"
+    if _is_mocap(table):
+        what = "the mocap log's first row"
+    else:
+        what = "the earliest row of the controller and mocap logs" if len(parts) > 1 else "the controller log's first row"
     metadata = {"tag": table.tag}
     if parts[0].vehicle is not None:
         metadata["vehicle"] = parts[0].vehicle

@@ -36,7 +36,7 @@ def ned_frd_vectors_to_ours(v: ArrayLike) -> Array:
     out = np.asarray(v, dtype=np.float64)
     if out.shape[-1:] != (3,):
         raise ValueError(f"vectors must have shape (..., 3), got {out.shape}")
-    return out * _FLIP_VEC
+    return out * _FLIP_VEC + 0.0  # + 0.0: a flipped 0 reads 0, not -0
 
 
 def ned_frd_quaternions_to_ours(q: ArrayLike) -> Array:
@@ -46,7 +46,7 @@ def ned_frd_quaternions_to_ours(q: ArrayLike) -> Array:
     out = np.asarray(q, dtype=np.float64)
     if out.shape[-1:] != (4,):
         raise ValueError(f"quaternions must have shape (..., 4), got {out.shape}")
-    return out * _FLIP_QUAT
+    return out * _FLIP_QUAT + 0.0
 
 
 def quaternion_norm_bad(q: Array) -> Array:
