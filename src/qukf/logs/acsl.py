@@ -363,7 +363,8 @@ def read_acsl(path: str | Path, mocap: str | Path | None = None) -> FlightLog:
     if _is_mocap(table):
         what = "the mocap log's first row"
     else:
-        what = "the earliest row of the controller and mocap logs" if len(parts) > 1 else "the controller log's first row"
+        what = ("the earliest row of the controller and mocap logs" if len(parts) > 1
+                else "the controller log's first row")
     metadata = {"tag": table.tag}
     if parts[0].vehicle is not None:
         metadata["vehicle"] = parts[0].vehicle
