@@ -235,16 +235,22 @@ class ImuSamples:
     spec: ImuSpec
 
 
-def imu_substeps(spec: ImuSpec, fine: FineTruth) -> int:
-    """Plant substeps per IMU sample; the IMU grid must fall on the substeps and on the samples."""
-    sub_rate = 1.0 / fine.h
+def substeps_per_sample(spec: ImuSpec, h: float, n_sub: int) -> int:
+    """Plant substeps (of ``h`` s, ``n_sub`` per sample) per IMU sample; the IMU grid must fall
+    on the substeps and on the 100 Hz samples, else :class:`ConfigError` naming the rate."""
+    sub_rate = 1.0 / h
     s = sub_rate / spec.rate_hz
     s_int = round(s)
-    if s_int < 1 or abs(s - s_int) > RATE_RTOL * s or fine.n_sub % s_int:
-        allowed = ", ".join(f"{sub_rate / d:g}" for d in range(1, fine.n_sub + 1) if fine.n_sub % d == 0)
+    if s_int < 1 or abs(s - s_int) > RATE_RTOL * s or n_sub % s_int:
+        allowed = ", ".join(f"{sub_rate / d:g}" for d in range(1, n_sub + 1) if n_sub % d == 0)
         raise ConfigError(f"imu.rate_hz: {spec.rate_hz:g} Hz does not divide the plant's {sub_rate:g} Hz substeps "
-                          f"into the {1.0 / (fine.h * fine.n_sub):g} Hz samples (choose from: {allowed})")
+                          f"into its {1.0 / (h * n_sub):g} Hz samples (choose from: {allowed})")
     return s_int
+
+
+def imu_substeps(spec: ImuSpec, fine: FineTruth) -> int:
+    """:func:`substeps_per_sample` for the replayed truth ``fine``."""
+    return substeps_per_sample(spec, fine.h, fine.n_sub)
 
 
 def _imu_nodes(fine: FineTruth, s: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -560,6 +566,10 @@ def run_bound(config: RunConfig, scenario: Scenario, sensors: str = "paper", imu
     :func:`build_channels`.
     """
     check_sensors(sensors)
+    if sensors == "paper+imu":  # a bad rate is refused before the simulation
+        spec = imu_samples.spec if imu_samples is not None else (imu_spec or ImuSpec())
+        plant = config.plant
+        substeps_per_sample(spec, plant.sample_time_s / plant.rk4_substeps, plant.rk4_substeps)
     t0 = time.perf_counter()
     if result is None:
         result, _ = run_scenario(config, scenario, in_loop=DEFAULT_IN_LOOP, progress=False)
