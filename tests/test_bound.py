@@ -278,10 +278,12 @@ def test_cli_writes_the_json_and_the_figure(tmp_path: Path, capsys: pytest.Captu
     assert rc == 0
     s = json.loads((out / "bound-paper+imu.json").read_text())
     assert s["sensors"] == "paper+imu" and s["seed"] == 4 and s["imu"]["rate_hz"] == 1000.0
+    assert s["estimators_saw_imu"] is False
     assert set(s["axes"]["Fx"]["estimators"]) == {"qukf-coupled", "qukf-paper", "ekf-coupled", "ekf-paper"}
     assert (out / "bound-paper+imu.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
     printed = capsys.readouterr().out
     assert "| Fz (N) |" in printed and "bound-paper+imu.json" in printed
+    assert "note: the estimators of this run had no IMU" in printed
     assert sorted(p.name for p in out.iterdir()) == ["bound-paper+imu.json", "bound-paper+imu.png"]
 
 

@@ -144,6 +144,12 @@ def body_input(u_applied: Array) -> Array:
     return out
 
 
+def estimators_saw_imu(result: SimResult) -> bool:
+    """Whether the run's estimators had IMU samples: today's simulator records none (the lead's
+    IMU will add them; this is the one place to say where they are)."""
+    return getattr(result, "imu", None) is not None
+
+
 def true_states(result: SimResult) -> Array:
     """The plant's state ``[q_wb, r_w, v_w, omega_b]`` (N, 13) at every sample of a run."""
     return np.concatenate([result.q_true, result.r_true, result.v_true, result.omega_true], axis=1)
@@ -626,6 +632,7 @@ def summarise(scores: Mapping[str, ChannelScores], est: Mapping[str, Mapping[str
         "version": qukf.__version__,
         "in_loop": result.in_loop,
         "goal_ratio": GOAL_RATIO,
+        "estimators_saw_imu": estimators_saw_imu(result),
         "duration_s": float(result.t.shape[0] * config.plant.sample_time_s),
         "sample_time_s": config.plant.sample_time_s,
         "sensor_variances": dataclasses.asdict(config.sensors),
@@ -692,6 +699,11 @@ def table_text(summary: Mapping[str, Any]) -> str:
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
     lines.append(f"* : above the goal of {summary['goal_ratio']:g} x the causal reference")
+    if summary["sensors"] == "paper+imu":
+        if not summary["estimators_saw_imu"]:
+            lines.append("note: the estimators of this run had no IMU (the simulator records none yet): their ratios "
+                         "to the paper+imu reference show what the accelerometer could give, not the goal")
+        lines.append("note: Mz is the same as for the paper sensors (no gyroscope is modelled)")
     edges = [a for a, v in axes.items() if v["best_q_at_edge"]]
     if edges:
         lines.append(f"warning: the best q lies at an end of the grid for {', '.join(edges)}: widen the grid")
