@@ -83,10 +83,16 @@ def _add_vehicles(sub: Any) -> None:
     p.add_argument("vehicle", nargs="?", help="a preset name or a vehicle file (TOML) to show")
 
 
+def _add_bound(sub: Any) -> None:
+    from qukf.experiments import bound
+
+    bound.add_parser(sub, DEFAULT_OUT)
+
+
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
                                              "consistency": _add_consistency, "bench": _add_bench,
-                                             "vehicles": _add_vehicles}
+                                             "vehicles": _add_vehicles, "bound": _add_bound}
 
 
 def _parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -198,9 +204,15 @@ def _cmd_vehicles(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bound(args: argparse.Namespace) -> int:
+    from qukf.experiments import bound
+
+    return bound.command(args)
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
                                                               "consistency": _cmd_consistency, "bench": _cmd_bench,
-                                                              "vehicles": _cmd_vehicles}
+                                                              "vehicles": _cmd_vehicles, "bound": _cmd_bound}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:
