@@ -49,6 +49,11 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where}: must be a table, got {type(value).__name__}")
         return from_mapping(tp, value, where)
+    if origin in (dict, Mapping):
+        key_type, value_type = typing.get_args(tp)
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}: must be a table, got {type(value).__name__}")
+        return {_convert(key_type, k, where): _convert(value_type, v, f"{where}.{k}") for k, v in value.items()}
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, list | tuple):
@@ -120,6 +125,8 @@ def to_mapping(obj: Any) -> dict[str, Any]:
                     if getattr(v, f.name) is not None}
         if isinstance(v, tuple | list):
             return [conv(x) for x in v]
+        if isinstance(v, Mapping):
+            return {k: conv(x) for k, x in v.items()}
         return v
 
     out = conv(obj)

@@ -20,12 +20,15 @@ from numpy.typing import ArrayLike, NDArray
 
 import qukf
 from qukf.configio import ConfigError, load_toml, to_mapping
-from qukf.estimators import ESTIMATOR_NAMES, WrenchEstimator, initial_state_from_measurement, make_estimator
+from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator
 from qukf.experiments import metrics as mx
 from qukf.experiments.report import convergence_markdown, table_iii_markdown
+from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.sensors import SensorSet, units_of
 from qukf.sim.config import PlantConfig, SimConfig
-from qukf.sim.loop import Estimator, SimResult, TruthEstimator, simulate
+from qukf.sim.loop import Estimator as LoopEstimator
+from qukf.sim.loop import SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario, load_scenario
 
 Array = NDArray[np.float64]
@@ -52,38 +55,49 @@ def model_params(plant: PlantConfig) -> ModelParams:
                        g=plant.gravity_m_s2, T=plant.sample_time_s)
 
 
+def body_input(u: ArrayLike) -> Array:
+    """The estimators' input ``[F_b (3), M_b (3)]`` (6,) from the simulation's ``[F_th, U_tau]`` (4,):
+    ``F_b = [0, 0, F_th]``. (The simulation's rotors all push along body z.)"""
+    ua = np.asarray(u, dtype=np.float64)
+    out = np.zeros(6)
+    out[2:6] = ua
+    return out
+
+
 class InitFromFirstMeasurement:
     """An estimator that starts from its first measurement.
 
-    The first ``update(y)`` builds the filter at ``[q, r, 0, omega, 0]`` from ``y`` (with the
-    configured ``P0``) instead of correcting; every later call goes to the filter.
+    The first ``update_all(y)`` builds the filter at the physical state of ``y``
+    (:func:`~qukf.estimators.initial_state`: the measured blocks from ``y``, velocity and wrench
+    zero) with the configured ``P0`` instead of correcting; every later call goes to the filter.
     """
 
-    def __init__(self, name: str, factory: Callable[[Array], WrenchEstimator]) -> None:
+    def __init__(self, name: str, sensors: SensorSet, factory: Callable[[Array], Estimator]) -> None:
         self.name = name
+        self._sensors = sensors
         self._factory = factory
-        self.filter: WrenchEstimator | None = None
+        self.filter: Estimator | None = None
 
     def predict(self, u: ArrayLike) -> None:
         if self.filter is not None:
-            self.filter.predict(u)
+            self.filter.predict(body_input(u))
 
-    def update(self, y: ArrayLike) -> None:
+    def update_all(self, y: ArrayLike) -> None:
         if self.filter is None:
-            self.filter = self._factory(initial_state_from_measurement(y))
+            self.filter = self._factory(initial_state(self._sensors, y))
         else:
-            self.filter.update(y)
+            self.filter.update_all(y)
 
-    def _get(self) -> WrenchEstimator:
+    def _get(self) -> Estimator:
         if self.filter is None:
             raise RuntimeError(f"{self.name}: no measurement yet")
         return self.filter
 
     def step(self, u: ArrayLike, y: ArrayLike) -> None:
         if self.filter is None:  # nothing to predict yet
-            self.update(y)
+            self.update_all(y)
         else:
-            self.filter.step(u, y)
+            self.filter.step(body_input(u), y)
 
     def estimate_into(self, out: Array) -> None:
         self._get().estimate_into(out)
@@ -95,14 +109,17 @@ class InitFromFirstMeasurement:
     wrench = property(lambda self: self._get().wrench)
 
 
-def make_run_estimator(name: str, config: RunConfig) -> Estimator:
+def make_run_estimator(name: str, config: RunConfig) -> LoopEstimator:
     """The estimator ``name`` (``truth`` or one of :data:`ESTIMATOR_NAMES`) for a run."""
     if name == "truth":
         return TruthEstimator(config)
     if name not in ESTIMATOR_NAMES:
         raise ConfigError(f"in_loop: unknown estimator {name!r} (choose from: truth, {', '.join(ESTIMATOR_NAMES)})")
     params = model_params(config.plant)
-    return InitFromFirstMeasurement(name, lambda x0: make_estimator(name, params, config.estimator, x0))
+    set_name = config.sensors.set
+    return InitFromFirstMeasurement(
+        name, SensorSet(units_of(set_name), PHYSICAL),
+        lambda x0: make_estimator(name, params, config.estimator, x0, sensors=set_name))
 
 
 RUN_ESTIMATORS = ("truth", *ESTIMATOR_NAMES)

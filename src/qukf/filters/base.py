@@ -11,6 +11,11 @@ base class does the rest once, the same way for both:
   ``y`` (``None``) means prediction only;
 * it counts covariance repairs, rejected groups and skipped samples.
 
+A filter may have several measurement models (:class:`Measurement`: a sensor set with its own
+noise, groups, gates, buffers and counts; the first is the constructor's). An estimator fusing
+sensors that arrive at different rates keeps one per combination it sees, so that each update
+evaluates only the sensors that have a sample.
+
 The hot path is lean: each ``predict``, ``update`` or ``step`` (both at once) is one compiled
 call (a "checked" step: the per-sample checks of :mod:`qukf.filters.checks`, the step, the
 gate counts) whose status is turned into errors and counts here; the step writes into a
@@ -48,31 +53,6 @@ class NonFiniteInputError(FilterInputError):
     A subclass of :class:`FilterInputError`, so that a caller with its own policy for such
     samples (drop the bad groups, hold the last input) can catch just this case.
     """
-
-
-# Model-bound steps (see qukf.estimators.steps): each functional (predict, update) pair, and
-# each in-place triple itself, maps to its in-place (predict, update, step) triple.
-_BOUND_STEPS: dict[tuple[Any, ...], tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]] = {}
-
-
-def register_bound_steps(functional: tuple[Callable[..., Any], Callable[..., Any]],
-                         inplace: tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]) -> None:
-    """Declare ``inplace = (predict_into, update_into, step_into)`` the workspace form of the
-    model-bound steps ``functional = (predict, update)``; a filter given either as
-    ``bound_steps`` then runs ``inplace``. They must compute what the generic steps compute."""
-    triple = (inplace[0], inplace[1], inplace[2])
-    _BOUND_STEPS[(functional[0], functional[1])] = triple
-    _BOUND_STEPS[triple] = triple
-
-
-def inplace_bound_steps(bound: Sequence[Callable[..., Any]]) -> tuple[Callable[..., Any], Callable[..., Any],
-                                                                       Callable[..., Any]]:
-    """The registered in-place triple of ``bound_steps`` (a ``TypeError`` if there is none)."""
-    try:
-        return _BOUND_STEPS[tuple(bound)]
-    except (KeyError, TypeError):
-        raise TypeError("bound_steps must be a (predict, update) pair registered with "
-                        "qukf.filters.base.register_bound_steps") from None
 
 
 def checked_matrix(a: ArrayLike, name: str, n: int | None) -> Array:
@@ -125,8 +105,95 @@ def _assign(buffer: Array, value: ArrayLike, name: str) -> None:
     buffer[...] = v
 
 
+def _groups_and_gates(R: Array, nqy: int, groups: ArrayLike | None,
+                      gates: ArrayLike | None) -> tuple[NDArray[np.int64], Array]:
+    """Checked groups (my,) and gates (G,) of a measurement with noise ``R`` (my, my)."""
+    my = R.shape[0]
+    g = np.zeros(my, dtype=np.int64) if groups is None else np.array(groups, dtype=np.int64)
+    if g.shape != (my,) or (my and (g.min() < 0)):
+        raise FilterInputError(f"groups must be {my} non-negative ints, one per residual dimension, got {g}")
+    n_groups = int(g.max()) + 1 if my else 0
+    if my and set(np.unique(g)) != set(range(n_groups)):
+        raise FilterInputError(f"groups must number the groups 0..G-1 without gaps, got {g}")
+    for b in range(nqy):
+        if len(set(g[3 * b : 3 * b + 3])) != 1:
+            raise FilterInputError(f"groups: the 3 residual dimensions of quaternion block {b} must share a group")
+    gt = np.full(n_groups, np.inf) if gates is None else np.array(gates, dtype=np.float64)
+    if gt.shape != (n_groups,) or np.any(np.isnan(gt)) or np.any(gt <= 0):
+        raise FilterInputError(f"gates must be {n_groups} positive thresholds (inf: no gate), got {gt}")
+    return g, gt
+
+
+class Measurement:
+    """One measurement model of a filter: what it measures, its noise, groups and gates, the
+    buffers its updates write and the counts of its gates.
+
+    Built by the filters (:meth:`ManifoldFilter.add_measurement`), never directly. Attributes:
+    ``R`` (my, my), ``nqy`` leading quaternion blocks of ``y`` (ny = my + nqy numbers),
+    ``groups`` (my,) the group of each residual dimension, ``gates`` (G,) NIS thresholds,
+    ``rejected`` and ``consecutive_rejections`` (G,) gate counts (views into the filter's
+    integer buffer: modify them in place), and the binding of the measurement function: ``h``
+    with ``h_args`` (an in-place function ``h(x, args, out)``), or ``sensors`` (the record of a
+    registered sensor set, :mod:`qukf.dispatch`).
+    """
+
+    def __init__(self, R: Array, nqy: int, groups: NDArray[np.int64], gates: Array,
+                 h: Callable[..., Any] | None, h_args: Array, sensors: np.ndarray | None) -> None:
+        self.R, self.nqy = R, nqy
+        self.my = R.shape[0]
+        self.ny = self.my + nqy
+        self.n_groups = gates.shape[0]
+        self._groups0, self._gates0 = groups, gates
+        self.h, self.h_args, self.sensors = h, h_args, sensors
+        self.all_present = np.ones(self.n_groups, dtype=np.bool_)
+        self.updated = False
+
+    def bind(self, ws: Any, iws: NDArray[np.int64], gates: Array, y_work: Array, nu: Array, nis: Array,
+             S: Array) -> None:
+        """Take the buffers made by the filter: views into the workspace ``ws`` of this
+        measurement (the gates, the checked measurement and the last update's innovation, NIS
+        and ``S``) and into its integer buffer ``iws`` (groups, acceptances, gate counts)."""
+        self.ws, self.iws = ws, iws
+        self.groups, self.y_group, self._accepted, self.rejected, self.consecutive_rejections = int_views(
+            iws, self.my, self.ny, self.n_groups)
+        self.gates, self.y_work, self._nu, self._nis, self._S = gates, y_work, nu, nis, S
+
+    @property
+    def innovation(self) -> Array | None:
+        """The last update's innovation ``y ⊖ y_hat`` (my,) (a copy), or None before the first."""
+        return self._nu.copy() if self.updated else None
+
+    @property
+    def S(self) -> Array | None:
+        """The last update's innovation covariance (my, my) (a copy), or None before the first."""
+        return self._S.copy() if self.updated else None
+
+    @property
+    def nis(self) -> Array:
+        """The last update's NIS per group (G,) (NaN for an absent group or before the first)."""
+        return self._nis.copy()
+
+    @property
+    def accepted(self) -> NDArray[np.bool_]:
+        """Which groups the last update used (G,)."""
+        return self._accepted == 1
+
+    def checked_y(self, y: ArrayLike, present: ArrayLike | None) -> tuple[Array, NDArray[np.bool_]]:
+        """``y`` as a float64 vector of the right length and ``present`` as (G,) bools."""
+        ya = np.asarray(y, dtype=np.float64)
+        if ya.ndim != 1 or ya.shape[0] != self.ny:
+            raise FilterInputError(f"y must have {self.ny} numbers to match R and y_quaternions, got shape {ya.shape}")
+        if present is None:
+            return ya, self.all_present
+        pres = np.array(present, dtype=np.bool_)
+        if pres.shape != (self.n_groups,):
+            raise FilterInputError(f"present must be {self.n_groups} booleans, one per group, got {pres}")
+        return ya, pres
+
+
 class ManifoldFilter:
-    """State, covariance, checks and counters of a filter on quaternion-block states.
+    """State, covariance, measurement models, checks and counters of a filter on
+    quaternion-block states.
 
     Parameters (keyword arguments of both :class:`~qukf.filters.ukf.UKF` and
     :class:`~qukf.filters.ekf.EKF`)
@@ -139,10 +206,18 @@ class ManifoldFilter:
         models, which would read a short ``u`` past its end.
     strict : if True (default), a non-finite ``u`` or ``y`` raises :class:`FilterInputError`;
         if False, such a sample is skipped (the step is not taken) and counted in ``skipped``.
+
+    ``R``, ``groups``, ``gates``, ``rejected``, ``consecutive_rejections``, ``innovation``,
+    ``S``, ``nis`` and ``accepted`` are those of the first measurement model; the others are
+    reached with :meth:`measurement`.
     """
 
     input_dim: int | None = None
     _compiled = False
+    # The compiled (or plain-Python) steps a filter calls: set by each filter class.
+    _predict: Callable[..., Any]
+    _update: Callable[..., Any]
+    _step: Callable[..., Any]
 
     @property
     def compiled(self) -> bool:
@@ -152,28 +227,16 @@ class ManifoldFilter:
         """
         return self._compiled
 
-
-    def _init_state(
-        self,
-        x0: ArrayLike,
-        P0: ArrayLike,
-        Q: ArrayLike,
-        R: ArrayLike,
-        x_quaternions: int,
-        y_quaternions: int,
-        groups: ArrayLike | None,
-        gates: ArrayLike | None,
-        strict: bool,
-    ) -> None:
-        nq, nqy = int(x_quaternions), int(y_quaternions)
-        if nq < 0 or nqy < 0:
-            raise FilterInputError("x_quaternions and y_quaternions must be >= 0")
+    def _init_state(self, x0: ArrayLike, P0: ArrayLike, Q: ArrayLike, x_quaternions: int, strict: bool) -> None:
+        nq = int(x_quaternions)
+        if nq < 0:
+            raise FilterInputError("x_quaternions must be >= 0")
         x = np.array(x0, dtype=np.float64)
         if x.ndim != 1 or x.shape[0] < 4 * nq:
             raise FilterInputError(f"x0 must be a flat array of at least {4 * nq} numbers, got shape {x.shape}")
         if not np.all(np.isfinite(x)):
             raise FilterInputError("x0 must be finite")
-        self.nq, self.nqy = nq, nqy
+        self.nq = nq
         n = x.shape[0] - nq
         # The state and covariance live in two pairs of buffers: a step writes its result into
         # the spare pair and the pairs swap, so that a step allocates nothing from Python (two
@@ -185,85 +248,119 @@ class ManifoldFilter:
         # Where step() keeps the predicted pair before its update.
         self._x_mid, self._P_mid = np.empty_like(self._x), np.empty_like(self._P)
         self.Q = checked_matrix(Q, "Q", n)
-        self.R = checked_matrix(R, "R", None)
-        my = self.R.shape[0]
-        g = np.zeros(my, dtype=np.int64) if groups is None else np.array(groups, dtype=np.int64)
-        if g.shape != (my,) or (my and (g.min() < 0)):
-            raise FilterInputError(f"groups must be {my} non-negative ints, one per residual dimension, got {g}")
-        n_groups = int(g.max()) + 1 if my else 0
-        if my and set(np.unique(g)) != set(range(n_groups)):
-            raise FilterInputError(f"groups must number the groups 0..G-1 without gaps, got {g}")
-        for b in range(nqy):
-            if len(set(g[3 * b : 3 * b + 3])) != 1:
-                raise FilterInputError(f"groups: the 3 residual dimensions of quaternion block {b} must share a group")
-        gt = np.full(n_groups, np.inf) if gates is None else np.array(gates, dtype=np.float64)
-        if gt.shape != (n_groups,) or np.any(np.isnan(gt)) or np.any(gt <= 0):
-            raise FilterInputError(f"gates must be {n_groups} positive thresholds (inf: no gate), got {gt}")
-        self.groups, self.gates, self.strict = g, gt, bool(strict)
-        self.n_groups = n_groups
-        self._all_present = np.ones(n_groups, dtype=np.bool_)
-        self._ny = my + nqy
-        self._updated = False
+        self.strict = bool(strict)
+        self._measurements: list[Measurement] = []
         self.repairs = 0
         self.skipped = 0
 
-    def _bind_buffers(self, iws: NDArray[np.int64], gates: Array, y_work: Array, nu: Array, nis: Array,
-                      S: Array) -> None:
-        """Take the filter's buffers, views into its workspaces (made by the subclass): the
-        integer one of :func:`~qukf.filters.checks.int_workspace` (groups, acceptances, gate
-        counts), and the gates, the checked measurement and the last update's innovation, NIS
-        and ``S``. ``groups``, ``gates``, ``rejected`` and ``consecutive_rejections`` stay
-        public attributes: they are these views (modify them in place)."""
-        my, G = self.R.shape[0], self.n_groups
-        self._iws = iws
-        self.groups, self._y_group, self._accepted, self.rejected, self.consecutive_rejections = int_views(
-            iws, my, self._ny, G)
-        self.gates, self._y, self._nu, self._nis, self._S = gates, y_work, nu, nis, S
+    # --- measurement models -------------------------------------------------------------------
+    def add_measurement(self, R: ArrayLike, y_quaternions: int = 0, groups: ArrayLike | None = None,
+                        gates: ArrayLike | None = None, h: Callable[..., Any] | None = None,
+                        h_args: ArrayLike | None = None, sensors: np.ndarray | None = None) -> int:
+        """Add a measurement model and return its index (for ``update(..., measurement=k)``).
 
-    # --- the two steps the filters implement --------------------------------------------
+        ``R`` (my, my) its noise, ``y_quaternions`` the leading quaternion blocks of its ``y``,
+        ``groups`` and ``gates`` as for the constructor; the measurement function is either an
+        in-place ``h(x, h_args, out)`` (the filter's own ``h`` when neither is given) or the
+        record ``sensors`` of a registered sensor set (:mod:`qukf.dispatch`), for a
+        filter built on a registered model (``from_model``).
+        """
+        nqy = int(y_quaternions)
+        if nqy < 0:
+            raise FilterInputError("y_quaternions must be >= 0")
+        Rm = checked_matrix(R, "R", None)
+        if Rm.shape[0] < 3 * nqy:
+            raise FilterInputError(f"R must have at least {3 * nqy} rows for {nqy} quaternion blocks, got {Rm.shape}")
+        g, gt = _groups_and_gates(Rm, nqy, groups, gates)
+        if sensors is not None and self._records is None:
+            raise FilterInputError("sensors=... needs a filter on a registered model (from_model)")
+        if sensors is None and self._records is not None:
+            raise FilterInputError("a filter on a registered model measures through a registered sensor set "
+                                   "(sensors=...)")
+        m = Measurement(Rm, nqy, g, gt, h if h is not None else self.h,
+                        self.h_args if h_args is None else np.asarray(h_args, dtype=np.float64), sensors)
+        self._bind_measurement(m)
+        self._measurements.append(m)
+        return len(self._measurements) - 1
+
+    # The default binding of a measurement's function: the filter's own h (for the in-place
+    # path), or none, and the record of its model's parameters (for a filter from_model).
+    h: Callable[..., Any] | None = None
+    h_args: Array = EMPTY
+    _records: np.ndarray | None = None
+
+    def _bind_measurement(self, m: Measurement) -> None:
+        """Make the workspace of ``m`` and bind its buffers (:meth:`Measurement.bind`)."""
+        raise NotImplementedError
+
+    def measurement(self, k: int = 0) -> Measurement:
+        """The measurement model ``k`` (0: the constructor's)."""
+        try:
+            return self._measurements[k]
+        except (IndexError, TypeError):
+            raise FilterInputError(f"measurement must be one of 0..{len(self._measurements) - 1}, got {k!r}") from None
+
+    @property
+    def measurements(self) -> int:
+        """How many measurement models the filter has."""
+        return len(self._measurements)
+
+    # The first measurement model's attributes, as the filter's own.
+    R = property(lambda self: self._measurements[0].R)
+    nqy = property(lambda self: self._measurements[0].nqy)
+    groups = property(lambda self: self._measurements[0].groups)
+    gates = property(lambda self: self._measurements[0].gates)
+    n_groups = property(lambda self: self._measurements[0].n_groups)
+    rejected = property(lambda self: self._measurements[0].rejected)
+    consecutive_rejections = property(lambda self: self._measurements[0].consecutive_rejections)
+
+    # --- the steps the filters implement --------------------------------------------------
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         """Write the prediction from ``(self._x, self._P)`` into ``x_out``, ``P_out``; return the
         repairs, or :data:`~qukf.filters.checks.NOT_FINITE` for a non-finite ``u``."""
         raise NotImplementedError
 
-    def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
-        """Check ``y`` into ``self._y`` and, if it passes, write the posterior into ``x_out``,
-        ``P_out``, the innovation, ``S``, NIS and acceptances into the buffers of
-        :meth:`_bind_buffers`, and count the gates; return the repairs or a negative status of
-        :mod:`qukf.filters.checks`."""
+    def _update_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+                        P_out: Array) -> int:
+        """Check ``y`` into ``m``'s buffers and, if it passes, write the posterior into
+        ``x_out``, ``P_out``, the innovation, ``S``, NIS and acceptances into ``m``'s buffers,
+        and count the gates; return the repairs or a negative status of
+        :mod:`qukf.filters.checks`. ``u`` is the input held over the last interval (for
+        sensors that measure what it does)."""
         raise NotImplementedError
 
-    # --- the last update's diagnostics ---------------------------------------------------
-    @property
-    def innovation(self) -> Array | None:
-        """The last update's innovation ``y ⊖ y_hat`` (m,) (a copy), or None before the first."""
-        return self._nu.copy() if self._updated else None
-
-    @property
-    def S(self) -> Array | None:
-        """The last update's innovation covariance (m, m) (a copy), or None before the first."""
-        return self._S.copy() if self._updated else None
-
-    @property
-    def nis(self) -> Array:
-        """The last update's NIS per group (G,) (NaN for an absent group or before the first)."""
-        return self._nis.copy()
-
-    @property
-    def accepted(self) -> NDArray[np.bool_]:
-        """Which groups the last update used (G,)."""
-        return self._accepted == 1
-
-    def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+    def _step_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
-        """Predict with ``u`` and update with ``y`` from ``(self._x, self._P)`` in one compiled call
-        (through the mid-step buffers ``_x_mid``, ``_P_mid``) into ``x_out``, ``P_out``.
+        """Predict with ``u`` and update with ``y`` (measurement ``m``) from ``(self._x, self._P)``
+        in one compiled call (through the mid-step buffers ``_x_mid``, ``_P_mid``) into
+        ``x_out``, ``P_out``.
 
         Returns ``(predict status, update status)``: ``(NOT_FINITE, 0)`` for a non-finite
         ``u`` and ``(0, status)`` for a ``y`` that :meth:`update` would refuse (except
         ``MEASUREMENT_NONE_PRESENT``), with nothing written; else the repairs of each half, the
         second being ``MEASUREMENT_NONE_PRESENT`` when only the prediction was made."""
         raise NotImplementedError
+
+    # --- the last update's diagnostics (first measurement model) ----------------------------
+    @property
+    def innovation(self) -> Array | None:
+        """The last update's innovation ``y ⊖ y_hat`` (m,) (a copy), or None before the first."""
+        return self._measurements[0].innovation
+
+    @property
+    def S(self) -> Array | None:
+        """The last update's innovation covariance (m, m) (a copy), or None before the first."""
+        return self._measurements[0].S
+
+    @property
+    def nis(self) -> Array:
+        """The last update's NIS per group (G,) (NaN for an absent group or before the first)."""
+        return self._measurements[0].nis
+
+    @property
+    def accepted(self) -> NDArray[np.bool_]:
+        """Which groups the last update used (G,)."""
+        return self._measurements[0].accepted
 
     def _commit(self) -> None:
         """Make the spare pair, which the step just wrote, the state."""
@@ -275,14 +372,20 @@ class ManifoldFilter:
     def x(self) -> Array:
         """The state estimate (nx,), quaternion blocks first: a read-only copy.
 
-        Assign to change it (``f.x = x_new``, same shape); the copy is read-only so that an
+        Assign to change it (``f.x = x_new``): it is checked as ``x0`` is (same shape, finite,
+        unit quaternion blocks, which are renormalised). The copy is read-only so that an
         in-place edit such as ``f.x[0] = 1`` fails loudly instead of changing nothing.
         """
         return _read_only_copy(self._x)
 
     @x.setter
     def x(self, value: ArrayLike) -> None:
-        _assign(self._x, value, "x")
+        v = np.asarray(value, dtype=np.float64)
+        if v.shape != self._x.shape:
+            raise FilterInputError(f"x must have shape {self._x.shape}, got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise FilterInputError("x must be finite")
+        self._x[...] = check_quaternion_blocks(v, self.nq, "x")
 
     def live_state(self) -> tuple[Array, Array]:
         """``(x, P)`` as the filter holds them, without a copy: for a loop that reads the state
@@ -292,12 +395,13 @@ class ManifoldFilter:
 
     @property
     def P(self) -> Array:
-        """The error-state covariance (n, n): a read-only copy (assign to change it, as :attr:`x`)."""
+        """The error-state covariance (n, n): a read-only copy. Assign to change it; it is
+        checked as ``P0`` is (shape, finite, symmetric, positive definite)."""
         return _read_only_copy(self._P)
 
     @P.setter
     def P(self, value: ArrayLike) -> None:
-        _assign(self._P, value, "P")
+        self._P[...] = checked_matrix(value, "P", self._P.shape[0])
 
     # --- the per-sample checks, shared by predict, update and step ---------------------------
     def _checked_u(self, u: ArrayLike | None) -> Array:
@@ -308,17 +412,6 @@ class ManifoldFilter:
         if self.input_dim is not None and ua.shape[0] != self.input_dim:
             raise FilterInputError(f"u must have {self.input_dim} numbers (input_dim), got shape {ua.shape}")
         return ua
-
-    def _checked_y(self, y: ArrayLike, present: ArrayLike | None) -> tuple[Array, NDArray[np.bool_]]:
-        ya = np.asarray(y, dtype=np.float64)
-        if ya.ndim != 1 or ya.shape[0] != self._ny:
-            raise FilterInputError(f"y must have {self._ny} numbers to match R and y_quaternions, got shape {ya.shape}")
-        if present is None:
-            return ya, self._all_present
-        pres = np.array(present, dtype=np.bool_)
-        if pres.shape != (self.n_groups,):
-            raise FilterInputError(f"present must be {self.n_groups} booleans, one per group, got {pres}")
-        return ya, pres
 
     def _refuse_u(self) -> None:
         """A non-finite ``u``: raise when strict, else count the skipped sample."""
@@ -351,30 +444,40 @@ class ManifoldFilter:
         self._commit()
         self.repairs += status
 
-    def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
-        """Correct ``(x, P)`` with the measurement ``y`` (ny,), quaternion blocks first.
+    def update(self, y: ArrayLike | None, present: ArrayLike | None = None, measurement: int = 0,
+               u: ArrayLike | None = None) -> None:
+        """Correct ``(x, P)`` with the measurement ``y`` (ny,) of measurement model
+        ``measurement`` (default the first), quaternion blocks first.
 
         ``y = None`` does nothing (a dropout: prediction only). ``present`` (G,) bool says
         which measurement groups ``y`` holds; the values of absent groups are ignored and may
-        be NaN. Present groups that fail their gate are rejected and counted. Checks, in
-        order: the shapes; a non-finite value in a present group (an error, or a skipped
-        sample when not strict); no group present (nothing to do); a present quaternion block
-        that is not unit within :data:`QUATERNION_NORM_TOLERANCE` (an error; it is
-        renormalised otherwise).
+        be NaN. Present groups that fail their gate are rejected and counted. ``u``: the input
+        held over the last interval, for sensors that measure what it does (a filter on a
+        registered model; default zeros). Checks, in order: the shapes; a non-finite value in
+        a present group (an error, or a skipped sample when not strict); no group present
+        (nothing to do); a present quaternion block that is not unit within
+        :data:`QUATERNION_NORM_TOLERANCE` (an error; it is renormalised otherwise).
         """
         if y is None:
             return
-        ya, pres = self._checked_y(y, present)
-        status = self._update_checked(ya, pres, self._x_next, self._P_next)
+        m = self.measurement(measurement)
+        ya, pres = m.checked_y(y, present)
+        ua = self._zero_u if u is None else self._checked_u(u)
+        status = self._update_checked(m, ua, ya, pres, self._x_next, self._P_next)
         if status < 0:
             self._refuse_y(status, ya)
             return
         self._commit()
-        self._updated = True
+        m.updated = True
         self.repairs += status
 
-    def step(self, u: ArrayLike | None, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
-        """``predict(u)`` then ``update(y, present)``, in one compiled call.
+    @property
+    def _zero_u(self) -> Array:
+        return np.zeros(self.input_dim) if self.input_dim else EMPTY
+
+    def step(self, u: ArrayLike | None, y: ArrayLike | None, present: ArrayLike | None = None,
+             measurement: int = 0) -> None:
+        """``predict(u)`` then ``update(y, present, measurement, u)``, in one compiled call.
 
         The same result, counts and errors as the two calls, at about half the call overhead:
         for a filter in a real-time loop, where one sample brings both an input and a
@@ -385,12 +488,13 @@ class ManifoldFilter:
         if y is None:
             self.predict(u)
             return
+        m = self.measurement(measurement)
         ua = self._checked_u(u)
-        ya, pres = self._checked_y(y, present)
-        sp, su = self._step_checked(ua, ya, pres, self._x_next, self._P_next)
+        ya, pres = m.checked_y(y, present)
+        sp, su = self._step_checked(m, ua, ya, pres, self._x_next, self._P_next)
         if sp < 0:  # u not finite, nothing written: what predict(u) would do, then update(y)
             self._refuse_u()
-            self.update(ya, pres)
+            self.update(ya, pres, measurement)
             return
         if su < 0 and su != MEASUREMENT_NONE_PRESENT:  # y refused before the prediction
             self._refuse_y(su, ya)  # raises, unless a non-finite y is to be skipped
@@ -399,5 +503,5 @@ class ManifoldFilter:
         self._commit()
         self.repairs += sp
         if su >= 0:
-            self._updated = True
+            m.updated = True
             self.repairs += su

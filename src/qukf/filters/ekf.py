@@ -13,10 +13,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.filters.base import QUATERNION_NORM_TOLERANCE, ManifoldFilter, inplace_bound_steps
+from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, ManifoldFilter, Measurement
 from qukf.filters.ekf_core import (
     ekf_filter_views,
     ekf_filter_workspace,
+    ekf_model_predict,
+    ekf_model_step,
+    ekf_model_update,
     ekf_predict_checked,
     ekf_step_checked,
     ekf_update_checked,
@@ -40,14 +43,13 @@ class EKF(ManifoldFilter):
     Q : (n, n) process noise covariance per step.
     R : (m, m) measurement noise covariance, ``m = ny - y_quaternions``.
     x_quaternions, y_quaternions : number of leading quaternion blocks in ``x`` and ``y``.
-    groups, gates, strict : measurement groups, their chi-square gates, and what a non-finite
-        sample does (see :class:`~qukf.filters.base.ManifoldFilter`).
-    bound_steps : optional ``(predict, update)`` compiled with the model bound in (see
-        :meth:`qukf.filters.ukf.UKF.from_inplace`).
+    groups, gates, strict, input_dim : measurement groups, their chi-square gates, what a
+        non-finite sample does, the length of ``u`` (see :class:`~qukf.filters.base.ManifoldFilter`).
 
     The Jacobians are those of the left perturbation ``q = exp(phi) ⊗ q_hat`` used by ⊕ / ⊖
     (see :mod:`qukf.filters.ekf_core`). When all four functions are numba functions the steps
-    run compiled; otherwise the same source runs as plain Python.
+    run compiled; otherwise the same source runs as plain Python. :meth:`from_model` builds
+    one on a registered model and sensor set instead (:mod:`qukf.dispatch`).
     """
 
     def __init__(
@@ -67,15 +69,8 @@ class EKF(ManifoldFilter):
         groups: ArrayLike | None = None,
         gates: ArrayLike | None = None,
         strict: bool = True,
-        bound_steps: tuple[Callable[..., Any], Callable[..., Any]] | None = None,
         input_dim: int | None = None,
     ) -> None:
-        self._init_state(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict)
-        self.input_dim = input_dim
-        self._bound = None if bound_steps is None else inplace_bound_steps(bound_steps)
-        n, ny, my = self._P.shape[0], self._ny, self.R.shape[0]
-        self._ws, iws = ekf_filter_workspace(n, ny, my, self.groups, self.gates, self.nqy)
-        self._bind_buffers(iws, *ekf_filter_views(self._ws, n, ny, my, self.n_groups))
         self.f, self.h, self.F_jac, self.H_jac = f, h, F_jac, H_jac
         self.f_args = np.asarray(f_args, dtype=np.float64)
         self.h_args = np.asarray(h_args, dtype=np.float64)
@@ -83,35 +78,73 @@ class EKF(ManifoldFilter):
         self._predict = ekf_predict_checked if self._compiled else python_version(ekf_predict_checked)
         self._update = ekf_update_checked if self._compiled else python_version(ekf_update_checked)
         self._step = ekf_step_checked if self._compiled else python_version(ekf_step_checked)
+        self._finish(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict, input_dim, None)
+
+    def _finish(self, x0: ArrayLike, P0: ArrayLike, Q: ArrayLike, R: ArrayLike, nq: int, nqy: int,
+                groups: ArrayLike | None, gates: ArrayLike | None, strict: bool, input_dim: int | None,
+                sensors: np.ndarray | None) -> None:
+        self._init_state(x0, P0, Q, nq, strict)
+        self.input_dim = input_dim
+        self.add_measurement(R, nqy, groups, gates, sensors=sensors)
 
     @classmethod
     def from_inplace(cls, *args: Any, **kwargs: Any) -> EKF:
         """``EKF(...)`` under the name of ``UKF.from_inplace``, so that callers treat both alike.
 
-        The in-place model form is the EKF's only form; the arguments are those of the class.
+        The in-place model form is the EKF's only function form; the arguments are those of the class.
         """
         return cls(*args, **kwargs)
 
+    @classmethod
+    def from_model(cls, params: np.ndarray, sensors: np.ndarray, x0: ArrayLike, P0: ArrayLike, Q: ArrayLike,
+                   R: ArrayLike, x_quaternions: int = 0, y_quaternions: int = 0, groups: ArrayLike | None = None,
+                   gates: ArrayLike | None = None, strict: bool = True, input_dim: int | None = None) -> EKF:
+        """An EKF on a registered model (``params``, its parameter record) and sensor set
+        (``sensors``), as :meth:`qukf.filters.ukf.UKF.from_model`; both need registered Jacobians."""
+        self = cls.__new__(cls)
+        self.f = self.h = self.F_jac = self.H_jac = None  # type: ignore[assignment]
+        self.f_args = self.h_args = EMPTY
+        self._records = params
+        self._compiled = is_compiled(ekf_model_predict)
+        self._predict = ekf_model_predict if self._compiled else python_version(ekf_model_predict)
+        self._update = ekf_model_update if self._compiled else python_version(ekf_model_update)
+        self._step = ekf_model_step if self._compiled else python_version(ekf_model_step)
+        self._finish(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict, input_dim, sensors)
+        return self
+
+    @property
+    def params(self) -> np.ndarray:
+        """The model's parameter record of a filter :meth:`from_model` (the filter's own array)."""
+        if self._records is None:
+            raise AttributeError("params: this filter is not on a registered model (see from_model)")
+        return self._records
+
+    def _bind_measurement(self, m: Measurement) -> None:
+        n = self._P.shape[0]
+        ws, iws = ekf_filter_workspace(n, m.ny, m.my, m._groups0, m._gates0, m.nqy)
+        m.bind(ws, iws, *ekf_filter_views(ws, n, m.ny, m.my, m.n_groups))
+
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
-        if self._bound is not None:
-            return self._bound[0](self._x, self._P, u, self.Q, self.f_args, self.nq, self._ws,  # type: ignore[no-any-return]
-                                  x_out, P_out)
+        ws = self._measurements[0].ws
+        if self._records is not None:
+            return self._predict(self._x, self._P, u, self.Q, self._records, ws, x_out, P_out)  # type: ignore[no-any-return]
         return self._predict(self._x, self._P, u, self.Q, self.f, self.F_jac, self.f_args, self.nq,  # type: ignore[no-any-return]
-                             self._ws, x_out, P_out)
+                             ws, x_out, P_out)
 
-    def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
-        if self._bound is not None:
-            return self._bound[1](self._x, self._P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                                  present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
-        return self._update(self._x, self._P, y, self.R, self.h, self.H_jac, self.h_args, self.nq,  # type: ignore[no-any-return]
-                            self.nqy, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
+    def _update_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+                        P_out: Array) -> int:
+        if self._records is not None:
+            return self._update(self._x, self._P, u, y, m.R, self._records, m.sensors, self.nq, m.nqy,  # type: ignore[no-any-return]
+                                present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
+        return self._update(self._x, self._P, y, m.R, m.h, self.H_jac, m.h_args, self.nq,  # type: ignore[no-any-return]
+                            m.nqy, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
 
-    def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+    def _step_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
-        if self._bound is not None:
-            return self._bound[2](self._x, self._P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
-                                  self.nq, self.nqy, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws,
-                                  self._x_mid, self._P_mid, x_out, P_out)
-        return self._step(self._x, self._P, u, y, self.Q, self.R, self.f, self.F_jac, self.h,  # type: ignore[no-any-return]
-                          self.H_jac, self.f_args, self.h_args, self.nq, self.nqy, present, QUATERNION_NORM_TOLERANCE,
-                          self._ws, self._iws, self._x_mid, self._P_mid, x_out, P_out)
+        if self._records is not None:
+            return self._step(self._x, self._P, u, y, self.Q, m.R, self._records, m.sensors,  # type: ignore[no-any-return]
+                              self.nq, m.nqy, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid,
+                              self._P_mid, x_out, P_out)
+        return self._step(self._x, self._P, u, y, self.Q, m.R, self.f, self.F_jac, m.h,  # type: ignore[no-any-return]
+                          self.H_jac, self.f_args, m.h_args, self.nq, m.nqy, present, QUATERNION_NORM_TOLERANCE,
+                          m.ws, m.iws, self._x_mid, self._P_mid, x_out, P_out)

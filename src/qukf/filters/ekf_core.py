@@ -68,6 +68,7 @@ from qukf.filters.gating import (
 )
 from qukf.filters.linalg import lu_solve_into, symmetric_sum_into
 from qukf.filters.manifold import state_boxminus, state_boxplus
+from qukf.dispatch import measure, measure_jacobian, process, process_jacobian
 
 Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -375,6 +376,65 @@ def ekf_step_checked(
     sp = ekf_covariance_predict_into(P, F, Q, ws, P_mid)
     h(x_mid, h_args, yh)
     H_jac(x_mid, h_args, H)
+    return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+
+
+# --- the model-bound steps (as in qukf.filters.ukf_core): the model and the sensors found from
+# the types of their records (qukf.dispatch), cached on disk like any kernel.
+
+
+@jit
+def ekf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray,
+                      ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`ekf_predict_checked` with the registered model of ``p_arr`` and its Jacobian."""
+    if not all_finite(u):
+        return NOT_FINITE
+    F = ekf_model_views(ws, P.shape[0], 0, 0)[0]
+    p = p_arr[0]
+    process(x, u, p, x_out)
+    process_jacobian(x, u, p, F)
+    return ekf_covariance_predict_into(P, F, Q, ws, P_out)
+
+
+@jit
+def ekf_model_update(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, R: np.ndarray,
+                     p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, present: np.ndarray, tol: float,
+                     ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`ekf_update_checked` with the registered sensor set of ``s_arr`` and its Jacobian."""
+    n = P.shape[0]
+    status = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    if status != MEASUREMENT_OK:
+        return status
+    _, yh, H = ekf_model_views(ws, n, y.shape[0], R.shape[0])
+    p, s = p_arr[0], s_arr[0]
+    measure(x, u, p, s, yh)
+    measure_jacobian(x, u, p, s, H)
+    return ekf_update_end(x, P, R, nq, nqy, present, ws, iws, x_out, P_out)
+
+
+@jit
+def ekf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                   p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, present: np.ndarray, tol: float,
+                   ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray, x_out: np.ndarray,
+                   P_out: np.ndarray) -> tuple[int, int]:
+    """:func:`ekf_step_checked` with the registered model of ``p_arr`` and sensor set of ``s_arr``."""
+    if not all_finite(u):
+        return NOT_FINITE, 0
+    n, ny, my = P.shape[0], y.shape[0], R.shape[0]
+    sy = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
+        return 0, sy
+    F, yh, H = ekf_model_views(ws, n, ny, my)
+    p, s = p_arr[0], s_arr[0]
+    if sy == MEASUREMENT_NONE_PRESENT:
+        process(x, u, p, x_out)
+        process_jacobian(x, u, p, F)
+        return ekf_covariance_predict_into(P, F, Q, ws, P_out), sy
+    process(x, u, p, x_mid)
+    process_jacobian(x, u, p, F)
+    sp = ekf_covariance_predict_into(P, F, Q, ws, P_mid)
+    measure(x_mid, u, p, s, yh)
+    measure_jacobian(x_mid, u, p, s, H)
     return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
 
 

@@ -1,4 +1,10 @@
-"""A thin stateful wrapper over the pure UKF step functions of :mod:`qukf.filters.ukf_core`."""
+"""A thin stateful wrapper over the pure UKF step functions of :mod:`qukf.filters.ukf_core`.
+
+Three ways to give it a model: plain functions ``f(x, u) -> x_next`` and ``h(x) -> y``
+(:class:`UKF`), in-place functions with parameter arrays (:meth:`UKF.from_inplace`), or the
+record of a registered model and sensor set (:meth:`UKF.from_model`, see
+:mod:`qukf.dispatch`), whose compiled steps numba caches on disk.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +16,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, FilterInputError, ManifoldFilter, inplace_bound_steps
+from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, FilterInputError, ManifoldFilter, Measurement
 from qukf.filters.ukf_core import (
     ukf_filter_views,
     ukf_filter_workspace,
+    ukf_model_predict,
+    ukf_model_step,
+    ukf_model_update,
     ukf_predict_checked,
     ukf_step_checked,
     ukf_update_checked,
@@ -68,8 +77,8 @@ class UKF(ManifoldFilter):
     R : (m, m) measurement noise covariance, ``m = ny - y_quaternions``.
     alpha, beta, kappa : sigma-point parameters (the paper's phi, gamma, sigma; eq. (52)).
     x_quaternions, y_quaternions : number of leading quaternion blocks in ``x`` and ``y``.
-    groups, gates, strict : measurement groups, their chi-square gates, and what a non-finite
-        sample does (see :class:`~qukf.filters.base.ManifoldFilter`).
+    groups, gates, strict, input_dim : measurement groups, their chi-square gates, what a
+        non-finite sample does, the length of ``u`` (see :class:`~qukf.filters.base.ManifoldFilter`).
 
     When both ``f`` and ``h`` are numba-jitted, the whole step runs compiled; otherwise the
     same step functions run as plain Python, calling ``f`` once per sigma point.
@@ -90,7 +99,7 @@ class UKF(ManifoldFilter):
         y_quaternions: int = 0,
         **options: Any,
     ) -> None:
-        self._setup(_adapt_f(f), _adapt_h(h), EMPTY, EMPTY, x0, P0, Q, R, alpha, beta, kappa,
+        self._setup(_adapt_f(f), _adapt_h(h), EMPTY, EMPTY, None, None, x0, P0, Q, R, alpha, beta, kappa,
                     x_quaternions, y_quaternions, options)
 
     @classmethod
@@ -111,26 +120,53 @@ class UKF(ManifoldFilter):
         y_quaternions: int = 0,
         **options: Any,
     ) -> UKF:
-        """A filter on the core's in-place model form ``f(x, u, f_args, out)``, ``h(x, h_args, out)``.
-
-        The form the compiled models of :mod:`qukf.models` use: no allocation per sigma point.
-        ``bound_steps=(predict, update)`` (optional) are compiled steps with ``f``/``h`` bound
-        in, of the generic steps' signatures without the functions; they must compute the
-        same thing (see :mod:`qukf.estimators.steps`), and exist so that numba can cache them.
-        They must be registered (:func:`qukf.filters.base.register_bound_steps`) with their
-        workspace forms, which are what the filter runs.
-        """
+        """A filter on the core's in-place model form ``f(x, u, f_args, out)``, ``h(x, h_args, out)``:
+        no allocation per sigma point. Compiled when both are numba functions, but not cached
+        across processes (numba cannot cache a step that takes functions as arguments): for a
+        model used in every run, register it and use :meth:`from_model`."""
         self = cls.__new__(cls)
-        self._setup(f, h, np.asarray(f_args, dtype=np.float64), np.asarray(h_args, dtype=np.float64),
+        self._setup(f, h, np.asarray(f_args, dtype=np.float64), np.asarray(h_args, dtype=np.float64), None, None,
                     x0, P0, Q, R, alpha, beta, kappa, x_quaternions, y_quaternions, options)
         return self
 
-    def _setup(self, f: Callable[..., Any], h: Callable[..., Any], f_args: Array, h_args: Array,
-               x0: ArrayLike, P0: ArrayLike, Q: ArrayLike, R: ArrayLike, alpha: float, beta: float,
-               kappa: float, nq: int, nqy: int, options: dict[str, Any]) -> None:
-        self._init_state(x0, P0, Q, R, nq, nqy, options.pop("groups", None), options.pop("gates", None),
-                         options.pop("strict", True))
-        bound = options.pop("bound_steps", None)
+    @classmethod
+    def from_model(
+        cls,
+        params: np.ndarray,
+        sensors: np.ndarray,
+        x0: ArrayLike,
+        P0: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
+        alpha: float = 1.0,
+        beta: float = 2.0,
+        kappa: float = 0.0,
+        x_quaternions: int = 0,
+        y_quaternions: int = 0,
+        **options: Any,
+    ) -> UKF:
+        """A filter on a registered model: ``params`` the one-element record of its parameters,
+        ``sensors`` that of a registered sensor set (:mod:`qukf.dispatch`). The steps
+        are compiled once per model and sensor set and cached on disk. ``params`` is the
+        filter's own (:attr:`params`): write into it to change a parameter (a step's length)."""
+        self = cls.__new__(cls)
+        self._setup(None, None, EMPTY, EMPTY, params, sensors, x0, P0, Q, R, alpha, beta, kappa, x_quaternions,
+                    y_quaternions, options)
+        return self
+
+    @property
+    def params(self) -> np.ndarray:
+        """The model's parameter record of a filter :meth:`from_model` (the filter's own array)."""
+        if self._records is None:
+            raise AttributeError("params: this filter is not on a registered model (see from_model)")
+        return self._records
+
+    def _setup(self, f: Callable[..., Any] | None, h: Callable[..., Any] | None, f_args: Array, h_args: Array,
+               params: np.ndarray | None, sensors: np.ndarray | None, x0: ArrayLike, P0: ArrayLike, Q: ArrayLike,
+               R: ArrayLike, alpha: float, beta: float, kappa: float, nq: int, nqy: int,
+               options: dict[str, Any]) -> None:
+        groups, gates = options.pop("groups", None), options.pop("gates", None)
+        self._init_state(x0, P0, Q, nq, options.pop("strict", True))
         self.input_dim = options.pop("input_dim", None)
         if options:
             raise TypeError(f"unexpected keyword arguments: {sorted(options)}")
@@ -139,39 +175,51 @@ class UKF(ManifoldFilter):
             raise FilterInputError(f"alpha must be > 0, got {alpha}")
         if not alpha * alpha * (n + kappa) > 0.0:
             raise FilterInputError(f"alpha^2 (n + kappa) must be > 0, got n={n}, kappa={kappa}")
-        wm, wc, self.c = ukf_weights(n, float(alpha), float(beta), float(kappa))
+        self.wm, self.wc, self.c = ukf_weights(n, float(alpha), float(beta), float(kappa))
         self.f, self.h = f, h
         self.f_args, self.h_args = f_args, h_args
-        self._compiled = is_compiled(f) and is_compiled(h)
-        self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
-        self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
-        self._step = ukf_step_checked if self._compiled else python_version(ukf_step_checked)
-        self._bound = None if bound is None else inplace_bound_steps(bound)
-        ny, my = self._ny, self.R.shape[0]
-        self._ws, iws = ukf_filter_workspace(self._x.shape[0], n, ny, my, wm, wc, self.groups, self.gates, nqy)
-        self.wm, self.wc, gates, y_work, nu, nis, S = ukf_filter_views(self._ws, n, ny, my, self.n_groups)
-        self._bind_buffers(iws, gates, y_work, nu, nis, S)
+        self._records = params
+        if params is not None:
+            self._compiled = is_compiled(ukf_model_predict)
+            self._predict = ukf_model_predict if self._compiled else python_version(ukf_model_predict)
+            self._update = ukf_model_update if self._compiled else python_version(ukf_model_update)
+            self._step = ukf_model_step if self._compiled else python_version(ukf_model_step)
+        else:
+            self._compiled = is_compiled(f) and is_compiled(h)
+            self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
+            self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
+            self._step = ukf_step_checked if self._compiled else python_version(ukf_step_checked)
+        self.add_measurement(R, nqy, groups, gates, sensors=sensors)
+
+    def _bind_measurement(self, m: Measurement) -> None:
+        n = self._P.shape[0]
+        ws, iws = ukf_filter_workspace(self._x.shape[0], n, m.ny, m.my, self.wm, self.wc, m._groups0, m._gates0,
+                                       m.nqy)
+        _, _, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, m.ny, m.my, m.n_groups)
+        m.bind(ws, iws, gates, y_work, nu, nis, S)
 
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
-        if self._bound is not None:
-            return self._bound[0](self._x, self._P, u, self.Q, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
-                                  self._ws, x_out, P_out)
+        ws = self._measurements[0].ws
+        if self._records is not None:
+            return self._predict(self._x, self._P, u, self.Q, self._records, self.nq, self.c,  # type: ignore[no-any-return]
+                                 ws, x_out, P_out)
         return self._predict(self._x, self._P, u, self.Q, self.f, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
-                             self._ws, x_out, P_out)
+                             ws, x_out, P_out)
 
-    def _update_checked(self, y: Array, present: NDArray[np.bool_], x_out: Array, P_out: Array) -> int:
-        if self._bound is not None:
-            return self._bound[1](self._x, self._P, y, self.R, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                                  self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
-        return self._update(self._x, self._P, y, self.R, self.h, self.h_args, self.nq, self.nqy,  # type: ignore[no-any-return]
-                            self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws, x_out, P_out)
+    def _update_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+                        P_out: Array) -> int:
+        if self._records is not None:
+            return self._update(self._x, self._P, u, y, m.R, self._records, m.sensors, self.nq,  # type: ignore[no-any-return]
+                                m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
+        return self._update(self._x, self._P, y, m.R, m.h, m.h_args, self.nq, m.nqy,  # type: ignore[no-any-return]
+                            self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
 
-    def _step_checked(self, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
+    def _step_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
-        if self._bound is not None:
-            return self._bound[2](self._x, self._P, u, y, self.Q, self.R, self.f_args, self.h_args,  # type: ignore[no-any-return]
-                                  self.nq, self.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, self._ws, self._iws,
-                                  self._x_mid, self._P_mid, x_out, P_out)
-        return self._step(self._x, self._P, u, y, self.Q, self.R, self.f, self.h, self.f_args,  # type: ignore[no-any-return]
-                          self.h_args, self.nq, self.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, self._ws,
-                          self._iws, self._x_mid, self._P_mid, x_out, P_out)
+        if self._records is not None:
+            return self._step(self._x, self._P, u, y, self.Q, m.R, self._records, m.sensors,  # type: ignore[no-any-return]
+                              self.nq, m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws,
+                              self._x_mid, self._P_mid, x_out, P_out)
+        return self._step(self._x, self._P, u, y, self.Q, m.R, self.f, m.h, self.f_args,  # type: ignore[no-any-return]
+                          m.h_args, self.nq, m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws,
+                          m.iws, self._x_mid, self._P_mid, x_out, P_out)

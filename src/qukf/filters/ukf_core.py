@@ -77,6 +77,7 @@ from qukf.filters.gating import (
 )
 from qukf.filters.linalg import lu_solve_into, scale_rows_into, symmetric_sum_into
 from qukf.filters.manifold import rows_boxminus, rows_boxplus, state_boxminus, state_boxplus, state_mean
+from qukf.dispatch import measure, process
 
 
 @jit
@@ -558,6 +559,71 @@ def ukf_step_checked(
     su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
     for i in range(X.shape[0]):
         h(X[i], h_args, Y[i])
+    ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+    return sp, su
+
+
+# --- the model-bound steps: the model and the sensors from the types of their records -----------
+# The same glue as the three steps above, with the model function and the measurement found
+# from the records' dtypes (qukf.dispatch): compiled per model and sensor set, cached on
+# disk like any kernel. ``p_arr`` is the model's parameter record (a one-element structured
+# array), ``s_arr`` the sensor set's; the update also takes the input ``u`` held over the last
+# interval (a sensor such as an accelerometer measures what the input does).
+
+
+@jit
+def ukf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, nq: int,
+                      c: float, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`ukf_predict_checked` with ``f`` the registered model of ``p_arr``."""
+    status = ukf_predict_begin(x, P, u, nq, c, ws)
+    if status >= 0:
+        X, Xp, _ = ukf_sigma_views(ws, x.shape[0], P.shape[0], 0)
+        p = p_arr[0]
+        for i in range(X.shape[0]):
+            process(X[i], u, p, Xp[i])
+        ukf_predict_end(Q, nq, ws, x_out, P_out)
+    return status
+
+
+@jit
+def ukf_model_update(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, R: np.ndarray,
+                     p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
+                     tol: float, ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`ukf_update_checked` with ``h`` the registered sensor set of ``s_arr``."""
+    status = ukf_update_begin(x, P, y, nq, nqy, c, present, tol, ws, iws)
+    if status >= 0:
+        X, _, Y = ukf_sigma_views(ws, x.shape[0], P.shape[0], y.shape[0])
+        p, s = p_arr[0], s_arr[0]
+        for i in range(X.shape[0]):
+            measure(X[i], u, p, s, Y[i])
+        ukf_update_end(x, R, nq, nqy, present, ws, iws, x_out, P_out)
+    return status
+
+
+@jit
+def ukf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                   p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
+                   tol: float, ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray,
+                   x_out: np.ndarray, P_out: np.ndarray) -> tuple[int, int]:
+    """:func:`ukf_step_checked` with the registered model of ``p_arr`` and sensor set of ``s_arr``."""
+    if not all_finite(u):
+        return NOT_FINITE, 0
+    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
+    sy = ukf_measurement_check(y, present, nqy, tol, ws, iws, n)
+    if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
+        return 0, sy
+    sp = ukf_predict_begin(x, P, u, nq, c, ws)
+    X, Xp, Y = ukf_sigma_views(ws, nx, n, ny)
+    p, s = p_arr[0], s_arr[0]
+    for i in range(X.shape[0]):
+        process(X[i], u, p, Xp[i])
+    if sy == MEASUREMENT_NONE_PRESENT:
+        ukf_predict_end(Q, nq, ws, x_out, P_out)
+        return sp, sy
+    ukf_predict_end(Q, nq, ws, x_mid, P_mid)
+    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
+    for i in range(X.shape[0]):
+        measure(X[i], u, p, s, Y[i])
     ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
     return sp, su
 

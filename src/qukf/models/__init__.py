@@ -1,58 +1,41 @@
-"""Estimation models of the payload-transport system and their parameters.
+"""Estimation models of a rigid body guided by a person, and their parameters.
 
-One model definition per mode (``paper``: the paper's observer state ``Upsilon``, SPEC §7;
-``coupled``: the wrench as a random-walk state that drives the dynamics, SPEC §7b), written as
-compiled in-place functions on flat float64 arrays, shared by the QUKF and the EKF.
+One module per model, each declaring its state once (:class:`~qukf.layout.StateLayout`) and
+registering its compiled step and Jacobian for the type of its parameter record
+(:mod:`qukf.dispatch`), shared by the QUKF and the EKF:
+
+* :mod:`qukf.models.paper`: the paper's model, the observer state ``Upsilon`` (SPEC §7);
+* :mod:`qukf.models.coupled`: the wrench as a random-walk state that drives the dynamics (SPEC §7b);
+* :mod:`qukf.models.rigid_body`: what they share (kinematic blocks, one step, Jacobians);
+* :mod:`qukf.models.params`: the physical constants they assume and the estimators' tuning.
 """
 
+from qukf.models.coupled import COUPLED
+from qukf.models.model import RigidBodyModel
+from qukf.models.paper import PAPER
 from qukf.models.params import (
     MODES,
-    CoupledNoiseConfig,
     EstimatorConfig,
+    FaultConfig,
     Mode,
+    ModelNoise,
     ModelParams,
-    NoiseConfig,
-)
-from qukf.models.transport import (
-    NE,
-    NR,
-    NU,
-    NW,
-    NX,
-    NY,
-    F_transport,
-    H_pose_rate,
-    f_transport,
-    h_pose_rate,
-    pack_args,
-    so3_right_jacobian_into,
-    state_from_physical,
-    upsilon_transition,
-    wrench_from_state,
-    wrench_jacobian,
+    SensorNoise,
 )
 
+# The models, by name.
+MODELS: dict[str, RigidBodyModel] = {m.name: m for m in (PAPER, COUPLED)}
+
 __all__ = [
+    "COUPLED",
+    "MODELS",
     "MODES",
-    "NE",
-    "NR",
-    "NU",
-    "NW",
-    "NX",
-    "NY",
-    "CoupledNoiseConfig",
+    "PAPER",
     "EstimatorConfig",
-    "F_transport",
-    "H_pose_rate",
+    "FaultConfig",
     "Mode",
+    "ModelNoise",
     "ModelParams",
-    "NoiseConfig",
-    "f_transport",
-    "h_pose_rate",
-    "pack_args",
-    "so3_right_jacobian_into",
-    "state_from_physical",
-    "upsilon_transition",
-    "wrench_from_state",
-    "wrench_jacobian",
+    "RigidBodyModel",
+    "SensorNoise",
 ]

@@ -150,6 +150,23 @@ def rotate3(q: np.ndarray, vx: float, vy: float, vz: float) -> tuple[float, floa
 
 
 @jit
+def unrotate3(q: np.ndarray, vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """``R(q)^T v`` for a world vector ``v`` (into the body frame), without forming the matrix.
+
+    The rotation by ``q^-1 = [w, -q_v]``: ``v - 2 w (q_v x v) + 2 q_v x (q_v x v)``.
+    """
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    tx = y * vz - z * vy
+    ty = z * vx - x * vz
+    tz = x * vy - y * vx
+    return (
+        vx + 2.0 * (-w * tx + y * tz - z * ty),
+        vy + 2.0 * (-w * ty + z * tx - x * tz),
+        vz + 2.0 * (-w * tz + x * ty - y * tx),
+    )
+
+
+@jit
 def from_matrix_into(R: np.ndarray, out: np.ndarray) -> None:
     """Unit quaternion (``w >= 0``) of a rotation matrix, by Shepperd's method.
 

@@ -121,21 +121,33 @@ class PlantConfig:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Sensor noise (SPEC §5; Table II's R), independent Gaussian at every sample."""
+    """The simulated sensors (SPEC §5): which set, and the truth's noise.
 
-    # Position noise variance per world axis (m^2).
-    position_var_m2: float = 1.0e-4
-    # Attitude noise: q_meas = exp(n) ⊗ q, n ~ N(0, var I_3) (rad^2).
-    attitude_var_rad2: float = 1.0e-4
-    # Body angular-rate noise variance per axis ((rad/s)^2).
-    rate_var_rad2_s2: float = 1.0e-3
-    # Rotor-speed noise variance per rotor ((rad/s)^2); 0: the rotor speeds are exact.
+    set : a named sensor set of :data:`qukf.sensors.SENSOR_SETS` (``paper``: attitude,
+        position, rate at every sample).
+    variance : the simulated noise variance per sensor name and residual component (its
+        unit squared: rad^2, m^2, (rad/s)^2), overriding the sensor's default (Table II's R),
+        e.g. ``{"position": (4e-4, 4e-4, 4e-4)}``.
+    rotor_speed_var_rad2_s2 : noise variance of each measured rotor speed ((rad/s)^2); 0: the
+        rotor speeds are exact.
+    """
+
+    set: str = "paper"
+    variance: dict[str, tuple[float, ...]] = field(default_factory=dict)
     rotor_speed_var_rad2_s2: float = 0.0
 
     def __post_init__(self) -> None:
-        nonnegative(self.position_var_m2, "position_var_m2")
-        nonnegative(self.attitude_var_rad2, "attitude_var_rad2")
-        nonnegative(self.rate_var_rad2_s2, "rate_var_rad2_s2")
+        from qukf.sensors import SENSOR_SETS, UNITS
+
+        require(self.set in SENSOR_SETS, "set", f"must be one of {list(SENSOR_SETS)}, got {self.set!r}")
+        object.__setattr__(self, "variance", {k: tuple(float(x) for x in v) for k, v in self.variance.items()})
+        for name, values in self.variance.items():
+            require(name in SENSOR_SETS[self.set], f"variance.{name}",
+                    f"no such sensor in the {self.set!r} set {list(SENSOR_SETS[self.set])}")
+            m = UNITS[name].m
+            require(len(values) == m, f"variance.{name}", f"must have {m} numbers, got {len(values)}")
+            for i, v in enumerate(values):
+                nonnegative(v, f"variance.{name}[{i}]")
         nonnegative(self.rotor_speed_var_rad2_s2, "rotor_speed_var_rad2_s2")
 
 

@@ -3,8 +3,8 @@
 Per step ``k`` (``t_k = k T``, ``k = 0..N-1``):
 
 1. measure ``y_k`` (10,) from the true state (SPEC §5);
-2. every estimator: ``predict(u_{k-1})`` if ``k > 0``, then ``update(y_k)``; all see the same
-   ``y_k`` and ``u_{k-1}`` (the input rebuilt from the measured rotor speeds). An estimator
+2. every estimator: ``predict(u_{k-1})`` if ``k > 0``, then ``update_all(y_k)``; all see the
+   same ``y_k`` and ``u_{k-1}`` (the input rebuilt from the measured rotor speeds). An estimator
    with a ``set_truth(x, wrench)`` method is handed the true state and wrench first;
 3. record the truth, the reference and each estimator's posterior;
 4. the in-loop estimator's posterior (state and wrench) feeds admittance -> backstepping ->
@@ -16,11 +16,12 @@ estimators and two kernels per step. All noise is drawn up front from one
 ``numpy.random.Generator(seed)``, so a run is bit-for-bit repeatable from its seed.
 
 An *estimator* is any object with ``predict(u)`` (``u`` (4,) = ``[F_th, U_tau]`` applied over
-the last step) and ``update(y)`` and, after ``update``, the attributes ``name`` (str),
+the last step) and ``update_all(y)`` (``y`` the full measurement of the simulated sensor set)
+and, after ``update_all``, the attributes ``name`` (str),
 ``q_wb`` (4,), ``r_w`` (3, m), ``v_w`` (3, m/s), ``omega_b`` (3, rad/s) and ``wrench`` (6,:
 ``F_h`` world N, then ``M_h`` body N m). It may also have ``estimate_into(out)``, which writes
 all five into ``out`` (19,) in that order (the layout ``E_*``) in one call, and ``step(u, y)``,
-which must equal ``predict(u)`` then ``update(y)``; the loop then uses them. The arrays handed
+which must equal ``predict(u)`` then ``update_all(y)``; the loop then uses them. The arrays handed
 to ``predict``/``update`` are rows of the run's records: read them, do not modify them.
 """
 
@@ -47,11 +48,12 @@ from qukf.control.admittance import initial_reference as _initial_reference
 from qukf.control.backstepping import backstepping_into, desired_attitude_into
 from qukf.control.config import pack_control_params
 from qukf.control.fntsmc import fntsmc_into
+from qukf.layout import PHYSICAL
 from qukf.sim.allocation import N_ROTOR, allocate_into, allocation_arrays, wrench_from_rotors_into
 from qukf.sim.config import SimConfig
 from qukf.sim.plant import N_STATE, X_Q, X_R, X_V, X_W, initial_state, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario, wrench_at_into
-from qukf.sim.sensors import N_MEAS, draw_noise, measure_into, measured_input_into
+from qukf.sim.sensors import draw_noise, measure_into, measured_input_into, simulated_set
 
 # Columns of an estimator's record: q_wb (4), r_w (3), v_w (3), omega_b (3), wrench (6).
 E_Q, E_R, E_V, E_W, E_WRENCH = 0, 4, 7, 10, 13
@@ -82,14 +84,14 @@ class Estimator(Protocol):
 
     def predict(self, u: np.ndarray) -> None: ...
 
-    def update(self, y: np.ndarray) -> None: ...
+    def update_all(self, y: np.ndarray) -> None: ...
 
 
 class TruthEstimator:
     """The pass-through "estimator": reports the true state and the true human wrench.
 
-    The loop calls :meth:`set_truth` before every ``update``; ``predict`` and ``update`` do
-    nothing. With it in the loop, the controllers see perfect information.
+    The loop calls :meth:`set_truth` before every ``update_all``; ``predict`` and
+    ``update_all`` do nothing. With it in the loop, the controllers see perfect information.
     """
 
     name = "truth"
@@ -107,7 +109,7 @@ class TruthEstimator:
     def predict(self, u: np.ndarray) -> None:
         """Nothing to predict: the truth arrives with :meth:`set_truth`."""
 
-    def update(self, y: np.ndarray) -> None:
+    def update_all(self, y: np.ndarray) -> None:
         """Nothing to update: the truth arrives with :meth:`set_truth`."""
 
     @property
@@ -156,13 +158,19 @@ def cascade_into(est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray, p_adm: np.n
 
 @jit
 def observe(k: int, T: float, x: np.ndarray, ref: np.ndarray, noise: np.ndarray, table: np.ndarray,
-            ramp: float, x_log: np.ndarray, ref_log: np.ndarray, wrench_log: np.ndarray,
-            y_log: np.ndarray) -> None:
-    """Record the true state, reference and wrench at ``t_k``, and the measurement ``y_k``."""
+            ramp: float, s_arr: np.ndarray, truth: np.ndarray, x_log: np.ndarray, ref_log: np.ndarray,
+            wrench_log: np.ndarray, y_log: np.ndarray) -> None:
+    """Record the true state, reference and wrench at ``t_k``, and the measurement ``y_k`` of the
+    sensor set ``s_arr`` (its record) from the physical truth (``truth``, (19,), scratch)."""
     x_log[k] = x
     ref_log[k] = ref
     wrench_at_into(k * T, table, ramp, wrench_log[k])
-    measure_into(x, noise[k], y_log[k])
+    n = x.shape[0]
+    for i in range(n):
+        truth[i] = x[i]
+    for i in range(6):
+        truth[n + i] = wrench_log[k, i]
+    measure_into(truth, noise[k], s_arr, y_log[k])
 
 
 @jit
@@ -181,19 +189,20 @@ def record_estimate(k: int, q_wb: np.ndarray, r_w: np.ndarray, v_w: np.ndarray, 
 def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray,
             p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, C: np.ndarray,
             B: np.ndarray, mix: np.ndarray, unmix: np.ndarray, f_max_n: float, k_t: float, table: np.ndarray,
-            ramp: float, noise: np.ndarray, cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray,
-            u_meas_log: np.ndarray) -> int:
+            ramp: float, noise: np.ndarray, rotor_noise: int, cmd_log: np.ndarray, f_log: np.ndarray,
+            u_log: np.ndarray, u_meas_log: np.ndarray) -> int:
     """Control on the estimate ``est`` (19,), allocate, then advance plant and reference one step.
 
-    Writes row ``k`` of the command, rotor-thrust, applied-input and measured-input records;
-    returns the number of rotors clipped at this step.
+    Writes row ``k`` of the command, rotor-thrust, applied-input and measured-input records
+    (the rotor-speed noise from ``noise[k, rotor_noise:]``); returns the number of rotors
+    clipped at this step.
     """
     acc = np.empty(4)
     q_d = np.empty(4)
     cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
     n_clip = allocate_into(cmd_log[k], B, unmix, f_max_n, f_log[k])
     wrench_from_rotors_into(f_log[k], C, mix, u_log[k])
-    measured_input_into(f_log[k], noise[k], k_t, C, mix, u_meas_log[k])
+    measured_input_into(f_log[k], noise[k], rotor_noise, k_t, C, mix, u_meas_log[k])
     integrate_zoh(x, u_log[k], k * T, T, n_sub, table, ramp, pp)
     admittance_advance(ref, acc, T)
     return n_clip
@@ -317,7 +326,9 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     T = plant.sample_time_s
     n_sub = plant.rk4_substeps
     N = config.n_steps
+    sensors = simulated_set(config.sensors)
     noise = draw_noise(rng if rng is not None else np.random.default_rng(config.seed), N, config.sensors)
+    truth_row = np.empty(PHYSICAL.nx)
     alloc = allocation_arrays(plant)
     pp = plant_params(plant)
     cp = pack_control_params(config.control, plant.mass_kg, plant.gravity_m_s2, plant.inertia)
@@ -330,7 +341,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     x_log = np.empty((N, N_STATE))
     ref_log = np.empty((N, ref.shape[0]))
     wrench_log = np.empty((N, 6))
-    y_log = np.empty((N, N_MEAS))
+    y_log = np.empty((N, sensors.ny))
     cmd_log = np.empty((N, 4))
     f_log = np.empty((N, N_ROTOR))
     u_log = np.empty((N, 4))
@@ -350,7 +361,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     warmup_s = config.control.wrench_warmup_s
 
     for k in tqdm(range(N), disable=not progress, desc="simulate", unit="step", mininterval=0.25):
-        observe(k, T, x, ref, noise, table, ramp, x_log, ref_log, wrench_log, y_log)
+        observe(k, T, x, ref, noise, table, ramp, sensors.record, truth_row, x_log, ref_log, wrench_log, y_log)
         y = y_log[k]
         u_prev = u_meas_log[k - 1] if k > 0 else None
         for j, est in enumerate(estimators):
@@ -360,12 +371,12 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             t0 = perf()
             stepper = steppers[j]
             if u_prev is None:
-                est.update(y)
+                est.update_all(y)
             elif stepper is not None:
                 stepper(u_prev, y)
             else:
                 est.predict(u_prev)
-                est.update(y)
+                est.update_all(y)
             dt_us[j, k] = (perf() - t0) * 1e-3
             if k == 0:
                 _check_estimate(est)
@@ -379,8 +390,8 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             est_ctrl = est_ctrl.copy()
             est_ctrl[E_WRENCH:] *= k * T / warmup_s
         n_clip = actuate(k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.C, alloc.B, alloc.mix,
-                         alloc.unmix, alloc.f_max_n, alloc.k_t, table, ramp, noise, cmd_log, f_log, u_log,
-                         u_meas_log)
+                         alloc.unmix, alloc.f_max_n, alloc.k_t, table, ramp, noise, sensors.noise_dim, cmd_log,
+                         f_log, u_log, u_meas_log)
         if n_clip:
             saturated_steps += 1
             clipped += n_clip

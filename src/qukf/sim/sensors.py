@@ -1,15 +1,18 @@
-"""Sensors (SPEC §5): noisy pose and rate at every sample, and the estimator's input rebuilt
-from the measured rotor speeds.
+"""Sensors in the simulation (SPEC §5): every sensor of the simulated set measures the truth at
+every sample with its noise, and the estimators' input is rebuilt from the measured rotor speeds.
 
-Measurement ``y`` (10,) = ``[q_meas (4), r_meas (3, m, world), omega_meas (3, rad/s, body)]``
-with ``q_meas = exp(n) ⊗ q`` (a left, world-frame perturbation, ``n ~ N(0, var I_3)`` rad).
-The estimator input ``u = [F_th, U_tau]`` comes from the rotor speeds ``varpi = sqrt(f / k_t)``
-plus noise, mapped to thrusts ``k_t varpi^2`` and through (16) and (21): what the rotors really
-produced, not the controller's unsaturated command.
+A sensor is one unit of :mod:`qukf.sensors` (its simulated measurement lives beside its model);
+a simulated sensor set is a :class:`~qukf.sensors.SensorSet` whose measurement of the physical
+truth (:data:`qukf.layout.PHYSICAL`: ``[q_wb, r_w, v_w, omega_b, F_h, M_h]``) the kernel
+:func:`measure_into` takes through :func:`qukf.dispatch.simulate`. The estimator input
+``u = [F_th, U_tau]`` comes from the rotor speeds ``varpi = sqrt(f / k_t)`` plus noise, mapped
+to thrusts ``k_t varpi^2`` and through (16) and (21): what the rotors really produced, not the
+controller's unsaturated command.
 
 All noise comes from one seeded :class:`numpy.random.Generator` passed in. :func:`draw_noise`
 draws the whole run's noise at once (so the draws do not depend on anything the estimators
-do); each row holds one sample's standard-normal draws already scaled by their deviations.
+do); each row holds one sample's standard-normal draws already scaled by their deviations:
+first the sensors' (in the set's order), then one per rotor speed.
 """
 
 from __future__ import annotations
@@ -20,56 +23,51 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qukf._jit import jit
-from qukf.quaternion._kernels import boxplus_into
+from qukf.dispatch import simulate
+from qukf.layout import PHYSICAL
+from qukf.sensors import SensorSet, units_of
 from qukf.sim.allocation import N_ROTOR, rotor_speeds_into, wrench_from_rotors_into
 
 if TYPE_CHECKING:
     from qukf.sim.config import SensorConfig
 
-# Columns of a noise row.
-N_ATT = 0  # 3: attitude rotation vector (rad)
-N_POS = 3  # 3: position (m)
-N_RATE = 6  # 3: body rate (rad/s)
-N_ROTOR_SPEED = 9  # 8: rotor speeds (rad/s)
-N_NOISE = N_ROTOR_SPEED + N_ROTOR
-N_MEAS = 10
+
+def simulated_set(sensors: SensorConfig) -> SensorSet:
+    """The simulated sensor set of ``sensors`` (its units measure the physical truth)."""
+    return SensorSet(units_of(sensors.set), PHYSICAL)
 
 
-def noise_std(sensors: SensorConfig) -> np.ndarray:
-    """Standard deviation (N_NOISE,) of each column of a noise row."""
-    std = np.empty(N_NOISE)
-    std[N_ATT : N_ATT + 3] = math.sqrt(sensors.attitude_var_rad2)
-    std[N_POS : N_POS + 3] = math.sqrt(sensors.position_var_m2)
-    std[N_RATE : N_RATE + 3] = math.sqrt(sensors.rate_var_rad2_s2)
-    std[N_ROTOR_SPEED:] = math.sqrt(sensors.rotor_speed_var_rad2_s2)
-    return std
+def noise_std(sensors: SensorConfig, n_rotors: int = N_ROTOR) -> np.ndarray:
+    """Standard deviation (noise_dim + n_rotors,) of each column of a noise row."""
+    s = simulated_set(sensors)
+    return np.concatenate([s.simulation_std(sensors.variance),
+                           np.full(n_rotors, math.sqrt(sensors.rotor_speed_var_rad2_s2))])
 
 
-def draw_noise(rng: np.random.Generator, n_steps: int, sensors: SensorConfig) -> np.ndarray:
-    """All sensor noise of a run, (n_steps, N_NOISE), from ``rng`` (the only random source)."""
-    return rng.standard_normal((n_steps, N_NOISE)) * noise_std(sensors)
+def draw_noise(rng: np.random.Generator, n_steps: int, sensors: SensorConfig, n_rotors: int = N_ROTOR) -> np.ndarray:
+    """All sensor noise of a run, (n_steps, noise columns), from ``rng`` (the only random source)."""
+    std = noise_std(sensors, n_rotors)
+    return rng.standard_normal((n_steps, std.shape[0])) * std
 
 
 @jit
-def measure_into(x: np.ndarray, noise: np.ndarray, y_out: np.ndarray) -> None:
-    """``y_out`` (10,) from the true state ``x`` (13,) and one noise row (N_NOISE,)."""
-    boxplus_into(x[0:4], noise[N_ATT : N_ATT + 3], y_out[0:4])  # exp(n) ⊗ q
-    for i in range(3):
-        y_out[4 + i] = x[4 + i] + noise[N_POS + i]
-        y_out[7 + i] = x[10 + i] + noise[N_RATE + i]
+def measure_into(x_true: np.ndarray, noise: np.ndarray, s_arr: np.ndarray, y_out: np.ndarray) -> None:
+    """``y_out`` (ny,): the set ``s_arr`` (a sensor-set record) measuring the physical truth
+    ``x_true`` (19,) with one noise row."""
+    simulate(x_true, noise, s_arr[0], y_out)
 
 
 @jit
-def measured_input_into(f_rotor: np.ndarray, noise: np.ndarray, k_t: float, C: np.ndarray,
+def measured_input_into(f_rotor: np.ndarray, noise: np.ndarray, offset: int, k_t: float, C: np.ndarray,
                         mix: np.ndarray, u_out: np.ndarray) -> None:
     """The estimator input ``u_out = [F_th, U_tau]`` (4,) from the measured rotor speeds.
 
-    ``f_rotor`` (8,) are the true (clipped) rotor thrusts (N); each speed
-    ``sqrt(f / k_t)`` gets its noise, then ``f_meas = k_t varpi_meas^2``.
+    ``f_rotor`` (8,) are the true (clipped) rotor thrusts (N); each speed ``sqrt(f / k_t)``
+    gets its noise ``noise[offset + j]``, then ``f_meas = k_t varpi_meas^2``.
     """
     f_meas = np.empty(N_ROTOR)
     rotor_speeds_into(f_rotor, k_t, f_meas)
     for j in range(N_ROTOR):
-        speed = f_meas[j] + noise[N_ROTOR_SPEED + j]
+        speed = f_meas[j] + noise[offset + j]
         f_meas[j] = k_t * speed * speed
     wrench_from_rotors_into(f_meas, C, mix, u_out)

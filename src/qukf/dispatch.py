@@ -1,0 +1,256 @@
+"""Models and sensors bound to compiled code by the *type* of their parameters.
+
+The filter cores know nothing of a model but a few functions, and the simulator knows nothing
+of a sensor but how it measures the truth. Here those functions are looked up from the type of
+the data they are given, so that one compiled filter step (or one simulation kernel) serves
+every model and every sensor set, is cached on disk by numba like any kernel (a step that took
+the functions as arguments could not be: see :func:`qukf._jit.jit_uncached`), and costs nothing
+at run time: the lookup happens when numba compiles the step for those types.
+
+* A **model** is a numpy structured dtype, its parameters, registered (:func:`register_model`)
+  with
+
+  - ``f(x, u, p, out)``: the state after one step, into ``out`` (nx,);
+  - ``F(x, u, p, out)``: its error-state Jacobian ``d (f(x ⊕ dx) ⊖ f(x)) / d dx`` (n, n);
+
+  ``p`` is one record of that dtype: the parameters of one step, its length among them.
+* A **sensor unit** is a structured dtype (the offsets of the blocks it reads, its constants),
+  registered (:func:`register_sensor`) with its sizes (``ny`` numbers in its measurement,
+  ``m`` in its residual, ``noise`` standard-normal draws per simulated sample) and
+
+  - ``h(x, u, p, s, out, o)``: its predicted measurement into ``out[o : o + ny]``;
+  - ``H(x, u, p, s, out, r)``: its rows ``r : r + m`` of the (my, n) error-state Jacobian;
+  - ``simulate(x_true, noise, s, out, o, k)``: a measurement of the physical truth
+    (:data:`qukf.layout.PHYSICAL`, plus what the unit reads beyond it) into ``out[o : o + ny]``,
+    from the scaled noise draws ``noise[k : k + noise]``;
+
+  ``s`` is one record of the unit's dtype and ``p`` the model's (a unit may need the input or
+  the model's constants: an accelerometer does).
+* A **sensor set** is a structured dtype whose fields are unit records, in measurement order
+  (:func:`sensor_set_dtype`): its measurement is the units' measurements one after the other.
+
+A record is handed to a compiled function as a one-element structured array: numba types it
+almost as fast as a plain array, where a tuple or a named tuple costs about a microsecond per
+call. Each registry is keyed by the dtype's field names, so two models (or units) must differ
+in them.
+
+The entry points (:func:`process`, :func:`process_jacobian`, :func:`measure`,
+:func:`measure_jacobian`, :func:`simulate`) are plain Python functions that look the functions
+up at run time, the path that runs under ``NUMBA_DISABLE_JIT=1``, and numba ``overload``\\ s that
+resolve them when a caller is compiled: the same registered functions either way. A sensor
+set's loop over its units is generated as straight-line code for each set type.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba.core import types
+from numba.extending import overload
+from numba.np.numpy_support import as_dtype
+
+Fn = Callable[..., Any]
+
+
+@dataclass(frozen=True)
+class ModelFunctions:
+    """The compiled functions of one registered model."""
+
+    name: str
+    f: Fn
+    F: Fn | None
+
+
+@dataclass(frozen=True)
+class SensorFunctions:
+    """The compiled functions and sizes of one registered sensor unit."""
+
+    name: str
+    ny: int
+    m: int
+    noise: int
+    h: Fn
+    H: Fn | None
+    simulate: Fn | None
+
+
+_MODELS: dict[tuple[str, ...], ModelFunctions] = {}
+_SENSORS: dict[tuple[str, ...], SensorFunctions] = {}
+
+
+def _key(dtype: np.dtype[Any]) -> tuple[str, ...]:
+    names = dtype.names
+    if not names:
+        raise TypeError(f"a model or a sensor is a structured dtype with named fields, got {dtype}")
+    return tuple(names)
+
+
+def register_model(name: str, dtype: np.dtype[Any], f: Fn, F: Fn | None = None) -> None:
+    """Bind the process model ``f`` (and its Jacobian ``F``, for the EKF) to the parameter dtype."""
+    key = _key(dtype)
+    old = _MODELS.get(key)
+    if old is not None and old.name != name:
+        raise ValueError(f"model {name!r}: its parameter fields {key} are those of model {old.name!r}")
+    _MODELS[key] = ModelFunctions(name, f, F)
+
+
+def register_sensor(name: str, dtype: np.dtype[Any], ny: int, m: int, noise: int, h: Fn, H: Fn | None = None,
+                    simulate: Fn | None = None) -> None:
+    """Bind a sensor unit's functions and sizes to its record dtype (see the module docstring)."""
+    key = _key(dtype)
+    old = _SENSORS.get(key)
+    if old is not None and old.name != name:
+        raise ValueError(f"sensor {name!r}: its fields {key} are those of sensor {old.name!r}")
+    _SENSORS[key] = SensorFunctions(name, ny, m, noise, h, H, simulate)
+
+
+def model_functions(dtype: np.dtype[Any]) -> ModelFunctions:
+    """The registered functions of the model whose parameters have ``dtype``."""
+    try:
+        return _MODELS[_key(dtype)]
+    except KeyError:
+        raise TypeError(f"no model is registered for parameters with fields {dtype.names}") from None
+
+
+def sensor_functions(dtype: np.dtype[Any]) -> SensorFunctions:
+    """The registered functions of the sensor unit whose records have ``dtype``."""
+    try:
+        return _SENSORS[_key(dtype)]
+    except KeyError:
+        raise TypeError(f"no sensor is registered for records with fields {dtype.names}") from None
+
+
+def sensor_set_dtype(units: Sequence[tuple[str, np.dtype[Any]]]) -> np.dtype[Any]:
+    """The dtype of a sensor set: one field per ``(name, unit dtype)``, in measurement order."""
+    return np.dtype([(name, dt) for name, dt in units])
+
+
+def record(dtype: np.dtype[Any], **values: Any) -> np.ndarray:
+    """A one-element structured array of ``dtype`` with the fields ``values`` (the rest zero):
+    the form in which compiled functions take a record."""
+    a = np.zeros(1, dtype=dtype)
+    for k, v in values.items():
+        a[0][k] = v
+    return a
+
+
+def _numpy_dtype(t: Any) -> np.dtype[Any]:
+    """The numpy dtype of a numba record type (or of the records of a record array type)."""
+    return as_dtype(t.dtype if isinstance(t, types.Array) else t)
+
+
+def _required(fn: Fn | None, what: str) -> Fn:
+    if fn is None:
+        raise TypeError(f"{what} is not registered")
+    return fn
+
+
+def _units(s_dtype: np.dtype[Any]) -> list[tuple[str, SensorFunctions]]:
+    """The fields of a sensor set's dtype with their units' registered functions."""
+    return [(name, sensor_functions(s_dtype.fields[name][0])) for name in s_dtype.names or ()]  # type: ignore[index]
+
+
+# --- the entry points: plain Python (run-time lookup) ------------------------------------------
+
+
+def process(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """``out = f(x, u)`` of the model whose parameters ``p`` (a record) are."""
+    model_functions(p.dtype).f(x, u, p, out)
+
+
+def process_jacobian(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """``out = F(x, u)`` (n, n), the error-state Jacobian of the model of ``p``."""
+    fns = model_functions(p.dtype)
+    _required(fns.F, f"the Jacobian of model {fns.name!r}")(x, u, p, out)
+
+
+def measure(x: np.ndarray, u: np.ndarray, p: Any, s: Any, out: np.ndarray) -> None:
+    """The sensor set ``s`` (a record of unit records): each unit's ``h`` one after the other
+    into ``out`` (ny,)."""
+    o = 0
+    for name, fns in _units(s.dtype):
+        fns.h(x, u, p, s[name], out, o)
+        o += fns.ny
+
+
+def measure_jacobian(x: np.ndarray, u: np.ndarray, p: Any, s: Any, out: np.ndarray) -> None:
+    """The error-state Jacobian (my, n) of the sensor set ``s``, unit by unit."""
+    r = 0
+    for name, fns in _units(s.dtype):
+        _required(fns.H, f"the Jacobian of sensor {fns.name!r}")(x, u, p, s[name], out, r)
+        r += fns.m
+
+
+def simulate(x_true: np.ndarray, noise: np.ndarray, s: Any, out: np.ndarray) -> None:
+    """A measurement (ny,) of the truth ``x_true`` by the sensor set ``s``, each unit taking
+    its share of the scaled noise draws ``noise`` (in order) into ``out``."""
+    o = k = 0
+    for name, fns in _units(s.dtype):
+        _required(fns.simulate, f"the simulation of sensor {fns.name!r}")(x_true, noise, s[name], out, o, k)
+        o += fns.ny
+        k += fns.noise
+
+
+# --- their compiled overloads ----------------------------------------------------------------
+# numba checks that an overload's parameters equal its implementation's, annotations included:
+# these typing functions are left unannotated.
+
+
+@overload(process, inline="always")
+def _process_overload(x, u, p, out):  # type: ignore[no-untyped-def]  (numba compares the signatures)
+    f = model_functions(_numpy_dtype(p)).f
+
+    def impl(x, u, p, out):  # type: ignore[no-untyped-def]
+        f(x, u, p, out)
+
+    return impl
+
+
+@overload(process_jacobian, inline="always")
+def _process_jacobian_overload(x, u, p, out):  # type: ignore[no-untyped-def]
+    fns = model_functions(_numpy_dtype(p))
+    F = _required(fns.F, f"the Jacobian of model {fns.name!r}")
+
+    def impl(x, u, p, out):  # type: ignore[no-untyped-def]
+        F(x, u, p, out)
+
+    return impl
+
+
+def _unrolled(signature: str, call: str, fn_of: Callable[[SensorFunctions], Fn], step: Callable[[SensorFunctions],
+              tuple[int, int]], s: Any) -> Fn:
+    """A sensor set's loop over its units written out as straight-line code for the set type
+    ``s``: one call per unit, bound to that unit's registered function, with its record (the
+    field of ``s``) and the running offsets ``o`` and ``k`` advanced by the unit's sizes
+    (``step``)."""
+    namespace: dict[str, Any] = {}
+    lines = [f"def impl({signature}):", "    o = 0", "    k = 0"]
+    for j, (name, fns) in enumerate(_units(_numpy_dtype(s))):
+        namespace[f"unit{j}"] = fn_of(fns)
+        lines.append(f"    unit{j}({call.format(field=f's.{name}')})")
+        do, dk = step(fns)
+        lines.append(f"    o += {do}")
+        lines.append(f"    k += {dk}")
+    exec("\n".join(lines), namespace)
+    return namespace["impl"]  # type: ignore[no-any-return]
+
+
+@overload(measure, inline="always")
+def _measure_overload(x, u, p, s, out):  # type: ignore[no-untyped-def]
+    return _unrolled("x, u, p, s, out", "x, u, p, {field}, out, o", lambda f: f.h, lambda f: (f.ny, 0), s)
+
+
+@overload(measure_jacobian, inline="always")
+def _measure_jacobian_overload(x, u, p, s, out):  # type: ignore[no-untyped-def]
+    return _unrolled("x, u, p, s, out", "x, u, p, {field}, out, o",
+                     lambda f: _required(f.H, f"the Jacobian of sensor {f.name!r}"), lambda f: (f.m, 0), s)
+
+
+@overload(simulate, inline="always")
+def _simulate_overload(x_true, noise, s, out):  # type: ignore[no-untyped-def]
+    return _unrolled("x_true, noise, s, out", "x_true, noise, {field}, out, o, k",
+                     lambda f: _required(f.simulate, f"the simulation of sensor {f.name!r}"),
+                     lambda f: (f.ny, f.noise), s)

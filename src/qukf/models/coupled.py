@@ -1,0 +1,134 @@
+"""The coupled model (SPEC §7b, our extension; the default in the control loop): the human
+wrench is a state that drives the dynamics.
+
+State (declared in :data:`LAYOUT`): ``[q_wb, r_w, v_w, omega_b, F_h (N, world), M_h (N m,
+body)]``, 19 numbers, error state 18; each wrench component a random walk. A layout that
+extends it with more random-walk blocks after the wrench (sensor biases) uses the same step.
+
+    v_dot     = (R(q) F_b + F_drag + F_h) / m - g E_z
+    omega_dot = J^-1 (M_b - omega x J omega + M_h)
+
+discretised over the step as :mod:`qukf.models.rigid_body` says. Process noise (continuous,
+``Q_k = Q dt``), SPEC §7b's starting points; ``P0`` is Table II's.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from qukf._jit import jit
+from qukf.dispatch import register_model
+from qukf.layout import Block, StateLayout, quaternion, vector
+from qukf.models.model import RigidBodyModel
+from qukf.models.params import ModelParams
+from qukf.models.rigid_body import (
+    E_OMEGA,
+    E_R,
+    E_V,
+    RIGID_BODY_FIELDS,
+    U_FORCE,
+    U_TORQUE,
+    X_OMEGA,
+    X_Q,
+    X_V,
+    attitude_step_into,
+    drag_force,
+    fill_rigid_body,
+    gyroscopic,
+    kinematic_jacobian_into,
+    motion_step_into,
+    mv3,
+)
+from qukf.quaternion._kernels import rotate3
+
+KINEMATIC_BLOCKS: tuple[Block, ...] = (
+    quaternion("q_wb", "body to world", sigma0=1e-2, q=1e-4, description="attitude"),
+    vector("r_w", "m", "world", sigma0=1e-1, q=1e-4, description="position"),
+    vector("v_w", "m/s", "world", sigma0=1e-1, q=1e-4, description="velocity"),
+    vector("omega_b", "rad/s", "body", sigma0=1e-1, q=1e-4, description="angular rate"),
+)
+WRENCH: tuple[Block, ...] = (
+    vector("F_h", "N", "world", sigma0=1.0, q=1e-1, description="human force, a random walk"),
+    vector("M_h", "N m", "body", sigma0=1.0, q=1e-3, description="human torque, a random walk"),
+)
+LAYOUT = StateLayout("coupled", KINEMATIC_BLOCKS + WRENCH)
+X_F = LAYOUT.offset("F_h")
+X_M = LAYOUT.offset("M_h")
+E_F = LAYOUT.error_offset("F_h")
+E_M = LAYOUT.error_offset("M_h")
+
+PARAMS = np.dtype([*RIGID_BODY_FIELDS, ("coupled_wrench", np.int64)])
+
+
+def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) -> None:
+    """The parameter record of a step of ``dt`` s (``delta`` is not used by this model)."""
+    fill_rigid_body(rec, params.mass_kg, params.g, dt, params.J, params.drag)
+    rec[0]["coupled_wrench"] = 1
+
+
+@jit
+def f_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """One step of the coupled model (eqs. (40)-(42) with the wrench in the dynamics, SPEC §7b):
+    ``x`` (nx,) -> ``out`` (nx,), ``u = [F_b, M_b]`` (6,) held over ``p.dt_s``. ``out`` must
+    not alias ``x``. Blocks after the wrench are random walks (copied)."""
+    m, g, dt = p.mass_kg, p.g_m_s2, p.dt_s
+    attitude_step_into(x, dt, out)
+    # Translation: the rotors' force R(q) F_b in the world, constant acceleration over the step.
+    bx, by, bz = rotate3(x[X_Q : X_Q + 4], u[U_FORCE], u[U_FORCE + 1], u[U_FORCE + 2])
+    ax, ay, az = bx / m, by / m, bz / m - g
+    # Rotation: body torque M_b - omega x J omega.
+    wx, wy, wz = x[X_OMEGA], x[X_OMEGA + 1], x[X_OMEGA + 2]
+    cx, cy, cz = gyroscopic(wx, wy, wz, p.J_kg_m2)
+    tx, ty, tz = u[U_TORQUE] - cx, u[U_TORQUE + 1] - cy, u[U_TORQUE + 2] - cz
+    ax += x[X_F] / m
+    ay += x[X_F + 1] / m
+    az += x[X_F + 2] / m
+    tx += x[X_M]
+    ty += x[X_M + 1]
+    tz += x[X_M + 2]
+    if p.has_drag:
+        fx, fy, fz = drag_force(x[X_Q : X_Q + 4], x[X_V], x[X_V + 1], x[X_V + 2], p.drag_n_per_m_s)
+        ax += fx / m
+        ay += fy / m
+        az += fz / m
+    dwx, dwy, dwz = mv3(p.J_inv, tx, ty, tz)
+    motion_step_into(x, dt, ax, ay, az, dwx, dwy, dwz, out)
+    for i in range(X_F, x.shape[0]):
+        out[i] = x[i]
+
+
+@jit
+def F_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """Error-state Jacobian of :func:`f_coupled` (n, n): the kinematic blocks'
+    (:func:`~qukf.models.rigid_body.kinematic_jacobian_into`) plus the wrench's:
+    ``d v_k / d F_h = dt/m I``, ``d r_k / d F_h = dt^2/(2m) I``, ``d omega_k / d M_h = dt J^-1``,
+    ``d w_k / d w = I`` (and the identity on any later random-walk block)."""
+    kinematic_jacobian_into(x, u, p, out)
+    dt, m = p.dt_s, p.mass_kg
+    Ji = p.J_inv
+    for i in range(3):
+        out[E_R + i, E_F + i] = 0.5 * dt * dt / m
+        out[E_V + i, E_F + i] = dt / m
+        for j in range(3):
+            out[E_OMEGA + i, E_M + j] = dt * Ji[i, j]
+
+
+@jit
+def physical_coupled(x: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """The physical state (19,) of a coupled-model state: its first 19 numbers."""
+    for i in range(out.shape[0]):
+        out[i] = x[i]
+
+
+register_model("coupled", PARAMS, f_coupled, F_coupled)
+
+
+def with_blocks(name: str, blocks: tuple[Block, ...]) -> RigidBodyModel:
+    """The coupled model with more random-walk blocks after the wrench (sensor biases, say)."""
+    return RigidBodyModel(name, StateLayout(name, LAYOUT.blocks + blocks), PARAMS, f_coupled, F_coupled,
+                          physical_coupled, fill, config_key="coupled")
+
+
+COUPLED = RigidBodyModel("coupled", LAYOUT, PARAMS, f_coupled, F_coupled, physical_coupled, fill)
