@@ -18,10 +18,10 @@ from qukf.experiments import bound as bd
 from qukf.experiments import linear
 from qukf.experiments import metrics as mx
 from qukf.experiments.run import RunConfig, run_scenario
-from qukf.sim.config import PlantConfig
 from qukf.sim.plant import X_V, X_W
 from qukf.sim.scenario import Scenario, Segment
-from qukf.sim.sensors import N_ATT, draw_noise
+from qukf.sim.sensors import draw_noise
+from qukf.vehicles import preset
 
 # The replay runs the plant's own arithmetic; only the stage times may differ in the last bit.
 REPLAY_TOL = 1e-12
@@ -56,7 +56,7 @@ def run() -> tuple:
 def run_tilted_inertia() -> tuple:
     """A plant whose inertia has products of inertia, so the other torques reach omega_z."""
     J = ((3.227, 0.0, 0.05), (0.0, 0.061, 0.0), (0.05, 0.0, 3.277))
-    config = RunConfig(duration_s=SHORT_S, plant=PlantConfig(inertia_kg_m2=J))
+    config = RunConfig(duration_s=SHORT_S, vehicle=dataclasses.replace(preset("transport"), inertia_kg_m2=J))
     scenario = short_scenario()
     result, _ = run_scenario(config, scenario, progress=False, estimators=("qukf-coupled",))
     return config, scenario, result
@@ -84,9 +84,10 @@ def test_replay_lands_on_the_recorded_truth(run: tuple) -> None:
 
 def test_attitude_noise_recovered_from_the_measurement_is_the_runs_draw(run: tuple) -> None:
     config, _, result = run
-    noise = draw_noise(np.random.default_rng(config.seed), result.t.shape[0], config.sensors)
+    noise = draw_noise(np.random.default_rng(config.seed), result.t.shape[0], config.sensors,
+                       len(config.vehicle.rotor))
     n_att = qt.boxminus(result.y_meas[:, 0:4], result.q_true)
-    np.testing.assert_allclose(n_att, noise[:, N_ATT : N_ATT + 3], rtol=0, atol=NOISE_TOL_RAD)
+    np.testing.assert_allclose(n_att, noise[:, 0:3], rtol=0, atol=NOISE_TOL_RAD)  # the attitude's draws come first
 
 
 # --- the channels against the plant ----------------------------------------------------------
@@ -106,7 +107,7 @@ def test_force_channel_predicts_the_plant_with_the_true_force(run: tuple, axis: 
     config, scenario, result = run
     fine = bd.fine_truth(result, config, scenario)
     ch = bd.force_channel(axis, result, config, fine)
-    m, T = config.plant.mass_kg, config.plant.sample_time_s
+    m, T = config.vehicle.mass_kg, config.plant.sample_time_s
     t0 = result.t[:-1]
     i_f, i2_f = simpson_moments(lambda s: scenario.wrench(s)[..., axis], t0, T, config.plant.rk4_substeps)
     dv = result.v_true[1:, axis] - result.v_true[:-1, axis]
@@ -124,7 +125,7 @@ def test_yaw_channel_predicts_the_plant_with_the_true_torque(which: str, request
     fine = bd.fine_truth(result, config, scenario)
     ch = bd.yaw_channel(result, config, fine)
     T = config.plant.sample_time_s
-    a_M = np.linalg.inv(config.plant.inertia)[2, 2]
+    a_M = np.linalg.inv(np.asarray(config.vehicle.inertia))[2, 2]
     i_m, _ = simpson_moments(lambda s: scenario.wrench(s)[..., 5], result.t[:-1], T, config.plant.rk4_substeps)
     dw = result.omega_true[1:, 2] - result.omega_true[:-1, 2]
     res = dw - ch.d[1:, 1] - a_M * i_m
@@ -153,7 +154,7 @@ def test_imu_increments_compose_into_the_sample_increments(run: tuple) -> None:
     config, scenario, result = run
     fine = bd.fine_truth(result, config, scenario)
     spec = bd.ImuSpec()
-    imu = bd.imu_on_grid(bd.draw_imu(fine, spec, config.plant.mass_kg, np.random.default_rng(1)), fine)
+    imu = bd.imu_on_grid(bd.draw_imu(fine, spec, config.vehicle.mass_kg, np.random.default_rng(1)), fine)
     paper = bd.force_channel(0, result, config, fine)
     aided = bd.force_channel(0, result, config, fine, imu, spec)
     n_sub = config.plant.rk4_substeps
@@ -173,7 +174,7 @@ def test_ideal_accelerometer_integrates_to_the_velocity_change(run: tuple) -> No
     n_sub = fine.n_sub
     k = np.repeat(np.arange(result.t.shape[0]), n_sub + 1)
     j = np.tile(np.arange(n_sub + 1), result.t.shape[0])
-    a_w = bd.specific_force_w(fine, k, j, config.plant.mass_kg).reshape(-1, n_sub + 1, 3)
+    a_w = bd.specific_force_w(fine, k, j, config.vehicle.mass_kg).reshape(-1, n_sub + 1, 3)
     a_w[..., 2] -= config.plant.gravity_m_s2
     v = fine.x[:, :, X_V : X_V + 3]
     trapezoid = 0.5 * fine.h * (a_w[:, :-1] + a_w[:, 1:])
@@ -184,7 +185,7 @@ def test_accelerometer_draw_is_seeded_and_has_the_specified_noise(run: tuple) ->
     config, scenario, result = run
     fine = bd.fine_truth(result, config, scenario)
     spec = bd.ImuSpec(noise_m_s2=0.35, bias_rw_m_s3=0.0, bias0_m_s2=0.2)
-    m = config.plant.mass_kg
+    m = config.vehicle.mass_kg
     a = bd.draw_imu(fine, spec, m, np.random.default_rng(7))
     b = bd.draw_imu(fine, spec, m, np.random.default_rng(7))
     np.testing.assert_array_equal(a.accel_b, b.accel_b)

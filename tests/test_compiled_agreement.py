@@ -69,11 +69,11 @@ def _stream_arrays() -> dict[str, np.ndarray]:
         for k, y in enumerate(ys):
             est.predict(u)
             if k == 25:
-                est.update(None)  # a missing sample
+                est.update_all(None)  # a missing sample
             elif k == 10:
-                est.update(y, np.array([True, False, True]))  # a dropout of the position
+                est.update_all(y, np.array([True, False, True]))  # a dropout of the position
             else:
-                est.update(y)
+                est.update_all(y)
             xs.append(est.x)
             Ps.append(est.P)
             nus.append(est.innovation)
@@ -88,30 +88,26 @@ def _stream_arrays() -> dict[str, np.ndarray]:
 
 def _repair_arrays() -> dict[str, np.ndarray]:
     from qukf import quaternion as qt
-    from qukf.estimators import steps
-    from qukf.filters.ukf_core import ukf_weights
-    from qukf.models.params import EstimatorConfig, ModelParams
-    from qukf.models.transport import pack_args
+    from qukf.experiments.bench import build_filter
 
-    params, cfg = ModelParams(), EstimatorConfig()
-    args = pack_args(params, cfg, "coupled")
-    noise = cfg.noise("coupled")
-    Q, R = noise.q_discrete(params.T), noise.r_matrix()
-    P = noise.p0_matrix()
-    P[5, 5] = -1e-3  # not positive definite: the steps repair it and count the repair
     x = np.r_[qt.from_rotvec([0.1, 0.2, -0.1]), np.linspace(-1.0, 1.0, 15)]
     u = np.array([0.0, 0.0, 34.0, 0.0, 0.1, 0.0])
-    wm, wc, c = ukf_weights(18, 1.0, 2.0, 0.0)
-    groups = np.repeat(np.arange(3), 3).astype(np.int64)
-    present, gates = np.ones(3, dtype=np.bool_), np.full(3, np.inf)
     y = np.r_[x[:4], x[4:7], x[10:13]]
     out: dict[str, np.ndarray] = {}
-    for label, result in (("qukf_predict", steps.qukf_predict(x, P, u, Q, args, 1, wm, wc, c)),
-                          ("qukf_update", steps.qukf_update(x, P, y, R, args, 1, 1, wm, wc, c, groups, present,
-                                                            gates)),
-                          ("ekf_update", steps.ekf_update(x, P, y, R, args, 1, 1, groups, present, gates))):
-        for i, value in enumerate(result):
-            out[f"repair/{label}/{i}"] = np.asarray(value)
+    for name in ("qukf-coupled", "ekf-coupled"):
+        for step in ("predict", "update"):
+            f = build_filter(name)
+            f.x = x
+            # Not positive definite: the steps repair it and count the repair. The P setter
+            # refuses such a matrix, so it goes into the live buffer.
+            f.live_state()[1][5, 5] = -1e-3
+            if step == "predict":
+                f.predict(u)
+            else:
+                f.update(y, u=u)
+            out[f"repair/{name}/{step}/x"] = f.x
+            out[f"repair/{name}/{step}/P"] = f.P
+            out[f"repair/{name}/{step}/repairs"] = np.array(f.repairs)
     return out
 
 
@@ -162,7 +158,10 @@ def test_the_fault_stream_exercised_every_path(runs: tuple[dict[str, np.ndarray]
         assert compiled[f"{health}/rejected"][1] >= 1, name  # the position spike
         assert compiled[f"{health}/skipped"] >= 1, name  # the non-finite rate
         assert compiled[f"{health}/missing"].min() >= 1, name  # the missing sample
-    assert compiled["repair/qukf_predict/2"] == 1 and compiled["repair/qukf_update/6"] == 1
+    # Both predictions factor (UKF) or check (EKF) the broken P; the UKF's update draws its sigma
+    # points from it (the EKF's update only checks its own result, which comes out whole).
+    assert compiled["repair/qukf-coupled/predict/repairs"] == 1 and compiled["repair/ekf-coupled/predict/repairs"] == 1
+    assert compiled["repair/qukf-coupled/update/repairs"] == 1
 
 
 if __name__ == "__main__":

@@ -7,12 +7,14 @@ import dataclasses
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from qukf.configio import ConfigError, dump_toml
 from qukf.control import ControlConfig
 from qukf.control.config import DEFAULTS
 from qukf.sim.config import PlantConfig, SensorConfig, SimConfig, load_sim_config
+from qukf.sim.sensors import noise_std
 from qukf.vehicles import preset
 
 # The gains of the transport before vehicles were data (SPEC §3, the README's table).
@@ -36,7 +38,8 @@ def test_plant_defaults_are_the_spec_values() -> None:
 
 def test_sensor_and_control_defaults() -> None:
     s = SensorConfig()
-    assert (s.position_var_m2, s.attitude_var_rad2, s.rate_var_rad2_s2) == (1e-4, 1e-4, 1e-3)
+    assert s.set == "paper" and s.variance == {}  # each sensor's own default: Table II's R
+    np.testing.assert_array_equal(noise_std(s, 2), np.sqrt([1e-4] * 6 + [1e-3] * 3 + [0.0, 0.0]))
     assert s.rotor_speed_var_rad2_s2 == 0.0
     assert all(getattr(ControlConfig(), k) is None for k in DEFAULTS)  # nothing given: the defaults
     sim = SimConfig()
@@ -118,8 +121,14 @@ def test_invalid_sim_values_name_the_field() -> None:
         SimConfig(duration_s=-1.0)
     with pytest.raises(ConfigError, match=r"^seed:"):
         SimConfig(seed=-1)
-    with pytest.raises(ConfigError, match=r"^position_var_m2:"):
-        SensorConfig(position_var_m2=-1e-4)
+    with pytest.raises(ConfigError, match=r"^variance\.position\[1\]: must be finite and >= 0"):
+        SensorConfig(variance={"position": (1e-4, -1e-4, 1e-4)})
+    with pytest.raises(ConfigError, match=r"^variance\.position: must have 3 numbers"):
+        SensorConfig(variance={"position": (1e-4,)})
+    with pytest.raises(ConfigError, match=r"^variance\.sonar: no such sensor in the 'paper' set"):
+        SensorConfig(variance={"sonar": (1e-4,)})
+    with pytest.raises(ConfigError, match=r"^set: must be one of \['paper'"):
+        SensorConfig(set="lidar")
 
 
 @pytest.mark.parametrize(
@@ -134,7 +143,7 @@ def test_invalid_sim_values_name_the_field() -> None:
         ("vehicle = 3\n", r"vehicle: must be a preset name, a file name or a table, got 3"),
         ("[vehicle]\nname = 'x'\n", r"vehicle\.mass_kg: missing"),
         ("[control]\nfntsmc_rho = 1.5\n", r"control\.fntsmc_rho: must be in \(0, 1\)"),
-        ("[sensors]\nrate_var_rad2_s2 = -1.0\n", r"sensors\.rate_var_rad2_s2: must be finite and >= 0"),
+        ("[sensors.variance]\nrate = [1e-3, -1.0, 1e-3]\n", r"sensors\.variance\.rate\[1\]: must be finite and >= 0"),
         ("duraton_s = 3\n", r"duraton_s: unknown key"),
         ("[plant\n", r"not valid TOML"),
     ],

@@ -16,7 +16,7 @@ from qukf.cli import main
 from qukf.estimators import make_estimator
 from qukf.experiments import consistency as cs
 from qukf.experiments.run import RunConfig, model_params
-from qukf.models import EstimatorConfig
+from qukf.models import MODELS, EstimatorConfig
 from qukf.models.params import TUNINGS
 from qukf.sim.scenario import default_scenario
 from qukf.vehicles import preset
@@ -62,7 +62,7 @@ def test_error_states_invert_boxplus(rng: np.random.Generator) -> None:
     x_hat = np.concatenate([qt.from_rotvec(rng.normal(size=(5, 3))), rng.normal(size=(5, 15))], axis=1)
     e = rng.normal(scale=0.5, size=(5, 18))
     x_true = np.concatenate([qt.boxplus(x_hat[:, 0:4], e[:, 0:3]), x_hat[:, 4:] + e[:, 3:]], axis=1)
-    np.testing.assert_allclose(cs.error_states(x_true, x_hat), e, atol=EXACT_TOL)
+    np.testing.assert_allclose(cs.error_states(x_true, x_hat, MODELS["coupled"].layout), e, atol=EXACT_TOL)
 
 
 def test_the_initial_estimate_is_drawn_from_p0(rng: np.random.Generator) -> None:
@@ -71,9 +71,10 @@ def test_the_initial_estimate_is_drawn_from_p0(rng: np.random.Generator) -> None
     for name in cs.CONSISTENCY_ESTIMATORS:
         probe = make_estimator(name, model_params(config), config.estimator, x)
         x_model, P0 = probe.x, probe.P
+        layout = probe.model.layout
         e = np.array([cs.error_states(x_model[None, :],
-                                      cs.model_truth(cs.initial_estimate(x_model, P0, probe.args, rng)[None, :],
-                                                     probe.args))[0] for _ in range(STEPS)])
+                                      cs.model_truth(cs.initial_estimate(probe, x_model, rng)[None, :], probe),
+                                      layout)[0] for _ in range(STEPS)])
         nees = cs.normalised_squares(e, np.broadcast_to(P0, (STEPS, *P0.shape)))
         assert np.mean(nees) == pytest.approx(P0.shape[0], rel=NEES_MEAN_REL_TOL)
 
@@ -93,8 +94,8 @@ def test_the_streams_are_the_closed_loops_own_measurements() -> None:
 def test_the_paper_modes_true_upsilon_is_tau_minus_delta_chi_dot() -> None:
     config = short_config()
     x = np.r_[1.0, 0, 0, 0, 1, 2, 3, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03, 1.0, 2.0, 3.0, 0.1, 0.2, 0.3][None, :]
-    args = make_estimator("qukf-paper", model_params(config), config.estimator, x[0]).args
-    upsilon = cs.model_truth(x, args)[0, 13:]
+    probe = make_estimator("qukf-paper", model_params(config), config.estimator, x[0])
+    upsilon = cs.model_truth(x, probe)[0, 13:]
     np.testing.assert_allclose(upsilon, x[0, 13:] - config.estimator.delta * x[0, 7:13], atol=EXACT_TOL)
 
 
@@ -114,7 +115,7 @@ def test_qukf_consistency_writes_the_json_and_the_plot(tmp_path: Path, capsys: p
     assert rc == 0
     data = json.loads(json_path.read_text())
     assert data["runs"] == SHORT_RUNS and data["estimator"] == estimator and data["seed"] == 3
-    for k, dof in cs.STATISTICS.items():
+    for k, dof in {"nees_full": 18, "nees_wrench": 6, "nis": 9}.items():
         assert 0.0 <= data[f"{k}_frac_inside"] <= 1.0
         b = data["bounds"][k]
         assert b["dof"] == dof
@@ -148,7 +149,7 @@ def test_qukf_consistency_flies_the_named_vehicle(tmp_path: Path) -> None:
                  str(json_path), "--out", str(tmp_path), "--no-progress"]) == 0
     data = json.loads(json_path.read_text())
     assert data["vehicle"] == "jmavsim-quad" and data["runs"] == 2
-    for k in cs.STATISTICS:
+    for k in cs.STATISTIC_NAMES:
         assert np.isfinite(data["mean"][k])
     # the streams are the vehicle's: four rotors, a 6-vector input
     cfg = dataclasses.replace(RunConfig(), vehicle=preset("jmavsim-quad"), duration_s=SHORT_S)

@@ -1,4 +1,5 @@
-"""The four estimators, (QUKF | EKF) x (paper | coupled), on hover and on a constant push."""
+"""The four estimators, (QUKF | EKF) x (paper | coupled), on hover and on a constant push; the
+fixed-rate and the asynchronous paths; the sensor sets."""
 
 from __future__ import annotations
 
@@ -11,9 +12,18 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
-from qukf.estimators import ESTIMATOR_NAMES, initial_state_from_measurement, make_estimator, parse_name
-from qukf.models import EstimatorConfig, ModelParams, f_transport, pack_args
+from qukf.estimators import ESTIMATOR_NAMES, initial_state, make_estimator, parse_name
+from qukf.filters.base import FilterInputError
+from qukf.layout import PHYSICAL
+from qukf.models import MODELS, EstimatorConfig, ModelParams, SensorNoise
 from qukf.models.params import FaultConfig
+from qukf.sensors import SensorSet, units_of
+
+PAPER_SET = SensorSet(units_of("paper"), PHYSICAL)
+
+
+def initial_state_from_measurement(y: np.ndarray) -> np.ndarray:
+    return initial_state(PAPER_SET, y)
 
 PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
@@ -57,7 +67,7 @@ def test_hover_is_finite_unit_and_wrench_free(rng: np.random.Generator, name: st
     wrenches = []
     for _ in range(HOVER_STEPS):
         est.predict(HOVER_U)
-        est.update(measure(truth, rng))
+        est.update_all(measure(truth, rng))
         wrenches.append(est.wrench)
         assert abs(np.linalg.norm(est.q_wb) - 1.0) < UNIT_NORM_TOL
     for value in (est.x, est.P, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est.innovation, est.S):
@@ -81,15 +91,16 @@ def test_coupled_mode_recovers_a_constant_push(rng: np.random.Generator, name: s
     wrench = np.array([1.0, -0.8, 0.5, 0.0, 0.0, 0.1])
     truth = hover_truth()
     truth[13:19] = wrench
-    args = pack_args(PARAMS, CONFIG, "coupled")
+    model = MODELS["coupled"]
+    rec = model.record(PARAMS)
     est = make_estimator(name, PARAMS, CONFIG, initial_state_from_measurement(measure(truth, rng)))
     estimates = []
     nxt = np.empty(19)
     for _ in range(PUSH_STEPS):
-        f_transport(truth, HOVER_U, args, nxt)
+        model.f(truth, HOVER_U, rec[0], nxt)
         truth = nxt.copy()
         est.predict(HOVER_U)
-        est.update(measure(truth, rng))
+        est.update_all(measure(truth, rng))
         estimates.append(est.wrench)
     err = np.mean(np.array(estimates)[-PUSH_TAIL:], axis=0) - wrench
     assert np.all(np.abs(err[:3]) < FORCE_RECOVERY_TOL), err
@@ -112,8 +123,8 @@ def test_initial_wrench_is_the_physical_one_in_both_modes(rng: np.random.Generat
     [
         ("predict", [np.nan, 0.0, 0.0, 0.0, 0.0, 0.0], "u must be finite"),
         ("predict", [1.0, 0.0, 0.0], r"u must have shape \(6,\)"),
-        ("update", np.r_[1.0, 0, 0, 0, 0, 0, np.inf, 0, 0, 0], "y must be finite"),
-        ("update", np.zeros(9), r"y must have shape \(10,\)"),
+        ("update_all", np.r_[1.0, 0, 0, 0, 0, 0, np.inf, 0, 0, 0], "y must be finite"),
+        ("update_all", np.zeros(9), r"y must have shape \(10,\)"),
     ],
 )
 def test_malformed_input_is_refused_and_state_untouched(method: str, value: list, match: str) -> None:
@@ -139,6 +150,19 @@ def test_initial_state_from_measurement() -> None:
     x0 = initial_state_from_measurement(y)
     np.testing.assert_allclose(x0, np.r_[qt.from_rotvec([0.1, 0.0, 0.0]), 1.0, 2.0, 3.0, 0, 0, 0,
                                          0.1, 0.2, 0.3, np.zeros(6)])
+
+
+def test_unknown_sensors_are_refused_naming_them() -> None:
+    with pytest.raises(FilterInputError, match="sensors: unknown sensor 'sonar'"):
+        make_estimator("qukf-coupled", PARAMS, CONFIG, hover_truth(), sensors=("attitude", "sonar"))
+    est = make_estimator("qukf-coupled", PARAMS, CONFIG, hover_truth())
+    with pytest.raises(FilterInputError, match="sensor: no sensor 'gps' in this estimator's set"):
+        est.update("gps", np.zeros(3))
+    with pytest.raises(FilterInputError, match=r"sensor: 'position' is named twice"):
+        est.update(("position", "position"), np.zeros(6))
+    cfg = dataclasses.replace(CONFIG, sensors={"sonar": SensorNoise()})
+    with pytest.raises(FilterInputError, match=r"estimator\.sensors\.sonar: unknown sensor"):
+        make_estimator("qukf-coupled", PARAMS, cfg, hover_truth())
 
 
 def test_estimator_layer_does_not_import_simulation_or_control() -> None:

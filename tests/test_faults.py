@@ -16,15 +16,25 @@ import pytest
 
 from qukf import quaternion as qt
 from qukf.configio import ConfigError
-from qukf.estimators import ESTIMATOR_NAMES, WrenchEstimator, initial_state_from_measurement, make_estimator
+from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator
 from qukf.filters.base import FilterInputError
-from qukf.models import EstimatorConfig, ModelParams, NoiseConfig, f_transport, pack_args
-from qukf.models.params import GROUP_NAMES, CoupledNoiseConfig, FaultConfig
+from qukf.layout import PHYSICAL
+from qukf.models import MODELS, EstimatorConfig, ModelNoise, ModelParams, SensorNoise
+from qukf.models.params import FaultConfig
+from qukf.sensors import SENSOR_SETS, SensorSet, units_of
+
+GROUP_NAMES = SENSOR_SETS["paper"]
+PAPER_SET = SensorSet(units_of("paper"), PHYSICAL)
+WrenchEstimator = Estimator
+
+
+def initial_state_from_measurement(y: np.ndarray) -> np.ndarray:
+    return initial_state(PAPER_SET, y)
 
 PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
 STRICT = dataclasses.replace(CONFIG, faults=FaultConfig(strict=True))
-NO_GATES = dataclasses.replace(CONFIG, faults=FaultConfig(gate_probability=(1.0, 1.0, 1.0)))
+NO_GATES = dataclasses.replace(CONFIG, sensors={n: SensorNoise(gate_probability=1.0) for n in GROUP_NAMES})
 HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
 # Measurement noise standard deviations, Table II's R: attitude (rad), position (m), rate (rad/s).
 SIGMA = np.r_[np.full(3, 1e-2), np.full(3, 1e-2), np.full(3, np.sqrt(1e-3))]
@@ -82,11 +92,12 @@ def measure(x: np.ndarray, n: np.ndarray) -> np.ndarray:
 def push_truth(steps: int, wrench: np.ndarray = PUSH, u: np.ndarray = HOVER_U,
                omega: np.ndarray | None = None) -> np.ndarray:
     """The true states (steps + 1, 19) of the coupled model from a level hover at 1 m."""
-    args = pack_args(PARAMS, CONFIG, "coupled")
+    model = MODELS["coupled"]
+    rec = model.record(PARAMS)
     xs = np.empty((steps + 1, 19))
     xs[0] = np.r_[1.0, 0, 0, 0, 0, 0, 1.0, np.zeros(3), np.zeros(3) if omega is None else omega, wrench]
     for k in range(steps):
-        f_transport(xs[k], u, args, xs[k + 1])
+        model.f(xs[k], u, rec[0], xs[k + 1])
     return xs
 
 
@@ -134,7 +145,7 @@ def test_five_second_dropout_grows_the_covariance_and_the_estimate_recovers(
     for k in range(1, steps + 1):
         est.predict(HOVER_U)
         outage = DROPOUT_START <= k < DROPOUT_START + DROPOUT_STEPS
-        est.update(None if outage else ys[k])
+        est.update_all(None if outage else ys[k])
         P = est.P
         np.testing.assert_array_equal(P, P.T)  # symmetric after every step
         pos_var.append(np.trace(P[3:6, 3:6]))
@@ -162,8 +173,8 @@ def test_a_mask_of_present_groups_is_a_partial_update(rng: np.random.Generator, 
         b.predict(HOVER_U)
         garbage = ys[k].copy()
         garbage[4:7] = np.nan
-        a.update(ys[k], present=[True, False, True])
-        b.update(garbage, present=np.array([1, 0, 1]))
+        a.update_all(ys[k], present=[True, False, True])
+        b.update_all(garbage, present=np.array([1, 0, 1]))
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.P, b.P)
     assert a.health["missing"] == {"attitude": 0, "position": 20, "rate": 0}
@@ -184,7 +195,7 @@ def run_positions(name: str, ys: np.ndarray, config: EstimatorConfig) -> tuple[n
     rs = []
     for y in ys[1:]:
         est.predict(HOVER_U)
-        est.update(y)
+        est.update_all(y)
         rs.append(est.r_w)
     return np.array(rs), est
 
@@ -218,7 +229,7 @@ def test_a_1m_position_jump_is_rejected_then_reset_after_n(rng: np.random.Genera
     for k in range(1, steps + 1):
         for e, y in ((est, jumped[k]), (twin, ys[k])):
             e.predict(HOVER_U)
-            e.update(y)
+            e.update_all(y)
         n_since = k - JUMP_AT + 1  # measurements since the jump, this one included
         assert np.linalg.norm(est.v_w - twin.v_w) < JUMP_VEL_SHIFT_M_S[est.mode], k
         if 1 <= n_since < reset_after:
@@ -243,21 +254,21 @@ def test_nan_samples_are_skipped_and_counted_by_default(rng: np.random.Generator
     for k in range(1, 11):
         for e in (est, twin):
             e.predict(HOVER_U)
-            e.update(ys[k])
+            e.update_all(ys[k])
     # A NaN input: the last finite one is held over the step.
     est.predict([np.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
     twin.predict(HOVER_U)
     np.testing.assert_array_equal(est.x, twin.x)
     # An all-NaN measurement: nothing to update with.
     before = est.x, est.P
-    est.update(np.full(10, np.nan))
+    est.update_all(np.full(10, np.nan))
     np.testing.assert_array_equal(est.x, before[0])
     np.testing.assert_array_equal(est.P, before[1])
     # NaN in the position group only: the other groups are used.
     y = ys[11].copy()
     y[5] = np.inf
-    est.update(y)
-    twin.update(ys[11], present=[True, False, True])
+    est.update_all(y)
+    twin.update_all(ys[11], present=[True, False, True])
     np.testing.assert_array_equal(est.x, twin.x)
     np.testing.assert_array_equal(est.P, twin.P)
     assert est.health["skipped"] == 3
@@ -276,8 +287,8 @@ def test_an_input_nan_before_any_finite_input_skips_the_step() -> None:
 
 @pytest.mark.parametrize(("method", "value", "match"), [
     ("predict", [np.nan, 0.0, 0.0, 0.0, 0.0, 0.0], r"u must be finite"),
-    ("update", np.r_[1.0, 0, 0, 0, 0, np.nan, 1, 0, 0, 0], r"y must be finite .*'position'"),
-    ("update", np.r_[np.nan, 0, 0, 0, 0, 0, 1, 0, 0, 0], r"y must be finite .*'attitude'"),
+    ("update_all", np.r_[1.0, 0, 0, 0, 0, np.nan, 1, 0, 0, 0], r"y must be finite .*'position'"),
+    ("update_all", np.r_[np.nan, 0, 0, 0, 0, 0, 1, 0, 0, 0], r"y must be finite .*'attitude'"),
 ])
 def test_strict_mode_raises_on_nan_and_leaves_the_state(method: str, value: np.ndarray, match: str) -> None:
     est = make_estimator("qukf-coupled", PARAMS, STRICT, push_truth(0)[0])
@@ -289,8 +300,9 @@ def test_strict_mode_raises_on_nan_and_leaves_the_state(method: str, value: np.n
 
 # --- large initial attitude error ----------------------------------------------------------
 def with_p0_rot(config: EstimatorConfig, mode: str, p0_rot: float) -> EstimatorConfig:
-    noise: NoiseConfig = config.noise(mode)  # type: ignore[arg-type]
-    return dataclasses.replace(config, **{mode: dataclasses.replace(noise, p0_rot=(p0_rot,) * 3)})
+    noise = config.noise(mode)
+    sigma0 = {**noise.sigma0, "q_wb": (float(np.sqrt(p0_rot)),) * 3}
+    return dataclasses.replace(config, **{mode: dataclasses.replace(noise, sigma0=sigma0)})
 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
@@ -309,7 +321,7 @@ def test_a_90_degree_initial_attitude_error_converges(rng: np.random.Generator, 
     assert att_err_deg(est.q_wb, xs[0, 0:4]) == pytest.approx(np.degrees(ATT_ERROR_RAD), abs=2.0)
     for k in range(1, CONVERGE_STEPS + 1):
         est.predict(HOVER_U)
-        est.update(ys[k])
+        est.update_all(ys[k])
         assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))
     assert att_err_deg(est.q_wb, xs[-1, 0:4]) < CONVERGED_ATT_DEG
     assert np.all(np.linalg.eigvalsh(est.P) > 0.0)
@@ -333,7 +345,7 @@ def test_quaternion_stays_unit_over_1e5_steps(rng: np.random.Generator) -> None:
     worst = 0.0
     for k in range(1, LONG_STEPS + 1):
         est.predict(u)
-        est.update(ys[k])
+        est.update_all(ys[k])
         worst = max(worst, abs(float(np.linalg.norm(est.q_wb)) - 1.0))
     assert worst < UNIT_NORM_TOL
     assert att_err_deg(est.q_wb, xs[-1, 0:4]) < CONVERGED_ATT_DEG
@@ -352,8 +364,8 @@ def test_minus_q_as_the_measurement_gives_the_same_result(rng: np.random.Generat
     for k in range(1, 51):
         a.predict(HOVER_U)
         b.predict(HOVER_U)
-        a.update(ys[k])
-        b.update(flipped[k])
+        a.update_all(ys[k])
+        b.update_all(flipped[k])
         qa, qb = a.q_wb, b.q_wb
         np.testing.assert_allclose(qb * np.sign(qa @ qb), qa, atol=SIGN_EQUALITY_TOL, rtol=0)
         np.testing.assert_allclose(b.x[4:], a.x[4:], atol=SIGN_EQUALITY_TOL, rtol=0)
@@ -364,11 +376,11 @@ def test_minus_q_as_the_measurement_gives_the_same_result(rng: np.random.Generat
 @pytest.mark.parametrize("name", ["qukf-coupled", "ekf-coupled"])
 def test_a_broken_covariance_is_repaired_and_counted(name: str) -> None:
     est = make_estimator(name, PARAMS, CONFIG, push_truth(0)[0])
-    broken = est.P
-    broken[0, 0] = -1.0  # not positive definite: its Cholesky factorisation fails
-    est._filter.P = broken  # reach inside: no public way to break it, which is the point
+    # Not positive definite, so its Cholesky factorisation fails. The P setter refuses such a
+    # matrix, so the test reaches inside, into the live buffer: no public way to break it.
+    est._filter.live_state()[1][0, 0] = -1.0
     est.predict(HOVER_U)
-    est.update(measure(push_truth(1)[1], np.zeros(9)))
+    est.update_all(measure(push_truth(1)[1], np.zeros(9)))
     assert est.health["repairs"] >= 1
     assert np.all(np.isfinite(est.P)) and np.all(np.linalg.eigvalsh(est.P) > 0.0)
     np.testing.assert_array_equal(est.P, est.P.T)
@@ -383,17 +395,17 @@ Y_OK = np.r_[1.0, 0, 0, 0, 0, 0, 1.0, 0, 0, 0]
     ("predict", ([1.0, 0.0, 0.0],), r"u must have shape \(6,\), got \(3,\)"),
     ("predict", (np.zeros((1, 6)),), r"u must have shape \(6,\)"),
     ("predict", (["a", "b", "c", "d", "e", "f"],), r"u must be an array of 6 numbers"),
-    ("update", (np.zeros(9),), r"y must have shape \(10,\), got \(9,\)"),
-    ("update", (np.r_[1.1, Y_OK[1:]],), r"y\[0:4\] must be a unit quaternion, its norm is 1.1"),
-    ("update", (np.r_[0.0, Y_OK[1:]],), r"y\[0:4\] must be a unit quaternion, its norm is 0"),
-    ("update", (Y_OK, [True, False]), r"present must be 3 booleans"),
-    ("update", (Y_OK, [2, 0, 1]), r"present must be 3 booleans"),
+    ("update_all", (np.zeros(9),), r"y must have shape \(10,\), got \(9,\)"),
+    ("update_all", (np.r_[1.1, Y_OK[1:]],), r"y\[0:4\] must be a unit quaternion, its norm is 1.1"),
+    ("update_all", (np.r_[0.0, Y_OK[1:]],), r"y\[0:4\] must be a unit quaternion, its norm is 0"),
+    ("update_all", (Y_OK, [True, False]), r"present must be 3 booleans"),
+    ("update_all", (Y_OK, [2, 0, 1]), r"present must be 3 booleans"),
 ])
 def test_malformed_sample_is_refused_naming_it_and_the_state_is_unchanged(method: str, args: tuple,
                                                                          match: str) -> None:
     est = make_estimator("qukf-coupled", PARAMS, CONFIG, push_truth(0)[0])
     est.predict(HOVER_U)
-    est.update(Y_OK)
+    est.update_all(Y_OK)
     before = snapshot(est)
     with pytest.raises(ValueError, match=match):
         getattr(est, method)(*args)
@@ -405,7 +417,7 @@ def test_a_near_unit_quaternion_is_normalised() -> None:
     y = Y_OK.copy()
     y[0:4] = qt.from_rotvec([0.01, 0.0, 0.0]) * (1.0 + 1e-8)
     est.predict(HOVER_U)
-    est.update(y)
+    est.update_all(y)
     assert abs(np.linalg.norm(est.q_wb) - 1.0) < UNIT_NORM_TOL
 
 
@@ -422,11 +434,16 @@ X0_OK = np.r_[1.0, 0, 0, 0, 0, 0, 1.0, np.zeros(12)]
     (lambda: initial_state_from_measurement(np.r_[Y_OK[:9], np.nan]), r"y must be finite"),
     (lambda: ModelParams(T=0.0), r"T: must be finite and > 0, got 0.0"),
     (lambda: ModelParams(T=-0.01), r"T: must be finite and > 0"),
-    (lambda: FaultConfig(gate_probability=(0.999, 1.5, 0.999)), r"gate_probability: .*position"),
-    (lambda: FaultConfig(gate_probability=(0.0, 0.999, 0.999)), r"gate_probability: .*attitude"),
-    (lambda: FaultConfig(gate_probability=(0.999, 0.999)), r"gate_probability: must have 3 elements"),  # type: ignore[arg-type]
+    (lambda: SensorNoise(gate_probability=1.5), r"gate_probability: must lie in \(0, 1\]"),
+    (lambda: SensorNoise(gate_probability=0.0), r"gate_probability: must lie in \(0, 1\]"),
+    (lambda: make_estimator("qukf-coupled", PARAMS, dataclasses.replace(
+        CONFIG, sensors={"position": SensorNoise(variance=(1e-4, 1e-4))}), X0_OK),
+     r"estimator.sensors.variance.position: must be 3 finite numbers > 0"),
+    (lambda: make_estimator("qukf-coupled", PARAMS, dataclasses.replace(
+        CONFIG, coupled=ModelNoise(q={"upsilon_f": (1.0, 1.0, 1.0)})), X0_OK),
+     r"estimator.coupled.q.upsilon_f: no such block in the coupled state"),
     (lambda: FaultConfig(reset_after=-1), r"reset_after: must be an integer >= 0"),
-    (lambda: CoupledNoiseConfig(r_pos=(1e-4, -1.0, 1e-4)), r"r_pos\[1\]: must be finite and > 0"),
+    (lambda: SensorNoise(variance=(1e-4, -1.0, 1e-4)), r"variance\[1\]: must be finite and > 0"),
     (lambda: EstimatorConfig(delta=0.0), r"delta: must be finite and > 0"),
 ])
 def test_invalid_construction_or_configuration_is_refused_naming_it(build, match: str) -> None:  # type: ignore[no-untyped-def]
@@ -437,11 +454,12 @@ def test_invalid_construction_or_configuration_is_refused_naming_it(build, match
 def test_fault_config_reads_from_toml_with_its_path_in_errors() -> None:
     from qukf.configio import from_mapping
 
-    c = from_mapping(EstimatorConfig, {"faults": {"gate_probability": [0.99, 1.0, 0.999], "reset_after": 3,
-                                                  "strict": True}})
+    c = from_mapping(EstimatorConfig, {"faults": {"reset_after": 3, "strict": True},
+                                       "sensors": {"attitude": {"gate_probability": 0.99},
+                                                   "position": {"gate_probability": 1.0}}})
     assert c.faults.reset_after == 3 and c.faults.strict
-    gates = c.faults.gates()
+    gates = make_estimator("qukf-coupled", PARAMS, c, X0_OK).sensors.gates
     assert gates[1] == np.inf and gates[0] == pytest.approx(11.3448667)
-    assert CONFIG.faults.gates() == pytest.approx([16.2662362] * 3)
+    assert make_estimator("qukf-coupled", PARAMS, CONFIG, X0_OK).sensors.gates == pytest.approx([16.2662362] * 3)
     with pytest.raises(ConfigError, match=r"faults.reset_after: must be an integer"):
         from_mapping(EstimatorConfig, {"faults": {"reset_after": 1.5}})

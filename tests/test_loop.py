@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as quat
+from qukf.sensors import Attitude, Position, Rate
 from qukf.sim import (
     SensorConfig,
     SimConfig,
@@ -55,7 +56,7 @@ class Recorder:
         self.us.append(np.array(u))
         self.calls.append("p")
 
-    def update(self, y: np.ndarray) -> None:
+    def update_all(self, y: np.ndarray) -> None:
         self.ys.append(np.array(y))
         self.calls.append("u")
 
@@ -139,13 +140,13 @@ def test_the_in_loop_estimate_drives_the_controllers() -> None:
 def test_measurements_have_the_configured_noise() -> None:
     res = _default_run()
     y = res.y_meas
-    s = SensorConfig()
-    np.testing.assert_allclose(np.std(y[:, 4:7] - res.r_true, axis=0), np.sqrt(s.position_var_m2),
+    # The configured noise: each sensor's default (Table II's R).
+    np.testing.assert_allclose(np.std(y[:, 4:7] - res.r_true, axis=0), np.sqrt(Position.variance),
                                rtol=NOISE_STD_RTOL)
-    np.testing.assert_allclose(np.std(y[:, 7:10] - res.omega_true, axis=0), np.sqrt(s.rate_var_rad2_s2),
+    np.testing.assert_allclose(np.std(y[:, 7:10] - res.omega_true, axis=0), np.sqrt(Rate.variance),
                                rtol=NOISE_STD_RTOL)
     att = quat.boxminus(y[:, 0:4], res.q_true)  # q_meas = exp(n) ⊗ q  =>  q_meas ⊖ q = n
-    np.testing.assert_allclose(np.std(att, axis=0), np.sqrt(s.attitude_var_rad2), rtol=NOISE_STD_RTOL)
+    np.testing.assert_allclose(np.std(att, axis=0), np.sqrt(Attitude.variance), rtol=NOISE_STD_RTOL)
     np.testing.assert_allclose(np.linalg.norm(y[:, 0:4], axis=1), 1.0, atol=EXACT_TOL)
     # exact rotor speeds (the default): the estimator input is what the rotors applied
     np.testing.assert_allclose(res.u_measured, res.u_applied, atol=EXACT_TOL)

@@ -1,4 +1,5 @@
-"""The estimation models of both modes: Jacobians, exact discretisation, the paper's observer."""
+"""The estimation models (paper, coupled): Jacobians, exact discretisation, drag, the paper's
+observer, the declared layouts and their noise, and the configuration of their overrides."""
 
 from __future__ import annotations
 
@@ -9,26 +10,16 @@ import scipy.linalg
 from qukf import quaternion as qt
 from qukf._jit import python_version
 from qukf.configio import ConfigError, from_mapping
+from qukf.dispatch import measure, measure_jacobian
 from qukf.filters.manifold import state_boxminus, state_boxplus
-from qukf.models import (
-    MODES,
-    NE,
-    NR,
-    NX,
-    NY,
-    EstimatorConfig,
-    F_transport,
-    H_pose_rate,
-    ModelParams,
-    f_transport,
-    h_pose_rate,
-    pack_args,
-    so3_right_jacobian_into,
-    state_from_physical,
-    upsilon_transition,
-    wrench_from_state,
-    wrench_jacobian,
-)
+from qukf.layout import PHYSICAL
+from qukf.models import MODELS, MODES, EstimatorConfig, ModelNoise, ModelParams, RigidBodyModel
+from qukf.models.paper import upsilon_transition
+from qukf.models.rigid_body import so3_right_jacobian_into
+from qukf.sensors import SensorSet, units_of
+
+NX = PHYSICAL.nx  # both models' states have the physical state's 19 numbers
+NE = PHYSICAL.n
 
 # Central differences with this step (error-state units: rad, m, m/s, rad/s, N, N m).
 FD_STEP = 1e-6
@@ -68,7 +59,14 @@ def random_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 
 def params_cases(rng: np.random.Generator) -> list[ModelParams]:
-    return [ModelParams(), full_inertia(rng)]
+    """The default, a full inertia, and a full inertia with drag."""
+    full = full_inertia(rng)
+    drag = ModelParams(inertia=full.inertia, drag_n_per_m_s=(0.3, 0.7, 1.1))
+    return [ModelParams(), full, drag]
+
+
+def record(model: RigidBodyModel, params: ModelParams, config: EstimatorConfig | None = None) -> np.ndarray:
+    return model.record(params, params.T, (config or EstimatorConfig()).delta)
 
 
 def numeric_jacobian(g, x: np.ndarray, m: int, nqy: int) -> np.ndarray:
@@ -88,21 +86,22 @@ def numeric_jacobian(g, x: np.ndarray, m: int, nqy: int) -> np.ndarray:
     return J
 
 
-def step(x: np.ndarray, u: np.ndarray, args: np.ndarray) -> np.ndarray:
+def step(x: np.ndarray, u: np.ndarray, model: RigidBodyModel, rec: np.ndarray) -> np.ndarray:
     out = np.empty(NX)
-    f_transport(x, u, args, out)
+    model.f(x, u, rec[0], out)
     return out
 
 
 @pytest.mark.parametrize("mode", MODES)
 def test_process_jacobian_matches_finite_differences(rng: np.random.Generator, mode: str) -> None:
+    model = MODELS[mode]
     for params in params_cases(rng):
-        args = pack_args(params, EstimatorConfig(), mode)  # type: ignore[arg-type]
+        rec = record(model, params)
         for _ in range(STATES_PER_CASE):
             x, u = random_state(rng)
             F = np.empty((NE, NE))
-            F_transport(x, u, args, F)
-            F_num = numeric_jacobian(lambda z, u=u, args=args: step(z, u, args), x, NE, 1)
+            model.F(x, u, rec[0], F)
+            F_num = numeric_jacobian(lambda z, u=u, rec=rec: step(z, u, model, rec), x, NE, 1)
             np.testing.assert_allclose(F, F_num, atol=JACOBIAN_ATOL, rtol=JACOBIAN_RTOL)
 
 
@@ -149,31 +148,37 @@ def reference_process_jacobian(x: np.ndarray, u: np.ndarray, params: ModelParams
 @pytest.mark.parametrize("mode", MODES)
 def test_process_jacobian_matches_a_matrix_form_reference(rng: np.random.Generator, mode: str) -> None:
     config = EstimatorConfig()
-    for params in params_cases(rng):
-        args = pack_args(params, config, mode)  # type: ignore[arg-type]
+    model = MODELS[mode]
+    for params in params_cases(rng)[:2]:  # the reference has no drag (finite differences check it)
+        rec = record(model, params, config)
         for scale in RATE_SCALES:
             x, u = random_state(rng)
             x[10:13] = scale * rng.normal(size=3)
             F = np.full((NE, NE), np.nan)
-            F_transport(x, u, args, F)
+            model.F(x, u, rec[0], F)
             F_ref = reference_process_jacobian(x, u, params, config.delta, mode)
             np.testing.assert_allclose(F, F_ref, rtol=0.0, atol=REFERENCE_TOL)
 
 
 @pytest.mark.parametrize("mode", MODES)
 def test_measurement_jacobian_matches_finite_differences(rng: np.random.Generator, mode: str) -> None:
-    args = pack_args(ModelParams(), EstimatorConfig(), mode)  # type: ignore[arg-type]
-
-    def h(z: np.ndarray) -> np.ndarray:
-        out = np.empty(NY)
-        h_pose_rate(z, args, out)
-        return out
+    model = MODELS[mode]
+    rec = record(model, ModelParams())
+    sensors = SensorSet(units_of("paper"), model.layout)
+    s = sensors.record
 
     for _ in range(STATES_PER_CASE):
-        x, _ = random_state(rng)
-        H = np.empty((NR, NE))
-        H_pose_rate(x, args, H)
-        np.testing.assert_allclose(H, numeric_jacobian(h, x, NR, 1), atol=JACOBIAN_ATOL, rtol=JACOBIAN_RTOL)
+        x, u = random_state(rng)
+
+        def h(z: np.ndarray, u: np.ndarray = u) -> np.ndarray:
+            out = np.empty(sensors.ny)
+            measure(z, u, rec[0], s[0], out)
+            return out
+
+        H = np.full((sensors.my, NE), np.nan)
+        measure_jacobian(x, u, rec[0], s[0], H)
+        np.testing.assert_allclose(H, numeric_jacobian(h, x, sensors.my, sensors.nqy), atol=JACOBIAN_ATOL,
+                                   rtol=JACOBIAN_RTOL)
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-5, 5e-3, 2e-2, 1.0, 3.0])
@@ -213,12 +218,13 @@ def rk4_quaternion(q: np.ndarray, omega: np.ndarray, T: float, steps: int) -> np
 @pytest.mark.parametrize("mode", MODES)
 def test_quaternion_step_is_exact_for_constant_rate(rng: np.random.Generator, mode: str) -> None:
     T = 0.05  # five times the default, so that |omega T| reaches ~0.4 rad
-    args = pack_args(ModelParams(T=T), EstimatorConfig(), mode)  # type: ignore[arg-type]
+    model = MODELS[mode]
+    rec = record(model, ModelParams(T=T))
     for omega in (np.array([3.0, -4.0, 6.0]), np.array([0.0, 0.0, 0.0]), rng.normal(size=3)):
         x, u = random_state(rng)
         x[10:13] = omega
         q_ref = rk4_quaternion(x[0:4], omega, T, RK4_SUBSTEPS)
-        np.testing.assert_allclose(step(x, u, args)[0:4], q_ref, atol=EXACT_TOL)
+        np.testing.assert_allclose(step(x, u, model, rec)[0:4], q_ref, atol=EXACT_TOL)
 
 
 def upsilon_reference(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: float) -> np.ndarray:
@@ -226,7 +232,8 @@ def upsilon_reference(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: 
     augmented 7x7 system ``[Upsilon; 1]`` (the paper's constant state, eqs. (41)-(42))."""
     m, g, J = params.mass_kg, params.g, params.J
     v, omega = x[7:10], x[10:13]
-    b = qt.to_matrix(x[0:4]) @ u[0:3]
+    R = qt.to_matrix(x[0:4])
+    b = R @ u[0:3] - R @ (params.drag * (R.T @ v))  # the rotors' force plus the (known) drag
     c = np.concatenate([np.array([0.0, 0.0, m * g]) - b - delta * v,
                         np.cross(omega, J @ omega) - u[3:6] - delta * omega])
     A = delta * np.linalg.inv(scipy.linalg.block_diag(m * np.eye(3), J))
@@ -238,13 +245,14 @@ def upsilon_reference(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: 
 
 def test_upsilon_step_is_exact(rng: np.random.Generator) -> None:
     config = EstimatorConfig()
+    model = MODELS["paper"]
     for params in params_cases(rng):
-        args = pack_args(params, config, "paper")
+        rec = record(model, params, config)
         for _ in range(STATES_PER_CASE):
             x, u = random_state(rng)
             ref = upsilon_reference(x, u, params, config.delta)
             scale = max(1.0, np.abs(ref).max())
-            np.testing.assert_allclose(step(x, u, args)[13:19], ref, atol=EXACT_TOL * scale)
+            np.testing.assert_allclose(step(x, u, model, rec)[13:19], ref, atol=EXACT_TOL * scale)
 
 
 def test_upsilon_step_is_stable_where_euler_diverges(rng: np.random.Generator) -> None:
@@ -253,17 +261,18 @@ def test_upsilon_step_is_stable_where_euler_diverges(rng: np.random.Generator) -
     TA_pitch = params.T * config.delta / params.J[1, 1]
     assert TA_pitch == pytest.approx(11.8, abs=0.05)
     assert abs(1.0 - TA_pitch) > 1.0
-    E = upsilon_transition(params, config.delta)
+    E = upsilon_transition(params, config.delta, params.T)
     assert np.max(np.abs(np.linalg.eigvals(E))) < 1.0
     # Iterating the step from a large Upsilon with v = omega = 0 and constant input settles on
     # c = G + W u (no blow-up), monotonically bounded by the start.
-    args = pack_args(params, config, "paper")
+    model = MODELS["paper"]
+    rec = record(model, params, config)
     x, u = random_state(rng)
     x[7:13] = 0.0
     x[13:19] = 1e3
     start = np.abs(x[13:19]).max()
     for _ in range(500):
-        x_next = step(x, u, args)
+        x_next = step(x, u, model, rec)
         assert np.abs(x_next[13:19]).max() <= start
         x[13:19] = x_next[13:19]
     c = np.concatenate([np.array([0.0, 0.0, params.mass_kg * params.g]) - qt.to_matrix(x[0:4]) @ u[0:3],
@@ -286,15 +295,15 @@ def test_paper_observer_converges_to_a_constant_wrench(rng: np.random.Generator)
     omega = np.array([0.0, 0.0, 0.3])  # about the body z axis: the thrust direction stays put
     u = np.concatenate([[0.0, 0.0, np.linalg.norm(thrust)], np.cross(omega, params.J @ omega) - M_h])
     truth = np.concatenate([q, [0.0, 0.0, 1.0], [0.4, -0.2, 0.1], omega, F_h, M_h])
-    coupled, paper = pack_args(params, config, "coupled"), pack_args(params, config, "paper")
-    obs = state_from_physical(np.concatenate([truth[:13], np.zeros(6)]), paper)  # wrench guess 0
-    tau = np.empty(6)
+    coupled, paper = MODELS["coupled"], MODELS["paper"]
+    rc, rp = record(coupled, params, config), record(paper, params, config)
+    obs = paper.from_physical(np.concatenate([truth[:13], np.zeros(6)]), rp)  # wrench guess 0
     for _ in range(300):
-        ups = step(obs, u, paper)[13:19]
-        truth = step(truth, u, coupled)
+        ups = step(obs, u, paper, rp)[13:19]
+        truth = step(truth, u, coupled, rc)
         obs = np.concatenate([truth[:13], ups])
     np.testing.assert_allclose(truth[7:13], [0.4, -0.2, 0.1, *omega], atol=EXACT_TOL)  # equilibrium held
-    wrench_from_state(obs, paper, tau)
+    tau = paper.physical_state(obs, rp)[PHYSICAL.slice("F_h").start :]
     np.testing.assert_allclose(tau, np.concatenate([F_h, M_h]), atol=OBSERVER_TOL)
 
 
@@ -302,10 +311,11 @@ def test_wrench_enters_dynamics_only_in_coupled_mode(rng: np.random.Generator) -
     params = ModelParams()
     x, u = random_state(rng)
     for mode in MODES:
-        args = pack_args(params, EstimatorConfig(), mode)  # type: ignore[arg-type]
+        model = MODELS[mode]
+        rec = record(model, params)
         x2 = x.copy()
         x2[13:19] += 1.0
-        dv = step(x2, u, args)[7:13] - step(x, u, args)[7:13]
+        dv = step(x2, u, model, rec)[7:13] - step(x, u, model, rec)[7:13]
         expected = params.T * np.concatenate([np.ones(3) / params.mass_kg,
                                               np.linalg.solve(params.J, np.ones(3))])
         np.testing.assert_allclose(dv, expected if mode == "coupled" else 0.0, atol=EXACT_TOL)
@@ -313,65 +323,79 @@ def test_wrench_enters_dynamics_only_in_coupled_mode(rng: np.random.Generator) -
 
 @pytest.mark.parametrize("mode", MODES)
 def test_wrench_map_round_trip_and_jacobian(rng: np.random.Generator, mode: str) -> None:
-    args = pack_args(ModelParams(), EstimatorConfig(), mode)  # type: ignore[arg-type]
+    model = MODELS[mode]
+    rec = record(model, ModelParams())
     x_phys, _ = random_state(rng)
-    x = state_from_physical(x_phys, args)
-    tau = np.empty(6)
-    wrench_from_state(x, args, tau)
-    np.testing.assert_allclose(tau, x_phys[13:19], atol=EXACT_TOL)
+    x = model.from_physical(x_phys, rec)
+    phys = model.physical_state(x, rec)
+    np.testing.assert_allclose(phys, x_phys, atol=EXACT_TOL)
     # The wrench is linear in the state, so its error-state Jacobian is exact for any step.
     dx = rng.normal(size=NE)
-    xp, tau_p = np.empty(NX), np.empty(6)
+    xp = np.empty(NX)
     state_boxplus(x, dx, 1, xp)
-    wrench_from_state(xp, args, tau_p)
-    np.testing.assert_allclose(tau_p - tau, wrench_jacobian(args) @ dx, atol=EXACT_TOL)
+    w = PHYSICAL.slice("F_h").start
+    np.testing.assert_allclose(model.physical_state(xp, rec)[w:] - phys[w:], model.wrench_jacobian(rec) @ dx,
+                               atol=EXACT_TOL)
 
 
 @pytest.mark.parametrize("mode", MODES)
 def test_compiled_and_plain_python_models_agree(rng: np.random.Generator, mode: str) -> None:
-    args = pack_args(ModelParams(), EstimatorConfig(), mode)  # type: ignore[arg-type]
+    model = MODELS[mode]
+    rec = record(model, ModelParams(drag_n_per_m_s=(0.3, 0.7, 1.1)))
     x, u = random_state(rng)
-    for fn, shape, call in ((f_transport, (NX,), lambda g, o: g(x, u, args, o)),
-                            (F_transport, (NE, NE), lambda g, o: g(x, u, args, o))):
+    plain = rec.view(np.recarray)  # the plain-Python functions read p.mass_kg (qukf.dispatch.argument)
+    for fn, shape in ((model.f, (NX,)), (model.F, (NE, NE))):
         a, b = np.empty(shape), np.empty(shape)
-        call(fn, a)
-        call(python_version(fn), b)
+        fn(x, u, rec[0], a)
+        python_version(fn)(x, u, plain[0], b)
         np.testing.assert_allclose(a, b, atol=EXACT_TOL)
 
 
-def test_noise_defaults_follow_table_ii_and_spec_7b() -> None:
+def test_declared_noise_follows_table_ii_and_spec_7b() -> None:
     c = EstimatorConfig()
     assert (c.delta, c.alpha, c.beta, c.kappa) == (72.0, 1.0, 2.0, 0.0)
-    T = 0.01
-    np.testing.assert_allclose(np.diag(c.paper.q_discrete(T)),
-                               T * np.repeat([1e-4, 1e-4, 1e-1, 1e-3, 1e-2, 1e-2], 3))
-    np.testing.assert_allclose(np.diag(c.coupled.q_discrete(T)),
-                               T * np.repeat([1e-4, 1e-4, 1e-4, 1e-4, 1e-1, 1e-3], 3))
-    for noise in (c.paper, c.coupled):
-        np.testing.assert_allclose(np.diag(noise.r_matrix()), np.repeat([1e-4, 1e-4, 1e-3], 3))
-        np.testing.assert_allclose(np.diag(noise.p0_matrix()),
-                                   np.repeat([1e-4, 1e-2, 1e-2, 1e-2, 1.0, 1.0], 3))
+    np.testing.assert_allclose(MODELS["paper"].layout.q_density(), np.repeat([1e-4, 1e-4, 1e-1, 1e-3, 1e-2, 1e-2], 3))
+    np.testing.assert_allclose(MODELS["coupled"].layout.q_density(),
+                               np.repeat([1e-4, 1e-4, 1e-4, 1e-4, 1e-1, 1e-3], 3))
+    for model in MODELS.values():
+        np.testing.assert_allclose(np.diag(model.layout.p0()), np.repeat([1e-4, 1e-2, 1e-2, 1e-2, 1.0, 1.0], 3),
+                                   rtol=1e-15)
+        np.testing.assert_allclose(np.diag(SensorSet(units_of("paper"), model.layout).R),
+                                   np.repeat([1e-4, 1e-4, 1e-3], 3))
 
 
-def test_config_overrides_keep_each_modes_defaults() -> None:
-    c = from_mapping(EstimatorConfig, {"delta": 50, "coupled": {"q_force": [0.5, 0.5, 0.2]}})
+def test_config_overrides_name_blocks_and_keep_each_models_defaults() -> None:
+    c = from_mapping(EstimatorConfig, {"delta": 50, "coupled": {"q": {"F_h": [0.5, 0.5, 0.2]}},
+                                       "sensors": {"position": {"variance": [4e-4, 4e-4, 4e-4]}}})
     assert c.delta == 50.0
-    assert c.coupled.q_force == (0.5, 0.5, 0.2)
-    assert c.coupled.q_vel == (1e-4, 1e-4, 1e-4)  # still the coupled default, not Table II's
+    layout = MODELS["coupled"].layout
+    q = layout.q_density(c.coupled.q)
+    np.testing.assert_array_equal(q[layout.error_slice("F_h")], [0.5, 0.5, 0.2])
+    np.testing.assert_array_equal(q[layout.error_slice("v_w")], [1e-4] * 3)  # still the coupled default
     assert c.paper == EstimatorConfig().paper
+    assert c.sensor_variance() == {"position": (4e-4, 4e-4, 4e-4)}
+
+
+def test_an_override_of_a_block_the_model_has_not_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"q\.F_h: no such block in the paper state"):
+        MODELS["paper"].layout.q_density(ModelNoise(q={"F_h": (1.0, 1.0, 1.0)}).q)
 
 
 @pytest.mark.parametrize(
     ("build", "match"),
     [
         (lambda: from_mapping(EstimatorConfig, {"delta": -1.0}), "delta: must be finite and > 0"),
-        (lambda: from_mapping(EstimatorConfig, {"paper": {"r_pos": [1e-4, 0.0, 1e-4]}}), r"paper.r_pos\[1\]"),
+        (lambda: from_mapping(EstimatorConfig, {"sensors": {"position": {"variance": [1e-4, 0.0, 1e-4]}}}),
+         r"sensors.position.variance\[1\]"),
         (lambda: from_mapping(EstimatorConfig, {"paper": {"q_wrench": [1, 1, 1]}}),
          "paper.q_wrench: unknown key"),
+        (lambda: from_mapping(EstimatorConfig, {"coupled": {"sigma0": {"F_h": [1.0, -1.0, 1.0]}}}),
+         r"coupled.sigma0.F_h\[1\]: must be finite and > 0"),
         (lambda: ModelParams(inertia=((1.0, 0.5, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))),
          "inertia: must be symmetric"),
         (lambda: ModelParams(inertia=np.diag([1.0, -1.0, 1.0])), "inertia: must be positive definite"),
         (lambda: ModelParams(mass_kg=0.0), "mass_kg"),
+        (lambda: ModelParams(drag_n_per_m_s=(0.1, -0.1, 0.0)), r"drag_n_per_m_s\[1\]: must be finite and >= 0"),
     ],
 )
 def test_invalid_configuration_names_the_field(build, match: str) -> None:
@@ -379,6 +403,34 @@ def test_invalid_configuration_names_the_field(build, match: str) -> None:
         build()
 
 
-def test_pack_args_refuses_unknown_mode() -> None:
-    with pytest.raises(ValueError, match="mode must be one of"):
-        pack_args(ModelParams(), EstimatorConfig(), "hybrid")  # type: ignore[arg-type]
+def test_the_paper_model_refuses_a_bad_observer_gain() -> None:
+    with pytest.raises(ValueError, match="delta: the paper model's observer gain must be finite and > 0"):
+        MODELS["paper"].record(ModelParams(), 0.01, 0.0)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_drag_enters_the_dynamics_as_minus_r_d_rt_v(rng: np.random.Generator, mode: str) -> None:
+    """With drag, the velocity step changes by exactly dt (-R D R^T v) / m against no drag."""
+    model = MODELS[mode]
+    d = np.array([0.3, 0.7, 1.1])
+    x, u = random_state(rng)
+    base = ModelParams()
+    with_drag = ModelParams(drag_n_per_m_s=tuple(d))  # type: ignore[arg-type]
+    dv = step(x, u, model, record(model, with_drag))[7:10] - step(x, u, model, record(model, base))[7:10]
+    R = qt.to_matrix(x[0:4])
+    np.testing.assert_allclose(dv, base.T * (-R @ (d * (R.T @ x[7:10]))) / base.mass_kg, atol=EXACT_TOL)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_step_of_any_length_is_the_model_over_that_length(rng: np.random.Generator, mode: str) -> None:
+    """The record made for dt gives the step over dt (the asynchronous path): at rest with the
+    rotors balancing gravity, two half steps are one full step."""
+    model = MODELS[mode]
+    params = ModelParams()
+    x = np.concatenate([qt.identity(), [0.0, 0.0, 1.0], [0.3, -0.2, 0.1], np.zeros(3), np.zeros(6)])
+    x = model.from_physical(x, record(model, params))
+    u = np.array([0.0, 0.0, params.mass_kg * params.g, 0.0, 0.0, 0.0])
+    full = step(x, u, model, model.record(params, 0.02, 72.0))
+    half = model.record(params, 0.01, 72.0)
+    twice = step(step(x, u, model, half), u, model, half)
+    np.testing.assert_allclose(twice, full, atol=EXACT_TOL)

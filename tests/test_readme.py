@@ -33,5 +33,5 @@ def test_readme_config_and_scenario_examples_load(tmp_path: Path) -> None:
     cfg_path.write_text(TOML_BLOCKS[0])
     sc_path.write_text(TOML_BLOCKS[1])
     cfg = load_run_config(cfg_path)
-    assert cfg.seed == 3 and cfg.estimator.coupled.q_force == (0.2, 0.2, 0.2)
+    assert cfg.seed == 3 and cfg.estimator.coupled.q == {"F_h": (0.2, 0.2, 0.2)}
     assert load_scenario(sc_path).segment[0].Fx == 2.0

@@ -20,7 +20,8 @@ from qukf.cli import main
 from qukf.experiments import consistency as cs
 from qukf.experiments import figures
 from qukf.experiments.metrics import key
-from qukf.models.params import GROUP_DOF, FaultConfig
+from qukf.layout import PHYSICAL
+from qukf.sensors import SensorSet, units_of
 
 EXACT_TOL = 1e-12
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -44,15 +45,17 @@ def _loaded(modules: set[str], *prefixes: str) -> list[str]:
 # --- chi-square quantiles without scipy.stats ------------------------------------------------
 @pytest.mark.parametrize("p", [0.5, 0.9, 0.99, 0.999, 0.9999, 1.0 - 1e-9, 1e-6, 1.0])
 def test_gates_equal_scipy_stats_chi2_ppf(p: float) -> None:
-    gates = FaultConfig(gate_probability=(p, 0.999, 1.0)).gates()
-    expected = scipy.stats.chi2.ppf([p, 0.999, 1.0], GROUP_DOF)
+    sensors = SensorSet(units_of("paper"), PHYSICAL, gate_probability={"attitude": p, "position": 0.999,
+                                                                        "rate": 1.0})
+    gates = sensors.gates
+    expected = scipy.stats.chi2.ppf([p, 0.999, 1.0], [u.m for u in sensors.units])
     assert gates.dtype == np.float64 and gates.shape == (3,)
     np.testing.assert_allclose(gates, expected, rtol=EXACT_TOL, atol=0.0)
     assert gates[2] == np.inf
 
 
 def test_default_gate_is_the_documented_threshold() -> None:
-    assert FaultConfig().gates() == pytest.approx([16.266] * 3, abs=1e-3)
+    assert SensorSet(units_of("paper"), PHYSICAL).gates == pytest.approx([16.266] * 3, abs=1e-3)
 
 
 @pytest.mark.parametrize(("runs", "dof", "confidence"), [(1, 3, 0.95), (50, 18, 0.95), (200, 9, 0.99), (7, 1, 0.5)])

@@ -10,16 +10,20 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import numba
 import numpy as np
 import pytest
 
-from qukf.experiments.bench import build_filter, measurement_stream
+from qukf.dispatch import measure, measure_jacobian, process, process_jacobian
+from qukf.experiments.bench import build_estimator, build_filter, measurement_stream
 from qukf.filters.base import FilterInputError, NonFiniteInputError
 from qukf.filters.ekf import EKF
 from qukf.filters.ukf import UKF
 
 NAMES = ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")
 STEPS = 200
+# Same kernels, the model reached by a call through an argument or by name: equal to round-off.
+SAME_CODE_TOL = 1e-12
 
 
 def assert_same(a: UKF | EKF, b: UKF | EKF) -> None:
@@ -173,7 +177,7 @@ def test_estimator_step_equals_predict_then_update_through_faults(rng: np.random
             yk = None if k % 41 == 0 else ys[k]
             pres = np.array([True, k % 13 != 0, True])
             two.predict(uk)
-            two.update(yk, pres)
+            two.update_all(yk, pres)
             one.step(uk, yk, pres)
             np.testing.assert_array_equal(two.x, one.x)
             np.testing.assert_array_equal(two.P, one.P)
@@ -182,32 +186,50 @@ def test_estimator_step_equals_predict_then_update_through_faults(rng: np.random
         assert one.health["skipped"] == 2
 
 
-@pytest.mark.parametrize("name", ["qukf-paper", "ekf-coupled"])
-def test_generic_compiled_step_equals_bound_step(name: str, rng: np.random.Generator) -> None:
-    """The generic compiled step (the model passed in, as a user's numba functions would be)
-    equals the model-bound, cached one."""
-    from qukf.estimators.wrench import RESIDUAL_GROUPS
-    from qukf.models.params import EstimatorConfig, ModelParams
-    from qukf.models.transport import NU, F_transport, H_pose_rate, f_transport, h_pose_rate, pack_args
+@numba.njit
+def _f_adapter(x, u, p_arr, out):  # type: ignore[no-untyped-def]
+    process(x, u, p_arr[0], out)
 
-    bound = build_filter(name)
-    kind, mode = name.split("-")
-    params, cfg = ModelParams(), EstimatorConfig()
-    args = pack_args(params, cfg, mode)  # type: ignore[arg-type]
-    noise = cfg.noise(mode)  # type: ignore[arg-type]
-    Q, R, P0 = noise.q_discrete(params.T), noise.r_matrix(), noise.p0_matrix()
-    x0 = bound.x.copy()
-    opts: dict[str, Any] = {"groups": RESIDUAL_GROUPS, "gates": cfg.faults.gates(), "input_dim": NU}
+
+@numba.njit
+def _F_adapter(x, u, p_arr, out):  # type: ignore[no-untyped-def]
+    process_jacobian(x, u, p_arr[0], out)
+
+
+_U0 = np.zeros(6)
+
+
+@numba.njit
+def _h_adapter(x, s_arr, out):  # type: ignore[no-untyped-def]
+    # The pose and rate sensors read neither the input nor the model's record.
+    measure(x, _U0, s_arr[0], s_arr[0], out)
+
+
+@numba.njit
+def _H_adapter(x, s_arr, out):  # type: ignore[no-untyped-def]
+    measure_jacobian(x, _U0, s_arr[0], s_arr[0], out)
+
+
+@pytest.mark.parametrize("name", ["qukf-paper", "ekf-coupled"])
+def test_generic_compiled_step_equals_the_model_step(name: str, rng: np.random.Generator) -> None:
+    """The generic compiled step (the model passed in as functions, as a user's numba functions
+    would be) equals the step on the registered model, cached on disk."""
+    est = build_estimator(name)
+    bound = est._filter
+    p_arr, s_arr = bound.params, est.sensors.record
+    s = est.sensors
+    x0, P0, Q = bound.x.copy(), bound.P.copy(), bound.Q.copy()
+    opts: dict[str, Any] = {"groups": s.groups, "gates": s.gates, "input_dim": 6}
     generic: UKF | EKF
-    if kind == "qukf":
-        generic = UKF.from_inplace(f_transport, h_pose_rate, args, args, x0, P0, Q, R, cfg.alpha, cfg.beta,
-                                   cfg.kappa, 1, 1, **opts)
+    if est.kind == "qukf":
+        generic = UKF.from_inplace(_f_adapter, _h_adapter, p_arr, s_arr, x0, P0, Q, s.R, 1.0, 2.0, 0.0, 1, 1,
+                                   **opts)
     else:
-        generic = EKF(f_transport, h_pose_rate, F_transport, H_pose_rate, args, args, x0, P0, Q, R, 1, 1, **opts)
-    assert generic.compiled and generic._bound is None and bound._bound is not None
+        generic = EKF(_f_adapter, _h_adapter, _F_adapter, _H_adapter, p_arr, s_arr, x0, P0, Q, s.R, 1, 1, **opts)
+    assert generic.compiled and bound.compiled and generic._records is None and bound._records is not None
     u, ys = stream(rng)
     for k in range(40):
         bound.step(u, ys[k], presence(k))
         generic.step(u, ys[k], presence(k))
-        np.testing.assert_allclose(generic.x, bound.x, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(generic.P, bound.P, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(generic.x, bound.x, rtol=0, atol=SAME_CODE_TOL)
+        np.testing.assert_allclose(generic.P, bound.P, rtol=0, atol=SAME_CODE_TOL)

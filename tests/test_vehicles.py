@@ -240,7 +240,8 @@ def test_sub_vehicle_errors() -> None:
     singular = [dict(r) for r in rotors]
     for i in range(4):  # UAV 1's four rotors all spin the same way: no yaw moment of its own
         singular[i]["spin"] = 1
-    with pytest.raises(ConfigError, match=r"^rotor\[0\]\.uav: sub-vehicle 1's mixing matrix \(16\) is singular"):
+    with pytest.raises(ConfigError,
+                       match=r"^rotor\[0\]\.uav: sub-vehicle 1's mixing matrix \(eq. \(16\)\) is singular"):
         vehicle_from_mapping({**base, "rotor": singular})
     # the same rotors without uav: minimum-norm thrusts, a valid vehicle
     plain = vehicle_from_mapping({**base, "rotor": [{k: v for k, v in r.items() if k != "uav"} for r in rotors]})

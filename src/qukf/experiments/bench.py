@@ -59,31 +59,13 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from qukf import quaternion as qt
-from qukf._jit import is_compiled, jit
-from qukf.estimators import make_estimator, parse_name, steps
-from qukf.estimators.wrench import RESIDUAL_GROUPS
+from qukf._jit import jit
+from qukf.estimators import Estimator, make_estimator
 from qukf.filters.ekf import EKF
 from qukf.filters.ukf import UKF
+from qukf.layout import PHYSICAL
+from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelParams
-from qukf.models.transport import (
-    A_DELTA,
-    A_EF,
-    A_EM,
-    A_G,
-    A_J,
-    A_JINV,
-    A_MASS,
-    A_MODE,
-    MODE_COUPLED,
-    NU,
-    NX,
-    F_transport,
-    H_pose_rate,
-    f_transport,
-    h_pose_rate,
-    pack_args,
-    state_from_physical,
-)
 from qukf.quaternion._kernels import exp3, mul4
 
 Array = NDArray[np.float64]
@@ -149,9 +131,9 @@ class BenchResult:
 
 def hover_state() -> Array:
     """The physical state (19,) of a hover at :data:`HOVER_R_M`: level, at rest, no wrench."""
-    x = np.zeros(NX)
-    x[0] = 1.0
-    x[4:7] = HOVER_R_M
+    x = np.zeros(PHYSICAL.nx)
+    x[PHYSICAL.slice("q_wb")] = qt.identity()
+    x[PHYSICAL.slice("r_w")] = HOVER_R_M
     return x
 
 
@@ -163,29 +145,21 @@ def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
     s_att, s_pos, s_rate = STREAM_NOISE
     ys = np.empty((n, 10))
     for k in range(n):
-        ys[k, 0:4] = qt.boxplus(x[0:4], s_att * rng.normal(size=3))
-        ys[k, 4:7] = x[4:7] + s_pos * rng.normal(size=3)
-        ys[k, 7:10] = x[10:13] + s_rate * rng.normal(size=3)
+        ys[k, 0:4] = qt.boxplus(x[PHYSICAL.slice("q_wb")], s_att * rng.normal(size=3))
+        ys[k, 4:7] = x[PHYSICAL.slice("r_w")] + s_pos * rng.normal(size=3)
+        ys[k, 7:10] = x[PHYSICAL.slice("omega_b")] + s_rate * rng.normal(size=3)
     return np.array([0.0, 0.0, params.mass_kg * params.g, 0.0, 0.0, 0.0]), ys
 
 
+def build_estimator(name: str) -> Estimator:
+    """The estimator ``name`` (e.g. ``"qukf-paper"``) on the hover, with the paper's sensor set."""
+    return make_estimator(name, ModelParams(), EstimatorConfig(), hover_state())
+
+
 def build_filter(name: str) -> UKF | EKF:
-    """The filter of the estimator ``name`` (e.g. ``"qukf-paper"``), built as the estimators
-    build it: model-bound cached steps (when compiled), three groups, their gates."""
-    kind, mode = parse_name(name)
-    params, cfg = ModelParams(), EstimatorConfig()
-    args = pack_args(params, cfg, mode)
-    noise = cfg.noise(mode)
-    Q, R, P0 = noise.q_discrete(params.T), noise.r_matrix(), noise.p0_matrix()
-    x0 = state_from_physical(hover_state(), args)
-    gating: dict[str, Any] = {"groups": RESIDUAL_GROUPS, "gates": cfg.faults.gates(), "input_dim": NU}
-    compiled = is_compiled(steps.qukf_predict)
-    if kind == "qukf":
-        return UKF.from_inplace(f_transport, h_pose_rate, args, args, x0, P0, Q, R, cfg.alpha, cfg.beta, cfg.kappa,
-                                1, 1, bound_steps=(steps.qukf_predict, steps.qukf_update) if compiled else None,
-                                **gating)
-    return EKF.from_inplace(f_transport, h_pose_rate, F_transport, H_pose_rate, args, args, x0, P0, Q, R, 1, 1,
-                            bound_steps=(steps.ekf_predict, steps.ekf_update) if compiled else None, **gating)
+    """The filter of the estimator ``name``, exactly as the estimators build it: the registered
+    model's cached compiled steps, the sensor set's three groups and their gates."""
+    return build_estimator(name)._filter
 
 
 def time_pairs(predict: Callable[[Array], None], update: Callable[[Array], None], u: Array, ys: Array,
@@ -270,17 +244,17 @@ def _rotmat(q: Array) -> Array:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-def numpy_transport_fx(x: Array, dt: float, u: Array, args: Array) -> Array:
+def numpy_transport_fx(x: Array, dt: float, u: Array, p: Any) -> Array:
     """The transport model (SPEC §7 / §7b) over one step ``dt``, written plainly with NumPy.
 
-    The same equations as :func:`qukf.models.transport.f_transport` (paper or coupled mode,
-    from ``args``), the way a FilterPy user would write them: array slices, ``@``, a
-    quaternion product on 4-vectors. Returns the new state (19,).
+    The same equations as :func:`qukf.models.paper.f_paper` or
+    :func:`qukf.models.coupled.f_coupled` (chosen by the parameter record ``p``'s fields), the
+    way a FilterPy user would write them: array slices, ``@``, a quaternion product on
+    4-vectors, no drag. Returns the new state (19,).
     """
-    m, g = args[A_MASS], args[A_G]
-    J = args[A_J : A_J + 9].reshape(3, 3)
-    Jinv = args[A_JINV : A_JINV + 9].reshape(3, 3)
-    coupled = args[A_MODE] == MODE_COUPLED
+    m, g = float(p["mass_kg"]), float(p["g_m_s2"])
+    J, Jinv = np.asarray(p["J_kg_m2"]), np.asarray(p["J_inv"])
+    coupled = "delta" not in p.dtype.names
     q = x[0:4] / np.linalg.norm(x[0:4])
     r, v, w, wr = x[4:7], x[7:10], x[10:13], x[13:19]
     angle = np.linalg.norm(w) * dt
@@ -294,8 +268,8 @@ def numpy_transport_fx(x: Array, dt: float, u: Array, args: Array) -> Array:
         torque = torque + wr[3:6]
         wr_next = wr
     else:
-        delta = args[A_DELTA]
-        eF, EM = args[A_EF], args[A_EM : A_EM + 9].reshape(3, 3)
+        delta = float(p["delta"])
+        eF, EM = float(p["e_force"]), np.asarray(p["e_torque"])
         cF = np.array([0.0, 0.0, m * g]) - thrust - delta * v
         cM = np.cross(w, J @ w) - u[3:6] - delta * w
         wr_next = np.r_[eF * wr[0:3] + (1 - eF) * cF, cM + EM @ (wr[3:6] - cM)]
@@ -324,9 +298,9 @@ def filterpy_filter(mode: str) -> Any:
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
     params, cfg = ModelParams(), EstimatorConfig()
-    args = pack_args(params, cfg, mode)  # type: ignore[arg-type]
-    noise = cfg.noise(mode)  # type: ignore[arg-type]
-    x0 = state_from_physical(hover_state(), args)
+    est = build_estimator(f"qukf-{mode}")
+    p = est.params[0]
+    x0 = est.x
     G = np.zeros((19, 18))
     G[0:4, 0:3] = _quaternion_jacobian(x0[0:4])
     G[4:, 3:] = np.eye(15)
@@ -337,11 +311,11 @@ def filterpy_filter(mode: str) -> Any:
     floor[0:4] = 1e-9
     points = MerweScaledSigmaPoints(19, alpha=cfg.alpha, beta=cfg.beta, kappa=cfg.kappa)
     ukf = UnscentedKalmanFilter(dim_x=19, dim_z=10, dt=params.T, hx=numpy_pose_rate_hx,
-                                fx=lambda x, dt, u: numpy_transport_fx(x, dt, u, args), points=points)
+                                fx=lambda x, dt, u: numpy_transport_fx(x, dt, u, p), points=points)
     ukf.x = x0.copy()
-    ukf.P = G @ noise.p0_matrix() @ G.T + np.diag(floor)
-    ukf.Q = G @ noise.q_discrete(params.T) @ G.T + np.diag(floor)
-    ukf.R = Gy @ noise.r_matrix() @ Gy.T + np.diag(floor[:10])
+    ukf.P = G @ est.P @ G.T + np.diag(floor)
+    ukf.Q = G @ np.diag(est.q_density * params.T) @ G.T + np.diag(floor)
+    ukf.R = Gy @ est.sensors.R @ Gy.T + np.diag(floor[:10])
     return ukf
 
 
@@ -351,13 +325,14 @@ def check_numpy_model(rng: np.random.Generator) -> float:
     params, cfg = ModelParams(), EstimatorConfig()
     worst = 0.0
     for mode in ("paper", "coupled"):
-        args = pack_args(params, cfg, mode)  # type: ignore[arg-type]
+        model = MODELS[mode]
+        rec = model.record(params, params.T, cfg.delta)
         for _ in range(20):
             x = np.r_[qt.from_rotvec(rng.normal(size=3)), rng.normal(size=15)]
             u = np.r_[rng.normal(size=2), 34.0, rng.normal(size=3)]
-            ref = np.empty(NX)
-            f_transport(x, u, args, ref)
-            worst = max(worst, float(np.abs(numpy_transport_fx(x, params.T, u, args) - ref).max()))
+            ref = np.empty(model.layout.nx)
+            model.f(x, u, rec[0], ref)
+            worst = max(worst, float(np.abs(numpy_transport_fx(x, params.T, u, rec[0]) - ref).max()))
     return worst
 
 
@@ -634,7 +609,7 @@ def _worker(argv: list[str]) -> None:
     p.add_argument("--worker", required=True)
     p.add_argument("--updates", type=int, default=DEFAULT_UPDATES)
     a = p.parse_args(argv)
-    print(json.dumps({"us": filter_median_us(a.worker, a.updates), "compiled": is_compiled(steps.qukf_predict)}))
+    print(json.dumps({"us": filter_median_us(a.worker, a.updates), "compiled": build_filter(a.worker).compiled}))
 
 
 if __name__ == "__main__":

@@ -150,6 +150,21 @@ def estimators_saw_imu(result: SimResult) -> bool:
     return getattr(result, "imu", None) is not None
 
 
+def simulated_variance(config: RunConfig, sensor: str) -> Array:
+    """The simulated noise variance (3,) of ``sensor`` (the configured one, else the unit's default)."""
+    from qukf.sensors import UNITS
+
+    return np.asarray(config.sensors.variance.get(sensor, UNITS[sensor].variance), dtype=float)
+
+
+def initial_variance(config: RunConfig, block: str) -> Array:
+    """The coupled estimators' initial variance (3,) of ``block`` (its sigma0 squared)."""
+    from qukf.models import COUPLED
+
+    lay = COUPLED.layout
+    return np.asarray(lay.sigma0(config.estimator.coupled.sigma0)[lay.error_slice(block)] ** 2)
+
+
 def true_states(result: SimResult) -> Array:
     """The plant's state ``[q_wb, r_w, v_w, omega_b]`` (N, 13) at every sample of a run."""
     return np.concatenate([result.q_true, result.r_true, result.v_true, result.omega_true], axis=1)
@@ -178,7 +193,7 @@ def replay_substeps(result: SimResult, config: RunConfig, scenario: Scenario) ->
     x_true = np.ascontiguousarray(true_states(result))
     nodes = np.empty((x_true.shape[0], n_sub + 1, N_STATE))
     _replay_into(x_true, np.ascontiguousarray(result.u_applied, dtype=float), plant.sample_time_s, n_sub,
-                 scenario.table(), scenario.ramp_s, plant_params(plant), nodes)
+                 scenario.table(), scenario.ramp_s, plant_params(config.vehicle, plant), nodes)
     return nodes
 
 
@@ -378,13 +393,11 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
                   imu: Array | None = None, spec: ImuSpec | None = None) -> Channel:
     """The force channel of world axis ``axis`` (0, 1, 2; see the module docstring); with
     ``imu`` (L + 1, 3) readings on the grid of ``spec``, the accelerometer-aided one."""
-    plant = config.plant
-    m, g = plant.mass_kg, plant.gravity_m_s2
+    m, g = config.vehicle.mass_kg, config.plant.gravity_m_s2
     N = result.t.shape[0]
-    p0 = config.estimator.noise("coupled")
-    var_pos = config.sensors.position_var_m2
+    var_pos = simulated_variance(config, "position")[axis]
     if var_pos <= 0:
-        raise ConfigError("sensors.position_var_m2: the linear reference needs a positive position variance")
+        raise ConfigError("sensors.variance.position: the linear reference needs a positive position variance")
     n = 3 if imu is None else 6
     A = np.zeros((n, n))
     A[0, 1] = 1.0
@@ -402,7 +415,8 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
     x0 = np.zeros(n)
     x0[0] = result.y_meas[0, 4 + axis]
     P0 = np.zeros((n, n))
-    P0[0, 0], P0[1, 1], P0[2, 2] = p0.p0_pos[axis], p0.p0_vel[axis], p0.p0_force[axis]
+    P0[0, 0], P0[1, 1], P0[2, 2] = (initial_variance(config, "r_w")[axis], initial_variance(config, "v_w")[axis],
+                                    initial_variance(config, "F_h")[axis])
     H = np.zeros((L1, 1 if imu is None else 2, n))
     H[:, 0, 0] = 1.0
     z = np.full((L1, H.shape[1]), np.nan)
@@ -427,14 +441,13 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
 def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth) -> Channel:
     """The ``Mz`` channel (see the module docstring), on the 100 Hz grid."""
     plant = config.plant
-    J = plant.inertia
+    J = np.asarray(config.vehicle.inertia, dtype=float)
     Ji = np.linalg.inv(J)
     a_M = float(Ji[2, 2])
-    for name, var in (("rate_var_rad2_s2", config.sensors.rate_var_rad2_s2),
-                      ("attitude_var_rad2", config.sensors.attitude_var_rad2)):
+    var_rate, var_att = simulated_variance(config, "rate")[2], simulated_variance(config, "attitude")[2]
+    for name, var in (("rate", var_rate), ("attitude", var_att)):
         if var <= 0:
-            raise ConfigError(f"sensors.{name}: the linear reference needs a positive variance")
-    p0 = config.estimator.noise("coupled")
+            raise ConfigError(f"sensors.variance.{name}: the linear reference needs a positive variance")
     N = result.t.shape[0]
     w = fine.x[..., X_W : X_W + 3]  # (N, n_sub + 1, 3)
     gyro = np.cross(w, np.einsum("ab,kjb->kja", J, w))
@@ -462,9 +475,10 @@ def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth) -> Channe
     H[:, 0, 1] = 1.0
     H[:, 1, 0] = 1.0
     x0 = np.array([theta_true[0] + n_par[0], result.y_meas[0, 9], 0.0])
-    P0 = np.diag([p0.p0_rot[2], p0.p0_angvel[2], p0.p0_torque[2]])
+    P0 = np.diag([initial_variance(config, "q_wb")[2], initial_variance(config, "omega_b")[2],
+                  initial_variance(config, "M_h")[2]])
     return Channel(name="Mz", dt=plant.sample_time_s, A=A, comp=2, qc_fixed=np.zeros((3, 3)), d=d, H=H,
-                   R=np.array([config.sensors.rate_var_rad2_s2, config.sensors.attitude_var_rad2]), z=z, x0=x0,
+                   R=np.array([var_rate, var_att]), z=z, x0=x0,
                    P0=P0, out_idx=np.arange(N, dtype=np.int64), truth=result.wrench_true[:, 5].copy(),
                    states=("theta (rad)", "omega_z (rad/s)", "M_z (N m)"))
 
@@ -549,7 +563,7 @@ def build_channels(result: SimResult, config: RunConfig, scenario: Scenario, sen
     spec = None
     if sensors == "paper+imu":
         spec = imu_samples.spec if imu_samples is not None else (imu_spec or ImuSpec())
-        samples = imu_samples or draw_imu(fine, spec, config.plant.mass_kg,
+        samples = imu_samples or draw_imu(fine, spec, config.vehicle.mass_kg,
                                           np.random.default_rng([config.seed, IMU_STREAM]))
         imu = imu_on_grid(samples, fine)
     channels = {AXES[i]: force_channel(i, result, config, fine, imu, spec) for i in range(3)}

@@ -47,26 +47,16 @@ from tqdm import tqdm
 from qukf import quaternion as qt
 from qukf._jit import jit
 from qukf.configio import ConfigError
-from qukf.estimators import make_estimator, parse_name
-from qukf.estimators.wrench import wrench_of
+from qukf.dispatch import argument
+from qukf.estimators import Estimator, make_estimator
 from qukf.experiments.run import RunConfig, load_run_config, model_params
+from qukf.layout import StateLayout
 from qukf.models.params import TUNINGS, EstimatorConfig, Tuning
-from qukf.models.transport import (
-    E_OMEGA,
-    E_R,
-    E_ROT,
-    E_V,
-    NE,
-    NR,
-    NW,
-    state_from_physical,
-    wrench_jacobian,
-)
 from qukf.sim.allocation import N_WRENCH, allocation_arrays
 from qukf.sim.config import with_vehicle
 from qukf.sim.loop import SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario
-from qukf.sim.sensors import N_MEAS, draw_noise, measure_into, measured_input_into
+from qukf.sim.sensors import draw_noise, measure_into, measured_input_into, simulated_set
 
 Array = NDArray[np.float64]
 
@@ -75,12 +65,22 @@ DEFAULT_SEED = 0
 DEFAULT_ESTIMATOR = "qukf-coupled"
 CONSISTENCY_ESTIMATORS = ("qukf-paper", "qukf-coupled")
 CONFIDENCE = 0.95
-STATISTICS: dict[str, int] = {"nees_full": NE, "nees_wrench": NW, "nis": NR}  # name -> dof
-# The blocks of the error state, for the diagnostic NEES per block (3 dof each); "force" and
-# "torque" are the wrench states: Upsilon's halves in the paper mode.
-BLOCKS: dict[str, slice] = {"attitude": E_ROT, "position": E_R, "velocity": E_V, "rate": E_OMEGA,
-                            "force": slice(12, 15), "torque": slice(15, 18)}
+# The statistics: the NEES of the full error state, of the wrench (6 dof) and the NIS; their
+# degrees of freedom depend on the model and the sensor set (statistics_dof).
+STATISTIC_NAMES = ("nees_full", "nees_wrench", "nis")
+WRENCH_DOF = 6
 DPI = 110
+
+
+def statistics_dof(est: Estimator) -> dict[str, int]:
+    """The degrees of freedom of each statistic for the estimator ``est``."""
+    return {"nees_full": est.model.layout.n, "nees_wrench": WRENCH_DOF, "nis": est.sensors.my}
+
+
+def blocks_of(layout: StateLayout) -> dict[str, slice]:
+    """The error-state slice of each block of ``layout``, for the diagnostic NEES per block; in
+    the paper model the wrench blocks are Upsilon's halves."""
+    return {b.name: layout.error_slice(b.name) for b in layout}
 
 
 # --- the truth and the measurement streams ------------------------------------------------
@@ -90,38 +90,46 @@ def simulate_truth(config: RunConfig, scenario: Scenario) -> SimResult:
 
 
 def true_physical_states(truth: SimResult) -> Array:
-    """``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (N, 19) of every step of ``truth``."""
+    """The physical states (N, 19) of every step of ``truth`` (:data:`qukf.layout.PHYSICAL`)."""
     return np.concatenate([truth.q_true, truth.r_true, truth.v_true, truth.omega_true, truth.wrench_true],
                           axis=1)
 
 
 @jit
-def measure_stream(x_true: Array, f_rotor: Array, noise: Array, k_t: float, mix: Array, config: Array,
-                   ys: Array, us: Array) -> None:
-    """Measurements ``ys`` (N, 10) of the true states ``x_true`` (N, >= 13, layout
-    ``[q, r, v, omega, ...]``) and estimator inputs ``us`` (N, 6) rebuilt from the measured
-    speeds of the rotor thrusts ``f_rotor`` (N, n), with the noise rows ``noise`` (N, ·) of
+def measure_stream(x_true: Array, f_rotor: Array, noise: Array, s_arr: Array, rotor_noise: int, k_t: float,
+                   mix: Array, config: Array, ys: Array, us: Array) -> None:
+    """Measurements ``ys`` (N, ny) by the sensor set ``s_arr`` (its record) of the physical
+    truth ``x_true`` (N, 19) and estimator inputs ``us`` (N, 6) rebuilt from the measured speeds
+    of the rotor thrusts ``f_rotor`` (N, n), with the noise rows ``noise`` (N, ·) of
     :func:`qukf.sim.sensors.draw_noise` (exactly what the closed loop does, SPEC §5)."""
     for k in range(x_true.shape[0]):
-        measure_into(x_true[k, :13], noise[k], ys[k])
-        measured_input_into(f_rotor[k], noise[k], k_t, mix, config, us[k])
+        measure_into(x_true[k], noise[k], s_arr, ys[k])
+        measured_input_into(f_rotor[k], noise[k], rotor_noise, k_t, mix, config, us[k])
 
 
 def draw_stream(truth: SimResult, config: RunConfig, rng: np.random.Generator) -> tuple[Array, Array]:
-    """One run's measurements ``y`` (N, 10) and inputs ``u`` (N, 6) of ``truth``, noise from ``rng``."""
+    """One run's measurements ``y`` (N, ny) and inputs ``u`` (N, 6) of ``truth``, noise from ``rng``."""
     n = truth.t.shape[0]
     alloc = allocation_arrays(config.vehicle, config.plant)
+    sensors = simulated_set(config.sensors)
     noise = draw_noise(rng, n, config.sensors, alloc.n_rotors)
-    ys, us = np.empty((n, N_MEAS)), np.empty((n, N_WRENCH))
+    ys, us = np.empty((n, sensors.ny)), np.empty((n, N_WRENCH))
     x_true = true_physical_states(truth)
-    measure_stream(x_true, truth.rotor_thrust, noise, alloc.k_t, alloc.mix, alloc.config, ys, us)
+    measure_stream(x_true, truth.rotor_thrust, noise, argument(sensors.record), sensors.noise_dim, alloc.k_t, alloc.mix,
+                   alloc.config, ys, us)
     return ys, us
 
 
 # --- one run's statistics -----------------------------------------------------------------
-def error_states(x_true: Array, x_hat: Array) -> Array:
-    """``x_true ⊖ x_hat`` (N, 18) of model states (N, 19): rotation vector, then differences."""
-    return np.concatenate([qt.boxminus(x_true[:, 0:4], x_hat[:, 0:4]), x_true[:, 4:] - x_hat[:, 4:]], axis=1)
+def error_states(x_true: Array, x_hat: Array, layout: StateLayout) -> Array:
+    """``x_true ⊖ x_hat`` (N, n) of model states (N, nx) of ``layout``: rotation vectors for the
+    quaternion blocks, differences for the rest."""
+    parts = []
+    for b in layout:
+        sl = layout.slice(b.name)
+        parts.append(qt.boxminus(x_true[:, sl], x_hat[:, sl]) if b.kind == "quaternion"
+                     else x_true[:, sl] - x_hat[:, sl])
+    return np.concatenate(parts, axis=1)
 
 
 def normalised_squares(e: Array, P: Array) -> Array:
@@ -132,8 +140,8 @@ def normalised_squares(e: Array, P: Array) -> Array:
 @dataclass
 class RunStatistics:
     """NEES and NIS of one run, (N,) each (NaN at k = 0, before the first update), the NEES of
-    each 3-dof block of the error state (:data:`BLOCKS`), and the estimator's health counters
-    at the end."""
+    each block of the error state (:func:`blocks_of`), and the estimator's health counters at
+    the end."""
 
     nees_full: Array
     nees_wrench: Array
@@ -142,48 +150,56 @@ class RunStatistics:
     health: dict[str, Any]
 
 
-def initial_estimate(x_true_model: Array, P0: Array, args: Array, rng: np.random.Generator) -> Array:
-    """A physical initial estimate (19,) drawn around the true model state (19,): ``x ⊕ e``,
-    ``e ~ N(0, P0)`` (18,), so that the filter's ``P0`` is the initial error's covariance."""
-    e = np.linalg.cholesky(P0) @ rng.standard_normal(NE)
-    x = np.concatenate([qt.boxplus(x_true_model[0:4], e[0:3]), x_true_model[4:] + e[3:]])
-    return np.concatenate([x[:13], wrench_of(x, args)])
+def initial_estimate(probe: Estimator, x_true_model: Array, rng: np.random.Generator) -> Array:
+    """A physical initial estimate (19,) drawn around the true model state: ``x ⊕ e``,
+    ``e ~ N(0, P0)`` with ``P0`` the covariance of the estimator ``probe`` as built, so that the
+    filter's ``P0`` is the initial error's covariance."""
+    layout = probe.model.layout
+    P0 = probe.P
+    e = np.linalg.cholesky(P0) @ rng.standard_normal(layout.n)
+    x = x_true_model.copy()
+    for b in layout:
+        sl, es = layout.slice(b.name), layout.error_slice(b.name)
+        x[sl] = qt.boxplus(x_true_model[sl], e[es]) if b.kind == "quaternion" else x_true_model[sl] + e[es]
+    return probe.model.physical_state(x, probe.params)
 
 
 def run_estimator(name: str, config: RunConfig, x0: Array, x_true_model: Array, ys: Array,
                   us: Array) -> RunStatistics:
     """Run ``name`` from the physical initial state ``x0`` (19,) on one stream and score it.
 
-    ``x_true_model`` (N, 19) true states in the estimator's model layout, ``ys`` (N, 10),
+    ``x_true_model`` (N, nx) true states in the estimator's model layout, ``ys`` (N, ny),
     ``us`` (N, 6): ``us[k - 1]`` acts over step k.
     """
     n = ys.shape[0]
-    est = make_estimator(name, model_params(config), config.estimator, x0)
-    xs, Ps = np.empty((n, 19)), np.empty((n, NE, NE))
-    nus, Ss = np.full((n, NR), np.nan), np.full((n, NR, NR), np.nan)
-    Ss[0] = np.eye(NR)
+    est = make_estimator(name, model_params(config), config.estimator, x0, sensors=config.sensors.set)
+    layout = est.model.layout
+    my = est.sensors.my
+    xs, Ps = np.empty((n, layout.nx)), np.empty((n, layout.n, layout.n))
+    nus, Ss = np.full((n, my), np.nan), np.full((n, my, my), np.nan)
+    Ss[0] = np.eye(my)
     xs[0], Ps[0] = est.x, est.P
     for k in range(1, n):
-        est.predict(us[k - 1])
-        est.update(ys[k])
+        est.step(us[k - 1], ys[k])
         xs[k], Ps[k] = est.x, est.P
         nu, S = est.innovation, est.S
         if nu is not None and S is not None:
             nus[k], Ss[k] = nu, S
-    W = wrench_jacobian(est.args)
-    e = error_states(x_true_model, xs)
+    W = est.model.wrench_jacobian(est.params)
+    e = error_states(x_true_model, xs, layout)
     e_w = e @ W.T
     P_w = np.einsum("ij,kjl,ml->kim", W, Ps, W)
     full, wr, nis = normalised_squares(e, Ps), normalised_squares(e_w, P_w), normalised_squares(nus, Ss)
-    blocks = {b: normalised_squares(e[:, s], Ps[:, s, s]) for b, s in BLOCKS.items()}
+    blocks = {b: normalised_squares(e[:, s], Ps[:, s, s]) for b, s in blocks_of(layout).items()}
     for a in (full, wr, nis, *blocks.values()):
         a[0] = np.nan
     return RunStatistics(full, wr, nis, blocks, est.health)
 
 
-def model_truth(x_phys: Array, args: Array) -> Array:
-    """True states (N, 19) in the model layout of ``args`` (paper mode: ``Upsilon``)."""
-    return np.array([state_from_physical(x, args) for x in x_phys])
+def model_truth(x_phys: Array, probe: Estimator) -> Array:
+    """True states (N, nx) in the model layout of ``probe`` (paper model: ``Upsilon``)."""
+    rec = probe.params
+    return np.array([probe.model.from_physical(x, rec) for x in x_phys])
 
 
 # --- bounds and summary --------------------------------------------------------------------
@@ -265,40 +281,46 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
     cfg = with_tuning(config if config is not None else RunConfig(), tuning)
     truth = simulate_truth(cfg, scenario if scenario is not None else default_scenario(cfg.vehicle))
     x_phys = true_physical_states(truth)
-    probe = make_estimator(estimator, model_params(cfg), cfg.estimator, x_phys[0])
-    x_model = model_truth(x_phys, probe.args)
-    P0 = probe.P
-    sums = {k: np.zeros(x_phys.shape[0]) for k in (*STATISTICS, *BLOCKS)}
+    probe = make_estimator(estimator, model_params(cfg), cfg.estimator, x_phys[0], sensors=cfg.sensors.set)
+    x_model = model_truth(x_phys, probe)
+    dof = statistics_dof(probe)
+    blocks = blocks_of(probe.model.layout)
+    sums = {k: np.zeros(x_phys.shape[0]) for k in (*dof, *blocks)}
     healths = []
     for i in tqdm(range(runs), disable=not progress, desc="consistency", unit="run"):
         rng = np.random.default_rng([seed, i])
         ys, us = draw_stream(truth, cfg, rng)
-        x0 = initial_estimate(x_model[0], P0, probe.args, rng)
+        x0 = initial_estimate(probe, x_model[0], rng)
         r = run_estimator(estimator, cfg, x0, x_model, ys, us)
-        for k in STATISTICS:
+        for k in dof:
             sums[k] += getattr(r, k)
-        for b in BLOCKS:
+        for b in blocks:
             sums[b] += r.blocks[b]
         healths.append(r.health)
-    means = {k: sums[k] / runs for k in STATISTICS}
-    bounds = {k: chi2_bounds(runs, dof) for k, dof in STATISTICS.items()}
+    means = {k: sums[k] / runs for k in dof}
+    bounds = {k: chi2_bounds(runs, d) for k, d in dof.items()}
     ramps = ramp_steps(truth.wrench_true)
     summary: dict[str, Any] = {
         "runs": runs,
         "estimator": estimator,
         "tuning": tuning,
         "seed": seed,
-        **{f"{k}_frac_inside": fraction_inside(means[k], bounds[k]) for k in STATISTICS},
-        "bounds": {k: {"dof": STATISTICS[k], "lower": lo, "upper": hi, "confidence": CONFIDENCE}
+        **{f"{k}_frac_inside": fraction_inside(means[k], bounds[k]) for k in dof},
+        "bounds": {k: {"dof": dof[k], "lower": lo, "upper": hi, "confidence": CONFIDENCE}
                    for k, (lo, hi) in bounds.items()},
-        "mean": {k: float(np.nanmean(means[k])) for k in STATISTICS},
-        "median": {k: float(np.nanmedian(means[k])) for k in STATISTICS},
+        "mean": {k: float(np.nanmean(means[k])) for k in dof},
+        "median": {k: float(np.nanmedian(means[k])) for k in dof},
         "steps": int(np.sum(np.isfinite(means["nis"]))),
         "ramp_steps": int(np.sum(ramps[1:])),
-        "nees_block_mean": block_means({b: sums[b] / runs for b in BLOCKS}, ramps),
+        "nees_block_mean": block_means({b: sums[b] / runs for b in blocks}, ramps),
         "vehicle": cfg.vehicle.name,
         "duration_s": float(truth.t[-1] + cfg.plant.sample_time_s),
-        "noise": dataclasses.asdict(cfg.estimator.noise(parse_name(estimator)[1])),
+        "noise": {"q": dict(zip([b.name for b in probe.model.layout], _per_block(probe.model.layout,
+                                                                                 probe.q_density))),
+                  "sigma0": dict(zip([b.name for b in probe.model.layout], _per_block(probe.model.layout,
+                                                                                      np.sqrt(np.diag(probe.P))))),
+                  "r": {n: np.diag(probe.sensors.R)[probe.sensors.residual_slices[n]].tolist()
+                        for n in probe.sensors.names}},
         "health": sum_health(healths),
         "wall_s": time.perf_counter() - t0,
     }
@@ -306,25 +328,33 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
 
 
 # --- outputs -------------------------------------------------------------------------------
-LABELS = {"nees_full": "NEES, full state (18 dof)", "nees_wrench": "NEES, wrench (6 dof)",
-          "nis": "NIS, measurement (9 dof)"}
+LABELS = {"nees_full": "NEES, full state", "nees_wrench": "NEES, wrench", "nis": "NIS, measurement"}
+
+
+def _per_block(layout: StateLayout, diag: Array) -> list[list[float]]:
+    """A diagonal (n,) of the error state split into its blocks' lists."""
+    return [diag[layout.error_slice(b.name)].tolist() for b in layout]
+
+
+def _label(summary: Mapping[str, Any], k: str) -> str:
+    return f"{LABELS[k]} ({summary['bounds'][k]['dof']} dof)"
 
 
 def plot_consistency(result: ConsistencyResult, path: Path) -> Path:
     """The run-averaged NEES/NIS over time with the 95 % bounds shaded (PNG)."""
     s = result.summary
-    fig, axes = plt.subplots(len(STATISTICS), 1, figsize=(9, 8), sharex=True)
+    fig, axes = plt.subplots(len(STATISTIC_NAMES), 1, figsize=(9, 8), sharex=True)
     edges = np.flatnonzero(np.diff(np.r_[0, result.ramps.astype(np.int8), 0]))
-    for ax, k in zip(axes, STATISTICS, strict=True):
+    for ax, k in zip(axes, STATISTIC_NAMES, strict=True):
         lo, hi = result.bounds[k]
         for j, (a, b) in enumerate(zip(edges[::2], edges[1::2], strict=True)):
             ax.axvspan(result.t[a], result.t[b - 1], color="0.85", lw=0, label="wrench ramps" if j == 0 else None)
         ax.axhspan(lo, hi, color="tab:green", alpha=0.25, label=f"{100 * CONFIDENCE:.0f} % bounds")
-        ax.axhline(STATISTICS[k], color="tab:green", lw=0.8)
+        ax.axhline(s["bounds"][k]["dof"], color="tab:green", lw=0.8)
         ax.plot(result.t, result.means[k], color="tab:blue", lw=0.7, label=f"mean over {s['runs']} runs")
         ax.set_yscale("log")
         ax.set_ylabel(f"{k.split('_')[0].upper()} (-)")
-        ax.set_title(f"{LABELS[k]}: {100 * s[f'{k}_frac_inside']:.1f} % of steps inside", fontsize=9)
+        ax.set_title(f"{_label(s, k)}: {100 * s[f'{k}_frac_inside']:.1f} % of steps inside", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
@@ -340,9 +370,9 @@ def summary_text(summary: Mapping[str, Any]) -> str:
     """A few lines for the terminal."""
     lines = [f"consistency of {summary['estimator']} ({summary['tuning']} tuning), {summary['runs']} runs, "
              f"seed {summary['seed']}, {summary['steps']} steps each:"]
-    for k, dof in STATISTICS.items():
+    for k in STATISTIC_NAMES:
         b = summary["bounds"][k]
-        lines.append(f"  {LABELS[k]:<28} mean {summary['mean'][k]:9.3g} (dof {dof}), 95 % bounds "
+        lines.append(f"  {_label(summary, k):<28} mean {summary['mean'][k]:9.3g} (dof {b['dof']}), 95 % bounds "
                      f"[{b['lower']:.3g}, {b['upper']:.3g}]: {100 * summary[f'{k}_frac_inside']:5.1f} % "
                      "of steps inside")
     lines.append(f"  wall time {summary['wall_s']:.1f} s")

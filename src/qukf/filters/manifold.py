@@ -97,7 +97,7 @@ def rows_boxminus(X: np.ndarray, x: np.ndarray, nq: int, out: np.ndarray) -> Non
 def state_mean(X: np.ndarray, wm: np.ndarray, nq: int, out: np.ndarray) -> None:
     """Weighted mean of the rows of ``X`` (m, nx) (eqs. (54)-(55)).
 
-    Quaternion blocks by the eigenvector method (14), the rest as ``sum_i wm_i X_i``.
+    Quaternion blocks by the eigenvector method of eq. (14), the rest as ``sum_i wm_i X_i``.
     """
     for b in range(nq):
         weighted_mean_into(X[:, 4 * b : 4 * b + 4], wm, out[4 * b : 4 * b + 4])

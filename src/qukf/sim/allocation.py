@@ -3,7 +3,7 @@
 The controllers command ``w = [F_z, M_x, M_y, M_z]`` (4,: collective thrust along body z (N)
 and body torques (N m)). The vehicle's two-stage allocation (:class:`qukf.vehicles.Allocation`)
 turns it into rotor thrusts, ``u_c = B w``, ``T = U u_c`` (for the transport: the paper's
-weighted minimum-norm split (25) over the UAVs' inputs, then each UAV's inverse mixing (16));
+weighted minimum-norm split of eq. (25) over the UAVs' inputs, then each UAV's inverse mixing of eq. (16));
 the thrusts are clipped to each rotor's ``[thrust_min_n, thrust_max_n]``, and what the plant
 feels is the clipped thrusts mapped forward through the full effectiveness,
 ``u = [F_b, M_b] = G (P T)`` (6,: body force (N) and body torque (N m)), so saturation shows in
@@ -37,8 +37,8 @@ class AllocationArrays(NamedTuple):
     """
 
     B: np.ndarray  # (p, 4) command -> intermediate input u_c (weighted minimum norm, eq. (25))
-    unmix: np.ndarray  # (n, p) u_c -> rotor thrusts (inverse mixing (16), or I)
-    mix: np.ndarray  # (p, n) rotor thrusts -> u_c (mixing (16), or I)
+    unmix: np.ndarray  # (n, p) u_c -> rotor thrusts (the inverse mixing of eq. (16), or I)
+    mix: np.ndarray  # (p, n) rotor thrusts -> u_c (the mixing of eq. (16), or I)
     config: np.ndarray  # (6, p) u_c -> body wrench [F_b, M_b] (eq. (21) with force rows, or E)
     f_min_n: np.ndarray  # (n,) per-rotor thrust minimum (N)
     f_max_n: np.ndarray  # (n,) per-rotor thrust limit (N)
@@ -59,7 +59,7 @@ def allocation_arrays(vehicle: Vehicle, plant: PlantConfig) -> AllocationArrays:
 @jit
 def split_into(w_cmd: np.ndarray, B: np.ndarray, unmix: np.ndarray, f_out: np.ndarray) -> None:
     """Unclipped rotor thrusts ``f_out`` (n,) for the command ``w_cmd = [F_z, M_x, M_y, M_z]`` (4,):
-    ``u_c = B w_cmd`` (eq. (25)), then ``f = U u_c`` (each sub-vehicle's inverse mixing (16))."""
+    ``u_c = B w_cmd`` (eq. (25)), then ``f = U u_c`` (each sub-vehicle's inverse mixing, eq. (16))."""
     p = B.shape[0]
     uc = np.empty(p)
     for r in range(p):
@@ -99,7 +99,7 @@ def allocate_into(w_cmd: np.ndarray, B: np.ndarray, unmix: np.ndarray, f_min_n: 
 @jit
 def wrench_from_rotors_into(f: np.ndarray, mix: np.ndarray, config: np.ndarray, w_out: np.ndarray) -> None:
     """``w_out = [F_b (3, N), M_b (3, N m)]`` (6,, body) produced by rotor thrusts ``f`` (n, N):
-    ``u_c = P f`` (each sub-vehicle's mixing (16)), then ``G u_c`` (eq. (21) and the force rows)."""
+    ``u_c = P f`` (each sub-vehicle's mixing, eq. (16)), then ``G u_c`` (eq. (21) and the force rows)."""
     p = mix.shape[0]
     for r in range(N_WRENCH):
         w_out[r] = 0.0

@@ -213,7 +213,7 @@ def _check_rank(v: Vehicle) -> None:
 
 
 class SubVehicle(NamedTuple):
-    """The four rotors of one sub-vehicle (``uav = k``) and its mixing (16) about its centre."""
+    """The four rotors of one sub-vehicle (``uav = k``) and its mixing (eq. (16)) about its centre."""
 
     uav: int
     rotors: tuple[int, ...]  # indices into Vehicle.rotor, in file order
@@ -248,7 +248,7 @@ def _check_groups(v: Vehicle) -> None:
         require(len(sv.rotors) == 4, first, f"sub-vehicle {sv.uav} has {len(sv.rotors)} rotors "
                 f"(rotor{list(sv.rotors)}); the sub-vehicle allocation (eq. (23)) needs exactly 4")
         s = np.linalg.svd(sv.mix, compute_uv=False)
-        require(s[-1] > RANK_RTOL * s[0], first, f"sub-vehicle {sv.uav}'s mixing matrix (16) is singular: its "
+        require(s[-1] > RANK_RTOL * s[0], first, f"sub-vehicle {sv.uav}'s mixing matrix (eq. (16)) is singular: its "
                 "four rotors cannot produce its thrust and three moments independently")
 
 
@@ -268,8 +268,8 @@ class Allocation(NamedTuple):
     """
 
     B: Array  # (p, 4): command [Fz, Mx, My, Mz] -> intermediate input u_c (eq. (25))
-    unmix: Array  # (n, p): u_c -> rotor thrusts (blkdiag of the inverse mixing (16), or I)
-    mix: Array  # (p, n): rotor thrusts -> u_c (blkdiag of the mixing (16), or I)
+    unmix: Array  # (n, p): u_c -> rotor thrusts (blkdiag of the inverse mixing of eq. (16), or I)
+    mix: Array  # (p, n): rotor thrusts -> u_c (blkdiag of the mixing of eq. (16), or I)
     config: Array  # (6, p): u_c -> body wrench [F_b, M_b] (eq. (21) with the force rows, or E)
 
 
