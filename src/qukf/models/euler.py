@@ -1,0 +1,223 @@
+"""Euler-angle model of the rigid body: the baseline of the all-attitude study (SPEC §8, §10).
+
+The model of the coupled mode (SPEC §7b) with the attitude written as Euler angles instead
+of a quaternion, for a standard (Euclidean) UKF such as :class:`qukf.ukf.UKF` with no
+quaternion blocks. It is *expected to fail* near pitch = +-90 deg, where the Euler-angle
+kinematics are singular; the study shows that failure, nothing here avoids it.
+
+Angles: ZYX (yaw, pitch, roll), ``R(phi, theta, psi) = Rz(psi) Ry(theta) Rx(phi)`` rotates
+body vectors into the world (SPEC §1: world z up, body FLU), so that ``q_wb = qz(psi) ⊗
+qy(theta) ⊗ qx(phi)``. Roll ``phi`` and yaw ``psi`` are defined on (-pi, pi], pitch
+``theta`` on [-pi/2, pi/2] when converted from a quaternion (:func:`euler_from_quaternion`);
+the filter's state angles are not wrapped (only the attitude innovation is, by the caller).
+
+State ``x`` (18,) = ``[phi, theta, psi (rad), r_w (3, m), v_w (3, m/s), omega_b (3, rad/s),
+F_h (3, N, world), M_h (3, N m, body)]``: the coupled mode's state with ``q_wb`` replaced by
+the three angles, so its error state (18,) lines up with the coupled mode's
+``[rotation (3), r, v, omega, F_h, M_h]`` and takes the same ``Q``, ``R`` and ``P0``
+diagonals, the rotation's variances given to the three angles.
+
+Input ``u`` (6,) = ``[F_b (3, N, body), M_b (3, N m, body)]``: the rotors' body force and
+torque (the generalised input; today's ``[F_th, U_tau]`` is ``[0, 0, F_th, U_tau]``, see
+:func:`input6_from_input4`). Measurement ``h(x)`` (9,) = ``[phi, theta, psi, r_w, omega_b]``.
+
+Discretisation over ``T``, with ``u`` and ``omega`` held over the step as in
+:mod:`qukf.models.transport`:
+
+* angles: the Euler-rate kinematics ``d(phi, theta, psi)/dt = W(phi, theta) omega_b``
+  (:func:`euler_rates`), ``W = [[1, s_phi t_theta, c_phi t_theta], [0, c_phi, -s_phi],
+  [0, s_phi / c_theta, c_phi / c_theta]]``, integrated by one classical RK4 step (so the
+  discretisation error is O(T^5) away from the singularity and the failure is the
+  kinematics', not a crude integrator's); ``W`` grows without bound as ``c_theta -> 0``;
+* ``a = R(phi, theta, psi) F_b / m - g E_z + F_h / m``, ``r_k = r + T v + T^2/2 a``,
+  ``v_k = v + T a`` (the same as the quaternion model);
+* ``omega_k = omega + T J^-1 (M_b - omega x J omega + M_h)``; ``F_h``, ``M_h`` random walks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qukf._jit import jit
+from qukf.models.params import ModelParams
+
+Array = NDArray[np.float64]
+
+# Sizes: state, error state (= state: no quaternion), input (6-vector), measurement.
+NX_EULER = 18
+NU_EULER = 6
+NY_EULER = 9
+# Layout of the state.
+X_ANGLES = slice(0, 3)
+X_R = slice(3, 6)
+X_V = slice(6, 9)
+X_OMEGA = slice(9, 12)
+X_WRENCH = slice(12, 18)
+
+# Offsets into the packed parameters (see pack_euler_args).
+A_MASS = 0  # m_s, kg
+A_G = 1  # g, m/s^2
+A_T = 2  # T, s
+A_J = 3  # J (3x3 row-major), kg m^2
+A_JINV = 12  # J^-1 (3x3 row-major)
+N_EULER_ARGS = A_JINV + 9
+
+
+def pack_euler_args(params: ModelParams) -> Array:
+    """The parameters ``[m_s, g, T, J (9), J^-1 (9)]`` (N_EULER_ARGS,) the compiled model reads."""
+    args = np.zeros(N_EULER_ARGS)
+    args[A_MASS] = params.mass_kg
+    args[A_G] = params.g
+    args[A_T] = params.T
+    args[A_J : A_J + 9] = params.J.ravel()
+    args[A_JINV : A_JINV + 9] = np.linalg.inv(params.J).ravel()
+    return args
+
+
+def input6_from_input4(u4: ArrayLike) -> Array:
+    """Today's estimator input ``[F_th (N), U_tau (3, N m)]`` (4,) as the generalised 6-vector
+    ``[F_b, M_b] = [0, 0, F_th, U_tau]`` (6,) (thrust along body z). The one conversion."""
+    u = np.asarray(u4, dtype=np.float64)
+    return np.array([0.0, 0.0, u[0], u[1], u[2], u[3]])
+
+
+@jit
+def euler_rates(phi: float, theta: float, wx: float, wy: float, wz: float) -> tuple[float, float, float]:
+    """ZYX Euler-angle rates ``(phi_dot, theta_dot, psi_dot)`` (rad/s) of the body rate
+    ``omega_b`` (rad/s, body) at roll ``phi`` and pitch ``theta`` (rad): ``W(phi, theta) omega_b``.
+
+    Singular at ``cos(theta) = 0`` (pitch +-90 deg): the roll and yaw rates divide by it.
+    """
+    sp, cp = math.sin(phi), math.cos(phi)
+    ct = math.cos(theta)
+    a = wy * sp + wz * cp
+    return wx + a * math.sin(theta) / ct, wy * cp - wz * sp, a / ct
+
+
+@jit
+def rotate_zyx(phi: float, theta: float, psi: float, bx: float, by: float, bz: float) -> tuple[float, float, float]:
+    """``R(phi, theta, psi) b`` = ``Rz(psi) Ry(theta) Rx(phi) b``: the body vector ``b`` in the world."""
+    sp, cp = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    ss, cs = math.sin(psi), math.cos(psi)
+    # Rx(phi) b, then Ry(theta), then Rz(psi).
+    y1, z1 = cp * by - sp * bz, sp * by + cp * bz
+    x2, z2 = ct * bx + st * z1, -st * bx + ct * z1
+    return cs * x2 - ss * y1, ss * x2 + cs * y1, z2
+
+
+@jit
+def _angles_rk4(phi: float, theta: float, psi: float, wx: float, wy: float, wz: float,
+                T: float) -> tuple[float, float, float]:
+    """One RK4 step over ``T`` of the Euler-angle kinematics with ``omega_b`` held."""
+    k1 = euler_rates(phi, theta, wx, wy, wz)
+    h = 0.5 * T
+    k2 = euler_rates(phi + h * k1[0], theta + h * k1[1], wx, wy, wz)
+    k3 = euler_rates(phi + h * k2[0], theta + h * k2[1], wx, wy, wz)
+    k4 = euler_rates(phi + T * k3[0], theta + T * k3[1], wx, wy, wz)
+    s = T / 6.0
+    return (phi + s * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            theta + s * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            psi + s * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]))
+
+
+@jit
+def f_euler(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
+    """One step of the Euler-angle model over ``T``, ``x`` (18,) -> ``out`` (18,), ``u`` (6,)
+    ``[F_b, M_b]`` held over the step (see the module docstring). ``out`` must not alias ``x``."""
+    m, g, T = args[A_MASS], args[A_G], args[A_T]
+    phi, theta, psi = x[0], x[1], x[2]
+    wx, wy, wz = x[9], x[10], x[11]
+    out[0], out[1], out[2] = _angles_rk4(phi, theta, psi, wx, wy, wz, T)
+    # Translation: the body force in the world, constant acceleration over the step.
+    bx, by, bz = rotate_zyx(phi, theta, psi, u[0], u[1], u[2])
+    ax, ay, az = (bx + x[12]) / m, (by + x[13]) / m, (bz + x[14]) / m - g
+    h2 = 0.5 * T * T
+    out[3] = x[3] + T * x[6] + h2 * ax
+    out[4] = x[4] + T * x[7] + h2 * ay
+    out[5] = x[5] + T * x[8] + h2 * az
+    out[6] = x[6] + T * ax
+    out[7] = x[7] + T * ay
+    out[8] = x[8] + T * az
+    # Rotation: J^-1 (M_b - omega x J omega + M_h).
+    J, Ji = args[A_J : A_J + 9], args[A_JINV : A_JINV + 9]
+    hx = J[0] * wx + J[1] * wy + J[2] * wz
+    hy = J[3] * wx + J[4] * wy + J[5] * wz
+    hz = J[6] * wx + J[7] * wy + J[8] * wz
+    tx = u[3] + x[15] - (wy * hz - wz * hy)
+    ty = u[4] + x[16] - (wz * hx - wx * hz)
+    tz = u[5] + x[17] - (wx * hy - wy * hx)
+    out[9] = wx + T * (Ji[0] * tx + Ji[1] * ty + Ji[2] * tz)
+    out[10] = wy + T * (Ji[3] * tx + Ji[4] * ty + Ji[5] * tz)
+    out[11] = wz + T * (Ji[6] * tx + Ji[7] * ty + Ji[8] * tz)
+    for i in range(12, 18):
+        out[i] = x[i]
+
+
+@jit
+def h_euler(x: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
+    """Measurement model: ``out = [phi, theta, psi, r_w, omega_b]`` (9,) from ``x`` (18,)."""
+    for i in range(6):
+        out[i] = x[i]
+    for i in range(3):
+        out[6 + i] = x[9 + i]
+
+
+# --- conversions (vectorised NumPy; off the filter's hot path) -------------------------------
+def euler_from_quaternion(q: ArrayLike) -> Array:
+    """ZYX Euler angles ``[phi, theta, psi]`` (..., 3) rad of unit quaternions ``q_wb`` (..., 4).
+
+    ``phi, psi`` in (-pi, pi], ``theta`` in [-pi/2, pi/2]; ``sin(theta)`` is clipped to
+    [-1, 1] against round-off. At ``theta = +-pi/2`` only ``phi -+ psi`` is defined (gimbal
+    lock): near it, small changes of ``q`` move ``phi`` and ``psi`` by large amounts.
+    """
+    qa = np.asarray(q, dtype=np.float64)
+    w, x, y, z = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
+    phi = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack([phi, theta, psi], axis=-1)
+
+
+def quaternion_from_euler(e: ArrayLike) -> Array:
+    """Unit quaternions ``q_wb = qz(psi) ⊗ qy(theta) ⊗ qx(phi)`` (..., 4) of ZYX angles (..., 3) rad."""
+    ea = np.asarray(e, dtype=np.float64)
+    hp, ht, hs = 0.5 * ea[..., 0], 0.5 * ea[..., 1], 0.5 * ea[..., 2]
+    cp, sp, ct, st, cs, ss = np.cos(hp), np.sin(hp), np.cos(ht), np.sin(ht), np.cos(hs), np.sin(hs)
+    return np.stack([cp * ct * cs + sp * st * ss,
+                     sp * ct * cs - cp * st * ss,
+                     cp * st * cs + sp * ct * ss,
+                     cp * ct * ss - sp * st * cs], axis=-1)
+
+
+def body_rates_from_euler_rates(angles: ArrayLike, rates: ArrayLike) -> Array:
+    """The body rates ``omega_b`` (..., 3) rad/s of ZYX angles (..., 3) rad changing at
+    ``(phi', theta', psi')`` (..., 3) rad/s: ``W^-1`` applied, ``[phi' - psi' s_theta,
+    theta' c_phi + psi' s_phi c_theta, -theta' s_phi + psi' c_phi c_theta]``, smooth everywhere
+    (the inverse of :func:`euler_rates`, which is singular at ``c_theta = 0``)."""
+    a, d = np.asarray(angles, dtype=np.float64), np.asarray(rates, dtype=np.float64)
+    sp, cp, st, ct = np.sin(a[..., 0]), np.cos(a[..., 0]), np.sin(a[..., 1]), np.cos(a[..., 1])
+    return np.stack([d[..., 0] - d[..., 2] * st, d[..., 1] * cp + d[..., 2] * sp * ct,
+                     -d[..., 1] * sp + d[..., 2] * cp * ct], axis=-1)
+
+
+def wrap_angle(a: ArrayLike) -> Array:
+    """Angles (rad) wrapped to [-pi, pi)."""
+    return np.asarray((np.asarray(a, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+def euler_state_from_physical(x_physical: ArrayLike) -> Array:
+    """The Euler model's state (18,) of the physical state ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,)."""
+    xp = np.asarray(x_physical, dtype=np.float64)
+    if xp.shape != (19,):
+        raise ValueError(f"the physical state must have shape (19,), got {xp.shape}")
+    return np.concatenate([euler_from_quaternion(xp[0:4]), xp[4:]])
+
+
+def physical_from_euler_state(x: ArrayLike) -> Array:
+    """The physical state ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,) of an Euler state (18,)."""
+    xa = np.asarray(x, dtype=np.float64)
+    return np.concatenate([quaternion_from_euler(xa[0:3]), xa[3:]])
