@@ -72,9 +72,16 @@ def _add_bench(sub: Any) -> None:
     bench.add_parser(sub)
 
 
+def _add_study(sub: Any) -> None:
+    from qukf.experiments import studies
+
+    studies.add_parser(sub)
+
+
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
-                                             "consistency": _add_consistency, "bench": _add_bench}
+                                             "consistency": _add_consistency, "bench": _add_bench,
+                                             "study": _add_study}
 
 
 def _parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -157,8 +164,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return bench.command(args)
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from qukf.experiments import studies
+
+    return studies.command(args)
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
-                                                              "consistency": _cmd_consistency, "bench": _cmd_bench}
+                                                              "consistency": _cmd_consistency, "bench": _cmd_bench,
+                                                              "study": _cmd_study}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:
