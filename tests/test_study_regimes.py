@@ -157,3 +157,10 @@ def test_both_estimators_see_the_same_stream_and_start() -> None:
     assert m1 == m2  # reproducible from the seed
     assert m1["qukf"]["force_rmse_n"] != m1["ekf"]["force_rmse_n"]
     assert m1["qukf"]["force_rmse_n"] == pytest.approx(m1["ekf"]["force_rmse_n"], rel=1e-2)
+
+
+def test_a_regime_s_result_does_not_depend_on_the_others_run() -> None:
+    by = {r.name: r for r in Rg.REGIMES}
+    alone = Rg.run_regimes_study(3, seed=2, duration_s=0.5, regimes=(by["rate-10hz"],), progress=False)
+    both = Rg.run_regimes_study(3, seed=2, duration_s=0.5, regimes=(by["baseline"], by["rate-10hz"]), progress=False)
+    assert alone.summary["regimes"]["rate-10hz"] == both.summary["regimes"]["rate-10hz"]

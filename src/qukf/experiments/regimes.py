@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -95,6 +96,10 @@ FAST_MIN_COS = 0.5
 # Time step (s) of the central differences that give the designed angle rates.
 RATE_DIFF_STEP_S = 1e-5
 ATTITUDE_ABSENT = np.array([False, True, True])
+# The figure's relative axis: linear within +-PLOT_LINEAR_PERCENT %, the band of
+# +-PLOT_BAND_PERCENT % shaded (for scale only; what is named is decided by the intervals).
+PLOT_LINEAR_PERCENT = 0.01
+PLOT_BAND_PERCENT = 1.0
 DPI = 110
 
 
@@ -422,8 +427,8 @@ def run_regimes_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURA
                 metrics[regime.name].append(m)
                 status[regime.name].append(s)
                 bar.update(1)
-    boot = np.random.default_rng([seed, runs, 2])  # the bootstrap's own stream, seeded
-    entries = {r.name: summarise_regime(r, metrics[r.name], status[r.name], boot) for r in regimes}
+    entries = {r.name: summarise_regime(r, metrics[r.name], status[r.name], bootstrap_rng(seed, runs, r.name))
+               for r in regimes}
     summary = {
         "study": "regimes",
         "runs": runs,
@@ -442,6 +447,12 @@ def run_regimes_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURA
     return RegimesStudy(metrics, status, summary)
 
 
+def bootstrap_rng(seed: int, runs: int, regime: str) -> np.random.Generator:
+    """The bootstrap's own generator for one regime, ``default_rng([seed, runs, crc32(name)])``:
+    a regime's intervals do not depend on which other regimes ran."""
+    return np.random.default_rng([seed, runs, zlib.crc32(regime.encode())])
+
+
 def _named(entries: dict[str, Any], which: str) -> list[dict[str, Any]]:
     return [{"regime": name, "metric": m, "diff": e["metrics"][m]["diff"]["mean"],
              "ci95": e["metrics"][m]["diff"]["ci95"], "relative_diff": e["metrics"][m]["relative_diff"]}
@@ -451,7 +462,8 @@ def _named(entries: dict[str, Any], which: str) -> list[dict[str, Any]]:
 # --- outputs ---------------------------------------------------------------------------------
 def plot_regimes(summary: dict[str, Any], path: Path) -> Path:
     """One panel per metric: each regime's mean paired difference QUKF - EKF relative to the
-    EKF's mean (%), with its 95 % interval, on a symmetric log axis (PNG)."""
+    EKF's mean (%), with its 95 % interval, on a symmetric log axis; the band of
+    +-:data:`PLOT_BAND_PERCENT` % shaded for scale (PNG)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -461,6 +473,7 @@ def plot_regimes(summary: dict[str, Any], path: Path) -> Path:
     axes = fig.subplots(1, len(METRICS), sharey=True)
     y = np.arange(len(names))[::-1]
     for ax, m in zip(axes, METRICS, strict=True):
+        reach = PLOT_BAND_PERCENT
         for yi, name in zip(y, names, strict=True):
             e = summary["regimes"][name]["metrics"][m]
             ekf = e["ekf"]["mean"]
@@ -468,11 +481,14 @@ def plot_regimes(summary: dict[str, Any], path: Path) -> Path:
             if d is None or lo is None or hi is None or not ekf:
                 continue
             rel = 100.0 * np.array([d, lo, hi]) / ekf
+            reach = max(reach, float(np.max(np.abs(rel))))
             color = "tab:blue" if hi < 0 else "tab:red" if lo > 0 else "0.4"
             ax.errorbar(rel[0], yi, xerr=[[rel[0] - rel[1]], [rel[2] - rel[0]]], fmt="o", ms=3, color=color,
                         capsize=2, lw=1)
+        ax.axvspan(-PLOT_BAND_PERCENT, PLOT_BAND_PERCENT, color="0.92", lw=0, zorder=0)
         ax.axvline(0.0, color="k", lw=0.7)
-        ax.set_xscale("symlog", linthresh=0.01)
+        ax.set_xscale("symlog", linthresh=PLOT_LINEAR_PERCENT)
+        ax.set_xlim(-3.0 * reach, 3.0 * reach)
         ax.set_title(f"{m} ({METRICS[m]})", fontsize=9)
         ax.set_xlabel("(QUKF - EKF) / EKF (%)", fontsize=8)
         ax.grid(True, axis="x", which="both", alpha=0.3)
@@ -480,14 +496,18 @@ def plot_regimes(summary: dict[str, Any], path: Path) -> Path:
     axes[0].set_yticks(y)
     axes[0].set_yticklabels(names, fontsize=8)
     fig.suptitle(f"Paired QUKF - EKF differences, mean and 95 % bootstrap interval over {summary['runs']} runs "
-                 f"(seed {summary['seed']}); blue: QUKF better, red: EKF better, grey: interval contains 0",
-                 fontsize=10)
+                 f"(seed {summary['seed']}); blue: QUKF better, red: EKF better, grey: interval contains 0; "
+                 f"shaded: within ±{PLOT_BAND_PERCENT:g} %", fontsize=10)
     fig.tight_layout()
     return save_figure_atomic(fig, path, DPI)
 
 
 def _fmt(v: float | None, spec: str = ".3g") -> str:
     return "n/a" if v is None else format(v, spec)
+
+
+def _percent(rel: float | None) -> str:
+    return "n/a" if rel is None else f"{100 * rel:+.2g} %"
 
 
 def summary_text(summary: dict[str, Any]) -> str:
@@ -501,12 +521,13 @@ def summary_text(summary: dict[str, Any]) -> str:
             d = r["diff"]
             rel = r["relative_diff"]
             parts.append(f"{m} {_fmt(d['mean'], '+.3g')} [{_fmt(d['ci95'][0], '+.3g')}, {_fmt(d['ci95'][1], '+.3g')}] "
-                         f"{METRICS[m]} ({_fmt(None if rel is None else 100 * rel, '+.2g')} %)")
+                         f"{METRICS[m]} ({_percent(rel)})")
         lines.append(f"  {name:<26} " + "; ".join(parts))
     for who in ("qukf", "ekf"):
         named = summary[f"{who}_better"]
         lines.append(f"  {who.upper()} better (interval excludes 0), of {summary['intervals']} intervals: "
-                     + (", ".join(f"{n['regime']}/{n['metric']}" for n in named) if named else "none"))
+                     + (", ".join(f"{n['regime']}/{n['metric']} ({_percent(n['relative_diff'])})" for n in named)
+                        if named else "none"))
     return "\n".join(lines)
 
 
