@@ -22,8 +22,8 @@ README_AGREEMENT_N = 3.5e-4
 @pytest.fixture(scope="module")
 def wrench_difference() -> np.ndarray:
     config = RunConfig()
-    assert config.seed == 0 and config.duration_s == 65.0  # the scenario the README reports
-    result, _ = run_scenario(config, default_scenario(), "qukf-coupled", progress=False,
+    assert config.seed == 0 and config.duration_s == 65.0 and config.vehicle.name == "transport"  # as the README
+    result, _ = run_scenario(config, default_scenario(config.vehicle), "qukf-coupled", progress=False,
                              estimators=("qukf-coupled", "ekf-coupled"))
     return np.asarray(result.estimates["qukf-coupled"].wrench - result.estimates["ekf-coupled"].wrench)
 

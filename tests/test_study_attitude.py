@@ -14,9 +14,9 @@ from qukf import quaternion as qt
 from qukf.experiments import attitude as A
 from qukf.experiments.studies import bootstrap_mean_ci
 from qukf.models.euler import quaternion_from_euler
-from qukf.sim.config import PlantConfig
+from qukf.sim.config import SimConfig
 
-T = PlantConfig().sample_time_s
+T = SimConfig().plant.sample_time_s
 # The truth passes within this of pitch +-90 deg: one sample turns the pitch by at most
 # 1.8 rad/s x 0.01 s = 1.03 deg, so the nearest sample is within half of that plus the
 # body's departure from its design.
@@ -29,7 +29,7 @@ RATE_TOL = 1e-3
 
 @pytest.fixture(scope="module")
 def truths() -> list[A.Truth]:
-    return [A.loop_truth(np.random.default_rng([7, i]), 25.0, PlantConfig()) for i in range(3)]
+    return [A.loop_truth(np.random.default_rng([7, i]), 25.0, SimConfig()) for i in range(3)]
 
 
 def test_the_truth_passes_pitch_plus_and_minus_90_deg(truths: list[A.Truth]) -> None:
@@ -49,7 +49,7 @@ def test_the_truth_is_a_torque_driven_free_body_that_follows_its_design(truths: 
     for i, truth in enumerate(truths):
         design = A.draw_loop_design(np.random.default_rng([7, i]))
         assert truth.design == design
-        assert np.all(truth.u[:, 0] == 0.0)  # no thrust
+        assert np.all(truth.u[:, 0:3] == 0.0)  # no rotor force
         np.testing.assert_allclose(truth.x[:, 4:7], np.tile([0.0, 0.0, 1.0], (truth.t.size, 1)), atol=1e-12)
         q_design = quaternion_from_euler(A.loop_angles(truth.t, design))
         err = np.degrees(np.linalg.norm(qt.boxminus(truth.x[:, 0:4], q_design), axis=1))

@@ -87,18 +87,14 @@ def test_one_step_agrees_with_the_coupled_quaternion_model(rng: np.random.Genera
     args_q = pack_args(params, EstimatorConfig(), "coupled")
     for angles in _random_angles(rng, 10):
         x = _state(rng, angles)
-        u4 = rng.normal(size=4) + np.array([30.0, 0.0, 0.0, 0.0])
+        u = rng.normal(size=6) + np.array([0.0, 0.0, 30.0, 0.0, 0.0, 0.0])  # [F_b, M_b]
         out_e, out_q = np.empty(18), np.empty(19)
-        E.f_euler(x, E.input6_from_input4(u4), args_e, out_e)
+        E.f_euler(x, u, args_e, out_e)
         xq = E.physical_from_euler_state(x)
-        f_transport(xq, u4, args_q, out_q)
+        f_transport(xq, u, args_q, out_q)
         np.testing.assert_allclose(out_e[3:], out_q[4:], rtol=EXACT_TOL, atol=EXACT_TOL)
         err = qt.boxminus(E.quaternion_from_euler(out_e[0:3]), out_q[0:4])
         assert np.linalg.norm(err) < RK4_STEP_TOL
-
-
-def test_the_input_conversion_puts_the_thrust_on_body_z() -> None:
-    np.testing.assert_array_equal(E.input6_from_input4([30.0, 1.0, 2.0, 3.0]), [0.0, 0.0, 30.0, 1.0, 2.0, 3.0])
 
 
 def test_h_picks_angles_position_and_rate(rng: np.random.Generator) -> None:
@@ -142,7 +138,7 @@ def test_the_euler_ukf_tracks_an_attitude_across_yaw_180_deg(rng: np.random.Gene
     x0 = np.concatenate([qt.boxplus(q_true, [0.0, 0.0, 0.01]), [0.0, 0.0, 1.0], np.zeros(12)])
     est = build_estimator(EULER_UKF, ModelParams(g=0.0), EstimatorConfig(), x0)
     for y in _static_stream(q_true, rng, 300):
-        feed(est, np.zeros(4), y)
+        feed(est, np.zeros(6), y)
     assert math.degrees(np.linalg.norm(qt.boxminus(est.q_wb, q_true))) < 0.5
     assert est.health["rejected"]["attitude"] < 5
 
@@ -156,12 +152,12 @@ def test_the_euler_ukf_resets_a_persistently_rejected_attitude(rng: np.random.Ge
     est = EulerUKF(ModelParams(g=0.0), cfg, x0)
     stream = _static_stream(q_true, rng, cfg.faults.reset_after + 5)
     for y in stream[: cfg.faults.reset_after]:
-        feed(est, np.zeros(4), y)
+        feed(est, np.zeros(6), y)
     assert est.health["resets"]["attitude"] == 1
     assert math.degrees(np.linalg.norm(qt.boxminus(est.q_wb, q_true))) < 3.0
     no_reset = EulerUKF(ModelParams(g=0.0), EstimatorConfig(faults=FaultConfig(reset_after=0)), x0)
     for y in stream:
-        feed(no_reset, np.zeros(4), y)
+        feed(no_reset, np.zeros(6), y)
     assert no_reset.health["resets"]["attitude"] == 0
     assert math.degrees(np.linalg.norm(qt.boxminus(no_reset.q_wb, q_true))) > 80.0
 
@@ -172,5 +168,5 @@ def test_an_absent_attitude_group_is_not_read(rng: np.random.Generator) -> None:
     est = build_estimator(EULER_UKF, ModelParams(g=0.0), EstimatorConfig(), x0)
     y = _static_stream(q_true, rng, 1)[0]
     y[0:4] = np.nan
-    feed(est, np.zeros(4), y, np.array([False, True, True]))
+    feed(est, np.zeros(6), y, np.array([False, True, True]))
     assert np.all(np.isfinite(est.q_wb))

@@ -16,7 +16,7 @@ from qukf.experiments.run import RunConfig
 from qukf.experiments.studies import bootstrap_mean_ci
 from qukf.models.euler import quaternion_from_euler
 from qukf.models.params import EstimatorConfig
-from qukf.sim.config import PlantConfig
+from qukf.sim.config import SimConfig
 from qukf.sim.scenario import default_scenario
 
 # The percentile bootstrap's interval of a mean of n normal draws has width close to
@@ -111,9 +111,10 @@ def test_the_tilt_error_ignores_yaw() -> None:
 
 
 def test_the_fast_truth_tracks_its_design_and_holds_the_weight() -> None:
-    plant = PlantConfig()
+    world = SimConfig()
+    plant, vehicle = world.plant, world.vehicle
     n = 600
-    truth = Rg.fast_truth(np.random.default_rng([0, 0]), 5.0, n, plant, default_scenario())
+    truth = Rg.fast_truth(np.random.default_rng([0, 0]), 5.0, n, world, default_scenario())
     design = Rg.draw_fast_design(np.random.default_rng([0, 0]), 5.0)
     t = np.arange(n) * plant.sample_time_s
     np.testing.assert_allclose(truth.x[:, 10:13], Rg.fast_rates(t, design), atol=FAST_RATE_TOL)
@@ -121,8 +122,9 @@ def test_the_fast_truth_tracks_its_design_and_holds_the_weight() -> None:
     assert np.degrees(np.linalg.norm(qt.boxminus(truth.x[:, 0:4], q_design), axis=1)).max() < FAST_ATT_TOL_DEG
     assert np.max(np.abs(truth.x[:, 10:13])) > 5.0  # it is fast
     cos_tilt = qt.to_matrix(truth.x[:, 0:4])[:, 2, 2]
-    weight = plant.mass_kg * plant.gravity_m_s2
-    np.testing.assert_allclose(truth.u[:, 0], weight / np.maximum(cos_tilt, Rg.FAST_MIN_COS), rtol=1e-12)
+    weight = vehicle.mass_kg * plant.gravity_m_s2
+    np.testing.assert_allclose(truth.u[:, 2], weight / np.maximum(cos_tilt, Rg.FAST_MIN_COS), rtol=1e-12)
+    assert np.all(truth.u[:, 0:2] == 0.0)  # the rotors' force along body z only
     np.testing.assert_array_equal(truth.x[:, 13:19], default_scenario().wrench(t))
 
 

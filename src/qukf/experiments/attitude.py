@@ -1,15 +1,15 @@
 """The all-attitude study (claim C4: "singularity-free, all-attitude estimation, which Euler
 angles cannot give"): ``qukf study attitude --runs N [--seed S] --out DIR``.
 
-**Truth.** A free rigid body (the plant's mass and inertia, SPEC §2) whose pitch makes two
-full loops, through +90 and -90 deg each, while it rolls and yaws a little
-(:func:`loop_angles`), flown by a known torque sequence: estimation only, no controller.
-Gravity and thrust are zero (``g = 0`` in the plant's kernels and in the estimators' model;
-the input is ``[F_th, U_tau] = [0, tau]``), so the body does not fall, and its attitude is
-seen only through the attitude sensor and the rates. It is integrated by the plant's own
-kernels (:func:`qukf.sim.plant.integrate_zoh`: RK4 at T/10, the torque held over each sample
-time, no human wrench) and measured by the SPEC §5 sensors
-(:func:`qukf.sim.sensors.measure_into`).
+**Truth.** A free rigid body (the vehicle's mass and inertia: the default vehicle, the
+paper's transport, SPEC §2) whose pitch makes two full loops, through +90 and -90 deg each,
+while it rolls and yaws a little (:func:`loop_angles`), flown by a known torque sequence:
+estimation only, no controller. Gravity and the rotors' force are zero (``g = 0`` in the
+plant's kernels and in the estimators' model; the input is ``[F_b, M_b] = [0, tau]``), so the
+body does not fall, and its attitude is seen only through the attitude sensor and the rates.
+It is integrated by the plant's own kernels (:func:`qukf.sim.plant.integrate_zoh`: RK4 at
+T/10, the torque held over each sample time, no human wrench) and measured by the SPEC §5
+sensors (:func:`qukf.sim.sensors.measure_into`).
 
 **Runs.** Run ``i`` draws everything from ``numpy.random.default_rng([seed, i])``, in this
 order: the truth's design (:func:`draw_loop_design`), the sensor noise, and the initial
@@ -49,6 +49,7 @@ from tqdm import tqdm
 
 from qukf import quaternion as qt
 from qukf.configio import ConfigError
+from qukf.experiments.run import model_params
 from qukf.experiments.studies import (
     CONFIDENCE,
     EULER_UKF,
@@ -63,7 +64,7 @@ from qukf.experiments.studies import (
 )
 from qukf.models.euler import body_rates_from_euler_rates, euler_from_quaternion, quaternion_from_euler
 from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
-from qukf.sim.config import PlantConfig, SensorConfig
+from qukf.sim.config import SimConfig
 from qukf.sim.plant import N_STATE, PP_G, integrate_zoh, plant_params
 from qukf.sim.scenario import TABLE_COLS
 from qukf.sim.sensors import N_MEAS, draw_noise, measure_into
@@ -164,8 +165,8 @@ def body_rates(t: Array, design: LoopDesign, h: float = RATE_DIFF_STEP_S) -> Arr
 @dataclass
 class Truth:
     """A truth of ``n`` steps: ``t`` (n,) s; ``x`` (n, 13) the plant state ``[q_wb, r_w (m),
-    v_w (m/s), omega_b (rad/s)]`` at ``t_k``; ``u`` (n, 4) the input ``[F_th (N), U_tau (N m,
-    body)]`` held over ``[t_k, t_k + T]``; and its design."""
+    v_w (m/s), omega_b (rad/s)]`` at ``t_k``; ``u`` (n, 6) the input, the rotors' body wrench
+    ``[F_b (N), M_b (N m)]``, held over ``[t_k, t_k + T]``; and its design."""
 
     t: Array
     x: Array
@@ -173,14 +174,14 @@ class Truth:
     design: LoopDesign
 
 
-def zero_gravity_plant_params(plant: PlantConfig) -> Array:
-    """The plant kernels' parameters of ``plant`` with ``g = 0`` (a free rigid body)."""
-    p = plant_params(plant)
+def zero_gravity_plant_params(world: SimConfig) -> Array:
+    """The plant kernels' parameters of ``world``'s vehicle with ``g = 0`` (a free rigid body)."""
+    p = plant_params(world.vehicle, world.plant)
     p[PP_G] = 0.0
     return p
 
 
-def loop_truth(rng: np.random.Generator, duration_s: float, plant: PlantConfig) -> Truth:
+def loop_truth(rng: np.random.Generator, duration_s: float, world: SimConfig) -> Truth:
     """A free rigid body (zero gravity and thrust), at rest at ``r = [0, 0, 1] m``, flown through
     the design of :func:`draw_loop_design` by its torques.
 
@@ -190,22 +191,22 @@ def loop_truth(rng: np.random.Generator, duration_s: float, plant: PlantConfig) 
     change over a step (about 1e-5 rad/s) and the attitude to within about 0.01 deg; the
     truth is the integrated body, not the design.
     """
-    T, n_sub = plant.sample_time_s, plant.rk4_substeps
+    T, n_sub = world.plant.sample_time_s, world.plant.rk4_substeps
     n = round(duration_s / T)
     if n < 2:
         raise ConfigError(f"duration: must cover at least two sample times, got {duration_s} s")
     design = draw_loop_design(rng)
-    J = plant.inertia
+    J = world.vehicle.inertia
     t = np.arange(n, dtype=np.float64) * T
     w = body_rates(np.arange(n + 1, dtype=np.float64) * T, design)
     wm = body_rates(t + 0.5 * T, design)
-    u = np.zeros((n, 4))
-    u[:, 1:4] = (w[1:] - w[:-1]) / T @ J.T + np.cross(wm, wm @ J.T)
+    u = np.zeros((n, 6))
+    u[:, 3:6] = (w[1:] - w[:-1]) / T @ J.T + np.cross(wm, wm @ J.T)
     x = np.zeros((n, N_STATE))
     x[0, 0:4] = quaternion_from_euler(loop_angles(t[:1], design)[0])
     x[0, 6] = 1.0
     x[0, 10:13] = w[0]
-    p = zero_gravity_plant_params(plant)
+    p = zero_gravity_plant_params(world)
     no_wrench = np.zeros((0, TABLE_COLS))
     state = x[0].copy()
     for j in range(n - 1):
@@ -274,13 +275,13 @@ class RunResult:
     design: LoopDesign
 
 
-def run_once(run: int, seed: int, duration_s: float, plant: PlantConfig, sensors: SensorConfig,
-             params: ModelParams, configs: dict[str, EstimatorConfig]) -> RunResult:
+def run_once(run: int, seed: int, duration_s: float, world: SimConfig, params: ModelParams,
+             configs: dict[str, EstimatorConfig]) -> RunResult:
     """Run ``run`` of the study (generator ``default_rng([seed, run])``), every variant of
     ``configs`` on the same truth, stream and initial estimate."""
     rng = np.random.default_rng([seed, run])
-    truth = loop_truth(rng, duration_s, plant)
-    ys = measure(truth.x, draw_noise(rng, truth.t.shape[0], sensors))
+    truth = loop_truth(rng, duration_s, world)
+    ys = measure(truth.x, draw_noise(rng, truth.t.shape[0], world.sensors, world.vehicle.n_rotors))
     x0 = initial_estimate(truth.x[0], configs[GATED].coupled.p0_matrix(), rng)
     errs: dict[str, dict[str, Array]] = {}
     status: dict[str, dict[str, dict[str, Any]]] = {}
@@ -294,10 +295,9 @@ def run_once(run: int, seed: int, duration_s: float, plant: PlantConfig, sensors
 
 
 # --- the study -------------------------------------------------------------------------------
-def study_params(plant: PlantConfig) -> ModelParams:
-    """What the estimators assume: the plant's mass, inertia and sample time, and ``g = 0``."""
-    return ModelParams(mass_kg=plant.mass_kg, inertia=tuple(map(tuple, plant.inertia)),  # type: ignore[arg-type]
-                       g=0.0, T=plant.sample_time_s)
+def study_params(world: SimConfig) -> ModelParams:
+    """What the estimators assume: the vehicle's mass and inertia, the sample time, ``g = 0``."""
+    return dataclasses.replace(model_params(world), g=0.0)
 
 
 def final_steps(T: float) -> int:
@@ -387,10 +387,12 @@ class AttitudeStudy:
 
 
 def run_attitude_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURATION_S,
-                       progress: bool = True, config: EstimatorConfig | None = None) -> AttitudeStudy:
+                       progress: bool = True, config: EstimatorConfig | None = None,
+                       world: SimConfig | None = None) -> AttitudeStudy:
     """Run the study: ``runs`` runs, run ``i`` from ``default_rng([seed, i])``; ``config`` the
     estimators' tuning (default: the defaults), used as it is for :data:`GATED` and with
-    :data:`NO_GATES` for :data:`PLAIN`.
+    :data:`NO_GATES` for :data:`PLAIN`; ``world`` the vehicle, sample time and sensors
+    (default: :class:`~qukf.sim.config.SimConfig`'s, the transport).
 
     ``summary`` (``attitude.json``): ``{"study", "runs", "seed", "duration_s",
     "estimators": {"qukf" | "ekf" | "euler-ukf": {"diverged_runs", "lost_track_runs",
@@ -401,13 +403,16 @@ def run_attitude_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DUR
     """
     if runs < 1:
         raise ConfigError(f"runs: must be at least 1, got {runs}")
-    plant, sensors = PlantConfig(), SensorConfig()
-    params = study_params(plant)
+    w = world if world is not None else SimConfig()
+    params = study_params(w)
     cfg = config if config is not None else EstimatorConfig()
     configs = {GATED: cfg, PLAIN: dataclasses.replace(cfg, faults=NO_GATES)}
-    results = [run_once(i, seed, duration_s, plant, sensors, params, configs)
+    results = [run_once(i, seed, duration_s, w, params, configs)
                for i in tqdm(range(runs), disable=not progress, desc="study attitude", unit="run")]
-    return AttitudeStudy(results, summarise(results, seed, duration_s, plant.sample_time_s), plant.sample_time_s)
+    T = w.plant.sample_time_s
+    summary = summarise(results, seed, duration_s, T)
+    summary["truth"]["vehicle"] = w.vehicle.name
+    return AttitudeStudy(results, summary, T)
 
 
 # --- outputs ---------------------------------------------------------------------------------

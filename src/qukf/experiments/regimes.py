@@ -66,7 +66,7 @@ from qukf.experiments.studies import (
 )
 from qukf.models.euler import body_rates_from_euler_rates, quaternion_from_euler
 from qukf.models.params import EstimatorConfig
-from qukf.sim.config import PlantConfig
+from qukf.sim.config import SimConfig
 from qukf.sim.loop import SimResult
 from qukf.sim.plant import N_STATE, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario, default_scenario, wrench_series_into
@@ -153,7 +153,8 @@ REGIMES: tuple[Regime, ...] = _regimes()
 @dataclass
 class Truth:
     """``n`` steps of truth: the physical state ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (n, 19)
-    at ``t_k``, the input ``u = [F_th, U_tau]`` (n, 4) held over ``[t_k, t_k + T]``, and for
+    at ``t_k``, the input (the rotors' body wrench ``[F_b, M_b]``, (n, 6)) held over
+    ``[t_k, t_k + T]``, and for
     a flown truth its records (whose rotor thrusts the sensors' input is rebuilt from)."""
 
     x: Array
@@ -203,22 +204,23 @@ def fast_rates(t: Array, d: FastDesign, h: float = RATE_DIFF_STEP_S) -> Array:
     return body_rates_from_euler_rates(fast_angles(t, d), rates)
 
 
-def fast_truth(rng: np.random.Generator, rate_amp_rad_s: float, n: int, plant: PlantConfig,
+def fast_truth(rng: np.random.Generator, rate_amp_rad_s: float, n: int, world: SimConfig,
                scenario: Scenario) -> Truth:
     """A prescribed manoeuvre of ``n`` steps (no estimator in any loop): from rest, level, at
     ``[0, 0, 1] m``, the body tracks the attitude of :func:`draw_fast_design` under gravity and
-    the scenario's human wrench.
+    the scenario's human wrench; ``world`` gives the vehicle, gravity and sample time.
 
     The torque held over ``[t_k, t_k + T]`` is computed from the true state, as a test rig
     would drive it: the inverse dynamics of the design plus a tracking term,
     ``tau = J (dw_d / T + K_w (w_d - w) + K_q e) + w_d x J w_d - M_h`` (``e`` the body-frame
     rotation vector from the true to the designed attitude, ``w_d`` mid-step); the thrust
-    holds the weight, ``F_th = m g / max(c, FAST_MIN_COS)``, ``c`` the world z part of the
-    body z axis. Integrated by the plant's kernels (RK4 at T/10).
+    holds the weight, ``F_b = [0, 0, m g / max(c, FAST_MIN_COS)]``, ``c`` the world z part of
+    the body z axis. Integrated by the plant's kernels (RK4 at T/10).
     """
+    plant, vehicle = world.plant, world.vehicle
     T = plant.sample_time_s
     d = draw_fast_design(rng, rate_amp_rad_s)
-    J = plant.inertia
+    J = vehicle.inertia
     t = np.arange(n, dtype=np.float64) * T
     w = fast_rates(np.arange(n + 1, dtype=np.float64) * T, d)
     tm = t + 0.5 * T
@@ -230,19 +232,19 @@ def fast_truth(rng: np.random.Generator, rate_amp_rad_s: float, n: int, plant: P
     wrench_mid = np.empty((n, 6))
     wrench_series_into(tm, table, scenario.ramp_s, wrench_mid)
     feedforward = (w[1:] - w[:-1]) / T @ J.T + np.cross(wm, wm @ J.T) - wrench_mid[:, 3:6]
-    weight = plant.mass_kg * plant.gravity_m_s2
-    u = np.empty((n, 4))
+    weight = vehicle.mass_kg * plant.gravity_m_s2
+    u = np.zeros((n, 6))
     x = np.zeros((n, N_STATE))
     x[0, 0] = 1.0
     x[0, 6] = 1.0
-    p = plant_params(plant)
+    p = plant_params(vehicle, plant)
     state = x[0].copy()
     for j in range(n):
         x[j] = state
         q = state[0:4]
         e = qt.boxminus(qt.multiply(qt.conjugate(q), q_d[j]), qt.identity())
-        u[j, 0] = weight / max(float(qt.to_matrix(q)[2, 2]), FAST_MIN_COS)
-        u[j, 1:4] = feedforward[j] + J @ (FAST_K_RATE * (w[j] - state[10:13]) + FAST_K_ATT * e)
+        u[j, 2] = weight / max(float(qt.to_matrix(q)[2, 2]), FAST_MIN_COS)
+        u[j, 3:6] = feedforward[j] + J @ (FAST_K_RATE * (w[j] - state[10:13]) + FAST_K_ATT * e)
         if j < n - 1:
             integrate_zoh(state, u[j], j * T, T, plant.rk4_substeps, table, scenario.ramp_s, p)
     return Truth(np.concatenate([x, wrench], axis=1), u)
@@ -306,7 +308,7 @@ def run_estimator(name: str, regime: Regime, config: RunConfig, est_config: Esti
     "error", "health"}``."""
     n = ys.shape[0]
     q, w = np.full((n, 4), np.nan), np.full((n, 6), np.nan)
-    est = build_estimator(name, model_params(config.plant), est_config, x0)
+    est = build_estimator(name, model_params(config), est_config, x0)
     q[0], w[0] = read_estimate(est)
     present = None if regime.attitude_sensor else ATTITUDE_ABSENT
     status: dict[str, Any] = {"failed_at_step": None, "error": None}
@@ -328,8 +330,8 @@ def run_once(regime: Regime, run: int, seed: int, config: RunConfig, scenario: S
     rng = np.random.default_rng([seed, run])
     est_config = regime_config(regime, config.estimator)
     if regime.truth == "fast":
-        truth = fast_truth(rng, regime.rate_amp_rad_s, guidance.x.shape[0], config.plant, scenario)
-        ys = measure(truth.x[:, 0:13], draw_noise(rng, truth.x.shape[0], config.sensors))
+        truth = fast_truth(rng, regime.rate_amp_rad_s, guidance.x.shape[0], config, scenario)
+        ys = measure(truth.x[:, 0:13], draw_noise(rng, truth.x.shape[0], config.sensors, config.vehicle.n_rotors))
         us = truth.u
     else:
         if guidance.sim is None:
@@ -414,7 +416,7 @@ def run_regimes_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURA
         raise ConfigError(f"runs: must be at least 1, got {runs}")
     base = config if config is not None else RunConfig()
     cfg = dataclasses.replace(base, duration_s=duration_s)
-    scenario = default_scenario()
+    scenario = default_scenario(cfg.vehicle)
     guidance = guidance_truth(cfg, scenario)
     metrics: dict[str, list[dict[str, dict[str, float]]]] = {}
     status: dict[str, list[dict[str, dict[str, Any]]]] = {}

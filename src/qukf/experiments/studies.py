@@ -57,7 +57,6 @@ from qukf.models.euler import (
     euler_state_from_physical,
     f_euler,
     h_euler,
-    input6_from_input4,
     pack_euler_args,
     physical_from_euler_state,
     quaternion_from_euler,
@@ -104,10 +103,11 @@ def build_estimator(name: str, params: ModelParams, config: EstimatorConfig, x0:
 
 
 def feed(est: StudyEstimator, u: Array, y: Array | None, present: NDArray[np.bool_] | None = None) -> None:
-    """One sample: ``predict(u)`` over the step just flown, ``u = [F_th (N), U_tau (3, N m, body)]``
-    (4,), then ``update(y, present)`` with ``y = [q_wb, r_w (m), omega_b (rad/s)]`` (10,);
-    ``y = None`` is prediction only (no sensor this step), ``present`` (3,) the groups
-    (:data:`~qukf.models.params.GROUP_NAMES`) ``y`` holds (None: all)."""
+    """One sample: ``predict(u)`` over the step just flown, with the rotors' body wrench
+    ``u = [F_b (3, N), M_b (3, N m)]`` (6,), then ``update(y, present)`` with
+    ``y = [q_wb, r_w (m), omega_b (rad/s)]`` (10,); ``y = None`` is prediction only (no sensor
+    this step), ``present`` (3,) the groups (:data:`~qukf.models.params.GROUP_NAMES`) ``y``
+    holds (None: all)."""
     est.predict(u)
     est.update(y, present=present)
 
@@ -203,8 +203,8 @@ def euler_measurement(y: Array, angles_ref: Array, present: NDArray[np.bool_]) -
 
 class EulerUKF:
     """A standard UKF on the Euler-angle model (:mod:`qukf.models.euler`), the all-attitude
-    study's baseline, with today's estimator API (``predict(u)`` with ``u = [F_th, U_tau]``
-    (4,), ``update(y, present)`` with ``y = [q_wb, r_w, omega_b]`` (10,), ``q_wb``, ``wrench``,
+    study's baseline, with today's estimator API (``predict(u)`` with ``u = [F_b, M_b]`` (6,),
+    ``update(y, present)`` with ``y = [q_wb, r_w, omega_b]`` (10,), ``q_wb``, ``wrench``,
     ``health``).
 
     Tuned like the coupled QUKF: ``config.coupled``'s ``Q``, ``R``, ``P0`` (the rotation's
@@ -232,8 +232,8 @@ class EulerUKF:
         self._resets = np.zeros(len(GROUP_NAMES), dtype=np.int64)
 
     def predict(self, u: ArrayLike) -> None:
-        """Propagate over one step under ``u = [F_th (N), U_tau (3, N m, body)]`` (4,)."""
-        self._filter.predict(input6_from_input4(u))
+        """Propagate over one step under the rotors' body wrench ``u = [F_b (N), M_b (N m)]`` (6,)."""
+        self._filter.predict(u)
 
     def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
         """Correct with ``y = [q_wb, r_w, omega_b]`` (10,) (None: no measurement), ``present``

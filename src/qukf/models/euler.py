@@ -18,8 +18,8 @@ the three angles, so its error state (18,) lines up with the coupled mode's
 diagonals, the rotation's variances given to the three angles.
 
 Input ``u`` (6,) = ``[F_b (3, N, body), M_b (3, N m, body)]``: the rotors' body force and
-torque (the generalised input; today's ``[F_th, U_tau]`` is ``[0, 0, F_th, U_tau]``, see
-:func:`input6_from_input4`). Measurement ``h(x)`` (9,) = ``[phi, theta, psi, r_w, omega_b]``.
+torque, as for the quaternion models. Measurement ``h(x)`` (9,) = ``[phi, theta, psi, r_w,
+omega_b]``.
 
 Discretisation over ``T``, with ``u`` and ``omega`` held over the step as in
 :mod:`qukf.models.transport`:
@@ -75,13 +75,6 @@ def pack_euler_args(params: ModelParams) -> Array:
     args[A_J : A_J + 9] = params.J.ravel()
     args[A_JINV : A_JINV + 9] = np.linalg.inv(params.J).ravel()
     return args
-
-
-def input6_from_input4(u4: ArrayLike) -> Array:
-    """Today's estimator input ``[F_th (N), U_tau (3, N m)]`` (4,) as the generalised 6-vector
-    ``[F_b, M_b] = [0, 0, F_th, U_tau]`` (6,) (thrust along body z). The one conversion."""
-    u = np.asarray(u4, dtype=np.float64)
-    return np.array([0.0, 0.0, u[0], u[1], u[2], u[3]])
 
 
 @jit
