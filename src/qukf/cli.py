@@ -89,10 +89,17 @@ def _add_bound(sub: Any) -> None:
     bound.add_parser(sub, DEFAULT_OUT)
 
 
+def _add_study(sub: Any) -> None:
+    from qukf.experiments import studies
+
+    studies.add_parser(sub)
+
+
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
                                              "consistency": _add_consistency, "bench": _add_bench,
-                                             "vehicles": _add_vehicles, "bound": _add_bound}
+                                             "vehicles": _add_vehicles, "bound": _add_bound,
+                                             "study": _add_study}
 
 
 def _parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -210,9 +217,16 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     return bound.command(args)
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from qukf.experiments import studies
+
+    return studies.command(args)
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
                                                               "consistency": _cmd_consistency, "bench": _cmd_bench,
-                                                              "vehicles": _cmd_vehicles, "bound": _cmd_bound}
+                                                              "vehicles": _cmd_vehicles, "bound": _cmd_bound,
+                                                              "study": _cmd_study}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:
