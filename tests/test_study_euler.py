@@ -14,9 +14,9 @@ import pytest
 
 from qukf import quaternion as qt
 from qukf.experiments.studies import EULER_UKF, EulerUKF, build_estimator, euler_measurement, feed
+from qukf.models import COUPLED
 from qukf.models import euler as E
 from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
-from qukf.models.transport import f_transport, pack_args
 
 # Round-off of a handful of trigonometric evaluations on angles of order 1.
 EXACT_TOL = 1e-12
@@ -83,24 +83,28 @@ def test_one_step_agrees_with_the_coupled_quaternion_model(rng: np.random.Genera
     """Away from the singularity the two models describe the same motion: the translation,
     rate and wrench parts are the same formulas; the attitude differs by the RK4 error only."""
     params = ModelParams(g=9.81)
-    args_e = E.pack_euler_args(params)
-    args_q = pack_args(params, EstimatorConfig(), "coupled")
+    rec_e = E.record(params)
+    rec_q = COUPLED.record(params)
     for angles in _random_angles(rng, 10):
         x = _state(rng, angles)
         u = rng.normal(size=6) + np.array([0.0, 0.0, 30.0, 0.0, 0.0, 0.0])  # [F_b, M_b]
         out_e, out_q = np.empty(18), np.empty(19)
-        E.f_euler(x, u, args_e, out_e)
+        E.f_euler(x, u, rec_e[0], out_e)
         xq = E.physical_from_euler_state(x)
-        f_transport(xq, u, args_q, out_q)
+        COUPLED.f(xq, u, rec_q[0], out_q)
         np.testing.assert_allclose(out_e[3:], out_q[4:], rtol=EXACT_TOL, atol=EXACT_TOL)
         err = qt.boxminus(E.quaternion_from_euler(out_e[0:3]), out_q[0:4])
         assert np.linalg.norm(err) < RK4_STEP_TOL
 
 
-def test_h_picks_angles_position_and_rate(rng: np.random.Generator) -> None:
+def test_the_measurement_picks_angles_position_and_rate(rng: np.random.Generator) -> None:
+    from qukf.dispatch import measure
+    from qukf.sensors import Position, Rate, SensorSet
+
     x = rng.normal(size=18)
     out = np.empty(9)
-    E.h_euler(x, E.pack_euler_args(ModelParams()), out)
+    sensors = SensorSet((E.EulerAttitude, Position, Rate), E.LAYOUT)
+    measure(x, np.zeros(6), E.record(ModelParams())[0], sensors.record[0], out)
     np.testing.assert_array_equal(out, np.concatenate([x[0:6], x[9:12]]))
 
 

@@ -14,6 +14,7 @@ from qukf import quaternion as qt
 from qukf.experiments import regimes as Rg
 from qukf.experiments.run import RunConfig
 from qukf.experiments.studies import bootstrap_mean_ci
+from qukf.models import COUPLED
 from qukf.models.euler import quaternion_from_euler
 from qukf.models.params import EstimatorConfig
 from qukf.sim.config import SimConfig
@@ -94,11 +95,11 @@ def test_the_regimes_are_the_ones_asked_for() -> None:
 def test_an_initial_error_regime_states_its_error_in_p0(rng: np.random.Generator) -> None:
     regime = next(r for r in Rg.REGIMES if r.name == "init-att-135")
     cfg = Rg.regime_config(regime, EstimatorConfig())
-    var = math.radians(135.0) ** 2 / 3.0
-    np.testing.assert_allclose(cfg.coupled.p0_rot, (var, var, var))
-    assert cfg.coupled.p0_pos == EstimatorConfig().coupled.p0_pos  # the rest untouched
+    sigma = math.radians(135.0) / math.sqrt(3.0)
+    np.testing.assert_allclose(cfg.coupled.sigma0["q_wb"], (sigma, sigma, sigma))
+    assert set(cfg.coupled.sigma0) == {"q_wb"} and cfg.coupled.q == EstimatorConfig().coupled.q  # the rest untouched
     x_true = np.concatenate([qt.from_rotvec([0.1, -0.2, 0.3]), rng.normal(size=15)])
-    x0 = Rg.initial_estimate(x_true, cfg.coupled.p0_matrix(), 135.0, rng)
+    x0 = Rg.initial_estimate(x_true, COUPLED.layout.p0(cfg.coupled.sigma0), 135.0, rng)
     err = math.degrees(np.linalg.norm(qt.boxminus(x0[0:4], x_true[0:4])))
     assert err == pytest.approx(135.0, abs=1e-9)
 

@@ -49,6 +49,7 @@ from tqdm import tqdm
 
 from qukf import quaternion as qt
 from qukf.configio import ConfigError
+from qukf.dispatch import argument
 from qukf.experiments.run import model_params
 from qukf.experiments.studies import (
     CONFIDENCE,
@@ -62,12 +63,15 @@ from qukf.experiments.studies import (
     save_figure_atomic,
     write_json_atomic,
 )
+from qukf.layout import PHYSICAL
+from qukf.models import COUPLED, SensorNoise
 from qukf.models.euler import body_rates_from_euler_rates, euler_from_quaternion, quaternion_from_euler
 from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
-from qukf.sim.config import SimConfig
+from qukf.sensors import SENSOR_SETS
+from qukf.sim.config import SensorConfig, SimConfig
 from qukf.sim.plant import N_STATE, PP_G, integrate_zoh, plant_params
 from qukf.sim.scenario import TABLE_COLS
-from qukf.sim.sensors import N_MEAS, draw_noise, measure_into
+from qukf.sim.sensors import draw_noise, measure_into, simulated_set
 
 Array = NDArray[np.float64]
 
@@ -75,7 +79,9 @@ Array = NDArray[np.float64]
 ESTIMATORS: dict[str, str] = {"qukf": "qukf-coupled", "ekf": "ekf-coupled", "euler-ukf": EULER_UKF}
 # The two fault-handling variants every run is filtered with (see the module docstring).
 GATED, PLAIN = "estimators", "without_gates"
-NO_GATES = FaultConfig(gate_probability=(1.0, 1.0, 1.0), reset_after=0)
+# No gate on any sensor and no reset.
+NO_GATES = {n: SensorNoise(gate_probability=1.0) for n in SENSOR_SETS["paper"]}
+NO_RESETS = FaultConfig(reset_after=0)
 DEFAULT_DURATION_S = 25.0
 # A run has diverged when its mean attitude error over its last FINAL_WINDOW_S exceeds
 # DIVERGED_DEG: 10 deg is about 17 standard deviations of the attitude sensor's noise per axis
@@ -221,11 +227,16 @@ def pitch_deg(q_wb: Array) -> Array:
 
 
 def measure(x: Array, noise: Array) -> Array:
-    """The sensors' ``y = [q_wb, r_w, omega_b]`` (n, 10) of true states ``x`` (n, 13), with the
-    noise rows (n, ·) of :func:`qukf.sim.sensors.draw_noise`."""
-    ys = np.empty((x.shape[0], N_MEAS))
+    """The paper's sensors' ``y = [q_wb, r_w, omega_b]`` (n, 10) of true states ``x`` (n, >= 13,
+    the plant state first; the wrench, if any, after it), with the noise rows (n, ·) of
+    :func:`qukf.sim.sensors.draw_noise`."""
+    sensors = simulated_set(SensorConfig())
+    truth = np.zeros((x.shape[0], PHYSICAL.nx))
+    truth[:, : x.shape[1]] = x[:, : PHYSICAL.nx]
+    ys = np.empty((x.shape[0], sensors.ny))
+    s_arg = argument(sensors.record)
     for k in range(ys.shape[0]):
-        measure_into(x[k], noise[k], ys[k])
+        measure_into(truth[k], noise[k], s_arg, ys[k])
     return ys
 
 
@@ -282,7 +293,7 @@ def run_once(run: int, seed: int, duration_s: float, world: SimConfig, params: M
     rng = np.random.default_rng([seed, run])
     truth = loop_truth(rng, duration_s, world)
     ys = measure(truth.x, draw_noise(rng, truth.t.shape[0], world.sensors, world.vehicle.n_rotors))
-    x0 = initial_estimate(truth.x[0], configs[GATED].coupled.p0_matrix(), rng)
+    x0 = initial_estimate(truth.x[0], COUPLED.layout.p0(configs[GATED].coupled.sigma0), rng)
     errs: dict[str, dict[str, Array]] = {}
     status: dict[str, dict[str, dict[str, Any]]] = {}
     for variant, cfg in configs.items():
@@ -406,7 +417,7 @@ def run_attitude_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DUR
     w = world if world is not None else SimConfig()
     params = study_params(w)
     cfg = config if config is not None else EstimatorConfig()
-    configs = {GATED: cfg, PLAIN: dataclasses.replace(cfg, faults=NO_GATES)}
+    configs = {GATED: cfg, PLAIN: dataclasses.replace(cfg, faults=NO_RESETS, sensors=NO_GATES)}
     results = [run_once(i, seed, duration_s, w, params, configs)
                for i in tqdm(range(runs), disable=not progress, desc="study attitude", unit="run")]
     T = w.plant.sample_time_s

@@ -64,6 +64,7 @@ from qukf.experiments.studies import (
     save_figure_atomic,
     write_json_atomic,
 )
+from qukf.models import COUPLED
 from qukf.models.euler import body_rates_from_euler_rates, quaternion_from_euler
 from qukf.models.params import EstimatorConfig
 from qukf.sim.config import SimConfig
@@ -256,8 +257,9 @@ def regime_config(regime: Regime, base: EstimatorConfig) -> EstimatorConfig:
     ``(angle^2 / 3)`` per axis for an initial attitude error ``angle``."""
     if regime.init_att_deg is None:
         return base
-    var = math.radians(regime.init_att_deg) ** 2 / 3.0
-    return dataclasses.replace(base, coupled=dataclasses.replace(base.coupled, p0_rot=(var, var, var)))
+    sigma = math.radians(regime.init_att_deg) / math.sqrt(3.0)
+    sigma0 = {**base.coupled.sigma0, "q_wb": (sigma, sigma, sigma)}
+    return dataclasses.replace(base, coupled=dataclasses.replace(base.coupled, sigma0=sigma0))
 
 
 def initial_estimate(x_true0: Array, P0: Array, init_att_deg: float | None, rng: np.random.Generator) -> Array:
@@ -338,7 +340,7 @@ def run_once(regime: Regime, run: int, seed: int, config: RunConfig, scenario: S
             raise ValueError("the guidance truth must carry its simulation records")
         truth = guidance
         ys, us = draw_stream(guidance.sim, config, rng)
-    x0 = initial_estimate(truth.x[0], est_config.coupled.p0_matrix(), regime.init_att_deg, rng)
+    x0 = initial_estimate(truth.x[0], COUPLED.layout.p0(est_config.coupled.sigma0), regime.init_att_deg, rng)
     metrics, status = {}, {}
     for key, name in ESTIMATORS.items():
         q, w, st = run_estimator(name, regime, config, est_config, x0, ys, us)

@@ -3,11 +3,12 @@ Euler-angle UKF baseline, a paired bootstrap, the outputs, and the ``qukf study`
 
 * :func:`build_estimator` and :func:`feed` are the *only* places where the studies touch the
   estimator API (``make_estimator(name, params, config, x0)``, ``predict(u)``,
-  ``update(y, present=mask)``, ``q_wb``, ``wrench``, ``health``): when that API changes, these
+  ``update_all(y, present)``, ``q_wb``, ``wrench``, ``health``): when that API changes, these
   two functions (and :func:`read_estimate`) are what to adapt.
-* :class:`EulerUKF` is a standard UKF (:class:`qukf.ukf.UKF`, no quaternion blocks) on the
-  Euler-angle model of :mod:`qukf.models.euler`, with the same ``Q``, ``R``, ``P0``, gates and
-  resets as the coupled QUKF. Its attitude measurement is the sensor's quaternion converted to
+* :class:`EulerUKF` is a standard UKF (no quaternion blocks) on the registered Euler-angle
+  model of :mod:`qukf.models.euler` (:meth:`qukf.filters.ukf.UKF.from_model`: cached compiled
+  steps), with the same ``Q``, ``R``, ``P0``, gates and resets as the coupled QUKF. Its
+  attitude measurement is the sensor's quaternion converted to
   ZYX angles; the attitude innovation is wrapped to [-pi, pi) (the measurement is moved by a
   multiple of 2 pi to the branch nearest the prediction before the update), nothing more.
 * :func:`bootstrap_mean_ci` is a small local percentile bootstrap of a mean (seeded): another
@@ -32,37 +33,23 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf import quaternion as qt
-from qukf._jit import is_compiled, jit
 from qukf.configio import ConfigError
-from qukf.estimators import make_estimator
-from qukf.estimators.wrench import RESIDUAL_GROUPS, group_mask
-from qukf.filters.base import register_bound_steps
-from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, MEASUREMENT_OK, NOT_FINITE, all_finite
+from qukf.estimators import make_estimator, sensor_set
 from qukf.filters.ukf import UKF
-from qukf.filters.ukf_core import Workspace as UKFWorkspace
-from qukf.filters.ukf_core import (
-    ukf_draw_sigma_points,
-    ukf_measurement_check,
-    ukf_predict_begin,
-    ukf_predict_end,
-    ukf_sigma_views,
-    ukf_update_begin,
-    ukf_update_end,
-)
+from qukf.models import COUPLED
+from qukf.models import euler as E
 from qukf.models.euler import (
     NU_EULER,
-    NY_EULER,
     X_ANGLES,
+    EulerAttitude,
     euler_from_quaternion,
     euler_state_from_physical,
-    f_euler,
-    h_euler,
-    pack_euler_args,
     physical_from_euler_state,
     quaternion_from_euler,
     wrap_angle,
 )
-from qukf.models.params import GROUP_NAMES, EstimatorConfig, ModelParams
+from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.sensors import SENSOR_SETS, Position, Rate, SensorSet
 
 Array = NDArray[np.float64]
 
@@ -90,7 +77,7 @@ class StudyEstimator(Protocol):
 
     def predict(self, u: ArrayLike) -> None: ...
 
-    def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None: ...
+    def update_all(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None: ...
 
 
 def build_estimator(name: str, params: ModelParams, config: EstimatorConfig, x0: ArrayLike) -> StudyEstimator:
@@ -109,7 +96,7 @@ def feed(est: StudyEstimator, u: Array, y: Array | None, present: NDArray[np.boo
     this step), ``present`` (3,) the groups (:data:`~qukf.models.params.GROUP_NAMES`) ``y``
     holds (None: all)."""
     est.predict(u)
-    est.update(y, present=present)
+    est.update_all(y, present)
 
 
 def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
@@ -118,72 +105,11 @@ def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
 
 
 # --- the Euler-angle UKF ---------------------------------------------------------------------
-# The generic UKF steps take the model functions as arguments, which numba cannot cache across
-# processes (tens of seconds of compilation in every process); these are the same few lines of
-# glue as qukf.estimators.steps, with the Euler model called by name, so that numba caches them.
-@jit
-def euler_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, args: np.ndarray, nq: int,
-                          c: float, ws: UKFWorkspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
-    """:func:`qukf.filters.ukf_core.ukf_predict_checked` with ``f = f_euler``."""
-    status = ukf_predict_begin(x, P, u, nq, c, ws)
-    if status >= 0:
-        X, Xp, _ = ukf_sigma_views(ws, x.shape[0], P.shape[0], 0)
-        for i in range(X.shape[0]):
-            f_euler(X[i], u, args, Xp[i])
-        ukf_predict_end(Q, nq, ws, x_out, P_out)
-    return status
-
-
-@jit
-def euler_update_checked(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, args: np.ndarray, nq: int,
-                         nqy: int, c: float, present: np.ndarray, tol: float, ws: UKFWorkspace, iws: np.ndarray,
-                         x_out: np.ndarray, P_out: np.ndarray) -> int:
-    """:func:`qukf.filters.ukf_core.ukf_update_checked` with ``h = h_euler``."""
-    status = ukf_update_begin(x, P, y, nq, nqy, c, present, tol, ws, iws)
-    if status >= 0:
-        X, _, Y = ukf_sigma_views(ws, x.shape[0], P.shape[0], y.shape[0])
-        for i in range(X.shape[0]):
-            h_euler(X[i], args, Y[i])
-        ukf_update_end(x, R, nq, nqy, present, ws, iws, x_out, P_out)
-    return status
-
-
-@jit
-def euler_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q: np.ndarray, R: np.ndarray,
-                       f_args: np.ndarray, h_args: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
-                       tol: float, ws: UKFWorkspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray,
-                       x_out: np.ndarray, P_out: np.ndarray) -> tuple[int, int]:
-    """:func:`qukf.filters.ukf_core.ukf_step_checked` with ``f = f_euler``, ``h = h_euler``
-    (registered for completeness; :class:`EulerUKF` calls predict and update apart, since its
-    innovation is wrapped against the prediction)."""
-    if not all_finite(u):
-        return NOT_FINITE, 0
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    sy = ukf_measurement_check(y, present, nqy, tol, ws, iws, n)
-    if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
-        return 0, sy
-    sp = ukf_predict_begin(x, P, u, nq, c, ws)
-    X, Xp, Y = ukf_sigma_views(ws, nx, n, ny)
-    for i in range(X.shape[0]):
-        f_euler(X[i], u, f_args, Xp[i])
-    if sy == MEASUREMENT_NONE_PRESENT:
-        ukf_predict_end(Q, nq, ws, x_out, P_out)
-        return sp, sy
-    ukf_predict_end(Q, nq, ws, x_mid, P_mid)
-    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
-    for i in range(X.shape[0]):
-        h_euler(X[i], h_args, Y[i])
-    ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
-    return sp, su
-
-
-EULER_STEPS = (euler_predict_checked, euler_update_checked, euler_step_checked)
-register_bound_steps((euler_predict_checked, euler_update_checked), EULER_STEPS)
-
-# The states (18,) each measurement group (GROUP_NAMES order) measures in the Euler model, and
-# where the group lies in the Euler measurement (9,) and in R.
-EULER_GROUP_SLICES: tuple[slice, slice, slice] = (X_ANGLES, slice(3, 6), slice(9, 12))
-EULER_Y_SLICES: tuple[slice, slice, slice] = (slice(0, 3), slice(3, 6), slice(6, 9))
+# The groups of the paper's sensor set (attitude, position, rate) and, for each, the block of
+# the Euler model it measures.
+GROUP_NAMES = SENSOR_SETS["paper"]
+EULER_BLOCKS = (E.ANGLES, "r_w", "omega_b")
+NY_EULER = 9
 
 
 def euler_measurement(y: Array, angles_ref: Array, present: NDArray[np.bool_]) -> Array:
@@ -203,14 +129,14 @@ def euler_measurement(y: Array, angles_ref: Array, present: NDArray[np.bool_]) -
 
 class EulerUKF:
     """A standard UKF on the Euler-angle model (:mod:`qukf.models.euler`), the all-attitude
-    study's baseline, with today's estimator API (``predict(u)`` with ``u = [F_b, M_b]`` (6,),
-    ``update(y, present)`` with ``y = [q_wb, r_w, omega_b]`` (10,), ``q_wb``, ``wrench``,
-    ``health``).
+    study's baseline, with the estimators' fixed-rate API (``predict(u)`` with
+    ``u = [F_b, M_b]`` (6,), ``update_all(y, present)`` with ``y = [q_wb, r_w, omega_b]`` (10,),
+    ``q_wb``, ``wrench``, ``health``).
 
-    Tuned like the coupled QUKF: ``config.coupled``'s ``Q``, ``R``, ``P0`` (the rotation's
-    variances given to roll, pitch and yaw), the sigma-point parameters, and the same
-    chi-square gate per group. After ``config.faults.reset_after`` consecutive rejections of a
-    group its states are reset to the measurement (the attitude to the quaternion's ZYX
+    Tuned like the coupled QUKF: its ``Q``, ``R``, ``P0`` (the rotation's given to roll, pitch
+    and yaw: :func:`qukf.models.euler.coupled_overrides`), the sigma-point parameters, and the
+    same chi-square gate per sensor. After ``config.faults.reset_after`` consecutive rejections
+    of a sensor its states are reset to the measurement (the attitude to the quaternion's ZYX
     angles), their covariance rows and columns to ``R``'s block, as the coupled QUKF does
     (without the QUKF's widening of the velocity after a position reset). A non-finite sample
     raises (the studies' streams have none).
@@ -219,31 +145,37 @@ class EulerUKF:
     name = EULER_UKF
 
     def __init__(self, params: ModelParams, config: EstimatorConfig, x0: ArrayLike) -> None:
-        noise = config.coupled
-        self._args = pack_euler_args(params)
-        faults = config.faults
-        compiled = is_compiled(euler_predict_checked)
-        self._filter = UKF.from_inplace(
-            f_euler, h_euler, self._args, self._args, euler_state_from_physical(x0), noise.p0_matrix(),
-            noise.q_discrete(params.T), noise.r_matrix(), config.alpha, config.beta, config.kappa, 0, 0,
-            groups=RESIDUAL_GROUPS, gates=faults.gates(), strict=True, input_dim=NU_EULER,
-            bound_steps=EULER_STEPS if compiled else None)
-        self._reset_after = faults.reset_after
+        qukf_sensors = sensor_set(GROUP_NAMES, COUPLED, config)
+        att = qukf_sensors.residual_slices["attitude"]
+        r = np.diag(qukf_sensors.R)
+        variance = {"euler_attitude": tuple(r[att]),
+                    **{n: tuple(r[qukf_sensors.residual_slices[n]]) for n in ("position", "rate")}}
+        gates = dict(zip(("euler_attitude", "position", "rate"), qukf_sensors.gate_probabilities, strict=True))
+        self._sensors = SensorSet((EulerAttitude, Position, Rate), E.LAYOUT, variance, gates)
+        noise = E.coupled_overrides(config.coupled)
+        lay = E.LAYOUT
+        s = self._sensors
+        self._filter = UKF.from_model(
+            E.record(params), s.record, euler_state_from_physical(x0), lay.p0(noise.sigma0),
+            np.diag(lay.q_density(noise.q) * params.T), s.R, config.alpha, config.beta, config.kappa, 0, 0,
+            groups=s.groups, gates=s.gates, strict=True, input_dim=NU_EULER)
+        self._reset_after = config.faults.reset_after
         self._resets = np.zeros(len(GROUP_NAMES), dtype=np.int64)
+        self._all = np.ones(len(GROUP_NAMES), dtype=np.bool_)
 
     def predict(self, u: ArrayLike) -> None:
         """Propagate over one step under the rotors' body wrench ``u = [F_b (N), M_b (N m)]`` (6,)."""
         self._filter.predict(u)
 
-    def update(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
+    def update_all(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
         """Correct with ``y = [q_wb, r_w, omega_b]`` (10,) (None: no measurement), ``present``
-        (3,) the groups it holds (None: all)."""
+        (3,) the sensors it holds (None: all)."""
         if y is None:
             return
-        mask = group_mask(present)
+        mask = self._all if present is None else np.asarray(present, dtype=np.bool_)
         ya = np.asarray(y, dtype=np.float64)
         ye = euler_measurement(ya, self._filter.live_state()[0][X_ANGLES], mask)
-        self._filter.update(ye, mask)
+        self._filter.update(ye, mask, u=np.zeros(NU_EULER))
         if self._reset_after:
             self._reset_persistent(ya, ye, mask)
 
@@ -251,7 +183,8 @@ class EulerUKF:
         f = self._filter
         for g in np.flatnonzero((f.consecutive_rejections >= self._reset_after) & present):
             x, P = f.x.copy(), f.P.copy()
-            s, r = EULER_GROUP_SLICES[g], EULER_Y_SLICES[g]
+            name = self._sensors.names[g]
+            s, r = E.LAYOUT.slice(EULER_BLOCKS[g]), self._sensors.residual_slices[name]
             x[s] = euler_from_quaternion(y[0:4]) if g == 0 else ye[r]
             P[s, :] = 0.0
             P[:, s] = 0.0

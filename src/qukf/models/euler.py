@@ -11,18 +11,18 @@ qy(theta) ⊗ qx(phi)``. Roll ``phi`` and yaw ``psi`` are defined on (-pi, pi], 
 ``theta`` on [-pi/2, pi/2] when converted from a quaternion (:func:`euler_from_quaternion`);
 the filter's state angles are not wrapped (only the attitude innovation is, by the caller).
 
-State ``x`` (18,) = ``[phi, theta, psi (rad), r_w (3, m), v_w (3, m/s), omega_b (3, rad/s),
-F_h (3, N, world), M_h (3, N m, body)]``: the coupled mode's state with ``q_wb`` replaced by
-the three angles, so its error state (18,) lines up with the coupled mode's
-``[rotation (3), r, v, omega, F_h, M_h]`` and takes the same ``Q``, ``R`` and ``P0``
-diagonals, the rotation's variances given to the three angles.
+State (declared in :data:`LAYOUT`) ``[euler_zyx = (phi, theta, psi) (rad), r_w, v_w, omega_b,
+F_h, M_h]`` (18,): the coupled model's state with ``q_wb`` replaced by the three angles, so its
+error state lines up with the coupled model's ``[rotation (3), r, v, omega, F_h, M_h]`` and
+takes the same ``Q``, ``R`` and ``P0`` diagonals, the rotation's variances given to the three
+angles (:func:`coupled_overrides` renames the coupled model's overrides).
 
 Input ``u`` (6,) = ``[F_b (3, N, body), M_b (3, N m, body)]``: the rotors' body force and
-torque, as for the quaternion models. Measurement ``h(x)`` (9,) = ``[phi, theta, psi, r_w,
-omega_b]``.
+torque, as for the quaternion models. Measured by :class:`EulerAttitude` (the angles
+themselves) with the position and rate sensors of :mod:`qukf.sensors`.
 
-Discretisation over ``T``, with ``u`` and ``omega`` held over the step as in
-:mod:`qukf.models.transport`:
+Discretisation over ``dt``, with ``u`` and ``omega`` held over the step as in
+:mod:`qukf.models.rigid_body`:
 
 * angles: the Euler-rate kinematics ``d(phi, theta, psi)/dt = W(phi, theta) omega_b``
   (:func:`euler_rates`), ``W = [[1, s_phi t_theta, c_phi t_theta], [0, c_phi, -s_phi],
@@ -41,40 +41,53 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qukf._jit import jit
-from qukf.models.params import ModelParams
+from qukf._jit import jit, jit_inline
+from qukf.dispatch import register_model
+from qukf.layout import StateLayout, vector
+from qukf.models import coupled
+from qukf.models.params import ModelNoise, ModelParams
+from qukf.models.rigid_body import RIGID_BODY_FIELDS, fill_rigid_body
+from qukf.sensors.base import DirectSensor
+from qukf.sensors.direct import direct_dtype
 
 Array = NDArray[np.float64]
 
-# Sizes: state, error state (= state: no quaternion), input (6-vector), measurement.
-NX_EULER = 18
+ANGLES = "euler_zyx"
+# The coupled model's blocks, with the quaternion replaced by the three angles (the rotation's
+# sigma0 and q given to each of them).
+_Q = coupled.LAYOUT.block("q_wb")
+LAYOUT = StateLayout("euler", (
+    vector(ANGLES, "rad", "ZYX: roll, pitch, yaw", sigma0=_Q.sigma0[0], q=_Q.q[0],
+           description="attitude as Euler angles"),
+    *coupled.LAYOUT.blocks[1:],
+))
+NX_EULER = LAYOUT.nx
 NU_EULER = 6
-NY_EULER = 9
-# Layout of the state.
-X_ANGLES = slice(0, 3)
-X_R = slice(3, 6)
-X_V = slice(6, 9)
-X_OMEGA = slice(9, 12)
-X_WRENCH = slice(12, 18)
+X_ANGLES = LAYOUT.slice(ANGLES)
+_XA, _XR, _XV, _XW = (LAYOUT.offset(b) for b in (ANGLES, "r_w", "v_w", "omega_b"))
+_XF, _XM = LAYOUT.offset("F_h"), LAYOUT.offset("M_h")
 
-# Offsets into the packed parameters (see pack_euler_args).
-A_MASS = 0  # m_s, kg
-A_G = 1  # g, m/s^2
-A_T = 2  # T, s
-A_J = 3  # J (3x3 row-major), kg m^2
-A_JINV = 12  # J^-1 (3x3 row-major)
-N_EULER_ARGS = A_JINV + 9
+PARAMS = np.dtype([*RIGID_BODY_FIELDS, ("euler_zyx", np.int64)])
 
 
-def pack_euler_args(params: ModelParams) -> Array:
-    """The parameters ``[m_s, g, T, J (9), J^-1 (9)]`` (N_EULER_ARGS,) the compiled model reads."""
-    args = np.zeros(N_EULER_ARGS)
-    args[A_MASS] = params.mass_kg
-    args[A_G] = params.g
-    args[A_T] = params.T
-    args[A_J : A_J + 9] = params.J.ravel()
-    args[A_JINV : A_JINV + 9] = np.linalg.inv(params.J).ravel()
-    return args
+def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) -> None:
+    """The parameter record of a step of ``dt`` s (no drag: the study's body has none)."""
+    fill_rigid_body(rec, params.mass_kg, params.g, dt, params.J, params.drag)
+
+
+def record(params: ModelParams, dt: float | None = None) -> np.ndarray:
+    """The one-element parameter record of a step of ``dt`` (default ``params.T``) s."""
+    rec = np.zeros(1, dtype=PARAMS)
+    fill(rec, params, params.T if dt is None else dt)
+    return rec
+
+
+def coupled_overrides(noise: ModelNoise) -> ModelNoise:
+    """The coupled model's noise overrides for this layout: ``q_wb``'s go to the angles."""
+    def rename(table: dict[str, tuple[float, ...]]) -> dict[str, tuple[float, ...]]:
+        return {(ANGLES if k == "q_wb" else k): v for k, v in table.items()}
+
+    return ModelNoise(q=rename(noise.q), sigma0=rename(noise.sigma0))
 
 
 @jit
@@ -117,46 +130,54 @@ def _angles_rk4(phi: float, theta: float, psi: float, wx: float, wy: float, wz: 
             psi + s * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]))
 
 
-@jit
-def f_euler(x: np.ndarray, u: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
-    """One step of the Euler-angle model over ``T``, ``x`` (18,) -> ``out`` (18,), ``u`` (6,)
-    ``[F_b, M_b]`` held over the step (see the module docstring). ``out`` must not alias ``x``."""
-    m, g, T = args[A_MASS], args[A_G], args[A_T]
-    phi, theta, psi = x[0], x[1], x[2]
-    wx, wy, wz = x[9], x[10], x[11]
-    out[0], out[1], out[2] = _angles_rk4(phi, theta, psi, wx, wy, wz, T)
+@jit_inline
+def f_euler(x: np.ndarray, u: np.ndarray, p: object, out: np.ndarray) -> None:
+    """One step of the Euler-angle model over ``p.dt_s``, ``x`` (18,) -> ``out`` (18,), ``u``
+    (6,) ``[F_b, M_b]`` held over the step (see the module docstring). ``out`` must not alias ``x``."""
+    m, g, T = p.mass_kg, p.g_m_s2, p.dt_s  # type: ignore[attr-defined]
+    J, Ji = p.J_kg_m2, p.J_inv  # type: ignore[attr-defined]
+    phi, theta, psi = x[_XA], x[_XA + 1], x[_XA + 2]
+    wx, wy, wz = x[_XW], x[_XW + 1], x[_XW + 2]
+    out[_XA], out[_XA + 1], out[_XA + 2] = _angles_rk4(phi, theta, psi, wx, wy, wz, T)
     # Translation: the body force in the world, constant acceleration over the step.
     bx, by, bz = rotate_zyx(phi, theta, psi, u[0], u[1], u[2])
-    ax, ay, az = (bx + x[12]) / m, (by + x[13]) / m, (bz + x[14]) / m - g
+    ax, ay, az = (bx + x[_XF]) / m, (by + x[_XF + 1]) / m, (bz + x[_XF + 2]) / m - g
     h2 = 0.5 * T * T
-    out[3] = x[3] + T * x[6] + h2 * ax
-    out[4] = x[4] + T * x[7] + h2 * ay
-    out[5] = x[5] + T * x[8] + h2 * az
-    out[6] = x[6] + T * ax
-    out[7] = x[7] + T * ay
-    out[8] = x[8] + T * az
-    # Rotation: J^-1 (M_b - omega x J omega + M_h).
-    J, Ji = args[A_J : A_J + 9], args[A_JINV : A_JINV + 9]
-    hx = J[0] * wx + J[1] * wy + J[2] * wz
-    hy = J[3] * wx + J[4] * wy + J[5] * wz
-    hz = J[6] * wx + J[7] * wy + J[8] * wz
-    tx = u[3] + x[15] - (wy * hz - wz * hy)
-    ty = u[4] + x[16] - (wz * hx - wx * hz)
-    tz = u[5] + x[17] - (wx * hy - wy * hx)
-    out[9] = wx + T * (Ji[0] * tx + Ji[1] * ty + Ji[2] * tz)
-    out[10] = wy + T * (Ji[3] * tx + Ji[4] * ty + Ji[5] * tz)
-    out[11] = wz + T * (Ji[6] * tx + Ji[7] * ty + Ji[8] * tz)
-    for i in range(12, 18):
-        out[i] = x[i]
-
-
-@jit
-def h_euler(x: np.ndarray, args: np.ndarray, out: np.ndarray) -> None:
-    """Measurement model: ``out = [phi, theta, psi, r_w, omega_b]`` (9,) from ``x`` (18,)."""
-    for i in range(6):
-        out[i] = x[i]
     for i in range(3):
-        out[6 + i] = x[9 + i]
+        a = (ax, ay, az)[i]
+        out[_XR + i] = x[_XR + i] + T * x[_XV + i] + h2 * a
+        out[_XV + i] = x[_XV + i] + T * a
+    # Rotation: J^-1 (M_b - omega x J omega + M_h).
+    hx = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
+    hy = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
+    hz = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
+    tx = u[3] + x[_XM] - (wy * hz - wz * hy)
+    ty = u[4] + x[_XM + 1] - (wz * hx - wx * hz)
+    tz = u[5] + x[_XM + 2] - (wx * hy - wy * hx)
+    out[_XW] = wx + T * (Ji[0, 0] * tx + Ji[0, 1] * ty + Ji[0, 2] * tz)
+    out[_XW + 1] = wy + T * (Ji[1, 0] * tx + Ji[1, 1] * ty + Ji[1, 2] * tz)
+    out[_XW + 2] = wz + T * (Ji[2, 0] * tx + Ji[2, 1] * ty + Ji[2, 2] * tz)
+    for i in range(_XF, x.shape[0]):
+        out[i] = x[i]
+
+
+register_model("euler", PARAMS, f_euler, None)
+
+
+class EulerAttitude(DirectSensor):
+    """The attitude sensor's reading as ZYX Euler angles, for the Euler model: ``y = euler_zyx``
+    (3, rad). The caller turns the quaternion reading into angles next to the prediction
+    (:func:`qukf.experiments.studies.euler_measurement`); its noise is the attitude sensor's."""
+
+    name = "euler_attitude"
+    unit = "rad"
+    variance = (1e-4, 1e-4, 1e-4)
+    measures = ANGLES
+    reads = (ANGLES,)
+    dtype = direct_dtype("euler_attitude")
+
+
+EulerAttitude.register()
 
 
 # --- conversions (vectorised NumPy; off the filter's hot path) -------------------------------
@@ -205,8 +226,8 @@ def wrap_angle(a: ArrayLike) -> Array:
 def euler_state_from_physical(x_physical: ArrayLike) -> Array:
     """The Euler model's state (18,) of the physical state ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,)."""
     xp = np.asarray(x_physical, dtype=np.float64)
-    if xp.shape != (19,):
-        raise ValueError(f"the physical state must have shape (19,), got {xp.shape}")
+    if xp.shape != (NX_EULER + 1,):
+        raise ValueError(f"the physical state must have shape ({NX_EULER + 1},), got {xp.shape}")
     return np.concatenate([euler_from_quaternion(xp[0:4]), xp[4:]])
 
 
