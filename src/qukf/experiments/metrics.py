@@ -6,8 +6,9 @@ Everything here reads arrays keyed as in ``timeseries.npz`` (``t``, ``r_true``, 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,11 +32,19 @@ WRENCH_NAMES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 RAMP_SLOPE_THRESHOLD = 1e-9
 # SPEC §9: converged once the error stays within this fraction of the ramp's height.
 CONVERGENCE_FRACTION = 0.10
-# The error is judged after a centred moving average over this window (s). Unsmoothed, a
-# single noise sample outside the band (the coupled QUKF's force noise is ~0.06 N per sample
-# against a 0.1-0.2 N band) would make "stays within" fail seconds later, so t_c would measure
-# the noise's extremes rather than the convergence. The raw value is reported beside it.
+# t_c is judged causally, twice: on the raw error ("t_c_raw") and on the error after a trailing
+# moving average over this window ("t_c"): the mean of the last round(window / T) samples up to and
+# including the current one (10 samples at 100 Hz; fewer at the start of the run), a filter an
+# online monitor could run, with a group delay of (n - 1) T / 2 = 45 ms. Unfiltered, a single
+# noise sample outside the band (the coupled QUKF's force noise is ~0.06 N per sample against a
+# 0.1-0.2 N band) makes "stays within" fail, so the raw t_c measures the noise's extremes.
 CONVERGENCE_SMOOTHING_S = 0.1
+# A ramp counts as converged only if its error, once inside the band for good, stays there for at
+# least this long (s) before its window ends: 20 samples at 100 Hz, twice the filter's window, so
+# that an error which enters the band at (or just before) the window's end does not count.
+CONVERGENCE_DWELL_S = 0.2
+# Slack (s) on comparisons of sample times (multiples of T computed in floating point).
+TIME_TOL_S = 1e-9
 
 
 def key(name: str) -> str:
@@ -72,7 +81,7 @@ def rmse(ts: Mapping[str, Array], name: str, start: int = 0) -> dict[str, float]
 class Ramp:
     """One ramp of one component of the true wrench: it ends at ``t_end`` (s) having changed by
     ``height`` (N or N m); its convergence is judged until ``t_window`` (s), the start of the
-    component's next ramp or the end of the run."""
+    next ramp of any component or the end of the run."""
 
     component: str
     t_start: float
@@ -102,57 +111,78 @@ def find_ramps(t: Array, wrench_true: Array) -> list[Ramp]:
     return ramps
 
 
-def smooth(err: Array, t: Array, window_s: float) -> Array:
-    """Centred moving average of ``err`` (N,) over ``window_s`` (s); unchanged if shorter than 2 samples."""
+def trailing_mean(err: Array, t: Array, window_s: float) -> Array:
+    """Causal moving average of ``err`` (N,): sample k is the mean of samples ``k - n + 1 .. k``
+    with ``n = round(window_s / T)`` (of ``0 .. k`` while fewer than ``n`` exist); ``err`` itself
+    (a copy) when ``n < 2`` or ``t`` has fewer than 2 samples. A non-finite sample spoils only
+    the ``n`` outputs whose window holds it."""
     if t.size < 2:
-        return err
+        return err.copy()
     n = round(window_s / float(t[1] - t[0]))
     if n < 2:
-        return err
-    kernel = np.ones(n) / n
-    padded = np.pad(err, (n // 2, n - 1 - n // 2), mode="edge")
-    return np.convolve(padded, kernel, mode="valid")
+        return err.copy()
+    sums = np.convolve(err, np.ones(n))[: err.size]  # sums[k] = err[max(0, k-n+1)] + ... + err[k]
+    return sums / np.minimum(np.arange(1, err.size + 1), n)
 
 
-def convergence_time(t: Array, err: Array, ramp: Ramp) -> float:
-    """Time (s) after ``ramp.t_end`` until ``|err|`` stays within 10 % of the ramp's height.
+def convergence_time(t: Array, err: Array, ramp: Ramp, dwell_s: float = CONVERGENCE_DWELL_S) -> float:
+    """Time (s) from ``ramp.t_end`` until ``|err|`` enters, for good, the band of 10 % of the
+    ramp's height (SPEC §9).
 
-    ``err`` (N,) is the estimate's error in the ramp's component. Returns ``inf`` when the
-    error is still outside the band at the end of the ramp's window.
+    ``err`` (N,) is the estimate's error in the ramp's component (raw or already filtered
+    causally). Judged on the samples from ``ramp.t_end`` to ``ramp.t_window``: the answer is
+    the time of the first sample after which every sample of the window lies inside the band
+    (``|err| <= band``; a non-finite error is outside), provided it leaves at least ``dwell_s``
+    (s) of window. Returns ``inf`` ("not converged") when the error is outside at the window's
+    last sample or enters with less than ``dwell_s`` left.
     """
     band = CONVERGENCE_FRACTION * abs(ramp.height)
-    sel = (t >= ramp.t_end - 1e-12) & (t <= ramp.t_window + 1e-12)
+    sel = (t >= ramp.t_end - TIME_TOL_S) & (t <= ramp.t_window + TIME_TOL_S)
     tt, ee = t[sel], np.abs(err[sel])
-    outside = np.flatnonzero(ee > band)
-    if outside.size == 0:
-        return 0.0
-    last = outside[-1]
-    if last == tt.size - 1:
+    outside = np.flatnonzero(~(ee <= band))  # NaN counts as outside
+    enter = int(outside[-1]) + 1 if outside.size else 0
+    if enter >= tt.size or tt[-1] - tt[enter] < dwell_s - TIME_TOL_S:
         return float("inf")
-    return float(tt[last + 1] - ramp.t_end)
+    return float(tt[enter] - ramp.t_end)
 
 
 RampResult = dict[str, float | str]
 
 
-def convergence_times(ts: Mapping[str, Array], name: str,
-                      smoothing_s: float = CONVERGENCE_SMOOTHING_S) -> tuple[dict[str, float], list[RampResult]]:
-    """Per-component mean ``t_c`` (s) and the mean over components, plus each ramp's ``t_c``
-    (on the error smoothed over ``smoothing_s``) and ``t_c_raw`` (unsmoothed)."""
+def convergence_times(ts: Mapping[str, Array], name: str, smoothing_s: float = CONVERGENCE_SMOOTHING_S,
+                      dwell_s: float = CONVERGENCE_DWELL_S) -> tuple[dict[str, float], list[RampResult]]:
+    """Per-component mean ``t_c`` (s) and the mean over components, plus each ramp's
+    ``t_c`` (on the error after a trailing moving average over ``smoothing_s``), ``t_c_raw``
+    (on the raw error) and ``window_end_s`` (the end of the window it was judged in)."""
     t = ts["t"]
     err = ts[f"{key(name)}_wrench"] - ts["wrench_true"]
     per_ramp: list[RampResult] = []
-    by_comp: dict[str, list[float]] = {}
     for ramp in find_ramps(t, ts["wrench_true"]):
         c = WRENCH_NAMES.index(ramp.component)
-        tc = convergence_time(t, smooth(err[:, c], t, smoothing_s), ramp)
-        raw = convergence_time(t, err[:, c], ramp)
-        per_ramp.append({"component": ramp.component, "t_end": ramp.t_end, "height": ramp.height, "t_c": tc,
-                         "t_c_raw": raw})
-        by_comp.setdefault(ramp.component, []).append(tc)
+        tc = convergence_time(t, trailing_mean(err[:, c], t, smoothing_s), ramp, dwell_s)
+        raw = convergence_time(t, err[:, c], ramp, dwell_s)
+        per_ramp.append({"component": ramp.component, "t_end": ramp.t_end, "height": ramp.height,
+                         "window_end_s": ramp.t_window, "t_c": tc, "t_c_raw": raw})
+    return convergence_summary(per_ramp, "t_c"), per_ramp
+
+
+def convergence_summary(per_ramp: Sequence[Mapping[str, float | str]], field: str = "t_c") -> dict[str, float]:
+    """The mean of ``field`` (``t_c`` or ``t_c_raw``, s) over each component's ramps (``inf`` if
+    one of them did not converge), in the order the components first appear, and ``mean``, the
+    mean of those means (``nan`` without ramps)."""
+    by_comp: dict[str, list[float]] = {}
+    for r in per_ramp:
+        by_comp.setdefault(str(r["component"]), []).append(float(r[field]))
     summary = {comp: float(np.mean(v)) for comp, v in by_comp.items()}
     summary["mean"] = float(np.mean(list(summary.values()))) if summary else float("nan")
-    return summary, per_ramp
+    return summary
+
+
+def convergence_metrics(ts: Mapping[str, Array], name: str) -> dict[str, Any]:
+    """What ``metrics.json`` holds of estimator ``name``'s convergence: ``t_c`` (filtered) and
+    ``t_c_raw`` per component and their mean, and ``t_c_ramps``, every ramp's values."""
+    summary, per_ramp = convergence_times(ts, name)
+    return {"t_c": summary, "t_c_raw": convergence_summary(per_ramp, "t_c_raw"), "t_c_ramps": per_ramp}
 
 
 def update_time_median_us(ts: Mapping[str, Array], name: str) -> float:

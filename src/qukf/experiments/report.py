@@ -56,18 +56,28 @@ def table_iii_markdown(filters: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _pair(filtered: float | None, raw: float | None) -> str:
+    return f"{_num(filtered)} / {_num(raw)}"
+
+
 def convergence_markdown(filters: Mapping[str, Mapping[str, Any]]) -> str:
     """Markdown table of the convergence times ``t_c`` (s) per wrench component (the mean over
-    its ramps; "not converged" if any ramp's estimate never settles) and their mean."""
+    its ramps; "not converged" if any ramp's estimate never settles) and their mean, each as
+    "filtered / raw" (``t_c`` on the error after the trailing filter, ``t_c_raw`` on the raw
+    error; see :mod:`qukf.experiments.metrics`)."""
     comps = sorted({c for f in filters.values() for c in f.get("t_c", {}) if c != "mean"},
                    key=lambda c: list(RMSE_UNITS).index(c))
-    head = ["estimator", *[f"t_c {c} (s)" for c in comps], "mean t_c (s)",
-            f"ramps with t_c < {FAST_CONVERGENCE_S:g} s", "median update (µs)"]
+    head = ["estimator", *[f"t_c {c} (s), filtered / raw" for c in comps], "mean t_c (s), filtered / raw",
+            f"ramps with t_c < {FAST_CONVERGENCE_S:g} s, filtered / raw", "median update (µs)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def fast(ramps: list[Mapping[str, Any]], field: str) -> int:
+        return sum(1 for r in ramps if r.get(field) is not None and r[field] < FAST_CONVERGENCE_S)
+
     for name, f in filters.items():
-        tc = f.get("t_c", {})
+        tc, raw = f.get("t_c", {}), f.get("t_c_raw", {})
         ramps = f.get("t_c_ramps", [])
-        fast = sum(1 for r in ramps if r["t_c"] is not None and r["t_c"] < FAST_CONVERGENCE_S)
-        lines.append("| " + " | ".join([name, *[_num(tc.get(c)) for c in comps], _num(tc.get("mean")),
-                                        f"{fast} of {len(ramps)}", _num(f.get("update_us_median"))]) + " |")
+        cells = [_pair(tc.get(c), raw.get(c)) for c in (*comps, "mean")]
+        lines.append("| " + " | ".join([name, *cells, f"{fast(ramps, 't_c')} / {fast(ramps, 't_c_raw')} of "
+                                        f"{len(ramps)}", _num(f.get("update_us_median"))]) + " |")
     return "\n".join(lines) + "\n"

@@ -156,8 +156,7 @@ def score(ts: Mapping[str, Array], names: list[str]) -> dict[str, dict[str, Any]
     """RMSE, convergence times and median update time of each estimator in ``names``."""
     out: dict[str, dict[str, Any]] = {}
     for name in names:
-        tc, ramps = mx.convergence_times(ts, name)
-        out[name] = {"rmse": mx.rmse(ts, name), "t_c": tc, "t_c_ramps": ramps,
+        out[name] = {"rmse": mx.rmse(ts, name), **mx.convergence_metrics(ts, name),
                      "update_us_median": mx.update_time_median_us(ts, name)}
     return out
 
