@@ -24,7 +24,7 @@ from qukf.models.params import GROUP_DOF, FaultConfig
 
 EXACT_TOL = 1e-12
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-SUBCOMMANDS = ("simulate", "demo", "consistency", "bench")
+SUBCOMMANDS = ("simulate", "demo", "consistency", "campaign", "bench")
 ESTIMATORS = ("qukf-coupled", "qukf-paper", "ekf-paper", "ekf-coupled")
 SUBPROCESS_TIMEOUT_S = 300
 

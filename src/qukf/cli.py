@@ -6,8 +6,10 @@ estimators beside it, prints Table III and the convergence times, and writes
 ``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
 runs the default one. ``qukf consistency [--runs N] [--estimator NAME] [--seed S] [--tuning T]
 [--json FILE] [--out DIR]`` measures NEES and NIS over Monte Carlo runs
-(:mod:`qukf.experiments.consistency`). Bad input (a missing file, an invalid configuration)
-prints one line to stderr and exits with status 2.
+(:mod:`qukf.experiments.consistency`). ``qukf campaign --runs N [--estimators NAME,...]
+[--in-loop NAME] [--scheduler ADDRESS] [--seed S] [--out DIR] [--resume] ...`` runs N seeded
+runs on Dask and tests the paper's claims (:mod:`qukf.experiments.campaign`). Bad input (a
+missing file, an invalid configuration) prints one line to stderr and exits with status 2.
 
 A subcommand's module is imported only when that subcommand runs (or when the full help is
 asked for), so that the command starts without loading the estimators, matplotlib or scipy it
@@ -37,7 +39,7 @@ class BadInput(Exception):
 
 
 DESCRIPTION = ("Quaternion UKF estimation of the state and the human wrench of a two-quadrotor "
-               "payload transport: simulate, demo, consistency study, benchmark.")
+               "payload transport: simulate, demo, consistency study, campaign, benchmark.")
 
 
 def _add_simulate(sub: Any) -> None:
@@ -66,6 +68,12 @@ def _add_consistency(sub: Any) -> None:
     consistency.add_parser(sub, DEFAULT_OUT)
 
 
+def _add_campaign(sub: Any) -> None:
+    from qukf.experiments import campaign
+
+    campaign.add_parser(sub)
+
+
 def _add_bench(sub: Any) -> None:
     from qukf.experiments import bench
 
@@ -74,7 +82,8 @@ def _add_bench(sub: Any) -> None:
 
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
-                                             "consistency": _add_consistency, "bench": _add_bench}
+                                             "consistency": _add_consistency, "campaign": _add_campaign,
+                                             "bench": _add_bench}
 
 
 def _parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -151,6 +160,12 @@ def _cmd_consistency(args: argparse.Namespace) -> int:
     return consistency.command(args)
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from qukf.experiments import campaign
+
+    return campaign.command(args)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from qukf.experiments import bench
 
@@ -158,7 +173,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
-                                                              "consistency": _cmd_consistency, "bench": _cmd_bench}
+                                                              "consistency": _cmd_consistency,
+                                                              "campaign": _cmd_campaign, "bench": _cmd_bench}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:

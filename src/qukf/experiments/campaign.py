@@ -1,0 +1,866 @@
+"""``qukf campaign``: many seeded runs of the human-guidance scenario on Dask, their statistics,
+and the paper's claims put to the test (SPEC §10, "Campaigns").
+
+Run ``i`` of a campaign with seed ``S`` draws every random number from
+``numpy.random.default_rng([S, i])``, so each run is reproducible alone and independent of the
+others, and of the order in which a cluster finishes them. The runs go to a Dask cluster: by
+default a :class:`distributed.LocalCluster` of this machine's cores (worker processes of one
+thread each), or an existing one given by its scheduler address; both are reached through
+``Client(address)``. The workers are long-lived processes, so each imports qukf and loads the
+compiled kernels once, and each run's metrics are computed in the worker; only the metrics
+(a few kB) come back. At most :data:`IN_FLIGHT_PER_WORKER` runs per worker are queued at a
+time.
+
+Output directory ``DIR``:
+
+* ``settings.json``: everything a run depends on (seed, estimators, the estimator in the loop,
+  sensors, vehicle, the full run configuration, the scenario, qukf's version);
+* ``runs/run-000012.json``: run 12's metrics (the ``metrics.json`` layout of ``qukf
+  simulate`` without the configuration, which ``settings.json`` holds once), written to a
+  temporary name and moved into place as the run finishes, so an interrupted campaign loses no
+  finished run and never leaves half a file;
+* ``campaign.json``: mean, median and 95 % bootstrap CI (:mod:`qukf.experiments.stats`) of
+  every RMSE entry, of ``t_c`` per component and per ramp, and of the update time, per
+  estimator; the paired improvement of each QUKF over the EKF of the same mode; the claims;
+* ``claims.md``: the claims table; ``campaign.png``: the wrench RMSE's distribution over the
+  runs per estimator, and the paired improvement with its CI.
+
+``--resume`` runs only the runs missing from ``DIR/runs`` and refuses a directory made with
+different settings, naming the difference. ``--runs`` itself may differ on resume (run ``i``
+depends only on the seed and ``i``): a campaign of 200 runs can be extended to 1000.
+
+The claims and the rules that decide their verdicts are in the section "Claims" below; every
+threshold is a named constant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import qukf
+from qukf.configio import ConfigError, to_mapping
+from qukf.estimators import ESTIMATOR_NAMES
+from qukf.experiments import metrics as mx
+from qukf.experiments import stats as st
+from qukf.experiments.report import PAPER_TABLE_III, PAPER_UPDATE_MS
+from qukf.experiments.run import (
+    DEFAULT_IN_LOOP,
+    RUN_ESTIMATORS,
+    RunConfig,
+    _jsonable,
+    build_metrics,
+    load_run_config,
+    run_scenario,
+    scenario_or_default,
+    with_seed,
+)
+from qukf.sim.scenario import Scenario
+
+DASK_MISSING = "qukf campaign needs dask: pip install qukf[campaign]"
+# Runs per worker queued on the cluster at a time: enough that a worker never waits for the
+# next task while the client stores a result, few enough that the scheduler holds little.
+IN_FLIGHT_PER_WORKER = 2
+DEFAULT_RUNS = 200
+DEFAULT_SEED = 0
+DEFAULT_OUT = Path("results") / "campaign"
+# Largest campaign: run indices stay below the bootstrap's stream key (stats.BOOTSTRAP_STREAM).
+MAX_RUNS = 10**9
+RUN_DIGITS = 6
+SETTINGS_FILE = "settings.json"
+RUNS_DIR = "runs"
+
+
+class CampaignError(ConfigError):
+    """Bad input to a campaign (reported in one line, exit status 2)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Glue to the model/estimator core, all in this section: what a run is today. The core is being
+# generalised (vehicles, sensor sets); --vehicle and --sensors are part of a campaign's settings
+# already, and refused here until the core takes them.
+# --------------------------------------------------------------------------------------------
+
+ESTIMATORS = ESTIMATOR_NAMES  # qukf-paper, qukf-coupled, ekf-paper, ekf-coupled
+IN_LOOP_CHOICES = RUN_ESTIMATORS  # truth and the four
+SUPPORTED_SENSORS = ("paper",)  # SPEC §5: position, attitude and rate at 100 Hz
+SUPPORTED_VEHICLES = ("transport",)  # SPEC §2: two quadrotors on a 2 m beam
+DEFAULT_SENSORS = SUPPORTED_SENSORS[0]
+DEFAULT_VEHICLE = SUPPORTED_VEHICLES[0]
+
+
+def check_supported(sensors: str, vehicle: str) -> None:
+    """Refuse a sensor set or vehicle the core cannot simulate yet (the one place to wire them)."""
+    if sensors not in SUPPORTED_SENSORS:
+        raise CampaignError(f"--sensors: {sensors!r} is not supported yet (supported: {', '.join(SUPPORTED_SENSORS)})")
+    if vehicle not in SUPPORTED_VEHICLES:
+        raise CampaignError(f"--vehicle: {vehicle!r} is not supported yet (supported: {', '.join(SUPPORTED_VEHICLES)})")
+
+
+def run_rng(seed: int, run: int) -> np.random.Generator:
+    """The generator of run ``run``: ``default_rng([seed, run])``."""
+    return np.random.default_rng([seed, run])
+
+
+def run_one(spec: CampaignSpec, run: int) -> dict[str, Any]:
+    """Run ``run`` of ``spec`` and score it (in a worker): the record stored as its file."""
+    check_supported(spec.sensors, spec.vehicle)
+    health: dict[str, dict[str, Any]] = {}
+    result, wall_s = run_scenario(spec.config, spec.scenario, spec.in_loop, progress=False, health_out=health,
+                                  estimators=list(spec.estimators), rng=run_rng(spec.seed, run))
+    metrics = build_metrics(result, spec.config, wall_s, health)
+    metrics.pop("config", None)  # settings.json holds it once
+    return {"run": run, "rng": [spec.seed, run], "metrics": _jsonable(metrics)}
+
+
+def scored_estimators(spec: CampaignSpec) -> list[str]:
+    """The estimators a run scores: ``--estimators`` and the one in the loop (unless truth)."""
+    names = set(spec.estimators) | ({spec.in_loop} - {"truth"})
+    return [n for n in ESTIMATORS if n in names]
+
+
+# --------------------------------------------------------------------------------------------
+# The campaign's settings, its directory, and the runs on the cluster.
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """Everything a campaign's runs depend on, and how many there are."""
+
+    runs: int = DEFAULT_RUNS
+    seed: int = DEFAULT_SEED
+    estimators: tuple[str, ...] = ESTIMATORS
+    in_loop: str = DEFAULT_IN_LOOP
+    sensors: str = DEFAULT_SENSORS
+    vehicle: str = DEFAULT_VEHICLE
+    config: RunConfig = field(default_factory=RunConfig)
+    scenario: Scenario = field(default_factory=lambda: scenario_or_default(None))
+
+    def __post_init__(self) -> None:
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or not 1 <= self.runs <= MAX_RUNS:
+            raise CampaignError(f"--runs: must be a whole number from 1 to {MAX_RUNS}, got {self.runs!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise CampaignError(f"--seed: must be a whole number >= 0, got {self.seed!r}")
+        if not self.estimators:
+            raise CampaignError("--estimators: name at least one estimator")
+        for name in self.estimators:
+            if name not in ESTIMATORS:
+                raise CampaignError(f"--estimators: unknown estimator {name!r} (choose from: {', '.join(ESTIMATORS)})")
+        if len(set(self.estimators)) != len(self.estimators):
+            raise CampaignError(f"--estimators: {', '.join(self.estimators)} names one twice")
+        if self.in_loop not in IN_LOOP_CHOICES:
+            raise CampaignError(f"--in-loop: unknown estimator {self.in_loop!r} "
+                                f"(choose from: {', '.join(IN_LOOP_CHOICES)})")
+        check_supported(self.sensors, self.vehicle)
+        if self.config.seed != self.seed:  # the record's seed is the campaign's
+            object.__setattr__(self, "config", with_seed(self.config, self.seed))
+
+    def settings(self) -> dict[str, Any]:
+        """What ``settings.json`` holds: every input of a run (not the number of runs)."""
+        return _jsonable({"seed": self.seed, "estimators": list(self.estimators), "in_loop": self.in_loop,
+                          "sensors": self.sensors, "vehicle": self.vehicle, "version": qukf.__version__,
+                          "config": to_mapping(self.config), "scenario": to_mapping(self.scenario)})
+
+
+def settings_differences(stored: Any, current: Any, path: str = "") -> list[str]:
+    """Where two settings mappings differ, as ``"path: A in the directory, B now"`` lines."""
+    if isinstance(stored, dict) and isinstance(current, dict):
+        out: list[str] = []
+        for k in sorted(set(stored) | set(current), key=str):
+            where = f"{path}.{k}" if path else str(k)
+            if k not in stored:
+                out.append(f"{where}: absent in the directory, {current[k]!r} now")
+            elif k not in current:
+                out.append(f"{where}: {stored[k]!r} in the directory, absent now")
+            else:
+                out += settings_differences(stored[k], current[k], where)
+        return out
+    if isinstance(stored, list) and isinstance(current, list) and len(stored) == len(current):
+        return [d for i, (a, b) in enumerate(zip(stored, current, strict=True))
+                for d in settings_differences(a, b, f"{path}[{i}]")]
+    return [] if stored == current else [f"{path}: {stored!r} in the directory, {current!r} now"]
+
+
+def run_path(out_dir: Path, run: int) -> Path:
+    return out_dir / RUNS_DIR / f"run-{run:0{RUN_DIGITS}d}.json"
+
+
+def write_json_atomic(path: Path, data: Any) -> Path:
+    """Write ``data`` as JSON to a temporary file beside ``path``, then move it into place."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(_jsonable(data), indent=1, ensure_ascii=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
+
+
+def stored_runs(out_dir: Path, runs: int) -> dict[int, Path]:
+    """The runs ``0 .. runs-1`` already stored in ``out_dir``."""
+    found = {}
+    for p in (out_dir / RUNS_DIR).glob("run-*.json"):
+        stem = p.stem.removeprefix("run-")
+        if stem.isdigit() and int(stem) < runs:
+            found[int(stem)] = p
+    return found
+
+
+def prepare_directory(spec: CampaignSpec, out_dir: Path, resume: bool) -> list[int]:
+    """Create or check ``out_dir``; return the runs still to do, in order."""
+    settings_path = out_dir / SETTINGS_FILE
+    has_runs = (out_dir / RUNS_DIR).is_dir() and any((out_dir / RUNS_DIR).glob("run-*.json"))
+    if resume:
+        if not settings_path.is_file():
+            raise CampaignError(f"--resume: {out_dir} holds no campaign (no {SETTINGS_FILE})")
+        try:
+            stored = json.loads(settings_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise CampaignError(f"--resume: {settings_path} is not valid JSON ({exc})") from None
+        diffs = settings_differences(stored, spec.settings())
+        if diffs:
+            more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
+            raise CampaignError(f"--resume: {out_dir} was made with different settings: {'; '.join(diffs[:3])}{more}")
+        for stale in (out_dir / RUNS_DIR).glob(".run-*.tmp"):  # a write cut short by an interruption
+            stale.unlink(missing_ok=True)
+    else:
+        if settings_path.exists() or has_runs:
+            raise CampaignError(f"--out: {out_dir} holds a campaign already; pass --resume to complete it, "
+                                "or choose another directory")
+        (out_dir / RUNS_DIR).mkdir(parents=True, exist_ok=True)
+        write_json_atomic(settings_path, spec.settings())
+    done = stored_runs(out_dir, spec.runs)
+    return [i for i in range(spec.runs) if i not in done]
+
+
+def _distributed() -> Any:
+    """The ``distributed`` module, or a one-line error naming the extra to install."""
+    try:
+        import distributed
+    except ImportError:
+        raise CampaignError(DASK_MISSING) from None
+    return distributed
+
+
+def local_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class Session:
+    """What one invocation did: runs computed, their wall time (s), the workers used."""
+
+    runs_done: int
+    wall_s: float
+    workers: int
+
+
+def execute(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, address: str,
+            progress: bool = True) -> Session:
+    """Compute the runs ``todo`` on the cluster at ``address``, storing each as it finishes.
+
+    A run that fails stops the campaign: no further run is started, the ones already running
+    are stored when they finish, and a :class:`CampaignError` names the failure.
+    """
+    distributed = _distributed()
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    done = 0
+    failure: str | None = None
+    with distributed.Client(address) as client:
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        [spec_f] = client.scatter([spec], broadcast=True)
+        pending = list(todo)[::-1]  # pop() from the end: lowest run first
+        window = IN_FLIGHT_PER_WORKER * workers
+
+        def submit() -> Any:
+            return client.submit(run_one, spec_f, pending.pop(), pure=False)
+
+        queue = distributed.as_completed([submit() for _ in range(min(window, len(pending)))])
+        bar = tqdm(total=spec.runs, initial=spec.runs - len(todo), desc="campaign", unit="run", disable=not progress,
+                   smoothing=0.1)
+        try:
+            for fut in queue:
+                try:
+                    record = fut.result()
+                except Exception as exc:  # a run failed in its worker
+                    failure = failure or f"{type(exc).__name__}: {exc}"
+                    pending.clear()
+                    continue
+                finally:
+                    fut.release()
+                write_json_atomic(run_path(out_dir, int(record["run"])), record)
+                done += 1
+                bar.update(1)
+                if pending and failure is None:
+                    queue.add(submit())
+        finally:
+            bar.close()
+    if failure is not None:
+        raise CampaignError(f"a run failed ({failure}); {done} runs stored this time, "
+                            "fix the cause and pass --resume to complete the campaign")
+    return Session(done, time.perf_counter() - t0, workers)
+
+
+def run_on_cluster(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, scheduler: str | None,
+                   progress: bool = True) -> Session:
+    """:func:`execute` on the scheduler ``scheduler``, or on a fresh local cluster of this
+    machine's cores (processes of one thread each) when it is None."""
+    if not todo:
+        return Session(0, 0.0, 0)
+    distributed = _distributed()
+    if scheduler is not None:
+        return execute(spec, todo, out_dir, scheduler, progress)
+    import logging
+
+    workers = min(local_cores(), len(todo))
+    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                  silence_logs=logging.ERROR) as cluster:
+        return execute(spec, todo, out_dir, cluster.scheduler_address, progress)
+
+
+def load_records(out_dir: Path, runs: int) -> list[dict[str, Any]]:
+    """The stored records of runs ``0 .. runs-1``, in run order."""
+    records = []
+    for i, p in sorted(stored_runs(out_dir, runs).items()):
+        try:
+            rec = json.loads(p.read_text())
+        except json.JSONDecodeError as exc:
+            raise CampaignError(f"{p}: not valid JSON ({exc}); delete it and pass --resume") from None
+        if rec.get("run") != i:
+            raise CampaignError(f"{p}: holds run {rec.get('run')!r}, not {i}")
+        records.append(rec)
+    return records
+
+
+# --------------------------------------------------------------------------------------------
+# Statistics over the runs.
+# --------------------------------------------------------------------------------------------
+
+
+def _value(v: Any) -> float:
+    """A stored number: JSON's null (a non-converged t_c, a non-finite RMSE) becomes inf."""
+    return float("inf") if v is None else float(v)
+
+
+def column_stats(matrix: np.ndarray, labels: Sequence[str], seed: int) -> dict[str, Any]:
+    """:func:`stats.summarize_columns` of each column over its finite rows (``n`` of them;
+    ``None`` when there are none); every column's bootstrap starts from the campaign's
+    generator, so columns with the same rows share the resamples."""
+    out: dict[str, Any] = {}
+    finite = np.isfinite(matrix)
+    if finite.all() and matrix.shape[0] > 0:
+        return dict(zip(labels, st.summarize_columns(matrix, st.bootstrap_rng(seed)), strict=True))
+    for j, label in enumerate(labels):
+        col = matrix[finite[:, j], j]
+        out[label] = st.summarize(col, st.bootstrap_rng(seed)) if col.size else None
+    return out
+
+
+def convergence_stats(records: Sequence[Mapping[str, Any]], name: str, field_: str, seed: int) -> dict[str, Any]:
+    """``t_c`` (``field_`` "t_c" or "t_c_raw") of estimator ``name`` over the runs: per
+    component and their mean, and per ramp, the statistics over the runs in which it
+    converged with the fraction of runs that did; over all runs and ramps, the fraction of
+    ramps that converged and that converged within the paper's 0.45 s."""
+    filters = [r["metrics"]["filters"][name] for r in records]
+    if not filters[0]["t_c_ramps"]:  # nothing to judge: the runs hold no ramp of the true wrench
+        return {"runs_converged_fraction": {}, "ramps_converged_fraction": None,
+                "ramps_within_paper_fraction": None, "ramps": []}
+    summary_key = "t_c" if field_ == "t_c" else "t_c_raw"
+    comps = list(filters[0][summary_key])
+    per_comp = np.array([[_value(f[summary_key][c]) for c in comps] for f in filters])
+    ramps0 = filters[0]["t_c_ramps"]
+    for i, f in enumerate(filters):
+        if [(r["component"], r["t_end"]) for r in f["t_c_ramps"]] != [(r["component"], r["t_end"]) for r in ramps0]:
+            raise CampaignError(f"run {records[i]['run']}: its ramps differ from run {records[0]['run']}'s")
+    per_ramp = np.array([[_value(r[field_]) for r in f["t_c_ramps"]] for f in filters]).reshape(len(filters), -1)
+    out: dict[str, Any] = column_stats(per_comp, comps, seed)
+    out["runs_converged_fraction"] = {c: float(np.mean(np.isfinite(per_comp[:, j]))) for j, c in enumerate(comps)}
+    out["ramps_converged_fraction"] = float(np.mean(np.isfinite(per_ramp)))
+    out["ramps_within_paper_fraction"] = float(np.mean(per_ramp < C2_PAPER_T_C_S))
+    ramp_stats = column_stats(per_ramp, [str(j) for j in range(per_ramp.shape[1])], seed)
+    out["ramps"] = [{"component": r["component"], "t_end": r["t_end"], "window_end_s": r.get("window_end_s"),
+                     "converged_fraction": float(np.mean(np.isfinite(per_ramp[:, j]))),
+                     "t_c": ramp_stats[str(j)]} for j, r in enumerate(ramps0)]
+    return out
+
+
+def rmse_matrix(records: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
+    """(runs, 16) RMSE of estimator ``name``, columns in the order of ``metrics.RMSE_UNITS``."""
+    return np.array([[_value(r["metrics"]["filters"][name]["rmse"][c]) for c in mx.RMSE_UNITS] for r in records])
+
+
+def estimator_stats(records: Sequence[Mapping[str, Any]], name: str, seed: int) -> dict[str, Any]:
+    """The ``estimators.NAME`` entry of ``campaign.json``."""
+    update = np.array([_value(r["metrics"]["filters"][name]["update_us_median"]) for r in records])
+    return {"rmse": column_stats(rmse_matrix(records, name), list(mx.RMSE_UNITS), seed),
+            "t_c": convergence_stats(records, name, "t_c", seed),
+            "t_c_raw": convergence_stats(records, name, "t_c_raw", seed),
+            "update_us": column_stats(update[:, None], ["median_per_run"], seed)["median_per_run"]}
+
+
+def improvements(records: Sequence[Mapping[str, Any]], names: Sequence[str], seed: int) -> dict[str, Any]:
+    """Per mode with both filters: the paired improvement of the QUKF over the EKF of that mode
+    per RMSE entry (seeds where both RMSEs are finite and the EKF's is positive)."""
+    out: dict[str, Any] = {}
+    for mode in ("coupled", "paper"):
+        q_name, e_name = f"qukf-{mode}", f"ekf-{mode}"
+        if q_name not in names or e_name not in names:
+            continue
+        q, e = rmse_matrix(records, q_name), rmse_matrix(records, e_name)
+        ok = np.isfinite(q) & np.isfinite(e) & (e > 0.0)
+        if ok.all():
+            cols = st.improvement_columns(e, q, st.bootstrap_rng(seed))
+            out[mode] = dict(zip(mx.RMSE_UNITS, cols, strict=True))
+            continue
+        out[mode] = {c: (st.improvement_summary(e[ok[:, j], j], q[ok[:, j], j], st.bootstrap_rng(seed))
+                         if ok[:, j].any() else None) for j, c in enumerate(mx.RMSE_UNITS)}
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Claims: the paper's numbers, ours, and the rules that decide each verdict.
+#
+# A 95 % CI is compared with the claim's threshold: the claim is "confirmed" when the whole
+# interval lies on the claim's side, "contradicted" when the whole interval lies on the other
+# side, and "not reproduced" when it straddles the threshold (or the evidence is mixed). A claim
+# over several components holds in a mode when it holds for every component (contradicted when
+# contradicted for every one). It is judged in each QUKF mode the campaign ran, giving the paper
+# the benefit of the doubt: confirmed if confirmed in some mode, contradicted only if
+# contradicted in all. "not tested" when the campaign has nothing to judge it by.
+# --------------------------------------------------------------------------------------------
+
+CONFIRMED, NOT_REPRODUCED, CONTRADICTED, NOT_TESTED = "confirmed", "not reproduced", "contradicted", "not tested"
+# C1: the paper's abstract claims RMSE reductions of 18-80 %; Table III gives >= 18 % on the
+# components below (from PAPER_TABLE_III) and 4.8 % (Fx) and -48 % (Fy) on the other two.
+C1_MIN_IMPROVEMENT_PCT = 18.0
+C1_PAPER_TORQUE_PCT = 79.41
+# C2: "the average convergence time t_c < 0.45 s". A run's t_c is the mean over the components
+# of the mean over their ramps (inf when a ramp never settles). Confirmed needs this fraction of
+# runs with every ramp settled and the CI of their mean t_c below 0.45 s; fewer than
+# C2_MIN_RUNS_CONVERGED of the runs settling every ramp contradicts the claim.
+C2_PAPER_T_C_S = 0.45
+C2_CONFIRM_RUNS_CONVERGED = 0.95
+C2_MIN_RUNS_CONVERGED = 0.50
+# C3: 0.7656 ms per update (MATLAB, i7-1355U): our median per run against it.
+C3_PAPER_UPDATE_US = PAPER_UPDATE_MS * 1000.0
+# C4: all-attitude estimation without Euler angles' singularity (qukf study attitude): the QUKF
+# must diverge in at most this fraction of the runs, and the Euler-angle UKF fail in at least
+# C4_EULER_FAIL_FRACTION of them or have C4_RMSE_RATIO times the QUKF's attitude RMSE (CIs
+# apart); the QUKF diverging in C4_EULER_FAIL_FRACTION of the runs contradicts it.
+C4_MAX_QUKF_DIVERGED_FRACTION = 0.0
+C4_EULER_FAIL_FRACTION = 0.5
+C4_RMSE_RATIO = 2.0
+# C5: "a force RMSE of about 0.01 N": "about" read as within a factor C5_FACTOR.
+C5_PAPER_FORCE_RMSE_N = 0.01
+C5_FACTOR = 2.0
+FORCE_NAMES = ("Fx", "Fy", "Fz")
+QUKF_MODES = ("paper", "coupled")
+
+C1_COMPONENTS = tuple(c for c, (e, q) in PAPER_TABLE_III.items()
+                      if mx.improvement_percent(e, q) >= C1_MIN_IMPROVEMENT_PCT)
+
+
+def interval_verdict(ci: Sequence[float] | None, threshold: float, claim_below: bool) -> str:
+    """The verdict on "the value is below (``claim_below``) or above ``threshold``" from a 95 %
+    CI ``(low, high)``: entirely on the claim's side, entirely on the other, or straddling."""
+    if ci is None or ci[0] is None or ci[1] is None:
+        return NOT_TESTED
+    low, high = float(ci[0]), float(ci[1])
+    holds, fails = (high < threshold, low > threshold) if claim_below else (low > threshold, high < threshold)
+    return CONFIRMED if holds else CONTRADICTED if fails else NOT_REPRODUCED
+
+
+def all_of(verdicts: Iterable[str]) -> str:
+    """A claim over several components: confirmed (or contradicted) only if every one is."""
+    vs = [v for v in verdicts if v != NOT_TESTED]
+    if not vs:
+        return NOT_TESTED
+    if all(v == CONFIRMED for v in vs):
+        return CONFIRMED
+    if all(v == CONTRADICTED for v in vs):
+        return CONTRADICTED
+    return NOT_REPRODUCED
+
+
+def best_of(verdicts: Iterable[str]) -> str:
+    """A claim judged in several modes: confirmed if in one, contradicted only if in all."""
+    vs = [v for v in verdicts if v != NOT_TESTED]
+    if not vs:
+        return NOT_TESTED
+    if CONFIRMED in vs:
+        return CONFIRMED
+    if all(v == CONTRADICTED for v in vs):
+        return CONTRADICTED
+    return NOT_REPRODUCED
+
+
+def _ci(ci: Sequence[float | None], fmt: str = "{:.4g}") -> str:
+    return "[" + ", ".join("—" if c is None else fmt.format(c) for c in ci) + "]"
+
+
+def _modes(estimators: Mapping[str, Any]) -> list[str]:
+    return [m for m in QUKF_MODES if f"qukf-{m}" in estimators]
+
+
+def claim_c1(improvement: Mapping[str, Any]) -> dict[str, Any]:
+    paper = f"{C1_MIN_IMPROVEMENT_PCT:g}-80 % lower RMSE than an EKF ({C1_PAPER_TORQUE_PCT} % on M_hz)"
+    base = {"id": "C1", "claim": "the QUKF lowers the RMSE against an EKF by 18-80 %", "paper": paper}
+    if not improvement:
+        return {**base, "ours": "—", "verdict": NOT_TESTED,
+                "reason": "the campaign ran no QUKF with the EKF of the same mode"}
+    parts, reasons, verdicts = [], [], []
+    for mode, imp in improvement.items():
+        per = {c: interval_verdict(imp[c]["ci95_pct"] if imp.get(c) else None, C1_MIN_IMPROVEMENT_PCT, False)
+               for c in C1_COMPONENTS}
+        verdicts.append(all_of(per.values()))
+        means = [imp[c]["mean_pct"] for c in C1_COMPONENTS if imp.get(c)]
+        mz = imp.get("Mz")
+        mz_text = f"M_hz {mz['mean_pct']:+.2f} % {_ci(mz['ci95_pct'], '{:+.2f}')}" if mz else "M_hz —"
+        spread = f"{min(means):+.2f} to {max(means):+.2f} %" if means else "—"
+        parts.append(f"{mode}: {mz_text}; the {len(means)} components' means {spread}")
+        n_above = sum(v == CONFIRMED for v in per.values())
+        n_below = sum(v == CONTRADICTED for v in per.values())
+        reasons.append(f"{mode}: CI above {C1_MIN_IMPROVEMENT_PCT:g} % on {n_above}, below on {n_below} "
+                       f"of {len(per)} components")
+    return {**base, "ours": "; ".join(parts), "verdict": best_of(verdicts),
+            "reason": "; ".join(reasons) + " (paired per seed, same measurement stream)"}
+
+
+def claim_c2(estimators: Mapping[str, Any]) -> dict[str, Any]:
+    base = {"id": "C2", "claim": "the wrench converges within t_c < 0.45 s", "paper": f"t_c < {C2_PAPER_T_C_S:g} s"}
+    modes = _modes(estimators)
+    if not modes:
+        return {**base, "ours": "—", "verdict": NOT_TESTED, "reason": "the campaign ran no QUKF"}
+    parts, reasons, verdicts = [], [], []
+    for mode in modes:
+        tc = estimators[f"qukf-{mode}"]["t_c"]
+        raw = estimators[f"qukf-{mode}"]["t_c_raw"]
+        if not tc["ramps"]:
+            verdicts.append(NOT_TESTED)
+            reasons.append(f"{mode}: the runs hold no ramp of the true wrench (too short for the scenario?)")
+            continue
+        frac = tc["runs_converged_fraction"]["mean"]
+        mean = tc.get("mean")
+        if frac < C2_MIN_RUNS_CONVERGED:
+            v = CONTRADICTED
+            why = f"every ramp settled in only {100 * frac:.0f} % of the runs"
+        elif mean is None:
+            v = NOT_REPRODUCED
+            why = "no run settled every ramp"
+        else:
+            v = interval_verdict(mean["ci95"], C2_PAPER_T_C_S, True)
+            if v == CONFIRMED and frac < C2_CONFIRM_RUNS_CONVERGED:
+                v = NOT_REPRODUCED
+            why = f"every ramp settled in {100 * frac:.0f} % of the runs, mean t_c {_ci(mean['ci95'])} s among them"
+        verdicts.append(v)
+        mean_text = f"mean t_c {mean['mean']:.3g} s {_ci(mean['ci95'])}" if mean else "mean t_c: not converged"
+        parts.append(f"{mode}: {mean_text} in the {100 * frac:.0f} % of runs that settled every ramp; "
+                     f"{100 * tc['ramps_within_paper_fraction']:.0f} % of ramps within {C2_PAPER_T_C_S:g} s "
+                     f"({100 * raw['ramps_within_paper_fraction']:.0f} % on the raw error), "
+                     f"{100 * tc['ramps_converged_fraction']:.0f} % settled at all")
+        reasons.append(f"{mode}: {why}")
+    return {**base, "ours": "; ".join(parts) or "—", "verdict": best_of(verdicts),
+            "reason": "; ".join(reasons) + f" ({100 * mx.CONVERGENCE_FRACTION:g} % band, "
+            f"{mx.CONVERGENCE_SMOOTHING_S:g} s trailing mean, {mx.CONVERGENCE_DWELL_S:g} s dwell)"}
+
+
+def claim_c3(estimators: Mapping[str, Any]) -> dict[str, Any]:
+    base = {"id": "C3", "claim": "0.7656 ms per update", "paper": f"{PAPER_UPDATE_MS} ms (MATLAB, i7-1355U)"}
+    modes = _modes(estimators)
+    if not modes:
+        return {**base, "ours": "—", "verdict": NOT_TESTED, "reason": "the campaign ran no QUKF"}
+    verdicts, parts = [], []
+    for mode in modes:
+        u = estimators[f"qukf-{mode}"]["update_us"]
+        verdicts.append(interval_verdict(u["ci95"], C3_PAPER_UPDATE_US, True))
+        parts.append(f"{mode}: {u['mean'] / 1000:.4f} ms {_ci([c / 1000 for c in u['ci95']])}")
+    return {**base, "ours": "; ".join(parts) + " (median per run, in the closed loop)", "verdict": best_of(verdicts),
+            "reason": "our compiled QUKF on this machine against the paper's MATLAB on its laptop: "
+                      "at least as fast, not a like-for-like comparison"}
+
+
+def claim_c4(attitude: Mapping[str, Any] | None) -> dict[str, Any]:
+    base = {"id": "C4", "claim": "singularity-free, all-attitude estimation, which Euler angles cannot give",
+            "paper": "qualitative (no number)"}
+    if attitude is None:
+        return {**base, "ours": "—", "verdict": NOT_TESTED,
+                "reason": "this campaign did not test it (run qukf study attitude and pass --attitude FILE)"}
+    runs = int(attitude["runs"])
+    est = attitude["estimators"]
+    q, eu = est["qukf"], est["euler-ukf"]
+    q_div, eu_div = q["diverged_runs"] / runs, eu["diverged_runs"] / runs
+    q_ci, eu_ci = q["att_rmse_deg"]["ci95"], eu["att_rmse_deg"]["ci95"]
+    euler_fails = eu_div >= C4_EULER_FAIL_FRACTION or (
+        None not in (eu_ci[0], q_ci[1]) and eu_ci[0] > C4_RMSE_RATIO * q_ci[1])
+    if q_div >= C4_EULER_FAIL_FRACTION:
+        v = CONTRADICTED
+    elif q_div <= C4_MAX_QUKF_DIVERGED_FRACTION and euler_fails:
+        v = CONFIRMED
+    else:
+        v = NOT_REPRODUCED
+    ours = (f"QUKF diverged in {q['diverged_runs']} of {runs} runs, attitude RMSE {_ci(q_ci)} deg; Euler-angle "
+            f"UKF diverged in {eu['diverged_runs']}, attitude RMSE {_ci(eu_ci)} deg")
+    reason = {CONFIRMED: "the QUKF tracks every run, the Euler-angle UKF fails",
+              CONTRADICTED: "the QUKF itself diverges in most runs",
+              NOT_REPRODUCED: "the QUKF diverges in some runs, or the Euler-angle UKF does not clearly fail"}[v]
+    return {**base, "ours": ours, "verdict": v, "reason": reason + " (qukf study attitude)"}
+
+
+def claim_c5(estimators: Mapping[str, Any]) -> dict[str, Any]:
+    limit = C5_FACTOR * C5_PAPER_FORCE_RMSE_N
+    base = {"id": "C5", "claim": "a force RMSE of about 0.01 N",
+            "paper": "0.0100 / 0.0135 / 0.0109 N (F_hx / F_hy / F_hz)"}
+    modes = _modes(estimators)
+    if not modes:
+        return {**base, "ours": "—", "verdict": NOT_TESTED, "reason": "the campaign ran no QUKF"}
+    verdicts, parts = [], []
+    for mode in modes:
+        r = estimators[f"qukf-{mode}"]["rmse"]
+        verdicts.append(all_of(interval_verdict(r[c]["ci95"] if r.get(c) else None, limit, True)
+                               for c in FORCE_NAMES))
+        parts.append(f"{mode}: " + " / ".join(f"{r[c]['mean']:.3g} {_ci(r[c]['ci95'], '{:.3g}')}" if r.get(c)
+                                              else "—" for c in FORCE_NAMES) + " N")
+    return {**base, "ours": "; ".join(parts), "verdict": best_of(verdicts),
+            "reason": f"'about 0.01 N' read as at most {limit:g} N ({C5_FACTOR:g}x) on each force axis"}
+
+
+def load_attitude(path: Path | None) -> dict[str, Any] | None:
+    """``attitude.json`` of ``qukf study attitude``, checked for what claim C4 reads."""
+    if path is None:
+        return None
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise CampaignError(f"--attitude: {path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise CampaignError(f"--attitude: {path}: not valid JSON ({exc})") from None
+    try:
+        runs = int(data["runs"])
+        for name in ("qukf", "euler-ukf"):
+            e = data["estimators"][name]
+            int(e["diverged_runs"])
+            if len(e["att_rmse_deg"]["ci95"]) != 2:
+                raise ValueError("att_rmse_deg.ci95")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CampaignError(f"--attitude: {path}: missing or malformed {exc} (expected the attitude.json of "
+                            "qukf study attitude)") from None
+    if runs < 1:
+        raise CampaignError(f"--attitude: {path}: runs must be >= 1, got {runs}")
+    return data
+
+
+def claims(estimators: Mapping[str, Any], improvement: Mapping[str, Any],
+           attitude: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+    """The five claims with the paper's number, ours, the verdict and its reason."""
+    return [claim_c1(improvement), claim_c2(estimators), claim_c3(estimators), claim_c4(attitude),
+            claim_c5(estimators)]
+
+
+# --------------------------------------------------------------------------------------------
+# The summary, the claims table and the figure.
+# --------------------------------------------------------------------------------------------
+
+
+def summarize_campaign(spec: CampaignSpec, records: Sequence[Mapping[str, Any]], session: Session,
+                       attitude: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``campaign.json`` from the stored records of runs ``0 .. runs-1``."""
+    if not records:
+        raise CampaignError("no run is stored: nothing to summarize")
+    names = scored_estimators(spec)
+    estimators = {n: estimator_stats(records, n, spec.seed) for n in names}
+    improvement = improvements(records, names, spec.seed)
+    sim_s = np.array([float(r["metrics"]["closed_loop"]["simulate_wall_s"]) for r in records])
+    return {
+        "runs": spec.runs, "completed": len(records), "seed": spec.seed,
+        "wall_s": session.wall_s, "runs_this_session": session.runs_done,
+        "per_run_s": session.wall_s / session.runs_done if session.runs_done else None,
+        "workers": session.workers,
+        "simulate_s_median": float(np.median(sim_s)),
+        "in_loop": spec.in_loop, "estimators_run": names, "sensors": spec.sensors, "vehicle": spec.vehicle,
+        "duration_s": spec.config.duration_s, "version": qukf.__version__,
+        "bootstrap": {"resamples": st.N_RESAMPLES, "level": st.CI_LEVEL, "generator": f"default_rng([{spec.seed}, "
+                      f"{st.BOOTSTRAP_STREAM}])", "interval": "percentile, of the mean over runs"},
+        "estimators": estimators,
+        "improvement_qukf_over_ekf": improvement,
+        "claims": claims(estimators, improvement, attitude),
+        "units": {"rmse": mx.RMSE_UNITS, "t_c": "s", "update_us": "µs", "wall_s": "s", "improvement": "%"},
+    }
+
+
+def claims_markdown(summary: Mapping[str, Any]) -> str:
+    """``claims.md``: one row per claim, then the rules the verdicts follow."""
+    head = (f"The paper's claims, tested: {summary['completed']} runs of {summary['duration_s']:g} s, seed "
+            f"{summary['seed']} (run i: default_rng([{summary['seed']}, i])), {summary['in_loop']} in the loop, "
+            f"{', '.join(summary['estimators_run'])} scored; 95 % percentile-bootstrap CIs of the mean over the runs "
+            f"({summary['bootstrap']['resamples']} resamples).\n\n")
+    lines = ["| claim | the paper | ours (mean, 95 % CI) | verdict | reason |", "|---|---|---|---|---|"]
+    for c in summary["claims"]:
+        lines.append(f"| {c['id']}: {c['claim']} | {c['paper']} | {c['ours']} | **{c['verdict']}** | {c['reason']} |")
+    rules = (
+        "\nVerdicts: a claim is *confirmed* when the whole 95 % CI lies on its side of the threshold, "
+        "*contradicted* when the whole CI lies on the other side, *not reproduced* when it straddles the threshold "
+        "or the components disagree; judged in each QUKF mode run, confirmed if confirmed in one mode, contradicted "
+        f"only if contradicted in all. C1: improvement CI above {C1_MIN_IMPROVEMENT_PCT:g} % on each of "
+        f"{', '.join(C1_COMPONENTS)} (the components where the paper's Table III reports at least that). "
+        f"C2: mean t_c CI below {C2_PAPER_T_C_S:g} s with every ramp settled in at least "
+        f"{100 * C2_CONFIRM_RUNS_CONVERGED:g} % of the runs; contradicted if fewer than "
+        f"{100 * C2_MIN_RUNS_CONVERGED:g} % of the runs settle every ramp. C3: median update CI below "
+        f"{C3_PAPER_UPDATE_US:g} µs. C4: from attitude.json: the QUKF diverges in at most "
+        f"{100 * C4_MAX_QUKF_DIVERGED_FRACTION:g} % of the runs and the Euler-angle UKF diverges in at least "
+        f"{100 * C4_EULER_FAIL_FRACTION:g} % (or its attitude RMSE CI lies above {C4_RMSE_RATIO:g}x the QUKF's); "
+        f"contradicted if the QUKF diverges in {100 * C4_EULER_FAIL_FRACTION:g} %. C5: each force axis's RMSE CI "
+        f"below {C5_FACTOR * C5_PAPER_FORCE_RMSE_N:g} N.\n")
+    return head + "\n".join(lines) + "\n" + rules
+
+
+def plot_campaign(records: Sequence[Mapping[str, Any]], summary: Mapping[str, Any], path: Path) -> Path:
+    """The wrench RMSE over the runs per estimator (box plots), and the paired improvement of
+    each QUKF over its EKF per RMSE entry (mean and 95 % CI)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = summary["estimators_run"]
+    fig = plt.figure(figsize=(15, 8.5), layout="constrained")
+    grid = fig.add_gridspec(2, len(mx.WRENCH_NAMES))
+    for j, comp in enumerate(mx.WRENCH_NAMES):
+        ax = fig.add_subplot(grid[0, j])
+        data = [rmse_matrix(records, n)[:, list(mx.RMSE_UNITS).index(comp)] for n in names]
+        ax.boxplot([d[np.isfinite(d)] for d in data], showfliers=True, flierprops={"markersize": 2})
+        ax.set_xticks(np.arange(1, len(names) + 1), names)
+        ax.set_title(f"{comp} RMSE ({mx.RMSE_UNITS[comp]})")
+        ax.tick_params(axis="x", labelrotation=60, labelsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+    ax = fig.add_subplot(grid[1, :])
+    comps = list(mx.RMSE_UNITS)
+    x = np.arange(len(comps))
+    improvement = summary["improvement_qukf_over_ekf"]
+    for k, (mode, imp) in enumerate(improvement.items()):
+        mean = np.array([imp[c]["mean_pct"] if imp.get(c) else np.nan for c in comps])
+        lo = np.array([imp[c]["ci95_pct"][0] if imp.get(c) else np.nan for c in comps])
+        hi = np.array([imp[c]["ci95_pct"][1] if imp.get(c) else np.nan for c in comps])
+        off = (k - (len(improvement) - 1) / 2) * 0.25
+        ax.errorbar(x + off, mean, yerr=[mean - lo, hi - mean], fmt="o", capsize=3,
+                    label=f"qukf-{mode} over ekf-{mode}")
+    paper = [mx.improvement_percent(*PAPER_TABLE_III[c]) if c in PAPER_TABLE_III else np.nan for c in comps]
+    ax.plot(x, paper, "k_", markersize=14, mew=2, label="the paper's Table III")
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax.set_xticks(x, [f"{c} ({mx.RMSE_UNITS[c]})" for c in comps], rotation=30, fontsize=8)
+    ax.set_ylabel("improvement 100 (EKF - QUKF) / EKF (%)")
+    ax.set_title(f"paired improvement per seed, mean and 95 % bootstrap CI over {summary['completed']} runs")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle(f"qukf campaign: {summary['completed']} runs, seed {summary['seed']}, {summary['in_loop']} "
+                 "in the loop")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def write_summary(spec: CampaignSpec, out_dir: Path, session: Session,
+                  attitude: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], list[Path]]:
+    """Summarize the stored runs into ``campaign.json``, ``claims.md`` and ``campaign.png``."""
+    records = load_records(out_dir, spec.runs)
+    summary = summarize_campaign(spec, records, session, attitude)
+    paths = [write_json_atomic(out_dir / "campaign.json", summary),
+             write_text_atomic(out_dir / "claims.md", claims_markdown(summary)),
+             plot_campaign(records, summary, out_dir / "campaign.png")]
+    return summary, paths
+
+
+def run_campaign(spec: CampaignSpec, out_dir: Path, scheduler: str | None = None, resume: bool = False,
+                 attitude: Path | None = None, progress: bool = True) -> tuple[dict[str, Any], list[Path]]:
+    """The whole campaign: check the inputs, run what is missing, summarize."""
+    _distributed()  # before anything is written
+    att = load_attitude(attitude)
+    todo = prepare_directory(spec, out_dir, resume)
+    session = run_on_cluster(spec, todo, out_dir, scheduler, progress)
+    return write_summary(spec, out_dir, session, att)
+
+
+# --------------------------------------------------------------------------------------------
+# The command line.
+# --------------------------------------------------------------------------------------------
+
+
+def add_parser(sub: Any) -> None:
+    """Add the ``campaign`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
+    p = sub.add_parser("campaign", help="many seeded runs on Dask: statistics and the paper's claims tested")
+    p.add_argument("--runs", type=int, default=DEFAULT_RUNS, help=f"number of runs (default {DEFAULT_RUNS})")
+    p.add_argument("--estimators", default=",".join(ESTIMATORS),
+                   help=f"comma-separated estimators beside the one in the loop (default: {','.join(ESTIMATORS)})")
+    p.add_argument("--in-loop", default=DEFAULT_IN_LOOP,
+                   help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), one of: "
+                   f"{', '.join(IN_LOOP_CHOICES)}")
+    p.add_argument("--sensors", default=DEFAULT_SENSORS, help=f"sensor set (default {DEFAULT_SENSORS})")
+    p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"vehicle name or file (default {DEFAULT_VEHICLE})")
+    p.add_argument("--config", type=Path, help="run configuration (TOML), as for qukf simulate; default: built-in")
+    p.add_argument("--duration", type=float, help="seconds of the scenario per run (default: the configuration's)")
+    p.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster of this "
+                   "machine's cores)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                   help=f"run i draws from default_rng([seed, i]) (default {DEFAULT_SEED})")
+    p.add_argument("--attitude", type=Path, help="attitude.json of qukf study attitude, for claim C4")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
+    p.add_argument("--resume", action="store_true", help="complete the campaign in --out: run only the missing runs")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
+    """The :class:`CampaignSpec` of the command line's options."""
+    config = load_run_config(args.config) if args.config is not None else RunConfig()
+    if args.duration is not None:
+        import dataclasses
+
+        if not (math.isfinite(args.duration) and args.duration > 0.0):
+            raise CampaignError(f"--duration: must be a positive number of seconds, got {args.duration}")
+        config = dataclasses.replace(config, duration_s=args.duration)
+    estimators = tuple(n.strip() for n in args.estimators.split(",") if n.strip())
+    return CampaignSpec(runs=args.runs, seed=args.seed, estimators=estimators, in_loop=args.in_loop,
+                        sensors=args.sensors, vehicle=args.vehicle, config=config,
+                        scenario=scenario_or_default(args.scenario))
+
+
+def command(args: argparse.Namespace) -> int:
+    """``qukf campaign``: run, summarize, print the claims and the files written."""
+    import sys
+
+    spec = spec_from_args(args)
+    try:
+        summary, paths = run_campaign(spec, args.out, args.scheduler, args.resume, args.attitude,
+                                      progress=not args.no_progress)
+    except KeyboardInterrupt:
+        n = len(stored_runs(args.out, spec.runs))
+        print(f"qukf: interrupted: {n} of {spec.runs} runs stored in {args.out}; the same command with --resume "
+              "completes the campaign", file=sys.stderr)
+        return 130
+    print(claims_markdown(summary))
+    per_run = summary["per_run_s"]
+    print(f"{summary['runs_this_session']} runs this time in {summary['wall_s']:.1f} s on {summary['workers']} "
+          f"workers" + (f" ({per_run:.3f} s per run)" if per_run is not None else ""))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
