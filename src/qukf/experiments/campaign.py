@@ -770,7 +770,7 @@ def plot_campaign(records: Sequence[Mapping[str, Any]], summary: Mapping[str, An
     ax.set_ylabel("improvement 100 (EKF - QUKF) / EKF (%)")
     ax.set_title(f"paired improvement per seed, mean and 95 % bootstrap CI over {summary['completed']} runs")
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="lower left", fontsize=8)
     fig.suptitle(f"qukf campaign: {summary['completed']} runs, seed {summary['seed']}, {summary['in_loop']} "
                  "in the loop")
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
