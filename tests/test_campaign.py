@@ -32,7 +32,7 @@ DURATION_S = 2.0
 SCENARIO_TOML = "ramp_s = 0.3\n[[segment]]\nname = 'push'\nstart_s = 0.2\nend_s = 1.4\nFx = 1.0\n"
 SCENARIO = Scenario(ramp_s=0.3, segment=(Segment(name="push", start_s=0.2, end_s=1.4, Fx=1.0),))
 # Fields of a record that are wall times, which differ from one execution to the next.
-TIMING_KEYS = {"update_us_median", "simulate_wall_s"}
+TIMING_KEYS = {"update_us_median", "simulate_wall_s", "task_wall_s", "task_cpu_s"}
 # Seconds to wait for a campaign subprocess to store its first runs.
 STARTUP_TIMEOUT_S = 180.0
 # A figure is "not blank" if its pixels vary by at least this much (RGB in [0, 1]).
@@ -154,6 +154,10 @@ def test_a_subset_then_resume_equals_the_whole(cluster: Any, four_runs: tuple[Pa
     # Resuming a complete campaign runs nothing.
     again, _ = cp.run_campaign(spec(4), out, scheduler=cluster.scheduler_address, resume=True, progress=False)
     assert again["runs_this_session"] == 0 and again["completed"] == 4
+    # The campaign's wall time adds up its two sessions that computed runs.
+    assert [x["runs_done"] for x in again["sessions"]] == [2, 2]
+    assert again["wall_s"] == pytest.approx(sum(x["wall_s"] for x in again["sessions"]))
+    assert again["per_run_s"] == pytest.approx(again["wall_s"] / 4)
 
 
 def test_a_killed_campaign_resumes_without_losing_a_run(cluster: Any, tmp_path: Path) -> None:

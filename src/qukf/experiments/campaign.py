@@ -15,8 +15,11 @@ Output directory ``DIR``:
 
 * ``settings.json``: everything a run depends on (seed, estimators, the estimator in the loop,
   sensors, vehicle, the full run configuration, the scenario, qukf's version);
+* ``sessions.json``: each invocation that computed runs: how many, its wall time (s, a local
+  cluster's start and stop included), the workers;
 * ``runs/run-000012.json``: run 12's metrics (the ``metrics.json`` layout of ``qukf
-  simulate`` without the configuration, which ``settings.json`` holds once), written to a
+  simulate`` without the configuration, which ``settings.json`` holds once) and the wall and
+  CPU time (s) of its task in the worker (simulation and scoring), written to a
   temporary name and moved into place as the run finishes, so an interrupted campaign loses no
   finished run and never leaves half a file;
 * ``campaign.json``: mean, median and 95 % bootstrap CI (:mod:`qukf.experiments.stats`) of
@@ -36,6 +39,7 @@ threshold is a named constant.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -77,6 +81,7 @@ DEFAULT_OUT = Path("results") / "campaign"
 MAX_RUNS = 10**9
 RUN_DIGITS = 6
 SETTINGS_FILE = "settings.json"
+SESSIONS_FILE = "sessions.json"
 RUNS_DIR = "runs"
 
 
@@ -114,12 +119,14 @@ def run_rng(seed: int, run: int) -> np.random.Generator:
 def run_one(spec: CampaignSpec, run: int) -> dict[str, Any]:
     """Run ``run`` of ``spec`` and score it (in a worker): the record stored as its file."""
     check_supported(spec.sensors, spec.vehicle)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     health: dict[str, dict[str, Any]] = {}
     result, wall_s = run_scenario(spec.config, spec.scenario, spec.in_loop, progress=False, health_out=health,
                                   estimators=list(spec.estimators), rng=run_rng(spec.seed, run))
     metrics = build_metrics(result, spec.config, wall_s, health)
     metrics.pop("config", None)  # settings.json holds it once
-    return {"run": run, "rng": [spec.seed, run], "metrics": _jsonable(metrics)}
+    return {"run": run, "rng": [spec.seed, run], "task_wall_s": time.perf_counter() - wall0,
+            "task_cpu_s": time.process_time() - cpu0, "metrics": _jsonable(metrics)}
 
 
 def scored_estimators(spec: CampaignSpec) -> list[str]:
@@ -266,11 +273,14 @@ def local_cores() -> int:
 
 @dataclass(frozen=True)
 class Session:
-    """What one invocation did: runs computed, their wall time (s), the workers used."""
+    """What one invocation did: runs computed, the wall time (s) of the whole session (a local
+    cluster's start and stop included), the workers used, and the wall time (s) from the first
+    run submitted to the last stored."""
 
     runs_done: int
     wall_s: float
     workers: int
+    runs_wall_s: float = 0.0
 
 
 def execute(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, address: str,
@@ -283,12 +293,13 @@ def execute(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, address: str
     distributed = _distributed()
     from tqdm import tqdm
 
-    t0 = time.perf_counter()
+    t_session = time.perf_counter()
     done = 0
     failure: str | None = None
     with distributed.Client(address) as client:
         workers = max(1, len(client.scheduler_info().get("workers", {})))
         [spec_f] = client.scatter([spec], broadcast=True)
+        t_runs = time.perf_counter()
         pending = list(todo)[::-1]  # pop() from the end: lowest run first
         window = IN_FLIGHT_PER_WORKER * workers
 
@@ -315,10 +326,11 @@ def execute(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, address: str
                     queue.add(submit())
         finally:
             bar.close()
+        runs_wall_s = time.perf_counter() - t_runs
     if failure is not None:
         raise CampaignError(f"a run failed ({failure}); {done} runs stored this time, "
                             "fix the cause and pass --resume to complete the campaign")
-    return Session(done, time.perf_counter() - t0, workers)
+    return Session(done, time.perf_counter() - t_session, workers, runs_wall_s)
 
 
 def run_on_cluster(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, scheduler: str | None,
@@ -332,10 +344,12 @@ def run_on_cluster(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, sched
         return execute(spec, todo, out_dir, scheduler, progress)
     import logging
 
+    t0 = time.perf_counter()
     workers = min(local_cores(), len(todo))
     with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                                   silence_logs=logging.ERROR) as cluster:
-        return execute(spec, todo, out_dir, cluster.scheduler_address, progress)
+        session = execute(spec, todo, out_dir, cluster.scheduler_address, progress)
+    return dataclasses.replace(session, wall_s=time.perf_counter() - t0)
 
 
 def load_records(out_dir: Path, runs: int) -> list[dict[str, Any]]:
@@ -535,9 +549,9 @@ def claim_c1(improvement: Mapping[str, Any]) -> dict[str, Any]:
         verdicts.append(all_of(per.values()))
         means = [imp[c]["mean_pct"] for c in C1_COMPONENTS if imp.get(c)]
         mz = imp.get("Mz")
-        mz_text = f"M_hz {mz['mean_pct']:+.2f} % {_ci(mz['ci95_pct'], '{:+.2f}')}" if mz else "M_hz —"
-        spread = f"{min(means):+.2f} to {max(means):+.2f} %" if means else "—"
-        parts.append(f"{mode}: {mz_text}; the {len(means)} components' means {spread}")
+        mz_text = f"M_hz {mz['mean_pct']:+.3g} % {_ci(mz['ci95_pct'], '{:+.3g}')}" if mz else "M_hz —"
+        spread = f"{min(means):+.3g} to {max(means):+.3g} %" if means else "—"
+        parts.append(f"{mode}: {mz_text}; mean improvement on the {len(means)} components {spread}")
         n_above = sum(v == CONFIRMED for v in per.values())
         n_below = sum(v == CONTRADICTED for v in per.values())
         reasons.append(f"{mode}: CI above {C1_MIN_IMPROVEMENT_PCT:g} % on {n_above}, below on {n_below} "
@@ -573,11 +587,12 @@ def claim_c2(estimators: Mapping[str, Any]) -> dict[str, Any]:
                 v = NOT_REPRODUCED
             why = f"every ramp settled in {100 * frac:.0f} % of the runs, mean t_c {_ci(mean['ci95'])} s among them"
         verdicts.append(v)
-        mean_text = f"mean t_c {mean['mean']:.3g} s {_ci(mean['ci95'])}" if mean else "mean t_c: not converged"
-        parts.append(f"{mode}: {mean_text} in the {100 * frac:.0f} % of runs that settled every ramp; "
-                     f"{100 * tc['ramps_within_paper_fraction']:.0f} % of ramps within {C2_PAPER_T_C_S:g} s "
-                     f"({100 * raw['ramps_within_paper_fraction']:.0f} % on the raw error), "
-                     f"{100 * tc['ramps_converged_fraction']:.0f} % settled at all")
+        mean_text = (f"mean t_c {mean['mean']:.3g} s {_ci(mean['ci95'], '{:.3g}')} over the {mean['n']} runs "
+                     f"({100 * frac:.0f} %) that settled every ramp" if mean else "no run settled every ramp")
+        parts.append(f"{mode}: {mean_text}; of all ramps, {100 * tc['ramps_converged_fraction']:.0f} % settled, "
+                     f"{100 * tc['ramps_within_paper_fraction']:.0f} % within {C2_PAPER_T_C_S:g} s "
+                     f"(raw error: {100 * raw['ramps_converged_fraction']:.0f} %, "
+                     f"{100 * raw['ramps_within_paper_fraction']:.0f} %)")
         reasons.append(f"{mode}: {why}")
     return {**base, "ours": "; ".join(parts) or "—", "verdict": best_of(verdicts),
             "reason": "; ".join(reasons) + f" ({100 * mx.CONVERGENCE_FRACTION:g} % band, "
@@ -682,20 +697,27 @@ def claims(estimators: Mapping[str, Any], improvement: Mapping[str, Any],
 
 
 def summarize_campaign(spec: CampaignSpec, records: Sequence[Mapping[str, Any]], session: Session,
-                       attitude: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """``campaign.json`` from the stored records of runs ``0 .. runs-1``."""
+                       attitude: Mapping[str, Any] | None = None,
+                       sessions: Sequence[Mapping[str, Any]] = ()) -> dict[str, Any]:
+    """``campaign.json`` from the stored records of runs ``0 .. runs-1``; ``session`` is this
+    invocation, ``sessions`` every one that computed runs (``sessions.json``), whose wall times
+    add up to the campaign's."""
     if not records:
         raise CampaignError("no run is stored: nothing to summarize")
     names = scored_estimators(spec)
     estimators = {n: estimator_stats(records, n, spec.seed) for n in names}
     improvement = improvements(records, names, spec.seed)
+    wall_s = float(sum(x["wall_s"] for x in sessions))
+    computed = int(sum(x["runs_done"] for x in sessions))
     sim_s = np.array([float(r["metrics"]["closed_loop"]["simulate_wall_s"]) for r in records])
+    task_s = np.array([float(r.get("task_wall_s", np.nan)) for r in records])
+    cpu_s = np.array([float(r.get("task_cpu_s", np.nan)) for r in records])
     return {
         "runs": spec.runs, "completed": len(records), "seed": spec.seed,
-        "wall_s": session.wall_s, "runs_this_session": session.runs_done,
-        "per_run_s": session.wall_s / session.runs_done if session.runs_done else None,
-        "workers": session.workers,
+        "wall_s": wall_s, "per_run_s": wall_s / computed if computed else None,
+        "runs_this_session": session.runs_done, "workers": session.workers, "sessions": list(sessions),
         "simulate_s_median": float(np.median(sim_s)),
+        "task_s_median": float(np.median(task_s)), "task_cpu_s_median": float(np.median(cpu_s)),
         "in_loop": spec.in_loop, "estimators_run": names, "sensors": spec.sensors, "vehicle": spec.vehicle,
         "duration_s": spec.config.duration_s, "version": qukf.__version__,
         "bootstrap": {"resamples": st.N_RESAMPLES, "level": st.CI_LEVEL, "generator": f"default_rng([{spec.seed}, "
@@ -783,8 +805,14 @@ def plot_campaign(records: Sequence[Mapping[str, Any]], summary: Mapping[str, An
 def write_summary(spec: CampaignSpec, out_dir: Path, session: Session,
                   attitude: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], list[Path]]:
     """Summarize the stored runs into ``campaign.json``, ``claims.md`` and ``campaign.png``."""
+    sessions_path = out_dir / SESSIONS_FILE
+    sessions = json.loads(sessions_path.read_text()) if sessions_path.is_file() else []
+    if session.runs_done:
+        sessions.append({"runs_done": session.runs_done, "wall_s": session.wall_s, "runs_wall_s": session.runs_wall_s,
+                         "workers": session.workers, "runs_total": spec.runs})
+        write_json_atomic(sessions_path, sessions)
     records = load_records(out_dir, spec.runs)
-    summary = summarize_campaign(spec, records, session, attitude)
+    summary = summarize_campaign(spec, records, session, attitude, sessions)
     paths = [write_json_atomic(out_dir / "campaign.json", summary),
              write_text_atomic(out_dir / "claims.md", claims_markdown(summary)),
              plot_campaign(records, summary, out_dir / "campaign.png")]
@@ -834,8 +862,6 @@ def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
     """The :class:`CampaignSpec` of the command line's options."""
     config = load_run_config(args.config) if args.config is not None else RunConfig()
     if args.duration is not None:
-        import dataclasses
-
         if not (math.isfinite(args.duration) and args.duration > 0.0):
             raise CampaignError(f"--duration: must be a positive number of seconds, got {args.duration}")
         config = dataclasses.replace(config, duration_s=args.duration)
@@ -860,7 +886,10 @@ def command(args: argparse.Namespace) -> int:
         return 130
     print(claims_markdown(summary))
     per_run = summary["per_run_s"]
-    print(f"{summary['runs_this_session']} runs this time in {summary['wall_s']:.1f} s on {summary['workers']} "
-          f"workers" + (f" ({per_run:.3f} s per run)" if per_run is not None else ""))
+    last = summary["sessions"][-1] if summary["runs_this_session"] else None
+    print(f"{summary['runs_this_session']} runs this time" + (
+        f" in {last['wall_s']:.1f} s on {last['workers']} workers" if last else "") + f"; the campaign's "
+        f"{summary['completed']} runs took {summary['wall_s']:.1f} s" +
+        (f" ({per_run:.3f} s per run)" if per_run is not None else ""))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
