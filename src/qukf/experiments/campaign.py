@@ -74,6 +74,18 @@ DASK_MISSING = "qukf campaign needs dask: pip install qukf[campaign]"
 # Runs per worker queued on the cluster at a time: enough that a worker never waits for the
 # next task while the client stores a result, few enough that the scheduler holds little.
 IN_FLIGHT_PER_WORKER = 2
+# Dask settings of a local cluster (its workers inherit them), to keep Dask's own periodic work
+# off the two cores the runs need: no statistical profiler sampling the running task's stack
+# every 10 ms, event-loop ticks, system and memory monitors at 1-5 s instead of 20-500 ms, and no
+# work stealing (the tasks are alike and few are queued). Idle, a 2-worker cluster then takes
+# ~0.7 % of a core instead of ~3 % in the client process and ~2 % in each worker.
+LOCAL_DASK_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+}
 DEFAULT_RUNS = 200
 DEFAULT_SEED = 0
 DEFAULT_OUT = Path("results") / "campaign"
@@ -344,10 +356,13 @@ def run_on_cluster(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, sched
         return execute(spec, todo, out_dir, scheduler, progress)
     import logging
 
+    import dask
+
     t0 = time.perf_counter()
     workers = min(local_cores(), len(todo))
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                  silence_logs=logging.ERROR) as cluster:
+    with dask.config.set(LOCAL_DASK_CONFIG), distributed.LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+            silence_logs=logging.ERROR) as cluster:
         session = execute(spec, todo, out_dir, cluster.scheduler_address, progress)
     return dataclasses.replace(session, wall_s=time.perf_counter() - t0)
 
