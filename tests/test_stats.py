@@ -45,18 +45,25 @@ def test_ci_matches_a_hand_written_bootstrap() -> None:
     assert got[0] < np.mean(DATA) < got[1]
 
 
-def test_blocks_do_not_change_the_resamples(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("columns", [1, 3])  # the gathering and the counting path
+def test_blocks_do_not_change_the_resamples(columns: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Drawn in many small blocks (3 resamples of 7 each), the resamples are the same."""
-    whole = st.bootstrap_means(DATA, np.random.default_rng(5), n_resamples=100)
+    x = np.column_stack([np.power(DATA, p + 1) for p in range(columns)])
+    whole = st.bootstrap_means(x, np.random.default_rng(5), n_resamples=100)
     monkeypatch.setattr(st, "BLOCK_ELEMENTS", 21)
-    blocks = st.bootstrap_means(DATA, np.random.default_rng(5), n_resamples=100)
+    blocks = st.bootstrap_means(x, np.random.default_rng(5), n_resamples=100)
     np.testing.assert_allclose(blocks, whole, rtol=SUM_ORDER_RTOL)
+    by_hand = [[np.mean(x[np.random.default_rng(5).integers(0, 7, size=(100, 7))[b], j]) for j in range(columns)]
+               for b in range(100)]
+    np.testing.assert_allclose(whole, by_hand, rtol=SUM_ORDER_RTOL)
 
 
 def test_columns_share_the_resamples_and_match_single_samples() -> None:
-    x = np.column_stack([DATA, np.square(DATA)])
+    """Three columns take the counting path, one column the gathering path: same resamples."""
+    x = np.column_stack([DATA, np.square(DATA), np.sqrt(DATA)])
+    assert x.shape[1] > st.GATHER_MAX_COLUMNS
     cols = st.summarize_columns(x, np.random.default_rng(9), n_resamples=RESAMPLES)
-    for j in range(2):
+    for j in range(3):
         single = st.summarize(x[:, j], np.random.default_rng(9), n_resamples=RESAMPLES)
         assert cols[j]["ci95"] == pytest.approx(single["ci95"], rel=SUM_ORDER_RTOL)
         assert cols[j]["mean"] == pytest.approx(np.mean(x[:, j])) and cols[j]["median"] == np.median(x[:, j])

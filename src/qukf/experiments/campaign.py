@@ -395,13 +395,16 @@ def column_stats(matrix: np.ndarray, labels: Sequence[str], seed: int) -> dict[s
     """:func:`stats.summarize_columns` of each column over its finite rows (``n`` of them;
     ``None`` when there are none); every column's bootstrap starts from the campaign's
     generator, so columns with the same rows share the resamples."""
-    out: dict[str, Any] = {}
     finite = np.isfinite(matrix)
-    if finite.all() and matrix.shape[0] > 0:
-        return dict(zip(labels, st.summarize_columns(matrix, st.bootstrap_rng(seed)), strict=True))
-    for j, label in enumerate(labels):
-        col = matrix[finite[:, j], j]
-        out[label] = st.summarize(col, st.bootstrap_rng(seed)) if col.size else None
+    groups: dict[bytes, list[int]] = {}  # columns finite in the same rows share one bootstrap
+    for j in range(len(labels)):
+        groups.setdefault(finite[:, j].tobytes(), []).append(j)
+    out: dict[str, Any] = dict.fromkeys(labels)
+    for cols in groups.values():
+        rows = finite[:, cols[0]]
+        if rows.any():
+            stats = st.summarize_columns(matrix[np.ix_(rows, cols)], st.bootstrap_rng(seed))
+            out.update({labels[j]: x for j, x in zip(cols, stats, strict=True)})
     return out
 
 

@@ -41,6 +41,9 @@ BOOTSTRAP_STREAM = 2**40
 # Resampled indices are drawn in blocks of about this many (8 MiB of int64), so that 10 000
 # resamples of 1000 runs never hold 10^7 indices at once.
 BLOCK_ELEMENTS = 2**20
+# Up to this many columns, the resampled values are gathered and averaged (cheapest for one);
+# beyond, each resample's counts multiply all columns at once.
+GATHER_MAX_COLUMNS = 2
 
 
 def bootstrap_rng(seed: int) -> np.random.Generator:
@@ -76,8 +79,11 @@ def bootstrap_means(values: ArrayLike, rng: np.random.Generator, n_resamples: in
     for start in range(0, n_resamples, rows):
         b = min(rows, n_resamples - start)
         idx = rng.integers(0, n, size=(b, n))  # row r: resample start + r
-        counts = np.bincount((idx + n * np.arange(b)[:, None]).ravel(), minlength=b * n).reshape(b, n)
-        out[start:start + b] = (counts.astype(np.float64) @ x) / n
+        if x.shape[1] <= GATHER_MAX_COLUMNS:
+            out[start:start + b] = x[idx].mean(axis=1)
+        else:  # each resample's counts, then all columns' sums in one product
+            counts = np.bincount((idx + n * np.arange(b)[:, None]).ravel(), minlength=b * n).reshape(b, n)
+            out[start:start + b] = (counts.astype(np.float64) @ x) / n
     return out
 
 
