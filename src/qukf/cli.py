@@ -1,14 +1,22 @@
 """The ``qukf`` command line.
 
-``qukf simulate [--config FILE] [--vehicle NAME|FILE] [--scenario FILE] [--seed N] [--in-loop NAME]
-[--out DIR]`` runs the human-guidance scenario with one estimator in the loop and all four QUKF/EKF
-estimators beside it, prints Table III and the convergence times, and writes
-``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
-runs the default one. ``qukf consistency [--runs N] [--estimator NAME] [--seed S] [--tuning T]
-[--json FILE] [--out DIR]`` measures NEES and NIS over Monte Carlo runs
-(:mod:`qukf.experiments.consistency`). ``qukf vehicles [NAME|FILE]`` lists the vehicle presets,
-or shows one vehicle (a preset or a vehicle file, which it validates) in full. Bad input (a
-missing file, an invalid configuration) prints one line to stderr and exits with status 2.
+* ``qukf simulate [--config FILE] [--vehicle NAME|FILE] [--scenario FILE] [--seed N] [--in-loop
+  NAME] [--out DIR]`` runs the human-guidance scenario with one estimator in the loop and all
+  four QUKF/EKF estimators beside it, prints Table III and the convergence times, and writes
+  ``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
+  runs the default one;
+* ``qukf consistency`` measures NEES and NIS over Monte Carlo runs
+  (:mod:`qukf.experiments.consistency`);
+* ``qukf campaign`` runs N seeded runs on Dask and tests the paper's claims
+  (:mod:`qukf.experiments.campaign`); ``qukf study attitude|regimes`` the all-attitude study and
+  the regimes where the QUKF and the EKF differ (:mod:`qukf.experiments.studies`);
+* ``qukf bound`` the linear accuracy reference (:mod:`qukf.experiments.bound`);
+* ``qukf vehicles [NAME|FILE]`` lists the vehicle presets, or shows one vehicle (a preset or a
+  vehicle file, which it validates) in full;
+* ``qukf bench`` times the filters (:mod:`qukf.experiments.bench`).
+
+Bad input (a missing file, an invalid configuration) prints one line to stderr and exits with
+status 2.
 
 A subcommand's module is imported only when that subcommand runs (or when the full help is
 asked for), so that the command starts without loading the estimators, matplotlib or scipy it
@@ -39,7 +47,7 @@ class BadInput(Exception):
 
 DESCRIPTION = ("Quaternion UKF estimation of the state and the human wrench of a two-quadrotor "
                "payload transport, or any multirotor from a vehicle file: simulate, demo, consistency "
-               "study, benchmark, vehicles.")
+               "study, campaign, benchmark, vehicles.")
 VEHICLE_HELP = ("vehicle: a preset name (see `qukf vehicles`) or a vehicle file (TOML); overrides the "
                 "config's (default transport)")
 
@@ -72,6 +80,12 @@ def _add_consistency(sub: Any) -> None:
     consistency.add_parser(sub, DEFAULT_OUT)
 
 
+def _add_campaign(sub: Any) -> None:
+    from qukf.experiments import campaign
+
+    campaign.add_parser(sub)
+
+
 def _add_bench(sub: Any) -> None:
     from qukf.experiments import bench
 
@@ -97,8 +111,8 @@ def _add_study(sub: Any) -> None:
 
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
-                                             "consistency": _add_consistency, "bench": _add_bench,
-                                             "vehicles": _add_vehicles, "bound": _add_bound,
+                                             "consistency": _add_consistency, "campaign": _add_campaign,
+                                             "bench": _add_bench, "vehicles": _add_vehicles, "bound": _add_bound,
                                              "study": _add_study}
 
 
@@ -185,6 +199,12 @@ def _cmd_consistency(args: argparse.Namespace) -> int:
     return consistency.command(args)
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from qukf.experiments import campaign
+
+    return campaign.command(args)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from qukf.experiments import bench
 
@@ -224,7 +244,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
-                                                              "consistency": _cmd_consistency, "bench": _cmd_bench,
+                                                              "consistency": _cmd_consistency,
+                                                              "campaign": _cmd_campaign, "bench": _cmd_bench,
                                                               "vehicles": _cmd_vehicles, "bound": _cmd_bound,
                                                               "study": _cmd_study}
 
