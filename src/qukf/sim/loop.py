@@ -38,6 +38,7 @@ import numpy as np
 from tqdm import tqdm
 
 from qukf._jit import jit
+from qukf._progress import compiling_notice
 from qukf.control.admittance import (
     REF_PSI,
     REF_PSI_DOT,
@@ -61,6 +62,8 @@ from qukf.sim.sensors import draw_noise, measure_into, measured_input_into, simu
 # Columns of an estimator's record: q_wb (4), r_w (3), v_w (3), omega_b (3), wrench (6).
 E_Q, E_R, E_V, E_W, E_WRENCH = 0, 4, 7, 10, 13
 N_EST = 19
+# Steps run before the progress bar starts (they compile every path of the loop).
+WARM_STEPS = 2
 ESTIMATE_FIELDS = (("q", E_Q, 4), ("r", E_R, 3), ("v", E_V, 3), ("omega", E_W, 3), ("wrench", E_WRENCH, 6))
 
 
@@ -386,7 +389,8 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     warmup_s = gains.wrench_warmup_s
     assert warmup_s is not None  # control_gains() fills every gain
 
-    for k in tqdm(range(N), disable=not progress, desc="simulate", unit="step", mininterval=0.25):
+    def advance(k: int) -> None:
+        nonlocal saturated_steps, clipped
         observe(k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
         y = y_log[k]
         u_prev = u_meas_log[k - 1] if k > 0 else None
@@ -422,6 +426,16 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         if n_clip:
             saturated_steps += 1
             clipped += n_clip
+
+    # The first two steps take every path (update only, then predict and update) and so
+    # compile everything; the bar starts after them, so that its rate is the loop's.
+    warm = min(N, WARM_STEPS)
+    with compiling_notice("the simulation and its estimators", enabled=progress):
+        for k in range(warm):
+            advance(k)
+    for k in tqdm(range(warm, N), initial=warm, total=N, disable=not progress, desc="simulate", unit="step",
+                  mininterval=0.25):
+        advance(k)
 
     estimates = {}
     for j, est in enumerate(estimators):
