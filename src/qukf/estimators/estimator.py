@@ -248,23 +248,32 @@ class Estimator:
         held over it.
 
         A malformed ``u`` raises :class:`FilterInputError` naming it, the state and the
-        counters untouched. A non-finite ``u`` raises too when ``strict``; otherwise it is
-        counted in ``health["skipped"]`` and the last finite input is held over the step
-        instead (with none yet, the step is not taken and the clock stays).
+        counters untouched. A non-finite ``u``, or a finite one under which the prediction is
+        not finite (it overflows the model: a spike of 1e300), raises too when ``strict``;
+        otherwise it is counted in ``health["skipped"]`` and the last good input is held over
+        the step instead (with none yet, the step is not taken and the clock stays). A state
+        that overflows the model under that input too raises: it has diverged.
         """
         self._predict_over(self._T_ns, vector_view(u, NU, "u"))
 
     def _predict_over(self, dt_ns: int, ua: Array) -> None:
         self._set_dt(dt_ns)
         try:
-            self._filter.predict(ua)  # checks finiteness in its compiled step
-        except NonFiniteInputError:
+            self._filter.predict(ua)  # checks u and the prediction in its compiled step
+        except NonFiniteInputError as exc:
             if self._strict:
+                if np.all(np.isfinite(ua)):
+                    raise FilterInputError(str(exc)) from None
                 raise FilterInputError(f"u must be finite, got {ua}") from None
-            self._skipped += 1
             if not self._have_u:
+                self._skipped += 1
                 return
-            self._filter.predict(self._last_u)
+            try:  # the state overflowing the model under the last good input too: refuse
+                self._filter.predict(self._last_u)
+            except NonFiniteInputError:
+                raise FilterInputError(f"u: the prediction is not finite under u = {ua} nor under the last "
+                                       f"finite input {self._last_u}: the state has diverged") from None
+            self._skipped += 1
         else:
             self._last_u[:] = ua
             self._have_u = True

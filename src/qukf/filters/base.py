@@ -430,9 +430,13 @@ class ManifoldFilter:
             raise FilterInputError(f"u must have {self.input_dim} numbers (input_dim), got shape {ua.shape}")
         return ua
 
-    def _refuse_u(self) -> None:
-        """A non-finite ``u``: raise when strict, else count the skipped sample."""
+    def _refuse_u(self, u: Array) -> None:
+        """A refused prediction (a non-finite ``u``, or a finite one under which the predicted
+        state is not finite): raise when strict, else count the skipped sample."""
         if self.strict:
+            if np.all(np.isfinite(u)):
+                raise NonFiniteInputError(f"u: the prediction under u = {u} is not finite "
+                                          "(the input or the state overflows the model)")
             raise NonFiniteInputError("u must be finite")
         self.skipped += 1
 
@@ -455,8 +459,8 @@ class ManifoldFilter:
         """Propagate ``(x, P)`` over one step with input ``u`` (``None`` for no input)."""
         ua = self._checked_u(u)
         status = self._predict_checked(ua, self._x_next, self._P_next)
-        if status < 0:  # NOT_FINITE, the only refusal
-            self._refuse_u()
+        if status < 0:  # NOT_FINITE (u or the prediction), the only refusal
+            self._refuse_u(ua)
             return
         self._commit()
         self.repairs += status
@@ -509,8 +513,8 @@ class ManifoldFilter:
         ua = self._checked_u(u)
         ya, pres = m.checked_y(y, present)
         sp, su = self._step_checked(m, ua, ya, pres, self._x_next, self._P_next)
-        if sp < 0:  # u not finite, nothing written: what predict(u) would do, then update(y)
-            self._refuse_u()
+        if sp < 0:  # u or its prediction not finite, nothing kept: what predict(u) would do, then update(y)
+            self._refuse_u(ua)
             self.update(ya, pres, measurement)
             return
         if su < 0 and su != MEASUREMENT_NONE_PRESENT:  # y refused before the prediction

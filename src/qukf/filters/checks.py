@@ -20,7 +20,10 @@ import numpy as np
 from qukf._jit import jit, jit_inline
 
 # Status codes of the checks, and of the checked steps (which return the number of covariance
-# repairs, >= 0, when they ran). BAD_QUATERNION_BLOCK - b names quaternion block b of y.
+# repairs, >= 0, when they ran). BAD_QUATERNION_BLOCK - b names quaternion block b of y. A
+# prediction returns NOT_FINITE for a non-finite u and for a finite u under which the
+# predicted mean or covariance is not finite (prediction_finite); either way it wrote
+# nothing the filter keeps.
 MEASUREMENT_OK = 0
 NOT_FINITE = -1
 MEASUREMENT_NONE_PRESENT = -2
@@ -39,6 +42,30 @@ def all_finite(a: np.ndarray) -> bool:
         if not np.isfinite(a[i]):
             return False
     return True
+
+
+@jit
+def diagonal_finite(P: np.ndarray) -> bool:
+    """True if the diagonal of a predicted covariance ``P`` (n, n) is finite.
+
+    The diagonal suffices. ``P = sum_i w_i D_i D_i^T + Q`` (UKF) or ``F P F^T + Q`` (EKF), with
+    ``Q`` finite: an entry ``P_jk`` is non-finite only through a non-finite deviation
+    component ``D_ij`` or ``D_ik`` (a Jacobian row ``F_j`` or ``F_k``), which makes ``P_jj`` or
+    ``P_kk`` non-finite as well (``inf`` or, where terms cancel, NaN). So ``n`` tests instead
+    of ``n^2`` on every prediction.
+    """
+    for i in range(P.shape[0]):
+        if not np.isfinite(P[i, i]):
+            return False
+    return True
+
+
+@jit
+def prediction_finite(x: np.ndarray, P: np.ndarray) -> bool:
+    """True if a predicted mean ``x`` (nx,) and its covariance ``P`` (n, n) are finite
+    (:func:`diagonal_finite`): a finite input can still overflow the model (a rotor-speed
+    spike of 1e300), and such a prediction must not become the state."""
+    return all_finite(x) and diagonal_finite(P)
 
 
 @jit
@@ -144,7 +171,7 @@ def settle_functional_update(status: int, x: np.ndarray, P: np.ndarray, x_out: n
 @jit
 def settle_functional_predict(status: int) -> int:
     """The repairs of a checked prediction for the functional forms (``ValueError`` for a
-    non-finite input)."""
+    non-finite input or prediction)."""
     if status == NOT_FINITE:
-        raise ValueError("u must be finite")
+        raise ValueError("u and the prediction under it must be finite")
     return status

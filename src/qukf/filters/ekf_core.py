@@ -52,6 +52,7 @@ from qukf.filters.checks import (
     MEASUREMENT_OK,
     NOT_FINITE,
     all_finite,
+    diagonal_finite,
     int_views,
     int_workspace,
     prepare_measurement,
@@ -128,14 +129,29 @@ def ekf_views(ws: Workspace, n: int, ny: int, my: int) -> tuple[
 def ekf_covariance_predict_into(P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws: Workspace,
                                 P_out: np.ndarray) -> int:
     """``P_out = F P F^T + Q`` (n, n), symmetrised and repaired if it is not positive definite;
-    returns the number of repairs. ``ws`` a workspace of :func:`ekf_workspace` (its ``F`` view
-    may be the ``F`` given)."""
+    returns the number of repairs, or :data:`~qukf.filters.checks.NOT_FINITE` when it is not
+    finite (its diagonal, :func:`~qukf.filters.checks.prediction_finite`; a repair of such a
+    matrix is meaningless). ``ws`` a workspace of :func:`ekf_workspace` (its ``F`` view may be
+    the ``F`` given)."""
     n = P.shape[0]
     _, T1, _, L, _, _, _, _, _, _, _, _, _, _, _, _, _ = ekf_views(ws, n, 0, 0)
     np.dot(F, P, T1)
     np.dot(T1, F.T, P_out)
     symmetric_sum_into(P_out, Q, 1.0, P_out)
+    if not diagonal_finite(P_out):
+        return NOT_FINITE
     return factor_or_repair(P_out, L)
+
+
+@jit
+def ekf_moments_into(x_out: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws: Workspace,
+                     P_out: np.ndarray) -> int:
+    """The predicted covariance (:func:`ekf_covariance_predict_into`) beside the predicted mean
+    ``x_out`` that the model wrote: its status, :data:`~qukf.filters.checks.NOT_FINITE` also
+    for a non-finite mean."""
+    if not all_finite(x_out):
+        return NOT_FINITE
+    return ekf_covariance_predict_into(P, F, Q, ws, P_out)
 
 
 @jit
@@ -250,7 +266,7 @@ def ekf_predict_checked(
     F = ekf_model_views(ws, P.shape[0], 0, 0)[0]
     f(x, u, args, x_out)
     F_jac(x, u, args, F)
-    return ekf_covariance_predict_into(P, F, Q, ws, P_out)
+    return ekf_moments_into(x_out, P, F, Q, ws, P_out)
 
 
 @jit_inline
@@ -370,10 +386,12 @@ def ekf_step_checked(
     if sy == MEASUREMENT_NONE_PRESENT:
         f(x, u, f_args, x_out)
         F_jac(x, u, f_args, F)
-        return ekf_covariance_predict_into(P, F, Q, ws, P_out), sy
+        return ekf_moments_into(x_out, P, F, Q, ws, P_out), sy
     f(x, u, f_args, x_mid)
     F_jac(x, u, f_args, F)
-    sp = ekf_covariance_predict_into(P, F, Q, ws, P_mid)
+    sp = ekf_moments_into(x_mid, P, F, Q, ws, P_mid)
+    if sp < 0:
+        return NOT_FINITE, 0
     h(x_mid, h_args, yh)
     H_jac(x_mid, h_args, H)
     return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
@@ -393,7 +411,7 @@ def ekf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray
     p = p_arr[0]
     process(x, u, p, x_out)
     process_jacobian(x, u, p, F)
-    return ekf_covariance_predict_into(P, F, Q, ws, P_out)
+    return ekf_moments_into(x_out, P, F, Q, ws, P_out)
 
 
 @jit
@@ -429,10 +447,12 @@ def ekf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q
     if sy == MEASUREMENT_NONE_PRESENT:
         process(x, u, p, x_out)
         process_jacobian(x, u, p, F)
-        return ekf_covariance_predict_into(P, F, Q, ws, P_out), sy
+        return ekf_moments_into(x_out, P, F, Q, ws, P_out), sy
     process(x, u, p, x_mid)
     process_jacobian(x, u, p, F)
-    sp = ekf_covariance_predict_into(P, F, Q, ws, P_mid)
+    sp = ekf_moments_into(x_mid, P, F, Q, ws, P_mid)
+    if sp < 0:
+        return NOT_FINITE, 0
     measure(x_mid, u, p, s, yh)
     measure_jacobian(x_mid, u, p, s, H)
     return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
@@ -456,8 +476,8 @@ def ekf_covariance_predict(P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple
     """``(F P F^T + Q, repairs)``: the functional form of :func:`ekf_covariance_predict_into`."""
     n = P.shape[0]
     P_out = np.empty((n, n))
-    repairs = ekf_covariance_predict_into(P, F, Q, ekf_workspace(n, 0, 0, 0), P_out)
-    return P_out, repairs
+    status = ekf_covariance_predict_into(P, F, Q, ekf_workspace(n, 0, 0, 0), P_out)
+    return P_out, settle_functional_predict(status)
 
 
 @jit

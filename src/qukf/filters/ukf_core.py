@@ -63,6 +63,7 @@ from qukf.filters.checks import (
     all_finite,
     int_views,
     int_workspace,
+    prediction_finite,
     prepare_measurement,
     settle_functional_predict,
     settle_functional_update,
@@ -369,13 +370,16 @@ def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: f
 
 
 @jit
-def ukf_predict_end(Q: np.ndarray, nq: int, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> None:
+def ukf_predict_end(Q: np.ndarray, nq: int, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
     """The time update after the model: the moments of the propagated sigma points
-    (eqs. (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n)."""
+    (eqs. (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n). Returns 0, or
+    :data:`~qukf.filters.checks.NOT_FINITE` when they are not finite
+    (:func:`~qukf.filters.checks.prediction_finite`)."""
     nx, n = x_out.shape[0], Q.shape[0]
     _, _, _, _, Xp, D, Dw, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
     wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
     predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
+    return 0 if prediction_finite(x_out, P_out) else NOT_FINITE
 
 
 @jit_inline
@@ -469,7 +473,8 @@ def ukf_predict_checked(
         X, Xp, _ = ukf_sigma_views(ws, x.shape[0], P.shape[0], 0)
         for i in range(X.shape[0]):
             f(X[i], u, args, Xp[i])
-        ukf_predict_end(Q, nq, ws, x_out, P_out)
+        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+            return NOT_FINITE
     return status
 
 
@@ -553,9 +558,11 @@ def ukf_step_checked(
     for i in range(X.shape[0]):
         f(X[i], u, f_args, Xp[i])
     if sy == MEASUREMENT_NONE_PRESENT:
-        ukf_predict_end(Q, nq, ws, x_out, P_out)
+        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+            return NOT_FINITE, sy
         return sp, sy
-    ukf_predict_end(Q, nq, ws, x_mid, P_mid)
+    if ukf_predict_end(Q, nq, ws, x_mid, P_mid) < 0:
+        return NOT_FINITE, 0
     su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
     for i in range(X.shape[0]):
         h(X[i], h_args, Y[i])
@@ -581,7 +588,8 @@ def ukf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray
         p = p_arr[0]
         for i in range(X.shape[0]):
             process(X[i], u, p, Xp[i])
-        ukf_predict_end(Q, nq, ws, x_out, P_out)
+        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+            return NOT_FINITE
     return status
 
 
@@ -618,9 +626,11 @@ def ukf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q
     for i in range(X.shape[0]):
         process(X[i], u, p, Xp[i])
     if sy == MEASUREMENT_NONE_PRESENT:
-        ukf_predict_end(Q, nq, ws, x_out, P_out)
+        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+            return NOT_FINITE, sy
         return sp, sy
-    ukf_predict_end(Q, nq, ws, x_mid, P_mid)
+    if ukf_predict_end(Q, nq, ws, x_mid, P_mid) < 0:
+        return NOT_FINITE, 0
     su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
     for i in range(X.shape[0]):
         measure(X[i], u, p, s, Y[i])
