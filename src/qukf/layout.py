@@ -221,3 +221,4 @@ PHYSICAL = StateLayout("physical", (
 # The rigid body's kinematic state (the plant's state): the physical state without the wrench.
 KINEMATIC_BLOCKS = ("q_wb", "r_w", "v_w", "omega_b")
 WRENCH_BLOCKS = ("F_h", "M_h")
+KINEMATIC = StateLayout("kinematic", tuple(b for b in PHYSICAL.blocks if b.name in KINEMATIC_BLOCKS))

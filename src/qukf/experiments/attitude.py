@@ -47,13 +47,14 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from qukf import quaternion as qt
 from qukf.configio import ConfigError
 from qukf.dispatch import argument
 from qukf.experiments.run import model_params
 from qukf.experiments.studies import (
     CONFIDENCE,
     EULER_UKF,
+    Q_SLICE,
+    U_TORQUE_SLICE,
     attitude_error_deg,
     build_estimator,
     feed,
@@ -63,7 +64,8 @@ from qukf.experiments.studies import (
     save_figure_atomic,
     write_json_atomic,
 )
-from qukf.layout import PHYSICAL
+from qukf.filters.manifold import state_boxplus
+from qukf.layout import KINEMATIC, PHYSICAL
 from qukf.models import COUPLED, SensorNoise
 from qukf.models.euler import body_rates_from_euler_rates, euler_from_quaternion, quaternion_from_euler
 from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
@@ -207,11 +209,11 @@ def loop_truth(rng: np.random.Generator, duration_s: float, world: SimConfig) ->
     w = body_rates(np.arange(n + 1, dtype=np.float64) * T, design)
     wm = body_rates(t + 0.5 * T, design)
     u = np.zeros((n, 6))
-    u[:, 3:6] = (w[1:] - w[:-1]) / T @ J.T + np.cross(wm, wm @ J.T)
+    u[:, U_TORQUE_SLICE] = (w[1:] - w[:-1]) / T @ J.T + np.cross(wm, wm @ J.T)
     x = np.zeros((n, N_STATE))
-    x[0, 0:4] = quaternion_from_euler(loop_angles(t[:1], design)[0])
-    x[0, 6] = 1.0
-    x[0, 10:13] = w[0]
+    x[0, KINEMATIC.slice("q_wb")] = quaternion_from_euler(loop_angles(t[:1], design)[0])
+    x[0, KINEMATIC.slice("r_w")] = (0.0, 0.0, 1.0)
+    x[0, KINEMATIC.slice("omega_b")] = w[0]
     p = zero_gravity_plant_params(world)
     no_wrench = np.zeros((0, TABLE_COLS))
     state = x[0].copy()
@@ -244,8 +246,11 @@ def initial_estimate(x_true0: Array, P0: Array, rng: np.random.Generator) -> Arr
     """A physical initial estimate (19,) ``[q, r, v, omega, F_h, M_h]`` around the true plant
     state ``x_true0`` (13,) with zero true wrench: ``x ⊕ e``, ``e ~ N(0, P0)`` (18,)."""
     e = np.linalg.cholesky(P0) @ rng.standard_normal(P0.shape[0])
-    x = np.concatenate([x_true0, np.zeros(6)])
-    return np.concatenate([qt.boxplus(x[0:4], e[0:3]), x[4:] + e[3:]])
+    x = np.zeros(PHYSICAL.nx)
+    x[: KINEMATIC.nx] = x_true0
+    out = np.empty(PHYSICAL.nx)
+    state_boxplus(x, e, PHYSICAL.nq, out)
+    return out
 
 
 # --- one run ---------------------------------------------------------------------------------
@@ -300,9 +305,9 @@ def run_once(run: int, seed: int, duration_s: float, world: SimConfig, params: M
         errs[variant], status[variant] = {}, {}
         for key, name in ESTIMATORS.items():
             q, st = run_estimator(name, params, cfg, x0, ys, truth.u)
-            errs[variant][key] = attitude_error_deg(q, truth.x[:, 0:4])
+            errs[variant][key] = attitude_error_deg(q, truth.x[:, Q_SLICE])
             status[variant][key] = st
-    return RunResult(pitch_deg(truth.x[:, 0:4]), errs, status, truth.design)
+    return RunResult(pitch_deg(truth.x[:, Q_SLICE]), errs, status, truth.design)
 
 
 # --- the study -------------------------------------------------------------------------------

@@ -56,6 +56,11 @@ from qukf.experiments.consistency import draw_stream, simulate_truth, true_physi
 from qukf.experiments.run import RunConfig, model_params
 from qukf.experiments.studies import (
     CONFIDENCE,
+    OMEGA_SLICE,
+    Q_SLICE,
+    R_SLICE,
+    U_TORQUE_SLICE,
+    WRENCH_TRUE_SLICE,
     attitude_error_deg,
     build_estimator,
     feed,
@@ -64,9 +69,12 @@ from qukf.experiments.studies import (
     save_figure_atomic,
     write_json_atomic,
 )
+from qukf.filters.manifold import state_boxplus
+from qukf.layout import KINEMATIC, PHYSICAL
 from qukf.models import COUPLED
 from qukf.models.euler import body_rates_from_euler_rates, quaternion_from_euler
 from qukf.models.params import EstimatorConfig
+from qukf.models.rigid_body import U_FORCE
 from qukf.sim.config import SimConfig
 from qukf.sim.loop import SimResult
 from qukf.sim.plant import N_STATE, integrate_zoh, plant_params
@@ -236,16 +244,16 @@ def fast_truth(rng: np.random.Generator, rate_amp_rad_s: float, n: int, world: S
     weight = vehicle.mass_kg * plant.gravity_m_s2
     u = np.zeros((n, 6))
     x = np.zeros((n, N_STATE))
-    x[0, 0] = 1.0
-    x[0, 6] = 1.0
+    x[0, Q_SLICE] = qt.identity()
+    x[0, R_SLICE] = (0.0, 0.0, 1.0)
     p = plant_params(vehicle, plant)
     state = x[0].copy()
     for j in range(n):
         x[j] = state
-        q = state[0:4]
+        q = state[Q_SLICE]
         e = qt.boxminus(qt.multiply(qt.conjugate(q), q_d[j]), qt.identity())
-        u[j, 2] = weight / max(float(qt.to_matrix(q)[2, 2]), FAST_MIN_COS)
-        u[j, 3:6] = feedforward[j] + J @ (FAST_K_RATE * (w[j] - state[10:13]) + FAST_K_ATT * e)
+        u[j, U_FORCE + 2] = weight / max(float(qt.to_matrix(q)[2, 2]), FAST_MIN_COS)
+        u[j, U_TORQUE_SLICE] = feedforward[j] + J @ (FAST_K_RATE * (w[j] - state[OMEGA_SLICE]) + FAST_K_ATT * e)
         if j < n - 1:
             integrate_zoh(state, u[j], j * T, T, plant.rk4_substeps, table, scenario.ramp_s, p)
     return Truth(np.concatenate([x, wrench], axis=1), u)
@@ -267,11 +275,12 @@ def initial_estimate(x_true0: Array, P0: Array, init_att_deg: float | None, rng:
     ``x ⊕ e`` with ``e ~ N(0, P0)`` (18,); with ``init_att_deg``, the attitude is instead
     ``exp(angle a) ⊗ q_true``, ``a`` a unit axis drawn uniformly (after ``e``)."""
     e = np.linalg.cholesky(P0) @ rng.standard_normal(P0.shape[0])
-    x = np.concatenate([qt.boxplus(x_true0[0:4], e[0:3]), x_true0[4:] + e[3:]])
+    x = np.empty(PHYSICAL.nx)
+    state_boxplus(x_true0, e, PHYSICAL.nq, x)
     if init_att_deg is not None:
         axis = rng.standard_normal(3)
         axis /= np.linalg.norm(axis)
-        x[0:4] = qt.boxplus(x_true0[0:4], math.radians(init_att_deg) * axis)
+        x[Q_SLICE] = qt.boxplus(x_true0[Q_SLICE], math.radians(init_att_deg) * axis)
     return x
 
 
@@ -289,9 +298,9 @@ def score(q_hat: Array, w_hat: Array, truth: Truth, T: float) -> dict[str, float
     if not (np.all(np.isfinite(q_hat)) and np.all(np.isfinite(w_hat))):
         return {m: math.nan for m in METRICS}
     qn = q_hat / np.linalg.norm(q_hat, axis=1, keepdims=True)
-    att = attitude_error_deg(qn, truth.x[:, 0:4])
-    tilt = tilt_error_deg(qn, truth.x[:, 0:4])
-    dw = w_hat - truth.x[:, 13:19]
+    att = attitude_error_deg(qn, truth.x[:, Q_SLICE])
+    tilt = tilt_error_deg(qn, truth.x[:, Q_SLICE])
+    dw = w_hat - truth.x[:, WRENCH_TRUE_SLICE]
     k = max(1, round(TRANSIENT_S / T))
     return {
         "att_rmse_deg": float(np.sqrt(np.mean(att**2))),
@@ -333,7 +342,8 @@ def run_once(regime: Regime, run: int, seed: int, config: RunConfig, scenario: S
     est_config = regime_config(regime, config.estimator)
     if regime.truth == "fast":
         truth = fast_truth(rng, regime.rate_amp_rad_s, guidance.x.shape[0], config, scenario)
-        ys = measure(truth.x[:, 0:13], draw_noise(rng, truth.x.shape[0], config.sensors, config.vehicle.n_rotors))
+        noise = draw_noise(rng, truth.x.shape[0], config.sensors, config.vehicle.n_rotors)
+        ys = measure(truth.x[:, : KINEMATIC.nx], noise)
         us = truth.u
     else:
         if guidance.sim is None:

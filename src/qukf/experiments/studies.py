@@ -36,6 +36,7 @@ from qukf import quaternion as qt
 from qukf.configio import ConfigError
 from qukf.estimators import make_estimator, sensor_set
 from qukf.filters.ukf import UKF
+from qukf.layout import PHYSICAL
 from qukf.models import COUPLED
 from qukf.models import euler as E
 from qukf.models.euler import (
@@ -49,11 +50,20 @@ from qukf.models.euler import (
     wrap_angle,
 )
 from qukf.models.params import EstimatorConfig, ModelParams
-from qukf.sensors import SENSOR_SETS, Position, Rate, SensorSet
+from qukf.models.rigid_body import U_FORCE, U_TORQUE
+from qukf.sensors import SENSOR_SETS, Position, Rate, SensorSet, units_of
 
 Array = NDArray[np.float64]
 
 EULER_UKF = "euler-ukf"
+# Where the studies' truths (the physical layout, :data:`qukf.layout.PHYSICAL`; the plant's state
+# is its first part) keep their blocks, and the parts of the input ``u = [F_b, M_b]`` (6,).
+Q_SLICE = PHYSICAL.slice("q_wb")
+R_SLICE = PHYSICAL.slice("r_w")
+OMEGA_SLICE = PHYSICAL.slice("omega_b")
+WRENCH_TRUE_SLICE = slice(PHYSICAL.offset("F_h"), PHYSICAL.slice("M_h").stop)
+U_FORCE_SLICE = slice(U_FORCE, U_FORCE + 3)
+U_TORQUE_SLICE = slice(U_TORQUE, U_TORQUE + 3)
 # Confidence of every interval the studies report.
 CONFIDENCE = 0.95
 # Bootstrap resamples: the Monte Carlo error of a 95 % percentile bound is then about 0.1 % of
@@ -109,7 +119,11 @@ def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
 # the Euler model it measures.
 GROUP_NAMES = SENSOR_SETS["paper"]
 EULER_BLOCKS = (E.ANGLES, "r_w", "omega_b")
-NY_EULER = 9
+WRENCH_SLICE = slice(E.LAYOUT.offset("F_h"), E.LAYOUT.slice("M_h").stop)
+# The paper's sensor set on the physical truth (what the studies' streams hold) and the Euler
+# UKF's (the attitude as ZYX angles): their measurement layouts, declared by their units.
+PAPER_SENSORS = SensorSet(units_of("paper"), PHYSICAL)
+EULER_SENSORS = SensorSet((EulerAttitude, Position, Rate), E.LAYOUT)
 
 
 def euler_measurement(y: Array, angles_ref: Array, present: NDArray[np.bool_]) -> Array:
@@ -118,12 +132,13 @@ def euler_measurement(y: Array, angles_ref: Array, present: NDArray[np.bool_]) -
     of 2 pi to lie within pi of ``angles_ref`` (3,) rad (the predicted angles), so that the
     innovation ``y - h(x)`` of each angle is wrapped to [-pi, pi). An absent attitude group
     (``present[0]`` False) is left as zeros (the filter does not read it)."""
-    out = np.zeros(NY_EULER)
+    src, dst = PAPER_SENSORS.y_slices, EULER_SENSORS.y_slices
+    out = np.zeros(EULER_SENSORS.ny)
     if present[0]:
-        e = euler_from_quaternion(y[0:4])
-        out[0:3] = angles_ref + wrap_angle(e - angles_ref)
-    out[3:6] = y[4:7]
-    out[6:9] = y[7:10]
+        e = euler_from_quaternion(y[src["attitude"]])
+        out[dst["euler_attitude"]] = angles_ref + wrap_angle(e - angles_ref)
+    for name in ("position", "rate"):
+        out[dst[name]] = y[src[name]]
     return out
 
 
@@ -185,7 +200,7 @@ class EulerUKF:
             x, P = f.x.copy(), f.P.copy()
             name = self._sensors.names[g]
             s, r = E.LAYOUT.slice(EULER_BLOCKS[g]), self._sensors.residual_slices[name]
-            x[s] = euler_from_quaternion(y[0:4]) if g == 0 else ye[r]
+            x[s] = euler_from_quaternion(y[PAPER_SENSORS.y_slices["attitude"]]) if g == 0 else ye[r]
             P[s, :] = 0.0
             P[:, s] = 0.0
             P[s, s] = f.R[r, r]
@@ -206,7 +221,7 @@ class EulerUKF:
     @property
     def wrench(self) -> Array:
         """Human wrench estimate ``[F_h (N, world), M_h (N m, body)]`` (6,)."""
-        return self._filter.live_state()[0][12:18].copy()
+        return self._filter.live_state()[0][WRENCH_SLICE].copy()
 
     def physical_state(self) -> Array:
         """``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,)."""

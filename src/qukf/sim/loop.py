@@ -59,9 +59,11 @@ from qukf.sim.plant import N_STATE, X_Q, X_R, X_V, X_W, initial_state, integrate
 from qukf.sim.scenario import Scenario, wrench_at_into
 from qukf.sim.sensors import draw_noise, measure_into, measured_input_into, simulated_set
 
-# Columns of an estimator's record: q_wb (4), r_w (3), v_w (3), omega_b (3), wrench (6).
-E_Q, E_R, E_V, E_W, E_WRENCH = 0, 4, 7, 10, 13
-N_EST = 19
+# Columns of an estimator's record: the physical layout (qukf.layout.PHYSICAL), q_wb (4), r_w (3),
+# v_w (3), omega_b (3), then the wrench (6: F_h, M_h).
+E_Q, E_R, E_V, E_W = (PHYSICAL.offset(b) for b in ("q_wb", "r_w", "v_w", "omega_b"))
+E_WRENCH = PHYSICAL.offset("F_h")
+N_EST = PHYSICAL.nx
 # Steps run before the progress bar starts (they compile every path of the loop).
 WARM_STEPS = 2
 ESTIMATE_FIELDS = (("q", E_Q, 4), ("r", E_R, 3), ("v", E_V, 3), ("omega", E_W, 3), ("wrench", E_WRENCH, 6))

@@ -1,7 +1,8 @@
 """The plant: a rigid body (the paper's eq. (18) for the transport) under the rotors' wrench,
 linear drag and the human's wrench.
 
-State ``x`` (13,) = ``[q_wb (4), r_w (3, m), v_w (3, m/s), omega_b (3, rad/s)]``: the unit
+State ``x`` (13,) = ``[q_wb (4), r_w (3, m), v_w (3, m/s), omega_b (3, rad/s)]``
+(:data:`qukf.layout.KINEMATIC`, offsets ``X_*``): the unit
 quaternion (scalar first) rotating body vectors into the world, the centre-of-mass position and
 velocity in the world frame, and the body angular rate. Input ``u = [F_b (3, N), M_b (3, N m)]``
 (body frame): the rotors' wrench through the effectiveness matrix. Human wrench
@@ -29,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qukf._jit import jit
+from qukf.layout import KINEMATIC
 from qukf.quaternion._kernels import rotate3
 from qukf.sim.scenario import wrench_at_into
 
@@ -37,11 +39,14 @@ if TYPE_CHECKING:
     from qukf.sim.scenario import Scenario
     from qukf.vehicles import Vehicle
 
-X_Q = 0  # q_wb, 4
-X_R = 4  # r_w, 3
-X_V = 7  # v_w, 3
-X_W = 10  # omega_b, 3
-N_STATE = 13
+# The plant's state is the kinematic layout (qukf.layout.KINEMATIC), the physical one without the wrench.
+X_Q = KINEMATIC.offset("q_wb")
+X_R = KINEMATIC.offset("r_w")
+X_V = KINEMATIC.offset("v_w")
+X_W = KINEMATIC.offset("omega_b")
+N_STATE = KINEMATIC.nx
+# The derivative kernel below indexes the state directly, in this order.
+assert (X_Q, X_R, X_V, X_W, N_STATE) == (0, 4, 7, 10, 13)
 
 # Layout of the packed plant parameters.
 PP_MASS = 0  # m_s (kg)
