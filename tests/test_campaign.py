@@ -221,8 +221,8 @@ def _cli_error(args: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     (["--estimators", "qukf-coupled,qukf-x"], "--estimators: unknown estimator 'qukf-x'"),
     (["--estimators", ","], "--estimators: name at least one estimator"),
     (["--in-loop", "kf"], "--in-loop: unknown estimator 'kf'"),
-    (["--sensors", "imu"], "--sensors: 'imu' is not supported yet"),
-    (["--vehicle", "x500.toml"], "--vehicle: 'x500.toml' is not supported yet"),
+    (["--sensors", "imu"], "--sensors: set: must be one of"),
+    (["--vehicle", "x500.toml"], "--vehicle: "),
     (["--seed", "-1"], "--seed: must be a whole number >= 0"),
     (["--duration", "0"], "--duration: must be a positive number"),
 ])
@@ -364,3 +364,27 @@ def test_c4_verdicts_from_attitude_json(tmp_path: Path) -> None:
     path = tmp_path / "attitude.json"
     path.write_text(json.dumps(_attitude(0, 8, [0.1, 0.2], [30.0, 60.0])))
     assert cp.load_attitude(path) is not None
+
+
+def test_vehicle_and_sensors_options_reach_every_run(cluster: Any, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """``--vehicle acsl-x8`` flies the X8 in every run (the default scenario scaled to it) and is
+    recorded in the settings and the summary, as is the sensor set."""
+    out = tmp_path / "x8"
+    code = main(["campaign", "--runs", "2", "--estimators", "qukf-coupled", "--vehicle", "acsl-x8",
+                 "--sensors", "paper", "--duration", str(DURATION_S), "--scheduler", cluster.scheduler_address,
+                 "--out", str(out), "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["vehicle"] == "acsl-x8" and settings["sensors"] == "paper"
+    assert settings["config"]["vehicle"]["name"] == "acsl-x8"
+    x8_mass = settings["config"]["vehicle"]["mass_kg"]
+    transport = cp.CampaignSpec(runs=1).settings()
+    # The default scenario scaled by the mass ratio (forces) to the X8.
+    ratio = x8_mass / transport["config"]["vehicle"]["mass_kg"]
+    for seg_x8, seg_t in zip(settings["scenario"]["segment"], transport["scenario"]["segment"], strict=True):
+        assert seg_x8["Fx"] == pytest.approx(seg_t["Fx"] * ratio)
+    for run in stored(out).values():
+        assert run["metrics"]["vehicle"]["name"] == "acsl-x8"
+    summary = json.loads((out / "campaign.json").read_text())
+    assert summary["vehicle"] == "acsl-x8" and summary["sensors"] == "paper"

@@ -35,8 +35,20 @@ def test_study_regimes_writes_its_json_and_figure(tmp_path: Path, capsys: pytest
     assert (out / "regimes.png").is_file()
 
 
+@pytest.mark.parametrize(("study", "key"), [("attitude", ("truth", "vehicle")), ("regimes", ("vehicle",))])
+def test_a_study_flies_the_vehicle_it_is_given(study: str, key: tuple[str, ...], tmp_path: Path) -> None:
+    out = tmp_path / study
+    assert main(["study", study, "--runs", "1", "--duration", "0.5", "--vehicle", "jmavsim-quad", "--out", str(out),
+                 "--no-progress"]) == 0
+    data = json.loads((out / f"{study}.json").read_text())
+    for k in key:
+        data = data[k]
+    assert data == "jmavsim-quad"
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["attitude", "--runs", "0"], "--runs: must be at least 1, got 0"),
+    (["regimes", "--runs", "1", "--vehicle", "no-such-vehicle"], "--vehicle: "),
     (["regimes", "--runs", "2", "--seed", "-1"], "--seed: must be >= 0, got -1"),
     (["attitude", "--runs", "1", "--duration", "-3"], "--duration: must be a positive number of seconds"),
     (["attitude", "--runs", "1", "--duration", "0.005"], "duration: must cover at least two sample times"),

@@ -533,8 +533,9 @@ def summary_text(summary: dict[str, Any]) -> str:
 
 
 def run_and_write(runs: int, seed: int, out: Path, duration_s: float = DEFAULT_DURATION_S,
-                  progress: bool = True) -> tuple[str, list[Path]]:
-    """``qukf study attitude``: run and write ``attitude.json`` and ``attitude.png`` into ``out``."""
-    study = run_attitude_study(runs, seed, duration_s, progress)
+                  progress: bool = True, config: SimConfig | None = None) -> tuple[str, list[Path]]:
+    """``qukf study attitude``: run and write ``attitude.json`` and ``attitude.png`` into ``out``;
+    ``config`` the world (vehicle, sample time, sensors; default the transport's)."""
+    study = run_attitude_study(runs, seed, duration_s, progress, world=config)
     paths = [write_json_atomic(study.summary, out / "attitude.json"), plot_attitude(study, out / "attitude.png")]
     return summary_text(study.summary), paths

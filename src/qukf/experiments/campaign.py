@@ -68,6 +68,8 @@ from qukf.experiments.run import (
     scenario_or_default,
     with_seed,
 )
+from qukf.sensors import SENSOR_SETS
+from qukf.sim.config import with_vehicle
 from qukf.sim.scenario import Scenario
 
 DASK_MISSING = "qukf campaign needs dask: pip install qukf[campaign]"
@@ -102,25 +104,31 @@ class CampaignError(ConfigError):
 
 
 # --------------------------------------------------------------------------------------------
-# Glue to the model/estimator core, all in this section: what a run is today. The core is being
-# generalised (vehicles, sensor sets); --vehicle and --sensors are part of a campaign's settings
-# already, and refused here until the core takes them.
+# Glue to the model/estimator core, all in this section: what a run is.
 # --------------------------------------------------------------------------------------------
 
 ESTIMATORS = ESTIMATOR_NAMES  # qukf-paper, qukf-coupled, ekf-paper, ekf-coupled
 IN_LOOP_CHOICES = RUN_ESTIMATORS  # truth and the four
-SUPPORTED_SENSORS = ("paper",)  # SPEC §5: position, attitude and rate at 100 Hz
-SUPPORTED_VEHICLES = ("transport",)  # SPEC §2: two quadrotors on a 2 m beam
-DEFAULT_SENSORS = SUPPORTED_SENSORS[0]
-DEFAULT_VEHICLE = SUPPORTED_VEHICLES[0]
 
 
-def check_supported(sensors: str, vehicle: str) -> None:
-    """Refuse a sensor set or vehicle the core cannot simulate yet (the one place to wire them)."""
-    if sensors not in SUPPORTED_SENSORS:
-        raise CampaignError(f"--sensors: {sensors!r} is not supported yet (supported: {', '.join(SUPPORTED_SENSORS)})")
-    if vehicle not in SUPPORTED_VEHICLES:
-        raise CampaignError(f"--vehicle: {vehicle!r} is not supported yet (supported: {', '.join(SUPPORTED_VEHICLES)})")
+def with_sensors(config: RunConfig, sensors: str | None) -> RunConfig:
+    """``config`` with its simulated and estimated sensor set named ``sensors``
+    (:data:`qukf.sensors.SENSOR_SETS`), if given; an unknown set is refused naming the option."""
+    if sensors is None:
+        return config
+    try:
+        keep = {k: v for k, v in config.sensors.variance.items() if k in SENSOR_SETS.get(sensors, ())}
+        return dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, set=sensors, variance=keep))
+    except ConfigError as exc:
+        raise CampaignError(f"--sensors: {exc}") from None
+
+
+def with_campaign_vehicle(config: RunConfig, vehicle: str | None) -> RunConfig:
+    """``config`` flying the vehicle ``vehicle`` (a preset name or a vehicle file), if given."""
+    try:
+        return with_vehicle(config, vehicle)
+    except ConfigError as exc:
+        raise CampaignError(f"--vehicle: {exc}") from None
 
 
 def run_rng(seed: int, run: int) -> np.random.Generator:
@@ -130,7 +138,6 @@ def run_rng(seed: int, run: int) -> np.random.Generator:
 
 def run_one(spec: CampaignSpec, run: int) -> dict[str, Any]:
     """Run ``run`` of ``spec`` and score it (in a worker): the record stored as its file."""
-    check_supported(spec.sensors, spec.vehicle)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     health: dict[str, dict[str, Any]] = {}
     result, wall_s = run_scenario(spec.config, spec.scenario, spec.in_loop, progress=False, health_out=health,
@@ -160,8 +167,6 @@ class CampaignSpec:
     seed: int = DEFAULT_SEED
     estimators: tuple[str, ...] = ESTIMATORS
     in_loop: str = DEFAULT_IN_LOOP
-    sensors: str = DEFAULT_SENSORS
-    vehicle: str = DEFAULT_VEHICLE
     config: RunConfig = field(default_factory=RunConfig)
     scenario: Scenario = field(default_factory=lambda: scenario_or_default(None))
 
@@ -180,9 +185,18 @@ class CampaignSpec:
         if self.in_loop not in IN_LOOP_CHOICES:
             raise CampaignError(f"--in-loop: unknown estimator {self.in_loop!r} "
                                 f"(choose from: {', '.join(IN_LOOP_CHOICES)})")
-        check_supported(self.sensors, self.vehicle)
         if self.config.seed != self.seed:  # the record's seed is the campaign's
             object.__setattr__(self, "config", with_seed(self.config, self.seed))
+
+    @property
+    def sensors(self) -> str:
+        """The name of the runs' sensor set (the configuration's)."""
+        return self.config.sensors.set
+
+    @property
+    def vehicle(self) -> str:
+        """The name of the runs' vehicle (the configuration's)."""
+        return self.config.vehicle.name
 
     def settings(self) -> dict[str, Any]:
         """What ``settings.json`` holds: every input of a run (not the number of runs)."""
@@ -861,8 +875,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--in-loop", default=DEFAULT_IN_LOOP,
                    help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), one of: "
                    f"{', '.join(IN_LOOP_CHOICES)}")
-    p.add_argument("--sensors", default=DEFAULT_SENSORS, help=f"sensor set (default {DEFAULT_SENSORS})")
-    p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"vehicle name or file (default {DEFAULT_VEHICLE})")
+    p.add_argument("--sensors", help=f"sensor set, one of {', '.join(SENSOR_SETS)} (default: the configuration's, "
+                   "paper)")
+    p.add_argument("--vehicle", help="vehicle: a preset name (see qukf vehicles) or a vehicle file (default: the "
+                   "configuration's, transport); without --scenario the default scenario is scaled to it")
     p.add_argument("--config", type=Path, help="run configuration (TOML), as for qukf simulate; default: built-in")
     p.add_argument("--duration", type=float, help="seconds of the scenario per run (default: the configuration's)")
     p.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
@@ -883,10 +899,10 @@ def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
         if not (math.isfinite(args.duration) and args.duration > 0.0):
             raise CampaignError(f"--duration: must be a positive number of seconds, got {args.duration}")
         config = dataclasses.replace(config, duration_s=args.duration)
+    config = with_sensors(with_campaign_vehicle(config, args.vehicle), args.sensors)
     estimators = tuple(n.strip() for n in args.estimators.split(",") if n.strip())
     return CampaignSpec(runs=args.runs, seed=args.seed, estimators=estimators, in_loop=args.in_loop,
-                        sensors=args.sensors, vehicle=args.vehicle, config=config,
-                        scenario=scenario_or_default(args.scenario))
+                        config=config, scenario=scenario_or_default(args.scenario, config))
 
 
 def command(args: argparse.Namespace) -> int:

@@ -448,6 +448,7 @@ def run_regimes_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURA
         "runs": runs,
         "seed": seed,
         "duration_s": duration_s,
+        "vehicle": cfg.vehicle.name,
         "estimators": dict(ESTIMATORS),
         "regimes": entries,
         "qukf_better": _named(entries, "qukf_better"),
@@ -546,8 +547,9 @@ def summary_text(summary: dict[str, Any]) -> str:
 
 
 def run_and_write(runs: int, seed: int, out: Path, duration_s: float = DEFAULT_DURATION_S,
-                  progress: bool = True) -> tuple[str, list[Path]]:
-    """``qukf study regimes``: run and write ``regimes.json`` and ``regimes.png`` into ``out``."""
-    study = run_regimes_study(runs, seed, duration_s, progress=progress)
+                  progress: bool = True, config: RunConfig | None = None) -> tuple[str, list[Path]]:
+    """``qukf study regimes``: run and write ``regimes.json`` and ``regimes.png`` into ``out``;
+    ``config`` the run (vehicle, sensors, tuning; default the transport's)."""
+    study = run_regimes_study(runs, seed, duration_s, progress=progress, config=config)
     paths = [write_json_atomic(study.summary, out / "regimes.json"), plot_regimes(study.summary, out / "regimes.png")]
     return summary_text(study.summary), paths

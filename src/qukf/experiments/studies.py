@@ -337,6 +337,8 @@ def add_parser(sub: Any) -> None:
         s.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help=f"output directory (default {DEFAULT_OUT})")
         s.add_argument("--duration", type=float, default=None,
                        help=f"seconds of each run's truth (default {module.DEFAULT_DURATION_S:g})")
+        s.add_argument("--vehicle", help="vehicle: a preset name (see qukf vehicles) or a vehicle file "
+                       "(default: transport)")
         s.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -349,8 +351,16 @@ def command(args: argparse.Namespace) -> int:
     duration = module.DEFAULT_DURATION_S if args.duration is None else args.duration
     if not (math.isfinite(duration) and duration > 0):
         raise ConfigError(f"--duration: must be a positive number of seconds, got {duration}")
+    from qukf.experiments.run import RunConfig
+    from qukf.sim.config import with_vehicle
+
+    try:
+        config = with_vehicle(RunConfig(), args.vehicle)
+    except ConfigError as exc:
+        raise ConfigError(f"--vehicle: {exc}") from None
     paths: Sequence[Path]
-    summary, paths = module.run_and_write(args.runs, args.seed, args.out, duration, progress=not args.no_progress)
+    summary, paths = module.run_and_write(args.runs, args.seed, args.out, duration, progress=not args.no_progress,
+                                          config=config)
     print(summary)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
