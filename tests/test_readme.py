@@ -24,14 +24,47 @@ def test_readme_example_runs(index: int) -> None:
 TOML_BLOCKS = re.findall(r"```toml\n(.*?)```", (REPO / "README.md").read_text(), flags=re.S)
 
 
+def _toml_block(marker: str) -> str:
+    """The README's one TOML block containing ``marker``."""
+    found = [b for b in TOML_BLOCKS if marker in b]
+    assert len(found) == 1, f"expected one TOML block with {marker!r}, found {len(found)}"
+    return found[0]
+
+
 def test_readme_config_and_scenario_examples_load(tmp_path: Path) -> None:
     from qukf.experiments.run import load_run_config
     from qukf.sim.scenario import load_scenario
 
-    assert len(TOML_BLOCKS) == 2
+    assert len(TOML_BLOCKS) == 3
     cfg_path, sc_path = tmp_path / "run.toml", tmp_path / "scenario.toml"
-    cfg_path.write_text(TOML_BLOCKS[0])
-    sc_path.write_text(TOML_BLOCKS[1])
+    cfg_path.write_text(_toml_block("[estimator.coupled.q]"))
+    sc_path.write_text(_toml_block("[[segment]]"))
     cfg = load_run_config(cfg_path)
     assert cfg.seed == 3 and cfg.estimator.coupled.q == {"F_h": (0.2, 0.2, 0.2)}
     assert load_scenario(sc_path).segment[0].Fx == 2.0
+
+
+# What the README claims of its hexacopter (issue 10): under 5 cm RMS tracking, no saturation
+# after the first second, on the default scenario scaled to it, qukf-coupled in the loop.
+TRACKING_RMS_LIMIT_M = 0.05
+SETTLE_S = 1.0
+
+
+def test_readme_vehicle_file_loads_and_flies(tmp_path: Path) -> None:
+    import dataclasses
+
+    import numpy as np
+
+    from qukf.experiments.run import RunConfig, run_scenario, scenario_or_default
+    from qukf.vehicles import load_vehicle
+
+    path = tmp_path / "my-hexa.toml"
+    path.write_text(_toml_block("[[rotor]]"))
+    vehicle = load_vehicle(path)
+    assert vehicle.name == "my-hexa" and vehicle.n_rotors == 6
+    config = dataclasses.replace(RunConfig(), vehicle=vehicle)
+    result, _ = run_scenario(config, scenario_or_default(None, config), "qukf-coupled", progress=False)
+    assert result.tracking_error_rms_m() < TRACKING_RMS_LIMIT_M
+    assert result.saturation_steps_after(SETTLE_S) == 0
+    for series in result.estimates.values():
+        assert np.all(np.isfinite(series.wrench))
