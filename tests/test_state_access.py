@@ -254,3 +254,55 @@ def test_a_reset_without_drift_does_not_widen() -> None:
     np.testing.assert_array_equal(est.P[ev, ev], P0[ev, ev])
     est.reset("position", np.r_[0.5, 0.0, 1.0], velocity_drift=np.r_[0.0, 0.2, 0.0])
     np.testing.assert_allclose(np.diag(est.P[ev, ev] - P0[ev, ev]), [0.0, 0.04, 0.0], rtol=0, atol=ROUND_OFF)
+
+
+# --- the compiled calls through their entry points ----------------------------------------------
+def test_strided_inputs_give_the_contiguous_results() -> None:
+    """The steps call the compiled code through entry points that do not check layouts: an input
+    that is a strided view (a column of a log) must be made contiguous before, and give the same
+    numbers as a contiguous copy."""
+    ys = np.stack([level_measurement(np.r_[0.01 * k, 0.0, 1.0]) for k in range(5)], axis=1)  # (10, 5)
+    us = np.stack([HOVER_U] * 5, axis=1)  # (6, 5)
+    a = make_estimator("ekf-coupled", PARAMS, CONFIG, X0)
+    b = make_estimator("ekf-coupled", PARAMS, CONFIG, X0)
+    for k in range(5):
+        assert not ys[:, k].flags.c_contiguous
+        a.step(us[:, k], ys[:, k])
+        b.step(us[:, k].copy(), ys[:, k].copy())
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.P, b.P)
+
+
+def test_q_and_r_are_assigned_in_place_and_checked() -> None:
+    f = quaternion_ukf(GOOD_X, GOOD_P)
+    Q, R = f.Q, f.R
+    f.Q = 2e-4 * np.eye(6)
+    f.measurement(0).R = 2e-2 * np.eye(3)
+    assert f.Q is Q and f.R is R  # the same buffers, which the compiled steps read
+    np.testing.assert_array_equal(f.Q, 2e-4 * np.eye(6))
+    np.testing.assert_array_equal(f.R, 2e-2 * np.eye(3))
+    with pytest.raises(FilterInputError, match="Q must be symmetric"):
+        f.Q = ASYMMETRIC
+    with pytest.raises(FilterInputError, match=r"R must have shape \(3, 3\)"):
+        f.measurement(0).R = np.eye(2)
+    np.testing.assert_array_equal(f.Q, 2e-4 * np.eye(6))
+
+
+def test_after_the_first_call_the_entry_point_is_installed_and_agrees() -> None:
+    import numba
+
+    from qukf._jit import entry_point_after_first_call, is_compiled
+
+    @numba.njit
+    def axpy(a: float, x: np.ndarray, y: np.ndarray) -> float:
+        return float(np.sum(a * x + y))
+
+    installed: list[object] = []
+    call = entry_point_after_first_call(axpy, installed.append)
+    x, y = np.arange(3.0), np.ones(3)
+    assert call(2.0, x, y) == axpy(2.0, x, y)
+    if is_compiled(axpy):
+        (ep,) = installed
+        assert ep is not axpy and ep(2.0, x, y) == axpy(2.0, x, y)  # type: ignore[operator]
+    else:
+        assert call is axpy

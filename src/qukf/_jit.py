@@ -74,6 +74,32 @@ def python_version(fn: F) -> F:
     return getattr(fn, "py_func", fn)  # type: ignore[return-value,no-any-return]
 
 
+def entry_point_after_first_call(fn: Callable[..., Any], install: Callable[[Callable[..., Any]], None]
+                                 ) -> Callable[..., Any]:
+    """A stand-in for the compiled ``fn`` that, on its first call, calls ``fn`` and hands
+    ``install`` the entry point of the overload that call ran; the caller puts it in its place.
+
+    numba's dispatcher types every argument of every call to pick an overload: about 70 ns
+    per array and more for a tuple or a structured array, 1.3-1.5 µs for a filter step's 18
+    arguments, a sixth of an EKF step. The entry point is the overload's own wrapper, which
+    unboxes the arguments and runs, without that search. It does not check types: only a caller
+    whose every later call passes arguments of the first call's types (dtype, dimensions,
+    layout; the filters pass buffers they own and inputs they have made contiguous float64)
+    may use it. ``fn`` itself is returned when it is not compiled (``NUMBA_DISABLE_JIT=1``).
+    """
+    if not is_compiled(fn):
+        return fn
+    dispatcher: Any = fn
+
+    def first(*args: Any) -> Any:
+        out = dispatcher(*args)
+        overload = dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
+        install(dispatcher if overload is None else overload.entry_point)
+        return out
+
+    return first
+
+
 def jit_uncached(fn: F) -> F:
     """:func:`jit` without the on-disk cache, for functions that take compiled functions as
     arguments.

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qukf._jit import entry_point_after_first_call
 from qukf.dispatch import argument
 from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, int_views
 
@@ -146,7 +147,7 @@ class Measurement:
 
     def __init__(self, R: Array, nqy: int, groups: NDArray[np.int64], gates: Array,
                  h: Callable[..., Any] | None, h_args: Array, sensors: np.ndarray | None) -> None:
-        self.R, self.nqy = R, nqy
+        self._R, self.nqy = R, nqy
         self.my = R.shape[0]
         self.ny = self.my + nqy
         self.n_groups = gates.shape[0]
@@ -156,6 +157,20 @@ class Measurement:
         self.sensors_arg = None if sensors is None else argument(sensors)
         self.all_present = np.ones(self.n_groups, dtype=np.bool_)
         self.updated = False
+        # The compiled update and step of this measurement, called through their entry points
+        # after the first call (set by the filter, entry_point_after_first_call).
+        self.update_call: Callable[..., Any]
+        self.step_call: Callable[..., Any]
+
+    @property
+    def R(self) -> Array:
+        """The noise ``(my, my)``: the filter's buffer. Assign to change it (checked as the
+        constructor checks it, written in place: the compiled steps keep reading the same array)."""
+        return self._R
+
+    @R.setter
+    def R(self, value: ArrayLike) -> None:
+        self._R[...] = checked_matrix(value, "R", self.my)
 
     def bind(self, ws: Any, iws: NDArray[np.int64], gates: Array, y_work: Array, nu: Array, nis: Array,
              S: Array) -> None:
@@ -190,6 +205,8 @@ class Measurement:
     def checked_y(self, y: ArrayLike, present: ArrayLike | None) -> tuple[Array, NDArray[np.bool_]]:
         """``y`` as a float64 vector of the right length and ``present`` as (G,) bools."""
         ya = np.asarray(y, dtype=np.float64)
+        if not ya.flags.c_contiguous:  # the compiled steps take contiguous arrays only
+            ya = np.ascontiguousarray(ya)
         if ya.ndim != 1 or ya.shape[0] != self.ny:
             raise FilterInputError(f"y must have {self.ny} numbers to match R and y_quaternions, got shape {ya.shape}")
         if present is None:
@@ -227,6 +244,8 @@ class ManifoldFilter:
     _predict: Callable[..., Any]
     _update: Callable[..., Any]
     _step: Callable[..., Any]
+    # The prediction as called (bound by _bind_calls).
+    _predict_call: Callable[..., Any]
 
     @property
     def compiled(self) -> bool:
@@ -256,11 +275,21 @@ class ManifoldFilter:
         self._x_next, self._P_next = np.empty_like(self._x), np.empty_like(self._P)
         # Where step() keeps the predicted pair before its update.
         self._x_mid, self._P_mid = np.empty_like(self._x), np.empty_like(self._P)
-        self.Q = checked_matrix(Q, "Q", n)
+        self._Q = checked_matrix(Q, "Q", n)
         self.strict = bool(strict)
         self._measurements: list[Measurement] = []
         self.repairs = 0
         self.skipped = 0
+
+    @property
+    def Q(self) -> Array:
+        """The process noise of a step ``(n, n)``: the filter's buffer (edit it in place or
+        assign; an assignment is checked as ``Q`` is at construction and written in place)."""
+        return self._Q
+
+    @Q.setter
+    def Q(self, value: ArrayLike) -> None:
+        self._Q[...] = checked_matrix(value, "Q", self._Q.shape[0])
 
     # --- measurement models -------------------------------------------------------------------
     def add_measurement(self, R: ArrayLike, y_quaternions: int = 0, groups: ArrayLike | None = None,
@@ -289,8 +318,20 @@ class ManifoldFilter:
         m = Measurement(Rm, nqy, g, gt, h if h is not None else self.h,
                         self.h_args if h_args is None else as_args(h_args), sensors)
         self._bind_measurement(m)
+        self._bind_calls(m)
         self._measurements.append(m)
         return len(self._measurements) - 1
+
+    def _bind_calls(self, m: Measurement) -> None:
+        """The steps' compiled calls, each through its entry point after its first call
+        (:func:`~qukf._jit.entry_point_after_first_call`): the update and step of ``m``, and
+        with the first measurement the prediction. Their arguments keep their types: buffers
+        of the filter and of ``m``, and inputs made contiguous float64 by the checks."""
+        m.update_call = entry_point_after_first_call(self._update, lambda ep: setattr(m, "update_call", ep))
+        m.step_call = entry_point_after_first_call(self._step, lambda ep: setattr(m, "step_call", ep))
+        if not self._measurements:
+            self._predict_call = entry_point_after_first_call(self._predict,
+                                                              lambda ep: setattr(self, "_predict_call", ep))
 
     # The default binding of a measurement's function: the filter's own h (for the in-place
     # path), or none, and the record of its model's parameters (for a filter from_model).
@@ -423,6 +464,8 @@ class ManifoldFilter:
     # --- the per-sample checks, shared by predict, update and step ---------------------------
     def _checked_u(self, u: ArrayLike | None) -> Array:
         ua = EMPTY if u is None else np.asarray(u, dtype=np.float64)
+        if not ua.flags.c_contiguous:  # the compiled steps take contiguous arrays only
+            ua = np.ascontiguousarray(ua)
         if ua.ndim != 1:
             raise FilterInputError(f"u must be a flat array, got shape {ua.shape}")
         # A compiled model indexes u without bounds checks: a short u would be read past its end.

@@ -196,25 +196,25 @@ class UKF(ManifoldFilter):
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         ws = self._measurements[0].ws
         if self._records is not None:
-            return self._predict(self._x, self._P, u, self.Q, self._records_arg, self.nq, self.c,  # type: ignore[no-any-return]
+            return self._predict_call(self._x, self._P, u, self._Q, self._records_arg, self.nq, self.c,  # type: ignore[no-any-return]
                                  ws, x_out, P_out)
-        return self._predict(self._x, self._P, u, self.Q, self.f, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
+        return self._predict_call(self._x, self._P, u, self._Q, self.f, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
                              ws, x_out, P_out)
 
     def _update_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                         P_out: Array) -> int:
         if self._records is not None:
-            return self._update(self._x, self._P, u, y, m.R, self._records_arg, m.sensors_arg, self.nq,  # type: ignore[no-any-return]
+            return m.update_call(self._x, self._P, u, y, m._R, self._records_arg, m.sensors_arg, self.nq,  # type: ignore[no-any-return]
                                 m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
-        return self._update(self._x, self._P, y, m.R, m.h, m.h_args, self.nq, m.nqy,  # type: ignore[no-any-return]
+        return m.update_call(self._x, self._P, y, m._R, m.h, m.h_args, self.nq, m.nqy,  # type: ignore[no-any-return]
                             self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
 
     def _step_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
         if self._records is not None:
-            return self._step(self._x, self._P, u, y, self.Q, m.R, self._records_arg, m.sensors_arg,  # type: ignore[no-any-return]
+            return m.step_call(self._x, self._P, u, y, self._Q, m._R, self._records_arg, m.sensors_arg,  # type: ignore[no-any-return]
                               self.nq, m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws,
                               self._x_mid, self._P_mid, x_out, P_out)
-        return self._step(self._x, self._P, u, y, self.Q, m.R, self.f, m.h, self.f_args,  # type: ignore[no-any-return]
+        return m.step_call(self._x, self._P, u, y, self._Q, m._R, self.f, m.h, self.f_args,  # type: ignore[no-any-return]
                           m.h_args, self.nq, m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws,
                           m.iws, self._x_mid, self._P_mid, x_out, P_out)
