@@ -42,6 +42,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qukf._jit import entry_point_after_first_call
 from qukf.dispatch import argument
 from qukf.filters.base import FilterInputError, NonFiniteInputError
 from qukf.filters.ekf import EKF
@@ -230,6 +231,10 @@ class Estimator:
         self._wrench_map = model.wrench_jacobian(rec)
         self._physical = np.empty(PHYSICAL.nx)
         self._p_arg = argument(self._filter.params)  # the filter's record, as compiled code takes it
+        # estimate_into's compiled call, through its entry point after the first (qukf._jit): its
+        # arguments are the filter's state buffers, the record and the caller's rows.
+        self._physical_call = entry_point_after_first_call(
+            model.physical, lambda ep: setattr(self, "_physical_call", ep))
 
     # --- construction helpers -----------------------------------------------------------------
     def _set_dt(self, dt_ns: int) -> None:
@@ -604,8 +609,12 @@ class Estimator:
 
     def estimate_into(self, out: Array) -> None:
         """Write the physical estimate ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,) into ``out``
-        in one compiled call (what the simulation records per step)."""
-        self._model.physical(self._filter.live_state()[0], self._p_arg, out)
+        in one compiled call (what the simulation records per step). ``out`` must be a
+        contiguous float64 array of 19 numbers (refused otherwise, naming it)."""
+        if not (out.dtype == np.float64 and out.flags.c_contiguous and out.shape == (PHYSICAL.nx,)):
+            raise FilterInputError(f"out must be a contiguous float64 array of shape ({PHYSICAL.nx},), got "
+                                   f"{out.dtype} {out.shape}{'' if out.flags.c_contiguous else ' strided'}")
+        self._physical_call(self._filter.live_state()[0], self._p_arg, out)
 
     @property
     def wrench_cov(self) -> Array:

@@ -37,7 +37,7 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
-from qukf._jit import jit
+from qukf._jit import entry_point_after_first_call, jit
 from qukf._progress import compiling_notice
 from qukf.control.admittance import (
     REF_PSI,
@@ -391,9 +391,15 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     warmup_s = gains.wrench_warmup_s
     assert warmup_s is not None  # control_gains() fills every gain
 
+    # The two kernels of a step, called through their entry points after the first call (their
+    # arguments are this run's buffers and numbers, whose types never change; qukf._jit).
+    kernels: dict[str, Any] = {}
+    kernels["observe"] = entry_point_after_first_call(observe, lambda ep: kernels.__setitem__("observe", ep))
+    kernels["actuate"] = entry_point_after_first_call(actuate, lambda ep: kernels.__setitem__("actuate", ep))
+
     def advance(k: int) -> None:
         nonlocal saturated_steps, clipped
-        observe(k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
+        kernels["observe"](k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
         y = y_log[k]
         u_prev = u_meas_log[k - 1] if k > 0 else None
         for j, est in enumerate(estimators):
@@ -421,7 +427,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         if k * T < warmup_s:  # the wrench estimate is ramped in (ControlConfig.wrench_warmup_s)
             est_ctrl = est_ctrl.copy()
             est_ctrl[E_WRENCH:] *= k * T / warmup_s
-        n_clip = actuate(k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix,
+        n_clip = kernels["actuate"](k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix,
                          alloc.config, alloc.f_min_n, alloc.f_max_n, alloc.k_t, table, ramp, noise,
                          sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log)
         clip_log[k] = n_clip
