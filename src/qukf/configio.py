@@ -134,16 +134,39 @@ def to_mapping(obj: Any) -> dict[str, Any]:
     return out
 
 
-def load_toml(cls: type[T], path: str | Path) -> T:
-    """Read ``cls`` from a TOML file; a malformed file gives a :class:`ConfigError` naming it."""
+def read_toml(path: str | Path, what: str = "TOML file") -> dict[str, Any]:
+    """The tables of the TOML file ``path``; a missing, unreadable or malformed file gives a
+    one-line :class:`ConfigError` naming it (``what`` says what the file should have been)."""
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, not a {what}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot be read ({exc.strerror})") from None
+
+
+def jsonable(v: Any) -> Any:
+    """``v`` with every non-finite float as ``None`` (JSON has no infinity or NaN), through
+    dicts, lists and tuples."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [jsonable(x) for x in v]
+    return v
+
+
+def load_toml(cls: type[T], path: str | Path) -> T:
+    """Read ``cls`` from a TOML file; a malformed file gives a :class:`ConfigError` naming it."""
+    p = Path(path)
+    data = read_toml(p)
     try:
         return from_mapping(cls, data)
     except ConfigError as exc:

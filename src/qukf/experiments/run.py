@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -19,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import qukf
-from qukf.configio import ConfigError, to_mapping
+from qukf.configio import ConfigError, jsonable, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator
 from qukf.experiments import metrics as mx
 from qukf.experiments.report import convergence_markdown, table_iii_markdown
@@ -158,15 +157,8 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
     return result, wall_s
 
 
-def _jsonable(v: Any) -> Any:
-    """Floats as JSON allows: ``inf``/``nan`` become ``null`` (documented in the README)."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    return v
+# Floats as JSON allows: inf and nan become null (documented in the README).
+_jsonable = jsonable
 
 
 def score(ts: Mapping[str, Array], names: list[str]) -> dict[str, dict[str, Any]]:

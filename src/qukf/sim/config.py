@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from qukf.configio import ConfigError, from_mapping, nonnegative, positive, require, to_mapping
+from qukf.configio import ConfigError, from_mapping, nonnegative, positive, read_toml, require, to_mapping
 from qukf.control.config import ControlConfig
 from qukf.vehicles import DEFAULT_VEHICLE, Vehicle, check_hover, preset, resolve_vehicle, vehicle_from_mapping
 
@@ -188,13 +187,7 @@ def config_from_mapping(cls: type[C], data: Mapping[str, Any], base_dir: str | P
 def load_config_file(cls: type[C], path: str | Path) -> C:
     """Read ``cls`` from a TOML run file (see :func:`config_from_mapping`); errors name the file."""
     p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "run configuration")
     try:
         return config_from_mapping(cls, data, p.parent)
     except ConfigError as exc:

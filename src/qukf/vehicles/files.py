@@ -25,13 +25,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import tomllib
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from qukf.configio import ConfigError, from_mapping
+from qukf.configio import ConfigError, from_mapping, read_toml
 from qukf.vehicles.model import Rotor, Vehicle
 
 DEFAULT_VEHICLE = "transport"
@@ -64,15 +63,7 @@ def vehicle_from_mapping(data: Mapping[str, Any]) -> Vehicle:
 def load_vehicle(path: str | Path) -> Vehicle:
     """Read a vehicle file; a bad file gives a one-line :class:`ConfigError` naming the file and field."""
     p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{p}: is a directory, not a vehicle file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "vehicle file")
     try:
         return vehicle_from_mapping(data)
     except ConfigError as exc:
