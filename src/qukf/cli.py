@@ -13,7 +13,9 @@
 * ``qukf bound`` the linear accuracy reference (:mod:`qukf.experiments.bound`);
 * ``qukf vehicles [NAME|FILE]`` lists the vehicle presets, or shows one vehicle (a preset or a
   vehicle file, which it validates) in full;
-* ``qukf bench`` times the filters (:mod:`qukf.experiments.bench`).
+* ``qukf bench`` times the filters (:mod:`qukf.experiments.bench`);
+* ``qukf replay LOG`` runs the estimators on a flight log, with calibration
+  (:mod:`qukf.experiments.replay`); ``qukf simulate --export-csv FILE`` writes a run as such a log.
 
 Bad input (a missing file, an invalid configuration) prints one line to stderr and exits with
 status 2.
@@ -66,6 +68,8 @@ def _add_simulate(sub: Any) -> None:
                      f"one of: {', '.join(RUN_ESTIMATORS)}")
     sim.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help="output directory")
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    sim.add_argument("--export-csv", type=Path, metavar="FILE", help="also write the run as a flight-log CSV "
+                     "(measurements, measured input, true wrench) that `qukf replay` reads")
 
 
 def _add_demo(sub: Any) -> None:
@@ -109,11 +113,17 @@ def _add_study(sub: Any) -> None:
     studies.add_parser(sub)
 
 
+def _add_replay(sub: Any) -> None:
+    from qukf.experiments import replay
+
+    replay.add_parser(sub)
+
+
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
                                              "consistency": _add_consistency, "campaign": _add_campaign,
                                              "bench": _add_bench, "vehicles": _add_vehicles, "bound": _add_bound,
-                                             "study": _add_study}
+                                             "study": _add_study, "replay": _add_replay}
 
 
 def _parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -131,12 +141,13 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
-                   out_dir: Path, progress: bool = True,
-                   vehicle: str | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
+                   out_dir: Path, progress: bool = True, vehicle: str | None = None,
+                   export_csv: Path | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
     """Load the inputs, run, score, and write every output into ``out_dir``.
 
     ``vehicle`` (``NAME|FILE``) replaces the configuration's vehicle; without ``scenario_path``
-    the default scenario is scaled to the vehicle."""
+    the default scenario is scaled to the vehicle. ``export_csv``: also write the run as a
+    flight-log CSV (:func:`qukf.experiments.replay.export_csv`)."""
     from qukf.experiments.run import (
         RUN_ESTIMATORS,
         RunConfig,
@@ -165,6 +176,15 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
     result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health)
     metrics = build_metrics(result, config, wall_s, health)
     paths = write_outputs(result, metrics, out_dir)
+    if export_csv is not None:
+        from qukf.experiments.replay import export_csv as write_run_csv
+        from qukf.logs import LogError
+
+        try:
+            write_run_csv(result, export_csv)
+        except LogError as exc:
+            raise BadInput(str(exc)) from None
+        paths.append(export_csv)
     return result, metrics, paths
 
 
@@ -178,7 +198,8 @@ def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
-                                       progress=not args.no_progress, vehicle=args.vehicle)
+                                       progress=not args.no_progress, vehicle=args.vehicle,
+                                       export_csv=args.export_csv)
     print_report(metrics, paths)
     return 0
 
@@ -243,11 +264,17 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return studies.command(args)
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from qukf.experiments import replay
+
+    return replay.command(args)
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
                                                               "consistency": _cmd_consistency,
                                                               "campaign": _cmd_campaign, "bench": _cmd_bench,
                                                               "vehicles": _cmd_vehicles, "bound": _cmd_bound,
-                                                              "study": _cmd_study}
+                                                              "study": _cmd_study, "replay": _cmd_replay}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:

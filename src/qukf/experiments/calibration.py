@@ -1,0 +1,547 @@
+"""Calibration of a logged flight's input: thrust scale, linear drag, force and torque offsets.
+
+A flight log gives the rotors' body force and torque only as the flight stack believes them
+(its thrust model, its mass). Fed to an estimator as they are, every error of that belief
+comes out as "external force": on the nominal ACSL X8 flight the logged thrust is 26 N in
+hover against ``m g`` = 18.8 N. Over a *contact-free* window (nobody touches the vehicle,
+it does not touch the ground) the external wrench is zero, and the log's own motion tells
+what the input really was. This module fits that, as a least-squares problem, and applies it.
+
+The model fitted
+----------------
+Frames as everywhere in qukf: world z up, body FLU at the centre of mass; ``R = R(q_wb)``;
+``v_b = R^T v_w``; the logged input ``u = [F_b, M_b]`` (body, N and N m, from the rotors
+through the vehicle's geometry). With ``m``, ``J`` the vehicle's mass and inertia and ``g``
+gravity, the calibrated input and the drag are::
+
+    F_b' = s F_b + f_b                     (N, body)
+    M_b' = s M_b + t_b                     (N m, body)
+    F_drag,w = -R (d * v_b)                (N, world; d >= 0 per body axis, component-wise)
+
+and over the window (no external wrench) the rigid body obeys, at every instant::
+
+    m (a_w + g e_z) = R F_b' + F_drag,w = s R F_b + R f_b - R (d * v_b)     (3 equations)
+    J omega_dot + omega x J omega = M_b' = s M_b + t_b                       (3 equations)
+
+which are linear in the unknowns ``theta = [s, f_b, d]`` (force) and ``t_b`` (torque). These
+are exactly the estimators' equations (:mod:`qukf.models.coupled`: ``v_dot = (R F_b +
+F_drag + F_h) / m - g e_z``, ``J omega_dot = M_b - omega x J omega + M_h``) with ``F_h =
+M_h = 0``, so a replay with the calibration applied sees zero external wrench where the fit
+holds. ``s`` scales every rotor's thrust, so it scales the rotor torques too.
+
+How it is solved (offline, on the whole log at once): the logged position is interpolated
+onto a uniform grid (:data:`GRID_HZ`, a cubic spline through the valid samples) and
+**differentiated** by a Savitzky-Golay filter (:data:`SMOOTH_S` long, cubic) into ``v_w``
+and ``a_w``; the logged body rate likewise into ``omega_dot``; the attitude is interpolated
+(normalised linear), the input held (zero-order hold, as logged). Every regressor column is
+smoothed by the same filter as the left-hand side, so both sides see the same low-pass. The
+force unknowns are solved by bounded linear least squares (``s > 0``, ``d >= 0``) over the
+grid points of the window; then ``t_b`` is the mean over the window of ``J omega_dot + omega x
+J omega - s M_b``. This differentiation is offline and non-causal (the filter is centred):
+it is for the fit only, never for the replay.
+
+What is and is not identifiable
+-------------------------------
+* Only ``s F_b / m`` is observed: a thrust scale and an error of the stated mass are the same
+  thing. ``s`` is "the true thrust per logged newton, for the stated mass"; a replay with the
+  vehicle's mass and ``s`` is consistent, but ``s`` alone does not say which of the two was
+  wrong.
+* The offset along body z (``f_b[2]``) is **not fitted** (it stays 0): in near-hover flight the
+  thrust hardly varies (1-6 % of its mean over the windows of these logs), so ``s F_z + f_z``
+  is one number and the data split it into ``s`` and ``f_z`` only with standard errors of
+  several newtons. Any constant thrust error is put into ``s`` at the window's thrust.
+* ``f_b[0:2]``: constant body-frame horizontal forces (a thrust axis tilted against the body
+  frame the attitude measures, a centre-of-mass offset seen by the thrust). In a window with a
+  constant yaw they are indistinguishable from a constant world-frame force (a steady wind).
+* The drag ``d_k`` of body axis ``k`` is fitted only when the body velocity along that axis
+  *varies* over the window, with a standard deviation of at least
+  :data:`DRAG_MIN_SPEED_STD_M_S`; otherwise it keeps the vehicle's value and is reported as
+  not fitted. A constant velocity makes the drag a constant force, which the offsets (x, y)
+  or the thrust scale (z: a steady climb or descent) cannot be told from; in a hover
+  (velocity near zero) no drag is identifiable, and nothing of it is absorbed either.
+* ``t_b``: a constant body torque (a centre-of-mass offset, motor mismatch); always fitted.
+  Its accuracy rests on the logged body rate (differentiated) and the stated inertia.
+
+The standard errors written with a calibration are those of the least-squares fit with the
+residuals' effective sample size (the samples divided by the residuals' integrated
+autocorrelation time, which the smoothing and the flight's own slow errors make long); they
+are indicative, not rigorous.
+
+``--calibrate auto`` (:func:`auto_window`) picks the first steady hover after take-off by the
+rule written in :func:`auto_window`'s docstring.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qukf.logs import FlightLog, LogError
+from qukf.quaternion import to_matrix
+from qukf.vehicles import Vehicle
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+CALIBRATION_VERSION = 1
+# The uniform grid the log is resampled onto for the fit (Hz): the fastest logged input rate
+# (the ACSL controller's 100 Hz); slower logs are interpolated up to it.
+GRID_HZ = 100.0
+# Length of the Savitzky-Golay window that differentiates position and rate (s), cubic: long
+# enough that the second derivative of millimetre-noise mocap positions has a noise below
+# 0.1 m/s^2 (0.2 N on the X8), short against the flights' manoeuvres (seconds).
+SMOOTH_S = 0.5
+SMOOTH_ORDER = 3
+# A grid point is usable when a valid sample of each signal lies within this (s): PX4's
+# position comes at 10 Hz (0.1 s apart), so a point is never farther than 0.05 s from one
+# in a clean stretch; a longer gap (tracking lost, the estimator flagging itself invalid) is
+# left out.
+MAX_GAP_S = 0.15
+# The fewest usable grid points a fit accepts (1 s at GRID_HZ).
+MIN_FIT_POINTS = 100
+# A body axis's drag is fitted only when the body velocity along it varies over the window by
+# at least this standard deviation (m/s): at the X8's drag of about 1 N per m/s, 0.5 m/s is
+# 0.5 N of varying drag against 0.1-0.3 N of residual force, enough to tell drag from a
+# constant offset (and, along z, from the thrust scale).
+DRAG_MIN_SPEED_STD_M_S = 0.5
+
+# --- the rule of --calibrate auto (see auto_window) ---
+AUTO_GROUND_S = 2.0  # the ground height is the median height of the first 2 s of valid positions
+AUTO_AIRBORNE_M = 0.3  # airborne: this far above the ground height (m)
+AUTO_SETTLE_S = 1.0  # skip this long after take-off (the climb's transient), s
+AUTO_HOVER_SPEED_M_S = 0.3  # a hover: speed below this (m/s)
+AUTO_STEADY_SPEED_M_S = 1.0  # the fallback when the flight never hovers: steady flight below this (m/s)
+AUTO_ACCEL_M_S2 = 0.5  # steady: |acceleration| below this (m/s^2; 0.05 g)
+AUTO_RATE_RAD_S = 0.5  # steady: |body rate| below this (rad/s)
+AUTO_MIN_S = 2.0  # the shortest window accepted (s)
+AUTO_MAX_S = 8.0  # the window is cut at this length (s)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibration of a vehicle's logged input (the model of the module docstring).
+
+    ``thrust_scale`` ``s`` (-); ``drag_n_per_m_s`` ``d`` (3,) N per m/s, body axes (it
+    replaces the vehicle's drag in the estimators); ``force_offset_n`` ``f_b`` (3,) N, body
+    FLU; ``torque_offset_nm`` ``t_b`` (3,) N m, body FLU. ``window_s``: the window it was
+    fitted on (s from the first sample of ``log``), ``None`` for one not fitted; ``rule``:
+    how the window was chosen; ``fitted``: per parameter, whether the window determined it (see
+    the module docstring); ``standard_error``, ``residual_rms_before``/``_after``, ``points``:
+    the fit's diagnostics; ``vehicle``, ``mass_kg``: the vehicle it belongs to.
+    """
+
+    thrust_scale: float = 1.0
+    drag_n_per_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force_offset_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    torque_offset_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    window_s: tuple[float, float] | None = None
+    rule: str = ""
+    vehicle: str = ""
+    mass_kg: float = math.nan
+    log: str = ""
+    fitted: Mapping[str, Any] = field(default_factory=dict)
+    standard_error: Mapping[str, Any] = field(default_factory=dict)
+    residual_rms_before: Mapping[str, Any] = field(default_factory=dict)
+    residual_rms_after: Mapping[str, Any] = field(default_factory=dict)
+    points: int = 0
+
+    def __post_init__(self) -> None:
+        s = float(self.thrust_scale)
+        if not (math.isfinite(s) and s > 0.0):
+            raise LogError(f"calibration: thrust_scale must be finite and > 0, got {self.thrust_scale!r}")
+        for name in ("drag_n_per_m_s", "force_offset_n", "torque_offset_nm"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != 3 or not all(math.isfinite(x) for x in v):
+                raise LogError(f"calibration: {name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+        if any(d < 0.0 for d in self.drag_n_per_m_s):
+            raise LogError(f"calibration: drag_n_per_m_s must be >= 0, got {list(self.drag_n_per_m_s)}")
+        object.__setattr__(self, "thrust_scale", s)
+        if self.window_s is not None:
+            w = tuple(float(x) for x in self.window_s)
+            if len(w) != 2 or not (w[0] < w[1]):
+                raise LogError(f"calibration: window_s must be [t0, t1] with t0 < t1, got {self.window_s!r}")
+            object.__setattr__(self, "window_s", w)
+
+    def apply(self, u: ArrayLike) -> Array:
+        """(..., 6) logged ``[F_b, M_b]`` -> the calibrated ``[s F_b + f_b, s M_b + t_b]``."""
+        ua = np.asarray(u, dtype=np.float64)
+        out: Array = self.thrust_scale * ua + np.concatenate([self.force_offset_n, self.torque_offset_nm])
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``calibration.json`` layout (SI units; frames named in ``"frames"``)."""
+        return {
+            "version": CALIBRATION_VERSION,
+            "vehicle": self.vehicle,
+            "mass_kg": self.mass_kg,
+            "log": self.log,
+            "window_s": list(self.window_s) if self.window_s is not None else None,
+            "rule": self.rule,
+            "thrust_scale": self.thrust_scale,
+            "drag_n_per_m_s": list(self.drag_n_per_m_s),
+            "force_offset_n": list(self.force_offset_n),
+            "torque_offset_nm": list(self.torque_offset_nm),
+            "fitted": dict(self.fitted),
+            "standard_error": dict(self.standard_error),
+            "residual_rms_before": dict(self.residual_rms_before),
+            "residual_rms_after": dict(self.residual_rms_after),
+            "points": self.points,
+            "frames": {"force_offset_n": "body FLU", "torque_offset_nm": "body FLU",
+                       "drag_n_per_m_s": "per body axis: F_drag_b = -d * v_b",
+                       "residual force": "world (z up)", "residual torque": "body FLU"},
+            "model": ("F_b' = s F_b + f_b, M_b' = s M_b + t_b, F_drag_w = -R (d * R^T v_w) "
+                      "(qukf.experiments.calibration)"),
+        }
+
+    def summary(self) -> str:
+        """One line for people."""
+        where = (f"on {self.window_s[0]:.2f}..{self.window_s[1]:.2f} s ({self.rule})" if self.window_s is not None
+                 else f"from {self.log or 'a file'}")
+        return (f"calibration {where}: thrust scale {self.thrust_scale:.4f}, "
+                f"drag {_fmt(self.drag_n_per_m_s)} N/(m/s), force offset {_fmt(self.force_offset_n)} N (body), "
+                f"torque offset {_fmt(self.torque_offset_nm, 4)} N m")
+
+
+def _fmt(v: Sequence[float], digits: int = 3) -> str:
+    return "[" + ", ".join(f"{x:.{digits}f}" for x in v) + "]"
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Read a ``calibration.json`` (written by :func:`write_calibration`); :class:`LogError`
+    naming the file and the field when it cannot be used."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read the calibration: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise LogError(f"{p}: not a calibration file (not JSON: {exc})") from None
+    if not isinstance(data, dict):
+        raise LogError(f"{p}: not a calibration file (not a JSON object)")
+    for key in ("thrust_scale", "drag_n_per_m_s", "force_offset_n", "torque_offset_nm"):
+        if key not in data:
+            raise LogError(f"{p}: missing field {key!r}")
+    try:
+        return Calibration(
+            thrust_scale=data["thrust_scale"], drag_n_per_m_s=tuple(data["drag_n_per_m_s"]),
+            force_offset_n=tuple(data["force_offset_n"]), torque_offset_nm=tuple(data["torque_offset_nm"]),
+            window_s=tuple(data["window_s"]) if data.get("window_s") is not None else None,  # type: ignore[arg-type]
+            rule=str(data.get("rule", "")), vehicle=str(data.get("vehicle", "")),
+            mass_kg=float(data.get("mass_kg", math.nan)), log=str(data.get("log", "")),
+            fitted=data.get("fitted", {}), standard_error=data.get("standard_error", {}),
+            residual_rms_before=data.get("residual_rms_before", {}),
+            residual_rms_after=data.get("residual_rms_after", {}), points=int(data.get("points", 0)))
+    except LogError as exc:
+        raise LogError(f"{p}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise LogError(f"{p}: not a calibration file ({exc})") from None
+
+
+def write_calibration(calibration: Calibration, path: str | Path) -> None:
+    """Write ``calibration.json`` aside, then move it into place."""
+    write_json_atomic(calibration.to_json(), path)
+
+
+def write_json_atomic(data: Mapping[str, Any], path: str | Path) -> None:
+    """JSON (indented, non-finite numbers as ``null``) written aside, then moved to ``path``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(jsonable(data), indent=2, ensure_ascii=False) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def jsonable(v: Any) -> Any:
+    """Floats as JSON allows (``nan``/``inf`` -> ``null``), numpy scalars and arrays as Python."""
+    if isinstance(v, np.ndarray):
+        return jsonable(v.tolist())
+    if isinstance(v, np.generic):
+        return jsonable(v.item())
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, Mapping):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [jsonable(x) for x in v]
+    return v
+
+
+# --- the log on a uniform grid ------------------------------------------------------------------
+def interpolate_quaternions(t: Array, q: Array, tg: Array) -> Array:
+    """Unit quaternions (M, 4) at the times ``tg`` (M,) from samples ``(t (N,), q (N, 4))``:
+    normalised linear interpolation between the neighbours (the second one's sign aligned to
+    the first), held at the ends."""
+    k = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, max(t.size - 2, 0))
+    if t.size == 1:
+        return np.repeat(q[:1], tg.size, axis=0)
+    q0, q1 = q[k], q[k + 1]
+    sign = np.where(np.sum(q0 * q1, axis=1) < 0.0, -1.0, 1.0)[:, None]
+    span = t[k + 1] - t[k]
+    w = np.clip((tg - t[k]) / np.where(span > 0.0, span, 1.0), 0.0, 1.0)[:, None]
+    out = (1.0 - w) * q0 + w * sign * q1
+    result: Array = out / np.linalg.norm(out, axis=1, keepdims=True)
+    return result
+
+
+def near_samples(t: Array, tg: Array, max_gap_s: float = MAX_GAP_S) -> BoolArray:
+    """(M,) True where a sample time of ``t`` lies within ``max_gap_s`` of ``tg``."""
+    if t.size == 0:
+        return np.zeros(tg.shape, dtype=np.bool_)
+    k = np.clip(np.searchsorted(t, tg), 1, t.size - 1) if t.size > 1 else np.zeros(tg.shape, dtype=np.int64)
+    d = np.abs(t[k] - tg)
+    if t.size > 1:
+        d = np.minimum(d, np.abs(t[k - 1] - tg))
+    out: BoolArray = d <= max_gap_s
+    return out
+
+
+def hold(t: Array, values: Array, tg: Array) -> tuple[Array, BoolArray]:
+    """Zero-order hold: the last sample at or before each ``tg``; ``(values (M, k), defined (M,))``."""
+    k = np.searchsorted(t, tg, side="right") - 1
+    defined = k >= 0
+    return values[np.clip(k, 0, None)], defined
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """The log on a uniform grid (see the module docstring): ``t`` (M,) s; ``r_w``, ``v_w``,
+    ``a_w`` (M, 3) world (m, m/s, m/s^2); ``R`` (M, 3, 3) body -> world; ``omega_b``,
+    ``omega_dot_b`` (M, 3) body; ``u`` (M, 6) the logged input held; ``ok`` (M,) every signal
+    has a sample near; ``window_points``: the filter's length in grid points."""
+
+    t: Array
+    r_w: Array
+    v_w: Array
+    a_w: Array
+    R: Array
+    omega_b: Array
+    omega_dot_b: Array
+    u: Array
+    ok: BoolArray
+    window_points: int
+
+    def smooth(self, x: Array) -> Array:
+        """The Savitzky-Golay smoothing (deriv 0) of ``x`` (M, ...) along the grid."""
+        from scipy.signal import savgol_filter
+
+        out: Array = savgol_filter(x, self.window_points, SMOOTH_ORDER, axis=0, mode="interp")
+        return out
+
+
+def kinematics(log: FlightLog, u_t: Array, u: Array, span_s: tuple[float, float] | None = None) -> Kinematics:
+    """The log's position, attitude, rate and input ``(u_t (N,), u (N, 6))`` on a uniform grid of
+    :data:`GRID_HZ` over ``span_s`` (default: where the position has valid samples), with the
+    derivatives of the module docstring. :class:`LogError` when there is too little to use."""
+    from scipy.interpolate import CubicSpline
+    from scipy.signal import savgol_filter
+
+    tp, p = log.require("position").valid_samples()
+    tq, q = log.require("attitude").valid_samples()
+    tr, w = log.require("rate").valid_samples()
+    for name, t in (("position", tp), ("attitude", tq), ("rate", tr)):
+        if t.size < 4:
+            raise LogError(f"{log.path}: the {name} stream has {t.size} valid samples, too few to calibrate")
+    tp, p = _strictly_increasing(tp, p)
+    tr, w = _strictly_increasing(tr, w)
+    lo, hi = (tp[0], tp[-1]) if span_s is None else span_s
+    lo, hi = max(lo, tp[0]), min(hi, tp[-1])
+    h = 1.0 / GRID_HZ
+    tg = lo + h * np.arange(math.floor((hi - lo) / h) + 1)
+    n_win = round(SMOOTH_S * GRID_HZ) | 1
+    if tg.size < n_win:
+        raise LogError(f"{log.path}: {hi - lo:.3f} s of position is too short to calibrate (needs {SMOOTH_S} s)")
+    r = CubicSpline(tp, p, axis=0)(tg)
+    v = savgol_filter(r, n_win, SMOOTH_ORDER, deriv=1, delta=h, axis=0, mode="interp")
+    a = savgol_filter(r, n_win, SMOOTH_ORDER, deriv=2, delta=h, axis=0, mode="interp")
+    R = to_matrix(interpolate_quaternions(tq, q, tg))
+    omega = np.stack([np.interp(tg, tr, w[:, k]) for k in range(3)], axis=1)
+    omega_s = savgol_filter(omega, n_win, SMOOTH_ORDER, axis=0, mode="interp")
+    omega_dot = savgol_filter(omega, n_win, SMOOTH_ORDER, deriv=1, delta=h, axis=0, mode="interp")
+    uh, defined = hold(u_t, u, tg)
+    ok = near_samples(tp, tg) & near_samples(tq, tg) & near_samples(tr, tg) & defined
+    return Kinematics(tg, r, v, a, R, omega_s, omega_dot, uh, ok, n_win)
+
+
+def _strictly_increasing(t: Array, v: Array) -> tuple[Array, Array]:
+    """Samples with repeated time stamps merged (the first kept): interpolation needs distinct times."""
+    keep = np.ones(t.shape, dtype=np.bool_)
+    keep[1:] = np.diff(t) > 0.0
+    return t[keep], v[keep]
+
+
+# --- the fit ----------------------------------------------------------------------------------------
+def _effective_fraction(res: Array) -> float:
+    """``1 / tau``: the share of independent samples among residuals (M, k) whose integrated
+    autocorrelation time is ``tau = 1 + 2 sum_k rho_k`` (in samples, the autocorrelation
+    averaged over the columns and summed up to its first negative value)."""
+    r = res - res.mean(axis=0)
+    n = r.shape[0]
+    f = np.fft.rfft(r, n=2 * n, axis=0)
+    acf = np.fft.irfft(f * np.conj(f), axis=0)[:n].sum(axis=1)
+    if acf[0] <= 0.0:
+        return 1.0
+    rho = acf / acf[0]
+    neg = np.flatnonzero(rho[1:] < 0.0)
+    stop = int(neg[0]) + 1 if neg.size else n
+    tau = 1.0 + 2.0 * float(np.sum(rho[1:stop]))
+    return 1.0 / max(tau, 1.0)
+
+
+def _rms(x: Array) -> list[float]:
+    return [float(v) for v in np.sqrt(np.mean(x * x, axis=0))]
+
+
+def fit_calibration(log: FlightLog, u_t: Array, u: Array, vehicle: Vehicle, window_s: tuple[float, float],
+                    gravity_m_s2: float, rule: str = "manual", kin: Kinematics | None = None,
+                    fit_drag: bool = True) -> Calibration:
+    """Fit the calibration of the module docstring over ``window_s`` (s from the log's first
+    sample), for ``vehicle`` (its mass, inertia and drag) and the logged input ``(u_t (N,),
+    u (N, 6))`` (``[F_b, M_b]``, body). ``kin``: the log on the grid, when already computed;
+    ``fit_drag`` False keeps the vehicle's drag on every axis.
+    :class:`LogError` for a window with too few usable samples."""
+    from scipy.optimize import lsq_linear
+
+    w0, w1 = window_s
+    if not w0 < w1:
+        raise LogError(f"--calibrate: the window must be T0:T1 with T0 < T1, got {w0:g}:{w1:g}")
+    pad = SMOOTH_S
+    k = kin if kin is not None else kinematics(log, u_t, u, (w0 - pad, w1 + pad))
+    sm = k.smooth
+    m, J, g = vehicle.mass_kg, vehicle.inertia, gravity_m_s2
+    sel = (k.t >= w0) & (k.t <= w1) & k.ok
+    n = int(np.count_nonzero(sel))
+    if n < MIN_FIT_POINTS:
+        raise LogError(f"--calibrate {w0:g}:{w1:g}: only {n} usable samples of position, attitude, rate and input "
+                       f"in the window (at {GRID_HZ:g} Hz; at least {MIN_FIT_POINTS} are needed)")
+    R = k.R
+    Fb, Mb = k.u[:, :3], k.u[:, 3:]
+    v_b = np.einsum("nji,nj->ni", R, k.v_w)
+    lhs = (m * (k.a_w + np.array([0.0, 0.0, g])))[sel]  # (n, 3) world
+    RF = sm(np.einsum("nij,nj->ni", R, Fb))[sel]
+    axis_cols = [sm(R[:, :, j])[sel] for j in range(3)]
+    drag_cols = [sm(-R[:, :, j] * v_b[:, j : j + 1])[sel] for j in range(3)]
+    speed_std = np.std(v_b[sel], axis=0)
+    drag_fit = [fit_drag and bool(speed_std[j] >= DRAG_MIN_SPEED_STD_M_S) for j in range(3)]
+    d_vehicle = vehicle.drag
+    # Known part: the drag of the axes not fitted (the vehicle's).
+    known = sum((d_vehicle[j] * drag_cols[j] for j in range(3) if not drag_fit[j]), np.zeros_like(lhs))
+    cols = [RF, axis_cols[0], axis_cols[1]] + [drag_cols[j] for j in range(3) if drag_fit[j]]
+    names = ["thrust_scale", "force_offset_x", "force_offset_y"] + [f"drag_{'xyz'[j]}" for j in range(3) if drag_fit[j]]
+    A = np.stack([c.reshape(-1) for c in cols], axis=1)
+    y = (lhs - known).reshape(-1)
+    lower = np.array([1e-6, -np.inf, -np.inf] + [0.0] * (len(cols) - 3))
+    sol = lsq_linear(A, y, bounds=(lower, np.full(len(cols), np.inf)), method="bvls")
+    theta = sol.x
+    s = float(theta[0])
+    f_b = (float(theta[1]), float(theta[2]), 0.0)
+    d = [float(d_vehicle[j]) for j in range(3)]
+    i = 3
+    for j in range(3):
+        if drag_fit[j]:
+            d[j] = float(theta[i])
+            i += 1
+    res_after = (y - A @ theta).reshape(-1, 3)
+    res_before = lhs - RF - sum((d_vehicle[j] * drag_cols[j] for j in range(3)), np.zeros_like(lhs))
+    dof = max(A.shape[0] - A.shape[1], 1)
+    sigma2 = float(res_after.reshape(-1) @ res_after.reshape(-1)) / dof
+    n_eff_frac = _effective_fraction(res_after)
+    try:
+        cov = np.linalg.inv(A.T @ A) * sigma2 / n_eff_frac
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(len(cols), math.nan)
+    se_of = dict(zip(names, (float(x) for x in se), strict=True))
+    # Torque: J omega_dot + omega x J omega - s M_b, its mean over the window.
+    w = k.omega_b
+    tau = (k.omega_dot_b @ J.T) + np.cross(w, w @ J.T)
+    res_m = (tau - sm(s * Mb))[sel]
+    t_b = res_m.mean(axis=0)
+    res_m_after = res_m - t_b
+    res_m_before = (tau - sm(Mb))[sel]
+    frac_m = _effective_fraction(res_m_after)
+    se_t = np.std(res_m_after, axis=0) / math.sqrt(max(n * frac_m, 1.0))
+    return Calibration(
+        thrust_scale=s, drag_n_per_m_s=(d[0], d[1], d[2]), force_offset_n=f_b,
+        torque_offset_nm=(float(t_b[0]), float(t_b[1]), float(t_b[2])), window_s=(float(w0), float(w1)), rule=rule,
+        vehicle=vehicle.name, mass_kg=vehicle.mass_kg, log=Path(log.path.split(" + ")[0]).name,
+        fitted={"thrust_scale": True, "drag_n_per_m_s": drag_fit, "force_offset_n": [True, True, False],
+                "torque_offset_nm": [True, True, True]},
+        standard_error={"thrust_scale": se_of["thrust_scale"],
+                        "drag_n_per_m_s": [se_of.get(f"drag_{c}") for c in "xyz"],
+                        "force_offset_n": [se_of["force_offset_x"], se_of["force_offset_y"], None],
+                        "torque_offset_nm": [float(x) for x in se_t]},
+        residual_rms_before={"force_n": _rms(res_before), "torque_nm": _rms(res_m_before)},
+        residual_rms_after={"force_n": _rms(res_after), "torque_nm": _rms(res_m_after),
+                            "body_speed_std_m_s": [float(x) for x in speed_std]},
+        points=n)
+
+
+# --- --calibrate auto ---------------------------------------------------------------------------
+def _runs(mask: BoolArray) -> list[tuple[int, int]]:
+    """``[start, stop)`` index pairs of the runs of True in ``mask``."""
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(m))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def auto_window(log: FlightLog, u_t: Array, u: Array, kin: Kinematics | None = None) -> tuple[tuple[float, float], str]:
+    """The window of ``--calibrate auto``: the first steady hover after take-off.
+
+    The rule, on the log resampled as for the fit (:func:`kinematics`):
+
+    1. the ground height is the median height of the first :data:`AUTO_GROUND_S` of valid
+       positions; the vehicle is *airborne* when at least :data:`AUTO_AIRBORNE_M` above it;
+       *take-off* is the first airborne instant; the first :data:`AUTO_SETTLE_S` after it
+       are skipped;
+    2. a grid point is *steady* when the vehicle is airborne, its acceleration is below
+       :data:`AUTO_ACCEL_M_S2` and its body rate below :data:`AUTO_RATE_RAD_S` (in norm), and
+       every signal has a sample near (:data:`MAX_GAP_S`); it is a *hover* when its speed is
+       also below :data:`AUTO_HOVER_SPEED_M_S`;
+    3. the window is the first run of hover points at least :data:`AUTO_MIN_S` long, cut to
+       :data:`AUTO_MAX_S`. A flight that never hovers that long (the PX4 log climbs and
+       descends without stopping) gets the first run of steady points with a speed below
+       :data:`AUTO_STEADY_SPEED_M_S` instead (a constant-velocity climb or descent), and the
+       rule says so.
+
+    Returns ``((t0, t1), rule)``; :class:`LogError` when neither exists.
+    """
+    k = kin if kin is not None else kinematics(log, u_t, u)
+    tp, p = log.require("position").valid_samples()
+    ground = float(np.median(p[tp <= tp[0] + AUTO_GROUND_S, 2]))
+    height = k.r_w[:, 2] - ground
+    airborne = height >= AUTO_AIRBORNE_M
+    if not np.any(airborne & k.ok):
+        raise LogError(f"{log.path}: --calibrate auto: the vehicle never rises {AUTO_AIRBORNE_M} m above its "
+                       f"ground height ({ground:.3f} m); give the window as --calibrate T0:T1")
+    t_takeoff = float(k.t[np.argmax(airborne & k.ok)])
+    steady = (airborne & k.ok & (k.t >= t_takeoff + AUTO_SETTLE_S)
+              & (np.linalg.norm(k.a_w, axis=1) < AUTO_ACCEL_M_S2)
+              & (np.linalg.norm(k.omega_b, axis=1) < AUTO_RATE_RAD_S))
+    speed = np.linalg.norm(k.v_w, axis=1)
+    min_points = round(AUTO_MIN_S * GRID_HZ)
+    max_points = round(AUTO_MAX_S * GRID_HZ)
+    for limit, what in ((AUTO_HOVER_SPEED_M_S, "hover"), (AUTO_STEADY_SPEED_M_S, "steady flight (no hover)")):
+        for a, b in _runs(steady & (speed < limit)):
+            if b - a >= min_points:
+                b = min(b, a + max_points)
+                rule = (f"auto: the first {what} after take-off at {t_takeoff:.2f} s: above {AUTO_AIRBORNE_M} m, "
+                        f"|v| < {limit} m/s, |a| < {AUTO_ACCEL_M_S2} m/s^2, |omega| < {AUTO_RATE_RAD_S} rad/s "
+                        f"for at least {AUTO_MIN_S} s (cut at {AUTO_MAX_S} s)")
+                return (float(k.t[a]), float(k.t[b - 1])), rule
+    raise LogError(f"{log.path}: --calibrate auto: no steady stretch of at least {AUTO_MIN_S} s after take-off at "
+                   f"{t_takeoff:.2f} s (|v| < {AUTO_STEADY_SPEED_M_S} m/s, |a| < {AUTO_ACCEL_M_S2} m/s^2, "
+                   f"|omega| < {AUTO_RATE_RAD_S} rad/s); give the window as --calibrate T0:T1")

@@ -1,0 +1,189 @@
+"""The figures of ``qukf replay``, drawn from its results only (``timeseries.npz`` as a dict of
+arrays, ``replay.json`` as a dict; see :func:`qukf.experiments.replay.timeseries`).
+
+* ``replay_wrench.png``: each estimator's force (N, world) and torque (N m, body) over the
+  flight with its +-2 sigma band (from the wrench covariance), the calibration window shaded,
+  the statistics windows marked;
+* ``replay_innovations.png``: per fused sensor, its innovation components with +-2 sqrt(S_ii)
+  (the first estimator's), and its NIS against the chi-square gate that rejects a sample;
+* ``replay_path.png``: the measured 3-D path, the first estimator's, the calibration window's
+  stretch highlighted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+DPI = 90
+COLORS = {"qukf-coupled": "tab:blue", "ekf-coupled": "tab:red", "qukf-paper": "tab:green", "ekf-paper": "tab:orange"}
+CAL_SHADE: dict[str, Any] = {"color": "gold", "alpha": 0.25, "lw": 0, "label": "calibration window"}
+WINDOW_EDGE: dict[str, Any] = {"color": "0.4", "lw": 0.7, "ls": ":"}
+# PNG compression: level 9, the figures are committed to the repository as well.
+PNG_OPTIONS: dict[str, Any] = {"pil_kwargs": {"compress_level": 9}}
+# At most this many points per line (every k-th update): the figures stay small and quick.
+MAX_POINTS = 4000
+AXES_LABELS = ("x", "y", "z")
+# The y-range of the wrench panels covers the estimates and their bands from this long after the
+# start on (s): the first second's bands are the initial covariance's (1 N, 1 N m), not news.
+YLIM_AFTER_S = 1.0
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _key(name: str) -> str:
+    return name.replace("-", "_")
+
+
+def _names(ts: Mapping[str, np.ndarray]) -> list[str]:
+    return [str(n) for n in ts["estimator_names"].tolist()]
+
+
+def _stride(n: int) -> slice:
+    return slice(None, None, max(1, n // MAX_POINTS))
+
+
+def _mark_windows(ax: Axes, ts: Mapping[str, np.ndarray], label: bool) -> None:
+    cw = ts["calibration_window"]
+    if cw.size == 2:
+        ax.axvspan(float(cw[0]), float(cw[1]), **{**CAL_SHADE, "label": CAL_SHADE["label"] if label else None})
+    for i, (a, b) in enumerate(ts["windows"].tolist()):
+        ax.axvline(a, **WINDOW_EDGE, label="statistics window" if label and i == 0 else None)
+        ax.axvline(b, **WINDOW_EDGE)
+
+
+def wrench_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Path) -> Path:
+    """Force and torque estimates with +-2 sigma bands (see the module docstring)."""
+    fig = _figure(10.0, 6.5)
+    axes = fig.subplots(3, 2, sharex=True)
+    t = ts["t"]
+    sl = _stride(t.size)
+    late = t >= t[0] + YLIM_AFTER_S
+    lo, hi = np.full(6, np.inf), np.full(6, -np.inf)
+    for name in _names(ts):
+        k = _key(name)
+        w, cov = ts[f"{k}_wrench"], ts[f"{k}_wrench_cov"]
+        sd = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
+        c = COLORS.get(name, None)
+        for j in range(6):
+            ax = axes[j % 3, j // 3]
+            ax.fill_between(t[sl], (w[:, j] - 2 * sd[:, j])[sl], (w[:, j] + 2 * sd[:, j])[sl], color=c, alpha=0.2,
+                            lw=0, label=f"{name} ±2σ" if j == 0 else None)
+            ax.plot(t[sl], w[sl, j], color=c, lw=0.8, label=name if j == 0 else None)
+            if np.any(late):
+                lo[j] = min(lo[j], float(np.min(w[late, j] - 2 * sd[late, j])))
+                hi[j] = max(hi[j], float(np.max(w[late, j] + 2 * sd[late, j])))
+    if "true_wrench" in ts:
+        tt, tw = ts["true_wrench_t"], ts["true_wrench"]
+        st = _stride(tt.size)
+        for j in range(6):
+            axes[j % 3, j // 3].plot(tt[st], tw[st, j], color="k", lw=0.8, label="true" if j == 0 else None)
+            lo[j], hi[j] = min(lo[j], float(tw[:, j].min())), max(hi[j], float(tw[:, j].max()))
+    for j in range(6):
+        ax = axes[j % 3, j // 3]
+        _mark_windows(ax, ts, j == 0)
+        ax.axhline(0.0, color="0.7", lw=0.5)
+        if np.isfinite(lo[j]) and np.isfinite(hi[j]):
+            pad = 0.05 * max(hi[j] - lo[j], 1e-3)
+            ax.set_ylim(lo[j] - pad, hi[j] + pad)
+        what = f"F_h{AXES_LABELS[j % 3]} (N, world)" if j < 3 else f"M_h{AXES_LABELS[j % 3]} (N m, body)"
+        ax.set_ylabel(what, fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes[2]:
+        ax.set_xlabel("t (s from the log's first sample)", fontsize=8)
+    cal = info.get("calibration")
+    cal_text = ("no calibration" if cal is None else
+                f"thrust scale {cal['thrust_scale']:.3f}, drag {np.round(cal['drag_n_per_m_s'], 2).tolist()} N s/m")
+    fig.suptitle(f"{info['log']} ({info['vehicle']}): external wrench estimate; {cal_text}", fontsize=9)
+    axes[0, 0].legend(fontsize=6, loc="upper left", ncol=2)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.08, hspace=0.15, wspace=0.22)
+    fig.savefig(path, **PNG_OPTIONS)
+    return path
+
+
+def innovations_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Path) -> Path:
+    """Per sensor: innovations with +-2 sqrt(S_ii), and the NIS against its gate."""
+    sensors = [str(s) for s in ts["sensor_names"].tolist()]
+    name = _names(ts)[0]
+    k = _key(name)
+    t = ts["t"]
+    nu, var, nis, gates = ts[f"{k}_innovation"], ts[f"{k}_innovation_var"], ts[f"{k}_nis"], ts[f"{k}_gates"]
+    fig = _figure(10.0, 2.2 * len(sensors) + 0.6)
+    axes = fig.subplots(len(sensors), 2, sharex=True, squeeze=False)
+    units = {"attitude": "rad", "position": "m", "rate": "rad/s"}
+    for g, s in enumerate(sensors):
+        a, b = int(ts["sensor_residual_start"][g]), int(ts["sensor_residual_stop"][g])
+        have = np.isfinite(nu[:, a])
+        tt = t[have]
+        sl = _stride(tt.size)
+        ax = axes[g, 0]
+        for j in range(a, b):
+            c = f"C{j - a}"
+            sd = np.sqrt(var[have, j])
+            ax.plot(tt[sl], nu[have, j][sl], color=c, lw=0.6, label=AXES_LABELS[j - a])
+            ax.plot(tt[sl], 2 * sd[sl], color=c, lw=0.5, ls="--")
+            ax.plot(tt[sl], -2 * sd[sl], color=c, lw=0.5, ls="--")
+        ax.set_ylabel(f"{s} innovation ({units.get(s, '')})", fontsize=8)
+        ax.legend(fontsize=6, loc="upper right", ncol=3, title="dashed: ±2√S", title_fontsize=6)
+        ax = axes[g, 1]
+        v = nis[have, g]
+        ax.semilogy(tt[sl], np.clip(v[sl], 1e-4, None), ".", ms=1.5, color="tab:blue")
+        ax.axhline(float(gates[g]), color="tab:red", lw=0.8, label=f"gate {float(gates[g]):.2f}")
+        n_out = int(np.count_nonzero(v > gates[g]))
+        ax.set_ylabel(f"{s} NIS", fontsize=8)
+        ax.legend(fontsize=6, loc="upper right", title=f"{n_out} of {v.size} above", title_fontsize=6)
+        for ax in axes[g]:
+            _mark_windows(ax, ts, False)
+            ax.tick_params(labelsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s from the log's first sample)", fontsize=8)
+    fig.suptitle(f"{info['log']}: innovations of {name} and their gates", fontsize=9)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.08, hspace=0.15, wspace=0.22)
+    fig.savefig(path, **PNG_OPTIONS)
+    return path
+
+
+def path_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Path) -> Path:
+    """The measured 3-D path and the first estimator's (world, m)."""
+    fig = _figure(6.0, 5.0)
+    ax = fig.add_subplot(projection="3d")
+    tp, p = ts["position_t"], ts["position"]
+    name = _names(ts)[0]
+    t, r = ts["t"], ts[f"{_key(name)}_state"][:, 4:7]
+    sp, sr = _stride(tp.size), _stride(t.size)
+    ax.plot(p[sp, 0], p[sp, 1], p[sp, 2], color="0.6", lw=0.8, label="measured")
+    ax.plot(r[sr, 0], r[sr, 1], r[sr, 2], color=COLORS.get(name, "tab:blue"), lw=0.8, ls="--", label=name)
+    cw = ts["calibration_window"]
+    if cw.size == 2:
+        sel = (tp >= cw[0]) & (tp <= cw[1])
+        ax.plot(p[sel, 0], p[sel, 1], p[sel, 2], color="goldenrod", lw=2.0, label="calibration window")
+    ax.scatter(*p[0], color="tab:green", s=12, label="start")
+    ax.scatter(*p[-1], color="tab:red", s=12, label="end")
+    ax.set_xlabel("x (m)", fontsize=8)
+    ax.set_ylabel("y (m)", fontsize=8)
+    ax.set_zlabel("z (m, up)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"{info['log']}: path (world frame)", fontsize=9)
+    fig.savefig(path, **PNG_OPTIONS)
+    return path
+
+
+def write_replay_figures(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], out_dir: Path) -> list[Path]:
+    """The three figures into ``out_dir``; returns their paths."""
+    out_dir = Path(out_dir)
+    return [wrench_figure(ts, info, out_dir / "replay_wrench.png"),
+            innovations_figure(ts, info, out_dir / "replay_innovations.png"),
+            path_figure(ts, info, out_dir / "replay_path.png")]
