@@ -232,7 +232,8 @@ def read_csv(path: str | Path) -> FlightLog:
     back = np.nonzero(np.diff(t) < 0.0)[0]
     if back.size:
         j = int(back[0]) + 1
-        raise LogError(f"{path}: line {rows[j][0]}: time goes backwards ({T_COLUMN} {t[j]!r} after {t[j - 1]!r})")
+        raise LogError(f"{path}: line {rows[j][0]}: time goes backwards ({T_COLUMN} {float(t[j])!r} "
+                       f"after {float(t[j - 1])!r})")
     t0 = float(t[0]) if t.size else 0.0
     notes = []
     streams = {}
