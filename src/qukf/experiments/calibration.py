@@ -54,11 +54,13 @@ What is and is not identifiable
   frame the attitude measures, a centre-of-mass offset seen by the thrust). In a window with a
   constant yaw they are indistinguishable from a constant world-frame force (a steady wind).
 * The drag ``d_k`` of body axis ``k`` is fitted only when the body velocity along that axis
-  *varies* over the window, with a standard deviation of at least
-  :data:`DRAG_MIN_SPEED_STD_M_S`; otherwise it keeps the vehicle's value and is reported as
-  not fitted. A constant velocity makes the drag a constant force, which the offsets (x, y)
-  or the thrust scale (z: a steady climb or descent) cannot be told from; in a hover
-  (velocity near zero) no drag is identifiable, and nothing of it is absorbed either.
+  *varies* over the window (a standard deviation of at least
+  :data:`DRAG_MIN_SPEED_STD_M_S`) and the fit then determines it to a standard error of at
+  most :data:`DRAG_MAX_SE_N_S_M` (otherwise it is fitted again without it); an axis not
+  fitted keeps the vehicle's drag and is reported as such. A constant velocity makes the drag
+  a constant force, which the offsets (x, y) or the thrust scale (z: a steady climb or
+  descent) cannot be told from; in a hover (velocity near zero) no drag is identifiable, and
+  nothing of it is absorbed either.
 * ``t_b``: a constant body torque (a centre-of-mass offset, motor mismatch); always fitted.
   Its accuracy rests on the logged body rate (differentiated) and the stated inertia.
 
@@ -108,11 +110,15 @@ SMOOTH_ORDER = 3
 MAX_GAP_S = 0.15
 # The fewest usable grid points a fit accepts (1 s at GRID_HZ).
 MIN_FIT_POINTS = 100
-# A body axis's drag is fitted only when the body velocity along it varies over the window by
-# at least this standard deviation (m/s): at the X8's drag of about 1 N per m/s, 0.5 m/s is
-# 0.5 N of varying drag against 0.1-0.3 N of residual force, enough to tell drag from a
-# constant offset (and, along z, from the thrust scale).
-DRAG_MIN_SPEED_STD_M_S = 0.5
+# A body axis's drag is a candidate of the fit only when the body velocity along it varies over
+# the window by at least this standard deviation (m/s): below, its column is nearly a constant
+# force, which the offsets (and, along z, the thrust scale) already are.
+DRAG_MIN_SPEED_STD_M_S = 0.2
+# ... and it is kept only when the window determines it to this standard error (N per m/s, the
+# fit's, with the residuals' effective sample size): 0.2 N of drag force at 1 m/s. On the
+# nominal X8 flight the drag along body x passes (0.06-0.16 on windows of 4.5-14 s of the
+# stadium-shaped trajectory), along y and z it does not (0.2-0.5).
+DRAG_MAX_SE_N_S_M = 0.2
 
 # --- the rule of --calibrate auto (see auto_window) ---
 AUTO_GROUND_S = 2.0  # the ground height is the median height of the first 2 s of valid positions
@@ -405,6 +411,45 @@ def _rms(x: Array) -> list[float]:
     return [float(v) for v in np.sqrt(np.mean(x * x, axis=0))]
 
 
+@dataclass(frozen=True)
+class _ForceFit:
+    thrust_scale: float
+    force_offset: tuple[float, float, float]
+    drag: list[float]
+    residual: Array  # (n, 3) N, world
+    se: dict[str, float]  # standard error of each fitted parameter, by name
+
+
+def _solve_force(lhs: Array, RF: Array, axis_cols: list[Array], drag_cols: list[Array], d_vehicle: Array,
+                 drag_fit: list[bool]) -> _ForceFit:
+    """The bounded least squares of the force equation (module docstring) with the drag of the
+    axes ``drag_fit`` free (``>= 0``) and the others at ``d_vehicle``; ``s > 0``."""
+    from scipy.optimize import lsq_linear
+
+    known = sum((d_vehicle[j] * drag_cols[j] for j in range(3) if not drag_fit[j]), np.zeros_like(lhs))
+    cols = [RF, axis_cols[0], axis_cols[1]] + [drag_cols[j] for j in range(3) if drag_fit[j]]
+    names = ["thrust_scale", "force_offset_x", "force_offset_y"] + [f"drag_{'xyz'[j]}" for j in range(3) if drag_fit[j]]
+    A = np.stack([c.reshape(-1) for c in cols], axis=1)
+    y = (lhs - known).reshape(-1)
+    lower = np.array([1e-6, -np.inf, -np.inf] + [0.0] * (len(cols) - 3))
+    theta = lsq_linear(A, y, bounds=(lower, np.full(len(cols), np.inf)), method="bvls").x
+    d = [float(d_vehicle[j]) for j in range(3)]
+    i = 3
+    for j in range(3):
+        if drag_fit[j]:
+            d[j] = float(theta[i])
+            i += 1
+    res = (y - A @ theta).reshape(-1, 3)
+    sigma2 = float(res.reshape(-1) @ res.reshape(-1)) / max(A.shape[0] - A.shape[1], 1)
+    try:
+        cov = np.linalg.inv(A.T @ A) * sigma2 / _effective_fraction(res)
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(len(cols), math.nan)
+    return _ForceFit(float(theta[0]), (float(theta[1]), float(theta[2]), 0.0), d, res,
+                     dict(zip(names, (float(x) for x in se), strict=True)))
+
+
 def fit_calibration(log: FlightLog, u_t: Array, u: Array, vehicle: Vehicle, window_s: tuple[float, float],
                     gravity_m_s2: float, rule: str = "manual", kin: Kinematics | None = None,
                     fit_drag: bool = True) -> Calibration:
@@ -413,8 +458,6 @@ def fit_calibration(log: FlightLog, u_t: Array, u: Array, vehicle: Vehicle, wind
     u (N, 6))`` (``[F_b, M_b]``, body). ``kin``: the log on the grid, when already computed;
     ``fit_drag`` False keeps the vehicle's drag on every axis.
     :class:`LogError` for a window with too few usable samples."""
-    from scipy.optimize import lsq_linear
-
     w0, w1 = window_s
     if not w0 < w1:
         raise LogError(f"--calibrate: the window must be T0:T1 with T0 < T1, got {w0:g}:{w1:g}")
@@ -435,36 +478,17 @@ def fit_calibration(log: FlightLog, u_t: Array, u: Array, vehicle: Vehicle, wind
     axis_cols = [sm(R[:, :, j])[sel] for j in range(3)]
     drag_cols = [sm(-R[:, :, j] * v_b[:, j : j + 1])[sel] for j in range(3)]
     speed_std = np.std(v_b[sel], axis=0)
-    drag_fit = [fit_drag and bool(speed_std[j] >= DRAG_MIN_SPEED_STD_M_S) for j in range(3)]
     d_vehicle = vehicle.drag
-    # Known part: the drag of the axes not fitted (the vehicle's).
-    known = sum((d_vehicle[j] * drag_cols[j] for j in range(3) if not drag_fit[j]), np.zeros_like(lhs))
-    cols = [RF, axis_cols[0], axis_cols[1]] + [drag_cols[j] for j in range(3) if drag_fit[j]]
-    names = ["thrust_scale", "force_offset_x", "force_offset_y"] + [f"drag_{'xyz'[j]}" for j in range(3) if drag_fit[j]]
-    A = np.stack([c.reshape(-1) for c in cols], axis=1)
-    y = (lhs - known).reshape(-1)
-    lower = np.array([1e-6, -np.inf, -np.inf] + [0.0] * (len(cols) - 3))
-    sol = lsq_linear(A, y, bounds=(lower, np.full(len(cols), np.inf)), method="bvls")
-    theta = sol.x
-    s = float(theta[0])
-    f_b = (float(theta[1]), float(theta[2]), 0.0)
-    d = [float(d_vehicle[j]) for j in range(3)]
-    i = 3
-    for j in range(3):
-        if drag_fit[j]:
-            d[j] = float(theta[i])
-            i += 1
-    res_after = (y - A @ theta).reshape(-1, 3)
+    drag_fit = [fit_drag and bool(speed_std[j] >= DRAG_MIN_SPEED_STD_M_S) for j in range(3)]
+    fit = _solve_force(lhs, RF, axis_cols, drag_cols, d_vehicle, drag_fit)
+    # Second pass: the axes whose drag the window determines too loosely keep the vehicle's.
+    loose = [drag_fit[j] and not fit.se.get(f"drag_{'xyz'[j]}", math.inf) <= DRAG_MAX_SE_N_S_M for j in range(3)]
+    if any(loose):
+        drag_fit = [drag_fit[j] and not loose[j] for j in range(3)]
+        fit = _solve_force(lhs, RF, axis_cols, drag_cols, d_vehicle, drag_fit)
+    s, d, res_after, se_of = fit.thrust_scale, fit.drag, fit.residual, fit.se
+    f_b = fit.force_offset
     res_before = lhs - RF - sum((d_vehicle[j] * drag_cols[j] for j in range(3)), np.zeros_like(lhs))
-    dof = max(A.shape[0] - A.shape[1], 1)
-    sigma2 = float(res_after.reshape(-1) @ res_after.reshape(-1)) / dof
-    n_eff_frac = _effective_fraction(res_after)
-    try:
-        cov = np.linalg.inv(A.T @ A) * sigma2 / n_eff_frac
-        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    except np.linalg.LinAlgError:
-        se = np.full(len(cols), math.nan)
-    se_of = dict(zip(names, (float(x) for x in se), strict=True))
     # Torque: J omega_dot + omega x J omega - s M_b, its mean over the window.
     w = k.omega_b
     tau = (k.omega_dot_b @ J.T) + np.cross(w, w @ J.T)

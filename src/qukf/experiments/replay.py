@@ -17,11 +17,12 @@ What is fed to the estimators
   and counted. ``velocity`` and ``accelerometer`` stay in the stream but are not fused (no
   velocity sensor unit exists yet; the accelerometer belongs to the IMU work).
 * **Input** ``u = [F_b, M_b]`` (body), held from each input sample until the next (zero-order
-  hold), from the first of: ``rotor_thrust`` (N per rotor, clipped above at each rotor's
-  ``thrust_max_n``, through the vehicle's effectiveness matrix), ``motor_command`` (PX4's
-  normalised 0..1 commands, times each rotor's ``thrust_max_n``: a linear thrust model, PX4's
+  hold), from the first of: ``rotor_thrust`` (N per rotor, clipped to ``[0, thrust_max_n]``
+  of each rotor: a log of the allocation's requests leaves the motors' range when they
+  saturate; through the vehicle's effectiveness matrix), ``motor_command`` (PX4's normalised
+  commands clipped to 0..1, times each rotor's ``thrust_max_n``: a linear thrust model, PX4's
   own with ``THR_MDL_FAC`` 0 and jMAVSim's), ``thrust_torque`` (total thrust along body z and
-  three torques). The vehicle's rotor count must match the log's. The calibration
+  three torques). The rows clipped are counted. The vehicle's rotor count must match the log's. The calibration
   (:mod:`qukf.experiments.calibration`) is applied to it and its drag replaces the vehicle's.
 * **Discretisation**: every prediction runs over its own interval (``predict_to(t, u)``), so a
   log at irregular rates is integrated on its own time line.
@@ -201,8 +202,9 @@ def log_input(log: FlightLog, vehicle: Vehicle) -> LogInput:
         if name == "thrust_torque":
             u = body_wrench_from_thrust_torque(v)
         else:
-            thrust = np.clip(v, 0.0, 1.0) * hi if name == "motor_command" else np.minimum(v, hi)
-            clipped = int(np.count_nonzero(np.any(v > (1.0 if name == "motor_command" else hi), axis=1)))
+            top = 1.0 if name == "motor_command" else hi
+            thrust = np.clip(v, 0.0, top) * (hi if name == "motor_command" else 1.0)
+            clipped = int(np.count_nonzero(np.any((v > top) | (v < 0.0), axis=1)))
             u = thrust @ E.T
         t, u = _last_per_time(t, u)
         if t.size == 0:

@@ -163,12 +163,12 @@ def path_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Pat
     name = _names(ts)[0]
     t, r = ts["t"], ts[f"{_key(name)}_state"][:, 4:7]
     sp, sr = _stride(tp.size), _stride(t.size)
-    ax.plot(p[sp, 0], p[sp, 1], p[sp, 2], color="0.6", lw=0.8, label="measured")
-    ax.plot(r[sr, 0], r[sr, 1], r[sr, 2], color=COLORS.get(name, "tab:blue"), lw=0.8, ls="--", label=name)
     cw = ts["calibration_window"]
-    if cw.size == 2:
+    if cw.size == 2:  # drawn first, wide and light: the lines stay visible over it
         sel = (tp >= cw[0]) & (tp <= cw[1])
-        ax.plot(p[sel, 0], p[sel, 1], p[sel, 2], color="goldenrod", lw=2.0, label="calibration window")
+        ax.plot(p[sel, 0], p[sel, 1], p[sel, 2], color="gold", lw=5.0, alpha=0.45, label="calibration window")
+    ax.plot(p[sp, 0], p[sp, 1], p[sp, 2], color="0.35", lw=0.8, label="measured")
+    ax.plot(r[sr, 0], r[sr, 1], r[sr, 2], color=COLORS.get(name, "tab:blue"), lw=0.8, ls="--", label=name)
     ax.scatter(*p[0], color="tab:green", s=12, label="start")
     ax.scatter(*p[-1], color="tab:red", s=12, label="end")
     ax.set_xlabel("x (m)", fontsize=8)
