@@ -131,7 +131,8 @@ def test_qukf_consistency_writes_the_json_and_the_plot(tmp_path: Path, capsys: p
 
 @pytest.mark.parametrize(("args", "match"), [
     (["--runs", "0"], "runs: must be >= 1"),
-    (["--estimator", "ekf-coupled"], "estimator: must be one of"),
+    (["--estimator", "ukf-euler"], "estimator: must be one of"),
+    (["--truth", "plant"], "truth: must be one of"),
     (["--tuning", "loose"], "tuning: must be one of"),
     (["--duration", "-1"], "duration_s: must be finite and > 0"),
     (["--vehicle", "nope"], "--vehicle: nope: no such preset or file"),

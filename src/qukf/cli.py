@@ -26,6 +26,7 @@ does not need.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import sys
 from collections.abc import Callable, Sequence
@@ -66,6 +67,9 @@ def _add_simulate(sub: Any) -> None:
                      f"one of: {', '.join(RUN_ESTIMATORS)}")
     sim.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help="output directory")
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    sim.add_argument("--smooth-lag", type=float, metavar="S",
+                     help="also report each filter's fixed-lag smoothed estimate, given the samples up to "
+                     "t + S seconds, as <estimator>-smoothed (overrides the config's smooth_lag_s)")
 
 
 def _add_demo(sub: Any) -> None:
@@ -132,11 +136,13 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
                    out_dir: Path, progress: bool = True,
-                   vehicle: str | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
+                   vehicle: str | None = None,
+                   smooth_lag: float | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
     """Load the inputs, run, score, and write every output into ``out_dir``.
 
     ``vehicle`` (``NAME|FILE``) replaces the configuration's vehicle; without ``scenario_path``
-    the default scenario is scaled to the vehicle."""
+    the default scenario is scaled to the vehicle. ``smooth_lag`` (s) replaces the
+    configuration's ``smooth_lag_s``."""
     from qukf.experiments.run import (
         RUN_ESTIMATORS,
         RunConfig,
@@ -160,10 +166,17 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         config = with_vehicle(config, vehicle)
     except ConfigError as exc:
         raise BadInput(f"--vehicle: {exc}") from None
+    if smooth_lag is not None:
+        try:
+            config = dataclasses.replace(config, smooth_lag_s=smooth_lag)
+        except ConfigError as exc:
+            raise BadInput(f"--smooth-lag: {exc}") from None
     scenario = scenario_or_default(scenario_path, config)
     health: dict[str, dict[str, Any]] = {}
-    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health)
-    metrics = build_metrics(result, config, wall_s, health)
+    smoothing: dict[str, dict[str, Any]] = {}
+    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health,
+                                  smoothing_out=smoothing)
+    metrics = build_metrics(result, config, wall_s, health, smoothing)
     paths = write_outputs(result, metrics, out_dir)
     return result, metrics, paths
 
@@ -178,7 +191,8 @@ def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
-                                       progress=not args.no_progress, vehicle=args.vehicle)
+                                       progress=not args.no_progress, vehicle=args.vehicle,
+                                       smooth_lag=args.smooth_lag)
     print_report(metrics, paths)
     return 0
 

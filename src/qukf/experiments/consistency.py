@@ -23,6 +23,31 @@ Applications to Tracking and Navigation*, §5.4):
 Each is averaged over the runs; a consistent filter keeps the run average of a ``dof``-
 dimensional statistic inside the two-sided 95 % bounds ``chi2.ppf([0.025, 0.975], N dof) / N``.
 The result is the fraction of time steps inside, per statistic.
+
+**The positive control** (``truth="model"``, ``qukf consistency --truth model``): the truth is
+drawn from the estimator's own stochastic model instead of the scenario, so that a consistent
+filter must pass. Each run (its own ``default_rng([seed, run])``) draws
+
+* the dynamics through the model's own compiled step (:func:`qukf.dispatch.process`, what the
+  filter predicts with) and its process noise exactly as the filter discretises it,
+  ``Q_k = diag(q_density dt)`` (:class:`~qukf.estimators.estimator.Estimator`), added on the
+  manifold: ``x_k = f(x_{k-1}, u_{k-1}) ⊕ w_k``, ``w_k ~ N(0, Q_k)`` (a left rotation vector on
+  the attitude); in the coupled model the wrench is then a random walk with its ``Q``, in the
+  paper model ``Upsilon`` follows eq. (35) plus its ``Q``;
+* the measurements through the filter's own sensor model (:func:`qukf.dispatch.measure`) and
+  its ``R``: ``y_k = h(x_k, u_{k-1}) ⊕ v_k``, ``v_k ~ N(0, R)``;
+* the initial estimate from the filter's prior, as for the scenario truth.
+
+The truth starts in a hover at rest at ``r0_m``, level, with a zero wrench. Its input ``u`` is
+a **hover-hold** law computed from the measurements alone (:func:`hover_hold_into`): the
+weight carried, a stiff PD on the measured attitude and rate for the torque and a soft PD on the
+measured position (and an alpha-beta tracker's velocity) for the force. Held open loop, the
+hover input lets the model's torque random walk spin the vehicle up to tens of rad/s within
+20 s (the explicit step of the rotation then diverges), and no recorded input can answer the
+random walks of a fresh draw. Because ``u_k`` is a function of ``y_0 .. y_k``, the data the
+filter conditions on, the filter's model of the truth stays exact: the truth is drawn from it.
+The draws are, in this order: the process noise (N, n), the measurement noise (N, my), then the
+initial error.
 """
 
 from __future__ import annotations
@@ -47,11 +72,13 @@ from tqdm import tqdm
 from qukf import quaternion as qt
 from qukf._jit import jit
 from qukf.configio import ConfigError
-from qukf.dispatch import argument
-from qukf.estimators import Estimator, make_estimator
+from qukf.dispatch import argument, measure, process
+from qukf.estimators import ESTIMATOR_NAMES, Estimator, make_estimator
 from qukf.experiments.run import RunConfig, load_run_config, model_params
-from qukf.layout import StateLayout
+from qukf.filters.manifold import state_boxplus
+from qukf.layout import PHYSICAL, StateLayout
 from qukf.models.params import TUNINGS, EstimatorConfig, Tuning
+from qukf.quaternion._kernels import boxminus4, unrotate3
 from qukf.sim.allocation import N_WRENCH, allocation_arrays
 from qukf.sim.config import with_vehicle
 from qukf.sim.loop import SimResult, TruthEstimator, simulate
@@ -63,7 +90,10 @@ Array = NDArray[np.float64]
 DEFAULT_RUNS = 50
 DEFAULT_SEED = 0
 DEFAULT_ESTIMATOR = "qukf-coupled"
-CONSISTENCY_ESTIMATORS = ("qukf-paper", "qukf-coupled")
+CONSISTENCY_ESTIMATORS = ESTIMATOR_NAMES
+# Where the truth comes from: the scenario flown by the plant, or the estimator's own model.
+TRUTHS = ("scenario", "model")
+DEFAULT_TRUTH = "scenario"
 CONFIDENCE = 0.95
 # The statistics: the NEES of the full error state, of the wrench (6 dof) and the NIS; their
 # degrees of freedom depend on the model and the sensor set (statistics_dof).
@@ -118,6 +148,146 @@ def draw_stream(truth: SimResult, config: RunConfig, rng: np.random.Generator) -
     measure_stream(x_true, truth.rotor_thrust, noise, argument(sensors.record), sensors.noise_dim, alloc.k_t, alloc.mix,
                    alloc.config, ys, us)
     return ys, us
+
+
+# --- the model truth (the positive control) ---------------------------------------------------
+# The hover-hold law of the model truth (see hover_hold_into): natural frequencies (rad/s) and
+# damping of the attitude and position loops, and the gains of the alpha-beta tracker that
+# gives it a velocity from the measured positions. The attitude loop is stiff because the
+# model's torque is a random walk on a small inertia (0.061 kg m^2 in pitch for the transport):
+# 10 rad/s holds a 0.25 N m torque within 0.04 rad.
+HOLD_ATTITUDE_RAD_S = 10.0
+HOLD_POSITION_RAD_S = 1.0
+HOLD_DAMPING = 1.0
+TRACKER_ALPHA = 0.1
+TRACKER_BETA = 0.005
+# (attitude, position, rate) sensor names the hover-hold law reads.
+HOLD_SENSORS = ("attitude", "position", "rate")
+
+
+@jit
+def hover_hold_into(y: np.ndarray, offsets: np.ndarray, r0: np.ndarray, p: Any, dt: float, gains: np.ndarray,
+                    tracker: np.ndarray, out: np.ndarray) -> None:
+    """The hover-hold input ``out = [F_b, M_b]`` (6,) after the measurement ``y``: a function of
+    the measurements alone, so the filter, which conditions on them, keeps its model exact.
+
+    ``offsets`` (3,): where ``y`` holds the attitude (4), the position (3, m, world) and the rate
+    (3, rad/s, body); ``r0`` (3,) the point held (m); ``p`` the model's record (``mass_kg``,
+    ``g_m_s2``, ``J_kg_m2``); ``gains`` ``[w_att, w_pos, zeta, alpha, beta]``; ``tracker`` (6,)
+    the alpha-beta tracker's position and velocity (world), advanced here. The law: a world
+    force ``m (g e_z - w_pos^2 (r - r0) - 2 zeta w_pos v)`` (``r, v`` the tracker's) into the body
+    by the measured attitude, and a torque ``J (-w_att^2 phi - 2 zeta w_att omega) + omega x J omega``
+    with ``phi`` the measured attitude's rotation vector from level (body frame) and ``omega``
+    the measured rate.
+    """
+    ia, ip, iw = offsets[0], offsets[1], offsets[2]
+    w_att, w_pos, zeta, alpha, beta = gains[0], gains[1], gains[2], gains[3], gains[4]
+    q = y[ia : ia + 4]
+    for i in range(3):  # the tracker: predict, then correct with the measured position
+        tracker[i] += dt * tracker[3 + i]
+        e = y[ip + i] - tracker[i]
+        tracker[i] += alpha * e
+        tracker[3 + i] += beta / dt * e
+    m, g = p.mass_kg, p.g_m_s2
+    fx = m * (-w_pos * w_pos * (tracker[0] - r0[0]) - 2.0 * zeta * w_pos * tracker[3])
+    fy = m * (-w_pos * w_pos * (tracker[1] - r0[1]) - 2.0 * zeta * w_pos * tracker[4])
+    fz = m * (g - w_pos * w_pos * (tracker[2] - r0[2]) - 2.0 * zeta * w_pos * tracker[5])
+    out[0], out[1], out[2] = unrotate3(q, fx, fy, fz)
+    px, py, pz = boxminus4(q[0], q[1], q[2], q[3], 1.0, 0.0, 0.0, 0.0)  # world frame
+    px, py, pz = unrotate3(q, px, py, pz)  # body frame
+    wx, wy, wz = y[iw], y[iw + 1], y[iw + 2]
+    J = p.J_kg_m2
+    ax = -w_att * w_att * px - 2.0 * zeta * w_att * wx
+    ay = -w_att * w_att * py - 2.0 * zeta * w_att * wy
+    az = -w_att * w_att * pz - 2.0 * zeta * w_att * wz
+    hx = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
+    hy = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
+    hz = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
+    out[3] = J[0, 0] * ax + J[0, 1] * ay + J[0, 2] * az + (wy * hz - wz * hy)
+    out[4] = J[1, 0] * ax + J[1, 1] * ay + J[1, 2] * az + (wz * hx - wx * hz)
+    out[5] = J[2, 0] * ax + J[2, 1] * ay + J[2, 2] * az + (wx * hy - wy * hx)
+
+
+@jit
+def model_truth_into(x0: np.ndarray, p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, Lq: np.ndarray,
+                     Lr: np.ndarray, w: np.ndarray, v: np.ndarray, offsets: np.ndarray, r0: np.ndarray,
+                     gains: np.ndarray, xs: np.ndarray, ys: np.ndarray, us: np.ndarray) -> None:
+    """A truth drawn from a model (see the module docstring), with the hover-hold input.
+
+    ``xs[0] = x0`` (nx,); for each step ``k``: ``ys[k] = h(xs[k], u) ⊕ Lr v[k]`` with ``u`` the
+    input over the last interval (``us[k-1]``; the hover input at ``k = 0``), then
+    ``us[k] = hover_hold(ys[0..k])`` (:func:`hover_hold_into`) and
+    ``xs[k+1] = f(xs[k], us[k]) ⊕ Lq w[k+1]``.
+
+    ``p_arr`` the model's parameter record of the step, ``s_arr`` the sensor set's record
+    (:mod:`qukf.dispatch`), ``nq``, ``nqy`` the leading quaternion blocks of the state and of
+    the measurement, ``Lq`` (n, n), ``Lr`` (my, my) lower factors of the process and the
+    measurement noise covariances, ``w`` (N, n), ``v`` (N, my) standard normal draws (``w[0]``
+    unused); ``offsets``, ``r0``, ``gains`` those of :func:`hover_hold_into`. Writes ``xs``
+    (N, nx), ``ys`` (N, ny) and ``us`` (N, 6) (``us[N-1]`` unused).
+    """
+    N, nx = xs.shape
+    n, my = Lq.shape[0], Lr.shape[0]
+    p, s = p_arr[0], s_arr[0]
+    dt = p.dt_s
+    f_x, dx, h_y, dy = np.empty(nx), np.empty(n), np.empty(ys.shape[1]), np.empty(my)
+    tracker = np.zeros(6)
+    for i in range(3):
+        tracker[i] = r0[i]
+    u = np.zeros(6)
+    u[2] = p.mass_kg * p.g_m_s2
+    xs[0] = x0
+    for k in range(N):
+        if k > 0:
+            process(xs[k - 1], us[k - 1], p, f_x)
+            for i in range(n):
+                acc = 0.0
+                for j in range(i + 1):
+                    acc += Lq[i, j] * w[k, j]
+                dx[i] = acc
+            state_boxplus(f_x, dx, nq, xs[k])
+            u = us[k - 1]
+        measure(xs[k], u, p, s, h_y)
+        for i in range(my):
+            acc = 0.0
+            for j in range(i + 1):
+                acc += Lr[i, j] * v[k, j]
+            dy[i] = acc
+        state_boxplus(h_y, dy, nqy, ys[k])
+        hover_hold_into(ys[k], offsets, r0, p, dt, gains, tracker, us[k])
+
+
+def hover_state(config: RunConfig) -> Array:
+    """The physical state (19,) of a hover at rest, level, at ``config.r0_m``, untouched."""
+    x = np.zeros(PHYSICAL.nx)
+    x[PHYSICAL.slice("q_wb")] = (1.0, 0.0, 0.0, 0.0)
+    x[PHYSICAL.slice("r_w")] = config.r0_m
+    return x
+
+
+def draw_model_truth(probe: Estimator, x0_model: Array, r0: Array, n_steps: int,
+                     rng: np.random.Generator) -> tuple[Array, Array, Array]:
+    """One run's truth from the model of the estimator ``probe`` (its step, ``Q`` and sensors,
+    at its fixed step ``T``), held in a hover at ``r0`` (3,) m by the hover-hold input:
+    ``(x_model (N, nx), y (N, ny), u (N, 6))`` for ``N = n_steps``, with the noise from ``rng``
+    (the process noise (N, n), then the measurement noise (N, my))."""
+    layout, sensors = probe.model.layout, probe.sensors
+    missing = [n for n in HOLD_SENSORS if n not in sensors.names]
+    if missing:
+        raise ConfigError(f"truth: the model truth's hover-hold input reads the {', '.join(HOLD_SENSORS)} "
+                          f"sensors; the set has no {missing[0]}")
+    offsets = np.array([sensors.y_slices[n].start for n in HOLD_SENSORS], dtype=np.int64)
+    dt = float(probe.params[0]["dt_s"])
+    Lq = np.diag(np.sqrt(probe.q_density * dt))  # Q_k = diag(q_density dt), as the filter's
+    Lr = np.linalg.cholesky(sensors.R)
+    w = rng.standard_normal((n_steps, layout.n))
+    v = rng.standard_normal((n_steps, sensors.my))
+    xs, ys, us = np.empty((n_steps, layout.nx)), np.empty((n_steps, sensors.ny)), np.empty((n_steps, N_WRENCH))
+    gains = np.array([HOLD_ATTITUDE_RAD_S, HOLD_POSITION_RAD_S, HOLD_DAMPING, TRACKER_ALPHA, TRACKER_BETA])
+    model_truth_into(np.asarray(x0_model, dtype=np.float64), argument(probe.params), argument(sensors.record),
+                     layout.nq, sensors.nqy, Lq, Lr, w, v, offsets, np.asarray(r0, dtype=np.float64), gains, xs,
+                     ys, us)
+    return xs, ys, us
 
 
 # --- one run's statistics -----------------------------------------------------------------
@@ -267,8 +437,11 @@ def sum_health(healths: list[dict[str, Any]]) -> dict[str, Any]:
 
 def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR, seed: int = DEFAULT_SEED,
                     tuning: Tuning = "paper", config: RunConfig | None = None,
-                    scenario: Scenario | None = None, progress: bool = True) -> ConsistencyResult:
-    """NEES/NIS of ``estimator`` over ``runs`` Monte Carlo runs (see the module docstring)."""
+                    scenario: Scenario | None = None, progress: bool = True,
+                    truth: str = DEFAULT_TRUTH) -> ConsistencyResult:
+    """NEES/NIS of ``estimator`` over ``runs`` Monte Carlo runs (see the module docstring):
+    ``truth="scenario"`` flies the scenario, ``"model"`` draws the truth from the estimator's
+    own model (the positive control)."""
     if estimator not in CONSISTENCY_ESTIMATORS:
         raise ConfigError(f"estimator: must be one of {list(CONSISTENCY_ESTIMATORS)}, got {estimator!r}")
     if runs < 1:
@@ -277,19 +450,31 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
         raise ConfigError(f"seed: must be >= 0, got {seed}")
     if tuning not in TUNINGS:
         raise ConfigError(f"tuning: must be one of {list(TUNINGS)}, got {tuning!r}")
+    if truth not in TRUTHS:
+        raise ConfigError(f"truth: must be one of {list(TRUTHS)}, got {truth!r}")
     t0 = time.perf_counter()
     cfg = with_tuning(config if config is not None else RunConfig(), tuning)
-    truth = simulate_truth(cfg, scenario if scenario is not None else default_scenario(cfg.vehicle))
-    x_phys = true_physical_states(truth)
-    probe = make_estimator(estimator, model_params(cfg), cfg.estimator, x_phys[0], sensors=cfg.sensors.set)
-    x_model = model_truth(x_phys, probe)
+    scenario_truth: SimResult | None = None
+    if truth == "scenario":
+        scenario_truth = simulate_truth(cfg, scenario if scenario is not None else default_scenario(cfg.vehicle))
+        t = scenario_truth.t
+        x_phys0 = true_physical_states(scenario_truth)
+    else:
+        t = np.arange(cfg.n_steps) * cfg.plant.sample_time_s
+        x_phys0 = hover_state(cfg)[None, :]
+    probe = make_estimator(estimator, model_params(cfg), cfg.estimator, x_phys0[0], sensors=cfg.sensors.set)
+    x_model = model_truth(x_phys0, probe)
+    x0_model = x_model[0].copy()
     dof = statistics_dof(probe)
     blocks = blocks_of(probe.model.layout)
-    sums = {k: np.zeros(x_phys.shape[0]) for k in (*dof, *blocks)}
+    sums = {k: np.zeros(t.shape[0]) for k in (*dof, *blocks)}
     healths = []
     for i in tqdm(range(runs), disable=not progress, desc="consistency", unit="run"):
         rng = np.random.default_rng([seed, i])
-        ys, us = draw_stream(truth, cfg, rng)
+        if scenario_truth is not None:
+            ys, us = draw_stream(scenario_truth, cfg, rng)
+        else:
+            x_model, ys, us = draw_model_truth(probe, x0_model, np.asarray(cfg.r0_m), t.shape[0], rng)
         x0 = initial_estimate(probe, x_model[0], rng)
         r = run_estimator(estimator, cfg, x0, x_model, ys, us)
         for k in dof:
@@ -299,12 +484,15 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
         healths.append(r.health)
     means = {k: sums[k] / runs for k in dof}
     bounds = {k: chi2_bounds(runs, d) for k, d in dof.items()}
-    ramps = ramp_steps(truth.wrench_true)
+    ramps = (ramp_steps(scenario_truth.wrench_true) if scenario_truth is not None
+             else np.zeros(t.shape[0], dtype=np.bool_))
     summary: dict[str, Any] = {
         "runs": runs,
         "estimator": estimator,
         "tuning": tuning,
         "seed": seed,
+        "truth": truth,
+        **({"input": "hover-hold (from the measurements)"} if truth == "model" else {}),
         **{f"{k}_frac_inside": fraction_inside(means[k], bounds[k]) for k in dof},
         "bounds": {k: {"dof": dof[k], "lower": lo, "upper": hi, "confidence": CONFIDENCE}
                    for k, (lo, hi) in bounds.items()},
@@ -314,7 +502,7 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
         "ramp_steps": int(np.sum(ramps[1:])),
         "nees_block_mean": block_means({b: sums[b] / runs for b in blocks}, ramps),
         "vehicle": cfg.vehicle.name,
-        "duration_s": float(truth.t[-1] + cfg.plant.sample_time_s),
+        "duration_s": float(t[-1] + cfg.plant.sample_time_s),
         "noise": {"q": dict(zip([b.name for b in probe.model.layout], _per_block(probe.model.layout,
                                                                                  probe.q_density))),
                   "sigma0": dict(zip([b.name for b in probe.model.layout], _per_block(probe.model.layout,
@@ -324,7 +512,7 @@ def run_consistency(runs: int = DEFAULT_RUNS, estimator: str = DEFAULT_ESTIMATOR
         "health": sum_health(healths),
         "wall_s": time.perf_counter() - t0,
     }
-    return ConsistencyResult(truth.t, means, bounds, ramps, summary)
+    return ConsistencyResult(t, means, bounds, ramps, summary)
 
 
 # --- outputs -------------------------------------------------------------------------------
@@ -358,7 +546,8 @@ def plot_consistency(result: ConsistencyResult, path: Path) -> Path:
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
-    fig.suptitle(f"{s['estimator']}, {s['tuning']} tuning, {s['runs']} runs, seed {s['seed']}")
+    truth = "truth from its own model" if s.get("truth") == "model" else "truth: the scenario"
+    fig.suptitle(f"{s['estimator']}, {s['tuning']} tuning, {truth}, {s['runs']} runs, seed {s['seed']}")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
@@ -368,7 +557,8 @@ def plot_consistency(result: ConsistencyResult, path: Path) -> Path:
 
 def summary_text(summary: Mapping[str, Any]) -> str:
     """A few lines for the terminal."""
-    lines = [f"consistency of {summary['estimator']} ({summary['tuning']} tuning), {summary['runs']} runs, "
+    truth = ", truth drawn from its own model" if summary.get("truth") == "model" else ""
+    lines = [f"consistency of {summary['estimator']} ({summary['tuning']} tuning{truth}), {summary['runs']} runs, "
              f"seed {summary['seed']}, {summary['steps']} steps each:"]
     for k in STATISTIC_NAMES:
         b = summary["bounds"][k]
@@ -398,6 +588,10 @@ def add_parser(sub: Any, default_out: str) -> None:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED,
                    help=f"run i draws its noise from default_rng([seed, i]) (default {DEFAULT_SEED})")
     p.add_argument("--tuning", default="paper", help=f"noise tuning, one of: {', '.join(TUNINGS)} (default paper)")
+    p.add_argument("--truth", default=DEFAULT_TRUTH,
+                   help="scenario: the default scenario flown by the plant (default); model: the truth drawn from "
+                   "the estimator's own stochastic model, its Q and R (the positive control)")
+
     p.add_argument("--config", type=Path, help="run configuration (TOML); default: built-in")
     p.add_argument("--vehicle", help="vehicle: a preset name (see `qukf vehicles`) or a vehicle file (TOML); "
                    "overrides the config's (default transport)")
@@ -407,9 +601,10 @@ def add_parser(sub: Any, default_out: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
-def output_stem(estimator: str, tuning: str) -> str:
-    """``consistency-qukf-coupled-paper``: the default name of the outputs."""
-    return f"consistency-{estimator}-{tuning}"
+def output_stem(estimator: str, tuning: str, truth: str = DEFAULT_TRUTH) -> str:
+    """``consistency-qukf-coupled-paper`` (``-model`` appended for the model truth): the default
+    name of the outputs."""
+    return f"consistency-{estimator}-{tuning}" + ("" if truth == DEFAULT_TRUTH else f"-{truth}")
 
 
 def command(args: argparse.Namespace) -> int:
@@ -423,8 +618,8 @@ def command(args: argparse.Namespace) -> int:
     if args.duration is not None:
         config = dataclasses.replace(config, duration_s=args.duration)
     result = run_consistency(args.runs, args.estimator, args.seed, args.tuning, config=config,
-                             progress=not args.no_progress)
-    stem = output_stem(args.estimator, args.tuning)
+                             progress=not args.no_progress, truth=args.truth)
+    stem = output_stem(args.estimator, args.tuning, args.truth)
     json_path = write_json(result.summary, args.json if args.json is not None else args.out / f"{stem}.json")
     png_path = plot_consistency(result, args.out / f"{stem}.png")
     print(summary_text(result.summary))

@@ -43,6 +43,15 @@ class RunConfig(SimConfig):
     ``[estimator]``, and top-level ``vehicle``, ``duration_s``, ``r0_m``, ``seed``)."""
 
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    # Fixed-lag smoothing (s): each filter's estimate at t given the samples up to t + lag,
+    # reported beside it as <estimator>-smoothed (qukf.experiments.smoothed); None: off.
+    smooth_lag_s: float | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        lag = self.smooth_lag_s
+        if lag is not None and not (math.isfinite(lag) and lag >= 0.0):
+            raise ConfigError(f"smooth_lag_s: must be a finite number of seconds >= 0, got {lag!r}")
 
 
 def load_run_config(path: str | Path) -> RunConfig:
@@ -133,14 +142,18 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
                  progress: bool = True,
                  health_out: dict[str, dict[str, Any]] | None = None,
                  estimators: Sequence[str] | None = None,
-                 rng: np.random.Generator | None = None) -> tuple[SimResult, float]:
+                 rng: np.random.Generator | None = None,
+                 smoothing_out: dict[str, dict[str, Any]] | None = None) -> tuple[SimResult, float]:
     """Simulate with ``in_loop`` feeding the controllers and the ``estimators`` beside it.
 
     ``estimators``: the names of :data:`ESTIMATOR_NAMES` that run beside the one in the loop
     (default: all of them); ``rng``: the run's generator (default ``default_rng(config.seed)``,
     see :func:`~qukf.sim.loop.simulate`). Returns the result and the wall time (s) of the
     simulation. ``health_out``, if given, receives each filter's fault counters (gate
-    rejections, resets, repairs, skipped samples).
+    rejections, resets, repairs, skipped samples). With ``config.smooth_lag_s`` set, every
+    estimator is followed by its fixed-lag smoother and the result holds the smoothed series
+    too (``<name>-smoothed``, :mod:`qukf.experiments.smoothed`); ``smoothing_out``, if given,
+    receives the smoothers' counters.
     """
     names = ESTIMATOR_NAMES if estimators is None else tuple(estimators)
     unknown = [n for n in names if n not in ESTIMATOR_NAMES]
@@ -148,11 +161,24 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
         raise ConfigError(f"estimators: unknown estimator {unknown[0]!r} (choose from: {', '.join(ESTIMATOR_NAMES)})")
     loop_est = make_run_estimator(in_loop, config)
     beside = tuple(make_run_estimator(n, config) for n in names if n != in_loop)
+    plain = (loop_est, *beside)
+    run_ests: list[Any] = list(plain)
+    smoothed: list[Any] = []
+    if config.smooth_lag_s is not None:
+        from qukf.experiments import smoothed as sm
+
+        smoothed = sm.wrap([e for e in plain if isinstance(e, InitFromFirstMeasurement)], config.smooth_lag_s)
+        by_name = {w.name: w for w in smoothed}
+        run_ests = [by_name.get(e.name, e) for e in plain]
     t0 = time.perf_counter()
-    result = simulate(config, scenario, loop_est, beside, progress=progress, rng=rng)
+    result = simulate(config, scenario, run_ests[0], tuple(run_ests[1:]), progress=progress, rng=rng)
     wall_s = time.perf_counter() - t0
+    if smoothed:
+        info = sm.add_smoothed(result, smoothed)
+        if smoothing_out is not None:
+            smoothing_out.update(info)
     if health_out is not None:
-        for est in (loop_est, *beside):
+        for est in plain:
             if isinstance(est, InitFromFirstMeasurement) and est.filter is not None:
                 health_out[est.name] = est.filter.health
     return result, wall_s
@@ -179,11 +205,15 @@ def score(ts: Mapping[str, Array], names: list[str]) -> dict[str, dict[str, Any]
 
 
 def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
-                  health: Mapping[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+                  health: Mapping[str, dict[str, Any]] | None = None,
+                  smoothing: Mapping[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Everything ``qukf simulate`` prints, in the ``metrics.json`` layout of the README;
-    ``health`` (optional, from :func:`run_scenario`) adds each filter's fault counters."""
+    ``health`` (optional, from :func:`run_scenario`) adds each filter's fault counters,
+    ``smoothing`` (its ``smoothing_out``) the smoothers' under ``"smoothing"``; the smoothed
+    series are scored as the filters are, as ``<estimator>-smoothed``."""
     ts = result.to_arrays()
     names = [n for n in ESTIMATOR_NAMES if n in result.estimates]
+    names += [f"{n}-smoothed" for n in names if f"{n}-smoothed" in result.estimates]
     filters = score(ts, names)
     for name, h in (health or {}).items():
         if name in filters:
@@ -207,7 +237,17 @@ def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
             "simulate_wall_s": wall_s,
         },
         "units": {"rmse": mx.RMSE_UNITS, "t_c": "s", "update_us_median": "µs"},
+        **_smoothing_entry(config, smoothing),
     }
+
+
+def _smoothing_entry(config: RunConfig, info: Mapping[str, dict[str, Any]] | None) -> dict[str, Any]:
+    """``{"smoothing": ...}`` of ``metrics.json`` for a run with a smoothing lag, else ``{}``."""
+    if config.smooth_lag_s is None:
+        return {}
+    from qukf.experiments.smoothed import smoothing_section
+
+    return {"smoothing": smoothing_section(config.smooth_lag_s, info or {})}
 
 
 def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
@@ -238,7 +278,16 @@ def report_markdown(metrics: Mapping[str, Any]) -> str:
         f"{cl['peak_rotor_thrust_n']:.2f} N of {cl['rotor_limit_n']:.2f} N, "
         f"{cl['saturation_steps']} saturated steps, simulation wall time {cl['simulate_wall_s']:.2f} s\n"
         + vehicle_summary(metrics)
+        + _smoothing_table(metrics)
     )
+
+
+def _smoothing_table(metrics: Mapping[str, Any]) -> str:
+    if "smoothing" not in metrics:
+        return ""
+    from qukf.experiments.smoothed import smoothing_markdown
+
+    return "\n" + smoothing_markdown(metrics)
 
 
 def vehicle_summary(metrics: Mapping[str, Any]) -> str:
