@@ -74,12 +74,12 @@ def link_for(kind: str, filt: UKF | EKF, args: Array) -> sm.LinkFunction:
         assert isinstance(filt, UKF)
         ws, scratch = sm.ukf_link_workspace(3, n, filt.wm, filt.wc)
         step: Callable[..., int] = python_version(sm.ukf_link_checked)
-        return lambda xf, Pf, xp, Pp, GT, s: step(xf[s], Pf[s], EMPTY, filt.Q, f_lin, args, 0, filt.c, ws, scratch,
-                                                  xp[s], Pp[s], GT[s])
+        return lambda r, s: step(r[0][s], r[1][s], EMPTY, filt.Q, f_lin, args, 0, filt.c, ws, scratch, r[2][s],
+                                 r[3][s], r[4][s])
     ews, escratch = sm.ekf_link_workspace(n)
     estep: Callable[..., int] = python_version(sm.ekf_link_checked)
-    return lambda xf, Pf, xp, Pp, GT, s: estep(xf[s], Pf[s], EMPTY, filt.Q, f_lin, F_lin, args, ews, escratch,
-                                               xp[s], Pp[s], GT[s])
+    return lambda r, s: estep(r[0][s], r[1][s], EMPTY, filt.Q, f_lin, F_lin, args, ews, escratch, r[2][s], r[3][s],
+                              r[4][s])
 
 
 def simulate_channel(rng: np.random.Generator, dts: Array) -> tuple[Array, Array]:
@@ -361,15 +361,17 @@ def test_smoothing_on_the_manifold_lowers_the_attitude_error(kind: str) -> None:
         ws, scratch = sm.ukf_link_workspace(7, 6, filt.wm, filt.wc)
         step = python_version(sm.ukf_link_checked)
 
-        def link(xf: Array, Pf: Array, xp: Array, Pp: Array, GT: Array, s: int) -> int:
-            return int(step(xf[s], Pf[s], EMPTY, Q, f_att, args, 1, filt.c, ws, scratch, xp[s], Pp[s], GT[s]))
+        def link(r: sm.Ring, s: int) -> int:
+            return int(step(r[0][s], r[1][s], EMPTY, Q, f_att, args, 1, filt.c, ws, scratch, r[2][s], r[3][s],
+                            r[4][s]))
     else:
         filt = EKF(f_att, h_att, F_att, H_att, args, EMPTY, x0, P0q, Q, R, x_quaternions=1, y_quaternions=1)
         ews, escratch = sm.ekf_link_workspace(6)
         estep = python_version(sm.ekf_link_checked)
 
-        def link(xf: Array, Pf: Array, xp: Array, Pp: Array, GT: Array, s: int) -> int:
-            return int(estep(xf[s], Pf[s], EMPTY, Q, f_att, F_att, args, ews, escratch, xp[s], Pp[s], GT[s]))
+        def link(r: sm.Ring, s: int) -> int:
+            return int(estep(r[0][s], r[1][s], EMPTY, Q, f_att, F_att, args, ews, escratch, r[2][s], r[3][s],
+                             r[4][s]))
     buf = sm.FixedLagBuffer(1, 7, 6, 10 * STEP_NS, STEP_NS)
     buf.start(0, filt.x, filt.P)
     xf = [filt.x]
@@ -391,3 +393,16 @@ def test_smoothing_on_the_manifold_lowers_the_attitude_error(kind: str) -> None:
     rate_f = np.sqrt(np.mean((np.array(xf)[skip:, 4:] - xt[skip:, 4:]) ** 2))
     rate_s = np.sqrt(np.mean((out[skip:, 4:] - xt[skip:, 4:]) ** 2))
     assert rate_s < rate_f
+
+
+def test_the_gain_is_a_solve_with_the_predicted_covariance() -> None:
+    rng = np.random.default_rng(0)
+    n = 18
+    A = rng.normal(size=(n, n))
+    CT = rng.normal(size=(n, n))
+    GT, W = np.empty((n, n)), np.empty((n, n))
+    for P in (A @ A.T + n * np.eye(n), 0.5 * (A + A.T)):  # positive definite, then indefinite (the fallback)
+        assert sm.gain_into(CT, P, W, GT)
+        np.testing.assert_allclose(P @ GT, CT, rtol=0, atol=1e-10)
+    assert not sm.gain_into(CT, np.zeros((n, n)), W, GT)
+    np.testing.assert_array_equal(GT, 0.0)

@@ -3,8 +3,9 @@
 :class:`Estimator` (:mod:`qukf.estimators.estimator`) runs at a fixed rate (``step``) or as
 samples arrive (``predict_to``, ``update``). The four named estimators of the paper's study are
 ``qukf-paper``, ``qukf-coupled``, ``ekf-paper`` and ``ekf-coupled`` (:data:`ESTIMATOR_NAMES`,
-built by :func:`make_estimator`). This layer knows nothing of the simulation or of the
-controllers.
+built by :func:`make_estimator`). :class:`FixedLagSmoother`
+(:mod:`qukf.estimators.smoothing`) follows an estimator and gives its fixed-lag smoothed
+estimates. This layer knows nothing of the simulation or of the controllers.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from qukf.estimators.estimator import (
     innovation_drift,
     sensor_set,
 )
+from qukf.estimators.smoothing import FixedLagSmoother
 from qukf.models import MODELS, EstimatorConfig, ModelParams
 from qukf.sensors import SENSOR_SETS
 
@@ -52,6 +54,7 @@ __all__ = [
     "FILTER_KINDS",
     "Estimator",
     "FilterKind",
+    "FixedLagSmoother",
     "initial_state",
     "innovation_drift",
     "make_estimator",

@@ -43,6 +43,7 @@ from qukf.filters.ekf import EKF
 from qukf.filters.smoother import (
     FixedLagBuffer,
     LinkFunction,
+    Ring,
     ekf_link_workspace,
     ekf_model_link_slot,
     ukf_link_workspace,
@@ -77,14 +78,14 @@ def link_function(est: Estimator) -> LinkFunction:
         ws, scratch = ukf_link_workspace(f.live_state()[0].shape[0], n, f.wm, f.wc)
         c = float(f.c)
 
-        def link(xf: Array, Pf: Array, xp: Array, Pp: Array, GT: Array, s: int) -> int:
-            return int(ukf_model_link_slot(xf, Pf, xp, Pp, GT, s, last_u, Q, p_arr, nq, c, ws, scratch))
+        def link(ring: Ring, s: int) -> int:
+            return int(ukf_model_link_slot(ring, s, last_u, Q, p_arr, nq, c, ws, scratch))
 
         return link
     ews, escratch = ekf_link_workspace(n)
 
-    def elink(xf: Array, Pf: Array, xp: Array, Pp: Array, GT: Array, s: int) -> int:
-        return int(ekf_model_link_slot(xf, Pf, xp, Pp, GT, s, last_u, Q, p_arr, ews, escratch))
+    def elink(ring: Ring, s: int) -> int:
+        return int(ekf_model_link_slot(ring, s, last_u, Q, p_arr, ews, escratch))
 
     return elink
 
@@ -107,7 +108,7 @@ class FixedLagSmoother:
         f, _, resets = estimator_internals(estimator)
         self._filter = f
         self._resets = resets
-        self._n_resets = int(resets.sum())
+        self._resets_seen = resets.tobytes()
         layout = estimator.model.layout
         step_ns = max(to_ns(float(f.params[0]["dt_s"])), 1)  # the current interval: it sizes the ring
         self.buffer = FixedLagBuffer(layout.nq, layout.nx, layout.n, to_ns(lag), step_ns, mark_all)
@@ -175,9 +176,9 @@ class FixedLagSmoother:
         est = self.estimator
         t_ns = est._t_ns  # the estimator's clock, exactly (est.t is its float)
         x, P = self._filter.live_state()
-        n_resets = int(self._resets.sum())
-        if n_resets != self._n_resets:
-            self._n_resets = n_resets
+        resets = self._resets.tobytes()  # cheaper than a sum: the counters only ever grow
+        if resets != self._resets_seen:
+            self._resets_seen = resets
             self.buffer.restart(t_ns, x, P)
         elif t_ns > self._t_ns:
             self.buffer.advance(t_ns, x, P, self._link)

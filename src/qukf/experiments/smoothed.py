@@ -160,14 +160,17 @@ def smoothing_markdown(metrics: Mapping[str, Any]) -> str:
 def smoother_cost(estimator: str = "qukf-coupled", lag_s: float = 0.5, rate_hz: float = 100.0,
                   output_hz: float | None = None, duration_s: float = 10.0, seed: int = 0,
                   repeats: int = 3) -> dict[str, float]:
-    """The wall time of one estimator step with and without its fixed-lag smoother.
+    """What the fixed-lag smoother costs beside its estimator, in µs (wall time, this machine).
 
-    The estimator hovers (the hover input held, the paper sensor set at 100 Hz, noise from
-    ``default_rng(seed)``) and predicts at ``rate_hz`` through ``predict_to``, updating with
-    every sensor at each 10 ms; the smoother outputs the nodes at ``output_hz`` (default: every
-    node) with the lag ``lag_s``. Returns the medians (µs per prediction, over the run; the
-    lowest of ``repeats`` runs) of the estimator's own calls and of the smoother's share, and
-    the smoother's share per output."""
+    The estimator hovers (the hover input held; the paper sensor set every 10 ms, noise from
+    ``default_rng(seed)``) and predicts at ``rate_hz`` through ``predict_to``; the smoother
+    outputs the nodes at ``output_hz`` (default: every node) with the lag ``lag_s``. Returns,
+    each the lowest of ``repeats`` runs: ``estimator_us``, the median of the estimator's own
+    calls per prediction; ``link_us``, the smoother's median per prediction that outputs
+    nothing (the link: the prediction again and the gain, and the bookkeeping);
+    ``output_us``, its median per prediction that outputs a node (the link and a backward pass
+    over ``lag_s * rate_hz`` links); ``per_second_ms``, the smoother's cost per second of data
+    at those medians."""
     from qukf.estimators import make_estimator
     from qukf.experiments.run import RunConfig, model_params
     from qukf.layout import PHYSICAL
@@ -188,8 +191,11 @@ def smoother_cost(estimator: str = "qukf-coupled", lag_s: float = 0.5, rate_hz: 
         rng = np.random.default_rng(seed)
         est = make_estimator(estimator, params, config.estimator, x0)
         sm = FixedLagSmoother(est, lag_s, mark_all=out_every == 1)
-        own, extra = [], []
+        own: list[int] = []
+        quiet: list[int] = []
+        busy: list[int] = []
         for k in range(1, n + 1):
+            before = sm.buffer.outputs
             sm.predict_to(k * step_ns / 1e9, u)
             f_ns, s_ns = sm.last_filter_ns, sm.last_smoother_ns
             if k % pose_every == 0:
@@ -201,13 +207,13 @@ def smoother_cost(estimator: str = "qukf-coupled", lag_s: float = 0.5, rate_hz: 
             if out_every > 1 and k % out_every == 0:
                 sm.mark()
             own.append(f_ns)
-            extra.append(s_ns)
-        sm.finish()
-        outputs = sm.buffer.outputs
-        result = {"estimator_us": float(np.median(own)) * 1e-3, "smoother_us": float(np.median(extra)) * 1e-3,
-                  "smoother_us_mean": float(np.mean(extra)) * 1e-3,
-                  "smoother_us_per_output": float(np.sum(extra)) * 1e-3 / max(outputs, 1),
-                  "outputs": float(outputs), "links_per_output": lag_s * rate_hz}
+            (busy if sm.buffer.outputs > before else quiet).append(s_ns)
+        link = float(np.median(quiet)) * 1e-3 if quiet else float("nan")
+        output = float(np.median(busy)) * 1e-3
+        outputs_per_s = rate_hz / out_every
+        per_s = (output * outputs_per_s + (link if quiet else 0.0) * (rate_hz - outputs_per_s)) * 1e-3
+        result = {"estimator_us": float(np.median(own)) * 1e-3, "link_us": link, "output_us": output,
+                  "per_second_ms": per_s}
         for key, value in result.items():
             best[key] = min(best.get(key, np.inf), value)
     return best
@@ -215,19 +221,21 @@ def smoother_cost(estimator: str = "qukf-coupled", lag_s: float = 0.5, rate_hz: 
 
 def main() -> None:
     """``python -m qukf.experiments.smoothed``: the smoother's cost at 100 Hz (lags 0.1, 0.25,
-    0.5 s) and at 1 kHz (lag 0.5 s, outputs at 100 Hz and at 1 kHz), for the coupled QUKF and EKF."""
-    rows: list[tuple[str, float, float, float | None, dict[str, float]]] = []
+    0.5 s) and at 1 kHz (lag 0.5 s, outputs at 100 Hz and at 1 kHz), for the coupled QUKF and
+    EKF, as a markdown table."""
+    rows: list[tuple[str, float, float, float, dict[str, float]]] = []
     for est in ("qukf-coupled", "ekf-coupled"):
         for lag in (0.1, 0.25, 0.5):
-            rows.append((est, lag, 100.0, None, smoother_cost(est, lag, 100.0)))
+            rows.append((est, lag, 100.0, 100.0, smoother_cost(est, lag, 100.0)))
         rows.append((est, 0.5, 1000.0, 100.0, smoother_cost(est, 0.5, 1000.0, 100.0, duration_s=5.0)))
-        rows.append((est, 0.5, 1000.0, None, smoother_cost(est, 0.5, 1000.0, None, duration_s=5.0)))
-    print("| estimator | lag (s) | prediction rate (Hz) | outputs (Hz) | estimator µs/prediction | "
-          "smoother µs/prediction (median / mean) | smoother µs per output |")
-    print("|---|---|---|---|---|---|---|")
+        rows.append((est, 0.5, 1000.0, 1000.0, smoother_cost(est, 0.5, 1000.0, None, duration_s=5.0)))
+    print("| estimator | lag (s) | predictions (Hz) | outputs (Hz) | links per output | estimator µs per "
+          "prediction | smoother µs per prediction without / with an output | smoother ms per s of data |")
+    print("|---|---|---|---|---|---|---|---|")
     for est, lag, rate, out_hz, r in rows:
-        print(f"| {est} | {lag:g} | {rate:g} | {rate if out_hz is None else out_hz:g} | {r['estimator_us']:.1f} | "
-              f"{r['smoother_us']:.1f} / {r['smoother_us_mean']:.1f} | {r['smoother_us_per_output']:.1f} |")
+        link = "—" if np.isnan(r["link_us"]) else f"{r['link_us']:.1f}"
+        print(f"| {est} | {lag:g} | {rate:g} | {out_hz:g} | {lag * rate:g} | {r['estimator_us']:.1f} | "
+              f"{link} / {r['output_us']:.1f} | {r['per_second_ms']:.1f} |")
 
 
 if __name__ == "__main__":

@@ -64,7 +64,7 @@ from qukf.dispatch import process, process_jacobian
 from qukf.filters.checks import NOT_FINITE, all_finite
 from qukf.filters.ekf_core import Workspace as EKFWorkspace
 from qukf.filters.ekf_core import ekf_covariance_predict_into, ekf_model_views, ekf_views, ekf_workspace
-from qukf.filters.linalg import lu_solve_into
+from qukf.filters.linalg import cholesky_into, lu_solve_into
 from qukf.filters.manifold import state_boxminus, state_boxplus
 from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
@@ -90,12 +90,34 @@ def gain_into(CT: np.ndarray, P_p: np.ndarray, A: np.ndarray, GT: np.ndarray) ->
     """``GT = P_p^-1 C^T`` (n, n): the smoother gain ``G = C P_p^-1`` transposed.
 
     ``CT`` (n, n) the cross-covariance transposed, ``Cov(x_{j+1}, x_j)``; ``P_p`` (n, n) the
-    predicted covariance; ``A`` (n, n) scratch. By Gaussian elimination with partial pivoting
-    (:func:`~qukf.filters.linalg.lu_solve_into`). Returns False, with ``GT`` zero, when
-    ``P_p`` is exactly singular.
+    predicted covariance (symmetric); ``A`` (n, n) scratch, which may be ``CT`` itself. By the
+    Cholesky factor of ``P_p`` and two triangular solves (a quarter faster than elimination
+    with pivoting at n = 18); should ``P_p`` not be numerically positive definite, by Gaussian
+    elimination with partial pivoting (:func:`~qukf.filters.linalg.lu_solve_into`). Returns
+    False, with ``GT`` zero, when ``P_p`` is exactly singular.
     """
-    A[:, :] = P_p
+    n = P_p.shape[0]
     GT[:, :] = CT
+    if cholesky_into(P_p, A):
+        L = A
+        for i in range(n):  # L Y = C^T, row by row (axpy along the rows of GT)
+            for k in range(i):
+                a = L[i, k]
+                for j in range(n):
+                    GT[i, j] -= a * GT[k, j]
+            inv = 1.0 / L[i, i]
+            for j in range(n):
+                GT[i, j] *= inv
+        for i in range(n - 1, -1, -1):  # L^T Z = Y
+            for k in range(i + 1, n):
+                a = L[k, i]
+                for j in range(n):
+                    GT[i, j] -= a * GT[k, j]
+            inv = 1.0 / L[i, i]
+            for j in range(n):
+                GT[i, j] *= inv
+        return True
+    A[:, :] = P_p  # GT still holds C^T (and A, which may have been C^T, is free)
     if lu_solve_into(A, GT):
         return True
     GT[:, :] = 0.0
@@ -259,22 +281,31 @@ def backward_step_into(x_next: np.ndarray, x_f: np.ndarray, x_p: np.ndarray, GT:
     state_boxplus(x_f, d, nq, out)
 
 
+# The ring of a FixedLagBuffer, as the compiled functions take it (one tuple: a call from
+# Python types a tuple of arrays faster than as many array arguments): (xf (cap, nx),
+# Pf (cap, n, n), xp (cap, nx), Pp (cap, n, n), GT (cap, n, n), t (cap,) int64 ns,
+# marks (cap,) bool), node j in slot j % cap; and its outputs: (x (K, nx), node (K,),
+# t (K,) ns, future (K,) ns).
+Ring = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+Outputs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
 @jit
-def emit_into(x_end: np.ndarray, xf: np.ndarray, xp: np.ndarray, GT: np.ndarray, t: np.ndarray, marks: np.ndarray,
-              nq: int, cap: int, e: int, k_first: int, k_last: int, out_x: np.ndarray, out_node: np.ndarray,
-              out_t: np.ndarray, out_future: np.ndarray, o: int, work: np.ndarray) -> int:
+def emit_into(x_end: np.ndarray, ring: Ring, nq: int, cap: int, e: int, k_first: int, k_last: int, outs: Outputs,
+              o: int, work: np.ndarray) -> int:
     """The backward pass over a ring of nodes, from node ``e`` down to node ``k_first``, and the
     output of the marked nodes ``k_first .. k_last`` (``k_last <= e``).
 
-    The ring holds node ``j`` in slot ``j % cap``: ``xf`` (cap, nx) its filtered mean, ``t``
-    (cap,) its time (ns), ``marks`` (cap,) whether it is to be output, and for its link to
-    ``j + 1``, ``xp`` (cap, nx) the prediction of node ``j + 1`` and ``GT`` (cap, n, n) the
-    gain transposed. ``x_end`` (nx,) is node ``e``'s smoothed mean (its filtered one, for a
-    chain that ends there). The outputs go, oldest first, into the rows ``o, o + 1, ...`` of
-    ``out_x`` (·, nx) (the smoothed mean), ``out_node`` (the node's index), ``out_t`` (its
-    time) and ``out_future`` (``t_e - t_k``, ns: the data past the node that the estimate
+    The ring (:data:`Ring`) holds node ``j`` in slot ``j % cap``: ``xf`` its filtered mean,
+    ``t`` its time (ns), ``marks`` whether it is to be output, and for its link to ``j + 1``,
+    ``xp`` the prediction of node ``j + 1`` and ``GT`` the gain transposed. ``x_end`` (nx,) is
+    node ``e``'s smoothed mean (its filtered one, for a chain that ends there). The outputs
+    (:data:`Outputs`) go, oldest first, into the rows ``o, o + 1, ...``: the smoothed mean, the
+    node's index, its time and ``t_e - t_k`` (ns: the data past the node that the estimate
     saw); returns how many. ``work`` (3, nx) scratch.
     """
+    xf, xp, GT, t, marks = ring[0], ring[2], ring[4], ring[5], ring[6]
+    out_x, out_node, out_t, out_future = outs
     n = GT.shape[1]
     x_cur, x_new, dx = work[0], work[1], work[2, 0:n]
     d = np.empty(n)
@@ -313,23 +344,21 @@ def emit_into(x_end: np.ndarray, xf: np.ndarray, xp: np.ndarray, GT: np.ndarray,
 
 
 @jit
-def fixed_lag_advance(xf: np.ndarray, Pf: np.ndarray, xp: np.ndarray, GT: np.ndarray, t: np.ndarray,
-                      marks: np.ndarray, nq: int, lag_ns: int, cap: int, p: int, e: int, t_new: int,
-                      x_new: np.ndarray, P_new: np.ndarray, mark_new: bool, out_x: np.ndarray, out_node: np.ndarray,
-                      out_t: np.ndarray, out_future: np.ndarray, o: int, work: np.ndarray) -> tuple[int, int]:
+def fixed_lag_advance(ring: Ring, nq: int, lag_ns: int, cap: int, p: int, e: int, t_new: int, x_new: np.ndarray,
+                      P_new: np.ndarray, mark_new: bool, outs: Outputs, o: int, work: np.ndarray) -> tuple[int, int]:
     """A new node ``(x_new, P_new)`` at ``t_new`` after the newest node ``e``, whose link is in
-    slot ``e % cap`` already: output the waiting nodes ``p .. e`` that fall due (``t_k + lag_ns
-    < t_new``: no sample at or before ``t_k + lag`` can come any more, and node ``e`` holds
-    them all) from one backward pass from ``e`` (:func:`emit_into`), then write the new node
-    into slot ``(e + 1) % cap``, which must be free. Returns ``(p, count)``: the oldest node
-    still waiting and the number of outputs written from row ``o``."""
+    slot ``e % cap`` of the ring already: output the waiting nodes ``p .. e`` that fall due
+    (``t_k + lag_ns < t_new``: no sample at or before ``t_k + lag`` can come any more, and
+    node ``e`` holds them all) from one backward pass from ``e`` (:func:`emit_into`), then
+    write the new node into slot ``(e + 1) % cap``, which must be free. Returns ``(p, count)``:
+    the oldest node still waiting and the number of outputs written from row ``o``."""
+    xf, Pf, t, marks = ring[0], ring[1], ring[5], ring[6]
     q = p
     while q <= e and t[q % cap] + lag_ns < t_new:
         q += 1
     count = 0
     if q > p:
-        count = emit_into(xf[e % cap], xf, xp, GT, t, marks, nq, cap, e, p, q - 1, out_x, out_node, out_t,
-                          out_future, o, work)
+        count = emit_into(xf[e % cap], ring, nq, cap, e, p, q - 1, outs, o, work)
     s = (e + 1) % cap
     xf[s] = x_new
     Pf[s] = P_new
@@ -344,41 +373,42 @@ def rts_backward(xf: Array, xp: Array, GT: Array, nq: int) -> Array:
     (N, n, n) the link gains transposed (``GT[N-1]`` unused). Returns the smoothed means (N, nx):
     each node's estimate given the whole chain."""
     N, nx = xf.shape
-    out = np.empty_like(xf)
-    t = np.arange(N, dtype=np.int64)
-    emit_into(xf[N - 1], xf, xp, GT, t, np.ones(N, dtype=np.bool_), nq, N, N - 1, 0, N - 1, out,
-              np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64), 0,
-              np.empty((3, nx)))
-    return out
+    idx = np.arange(N, dtype=np.int64)
+    ring = (np.ascontiguousarray(xf), np.empty((0, 0, 0)), np.ascontiguousarray(xp), np.empty((0, 0, 0)),
+            np.ascontiguousarray(GT), idx, np.ones(N, dtype=np.bool_))
+    outs = (np.empty_like(xf), np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64))
+    emit_into(ring[0][N - 1], ring, nq, N, N - 1, 0, N - 1, outs, 0, np.empty((3, nx)))
+    return outs[0]
 
 
 # --- the fixed-lag buffer --------------------------------------------------------------------
 
-# A link function: (xf, Pf, xp, Pp, GT, s) -> status, computing the link from the node in slot
-# s of the ring arrays (filtered xf (cap, nx), Pf (cap, n, n)) into the same slot of xp
-# (cap, nx), Pp (cap, n, n) and GT (cap, n, n): see the *_link functions above and
-# ukf_model_link_slot, ekf_model_link_slot.
-LinkFunction = Callable[[Array, Array, Array, Array, Array, int], int]
+# A link function: (ring, s) -> status, computing the link from the node in slot s of the ring
+# (its filtered xf[s], Pf[s]) into the same slot's xp[s], Pp[s] and GT[s] (see Ring and the
+# *_link functions above; ukf_model_link_slot and ekf_model_link_slot for registered models).
+LinkFunction = Callable[[Ring, int], int]
 # The ring has room for this many more nodes than the lag spans at the nominal step, and
 # doubles whenever a varying step needs more.
 RING_SLACK = 2
+# ... but starts with room for at most this many nodes (a lag covering a whole run would
+# otherwise allocate its whole length up front), growing as the nodes come.
+MAX_FIRST_RING = 1024
 FIRST_OUTPUT_ROWS = 256
 
 
 @jit
-def ukf_model_link_slot(xf: np.ndarray, Pf: np.ndarray, xp: np.ndarray, Pp: np.ndarray, GT: np.ndarray, s: int,
-                        u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, nq: int, c: float, ws: UKFWorkspace,
-                        scratch: np.ndarray) -> int:
-    """:func:`ukf_model_link` on slot ``s`` of the ring arrays (one call, no views from Python)."""
-    return ukf_model_link(xf[s], Pf[s], u, Q, p_arr, nq, c, ws, scratch, xp[s], Pp[s], GT[s])
+def ukf_model_link_slot(ring: Ring, s: int, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, nq: int, c: float,
+                        ws: UKFWorkspace, scratch: np.ndarray) -> int:
+    """:func:`ukf_model_link` on slot ``s`` of the ring (one call from Python, no views)."""
+    return ukf_model_link(ring[0][s], ring[1][s], u, Q, p_arr, nq, c, ws, scratch, ring[2][s], ring[3][s],
+                          ring[4][s])
 
 
 @jit
-def ekf_model_link_slot(xf: np.ndarray, Pf: np.ndarray, xp: np.ndarray, Pp: np.ndarray, GT: np.ndarray, s: int,
-                        u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, ws: EKFWorkspace,
+def ekf_model_link_slot(ring: Ring, s: int, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, ws: EKFWorkspace,
                         scratch: np.ndarray) -> int:
-    """:func:`ekf_model_link` on slot ``s`` of the ring arrays."""
-    return ekf_model_link(xf[s], Pf[s], u, Q, p_arr, ws, scratch, xp[s], Pp[s], GT[s])
+    """:func:`ekf_model_link` on slot ``s`` of the ring."""
+    return ekf_model_link(ring[0][s], ring[1][s], u, Q, p_arr, ws, scratch, ring[2][s], ring[3][s], ring[4][s])
 
 
 class FixedLagBuffer:
@@ -421,12 +451,10 @@ class FixedLagBuffer:
         self.nq, self.nx, self.n = int(nq), int(nx), int(n)
         self.lag_ns = int(lag_ns)
         self.mark_all = bool(mark_all)
-        self._alloc(int(self.lag_ns // step_ns) + 1 + RING_SLACK)
+        self._alloc(min(int(self.lag_ns // step_ns) + 1 + RING_SLACK, MAX_FIRST_RING))
         self._work = np.empty((3, self.nx))
-        self._out_x = np.empty((FIRST_OUTPUT_ROWS, self.nx))
-        self._out_node = np.empty(FIRST_OUTPUT_ROWS, dtype=np.int64)
-        self._out_t = np.empty(FIRST_OUTPUT_ROWS, dtype=np.int64)
-        self._out_future = np.empty(FIRST_OUTPUT_ROWS, dtype=np.int64)
+        self._outs: Outputs = (np.empty((FIRST_OUTPUT_ROWS, self.nx)), np.empty(FIRST_OUTPUT_ROWS, dtype=np.int64),
+                               np.empty(FIRST_OUTPUT_ROWS, dtype=np.int64), np.empty(FIRST_OUTPUT_ROWS, dtype=np.int64))
         self._n_out = 0
         self._e = -1  # the newest node
         self._p = 0  # the oldest node not yet output (e + 1 when none waits)
@@ -442,28 +470,26 @@ class FixedLagBuffer:
         self.GT = np.zeros((cap, n, n))
         self.t = np.zeros(cap, dtype=np.int64)
         self.marks = np.zeros(cap, dtype=np.bool_)
+        self.ring: Ring = (self.xf, self.Pf, self.xp, self.Pp, self.GT, self.t, self.marks)
 
     def _grow(self) -> None:
         """Double the ring, keeping the live nodes ``p .. e``."""
         cap0 = self.cap
-        old = (self.xf, self.Pf, self.xp, self.Pp, self.GT, self.t, self.marks)
+        old = self.ring
         self._alloc(2 * cap0)
-        new = (self.xf, self.Pf, self.xp, self.Pp, self.GT, self.t, self.marks)
         for j in range(min(self._p, self._e), self._e + 1):
-            for a, b in zip(old, new, strict=True):
+            for a, b in zip(old, self.ring, strict=True):
                 b[j % self.cap] = a[j % cap0]
 
     def _reserve(self, k: int) -> None:
         """Room for ``k`` more outputs."""
-        m = self._out_x.shape[0]
+        m = self._outs[0].shape[0]
         if self._n_out + k <= m:
             return
         while self._n_out + k > m:
             m *= 2
-        self._out_x = np.resize(self._out_x, (m, self.nx))
-        self._out_node = np.resize(self._out_node, m)
-        self._out_t = np.resize(self._out_t, m)
-        self._out_future = np.resize(self._out_future, m)
+        x, node, t, fut = self._outs
+        self._outs = (np.resize(x, (m, self.nx)), np.resize(node, m), np.resize(t, m), np.resize(fut, m))
 
     # --- feeding -----------------------------------------------------------------------------
     @property
@@ -505,7 +531,7 @@ class FixedLagBuffer:
             raise ValueError("advance: start the buffer first")
         if t_ns <= self.t[s]:
             raise ValueError(f"advance: t = {t_ns} ns is not after the newest node's {int(self.t[s])} ns")
-        status = link(self.xf, self.Pf, self.xp, self.Pp, self.GT, s)
+        status = link(self.ring, s)
         if status == GAIN_SINGULAR:
             self.gain_singular += 1
         elif status == NOT_FINITE:  # the filter cannot have predicted with this input either
@@ -515,10 +541,8 @@ class FixedLagBuffer:
         if e + 2 - self._p > self.cap:  # the waiting nodes and the new one, before any output
             self._grow()
         self._reserve(e + 1 - self._p)
-        self._p, count = fixed_lag_advance(self.xf, self.Pf, self.xp, self.GT, self.t, self.marks, self.nq,
-                                           self.lag_ns, self.cap, self._p, e, t_ns, x, P, self.mark_all,
-                                           self._out_x, self._out_node, self._out_t, self._out_future,
-                                           self._n_out, self._work)
+        self._p, count = fixed_lag_advance(self.ring, self.nq, self.lag_ns, self.cap, self._p, e, t_ns, x, P,
+                                           self.mark_all, self._outs, self._n_out, self._work)
         self._n_out += count
         self._e = e + 1
 
@@ -528,9 +552,8 @@ class FixedLagBuffer:
             return
         e = self._e
         self._reserve(k_last - k_first + 1)
-        self._n_out += emit_into(self.xf[e % self.cap], self.xf, self.xp, self.GT, self.t, self.marks, self.nq,
-                                 self.cap, e, k_first, k_last, self._out_x, self._out_node, self._out_t,
-                                 self._out_future, self._n_out, self._work)
+        self._n_out += emit_into(self.xf[e % self.cap], self.ring, self.nq, self.cap, e, k_first, k_last, self._outs,
+                                 self._n_out, self._work)
 
     def restart(self, t_ns: int, x: Array, P: Array) -> None:
         """Break the chain (see the class docstring): output every waiting node from the newest
@@ -571,7 +594,8 @@ class FixedLagBuffer:
         its estimate saw (K,) ns (the lag or more, except for the nodes output by
         :meth:`finish` or :meth:`restart`). Copies."""
         k = self._n_out
-        return self._out_node[:k].copy(), self._out_t[:k].copy(), self._out_x[:k].copy(), self._out_future[:k].copy()
+        x, node, t, fut = self._outs
+        return node[:k].copy(), t[:k].copy(), x[:k].copy(), fut[:k].copy()
 
     def link_at(self, j: int) -> tuple[Array, Array, Array, Array, Array]:
         """``(x_f, P_f, x_p, P_p, GT)`` of node ``j`` and its link to ``j + 1``, while the ring
