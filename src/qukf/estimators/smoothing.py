@@ -57,35 +57,36 @@ Array = NDArray[np.float64]
 
 def estimator_internals(est: Estimator) -> tuple[UKF | EKF, Array, NDArray[np.int64]]:
     """The estimator's filter, the input it holds over the current interval (6,) and its reset
-    counters per sensor (G,): arrays it updates in place, so they are read once.
+    counters per sensor (G,), as they are now.
 
     The :class:`~qukf.estimators.estimator.Estimator` has no public accessor for them yet; this
-    is the one place that reaches in.
+    and :meth:`FixedLagSmoother._follow` (its clock) are the places that reach in.
     """
     return est._filter, est._last_u, est._resets
 
 
 def link_function(est: Estimator) -> LinkFunction:
     """The link of the estimator's filter: its prediction from a node under the input it holds,
-    with the model record and ``Q`` of the current interval, and the smoother gain
-    (:func:`~qukf.filters.smoother.ukf_model_link` or :func:`~qukf.filters.smoother.ekf_model_link`)."""
-    f, last_u, _ = estimator_internals(est)
-    p_arr = argument(f.params)  # the filter's own record (rewritten in place for each interval)
-    Q = f.Q  # likewise
+    with the model record and ``Q`` of the current interval (read at each call), and the
+    smoother gain (:func:`~qukf.filters.smoother.ukf_model_link` or
+    :func:`~qukf.filters.smoother.ekf_model_link`)."""
+    f = est._filter
     n = f.Q.shape[0]
     nq = f.nq
     if isinstance(f, UKF):
-        ws, scratch = ukf_link_workspace(f.live_state()[0].shape[0], n, f.wm, f.wc)
-        c = float(f.c)
+        ukf = f
+        ws, scratch = ukf_link_workspace(ukf.live_state()[0].shape[0], n, ukf.wm, ukf.wc)
+        c = float(ukf.c)
 
         def link(ring: Ring, s: int) -> int:
-            return int(ukf_model_link_slot(ring, s, last_u, Q, p_arr, nq, c, ws, scratch))
+            return int(ukf_model_link_slot(ring, s, est._last_u, ukf.Q, argument(ukf.params), nq, c, ws, scratch))
 
         return link
+    ekf = f
     ews, escratch = ekf_link_workspace(n)
 
     def elink(ring: Ring, s: int) -> int:
-        return int(ekf_model_link_slot(ring, s, last_u, Q, p_arr, ews, escratch))
+        return int(ekf_model_link_slot(ring, s, est._last_u, ekf.Q, argument(ekf.params), ews, escratch))
 
     return elink
 
@@ -107,13 +108,12 @@ class FixedLagSmoother:
         self.lag_s = lag
         f, _, resets = estimator_internals(estimator)
         self._filter = f
-        self._resets = resets
         self._resets_seen = resets.tobytes()
         layout = estimator.model.layout
         step_ns = max(to_ns(float(f.params[0]["dt_s"])), 1)  # the current interval: it sizes the ring
         self.buffer = FixedLagBuffer(layout.nq, layout.nx, layout.n, to_ns(lag), step_ns, mark_all)
         self._link = link_function(estimator)
-        self._t_ns = to_ns(estimator.t)
+        self._t_ns: int = estimator._t_ns
         x, P = f.live_state()
         self.buffer.start(self._t_ns, x, P)
         self._p_arg = argument(f.params)
@@ -176,7 +176,7 @@ class FixedLagSmoother:
         est = self.estimator
         t_ns = est._t_ns  # the estimator's clock, exactly (est.t is its float)
         x, P = self._filter.live_state()
-        resets = self._resets.tobytes()  # cheaper than a sum: the counters only ever grow
+        resets = est._resets.tobytes()  # cheaper than a sum: the counters only ever grow
         if resets != self._resets_seen:
             self._resets_seen = resets
             self.buffer.restart(t_ns, x, P)

@@ -44,7 +44,10 @@ class SmoothedRunEstimator:
 
     It takes the loop's calls (``update_all``, ``predict``, ``step``) and reports the filter's
     own estimate, as the estimator it wraps; the smoother starts with the filter, at the first
-    measurement. It keeps, per call, the wall time of the filter's work and of the smoother's.
+    measurement. The nodes the loop records (after each ``update_all`` and ``step``) are the
+    ones output (:meth:`~qukf.estimators.smoothing.FixedLagSmoother.mark`), so that the smoothed
+    series has a row per recorded sample however often the filter predicts in between. It
+    keeps, per call, the wall time of the filter's work and of the smoother's.
     """
 
     def __init__(self, inner: Any, lag_s: float) -> None:
@@ -64,11 +67,13 @@ class SmoothedRunEstimator:
         if self.smoother is None:
             self.inner.update_all(y)  # builds the filter at the first measurement
             if self.inner.filter is not None:
-                self.smoother = FixedLagSmoother(self.inner.filter, self.lag_s)
+                self.smoother = FixedLagSmoother(self.inner.filter, self.lag_s, mark_all=False)
+                self.smoother.mark()
             self.filter_ns.append(0)
             self.smoother_ns.append(0)
             return
         self.smoother.update_all(y)
+        self.smoother.mark()
         self._record()
 
     def predict(self, u: ArrayLike) -> None:
@@ -83,6 +88,7 @@ class SmoothedRunEstimator:
             self.update_all(y)
             return
         self.smoother.step(u, y)
+        self.smoother.mark()
         self._record()
 
     def estimate_into(self, out: Array) -> None:

@@ -42,7 +42,7 @@ The links come in the two forms of the filter cores: with the model functions as
 (:func:`ukf_link_checked`, :func:`ekf_link_checked`, compiled per process) and bound to a
 registered model by the type of its parameter record (:func:`ukf_model_link`,
 :func:`ekf_model_link`, cached on disk); the arithmetic is in the cached kernels
-(:func:`ukf_link_end`, :func:`ekf_link_end`, :func:`backward_into`).
+(:func:`ukf_link_end`, :func:`ekf_link_end`, :func:`emit_into`).
 
 :class:`FixedLagBuffer` keeps the nodes and links of the last ``lag`` seconds in a ring and
 outputs each node once the data ``lag`` past it has arrived: the estimate of ``x_k`` given the
