@@ -28,6 +28,7 @@ does not need.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import sys
 from collections.abc import Callable, Sequence
@@ -70,6 +71,9 @@ def _add_simulate(sub: Any) -> None:
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sim.add_argument("--export-csv", type=Path, metavar="FILE", help="also write the run as a flight-log CSV "
                      "(measurements, measured input, true wrench) that `qukf replay` reads")
+    sim.add_argument("--smooth-lag", type=float, metavar="S",
+                     help="also report each filter's fixed-lag smoothed estimate, given the samples up to "
+                     "t + S seconds, as <estimator>-smoothed (overrides the config's smooth_lag_s)")
 
 
 def _add_demo(sub: Any) -> None:
@@ -142,12 +146,14 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
                    out_dir: Path, progress: bool = True, vehicle: str | None = None,
-                   export_csv: Path | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
+                   export_csv: Path | None = None,
+                   smooth_lag: float | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
     """Load the inputs, run, score, and write every output into ``out_dir``.
 
     ``vehicle`` (``NAME|FILE``) replaces the configuration's vehicle; without ``scenario_path``
     the default scenario is scaled to the vehicle. ``export_csv``: also write the run as a
-    flight-log CSV (:func:`qukf.experiments.replay.export_csv`)."""
+    flight-log CSV (:func:`qukf.experiments.replay.export_csv`). ``smooth_lag`` (s) replaces the
+    configuration's ``smooth_lag_s``."""
     from qukf.experiments.run import (
         RUN_ESTIMATORS,
         RunConfig,
@@ -171,10 +177,17 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         config = with_vehicle(config, vehicle)
     except ConfigError as exc:
         raise BadInput(f"--vehicle: {exc}") from None
+    if smooth_lag is not None:
+        try:
+            config = dataclasses.replace(config, smooth_lag_s=smooth_lag)
+        except ConfigError as exc:
+            raise BadInput(f"--smooth-lag: {exc}") from None
     scenario = scenario_or_default(scenario_path, config)
     health: dict[str, dict[str, Any]] = {}
-    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health)
-    metrics = build_metrics(result, config, wall_s, health)
+    smoothing: dict[str, dict[str, Any]] = {}
+    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health,
+                                  smoothing_out=smoothing)
+    metrics = build_metrics(result, config, wall_s, health, smoothing)
     paths = write_outputs(result, metrics, out_dir)
     if export_csv is not None:
         from qukf.experiments.replay import export_csv as write_run_csv
@@ -199,7 +212,7 @@ def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
                                        progress=not args.no_progress, vehicle=args.vehicle,
-                                       export_csv=args.export_csv)
+                                       export_csv=args.export_csv, smooth_lag=args.smooth_lag)
     print_report(metrics, paths)
     return 0
 
