@@ -340,6 +340,28 @@ class Estimator:
         """The time of the current estimate, s."""
         return self._t_ns / NS_PER_S
 
+    @property
+    def t_ns(self) -> int:
+        """The time of the current estimate, ns: the estimator's clock exactly (:func:`to_ns`)."""
+        return self._t_ns
+
+    @property
+    def filter(self) -> UKF | EKF:
+        """The filter the estimator drives (for code that follows it step by step, such as
+        :class:`~qukf.estimators.smoothing.FixedLagSmoother`): read it, do not step it."""
+        return self._filter
+
+    @property
+    def held_input(self) -> Array:
+        """The input ``u = [F_b, M_b]`` (6,) held over the current interval (the last good one):
+        the estimator's buffer, read it without modifying it."""
+        return self._last_u
+
+    @property
+    def reset_counts(self) -> NDArray[np.int64]:
+        """Resets per sensor (G,) so far (the estimator's buffer; ``health["resets"]`` by name)."""
+        return self._resets
+
     def predict_to(self, t: float, u: ArrayLike) -> None:
         """Advance the state to the time ``t`` (s) under ``u = [F_b, M_b]`` (6,) held over the
         interval, the model discretised over it (any length). ``t`` equal to the current time

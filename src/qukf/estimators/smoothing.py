@@ -59,10 +59,8 @@ def estimator_internals(est: Estimator) -> tuple[UKF | EKF, Array, NDArray[np.in
     """The estimator's filter, the input it holds over the current interval (6,) and its reset
     counters per sensor (G,), as they are now.
 
-    The :class:`~qukf.estimators.estimator.Estimator` has no public accessor for them yet; this
-    and :meth:`FixedLagSmoother._follow` (its clock) are the places that reach in.
-    """
-    return est._filter, est._last_u, est._resets
+    (:attr:`~qukf.estimators.estimator.Estimator.filter`, ``held_input``, ``reset_counts``)."""
+    return est.filter, est.held_input, est.reset_counts
 
 
 def link_function(est: Estimator) -> LinkFunction:
@@ -70,7 +68,7 @@ def link_function(est: Estimator) -> LinkFunction:
     with the model record and ``Q`` of the current interval (read at each call), and the
     smoother gain (:func:`~qukf.filters.smoother.ukf_model_link` or
     :func:`~qukf.filters.smoother.ekf_model_link`)."""
-    f = est._filter
+    f = est.filter
     n = f.Q.shape[0]
     nq = f.nq
     if isinstance(f, UKF):
@@ -79,14 +77,14 @@ def link_function(est: Estimator) -> LinkFunction:
         c = float(ukf.c)
 
         def link(ring: Ring, s: int) -> int:
-            return int(ukf_model_link_slot(ring, s, est._last_u, ukf.Q, argument(ukf.params), nq, c, ws, scratch))
+            return int(ukf_model_link_slot(ring, s, est.held_input, ukf.Q, argument(ukf.params), nq, c, ws, scratch))
 
         return link
     ekf = f
     ews, escratch = ekf_link_workspace(n)
 
     def elink(ring: Ring, s: int) -> int:
-        return int(ekf_model_link_slot(ring, s, est._last_u, ekf.Q, argument(ekf.params), ews, escratch))
+        return int(ekf_model_link_slot(ring, s, est.held_input, ekf.Q, argument(ekf.params), ews, escratch))
 
     return elink
 
@@ -174,9 +172,9 @@ class FixedLagSmoother:
         """File the estimator's state after a call that began at ``t0`` (ns, perf counter)."""
         t1 = time.perf_counter_ns()
         est = self.estimator
-        t_ns = est._t_ns  # the estimator's clock, exactly (est.t is its float)
+        t_ns = est.t_ns  # the estimator's clock, exactly (est.t is its float)
         x, P = self._filter.live_state()
-        resets = est._resets.tobytes()  # cheaper than a sum: the counters only ever grow
+        resets = est.reset_counts.tobytes()  # cheaper than a sum: the counters only ever grow
         if resets != self._resets_seen:
             self._resets_seen = resets
             self.buffer.restart(t_ns, x, P)
