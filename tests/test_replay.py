@@ -249,3 +249,43 @@ def test_the_export_refuses_what_the_csv_schema_cannot_hold(tmp_path: Path) -> N
     with pytest.raises(LogError, match="tilted rotors"):
         export_csv(run, tmp_path / "tilted.csv")  # type: ignore[arg-type]
     assert not (tmp_path / "tilted.csv").exists()
+
+
+# The smoothed round trip: the replay's smoothed force RMSE within this of the simulation's own
+# smoothed series (the same chain of nodes: one per 10 ms sample).
+SMOOTHED_ROUND_TRIP_RTOL = 0.02
+
+
+def test_smooth_lag_adds_the_smoothed_estimates_to_the_replay_and_agrees_with_the_simulation(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--smooth-lag`` on a replayed simulation: ``<estimator>-smoothed`` in replay.json and
+    timeseries.npz, at the rows of the filter, closer to the true wrench than the filter, and as
+    close as the simulation's own ``--smooth-lag`` run."""
+    cfg = tmp_path / "run.toml"
+    cfg.write_text("duration_s = 8.0\nseed = 3\n")
+    csv = tmp_path / "run.csv"
+    code, _, err = _run(["simulate", "--config", str(cfg), "--out", str(tmp_path / "sim"), "--no-progress",
+                         "--export-csv", str(csv), "--smooth-lag", "0.25"], capsys)
+    assert code == 0, err
+    code, text, err = _run(["replay", str(csv), "--out", str(tmp_path / "rep"), "--no-progress",
+                            "--estimators", "qukf-coupled", "--smooth-lag", "0.25"], capsys)
+    assert code == 0, err
+    assert "qukf-coupled-smoothed: smoothed with a lag of 0.25 s" in text
+    info = json.loads((tmp_path / "rep" / "replay.json").read_text())
+    filt, smooth = info["estimators"]["qukf-coupled"], info["estimators"]["qukf-coupled-smoothed"]
+    assert smooth["lag_s"] == 0.25 and smooth["rows_in_last_lag"] > 0
+    assert set(smooth["windows"][0]) == WINDOW_KEYS
+    metrics = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    sim_smoothed = metrics["filters"]["qukf-coupled-smoothed"]["rmse"]
+    for c in ("Fx", "Fy", "Fz"):
+        assert smooth["truth_rmse"][c] < filt["truth_rmse"][c], c
+        assert smooth["truth_rmse"][c] == pytest.approx(sim_smoothed[c], rel=SMOOTHED_ROUND_TRIP_RTOL), c
+    ts = np.load(tmp_path / "rep" / "timeseries.npz")
+    assert ts["qukf_coupled_smoothed_wrench"].shape == ts["qukf_coupled_wrench"].shape
+    assert np.all(ts["qukf_coupled_smoothed_future_s"] <= 0.25 + 1e-9)
+
+
+def test_a_negative_smoothing_lag_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _run(["replay", str(EXAMPLE), "--out", str(tmp_path / "o"), "--smooth-lag", "-1"], capsys)
+    assert code == 2 and err.startswith("qukf: error: --smooth-lag: must be a finite number") and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()

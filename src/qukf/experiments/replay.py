@@ -61,6 +61,7 @@ from numpy.typing import NDArray
 
 from qukf.configio import ConfigError
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator
+from qukf.estimators.smoothing import FixedLagSmoother
 from qukf.experiments.calibration import (
     Calibration,
     auto_window,
@@ -70,6 +71,7 @@ from qukf.experiments.calibration import (
     load_calibration,
     write_json_atomic,
 )
+from qukf.experiments.smoothed import smoothed_name
 from qukf.filters.base import FilterInputError
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError, body_wrench_from_thrust_torque, px4_rotor_geometry, read_log, write_csv
@@ -355,12 +357,33 @@ class History:
     residual_slices: dict[str, slice]
     health: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
+    smoothed: Smoothed | None = None
+
+
+@dataclass
+class Smoothed:
+    """An estimator's fixed-lag smoothed estimates over a replay (``--smooth-lag``), one row per
+    row of its :class:`History` (the same times): ``physical`` (K, 19), ``future_s`` (K,) the
+    data past each row that its estimate saw (the lag, less over the last ``lag_s`` seconds and
+    across a reset); ``wall_s`` the smoother's share of the replay's time; ``health`` its counters."""
+
+    lag_s: float
+    physical: Array
+    future_s: Array
+    wall_s: float
+    health: dict[str, Any]
 
 
 def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,
-                  progress: bool = True) -> History:
-    """Run the estimator ``name`` over ``stream`` and record its :class:`History`."""
+                  progress: bool = True, smooth_lag_s: float | None = None) -> History:
+    """Run the estimator ``name`` over ``stream`` and record its :class:`History`; with
+    ``smooth_lag_s``, followed by its fixed-lag smoother (:class:`Smoothed`, one smoothed row
+    per recorded row)."""
     est: Estimator = make_estimator(name, params, config, stream.x0, sensors=FUSED, t0=stream.t0)
+    sm = FixedLagSmoother(est, smooth_lag_s, mark_all=False) if smooth_lag_s is not None else None
+    # The calls that change the estimator go through its smoother when there is one.
+    driver: Estimator | FixedLagSmoother = sm if sm is not None else est
+    smoother_ns = 0
     s = est.sensors
     K = stream.n_updates + 1
     n = est.P.shape[0]
@@ -375,6 +398,8 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     W = est.model.wrench_jacobian(est.params)
 
     def record(k: int, present: tuple[str, ...]) -> None:
+        if sm is not None:
+            sm.mark()
         t[k] = est.t
         est.estimate_into(phys[k])
         xs[k] = est.x
@@ -392,25 +417,42 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
 
     from tqdm import tqdm
 
+    def smoother_share() -> int:
+        return sm.last_smoother_ns if sm is not None else 0
+
     t_start = time.perf_counter()
-    est.predict_to(stream.t0, stream.u0)
+    driver.predict_to(stream.t0, stream.u0)
+    smoother_ns += smoother_share()
     record(0, ())
     held = stream.u0
     k = 1
     show = progress and len(stream.events) >= PROGRESS_MIN_EVENTS
     for ev in tqdm(stream.events, desc=f"replay {name}", unit="event", disable=not show, mininterval=0.25):
         if ev.y is not None:
-            est.update(ev.names, ev.y, ev.t)
+            driver.update(ev.names, ev.y, ev.t)
+            smoother_ns += smoother_share()
             record(k, ev.names)
             k += 1
         if ev.u is not None:
-            est.predict_to(ev.t, held)  # up to t under the input held so far (nothing if just updated)
-            est.predict_to(ev.t, ev.u)  # zero interval: the new input holds from t on
+            driver.predict_to(ev.t, held)  # up to t under the input held so far (nothing if just updated)
+            smoother_ns += smoother_share()
+            driver.predict_to(ev.t, ev.u)  # zero interval: the new input holds from t on
+            smoother_ns += smoother_share()
             held = ev.u
-    wall = time.perf_counter() - t_start
+    smoothed = None
+    if sm is not None:
+        t1 = time.perf_counter_ns()
+        sm.finish()
+        ts, x_s, future = sm.physical_series()
+        smoother_ns += time.perf_counter_ns() - t1
+        if ts.shape != t.shape or np.any(ts != t):
+            raise RuntimeError(f"{name}: the smoothed rows are not at the recorded times")
+        assert smooth_lag_s is not None
+        smoothed = Smoothed(smooth_lag_s, x_s, future, smoother_ns * 1e-9, sm.health)
+    wall = time.perf_counter() - t_start - (smoothed.wall_s if smoothed is not None else 0.0)
     wrench_cov = np.einsum("ij,kjl,ml->kim", W, Ps, W)
     return History(t, phys, xs, Ps, wrench_cov, nis, innov, innov_var, s.gates.copy(), s.names,
-                   dict(s.residual_slices), est.health, wall)
+                   dict(s.residual_slices), est.health, wall, smoothed)
 
 
 # --- statistics -------------------------------------------------------------------------------------
@@ -421,12 +463,14 @@ def on_grid(t: Array, values: Array, t0: float, t1: float, hz: float = WINDOW_GR
     return out
 
 
-def window_stats(h: History, t0: float, t1: float) -> dict[str, Any]:
+def window_stats(h: History, t0: float, t1: float, physical: Array | None = None) -> dict[str, Any]:
     """Mean and RMS (about zero) over [t0, t1) of the wrench estimate, in time (held on a grid
     of :data:`WINDOW_GRID_HZ`): force (N, world), torque (N m, body). A window that opens before
-    the estimation starts is judged from the start (its ``t0`` says where it was cut)."""
+    the estimation starts is judged from the start (its ``t0`` says where it was cut).
+    ``physical``: other estimates at ``h``'s times (the smoothed ones; default ``h``'s own)."""
     t0 = max(t0, float(h.t[0]))
-    w = on_grid(h.t, h.physical[:, PHYSICAL.slice("F_h").start :], t0, t1)
+    est = h.physical if physical is None else physical
+    w = on_grid(h.t, est[:, PHYSICAL.slice("F_h").start :], t0, t1)
     f, m = w[:, :3], w[:, 3:]
     return {"t0": t0, "t1": t1,
             "force_mean_n": f.mean(axis=0).tolist(), "force_rms_n": np.sqrt(np.mean(f**2, axis=0)).tolist(),
@@ -452,16 +496,18 @@ def nis_inside_fraction(h: History) -> float:
 WRENCH_LABELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 
 
-def truth_rmse(h: History, log: FlightLog) -> dict[str, float] | None:
+def truth_rmse(h: History, log: FlightLog, physical: Array | None = None) -> dict[str, float] | None:
     """RMSE per wrench component against the log's ``true_wrench`` (held at each update's
-    time), over every update; None when the log has no true wrench."""
+    time), over every update; None when the log has no true wrench. ``physical``: other
+    estimates at ``h``'s times (the smoothed ones; default ``h``'s own)."""
     if "true_wrench" not in log:
         return None
     tt, tw = log["true_wrench"].valid_samples()
     # On the estimators' integer-nanosecond clock: a log time such as 0.07000000000000001 s is
     # the instant 70 000 000 ns, the estimate's 0.07 s.
     truth, defined = hold(_ns(tt).astype(np.float64), tw, _ns(h.t).astype(np.float64))
-    err = h.physical[defined, PHYSICAL.slice("F_h").start :] - truth[defined]
+    est = h.physical if physical is None else physical
+    err = est[defined, PHYSICAL.slice("F_h").start :] - truth[defined]
     return dict(zip(WRENCH_LABELS, np.sqrt(np.mean(err**2, axis=0)).tolist(), strict=True))
 
 
@@ -508,14 +554,15 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
            calibrate: str | tuple[float, float] | None = None, calibration: Calibration | None = None,
            windows: Sequence[tuple[float, float]] = (), config: EstimatorConfig | None = None,
            gravity_m_s2: float = 9.81, sample_time_s: float = 0.01, progress: bool = True,
-           fit_drag: bool = True) -> ReplayResult:
+           fit_drag: bool = True, smooth_lag_s: float | None = None) -> ReplayResult:
     """Replay ``log`` (already read) with ``vehicle``.
 
     ``calibrate``: ``(t0, t1)`` or ``"auto"`` to fit a calibration on this log
     (:func:`~qukf.experiments.calibration.fit_calibration`); or ``calibration``: one to apply
     (from another flight of the same vehicle). ``windows``: the (t0, t1) of the statistics
     (default :func:`default_windows`). ``config``: the estimators' tuning; ``fit_drag`` False
-    keeps the vehicle's drag in a fit. Every check of the
+    keeps the vehicle's drag in a fit; ``smooth_lag_s``: also each estimator's fixed-lag
+    smoothed estimates (``<estimator>-smoothed`` in the summary). Every check of the
     inputs (vehicle, windows, calibration) happens before the first estimator runs.
     """
     unknown = [e for e in estimators if e not in ESTIMATOR_NAMES]
@@ -550,7 +597,9 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     params = ModelParams(mass_kg=vehicle.mass_kg, inertia=vehicle.inertia_kg_m2, g=gravity_m_s2,
                          T=sample_time_s, drag_n_per_m_s=drag)  # type: ignore[arg-type]
     cfg = config if config is not None else EstimatorConfig()
-    histories = {name: run_estimator(name, stream, params, cfg, progress) for name in estimators}
+    if smooth_lag_s is not None and not (math.isfinite(smooth_lag_s) and smooth_lag_s >= 0.0):
+        raise LogError(f"--smooth-lag: must be a finite number of seconds >= 0, got {smooth_lag_s!r}")
+    histories = {name: run_estimator(name, stream, params, cfg, progress, smooth_lag_s) for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
                         calibration_fitted=calibrate is not None, params=params)
 
@@ -587,6 +636,19 @@ def summary(result: ReplayResult) -> dict[str, Any]:
         if tr is not None:
             entry["truth_rmse"] = tr
         ests[name] = entry
+        sm = h.smoothed
+        if sm is not None:
+            sentry: dict[str, Any] = {
+                "wall_s": sm.wall_s, "lag_s": sm.lag_s,
+                # The rows whose estimate could not see every sample up to t + lag: the last lag_s
+                # seconds (the data ends) and the rows before a chain break (a reset; "breaks").
+                "rows_in_last_lag": int(np.count_nonzero(h.t > h.t[-1] - sm.lag_s)),
+                "smoother": sm.health,
+                "windows": [window_stats(h, a, b, sm.physical) for a, b in result.windows]}
+            tr = truth_rmse(h, log, sm.physical)
+            if tr is not None:
+                sentry["truth_rmse"] = tr
+            ests[smoothed_name(name)] = sentry
     return {"log": log_name(log), "format": log.format, "vehicle": result.vehicle.name,
             "duration_s": t1 - t0, "samples": rows, "stale_samples": stale,
             "dropped_samples": dropped + log.truncated_lines,
@@ -625,6 +687,11 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
         out[f"{k}_innovation"] = h.innovation
         out[f"{k}_innovation_var"] = h.innovation_var
         out[f"{k}_gates"] = h.gates
+        if h.smoothed is not None:
+            ks = key(smoothed_name(name))
+            out[f"{ks}_state"] = h.smoothed.physical
+            out[f"{ks}_wrench"] = h.smoothed.physical[:, w:]
+            out[f"{ks}_future_s"] = h.smoothed.future_s
     h0 = hs[0]
     out["sensor_names"] = np.array(h0.sensor_names, dtype=str)
     out["sensor_residual_start"] = np.array([h0.residual_slices[n].start for n in h0.sensor_names])
@@ -694,8 +761,14 @@ def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
     if result.calibration is not None:
         lines.append(result.calibration.summary())
     for name, e in info["estimators"].items():
-        lines.append(f"{name}: {e['wall_s']:.3f} s wall, NIS inside its 95 % band {e['nis_inside_fraction']:.3f}, "
-                     f"{e['rejected_groups']} sensor samples rejected by their gate")
+        if "lag_s" in e:
+            lines.append(f"{name}: smoothed with a lag of {e['lag_s']:g} s, {e['wall_s']:.3f} s wall (the smoother's "
+                         f"share); {e['rows_in_last_lag']} rows in the last {e['lag_s']:g} s and "
+                         f"{e['smoother']['breaks']} chain breaks (resets) see less than the lag of data")
+        else:
+            lines.append(f"{name}: {e['wall_s']:.3f} s wall, NIS inside its 95 % band "
+                         f"{e['nis_inside_fraction']:.3f}, {e['rejected_groups']} sensor samples rejected by their "
+                         "gate")
         for w in e["windows"]:
             lines.append(f"  {w['t0']:.2f}..{w['t1']:.2f} s: force mean {_vec(w['force_mean_n'])} N, "
                          f"RMS {_vec(w['force_rms_n'])} N (world); torque mean {_vec(w['torque_mean_nm'], 4)} N m, "
@@ -737,6 +810,8 @@ def add_parser(sub: Any) -> None:
                    help="a window of the statistics (repeatable); default: the flight after the calibration window")
     p.add_argument("--config", type=Path, help="run configuration (TOML) whose [estimator] table tunes the "
                    "estimators and [plant] gives gravity")
+    p.add_argument("--smooth-lag", type=float, metavar="S", help="also each estimator's fixed-lag smoothed "
+                   "estimate, given the samples up to t + S seconds, as <estimator>-smoothed")
     p.add_argument("--out", type=Path, help="output directory (default results/replay-<log name>)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
@@ -778,7 +853,7 @@ def command(args: argparse.Namespace) -> int:
         vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=not args.no_progress, fit_drag=not args.no_drag)
+                        progress=not args.no_progress, fit_drag=not args.no_drag, smooth_lag_s=args.smooth_lag)
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s

@@ -2,8 +2,8 @@
 arrays, ``replay.json`` as a dict; see :func:`qukf.experiments.replay.timeseries`).
 
 * ``replay_wrench.png``: each estimator's force (N, world) and torque (N m, body) over the
-  flight with its +-2 sigma band (from the wrench covariance), the calibration window shaded,
-  the statistics windows marked;
+  flight with its +-2 sigma band (from the wrench covariance), its smoothed estimate dashed
+  (``--smooth-lag``), the calibration window shaded, the statistics windows marked;
 * ``replay_innovations.png``: per fused sensor, its innovation components with +-2 sqrt(S_ii)
   (the first estimator's), and its NIS against the chi-square gate that rejects a sample;
 * ``replay_path.png``: the measured 3-D path, the first estimator's, the calibration window's
@@ -82,6 +82,10 @@ def wrench_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: P
             ax.fill_between(t[sl], (w[:, j] - 2 * sd[:, j])[sl], (w[:, j] + 2 * sd[:, j])[sl], color=c, alpha=0.2,
                             lw=0, label=f"{name} ±2σ" if j == 0 else None)
             ax.plot(t[sl], w[sl, j], color=c, lw=0.8, label=name if j == 0 else None)
+            smoothed = ts.get(f"{k}_smoothed_wrench")
+            if smoothed is not None:
+                ax.plot(t[sl], smoothed[sl, j], color=c, lw=0.9, ls="--",
+                        label=f"{name}, smoothed" if j == 0 else None)
             if np.any(late):
                 lo[j] = min(lo[j], float(np.min(w[late, j] - 2 * sd[late, j])))
                 hi[j] = max(hi[j], float(np.max(w[late, j] + 2 * sd[late, j])))
