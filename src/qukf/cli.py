@@ -1,10 +1,10 @@
 """The ``qukf`` command line.
 
 * ``qukf simulate [--config FILE] [--vehicle NAME|FILE] [--scenario FILE] [--seed N] [--in-loop
-  NAME] [--out DIR]`` runs the human-guidance scenario with one estimator in the loop and all
-  four QUKF/EKF estimators beside it, prints Table III and the convergence times, and writes
-  ``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
-  runs the default one;
+  NAME] [--sensors paper|paper+imu] [--out DIR]`` runs the human-guidance scenario with one
+  estimator in the loop and all four QUKF/EKF estimators beside it, prints Table III and the
+  convergence times, and writes ``timeseries.npz``, ``metrics.json``, ``table.md`` and
+  Figures 3-6 into ``DIR``; ``qukf demo`` runs the default one;
 * ``qukf consistency`` measures NEES and NIS over Monte Carlo runs
   (:mod:`qukf.experiments.consistency`);
 * ``qukf campaign`` runs N seeded runs on Dask and tests the paper's claims
@@ -64,6 +64,9 @@ def _add_simulate(sub: Any) -> None:
     sim.add_argument("--in-loop", default=DEFAULT_IN_LOOP,
                      help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), "
                      f"one of: {', '.join(RUN_ESTIMATORS)}")
+    sim.add_argument("--sensors", help="sensor set: paper (attitude, position, rate at 100 Hz; the default) or "
+                     "paper+imu (and an accelerometer and a gyro at the IMU's rate, 1 kHz by default); "
+                     "overrides the config's [sensors] set")
     sim.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help="output directory")
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -131,12 +134,13 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
-                   out_dir: Path, progress: bool = True,
-                   vehicle: str | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
+                   out_dir: Path, progress: bool = True, vehicle: str | None = None,
+                   sensors: str | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
     """Load the inputs, run, score, and write every output into ``out_dir``.
 
     ``vehicle`` (``NAME|FILE``) replaces the configuration's vehicle; without ``scenario_path``
-    the default scenario is scaled to the vehicle."""
+    the default scenario is scaled to the vehicle. ``sensors`` names the sensor set (default:
+    the configuration's)."""
     from qukf.experiments.run import (
         RUN_ESTIMATORS,
         RunConfig,
@@ -145,6 +149,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         run_scenario,
         scenario_or_default,
         with_seed,
+        with_sensors,
         write_outputs,
     )
     from qukf.sim.config import with_vehicle
@@ -160,6 +165,10 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         config = with_vehicle(config, vehicle)
     except ConfigError as exc:
         raise BadInput(f"--vehicle: {exc}") from None
+    try:
+        config = with_sensors(config, sensors)
+    except ConfigError as exc:
+        raise BadInput(f"--sensors: {exc}") from None
     scenario = scenario_or_default(scenario_path, config)
     health: dict[str, dict[str, Any]] = {}
     result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health)
@@ -178,7 +187,7 @@ def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
-                                       progress=not args.no_progress, vehicle=args.vehicle)
+                                       progress=not args.no_progress, vehicle=args.vehicle, sensors=args.sensors)
     print_report(metrics, paths)
     return 0
 

@@ -19,13 +19,29 @@ from qukf.estimators.estimator import (
     FilterKind,
     initial_state,
     innovation_drift,
+    model_for,
+    resolve_units,
     sensor_set,
 )
 from qukf.models import MODELS, EstimatorConfig, ModelParams
-from qukf.sensors import SENSOR_SETS
+from qukf.sensors import UNITS, check_set
 
 ESTIMATOR_NAMES: tuple[str, ...] = ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")
 DEFAULT_SENSORS = "paper"
+
+
+def units_for(model: str, sensors: str) -> tuple[str, ...]:
+    """The units of the named sensor set that the model ``model`` (``"paper"``, ``"coupled"``)
+    fuses: all of them, except those its state cannot use. The paper model skips the
+    accelerometer: its velocity model (40) has no human force, whose effect is what an
+    accelerometer reads (see :mod:`qukf.sensors.accelerometer`); it keeps the gyro. An
+    unknown set raises ``ValueError`` naming the known ones."""
+    try:
+        names = check_set(sensors)
+    except KeyError as exc:
+        raise ValueError(str(exc).strip("'\"")) from None
+    layout = MODELS[model].layout
+    return tuple(n for n in names if UNITS[n].usable_on(layout))
 
 
 def parse_name(name: str) -> tuple[FilterKind, str]:
@@ -39,10 +55,11 @@ def parse_name(name: str) -> tuple[FilterKind, str]:
 def make_estimator(name: str, params: ModelParams, config: EstimatorConfig, x0: ArrayLike,
                    sensors: str | Sequence[str] = DEFAULT_SENSORS, t0: float = 0.0) -> Estimator:
     """The estimator called ``name`` (one of :data:`ESTIMATOR_NAMES`) with the sensor set
-    ``sensors`` (a name of :data:`qukf.sensors.SENSOR_SETS` or the units' names), started at
-    the physical state ``x0`` (19,) at time ``t0`` (s)."""
+    ``sensors`` (a name of :data:`qukf.sensors.SENSOR_SETS`, whose units the model can use
+    (:func:`units_for`), or the units' names), started at the physical state ``x0`` (19,) at
+    time ``t0`` (s). With an IMU the model carries its biases (:func:`model_for`)."""
     kind, model = parse_name(name)
-    units = SENSOR_SETS[sensors] if isinstance(sensors, str) else tuple(sensors)
+    units = units_for(model, sensors) if isinstance(sensors, str) else tuple(sensors)
     return Estimator(kind, MODELS[model], units, params, config, x0, t0=t0, name=name)
 
 
@@ -55,6 +72,9 @@ __all__ = [
     "initial_state",
     "innovation_drift",
     "make_estimator",
+    "model_for",
     "parse_name",
+    "resolve_units",
     "sensor_set",
+    "units_for",
 ]

@@ -6,6 +6,10 @@ Two ways to feed an :class:`Estimator`:
 * **fixed rate** (the simulation's fast path): ``step(u, y, present)`` predicts over the
   model's sample time ``T`` under ``u`` and fuses the full measurement ``y`` of its sensor set
   (``present`` says which sensors it holds), in one compiled call;
+* **a fast sensor** (an IMU at 1 kHz beside a 100 Hz pose): ``run(sensors, ys, dt, u)`` takes
+  ``L`` samples of those sensors, one every ``dt`` s, each a prediction over ``dt`` and the
+  update of that sample, in one compiled call (:meth:`~qukf.filters.base.ManifoldFilter.step_many`
+  on a measurement model of just those sensors);
 * **asynchronous** (sensor callbacks, logs at mixed rates): ``predict_to(t, u)`` advances the
   state to the time ``t`` (s) under the input ``u``, held over the interval, with the model
   discretised over that interval whatever its length; ``update(sensor, y, t)`` fuses one
@@ -25,7 +29,8 @@ Faults (SPEC §10; tuned by ``config.faults`` and ``config.sensors``):
 
 * each sensor is one measurement group with its own chi-square gate: a present sensor whose
   NIS exceeds its gate is rejected and counted; after ``reset_after`` consecutive rejections
-  the states it measures are reset to its measurement (:meth:`Estimator.reset`);
+  the states it measures are reset to its measurement (:meth:`Estimator.reset`); a sensor that
+  measures no state directly (the IMU's) is counted and never reset;
 * a non-finite sample is skipped and counted (default) or raises (``strict``); a malformed
   one (wrong shape, a quaternion far from unit norm, an unknown sensor) always raises
   :class:`~qukf.filters.base.FilterInputError` (a ``ValueError``) naming the argument, with
@@ -133,11 +138,9 @@ def initial_state(sensors: SensorSet, y: ArrayLike) -> Array:
     return x
 
 
-def sensor_set(sensors: Sequence[str | type[SensorUnit]], model: RigidBodyModel,
-               config: EstimatorConfig | None = None) -> SensorSet:
-    """The sensor set of the units ``sensors`` (names or classes) on ``model``'s state, with the
-    filters' noise and gates of ``config`` (``config.sensors``; the units' defaults otherwise).
-    An unknown sensor name raises :class:`FilterInputError` naming it."""
+def resolve_units(sensors: Sequence[str | type[SensorUnit]]) -> tuple[type[SensorUnit], ...]:
+    """The unit classes of ``sensors`` (names or classes); an unknown name raises
+    :class:`FilterInputError` naming it."""
     units: list[type[SensorUnit]] = []
     for s in sensors:
         if isinstance(s, str):
@@ -146,6 +149,30 @@ def sensor_set(sensors: Sequence[str | type[SensorUnit]], model: RigidBodyModel,
             units.append(UNITS[s])
         else:
             units.append(s)
+    return tuple(units)
+
+
+def model_for(model: RigidBodyModel, sensors: Sequence[str | type[SensorUnit]]) -> RigidBodyModel:
+    """``model`` with the bias blocks of the units ``sensors`` that its state lacks, in the
+    units' order (:meth:`~qukf.models.model.RigidBodyModel.with_blocks`): the accelerometer's
+    and the gyro's biases for an IMU. A unit the model cannot use (an accelerometer on the
+    paper model, which has no ``F_h``) raises :class:`FilterInputError` naming both."""
+    units = resolve_units(sensors)
+    for u in units:
+        if not u.usable_on(model.layout):
+            missing = [b for b in u.requires if b not in model.layout]
+            raise FilterInputError(f"sensors: the {model.name} model cannot use the {u.name} (its state has no "
+                                   f"{', '.join(missing)})")
+    blocks = tuple(b for u in units for b in u.bias_blocks if b.name not in model.layout)
+    return model.with_blocks(blocks)
+
+
+def sensor_set(sensors: Sequence[str | type[SensorUnit]], model: RigidBodyModel,
+               config: EstimatorConfig | None = None) -> SensorSet:
+    """The sensor set of the units ``sensors`` (names or classes) on ``model``'s state, with the
+    filters' noise and gates of ``config`` (``config.sensors``; the units' defaults otherwise).
+    An unknown sensor name raises :class:`FilterInputError` naming it."""
+    units = resolve_units(sensors)
     cfg = config if config is not None else EstimatorConfig()
     unknown = sorted(set(cfg.sensors) - set(UNITS))
     if unknown:
@@ -167,7 +194,9 @@ class Estimator:
     kind : ``"qukf"`` or ``"ekf"``.
     model : the estimation model (:data:`qukf.models.MODELS`: ``paper``, ``coupled``, ...).
     sensors : the sensor units (names or classes, e.g. ``("attitude", "position", "rate")``),
-        or a :class:`~qukf.sensors.SensorSet` on the model's layout.
+        or a :class:`~qukf.sensors.SensorSet` on the model's layout. Given as units, the model
+        is extended with the bias blocks they need (:func:`model_for`: with an IMU, the
+        accelerometer's and the gyro's biases, random walks).
     params : the physical constants the model assumes; ``params.T`` is the fixed-rate step.
     config : the tuning (``delta``, sigma-point parameters, noise overrides, faults).
     x0 : (19,) the *physical* initial state ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (see
@@ -182,6 +211,8 @@ class Estimator:
                  name: str | None = None) -> None:
         if kind not in FILTER_KINDS:
             raise ValueError(f"kind must be one of {list(FILTER_KINDS)}, got {kind!r}")
+        if not isinstance(sensors, SensorSet):
+            model = model_for(model, sensors)
         self._kind, self._model = kind, model
         self._name = name if name is not None else f"{kind}-{model.name}"
         self._params, self._config = params, config
@@ -196,7 +227,7 @@ class Estimator:
             self._q_density = layout.q_density(noise.q)
             P0 = layout.p0(noise.sigma0)
         except ValueError as exc:
-            raise FilterInputError(f"estimator.{model.name}.{exc}") from None
+            raise FilterInputError(f"estimator.{model.config_key}.{exc}") from None
         self._T_ns = to_ns(params.T)
         self._dt_ns = self._T_ns
         rec = model.record(params, params.T, self._delta)
@@ -230,6 +261,9 @@ class Estimator:
         self._wrench_map = model.wrench_jacobian(rec)
         self._physical = np.empty(PHYSICAL.nx)
         self._p_arg = argument(self._filter.params)  # the filter's record, as compiled code takes it
+        # The filter's measurement models beyond the first (the whole set): one per combination
+        # of sensors that run() fuses, by their names, with the set's index of each of its sensors.
+        self._subsets: dict[tuple[str, ...], tuple[int, SensorSet, NDArray[np.int64]]] = {}
 
     # --- construction helpers -----------------------------------------------------------------
     def _set_dt(self, dt_ns: int) -> None:
@@ -383,6 +417,97 @@ class Estimator:
             o += size
         self.update_all(buf, present)
 
+    def run(self, sensors: str | Sequence[str], ys: ArrayLike, dt: float, u: ArrayLike) -> None:
+        """Fuse ``L`` samples of ``sensors``, one every ``dt`` s after the current time, under the
+        input ``u`` (6,) held over all of them: for each row ``l`` of ``ys`` (L, ny of those
+        sensors, concatenated in the order named), the prediction over ``dt`` and the update
+        with that row. The clock ends ``L dt`` later.
+
+        What a fast sensor needs (the IMU, at 1 kHz beside a 100 Hz pose): one compiled call
+        for all ``L`` samples (:meth:`~qukf.filters.base.ManifoldFilter.step_many`), on a
+        measurement model of just these sensors (built on the first call), so that an update
+        evaluates only them. It is the filter arithmetic of ``predict_to(t + dt, u)`` then
+        ``update(sensors, ys[l])`` for each row, with the residual of these sensors alone
+        instead of the whole set's with the others absent: the same numbers to rounding. The
+        gates and counts are those of :meth:`update_all`, the resets are looked at after the last
+        row (a sensor measuring no state directly is never reset); a non-finite number in ``u``
+        or a row is handled as there, that row by the two calls.
+        """
+        names = (sensors,) if isinstance(sensors, str) else tuple(sensors)
+        k, sub, _ = self._subset(names)
+        ua = vector_view(u, NU, "u")
+        Y = np.asarray(ys, dtype=np.float64)
+        if Y.ndim != 2 or Y.shape[1] != sub.ny:
+            raise FilterInputError(f"ys must have shape (L, {sub.ny}) for the sensors {list(names)}, got {Y.shape}")
+        dt_ns = to_ns(dt)
+        if dt_ns <= 0:
+            raise FilterInputError(f"dt must be > 0 s, got {dt!r}")
+        if sub.names != names:  # the subset keeps the set's order: reorder the columns to it
+            Y = np.concatenate([Y[:, self._columns(names, sub, n)] for n in sub.names], axis=1)
+        self._set_dt(dt_ns)
+        f = self._filter
+        row = 0
+        L = Y.shape[0]
+        while row < L:
+            done = f.step_many(ua, Y[row:], None, k)
+            if done:
+                self._t_ns += done * dt_ns
+                self._last_u[:] = ua
+                self._have_u = True
+                row += done
+                self._after_update(Y[row - 1], None, None, k)
+            if row < L:  # a sample the compiled path leaves out: the two calls, as predict_to + update
+                self._predict_over(dt_ns, ua)
+                self._update_subset(k, sub, Y[row])
+                row += 1
+
+    def _columns(self, names: tuple[str, ...], sub: SensorSet, name: str) -> slice:
+        """The columns of sensor ``name`` in a row of ``ys`` given in the order ``names``."""
+        o = 0
+        for n in names:
+            size = sub.y_slices[n].stop - sub.y_slices[n].start
+            if n == name:
+                return slice(o, o + size)
+            o += size
+        raise KeyError(name)
+
+    def _subset(self, names: tuple[str, ...]) -> tuple[int, SensorSet, NDArray[np.int64]]:
+        """The filter's measurement model of the sensors ``names`` (made on first use, with the
+        set's noise and gates): ``(its index, its sensor set, the set's index of each sensor)``."""
+        key = tuple(sorted(names))
+        hit = self._subsets.get(key)
+        if hit is not None:
+            return hit
+        s = self._sensors
+        for n in names:
+            if n not in s.names:
+                raise FilterInputError(f"sensors: no sensor {n!r} in this estimator's set {list(s.names)}")
+        if len(set(names)) != len(names):
+            raise FilterInputError(f"sensors: a sensor is named twice in {list(names)}")
+        ordered = [n for n in s.names if n in names]
+        sub = s.subset(ordered)
+        k = self._filter.add_measurement(sub.R, sub.nqy, sub.groups, sub.gates, sensors=sub.record)
+        entry = (k, sub, np.array([s.index(n) for n in sub.names], dtype=np.int64))
+        self._subsets[key] = entry
+        return entry
+
+    def _update_subset(self, k: int, sub: SensorSet, y: Array) -> None:
+        """Update with measurement model ``k`` (the sensors ``sub``) and the sample ``y``, at the
+        current time, non-finite numbers handled as :meth:`update_all` does."""
+        f = self._filter
+        try:
+            f.update(y, None, k, u=self._last_u)
+            used = None
+        except NonFiniteInputError:
+            finite = np.array([bool(np.all(np.isfinite(y[sub.y_slices[n]]))) for n in sub.names])
+            if self._strict:
+                names = [n for n, ok in zip(sub.names, finite, strict=True) if not ok]
+                raise FilterInputError(f"y must be finite in its present sensors; not finite: {names}") from None
+            self._skipped += 1
+            used = finite
+            f.update(y, used, k, u=self._last_u)
+        self._after_update(y, None, used, k)
+
     # --- bookkeeping ----------------------------------------------------------------------------
     def _mask(self, present: ArrayLike | None, name: str = "present") -> NDArray[np.bool_]:
         """The sensors present, (G,) bool in the set's order (``None``: all of them)."""
@@ -399,18 +524,37 @@ class Estimator:
         """Which sensors' numbers of ``y`` are all finite, (G,) bool."""
         return np.array([bool(np.all(np.isfinite(y[self._sensors.y_slices[n]]))) for n in self._sensors.names])
 
-    def _after_update(self, y: Array, requested: NDArray[np.bool_] | None, used: NDArray[np.bool_] | None) -> None:
+    def _after_update(self, y: Array, requested: NDArray[np.bool_] | None, used: NDArray[np.bool_] | None,
+                      measurement: int = 0) -> None:
         """The bookkeeping of an update with ``y``: the sensors missing (not ``requested``), the
         position streak and the resets of persistently rejected sensors (``used``: the sensors
-        the filter was given)."""
+        the filter was given). ``measurement``: the filter's measurement model of the update
+        (0: the whole set; else one of :meth:`run`'s, whose ``y`` holds just its sensors)."""
         if requested is not None:
             self._missing += ~requested
-        if self._reset_after:
-            streaks = self._filter.consecutive_rejections.tolist()
-            if self._position >= 0:
-                self._track_position_streak(used, streaks[self._position])
-            if max(streaks) >= self._reset_after:
-                self._reset_persistent(y)
+        if not self._reset_after:
+            return
+        if measurement:
+            self._reset_subset(y, measurement)
+            return
+        streaks = self._filter.consecutive_rejections.tolist()
+        if self._position >= 0:
+            self._track_position_streak(used, streaks[self._position])
+        if max(streaks) >= self._reset_after:
+            self._reset_persistent(y)
+
+    def _reset_subset(self, y: Array, measurement: int) -> None:
+        """:meth:`_reset_persistent` for a measurement model of :meth:`run` (no drift estimate)."""
+        m = self._filter.measurement(measurement)
+        if int(m.consecutive_rejections.max()) < self._reset_after:
+            return
+        sub = next(s for k, s, _ in self._subsets.values() if k == measurement)
+        for g in np.flatnonzero(m.consecutive_rejections >= self._reset_after):
+            name = sub.names[g]
+            if sub.unit(name).measures is not None:
+                self.reset(name, y[sub.y_slices[name]])
+                self._resets[self._sensors.index(name)] += 1
+            m.consecutive_rejections[g] = 0
 
     def _drop_non_finite(self, y: Array, present: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """The update of a sample with non-finite numbers in present sensors: raise when
@@ -442,6 +586,9 @@ class Estimator:
         """Reset every sensor rejected ``reset_after`` times in a row to its measurement in ``y``."""
         f = self._filter
         for g in np.flatnonzero(f.consecutive_rejections >= self._reset_after):
+            if self._sensors.units[g].measures is None:  # nothing to reset: counted only
+                f.consecutive_rejections[g] = 0
+                continue
             drift = None
             if g == self._position:
                 t = np.array([k for k, _ in self._streak], dtype=np.float64) / NS_PER_S
@@ -499,16 +646,23 @@ class Estimator:
         dropout; ``update_all(None)`` counts for every sensor), and its rejections in a row
         now; ``repairs``: covariances repaired after a failed Cholesky; ``skipped``: samples
         (``u`` or ``y``) with non-finite numbers, skipped in whole or in part; ``late``:
-        samples older than the estimate, dropped.
+        samples older than the estimate, dropped. A sensor fused by :meth:`run` as well counts
+        its rejections there too (its consecutive ones: the larger of the two).
         """
         f = self._filter
+        rejected = f.rejected.copy()
+        consecutive = f.consecutive_rejections.copy()
+        for k, _, index in self._subsets.values():
+            m = f.measurement(k)
+            rejected[index] += m.rejected
+            consecutive[index] = np.maximum(consecutive[index], m.consecutive_rejections)
 
         def per_sensor(a: NDArray[np.int64]) -> dict[str, int]:
             return {n: int(v) for n, v in zip(self._sensors.names, a, strict=True)}
 
-        return {"rejected": per_sensor(f.rejected), "resets": per_sensor(self._resets),
+        return {"rejected": per_sensor(rejected), "resets": per_sensor(self._resets),
                 "missing": per_sensor(self._missing),
-                "consecutive_rejections": per_sensor(f.consecutive_rejections),
+                "consecutive_rejections": per_sensor(consecutive),
                 "repairs": int(f.repairs), "skipped": self._skipped + int(f.skipped), "late": self._late}
 
     @property

@@ -20,13 +20,13 @@ from numpy.typing import ArrayLike, NDArray
 
 import qukf
 from qukf.configio import ConfigError, to_mapping
-from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator
+from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator, parse_name, units_for
 from qukf.experiments import metrics as mx
 from qukf.experiments.report import convergence_markdown, table_iii_markdown
 from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, ModelParams
-from qukf.sensors import SensorSet, units_of
-from qukf.sim.config import SimConfig, load_config_file
+from qukf.sensors import SENSOR_SETS, UNITS, SensorSet, check_set, imu_units_of, pose_units_of
+from qukf.sim.config import SimConfig, imu_substeps, load_config_file
 from qukf.sim.loop import Estimator as LoopEstimator
 from qukf.sim.loop import SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario, load_scenario
@@ -73,6 +73,7 @@ class InitFromFirstMeasurement:
         self._sensors = sensors
         self._factory = factory
         self.filter: Estimator | None = None
+        self._imu: ImuFeed | None = None
 
     def predict(self, u: ArrayLike) -> None:
         if self.filter is not None:
@@ -95,6 +96,28 @@ class InitFromFirstMeasurement:
         else:
             self.filter.step(u, y)
 
+    def take_imu(self, feed: ImuFeed) -> None:
+        """Fuse the simulator's IMU samples as :class:`ImuFeed` says (gives this estimator
+        :meth:`step_imu`, which the loop calls instead of ``predict`` and ``update_all``)."""
+        self._imu = feed
+        self.step_imu = self._step_imu
+
+    def _step_imu(self, u: ArrayLike, imu: Array, y: Array) -> None:
+        """The IMU samples ``imu`` (L, 3 per simulated IMU unit) of the last interval, one every
+        ``dt``, under ``u``, then the other sensors' sample ``y`` at its end."""
+        f = self.filter
+        if f is None:  # nothing to predict yet
+            self.update_all(y)
+            return
+        feed = self._imu
+        assert feed is not None
+        f.run(feed.names, imu if feed.columns is None else imu[:, feed.columns], feed.dt_s, u)
+        if feed.pose_y is None:
+            f.update_all(y)
+        else:
+            feed.pose_y[: y.shape[0]] = y
+            f.update_all(feed.pose_y, feed.pose_present)
+
     def estimate_into(self, out: Array) -> None:
         self._get().estimate_into(out)
 
@@ -105,17 +128,100 @@ class InitFromFirstMeasurement:
     wrench = property(lambda self: self._get().wrench)
 
 
+@dataclass(frozen=True)
+class ImuFeed:
+    """How an estimator takes the simulator's IMU samples (:meth:`InitFromFirstMeasurement.take_imu`).
+
+    names : the IMU units it fuses; columns : their columns in the simulator's IMU rows (None:
+    all, in order); dt_s : the IMU's sample interval; pose_y, pose_present : a buffer of the
+    estimator's whole measurement and the mask of the sensors sampled every ``T`` (None when
+    the estimator has no other sensor than those).
+    """
+
+    names: tuple[str, ...]
+    columns: NDArray[np.int64] | None
+    dt_s: float
+    pose_y: Array | None
+    pose_present: NDArray[np.bool_] | None
+
+
+def imu_feed(name: str, config: RunConfig) -> ImuFeed | None:
+    """What the estimator ``name`` takes of the IMU of ``config``'s sensor set (None: nothing)."""
+    set_name = config.sensors.set
+    sim_imu = [u.name for u in imu_units_of(set_name)]
+    if not sim_imu:
+        return None
+    _, model = parse_name(name)
+    own = units_for(model, set_name)
+    names = tuple(n for n in sim_imu if n in own)
+    if not names:
+        return None
+    cols = None if list(names) == sim_imu else np.concatenate(
+        [np.arange(3 * sim_imu.index(n), 3 * sim_imu.index(n) + 3) for n in names])
+    plant = config.plant
+    dt = imu_substeps(plant, config.sensors.imu) * plant.sample_time_s / plant.rk4_substeps
+    # The estimator's set orders its units quaternion ones first, then as named: the pose
+    # sensors (attitude, position, rate) lead it, the IMU follows.
+    pose = [u.name for u in pose_units_of(set_name)]
+    ordered = [n for n in own if UNITS[n].nqy] + [n for n in own if not UNITS[n].nqy]
+    if ordered[: len(pose)] != pose:
+        raise ConfigError(f"sensors.set: the sensors sampled every T must lead the set, got {ordered}")
+    ny = sum(UNITS[n].ny for n in ordered)
+    present = np.array([n in pose for n in ordered], dtype=np.bool_)
+    return ImuFeed(names=names, columns=cols, dt_s=dt, pose_y=np.full(ny, np.nan), pose_present=present)
+
+
 def make_run_estimator(name: str, config: RunConfig) -> LoopEstimator:
-    """The estimator ``name`` (``truth`` or one of :data:`ESTIMATOR_NAMES`) for a run."""
+    """The estimator ``name`` (``truth`` or one of :data:`ESTIMATOR_NAMES`) for a run; with an
+    IMU in the sensor set, one that fuses it at its rate (:func:`imu_feed`)."""
     if name == "truth":
         return TruthEstimator(config)
     if name not in ESTIMATOR_NAMES:
         raise ConfigError(f"in_loop: unknown estimator {name!r} (choose from: truth, {', '.join(ESTIMATOR_NAMES)})")
     params = model_params(config)
     set_name = config.sensors.set
-    return InitFromFirstMeasurement(
-        name, SensorSet(units_of(set_name), PHYSICAL),
+    est = InitFromFirstMeasurement(
+        name, SensorSet(pose_units_of(set_name), PHYSICAL),
         lambda x0: make_estimator(name, params, config.estimator, x0, sensors=set_name))
+    feed = imu_feed(name, config)
+    if feed is not None:
+        est.take_imu(feed)
+    return est
+
+
+def with_sensors(config: RunConfig, sensors: str | None) -> RunConfig:
+    """``config`` with the named sensor set (when given); an unknown name is a
+    :class:`ConfigError` naming the known ones."""
+    if sensors is None:
+        return config
+    if sensors not in SENSOR_SETS:
+        raise ConfigError(f"unknown sensor set {sensors!r} (choose from: {', '.join(SENSOR_SETS)})")
+    return dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, set=sensors))
+
+
+def sensor_report(config: RunConfig) -> dict[str, Any]:
+    """What ``metrics.json`` records of the sensors: the set, each simulated sensor's rate
+    (Hz), unit, noise (variance per component and standard deviation, per sample) and, for
+    the IMU, its biases, and the sensors each estimator fuses."""
+    set_name = config.sensors.set
+    imu = config.sensors.imu
+    rate = 1.0 / config.plant.sample_time_s
+    units: dict[str, Any] = {}
+    for n in check_set(set_name):
+        u = UNITS[n]
+        var = [float(v) for v in config.sensors.variance.get(n, u.variance)]
+        entry: dict[str, Any] = {"rate_hz": imu.rate_hz if u.imu else rate, "unit": u.unit, "variance": var,
+                                 "std": [math.sqrt(v) for v in var]}
+        if n == "accelerometer":
+            entry.update(bias_random_walk=imu.accel_bias_rw_m_s3, bias_random_walk_unit="m/s^3/sqrt(Hz)",
+                         bias0_std=imu.accel_bias0_m_s2, bias0_unit="m/s^2")
+        elif n == "gyro":
+            entry.update(bias_random_walk=imu.gyro_bias_rw_rad_s2, bias_random_walk_unit="rad/s^2/sqrt(Hz)",
+                         bias0_std=imu.gyro_bias0_rad_s, bias0_unit="rad/s")
+        units[n] = entry
+    fused = {e: list(units_for(parse_name(e)[1], set_name)) for e in ESTIMATOR_NAMES}
+    return {"set": set_name, "units": units, "fused_by": fused,
+            "rotor_speed_variance_rad2_s2": config.sensors.rotor_speed_var_rad2_s2}
 
 
 RUN_ESTIMATORS = ("truth", *ESTIMATOR_NAMES)
@@ -196,6 +302,7 @@ def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
                     "description": describe(config.vehicle, config.plant.gravity_m_s2)},
         "config": to_mapping(config),
         "control_gains": to_mapping(config.control_gains()),
+        "sensors": sensor_report(config),
         "filters": filters,
         "closed_loop": {
             "tracking_rms_m": result.tracking_error_rms_m(),
@@ -228,8 +335,10 @@ def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> 
 def report_markdown(metrics: Mapping[str, Any]) -> str:
     """Table III and the convergence table, as written to ``table.md`` and printed."""
     cl = metrics["closed_loop"]
+    sensors = metrics.get("sensors", {}).get("set", "paper")
+    on = "" if sensors == "paper" else f", sensors {sensors}"
     return (
-        f"RMSE on the scenario, seed {metrics['seed']}, {metrics['in_loop']} in the loop "
+        f"RMSE on the scenario, seed {metrics['seed']}, {metrics['in_loop']} in the loop{on} "
         "(paper columns: the paper's Table III, for reference)\n\n"
         + table_iii_markdown(metrics["filters"])
         + "\nConvergence after each wrench ramp (SPEC §9) and time per update\n\n"

@@ -227,6 +227,7 @@ class ManifoldFilter:
     _predict: Callable[..., Any]
     _update: Callable[..., Any]
     _step: Callable[..., Any]
+    _run: Callable[..., Any]
 
     @property
     def compiled(self) -> bool:
@@ -357,6 +358,20 @@ class ManifoldFilter:
         ``MEASUREMENT_NONE_PRESENT``), with nothing written; else the repairs of each half, the
         second being ``MEASUREMENT_NONE_PRESENT`` when only the prediction was made."""
         raise NotImplementedError
+
+    def _run_checked(self, m: Measurement, u: Array, ys: Array, present: NDArray[np.bool_]) -> tuple[int, int, bool]:
+        """:meth:`_step_checked` on each row of ``ys`` until one it refuses (see
+        :meth:`step_many`); returns ``(rows done, repairs, swapped)``, ``swapped`` when the
+        state is left in the spare pair (to commit). This default takes one call per row and
+        commits as it goes; the filters on a registered model run all rows in one compiled call."""
+        repairs = 0
+        for k in range(ys.shape[0]):
+            sp, su = self._step_checked(m, u, ys[k], present, self._x_next, self._P_next)
+            if sp < 0 or (su < 0 and su != MEASUREMENT_NONE_PRESENT):
+                return k, repairs, False
+            self._commit()
+            repairs += sp + max(su, 0)
+        return ys.shape[0], repairs, False
 
     # --- the last update's diagnostics (first measurement model) ----------------------------
     @property
@@ -522,3 +537,31 @@ class ManifoldFilter:
         if su >= 0:
             m.updated = True
             self.repairs += su
+
+    def step_many(self, u: ArrayLike | None, ys: ArrayLike, present: ArrayLike | None = None,
+                  measurement: int = 0) -> int:
+        """``step(u, ys[l], present, measurement)`` for the rows ``l`` of ``ys`` (L, ny) in turn,
+        each a sample one step after the last, all under the input ``u``: in one compiled call
+        for a filter on a registered model (a sensor sampled faster than anything else, say).
+
+        Returns how many rows it took: all of them (L), with the same results and counts as
+        that many calls of :meth:`step`, bit for bit, or fewer when it met a row that
+        :meth:`step` would refuse or skip (a non-finite ``u`` or value in a present group, a
+        quaternion off unit norm): it stops before that row, with the rows before it taken,
+        and leaves it to the caller (:meth:`step` on it raises or skips it as documented).
+        """
+        m = self.measurement(measurement)
+        ua = self._checked_u(u)
+        Y = np.asarray(ys, dtype=np.float64)
+        if Y.ndim != 2 or Y.shape[1] != m.ny:
+            raise FilterInputError(f"ys must have shape (L, {m.ny}), one measurement per row, got {Y.shape}")
+        pres = m.checked_y(np.zeros(m.ny), present)[1]
+        if Y.shape[0] == 0:
+            return 0
+        done, repairs, swapped = self._run_checked(m, ua, np.ascontiguousarray(Y), pres)
+        if swapped:
+            self._commit()
+        self.repairs += repairs
+        if done and bool(np.any(pres)):
+            m.updated = True
+        return done

@@ -19,6 +19,7 @@ from qukf.filters.ekf_core import (
     ekf_filter_views,
     ekf_filter_workspace,
     ekf_model_predict,
+    ekf_model_run,
     ekf_model_step,
     ekf_model_update,
     ekf_predict_checked,
@@ -111,6 +112,7 @@ class EKF(ManifoldFilter):
         self._predict = ekf_model_predict if self._compiled else python_version(ekf_model_predict)
         self._update = ekf_model_update if self._compiled else python_version(ekf_model_update)
         self._step = ekf_model_step if self._compiled else python_version(ekf_model_step)
+        self._run = ekf_model_run if self._compiled else python_version(ekf_model_run)
         self._finish(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict, input_dim, sensors)
         return self
 
@@ -143,3 +145,11 @@ class EKF(ManifoldFilter):
         return self._step(self._x, self._P, u, y, self.Q, m.R, self.f, self.F_jac, m.h,  # type: ignore[no-any-return]
                           self.H_jac, self.f_args, m.h_args, self.nq, m.nqy, present, QUATERNION_NORM_TOLERANCE,
                           m.ws, m.iws, self._x_mid, self._P_mid, x_out, P_out)
+
+    def _run_checked(self, m: Measurement, u: Array, ys: Array, present: NDArray[np.bool_]) -> tuple[int, int, bool]:
+        if self._records is None:
+            return super()._run_checked(m, u, ys, present)
+        done, repairs = self._run(self._x, self._P, u, ys, self.Q, m.R, self._records_arg, m.sensors_arg, self.nq,
+                                  m.nqy, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid, self._P_mid,
+                                  self._x_next, self._P_next)
+        return done, repairs, done % 2 == 1

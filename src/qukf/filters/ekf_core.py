@@ -439,6 +439,30 @@ def ekf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q
 
 
 @jit
+def ekf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                  p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, present: np.ndarray, tol: float,
+                  ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray, x_alt: np.ndarray,
+                  P_alt: np.ndarray) -> tuple[int, int]:
+    """:func:`ekf_model_step` on each row of ``ys`` (L, ny) in turn, as
+    :func:`qukf.filters.ukf_core.ukf_model_run`: ``(rows done, repairs)``, the state in
+    ``(x_alt, P_alt)`` after an odd number of rows."""
+    if not all_finite(u):
+        return 0, 0
+    repairs = 0
+    for l in range(ys.shape[0]):
+        if l % 2 == 0:
+            sp, su = ekf_model_step(x, P, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, present, tol, ws, iws, x_mid, P_mid,
+                                    x_alt, P_alt)
+        else:
+            sp, su = ekf_model_step(x_alt, P_alt, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, present, tol, ws, iws, x_mid,
+                                    P_mid, x, P)
+        if sp < 0 or (su < 0 and su != MEASUREMENT_NONE_PRESENT):
+            return l, repairs
+        repairs += sp + max(su, 0)
+    return ys.shape[0], repairs
+
+
+@jit
 def ekf_filter_workspace(n: int, ny: int, my: int, groups: np.ndarray, gates: np.ndarray,
                          nqy: int) -> tuple[Workspace, np.ndarray]:
     """``(ws, iws)`` of an EKF: :func:`ekf_workspace` with the gates written in, and

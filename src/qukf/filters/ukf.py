@@ -22,6 +22,7 @@ from qukf.filters.ukf_core import (
     ukf_filter_views,
     ukf_filter_workspace,
     ukf_model_predict,
+    ukf_model_run,
     ukf_model_step,
     ukf_model_update,
     ukf_predict_checked,
@@ -179,6 +180,7 @@ class UKF(ManifoldFilter):
             self._predict = ukf_model_predict if self._compiled else python_version(ukf_model_predict)
             self._update = ukf_model_update if self._compiled else python_version(ukf_model_update)
             self._step = ukf_model_step if self._compiled else python_version(ukf_model_step)
+            self._run = ukf_model_run if self._compiled else python_version(ukf_model_run)
         else:
             self._compiled = is_compiled(f) and is_compiled(h)
             self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
@@ -218,3 +220,11 @@ class UKF(ManifoldFilter):
         return self._step(self._x, self._P, u, y, self.Q, m.R, self.f, m.h, self.f_args,  # type: ignore[no-any-return]
                           m.h_args, self.nq, m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws,
                           m.iws, self._x_mid, self._P_mid, x_out, P_out)
+
+    def _run_checked(self, m: Measurement, u: Array, ys: Array, present: NDArray[np.bool_]) -> tuple[int, int, bool]:
+        if self._records is None:
+            return super()._run_checked(m, u, ys, present)
+        done, repairs = self._run(self._x, self._P, u, ys, self.Q, m.R, self._records_arg, m.sensors_arg, self.nq,
+                                  m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid,
+                                  self._P_mid, self._x_next, self._P_next)
+        return done, repairs, done % 2 == 1

@@ -629,6 +629,37 @@ def ukf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q
 
 
 @jit
+def ukf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                  p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
+                  tol: float, ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray,
+                  x_alt: np.ndarray, P_alt: np.ndarray) -> tuple[int, int]:
+    """:func:`ukf_model_step` on each row of ``ys`` (L, ny) in turn, all under the input ``u``
+    and the mask ``present``: the state moves between ``(x, P)`` and ``(x_alt, P_alt)`` (row
+    ``l`` reads one pair and writes the other), so that after an odd number of rows it is in
+    ``(x_alt, P_alt)``.
+
+    Stops before the first row that :func:`ukf_model_step` refuses (a non-finite ``u``, or a
+    ``y`` it would not use, except for ``MEASUREMENT_NONE_PRESENT``), leaving the state of the
+    rows before it. Returns ``(rows done, repairs)``: the same numbers, bit for bit, as that
+    many calls of :func:`ukf_model_step`.
+    """
+    if not all_finite(u):
+        return 0, 0
+    repairs = 0
+    for l in range(ys.shape[0]):
+        if l % 2 == 0:
+            sp, su = ukf_model_step(x, P, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, c, present, tol, ws, iws, x_mid,
+                                    P_mid, x_alt, P_alt)
+        else:
+            sp, su = ukf_model_step(x_alt, P_alt, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, c, present, tol, ws, iws,
+                                    x_mid, P_mid, x, P)
+        if sp < 0 or (su < 0 and su != MEASUREMENT_NONE_PRESENT):
+            return l, repairs
+        repairs += sp + max(su, 0)
+    return ys.shape[0], repairs
+
+
+@jit
 def ukf_filter_workspace(nx: int, n: int, ny: int, my: int, wm: np.ndarray, wc: np.ndarray, groups: np.ndarray,
                          gates: np.ndarray, nqy: int) -> tuple[Workspace, np.ndarray]:
     """``(ws, iws)`` of a filter: :func:`ukf_workspace` with the weights and gates written in,

@@ -123,10 +123,10 @@ def physical_coupled(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
 register_model("coupled", PARAMS, f_coupled, F_coupled)
 
 
-def with_blocks(name: str, blocks: tuple[Block, ...]) -> RigidBodyModel:
-    """The coupled model with more random-walk blocks after the wrench (sensor biases, say)."""
-    return RigidBodyModel(name, StateLayout(name, LAYOUT.blocks + blocks), PARAMS, f_coupled, F_coupled,
-                          physical_coupled, fill, config_key="coupled")
-
-
 COUPLED = RigidBodyModel("coupled", LAYOUT, PARAMS, f_coupled, F_coupled, physical_coupled, fill)
+
+
+def with_blocks(name: str, blocks: tuple[Block, ...]) -> RigidBodyModel:
+    """The coupled model with more random-walk blocks after the wrench (sensor biases, say):
+    :meth:`RigidBodyModel.with_blocks`."""
+    return COUPLED.with_blocks(blocks, name)

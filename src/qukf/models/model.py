@@ -16,6 +16,7 @@ three conversions, since the estimators report the physical state
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -24,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qukf.dispatch import argument, record
-from qukf.layout import PHYSICAL, WRENCH_BLOCKS, StateLayout
+from qukf.layout import PHYSICAL, WRENCH_BLOCKS, Block, StateLayout
 from qukf.models.params import ModelParams
 from qukf.models.rigid_body import check_kinematic_prefix
 
@@ -57,6 +58,17 @@ class RigidBodyModel:
         check_kinematic_prefix(self.layout)
         if not self.config_key:
             object.__setattr__(self, "config_key", self.name)
+
+    def with_blocks(self, blocks: tuple[Block, ...], name: str | None = None) -> RigidBodyModel:
+        """The model with random-walk ``blocks`` after its own (sensor biases, say): the same
+        step and Jacobian (each model's step copies the blocks after its own, and its Jacobian
+        is the identity there), the same noise table (``config_key``), the blocks' declared
+        ``sigma0`` and ``q`` as defaults. ``blocks`` empty: the model itself."""
+        if not blocks:
+            return self
+        label = name if name is not None else f"{self.name}+{'+'.join(b.name for b in blocks)}"
+        return dataclasses.replace(self, name=label, layout=StateLayout(label, self.layout.blocks + tuple(blocks)),
+                                   config_key=self.config_key)
 
     def record(self, params: ModelParams, dt: float | None = None, delta: float = 0.0) -> np.ndarray:
         """The one-element parameter record for a step of ``dt`` (default ``params.T``) s;

@@ -100,7 +100,9 @@ def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float) -> None:
 @jit_inline
 def f_paper(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
     """One step of the paper's model (eqs. (40)-(42), SPEC §7): ``x`` (19,) -> ``out`` (19,),
-    ``u = [F_b, M_b]`` (6,) held over ``p.dt_s``. ``out`` must not alias ``x``."""
+    ``u = [F_b, M_b]`` (6,) held over ``p.dt_s``. ``out`` must not alias ``x``. Blocks after
+    ``Upsilon`` (a model :meth:`~qukf.models.model.RigidBodyModel.with_blocks`) are random
+    walks (copied)."""
     m, g, dt = p.mass_kg, p.g_m_s2, p.dt_s
     attitude_step_into(x, dt, out)
     rx, ry, rz = rotate3(x, u[U_FORCE], u[U_FORCE + 1], u[U_FORCE + 2])
@@ -128,6 +130,8 @@ def f_paper(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
     out[X_UM] = mx + px
     out[X_UM + 1] = my + py
     out[X_UM + 2] = mz + pz
+    for i in range(X_UM + 3, x.shape[0]):  # blocks after the observer state: random walks (sensor biases)
+        out[i] = x[i]
 
 
 @jit_inline

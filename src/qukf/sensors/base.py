@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qukf.dispatch import record, register_sensor, sensor_set_dtype
-from qukf.layout import PHYSICAL, StateLayout
+from qukf.layout import PHYSICAL, Block, StateLayout
 from qukf.sensors.direct import H_direct, h_direct, simulate_direct
 
 Array = NDArray[np.float64]
@@ -48,6 +48,11 @@ class SensorUnit:
     dtype : its record: for each block ``B`` it reads, ``B`` (offset in the state), ``B_err``
         (in the error state) and ``B_true`` (in the truth, :data:`qukf.layout.PHYSICAL`).
     h, H, simulate : its compiled functions (see :mod:`qukf.dispatch`).
+    imu : True for a unit of the IMU (sampled at the IMU's rate, not at the sample time T).
+    bias_blocks : the random-walk blocks (its biases) a model that uses the unit must carry
+        (:mod:`qukf.sensors.imu`); ``reads`` includes them.
+    requires : the blocks of the model's own state the unit needs (a model without one of them
+        cannot use the unit: the paper model has no ``F_h`` for an accelerometer).
     """
 
     name: ClassVar[str]
@@ -63,6 +68,14 @@ class SensorUnit:
     h: ClassVar[Fn]
     H: ClassVar[Fn]
     simulate: ClassVar[Fn]
+    imu: ClassVar[bool] = False
+    bias_blocks: ClassVar[tuple[Block, ...]] = ()
+    requires: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def usable_on(cls, layout: StateLayout) -> bool:
+        """Whether a model of ``layout`` (before its bias blocks are added) can use the unit."""
+        return all(b in layout for b in cls.requires)
 
     @classmethod
     def fields(cls, layout: StateLayout, truth: StateLayout = PHYSICAL) -> dict[str, int]:

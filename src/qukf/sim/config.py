@@ -24,6 +24,13 @@ from typing import Any, TypeVar
 
 from qukf.configio import ConfigError, from_mapping, nonnegative, positive, require, to_mapping
 from qukf.control.config import ControlConfig
+from qukf.sensors.imu import (
+    ACCEL_BIAS0_M_S2,
+    ACCEL_BIAS_RW_M_S3,
+    GYRO_BIAS0_RAD_S,
+    GYRO_BIAS_RW_RAD_S2,
+    IMU_RATE_HZ,
+)
 from qukf.vehicles import DEFAULT_VEHICLE, Vehicle, check_hover, preset, resolve_vehicle, vehicle_from_mapping
 
 Vec3 = tuple[float, float, float]
@@ -79,21 +86,69 @@ def vehicle_control(vehicle: Vehicle) -> ControlConfig:
 
 
 @dataclass(frozen=True)
+class ImuConfig:
+    """The simulated IMU's rate and biases (issue 12; its white noise is each unit's
+    ``variance``, per sample). Defaults: :mod:`qukf.sensors.imu`.
+
+    Each axis's bias is ``b(t) = b_0 + w(t)``: a constant ``b_0 ~ N(0, bias0^2)`` drawn per run
+    and a random walk with ``Var(w(t + dt) - w(t)) = bias_rw^2 dt``.
+    """
+
+    # Sample rate (Hz): a divisor of the plant's substep rate (rk4_substeps / sample_time_s)
+    # that falls on every sample time T (1000, 500, 200, 100 Hz with the defaults).
+    rate_hz: float = IMU_RATE_HZ
+    # Accelerometer bias random walk (m/s^3/sqrt(Hz)) and turn-on bias (m/s^2, standard deviation per axis).
+    accel_bias_rw_m_s3: float = ACCEL_BIAS_RW_M_S3
+    accel_bias0_m_s2: float = ACCEL_BIAS0_M_S2
+    # Gyro bias random walk (rad/s^2/sqrt(Hz)) and turn-on bias (rad/s, standard deviation per axis).
+    gyro_bias_rw_rad_s2: float = GYRO_BIAS_RW_RAD_S2
+    gyro_bias0_rad_s: float = GYRO_BIAS0_RAD_S
+
+    def __post_init__(self) -> None:
+        positive(self.rate_hz, "rate_hz")
+        for name in ("accel_bias_rw_m_s3", "accel_bias0_m_s2", "gyro_bias_rw_rad_s2", "gyro_bias0_rad_s"):
+            nonnegative(getattr(self, name), name)
+
+
+# An IMU rate counts as a divisor of the substep rate when the ratio is within this (relative)
+# of an integer: floating-point rates such as 1000 / 3 Hz are refused.
+IMU_RATE_RTOL = 1e-9
+
+
+def imu_substeps(plant: PlantConfig, imu: ImuConfig) -> int:
+    """Plant substeps per IMU sample; the IMU's grid must fall on the substeps and on every
+    sample time ``T``, else a :class:`ConfigError` naming ``imu.rate_hz`` and the rates allowed."""
+    n_sub = plant.rk4_substeps
+    sub_rate = n_sub / plant.sample_time_s
+    ratio = sub_rate / imu.rate_hz
+    s = round(ratio)
+    if s < 1 or abs(ratio - s) > IMU_RATE_RTOL * ratio or n_sub % s:
+        allowed = ", ".join(f"{sub_rate / d:g}" for d in range(1, n_sub + 1) if n_sub % d == 0)
+        raise ConfigError(f"imu.rate_hz: {imu.rate_hz:g} Hz does not divide the plant's {sub_rate:g} Hz substeps "
+                          f"into its {1.0 / plant.sample_time_s:g} Hz samples (choose from: {allowed})")
+    return s
+
+
+@dataclass(frozen=True)
 class SensorConfig:
-    """The simulated sensors (SPEC §5): which set, and the truth's noise.
+    """The simulated sensors (SPEC §5, issue 12): which set, and the truth's noise.
 
     set : a named sensor set of :data:`qukf.sensors.SENSOR_SETS` (``paper``: attitude,
-        position, rate at every sample).
+        position, rate at every sample; ``paper+imu``: and an accelerometer and a gyro at
+        ``imu.rate_hz``).
     variance : the simulated noise variance per sensor name and residual component (its
-        unit squared: rad^2, m^2, (rad/s)^2), overriding the sensor's default (Table II's R),
-        e.g. ``{"position": (4e-4, 4e-4, 4e-4)}``.
+        unit squared: rad^2, m^2, (rad/s)^2, (m/s^2)^2 per sample), overriding the sensor's
+        default (Table II's R; the IMU's :mod:`qukf.sensors.imu`), e.g.
+        ``{"position": (4e-4, 4e-4, 4e-4)}``.
     rotor_speed_var_rad2_s2 : noise variance of each measured rotor speed ((rad/s)^2); 0: the
         rotor speeds are exact.
+    imu : the IMU's rate and biases (:class:`ImuConfig`; used by a set with an IMU).
     """
 
     set: str = "paper"
     variance: dict[str, tuple[float, ...]] = field(default_factory=dict)
     rotor_speed_var_rad2_s2: float = 0.0
+    imu: ImuConfig = field(default_factory=ImuConfig)
 
     def __post_init__(self) -> None:
         from qukf.sensors import SENSOR_SETS, UNITS
@@ -129,6 +184,13 @@ class SimConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        from qukf.sensors import imu_units_of
+
+        if imu_units_of(self.sensors.set):
+            try:
+                imu_substeps(self.plant, self.sensors.imu)
+            except ConfigError as exc:
+                raise ConfigError(f"sensors.{exc}") from None
         positive(self.duration_s, "duration_s")
         require(self.duration_s >= self.plant.sample_time_s, "duration_s",
                 f"must be at least one sample time T = {self.plant.sample_time_s}, got {self.duration_s}")
@@ -211,5 +273,16 @@ def with_vehicle(config: C, spec: str | None) -> C:
     return config if spec is None else dataclasses.replace(config, vehicle=resolve_vehicle(spec))
 
 
-__all__ = ["ConfigError", "PlantConfig", "SensorConfig", "SimConfig", "config_from_mapping", "load_config_file",
-           "load_sim_config", "vehicle_control", "with_vehicle"]
+__all__ = [
+    "ConfigError",
+    "ImuConfig",
+    "PlantConfig",
+    "SensorConfig",
+    "SimConfig",
+    "config_from_mapping",
+    "imu_substeps",
+    "load_config_file",
+    "load_sim_config",
+    "vehicle_control",
+    "with_vehicle",
+]

@@ -16,6 +16,18 @@ The numerics of steps 1, 3, 4 and 5 are compiled kernels; the Python loop only c
 estimators and two kernels per step. All noise is drawn up front from one
 ``numpy.random.Generator(seed)``, so a run is bit-for-bit repeatable from its seed.
 
+**With an IMU** (a sensor set such as ``paper+imu``, :mod:`qukf.sensors`): step 5 also samples
+the IMU at its rate (default 1 kHz, every plant substep) from the plant's own state and
+dynamics at each sample instant (the end of each IMU interval, under the input held over it,
+:func:`qukf.sim.plant.integrate_zoh_sampled`), with its biases and noise
+(:func:`qukf.sim.sensors.draw_imu`, drawn after the other sensors' noise from the same
+generator, so those draws are unchanged). In step 2 an estimator with a method
+``step_imu(u, imu, y)`` is handed, instead of ``predict`` and ``update_all``, the input
+``u_{k-1}``, the IMU samples of ``(t_{k-1}, t_k]`` (rows of :attr:`ImuRecord.y`, the IMU set's
+measurement) and ``y_k`` (the other sensors' measurement, as without the IMU); the others
+ignore the IMU. The controllers still run every ``T``. The IMU samples are recorded
+(:attr:`SimResult.imu`).
+
 An *estimator* is any object with ``predict(u)`` (``u`` (6,) = ``[F_b (N), M_b (N m)]``, the
 rotors' body wrench over the last step, rebuilt from the measured rotor speeds) and
 ``update_all(y)`` (``y`` the full measurement of the simulated sensor set) and, after it, the
@@ -53,11 +65,22 @@ from qukf.control.config import pack_control_params
 from qukf.control.fntsmc import fntsmc_into
 from qukf.dispatch import argument
 from qukf.layout import PHYSICAL
+from qukf.sensors.imu import IMU_TRUTH
 from qukf.sim.allocation import N_WRENCH, allocate_into, allocation_arrays, wrench_from_rotors_into
-from qukf.sim.config import SimConfig
-from qukf.sim.plant import N_STATE, X_Q, X_R, X_V, X_W, initial_state, integrate_zoh, plant_params
+from qukf.sim.config import SimConfig, imu_substeps
+from qukf.sim.plant import (
+    N_STATE,
+    X_Q,
+    X_R,
+    X_V,
+    X_W,
+    initial_state,
+    integrate_zoh,
+    integrate_zoh_sampled,
+    plant_params,
+)
 from qukf.sim.scenario import Scenario, wrench_at_into
-from qukf.sim.sensors import draw_noise, measure_into, measured_input_into, simulated_set
+from qukf.sim.sensors import draw_imu, draw_noise, measure_into, measured_input_into, simulated_imu_set, simulated_set
 
 # Columns of an estimator's record: q_wb (4), r_w (3), v_w (3), omega_b (3), wrench (6).
 E_Q, E_R, E_V, E_W, E_WRENCH = 0, 4, 7, 10, 13
@@ -215,8 +238,110 @@ def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: n
     return n_clip
 
 
+@jit
+def observe_imu(l0: int, t0: float, dt: float, imu_x: np.ndarray, imu_f: np.ndarray, bias: np.ndarray,
+                noise: np.ndarray, table: np.ndarray, ramp: float, s_arr: np.ndarray, truth: np.ndarray,
+                imu_y: np.ndarray, n: int) -> None:
+    """The IMU set ``s_arr`` (its record) measuring the truth of the ``n`` samples ``l0 ..
+    l0 + n - 1`` (at ``t0 + (j + 1) dt``): row ``l`` of ``imu_y`` from the truth row
+    :data:`~qukf.sensors.imu.IMU_TRUTH` (``truth``, scratch) made of the plant state
+    ``imu_x[l]``, the human wrench, the specific force ``imu_f[l]`` and the biases ``bias[l]``,
+    with the noise row ``noise[l]``."""
+    ns = imu_x.shape[1]
+    for j in range(n):
+        l = l0 + j
+        for i in range(ns):
+            truth[i] = imu_x[l, i]
+        wrench_at_into(t0 + (j + 1) * dt, table, ramp, truth[ns : ns + 6])
+        for i in range(3):
+            truth[ns + 6 + i] = imu_f[l, i]
+        for i in range(6):
+            truth[ns + 9 + i] = bias[l, i]
+        measure_into(truth, noise[l], s_arr, imu_y[l])
+
+
+@jit
+def actuate_imu(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray,
+                p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, B: np.ndarray,
+                unmix: np.ndarray, mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray,
+                k_t: float, table: np.ndarray, ramp: float, noise: np.ndarray, rotor_noise: int,
+                cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray, u_meas_log: np.ndarray, every: int,
+                imu_x: np.ndarray, imu_f: np.ndarray, imu_bias: np.ndarray, imu_noise: np.ndarray,
+                s_imu: np.ndarray, imu_truth: np.ndarray, imu_y: np.ndarray) -> int:
+    """:func:`actuate`, the plant integrated by :func:`~qukf.sim.plant.integrate_zoh_sampled`
+    (the same arithmetic), sampling the IMU every ``every`` substeps: its samples of
+    ``(t_k, t_k + T]`` are rows ``k L .. k L + L - 1`` (``L = n_sub / every``) of the IMU records
+    (:func:`observe_imu`)."""
+    acc = np.empty(4)
+    q_d = np.empty(4)
+    cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
+    n_clip = allocate_into(cmd_log[k], B, unmix, f_min_n, f_max_n, f_log[k])
+    wrench_from_rotors_into(f_log[k], mix, config, u_log[k])
+    measured_input_into(f_log[k], noise[k], rotor_noise, k_t, mix, config, u_meas_log[k])
+    L = n_sub // every
+    l0 = k * L
+    integrate_zoh_sampled(x, u_log[k], k * T, T, n_sub, table, ramp, pp, every, imu_x[l0 : l0 + L],
+                          imu_f[l0 : l0 + L])
+    observe_imu(l0, k * T, every * T / n_sub, imu_x, imu_f, imu_bias, imu_noise, table, ramp, s_imu, imu_truth,
+                imu_y, L)
+    admittance_advance(ref, acc, T)
+    return n_clip
+
+
 def _key(name: str) -> str:
     return name.replace("-", "_")
+
+
+@dataclass
+class ImuRecord:
+    """A run's IMU samples ``l = 0..M-1``, at ``t[l] = (l + 1) dt`` (``M = N L``, ``L`` samples per
+    step ``T``: those of ``(t_k, t_k + T]`` are rows ``k L .. (k + 1) L - 1``).
+
+    ``y`` is the IMU set's measurement (its units ``names``, 3 numbers each, in order: the
+    accelerometer's specific force (m/s^2, body), the gyro's rate (rad/s, body)); the truth:
+    the plant state ``x`` ``[q_wb, r_w, v_w, omega_b]`` at each sample, the specific force
+    ``specific_force_b`` (m/s^2, body) and the biases ``bias`` ``[b_a (m/s^2), b_g (rad/s)]``.
+    """
+
+    names: tuple[str, ...]
+    rate_hz: float
+    t: np.ndarray  # (M,) s
+    y: np.ndarray  # (M, 3 per unit)
+    x: np.ndarray  # (M, 13)
+    specific_force_b: np.ndarray  # (M, 3) m/s^2, body
+    bias: np.ndarray  # (M, 6) accelerometer (m/s^2) then gyro (rad/s) bias, body
+
+    def columns(self, name: str) -> slice:
+        """The columns of unit ``name`` in ``y``."""
+        i = self.names.index(name)
+        return slice(3 * i, 3 * i + 3)
+
+    @property
+    def accel_b(self) -> np.ndarray:
+        """The accelerometer's readings (M, 3), m/s^2, body."""
+        return self.y[:, self.columns("accelerometer")]
+
+    @property
+    def gyro_b(self) -> np.ndarray:
+        """The gyro's readings (M, 3), rad/s, body."""
+        return self.y[:, self.columns("gyro")]
+
+    _ARRAYS = ("t", "y", "x", "specific_force_b", "bias")
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The ``imu_*`` keys of a run's ``.npz``."""
+        out = {f"imu_{k}": getattr(self, k) for k in self._ARRAYS}
+        out["imu_names"] = np.array(list(self.names), dtype=str)
+        out["imu_rate_hz"] = np.array(self.rate_hz)
+        return out
+
+    @staticmethod
+    def from_arrays(data: dict[str, np.ndarray]) -> ImuRecord | None:
+        """The record in a run's arrays, or None when the run had no IMU."""
+        if "imu_t" not in data:
+            return None
+        return ImuRecord(names=tuple(data["imu_names"].tolist()), rate_hz=float(data["imu_rate_hz"]),
+                         **{k: data[f"imu_{k}"] for k in ImuRecord._ARRAYS})
 
 
 @dataclass
@@ -259,6 +384,8 @@ class SimResult:
     vehicle: str = ""  # the vehicle's name
     # (N,) rotors clipped at each step (empty when read from a file written without it)
     clipped_rotors: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    sensor_set: str = "paper"  # the simulated sensor set
+    imu: ImuRecord | None = None  # the IMU's samples, for a set with an IMU
 
     def tracking_error_rms_m(self) -> float:
         """RMS over the run of the position tracking error ``|r - r_ref|`` (m)."""
@@ -295,6 +422,9 @@ class SimResult:
         out["seed"] = np.array(self.seed)
         out["vehicle"] = np.array(self.vehicle)
         out["clipped_rotors"] = self.clipped_rotors
+        if self.imu is not None:
+            out["sensor_set"] = np.array(self.sensor_set)
+            out.update(self.imu.to_arrays())
         return out
 
     def save_npz(self, path: str | Path) -> None:
@@ -321,6 +451,8 @@ def load_npz(path: str | Path) -> SimResult:
         seed=int(data["seed"]),
         vehicle=str(data["vehicle"]) if "vehicle" in data else "",
         clipped_rotors=data.get("clipped_rotors", np.zeros(0, dtype=np.int64)),
+        sensor_set=str(data["sensor_set"]) if "sensor_set" in data else "paper",
+        imu=ImuRecord.from_arrays(data),
     )
 
 
@@ -352,8 +484,9 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     N = config.n_steps
     alloc = allocation_arrays(vehicle, plant)
     sensors = simulated_set(config.sensors)
-    noise = draw_noise(rng if rng is not None else np.random.default_rng(config.seed), N, config.sensors,
-                       alloc.n_rotors)
+    gen = rng if rng is not None else np.random.default_rng(config.seed)
+    noise = draw_noise(gen, N, config.sensors, alloc.n_rotors)
+    imu_set = simulated_imu_set(config.sensors)
     truth_row = np.empty(PHYSICAL.nx)
     s_arg = argument(sensors.record)
     pp = plant_params(vehicle, plant)
@@ -427,15 +560,77 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             saturated_steps += 1
             clipped += n_clip
 
+    imu_record: ImuRecord | None = None
+    if imu_set is not None:
+        every = imu_substeps(plant, config.sensors.imu)
+        per_step = n_sub // every
+        M = N * per_step
+        dt_imu = every * T / n_sub
+        draws = draw_imu(gen, M, config.sensors, dt_imu)
+        imu_x = np.empty((M, N_STATE))
+        imu_f = np.empty((M, 3))
+        imu_y = np.empty((M, imu_set.ny))
+        imu_truth = np.empty(IMU_TRUTH.nx)
+        s_imu = argument(imu_set.record)
+        imu_steppers = [getattr(e, "step_imu", None) for e in estimators]
+        imu_record = ImuRecord(names=imu_set.names, rate_hz=config.sensors.imu.rate_hz,
+                               t=(np.arange(M) + 1) * dt_imu, y=imu_y, x=imu_x, specific_force_b=imu_f,
+                               bias=draws.bias)
+
+        def advance_imu(k: int) -> None:
+            """:func:`advance` with the IMU (see the module docstring)."""
+            nonlocal saturated_steps, clipped
+            observe(k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
+            y = y_log[k]
+            u_prev = u_meas_log[k - 1] if k > 0 else None
+            imu_rows = imu_y[(k - 1) * per_step : k * per_step] if k > 0 else None
+            for j, est in enumerate(estimators):
+                setter = setters[j]
+                if setter is not None:
+                    setter(x_log[k], wrench_log[k])
+                t0 = perf()
+                imu_stepper = imu_steppers[j]
+                if u_prev is None:
+                    est.update_all(y)
+                elif imu_stepper is not None:
+                    imu_stepper(u_prev, imu_rows, y)
+                else:
+                    est.predict(u_prev)
+                    est.update_all(y)
+                dt_us[j, k] = (perf() - t0) * 1e-3
+                if k == 0:
+                    _check_estimate(est)
+                writer = writers[j]
+                if writer is not None:
+                    writer(est_logs[j][k])
+                else:
+                    record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
+            est_ctrl = in_loop_log[k]
+            if k * T < warmup_s:
+                est_ctrl = est_ctrl.copy()
+                est_ctrl[E_WRENCH:] *= k * T / warmup_s
+            n_clip = actuate_imu(k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix,
+                                 alloc.config, alloc.f_min_n, alloc.f_max_n, alloc.k_t, table, ramp, noise,
+                                 sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log, every, imu_x, imu_f,
+                                 draws.bias, draws.noise, s_imu, imu_truth, imu_y)
+            clip_log[k] = n_clip
+            if n_clip:
+                saturated_steps += 1
+                clipped += n_clip
+
+        step_fn = advance_imu
+    else:
+        step_fn = advance
+
     # The first two steps take every path (update only, then predict and update) and so
     # compile everything; the bar starts after them, so that its rate is the loop's.
     warm = min(N, WARM_STEPS)
     with compiling_notice("the simulation and its estimators", enabled=progress):
         for k in range(warm):
-            advance(k)
+            step_fn(k)
     for k in tqdm(range(warm, N), initial=warm, total=N, disable=not progress, desc="simulate", unit="step",
                   mininterval=0.25):
-        advance(k)
+        step_fn(k)
 
     estimates = {}
     for j, est in enumerate(estimators):
@@ -465,4 +660,6 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         seed=config.seed,
         vehicle=vehicle.name,
         clipped_rotors=clip_log,
+        sensor_set=config.sensors.set,
+        imu=imu_record,
     )

@@ -28,8 +28,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from qukf._jit import jit
-from qukf.quaternion._kernels import rotate3
+from qukf._jit import jit, jit_inline
+from qukf.quaternion._kernels import rotate3, unrotate3
 from qukf.sim.scenario import wrench_at_into
 
 if TYPE_CHECKING:
@@ -161,6 +161,67 @@ def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int,
         for i in range(N_STATE):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         normalize_quaternion(x)
+
+
+@jit_inline
+def _rk4_substep(x: np.ndarray, u: np.ndarray, h: float, w0: np.ndarray, wm: np.ndarray, w1: np.ndarray,
+                 p: np.ndarray, k1: np.ndarray, k2: np.ndarray, k3: np.ndarray, k4: np.ndarray,
+                 xs: np.ndarray) -> None:
+    """One RK4 substep of ``h`` s in place, the human wrench ``w0, wm, w1`` at its start, middle
+    and end, then ``q`` renormalised: the arithmetic of one substep of :func:`integrate_zoh`."""
+    derivative_into(x, u, w0, p, k1)
+    _axpy_into(x, 0.5 * h, k1, xs)
+    derivative_into(xs, u, wm, p, k2)
+    _axpy_into(x, 0.5 * h, k2, xs)
+    derivative_into(xs, u, wm, p, k3)
+    _axpy_into(x, h, k3, xs)
+    derivative_into(xs, u, w1, p, k4)
+    for i in range(N_STATE):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    normalize_quaternion(x)
+
+
+@jit
+def specific_force_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndarray, scratch: np.ndarray,
+                        out: np.ndarray) -> None:
+    """The specific force ``f_b = R^T (v_dot + g E_z)`` (3,, m/s^2, body) at the state ``x``
+    (13,) under the rotors' wrench ``u`` and the human wrench ``wrench``, from the plant's own
+    derivative (:func:`derivative_into`): ``(F_b - D v_b + R^T F_h) / m``, what an ideal
+    accelerometer at the centre of mass reads. ``scratch`` (13,)."""
+    derivative_into(x, u, wrench, p, scratch)
+    fx, fy, fz = unrotate3(x, scratch[7], scratch[8], scratch[9] + p[PP_G])
+    out[0], out[1], out[2] = fx, fy, fz
+
+
+@jit
+def integrate_zoh_sampled(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int, table: np.ndarray,
+                          ramp: float, p: np.ndarray, every: int, x_samples: np.ndarray,
+                          f_samples: np.ndarray) -> None:
+    """:func:`integrate_zoh`, the same arithmetic substep for substep, recording the state after
+    every ``every`` substeps: row ``j`` of ``x_samples`` (n_sub / every, 13) and of
+    ``f_samples`` (n_sub / every, 3) at ``t0 + (j + 1) every h`` (``h = T / n_sub``), the
+    latter the specific force there (:func:`specific_force_into`, with the input held over
+    the step that ends there: an IMU sampling at the end of each of its intervals)."""
+    h = T / n_sub
+    k1 = np.empty(N_STATE)
+    k2 = np.empty(N_STATE)
+    k3 = np.empty(N_STATE)
+    k4 = np.empty(N_STATE)
+    xs = np.empty(N_STATE)
+    w0 = np.empty(6)
+    wm = np.empty(6)
+    w1 = np.empty(6)
+    wrench_at_into(t0, table, ramp, w1)
+    for s in range(n_sub):
+        t = t0 + s * h
+        w0[:] = w1
+        wrench_at_into(t + 0.5 * h, table, ramp, wm)
+        wrench_at_into(t + h, table, ramp, w1)
+        _rk4_substep(x, u, h, w0, wm, w1, p, k1, k2, k3, k4, xs)
+        if (s + 1) % every == 0:
+            j = (s + 1) // every - 1
+            x_samples[j] = x
+            specific_force_into(x, u, w1, p, k1, f_samples[j])
 
 
 def step(x: np.ndarray, u: np.ndarray, t0: float, vehicle: Vehicle, plant: PlantConfig,

@@ -1,5 +1,6 @@
-"""Sensors in the simulation (SPEC §5): every sensor of the simulated set measures the truth at
-every sample with its noise, and the estimators' input is rebuilt from the measured rotor speeds.
+"""Sensors in the simulation (SPEC §5, issue 12): every sensor of the simulated set measures the
+truth at every sample with its noise (the IMU's at its own rate, :func:`draw_imu`), and the
+estimators' input is rebuilt from the measured rotor speeds.
 
 A sensor is one unit of :mod:`qukf.sensors` (its simulated measurement lives beside its model);
 a simulated sensor set is a :class:`~qukf.sensors.SensorSet` whose measurement of the physical
@@ -13,12 +14,15 @@ the controller's unsaturated command.
 All noise comes from one seeded :class:`numpy.random.Generator` passed in. :func:`draw_noise`
 draws the whole run's noise at once (so the draws do not depend on anything the estimators
 do); each row holds one sample's standard-normal draws already scaled by their deviations:
-first the sensors' (in the set's order), then one per rotor speed.
+first the sensors' sampled every ``T`` (in the set's order), then one per rotor speed. A set
+with an IMU draws the IMU's biases and noise after that, from the same generator
+(:func:`draw_imu`): the draws of the other sensors are those of the set without the IMU.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,7 +30,8 @@ import numpy as np
 from qukf._jit import jit
 from qukf.dispatch import simulate
 from qukf.layout import PHYSICAL
-from qukf.sensors import SensorSet, units_of
+from qukf.sensors import SensorSet, imu_units_of, pose_units_of
+from qukf.sensors.imu import IMU_TRUTH
 from qukf.sim.allocation import rotor_speeds_into, wrench_from_rotors_into
 
 if TYPE_CHECKING:
@@ -34,8 +39,48 @@ if TYPE_CHECKING:
 
 
 def simulated_set(sensors: SensorConfig) -> SensorSet:
-    """The simulated sensor set of ``sensors`` (its units measure the physical truth)."""
-    return SensorSet(units_of(sensors.set), PHYSICAL)
+    """The simulated sensors of ``sensors`` sampled every ``T`` (the set without its IMU units;
+    they measure the physical truth)."""
+    return SensorSet(pose_units_of(sensors.set), PHYSICAL)
+
+
+def simulated_imu_set(sensors: SensorConfig) -> SensorSet | None:
+    """The simulated IMU of ``sensors`` (its units measure :data:`qukf.sensors.imu.IMU_TRUTH`),
+    or None for a set without one."""
+    units = imu_units_of(sensors.set)
+    return SensorSet(units, IMU_TRUTH, truth=IMU_TRUTH) if units else None
+
+
+@dataclass(frozen=True)
+class ImuDraws:
+    """The random part of a run's IMU samples ``l = 0..M-1`` (at ``(l + 1) dt``).
+
+    bias : (M, 6) the true biases ``[b_a (m/s^2), b_g (rad/s)]`` (body) at each sample;
+    noise : (M, noise_dim) each sample's white noise, scaled, in the IMU set's order.
+    """
+
+    bias: np.ndarray
+    noise: np.ndarray
+
+
+def draw_imu(rng: np.random.Generator, n_samples: int, sensors: SensorConfig, dt: float) -> ImuDraws:
+    """The IMU's biases and white noise for ``n_samples`` samples, one every ``dt`` s.
+
+    The bias of each axis starts at ``b_0 ~ N(0, bias0^2)`` and takes a step
+    ``N(0, bias_rw^2 dt)`` before each sample (:class:`~qukf.sim.config.ImuConfig`); the noise
+    is ``N(0, variance)`` per sample (each unit's variance, ``sensors.variance`` overriding
+    it). Drawn from ``rng`` in this order: ``b_0`` (accelerometer 3, gyro 3), the walk's
+    steps (M, 6), the noise (M, noise_dim).
+    """
+    imu = sensors.imu
+    s = simulated_imu_set(sensors)
+    if s is None:
+        raise ValueError(f"the sensor set {sensors.set!r} has no IMU")
+    b0 = rng.standard_normal(6) * np.repeat([imu.accel_bias0_m_s2, imu.gyro_bias0_rad_s], 3)
+    steps = rng.standard_normal((n_samples, 6)) * (np.repeat([imu.accel_bias_rw_m_s3, imu.gyro_bias_rw_rad_s2], 3)
+                                                   * math.sqrt(dt))
+    noise = rng.standard_normal((n_samples, s.noise_dim)) * s.simulation_std(sensors.variance)
+    return ImuDraws(bias=b0 + np.cumsum(steps, axis=0), noise=noise)
 
 
 def noise_std(sensors: SensorConfig, n_rotors: int) -> np.ndarray:
