@@ -1,5 +1,5 @@
 """``qukf bound`` (:mod:`qukf.experiments.bound`): the replayed truth, the channels' models
-against the plant, the accelerometer draw, the search over q, the JSON layout and the command
+against the plant and against the simulator's IMU samples, the search over q, the JSON layout and the command
 line. The linear filters themselves are tested in ``test_bound_linear.py``."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from qukf.configio import ConfigError
 from qukf.experiments import bound as bd
 from qukf.experiments import linear
 from qukf.experiments import metrics as mx
-from qukf.experiments.run import RunConfig, run_scenario
+from qukf.experiments.run import RunConfig, run_scenario, with_sensors
 from qukf.sim.plant import X_V, X_W
 from qukf.sim.scenario import Scenario, Segment
 from qukf.sim.sensors import draw_noise
@@ -36,6 +36,9 @@ TRAPEZOID_TOL_M_S = 1e-8
 COMPOSE_TOL = 1e-13
 # The attitude noise recovered from q_meas against the draw: rounding of exp and log.
 NOISE_TOL_RAD = 1e-12
+# The accelerometer channel's measurement against its model at the truth, without white
+# noise: the replayed attitude against the simulator's (REPLAY_TOL) on a ~10 m/s^2 reading.
+IMU_CHANNEL_TOL_M_S2 = 1e-10
 SHORT_S = 3.0
 
 
@@ -49,6 +52,26 @@ def run() -> tuple:
     config = RunConfig(duration_s=SHORT_S)
     scenario = short_scenario()
     result, _ = run_scenario(config, scenario, progress=False, estimators=("qukf-coupled",))
+    return config, scenario, result
+
+
+@pytest.fixture(scope="module")
+def run_imu() -> tuple:
+    """The short run with the IMU (its estimators fuse it)."""
+    config = with_sensors(RunConfig(duration_s=SHORT_S), "paper+imu")
+    scenario = short_scenario()
+    result, _ = run_scenario(config, scenario, progress=False, estimators=("qukf-coupled",))
+    return config, scenario, result
+
+
+@pytest.fixture(scope="module")
+def run_imu_ideal() -> tuple:
+    """The short run with an IMU without white noise (its biases are drawn)."""
+    config = with_sensors(RunConfig(duration_s=SHORT_S), "paper+imu")
+    zero = {"accelerometer": (0.0, 0.0, 0.0), "gyro": (0.0, 0.0, 0.0)}
+    config = dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, variance=zero))
+    scenario = short_scenario()
+    result, _ = run_scenario(config, scenario, progress=False, estimators=("ekf-coupled",))
     return config, scenario, result
 
 
@@ -150,13 +173,13 @@ def test_yaw_channel_measures_the_integral_of_the_rate(run: tuple) -> None:
     assert np.all(np.isnan(ch.z[0]))  # y_0 built the prior
 
 
-def test_imu_increments_compose_into_the_sample_increments(run: tuple) -> None:
-    config, scenario, result = run
+def test_imu_increments_compose_into_the_sample_increments(run_imu: tuple) -> None:
+    config, scenario, result = run_imu
     fine = bd.fine_truth(result, config, scenario)
-    spec = bd.ImuSpec()
-    imu = bd.imu_on_grid(bd.draw_imu(fine, spec, config.vehicle.mass_kg, np.random.default_rng(1)), fine)
+    samples = bd.imu_samples(result, config)
+    accel, _ = bd.imu_on_grid(samples, fine)
     paper = bd.force_channel(0, result, config, fine)
-    aided = bd.force_channel(0, result, config, fine, imu, spec)
+    aided = bd.force_channel(0, result, config, fine, accel, samples.spec)
     n_sub = config.plant.rk4_substeps
     Phi_h, _ = linear.discretize(aided.A[:3, :3], np.zeros((3, 3)), aided.dt)
     for k in (0, 50, 150):
@@ -167,7 +190,7 @@ def test_imu_increments_compose_into_the_sample_increments(run: tuple) -> None:
     np.testing.assert_array_equal(aided.out_idx, np.arange(result.t.shape[0]) * n_sub)
 
 
-# --- the accelerometer -------------------------------------------------------------------------
+# --- the accelerometer and the gyro -----------------------------------------------------------
 def test_ideal_accelerometer_integrates_to_the_velocity_change(run: tuple) -> None:
     config, scenario, result = run
     fine = bd.fine_truth(result, config, scenario)
@@ -181,46 +204,66 @@ def test_ideal_accelerometer_integrates_to_the_velocity_change(run: tuple) -> No
     np.testing.assert_allclose(v[:, 1:] - v[:, :-1], trapezoid, rtol=0, atol=TRAPEZOID_TOL_M_S)
 
 
-def test_accelerometer_draw_is_seeded_and_has_the_specified_noise(run: tuple) -> None:
-    config, scenario, result = run
+def test_the_imu_channels_are_exact_on_the_simulators_own_samples(run_imu_ideal: tuple) -> None:
+    # Without white noise the accelerometer channel's measurement is exactly its model at the
+    # true force and bias, F_i / m + (R b)_i, and the gyro's is omega_z + b_gz: the reference
+    # reads the simulator's samples with the simulator's timing (the input held over the
+    # interval that ends at each sample).
+    config, scenario, result = run_imu_ideal
     fine = bd.fine_truth(result, config, scenario)
-    spec = bd.ImuSpec(noise_m_s2=0.35, bias_rw_m_s3=0.0, bias0_m_s2=0.2)
-    m = config.vehicle.mass_kg
-    a = bd.draw_imu(fine, spec, m, np.random.default_rng(7))
-    b = bd.draw_imu(fine, spec, m, np.random.default_rng(7))
-    np.testing.assert_array_equal(a.accel_b, b.accel_b)
-    k, j = np.divmod(np.rint(a.t_s / fine.h).astype(np.int64), fine.n_sub)
-    ideal_b = np.einsum("mba,mb->ma", fine.R[k, j], bd.specific_force_w(fine, k, j, m))
-    err = a.accel_b - ideal_b  # = the constant bias + white noise
-    M = err.shape[0]
-    b0 = 0.2 * np.random.default_rng(7).standard_normal(3)  # the first draw is the bias
-    np.testing.assert_allclose(err.mean(axis=0), b0, atol=5 * 0.35 / np.sqrt(M))
-    np.testing.assert_allclose(err.std(axis=0), 0.35, rtol=5 / np.sqrt(2 * M))
+    samples = bd.imu_samples(result, config)
+    accel, gyro = bd.imu_on_grid(samples, fine)
+    assert np.all(np.isnan(accel[0])) and np.all(np.isfinite(accel[1:]))  # no sample at t = 0
+    L = accel.shape[0] - 1  # the grid's samples: up to the run's last sample time (the run has 10 more)
+    F_true = scenario.wrench(result.imu.t[:L])[:, 0:3]
+    bias = result.imu.bias[:L]
+    for axis in range(3):
+        ch = bd.force_channel(axis, result, config, fine, accel, samples.spec)
+        x = np.concatenate([np.zeros((L, 2)), F_true[:, axis : axis + 1], bias[:, 0:3]], axis=1)
+        predicted = np.einsum("ln,ln->l", ch.H[1:, 1], x)
+        np.testing.assert_allclose(ch.z[1:, 1], predicted, rtol=0, atol=IMU_CHANNEL_TOL_M_S2)
+        assert np.all(np.isnan(ch.z[0]))
+    yaw = bd.yaw_channel(result, config, fine, gyro, samples.spec)
+    assert yaw.states[-1] == "b_gz (rad/s)" and yaw.dt == pytest.approx(1e-3)
+    np.testing.assert_allclose(yaw.z[1:, 2], result.imu.x[:L, X_W + 2] + bias[:, 5], rtol=0, atol=1e-15)
+    assert np.ptp(F_true[:, 0]) > 1.0  # the force moves: the check is not of a standstill
 
 
-def test_passed_imu_samples_give_the_same_channels_as_the_draw(run: tuple) -> None:
-    config, scenario, result = run
-    drawn, samples = bd.build_channels(result, config, scenario, "paper+imu")
+def test_passed_imu_samples_give_the_same_channels_as_the_runs(run_imu: tuple) -> None:
+    config, scenario, result = run_imu
+    own, samples = bd.build_channels(result, config, scenario, "paper+imu")
     assert samples is not None
-    passed, _ = bd.build_channels(result, config, scenario, "paper+imu", imu_samples=samples)
-    np.testing.assert_array_equal(drawn["Fy"].z, passed["Fy"].z)
-    short = dataclasses.replace(samples, t_s=samples.t_s[:-5], accel_b=samples.accel_b[:-5])
-    with pytest.raises(ConfigError, match="imu samples: no finite reading"):
-        bd.build_channels(result, config, scenario, "paper+imu", imu_samples=short)
+    passed, _ = bd.build_channels(result, config, scenario, "paper+imu", imu=samples)
+    np.testing.assert_array_equal(own["Fy"].z, passed["Fy"].z)
+    np.testing.assert_array_equal(own["Mz"].z, passed["Mz"].z)
+    short = dataclasses.replace(samples, t_s=samples.t_s[:-15], accel_b=samples.accel_b[:-15],
+                                gyro_b=samples.gyro_b[:-15])  # the grid needs all but the last 10
+    with pytest.raises(ConfigError, match="imu samples: no finite accel_b reading"):
+        bd.build_channels(result, config, scenario, "paper+imu", imu=short)
+    paper_config = RunConfig(duration_s=0.2)
+    paper_run, _ = run_scenario(paper_config, scenario, progress=False, estimators=("ekf-coupled",))
+    with pytest.raises(ConfigError, match="the run has no IMU samples"):
+        bd.build_channels(paper_run, paper_config, scenario, "paper+imu")
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [({"rate_hz": 300.0}, "imu.rate_hz: 300 Hz"),
-                                                 ({"rate_hz": 250.0}, "imu.rate_hz: 250 Hz"),
-                                                 ({"noise_m_s2": -1.0}, "imu.noise_m_s2"),
-                                                 ({"bias0_m_s2": float("nan")}, "imu.bias0_m_s2")])
-def test_bad_imu_specification_is_refused(kwargs: dict, message: str) -> None:
-    with pytest.raises(ConfigError, match=message):
-        spec = bd.ImuSpec(**kwargs)
-        bd.substeps_per_sample(spec, 0.001, 10)
+@pytest.mark.parametrize("rate", [300.0, 250.0, 3000.0])
+def test_a_rate_off_the_plants_grid_is_refused(rate: float) -> None:
+    with pytest.raises(ConfigError, match=rf"^sensors\.imu\.rate_hz: {rate:g} Hz does not divide"):
+        bd.substeps_per_sample(rate, 0.001, 10)
 
 
 def test_divisor_rates_are_accepted() -> None:
-    assert [bd.substeps_per_sample(bd.ImuSpec(rate_hz=r), 0.001, 10) for r in (1000, 500, 200, 100)] == [1, 2, 5, 10]
+    assert [bd.substeps_per_sample(r, 0.001, 10) for r in (1000, 500, 200, 100)] == [1, 2, 5, 10]
+
+
+def test_the_imu_options_set_the_simulation_and_the_estimators_belief() -> None:
+    cfg = bd.with_imu(with_sensors(RunConfig(), "paper+imu"), 500.0, 0.1, 0.0, 0.02)
+    assert cfg.sensors.imu.rate_hz == 500.0 and cfg.sensors.variance["accelerometer"] == pytest.approx((0.01,) * 3)
+    assert cfg.estimator.sensors["accelerometer"].variance == pytest.approx((0.01,) * 3)
+    assert cfg.sensors.imu.accel_bias_rw_m_s3 == 0.0
+    assert cfg.estimator.coupled.q["accel_bias_b"] == (bd.MIN_BIAS_Q,) * 3  # floored, P stays positive definite
+    assert cfg.estimator.coupled.sigma0["accel_bias_b"] == (0.02,) * 3
+    assert bd.ImuSpec.of(cfg).accel_noise_m_s2 == pytest.approx(0.1)
 
 
 # --- the search and the summary ----------------------------------------------------------------
@@ -279,19 +322,22 @@ def test_cli_writes_the_json_and_the_figure(tmp_path: Path, capsys: pytest.Captu
     assert rc == 0
     s = json.loads((out / "bound-paper+imu.json").read_text())
     assert s["sensors"] == "paper+imu" and s["seed"] == 4 and s["imu"]["rate_hz"] == 1000.0
-    assert s["estimators_saw_imu"] is False
+    assert s["estimators_saw_imu"] is True
+    assert s["imu"]["accel_noise_m_s2"] == pytest.approx(0.35) and s["imu"]["gyro_noise_rad_s"] == pytest.approx(0.015)
     assert set(s["axes"]["Fx"]["estimators"]) == {"qukf-coupled", "qukf-paper", "ekf-coupled", "ekf-paper"}
     assert (out / "bound-paper+imu.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
     printed = capsys.readouterr().out
     assert "| Fz (N) |" in printed and "bound-paper+imu.json" in printed
-    assert "note: the estimators of this run had no IMU" in printed
+    assert "note: the estimators of this run had no IMU" not in printed
+    assert "fuse the gyro but not the accelerometer" in printed
     assert sorted(p.name for p in out.iterdir()) == ["bound-paper+imu.json", "bound-paper+imu.png"]
 
 
 @pytest.mark.parametrize(("args", "message"), [
     (["--sensors", "gps"], "qukf: error: --sensors: unknown sensor set 'gps' (choose from: paper, paper+imu)"),
-    (["--sensors", "paper+imu", "--imu-rate", "300"], "qukf: error: imu.rate_hz: 300 Hz does not divide"),
-    (["--accel-noise", "0"], "qukf: error: imu.noise_m_s2: must be a positive number"),
+    (["--sensors", "paper+imu", "--imu-rate", "300"], "qukf: error: sensors.imu.rate_hz: 300 Hz does not divide"),
+    (["--accel-noise", "0"], "qukf: error: --accel-noise: must be a positive number, got 0.0"),
+    (["--accel-bias0", "nan"], "qukf: error: --accel-bias0: must be a non-negative number, got nan"),
     (["--seed", "-1"], "qukf: error: --seed: seed"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path,

@@ -429,7 +429,8 @@ class Estimator:
         evaluates only them. It is the filter arithmetic of ``predict_to(t + dt, u)`` then
         ``update(sensors, ys[l])`` for each row, with the residual of these sensors alone
         instead of the whole set's with the others absent: the same numbers to rounding. The
-        gates and counts are those of :meth:`update_all`, the resets are looked at after the last
+        gates and counts are those of :meth:`update_all`, except that the other sensors are not
+        counted missing (they sample at their own rate); the resets are looked at after the last
         row (a sensor measuring no state directly is never reset); a non-finite number in ``u``
         or a row is handled as there, that row by the two calls.
         """

@@ -30,7 +30,16 @@ of one more call from Python). The rows:
   T/10, controllers, all four estimators), compilation excluded by a short warm-up run, the
   lowest of :data:`SIMULATE_RUNS` runs;
 * ``peak_rss_mb``: the peak resident memory of this process (``getrusage``), MiB; with a cold
-  numba cache it includes the compilation (about twice as much).
+  numba cache it includes the compilation (about twice as much);
+* with the IMU (issue 12; ``--sensors paper+imu``, the models with the IMU's bias blocks):
+  ``imu_predict_us``, per estimator, one prediction over 1 ms (``predict(u)`` of the filter as
+  the estimator builds it, on its model with the biases: 25 numbers, error state 24, for the
+  coupled mode); ``imu_sample_us``, one IMU sample (a 1 ms prediction and the update with the
+  accelerometer and the gyro, or the gyro alone in the paper mode) through
+  ``Estimator.run`` with the ten samples of a 100 Hz step per call (the simulation's path);
+  ``simulate_imu_s``, the 65 s closed-loop run with ``--sensors paper+imu`` (four filters at
+  1 kHz, 65 000 IMU samples each), compilation excluded, the lowest of
+  :data:`SIMULATE_RUNS` runs.
 
 The printed table also shows, for reference, the time through the estimator layer
 (:class:`~qukf.estimators.wrench.WrenchEstimator`, with its own input checks and fault
@@ -92,7 +101,14 @@ HOVER_R_M = (0.0, 0.0, 1.0)
 
 JSON_KEYS = ("qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us", "filterpy_us",
              "ratio_filterpy_over_qukf", "scaling", "scaling_exponent", "simulate_s", "peak_rss_mb",
-             "qukf_two_calls_us", "qukf_coupled_two_calls_us", "ekf_two_calls_us", "ekf_coupled_two_calls_us")
+             "qukf_two_calls_us", "qukf_coupled_two_calls_us", "ekf_two_calls_us", "ekf_coupled_two_calls_us",
+             "imu_predict_us", "imu_sample_us", "simulate_imu_s")
+# The IMU rows: the IMU's sample interval (s), the samples per call of Estimator.run (one 100 Hz
+# step's), and the issue's targets (µs per 1 ms prediction, s per 65 s run with four filters).
+IMU_DT_S = 1e-3
+IMU_BLOCK = 10
+IMU_PREDICT_TARGET_US = 5.0
+SIMULATE_IMU_TARGET_S = 3.0
 
 
 @dataclass
@@ -114,6 +130,10 @@ class BenchResult:
     qukf_coupled_two_calls_us: float
     ekf_two_calls_us: float
     ekf_coupled_two_calls_us: float
+    # The IMU rows (issue 12).
+    imu_predict_us: dict[str, float] = field(default_factory=dict)
+    imu_sample_us: dict[str, float] = field(default_factory=dict)
+    simulate_imu_s: float = math.nan
     # For the table only: the estimator layer's time, the machine, the counts.
     estimator_us: dict[str, float] = field(default_factory=dict)
     machine: str = ""
@@ -225,6 +245,68 @@ def estimator_median_us(name: str, n: int, tick: Callable[[int], None] | None = 
     est = make_estimator(name, ModelParams(), EstimatorConfig(), hover_state())
     u, ys = measurement_stream(1000)
     return float(np.median(time_steps(est.step, u, ys, n, tick=tick)))
+
+
+# --- the IMU rows ----------------------------------------------------------------------------
+
+
+def imu_estimator(name: str) -> Estimator:
+    """The estimator ``name`` on the hover with the ``paper+imu`` set (its model carries the
+    IMU's biases), its step set to the IMU's interval :data:`IMU_DT_S`."""
+    from qukf.estimators.estimator import to_ns
+
+    est = make_estimator(name, ModelParams(), EstimatorConfig(), hover_state(), sensors="paper+imu")
+    est._set_dt(to_ns(IMU_DT_S))
+    return est
+
+
+def imu_stream(n: int, names: tuple[str, ...], seed: int = SEED) -> Array:
+    """``n`` IMU samples (n, 3 per unit of ``names``) of the hover with the default noise."""
+    rng = np.random.default_rng(seed)
+    cols = []
+    for name in names:
+        if name == "accelerometer":
+            cols.append(np.array([0.0, 0.0, ModelParams().g]) + 0.35 * rng.standard_normal((n, 3)))
+        else:
+            cols.append(0.015 * rng.standard_normal((n, 3)))
+    return np.concatenate(cols, axis=1)
+
+
+def imu_predict_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
+    """Median µs of one 1 ms prediction (``predict(u)`` of the filter of :func:`imu_estimator`)."""
+    f = imu_estimator(name)._filter
+    u, ys = measurement_stream(1)
+    return float(np.median(time_steps(lambda uu, _y: f.predict(uu), u, ys, n, tick=tick)))
+
+
+def imu_sample_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
+    """Median µs per IMU sample (prediction and update) through ``Estimator.run`` taking
+    :data:`IMU_BLOCK` samples per call: the call's median time divided by :data:`IMU_BLOCK`."""
+    est = imu_estimator(name)
+    names = tuple(u for u in ("accelerometer", "gyro") if u in est.sensors.names)
+    stream = imu_stream(IMU_BLOCK * 100, names)
+    blocks = stream.reshape(100, IMU_BLOCK, -1)
+    u, _ = measurement_stream(1)
+    calls = max(n // IMU_BLOCK, 1)
+    times = time_steps(lambda uu, k: est.run(names, blocks[int(k[0])], IMU_DT_S, uu), u,
+                       np.arange(100, dtype=np.float64)[:, None], calls, warmup=WARMUP_UPDATES // IMU_BLOCK,
+                       tick=None)
+    if tick is not None:
+        tick(n)
+    return float(np.median(times)) / IMU_BLOCK
+
+
+def simulate_imu_wall_s(runs: int = SIMULATE_RUNS) -> float:
+    """Wall time (s) of the 65 s closed-loop run with ``--sensors paper+imu`` (four filters at
+    1 kHz), after a 0.2 s run that compiles everything: the lowest of ``runs`` runs."""
+    import dataclasses
+
+    from qukf.experiments.run import RunConfig, run_scenario, with_sensors
+    from qukf.sim.scenario import default_scenario
+
+    config = with_sensors(RunConfig(), "paper+imu")
+    run_scenario(dataclasses.replace(config, duration_s=0.2), default_scenario(), progress=False)
+    return min(run_scenario(config, default_scenario(), progress=False)[1] for _ in range(runs))
 
 
 # --- FilterPy on the same model, as a user would write it ------------------------------------
@@ -493,7 +575,7 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
             raise RuntimeError(f"the NumPy model for FilterPy differs from ours by {err:.3g}")
     n_python = updates
     total = (9 * REPEATS * updates + n_python + (REPEATS * max(updates // REPEATS, 1) if filterpy_ok else 0)
-             + REPEATS * SCALING_UPDATES * len(SCALING_N))
+             + REPEATS * SCALING_UPDATES * len(SCALING_N) + 8 * REPEATS * updates)
     bar = tqdm(total=total, disable=not progress, desc="bench", unit="update", mininterval=0.5)
 
     def step(label: str) -> Callable[[int], None]:
@@ -526,8 +608,16 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
     best_scaling = best_of_rounds({str(n): partial(scaling_median_us, n, SCALING_UPDATES, bar.update)
                                    for n in SCALING_N}, REPEATS)
     scaling = [{"n": n, "us": best_scaling[str(n)]} for n in SCALING_N]
+    bar.set_postfix_str(f"the IMU rows, {REPEATS} rounds")
+    imu_rows: dict[str, Callable[[], float]] = {}
+    for name in names:
+        imu_rows[f"{name} predict"] = partial(imu_predict_median_us, name, updates, bar.update)
+        imu_rows[f"{name} sample"] = partial(imu_sample_median_us, name, updates, bar.update)
+    best_imu = best_of_rounds(imu_rows, REPEATS)
     bar.set_postfix_str("simulate 65 s")
     sim_s = simulate_wall_s()
+    bar.set_postfix_str("simulate 65 s, paper+imu")
+    sim_imu_s = simulate_imu_wall_s()
     bar.close()
     return BenchResult(
         qukf_us=us["qukf-paper"], qukf_coupled_us=us["qukf-coupled"], qukf_python_us=python_us,
@@ -536,6 +626,8 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         scaling=scaling, scaling_exponent=fit_exponent(scaling), simulate_s=sim_s, peak_rss_mb=peak_rss_mb(),
         qukf_two_calls_us=two["qukf-paper"], qukf_coupled_two_calls_us=two["qukf-coupled"],
         ekf_two_calls_us=two["ekf-paper"], ekf_coupled_two_calls_us=two["ekf-coupled"],
+        imu_predict_us={n: best_imu[f"{n} predict"] for n in names},
+        imu_sample_us={n: best_imu[f"{n} sample"] for n in names}, simulate_imu_s=sim_imu_s,
         estimator_us=est, machine=machine_description(), updates=updates, cpu=cpu)
 
 
@@ -568,13 +660,24 @@ def table_text(r: BenchResult) -> str:
               f"  fitted exponent over n >= {SCALING_FIT_MIN_N}: time ∝ N^{r.scaling_exponent:.2f}",
               "",
               f"closed-loop simulate, 65 s (6500 steps, 4 estimators), compiled code cached: {r.simulate_s:.2f} s wall",
+              "",
+              f"with the IMU (--sensors paper+imu; models with the IMU's biases), per estimator: one 1 ms prediction "
+              f"(target <= {IMU_PREDICT_TARGET_US:g} µs) / one IMU sample, prediction and update, through "
+              f"Estimator.run ({IMU_BLOCK} per call):"]
+    for name in r.imu_predict_us:
+        p, smp = r.imu_predict_us[name], r.imu_sample_us[name]
+        lines.append(f"  {name:<14} {p:8.1f} µs{'' if p <= IMU_PREDICT_TARGET_US else ' (above the target)':<20} "
+                     f"{smp:8.1f} µs")
+    lines += [f"closed-loop simulate, 65 s with the IMU (65 000 IMU samples, 4 estimators at 1 kHz): "
+              f"{r.simulate_imu_s:.2f} s wall (target <= {SIMULATE_IMU_TARGET_S:g} s)",
               f"peak resident memory of this process: {r.peak_rss_mb:.0f} MB"]
     return "\n".join(lines)
 
 
 def add_parser(sub: Any) -> None:
     """Add the ``bench`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
-    p = sub.add_parser("bench", help="time per update of our QUKF and EKF, FilterPy's UKF, scaling, simulate")
+    p = sub.add_parser("bench", help="time per update of our QUKF and EKF, FilterPy's UKF, scaling, the IMU rows, "
+                       "simulate")
     p.add_argument("--json", type=Path, help="write the results (issue 5 layout) to this file")
     p.add_argument("--plot", type=Path,
                    help="scaling plot (PNG); default: beside --json as *_scaling.png, else results/bench_scaling.png")

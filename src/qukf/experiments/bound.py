@@ -46,20 +46,22 @@ the plant's RK4 substep, 1 ms by default):
   ``omega_z`` moves the attitude about the body z axis only (first order in the attitude error,
   neglecting ``omega x`` terms of order ``|omega_xy| |delta theta|``); the roll and pitch rates
   are taken as known.
-* **With ``--sensors paper+imu``** the force channels also see an accelerometer at the
-  centre of mass at ``rate_hz`` (a divisor of the substep rate; default 1 kHz): its body
-  reading is the true specific force ``R^T (R F_b + F_h) / m`` plus a bias ``b`` (a constant
-  drawn per run, ``N(0, bias0^2 I)``, plus a random walk of density ``bias_rw``, m/s^3/sqrt(Hz))
-  plus white noise (``noise`` m/s^2 per sample). Drawn for the reference from the replayed
-  truth at the plant's own nodes (:func:`draw_imu`, a seeded generator); a simulator's recorded
-  samples can be passed instead (:class:`ImuSamples`). The filter runs at the IMU rate with
-  state ``[r_i, v_i, F_i, b_x, b_y, b_z]`` (the *body* bias, three random walks) and measures
-  the reading rotated into the world by the true attitude, less the known thrust:
+* **With ``--sensors paper+imu``** the run is a ``qukf simulate --sensors paper+imu`` (its
+  estimators fuse the IMU) and the reference reads the simulator's own IMU samples
+  (:attr:`qukf.sim.loop.SimResult.imu`, one IMU model: :mod:`qukf.sim.sensors`,
+  :mod:`qukf.sensors.imu`). The force channels see the accelerometer at ``rate_hz`` (a divisor
+  of the substep rate; default 1 kHz): its body reading is the true specific force
+  ``R^T (R F_b + F_h) / m`` (the input held over the interval that ends at the sample) plus a
+  bias ``b`` (a constant drawn per run, ``N(0, bias0^2 I)``, plus a random walk of density
+  ``bias_rw``) plus white noise. The filter runs at the IMU rate with state
+  ``[r_i, v_i, F_i, b_x, b_y, b_z]`` (the *body* bias, three random walks) and measures the
+  reading rotated into the world by the true attitude, less the known thrust:
   ``(R a_meas)_i - (R F_b)_i / m = F_i / m + (R b)_i + (R n)_i``. This is exact: no small-tilt
   approximation (``R n`` is white with the same variance on every world axis). Each axis's
   filter estimates the three bias components from its own channel only (it does not pool the
-  other axes' information on ``b``), so the joint best estimator could do slightly better. The
-  ``Mz`` channel is the same as for ``paper`` (no gyroscope is modelled).
+  other axes' information on ``b``), so the joint best estimator could do slightly better.
+  The ``Mz`` channel also sees the gyro's z axis at the IMU rate, ``omega_z + b_gz + n`` (its
+  bias a random walk, state ``[theta, omega_z, M_z, b_gz]``), exact for the body z axis.
 
 The filters start from the first measurement as the estimators do (position, rate and attitude
 from ``y_0``, velocity, wrench and bias 0), with the estimators' ``P0``
@@ -97,7 +99,10 @@ from qukf.experiments.run import (
     run_scenario,
     scenario_or_default,
     with_seed,
+    with_sensors,
 )
+from qukf.sensors.imu import ACCEL_BIAS0_M_S2, ACCEL_BIAS_RW_M_S3, ACCEL_NOISE_M_S2, IMU_RATE_HZ
+from qukf.sim.config import ImuConfig, PlantConfig, imu_substeps
 from qukf.sim.loop import SimResult
 from qukf.sim.plant import N_STATE, X_Q, X_W, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario
@@ -105,6 +110,11 @@ from qukf.sim.scenario import Scenario
 Array = NDArray[np.float64]
 
 SENSOR_SETS = ("paper", "paper+imu")
+# A zero bias random walk or turn-on bias is simulated as given, but the estimators' Q and P0
+# must stay positive definite: they are floored at these (the square of 1e-6 m/s^2 per sqrt(s),
+# and 1e-6 m/s^2).
+MIN_BIAS_Q = 1e-12
+MIN_BIAS_SIGMA0 = 1e-6
 AXES = ("Fx", "Fy", "Fz", "Mz")
 AXIS_UNITS = {"Fx": "N", "Fy": "N", "Fz": "N", "Mz": "N m"}
 Q_UNITS = {"Fx": "N^2/s", "Fy": "N^2/s", "Fz": "N^2/s", "Mz": "(N m)^2/s"}
@@ -122,9 +132,6 @@ FIXED_LAGS_S = (0.1, 0.25, 0.5)
 RATE_RTOL = 1e-9
 # A passed IMU sample time counts as on the grid when within this (s) of a grid node.
 IMU_TIME_TOL_S = 1e-9
-# The IMU draws come from default_rng([seed, IMU_STREAM]): a stream of their own, apart from the
-# simulation's default_rng(seed).
-IMU_STREAM = 0x494D55
 DPI = 110
 
 
@@ -145,9 +152,9 @@ def body_input(u_applied: Array) -> Array:
 
 
 def estimators_saw_imu(result: SimResult) -> bool:
-    """Whether the run's estimators had IMU samples: today's simulator records none (the lead's
-    IMU will add them; this is the one place to say where they are)."""
-    return getattr(result, "imu", None) is not None
+    """Whether the run's estimators had IMU samples (the simulator records them, with the
+    sensor set, when the set has an IMU)."""
+    return result.imu is not None
 
 
 def simulated_variance(config: RunConfig, sensor: str) -> Array:
@@ -224,109 +231,111 @@ def fine_truth(result: SimResult, config: RunConfig, scenario: Scenario) -> Fine
                      n_sub=n_sub)
 
 
-# --- the IMU ----------------------------------------------------------------------------------
+# --- the IMU: the simulator's samples as the reference reads them --------------------------------
 @dataclass(frozen=True)
 class ImuSpec:
-    """The accelerometer of ``--sensors paper+imu`` (at the centre of mass, body axes)."""
+    """What the reference assumes of the simulated IMU: the run's configuration
+    (:class:`qukf.sim.config.ImuConfig` and each unit's noise), read by :meth:`of`."""
 
-    rate_hz: float = 1000.0  # sample rate (Hz); a divisor of the plant's substep rate
-    noise_m_s2: float = 0.35  # white noise, standard deviation per sample and axis (m/s^2)
-    bias_rw_m_s3: float = 0.003  # bias random-walk density (m/s^3/sqrt(Hz)): Var db = bias_rw^2 dt
-    bias0_m_s2: float = 0.05  # the constant initial bias per axis, drawn N(0, bias0^2) per run (m/s^2)
+    rate_hz: float  # sample rate (Hz)
+    accel_noise_m_s2: float  # white noise per sample and axis (m/s^2)
+    accel_bias_rw_m_s3: float  # bias random walk (m/s^3/sqrt(Hz)): Var db = bias_rw^2 dt
+    accel_bias0_m_s2: float  # the turn-on bias per axis, N(0, bias0^2) (m/s^2)
+    gyro_noise_rad_s: float  # white noise per sample and axis (rad/s)
+    gyro_bias_rw_rad_s2: float  # bias random walk (rad/s^2/sqrt(Hz))
+    gyro_bias0_rad_s: float  # turn-on bias per axis (rad/s)
 
-    def __post_init__(self) -> None:
-        for name in ("rate_hz", "noise_m_s2"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"imu.{name}: must be a positive number, got {v!r}")
-        for name in ("bias_rw_m_s3", "bias0_m_s2"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"imu.{name}: must be a non-negative number, got {v!r}")
+    @classmethod
+    def of(cls, config: RunConfig) -> ImuSpec:
+        """The simulated IMU of ``config`` (isotropic white noise: the z axis's variance)."""
+        imu = config.sensors.imu
+        return cls(rate_hz=imu.rate_hz, accel_noise_m_s2=math.sqrt(simulated_variance(config, "accelerometer")[2]),
+                   accel_bias_rw_m_s3=imu.accel_bias_rw_m_s3, accel_bias0_m_s2=imu.accel_bias0_m_s2,
+                   gyro_noise_rad_s=math.sqrt(simulated_variance(config, "gyro")[2]),
+                   gyro_bias_rw_rad_s2=imu.gyro_bias_rw_rad_s2, gyro_bias0_rad_s=imu.gyro_bias0_rad_s)
 
 
 @dataclass(frozen=True)
 class ImuSamples:
-    """Accelerometer readings: ``t_s`` (M,) sample times (s), ``accel_b`` (M, 3) specific force
-    measured in the body frame (m/s^2), with the noise model ``spec`` the reference assumes.
-    The times must lie on the IMU grid ``l / rate_hz`` and cover ``[0, t_{N-1}]``."""
+    """IMU readings: ``t_s`` (M,) sample times (s), ``accel_b`` (M, 3) the specific force (m/s^2)
+    and ``gyro_b`` (M, 3) the rate (rad/s) measured in the body frame, with the noise model
+    ``spec``. The times must lie on the IMU grid ``l / rate_hz`` and cover ``(0, t_{N-1}]``."""
 
     t_s: Array
     accel_b: Array
+    gyro_b: Array
     spec: ImuSpec
 
 
-def substeps_per_sample(spec: ImuSpec, h: float, n_sub: int) -> int:
-    """Plant substeps (of ``h`` s, ``n_sub`` per sample) per IMU sample; the IMU grid must fall
-    on the substeps and on the 100 Hz samples, else :class:`ConfigError` naming the rate."""
-    sub_rate = 1.0 / h
-    s = sub_rate / spec.rate_hz
-    s_int = round(s)
-    if s_int < 1 or abs(s - s_int) > RATE_RTOL * s or n_sub % s_int:
-        allowed = ", ".join(f"{sub_rate / d:g}" for d in range(1, n_sub + 1) if n_sub % d == 0)
-        raise ConfigError(f"imu.rate_hz: {spec.rate_hz:g} Hz does not divide the plant's {sub_rate:g} Hz substeps "
-                          f"into its {1.0 / (h * n_sub):g} Hz samples (choose from: {allowed})")
-    return s_int
+def imu_samples(result: SimResult, config: RunConfig) -> ImuSamples:
+    """The simulator's IMU samples of ``result`` (a run of ``config`` with an IMU), or a
+    :class:`ConfigError` when the run had none."""
+    rec = result.imu
+    if rec is None or "accelerometer" not in rec.names or "gyro" not in rec.names:
+        raise ConfigError("--sensors paper+imu: the run has no IMU samples (simulate it with the paper+imu set)")
+    return ImuSamples(t_s=rec.t, accel_b=rec.accel_b, gyro_b=rec.gyro_b, spec=ImuSpec.of(config))
 
 
-def imu_substeps(spec: ImuSpec, fine: FineTruth) -> int:
-    """:func:`substeps_per_sample` for the replayed truth ``fine``."""
-    return substeps_per_sample(spec, fine.h, fine.n_sub)
+def substeps_per_sample(rate_hz: float, h: float, n_sub: int) -> int:
+    """Plant substeps (of ``h`` s, ``n_sub`` per sample) per IMU sample at ``rate_hz``
+    (:func:`qukf.sim.config.imu_substeps`: the grid must fall on the substeps and the samples)."""
+    plant = PlantConfig(sample_time_s=h * n_sub, rk4_substeps=n_sub)
+    try:
+        return imu_substeps(plant, ImuConfig(rate_hz=rate_hz))
+    except ConfigError as exc:
+        raise ConfigError(f"sensors.{exc}") from None
+
+
+def imu_substeps_of(spec: ImuSpec, fine: FineTruth) -> int:
+    """:func:`substeps_per_sample` of the IMU ``spec`` for the replayed truth ``fine``."""
+    return substeps_per_sample(spec.rate_hz, fine.h, fine.n_sub)
 
 
 def _imu_nodes(fine: FineTruth, s: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Plant step and substep ``(k, j)`` of every IMU grid node ``l = 0..L`` (up to ``t_{N-1}``)."""
+    """Plant step and node ``(k, j)`` of every IMU grid node ``l = 0..L`` (up to ``t_{N-1}``),
+    taken as the end of the substep interval before it (``j`` in ``1..n_sub``; ``(0, 0)`` for
+    ``l = 0``): the node whose held input is the one the simulator's IMU sampled under (the
+    interval that ends at the sample)."""
     N = fine.x.shape[0]
     L = (N - 1) * fine.n_sub // s
     flat = np.arange(L + 1) * s
-    return flat // fine.n_sub, flat % fine.n_sub
+    k = np.maximum(flat - 1, 0) // fine.n_sub
+    return k, flat - k * fine.n_sub
 
 
 def specific_force_w(fine: FineTruth, k: NDArray[np.int64], j: NDArray[np.int64], mass_kg: float) -> Array:
-    """The true specific force ``(R F_b + F_h) / m`` (M, 3) in the world frame (m/s^2) at nodes ``(k, j)``."""
+    """The true specific force ``(R F_b + F_h) / m`` (M, 3) in the world frame (m/s^2) at nodes
+    ``(k, j)`` (no drag: the reference's vehicles have none), with the input held over step ``k``."""
     thrust_w = np.einsum("mab,mb->ma", fine.R[k, j], fine.u_body[k, 0:3])
     return (thrust_w + fine.wrench[k, j, 0:3]) / mass_kg
 
 
-def draw_imu(fine: FineTruth, spec: ImuSpec, mass_kg: float, rng: np.random.Generator) -> ImuSamples:
-    """Accelerometer readings on the IMU grid from the replayed truth: ``R^T s_w + b + n``.
-
-    ``b`` starts at ``N(0, bias0^2 I)`` and walks with ``N(0, bias_rw^2 dt I)`` per sample;
-    ``n ~ N(0, noise^2 I)``. Draws, in this order, from ``rng``: ``b_0`` (3), the walk
-    (L, 3), the noise (L + 1, 3).
-    """
-    s = imu_substeps(spec, fine)
-    k, j = _imu_nodes(fine, s)
-    dt = s * fine.h
-    M = k.shape[0]
-    b0 = spec.bias0_m_s2 * rng.standard_normal(3)
-    walk = spec.bias_rw_m_s3 * math.sqrt(dt) * rng.standard_normal((M - 1, 3))
-    noise = spec.noise_m_s2 * rng.standard_normal((M, 3))
-    bias = b0 + np.concatenate([np.zeros((1, 3)), np.cumsum(walk, axis=0)])
-    s_b = np.einsum("mba,mb->ma", fine.R[k, j], specific_force_w(fine, k, j, mass_kg))  # R^T s_w
-    return ImuSamples(t_s=fine.t[k, j], accel_b=s_b + bias + noise, spec=spec)
-
-
-def imu_on_grid(samples: ImuSamples, fine: FineTruth) -> Array:
-    """The readings (L + 1, 3) at the IMU grid nodes ``0..L``, checked against the grid."""
-    s = imu_substeps(samples.spec, fine)
+def imu_on_grid(samples: ImuSamples, fine: FineTruth) -> tuple[Array, Array]:
+    """The accelerometer's and the gyro's readings (L + 1, 3) each at the IMU grid nodes
+    ``0..L``, checked against the grid: NaN at node 0 (``t = 0``, where the simulator has no
+    sample: the estimators start from the first pose measurement), a reading at every other."""
+    s = imu_substeps_of(samples.spec, fine)
     k, j = _imu_nodes(fine, s)
     t_grid = fine.t[k, j]
+    t_grid[0] = 0.0
     t = np.asarray(samples.t_s, dtype=float)
-    a = np.asarray(samples.accel_b, dtype=float)
-    if t.ndim != 1 or a.shape != (t.shape[0], 3):
-        raise ConfigError(f"imu samples: t_s (M,) and accel_b (M, 3) expected, got {t.shape} and {a.shape}")
+    out = []
     dt = s * fine.h
     idx = np.rint(t / dt).astype(np.int64)
     on_grid = np.abs(t - idx * dt) <= IMU_TIME_TOL_S
-    keep = on_grid & (idx >= 0) & (idx < t_grid.shape[0])
-    out = np.full((t_grid.shape[0], 3), np.nan)
-    out[idx[keep]] = a[keep]
-    missing = np.flatnonzero(~np.all(np.isfinite(out), axis=1))
-    if missing.size:
-        raise ConfigError(f"imu samples: no finite reading at t = {t_grid[missing[0]]:.6f} s (the reference needs "
-                          f"one every {dt:g} s from 0 to {t_grid[-1]:g} s)")
-    return out
+    keep = on_grid & (idx >= 1) & (idx < t_grid.shape[0])
+    for name, a in (("accel_b", samples.accel_b), ("gyro_b", samples.gyro_b)):
+        a = np.asarray(a, dtype=float)
+        if t.ndim != 1 or a.shape != (t.shape[0], 3):
+            raise ConfigError(f"imu samples: t_s (M,) and {name} (M, 3) expected, got {t.shape} and {a.shape}")
+        grid = np.full((t_grid.shape[0], 3), np.nan)
+        grid[idx[keep]] = a[keep]
+        missing = np.flatnonzero(~np.all(np.isfinite(grid[1:]), axis=1))
+        if missing.size:
+            raise ConfigError(f"imu samples: no finite {name} reading at t = {t_grid[missing[0] + 1]:.6f} s (the "
+                              f"reference needs one every {dt:g} s from {dt:g} to {t_grid[-1]:g} s)")
+        out.append(grid)
+    return out[0], out[1]
 
 
 # --- the linear channels ----------------------------------------------------------------------
@@ -406,7 +415,9 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
     B[1] = 1.0
     thrust_w = np.einsum("kjab,kb->kja", fine.R, fine.u_body[:, 0:3])[..., axis]  # (N, n_sub + 1) N
     accel_known = thrust_w / m - (g if axis == 2 else 0.0)
-    s = fine.n_sub if imu is None else imu_substeps(spec or ImuSpec(), fine)
+    if imu is not None and spec is None:
+        raise ValueError("force_channel: IMU readings need their spec")
+    s = fine.n_sub if spec is None or imu is None else imu_substeps_of(spec, fine)
     per_sample = fine.n_sub // s
     d = _with_d0(_step_increments(*_intervals(accel_known), A, B, fine.h, s))
     L1 = d.shape[0]
@@ -430,17 +441,18 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
         z[:, 1] = a_w - thrust_w[k, j] / m
         H[:, 1, 2] = 1.0 / m
         H[:, 1, 3:6] = Rn[:, axis, :]
-        R.append(spec.noise_m_s2**2)
-        qc[3:6, 3:6] = spec.bias_rw_m_s3**2 * np.eye(3)
-        P0[3:6, 3:6] = spec.bias0_m_s2**2 * np.eye(3)
+        R.append(spec.accel_noise_m_s2**2)
+        qc[3:6, 3:6] = spec.accel_bias_rw_m_s3**2 * np.eye(3)
+        P0[3:6, 3:6] = spec.accel_bias0_m_s2**2 * np.eye(3)
     states = ("r (m)", "v (m/s)", "F (N)") + (() if imu is None else ("b_x (m/s^2)", "b_y (m/s^2)", "b_z (m/s^2)"))
     return Channel(name=AXES[axis], dt=s * fine.h, A=A, comp=2, qc_fixed=qc, d=d, H=H, R=np.array(R), z=z,
                    x0=x0, P0=P0, out_idx=out_idx, truth=result.wrench_true[:, axis].copy(), states=states)
 
 
-def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth) -> Channel:
-    """The ``Mz`` channel (see the module docstring), on the 100 Hz grid."""
-    plant = config.plant
+def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth, gyro_b: Array | None = None,
+                spec: ImuSpec | None = None) -> Channel:
+    """The ``Mz`` channel (see the module docstring), on the 100 Hz grid; with the gyro's
+    readings ``gyro_b`` (L + 1, 3) on the grid of ``spec``, the gyro-aided one at the IMU rate."""
     J = np.asarray(config.vehicle.inertia, dtype=float)
     Ji = np.linalg.inv(J)
     a_M = float(Ji[2, 2])
@@ -455,11 +467,19 @@ def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth) -> Channe
     m_cross[..., 2] = 0.0  # the human's M_x, M_y (known from the truth); M_z is the state
     torque_known = fine.u_body[:, None, 3:6] - gyro + m_cross
     c = np.einsum("b,kjb->kj", Ji[2], torque_known)  # (N, n_sub + 1) rad/s^2
-    A = np.zeros((3, 3))
+    n = 3 if gyro_b is None else 4
+    A = np.zeros((n, n))
     A[0, 1] = 1.0
     A[1, 2] = a_M
-    B = np.array([0.0, 1.0, 0.0])
-    d = _with_d0(_step_increments(*_intervals(c), A, B, fine.h, fine.n_sub))
+    B = np.zeros(n)
+    B[1] = 1.0
+    if gyro_b is not None and spec is None:
+        raise ValueError("yaw_channel: gyro readings need their spec")
+    s = fine.n_sub if gyro_b is None or spec is None else imu_substeps_of(spec, fine)
+    per_sample = fine.n_sub // s
+    d = _with_d0(_step_increments(*_intervals(c), A, B, fine.h, s))
+    L1 = d.shape[0]
+    out_idx = np.arange(N, dtype=np.int64) * per_sample
     # theta_true: the integral of the true omega_z (Hermite: exact for cubics in t).
     wz = w[..., 2]
     wz_dot = c + a_M * fine.wrench[..., 5]
@@ -468,19 +488,32 @@ def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth) -> Channe
     theta_true = np.concatenate([[0.0], np.cumsum(dtheta[:-1].sum(axis=1))])
     n_att = qt.boxminus(result.y_meas[:, 0:4], result.q_true)  # the run's attitude noise (rad, world)
     n_par = np.einsum("ka,ka->k", fine.R[:, 0, :, 2], n_att)  # along the body z axis
-    z = np.full((N, 2), np.nan)
-    z[1:, 0] = result.y_meas[1:, 9]
-    z[1:, 1] = theta_true[1:] + n_par[1:]
-    H = np.zeros((N, 2, 3))
+    m = 2 if gyro_b is None else 3
+    z = np.full((L1, m), np.nan)
+    z[out_idx[1:], 0] = result.y_meas[1:, 9]
+    z[out_idx[1:], 1] = theta_true[1:] + n_par[1:]
+    H = np.zeros((L1, m, n))
     H[:, 0, 1] = 1.0
     H[:, 1, 0] = 1.0
-    x0 = np.array([theta_true[0] + n_par[0], result.y_meas[0, 9], 0.0])
-    P0 = np.diag([initial_variance(config, "q_wb")[2], initial_variance(config, "omega_b")[2],
-                  initial_variance(config, "M_h")[2]])
-    return Channel(name="Mz", dt=plant.sample_time_s, A=A, comp=2, qc_fixed=np.zeros((3, 3)), d=d, H=H,
-                   R=np.array([var_rate, var_att]), z=z, x0=x0,
-                   P0=P0, out_idx=np.arange(N, dtype=np.int64), truth=result.wrench_true[:, 5].copy(),
-                   states=("theta (rad)", "omega_z (rad/s)", "M_z (N m)"))
+    x0 = np.zeros(n)
+    x0[0], x0[1] = theta_true[0] + n_par[0], result.y_meas[0, 9]
+    P0 = np.zeros((n, n))
+    P0[0, 0], P0[1, 1], P0[2, 2] = (initial_variance(config, "q_wb")[2], initial_variance(config, "omega_b")[2],
+                                    initial_variance(config, "M_h")[2])
+    R = [var_rate, var_att]
+    qc = np.zeros((n, n))
+    states: tuple[str, ...] = ("theta (rad)", "omega_z (rad/s)", "M_z (N m)")
+    if gyro_b is not None:
+        assert spec is not None
+        z[:, 2] = gyro_b[:, 2]  # NaN at node 0: no sample at t = 0
+        H[:, 2, 1] = 1.0
+        H[:, 2, 3] = 1.0
+        R.append(spec.gyro_noise_rad_s**2)
+        qc[3, 3] = spec.gyro_bias_rw_rad_s2**2
+        P0[3, 3] = spec.gyro_bias0_rad_s**2
+        states += ("b_gz (rad/s)",)
+    return Channel(name="Mz", dt=s * fine.h, A=A, comp=2, qc_fixed=qc, d=d, H=H, R=np.array(R), z=z, x0=x0,
+                   P0=P0, out_idx=out_idx, truth=result.wrench_true[:, 5].copy(), states=states)
 
 
 # --- the search over q --------------------------------------------------------------------
@@ -553,21 +586,19 @@ def estimator_rows(result: SimResult) -> dict[str, dict[str, float]]:
 
 
 def build_channels(result: SimResult, config: RunConfig, scenario: Scenario, sensors: str,
-                   imu_spec: ImuSpec | None = None, imu_samples: ImuSamples | None = None
-                   ) -> tuple[dict[str, Channel], ImuSamples | None]:
-    """The four channels for ``sensors``; for ``paper+imu`` the readings are ``imu_samples``
-    or, when None, drawn by :func:`draw_imu` from ``default_rng([config.seed, IMU_STREAM])``."""
+                   imu: ImuSamples | None = None) -> tuple[dict[str, Channel], ImuSamples | None]:
+    """The four channels for ``sensors``; for ``paper+imu`` the IMU readings are ``imu``, by
+    default the run's own (:func:`imu_samples`)."""
     check_sensors(sensors)
     fine = fine_truth(result, config, scenario)
-    imu, samples = None, None
-    spec = None
+    accel = gyro = None
+    samples = None
     if sensors == "paper+imu":
-        spec = imu_samples.spec if imu_samples is not None else (imu_spec or ImuSpec())
-        samples = imu_samples or draw_imu(fine, spec, config.vehicle.mass_kg,
-                                          np.random.default_rng([config.seed, IMU_STREAM]))
-        imu = imu_on_grid(samples, fine)
-    channels = {AXES[i]: force_channel(i, result, config, fine, imu, spec) for i in range(3)}
-    channels["Mz"] = yaw_channel(result, config, fine)
+        samples = imu if imu is not None else imu_samples(result, config)
+        accel, gyro = imu_on_grid(samples, fine)
+    spec = samples.spec if samples is not None else None
+    channels = {AXES[i]: force_channel(i, result, config, fine, accel, spec) for i in range(3)}
+    channels["Mz"] = yaw_channel(result, config, fine, gyro, spec)
     return channels, samples
 
 
@@ -576,24 +607,53 @@ def check_sensors(sensors: str) -> None:
         raise ConfigError(f"--sensors: unknown sensor set {sensors!r} (choose from: {', '.join(SENSOR_SETS)})")
 
 
-def run_bound(config: RunConfig, scenario: Scenario, sensors: str = "paper", imu_spec: ImuSpec | None = None,
-              imu_samples: ImuSamples | None = None, result: SimResult | None = None,
-              lags_s: Sequence[float] = FIXED_LAGS_S, progress: bool = True) -> BoundResult:
+def with_imu(config: RunConfig, rate_hz: float | None = None, accel_noise_m_s2: float | None = None,
+             accel_bias_rw_m_s3: float | None = None, accel_bias0_m_s2: float | None = None) -> RunConfig:
+    """``config`` with the simulated accelerometer changed where given, and the estimators told
+    the same (first principles: they believe the noise the simulator has): the noise is the
+    simulated variance and the estimators' ``R`` block, the bias random walk and turn-on bias
+    the simulation's and the coupled model's ``q`` and ``sigma0`` of ``accel_bias_b``."""
+    from qukf.models.params import SensorNoise
+    from qukf.sensors.imu import ACCEL_BIAS
+
+    sensors, est = config.sensors, config.estimator
+    imu = sensors.imu
+    if rate_hz is not None:
+        imu = dataclasses.replace(imu, rate_hz=rate_hz)
+    variance = dict(sensors.variance)
+    est_sensors = dict(est.sensors)
+    q, sigma0 = dict(est.coupled.q), dict(est.coupled.sigma0)
+    if accel_noise_m_s2 is not None:
+        variance["accelerometer"] = (accel_noise_m_s2**2,) * 3
+        old = est_sensors.get("accelerometer", SensorNoise())
+        est_sensors["accelerometer"] = dataclasses.replace(old, variance=(accel_noise_m_s2**2,) * 3)
+    if accel_bias_rw_m_s3 is not None:
+        imu = dataclasses.replace(imu, accel_bias_rw_m_s3=accel_bias_rw_m_s3)
+        q[ACCEL_BIAS.name] = (max(accel_bias_rw_m_s3**2, MIN_BIAS_Q),) * 3
+    if accel_bias0_m_s2 is not None:
+        imu = dataclasses.replace(imu, accel_bias0_m_s2=accel_bias0_m_s2)
+        sigma0[ACCEL_BIAS.name] = (max(accel_bias0_m_s2, MIN_BIAS_SIGMA0),) * 3
+    coupled = dataclasses.replace(est.coupled, q=q, sigma0=sigma0)
+    return dataclasses.replace(config, sensors=dataclasses.replace(sensors, imu=imu, variance=variance),
+                               estimator=dataclasses.replace(est, sensors=est_sensors, coupled=coupled))
+
+
+def run_bound(config: RunConfig, scenario: Scenario, sensors: str = "paper", result: SimResult | None = None,
+              imu: ImuSamples | None = None, lags_s: Sequence[float] = FIXED_LAGS_S,
+              progress: bool = True) -> BoundResult:
     """The linear reference of every axis for ``sensors`` and each estimator's ratio to it.
 
-    ``result``: a run of ``config`` and ``scenario`` to use (default: simulated here with
-    :data:`DEFAULT_IN_LOOP` in the loop); ``imu_spec`` / ``imu_samples``: see
-    :func:`build_channels`.
+    ``result``: a run of ``config`` (its sensor set ``sensors``) and ``scenario`` to use
+    (default: simulated here, :data:`DEFAULT_IN_LOOP` in the loop, with the set ``sensors``:
+    for ``paper+imu`` the estimators fuse the IMU, and the reference reads its samples);
+    ``imu``: other IMU readings for the reference (default: the run's).
     """
     check_sensors(sensors)
-    if sensors == "paper+imu":  # a bad rate is refused before the simulation
-        spec = imu_samples.spec if imu_samples is not None else (imu_spec or ImuSpec())
-        plant = config.plant
-        substeps_per_sample(spec, plant.sample_time_s / plant.rk4_substeps, plant.rk4_substeps)
+    config = with_sensors(config, sensors)
     t0 = time.perf_counter()
     if result is None:
         result, _ = run_scenario(config, scenario, in_loop=DEFAULT_IN_LOOP, progress=False)
-    channels, samples = build_channels(result, config, scenario, sensors, imu_spec, imu_samples)
+    channels, samples = build_channels(result, config, scenario, sensors, imu)
     grids = {a: q_grid(*(Q_GRID_TORQUE if a == "Mz" else Q_GRID_FORCE)) for a in AXES}
     scores: dict[str, ChannelScores] = {}
     with tqdm(total=sum(g.size for g in grids.values()), disable=not progress, desc="bound", unit="q") as bar:
@@ -650,11 +710,13 @@ def summarise(scores: Mapping[str, ChannelScores], est: Mapping[str, Mapping[str
         "duration_s": float(result.t.shape[0] * config.plant.sample_time_s),
         "sample_time_s": config.plant.sample_time_s,
         "sensor_variances": dataclasses.asdict(config.sensors),
-        "imu": None if spec is None else {**dataclasses.asdict(spec), "stream": [config.seed, IMU_STREAM]},
+        "imu": None if spec is None else dataclasses.asdict(spec),
         "axes": axes,
         "units": {"rmse": AXIS_UNITS, "q": Q_UNITS, "fixed_lag": "s", "ratio": "-",
-                  "imu": {"rate_hz": "Hz", "noise_m_s2": "m/s^2 per sample", "bias_rw_m_s3": "m/s^3/sqrt(Hz)",
-                          "bias0_m_s2": "m/s^2"}},
+                  "imu": {"rate_hz": "Hz", "accel_noise_m_s2": "m/s^2 per sample",
+                          "accel_bias_rw_m_s3": "m/s^3/sqrt(Hz)", "accel_bias0_m_s2": "m/s^2",
+                          "gyro_noise_rad_s": "rad/s per sample", "gyro_bias_rw_rad_s2": "rad/s^2/sqrt(Hz)",
+                          "gyro_bias0_rad_s": "rad/s"}},
     }
 
 
@@ -715,9 +777,10 @@ def table_text(summary: Mapping[str, Any]) -> str:
     lines.append(f"* : above the goal of {summary['goal_ratio']:g} x the causal reference")
     if summary["sensors"] == "paper+imu":
         if not summary["estimators_saw_imu"]:
-            lines.append("note: the estimators of this run had no IMU (the simulator records none yet): their ratios "
-                         "to the paper+imu reference show what the accelerometer could give, not the goal")
-        lines.append("note: Mz is the same as for the paper sensors (no gyroscope is modelled)")
+            lines.append("note: the estimators of this run had no IMU: their ratios to the paper+imu reference "
+                         "show what the IMU could give, not the goal")
+        lines.append("note: the paper-mode estimators fuse the gyro but not the accelerometer (their velocity model "
+                     "has no human force)")
     edges = [a for a, v in axes.items() if v["best_q_at_edge"]]
     if edges:
         lines.append(f"warning: the best q lies at an end of the grid for {', '.join(edges)}: widen the grid")
@@ -765,22 +828,21 @@ def plot_bound(result: BoundResult, path: Path) -> Path:
 # --- the command line: ``qukf bound`` ---------------------------------------------------------
 def add_parser(sub: Any, default_out: str) -> None:
     """Add the ``bound`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
-    d = ImuSpec()
     p = sub.add_parser("bound", help="the linear accuracy reference of the wrench estimate (true attitude and "
                        "thrust known) and each estimator's ratio to it")
     p.add_argument("--sensors", default="paper", help=f"sensor set, one of: {', '.join(SENSOR_SETS)} (default paper)")
-    p.add_argument("--seed", type=int, help="seed of the run (overrides the config) and of the IMU draws")
+    p.add_argument("--seed", type=int, help="seed of the run (overrides the config)")
     p.add_argument("--config", type=Path, help="run configuration (TOML); default: built-in")
     p.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
     p.add_argument("--json", type=Path, help="summary file (default: OUT/bound-SENSORS.json)")
     p.add_argument("--out", type=Path, default=Path(default_out), help="output directory of the figure")
-    p.add_argument("--imu-rate", type=float, default=d.rate_hz, help=f"accelerometer rate, Hz (default {d.rate_hz:g})")
-    p.add_argument("--accel-noise", type=float, default=d.noise_m_s2,
-                   help=f"accelerometer white noise, m/s^2 per sample (default {d.noise_m_s2:g})")
-    p.add_argument("--accel-bias-rw", type=float, default=d.bias_rw_m_s3,
-                   help=f"accelerometer bias random walk, m/s^3/sqrt(Hz) (default {d.bias_rw_m_s3:g})")
-    p.add_argument("--accel-bias0", type=float, default=d.bias0_m_s2,
-                   help=f"initial accelerometer bias, standard deviation per axis, m/s^2 (default {d.bias0_m_s2:g})")
+    p.add_argument("--imu-rate", type=float, help=f"IMU rate, Hz (default: the config's, {IMU_RATE_HZ:g})")
+    p.add_argument("--accel-noise", type=float, help="accelerometer white noise, m/s^2 per sample, simulated and "
+                   f"believed by the estimators (default: the config's, {ACCEL_NOISE_M_S2:g})")
+    p.add_argument("--accel-bias-rw", type=float, help="accelerometer bias random walk, m/s^3/sqrt(Hz) (default: "
+                   f"the config's, {ACCEL_BIAS_RW_M_S3:g})")
+    p.add_argument("--accel-bias0", type=float, help="turn-on accelerometer bias, standard deviation per axis, "
+                   f"m/s^2 (default: the config's, {ACCEL_BIAS0_M_S2:g})")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -792,15 +854,22 @@ def output_stem(sensors: str) -> str:
 def command(args: argparse.Namespace) -> int:
     """``qukf bound``: run, print the table, write the JSON and the figure."""
     check_sensors(args.sensors)
-    spec = ImuSpec(rate_hz=args.imu_rate, noise_m_s2=args.accel_noise, bias_rw_m_s3=args.accel_bias_rw,
-                   bias0_m_s2=args.accel_bias0)
     config = load_run_config(args.config) if args.config is not None else RunConfig()
     try:
         config = with_seed(config, args.seed)
     except ConfigError as exc:
         raise ConfigError(f"--seed: {exc}") from None
+    for flag, value, least in (("--imu-rate", args.imu_rate, "positive"),
+                               ("--accel-noise", args.accel_noise, "positive"),
+                               ("--accel-bias-rw", args.accel_bias_rw, "non-negative"),
+                               ("--accel-bias0", args.accel_bias0, "non-negative")):
+        if value is not None and not (math.isfinite(value) and (value > 0 or (value == 0 and least != "positive"))):
+            raise ConfigError(f"{flag}: must be a {least} number, got {value!r}")
+    if args.sensors == "paper+imu":  # the IMU's options (ignored without an IMU)
+        config = with_sensors(config, args.sensors)
+        config = with_imu(config, args.imu_rate, args.accel_noise, args.accel_bias_rw, args.accel_bias0)
     scenario = scenario_or_default(args.scenario)
-    res = run_bound(config, scenario, args.sensors, imu_spec=spec, progress=not args.no_progress)
+    res = run_bound(config, scenario, args.sensors, progress=not args.no_progress)
     stem = output_stem(args.sensors)
     json_path = write_json(res.summary, args.json if args.json is not None else args.out / f"{stem}.json")
     png_path = plot_bound(res, args.out / f"{stem}.png")

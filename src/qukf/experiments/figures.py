@@ -271,7 +271,8 @@ def fig5_attitude_rates(ts: Mapping[str, Array], names: Sequence[str], path: Pat
 
 
 def fig6_wrench(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> None:
-    """True and estimated human force and torque, with errors (paper Fig. 6)."""
+    """True and estimated human force and torque, with errors (paper Fig. 6); the title names
+    the sensor set when it is not the paper's (``ts["sensor_set"]``)."""
     wt = ts["wrench_true"]
     split = {"F_true": wt[:, :3], "M_true": wt[:, 3:]}
     for name in names:
@@ -281,7 +282,9 @@ def fig6_wrench(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> No
     split["t"] = ts["t"]
     rows = [("F_true", "F", "human force (world frame)", ("F_hx", "F_hy", "F_hz"), "N"),
             ("M_true", "M", "human torque (body frame)", ("M_hx", "M_hy", "M_hz"), "N m")]
-    _grid(split, names, rows, "External wrench estimates", path)
+    sensors = str(ts["sensor_set"]) if "sensor_set" in ts else "paper"
+    title = "External wrench estimates" + ("" if sensors == "paper" else f" (sensors {sensors})")
+    _grid(split, names, rows, title, path)
 
 
 FIGURES = {

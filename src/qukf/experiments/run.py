@@ -313,7 +313,9 @@ def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
             "last_saturation_s": result.last_saturation_s(),
             "simulate_wall_s": wall_s,
         },
-        "units": {"rmse": mx.RMSE_UNITS, "t_c": "s", "update_us_median": "µs"},
+        "units": {"rmse": mx.RMSE_UNITS, "t_c": "s",
+                  "update_us_median": "µs" if config.sensors.set == "paper" else
+                  "µs per sample time T (the IMU's samples of the interval and the pose)"},
     }
 
 
@@ -343,6 +345,8 @@ def report_markdown(metrics: Mapping[str, Any]) -> str:
         + table_iii_markdown(metrics["filters"])
         + "\nConvergence after each wrench ramp (SPEC §9) and time per update\n\n"
         + convergence_markdown(metrics["filters"])
+        + ("" if sensors == "paper" else
+           "(with the IMU, the time per update is that of one sample time T: its IMU samples and the pose)\n")
         + f"\nClosed loop: RMS tracking error {cl['tracking_rms_m']:.4f} m, peak rotor thrust "
         f"{cl['peak_rotor_thrust_n']:.2f} N of {cl['rotor_limit_n']:.2f} N, "
         f"{cl['saturation_steps']} saturated steps, simulation wall time {cl['simulate_wall_s']:.2f} s\n"
