@@ -152,11 +152,11 @@ def test_run_is_the_asynchronous_api_sample_by_sample(name: str, rng: np.random.
     np.testing.assert_allclose(fast.x, slow.x, rtol=PATHS_TOL, atol=PATHS_TOL)
     np.testing.assert_allclose(fast.P, slow.P, rtol=PATHS_TOL, atol=1e-15)
     # The same counts, but of sensors "missing": the asynchronous path counts the pose sensors
-    # absent from every IMU update through the whole set; run() does not (they sample at
-    # their own rate).
+    # absent from every IMU update and the IMU from every pose update, all through the whole
+    # set; with run() each samples at its own rate, and none is missing.
     fh, sh = fast.health, slow.health
     assert {k: v for k, v in fh.items() if k != "missing"} == {k: v for k, v in sh.items() if k != "missing"}
-    assert fh["missing"] == {n: (0 if n in POSE else STEPS) for n in fast.sensors.names}
+    assert fh["missing"] == {n: 0 for n in fast.sensors.names}
     assert sh["missing"] == {n: (STEPS * PER_POSE if n in POSE else STEPS) for n in fast.sensors.names}
     if "accelerometer" in names:
         assert fast.health["rejected"]["accelerometer"] >= 1

@@ -257,6 +257,8 @@ class Estimator:
         self._skipped = 0
         self._late = 0
         self._missing = np.zeros(G, dtype=np.int64)
+        # The sensors fused at their own rate by run(): never counted missing from the other updates.
+        self._own_rate = np.zeros(G, dtype=np.bool_)
         self._resets = np.zeros(G, dtype=np.int64)
         self._wrench_map = model.wrench_jacobian(rec)
         self._physical = np.empty(PHYSICAL.nx)
@@ -429,8 +431,9 @@ class Estimator:
         evaluates only them. It is the filter arithmetic of ``predict_to(t + dt, u)`` then
         ``update(sensors, ys[l])`` for each row, with the residual of these sensors alone
         instead of the whole set's with the others absent: the same numbers to rounding. The
-        gates and counts are those of :meth:`update_all`, except that the other sensors are not
-        counted missing (they sample at their own rate); the resets are looked at after the last
+        gates and counts are those of :meth:`update_all`, except for the sensors "missing": the
+        other sensors are not counted missing from these updates, nor these sensors from the
+        others' from now on (each samples at its own rate); the resets are looked at after the last
         row (a sensor measuring no state directly is never reset); a non-finite number in ``u``
         or a row is handled as there, that row by the two calls.
         """
@@ -490,6 +493,7 @@ class Estimator:
         k = self._filter.add_measurement(sub.R, sub.nqy, sub.groups, sub.gates, sensors=sub.record)
         entry = (k, sub, np.array([s.index(n) for n in sub.names], dtype=np.int64))
         self._subsets[key] = entry
+        self._own_rate[entry[2]] = True
         return entry
 
     def _update_subset(self, k: int, sub: SensorSet, y: Array) -> None:
@@ -532,7 +536,7 @@ class Estimator:
         the filter was given). ``measurement``: the filter's measurement model of the update
         (0: the whole set; else one of :meth:`run`'s, whose ``y`` holds just its sensors)."""
         if requested is not None:
-            self._missing += ~requested
+            self._missing += ~requested & ~self._own_rate
         if not self._reset_after:
             return
         if measurement:
@@ -644,7 +648,8 @@ class Estimator:
 
         ``rejected``, ``resets``, ``missing``, ``consecutive_rejections``: per sensor, the
         updates in which it failed its gate, was reset to its measurement, was absent (a
-        dropout; ``update_all(None)`` counts for every sensor), and its rejections in a row
+        dropout; ``update_all(None)`` counts for every sensor; a sensor fused at its own rate by
+        :meth:`run` is not counted absent from the others' updates), and its rejections in a row
         now; ``repairs``: covariances repaired after a failed Cholesky; ``skipped``: samples
         (``u`` or ``y``) with non-finite numbers, skipped in whole or in part; ``late``:
         samples older than the estimate, dropped. A sensor fused by :meth:`run` as well counts
