@@ -1,10 +1,10 @@
 """The ``qukf`` command line.
 
 * ``qukf simulate [--config FILE] [--vehicle NAME|FILE] [--scenario FILE] [--seed N] [--in-loop
-  NAME] [--out DIR]`` runs the human-guidance scenario with one estimator in the loop and all
-  four QUKF/EKF estimators beside it, prints Table III and the convergence times, and writes
-  ``timeseries.npz``, ``metrics.json``, ``table.md`` and Figures 3-6 into ``DIR``; ``qukf demo``
-  runs the default one;
+  NAME] [--sensors paper|paper+imu] [--out DIR]`` runs the human-guidance scenario with one
+  estimator in the loop and all four QUKF/EKF estimators beside it, prints Table III and the
+  convergence times, and writes ``timeseries.npz``, ``metrics.json``, ``table.md`` and
+  Figures 3-6 into ``DIR``; ``qukf demo`` runs the default one;
 * ``qukf consistency`` measures NEES and NIS over Monte Carlo runs
   (:mod:`qukf.experiments.consistency`);
 * ``qukf campaign`` runs N seeded runs on Dask and tests the paper's claims
@@ -67,6 +67,9 @@ def _add_simulate(sub: Any) -> None:
     sim.add_argument("--in-loop", default=DEFAULT_IN_LOOP,
                      help=f"estimator feeding the controllers (default {DEFAULT_IN_LOOP}), "
                      f"one of: {', '.join(RUN_ESTIMATORS)}")
+    sim.add_argument("--sensors", help="sensor set: paper (attitude, position, rate at 100 Hz; the default) or "
+                     "paper+imu (and an accelerometer and a gyro at the IMU's rate, 1 kHz by default); "
+                     "overrides the config's [sensors] set")
     sim.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), help="output directory")
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sim.add_argument("--export-csv", type=Path, metavar="FILE", help="also write the run as a flight-log CSV "
@@ -146,14 +149,15 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
                    out_dir: Path, progress: bool = True, vehicle: str | None = None,
-                   export_csv: Path | None = None,
-                   smooth_lag: float | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
+                   export_csv: Path | None = None, smooth_lag: float | None = None,
+                   sensors: str | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
     """Load the inputs, run, score, and write every output into ``out_dir``.
 
     ``vehicle`` (``NAME|FILE``) replaces the configuration's vehicle; without ``scenario_path``
     the default scenario is scaled to the vehicle. ``export_csv``: also write the run as a
     flight-log CSV (:func:`qukf.experiments.replay.export_csv`). ``smooth_lag`` (s) replaces the
-    configuration's ``smooth_lag_s``."""
+    configuration's ``smooth_lag_s``. ``sensors`` names the sensor set (default: the
+    configuration's)."""
     from qukf.experiments.run import (
         RUN_ESTIMATORS,
         RunConfig,
@@ -162,6 +166,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         run_scenario,
         scenario_or_default,
         with_seed,
+        with_sensors,
         write_outputs,
     )
     from qukf.sim.config import with_vehicle
@@ -182,6 +187,10 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
             config = dataclasses.replace(config, smooth_lag_s=smooth_lag)
         except ConfigError as exc:
             raise BadInput(f"--smooth-lag: {exc}") from None
+    try:
+        config = with_sensors(config, sensors)
+    except ConfigError as exc:
+        raise BadInput(f"--sensors: {exc}") from None
     scenario = scenario_or_default(scenario_path, config)
     health: dict[str, dict[str, Any]] = {}
     smoothing: dict[str, dict[str, Any]] = {}
@@ -212,7 +221,8 @@ def print_report(metrics: dict[str, Any], paths: list[Path]) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
                                        progress=not args.no_progress, vehicle=args.vehicle,
-                                       export_csv=args.export_csv, smooth_lag=args.smooth_lag)
+                                       export_csv=args.export_csv, smooth_lag=args.smooth_lag,
+                                       sensors=args.sensors)
     print_report(metrics, paths)
     return 0
 

@@ -117,6 +117,8 @@ class FixedLagSmoother:
         self._p_arg = argument(f.params)
         self.last_filter_ns = 0  # the wall time (ns) of the last call's estimator work
         self.last_smoother_ns = 0  # and of the smoother's own (links, passes, bookkeeping)
+        self.total_filter_ns = 0  # and their sums over all calls
+        self.total_smoother_ns = 0
 
     # --- the estimator's calls --------------------------------------------------------------
     def step(self, u: ArrayLike, y: ArrayLike | None, present: ArrayLike | None = None) -> None:
@@ -159,6 +161,25 @@ class FixedLagSmoother:
         finally:
             self._follow(t0)
 
+    def run(self, sensors: str | Sequence[str], ys: ArrayLike, dt: float, u: ArrayLike) -> None:
+        """:meth:`Estimator.run <qukf.estimators.estimator.Estimator.run>`, a node filed per row.
+
+        The estimator runs one row at a time (each row is a node of the smoother: its link is
+        the prediction over ``dt``), so it loses the compiled batch of ``run`` but computes the
+        same numbers. ``last_filter_ns`` and ``last_smoother_ns`` are the sums over the rows."""
+        Y = np.asarray(ys, dtype=np.float64)
+        if Y.ndim != 2:
+            raise ValueError(f"ys must have shape (L, ny), got {Y.shape}")
+        filter_ns, smoother_ns = self.total_filter_ns, self.total_smoother_ns
+        for row in range(Y.shape[0]):
+            t0 = time.perf_counter_ns()
+            try:
+                self.estimator.run(sensors, Y[row : row + 1], dt, u)
+            finally:
+                self._follow(t0)
+        self.last_filter_ns = self.total_filter_ns - filter_ns
+        self.last_smoother_ns = self.total_smoother_ns - smoother_ns
+
     def reset(self, sensor: str, value: ArrayLike, velocity_drift: ArrayLike | None = None) -> None:
         """:meth:`Estimator.reset <qukf.estimators.estimator.Estimator.reset>`: a chain break."""
         t0 = time.perf_counter_ns()
@@ -167,6 +188,8 @@ class FixedLagSmoother:
         x, P = self._filter.live_state()
         self.buffer.restart(self._t_ns, x, P)
         self.last_filter_ns, self.last_smoother_ns = t1 - t0, time.perf_counter_ns() - t1
+        self.total_filter_ns += self.last_filter_ns
+        self.total_smoother_ns += self.last_smoother_ns
 
     def _follow(self, t0: int) -> None:
         """File the estimator's state after a call that began at ``t0`` (ns, perf counter)."""
@@ -185,6 +208,8 @@ class FixedLagSmoother:
         self._t_ns = t_ns
         self.last_filter_ns = t1 - t0
         self.last_smoother_ns = time.perf_counter_ns() - t1
+        self.total_filter_ns += self.last_filter_ns
+        self.total_smoother_ns += self.last_smoother_ns
 
     def mark(self) -> None:
         """Output the newest node (with ``mark_all`` off)."""

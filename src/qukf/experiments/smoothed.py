@@ -57,11 +57,17 @@ class SmoothedRunEstimator:
         self.smoother: FixedLagSmoother | None = None
         self.filter_ns: list[int] = []
         self.smoother_ns: list[int] = []
+        self._totals = (0, 0)  # the smoother's time sums at the last record
+        if getattr(inner, "step_imu", None) is not None:  # the loop's call with an IMU
+            self.step_imu = self._step_imu
 
     def _record(self) -> None:
+        """File the wall times of the calls since the last record."""
         assert self.smoother is not None
-        self.filter_ns.append(self.smoother.last_filter_ns)
-        self.smoother_ns.append(self.smoother.last_smoother_ns)
+        f, s = self.smoother.total_filter_ns, self.smoother.total_smoother_ns
+        self.filter_ns.append(f - self._totals[0])
+        self.smoother_ns.append(s - self._totals[1])
+        self._totals = (f, s)
 
     def update_all(self, y: ArrayLike) -> None:
         if self.smoother is None:
@@ -88,6 +94,18 @@ class SmoothedRunEstimator:
             self.update_all(y)
             return
         self.smoother.step(u, y)
+        self.smoother.mark()
+        self._record()
+
+    def _step_imu(self, u: ArrayLike, imu: Array, y: Array) -> None:
+        """The loop's call with an IMU (:func:`~qukf.experiments.run.fuse_interval`): the IMU rows,
+        then the pose sample, each a node of the smoother; the pose's node is output."""
+        if self.smoother is None:
+            self.update_all(y)
+            return
+        from qukf.experiments.run import fuse_interval
+
+        fuse_interval(self.smoother, self.inner.imu_feed, u, imu, y)
         self.smoother.mark()
         self._record()
 
