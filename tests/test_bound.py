@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import qukf
 from qukf import quaternion as qt
 from qukf.cli import main
 from qukf.configio import ConfigError
@@ -339,6 +340,7 @@ def test_cli_writes_the_json_and_the_figure(tmp_path: Path, capsys: pytest.Captu
     (["--accel-noise", "0"], "qukf: error: --accel-noise: must be a positive number, got 0.0"),
     (["--accel-bias0", "nan"], "qukf: error: --accel-bias0: must be a non-negative number, got nan"),
     (["--seed", "-1"], "qukf: error: --seed: seed"),
+    (["--vehicle", "no-such"], "qukf: error: --vehicle: no-such: no such preset or file"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
@@ -347,3 +349,24 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_pat
     err = capsys.readouterr().err
     assert err.startswith(message) and err.count("\n") == 1
     assert not out.exists()  # refused before anything ran or was written
+
+
+def test_vehicle_flies_the_scaled_scenario_and_drag_is_refused(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """``--vehicle`` replaces the config's vehicle (recorded in the JSON); a vehicle with drag,
+    which the linear reference does not model, is refused before anything runs."""
+    cfg = tmp_path / "short.toml"
+    cfg.write_text("duration_s = 2.0\n")
+    out = tmp_path / "x8"
+    assert main(["bound", "--config", str(cfg), "--vehicle", "acsl-x8", "--out", str(out), "--no-progress"]) == 0
+    s = json.loads((out / "bound-paper.json").read_text())
+    assert s["vehicle"] == "acsl-x8" and s["axes"]["Fx"]["reference_causal"] > 0
+    capsys.readouterr()
+    x8 = (Path(qukf.__file__).parent / "vehicles" / "presets" / "acsl-x8.toml").read_text()
+    draggy = tmp_path / "draggy.toml"
+    draggy.write_text(x8.replace("drag_n_per_m_s = [0.0, 0.0, 0.0]", "drag_n_per_m_s = [0.1, 0.1, 0.0]"))
+    refused = tmp_path / "refused"
+    assert main(["bound", "--vehicle", str(draggy), "--out", str(refused), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("qukf: error: --vehicle: ") and "has drag_n_per_m_s = [0.1, 0.1, 0.0]" in err
+    assert not refused.exists()

@@ -347,16 +347,28 @@ def test_c2_c3_c5_verdicts() -> None:
     assert cp.claim_c2({"ekf-coupled": fast["qukf-coupled"]})["verdict"] == cp.NOT_TESTED
 
 
+def _estimator(diverged: int, ci: list[float], near_deg: float, rejected: int, resets: int) -> dict[str, Any]:
+    return {"diverged_runs": diverged, "att_rmse_deg": {"mean": 0, "ci95": ci},
+            "att_rmse_near_singularity_deg": {"mean": near_deg}, "gate_rejections": {"attitude": rejected},
+            "resets": {"attitude": resets}}
+
+
 def _attitude(q_div: int, e_div: int, q_ci: list[float], e_ci: list[float]) -> dict[str, Any]:
-    return {"runs": 10, "estimators": {"qukf": {"diverged_runs": q_div, "att_rmse_deg": {"mean": 0, "ci95": q_ci}},
-                                       "ekf": {}, "euler-ukf": {"diverged_runs": e_div,
-                                                                "att_rmse_deg": {"mean": 0, "ci95": e_ci}}}}
+    return {"runs": 10, "estimators": {"qukf": _estimator(q_div, q_ci, 0.23, 15, 0), "ekf": {},
+                                       "euler-ukf": _estimator(e_div, e_ci, 0.63, 1853, 13)}}
 
 
 def test_c4_verdicts_from_attitude_json(tmp_path: Path) -> None:
     assert cp.claim_c4(_attitude(0, 8, [0.1, 0.2], [30.0, 60.0]))["verdict"] == cp.CONFIRMED
     assert cp.claim_c4(_attitude(0, 0, [0.1, 0.2], [1.0, 2.0]))["verdict"] == cp.CONFIRMED  # 5x the error
-    assert cp.claim_c4(_attitude(0, 0, [0.1, 0.2], [0.1, 0.3]))["verdict"] == cp.NOT_REPRODUCED
+    survives = cp.claim_c4(_attitude(0, 0, [0.1, 0.2], [0.1, 0.3]))
+    assert survives["verdict"] == cp.NOT_REPRODUCED
+    assert "(1853 attitude updates rejected, 13 resets over the runs); near ±90° its error is 0.63 deg, " \
+        "the QUKF's 0.23 deg" in survives["reason"] and "loses track" not in survives["reason"]
+    bare = _attitude(0, 0, [0.1, 0.2], [0.1, 0.3])
+    bare["without_gates"] = {"estimators": {"euler-ukf": {"lost_track_runs": 9}}}
+    assert cp.claim_c4(bare)["reason"].endswith("without gates or resets it loses track in 9 of 10 runs "
+                                                "(qukf study attitude)")
     assert cp.claim_c4(_attitude(1, 8, [0.1, 0.2], [30.0, 60.0]))["verdict"] == cp.NOT_REPRODUCED
     assert cp.claim_c4(_attitude(6, 8, [5.0, 9.0], [30.0, 60.0]))["verdict"] == cp.CONTRADICTED
     c4 = cp.claim_c4(None)
@@ -364,6 +376,11 @@ def test_c4_verdicts_from_attitude_json(tmp_path: Path) -> None:
     path = tmp_path / "attitude.json"
     path.write_text(json.dumps(_attitude(0, 8, [0.1, 0.2], [30.0, 60.0])))
     assert cp.load_attitude(path) is not None
+    broken = _attitude(0, 8, [0.1, 0.2], [30.0, 60.0])
+    del broken["estimators"]["euler-ukf"]["resets"]
+    path.write_text(json.dumps(broken))
+    with pytest.raises(cp.CampaignError, match="missing or malformed 'resets'"):
+        cp.load_attitude(path)
 
 
 def test_vehicle_and_sensors_options_reach_every_run(cluster: Any, tmp_path: Path,

@@ -89,7 +89,7 @@ from tqdm import tqdm
 import qukf
 from qukf import quaternion as qt
 from qukf._jit import jit
-from qukf.configio import ConfigError
+from qukf.configio import ConfigError, jsonable
 from qukf.experiments import linear
 from qukf.experiments import metrics as mx
 from qukf.experiments.run import (
@@ -102,7 +102,7 @@ from qukf.experiments.run import (
     with_sensors,
 )
 from qukf.sensors.imu import ACCEL_BIAS0_M_S2, ACCEL_BIAS_RW_M_S3, ACCEL_NOISE_M_S2, IMU_RATE_HZ
-from qukf.sim.config import ImuConfig, PlantConfig, imu_substeps
+from qukf.sim.config import ImuConfig, PlantConfig, imu_substeps, with_vehicle
 from qukf.sim.loop import SimResult
 from qukf.sim.plant import N_STATE, X_Q, X_W, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario
@@ -703,6 +703,7 @@ def summarise(scores: Mapping[str, ChannelScores], est: Mapping[str, Mapping[str
     return {
         "sensors": sensors,
         "seed": config.seed,
+        "vehicle": config.vehicle.name,
         "version": qukf.__version__,
         "in_loop": result.in_loop,
         "goal_ratio": GOAL_RATIO,
@@ -720,21 +721,11 @@ def summarise(scores: Mapping[str, ChannelScores], est: Mapping[str, Mapping[str
     }
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    return v
-
-
 def to_json(summary: Mapping[str, Any]) -> str:
     """``{"sensors", "seed", "axes": {"Fx": {"reference_causal", "reference_smoother", "best_q",
     "estimators": {NAME: {"rmse", "ratio", "within_goal"}}, "fixed_lag", "grid", ...}, "Fy",
     "Fz", "Mz"}, "units", ...}``; a non-finite number is ``null``."""
-    return json.dumps(_jsonable(dict(summary)), indent=2) + "\n"
+    return json.dumps(jsonable(dict(summary)), indent=2) + "\n"
 
 
 def _write_aside(path: Path, write: Any) -> Path:
@@ -833,7 +824,10 @@ def add_parser(sub: Any, default_out: str) -> None:
     p.add_argument("--sensors", default="paper", help=f"sensor set, one of: {', '.join(SENSOR_SETS)} (default paper)")
     p.add_argument("--seed", type=int, help="seed of the run (overrides the config)")
     p.add_argument("--config", type=Path, help="run configuration (TOML); default: built-in")
-    p.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in")
+    p.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in, scaled to "
+                   "the vehicle")
+    p.add_argument("--vehicle", help="vehicle: a preset name (see qukf vehicles) or a vehicle file, without drag "
+                   "(default: the config's, transport)")
     p.add_argument("--json", type=Path, help="summary file (default: OUT/bound-SENSORS.json)")
     p.add_argument("--out", type=Path, default=Path(default_out), help="output directory of the figure")
     p.add_argument("--imu-rate", type=float, help=f"IMU rate, Hz (default: the config's, {IMU_RATE_HZ:g})")
@@ -868,7 +862,15 @@ def command(args: argparse.Namespace) -> int:
     if args.sensors == "paper+imu":  # the IMU's options (ignored without an IMU)
         config = with_sensors(config, args.sensors)
         config = with_imu(config, args.imu_rate, args.accel_noise, args.accel_bias_rw, args.accel_bias0)
-    scenario = scenario_or_default(args.scenario)
+    try:
+        config = with_vehicle(config, args.vehicle)
+    except ConfigError as exc:
+        raise ConfigError(f"--vehicle: {exc}") from None
+    drag = list(config.vehicle.drag_n_per_m_s)
+    if any(d != 0.0 for d in drag):
+        raise ConfigError(f"--vehicle: {config.vehicle.name} has drag_n_per_m_s = {drag}; "
+                          "the linear reference models a vehicle without drag")
+    scenario = scenario_or_default(args.scenario, config)
     res = run_bound(config, scenario, args.sensors, progress=not args.no_progress)
     stem = output_stem(args.sensors)
     json_path = write_json(res.summary, args.json if args.json is not None else args.out / f"{stem}.json")

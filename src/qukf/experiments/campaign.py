@@ -667,10 +667,28 @@ def claim_c4(attitude: Mapping[str, Any] | None) -> dict[str, Any]:
         v = NOT_REPRODUCED
     ours = (f"QUKF diverged in {q['diverged_runs']} of {runs} runs, attitude RMSE {_ci(q_ci)} deg; Euler-angle "
             f"UKF diverged in {eu['diverged_runs']}, attitude RMSE {_ci(eu_ci)} deg")
-    reason = {CONFIRMED: "the QUKF tracks every run, the Euler-angle UKF fails",
-              CONTRADICTED: "the QUKF itself diverges in most runs",
-              NOT_REPRODUCED: "the QUKF diverges in some runs, or the Euler-angle UKF does not clearly fail"}[v]
+    if v == NOT_REPRODUCED and not euler_fails:
+        reason = _c4_euler_survives(attitude)
+    else:
+        reason = {CONFIRMED: "the QUKF tracks every run, the Euler-angle UKF fails",
+                  CONTRADICTED: "the QUKF itself diverges in most runs",
+                  NOT_REPRODUCED: f"the QUKF diverges in {q['diverged_runs']} of {runs} runs"}[v]
     return {**base, "ours": ours, "verdict": v, "reason": reason + " (qukf study attitude)"}
+
+
+def _c4_euler_survives(attitude: Mapping[str, Any]) -> str:
+    """Why C4 is not reproduced when the Euler-angle UKF does not fail: what carried it through
+    the singularity, its error near it, and what happens without the gates and resets."""
+    runs = int(attitude["runs"])
+    q, eu = attitude["estimators"]["qukf"], attitude["estimators"]["euler-ukf"]
+    text = (f"the Euler-angle UKF does not diverge: its gates and resets carry it through pitch ±90° "
+            f"({eu['gate_rejections']['attitude']} attitude updates rejected, {eu['resets']['attitude']} resets "
+            f"over the runs); near ±90° its error is {eu['att_rmse_near_singularity_deg']['mean']:.3g} deg, "
+            f"the QUKF's {q['att_rmse_near_singularity_deg']['mean']:.3g} deg")
+    bare = attitude.get("without_gates", {}).get("estimators", {}).get("euler-ukf")
+    if bare is not None:
+        text += f"; without gates or resets it loses track in {bare['lost_track_runs']} of {runs} runs"
+    return text
 
 
 def claim_c5(estimators: Mapping[str, Any]) -> dict[str, Any]:
@@ -708,6 +726,8 @@ def load_attitude(path: Path | None) -> dict[str, Any] | None:
             int(e["diverged_runs"])
             if len(e["att_rmse_deg"]["ci95"]) != 2:
                 raise ValueError("att_rmse_deg.ci95")
+            float(e["att_rmse_near_singularity_deg"]["mean"])
+            int(e["gate_rejections"]["attitude"]), int(e["resets"]["attitude"])
     except (KeyError, TypeError, ValueError) as exc:
         raise CampaignError(f"--attitude: {path}: missing or malformed {exc} (expected the attitude.json of "
                             "qukf study attitude)") from None
