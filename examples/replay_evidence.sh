@@ -19,6 +19,8 @@ $Q replay $NOMINAL $C --out results/replay-x8-nominal --calibrate 12:20 --window
 $Q replay $NOMINAL $C --out results/replay-x8-nominal-nodrag --calibrate 12:20 --no-drag --window 16.5:21 --window 20.5:26.5
 $Q replay $NOMINAL $C --out results/replay-x8-nominal-half --calibrate 12:16.5 --window 16.5:21 --window 20.5:26.5
 $Q replay $NOMINAL $C --out results/replay-x8-nominal-half-nodrag --calibrate 12:16.5 --no-drag --window 16.5:21 --window 20.5:26.5
+# ... and each estimator's fixed-lag smoothed estimate beside it (lag 0.5 s).
+$Q replay $NOMINAL $C --out results/replay-x8-nominal-smoothed --calibrate 12:20 --smooth-lag 0.5 --window 16.5:21 --window 20.5:26.5 --no-figures
 # 2. The payload flight with the nominal flight's calibration; its first hover found by the rule of --calibrate auto.
 $Q replay $PAYLOAD $C --out results/replay-x8-payload-auto --calibrate auto --no-figures
 $Q replay $PAYLOAD $C --out results/replay-x8-payload --calibration results/replay-x8-nominal/calibration.json --window 13.88:16.4

@@ -68,3 +68,37 @@ def test_readme_vehicle_file_loads_and_flies(tmp_path: Path) -> None:
     assert result.saturation_steps_after(SETTLE_S) == 0
     for series in result.estimates.values():
         assert np.all(np.isfinite(series.wrench))
+
+
+def _options_of(words: list[str]) -> set[str]:
+    """The long options that ``qukf WORDS...`` (a command, or ``study NAME``) accepts."""
+    import argparse
+
+    from qukf.cli import _parser
+
+    parser = _parser(words[0])
+    for word in words:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        parser = sub.choices[word]
+    return {s for a in parser._actions for s in a.option_strings if s.startswith("--")}
+
+
+def test_every_option_the_readme_shows_exists() -> None:
+    """Each ``qukf ...`` line of the README's shell blocks names a command and options that the
+    command line has (a renamed option cannot linger in the documentation)."""
+    text = (REPO / "README.md").read_text()
+    lines = [ln.strip() for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S) for ln in block.splitlines()]
+    # a command's usage may continue on the next lines (indented, starting with "[" or "--")
+    commands: list[str] = []
+    for ln in lines:
+        if ln.startswith("qukf "):
+            commands.append(ln.split("#")[0])
+        elif commands and ln.startswith(("[", "--")):
+            commands[-1] += " " + ln.split("#")[0]
+    assert len(commands) >= 10
+    for cmd in commands:
+        words = cmd.split()[1:]
+        path = words[:2] if words[0] == "study" else words[:1]
+        options = set(re.findall(r"(--[a-z][a-z0-9-]*)", cmd))
+        missing = options - _options_of(path)
+        assert not missing, f"README: `{cmd}`: no such option {sorted(missing)}"

@@ -530,9 +530,15 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     kernels["observe"] = entry_point_after_first_call(observe, lambda ep: kernels.__setitem__("observe", ep))
     kernels["actuate"] = entry_point_after_first_call(actuate, lambda ep: kernels.__setitem__("actuate", ep))
 
-    def advance(k: int) -> None:
-        nonlocal saturated_steps, clipped
-        kernels["observe"](k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
+    # With an IMU, an estimator may take the IMU samples of each interval and the pose at its end
+    # in one step_imu(u, imu_rows, y); the others take the pose only.
+    imu_steppers = [getattr(e, "step_imu", None) if imu_set is not None else None for e in estimators]
+
+    def estimate(k: int, imu_rows: np.ndarray | None) -> None:
+        """Each estimator's call at step ``k`` (timed) and its estimate recorded: the first
+        measurement alone at ``k = 0``, then the prediction under the last measured input and
+        the measurement (with the IMU rows ``imu_rows`` of the interval, for one that takes
+        them)."""
         y = y_log[k]
         u_prev = u_meas_log[k - 1] if k > 0 else None
         for j, est in enumerate(estimators):
@@ -540,9 +546,11 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             if setter is not None:
                 setter(x_log[k], wrench_log[k])
             t0 = perf()
-            stepper = steppers[j]
+            stepper, imu_stepper = steppers[j], imu_steppers[j]
             if u_prev is None:
                 est.update_all(y)
+            elif imu_stepper is not None:
+                imu_stepper(u_prev, imu_rows, y)
             elif stepper is not None:
                 stepper(u_prev, y)
             else:
@@ -556,17 +564,30 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
                 writer(est_logs[j][k])
             else:
                 record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
+
+    def control_estimate(k: int) -> np.ndarray:
+        """What the controllers see at step ``k``: the in-loop estimate, its wrench ramped in
+        over the first ``wrench_warmup_s`` (ControlConfig.wrench_warmup_s)."""
         est_ctrl = in_loop_log[k]
-        if k * T < warmup_s:  # the wrench estimate is ramped in (ControlConfig.wrench_warmup_s)
+        if k * T < warmup_s:
             est_ctrl = est_ctrl.copy()
             est_ctrl[E_WRENCH:] *= k * T / warmup_s
-        n_clip = kernels["actuate"](k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix,
-                         alloc.config, alloc.f_min_n, alloc.f_max_n, alloc.k_t, table, ramp, noise,
-                         sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log)
+        return est_ctrl
+
+    def count_clipped(k: int, n_clip: int) -> None:
+        nonlocal saturated_steps, clipped
         clip_log[k] = n_clip
         if n_clip:
             saturated_steps += 1
             clipped += n_clip
+
+    def advance(k: int) -> None:
+        kernels["observe"](k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
+        estimate(k, None)
+        count_clipped(k, kernels["actuate"](k, T, n_sub, x, control_estimate(k), ref, r0, *cp, pp, alloc.B,
+                                            alloc.unmix, alloc.mix, alloc.config, alloc.f_min_n, alloc.f_max_n,
+                                            alloc.k_t, table, ramp, noise, sensors.noise_dim, cmd_log, f_log,
+                                            u_log, u_meas_log))
 
     imu_record: ImuRecord | None = None
     if imu_set is not None:
@@ -580,51 +601,19 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         imu_y = np.empty((M, imu_set.ny))
         imu_truth = np.empty(IMU_TRUTH.nx)
         s_imu = argument(imu_set.record)
-        imu_steppers = [getattr(e, "step_imu", None) for e in estimators]
         imu_record = ImuRecord(names=imu_set.names, rate_hz=config.sensors.imu.rate_hz,
                                t=(np.arange(M) + 1) * dt_imu, y=imu_y, x=imu_x, specific_force_b=imu_f,
                                bias=draws.bias)
 
         def advance_imu(k: int) -> None:
             """:func:`advance` with the IMU (see the module docstring)."""
-            nonlocal saturated_steps, clipped
-            observe(k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
-            y = y_log[k]
-            u_prev = u_meas_log[k - 1] if k > 0 else None
-            imu_rows = imu_y[(k - 1) * per_step : k * per_step] if k > 0 else None
-            for j, est in enumerate(estimators):
-                setter = setters[j]
-                if setter is not None:
-                    setter(x_log[k], wrench_log[k])
-                t0 = perf()
-                imu_stepper = imu_steppers[j]
-                if u_prev is None:
-                    est.update_all(y)
-                elif imu_stepper is not None:
-                    imu_stepper(u_prev, imu_rows, y)
-                else:
-                    est.predict(u_prev)
-                    est.update_all(y)
-                dt_us[j, k] = (perf() - t0) * 1e-3
-                if k == 0:
-                    _check_estimate(est)
-                writer = writers[j]
-                if writer is not None:
-                    writer(est_logs[j][k])
-                else:
-                    record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
-            est_ctrl = in_loop_log[k]
-            if k * T < warmup_s:
-                est_ctrl = est_ctrl.copy()
-                est_ctrl[E_WRENCH:] *= k * T / warmup_s
-            n_clip = actuate_imu(k, T, n_sub, x, est_ctrl, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix,
-                                 alloc.config, alloc.f_min_n, alloc.f_max_n, alloc.k_t, table, ramp, noise,
-                                 sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log, every, imu_x, imu_f,
-                                 draws.bias, draws.noise, s_imu, imu_truth, imu_y)
-            clip_log[k] = n_clip
-            if n_clip:
-                saturated_steps += 1
-                clipped += n_clip
+            kernels["observe"](k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log,
+                               y_log)
+            estimate(k, imu_y[(k - 1) * per_step : k * per_step] if k > 0 else None)
+            count_clipped(k, actuate_imu(k, T, n_sub, x, control_estimate(k), ref, r0, *cp, pp, alloc.B, alloc.unmix,
+                                         alloc.mix, alloc.config, alloc.f_min_n, alloc.f_max_n, alloc.k_t, table,
+                                         ramp, noise, sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log, every,
+                                         imu_x, imu_f, draws.bias, draws.noise, s_imu, imu_truth, imu_y))
 
         step_fn = advance_imu
     else:

@@ -156,16 +156,7 @@ def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int,
         w0[:] = w1
         wrench_at_into(t + 0.5 * h, table, ramp, wm)
         wrench_at_into(t + h, table, ramp, w1)
-        derivative_into(x, u, w0, p, k1)
-        _axpy_into(x, 0.5 * h, k1, xs)
-        derivative_into(xs, u, wm, p, k2)
-        _axpy_into(x, 0.5 * h, k2, xs)
-        derivative_into(xs, u, wm, p, k3)
-        _axpy_into(x, h, k3, xs)
-        derivative_into(xs, u, w1, p, k4)
-        for i in range(N_STATE):
-            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        normalize_quaternion(x)
+        _rk4_substep(x, u, h, w0, wm, w1, p, k1, k2, k3, k4, xs)
 
 
 @jit_inline
