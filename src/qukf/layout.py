@@ -91,6 +91,8 @@ class StateLayout:
     name: str
     blocks: tuple[Block, ...]
     _offsets: dict[str, tuple[int, int]] = field(init=False, repr=False, compare=False)
+    # The sizes, counted once (the estimators read them per sample).
+    _sizes: tuple[int, int, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         names = [b.name for b in self.blocks]
@@ -107,6 +109,7 @@ class StateLayout:
             o += b.size
             e += b.error_size
         object.__setattr__(self, "_offsets", offsets)
+        object.__setattr__(self, "_sizes", (o, e, sum(1 for b in self.blocks if b.kind == "quaternion")))
 
     def __iter__(self) -> Iterator[Block]:
         return iter(self.blocks)
@@ -122,17 +125,17 @@ class StateLayout:
     @property
     def nx(self) -> int:
         """Numbers in the state."""
-        return sum(b.size for b in self.blocks)
+        return self._sizes[0]
 
     @property
     def n(self) -> int:
         """Numbers in the error state (the covariance is n x n)."""
-        return sum(b.error_size for b in self.blocks)
+        return self._sizes[1]
 
     @property
     def nq(self) -> int:
         """Quaternion blocks (the leading ones)."""
-        return sum(1 for b in self.blocks if b.kind == "quaternion")
+        return self._sizes[2]
 
     def block(self, name: str) -> Block:
         """The block called ``name`` (a ``KeyError`` naming the layout's blocks otherwise)."""
