@@ -285,6 +285,24 @@ def test_grid_search_picks_the_minimum_of_independent_evaluations(run: tuple) ->
     assert bd.best(np.array([1.0, 2.0, 3.0]), np.array([3.0, 1.0, 2.0])) == (1.0, 2.0, False)
 
 
+def test_a_best_q_at_an_end_extends_the_grid_past_it(run: tuple) -> None:
+    """A grid wholly above the best q (as for a vehicle far smaller than the transport) is
+    extended downwards until every curve's minimum is inside, keeping the points searched."""
+    config, scenario, result = run
+    channels, _ = bd.build_channels(result, config, scenario, "paper")
+    ch = channels["Fx"]
+    grid = bd.q_grid(1e3, 1e4, per_decade=1)
+    plain = bd.search(ch, grid, lags_s=(0.1,))
+    assert bd.edges_reached(plain) == (True, False)
+    ext = bd.search_extending(ch, grid, lags_s=(0.1,))
+    assert bd.edges_reached(ext) == (False, False)
+    assert np.all(np.diff(ext.q) > 0) and ext.q[0] < grid[0] / 10**bd.GRID_EXTENSION_DECADES * 1.0001
+    keep = np.isin(ext.q, grid)
+    np.testing.assert_array_equal(ext.causal[keep], plain.causal)
+    i = int(np.argmin(ext.causal))
+    assert ext.causal[i] == bd.evaluate(ch, float(ext.q[i]), (0.1,))[0]
+
+
 def test_summary_has_the_issue_layout_and_the_estimators_ratios(run: tuple) -> None:
     config, scenario, result = run
     res = bd.run_bound(config, scenario, "paper", result=result, progress=False)

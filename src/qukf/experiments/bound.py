@@ -125,6 +125,11 @@ GOAL_RATIO = 1.1
 Q_GRID_FORCE = (1e-4, 1e3)  # N^2/s
 Q_GRID_TORQUE = (1e-7, 1e0)  # (N m)^2/s
 Q_PER_DECADE = 6
+# When a curve's best q lies at an end of the grid (a vehicle far from the transport in size, a
+# scenario of other forces), the grid is extended past that end by this many decades, at most
+# this many times; a best q still at an end is reported (best_q_at_edge) and warned of.
+GRID_EXTENSION_DECADES = 3
+MAX_GRID_EXTENSIONS = 4
 # Lags of the fixed-lag smoother (s), reported as extra information.
 FIXED_LAGS_S = (0.1, 0.25, 0.5)
 # A requested IMU rate counts as a divisor of the substep rate when the ratio is within this of
@@ -563,6 +568,43 @@ def search(ch: Channel, grid: Array, lags_s: Sequence[float] = FIXED_LAGS_S,
     return ChannelScores(q=grid.copy(), causal=causal, smoother=smooth, fixed_lag=lag_rmse)
 
 
+def edges_reached(sc: ChannelScores) -> tuple[bool, bool]:
+    """Whether the best q of any curve of ``sc`` (causal, smoother, each fixed lag) lies at the
+    low end of its grid, and whether at the high end."""
+    low = high = False
+    for curve in (sc.causal, sc.smoother, *sc.fixed_lag.values()):
+        i = int(np.argmin(curve))
+        low, high = low or i == 0, high or i == sc.q.size - 1
+    return low, high
+
+
+def search_extending(ch: Channel, grid: Array, lags_s: Sequence[float] = FIXED_LAGS_S,
+                     bar: tqdm | None = None) -> ChannelScores:
+    """:func:`search` on ``grid``, extended past an end while a curve's best q lies there (by
+    :data:`GRID_EXTENSION_DECADES`, at most :data:`MAX_GRID_EXTENSIONS` times): the scores on the
+    whole grid searched, in increasing q."""
+    sc = search(ch, grid, lags_s, bar)
+    for _ in range(MAX_GRID_EXTENSIONS):
+        low, high = edges_reached(sc)
+        if not (low or high):
+            break
+        factor = 10.0**GRID_EXTENSION_DECADES
+        parts = ([q_grid(sc.q[0] / factor, sc.q[0])[:-1]] if low else []) + \
+                ([q_grid(sc.q[-1], sc.q[-1] * factor)[1:]] if high else [])
+        extra = np.concatenate(parts)
+        if bar is not None:
+            bar.total += extra.size
+            bar.refresh()
+        more = search(ch, extra, lags_s, bar)
+        order = np.argsort(np.concatenate([sc.q, more.q]), kind="stable")
+        sc = ChannelScores(q=np.concatenate([sc.q, more.q])[order],
+                           causal=np.concatenate([sc.causal, more.causal])[order],
+                           smoother=np.concatenate([sc.smoother, more.smoother])[order],
+                           fixed_lag={lag: np.concatenate([sc.fixed_lag[lag], more.fixed_lag[lag]])[order]
+                                      for lag in sc.fixed_lag})
+    return sc
+
+
 def best(q: Array, rmse: Array) -> tuple[float, float, bool]:
     """``(lowest RMSE, its q, whether that q is at an end of the grid)``."""
     i = int(np.argmin(rmse))
@@ -658,7 +700,7 @@ def run_bound(config: RunConfig, scenario: Scenario, sensors: str = "paper", res
     scores: dict[str, ChannelScores] = {}
     with tqdm(total=sum(g.size for g in grids.values()), disable=not progress, desc="bound", unit="q") as bar:
         for a in AXES:
-            scores[a] = search(channels[a], grids[a], lags_s, bar)
+            scores[a] = search_extending(channels[a], grids[a], lags_s, bar)
     est = estimator_rows(result)
     summary = summarise(scores, est, channels, sensors, config, result,
                         samples.spec if samples is not None else None)
@@ -774,7 +816,8 @@ def table_text(summary: Mapping[str, Any]) -> str:
                      "has no human force)")
     edges = [a for a, v in axes.items() if v["best_q_at_edge"]]
     if edges:
-        lines.append(f"warning: the best q lies at an end of the grid for {', '.join(edges)}: widen the grid")
+        lines.append(f"warning: the best q lies at an end of the grid for {', '.join(edges)}, even after "
+                     f"extending it {MAX_GRID_EXTENSIONS} times by {GRID_EXTENSION_DECADES} decades")
     return "\n".join(lines)
 
 
