@@ -355,8 +355,10 @@ def test_declared_noise_follows_table_ii_and_spec_7b() -> None:
     c = EstimatorConfig()
     assert (c.delta, c.alpha, c.beta, c.kappa) == (72.0, 1.0, 2.0, 0.0)
     np.testing.assert_allclose(MODELS["paper"].layout.q_density(), np.repeat([1e-4, 1e-4, 1e-1, 1e-3, 1e-2, 1e-2], 3))
+    # SPEC 7b's starting points, with the angular rate's tuned down to 1e-8: the rate changes
+    # only through the torques (models/coupled.py; judged on seed 1, README)
     np.testing.assert_allclose(MODELS["coupled"].layout.q_density(),
-                               np.repeat([1e-4, 1e-4, 1e-4, 1e-4, 1e-1, 1e-3], 3))
+                               np.repeat([1e-4, 1e-4, 1e-4, 1e-8, 1e-1, 1e-3], 3))
     for model in MODELS.values():
         np.testing.assert_allclose(np.diag(model.layout.p0()), np.repeat([1e-4, 1e-2, 1e-2, 1e-2, 1.0, 1.0], 3),
                                    rtol=1e-15)

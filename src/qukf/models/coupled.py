@@ -46,7 +46,11 @@ KINEMATIC_BLOCKS: tuple[Block, ...] = (
     quaternion("q_wb", "body to world", sigma0=1e-2, q=1e-4, description="attitude"),
     vector("r_w", "m", "world", sigma0=1e-1, q=1e-4, description="position"),
     vector("v_w", "m/s", "world", sigma0=1e-1, q=1e-4, description="velocity"),
-    vector("omega_b", "rad/s", "body", sigma0=1e-1, q=1e-4, description="angular rate"),
+    # The rate changes only through the torques (the rotors', the gyroscopic term's and the
+    # human's, which M_h models as a random walk): a rate random walk on top would let the filter
+    # explain a change of the rate as noise instead of torque (it cost the yaw torque 11-34 % of
+    # its RMSE, README "Accuracy at the sensor limit"). 1e-8 keeps the block's Q positive.
+    vector("omega_b", "rad/s", "body", sigma0=1e-1, q=1e-8, description="angular rate"),
 )
 WRENCH: tuple[Block, ...] = (
     vector("F_h", "N", "world", sigma0=1.0, q=1e-1, description="human force, a random walk"),
