@@ -49,7 +49,7 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
-from qukf._jit import entry_point_after_first_call, jit
+from qukf._jit import entry_point_after_first_call, jit, jit_inline
 from qukf._progress import compiling_notice
 from qukf.control.admittance import (
     REF_PSI,
@@ -230,13 +230,27 @@ def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: n
     allocation arrays are those of :class:`qukf.sim.allocation.AllocationArrays`.
     """
     acc = np.empty(4)
+    n_clip = _control_into(k, est, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n, f_max_n, k_t,
+                           noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
+    integrate_zoh(x, u_log[k], k * T, T, n_sub, table, ramp, pp)
+    admittance_advance(ref, acc, T)
+    return n_clip
+
+
+@jit_inline
+def _control_into(k: int, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray, p_adm: np.ndarray, p_bs: np.ndarray,
+                  p_smc: np.ndarray, B: np.ndarray, unmix: np.ndarray, mix: np.ndarray, config: np.ndarray,
+                  f_min_n: np.ndarray, f_max_n: np.ndarray, k_t: float, noise: np.ndarray, rotor_noise: int,
+                  cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray, u_meas_log: np.ndarray,
+                  acc: np.ndarray) -> int:
+    """The control part of a step of :func:`actuate` and :func:`actuate_imu`: the cascade on the
+    estimate (the admittance's acceleration into ``acc`` (4,)), the allocation, the applied and
+    the measured input, into row ``k`` of the records. Returns the rotors clipped."""
     q_d = np.empty(4)
     cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
     n_clip = allocate_into(cmd_log[k], B, unmix, f_min_n, f_max_n, f_log[k])
     wrench_from_rotors_into(f_log[k], mix, config, u_log[k])
     measured_input_into(f_log[k], noise[k], rotor_noise, k_t, mix, config, u_meas_log[k])
-    integrate_zoh(x, u_log[k], k * T, T, n_sub, table, ramp, pp)
-    admittance_advance(ref, acc, T)
     return n_clip
 
 
@@ -275,11 +289,8 @@ def actuate_imu(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, re
     ``(t_k, t_k + T]`` are rows ``k L .. k L + L - 1`` (``L = n_sub / every``) of the IMU records
     (:func:`observe_imu`)."""
     acc = np.empty(4)
-    q_d = np.empty(4)
-    cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
-    n_clip = allocate_into(cmd_log[k], B, unmix, f_min_n, f_max_n, f_log[k])
-    wrench_from_rotors_into(f_log[k], mix, config, u_log[k])
-    measured_input_into(f_log[k], noise[k], rotor_noise, k_t, mix, config, u_meas_log[k])
+    n_clip = _control_into(k, est, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n, f_max_n, k_t,
+                           noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
     L = n_sub // every
     l0 = k * L
     integrate_zoh_sampled(x, u_log[k], k * T, T, n_sub, table, ramp, pp, every, imu_x[l0 : l0 + L],

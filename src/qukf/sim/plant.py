@@ -140,23 +140,9 @@ def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int,
 
     ``n_sub`` RK4 substeps; the human wrench is evaluated from the scenario ``table`` at
     each stage time ``t, t + h/2, t + h``; ``q`` is renormalised after every substep.
+    (:func:`integrate_zoh_sampled` recording nothing.)
     """
-    h = T / n_sub
-    k1 = np.empty(N_STATE)
-    k2 = np.empty(N_STATE)
-    k3 = np.empty(N_STATE)
-    k4 = np.empty(N_STATE)
-    xs = np.empty(N_STATE)
-    w0 = np.empty(6)
-    wm = np.empty(6)
-    w1 = np.empty(6)
-    wrench_at_into(t0, table, ramp, w1)
-    for s in range(n_sub):
-        t = t0 + s * h
-        w0[:] = w1
-        wrench_at_into(t + 0.5 * h, table, ramp, wm)
-        wrench_at_into(t + h, table, ramp, w1)
-        _rk4_substep(x, u, h, w0, wm, w1, p, k1, k2, k3, k4, xs)
+    integrate_zoh_sampled(x, u, t0, T, n_sub, table, ramp, p, 0, np.empty((0, N_STATE)), np.empty((0, 3)))
 
 
 @jit_inline
@@ -193,11 +179,12 @@ def specific_force_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.
 def integrate_zoh_sampled(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int, table: np.ndarray,
                           ramp: float, p: np.ndarray, every: int, x_samples: np.ndarray,
                           f_samples: np.ndarray) -> None:
-    """:func:`integrate_zoh`, the same arithmetic substep for substep, recording the state after
-    every ``every`` substeps: row ``j`` of ``x_samples`` (n_sub / every, 13) and of
-    ``f_samples`` (n_sub / every, 3) at ``t0 + (j + 1) every h`` (``h = T / n_sub``), the
-    latter the specific force there (:func:`specific_force_into`, with the input held over
-    the step that ends there: an IMU sampling at the end of each of its intervals)."""
+    """:func:`integrate_zoh`, recording the state after every ``every`` substeps: row ``j`` of
+    ``x_samples`` (n_sub / every, 13) and of ``f_samples`` (n_sub / every, 3) at
+    ``t0 + (j + 1) every h`` (``h = T / n_sub``), the latter the specific force there
+    (:func:`specific_force_into`, with the input held over the step that ends there: an IMU
+    sampling at the end of each of its intervals). ``every <= 0`` records nothing (the
+    sample arrays are not touched)."""
     h = T / n_sub
     k1 = np.empty(N_STATE)
     k2 = np.empty(N_STATE)
@@ -214,7 +201,7 @@ def integrate_zoh_sampled(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_s
         wrench_at_into(t + 0.5 * h, table, ramp, wm)
         wrench_at_into(t + h, table, ramp, w1)
         _rk4_substep(x, u, h, w0, wm, w1, p, k1, k2, k3, k4, xs)
-        if (s + 1) % every == 0:
+        if every > 0 and (s + 1) % every == 0:
             j = (s + 1) // every - 1
             x_samples[j] = x
             specific_force_into(x, u, w1, p, k1, f_samples[j])
