@@ -413,20 +413,10 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
     if var_pos <= 0:
         raise ConfigError("sensors.variance.position: the linear reference needs a positive position variance")
     n = 3 if imu is None else 6
-    A = np.zeros((n, n))
-    A[0, 1] = 1.0
-    A[1, 2] = 1.0 / m
-    B = np.zeros(n)
-    B[1] = 1.0
     thrust_w = np.einsum("kjab,kb->kja", fine.R, fine.u_body[:, 0:3])[..., axis]  # (N, n_sub + 1) N
     accel_known = thrust_w / m - (g if axis == 2 else 0.0)
-    if imu is not None and spec is None:
-        raise ValueError("force_channel: IMU readings need their spec")
-    s = fine.n_sub if spec is None or imu is None else imu_substeps_of(spec, fine)
-    per_sample = fine.n_sub // s
-    d = _with_d0(_step_increments(*_intervals(accel_known), A, B, fine.h, s))
+    A, s, d, out_idx = _chain(n, 1.0 / m, accel_known, fine, imu, spec, "force_channel: IMU readings", N)
     L1 = d.shape[0]
-    out_idx = np.arange(N, dtype=np.int64) * per_sample
     qc = np.zeros((n, n))
     x0 = np.zeros(n)
     x0[0] = result.y_meas[0, 4 + axis]
@@ -454,6 +444,27 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
                    x0=x0, P0=P0, out_idx=out_idx, truth=result.wrench_true[:, axis].copy(), states=states)
 
 
+def _chain(n: int, gain: float, known: Array, fine: FineTruth, readings: Array | None, spec: ImuSpec | None,
+           what: str, N: int) -> tuple[Array, int, Array, NDArray[np.int64]]:
+    """The chain ``[p, p', w, ...]`` (``n`` states) of a channel: ``p'' = known(t) + gain w``,
+    ``w`` a random walk, any states after it constant but for their noise. Returns its system
+    matrix ``A`` (n, n), the substeps ``s`` per filter step (the IMU's with ``readings``, else a
+    whole sample time), the known input's increments ``d`` per filter step and the filter
+    steps ``out_idx`` (N,) of the 100 Hz samples. ``known`` (N, n_sub + 1) at the plant's
+    nodes; ``what`` names ``readings`` in the error raised when they come without ``spec``."""
+    A = np.zeros((n, n))
+    A[0, 1] = 1.0
+    A[1, 2] = gain
+    B = np.zeros(n)
+    B[1] = 1.0
+    if readings is not None and spec is None:
+        raise ValueError(f"{what} need their spec")
+    s = fine.n_sub if readings is None or spec is None else imu_substeps_of(spec, fine)
+    d = _with_d0(_step_increments(*_intervals(known), A, B, fine.h, s))
+    out_idx = np.arange(N, dtype=np.int64) * (fine.n_sub // s)
+    return A, s, d, out_idx
+
+
 def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth, gyro_b: Array | None = None,
                 spec: ImuSpec | None = None) -> Channel:
     """The ``Mz`` channel (see the module docstring), on the 100 Hz grid; with the gyro's
@@ -473,18 +484,8 @@ def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth, gyro_b: A
     torque_known = fine.u_body[:, None, 3:6] - gyro + m_cross
     c = np.einsum("b,kjb->kj", Ji[2], torque_known)  # (N, n_sub + 1) rad/s^2
     n = 3 if gyro_b is None else 4
-    A = np.zeros((n, n))
-    A[0, 1] = 1.0
-    A[1, 2] = a_M
-    B = np.zeros(n)
-    B[1] = 1.0
-    if gyro_b is not None and spec is None:
-        raise ValueError("yaw_channel: gyro readings need their spec")
-    s = fine.n_sub if gyro_b is None or spec is None else imu_substeps_of(spec, fine)
-    per_sample = fine.n_sub // s
-    d = _with_d0(_step_increments(*_intervals(c), A, B, fine.h, s))
+    A, s, d, out_idx = _chain(n, a_M, c, fine, gyro_b, spec, "yaw_channel: gyro readings", N)
     L1 = d.shape[0]
-    out_idx = np.arange(N, dtype=np.int64) * per_sample
     # theta_true: the integral of the true omega_z (Hermite: exact for cubics in t).
     wz = w[..., 2]
     wz_dot = c + a_M * fine.wrench[..., 5]
