@@ -70,7 +70,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from qukf import quaternion as qt
-from qukf._jit import jit
+from qukf._jit import jit, jit_inline
 from qukf.configio import ConfigError
 from qukf.dispatch import argument, measure, process
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, make_estimator
@@ -208,6 +208,17 @@ def hover_hold_into(y: np.ndarray, offsets: np.ndarray, r0: np.ndarray, p: Any, 
     out[5] = J[2, 0] * ax + J[2, 1] * ay + J[2, 2] * az + (wx * hy - wy * hx)
 
 
+@jit_inline
+def _lower_matvec_into(L: np.ndarray, z: np.ndarray, out: np.ndarray) -> None:
+    """``out = L z`` for a lower-triangular ``L`` (n, n): a draw of ``N(0, L L^T)`` from the
+    standard normal ``z`` (n,)."""
+    for i in range(L.shape[0]):
+        acc = 0.0
+        for j in range(i + 1):
+            acc += L[i, j] * z[j]
+        out[i] = acc
+
+
 @jit
 def model_truth_into(x0: np.ndarray, p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, Lq: np.ndarray,
                      Lr: np.ndarray, w: np.ndarray, v: np.ndarray, offsets: np.ndarray, r0: np.ndarray,
@@ -240,19 +251,11 @@ def model_truth_into(x0: np.ndarray, p_arr: np.ndarray, s_arr: np.ndarray, nq: i
     for k in range(N):
         if k > 0:
             process(xs[k - 1], us[k - 1], p, f_x)
-            for i in range(n):
-                acc = 0.0
-                for j in range(i + 1):
-                    acc += Lq[i, j] * w[k, j]
-                dx[i] = acc
+            _lower_matvec_into(Lq, w[k], dx)
             state_boxplus(f_x, dx, nq, xs[k])
             u = us[k - 1]
         measure(xs[k], u, p, s, h_y)
-        for i in range(my):
-            acc = 0.0
-            for j in range(i + 1):
-                acc += Lr[i, j] * v[k, j]
-            dy[i] = acc
+        _lower_matvec_into(Lr, v[k], dy)
         state_boxplus(h_y, dy, nqy, ys[k])
         hover_hold_into(ys[k], offsets, r0, p, dt, gains, tracker, us[k])
 
