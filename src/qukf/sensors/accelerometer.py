@@ -41,7 +41,7 @@ from qukf._jit import jit, jit_inline
 from qukf.layout import PHYSICAL, StateLayout
 from qukf.quaternion._kernels import rotate3, unrotate3
 from qukf.sensors.base import SensorUnit
-from qukf.sensors.imu import ACCEL_BIAS, ACCEL_NOISE_M_S2, SPECIFIC_FORCE
+from qukf.sensors.imu import ACCEL_BIAS, ACCEL_NOISE_M_S2, SPECIFIC_FORCE, reading_into
 
 DTYPE = np.dtype([("accelerometer", np.int64), ("v", np.int64), ("F", np.int64), ("b", np.int64),
                   ("v_err", np.int64), ("F_err", np.int64), ("b_err", np.int64), ("rot_err", np.int64),
@@ -106,9 +106,7 @@ def H_accelerometer(x: np.ndarray, u: np.ndarray, p: Any, s: Any, out: np.ndarra
 @jit
 def simulate_accelerometer(x_true: np.ndarray, noise: np.ndarray, s: Any, out: np.ndarray, o: int, k: int) -> None:
     """``out[o : o + 3] = f_b + b_a + noise[k : k + 3]`` from the truth :data:`IMU_TRUTH`."""
-    f, b = s.f_true, s.b_true
-    for j in range(3):
-        out[o + j] = x_true[f + j] + x_true[b + j] + noise[k + j]
+    reading_into(x_true, s.f_true, s.b_true, noise, k, out, o)
 
 
 class Accelerometer(SensorUnit):

@@ -17,7 +17,7 @@ import numpy as np
 from qukf._jit import jit, jit_inline
 from qukf.layout import PHYSICAL, StateLayout
 from qukf.sensors.base import SensorUnit
-from qukf.sensors.imu import GYRO_BIAS, GYRO_NOISE_RAD_S
+from qukf.sensors.imu import GYRO_BIAS, GYRO_NOISE_RAD_S, reading_into
 
 DTYPE = np.dtype([("gyro", np.int64), ("w", np.int64), ("b", np.int64), ("w_err", np.int64), ("b_err", np.int64),
                   ("w_true", np.int64), ("b_true", np.int64)])
@@ -43,9 +43,7 @@ def H_gyro(x: np.ndarray, u: np.ndarray, p: Any, s: Any, out: np.ndarray, r: int
 @jit
 def simulate_gyro(x_true: np.ndarray, noise: np.ndarray, s: Any, out: np.ndarray, o: int, k: int) -> None:
     """``out[o : o + 3] = omega_b + b_g + noise[k : k + 3]`` from the truth :data:`IMU_TRUTH`."""
-    w, b = s.w_true, s.b_true
-    for j in range(3):
-        out[o + j] = x_true[w + j] + x_true[b + j] + noise[k + j]
+    reading_into(x_true, s.w_true, s.b_true, noise, k, out, o)
 
 
 class Gyro(SensorUnit):

@@ -20,6 +20,9 @@ gyro's bias after it: what the simulator hands the units' ``simulate`` functions
 
 from __future__ import annotations
 
+import numpy as np
+
+from qukf._jit import jit_inline
 from qukf.layout import PHYSICAL, Block, StateLayout, vector
 
 # The accelerometer: white noise per sample (m/s^2), bias random walk (m/s^2/sqrt(s) = m/s^3 per
@@ -49,3 +52,13 @@ SPECIFIC_FORCE = Block("f_b", "vector", 3, "m/s^2", "body",
 IMU_TRUTH = StateLayout("imu truth", (*PHYSICAL.blocks, SPECIFIC_FORCE,
                                       Block(ACCEL_BIAS.name, "vector", 3, "m/s^2", "body", description="true bias"),
                                       Block(GYRO_BIAS.name, "vector", 3, "rad/s", "body", description="true bias")))
+
+
+@jit_inline
+def reading_into(x_true: np.ndarray, signal: int, bias: int, noise: np.ndarray, k: int, out: np.ndarray,
+                 o: int) -> None:
+    """An IMU unit's simulated reading: ``out[o : o + 3] = truth + b + n``, the truth at
+    ``x_true[signal : signal + 3]``, its bias at ``x_true[bias : bias + 3]`` (a row of
+    :data:`IMU_TRUTH`) and the white noise ``noise[k : k + 3]``."""
+    for j in range(3):
+        out[o + j] = x_true[signal + j] + x_true[bias + j] + noise[k + j]
