@@ -19,9 +19,10 @@ import pytest
 
 from conftest import REPO
 from qukf.cli import main
+from qukf.configio import jsonable
 from qukf.experiments import campaign as cp
 from qukf.experiments import stats as st
-from qukf.experiments.run import RunConfig, _jsonable
+from qukf.experiments.run import RunConfig
 from qukf.sim.scenario import Scenario, Segment
 
 distributed = pytest.importorskip("distributed", reason="the campaign extra (dask[distributed]) is not installed")
@@ -115,7 +116,7 @@ def test_summary_statistics_come_from_the_stored_runs(four_runs: tuple[Path, dic
 def test_the_outputs_have_the_documented_layout(four_runs: tuple[Path, dict[str, Any]]) -> None:
     out, summary = four_runs
     on_disk = json.loads((out / "campaign.json").read_text())
-    assert on_disk == json.loads(json.dumps(_jsonable(summary)))  # the file holds what was returned
+    assert on_disk == json.loads(json.dumps(jsonable(summary)))  # the file holds what was returned
     assert on_disk["runs"] == 4 and on_disk["seed"] == 0 and on_disk["wall_s"] > 0 and on_disk["per_run_s"] > 0
     for name in cp.ESTIMATORS:
         e = on_disk["estimators"][name]

@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 import qukf
-from qukf.configio import ConfigError, to_mapping
+from qukf.configio import ConfigError, jsonable, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.experiments import metrics as mx
 from qukf.experiments import stats as st
@@ -61,7 +61,6 @@ from qukf.experiments.run import (
     DEFAULT_IN_LOOP,
     RUN_ESTIMATORS,
     RunConfig,
-    _jsonable,
     build_metrics,
     load_run_config,
     run_scenario,
@@ -145,7 +144,7 @@ def run_one(spec: CampaignSpec, run: int) -> dict[str, Any]:
     metrics = build_metrics(result, spec.config, wall_s, health)
     metrics.pop("config", None)  # settings.json holds it once
     return {"run": run, "rng": [spec.seed, run], "task_wall_s": time.perf_counter() - wall0,
-            "task_cpu_s": time.process_time() - cpu0, "metrics": _jsonable(metrics)}
+            "task_cpu_s": time.process_time() - cpu0, "metrics": jsonable(metrics)}
 
 
 def scored_estimators(spec: CampaignSpec) -> list[str]:
@@ -200,7 +199,7 @@ class CampaignSpec:
 
     def settings(self) -> dict[str, Any]:
         """What ``settings.json`` holds: every input of a run (not the number of runs)."""
-        return _jsonable({"seed": self.seed, "estimators": list(self.estimators), "in_loop": self.in_loop,
+        return jsonable({"seed": self.seed, "estimators": list(self.estimators), "in_loop": self.in_loop,
                           "sensors": self.sensors, "vehicle": self.vehicle, "version": qukf.__version__,
                           "config": to_mapping(self.config), "scenario": to_mapping(self.scenario)})
 
@@ -231,7 +230,7 @@ def run_path(out_dir: Path, run: int) -> Path:
 def write_json_atomic(path: Path, data: Any) -> Path:
     """Write ``data`` as JSON to a temporary file beside ``path``, then move it into place."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(_jsonable(data), indent=1, ensure_ascii=False) + "\n")
+    tmp.write_text(json.dumps(jsonable(data), indent=1, ensure_ascii=False) + "\n")
     os.replace(tmp, path)
     return path
 

@@ -300,10 +300,6 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
     return result, wall_s
 
 
-# Floats as JSON allows: inf and nan become null (documented in the README).
-_jsonable = jsonable
-
-
 def score(ts: Mapping[str, Array], names: list[str]) -> dict[str, dict[str, Any]]:
     """RMSE, convergence times and median update time of each estimator in ``names``."""
     out: dict[str, dict[str, Any]] = {}
@@ -367,7 +363,7 @@ def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / "timeseries.npz", out_dir / "metrics.json", out_dir / "table.md"]
     result.save_npz(paths[0])
-    paths[1].write_text(json.dumps(_jsonable(metrics), indent=2, ensure_ascii=False) + "\n")
+    paths[1].write_text(json.dumps(jsonable(metrics), indent=2, ensure_ascii=False) + "\n")
     paths[2].write_text(report_markdown(metrics))
     names = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
     names += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in names]
