@@ -388,3 +388,8 @@ def test_vehicle_flies_the_scaled_scenario_and_drag_is_refused(tmp_path: Path,
     err = capsys.readouterr().err
     assert err.startswith("qukf: error: --vehicle: ") and "has drag_n_per_m_s = [0.1, 0.1, 0.0]" in err
     assert not refused.exists()
+    # the same refusal from the API, before anything runs
+    from qukf.sim.config import with_vehicle
+
+    with pytest.raises(ConfigError, match=r"has drag_n_per_m_s = \[0\.1, 0\.1, 0\.0\]"):
+        bd.run_bound(with_vehicle(RunConfig(), str(draggy)), bd.scenario_or_default(None), progress=False)

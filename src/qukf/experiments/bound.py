@@ -645,6 +645,15 @@ def build_channels(result: SimResult, config: RunConfig, scenario: Scenario, sen
     return channels, samples
 
 
+def check_vehicle(config: RunConfig) -> None:
+    """A :class:`ConfigError` when ``config``'s vehicle has drag: the reference's channels model
+    a vehicle without it (:func:`specific_force_w`, the force chain)."""
+    drag = list(config.vehicle.drag_n_per_m_s)
+    if any(d != 0.0 for d in drag):
+        raise ConfigError(f"{config.vehicle.name} has drag_n_per_m_s = {drag}; "
+                          "the linear reference models a vehicle without drag")
+
+
 def check_sensors(sensors: str) -> None:
     if sensors not in SENSOR_SETS:
         raise ConfigError(f"--sensors: unknown sensor set {sensors!r} (choose from: {', '.join(SENSOR_SETS)})")
@@ -692,6 +701,7 @@ def run_bound(config: RunConfig, scenario: Scenario, sensors: str = "paper", res
     ``imu``: other IMU readings for the reference (default: the run's).
     """
     check_sensors(sensors)
+    check_vehicle(config)
     config = with_sensors(config, sensors)
     t0 = time.perf_counter()
     if result is None:
@@ -910,10 +920,10 @@ def command(args: argparse.Namespace) -> int:
         config = with_vehicle(config, args.vehicle)
     except ConfigError as exc:
         raise ConfigError(f"--vehicle: {exc}") from None
-    drag = list(config.vehicle.drag_n_per_m_s)
-    if any(d != 0.0 for d in drag):
-        raise ConfigError(f"--vehicle: {config.vehicle.name} has drag_n_per_m_s = {drag}; "
-                          "the linear reference models a vehicle without drag")
+    try:
+        check_vehicle(config)
+    except ConfigError as exc:
+        raise ConfigError(f"--vehicle: {exc}") from None
     scenario = scenario_or_default(args.scenario, config)
     res = run_bound(config, scenario, args.sensors, progress=not args.no_progress)
     stem = output_stem(args.sensors)
