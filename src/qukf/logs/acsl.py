@@ -58,7 +58,7 @@ import numpy as np
 
 from qukf.logs.core import Array, BoolArray, FlightLog, LogError, Stream, make_stream, repeats_previous
 from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours, unit_quaternions_or_nan
-from qukf.logs.text import parse_float, read_text_lines
+from qukf.logs.text import check_time_column, parse_float, read_text_lines
 
 # The five bracketed fields that open every ACSL log line: [time] [thread] [tag] [id] [n].
 ACSL_PREFIX = re.compile(r"^\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s?")
@@ -119,14 +119,9 @@ class AcslTable:
         return np.stack([self.column(n) for n in names], axis=1) if self.rows else np.zeros((0, len(names)))
 
     def check_time(self, t: Array, name: str) -> None:
-        """``t`` must be finite and never decrease; the error names the line."""
-        for j in np.nonzero(~np.isfinite(t))[0][:1]:
-            raise LogError(f"{self.path}: line {self.rows[j][0]}: {name!r} is not a number")
-        back = np.nonzero(np.diff(t) < 0.0)[0]
-        if back.size:
-            j = int(back[0]) + 1
-            raise LogError(f"{self.path}: line {self.rows[j][0]}: time goes backwards "
-                           f"({name} {t[j]:.6g} after {t[j - 1]:.6g})")
+        """``t`` must be finite and never decrease; the error names the line
+        (:func:`~qukf.logs.text.check_time_column`)."""
+        check_time_column(t, [row[0] for row in self.rows], self.path, name)
 
 
 def read_acsl_table(path: str | Path) -> AcslTable:

@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike
 
 from qukf.logs.core import Array, FlightLog, LogError, make_stream
 from qukf.logs.frames import unit_quaternions_or_nan
-from qukf.logs.text import parse_float, read_text_lines
+from qukf.logs.text import check_time_column, parse_float, read_text_lines
 
 T_COLUMN = "t_s"
 # Stream name -> its columns, in the writer's order (rotor_thrust: T1_n .. Tk_n, see ROTOR_COLUMN).
@@ -227,13 +227,7 @@ def read_csv(path: str | Path) -> FlightLog:
     t = table[:, t_index]
     for j in np.nonzero(np.isnan(t))[0][:1]:
         raise LogError(f"{path}: line {rows[j][0]}: {T_COLUMN} is empty")
-    for j in np.nonzero(~np.isfinite(t))[0][:1]:
-        raise LogError(f"{path}: line {rows[j][0]}: {T_COLUMN} is not finite")
-    back = np.nonzero(np.diff(t) < 0.0)[0]
-    if back.size:
-        j = int(back[0]) + 1
-        raise LogError(f"{path}: line {rows[j][0]}: time goes backwards ({T_COLUMN} {float(t[j])!r} "
-                       f"after {float(t[j - 1])!r})")
+    check_time_column(t, [ln for ln, _ in rows], path, T_COLUMN)
     t0 = float(t[0]) if t.size else 0.0
     notes = []
     streams = {}

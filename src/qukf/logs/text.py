@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
 
 from qukf.logs.core import LogError
 
@@ -50,3 +54,15 @@ def parse_float(cell: str, path: str | Path, line_no: int, column: str) -> float
         return float(s)
     except ValueError:
         raise LogError(f"{path}: line {line_no}: column {column!r}: not a number: {s!r}") from None
+
+
+def check_time_column(t: NDArray[np.float64], line_nos: Sequence[int], path: str | Path, name: str) -> None:
+    """A log's time column ``t`` (N,) must be finite and never decrease: else a
+    :class:`LogError` naming the line (``line_nos[i]`` is the line of ``t[i]``)."""
+    for j in np.nonzero(~np.isfinite(t))[0][:1]:
+        raise LogError(f"{path}: line {line_nos[j]}: {name} is not finite")
+    back = np.nonzero(np.diff(t) < 0.0)[0]
+    if back.size:
+        j = int(back[0]) + 1
+        raise LogError(f"{path}: line {line_nos[j]}: time goes backwards ({name} {float(t[j])!r} "
+                       f"after {float(t[j - 1])!r})")
