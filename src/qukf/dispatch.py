@@ -12,6 +12,9 @@ at run time: the lookup happens when numba compiles the step for those types.
 
   - ``f(x, u, p, out)``: the state after one step, into ``out`` (nx,);
   - ``F(x, u, p, out)``: its error-state Jacobian ``d (f(x ⊕ dx) ⊖ f(x)) / d dx`` (n, n);
+  - ``physical(x, p_arr, out)``: the physical state (:data:`qukf.layout.PHYSICAL`, 19) of a
+    model state, ``p_arr`` the one-element record array (optional: what a compiled loop that
+    records the estimate needs);
 
   ``p`` is one record of that dtype: the parameters of one step, its length among them.
 * A **sensor unit** is a structured dtype (the offsets of the blocks it reads, its constants),
@@ -35,7 +38,7 @@ almost as fast as a plain array, where a tuple or a named tuple costs about a mi
 call. Each registry is keyed by the dtype's field names, so two models (or units) must differ
 in them.
 
-The entry points (:func:`process`, :func:`process_jacobian`, :func:`measure`,
+The entry points (:func:`process`, :func:`process_jacobian`, :func:`physical_state`, :func:`measure`,
 :func:`measure_jacobian`, :func:`simulate`) are plain Python functions that look the functions
 up at run time, the path that runs under ``NUMBA_DISABLE_JIT=1``, and numba ``overload``\\ s that
 resolve them when a caller is compiled: the same registered functions either way. A sensor
@@ -64,6 +67,7 @@ class ModelFunctions:
     name: str
     f: Fn
     F: Fn | None
+    physical: Fn | None = None
 
 
 @dataclass(frozen=True)
@@ -90,13 +94,14 @@ def _key(dtype: np.dtype[Any]) -> tuple[str, ...]:
     return tuple(names)
 
 
-def register_model(name: str, dtype: np.dtype[Any], f: Fn, F: Fn | None = None) -> None:
-    """Bind the process model ``f`` (and its Jacobian ``F``, for the EKF) to the parameter dtype."""
+def register_model(name: str, dtype: np.dtype[Any], f: Fn, F: Fn | None = None, physical: Fn | None = None) -> None:
+    """Bind the process model ``f`` (its Jacobian ``F``, for the EKF, and its map to the
+    physical state ``physical``) to the parameter dtype."""
     key = _key(dtype)
     old = _MODELS.get(key)
     if old is not None and old.name != name:
         raise ValueError(f"model {name!r}: its parameter fields {key} are those of model {old.name!r}")
-    _MODELS[key] = ModelFunctions(name, f, F)
+    _MODELS[key] = ModelFunctions(name, f, F, physical)
 
 
 def register_sensor(name: str, dtype: np.dtype[Any], ny: int, m: int, noise: int, h: Fn, H: Fn | None = None,
@@ -180,6 +185,13 @@ def process_jacobian(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> N
     _required(fns.F, f"the Jacobian of model {fns.name!r}")(x, u, p, out)
 
 
+def physical_state(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (19,) = the physical state of the model state ``x`` of the model of ``p_arr``
+    (its one-element record array)."""
+    fns = model_functions(p_arr.dtype)
+    _required(fns.physical, f"the physical state of model {fns.name!r}")(x, p_arr, out)
+
+
 def measure(x: np.ndarray, u: np.ndarray, p: Any, s: Any, out: np.ndarray) -> None:
     """The sensor set ``s`` (a record of unit records): each unit's ``h`` one after the other
     into ``out`` (ny,)."""
@@ -230,6 +242,17 @@ def _process_jacobian_overload(x, u, p, out):  # type: ignore[no-untyped-def]
 
     def impl(x, u, p, out):  # type: ignore[no-untyped-def]
         F(x, u, p, out)
+
+    return impl
+
+
+@overload(physical_state, inline="always")
+def _physical_state_overload(x, p_arr, out):  # type: ignore[no-untyped-def]
+    fns = model_functions(_numpy_dtype(p_arr))
+    phys = _required(fns.physical, f"the physical state of model {fns.name!r}")
+
+    def impl(x, p_arr, out):  # type: ignore[no-untyped-def]
+        phys(x, p_arr, out)
 
     return impl
 

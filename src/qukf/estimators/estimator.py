@@ -370,6 +370,28 @@ class Estimator:
         self._have_u = True
         self._after_update(ya, requested, requested)
 
+    # --- routine steps in a compiled loop (qukf.filters.routine) ------------------------------
+    def routine_buffers(self) -> Any:
+        """The filter's buffers for :func:`qukf.filters.routine.routine_step`, when the next
+        fixed-rate steps (:meth:`step` with every sensor present) may be taken by a compiled
+        loop: the filter is compiled on a registered model, its step is the fixed ``T`` and no
+        rejection streak is open (so that the bookkeeping after a routine step has nothing to
+        do). None otherwise: take the next step with :meth:`step`."""
+        f = self._filter
+        if self._dt_ns != self._T_ns or self._streak or bool(np.any(f.consecutive_rejections)):
+            return None
+        return f.routine_buffers()
+
+    def took_routine_steps(self, steps: int, repairs: int, last_u: Array) -> None:
+        """Account for ``steps`` routine steps taken by a compiled loop from the filter's
+        :meth:`~qukf.filters.base.ManifoldFilter.state_pairs`, with ``repairs`` repairs, the
+        last under the input ``last_u`` (6,): what :meth:`step` would have kept."""
+        self._filter.took_routine_steps(steps, repairs)
+        if steps > 0:
+            self._t_ns += steps * self._T_ns
+            self._last_u[:] = last_u
+            self._have_u = True
+
     # --- the asynchronous path ----------------------------------------------------------------
     @property
     def t(self) -> float:

@@ -28,7 +28,7 @@ from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.sensors import SENSOR_SETS, UNITS, SensorSet, check_set, imu_units_of, pose_units_of
 from qukf.sim.config import SimConfig, imu_substeps, load_config_file
 from qukf.sim.loop import Estimator as LoopEstimator
-from qukf.sim.loop import SimResult, TruthEstimator, simulate
+from qukf.sim.loop import LoopKernels, SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario, load_scenario
 from qukf.vehicles import describe
 
@@ -104,6 +104,13 @@ class InitFromFirstMeasurement:
             self.update_all(y)
         else:
             self.filter.step(u, y)
+
+    def compiled_stretch(self, loop: LoopKernels) -> Callable[[int, int], int] | None:
+        """The loop's compiled stretches for this estimator, run alone in the loop
+        (:mod:`qukf.experiments.closed_loop`)."""
+        from qukf.experiments.closed_loop import stretch_runner
+
+        return stretch_runner(lambda: self.filter, loop)
 
     def take_imu(self, feed: ImuFeed) -> None:
         """Fuse the simulator's IMU samples as :class:`ImuFeed` says (gives this estimator
@@ -341,6 +348,9 @@ def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
             "saturation_steps_after_1s": result.saturation_steps_after(1.0),
             "last_saturation_s": result.last_saturation_s(),
             "simulate_wall_s": wall_s,
+            # Steps the in-loop estimator took in compiled stretches (qukf.experiments.closed_loop):
+            # their update time is the compiled filter step alone.
+            "compiled_steps": result.compiled_steps,
         },
         "units": {"rmse": mx.RMSE_UNITS, "t_c": "s",
                   "update_us_median": "µs" if config.sensors.set == "paper" else

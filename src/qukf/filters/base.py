@@ -460,6 +460,29 @@ class ManifoldFilter:
             raise FilterInputError("x must be finite")
         self._x[...] = check_quaternion_blocks(v, self.nq, "x")
 
+    # --- routine steps in a compiled loop (qukf.filters.routine) ---------------------------
+    def routine_buffers(self) -> Any:
+        """The buffers of :func:`qukf.filters.routine.routine_step` for this filter's first
+        measurement model, or None when it cannot take routine steps (a filter not on a
+        registered model, or not compiled). Valid until the filter is changed."""
+        return None
+
+    def state_pairs(self) -> tuple[Array, Array, Array, Array]:
+        """``(x, P, x_spare, P_spare)``: the state and the spare pair, as the filter holds them
+        (no copies). A compiled loop steps from one pair into the other and back; after it
+        took ``k`` steps, :meth:`took_routine_steps` makes the right pair the state."""
+        return self._x, self._P, self._x_next, self._P_next
+
+    def took_routine_steps(self, steps: int, repairs: int) -> None:
+        """Account for ``steps`` routine steps taken by a compiled loop from :meth:`state_pairs`
+        (the pairs alternating, the first step writing the spare pair) with ``repairs`` repairs
+        in all: the counts :meth:`step` would have kept."""
+        if steps % 2 == 1:
+            self._commit()
+        self.repairs += repairs
+        if steps > 0:
+            self._measurements[0].updated = True
+
     def live_state(self) -> tuple[Array, Array]:
         """``(x, P)`` as the filter holds them, without a copy: for a loop that reads the state
         every step. Do not modify them, and do not keep them past the next step, which

@@ -124,7 +124,7 @@ def physical_coupled(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
         out[i] = x[i]
 
 
-register_model("coupled", PARAMS, f_coupled, F_coupled)
+register_model("coupled", PARAMS, f_coupled, F_coupled, physical_coupled)
 
 
 COUPLED = RigidBodyModel("coupled", LAYOUT, PARAMS, f_coupled, F_coupled, physical_coupled, fill)

@@ -173,6 +173,6 @@ def physical_paper(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
         out[X_UM + i] = x[X_UM + i] + delta * x[X_OMEGA + i]
 
 
-register_model("paper", PARAMS, f_paper, F_paper)
+register_model("paper", PARAMS, f_paper, F_paper, physical_paper)
 
 PAPER = RigidBodyModel("paper", LAYOUT, PARAMS, f_paper, F_paper, physical_paper, fill, observer_delta=True)

@@ -28,6 +28,15 @@ measurement) and ``y_k`` (the other sensors' measurement, as without the IMU); t
 ignore the IMU. The controllers still run every ``T``. The IMU samples are recorded
 (:attr:`SimResult.imu`).
 
+**Compiled stretches.** When the in-loop estimator runs alone (nothing beside it, no IMU) and
+has a method ``compiled_stretch(loop)``, it is handed the run's :class:`LoopKernels`; the
+callable it returns, ``run(k0, k1) -> k``, takes steps ``k0 .. k - 1`` whole (all five parts
+above, recorded as the loop records them) inside one compiled call, and returns where it
+stopped: ``k1``, or an earlier step it leaves to the loop (one its estimator must take in
+Python). The loop takes that step as usual and calls it again. The experiment layer builds it
+(:mod:`qukf.experiments.closed_loop`); the records are the same, bit for bit, as the loop's own
+(the timings aside).
+
 An *estimator* is any object with ``predict(u)`` (``u`` (6,) = ``[F_b (N), M_b (N m)]``, the
 rotors' body wrench over the last step, rebuilt from the measured rotor speeds) and
 ``update_all(y)`` (``y`` the full measurement of the simulated sensor set) and, after it, the
@@ -301,6 +310,32 @@ def actuate_imu(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, re
     return n_clip
 
 
+@dataclass(frozen=True)
+class LoopKernels:
+    """What a compiled stretch of the loop takes (see the module docstring): a step ``k`` is
+    ``observe(k, T, x, *observe_args)``, the in-loop estimator's step under ``u_meas_log[k - 1]``
+    with ``y_log[k]``, its estimate into ``est_log[k]`` (layout ``E_*``) and its time into
+    ``update_us[k]`` (µs), the controllers' copy of it with the wrench ramped in over the first
+    ``warmup_s`` (s), then ``clip_log[k] = actuate(k, T, n_sub, x, estimate, *actuate_args)``.
+    The arrays are the run's own records; ``x`` the plant state (13,)."""
+
+    T: float
+    n_sub: int
+    warmup_s: float
+    x: np.ndarray
+    observe_args: tuple[Any, ...]
+    actuate_args: tuple[Any, ...]
+    y_log: np.ndarray
+    u_meas_log: np.ndarray
+    est_log: np.ndarray
+    update_us: np.ndarray
+    clip_log: np.ndarray
+
+
+# Steps per call of a compiled stretch: the progress bar moves between calls.
+STRETCH_STEPS = 500
+
+
 def _key(name: str) -> str:
     return name.replace("-", "_")
 
@@ -367,7 +402,7 @@ class EstimateSeries:
     v: np.ndarray  # (N, 3) m/s, world
     omega: np.ndarray  # (N, 3) rad/s, body
     wrench: np.ndarray  # (N, 6) F_h (N, world), M_h (N m, body)
-    update_us: np.ndarray  # (N,) wall time of predict + update (microseconds)
+    update_us: np.ndarray  # (N,) wall time of predict + update (µs; see SimResult.compiled_steps)
 
 
 @dataclass
@@ -399,6 +434,9 @@ class SimResult:
     clipped_rotors: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     sensor_set: str = "paper"  # the simulated sensor set
     imu: ImuRecord | None = None  # the IMU's samples, for a set with an IMU
+    # Steps taken by compiled stretches (see the module docstring): their update_us is the
+    # compiled filter step alone, the other steps' the estimator's Python call.
+    compiled_steps: int = 0
 
     def tracking_error_rms_m(self) -> float:
         """RMS over the run of the position tracking error ``|r - r_ref|`` (m)."""
@@ -435,6 +473,7 @@ class SimResult:
         out["seed"] = np.array(self.seed)
         out["vehicle"] = np.array(self.vehicle)
         out["clipped_rotors"] = self.clipped_rotors
+        out["compiled_steps"] = np.array(self.compiled_steps)
         if self.imu is not None:
             out["sensor_set"] = np.array(self.sensor_set)
             out.update(self.imu.to_arrays())
@@ -466,6 +505,7 @@ def load_npz(path: str | Path) -> SimResult:
         clipped_rotors=data.get("clipped_rotors", np.zeros(0, dtype=np.int64)),
         sensor_set=str(data["sensor_set"]) if "sensor_set" in data else "paper",
         imu=ImuRecord.from_arrays(data),
+        compiled_steps=int(data["compiled_steps"]) if "compiled_steps" in data else 0,
     )
 
 
@@ -478,13 +518,15 @@ def _check_estimate(est: Any) -> None:
 
 
 def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: tuple[Estimator, ...] = (),
-             progress: bool = True, rng: np.random.Generator | None = None) -> SimResult:
+             progress: bool = True, rng: np.random.Generator | None = None, stretches: bool = True) -> SimResult:
     """Run the closed loop with ``in_loop`` feeding the controllers and ``beside`` watching.
 
     ``config``: plant, sensors, gains, duration, start point and seed; ``scenario``: the human
     wrench over time. ``rng``: the generator of every random draw of the run (default
     ``numpy.random.default_rng(config.seed)``; a Monte Carlo campaign passes
-    ``default_rng([seed, run])``). Returns the records of the run (:class:`SimResult`).
+    ``default_rng([seed, run])``). ``stretches``: let the in-loop estimator take compiled
+    stretches of steps when it can (see the module docstring); False runs every step through
+    the Python loop (the same records). Returns the records of the run (:class:`SimResult`).
     """
     estimators = [in_loop, *beside]
     names = [e.name for e in estimators]
@@ -529,8 +571,6 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     # And it may take predict(u) and update(y) in one step(u, y) (one compiled filter call).
     steppers = [getattr(e, "step", None) for e in estimators]
     in_loop_log = est_logs[0]
-    saturated_steps = 0
-    clipped = 0
     perf = time.perf_counter_ns
     warmup_s = gains.wrench_warmup_s
     assert warmup_s is not None  # control_gains() fills every gain
@@ -585,20 +625,15 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             est_ctrl[E_WRENCH:] *= k * T / warmup_s
         return est_ctrl
 
-    def count_clipped(k: int, n_clip: int) -> None:
-        nonlocal saturated_steps, clipped
-        clip_log[k] = n_clip
-        if n_clip:
-            saturated_steps += 1
-            clipped += n_clip
+    # The arguments of the two kernels after (k, T, x) and (k, T, n_sub, x, estimate).
+    observe_args = (ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
+    actuate_args = (ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix, alloc.config, alloc.f_min_n, alloc.f_max_n,
+                    alloc.k_t, table, ramp, noise, sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log)
 
     def advance(k: int) -> None:
-        kernels["observe"](k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
+        kernels["observe"](k, T, x, *observe_args)
         estimate(k, None)
-        count_clipped(k, kernels["actuate"](k, T, n_sub, x, control_estimate(k), ref, r0, *cp, pp, alloc.B,
-                                            alloc.unmix, alloc.mix, alloc.config, alloc.f_min_n, alloc.f_max_n,
-                                            alloc.k_t, table, ramp, noise, sensors.noise_dim, cmd_log, f_log,
-                                            u_log, u_meas_log))
+        clip_log[k] = kernels["actuate"](k, T, n_sub, x, control_estimate(k), *actuate_args)
 
     imu_record: ImuRecord | None = None
     if imu_set is not None:
@@ -618,13 +653,10 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
 
         def advance_imu(k: int) -> None:
             """:func:`advance` with the IMU (see the module docstring)."""
-            kernels["observe"](k, T, x, ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log,
-                               y_log)
+            kernels["observe"](k, T, x, *observe_args)
             estimate(k, imu_y[(k - 1) * per_step : k * per_step] if k > 0 else None)
-            count_clipped(k, actuate_imu(k, T, n_sub, x, control_estimate(k), ref, r0, *cp, pp, alloc.B, alloc.unmix,
-                                         alloc.mix, alloc.config, alloc.f_min_n, alloc.f_max_n, alloc.k_t, table,
-                                         ramp, noise, sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log, every,
-                                         imu_x, imu_f, draws.bias, draws.noise, s_imu, imu_truth, imu_y))
+            clip_log[k] = actuate_imu(k, T, n_sub, x, control_estimate(k), *actuate_args, every, imu_x, imu_f,
+                                      draws.bias, draws.noise, s_imu, imu_truth, imu_y)
 
         step_fn = advance_imu
     else:
@@ -636,9 +668,25 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     with compiling_notice("the simulation and its estimators", enabled=progress):
         for k in range(warm):
             step_fn(k)
-    for k in tqdm(range(warm, N), initial=warm, total=N, disable=not progress, desc="simulate", unit="step",
-                  mininterval=0.25):
-        step_fn(k)
+        stretch = None
+        hook = getattr(in_loop, "compiled_stretch", None)
+        if stretches and hook is not None and not beside and imu_set is None:
+            stretch = hook(LoopKernels(T, n_sub, warmup_s, x, observe_args, actuate_args, y_log, u_meas_log,
+                                       est_logs[0], dt_us[0], clip_log))
+    compiled_steps = 0
+    with tqdm(initial=warm, total=N, disable=not progress, desc="simulate", unit="step", mininterval=0.25) as bar:
+        k = warm
+        while k < N:
+            if stretch is not None:
+                k_stop = stretch(k, min(N, k + STRETCH_STEPS))
+                bar.update(k_stop - k)
+                compiled_steps += k_stop - k
+                k = k_stop
+                if k >= N:
+                    break
+            step_fn(k)
+            bar.update(1)
+            k += 1
 
     estimates = {}
     for j, est in enumerate(estimators):
@@ -662,12 +710,13 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         y_meas=y_log,
         estimates=estimates,
         in_loop=in_loop.name,
-        saturation_count=saturated_steps,
-        clipped_rotor_count=clipped,
+        saturation_count=int(np.count_nonzero(clip_log)),
+        clipped_rotor_count=int(np.sum(clip_log)),
         rotor_limit_n=float(np.max(alloc.f_max_n)),
         seed=config.seed,
         vehicle=vehicle.name,
         clipped_rotors=clip_log,
         sensor_set=config.sensors.set,
         imu=imu_record,
+        compiled_steps=compiled_steps,
     )

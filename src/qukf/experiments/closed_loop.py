@@ -1,0 +1,102 @@
+"""Compiled stretches of the closed loop: plant, sensors, the in-loop filter and the controllers
+in one compiled call per stretch of steps.
+
+The simulation's Python loop (:func:`qukf.sim.loop.simulate`) calls a few compiled kernels per
+step; with the paper's 100 Hz and one filter, the Python between them costs about a third of a
+run (a Monte Carlo campaign's budget, issue 13). When the in-loop estimator runs alone, the
+loop hands it :class:`~qukf.sim.loop.LoopKernels`, and :func:`stretch_runner` returns the
+callable that takes whole steps in :func:`closed_loop_into`: the same kernels in the same
+order (``observe``, the filter's step, the physical estimate, the controllers' warm-up,
+``actuate``), so that every record is the one the Python loop writes, bit for bit.
+
+The filter steps are *routine steps* (:mod:`qukf.filters.routine`): a step that is not (a
+rejected sensor, a refused sample) ends the stretch before it, with the filter as it was, and
+the loop takes that step in Python, with all of the estimator's checks and bookkeeping. A
+stretch starts only when the estimator says it may (:meth:`Estimator.routine_buffers`).
+
+``update_us``: each step's filter call timed inside the stretch on the clock of
+``time.perf_counter_ns`` (:mod:`qukf._clock`), so it is the compiled step alone, without the
+Python call around it that the loop's own timing includes.
+
+This is the experiment layer: the only one that may join the simulation to a filter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from qukf._clock import COMPILED_CLOCK, monotonic_ns
+from qukf._jit import jit
+from qukf.dispatch import physical_state
+from qukf.estimators import Estimator
+from qukf.filters.routine import NOT_ROUTINE, routine_step
+from qukf.sim.loop import E_WRENCH, LoopKernels, actuate, observe
+
+
+@jit
+def closed_loop_into(k0: int, k1: int, T: float, n_sub: int, warmup_s: float, x_plant: np.ndarray,
+                     observe_args: Any, actuate_args: Any, y_log: np.ndarray, u_meas_log: np.ndarray,
+                     est_log: np.ndarray, update_us: np.ndarray, clip_log: np.ndarray, x: np.ndarray, P: np.ndarray,
+                     x_spare: np.ndarray, P_spare: np.ndarray, b: Any, est_ctrl: np.ndarray) -> tuple[int, int]:
+    """Steps ``k0 .. k1 - 1`` (``k0 >= 1``) of the closed loop (:class:`~qukf.sim.loop.LoopKernels`)
+    with the filter's routine steps (buffers ``b``) from ``(x, P)``, the pairs alternating.
+
+    Returns ``(k, repairs)``: ``k`` the first step not taken (``k1``, or the first step that
+    was not routine, whose ``observe`` has run and which the caller takes again), and the
+    filter's repairs over the steps taken. ``est_ctrl`` (19,) is scratch.
+    """
+    repairs = 0
+    for k in range(k0, k1):
+        observe(k, T, x_plant, *observe_args)
+        even = (k - k0) % 2 == 0
+        x_in, P_in = (x, P) if even else (x_spare, P_spare)
+        x_out, P_out = (x_spare, P_spare) if even else (x, P)
+        t0 = monotonic_ns()
+        r = routine_step(x_in, P_in, u_meas_log[k - 1], y_log[k], b, x_out, P_out)
+        t1 = monotonic_ns()
+        if r == NOT_ROUTINE:
+            return k, repairs
+        repairs += r
+        update_us[k] = (t1 - t0) * 1e-3
+        row = est_log[k]
+        physical_state(x_out, b.p_arr, row)
+        # What the controllers see: the estimate, its wrench ramped in over the warm-up
+        # (the loop's control_estimate, the same arithmetic).
+        est_ctrl[:] = row
+        if k * T < warmup_s:
+            s = k * T / warmup_s
+            for i in range(E_WRENCH, est_ctrl.shape[0]):
+                est_ctrl[i] *= s
+        clip_log[k] = actuate(k, T, n_sub, x_plant, est_ctrl, *actuate_args)
+    return k1, repairs
+
+
+def stretch_runner(get_estimator: Callable[[], Estimator | None], loop: LoopKernels
+                   ) -> Callable[[int, int], int] | None:
+    """The ``run(k0, k1) -> k`` of the loop's compiled stretches for the estimator that
+    ``get_estimator()`` returns (None before it exists), or None when stretches cannot run
+    here (no compiled clock: not Linux, or numba disabled). ``run`` takes no step (returns
+    ``k0``) while the estimator may not take routine steps."""
+    if not COMPILED_CLOCK:
+        return None
+    est_ctrl = np.empty(loop.est_log.shape[1])
+
+    def run(k0: int, k1: int) -> int:
+        est = get_estimator()
+        if est is None or k0 < 1:
+            return k0
+        b = est.routine_buffers()
+        if b is None:
+            return k0
+        x, P, x_spare, P_spare = est.filter.state_pairs()
+        k, repairs = closed_loop_into(k0, k1, loop.T, loop.n_sub, loop.warmup_s, loop.x, loop.observe_args,
+                                      loop.actuate_args, loop.y_log, loop.u_meas_log, loop.est_log, loop.update_us,
+                                      loop.clip_log, x, P, x_spare, P_spare, b, est_ctrl)
+        if k > k0:
+            est.took_routine_steps(k - k0, repairs, loop.u_meas_log[k - 2])
+        return int(k)
+
+    return run
