@@ -22,7 +22,7 @@ from qukf.models import COUPLED, PAPER
 from qukf.models.params import EstimatorConfig, ModelParams, SensorNoise
 from qukf.sim.loop import SimResult, simulate
 
-pytestmark = pytest.mark.skipif(not COMPILED_CLOCK, reason="compiled stretches need numba and Linux's clock")
+needs_clock = pytest.mark.skipif(not COMPILED_CLOCK, reason="compiled stretches need numba and Linux's clock")
 
 SHORT_S = 9.0  # 900 steps, the first push (5-13 s) among them
 # Stretches of a few steps, so that a short run crosses many of their ends.
@@ -56,6 +56,7 @@ def _assert_same_estimator(ea: object, eb: object) -> None:
     assert np.array_equal(fa.filter.innovation, fb.filter.innovation)
 
 
+@needs_clock
 @pytest.mark.parametrize("name", ["qukf-coupled", "ekf-paper"])
 def test_stretches_equal_the_python_loop(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(loop_mod, "STRETCH_STEPS", TEST_STRETCH_STEPS)
@@ -70,6 +71,7 @@ def test_stretches_equal_the_python_loop(name: str, monkeypatch: pytest.MonkeyPa
     assert np.all(b.estimates[name].update_us > 0.0)
 
 
+@needs_clock
 def test_steps_that_are_not_routine_go_to_python(monkeypatch: pytest.MonkeyPatch) -> None:
     """A position gate at p = 0.9 rejects about one sample in ten, and rejection streaks reset
     the position: each of those steps ends a stretch and is taken in Python."""
@@ -148,6 +150,7 @@ def _now() -> int:
     return monotonic_ns()  # type: ignore[no-any-return]
 
 
+@needs_clock
 def test_the_compiled_clock_is_perf_counter_ns() -> None:
     _now()  # compile
     before = time.perf_counter_ns()
@@ -169,3 +172,61 @@ def test_physical_state_dispatches_to_the_model(model: object, rng: np.random.Ge
 @jit
 def _physical_into(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
     physical_state(x, p_arr, out)
+
+
+# --- two threads (qukf.sim.loop: the estimators beside the loop on a worker thread) ----------
+
+
+def test_two_threads_give_the_records_of_one() -> None:
+    from qukf.estimators import ESTIMATOR_NAMES
+    from qukf.experiments.run import with_sensors
+
+    config = dataclasses.replace(with_sensors(RunConfig(), "paper+imu"), duration_s=1.5)
+    results = []
+    for threads in (1, 2):
+        ests = [make_run_estimator(n, config) for n in ESTIMATOR_NAMES]
+        results.append(simulate(config, scenario_or_default(None, config), ests[0], tuple(ests[1:]),
+                                progress=False, threads=threads))
+    _assert_same_records(*results)
+
+
+class _Failing:
+    """An estimator beside the loop that fails at its fifth measurement."""
+
+    name = "failing"
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.q_wb, self.r_w, self.v_w = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3)
+        self.omega_b, self.wrench = np.zeros(3), np.zeros(6)
+
+    def predict(self, u: np.ndarray) -> None:
+        pass
+
+    def update_all(self, y: np.ndarray) -> None:
+        self.calls += 1
+        if self.calls == 5:
+            raise RuntimeError("the fifth measurement")
+
+
+def test_an_error_on_the_worker_thread_reaches_the_caller() -> None:
+    config = dataclasses.replace(RunConfig(), duration_s=0.5)
+    est = make_run_estimator("ekf-coupled", config)
+    with pytest.raises(RuntimeError, match="the fifth measurement"):
+        simulate(config, scenario_or_default(None, config), est, (_Failing(),), progress=False, threads=2)
+
+
+def test_threads_must_be_one_or_two() -> None:
+    config = dataclasses.replace(RunConfig(), duration_s=0.1)
+    est = make_run_estimator("ekf-coupled", config)
+    with pytest.raises(ValueError, match="threads: must be 1 or 2"):
+        simulate(config, scenario_or_default(None, config), est, (), progress=False, threads=3)
+
+
+def test_the_default_threads() -> None:
+    from qukf.sim.loop import _threads
+
+    assert _threads(None, 4, imu=False) == 1  # each step a few µs of Python: one thread is faster
+    assert _threads(None, 1, imu=True) == 1
+    assert _threads(None, 4, imu=True) == (2 if loop_mod.local_cores() > 1 else 1)
+    assert _threads(1, 4, imu=True) == 1

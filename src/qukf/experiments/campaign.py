@@ -69,6 +69,7 @@ from qukf.experiments.run import (
 )
 from qukf.sensors import SENSOR_SETS
 from qukf.sim.config import with_vehicle
+from qukf.sim.loop import local_cores
 from qukf.sim.scenario import Scenario
 
 DASK_MISSING = "qukf campaign needs dask: pip install qukf[campaign]"
@@ -139,8 +140,9 @@ def run_one(spec: CampaignSpec, run: int) -> dict[str, Any]:
     """Run ``run`` of ``spec`` and score it (in a worker): the record stored as its file."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
     health: dict[str, dict[str, Any]] = {}
+    # One thread per run: the campaign's parallelism is over the runs, one worker per core.
     result, wall_s = run_scenario(spec.config, spec.scenario, spec.in_loop, progress=False, health_out=health,
-                                  estimators=list(spec.estimators), rng=run_rng(spec.seed, run))
+                                  estimators=list(spec.estimators), rng=run_rng(spec.seed, run), threads=1)
     metrics = build_metrics(result, spec.config, wall_s, health)
     metrics.pop("config", None)  # settings.json holds it once
     return {"run": run, "rng": [spec.seed, run], "task_wall_s": time.perf_counter() - wall0,
@@ -286,14 +288,6 @@ def _distributed() -> Any:
     except ImportError:
         raise CampaignError(DASK_MISSING) from None
     return distributed
-
-
-def local_cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 @dataclass(frozen=True)

@@ -266,7 +266,8 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
                  health_out: dict[str, dict[str, Any]] | None = None,
                  estimators: Sequence[str] | None = None,
                  rng: np.random.Generator | None = None,
-                 smoothing_out: dict[str, dict[str, Any]] | None = None) -> tuple[SimResult, float]:
+                 smoothing_out: dict[str, dict[str, Any]] | None = None,
+                 threads: int | None = None) -> tuple[SimResult, float]:
     """Simulate with ``in_loop`` feeding the controllers and the ``estimators`` beside it.
 
     ``estimators``: the names of :data:`ESTIMATOR_NAMES` that run beside the one in the loop
@@ -276,7 +277,7 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
     rejections, resets, repairs, skipped samples). With ``config.smooth_lag_s`` set, every
     estimator is followed by its fixed-lag smoother and the result holds the smoothed series
     too (``<name>-smoothed``, :mod:`qukf.experiments.smoothed`); ``smoothing_out``, if given,
-    receives the smoothers' counters.
+    receives the smoothers' counters. ``threads``: those of :func:`~qukf.sim.loop.simulate`.
     """
     names = ESTIMATOR_NAMES if estimators is None else tuple(estimators)
     unknown = [n for n in names if n not in ESTIMATOR_NAMES]
@@ -294,7 +295,7 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
         by_name = {w.name: w for w in smoothed}
         run_ests = [by_name.get(e.name, e) for e in plain]
     t0 = time.perf_counter()
-    result = simulate(config, scenario, run_ests[0], tuple(run_ests[1:]), progress=progress, rng=rng)
+    result = simulate(config, scenario, run_ests[0], tuple(run_ests[1:]), progress=progress, rng=rng, threads=threads)
     wall_s = time.perf_counter() - t0
     if smoothed:
         info = sm.add_smoothed(result, smoothed)

@@ -28,6 +28,13 @@ measurement) and ``y_k`` (the other sensors' measurement, as without the IMU); t
 ignore the IMU. The controllers still run every ``T``. The IMU samples are recorded
 (:attr:`SimResult.imu`).
 
+**Two threads.** With an IMU each estimator's step is ten filter samples, almost all of it
+compiled code that releases the GIL; the loop then steps half of the estimators on a worker
+thread (the in-loop one and every second one beside it stay on the loop's thread), which may
+fall any number of steps behind, since nothing the loop does depends on an estimator beside
+it. The records are the same, bit for bit; each estimator's ``update_us`` is its own call's
+wall time, with the other thread running beside it. ``simulate(threads=...)`` chooses.
+
 **Compiled stretches.** When the in-loop estimator runs alone (nothing beside it, no IMU) and
 has a method ``compiled_stretch(loop)``, it is handed the run's :class:`LoopKernels`; the
 callable it returns, ``run(k0, k1) -> k``, takes steps ``k0 .. k - 1`` whole (all five parts
@@ -50,7 +57,11 @@ to ``predict``/``update_all`` are rows of the run's records: read them, do not m
 
 from __future__ import annotations
 
+import os
+import queue
+import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -336,6 +347,65 @@ class LoopKernels:
 STRETCH_STEPS = 500
 
 
+class _Beside:
+    """A worker thread that takes the calls of some estimators beside the loop, step by step
+    in the order they are queued (``step(js, k, imu_rows)``), as far behind the loop as it
+    falls. :meth:`finish` waits for the last and raises what a call raised; :meth:`stop`
+    ends the thread early (after an error in the loop)."""
+
+    def __init__(self, step: Callable[[Sequence[int], int, np.ndarray | None], None], js: Sequence[int]) -> None:
+        self._step, self._js = step, list(js)
+        self._queue: queue.SimpleQueue[tuple[int, np.ndarray | None] | None] = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._abort = False
+        self._thread = threading.Thread(target=self._work, name="qukf-beside", daemon=True)
+        self._thread.start()
+
+    def put(self, k: int, imu_rows: np.ndarray | None) -> None:
+        if self._error is not None:  # fail early: the loop stops at the next step
+            self.finish()
+        self._queue.put((k, imu_rows))
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None or self._abort:
+                return
+            try:
+                self._step(self._js, *item)
+            except BaseException as exc:  # handed to the loop's thread by finish()
+                self._error = exc
+                return
+
+    def finish(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+
+    def stop(self) -> None:
+        self._abort = True
+        self._queue.put(None)
+        self._thread.join()
+
+
+def local_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _threads(threads: int | None, n_estimators: int, imu: bool) -> int:
+    """The threads a run steps its estimators on (see :func:`simulate`)."""
+    if threads is None:
+        return 2 if n_estimators > 1 and imu and local_cores() > 1 else 1
+    if threads not in (1, 2):
+        raise ValueError(f"threads: must be 1 or 2 (or None: chosen by the run), got {threads!r}")
+    return threads
+
+
 def _key(name: str) -> str:
     return name.replace("-", "_")
 
@@ -518,7 +588,8 @@ def _check_estimate(est: Any) -> None:
 
 
 def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: tuple[Estimator, ...] = (),
-             progress: bool = True, rng: np.random.Generator | None = None, stretches: bool = True) -> SimResult:
+             progress: bool = True, rng: np.random.Generator | None = None, stretches: bool = True,
+             threads: int | None = None) -> SimResult:
     """Run the closed loop with ``in_loop`` feeding the controllers and ``beside`` watching.
 
     ``config``: plant, sensors, gains, duration, start point and seed; ``scenario``: the human
@@ -526,7 +597,13 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     ``numpy.random.default_rng(config.seed)``; a Monte Carlo campaign passes
     ``default_rng([seed, run])``). ``stretches``: let the in-loop estimator take compiled
     stretches of steps when it can (see the module docstring); False runs every step through
-    the Python loop (the same records). Returns the records of the run (:class:`SimResult`).
+    the Python loop (the same records). ``threads``: 1 steps every estimator on this thread;
+    2 steps half of them on a worker thread (see the module docstring); None (default): 2
+    when there is more than one estimator, an IMU and more than one core to run on, else 1
+    (without an IMU a step's Python, which holds the GIL, outweighs what a second thread
+    could win: four filters at 100 Hz take 0.9 s on two threads against 0.53 s on one). The
+    records are the same either way (the timings aside). Returns the records of the run
+    (:class:`SimResult`).
     """
     estimators = [in_loop, *beside]
     names = [e.name for e in estimators]
@@ -585,14 +662,15 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     # in one step_imu(u, imu_rows, y); the others take the pose only.
     imu_steppers = [getattr(e, "step_imu", None) if imu_set is not None else None for e in estimators]
 
-    def estimate(k: int, imu_rows: np.ndarray | None) -> None:
-        """Each estimator's call at step ``k`` (timed) and its estimate recorded: the first
-        measurement alone at ``k = 0``, then the prediction under the last measured input and
-        the measurement (with the IMU rows ``imu_rows`` of the interval, for one that takes
-        them)."""
+    def estimate_some(js: Sequence[int], k: int, imu_rows: np.ndarray | None) -> None:
+        """The estimators ``js``' calls at step ``k`` (each timed) and their estimates recorded:
+        the first measurement alone at ``k = 0``, then the prediction under the last measured
+        input and the measurement (with the IMU rows ``imu_rows`` of the interval, for one
+        that takes them)."""
         y = y_log[k]
         u_prev = u_meas_log[k - 1] if k > 0 else None
-        for j, est in enumerate(estimators):
+        for j in js:
+            est = estimators[j]
             setter = setters[j]
             if setter is not None:
                 setter(x_log[k], wrench_log[k])
@@ -615,6 +693,25 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
                 writer(est_logs[j][k])
             else:
                 record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
+
+    # Two threads, when asked for and there is more than one estimator: the in-loop estimator
+    # and every second one beside it on this thread, the others on a worker thread
+    # (:class:`_Beside`). The filters' compiled steps release the GIL, so the two halves run at
+    # once. The worker may lag behind this thread by any number of steps: an estimator beside
+    # the loop feeds nothing back, and what it reads at step k (y_k, u_{k-1}, the IMU rows of
+    # the interval, the truth) is written before step k and never again; each estimator keeps
+    # to its own objects and records.
+    n_threads = _threads(threads, len(estimators), imu_set is not None)
+    here = [j for j in range(len(estimators)) if n_threads == 1 or j % 2 == 0]
+    there = [j for j in range(len(estimators)) if j not in here]
+    beside_thread = _Beside(estimate_some, there) if there else None
+
+    def estimate(k: int, imu_rows: np.ndarray | None) -> None:
+        """Every estimator's call at step ``k`` (:func:`estimate_some`), those of the worker
+        thread queued to it."""
+        if beside_thread is not None:
+            beside_thread.put(k, imu_rows)
+        estimate_some(here, k, imu_rows)
 
     def control_estimate(k: int) -> np.ndarray:
         """What the controllers see at step ``k``: the in-loop estimate, its wrench ramped in
@@ -664,29 +761,36 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
 
     # The first two steps take every path (update only, then predict and update) and so
     # compile everything; the bar starts after them, so that its rate is the loop's.
-    warm = min(N, WARM_STEPS)
-    with compiling_notice("the simulation and its estimators", enabled=progress):
-        for k in range(warm):
-            step_fn(k)
-        stretch = None
-        hook = getattr(in_loop, "compiled_stretch", None)
-        if stretches and hook is not None and not beside and imu_set is None:
-            stretch = hook(LoopKernels(T, n_sub, warmup_s, x, observe_args, actuate_args, y_log, u_meas_log,
-                                       est_logs[0], dt_us[0], clip_log))
-    compiled_steps = 0
-    with tqdm(initial=warm, total=N, disable=not progress, desc="simulate", unit="step", mininterval=0.25) as bar:
-        k = warm
-        while k < N:
-            if stretch is not None:
-                k_stop = stretch(k, min(N, k + STRETCH_STEPS))
-                bar.update(k_stop - k)
-                compiled_steps += k_stop - k
-                k = k_stop
-                if k >= N:
-                    break
-            step_fn(k)
-            bar.update(1)
-            k += 1
+    try:
+        warm = min(N, WARM_STEPS)
+        with compiling_notice("the simulation and its estimators", enabled=progress):
+            for k in range(warm):
+                step_fn(k)
+            stretch = None
+            hook = getattr(in_loop, "compiled_stretch", None)
+            if stretches and hook is not None and not beside and imu_set is None:
+                stretch = hook(LoopKernels(T, n_sub, warmup_s, x, observe_args, actuate_args, y_log, u_meas_log,
+                                           est_logs[0], dt_us[0], clip_log))
+        compiled_steps = 0
+        with tqdm(initial=warm, total=N, disable=not progress, desc="simulate", unit="step", mininterval=0.25) as bar:
+            k = warm
+            while k < N:
+                if stretch is not None:
+                    k_stop = stretch(k, min(N, k + STRETCH_STEPS))
+                    bar.update(k_stop - k)
+                    compiled_steps += k_stop - k
+                    k = k_stop
+                    if k >= N:
+                        break
+                step_fn(k)
+                bar.update(1)
+                k += 1
+
+        if beside_thread is not None:
+            beside_thread.finish()
+    finally:
+        if beside_thread is not None:
+            beside_thread.stop()
 
     estimates = {}
     for j, est in enumerate(estimators):
