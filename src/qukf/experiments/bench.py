@@ -41,8 +41,12 @@ of one more call from Python). The rows:
   1 kHz, 65 000 IMU samples each), compilation excluded, the lowest of
   :data:`SIMULATE_RUNS` runs.
 
+The two simulation rows run as ``qukf simulate`` does, on every core the process was given
+(the pin to one core is lifted for them): with the IMU the loop steps half of the filters on a
+second thread (:func:`qukf.sim.loop.simulate`).
+
 The printed table also shows, for reference, the time through the estimator layer
-(:class:`~qukf.estimators.wrench.WrenchEstimator`, with its own input checks and fault
+(:class:`~qukf.estimators.Estimator`, with its own input checks and fault
 handling), which is what the simulation records per estimator.
 """
 
@@ -102,7 +106,7 @@ HOVER_R_M = (0.0, 0.0, 1.0)
 JSON_KEYS = ("qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us", "filterpy_us",
              "ratio_filterpy_over_qukf", "scaling", "scaling_exponent", "simulate_s", "peak_rss_mb",
              "qukf_two_calls_us", "qukf_coupled_two_calls_us", "ekf_two_calls_us", "ekf_coupled_two_calls_us",
-             "imu_predict_us", "imu_sample_us", "simulate_imu_s")
+             "imu_predict_us", "imu_sample_us", "simulate_imu_s", "simulate_cores")
 # The IMU rows: the IMU's sample interval (s), the samples per call of Estimator.run (one 100 Hz
 # step's), and the issue's targets (µs per 1 ms prediction, s per 65 s run with four filters).
 IMU_DT_S = 1e-3
@@ -134,6 +138,8 @@ class BenchResult:
     imu_predict_us: dict[str, float] = field(default_factory=dict)
     imu_sample_us: dict[str, float] = field(default_factory=dict)
     simulate_imu_s: float = math.nan
+    # The cores the two simulation rows ran on (the pin to one core is lifted for them).
+    simulate_cores: int = 1
     # For the table only: the estimator layer's time, the machine, the counts.
     estimator_us: dict[str, float] = field(default_factory=dict)
     machine: str = ""
@@ -564,7 +570,8 @@ def have_filterpy() -> bool:
 def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
               log: Callable[[str], None] = print) -> BenchResult:
     """Measure every row (see the module docstring) and return them."""
-    cpu = min(os.sched_getaffinity(0))
+    cores = os.sched_getaffinity(0)
+    cpu = min(cores)
     os.sched_setaffinity(0, {cpu})
     filterpy_ok = have_filterpy()
     if not filterpy_ok:
@@ -615,6 +622,7 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         imu_rows[f"{name} sample"] = partial(imu_sample_median_us, name, updates, bar.update)
     best_imu = best_of_rounds(imu_rows, REPEATS)
     bar.set_postfix_str("simulate 65 s")
+    os.sched_setaffinity(0, cores)  # the simulations run as qukf simulate does, on every core
     sim_s = simulate_wall_s()
     bar.set_postfix_str("simulate 65 s, paper+imu")
     sim_imu_s = simulate_imu_wall_s()
@@ -628,6 +636,7 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         ekf_two_calls_us=two["ekf-paper"], ekf_coupled_two_calls_us=two["ekf-coupled"],
         imu_predict_us={n: best_imu[f"{n} predict"] for n in names},
         imu_sample_us={n: best_imu[f"{n} sample"] for n in names}, simulate_imu_s=sim_imu_s,
+        simulate_cores=len(cores),
         estimator_us=est, machine=machine_description(), updates=updates, cpu=cpu)
 
 
@@ -659,7 +668,8 @@ def table_text(r: BenchResult) -> str:
               "  " + "  ".join(f"n={s['n']:g}: {s['us']:.1f} µs" for s in r.scaling),
               f"  fitted exponent over n >= {SCALING_FIT_MIN_N}: time ∝ N^{r.scaling_exponent:.2f}",
               "",
-              f"closed-loop simulate, 65 s (6500 steps, 4 estimators), compiled code cached: {r.simulate_s:.2f} s wall",
+              f"closed-loop simulate, 65 s (6500 steps, 4 estimators), compiled code cached: {r.simulate_s:.2f} s wall "
+              f"(on {r.simulate_cores} cores, as below)",
               "",
               f"with the IMU (--sensors paper+imu; models with the IMU's biases), per estimator: one 1 ms prediction "
               f"(target <= {IMU_PREDICT_TARGET_US:g} µs) / one IMU sample, prediction and update, through "
@@ -669,7 +679,7 @@ def table_text(r: BenchResult) -> str:
         lines.append(f"  {name:<14} {p:8.1f} µs{'' if p <= IMU_PREDICT_TARGET_US else ' (above the target)':<20} "
                      f"{smp:8.1f} µs")
     lines += [f"closed-loop simulate, 65 s with the IMU (65 000 IMU samples, 4 estimators at 1 kHz): "
-              f"{r.simulate_imu_s:.2f} s wall (target <= {SIMULATE_IMU_TARGET_S:g} s)",
+              f"{r.simulate_imu_s:.2f} s wall on {r.simulate_cores} cores (target <= {SIMULATE_IMU_TARGET_S:g} s)",
               f"peak resident memory of this process: {r.peak_rss_mb:.0f} MB"]
     return "\n".join(lines)
 
