@@ -6,8 +6,8 @@ step; with the paper's 100 Hz and one filter, the Python between them costs abou
 run (a Monte Carlo campaign's budget, issue 13). When the in-loop estimator runs alone, the
 loop hands it :class:`~qukf.sim.loop.LoopKernels`, and :func:`stretch_runner` returns the
 callable that takes whole steps in :func:`closed_loop_into`: the same kernels in the same
-order (``observe``, the filter's step, the physical estimate, the controllers' warm-up,
-``actuate``), so that every record is the one the Python loop writes, bit for bit.
+order (``observe``, the filter's step, the physical estimate, ``actuate``), so that every
+record is the one the Python loop writes, bit for bit.
 
 The filter steps are *routine steps* (:mod:`qukf.filters.routine`): a step that is not (a
 rejected sensor, a refused sample) ends the stretch before it, with the filter as it was, and
@@ -33,20 +33,20 @@ from qukf._jit import jit
 from qukf.dispatch import physical_state
 from qukf.estimators import Estimator
 from qukf.filters.routine import NOT_ROUTINE, routine_step
-from qukf.sim.loop import E_WRENCH, LoopKernels, actuate, observe
+from qukf.sim.loop import LoopKernels, actuate, observe
 
 
 @jit
-def closed_loop_into(k0: int, k1: int, T: float, n_sub: int, warmup_s: float, x_plant: np.ndarray,
-                     observe_args: Any, actuate_args: Any, y_log: np.ndarray, u_meas_log: np.ndarray,
-                     est_log: np.ndarray, update_us: np.ndarray, clip_log: np.ndarray, x: np.ndarray, P: np.ndarray,
-                     x_spare: np.ndarray, P_spare: np.ndarray, b: Any, est_ctrl: np.ndarray) -> tuple[int, int]:
+def closed_loop_into(k0: int, k1: int, T: float, n_sub: int, x_plant: np.ndarray, observe_args: Any,
+                     actuate_args: Any, y_log: np.ndarray, u_meas_log: np.ndarray, est_log: np.ndarray,
+                     update_us: np.ndarray, clip_log: np.ndarray, x: np.ndarray, P: np.ndarray, x_spare: np.ndarray,
+                     P_spare: np.ndarray, b: Any) -> tuple[int, int]:
     """Steps ``k0 .. k1 - 1`` (``k0 >= 1``) of the closed loop (:class:`~qukf.sim.loop.LoopKernels`)
     with the filter's routine steps (buffers ``b``) from ``(x, P)``, the pairs alternating.
 
     Returns ``(k, repairs)``: ``k`` the first step not taken (``k1``, or the first step that
     was not routine, whose ``observe`` has run and which the caller takes again), and the
-    filter's repairs over the steps taken. ``est_ctrl`` (19,) is scratch.
+    filter's repairs over the steps taken.
     """
     repairs = 0
     for k in range(k0, k1):
@@ -61,16 +61,8 @@ def closed_loop_into(k0: int, k1: int, T: float, n_sub: int, warmup_s: float, x_
             return k, repairs
         repairs += r
         update_us[k] = (t1 - t0) * 1e-3
-        row = est_log[k]
-        physical_state(x_out, b.p_arr, row)
-        # What the controllers see: the estimate, its wrench ramped in over the warm-up
-        # (the loop's control_estimate, the same arithmetic).
-        est_ctrl[:] = row
-        if k * T < warmup_s:
-            s = k * T / warmup_s
-            for i in range(E_WRENCH, est_ctrl.shape[0]):
-                est_ctrl[i] *= s
-        clip_log[k] = actuate(k, T, n_sub, x_plant, est_ctrl, *actuate_args)
+        physical_state(x_out, b.p_arr, est_log[k])
+        clip_log[k] = actuate(k, T, n_sub, x_plant, est_log[k], *actuate_args)
     return k1, repairs
 
 
@@ -82,8 +74,6 @@ def stretch_runner(get_estimator: Callable[[], Estimator | None], loop: LoopKern
     ``k0``) while the estimator may not take routine steps."""
     if not COMPILED_CLOCK:
         return None
-    est_ctrl = np.empty(loop.est_log.shape[1])
-
     def run(k0: int, k1: int) -> int:
         est = get_estimator()
         if est is None or k0 < 1:
@@ -92,9 +82,9 @@ def stretch_runner(get_estimator: Callable[[], Estimator | None], loop: LoopKern
         if b is None:
             return k0
         x, P, x_spare, P_spare = est.filter.state_pairs()
-        k, repairs = closed_loop_into(k0, k1, loop.T, loop.n_sub, loop.warmup_s, loop.x, loop.observe_args,
-                                      loop.actuate_args, loop.y_log, loop.u_meas_log, loop.est_log, loop.update_us,
-                                      loop.clip_log, x, P, x_spare, P_spare, b, est_ctrl)
+        k, repairs = closed_loop_into(k0, k1, loop.T, loop.n_sub, loop.x, loop.observe_args, loop.actuate_args,
+                                      loop.y_log, loop.u_meas_log, loop.est_log, loop.update_us, loop.clip_log, x, P,
+                                      x_spare, P_spare, b)
         if k > k0:
             est.took_routine_steps(k - k0, repairs, loop.u_meas_log[k - 2])
         return int(k)

@@ -237,12 +237,13 @@ def record_estimate(k: int, q_wb: np.ndarray, r_w: np.ndarray, v_w: np.ndarray, 
 
 
 @jit
-def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray,
-            p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, B: np.ndarray,
+def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, warmup_s: float, ref: np.ndarray,
+            r0_w: np.ndarray, p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, B: np.ndarray,
             unmix: np.ndarray, mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray,
             k_t: float, table: np.ndarray, ramp: float, noise: np.ndarray, rotor_noise: int, cmd_log: np.ndarray,
             f_log: np.ndarray, u_log: np.ndarray, u_meas_log: np.ndarray) -> int:
-    """Control on the estimate ``est`` (19,), allocate, then advance plant and reference one step.
+    """Control on the estimate ``est`` (19,) (its wrench ramped in over the first ``warmup_s``,
+    :func:`_control_into`), allocate, then advance plant and reference one step.
 
     Writes row ``k`` of the command (4,), rotor-thrust (n,), applied-input (6,) and
     measured-input (6,) records (the rotor-speed noise from ``noise[k, rotor_noise:]``); returns
@@ -250,22 +251,31 @@ def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: n
     allocation arrays are those of :class:`qukf.sim.allocation.AllocationArrays`.
     """
     acc = np.empty(4)
-    n_clip = _control_into(k, est, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n, f_max_n, k_t,
-                           noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
+    n_clip = _control_into(k, T, est, warmup_s, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n,
+                           f_max_n, k_t, noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
     integrate_zoh(x, u_log[k], k * T, T, n_sub, table, ramp, pp)
     admittance_advance(ref, acc, T)
     return n_clip
 
 
 @jit_inline
-def _control_into(k: int, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray, p_adm: np.ndarray, p_bs: np.ndarray,
-                  p_smc: np.ndarray, B: np.ndarray, unmix: np.ndarray, mix: np.ndarray, config: np.ndarray,
-                  f_min_n: np.ndarray, f_max_n: np.ndarray, k_t: float, noise: np.ndarray, rotor_noise: int,
-                  cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray, u_meas_log: np.ndarray,
-                  acc: np.ndarray) -> int:
+def _control_into(k: int, T: float, est: np.ndarray, warmup_s: float, ref: np.ndarray, r0_w: np.ndarray,
+                  p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, B: np.ndarray, unmix: np.ndarray,
+                  mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray, k_t: float,
+                  noise: np.ndarray, rotor_noise: int, cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray,
+                  u_meas_log: np.ndarray, acc: np.ndarray) -> int:
     """The control part of a step of :func:`actuate` and :func:`actuate_imu`: the cascade on the
     estimate (the admittance's acceleration into ``acc`` (4,)), the allocation, the applied and
-    the measured input, into row ``k`` of the records. Returns the rotors clipped."""
+    the measured input, into row ``k`` of the records. Returns the rotors clipped.
+
+    The controllers see the estimate ``est`` with its wrench ramped in over the first
+    ``warmup_s`` (``ControlConfig.wrench_warmup_s``): scaled by ``k T / warmup_s`` while
+    ``k T < warmup_s`` (on a copy; ``est`` is the estimator's record)."""
+    if k * T < warmup_s:
+        est = est.copy()
+        s = k * T / warmup_s
+        for i in range(E_WRENCH, est.shape[0]):
+            est[i] *= s
     q_d = np.empty(4)
     cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
     n_clip = allocate_into(cmd_log[k], B, unmix, f_min_n, f_max_n, f_log[k])
@@ -297,7 +307,8 @@ def observe_imu(l0: int, t0: float, dt: float, imu_x: np.ndarray, imu_f: np.ndar
 
 
 @jit
-def actuate_imu(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray,
+def actuate_imu(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, warmup_s: float, ref: np.ndarray,
+                r0_w: np.ndarray,
                 p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, B: np.ndarray,
                 unmix: np.ndarray, mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray,
                 k_t: float, table: np.ndarray, ramp: float, noise: np.ndarray, rotor_noise: int,
@@ -309,8 +320,8 @@ def actuate_imu(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, re
     ``(t_k, t_k + T]`` are rows ``k L .. k L + L - 1`` (``L = n_sub / every``) of the IMU records
     (:func:`observe_imu`)."""
     acc = np.empty(4)
-    n_clip = _control_into(k, est, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n, f_max_n, k_t,
-                           noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
+    n_clip = _control_into(k, T, est, warmup_s, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n,
+                           f_max_n, k_t, noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
     L = n_sub // every
     l0 = k * L
     integrate_zoh_sampled(x, u_log[k], k * T, T, n_sub, table, ramp, pp, every, imu_x[l0 : l0 + L],
@@ -326,13 +337,11 @@ class LoopKernels:
     """What a compiled stretch of the loop takes (see the module docstring): a step ``k`` is
     ``observe(k, T, x, *observe_args)``, the in-loop estimator's step under ``u_meas_log[k - 1]``
     with ``y_log[k]``, its estimate into ``est_log[k]`` (layout ``E_*``) and its time into
-    ``update_us[k]`` (µs), the controllers' copy of it with the wrench ramped in over the first
-    ``warmup_s`` (s), then ``clip_log[k] = actuate(k, T, n_sub, x, estimate, *actuate_args)``.
+    ``update_us[k]`` (µs), then ``clip_log[k] = actuate(k, T, n_sub, x, est_log[k], *actuate_args)``.
     The arrays are the run's own records; ``x`` the plant state (13,)."""
 
     T: float
     n_sub: int
-    warmup_s: float
     x: np.ndarray
     observe_args: tuple[Any, ...]
     actuate_args: tuple[Any, ...]
@@ -713,24 +722,15 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             beside_thread.put(k, imu_rows)
         estimate_some(here, k, imu_rows)
 
-    def control_estimate(k: int) -> np.ndarray:
-        """What the controllers see at step ``k``: the in-loop estimate, its wrench ramped in
-        over the first ``wrench_warmup_s`` (ControlConfig.wrench_warmup_s)."""
-        est_ctrl = in_loop_log[k]
-        if k * T < warmup_s:
-            est_ctrl = est_ctrl.copy()
-            est_ctrl[E_WRENCH:] *= k * T / warmup_s
-        return est_ctrl
-
     # The arguments of the two kernels after (k, T, x) and (k, T, n_sub, x, estimate).
     observe_args = (ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
-    actuate_args = (ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix, alloc.config, alloc.f_min_n, alloc.f_max_n,
-                    alloc.k_t, table, ramp, noise, sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log)
+    actuate_args = (warmup_s, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix, alloc.config, alloc.f_min_n,
+                    alloc.f_max_n, alloc.k_t, table, ramp, noise, sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log)
 
     def advance(k: int) -> None:
         kernels["observe"](k, T, x, *observe_args)
         estimate(k, None)
-        clip_log[k] = kernels["actuate"](k, T, n_sub, x, control_estimate(k), *actuate_args)
+        clip_log[k] = kernels["actuate"](k, T, n_sub, x, in_loop_log[k], *actuate_args)
 
     imu_record: ImuRecord | None = None
     if imu_set is not None:
@@ -752,7 +752,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             """:func:`advance` with the IMU (see the module docstring)."""
             kernels["observe"](k, T, x, *observe_args)
             estimate(k, imu_y[(k - 1) * per_step : k * per_step] if k > 0 else None)
-            clip_log[k] = actuate_imu(k, T, n_sub, x, control_estimate(k), *actuate_args, every, imu_x, imu_f,
+            clip_log[k] = actuate_imu(k, T, n_sub, x, in_loop_log[k], *actuate_args, every, imu_x, imu_f,
                                       draws.bias, draws.noise, s_imu, imu_truth, imu_y)
 
         step_fn = advance_imu
@@ -769,7 +769,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
             stretch = None
             hook = getattr(in_loop, "compiled_stretch", None)
             if stretches and hook is not None and not beside and imu_set is None:
-                stretch = hook(LoopKernels(T, n_sub, warmup_s, x, observe_args, actuate_args, y_log, u_meas_log,
+                stretch = hook(LoopKernels(T, n_sub, x, observe_args, actuate_args, y_log, u_meas_log,
                                            est_logs[0], dt_us[0], clip_log))
         compiled_steps = 0
         with tqdm(initial=warm, total=N, disable=not progress, desc="simulate", unit="step", mininterval=0.25) as bar:
