@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from qukf._jit import entry_point_after_first_call
 from qukf.dispatch import argument
 from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, int_views
+from qukf.filters.routine import StepBuffers
 
 Array = NDArray[np.float64]
 EMPTY = np.zeros(0)
@@ -240,6 +241,9 @@ class ManifoldFilter:
 
     input_dim: int | None = None
     _compiled = False
+    # The squared sigma-point spread of a UKF (ukf_weights), which its steps take; None for a
+    # filter without sigma points (it chooses the step of a routine step, qukf.filters.routine).
+    c: float | None = None
     # The compiled (or plain-Python) steps a filter calls: set by each filter class.
     _predict: Callable[..., Any]
     _update: Callable[..., Any]
@@ -461,11 +465,15 @@ class ManifoldFilter:
         self._x[...] = check_quaternion_blocks(v, self.nq, "x")
 
     # --- routine steps in a compiled loop (qukf.filters.routine) ---------------------------
-    def routine_buffers(self) -> Any:
+    def routine_buffers(self) -> StepBuffers | None:
         """The buffers of :func:`qukf.filters.routine.routine_step` for this filter's first
         measurement model, or None when it cannot take routine steps (a filter not on a
         registered model, or not compiled). Valid until the filter is changed."""
-        return None
+        m = self._measurements[0]
+        if self._records_arg is None or m.sensors_arg is None or not self._compiled:
+            return None
+        return StepBuffers(self._Q, m._R, self._records_arg, m.sensors_arg, self.nq, m.nqy, self.c, m.all_present,
+                           QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid, self._P_mid, np.empty_like(m.iws))
 
     def state_pairs(self) -> tuple[Array, Array, Array, Array]:
         """``(x, P, x_spare, P_spare)``: the state and the spare pair, as the filter holds them

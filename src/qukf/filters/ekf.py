@@ -26,7 +26,6 @@ from qukf.filters.ekf_core import (
     ekf_step_checked,
     ekf_update_checked,
 )
-from qukf.filters.routine import StepBuffers
 
 Array = NDArray[np.float64]
 
@@ -116,13 +115,6 @@ class EKF(ManifoldFilter):
         self._run = ekf_model_run if self._compiled else python_version(ekf_model_run)
         self._finish(x0, P0, Q, R, x_quaternions, y_quaternions, groups, gates, strict, input_dim, sensors)
         return self
-
-    def routine_buffers(self) -> StepBuffers | None:
-        m = self._measurements[0]
-        if self._records_arg is None or m.sensors_arg is None or not self._compiled:
-            return None
-        return StepBuffers(self._Q, m._R, self._records_arg, m.sensors_arg, self.nq, m.nqy, None, m.all_present,
-                           QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid, self._P_mid, np.empty_like(m.iws))
 
     def _bind_measurement(self, m: Measurement) -> None:
         n = self._P.shape[0]

@@ -18,7 +18,6 @@ from numpy.typing import ArrayLike, NDArray
 from qukf._jit import is_compiled, python_version
 from qukf.dispatch import argument
 from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, FilterInputError, ManifoldFilter, Measurement, as_args
-from qukf.filters.routine import StepBuffers
 from qukf.filters.ukf_core import (
     ukf_filter_views,
     ukf_filter_workspace,
@@ -86,6 +85,8 @@ class UKF(ManifoldFilter):
     When both ``f`` and ``h`` are numba-jitted, the whole step runs compiled; otherwise the
     same step functions run as plain Python, calling ``f`` once per sigma point.
     """
+
+    c: float  # the squared sigma-point spread (ukf_weights)
 
     def __init__(
         self,
@@ -188,13 +189,6 @@ class UKF(ManifoldFilter):
             self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
             self._step = ukf_step_checked if self._compiled else python_version(ukf_step_checked)
         self.add_measurement(R, nqy, groups, gates, sensors=sensors)
-
-    def routine_buffers(self) -> StepBuffers | None:
-        m = self._measurements[0]
-        if self._records_arg is None or m.sensors_arg is None or not self._compiled:
-            return None
-        return StepBuffers(self._Q, m._R, self._records_arg, m.sensors_arg, self.nq, m.nqy, self.c, m.all_present,
-                           QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid, self._P_mid, np.empty_like(m.iws))
 
     def _bind_measurement(self, m: Measurement) -> None:
         n = self._P.shape[0]
