@@ -210,7 +210,7 @@ class _Part:
     vehicle: str | None = None
 
 
-def _attitude(quat_raw: Array, placeholder: Array) -> tuple[Array, int]:
+def _attitude(quat_raw: Array, placeholder: BoolArray) -> tuple[Array, int]:
     """NED/FRD quaternions -> ours, normalised; placeholder rows and non-unit ones NaN."""
     q = ned_frd_quaternions_to_ours(quat_raw)
     q[placeholder] = np.nan

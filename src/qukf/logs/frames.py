@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from qukf.logs.core import Array
+from qukf.logs.core import Array, BoolArray
 
 # A unit quaternion read from a log is rounded (six significant digits in ACSL's text, float32
 # in a ULog: norm errors below 1e-4). Farther than this from unit, it is not a rounded unit
@@ -49,11 +49,12 @@ def ned_frd_quaternions_to_ours(q: ArrayLike) -> Array:
     return out * _FLIP_QUAT + 0.0
 
 
-def quaternion_norm_bad(q: Array) -> Array:
+def quaternion_norm_bad(q: Array) -> BoolArray:
     """(N,) True where the quaternion's norm is farther than :data:`QUAT_NORM_TOL` from 1
     (NaN rows are not counted here: they are NaN already)."""
     norm = np.linalg.norm(q, axis=-1)
-    return np.abs(norm - 1.0) > QUAT_NORM_TOL
+    bad: BoolArray = np.abs(norm - 1.0) > QUAT_NORM_TOL
+    return bad
 
 
 def unit_quaternions_or_nan(q: ArrayLike, normalise: bool) -> tuple[Array, int]:
