@@ -1,15 +1,21 @@
-# The two commands a newcomer needs: `make demo` and `make test`. Each creates .venv if missing.
+# The two commands a newcomer needs: `make demo` and `make test`. Each creates .venv if missing
+# and installs into it the exact versions that constraints.txt pins (the tools as well as the
+# libraries), so that every clone runs what CI ran.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+PINS := constraints.txt
+EXTRAS := test,ulog,campaign
+# pytest-xdist's workers: two suit a 2-core machine; `make test WORKERS=0` runs in one process.
+WORKERS ?= 2
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench check-latest clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(PINS)
 	test -d $(VENV) || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test,ulog,campaign]"
+	$(BIN)/python -m pip install --quiet --constraint $(PINS) pip setuptools wheel
+	$(BIN)/python -m pip install --quiet --constraint $(PINS) --build-constraint $(PINS) -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -21,12 +27,25 @@ lint: $(STAMP)
 
 # pytest exits 5 when it collected no tests: that is a failure, never a pass.
 test: lint
-	$(BIN)/python -m pytest -q; rc=$$?; \
+	$(BIN)/python -m pytest -q -n $(WORKERS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 bench: $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
+	$(BIN)/python -m pip install --quiet --constraint $(PINS) -e ".[test,bench]"
 	$(BIN)/qukf bench --json results/bench.json
 
+# Lint and tests against the newest releases of every tool and library, in a venv of its own
+# (with its own numba cache), to catch drift before it breaks a clean clone. Not part of `make test`.
+LATEST := .venv-latest
+check-latest:
+	test -d $(LATEST) || $(PY) -m venv $(LATEST)
+	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
+	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e ".[$(EXTRAS)]"
+	$(LATEST)/bin/python -m pip list --format=freeze | grep -iE '^(ruff|mypy|pytest|pytest-xdist|hypothesis|numpy|numba)=='
+	$(LATEST)/bin/ruff check src tests
+	$(LATEST)/bin/mypy src
+	QUKF_UNPINNED=1 NUMBA_CACHE_DIR=$(LATEST)/numba-cache $(LATEST)/bin/python -m pytest -q -n $(WORKERS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make check-latest: pytest collected no tests" >&2; exit 1; fi; exit $$rc
+
 clean:
-	rm -rf $(VENV) results .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(LATEST) results .pytest_cache .mypy_cache .ruff_cache

@@ -33,7 +33,7 @@ DURATION_S = 2.0
 SCENARIO_TOML = "ramp_s = 0.3\n[[segment]]\nname = 'push'\nstart_s = 0.2\nend_s = 1.4\nFx = 1.0\n"
 SCENARIO = Scenario(ramp_s=0.3, segment=(Segment(name="push", start_s=0.2, end_s=1.4, Fx=1.0),))
 # Fields of a record that are wall times, which differ from one execution to the next.
-TIMING_KEYS = {"update_us_median", "simulate_wall_s", "task_wall_s", "task_cpu_s"}
+TIMING_KEYS = {"update_us_median", "simulate_wall_s", "compile_s", "task_wall_s", "task_cpu_s"}
 # Seconds to wait for a campaign subprocess to store its first runs.
 STARTUP_TIMEOUT_S = 180.0
 # A figure is "not blank" if its pixels vary by at least this much (RGB in [0, 1]).

@@ -1,30 +1,62 @@
-"""The compiling notice printed before a progress bar (issue 10, loose ends)."""
+"""What a user sees while numba compiles: a first notice, a progress line at least every few
+seconds, one closing line, and a tally that the run's reported times subtract."""
 
 from __future__ import annotations
 
 import io
 import time
 
-from qukf._progress import compiling_notice, notice_text
+import numpy as np
+import pytest
 
-# How long the slow block waits for the notice before the test gives up (the timer fires at 0 s).
-WAIT_FOR_NOTICE_S = 5.0
+from qukf._jit import compile_tally, is_compiled, jit_uncached
+from qukf._progress import PROGRESS_EVERY_S, compiled_text, compiling_notice, notice_text
+
+# A slow block long enough for several progress lines at PROGRESS_LINE_EVERY_S.
+PROGRESS_LINE_EVERY_S = 0.05
+SLOW_BLOCK_S = 0.4
 
 
-def test_notice_is_printed_while_a_slow_block_runs() -> None:
+def test_a_slow_block_prints_a_notice_progress_lines_and_a_closing_line() -> None:
     out = io.StringIO()
-    with compiling_notice("the kernels", after_s=0.0, stream=out):
-        deadline = time.monotonic() + WAIT_FOR_NOTICE_S
-        while not out.getvalue() and time.monotonic() < deadline:
-            time.sleep(0.01)
-    assert out.getvalue() == notice_text("the kernels") + "\n"
-    assert "compiling the kernels" in out.getvalue()
+    with compiling_notice("the kernels", after_s=0.0, stream=out, every_s=PROGRESS_LINE_EVERY_S):
+        time.sleep(SLOW_BLOCK_S)
+    lines = out.getvalue().splitlines()
+    assert lines[0] == notice_text("the kernels")
+    progress = lines[1:-1]
+    assert len(progress) >= 2
+    assert all(line.startswith("qukf: compiling: ") and "kernels done" in line and line.endswith(" s so far")
+               for line in progress)
+    assert lines[-1].startswith("qukf: compiled 0 kernels in ")
 
 
-def test_no_notice_for_a_fast_block_or_when_disabled() -> None:
+def test_no_output_for_a_fast_block_or_when_disabled() -> None:
     out = io.StringIO()
     with compiling_notice("the kernels", after_s=60.0, stream=out):
         pass
     with compiling_notice("the kernels", enabled=False, after_s=0.0, stream=out):
         time.sleep(0.05)
     assert out.getvalue() == ""
+
+
+def test_the_promise_of_a_line_every_five_seconds() -> None:
+    assert 0.0 < PROGRESS_EVERY_S <= 5.0
+
+
+def test_the_tally_counts_a_compilation_and_its_time() -> None:
+    def probe(x: np.ndarray) -> float:
+        return float(np.sum(x * x))
+
+    probe.__module__ = "qukf.probe_for_the_tally"  # counted as one of qukf's kernels
+    compiled = jit_uncached(probe)
+    if not is_compiled(compiled):
+        pytest.skip("NUMBA_DISABLE_JIT is set: nothing compiles")
+    before = compile_tally()
+    assert compiled(np.arange(3.0)) == 5.0
+    after = compile_tally()
+    assert after.loaded == before.loaded
+    assert after.kernels - before.kernels == 1
+    assert after.seconds > before.seconds
+    compiled(np.arange(4.0))  # same signature: nothing more compiles
+    assert compile_tally().kernels == after.kernels
+    assert compiled_text(after).startswith(f"qukf: compiled {after.kernels} kernels in ")

@@ -8,16 +8,27 @@ source uncompiled, so the compiled path and the plain path can never drift apart
 from __future__ import annotations
 
 import hashlib
+import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numba
+from numba.core import event as numba_event
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 _PACKAGE = Path(__file__).resolve().parent
-_STAMP = _PACKAGE / "__pycache__" / "numba-sources.sha1"
+
+
+def _cache_root() -> Path:
+    """Where numba keeps qukf's cache: beside the sources, or under ``NUMBA_CACHE_DIR``."""
+    configured: str = getattr(numba.config, "CACHE_DIR", "")
+    return Path(configured) if configured else _PACKAGE
+
+
+_STAMP = _cache_root() / "__pycache__" / "numba-sources.sha1"
 
 
 def purge_stale_cache() -> bool:
@@ -37,7 +48,8 @@ def purge_stale_cache() -> bool:
     try:
         if _STAMP.exists() and _STAMP.read_text() == hexdigest:
             return False
-        for path in list(_PACKAGE.rglob("*.nbi")) + list(_PACKAGE.rglob("*.nbc")):
+        root = _cache_root()
+        for path in list(root.rglob("*.nbi")) + list(root.rglob("*.nbc")):
             path.unlink(missing_ok=True)
         _STAMP.parent.mkdir(exist_ok=True)
         _STAMP.write_text(hexdigest)
@@ -49,9 +61,72 @@ def purge_stale_cache() -> bool:
 purge_stale_cache()
 
 
+class CompileTally(NamedTuple):
+    """What numba compiled in this process so far: ``kernels`` (qukf's functions, one per
+    signature), ``seconds`` (wall time spent compiling, any function, nested compilations
+    counted once) and ``loaded`` (qukf's compiled functions defined so far, compiled or not)."""
+
+    kernels: int
+    seconds: float
+    loaded: int
+
+
+class _CompileListener(numba_event.Listener):
+    """Counts and times numba's compilations (cache misses: a cache hit fires no event).
+
+    numba compiles under one process-wide lock and nests a callee's compilation inside its
+    caller's, so the events arrive as a well-nested sequence; the outermost pair bounds the
+    time spent. The counters are read from other threads (the progress lines), hence the lock.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._depth = 0
+        self._started = 0.0
+        self.kernels = 0
+        self.seconds = 0.0
+
+    def on_start(self, event: numba_event.Event) -> None:
+        with self._lock:
+            if self._depth == 0:
+                self._started = time.perf_counter()
+            self._depth += 1
+
+    def on_end(self, event: numba_event.Event) -> None:
+        dispatcher = (event.data or {}).get("dispatcher")
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+        with self._lock:
+            self._depth -= 1
+            if module.split(".")[0] == "qukf":
+                self.kernels += 1
+            if self._depth == 0:
+                self.seconds += time.perf_counter() - self._started
+
+    def seconds_now(self) -> float:
+        """``seconds`` including a compilation still under way."""
+        with self._lock:
+            running = time.perf_counter() - self._started if self._depth > 0 else 0.0
+            return self.seconds + running
+
+
+_LISTENER = _CompileListener()
+numba_event.register("numba:compile", _LISTENER)
+_LOADED: list[object] = []  # every dispatcher jit() and its variants made
+
+
+def compile_tally() -> CompileTally:
+    """The process's :class:`CompileTally` now (subtract two to get an interval's)."""
+    return CompileTally(_LISTENER.kernels, _LISTENER.seconds_now(), len(_LOADED))
+
+
+def _loaded(dispatcher: Any) -> Any:
+    _LOADED.append(dispatcher)
+    return dispatcher
+
+
 def jit(fn: F) -> F:
     """Compile ``fn`` in nopython mode with an on-disk cache (a no-op under NUMBA_DISABLE_JIT)."""
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value,no-any-return]
+    return _loaded(numba.njit(cache=True, nogil=True, error_model="numpy")(fn))  # type: ignore[no-any-return]
 
 
 def jit_inline(fn: F) -> F:
@@ -61,7 +136,7 @@ def jit_inline(fn: F) -> F:
     every view it returns (tens of nanoseconds each, used or not), while inlined, the views
     the caller does not use vanish and the rest cost nothing measurable.
     """
-    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)  # type: ignore[return-value,no-any-return]
+    return _loaded(numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn))  # type: ignore[no-any-return]
 
 
 def is_compiled(fn: object) -> bool:
@@ -110,4 +185,4 @@ def jit_uncached(fn: F) -> F:
     file). Keep these functions thin: put the arithmetic into array-only :func:`jit` kernels,
     which are cached.
     """
-    return numba.njit(cache=False, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value,no-any-return]
+    return _loaded(numba.njit(cache=False, nogil=True, error_model="numpy")(fn))  # type: ignore[no-any-return]

@@ -1,9 +1,12 @@
-"""Progress reporting: the compiling notice that comes before a progress bar.
+"""Progress reporting: what the user sees while numba compiles, before a progress bar.
 
-numba compiles qukf's kernels on their first call (a few minutes on a fresh installation; read
-from the on-disk cache in a second or so afterwards). A progress bar started before that would
-show the compilation as the rate of its first step (a 28-hour ETA). The loops therefore run
-their first steps inside :func:`compiling_notice` and start the bar after them.
+numba compiles qukf's kernels on their first call (a minute or two on a fresh installation;
+read from the on-disk cache in a second or so afterwards). A progress bar started before that
+would show the compilation as the rate of its first step (a 28-hour ETA). The loops therefore
+run their first steps inside :func:`compiling_notice`, which says that it compiles, repeats
+every :data:`PROGRESS_EVERY_S` how many kernels are done and for how long, and ends with one
+line for the whole compilation; the bar starts after it. The run's own times leave the compile
+out (:func:`qukf._jit.compile_tally` measures it).
 """
 
 from __future__ import annotations
@@ -14,33 +17,66 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TextIO
 
-# The notice is printed only when the first steps are still running after this long: a warm
+from qukf._jit import CompileTally, compile_tally
+
+# The first line is printed only when the block is still running after this long: a warm
 # cache loads in well under it, a compilation takes far longer.
 NOTICE_AFTER_S = 1.0
+# A progress line at least this often while the compilation goes on (the promise is 5 s).
+PROGRESS_EVERY_S = 4.0
 
 
 def notice_text(what: str) -> str:
-    """The one line printed while ``what`` compiles."""
+    """The first line printed while ``what`` compiles."""
     return f"qukf: compiling {what} (first run only; later runs read numba's cache)..."
+
+
+def progress_text(done: CompileTally) -> str:
+    """A progress line: kernels compiled of those loaded, and the seconds spent."""
+    return (f"qukf: compiling: {done.kernels} kernels done (of at most {done.loaded} loaded), "
+            f"{done.seconds:.0f} s so far")
+
+
+def compiled_text(done: CompileTally) -> str:
+    """The closing line, once the block compiled anything."""
+    return (f"qukf: compiled {done.kernels} kernels in {done.seconds:.1f} s "
+            "(once: later runs read them from numba's cache)")
+
+
+def _since(start: CompileTally) -> CompileTally:
+    now = compile_tally()
+    return CompileTally(now.kernels - start.kernels, now.seconds - start.seconds, now.loaded)
 
 
 @contextmanager
 def compiling_notice(what: str, enabled: bool = True, after_s: float = NOTICE_AFTER_S,
-                     stream: TextIO | None = None) -> Iterator[None]:
-    """Print :func:`notice_text` to ``stream`` (default stderr) if the block is still running
-    after ``after_s`` seconds; nothing when ``enabled`` is False or the block ends sooner."""
+                     stream: TextIO | None = None, every_s: float = PROGRESS_EVERY_S) -> Iterator[None]:
+    """While the block runs: :func:`notice_text` to ``stream`` (default stderr) after
+    ``after_s`` seconds, then :func:`progress_text` every ``every_s`` seconds, and
+    :func:`compiled_text` at its end. Nothing when ``enabled`` is False or the block ends
+    sooner than ``after_s``."""
     if not enabled:
         yield
         return
     out = stream if stream is not None else sys.stderr
+    start = compile_tally()
+    stop = threading.Event()
+    told = threading.Event()
 
     def tell() -> None:
+        if stop.wait(after_s):
+            return
         print(notice_text(what), file=out, flush=True)
+        told.set()
+        while not stop.wait(every_s):
+            print(progress_text(_since(start)), file=out, flush=True)
 
-    timer = threading.Timer(after_s, tell)
-    timer.daemon = True
-    timer.start()
+    ticker = threading.Thread(target=tell, name="qukf-compile-progress", daemon=True)
+    ticker.start()
     try:
         yield
     finally:
-        timer.cancel()
+        stop.set()
+        ticker.join()
+        if told.is_set():
+            print(compiled_text(_since(start)), file=out, flush=True)

@@ -34,6 +34,9 @@ from qukf.vehicles import describe
 
 Array = NDArray[np.float64]
 DEFAULT_IN_LOOP = "qukf-coupled"
+# The report names the run's compilation on a line of its own when it took at least this long
+# (s); a warm cache's run compiles only the few uncached wrappers, in well under it.
+REPORTED_COMPILE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -273,8 +276,9 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
     ``estimators``: the names of :data:`ESTIMATOR_NAMES` that run beside the one in the loop
     (default: all of them); ``rng``: the run's generator (default ``default_rng(config.seed)``,
     see :func:`~qukf.sim.loop.simulate`). Returns the result and the wall time (s) of the
-    simulation. ``health_out``, if given, receives each filter's fault counters (gate
-    rejections, resets, repairs, skipped samples). With ``config.smooth_lag_s`` set, every
+    simulation, without the time numba spent compiling (``result.compile_s``). ``health_out``,
+    if given, receives each filter's fault counters (gate rejections, resets, repairs, skipped
+    samples). With ``config.smooth_lag_s`` set, every
     estimator is followed by its fixed-lag smoother and the result holds the smoothed series
     too (``<name>-smoothed``, :mod:`qukf.experiments.smoothed`); ``smoothing_out``, if given,
     receives the smoothers' counters. ``threads``: those of :func:`~qukf.sim.loop.simulate`.
@@ -296,7 +300,7 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
         run_ests = [by_name.get(e.name, e) for e in plain]
     t0 = time.perf_counter()
     result = simulate(config, scenario, run_ests[0], tuple(run_ests[1:]), progress=progress, rng=rng, threads=threads)
-    wall_s = time.perf_counter() - t0
+    wall_s = time.perf_counter() - t0 - result.compile_s
     if smoothed:
         info = sm.add_smoothed(result, smoothed)
         if smoothing_out is not None:
@@ -349,6 +353,8 @@ def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
             "saturation_steps_after_1s": result.saturation_steps_after(1.0),
             "last_saturation_s": result.last_saturation_s(),
             "simulate_wall_s": wall_s,
+            # numba's compilation in this run (first run only), left out of simulate_wall_s.
+            "compile_s": result.compile_s,
             # Steps the in-loop estimator took in compiled stretches (qukf.experiments.closed_loop):
             # their update time is the compiled filter step alone.
             "compiled_steps": result.compiled_steps,
@@ -400,6 +406,8 @@ def report_markdown(metrics: Mapping[str, Any]) -> str:
         + f"\nClosed loop: RMS tracking error {cl['tracking_rms_m']:.4f} m, peak rotor thrust "
         f"{cl['peak_rotor_thrust_n']:.2f} N of {cl['rotor_limit_n']:.2f} N, "
         f"{cl['saturation_steps']} saturated steps, simulation wall time {cl['simulate_wall_s']:.2f} s\n"
+        + (f"Compilation (first run only, not in the times above): {cl['compile_s']:.1f} s\n"
+           if cl.get("compile_s", 0.0) >= REPORTED_COMPILE_S else "")
         + vehicle_summary(metrics)
         + _smoothing_table(metrics)
     )

@@ -69,7 +69,7 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
-from qukf._jit import entry_point_after_first_call, jit, jit_inline
+from qukf._jit import compile_tally, entry_point_after_first_call, jit, jit_inline
 from qukf._progress import compiling_notice
 from qukf.control.admittance import (
     REF_PSI,
@@ -516,6 +516,8 @@ class SimResult:
     # Steps taken by compiled stretches (see the module docstring): their update_us is the
     # compiled filter step alone, the other steps' the estimator's Python call.
     compiled_steps: int = 0
+    # Wall time (s) numba spent compiling during the run (0 once its cache is warm); not saved.
+    compile_s: float = 0.0
 
     def tracking_error_rms_m(self) -> float:
         """RMS over the run of the position tracking error ``|r - r_ref|`` (m)."""
@@ -614,6 +616,7 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     records are the same either way (the timings aside). Returns the records of the run
     (:class:`SimResult`).
     """
+    compiled_before = compile_tally()
     estimators = [in_loop, *beside]
     names = [e.name for e in estimators]
     if len(set(names)) != len(names):
@@ -823,4 +826,5 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         sensor_set=config.sensors.set,
         imu=imu_record,
         compiled_steps=compiled_steps,
+        compile_s=compile_tally().seconds - compiled_before.seconds,
     )
