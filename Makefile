@@ -18,7 +18,10 @@ $(STAMP): pyproject.toml $(PINS)
 	$(BIN)/python -m pip install --quiet --constraint $(PINS) --build-constraint $(PINS) -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
+# `qukf compile` fills numba's cache on every core, once for the sources of the day (it returns
+# at once when the cache is warm); the run that follows then reads every kernel from disk.
 demo: $(STAMP)
+	$(BIN)/qukf compile --for demo
 	$(BIN)/qukf demo
 
 lint: $(STAMP)
@@ -27,6 +30,7 @@ lint: $(STAMP)
 
 # pytest exits 5 when it collected no tests: that is a failure, never a pass.
 test: lint
+	$(BIN)/qukf compile --for all
 	$(BIN)/python -m pytest -q -n $(WORKERS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
@@ -44,6 +48,7 @@ check-latest:
 	$(LATEST)/bin/python -m pip list --format=freeze | grep -iE '^(ruff|mypy|pytest|pytest-xdist|hypothesis|numpy|numba)=='
 	$(LATEST)/bin/ruff check src tests
 	$(LATEST)/bin/mypy src
+	NUMBA_CACHE_DIR=$(LATEST)/numba-cache $(LATEST)/bin/qukf compile --for all
 	QUKF_UNPINNED=1 NUMBA_CACHE_DIR=$(LATEST)/numba-cache $(LATEST)/bin/python -m pytest -q -n $(WORKERS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make check-latest: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 

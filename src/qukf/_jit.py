@@ -8,6 +8,7 @@ source uncompiled, so the compiled path and the plain path can never drift apart
 from __future__ import annotations
 
 import hashlib
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -31,31 +32,66 @@ def _cache_root() -> Path:
 _STAMP = _cache_root() / "__pycache__" / "numba-sources.sha1"
 
 
+def sources_digest() -> str:
+    """A digest of every source file of the package (names and contents)."""
+    digest = hashlib.sha1()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        digest.update(path.relative_to(_PACKAGE).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """``text`` into ``path`` by a rename: a process reading it concurrently (another worker
+    of ``qukf compile``) sees the old content or the new, never a part."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def purge_stale_cache() -> bool:
     """Delete numba's on-disk cache when any source file of the package has changed.
 
     numba keys a cache entry on the file of the cached function only, so editing a kernel in
     one file leaves the callers cached in other files running the old code. A digest of all
     of qukf's sources, kept beside the cache, detects any edit; the whole cache is then
-    dropped and rebuilt on first use. Returns True when it purged. A read-only installation
-    is left alone (its sources do not change).
+    dropped (with the marks of :func:`mark_precompiled`) and rebuilt on first use. Returns
+    True when it purged. A read-only installation is left alone (its sources do not change).
     """
-    digest = hashlib.sha1()
-    for path in sorted(_PACKAGE.rglob("*.py")):
-        digest.update(path.relative_to(_PACKAGE).as_posix().encode())
-        digest.update(path.read_bytes())
-    hexdigest = digest.hexdigest()
+    hexdigest = sources_digest()
     try:
         if _STAMP.exists() and _STAMP.read_text() == hexdigest:
             return False
         root = _cache_root()
         for path in list(root.rglob("*.nbi")) + list(root.rglob("*.nbc")):
             path.unlink(missing_ok=True)
-        _STAMP.parent.mkdir(exist_ok=True)
-        _STAMP.write_text(hexdigest)
+        for path in _STAMP.parent.glob("numba-precompiled-*"):
+            path.unlink(missing_ok=True)
+        _write_atomic(_STAMP, hexdigest)
     except OSError:
         return False
     return True
+
+
+def _mark(target: str) -> Path:
+    return _STAMP.parent / f"numba-precompiled-{target}"
+
+
+def mark_precompiled(target: str) -> None:
+    """Record that ``qukf compile --for target`` filled the cache for today's sources."""
+    try:
+        _write_atomic(_mark(target), sources_digest())
+    except OSError:
+        pass
+
+
+def is_precompiled(target: str) -> bool:
+    """True if :func:`mark_precompiled` ran for ``target`` and the sources have not changed since."""
+    try:
+        return _mark(target).read_text() == sources_digest()
+    except OSError:
+        return False
 
 
 purge_stale_cache()

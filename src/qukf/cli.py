@@ -126,11 +126,20 @@ def _add_replay(sub: Any) -> None:
     replay.add_parser(sub)
 
 
+def _add_compile(sub: Any) -> None:
+    from qukf import precompile
+
+    p = sub.add_parser("compile", help="compile the kernels of the common runs into numba's cache, on every core "
+                                       "(once after installing; make demo and make test run it)")
+    precompile.add_arguments(p)
+
+
 # Each subcommand's parser, in the order of the help; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {"simulate": _add_simulate, "demo": _add_demo,
                                              "consistency": _add_consistency, "campaign": _add_campaign,
                                              "bench": _add_bench, "vehicles": _add_vehicles, "bound": _add_bound,
-                                             "study": _add_study, "replay": _add_replay}
+                                             "study": _add_study, "replay": _add_replay,
+                                             "compile": _add_compile}
 
 
 def _parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -293,11 +302,18 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return replay.command(args)
 
 
+def _cmd_compile(args: argparse.Namespace) -> int:
+    from qukf import precompile
+
+    return precompile.command(args)
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"simulate": _cmd_simulate, "demo": _cmd_demo,
                                                               "consistency": _cmd_consistency,
                                                               "campaign": _cmd_campaign, "bench": _cmd_bench,
                                                               "vehicles": _cmd_vehicles, "bound": _cmd_bound,
-                                                              "study": _cmd_study, "replay": _cmd_replay}
+                                                              "study": _cmd_study, "replay": _cmd_replay,
+                                                              "compile": _cmd_compile}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:

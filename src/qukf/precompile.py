@@ -1,0 +1,144 @@
+"""``qukf compile``: fill numba's on-disk cache with the kernels of the common runs, on every core.
+
+numba compiles one kernel at a time: a fresh installation's first ``qukf demo`` spends a minute
+and a half compiling its four filters and the simulation on one core, while the others idle.
+Here the work is cut into *units*, each a short run of the real code path (a few sample times
+of :func:`qukf.experiments.run.run_scenario`, one estimator beside the truth), and the units are
+spread over worker processes. Each process writes what it compiles to the cache, so a later run
+reads every kernel in a second or so. Nothing here is a second implementation: the units call
+the same functions with the same argument types as a full run, which is what makes the cache
+entries theirs (``tests/test_precompile.py`` checks that a run after ``qukf compile`` compiles
+no cached kernel).
+
+The units are independent, so the schedule only affects the wall time: the slowest first
+(:data:`UNIT_ORDER`), one process per core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from typing import NamedTuple, TextIO
+
+# Each unit runs this many sample times: enough to take every path of a step (the first
+# sample initialises, the second predicts and updates), as the simulation's warm-up does.
+UNIT_STEPS = 4
+# A progress line at least this often while the units compile (s).
+PROGRESS_EVERY_S = 4.0
+
+
+class Unit(NamedTuple):
+    """One estimator beside the truth, on one sensor set: what a unit compiles."""
+
+    estimator: str
+    sensors: str
+
+    def label(self) -> str:
+        return f"{self.estimator} ({self.sensors} sensors)"
+
+
+# What `qukf demo` and `qukf simulate` run by default: the four filters on the paper's sensors,
+# the costliest first (the coupled models' Jacobians and sigma points are the largest kernels).
+DEMO_UNITS = (Unit("qukf-coupled", "paper"), Unit("ekf-coupled", "paper"), Unit("ekf-paper", "paper"),
+              Unit("qukf-paper", "paper"))
+# And with the IMU fused at its own rate.
+IMU_UNITS = tuple(Unit(u.estimator, "paper+imu") for u in DEMO_UNITS)
+TARGETS: dict[str, tuple[Unit, ...]] = {"demo": DEMO_UNITS, "all": DEMO_UNITS + IMU_UNITS}
+UNIT_ORDER = TARGETS["all"]
+
+
+def run_unit(unit: Unit) -> tuple[Unit, float, int]:
+    """Run ``unit`` in this process: ``(unit, seconds spent compiling, kernels compiled)``."""
+    from qukf._jit import compile_tally
+    from qukf.experiments.run import RunConfig, run_scenario, scenario_or_default, with_sensors
+
+    before = compile_tally()
+    base = RunConfig()
+    config = with_sensors(dataclasses.replace(base, duration_s=UNIT_STEPS * base.plant.sample_time_s),
+                          unit.sensors)
+    run_scenario(config, scenario_or_default(None, config), in_loop="truth", estimators=(unit.estimator,),
+                 progress=False)
+    after = compile_tally()
+    return unit, after.seconds - before.seconds, after.kernels - before.kernels
+
+
+def default_jobs() -> int:
+    """One worker process per core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def precompile(units: Sequence[Unit], jobs: int, stream: TextIO | None = None) -> float:
+    """Run ``units`` on ``jobs`` worker processes (1: in this process), printing a line per
+    unit and a progress line every :data:`PROGRESS_EVERY_S`; returns the wall time (s)."""
+    out = stream if stream is not None else sys.stderr
+    t0 = time.perf_counter()
+    done = 0
+    stop = threading.Event()
+
+    def tick() -> None:
+        while not stop.wait(PROGRESS_EVERY_S):
+            print(f"qukf compile: {done} of {len(units)} units done, {time.perf_counter() - t0:.0f} s so far",
+                  file=out, flush=True)
+
+    def report(unit: Unit, seconds: float, kernels: int) -> None:
+        nonlocal done
+        done += 1
+        print(f"qukf compile: [{done}/{len(units)}] {unit.label()}: {kernels} kernels compiled in {seconds:.1f} s",
+              file=out, flush=True)
+
+    ticker = threading.Thread(target=tick, name="qukf-compile-progress", daemon=True)
+    ticker.start()
+    try:
+        if jobs <= 1:
+            for unit in units:
+                report(*run_unit(unit))
+        else:
+            # spawn: each worker a fresh interpreter, never a fork of a process holding threads
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+                for future in as_completed([pool.submit(run_unit, u) for u in units]):
+                    report(*future.result())
+    finally:
+        stop.set()
+        ticker.join()
+    return time.perf_counter() - t0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--for", dest="target", choices=sorted(TARGETS), default="demo",
+                        help="which runs to compile for: demo (the four filters on the paper's sensors, "
+                             "what `qukf demo` and `qukf simulate` run) or all (and with the IMU); default demo")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="worker processes (default: one per core; 1 compiles in this process)")
+    parser.add_argument("--force", action="store_true",
+                        help="run the units even when the cache is marked warm for today's sources")
+
+
+def command(args: argparse.Namespace) -> int:
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        print(f"qukf compile: --jobs must be at least 1, got {jobs}", file=sys.stderr)
+        return 2
+    from qukf._jit import is_precompiled, mark_precompiled
+
+    if not args.force and is_precompiled(args.target):
+        print(f"qukf compile: the kernels for {args.target} are in numba's cache already", file=sys.stderr)
+        return 0
+    units = TARGETS[args.target]
+    print(f"qukf compile: {len(units)} units for {args.target} on {jobs} processes "
+          "(once after installing; later runs read numba's cache)", file=sys.stderr)
+    wall = precompile(units, jobs)
+    mark_precompiled(args.target)
+    if args.target == "all":
+        mark_precompiled("demo")  # its units are among all's
+    print(f"qukf compile: done in {wall:.1f} s", file=sys.stderr)
+    return 0
