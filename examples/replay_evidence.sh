@@ -1,9 +1,9 @@
 #!/bin/sh
-# The real-flight results of the README, remade: run from the repository root after `make test`
+# The real-flight results of docs/replay.md, remade: run from the repository root after `make test`
 # (which installs the ulog extra), with the flight logs in ../shared/data/ (see their READMEs):
 #   sh examples/replay_evidence.sh
 # Each replay writes results/replay-<name>/ (replay.json, calibration.json, timeseries.npz,
-# figures) and prints its windows; the README's figures are copied into docs/figures/.
+# figures) and prints its windows; the figures of docs/replay.md are copied into docs/figures/.
 # Nothing here is random: the estimators and the calibration are deterministic.
 set -e
 Q=".venv/bin/qukf"
