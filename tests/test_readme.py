@@ -1,9 +1,10 @@
-"""Every ```python block of the README runs as written (each block has its own asserts)."""
+"""The README's ```python block runs as written (it has its own asserts), and every ``qukf``
+command that the README and docs/ show names options the command line has. The pages of docs/
+are run by tests/test_docs.py."""
 
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
 
@@ -13,7 +14,8 @@ BLOCKS = re.findall(r"```python\n(.*?)```", (REPO / "README.md").read_text(), fl
 
 
 def test_readme_has_examples() -> None:
-    assert len(BLOCKS) >= 2
+    # one short snippet; the longer examples live in docs/ (tests/test_docs.py runs them)
+    assert len(BLOCKS) == 1
 
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
@@ -21,53 +23,9 @@ def test_readme_example_runs(index: int) -> None:
     exec(compile(BLOCKS[index], f"README.md[python block {index}]", "exec"), {"__name__": "readme"})
 
 
-TOML_BLOCKS = re.findall(r"```toml\n(.*?)```", (REPO / "README.md").read_text(), flags=re.S)
-
-
-def _toml_block(marker: str) -> str:
-    """The README's one TOML block containing ``marker``."""
-    found = [b for b in TOML_BLOCKS if marker in b]
-    assert len(found) == 1, f"expected one TOML block with {marker!r}, found {len(found)}"
-    return found[0]
-
-
-def test_readme_config_and_scenario_examples_load(tmp_path: Path) -> None:
-    from qukf.experiments.run import load_run_config
-    from qukf.sim.scenario import load_scenario
-
-    assert len(TOML_BLOCKS) == 3
-    cfg_path, sc_path = tmp_path / "run.toml", tmp_path / "scenario.toml"
-    cfg_path.write_text(_toml_block("[estimator.coupled.q]"))
-    sc_path.write_text(_toml_block("[[segment]]"))
-    cfg = load_run_config(cfg_path)
-    assert cfg.seed == 3 and cfg.estimator.coupled.q == {"F_h": (0.2, 0.2, 0.2)}
-    assert load_scenario(sc_path).segment[0].Fx == 2.0
-
-
-# What the README claims of its hexacopter (issue 10): under 5 cm RMS tracking, no saturation
-# after the first second, on the default scenario scaled to it, qukf-coupled in the loop.
-TRACKING_RMS_LIMIT_M = 0.05
-SETTLE_S = 1.0
-
-
-def test_readme_vehicle_file_loads_and_flies(tmp_path: Path) -> None:
-    import dataclasses
-
-    import numpy as np
-
-    from qukf.experiments.run import RunConfig, run_scenario, scenario_or_default
-    from qukf.vehicles import load_vehicle
-
-    path = tmp_path / "my-hexa.toml"
-    path.write_text(_toml_block("[[rotor]]"))
-    vehicle = load_vehicle(path)
-    assert vehicle.name == "my-hexa" and vehicle.n_rotors == 6
-    config = dataclasses.replace(RunConfig(), vehicle=vehicle)
-    result, _ = run_scenario(config, scenario_or_default(None, config), "qukf-coupled", progress=False)
-    assert result.tracking_error_rms_m() < TRACKING_RMS_LIMIT_M
-    assert result.saturation_steps_after(SETTLE_S) == 0
-    for series in result.estimates.values():
-        assert np.all(np.isfinite(series.wrench))
+def test_readme_has_no_toml_blocks() -> None:
+    """The configuration and vehicle examples live in docs/ (tests/test_docs.py loads them)."""
+    assert "```toml" not in (REPO / "README.md").read_text()
 
 
 def _options_of(words: list[str]) -> set[str]:
@@ -83,22 +41,31 @@ def _options_of(words: list[str]) -> set[str]:
     return {s for a in parser._actions for s in a.option_strings if s.startswith("--")}
 
 
+DOCUMENTS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+
+
 def test_every_option_the_readme_shows_exists() -> None:
-    """Each ``qukf ...`` line of the README's shell blocks names a command and options that the
-    command line has (a renamed option cannot linger in the documentation)."""
-    text = (REPO / "README.md").read_text()
-    lines = [ln.strip() for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S) for ln in block.splitlines()]
-    # a command's usage may continue on the next lines (indented, starting with "[" or "--")
+    """Each ``qukf ...`` line of the shell and text blocks of the README and docs/ names a command
+    and options that the command line has (a renamed option cannot linger in the documentation)."""
+    blocks = [block.splitlines() for doc in DOCUMENTS
+              for block in re.findall(r"```(?:sh|text)\n(.*?)```", doc.read_text(), flags=re.S)]
+    # a command's usage may continue on the next lines of its block (indented, starting with "["
+    # or "--"); a line of anything else ends it
     commands: list[str] = []
-    for ln in lines:
-        if ln.startswith("qukf "):
-            commands.append(ln.split("#")[0])
-        elif commands and ln.startswith(("[", "--")):
-            commands[-1] += " " + ln.split("#")[0]
+    for block in blocks:
+        continuing = False
+        for ln in (ln.strip() for ln in block):
+            if ln.startswith("qukf "):
+                commands.append(ln.split("#")[0])
+                continuing = True
+            elif continuing and ln.startswith(("[", "--")):
+                commands[-1] += " " + ln.split("#")[0]
+            else:
+                continuing = False
     assert len(commands) >= 10
     for cmd in commands:
         words = cmd.split()[1:]
         path = words[:2] if words[0] == "study" else words[:1]
         options = set(re.findall(r"(--[a-z][a-z0-9-]*)", cmd))
         missing = options - _options_of(path)
-        assert not missing, f"README: `{cmd}`: no such option {sorted(missing)}"
+        assert not missing, f"`{cmd}`: no such option {sorted(missing)}"
