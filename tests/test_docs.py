@@ -181,3 +181,33 @@ def test_docs_vehicle_file_loads_and_flies(tmp_path: Path) -> None:
     assert result.saturation_steps_after(SETTLE_S) == 0
     for series in result.estimates.values():
         assert np.all(np.isfinite(series.wrench))
+
+
+# --- links between the pages are relative and lead somewhere
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def _anchors(path: Path) -> set[str]:
+    """The anchors of a markdown page: its headings as GitHub spells them, and explicit ids."""
+    text = path.read_text(encoding="utf-8")
+    text = re.sub(r"```.*?```", "", text, flags=re.S)  # no headings inside code blocks
+    out = set(re.findall(r'<a id="([^"]+)"></a>', text))
+    for heading in re.findall(r"^#+ (.+)$", text, flags=re.M):
+        slug = re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+        out.add(slug)
+    return out
+
+
+@pytest.mark.parametrize("path", TEXTS, ids=[str(p.relative_to(REPO)) for p in TEXTS])
+def test_links_resolve(path: Path) -> None:
+    bad = []
+    for target in LINK.findall(path.read_text(encoding="utf-8")):
+        if target.startswith(("http://", "https://")):
+            continue
+        file, _, anchor = target.partition("#")
+        dest = (path.parent / file).resolve() if file else path
+        if not dest.exists() or REPO not in dest.parents:
+            bad.append(f"{target}: no such file in the repository")
+        elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
+            bad.append(f"{target}: no such heading or anchor")
+    assert not bad, f"{path.relative_to(REPO)}: " + "; ".join(bad)
