@@ -25,7 +25,7 @@ demo: $(STAMP)
 	$(BIN)/qukf demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests
+	$(BIN)/ruff check src tests tools
 	$(BIN)/mypy src
 
 # pytest exits 5 when it collected no tests: that is a failure, never a pass.
@@ -46,7 +46,7 @@ check-latest:
 	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e ".[$(EXTRAS)]"
 	$(LATEST)/bin/python -m pip list --format=freeze | grep -iE '^(ruff|mypy|pytest|pytest-xdist|hypothesis|numpy|numba)=='
-	$(LATEST)/bin/ruff check src tests
+	$(LATEST)/bin/ruff check src tests tools
 	$(LATEST)/bin/mypy src
 	NUMBA_CACHE_DIR=$(LATEST)/numba-cache $(LATEST)/bin/qukf compile --for all
 	QUKF_UNPINNED=1 NUMBA_CACHE_DIR=$(LATEST)/numba-cache $(LATEST)/bin/python -m pytest -q -n $(WORKERS); rc=$$?; \
