@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,9 +18,24 @@ PROGRESS_LINE_EVERY_S = 0.05
 SLOW_BLOCK_S = 0.4
 
 
-def test_a_slow_block_prints_a_notice_progress_lines_and_a_closing_line() -> None:
+def fresh_kernel(name: str) -> Any:
+    """A function numba has not compiled yet, counted as one of qukf's kernels."""
+
+    def probe(x: np.ndarray) -> float:
+        return float(np.sum(x * x))
+
+    probe.__module__ = f"qukf.{name}"
+    compiled = jit_uncached(probe)
+    if not is_compiled(compiled):
+        pytest.skip("NUMBA_DISABLE_JIT is set: nothing compiles")
+    return compiled
+
+
+def test_a_compiling_block_prints_a_notice_progress_lines_and_a_closing_line() -> None:
+    kernel = fresh_kernel("probe_for_the_notice")
     out = io.StringIO()
     with compiling_notice("the kernels", after_s=0.0, stream=out, every_s=PROGRESS_LINE_EVERY_S):
+        kernel(np.arange(3.0))
         time.sleep(SLOW_BLOCK_S)
     lines = out.getvalue().splitlines()
     assert lines[0] == notice_text("the kernels")
@@ -27,7 +43,14 @@ def test_a_slow_block_prints_a_notice_progress_lines_and_a_closing_line() -> Non
     assert len(progress) >= 2
     assert all(line.startswith("qukf: compiling: ") and "kernels done" in line and line.endswith(" s so far")
                for line in progress)
-    assert lines[-1].startswith("qukf: compiled 0 kernels in ")
+    assert lines[-1].startswith("qukf: compiled 1 kernels in ")
+
+
+def test_a_slow_block_that_compiles_nothing_prints_nothing() -> None:
+    out = io.StringIO()
+    with compiling_notice("the kernels", after_s=0.0, stream=out, every_s=PROGRESS_LINE_EVERY_S):
+        time.sleep(SLOW_BLOCK_S)
+    assert out.getvalue() == ""
 
 
 def test_no_output_for_a_fast_block_or_when_disabled() -> None:
@@ -44,13 +67,7 @@ def test_the_promise_of_a_line_every_five_seconds() -> None:
 
 
 def test_the_tally_counts_a_compilation_and_its_time() -> None:
-    def probe(x: np.ndarray) -> float:
-        return float(np.sum(x * x))
-
-    probe.__module__ = "qukf.probe_for_the_tally"  # counted as one of qukf's kernels
-    compiled = jit_uncached(probe)
-    if not is_compiled(compiled):
-        pytest.skip("NUMBA_DISABLE_JIT is set: nothing compiles")
+    compiled = fresh_kernel("probe_for_the_tally")
     before = compile_tally()
     assert compiled(np.arange(3.0)) == 5.0
     after = compile_tally()

@@ -24,6 +24,8 @@ from qukf._jit import CompileTally, compile_tally
 NOTICE_AFTER_S = 1.0
 # A progress line at least this often while the compilation goes on (the promise is 5 s).
 PROGRESS_EVERY_S = 4.0
+# How often a block that has not compiled yet is looked at again (s).
+POLL_S = 0.25
 
 
 def notice_text(what: str) -> str:
@@ -51,10 +53,10 @@ def _since(start: CompileTally) -> CompileTally:
 @contextmanager
 def compiling_notice(what: str, enabled: bool = True, after_s: float = NOTICE_AFTER_S,
                      stream: TextIO | None = None, every_s: float = PROGRESS_EVERY_S) -> Iterator[None]:
-    """While the block runs: :func:`notice_text` to ``stream`` (default stderr) after
-    ``after_s`` seconds, then :func:`progress_text` every ``every_s`` seconds, and
-    :func:`compiled_text` at its end. Nothing when ``enabled`` is False or the block ends
-    sooner than ``after_s``."""
+    """While the block runs and numba compiles: :func:`notice_text` to ``stream`` (default
+    stderr) once the block has run ``after_s`` seconds, then :func:`progress_text` every
+    ``every_s`` seconds, and :func:`compiled_text` at its end. Nothing when ``enabled`` is
+    False, when the block ends sooner than ``after_s``, or when it compiles nothing."""
     if not enabled:
         yield
         return
@@ -63,9 +65,17 @@ def compiling_notice(what: str, enabled: bool = True, after_s: float = NOTICE_AF
     stop = threading.Event()
     told = threading.Event()
 
+    def compiling() -> bool:
+        return compile_tally().seconds > start.seconds
+
     def tell() -> None:
+        # Only a block that compiles is announced: a long block on a warm cache (a replay of
+        # a long log) prints nothing here, its progress bar says the rest.
         if stop.wait(after_s):
             return
+        while not compiling():
+            if stop.wait(POLL_S):
+                return
         print(notice_text(what), file=out, flush=True)
         told.set()
         while not stop.wait(every_s):

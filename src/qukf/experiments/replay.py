@@ -59,6 +59,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from qukf._jit import compile_tally
+from qukf._progress import compiling_notice
 from qukf.configio import ConfigError
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator
 from qukf.estimators.smoothing import FixedLagSmoother
@@ -96,6 +98,9 @@ WINDOW_GRID_HZ = 100.0
 # The two-sided band of nis_inside_fraction: a consistent filter has this share of its NIS
 # values inside chi2.ppf([0.025, 0.975], dof).
 NIS_BAND = (0.025, 0.975)
+# Events taken before the progress bar starts: enough for every path of a filter (an update of
+# each sensor, a prediction), which compile on a cold cache.
+WARM_EVENTS = 8
 # A progress bar is shown from this many events on (about 25 s of an ACSL log with mocap).
 PROGRESS_MIN_EVENTS = 5000
 FIGURE_NAMES = ("replay_wrench.png", "replay_innovations.png", "replay_path.png")
@@ -421,13 +426,12 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         return sm.last_smoother_ns if sm is not None else 0
 
     t_start = time.perf_counter()
-    driver.predict_to(stream.t0, stream.u0)
-    smoother_ns += smoother_share()
-    record(0, ())
+    compiled_before = compile_tally()
     held = stream.u0
     k = 1
-    show = progress and len(stream.events) >= PROGRESS_MIN_EVENTS
-    for ev in tqdm(stream.events, desc=f"replay {name}", unit="event", disable=not show, mininterval=0.25):
+
+    def take(ev: Any) -> None:
+        nonlocal smoother_ns, held, k
         if ev.y is not None:
             driver.update(ev.names, ev.y, ev.t)
             smoother_ns += smoother_share()
@@ -439,6 +443,20 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
             driver.predict_to(ev.t, ev.u)  # zero interval: the new input holds from t on
             smoother_ns += smoother_share()
             held = ev.u
+
+    # The first events take every path of the filter (and compile it on a cold cache); the bar
+    # starts after them, so that its rate is the replay's.
+    warm = min(len(stream.events), WARM_EVENTS)
+    with compiling_notice(f"the {name} replay", enabled=progress):
+        driver.predict_to(stream.t0, stream.u0)
+        smoother_ns += smoother_share()
+        record(0, ())
+        for ev in stream.events[:warm]:
+            take(ev)
+    show = progress and len(stream.events) >= PROGRESS_MIN_EVENTS
+    for ev in tqdm(stream.events[warm:], desc=f"replay {name}", unit="event", disable=not show, mininterval=0.25,
+                   initial=warm, total=len(stream.events)):
+        take(ev)
     smoothed = None
     if sm is not None:
         t1 = time.perf_counter_ns()
@@ -449,7 +467,9 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
             raise RuntimeError(f"{name}: the smoothed rows are not at the recorded times")
         assert smooth_lag_s is not None
         smoothed = Smoothed(smooth_lag_s, x_s, future, smoother_ns * 1e-9, sm.health)
-    wall = time.perf_counter() - t_start - (smoothed.wall_s if smoothed is not None else 0.0)
+    # The wall time of the filter alone: without the smoother's share and numba's compilation.
+    wall = (time.perf_counter() - t_start - (smoothed.wall_s if smoothed is not None else 0.0)
+            - (compile_tally().seconds - compiled_before.seconds))
     wrench_cov = np.einsum("ij,kjl,ml->kim", W, Ps, W)
     return History(t, phys, xs, Ps, wrench_cov, nis, innov, innov_var, s.gates.copy(), s.names,
                    dict(s.residual_slices), est.health, wall, smoothed)
