@@ -25,23 +25,31 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
-from typing import NamedTuple, TextIO
+from pathlib import Path
+from typing import Any, NamedTuple, TextIO
 
 # Each unit runs this many sample times: enough to take every path of a step (the first
 # sample initialises, the second predicts and updates), as the simulation's warm-up does.
 UNIT_STEPS = 4
+# A smoothing unit's lag, and the length of a replay unit's simulated log, in sample times.
+SMOOTH_LAG_STEPS = 2
+REPLAY_LOG_STEPS = 30
 # A progress line at least this often while the units compile (s).
 PROGRESS_EVERY_S = 4.0
 
 
 class Unit(NamedTuple):
-    """One estimator beside the truth, on one sensor set: what a unit compiles."""
+    """What a unit compiles: one estimator on one sensor set, in one kind of run: ``simulate``
+    (beside the truth in the closed loop), ``smooth`` (the same, followed by its fixed-lag
+    smoother) or ``replay`` (a replay of a short simulated log, with its smoother)."""
 
     estimator: str
     sensors: str
+    kind: str = "simulate"
 
     def label(self) -> str:
-        return f"{self.estimator} ({self.sensors} sensors)"
+        run = "" if self.kind == "simulate" else f", {self.kind}"
+        return f"{self.estimator} ({self.sensors} sensors{run})"
 
 
 # What `qukf demo` and `qukf simulate` run by default: the four filters on the paper's sensors,
@@ -50,7 +58,11 @@ DEMO_UNITS = (Unit("qukf-coupled", "paper"), Unit("ekf-coupled", "paper"), Unit(
               Unit("qukf-paper", "paper"))
 # And with the IMU fused at its own rate.
 IMU_UNITS = tuple(Unit(u.estimator, "paper+imu") for u in DEMO_UNITS)
-TARGETS: dict[str, tuple[Unit, ...]] = {"demo": DEMO_UNITS, "all": DEMO_UNITS + IMU_UNITS}
+# And smoothed, and replayed (what the test suite and `qukf replay` run besides).
+SMOOTH_UNITS = tuple(Unit(u.estimator, "paper", "smooth") for u in DEMO_UNITS)
+REPLAY_UNITS = tuple(Unit(u.estimator, "paper", "replay") for u in DEMO_UNITS)
+TARGETS: dict[str, tuple[Unit, ...]] = {"demo": DEMO_UNITS,
+                                        "all": DEMO_UNITS + IMU_UNITS + SMOOTH_UNITS + REPLAY_UNITS}
 UNIT_ORDER = TARGETS["all"]
 
 
@@ -60,13 +72,34 @@ def run_unit(unit: Unit) -> tuple[Unit, float, int]:
     from qukf.experiments.run import RunConfig, run_scenario, scenario_or_default, with_sensors
 
     before = compile_tally()
-    base = RunConfig()
-    config = with_sensors(dataclasses.replace(base, duration_s=UNIT_STEPS * base.plant.sample_time_s),
-                          unit.sensors)
-    run_scenario(config, scenario_or_default(None, config), in_loop="truth", estimators=(unit.estimator,),
-                 progress=False)
+    base = with_sensors(RunConfig(), unit.sensors)
+    T = base.plant.sample_time_s
+    if unit.kind == "replay":
+        _replay_unit(unit, dataclasses.replace(base, duration_s=REPLAY_LOG_STEPS * T), SMOOTH_LAG_STEPS * T)
+    else:
+        lag = SMOOTH_LAG_STEPS * T if unit.kind == "smooth" else None
+        config = dataclasses.replace(base, duration_s=UNIT_STEPS * T, smooth_lag_s=lag)
+        run_scenario(config, scenario_or_default(None, config), in_loop="truth", estimators=(unit.estimator,),
+                     progress=False)
     after = compile_tally()
     return unit, after.seconds - before.seconds, after.kernels - before.kernels
+
+
+def _replay_unit(unit: Unit, config: Any, lag_s: float) -> None:
+    """A short simulation written as a CSV log and replayed, as ``qukf replay`` does."""
+    import tempfile
+
+    from qukf.experiments.replay import export_csv, replay, replay_vehicle
+    from qukf.experiments.run import run_scenario, scenario_or_default
+    from qukf.logs import read_log
+
+    result, _ = run_scenario(config, scenario_or_default(None, config), in_loop="truth", estimators=(),
+                             progress=False)
+    with tempfile.TemporaryDirectory(prefix="qukf-compile-") as folder:
+        path = Path(folder) / "unit.csv"
+        export_csv(result, path)
+        log = read_log(path)
+        replay(log, replay_vehicle(None, log), (unit.estimator,), progress=False, smooth_lag_s=lag_s)
 
 
 def default_jobs() -> int:
