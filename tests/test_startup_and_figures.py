@@ -25,7 +25,8 @@ from qukf.sensors import SensorSet, units_of
 
 EXACT_TOL = 1e-12
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-SUBCOMMANDS = ("simulate", "demo", "consistency", "campaign", "bench", "vehicles", "bound", "study", "replay", "compile")
+SUBCOMMANDS = ("simulate", "demo", "consistency", "campaign", "bench", "vehicles", "bound", "study", "replay",
+               "compile")
 ESTIMATORS = ("qukf-coupled", "qukf-paper", "ekf-paper", "ekf-coupled")
 SUBPROCESS_TIMEOUT_S = 300
 
