@@ -1,4 +1,4 @@
-"""``qukf bound`` (:mod:`qukf.experiments.bound`): the replayed truth, the channels' models
+"""``qukf bound`` (:mod:`qukf.evaluation.bound`): the replayed truth, the channels' models
 against the plant and against the simulator's IMU samples, the search over q, the JSON layout and the command
 line. The linear filters themselves are tested in ``test_bound_linear.py``."""
 
@@ -15,10 +15,10 @@ import qukf
 from qukf import quaternion as qt
 from qukf.cli import main
 from qukf.configio import ConfigError
-from qukf.experiments import bound as bd
-from qukf.experiments import linear
-from qukf.experiments import metrics as mx
-from qukf.experiments.run import RunConfig, run_scenario, with_sensors
+from qukf.evaluation import bound as bd
+from qukf.filters import linear
+from qukf.runs import metrics as mx
+from qukf.runs.run import RunConfig, run_scenario, with_sensors
 from qukf.sim.plant import X_V, X_W
 from qukf.sim.scenario import Scenario, Segment
 from qukf.sim.sensors import draw_noise

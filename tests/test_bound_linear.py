@@ -1,4 +1,4 @@
-"""The linear-Gaussian tools behind ``qukf bound`` (:mod:`qukf.experiments.linear`), each against
+"""The linear-Gaussian tools behind ``qukf bound`` (:mod:`qukf.filters.linear`), each against
 an independent reference: the discretisation against closed forms and numerical quadrature, the
 Kalman filter, the RTS smoother and the fixed-lag smoother against the posterior mean of the
 joint Gaussian of the whole trajectory, the filter's steady state against the discrete
@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import quad_vec
 from scipy.linalg import expm, solve_discrete_are
 
-from qukf.experiments import linear
+from qukf.filters import linear
 
 # Closed forms and matrix exponentials agree to rounding on these small, well-scaled matrices.
 EXACT_TOL = 1e-12

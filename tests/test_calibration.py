@@ -1,4 +1,4 @@
-"""Calibration of a logged flight's input (qukf.experiments.calibration): the least-squares fit
+"""Calibration of a logged flight's input (qukf.replay.calibration): the least-squares fit
 recovers known parameters from a synthetic flight built from the rigid-body equations, what the
 window cannot identify is not fitted, a calibrated replay sees no external wrench where the fit
 holds, the file round-trips, and the rule of ``--calibrate auto`` picks the first hover.
@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
-from qukf.experiments.calibration import (
+from qukf.logs import FlightLog, LogError
+from qukf.logs.core import make_stream
+from qukf.replay.calibration import (
     AUTO_SETTLE_S,
     DRAG_MIN_SPEED_STD_M_S,
     Calibration,
@@ -26,9 +28,8 @@ from qukf.experiments.calibration import (
     load_calibration,
     write_calibration,
 )
-from qukf.experiments.replay import replay, summary
-from qukf.logs import FlightLog, LogError
-from qukf.logs.core import make_stream
+from qukf.replay.outputs import summary
+from qukf.replay.run import replay
 from qukf.vehicles import preset
 
 G = 9.81

@@ -20,9 +20,9 @@ import pytest
 from conftest import REPO
 from qukf.cli import main
 from qukf.configio import jsonable
-from qukf.experiments import campaign as cp
-from qukf.experiments import stats as st
-from qukf.experiments.run import RunConfig
+from qukf.evaluation import campaign as cp
+from qukf.evaluation import stats as st
+from qukf.runs.run import RunConfig
 from qukf.sim.scenario import Scenario, Segment
 
 distributed = pytest.importorskip("distributed", reason="the campaign extra (dask[distributed]) is not installed")

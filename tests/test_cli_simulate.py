@@ -12,7 +12,7 @@ import pytest
 
 from qukf.cli import main
 from qukf.configio import ConfigError
-from qukf.experiments.run import RUN_ESTIMATORS, RunConfig, make_run_estimator
+from qukf.runs.run import RUN_ESTIMATORS, RunConfig, make_run_estimator
 
 EXIT_BAD_INPUT = 2
 SHORT_CONFIG = "duration_s = 6.0\nseed = 4\n"
@@ -131,7 +131,7 @@ def test_the_installed_command_reports_errors_without_a_traceback(tmp_path: Path
 
 
 def test_run_scenario_takes_a_generator_and_an_estimator_selection() -> None:
-    from qukf.experiments.run import run_scenario
+    from qukf.runs.run import run_scenario
     from qukf.sim.scenario import default_scenario
 
     cfg = dataclasses.replace(RunConfig(), duration_s=0.5, seed=7)

@@ -1,4 +1,4 @@
-"""Compiled stretches of the closed loop (qukf.experiments.closed_loop) and the routine steps
+"""Compiled stretches of the closed loop (qukf.runs.closed_loop) and the routine steps
 they take (qukf.filters.routine): the same records as the Python loop, bit for bit, with the
 steps that are not routine (gate rejections, resets) left to the Python path."""
 
@@ -15,11 +15,11 @@ from qukf._clock import COMPILED_CLOCK, monotonic_ns
 from qukf._jit import jit
 from qukf.dispatch import physical_state
 from qukf.estimators import make_estimator
-from qukf.experiments.bench import hover_state, measurement_stream
-from qukf.experiments.run import RunConfig, make_run_estimator, scenario_or_default
+from qukf.evaluation.bench import hover_state, measurement_stream
 from qukf.filters.routine import NOT_ROUTINE, routine_step
 from qukf.models import COUPLED, PAPER
 from qukf.models.params import EstimatorConfig, ModelParams, SensorNoise
+from qukf.runs.run import RunConfig, make_run_estimator, scenario_or_default
 from qukf.sim.loop import SimResult, simulate
 
 needs_clock = pytest.mark.skipif(not COMPILED_CLOCK, reason="compiled stretches need numba and Linux's clock")
@@ -179,7 +179,7 @@ def _physical_into(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
 
 def test_two_threads_give_the_records_of_one() -> None:
     from qukf.estimators import ESTIMATOR_NAMES
-    from qukf.experiments.run import with_sensors
+    from qukf.runs.run import with_sensors
 
     config = dataclasses.replace(with_sensors(RunConfig(), "paper+imu"), duration_s=1.5)
     results = []

@@ -36,7 +36,7 @@ SUBPROCESS_TIMEOUT_S = 600
 
 
 def _sim_arrays() -> dict[str, np.ndarray]:
-    from qukf.experiments.run import RunConfig, run_scenario
+    from qukf.runs.run import RunConfig, run_scenario
     from qukf.sim.scenario import default_scenario
 
     result, _ = run_scenario(RunConfig(duration_s=SIM_DURATION_S), default_scenario(), progress=False)
@@ -88,7 +88,7 @@ def _stream_arrays() -> dict[str, np.ndarray]:
 
 def _repair_arrays() -> dict[str, np.ndarray]:
     from qukf import quaternion as qt
-    from qukf.experiments.bench import build_filter
+    from qukf.evaluation.bench import build_filter
 
     x = np.r_[qt.from_rotvec([0.1, 0.2, -0.1]), np.linspace(-1.0, 1.0, 15)]
     u = np.array([0.0, 0.0, 34.0, 0.0, 0.1, 0.0])
@@ -170,13 +170,13 @@ if __name__ == "__main__":
 
 def test_the_benchmarks_numpy_model_is_the_compiled_model() -> None:
     """``qukf bench`` times FilterPy on a NumPy rewrite of the model: it must be the same model."""
-    from qukf.experiments import bench
+    from qukf.evaluation import bench
 
     assert bench.check_numpy_model(np.random.default_rng(3)) <= 1e-12
 
 
 def test_the_benchmark_json_has_the_issue_layout() -> None:
-    from qukf.experiments import bench
+    from qukf.evaluation import bench
 
     result = bench.BenchResult(qukf_us=1.0, qukf_coupled_us=1.0, qukf_python_us=100.0, ekf_us=0.5, ekf_coupled_us=0.5,
                                filterpy_us=None, ratio_filterpy_over_qukf=None,
@@ -197,7 +197,7 @@ def test_the_benchmark_json_has_the_issue_layout() -> None:
 
 
 def test_best_of_rounds_takes_each_rows_lowest_value_in_round_robin() -> None:
-    from qukf.experiments import bench
+    from qukf.evaluation import bench
 
     calls: list[str] = []
     values = {"a": iter([3.0, 1.0, 2.0]), "b": iter([5.0, 6.0, 4.0])}

@@ -14,10 +14,10 @@ import scipy.stats
 from qukf import quaternion as qt
 from qukf.cli import main
 from qukf.estimators import make_estimator
-from qukf.experiments import consistency as cs
-from qukf.experiments.run import RunConfig, model_params
+from qukf.evaluation import consistency as cs
 from qukf.models import MODELS, EstimatorConfig
 from qukf.models.params import TUNINGS
+from qukf.runs.run import RunConfig, model_params
 from qukf.sim.scenario import default_scenario
 from qukf.vehicles import preset
 

@@ -15,9 +15,9 @@ from qukf._jit import python_version
 from qukf.cli import main
 from qukf.dispatch import argument, measure, process
 from qukf.estimators import ESTIMATOR_NAMES, make_estimator
-from qukf.experiments import consistency as cs
-from qukf.experiments.run import RunConfig, model_params
+from qukf.evaluation import consistency as cs
 from qukf.filters.manifold import state_boxminus
+from qukf.runs.run import RunConfig, model_params
 
 Array = NDArray[np.float64]
 

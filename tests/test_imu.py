@@ -14,10 +14,10 @@ from scipy.special import gammaincinv
 from qukf import quaternion as qt
 from qukf.dispatch import argument, measure, measure_jacobian
 from qukf.estimators import model_for, units_for
-from qukf.experiments.run import RunConfig, make_run_estimator, model_params, with_sensors
 from qukf.filters.base import FilterInputError
 from qukf.filters.manifold import state_boxplus
 from qukf.models import COUPLED, MODELS, PAPER, ModelParams
+from qukf.runs.run import RunConfig, make_run_estimator, model_params, with_sensors
 from qukf.sensors import UNITS, SensorSet, imu_units_of
 from qukf.sensors.imu import (
     ACCEL_BIAS,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
-from qukf.experiments import metrics as mx
-from qukf.experiments.report import convergence_markdown, table_iii_markdown
+from qukf.runs import metrics as mx
+from qukf.runs.report import convergence_markdown, table_iii_markdown
 
 T = 0.01
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qukf.experiments.run import RunConfig, run_scenario
+from qukf.runs.run import RunConfig, run_scenario
 from qukf.sim.scenario import default_scenario
 
 # The size the README states (N); not a tolerance to widen: if this fails, the README is wrong.

@@ -14,10 +14,12 @@ import pytest
 
 from conftest import REPO
 from qukf.cli import main
-from qukf.experiments.replay import FUSED, replay, summary, timeseries
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, read_log
 from qukf.logs.core import make_stream
+from qukf.replay.outputs import summary, timeseries
+from qukf.replay.run import replay
+from qukf.replay.stream import FUSED
 from qukf.vehicles import preset
 from test_calibration import flight_log
 
@@ -214,8 +216,8 @@ def test_the_start_is_the_first_instant_every_sensor_has_a_sample() -> None:
 
 
 def test_a_vehicle_from_the_logs_px4_parameters() -> None:
-    from qukf.experiments.replay import disc_inertia, vehicle_from_log
     from qukf.logs import LogError, px4_rotor_geometry
+    from qukf.replay.stream import disc_inertia, vehicle_from_log
     from test_logs_ulog import _jmavsim_like_parameters
 
     params = _jmavsim_like_parameters()
@@ -236,8 +238,8 @@ def test_a_vehicle_from_the_logs_px4_parameters() -> None:
 def test_the_export_refuses_what_the_csv_schema_cannot_hold(tmp_path: Path) -> None:
     from types import SimpleNamespace
 
-    from qukf.experiments.replay import export_csv
     from qukf.logs import LogError
+    from qukf.replay.export import export_csv
 
     n = 3
     run = SimpleNamespace(t=np.arange(n) * 0.01, y_meas=np.tile([1.0, 0, 0, 0, 0, 0, 1, 0, 0, 0], (n, 1)),

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from conftest import REPO, SHARED_DATA
-from qukf.experiments.replay import replay, replay_vehicle, summary
-from qukf.experiments.run import load_run_config
 from qukf.logs import FlightLog, read_log
+from qukf.replay.outputs import summary
+from qukf.replay.run import replay
+from qukf.replay.stream import replay_vehicle
+from qukf.runs.run import load_run_config
 
 X8_DIR = SHARED_DATA / "acsl-x8"
 ULG = SHARED_DATA / "px4-sitl" / "sample_px4_events.ulg"

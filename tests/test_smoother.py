@@ -1,4 +1,4 @@
-"""The smoother of the filter core (qukf.filters.smoother): the unscented and the extended RTS
+"""The smoother of the filter core (qukf.filters.rts): the unscented and the extended RTS
 recursion against the linear Kalman/RTS reference (exact on a linear-Gaussian model), the
 fixed-lag buffer (lags, varying intervals, missing updates, marks, chain breaks, a growing ring)
 and the manifold case on a small quaternion model."""
@@ -14,8 +14,8 @@ from numpy.typing import NDArray
 
 from qukf import quaternion as qt
 from qukf._jit import python_version
-from qukf.experiments import linear
-from qukf.filters import smoother as sm
+from qukf.filters import linear
+from qukf.filters import rts as sm
 from qukf.filters.ekf import EKF
 from qukf.filters.ukf import UKF
 

@@ -11,7 +11,7 @@ import pytest
 
 from qukf.cli import main
 from qukf.estimators import ESTIMATOR_NAMES
-from qukf.experiments.run import RunConfig, load_run_config
+from qukf.runs.run import RunConfig, load_run_config
 
 EXIT_BAD_INPUT = 2
 SHORT_CONFIG = "duration_s = 4.0\nseed = 4\n"

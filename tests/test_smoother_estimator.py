@@ -1,4 +1,4 @@
-"""The estimators' fixed-lag smoother (qukf.estimators.smoothing): it follows every call of an
+"""The estimators' fixed-lag smoother (qukf.estimators.fixed_lag): it follows every call of an
 Estimator (the fixed-rate step, the asynchronous predict_to/update, dropouts, resets), its links
 are the filter's own predictions, and on the transport's models it smooths (the scenario, and a
 truth drawn from the model itself)."""
@@ -12,12 +12,12 @@ import pytest
 from numpy.typing import NDArray
 
 from qukf.estimators import make_estimator
-from qukf.estimators.smoothing import FixedLagSmoother
-from qukf.experiments import consistency as cs
-from qukf.experiments.run import RunConfig, model_params
-from qukf.filters import smoother as sm
+from qukf.estimators.fixed_lag import FixedLagSmoother
+from qukf.evaluation import consistency as cs
+from qukf.filters import rts as sm
 from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, FaultConfig
+from qukf.runs.run import RunConfig, model_params
 from qukf.sim.scenario import default_scenario
 
 Array = NDArray[np.float64]

@@ -17,10 +17,10 @@ import pytest
 import scipy.stats
 
 from qukf.cli import main
-from qukf.experiments import consistency as cs
-from qukf.experiments import figures
-from qukf.experiments.metrics import key
+from qukf.evaluation import consistency as cs
 from qukf.layout import PHYSICAL
+from qukf.runs import figures
+from qukf.runs.metrics import key
 from qukf.sensors import SensorSet, units_of
 
 EXACT_TOL = 1e-12
@@ -67,8 +67,8 @@ def test_consistency_bounds_equal_scipy_stats(runs: int, dof: int, confidence: f
 
 # --- what start-up loads ---------------------------------------------------------------------
 def test_import_cli_loads_no_subcommand_module() -> None:
-    heavy = _loaded(_modules_after("import qukf.cli"), "matplotlib", "scipy", "numba", "qukf.experiments",
-                    "qukf.estimators")
+    heavy = _loaded(_modules_after("import qukf.cli"), "matplotlib", "scipy", "numba", "qukf.runs",
+                    "qukf.evaluation", "qukf.replay", "qukf.studies", "qukf.estimators", "qukf.commands.simulate")
     assert heavy == []
 
 
@@ -84,8 +84,8 @@ def test_the_simulate_path_avoids_scipy_stats_and_pyplot(tmp_path: Path) -> None
 
 def test_parsing_a_subcommand_loads_only_its_module() -> None:
     modules = _modules_after("from qukf.cli import _parser\n_parser('consistency').parse_args(['consistency'])")
-    assert "qukf.experiments.consistency" in modules
-    assert _loaded(modules, "qukf.experiments.bench") == []
+    assert "qukf.commands.consistency" in modules and "qukf.evaluation.consistency" in modules
+    assert _loaded(modules, "qukf.commands.bench", "qukf.evaluation.bench", "qukf.replay", "qukf.studies") == []
 
 
 # --- the command line --------------------------------------------------------------------------

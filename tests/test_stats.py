@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from qukf.experiments import stats as st
+from qukf.evaluation import stats as st
 
 # Fixed data for the bootstrap checks (no meaning; 7 values so resamples are not symmetric).
 DATA = [0.31, 1.7, 2.2, 0.05, 4.4, 3.3, 2.9]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from qukf.dispatch import measure, measure_jacobian, process, process_jacobian
-from qukf.experiments.bench import build_estimator, build_filter, measurement_stream
+from qukf.evaluation.bench import build_estimator, build_filter, measurement_stream
 from qukf.filters.base import FilterInputError, NonFiniteInputError
 from qukf.filters.ekf import EKF
 from qukf.filters.ukf import UKF
@@ -161,7 +161,7 @@ def test_estimator_step_equals_predict_then_update_through_faults(rng: np.random
     """The estimator layer's step, through dropouts, a sensor jump that ends in a reset,
     non-finite samples (skipped, not strict) and partial updates."""
     from qukf.estimators import make_estimator
-    from qukf.experiments.bench import hover_state
+    from qukf.evaluation.bench import hover_state
     from qukf.models.params import EstimatorConfig, ModelParams
 
     params, cfg = ModelParams(), EstimatorConfig()

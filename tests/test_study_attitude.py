@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
-from qukf.experiments import attitude as A
-from qukf.experiments.studies import bootstrap_mean_ci
 from qukf.models.euler import quaternion_from_euler
 from qukf.sim.config import SimConfig
+from qukf.studies import attitude as A
+from qukf.studies.common import bootstrap_mean_ci
 
 T = SimConfig().plant.sample_time_s
 # The truth passes within this of pitch +-90 deg: one sample turns the pitch by at most

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
-from qukf.experiments.studies import EULER_UKF, EulerUKF, build_estimator, euler_measurement, feed
+from qukf.estimators.euler import EULER_UKF, EulerUKF, euler_measurement
 from qukf.models import COUPLED
 from qukf.models import euler as E
 from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
+from qukf.studies.common import build_estimator, feed
 
 # Round-off of a handful of trigonometric evaluations on angles of order 1.
 EXACT_TOL = 1e-12

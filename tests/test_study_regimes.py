@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
-from qukf.experiments import regimes as Rg
-from qukf.experiments.run import RunConfig
-from qukf.experiments.studies import bootstrap_mean_ci
 from qukf.models import COUPLED
 from qukf.models.euler import quaternion_from_euler
 from qukf.models.params import EstimatorConfig
+from qukf.runs.run import RunConfig
 from qukf.sim.config import SimConfig
 from qukf.sim.scenario import default_scenario
+from qukf.studies import regimes as Rg
+from qukf.studies.common import bootstrap_mean_ci
 
 # The percentile bootstrap's interval of a mean of n normal draws has width close to
 # 2 * 1.96 sigma / sqrt(n); with n = 400 and 10 000 resamples, within a few percent.

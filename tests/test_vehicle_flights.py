@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from qukf.cli import main
-from qukf.experiments.run import RunConfig, build_metrics, run_scenario, scenario_or_default
+from qukf.runs.run import RunConfig, build_metrics, run_scenario, scenario_or_default
 from qukf.sim.loop import SimResult
 from qukf.vehicles import load_vehicle, preset
 from test_vehicles import HEXA_TOML, hexa_rotor_tables

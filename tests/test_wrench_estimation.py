@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from qukf.estimators import ESTIMATOR_NAMES
-from qukf.experiments import metrics as mx
-from qukf.experiments.run import RunConfig, build_metrics, run_scenario, write_outputs
+from qukf.runs import metrics as mx
+from qukf.runs.outputs import write_outputs
+from qukf.runs.run import RunConfig, build_metrics, run_scenario
 from qukf.sim.loop import SimResult
 from qukf.sim.scenario import Scenario, Segment, default_scenario, hover_scenario
 
@@ -115,7 +116,7 @@ def test_outputs_have_the_documented_layout(default_run: tuple[SimResult, dict],
 
 def test_run_config_round_trips_through_toml(tmp_path: Path) -> None:
     from qukf.configio import ConfigError, dump_toml
-    from qukf.experiments.run import load_run_config
+    from qukf.runs.run import load_run_config
 
     path = tmp_path / "run.toml"
     path.write_text("seed = 7\n[estimator]\ndelta = 50.0\n[estimator.coupled.q]\nF_h = [0.2, 0.2, 0.2]\n")

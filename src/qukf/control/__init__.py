@@ -14,12 +14,14 @@ from qukf.control.admittance import (
     reference_response,
 )
 from qukf.control.backstepping import backstepping_into, desired_attitude_into
-from qukf.control.config import ControlConfig, pack_control_params
+from qukf.control.config import ControlConfig
 from qukf.control.fntsmc import fntsmc_into
+from qukf.control.params import ControlParams, pack_control_params
 
 __all__ = [
     "N_REF",
     "ControlConfig",
+    "ControlParams",
     "admittance_accel_into",
     "admittance_advance",
     "backstepping_into",

@@ -2,7 +2,7 @@
 controllers read.
 
 The controllers run at ``1/T`` on the in-loop estimator's estimate. Every gain is a field of
-:class:`ControlConfig` with its role documented next to it; :func:`pack_control_params` turns
+:class:`ControlConfig` with its role documented next to it; :func:`~qukf.control.params.pack_control_params` turns
 the configuration (plus the vehicle's mass and inertia, which the controllers need for their
 model-based terms) into one float64 array per controller.
 
@@ -30,7 +30,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 
@@ -178,33 +178,3 @@ DEFAULTS: dict[str, tuple[Any, Scale]] = {
     "compensate_torque": (True, ""),
     "wrench_warmup_s": (1.0, ""),
 }
-
-
-class ControlParams(NamedTuple):
-    """The packed float64 parameter arrays of the three compiled controllers."""
-
-    admittance: np.ndarray  # see qukf.control.admittance.pack_admittance_params
-    backstepping: np.ndarray  # see qukf.control.backstepping.pack_backstepping_params
-    fntsmc: np.ndarray  # see qukf.control.fntsmc.pack_fntsmc_params
-
-
-def pack_control_params(
-    cfg: ControlConfig, mass_kg: float, gravity_m_s2: float, inertia_kg_m2: np.ndarray
-) -> ControlParams:
-    """Gains and model constants (the vehicle's mass (kg), gravity (m/s^2), the vehicle's inertia
-    J (3, 3; kg m^2)) for the compiled controllers; gains left ``None`` take their defaults
-    scaled to the vehicle (:meth:`ControlConfig.resolved`).
-
-    Each controller module owns the layout of its array, next to the kernels that read it
-    (numba's on-disk cache does not notice a constant changed in another file).
-    """
-    cfg = cfg.resolved(mass_kg, inertia_kg_m2)
-    from qukf.control.admittance import pack_admittance_params
-    from qukf.control.backstepping import pack_backstepping_params
-    from qukf.control.fntsmc import pack_fntsmc_params
-
-    return ControlParams(
-        pack_admittance_params(cfg),
-        pack_backstepping_params(cfg, mass_kg, gravity_m_s2),
-        pack_fntsmc_params(cfg, inertia_kg_m2),
-    )

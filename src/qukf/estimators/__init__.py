@@ -4,7 +4,7 @@
 samples arrive (``predict_to``, ``update``). The four named estimators of the paper's study are
 ``qukf-paper``, ``qukf-coupled``, ``ekf-paper`` and ``ekf-coupled`` (:data:`ESTIMATOR_NAMES`,
 built by :func:`make_estimator`). :class:`FixedLagSmoother`
-(:mod:`qukf.estimators.smoothing`) follows an estimator and gives its fixed-lag smoothed
+(:mod:`qukf.estimators.fixed_lag`) follows an estimator and gives its fixed-lag smoothed
 estimates. This layer knows nothing of the simulation or of the controllers.
 """
 
@@ -24,7 +24,7 @@ from qukf.estimators.estimator import (
     resolve_units,
     sensor_set,
 )
-from qukf.estimators.smoothing import FixedLagSmoother
+from qukf.estimators.fixed_lag import FixedLagSmoother
 from qukf.models import MODELS, EstimatorConfig, ModelParams
 from qukf.sensors import UNITS, check_set
 

@@ -406,7 +406,7 @@ class Estimator:
     @property
     def filter(self) -> UKF | EKF:
         """The filter the estimator drives (for code that follows it step by step, such as
-        :class:`~qukf.estimators.smoothing.FixedLagSmoother`): read it, do not step it."""
+        :class:`~qukf.estimators.fixed_lag.FixedLagSmoother`): read it, do not step it."""
         return self._filter
 
     @property

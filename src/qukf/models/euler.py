@@ -167,7 +167,7 @@ register_model("euler", PARAMS, f_euler, None)
 class EulerAttitude(DirectSensor):
     """The attitude sensor's reading as ZYX Euler angles, for the Euler model: ``y = euler_zyx``
     (3, rad). The caller turns the quaternion reading into angles next to the prediction
-    (:func:`qukf.experiments.studies.euler_measurement`); its noise is the attitude sensor's."""
+    (:func:`qukf.estimators.euler.euler_measurement`); its noise is the attitude sensor's."""
 
     name = "euler_attitude"
     unit = "rad"

@@ -208,7 +208,7 @@ class EstimatorConfig:
         ``"paper"``: ``base`` itself (Table II for the paper model, SPEC §7b's starting points
         for the coupled model). ``"consistent"``: :data:`CONSISTENT_PAPER` and
         :data:`CONSISTENT_COUPLED`, chosen so that NEES and NIS match their chi-square
-        statistics on the default scenario (see :mod:`qukf.experiments.consistency`).
+        statistics on the default scenario (see :mod:`qukf.evaluation.consistency`).
         """
         cfg = base if base is not None else EstimatorConfig()
         if tuning == "paper":

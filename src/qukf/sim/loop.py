@@ -41,7 +41,7 @@ callable it returns, ``run(k0, k1) -> k``, takes steps ``k0 .. k - 1`` whole (al
 above, recorded as the loop records them) inside one compiled call, and returns where it
 stopped: ``k1``, or an earlier step it leaves to the loop (one its estimator must take in
 Python). The loop takes that step as usual and calls it again. The experiment layer builds it
-(:mod:`qukf.experiments.closed_loop`); the records are the same, bit for bit, as the loop's own
+(:mod:`qukf.runs.closed_loop`); the records are the same, bit for bit, as the loop's own
 (the timings aside).
 
 An *estimator* is any object with ``predict(u)`` (``u`` (6,) = ``[F_b (N), M_b (N m)]``, the
@@ -81,8 +81,8 @@ from qukf.control.admittance import (
 )
 from qukf.control.admittance import initial_reference as _initial_reference
 from qukf.control.backstepping import backstepping_into, desired_attitude_into
-from qukf.control.config import pack_control_params
 from qukf.control.fntsmc import fntsmc_into
+from qukf.control.params import pack_control_params
 from qukf.dispatch import argument
 from qukf.layout import PHYSICAL
 from qukf.sensors.imu import IMU_TRUTH

@@ -5,12 +5,12 @@ tuning and fault handling, on the same measurement stream and from the same init
 in every run, so that their errors can be compared run by run: for each regime and error
 metric the study reports the mean over the runs of the **paired difference QUKF - EKF**
 (negative: the QUKF is better) with its 95 % percentile-bootstrap interval
-(:func:`~qukf.experiments.studies.bootstrap_mean_ci`, seeded), and names the (regime,
+(:func:`~qukf.studies.common.bootstrap_mean_ci`, seeded), and names the (regime,
 metric) pairs whose interval excludes zero. Nothing is tuned per regime.
 
 **Truths.** ``guidance``: the default human-guidance scenario (SPEC §4) flown once with the
-true state in the loop (:func:`qukf.experiments.consistency.simulate_truth`), the same for
-every run; each run measures it afresh (SPEC §5, :func:`~qukf.experiments.consistency.draw_stream`).
+true state in the loop (:func:`qukf.evaluation.consistency.simulate_truth`), the same for
+every run; each run measures it afresh (SPEC §5, :func:`~qukf.evaluation.consistency.draw_stream`).
 ``fast``: a prescribed manoeuvre (no estimator in the loop): the body, under gravity and the
 scenario's human wrench, tracks a designed attitude whose roll, pitch and yaw each swing by
 30 deg fast enough that the body rates swing by about ``Omega`` (:func:`fast_truth`;
@@ -51,10 +51,21 @@ from tqdm import tqdm
 
 from qukf import quaternion as qt
 from qukf.configio import ConfigError
-from qukf.experiments.attitude import measure
-from qukf.experiments.consistency import draw_stream, simulate_truth, true_physical_states
-from qukf.experiments.run import RunConfig, model_params
-from qukf.experiments.studies import (
+from qukf.evaluation.consistency import draw_stream, simulate_truth, true_physical_states
+from qukf.filters.manifold import state_boxplus
+from qukf.layout import KINEMATIC, PHYSICAL
+from qukf.models import COUPLED
+from qukf.models.euler import body_rates_from_euler_rates, quaternion_from_euler
+from qukf.models.params import EstimatorConfig
+from qukf.models.rigid_body import U_FORCE
+from qukf.runs.run import RunConfig, model_params
+from qukf.sim.config import SimConfig
+from qukf.sim.loop import SimResult
+from qukf.sim.plant import N_STATE, integrate_zoh, plant_params
+from qukf.sim.scenario import Scenario, default_scenario, wrench_series_into
+from qukf.sim.sensors import draw_noise
+from qukf.studies.attitude import measure
+from qukf.studies.common import (
     CONFIDENCE,
     OMEGA_SLICE,
     Q_SLICE,
@@ -69,17 +80,6 @@ from qukf.experiments.studies import (
     save_figure_atomic,
     write_json_atomic,
 )
-from qukf.filters.manifold import state_boxplus
-from qukf.layout import KINEMATIC, PHYSICAL
-from qukf.models import COUPLED
-from qukf.models.euler import body_rates_from_euler_rates, quaternion_from_euler
-from qukf.models.params import EstimatorConfig
-from qukf.models.rigid_body import U_FORCE
-from qukf.sim.config import SimConfig
-from qukf.sim.loop import SimResult
-from qukf.sim.plant import N_STATE, integrate_zoh, plant_params
-from qukf.sim.scenario import Scenario, default_scenario, wrench_series_into
-from qukf.sim.sensors import draw_noise
 
 Array = NDArray[np.float64]
 

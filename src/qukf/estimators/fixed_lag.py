@@ -3,13 +3,13 @@
 :class:`FixedLagSmoother` wraps an :class:`~qukf.estimators.estimator.Estimator` and takes the
 same calls (``step``, ``predict``, ``update_all``, ``predict_to``, ``update``, ``reset``),
 which it passes on; after each it files the estimator's filtered state as a node of the
-chain that :class:`qukf.filters.smoother.FixedLagBuffer` smooths (the Rauch-Tung-Striebel
+chain that :class:`qukf.filters.rts.FixedLagBuffer` smooths (the Rauch-Tung-Striebel
 backward recursion on the manifold, for the UKF and the EKF alike):
 
 * a call that advances the estimator's clock (a prediction, whatever its interval: the fixed
   step or ``predict_to``'s) makes a new node, and the link to it from the previous node is the
   filter's own prediction over that interval, computed again by the filter core's kernels
-  (:func:`~qukf.filters.smoother.ukf_model_link`, :func:`~qukf.filters.smoother.ekf_model_link`)
+  (:func:`~qukf.filters.rts.ukf_model_link`, :func:`~qukf.filters.rts.ekf_model_link`)
   with the input the estimator held, the model discretised over the interval and its ``Q``;
 * a call that does not (another sensor's sample at the same time, a rejected or missing
   sample) replaces the newest node's posterior; a prediction without update is a node too
@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from qukf.dispatch import argument
 from qukf.estimators.estimator import NS_PER_S, Estimator, to_ns
 from qukf.filters.ekf import EKF
-from qukf.filters.smoother import (
+from qukf.filters.rts import (
     FixedLagBuffer,
     LinkFunction,
     Ring,
@@ -66,8 +66,8 @@ def estimator_internals(est: Estimator) -> tuple[UKF | EKF, Array, NDArray[np.in
 def link_function(est: Estimator) -> LinkFunction:
     """The link of the estimator's filter: its prediction from a node under the input it holds,
     with the model record and ``Q`` of the current interval (read at each call), and the
-    smoother gain (:func:`~qukf.filters.smoother.ukf_model_link` or
-    :func:`~qukf.filters.smoother.ekf_model_link`)."""
+    smoother gain (:func:`~qukf.filters.rts.ukf_model_link` or
+    :func:`~qukf.filters.rts.ekf_model_link`)."""
     f = est.filter
     n = f.Q.shape[0]
     nq = f.nq

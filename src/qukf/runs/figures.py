@@ -27,7 +27,7 @@ from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
 from qukf import quaternion as qt
-from qukf.experiments.metrics import key
+from qukf.runs.metrics import key
 
 Array = NDArray[np.float64]
 DPI = 110

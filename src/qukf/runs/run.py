@@ -7,7 +7,6 @@ This is the only module that wires the simulation and control layer to the estim
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -19,14 +18,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import qukf
-from qukf.configio import ConfigError, jsonable, to_mapping
+from qukf.configio import ConfigError, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator, parse_name, units_for
-from qukf.experiments import metrics as mx
-from qukf.experiments.report import convergence_markdown, table_iii_markdown
 from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, ModelParams
-from qukf.sensors import SENSOR_SETS, UNITS, SensorSet, check_set, imu_units_of, pose_units_of
-from qukf.sim.config import SimConfig, imu_substeps, load_config_file
+from qukf.runs import metrics as mx
+from qukf.runs.imu_feed import ImuFeed, fuse_interval, imu_feed
+from qukf.sensors import SENSOR_SETS, UNITS, SensorSet, check_set, pose_units_of
+from qukf.sim.config import SimConfig, load_config_file
 from qukf.sim.loop import Estimator as LoopEstimator
 from qukf.sim.loop import LoopKernels, SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario, load_scenario
@@ -34,9 +33,6 @@ from qukf.vehicles import describe
 
 Array = NDArray[np.float64]
 DEFAULT_IN_LOOP = "qukf-coupled"
-# The report names the run's compilation on a line of its own when it took at least this long
-# (s); a warm cache's run compiles only the few uncached wrappers, in well under it.
-REPORTED_COMPILE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -47,7 +43,7 @@ class RunConfig(SimConfig):
 
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     # Fixed-lag smoothing (s): each filter's estimate at t given the samples up to t + lag,
-    # reported beside it as <estimator>-smoothed (qukf.experiments.smoothed); None: off.
+    # reported beside it as <estimator>-smoothed (qukf.runs.smoothed_estimates); None: off.
     smooth_lag_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -110,8 +106,8 @@ class InitFromFirstMeasurement:
 
     def compiled_stretch(self, loop: LoopKernels) -> Callable[[int, int], int] | None:
         """The loop's compiled stretches for this estimator, run alone in the loop
-        (:mod:`qukf.experiments.closed_loop`)."""
-        from qukf.experiments.closed_loop import stretch_runner
+        (:mod:`qukf.runs.closed_loop`)."""
+        from qukf.runs.closed_loop import stretch_runner
 
         return stretch_runner(lambda: self.filter, loop)
 
@@ -143,61 +139,6 @@ class InitFromFirstMeasurement:
     v_w = property(lambda self: self._get().v_w)
     omega_b = property(lambda self: self._get().omega_b)
     wrench = property(lambda self: self._get().wrench)
-
-
-@dataclass(frozen=True)
-class ImuFeed:
-    """How an estimator takes the simulator's IMU samples (:meth:`InitFromFirstMeasurement.take_imu`).
-
-    names : the IMU units it fuses; columns : their columns in the simulator's IMU rows (None:
-    all, in order); dt_s : the IMU's sample interval; pose_y, pose_present : a buffer of the
-    estimator's whole measurement and the mask of the sensors sampled every ``T`` (None when
-    the estimator has no other sensor than those).
-    """
-
-    names: tuple[str, ...]
-    columns: NDArray[np.int64] | None
-    dt_s: float
-    pose_y: Array | None
-    pose_present: NDArray[np.bool_] | None
-
-
-def fuse_interval(target: Any, feed: ImuFeed, u: ArrayLike, imu: Array, y: Array) -> None:
-    """One sample time of a run with an IMU: the IMU rows ``imu`` (L, 3 per simulated unit)
-    under ``u``, then the pose sample ``y``. ``target``: the estimator, or a smoother following
-    it (anything with ``run`` and ``update_all`` as :class:`~qukf.estimators.Estimator`'s)."""
-    target.run(feed.names, imu if feed.columns is None else imu[:, feed.columns], feed.dt_s, u)
-    if feed.pose_y is None:
-        target.update_all(y)
-    else:
-        feed.pose_y[: y.shape[0]] = y
-        target.update_all(feed.pose_y, feed.pose_present)
-
-
-def imu_feed(name: str, config: RunConfig) -> ImuFeed | None:
-    """What the estimator ``name`` takes of the IMU of ``config``'s sensor set (None: nothing)."""
-    set_name = config.sensors.set
-    sim_imu = [u.name for u in imu_units_of(set_name)]
-    if not sim_imu:
-        return None
-    _, model = parse_name(name)
-    own = units_for(model, set_name)
-    names = tuple(n for n in sim_imu if n in own)
-    if not names:
-        return None
-    cols = None if list(names) == sim_imu else np.concatenate(
-        [np.arange(3 * sim_imu.index(n), 3 * sim_imu.index(n) + 3) for n in names])
-    plant = config.plant
-    dt = imu_substeps(plant, config.sensors.imu) * plant.sample_time_s / plant.rk4_substeps
-    # The estimator's set orders its units quaternion ones first, then as named: the pose
-    # sensors (attitude, position, rate) lead it, the IMU follows.
-    pose = [u.name for u in pose_units_of(set_name)]
-    ordered = [n for n in own if UNITS[n].nqy] + [n for n in own if not UNITS[n].nqy]
-    if ordered[: len(pose)] != pose:
-        raise ConfigError(f"sensors.set: the sensors sampled every T must lead the set, got {ordered}")
-    ny = sum(UNITS[n].ny for n in ordered)
-    present = np.array([n in pose for n in ordered], dtype=np.bool_)
-    return ImuFeed(names=names, columns=cols, dt_s=dt, pose_y=np.full(ny, np.nan), pose_present=present)
 
 
 def make_run_estimator(name: str, config: RunConfig) -> LoopEstimator:
@@ -280,7 +221,7 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
     if given, receives each filter's fault counters (gate rejections, resets, repairs, skipped
     samples). With ``config.smooth_lag_s`` set, every
     estimator is followed by its fixed-lag smoother and the result holds the smoothed series
-    too (``<name>-smoothed``, :mod:`qukf.experiments.smoothed`); ``smoothing_out``, if given,
+    too (``<name>-smoothed``, :mod:`qukf.runs.smoothed_estimates`); ``smoothing_out``, if given,
     receives the smoothers' counters. ``threads``: those of :func:`~qukf.sim.loop.simulate`.
     """
     names = ESTIMATOR_NAMES if estimators is None else tuple(estimators)
@@ -293,7 +234,7 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
     run_ests: list[Any] = list(plain)
     smoothed: list[Any] = []
     if config.smooth_lag_s is not None:
-        from qukf.experiments import smoothed as sm
+        from qukf.runs import smoothed_estimates as sm
 
         smoothed = sm.wrap([e for e in plain if isinstance(e, InitFromFirstMeasurement)], config.smooth_lag_s)
         by_name = {w.name: w for w in smoothed}
@@ -355,7 +296,7 @@ def build_metrics(result: SimResult, config: RunConfig, wall_s: float,
             "simulate_wall_s": wall_s,
             # numba's compilation in this run (first run only), left out of simulate_wall_s.
             "compile_s": result.compile_s,
-            # Steps the in-loop estimator took in compiled stretches (qukf.experiments.closed_loop):
+            # Steps the in-loop estimator took in compiled stretches (qukf.runs.closed_loop):
             # their update time is the compiled filter step alone.
             "compiled_steps": result.compiled_steps,
         },
@@ -370,69 +311,9 @@ def _smoothing_entry(config: RunConfig, info: Mapping[str, dict[str, Any]] | Non
     """``{"smoothing": ...}`` of ``metrics.json`` for a run with a smoothing lag, else ``{}``."""
     if config.smooth_lag_s is None:
         return {}
-    from qukf.experiments.smoothed import smoothing_section
+    from qukf.runs.smoothed_estimates import smoothing_section
 
     return {"smoothing": smoothing_section(config.smooth_lag_s, info or {})}
-
-
-def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
-    """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures into ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / "timeseries.npz", out_dir / "metrics.json", out_dir / "table.md"]
-    result.save_npz(paths[0])
-    paths[1].write_text(json.dumps(jsonable(metrics), indent=2, ensure_ascii=False) + "\n")
-    paths[2].write_text(report_markdown(metrics))
-    names = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
-    names += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in names]
-    from qukf.experiments.figures import write_figures  # matplotlib only when figures are drawn
-
-    paths += write_figures(result.to_arrays(), names, out_dir)
-    return paths
-
-
-def report_markdown(metrics: Mapping[str, Any]) -> str:
-    """Table III and the convergence table, as written to ``table.md`` and printed."""
-    cl = metrics["closed_loop"]
-    sensors = metrics.get("sensors", {}).get("set", "paper")
-    on = "" if sensors == "paper" else f", sensors {sensors}"
-    return (
-        f"RMSE on the scenario, seed {metrics['seed']}, {metrics['in_loop']} in the loop{on} "
-        "(paper columns: the paper's Table III, for reference)\n\n"
-        + table_iii_markdown(metrics["filters"])
-        + "\nConvergence after each wrench ramp (SPEC §9) and time per update\n\n"
-        + convergence_markdown(metrics["filters"])
-        + ("" if sensors == "paper" else
-           "(with the IMU, the time per update is that of one sample time T: its IMU samples and the pose)\n")
-        + f"\nClosed loop: RMS tracking error {cl['tracking_rms_m']:.4f} m, peak rotor thrust "
-        f"{cl['peak_rotor_thrust_n']:.2f} N of {cl['rotor_limit_n']:.2f} N, "
-        f"{cl['saturation_steps']} saturated steps, simulation wall time {cl['simulate_wall_s']:.2f} s\n"
-        + (f"Compilation (first run only, not in the times above): {cl['compile_s']:.1f} s\n"
-           if cl.get("compile_s", 0.0) >= REPORTED_COMPILE_S else "")
-        + vehicle_summary(metrics)
-        + _smoothing_table(metrics)
-    )
-
-
-def _smoothing_table(metrics: Mapping[str, Any]) -> str:
-    if "smoothing" not in metrics:
-        return ""
-    from qukf.experiments.smoothed import smoothing_markdown
-
-    return "\n" + smoothing_markdown(metrics)
-
-
-def vehicle_summary(metrics: Mapping[str, Any]) -> str:
-    """One line: the vehicle flown and when its rotors last saturated ("" for metrics without it)."""
-    v = metrics.get("vehicle")
-    if not v:
-        return ""
-    d, cl = v["description"], metrics["closed_loop"]
-    lo = min(r["thrust_min_n"] for r in d["rotor"])
-    hi = max(r["thrust_max_n"] for r in d["rotor"])
-    last = cl.get("last_saturation_s")
-    sat = ("no rotor saturated" if last is None else
-           f"rotors last saturated at {last:.2f} s, {cl['saturation_steps_after_1s']} saturated steps after 1 s")
-    return f"Vehicle {v['name']}: {d['mass_kg']:g} kg, {d['n_rotors']} rotors of {lo:g}-{hi:g} N; {sat}\n"
 
 
 def with_seed(config: RunConfig, seed: int | None) -> RunConfig:

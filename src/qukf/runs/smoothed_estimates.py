@@ -2,8 +2,8 @@
 given the samples up to ``t + S``, reported beside it as ``<estimator>-smoothed``.
 
 Each estimator of the run is followed by a
-:class:`~qukf.estimators.smoothing.FixedLagSmoother` (the algorithm:
-:mod:`qukf.filters.smoother`). The smoothed estimates never reach the controllers (they come
+:class:`~qukf.estimators.fixed_lag.FixedLagSmoother` (the algorithm:
+:mod:`qukf.filters.rts`). The smoothed estimates never reach the controllers (they come
 ``S`` late); the in-loop filter is smoothed like the others. The last ``S`` seconds of a run are
 smoothed with the data there is, less than ``S`` (the last sample not at all): the metrics
 count them, as the filters' own.
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qukf.estimators.smoothing import FixedLagSmoother
+from qukf.estimators.fixed_lag import FixedLagSmoother
 from qukf.sim.loop import E_Q, E_R, E_V, E_W, E_WRENCH, EstimateSeries, SimResult
 
 Array = NDArray[np.float64]
@@ -39,13 +39,13 @@ def smoothed_name(name: str) -> str:
 
 
 class SmoothedRunEstimator:
-    """A run's estimator (:class:`~qukf.experiments.run.InitFromFirstMeasurement`) followed by its
+    """A run's estimator (:class:`~qukf.runs.run.InitFromFirstMeasurement`) followed by its
     fixed-lag smoother of lag ``lag_s`` (s), for the simulation loop.
 
     It takes the loop's calls (``update_all``, ``predict``, ``step``) and reports the filter's
     own estimate, as the estimator it wraps; the smoother starts with the filter, at the first
     measurement. The nodes the loop records (after each ``update_all`` and ``step``) are the
-    ones output (:meth:`~qukf.estimators.smoothing.FixedLagSmoother.mark`), so that the smoothed
+    ones output (:meth:`~qukf.estimators.fixed_lag.FixedLagSmoother.mark`), so that the smoothed
     series has a row per recorded sample however often the filter predicts in between. It
     keeps, per call, the wall time of the filter's work and of the smoother's.
     """
@@ -98,12 +98,12 @@ class SmoothedRunEstimator:
         self._record()
 
     def _step_imu(self, u: ArrayLike, imu: Array, y: Array) -> None:
-        """The loop's call with an IMU (:func:`~qukf.experiments.run.fuse_interval`): the IMU rows,
+        """The loop's call with an IMU (:func:`~qukf.runs.imu_feed.fuse_interval`): the IMU rows,
         then the pose sample, each a node of the smoother; the pose's node is output."""
         if self.smoother is None:
             self.update_all(y)
             return
-        from qukf.experiments.run import fuse_interval
+        from qukf.runs.imu_feed import fuse_interval
 
         fuse_interval(self.smoother, self.inner.imu_feed, u, imu, y)
         self.smoother.mark()
@@ -176,91 +176,3 @@ def smoothing_markdown(metrics: Mapping[str, Any]) -> str:
             [f"{filters[name]['update_us_median']:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
-
-
-# --- the smoother's cost (outside the tests: timing belongs to benchmarks) --------------------
-
-
-def smoother_cost(estimator: str = "qukf-coupled", lag_s: float = 0.5, rate_hz: float = 100.0,
-                  output_hz: float | None = None, duration_s: float = 10.0, seed: int = 0,
-                  repeats: int = 3) -> dict[str, float]:
-    """What the fixed-lag smoother costs beside its estimator, in µs (wall time, this machine).
-
-    The estimator hovers (the hover input held; the paper sensor set every 10 ms, noise from
-    ``default_rng(seed)``) and predicts at ``rate_hz`` through ``predict_to``; the smoother
-    outputs the nodes at ``output_hz`` (default: every node) with the lag ``lag_s``. Returns,
-    each the lowest of ``repeats`` runs: ``estimator_us``, the median of the estimator's own
-    calls per prediction; ``link_us``, the smoother's median per prediction that outputs
-    nothing (the link: the prediction again and the gain, and the bookkeeping);
-    ``output_us``, its median per prediction that outputs a node (the link and a backward pass
-    over ``lag_s * rate_hz`` links); ``per_second_ms``, the smoother's cost per second of data
-    at those medians."""
-    from qukf.estimators import make_estimator
-    from qukf.experiments.run import RunConfig, model_params
-    from qukf.layout import PHYSICAL
-    from qukf.quaternion import boxplus
-
-    config = RunConfig()
-    params = model_params(config)
-    x0 = np.zeros(PHYSICAL.nx)
-    x0[0] = 1.0
-    x0[PHYSICAL.slice("r_w")] = config.r0_m
-    u = np.array([0.0, 0.0, params.mass_kg * params.g, 0.0, 0.0, 0.0])
-    step_ns = round(1e9 / rate_hz)
-    pose_every = max(1, round(rate_hz / 100.0))
-    out_every = 1 if output_hz is None else max(1, round(rate_hz / output_hz))
-    n = round(duration_s * rate_hz)
-    best: dict[str, float] = {}
-    for _ in range(repeats):
-        rng = np.random.default_rng(seed)
-        est = make_estimator(estimator, params, config.estimator, x0)
-        sm = FixedLagSmoother(est, lag_s, mark_all=out_every == 1)
-        own: list[int] = []
-        quiet: list[int] = []
-        busy: list[int] = []
-        for k in range(1, n + 1):
-            before = sm.buffer.outputs
-            sm.predict_to(k * step_ns / 1e9, u)
-            f_ns, s_ns = sm.last_filter_ns, sm.last_smoother_ns
-            if k % pose_every == 0:
-                y = np.r_[boxplus(x0[0:4], 0.01 * rng.standard_normal(3)), x0[4:7] + 0.01 * rng.standard_normal(3),
-                          0.01 * rng.standard_normal(3)]
-                sm.update_all(y)
-                f_ns += sm.last_filter_ns
-                s_ns += sm.last_smoother_ns
-            if out_every > 1 and k % out_every == 0:
-                sm.mark()
-            own.append(f_ns)
-            (busy if sm.buffer.outputs > before else quiet).append(s_ns)
-        link = float(np.median(quiet)) * 1e-3 if quiet else float("nan")
-        output = float(np.median(busy)) * 1e-3
-        outputs_per_s = rate_hz / out_every
-        per_s = (output * outputs_per_s + (link if quiet else 0.0) * (rate_hz - outputs_per_s)) * 1e-3
-        result = {"estimator_us": float(np.median(own)) * 1e-3, "link_us": link, "output_us": output,
-                  "per_second_ms": per_s}
-        for key, value in result.items():
-            best[key] = min(best.get(key, np.inf), value)
-    return best
-
-
-def main() -> None:
-    """``python -m qukf.experiments.smoothed``: the smoother's cost at 100 Hz (lags 0.1, 0.25,
-    0.5 s) and at 1 kHz (lag 0.5 s, outputs at 100 Hz and at 1 kHz), for the coupled QUKF and
-    EKF, as a markdown table."""
-    rows: list[tuple[str, float, float, float, dict[str, float]]] = []
-    for est in ("qukf-coupled", "ekf-coupled"):
-        for lag in (0.1, 0.25, 0.5):
-            rows.append((est, lag, 100.0, 100.0, smoother_cost(est, lag, 100.0)))
-        rows.append((est, 0.5, 1000.0, 100.0, smoother_cost(est, 0.5, 1000.0, 100.0, duration_s=5.0)))
-        rows.append((est, 0.5, 1000.0, 1000.0, smoother_cost(est, 0.5, 1000.0, None, duration_s=5.0)))
-    print("| estimator | lag (s) | predictions (Hz) | outputs (Hz) | links per output | estimator µs per "
-          "prediction | smoother µs per prediction without / with an output | smoother ms per s of data |")
-    print("|---|---|---|---|---|---|---|---|")
-    for est, lag, rate, out_hz, r in rows:
-        link = "—" if np.isnan(r["link_us"]) else f"{r['link_us']:.1f}"
-        print(f"| {est} | {lag:g} | {rate:g} | {out_hz:g} | {lag * rate:g} | {r['estimator_us']:.1f} | "
-              f"{link} / {r['output_us']:.1f} | {r['per_second_ms']:.1f} |")
-
-
-if __name__ == "__main__":
-    main()

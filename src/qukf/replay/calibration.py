@@ -206,7 +206,7 @@ class Calibration:
                        "drag_n_per_m_s": "per body axis: F_drag_b = -d * v_b",
                        "residual force": "world (z up)", "residual torque": "body FLU"},
             "model": ("F_b' = s F_b + f_b, M_b' = s M_b + t_b, F_drag_w = -R (d * R^T v_w) "
-                      "(qukf.experiments.calibration)"),
+                      "(qukf.replay.calibration)"),
         }
 
     def summary(self) -> str:

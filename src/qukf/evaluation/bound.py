@@ -14,7 +14,7 @@ ramp-aware or adaptive model, say) can beat it; one that must estimate the attit
 thrust as well will usually not reach it.
 
 The run: the scenario is simulated once (the coupled QUKF in the loop, every estimator beside
-it); each estimator's wrench RMSE (:func:`qukf.experiments.metrics.rmse`) is compared with the
+it); each estimator's wrench RMSE (:func:`qukf.runs.metrics.rmse`) is compared with the
 reference, ``ratio = estimator RMSE / reference_causal`` (the issue's goal: ``ratio <= 1.1``).
 
 The models (``m`` the mass, ``J`` the inertia, ``T`` the 100 Hz sample time, ``h = T / n_sub``
@@ -66,12 +66,11 @@ the plant's RK4 substep, 1 ms by default):
 The filters start from the first measurement as the estimators do (position, rate and attitude
 from ``y_0``, velocity, wrench and bias 0), with the estimators' ``P0``
 (``[estimator.coupled]``) and the bias prior ``bias0^2``. RMSE over every 100 Hz sample,
-estimate after the sample's measurements, as :func:`qukf.experiments.metrics.rmse`.
+estimate after the sample's measurements, as :func:`qukf.runs.metrics.rmse`.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -90,19 +89,15 @@ import qukf
 from qukf import quaternion as qt
 from qukf._jit import jit
 from qukf.configio import ConfigError, jsonable
-from qukf.experiments import linear
-from qukf.experiments import metrics as mx
-from qukf.experiments.run import (
+from qukf.filters import linear
+from qukf.runs import metrics as mx
+from qukf.runs.run import (
     DEFAULT_IN_LOOP,
     RunConfig,
-    load_run_config,
     run_scenario,
-    scenario_or_default,
-    with_seed,
     with_sensors,
 )
-from qukf.sensors.imu import ACCEL_BIAS0_M_S2, ACCEL_BIAS_RW_M_S3, ACCEL_NOISE_M_S2, IMU_RATE_HZ
-from qukf.sim.config import ImuConfig, PlantConfig, imu_substeps, with_vehicle
+from qukf.sim.config import ImuConfig, PlantConfig, imu_substeps
 from qukf.sim.loop import SimResult
 from qukf.sim.plant import N_STATE, X_Q, X_W, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario
@@ -870,65 +865,6 @@ def plot_bound(result: BoundResult, path: Path) -> Path:
     return path
 
 
-# --- the command line: ``qukf bound`` ---------------------------------------------------------
-def add_parser(sub: Any, default_out: str) -> None:
-    """Add the ``bound`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
-    p = sub.add_parser("bound", help="the linear accuracy reference of the wrench estimate (true attitude and "
-                       "thrust known) and each estimator's ratio to it")
-    p.add_argument("--sensors", default="paper", help=f"sensor set, one of: {', '.join(SENSOR_SETS)} (default paper)")
-    p.add_argument("--seed", type=int, help="seed of the run (overrides the config)")
-    p.add_argument("--config", type=Path, help="run configuration (TOML); default: built-in")
-    p.add_argument("--scenario", type=Path, help="human-guidance scenario (TOML); default: built-in, scaled to "
-                   "the vehicle")
-    p.add_argument("--vehicle", help="vehicle: a preset name (see qukf vehicles) or a vehicle file, without drag "
-                   "(default: the config's, transport)")
-    p.add_argument("--json", type=Path, help="summary file (default: OUT/bound-SENSORS.json)")
-    p.add_argument("--out", type=Path, default=Path(default_out), help="output directory of the figure")
-    p.add_argument("--imu-rate", type=float, help=f"IMU rate, Hz (default: the config's, {IMU_RATE_HZ:g})")
-    p.add_argument("--accel-noise", type=float, help="accelerometer white noise, m/s^2 per sample, simulated and "
-                   f"believed by the estimators (default: the config's, {ACCEL_NOISE_M_S2:g})")
-    p.add_argument("--accel-bias-rw", type=float, help="accelerometer bias random walk, m/s^3/sqrt(Hz) (default: "
-                   f"the config's, {ACCEL_BIAS_RW_M_S3:g})")
-    p.add_argument("--accel-bias0", type=float, help="turn-on accelerometer bias, standard deviation per axis, "
-                   f"m/s^2 (default: the config's, {ACCEL_BIAS0_M_S2:g})")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-
-
 def output_stem(sensors: str) -> str:
     """``bound-paper``, ``bound-paper+imu``: the default name of the outputs."""
     return f"bound-{sensors}"
-
-
-def command(args: argparse.Namespace) -> int:
-    """``qukf bound``: run, print the table, write the JSON and the figure."""
-    check_sensors(args.sensors)
-    config = load_run_config(args.config) if args.config is not None else RunConfig()
-    try:
-        config = with_seed(config, args.seed)
-    except ConfigError as exc:
-        raise ConfigError(f"--seed: {exc}") from None
-    for flag, value, least in (("--imu-rate", args.imu_rate, "positive"),
-                               ("--accel-noise", args.accel_noise, "positive"),
-                               ("--accel-bias-rw", args.accel_bias_rw, "non-negative"),
-                               ("--accel-bias0", args.accel_bias0, "non-negative")):
-        if value is not None and not (math.isfinite(value) and (value > 0 or (value == 0 and least != "positive"))):
-            raise ConfigError(f"{flag}: must be a {least} number, got {value!r}")
-    if args.sensors == "paper+imu":  # the IMU's options (ignored without an IMU)
-        config = with_sensors(config, args.sensors)
-        config = with_imu(config, args.imu_rate, args.accel_noise, args.accel_bias_rw, args.accel_bias0)
-    try:
-        config = with_vehicle(config, args.vehicle)
-    except ConfigError as exc:
-        raise ConfigError(f"--vehicle: {exc}") from None
-    try:
-        check_vehicle(config)
-    except ConfigError as exc:
-        raise ConfigError(f"--vehicle: {exc}") from None
-    scenario = scenario_or_default(args.scenario, config)
-    res = run_bound(config, scenario, args.sensors, progress=not args.no_progress)
-    stem = output_stem(args.sensors)
-    json_path = write_json(res.summary, args.json if args.json is not None else args.out / f"{stem}.json")
-    png_path = plot_bound(res, args.out / f"{stem}.png")
-    print(table_text(res.summary))
-    print(f"wrote {json_path}, {png_path}")
-    return 0

@@ -17,7 +17,7 @@ estimate's error ``e ~ N(0, P0)`` (18,) with the coupled mode's ``P0``, the same
 estimator (the Euler UKF starts from the same attitude, as angles). The estimators:
 
 * ``qukf`` = ``qukf-coupled`` and ``ekf`` = ``ekf-coupled``, on a model with ``g = 0``;
-* ``euler-ukf``: :class:`~qukf.experiments.studies.EulerUKF`, the same ``Q``, ``R``, ``P0``,
+* ``euler-ukf``: :class:`~qukf.estimators.euler.EulerUKF`, the same ``Q``, ``R``, ``P0``,
   attitude as ZYX Euler angles (:mod:`qukf.models.euler`), expected to fail near +-90 deg.
 
 Each run is filtered twice on the same stream: with the estimators' fault handling as they
@@ -32,7 +32,7 @@ A run **diverged** when its estimate is not finite at some step (or the filter r
 its mean attitude error over the last :data:`FINAL_WINDOW_S` exceeds :data:`DIVERGED_DEG`; it
 **lost track** when its error exceeded :data:`DIVERGED_DEG` at any step. Means are over the
 runs whose estimate stayed finite, with a 95 % bootstrap interval of the mean
-(:func:`~qukf.experiments.studies.bootstrap_mean_ci`).
+(:func:`~qukf.studies.common.bootstrap_mean_ci`).
 """
 
 from __future__ import annotations
@@ -49,8 +49,18 @@ from tqdm import tqdm
 
 from qukf.configio import ConfigError
 from qukf.dispatch import argument
-from qukf.experiments.run import model_params
-from qukf.experiments.studies import (
+from qukf.filters.manifold import state_boxplus
+from qukf.layout import KINEMATIC, PHYSICAL
+from qukf.models import COUPLED, SensorNoise
+from qukf.models.euler import body_rates_from_euler_rates, euler_from_quaternion, quaternion_from_euler
+from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
+from qukf.runs.run import model_params
+from qukf.sensors import SENSOR_SETS
+from qukf.sim.config import SensorConfig, SimConfig
+from qukf.sim.plant import N_STATE, PP_G, integrate_zoh, plant_params
+from qukf.sim.scenario import TABLE_COLS
+from qukf.sim.sensors import draw_noise, measure_into, simulated_set
+from qukf.studies.common import (
     CONFIDENCE,
     EULER_UKF,
     Q_SLICE,
@@ -64,16 +74,6 @@ from qukf.experiments.studies import (
     save_figure_atomic,
     write_json_atomic,
 )
-from qukf.filters.manifold import state_boxplus
-from qukf.layout import KINEMATIC, PHYSICAL
-from qukf.models import COUPLED, SensorNoise
-from qukf.models.euler import body_rates_from_euler_rates, euler_from_quaternion, quaternion_from_euler
-from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
-from qukf.sensors import SENSOR_SETS
-from qukf.sim.config import SensorConfig, SimConfig
-from qukf.sim.plant import N_STATE, PP_G, integrate_zoh, plant_params
-from qukf.sim.scenario import TABLE_COLS
-from qukf.sim.sensors import draw_noise, measure_into, simulated_set
 
 Array = NDArray[np.float64]
 

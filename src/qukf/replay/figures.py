@@ -1,5 +1,5 @@
 """The figures of ``qukf replay``, drawn from its results only (``timeseries.npz`` as a dict of
-arrays, ``replay.json`` as a dict; see :func:`qukf.experiments.replay.timeseries`).
+arrays, ``replay.json`` as a dict; see :func:`qukf.replay.outputs.timeseries`).
 
 * ``replay_wrench.png``: each estimator's force (N, world) and torque (N m, body) over the
   flight with its +-2 sigma band (from the wrench covariance), its smoothed estimate dashed
@@ -20,9 +20,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
 DPI = 90
 COLORS = {"qukf-coupled": "tab:blue", "ekf-coupled": "tab:red", "qukf-paper": "tab:green", "ekf-paper": "tab:orange"}
 CAL_SHADE: dict[str, Any] = {"color": "gold", "alpha": 0.25, "lw": 0, "label": "calibration window"}

@@ -307,7 +307,7 @@ def simulate_imu_wall_s(runs: int = SIMULATE_RUNS) -> float:
     1 kHz), after a 0.2 s run that compiles everything: the lowest of ``runs`` runs."""
     import dataclasses
 
-    from qukf.experiments.run import RunConfig, run_scenario, with_sensors
+    from qukf.runs.run import RunConfig, run_scenario, with_sensors
     from qukf.sim.scenario import default_scenario
 
     config = with_sensors(RunConfig(), "paper+imu")
@@ -520,7 +520,7 @@ def python_median_us(name: str, n: int, cpu: int) -> float:
     """Median µs of :func:`filter_median_us` ``(name)`` in a child with ``NUMBA_DISABLE_JIT=1``
     (pinned to ``cpu``)."""
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, "-m", "qukf.experiments.bench", "--worker", name, "--updates", str(n)],
+    out = subprocess.run([sys.executable, "-m", "qukf.evaluation.bench", "--worker", name, "--updates", str(n)],
                          env=env, check=True, capture_output=True, text=True, preexec_fn=_pin_to(cpu))
     return float(json.loads(out.stdout.strip().splitlines()[-1])["us"])
 
@@ -546,7 +546,7 @@ def simulate_wall_s(runs: int = SIMULATE_RUNS) -> float:
     compiles everything: the lowest of ``runs`` runs (as for the other rows)."""
     import dataclasses
 
-    from qukf.experiments.run import RunConfig, run_scenario
+    from qukf.runs.run import RunConfig, run_scenario
     from qukf.sim.scenario import default_scenario
 
     config = RunConfig()
@@ -684,39 +684,8 @@ def table_text(r: BenchResult) -> str:
     return "\n".join(lines)
 
 
-def add_parser(sub: Any) -> None:
-    """Add the ``bench`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
-    p = sub.add_parser("bench", help="time per update of our QUKF and EKF, FilterPy's UKF, scaling, the IMU rows, "
-                       "simulate")
-    p.add_argument("--json", type=Path, help="write the results (issue 5 layout) to this file")
-    p.add_argument("--plot", type=Path,
-                   help="scaling plot (PNG); default: beside --json as *_scaling.png, else results/bench_scaling.png")
-    p.add_argument("--updates", type=int, default=DEFAULT_UPDATES,
-                   help=f"timed predict+update pairs per row (default {DEFAULT_UPDATES})")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-
-
-def command(args: argparse.Namespace) -> int:
-    """``qukf bench``: measure, print the table, write the JSON and the scaling plot."""
-    if args.updates < 1:
-        print("qukf: error: --updates must be at least 1", file=sys.stderr)
-        return 2
-    result = run_bench(args.updates, progress=not args.no_progress)
-    print(table_text(result))
-    written = []
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result.to_json(), indent=2) + "\n")
-        written.append(args.json)
-    plot = args.plot or (args.json.with_name(args.json.stem + "_scaling.png") if args.json is not None
-                         else Path("results") / "bench_scaling.png")
-    written.append(plot_scaling(result.scaling, result.scaling_exponent, plot))
-    print("wrote " + ", ".join(str(p) for p in written))
-    return 0
-
-
 def _worker(argv: list[str]) -> None:
-    """``python -m qukf.experiments.bench --worker NAME --updates N``: prints one JSON line
+    """``python -m qukf.evaluation.bench --worker NAME --updates N``: prints one JSON line
     ``{"us": median, "compiled": bool}`` (the child of :func:`python_median_us`)."""
     p = argparse.ArgumentParser()
     p.add_argument("--worker", required=True)

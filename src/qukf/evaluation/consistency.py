@@ -52,7 +52,6 @@ initial error.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import time
@@ -61,10 +60,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
@@ -74,13 +69,12 @@ from qukf._jit import jit, jit_inline
 from qukf.configio import ConfigError
 from qukf.dispatch import argument, measure, process
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, make_estimator
-from qukf.experiments.run import RunConfig, load_run_config, model_params
 from qukf.filters.manifold import state_boxplus
 from qukf.layout import PHYSICAL, StateLayout
 from qukf.models.params import TUNINGS, EstimatorConfig, Tuning
 from qukf.quaternion._kernels import boxminus4, unrotate3
+from qukf.runs.run import RunConfig, model_params
 from qukf.sim.allocation import N_WRENCH, allocation_arrays
-from qukf.sim.config import with_vehicle
 from qukf.sim.loop import SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario
 from qukf.sim.sensors import draw_noise, measure_into, measured_input_into, simulated_set
@@ -533,6 +527,11 @@ def _label(summary: Mapping[str, Any], k: str) -> str:
 
 def plot_consistency(result: ConsistencyResult, path: Path) -> Path:
     """The run-averaged NEES/NIS over time with the 95 % bounds shaded (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     s = result.summary
     fig, axes = plt.subplots(len(STATISTIC_NAMES), 1, figsize=(9, 8), sharex=True)
     edges = np.flatnonzero(np.diff(np.r_[0, result.ramps.astype(np.int8), 0]))
@@ -580,51 +579,7 @@ def write_json(summary: Mapping[str, Any], path: Path) -> Path:
     return path
 
 
-# --- the command line: ``qukf consistency`` --------------------------------------------------
-def add_parser(sub: Any, default_out: str) -> None:
-    """Add the ``consistency`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
-    p = sub.add_parser("consistency", help="NEES and NIS over seeded Monte Carlo runs, against 95 %% "
-                       "chi-square bounds")
-    p.add_argument("--runs", type=int, default=DEFAULT_RUNS, help=f"Monte Carlo runs (default {DEFAULT_RUNS})")
-    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR,
-                   help=f"one of: {', '.join(CONSISTENCY_ESTIMATORS)} (default {DEFAULT_ESTIMATOR})")
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
-                   help=f"run i draws its noise from default_rng([seed, i]) (default {DEFAULT_SEED})")
-    p.add_argument("--tuning", default="paper", help=f"noise tuning, one of: {', '.join(TUNINGS)} (default paper)")
-    p.add_argument("--truth", default=DEFAULT_TRUTH,
-                   help="scenario: the default scenario flown by the plant (default); model: the truth drawn from "
-                   "the estimator's own stochastic model, its Q and R (the positive control)")
-
-    p.add_argument("--config", type=Path, help="run configuration (TOML); default: built-in")
-    p.add_argument("--vehicle", help="vehicle: a preset name (see `qukf vehicles`) or a vehicle file (TOML); "
-                   "overrides the config's (default transport)")
-    p.add_argument("--duration", type=float, help="seconds of the scenario to use (default: all of it)")
-    p.add_argument("--json", type=Path, help="summary file (default: OUT/consistency-ESTIMATOR-TUNING.json)")
-    p.add_argument("--out", type=Path, default=Path(default_out), help="output directory of the plot")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-
-
 def output_stem(estimator: str, tuning: str, truth: str = DEFAULT_TRUTH) -> str:
     """``consistency-qukf-coupled-paper`` (``-model`` appended for the model truth): the default
     name of the outputs."""
     return f"consistency-{estimator}-{tuning}" + ("" if truth == DEFAULT_TRUTH else f"-{truth}")
-
-
-def command(args: argparse.Namespace) -> int:
-    """``qukf consistency``: run, print the summary, write the JSON and the plot."""
-    config = load_run_config(args.config) if args.config is not None else RunConfig()
-    if args.vehicle is not None:
-        try:
-            config = with_vehicle(config, args.vehicle)
-        except ConfigError as exc:
-            raise ConfigError(f"--vehicle: {exc}") from None
-    if args.duration is not None:
-        config = dataclasses.replace(config, duration_s=args.duration)
-    result = run_consistency(args.runs, args.estimator, args.seed, args.tuning, config=config,
-                             progress=not args.no_progress, truth=args.truth)
-    stem = output_stem(args.estimator, args.tuning, args.truth)
-    json_path = write_json(result.summary, args.json if args.json is not None else args.out / f"{stem}.json")
-    png_path = plot_consistency(result, args.out / f"{stem}.png")
-    print(summary_text(result.summary))
-    print(f"wrote {json_path}, {png_path}")
-    return 0

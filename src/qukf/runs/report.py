@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from qukf.experiments.metrics import RMSE_UNITS, improvement_percent
+from qukf.runs.metrics import RMSE_UNITS, improvement_percent
 
 # The paper's Table III (RMSE), for reference; the paper gives no Mx, My or attitude angle.
 PAPER_TABLE_III: dict[str, tuple[float, float]] = {
@@ -64,7 +64,7 @@ def convergence_markdown(filters: Mapping[str, Mapping[str, Any]]) -> str:
     """Markdown table of the convergence times ``t_c`` (s) per wrench component (the mean over
     its ramps; "not converged" if any ramp's estimate never settles) and their mean, each as
     "filtered / raw" (``t_c`` on the error after the trailing filter, ``t_c_raw`` on the raw
-    error; see :mod:`qukf.experiments.metrics`)."""
+    error; see :mod:`qukf.runs.metrics`)."""
     comps = sorted({c for f in filters.values() for c in f.get("t_c", {}) if c != "mean"},
                    key=lambda c: list(RMSE_UNITS).index(c))
     head = ["estimator", *[f"t_c {c} (s), filtered / raw" for c in comps], "mean t_c (s), filtered / raw",

@@ -1,0 +1,100 @@
+"""``qukf replay LOG``: the options, and the command that reads, calibrates, runs and writes."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from qukf.configio import ConfigError
+from qukf.estimators import ESTIMATOR_NAMES
+from qukf.filters.base import FilterInputError
+from qukf.logs import LogError, read_log
+from qukf.replay.calibration import load_calibration
+from qukf.replay.outputs import log_name, report_text, summary, write_outputs
+from qukf.replay.run import parse_window, replay
+from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
+from qukf.vehicles import DEFAULT_VEHICLE
+
+
+# --- the command line ---------------------------------------------------------------------------
+def add_parser(sub: Any) -> None:
+    """Add the ``replay`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
+    p = sub.add_parser("replay", help="run the estimators on a flight log (ACSL, CSV, PX4 ULog), with calibration",
+                       description="Replay a flight log through the estimators on the log's own time line. Times are "
+                       "in seconds from the log's first sample.")
+    p.add_argument("log", type=Path, help="the flight log (ACSL controller log, qukf CSV or PX4 ULog)")
+    p.add_argument("--format", help="the log's format: acsl, csv or ulog (default: told from the content)")
+    p.add_argument("--vehicle", help=f"a preset (see `qukf vehicles`), a vehicle file, or {FROM_LOG} (a ULog's "
+                   f"CA_ROTOR* parameters, with --mass-kg); default acsl-x8 for ACSL logs, {DEFAULT_VEHICLE} for CSV")
+    p.add_argument("--mass-kg", type=float, help=f"the vehicle's mass (kg): needed with {FROM_LOG}, replaces a "
+                   "preset's otherwise")
+    p.add_argument("--inertia-kg-m2", help="diagonal inertia JXX,JYY,JZZ (kg m^2, body); default with "
+                   f"{FROM_LOG}: a uniform disc of the rotors' radius")
+    p.add_argument("--mocap", type=Path, help="the ACSL mocap log of the flight, merged by time stamp")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--calibrate", metavar="T0:T1|auto", help="fit thrust scale, drag and offsets over this "
+                   "contact-free window (or the first steady hover after take-off) and apply them")
+    g.add_argument("--calibration", type=Path, metavar="FILE", help="apply a calibration.json of another flight "
+                   "of the same vehicle")
+    p.add_argument("--no-drag", action="store_true", help="with --calibrate: fit no drag (it stays the vehicle's)")
+    p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
+                   help=f"comma-separated, from: {', '.join(ESTIMATOR_NAMES)} (default {','.join(DEFAULT_ESTIMATORS)})")
+    p.add_argument("--window", action="append", default=[], metavar="T0:T1",
+                   help="a window of the statistics (repeatable); default: the flight after the calibration window")
+    p.add_argument("--config", type=Path, help="run configuration (TOML) whose [estimator] table tunes the "
+                   "estimators and [plant] gives gravity")
+    p.add_argument("--smooth-lag", type=float, metavar="S", help="also each estimator's fixed-lag smoothed "
+                   "estimate, given the samples up to t + S seconds, as <estimator>-smoothed")
+    p.add_argument("--out", type=Path, help="output directory (default results/replay-<log name>)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+
+
+def _inertia(text: str | None) -> tuple[float, float, float] | None:
+    if text is None:
+        return None
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise LogError(f"--inertia-kg-m2: expected JXX,JYY,JZZ in kg m^2, got {text!r}") from None
+    if len(vals) != 3 or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise LogError(f"--inertia-kg-m2: expected three numbers > 0, got {text!r}")
+    return vals[0], vals[1], vals[2]
+
+
+def command(args: argparse.Namespace) -> int:
+    """``qukf replay``: read, check, calibrate, run, write, print. Bad input is a
+    :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
+    from qukf.runs.run import RunConfig, load_run_config
+
+    try:
+        config = load_run_config(args.config) if args.config is not None else RunConfig()
+        estimators = [e.strip() for e in args.estimators.split(",") if e.strip()]
+        windows = [parse_window(w, "--window") for w in args.window]
+        calibrate: str | tuple[float, float] | None = None
+        if args.calibrate is not None:
+            calibrate = "auto" if args.calibrate == "auto" else parse_window(args.calibrate, "--calibrate")
+        elif args.no_drag:
+            raise LogError("--no-drag: goes with --calibrate T0:T1|auto")
+        calibration = load_calibration(args.calibration) if args.calibration is not None else None
+        inertia = _inertia(args.inertia_kg_m2)
+        if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
+            raise LogError(f"--mass-kg: must be > 0, got {args.mass_kg!r}")
+        t0 = time.perf_counter()
+        log = read_log(args.log, format=args.format, mocap=args.mocap)
+        parse_s = time.perf_counter() - t0
+        vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
+        result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
+                        gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
+                        progress=not args.no_progress, fit_drag=not args.no_drag, smooth_lag_s=args.smooth_lag)
+    except (LogError, FilterInputError) as exc:
+        raise ConfigError(str(exc)) from None
+    result.parse_s = parse_s
+    out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
+    paths = write_outputs(result, out, figures=not args.no_figures)
+    print(report_text(result, summary(result)))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0

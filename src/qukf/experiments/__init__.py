@@ -1,1 +1,0 @@
-"""Experiments: the only layer that wires simulation, control and estimators together."""

@@ -1,0 +1,200 @@
+"""What a replay writes and prints: ``replay.json`` (:func:`summary`), ``timeseries.npz``,
+``calibration.json`` and the figures, all moved into the output folder together, and the report.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qukf.layout import PHYSICAL
+from qukf.logs import FlightLog
+from qukf.replay.calibration import write_json_atomic
+from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
+from qukf.replay.stream import FUSED
+from qukf.runs.smoothed_estimates import smoothed_name
+
+
+def log_name(log: FlightLog) -> str:
+    """The file name of the log (the controller log's, for a merged ACSL log)."""
+    return Path(log.path.split(" + mocap ")[0]).name
+
+
+def summary(result: ReplayResult) -> dict[str, Any]:
+    """``replay.json``: the layout of issue 11 (README), SI units, forces world, torques body.
+
+    ``samples``, ``stale_samples``, ``dropped_samples``: rows of the fused sensor streams
+    (attitude, position, rate, summed), the repeats among them, and the fresh ones with a NaN
+    field plus the lines the reader skipped (a truncated last line). ``nis_inside_fraction``:
+    :func:`nis_inside_fraction`; ``rejected_groups``: sensor samples rejected by their gate;
+    ``windows``: :func:`window_stats`; ``truth_rmse`` only when the log has a true wrench.
+    """
+    log, cal = result.log, result.calibration
+    rows, stale, dropped = result.stream.counts.totals
+    t0, t1 = log.span_s
+    calib = None
+    if cal is not None:
+        here = result.calibration_fitted and cal.window_s is not None
+        calib = {"window_s": list(cal.window_s) if here and cal.window_s is not None else None,
+                 "thrust_scale": cal.thrust_scale, "drag_n_per_m_s": list(cal.drag_n_per_m_s),
+                 "force_offset_n": list(cal.force_offset_n), "torque_offset_nm": list(cal.torque_offset_nm)}
+    ests: dict[str, Any] = {}
+    for name, h in result.histories.items():
+        entry: dict[str, Any] = {"wall_s": h.wall_s, "nis_inside_fraction": nis_inside_fraction(h),
+                                 "rejected_groups": int(sum(h.health["rejected"].values())),
+                                 "windows": [window_stats(h, a, b) for a, b in result.windows]}
+        tr = truth_rmse(h, log)
+        if tr is not None:
+            entry["truth_rmse"] = tr
+        ests[name] = entry
+        sm = h.smoothed
+        if sm is not None:
+            sentry: dict[str, Any] = {
+                "wall_s": sm.wall_s, "lag_s": sm.lag_s,
+                # The rows whose estimate could not see every sample up to t + lag: the last lag_s
+                # seconds (the data ends) and the rows before a chain break (a reset; "breaks").
+                "rows_in_last_lag": int(np.count_nonzero(h.t > h.t[-1] - sm.lag_s)),
+                "smoother": sm.health,
+                "windows": [window_stats(h, a, b, sm.physical) for a, b in result.windows]}
+            tr = truth_rmse(h, log, sm.physical)
+            if tr is not None:
+                sentry["truth_rmse"] = tr
+            ests[smoothed_name(name)] = sentry
+    return {"log": log_name(log), "format": log.format, "vehicle": result.vehicle.name,
+            "duration_s": t1 - t0, "samples": rows, "stale_samples": stale,
+            "dropped_samples": dropped + log.truncated_lines,
+            "calibration": calib, "estimators": ests}
+
+
+def key(name: str) -> str:
+    """An estimator's name as an npz key prefix (``qukf-coupled`` -> ``qukf_coupled``)."""
+    return name.replace("-", "_")
+
+
+def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
+    """The arrays of ``timeseries.npz``.
+
+    ``t`` (K,) s, the times of the updates (row 0: the start), shared by every estimator; per
+    estimator ``<name>_state`` (K, 19) ``[q_wb, r_w, v_w, omega_b, F_h, M_h]``,
+    ``<name>_wrench`` (K, 6) ``[F_h (N, world), M_h (N m, body)]``, ``<name>_wrench_cov``
+    (K, 6, 6), ``<name>_nis`` (K, G), ``<name>_innovation`` and ``<name>_innovation_var``
+    (K, my), ``<name>_gates`` (G,) (names with ``_`` for ``-``); ``sensor_names`` (G,),
+    ``sensor_residual_start``/``_stop`` (G,); ``u_t`` (N,) s and ``u`` (N, 6) the input fed
+    (calibrated), ``u_logged`` (N, 6) before calibration; ``position_t``, ``position`` (M, 3)
+    the measured position; ``true_wrench_t``, ``true_wrench`` when the log has one;
+    ``calibration_window`` (2,) s (empty without one fitted on this log); ``windows`` (W, 2) s.
+    """
+    hs = list(result.histories.values())
+    out: dict[str, np.ndarray] = {"t": hs[0].t, "estimator_names": np.array(list(result.histories), dtype=str)}
+    w = PHYSICAL.slice("F_h").start
+    for name, h in result.histories.items():
+        if h.t.shape != hs[0].t.shape or np.any(h.t != hs[0].t):
+            raise RuntimeError(f"{name}: its updates are not at the times of the others")
+        k = key(name)
+        out[f"{k}_state"] = h.physical
+        out[f"{k}_wrench"] = h.physical[:, w:]
+        out[f"{k}_wrench_cov"] = h.wrench_cov
+        out[f"{k}_nis"] = h.nis
+        out[f"{k}_innovation"] = h.innovation
+        out[f"{k}_innovation_var"] = h.innovation_var
+        out[f"{k}_gates"] = h.gates
+        if h.smoothed is not None:
+            ks = key(smoothed_name(name))
+            out[f"{ks}_state"] = h.smoothed.physical
+            out[f"{ks}_wrench"] = h.smoothed.physical[:, w:]
+            out[f"{ks}_future_s"] = h.smoothed.future_s
+    h0 = hs[0]
+    out["sensor_names"] = np.array(h0.sensor_names, dtype=str)
+    out["sensor_residual_start"] = np.array([h0.residual_slices[n].start for n in h0.sensor_names])
+    out["sensor_residual_stop"] = np.array([h0.residual_slices[n].stop for n in h0.sensor_names])
+    cal = result.calibration
+    out["u_t"] = result.input.t
+    out["u"] = cal.apply(result.input.u) if cal is not None else result.input.u
+    out["u_logged"] = result.input.u
+    out["position_t"], out["position"] = result.log["position"].valid_samples()
+    if "true_wrench" in result.log:
+        out["true_wrench_t"], out["true_wrench"] = result.log["true_wrench"].valid_samples()
+    here = result.calibration_fitted and cal is not None and cal.window_s is not None
+    out["calibration_window"] = np.array(cal.window_s if here and cal is not None else [], dtype=np.float64)
+    out["windows"] = np.array(result.windows, dtype=np.float64).reshape(-1, 2)
+    return out
+
+
+def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True) -> list[Path]:
+    """``timeseries.npz``, ``replay.json``, ``calibration.json`` (with a calibration) and the
+    figures, all written into a folder beside ``out_dir`` and then moved into it: on an error
+    nothing of this replay is left in ``out_dir``. Returns the paths written."""
+    out_dir = Path(out_dir)
+    parent = out_dir.parent if str(out_dir.parent) else Path(".")
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
+    try:
+        ts = timeseries(result)
+        info = summary(result)
+        names = ["timeseries.npz", "replay.json"]
+        np.savez(tmp / "timeseries.npz", **ts)  # type: ignore[arg-type]
+        write_json_atomic(info, tmp / "replay.json")
+        if result.calibration is not None:
+            cal_json = result.calibration.to_json()
+            if not result.calibration_fitted:
+                cal_json["applied_to"] = log_name(result.log)
+            write_json_atomic(cal_json, tmp / "calibration.json")
+            names.append("calibration.json")
+        if figures:
+            from qukf.replay.figures import write_replay_figures
+
+            names += [p.name for p in write_replay_figures(ts, info, tmp)]
+        out_dir.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for n in names:
+            os.replace(tmp / n, out_dir / n)
+            paths.append(out_dir / n)
+        return paths
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
+    """What ``qukf replay`` prints: the log, the counts, the calibration, each estimator's
+    windows (mean and RMS of force and torque), its wall time."""
+    c = result.stream.counts
+    lines = [f"{info['log']} ({info['format']}): {info['duration_s']:.3f} s, vehicle {info['vehicle']} "
+             f"({result.vehicle.mass_kg:g} kg, {result.vehicle.n_rotors} rotors); input from {result.input.source}"
+             + (f"; {result.input.clipped_rows} rows with a rotor thrust clipped at its limit"
+                if result.input.clipped_rows else ""),
+             f"parse {result.parse_s:.3f} s; estimation from t = {result.stream.t0:.3f} s, "
+             f"{result.stream.n_updates} updates, {len(result.stream.events)} events"]
+    for n in FUSED:
+        lines.append(f"  {n:<9} {c.rows[n]:6d} rows, {c.stale[n]:6d} stale (prediction only), "
+                     f"{c.dropped[n]:5d} with NaN (dropped)")
+    if result.log.truncated_lines:
+        lines.append(f"  truncated last line(s) skipped: {result.log.truncated_lines}")
+    if result.calibration is not None:
+        lines.append(result.calibration.summary())
+    for name, e in info["estimators"].items():
+        if "lag_s" in e:
+            lines.append(f"{name}: smoothed with a lag of {e['lag_s']:g} s, {e['wall_s']:.3f} s wall (the smoother's "
+                         f"share); {e['rows_in_last_lag']} rows in the last {e['lag_s']:g} s and "
+                         f"{e['smoother']['breaks']} chain breaks (resets) see less than the lag of data")
+        else:
+            lines.append(f"{name}: {e['wall_s']:.3f} s wall, NIS inside its 95 % band "
+                         f"{e['nis_inside_fraction']:.3f}, {e['rejected_groups']} sensor samples rejected by their "
+                         "gate")
+        for w in e["windows"]:
+            lines.append(f"  {w['t0']:.2f}..{w['t1']:.2f} s: force mean {_vec(w['force_mean_n'])} N, "
+                         f"RMS {_vec(w['force_rms_n'])} N (world); torque mean {_vec(w['torque_mean_nm'], 4)} N m, "
+                         f"RMS {_vec(w['torque_rms_nm'], 4)} N m (body)")
+        if "truth_rmse" in e:
+            lines.append("  RMSE against the true wrench: " + ", ".join(
+                f"{k} {v:.4g} {'N' if k[0] == 'F' else 'N m'}" for k, v in e["truth_rmse"].items()))
+    return "\n".join(lines)
+
+
+def _vec(v: Sequence[float], digits: int = 3) -> str:
+    return "[" + ", ".join(f"{x:+.{digits}f}" for x in v) + "]"

@@ -1,0 +1,269 @@
+"""From a flight log to what the estimators are fed: the vehicle (a preset, a file or the
+log's own rotor parameters), the input held between its samples, and the time-ordered
+measurement events (:class:`ReplayStream`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qukf.configio import ConfigError
+from qukf.estimators import initial_state
+from qukf.layout import PHYSICAL
+from qukf.logs import FlightLog, LogError, body_wrench_from_thrust_torque, px4_rotor_geometry
+from qukf.replay.calibration import Calibration
+from qukf.sensors import UNITS, SensorSet
+from qukf.vehicles import DEFAULT_VEHICLE, Rotor, Vehicle, resolve_vehicle
+
+Array = NDArray[np.float64]
+
+
+FUSED: tuple[str, ...] = ("attitude", "position", "rate")
+DEFAULT_ESTIMATORS: tuple[str, ...] = ("qukf-coupled",)
+FROM_LOG = "from-log"
+# The default vehicle of each log format (a ULog has none: its vehicle must be named).
+DEFAULT_VEHICLES = {"acsl": "acsl-x8", "csv": DEFAULT_VEHICLE}
+# The estimates are resampled on this grid (zero-order hold of the posterior) for the window
+# statistics, so that a mean is a mean over time whatever the rate of the updates (Hz).
+WINDOW_GRID_HZ = 100.0
+# The two-sided band of nis_inside_fraction: a consistent filter has this share of its NIS
+# values inside chi2.ppf([0.025, 0.975], dof).
+NIS_BAND = (0.025, 0.975)
+# A progress bar is shown from this many events on (about 25 s of an ACSL log with mocap).
+PROGRESS_MIN_EVENTS = 5000
+FIGURE_NAMES = ("replay_wrench.png", "replay_innovations.png", "replay_path.png")
+
+
+# --- the vehicle --------------------------------------------------------------------------------
+def disc_inertia(mass_kg: float, radius_m: float) -> tuple[tuple[float, float, float], ...]:
+    """The inertia (kg m^2) of a uniform disc of the vehicle's mass and the radius of its
+    farthest rotor: ``diag(m r^2/4, m r^2/4, m r^2/2)``. A rough default where the log states
+    no inertia (jMAVSim's quadrotor: 0.0054 and 0.011 against its true 0.005 and 0.009)."""
+    a = mass_kg * radius_m**2
+    return ((a / 4, 0.0, 0.0), (0.0, a / 4, 0.0), (0.0, 0.0, a / 2))
+
+
+def vehicle_from_log(log: FlightLog, mass_kg: float | None,
+                     inertia_kg_m2: Sequence[float] | None = None) -> Vehicle:
+    """A vehicle from the log's PX4 ``CA_ROTOR*`` parameters (:func:`qukf.logs.px4_rotor_geometry`:
+    positions, axes, yaw torque per thrust; ``CA_ROTOR{i}_CT`` as each rotor's thrust at full
+    command), with the mass ``mass_kg`` (the log does not state it) and the diagonal inertia
+    ``inertia_kg_m2`` (default :func:`disc_inertia`). No drag."""
+    if mass_kg is None:
+        raise LogError("--vehicle from-log needs --mass-kg M (a log does not state the vehicle's mass)")
+    if not log.parameters:
+        raise LogError(f"{log.path}: --vehicle from-log needs a log with PX4 parameters (a ULog); this {log.format} "
+                       f"log has none")
+    try:
+        geometry = px4_rotor_geometry(log.parameters)
+    except LogError as exc:
+        raise LogError(f"{log.path}: --vehicle from-log: {exc}") from None
+    assert geometry.max_thrust_n is not None  # px4_rotor_geometry always sets it
+    if inertia_kg_m2 is None:
+        J = disc_inertia(mass_kg, float(np.max(np.linalg.norm(geometry.position_m, axis=1))))
+    else:
+        jx, jy, jz = (float(v) for v in inertia_kg_m2)
+        J = ((jx, 0.0, 0.0), (0.0, jy, 0.0), (0.0, 0.0, jz))
+    rotors = tuple(Rotor(position_m=tuple(map(float, geometry.position_m[i])),  # type: ignore[arg-type]
+                         axis=tuple(map(float, geometry.axis[i])),  # type: ignore[arg-type]
+                         spin=int(geometry.spin[i]), torque_per_thrust_m=float(geometry.torque_per_thrust_m[i]),
+                         thrust_min_n=0.0, thrust_max_n=float(geometry.max_thrust_n[i]))
+                   for i in range(geometry.n_rotors))
+    try:
+        return Vehicle(name=FROM_LOG, mass_kg=float(mass_kg), inertia_kg_m2=J, rotor=rotors)  # type: ignore[arg-type]
+    except ConfigError as exc:
+        raise LogError(f"--vehicle from-log: {exc}") from None
+
+
+def replay_vehicle(spec: str | None, log: FlightLog, mass_kg: float | None = None,
+                   inertia_kg_m2: Sequence[float] | None = None) -> Vehicle:
+    """The vehicle of a replay: ``spec`` (a preset, a vehicle file or ``from-log``), by default
+    the log format's (:data:`DEFAULT_VEHICLES`); ``mass_kg`` replaces a preset's mass."""
+    if spec is None:
+        if log.format not in DEFAULT_VEHICLES:
+            raise LogError(f"{log.path}: a {log.format} log names no vehicle: give --vehicle NAME|FILE, or "
+                           f"--vehicle {FROM_LOG} --mass-kg M")
+        spec = DEFAULT_VEHICLES[log.format]
+    if spec == FROM_LOG:
+        return vehicle_from_log(log, mass_kg, inertia_kg_m2)
+    try:
+        v = resolve_vehicle(spec)
+        if mass_kg is not None:
+            v = dataclasses.replace(v, mass_kg=float(mass_kg))
+        if inertia_kg_m2 is not None:
+            jx, jy, jz = (float(x) for x in inertia_kg_m2)
+            v = dataclasses.replace(v, inertia_kg_m2=((jx, 0.0, 0.0), (0.0, jy, 0.0), (0.0, 0.0, jz)))
+    except ConfigError as exc:
+        raise LogError(f"--vehicle: {exc}") from None
+    return v
+
+
+# --- the input --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LogInput:
+    """The logged input ``u = [F_b (N), M_b (N m)]`` (N, 6) body, held from ``t[i]`` (s) until
+    ``t[i + 1]``; ``source`` says which stream it came from; ``clipped_rows``: rows with a rotor
+    thrust clipped to its limit; ``dropped_rows``: stale or NaN rows left out."""
+
+    t: Array
+    u: Array
+    source: str
+    clipped_rows: int = 0
+    dropped_rows: int = 0
+
+
+def _rotor_count_check(log: FlightLog, vehicle: Vehicle, stream: str) -> None:
+    k = log[stream].width
+    if k != vehicle.n_rotors:
+        raise LogError(f"{log.path}: the vehicle {vehicle.name!r} has {vehicle.n_rotors} rotors, the log's {stream} "
+                       f"has {k} columns ({', '.join(log[stream].columns)})")
+
+
+def log_input(log: FlightLog, vehicle: Vehicle) -> LogInput:
+    """The input of the log through the vehicle (see the module docstring for the order of
+    preference); :class:`LogError` when the rotor count does not match or the log has none."""
+    for name in ("rotor_thrust", "motor_command"):
+        if name in log:
+            _rotor_count_check(log, vehicle, name)
+    E = vehicle.effectiveness()
+    hi = vehicle.thrust_max_n
+    for name in ("rotor_thrust", "motor_command", "thrust_torque"):
+        if name not in log:
+            continue
+        s = log[name]
+        valid = s.valid
+        t, v = s.t[valid], s.values[valid]
+        clipped = 0
+        if name == "thrust_torque":
+            u = body_wrench_from_thrust_torque(v)
+        else:
+            top = 1.0 if name == "motor_command" else hi
+            thrust = np.clip(v, 0.0, top) * (hi if name == "motor_command" else 1.0)
+            clipped = int(np.count_nonzero(np.any((v > top) | (v < 0.0), axis=1)))
+            u = thrust @ E.T
+        t, u = _last_per_time(t, u)
+        if t.size == 0:
+            raise LogError(f"{log.path}: the {name} stream has no valid sample")
+        return LogInput(t, u, f"{name} ({s.source})", clipped, int(np.count_nonzero(~valid)))
+    raise LogError(f"{log.path}: the log has no input (no rotor_thrust, motor_command or thrust_torque stream)")
+
+
+def _last_per_time(t: Array, v: Array) -> tuple[Array, Array]:
+    """Rows with equal time stamps reduced to the last (the value held from then on)."""
+    keep = np.ones(t.shape, dtype=np.bool_)
+    keep[:-1] = np.diff(t) > 0.0
+    return t[keep], v[keep]
+
+
+# --- the measurement events -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class SampleCounts:
+    """Per fused sensor: rows in the log, stale rows (repeats), rows with NaN (dropped)."""
+
+    rows: dict[str, int]
+    stale: dict[str, int]
+    dropped: dict[str, int]
+
+    @property
+    def totals(self) -> tuple[int, int, int]:
+        return sum(self.rows.values()), sum(self.stale.values()), sum(self.dropped.values())
+
+
+@dataclass(frozen=True)
+class Event:
+    """One instant of the replay: ``t`` s; the sensors sampled then (``names``, their
+    measurements concatenated in ``y``), or none; the input held from then on, or None."""
+
+    t: float
+    names: tuple[str, ...]
+    y: Array | None
+    u: Array | None
+
+
+@dataclass(frozen=True)
+class ReplayStream:
+    """What the replay runs on: the start (``t0`` s, the physical ``x0`` (19,), the input held
+    from ``t0``) and the events after it, in time order, with the sample counts."""
+
+    t0: float
+    x0: Array
+    u0: Array
+    events: list[Event]
+    counts: SampleCounts
+    n_updates: int
+
+
+def _ns(t: Array) -> NDArray[np.int64]:
+    return np.round(np.asarray(t) * 1e9).astype(np.int64)
+
+
+def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None) -> ReplayStream:
+    """The events of the replay (see the module docstring); :class:`LogError` when a fused
+    sensor has no valid sample."""
+    rows, stale, dropped = {}, {}, {}
+    samples: dict[str, tuple[NDArray[np.int64], Array]] = {}
+    for name in FUSED:
+        s = log.require(name)
+        rows[name], stale[name] = s.n, s.stale_count
+        dropped[name] = int(np.count_nonzero(s.fresh & s.nan_mask))
+        t, v = s.valid_samples()
+        if t.size == 0:
+            raise LogError(f"{log.path}: the {name} stream has no valid sample")
+        tn = _ns(t)
+        keep = np.ones(tn.shape, dtype=np.bool_)
+        keep[1:] = np.diff(tn) > 0  # two samples at one instant: the first is the measurement
+        stale[name] += int(np.count_nonzero(~keep))
+        samples[name] = (tn[keep], v[keep])
+    u_t = _ns(u_in.t)
+    u = calibration.apply(u_in.u) if calibration is not None else u_in.u
+    t0_ns = max(max(int(tn[0]) for tn, _ in samples.values()), int(u_t[0]))
+    sensors = SensorSet(tuple(UNITS[n] for n in FUSED), PHYSICAL)
+    y0 = np.empty(sensors.ny)
+    for name, (tn, v) in samples.items():
+        y0[sensors.y_slices[name]] = v[np.searchsorted(tn, t0_ns, side="right") - 1]
+    x0 = initial_state(sensors, y0)
+    if "velocity" in log:
+        tv, vv = log["velocity"].valid_samples()
+        k = np.searchsorted(_ns(tv), t0_ns, side="right") - 1
+        if k >= 0:
+            x0[PHYSICAL.slice("v_w")] = vv[k]
+    u0 = u[np.searchsorted(u_t, t0_ns, side="right") - 1]
+    # Merge: (time, order, stream index, row); sensors before the input at one instant, so that
+    # a sample at t is fused under the input held before t, and the new input holds from t on.
+    keys_t, keys_o, keys_r = [], [], []
+    for j, name in enumerate(FUSED):
+        tn, _ = samples[name]
+        sel = tn > t0_ns
+        keys_t.append(tn[sel])
+        keys_o.append(np.full(int(sel.sum()), j))
+        keys_r.append(np.flatnonzero(sel))
+    sel = u_t > t0_ns
+    keys_t.append(u_t[sel])
+    keys_o.append(np.full(int(sel.sum()), len(FUSED)))
+    keys_r.append(np.flatnonzero(sel))
+    kt, ko, kr = (np.concatenate(a) for a in (keys_t, keys_o, keys_r))
+    order = np.lexsort((ko, kt))
+    kt, ko, kr = kt[order], ko[order], kr[order]
+    events: list[Event] = []
+    n_updates = 0
+    starts = np.flatnonzero(np.concatenate([[True], np.diff(kt) > 0])) if kt.size else np.zeros(0, dtype=np.int64)
+    bounds = np.append(starts, kt.size)
+    for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        names: list[str] = []
+        parts: list[Array] = []
+        u_new = None
+        for o, r in zip(ko[a:b].tolist(), kr[a:b].tolist(), strict=True):
+            if o == len(FUSED):
+                u_new = u[r]
+            else:
+                names.append(FUSED[o])
+                parts.append(samples[FUSED[o]][1][r])
+        y = np.concatenate(parts) if parts else None
+        n_updates += y is not None
+        events.append(Event(int(kt[a]) / 1e9, tuple(names), y, u_new))
+    return ReplayStream(t0_ns / 1e9, x0, u0, events, SampleCounts(rows, stale, dropped), n_updates)

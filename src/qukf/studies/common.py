@@ -1,0 +1,161 @@
+"""What the studies of the paper's claims share: the glue to the estimators, a paired
+bootstrap, and the outputs.
+
+* :func:`build_estimator` and :func:`feed` are the *only* places where the studies touch the
+  estimator API (``make_estimator(name, params, config, x0)``, ``predict(u)``,
+  ``update_all(y, present)``, ``q_wb``, ``wrench``, ``health``): when that API changes, these
+  two functions (and :func:`read_estimate`) are what to adapt. The Euler-angle UKF baseline is
+  :class:`qukf.estimators.euler.EulerUKF`.
+* :func:`bootstrap_mean_ci` is a percentile bootstrap of a mean (seeded).
+
+``qukf study attitude`` is :mod:`qukf.studies.attitude` (claim C4, all-attitude
+estimation); ``qukf study regimes`` is :mod:`qukf.studies.regimes` (where the QUKF beats
+the EKF); the command line is :mod:`qukf.commands.study`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qukf import quaternion as qt
+from qukf.estimators import make_estimator
+from qukf.estimators.euler import EULER_UKF, EulerUKF
+from qukf.layout import PHYSICAL
+from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.models.rigid_body import U_FORCE, U_TORQUE
+
+Array = NDArray[np.float64]
+
+# Where the studies' truths (the physical layout, :data:`qukf.layout.PHYSICAL`; the plant's state
+# is its first part) keep their blocks, and the parts of the input ``u = [F_b, M_b]`` (6,).
+Q_SLICE = PHYSICAL.slice("q_wb")
+R_SLICE = PHYSICAL.slice("r_w")
+OMEGA_SLICE = PHYSICAL.slice("omega_b")
+WRENCH_TRUE_SLICE = slice(PHYSICAL.offset("F_h"), PHYSICAL.slice("M_h").stop)
+U_FORCE_SLICE = slice(U_FORCE, U_FORCE + 3)
+U_TORQUE_SLICE = slice(U_TORQUE, U_TORQUE + 3)
+# Confidence of every interval the studies report.
+CONFIDENCE = 0.95
+# Bootstrap resamples: the Monte Carlo error of a 95 % percentile bound is then about 0.1 % of
+# the spread of the resampled means, well below the digits reported.
+BOOTSTRAP_RESAMPLES = 10_000
+
+
+# --- the glue to the estimator API ---------------------------------------------------------
+class StudyEstimator(Protocol):
+    """What the studies read of an estimator (today's :class:`~qukf.estimators.WrenchEstimator`
+    API; :class:`EulerUKF` has the same)."""
+
+    @property
+    def q_wb(self) -> Array: ...
+
+    @property
+    def wrench(self) -> Array: ...
+
+    @property
+    def health(self) -> dict[str, Any]: ...
+
+    def predict(self, u: ArrayLike) -> None: ...
+
+    def update_all(self, y: ArrayLike | None, present: ArrayLike | None = None) -> None: ...
+
+
+def build_estimator(name: str, params: ModelParams, config: EstimatorConfig, x0: ArrayLike) -> StudyEstimator:
+    """The estimator ``name`` (one of :data:`~qukf.estimators.ESTIMATOR_NAMES` or
+    :data:`EULER_UKF`) assuming ``params``, tuned by ``config``, started at the physical state
+    ``x0 = [q_wb, r_w, v_w, omega_b, F_h, M_h]`` (19,)."""
+    if name == EULER_UKF:
+        return EulerUKF(params, config, x0)
+    return make_estimator(name, params, config, x0)
+
+
+def feed(est: StudyEstimator, u: Array, y: Array | None, present: NDArray[np.bool_] | None = None) -> None:
+    """One sample: ``predict(u)`` over the step just flown, with the rotors' body wrench
+    ``u = [F_b (3, N), M_b (3, N m)]`` (6,), then ``update(y, present)`` with
+    ``y = [q_wb, r_w (m), omega_b (rad/s)]`` (10,); ``y = None`` is prediction only (no sensor
+    this step), ``present`` (3,) the groups (:data:`~qukf.models.params.GROUP_NAMES`) ``y``
+    holds (None: all)."""
+    est.predict(u)
+    est.update_all(y, present)
+
+
+def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
+    """``(q_wb (4,), wrench [F_h (N, world), M_h (N m, body)] (6,))`` of an estimator."""
+    return est.q_wb, est.wrench
+
+
+
+
+# --- errors and statistics -------------------------------------------------------------------
+def attitude_error_deg(q_hat: ArrayLike, q_true: ArrayLike) -> Array:
+    """The angle (deg) of the rotation between estimated and true attitudes, (...,) of (..., 4):
+    ``|q_hat ⊖ q_true|``, in [0, 180]; NaN where ``q_hat`` is not finite."""
+    qh, qtr = np.asarray(q_hat, dtype=np.float64), np.asarray(q_true, dtype=np.float64)
+    ok = np.all(np.isfinite(qh), axis=-1)
+    out = np.full(qh.shape[:-1], np.nan)
+    if np.any(ok):
+        qn = qh[ok] / np.linalg.norm(qh[ok], axis=-1, keepdims=True)
+        out[ok] = np.degrees(np.linalg.norm(qt.boxminus(qn, qtr[ok]), axis=-1))
+    return out
+
+
+def rms(a: ArrayLike, axis: int | None = None) -> Array:
+    """Root mean square of ``a`` (over ``axis``; NaN if any entry is NaN)."""
+    return np.asarray(np.sqrt(np.mean(np.square(np.asarray(a, dtype=np.float64)), axis=axis)))
+
+
+def bootstrap_mean_ci(values: ArrayLike, rng: np.random.Generator, confidence: float = CONFIDENCE,
+                      resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
+    """``(mean, lower, upper)``: the mean of ``values`` (n,) and the percentile-bootstrap
+    ``confidence`` interval of the mean (``resamples`` resamples of n with replacement, from
+    ``rng``). For one value the interval is that value; for none, NaN."""
+    v = np.asarray(values, dtype=np.float64).ravel()
+    if v.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(np.mean(v))
+    if v.size == 1:
+        return mean, mean, mean
+    idx = rng.integers(0, v.size, size=(resamples, v.size))
+    means = v[idx].mean(axis=1)
+    a = 0.5 * (1.0 - confidence)
+    lo, hi = np.quantile(means, [a, 1.0 - a])
+    return mean, float(lo), float(hi)
+
+
+def mean_ci_json(values: ArrayLike, rng: np.random.Generator) -> dict[str, Any]:
+    """``{"mean", "ci95": [lo, hi], "n"}`` of :func:`bootstrap_mean_ci` (NaN -> null)."""
+    v = np.asarray(values, dtype=np.float64)
+    mean, lo, hi = bootstrap_mean_ci(v, rng)
+    return {"mean": finite_or_none(mean), "ci95": [finite_or_none(lo), finite_or_none(hi)], "n": int(v.size)}
+
+
+def finite_or_none(v: float) -> float | None:
+    """``v``, or None (JSON null) when it is not finite."""
+    return float(v) if math.isfinite(v) else None
+
+
+# --- outputs ---------------------------------------------------------------------------------
+def write_json_atomic(data: Any, path: Path) -> Path:
+    """Write ``data`` as JSON to ``path``: to a hidden file beside it first, then moved into
+    place (a reader never sees half a file; a failed write leaves no ``path``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def save_figure_atomic(fig: Any, path: Path, dpi: int) -> Path:
+    """Save the matplotlib figure ``fig`` as PNG to ``path``, written aside then moved."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    fig.savefig(tmp, dpi=dpi, format="png")
+    os.replace(tmp, path)
+    return path
