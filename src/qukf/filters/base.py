@@ -106,14 +106,6 @@ def _read_only_copy(a: Array) -> Array:
     return out
 
 
-def _assign(buffer: Array, value: ArrayLike, name: str) -> None:
-    """Write ``value`` into ``buffer`` in place, refusing another shape."""
-    v = np.asarray(value, dtype=np.float64)
-    if v.shape != buffer.shape:
-        raise FilterInputError(f"{name} must have shape {buffer.shape}, got {v.shape}")
-    buffer[...] = v
-
-
 def _groups_and_gates(R: Array, nqy: int, groups: ArrayLike | None,
                       gates: ArrayLike | None) -> tuple[NDArray[np.int64], Array]:
     """Checked groups (my,) and gates (G,) of a measurement with noise ``R`` (my, my)."""

@@ -76,21 +76,3 @@ def factor_or_repair(P: np.ndarray, L: np.ndarray) -> int:
     return 1
 
 
-@jit
-def cholesky_repaired(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(L, P_used, repairs)``: the lower Cholesky factor of ``P``, repairing ``P`` first if the
-    factorisation fails (``repairs`` is then 1, and ``P_used`` the repaired matrix).
-
-    The allocating form of :func:`factor_or_repair`; ``P`` itself is not modified.
-    """
-    P_used = P.copy()
-    L = np.empty_like(P_used)
-    repairs = factor_or_repair(P_used, L)
-    return L, P_used, repairs
-
-
-@jit
-def ensure_positive_definite(P: np.ndarray) -> tuple[np.ndarray, int]:
-    """``(P, 0)`` if ``P`` factorises, else ``(repaired P, 1)``."""
-    _, Pu, repairs = cholesky_repaired(P)
-    return Pu, repairs

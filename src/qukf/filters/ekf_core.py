@@ -1,9 +1,8 @@
-"""The error-state (multiplicative) extended Kalman filter, as pure step functions.
+"""The error-state (multiplicative) extended Kalman filter, as step functions on arrays.
 
-``ekf_predict(x, P, ...) -> (x, P, repairs)`` and
-``ekf_update_gated(x, P, ...) -> (x, P, innovation, S, nis, accepted, repairs)``
-are the EKF baseline of SPEC §8 for any state made of ``nq`` unit-quaternion blocks followed
-by Euclidean numbers (see :mod:`qukf.filters.manifold`). The mean lives on the manifold; the
+:func:`ekf_predict_checked` and :func:`ekf_update_checked` are the EKF baseline (the paper's
+comparison filter) for any state made of ``nq`` unit-quaternion blocks followed by Euclidean
+numbers (see :mod:`qukf.filters.manifold`). The mean lives on the manifold; the
 covariance lives in the ``n``-dimensional error state (3 per quaternion block), where the
 true state is ``x = x_hat ⊕ dx`` with the left perturbation ``q = exp(phi) ⊗ q_hat``.
 
@@ -33,9 +32,8 @@ a workspace (:func:`ekf_workspace`, :func:`ekf_views`) and output arrays; the tw
 that call the model functions (:func:`ekf_predict_checked`, :func:`ekf_update_checked`, which
 include the filter wrapper's per-sample checks and gate counts) are thin and compiled per
 process without a disk cache (:func:`qukf._jit.jit_uncached`: numba records
-function arguments by identity, so such an entry is never hit by a later process). The
-functional forms (:func:`ekf_predict`, :func:`ekf_update_gated`, :func:`ekf_correct`,
-:func:`ekf_covariance_predict`) allocate and call them.
+function arguments by identity, so such an entry is never hit by a later process). The filter
+wrapper :class:`qukf.filters.ekf.EKF` allocates the workspace and calls them.
 
 The matrix products go to BLAS through ``np.dot`` with ``out`` arrays: at 18 x 18 a dense
 product there is faster than a loop that skips the zeros of the sparse Jacobians.
@@ -45,7 +43,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qukf._jit import is_compiled, jit, jit_inline, jit_uncached, python_version
+from qukf._jit import jit, jit_inline, jit_uncached
 from qukf.dispatch import measure, measure_jacobian, process, process_jacobian
 from qukf.filters.checks import (
     MEASUREMENT_NONE_PRESENT,
@@ -56,8 +54,6 @@ from qukf.filters.checks import (
     int_views,
     int_workspace,
     prepare_measurement,
-    settle_functional_predict,
-    settle_functional_update,
 )
 from qukf.filters.covariance import factor_or_repair
 from qukf.filters.gating import (
@@ -495,81 +491,3 @@ def ekf_filter_workspace(n: int, ny: int, my: int, groups: np.ndarray, gates: np
     return ws, int_workspace(groups, nqy, ny, G)
 
 
-@jit
-def ekf_covariance_predict(P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, int]:
-    """``(F P F^T + Q, repairs)``: the functional form of :func:`ekf_covariance_predict_into`."""
-    n = P.shape[0]
-    P_out = np.empty((n, n))
-    status = ekf_covariance_predict_into(P, F, Q, ekf_workspace(n, 0, 0, 0), P_out)
-    return P_out, settle_functional_predict(status)
-
-
-@jit
-def ekf_correct(
-    x: np.ndarray,
-    P: np.ndarray,
-    nu: np.ndarray,
-    H: np.ndarray,
-    R: np.ndarray,
-    nq: int,
-    groups: np.ndarray,
-    present: np.ndarray,
-    gates: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """``(x_post, P_post, S, nis, accepted, repairs)``: the functional form of :func:`ekf_correct_into`."""
-    n, m, G = P.shape[0], nu.shape[0], present.shape[0]
-    x_out, P_out, S, nis = np.empty(x.shape[0]), np.empty((n, n)), np.empty((m, m)), np.empty(G)
-    acc = np.zeros(G, dtype=np.int64)
-    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ekf_workspace(n, 0, m, 0), x_out,
-                               P_out, S, nis, acc)
-    return x_out, P_out, S, nis, acc == 1, repairs
-
-
-def ekf_predict(
-    x: np.ndarray,
-    P: np.ndarray,
-    u: np.ndarray,
-    Q: np.ndarray,
-    f,  # a numba or Python function f(x, u, args, out)
-    F_jac,  # its error-state Jacobian F_jac(x, u, args, out)
-    args: np.ndarray,
-    nq: int,
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Time update: ``(x, P) -> (f(x, u), F P F^T + Q, repairs)``; the functional form of
-    :func:`ekf_predict_checked` (compiled when ``f`` and ``F_jac`` are numba functions). A
-    non-finite ``u`` raises ``ValueError``."""
-    n = P.shape[0]
-    x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
-    step = ekf_predict_checked if is_compiled(f) and is_compiled(F_jac) else python_version(ekf_predict_checked)
-    status = step(x, P, u, Q, f, F_jac, args, nq, ekf_workspace(n, 0, 0, 0), x_out, P_out)
-    return x_out, P_out, settle_functional_predict(status)
-
-
-def ekf_update_gated(
-    x: np.ndarray,
-    P: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    h,  # a numba or Python function h(x, args, out)
-    H_jac,  # its error-state Jacobian H_jac(x, args, out)
-    args: np.ndarray,
-    nq: int,
-    nqy: int,
-    groups: np.ndarray,
-    present: np.ndarray,
-    gates: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Measurement update with groups, gates and missing groups; the functional form of
-    :func:`ekf_update_checked` (see :func:`qukf.filters.ukf_core.ukf_update_gated`).
-
-    Returns ``(x_post, P_post, nu, S, nis, accepted, repairs)``.
-    """
-    n, ny = P.shape[0], y.shape[0]
-    my, G = ny - nqy, present.shape[0]
-    x_out, P_out = np.empty(x.shape[0]), np.empty((n, n))
-    ws, iws = ekf_filter_workspace(n, ny, my, groups, gates, nqy)
-    step = ekf_update_checked if is_compiled(h) and is_compiled(H_jac) else python_version(ekf_update_checked)
-    status = step(x, P, y, R, h, H_jac, args, nq, nqy, present, np.inf, ws, iws, x_out, P_out)
-    _, _, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
-    nu, S, nis, acc = nu.copy(), S.copy(), nis.copy(), int_views(iws, my, ny, G)[2].astype(np.bool_)
-    return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)

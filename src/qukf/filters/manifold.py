@@ -16,12 +16,6 @@ from qukf.quaternion._kernels import boxminus4, boxplus4, weighted_mean_into
 
 
 @jit
-def error_dim(nx: int, nq: int) -> int:
-    """Error-state dimension ``n = nx - nq`` of a state with ``nq`` quaternion blocks."""
-    return nx - nq
-
-
-@jit
 def state_boxplus(x: np.ndarray, dx: np.ndarray, nq: int, out: np.ndarray) -> None:
     """``out = x ⊕ dx`` (eq. (62)): quaternion blocks by eq. (12), the rest by ``+``.
 

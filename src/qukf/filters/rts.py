@@ -263,24 +263,6 @@ def ekf_model_link(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, Q: np.ndarra
 # --- the backward recursion ------------------------------------------------------------------
 
 
-@jit
-def backward_step_into(x_next: np.ndarray, x_f: np.ndarray, x_p: np.ndarray, GT: np.ndarray, nq: int,
-                       dx: np.ndarray, d: np.ndarray, out: np.ndarray) -> None:
-    """One step of the recursion: ``out = x_f ⊕ G (x_next ⊖ x_p)`` with ``GT = G^T`` (n, n);
-    ``dx, d`` (n,) scratch. ``out`` must not alias ``x_next``."""
-    n = GT.shape[0]
-    state_boxminus(x_next, x_p, nq, dx)
-    # d = G dx = sum_a dx_a GT[a, :]: an axpy along each contiguous row of GT.
-    a0 = dx[0]
-    for i in range(n):
-        d[i] = a0 * GT[0, i]
-    for a in range(1, n):
-        da = dx[a]
-        for i in range(n):
-            d[i] += da * GT[a, i]
-    state_boxplus(x_f, d, nq, out)
-
-
 # The ring of a FixedLagBuffer, as the compiled functions take it (one tuple: a call from
 # Python types a tuple of arrays faster than as many array arguments): (xf (cap, nx),
 # Pf (cap, n, n), xp (cap, nx), Pp (cap, n, n), GT (cap, n, n), t (cap,) int64 ns,
@@ -324,8 +306,8 @@ def emit_into(x_end: np.ndarray, ring: Ring, nq: int, cap: int, e: int, k_first:
         r -= 1
     for j in range(e - 1, k_first - 1, -1):
         s = j % cap
-        # backward_step_into, written out with indices into the ring (no views per link: a
-        # quarter faster, and the pass is bound by reading the gains from memory anyway).
+        # One step of the recursion, x_j = x_f ⊕ G (x_{j+1} ⊖ x_p), written out with indices into the
+        # ring (no views per link: a quarter faster, and the pass is bound by reading the gains).
         state_boxminus(x_cur, xp[s], nq, dx)
         a0 = dx[0]
         for i in range(n):

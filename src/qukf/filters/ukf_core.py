@@ -308,54 +308,6 @@ def sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, X: np.ndarray)
 
 
 @jit
-def predicted_moments(
-    Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarray, wc: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Functional form of :func:`predicted_moments_into`: returns ``(x_mean, P)``."""
-    m, nx = Xp.shape
-    n = Q.shape[0]
-    x_out = np.empty(nx)
-    P_out = np.empty((n, n))
-    predicted_moments_into(Xp, Q, nq, wm, wc, np.empty((m, n)), np.empty((m, n)), x_out, P_out)
-    return x_out, P_out
-
-
-@jit
-def unscented_correct(
-    x: np.ndarray,
-    P: np.ndarray,
-    X: np.ndarray,
-    Y: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    nq: int,
-    nqy: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    groups: np.ndarray,
-    present: np.ndarray,
-    gates: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Functional form of :func:`unscented_correct_into`: returns ``(x_post, P_post, nu, S, nis, accepted)``."""
-    nx, n, ny = x.shape[0], P.shape[0], Y.shape[1]
-    my = ny - nqy
-    xo, Po, nu, S, nis, acc = _update_outputs(nx, n, my, present.shape[0])
-    ws = ukf_workspace(nx, n, ny, my, 0)
-    rows_boxminus(X, x, nq, ukf_views(ws, nx, n, ny, my)[5])
-    unscented_correct_into(x, P, Y, y, R, nq, nqy, wm, wc, groups, present, gates, ws, xo, Po, nu, S, nis, acc)
-    return xo, Po, nu, S, nis, acc == 1
-
-
-@jit
-def _update_outputs(nx: int, n: int, my: int, G: int) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Fresh ``(x, P, nu, S, nis, accepted)`` output arrays of an update (``accepted`` 0/1,
-    integers as in :func:`~qukf.filters.checks.int_views`)."""
-    return (np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G),
-            np.zeros(G, dtype=np.int64))
-
-
-@jit
 def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
     """The time update up to the model: check ``u``, draw the sigma points into ``ws``.
 
