@@ -18,7 +18,7 @@ from qukf.configio import ConfigError
 from qukf.evaluation import bound as bd
 from qukf.filters import linear
 from qukf.runs import metrics as mx
-from qukf.runs.run import RunConfig, run_scenario, with_sensors
+from qukf.runs.run import RunConfig, run_scenario, scenario_or_default, with_sensors
 from qukf.sim.plant import X_V, X_W
 from qukf.sim.scenario import Scenario, Segment
 from qukf.sim.sensors import draw_noise
@@ -392,4 +392,4 @@ def test_vehicle_flies_the_scaled_scenario_and_drag_is_refused(tmp_path: Path,
     from qukf.sim.config import with_vehicle
 
     with pytest.raises(ConfigError, match=r"has drag_n_per_m_s = \[0\.1, 0\.1, 0\.0\]"):
-        bd.run_bound(with_vehicle(RunConfig(), str(draggy)), bd.scenario_or_default(None), progress=False)
+        bd.run_bound(with_vehicle(RunConfig(), str(draggy)), scenario_or_default(None), progress=False)

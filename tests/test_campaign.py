@@ -222,7 +222,7 @@ def _cli_error(args: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     (["--estimators", "qukf-coupled,qukf-x"], "--estimators: unknown estimator 'qukf-x'"),
     (["--estimators", ","], "--estimators: name at least one estimator"),
     (["--in-loop", "kf"], "--in-loop: unknown estimator 'kf'"),
-    (["--sensors", "imu"], "--sensors: set: must be one of"),
+    (["--sensors", "imu"], "--sensors: unknown sensor set 'imu'"),
     (["--vehicle", "x500.toml"], "--vehicle: "),
     (["--seed", "-1"], "--seed: must be a whole number >= 0"),
     (["--duration", "0"], "--duration: must be a positive number"),

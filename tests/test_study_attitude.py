@@ -97,7 +97,7 @@ def test_attitude_json_layout(small_study: A.AttitudeStudy, tmp_path: Path) -> N
         assert a["ci95"][0] <= a["mean"] <= a["ci95"][1]
         assert a["n"] == 2
     assert (tmp_path / "attitude.png").stat().st_size > 0
-    assert not list(tmp_path.glob(".*partial"))  # nothing left aside
+    assert not list(tmp_path.glob(".*tmp*"))  # nothing left aside
     # The file is the study's summary (same seed, same numbers).
     assert data["estimators"]["qukf"]["att_rmse_deg"] == small_study.summary["estimators"]["qukf"]["att_rmse_deg"]
 

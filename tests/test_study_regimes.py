@@ -132,7 +132,7 @@ def test_the_fast_truth_tracks_its_design_and_holds_the_weight() -> None:
 def test_regimes_json_layout(tmp_path: Path) -> None:
     regimes = tuple(r for r in Rg.REGIMES if r.name in ("baseline", "no-att-sensor", "rate-10hz", "fast-2rad/s"))
     study = Rg.run_regimes_study(2, seed=5, duration_s=2.0, regimes=regimes, progress=False)
-    path = Rg.write_json_atomic(study.summary, tmp_path / "regimes.json")
+    path = Rg.write_study_json(tmp_path / "regimes.json", study.summary)
     Rg.plot_regimes(study.summary, tmp_path / "regimes.png")
     data = json.loads(path.read_text())
     assert data["runs"] == 2 and data["seed"] == 5 and data["intervals"] == 4 * len(Rg.METRICS)

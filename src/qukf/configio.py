@@ -152,12 +152,15 @@ def read_toml(path: str | Path, what: str = "TOML file") -> dict[str, Any]:
 
 
 def jsonable(v: Any) -> Any:
-    """``v`` with every non-finite float as ``None`` (JSON has no infinity or NaN), through
-    dicts, lists and tuples."""
+    """``v`` as JSON can hold it: every non-finite float as ``None`` (JSON has no infinity or
+    NaN), numpy arrays and scalars as Python lists and numbers, through mappings (keys as
+    strings), lists and tuples."""
+    if type(v).__module__ == "numpy" and hasattr(v, "tolist"):  # an array or a scalar (numpy not imported here)
+        return jsonable(v.tolist())
     if isinstance(v, float) and not math.isfinite(v):
         return None
-    if isinstance(v, dict):
-        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, Mapping):
+        return {k if isinstance(k, str) else str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
         return [jsonable(x) for x in v]
     return v

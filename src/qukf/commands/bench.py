@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from qukf._io import write_atomic
 from qukf.evaluation.bench import DEFAULT_UPDATES, plot_scaling, run_bench, table_text
 
 
@@ -33,7 +34,7 @@ def command(args: argparse.Namespace) -> int:
     written = []
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        write_atomic(args.json, json.dumps(result.to_json(), indent=2) + "\n")
         written.append(args.json)
     plot = args.plot or (args.json.with_name(args.json.stem + "_scaling.png") if args.json is not None
                          else Path("results") / "bench_scaling.png")

@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from qukf.configio import ConfigError
 from qukf.evaluation.campaign import (
     DEFAULT_OUT,
     DEFAULT_RUNS,
@@ -20,13 +21,13 @@ from qukf.evaluation.campaign import (
     run_campaign,
     stored_runs,
     with_campaign_vehicle,
-    with_sensors,
 )
 from qukf.runs.run import (
     DEFAULT_IN_LOOP,
     RunConfig,
     load_run_config,
     scenario_or_default,
+    with_sensors,
 )
 from qukf.sensors import SENSOR_SETS
 
@@ -68,7 +69,10 @@ def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
         if not (math.isfinite(args.duration) and args.duration > 0.0):
             raise CampaignError(f"--duration: must be a positive number of seconds, got {args.duration}")
         config = dataclasses.replace(config, duration_s=args.duration)
-    config = with_sensors(with_campaign_vehicle(config, args.vehicle), args.sensors)
+    try:
+        config = with_sensors(with_campaign_vehicle(config, args.vehicle), args.sensors)
+    except ConfigError as exc:
+        raise CampaignError(f"--sensors: {exc}") from None
     estimators = tuple(n.strip() for n in args.estimators.split(",") if n.strip())
     return CampaignSpec(runs=args.runs, seed=args.seed, estimators=estimators, in_loop=args.in_loop,
                         config=config, scenario=scenario_or_default(args.scenario, config))

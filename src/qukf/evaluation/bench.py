@@ -72,6 +72,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from qukf import quaternion as qt
+from qukf._io import write_atomic_with
 from qukf._jit import jit
 from qukf.estimators import Estimator, make_estimator
 from qukf.filters.ekf import EKF
@@ -501,7 +502,7 @@ def plot_scaling(scaling: list[dict[str, float]], exponent: float, path: Path) -
     ax.legend()
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=110))
     plt.close(fig)
     return path
 

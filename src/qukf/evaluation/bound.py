@@ -74,7 +74,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -87,6 +86,7 @@ from tqdm import tqdm
 
 import qukf
 from qukf import quaternion as qt
+from qukf._io import write_atomic, write_atomic_with
 from qukf._jit import jit
 from qukf.configio import ConfigError, jsonable
 from qukf.filters import linear
@@ -776,21 +776,10 @@ def to_json(summary: Mapping[str, Any]) -> str:
     return json.dumps(jsonable(dict(summary)), indent=2) + "\n"
 
 
-def _write_aside(path: Path, write: Any) -> Path:
-    """Write through ``write(tmp_path)`` beside ``path``, then move it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{path.suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
 def write_json(summary: Mapping[str, Any], path: Path) -> Path:
     text = to_json(summary)
-    return _write_aside(path, lambda p: p.write_text(text))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_atomic(path, text)
 
 
 # --- outputs ------------------------------------------------------------------------------
@@ -860,7 +849,8 @@ def plot_bound(result: BoundResult, path: Path) -> Path:
         ax.legend(fontsize=6.5, loc="best")
     fig.suptitle(f"Linear reference, sensors {s['sensors']}, seed {s['seed']} (true attitude and thrust known)")
     fig.tight_layout()
-    _write_aside(path, lambda p: fig.savefig(p, dpi=DPI))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic_with(path, lambda p: fig.savefig(p, dpi=DPI))
     plt.close(fig)
     return path
 

@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -50,6 +49,7 @@ from typing import Any
 import numpy as np
 
 import qukf
+from qukf._io import write_atomic, write_atomic_with, write_json_atomic
 from qukf.configio import ConfigError, jsonable, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.evaluation import stats as st
@@ -64,7 +64,6 @@ from qukf.runs.run import (
     scenario_or_default,
     with_seed,
 )
-from qukf.sensors import SENSOR_SETS
 from qukf.sim.config import with_vehicle
 from qukf.sim.loop import local_cores
 from qukf.sim.scenario import Scenario
@@ -106,18 +105,6 @@ class CampaignError(ConfigError):
 
 ESTIMATORS = ESTIMATOR_NAMES  # qukf-paper, qukf-coupled, ekf-paper, ekf-coupled
 IN_LOOP_CHOICES = RUN_ESTIMATORS  # truth and the four
-
-
-def with_sensors(config: RunConfig, sensors: str | None) -> RunConfig:
-    """``config`` with its simulated and estimated sensor set named ``sensors``
-    (:data:`qukf.sensors.SENSOR_SETS`), if given; an unknown set is refused naming the option."""
-    if sensors is None:
-        return config
-    try:
-        keep = {k: v for k, v in config.sensors.variance.items() if k in SENSOR_SETS.get(sensors, ())}
-        return dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, set=sensors, variance=keep))
-    except ConfigError as exc:
-        raise CampaignError(f"--sensors: {exc}") from None
 
 
 def with_campaign_vehicle(config: RunConfig, vehicle: str | None) -> RunConfig:
@@ -226,19 +213,9 @@ def run_path(out_dir: Path, run: int) -> Path:
     return out_dir / RUNS_DIR / f"run-{run:0{RUN_DIGITS}d}.json"
 
 
-def write_json_atomic(path: Path, data: Any) -> Path:
-    """Write ``data`` as JSON to a temporary file beside ``path``, then move it into place."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(jsonable(data), indent=1, ensure_ascii=False) + "\n")
-    os.replace(tmp, path)
-    return path
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+def write_json(path: Path, data: Any) -> Path:
+    """``data`` as the campaign's JSON (one space of indent), written atomically (:mod:`qukf._io`)."""
+    return write_json_atomic(path, data, indent=1)
 
 
 def stored_runs(out_dir: Path, runs: int) -> dict[int, Path]:
@@ -266,14 +243,14 @@ def prepare_directory(spec: CampaignSpec, out_dir: Path, resume: bool) -> list[i
         if diffs:
             more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
             raise CampaignError(f"--resume: {out_dir} was made with different settings: {'; '.join(diffs[:3])}{more}")
-        for stale in (out_dir / RUNS_DIR).glob(".run-*.tmp"):  # a write cut short by an interruption
+        for stale in (out_dir / RUNS_DIR).glob(".run-*.tmp*"):  # a write cut short by an interruption
             stale.unlink(missing_ok=True)
     else:
         if settings_path.exists() or has_runs:
             raise CampaignError(f"--out: {out_dir} holds a campaign already; pass --resume to complete it, "
                                 "or choose another directory")
         (out_dir / RUNS_DIR).mkdir(parents=True, exist_ok=True)
-        write_json_atomic(settings_path, spec.settings())
+        write_json(settings_path, spec.settings())
     done = stored_runs(out_dir, spec.runs)
     return [i for i in range(spec.runs) if i not in done]
 
@@ -335,7 +312,7 @@ def execute(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, address: str
                     continue
                 finally:
                     fut.release()
-                write_json_atomic(run_path(out_dir, int(record["run"])), record)
+                write_json(run_path(out_dir, int(record["run"])), record)
                 done += 1
                 bar.update(1)
                 if pending and failure is None:
@@ -837,10 +814,8 @@ def plot_campaign(records: Sequence[Mapping[str, Any]], summary: Mapping[str, An
     ax.legend(loc="lower left", fontsize=8)
     fig.suptitle(f"qukf campaign: {summary['completed']} runs, seed {summary['seed']}, {summary['in_loop']} "
                  "in the loop")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=110))
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
@@ -852,11 +827,11 @@ def write_summary(spec: CampaignSpec, out_dir: Path, session: Session,
     if session.runs_done:
         sessions.append({"runs_done": session.runs_done, "wall_s": session.wall_s, "runs_wall_s": session.runs_wall_s,
                          "workers": session.workers, "runs_total": spec.runs})
-        write_json_atomic(sessions_path, sessions)
+        write_json(sessions_path, sessions)
     records = load_records(out_dir, spec.runs)
     summary = summarize_campaign(spec, records, session, attitude, sessions)
-    paths = [write_json_atomic(out_dir / "campaign.json", summary),
-             write_text_atomic(out_dir / "claims.md", claims_markdown(summary)),
+    paths = [write_json(out_dir / "campaign.json", summary),
+             write_atomic(out_dir / "claims.md", claims_markdown(summary)),
              plot_campaign(records, summary, out_dir / "campaign.png")]
     return summary, paths
 

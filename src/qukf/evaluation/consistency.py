@@ -65,6 +65,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from qukf import quaternion as qt
+from qukf._io import write_atomic, write_atomic_with
 from qukf._jit import jit, jit_inline
 from qukf.configio import ConfigError
 from qukf.dispatch import argument, measure, process
@@ -552,7 +553,7 @@ def plot_consistency(result: ConsistencyResult, path: Path) -> Path:
     fig.suptitle(f"{s['estimator']}, {s['tuning']} tuning, {truth}, {s['runs']} runs, seed {s['seed']}")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
+    write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=DPI))
     plt.close(fig)
     return path
 
@@ -575,8 +576,7 @@ def write_json(summary: Mapping[str, Any], path: Path) -> Path:
     """The summary as JSON: ``{"runs", "nees_full_frac_inside", "nees_wrench_frac_inside",
     "nis_frac_inside", "bounds": {statistic: {"dof", "lower", "upper", "confidence"}}, ...}``."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(summary, indent=2) + "\n")
-    return path
+    return write_atomic(path, json.dumps(summary, indent=2) + "\n")
 
 
 def output_stem(estimator: str, tuning: str, truth: str = DEFAULT_TRUTH) -> str:

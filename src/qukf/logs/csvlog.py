@@ -44,15 +44,14 @@ farther than 1 % from unit is NaN).
 from __future__ import annotations
 
 import math
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from qukf._io import write_atomic_with
 from qukf.logs.core import Array, FlightLog, LogError, make_stream
 from qukf.logs.frames import unit_quaternions_or_nan
 from qukf.logs.text import check_time_column, parse_float, read_text_lines
@@ -142,17 +141,14 @@ def write_csv(path: str | Path, t_s: ArrayLike, q_wb: ArrayLike, r_w: ArrayLike,
             header.extend(CSV_GROUPS[name])
         blocks.append(arr)
     table = np.concatenate(blocks, axis=1)
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+
+    def write(tmp: Path) -> None:
+        with tmp.open("w", encoding="utf-8", newline="\n") as f:
             f.write(",".join(header) + "\n")
             for row in table.tolist():
                 f.write(",".join(_format(x, significant_digits) for x in row) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+
+    write_atomic_with(path, write)
 
 
 def _groups_of(header: Sequence[str], path: str) -> tuple[dict[str, list[int]], int]:

@@ -77,8 +77,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,6 +85,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qukf._io import write_json_atomic
 from qukf.logs import FlightLog, LogError
 from qukf.quaternion import to_matrix
 from qukf.vehicles import Vehicle
@@ -255,35 +254,7 @@ def load_calibration(path: str | Path) -> Calibration:
 
 def write_calibration(calibration: Calibration, path: str | Path) -> None:
     """Write ``calibration.json`` aside, then move it into place."""
-    write_json_atomic(calibration.to_json(), path)
-
-
-def write_json_atomic(data: Mapping[str, Any], path: str | Path) -> None:
-    """JSON (indented, non-finite numbers as ``null``) written aside, then moved to ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(json.dumps(jsonable(data), indent=2, ensure_ascii=False) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def jsonable(v: Any) -> Any:
-    """Floats as JSON allows (``nan``/``inf`` -> ``null``), numpy scalars and arrays as Python."""
-    if isinstance(v, np.ndarray):
-        return jsonable(v.tolist())
-    if isinstance(v, np.generic):
-        return jsonable(v.item())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, Mapping):
-        return {str(k): jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [jsonable(x) for x in v]
-    return v
+    write_json_atomic(path, calibration.to_json())
 
 
 # --- the log on a uniform grid ------------------------------------------------------------------

@@ -4,18 +4,15 @@
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
-from qukf.replay.calibration import write_json_atomic
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.stream import FUSED
 from qukf.runs.smoothed_estimates import smoothed_name
@@ -131,33 +128,24 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True) -> 
     figures, all written into a folder beside ``out_dir`` and then moved into it: on an error
     nothing of this replay is left in ``out_dir``. Returns the paths written."""
     out_dir = Path(out_dir)
-    parent = out_dir.parent if str(out_dir.parent) else Path(".")
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
-    try:
+    with atomic_directory(out_dir) as (tmp, names):
         ts = timeseries(result)
         info = summary(result)
-        names = ["timeseries.npz", "replay.json"]
         np.savez(tmp / "timeseries.npz", **ts)  # type: ignore[arg-type]
-        write_json_atomic(info, tmp / "replay.json")
+        names.append("timeseries.npz")
+        write_json_atomic(tmp / "replay.json", info)
+        names.append("replay.json")
         if result.calibration is not None:
             cal_json = result.calibration.to_json()
             if not result.calibration_fitted:
                 cal_json["applied_to"] = log_name(result.log)
-            write_json_atomic(cal_json, tmp / "calibration.json")
+            write_json_atomic(tmp / "calibration.json", cal_json)
             names.append("calibration.json")
         if figures:
             from qukf.replay.figures import write_replay_figures
 
             names += [p.name for p in write_replay_figures(ts, info, tmp)]
-        out_dir.mkdir(parents=True, exist_ok=True)
-        paths = []
-        for n in names:
-            os.replace(tmp / n, out_dir / n)
-            paths.append(out_dir / n)
-        return paths
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    return [out_dir / n for n in names]
 
 
 def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:

@@ -27,6 +27,7 @@ from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
 from qukf import quaternion as qt
+from qukf._io import write_atomic_with
 from qukf.runs.metrics import key
 
 Array = NDArray[np.float64]
@@ -174,7 +175,7 @@ def fig3_trajectory(ts: Mapping[str, Array], names: Sequence[str], path: Path) -
     ax.set_zlabel("z (m)")
     ax.set_title("Trajectory under human guidance")
     ax.legend(loc="upper left", fontsize=8)
-    fig.savefig(path, dpi=DPI, **PNG_OPTIONS)
+    write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=DPI, **PNG_OPTIONS))
 
 
 Row = tuple[str, str, str, Sequence[str], str]
@@ -216,7 +217,7 @@ def _grid(ts: Mapping[str, Array], names: Sequence[str], rows: Sequence[Row], ti
         ax.set_xlabel("time (s)")
     fig.suptitle(title)
     _legend(fig)
-    fig.savefig(path, dpi=DPI, **PNG_OPTIONS)
+    write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=DPI, **PNG_OPTIONS))
 
 
 def fig4_position_velocity(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> None:
@@ -267,7 +268,7 @@ def fig5_attitude_rates(ts: Mapping[str, Array], names: Sequence[str], path: Pat
         ax.set_xlabel("time (s)")
     fig.suptitle("Attitude and angular-rate estimates")
     _legend(fig)
-    fig.savefig(path, dpi=DPI, **PNG_OPTIONS)
+    write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=DPI, **PNG_OPTIONS))
 
 
 def fig6_wrench(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> None:

@@ -5,12 +5,11 @@ closed loop, the vehicle, the smoothing table).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from qukf.configio import jsonable
+from qukf._io import write_atomic, write_atomic_with, write_json_atomic
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.runs.report import convergence_markdown, table_iii_markdown
 from qukf.sim.loop import SimResult
@@ -21,12 +20,14 @@ REPORTED_COMPILE_S = 0.5
 
 
 def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
-    """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures into ``out_dir``."""
+    """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures into ``out_dir``,
+    each written aside and then moved into place (:mod:`qukf._io`): a run killed half-way leaves
+    no half-written file."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / "timeseries.npz", out_dir / "metrics.json", out_dir / "table.md"]
-    result.save_npz(paths[0])
-    paths[1].write_text(json.dumps(jsonable(metrics), indent=2, ensure_ascii=False) + "\n")
-    paths[2].write_text(report_markdown(metrics))
+    write_atomic_with(paths[0], result.save_npz)
+    write_json_atomic(paths[1], metrics)
+    write_atomic(paths[2], report_markdown(metrics))
     names = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
     names += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in names]
     from qukf.runs.figures import write_figures  # matplotlib only when figures are drawn

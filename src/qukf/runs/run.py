@@ -160,13 +160,16 @@ def make_run_estimator(name: str, config: RunConfig) -> LoopEstimator:
 
 
 def with_sensors(config: RunConfig, sensors: str | None) -> RunConfig:
-    """``config`` with the named sensor set (when given); an unknown name is a
+    """``config`` with its simulated and estimated sensor set named ``sensors``
+    (:data:`qukf.sensors.SENSOR_SETS`), when given: the configured noise variances of the new
+    set's sensors are kept, those of the others dropped. An unknown name is a
     :class:`ConfigError` naming the known ones."""
     if sensors is None:
         return config
     if sensors not in SENSOR_SETS:
         raise ConfigError(f"unknown sensor set {sensors!r} (choose from: {', '.join(SENSOR_SETS)})")
-    return dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, set=sensors))
+    keep = {k: v for k, v in config.sensors.variance.items() if k in SENSOR_SETS[sensors]}
+    return dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, set=sensors, variance=keep))
 
 
 def sensor_report(config: RunConfig) -> dict[str, Any]:

@@ -71,8 +71,8 @@ from qukf.studies.common import (
     mean_ci_json,
     read_estimate,
     rms,
-    save_figure_atomic,
-    write_json_atomic,
+    save_figure,
+    write_study_json,
 )
 
 Array = NDArray[np.float64]
@@ -508,7 +508,7 @@ def plot_attitude(study: AttitudeStudy, path: Path) -> Path:
     fig.suptitle(f"All-attitude study: a free rigid body looping through pitch ±90°, {s['runs']} runs of "
                  f"{s['duration_s']:g} s, seed {s['seed']}", fontsize=10)
     fig.tight_layout()
-    return save_figure_atomic(fig, path, DPI)
+    return save_figure(fig, path, DPI)
 
 
 def _fmt(v: float | None) -> str:
@@ -537,5 +537,5 @@ def run_and_write(runs: int, seed: int, out: Path, duration_s: float = DEFAULT_D
     """``qukf study attitude``: run and write ``attitude.json`` and ``attitude.png`` into ``out``;
     ``config`` the world (vehicle, sample time, sensors; default the transport's)."""
     study = run_attitude_study(runs, seed, duration_s, progress, world=config)
-    paths = [write_json_atomic(study.summary, out / "attitude.json"), plot_attitude(study, out / "attitude.png")]
+    paths = [write_study_json(out / "attitude.json", study.summary), plot_attitude(study, out / "attitude.png")]
     return summary_text(study.summary), paths

@@ -15,9 +15,7 @@ the EKF); the command line is :mod:`qukf.commands.study`.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -25,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf import quaternion as qt
+from qukf._io import write_atomic_with, write_json_atomic
 from qukf.estimators import make_estimator
 from qukf.estimators.euler import EULER_UKF, EulerUKF
 from qukf.layout import PHYSICAL
@@ -142,20 +141,13 @@ def finite_or_none(v: float) -> float | None:
 
 
 # --- outputs ---------------------------------------------------------------------------------
-def write_json_atomic(data: Any, path: Path) -> Path:
-    """Write ``data`` as JSON to ``path``: to a hidden file beside it first, then moved into
-    place (a reader never sees half a file; a failed write leaves no ``path``)."""
+def write_study_json(path: Path, data: Any) -> Path:
+    """A study's summary as JSON (ASCII, indent 2), written atomically (:mod:`qukf._io`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_json_atomic(path, data, ensure_ascii=True)
 
 
-def save_figure_atomic(fig: Any, path: Path, dpi: int) -> Path:
-    """Save the matplotlib figure ``fig`` as PNG to ``path``, written aside then moved."""
+def save_figure(fig: Any, path: Path, dpi: int) -> Path:
+    """Save the matplotlib figure ``fig`` as PNG to ``path``, atomically (:mod:`qukf._io`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    fig.savefig(tmp, dpi=dpi, format="png")
-    os.replace(tmp, path)
-    return path
+    return write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))

@@ -77,8 +77,8 @@ from qukf.studies.common import (
     feed,
     mean_ci_json,
     read_estimate,
-    save_figure_atomic,
-    write_json_atomic,
+    save_figure,
+    write_study_json,
 )
 
 Array = NDArray[np.float64]
@@ -514,7 +514,7 @@ def plot_regimes(summary: dict[str, Any], path: Path) -> Path:
                  f"(seed {summary['seed']}); blue: QUKF better, red: EKF better, grey: interval contains 0; "
                  f"shaded: within ±{PLOT_BAND_PERCENT:g} %", fontsize=10)
     fig.tight_layout()
-    return save_figure_atomic(fig, path, DPI)
+    return save_figure(fig, path, DPI)
 
 
 def _fmt(v: float | None, spec: str = ".3g") -> str:
@@ -551,5 +551,5 @@ def run_and_write(runs: int, seed: int, out: Path, duration_s: float = DEFAULT_D
     """``qukf study regimes``: run and write ``regimes.json`` and ``regimes.png`` into ``out``;
     ``config`` the run (vehicle, sensors, tuning; default the transport's)."""
     study = run_regimes_study(runs, seed, duration_s, progress=progress, config=config)
-    paths = [write_json_atomic(study.summary, out / "regimes.json"), plot_regimes(study.summary, out / "regimes.png")]
+    paths = [write_study_json(out / "regimes.json", study.summary), plot_regimes(study.summary, out / "regimes.png")]
     return summary_text(study.summary), paths
