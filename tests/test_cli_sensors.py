@@ -1,4 +1,4 @@
-"""Sensor sets by name on the command line (issue 12): ``qukf simulate --sensors paper|paper+imu``,
+"""Sensor sets by name on the command line: ``qukf simulate --sensors paper|paper+imu``,
 what ``metrics.json`` records of the sensors, and the errors for an unknown set."""
 
 from __future__ import annotations

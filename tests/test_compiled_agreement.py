@@ -184,7 +184,7 @@ def test_the_benchmark_json_has_the_issue_layout() -> None:
                                scaling_exponent=3.0, simulate_s=1.0, peak_rss_mb=100.0, qukf_two_calls_us=1.5,
                                qukf_coupled_two_calls_us=1.5, ekf_two_calls_us=0.8, ekf_coupled_two_calls_us=0.8)
     assert list(result.to_json()) == list(bench.JSON_KEYS)
-    # The issue's keys, in its order, then the two-call rows, then the IMU's (issue 12), then the
+    # The issue's keys, in its order, then the two-call rows, then the IMU's, then the
     # cores the simulation rows ran on.
     assert list(bench.JSON_KEYS) == ["qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us",
                                      "filterpy_us", "ratio_filterpy_over_qukf", "scaling", "scaling_exponent",

@@ -17,7 +17,7 @@ from qukf.sim.config import PlantConfig, SensorConfig, SimConfig, load_sim_confi
 from qukf.sim.sensors import noise_std
 from qukf.vehicles import preset
 
-# The gains of the transport before vehicles were data (SPEC §3, the README's table).
+# The gains of the transport before vehicles were data (the README's table).
 TRANSPORT_GAINS = {
     "admittance_mass_kg": 1.0, "admittance_damping_n_s_m": 1.59, "admittance_stiffness_n_m": 0.0,
     "yaw_inertia_kg_m2": 1.0, "yaw_damping_n_m_s": 1.59, "backstepping_k1": 2.5, "backstepping_k2": 2.5,

@@ -1,4 +1,4 @@
-"""NEES / NIS consistency (issue 6): the statistics, the bounds, the measurement streams, and
+"""NEES / NIS consistency: the statistics, the bounds, the measurement streams, and
 ``qukf consistency`` end to end on a short run."""
 
 from __future__ import annotations

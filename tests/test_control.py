@@ -1,4 +1,4 @@
-"""Controllers (SPEC §3): admittance, backstepping, desired attitude and FNTSMC."""
+"""Controllers: admittance, backstepping, desired attitude and FNTSMC."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from qukf.sim.plant import X_Q, X_W, initial_state, integrate_zoh, plant_params
 from qukf.sim.scenario import hover_scenario
 from qukf.vehicles import preset
 
-STEADY_SPEED_RTOL = 0.02  # issue 3: steady reference speed within 2 %
+STEADY_SPEED_RTOL = 0.02  # steady reference speed within 2 %
 EXACT_TOL = 1e-12
 ATTITUDE_SETTLED_RAD = 1e-3  # attitude error after SETTLE_S of regulation from about 0.6 rad
 SETTLE_S = 20.0  # the yaw loop is slow by design (poles -1 and -2 1/s)

@@ -1,4 +1,4 @@
-"""Faults and bad input (issue 6, SPEC §10): dropouts, outlier gates, resets after a persistent
+"""Faults and bad input: dropouts, outlier gates, resets after a persistent
 jump, non-finite samples, a large initial attitude error, the unit norm over a long run, the
 sign of the measured quaternion, covariance health, and clear errors that leave the state alone.
 

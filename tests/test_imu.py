@@ -1,4 +1,4 @@
-"""The IMU (issue 12): the accelerometer and the gyro in the simulator (against the plant's own
+"""The IMU: the accelerometer and the gyro in the simulator (against the plant's own
 velocity, by finite differences), their biases (random-walk statistics, the estimators'
 estimates of the drawn biases), their models and Jacobians, and the paper set left as it was."""
 

@@ -25,8 +25,8 @@ from qukf.sim import (
 from qukf.sim.sensors import draw_noise
 from qukf.vehicles import preset
 
-HOVER_TOL_M = 1e-3  # issue 3: hovers 10 s within 1 mm
-TRACKING_RMS_LIMIT_M = 0.05  # issue 3: RMS position tracking error below 5 cm
+HOVER_TOL_M = 1e-3  # hovers 10 s within 1 mm
+TRACKING_RMS_LIMIT_M = 0.05  # RMS position tracking error below 5 cm
 EXACT_TOL = 1e-10
 NOISE_STD_RTOL = 0.1  # sample deviation of 1000+ draws within 10 % of the configured one
 SHORT_S = 8.0  # long enough to include the first push (5-13 s)

@@ -1,4 +1,4 @@
-"""Fusion at mixed rates (issue 12): an IMU at 1 kHz beside the pose at 100 Hz through
+"""Fusion at mixed rates: an IMU at 1 kHz beside the pose at 100 Hz through
 ``Estimator.run`` (the compiled fast path) and ``update``, against an independent EKF written
 here in NumPy, against the same samples fed one by one through the asynchronous API, and the
 filter's ``step_many`` against that many ``step`` calls."""

@@ -23,7 +23,7 @@ from qukf.sim.plant import (
 from qukf.sim.scenario import Scenario, Segment, hover_scenario
 from qukf.vehicles import Vehicle, preset
 
-FREE_FALL_TOL_M = 1e-9  # issue 3: z = z0 - g t^2 / 2 to 1e-9
+FREE_FALL_TOL_M = 1e-9  # z = z0 - g t^2 / 2 to 1e-9
 HOVER_TOL_M = 1e-12  # hover thrust is an exact equilibrium
 KINEMATICS_TOL = 1e-9  # RK4 at T/10 on a constant-rate rotation
 UNIT_NORM_TOL = 1e-12

@@ -27,11 +27,11 @@ EXAMPLE = REPO / "examples" / "flight-example.csv"
 TRANSPORT = preset("transport")
 X8 = preset("acsl-x8")
 G = 9.81
-# The round trip's criterion (issue 11): the replay's force RMSE within 2 % of the in-loop run's.
+# The round trip's criterion: the replay's force RMSE within 2 % of the in-loop run's.
 ROUND_TRIP_RTOL = 0.02
 WRENCH = PHYSICAL.slice("F_h").start
 
-# The layout of replay.json (issue 11), key for key.
+# The layout of replay.json, key for key.
 TOP_KEYS = {"log", "format", "vehicle", "duration_s", "samples", "stale_samples", "dropped_samples", "calibration",
             "estimators"}
 CALIBRATION_KEYS = {"window_s", "thrust_scale", "drag_n_per_m_s", "force_offset_n", "torque_offset_nm"}

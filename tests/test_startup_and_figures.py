@@ -1,4 +1,4 @@
-"""Start-up and figure cost (issue 5): what ``import qukf.cli`` and the simulate path load, the
+"""Start-up and figure cost: what ``import qukf.cli`` and the simulate path load, the
 light chi-square quantiles that replace ``scipy.stats``, the lazy subcommand parsers, and the
 figures (fixed layout, M4-reduced lines, drawn in forked workers) written the same either way.
 

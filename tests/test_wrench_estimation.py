@@ -1,4 +1,4 @@
-"""Wrench estimation end to end (issue 4): accuracy on the default scenario, convergence after
+"""Wrench estimation end to end: accuracy on the default scenario, convergence after
 the ramps, unbiasedness with no human wrench, and the written outputs."""
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def test_coupled_qukf_accuracy_on_the_default_scenario(default_run: tuple[SimRes
 
 
 def test_paper_mode_is_the_noisier_one(default_run: tuple[SimResult, dict]) -> None:
-    """tau_hat = Upsilon + delta chi_dot amplifies the velocity noise (SPEC §7b)."""
+    """tau_hat = Upsilon + delta chi_dot amplifies the velocity noise."""
     _, metrics = default_run
     f = metrics["filters"]
     for axis in ("Fx", "Fy", "Fz"):

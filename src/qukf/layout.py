@@ -211,7 +211,7 @@ class StateLayout:
         return "\n".join(lines) + "\n"
 
 
-# The physical state of a rigid body guided by a person (SPEC §1, §2): what the truth records and
+# The physical state of a rigid body guided by a person: what the truth records and
 # every estimator reports. Its defaults are not used by any filter (each model declares its own).
 PHYSICAL = StateLayout("physical", (
     Block("q_wb", "quaternion", 4, "rad", "body to world", description="attitude, rotates body vectors into the world"),

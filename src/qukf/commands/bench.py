@@ -16,7 +16,7 @@ def add_parser(sub: Any) -> None:
     """Add the ``bench`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
     p = sub.add_parser("bench", help="time per update of our QUKF and EKF, FilterPy's UKF, scaling, the IMU rows, "
                        "simulate")
-    p.add_argument("--json", type=Path, help="write the results (issue 5 layout) to this file")
+    p.add_argument("--json", type=Path, help="write the results as JSON to this file")
     p.add_argument("--plot", type=Path,
                    help="scaling plot (PNG); default: beside --json as *_scaling.png, else results/bench_scaling.png")
     p.add_argument("--updates", type=int, default=DEFAULT_UPDATES,

@@ -1,4 +1,4 @@
-"""Controllers of the aerial transport system (SPEC §3): admittance outer loop, backstepping
+"""Controllers of the aerial transport system: admittance outer loop, backstepping
 position loop, FNTSMC attitude loop. Compiled kernels on packed float64 parameters; see
 :mod:`qukf.control.config` for the gains and the parameter layout.
 

@@ -1,4 +1,4 @@
-"""Admittance outer loop (SPEC §3): the reference moves like a virtual mass pushed by the
+"""Admittance outer loop: the reference moves like a virtual mass pushed by the
 estimated human force, and its heading like a virtual inertia twisted by the estimated yaw torque.
 
     M_v r_ref_ddot + C_v r_ref_dot + K_v (r_ref - r_0) = F_h_hat      (world frame)

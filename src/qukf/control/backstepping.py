@@ -1,4 +1,4 @@
-"""Backstepping position loop and the desired attitude (SPEC §3).
+"""Backstepping position loop and the desired attitude.
 
     e1 = r - r_ref,   e2 = v - (r_ref_dot - K1 e1)
     a  = r_ref_ddot - K1 (v - r_ref_dot) - e1 - K2 e2

@@ -1,4 +1,4 @@
-"""Controller gains (SPEC §3), as a validated configuration and as the packed arrays the compiled
+"""Controller gains, as a validated configuration and as the packed arrays the compiled
 controllers read.
 
 The controllers run at ``1/T`` on the in-loop estimator's estimate. Every gain is a field of
@@ -38,7 +38,7 @@ from qukf.configio import nonnegative, positive, require
 
 Vec3 = tuple[float, float, float]
 
-# The reference vehicle of the default gains: the paper's transport system (SPEC §2).
+# The reference vehicle of the default gains: the paper's transport system.
 REFERENCE_MASS_KG = 3.49
 REFERENCE_YAW_INERTIA_KG_M2 = 3.277
 
@@ -47,7 +47,7 @@ Scale = Literal["", "mass", "yaw_inertia"]
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """Admittance, backstepping and FNTSMC gains (SPEC §3). Units are SI; frames as noted.
+    """Admittance, backstepping and FNTSMC gains. Units are SI; frames as noted.
 
     Every field is optional: ``None`` takes the default of :data:`DEFAULTS` scaled to the
     vehicle (see the module docstring); the defaults are given in the comments, for the
@@ -102,7 +102,7 @@ class ControlConfig:
     fntsmc_rho: float | None = None
 
     # --- Feed-forward of the estimated wrench. With the force compensated, the load moves as
-    # the admittance model says instead of being pushed off its reference (SPEC §3).
+    # the admittance model says instead of being pushed off its reference.
     # Subtract the estimated human force F_h_hat in the position loop (default true).
     compensate_force: bool | None = None
     # Subtract the estimated human torque M_h_hat in the attitude loop (default true).

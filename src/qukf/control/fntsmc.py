@@ -1,4 +1,4 @@
-"""Attitude loop: fast nonsingular terminal sliding-mode control (FNTSMC, SPEC §3).
+"""Attitude loop: fast nonsingular terminal sliding-mode control (FNTSMC).
 
     q_e = q_d^-1 ⊗ q  (flipped to w >= 0),  e = vector part of q_e,  omega_e = omega - omega_d
     s = omega_e + lambda1 e + lambda2 sig(e)^gamma1,            1 < gamma1 < 2

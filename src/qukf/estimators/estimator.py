@@ -1,5 +1,5 @@
 """State-and-wrench estimators: (QUKF | EKF) x (model) x (sensor set), at a fixed rate or as
-samples arrive (SPEC §7, §7b, §8, §10).
+samples arrive.
 
 Two ways to feed an :class:`Estimator`:
 
@@ -25,7 +25,7 @@ The input is ``u = [F_b (3, N, body), M_b (3, N m, body)]``, the rotors' force a
 The estimates are read from the properties, in the physical layout
 :data:`qukf.layout.PHYSICAL` whatever the model's own state is.
 
-Faults (SPEC §10; tuned by ``config.faults`` and ``config.sensors``):
+Faults (tuned by ``config.faults`` and ``config.sensors``):
 
 * each sensor is one measurement group with its own chi-square gate: a present sensor whose
   NIS exceeds its gate is rejected and counted; after ``reset_after`` consecutive rejections
@@ -702,7 +702,7 @@ class Estimator:
     # --- what it knows --------------------------------------------------------------------------
     @property
     def health(self) -> dict[str, Any]:
-        """Counters since the start (SPEC §10), JSON-ready.
+        """Counters since the start, JSON-ready.
 
         ``rejected``, ``resets``, ``missing``, ``consecutive_rejections``: per sensor, the
         updates in which it failed its gate, was reset to its measurement, was absent (a

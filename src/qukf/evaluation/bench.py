@@ -1,4 +1,4 @@
-"""``qukf bench``: the time per update of our filters and of FilterPy's, side by side (issue 5).
+"""``qukf bench``: the time per update of our filters and of FilterPy's, side by side.
 
 Every time is the median, over ``--updates`` (default 5000) predict+update pairs after
 :data:`WARMUP_UPDATES` of warm-up, of the wall time of one predict and one update, timed one
@@ -31,7 +31,7 @@ of one more call from Python). The rows:
   lowest of :data:`SIMULATE_RUNS` runs;
 * ``peak_rss_mb``: the peak resident memory of this process (``getrusage``), MiB; with a cold
   numba cache it includes the compilation (about twice as much);
-* with the IMU (issue 12; ``--sensors paper+imu``, the models with the IMU's bias blocks):
+* with the IMU (``--sensors paper+imu``, the models with the IMU's bias blocks):
   ``imu_predict_us``, per estimator, one prediction over 1 ms (``predict(u)`` of the filter as
   the estimator builds it, on its model with the biases: 25 numbers, error state 24, for the
   coupled mode); ``imu_sample_us``, one IMU sample (a 1 ms prediction and the update with the
@@ -100,7 +100,7 @@ SCALING_UPDATES = 1000
 SCALING_FIT_MIN_N = 25
 SEED = 5
 # The measurement of the y stream: measurement noise standard deviations (rad, m, rad/s), as
-# the default sensors (SPEC §5), around a hover at 1 m.
+# the default sensors, around a hover at 1 m.
 STREAM_NOISE = (0.01, 0.01, 0.03)
 HOVER_R_M = (0.0, 0.0, 1.0)
 
@@ -109,7 +109,7 @@ JSON_KEYS = ("qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coup
              "qukf_two_calls_us", "qukf_coupled_two_calls_us", "ekf_two_calls_us", "ekf_coupled_two_calls_us",
              "imu_predict_us", "imu_sample_us", "simulate_imu_s", "simulate_cores")
 # The IMU rows: the IMU's sample interval (s), the samples per call of Estimator.run (one 100 Hz
-# step's), and the issue's targets (µs per 1 ms prediction, s per 65 s run with four filters).
+# step's), and the speed targets (µs per 1 ms prediction, s per 65 s run with four filters).
 IMU_DT_S = 1e-3
 IMU_BLOCK = 10
 IMU_PREDICT_TARGET_US = 5.0
@@ -118,7 +118,7 @@ SIMULATE_IMU_TARGET_S = 3.0
 
 @dataclass
 class BenchResult:
-    """What ``qukf bench`` measures; :meth:`to_json` is the JSON layout of issue 5."""
+    """What ``qukf bench`` measures; :meth:`to_json` is what ``--json`` writes."""
 
     qukf_us: float
     qukf_coupled_us: float
@@ -135,7 +135,7 @@ class BenchResult:
     qukf_coupled_two_calls_us: float
     ekf_two_calls_us: float
     ekf_coupled_two_calls_us: float
-    # The IMU rows (issue 12).
+    # The IMU rows.
     imu_predict_us: dict[str, float] = field(default_factory=dict)
     imu_sample_us: dict[str, float] = field(default_factory=dict)
     simulate_imu_s: float = math.nan
@@ -148,7 +148,7 @@ class BenchResult:
     cpu: int = -1
 
     def to_json(self) -> dict[str, Any]:
-        """The issue's layout, its keys and the two-call rows."""
+        """The JSON of ``qukf bench --json``: these fields, their keys and the two-call rows."""
         d = asdict(self)
         return {k: d[k] for k in JSON_KEYS}
 
@@ -334,7 +334,7 @@ def _rotmat(q: Array) -> Array:
 
 
 def numpy_transport_fx(x: Array, dt: float, u: Array, p: Any) -> Array:
-    """The transport model (SPEC §7 / §7b) over one step ``dt``, written plainly with NumPy.
+    """The transport model over one step ``dt``, written plainly with NumPy.
 
     The same equations as :func:`qukf.models.paper.f_paper` or
     :func:`qukf.models.coupled.f_coupled` (chosen by the parameter record ``p``'s fields), the

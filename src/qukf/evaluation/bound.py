@@ -1,5 +1,5 @@
 """``qukf bound``: the linear accuracy reference of the wrench estimate for a scenario and a
-sensor set (issue 12).
+sensor set.
 
 What it is: for each force axis (``Fx Fy Fz``, world frame) and for ``Mz`` (body frame), the
 channel written as an *exact linear-Gaussian model* in which the true attitude, the rotors'
@@ -15,7 +15,7 @@ thrust as well will usually not reach it.
 
 The run: the scenario is simulated once (the coupled QUKF in the loop, every estimator beside
 it); each estimator's wrench RMSE (:func:`qukf.runs.metrics.rmse`) is compared with the
-reference, ``ratio = estimator RMSE / reference_causal`` (the issue's goal: ``ratio <= 1.1``).
+reference, ``ratio = estimator RMSE / reference_causal`` (the goal: ``ratio <= 1.1``, :data:`GOAL_RATIO`).
 
 The models (``m`` the mass, ``J`` the inertia, ``T`` the 100 Hz sample time, ``h = T / n_sub``
 the plant's RK4 substep, 1 ms by default):
@@ -113,7 +113,7 @@ MIN_BIAS_SIGMA0 = 1e-6
 AXES = ("Fx", "Fy", "Fz", "Mz")
 AXIS_UNITS = {"Fx": "N", "Fy": "N", "Fz": "N", "Mz": "N m"}
 Q_UNITS = {"Fx": "N^2/s", "Fy": "N^2/s", "Fz": "N^2/s", "Mz": "(N m)^2/s"}
-# The issue's goal: each coupled estimator within this factor of the causal reference.
+# The goal: each coupled estimator within this factor of the causal reference.
 GOAL_RATIO = 1.1
 # The grids of the wrench's random-walk intensity q (log-spaced, inclusive): wide enough that
 # the best q of the default scenario lies well inside (the search reports when it does not).

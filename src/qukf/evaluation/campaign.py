@@ -1,5 +1,5 @@
 """``qukf campaign``: many seeded runs of the human-guidance scenario on Dask, their statistics,
-and the paper's claims put to the test (SPEC §10, "Campaigns").
+and the paper's claims put to the test.
 
 Run ``i`` of a campaign with seed ``S`` draws every random number from
 ``numpy.random.default_rng([S, i])``, so each run is reproducible alone and independent of the

@@ -1,10 +1,10 @@
-"""Statistical consistency of the estimators: NEES and NIS over Monte Carlo runs (SPEC §10).
+"""Statistical consistency of the estimators: NEES and NIS over Monte Carlo runs.
 
 The truth is simulated once: the default human-guidance scenario flown with the true state in
 the loop (:class:`~qukf.sim.loop.TruthEstimator`), so every run follows the same trajectory.
 Each of ``N`` runs then draws fresh sensor noise from its own seeded generator,
-``numpy.random.default_rng([seed, run])``, measures the recorded truth with it (SPEC §5:
-attitude, position, rate, and the input rebuilt from the rotor speeds, exactly as the closed
+``numpy.random.default_rng([seed, run])``, measures the recorded truth with it
+(attitude, position, rate, and the input rebuilt from the rotor speeds, exactly as the closed
 loop does with that generator) and runs one estimator on that stream. As the test requires
 (Bar-Shalom et al., §5.4.2), the initial estimate is drawn from the filter's own prior,
 ``x_true(0) ⊕ e`` with ``e ~ N(0, P0)`` (the same generator, after the sensor noise): its
@@ -126,7 +126,7 @@ def measure_stream(x_true: Array, f_rotor: Array, noise: Array, s_arr: Array, ro
     """Measurements ``ys`` (N, ny) by the sensor set ``s_arr`` (its record) of the physical
     truth ``x_true`` (N, 19) and estimator inputs ``us`` (N, 6) rebuilt from the measured speeds
     of the rotor thrusts ``f_rotor`` (N, n), with the noise rows ``noise`` (N, ·) of
-    :func:`qukf.sim.sensors.draw_noise` (exactly what the closed loop does, SPEC §5)."""
+    :func:`qukf.sim.sensors.draw_noise` (exactly what the closed loop does)."""
     for k in range(x_true.shape[0]):
         measure_into(x_true[k], noise[k], s_arr, ys[k])
         measured_input_into(f_rotor[k], noise[k], rotor_noise, k_t, mix, config, us[k])

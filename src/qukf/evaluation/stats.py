@@ -11,7 +11,7 @@ samples of the same ``n`` (the columns of a matrix, one row per run) share the r
 campaign's intervals are one joint bootstrap over its runs.
 
 The improvement is **paired per seed**: run ``i`` flies every estimator on one measurement
-stream, so the per-seed percentage ``100 (EKF_i - QUKF_i) / EKF_i`` (SPEC §9) removes what the
+stream, so the per-seed percentage ``100 (EKF_i - QUKF_i) / EKF_i`` removes what the
 estimators share (the stream's noise), and the interval is the bootstrap of the **mean of the
 per-seed percentages**, resampling seeds (each seed's EKF and QUKF stay together). The ratio of
 means, ``100 (1 - mean(QUKF) / mean(EKF))``, is reported beside it as a point value: it weights

@@ -1,4 +1,4 @@
-"""The per-sample input checks of the filter wrappers, compiled (SPEC §10).
+"""The per-sample input checks of the filter wrappers, compiled.
 
 :class:`~qukf.filters.base.ManifoldFilter` checks every ``u`` and ``y`` before a step. Done
 with NumPy calls these checks cost more than a compiled filter step (each ``np.all`` is

@@ -1,4 +1,4 @@
-"""Covariance health, shared by the UKF and EKF cores (SPEC §10).
+"""Covariance health, shared by the UKF and EKF cores.
 
 Every covariance a step returns is symmetrised. One that fails its Cholesky factorisation is
 repaired by a documented strategy, symmetrise and then floor the eigenvalues, and the repair

@@ -1,4 +1,4 @@
-"""Measurement groups, missing groups and chi-square innovation gates (SPEC §10).
+"""Measurement groups, missing groups and chi-square innovation gates.
 
 A measurement's residual dimensions are split into groups (for the transport system:
 attitude, position, rate). A group takes part in an update only when it is present and its

@@ -1,8 +1,8 @@
 """The unscented Kalman filter on quaternion-block states, as pure step functions.
 
 ``ukf_predict(x, P, ...) -> (x, P, repairs)`` and
-``ukf_update(x, P, ...) -> (x, P, innovation, S, repairs)`` implement SPEC §7, the paper's
-eqs. (48)-(62), for any state made of ``nq`` unit-quaternion blocks followed by Euclidean
+``ukf_update(x, P, ...) -> (x, P, innovation, S, repairs)`` implement the paper's
+QUKF, eqs. (48)-(62), for any state made of ``nq`` unit-quaternion blocks followed by Euclidean
 numbers (see :mod:`qukf.filters.manifold`). They know nothing of the model: it enters as two
 functions,
 
@@ -11,7 +11,7 @@ functions,
 
 and the manifold enters only through ⊕, ⊖ and the weighted mean.
 
-Two choices differ from the paper's Algorithm 1 and are deliberate (SPEC §7):
+Two choices differ from the paper's Algorithm 1 and are deliberate:
 
 * the measurement step draws its sigma points afresh from the predicted ``(x, P)``, which
   includes ``Q``; then a linear-Gaussian model gives exactly the Kalman filter;
@@ -40,7 +40,7 @@ Structure, for speed and for numba's cache:
   functional forms allocate a workspace and their outputs and call the same kernels:
   one implementation, two calling conventions.
 
-Covariance health (SPEC §10): every returned covariance is symmetrised; a covariance whose
+Covariance health: every returned covariance is symmetrised; a covariance whose
 Cholesky factorisation fails is repaired (:mod:`qukf.filters.covariance`) and the repair is
 counted in the steps' ``repairs`` output. The gain is computed with a solve, never an
 explicit inverse: ``K^T = S_u^-1 Pxy_u^T`` by Gaussian elimination with partial pivoting

@@ -2,8 +2,8 @@
 one :class:`FlightLog` of named :class:`Stream` s in the project's conventions (world z up,
 body FLU, ``q_wb`` scalar first, SI units).
 
->>> log = read_log("../shared/data/acsl-x8/log_20240613_115633.log",
-...                mocap="../shared/data/acsl-x8/mocap_log_20240613_115633.log")  # doctest: +SKIP
+>>> log = read_log("log_20240613_115633.log",
+...                mocap="mocap_log_20240613_115633.log")  # doctest: +SKIP
 >>> t, q = log["attitude"].valid_samples()                                        # doctest: +SKIP
 
 Modules: :mod:`~qukf.logs.core` (the data), :mod:`~qukf.logs.frames` (NED/FRD -> ours),

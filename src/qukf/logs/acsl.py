@@ -1,4 +1,4 @@
-"""ACSL flight-stack logs (``../shared/data/acsl-x8/``): the controller log and the mocap log.
+"""ACSL flight-stack logs (the ACSL X8's): the controller log and the mocap log.
 
 Format: text, one sample per line, five bracketed fields ``[time] [thread] [tag] [id] [n]``
 then comma-separated values, each line ending in ``", "``; the first line holds the column

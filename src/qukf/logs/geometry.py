@@ -12,7 +12,7 @@ into the 6-vector ``[F_b, M_b]`` the estimators take as input.
 
 Two vehicles are known here:
 
-* :func:`acsl_x8_geometry`: the ACSL X8 coaxial octocopter of ``../shared/data/acsl-x8/``. Its
+* :func:`acsl_x8_geometry`: the ACSL X8 coaxial octocopter of the ACSL flight logs. Its
   mixer (``include/flightstack/control/vehicle_info.hpp`` of the ACSL flight stack, FRD,
   z down) puts motor ``i`` at ``(sx_i l_x, sy_i l_y)`` with a yaw torque ``yaw_i c f_i``
   about +z (down); in FRD a thrust ``f_i`` acts along -z, so
@@ -26,7 +26,7 @@ Two vehicles are known here:
   x keeps cross products, so in FLU ``spin_i c_i = -KM_i``: ``c_i = |KM_i|``,
   ``spin_i = -sign(KM_i)``. With the usual downward axis ``a = (0, 0, -1)`` FRD, ``KM > 0``
   gives a yaw torque about +z FRD (down), i.e. about -z FLU: for the jMAVSim quadrotor of
-  ``../shared/data/px4-sitl/`` that is rotors 0 and 1, as the simulator's source says.
+  PX4's simulator that is rotors 0 and 1, as the simulator's source says.
 """
 
 from __future__ import annotations
@@ -122,7 +122,7 @@ def body_wrench_from_thrust_torque(thrust_torque: ArrayLike) -> Array:
     return out
 
 
-# --- The ACSL X8 (facts from ../shared/data/acsl-x8/README.md and the flight stack's mixer) ---
+# --- The ACSL X8 (facts from the ACSL flight stack's vehicle description and mixer) ---------
 ACSL_X8_LX_M = 0.0881269  # motor arm offset along x (m)
 ACSL_X8_LY_M = 0.1083450  # motor arm offset along y (m)
 ACSL_X8_C_M = 0.01  # propeller drag coefficient: yaw torque per thrust (m)

@@ -1,4 +1,5 @@
-"""PX4 ULog files (``../shared/data/px4-sitl/``), read through ``pyulog`` (the ``ulog`` extra).
+"""PX4 ULog files (a flight controller's or its simulator's log), read through ``pyulog``
+(the ``ulog`` extra).
 
 Topics (instance 0 of each) and the streams they become, all turned from NED/FRD into ours
 (:mod:`qukf.logs.frames`):

@@ -4,8 +4,8 @@ One module per model, each declaring its state once (:class:`~qukf.layout.StateL
 registering its compiled step and Jacobian for the type of its parameter record
 (:mod:`qukf.dispatch`), shared by the QUKF and the EKF:
 
-* :mod:`qukf.models.paper`: the paper's model, the observer state ``Upsilon`` (SPEC §7);
-* :mod:`qukf.models.coupled`: the wrench as a random-walk state that drives the dynamics (SPEC §7b);
+* :mod:`qukf.models.paper`: the paper's model, the observer state ``Upsilon``;
+* :mod:`qukf.models.coupled`: the wrench as a random-walk state that drives the dynamics;
 * :mod:`qukf.models.rigid_body`: what they share (kinematic blocks, one step, Jacobians);
 * :mod:`qukf.models.params`: the physical constants they assume and the estimators' tuning.
 """

@@ -1,4 +1,4 @@
-"""The coupled model (SPEC §7b, our extension; the default in the control loop): the human
+"""The coupled model (our extension; the default in the control loop): the human
 wrench is a state that drives the dynamics.
 
 State (declared in :data:`LAYOUT`): ``[q_wb, r_w, v_w, omega_b, F_h (N, world), M_h (N m,
@@ -9,7 +9,7 @@ extends it with more random-walk blocks after the wrench (sensor biases) uses th
     omega_dot = J^-1 (M_b - omega x J omega + M_h)
 
 discretised over the step as :mod:`qukf.models.rigid_body` says. Process noise (continuous,
-``Q_k = Q dt``), SPEC §7b's starting points; ``P0`` is Table II's.
+``Q_k = Q dt``): our starting points, the paper has none for this model; ``P0`` is Table II's.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) ->
 
 @jit_inline
 def f_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
-    """One step of the coupled model (eqs. (40)-(42) with the wrench in the dynamics, SPEC §7b):
+    """One step of the coupled model (eqs. (40)-(42) with the wrench in the dynamics):
     ``x`` (nx,) -> ``out`` (nx,), ``u = [F_b, M_b]`` (6,) held over ``p.dt_s``. ``out`` must
     not alias ``x``. Blocks after the wrench are random walks (copied)."""
     m, g, dt = p.mass_kg, p.g_m_s2, p.dt_s

@@ -1,12 +1,12 @@
-"""Euler-angle model of the rigid body: the baseline of the all-attitude study (SPEC §8, §10).
+"""Euler-angle model of the rigid body: the baseline of the all-attitude study.
 
-The model of the coupled mode (SPEC §7b) with the attitude written as Euler angles instead
+The model of the coupled mode with the attitude written as Euler angles instead
 of a quaternion, for a standard (Euclidean) UKF such as :class:`qukf.ukf.UKF` with no
 quaternion blocks. It is *expected to fail* near pitch = +-90 deg, where the Euler-angle
 kinematics are singular; the study shows that failure, nothing here avoids it.
 
 Angles: ZYX (yaw, pitch, roll), ``R(phi, theta, psi) = Rz(psi) Ry(theta) Rx(phi)`` rotates
-body vectors into the world (SPEC §1: world z up, body FLU), so that ``q_wb = qz(psi) ⊗
+body vectors into the world (world z up, body FLU), so that ``q_wb = qz(psi) ⊗
 qy(theta) ⊗ qx(phi)``. Roll ``phi`` and yaw ``psi`` are defined on (-pi, pi], pitch
 ``theta`` on [-pi/2, pi/2] when converted from a quaternion (:func:`euler_from_quaternion`);
 the filter's state angles are not wrapped (only the attitude innovation is, by the caller).

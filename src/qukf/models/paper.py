@@ -1,4 +1,4 @@
-"""The paper's model (SPEC §7, eqs. (32)-(36), (40)): the wrench is seen through the
+"""The paper's model (eqs. (32)-(36), (40)): the wrench is seen through the
 observer state ``Upsilon`` and never enters the dynamics.
 
 State (declared in :data:`LAYOUT`): ``[q_wb, r_w, v_w, omega_b, Upsilon_F (N), Upsilon_M
@@ -99,7 +99,7 @@ def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float) -> None:
 
 @jit_inline
 def f_paper(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
-    """One step of the paper's model (eqs. (40)-(42), SPEC §7): ``x`` (19,) -> ``out`` (19,),
+    """One step of the paper's model (eqs. (40)-(42)): ``x`` (19,) -> ``out`` (19,),
     ``u = [F_b, M_b]`` (6,) held over ``p.dt_s``. ``out`` must not alias ``x``. Blocks after
     ``Upsilon`` (a model :meth:`~qukf.models.model.RigidBodyModel.with_blocks`) are random
     walks (copied)."""

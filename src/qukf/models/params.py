@@ -1,9 +1,9 @@
 """Parameters of the estimation models: the physical constants and the estimators' tuning.
 
-* :class:`ModelParams` holds what the estimators assume about the rigid body (SPEC §2): mass,
+* :class:`ModelParams` holds what the estimators assume about the rigid body: mass,
   inertia, linear drag, gravity and the sample time. The experiment layer fills it from the
   vehicle, so that truth and model agree unless a study wants them not to.
-* :class:`EstimatorConfig` holds the tuning (SPEC §7, §7b; the paper's Table II): the observer
+* :class:`EstimatorConfig` holds the tuning (the paper's Table II): the observer
   gain ``delta``, the sigma-point parameters, and *overrides* of what the models and sensors
   declare. Each model declares its state's blocks once with their default initial standard
   deviation and process noise (:mod:`qukf.models.paper`, :mod:`qukf.models.coupled`), each
@@ -19,7 +19,7 @@
       gate_probability = 0.999       # its chi-square gate (1: none)
 
 * :class:`FaultConfig` (``EstimatorConfig.faults``): the resets of persistently rejected
-  sensors and what a non-finite sample in a stream does (SPEC §10).
+  sensors and what a non-finite sample in a stream does.
 
 Blocks and sensors are checked against the model and the sensor set an estimator is built with
 (an unknown name is refused, naming it).
@@ -56,7 +56,7 @@ INERTIA_SYMMETRY_RTOL = 1e-12
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Physical constants the estimation models assume (SPEC §2, Section V-A of the paper).
+    """Physical constants the estimation models assume (Section V-A of the paper).
 
     mass_kg : total mass ``m`` of the rigid body, kg.
     inertia : ``J`` about the centre of mass in the body frame, kg m^2, a symmetric positive
@@ -152,7 +152,7 @@ class SensorNoise:
 
 @dataclass(frozen=True)
 class FaultConfig:
-    """Resets and the stream behaviour of the estimators (SPEC §10).
+    """Resets and the stream behaviour of the estimators.
 
     reset_after : after this many consecutive rejections of a sensor (a persistent jump, not a
         spike), the states it measures are reset to its measurement (attitude -> ``q_wb``,
@@ -176,7 +176,7 @@ class FaultConfig:
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Tuning of the estimators (SPEC §7, §7b; Table II).
+    """Tuning of the estimators (Table II).
 
     delta : observer gain of the paper model, ``Gamma = delta chi_dot``, ``A = delta M^-1``
         (eq. (36)); unused by the coupled model.
@@ -205,8 +205,8 @@ class EstimatorConfig:
     def tuned(tuning: Tuning, base: EstimatorConfig | None = None) -> EstimatorConfig:
         """``base`` (default: the defaults) with the noise of the named tuning (:data:`TUNINGS`).
 
-        ``"paper"``: ``base`` itself (Table II for the paper model, SPEC §7b's starting points
-        for the coupled model). ``"consistent"``: :data:`CONSISTENT_PAPER` and
+        ``"paper"``: ``base`` itself (Table II for the paper model, the coupled model's own starting
+        points). ``"consistent"``: :data:`CONSISTENT_PAPER` and
         :data:`CONSISTENT_COUPLED`, chosen so that NEES and NIS match their chi-square
         statistics on the default scenario (see :mod:`qukf.evaluation.consistency`).
         """

@@ -9,7 +9,7 @@ offsets below are derived from that declaration.
 The input held over a step is ``u = [F_b (3, N, body), M_b (3, N m, body)]``: the force and
 torque the rotors produce (for the paper's system ``F_b = [0, 0, F_th]``, its eq. (18)).
 
-Discretisation over ``dt`` (eq. (42), SPEC §7), everything evaluated at the start of the step:
+Discretisation over ``dt`` (eq. (42)), everything evaluated at the start of the step:
 
 * ``q_k = q ⊗ exp(omega dt)``, exact for a constant ``omega`` (eq. (40));
 * ``a = (R(q) F_b + F_drag) / m - g E_z (+ F_h / m in the coupled model)``,

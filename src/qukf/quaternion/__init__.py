@@ -1,6 +1,6 @@
 """Unit-quaternion algebra, vectorised over leading axes.
 
-Conventions (SPEC §1, fixed everywhere in qukf):
+Conventions (fixed everywhere in qukf):
 
 * scalar first: ``q = [w, x, y, z]``; Hamilton product (paper eq. (8));
 * ``q_wb`` rotates body vectors into the world: ``v_w = to_matrix(q_wb) @ v_b``;

@@ -1,6 +1,6 @@
 """Scalar quaternion kernels, compiled by numba and shared by every other layer.
 
-Conventions (SPEC §1): scalar first ``q = [w, x, y, z]``, Hamilton product, ``q`` rotates body
+Conventions: scalar first ``q = [w, x, y, z]``, Hamilton product, ``q`` rotates body
 vectors into the world, rotation vectors ``p = angle * axis`` in radians, and the manifold
 operators are a *left* (global) perturbation ``q ⊕ p = exp(p) ⊗ q``.
 

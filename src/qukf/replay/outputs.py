@@ -24,7 +24,7 @@ def log_name(log: FlightLog) -> str:
 
 
 def summary(result: ReplayResult) -> dict[str, Any]:
-    """``replay.json``: the layout of issue 11 (README), SI units, forces world, torques body.
+    """``replay.json``: the keys below, SI units, forces world, torques body.
 
     ``samples``, ``stale_samples``, ``dropped_samples``: rows of the fused sensor streams
     (attitude, position, rate, summed), the repeats among them, and the fresh ones with a NaN

@@ -3,7 +3,7 @@ in one compiled call per stretch of steps.
 
 The simulation's Python loop (:func:`qukf.sim.loop.simulate`) calls a few compiled kernels per
 step; with the paper's 100 Hz and one filter, the Python between them costs about a third of a
-run (a Monte Carlo campaign's budget, issue 13). When the in-loop estimator runs alone, the
+run (a Monte Carlo campaign's budget). When the in-loop estimator runs alone, the
 loop hands it :class:`~qukf.sim.loop.LoopKernels`, and :func:`stretch_runner` returns the
 callable that takes whole steps in :func:`closed_loop_into`: the same kernels in the same
 order (``observe``, the filter's step, the physical estimate, ``actuate``), so that every

@@ -1,4 +1,5 @@
-"""Accuracy metrics of SPEC §9, computed from a run's time series alone.
+"""Accuracy metrics (RMSE per component, convergence after each wrench ramp), computed from a
+run's time series alone.
 
 Everything here reads arrays keyed as in ``timeseries.npz`` (``t``, ``r_true``, ...,
 ``NAME_r``, ...), so the same functions score a fresh simulation, a saved one, or a replay.
@@ -30,7 +31,7 @@ WRENCH_NAMES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 # A ramp of the true wrench is where its sample-to-sample change exceeds this (N or N m per
 # sample); the raised-cosine ramps of 1 N over 1 s change by up to 1.6e-2 per 10 ms sample.
 RAMP_SLOPE_THRESHOLD = 1e-9
-# SPEC §9: converged once the error stays within this fraction of the ramp's height.
+# Converged once the error stays within this fraction of the ramp's height.
 CONVERGENCE_FRACTION = 0.10
 # t_c is judged causally, twice: on the raw error ("t_c_raw") and on the error after a trailing
 # moving average over this window ("t_c"): the mean of the last round(window / T) samples up to and
@@ -63,7 +64,7 @@ def attitude_error_rad(q_est: Array, q_true: Array) -> Array:
 
 
 def rmse(ts: Mapping[str, Array], name: str, start: int = 0) -> dict[str, float]:
-    """RMSE per component (SPEC §9) of estimator ``name`` from sample ``start`` on."""
+    """RMSE per component of estimator ``name`` from sample ``start`` on."""
     k = key(name)
     s = slice(start, None)
     out: dict[str, float] = {}
@@ -127,7 +128,7 @@ def trailing_mean(err: Array, t: Array, window_s: float) -> Array:
 
 def convergence_time(t: Array, err: Array, ramp: Ramp, dwell_s: float = CONVERGENCE_DWELL_S) -> float:
     """Time (s) from ``ramp.t_end`` until ``|err|`` enters, for good, the band of 10 % of the
-    ramp's height (SPEC §9).
+    ramp's height.
 
     ``err`` (N,) is the estimate's error in the ramp's component (raw or already filtered
     causally). Judged on the samples from ``ramp.t_end`` to ``ramp.t_window``: the answer is
@@ -191,5 +192,5 @@ def update_time_median_us(ts: Mapping[str, Array], name: str) -> float:
 
 
 def improvement_percent(ekf: float, qukf: float) -> float:
-    """``100 (EKF - QUKF) / EKF`` (SPEC §9): positive when the QUKF is better."""
+    """``100 (EKF - QUKF) / EKF``: positive when the QUKF is better."""
     return 100.0 * (ekf - qukf) / ekf if ekf != 0.0 else float("nan")

@@ -11,6 +11,7 @@ from typing import Any
 
 from qukf._io import write_atomic, write_atomic_with, write_json_atomic
 from qukf.estimators import ESTIMATOR_NAMES
+from qukf.runs import metrics as mx
 from qukf.runs.report import convergence_markdown, table_iii_markdown
 from qukf.sim.loop import SimResult
 
@@ -45,7 +46,8 @@ def report_markdown(metrics: Mapping[str, Any]) -> str:
         f"RMSE on the scenario, seed {metrics['seed']}, {metrics['in_loop']} in the loop{on} "
         "(paper columns: the paper's Table III, for reference)\n\n"
         + table_iii_markdown(metrics["filters"])
-        + "\nConvergence after each wrench ramp (SPEC §9) and time per update\n\n"
+        + "\nConvergence after each wrench ramp (t_c: from then on the error stays within "
+        f"{100 * mx.CONVERGENCE_FRACTION:g} % of the ramp's height) and time per update\n\n"
         + convergence_markdown(metrics["filters"])
         + ("" if sensors == "paper" else
            "(with the IMU, the time per update is that of one sample time T: its IMU samples and the pose)\n")

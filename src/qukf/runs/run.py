@@ -1,7 +1,8 @@
 """The main experiment: the human-guidance scenario with one estimator in the loop and the rest
 beside it, scored and reported like the paper's Section V (Table III, Figures 3-6).
 
-This is the only module that wires the simulation and control layer to the estimators.
+Here, in the runs layer (:mod:`qukf.runs`), the simulation and the controllers meet the estimators;
+the commands, the replay, the evaluations and the studies build on it.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 simulator, and its measurement model with its Jacobian and noise, for the estimators).
 
 * :mod:`qukf.sensors.attitude`, :mod:`qukf.sensors.position`, :mod:`qukf.sensors.rate`: the
-  paper's sensor set (SPEC §5), sampled every ``T``;
+  paper's sensor set, sampled every ``T``;
 * :mod:`qukf.sensors.accelerometer`, :mod:`qukf.sensors.gyro`: the IMU, sampled at its own
   rate (default 1 kHz), each with a bias that the estimation model carries as a random walk
   (:mod:`qukf.sensors.imu`: their defaults and the truth they measure);

@@ -1,6 +1,6 @@
 """The accelerometer: the specific force in the body frame (m/s^2) at the centre of mass, with a bias.
 
-**Its model** (the coupled model, SPEC §7b, :mod:`qukf.models.coupled`). The coupled model's
+**Its model** (the coupled model, :mod:`qukf.models.coupled`). The coupled model's
 translational dynamics are ``m v_dot = R(q) F_b + F_drag + F_h - m g E_z`` with
 ``F_drag = -R D R^T v`` (:mod:`qukf.models.rigid_body`); an accelerometer reads the
 acceleration less gravity, in the body frame, ``f_b = R^T (v_dot + g E_z)``, plus its bias:
@@ -18,8 +18,8 @@ its wrench is the observer's output ``Upsilon + delta v`` (eq. (35)), which was 
 (eqs. (32)-(36)) precisely so that no acceleration is needed. An accelerometer reading holds
 ``F_h / m``, which that process model says is not there; fusing it would make the velocity
 model and the reading contradict each other whenever a person pushes. So the paper mode keeps
-the paper's sensors (and the gyro, whose model it shares) when the set has an IMU; SPEC §10
-makes the accelerometer a measurement of the coupled mode.
+the paper's sensors (and the gyro, whose model it shares) when the set has an IMU, and the
+accelerometer is a measurement of the coupled mode only.
 
 Jacobian (left perturbation ``q = exp(phi) ⊗ q_hat``, so ``R^T = R_hat^T (I - [phi]x)`` to
 first order, and ``d (R^T w) / d phi = R_hat^T [w]x``):
@@ -110,7 +110,7 @@ def simulate_accelerometer(x_true: np.ndarray, noise: np.ndarray, s: Any, out: n
 
 
 class Accelerometer(SensorUnit):
-    """The accelerometer (issue 12): specific force in the body frame, 0.35^2 (m/s^2)^2 per sample."""
+    """The accelerometer: specific force in the body frame, 0.35^2 (m/s^2)^2 per sample."""
 
     name = "accelerometer"
     ny, m, noise_dim = 3, 3, 3

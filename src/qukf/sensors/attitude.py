@@ -1,7 +1,7 @@
 """The attitude sensor: the unit quaternion ``q_wb`` itself, with a left rotation-vector noise.
 
 Measurement ``y = q_wb`` (4,), residual ``y ⊖ h(x) = log(y ⊗ h(x)^-1)`` (3, rad; eq. (58)),
-simulated as ``y = exp(n) ⊗ q_true``, ``n ~ N(0, var I_3)`` (SPEC §5). Table II's variance:
+simulated as ``y = exp(n) ⊗ q_true``, ``n ~ N(0, var I_3)``. Table II's variance:
 1e-4 rad^2 per axis.
 """
 
@@ -41,7 +41,7 @@ def simulate_attitude(x_true: np.ndarray, noise: np.ndarray, s: object, out: np.
 
 
 class Attitude(SensorUnit):
-    """The attitude sensor (SPEC §5): ``q_wb``, 1e-4 rad^2 per axis."""
+    """The attitude sensor: ``q_wb``, 1e-4 rad^2 per axis."""
 
     name = "attitude"
     ny, m, nqy, noise_dim = 4, 3, 1, 3

@@ -47,7 +47,7 @@ def simulate_gyro(x_true: np.ndarray, noise: np.ndarray, s: Any, out: np.ndarray
 
 
 class Gyro(SensorUnit):
-    """The gyro (issue 12): body rate with a bias, 0.015^2 (rad/s)^2 per sample."""
+    """The gyro: body rate with a bias, 0.015^2 (rad/s)^2 per sample."""
 
     name = "gyro"
     ny, m, noise_dim = 3, 3, 3

@@ -2,14 +2,14 @@
 the default noise of the simulated IMU, the bias blocks they add to an estimation model, and
 the truth they measure.
 
-The simulated IMU (SPEC §10, issue 12) is at the centre of mass, its axes the body's. Each
+The simulated IMU is at the centre of mass, its axes the body's. Each
 sample of each axis is
 
     reading = truth + b + n,      n ~ N(0, sigma_white^2)          (white, per sample)
     b(t)    = b_0 + random walk,  b_0 ~ N(0, sigma_0^2),  Var(b(t + dt) - b(t)) = sigma_rw^2 dt
 
-with the defaults below (the issue's, and a turn-on bias of a calibrated MEMS IMU for
-``sigma_0``). The bias blocks an estimator carries with the IMU are declared once here, as
+with the defaults below (for ``sigma_0``, the turn-on bias of a calibrated MEMS IMU). The bias
+blocks an estimator carries with the IMU are declared once here, as
 random walks with the simulated IMU's statistics: ``sigma0`` = ``sigma_0`` (the filter starts
 knowing nothing about the drawn constant) and process-noise density ``q = sigma_rw^2``.
 

@@ -1,4 +1,4 @@
-"""The position sensor: ``r_w`` (m, world) with white noise (SPEC §5; Table II: 1e-4 m^2 per axis)."""
+"""The position sensor: ``r_w`` (m, world) with white noise (Table II: 1e-4 m^2 per axis)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from qukf.sensors.direct import direct_dtype
 
 
 class Position(DirectSensor):
-    """The position sensor (SPEC §5): ``r_w``, 1e-4 m^2 per axis."""
+    """The position sensor: ``r_w``, 1e-4 m^2 per axis."""
 
     name = "position"
     unit = "m"

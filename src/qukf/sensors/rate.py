@@ -1,4 +1,4 @@
-"""The body-rate sensor: ``omega_b`` (rad/s, body) with white noise (SPEC §5; Table II:
+"""The body-rate sensor: ``omega_b`` (rad/s, body) with white noise (Table II:
 1e-3 (rad/s)^2 per axis)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from qukf.sensors.direct import direct_dtype
 
 
 class Rate(DirectSensor):
-    """The body-rate sensor (SPEC §5): ``omega_b``, 1e-3 (rad/s)^2 per axis."""
+    """The body-rate sensor: ``omega_b``, 1e-3 (rad/s)^2 per axis."""
 
     name = "rate"
     unit = "rad/s"

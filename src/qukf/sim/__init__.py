@@ -1,5 +1,5 @@
 """The simulated world: a multirotor (:mod:`qukf.vehicles`; by default the paper's two quadrotors
-rigidly carrying a beam) guided by a person (SPEC §2-§5).
+rigidly carrying a beam) guided by a person.
 
 - :mod:`qukf.sim.config`: plant (simulation settings), vehicle, sensor and run configuration;
 - :mod:`qukf.sim.plant`: the rigid body of eq. (18) under the rotors' wrench and linear drag, RK4 with

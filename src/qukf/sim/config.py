@@ -1,4 +1,4 @@
-"""Configuration of the simulated world: plant (simulation settings), vehicle, sensors (SPEC §5)
+"""Configuration of the simulated world: plant (simulation settings), vehicle, sensors
 and the run.
 
 Each class is a frozen dataclass that validates itself and raises
@@ -51,7 +51,7 @@ MOVED_PLANT_KEYS = {
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Simulation settings of the world the vehicle flies in (SPEC §2 defaults).
+    """Simulation settings of the world the vehicle flies in (defaults: the paper's, Section V-A).
 
     Everything about the vehicle itself (mass, inertia, drag, rotors) is the run's
     ``vehicle`` (:class:`qukf.vehicles.Vehicle`).
@@ -86,7 +86,7 @@ def vehicle_control(vehicle: Vehicle) -> ControlConfig:
 
 @dataclass(frozen=True)
 class ImuConfig:
-    """The simulated IMU's rate and biases (issue 12; its white noise is each unit's
+    """The simulated IMU's rate and biases (its white noise is each unit's
     ``variance``, per sample). Defaults: :mod:`qukf.sensors.imu`.
 
     Each axis's bias is ``b(t) = b_0 + w(t)``: a constant ``b_0 ~ N(0, bias0^2)`` drawn per run
@@ -130,7 +130,7 @@ def imu_substeps(plant: PlantConfig, imu: ImuConfig) -> int:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """The simulated sensors (SPEC §5, issue 12): which set, and the truth's noise.
+    """The simulated sensors: which set, and the truth's noise.
 
     set : a named sensor set of :data:`qukf.sensors.SENSOR_SETS` (``paper``: attitude,
         position, rate at every sample; ``paper+imu``: and an accelerometer and a gyro at

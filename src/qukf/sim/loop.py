@@ -2,7 +2,7 @@
 
 Per step ``k`` (``t_k = k T``, ``k = 0..N-1``):
 
-1. measure ``y_k`` from the true state with the simulated sensor set (SPEC §5);
+1. measure ``y_k`` from the true state with the simulated sensor set;
 2. every estimator: ``predict(u_{k-1})`` if ``k > 0``, then ``update_all(y_k)``; all see the
    same ``y_k`` and ``u_{k-1}`` (the input rebuilt from the measured rotor speeds). An estimator
    with a ``set_truth(x, wrench)`` method is handed the true state and wrench first;

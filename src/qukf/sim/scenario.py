@@ -1,4 +1,4 @@
-"""The human-guidance scenario (SPEC §4) as data: segments of constant wrench with smooth ramps.
+"""The human-guidance scenario as data: segments of constant wrench with smooth ramps.
 
 A scenario is a list of segments ``[start_s, end_s]`` that do not overlap. Inside each, the
 wrench components it names rise over the first ``ramp_s`` seconds by a raised cosine
@@ -42,7 +42,7 @@ from qukf.configio import load_toml, positive, require
 if TYPE_CHECKING:
     from qukf.vehicles import Vehicle
 
-# The vehicle the default scenario is written for (SPEC §4): its mass and inertia are the
+# The vehicle the default scenario is written for: its mass and inertia are the
 # reference of the scaling.
 SCENARIO_REFERENCE_VEHICLE = "transport"
 
@@ -180,7 +180,7 @@ def scenario_scale(vehicle: Vehicle) -> tuple[float, tuple[float, float, float]]
 
 
 def default_scenario(vehicle: Vehicle | None = None) -> Scenario:
-    """The default human-guidance profile of SPEC §4, shipped as package data, scaled to
+    """The default human-guidance profile (the paper's Section V-B), package data, scaled to
     ``vehicle`` (see the module docstring; default: the transport, as written)."""
     ref = resources.files("qukf") / "data" / "default_scenario.toml"
     with resources.as_file(ref) as p:

@@ -1,4 +1,4 @@
-"""Sensors in the simulation (SPEC §5, issue 12): every sensor of the simulated set measures the
+"""Sensors in the simulation: every sensor of the simulated set measures the
 truth at every sample with its noise (the IMU's at its own rate, :func:`draw_imu`), and the
 estimators' input is rebuilt from the measured rotor speeds.
 

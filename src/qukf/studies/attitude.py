@@ -2,13 +2,13 @@
 angles cannot give"): ``qukf study attitude --runs N [--seed S] --out DIR``.
 
 **Truth.** A free rigid body (the vehicle's mass and inertia: the default vehicle, the
-paper's transport, SPEC §2) whose pitch makes two full loops, through +90 and -90 deg each,
+paper's transport) whose pitch makes two full loops, through +90 and -90 deg each,
 while it rolls and yaws a little (:func:`loop_angles`), flown by a known torque sequence:
 estimation only, no controller. Gravity and the rotors' force are zero (``g = 0`` in the
 plant's kernels and in the estimators' model; the input is ``[F_b, M_b] = [0, tau]``), so the
 body does not fall, and its attitude is seen only through the attitude sensor and the rates.
 It is integrated by the plant's own kernels (:func:`qukf.sim.plant.integrate_zoh`: RK4 at
-T/10, the torque held over each sample time, no human wrench) and measured by the SPEC §5
+T/10, the torque held over each sample time, no human wrench) and measured by the paper's
 sensors (:func:`qukf.sim.sensors.measure_into`).
 
 **Runs.** Run ``i`` draws everything from ``numpy.random.default_rng([seed, i])``, in this

@@ -8,9 +8,9 @@ metric the study reports the mean over the runs of the **paired difference QUKF 
 (:func:`~qukf.studies.common.bootstrap_mean_ci`, seeded), and names the (regime,
 metric) pairs whose interval excludes zero. Nothing is tuned per regime.
 
-**Truths.** ``guidance``: the default human-guidance scenario (SPEC §4) flown once with the
+**Truths.** ``guidance``: the default human-guidance scenario flown once with the
 true state in the loop (:func:`qukf.evaluation.consistency.simulate_truth`), the same for
-every run; each run measures it afresh (SPEC §5, :func:`~qukf.evaluation.consistency.draw_stream`).
+every run; each run measures it afresh (:func:`~qukf.evaluation.consistency.draw_stream`).
 ``fast``: a prescribed manoeuvre (no estimator in the loop): the body, under gravity and the
 scenario's human wrench, tracks a designed attitude whose roll, pitch and yaw each swing by
 30 deg fast enough that the body rates swing by about ``Omega`` (:func:`fast_truth`;
