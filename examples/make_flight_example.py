@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qukf.experiments.run import RunConfig, run_scenario
+from qukf.runs.run import RunConfig, run_scenario
 from qukf.logs import write_csv
 from qukf.sim.scenario import default_scenario
 

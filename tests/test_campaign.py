@@ -20,9 +20,9 @@ import pytest
 from conftest import REPO
 from qukf.cli import main
 from qukf.configio import jsonable
-from qukf.experiments import campaign as cp
-from qukf.experiments import stats as st
-from qukf.experiments.run import RunConfig
+from qukf.evaluation import campaign as cp
+from qukf.evaluation import stats as st
+from qukf.runs.run import RunConfig
 from qukf.sim.scenario import Scenario, Segment
 
 distributed = pytest.importorskip("distributed", reason="the campaign extra (dask[distributed]) is not installed")
@@ -222,7 +222,7 @@ def _cli_error(args: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     (["--estimators", "qukf-coupled,qukf-x"], "--estimators: unknown estimator 'qukf-x'"),
     (["--estimators", ","], "--estimators: name at least one estimator"),
     (["--in-loop", "kf"], "--in-loop: unknown estimator 'kf'"),
-    (["--sensors", "imu"], "--sensors: set: must be one of"),
+    (["--sensors", "imu"], "--sensors: unknown sensor set 'imu'"),
     (["--vehicle", "x500.toml"], "--vehicle: "),
     (["--seed", "-1"], "--seed: must be a whole number >= 0"),
     (["--duration", "0"], "--duration: must be a positive number"),

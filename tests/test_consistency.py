@@ -1,4 +1,4 @@
-"""NEES / NIS consistency (issue 6): the statistics, the bounds, the measurement streams, and
+"""NEES / NIS consistency: the statistics, the bounds, the measurement streams, and
 ``qukf consistency`` end to end on a short run."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import scipy.stats
 from qukf import quaternion as qt
 from qukf.cli import main
 from qukf.estimators import make_estimator
-from qukf.experiments import consistency as cs
-from qukf.experiments.run import RunConfig, model_params
+from qukf.evaluation import consistency as cs
 from qukf.models import MODELS, EstimatorConfig
 from qukf.models.params import TUNINGS
+from qukf.runs.run import RunConfig, model_params
 from qukf.sim.scenario import default_scenario
 from qukf.vehicles import preset
 

@@ -96,11 +96,7 @@ def _cites(path: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("path", TEXTS, ids=[str(p.relative_to(REPO)) for p in TEXTS])
-def test_documents_cite_nothing_the_reader_cannot_see(path: Path, request: pytest.FixtureRequest) -> None:
-    if path.name == "cli.md":
-        # docs/cli.md is the parser's own help: it is clean once the help text in src/ is
-        request.applymarker(pytest.mark.xfail(
-            strict=True, reason="the help of `qukf bench --json` still cites an issue (src/, cleaned separately)"))
+def test_documents_cite_nothing_the_reader_cannot_see(path: Path) -> None:
     hits = _cites(path)
     assert not hits, "\n".join(hits)
 
@@ -144,7 +140,7 @@ def _toml_block(marker: str) -> str:
 
 
 def test_docs_config_and_scenario_examples_load(tmp_path: Path) -> None:
-    from qukf.experiments.run import load_run_config
+    from qukf.runs.run import load_run_config
     from qukf.sim.scenario import load_scenario
 
     assert len(TOML_BLOCKS) == 3
@@ -168,7 +164,7 @@ def test_docs_vehicle_file_loads_and_flies(tmp_path: Path) -> None:
 
     import numpy as np
 
-    from qukf.experiments.run import RunConfig, run_scenario, scenario_or_default
+    from qukf.runs.run import RunConfig, run_scenario, scenario_or_default
     from qukf.vehicles import load_vehicle
 
     path = tmp_path / "my-hexa.toml"

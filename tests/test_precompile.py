@@ -14,7 +14,7 @@ import pytest
 
 import qukf._jit as jit_module
 from qukf.cli import main
-from qukf.precompile import DEMO_UNITS, TARGETS, Unit, precompile
+from qukf.commands.compile import DEMO_UNITS, TARGETS, Unit, precompile
 
 QUKF = Path(sys.executable).parent / "qukf"
 # A short run of `qukf demo`'s configuration (the coupled QUKF in the loop, all four filters
@@ -22,7 +22,7 @@ QUKF = Path(sys.executable).parent / "qukf"
 DEMO_PROBE = """
 import dataclasses
 from qukf._jit import compile_tally
-from qukf.experiments.run import RunConfig, run_scenario, scenario_or_default
+from qukf.runs.run import RunConfig, run_scenario, scenario_or_default
 config = RunConfig()
 config = dataclasses.replace(config, duration_s=5 * config.plant.sample_time_s)
 before = compile_tally()
@@ -43,7 +43,7 @@ def test_a_demo_run_after_qukf_compile_compiles_no_kernel() -> None:
 
 
 def test_every_target_covers_the_demo_and_names_known_estimators() -> None:
-    from qukf.experiments.run import ESTIMATOR_NAMES
+    from qukf.runs.run import ESTIMATOR_NAMES
     from qukf.sensors import SENSOR_SETS
 
     for units in TARGETS.values():

@@ -1,4 +1,4 @@
-"""Wrench estimation end to end (issue 4): accuracy on the default scenario, convergence after
+"""Wrench estimation end to end: accuracy on the default scenario, convergence after
 the ramps, unbiasedness with no human wrench, and the written outputs."""
 
 from __future__ import annotations
@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from qukf.estimators import ESTIMATOR_NAMES
-from qukf.experiments import metrics as mx
-from qukf.experiments.run import RunConfig, build_metrics, run_scenario, write_outputs
+from qukf.runs import metrics as mx
+from qukf.runs.outputs import write_outputs
+from qukf.runs.run import RunConfig, build_metrics, run_scenario
 from qukf.sim.loop import SimResult
 from qukf.sim.scenario import Scenario, Segment, default_scenario, hover_scenario
 
@@ -50,7 +51,7 @@ def test_coupled_qukf_accuracy_on_the_default_scenario(default_run: tuple[SimRes
 
 
 def test_paper_mode_is_the_noisier_one(default_run: tuple[SimResult, dict]) -> None:
-    """tau_hat = Upsilon + delta chi_dot amplifies the velocity noise (SPEC §7b)."""
+    """tau_hat = Upsilon + delta chi_dot amplifies the velocity noise."""
     _, metrics = default_run
     f = metrics["filters"]
     for axis in ("Fx", "Fy", "Fz"):
@@ -115,7 +116,7 @@ def test_outputs_have_the_documented_layout(default_run: tuple[SimResult, dict],
 
 def test_run_config_round_trips_through_toml(tmp_path: Path) -> None:
     from qukf.configio import ConfigError, dump_toml
-    from qukf.experiments.run import load_run_config
+    from qukf.runs.run import load_run_config
 
     path = tmp_path / "run.toml"
     path.write_text("seed = 7\n[estimator]\ndelta = 50.0\n[estimator.coupled.q]\nF_h = [0.2, 0.2, 0.2]\n")

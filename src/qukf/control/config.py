@@ -1,8 +1,8 @@
-"""Controller gains (SPEC §3), as a validated configuration and as the packed arrays the compiled
+"""Controller gains, as a validated configuration and as the packed arrays the compiled
 controllers read.
 
 The controllers run at ``1/T`` on the in-loop estimator's estimate. Every gain is a field of
-:class:`ControlConfig` with its role documented next to it; :func:`pack_control_params` turns
+:class:`ControlConfig` with its role documented next to it; :func:`~qukf.control.params.pack_control_params` turns
 the configuration (plus the vehicle's mass and inertia, which the controllers need for their
 model-based terms) into one float64 array per controller.
 
@@ -30,7 +30,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from qukf.configio import nonnegative, positive, require
 
 Vec3 = tuple[float, float, float]
 
-# The reference vehicle of the default gains: the paper's transport system (SPEC §2).
+# The reference vehicle of the default gains: the paper's transport system.
 REFERENCE_MASS_KG = 3.49
 REFERENCE_YAW_INERTIA_KG_M2 = 3.277
 
@@ -47,7 +47,7 @@ Scale = Literal["", "mass", "yaw_inertia"]
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """Admittance, backstepping and FNTSMC gains (SPEC §3). Units are SI; frames as noted.
+    """Admittance, backstepping and FNTSMC gains. Units are SI; frames as noted.
 
     Every field is optional: ``None`` takes the default of :data:`DEFAULTS` scaled to the
     vehicle (see the module docstring); the defaults are given in the comments, for the
@@ -102,7 +102,7 @@ class ControlConfig:
     fntsmc_rho: float | None = None
 
     # --- Feed-forward of the estimated wrench. With the force compensated, the load moves as
-    # the admittance model says instead of being pushed off its reference (SPEC §3).
+    # the admittance model says instead of being pushed off its reference.
     # Subtract the estimated human force F_h_hat in the position loop (default true).
     compensate_force: bool | None = None
     # Subtract the estimated human torque M_h_hat in the attitude loop (default true).
@@ -178,33 +178,3 @@ DEFAULTS: dict[str, tuple[Any, Scale]] = {
     "compensate_torque": (True, ""),
     "wrench_warmup_s": (1.0, ""),
 }
-
-
-class ControlParams(NamedTuple):
-    """The packed float64 parameter arrays of the three compiled controllers."""
-
-    admittance: np.ndarray  # see qukf.control.admittance.pack_admittance_params
-    backstepping: np.ndarray  # see qukf.control.backstepping.pack_backstepping_params
-    fntsmc: np.ndarray  # see qukf.control.fntsmc.pack_fntsmc_params
-
-
-def pack_control_params(
-    cfg: ControlConfig, mass_kg: float, gravity_m_s2: float, inertia_kg_m2: np.ndarray
-) -> ControlParams:
-    """Gains and model constants (the vehicle's mass (kg), gravity (m/s^2), the vehicle's inertia
-    J (3, 3; kg m^2)) for the compiled controllers; gains left ``None`` take their defaults
-    scaled to the vehicle (:meth:`ControlConfig.resolved`).
-
-    Each controller module owns the layout of its array, next to the kernels that read it
-    (numba's on-disk cache does not notice a constant changed in another file).
-    """
-    cfg = cfg.resolved(mass_kg, inertia_kg_m2)
-    from qukf.control.admittance import pack_admittance_params
-    from qukf.control.backstepping import pack_backstepping_params
-    from qukf.control.fntsmc import pack_fntsmc_params
-
-    return ControlParams(
-        pack_admittance_params(cfg),
-        pack_backstepping_params(cfg, mass_kg, gravity_m_s2),
-        pack_fntsmc_params(cfg, inertia_kg_m2),
-    )

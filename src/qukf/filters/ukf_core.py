@@ -1,8 +1,8 @@
 """The unscented Kalman filter on quaternion-block states, as pure step functions.
 
 ``ukf_predict(x, P, ...) -> (x, P, repairs)`` and
-``ukf_update(x, P, ...) -> (x, P, innovation, S, repairs)`` implement SPEC §7, the paper's
-eqs. (48)-(62), for any state made of ``nq`` unit-quaternion blocks followed by Euclidean
+``ukf_update(x, P, ...) -> (x, P, innovation, S, repairs)`` implement the paper's
+QUKF, eqs. (48)-(62), for any state made of ``nq`` unit-quaternion blocks followed by Euclidean
 numbers (see :mod:`qukf.filters.manifold`). They know nothing of the model: it enters as two
 functions,
 
@@ -11,7 +11,7 @@ functions,
 
 and the manifold enters only through ⊕, ⊖ and the weighted mean.
 
-Two choices differ from the paper's Algorithm 1 and are deliberate (SPEC §7):
+Two choices differ from the paper's Algorithm 1 and are deliberate:
 
 * the measurement step draws its sigma points afresh from the predicted ``(x, P)``, which
   includes ``Q``; then a linear-Gaussian model gives exactly the Kalman filter;
@@ -40,7 +40,7 @@ Structure, for speed and for numba's cache:
   functional forms allocate a workspace and their outputs and call the same kernels:
   one implementation, two calling conventions.
 
-Covariance health (SPEC §10): every returned covariance is symmetrised; a covariance whose
+Covariance health: every returned covariance is symmetrised; a covariance whose
 Cholesky factorisation fails is repaired (:mod:`qukf.filters.covariance`) and the repair is
 counted in the steps' ``repairs`` output. The gain is computed with a solve, never an
 explicit inverse: ``K^T = S_u^-1 Pxy_u^T`` by Gaussian elimination with partial pivoting
@@ -305,54 +305,6 @@ def sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, X: np.ndarray)
     P_used = np.empty((n, n))
     repairs = sigma_points_into(x, P, nq, c, L, P_used, np.empty((2 * n + 1, n)), X)
     return P_used, repairs
-
-
-@jit
-def predicted_moments(
-    Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarray, wc: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Functional form of :func:`predicted_moments_into`: returns ``(x_mean, P)``."""
-    m, nx = Xp.shape
-    n = Q.shape[0]
-    x_out = np.empty(nx)
-    P_out = np.empty((n, n))
-    predicted_moments_into(Xp, Q, nq, wm, wc, np.empty((m, n)), np.empty((m, n)), x_out, P_out)
-    return x_out, P_out
-
-
-@jit
-def unscented_correct(
-    x: np.ndarray,
-    P: np.ndarray,
-    X: np.ndarray,
-    Y: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    nq: int,
-    nqy: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    groups: np.ndarray,
-    present: np.ndarray,
-    gates: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Functional form of :func:`unscented_correct_into`: returns ``(x_post, P_post, nu, S, nis, accepted)``."""
-    nx, n, ny = x.shape[0], P.shape[0], Y.shape[1]
-    my = ny - nqy
-    xo, Po, nu, S, nis, acc = _update_outputs(nx, n, my, present.shape[0])
-    ws = ukf_workspace(nx, n, ny, my, 0)
-    rows_boxminus(X, x, nq, ukf_views(ws, nx, n, ny, my)[5])
-    unscented_correct_into(x, P, Y, y, R, nq, nqy, wm, wc, groups, present, gates, ws, xo, Po, nu, S, nis, acc)
-    return xo, Po, nu, S, nis, acc == 1
-
-
-@jit
-def _update_outputs(nx: int, n: int, my: int, G: int) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Fresh ``(x, P, nu, S, nis, accepted)`` output arrays of an update (``accepted`` 0/1,
-    integers as in :func:`~qukf.filters.checks.int_views`)."""
-    return (np.empty(nx), np.empty((n, n)), np.empty(my), np.empty((my, my)), np.empty(G),
-            np.zeros(G, dtype=np.int64))
 
 
 @jit
