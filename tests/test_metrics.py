@@ -88,6 +88,11 @@ def test_table_lists_every_component_with_improvement() -> None:
     mz = next(row for row in lines if row.startswith("| Mz (N m)"))
     assert "0.0374" in mz and "+50.0 %" in mz and "-100.0 %" in mz
     assert "| Mx (N m) | — | — |" in md
+    assert md.startswith("| state (unit) | published EKF (paper's Table III) | published QUKF (paper's Table III) | "
+                         "this run: ekf-paper | this run: qukf-paper |")
+    other = table_iii_markdown(filters, published=False)
+    assert "published" not in other and other.startswith("| state (unit) | this run: ekf-paper |")
+    assert len(other.strip().splitlines()) == len(lines)
 
 
 # --- t_c: causal, with a dwell, judged in a window that ends at the next ramp (hand-computed) ---

@@ -32,11 +32,12 @@ from qukf.runs.metrics import key
 
 Array = NDArray[np.float64]
 DPI = 110
-# The paper-mode estimates are an order of magnitude noisier: drawn first, thin and light, so
-# that the coupled ones stay visible; each QUKF is drawn over its EKF, which it nearly equals.
+# The paper-mode estimates are an order of magnitude noisier: drawn first and light, so that
+# the coupled ones stay visible. Each QUKF nearly equals its EKF and is drawn over it, broken
+# (dotted, dashed) over a wider solid line, so that both stay visible where they coincide.
 STYLE = {
-    "ekf-paper": {"color": "tab:orange", "ls": "-", "lw": 0.5, "alpha": 0.55, "zorder": 1},
-    "qukf-paper": {"color": "tab:green", "ls": "-", "lw": 0.5, "alpha": 0.55, "zorder": 2},
+    "ekf-paper": {"color": "tab:orange", "ls": "-", "lw": 1.4, "alpha": 0.55, "zorder": 1},
+    "qukf-paper": {"color": "tab:green", "ls": ":", "lw": 1.0, "alpha": 0.8, "zorder": 2},
     "ekf-coupled": {"color": "tab:red", "ls": "-", "lw": 1.4, "zorder": 3},
     "qukf-coupled": {"color": "tab:blue", "ls": "--", "lw": 1.0, "zorder": 4},
 }

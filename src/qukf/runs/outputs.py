@@ -14,6 +14,7 @@ from qukf.estimators import ESTIMATOR_NAMES
 from qukf.runs import metrics as mx
 from qukf.runs.report import convergence_markdown, table_iii_markdown
 from qukf.sim.loop import SimResult
+from qukf.vehicles import DEFAULT_VEHICLE
 
 # The report names the run's compilation on a line of its own when it took at least this long
 # (s); a warm cache's run compiles only the few uncached wrappers, in well under it.
@@ -42,10 +43,13 @@ def report_markdown(metrics: Mapping[str, Any]) -> str:
     cl = metrics["closed_loop"]
     sensors = metrics.get("sensors", {}).get("set", "paper")
     on = "" if sensors == "paper" else f", sensors {sensors}"
+    # The paper's numbers belong to its vehicle: another vehicle's table has none of them.
+    published = metrics.get("vehicle", {}).get("name", DEFAULT_VEHICLE) == DEFAULT_VEHICLE
     return (
-        f"RMSE on the scenario, seed {metrics['seed']}, {metrics['in_loop']} in the loop{on} "
-        "(paper columns: the paper's Table III, for reference)\n\n"
-        + table_iii_markdown(metrics["filters"])
+        f"RMSE on the scenario, seed {metrics['seed']}, {metrics['in_loop']} in the loop{on}"
+        + (" (the published columns are the paper's own numbers, for reference; the others are this run)"
+           if published else "") + "\n\n"
+        + table_iii_markdown(metrics["filters"], published)
         + "\nConvergence after each wrench ramp (t_c: from then on the error stays within "
         f"{100 * mx.CONVERGENCE_FRACTION:g} % of the ramp's height) and time per update\n\n"
         + convergence_markdown(metrics["filters"])

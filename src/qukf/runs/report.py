@@ -36,17 +36,24 @@ def _pct(v: float) -> str:
     return "—" if math.isnan(v) else f"{v:+.1f} %"
 
 
-def table_iii_markdown(filters: Mapping[str, Mapping[str, Any]]) -> str:
-    """Markdown table of RMSE per component: paper EKF, paper QUKF, then each mode's EKF,
-    QUKF and the QUKF's improvement over the EKF of the same mode (``100 (EKF - QUKF)/EKF``)."""
-    head = ["state (unit)", "paper EKF", "paper QUKF"]
+# The published columns' heads: the paper's own numbers, never a run of ours.
+PUBLISHED_HEADS = ("published EKF (paper's Table III)", "published QUKF (paper's Table III)")
+
+
+def table_iii_markdown(filters: Mapping[str, Mapping[str, Any]], published: bool = True) -> str:
+    """Markdown table of RMSE per component: with ``published``, the paper's own EKF and QUKF
+    numbers first (:data:`PUBLISHED_HEADS`; they belong to the paper's vehicle only), then this
+    run's EKF and QUKF of each mode and the QUKF's improvement over the EKF of the same mode
+    (``100 (EKF - QUKF)/EKF``)."""
+    head = ["state (unit)", *(PUBLISHED_HEADS if published else ())]
     for mode in MODES:
-        head += [f"ekf-{mode}", f"qukf-{mode}", f"improvement ({mode})"]
+        head += [f"this run: ekf-{mode}", f"this run: qukf-{mode}", f"improvement ({mode})"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for comp, unit in RMSE_UNITS.items():
-        paper = PAPER_TABLE_III.get(comp)
-        row = [f"{ROW_LABELS.get(comp, comp)} ({unit})", _num(paper[0] if paper else None),
-               _num(paper[1] if paper else None)]
+        row = [f"{ROW_LABELS.get(comp, comp)} ({unit})"]
+        if published:
+            paper = PAPER_TABLE_III.get(comp)
+            row += [_num(paper[0] if paper else None), _num(paper[1] if paper else None)]
         for mode in MODES:
             e = filters.get(f"ekf-{mode}", {}).get("rmse", {}).get(comp)
             q = filters.get(f"qukf-{mode}", {}).get("rmse", {}).get(comp)

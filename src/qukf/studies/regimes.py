@@ -508,6 +508,9 @@ def plot_regimes(summary: dict[str, Any], path: Path) -> Path:
         ax.set_xlabel("(QUKF - EKF) / EKF (%)", fontsize=8)
         ax.grid(True, axis="x", which="both", alpha=0.3)
         ax.tick_params(labelsize=7)
+        # A symmetric log axis puts a label at every decade on both sides: turned, they do
+        # not run into one another.
+        ax.tick_params(axis="x", labelrotation=45)
     axes[0].set_yticks(y)
     axes[0].set_yticklabels(names, fontsize=8)
     fig.suptitle(f"Paired QUKF - EKF differences, mean and 95 % bootstrap interval over {summary['runs']} runs "
