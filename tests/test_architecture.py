@@ -140,6 +140,9 @@ def test_the_graph_is_read() -> None:
     graph = imports()
     assert "qukf.cli" in graph and "qukf.runs.run" in graph
     assert "qukf.commands.simulate" in graph["qukf.cli"]  # a lazy import, inside a function
+    from qukf.cli import VERBS
+
+    assert {f"qukf.commands.{verb}" for verb in VERBS} <= graph["qukf.cli"]
     assert "qukf.runs.run" in graph["qukf.commands.simulate"]
 
 

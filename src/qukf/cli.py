@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import importlib
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -53,7 +52,49 @@ VERBS = ("replay", "simulate", "vehicles", "demo", "compile", "bound", "study", 
 
 
 def _verb(name: str) -> Any:
-    return importlib.import_module(f"qukf.commands.{name}")
+    """The module ``qukf.commands.<name>``, imported now. Each import is written out (not built
+    from the name), so that the import graph that tests/test_architecture.py reads shows it."""
+    if name == "replay":
+        from qukf.commands import replay
+
+        return replay
+    if name == "simulate":
+        from qukf.commands import simulate
+
+        return simulate
+    if name == "vehicles":
+        from qukf.commands import vehicles
+
+        return vehicles
+    if name == "demo":
+        from qukf.commands import demo
+
+        return demo
+    if name == "compile":
+        from qukf.commands import compile
+
+        return compile
+    if name == "bound":
+        from qukf.commands import bound
+
+        return bound
+    if name == "study":
+        from qukf.commands import study
+
+        return study
+    if name == "consistency":
+        from qukf.commands import consistency
+
+        return consistency
+    if name == "campaign":
+        from qukf.commands import campaign
+
+        return campaign
+    if name == "bench":
+        from qukf.commands import bench
+
+        return bench
+    raise KeyError(name)
 
 
 def _adder(name: str) -> Callable[[Any], None]:
