@@ -36,7 +36,6 @@ WINDOW_GRID_HZ = 100.0
 NIS_BAND = (0.025, 0.975)
 # A progress bar is shown from this many events on (about 25 s of an ACSL log with mocap).
 PROGRESS_MIN_EVENTS = 5000
-FIGURE_NAMES = ("replay_wrench.png", "replay_innovations.png", "replay_path.png")
 
 
 # --- the vehicle --------------------------------------------------------------------------------
