@@ -436,3 +436,13 @@ def test_a_step_of_any_length_is_the_model_over_that_length(rng: np.random.Gener
     half = model.record(params, 0.01, 72.0)
     twice = step(step(x, u, model, half), u, model, half)
     np.testing.assert_allclose(twice, full, atol=EXACT_TOL)
+
+
+def test_model_params_from_the_transport_vehicle_are_the_defaults() -> None:
+    from qukf.vehicles import preset
+
+    transport = preset("transport")
+    assert ModelParams.from_vehicle(transport, 9.81, 0.01) == ModelParams()
+    calibrated = ModelParams.from_vehicle(transport, 9.80665, 0.005, drag_n_per_m_s=(0.1, 0.2, 0.3))
+    assert calibrated.drag_n_per_m_s == (0.1, 0.2, 0.3) and calibrated.g == 9.80665 and calibrated.T == 0.005
+    assert calibrated.mass_kg == transport.mass_kg and calibrated.J.tolist() == transport.inertia.tolist()

@@ -29,13 +29,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from qukf.configio import ConfigError, positive, require
+
+if TYPE_CHECKING:
+    from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
 Mode = Literal["paper", "coupled"]
@@ -88,6 +92,16 @@ class ModelParams:
         require(len(self.drag_n_per_m_s) == 3, "drag_n_per_m_s", f"must have 3 numbers, got {self.drag_n_per_m_s}")
         for i, d in enumerate(self.drag_n_per_m_s):
             require(math.isfinite(d) and d >= 0.0, f"drag_n_per_m_s[{i}]", f"must be finite and >= 0, got {d!r}")
+
+    @classmethod
+    def from_vehicle(cls, vehicle: Vehicle, gravity_m_s2: float, sample_time_s: float,
+                     drag_n_per_m_s: Sequence[float] | None = None) -> ModelParams:
+        """What the estimators assume of ``vehicle``: its mass (kg), inertia (kg m^2, body
+        frame) and linear drag (N per m/s, body axes; ``drag_n_per_m_s`` overrides it, as a
+        calibration does), with gravity (m/s^2) and the filter's step (s) of the run."""
+        drag = vehicle.drag_n_per_m_s if drag_n_per_m_s is None else drag_n_per_m_s
+        return cls(mass_kg=vehicle.mass_kg, inertia=vehicle.inertia_kg_m2, g=gravity_m_s2, T=sample_time_s,
+                   drag_n_per_m_s=tuple(drag))  # type: ignore[arg-type]
 
     @property
     def J(self) -> Array:

@@ -326,9 +326,8 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     for a, b in wins:
         if b <= stream.t0 or a >= t_end:
             raise LogError(f"--window {a:g}:{b:g}: outside the replay ({stream.t0:.3f} .. {t_end:.3f} s)")
-    drag = cal.drag_n_per_m_s if cal is not None else tuple(vehicle.drag_n_per_m_s)
-    params = ModelParams(mass_kg=vehicle.mass_kg, inertia=vehicle.inertia_kg_m2, g=gravity_m_s2,
-                         T=sample_time_s, drag_n_per_m_s=drag)  # type: ignore[arg-type]
+    params = ModelParams.from_vehicle(vehicle, gravity_m_s2, sample_time_s,
+                                      cal.drag_n_per_m_s if cal is not None else None)
     cfg = config if config is not None else EstimatorConfig()
     if smooth_lag_s is not None and not (math.isfinite(smooth_lag_s) and smooth_lag_s >= 0.0):
         raise LogError(f"--smooth-lag: must be a finite number of seconds >= 0, got {smooth_lag_s!r}")

@@ -63,10 +63,7 @@ def load_run_config(path: str | Path) -> RunConfig:
 def model_params(config: SimConfig) -> ModelParams:
     """What the estimators assume: the vehicle's mass, inertia and linear drag, the plant's
     gravity and sample time."""
-    v, plant = config.vehicle, config.plant
-    return ModelParams(mass_kg=v.mass_kg, inertia=tuple(map(tuple, v.inertia)),  # type: ignore[arg-type]
-                       g=plant.gravity_m_s2, T=plant.sample_time_s,
-                       drag_n_per_m_s=tuple(v.drag_n_per_m_s))  # type: ignore[arg-type]
+    return ModelParams.from_vehicle(config.vehicle, config.plant.gravity_m_s2, config.plant.sample_time_s)
 
 
 class InitFromFirstMeasurement:
