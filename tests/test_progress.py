@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from qukf._jit import compile_tally, is_compiled, jit_uncached
-from qukf._progress import PROGRESS_EVERY_S, compiled_text, compiling_notice, notice_text
+from qukf._progress import PROGRESS_EVERY_S, compiled_text, compiling_notice, notice_text, repeating
 
 # A slow block long enough for several progress lines at PROGRESS_LINE_EVERY_S.
 PROGRESS_LINE_EVERY_S = 0.05
@@ -77,3 +77,13 @@ def test_the_tally_counts_a_compilation_and_its_time() -> None:
     compiled(np.arange(4.0))  # same signature: nothing more compiles
     assert compile_tally().kernels == after.kernels
     assert compiled_text(after).startswith(f"qukf: compiled {after.kernels} kernels in ")
+
+
+def test_repeating_prints_its_line_until_the_block_ends() -> None:
+    out = io.StringIO()
+    with repeating(lambda: "a line", every_s=PROGRESS_LINE_EVERY_S, stream=out):
+        time.sleep(SLOW_BLOCK_S)
+    after = out.getvalue()
+    time.sleep(3 * PROGRESS_LINE_EVERY_S)
+    assert out.getvalue() == after  # stopped with the block
+    assert len(after.splitlines()) >= 2 and set(after.splitlines()) == {"a line"}

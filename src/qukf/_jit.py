@@ -7,8 +7,8 @@ source uncompiled, so the compiled path and the plain path can never drift apart
 
 from __future__ import annotations
 
+import functools
 import hashlib
-import os
 import threading
 import time
 from collections.abc import Callable
@@ -32,8 +32,10 @@ def _cache_root() -> Path:
 _STAMP = _cache_root() / "__pycache__" / "numba-sources.sha1"
 
 
+@functools.lru_cache(maxsize=1)
 def sources_digest() -> str:
-    """A digest of every source file of the package (names and contents)."""
+    """A digest of every source file of the package (names and contents), as they were when
+    this process first asked: the sources its kernels were compiled from."""
     digest = hashlib.sha1()
     for path in sorted(_PACKAGE.rglob("*.py")):
         digest.update(path.relative_to(_PACKAGE).as_posix().encode())
@@ -42,12 +44,13 @@ def sources_digest() -> str:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    """``text`` into ``path`` by a rename: a process reading it concurrently (another worker
-    of ``qukf compile``) sees the old content or the new, never a part."""
+    """``text`` into ``path`` by a rename (:func:`qukf._io.write_atomic`), its folder made first:
+    a process reading it concurrently (another worker of ``qukf compile``) sees the old
+    content or the new, never a part."""
+    from qukf._io import write_atomic
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_atomic(path, text)
 
 
 def purge_stale_cache() -> bool:

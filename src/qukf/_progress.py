@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import TextIO
 
@@ -50,6 +50,35 @@ def _since(start: CompileTally) -> CompileTally:
     return CompileTally(now.kernels - start.kernels, now.seconds - start.seconds, now.loaded)
 
 
+def repeat_line(stop: threading.Event, every_s: float, line: Callable[[], str], out: TextIO) -> None:
+    """Print ``line()`` to ``out`` every ``every_s`` seconds until ``stop`` is set."""
+    while not stop.wait(every_s):
+        print(line(), file=out, flush=True)
+
+
+@contextmanager
+def _on_thread(work: Callable[[threading.Event], None]) -> Iterator[None]:
+    """While the block runs, ``work(stop)`` on a daemon thread; ``stop`` is set, and the
+    thread joined, when the block ends."""
+    stop = threading.Event()
+    ticker = threading.Thread(target=work, args=(stop,), name="qukf-progress", daemon=True)
+    ticker.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        ticker.join()
+
+
+@contextmanager
+def repeating(line: Callable[[], str], every_s: float = PROGRESS_EVERY_S,
+              stream: TextIO | None = None) -> Iterator[None]:
+    """While the block runs, :func:`repeat_line` on a thread of its own (default stream stderr)."""
+    out = stream if stream is not None else sys.stderr
+    with _on_thread(lambda stop: repeat_line(stop, every_s, line, out)):
+        yield
+
+
 @contextmanager
 def compiling_notice(what: str, enabled: bool = True, after_s: float = NOTICE_AFTER_S,
                      stream: TextIO | None = None, every_s: float = PROGRESS_EVERY_S) -> Iterator[None]:
@@ -62,13 +91,12 @@ def compiling_notice(what: str, enabled: bool = True, after_s: float = NOTICE_AF
         return
     out = stream if stream is not None else sys.stderr
     start = compile_tally()
-    stop = threading.Event()
     told = threading.Event()
 
     def compiling() -> bool:
         return compile_tally().seconds > start.seconds
 
-    def tell() -> None:
+    def tell(stop: threading.Event) -> None:
         # Only a block that compiles is announced: a long block on a warm cache (a replay of
         # a long log) prints nothing here, its progress bar says the rest.
         if stop.wait(after_s):
@@ -78,15 +106,11 @@ def compiling_notice(what: str, enabled: bool = True, after_s: float = NOTICE_AF
                 return
         print(notice_text(what), file=out, flush=True)
         told.set()
-        while not stop.wait(every_s):
-            print(progress_text(_since(start)), file=out, flush=True)
+        repeat_line(stop, every_s, lambda: progress_text(_since(start)), out)
 
-    ticker = threading.Thread(target=tell, name="qukf-compile-progress", daemon=True)
-    ticker.start()
     try:
-        yield
+        with _on_thread(tell):
+            yield
     finally:
-        stop.set()
-        ticker.join()
         if told.is_set():
             print(compiled_text(_since(start)), file=out, flush=True)

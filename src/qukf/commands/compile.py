@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -34,8 +32,6 @@ UNIT_STEPS = 4
 # A smoothing unit's lag, and the length of a replay unit's simulated log, in sample times.
 SMOOTH_LAG_STEPS = 2
 REPLAY_LOG_STEPS = 30
-# A progress line at least this often while the units compile (s).
-PROGRESS_EVERY_S = 4.0
 
 
 class Unit(NamedTuple):
@@ -104,26 +100,14 @@ def _replay_unit(unit: Unit, config: Any, lag_s: float) -> None:
         replay(log, replay_vehicle(None, log), (unit.estimator,), progress=False, smooth_lag_s=lag_s)
 
 
-def default_jobs() -> int:
-    """One worker process per core this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
 def precompile(units: Sequence[Unit], jobs: int, stream: TextIO | None = None) -> float:
     """Run ``units`` on ``jobs`` worker processes (1: in this process), printing a line per
-    unit and a progress line every :data:`PROGRESS_EVERY_S`; returns the wall time (s)."""
+    unit and a progress line every :data:`qukf._progress.PROGRESS_EVERY_S`; returns the wall time (s)."""
+    from qukf._progress import PROGRESS_EVERY_S, repeating
+
     out = stream if stream is not None else sys.stderr
     t0 = time.perf_counter()
     done = 0
-    stop = threading.Event()
-
-    def tick() -> None:
-        while not stop.wait(PROGRESS_EVERY_S):
-            print(f"qukf compile: {done} of {len(units)} units done, {time.perf_counter() - t0:.0f} s so far",
-                  file=out, flush=True)
 
     def report(unit: Unit, seconds: float, kernels: int) -> None:
         nonlocal done
@@ -131,9 +115,8 @@ def precompile(units: Sequence[Unit], jobs: int, stream: TextIO | None = None) -
         print(f"qukf compile: [{done}/{len(units)}] {unit.label()}: {kernels} kernels compiled in {seconds:.1f} s",
               file=out, flush=True)
 
-    ticker = threading.Thread(target=tick, name="qukf-compile-progress", daemon=True)
-    ticker.start()
-    try:
+    with repeating(lambda: f"qukf compile: {done} of {len(units)} units done, {time.perf_counter() - t0:.0f} s so far",
+                   PROGRESS_EVERY_S, out):
         if jobs <= 1:
             for unit in units:
                 report(*run_unit(unit))
@@ -142,9 +125,6 @@ def precompile(units: Sequence[Unit], jobs: int, stream: TextIO | None = None) -
             with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
                 for future in as_completed([pool.submit(run_unit, u) for u in units]):
                     report(*future.result())
-    finally:
-        stop.set()
-        ticker.join()
     return time.perf_counter() - t0
 
 
@@ -163,7 +143,9 @@ def add_parser(sub: Any) -> None:
 
 def command(args: argparse.Namespace) -> int:
     """``qukf compile``: the units of ``--for`` on ``--jobs`` processes, unless the cache is warm."""
-    jobs = default_jobs() if args.jobs is None else args.jobs
+    from qukf.sim.loop import local_cores
+
+    jobs = local_cores() if args.jobs is None else args.jobs
     if jobs < 1:
         print(f"qukf compile: --jobs must be at least 1, got {jobs}", file=sys.stderr)
         return 2

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import gc
 import multiprocessing
-import os
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -321,11 +320,9 @@ def _draw_job(fname: str) -> Path:
 
 def _worker_count(workers: int | None) -> int:
     """``workers`` (default :data:`WORKERS`), at most the cores this process may use and the figures."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(WORKERS if workers is None else workers, cores, len(FIGURES)))
+    from qukf.sim.loop import local_cores
+
+    return max(1, min(WORKERS if workers is None else workers, local_cores(), len(FIGURES)))
 
 
 def _draw_forked(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, workers: int) -> set[str]:
