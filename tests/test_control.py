@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as quat
-from qukf.control import ControlConfig, pack_control_params
+from qukf.control import ControlConfig, control_params
 from qukf.control.admittance import REF_PSI_DOT, REF_R, REF_V, initial_reference, reference_response
-from qukf.control.backstepping import backstepping_into, desired_attitude_into
-from qukf.control.fntsmc import error_quaternion, fntsmc_into, sig
+from qukf.control.backstepping import BacksteppingParams, backstepping_into, desired_attitude_into
+from qukf.control.fntsmc import FntsmcParams, error_quaternion, fntsmc_into, sig
 from qukf.sim.config import PlantConfig
 from qukf.sim.plant import X_Q, X_W, initial_state, integrate_zoh, plant_params
 from qukf.sim.scenario import hover_scenario
@@ -29,7 +29,7 @@ PLANT = PlantConfig()
 VEHICLE = preset("transport")
 T = PLANT.sample_time_s
 CFG = ControlConfig().resolved(VEHICLE.mass_kg, VEHICLE.inertia)  # every gain filled
-P = pack_control_params(CFG, VEHICLE.mass_kg, PLANT.gravity_m_s2, VEHICLE.inertia)
+P = control_params(CFG, VEHICLE.mass_kg, PLANT.gravity_m_s2, VEHICLE.inertia)
 R0 = np.array([0.0, 0.0, 1.0])
 
 
@@ -64,14 +64,14 @@ def test_yaw_admittance_steady_rate() -> None:
 
 def test_admittance_stiffness_settles_at_the_spring_deflection() -> None:
     cfg = dataclasses.replace(CFG, admittance_stiffness_n_m=4.0)
-    p = pack_control_params(cfg, VEHICLE.mass_kg, PLANT.gravity_m_s2, VEHICLE.inertia)
+    p = control_params(cfg, VEHICLE.mass_kg, PLANT.gravity_m_s2, VEHICLE.inertia)
     n = round(30.0 / T)
     ref = reference_response(_constant_wrench(n, 2, 2.0), initial_reference(R0), R0, p.admittance, T)
     assert ref[-1, REF_R + 2] == pytest.approx(R0[2] + 2.0 / 4.0, rel=1e-3)
 
 
 def _backstepping(r: np.ndarray, v: np.ndarray, q: np.ndarray, r_ref: np.ndarray, v_ref: np.ndarray,
-                  a_ref: np.ndarray, f_h: np.ndarray, p_bs: np.ndarray) -> tuple[np.ndarray, float]:
+                  a_ref: np.ndarray, f_h: np.ndarray, p_bs: BacksteppingParams) -> tuple[np.ndarray, float]:
     f = np.empty(3)
     thrust = backstepping_into(r, v, q, r_ref, v_ref, a_ref, f_h, p_bs, f)
     return f, thrust
@@ -98,7 +98,7 @@ def test_backstepping_law_and_force_compensation() -> None:
     f, thrust = _backstepping(r, v, q, r_ref, v_ref, a_ref, f_h, P.backstepping)
     np.testing.assert_allclose(f, m * (a + [0.0, 0.0, g]) - f_h, atol=EXACT_TOL)
     assert thrust == pytest.approx(float(f @ quat.to_matrix(q)[:, 2]), abs=EXACT_TOL)
-    off = pack_control_params(dataclasses.replace(CFG, compensate_force=False), m, g, VEHICLE.inertia)
+    off = control_params(dataclasses.replace(CFG, compensate_force=False), m, g, VEHICLE.inertia)
     f_off, _ = _backstepping(r, v, q, r_ref, v_ref, a_ref, f_h, off.backstepping)
     np.testing.assert_allclose(f_off, m * (a + [0.0, 0.0, g]), atol=EXACT_TOL)
 
@@ -132,7 +132,7 @@ def test_error_quaternion_is_flipped_to_nonnegative_w() -> None:
 
 
 def _fntsmc(q: np.ndarray, omega: np.ndarray, q_d: np.ndarray, m_h: np.ndarray,
-            p_smc: np.ndarray) -> np.ndarray:
+            p_smc: FntsmcParams) -> np.ndarray:
     u = np.empty(3)
     fntsmc_into(q, omega, q_d, 0.0, 0.0, m_h, p_smc, u)
     return u
@@ -142,7 +142,7 @@ def test_fntsmc_on_target_only_cancels_the_human_torque() -> None:
     q = quat.from_rotvec([0.1, 0.2, -0.3])
     m_h = np.array([0.05, -0.02, 0.1])
     np.testing.assert_allclose(_fntsmc(q, np.zeros(3), q, m_h, P.fntsmc), -m_h, atol=TERMINAL_TOL)
-    off = pack_control_params(dataclasses.replace(CFG, compensate_torque=False), VEHICLE.mass_kg,
+    off = control_params(dataclasses.replace(CFG, compensate_torque=False), VEHICLE.mass_kg,
                               PLANT.gravity_m_s2, VEHICLE.inertia)
     np.testing.assert_allclose(_fntsmc(q, np.zeros(3), q, m_h, off.fntsmc), 0.0, atol=TERMINAL_TOL)
 
@@ -172,24 +172,25 @@ def test_fntsmc_regulates_the_plant_attitude() -> None:
     np.testing.assert_allclose(x[X_W : X_W + 3], 0.0, atol=ATTITUDE_SETTLED_RAD)
 
 
-def test_unset_gains_are_scaled_to_the_vehicle_when_packed() -> None:
-    # pack_control_params fills what is not given: the admittance by m / 3.49 kg and J_zz / 3.277
+def test_unset_gains_are_scaled_to_the_vehicle() -> None:
+    # control_params fills what is not given: the admittance by m / 3.49 kg and J_zz / 3.277
     # kg m^2, the rest as for the transport.
     v = preset("acsl-x8")
-    p = pack_control_params(ControlConfig(), v.mass_kg, PLANT.gravity_m_s2, v.inertia)
+    p = control_params(ControlConfig(), v.mass_kg, PLANT.gravity_m_s2, v.inertia)
     np.testing.assert_allclose(p.admittance, [v.mass_kg / 3.49, 1.59 * v.mass_kg / 3.49, 0.0,
                                               v.inertia[2, 2] / 3.277, 1.59 * v.inertia[2, 2] / 3.277], rtol=1e-15)
     np.testing.assert_array_equal(p.backstepping, [2.5, 2.5, 1.0, v.mass_kg, PLANT.gravity_m_s2])
-    ref = pack_control_params(CFG, v.mass_kg, PLANT.gravity_m_s2, v.inertia).fntsmc
-    np.testing.assert_array_equal(p.fntsmc, ref)  # the same gains, times the vehicle's own J
-    np.testing.assert_array_equal(p.fntsmc[-9:], v.inertia.ravel())
+    ref = control_params(CFG, v.mass_kg, PLANT.gravity_m_s2, v.inertia).fntsmc
+    for name in ("lambda1", "lambda2", "k1", "k2", "gamma1", "rho", "torque_compensation"):
+        np.testing.assert_array_equal(getattr(p.fntsmc, name), getattr(ref, name))  # the same gains
+    np.testing.assert_array_equal(p.fntsmc.J, v.inertia.ravel())  # times the vehicle's own J
 
 
 @pytest.mark.parametrize("name", ["acsl-x8", "jmavsim-quad"])
 def test_fntsmc_regulates_every_presets_attitude_with_the_default_gains(name: str) -> None:
     # The same acceleration gains on another vehicle (full J for the X8): the same response.
     v = preset(name)
-    p = pack_control_params(ControlConfig(), v.mass_kg, PLANT.gravity_m_s2, v.inertia)
+    p = control_params(ControlConfig(), v.mass_kg, PLANT.gravity_m_s2, v.inertia)
     pp = plant_params(v, PLANT)
     table = hover_scenario().table()
     q_d = quat.from_rotvec([0.05, -0.1, 0.3])

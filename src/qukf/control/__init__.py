@@ -1,6 +1,6 @@
 """Controllers of the aerial transport system: admittance outer loop, backstepping
-position loop, FNTSMC attitude loop. Compiled kernels on packed float64 parameters; see
-:mod:`qukf.control.config` for the gains and the parameter layout.
+position loop, FNTSMC attitude loop. Compiled kernels on named parameter records
+(:mod:`qukf.control.params`); see :mod:`qukf.control.config` for the gains.
 
 This package never imports the estimator layer (``qukf.filters``, ``qukf.estimators``,
 ``qukf.models``): the controllers see only arrays of estimates.
@@ -16,7 +16,7 @@ from qukf.control.admittance import (
 from qukf.control.backstepping import backstepping_into, desired_attitude_into
 from qukf.control.config import ControlConfig
 from qukf.control.fntsmc import fntsmc_into
-from qukf.control.params import ControlParams, pack_control_params
+from qukf.control.params import ControlParams, control_params
 
 __all__ = [
     "N_REF",
@@ -25,9 +25,9 @@ __all__ = [
     "admittance_accel_into",
     "admittance_advance",
     "backstepping_into",
+    "control_params",
     "desired_attitude_into",
     "fntsmc_into",
     "initial_reference",
-    "pack_control_params",
     "reference_response",
 ]

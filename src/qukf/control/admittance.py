@@ -13,7 +13,7 @@ fixed point of the discrete velocity update is the continuous one, ``F / C_v``.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -28,19 +28,23 @@ REF_PSI = 6  # reference yaw
 REF_PSI_DOT = 7  # reference yaw rate
 N_REF = 8
 
-# Layout of the admittance parameter array.
-P_MV = 0  # virtual mass M_v (kg)
-P_CV = 1  # virtual damping C_v (N s/m)
-P_KV = 2  # virtual stiffness K_v (N/m)
-P_JV = 3  # yaw virtual inertia J_v (kg m^2)
-P_CPSI = 4  # yaw virtual damping c_v (N m s)
-N_ADMITTANCE_PARAMS = 5
 
 
-def pack_admittance_params(cfg: ControlConfig) -> np.ndarray:
-    """``[M_v, C_v, K_v, J_v, c_v]`` (5,) for the kernels below."""
-    return np.array([cfg.admittance_mass_kg, cfg.admittance_damping_n_s_m, cfg.admittance_stiffness_n_m,
-                     cfg.yaw_inertia_kg_m2, cfg.yaw_damping_n_m_s])
+class AdmittanceParams(NamedTuple):
+    """The admittance's virtual dynamics, as the kernels below read them."""
+
+    mass_kg: float  # virtual mass M_v
+    damping_n_s_m: float  # virtual damping C_v
+    stiffness_n_m: float  # virtual stiffness K_v
+    yaw_inertia_kg_m2: float  # yaw virtual inertia J_v
+    yaw_damping_n_m_s: float  # yaw virtual damping c_v
+
+
+def admittance_params(cfg: ControlConfig) -> AdmittanceParams:
+    """The admittance's parameters from resolved gains (every one set)."""
+    return AdmittanceParams(float(cfg.admittance_mass_kg), float(cfg.admittance_damping_n_s_m),  # type: ignore[arg-type]
+                            float(cfg.admittance_stiffness_n_m), float(cfg.yaw_inertia_kg_m2),  # type: ignore[arg-type]
+                            float(cfg.yaw_damping_n_m_s))  # type: ignore[arg-type]
 
 
 def initial_reference(r0_m: np.ndarray | tuple[float, float, float], psi0_rad: float = 0.0) -> np.ndarray:
@@ -53,12 +57,13 @@ def initial_reference(r0_m: np.ndarray | tuple[float, float, float], psi0_rad: f
 
 @jit
 def admittance_accel_into(ref: np.ndarray, f_h_w: np.ndarray, m_hz: float, r0_w: np.ndarray,
-                          p: np.ndarray, acc_out: np.ndarray) -> None:
+                          p: AdmittanceParams, acc_out: np.ndarray) -> None:
     """``acc_out`` (4,) from the reference ``ref`` (8,), the estimated human force ``f_h_w``
     (3, N, world), the estimated yaw torque ``m_hz`` (N m) and the rest point ``r0_w`` (3, m)."""
     for i in range(3):
-        acc_out[i] = (f_h_w[i] - p[P_CV] * ref[REF_V + i] - p[P_KV] * (ref[REF_R + i] - r0_w[i])) / p[P_MV]
-    acc_out[3] = (m_hz - p[P_CPSI] * ref[REF_PSI_DOT]) / p[P_JV]
+        acc_out[i] = (f_h_w[i] - p.damping_n_s_m * ref[REF_V + i]
+                      - p.stiffness_n_m * (ref[REF_R + i] - r0_w[i])) / p.mass_kg
+    acc_out[3] = (m_hz - p.yaw_damping_n_m_s * ref[REF_PSI_DOT]) / p.yaw_inertia_kg_m2
 
 
 @jit
@@ -72,7 +77,7 @@ def admittance_advance(ref: np.ndarray, acc: np.ndarray, T: float) -> None:
 
 
 @jit
-def reference_response(wrench: np.ndarray, ref0: np.ndarray, r0_w: np.ndarray, p: np.ndarray,
+def reference_response(wrench: np.ndarray, ref0: np.ndarray, r0_w: np.ndarray, p: AdmittanceParams,
                        T: float) -> np.ndarray:
     """The reference (n, 8) driven by a sampled human wrench ``wrench`` (n, 6): the admittance
     model alone, for analysis and tests. Row k is the reference at step k (before the update)."""

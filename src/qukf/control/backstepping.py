@@ -14,7 +14,7 @@ possible to the reference heading ``[cos psi, sin psi, 0]``.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -27,43 +27,49 @@ if TYPE_CHECKING:
 # Below this thrust magnitude (N) the thrust direction is undefined; the attitude stays level.
 MIN_THRUST_N = 1e-9
 
-# Layout of the backstepping parameter array.
-P_K1 = 0  # K1 (1/s)
-P_K2 = 1  # K2 (1/s)
-P_COMP_F = 2  # 1.0: subtract the estimated human force; 0.0: do not
-P_MASS = 3  # m_s (kg)
-P_G = 4  # g (m/s^2)
-N_BACKSTEPPING_PARAMS = 5
 
 
-def pack_backstepping_params(cfg: ControlConfig, mass_kg: float, gravity_m_s2: float) -> np.ndarray:
-    """``[K1, K2, compensate_force, m_s, g]`` (5,) for :func:`backstepping_into`."""
-    return np.array([cfg.backstepping_k1, cfg.backstepping_k2, 1.0 if cfg.compensate_force else 0.0,
-                     mass_kg, gravity_m_s2])
+class BacksteppingParams(NamedTuple):
+    """The position loop's gains and the model constants it uses (:func:`backstepping_into`)."""
+
+    k1_1_s: float  # K1
+    k2_1_s: float  # K2
+    # 1.0: subtract the estimated human force; 0.0: do not (a factor, so that either way the
+    # arithmetic is one multiply-add)
+    force_compensation: float
+    mass_kg: float  # m_s
+    gravity_m_s2: float  # g
+
+
+def backstepping_params(cfg: ControlConfig, mass_kg: float, gravity_m_s2: float) -> BacksteppingParams:
+    """The position loop's parameters from resolved gains, the vehicle's mass (kg) and gravity
+    (m/s^2)."""
+    return BacksteppingParams(float(cfg.backstepping_k1), float(cfg.backstepping_k2),  # type: ignore[arg-type]
+                              1.0 if cfg.compensate_force else 0.0, float(mass_kg), float(gravity_m_s2))
 
 
 @jit
 def backstepping_into(r_w: np.ndarray, v_w: np.ndarray, q_wb: np.ndarray, r_ref: np.ndarray,
-                      v_ref: np.ndarray, a_ref: np.ndarray, f_h_w: np.ndarray, p: np.ndarray,
+                      v_ref: np.ndarray, a_ref: np.ndarray, f_h_w: np.ndarray, p: BacksteppingParams,
                       f_out: np.ndarray) -> float:
     """Desired thrust vector ``f_out`` (3, N, world); returns the thrust ``F_th`` (N).
 
     ``r_w``, ``v_w`` (3,): estimated position and velocity (world); ``q_wb`` (4,): estimated
     attitude; ``r_ref``, ``v_ref``, ``a_ref`` (3,): the admittance reference and its first two
     derivatives; ``f_h_w`` (3,): estimated human force (N, world); ``p`` from
-    :func:`pack_backstepping_params`.
+    :func:`backstepping_params`.
     """
-    k1 = p[P_K1]
-    k2 = p[P_K2]
-    m = p[P_MASS]
-    comp = p[P_COMP_F]
+    k1 = p.k1_1_s
+    k2 = p.k2_1_s
+    m = p.mass_kg
+    comp = p.force_compensation
     for i in range(3):
         e1 = r_w[i] - r_ref[i]
         dv = v_w[i] - v_ref[i]
         e2 = dv + k1 * e1
         a = a_ref[i] - k1 * dv - e1 - k2 * e2
         f_out[i] = m * a - comp * f_h_w[i]
-    f_out[2] += m * p[P_G]
+    f_out[2] += m * p.gravity_m_s2
     bx, by, bz = rotate3(q_wb, 0.0, 0.0, 1.0)
     return f_out[0] * bx + f_out[1] * by + f_out[2] * bz
 

@@ -17,7 +17,7 @@ attitude is left to the feedback (differentiating it would amplify estimation no
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -27,30 +27,32 @@ from qukf.quaternion._kernels import mul4
 if TYPE_CHECKING:
     from qukf.control.config import ControlConfig
 
-# Layout of the FNTSMC parameter array.
-P_LAMBDA1 = 0  # 3 numbers, per body axis
-P_LAMBDA2 = 3  # 3
-P_K1 = 6  # 3
-P_K2 = 9  # 3
-P_GAMMA1 = 12
-P_RHO = 13
-P_COMP_T = 14  # 1.0: subtract the estimated human torque; 0.0: do not
-P_J = 15  # J (kg m^2), 9 numbers row-major, body frame
-N_FNTSMC_PARAMS = P_J + 9
 
 
-def pack_fntsmc_params(cfg: ControlConfig, inertia_kg_m2: np.ndarray) -> np.ndarray:
-    """Gains and inertia (N_FNTSMC_PARAMS,) for :func:`fntsmc_into`."""
-    p = np.empty(N_FNTSMC_PARAMS)
-    p[P_LAMBDA1 : P_LAMBDA1 + 3] = cfg.fntsmc_lambda1
-    p[P_LAMBDA2 : P_LAMBDA2 + 3] = cfg.fntsmc_lambda2
-    p[P_K1 : P_K1 + 3] = cfg.fntsmc_k1
-    p[P_K2 : P_K2 + 3] = cfg.fntsmc_k2
-    p[P_GAMMA1] = cfg.fntsmc_gamma1
-    p[P_RHO] = cfg.fntsmc_rho
-    p[P_COMP_T] = 1.0 if cfg.compensate_torque else 0.0
-    p[P_J : P_J + 9] = np.asarray(inertia_kg_m2, dtype=float).reshape(9)
-    return p
+class FntsmcParams(NamedTuple):
+    """The attitude loop's gains and the inertia it uses (:func:`fntsmc_into`)."""
+
+    lambda1: np.ndarray  # (3,) per body axis
+    lambda2: np.ndarray  # (3,)
+    k1: np.ndarray  # (3,)
+    k2: np.ndarray  # (3,)
+    gamma1: float
+    rho: float
+    # 1.0: subtract the estimated human torque; 0.0: do not (a factor, as in the position loop)
+    torque_compensation: float
+    J: np.ndarray  # (9,) kg m^2, row-major, body frame
+
+
+def _axes(v: object) -> np.ndarray:
+    return np.array(v, dtype=np.float64)
+
+
+def fntsmc_params(cfg: ControlConfig, inertia_kg_m2: np.ndarray) -> FntsmcParams:
+    """The attitude loop's parameters from resolved gains and the inertia (3, 3; kg m^2)."""
+    return FntsmcParams(_axes(cfg.fntsmc_lambda1), _axes(cfg.fntsmc_lambda2), _axes(cfg.fntsmc_k1),
+                        _axes(cfg.fntsmc_k2), float(cfg.fntsmc_gamma1), float(cfg.fntsmc_rho),  # type: ignore[arg-type]
+                        1.0 if cfg.compensate_torque else 0.0,
+                        np.ascontiguousarray(np.asarray(inertia_kg_m2, dtype=np.float64).reshape(9)))
 
 
 @jit
@@ -74,7 +76,7 @@ def error_quaternion(q_d: np.ndarray, q_wb: np.ndarray) -> tuple[float, float, f
 
 @jit
 def fntsmc_into(q_wb: np.ndarray, omega_b: np.ndarray, q_d: np.ndarray, psi_dot: float,
-                psi_ddot: float, m_h_b: np.ndarray, p: np.ndarray, u_tau_out: np.ndarray) -> None:
+                psi_ddot: float, m_h_b: np.ndarray, p: FntsmcParams, u_tau_out: np.ndarray) -> None:
     """Control moments ``u_tau_out`` (3, N m, body) that track the desired attitude ``q_d`` (4,).
 
     ``q_wb`` (4,), ``omega_b`` (3, rad/s): estimated attitude and body rate; ``psi_dot``,
@@ -103,18 +105,18 @@ def fntsmc_into(q_wb: np.ndarray, omega_b: np.ndarray, q_d: np.ndarray, psi_dot:
     e_dot[2] = 0.5 * (ew * oe2 + ex * oe1 - ey * oe0)
     oe = np.empty(3)
     oe[0], oe[1], oe[2] = oe0, oe1, oe2
-    g1, rho = p[P_GAMMA1], p[P_RHO]
+    g1, rho = p.gamma1, p.rho
     alpha = np.empty(3)
     for i in range(3):
-        l1, l2 = p[P_LAMBDA1 + i], p[P_LAMBDA2 + i]
+        l1, l2 = p.lambda1[i], p.lambda2[i]
         s = oe[i] + l1 * e[i] + l2 * sig(e[i], g1)
         de = l1 * e_dot[i] + l2 * g1 * abs(e[i]) ** (g1 - 1.0) * e_dot[i]
-        alpha[i] = od_dot[i] - de - p[P_K1 + i] * s - p[P_K2 + i] * sig(s, rho)
-    J = p[P_J : P_J + 9]
+        alpha[i] = od_dot[i] - de - p.k1[i] * s - p.k2[i] * sig(s, rho)
+    J = p.J
     h0 = J[0] * om[0] + J[1] * om[1] + J[2] * om[2]
     h1 = J[3] * om[0] + J[4] * om[1] + J[5] * om[2]
     h2 = J[6] * om[0] + J[7] * om[1] + J[8] * om[2]
-    comp = p[P_COMP_T]
+    comp = p.torque_compensation
     # U_tau = J alpha + omega x J omega - M_h_hat
     u_tau_out[0] = J[0] * alpha[0] + J[1] * alpha[1] + J[2] * alpha[2] + (om[1] * h2 - om[2] * h1)
     u_tau_out[1] = J[3] * alpha[0] + J[4] * alpha[1] + J[5] * alpha[2] + (om[2] * h0 - om[0] * h2)

@@ -99,7 +99,7 @@ from qukf.runs.run import (
 )
 from qukf.sim.config import ImuConfig, PlantConfig, imu_substeps
 from qukf.sim.loop import SimResult
-from qukf.sim.plant import N_STATE, X_Q, X_W, integrate_zoh, plant_params
+from qukf.sim.plant import N_STATE, X_Q, X_W, PlantParams, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -178,7 +178,7 @@ def true_states(result: SimResult) -> Array:
 
 
 @jit
-def _replay_into(x_true: Array, u_plant: Array, T: float, n_sub: int, table: Array, ramp: float, pp: Array,
+def _replay_into(x_true: Array, u_plant: Array, T: float, n_sub: int, table: Array, ramp: float, pp: PlantParams,
                  nodes: Array) -> None:
     h = T / n_sub
     x = np.empty(N_STATE)

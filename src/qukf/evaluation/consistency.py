@@ -58,7 +58,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -214,27 +214,62 @@ def _lower_matvec_into(L: np.ndarray, z: np.ndarray, out: np.ndarray) -> None:
         out[i] = acc
 
 
+class TruthModel(NamedTuple):
+    """The model a truth is drawn from: its parameter record of the step and the sensor set's
+    record (:mod:`qukf.dispatch`), and the leading quaternion blocks of the state and of the
+    measurement."""
+
+    p_arr: np.ndarray
+    s_arr: np.ndarray
+    nq: int
+    nqy: int
+
+
+class TruthNoise(NamedTuple):
+    """A truth's noise: lower factors ``Lq`` (n, n), ``Lr`` (my, my) of the process and the
+    measurement noise covariances, and standard normal draws ``w`` (N, n), ``v`` (N, my)
+    (``w[0]`` unused)."""
+
+    Lq: np.ndarray
+    Lr: np.ndarray
+    w: np.ndarray
+    v: np.ndarray
+
+
+class HoverHold(NamedTuple):
+    """The hover-hold input's constants (:func:`hover_hold_into`)."""
+
+    offsets: np.ndarray  # (3,) int64: where y holds the attitude, the position and the rate
+    r0: np.ndarray  # (3,) m, world: the point held
+    gains: np.ndarray  # [w_att (rad/s), w_pos (rad/s), zeta, alpha, beta]
+
+
+class TruthRecords(NamedTuple):
+    """A drawn truth: the model states ``xs`` (N, nx), measurements ``ys`` (N, ny) and inputs
+    ``us`` (N, 6) (``us[N-1]`` unused)."""
+
+    xs: np.ndarray
+    ys: np.ndarray
+    us: np.ndarray
+
+
 @jit
-def model_truth_into(x0: np.ndarray, p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, Lq: np.ndarray,
-                     Lr: np.ndarray, w: np.ndarray, v: np.ndarray, offsets: np.ndarray, r0: np.ndarray,
-                     gains: np.ndarray, xs: np.ndarray, ys: np.ndarray, us: np.ndarray) -> None:
+def model_truth_into(x0: np.ndarray, model: TruthModel, noise: TruthNoise, hold: HoverHold,
+                     out: TruthRecords) -> None:
     """A truth drawn from a model (see the module docstring), with the hover-hold input.
 
     ``xs[0] = x0`` (nx,); for each step ``k``: ``ys[k] = h(xs[k], u) ⊕ Lr v[k]`` with ``u`` the
     input over the last interval (``us[k-1]``; the hover input at ``k = 0``), then
     ``us[k] = hover_hold(ys[0..k])`` (:func:`hover_hold_into`) and
     ``xs[k+1] = f(xs[k], us[k]) ⊕ Lq w[k+1]``.
-
-    ``p_arr`` the model's parameter record of the step, ``s_arr`` the sensor set's record
-    (:mod:`qukf.dispatch`), ``nq``, ``nqy`` the leading quaternion blocks of the state and of
-    the measurement, ``Lq`` (n, n), ``Lr`` (my, my) lower factors of the process and the
-    measurement noise covariances, ``w`` (N, n), ``v`` (N, my) standard normal draws (``w[0]``
-    unused); ``offsets``, ``r0``, ``gains`` those of :func:`hover_hold_into`. Writes ``xs``
-    (N, nx), ``ys`` (N, ny) and ``us`` (N, 6) (``us[N-1]`` unused).
     """
+    xs, ys, us = out
+    Lq, Lr, w, v = noise
+    nq, nqy = model.nq, model.nqy
+    r0 = hold.r0
     N, nx = xs.shape
     n, my = Lq.shape[0], Lr.shape[0]
-    p, s = p_arr[0], s_arr[0]
+    p, s = model.p_arr[0], model.s_arr[0]
     dt = p.dt_s
     f_x, dx, h_y, dy = np.empty(nx), np.empty(n), np.empty(ys.shape[1]), np.empty(my)
     tracker = np.zeros(6)
@@ -252,7 +287,7 @@ def model_truth_into(x0: np.ndarray, p_arr: np.ndarray, s_arr: np.ndarray, nq: i
         measure(xs[k], u, p, s, h_y)
         _lower_matvec_into(Lr, v[k], dy)
         state_boxplus(h_y, dy, nqy, ys[k])
-        hover_hold_into(ys[k], offsets, r0, p, dt, gains, tracker, us[k])
+        hover_hold_into(ys[k], hold.offsets, r0, p, dt, hold.gains, tracker, us[k])
 
 
 def hover_state(config: RunConfig) -> Array:
@@ -282,9 +317,10 @@ def draw_model_truth(probe: Estimator, x0_model: Array, r0: Array, n_steps: int,
     v = rng.standard_normal((n_steps, sensors.my))
     xs, ys, us = np.empty((n_steps, layout.nx)), np.empty((n_steps, sensors.ny)), np.empty((n_steps, N_WRENCH))
     gains = np.array([HOLD_ATTITUDE_RAD_S, HOLD_POSITION_RAD_S, HOLD_DAMPING, TRACKER_ALPHA, TRACKER_BETA])
-    model_truth_into(np.asarray(x0_model, dtype=np.float64), argument(probe.params), argument(sensors.record),
-                     layout.nq, sensors.nqy, Lq, Lr, w, v, offsets, np.asarray(r0, dtype=np.float64), gains, xs,
-                     ys, us)
+    model_truth_into(np.asarray(x0_model, dtype=np.float64),
+                     TruthModel(argument(probe.params), argument(sensors.record), layout.nq, sensors.nqy),
+                     TruthNoise(Lq, Lr, w, v), HoverHold(offsets, np.asarray(r0, dtype=np.float64), gains),
+                     TruthRecords(xs, ys, us))
     return xs, ys, us
 
 

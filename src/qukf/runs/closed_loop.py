@@ -33,36 +33,38 @@ from qukf._jit import jit
 from qukf.dispatch import physical_state
 from qukf.estimators import Estimator
 from qukf.filters.routine import NOT_ROUTINE, routine_step
-from qukf.sim.loop import LoopKernels, actuate, observe
+from qukf.sim.loop import LoopKernels, LoopParams, LoopRecords, actuate, observe
+
+# A filter's two state pairs (x, P, x_spare, P_spare) (ManifoldFilter.state_pairs).
+StatePairs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @jit
-def closed_loop_into(k0: int, k1: int, T: float, n_sub: int, x_plant: np.ndarray, observe_args: Any,
-                     actuate_args: Any, y_log: np.ndarray, u_meas_log: np.ndarray, est_log: np.ndarray,
-                     update_us: np.ndarray, clip_log: np.ndarray, x: np.ndarray, P: np.ndarray, x_spare: np.ndarray,
-                     P_spare: np.ndarray, b: Any) -> tuple[int, int]:
+def closed_loop_into(k0: int, k1: int, c: LoopParams, r: LoopRecords, pairs: StatePairs, b: Any) -> tuple[int, int]:
     """Steps ``k0 .. k1 - 1`` (``k0 >= 1``) of the closed loop (:class:`~qukf.sim.loop.LoopKernels`)
-    with the filter's routine steps (buffers ``b``) from ``(x, P)``, the pairs alternating.
+    with the filter's routine steps (buffers ``b``) from its state pairs ``pairs``
+    ``(x, P, x_spare, P_spare)``, the pairs alternating.
 
     Returns ``(k, repairs)``: ``k`` the first step not taken (``k1``, or the first step that
     was not routine, whose ``observe`` has run and which the caller takes again), and the
     filter's repairs over the steps taken.
     """
+    x, P, x_spare, P_spare = pairs
     repairs = 0
     for k in range(k0, k1):
-        observe(k, T, x_plant, *observe_args)
+        observe(k, c, r)
         even = (k - k0) % 2 == 0
         x_in, P_in = (x, P) if even else (x_spare, P_spare)
         x_out, P_out = (x_spare, P_spare) if even else (x, P)
         t0 = monotonic_ns()
-        r = routine_step(x_in, P_in, u_meas_log[k - 1], y_log[k], b, x_out, P_out)
+        s = routine_step(x_in, P_in, r.u_meas_log[k - 1], r.y_log[k], b, x_out, P_out)
         t1 = monotonic_ns()
-        if r == NOT_ROUTINE:
+        if s == NOT_ROUTINE:
             return k, repairs
-        repairs += r
-        update_us[k] = (t1 - t0) * 1e-3
-        physical_state(x_out, b.p_arr, est_log[k])
-        clip_log[k] = actuate(k, T, n_sub, x_plant, est_log[k], *actuate_args)
+        repairs += s
+        r.update_us[k] = (t1 - t0) * 1e-3
+        physical_state(x_out, b.p_arr, r.est_log[k])
+        actuate(k, c, r)
     return k1, repairs
 
 
@@ -81,12 +83,9 @@ def stretch_runner(get_estimator: Callable[[], Estimator | None], loop: LoopKern
         b = est.routine_buffers()
         if b is None:
             return k0
-        x, P, x_spare, P_spare = est.filter.state_pairs()
-        k, repairs = closed_loop_into(k0, k1, loop.T, loop.n_sub, loop.x, loop.observe_args, loop.actuate_args,
-                                      loop.y_log, loop.u_meas_log, loop.est_log, loop.update_us, loop.clip_log, x, P,
-                                      x_spare, P_spare, b)
+        k, repairs = closed_loop_into(k0, k1, loop.params, loop.records, est.filter.state_pairs(), b)
         if k > k0:
-            est.took_routine_steps(k - k0, repairs, loop.u_meas_log[k - 2])
+            est.took_routine_steps(k - k0, repairs, loop.records.u_meas_log[k - 2])
         return int(k)
 
     return run

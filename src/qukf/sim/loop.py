@@ -64,7 +64,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from tqdm import tqdm
@@ -82,11 +82,17 @@ from qukf.control.admittance import (
 from qukf.control.admittance import initial_reference as _initial_reference
 from qukf.control.backstepping import backstepping_into, desired_attitude_into
 from qukf.control.fntsmc import fntsmc_into
-from qukf.control.params import pack_control_params
+from qukf.control.params import ControlParams, control_params
 from qukf.dispatch import argument
 from qukf.layout import PHYSICAL
 from qukf.sensors.imu import IMU_TRUTH
-from qukf.sim.allocation import N_WRENCH, allocate_into, allocation_arrays, wrench_from_rotors_into
+from qukf.sim.allocation import (
+    N_WRENCH,
+    AllocationArrays,
+    allocate_into,
+    allocation_arrays,
+    wrench_from_rotors_into,
+)
 from qukf.sim.config import SimConfig, imu_substeps
 from qukf.sim.plant import (
     N_STATE,
@@ -94,6 +100,7 @@ from qukf.sim.plant import (
     X_R,
     X_V,
     X_W,
+    PlantParams,
     initial_state,
     integrate_zoh,
     integrate_zoh_sampled,
@@ -189,39 +196,88 @@ class TruthEstimator:
         out[E_WRENCH : E_WRENCH + 6] = self._wrench
 
 
+class LoopParams(NamedTuple):
+    """What the kernels of a step read and never write: the run's numbers, models and noise."""
+
+    sample_time_s: float  # T, the controllers' and the sensors' period
+    rk4_substeps: int  # the plant's RK4 substeps per T
+    plant: PlantParams
+    control: ControlParams
+    warmup_s: float  # the estimated wrench reaches the controllers ramped in over this (s)
+    r0_w: np.ndarray  # (3,) m, world: the admittance's rest point
+    alloc: AllocationArrays
+    wrench_table: np.ndarray  # the scenario's human wrench (Scenario.table)
+    ramp_s: float  # the scenario's ramp time (s)
+    noise: np.ndarray  # (N, d) the sensors' noise, then the rotor speeds' (sim.sensors.draw_noise)
+    rotor_noise: int  # the column of noise where the rotor speeds' starts
+    sensors: np.ndarray  # the sensor set's record (qukf.dispatch.argument)
+
+
+class LoopRecords(NamedTuple):
+    """The loop's state and a run's records, row ``k`` written at step ``k`` (time along axis 0)."""
+
+    x: np.ndarray  # (13,) the plant's state, advanced in place
+    ref: np.ndarray  # (8,) the admittance reference, advanced in place
+    truth: np.ndarray  # (19,) scratch: the physical truth the sensors measure
+    x_log: np.ndarray  # (N, 13) the plant's state
+    ref_log: np.ndarray  # (N, 8) the reference
+    wrench_log: np.ndarray  # (N, 6) the human wrench
+    y_log: np.ndarray  # (N, ny) the measurement
+    cmd_log: np.ndarray  # (N, 4) the command [F_th, U_tau]
+    f_log: np.ndarray  # (N, n) the clipped rotor thrusts (N)
+    u_log: np.ndarray  # (N, 6) the applied body wrench
+    u_meas_log: np.ndarray  # (N, 6) the body wrench rebuilt from the measured rotor speeds
+    clip_log: np.ndarray  # (N,) int64, rotors clipped
+    est_log: np.ndarray  # (N, 19) the in-loop estimator's posterior (layout E_*)
+    update_us: np.ndarray  # (N,) the in-loop estimator's step time (µs)
+
+
+class ImuBuffers(NamedTuple):
+    """The IMU's draws and records (rows ``l`` of its samples, :class:`ImuRecord`)."""
+
+    every: int  # plant substeps per IMU sample
+    x: np.ndarray  # (M, 13) the plant's state at each sample
+    f: np.ndarray  # (M, 3) the specific force there (m/s^2, body)
+    bias: np.ndarray  # (M, 6) the accelerometer's and the gyro's bias
+    noise: np.ndarray  # (M, d) the IMU's noise
+    sensors: np.ndarray  # the IMU set's record
+    truth: np.ndarray  # scratch, one row of IMU_TRUTH
+    y: np.ndarray  # (M, ny) the IMU set's measurement
+
+
 @jit
-def cascade_into(est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray, p_adm: np.ndarray, p_bs: np.ndarray,
-                 p_smc: np.ndarray, acc_out: np.ndarray, q_d_out: np.ndarray, w_cmd_out: np.ndarray) -> None:
+def cascade_into(est: np.ndarray, ref: np.ndarray, r0_w: np.ndarray, cp: ControlParams, acc_out: np.ndarray,
+                 q_d_out: np.ndarray, w_cmd_out: np.ndarray) -> None:
     """The controller cascade on one estimate ``est`` (19,) (layout ``E_*``).
 
     Admittance accelerations ``acc_out`` (4,) of the reference ``ref`` (8,), backstepping thrust,
     desired attitude ``q_d_out`` (4,), FNTSMC moments; ``w_cmd_out`` = ``[F_th, U_tau]`` (4,).
     """
-    admittance_accel_into(ref, est[E_WRENCH : E_WRENCH + 3], est[E_WRENCH + 5], r0_w, p_adm, acc_out)
+    admittance_accel_into(ref, est[E_WRENCH : E_WRENCH + 3], est[E_WRENCH + 5], r0_w, cp.admittance, acc_out)
     f_w = np.empty(3)
     w_cmd_out[0] = backstepping_into(est[E_R : E_R + 3], est[E_V : E_V + 3], est[E_Q : E_Q + 4],
                                      ref[REF_R : REF_R + 3], ref[REF_V : REF_V + 3], acc_out[0:3],
-                                     est[E_WRENCH : E_WRENCH + 3], p_bs, f_w)
+                                     est[E_WRENCH : E_WRENCH + 3], cp.backstepping, f_w)
     desired_attitude_into(f_w, ref[REF_PSI], q_d_out)
     fntsmc_into(est[E_Q : E_Q + 4], est[E_W : E_W + 3], q_d_out, ref[REF_PSI_DOT], acc_out[3],
-                est[E_WRENCH + 3 : E_WRENCH + 6], p_smc, w_cmd_out[1:4])
+                est[E_WRENCH + 3 : E_WRENCH + 6], cp.fntsmc, w_cmd_out[1:4])
 
 
 @jit
-def observe(k: int, T: float, x: np.ndarray, ref: np.ndarray, noise: np.ndarray, table: np.ndarray,
-            ramp: float, s_arr: np.ndarray, truth: np.ndarray, x_log: np.ndarray, ref_log: np.ndarray,
-            wrench_log: np.ndarray, y_log: np.ndarray) -> None:
+def observe(k: int, c: LoopParams, r: LoopRecords) -> None:
     """Record the true state, reference and wrench at ``t_k``, and the measurement ``y_k`` of the
-    sensor set ``s_arr`` (its record) from the physical truth (``truth``, (19,), scratch)."""
-    x_log[k] = x
-    ref_log[k] = ref
-    wrench_at_into(k * T, table, ramp, wrench_log[k])
+    sensor set from the physical truth."""
+    x = r.x
+    r.x_log[k] = x
+    r.ref_log[k] = r.ref
+    wrench_at_into(k * c.sample_time_s, c.wrench_table, c.ramp_s, r.wrench_log[k])
+    truth = r.truth
     n = x.shape[0]
     for i in range(n):
         truth[i] = x[i]
     for i in range(6):
-        truth[n + i] = wrench_log[k, i]
-    measure_into(truth, noise[k], s_arr, y_log[k])
+        truth[n + i] = r.wrench_log[k, i]
+    measure_into(truth, c.noise[k], c.sensors, r.y_log[k])
 
 
 @jit
@@ -237,119 +293,95 @@ def record_estimate(k: int, q_wb: np.ndarray, r_w: np.ndarray, v_w: np.ndarray, 
 
 
 @jit
-def actuate(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, warmup_s: float, ref: np.ndarray,
-            r0_w: np.ndarray, p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, B: np.ndarray,
-            unmix: np.ndarray, mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray,
-            k_t: float, table: np.ndarray, ramp: float, noise: np.ndarray, rotor_noise: int, cmd_log: np.ndarray,
-            f_log: np.ndarray, u_log: np.ndarray, u_meas_log: np.ndarray) -> int:
-    """Control on the estimate ``est`` (19,) (its wrench ramped in over the first ``warmup_s``,
-    :func:`_control_into`), allocate, then advance plant and reference one step.
+def actuate(k: int, c: LoopParams, r: LoopRecords) -> None:
+    """Control on the in-loop estimate ``r.est_log[k]`` (its wrench ramped in over the first
+    ``warmup_s``, :func:`_control_into`), allocate, then advance plant and reference one step.
 
-    Writes row ``k`` of the command (4,), rotor-thrust (n,), applied-input (6,) and
-    measured-input (6,) records (the rotor-speed noise from ``noise[k, rotor_noise:]``); returns
-    the number of rotors clipped at this step. The
-    allocation arrays are those of :class:`qukf.sim.allocation.AllocationArrays`.
+    Writes row ``k`` of the command (4,), rotor-thrust (n,), applied-input (6,),
+    measured-input (6,) and clipped-rotor records (the rotor-speed noise from
+    ``noise[k, rotor_noise:]``).
     """
+    T = c.sample_time_s
     acc = np.empty(4)
-    n_clip = _control_into(k, T, est, warmup_s, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n,
-                           f_max_n, k_t, noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
-    integrate_zoh(x, u_log[k], k * T, T, n_sub, table, ramp, pp)
-    admittance_advance(ref, acc, T)
-    return n_clip
+    r.clip_log[k] = _control_into(k, c, r, acc)
+    integrate_zoh(r.x, r.u_log[k], k * T, T, c.rk4_substeps, c.wrench_table, c.ramp_s, c.plant)
+    admittance_advance(r.ref, acc, T)
 
 
 @jit_inline
-def _control_into(k: int, T: float, est: np.ndarray, warmup_s: float, ref: np.ndarray, r0_w: np.ndarray,
-                  p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, B: np.ndarray, unmix: np.ndarray,
-                  mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray, k_t: float,
-                  noise: np.ndarray, rotor_noise: int, cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray,
-                  u_meas_log: np.ndarray, acc: np.ndarray) -> int:
+def _control_into(k: int, c: LoopParams, r: LoopRecords, acc: np.ndarray) -> int:
     """The control part of a step of :func:`actuate` and :func:`actuate_imu`: the cascade on the
     estimate (the admittance's acceleration into ``acc`` (4,)), the allocation, the applied and
     the measured input, into row ``k`` of the records. Returns the rotors clipped.
 
-    The controllers see the estimate ``est`` with its wrench ramped in over the first
+    The controllers see the estimate ``r.est_log[k]`` with its wrench ramped in over the first
     ``warmup_s`` (``ControlConfig.wrench_warmup_s``): scaled by ``k T / warmup_s`` while
-    ``k T < warmup_s`` (on a copy; ``est`` is the estimator's record)."""
-    if k * T < warmup_s:
+    ``k T < warmup_s`` (on a copy; the record is the estimator's)."""
+    T = c.sample_time_s
+    est = r.est_log[k]
+    if k * T < c.warmup_s:
         est = est.copy()
-        s = k * T / warmup_s
+        s = k * T / c.warmup_s
         for i in range(E_WRENCH, est.shape[0]):
             est[i] *= s
     q_d = np.empty(4)
-    cascade_into(est, ref, r0_w, p_adm, p_bs, p_smc, acc, q_d, cmd_log[k])
-    n_clip = allocate_into(cmd_log[k], B, unmix, f_min_n, f_max_n, f_log[k])
-    wrench_from_rotors_into(f_log[k], mix, config, u_log[k])
-    measured_input_into(f_log[k], noise[k], rotor_noise, k_t, mix, config, u_meas_log[k])
+    a = c.alloc
+    cascade_into(est, r.ref, c.r0_w, c.control, acc, q_d, r.cmd_log[k])
+    n_clip = allocate_into(r.cmd_log[k], a.B, a.unmix, a.f_min_n, a.f_max_n, r.f_log[k])
+    wrench_from_rotors_into(r.f_log[k], a.mix, a.config, r.u_log[k])
+    measured_input_into(r.f_log[k], c.noise[k], c.rotor_noise, a.k_t, a.mix, a.config, r.u_meas_log[k])
     return n_clip
 
 
 @jit
-def observe_imu(l0: int, t0: float, dt: float, imu_x: np.ndarray, imu_f: np.ndarray, bias: np.ndarray,
-                noise: np.ndarray, table: np.ndarray, ramp: float, s_arr: np.ndarray, truth: np.ndarray,
-                imu_y: np.ndarray, n: int) -> None:
-    """The IMU set ``s_arr`` (its record) measuring the truth of the ``n`` samples ``l0 ..
-    l0 + n - 1`` (at ``t0 + (j + 1) dt``): row ``l`` of ``imu_y`` from the truth row
-    :data:`~qukf.sensors.imu.IMU_TRUTH` (``truth``, scratch) made of the plant state
-    ``imu_x[l]``, the human wrench, the specific force ``imu_f[l]`` and the biases ``bias[l]``,
-    with the noise row ``noise[l]``."""
-    ns = imu_x.shape[1]
+def observe_imu(l0: int, t0: float, dt: float, n: int, c: LoopParams, imu: ImuBuffers) -> None:
+    """The IMU set measuring the truth of the ``n`` samples ``l0 .. l0 + n - 1`` (at
+    ``t0 + (j + 1) dt``): row ``l`` of ``imu.y`` from the truth row
+    :data:`~qukf.sensors.imu.IMU_TRUTH` (``imu.truth``, scratch) made of the plant state
+    ``imu.x[l]``, the human wrench, the specific force ``imu.f[l]`` and the biases
+    ``imu.bias[l]``, with the noise row ``imu.noise[l]``."""
+    truth = imu.truth
+    ns = imu.x.shape[1]
     for j in range(n):
         l = l0 + j
         for i in range(ns):
-            truth[i] = imu_x[l, i]
-        wrench_at_into(t0 + (j + 1) * dt, table, ramp, truth[ns : ns + 6])
+            truth[i] = imu.x[l, i]
+        wrench_at_into(t0 + (j + 1) * dt, c.wrench_table, c.ramp_s, truth[ns : ns + 6])
         for i in range(3):
-            truth[ns + 6 + i] = imu_f[l, i]
+            truth[ns + 6 + i] = imu.f[l, i]
         for i in range(6):
-            truth[ns + 9 + i] = bias[l, i]
-        measure_into(truth, noise[l], s_arr, imu_y[l])
+            truth[ns + 9 + i] = imu.bias[l, i]
+        measure_into(truth, imu.noise[l], imu.sensors, imu.y[l])
 
 
 @jit
-def actuate_imu(k: int, T: float, n_sub: int, x: np.ndarray, est: np.ndarray, warmup_s: float, ref: np.ndarray,
-                r0_w: np.ndarray,
-                p_adm: np.ndarray, p_bs: np.ndarray, p_smc: np.ndarray, pp: np.ndarray, B: np.ndarray,
-                unmix: np.ndarray, mix: np.ndarray, config: np.ndarray, f_min_n: np.ndarray, f_max_n: np.ndarray,
-                k_t: float, table: np.ndarray, ramp: float, noise: np.ndarray, rotor_noise: int,
-                cmd_log: np.ndarray, f_log: np.ndarray, u_log: np.ndarray, u_meas_log: np.ndarray, every: int,
-                imu_x: np.ndarray, imu_f: np.ndarray, imu_bias: np.ndarray, imu_noise: np.ndarray,
-                s_imu: np.ndarray, imu_truth: np.ndarray, imu_y: np.ndarray) -> int:
+def actuate_imu(k: int, c: LoopParams, r: LoopRecords, imu: ImuBuffers) -> None:
     """:func:`actuate`, the plant integrated by :func:`~qukf.sim.plant.integrate_zoh_sampled`
-    (the same arithmetic), sampling the IMU every ``every`` substeps: its samples of
+    (the same arithmetic), sampling the IMU every ``imu.every`` substeps: its samples of
     ``(t_k, t_k + T]`` are rows ``k L .. k L + L - 1`` (``L = n_sub / every``) of the IMU records
     (:func:`observe_imu`)."""
+    T = c.sample_time_s
+    n_sub = c.rk4_substeps
     acc = np.empty(4)
-    n_clip = _control_into(k, T, est, warmup_s, ref, r0_w, p_adm, p_bs, p_smc, B, unmix, mix, config, f_min_n,
-                           f_max_n, k_t, noise, rotor_noise, cmd_log, f_log, u_log, u_meas_log, acc)
-    L = n_sub // every
+    r.clip_log[k] = _control_into(k, c, r, acc)
+    L = n_sub // imu.every
     l0 = k * L
-    integrate_zoh_sampled(x, u_log[k], k * T, T, n_sub, table, ramp, pp, every, imu_x[l0 : l0 + L],
-                          imu_f[l0 : l0 + L])
-    observe_imu(l0, k * T, every * T / n_sub, imu_x, imu_f, imu_bias, imu_noise, table, ramp, s_imu, imu_truth,
-                imu_y, L)
-    admittance_advance(ref, acc, T)
-    return n_clip
+    integrate_zoh_sampled(r.x, r.u_log[k], k * T, T, n_sub, c.wrench_table, c.ramp_s, c.plant, imu.every,
+                          imu.x[l0 : l0 + L], imu.f[l0 : l0 + L])
+    observe_imu(l0, k * T, imu.every * T / n_sub, L, c, imu)
+    admittance_advance(r.ref, acc, T)
 
 
 @dataclass(frozen=True)
 class LoopKernels:
     """What a compiled stretch of the loop takes (see the module docstring): a step ``k`` is
-    ``observe(k, T, x, *observe_args)``, the in-loop estimator's step under ``u_meas_log[k - 1]``
-    with ``y_log[k]``, its estimate into ``est_log[k]`` (layout ``E_*``) and its time into
-    ``update_us[k]`` (µs), then ``clip_log[k] = actuate(k, T, n_sub, x, est_log[k], *actuate_args)``.
-    The arrays are the run's own records; ``x`` the plant state (13,)."""
+    ``observe(k, params, records)``, the in-loop estimator's step under
+    ``records.u_meas_log[k - 1]`` with ``records.y_log[k]``, its estimate into
+    ``records.est_log[k]`` (layout ``E_*``) and its time into ``records.update_us[k]`` (µs),
+    then ``actuate(k, params, records)``. The arrays are the run's own records."""
 
-    T: float
-    n_sub: int
-    x: np.ndarray
-    observe_args: tuple[Any, ...]
-    actuate_args: tuple[Any, ...]
-    y_log: np.ndarray
-    u_meas_log: np.ndarray
-    est_log: np.ndarray
-    update_us: np.ndarray
-    clip_log: np.ndarray
+    params: LoopParams
+    records: LoopRecords
 
 
 # Steps per call of a compiled stretch: the progress bar moves between calls.
@@ -598,6 +630,237 @@ def _check_estimate(est: Any) -> None:
                             f"got {None if a is None else np.shape(a)}")
 
 
+@runtime_checkable
+class TakesTruth(Protocol):
+    """An estimator handed the true state (13,) and wrench (6,) before each of its steps (the
+    truth pass-through, :class:`TruthEstimator`)."""
+
+    def set_truth(self, x: np.ndarray, wrench: np.ndarray) -> None: ...
+
+
+@runtime_checkable
+class WritesEstimate(Protocol):
+    """An estimator that writes its whole estimate (19,) (layout ``E_*``) in one call."""
+
+    def estimate_into(self, out: np.ndarray) -> None: ...
+
+
+@runtime_checkable
+class Steps(Protocol):
+    """An estimator whose ``step(u, y)`` equals ``predict(u)`` then ``update_all(y)`` (one
+    compiled filter call)."""
+
+    def step(self, u: np.ndarray, y: np.ndarray) -> None: ...
+
+
+@runtime_checkable
+class StepsWithImu(Protocol):
+    """An estimator that takes, with an IMU, the input ``u_{k-1}``, the IMU rows of
+    ``(t_{k-1}, t_k]`` and the pose ``y_k`` in one call."""
+
+    def step_imu(self, u: np.ndarray, imu: np.ndarray, y: np.ndarray) -> None: ...
+
+
+@runtime_checkable
+class TakesStretches(Protocol):
+    """An in-loop estimator that may take compiled stretches of the loop (see the module
+    docstring): the callable ``run(k0, k1) -> k``, or None when it cannot."""
+
+    def compiled_stretch(self, loop: LoopKernels) -> Callable[[int, int], int] | None: ...
+
+
+@dataclass
+class _Setup:
+    """A run's set-up (:func:`_setup`): the kernels' parameters and records, the IMU's, and each
+    estimator's record (``est_logs[0]`` and ``dt_us[0]``, the in-loop one's, are also in
+    ``records``)."""
+
+    params: LoopParams
+    records: LoopRecords
+    imu: ImuBuffers | None
+    imu_record: ImuRecord | None
+    imu_per_step: int  # IMU samples per step T (0 without an IMU)
+    est_logs: list[np.ndarray]  # (N, 19) each, layout E_*
+    dt_us: np.ndarray  # (estimators, N) µs
+    rotor_limit_n: float
+
+
+def _setup(config: SimConfig, scenario: Scenario, n_estimators: int, gen: np.random.Generator) -> _Setup:
+    """Draw the run's noise (the sensors' and rotor speeds', then the IMU's, from ``gen``) and
+    allocate its records."""
+    plant = config.plant
+    vehicle = config.vehicle
+    N = config.n_steps
+    alloc = allocation_arrays(vehicle, plant)
+    sensors = simulated_set(config.sensors)
+    noise = draw_noise(gen, N, config.sensors, alloc.n_rotors)
+    gains = config.control_gains()
+    assert gains.wrench_warmup_s is not None  # control_gains() fills every gain
+    r0 = np.asarray(config.r0_m, dtype=float)
+    params = LoopParams(
+        sample_time_s=plant.sample_time_s, rk4_substeps=plant.rk4_substeps, plant=plant_params(vehicle, plant),
+        control=control_params(gains, vehicle.mass_kg, plant.gravity_m_s2, vehicle.inertia),
+        warmup_s=gains.wrench_warmup_s, r0_w=r0, alloc=alloc, wrench_table=scenario.table(),
+        ramp_s=scenario.ramp_s, noise=noise, rotor_noise=sensors.noise_dim, sensors=argument(sensors.record))
+    est_logs = [np.empty((N, N_EST)) for _ in range(n_estimators)]
+    dt_us = np.empty((n_estimators, N))
+    ref = _initial_reference(r0)
+    records = LoopRecords(
+        x=initial_state(r0), ref=ref, truth=np.empty(PHYSICAL.nx), x_log=np.empty((N, N_STATE)),
+        ref_log=np.empty((N, ref.shape[0])), wrench_log=np.empty((N, 6)), y_log=np.empty((N, sensors.ny)),
+        cmd_log=np.empty((N, 4)), f_log=np.empty((N, alloc.n_rotors)), u_log=np.empty((N, N_WRENCH)),
+        u_meas_log=np.empty((N, N_WRENCH)), clip_log=np.zeros(N, dtype=np.int64), est_log=est_logs[0],
+        update_us=dt_us[0])
+    imu_set = simulated_imu_set(config.sensors)
+    imu, imu_record, per_step = None, None, 0
+    if imu_set is not None:
+        every = imu_substeps(plant, config.sensors.imu)
+        per_step = plant.rk4_substeps // every
+        M = N * per_step
+        dt_imu = every * plant.sample_time_s / plant.rk4_substeps
+        draws = draw_imu(gen, M, config.sensors, dt_imu)
+        imu = ImuBuffers(every=every, x=np.empty((M, N_STATE)), f=np.empty((M, 3)), bias=draws.bias,
+                         noise=draws.noise, sensors=argument(imu_set.record), truth=np.empty(IMU_TRUTH.nx),
+                         y=np.empty((M, imu_set.ny)))
+        imu_record = ImuRecord(names=imu_set.names, rate_hz=config.sensors.imu.rate_hz,
+                               t=(np.arange(M) + 1) * dt_imu, y=imu.y, x=imu.x, specific_force_b=imu.f,
+                               bias=draws.bias)
+    return _Setup(params, records, imu, imu_record, per_step, est_logs, dt_us, float(np.max(alloc.f_max_n)))
+
+
+class _Stepper:
+    """The steps of a run: the two kernels of a step and every estimator's call between them
+    (see the module docstring), half of the estimators on a worker thread with ``threads=2``."""
+
+    def __init__(self, run: _Setup, estimators: Sequence[Estimator], threads: int) -> None:
+        self._run, self._estimators = run, list(estimators)
+        with_imu = run.imu is not None
+        self._setters = [e.set_truth if isinstance(e, TakesTruth) else None for e in estimators]
+        self._writers = [e.estimate_into if isinstance(e, WritesEstimate) else None for e in estimators]
+        self._steppers = [e.step if isinstance(e, Steps) else None for e in estimators]
+        self._imu_steppers = [e.step_imu if with_imu and isinstance(e, StepsWithImu) else None
+                              for e in estimators]
+        # The two kernels of a step, called through their entry points after the first call (their
+        # arguments are this run's buffers and numbers, whose types never change; qukf._jit).
+        self._kernels: dict[str, Any] = {}
+
+        def installer(name: str) -> Callable[[Callable[..., Any]], None]:
+            return lambda entry_point: self._kernels.__setitem__(name, entry_point)
+
+        for name, fn in (("observe", observe), ("actuate", actuate_imu if with_imu else actuate)):
+            self._kernels[name] = entry_point_after_first_call(fn, installer(name))
+        # Two threads: the in-loop estimator and every second one beside it on this thread, the
+        # others on a worker thread (:class:`_Beside`). The filters' compiled steps release the
+        # GIL, so the two halves run at once. The worker may lag behind this thread by any
+        # number of steps: an estimator beside the loop feeds nothing back, and what it reads at
+        # step k (y_k, u_{k-1}, the IMU rows of the interval, the truth) is written before step
+        # k and never again; each estimator keeps to its own objects and records.
+        n = len(estimators)
+        self._here = [j for j in range(n) if threads == 1 or j % 2 == 0]
+        there = [j for j in range(n) if j not in self._here]
+        self._beside = _Beside(self._estimate_some, there) if there else None
+
+    def _estimate_some(self, js: Sequence[int], k: int, imu_rows: np.ndarray | None) -> None:
+        """The estimators ``js``' calls at step ``k`` (each timed) and their estimates recorded:
+        the first measurement alone at ``k = 0``, then the prediction under the last measured
+        input and the measurement (with the IMU rows ``imu_rows`` of the interval, for one
+        that takes them)."""
+        rec, perf = self._run.records, time.perf_counter_ns
+        y = rec.y_log[k]
+        u_prev = rec.u_meas_log[k - 1] if k > 0 else None
+        for j in js:
+            est = self._estimators[j]
+            setter = self._setters[j]
+            if setter is not None:
+                setter(rec.x_log[k], rec.wrench_log[k])
+            t0 = perf()
+            stepper, imu_stepper = self._steppers[j], self._imu_steppers[j]
+            if u_prev is None:
+                est.update_all(y)
+            elif imu_stepper is not None:
+                imu_stepper(u_prev, imu_rows, y)  # type: ignore[arg-type]
+            elif stepper is not None:
+                stepper(u_prev, y)
+            else:
+                est.predict(u_prev)
+                est.update_all(y)
+            self._run.dt_us[j, k] = (perf() - t0) * 1e-3
+            if k == 0:
+                _check_estimate(est)
+            writer = self._writers[j]
+            if writer is not None:
+                writer(self._run.est_logs[j][k])
+            else:
+                record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, self._run.est_logs[j])
+
+    def step(self, k: int) -> None:
+        """Step ``k`` of the loop: observe, every estimator's call (those of the worker thread
+        queued to it), actuate."""
+        run = self._run
+        self._kernels["observe"](k, run.params, run.records)
+        imu_rows = None
+        if run.imu is not None and k > 0:
+            imu_rows = run.imu.y[(k - 1) * run.imu_per_step : k * run.imu_per_step]
+        if self._beside is not None:
+            self._beside.put(k, imu_rows)
+        self._estimate_some(self._here, k, imu_rows)
+        if run.imu is not None:
+            self._kernels["actuate"](k, run.params, run.records, run.imu)
+        else:
+            self._kernels["actuate"](k, run.params, run.records)
+
+    def finish(self) -> None:
+        """Wait for the worker thread's last call (raising what it raised)."""
+        if self._beside is not None:
+            self._beside.finish()
+
+    def stop(self) -> None:
+        """End the worker thread (after an error, or after :meth:`finish`)."""
+        if self._beside is not None:
+            self._beside.stop()
+
+
+def _result(config: SimConfig, run: _Setup, estimators: Sequence[Estimator], compiled_steps: int,
+            compile_s: float) -> SimResult:
+    """The records of a finished run."""
+    rec = run.records
+    N = rec.x_log.shape[0]
+    estimates = {}
+    for j, est in enumerate(estimators):
+        log = run.est_logs[j]
+        parts = {part: log[:, c : c + n].copy() for part, c, n in ESTIMATE_FIELDS}
+        estimates[est.name] = EstimateSeries(name=est.name, update_us=run.dt_us[j].copy(), **parts)
+    x_log, ref_log = rec.x_log, rec.ref_log
+    return SimResult(
+        t=np.arange(N) * run.params.sample_time_s,
+        r_true=x_log[:, X_R : X_R + 3].copy(),
+        v_true=x_log[:, X_V : X_V + 3].copy(),
+        q_true=x_log[:, X_Q : X_Q + 4].copy(),
+        omega_true=x_log[:, X_W : X_W + 3].copy(),
+        wrench_true=rec.wrench_log,
+        r_ref=ref_log[:, REF_R : REF_R + 3].copy(),
+        v_ref=ref_log[:, REF_V : REF_V + 3].copy(),
+        psi_ref=ref_log[:, REF_PSI].copy(),
+        u_command=rec.cmd_log,
+        rotor_thrust=rec.f_log,
+        u_applied=rec.u_log,
+        u_measured=rec.u_meas_log,
+        y_meas=rec.y_log,
+        estimates=estimates,
+        in_loop=estimators[0].name,
+        saturation_count=int(np.count_nonzero(rec.clip_log)),
+        clipped_rotor_count=int(np.sum(rec.clip_log)),
+        rotor_limit_n=run.rotor_limit_n,
+        seed=config.seed,
+        vehicle=config.vehicle.name,
+        clipped_rotors=rec.clip_log,
+        sensor_set=config.sensors.set,
+        imu=run.imu_record,
+        compiled_steps=compiled_steps,
+        compile_s=compile_s,
+    )
+
+
 def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: tuple[Estimator, ...] = (),
              progress: bool = True, rng: np.random.Generator | None = None, stretches: bool = True,
              threads: int | None = None) -> SimResult:
@@ -615,152 +878,19 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     could win: four filters at 100 Hz take 0.9 s on two threads against 0.53 s on one). The
     records are the same either way (the timings aside). Returns the records of the run
     (:class:`SimResult`).
+
+    The run is set up (:func:`_setup`), stepped (:class:`_Stepper`, with the optional hooks
+    :class:`TakesTruth`, :class:`WritesEstimate`, :class:`Steps`, :class:`StepsWithImu` and
+    :class:`TakesStretches`), and its records collected (:func:`_result`).
     """
     compiled_before = compile_tally()
     estimators = [in_loop, *beside]
     names = [e.name for e in estimators]
     if len(set(names)) != len(names):
         raise ValueError(f"estimator names must be unique, got {names}")
-    plant = config.plant
-    vehicle = config.vehicle
-    T = plant.sample_time_s
-    n_sub = plant.rk4_substeps
     N = config.n_steps
-    alloc = allocation_arrays(vehicle, plant)
-    sensors = simulated_set(config.sensors)
-    gen = rng if rng is not None else np.random.default_rng(config.seed)
-    noise = draw_noise(gen, N, config.sensors, alloc.n_rotors)
-    imu_set = simulated_imu_set(config.sensors)
-    truth_row = np.empty(PHYSICAL.nx)
-    s_arg = argument(sensors.record)
-    pp = plant_params(vehicle, plant)
-    gains = config.control_gains()
-    cp = pack_control_params(gains, vehicle.mass_kg, plant.gravity_m_s2, vehicle.inertia)
-    table = scenario.table()
-    ramp = scenario.ramp_s
-    r0 = np.asarray(config.r0_m, dtype=float)
-    x = initial_state(r0)
-    ref = _initial_reference(r0)
-
-    x_log = np.empty((N, N_STATE))
-    ref_log = np.empty((N, ref.shape[0]))
-    wrench_log = np.empty((N, 6))
-    y_log = np.empty((N, sensors.ny))
-    cmd_log = np.empty((N, 4))
-    f_log = np.empty((N, alloc.n_rotors))
-    u_log = np.empty((N, N_WRENCH))
-    u_meas_log = np.empty((N, N_WRENCH))
-    clip_log = np.zeros(N, dtype=np.int64)
-    est_logs = [np.empty((N, N_EST)) for _ in estimators]
-    dt_us = np.empty((len(estimators), N))
-    setters = [getattr(e, "set_truth", None) for e in estimators]
-    # An estimator may write its whole estimate in one call (estimate_into(row), the layout
-    # E_*); otherwise its five properties are read and recorded.
-    writers = [getattr(e, "estimate_into", None) for e in estimators]
-    # And it may take predict(u) and update(y) in one step(u, y) (one compiled filter call).
-    steppers = [getattr(e, "step", None) for e in estimators]
-    in_loop_log = est_logs[0]
-    perf = time.perf_counter_ns
-    warmup_s = gains.wrench_warmup_s
-    assert warmup_s is not None  # control_gains() fills every gain
-
-    # The two kernels of a step, called through their entry points after the first call (their
-    # arguments are this run's buffers and numbers, whose types never change; qukf._jit).
-    kernels: dict[str, Any] = {}
-    kernels["observe"] = entry_point_after_first_call(observe, lambda ep: kernels.__setitem__("observe", ep))
-    kernels["actuate"] = entry_point_after_first_call(actuate, lambda ep: kernels.__setitem__("actuate", ep))
-
-    # With an IMU, an estimator may take the IMU samples of each interval and the pose at its end
-    # in one step_imu(u, imu_rows, y); the others take the pose only.
-    imu_steppers = [getattr(e, "step_imu", None) if imu_set is not None else None for e in estimators]
-
-    def estimate_some(js: Sequence[int], k: int, imu_rows: np.ndarray | None) -> None:
-        """The estimators ``js``' calls at step ``k`` (each timed) and their estimates recorded:
-        the first measurement alone at ``k = 0``, then the prediction under the last measured
-        input and the measurement (with the IMU rows ``imu_rows`` of the interval, for one
-        that takes them)."""
-        y = y_log[k]
-        u_prev = u_meas_log[k - 1] if k > 0 else None
-        for j in js:
-            est = estimators[j]
-            setter = setters[j]
-            if setter is not None:
-                setter(x_log[k], wrench_log[k])
-            t0 = perf()
-            stepper, imu_stepper = steppers[j], imu_steppers[j]
-            if u_prev is None:
-                est.update_all(y)
-            elif imu_stepper is not None:
-                imu_stepper(u_prev, imu_rows, y)
-            elif stepper is not None:
-                stepper(u_prev, y)
-            else:
-                est.predict(u_prev)
-                est.update_all(y)
-            dt_us[j, k] = (perf() - t0) * 1e-3
-            if k == 0:
-                _check_estimate(est)
-            writer = writers[j]
-            if writer is not None:
-                writer(est_logs[j][k])
-            else:
-                record_estimate(k, est.q_wb, est.r_w, est.v_w, est.omega_b, est.wrench, est_logs[j])
-
-    # Two threads, when asked for and there is more than one estimator: the in-loop estimator
-    # and every second one beside it on this thread, the others on a worker thread
-    # (:class:`_Beside`). The filters' compiled steps release the GIL, so the two halves run at
-    # once. The worker may lag behind this thread by any number of steps: an estimator beside
-    # the loop feeds nothing back, and what it reads at step k (y_k, u_{k-1}, the IMU rows of
-    # the interval, the truth) is written before step k and never again; each estimator keeps
-    # to its own objects and records.
-    n_threads = _threads(threads, len(estimators), imu_set is not None)
-    here = [j for j in range(len(estimators)) if n_threads == 1 or j % 2 == 0]
-    there = [j for j in range(len(estimators)) if j not in here]
-    beside_thread = _Beside(estimate_some, there) if there else None
-
-    def estimate(k: int, imu_rows: np.ndarray | None) -> None:
-        """Every estimator's call at step ``k`` (:func:`estimate_some`), those of the worker
-        thread queued to it."""
-        if beside_thread is not None:
-            beside_thread.put(k, imu_rows)
-        estimate_some(here, k, imu_rows)
-
-    # The arguments of the two kernels after (k, T, x) and (k, T, n_sub, x, estimate).
-    observe_args = (ref, noise, table, ramp, s_arg, truth_row, x_log, ref_log, wrench_log, y_log)
-    actuate_args = (warmup_s, ref, r0, *cp, pp, alloc.B, alloc.unmix, alloc.mix, alloc.config, alloc.f_min_n,
-                    alloc.f_max_n, alloc.k_t, table, ramp, noise, sensors.noise_dim, cmd_log, f_log, u_log, u_meas_log)
-
-    def advance(k: int) -> None:
-        kernels["observe"](k, T, x, *observe_args)
-        estimate(k, None)
-        clip_log[k] = kernels["actuate"](k, T, n_sub, x, in_loop_log[k], *actuate_args)
-
-    imu_record: ImuRecord | None = None
-    if imu_set is not None:
-        every = imu_substeps(plant, config.sensors.imu)
-        per_step = n_sub // every
-        M = N * per_step
-        dt_imu = every * T / n_sub
-        draws = draw_imu(gen, M, config.sensors, dt_imu)
-        imu_x = np.empty((M, N_STATE))
-        imu_f = np.empty((M, 3))
-        imu_y = np.empty((M, imu_set.ny))
-        imu_truth = np.empty(IMU_TRUTH.nx)
-        s_imu = argument(imu_set.record)
-        imu_record = ImuRecord(names=imu_set.names, rate_hz=config.sensors.imu.rate_hz,
-                               t=(np.arange(M) + 1) * dt_imu, y=imu_y, x=imu_x, specific_force_b=imu_f,
-                               bias=draws.bias)
-
-        def advance_imu(k: int) -> None:
-            """:func:`advance` with the IMU (see the module docstring)."""
-            kernels["observe"](k, T, x, *observe_args)
-            estimate(k, imu_y[(k - 1) * per_step : k * per_step] if k > 0 else None)
-            clip_log[k] = actuate_imu(k, T, n_sub, x, in_loop_log[k], *actuate_args, every, imu_x, imu_f,
-                                      draws.bias, draws.noise, s_imu, imu_truth, imu_y)
-
-        step_fn = advance_imu
-    else:
-        step_fn = advance
+    run = _setup(config, scenario, len(estimators), rng if rng is not None else np.random.default_rng(config.seed))
+    stepper = _Stepper(run, estimators, _threads(threads, len(estimators), run.imu is not None))
 
     # The first two steps take every path (update only, then predict and update) and so
     # compile everything; the bar starts after them, so that its rate is the loop's.
@@ -768,12 +898,10 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
         warm = min(N, WARM_STEPS)
         with compiling_notice("the simulation and its estimators", enabled=progress):
             for k in range(warm):
-                step_fn(k)
+                stepper.step(k)
             stretch = None
-            hook = getattr(in_loop, "compiled_stretch", None)
-            if stretches and hook is not None and not beside and imu_set is None:
-                stretch = hook(LoopKernels(T, n_sub, x, observe_args, actuate_args, y_log, u_meas_log,
-                                           est_logs[0], dt_us[0], clip_log))
+            if stretches and isinstance(in_loop, TakesStretches) and not beside and run.imu is None:
+                stretch = in_loop.compiled_stretch(LoopKernels(run.params, run.records))
         compiled_steps = 0
         with tqdm(initial=warm, total=N, disable=not progress, desc="simulate", unit="step", mininterval=0.25) as bar:
             k = warm
@@ -785,46 +913,10 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
                     k = k_stop
                     if k >= N:
                         break
-                step_fn(k)
+                stepper.step(k)
                 bar.update(1)
                 k += 1
-
-        if beside_thread is not None:
-            beside_thread.finish()
+        stepper.finish()
     finally:
-        if beside_thread is not None:
-            beside_thread.stop()
-
-    estimates = {}
-    for j, est in enumerate(estimators):
-        log = est_logs[j]
-        parts = {part: log[:, c : c + n].copy() for part, c, n in ESTIMATE_FIELDS}
-        estimates[est.name] = EstimateSeries(name=est.name, update_us=dt_us[j].copy(), **parts)
-    return SimResult(
-        t=np.arange(N) * T,
-        r_true=x_log[:, X_R : X_R + 3].copy(),
-        v_true=x_log[:, X_V : X_V + 3].copy(),
-        q_true=x_log[:, X_Q : X_Q + 4].copy(),
-        omega_true=x_log[:, X_W : X_W + 3].copy(),
-        wrench_true=wrench_log,
-        r_ref=ref_log[:, REF_R : REF_R + 3].copy(),
-        v_ref=ref_log[:, REF_V : REF_V + 3].copy(),
-        psi_ref=ref_log[:, REF_PSI].copy(),
-        u_command=cmd_log,
-        rotor_thrust=f_log,
-        u_applied=u_log,
-        u_measured=u_meas_log,
-        y_meas=y_log,
-        estimates=estimates,
-        in_loop=in_loop.name,
-        saturation_count=int(np.count_nonzero(clip_log)),
-        clipped_rotor_count=int(np.sum(clip_log)),
-        rotor_limit_n=float(np.max(alloc.f_max_n)),
-        seed=config.seed,
-        vehicle=vehicle.name,
-        clipped_rotors=clip_log,
-        sensor_set=config.sensors.set,
-        imu=imu_record,
-        compiled_steps=compiled_steps,
-        compile_s=compile_tally().seconds - compiled_before.seconds,
-    )
+        stepper.stop()
+    return _result(config, run, estimators, compiled_steps, compile_tally().seconds - compiled_before.seconds)

@@ -25,7 +25,7 @@ and ``q`` renormalised after every substep.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -48,26 +48,24 @@ N_STATE = KINEMATIC.nx
 # The derivative kernel below indexes the state directly, in this order.
 assert (X_Q, X_R, X_V, X_W, N_STATE) == (0, 4, 7, 10, 13)
 
-# Layout of the packed plant parameters.
-PP_MASS = 0  # m_s (kg)
-PP_G = 1  # g (m/s^2)
-PP_J = 2  # J, 9 numbers row-major (kg m^2)
-PP_JINV = 11  # J^-1, 9 numbers row-major
-PP_DRAG = 20  # linear drag d (3, N per m/s, body axes)
-N_PLANT_PARAMS = 23
 
 
-def plant_params(vehicle: Vehicle, plant: PlantConfig) -> np.ndarray:
-    """The float64 array (N_PLANT_PARAMS,) ``[m, g, J (9), J^-1 (9), d (3)]`` for the kernels:
-    the vehicle's mass, inertia and drag, the world's gravity."""
+class PlantParams(NamedTuple):
+    """The rigid body and the world, as the kernels below read them (:func:`plant_params`)."""
+
+    mass_kg: float  # m_s
+    gravity_m_s2: float  # g
+    J: np.ndarray  # (9,) kg m^2, row-major, body frame
+    J_inv: np.ndarray  # (9,) J^-1, row-major
+    drag: np.ndarray  # (3,) linear drag d, N per m/s, body axes
+
+
+def plant_params(vehicle: Vehicle, plant: PlantConfig) -> PlantParams:
+    """The vehicle's mass, inertia and drag, and the world's gravity, for the kernels."""
     J = vehicle.inertia
-    p = np.empty(N_PLANT_PARAMS)
-    p[PP_MASS] = vehicle.mass_kg
-    p[PP_G] = plant.gravity_m_s2
-    p[PP_J : PP_J + 9] = J.reshape(9)
-    p[PP_JINV : PP_JINV + 9] = np.linalg.inv(J).reshape(9)
-    p[PP_DRAG : PP_DRAG + 3] = vehicle.drag
-    return p
+    return PlantParams(float(vehicle.mass_kg), float(plant.gravity_m_s2), np.ascontiguousarray(J.reshape(9)),
+                       np.ascontiguousarray(np.linalg.inv(J).reshape(9)),
+                       np.array(vehicle.drag, dtype=np.float64))
 
 
 def initial_state(r0_m: np.ndarray | tuple[float, float, float]) -> np.ndarray:
@@ -79,7 +77,7 @@ def initial_state(r0_m: np.ndarray | tuple[float, float, float]) -> np.ndarray:
 
 
 @jit
-def derivative_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndarray,
+def derivative_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: PlantParams,
                     out: np.ndarray) -> None:
     """``out = x_dot`` (13,) for the rotors' body wrench ``u`` (6,) and the human wrench ``wrench`` (6,)."""
     qw, qx, qy, qz = x[0], x[1], x[2], x[3]
@@ -92,7 +90,7 @@ def derivative_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndar
     out[4] = x[7]
     out[5] = x[8]
     out[6] = x[9]
-    m = p[PP_MASS]
+    m = p.mass_kg
     q = x[0:4]
     # The body axes in the world: the columns of R(q).
     ax, ay, az = rotate3(q, 1.0, 0.0, 0.0)
@@ -100,14 +98,15 @@ def derivative_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndar
     bx, by, bz = rotate3(q, 0.0, 0.0, 1.0)
     # Body force: the rotors' minus the linear drag of the body velocity v_b = R^T v.
     vx, vy, vz = x[7], x[8], x[9]
-    fx = u[0] - p[PP_DRAG] * (ax * vx + ay * vy + az * vz)
-    fy = u[1] - p[PP_DRAG + 1] * (cx * vx + cy * vy + cz * vz)
-    fz = u[2] - p[PP_DRAG + 2] * (bx * vx + by * vy + bz * vz)
+    d = p.drag
+    fx = u[0] - d[0] * (ax * vx + ay * vy + az * vz)
+    fy = u[1] - d[1] * (cx * vx + cy * vy + cz * vz)
+    fz = u[2] - d[2] * (bx * vx + by * vy + bz * vz)
     out[7] = (ax * fx + cx * fy + bx * fz + wrench[0]) / m
     out[8] = (ay * fx + cy * fy + by * fz + wrench[1]) / m
-    out[9] = (az * fx + cz * fy + bz * fz + wrench[2]) / m - p[PP_G]
-    J = p[PP_J : PP_J + 9]
-    Ji = p[PP_JINV : PP_JINV + 9]
+    out[9] = (az * fx + cz * fy + bz * fz + wrench[2]) / m - p.gravity_m_s2
+    J = p.J
+    Ji = p.J_inv
     hx = J[0] * wx + J[1] * wy + J[2] * wz
     hy = J[3] * wx + J[4] * wy + J[5] * wz
     hz = J[6] * wx + J[7] * wy + J[8] * wz
@@ -135,7 +134,7 @@ def normalize_quaternion(x: np.ndarray) -> None:
 
 @jit
 def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int, table: np.ndarray,
-                  ramp: float, p: np.ndarray) -> None:
+                  ramp: float, p: PlantParams) -> None:
     """Advance ``x`` (13,) in place from ``t0`` to ``t0 + T`` (s) with ``u`` (6,) held.
 
     ``n_sub`` RK4 substeps; the human wrench is evaluated from the scenario ``table`` at
@@ -147,7 +146,7 @@ def integrate_zoh(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int,
 
 @jit_inline
 def _rk4_substep(x: np.ndarray, u: np.ndarray, h: float, w0: np.ndarray, wm: np.ndarray, w1: np.ndarray,
-                 p: np.ndarray, k1: np.ndarray, k2: np.ndarray, k3: np.ndarray, k4: np.ndarray,
+                 p: PlantParams, k1: np.ndarray, k2: np.ndarray, k3: np.ndarray, k4: np.ndarray,
                  xs: np.ndarray) -> None:
     """One RK4 substep of ``h`` s in place, the human wrench ``w0, wm, w1`` at its start, middle
     and end, then ``q`` renormalised: the arithmetic of one substep of :func:`integrate_zoh`."""
@@ -164,20 +163,20 @@ def _rk4_substep(x: np.ndarray, u: np.ndarray, h: float, w0: np.ndarray, wm: np.
 
 
 @jit
-def specific_force_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: np.ndarray, scratch: np.ndarray,
+def specific_force_into(x: np.ndarray, u: np.ndarray, wrench: np.ndarray, p: PlantParams, scratch: np.ndarray,
                         out: np.ndarray) -> None:
     """The specific force ``f_b = R^T (v_dot + g E_z)`` (3,, m/s^2, body) at the state ``x``
     (13,) under the rotors' wrench ``u`` and the human wrench ``wrench``, from the plant's own
     derivative (:func:`derivative_into`): ``(F_b - D v_b + R^T F_h) / m``, what an ideal
     accelerometer at the centre of mass reads. ``scratch`` (13,)."""
     derivative_into(x, u, wrench, p, scratch)
-    fx, fy, fz = unrotate3(x, scratch[7], scratch[8], scratch[9] + p[PP_G])
+    fx, fy, fz = unrotate3(x, scratch[7], scratch[8], scratch[9] + p.gravity_m_s2)
     out[0], out[1], out[2] = fx, fy, fz
 
 
 @jit
 def integrate_zoh_sampled(x: np.ndarray, u: np.ndarray, t0: float, T: float, n_sub: int, table: np.ndarray,
-                          ramp: float, p: np.ndarray, every: int, x_samples: np.ndarray,
+                          ramp: float, p: PlantParams, every: int, x_samples: np.ndarray,
                           f_samples: np.ndarray) -> None:
     """:func:`integrate_zoh`, recording the state after every ``every`` substeps: row ``j`` of
     ``x_samples`` (n_sub / every, 13) and of ``f_samples`` (n_sub / every, 3) at

@@ -57,7 +57,7 @@ from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
 from qukf.runs.run import model_params
 from qukf.sensors import SENSOR_SETS
 from qukf.sim.config import SensorConfig, SimConfig
-from qukf.sim.plant import N_STATE, PP_G, integrate_zoh, plant_params
+from qukf.sim.plant import N_STATE, PlantParams, integrate_zoh, plant_params
 from qukf.sim.scenario import TABLE_COLS
 from qukf.sim.sensors import draw_noise, measure_into, simulated_set
 from qukf.studies.common import (
@@ -182,11 +182,9 @@ class Truth:
     design: LoopDesign
 
 
-def zero_gravity_plant_params(world: SimConfig) -> Array:
+def zero_gravity_plant_params(world: SimConfig) -> PlantParams:
     """The plant kernels' parameters of ``world``'s vehicle with ``g = 0`` (a free rigid body)."""
-    p = plant_params(world.vehicle, world.plant)
-    p[PP_G] = 0.0
-    return p
+    return plant_params(world.vehicle, world.plant)._replace(gravity_m_s2=0.0)
 
 
 def loop_truth(rng: np.random.Generator, duration_s: float, world: SimConfig) -> Truth:
