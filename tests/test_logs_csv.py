@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 from conftest import REPO
 from qukf.logs import CSV_GROUPS, LogError, read_log, rotor_columns, write_csv
 from qukf.logs.csvlog import T_COLUMN
+from qukf.logs.frames import QUAT_EXACT_TOL
 
 EXAMPLE = REPO / "examples" / "flight-example.csv"
 EXAMPLE_MAX_BYTES = 100_000
@@ -174,3 +176,64 @@ def test_the_example_file_reads_and_is_small() -> None:
     assert log["rate"].rate_hz() == pytest.approx(100.0, rel=1e-3)  # the simulation's 10 ms step
     assert np.max(log["true_wrench"].values[:, 0]) > 1.9  # the first push (2 N forward) is in it
     assert np.all(log["thrust_torque"].values[:, 0] > 0.0)  # thrust along body +z
+
+
+def test_rounded_quaternions_are_normalised_and_a_byte_order_mark_is_ignored(tmp_path: Path) -> None:
+    rows = EXAMPLE.read_text().splitlines()
+    header = rows[0].split(",")
+    q_cols = [header.index(c) for c in ("q_wb_w", "q_wb_x", "q_wb_y", "q_wb_z")]
+    out = [rows[0]]
+    for row in rows[1:]:
+        cells = row.split(",")
+        for j in q_cols:
+            cells[j] = f"{float(cells[j]):.5f}"
+        out.append(",".join(cells))
+    path = tmp_path / "rounded.csv"
+    path.write_text("\ufeff" + "\n".join(out) + "\n", encoding="utf-8")
+    _, q = read_log(path)["attitude"].valid_samples()
+    assert q.shape[0] > 0
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0.0, atol=QUAT_EXACT_TOL)
+    assert read_log(path).format == "csv"
+
+
+def test_a_fifo_or_a_device_is_refused_without_blocking(tmp_path: Path) -> None:
+    fifo = tmp_path / "log.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(LogError, match=r"log.csv: cannot read the file: not a regular file"):
+        read_log(fifo)
+    with pytest.raises(LogError, match=r"not a regular file"):
+        read_log("/dev/zero", format="csv")
+
+
+def _example_with(tmp_path: Path, column: str, line_no: int, cell: str) -> Path:
+    rows = EXAMPLE.read_text().splitlines()
+    j = rows[0].split(",").index(column)
+    cells = rows[line_no - 1].split(",")
+    cells[j] = cell
+    rows[line_no - 1] = ",".join(cells)
+    path = tmp_path / "edited.csv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("cell, why", [("inf", "inf, infinite"), ("-1e300", "-1e+300, beyond 1e+06 in magnitude")])
+def test_an_infinite_or_implausible_cell_is_no_sample_and_is_named(tmp_path: Path, cell: str, why: str) -> None:
+    before = read_log(EXAMPLE)["position"].nan_count
+    log = read_log(_example_with(tmp_path, "r_w_y_m", 22, cell))
+    assert log["position"].nan_count == before + 1
+    assert np.all(np.isfinite(log["position"].valid_samples()[1]))
+    assert any("1 position sample(s)" in n and f"line 22, column 'r_w_y_m': {why}" in n for n in log.notes), log.notes
+
+
+def test_a_time_column_in_other_units_is_refused(tmp_path: Path) -> None:
+    rows = EXAMPLE.read_text().splitlines()
+    t = rows[0].split(",").index(T_COLUMN)
+    for i in range(1, len(rows)):
+        cells = rows[i].split(",")
+        cells[t] = repr(float(cells[t]) * 1e6)
+        rows[i] = ",".join(cells)
+    path = tmp_path / "micros.csv"
+    path.write_text("\n".join(rows) + "\n")
+    with pytest.raises(LogError, match=r"micros.csv: column 't_s': the median step between rows is 10000 s; "
+                                       r"t_s must be in seconds"):
+        read_log(path)

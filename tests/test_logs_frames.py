@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from qukf.filters.base import QUATERNION_NORM_TOLERANCE
 from qukf.logs.frames import (
+    QUAT_EXACT_TOL,
     QUAT_NORM_TOL,
     ned_frd_quaternions_to_ours,
     ned_frd_vectors_to_ours,
@@ -81,3 +83,16 @@ def test_quaternions_far_from_unit_become_nan_and_are_counted() -> None:
     assert np.all(np.isnan(out[1:]))
     kept, _ = unit_quaternions_or_nan(q, normalise=False)
     assert kept[0, 0] == slightly
+
+
+def test_quaternions_close_to_unit_may_be_left_as_they_are() -> None:
+    exact = np.array([0.5, 0.5, 0.5, 0.5 + 1e-12])
+    rounded = np.array([0.99999, 0.00265, -0.00349, 0.0])  # five decimals: norm 0.999996
+    out, n_bad = unit_quaternions_or_nan(np.array([exact, rounded]), normalise=True, unchanged_within=QUAT_EXACT_TOL)
+    assert n_bad == 0
+    np.testing.assert_array_equal(out[0], exact)  # bit for bit
+    np.testing.assert_array_equal(out[1], rounded / np.linalg.norm(rounded))
+
+
+def test_what_the_readers_pass_on_the_estimators_accept() -> None:
+    assert QUAT_EXACT_TOL < QUATERNION_NORM_TOLERANCE

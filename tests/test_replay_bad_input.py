@@ -6,6 +6,7 @@ counted."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -44,6 +45,12 @@ def test_an_unreadable_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     _fails([str(tmp_path / "absent.log")], tmp_path / "out", capsys, "absent.log", "cannot read")
     (tmp_path / "a_dir").mkdir()
     _fails([str(tmp_path / "a_dir")], tmp_path / "out", capsys, "a_dir", "cannot read")
+
+
+def test_a_fifo_is_refused_without_blocking(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fifo = tmp_path / "flight.csv"
+    os.mkfifo(fifo)
+    _fails([str(fifo)], tmp_path / "out", capsys, "flight.csv", "not a regular file")
 
 
 def test_an_unknown_format(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -37,8 +37,10 @@ an error (a misspelt optional column would otherwise be ignored). Rotor columns 
 reads back to the same float64 (or with ``significant_digits``), so :func:`read_csv` returns
 exactly what was written; NaN is written as an empty cell. The reader gives every row
 ``fresh`` True (a CSV holds samples, not repeats) and subtracts the first ``t_s``, so a file
-whose first ``t_s`` is 0 comes back bit for bit. Quaternions are not renormalised (a row
-farther than 1 % from unit is NaN).
+whose first ``t_s`` is 0 comes back bit for bit. A quaternion within 1e-9 of unit norm is
+taken as it is (a written one comes back bit for bit), one farther off but within 1 % is
+divided by its norm (five or six decimals, as spreadsheets and other tools write them), and
+one farther than 1 % from unit is NaN. A leading UTF-8 byte-order mark is ignored.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ from numpy.typing import ArrayLike
 
 from qukf._io import write_atomic_with
 from qukf.logs.core import Array, FlightLog, LogError, make_stream
-from qukf.logs.frames import unit_quaternions_or_nan
+from qukf.logs.frames import QUAT_EXACT_TOL, unit_quaternions_or_nan
 from qukf.logs.text import check_time_column, parse_float, read_text_lines
 
 T_COLUMN = "t_s"
@@ -74,6 +76,22 @@ ROTOR_COLUMN = re.compile(r"^T([1-9][0-9]*)_n$")
 # The writer's column order: t, then these streams (rotor_thrust's columns after rate's).
 WRITE_ORDER = ("attitude", "position", "velocity", "rate", "rotor_thrust", "thrust_torque",
                "accelerometer", "gyro", "true_wrench")
+# Magnitudes no multirotor's log can hold, in each stream's unit (far beyond any real one: a
+# position 1000 km away, 1000 rad/s, a hundred tonnes of thrust); a cell beyond is a damaged
+# or mis-scaled number, and no sample of its sensor.
+IMPLAUSIBLE_ABOVE: dict[str, float] = {
+    "position": 1e6,  # m
+    "velocity": 1e3,  # m/s
+    "rate": 1e3,  # rad/s
+    "gyro": 1e3,  # rad/s
+    "accelerometer": 1e4,  # m/s^2
+    "rotor_thrust": 1e6,  # N
+    "thrust_torque": 1e6,  # N, N m
+    "true_wrench": 1e6,  # N, N m
+}
+# A replay samples a multirotor at tens of Hz or more: a median step between rows above this
+# is a t_s in other units (ms or µs), not a flight log at that rate.
+MAX_MEDIAN_ROW_STEP_S = 1.0
 
 
 def rotor_columns(k: int) -> tuple[str, ...]:
@@ -193,6 +211,25 @@ def _groups_of(header: Sequence[str], path: str) -> tuple[dict[str, list[int]], 
     return groups, index[T_COLUMN]
 
 
+def _unusable_cells(values: Array, name: str, columns: Sequence[str], line_nos: Sequence[int]) -> str:
+    """Set to NaN (no sample) the rows of the stream ``name``'s ``values`` (N, k) that hold an
+    infinite or an implausible number (:data:`IMPLAUSIBLE_ABOVE`), in place; a note naming how
+    many, and the first one's line and column, or ``""``."""
+    limit = IMPLAUSIBLE_ABOVE.get(name, math.inf)
+    with np.errstate(invalid="ignore"):
+        bad_cells = np.isinf(values) | (np.abs(values) > limit)
+    rows = np.flatnonzero(bad_cells.any(axis=1))
+    if not rows.size:
+        return ""
+    i = int(rows[0])
+    j = int(np.flatnonzero(bad_cells[i])[0])
+    first = float(values[i, j])
+    why = "infinite" if math.isinf(first) else f"beyond {limit:g} in magnitude"
+    values[rows] = np.nan
+    return (f"{rows.size} {name} sample(s) hold an infinite or implausible number and are no sample "
+            f"(the first: line {line_nos[i]}, column {columns[j]!r}: {first!r}, {why})")
+
+
 def read_csv(path: str | Path) -> FlightLog:
     """Read a flight-log CSV (the schema of this module) into a :class:`FlightLog`.
 
@@ -224,6 +261,10 @@ def read_csv(path: str | Path) -> FlightLog:
     for j in np.nonzero(np.isnan(t))[0][:1]:
         raise LogError(f"{path}: line {rows[j][0]}: {T_COLUMN} is empty")
     check_time_column(t, [ln for ln, _ in rows], path, T_COLUMN)
+    step_s = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    if step_s > MAX_MEDIAN_ROW_STEP_S:
+        raise LogError(f"{path}: column {T_COLUMN!r}: the median step between rows is {step_s:g} s; "
+                       f"{T_COLUMN} must be in seconds (is it in ms or µs?)")
     t0 = float(t[0]) if t.size else 0.0
     notes = []
     streams = {}
@@ -232,8 +273,11 @@ def read_csv(path: str | Path) -> FlightLog:
         if name not in groups:
             continue
         values = table[:, groups[name]]
+        note = _unusable_cells(values, name, [header[j] for j in groups[name]], [ln for ln, _ in rows])
+        if note:
+            notes.append(note)
         if name == "attitude":
-            values, n_bad = unit_quaternions_or_nan(values, normalise=False)
+            values, n_bad = unit_quaternions_or_nan(values, normalise=True, unchanged_within=QUAT_EXACT_TOL)
             if n_bad:
                 notes.append(f"{n_bad} quaternion(s) are not unit (norm off by more than 1 %): NaN")
         cols = tuple(header[j] for j in groups[name])

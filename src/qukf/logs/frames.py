@@ -25,6 +25,13 @@ from qukf.logs.core import Array, BoolArray
 # quaternion but a placeholder or garbage (ACSL's motion capture writes all zeros when it
 # loses the vehicle), and the sample becomes NaN.
 QUAT_NORM_TOL = 0.01
+# A quaternion written with all its digits (qukf's own CSV) reads back with a norm within a
+# few 1e-16 of 1; the CSV reader leaves quaternions this close to unit as they are, so that
+# such a file comes back bit for bit, and divides the others (within QUAT_NORM_TOL) by their
+# norm. It is below the estimators' own tolerance (QUATERNION_NORM_TOLERANCE, 1e-6, in
+# qukf.filters.base; a test checks the two), so every quaternion a reader passes on is one
+# the estimators accept.
+QUAT_EXACT_TOL = 1e-9
 
 _FLIP_VEC = np.array([1.0, -1.0, -1.0])
 _FLIP_QUAT = np.array([1.0, 1.0, -1.0, -1.0])
@@ -57,12 +64,15 @@ def quaternion_norm_bad(q: Array) -> BoolArray:
     return bad
 
 
-def unit_quaternions_or_nan(q: ArrayLike, normalise: bool) -> tuple[Array, int]:
+def unit_quaternions_or_nan(q: ArrayLike, normalise: bool, unchanged_within: float = 0.0) -> tuple[Array, int]:
     """Rows of ``q`` (N, 4) with a norm within :data:`QUAT_NORM_TOL` of 1, divided by their
-    norm if ``normalise``; the other rows NaN. Returns ``(q, number of rows set to NaN)``."""
+    norm if ``normalise`` (but for those whose norm is within ``unchanged_within`` of 1, left
+    as they are); the other rows NaN. Returns ``(q, number of rows set to NaN)``."""
     out = np.array(q, dtype=np.float64)
     bad = quaternion_norm_bad(out)
     out[bad] = np.nan
     if normalise:
-        out /= np.linalg.norm(out, axis=-1, keepdims=True)
+        norm = np.linalg.norm(out, axis=-1)
+        rescale = ~(np.abs(norm - 1.0) <= unchanged_within)  # NaN rows too: they stay NaN
+        out[rescale] /= norm[rescale, None]
     return out, int(np.count_nonzero(bad))

@@ -7,7 +7,7 @@ from pathlib import Path
 from qukf.logs.acsl import ACSL_PREFIX, read_acsl
 from qukf.logs.core import LOG_FORMATS, FlightLog, LogError, LogFormat
 from qukf.logs.csvlog import T_COLUMN, read_csv
-from qukf.logs.text import read_bytes
+from qukf.logs.text import BYTE_ORDER_MARK, read_bytes
 from qukf.logs.ulog import ULOG_MAGIC, read_ulog
 
 # Enough of the file to hold a header line of either text format (ACSL's has about 215 columns).
@@ -18,12 +18,12 @@ def detect_format(path: str | Path) -> LogFormat:
     """``"ulog"`` (the file starts with ``ULog`` and ``\\x01\\x12\\x35``), ``"acsl"`` (the first
     line opens with five bracketed fields) or ``"csv"`` (the first line is a header whose first
     cell is ``t_s``). :class:`LogError` for an unreadable, empty or unknown file."""
-    head = read_bytes(path)[:HEAD_BYTES]
+    head = read_bytes(path, HEAD_BYTES)
     if not head:
         raise LogError(f"{path}: empty file")
     if head.startswith(ULOG_MAGIC):
         return "ulog"
-    first = head.split(b"\n", 1)[0].decode("utf-8", errors="replace").lstrip("\ufeff")
+    first = head.split(b"\n", 1)[0].decode("utf-8", errors="replace").removeprefix(BYTE_ORDER_MARK)
     if ACSL_PREFIX.match(first):
         return "acsl"
     if first.split(",", 1)[0].strip() == T_COLUMN:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import stat
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,21 +23,46 @@ class TextLines:
     ends_with_newline: bool
 
 
-def read_bytes(path: str | Path) -> bytes:
-    """The file's bytes; :class:`LogError` naming the file when it cannot be read."""
+# A UTF-8 byte-order mark, which some spreadsheet programs write at the start of a CSV.
+BYTE_ORDER_MARK = "\ufeff"
+
+
+def regular_file(path: str | Path) -> Path:
+    """``path`` as a :class:`~pathlib.Path` when it names a regular file (or a link to one);
+    :class:`LogError` naming it otherwise: a missing or unreadable file, a folder, or a FIFO,
+    a device or a socket (which would block a reader, or never end)."""
+    p = Path(path)
     try:
-        return Path(path).read_bytes()
+        mode = p.stat().st_mode
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(mode):
+        raise LogError(f"{path}: cannot read the file: it is a folder")
+    if not stat.S_ISREG(mode):
+        raise LogError(f"{path}: cannot read the file: not a regular file (a FIFO, a device or a socket)")
+    return p
+
+
+def read_bytes(path: str | Path, limit: int | None = None) -> bytes:
+    """The regular file's bytes (its first ``limit`` only, when given); :class:`LogError`
+    naming the file when it cannot be read."""
+    p = regular_file(path)
+    try:
+        with p.open("rb") as f:
+            return f.read() if limit is None else f.read(limit)
     except OSError as exc:
         raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
 
 
 def read_text_lines(path: str | Path) -> TextLines:
-    """The file as UTF-8 text split into lines (``\\n`` or ``\\r\\n``)."""
+    """The file as UTF-8 text split into lines (``\\n`` or ``\\r\\n``), without a leading
+    byte-order mark."""
     data = read_bytes(path)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise LogError(f"{path}: not a text log (byte {exc.start} is not UTF-8)") from None
+    text = text.removeprefix(BYTE_ORDER_MARK)
     ends = text.endswith("\n")
     lines = text.split("\n")
     if ends:

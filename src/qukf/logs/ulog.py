@@ -134,7 +134,7 @@ def read_ulog(path: str | Path) -> FlightLog:
     """Read a PX4 ULog (see the module docstring); needs ``pyulog`` (``pip install qukf[ulog]``)."""
     path = str(path)
     ulog_class = _import_ulog()
-    head = read_bytes(path)[: len(ULOG_MAGIC)]
+    head = read_bytes(path, len(ULOG_MAGIC))
     if head != ULOG_MAGIC:
         raise LogError(f"{path}: not a ULog (the file does not start with the ULog magic bytes)")
     ulog, complaint = _load(path, ulog_class)
