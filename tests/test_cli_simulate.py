@@ -82,6 +82,20 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_pat
     assert len(err.splitlines()) == 1
 
 
+def test_an_out_that_is_a_file_is_refused_before_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    import qukf.runs.run
+
+    def no_run(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(qukf.runs.run, "run_scenario", no_run)
+    (tmp_path / "a_file").write_text("")
+    assert main(["simulate", "--out", str(tmp_path / "a_file"), "--no-progress"]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err == f"qukf: error: --out: {tmp_path / 'a_file'} exists and is not a folder"
+
+
 def test_invalid_config_names_the_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[plant]\nrk4_substeps = 0\n")

@@ -5,13 +5,23 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from qukf._io import atomic_directory, write_atomic, write_atomic_with, write_json_atomic
-from qukf.configio import jsonable
+from qukf._io import (
+    MANIFEST,
+    atomic_directory,
+    check_output_folder,
+    write_atomic,
+    write_atomic_with,
+    write_json_atomic,
+)
+from qukf.configio import ConfigError, jsonable
 
 
 def _left(folder: Path) -> list[str]:
@@ -64,9 +74,59 @@ def test_a_directory_appears_whole_or_not_at_all(tmp_path: Path) -> None:
         (tmp / "a.txt").write_text("a")
         names.append("a.txt")
         assert not out.exists()
-    assert _left(out) == ["a.txt"]
+    assert _left(out) == [MANIFEST, "a.txt"]
     with pytest.raises(RuntimeError), atomic_directory(tmp_path / "failed") as (tmp, names):
         (tmp / "b.txt").write_text("b")
         names.append("b.txt")
         raise RuntimeError
     assert _left(tmp_path) == ["run"]
+
+
+def _write_set(out: Path, files: dict[str, str]) -> None:
+    with atomic_directory(out) as (tmp, names):
+        for name, text in files.items():
+            (tmp / name).write_text(text)
+            names.append(name)
+
+
+def test_a_set_replaces_the_last_one_as_a_whole(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    _write_set(out, {"a.txt": "1", "b.txt": "1"})
+    inode = out.stat().st_ino
+    _write_set(out, {"a.txt": "2", "c.txt": "2"})
+    assert _left(out) == [MANIFEST, "a.txt", "c.txt"]  # b.txt, of the last set only, is gone
+    assert (out / "a.txt").read_text() == "2" and (out / MANIFEST).read_text() == "a.txt\nc.txt\n"
+    assert out.stat().st_ino != inode  # the folder was swapped whole
+    assert _left(tmp_path) == ["run"]
+
+
+def test_other_files_in_the_folder_are_left_alone(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    _write_set(out, {"a.txt": "1", "b.txt": "1"})
+    (out / "mine.txt").write_text("the user's")
+    (out / "sub").mkdir()
+    _write_set(out, {"a.txt": "2"})
+    assert _left(out) == [MANIFEST, "a.txt", "mine.txt", "sub"]
+    assert (out / "a.txt").read_text() == "2" and (out / "mine.txt").read_text() == "the user's"
+
+
+def test_what_a_killed_writer_left_aside_is_removed(tmp_path: Path) -> None:
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                           check=True)
+    dead_pid = int(child.stdout)  # a process that has ended
+    left = tmp_path / f".run.{dead_pid}.abc123.tmp"
+    left.mkdir()
+    (left / "a.txt").write_text("half")
+    alive = tmp_path / f".run.{os.getpid()}.def456.tmp"  # this process's: not touched
+    alive.mkdir()
+    _write_set(tmp_path / "run", {"a.txt": "1"})
+    assert _left(tmp_path) == [alive.name, "run"]
+
+
+def test_the_output_folder_is_checked_before_the_work(tmp_path: Path) -> None:
+    assert check_output_folder(tmp_path / "new" / "deeper") == tmp_path / "new" / "deeper"
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(ConfigError, match=r"--out: .*a_file exists and is not a folder"):
+        check_output_folder(tmp_path / "a_file")
+    with pytest.raises(ConfigError, match=r"--out: .*a_file/run: .*a_file is not a folder"):
+        check_output_folder(tmp_path / "a_file" / "run")

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO
+from qukf._io import MANIFEST
 from qukf.cli import main
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, read_log
@@ -89,7 +90,7 @@ def test_replay_json_has_the_layout_of_the_issue_and_the_outputs_are_all_there(
     assert all(set(w) == WINDOW_KEYS for w in e["windows"])
     assert info["samples"] == 3 * 350 and info["stale_samples"] == 0 and info["dropped_samples"] == 0
     written = sorted(p.name for p in out.iterdir())
-    assert written == sorted(["timeseries.npz", "replay.json", "calibration.json", "replay_wrench.png",
+    assert written == sorted([MANIFEST, "timeseries.npz", "replay.json", "calibration.json", "replay_wrench.png",
                               "replay_innovations.png", "replay_path.png"])
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # the folder written aside is gone
     ts = np.load(out / "timeseries.npz")

@@ -53,6 +53,20 @@ def test_a_fifo_is_refused_without_blocking(tmp_path: Path, capsys: pytest.Captu
     _fails([str(fifo)], tmp_path / "out", capsys, "flight.csv", "not a regular file")
 
 
+def test_an_out_that_is_a_file_is_refused_before_the_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    import qukf.commands.replay
+
+    def no_replay(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the replay started")
+
+    monkeypatch.setattr(qukf.commands.replay, "replay", no_replay)
+    (tmp_path / "a_file").write_text("")
+    assert main(["replay", str(EXAMPLE), "--out", str(tmp_path / "a_file"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"qukf: error: --out: {tmp_path / 'a_file'} exists and is not a folder"
+
+
 def test_an_unknown_format(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     junk = tmp_path / "junk.txt"
     junk.write_text("hello,world\n1,2\n")

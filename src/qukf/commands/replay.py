@@ -68,6 +68,7 @@ def _inertia(text: str | None) -> tuple[float, float, float] | None:
 def command(args: argparse.Namespace) -> int:
     """``qukf replay``: read, check, calibrate, run, write, print. Bad input is a
     :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
+    from qukf._io import check_output_folder
     from qukf.runs.run import RunConfig, load_run_config
 
     try:
@@ -86,6 +87,8 @@ def command(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         log = read_log(args.log, format=args.format, mocap=args.mocap)
         parse_s = time.perf_counter() - t0
+        out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
+        check_output_folder(out)  # before the work, not after it
         vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
@@ -93,7 +96,6 @@ def command(args: argparse.Namespace) -> int:
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s
-    out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
     paths = write_outputs(result, out, figures=not args.no_figures)
     print(report_text(result, summary(result)))
     print("wrote " + ", ".join(str(p) for p in paths))

@@ -54,6 +54,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
     flight-log CSV (:func:`qukf.replay.export.export_csv`). ``smooth_lag`` (s) replaces the
     configuration's ``smooth_lag_s``. ``sensors`` names the sensor set (default: the
     configuration's)."""
+    from qukf._io import check_output_folder
     from qukf.runs.outputs import write_outputs
     from qukf.runs.run import (
         RunConfig,
@@ -68,6 +69,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
 
     if in_loop not in RUN_ESTIMATORS:
         raise BadInput(f"--in-loop: unknown estimator {in_loop!r} (choose from: {', '.join(RUN_ESTIMATORS)})")
+    check_output_folder(out_dir)  # before the work, not after it
     config = load_run_config(config_path) if config_path is not None else RunConfig()
     try:
         config = with_seed(config, seed)

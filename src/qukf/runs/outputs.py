@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from qukf._io import write_atomic, write_atomic_with, write_json_atomic
+from qukf._io import atomic_directory, write_atomic, write_json_atomic
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.runs import metrics as mx
 from qukf.runs.report import convergence_markdown, table_iii_markdown
@@ -23,19 +23,19 @@ REPORTED_COMPILE_S = 0.5
 
 def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
     """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures into ``out_dir``,
-    each written aside and then moved into place (:mod:`qukf._io`): a run killed half-way leaves
-    no half-written file."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / "timeseries.npz", out_dir / "metrics.json", out_dir / "table.md"]
-    write_atomic_with(paths[0], result.save_npz)
-    write_json_atomic(paths[1], metrics)
-    write_atomic(paths[2], report_markdown(metrics))
-    names = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
-    names += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in names]
-    from qukf.runs.figures import write_figures  # matplotlib only when figures are drawn
+    as one set (:func:`qukf._io.atomic_directory`): a run killed half-way leaves no half-written
+    file, and no file of an earlier run beside those of this one. Returns the paths written."""
+    with atomic_directory(out_dir) as (tmp, names):
+        result.save_npz(tmp / "timeseries.npz")
+        write_json_atomic(tmp / "metrics.json", metrics)
+        write_atomic(tmp / "table.md", report_markdown(metrics))
+        names += ["timeseries.npz", "metrics.json", "table.md"]
+        estimators = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
+        estimators += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in estimators]
+        from qukf.runs.figures import write_figures  # matplotlib only when figures are drawn
 
-    paths += write_figures(result.to_arrays(), names, out_dir)
-    return paths
+        names += [p.name for p in write_figures(result.to_arrays(), estimators, tmp)]
+    return [Path(out_dir) / n for n in names]
 
 
 def report_markdown(metrics: Mapping[str, Any]) -> str:
