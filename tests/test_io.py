@@ -21,7 +21,7 @@ from qukf._io import (
     write_atomic_with,
     write_json_atomic,
 )
-from qukf.configio import ConfigError, jsonable
+from qukf.configio import jsonable
 
 
 def _left(folder: Path) -> list[str]:
@@ -126,7 +126,7 @@ def test_what_a_killed_writer_left_aside_is_removed(tmp_path: Path) -> None:
 def test_the_output_folder_is_checked_before_the_work(tmp_path: Path) -> None:
     assert check_output_folder(tmp_path / "new" / "deeper") == tmp_path / "new" / "deeper"
     (tmp_path / "a_file").write_text("")
-    with pytest.raises(ConfigError, match=r"--out: .*a_file exists and is not a folder"):
+    with pytest.raises(NotADirectoryError, match=r"--out: .*a_file exists and is not a folder"):
         check_output_folder(tmp_path / "a_file")
-    with pytest.raises(ConfigError, match=r"--out: .*a_file/run: .*a_file is not a folder"):
+    with pytest.raises(NotADirectoryError, match=r"--out: .*a_file/run: .*a_file is not a folder"):
         check_output_folder(tmp_path / "a_file" / "run")

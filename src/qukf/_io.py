@@ -7,7 +7,7 @@ leaves no temporary file behind.
 * :func:`write_atomic_with` writes through a function given the temporary path (a figure's
   ``savefig``, :func:`numpy.savez`); the temporary path ends with the destination's suffix, so
   that such writers keep the format;
-* :func:`write_json_atomic` writes JSON (non-finite numbers as ``null``, :func:`qukf.configio.jsonable`);
+* :func:`write_json_atomic` writes JSON (non-finite numbers as ``null``, :func:`jsonable`);
 * :func:`atomic_directory` writes a run's set of files into a folder as a whole: they are
   gathered in a hidden folder and replace the folder's earlier set only when all were written
   (see there for what "as a whole" means on a mount point or beside other files).
@@ -18,18 +18,32 @@ from __future__ import annotations
 import ctypes
 import errno
 import json
+import math
 import os
 import re
 import secrets
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from qukf.configio import ConfigError, jsonable
+
+def jsonable(v: Any) -> Any:
+    """``v`` as JSON can hold it: every non-finite float as ``None`` (JSON has no infinity or
+    NaN), numpy arrays and scalars as Python lists and numbers, through mappings (keys as
+    strings), lists and tuples."""
+    if type(v).__module__ == "numpy" and hasattr(v, "tolist"):  # an array or a scalar (numpy not imported here)
+        return jsonable(v.tolist())
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, Mapping):
+        return {k if isinstance(k, str) else str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [jsonable(x) for x in v]
+    return v
 
 
 def _temporary_beside(path: Path) -> Path:
@@ -61,7 +75,7 @@ def write_atomic(path: str | Path, data: bytes | str, encoding: str = "utf-8") -
 
 
 def write_json_atomic(path: str | Path, data: Any, indent: int | None = 2, ensure_ascii: bool = False) -> Path:
-    """``data`` as JSON (:func:`qukf.configio.jsonable`: numpy values as Python ones, NaN and
+    """``data`` as JSON (:func:`jsonable`: numpy values as Python ones, NaN and
     infinities as ``null``), one trailing newline, written atomically to ``path``."""
     return write_atomic(path, json.dumps(jsonable(data), indent=indent, ensure_ascii=ensure_ascii) + "\n")
 
@@ -194,18 +208,18 @@ def atomic_directory(out_dir: str | Path) -> Iterator[tuple[Path, list[str]]]:
 
 def check_output_folder(out_dir: str | Path, option: str = "--out") -> Path:
     """``out_dir`` as a :class:`~pathlib.Path`, checked before any work: it must be a folder or
-    not exist yet, and the nearest folder that exists on its way must be writable.
-    :class:`~qukf.configio.ConfigError` naming ``option`` otherwise."""
+    not exist yet, and the nearest folder that exists on its way must be writable. An
+    :class:`OSError` whose message names ``option`` otherwise."""
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"{option}: {out_dir} exists and is not a folder")
+        raise NotADirectoryError(f"{option}: {out_dir} exists and is not a folder")
     here = out_dir
     while not here.exists():
         if here.parent == here:
             break
         here = here.parent
     if not here.is_dir():
-        raise ConfigError(f"{option}: {out_dir}: {here} is not a folder")
+        raise NotADirectoryError(f"{option}: {out_dir}: {here} is not a folder")
     if not os.access(here, os.W_OK | os.X_OK):
-        raise ConfigError(f"{option}: {out_dir}: cannot write into {here}")
+        raise PermissionError(f"{option}: {out_dir}: cannot write into {here}")
     return out_dir

@@ -20,6 +20,9 @@ from typing import Any, TypeVar
 
 import tomli_w
 
+from qukf._io import jsonable as jsonable  # re-exported: it lives beside the JSON writer
+from qukf._io import write_atomic
+
 T = TypeVar("T")
 
 
@@ -151,21 +154,6 @@ def read_toml(path: str | Path, what: str = "TOML file") -> dict[str, Any]:
         raise ConfigError(f"{p}: cannot be read ({exc.strerror})") from None
 
 
-def jsonable(v: Any) -> Any:
-    """``v`` as JSON can hold it: every non-finite float as ``None`` (JSON has no infinity or
-    NaN), numpy arrays and scalars as Python lists and numbers, through mappings (keys as
-    strings), lists and tuples."""
-    if type(v).__module__ == "numpy" and hasattr(v, "tolist"):  # an array or a scalar (numpy not imported here)
-        return jsonable(v.tolist())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, Mapping):
-        return {k if isinstance(k, str) else str(k): jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [jsonable(x) for x in v]
-    return v
-
-
 def load_toml(cls: type[T], path: str | Path) -> T:
     """Read ``cls`` from a TOML file; a malformed file gives a :class:`ConfigError` naming it."""
     p = Path(path)
@@ -177,8 +165,9 @@ def load_toml(cls: type[T], path: str | Path) -> T:
 
 
 def dump_toml(obj: Any, path: str | Path) -> None:
-    """Write a configuration dataclass to a TOML file (loadable again by :func:`load_toml`)."""
-    Path(path).write_text(tomli_w.dumps(to_mapping(obj)))
+    """Write a configuration dataclass to a TOML file (loadable again by :func:`load_toml`),
+    atomically (:func:`qukf._io.write_atomic`)."""
+    write_atomic(path, tomli_w.dumps(to_mapping(obj)))
 
 
 def dumps_toml(obj: Any) -> str:
