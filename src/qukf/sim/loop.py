@@ -69,6 +69,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 from tqdm import tqdm
 
+from qukf._io import write_atomic_with
 from qukf._jit import compile_tally, entry_point_after_first_call, jit, jit_inline
 from qukf._progress import compiling_notice
 from qukf.control.admittance import (
@@ -593,8 +594,10 @@ class SimResult:
         return out
 
     def save_npz(self, path: str | Path) -> None:
-        """Write every series (keys as in :meth:`to_arrays`) to an uncompressed ``.npz``."""
-        np.savez(Path(path), **self.to_arrays())  # type: ignore[arg-type]
+        """Write every series (keys as in :meth:`to_arrays`) to an uncompressed ``.npz``,
+        atomically (:func:`qukf._io.write_atomic_with`)."""
+        arrays = self.to_arrays()
+        write_atomic_with(Path(path), lambda tmp: np.savez(tmp, **arrays))  # type: ignore[arg-type]
 
 
 def load_npz(path: str | Path) -> SimResult:
