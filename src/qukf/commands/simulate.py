@@ -38,6 +38,9 @@ def add_parser(sub: Any) -> None:
     sim.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sim.add_argument("--export-csv", type=Path, metavar="FILE", help="also write the run as a flight-log CSV "
                      "(measurements, measured input, true wrench) that `qukf replay` reads")
+    sim.add_argument("--force", action="store_true",
+                     help="run even when the run's records would not fit in the memory available "
+                     "(refused otherwise, with the estimate and the limit)")
     sim.add_argument("--smooth-lag", type=float, metavar="S",
                      help="also report each filter's fixed-lag smoothed estimate, given the samples up to "
                      "t + S seconds, as <estimator>-smoothed (overrides the config's smooth_lag_s)")
@@ -46,14 +49,14 @@ def add_parser(sub: Any) -> None:
 def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: int | None, in_loop: str,
                    out_dir: Path, progress: bool = True, vehicle: str | None = None,
                    export_csv: Path | None = None, smooth_lag: float | None = None,
-                   sensors: str | None = None) -> tuple[SimResult, dict[str, Any], list[Path]]:
+                   sensors: str | None = None, force: bool = False) -> tuple[SimResult, dict[str, Any], list[Path]]:
     """Load the inputs, run, score, and write every output into ``out_dir``.
 
     ``vehicle`` (``NAME|FILE``) replaces the configuration's vehicle; without ``scenario_path``
     the default scenario is scaled to the vehicle. ``export_csv``: also write the run as a
     flight-log CSV (:func:`qukf.replay.export.export_csv`). ``smooth_lag`` (s) replaces the
     configuration's ``smooth_lag_s``. ``sensors`` names the sensor set (default: the
-    configuration's)."""
+    configuration's). ``force``: run even when the records would not fit in memory."""
     from qukf._io import check_output_folder
     from qukf.runs.outputs import write_outputs
     from qukf.runs.run import (
@@ -92,7 +95,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
     health: dict[str, dict[str, Any]] = {}
     smoothing: dict[str, dict[str, Any]] = {}
     result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health,
-                                  smoothing_out=smoothing)
+                                  smoothing_out=smoothing, force=force)
     metrics = build_metrics(result, config, wall_s, health, smoothing)
     paths = write_outputs(result, metrics, out_dir)
     if export_csv is not None:
@@ -120,6 +123,6 @@ def command(args: argparse.Namespace) -> int:
     _, metrics, paths = run_simulation(args.config, args.scenario, args.seed, args.in_loop, args.out,
                                        progress=not args.no_progress, vehicle=args.vehicle,
                                        export_csv=args.export_csv, smooth_lag=args.smooth_lag,
-                                       sensors=args.sensors)
+                                       sensors=args.sensors, force=args.force)
     print_report(metrics, paths)
     return 0

@@ -261,6 +261,10 @@ class ReplayResult:
     params: ModelParams | None = None
 
 
+# A window may reach this far (s) past the log's first or last sample (a bound typed rounded).
+WINDOW_EDGE_S = 1e-6
+
+
 def parse_window(text: str, option: str) -> tuple[float, float]:
     """``"T0:T1"`` -> ``(T0, T1)`` in s, ``T0 < T1``; :class:`LogError` naming the option."""
     parts = text.split(":")
@@ -323,9 +327,13 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     t_end = log.span_s[1]
     wins = [tuple(w) for w in windows] if windows else default_windows(stream, cal if calibrate is not None else None,
                                                                        t_end)
+    t_start = log.span_s[0]
     for a, b in wins:
         if b <= stream.t0 or a >= t_end:
             raise LogError(f"--window {a:g}:{b:g}: outside the replay ({stream.t0:.3f} .. {t_end:.3f} s)")
+        if a < t_start - WINDOW_EDGE_S or b > t_end + WINDOW_EDGE_S:
+            raise LogError(f"--window {a:g}:{b:g}: reaches beyond the log, which covers {t_start:.3f} .. {t_end:.3f} s "
+                           f"(statistics past its end would be of an estimate held, not of the flight)")
     params = ModelParams.from_vehicle(vehicle, gravity_m_s2, sample_time_s,
                                       cal.drag_n_per_m_s if cal is not None else None)
     cfg = config if config is not None else EstimatorConfig()

@@ -212,7 +212,7 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
                  estimators: Sequence[str] | None = None,
                  rng: np.random.Generator | None = None,
                  smoothing_out: dict[str, dict[str, Any]] | None = None,
-                 threads: int | None = None) -> tuple[SimResult, float]:
+                 threads: int | None = None, force: bool = False) -> tuple[SimResult, float]:
     """Simulate with ``in_loop`` feeding the controllers and the ``estimators`` beside it.
 
     ``estimators``: the names of :data:`ESTIMATOR_NAMES` that run beside the one in the loop
@@ -223,7 +223,8 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
     samples). With ``config.smooth_lag_s`` set, every
     estimator is followed by its fixed-lag smoother and the result holds the smoothed series
     too (``<name>-smoothed``, :mod:`qukf.runs.smoothed_estimates`); ``smoothing_out``, if given,
-    receives the smoothers' counters. ``threads``: those of :func:`~qukf.sim.loop.simulate`.
+    receives the smoothers' counters. ``threads`` and ``force``: those of
+    :func:`~qukf.sim.loop.simulate`.
     """
     names = ESTIMATOR_NAMES if estimators is None else tuple(estimators)
     unknown = [n for n in names if n not in ESTIMATOR_NAMES]
@@ -241,7 +242,8 @@ def run_scenario(config: RunConfig, scenario: Scenario, in_loop: str = DEFAULT_I
         by_name = {w.name: w for w in smoothed}
         run_ests = [by_name.get(e.name, e) for e in plain]
     t0 = time.perf_counter()
-    result = simulate(config, scenario, run_ests[0], tuple(run_ests[1:]), progress=progress, rng=rng, threads=threads)
+    result = simulate(config, scenario, run_ests[0], tuple(run_ests[1:]), progress=progress, rng=rng, threads=threads,
+                      force=force)
     wall_s = time.perf_counter() - t0 - result.compile_s
     if smoothed:
         info = sm.add_smoothed(result, smoothed)

@@ -72,7 +72,9 @@ from tqdm import tqdm
 from qukf._io import write_atomic_with
 from qukf._jit import compile_tally, entry_point_after_first_call, jit, jit_inline
 from qukf._progress import compiling_notice
+from qukf.configio import ConfigError
 from qukf.control.admittance import (
+    N_REF,
     REF_PSI,
     REF_PSI_DOT,
     REF_R,
@@ -688,6 +690,63 @@ class _Setup:
     rotor_limit_n: float
 
 
+# A run may plan to use at most this share of the memory the system has available for it.
+MEMORY_SHARE = 0.8
+# The estimators' own per-step bookkeeping and the temporaries of scoring a run, over and above
+# the records counted by planned_bytes (measured at about 1.1; see the memory test).
+MEMORY_MARGIN = 1.5
+
+
+class RunTooLarge(ConfigError):
+    """A run whose records would not fit in the memory available (its message says by how much)."""
+
+
+def planned_bytes(config: SimConfig, n_estimators: int) -> int:
+    """An estimate from above of the memory (bytes) a run's records take: those :func:`_setup`
+    allocates and the copies :func:`_result` makes, for ``n_estimators`` estimators, times
+    :data:`MEMORY_MARGIN`."""
+    N = config.n_steps
+    n_rotors = config.vehicle.n_rotors
+    sensors = simulated_set(config.sensors)
+    noise = sensors.noise_dim + n_rotors
+    # the loop's records, the noise (drawn, then scaled: twice), each estimator's record, its
+    # copy in the result and its times, and the result's copies of the truth and reference
+    per_step = (N_STATE + N_REF + 6 + sensors.ny + 4 + n_rotors + 2 * N_WRENCH + 1 + 2 * noise
+                + n_estimators * (2 * N_EST + 2) + N_STATE + 7)
+    imu_set = simulated_imu_set(config.sensors)
+    if imu_set is not None:
+        L = config.plant.rk4_substeps // imu_substeps(config.plant, config.sensors.imu)
+        per_step += L * (N_STATE + 3 + 2 * 2 * 6 + 2 * imu_set.noise_dim + imu_set.ny + 1)
+    return int(MEMORY_MARGIN * 8 * N * per_step)
+
+
+def available_bytes() -> int | None:
+    """The memory the system has available for a new allocation (bytes; Linux's
+    ``MemAvailable``, else the free physical pages), or None when it cannot say."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_fits(config: SimConfig, n_estimators: int) -> None:
+    """:class:`RunTooLarge` when the run's records (:func:`planned_bytes`) would take more than
+    :data:`MEMORY_SHARE` of the memory available, naming both."""
+    need, have = planned_bytes(config, n_estimators), available_bytes()
+    if have is not None and need > MEMORY_SHARE * have:
+        raise RunTooLarge(f"the run would need about {need / 1e9:.3g} GB for its records ({config.n_steps} steps of "
+                          f"{config.plant.sample_time_s:g} s, {n_estimators} estimators), more than "
+                          f"{100 * MEMORY_SHARE:g} % of the {have / 1e9:.3g} GB available; shorten duration_s, "
+                          f"or insist with --force")
+
+
 def _setup(config: SimConfig, scenario: Scenario, n_estimators: int, gen: np.random.Generator) -> _Setup:
     """Draw the run's noise (the sensors' and rotor speeds', then the IMU's, from ``gen``) and
     allocate its records."""
@@ -866,7 +925,7 @@ def _result(config: SimConfig, run: _Setup, estimators: Sequence[Estimator], com
 
 def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: tuple[Estimator, ...] = (),
              progress: bool = True, rng: np.random.Generator | None = None, stretches: bool = True,
-             threads: int | None = None) -> SimResult:
+             threads: int | None = None, force: bool = False) -> SimResult:
     """Run the closed loop with ``in_loop`` feeding the controllers and ``beside`` watching.
 
     ``config``: plant, sensors, gains, duration, start point and seed; ``scenario``: the human
@@ -879,8 +938,9 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     when there is more than one estimator, an IMU and more than one core to run on, else 1
     (without an IMU a step's Python, which holds the GIL, outweighs what a second thread
     could win: four filters at 100 Hz take 0.9 s on two threads against 0.53 s on one). The
-    records are the same either way (the timings aside). Returns the records of the run
-    (:class:`SimResult`).
+    records are the same either way (the timings aside). ``force``: run even when its records
+    would not fit in the memory available (:func:`check_fits`; :class:`RunTooLarge` otherwise).
+    Returns the records of the run (:class:`SimResult`).
 
     The run is set up (:func:`_setup`), stepped (:class:`_Stepper`, with the optional hooks
     :class:`TakesTruth`, :class:`WritesEstimate`, :class:`Steps`, :class:`StepsWithImu` and
@@ -891,6 +951,8 @@ def simulate(config: SimConfig, scenario: Scenario, in_loop: Estimator, beside: 
     names = [e.name for e in estimators]
     if len(set(names)) != len(names):
         raise ValueError(f"estimator names must be unique, got {names}")
+    if not force:
+        check_fits(config, len(estimators))
     N = config.n_steps
     run = _setup(config, scenario, len(estimators), rng if rng is not None else np.random.default_rng(config.seed))
     stepper = _Stepper(run, estimators, _threads(threads, len(estimators), run.imu is not None))
