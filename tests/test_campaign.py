@@ -209,6 +209,18 @@ def test_the_default_local_cluster(tmp_path: Path) -> None:
 
 # --- bad input: one line, exit status 2, nothing run -------------------------------------------
 
+def _short_config(tmp_path: Path) -> Path:
+    path = tmp_path / "short.toml"
+    path.write_text(f"duration_s = {DURATION_S}\n")
+    return path
+
+
+def _scenario_file(tmp_path: Path) -> Path:
+    path = tmp_path / "sc.toml"
+    path.write_text(SCENARIO_TOML)
+    return path
+
+
 def _cli_error(args: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     assert main(["campaign", *args]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
@@ -406,3 +418,81 @@ def test_vehicle_and_sensors_options_reach_every_run(cluster: Any, tmp_path: Pat
         assert run["metrics"]["vehicle"]["name"] == "acsl-x8"
     summary = json.loads((out / "campaign.json").read_text())
     assert summary["vehicle"] == "acsl-x8" and summary["sensors"] == "paper"
+
+
+def test_a_directory_another_campaign_works_in_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "c"
+    cp.prepare_directory(spec(2), out, resume=False)
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (out / cp.LOCK_FILE).write_text(f"{other.pid}\n")
+        err = _cli_error(["--resume", "--runs", "2", "--out", str(out)], capsys)
+        assert f"another campaign (process {other.pid}) is working in this directory" in err
+    finally:
+        other.kill()
+        other.wait()
+    with cp.campaign_lock(out):  # the lock of a process that has ended is taken over
+        assert (out / cp.LOCK_FILE).read_text() == f"{os.getpid()}\n"
+        with pytest.raises(cp.CampaignError, match=rf"another campaign \(process {os.getpid()}\)"):
+            with cp.campaign_lock(out):
+                pass
+    assert not (out / cp.LOCK_FILE).exists()
+
+
+@pytest.mark.parametrize(("content", "problem"), [
+    ('{"run": 1}', "is incomplete (no rng, task_wall_s, task_cpu_s, metrics)"),
+    ('{"run": 0, "rng": [0, 1]}', "holds run 0, not 1"),
+    ("[1, 2]", "holds a list, not a run's record"),
+    ('{"run": 1', "is not valid JSON"),
+])
+def test_a_damaged_run_file_is_named_and_repair_computes_it_again(content: str, problem: str, tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "c"
+    cp.prepare_directory(spec(2), out, resume=False)
+    damaged = cp.run_path(out, 1)
+    damaged.write_text(content)
+    err = _cli_error(["--resume", "--runs", "2", "--config", str(_short_config(tmp_path)), "--scenario",
+                      str(_scenario_file(tmp_path)), "--out", str(out)], capsys)
+    assert f"{damaged}: {problem}" in err and "pass --resume --repair to compute it again" in err
+    assert cp.prepare_directory(spec(2), out, resume=True, repair=True) == [0, 1]
+    assert not damaged.exists()
+
+
+def test_a_damaged_sessions_file_is_named_and_repair_starts_it_over(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "c"
+    cp.prepare_directory(spec(2), out, resume=False)
+    (out / cp.SESSIONS_FILE).write_text('[{"runs_done": 2}]')
+    err = _cli_error(["--resume", "--runs", "2", "--out", str(out)], capsys)
+    assert f"{out / cp.SESSIONS_FILE}: is not a list of sessions; pass --resume --repair to start it over" in err
+    assert cp.load_sessions(out, repair=True) == []
+    assert "--repair: goes with --resume" in _cli_error(["--repair", "--out", str(tmp_path / "d")], capsys)
+
+
+def test_ctrl_c_to_the_process_group_ends_in_one_line(tmp_path: Path) -> None:
+    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it, once runs are stored:
+    one line on stderr, exit status 130, and the stored runs kept."""
+    cp.run_one(spec(1, estimators=("qukf-coupled",)), 0)  # numba's cache filled, for the workers to load
+    out = tmp_path / "c"
+    args = [sys.executable, "-m", "qukf.cli", "campaign", "--runs", "400", "--config", str(_short_config(tmp_path)),
+            "--scenario", str(_scenario_file(tmp_path)), "--estimators", "qukf-coupled", "--out", str(out),
+            "--no-progress"]
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + STARTUP_TIMEOUT_S
+        while len(list((out / "runs").glob("run-*.json"))) < 2:
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline, "the campaign stored no run in time"
+            time.sleep(0.01)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=STARTUP_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert err.count("\n") == 1 and err.startswith("qukf: interrupted: "), err
+    assert "--resume completes the campaign" in err
+    assert len(stored(out)) >= 2 and not (out / cp.LOCK_FILE).exists()

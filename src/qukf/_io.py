@@ -105,7 +105,8 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether the process ``pid`` exists (this one's included)."""
     if pid == os.getpid():
         return True
     try:
@@ -125,7 +126,7 @@ def _remove_leftovers(folder: Path, name: str) -> None:
         return
     for e in entries:
         m = _STAGING.match(e.name)
-        if m and m["name"] == name and not _alive(int(m["pid"])):
+        if m and m["name"] == name and not process_alive(int(m["pid"])):
             shutil.rmtree(e.path, ignore_errors=True)
 
 

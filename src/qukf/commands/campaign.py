@@ -59,6 +59,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--attitude", type=Path, help="attitude.json of qukf study attitude, for claim C4")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--resume", action="store_true", help="complete the campaign in --out: run only the missing runs")
+    p.add_argument("--repair", action="store_true", help="with --resume: compute damaged run files again and start a "
+                   "damaged sessions.json over")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -85,7 +87,7 @@ def command(args: argparse.Namespace) -> int:
     spec = spec_from_args(args)
     try:
         summary, paths = run_campaign(spec, args.out, args.scheduler, args.resume, args.attitude,
-                                      progress=not args.no_progress)
+                                      progress=not args.no_progress, repair=args.repair)
     except KeyboardInterrupt:
         n = len(stored_runs(args.out, spec.runs))
         print(f"qukf: interrupted: {n} of {spec.runs} runs stored in {args.out}; the same command with --resume "

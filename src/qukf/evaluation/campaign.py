@@ -30,7 +30,13 @@ Output directory ``DIR``:
 
 ``--resume`` runs only the runs missing from ``DIR/runs`` and refuses a directory made with
 different settings, naming the difference. ``--runs`` itself may differ on resume (run ``i``
-depends only on the seed and ``i``): a campaign of 200 runs can be extended to 1000.
+depends only on the seed and ``i``): a campaign of 200 runs can be extended to 1000. A damaged
+run file (not a run's record) or ``sessions.json`` is refused with one line naming it;
+``--resume --repair`` computes such runs again and starts a damaged ``sessions.json`` over.
+
+While a campaign works in ``DIR`` it holds ``DIR/campaign.lock`` (its process id): a second
+campaign, or a second ``--resume``, on the same directory is refused with that id. A lock left
+by a process that has ended is taken over.
 
 The claims and the rules that decide their verdicts are in the section "Claims" below; every
 threshold is a named constant.
@@ -40,8 +46,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import signal
+import threading
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,7 +59,7 @@ from typing import Any
 import numpy as np
 
 import qukf
-from qukf._io import write_atomic, write_atomic_with, write_json_atomic
+from qukf._io import process_alive, write_atomic, write_atomic_with, write_json_atomic
 from qukf.configio import ConfigError, jsonable, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.evaluation import stats as st
@@ -92,7 +102,12 @@ MAX_RUNS = 10**9
 RUN_DIGITS = 6
 SETTINGS_FILE = "settings.json"
 SESSIONS_FILE = "sessions.json"
+LOCK_FILE = "campaign.lock"
 RUNS_DIR = "runs"
+# What a stored run record holds (run_one), and what a session's entry in sessions.json holds.
+RECORD_KEYS = ("run", "rng", "task_wall_s", "task_cpu_s", "metrics")
+METRICS_KEYS = ("filters", "closed_loop")
+SESSION_KEYS = ("runs_done", "wall_s", "runs_wall_s", "workers", "runs_total")
 
 
 class CampaignError(ConfigError):
@@ -218,6 +233,72 @@ def write_json(path: Path, data: Any) -> Path:
     return write_json_atomic(path, data, indent=1)
 
 
+@contextmanager
+def campaign_lock(out_dir: Path) -> Iterator[None]:
+    """Hold ``out_dir``'s :data:`LOCK_FILE` (this process's id) while the block runs; a
+    :class:`CampaignError` naming the other process when a live one holds it."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / LOCK_FILE
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            text = path.read_text(errors="replace").strip() if path.is_file() else ""
+            pid = int(text) if text.isdigit() else None
+            if pid is not None and process_alive(pid):
+                raise CampaignError(f"{out_dir}: another campaign (process {pid}) is working in this directory; "
+                                    f"wait for it to end, or stop it") from None
+            path.unlink(missing_ok=True)  # left by a process that has ended
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{os.getpid()}\n")
+        break
+    else:
+        raise CampaignError(f"{path}: cannot take the campaign's lock")
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def record_problem(rec: Any, run: int) -> str | None:
+    """What is wrong with ``rec`` as the stored record of run ``run``, or None."""
+    if not isinstance(rec, dict):
+        return f"holds a {type(rec).__name__}, not a run's record"
+    if rec.get("run") != run:
+        return f"holds run {rec.get('run')!r}, not {run}"
+    missing = [k for k in RECORD_KEYS if k not in rec]
+    if not missing and isinstance(rec["metrics"], dict):
+        missing = [f"metrics.{k}" for k in METRICS_KEYS if k not in rec["metrics"]]
+    elif not missing:
+        missing = ["metrics"]
+    return f"is incomplete (no {', '.join(missing)})" if missing else None
+
+
+def _read_record(path: Path, run: int) -> tuple[dict[str, Any] | None, str | None]:
+    """The record stored at ``path`` for run ``run``, or what is wrong with it."""
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return None, f"is not valid JSON ({exc})"
+    problem = record_problem(rec, run)
+    return (rec, None) if problem is None else (None, problem)
+
+
+def damaged_runs(out_dir: Path, runs: int) -> dict[Path, str]:
+    """The stored run files of runs ``0 .. runs-1`` that are not a run's record, with why."""
+    out = {}
+    for i, p in sorted(stored_runs(out_dir, runs).items()):
+        _, problem = _read_record(p, i)
+        if problem is not None:
+            out[p] = problem
+    return out
+
+
+def _damaged_error(path: Path, problem: str, what: str) -> CampaignError:
+    return CampaignError(f"{path}: {problem}; pass --resume --repair to {what}")
+
+
 def stored_runs(out_dir: Path, runs: int) -> dict[int, Path]:
     """The runs ``0 .. runs-1`` already stored in ``out_dir``."""
     found = {}
@@ -228,8 +309,9 @@ def stored_runs(out_dir: Path, runs: int) -> dict[int, Path]:
     return found
 
 
-def prepare_directory(spec: CampaignSpec, out_dir: Path, resume: bool) -> list[int]:
-    """Create or check ``out_dir``; return the runs still to do, in order."""
+def prepare_directory(spec: CampaignSpec, out_dir: Path, resume: bool, repair: bool = False) -> list[int]:
+    """Create or check ``out_dir``; return the runs still to do, in order. On resume, a
+    damaged run file is refused, or with ``repair`` removed (its run is done again)."""
     settings_path = out_dir / SETTINGS_FILE
     has_runs = (out_dir / RUNS_DIR).is_dir() and any((out_dir / RUNS_DIR).glob("run-*.json"))
     if resume:
@@ -245,6 +327,10 @@ def prepare_directory(spec: CampaignSpec, out_dir: Path, resume: bool) -> list[i
             raise CampaignError(f"--resume: {out_dir} was made with different settings: {'; '.join(diffs[:3])}{more}")
         for stale in (out_dir / RUNS_DIR).glob(".run-*.tmp*"):  # a write cut short by an interruption
             stale.unlink(missing_ok=True)
+        for path, problem in damaged_runs(out_dir, spec.runs).items():
+            if not repair:
+                raise _damaged_error(path, problem, "compute it again")
+            path.unlink()
     else:
         if settings_path.exists() or has_runs:
             raise CampaignError(f"--out: {out_dir} holds a campaign already; pass --resume to complete it, "
@@ -326,6 +412,22 @@ def execute(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, address: str
     return Session(done, time.perf_counter() - t_session, workers, runs_wall_s)
 
 
+@contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Start the local cluster's processes with SIGINT ignored (a process started with a signal
+    ignored keeps it ignored): a Ctrl-C to the terminal's process group then reaches this
+    process alone, which stops the cluster and says so in one line, instead of every worker
+    printing its traceback. This process's own handler is put back once they have started."""
+    if os.name != "posix" or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def run_on_cluster(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, scheduler: str | None,
                    progress: bool = True) -> Session:
     """:func:`execute` on the scheduler ``scheduler``, or on a fresh local cluster of this
@@ -341,10 +443,12 @@ def run_on_cluster(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, sched
 
     t0 = time.perf_counter()
     workers = min(local_cores(), len(todo))
-    with dask.config.set(LOCAL_DASK_CONFIG), distributed.LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-            silence_logs=logging.ERROR) as cluster:
-        session = execute(spec, todo, out_dir, cluster.scheduler_address, progress)
+    with dask.config.set(LOCAL_DASK_CONFIG):
+        with _workers_ignore_ctrl_c():
+            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                               dashboard_address=":0", silence_logs=logging.ERROR)
+        with cluster:
+            session = execute(spec, todo, out_dir, cluster.scheduler_address, progress)
     return dataclasses.replace(session, wall_s=time.perf_counter() - t0)
 
 
@@ -352,14 +456,32 @@ def load_records(out_dir: Path, runs: int) -> list[dict[str, Any]]:
     """The stored records of runs ``0 .. runs-1``, in run order."""
     records = []
     for i, p in sorted(stored_runs(out_dir, runs).items()):
-        try:
-            rec = json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
-            raise CampaignError(f"{p}: not valid JSON ({exc}); delete it and pass --resume") from None
-        if rec.get("run") != i:
-            raise CampaignError(f"{p}: holds run {rec.get('run')!r}, not {i}")
+        rec, problem = _read_record(p, i)
+        if rec is None:
+            raise _damaged_error(p, str(problem), "compute it again")
         records.append(rec)
     return records
+
+
+def load_sessions(out_dir: Path, repair: bool = False) -> list[dict[str, Any]]:
+    """The sessions of ``sessions.json`` (none before the first); a damaged file is refused, or
+    with ``repair`` started over."""
+    path = out_dir / SESSIONS_FILE
+    if not path.is_file():
+        return []
+    try:
+        sessions = json.loads(path.read_text())
+        problem = None
+        if not isinstance(sessions, list) or not all(isinstance(x, dict) and all(k in x for k in SESSION_KEYS)
+                                                       for x in sessions):
+            problem = "is not a list of sessions"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        problem = f"is not valid JSON ({exc})"
+    if problem is None:
+        return sessions  # type: ignore[no-any-return]
+    if repair:
+        return []
+    raise _damaged_error(path, problem, "start it over (the earlier sessions' wall times are then not counted)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -820,10 +942,10 @@ def plot_campaign(records: Sequence[Mapping[str, Any]], summary: Mapping[str, An
 
 
 def write_summary(spec: CampaignSpec, out_dir: Path, session: Session,
-                  attitude: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], list[Path]]:
+                  attitude: Mapping[str, Any] | None = None, repair: bool = False) -> tuple[dict[str, Any], list[Path]]:
     """Summarize the stored runs into ``campaign.json``, ``claims.md`` and ``campaign.png``."""
     sessions_path = out_dir / SESSIONS_FILE
-    sessions = json.loads(sessions_path.read_text()) if sessions_path.is_file() else []
+    sessions = load_sessions(out_dir, repair)
     if session.runs_done:
         sessions.append({"runs_done": session.runs_done, "wall_s": session.wall_s, "runs_wall_s": session.runs_wall_s,
                          "workers": session.workers, "runs_total": spec.runs})
@@ -837,10 +959,18 @@ def write_summary(spec: CampaignSpec, out_dir: Path, session: Session,
 
 
 def run_campaign(spec: CampaignSpec, out_dir: Path, scheduler: str | None = None, resume: bool = False,
-                 attitude: Path | None = None, progress: bool = True) -> tuple[dict[str, Any], list[Path]]:
-    """The whole campaign: check the inputs, run what is missing, summarize."""
+                 attitude: Path | None = None, progress: bool = True,
+                 repair: bool = False) -> tuple[dict[str, Any], list[Path]]:
+    """The whole campaign: check the inputs, run what is missing, summarize, holding the
+    directory's lock. ``repair`` (with ``resume``): compute damaged runs again and start a
+    damaged ``sessions.json`` over."""
+    if repair and not resume:
+        raise CampaignError("--repair: goes with --resume")
     _distributed()  # before anything is written
     att = load_attitude(attitude)
-    todo = prepare_directory(spec, out_dir, resume)
-    session = run_on_cluster(spec, todo, out_dir, scheduler, progress)
-    return write_summary(spec, out_dir, session, att)
+    with campaign_lock(out_dir):
+        if resume:
+            load_sessions(out_dir, repair)  # a damaged sessions.json is found before the work
+        todo = prepare_directory(spec, out_dir, resume, repair)
+        session = run_on_cluster(spec, todo, out_dir, scheduler, progress)
+        return write_summary(spec, out_dir, session, att, repair)
