@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from qukf.cli import main
 from qukf.configio import ConfigError
@@ -23,6 +24,7 @@ from qukf.vehicles import (
     resolve_vehicle,
     vehicle_from_mapping,
 )
+from qukf.vehicles.model import authority_warnings
 
 EXIT_BAD_INPUT = 2
 EXACT_TOL = 1e-12
@@ -203,8 +205,8 @@ def test_rank_check_refuses_rotors_without_yaw_or_roll_authority() -> None:
 
 def test_hover_check_names_the_limiting_rotor() -> None:
     data = _quad()
-    rotors = [{**r, "thrust_max_n": 2.5} for r in data["rotor"]]  # type: ignore[attr-defined]
-    v = vehicle_from_mapping({**data, "rotor": rotors})  # 4 x 2.5 N lifts 1 kg (9.81 N)
+    rotors = [{**r, "thrust_max_n": 3.0} for r in data["rotor"]]  # type: ignore[attr-defined]
+    v = vehicle_from_mapping({**data, "rotor": rotors})  # 4 x 3 N lifts 1 kg (9.81 N) with a margin
     np.testing.assert_allclose(hover_thrusts_n(v, G), G / 4, atol=EXACT_TOL)
     rotors[3] = {**rotors[3], "thrust_max_n": 2.4}
     with pytest.raises(ConfigError, match=r"^rotor\[3\]\.thrust_max_n: the vehicle cannot hover within its "
@@ -346,11 +348,59 @@ def test_describe_spells_out_every_field() -> None:
 
 
 def test_the_vehicles_package_is_plain_data() -> None:
-    # qukf.vehicles imports only qukf.configio and numpy (the simulation, the controllers and
-    # the estimators may all read a vehicle).
+    # qukf.vehicles imports only qukf.configio (with its writer, qukf._io) and numpy (the
+    # simulation, the controllers and the estimators may all read a vehicle).
     probe = ("import qukf.vehicles, qukf.vehicles.text, sys\n"
              "print('\\n'.join(m for m in sys.modules if m.startswith('qukf') or m in ('numba', 'scipy')))")
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120)
     loaded = set(proc.stdout.split())
-    assert loaded <= {"qukf", "qukf.configio", "qukf.vehicles", "qukf.vehicles.files", "qukf.vehicles.model",
-                      "qukf.vehicles.text"}, loaded
+    assert loaded <= {"qukf", "qukf._io", "qukf.configio", "qukf.vehicles", "qukf.vehicles.files",
+                      "qukf.vehicles.model", "qukf.vehicles.text"}, loaded
+
+
+PRESETS = Path(__file__).resolve().parents[1] / "src" / "qukf" / "vehicles" / "presets"
+
+
+def _transport_with_yaw_lever(tmp_path: Path, torque_per_thrust_m: float) -> Path:
+    text = (PRESETS / "transport.toml").read_text()
+    path = tmp_path / "weak-yaw.toml"
+    path.write_text(re.sub(r"torque_per_thrust_m = [0-9.e-]+", f"torque_per_thrust_m = {torque_per_thrust_m!r}", text)
+                    .replace('name = "transport"', 'name = "weak-yaw"'))
+    return path
+
+
+def test_a_vehicle_that_cannot_hold_hover_with_a_margin_is_refused_naming_the_axis(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the transport's yaw comes from the rotors' drag torque alone: 1e-4 m of it per newton leaves
+    # 0.0034 N m, 0.001 rad/s^2 about its 3.277 kg m^2
+    assert main(["vehicles", str(_transport_with_yaw_lever(tmp_path, 1e-4))]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the vehicle cannot hold hover with a margin" in err, err
+    assert "+Mz: 0.00342 N m (0.00104 rad/s^2, below 0.01)" in err and "-Mz: 0.00342 N m" in err, err
+
+
+def test_a_marginal_vehicle_is_shown_with_a_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = _transport_with_yaw_lever(tmp_path, 0.004)  # a quarter of the transport's: 0.042 rad/s^2
+    assert main(["vehicles", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "warning           vehicle weak-yaw: marginal control authority at hover: +Mz: 0.137 N m " \
+           "(0.0418 rad/s^2, below 0.1)" in out, out
+    assert "  Mz  +0.1369 / -0.1369 N m  (+0.0418 / -0.0418 rad/s^2)" in out
+    assert not authority_warnings(preset("transport"))  # the presets are not marginal
+
+
+def test_an_implausible_mass_is_refused_unless_allowed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # two tonnes on four 12 kN rotors: it would fly, but no multirotor weighs that much
+    heavy = _quad(name="heavy", mass_kg=2000.0, inertia_kg_m2=[[20.0, 0.0, 0.0], [0.0, 20.0, 0.0], [0.0, 0.0, 40.0]],
+                  rotor=[_rotor(position_m=p, spin=s, thrust_max_n=12000.0) for p, s in
+                         (([0.2, 0.0, 0.0], 1), ([0.0, 0.2, 0.0], -1), ([-0.2, 0.0, 0.0], 1), ([0.0, -0.2, 0.0], -1))])
+    path = tmp_path / "heavy.toml"
+    path.write_text(tomli_w.dumps(heavy))
+    assert main(["vehicles", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "mass_kg: 2000 kg is not a multirotor's mass (1 g to 1000 kg); pass " \
+        "--allow-implausible to fly it anyway" in err, err
+    assert main(["vehicles", str(path), "--allow-implausible"]) == 0
+    assert "mass_kg           2000 kg" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match="not a multirotor's mass"):  # the flag held for that command only
+        resolve_vehicle(str(path))

@@ -34,7 +34,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from qukf.commands import DEFAULT_OUT, EXIT_BAD_INPUT, BadInput
+from qukf.commands import DEFAULT_OUT, EXIT_BAD_INPUT, BadInput, run_verb
 from qukf.configio import ConfigError
 
 __all__ = ["COMMANDS", "DEFAULT_OUT", "DESCRIPTION", "EXIT_BAD_INPUT", "PARSERS", "VERBS", "BadInput", "main"]
@@ -111,6 +111,8 @@ def _runner(name: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+# The verbs that fly or read a vehicle, and so take --allow-implausible.
+VEHICLE_VERBS = ("vehicles", "simulate", "replay", "campaign", "consistency", "bound")
 # Each subcommand's parser and command; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {name: _adder(name) for name in VERBS}
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {name: _runner(name) for name in VERBS}
@@ -125,6 +127,10 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
     for name, add in PARSERS.items():
         if command is None or name == command:
             add(sub)
+            if name in VEHICLE_VERBS:
+                sub.choices[name].add_argument(
+                    "--allow-implausible", action="store_true",
+                    help="accept a vehicle whose mass is outside 1 g to 1000 kg (refused otherwise)")
         else:
             sub.add_parser(name)
     return parser
@@ -159,7 +165,7 @@ def _run(argv: list[str]) -> int:
         code: Any = exc.code
         return code if isinstance(code, int) else EXIT_BAD_INPUT
     try:
-        return COMMANDS[args.command](args)
+        return run_verb(COMMANDS[args.command], args)
     except (BadInput, ConfigError, OSError) as exc:
         print(f"qukf: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -70,6 +70,7 @@ def command(args: argparse.Namespace) -> int:
     :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
     from qukf._io import check_output_folder
     from qukf.runs.run import RunConfig, load_run_config
+    from qukf.vehicles.text import warn_marginal
 
     try:
         config = load_run_config(args.config) if args.config is not None else RunConfig()
@@ -90,6 +91,7 @@ def command(args: argparse.Namespace) -> int:
         out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
         check_output_folder(out)  # before the work, not after it
         vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
+        warn_marginal(vehicle)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
                         progress=not args.no_progress, fit_drag=not args.no_drag, smooth_lag_s=args.smooth_lag)

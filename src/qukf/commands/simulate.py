@@ -69,6 +69,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         with_sensors,
     )
     from qukf.sim.config import with_vehicle
+    from qukf.vehicles.text import warn_marginal
 
     if in_loop not in RUN_ESTIMATORS:
         raise BadInput(f"--in-loop: unknown estimator {in_loop!r} (choose from: {', '.join(RUN_ESTIMATORS)})")
@@ -82,6 +83,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
         config = with_vehicle(config, vehicle)
     except ConfigError as exc:
         raise BadInput(f"--vehicle: {exc}") from None
+    warn_marginal(config.vehicle)
     if smooth_lag is not None:
         try:
             config = dataclasses.replace(config, smooth_lag_s=smooth_lag)

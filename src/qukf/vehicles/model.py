@@ -30,8 +30,10 @@ This package is plain data: it imports only :mod:`qukf.configio` and numpy.
 
 from __future__ import annotations
 
+import contextvars
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -57,6 +59,27 @@ RANK_RTOL = 1e-9
 # The hover thrusts may touch a limit by this much (N) and still count as inside it (round-off
 # of the allocation's products and one small inverse).
 HOVER_TOL_N = 1e-9
+# A multirotor's plausible mass (kg): a vehicle outside is refused unless implausible vehicles
+# are allowed (implausible_vehicles_allowed, the command line's --allow-implausible).
+PLAUSIBLE_MASS_KG = (1e-3, 1e3)
+# Control authority at hover (hover_authority), as the acceleration the rotors can add along
+# each commanded axis before one reaches a limit: below the first number a vehicle is refused
+# (it cannot hold hover against the smallest disturbance), below the second it is marginal
+# (a warning). Thrust in m/s^2 (each way), torques in rad/s^2 about the body axes. The
+# presets' smallest: the transport's yaw, 0.17 rad/s^2 (its 3.277 kg m^2 of yaw inertia).
+REFUSED_BELOW = {"Fz": 0.5, "M": 0.01}
+MARGINAL_BELOW = {"Fz": 2.0, "M": 0.1}
+_IMPLAUSIBLE_ALLOWED: contextvars.ContextVar[bool] = contextvars.ContextVar("implausible_allowed", default=False)
+
+
+@contextmanager
+def implausible_vehicles_allowed(allowed: bool = True) -> Iterator[None]:
+    """Within the block, a vehicle whose mass lies outside :data:`PLAUSIBLE_MASS_KG` is accepted."""
+    token = _IMPLAUSIBLE_ALLOWED.set(allowed)
+    try:
+        yield
+    finally:
+        _IMPLAUSIBLE_ALLOWED.reset(token)
 # Rows of the effectiveness matrix: body force, body torque.
 WRENCH_ROWS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 # The rows the controllers command: collective thrust along body z and the three torques.
@@ -134,6 +157,10 @@ class Vehicle:
         require(isinstance(self.name, str) and self.name.strip() != "", "name", f"must be a non-empty string, "
                 f"got {self.name!r}")
         positive(self.mass_kg, "mass_kg")
+        lo_kg, hi_kg = PLAUSIBLE_MASS_KG
+        require(lo_kg <= self.mass_kg <= hi_kg or _IMPLAUSIBLE_ALLOWED.get(), "mass_kg",
+                f"{self.mass_kg:g} kg is not a multirotor's mass ({lo_kg * 1e3:g} g to {hi_kg:g} kg); "
+                f"pass --allow-implausible to fly it anyway")
         J = np.asarray(self.inertia_kg_m2, dtype=float)
         require(J.shape == (3, 3) and bool(np.all(np.isfinite(J))), "inertia_kg_m2", "must be a finite 3x3 matrix")
         scale = float(np.max(np.abs(J))) or 1.0
@@ -152,6 +179,7 @@ class Vehicle:
         _check_rank(self)
         _check_groups(self)
         check_hover(self, STANDARD_GRAVITY_M_S2)
+        check_authority(self, STANDARD_GRAVITY_M_S2)
 
     @property
     def n_rotors(self) -> int:
@@ -339,6 +367,75 @@ def check_hover(v: Vehicle, gravity_m_s2: float) -> None:
         raise ConfigError(f"rotor[{i}].thrust_min_n: the vehicle cannot hover within its limits: hovering "
                           f"(m g = {weight:.4g} N) needs {f[i]:.4g} N on rotor[{i}], below its "
                           f"thrust_min_n = {lo[i]:g} N")
+
+
+class AxisAuthority(NamedTuple):
+    """What the rotors can add along one commanded axis at hover before one reaches a limit."""
+
+    axis: str  # "Fz", "Mx", "My" or "Mz"
+    up: float  # N or N m, along +axis
+    down: float  # N or N m, along -axis
+    up_per_inertia: float  # m/s^2 (Fz: per kg) or rad/s^2 (torques: per the axis's inertia)
+    down_per_inertia: float
+    unit: str  # of up and down
+    per_inertia_unit: str
+
+
+def _reach(f0: Array, d: Array, lo: Array, hi: Array) -> float:
+    """How far ``f0 + t d`` goes (t >= 0) before one rotor leaves ``[lo, hi]``."""
+    t = math.inf
+    for f, di, a, b in zip(f0, d, lo, hi, strict=True):
+        if di > 0.0:
+            t = min(t, (b - f) / di)
+        elif di < 0.0:
+            t = min(t, (a - f) / di)
+    return max(t, 0.0)
+
+
+def hover_authority(v: Vehicle, gravity_m_s2: float) -> tuple[tuple[AxisAuthority, ...], float]:
+    """Each commanded axis's authority at hover through the vehicle's allocation (the command
+    moved along one axis alone until a rotor reaches a limit), and the condition number of the
+    commanded rows of the effectiveness matrix (how unevenly the rotors reach the four axes)."""
+    A = rotor_allocation_matrix(v)
+    f0 = A @ np.array([v.mass_kg * gravity_m_s2, 0.0, 0.0, 0.0])
+    lo, hi = v.thrust_min_n, v.thrust_max_n
+    J = np.diag(v.inertia)
+    out = []
+    for a, name in enumerate(WRENCH_ROWS[COMMAND_ROWS]):
+        up, down = _reach(f0, A[:, a], lo, hi), _reach(f0, -A[:, a], lo, hi)
+        scale = v.mass_kg if a == 0 else float(J[a - 1])
+        unit, per = ("N", "m/s^2") if a == 0 else ("N m", "rad/s^2")
+        out.append(AxisAuthority(name, up, down, up / scale, down / scale, unit, per))
+    return tuple(out), float(np.linalg.cond(v.effectiveness()[COMMAND_ROWS]))
+
+
+def _short_of(v: Vehicle, gravity_m_s2: float, limits: Mapping[str, float]) -> list[str]:
+    """The axes whose authority at hover is below ``limits``, as text."""
+    axes, _ = hover_authority(v, gravity_m_s2)
+    out = []
+    for ax in axes:
+        limit = limits["Fz" if ax.axis == "Fz" else "M"]
+        for sign, value, per in (("+", ax.up, ax.up_per_inertia), ("-", ax.down, ax.down_per_inertia)):
+            if per < limit:
+                out.append(f"{sign}{ax.axis}: {value:.3g} {ax.unit} ({per:.3g} {ax.per_inertia_unit}, "
+                           f"below {limit:g})")
+    return out
+
+
+def check_authority(v: Vehicle, gravity_m_s2: float) -> None:
+    """Raise :class:`ConfigError` naming the axis and the number unless the rotors can hold
+    hover with a margin on every commanded axis (:data:`REFUSED_BELOW`)."""
+    short = _short_of(v, gravity_m_s2, REFUSED_BELOW)
+    if short:
+        raise ConfigError(f"rotor: the vehicle cannot hold hover with a margin: at hover the rotors can add "
+                          f"only {'; '.join(short)}")
+
+
+def authority_warnings(v: Vehicle, gravity_m_s2: float = STANDARD_GRAVITY_M_S2) -> list[str]:
+    """The axes on which ``v``'s authority at hover is marginal (:data:`MARGINAL_BELOW`), as
+    one line each (empty when none is)."""
+    return [f"vehicle {v.name}: marginal control authority at hover: {s}"
+            for s in _short_of(v, gravity_m_s2, MARGINAL_BELOW)]
 
 
 def describe(v: Vehicle, gravity_m_s2: float = STANDARD_GRAVITY_M_S2) -> dict[str, Any]:

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
+from typing import TextIO
 
 import numpy as np
 
-from qukf.vehicles.model import STANDARD_GRAVITY_M_S2, WRENCH_ROWS, Vehicle, hover_thrusts_n
+from qukf.vehicles.model import (
+    STANDARD_GRAVITY_M_S2,
+    WRENCH_ROWS,
+    Vehicle,
+    authority_warnings,
+    hover_authority,
+    hover_thrusts_n,
+)
 
 
 def _num(x: float) -> str:
@@ -61,8 +70,21 @@ def vehicle_text(v: Vehicle, source: str, gravity_m_s2: float = STANDARD_GRAVITY
                  f"{float(np.min(f_hover)):.4g} to {float(np.max(f_hover)):.4g} N per rotor; the rotors' "
                  f"maximum total {float(np.sum(v.thrust_max_n)):.4g} N "
                  f"(thrust / weight {float(np.sum(v.thrust_max_n)) / weight:.2f})")
+    axes, condition = hover_authority(v, gravity_m_s2)
+    lines.append("authority         what the rotors can add at hover along each axis before one reaches a limit "
+                 f"(condition number of the [Fz, Mx, My, Mz] rows of E: {condition:.3g})")
+    lines += [f"  {a.axis:<3} +{a.up:.4g} / -{a.down:.4g} {a.unit}  (+{a.up_per_inertia:.3g} / "
+              f"-{a.down_per_inertia:.3g} {a.per_inertia_unit})" for a in axes]
+    lines += [f"warning           {w}" for w in authority_warnings(v, gravity_m_s2)]
     if v.control:
         lines.append("control           " + ", ".join(f"{k} = {val!r}" for k, val in v.control.items()))
     else:
         lines.append("control           no overrides: the default gains scaled to the vehicle")
     return "\n".join(lines) + "\n"
+
+
+def warn_marginal(v: Vehicle, file: TextIO | None = None) -> None:
+    """One line (``qukf: warning: ...``) on ``file`` (default stderr) for each axis on which
+    ``v``'s control authority at hover is marginal (:func:`~qukf.vehicles.model.authority_warnings`)."""
+    for w in authority_warnings(v):
+        print(f"qukf: warning: {w}", file=sys.stderr if file is None else file)
