@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
+from qukf.evaluation.stats import bootstrap_ci
 from qukf.models.euler import quaternion_from_euler
 from qukf.sim.config import SimConfig
 from qukf.studies import attitude as A
-from qukf.studies.common import bootstrap_mean_ci
 
 T = SimConfig().plant.sample_time_s
 # The truth passes within this of pitch +-90 deg: one sample turns the pitch by at most
@@ -108,8 +108,8 @@ def test_the_summary_counts_and_averages_the_runs(small_study: A.AttitudeStudy) 
     rmses = [float(np.sqrt(np.mean(e**2))) for e in errs]
     assert s["att_rmse_deg"]["mean"] == pytest.approx(np.mean(rmses), rel=1e-12)
     assert s["diverged_runs"] == sum(A.diverged(e, T) for e in errs)
-    mean, lo, hi = bootstrap_mean_ci(rmses, np.random.default_rng(0))
-    assert lo <= mean <= hi
+    lo, hi = bootstrap_ci(rmses, np.random.default_rng(0))
+    assert lo <= np.mean(rmses) <= hi
 
 
 def test_a_broken_filter_counts_as_diverged(small_study: A.AttitudeStudy) -> None:

@@ -18,7 +18,7 @@ from qukf.runs.run import RunConfig
 from qukf.sim.config import SimConfig
 from qukf.sim.scenario import default_scenario
 from qukf.studies import regimes as Rg
-from qukf.studies.common import bootstrap_mean_ci
+from qukf.studies.common import mean_ci_json
 
 # The percentile bootstrap's interval of a mean of n normal draws has width close to
 # 2 * 1.96 sigma / sqrt(n); with n = 400 and 10 000 resamples, within a few percent.
@@ -31,17 +31,20 @@ FAST_ATT_TOL_DEG = 0.3
 
 def test_bootstrap_interval_of_a_mean_has_the_normal_width(rng: np.random.Generator) -> None:
     v = rng.normal(3.0, 2.0, size=400)
-    mean, lo, hi = bootstrap_mean_ci(v, np.random.default_rng(1))
+    entry = mean_ci_json(v, np.random.default_rng(1))
+    mean, (lo, hi) = entry["mean"], entry["ci95"]
     assert mean == pytest.approx(np.mean(v), rel=1e-12)
     assert lo < mean < hi
     assert hi - lo == pytest.approx(2 * 1.959964 * np.std(v) / math.sqrt(v.size), rel=WIDTH_RTOL)
-    assert bootstrap_mean_ci(v, np.random.default_rng(1)) == (mean, lo, hi)  # seeded: reproducible
+    assert mean_ci_json(v, np.random.default_rng(1)) == entry  # seeded: reproducible
 
 
 def test_bootstrap_of_constant_one_or_no_values() -> None:
-    assert bootstrap_mean_ci(np.full(5, 2.5), np.random.default_rng(0)) == (2.5, 2.5, 2.5)
-    assert bootstrap_mean_ci([4.0], np.random.default_rng(0)) == (4.0, 4.0, 4.0)
-    assert all(math.isnan(v) for v in bootstrap_mean_ci([], np.random.default_rng(0)))
+    assert mean_ci_json(np.full(5, 2.5), np.random.default_rng(0)) == {"mean": 2.5, "ci95": [2.5, 2.5], "n": 5}
+    boot = np.random.default_rng(0)
+    assert mean_ci_json([4.0], boot) == {"mean": 4.0, "ci95": [4.0, 4.0], "n": 1}
+    assert mean_ci_json([], boot) == {"mean": None, "ci95": [None, None], "n": 0}
+    assert boot.integers(0, 2**62) == np.random.default_rng(0).integers(0, 2**62)  # nothing drawn
 
 
 def _metrics(qukf: np.ndarray, ekf: np.ndarray) -> list[dict[str, dict[str, float]]]:

@@ -6,7 +6,9 @@ interval): draw ``n_resamples`` samples of size ``n`` with replacement from the 
 (resample ``b`` is ``values[rng.integers(0, n, size=n)]``, drawn in order ``b = 0, 1, ...``),
 take the mean of each and report the ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles of
 those means (NumPy's default linear interpolation between order statistics). Every draw comes
-from the explicit, seeded generator passed in; :func:`bootstrap_rng` gives a campaign's. Several
+from the explicit, seeded generator passed in; :func:`bootstrap_rng` gives a campaign's (the
+studies, :mod:`qukf.studies`, pass their own). A sample of one value draws nothing: every
+resample is that value, and so is the interval; the generator is left as it was. Several
 samples of the same ``n`` (the columns of a matrix, one row per run) share the resamples, so a
 campaign's intervals are one joint bootstrap over its runs.
 
@@ -74,6 +76,8 @@ def bootstrap_means(values: ArrayLike, rng: np.random.Generator, n_resamples: in
     if n_resamples < 1:
         raise ValueError(f"n_resamples: must be >= 1, got {n_resamples}")
     n = x.shape[0]
+    if n == 1:  # every resample is the one value: nothing to draw
+        return np.repeat(x, n_resamples, axis=0)
     out = np.empty((n_resamples, x.shape[1]))
     rows = max(1, BLOCK_ELEMENTS // n)
     for start in range(0, n_resamples, rows):

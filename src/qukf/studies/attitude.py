@@ -32,7 +32,7 @@ A run **diverged** when its estimate is not finite at some step (or the filter r
 its mean attitude error over the last :data:`FINAL_WINDOW_S` exceeds :data:`DIVERGED_DEG`; it
 **lost track** when its error exceeded :data:`DIVERGED_DEG` at any step. Means are over the
 runs whose estimate stayed finite, with a 95 % bootstrap interval of the mean
-(:func:`~qukf.studies.common.bootstrap_mean_ci`).
+(:func:`~qukf.studies.common.mean_ci_json`).
 """
 
 from __future__ import annotations
@@ -49,6 +49,7 @@ from tqdm import tqdm
 
 from qukf.configio import ConfigError
 from qukf.dispatch import argument
+from qukf.evaluation.stats import CI_LEVEL
 from qukf.filters.manifold import state_boxplus
 from qukf.layout import KINEMATIC, PHYSICAL
 from qukf.models import COUPLED, SensorNoise
@@ -61,7 +62,6 @@ from qukf.sim.plant import N_STATE, PP_G, integrate_zoh, plant_params
 from qukf.sim.scenario import TABLE_COLS
 from qukf.sim.sensors import draw_noise, measure_into, simulated_set
 from qukf.studies.common import (
-    CONFIDENCE,
     EULER_UKF,
     Q_SLICE,
     U_TORQUE_SLICE,
@@ -388,7 +388,7 @@ def summarise(results: list[RunResult], seed: int, duration_s: float, T: float) 
                           "oscillations, flown by known torques",
                   "max_abs_pitch_deg_lowest_run": min(max_pitch),
                   "designs": [dataclasses.asdict(r.design) for r in results]},
-        "confidence": CONFIDENCE,
+        "confidence": CI_LEVEL,
         "units": {"*_deg": "deg", "duration_s": "s", "designs": "s, rad, Hz"},
     }
 

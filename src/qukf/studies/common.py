@@ -6,7 +6,8 @@ bootstrap, and the outputs.
   ``update_all(y, present)``, ``q_wb``, ``wrench``, ``health``): when that API changes, these
   two functions (and :func:`read_estimate`) are what to adapt. The Euler-angle UKF baseline is
   :class:`qukf.estimators.euler.EulerUKF`.
-* :func:`bootstrap_mean_ci` is a percentile bootstrap of a mean (seeded).
+* :func:`mean_ci_json` is a mean with its percentile-bootstrap interval
+  (:func:`qukf.evaluation.stats.bootstrap_ci`, seeded).
 
 ``qukf study attitude`` is :mod:`qukf.studies.attitude` (claim C4, all-attitude
 estimation); ``qukf study regimes`` is :mod:`qukf.studies.regimes` (where the QUKF beats
@@ -26,6 +27,7 @@ from qukf import quaternion as qt
 from qukf._io import write_atomic_with, write_json_atomic
 from qukf.estimators import make_estimator
 from qukf.estimators.euler import EULER_UKF, EulerUKF
+from qukf.evaluation.stats import bootstrap_ci
 from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.models.rigid_body import U_FORCE, U_TORQUE
@@ -40,11 +42,6 @@ OMEGA_SLICE = PHYSICAL.slice("omega_b")
 WRENCH_TRUE_SLICE = slice(PHYSICAL.offset("F_h"), PHYSICAL.slice("M_h").stop)
 U_FORCE_SLICE = slice(U_FORCE, U_FORCE + 3)
 U_TORQUE_SLICE = slice(U_TORQUE, U_TORQUE + 3)
-# Confidence of every interval the studies report.
-CONFIDENCE = 0.95
-# Bootstrap resamples: the Monte Carlo error of a 95 % percentile bound is then about 0.1 % of
-# the spread of the resampled means, well below the digits reported.
-BOOTSTRAP_RESAMPLES = 10_000
 
 
 # --- the glue to the estimator API ---------------------------------------------------------
@@ -110,29 +107,16 @@ def rms(a: ArrayLike, axis: int | None = None) -> Array:
     return np.asarray(np.sqrt(np.mean(np.square(np.asarray(a, dtype=np.float64)), axis=axis)))
 
 
-def bootstrap_mean_ci(values: ArrayLike, rng: np.random.Generator, confidence: float = CONFIDENCE,
-                      resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
-    """``(mean, lower, upper)``: the mean of ``values`` (n,) and the percentile-bootstrap
-    ``confidence`` interval of the mean (``resamples`` resamples of n with replacement, from
-    ``rng``). For one value the interval is that value; for none, NaN."""
+def mean_ci_json(values: ArrayLike, rng: np.random.Generator) -> dict[str, Any]:
+    """``{"mean", "ci95": [lo, hi], "n"}`` of ``values`` (n,): the mean and the percentile-bootstrap
+    95 % interval of the mean (:func:`qukf.evaluation.stats.bootstrap_ci`, its draws from
+    ``rng``; one value: that value, with no draw); for no value, nulls."""
     v = np.asarray(values, dtype=np.float64).ravel()
     if v.size == 0:
-        return math.nan, math.nan, math.nan
-    mean = float(np.mean(v))
-    if v.size == 1:
-        return mean, mean, mean
-    idx = rng.integers(0, v.size, size=(resamples, v.size))
-    means = v[idx].mean(axis=1)
-    a = 0.5 * (1.0 - confidence)
-    lo, hi = np.quantile(means, [a, 1.0 - a])
-    return mean, float(lo), float(hi)
-
-
-def mean_ci_json(values: ArrayLike, rng: np.random.Generator) -> dict[str, Any]:
-    """``{"mean", "ci95": [lo, hi], "n"}`` of :func:`bootstrap_mean_ci` (NaN -> null)."""
-    v = np.asarray(values, dtype=np.float64)
-    mean, lo, hi = bootstrap_mean_ci(v, rng)
-    return {"mean": finite_or_none(mean), "ci95": [finite_or_none(lo), finite_or_none(hi)], "n": int(v.size)}
+        return {"mean": None, "ci95": [None, None], "n": 0}
+    lo, hi = bootstrap_ci(v, rng)
+    return {"mean": finite_or_none(float(np.mean(v))), "ci95": [finite_or_none(lo), finite_or_none(hi)],
+            "n": int(v.size)}
 
 
 def finite_or_none(v: float) -> float | None:

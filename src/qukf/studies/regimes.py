@@ -5,7 +5,7 @@ tuning and fault handling, on the same measurement stream and from the same init
 in every run, so that their errors can be compared run by run: for each regime and error
 metric the study reports the mean over the runs of the **paired difference QUKF - EKF**
 (negative: the QUKF is better) with its 95 % percentile-bootstrap interval
-(:func:`~qukf.studies.common.bootstrap_mean_ci`, seeded), and names the (regime,
+(:func:`~qukf.studies.common.mean_ci_json`, seeded), and names the (regime,
 metric) pairs whose interval excludes zero. Nothing is tuned per regime.
 
 **Truths.** ``guidance``: the default human-guidance scenario flown once with the
@@ -52,6 +52,7 @@ from tqdm import tqdm
 from qukf import quaternion as qt
 from qukf.configio import ConfigError
 from qukf.evaluation.consistency import draw_stream, simulate_truth, true_physical_states
+from qukf.evaluation.stats import CI_LEVEL
 from qukf.filters.manifold import state_boxplus
 from qukf.layout import KINEMATIC, PHYSICAL
 from qukf.models import COUPLED
@@ -66,7 +67,6 @@ from qukf.sim.scenario import Scenario, default_scenario, wrench_series_into
 from qukf.sim.sensors import draw_noise
 from qukf.studies.attitude import measure
 from qukf.studies.common import (
-    CONFIDENCE,
     OMEGA_SLICE,
     Q_SLICE,
     R_SLICE,
@@ -454,7 +454,7 @@ def run_regimes_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURA
         "qukf_better": _named(entries, "qukf_better"),
         "ekf_better": _named(entries, "ekf_better"),
         "intervals": len(regimes) * len(METRICS),
-        "confidence": CONFIDENCE,
+        "confidence": CI_LEVEL,
         "difference": "per run, the QUKF's metric minus the EKF's (negative: the QUKF is better); the mean over the "
                       "runs with a percentile-bootstrap interval; relative_diff = mean difference / the EKF's mean",
         "units": dict(METRICS),
