@@ -52,7 +52,7 @@ def mixing_matrix(iota_m: float, nu_m: float) -> np.ndarray:
 
 
 def paper_rotor_thrusts(w: np.ndarray) -> np.ndarray:
-    """Today's allocation (SPEC §2 defaults): ``u_c = L^-2 C^T (C L^-2 C^T)^-1 w`` (25), kappa = 1,
+    """Today's allocation with the transport's parameters (kappa = 1): ``u_c = L^-2 C^T (C L^-2 C^T)^-1 w`` (25),
     then each UAV's ``M^-1`` (16)."""
     C = configuration_matrix(np.array([0.0, 1.0, 0.0]), np.array([0.0, -1.0, 0.0]))
     u_c = C.T @ np.linalg.solve(C @ C.T, w)
@@ -78,7 +78,7 @@ unsaturated_commands = st.tuples(
 
 def test_the_transport_preset_allocates_as_the_paper(rng: np.random.Generator) -> None:
     # Random commands, saturating ones included (the clipping comes after): the same rotor
-    # thrusts as eqs. (19)-(25) and (16) with the SPEC §2 parameters, to round-off.
+    # thrusts as eqs. (19)-(25) and (16) with the transport's parameters, to round-off.
     f = np.empty(8)
     for _ in range(500):
         w = np.array([rng.uniform(0.0, 2.0 * HOVER_N), *rng.normal(scale=[2.0, 2.0, 0.3])])

@@ -303,7 +303,7 @@ def test_a_best_q_at_an_end_extends_the_grid_past_it(run: tuple) -> None:
     assert ext.causal[i] == bd.evaluate(ch, float(ext.q[i]), (0.1,))[0]
 
 
-def test_summary_has_the_issue_layout_and_the_estimators_ratios(run: tuple) -> None:
+def test_summary_has_its_documented_layout_and_the_estimators_ratios(run: tuple) -> None:
     config, scenario, result = run
     res = bd.run_bound(config, scenario, "paper", result=result, progress=False)
     s = json.loads(bd.to_json(res.summary))

@@ -12,7 +12,7 @@ number of the two runs must agree to :data:`AGREEMENT_TOL`. The runs cover:
 
 Timing never enters: the per-update wall times the loop records are left out. Two more checks
 keep ``qukf bench`` honest without timing anything: the NumPy model it hands FilterPy is our
-compiled model, and its JSON has the layout of issue 5.
+compiled model, and its JSON has its documented keys in their order.
 """
 
 from __future__ import annotations
@@ -175,7 +175,7 @@ def test_the_benchmarks_numpy_model_is_the_compiled_model() -> None:
     assert bench.check_numpy_model(np.random.default_rng(3)) <= 1e-12
 
 
-def test_the_benchmark_json_has_the_issue_layout() -> None:
+def test_the_benchmark_json_has_its_documented_layout() -> None:
     from qukf.evaluation import bench
 
     result = bench.BenchResult(qukf_us=1.0, qukf_coupled_us=1.0, qukf_python_us=100.0, ekf_us=0.5, ekf_coupled_us=0.5,
@@ -184,7 +184,7 @@ def test_the_benchmark_json_has_the_issue_layout() -> None:
                                scaling_exponent=3.0, simulate_s=1.0, peak_rss_mb=100.0, qukf_two_calls_us=1.5,
                                qukf_coupled_two_calls_us=1.5, ekf_two_calls_us=0.8, ekf_coupled_two_calls_us=0.8)
     assert list(result.to_json()) == list(bench.JSON_KEYS)
-    # The issue's keys, in its order, then the two-call rows, then the IMU's, then the
+    # The first timing rows, in their documented order, then the two-call rows, then the IMU's, then the
     # cores the simulation rows ran on.
     assert list(bench.JSON_KEYS) == ["qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us",
                                      "filterpy_us", "ratio_filterpy_over_qukf", "scaling", "scaling_exponent",

@@ -1,4 +1,4 @@
-"""Configuration: SPEC §2-§3 defaults, the vehicle of a run, the control gains in effect,
+"""Configuration: the documented defaults (plant, sensors, run), the vehicle of a run, the control gains in effect,
 validation errors that name the field, TOML round trip."""
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ TRANSPORT_GAINS = {
 }
 
 
-def test_plant_defaults_are_the_spec_values() -> None:
+def test_plant_defaults_are_the_documented_values() -> None:
     p = PlantConfig()
     assert p.gravity_m_s2 == 9.81
     assert p.sample_time_s == 0.01

@@ -24,7 +24,7 @@ Array = NDArray[np.float64]
 # The short study of the test: RUNS runs of SHORT_S s each (1000 steps).
 RUNS = 10
 SHORT_S = 10.0
-# The criterion: a consistent estimator keeps its run-averaged NEES inside the 95 %
+# The criterion of consistency: a consistent estimator keeps its run-averaged NEES inside the 95 %
 # bounds of chi2(RUNS dof) / RUNS on at least this fraction of the steps.
 MIN_FRACTION_INSIDE = 0.90
 # Sample variances of M standard-normal-scaled draws spread by sqrt(2 / M) (relative): 1.8 % for

@@ -44,7 +44,7 @@ def test_admittance_steady_speed_under_a_constant_push() -> None:
     ref = reference_response(_constant_wrench(n, 0, 2.0), initial_reference(R0), R0, P.admittance, T)
     assert ref[-1, REF_V] == pytest.approx(2.0 / 1.59, rel=STEADY_SPEED_RTOL)
     np.testing.assert_allclose(ref[-1, REF_V + 1 : REF_V + 3], 0.0, atol=EXACT_TOL)
-    # the spec's own example: 3 N gives 1.89 m/s
+    # the admittance's documented example: 3 N gives 1.89 m/s
     ref3 = reference_response(_constant_wrench(n, 1, 3.0), initial_reference(R0), R0, P.admittance, T)
     assert ref3[-1, REF_V + 1] == pytest.approx(1.89, rel=STEADY_SPEED_RTOL)
 

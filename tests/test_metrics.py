@@ -1,4 +1,4 @@
-"""The metrics of SPEC §9 on synthetic series whose answers are known in closed form."""
+"""The metrics (RMSE, convergence time, update time) on synthetic series whose answers are known in closed form."""
 
 from __future__ import annotations
 

@@ -351,11 +351,11 @@ def test_compiled_and_plain_python_models_agree(rng: np.random.Generator, mode: 
         np.testing.assert_allclose(a, b, atol=EXACT_TOL)
 
 
-def test_declared_noise_follows_table_ii_and_spec_7b() -> None:
+def test_declared_noise_follows_table_ii_and_the_coupled_tuning() -> None:
     c = EstimatorConfig()
     assert (c.delta, c.alpha, c.beta, c.kappa) == (72.0, 1.0, 2.0, 0.0)
     np.testing.assert_allclose(MODELS["paper"].layout.q_density(), np.repeat([1e-4, 1e-4, 1e-1, 1e-3, 1e-2, 1e-2], 3))
-    # SPEC 7b's starting points, with the angular rate's tuned down to 1e-8: the rate changes
+    # The coupled model's starting densities, with the angular rate's tuned down to 1e-8: the rate changes
     # only through the torques (models/coupled.py; judged on seed 1, README)
     np.testing.assert_allclose(MODELS["coupled"].layout.q_density(),
                                np.repeat([1e-4, 1e-4, 1e-4, 1e-8, 1e-1, 1e-3], 3))

@@ -65,9 +65,10 @@ def samples(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 class NumpyEKF:
-    """The error-state EKF of SPEC §8 written out in NumPy, on the model's registered step and
-    Jacobians and the sensors' registered measurement functions (called one by one): its
-    filter arithmetic shares no code with :mod:`qukf.filters`."""
+    """The error-state EKF (a prediction through the Jacobian, a Joseph-form update) written out
+    in NumPy, on the model's registered step and Jacobians and the sensors' registered
+    measurement functions (called one by one): its filter arithmetic shares no code with
+    :mod:`qukf.filters`."""
 
     def __init__(self, est) -> None:
         self.model = est.model

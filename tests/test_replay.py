@@ -74,7 +74,7 @@ def test_a_simulation_replayed_from_its_csv_gives_the_in_loop_estimates_again(
     np.testing.assert_array_equal(rep["ekf_paper_state"][:, 4:7], sim["ekf_paper_r"])
 
 
-def test_replay_json_has_the_layout_of_the_issue_and_the_outputs_are_all_there(
+def test_replay_json_has_its_documented_layout_and_the_outputs_are_all_there(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
     code, text, err = _run(["replay", str(EXAMPLE), "--out", str(out), "--no-progress", "--calibrate", "0.2:3.4",

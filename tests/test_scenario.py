@@ -1,4 +1,4 @@
-"""The human-guidance scenario: SPEC §4's table, C1 raised-cosine ramps, TOML loading."""
+"""The human-guidance scenario: its table of pushes, C1 raised-cosine ramps, TOML loading."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ EXACT_TOL = 1e-12
 GRID_DT_S = 1e-4  # sampling step for the continuity checks
 RAMP_S = 1.0
 
-# SPEC §4: (start s, end s, {component: value}).
-SPEC_TABLE = [
+# The default scenario's pushes: (start s, end s, {component: value}).
+SCENARIO_TABLE = [
     (5.0, 13.0, {"Fx": 2.0}),
     (15.0, 23.0, {"Fy": 2.0}),
     (25.0, 29.0, {"Fz": 1.0}),
@@ -35,13 +35,13 @@ def test_default_ships_as_package_data() -> None:
     assert ref.is_file()
 
 
-def test_default_matches_the_spec_table() -> None:
+def test_default_matches_the_scenario_table() -> None:
     sc = default_scenario()
     assert sc.ramp_s == RAMP_S
     assert sc.end_s == 65.0
     active = [s for s in sc.segment if any(w != 0.0 for w in s.wrench)]
-    assert [(s.start_s, s.end_s) for s in active] == [(a, b) for a, b, _ in SPEC_TABLE]
-    for start, end, values in SPEC_TABLE:
+    assert [(s.start_s, s.end_s) for s in active] == [(a, b) for a, b, _ in SCENARIO_TABLE]
+    for start, end, values in SCENARIO_TABLE:
         w = _wrench(values)
         hold = np.linspace(start + RAMP_S, end - RAMP_S, 11)
         np.testing.assert_allclose(sc.wrench(hold), np.broadcast_to(w, (11, 6)), atol=EXACT_TOL)

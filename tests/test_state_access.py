@@ -1,4 +1,4 @@
-"""Loose ends of the state's access (issue 10, point 9): the ``x`` and ``P`` setters validate as
+"""Loose ends of the state's access: the ``x`` and ``P`` setters validate as
 the constructor does, a prediction that raises changes nothing (no counter either), a finite
 input that overflows the model is refused like a non-finite one, and a sensor's reset gives the
 covariance its documented structure, with the velocity widened by the drift of the rejected

@@ -19,8 +19,9 @@ from qukf.sim.loop import SimResult
 from qukf.vehicles import load_vehicle, preset
 from test_vehicles import HEXA_TOML, hexa_rotor_tables
 
-# Issue 10: position tracking under 5 cm RMS, no saturation after the first second (the filters
-# settle from their initial covariance during the first second, SPEC §3's warm-up).
+# Every vehicle flies the scenario: position tracking under 5 cm RMS, no saturation after the
+# first second (the filters settle from their initial covariance during the first second, the
+# controllers' warm-up).
 TRACKING_RMS_LIMIT_M = 0.05
 SETTLE_S = 1.0
 # The scaled scenario moves every vehicle's reference the same way: more than a metre.

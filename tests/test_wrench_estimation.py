@@ -17,7 +17,7 @@ from qukf.runs.run import RunConfig, build_metrics, run_scenario
 from qukf.sim.loop import SimResult
 from qukf.sim.scenario import Scenario, Segment, default_scenario, hover_scenario
 
-# Acceptance bounds of issue 4 for qukf-coupled on the default scenario.
+# What qukf-coupled must reach on the default scenario: force and yaw-torque RMSE, convergence time.
 FORCE_RMSE_MAX_N = 0.5
 TORQUE_Z_RMSE_MAX_NM = 0.05
 CONVERGENCE_MAX_S = 1.0
