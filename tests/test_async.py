@@ -17,7 +17,7 @@ from qukf.models.params import FaultConfig
 
 PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
-HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0])
 SIGMA = {"attitude": 1e-2, "position": 1e-2, "rate": np.sqrt(1e-3)}
 STEPS = 300
 # The sensors of the multi-rate test and their periods in fixed steps (100, 50 and 20 Hz).
@@ -59,13 +59,13 @@ def test_equal_intervals_give_the_fixed_rate_numbers_bit_for_bit(name: str, rng:
     for k in range(1, STEPS):
         u = HOVER_U * (1.0 + 0.001 * np.sin(k))
         fixed.step(u, ys[k])
-        t = k * PARAMS.T
+        t = k * PARAMS.sample_time_s
         late.predict_to(t, u)
         late.update(("attitude", "position", "rate"), ys[k], t)
         np.testing.assert_array_equal(late.x, fixed.x)
         np.testing.assert_array_equal(late.P, fixed.P)
     assert late.health == fixed.health
-    assert late.t == pytest.approx((STEPS - 1) * PARAMS.T)
+    assert late.t == pytest.approx((STEPS - 1) * PARAMS.sample_time_s)
 
 
 def _present(k: int) -> np.ndarray:
@@ -85,7 +85,7 @@ def test_sensors_at_100_50_and_20_hz_fuse_as_the_fixed_rate_path_with_masks(name
     for k in range(1, STEPS):
         present = _present(k)
         fixed.step(HOVER_U, ys[k], present)
-        t = k * PARAMS.T
+        t = k * PARAMS.sample_time_s
         late.predict_to(t, HOVER_U)
         names = [n for n, p in zip(slices, present, strict=True) if p]
         if names:
@@ -106,7 +106,7 @@ def test_each_sensor_fused_alone_at_its_own_rate_tracks_the_truth(name: str, rng
     est = make_estimator(name, PARAMS, CONFIG, truth_at(0))
     wrench = []
     for k in range(1, STEPS):
-        t = k * PARAMS.T
+        t = k * PARAMS.sample_time_s
         est.predict_to(t, HOVER_U)
         est.update("attitude", ys[k, 0:4], t)
         if k % 2 == 0:

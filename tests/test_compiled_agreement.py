@@ -52,7 +52,7 @@ def _stream_arrays() -> dict[str, np.ndarray]:
     params = ModelParams()
     rng = np.random.default_rng(7)
     x0 = np.r_[qt.from_rotvec([0.05, -0.02, 0.3]), 0.1, -0.2, 1.0, np.zeros(3), 0.01, 0.0, -0.02, np.zeros(6)]
-    u = np.array([0.0, 0.0, params.mass_kg * params.g, 0.01, -0.02, 0.0])
+    u = np.array([0.0, 0.0, params.mass_kg * params.gravity_m_s2, 0.01, -0.02, 0.0])
     ys = []
     for k in range(STREAM_STEPS):
         y = np.r_[qt.boxplus(x0[:4], 0.01 * rng.normal(size=3)), x0[4:7] + 0.01 * rng.normal(size=3),

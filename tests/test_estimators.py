@@ -27,7 +27,7 @@ def initial_state_from_measurement(y: np.ndarray) -> np.ndarray:
 
 PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
-HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0])
 HOVER_STEPS = 200
 # Measurement noise standard deviations, Table II's R: attitude rad, position m, rate rad/s.
 SIGMA_ATT, SIGMA_POS, SIGMA_RATE = 1e-2, 1e-2, np.sqrt(1e-3)

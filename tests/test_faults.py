@@ -35,13 +35,13 @@ PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
 STRICT = dataclasses.replace(CONFIG, faults=FaultConfig(strict=True))
 NO_GATES = dataclasses.replace(CONFIG, sensors={n: SensorNoise(gate_probability=1.0) for n in GROUP_NAMES})
-HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0])
 # Measurement noise standard deviations, Table II's R: attitude (rad), position (m), rate (rad/s).
 SIGMA = np.r_[np.full(3, 1e-2), np.full(3, 1e-2), np.full(3, np.sqrt(1e-3))]
 SIGMA_POS = 1e-2
 # The truth: level hover at 1 m under a constant push (F_h world N, M_h body N m).
 PUSH = np.array([0.5, -0.3, 0.2, 0.0, 0.0, 0.05])
-STEPS_PER_S = round(1.0 / PARAMS.T)
+STEPS_PER_S = round(1.0 / PARAMS.sample_time_s)
 
 # Dropout: 2 s of measurements, 5 s of none, 3 s of measurements again.
 DROPOUT_START, DROPOUT_STEPS, AFTER_STEPS = 2 * STEPS_PER_S, 5 * STEPS_PER_S, 3 * STEPS_PER_S
@@ -334,7 +334,7 @@ def test_a_90_degree_initial_attitude_error_converges(rng: np.random.Generator, 
 # --- unit norm over 10^5 steps -------------------------------------------------------------
 def test_quaternion_stays_unit_over_1e5_steps(rng: np.random.Generator) -> None:
     """A torque-free tumble with no thrust, the human holding the weight (F_h = m g up)."""
-    weight = np.r_[0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0]
+    weight = np.r_[0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0]
     xs = push_truth(LONG_STEPS, wrench=weight, u=np.zeros(6), omega=TUMBLE_OMEGA)
     ys = measurements(xs, rng)
     x0 = xs[0].copy()
@@ -432,8 +432,8 @@ X0_OK = np.r_[1.0, 0, 0, 0, 0, 0, 1.0, np.zeros(12)]
     (lambda: make_estimator("ukf-coupled", PARAMS, CONFIG, X0_OK), r"unknown estimator 'ukf-coupled'"),
     (lambda: initial_state_from_measurement(np.r_[0, 0, 0, 0, Y_OK[4:]]), r"y\[0:4\] must be a quaternion"),
     (lambda: initial_state_from_measurement(np.r_[Y_OK[:9], np.nan]), r"y must be finite"),
-    (lambda: ModelParams(T=0.0), r"T: must be finite and > 0, got 0.0"),
-    (lambda: ModelParams(T=-0.01), r"T: must be finite and > 0"),
+    (lambda: ModelParams(sample_time_s=0.0), r"sample_time_s: must be finite and > 0, got 0.0"),
+    (lambda: ModelParams(sample_time_s=-0.01), r"sample_time_s: must be finite and > 0"),
     (lambda: SensorNoise(gate_probability=1.5), r"gate_probability: must lie in \(0, 1\]"),
     (lambda: SensorNoise(gate_probability=0.0), r"gate_probability: must lie in \(0, 1\]"),
     (lambda: make_estimator("qukf-coupled", PARAMS, dataclasses.replace(

@@ -201,7 +201,7 @@ def test_imu_jacobians_match_finite_differences(rng: np.random.Generator, mode: 
     model = model_for(MODELS[mode], units)
     lay = model.layout
     params = ModelParams(drag_n_per_m_s=drag)
-    rec = argument(model.record(params, params.T, DELTA))
+    rec = argument(model.record(params, params.sample_time_s, DELTA))
     s = SensorSet(units, lay)
     sa = argument(s.record)
     for _ in range(5):

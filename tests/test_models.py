@@ -66,7 +66,7 @@ def params_cases(rng: np.random.Generator) -> list[ModelParams]:
 
 
 def record(model: RigidBodyModel, params: ModelParams, config: EstimatorConfig | None = None) -> np.ndarray:
-    return model.record(params, params.T, (config or EstimatorConfig()).delta)
+    return model.record(params, params.sample_time_s, (config or EstimatorConfig()).delta)
 
 
 def numeric_jacobian(g, x: np.ndarray, m: int, nqy: int) -> np.ndarray:
@@ -112,7 +112,7 @@ def skew(v: np.ndarray) -> np.ndarray:
 def reference_process_jacobian(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: float,
                                mode: str) -> np.ndarray:
     """The Jacobian of F_transport's docstring, block by block, as plain NumPy matrix algebra."""
-    m, T, J = params.mass_kg, params.T, params.J
+    m, T, J = params.mass_kg, params.sample_time_s, params.J
     Jinv = np.linalg.inv(J)
     q, omega = x[0:4], x[10:13]
     theta = omega * T
@@ -219,7 +219,7 @@ def rk4_quaternion(q: np.ndarray, omega: np.ndarray, T: float, steps: int) -> np
 def test_quaternion_step_is_exact_for_constant_rate(rng: np.random.Generator, mode: str) -> None:
     T = 0.05  # five times the default, so that |omega T| reaches ~0.4 rad
     model = MODELS[mode]
-    rec = record(model, ModelParams(T=T))
+    rec = record(model, ModelParams(sample_time_s=T))
     for omega in (np.array([3.0, -4.0, 6.0]), np.array([0.0, 0.0, 0.0]), rng.normal(size=3)):
         x, u = random_state(rng)
         x[10:13] = omega
@@ -230,7 +230,7 @@ def test_quaternion_step_is_exact_for_constant_rate(rng: np.random.Generator, mo
 def upsilon_reference(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: float) -> np.ndarray:
     """``Upsilon(T)`` of ``Upsilon_dot = A (-Upsilon + c)`` with ``c`` held: one expm of the
     augmented 7x7 system ``[Upsilon; 1]`` (the paper's constant state, eqs. (41)-(42))."""
-    m, g, J = params.mass_kg, params.g, params.J
+    m, g, J = params.mass_kg, params.gravity_m_s2, params.J
     v, omega = x[7:10], x[10:13]
     R = qt.to_matrix(x[0:4])
     b = R @ u[0:3] - R @ (params.drag * (R.T @ v))  # the rotors' force plus the (known) drag
@@ -240,7 +240,7 @@ def upsilon_reference(x: np.ndarray, u: np.ndarray, params: ModelParams, delta: 
     aug = np.zeros((7, 7))
     aug[:6, :6] = -A
     aug[:6, 6] = A @ c
-    return (scipy.linalg.expm(aug * params.T) @ np.concatenate([x[13:19], [1.0]]))[:6]
+    return (scipy.linalg.expm(aug * params.sample_time_s) @ np.concatenate([x[13:19], [1.0]]))[:6]
 
 
 def test_upsilon_step_is_exact(rng: np.random.Generator) -> None:
@@ -258,10 +258,10 @@ def test_upsilon_step_is_exact(rng: np.random.Generator) -> None:
 def test_upsilon_step_is_stable_where_euler_diverges(rng: np.random.Generator) -> None:
     params, config = ModelParams(), EstimatorConfig()
     # The premise: on the pitch axis T A = T delta / J_yy = 11.8, so |1 - T A| > 1 (Euler diverges).
-    TA_pitch = params.T * config.delta / params.J[1, 1]
+    TA_pitch = params.sample_time_s * config.delta / params.J[1, 1]
     assert TA_pitch == pytest.approx(11.8, abs=0.05)
     assert abs(1.0 - TA_pitch) > 1.0
-    E = upsilon_transition(params, config.delta, params.T)
+    E = upsilon_transition(params, config.delta, params.sample_time_s)
     assert np.max(np.abs(np.linalg.eigvals(E))) < 1.0
     # Iterating the step from a large Upsilon with v = omega = 0 and constant input settles on
     # c = G + W u (no blow-up), monotonically bounded by the start.
@@ -275,7 +275,7 @@ def test_upsilon_step_is_stable_where_euler_diverges(rng: np.random.Generator) -
         x_next = step(x, u, model, rec)
         assert np.abs(x_next[13:19]).max() <= start
         x[13:19] = x_next[13:19]
-    c = np.concatenate([np.array([0.0, 0.0, params.mass_kg * params.g]) - qt.to_matrix(x[0:4]) @ u[0:3],
+    c = np.concatenate([np.array([0.0, 0.0, params.mass_kg * params.gravity_m_s2]) - qt.to_matrix(x[0:4]) @ u[0:3],
                         -u[3:6]])
     np.testing.assert_allclose(x[13:19], c, atol=EXACT_TOL * start)
 
@@ -285,7 +285,7 @@ def test_paper_observer_converges_to_a_constant_wrench(rng: np.random.Generator)
     constant yaw rate, thrust tilted to balance gravity and F_h, U_tau balancing M_h. Fed with
     this consistent data, the paper's ``Upsilon + delta chi_dot`` converges to the wrench."""
     params, config = ModelParams(), EstimatorConfig()
-    m, g = params.mass_kg, params.g
+    m, g = params.mass_kg, params.gravity_m_s2
     F_h = np.array([1.5, -1.0, 0.5])
     M_h = np.array([0.2, -0.1, 0.15])
     thrust = m * g * np.array([0.0, 0.0, 1.0]) - F_h  # R(q) E_z F_th = m g E_z - F_h
@@ -316,7 +316,7 @@ def test_wrench_enters_dynamics_only_in_coupled_mode(rng: np.random.Generator) -
         x2 = x.copy()
         x2[13:19] += 1.0
         dv = step(x2, u, model, rec)[7:13] - step(x, u, model, rec)[7:13]
-        expected = params.T * np.concatenate([np.ones(3) / params.mass_kg,
+        expected = params.sample_time_s * np.concatenate([np.ones(3) / params.mass_kg,
                                               np.linalg.solve(params.J, np.ones(3))])
         np.testing.assert_allclose(dv, expected if mode == "coupled" else 0.0, atol=EXACT_TOL)
 
@@ -431,7 +431,7 @@ def test_a_step_of_any_length_is_the_model_over_that_length(rng: np.random.Gener
     params = ModelParams()
     x = np.concatenate([qt.identity(), [0.0, 0.0, 1.0], [0.3, -0.2, 0.1], np.zeros(3), np.zeros(6)])
     x = model.from_physical(x, record(model, params))
-    u = np.array([0.0, 0.0, params.mass_kg * params.g, 0.0, 0.0, 0.0])
+    u = np.array([0.0, 0.0, params.mass_kg * params.gravity_m_s2, 0.0, 0.0, 0.0])
     full = step(x, u, model, model.record(params, 0.02, 72.0))
     half = model.record(params, 0.01, 72.0)
     twice = step(step(x, u, model, half), u, model, half)
@@ -444,5 +444,6 @@ def test_model_params_from_the_transport_vehicle_are_the_defaults() -> None:
     transport = preset("transport")
     assert ModelParams.from_vehicle(transport, 9.81, 0.01) == ModelParams()
     calibrated = ModelParams.from_vehicle(transport, 9.80665, 0.005, drag_n_per_m_s=(0.1, 0.2, 0.3))
-    assert calibrated.drag_n_per_m_s == (0.1, 0.2, 0.3) and calibrated.g == 9.80665 and calibrated.T == 0.005
+    assert calibrated.drag_n_per_m_s == (0.1, 0.2, 0.3)
+    assert calibrated.gravity_m_s2 == 9.80665 and calibrated.sample_time_s == 0.005
     assert calibrated.mass_kg == transport.mass_kg and calibrated.J.tolist() == transport.inertia.tolist()

@@ -34,7 +34,7 @@ PATHS_TOL = 1e-9
 
 
 def hover_u() -> np.ndarray:
-    return np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+    return np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0])
 
 
 def truth(t: float) -> np.ndarray:

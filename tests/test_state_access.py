@@ -23,12 +23,12 @@ from qukf.ukf import UKF
 PARAMS = ModelParams()
 CONFIG = EstimatorConfig()
 STRICT = dataclasses.replace(CONFIG, faults=FaultConfig(strict=True))
-HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+HOVER_U = np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0])
 # A finite input that overflows every model: the velocity step is F dt / m ~ 1e306 m/s, whose
 # square (in the covariance) is infinite.
 OVERFLOWING_U = np.array([0.0, 0.0, 1e308, 0.0, 0.0, 0.0])
 X0 = np.r_[1.0, 0, 0, 0, 0, 0, 1.0, np.zeros(12)]
-STEPS_PER_S = round(1.0 / PARAMS.T)
+STEPS_PER_S = round(1.0 / PARAMS.sample_time_s)
 
 # A reset's blocks are compared with a twin that never resets, fed the same samples: the
 # update before the reset is the same computation in both, so the blocks a reset leaves
@@ -217,7 +217,7 @@ def test_an_attitude_reset_gives_its_block_the_sensor_noise_and_no_cross_terms(n
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_a_position_reset_widens_the_velocity_by_the_drift_of_the_rejected_innovations(name: str) -> None:
-    t = np.arange(2 * STEPS_PER_S) * PARAMS.T
+    t = np.arange(2 * STEPS_PER_S) * PARAMS.sample_time_s
     start = STEPS_PER_S
     r_x = np.where(np.arange(t.size) >= start, DRIFT_OFFSET_M + DRIFT_M_S * (t - t[start]), 0.0)
     ys = np.array([level_measurement(np.r_[r_x[k], 0.0, 1.0]) for k in range(t.size)])

@@ -198,7 +198,7 @@ class Estimator:
         or a :class:`~qukf.sensors.SensorSet` on the model's layout. Given as units, the model
         is extended with the bias blocks they need (:func:`model_for`: with an IMU, the
         accelerometer's and the gyro's biases, random walks).
-    params : the physical constants the model assumes; ``params.T`` is the fixed-rate step.
+    params : the physical constants the model assumes; ``params.sample_time_s`` is the fixed-rate step.
     config : the tuning (``delta``, sigma-point parameters, noise overrides, faults).
     x0 : (19,) the *physical* initial state ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` (see
         :func:`initial_state`); the model's own state is made from it
@@ -229,11 +229,11 @@ class Estimator:
             P0 = layout.p0(noise.sigma0)
         except ValueError as exc:
             raise FilterInputError(f"estimator.{model.config_key}.{exc}") from None
-        self._T_ns = to_ns(params.T)
-        self._dt_ns = self._T_ns
-        rec = model.record(params, params.T, self._delta)
+        self._sample_time_ns = to_ns(params.sample_time_s)
+        self._dt_ns = self._sample_time_ns
+        rec = model.record(params, params.sample_time_s, self._delta)
         x_model = model.from_physical(finite_vector(x0, PHYSICAL.nx, "x0"), rec)
-        Qk = np.diag(self._q_density * params.T)
+        Qk = np.diag(self._q_density * params.sample_time_s)
         s = self._sensors
         # The filter always raises on a non-finite sample: this layer decides (strict or not).
         options: dict[str, Any] = {"groups": s.groups, "gates": s.gates, "strict": True, "input_dim": NU}
@@ -295,7 +295,7 @@ class Estimator:
         the step instead (with none yet, the step is not taken and the clock stays). A state
         that overflows the model under that input too raises: it has diverged.
         """
-        self._predict_over(self._T_ns, vector_view(u, NU, "u"))
+        self._predict_over(self._sample_time_ns, vector_view(u, NU, "u"))
 
     def _predict_over(self, dt_ns: int, ua: Array) -> None:
         self._set_dt(dt_ns)
@@ -358,14 +358,14 @@ class Estimator:
         ua = vector_view(u, NU, "u")
         ya = vector_view(y, self._sensors.ny, "y")
         requested = None if present is None else self._mask(present)
-        self._set_dt(self._T_ns)
+        self._set_dt(self._sample_time_ns)
         try:
             self._filter.step(ua, ya, requested)  # raises, state untouched, on a bad quaternion
         except NonFiniteInputError:  # nothing was written: the two calls know what to do
             self.predict(ua)
             self.update_all(ya, present)
             return
-        self._t_ns += self._T_ns
+        self._t_ns += self._sample_time_ns
         self._last_u[:] = ua
         self._have_u = True
         self._after_update(ya, requested, requested)
@@ -378,7 +378,7 @@ class Estimator:
         rejection streak is open (so that the bookkeeping after a routine step has nothing to
         do). None otherwise: take the next step with :meth:`step`."""
         f = self._filter
-        if self._dt_ns != self._T_ns or self._streak or bool(np.any(f.consecutive_rejections)):
+        if self._dt_ns != self._sample_time_ns or self._streak or bool(np.any(f.consecutive_rejections)):
             return None
         return f.routine_buffers()
 
@@ -388,7 +388,7 @@ class Estimator:
         last under the input ``last_u`` (6,): what :meth:`step` would have kept."""
         self._filter.took_routine_steps(steps, repairs)
         if steps > 0:
-            self._t_ns += steps * self._T_ns
+            self._t_ns += steps * self._sample_time_ns
             self._last_u[:] = last_u
             self._have_u = True
 

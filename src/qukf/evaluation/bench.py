@@ -175,7 +175,7 @@ def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
         ys[k, 0:4] = qt.boxplus(x[PHYSICAL.slice("q_wb")], s_att * rng.normal(size=3))
         ys[k, 4:7] = x[PHYSICAL.slice("r_w")] + s_pos * rng.normal(size=3)
         ys[k, 7:10] = x[PHYSICAL.slice("omega_b")] + s_rate * rng.normal(size=3)
-    return np.array([0.0, 0.0, params.mass_kg * params.g, 0.0, 0.0, 0.0]), ys
+    return np.array([0.0, 0.0, params.mass_kg * params.gravity_m_s2, 0.0, 0.0, 0.0]), ys
 
 
 def build_estimator(name: str) -> Estimator:
@@ -273,7 +273,7 @@ def imu_stream(n: int, names: tuple[str, ...], seed: int = SEED) -> Array:
     cols = []
     for name in names:
         if name == "accelerometer":
-            cols.append(np.array([0.0, 0.0, ModelParams().g]) + 0.35 * rng.standard_normal((n, 3)))
+            cols.append(np.array([0.0, 0.0, ModelParams().gravity_m_s2]) + 0.35 * rng.standard_normal((n, 3)))
         else:
             cols.append(0.015 * rng.standard_normal((n, 3)))
     return np.concatenate(cols, axis=1)
@@ -341,7 +341,7 @@ def numpy_transport_fx(x: Array, dt: float, u: Array, p: Any) -> Array:
     way a FilterPy user would write them: array slices, ``@``, a quaternion product on
     4-vectors, no drag. Returns the new state (19,).
     """
-    m, g = float(p["mass_kg"]), float(p["g_m_s2"])
+    m, g = float(p["mass_kg"]), float(p["gravity_m_s2"])
     J, Jinv = np.asarray(p["J_kg_m2"]), np.asarray(p["J_inv"])
     coupled = "delta" not in p.dtype.names
     q = x[0:4] / np.linalg.norm(x[0:4])
@@ -399,11 +399,11 @@ def filterpy_filter(mode: str) -> Any:
     floor = np.zeros(19)
     floor[0:4] = 1e-9
     points = MerweScaledSigmaPoints(19, alpha=cfg.alpha, beta=cfg.beta, kappa=cfg.kappa)
-    ukf = UnscentedKalmanFilter(dim_x=19, dim_z=10, dt=params.T, hx=numpy_pose_rate_hx,
+    ukf = UnscentedKalmanFilter(dim_x=19, dim_z=10, dt=params.sample_time_s, hx=numpy_pose_rate_hx,
                                 fx=lambda x, dt, u: numpy_transport_fx(x, dt, u, p), points=points)
     ukf.x = x0.copy()
     ukf.P = G @ est.P @ G.T + np.diag(floor)
-    ukf.Q = G @ np.diag(est.q_density * params.T) @ G.T + np.diag(floor)
+    ukf.Q = G @ np.diag(est.q_density * params.sample_time_s) @ G.T + np.diag(floor)
     ukf.R = Gy @ est.sensors.R @ Gy.T + np.diag(floor[:10])
     return ukf
 
@@ -415,13 +415,13 @@ def check_numpy_model(rng: np.random.Generator) -> float:
     worst = 0.0
     for mode in ("paper", "coupled"):
         model = MODELS[mode]
-        rec = model.record(params, params.T, cfg.delta)
+        rec = model.record(params, params.sample_time_s, cfg.delta)
         for _ in range(20):
             x = np.r_[qt.from_rotvec(rng.normal(size=3)), rng.normal(size=15)]
             u = np.r_[rng.normal(size=2), 34.0, rng.normal(size=3)]
             ref = np.empty(model.layout.nx)
             model.f(x, u, rec[0], ref)
-            worst = max(worst, float(np.abs(numpy_transport_fx(x, params.T, u, rec[0]) - ref).max()))
+            worst = max(worst, float(np.abs(numpy_transport_fx(x, params.sample_time_s, u, rec[0]) - ref).max()))
     return worst
 
 

@@ -168,7 +168,7 @@ def hover_hold_into(y: np.ndarray, offsets: np.ndarray, r0: np.ndarray, p: Any, 
 
     ``offsets`` (3,): where ``y`` holds the attitude (4), the position (3, m, world) and the rate
     (3, rad/s, body); ``r0`` (3,) the point held (m); ``p`` the model's record (``mass_kg``,
-    ``g_m_s2``, ``J_kg_m2``); ``gains`` ``[w_att, w_pos, zeta, alpha, beta]``; ``tracker`` (6,)
+    ``gravity_m_s2``, ``J_kg_m2``); ``gains`` ``[w_att, w_pos, zeta, alpha, beta]``; ``tracker`` (6,)
     the alpha-beta tracker's position and velocity (world), advanced here. The law: a world
     force ``m (g e_z - w_pos^2 (r - r0) - 2 zeta w_pos v)`` (``r, v`` the tracker's) into the body
     by the measured attitude, and a torque ``J (-w_att^2 phi - 2 zeta w_att omega) + omega x J omega``
@@ -183,7 +183,7 @@ def hover_hold_into(y: np.ndarray, offsets: np.ndarray, r0: np.ndarray, p: Any, 
         e = y[ip + i] - tracker[i]
         tracker[i] += alpha * e
         tracker[3 + i] += beta / dt * e
-    m, g = p.mass_kg, p.g_m_s2
+    m, g = p.mass_kg, p.gravity_m_s2
     fx = m * (-w_pos * w_pos * (tracker[0] - r0[0]) - 2.0 * zeta * w_pos * tracker[3])
     fy = m * (-w_pos * w_pos * (tracker[1] - r0[1]) - 2.0 * zeta * w_pos * tracker[4])
     fz = m * (g - w_pos * w_pos * (tracker[2] - r0[2]) - 2.0 * zeta * w_pos * tracker[5])

@@ -36,7 +36,7 @@ def smoother_cost(estimator: str = "qukf-coupled", lag_s: float = 0.5, rate_hz: 
     x0 = np.zeros(PHYSICAL.nx)
     x0[0] = 1.0
     x0[PHYSICAL.slice("r_w")] = config.r0_m
-    u = np.array([0.0, 0.0, params.mass_kg * params.g, 0.0, 0.0, 0.0])
+    u = np.array([0.0, 0.0, params.mass_kg * params.gravity_m_s2, 0.0, 0.0, 0.0])
     step_ns = round(1e9 / rate_hz)
     pose_every = max(1, round(rate_hz / 100.0))
     out_every = 1 if output_hz is None else max(1, round(rate_hz / output_hz))

@@ -67,7 +67,7 @@ PARAMS = np.dtype([*RIGID_BODY_FIELDS, ("coupled_wrench", np.int64)])
 
 def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) -> None:
     """The parameter record of a step of ``dt`` s (``delta`` is not used by this model)."""
-    fill_rigid_body(rec, params.mass_kg, params.g, dt, params.J, params.drag)
+    fill_rigid_body(rec, params.mass_kg, params.gravity_m_s2, dt, params.J, params.drag)
     rec[0]["coupled_wrench"] = 1
 
 
@@ -76,7 +76,7 @@ def f_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
     """One step of the coupled model (eqs. (40)-(42) with the wrench in the dynamics):
     ``x`` (nx,) -> ``out`` (nx,), ``u = [F_b, M_b]`` (6,) held over ``p.dt_s``. ``out`` must
     not alias ``x``. Blocks after the wrench are random walks (copied)."""
-    m, g, dt = p.mass_kg, p.g_m_s2, p.dt_s
+    m, g, dt = p.mass_kg, p.gravity_m_s2, p.dt_s
     attitude_step_into(x, dt, out)
     # Translation: the rotors' force R(q) F_b in the world, constant acceleration over the step.
     bx, by, bz = rotate3(x, u[U_FORCE], u[U_FORCE + 1], u[U_FORCE + 2])

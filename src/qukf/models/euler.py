@@ -72,13 +72,13 @@ PARAMS = np.dtype([*RIGID_BODY_FIELDS, ("euler_zyx", np.int64)])
 
 def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) -> None:
     """The parameter record of a step of ``dt`` s (no drag: the study's body has none)."""
-    fill_rigid_body(rec, params.mass_kg, params.g, dt, params.J, params.drag)
+    fill_rigid_body(rec, params.mass_kg, params.gravity_m_s2, dt, params.J, params.drag)
 
 
 def record(params: ModelParams, dt: float | None = None) -> np.ndarray:
-    """The one-element parameter record of a step of ``dt`` (default ``params.T``) s."""
+    """The one-element parameter record of a step of ``dt`` (default ``params.sample_time_s``) s."""
     rec = np.zeros(1, dtype=PARAMS)
-    fill(rec, params, params.T if dt is None else dt)
+    fill(rec, params, params.sample_time_s if dt is None else dt)
     return rec
 
 
@@ -134,7 +134,7 @@ def _angles_rk4(phi: float, theta: float, psi: float, wx: float, wy: float, wz: 
 def f_euler(x: np.ndarray, u: np.ndarray, p: object, out: np.ndarray) -> None:
     """One step of the Euler-angle model over ``p.dt_s``, ``x`` (18,) -> ``out`` (18,), ``u``
     (6,) ``[F_b, M_b]`` held over the step (see the module docstring). ``out`` must not alias ``x``."""
-    m, g, T = p.mass_kg, p.g_m_s2, p.dt_s  # type: ignore[attr-defined]
+    m, g, T = p.mass_kg, p.gravity_m_s2, p.dt_s  # type: ignore[attr-defined]
     J, Ji = p.J_kg_m2, p.J_inv  # type: ignore[attr-defined]
     phi, theta, psi = x[_XA], x[_XA + 1], x[_XA + 2]
     wx, wy, wz = x[_XW], x[_XW + 1], x[_XW + 2]

@@ -71,10 +71,10 @@ class RigidBodyModel:
                                    config_key=self.config_key)
 
     def record(self, params: ModelParams, dt: float | None = None, delta: float = 0.0) -> np.ndarray:
-        """The one-element parameter record for a step of ``dt`` (default ``params.T``) s;
+        """The one-element parameter record for a step of ``dt`` (default ``params.sample_time_s``) s;
         ``delta`` the paper model's observer gain (eq. (36))."""
         rec = record(self.dtype)
-        self.fill(rec, params, params.T if dt is None else dt, delta)
+        self.fill(rec, params, params.sample_time_s if dt is None else dt, delta)
         return rec
 
     def set_dt(self, rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) -> None:

@@ -90,7 +90,7 @@ def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float) -> None:
     """The parameter record of a step of ``dt`` s with the observer gain ``delta``."""
     if not (math.isfinite(delta) and delta > 0.0):
         raise ValueError(f"delta: the paper model's observer gain must be finite and > 0, got {delta!r}")
-    fill_rigid_body(rec, params.mass_kg, params.g, dt, params.J, params.drag)
+    fill_rigid_body(rec, params.mass_kg, params.gravity_m_s2, dt, params.J, params.drag)
     E = upsilon_transition(params, delta, dt)
     rec[0]["delta"] = delta
     rec[0]["e_force"] = E[0, 0]
@@ -103,7 +103,7 @@ def f_paper(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
     ``u = [F_b, M_b]`` (6,) held over ``p.dt_s``. ``out`` must not alias ``x``. Blocks after
     ``Upsilon`` (a model :meth:`~qukf.models.model.RigidBodyModel.with_blocks`) are random
     walks (copied)."""
-    m, g, dt = p.mass_kg, p.g_m_s2, p.dt_s
+    m, g, dt = p.mass_kg, p.gravity_m_s2, p.dt_s
     attitude_step_into(x, dt, out)
     rx, ry, rz = rotate3(x, u[U_FORCE], u[U_FORCE + 1], u[U_FORCE + 2])
     fx, fy, fz = drag_force_or_zero(x, x[X_V], x[X_V + 1], x[X_V + 2], p)

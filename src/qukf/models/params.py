@@ -65,15 +65,15 @@ class ModelParams:
     mass_kg : total mass ``m`` of the rigid body, kg.
     inertia : ``J`` about the centre of mass in the body frame, kg m^2, a symmetric positive
         definite 3x3 given as rows; need not be diagonal.
-    g : gravity, m/s^2, along ``-E_z`` of the world.
-    T : the default step of the filter, s (a fixed-rate step; the asynchronous API takes any).
+    gravity_m_s2 : gravity, m/s^2, along ``-E_z`` of the world.
+    sample_time_s : the filter's fixed-rate step, s (the asynchronous API takes any interval).
     drag_n_per_m_s : linear drag per body axis, ``F_drag_b = -drag * v_b`` (N per m/s).
     """
 
     mass_kg: float = 3.49
     inertia: Mat3 = ((3.227, 0.0, 0.0), (0.0, 0.061, 0.0), (0.0, 0.0, 3.277))
-    g: float = 9.81
-    T: float = 0.01
+    gravity_m_s2: float = 9.81
+    sample_time_s: float = 0.01
     drag_n_per_m_s: Vec3 = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
@@ -83,8 +83,9 @@ class ModelParams:
         object.__setattr__(self, "inertia", tuple(tuple(float(v) for v in row) for row in J))
         object.__setattr__(self, "drag_n_per_m_s", tuple(float(v) for v in self.drag_n_per_m_s))
         positive(self.mass_kg, "mass_kg")
-        positive(self.T, "T")
-        require(math.isfinite(self.g) and self.g >= 0.0, "g", f"must be finite and >= 0, got {self.g!r}")
+        positive(self.sample_time_s, "sample_time_s")
+        require(math.isfinite(self.gravity_m_s2) and self.gravity_m_s2 >= 0.0, "gravity_m_s2",
+                f"must be finite and >= 0, got {self.gravity_m_s2!r}")
         require(bool(np.all(np.isfinite(J))), "inertia", "must be finite")
         require(bool(np.allclose(J, J.T, rtol=0.0, atol=INERTIA_SYMMETRY_RTOL * np.abs(J).max())),
                 "inertia", "must be symmetric")
@@ -100,8 +101,8 @@ class ModelParams:
         frame) and linear drag (N per m/s, body axes; ``drag_n_per_m_s`` overrides it, as a
         calibration does), with gravity (m/s^2) and the filter's step (s) of the run."""
         drag = vehicle.drag_n_per_m_s if drag_n_per_m_s is None else drag_n_per_m_s
-        return cls(mass_kg=vehicle.mass_kg, inertia=vehicle.inertia_kg_m2, g=gravity_m_s2, T=sample_time_s,
-                   drag_n_per_m_s=tuple(drag))  # type: ignore[arg-type]
+        return cls(mass_kg=vehicle.mass_kg, inertia=vehicle.inertia_kg_m2, gravity_m_s2=gravity_m_s2,
+                   sample_time_s=sample_time_s, drag_n_per_m_s=tuple(drag))  # type: ignore[arg-type]
 
     @property
     def J(self) -> Array:

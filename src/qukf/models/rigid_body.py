@@ -57,7 +57,9 @@ SMALL_ANGLE_JACOBIAN_RAD = 1e-2
 # The fields every rigid-body model's parameter record starts with.
 RIGID_BODY_FIELDS: list[tuple[Any, ...]] = [
     ("mass_kg", np.float64),  # m, kg
-    ("g_m_s2", np.float64),  # g, m/s^2, along -E_z of the world
+    # gravity, m/s^2, along -E_z of the world; "g_m_s2" is the field's title, a second key to the same
+    # number, read by evaluation.consistency.model_truth_into until it reads gravity_m_s2
+    (("g_m_s2", "gravity_m_s2"), np.float64),
     ("dt_s", np.float64),  # the length of this step, s
     ("J_kg_m2", np.float64, (3, 3)),  # inertia about the centre of mass, body frame
     ("J_inv", np.float64, (3, 3)),  # its inverse
@@ -72,12 +74,13 @@ def check_kinematic_prefix(layout: StateLayout) -> None:
         raise ValueError(f"layout {layout.name}: must begin with {list(KINEMATIC)}, got {list(layout.names)}")
 
 
-def fill_rigid_body(rec: np.ndarray, mass_kg: float, g: float, dt: float, J: np.ndarray,
+def fill_rigid_body(rec: np.ndarray, mass_kg: float, gravity_m_s2: float, dt: float, J: np.ndarray,
                     drag: np.ndarray) -> None:
-    """Write the common fields into the one-element record array ``rec``."""
+    """Write the common fields into the one-element record array ``rec``: the mass (kg), gravity
+    (m/s^2), the step's length ``dt`` (s), the inertia ``J`` (kg m^2) and the drag (N per m/s)."""
     r = rec[0]
     r["mass_kg"] = mass_kg
-    r["g_m_s2"] = g
+    r["gravity_m_s2"] = gravity_m_s2
     r["dt_s"] = dt
     r["J_kg_m2"] = J
     r["J_inv"] = np.linalg.inv(J)

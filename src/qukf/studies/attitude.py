@@ -312,21 +312,23 @@ def run_once(run: int, seed: int, duration_s: float, world: SimConfig, params: M
 
 # --- the study -------------------------------------------------------------------------------
 def study_params(world: SimConfig) -> ModelParams:
-    """What the estimators assume: the vehicle's mass and inertia, the sample time, ``g = 0``."""
-    return dataclasses.replace(model_params(world), g=0.0)
+    """What the estimators assume: the vehicle's mass and inertia, the sample time, no gravity."""
+    return dataclasses.replace(model_params(world), gravity_m_s2=0.0)
 
 
-def final_steps(T: float) -> int:
-    """The number of steps in the last :data:`FINAL_WINDOW_S` of a run of sample time ``T``."""
-    return max(1, round(FINAL_WINDOW_S / T))
+def final_steps(sample_time_s: float) -> int:
+    """The number of steps in the last :data:`FINAL_WINDOW_S` of a run sampled every
+    ``sample_time_s`` (s)."""
+    return max(1, round(FINAL_WINDOW_S / sample_time_s))
 
 
-def diverged(err_deg: Array, T: float) -> bool:
-    """Whether a run's attitude error (n,) deg diverged: not finite somewhere, or its mean over
-    the last :data:`FINAL_WINDOW_S` above :data:`DIVERGED_DEG`."""
+def diverged(err_deg: Array, sample_time_s: float) -> bool:
+    """Whether a run's attitude error (n,) deg, sampled every ``sample_time_s`` (s), diverged:
+    not finite somewhere, or its mean over the last :data:`FINAL_WINDOW_S` above
+    :data:`DIVERGED_DEG`."""
     if not np.all(np.isfinite(err_deg)):
         return True
-    return bool(np.mean(err_deg[-final_steps(T):]) > DIVERGED_DEG)
+    return bool(np.mean(err_deg[-final_steps(sample_time_s):]) > DIVERGED_DEG)
 
 
 def lost_track(err_deg: Array) -> bool:
@@ -340,9 +342,10 @@ def near_singularity(pitch: Array) -> NDArray[np.bool_]:
     return np.asarray(np.abs(pitch) >= 90.0 - NEAR_SINGULAR_DEG)
 
 
-def summarise_estimator(results: list[RunResult], variant: str, key: str, T: float,
+def summarise_estimator(results: list[RunResult], variant: str, key: str, sample_time_s: float,
                         boot: np.random.Generator) -> dict[str, Any]:
-    """One estimator's entry of ``attitude.json`` (see :func:`run_attitude_study`)."""
+    """One estimator's entry of ``attitude.json`` (see :func:`run_attitude_study`), for runs
+    sampled every ``sample_time_s`` (s)."""
     errs = [r.att_err_deg[variant][key] for r in results]
     ok = [bool(np.all(np.isfinite(e))) for e in errs]
     finite = [e for e, good in zip(errs, ok, strict=True) if good]
@@ -351,12 +354,12 @@ def summarise_estimator(results: list[RunResult], variant: str, key: str, T: flo
     health = [s["health"] for s in status]
     return {
         "estimator": ESTIMATORS[key],
-        "diverged_runs": sum(diverged(e, T) for e in errs),
+        "diverged_runs": sum(diverged(e, sample_time_s) for e in errs),
         "lost_track_runs": sum(lost_track(e) for e in errs),
         "broke_down_runs": sum(s["failed_at_step"] is not None for s in status),
         "att_rmse_deg": mean_ci_json([float(rms(e)) for e in finite], boot),
         "att_rmse_near_singularity_deg": mean_ci_json([float(rms(e)) for e in near if e.size], boot),
-        "att_final_deg": mean_ci_json([float(np.mean(e[-final_steps(T):])) for e in finite], boot),
+        "att_final_deg": mean_ci_json([float(np.mean(e[-final_steps(sample_time_s):])) for e in finite], boot),
         "att_max_deg": mean_ci_json([float(np.max(e)) for e in finite], boot),
         "gate_rejections": {g: sum(h["rejected"][g] for h in health) for g in health[0]["rejected"]},
         "resets": {g: sum(h["resets"][g] for h in health) for g in health[0]["resets"]},
@@ -364,10 +367,12 @@ def summarise_estimator(results: list[RunResult], variant: str, key: str, T: flo
     }
 
 
-def summarise(results: list[RunResult], seed: int, duration_s: float, T: float) -> dict[str, Any]:
-    """The ``attitude.json`` layout (see :func:`run_attitude_study`)."""
+def summarise(results: list[RunResult], seed: int, duration_s: float, sample_time_s: float) -> dict[str, Any]:
+    """The ``attitude.json`` layout (see :func:`run_attitude_study`) of runs sampled every
+    ``sample_time_s`` (s)."""
     boot = np.random.default_rng([seed, len(results), 1])  # the bootstrap's own stream, seeded
-    variants = {v: {key: summarise_estimator(results, v, key, T, boot) for key in ESTIMATORS} for v in (GATED, PLAIN)}
+    variants = {v: {key: summarise_estimator(results, v, key, sample_time_s, boot) for key in ESTIMATORS}
+                for v in (GATED, PLAIN)}
     max_pitch = [float(np.max(np.abs(r.pitch_deg))) for r in results]
     return {
         "study": "attitude",
@@ -395,11 +400,11 @@ def summarise(results: list[RunResult], seed: int, duration_s: float, T: float) 
 
 @dataclass
 class AttitudeStudy:
-    """The runs, their summary (the ``attitude.json`` content) and the sample time ``T`` (s)."""
+    """The runs, their summary (the ``attitude.json`` content) and their sample time (s)."""
 
     runs: list[RunResult]
     summary: dict[str, Any]
-    T: float
+    sample_time_s: float
 
 
 def run_attitude_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURATION_S,
@@ -425,10 +430,10 @@ def run_attitude_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DUR
     configs = {GATED: cfg, PLAIN: dataclasses.replace(cfg, faults=NO_RESETS, sensors=NO_GATES)}
     results = [run_once(i, seed, duration_s, w, params, configs)
                for i in tqdm(range(runs), disable=not progress, desc="study attitude", unit="run")]
-    T = w.plant.sample_time_s
-    summary = summarise(results, seed, duration_s, T)
+    sample_time_s = w.plant.sample_time_s
+    summary = summarise(results, seed, duration_s, sample_time_s)
     summary["truth"]["vehicle"] = w.vehicle.name
-    return AttitudeStudy(results, summary, T)
+    return AttitudeStudy(results, summary, sample_time_s)
 
 
 # --- outputs ---------------------------------------------------------------------------------
@@ -447,7 +452,7 @@ def _variant(summary: dict[str, Any], variant: str) -> dict[str, Any]:
 
 def _error_against_time(ax: Any, twin: Any, study: AttitudeStudy, variant: str) -> None:
     r0 = study.runs[0]
-    t = np.arange(r0.pitch_deg.shape[0]) * study.T
+    t = np.arange(r0.pitch_deg.shape[0]) * study.sample_time_s
     for key in STYLE:
         ax.plot(t, np.maximum(r0.att_err_deg[variant][key], LOG_FLOOR_DEG), lw=0.8, label=key, **STYLE[key])
     ax.axhline(DIVERGED_DEG, color="0.3", lw=0.7, ls=":", label=f"{DIVERGED_DEG:g} deg")

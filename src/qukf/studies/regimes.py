@@ -292,16 +292,17 @@ def tilt_error_deg(q_hat: Array, q_true: Array) -> Array:
     return np.asarray(np.degrees(np.arccos(c)))
 
 
-def score(q_hat: Array, w_hat: Array, truth: Truth, T: float) -> dict[str, float]:
+def score(q_hat: Array, w_hat: Array, truth: Truth, sample_time_s: float) -> dict[str, float]:
     """The metrics (:data:`METRICS`) of one estimator's run: attitude estimates (n, 4), wrench
-    estimates (n, 6), against the truth; NaN everywhere when an estimate is not finite."""
+    estimates (n, 6), against the truth, sampled every ``sample_time_s`` (s); NaN everywhere
+    when an estimate is not finite."""
     if not (np.all(np.isfinite(q_hat)) and np.all(np.isfinite(w_hat))):
         return {m: math.nan for m in METRICS}
     qn = q_hat / np.linalg.norm(q_hat, axis=1, keepdims=True)
     att = attitude_error_deg(qn, truth.x[:, Q_SLICE])
     tilt = tilt_error_deg(qn, truth.x[:, Q_SLICE])
     dw = w_hat - truth.x[:, WRENCH_TRUE_SLICE]
-    k = max(1, round(TRANSIENT_S / T))
+    k = max(1, round(TRANSIENT_S / sample_time_s))
     return {
         "att_rmse_deg": float(np.sqrt(np.mean(att**2))),
         "att_transient_rmse_deg": float(np.sqrt(np.mean(att[:k] ** 2))),
