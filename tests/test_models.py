@@ -420,7 +420,7 @@ def test_drag_enters_the_dynamics_as_minus_r_d_rt_v(rng: np.random.Generator, mo
     with_drag = ModelParams(drag_n_per_m_s=tuple(d))  # type: ignore[arg-type]
     dv = step(x, u, model, record(model, with_drag))[7:10] - step(x, u, model, record(model, base))[7:10]
     R = qt.to_matrix(x[0:4])
-    np.testing.assert_allclose(dv, base.T * (-R @ (d * (R.T @ x[7:10]))) / base.mass_kg, atol=EXACT_TOL)
+    np.testing.assert_allclose(dv, base.sample_time_s * (-R @ (d * (R.T @ x[7:10]))) / base.mass_kg, atol=EXACT_TOL)
 
 
 @pytest.mark.parametrize("mode", MODES)
