@@ -7,8 +7,9 @@ the configuration (plus the vehicle's mass and inertia, which the controllers ne
 model-based terms) into one float64 array per controller.
 
 Defaults for any vehicle. A field left ``None`` takes its default (:data:`DEFAULTS`), chosen
-for the paper's transport system (3.49 kg, ``J_zz`` 3.277 kg m^2) and written per unit mass and
-inertia, so that every vehicle gets the same closed-loop behaviour:
+for the paper's transport system (the ``transport`` preset's mass and ``J_zz``,
+:data:`REFERENCE_MASS_KG` and :data:`REFERENCE_YAW_INERTIA_KG_M2`, read from its vehicle file)
+and written per unit mass and inertia, so that every vehicle gets the same closed-loop behaviour:
 
 - the backstepping gains ``K1, K2`` (1/s) and every FNTSMC gain set accelerations; the
   controllers multiply them by the vehicle's mass and full inertia ``J``. They are the same
@@ -16,8 +17,8 @@ inertia, so that every vehicle gets the same closed-loop behaviour:
   transport's small yaw authority (rotor drag alone, about 0.55 N m at hover, 0.17 rad/s^2);
   it asks for yaw accelerations any multirotor has;
 - the admittance acts on the load: its virtual mass, damping and stiffness are scaled by
-  ``m / 3.49 kg`` and the yaw admittance's virtual inertia and damping by ``J_zz / 3.277 kg
-  m^2``. With the default scenario scaled the same way (:mod:`qukf.sim.scenario`), the
+  ``m / REFERENCE_MASS_KG`` and the yaw admittance's virtual inertia and damping by
+  ``J_zz / REFERENCE_YAW_INERTIA_KG_M2``. With the default scenario scaled the same way (:mod:`qukf.sim.scenario`), the
   reference moves along the same path for every vehicle.
 
 For the transport the ratios are exactly 1, so its gains are exactly the documented numbers.
@@ -35,12 +36,13 @@ from typing import Any, Literal
 import numpy as np
 
 from qukf.configio import nonnegative, positive, require
+from qukf.vehicles import TRANSPORT, preset
 
 Vec3 = tuple[float, float, float]
 
-# The reference vehicle of the default gains: the paper's transport system.
-REFERENCE_MASS_KG = 3.49
-REFERENCE_YAW_INERTIA_KG_M2 = 3.277
+# The reference vehicle of the default gains: the paper's transport system, from its vehicle file.
+REFERENCE_MASS_KG = preset(TRANSPORT).mass_kg
+REFERENCE_YAW_INERTIA_KG_M2 = float(preset(TRANSPORT).inertia[2, 2])
 
 Scale = Literal["", "mass", "yaw_inertia"]
 
@@ -55,14 +57,14 @@ class ControlConfig:
     """
 
     # --- Admittance (outer loop): M_v r_ref_ddot + C_v r_ref_dot + K_v (r_ref - r_0) = F_h_hat,
-    # the same scalar on every world axis (times I_3). Defaults scale with m / 3.49 kg.
+    # the same scalar on every world axis (times I_3). Defaults scale with m / REFERENCE_MASS_KG.
     # Virtual mass (kg; default 1.0): how sluggishly the reference starts moving under a push.
     admittance_mass_kg: float | None = None
     # Virtual damping (N s/m; default 1.59): steady reference speed = push / damping (2 N -> 1.26 m/s).
     admittance_damping_n_s_m: float | None = None
     # Virtual stiffness (N/m; default 0) pulling the reference back to r_0; 0 lets the load stay where left.
     admittance_stiffness_n_m: float | None = None
-    # Yaw admittance J_v psi_ddot + c_v psi_dot = M_hz_hat (defaults scale with J_zz / 3.277 kg m^2):
+    # Yaw admittance J_v psi_ddot + c_v psi_dot = M_hz_hat (defaults scale with J_zz / REFERENCE_YAW_INERTIA_KG_M2):
     # virtual yaw inertia (kg m^2; default 1.0) ...
     yaw_inertia_kg_m2: float | None = None
     # ... and virtual yaw damping (N m s; default 1.59): steady yaw rate = twist / damping.

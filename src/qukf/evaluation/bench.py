@@ -154,6 +154,10 @@ class BenchResult:
 
 
 # --- the workload ---------------------------------------------------------------------------
+# What every row's filter assumes, built once: the transport's parameters (ModelParams'
+# defaults, its vehicle file) and the default tuning.
+PARAMS = ModelParams()
+CONFIG = EstimatorConfig()
 
 
 def hover_state() -> Array:
@@ -166,7 +170,6 @@ def hover_state() -> Array:
 
 def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
     """``(u, ys)``: the hover input (6,) and ``n`` measurements (n, 10) of the hover with noise."""
-    params = ModelParams()
     rng = np.random.default_rng(seed)
     x = hover_state()
     s_att, s_pos, s_rate = STREAM_NOISE
@@ -175,12 +178,13 @@ def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
         ys[k, 0:4] = qt.boxplus(x[PHYSICAL.slice("q_wb")], s_att * rng.normal(size=3))
         ys[k, 4:7] = x[PHYSICAL.slice("r_w")] + s_pos * rng.normal(size=3)
         ys[k, 7:10] = x[PHYSICAL.slice("omega_b")] + s_rate * rng.normal(size=3)
-    return np.array([0.0, 0.0, params.mass_kg * params.gravity_m_s2, 0.0, 0.0, 0.0]), ys
+    return np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0]), ys
 
 
-def build_estimator(name: str) -> Estimator:
-    """The estimator ``name`` (e.g. ``"qukf-paper"``) on the hover, with the paper's sensor set."""
-    return make_estimator(name, ModelParams(), EstimatorConfig(), hover_state())
+def build_estimator(name: str, sensors: str = "paper") -> Estimator:
+    """The estimator ``name`` (e.g. ``"qukf-paper"``) on the hover, with the sensor set
+    ``sensors`` (default the paper's)."""
+    return make_estimator(name, PARAMS, CONFIG, hover_state(), sensors=sensors)
 
 
 def build_filter(name: str) -> UKF | EKF:
@@ -249,7 +253,7 @@ def best_of_rounds(rows: dict[str, Callable[[], float]], rounds: int) -> dict[st
 
 def estimator_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
     """Median µs per ``step(u, y)`` through the estimator layer (``make_estimator(name)``)."""
-    est = make_estimator(name, ModelParams(), EstimatorConfig(), hover_state())
+    est = build_estimator(name)
     u, ys = measurement_stream(1000)
     return float(np.median(time_steps(est.step, u, ys, n, tick=tick)))
 
@@ -262,7 +266,7 @@ def imu_estimator(name: str) -> Estimator:
     IMU's biases), its step set to the IMU's interval :data:`IMU_DT_S`."""
     from qukf.estimators.estimator import to_ns
 
-    est = make_estimator(name, ModelParams(), EstimatorConfig(), hover_state(), sensors="paper+imu")
+    est = build_estimator(name, sensors="paper+imu")
     est._set_dt(to_ns(IMU_DT_S))
     return est
 
@@ -273,7 +277,7 @@ def imu_stream(n: int, names: tuple[str, ...], seed: int = SEED) -> Array:
     cols = []
     for name in names:
         if name == "accelerometer":
-            cols.append(np.array([0.0, 0.0, ModelParams().gravity_m_s2]) + 0.35 * rng.standard_normal((n, 3)))
+            cols.append(np.array([0.0, 0.0, PARAMS.gravity_m_s2]) + 0.35 * rng.standard_normal((n, 3)))
         else:
             cols.append(0.015 * rng.standard_normal((n, 3)))
     return np.concatenate(cols, axis=1)
@@ -386,7 +390,6 @@ def filterpy_filter(mode: str) -> Any:
     """
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-    params, cfg = ModelParams(), EstimatorConfig()
     est = build_estimator(f"qukf-{mode}")
     p = est.params[0]
     x0 = est.x
@@ -398,12 +401,12 @@ def filterpy_filter(mode: str) -> Any:
     Gy[4:, 3:] = np.eye(6)
     floor = np.zeros(19)
     floor[0:4] = 1e-9
-    points = MerweScaledSigmaPoints(19, alpha=cfg.alpha, beta=cfg.beta, kappa=cfg.kappa)
-    ukf = UnscentedKalmanFilter(dim_x=19, dim_z=10, dt=params.sample_time_s, hx=numpy_pose_rate_hx,
+    points = MerweScaledSigmaPoints(19, alpha=CONFIG.alpha, beta=CONFIG.beta, kappa=CONFIG.kappa)
+    ukf = UnscentedKalmanFilter(dim_x=19, dim_z=10, dt=PARAMS.sample_time_s, hx=numpy_pose_rate_hx,
                                 fx=lambda x, dt, u: numpy_transport_fx(x, dt, u, p), points=points)
     ukf.x = x0.copy()
     ukf.P = G @ est.P @ G.T + np.diag(floor)
-    ukf.Q = G @ np.diag(est.q_density * params.sample_time_s) @ G.T + np.diag(floor)
+    ukf.Q = G @ np.diag(est.q_density * PARAMS.sample_time_s) @ G.T + np.diag(floor)
     ukf.R = Gy @ est.sensors.R @ Gy.T + np.diag(floor[:10])
     return ukf
 
@@ -411,17 +414,16 @@ def filterpy_filter(mode: str) -> Any:
 def check_numpy_model(rng: np.random.Generator) -> float:
     """Largest difference between :func:`numpy_transport_fx` and the compiled model over random
     states of both modes (a guard that FilterPy runs the same model)."""
-    params, cfg = ModelParams(), EstimatorConfig()
     worst = 0.0
     for mode in ("paper", "coupled"):
         model = MODELS[mode]
-        rec = model.record(params, params.sample_time_s, cfg.delta)
+        rec = model.record(PARAMS, PARAMS.sample_time_s, CONFIG.delta)
         for _ in range(20):
             x = np.r_[qt.from_rotvec(rng.normal(size=3)), rng.normal(size=15)]
             u = np.r_[rng.normal(size=2), 34.0, rng.normal(size=3)]
             ref = np.empty(model.layout.nx)
             model.f(x, u, rec[0], ref)
-            worst = max(worst, float(np.abs(numpy_transport_fx(x, params.sample_time_s, u, rec[0]) - ref).max()))
+            worst = max(worst, float(np.abs(numpy_transport_fx(x, PARAMS.sample_time_s, u, rec[0]) - ref).max()))
     return worst
 
 

@@ -31,15 +31,13 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from qukf.configio import ConfigError, positive, require
-
-if TYPE_CHECKING:
-    from qukf.vehicles import Vehicle
+from qukf.vehicles import STANDARD_GRAVITY_M_S2, TRANSPORT, Vehicle, preset
 
 Array = NDArray[np.float64]
 Mode = Literal["paper", "coupled"]
@@ -57,10 +55,15 @@ DEFAULT_GATE_PROBABILITY = 0.999
 # An inertia matrix is accepted as symmetric when |J - J^T| is below this, relative to |J|.
 INERTIA_SYMMETRY_RTOL = 1e-12
 
+# The vehicle whose numbers are ModelParams' defaults: the transport preset's file, read once here.
+_DEFAULT_VEHICLE = preset(TRANSPORT)
+
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Physical constants the estimation models assume (Section V-A of the paper).
+    """Physical constants the estimation models assume (Section V-A of the paper). The defaults
+    are the transport preset's (its vehicle file, :mod:`qukf.vehicles`), with standard gravity
+    and a 100 Hz filter.
 
     mass_kg : total mass ``m`` of the rigid body, kg.
     inertia : ``J`` about the centre of mass in the body frame, kg m^2, a symmetric positive
@@ -70,11 +73,11 @@ class ModelParams:
     drag_n_per_m_s : linear drag per body axis, ``F_drag_b = -drag * v_b`` (N per m/s).
     """
 
-    mass_kg: float = 3.49
-    inertia: Mat3 = ((3.227, 0.0, 0.0), (0.0, 0.061, 0.0), (0.0, 0.0, 3.277))
-    gravity_m_s2: float = 9.81
+    mass_kg: float = _DEFAULT_VEHICLE.mass_kg
+    inertia: Mat3 = _DEFAULT_VEHICLE.inertia_kg_m2
+    gravity_m_s2: float = STANDARD_GRAVITY_M_S2
     sample_time_s: float = 0.01
-    drag_n_per_m_s: Vec3 = (0.0, 0.0, 0.0)
+    drag_n_per_m_s: Vec3 = _DEFAULT_VEHICLE.drag_n_per_m_s
 
     def __post_init__(self) -> None:
         J = np.array(self.inertia, dtype=np.float64)

@@ -40,7 +40,7 @@ from qukf.replay.stream import (
     build_stream,
     log_input,
 )
-from qukf.vehicles import Vehicle
+from qukf.vehicles import STANDARD_GRAVITY_M_S2, Vehicle
 
 Array = NDArray[np.float64]
 
@@ -286,7 +286,7 @@ def default_windows(stream: ReplayStream, calibration: Calibration | None, t_end
 def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT_ESTIMATORS,
            calibrate: str | tuple[float, float] | None = None, calibration: Calibration | None = None,
            windows: Sequence[tuple[float, float]] = (), config: EstimatorConfig | None = None,
-           gravity_m_s2: float = 9.81, sample_time_s: float = 0.01, progress: bool = True,
+           gravity_m_s2: float = STANDARD_GRAVITY_M_S2, sample_time_s: float = 0.01, progress: bool = True,
            fit_drag: bool = True, smooth_lag_s: float | None = None) -> ReplayResult:
     """Replay ``log`` (already read) with ``vehicle``.
 

@@ -30,7 +30,15 @@ from qukf.sensors.imu import (
     GYRO_BIAS_RW_RAD_S2,
     IMU_RATE_HZ,
 )
-from qukf.vehicles import DEFAULT_VEHICLE, Vehicle, check_hover, preset, resolve_vehicle, vehicle_from_mapping
+from qukf.vehicles import (
+    DEFAULT_VEHICLE,
+    STANDARD_GRAVITY_M_S2,
+    Vehicle,
+    check_hover,
+    preset,
+    resolve_vehicle,
+    vehicle_from_mapping,
+)
 
 Vec3 = tuple[float, float, float]
 C = TypeVar("C", bound="SimConfig")
@@ -58,7 +66,7 @@ class PlantConfig:
     """
 
     # Gravity g (m/s^2), along -E_z of the world.
-    gravity_m_s2: float = 9.81
+    gravity_m_s2: float = STANDARD_GRAVITY_M_S2
     # Sample time T (s) of sensors, estimators and controllers.
     sample_time_s: float = 0.01
     # RK4 substeps per T (the plant integrates at T / rk4_substeps).

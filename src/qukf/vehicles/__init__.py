@@ -12,6 +12,7 @@ the controllers and the estimators can all read a vehicle.
 
 from qukf.vehicles.files import (
     DEFAULT_VEHICLE,
+    TRANSPORT,
     load_vehicle,
     preset,
     preset_names,
@@ -19,6 +20,7 @@ from qukf.vehicles.files import (
     vehicle_from_mapping,
 )
 from qukf.vehicles.model import (
+    STANDARD_GRAVITY_M_S2,
     Allocation,
     Rotor,
     SubVehicle,
@@ -35,6 +37,8 @@ from qukf.vehicles.model import (
 
 __all__ = [
     "DEFAULT_VEHICLE",
+    "STANDARD_GRAVITY_M_S2",
+    "TRANSPORT",
     "Allocation",
     "Rotor",
     "SubVehicle",

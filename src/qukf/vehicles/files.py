@@ -33,7 +33,10 @@ from typing import Any
 from qukf.configio import ConfigError, from_mapping, read_toml
 from qukf.vehicles.model import Rotor, Vehicle
 
-DEFAULT_VEHICLE = "transport"
+# The paper's transport system (two quadrotors carrying a beam): the default vehicle, and the
+# vehicle the estimation models' default parameters and the controllers' default gains are for.
+TRANSPORT = "transport"
+DEFAULT_VEHICLE = TRANSPORT
 
 
 def _required(cls: type, data: Mapping[str, Any], where: str) -> None:
