@@ -243,7 +243,8 @@ def test_the_export_refuses_what_the_csv_schema_cannot_hold(tmp_path: Path) -> N
 
     n = 3
     run = SimpleNamespace(t=np.arange(n) * 0.01, y_meas=np.tile([1.0, 0, 0, 0, 0, 0, 1, 0, 0, 0], (n, 1)),
-                          u_measured=np.tile([0.0, 0.0, 30.0, 0.0, 0.0, 0.0], (n, 1)), wrench_true=np.zeros((n, 6)))
+                          u_measured=np.tile([0.0, 0.0, 30.0, 0.0, 0.0, 0.0], (n, 1)), wrench_true=np.zeros((n, 6)),
+                          sensor_set="paper")
     export_csv(run, tmp_path / "ok.csv")  # type: ignore[arg-type]
     back = read_log(tmp_path / "ok.csv")
     np.testing.assert_array_equal(back["thrust_torque"].values[:, 0], 30.0)

@@ -81,6 +81,7 @@ from qukf.layout import PHYSICAL
 from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.quaternion._kernels import exp3, mul4
+from qukf.sim.sensors import measured_set
 
 Array = NDArray[np.float64]
 
@@ -169,15 +170,18 @@ def hover_state() -> Array:
 
 
 def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
-    """``(u, ys)``: the hover input (6,) and ``n`` measurements (n, 10) of the hover with noise."""
+    """``(u, ys)``: the hover input (6,) and ``n`` measurements (n, 10) of the hover with noise,
+    by the paper's sensor set."""
     rng = np.random.default_rng(seed)
     x = hover_state()
     s_att, s_pos, s_rate = STREAM_NOISE
-    ys = np.empty((n, 10))
+    sensors = measured_set("paper")
+    att, pos, rate = (sensors.y_slices[name] for name in ("attitude", "position", "rate"))
+    ys = np.empty((n, sensors.ny))
     for k in range(n):
-        ys[k, 0:4] = qt.boxplus(x[PHYSICAL.slice("q_wb")], s_att * rng.normal(size=3))
-        ys[k, 4:7] = x[PHYSICAL.slice("r_w")] + s_pos * rng.normal(size=3)
-        ys[k, 7:10] = x[PHYSICAL.slice("omega_b")] + s_rate * rng.normal(size=3)
+        ys[k, att] = qt.boxplus(x[PHYSICAL.slice("q_wb")], s_att * rng.normal(size=3))
+        ys[k, pos] = x[PHYSICAL.slice("r_w")] + s_pos * rng.normal(size=3)
+        ys[k, rate] = x[PHYSICAL.slice("omega_b")] + s_rate * rng.normal(size=3)
     return np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0]), ys
 
 

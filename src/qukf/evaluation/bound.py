@@ -101,6 +101,7 @@ from qukf.sim.config import ImuConfig, PlantConfig, imu_substeps
 from qukf.sim.loop import SimResult
 from qukf.sim.plant import N_STATE, X_Q, X_W, integrate_zoh, plant_params
 from qukf.sim.scenario import Scenario
+from qukf.sim.sensors import measured_set
 
 Array = NDArray[np.float64]
 
@@ -414,14 +415,15 @@ def force_channel(axis: int, result: SimResult, config: RunConfig, fine: FineTru
     L1 = d.shape[0]
     qc = np.zeros((n, n))
     x0 = np.zeros(n)
-    x0[0] = result.y_meas[0, 4 + axis]
+    position = result.y_meas[:, measured_set(result.sensor_set).y_slices["position"]]
+    x0[0] = position[0, axis]
     P0 = np.zeros((n, n))
     P0[0, 0], P0[1, 1], P0[2, 2] = (initial_variance(config, "r_w")[axis], initial_variance(config, "v_w")[axis],
                                     initial_variance(config, "F_h")[axis])
     H = np.zeros((L1, 1 if imu is None else 2, n))
     H[:, 0, 0] = 1.0
     z = np.full((L1, H.shape[1]), np.nan)
-    z[out_idx[1:], 0] = result.y_meas[1:, 4 + axis]  # y_0 built the prior, as in the estimators
+    z[out_idx[1:], 0] = position[1:, axis]  # y_0 built the prior, as in the estimators
     R = [var_pos]
     if imu is not None:
         assert spec is not None
@@ -487,17 +489,19 @@ def yaw_channel(result: SimResult, config: RunConfig, fine: FineTruth, gyro_b: A
     h = fine.h
     dtheta = 0.5 * h * (wz[:, :-1] + wz[:, 1:]) + h * h / 12.0 * (wz_dot[:, :-1] - wz_dot[:, 1:])
     theta_true = np.concatenate([[0.0], np.cumsum(dtheta[:-1].sum(axis=1))])
-    n_att = qt.boxminus(result.y_meas[:, 0:4], result.q_true)  # the run's attitude noise (rad, world)
+    y_slices = measured_set(result.sensor_set).y_slices
+    gyro_z = result.y_meas[:, y_slices["rate"]][:, 2]  # the measured body rate about z (rad/s)
+    n_att = qt.boxminus(result.y_meas[:, y_slices["attitude"]], result.q_true)  # the run's attitude noise (rad, world)
     n_par = np.einsum("ka,ka->k", fine.R[:, 0, :, 2], n_att)  # along the body z axis
     m = 2 if gyro_b is None else 3
     z = np.full((L1, m), np.nan)
-    z[out_idx[1:], 0] = result.y_meas[1:, 9]
+    z[out_idx[1:], 0] = gyro_z[1:]
     z[out_idx[1:], 1] = theta_true[1:] + n_par[1:]
     H = np.zeros((L1, m, n))
     H[:, 0, 1] = 1.0
     H[:, 1, 0] = 1.0
     x0 = np.zeros(n)
-    x0[0], x0[1] = theta_true[0] + n_par[0], result.y_meas[0, 9]
+    x0[0], x0[1] = theta_true[0] + n_par[0], gyro_z[0]
     P0 = np.zeros((n, n))
     P0[0, 0], P0[1, 1], P0[2, 2] = (initial_variance(config, "q_wb")[2], initial_variance(config, "omega_b")[2],
                                     initial_variance(config, "M_h")[2])

@@ -10,9 +10,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qukf.logs import LogError, write_csv
+from qukf.sim.sensors import measured_set
 
 if TYPE_CHECKING:
     from qukf.sim.loop import SimResult
+
+# The sensors whose measurements the CSV log holds (its q_wb, r_w and omega_b columns).
+CSV_SENSORS = ("attitude", "position", "rate")
 
 
 # --- the round trip: a simulation as a CSV log ------------------------------------------------------
@@ -27,11 +31,13 @@ def export_csv(result: SimResult, path: str | Path) -> None:
     force along body z only. :class:`LogError` otherwise.
     """
     y, u = result.y_meas, result.u_measured
-    if y.shape[1] != 10:
-        raise LogError(f"--export-csv: the measurement has {y.shape[1]} numbers; the CSV holds the paper's sensor "
+    sensors = measured_set(result.sensor_set)
+    if set(sensors.names) != set(CSV_SENSORS):
+        raise LogError(f"--export-csv: the run measured {', '.join(sensors.names)}; the CSV holds the paper's sensor "
                        "set (attitude 4, position 3, rate 3)")
+    cols = {name: y[:, sensors.y_slices[name]] for name in CSV_SENSORS}
     if np.any(u[:, :2] != 0.0):
         raise LogError("--export-csv: the rotors' body force has x or y components (tilted rotors): the CSV "
                        "schema's input is a thrust along body z and three torques")
-    write_csv(path, result.t, q_wb=y[:, 0:4], r_w=y[:, 4:7], omega_b=y[:, 7:10], thrust_torque=u[:, 2:6],
-              true_wrench=result.wrench_true)
+    write_csv(path, result.t, q_wb=cols["attitude"], r_w=cols["position"], omega_b=cols["rate"],
+              thrust_torque=u[:, 2:6], true_wrench=result.wrench_true)

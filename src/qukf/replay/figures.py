@@ -21,6 +21,8 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from qukf.layout import PHYSICAL
+
 DPI = 90
 COLORS = {"qukf-coupled": "tab:blue", "ekf-coupled": "tab:red", "qukf-paper": "tab:green", "ekf-paper": "tab:orange"}
 CAL_SHADE: dict[str, Any] = {"color": "gold", "alpha": 0.25, "lw": 0, "label": "calibration window"}
@@ -163,7 +165,7 @@ def path_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Pat
     ax = fig.add_subplot(projection="3d")
     tp, p = ts["position_t"], ts["position"]
     name = _names(ts)[0]
-    t, r = ts["t"], ts[f"{_key(name)}_state"][:, 4:7]
+    t, r = ts["t"], ts[f"{_key(name)}_state"][:, PHYSICAL.slice("r_w")]
     sp, sr = _stride(tp.size), _stride(t.size)
     cw = ts["calibration_window"]
     if cw.size == 2:  # drawn first, wide and light: the lines stay visible over it

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from qukf import quaternion as qt
 from qukf._io import write_atomic_with
 from qukf.runs.metrics import key
+from qukf.sim.sensors import measured_set
 
 Array = NDArray[np.float64]
 DPI = 110
@@ -220,11 +221,22 @@ def _grid(ts: Mapping[str, Array], names: Sequence[str], rows: Sequence[Row], ti
     write_atomic_with(path, lambda tmp: fig.savefig(tmp, dpi=DPI, **PNG_OPTIONS))
 
 
+def sensor_set_of(ts: Mapping[str, Array]) -> str:
+    """The name of the sensor set the run's measurements are of (``ts["sensor_set"]``; the
+    paper's for a file written before it was recorded)."""
+    return str(ts["sensor_set"]) if "sensor_set" in ts else "paper"
+
+
+def measured(ts: Mapping[str, Array], sensor: str) -> Array:
+    """The columns of ``ts["y_meas"]`` (N, ny) that ``sensor`` (a unit's name) measured."""
+    return ts["y_meas"][:, measured_set(sensor_set_of(ts)).y_slices[sensor]]
+
+
 def fig4_position_velocity(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> None:
     """Position and velocity: truth, measurement, estimates and errors (paper Fig. 4)."""
     rows = [("r_true", "r", "position", ("x", "y", "z"), "m"),
             ("v_true", "v", "linear velocity (world)", ("vx", "vy", "vz"), "m/s")]
-    _grid(ts, names, rows, "Position and velocity estimates", path, meas={"r_true": ts["y_meas"][:, 4:7]})
+    _grid(ts, names, rows, "Position and velocity estimates", path, meas={"r_true": measured(ts, "position")})
 
 
 def fig5_attitude_rates(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> None:
@@ -236,7 +248,8 @@ def fig5_attitude_rates(ts: Mapping[str, Array], names: Sequence[str], path: Pat
     t = ts["t"]
     fig, axes = _grid_figure(4, 4, 16, 10)
     q_true = ts["q_true"]
-    q_meas = ts["y_meas"][:, :4] * np.sign(np.sum(ts["y_meas"][:, :4] * q_true, axis=1, keepdims=True))
+    q_meas = measured(ts, "attitude")
+    q_meas = q_meas * np.sign(np.sum(q_meas * q_true, axis=1, keepdims=True))
     q_est = {}
     for name in names:
         qe = ts[f"{key(name)}_q"]
@@ -256,7 +269,7 @@ def fig5_attitude_rates(ts: Mapping[str, Array], names: Sequence[str], path: Pat
             _line(ax, t, e[:, j] if j < 3 else np.linalg.norm(e, axis=1), _style(name))
         ax.set_ylabel(f"attitude error {comp} (deg)")
         ax.grid(alpha=0.3)
-    w_true, w_meas = ts["omega_true"], ts["y_meas"][:, 7:10]
+    w_true, w_meas = ts["omega_true"], measured(ts, "rate")
     for j, comp in enumerate("pqr"):
         _component(axes[2, j], axes[3, j], t, w_true[:, j], w_meas[:, j],
                    {name: ts[f"{key(name)}_omega"][:, j] for name in names}, comp, "rad/s")
@@ -283,7 +296,7 @@ def fig6_wrench(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> No
     split["t"] = ts["t"]
     rows = [("F_true", "F", "human force (world frame)", ("F_hx", "F_hy", "F_hz"), "N"),
             ("M_true", "M", "human torque (body frame)", ("M_hx", "M_hy", "M_hz"), "N m")]
-    sensors = str(ts["sensor_set"]) if "sensor_set" in ts else "paper"
+    sensors = sensor_set_of(ts)
     title = "External wrench estimates" + ("" if sensors == "paper" else f" (sensors {sensors})")
     _grid(split, names, rows, title, path)
 

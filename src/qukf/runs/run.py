@@ -21,15 +21,15 @@ from numpy.typing import ArrayLike, NDArray
 import qukf
 from qukf.configio import ConfigError, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, initial_state, make_estimator, parse_name, units_for
-from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.runs import metrics as mx
 from qukf.runs.imu_feed import ImuFeed, fuse_interval, imu_feed
-from qukf.sensors import SENSOR_SETS, UNITS, SensorSet, check_set, pose_units_of
+from qukf.sensors import SENSOR_SETS, UNITS, SensorSet, check_set
 from qukf.sim.config import SimConfig, load_config_file
 from qukf.sim.loop import Estimator as LoopEstimator
 from qukf.sim.loop import LoopKernels, SimResult, TruthEstimator, simulate
 from qukf.sim.scenario import Scenario, default_scenario, load_scenario
+from qukf.sim.sensors import simulated_set
 from qukf.vehicles import describe
 
 Array = NDArray[np.float64]
@@ -149,7 +149,7 @@ def make_run_estimator(name: str, config: RunConfig) -> LoopEstimator:
     params = model_params(config)
     set_name = config.sensors.set
     est = InitFromFirstMeasurement(
-        name, SensorSet(pose_units_of(set_name), PHYSICAL),
+        name, simulated_set(config.sensors),
         lambda x0: make_estimator(name, params, config.estimator, x0, sensors=set_name))
     feed = imu_feed(name, config)
     if feed is not None:

@@ -38,10 +38,16 @@ if TYPE_CHECKING:
     from qukf.sim.config import SensorConfig
 
 
+def measured_set(set_name: str) -> SensorSet:
+    """The sensors of the named set (:data:`qukf.sensors.SENSOR_SETS`) sampled every ``T`` (the
+    set without its IMU units), measuring the physical truth: a run's ``y_meas`` is this set's
+    measurement, each sensor's columns its ``y_slices[name]``."""
+    return SensorSet(pose_units_of(set_name), PHYSICAL)
+
+
 def simulated_set(sensors: SensorConfig) -> SensorSet:
-    """The simulated sensors of ``sensors`` sampled every ``T`` (the set without its IMU units;
-    they measure the physical truth)."""
-    return SensorSet(pose_units_of(sensors.set), PHYSICAL)
+    """The simulated sensors of ``sensors`` sampled every ``T``: :func:`measured_set` of its set."""
+    return measured_set(sensors.set)
 
 
 def simulated_imu_set(sensors: SensorConfig) -> SensorSet | None:
