@@ -116,7 +116,7 @@ def test_a_broken_filter_counts_as_diverged(small_study: A.AttitudeStudy) -> Non
     r = small_study.runs[0]
     r2 = A.RunResult(r.pitch_deg, {v: dict(d) for v, d in r.att_err_deg.items()}, r.status, r.design)
     e = r2.att_err_deg[A.GATED]["qukf"].copy()
-    e[len(e) // 2 :] = np.nan  # what run_estimator records after a breakdown
+    e[len(e) // 2 :] = np.nan  # what run_over_stream records after a breakdown
     r2.att_err_deg[A.GATED]["qukf"] = e
     s = A.summarise([r2, small_study.runs[1]], 3, 6.0, T)
     assert s["estimators"]["qukf"]["diverged_runs"] >= 1

@@ -67,10 +67,9 @@ from qukf.studies.common import (
     U_TORQUE_SLICE,
     attitude_error_deg,
     build_estimator,
-    feed,
     mean_ci_json,
-    read_estimate,
     rms,
+    run_over_stream,
     save_figure,
     write_study_json,
 )
@@ -254,36 +253,11 @@ def initial_estimate(x_true0: Array, P0: Array, rng: np.random.Generator) -> Arr
 
 
 # --- one run ---------------------------------------------------------------------------------
-def run_estimator(name: str, params: ModelParams, config: EstimatorConfig, x0: Array, ys: Array,
-                  us: Array) -> tuple[Array, dict[str, Any]]:
-    """Run ``name`` from ``x0`` (19,) on ``ys`` (n, 10) and ``us`` (n, 4) (``us[k - 1]`` acts
-    over step k). Returns its attitude estimates (n, 4), NaN from the first step at which the
-    filter raised or its estimate was not finite, and ``{"failed_at_step", "error",
-    "health"}``."""
-    n = ys.shape[0]
-    q = np.full((n, 4), np.nan)
-    est = build_estimator(name, params, config, x0)
-    q[0] = read_estimate(est)[0]
-    status: dict[str, Any] = {"failed_at_step": None, "error": None}
-    for k in range(1, n):
-        try:
-            feed(est, us[k - 1], ys[k])
-            qk, wk = read_estimate(est)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # a filter that broke down
-            status = {"failed_at_step": k, "error": f"{type(exc).__name__}: {exc}"}
-            break
-        if not (np.all(np.isfinite(qk)) and np.all(np.isfinite(wk))):
-            status = {"failed_at_step": k, "error": "non-finite estimate"}
-            break
-        q[k] = qk
-    return q, {**status, "health": est.health}
-
-
 @dataclass
 class RunResult:
     """One run: the true pitch (n,) deg; per variant (:data:`GATED`, :data:`PLAIN`) and
     estimator key, the attitude error (n,) deg (NaN after a breakdown) and the status of
-    :func:`run_estimator`; the truth's design."""
+    :func:`~qukf.studies.common.run_over_stream`; the truth's design."""
 
     pitch_deg: Array
     att_err_deg: dict[str, dict[str, Array]]
@@ -304,7 +278,8 @@ def run_once(run: int, seed: int, duration_s: float, world: SimConfig, params: M
     for variant, cfg in configs.items():
         errs[variant], status[variant] = {}, {}
         for key, name in ESTIMATORS.items():
-            q, st = run_estimator(name, params, cfg, x0, ys, truth.u)
+            # a breakdown or a non-finite estimate ends the run: NaN from there on
+            q, _, st = run_over_stream(build_estimator(name, params, cfg, x0), ys, truth.u, stop_if_not_finite=True)
             errs[variant][key] = attitude_error_deg(q, truth.x[:, Q_SLICE])
             status[variant][key] = st
     return RunResult(pitch_deg(truth.x[:, Q_SLICE]), errs, status, truth.design)

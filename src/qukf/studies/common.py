@@ -4,7 +4,8 @@ bootstrap, and the outputs.
 * :func:`build_estimator` and :func:`feed` are the *only* places where the studies touch the
   estimator API (``make_estimator(name, params, config, x0)``, ``predict(u)``,
   ``update_all(y, present)``, ``q_wb``, ``wrench``, ``health``): when that API changes, these
-  two functions (and :func:`read_estimate`) are what to adapt. The Euler-angle UKF baseline is
+  two functions (and :func:`read_estimate`) are what to adapt. :func:`run_over_stream` steps an
+  estimator over a run's stream with them. The Euler-angle UKF baseline is
   :class:`qukf.estimators.euler.EulerUKF`.
 * :func:`mean_ci_json` is a mean with its percentile-bootstrap interval
   (:func:`qukf.evaluation.stats.bootstrap_ci`, seeded).
@@ -85,6 +86,35 @@ def feed(est: StudyEstimator, u: Array, y: Array | None, present: NDArray[np.boo
 def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
     """``(q_wb (4,), wrench [F_h (N, world), M_h (N m, body)] (6,))`` of an estimator."""
     return est.q_wb, est.wrench
+
+
+def run_over_stream(est: StudyEstimator, ys: Array, us: Array, update_every: int = 1,
+                    present: NDArray[np.bool_] | None = None,
+                    stop_if_not_finite: bool = False) -> tuple[Array, Array, dict[str, Any]]:
+    """Step ``est`` over a stream: for ``k = 1 .. n-1``, :func:`feed` with ``us[k - 1]`` (the
+    input over step k) and ``ys[k]`` (n, 10) when ``k`` is a multiple of ``update_every`` (else
+    prediction only), ``present`` the groups measured (None: all).
+
+    Returns the attitude (n, 4) and wrench (n, 6) estimates, row 0 the estimator's start, NaN
+    from the first step at which the filter raised (or, with ``stop_if_not_finite``, at which
+    its estimate was not finite) on, and ``{"failed_at_step", "error", "health"}``.
+    """
+    n = ys.shape[0]
+    q, w = np.full((n, 4), np.nan), np.full((n, 6), np.nan)
+    q[0], w[0] = read_estimate(est)
+    status: dict[str, Any] = {"failed_at_step": None, "error": None}
+    for k in range(1, n):
+        try:
+            feed(est, us[k - 1], ys[k] if k % update_every == 0 else None, present)
+            qk, wk = read_estimate(est)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # a filter that broke down
+            status = {"failed_at_step": k, "error": f"{type(exc).__name__}: {exc}"}
+            break
+        if stop_if_not_finite and not (np.all(np.isfinite(qk)) and np.all(np.isfinite(wk))):
+            status = {"failed_at_step": k, "error": "non-finite estimate"}
+            break
+        q[k], w[k] = qk, wk
+    return q, w, {**status, "health": est.health}
 
 
 

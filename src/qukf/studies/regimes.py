@@ -74,9 +74,8 @@ from qukf.studies.common import (
     WRENCH_TRUE_SLICE,
     attitude_error_deg,
     build_estimator,
-    feed,
     mean_ci_json,
-    read_estimate,
+    run_over_stream,
     save_figure,
     write_study_json,
 )
@@ -312,29 +311,6 @@ def score(q_hat: Array, w_hat: Array, truth: Truth, sample_time_s: float) -> dic
     }
 
 
-def run_estimator(name: str, regime: Regime, config: RunConfig, est_config: EstimatorConfig, x0: Array,
-                  ys: Array, us: Array) -> tuple[Array, Array, dict[str, Any]]:
-    """Run ``name`` from ``x0`` (19,) on ``ys`` (n, 10), ``us`` (n, 4) (``us[k - 1]`` acts over
-    step k) as ``regime`` says (the groups present, the update rate). Returns the attitude
-    (n, 4) and wrench (n, 6) estimates (NaN from a breakdown on) and ``{"failed_at_step",
-    "error", "health"}``."""
-    n = ys.shape[0]
-    q, w = np.full((n, 4), np.nan), np.full((n, 6), np.nan)
-    est = build_estimator(name, model_params(config), est_config, x0)
-    q[0], w[0] = read_estimate(est)
-    present = None if regime.attitude_sensor else ATTITUDE_ABSENT
-    status: dict[str, Any] = {"failed_at_step": None, "error": None}
-    for k in range(1, n):
-        try:
-            feed(est, us[k - 1], ys[k] if k % regime.update_every == 0 else None, present)
-            qk, wk = read_estimate(est)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            status = {"failed_at_step": k, "error": f"{type(exc).__name__}: {exc}"}
-            break
-        q[k], w[k] = qk, wk
-    return q, w, {**status, "health": est.health}
-
-
 def run_once(regime: Regime, run: int, seed: int, config: RunConfig, scenario: Scenario,
              guidance: Truth) -> tuple[dict[str, dict[str, float]], dict[str, dict[str, Any]]]:
     """Run ``run`` of ``regime`` (generator ``default_rng([seed, run])``): both estimators on the
@@ -352,9 +328,11 @@ def run_once(regime: Regime, run: int, seed: int, config: RunConfig, scenario: S
         truth = guidance
         ys, us = draw_stream(guidance.sim, config, rng)
     x0 = initial_estimate(truth.x[0], COUPLED.layout.p0(est_config.coupled.sigma0), regime.init_att_deg, rng)
+    present = None if regime.attitude_sensor else ATTITUDE_ABSENT
     metrics, status = {}, {}
     for key, name in ESTIMATORS.items():
-        q, w, st = run_estimator(name, regime, config, est_config, x0, ys, us)
+        est = build_estimator(name, model_params(config), est_config, x0)
+        q, w, st = run_over_stream(est, ys, us, regime.update_every, present)
         metrics[key] = score(q, w, truth, config.plant.sample_time_s)
         status[key] = st
     return metrics, status
