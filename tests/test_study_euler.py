@@ -83,7 +83,7 @@ def _state(rng: np.random.Generator, angles: np.ndarray) -> np.ndarray:
 def test_one_step_agrees_with_the_coupled_quaternion_model(rng: np.random.Generator) -> None:
     """Away from the singularity the two models describe the same motion: the translation,
     rate and wrench parts are the same formulas; the attitude differs by the RK4 error only."""
-    params = ModelParams(g=9.81)
+    params = ModelParams(gravity_m_s2=9.81)
     rec_e = E.record(params)
     rec_q = COUPLED.record(params)
     for angles in _random_angles(rng, 10):
@@ -141,7 +141,7 @@ def test_the_euler_ukf_tracks_an_attitude_across_yaw_180_deg(rng: np.random.Gene
     wrapped innovation keeps the filter on it."""
     q_true = E.quaternion_from_euler([0.1, 0.2, math.pi])
     x0 = np.concatenate([qt.boxplus(q_true, [0.0, 0.0, 0.01]), [0.0, 0.0, 1.0], np.zeros(12)])
-    est = build_estimator(EULER_UKF, ModelParams(g=0.0), EstimatorConfig(), x0)
+    est = build_estimator(EULER_UKF, ModelParams(gravity_m_s2=0.0), EstimatorConfig(), x0)
     for y in _static_stream(q_true, rng, 300):
         feed(est, np.zeros(6), y)
     assert math.degrees(np.linalg.norm(qt.boxminus(est.q_wb, q_true))) < 0.5
@@ -154,13 +154,13 @@ def test_the_euler_ukf_resets_a_persistently_rejected_attitude(rng: np.random.Ge
     q_true = E.quaternion_from_euler([0.0, 0.3, 1.0])
     x0 = np.concatenate([qt.boxplus(q_true, [math.pi / 2, 0.0, 0.0]), [0.0, 0.0, 1.0], np.zeros(12)])
     cfg = EstimatorConfig()
-    est = EulerUKF(ModelParams(g=0.0), cfg, x0)
+    est = EulerUKF(ModelParams(gravity_m_s2=0.0), cfg, x0)
     stream = _static_stream(q_true, rng, cfg.faults.reset_after + 5)
     for y in stream[: cfg.faults.reset_after]:
         feed(est, np.zeros(6), y)
     assert est.health["resets"]["attitude"] == 1
     assert math.degrees(np.linalg.norm(qt.boxminus(est.q_wb, q_true))) < 3.0
-    no_reset = EulerUKF(ModelParams(g=0.0), EstimatorConfig(faults=FaultConfig(reset_after=0)), x0)
+    no_reset = EulerUKF(ModelParams(gravity_m_s2=0.0), EstimatorConfig(faults=FaultConfig(reset_after=0)), x0)
     for y in stream:
         feed(no_reset, np.zeros(6), y)
     assert no_reset.health["resets"]["attitude"] == 0
@@ -170,7 +170,7 @@ def test_the_euler_ukf_resets_a_persistently_rejected_attitude(rng: np.random.Ge
 def test_an_absent_attitude_group_is_not_read(rng: np.random.Generator) -> None:
     q_true = E.quaternion_from_euler([0.1, 0.2, 0.3])
     x0 = np.concatenate([q_true, [0.0, 0.0, 1.0], np.zeros(12)])
-    est = build_estimator(EULER_UKF, ModelParams(g=0.0), EstimatorConfig(), x0)
+    est = build_estimator(EULER_UKF, ModelParams(gravity_m_s2=0.0), EstimatorConfig(), x0)
     y = _static_stream(q_true, rng, 1)[0]
     y[0:4] = np.nan
     feed(est, np.zeros(6), y, np.array([False, True, True]))
