@@ -34,7 +34,7 @@ PATHS_TOL = 1e-9
 
 
 def hover_u() -> np.ndarray:
-    return np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.g, 0.0, 0.0, 0.0])
+    return np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0])
 
 
 def truth(t: float) -> np.ndarray:
@@ -65,9 +65,10 @@ def samples(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 class NumpyEKF:
-    """The error-state EKF of SPEC §8 written out in NumPy, on the model's registered step and
-    Jacobians and the sensors' registered measurement functions (called one by one): its
-    filter arithmetic shares no code with :mod:`qukf.filters`."""
+    """The error-state EKF (a prediction through the Jacobian, a Joseph-form update) written out
+    in NumPy, on the model's registered step and Jacobians and the sensors' registered
+    measurement functions (called one by one): its filter arithmetic shares no code with
+    :mod:`qukf.filters`."""
 
     def __init__(self, est) -> None:
         self.model = est.model

@@ -75,7 +75,7 @@ def test_a_simulation_replayed_from_its_csv_gives_the_in_loop_estimates_again(
     np.testing.assert_array_equal(rep["ekf_paper_state"][:, 4:7], sim["ekf_paper_r"])
 
 
-def test_replay_json_has_the_layout_of_the_issue_and_the_outputs_are_all_there(
+def test_replay_json_has_its_documented_layout_and_the_outputs_are_all_there(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
     code, text, err = _run(["replay", str(EXAMPLE), "--out", str(out), "--no-progress", "--calibrate", "0.2:3.4",
@@ -244,7 +244,8 @@ def test_the_export_refuses_what_the_csv_schema_cannot_hold(tmp_path: Path) -> N
 
     n = 3
     run = SimpleNamespace(t=np.arange(n) * 0.01, y_meas=np.tile([1.0, 0, 0, 0, 0, 0, 1, 0, 0, 0], (n, 1)),
-                          u_measured=np.tile([0.0, 0.0, 30.0, 0.0, 0.0, 0.0], (n, 1)), wrench_true=np.zeros((n, 6)))
+                          u_measured=np.tile([0.0, 0.0, 30.0, 0.0, 0.0, 0.0], (n, 1)), wrench_true=np.zeros((n, 6)),
+                          sensor_set="paper")
     export_csv(run, tmp_path / "ok.csv")  # type: ignore[arg-type]
     back = read_log(tmp_path / "ok.csv")
     np.testing.assert_array_equal(back["thrust_torque"].values[:, 0], 30.0)

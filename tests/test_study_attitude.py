@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from qukf import quaternion as qt
+from qukf.evaluation.stats import bootstrap_ci
 from qukf.models.euler import quaternion_from_euler
 from qukf.sim.config import SimConfig
 from qukf.studies import attitude as A
-from qukf.studies.common import bootstrap_mean_ci
 
 T = SimConfig().plant.sample_time_s
 # The truth passes within this of pitch +-90 deg: one sample turns the pitch by at most
@@ -108,15 +108,15 @@ def test_the_summary_counts_and_averages_the_runs(small_study: A.AttitudeStudy) 
     rmses = [float(np.sqrt(np.mean(e**2))) for e in errs]
     assert s["att_rmse_deg"]["mean"] == pytest.approx(np.mean(rmses), rel=1e-12)
     assert s["diverged_runs"] == sum(A.diverged(e, T) for e in errs)
-    mean, lo, hi = bootstrap_mean_ci(rmses, np.random.default_rng(0))
-    assert lo <= mean <= hi
+    lo, hi = bootstrap_ci(rmses, np.random.default_rng(0))
+    assert lo <= np.mean(rmses) <= hi
 
 
 def test_a_broken_filter_counts_as_diverged(small_study: A.AttitudeStudy) -> None:
     r = small_study.runs[0]
     r2 = A.RunResult(r.pitch_deg, {v: dict(d) for v, d in r.att_err_deg.items()}, r.status, r.design)
     e = r2.att_err_deg[A.GATED]["qukf"].copy()
-    e[len(e) // 2 :] = np.nan  # what run_estimator records after a breakdown
+    e[len(e) // 2 :] = np.nan  # what run_over_stream records after a breakdown
     r2.att_err_deg[A.GATED]["qukf"] = e
     s = A.summarise([r2, small_study.runs[1]], 3, 6.0, T)
     assert s["estimators"]["qukf"]["diverged_runs"] >= 1

@@ -4,9 +4,11 @@ bootstrap, and the outputs.
 * :func:`build_estimator` and :func:`feed` are the *only* places where the studies touch the
   estimator API (``make_estimator(name, params, config, x0)``, ``predict(u)``,
   ``update_all(y, present)``, ``q_wb``, ``wrench``, ``health``): when that API changes, these
-  two functions (and :func:`read_estimate`) are what to adapt. The Euler-angle UKF baseline is
+  two functions (and :func:`read_estimate`) are what to adapt. :func:`run_over_stream` steps an
+  estimator over a run's stream with them. The Euler-angle UKF baseline is
   :class:`qukf.estimators.euler.EulerUKF`.
-* :func:`bootstrap_mean_ci` is a percentile bootstrap of a mean (seeded).
+* :func:`mean_ci_json` is a mean with its percentile-bootstrap interval
+  (:func:`qukf.evaluation.stats.bootstrap_ci`, seeded).
 
 ``qukf study attitude`` is :mod:`qukf.studies.attitude` (claim C4, all-attitude
 estimation); ``qukf study regimes`` is :mod:`qukf.studies.regimes` (where the QUKF beats
@@ -26,6 +28,7 @@ from qukf import quaternion as qt
 from qukf._io import write_atomic_with, write_json_atomic
 from qukf.estimators import make_estimator
 from qukf.estimators.euler import EULER_UKF, EulerUKF
+from qukf.evaluation.stats import bootstrap_ci
 from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.models.rigid_body import U_FORCE, U_TORQUE
@@ -40,11 +43,6 @@ OMEGA_SLICE = PHYSICAL.slice("omega_b")
 WRENCH_TRUE_SLICE = slice(PHYSICAL.offset("F_h"), PHYSICAL.slice("M_h").stop)
 U_FORCE_SLICE = slice(U_FORCE, U_FORCE + 3)
 U_TORQUE_SLICE = slice(U_TORQUE, U_TORQUE + 3)
-# Confidence of every interval the studies report.
-CONFIDENCE = 0.95
-# Bootstrap resamples: the Monte Carlo error of a 95 % percentile bound is then about 0.1 % of
-# the spread of the resampled means, well below the digits reported.
-BOOTSTRAP_RESAMPLES = 10_000
 
 
 # --- the glue to the estimator API ---------------------------------------------------------
@@ -90,6 +88,35 @@ def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
     return est.q_wb, est.wrench
 
 
+def run_over_stream(est: StudyEstimator, ys: Array, us: Array, update_every: int = 1,
+                    present: NDArray[np.bool_] | None = None,
+                    stop_if_not_finite: bool = False) -> tuple[Array, Array, dict[str, Any]]:
+    """Step ``est`` over a stream: for ``k = 1 .. n-1``, :func:`feed` with ``us[k - 1]`` (the
+    input over step k) and ``ys[k]`` (n, 10) when ``k`` is a multiple of ``update_every`` (else
+    prediction only), ``present`` the groups measured (None: all).
+
+    Returns the attitude (n, 4) and wrench (n, 6) estimates, row 0 the estimator's start, NaN
+    from the first step at which the filter raised (or, with ``stop_if_not_finite``, at which
+    its estimate was not finite) on, and ``{"failed_at_step", "error", "health"}``.
+    """
+    n = ys.shape[0]
+    q, w = np.full((n, 4), np.nan), np.full((n, 6), np.nan)
+    q[0], w[0] = read_estimate(est)
+    status: dict[str, Any] = {"failed_at_step": None, "error": None}
+    for k in range(1, n):
+        try:
+            feed(est, us[k - 1], ys[k] if k % update_every == 0 else None, present)
+            qk, wk = read_estimate(est)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # a filter that broke down
+            status = {"failed_at_step": k, "error": f"{type(exc).__name__}: {exc}"}
+            break
+        if stop_if_not_finite and not (np.all(np.isfinite(qk)) and np.all(np.isfinite(wk))):
+            status = {"failed_at_step": k, "error": "non-finite estimate"}
+            break
+        q[k], w[k] = qk, wk
+    return q, w, {**status, "health": est.health}
+
+
 
 
 # --- errors and statistics -------------------------------------------------------------------
@@ -110,29 +137,16 @@ def rms(a: ArrayLike, axis: int | None = None) -> Array:
     return np.asarray(np.sqrt(np.mean(np.square(np.asarray(a, dtype=np.float64)), axis=axis)))
 
 
-def bootstrap_mean_ci(values: ArrayLike, rng: np.random.Generator, confidence: float = CONFIDENCE,
-                      resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
-    """``(mean, lower, upper)``: the mean of ``values`` (n,) and the percentile-bootstrap
-    ``confidence`` interval of the mean (``resamples`` resamples of n with replacement, from
-    ``rng``). For one value the interval is that value; for none, NaN."""
+def mean_ci_json(values: ArrayLike, rng: np.random.Generator) -> dict[str, Any]:
+    """``{"mean", "ci95": [lo, hi], "n"}`` of ``values`` (n,): the mean and the percentile-bootstrap
+    95 % interval of the mean (:func:`qukf.evaluation.stats.bootstrap_ci`, its draws from
+    ``rng``; one value: that value, with no draw); for no value, nulls."""
     v = np.asarray(values, dtype=np.float64).ravel()
     if v.size == 0:
-        return math.nan, math.nan, math.nan
-    mean = float(np.mean(v))
-    if v.size == 1:
-        return mean, mean, mean
-    idx = rng.integers(0, v.size, size=(resamples, v.size))
-    means = v[idx].mean(axis=1)
-    a = 0.5 * (1.0 - confidence)
-    lo, hi = np.quantile(means, [a, 1.0 - a])
-    return mean, float(lo), float(hi)
-
-
-def mean_ci_json(values: ArrayLike, rng: np.random.Generator) -> dict[str, Any]:
-    """``{"mean", "ci95": [lo, hi], "n"}`` of :func:`bootstrap_mean_ci` (NaN -> null)."""
-    v = np.asarray(values, dtype=np.float64)
-    mean, lo, hi = bootstrap_mean_ci(v, rng)
-    return {"mean": finite_or_none(mean), "ci95": [finite_or_none(lo), finite_or_none(hi)], "n": int(v.size)}
+        return {"mean": None, "ci95": [None, None], "n": 0}
+    lo, hi = bootstrap_ci(v, rng)
+    return {"mean": finite_or_none(float(np.mean(v))), "ci95": [finite_or_none(lo), finite_or_none(hi)],
+            "n": int(v.size)}
 
 
 def finite_or_none(v: float) -> float | None:

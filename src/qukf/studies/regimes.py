@@ -5,7 +5,7 @@ tuning and fault handling, on the same measurement stream and from the same init
 in every run, so that their errors can be compared run by run: for each regime and error
 metric the study reports the mean over the runs of the **paired difference QUKF - EKF**
 (negative: the QUKF is better) with its 95 % percentile-bootstrap interval
-(:func:`~qukf.studies.common.bootstrap_mean_ci`, seeded), and names the (regime,
+(:func:`~qukf.studies.common.mean_ci_json`, seeded), and names the (regime,
 metric) pairs whose interval excludes zero. Nothing is tuned per regime.
 
 **Truths.** ``guidance``: the default human-guidance scenario flown once with the
@@ -52,6 +52,7 @@ from tqdm import tqdm
 from qukf import quaternion as qt
 from qukf.configio import ConfigError
 from qukf.evaluation.consistency import draw_stream, simulate_truth, true_physical_states
+from qukf.evaluation.stats import CI_LEVEL
 from qukf.filters.manifold import state_boxplus
 from qukf.layout import KINEMATIC, PHYSICAL
 from qukf.models import COUPLED
@@ -66,7 +67,6 @@ from qukf.sim.scenario import Scenario, default_scenario, wrench_series_into
 from qukf.sim.sensors import draw_noise
 from qukf.studies.attitude import measure
 from qukf.studies.common import (
-    CONFIDENCE,
     OMEGA_SLICE,
     Q_SLICE,
     R_SLICE,
@@ -74,9 +74,8 @@ from qukf.studies.common import (
     WRENCH_TRUE_SLICE,
     attitude_error_deg,
     build_estimator,
-    feed,
     mean_ci_json,
-    read_estimate,
+    run_over_stream,
     save_figure,
     write_study_json,
 )
@@ -292,16 +291,17 @@ def tilt_error_deg(q_hat: Array, q_true: Array) -> Array:
     return np.asarray(np.degrees(np.arccos(c)))
 
 
-def score(q_hat: Array, w_hat: Array, truth: Truth, T: float) -> dict[str, float]:
+def score(q_hat: Array, w_hat: Array, truth: Truth, sample_time_s: float) -> dict[str, float]:
     """The metrics (:data:`METRICS`) of one estimator's run: attitude estimates (n, 4), wrench
-    estimates (n, 6), against the truth; NaN everywhere when an estimate is not finite."""
+    estimates (n, 6), against the truth, sampled every ``sample_time_s`` (s); NaN everywhere
+    when an estimate is not finite."""
     if not (np.all(np.isfinite(q_hat)) and np.all(np.isfinite(w_hat))):
         return {m: math.nan for m in METRICS}
     qn = q_hat / np.linalg.norm(q_hat, axis=1, keepdims=True)
     att = attitude_error_deg(qn, truth.x[:, Q_SLICE])
     tilt = tilt_error_deg(qn, truth.x[:, Q_SLICE])
     dw = w_hat - truth.x[:, WRENCH_TRUE_SLICE]
-    k = max(1, round(TRANSIENT_S / T))
+    k = max(1, round(TRANSIENT_S / sample_time_s))
     return {
         "att_rmse_deg": float(np.sqrt(np.mean(att**2))),
         "att_transient_rmse_deg": float(np.sqrt(np.mean(att[:k] ** 2))),
@@ -309,29 +309,6 @@ def score(q_hat: Array, w_hat: Array, truth: Truth, T: float) -> dict[str, float
         "force_rmse_n": float(np.sqrt(np.mean(np.sum(dw[:, 0:3] ** 2, axis=1)))),
         "torque_rmse_nm": float(np.sqrt(np.mean(np.sum(dw[:, 3:6] ** 2, axis=1)))),
     }
-
-
-def run_estimator(name: str, regime: Regime, config: RunConfig, est_config: EstimatorConfig, x0: Array,
-                  ys: Array, us: Array) -> tuple[Array, Array, dict[str, Any]]:
-    """Run ``name`` from ``x0`` (19,) on ``ys`` (n, 10), ``us`` (n, 4) (``us[k - 1]`` acts over
-    step k) as ``regime`` says (the groups present, the update rate). Returns the attitude
-    (n, 4) and wrench (n, 6) estimates (NaN from a breakdown on) and ``{"failed_at_step",
-    "error", "health"}``."""
-    n = ys.shape[0]
-    q, w = np.full((n, 4), np.nan), np.full((n, 6), np.nan)
-    est = build_estimator(name, model_params(config), est_config, x0)
-    q[0], w[0] = read_estimate(est)
-    present = None if regime.attitude_sensor else ATTITUDE_ABSENT
-    status: dict[str, Any] = {"failed_at_step": None, "error": None}
-    for k in range(1, n):
-        try:
-            feed(est, us[k - 1], ys[k] if k % regime.update_every == 0 else None, present)
-            qk, wk = read_estimate(est)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            status = {"failed_at_step": k, "error": f"{type(exc).__name__}: {exc}"}
-            break
-        q[k], w[k] = qk, wk
-    return q, w, {**status, "health": est.health}
 
 
 def run_once(regime: Regime, run: int, seed: int, config: RunConfig, scenario: Scenario,
@@ -351,9 +328,11 @@ def run_once(regime: Regime, run: int, seed: int, config: RunConfig, scenario: S
         truth = guidance
         ys, us = draw_stream(guidance.sim, config, rng)
     x0 = initial_estimate(truth.x[0], COUPLED.layout.p0(est_config.coupled.sigma0), regime.init_att_deg, rng)
+    present = None if regime.attitude_sensor else ATTITUDE_ABSENT
     metrics, status = {}, {}
     for key, name in ESTIMATORS.items():
-        q, w, st = run_estimator(name, regime, config, est_config, x0, ys, us)
+        est = build_estimator(name, model_params(config), est_config, x0)
+        q, w, st = run_over_stream(est, ys, us, regime.update_every, present)
         metrics[key] = score(q, w, truth, config.plant.sample_time_s)
         status[key] = st
     return metrics, status
@@ -454,7 +433,7 @@ def run_regimes_study(runs: int, seed: int = 0, duration_s: float = DEFAULT_DURA
         "qukf_better": _named(entries, "qukf_better"),
         "ekf_better": _named(entries, "ekf_better"),
         "intervals": len(regimes) * len(METRICS),
-        "confidence": CONFIDENCE,
+        "confidence": CI_LEVEL,
         "difference": "per run, the QUKF's metric minus the EKF's (negative: the QUKF is better); the mean over the "
                       "runs with a percentile-bootstrap interval; relative_diff = mean difference / the EKF's mean",
         "units": dict(METRICS),
