@@ -78,9 +78,10 @@ def admittance_advance(ref: np.ndarray, acc: np.ndarray, T: float) -> None:
 
 @jit
 def reference_response(wrench: np.ndarray, ref0: np.ndarray, r0_w: np.ndarray, p: AdmittanceParams,
-                       T: float) -> np.ndarray:
-    """The reference (n, 8) driven by a sampled human wrench ``wrench`` (n, 6): the admittance
-    model alone, for analysis and tests. Row k is the reference at step k (before the update)."""
+                       sample_time_s: float) -> np.ndarray:
+    """The reference (n, 8) driven by a human wrench ``wrench`` (n, 6) sampled every
+    ``sample_time_s``: the admittance model alone, for analysis and tests. Row k is the
+    reference at step k (before the update)."""
     n = wrench.shape[0]
     out = np.empty((n, N_REF))
     ref = ref0.copy()
@@ -88,5 +89,5 @@ def reference_response(wrench: np.ndarray, ref0: np.ndarray, r0_w: np.ndarray, p
     for k in range(n):
         out[k] = ref
         admittance_accel_into(ref, wrench[k, 0:3], wrench[k, 5], r0_w, p, acc)
-        admittance_advance(ref, acc, T)
+        admittance_advance(ref, acc, sample_time_s)
     return out

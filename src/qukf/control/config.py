@@ -1,10 +1,9 @@
-"""Controller gains, as a validated configuration and as the packed arrays the compiled
-controllers read.
+"""Controller gains, as a validated configuration.
 
 The controllers run at ``1/T`` on the in-loop estimator's estimate. Every gain is a field of
-:class:`ControlConfig` with its role documented next to it; :func:`~qukf.control.params.pack_control_params` turns
-the configuration (plus the vehicle's mass and inertia, which the controllers need for their
-model-based terms) into one float64 array per controller.
+:class:`ControlConfig` with its role documented next to it; :func:`~qukf.control.params.control_params`
+turns the configuration (plus the vehicle's mass and inertia, which the controllers need for
+their model-based terms) into one named record per controller.
 
 Defaults for any vehicle. A field left ``None`` takes its default (:data:`DEFAULTS`), chosen
 for the paper's transport system (the ``transport`` preset's mass and ``J_zz``,

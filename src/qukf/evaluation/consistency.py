@@ -276,7 +276,7 @@ def model_truth_into(x0: np.ndarray, model: TruthModel, noise: TruthNoise, hold:
     for i in range(3):
         tracker[i] = r0[i]
     u = np.zeros(6)
-    u[2] = p.mass_kg * p.g_m_s2
+    u[2] = p.mass_kg * p.gravity_m_s2
     xs[0] = x0
     for k in range(N):
         if k > 0:

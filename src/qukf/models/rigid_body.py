@@ -57,9 +57,7 @@ SMALL_ANGLE_JACOBIAN_RAD = 1e-2
 # The fields every rigid-body model's parameter record starts with.
 RIGID_BODY_FIELDS: list[tuple[Any, ...]] = [
     ("mass_kg", np.float64),  # m, kg
-    # gravity, m/s^2, along -E_z of the world; "g_m_s2" is the field's title, a second key to the same
-    # number, read by evaluation.consistency.model_truth_into until it reads gravity_m_s2
-    (("g_m_s2", "gravity_m_s2"), np.float64),
+    ("gravity_m_s2", np.float64),  # gravity, m/s^2, along -E_z of the world
     ("dt_s", np.float64),  # the length of this step, s
     ("J_kg_m2", np.float64, (3, 3)),  # inertia about the centre of mass, body frame
     ("J_inv", np.float64, (3, 3)),  # its inverse
