@@ -8,6 +8,7 @@ import pytest
 
 from qukf import quaternion as qt
 from qukf.filters.ekf import EKF
+from qukf.filters.records import InplaceModel
 from test_ukf import kalman_filter, linear_model
 
 # On a linear-Gaussian model the EKF is the Kalman filter: equal to round-off.
@@ -63,7 +64,7 @@ def test_ekf_equals_kalman_filter_on_linear_model(rng: np.random.Generator, comp
     ys = rng.normal(size=(STEPS, 2))
     args = pack_linear(F, B, H)
     fns = COMPILED if compiled else PLAIN
-    filt = EKF.from_inplace(*fns, args, args, x0, P0, Q, R)
+    filt = EKF.from_inplace(InplaceModel(fns[0], fns[1], args, args, fns[2], fns[3]), x0, P0, Q, R)
     assert filt.compiled is (compiled and not numba.config.DISABLE_JIT)
     xs, Ps, nus, Ss = [], [], [], []
     for u, y in zip(us, ys, strict=True):
@@ -110,7 +111,7 @@ def test_quaternion_update_is_multiplicative_and_unit() -> None:
     ``exp(K nu) ⊗ q`` with the closed-form gain of a diagonal prior, and q stays unit."""
     p_att, r_att = 0.04, 0.01
     P0 = np.diag([p_att] * 3 + [1.0] * 3)
-    filt = EKF.from_inplace(att_f, att_h, att_F, att_H, [], [], np.r_[1.0, 0, 0, 0, 0, 0, 0], P0,
+    filt = EKF.from_inplace(InplaceModel(att_f, att_h, [], [], att_F, att_H), np.r_[1.0, 0, 0, 0, 0, 0, 0], P0,
                             np.eye(6) * 1e-6, np.eye(3) * r_att, x_quaternions=1, y_quaternions=1)
     rotvec = np.array([0.1, -0.2, 0.05])
     filt.update(-qt.from_rotvec(rotvec))  # the measured quaternion's sign is irrelevant
@@ -122,7 +123,7 @@ def test_quaternion_update_is_multiplicative_and_unit() -> None:
 
 
 def test_wrong_measurement_length_leaves_state_unchanged() -> None:
-    filt = EKF.from_inplace(att_f, att_h, att_F, att_H, [], [], np.r_[1.0, 0, 0, 0, 0, 0, 0], np.eye(6),
+    filt = EKF.from_inplace(InplaceModel(att_f, att_h, [], [], att_F, att_H), np.r_[1.0, 0, 0, 0, 0, 0, 0], np.eye(6),
                             np.eye(6) * 1e-3, np.eye(3), x_quaternions=1, y_quaternions=1)
     x, P = filt.x.copy(), filt.P.copy()
     with pytest.raises(ValueError, match="y must have 4 numbers"):
@@ -143,4 +144,4 @@ def test_wrong_measurement_length_leaves_state_unchanged() -> None:
 def test_bad_construction_names_the_argument(kwargs: dict, match: str) -> None:
     base = {"x0": np.r_[1.0, 0, 0, 0, 0, 0, 0], "P0": np.eye(6), "Q": np.eye(6), "R": np.eye(3)} | kwargs
     with pytest.raises(ValueError, match=match):
-        EKF.from_inplace(att_f, att_h, att_F, att_H, [], [], x_quaternions=1, y_quaternions=1, **base)
+        EKF.from_inplace(InplaceModel(att_f, att_h, [], [], att_F, att_H), x_quaternions=1, y_quaternions=1, **base)

@@ -17,6 +17,7 @@ from qukf._jit import python_version
 from qukf.filters import linear
 from qukf.filters import rts as sm
 from qukf.filters.ekf import EKF
+from qukf.filters.records import InplaceModel, ProcessModel
 from qukf.filters.ukf import UKF
 
 Array = NDArray[np.float64]
@@ -63,8 +64,8 @@ def H_lin(x: Array, args: Array, out: Array) -> None:
 def linear_filter(kind: str, args: Array, Q: Array) -> UKF | EKF:
     R = np.array([[R_POS]])
     if kind == "ukf":
-        return UKF.from_inplace(f_lin, h_lin, args, EMPTY, np.zeros(3), P0, Q, R)
-    return EKF(f_lin, h_lin, F_lin, H_lin, args, EMPTY, np.zeros(3), P0, Q, R)
+        return UKF.from_inplace(InplaceModel(f_lin, h_lin, args, EMPTY), np.zeros(3), P0, Q, R)
+    return EKF(InplaceModel(f_lin, h_lin, args, EMPTY, F_lin, H_lin), np.zeros(3), P0, Q, R)
 
 
 def link_for(kind: str, filt: UKF | EKF, args: Array) -> sm.LinkFunction:
@@ -74,12 +75,12 @@ def link_for(kind: str, filt: UKF | EKF, args: Array) -> sm.LinkFunction:
         assert isinstance(filt, UKF)
         ws, scratch = sm.ukf_link_workspace(3, n, filt.wm, filt.wc)
         step: Callable[..., int] = python_version(sm.ukf_link_checked)
-        return lambda r, s: step(r[0][s], r[1][s], EMPTY, filt.Q, f_lin, args, 0, filt.c, ws, scratch, r[2][s],
-                                 r[3][s], r[4][s])
+        pm = ProcessModel(filt.Q, f_lin, None, args, 0, filt.c)
+        return lambda r, s: step(r[0][s], r[1][s], EMPTY, pm, ws, scratch, r[2][s], r[3][s], r[4][s])
     ews, escratch = sm.ekf_link_workspace(n)
     estep: Callable[..., int] = python_version(sm.ekf_link_checked)
-    return lambda r, s: estep(r[0][s], r[1][s], EMPTY, filt.Q, f_lin, F_lin, args, ews, escratch, r[2][s], r[3][s],
-                              r[4][s])
+    epm = ProcessModel(filt.Q, f_lin, F_lin, args, 0, None)
+    return lambda r, s: estep(r[0][s], r[1][s], EMPTY, epm, ews, escratch, r[2][s], r[3][s], r[4][s])
 
 
 def simulate_channel(rng: np.random.Generator, dts: Array) -> tuple[Array, Array]:
@@ -357,21 +358,23 @@ def test_smoothing_on_the_manifold_lowers_the_attitude_error(kind: str) -> None:
     P0q = np.diag([ATT_NOISE_RAD**2] * 3 + [1.0] * 3)
     filt: Any
     if kind == "ukf":
-        filt = UKF.from_inplace(f_att, h_att, args, EMPTY, x0, P0q, Q, R, x_quaternions=1, y_quaternions=1)
+        filt = UKF.from_inplace(InplaceModel(f_att, h_att, args, EMPTY), x0, P0q, Q, R, x_quaternions=1,
+                                y_quaternions=1)
         ws, scratch = sm.ukf_link_workspace(7, 6, filt.wm, filt.wc)
         step = python_version(sm.ukf_link_checked)
 
         def link(r: sm.Ring, s: int) -> int:
-            return int(step(r[0][s], r[1][s], EMPTY, Q, f_att, args, 1, filt.c, ws, scratch, r[2][s], r[3][s],
-                            r[4][s]))
+            return int(step(r[0][s], r[1][s], EMPTY, ProcessModel(Q, f_att, None, args, 1, filt.c), ws, scratch,
+                            r[2][s], r[3][s], r[4][s]))
     else:
-        filt = EKF(f_att, h_att, F_att, H_att, args, EMPTY, x0, P0q, Q, R, x_quaternions=1, y_quaternions=1)
+        filt = EKF(InplaceModel(f_att, h_att, args, EMPTY, F_att, H_att), x0, P0q, Q, R, x_quaternions=1,
+                   y_quaternions=1)
         ews, escratch = sm.ekf_link_workspace(6)
         estep = python_version(sm.ekf_link_checked)
 
         def link(r: sm.Ring, s: int) -> int:
-            return int(estep(r[0][s], r[1][s], EMPTY, Q, f_att, F_att, args, ews, escratch, r[2][s], r[3][s],
-                             r[4][s]))
+            return int(estep(r[0][s], r[1][s], EMPTY, ProcessModel(Q, f_att, F_att, args, 1, None), ews, escratch,
+                             r[2][s], r[3][s], r[4][s]))
     buf = sm.FixedLagBuffer(1, 7, 6, 10 * STEP_NS, STEP_NS)
     buf.start(0, filt.x, filt.P)
     xf = [filt.x]

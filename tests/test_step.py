@@ -18,6 +18,7 @@ from qukf.dispatch import measure, measure_jacobian, process, process_jacobian
 from qukf.evaluation.bench import build_estimator, build_filter, measurement_stream
 from qukf.filters.base import FilterInputError, NonFiniteInputError
 from qukf.filters.ekf import EKF
+from qukf.filters.records import InplaceModel
 from qukf.filters.ukf import UKF
 
 NAMES = ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")
@@ -96,10 +97,10 @@ def python_filters(kind: str) -> tuple[UKF | EKF, UKF | EKF]:
     make: Callable[[], Any]
     if kind == "ukf":
         def make() -> UKF:
-            return UKF.from_inplace(f, h, none, none, x0, P0, Q, R, 1.0, 2.0, 0.0, 1, 1, input_dim=3)
+            return UKF.from_inplace(InplaceModel(f, h, none, none), x0, P0, Q, R, 1.0, 2.0, 0.0, 1, 1, input_dim=3)
     else:
         def make() -> EKF:
-            return EKF(f, h, F, H, none, none, x0, P0, Q, R, 1, 1, input_dim=3)
+            return EKF(InplaceModel(f, h, none, none, F, H), x0, P0, Q, R, 1, 1, input_dim=3)
     return make(), make()
 
 
@@ -222,10 +223,11 @@ def test_generic_compiled_step_equals_the_model_step(name: str, rng: np.random.G
     opts: dict[str, Any] = {"groups": s.groups, "gates": s.gates, "input_dim": 6}
     generic: UKF | EKF
     if est.kind == "qukf":
-        generic = UKF.from_inplace(_f_adapter, _h_adapter, p_arr, s_arr, x0, P0, Q, s.R, 1.0, 2.0, 0.0, 1, 1,
-                                   **opts)
+        generic = UKF.from_inplace(InplaceModel(_f_adapter, _h_adapter, p_arr, s_arr), x0, P0, Q, s.R, 1.0, 2.0,
+                                   0.0, 1, 1, **opts)
     else:
-        generic = EKF(_f_adapter, _h_adapter, _F_adapter, _H_adapter, p_arr, s_arr, x0, P0, Q, s.R, 1, 1, **opts)
+        generic = EKF(InplaceModel(_f_adapter, _h_adapter, p_arr, s_arr, _F_adapter, _H_adapter), x0, P0, Q, s.R, 1,
+                      1, **opts)
     assert generic.compiled and bound.compiled and generic._records is None and bound._records is not None
     u, ys = stream(rng)
     for k in range(40):

@@ -40,17 +40,17 @@ def _functions(F: np.ndarray, B: np.ndarray, H: np.ndarray, compiled: bool) -> t
 def test_predict_and_update_are_the_kalman_filter(rng: np.random.Generator, compiled: bool) -> None:
     F, B, H, Q, R = _model(rng)
     f, h = _functions(F, B, H, compiled)
-    wm, wc, c = ukf_weights(NX, 1.0, 2.0, 0.0)
+    w = ukf_weights(NX, 1.0, 2.0, 0.0)
     x, P = rng.normal(size=NX), np.diag(rng.uniform(0.5, 2.0, NX))
     xk, Pk = x.copy(), P.copy()
     for _ in range(20):
         u, y = rng.normal(size=NU), rng.normal(size=NY)
-        x, P, repairs = ukf_predict(x, P, u, Q, f, NO_ARGS, 0, wm, wc, c)
+        x, P, repairs = ukf_predict(x, P, u, Q, f, NO_ARGS, 0, w)
         assert repairs == 0
         xk, Pk = F @ xk + B @ u, F @ Pk @ F.T + Q
         np.testing.assert_allclose(x, xk, atol=KF_EQUALITY_TOL, rtol=0)
         np.testing.assert_allclose(P, Pk, atol=KF_EQUALITY_TOL, rtol=0)
-        x, P, nu, S, repairs = ukf_update(x, P, y, R, h, NO_ARGS, 0, 0, wm, wc, c)
+        x, P, nu, S, repairs = ukf_update(x, P, y, R, h, NO_ARGS, 0, 0, w)
         assert repairs == 0
         Sk = H @ Pk @ H.T + R
         K = Pk @ H.T @ np.linalg.inv(Sk)
@@ -65,11 +65,11 @@ def test_predict_and_update_are_the_kalman_filter(rng: np.random.Generator, comp
 def test_the_gated_update_with_an_open_gate_is_the_plain_update(rng: np.random.Generator) -> None:
     F, B, H, _, R = _model(rng)
     _, h = _functions(F, B, H, compiled=False)
-    wm, wc, c = ukf_weights(NX, 1.0, 2.0, 0.0)
+    w = ukf_weights(NX, 1.0, 2.0, 0.0)
     x, P, y = rng.normal(size=NX), np.eye(NX), rng.normal(size=NY)
-    plain = ukf_update(x, P, y, R, h, NO_ARGS, 0, 0, wm, wc, c)
+    plain = ukf_update(x, P, y, R, h, NO_ARGS, 0, 0, w)
     xg, Pg, nu, S, nis, accepted, repairs = ukf_update_gated(
-        x, P, y, R, h, NO_ARGS, 0, 0, wm, wc, c, np.zeros(NY, dtype=np.int64), np.ones(1, dtype=np.bool_),
+        x, P, y, R, h, NO_ARGS, 0, 0, w, np.zeros(NY, dtype=np.int64), np.ones(1, dtype=np.bool_),
         np.full(1, np.inf))
     for a, b in zip((xg, Pg, nu, S), plain[:4], strict=True):
         np.testing.assert_array_equal(a, b)
@@ -82,12 +82,12 @@ def test_the_gated_update_with_an_open_gate_is_the_plain_update(rng: np.random.G
 def test_a_rejected_or_absent_group_leaves_the_prior(rng: np.random.Generator, case: str) -> None:
     F, B, H, _, R = _model(rng)
     _, h = _functions(F, B, H, compiled=False)
-    wm, wc, c = ukf_weights(NX, 1.0, 2.0, 0.0)
+    w = ukf_weights(NX, 1.0, 2.0, 0.0)
     x, P, y = rng.normal(size=NX), np.eye(NX), rng.normal(size=NY)
     present = np.array([case != "absent group"])
     gates = np.zeros(1) if case == "closed gate" else np.full(1, np.inf)
     xg, Pg, nu, _, nis, accepted, repairs = ukf_update_gated(
-        x, P, y, R, h, NO_ARGS, 0, 0, wm, wc, c, np.zeros(NY, dtype=np.int64), present, gates)
+        x, P, y, R, h, NO_ARGS, 0, 0, w, np.zeros(NY, dtype=np.int64), present, gates)
     np.testing.assert_array_equal(xg, x)
     np.testing.assert_array_equal(Pg, P)
     assert accepted.tolist() == [False] and repairs == 0

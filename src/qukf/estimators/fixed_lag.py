@@ -31,12 +31,13 @@ estimator directly while it is wrapped).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qukf._jit import entry_point_after_first_call
 from qukf.dispatch import argument
 from qukf.estimators.estimator import NS_PER_S, Estimator, to_ns
 from qukf.filters.ekf import EKF
@@ -65,28 +66,33 @@ def estimator_internals(est: Estimator) -> tuple[UKF | EKF, Array, NDArray[np.in
 
 def link_function(est: Estimator) -> LinkFunction:
     """The link of the estimator's filter: its prediction from a node under the input it holds,
-    with the model record and ``Q`` of the current interval (read at each call), and the
+    with its process model (:class:`~qukf.filters.records.ProcessModel`: the model record and
+    ``Q``, the filter's own, so that each call reads those of the current interval), and the
     smoother gain (:func:`~qukf.filters.rts.ukf_model_link` or
-    :func:`~qukf.filters.rts.ekf_model_link`)."""
+    :func:`~qukf.filters.rts.ekf_model_link`), called through its entry point after the first
+    call (:func:`~qukf._jit.entry_point_after_first_call`: the arguments keep their types)."""
     f = est.filter
     n = f.Q.shape[0]
-    nq = f.nq
+    pm = f.process_model
+    ws: Any
     if isinstance(f, UKF):
-        ukf = f
-        ws, scratch = ukf_link_workspace(ukf.live_state()[0].shape[0], n, ukf.wm, ukf.wc)
-        c = float(ukf.c)
+        ws, scratch = ukf_link_workspace(f.live_state()[0].shape[0], n, f.wm, f.wc)
+        slot: Callable[..., int] = ukf_model_link_slot
+    else:
+        ws, scratch = ekf_link_workspace(n)
+        slot = ekf_model_link_slot
+    call = slot
 
-        def link(ring: Ring, s: int) -> int:
-            return int(ukf_model_link_slot(ring, s, est.held_input, ukf.Q, argument(ukf.params), nq, c, ws, scratch))
+    def install(entry_point: Callable[..., int]) -> None:
+        nonlocal call
+        call = entry_point
 
-        return link
-    ekf = f
-    ews, escratch = ekf_link_workspace(n)
+    call = entry_point_after_first_call(slot, install)
 
-    def elink(ring: Ring, s: int) -> int:
-        return int(ekf_model_link_slot(ring, s, est.held_input, ekf.Q, argument(ekf.params), ews, escratch))
+    def link(ring: Ring, s: int) -> int:
+        return int(call(ring, s, est.held_input, pm, ws, scratch))
 
-    return elink
+    return link
 
 
 class FixedLagSmoother:

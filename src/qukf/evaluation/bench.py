@@ -76,6 +76,7 @@ from qukf._io import write_atomic_with
 from qukf._jit import jit
 from qukf.estimators import Estimator, make_estimator
 from qukf.filters.ekf import EKF
+from qukf.filters.records import InplaceModel
 from qukf.filters.ukf import UKF
 from qukf.layout import PHYSICAL
 from qukf.models import MODELS
@@ -461,7 +462,7 @@ def scaling_model(n: int) -> UKF:
     """
     d = n + 3
     x0 = np.r_[qt.identity(), 0.1, -0.05, 0.02, np.zeros(n - 3)]
-    return UKF.from_inplace(_scaling_f, _scaling_h, np.array([0.01]), np.zeros(1), x0, 0.01 * np.eye(d),
+    return UKF.from_inplace(InplaceModel(_scaling_f, _scaling_h, np.array([0.01]), np.zeros(1)), x0, 0.01 * np.eye(d),
                             1e-6 * np.eye(d), 1e-4 * np.eye(6), 1.0, 2.0, 0.0, 1, 1)
 
 

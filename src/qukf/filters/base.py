@@ -36,10 +36,10 @@ from numpy.typing import ArrayLike, NDArray
 from qukf._jit import entry_point_after_first_call
 from qukf.dispatch import argument
 from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, int_views
+from qukf.filters.records import EMPTY, MeasurementModel, ProcessModel, StepWork
 from qukf.filters.routine import StepBuffers
 
 Array = NDArray[np.float64]
-EMPTY = np.zeros(0)
 
 # A quaternion block whose norm differs from 1 by more than this is refused rather than
 # silently renormalised: it is almost certainly not a quaternion (wrong layout, scalar last...).
@@ -150,10 +150,12 @@ class Measurement:
         self.sensors_arg = None if sensors is None else argument(sensors)
         self.all_present = np.ones(self.n_groups, dtype=np.bool_)
         self.updated = False
-        # The compiled update and step of this measurement, called through their entry points
-        # after the first call (set by the filter, entry_point_after_first_call).
+        # The compiled update and step of this measurement (and the run of several steps, for a
+        # filter on a registered model), called through their entry points after the first
+        # call (set by the filter, entry_point_after_first_call).
         self.update_call: Callable[..., Any]
         self.step_call: Callable[..., Any]
+        self.run_call: Callable[..., Any] | None = None
 
     @property
     def R(self) -> Array:
@@ -165,15 +167,18 @@ class Measurement:
     def R(self, value: ArrayLike) -> None:
         self._R[...] = checked_matrix(value, "R", self.my)
 
-    def bind(self, ws: Any, iws: NDArray[np.int64], gates: Array, y_work: Array, nu: Array, nis: Array,
-             S: Array) -> None:
-        """Take the buffers made by the filter: views into the workspace ``ws`` of this
-        measurement (the gates, the checked measurement and the last update's innovation, NIS
-        and ``S``) and into its integer buffer ``iws`` (groups, acceptances, gate counts)."""
-        self.ws, self.iws = ws, iws
+    def bind(self, model: MeasurementModel, work: StepWork, views: Any) -> None:
+        """Take the records and buffers made by the filter: ``model`` what the steps take of this
+        measurement, ``work`` its buffers (the workspace ``work.ws`` and the integer buffer
+        ``work.iws``: groups, acceptances, gate counts), and ``views``, the named views of the
+        workspace (``ukf_views`` or ``ekf_views``), of which it keeps the gates, the checked
+        measurement and the last update's innovation, NIS and ``S``."""
+        self.model, self.work = model, work
+        self.ws, self.iws = work.ws, work.iws
         self.groups, self.y_group, self._accepted, self.rejected, self.consecutive_rejections = int_views(
-            iws, self.my, self.ny, self.n_groups)
-        self.gates, self.y_work, self._nu, self._nis, self._S = gates, y_work, nu, nis, S
+            work.iws, self.my, self.ny, self.n_groups)
+        self.gates, self.y_work = views.gates, views.y_work
+        self._nu, self._nis, self._S = views.nu, views.nis, views.S
 
     @property
     def innovation(self) -> Array | None:
@@ -240,9 +245,13 @@ class ManifoldFilter:
     _predict: Callable[..., Any]
     _update: Callable[..., Any]
     _step: Callable[..., Any]
-    # The prediction as called (bound by _bind_calls).
+    # The compiled run of several steps, for a filter on a registered model (None: one call a step).
+    _run: Callable[..., Any] | None = None
+    # The prediction as called (bound by _bind_calls), with the records it takes: the process
+    # model and the workspace of the first measurement model.
     _predict_call: Callable[..., Any]
-    _run: Callable[..., Any]
+    _process: ProcessModel
+    _predict_ws: Any
 
     @property
     def compiled(self) -> bool:
@@ -314,10 +323,22 @@ class ManifoldFilter:
                                    "(sensors=...)")
         m = Measurement(Rm, nqy, g, gt, h if h is not None else self.h,
                         self.h_args if h_args is None else as_args(h_args), sensors)
+        if not self._measurements:
+            f_args = self.f_args if self._records_arg is None else self._records_arg
+            self._process = ProcessModel(self._Q, self.f, self.F_jac, f_args, self.nq, self.c)
         self._bind_measurement(m)
         self._bind_calls(m)
+        if not self._measurements:
+            self._predict_ws = m.ws
         self._measurements.append(m)
         return len(self._measurements) - 1
+
+    def _bind_buffers(self, m: Measurement, ws: Any, iws: NDArray[np.int64], views: Any) -> None:
+        """Hand ``m`` its records (:mod:`qukf.filters.records`): its measurement model and its
+        buffers, the workspace ``ws`` with its named ``views`` and the integer buffer ``iws``."""
+        h_args = m.h_args if m.sensors_arg is None else m.sensors_arg
+        model = MeasurementModel(m._R, m.h, self.H_jac, h_args, m.nqy, QUATERNION_NORM_TOLERANCE)
+        m.bind(model, StepWork(ws, iws, self._x_mid, self._P_mid), views)
 
     def _bind_calls(self, m: Measurement) -> None:
         """The steps' compiled calls, each through its entry point after its first call
@@ -326,20 +347,34 @@ class ManifoldFilter:
         of the filter and of ``m``, and inputs made contiguous float64 by the checks."""
         m.update_call = entry_point_after_first_call(self._update, lambda ep: setattr(m, "update_call", ep))
         m.step_call = entry_point_after_first_call(self._step, lambda ep: setattr(m, "step_call", ep))
+        if self._run is not None:
+            m.run_call = entry_point_after_first_call(self._run, lambda ep: setattr(m, "run_call", ep))
         if not self._measurements:
             self._predict_call = entry_point_after_first_call(self._predict,
                                                               lambda ep: setattr(self, "_predict_call", ep))
 
-    # The default binding of a measurement's function: the filter's own h (for the in-place
-    # path), or none, and the record of its model's parameters (for a filter from_model).
+    # The model as in-place functions (None for a filter on a registered model; the Jacobians
+    # for an EKF): the default binding of a measurement's function is the filter's own h;
+    # and the record of the model's parameters (for a filter from_model).
+    f: Callable[..., Any] | None = None
     h: Callable[..., Any] | None = None
+    F_jac: Callable[..., Any] | None = None
+    H_jac: Callable[..., Any] | None = None
+    f_args: Array = EMPTY
     h_args: Array = EMPTY
     _records: np.ndarray | None = None
     _records_arg: np.ndarray | None = None
 
     def _bind_measurement(self, m: Measurement) -> None:
-        """Make the workspace of ``m`` and bind its buffers (:meth:`Measurement.bind`)."""
+        """Make the workspace of ``m`` and bind its buffers (:meth:`_bind_buffers`)."""
         raise NotImplementedError
+
+    @property
+    def process_model(self) -> ProcessModel:
+        """The record of the filter's process model that its compiled steps take
+        (:class:`~qukf.filters.records.ProcessModel`): ``Q``, the model and its parameters, the
+        quaternion blocks and the sigma-point spread, the filter's own arrays (no copies)."""
+        return self._process
 
     @property
     def params(self) -> np.ndarray:
@@ -369,11 +404,14 @@ class ManifoldFilter:
     rejected = property(lambda self: self._measurements[0].rejected)
     consecutive_rejections = property(lambda self: self._measurements[0].consecutive_rejections)
 
-    # --- the steps the filters implement --------------------------------------------------
+    # --- the steps, on the filter's records ------------------------------------------------
+    # Each is one compiled call (the filter class chooses which: _predict, _update, _step,
+    # _run), taking the state pair, the sample and the records built once
+    # (qukf.filters.records): the process model, the measurement model and its buffers.
     def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
         """Write the prediction from ``(self._x, self._P)`` into ``x_out``, ``P_out``; return the
         repairs, or :data:`~qukf.filters.checks.NOT_FINITE` for a non-finite ``u``."""
-        raise NotImplementedError
+        return self._predict_call(self._x, self._P, u, self._process, self._predict_ws, x_out, P_out)  # type: ignore[no-any-return]
 
     def _update_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                         P_out: Array) -> int:
@@ -382,7 +420,8 @@ class ManifoldFilter:
         and count the gates; return the repairs or a negative status of
         :mod:`qukf.filters.checks`. ``u`` is the input held over the last interval (for
         sensors that measure what it does)."""
-        raise NotImplementedError
+        return m.update_call(self._x, self._P, u, y, self._process, m.model, present, m.work,  # type: ignore[no-any-return]
+                             x_out, P_out)
 
     def _step_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
                       P_out: Array) -> tuple[int, int]:
@@ -394,13 +433,18 @@ class ManifoldFilter:
         ``u`` and ``(0, status)`` for a ``y`` that :meth:`update` would refuse (except
         ``MEASUREMENT_NONE_PRESENT``), with nothing written; else the repairs of each half, the
         second being ``MEASUREMENT_NONE_PRESENT`` when only the prediction was made."""
-        raise NotImplementedError
+        return m.step_call(self._x, self._P, u, y, self._process, m.model, present, m.work,  # type: ignore[no-any-return]
+                           x_out, P_out)
 
     def _run_checked(self, m: Measurement, u: Array, ys: Array, present: NDArray[np.bool_]) -> tuple[int, int, bool]:
         """:meth:`_step_checked` on each row of ``ys`` until one it refuses (see
         :meth:`step_many`); returns ``(rows done, repairs, swapped)``, ``swapped`` when the
-        state is left in the spare pair (to commit). This default takes one call per row and
-        commits as it goes; the filters on a registered model run all rows in one compiled call."""
+        state is left in the spare pair (to commit). A filter on a registered model runs all
+        rows in one compiled call; any other takes one call per row and commits as it goes."""
+        if m.run_call is not None:
+            done, repairs = m.run_call(self._x, self._P, u, ys, self._process, m.model, present, m.work,
+                                       self._x_next, self._P_next)
+            return done, repairs, done % 2 == 1
         repairs = 0
         for k in range(ys.shape[0]):
             sp, su = self._step_checked(m, u, ys[k], present, self._x_next, self._P_next)
@@ -464,8 +508,7 @@ class ManifoldFilter:
         m = self._measurements[0]
         if self._records_arg is None or m.sensors_arg is None or not self._compiled:
             return None
-        return StepBuffers(self._Q, m._R, self._records_arg, m.sensors_arg, self.nq, m.nqy, self.c, m.all_present,
-                           QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid, self._P_mid, np.empty_like(m.iws))
+        return StepBuffers(self._process, m.model, m.all_present, m.work, np.empty_like(m.iws), self._records_arg)
 
     def state_pairs(self) -> tuple[Array, Array, Array, Array]:
         """``(x, P, x_spare, P_spare)``: the state and the spare pair, as the filter holds them

@@ -6,17 +6,15 @@ It mirrors :class:`qukf.filters.ukf.UKF` (same attributes ``x``, ``P``, ``innova
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from qukf._jit import is_compiled, python_version
 from qukf.dispatch import argument
-from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, ManifoldFilter, Measurement, as_args
+from qukf.filters.base import FilterInputError, ManifoldFilter, Measurement, as_args
 from qukf.filters.ekf_core import (
-    ekf_filter_views,
     ekf_filter_workspace,
     ekf_model_predict,
     ekf_model_run,
@@ -25,9 +23,9 @@ from qukf.filters.ekf_core import (
     ekf_predict_checked,
     ekf_step_checked,
     ekf_update_checked,
+    ekf_views,
 )
-
-Array = NDArray[np.float64]
+from qukf.filters.records import InplaceModel
 
 
 class EKF(ManifoldFilter):
@@ -35,11 +33,12 @@ class EKF(ManifoldFilter):
 
     Parameters
     ----------
-    f : ``f(x, u, f_args, out)``, the process model over one step, writing (nx,) into ``out``.
-    h : ``h(x, h_args, out)``, the measurement model, writing (ny,) into ``out``.
-    F_jac : ``F_jac(x, u, f_args, out)``, the (n, n) error-state Jacobian of ``f`` at ``x``.
-    H_jac : ``H_jac(x, h_args, out)``, the (m, n) error-state Jacobian of ``h`` at ``x``.
-    f_args, h_args : float64 parameter arrays passed to ``f, F_jac`` and ``h, H_jac``.
+    model : the in-place model (:class:`~qukf.filters.records.InplaceModel`) with its Jacobians:
+        ``f(x, u, f_args, out)``, the process model over one step, writing (nx,) into ``out``;
+        ``h(x, h_args, out)``, the measurement model, writing (ny,) into ``out``;
+        ``F_jac(x, u, f_args, out)``, the (n, n) error-state Jacobian of ``f`` at ``x``;
+        ``H_jac(x, h_args, out)``, the (m, n) error-state Jacobian of ``h`` at ``x``;
+        ``f_args, h_args`` the parameter arrays passed to ``f, F_jac`` and ``h, H_jac``.
     x0 : (nx,) initial state, ``x_quaternions`` unit quaternions ``[w, x, y, z]`` first.
     P0 : (n, n) initial error-state covariance, ``n = nx - x_quaternions``.
     Q : (n, n) process noise covariance per step.
@@ -56,12 +55,7 @@ class EKF(ManifoldFilter):
 
     def __init__(
         self,
-        f: Callable[..., Any],
-        h: Callable[..., Any],
-        F_jac: Callable[..., Any],
-        H_jac: Callable[..., Any],
-        f_args: ArrayLike,
-        h_args: ArrayLike,
+        model: InplaceModel,
         x0: ArrayLike,
         P0: ArrayLike,
         Q: ArrayLike,
@@ -73,10 +67,12 @@ class EKF(ManifoldFilter):
         strict: bool = True,
         input_dim: int | None = None,
     ) -> None:
-        self.f, self.h, self.F_jac, self.H_jac = f, h, F_jac, H_jac
-        self.f_args = as_args(f_args)
-        self.h_args = as_args(h_args)
-        self._compiled = all(is_compiled(g) for g in (f, h, F_jac, H_jac))
+        if model.F_jac is None or model.H_jac is None:
+            raise FilterInputError("model: an EKF needs the Jacobians F_jac and H_jac of its in-place model")
+        self.f, self.h, self.F_jac, self.H_jac = model.f, model.h, model.F_jac, model.H_jac
+        self.f_args = as_args(model.f_args)
+        self.h_args = as_args(model.h_args)
+        self._compiled = all(is_compiled(g) for g in (self.f, self.h, self.F_jac, self.H_jac))
         self._predict = ekf_predict_checked if self._compiled else python_version(ekf_predict_checked)
         self._update = ekf_update_checked if self._compiled else python_version(ekf_update_checked)
         self._step = ekf_step_checked if self._compiled else python_version(ekf_step_checked)
@@ -104,10 +100,8 @@ class EKF(ManifoldFilter):
         """An EKF on a registered model (``params``, its parameter record) and sensor set
         (``sensors``), as :meth:`qukf.filters.ukf.UKF.from_model`; both need registered Jacobians."""
         self = cls.__new__(cls)
-        self.f = self.h = self.F_jac = self.H_jac = None  # type: ignore[assignment]
-        self.f_args = self.h_args = EMPTY
         self._records = params
-        self._records_arg = None if params is None else argument(params)
+        self._records_arg = argument(params)
         self._compiled = is_compiled(ekf_model_predict)
         self._predict = ekf_model_predict if self._compiled else python_version(ekf_model_predict)
         self._update = ekf_model_update if self._compiled else python_version(ekf_model_update)
@@ -119,37 +113,4 @@ class EKF(ManifoldFilter):
     def _bind_measurement(self, m: Measurement) -> None:
         n = self._P.shape[0]
         ws, iws = ekf_filter_workspace(n, m.ny, m.my, m._groups0, m._gates0, m.nqy)
-        m.bind(ws, iws, *ekf_filter_views(ws, n, m.ny, m.my, m.n_groups))
-
-    def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
-        ws = self._measurements[0].ws
-        if self._records is not None:
-            return self._predict_call(self._x, self._P, u, self._Q, self._records_arg, ws, x_out, P_out)  # type: ignore[no-any-return]
-        return self._predict_call(self._x, self._P, u, self._Q, self.f, self.F_jac, self.f_args, self.nq,  # type: ignore[no-any-return]
-                             ws, x_out, P_out)
-
-    def _update_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
-                        P_out: Array) -> int:
-        if self._records is not None:
-            return m.update_call(self._x, self._P, u, y, m._R, self._records_arg, m.sensors_arg, self.nq, m.nqy,  # type: ignore[no-any-return]
-                                present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
-        return m.update_call(self._x, self._P, y, m._R, m.h, self.H_jac, m.h_args, self.nq,  # type: ignore[no-any-return]
-                            m.nqy, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
-
-    def _step_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
-                      P_out: Array) -> tuple[int, int]:
-        if self._records is not None:
-            return m.step_call(self._x, self._P, u, y, self._Q, m._R, self._records_arg, m.sensors_arg,  # type: ignore[no-any-return]
-                              self.nq, m.nqy, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid,
-                              self._P_mid, x_out, P_out)
-        return m.step_call(self._x, self._P, u, y, self._Q, m._R, self.f, self.F_jac, m.h,  # type: ignore[no-any-return]
-                          self.H_jac, self.f_args, m.h_args, self.nq, m.nqy, present, QUATERNION_NORM_TOLERANCE,
-                          m.ws, m.iws, self._x_mid, self._P_mid, x_out, P_out)
-
-    def _run_checked(self, m: Measurement, u: Array, ys: Array, present: NDArray[np.bool_]) -> tuple[int, int, bool]:
-        if self._records is None:
-            return super()._run_checked(m, u, ys, present)
-        done, repairs = self._run(self._x, self._P, u, ys, self.Q, m.R, self._records_arg, m.sensors_arg, self.nq,
-                                  m.nqy, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid, self._P_mid,
-                                  self._x_next, self._P_next)
-        return done, repairs, done % 2 == 1
+        self._bind_buffers(m, ws, iws, ekf_views(ws, n, m.ny, m.my, m.n_groups))

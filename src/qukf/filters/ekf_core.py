@@ -33,13 +33,16 @@ that call the model functions (:func:`ekf_predict_checked`, :func:`ekf_update_ch
 include the filter wrapper's per-sample checks and gate counts) are thin and compiled per
 process without a disk cache (:func:`qukf._jit.jit_uncached`: numba records
 function arguments by identity, so such an entry is never hit by a later process). The filter
-wrapper :class:`qukf.filters.ekf.EKF` allocates the workspace and calls them.
+wrapper :class:`qukf.filters.ekf.EKF` allocates the workspace and calls them, with its
+constants and buffers in the named records of :mod:`qukf.filters.records`.
 
 The matrix products go to BLAS through ``np.dot`` with ``out`` arrays: at 18 x 18 a dense
 product there is faster than a loop that skips the zeros of the sparse Jacobians.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -66,59 +69,84 @@ from qukf.filters.gating import (
 )
 from qukf.filters.linalg import lu_solve_into, symmetric_sum_into
 from qukf.filters.manifold import state_boxminus, state_boxplus
+from qukf.filters.records import MeasurementModel, ProcessModel, StepWork
 
 Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @jit
 def ekf_workspace(n: int, ny: int, my: int, G: int) -> Workspace:
-    """The float buffers of one EKF: see :func:`ekf_views` and :func:`ekf_filter_views` (one
+    """The float buffers of one EKF, named by :func:`ekf_views` (one
     2-D buffer per row width, as :func:`qukf.filters.ukf_core.ukf_workspace`, and one flat
     buffer, which also holds the gates and the last update's outputs)."""
     return (np.zeros((4 * n + 5 * my, n)), np.zeros((3 * my, my)), np.zeros((my, 1)),
             np.zeros(my * my + 2 * n * my + my + ny + G + ny + my + G))
 
 
-@jit_inline
-def ekf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The filter's own arrays inside a workspace of :func:`ekf_workspace` (views):
-    ``(gates, y_work, nu, nis, S)`` as in :func:`qukf.filters.ukf_core.ukf_filter_views`."""
-    Wmy, v = ws[1], ws[3]
-    o = my * my + 2 * n * my + my + ny
-    gates, y_work = v[o : o + G], v[o + G : o + G + ny]
-    o += G + ny
-    return gates, y_work, v[o : o + my], v[o + my : o + my + G], Wmy[2 * my : 3 * my]
+class EKFViews(NamedTuple):
+    """The arrays inside a workspace of :func:`ekf_workspace`, by name (views, no copies).
 
+    The scratch of the steps: ``F`` (n, n) the Jacobian of ``f``, ``T1, T2`` (n, n) product
+    scratch, ``L`` (n, n) a Cholesky factor; ``H``, ``HP`` (my, n) the Jacobian of ``h`` and
+    ``H P``; ``KT``, ``Cu``, ``Hu`` (my, n) the gain transposed, the used rows of ``H P`` and
+    of ``H``; ``Ag``, ``Su`` (my, my) gate block and used ``S``; flat ``Rf`` (my * my,),
+    ``Nf``, ``Wf`` (n * my,) for the matrices whose shape depends on how many dimensions are
+    used (reshaped there, so they stay contiguous for BLAS); ``gb`` (my, 1) gate right-hand
+    side, ``nuu`` (my,) used innovation, ``yh`` (ny,) predicted measurement.
 
-@jit_inline
-def ekf_views(ws: Workspace, n: int, ny: int, my: int) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-        np.ndarray]:
-    """The named scratch arrays inside a workspace of :func:`ekf_workspace` (views, no copies).
-
-    Returns ``(F, T1, T2, L, H, HP, KT, Cu, Hu, Ag, Su, Rf, Nf, Wf, gb, nuu, yh)``: ``F`` (n, n)
-    the Jacobian of ``f``, ``T1, T2`` (n, n) product scratch, ``L`` (n, n) a Cholesky factor;
-    ``H``, ``HP`` (my, n) the Jacobian of ``h`` and ``H P``; ``KT``, ``Cu``, ``Hu`` (my, n) the
-    gain transposed, the used rows of ``H P`` and of ``H``; ``Ag``, ``Su`` (my, my) gate block and
-    used ``S``; flat ``Rf`` (my * my,), ``Nf``, ``Wf`` (n * my,) for the matrices whose shape
-    depends on how many dimensions are used (reshaped there, so they stay contiguous for
-    BLAS); ``gb`` (my, 1) gate right-hand side, ``nuu`` (my,) used innovation, ``yh`` (ny,)
-    predicted measurement.
+    The filter's own arrays, as in :class:`qukf.filters.ukf_core.UKFViews`: the gates (G,),
+    the checked measurement ``y_work`` (ny,), and the last update's innovation ``nu`` (my,),
+    ``nis`` (G,) and ``S`` (my, my).
     """
+
+    F: np.ndarray
+    T1: np.ndarray
+    T2: np.ndarray
+    L: np.ndarray
+    H: np.ndarray
+    HP: np.ndarray
+    KT: np.ndarray
+    Cu: np.ndarray
+    Hu: np.ndarray
+    Ag: np.ndarray
+    Su: np.ndarray
+    Rf: np.ndarray
+    Nf: np.ndarray
+    Wf: np.ndarray
+    gb: np.ndarray
+    nuu: np.ndarray
+    yh: np.ndarray
+    gates: np.ndarray
+    y_work: np.ndarray
+    nu: np.ndarray
+    nis: np.ndarray
+    S: np.ndarray
+
+
+@jit_inline
+def ekf_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> EKFViews:
+    """The named arrays (:class:`EKFViews`) of a workspace of :func:`ekf_workspace` made for
+    ``n`` error-state numbers, ``ny`` measured numbers, ``my`` residual dimensions and ``G``
+    groups (a step that only predicts may give ``ny = my = G = 0``). Inlined into its compiled
+    callers, where the views that a caller does not read cost nothing."""
     Wn, Wmy, W1, v = ws
-    F, T1, T2, L = Wn[0:n], Wn[n : 2 * n], Wn[2 * n : 3 * n], Wn[3 * n : 4 * n]
     o = 4 * n
-    H, HP, KT = Wn[o : o + my], Wn[o + my : o + 2 * my], Wn[o + 2 * my : o + 3 * my]
-    Cu, Hu = Wn[o + 3 * my : o + 4 * my], Wn[o + 4 * my : o + 5 * my]
-    Ag, Su = Wmy[0:my], Wmy[my : 2 * my]
-    gb = W1[0:my]
-    o = my * my
-    Rf, Nf, Wf = v[0:o], v[o : o + n * my], v[o + n * my : o + 2 * n * my]
-    o += 2 * n * my
-    nuu, yh = v[o : o + my], v[o + my : o + my + ny]
-    return F, T1, T2, L, H, HP, KT, Cu, Hu, Ag, Su, Rf, Nf, Wf, gb, nuu, yh
+    o2 = my * my
+    o3 = o2 + 2 * n * my
+    o4 = o3 + my + ny
+    o5 = o4 + G + ny
+    return EKFViews(
+        F=Wn[0:n], T1=Wn[n : 2 * n], T2=Wn[2 * n : 3 * n], L=Wn[3 * n : 4 * n],
+        H=Wn[o : o + my], HP=Wn[o + my : o + 2 * my], KT=Wn[o + 2 * my : o + 3 * my],
+        Cu=Wn[o + 3 * my : o + 4 * my], Hu=Wn[o + 4 * my : o + 5 * my],
+        Ag=Wmy[0:my], Su=Wmy[my : 2 * my],
+        Rf=v[0:o2], Nf=v[o2 : o2 + n * my], Wf=v[o2 + n * my : o3],
+        gb=W1[0:my],
+        nuu=v[o3 : o3 + my], yh=v[o3 + my : o4],
+        gates=v[o4 : o4 + G], y_work=v[o4 + G : o5],
+        nu=v[o5 : o5 + my], nis=v[o5 + my : o5 + my + G],
+        S=Wmy[2 * my : 3 * my],
+    )
 
 
 @jit
@@ -129,8 +157,8 @@ def ekf_covariance_predict_into(P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws:
     finite (its diagonal, :func:`~qukf.filters.checks.prediction_finite`; a repair of such a
     matrix is meaningless). ``ws`` a workspace of :func:`ekf_workspace` (its ``F`` view may be
     the ``F`` given)."""
-    n = P.shape[0]
-    _, T1, _, L, _, _, _, _, _, _, _, _, _, _, _, _, _ = ekf_views(ws, n, 0, 0)
+    v = ekf_views(ws, P.shape[0], 0, 0, 0)
+    T1, L = v.T1, v.L
     np.dot(F, P, T1)
     np.dot(T1, F.T, P_out)
     symmetric_sum_into(P_out, Q, 1.0, P_out)
@@ -151,46 +179,37 @@ def ekf_moments_into(x_out: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndar
 
 
 @jit
-def ekf_correct_into(
-    x: np.ndarray,
-    P: np.ndarray,
-    nu: np.ndarray,
-    H: np.ndarray,
-    R: np.ndarray,
-    nq: int,
-    groups: np.ndarray,
-    present: np.ndarray,
-    gates: np.ndarray,
-    ws: Workspace,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-    S_out: np.ndarray,
-    nis_out: np.ndarray,
-    acc_out: np.ndarray,
-) -> int:
-    """The Kalman correction for an innovation ``nu`` (m,); returns the number of repairs.
+def ekf_correct_into(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.ndarray,
+                     ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """The Kalman correction for the innovation ``nu`` (my,) and the measurement Jacobian ``H``
+    (my, n) in the views of ``ws`` (:func:`ekf_views`, a workspace of :func:`ekf_workspace`);
+    returns the number of repairs.
 
-    ``H`` (m, n) the error-state measurement Jacobian, ``R`` (m, m), ``ws`` a workspace of
-    :func:`ekf_workspace` (its ``H`` view may be the ``H`` given). ``S = H P H^T + R``,
+    ``R`` (my, my), ``nqy`` the quaternion blocks of the measurement (``ny = my + nqy``), the
+    groups in ``iws`` (:func:`~qukf.filters.checks.int_views`). ``S = H P H^T + R``,
     ``K = P H^T S^-1``, ``x <- x ⊕ K nu``, Joseph form
     ``P_post = (I - K H) P (I - K H)^T + K R K^T``, on the residual dimensions whose group is
     present and passes its gate (:func:`qukf.filters.gating.gate_groups_into`). Writes
-    ``x_out``, ``P_out``, ``S_out`` (that of the full measurement), ``nis_out`` and
-    ``acc_out``. Should the used ``S`` be exactly singular, nothing is applied and every
-    group counts as rejected.
+    ``x_out``, ``P_out``, and into the views ``S`` (that of the full measurement), ``nis``
+    and the acceptances. Should the used ``S`` be exactly singular, nothing is applied and
+    every group counts as rejected.
 
     The Joseph form is evaluated as ``M + (K R - M H^T) K^T`` with ``M = P - K H P``: the
     same sum, expanded, in four matrix products.
     """
-    n, m = P.shape[0], nu.shape[0]
-    _, T1, T2, L, _, HP, KT, Cu, Hu, Ag, Su, Rf, Nf, Wf, gb, nuu, _ = ekf_views(ws, n, 0, m)
+    n, m, G = P.shape[0], R.shape[0], present.shape[0]
+    ny = m + nqy
+    v = ekf_views(ws, n, ny, m, G)
+    groups, _, acc_out, _, _ = int_views(iws, m, ny, G)
+    nu, H, S_out = v.nu, v.H, v.S
+    T1, T2, HP, KT = v.T1, v.T2, v.HP, v.KT
     np.dot(H, P, HP)
     np.dot(HP, H.T, S_out)
     symmetric_sum_into(S_out, R, 1.0, S_out)
-    gate_groups_into(nu, S_out, groups, present, gates, Ag, gb, nis_out, acc_out)
+    gate_groups_into(nu, S_out, groups, present, v.gates, v.Ag, v.gb, v.nis, acc_out)
     k = count_used(groups, acc_out)
     if k > 0:
-        Sk, Kt = Su[:k, :k], KT[:k]
+        Sk, Kt = v.Su[:k, :k], KT[:k]
         gather_used(S_out, groups, acc_out, Sk)
         gather_used_rows(HP, groups, acc_out, Kt)  # (P H_u^T)^T = H_u P
         # K^T = S_u^-1 H_u P, a solve with S rather than an explicit inverse.
@@ -203,12 +222,12 @@ def ekf_correct_into(
         P_out[:, :] = P
         return 0
     Kt = KT[:k]
-    Nk = Nf[: n * k].reshape((n, k))
-    Wk = Wf[: n * k].reshape((n, k))
+    Nk = v.Nf[: n * k].reshape((n, k))
+    Wk = v.Wf[: n * k].reshape((n, k))
     if k == m:  # every group used (the usual case): the full matrices, no gathering
         HPk, Hk, Rk, nuu = HP, H, R, nu
     else:
-        HPk, Hk, Rk, nuu = Cu[:k], Hu[:k], Rf[: k * k].reshape((k, k)), nuu[:k]
+        HPk, Hk, Rk, nuu = v.Cu[:k], v.Hu[:k], v.Rf[: k * k].reshape((k, k)), v.nuu[:k]
         gather_used_rows(HP, groups, acc_out, HPk)
         gather_used_rows(H, groups, acc_out, Hk)
         gather_used(R, groups, acc_out, Rk)
@@ -231,47 +250,7 @@ def ekf_correct_into(
             Wk[i, j] -= Nk[i, j]
     np.dot(Wk, Kt, T2)  # (K R_u - M H_u^T) K^T
     symmetric_sum_into(T1, T2, 1.0, P_out)
-    return factor_or_repair(P_out, L)
-
-
-@jit_uncached
-def ekf_predict_checked(
-    x: np.ndarray,
-    P: np.ndarray,
-    u: np.ndarray,
-    Q: np.ndarray,
-    f,  # a numba or Python function f(x, u, args, out)
-    F_jac,  # its error-state Jacobian F_jac(x, u, args, out)
-    args: np.ndarray,
-    nq: int,
-    ws: Workspace,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-) -> int:
-    """Time update: ``x_out = f(x, u)``, ``P_out = F P F^T + Q``.
-
-    ``x`` (nx,) with ``nq`` leading quaternion blocks, ``P`` (n, n) error-state covariance,
-    ``u`` the input passed to ``f`` and ``F_jac``, ``Q`` (n, n) process noise for this step,
-    ``args`` the model parameters, ``ws`` a workspace of :func:`ekf_workspace`. ``nq`` is
-    unused by the arithmetic (the model's ``f`` handles the manifold) and kept for a
-    signature parallel to the UKF core's. Returns the number of repairs, or
-    :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``.
-    """
-    if not all_finite(u):
-        return NOT_FINITE
-    F = ekf_model_views(ws, P.shape[0], 0, 0)[0]
-    f(x, u, args, x_out)
-    F_jac(x, u, args, F)
-    return ekf_moments_into(x_out, P, F, Q, ws, P_out)
-
-
-@jit_inline
-def ekf_model_views(ws: Workspace, n: int, ny: int, my: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(F, yh, H)``: where a step's model calls write the Jacobian of ``f`` (n, n), the
-    predicted measurement (ny,) and the Jacobian of ``h`` (my, n); views into ``ws``."""
-    Wn, v = ws[0], ws[3]
-    o = my * my + 2 * n * my + my
-    return Wn[0:n], v[o : o + ny], Wn[4 * n : 4 * n + my]
+    return factor_or_repair(P_out, v.L)
 
 
 @jit
@@ -281,10 +260,10 @@ def ekf_update_begin(y: np.ndarray, present: np.ndarray, nqy: int, tol: float, w
     (:func:`~qukf.filters.checks.prepare_measurement`, against ``present`` and the quaternion
     tolerance ``tol``; ``n`` the error-state size). Returns its status; on
     :data:`~qukf.filters.checks.MEASUREMENT_OK` the caller writes ``h(x)`` and its Jacobian
-    into the views of :func:`ekf_model_views` and calls :func:`ekf_update_end`."""
+    into the views ``yh`` and ``H`` of :func:`ekf_views` and calls :func:`ekf_update_end`."""
     ny = y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    _, y_work, _, _, _ = ekf_filter_views(ws, n, ny, my, G)
+    y_work = ekf_views(ws, n, ny, my, G).y_work
     _, y_group, _, _, _ = int_views(iws, my, ny, G)
     return prepare_measurement(y, present, y_group, nqy, tol, y_work)
 
@@ -296,168 +275,164 @@ def ekf_update_end(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: in
     (:func:`ekf_correct_into`) and the gate counts; returns the number of repairs."""
     n, my, G = P.shape[0], R.shape[0], present.shape[0]
     ny = my + nqy
-    gates, y_work, nu, nis, S = ekf_filter_views(ws, n, ny, my, G)
-    groups, _, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    _, yh, H = ekf_model_views(ws, n, ny, my)
-    state_boxminus(y_work, yh, nqy, nu)
-    repairs = ekf_correct_into(x, P, nu, H, R, nq, groups, present, gates, ws, x_out, P_out, S, nis, acc)
+    v = ekf_views(ws, n, ny, my, G)
+    _, _, acc, rejected, consecutive = int_views(iws, my, ny, G)
+    state_boxminus(v.y_work, v.yh, nqy, v.nu)
+    repairs = ekf_correct_into(x, P, R, nq, nqy, present, ws, iws, x_out, P_out)
     tally_gates(present, acc, rejected, consecutive)
     return repairs
 
 
+# --- the steps (as in qukf.filters.ukf_core): the glue between the kernels and the model, on
+# the filter's records (qukf.filters.records). The ``*_checked`` steps call the in-place
+# functions of the records (``pm.f``, ``pm.F_jac``, ``mm.h``, ``mm.H_jac``), compiled per
+# process; the ``ekf_model_*`` steps find the model and the sensors from the types of their
+# records (qukf.dispatch), cached on disk like any kernel.
+
+
 @jit_uncached
-def ekf_update_checked(
-    x: np.ndarray,
-    P: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    h,  # a numba or Python function h(x, args, out)
-    H_jac,  # its error-state Jacobian H_jac(x, args, out)
-    args: np.ndarray,
-    nq: int,
-    nqy: int,
-    present: np.ndarray,
-    tol: float,
-    ws: Workspace,
-    iws: np.ndarray,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-) -> int:
+def ekf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: Workspace,
+                        x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """Time update: ``x_out = f(x, u)``, ``P_out = F P F^T + Q``.
+
+    ``x`` (nx,) with ``nq`` leading quaternion blocks, ``P`` (n, n) error-state covariance,
+    ``u`` the input passed to ``f`` and ``F_jac``, ``pm`` the process model
+    (:class:`~qukf.filters.records.ProcessModel`: ``Q`` (n, n) for this step,
+    ``f(x, u, f_args, out)``, ``F_jac(x, u, f_args, out)``), ``ws`` a workspace of
+    :func:`ekf_workspace`. Returns the number of repairs, or
+    :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``.
+    """
+    if not all_finite(u):
+        return NOT_FINITE
+    F = ekf_views(ws, P.shape[0], 0, 0, 0).F
+    pm.f(x, u, pm.f_args, x_out)
+    pm.F_jac(x, u, pm.f_args, F)
+    return ekf_moments_into(x_out, P, F, pm.Q, ws, P_out)
+
+
+@jit_uncached
+def ekf_update_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                       mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
+                       P_out: np.ndarray) -> int:
     """Measurement update with groups, gates and missing groups, behind the filter's
     measurement check (as :func:`qukf.filters.ukf_core.ukf_update_checked`).
 
-    ``y`` (ny,) begins with ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``.
-    Writes the posterior, and into ``ws`` (:func:`ekf_filter_views`) the innovation
-    ``nu = y ⊖ h(x)`` (my,), ``S = H P H^T + R`` (my, my) of the full measurement and the NIS,
-    into ``iws`` the acceptances and gate counts; returns the number of repairs or a negative
-    status of :mod:`qukf.filters.checks`. The glue between :func:`ekf_update_begin`, the
-    model and :func:`ekf_update_end`: a model-bound step repeats just these lines.
+    ``y`` (ny,) the measurement of ``mm`` (:class:`~qukf.filters.records.MeasurementModel`,
+    whose ``h(x, h_args, out)`` and ``H_jac(x, h_args, out)`` are called; ``u`` is not used),
+    beginning with ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``. Writes the
+    posterior, and into ``work.ws`` (:func:`ekf_views`) the innovation ``nu = y ⊖ h(x)`` (my,),
+    ``S = H P H^T + R`` (my, my) of the full measurement and the NIS, into ``work.iws`` the
+    acceptances and gate counts; returns the number of repairs or a negative status of
+    :mod:`qukf.filters.checks`. The glue between :func:`ekf_update_begin`, the model and
+    :func:`ekf_update_end`.
     """
+    ws, iws = work.ws, work.iws
     n = P.shape[0]
-    status = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    status = ekf_update_begin(y, present, mm.nqy, mm.tol, ws, iws, n)
     if status != MEASUREMENT_OK:
         return status
-    _, yh, H = ekf_model_views(ws, n, y.shape[0], R.shape[0])
-    h(x, args, yh)
-    H_jac(x, args, H)
-    return ekf_update_end(x, P, R, nq, nqy, present, ws, iws, x_out, P_out)
+    v = ekf_views(ws, n, y.shape[0], mm.R.shape[0], 0)
+    mm.h(x, mm.h_args, v.yh)
+    mm.H_jac(x, mm.h_args, v.H)
+    return ekf_update_end(x, P, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
 
 
 @jit_uncached
-def ekf_step_checked(
-    x: np.ndarray,
-    P: np.ndarray,
-    u: np.ndarray,
-    y: np.ndarray,
-    Q: np.ndarray,
-    R: np.ndarray,
-    f,  # a numba or Python function f(x, u, args, out)
-    F_jac,  # its error-state Jacobian F_jac(x, u, args, out)
-    h,  # a numba or Python function h(x, args, out)
-    H_jac,  # its error-state Jacobian H_jac(x, args, out)
-    f_args: np.ndarray,
-    h_args: np.ndarray,
-    nq: int,
-    nqy: int,
-    present: np.ndarray,
-    tol: float,
-    ws: Workspace,
-    iws: np.ndarray,
-    x_mid: np.ndarray,
-    P_mid: np.ndarray,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-) -> tuple[int, int]:
+def ekf_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                     mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
+                     P_out: np.ndarray) -> tuple[int, int]:
     """:func:`ekf_predict_checked` then :func:`ekf_update_checked` in one call, through the
-    predicted ``x_mid`` (nx,), ``P_mid`` (n, n), into ``x_out``, ``P_out``; the statuses as
-    in :func:`qukf.filters.ukf_core.ukf_step_checked` (inputs checked first, ``u`` then
-    ``y``, nothing written when one is refused)."""
+    predicted ``work.x_mid`` (nx,), ``work.P_mid`` (n, n), into ``x_out``, ``P_out``; the
+    statuses as in :func:`qukf.filters.ukf_core.ukf_step_checked` (inputs checked first,
+    ``u`` then ``y``, nothing written when one is refused)."""
     if not all_finite(u):
         return NOT_FINITE, 0
-    n, ny, my = P.shape[0], y.shape[0], R.shape[0]
-    sy = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    ws, iws, x_mid, P_mid = work
+    n = P.shape[0]
+    sy = ekf_update_begin(y, present, mm.nqy, mm.tol, ws, iws, n)
     if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
         return 0, sy
-    F, yh, H = ekf_model_views(ws, n, ny, my)
+    v = ekf_views(ws, n, y.shape[0], mm.R.shape[0], 0)
+    F, yh, H = v.F, v.yh, v.H
     if sy == MEASUREMENT_NONE_PRESENT:
-        f(x, u, f_args, x_out)
-        F_jac(x, u, f_args, F)
-        return ekf_moments_into(x_out, P, F, Q, ws, P_out), sy
-    f(x, u, f_args, x_mid)
-    F_jac(x, u, f_args, F)
-    sp = ekf_moments_into(x_mid, P, F, Q, ws, P_mid)
+        pm.f(x, u, pm.f_args, x_out)
+        pm.F_jac(x, u, pm.f_args, F)
+        return ekf_moments_into(x_out, P, F, pm.Q, ws, P_out), sy
+    pm.f(x, u, pm.f_args, x_mid)
+    pm.F_jac(x, u, pm.f_args, F)
+    sp = ekf_moments_into(x_mid, P, F, pm.Q, ws, P_mid)
     if sp < 0:
         return NOT_FINITE, 0
-    h(x_mid, h_args, yh)
-    H_jac(x_mid, h_args, H)
-    return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
-
-
-# --- the model-bound steps (as in qukf.filters.ukf_core): the model and the sensors found from
-# the types of their records (qukf.dispatch), cached on disk like any kernel.
+    mm.h(x_mid, mm.h_args, yh)
+    mm.H_jac(x_mid, mm.h_args, H)
+    return sp, ekf_update_end(x_mid, P_mid, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
 
 
 @jit
-def ekf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray,
-                      ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
-    """:func:`ekf_predict_checked` with the registered model of ``p_arr`` and its Jacobian."""
+def ekf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: Workspace,
+                      x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`ekf_predict_checked` with the registered model of the record ``pm.f_args`` and its
+    Jacobian."""
     if not all_finite(u):
         return NOT_FINITE
-    F = ekf_model_views(ws, P.shape[0], 0, 0)[0]
-    p = p_arr[0]
+    F = ekf_views(ws, P.shape[0], 0, 0, 0).F
+    p = pm.f_args[0]
     process(x, u, p, x_out)
     process_jacobian(x, u, p, F)
-    return ekf_moments_into(x_out, P, F, Q, ws, P_out)
+    return ekf_moments_into(x_out, P, F, pm.Q, ws, P_out)
 
 
 @jit
-def ekf_model_update(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, R: np.ndarray,
-                     p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, present: np.ndarray, tol: float,
-                     ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
-    """:func:`ekf_update_checked` with the registered sensor set of ``s_arr`` and its Jacobian."""
+def ekf_model_update(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                     mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
+                     P_out: np.ndarray) -> int:
+    """:func:`ekf_update_checked` with the registered sensor set of the record ``mm.h_args``
+    and its Jacobian."""
+    ws, iws = work.ws, work.iws
     n = P.shape[0]
-    status = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    status = ekf_update_begin(y, present, mm.nqy, mm.tol, ws, iws, n)
     if status != MEASUREMENT_OK:
         return status
-    _, yh, H = ekf_model_views(ws, n, y.shape[0], R.shape[0])
-    p, s = p_arr[0], s_arr[0]
-    measure(x, u, p, s, yh)
-    measure_jacobian(x, u, p, s, H)
-    return ekf_update_end(x, P, R, nq, nqy, present, ws, iws, x_out, P_out)
+    v = ekf_views(ws, n, y.shape[0], mm.R.shape[0], 0)
+    p, s = pm.f_args[0], mm.h_args[0]
+    measure(x, u, p, s, v.yh)
+    measure_jacobian(x, u, p, s, v.H)
+    return ekf_update_end(x, P, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
 
 
 @jit
-def ekf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q: np.ndarray, R: np.ndarray,
-                   p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, present: np.ndarray, tol: float,
-                   ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray, x_out: np.ndarray,
+def ekf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                   mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
                    P_out: np.ndarray) -> tuple[int, int]:
-    """:func:`ekf_step_checked` with the registered model of ``p_arr`` and sensor set of ``s_arr``."""
+    """:func:`ekf_step_checked` with the registered model of ``pm.f_args`` and sensor set of
+    ``mm.h_args``."""
     if not all_finite(u):
         return NOT_FINITE, 0
-    n, ny, my = P.shape[0], y.shape[0], R.shape[0]
-    sy = ekf_update_begin(y, present, nqy, tol, ws, iws, n)
+    ws, iws, x_mid, P_mid = work
+    n = P.shape[0]
+    sy = ekf_update_begin(y, present, mm.nqy, mm.tol, ws, iws, n)
     if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
         return 0, sy
-    F, yh, H = ekf_model_views(ws, n, ny, my)
-    p, s = p_arr[0], s_arr[0]
+    v = ekf_views(ws, n, y.shape[0], mm.R.shape[0], 0)
+    F, yh, H = v.F, v.yh, v.H
+    p, s = pm.f_args[0], mm.h_args[0]
     if sy == MEASUREMENT_NONE_PRESENT:
         process(x, u, p, x_out)
         process_jacobian(x, u, p, F)
-        return ekf_moments_into(x_out, P, F, Q, ws, P_out), sy
+        return ekf_moments_into(x_out, P, F, pm.Q, ws, P_out), sy
     process(x, u, p, x_mid)
     process_jacobian(x, u, p, F)
-    sp = ekf_moments_into(x_mid, P, F, Q, ws, P_mid)
+    sp = ekf_moments_into(x_mid, P, F, pm.Q, ws, P_mid)
     if sp < 0:
         return NOT_FINITE, 0
     measure(x_mid, u, p, s, yh)
     measure_jacobian(x_mid, u, p, s, H)
-    return sp, ekf_update_end(x_mid, P_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+    return sp, ekf_update_end(x_mid, P_mid, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
 
 
 @jit
-def ekf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, Q: np.ndarray, R: np.ndarray,
-                  p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, present: np.ndarray, tol: float,
-                  ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray, x_alt: np.ndarray,
+def ekf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, pm: ProcessModel,
+                  mm: MeasurementModel, present: np.ndarray, work: StepWork, x_alt: np.ndarray,
                   P_alt: np.ndarray) -> tuple[int, int]:
     """:func:`ekf_model_step` on each row of ``ys`` (L, ny) in turn, as
     :func:`qukf.filters.ukf_core.ukf_model_run`: ``(rows done, repairs)``, the state in
@@ -467,11 +442,9 @@ def ekf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, Q
     repairs = 0
     for l in range(ys.shape[0]):
         if l % 2 == 0:
-            sp, su = ekf_model_step(x, P, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, present, tol, ws, iws, x_mid, P_mid,
-                                    x_alt, P_alt)
+            sp, su = ekf_model_step(x, P, u, ys[l], pm, mm, present, work, x_alt, P_alt)
         else:
-            sp, su = ekf_model_step(x_alt, P_alt, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, present, tol, ws, iws, x_mid,
-                                    P_mid, x, P)
+            sp, su = ekf_model_step(x_alt, P_alt, u, ys[l], pm, mm, present, work, x, P)
         if sp < 0 or (su < 0 and su != MEASUREMENT_NONE_PRESENT):
             return l, repairs
         repairs += sp + max(su, 0)
@@ -485,9 +458,7 @@ def ekf_filter_workspace(n: int, ny: int, my: int, groups: np.ndarray, gates: np
     :func:`~qukf.filters.checks.int_workspace` with the groups."""
     G = gates.shape[0]
     ws = ekf_workspace(n, ny, my, G)
-    gates_v, _, _, nis_v, _ = ekf_filter_views(ws, n, ny, my, G)
-    gates_v[:] = gates
-    nis_v[:] = np.nan
+    v = ekf_views(ws, n, ny, my, G)
+    v.gates[:] = gates
+    v.nis[:] = np.nan
     return ws, int_workspace(groups, nqy, ny, G)
-
-

@@ -16,8 +16,9 @@ hands that step to the Python path, which takes it again, from the same state, w
 own checks, errors and bookkeeping. The other buffers a step writes (the innovation, ``S``,
 NIS, the checked measurement) are written again by that step.
 
-The filter's buffers travel as one named tuple (:class:`StepBuffers`, made by the filter's
-:meth:`routine_buffers`); which step runs is decided by its type, when the loop is compiled.
+The filter's records and buffers travel as one named tuple (:class:`StepBuffers`, made by the
+filter's :meth:`routine_buffers`); which step runs is decided by its type, when the loop is
+compiled.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from numba.extending import overload
 from qukf._jit import jit
 from qukf.filters.checks import int_views
 from qukf.filters.ekf_core import ekf_model_step
+from qukf.filters.records import MeasurementModel, ProcessModel, StepWork
 from qukf.filters.ukf_core import ukf_model_step
 
 # The value of routine_step for a step that was not routine.
@@ -39,51 +41,41 @@ NOT_ROUTINE = -1
 
 class StepBuffers(NamedTuple):
     """What the filter's compiled step takes besides the state pairs, the input and the
-    measurement: the filter's own arrays (no copies), and ``iws_saved``, scratch of the shape
-    of ``iws``. ``c`` is the UKF's squared sigma-point spread (:func:`ukf_weights`), None for an
-    EKF: it chooses the step, ``ukf_model_step`` or ``ekf_model_step``."""
+    measurement: the filter's own records (:mod:`qukf.filters.records`; no copies), ``present``
+    every group, ``iws_saved``, scratch of the shape of ``work.iws``, and ``p_arr``, the model's
+    parameter record (``process.f_args``), for a loop that reads the estimate through it. The
+    type of ``process.c``, the UKF's squared sigma-point spread or None for an EKF, chooses the
+    step: ``ukf_model_step`` or ``ekf_model_step``."""
 
-    Q: np.ndarray
-    R: np.ndarray
-    p_arr: np.ndarray
-    s_arr: np.ndarray
-    nq: int
-    nqy: int
-    c: float | None
+    process: ProcessModel
+    measurement: MeasurementModel
     present: np.ndarray
-    tol: float
-    ws: Any
-    iws: np.ndarray
-    x_mid: np.ndarray
-    P_mid: np.ndarray
+    work: StepWork
     iws_saved: np.ndarray
+    p_arr: np.ndarray
 
 
 def model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, b: Any, x_out: np.ndarray,
                P_out: np.ndarray) -> tuple[int, int]:
     """The filter's compiled step (predict with ``u``, update with ``y``, every group present)
     for the buffers ``b``: ``ukf_model_step`` or ``ekf_model_step``. Returns its statuses."""
-    if b.c is not None:
-        return ukf_model_step(x, P, u, y, b.Q, b.R, b.p_arr, b.s_arr, b.nq, b.nqy, b.c, b.present, b.tol,  # type: ignore[no-any-return]
-                              b.ws, b.iws, b.x_mid, b.P_mid, x_out, P_out)
-    return ekf_model_step(x, P, u, y, b.Q, b.R, b.p_arr, b.s_arr, b.nq, b.nqy, b.present, b.tol, b.ws,  # type: ignore[no-any-return]
-                          b.iws, b.x_mid, b.P_mid, x_out, P_out)
+    step = ukf_model_step if b.process.c is not None else ekf_model_step
+    return step(x, P, u, y, b.process, b.measurement, b.present, b.work, x_out, P_out)  # type: ignore[no-any-return]
 
 
 @overload(model_step, inline="always")
 def _model_step_overload(x, P, u, y, b, x_out, P_out):  # type: ignore[no-untyped-def]
     if not (isinstance(b, types.NamedTuple) and b.instance_class is StepBuffers):
         return None
-    if not isinstance(b.types[b.fields.index("c")], types.NoneType):
+    process = b.types[b.fields.index("process")]
+    if not isinstance(process.types[process.fields.index("c")], types.NoneType):
         def ukf_impl(x, P, u, y, b, x_out, P_out):  # type: ignore[no-untyped-def]
-            return ukf_model_step(x, P, u, y, b.Q, b.R, b.p_arr, b.s_arr, b.nq, b.nqy, b.c, b.present, b.tol,
-                                  b.ws, b.iws, b.x_mid, b.P_mid, x_out, P_out)
+            return ukf_model_step(x, P, u, y, b.process, b.measurement, b.present, b.work, x_out, P_out)
 
         return ukf_impl
 
     def ekf_impl(x, P, u, y, b, x_out, P_out):  # type: ignore[no-untyped-def]
-        return ekf_model_step(x, P, u, y, b.Q, b.R, b.p_arr, b.s_arr, b.nq, b.nqy, b.present, b.tol, b.ws,
-                              b.iws, b.x_mid, b.P_mid, x_out, P_out)
+        return ekf_model_step(x, P, u, y, b.process, b.measurement, b.present, b.work, x_out, P_out)
 
     return ekf_impl
 
@@ -94,16 +86,17 @@ def routine_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, b: 
     """One step from ``(x, P)`` into ``(x_out, P_out)`` with the buffers ``b``; returns its
     repairs (>= 0) when it was routine (see the module docstring), else
     :data:`NOT_ROUTINE`, with the gate counters put back as they were."""
-    b.iws_saved[:] = b.iws
+    iws = b.work.iws
+    b.iws_saved[:] = iws
     sp, su = model_step(x, P, u, y, b, x_out, P_out)
     if sp >= 0 and su >= 0:
         G = b.present.shape[0]
-        _, _, accepted, _, consecutive = int_views(b.iws, b.R.shape[0], y.shape[0], G)
+        _, _, accepted, _, consecutive = int_views(iws, b.measurement.R.shape[0], y.shape[0], G)
         routine = True
         for g in range(G):
             if accepted[g] != 1 or consecutive[g] != 0:
                 routine = False
         if routine:
             return sp + su  # type: ignore[no-any-return]
-    b.iws[:] = b.iws_saved
+    iws[:] = b.iws_saved
     return NOT_ROUTINE

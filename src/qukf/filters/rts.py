@@ -63,15 +63,15 @@ from qukf._jit import jit, jit_uncached
 from qukf.dispatch import process, process_jacobian
 from qukf.filters.checks import NOT_FINITE, all_finite
 from qukf.filters.ekf_core import Workspace as EKFWorkspace
-from qukf.filters.ekf_core import ekf_covariance_predict_into, ekf_model_views, ekf_views, ekf_workspace
+from qukf.filters.ekf_core import ekf_covariance_predict_into, ekf_views, ekf_workspace
 from qukf.filters.linalg import cholesky_into, lu_solve_into
 from qukf.filters.manifold import state_boxminus, state_boxplus
+from qukf.filters.records import ProcessModel
 from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
     ukf_filter_workspace,
     ukf_predict_begin,
     ukf_predict_end,
-    ukf_sigma_views,
     ukf_views,
 )
 
@@ -144,9 +144,9 @@ def ukf_link_end(Q: np.ndarray, nq: int, c: float, ws: UKFWorkspace, scratch: np
     ``ws`` and the gain into ``GT`` (n, n) (see the module docstring). ``scratch`` (2n, n).
     Returns 0, or :data:`GAIN_SINGULAR`."""
     n = P_p.shape[0]
-    nx = x_p.shape[0]
     ukf_predict_end(Q, nq, ws, x_p, P_p)
-    L, _, _, _, _, _, Dw, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
+    v = ukf_views(ws, n, 0, 0, 0)
+    L, Dw = v.L, v.Dw
     M, A = scratch[0:n], scratch[n : 2 * n]
     # M[j] = wc_{1+j} (f(X_{1+j}) ⊖ x_p) - wc_{1+n+j} (f(X_{1+n+j}) ⊖ x_p), the rows of Dw.
     for j in range(n):
@@ -164,41 +164,42 @@ def ukf_link_end(Q: np.ndarray, nq: int, c: float, ws: UKFWorkspace, scratch: np
 
 
 @jit_uncached
-def ukf_link_checked(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, Q: np.ndarray, f,
-                     args: np.ndarray, nq: int, c: float, ws: UKFWorkspace, scratch: np.ndarray,
-                     x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
-    """The UKF link from node ``(x_f, P_f)`` under ``u`` with the in-place model
-    ``f(x, u, args, out)`` and process noise ``Q`` (n, n) of the interval: the prediction into
-    ``x_p``, ``P_p`` (as :func:`~qukf.filters.ukf_core.ukf_predict_checked` computes it) and the
-    gain transposed into ``GT``. ``ws, scratch`` from :func:`ukf_link_workspace`.
+def ukf_link_checked(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: UKFWorkspace,
+                     scratch: np.ndarray, x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
+    """The UKF link from node ``(x_f, P_f)`` under ``u`` with the filter's process model ``pm``
+    (:class:`~qukf.filters.records.ProcessModel`: the in-place ``f(x, u, f_args, out)`` and
+    the process noise ``Q`` (n, n) of the interval): the prediction into ``x_p``, ``P_p`` (as
+    :func:`~qukf.filters.ukf_core.ukf_predict_checked` computes it) and the gain transposed
+    into ``GT``. ``ws, scratch`` from :func:`ukf_link_workspace`.
 
     Returns the repairs of ``P_f`` (0 or 1), :data:`~qukf.filters.checks.NOT_FINITE` (nothing
     written) or :data:`GAIN_SINGULAR`.
     """
-    status = ukf_predict_begin(x_f, P_f, u, nq, c, ws)
+    status = ukf_predict_begin(x_f, P_f, u, pm.nq, pm.c, ws)
     if status < 0:
         return status
-    X, Xp, _ = ukf_sigma_views(ws, x_f.shape[0], P_f.shape[0], 0)
+    v = ukf_views(ws, P_f.shape[0], 0, 0, 0)
+    X, Xp = v.X, v.Xp
     for i in range(X.shape[0]):
-        f(X[i], u, args, Xp[i])
-    g = ukf_link_end(Q, nq, c, ws, scratch, x_p, P_p, GT)
+        pm.f(X[i], u, pm.f_args, Xp[i])
+    g = ukf_link_end(pm.Q, pm.nq, pm.c, ws, scratch, x_p, P_p, GT)
     return g if g < 0 else status
 
 
 @jit
-def ukf_model_link(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, nq: int,
-                   c: float, ws: UKFWorkspace, scratch: np.ndarray, x_p: np.ndarray, P_p: np.ndarray,
-                   GT: np.ndarray) -> int:
-    """:func:`ukf_link_checked` with the registered model of the parameter record ``p_arr``
+def ukf_model_link(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: UKFWorkspace,
+                   scratch: np.ndarray, x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
+    """:func:`ukf_link_checked` with the registered model of the parameter record ``pm.f_args``
     (:mod:`qukf.dispatch`), as :func:`~qukf.filters.ukf_core.ukf_model_predict` predicts."""
-    status = ukf_predict_begin(x_f, P_f, u, nq, c, ws)
+    status = ukf_predict_begin(x_f, P_f, u, pm.nq, pm.c, ws)
     if status < 0:
         return status
-    X, Xp, _ = ukf_sigma_views(ws, x_f.shape[0], P_f.shape[0], 0)
-    p = p_arr[0]
+    v = ukf_views(ws, P_f.shape[0], 0, 0, 0)
+    X, Xp = v.X, v.Xp
+    p = pm.f_args[0]
     for i in range(X.shape[0]):
         process(X[i], u, p, Xp[i])
-    g = ukf_link_end(Q, nq, c, ws, scratch, x_p, P_p, GT)
+    g = ukf_link_end(pm.Q, pm.nq, pm.c, ws, scratch, x_p, P_p, GT)
     return g if g < 0 else status
 
 
@@ -216,48 +217,46 @@ def ekf_link_workspace(n: int) -> tuple[EKFWorkspace, np.ndarray]:
 def ekf_link_end(P_f: np.ndarray, Q: np.ndarray, ws: EKFWorkspace, scratch: np.ndarray, P_p: np.ndarray,
                  GT: np.ndarray) -> int:
     """An EKF link after the model has written ``F`` into the ``F`` view of ``ws``
-    (:func:`~qukf.filters.ekf_core.ekf_model_views`): ``P_p = F P_f F^T + Q``
+    (:func:`~qukf.filters.ekf_core.ekf_views`): ``P_p = F P_f F^T + Q``
     (:func:`~qukf.filters.ekf_core.ekf_covariance_predict_into`) and ``GT = P_p^-1 F P_f``
     (``C^T = F P_f``, which that kernel leaves in its ``T1`` view). Returns the repairs of
     ``P_p`` (0 or 1), or :data:`GAIN_SINGULAR`."""
     n = P_f.shape[0]
-    F = ekf_model_views(ws, n, 0, 0)[0]
-    repairs = ekf_covariance_predict_into(P_f, F, Q, ws, P_p)
-    T1 = ekf_views(ws, n, 0, 0)[1]
-    if not gain_into(T1, P_p, scratch[0:n], GT):
+    v = ekf_views(ws, n, 0, 0, 0)
+    repairs = ekf_covariance_predict_into(P_f, v.F, Q, ws, P_p)
+    if not gain_into(v.T1, P_p, scratch[0:n], GT):
         return GAIN_SINGULAR
     return repairs
 
 
 @jit_uncached
-def ekf_link_checked(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, Q: np.ndarray, f,
-                     F_jac, args: np.ndarray, ws: EKFWorkspace, scratch: np.ndarray,
-                     x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
-    """The EKF link from ``(x_f, P_f)`` under ``u`` with the in-place model ``f`` and its
-    error-state Jacobian ``F_jac(x, u, args, out)``: ``x_p = f(x_f)``, ``P_p = F P_f F^T + Q``
-    (as :func:`~qukf.filters.ekf_core.ekf_predict_checked`) and the gain into ``GT``.
-    Returns the repairs, :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) or
-    :data:`GAIN_SINGULAR`."""
+def ekf_link_checked(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: EKFWorkspace,
+                     scratch: np.ndarray, x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
+    """The EKF link from ``(x_f, P_f)`` under ``u`` with the filter's process model ``pm``: the
+    in-place ``f`` and its error-state Jacobian ``F_jac(x, u, f_args, out)``; ``x_p = f(x_f)``,
+    ``P_p = F P_f F^T + Q`` (as :func:`~qukf.filters.ekf_core.ekf_predict_checked`) and the
+    gain into ``GT``. Returns the repairs, :data:`~qukf.filters.checks.NOT_FINITE` (nothing
+    written) or :data:`GAIN_SINGULAR`."""
     if not all_finite(u):
         return NOT_FINITE
-    F = ekf_model_views(ws, P_f.shape[0], 0, 0)[0]
-    f(x_f, u, args, x_p)
-    F_jac(x_f, u, args, F)
-    return ekf_link_end(P_f, Q, ws, scratch, P_p, GT)
+    F = ekf_views(ws, P_f.shape[0], 0, 0, 0).F
+    pm.f(x_f, u, pm.f_args, x_p)
+    pm.F_jac(x_f, u, pm.f_args, F)
+    return ekf_link_end(P_f, pm.Q, ws, scratch, P_p, GT)
 
 
 @jit
-def ekf_model_link(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray,
-                   ws: EKFWorkspace, scratch: np.ndarray, x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
-    """:func:`ekf_link_checked` with the registered model (and Jacobian) of ``p_arr``, as
+def ekf_model_link(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: EKFWorkspace,
+                   scratch: np.ndarray, x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
+    """:func:`ekf_link_checked` with the registered model (and Jacobian) of ``pm.f_args``, as
     :func:`~qukf.filters.ekf_core.ekf_model_predict` predicts."""
     if not all_finite(u):
         return NOT_FINITE
-    F = ekf_model_views(ws, P_f.shape[0], 0, 0)[0]
-    p = p_arr[0]
+    F = ekf_views(ws, P_f.shape[0], 0, 0, 0).F
+    p = pm.f_args[0]
     process(x_f, u, p, x_p)
     process_jacobian(x_f, u, p, F)
-    return ekf_link_end(P_f, Q, ws, scratch, P_p, GT)
+    return ekf_link_end(P_f, pm.Q, ws, scratch, P_p, GT)
 
 
 # --- the backward recursion ------------------------------------------------------------------
@@ -273,20 +272,22 @@ Outputs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @jit
-def emit_into(x_end: np.ndarray, ring: Ring, nq: int, cap: int, e: int, k_first: int, k_last: int, outs: Outputs,
-              o: int, work: np.ndarray) -> int:
+def emit_into(x_end: np.ndarray, ring: Ring, nq: int, e: int, k_first: int, k_last: int, outs: Outputs, o: int,
+              work: np.ndarray) -> int:
     """The backward pass over a ring of nodes, from node ``e`` down to node ``k_first``, and the
     output of the marked nodes ``k_first .. k_last`` (``k_last <= e``).
 
-    The ring (:data:`Ring`) holds node ``j`` in slot ``j % cap``: ``xf`` its filtered mean,
-    ``t`` its time (ns), ``marks`` whether it is to be output, and for its link to ``j + 1``,
-    ``xp`` the prediction of node ``j + 1`` and ``GT`` the gain transposed. ``x_end`` (nx,) is
+    The ring (:data:`Ring`) holds node ``j`` in slot ``j % cap``, ``cap`` its number of rows:
+    ``xf`` its filtered mean, ``t`` its time (ns), ``marks`` whether it is to be output, and for
+    its link to ``j + 1``, ``xp`` the prediction of node ``j + 1`` and ``GT`` the gain
+    transposed. ``x_end`` (nx,) is
     node ``e``'s smoothed mean (its filtered one, for a chain that ends there). The outputs
     (:data:`Outputs`) go, oldest first, into the rows ``o, o + 1, ...``: the smoothed mean, the
     node's index, its time and ``t_e - t_k`` (ns: the data past the node that the estimate
     saw); returns how many. ``work`` (3, nx) scratch.
     """
     xf, xp, GT, t, marks = ring[0], ring[2], ring[4], ring[5], ring[6]
+    cap = xf.shape[0]
     out_x, out_node, out_t, out_future = outs
     n = GT.shape[1]
     x_cur, x_new, dx = work[0], work[1], work[2, 0:n]
@@ -326,21 +327,22 @@ def emit_into(x_end: np.ndarray, ring: Ring, nq: int, cap: int, e: int, k_first:
 
 
 @jit
-def fixed_lag_advance(ring: Ring, nq: int, lag_ns: int, cap: int, p: int, e: int, t_new: int, x_new: np.ndarray,
+def fixed_lag_advance(ring: Ring, nq: int, lag_ns: int, p: int, e: int, t_new: int, x_new: np.ndarray,
                       P_new: np.ndarray, mark_new: bool, outs: Outputs, o: int, work: np.ndarray) -> tuple[int, int]:
     """A new node ``(x_new, P_new)`` at ``t_new`` after the newest node ``e``, whose link is in
-    slot ``e % cap`` of the ring already: output the waiting nodes ``p .. e`` that fall due
-    (``t_k + lag_ns < t_new``: no sample at or before ``t_k + lag`` can come any more, and
+    slot ``e % cap`` of the ring (``cap`` its number of rows) already: output the waiting nodes
+    ``p .. e`` that fall due (``t_k + lag_ns < t_new``: no sample at or before ``t_k + lag`` can come any more, and
     node ``e`` holds them all) from one backward pass from ``e`` (:func:`emit_into`), then
     write the new node into slot ``(e + 1) % cap``, which must be free. Returns ``(p, count)``:
     the oldest node still waiting and the number of outputs written from row ``o``."""
     xf, Pf, t, marks = ring[0], ring[1], ring[5], ring[6]
+    cap = xf.shape[0]
     q = p
     while q <= e and t[q % cap] + lag_ns < t_new:
         q += 1
     count = 0
     if q > p:
-        count = emit_into(xf[e % cap], ring, nq, cap, e, p, q - 1, outs, o, work)
+        count = emit_into(xf[e % cap], ring, nq, e, p, q - 1, outs, o, work)
     s = (e + 1) % cap
     xf[s] = x_new
     Pf[s] = P_new
@@ -359,7 +361,7 @@ def rts_backward(xf: Array, xp: Array, GT: Array, nq: int) -> Array:
     ring = (np.ascontiguousarray(xf), np.empty((0, 0, 0)), np.ascontiguousarray(xp), np.empty((0, 0, 0)),
             np.ascontiguousarray(GT), idx, np.ones(N, dtype=np.bool_))
     outs = (np.empty_like(xf), np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64))
-    emit_into(ring[0][N - 1], ring, nq, N, N - 1, 0, N - 1, outs, 0, np.empty((3, nx)))
+    emit_into(ring[0][N - 1], ring, nq, N - 1, 0, N - 1, outs, 0, np.empty((3, nx)))
     return outs[0]
 
 
@@ -379,18 +381,17 @@ FIRST_OUTPUT_ROWS = 256
 
 
 @jit
-def ukf_model_link_slot(ring: Ring, s: int, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, nq: int, c: float,
-                        ws: UKFWorkspace, scratch: np.ndarray) -> int:
+def ukf_model_link_slot(ring: Ring, s: int, u: np.ndarray, pm: ProcessModel, ws: UKFWorkspace,
+                        scratch: np.ndarray) -> int:
     """:func:`ukf_model_link` on slot ``s`` of the ring (one call from Python, no views)."""
-    return ukf_model_link(ring[0][s], ring[1][s], u, Q, p_arr, nq, c, ws, scratch, ring[2][s], ring[3][s],
-                          ring[4][s])
+    return ukf_model_link(ring[0][s], ring[1][s], u, pm, ws, scratch, ring[2][s], ring[3][s], ring[4][s])
 
 
 @jit
-def ekf_model_link_slot(ring: Ring, s: int, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, ws: EKFWorkspace,
+def ekf_model_link_slot(ring: Ring, s: int, u: np.ndarray, pm: ProcessModel, ws: EKFWorkspace,
                         scratch: np.ndarray) -> int:
     """:func:`ekf_model_link` on slot ``s`` of the ring."""
-    return ekf_model_link(ring[0][s], ring[1][s], u, Q, p_arr, ws, scratch, ring[2][s], ring[3][s], ring[4][s])
+    return ekf_model_link(ring[0][s], ring[1][s], u, pm, ws, scratch, ring[2][s], ring[3][s], ring[4][s])
 
 
 class FixedLagBuffer:
@@ -523,8 +524,8 @@ class FixedLagBuffer:
         if e + 2 - self._p > self.cap:  # the waiting nodes and the new one, before any output
             self._grow()
         self._reserve(e + 1 - self._p)
-        self._p, count = fixed_lag_advance(self.ring, self.nq, self.lag_ns, self.cap, self._p, e, t_ns, x, P,
-                                           self.mark_all, self._outs, self._n_out, self._work)
+        self._p, count = fixed_lag_advance(self.ring, self.nq, self.lag_ns, self._p, e, t_ns, x, P, self.mark_all,
+                                           self._outs, self._n_out, self._work)
         self._n_out += count
         self._e = e + 1
 
@@ -534,7 +535,7 @@ class FixedLagBuffer:
             return
         e = self._e
         self._reserve(k_last - k_first + 1)
-        self._n_out += emit_into(self.xf[e % self.cap], self.ring, self.nq, self.cap, e, k_first, k_last, self._outs,
+        self._n_out += emit_into(self.xf[e % self.cap], self.ring, self.nq, e, k_first, k_last, self._outs,
                                  self._n_out, self._work)
 
     def restart(self, t_ns: int, x: Array, P: Array) -> None:

@@ -1,7 +1,8 @@
 """A thin stateful wrapper over the pure UKF step functions of :mod:`qukf.filters.ukf_core`.
 
 Three ways to give it a model: plain functions ``f(x, u) -> x_next`` and ``h(x) -> y``
-(:class:`UKF`), in-place functions with parameter arrays (:meth:`UKF.from_inplace`), or the
+(:class:`UKF`), in-place functions with parameter arrays (:meth:`UKF.from_inplace`, on an
+:class:`~qukf.filters.records.InplaceModel`), or the
 record of a registered model and sensor set (:meth:`UKF.from_model`, see
 :mod:`qukf.dispatch`), whose compiled steps numba caches on disk.
 """
@@ -17,9 +18,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
 from qukf.dispatch import argument
-from qukf.filters.base import EMPTY, QUATERNION_NORM_TOLERANCE, FilterInputError, ManifoldFilter, Measurement, as_args
+from qukf.filters.base import FilterInputError, ManifoldFilter, Measurement, as_args
+from qukf.filters.records import EMPTY, InplaceModel
 from qukf.filters.ukf_core import (
-    ukf_filter_views,
     ukf_filter_workspace,
     ukf_model_predict,
     ukf_model_run,
@@ -28,6 +29,7 @@ from qukf.filters.ukf_core import (
     ukf_predict_checked,
     ukf_step_checked,
     ukf_update_checked,
+    ukf_views,
     ukf_weights,
 )
 
@@ -103,16 +105,13 @@ class UKF(ManifoldFilter):
         y_quaternions: int = 0,
         **options: Any,
     ) -> None:
-        self._setup(_adapt_f(f), _adapt_h(h), EMPTY, EMPTY, None, None, x0, P0, Q, R, alpha, beta, kappa,
-                    x_quaternions, y_quaternions, options)
+        self._setup(InplaceModel(_adapt_f(f), _adapt_h(h)), None, (x0, P0, Q, R), (alpha, beta, kappa),
+                    (x_quaternions, y_quaternions), options)
 
     @classmethod
     def from_inplace(
         cls,
-        f: Callable[..., Any],
-        h: Callable[..., Any],
-        f_args: ArrayLike,
-        h_args: ArrayLike,
+        model: InplaceModel,
         x0: ArrayLike,
         P0: ArrayLike,
         Q: ArrayLike,
@@ -124,13 +123,15 @@ class UKF(ManifoldFilter):
         y_quaternions: int = 0,
         **options: Any,
     ) -> UKF:
-        """A filter on the core's in-place model form ``f(x, u, f_args, out)``, ``h(x, h_args, out)``:
-        no allocation per sigma point. Compiled when both are numba functions, but not cached
+        """A filter on the core's in-place model form (:class:`~qukf.filters.records.InplaceModel`:
+        ``f(x, u, f_args, out)``, ``h(x, h_args, out)``; the Jacobians are not used): no
+        allocation per sigma point. Compiled when both are numba functions, but not cached
         across processes (numba cannot cache a step that takes functions as arguments): for a
-        model used in every run, register it and use :meth:`from_model`."""
+        model used in every run, register it and use :meth:`from_model`. The other arguments
+        are those of the class."""
         self = cls.__new__(cls)
-        self._setup(f, h, as_args(f_args), as_args(h_args), None, None,
-                    x0, P0, Q, R, alpha, beta, kappa, x_quaternions, y_quaternions, options)
+        inplace = InplaceModel(model.f, model.h, as_args(model.f_args), as_args(model.h_args))
+        self._setup(inplace, None, (x0, P0, Q, R), (alpha, beta, kappa), (x_quaternions, y_quaternions), options)
         return self
 
     @classmethod
@@ -154,16 +155,21 @@ class UKF(ManifoldFilter):
         are compiled once per model and sensor set and cached on disk. ``params`` is the
         filter's own (:attr:`params`): write into it to change a parameter (a step's length)."""
         self = cls.__new__(cls)
-        self._setup(None, None, EMPTY, EMPTY, params, sensors, x0, P0, Q, R, alpha, beta, kappa, x_quaternions,
-                    y_quaternions, options)
+        self._setup(None, (params, sensors), (x0, P0, Q, R), (alpha, beta, kappa), (x_quaternions, y_quaternions),
+                    options)
         return self
 
-    def _setup(self, f: Callable[..., Any] | None, h: Callable[..., Any] | None, f_args: Array, h_args: Array,
-               params: np.ndarray | None, sensors: np.ndarray | None, x0: ArrayLike, P0: ArrayLike, Q: ArrayLike,
-               R: ArrayLike, alpha: float, beta: float, kappa: float, nq: int, nqy: int,
-               options: dict[str, Any]) -> None:
+    def _setup(self, inplace: InplaceModel | None, records: tuple[np.ndarray, np.ndarray] | None,
+               moments: tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike], spread: tuple[float, float, float],
+               quaternions: tuple[int, int], options: dict[str, Any]) -> None:
+        """Build the filter on ``inplace`` functions or on the ``records`` ``(params, sensors)`` of
+        a registered model, from ``moments`` ``(x0, P0, Q, R)``, the sigma-point ``spread``
+        ``(alpha, beta, kappa)``, the ``quaternions`` ``(x_quaternions, y_quaternions)`` and the
+        keyword ``options`` of the class."""
+        x0, P0, Q, R = moments
+        alpha, beta, kappa = spread
         groups, gates = options.pop("groups", None), options.pop("gates", None)
-        self._init_state(x0, P0, Q, nq, options.pop("strict", True))
+        self._init_state(x0, P0, Q, quaternions[0], options.pop("strict", True))
         self.input_dim = options.pop("input_dim", None)
         if options:
             raise TypeError(f"unexpected keyword arguments: {sorted(options)}")
@@ -173,60 +179,28 @@ class UKF(ManifoldFilter):
         if not alpha * alpha * (n + kappa) > 0.0:
             raise FilterInputError(f"alpha^2 (n + kappa) must be > 0, got n={n}, kappa={kappa}")
         self.wm, self.wc, self.c = ukf_weights(n, float(alpha), float(beta), float(kappa))
-        self.f, self.h = f, h
-        self.f_args, self.h_args = f_args, h_args
-        self._records = params
-        self._records_arg = None if params is None else argument(params)
-        if params is not None:
+        sensors = None
+        if records is not None:
+            params, sensors = records
+            self._records = params
+            self._records_arg = argument(params)
             self._compiled = is_compiled(ukf_model_predict)
             self._predict = ukf_model_predict if self._compiled else python_version(ukf_model_predict)
             self._update = ukf_model_update if self._compiled else python_version(ukf_model_update)
             self._step = ukf_model_step if self._compiled else python_version(ukf_model_step)
             self._run = ukf_model_run if self._compiled else python_version(ukf_model_run)
         else:
-            self._compiled = is_compiled(f) and is_compiled(h)
+            assert inplace is not None
+            self.f, self.h = inplace.f, inplace.h
+            self.f_args, self.h_args = inplace.f_args, inplace.h_args
+            self._compiled = is_compiled(self.f) and is_compiled(self.h)
             self._predict = ukf_predict_checked if self._compiled else python_version(ukf_predict_checked)
             self._update = ukf_update_checked if self._compiled else python_version(ukf_update_checked)
             self._step = ukf_step_checked if self._compiled else python_version(ukf_step_checked)
-        self.add_measurement(R, nqy, groups, gates, sensors=sensors)
+        self.add_measurement(R, quaternions[1], groups, gates, sensors=sensors)
 
     def _bind_measurement(self, m: Measurement) -> None:
         n = self._P.shape[0]
         ws, iws = ukf_filter_workspace(self._x.shape[0], n, m.ny, m.my, self.wm, self.wc, m._groups0, m._gates0,
                                        m.nqy)
-        _, _, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, m.ny, m.my, m.n_groups)
-        m.bind(ws, iws, gates, y_work, nu, nis, S)
-
-    def _predict_checked(self, u: Array, x_out: Array, P_out: Array) -> int:
-        ws = self._measurements[0].ws
-        if self._records is not None:
-            return self._predict_call(self._x, self._P, u, self._Q, self._records_arg, self.nq, self.c,  # type: ignore[no-any-return]
-                                 ws, x_out, P_out)
-        return self._predict_call(self._x, self._P, u, self._Q, self.f, self.f_args, self.nq, self.c,  # type: ignore[no-any-return]
-                             ws, x_out, P_out)
-
-    def _update_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
-                        P_out: Array) -> int:
-        if self._records is not None:
-            return m.update_call(self._x, self._P, u, y, m._R, self._records_arg, m.sensors_arg, self.nq,  # type: ignore[no-any-return]
-                                m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
-        return m.update_call(self._x, self._P, y, m._R, m.h, m.h_args, self.nq, m.nqy,  # type: ignore[no-any-return]
-                            self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, x_out, P_out)
-
-    def _step_checked(self, m: Measurement, u: Array, y: Array, present: NDArray[np.bool_], x_out: Array,
-                      P_out: Array) -> tuple[int, int]:
-        if self._records is not None:
-            return m.step_call(self._x, self._P, u, y, self._Q, m._R, self._records_arg, m.sensors_arg,  # type: ignore[no-any-return]
-                              self.nq, m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws,
-                              self._x_mid, self._P_mid, x_out, P_out)
-        return m.step_call(self._x, self._P, u, y, self._Q, m._R, self.f, m.h, self.f_args,  # type: ignore[no-any-return]
-                          m.h_args, self.nq, m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws,
-                          m.iws, self._x_mid, self._P_mid, x_out, P_out)
-
-    def _run_checked(self, m: Measurement, u: Array, ys: Array, present: NDArray[np.bool_]) -> tuple[int, int, bool]:
-        if self._records is None:
-            return super()._run_checked(m, u, ys, present)
-        done, repairs = self._run(self._x, self._P, u, ys, self.Q, m.R, self._records_arg, m.sensors_arg, self.nq,
-                                  m.nqy, self.c, present, QUATERNION_NORM_TOLERANCE, m.ws, m.iws, self._x_mid,
-                                  self._P_mid, self._x_next, self._P_next)
-        return done, repairs, done % 2 == 1
+        self._bind_buffers(m, ws, iws, ukf_views(ws, n, m.ny, m.my, m.n_groups))

@@ -34,8 +34,12 @@ Structure, for speed and for numba's cache:
   lines of glue around those kernels, compiled per process (:func:`qukf._jit.jit_uncached`);
   they include the filter wrapper's per-sample checks and gate counts
   (:mod:`qukf.filters.checks`), so that one ``predict``, ``update`` or ``step`` is one call
-  from Python. A model can bind its own functions into equally thin, cacheable steps by
-  writing the same few lines with its functions called by name (:mod:`qukf.estimators.steps`);
+  from Python. The same few lines with the functions found from the types of the model's
+  records (:mod:`qukf.dispatch`) are the model-bound steps (:func:`ukf_model_predict`,
+  :func:`ukf_model_update`, :func:`ukf_model_step`, :func:`ukf_model_run`), cached on disk;
+* a step takes the filter's constants and buffers as three named records, built once by the
+  filter (:mod:`qukf.filters.records`): the process model, the measurement model and the
+  step's buffers;
 * :func:`ukf_predict`, :func:`ukf_update_gated`, :func:`ukf_update` and the other
   functional forms allocate a workspace and their outputs and call the same kernels:
   one implementation, two calling conventions.
@@ -51,6 +55,8 @@ is not applied and every group counts as rejected.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -79,15 +85,27 @@ from qukf.filters.gating import (
 )
 from qukf.filters.linalg import lu_solve_into, scale_rows_into, symmetric_sum_into
 from qukf.filters.manifold import rows_boxminus, rows_boxplus, state_boxminus, state_boxplus, state_mean
+from qukf.filters.records import MeasurementModel, ProcessModel, StepWork
+
+Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+class SigmaWeights(NamedTuple):
+    """The sigma-point weights of :func:`ukf_weights`: ``wm``, ``wc`` (2n+1,) and ``c``."""
+
+    wm: np.ndarray
+    wc: np.ndarray
+    c: float
 
 
 @jit
-def ukf_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[np.ndarray, np.ndarray, float]:
+def ukf_weights(n: int, alpha: float, beta: float, kappa: float) -> SigmaWeights:
     """Sigma-point weights (eq. (52)) for an ``n``-dimensional error state.
 
     ``alpha, beta, kappa`` are the textbook names of the paper's ``phi, gamma, sigma``.
-    Returns ``(wm, wc, c)``: mean and covariance weights, each (2n+1,), and the squared spread
-    ``c = n + lambda``, ``lambda = alpha^2 (n + kappa) - n`` (the paper's ``eta``).
+    Returns ``(wm, wc, c)`` (:class:`SigmaWeights`): mean and covariance weights, each
+    (2n+1,), and the squared spread ``c = n + lambda``, ``lambda = alpha^2 (n + kappa) - n``
+    (the paper's ``eta``).
     """
     lam = alpha * alpha * (n + kappa) - n
     c = n + lam
@@ -95,15 +113,12 @@ def ukf_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[np.nda
     wc = np.full(2 * n + 1, 0.5 / c)
     wm[0] = lam / c
     wc[0] = lam / c + 1.0 - alpha * alpha + beta
-    return wm, wc, c
-
-
-Workspace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    return SigmaWeights(wm, wc, c)
 
 
 @jit
 def ukf_workspace(nx: int, n: int, ny: int, my: int, G: int) -> Workspace:
-    """The float buffers of one filter: see :func:`ukf_views` and :func:`ukf_filter_views`.
+    """The float buffers of one filter, named by :func:`ukf_views`.
 
     ``nx``, ``n``: state and error-state sizes; ``ny``, ``my``: measurement and residual sizes;
     ``G`` measurement groups (0, 0, 0 for a workspace that only predicts). One 2-D buffer per
@@ -119,58 +134,82 @@ def ukf_workspace(nx: int, n: int, ny: int, my: int, G: int) -> Workspace:
             np.zeros(2 * m + n + ny + my + G + ny + my + G))
 
 
-@jit_inline
-def ukf_views(ws: Workspace, nx: int, n: int, ny: int, my: int) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-        np.ndarray, np.ndarray, np.ndarray]:
-    """The named scratch arrays inside a workspace of :func:`ukf_workspace` (views, no copies).
+class UKFViews(NamedTuple):
+    """The arrays inside a workspace of :func:`ukf_workspace`, by name (views, no copies), with
+    ``m = 2n + 1``.
 
-    Returns ``(L, Pu, T, X, Xp, D, Dw, d, Y, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu)`` with
-    ``m = 2n + 1``: ``L, Pu, T`` (n, n) Cholesky factor, covariance used and product scratch;
-    ``X, Xp`` (m, nx) sigma points and their images under ``f``; ``D, Dw`` (m, n) state
-    residuals, weighted; ``d`` (n,) an offset. Then the update's: ``Y`` (m, ny) images under
-    ``h``; ``Dy, Dwy`` (m, my) measurement residuals, weighted; ``Pxy`` (n, my); ``Ag, Su``
-    (my, my) gate block and used innovation covariance; ``KT, Cu`` (my, n) the gain and the
+    The scratch of the steps: ``L, Pu, T`` (n, n) Cholesky factor, covariance used and product
+    scratch; ``X, Xp`` (m, nx) sigma points and their images under ``f``; ``D, Dw`` (m, n)
+    state residuals, weighted; ``d`` (n,) an offset; ``Y`` (m, ny) the images under ``h``;
+    ``Dy, Dwy`` (m, my) measurement residuals, weighted; ``Pxy`` (n, my); ``Ag, Su`` (my, my)
+    gate block and used innovation covariance; ``KT, Cu`` (my, n) the gain and the
     cross-covariance, transposed; ``gb`` (my, 1) gate right-hand side; ``ym`` (ny,) predicted
     measurement; ``nuu`` (my,) used innovation.
+
+    The filter's own arrays: the weights ``wm, wc`` (m,), the gates (G,), the checked
+    measurement ``y_work`` (ny,), and the last update's innovation ``nu`` (my,), ``nis`` (G,)
+    and ``S`` (my, my).
+    """
+
+    L: np.ndarray
+    Pu: np.ndarray
+    T: np.ndarray
+    X: np.ndarray
+    Xp: np.ndarray
+    D: np.ndarray
+    Dw: np.ndarray
+    d: np.ndarray
+    Y: np.ndarray
+    Dy: np.ndarray
+    Dwy: np.ndarray
+    Pxy: np.ndarray
+    Ag: np.ndarray
+    Su: np.ndarray
+    KT: np.ndarray
+    Cu: np.ndarray
+    gb: np.ndarray
+    ym: np.ndarray
+    nuu: np.ndarray
+    wm: np.ndarray
+    wc: np.ndarray
+    gates: np.ndarray
+    y_work: np.ndarray
+    nu: np.ndarray
+    nis: np.ndarray
+    S: np.ndarray
+
+
+@jit_inline
+def ukf_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> UKFViews:
+    """The named arrays (:class:`UKFViews`) of a workspace of :func:`ukf_workspace` made for
+    ``n`` error-state numbers, ``ny`` measured numbers, ``my`` residual dimensions and ``G``
+    groups. A step that only predicts may give ``ny = my = G = 0``: the weights come first,
+    so that it finds them. Inlined into its compiled callers, where the views that a caller
+    does not read cost nothing.
     """
     m = 2 * n + 1
     Wn, Wnx, Wny, Wmy, W1, v = ws
-    L, Pu, T = Wn[0:n], Wn[n : 2 * n], Wn[2 * n : 3 * n]
     o = 3 * n
-    D, Dw = Wn[o : o + m], Wn[o + m : o + 2 * m]
-    o += 2 * m
-    KT, Cu = Wn[o : o + my], Wn[o + my : o + 2 * my]
-    X, Xp = Wnx[0:m], Wnx[m : 2 * m]
-    Y = Wny[0:m]
-    Dy, Dwy, Pxy = Wmy[0:m], Wmy[m : 2 * m], Wmy[2 * m : 2 * m + n]
-    o = 2 * m + n
-    Ag, Su = Wmy[o : o + my], Wmy[o + my : o + 2 * my]
-    gb = W1[0:my]
-    o = 2 * m
-    d, ym, nuu = v[o : o + n], v[o + n : o + n + ny], v[o + n + ny : o + n + ny + my]
-    return L, Pu, T, X, Xp, D, Dw, d, Y, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu
-
-
-@jit_inline
-def ukf_filter_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The filter's own arrays inside a workspace of :func:`ukf_workspace` (views).
-
-    ``(wm, wc, gates, y_work, nu, nis, S)``: the weights (m,), the gates (G,), the checked
-    measurement (ny,), and the last update's innovation (my,), NIS (G,) and ``S`` (my, my).
-    The weights come first, so that a predict-only view (``ny = my = G = 0``) finds them.
-    """
-    m = 2 * n + 1
-    Wmy, v = ws[3], ws[5]
-    wm, wc = v[0:m], v[m : 2 * m]
-    o = 2 * m + n + ny + my
-    gates, y_work = v[o : o + G], v[o + G : o + G + ny]
-    o += G + ny
-    nu, nis = v[o : o + my], v[o + my : o + my + G]
-    o = 2 * m + n + 2 * my
-    return wm, wc, gates, y_work, nu, nis, Wmy[o : o + my]
+    o2 = o + 2 * m
+    o3 = 2 * m + n
+    o4 = o3 + ny + my
+    o5 = o4 + G + ny
+    return UKFViews(
+        L=Wn[0:n], Pu=Wn[n : 2 * n], T=Wn[2 * n : 3 * n],
+        X=Wnx[0:m], Xp=Wnx[m : 2 * m],
+        D=Wn[o : o + m], Dw=Wn[o + m : o + 2 * m],
+        d=v[2 * m : o3],
+        Y=Wny[0:m, 0:ny],
+        Dy=Wmy[0:m], Dwy=Wmy[m : 2 * m], Pxy=Wmy[2 * m : o3],
+        Ag=Wmy[o3 : o3 + my], Su=Wmy[o3 + my : o3 + 2 * my],
+        KT=Wn[o2 : o2 + my], Cu=Wn[o2 + my : o2 + 2 * my],
+        gb=W1[0:my],
+        ym=v[o3 : o3 + ny], nuu=v[o3 + ny : o4],
+        wm=v[0:m], wc=v[m : 2 * m],
+        gates=v[o4 : o4 + G], y_work=v[o4 + G : o5],
+        nu=v[o5 : o5 + my], nis=v[o5 + my : o5 + my + G],
+        S=Wmy[o3 + 2 * my : o3 + 3 * my],
+    )
 
 
 @jit
@@ -217,84 +256,69 @@ def predicted_moments_into(Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarra
 
 
 @jit
-def unscented_correct_into(
-    x: np.ndarray,
-    P: np.ndarray,
-    Y: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    nq: int,
-    nqy: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    groups: np.ndarray,
-    present: np.ndarray,
-    gates: np.ndarray,
-    ws: Workspace,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-    nu_out: np.ndarray,
-    S_out: np.ndarray,
-    nis_out: np.ndarray,
-    acc_out: np.ndarray,
-) -> None:
+def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.ndarray, ws: Workspace,
+                           iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
     """The measurement correction (eqs. (58)-(62)) from sigma points ``X`` and their images ``Y``.
 
-    ``X`` (m, nx) were drawn from ``(x, P)`` and their residuals ``X_i ⊖ x`` are in the ``D``
-    view (m, n) of ``ws`` (a workspace of :func:`ukf_workspace`; :func:`sigma_points_into`
-    writes both); ``Y`` (m, ny) ``= h(X)`` (it may be the ``Y`` view); ``y`` (ny,) begins with
-    ``nqy`` quaternion blocks; ``R`` (my, my), ``my = ny - nqy``.
+    Everything but the state comes from the views of ``ws`` (:func:`ukf_views`, a workspace of
+    :func:`ukf_workspace`) and ``iws`` (:func:`~qukf.filters.checks.int_views`): ``X`` (m, nx)
+    were drawn from ``(x, P)``, with ``P`` (n, n) as used in ``Pu`` and the residuals
+    ``X_i ⊖ x`` in ``D`` (m, n) (:func:`ukf_draw_sigma_points` writes all three); ``Y`` (m, ny)
+    ``= h(X)``; the checked measurement ``y_work`` (ny,) begins with ``nqy`` quaternion
+    blocks; ``R`` (my, my), ``my = ny - nqy``.
 
     Gating and partial updates: each residual dimension belongs to a group, ``groups`` (my,)
-    of ints in ``0..G-1``. A group takes part only if it is ``present`` (G,) and its
-    normalised innovation squared ``NIS_g = nu_g^T S_gg^-1 nu_g`` does not exceed ``gates[g]``
-    (``inf`` disables the gate). Writes ``x_out`` (nx,), ``P_out`` (n, n), the innovation
-    ``nu_out = y ⊖ y_hat`` (my,) and its covariance ``S_out`` (my, my) of the full
-    measurement, ``nis_out`` (G,) (NaN for absent groups) and ``acc_out`` (G,).
+    of ints in ``0..G-1`` (in ``iws``). A group takes part only if it is ``present`` (G,) and
+    its normalised innovation squared ``NIS_g = nu_g^T S_gg^-1 nu_g`` does not exceed
+    ``gates[g]`` (``inf`` disables the gate). Writes ``x_out`` (nx,), ``P_out`` (n, n), and
+    into the views the innovation ``nu = y ⊖ y_hat`` (my,) and its covariance ``S``
+    (my, my) of the full measurement, ``nis`` (G,) (NaN for absent groups) and the
+    acceptances (G,).
 
     With ``u`` the used dimensions: ``K = Pxy_u S_u^-1``, ``x_out = x ⊕ K nu_u`` and
     ``P_out = P - K S_u K^T = P - K Pxy_u^T`` (since ``K S_u = Pxy_u``), symmetrised.
     """
-    n = P.shape[0]
-    nx = x.shape[0]
-    ny = Y.shape[1]
-    my = ny - nqy
-    _, _, T, _, _, D, _, d, _, Dy, Dwy, Pxy, Ag, Su, KT, Cu, gb, ym, nuu = ukf_views(ws, nx, n, ny, my)
-    state_mean(Y, wm, nqy, ym)
-    rows_boxminus(Y, ym, nqy, Dy)
+    n, my, G = P_out.shape[0], R.shape[0], present.shape[0]
+    ny = my + nqy
+    v = ukf_views(ws, n, ny, my, G)
+    groups, _, acc, _, _ = int_views(iws, my, ny, G)
+    P, Y, nu, S = v.Pu, v.Y, v.nu, v.S
+    state_mean(Y, v.wm, nqy, v.ym)
+    rows_boxminus(Y, v.ym, nqy, v.Dy)
     # One weighted copy of the measurement residuals serves both sums:
     # S = sum wc_i Dy_i Dy_i^T + R and Pxy = sum wc_i D_i Dy_i^T.
-    scale_rows_into(Dy, wc, Dwy)
-    np.dot(Dwy.T, Dy, S_out)
-    symmetric_sum_into(S_out, R, 1.0, S_out)
-    np.dot(D.T, Dwy, Pxy)
-    state_boxminus(y, ym, nqy, nu_out)
+    scale_rows_into(v.Dy, v.wc, v.Dwy)
+    np.dot(v.Dwy.T, v.Dy, S)
+    symmetric_sum_into(S, R, 1.0, S)
+    np.dot(v.D.T, v.Dwy, v.Pxy)
+    state_boxminus(v.y_work, v.ym, nqy, nu)
 
-    gate_groups_into(nu_out, S_out, groups, present, gates, Ag, gb, nis_out, acc_out)
-    k = count_used(groups, acc_out)
+    gate_groups_into(nu, S, groups, present, v.gates, v.Ag, v.gb, v.nis, acc)
+    k = count_used(groups, acc)
     if k > 0:
-        Sk, Kk, Ck = Su[:k, :k], KT[:k], Cu[:k]
-        gather_used(S_out, groups, acc_out, Sk)
-        gather_used_rows(Pxy.T, groups, acc_out, Kk)
-        gather_used_rows(Pxy.T, groups, acc_out, Ck)
-        gather_used_vector(nu_out, groups, acc_out, nuu)
+        Sk, Kk, Ck = v.Su[:k, :k], v.KT[:k], v.Cu[:k]
+        gather_used(S, groups, acc, Sk)
+        gather_used_rows(v.Pxy.T, groups, acc, Kk)
+        gather_used_rows(v.Pxy.T, groups, acc, Ck)
+        gather_used_vector(nu, groups, acc, v.nuu)
         if not lu_solve_into(Sk, Kk):  # Kk = S_u^-1 Pxy_u^T = K^T
-            for g in range(acc_out.shape[0]):
-                acc_out[g] = False
+            for g in range(acc.shape[0]):
+                acc[g] = False
             k = 0
     if k == 0:
         x_out[:] = x
         P_out[:, :] = P
         return
     # d = K nu_u, accumulated row by row of K^T.
+    d, nuu = v.d, v.nuu
     d[:] = 0.0
     for l in range(k):
         a = nuu[l]
         for i in range(n):
             d[i] += a * Kk[l, i]
     state_boxplus(x, d, nq, x_out)
-    np.dot(Kk.T, Ck, T)  # K Pxy_u^T (n, n)
-    symmetric_sum_into(P, T, -1.0, P_out)
+    np.dot(Kk.T, Ck, v.T)  # K Pxy_u^T (n, n)
+    symmetric_sum_into(P, v.T, -1.0, P_out)
 
 
 @jit
@@ -313,7 +337,7 @@ def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: f
 
     Returns the number of repairs of ``P`` (0 or 1), or
     :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``. Then
-    the caller writes ``f(X_i)`` into the ``Xp`` rows (:func:`ukf_sigma_views`) and calls
+    the caller writes ``f(X_i)`` into the ``Xp`` rows (:func:`ukf_views`) and calls
     :func:`ukf_predict_end`.
     """
     if not all_finite(u):
@@ -327,20 +351,9 @@ def ukf_predict_end(Q: np.ndarray, nq: int, ws: Workspace, x_out: np.ndarray, P_
     (eqs. (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n). Returns 0, or
     :data:`~qukf.filters.checks.NOT_FINITE` when they are not finite
     (:func:`~qukf.filters.checks.prediction_finite`)."""
-    nx, n = x_out.shape[0], Q.shape[0]
-    _, _, _, _, Xp, D, Dw, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, nx, n, 0, 0)
-    wm, wc, _, _, _, _, _ = ukf_filter_views(ws, n, 0, 0, 0)
-    predicted_moments_into(Xp, Q, nq, wm, wc, D, Dw, x_out, P_out)
+    v = ukf_views(ws, Q.shape[0], 0, 0, 0)
+    predicted_moments_into(v.Xp, Q, nq, v.wm, v.wc, v.D, v.Dw, x_out, P_out)
     return 0 if prediction_finite(x_out, P_out) else NOT_FINITE
-
-
-@jit_inline
-def ukf_sigma_views(ws: Workspace, nx: int, n: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(X, Xp, Y)``: the sigma points (m, nx), their images under ``f`` (m, nx) and under
-    ``h`` (m, ny), views into ``ws``; the rows a step's model calls read and write."""
-    m = 2 * n + 1
-    Wnx, Wny = ws[1], ws[2]
-    return Wnx[0:m], Wnx[m : 2 * m], Wny[0:m, 0:ny]
 
 
 @jit
@@ -352,7 +365,7 @@ def ukf_measurement_check(y: np.ndarray, present: np.ndarray, nqy: int, tol: flo
     runs it before the prediction, so that a refused ``y`` leaves everything unchanged."""
     ny = y.shape[0]
     my, G = ny - nqy, present.shape[0]
-    _, _, _, y_work, _, _, _ = ukf_filter_views(ws, n, ny, my, G)
+    y_work = ukf_views(ws, n, ny, my, G).y_work
     _, y_group, _, _, _ = int_views(iws, my, ny, G)
     return prepare_measurement(y, present, y_group, nqy, tol, y_work)
 
@@ -361,8 +374,8 @@ def ukf_measurement_check(y: np.ndarray, present: np.ndarray, nqy: int, tol: flo
 def ukf_draw_sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
     """The sigma points of ``(x, P)`` and their residuals into ``ws`` (for a prediction or an
     update); returns the number of repairs (0 or 1)."""
-    L, Pu, _, X, _, D, _, _, _, _, _, _, _, _, _, _, _, _, _ = ukf_views(ws, x.shape[0], P.shape[0], 0, 0)
-    return sigma_points_into(x, P, nq, c, L, Pu, D, X)
+    v = ukf_views(ws, P.shape[0], 0, 0, 0)
+    return sigma_points_into(x, P, nq, c, v.L, v.Pu, v.D, v.X)
 
 
 @jit
@@ -373,7 +386,7 @@ def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: 
 
     Returns a negative status of :mod:`qukf.filters.checks` (nothing else written), or the
     number of repairs (0 or 1); then the caller writes ``h(X_i)`` into the ``Y`` rows
-    (:func:`ukf_sigma_views`) and calls :func:`ukf_update_end`.
+    (:func:`ukf_views`) and calls :func:`ukf_update_end`.
     """
     status = ukf_measurement_check(y, present, nqy, tol, ws, iws, P.shape[0])
     if status != MEASUREMENT_OK:
@@ -387,112 +400,79 @@ def ukf_update_end(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.
     """The measurement update after the model: the correction (:func:`unscented_correct_into`)
     into ``x_out``, ``P_out`` and the filter's innovation, ``S``, NIS and acceptances, and the
     gate counts (:func:`~qukf.filters.gating.tally_gates`)."""
-    n, my, G = P_out.shape[0], R.shape[0], present.shape[0]
-    ny = my + nqy
-    wm, wc, gates, y_work, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
-    groups, _, acc, rejected, consecutive = int_views(iws, my, ny, G)
-    Pu, Y = ukf_views(ws, x.shape[0], n, ny, my)[1], ukf_sigma_views(ws, x.shape[0], n, ny)[2]
-    unscented_correct_into(x, Pu, Y, y_work, R, nq, nqy, wm, wc, groups, present, gates, ws,
-                           x_out, P_out, nu, S, nis, acc)
+    my, G = R.shape[0], present.shape[0]
+    _, _, acc, rejected, consecutive = int_views(iws, my, my + nqy, G)
+    unscented_correct_into(x, R, nq, nqy, present, ws, iws, x_out, P_out)
     tally_gates(present, acc, rejected, consecutive)
 
 
+# --- the steps: the glue between the kernels and the model --------------------------------------
+# Each takes the filter's records (qukf.filters.records): the process model ``pm``, the
+# measurement model ``mm`` and the buffers ``work``. The ``*_checked`` steps call the model's
+# in-place functions (``pm.f``, ``mm.h``), compiled per process; the ``ukf_model_*`` steps find
+# the model and the sensors from the types of their records (qukf.dispatch: ``pm.f_args`` is
+# the model's parameter record, a one-element structured array, ``mm.h_args`` the sensor
+# set's), compiled per model and sensor set and cached on disk like any kernel. Every update
+# takes the input ``u`` held over the last interval (a sensor such as an accelerometer measures
+# what the input does; an in-place ``h`` does not take it).
+
+
 @jit_uncached
-def ukf_predict_checked(
-    x: np.ndarray,
-    P: np.ndarray,
-    u: np.ndarray,
-    Q: np.ndarray,
-    f,  # a numba or Python function f(x, u, args, out)
-    args: np.ndarray,
-    nq: int,
-    c: float,
-    ws: Workspace,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-) -> int:
+def ukf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: Workspace,
+                        x_out: np.ndarray, P_out: np.ndarray) -> int:
     """Time update (eqs. (51), (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n).
 
-    ``x`` (nx,), ``P`` (n, n) error-state covariance, ``u`` input passed to ``f``, ``Q`` (n, n)
-    process noise for this step, ``args`` model parameters passed to ``f``, ``c`` the squared
-    spread of :func:`ukf_weights`, ``ws`` a workspace of :func:`ukf_workspace` holding the
-    weights. Returns the number of repairs, or :data:`~qukf.filters.checks.NOT_FINITE`
-    (nothing written) for a non-finite ``u``. The glue between :func:`ukf_predict_begin`,
-    the model and :func:`ukf_predict_end`: a model-bound step repeats just these lines.
+    ``x`` (nx,), ``P`` (n, n) error-state covariance, ``u`` input passed to ``pm.f``, ``pm``
+    the process model (:class:`~qukf.filters.records.ProcessModel`: ``Q`` (n, n) for this step,
+    ``f(x, u, f_args, out)``, ``nq``, ``c`` the squared spread of :func:`ukf_weights`), ``ws``
+    a workspace of :func:`ukf_workspace` holding the weights. Returns the number of repairs,
+    or :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``. The
+    glue between :func:`ukf_predict_begin`, the model and :func:`ukf_predict_end`.
     """
-    status = ukf_predict_begin(x, P, u, nq, c, ws)
+    status = ukf_predict_begin(x, P, u, pm.nq, pm.c, ws)
     if status >= 0:
-        X, Xp, _ = ukf_sigma_views(ws, x.shape[0], P.shape[0], 0)
+        v = ukf_views(ws, P.shape[0], 0, 0, 0)
+        X, Xp = v.X, v.Xp
         for i in range(X.shape[0]):
-            f(X[i], u, args, Xp[i])
-        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+            pm.f(X[i], u, pm.f_args, Xp[i])
+        if ukf_predict_end(pm.Q, pm.nq, ws, x_out, P_out) < 0:
             return NOT_FINITE
     return status
 
 
 @jit_uncached
-def ukf_update_checked(
-    x: np.ndarray,
-    P: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    h,  # a numba or Python function h(x, args, out)
-    args: np.ndarray,
-    nq: int,
-    nqy: int,
-    c: float,
-    present: np.ndarray,
-    tol: float,
-    ws: Workspace,
-    iws: np.ndarray,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-) -> int:
+def ukf_update_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                       mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
+                       P_out: np.ndarray) -> int:
     """Measurement update with groups, gates and missing groups, sigma points drawn afresh from
     ``(x, P)`` (see :func:`unscented_correct_into`), behind the filter's measurement check.
 
-    ``ws`` (:func:`ukf_workspace`) holds the weights and gates and receives the innovation,
-    ``S`` and NIS (:func:`ukf_filter_views`); ``iws``
+    ``y`` (ny,) the measurement of ``mm`` (:class:`~qukf.filters.records.MeasurementModel`,
+    whose ``h(x, h_args, out)`` is called; ``u`` is not used), ``present`` (G,) its groups
+    present. ``work.ws`` (:func:`ukf_workspace`) holds the weights and gates and receives the
+    innovation, ``S`` and NIS (:func:`ukf_views`); ``work.iws``
     (:func:`~qukf.filters.checks.int_workspace`) the groups and receives the acceptances and
     the gate counts. Returns the number of repairs, or the negative status of
     :func:`ukf_update_begin` with nothing written. The glue between
     :func:`ukf_update_begin`, the model and :func:`ukf_update_end`.
     """
-    status = ukf_update_begin(x, P, y, nq, nqy, c, present, tol, ws, iws)
+    ws, iws = work.ws, work.iws
+    status = ukf_update_begin(x, P, y, pm.nq, mm.nqy, pm.c, present, mm.tol, ws, iws)
     if status >= 0:
-        X, _, Y = ukf_sigma_views(ws, x.shape[0], P.shape[0], y.shape[0])
+        v = ukf_views(ws, P.shape[0], y.shape[0], 0, 0)
+        X, Y = v.X, v.Y
         for i in range(X.shape[0]):
-            h(X[i], args, Y[i])
-        ukf_update_end(x, R, nq, nqy, present, ws, iws, x_out, P_out)
+            mm.h(X[i], mm.h_args, Y[i])
+        ukf_update_end(x, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
     return status
 
 
 @jit_uncached
-def ukf_step_checked(
-    x: np.ndarray,
-    P: np.ndarray,
-    u: np.ndarray,
-    y: np.ndarray,
-    Q: np.ndarray,
-    R: np.ndarray,
-    f,  # a numba or Python function f(x, u, args, out)
-    h,  # a numba or Python function h(x, args, out)
-    f_args: np.ndarray,
-    h_args: np.ndarray,
-    nq: int,
-    nqy: int,
-    c: float,
-    present: np.ndarray,
-    tol: float,
-    ws: Workspace,
-    iws: np.ndarray,
-    x_mid: np.ndarray,
-    P_mid: np.ndarray,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-) -> tuple[int, int]:
+def ukf_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                     mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
+                     P_out: np.ndarray) -> tuple[int, int]:
     """:func:`ukf_predict_checked` then :func:`ukf_update_checked` in one call, through the
-    predicted ``x_mid`` (nx,), ``P_mid`` (n, n), into ``x_out``, ``P_out``.
+    predicted ``work.x_mid`` (nx,), ``work.P_mid`` (n, n), into ``x_out``, ``P_out``.
 
     The inputs are checked first, ``u`` then ``y``: ``(NOT_FINITE, 0)`` or ``(0, status)``
     of a refused ``y`` return with nothing written. Otherwise returns the repairs of the
@@ -501,100 +481,100 @@ def ukf_step_checked(
     """
     if not all_finite(u):
         return NOT_FINITE, 0
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    sy = ukf_measurement_check(y, present, nqy, tol, ws, iws, n)
+    ws, iws, x_mid, P_mid = work
+    nq, nqy, c = pm.nq, mm.nqy, pm.c
+    n = P.shape[0]
+    sy = ukf_measurement_check(y, present, nqy, mm.tol, ws, iws, n)
     if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
         return 0, sy
     sp = ukf_predict_begin(x, P, u, nq, c, ws)
-    X, Xp, Y = ukf_sigma_views(ws, nx, n, ny)
+    v = ukf_views(ws, n, y.shape[0], 0, 0)
+    X, Xp, Y = v.X, v.Xp, v.Y
     for i in range(X.shape[0]):
-        f(X[i], u, f_args, Xp[i])
+        pm.f(X[i], u, pm.f_args, Xp[i])
     if sy == MEASUREMENT_NONE_PRESENT:
-        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+        if ukf_predict_end(pm.Q, nq, ws, x_out, P_out) < 0:
             return NOT_FINITE, sy
         return sp, sy
-    if ukf_predict_end(Q, nq, ws, x_mid, P_mid) < 0:
+    if ukf_predict_end(pm.Q, nq, ws, x_mid, P_mid) < 0:
         return NOT_FINITE, 0
     su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
     for i in range(X.shape[0]):
-        h(X[i], h_args, Y[i])
-    ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+        mm.h(X[i], mm.h_args, Y[i])
+    ukf_update_end(x_mid, mm.R, nq, nqy, present, ws, iws, x_out, P_out)
     return sp, su
 
 
-# --- the model-bound steps: the model and the sensors from the types of their records -----------
-# The same glue as the three steps above, with the model function and the measurement found
-# from the records' dtypes (qukf.dispatch): compiled per model and sensor set, cached on
-# disk like any kernel. ``p_arr`` is the model's parameter record (a one-element structured
-# array), ``s_arr`` the sensor set's; the update also takes the input ``u`` held over the last
-# interval (a sensor such as an accelerometer measures what the input does).
-
-
 @jit
-def ukf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, p_arr: np.ndarray, nq: int,
-                      c: float, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
-    """:func:`ukf_predict_checked` with ``f`` the registered model of ``p_arr``."""
-    status = ukf_predict_begin(x, P, u, nq, c, ws)
+def ukf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: Workspace,
+                      x_out: np.ndarray, P_out: np.ndarray) -> int:
+    """:func:`ukf_predict_checked` with ``f`` the registered model of the record ``pm.f_args``."""
+    status = ukf_predict_begin(x, P, u, pm.nq, pm.c, ws)
     if status >= 0:
-        X, Xp, _ = ukf_sigma_views(ws, x.shape[0], P.shape[0], 0)
-        p = p_arr[0]
+        v = ukf_views(ws, P.shape[0], 0, 0, 0)
+        X, Xp = v.X, v.Xp
+        p = pm.f_args[0]
         for i in range(X.shape[0]):
             process(X[i], u, p, Xp[i])
-        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+        if ukf_predict_end(pm.Q, pm.nq, ws, x_out, P_out) < 0:
             return NOT_FINITE
     return status
 
 
 @jit
-def ukf_model_update(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, R: np.ndarray,
-                     p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
-                     tol: float, ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> int:
-    """:func:`ukf_update_checked` with ``h`` the registered sensor set of ``s_arr``."""
-    status = ukf_update_begin(x, P, y, nq, nqy, c, present, tol, ws, iws)
+def ukf_model_update(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                     mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
+                     P_out: np.ndarray) -> int:
+    """:func:`ukf_update_checked` with ``h`` the registered sensor set of the record ``mm.h_args``."""
+    ws, iws = work.ws, work.iws
+    status = ukf_update_begin(x, P, y, pm.nq, mm.nqy, pm.c, present, mm.tol, ws, iws)
     if status >= 0:
-        X, _, Y = ukf_sigma_views(ws, x.shape[0], P.shape[0], y.shape[0])
-        p, s = p_arr[0], s_arr[0]
+        v = ukf_views(ws, P.shape[0], y.shape[0], 0, 0)
+        X, Y = v.X, v.Y
+        p, s = pm.f_args[0], mm.h_args[0]
         for i in range(X.shape[0]):
             measure(X[i], u, p, s, Y[i])
-        ukf_update_end(x, R, nq, nqy, present, ws, iws, x_out, P_out)
+        ukf_update_end(x, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
     return status
 
 
 @jit
-def ukf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, Q: np.ndarray, R: np.ndarray,
-                   p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
-                   tol: float, ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray,
-                   x_out: np.ndarray, P_out: np.ndarray) -> tuple[int, int]:
-    """:func:`ukf_step_checked` with the registered model of ``p_arr`` and sensor set of ``s_arr``."""
+def ukf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, pm: ProcessModel,
+                   mm: MeasurementModel, present: np.ndarray, work: StepWork, x_out: np.ndarray,
+                   P_out: np.ndarray) -> tuple[int, int]:
+    """:func:`ukf_step_checked` with the registered model of ``pm.f_args`` and sensor set of
+    ``mm.h_args``."""
     if not all_finite(u):
         return NOT_FINITE, 0
-    nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
-    sy = ukf_measurement_check(y, present, nqy, tol, ws, iws, n)
+    ws, iws, x_mid, P_mid = work
+    nq, nqy, c = pm.nq, mm.nqy, pm.c
+    n = P.shape[0]
+    sy = ukf_measurement_check(y, present, nqy, mm.tol, ws, iws, n)
     if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
         return 0, sy
     sp = ukf_predict_begin(x, P, u, nq, c, ws)
-    X, Xp, Y = ukf_sigma_views(ws, nx, n, ny)
-    p, s = p_arr[0], s_arr[0]
+    v = ukf_views(ws, n, y.shape[0], 0, 0)
+    X, Xp, Y = v.X, v.Xp, v.Y
+    p, s = pm.f_args[0], mm.h_args[0]
     for i in range(X.shape[0]):
         process(X[i], u, p, Xp[i])
     if sy == MEASUREMENT_NONE_PRESENT:
-        if ukf_predict_end(Q, nq, ws, x_out, P_out) < 0:
+        if ukf_predict_end(pm.Q, nq, ws, x_out, P_out) < 0:
             return NOT_FINITE, sy
         return sp, sy
-    if ukf_predict_end(Q, nq, ws, x_mid, P_mid) < 0:
+    if ukf_predict_end(pm.Q, nq, ws, x_mid, P_mid) < 0:
         return NOT_FINITE, 0
     su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
     for i in range(X.shape[0]):
         measure(X[i], u, p, s, Y[i])
-    ukf_update_end(x_mid, R, nq, nqy, present, ws, iws, x_out, P_out)
+    ukf_update_end(x_mid, mm.R, nq, nqy, present, ws, iws, x_out, P_out)
     return sp, su
 
 
 @jit
-def ukf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, Q: np.ndarray, R: np.ndarray,
-                  p_arr: np.ndarray, s_arr: np.ndarray, nq: int, nqy: int, c: float, present: np.ndarray,
-                  tol: float, ws: Workspace, iws: np.ndarray, x_mid: np.ndarray, P_mid: np.ndarray,
-                  x_alt: np.ndarray, P_alt: np.ndarray) -> tuple[int, int]:
+def ukf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, pm: ProcessModel,
+                  mm: MeasurementModel, present: np.ndarray, work: StepWork, x_alt: np.ndarray,
+                  P_alt: np.ndarray) -> tuple[int, int]:
     """:func:`ukf_model_step` on each row of ``ys`` (L, ny) in turn, all under the input ``u``
     and the mask ``present``: the state moves between ``(x, P)`` and ``(x_alt, P_alt)`` (row
     ``l`` reads one pair and writes the other), so that after an odd number of rows it is in
@@ -610,11 +590,9 @@ def ukf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, Q
     repairs = 0
     for l in range(ys.shape[0]):
         if l % 2 == 0:
-            sp, su = ukf_model_step(x, P, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, c, present, tol, ws, iws, x_mid,
-                                    P_mid, x_alt, P_alt)
+            sp, su = ukf_model_step(x, P, u, ys[l], pm, mm, present, work, x_alt, P_alt)
         else:
-            sp, su = ukf_model_step(x_alt, P_alt, u, ys[l], Q, R, p_arr, s_arr, nq, nqy, c, present, tol, ws, iws,
-                                    x_mid, P_mid, x, P)
+            sp, su = ukf_model_step(x_alt, P_alt, u, ys[l], pm, mm, present, work, x, P)
         if sp < 0 or (su < 0 and su != MEASUREMENT_NONE_PRESENT):
             return l, repairs
         repairs += sp + max(su, 0)
@@ -628,58 +606,41 @@ def ukf_filter_workspace(nx: int, n: int, ny: int, my: int, wm: np.ndarray, wc: 
     and :func:`~qukf.filters.checks.int_workspace` with the groups."""
     G = gates.shape[0]
     ws = ukf_workspace(nx, n, ny, my, G)
-    wm_v, wc_v, gates_v, _, _, nis_v, _ = ukf_filter_views(ws, n, ny, my, G)
-    wm_v[:] = wm
-    wc_v[:] = wc
-    gates_v[:] = gates
-    nis_v[:] = np.nan
+    v = ukf_views(ws, n, ny, my, G)
+    v.wm[:] = wm
+    v.wc[:] = wc
+    v.gates[:] = gates
+    v.nis[:] = np.nan
     return ws, int_workspace(groups, nqy, ny, G)
 
 
-def ukf_predict(
-    x: np.ndarray,
-    P: np.ndarray,
-    u: np.ndarray,
-    Q: np.ndarray,
-    f,  # a numba or Python function f(x, u, args, out)
-    args: np.ndarray,
-    nq: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    c: float,
-) -> tuple[np.ndarray, np.ndarray, int]:
+def ukf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, f: Callable[..., Any], args: np.ndarray,
+                nq: int, weights: SigmaWeights) -> tuple[np.ndarray, np.ndarray, int]:
     """Time update (eqs. (51), (54)-(56)): ``(x, P) -> (x_pred, P_pred, repairs)``.
 
-    The functional form of :func:`ukf_predict_checked` (allocates its workspace and outputs;
-    compiled when ``f`` is a numba function). A non-finite ``u`` raises ``ValueError``.
+    ``f(x, u, args, out)`` a numba or Python function; ``weights`` (:class:`SigmaWeights`,
+    ``(wm, wc, c)``) from :func:`ukf_weights`. The functional form of
+    :func:`ukf_predict_checked` (allocates its workspace and outputs; compiled when ``f`` is a
+    numba function). A non-finite ``u`` raises ``ValueError``.
     """
     nx, n = x.shape[0], P.shape[0]
     x_out, P_out = np.empty(nx), np.empty((n, n))
+    wm, wc, c = weights
     ws, _ = ukf_filter_workspace(nx, n, 0, 0, wm, wc, np.zeros(0, dtype=np.int64), np.zeros(0), 0)
     step = ukf_predict_checked if is_compiled(f) else python_version(ukf_predict_checked)
-    status = step(x, P, u, Q, f, args, nq, c, ws, x_out, P_out)
+    status = step(x, P, u, ProcessModel(Q, f, None, args, nq, c), ws, x_out, P_out)
     return x_out, P_out, settle_functional_predict(status)
 
 
-def ukf_update_gated(
-    x: np.ndarray,
-    P: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    h,  # a numba or Python function h(x, args, out)
-    args: np.ndarray,
-    nq: int,
-    nqy: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    c: float,
-    groups: np.ndarray,
-    present: np.ndarray,
-    gates: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+def ukf_update_gated(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, h: Callable[..., Any],
+                     args: np.ndarray, nq: int, nqy: int, weights: SigmaWeights, groups: np.ndarray,
+                     present: np.ndarray, gates: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Measurement update with groups, gates and missing groups (see :func:`unscented_correct_into`).
 
-    Returns ``(x_post, P_post, nu, S, nis, accepted, repairs)``; the functional form of
+    ``h(x, args, out)`` a numba or Python function; ``weights`` from :func:`ukf_weights`;
+    ``groups`` (my,), ``present`` (G,), ``gates`` (G,). Returns
+    ``(x_post, P_post, nu, S, nis, accepted, repairs)``; the functional form of
     :func:`ukf_update_checked` (compiled when ``h`` is a numba function; present quaternion
     blocks of ``y`` are renormalised, not checked; see
     :func:`~qukf.filters.checks.settle_functional_update` for the other outcomes).
@@ -687,36 +648,30 @@ def ukf_update_gated(
     nx, n, ny = x.shape[0], P.shape[0], y.shape[0]
     my, G = ny - nqy, present.shape[0]
     x_out, P_out = np.empty(nx), np.empty((n, n))
+    wm, wc, c = weights
     ws, iws = ukf_filter_workspace(nx, n, ny, my, wm, wc, groups, gates, nqy)
+    pm = ProcessModel(np.empty((n, n)), None, None, args, nq, c)  # Q: not used by an update
+    mm = MeasurementModel(R, h, None, args, nqy, np.inf)
     step = ukf_update_checked if is_compiled(h) else python_version(ukf_update_checked)
-    status = step(x, P, y, R, h, args, nq, nqy, c, present, np.inf, ws, iws, x_out, P_out)
-    _, _, _, _, nu, nis, S = ukf_filter_views(ws, n, ny, my, G)
-    nu, S, nis, acc = nu.copy(), S.copy(), nis.copy(), int_views(iws, my, ny, G)[2].astype(np.bool_)
+    work = StepWork(ws, iws, x_out, P_out)  # an update leaves x_mid, P_mid alone
+    status = step(x, P, np.zeros(0), y, pm, mm, present, work, x_out, P_out)
+    v = ukf_views(ws, n, ny, my, G)
+    nu, S, nis, acc = v.nu.copy(), v.S.copy(), v.nis.copy(), int_views(iws, my, ny, G)[2].astype(np.bool_)
     return x_out, P_out, nu, S, nis, acc, settle_functional_update(status, x, P, x_out, P_out, nu, S, nis, acc)
 
 
-def ukf_update(
-    x: np.ndarray,
-    P: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    h,  # a numba or Python function h(x, args, out)
-    args: np.ndarray,
-    nq: int,
-    nqy: int,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    c: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+def ukf_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, h: Callable[..., Any], args: np.ndarray,
+               nq: int, nqy: int, weights: SigmaWeights) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Measurement update (eqs. (57)-(62)): ``(x, P, y) -> (x_post, P_post, nu, S, repairs)``.
 
-    ``y`` (ny,) begins with ``nqy`` quaternion blocks; ``R`` (my, my) with ``my = ny - nqy``.
-    Returns the posterior, the innovation ``nu = y ⊖ y_hat`` (my,) and its covariance
-    ``S = P_yy`` (my, my), for gating and consistency checks. Every component is used: one
-    group, always present, no gate. Runs compiled when ``h`` is a numba function.
+    ``y`` (ny,) begins with ``nqy`` quaternion blocks; ``R`` (my, my) with ``my = ny - nqy``;
+    ``weights`` from :func:`ukf_weights`. Returns the posterior, the innovation
+    ``nu = y ⊖ y_hat`` (my,) and its covariance ``S = P_yy`` (my, my), for gating and
+    consistency checks. Every component is used: one group, always present, no gate. Runs
+    compiled when ``h`` is a numba function.
     """
     my = R.shape[0]
-    xp, Pp, nu, S, _, _, repairs = ukf_update_gated(x, P, y, R, h, args, nq, nqy, wm, wc, c,
+    xp, Pp, nu, S, _, _, repairs = ukf_update_gated(x, P, y, R, h, args, nq, nqy, weights,
                                                     np.zeros(my, dtype=np.int64), np.ones(1, dtype=np.bool_),
                                                     np.full(1, np.inf))
     return xp, Pp, nu, S, repairs
