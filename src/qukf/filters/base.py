@@ -22,7 +22,10 @@ gate counts) whose status is turned into errors and counts here; the step writes
 workspace, into the spare one of two ``(x, P)`` buffer pairs (which then becomes the state:
 nothing is allocated per step), and the last update's innovation, ``S``, NIS and acceptances
 into buffers of the filter, which the properties hand out as copies. A call from Python costs
-about 60 ns per array argument on top of the arithmetic, which is why the steps take few.
+about 60 ns per array argument on top of the arithmetic, which is why the steps take few: the
+filter's constants and buffers travel in named records built once (:mod:`qukf.filters.records`:
+the process model, one measurement model and its buffers, each workspace a few arrays whose
+views the compiled code names), and every step is called through its entry point.
 """
 
 from __future__ import annotations
@@ -135,7 +138,8 @@ class Measurement:
     ``rejected`` and ``consecutive_rejections`` (G,) gate counts (views into the filter's
     integer buffer: modify them in place), and the binding of the measurement function: ``h``
     with ``h_args`` (an in-place function ``h(x, args, out)``), or ``sensors`` (the record of a
-    registered sensor set, :mod:`qukf.dispatch`).
+    registered sensor set, :mod:`qukf.dispatch`); once bound, ``model`` and ``work``, the
+    records its compiled steps take (:mod:`qukf.filters.records`).
     """
 
     def __init__(self, R: Array, nqy: int, groups: NDArray[np.int64], gates: Array,
