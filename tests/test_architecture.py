@@ -207,3 +207,33 @@ def test_matplotlib_is_imported_at_module_level_only_by_figures_modules() -> Non
         names += [n.module or "" for n in top if isinstance(n, ast.ImportFrom)]
         if any(name.split(".")[0] == "matplotlib" for name in names):
             assert mod in FIGURES, mod
+
+
+# The most parameters a function in src/qukf may take (self and cls not counted): more travel
+# together as a named record.
+MAX_PARAMETERS = 12
+
+
+def _parameter_counts() -> list[tuple[int, str]]:
+    counts = []
+    for path in sorted(ROOT.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                a = node.args
+                names = [x.arg for x in (*a.posonlyargs, *a.args, *a.kwonlyargs)]
+                n = len(names) + (a.vararg is not None) + (a.kwarg is not None)
+                n -= bool(names) and names[0] in ("self", "cls")
+                counts.append((n, f"{path.relative_to(SRC)}:{node.lineno} {node.name}"))
+    return counts
+
+
+def test_the_parameter_count_is_read() -> None:
+    # config, scenario, in_loop, beside, progress, rng, stretches, threads, force
+    simulate = [n for n, where in _parameter_counts() if where.startswith("qukf/sim/loop.py:")
+                and where.endswith(" simulate")]
+    assert simulate == [9]
+
+
+def test_no_function_takes_more_than_twelve_parameters() -> None:
+    over = [f"{where} ({n})" for n, where in _parameter_counts() if n > MAX_PARAMETERS]
+    assert not over, "take more than 12 parameters: " + ", ".join(over)
