@@ -70,7 +70,7 @@ def test_an_out_that_is_a_file_is_refused_before_the_replay(tmp_path: Path, caps
 @pytest.mark.parametrize("window", ["3:200", "0:1e9", "-5:2"])
 def test_a_window_beyond_the_log_is_refused(window: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _fails([str(EXAMPLE), f"--window={window}"], tmp_path / "out", capsys, f"--window {window.replace('1e9', '1e+09')}",
-           "reaches beyond the log, which covers 0.000 .. 3.490 s")
+           "reaches beyond what every stream the replay needs covers, 0.000 .. 3.590 s")
 
 
 def test_an_unknown_format(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

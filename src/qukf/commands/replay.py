@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -99,6 +100,8 @@ def command(args: argparse.Namespace) -> int:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s
     paths = write_outputs(result, out, figures=not args.no_figures)
+    for w in result.coverage.warnings if result.coverage is not None else ():
+        print(f"qukf: warning: {log_name(log)}: {w}", file=sys.stderr)
     print(report_text(result, summary(result)))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0

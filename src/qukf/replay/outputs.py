@@ -30,7 +30,9 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     (attitude, position, rate, summed), the repeats among them, and the fresh ones with a NaN
     field plus the lines the reader skipped (a truncated last line). ``nis_inside_fraction``:
     :func:`nis_inside_fraction`; ``rejected_groups``: sensor samples rejected by their gate;
-    ``windows``: :func:`window_stats`; ``truth_rmse`` only when the log has a true wrench.
+    ``windows``: :func:`window_stats`; ``truth_rmse`` only when the log has a true wrench;
+    ``coverage`` and ``warnings``: what the log covers and what it lacks
+    (:mod:`qukf.replay.coverage`).
     """
     log, cal = result.log, result.calibration
     rows, stale, dropped = result.stream.counts.totals
@@ -63,9 +65,12 @@ def summary(result: ReplayResult) -> dict[str, Any]:
             if tr is not None:
                 sentry["truth_rmse"] = tr
             ests[smoothed_name(name)] = sentry
+    cov = result.coverage
     return {"log": log_name(log), "format": log.format, "vehicle": result.vehicle.name,
             "duration_s": t1 - t0, "samples": rows, "stale_samples": stale,
             "dropped_samples": dropped + log.truncated_lines,
+            "coverage": cov.to_json() if cov is not None else {},
+            "warnings": list(cov.warnings) if cov is not None else [],
             "calibration": calib, "estimators": ests}
 
 

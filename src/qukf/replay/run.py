@@ -28,6 +28,7 @@ from qukf.replay.calibration import (
     hold,
     kinematics,
 )
+from qukf.replay.coverage import Coverage, log_coverage
 from qukf.replay.stream import (
     DEFAULT_ESTIMATORS,
     FUSED,
@@ -259,10 +260,7 @@ class ReplayResult:
     calibration_fitted: bool = False  # True: fitted on this log (its window is this log's)
     parse_s: float = 0.0
     params: ModelParams | None = None
-
-
-# A window may reach this far (s) past the log's first or last sample (a bound typed rounded).
-WINDOW_EDGE_S = 1e-6
+    coverage: Coverage | None = None  # what the log covers (qukf.replay.coverage)
 
 
 def parse_window(text: str, option: str) -> tuple[float, float]:
@@ -310,6 +308,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     if len(set(estimators)) != len(estimators):
         raise LogError(f"--estimators: an estimator is named twice in {','.join(estimators)}")
     u_in = log_input(log, vehicle)
+    cov = log_coverage(log, FUSED, u_in.stream, u_in.t)
     cal = calibration
     if cal is not None and cal.vehicle and cal.vehicle != vehicle.name:
         raise LogError(f"--calibration: the calibration is of the vehicle {cal.vehicle!r}, this replay's vehicle is "
@@ -320,6 +319,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
             window, rule = auto_window(log, u_in.t, u_in.u, kin)
         elif isinstance(calibrate, tuple):
             window, rule = calibrate, "manual"
+            cov.check_window(*window, "--calibrate")
         else:
             raise LogError(f"--calibrate: expected T0:T1 or auto, got {calibrate!r}")
         cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule, kin, fit_drag=fit_drag)
@@ -327,13 +327,11 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     t_end = log.span_s[1]
     wins = [tuple(w) for w in windows] if windows else default_windows(stream, cal if calibrate is not None else None,
                                                                        t_end)
-    t_start = log.span_s[0]
     for a, b in wins:
         if b <= stream.t0 or a >= t_end:
             raise LogError(f"--window {a:g}:{b:g}: outside the replay ({stream.t0:.3f} .. {t_end:.3f} s)")
-        if a < t_start - WINDOW_EDGE_S or b > t_end + WINDOW_EDGE_S:
-            raise LogError(f"--window {a:g}:{b:g}: reaches beyond the log, which covers {t_start:.3f} .. {t_end:.3f} s "
-                           f"(statistics past its end would be of an estimate held, not of the flight)")
+        if windows:
+            cov.check_window(a, b, "--window")
     params = ModelParams.from_vehicle(vehicle, gravity_m_s2, sample_time_s,
                                       cal.drag_n_per_m_s if cal is not None else None)
     cfg = config if config is not None else EstimatorConfig()
@@ -341,4 +339,4 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
         raise LogError(f"--smooth-lag: must be a finite number of seconds >= 0, got {smooth_lag_s!r}")
     histories = {name: run_estimator(name, stream, params, cfg, progress, smooth_lag_s) for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
-                        calibration_fitted=calibrate is not None, params=params)
+                        calibration_fitted=calibrate is not None, params=params, coverage=cov)

@@ -115,6 +115,11 @@ class LogInput:
     clipped_rows: int = 0
     dropped_rows: int = 0
 
+    @property
+    def stream(self) -> str:
+        """The name of the log's stream the input came from (``rotor_thrust``, ...)."""
+        return self.source.split(" (", 1)[0]
+
 
 def _rotor_count_check(log: FlightLog, vehicle: Vehicle, stream: str) -> None:
     k = log[stream].width

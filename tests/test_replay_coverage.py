@@ -1,0 +1,82 @@
+"""What a log covers: a stream that ends early, a gap, and windows outside the covered span,
+each a warning line (or a refusal) and an entry in ``replay.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from qukf.cli import main
+from qukf.replay.coverage import GAP_INTERVALS, stream_coverage
+
+EXAMPLE = REPO / "examples" / "flight-example.csv"
+ROTORS = [f"T{i}_n" for i in range(1, 9)]
+POSITION = ["r_w_x_m", "r_w_y_m", "r_w_z_m"]
+
+
+def _edited(tmp_path: Path, columns: list[str], t_from: float, t_to: float) -> Path:
+    """The example log with ``columns`` emptied for rows with ``t_from <= t_s < t_to``."""
+    rows = EXAMPLE.read_text().splitlines()
+    header = rows[0].split(",")
+    js = [header.index(c) for c in columns]
+    for i in range(1, len(rows)):
+        cells = rows[i].split(",")
+        if t_from <= float(cells[0]) < t_to:
+            for j in js:
+                cells[j] = ""
+        rows[i] = ",".join(cells)
+    path = tmp_path / "edited.csv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def _replay(argv: list[str], out: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, dict]:
+    code = main(["replay", *argv, "--vehicle", "transport", "--estimators", "qukf-coupled", "--out", str(out),
+                 "--no-figures", "--no-progress"])
+    err = capsys.readouterr().err
+    info = json.loads((out / "replay.json").read_text()) if code == 0 else {}
+    return code, err, info
+
+
+def test_gaps_are_stretches_longer_than_ten_median_intervals() -> None:
+    t = np.r_[np.arange(0.0, 1.0, 0.01), np.arange(1.5, 2.0, 0.01)]
+    c = stream_coverage("position", t)
+    assert c.median_interval_s == pytest.approx(0.01)
+    assert len(c.gaps) == 1 and c.gaps[0][0] == pytest.approx(0.99) and c.gaps[0][1] == pytest.approx(1.5)
+    short = np.r_[np.arange(0.0, 1.0, 0.01), 0.99 + GAP_INTERVALS * 0.01 - 1e-3]  # just below a gap
+    assert stream_coverage("position", short).gaps == ()
+
+
+def test_an_input_that_ends_early_is_warned_about_and_bounds_the_windows(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    log = _edited(tmp_path, ROTORS, 2.0, 99.0)
+    code, err, info = _replay([str(log)], tmp_path / "out", capsys)
+    assert code == 0, err
+    assert "qukf: warning: edited.csv: the rotor_thrust stream ends at 1.990 s, 1.500 s before the others " \
+           "(3.490 s): after it the replay holds its last value" in err, err
+    assert info["coverage"]["rotor_thrust"]["t1"] == pytest.approx(1.99)
+    assert info["coverage"]["position"] == {"t0": 0.0, "t1": pytest.approx(3.49), "gaps": []}
+    assert len(info["warnings"]) == 1
+    code, err, _ = _replay([str(log), "--window", "1:3"], tmp_path / "out2", capsys)
+    assert code == 2 and "--window 1:3: reaches beyond what every stream the replay needs covers, " \
+        "0.000 .. 2.090 s" in err, err  # the input's last sample and ten of its intervals
+    code, err, _ = _replay([str(log), "--calibrate", "0.2:3.4"], tmp_path / "out3", capsys)
+    assert code == 2 and "--calibrate 0.2:3.4: reaches beyond" in err, err
+
+
+def test_a_gap_in_a_sensor_is_warned_about(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, err, info = _replay([str(_edited(tmp_path, POSITION, 1.0, 2.0))], tmp_path / "out", capsys)
+    assert code == 0, err
+    assert "the position stream has a gap of 1.010 s (0.990 .. 2.000 s; its median interval is 0.01 s)" in err, err
+    [[a, b]] = info["coverage"]["position"]["gaps"]
+    assert (a, b) == (pytest.approx(0.99), pytest.approx(2.0))
+
+
+def test_a_log_that_covers_everything_gives_no_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, err, info = _replay([str(EXAMPLE)], tmp_path / "out", capsys)
+    assert code == 0 and "warning" not in err, err
+    assert info["warnings"] == [] and set(info["coverage"]) == {"attitude", "position", "rate", "rotor_thrust"}
