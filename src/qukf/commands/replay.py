@@ -100,8 +100,9 @@ def command(args: argparse.Namespace) -> int:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s
     paths = write_outputs(result, out, figures=not args.no_figures)
-    for w in result.coverage.warnings if result.coverage is not None else ():
+    info = summary(result)
+    for w in info["warnings"]:
         print(f"qukf: warning: {log_name(log)}: {w}", file=sys.stderr)
-    print(report_text(result, summary(result)))
+    print(report_text(result, info))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0

@@ -14,6 +14,7 @@ from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
+from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency
 from qukf.replay.stream import FUSED
 from qukf.runs.smoothed_estimates import smoothed_name
 
@@ -31,8 +32,10 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     field plus the lines the reader skipped (a truncated last line). ``nis_inside_fraction``:
     :func:`nis_inside_fraction`; ``rejected_groups``: sensor samples rejected by their gate;
     ``windows``: :func:`window_stats`; ``truth_rmse`` only when the log has a true wrench;
-    ``coverage`` and ``warnings``: what the log covers and what it lacks
-    (:mod:`qukf.replay.coverage`).
+    ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``consistency`` per
+    estimator and sensor: the self-check (:mod:`qukf.replay.selfcheck`); ``warnings``: one line
+    for each stream that ends early or has a gap, an implausible calibration and each sensor
+    that is not consistent.
     """
     log, cal = result.log, result.calibration
     rows, stale, dropped = result.stream.counts.totals
@@ -44,9 +47,15 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                  "thrust_scale": cal.thrust_scale, "drag_n_per_m_s": list(cal.drag_n_per_m_s),
                  "force_offset_n": list(cal.force_offset_n), "torque_offset_nm": list(cal.torque_offset_nm)}
     ests: dict[str, Any] = {}
+    warnings = list(result.coverage.warnings) if result.coverage is not None else []
+    warnings += calibration_warnings(cal.thrust_scale if cal is not None else None, result.calibration_fitted)
     for name, h in result.histories.items():
+        consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
+                                             result.windows) for g, s in enumerate(h.sensor_names)}
+        warnings += consistency_warnings(name, consistency)
         entry: dict[str, Any] = {"wall_s": h.wall_s, "nis_inside_fraction": nis_inside_fraction(h),
                                  "rejected_groups": int(sum(h.health["rejected"].values())),
+                                 "consistency": consistency,
                                  "windows": [window_stats(h, a, b) for a, b in result.windows]}
         tr = truth_rmse(h, log)
         if tr is not None:
@@ -70,7 +79,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
             "duration_s": t1 - t0, "samples": rows, "stale_samples": stale,
             "dropped_samples": dropped + log.truncated_lines,
             "coverage": cov.to_json() if cov is not None else {},
-            "warnings": list(cov.warnings) if cov is not None else [],
+            "warnings": warnings,
             "calibration": calib, "estimators": ests}
 
 

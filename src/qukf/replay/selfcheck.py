@@ -1,0 +1,92 @@
+"""A replay's check of itself: whether each sensor's innovations are as large as the filter
+expects them to be, and whether a fitted calibration is plausible.
+
+**Consistency per sensor.** On the judged windows (the replay's statistics windows), a
+sensor's normalised innovation squared (NIS) should follow a chi-square law with the sensor's
+residual dimension as its degrees of freedom. The verdict:
+
+* ``consistent`` when at least :data:`INSIDE_MIN` of its NIS values lie inside the two-sided
+  95 % band of that law;
+* otherwise ``overconfident`` when the mean NIS exceeds the degrees of freedom: the innovations
+  are larger than the filter's covariance says, so it believes the sensor or its own
+  prediction more than the data support, and the force's ±2σ band is too narrow;
+* otherwise ``underconfident``: the innovations are smaller than expected, and the force's
+  band is wider than its errors.
+
+A sensor with fewer than :data:`MIN_SAMPLES` NIS values in the windows gets no verdict
+(``null``). The share inside and not the mean decides first, because NIS values are
+correlated over time and have heavy tails (gate rejections); the mean says which way.
+
+**Calibration.** A fitted thrust scale outside :data:`PLAUSIBLE_THRUST_SCALE` is warned about:
+the window most likely holds a load or a contact, which the scale absorbs (a payload reads as a
+weaker thrust), or the vehicle file's mass or thrust limits are not the vehicle's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from qukf.replay.stream import NIS_BAND
+
+# A sensor is consistent when at least this share of its NIS values lies inside their band.
+INSIDE_MIN = 0.8
+# Fewer NIS values than this in the judged windows: no verdict.
+MIN_SAMPLES = 20
+# A fitted thrust scale outside this range is implausible (-).
+PLAUSIBLE_THRUST_SCALE = (0.5, 2.0)
+
+
+def sensor_consistency(nis: np.ndarray, t: np.ndarray, dof: int,
+                       windows: Sequence[tuple[float, float]]) -> dict[str, Any]:
+    """The NIS ``nis`` (K,) of one sensor at the update times ``t`` (K,) s, over ``windows``:
+    ``{"nis_inside_fraction", "nis_mean", "dof", "samples", "verdict"}`` (see the module
+    docstring; the fraction, the mean and the verdict are None without enough samples)."""
+    from scipy.stats import chi2
+
+    judged = np.zeros(t.shape, dtype=np.bool_)
+    for a, b in windows:
+        judged |= (t >= a) & (t <= b)
+    v = nis[judged & np.isfinite(nis)]
+    out: dict[str, Any] = {"nis_inside_fraction": None, "nis_mean": None, "dof": dof, "samples": int(v.size),
+                           "verdict": None}
+    if v.size < MIN_SAMPLES:
+        return out
+    lo, hi = chi2.ppf(NIS_BAND, dof)
+    inside = float(np.count_nonzero((v >= lo) & (v <= hi)) / v.size)
+    mean = float(np.mean(v))
+    verdict = "consistent" if inside >= INSIDE_MIN else "overconfident" if mean > dof else "underconfident"
+    return {**out, "nis_inside_fraction": inside, "nis_mean": mean, "verdict": verdict}
+
+
+WHAT_IT_MEANS = {
+    "overconfident": "its innovations are larger than the filter expects, so the force's ±2σ band is too narrow "
+                     "to be believed",
+    "underconfident": "its innovations are smaller than the filter expects, so the force's ±2σ band is wider than "
+                      "its errors",
+}
+
+
+def consistency_warnings(estimator: str, consistency: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """One line for each sensor of ``estimator`` whose verdict is not ``consistent``."""
+    out = []
+    for sensor, c in consistency.items():
+        if c["verdict"] in WHAT_IT_MEANS:
+            out.append(f"{estimator}: {sensor}: NIS inside its 95 % band on {100 * c['nis_inside_fraction']:.0f} % "
+                       f"of {c['samples']} samples (at least {100 * INSIDE_MIN:.0f} % expected), mean "
+                       f"{c['nis_mean']:.3g} for {c['dof']} degrees of freedom: {c['verdict']}; "
+                       f"{WHAT_IT_MEANS[c['verdict']]}")
+    return out
+
+
+def calibration_warnings(thrust_scale: float | None, fitted: bool) -> list[str]:
+    """A line when a thrust scale fitted on this log is implausible (empty otherwise)."""
+    lo, hi = PLAUSIBLE_THRUST_SCALE
+    if thrust_scale is None or not fitted or (lo <= thrust_scale <= hi and math.isfinite(thrust_scale)):
+        return []
+    return [f"calibration: the fitted thrust scale {thrust_scale:.3g} is implausible (outside {lo:g} to {hi:g}): the "
+            f"window may hold a load or a contact, which the scale absorbs; calibrate on a flight without them and "
+            f"apply it here with --calibration FILE, or check the vehicle file's mass and thrust limits"]

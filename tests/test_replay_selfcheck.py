@@ -1,0 +1,58 @@
+"""The replay's self-check: a verdict per sensor from its NIS on the judged windows, a warning
+line for a sensor that is not consistent, and one for an implausible fitted thrust scale."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from qukf.cli import main
+from qukf.replay.selfcheck import MIN_SAMPLES, calibration_warnings, sensor_consistency
+
+EXAMPLE = REPO / "examples" / "flight-example.csv"
+DOF = 3
+N = 2000
+
+
+def test_the_verdicts_of_simulated_nis(rng: np.random.Generator) -> None:
+    t = np.arange(N) * 0.01
+    nis = rng.chisquare(DOF, N)
+    whole = [(0.0, t[-1])]
+    ok = sensor_consistency(nis, t, DOF, whole)
+    assert ok["verdict"] == "consistent" and ok["samples"] == N and ok["nis_mean"] == pytest.approx(DOF, rel=0.1)
+    assert sensor_consistency(4.0 * nis, t, DOF, whole)["verdict"] == "overconfident"  # S four times too small
+    assert sensor_consistency(0.2 * nis, t, DOF, whole)["verdict"] == "underconfident"  # S five times too large
+    few = sensor_consistency(nis, t, DOF, [(0.0, (MIN_SAMPLES - 2) * 0.01)])
+    assert few["verdict"] is None and few["samples"] == MIN_SAMPLES - 1
+    with_gaps = nis.copy()
+    with_gaps[::2] = np.nan  # absent samples are not counted
+    assert sensor_consistency(with_gaps, t, DOF, whole)["samples"] == N // 2
+
+
+def test_an_implausible_thrust_scale_is_warned_about() -> None:
+    [w] = calibration_warnings(0.36, fitted=True)
+    assert "the fitted thrust scale 0.36 is implausible (outside 0.5 to 2)" in w and "--calibration FILE" in w
+    assert calibration_warnings(1.1, fitted=True) == []
+    assert calibration_warnings(0.36, fitted=False) == []  # applied from another flight: judged there
+
+
+@pytest.mark.parametrize(("variance", "verdict"), [("1e-12", "overconfident"), ("1.0", "underconfident")])
+def test_a_replay_names_a_sensor_whose_noise_is_mistaken(variance: str, verdict: str, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "noise.toml"
+    config.write_text(f"[estimator.sensors.position]\nvariance = [{variance}, {variance}, {variance}]\n")
+    out = tmp_path / "out"
+    code = main(["replay", str(EXAMPLE), "--vehicle", "transport", "--estimators", "qukf-coupled", "--config",
+                 str(config), "--out", str(out), "--no-figures", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    info = json.loads((out / "replay.json").read_text())
+    c = info["estimators"]["qukf-coupled"]["consistency"]
+    assert set(c) == {"attitude", "position", "rate"} and c["position"]["verdict"] == verdict
+    assert c["position"]["dof"] == 3 and c["attitude"]["dof"] == 3
+    assert "qukf-coupled: position: NIS inside its 95 % band on" in err and f": {verdict}; " in err, err
+    assert any("position: NIS" in w and verdict in w for w in info["warnings"])
