@@ -478,8 +478,10 @@ def test_ctrl_c_to_the_process_group_ends_in_one_line(tmp_path: Path) -> None:
             "--scenario", str(_scenario_file(tmp_path)), "--estimators", "qukf-coupled", "--out", str(out),
             "--no-progress"]
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    # As from a terminal: SIGINT at its default (a test runner's worker may ignore it, and a
+    # process started with a signal ignored keeps it ignored).
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + STARTUP_TIMEOUT_S
         while len(list((out / "runs").glob("run-*.json"))) < 2:

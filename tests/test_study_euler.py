@@ -8,6 +8,7 @@ the coupled transport model for the parts the two models share.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from qukf.estimators.euler import EULER_UKF, EulerUKF, euler_measurement
 from qukf.models import COUPLED
 from qukf.models import euler as E
 from qukf.models.params import EstimatorConfig, FaultConfig, ModelParams
-from qukf.studies.common import build_estimator, feed
+from qukf.studies.common import build_estimator
 
 # Round-off of a handful of trigonometric evaluations on angles of order 1.
 EXACT_TOL = 1e-12
@@ -29,6 +30,12 @@ FD_TOL = 1e-8
 RK4_STEP_TOL = 1e-8
 # Pitch kept below this (rad, 74 deg) in random draws "away from the singularity".
 MAX_PITCH = 1.3
+
+
+def _feed(est: Any, u: np.ndarray, y: np.ndarray | None, present: np.ndarray | None = None) -> None:
+    """One sample, as the studies' loop takes it: the prediction, then the update."""
+    est.predict(u)
+    est.update_all(y, present)
 
 
 def _random_angles(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -143,7 +150,7 @@ def test_the_euler_ukf_tracks_an_attitude_across_yaw_180_deg(rng: np.random.Gene
     x0 = np.concatenate([qt.boxplus(q_true, [0.0, 0.0, 0.01]), [0.0, 0.0, 1.0], np.zeros(12)])
     est = build_estimator(EULER_UKF, ModelParams(gravity_m_s2=0.0), EstimatorConfig(), x0)
     for y in _static_stream(q_true, rng, 300):
-        feed(est, np.zeros(6), y)
+        _feed(est, np.zeros(6), y)
     assert math.degrees(np.linalg.norm(qt.boxminus(est.q_wb, q_true))) < 0.5
     assert est.health["rejected"]["attitude"] < 5
 
@@ -157,12 +164,12 @@ def test_the_euler_ukf_resets_a_persistently_rejected_attitude(rng: np.random.Ge
     est = EulerUKF(ModelParams(gravity_m_s2=0.0), cfg, x0)
     stream = _static_stream(q_true, rng, cfg.faults.reset_after + 5)
     for y in stream[: cfg.faults.reset_after]:
-        feed(est, np.zeros(6), y)
+        _feed(est, np.zeros(6), y)
     assert est.health["resets"]["attitude"] == 1
     assert math.degrees(np.linalg.norm(qt.boxminus(est.q_wb, q_true))) < 3.0
     no_reset = EulerUKF(ModelParams(gravity_m_s2=0.0), EstimatorConfig(faults=FaultConfig(reset_after=0)), x0)
     for y in stream:
-        feed(no_reset, np.zeros(6), y)
+        _feed(no_reset, np.zeros(6), y)
     assert no_reset.health["resets"]["attitude"] == 0
     assert math.degrees(np.linalg.norm(qt.boxminus(no_reset.q_wb, q_true))) > 80.0
 
@@ -173,5 +180,5 @@ def test_an_absent_attitude_group_is_not_read(rng: np.random.Generator) -> None:
     est = build_estimator(EULER_UKF, ModelParams(gravity_m_s2=0.0), EstimatorConfig(), x0)
     y = _static_stream(q_true, rng, 1)[0]
     y[0:4] = np.nan
-    feed(est, np.zeros(6), y, np.array([False, True, True]))
+    _feed(est, np.zeros(6), y, np.array([False, True, True]))
     assert np.all(np.isfinite(est.q_wb))

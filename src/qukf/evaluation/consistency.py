@@ -70,6 +70,7 @@ from qukf._jit import jit, jit_inline
 from qukf.configio import ConfigError
 from qukf.dispatch import argument, measure, process
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, make_estimator
+from qukf.estimators.over_stream import run_over_stream
 from qukf.filters.manifold import state_boxplus
 from qukf.layout import PHYSICAL, StateLayout
 from qukf.models.params import TUNINGS, EstimatorConfig, Tuning
@@ -383,12 +384,14 @@ def run_estimator(name: str, config: RunConfig, x0: Array, x_true_model: Array, 
     nus, Ss = np.full((n, my), np.nan), np.full((n, my, my), np.nan)
     Ss[0] = np.eye(my)
     xs[0], Ps[0] = est.x, est.P
-    for k in range(1, n):
-        est.step(us[k - 1], ys[k])
+
+    def record(k: int) -> None:
         xs[k], Ps[k] = est.x, est.P
         nu, S = est.innovation, est.S
         if nu is not None and S is not None:
             nus[k], Ss[k] = nu, S
+
+    run_over_stream(est, us, ys, record, fused=True, catch=False)
     W = est.model.wrench_jacobian(est.params)
     e = error_states(x_true_model, xs, layout)
     e_w = e @ W.T

@@ -1,11 +1,11 @@
 """What the studies of the paper's claims share: the glue to the estimators, a paired
 bootstrap, and the outputs.
 
-* :func:`build_estimator` and :func:`feed` are the *only* places where the studies touch the
-  estimator API (``make_estimator(name, params, config, x0)``, ``predict(u)``,
-  ``update_all(y, present)``, ``q_wb``, ``wrench``, ``health``): when that API changes, these
-  two functions (and :func:`read_estimate`) are what to adapt. :func:`run_over_stream` steps an
-  estimator over a run's stream with them. The Euler-angle UKF baseline is
+* :func:`build_estimator`, :func:`read_estimate` and :func:`run_over_stream` are the *only*
+  places where the studies touch the estimator API (``make_estimator(name, params, config,
+  x0)``, ``q_wb``, ``wrench``, ``health``, and ``predict(u)``, ``update_all(y, present)``
+  through the one loop over a stream, :func:`qukf.estimators.over_stream.run_over_stream`):
+  when that API changes, these are what to adapt. The Euler-angle UKF baseline is
   :class:`qukf.estimators.euler.EulerUKF`.
 * :func:`mean_ci_json` is a mean with its percentile-bootstrap interval
   (:func:`qukf.evaluation.stats.bootstrap_ci`, seeded).
@@ -28,6 +28,7 @@ from qukf import quaternion as qt
 from qukf._io import write_atomic_with, write_json_atomic
 from qukf.estimators import make_estimator
 from qukf.estimators.euler import EULER_UKF, EulerUKF
+from qukf.estimators.over_stream import run_over_stream as stream_loop
 from qukf.evaluation.stats import bootstrap_ci
 from qukf.layout import PHYSICAL
 from qukf.models.params import EstimatorConfig, ModelParams
@@ -73,16 +74,6 @@ def build_estimator(name: str, params: ModelParams, config: EstimatorConfig, x0:
     return make_estimator(name, params, config, x0)
 
 
-def feed(est: StudyEstimator, u: Array, y: Array | None, present: NDArray[np.bool_] | None = None) -> None:
-    """One sample: ``predict(u)`` over the step just flown, with the rotors' body wrench
-    ``u = [F_b (3, N), M_b (3, N m)]`` (6,), then ``update(y, present)`` with
-    ``y = [q_wb, r_w (m), omega_b (rad/s)]`` (10,); ``y = None`` is prediction only (no sensor
-    this step), ``present`` (3,) the groups (:data:`~qukf.models.params.GROUP_NAMES`) ``y``
-    holds (None: all)."""
-    est.predict(u)
-    est.update_all(y, present)
-
-
 def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
     """``(q_wb (4,), wrench [F_h (N, world), M_h (N m, body)] (6,))`` of an estimator."""
     return est.q_wb, est.wrench
@@ -91,9 +82,10 @@ def read_estimate(est: StudyEstimator) -> tuple[Array, Array]:
 def run_over_stream(est: StudyEstimator, ys: Array, us: Array, update_every: int = 1,
                     present: NDArray[np.bool_] | None = None,
                     stop_if_not_finite: bool = False) -> tuple[Array, Array, dict[str, Any]]:
-    """Step ``est`` over a stream: for ``k = 1 .. n-1``, :func:`feed` with ``us[k - 1]`` (the
-    input over step k) and ``ys[k]`` (n, 10) when ``k`` is a multiple of ``update_every`` (else
-    prediction only), ``present`` the groups measured (None: all).
+    """Step ``est`` over a stream (:func:`qukf.estimators.over_stream.run_over_stream`):
+    ``us[k - 1]`` the input over step k, ``ys[k]`` (n, 10) measured
+    when ``k`` is a multiple of ``update_every`` (else prediction only), ``present`` the groups
+    measured (None: all).
 
     Returns the attitude (n, 4) and wrench (n, 6) estimates, row 0 the estimator's start, NaN
     from the first step at which the filter raised (or, with ``stop_if_not_finite``, at which
@@ -102,21 +94,18 @@ def run_over_stream(est: StudyEstimator, ys: Array, us: Array, update_every: int
     n = ys.shape[0]
     q, w = np.full((n, 4), np.nan), np.full((n, 6), np.nan)
     q[0], w[0] = read_estimate(est)
-    status: dict[str, Any] = {"failed_at_step": None, "error": None}
-    for k in range(1, n):
-        try:
-            feed(est, us[k - 1], ys[k] if k % update_every == 0 else None, present)
-            qk, wk = read_estimate(est)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # a filter that broke down
-            status = {"failed_at_step": k, "error": f"{type(exc).__name__}: {exc}"}
-            break
+
+    def record(k: int) -> str | None:
+        qk, wk = read_estimate(est)
         if stop_if_not_finite and not (np.all(np.isfinite(qk)) and np.all(np.isfinite(wk))):
-            status = {"failed_at_step": k, "error": "non-finite estimate"}
-            break
+            return "non-finite estimate"
         q[k], w[k] = qk, wk
+        return None
+
+    stop = stream_loop(est, us, ys, record, update_every, present)
+    status = {"failed_at_step": None, "error": None} if stop is None else {"failed_at_step": stop.step,
+                                                                             "error": stop.error}
     return q, w, {**status, "health": est.health}
-
-
 
 
 # --- errors and statistics -------------------------------------------------------------------
