@@ -445,8 +445,11 @@ def run_on_cluster(spec: CampaignSpec, todo: Sequence[int], out_dir: Path, sched
     workers = min(local_cores(), len(todo))
     with dask.config.set(LOCAL_DASK_CONFIG):
         with _workers_ignore_ctrl_c():
+            # Its processes' own logs stay quiet (CRITICAL only): a run that fails reaches this
+            # process through its future, and a Ctrl-C would otherwise make every worker log the
+            # scheduler it lost.
             cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                               dashboard_address=":0", silence_logs=logging.ERROR)
+                                               dashboard_address=":0", silence_logs=logging.CRITICAL)
         with cluster:
             session = execute(spec, todo, out_dir, cluster.scheduler_address, progress)
     return dataclasses.replace(session, wall_s=time.perf_counter() - t0)
