@@ -99,8 +99,8 @@ def command(args: argparse.Namespace) -> int:
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s
-    paths = write_outputs(result, out, figures=not args.no_figures)
     info = summary(result)
+    paths = write_outputs(result, out, figures=not args.no_figures, info=info)
     for w in info["warnings"]:
         print(f"qukf: warning: {log_name(log)}: {w}", file=sys.stderr)
     print(report_text(result, info))

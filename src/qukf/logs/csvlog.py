@@ -260,7 +260,8 @@ def read_csv(path: str | Path) -> FlightLog:
     t = table[:, t_index]
     for j in np.nonzero(np.isnan(t))[0][:1]:
         raise LogError(f"{path}: line {rows[j][0]}: {T_COLUMN} is empty")
-    check_time_column(t, [ln for ln, _ in rows], path, T_COLUMN)
+    line_nos = [ln for ln, _ in rows]
+    check_time_column(t, line_nos, path, T_COLUMN)
     step_s = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     if step_s > MAX_MEDIAN_ROW_STEP_S:
         raise LogError(f"{path}: column {T_COLUMN!r}: the median step between rows is {step_s:g} s; "
@@ -273,7 +274,7 @@ def read_csv(path: str | Path) -> FlightLog:
         if name not in groups:
             continue
         values = table[:, groups[name]]
-        note = _unusable_cells(values, name, [header[j] for j in groups[name]], [ln for ln, _ in rows])
+        note = _unusable_cells(values, name, [header[j] for j in groups[name]], line_nos)
         if note:
             notes.append(note)
         if name == "attitude":

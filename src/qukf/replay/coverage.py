@@ -89,8 +89,8 @@ class Coverage:
 def log_coverage(log: FlightLog, sensors: Sequence[str], input_name: str, input_t: Array) -> Coverage:
     """The coverage of the sensors ``sensors`` of ``log`` and of its input (``input_name``, the
     times ``input_t`` of its valid rows)."""
-    streams = [stream_coverage(n, log[n].valid_samples()[0]) for n in sensors if n in log
-               and log[n].valid_samples()[0].size]
+    times = {n: log[n].valid_samples()[0] for n in sensors if n in log}
+    streams = [stream_coverage(n, t) for n, t in times.items() if t.size]
     streams.append(stream_coverage(input_name, input_t))
     end = max(s.t1 for s in streams)
     warnings = []

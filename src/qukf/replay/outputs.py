@@ -137,14 +137,16 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
     return out
 
 
-def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True) -> list[Path]:
-    """``timeseries.npz``, ``replay.json``, ``calibration.json`` (with a calibration) and the
-    figures, all written into a folder beside ``out_dir`` and then moved into it: on an error
-    nothing of this replay is left in ``out_dir``. Returns the paths written."""
+def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
+                  info: Mapping[str, Any] | None = None) -> list[Path]:
+    """``timeseries.npz``, ``replay.json`` (``info``, default :func:`summary` of ``result``),
+    ``calibration.json`` (with a calibration) and the figures, all written into a folder beside
+    ``out_dir`` and then moved into it: on an error nothing of this replay is left in
+    ``out_dir``. Returns the paths written."""
     out_dir = Path(out_dir)
     with atomic_directory(out_dir) as (tmp, names):
         ts = timeseries(result)
-        info = summary(result)
+        info = summary(result) if info is None else info
         np.savez(tmp / "timeseries.npz", **ts)  # type: ignore[arg-type]
         names.append("timeseries.npz")
         write_json_atomic(tmp / "replay.json", info)

@@ -29,10 +29,10 @@ from qukf.replay.calibration import (
     kinematics,
 )
 from qukf.replay.coverage import Coverage, log_coverage
+from qukf.replay.selfcheck import inside_band_count
 from qukf.replay.stream import (
     DEFAULT_ESTIMATORS,
     FUSED,
-    NIS_BAND,
     PROGRESS_MIN_EVENTS,
     WINDOW_GRID_HZ,
     LogInput,
@@ -214,15 +214,11 @@ def window_stats(h: History, t0: float, t1: float, physical: Array | None = None
 def nis_inside_fraction(h: History) -> float:
     """The share of the sensors' NIS values (every sensor of every update) inside
     ``chi2.ppf(NIS_BAND, dof)`` (NaN without updates)."""
-    from scipy.stats import chi2
-
     inside = total = 0
     for g, name in enumerate(h.sensor_names):
-        dof = h.residual_slices[name].stop - h.residual_slices[name].start
-        lo, hi = chi2.ppf(NIS_BAND, dof)
         v = h.nis[:, g]
         v = v[np.isfinite(v)]
-        inside += int(np.count_nonzero((v >= lo) & (v <= hi)))
+        inside += inside_band_count(v, h.residual_slices[name].stop - h.residual_slices[name].start)
         total += v.size
     return inside / total if total else math.nan
 

@@ -40,13 +40,20 @@ MIN_SAMPLES = 20
 PLAUSIBLE_THRUST_SCALE = (0.5, 2.0)
 
 
+def inside_band_count(nis: np.ndarray, dof: int) -> int:
+    """How many of the finite NIS values ``nis`` lie inside the two-sided 95 % chi-square band
+    of ``dof`` degrees of freedom (:data:`~qukf.replay.stream.NIS_BAND`)."""
+    from scipy.stats import chi2
+
+    lo, hi = chi2.ppf(NIS_BAND, dof)
+    return int(np.count_nonzero((nis >= lo) & (nis <= hi)))
+
+
 def sensor_consistency(nis: np.ndarray, t: np.ndarray, dof: int,
                        windows: Sequence[tuple[float, float]]) -> dict[str, Any]:
     """The NIS ``nis`` (K,) of one sensor at the update times ``t`` (K,) s, over ``windows``:
     ``{"nis_inside_fraction", "nis_mean", "dof", "samples", "verdict"}`` (see the module
     docstring; the fraction, the mean and the verdict are None without enough samples)."""
-    from scipy.stats import chi2
-
     judged = np.zeros(t.shape, dtype=np.bool_)
     for a, b in windows:
         judged |= (t >= a) & (t <= b)
@@ -55,8 +62,7 @@ def sensor_consistency(nis: np.ndarray, t: np.ndarray, dof: int,
                            "verdict": None}
     if v.size < MIN_SAMPLES:
         return out
-    lo, hi = chi2.ppf(NIS_BAND, dof)
-    inside = float(np.count_nonzero((v >= lo) & (v <= hi)) / v.size)
+    inside = inside_band_count(v, dof) / v.size
     mean = float(np.mean(v))
     verdict = "consistent" if inside >= INSIDE_MIN else "overconfident" if mean > dof else "underconfident"
     return {**out, "nis_inside_fraction": inside, "nis_mean": mean, "verdict": verdict}

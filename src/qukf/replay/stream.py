@@ -112,13 +112,9 @@ class LogInput:
     t: Array
     u: Array
     source: str
+    stream: str  # the name of the log's stream it came from (rotor_thrust, motor_command, thrust_torque)
     clipped_rows: int = 0
     dropped_rows: int = 0
-
-    @property
-    def stream(self) -> str:
-        """The name of the log's stream the input came from (``rotor_thrust``, ...)."""
-        return self.source.split(" (", 1)[0]
 
 
 def _rotor_count_check(log: FlightLog, vehicle: Vehicle, stream: str) -> None:
@@ -153,7 +149,7 @@ def log_input(log: FlightLog, vehicle: Vehicle) -> LogInput:
         t, u = _last_per_time(t, u)
         if t.size == 0:
             raise LogError(f"{log.path}: the {name} stream has no valid sample")
-        return LogInput(t, u, f"{name} ({s.source})", clipped, int(np.count_nonzero(~valid)))
+        return LogInput(t, u, f"{name} ({s.source})", name, clipped, int(np.count_nonzero(~valid)))
     raise LogError(f"{log.path}: the log has no input (no rotor_thrust, motor_command or thrust_torque stream)")
 
 
