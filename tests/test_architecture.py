@@ -2,8 +2,8 @@
 import, at module level, inside functions and under ``TYPE_CHECKING``) has no cycle, and its
 imports point one way, down the layers:
 
-    foundation  qukf, qukf._jit, qukf._clock, qukf._progress, qukf._io, qukf.configio, qukf.dispatch,
-                qukf.layout
+    foundation  qukf, qukf._jit, qukf._clock, qukf._progress, qukf._io, qukf.configio, qukf._memory,
+                qukf.dispatch, qukf.layout
     0           qukf.quaternion, qukf.vehicles
     1           qukf.filters (the filter core: UKF, EKF, RTS, the linear KF), qukf.sensors, qukf.logs,
                 qukf.control
@@ -31,8 +31,8 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 ROOT = SRC / "qukf"
 
-FOUNDATION = ("qukf", "qukf._jit", "qukf._clock", "qukf._progress", "qukf._io", "qukf.configio", "qukf.dispatch",
-              "qukf.layout")
+FOUNDATION = ("qukf", "qukf._jit", "qukf._clock", "qukf._progress", "qukf._io", "qukf.configio", "qukf._memory",
+              "qukf.dispatch", "qukf.layout")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("qukf.quaternion", "qukf.vehicles"),
     ("qukf.filters", "qukf.sensors", "qukf.logs", "qukf.control"),

@@ -34,7 +34,7 @@ WRENCH = PHYSICAL.slice("F_h").start
 
 # The layout of replay.json, key for key.
 TOP_KEYS = {"log", "format", "vehicle", "duration_s", "samples", "stale_samples", "dropped_samples", "calibration",
-            "estimators", "coverage", "warnings"}
+            "estimators", "coverage", "warnings", "updates", "record_every"}
 CALIBRATION_KEYS = {"window_s", "thrust_scale", "drag_n_per_m_s", "force_offset_n", "torque_offset_nm"}
 ESTIMATOR_KEYS = {"wall_s", "nis_inside_fraction", "rejected_groups", "consistency", "windows"}
 WINDOW_KEYS = {"t0", "t1", "force_mean_n", "force_rms_n", "torque_mean_nm", "torque_rms_nm"}
@@ -116,7 +116,8 @@ def _same_history(a: FlightLog, b: FlightLog) -> tuple[dict, dict]:  # type: ign
     ha, hb = ra.histories["qukf-coupled"], rb.histories["qukf-coupled"]
     np.testing.assert_array_equal(ha.t, hb.t)
     np.testing.assert_array_equal(ha.physical, hb.physical)
-    np.testing.assert_array_equal(ha.P, hb.P)
+    np.testing.assert_array_equal(ha.wrench_cov, hb.wrench_cov)
+    np.testing.assert_array_equal(ha.nis, hb.nis)
     return summary(ra), summary(rb)
 
 

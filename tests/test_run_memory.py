@@ -46,7 +46,7 @@ def test_a_run_too_large_for_the_memory_is_refused_in_one_line(tmp_path: Path,
     argv = ["simulate", "--config", str(config), "--out", str(tmp_path / "out"), "--no-progress"]
     assert main(argv) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
-    assert err.startswith("qukf: error: the run would need about ") and err.count("\n") == 1, err
+    assert err.startswith("qukf: error: the run's records (") and err.count("\n") == 1, err
     assert "100000000 steps of 0.01 s, 4 estimators" in err and "GB available" in err and "--force" in err
     assert not (tmp_path / "out").exists()
 

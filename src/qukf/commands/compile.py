@@ -87,7 +87,7 @@ def _replay_unit(unit: Unit, config: Any, lag_s: float) -> None:
 
     from qukf.logs import read_log
     from qukf.replay.export import export_csv
-    from qukf.replay.run import replay
+    from qukf.replay.run import Recording, replay
     from qukf.replay.stream import replay_vehicle
     from qukf.runs.run import run_scenario, scenario_or_default
 
@@ -97,7 +97,7 @@ def _replay_unit(unit: Unit, config: Any, lag_s: float) -> None:
         path = Path(folder) / "unit.csv"
         export_csv(result, path)
         log = read_log(path)
-        replay(log, replay_vehicle(None, log), (unit.estimator,), progress=False, smooth_lag_s=lag_s)
+        replay(log, replay_vehicle(None, log), (unit.estimator,), progress=False, recording=Recording(lag_s))
 
 
 def precompile(units: Sequence[Unit], jobs: int, stream: TextIO | None = None) -> float:

@@ -15,7 +15,7 @@ from qukf.filters.base import FilterInputError
 from qukf.logs import LogError, read_log
 from qukf.replay.calibration import load_calibration
 from qukf.replay.outputs import log_name, report_text, summary, write_outputs
-from qukf.replay.run import parse_window, replay
+from qukf.replay.run import Recording, parse_window, replay
 from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
 from qukf.vehicles import DEFAULT_VEHICLE
 
@@ -49,6 +49,11 @@ def add_parser(sub: Any) -> None:
                    "estimators and [plant] gives gravity")
     p.add_argument("--smooth-lag", type=float, metavar="S", help="also each estimator's fixed-lag smoothed "
                    "estimate, given the samples up to t + S seconds, as <estimator>-smoothed")
+    p.add_argument("--record-every", default="auto", metavar="N|auto",
+                   help="timeseries.npz holds one update in N (the statistics see them all); default auto: every "
+                        "update while the records fit in 64 MiB (15 minutes at 100 Hz), one in N beyond")
+    p.add_argument("--force", action="store_true",
+                   help="run even when the records are estimated not to fit in the memory available")
     p.add_argument("--out", type=Path, help="output directory (default results/replay-<log name>)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
@@ -82,6 +87,7 @@ def command(args: argparse.Namespace) -> int:
             calibrate = "auto" if args.calibrate == "auto" else parse_window(args.calibrate, "--calibrate")
         elif args.no_drag:
             raise LogError("--no-drag: goes with --calibrate T0:T1|auto")
+        _record_every(args.record_every)  # a bad value is told before the log is read
         calibration = load_calibration(args.calibration) if args.calibration is not None else None
         inertia = _inertia(args.inertia_kg_m2)
         if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
@@ -95,7 +101,8 @@ def command(args: argparse.Namespace) -> int:
         warn_marginal(vehicle)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=not args.no_progress, fit_drag=not args.no_drag, smooth_lag_s=args.smooth_lag)
+                        progress=not args.no_progress, fit_drag=not args.no_drag,
+                        recording=Recording(args.smooth_lag, _record_every(args.record_every), args.force))
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s
@@ -106,3 +113,16 @@ def command(args: argparse.Namespace) -> int:
     print(report_text(result, info))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _record_every(text: str) -> int | None:
+    """``--record-every``: ``auto`` -> None, else a whole number >= 1 (:class:`LogError` otherwise)."""
+    if text == "auto":
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise LogError(f"--record-every: expected a whole number >= 1 or auto, got {text!r}")
+    return n

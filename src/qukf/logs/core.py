@@ -72,6 +72,10 @@ QUATERNION_STREAMS = ("attitude",)
 
 
 def _readonly(a: ArrayLike, dtype: type) -> NDArray[Any]:
+    """``a`` as a read-only array of ``dtype``: a copy, unless it is one already that owns its
+    memory (no one can write to it then), which streams of one log then share (their time)."""
+    if isinstance(a, np.ndarray) and a.dtype == dtype and not a.flags.writeable and a.base is None:
+        return a
     out: NDArray[Any] = np.array(a, dtype=dtype, copy=True)
     out.flags.writeable = False
     return out
@@ -151,8 +155,11 @@ class Stream:
         return int(np.count_nonzero(self.nan_mask))
 
     def valid_samples(self) -> tuple[Array, Array]:
-        """``(t (M,) s, values (M, k))`` of the valid samples only."""
+        """``(t (M,) s, values (M, k))`` of the valid samples only (the stream's own read-only
+        arrays when every sample is valid)."""
         v = self.valid
+        if v.all():
+            return self.t, self.values
         return self.t[v], self.values[v]
 
     @property

@@ -45,18 +45,19 @@ one farther than 1 % from unit is NaN. A leading UTF-8 byte-order mark is ignore
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from qukf._io import write_atomic_with
 from qukf.logs.core import Array, FlightLog, LogError, make_stream
 from qukf.logs.frames import QUAT_EXACT_TOL, unit_quaternions_or_nan
-from qukf.logs.text import check_time_column, parse_float, read_text_lines
+from qukf.logs.text import check_time_column, iter_text_chunks, parse_float
 
 T_COLUMN = "t_s"
 # Stream name -> its columns, in the writer's order (rotor_thrust: T1_n .. Tk_n, see ROTOR_COLUMN).
@@ -211,7 +212,7 @@ def _groups_of(header: Sequence[str], path: str) -> tuple[dict[str, list[int]], 
     return groups, index[T_COLUMN]
 
 
-def _unusable_cells(values: Array, name: str, columns: Sequence[str], line_nos: Sequence[int]) -> str:
+def _unusable_cells(values: Array, name: str, columns: Sequence[str], line_nos: NDArray[np.int64]) -> str:
     """Set to NaN (no sample) the rows of the stream ``name``'s ``values`` (N, k) that hold an
     infinite or an implausible number (:data:`IMPLAUSIBLE_ABOVE`), in place; a note naming how
     many, and the first one's line and column, or ``""``."""
@@ -230,37 +231,94 @@ def _unusable_cells(values: Array, name: str, columns: Sequence[str], line_nos: 
             f"(the first: line {line_nos[i]}, column {columns[j]!r}: {first!r}, {why})")
 
 
+def _filled(text: str) -> str:
+    """``text`` (lines joined by ``\\n``) with every empty cell written ``nan``: what the
+    fast parser reads (it takes no empty field)."""
+    # Two passes: ",,," becomes ",nan,," and then ",nan,nan,".
+    text = text.replace(",,", ",nan,").replace(",,", ",nan,")
+    text = text.replace("\n,", "\nnan,").replace(",\n", ",nan\n")
+    if text.startswith(","):
+        text = "nan" + text
+    if text.endswith(","):
+        text += "nan"
+    return text
+
+
+def _parse_fast(lines: list[str], width: int) -> Array | None:
+    """The numbers of ``lines`` (every one a data row of ``width`` cells) through numpy's C
+    parser, or None when it cannot take them all (a blank line, a cell count that differs, a
+    cell it does not read): the caller then parses them cell by cell, which names the fault.
+    Where it succeeds its numbers are those of :func:`~qukf.logs.text.parse_float` (both read
+    a decimal correctly rounded; it is the stricter of the two, so it never takes a cell the
+    other refuses)."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data"
+            table = np.loadtxt(io.StringIO(_filled("\n".join(lines))), delimiter=",", comments=None,
+                               dtype=np.float64, ndmin=2)
+    except ValueError:
+        return None
+    return table if table.shape == (len(lines), width) else None
+
+
 def read_csv(path: str | Path) -> FlightLog:
     """Read a flight-log CSV (the schema of this module) into a :class:`FlightLog`.
 
     :class:`LogError` for an unreadable file, a missing or unknown column (named), a row with
     the wrong number of cells, a cell that is not a number, or an empty or decreasing ``t_s``
     (the line named). A last line with fewer cells than the header (a write cut short) is
-    skipped and counted in ``truncated_lines``.
+    skipped and counted in ``truncated_lines``. The file is read a chunk at a time
+    (:func:`~qukf.logs.text.iter_text_chunks`), each parsed by numpy's C parser where it can:
+    memory is the table of numbers and a chunk, time linear in the file's size.
     """
-    text = read_text_lines(path)
-    numbered = [(i + 1, ln) for i, ln in enumerate(text.lines) if ln.strip()]
-    if not numbered:
-        raise LogError(f"{path}: empty file")
-    header = [c.strip() for c in numbered[0][1].split(",")]
-    groups, t_index = _groups_of(header, str(path))
-    rows: list[tuple[int, list[str]]] = []
+    header: list[str] | None = None
+    blocks: list[Array] = []
+    line_blocks: list[NDArray[np.int64]] = []
     truncated = 0
-    last_no = numbered[-1][0]
-    for line_no, line in numbered[1:]:
-        cells = line.split(",")
-        if len(cells) != len(header):
-            if line_no == last_no and len(cells) < len(header):
-                truncated += 1
+    short_line: tuple[int, int] | None = None  # (line, cells) of a short line, allowed if the file's last
+    for chunk in iter_text_chunks(path):
+        lines, first = chunk.lines, chunk.first_line
+        if header is None:
+            i = next((i for i, ln in enumerate(lines) if ln.strip()), None)
+            if i is None:
                 continue
-            raise LogError(f"{path}: line {line_no}: {len(cells)} cells, the header has {len(header)}")
-        rows.append((line_no, cells))
-    table = np.array([[parse_float(c, path, ln, header[j]) for j, c in enumerate(cells)] for ln, cells in rows],
-                     dtype=np.float64).reshape(len(rows), len(header))
+            header = [c.strip() for c in lines[i].split(",")]
+            groups, t_index = _groups_of(header, str(path))
+            lines, first = lines[i + 1 :], first + i + 1
+        if not lines:
+            continue
+        if short_line is not None and any(ln.strip() for ln in lines):
+            raise LogError(f"{path}: line {short_line[0]}: {short_line[1]} cells, the header has {len(header)}")
+        fast = _parse_fast(lines, len(header))
+        if fast is not None:
+            blocks.append(fast)
+            line_blocks.append(np.arange(first, first + len(lines), dtype=np.int64))
+            continue
+        rows: list[tuple[int, list[str]]] = []
+        numbered = [(first + i, ln) for i, ln in enumerate(lines) if ln.strip()]
+        for k, (line_no, line) in enumerate(numbered):
+            cells = line.split(",")
+            if len(cells) != len(header):
+                if k == len(numbered) - 1 and len(cells) < len(header):
+                    short_line = (line_no, len(cells))  # the file's last line, unless more follow
+                    continue
+                raise LogError(f"{path}: line {line_no}: {len(cells)} cells, the header has {len(header)}")
+            rows.append((line_no, cells))
+        blocks.append(np.array([[parse_float(c, path, ln, header[j]) for j, c in enumerate(cells)]
+                                for ln, cells in rows], dtype=np.float64).reshape(len(rows), len(header)))
+        line_blocks.append(np.array([ln for ln, _ in rows], dtype=np.int64))
+    if header is None:
+        raise LogError(f"{path}: empty file")
+    if short_line is not None:
+        truncated = 1
+    table = np.concatenate(blocks) if blocks else np.zeros((0, len(header)))
+    del blocks
+    line_nos = np.concatenate(line_blocks) if line_blocks else np.zeros(0, dtype=np.int64)
     t = table[:, t_index]
     for j in np.nonzero(np.isnan(t))[0][:1]:
-        raise LogError(f"{path}: line {rows[j][0]}: {T_COLUMN} is empty")
-    line_nos = [ln for ln, _ in rows]
+        raise LogError(f"{path}: line {line_nos[j]}: {T_COLUMN} is empty")
     check_time_column(t, line_nos, path, T_COLUMN)
     step_s = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     if step_s > MAX_MEDIAN_ROW_STEP_S:
@@ -270,6 +328,9 @@ def read_csv(path: str | Path) -> FlightLog:
     notes = []
     streams = {}
     fresh = np.ones(t.shape, dtype=np.bool_)
+    fresh.flags.writeable = False
+    t_rel = t - t0
+    t_rel.flags.writeable = False  # one time column, shared by every stream
     for name in WRITE_ORDER:
         if name not in groups:
             continue
@@ -282,7 +343,7 @@ def read_csv(path: str | Path) -> FlightLog:
             if n_bad:
                 notes.append(f"{n_bad} quaternion(s) are not unit (norm off by more than 1 %): NaN")
         cols = tuple(header[j] for j in groups[name])
-        streams[name] = make_stream(name, t - t0, values, fresh, f"{path}: {', '.join(cols)}",
+        streams[name] = make_stream(name, t_rel, values, fresh, f"{path}: {', '.join(cols)}",
                                     columns=cols if name == "rotor_thrust" else None)
     if t0 != 0.0:
         notes.append(f"the first row's t_s is {t0!r} s: every t is t_s minus that")

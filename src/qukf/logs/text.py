@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import stat
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +22,22 @@ class TextLines:
     lines: list[str]
     ends_with_newline: bool
 
+
+@dataclass(frozen=True)
+class TextChunk:
+    """Whole lines of a text file, without their line ends: ``lines[i]`` is line
+    ``first_line + i``; ``last`` marks the file's last chunk, ``ends_with_newline`` whether the
+    file ends with a line end (known, and set, on the last chunk only)."""
+
+    first_line: int
+    lines: list[str]
+    last: bool
+    ends_with_newline: bool
+
+
+# The bytes a chunked reader takes at a time (it reads whole lines: at least this many bytes,
+# to the end of a line). A few MiB keep the per-chunk overhead negligible and the memory flat.
+CHUNK_BYTES = 4 << 20
 
 # A UTF-8 byte-order mark, which some spreadsheet programs write at the start of a CSV.
 BYTE_ORDER_MARK = "\ufeff"
@@ -54,20 +70,47 @@ def read_bytes(path: str | Path, limit: int | None = None) -> bytes:
         raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
 
 
-def read_text_lines(path: str | Path) -> TextLines:
-    """The file as UTF-8 text split into lines (``\\n`` or ``\\r\\n``), without a leading
-    byte-order mark."""
-    data = read_bytes(path)
+def iter_text_chunks(path: str | Path, chunk_bytes: int | None = None) -> Iterator[TextChunk]:
+    """The regular file as UTF-8 text (lines split at ``\\n`` or ``\\r\\n``, a leading
+    byte-order mark dropped), in :class:`TextChunk` s of about ``chunk_bytes`` each, read one at
+    a time (default :data:`CHUNK_BYTES`): memory stays at a chunk whatever the file's size.
+    :class:`LogError` naming the file (and the byte) when it cannot be read or is not UTF-8."""
+    size = CHUNK_BYTES if chunk_bytes is None else chunk_bytes
+    p = regular_file(path)
+    offset, line_no = 0, 1
     try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise LogError(f"{path}: not a text log (byte {exc.start} is not UTF-8)") from None
-    text = text.removeprefix(BYTE_ORDER_MARK)
-    ends = text.endswith("\n")
-    lines = text.split("\n")
-    if ends:
-        lines.pop()
-    return TextLines([ln[:-1] if ln.endswith("\r") else ln for ln in lines], ends)
+        with p.open("rb") as f:
+            raw = f.readlines(size)
+            while raw:
+                following = f.readlines(size)  # read ahead: is this chunk the last?
+                data = b"".join(raw)
+                try:
+                    text = data.decode("utf-8")
+                except UnicodeDecodeError as exc:
+                    raise LogError(f"{path}: not a text log (byte {offset + exc.start} is not UTF-8)") from None
+                if offset == 0:
+                    text = text.removeprefix(BYTE_ORDER_MARK)
+                ends = text.endswith("\n")
+                lines = text.split("\n")
+                if ends:
+                    lines.pop()
+                lines = [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
+                yield TextChunk(line_no, lines, not following, ends and not following)
+                offset += len(data)
+                line_no += len(lines)
+                raw = following
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+
+
+def read_text_lines(path: str | Path) -> TextLines:
+    """The whole file's lines (:func:`iter_text_chunks`)."""
+    lines: list[str] = []
+    ends = False
+    for chunk in iter_text_chunks(path):
+        lines += chunk.lines
+        ends = chunk.ends_with_newline
+    return TextLines(lines, ends)
 
 
 def parse_float(cell: str, path: str | Path, line_no: int, column: str) -> float:
@@ -82,7 +125,8 @@ def parse_float(cell: str, path: str | Path, line_no: int, column: str) -> float
         raise LogError(f"{path}: line {line_no}: column {column!r}: not a number: {s!r}") from None
 
 
-def check_time_column(t: NDArray[np.float64], line_nos: Sequence[int], path: str | Path, name: str) -> None:
+def check_time_column(t: NDArray[np.float64], line_nos: Sequence[int] | NDArray[np.int64], path: str | Path,
+                      name: str) -> None:
     """A log's time column ``t`` (N,) must be finite and never decrease: else a
     :class:`LogError` naming the line (``line_nos[i]`` is the line of ``t[i]``)."""
     for j in np.nonzero(~np.isfinite(t))[0][:1]:

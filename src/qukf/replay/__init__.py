@@ -34,8 +34,11 @@ What is fed to the estimators
   latest sample of each (:func:`~qukf.estimators.initial_state`), the velocity from the log's
   ``velocity`` stream when it has one there (else zero), the wrench zero, ``P0`` configured.
 
-Per-step history (:class:`History`: times, filtered model state and covariance after every
-update) is kept, so that a fixed-lag smoother can be run over a replay later.
+Per-update history (:class:`History`): the wrench and each sensor's NIS after every update
+(what the statistics and the self-check are taken on), and a full record (the state, the
+wrench's covariance, the innovations) of one update in ``--record-every`` N, so that the
+memory of a long log's replay stays bounded (the default keeps every update of a flight up to
+about 15 minutes at 100 Hz, for one estimator).
 
 Outputs in DIR (written aside and moved in, never half-written): ``timeseries.npz``,
 ``replay.json`` (:func:`summary`), ``calibration.json`` when a calibration is used, and the

@@ -27,6 +27,8 @@ def log_name(log: FlightLog) -> str:
 def summary(result: ReplayResult) -> dict[str, Any]:
     """``replay.json``: the keys below, SI units, forces world, torques body.
 
+    ``updates``: the estimators' updates; ``record_every``: every how many of them
+    ``timeseries.npz`` holds (the statistics here are taken on all of them).
     ``samples``, ``stale_samples``, ``dropped_samples``: rows of the fused sensor streams
     (attitude, position, rate, summed), the repeats among them, and the fresh ones with a NaN
     field plus the lines the reader skipped (a truncated last line). ``nis_inside_fraction``:
@@ -69,8 +71,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                 # seconds (the data ends) and the rows before a chain break (a reset; "breaks").
                 "rows_in_last_lag": int(np.count_nonzero(h.t > h.t[-1] - sm.lag_s)),
                 "smoother": sm.health,
-                "windows": [window_stats(h, a, b, sm.physical) for a, b in result.windows]}
-            tr = truth_rmse(h, log, sm.physical)
+                "windows": [window_stats(h, a, b, sm.wrench) for a, b in result.windows]}
+            tr = truth_rmse(h, log, sm.wrench)
             if tr is not None:
                 sentry["truth_rmse"] = tr
             ests[smoothed_name(name)] = sentry
@@ -79,6 +81,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
             "duration_s": t1 - t0, "samples": rows, "stale_samples": stale,
             "dropped_samples": dropped + log.truncated_lines,
             "coverage": cov.to_json() if cov is not None else {},
+            "updates": result.stream.n_updates, "record_every": result.record_every,
             "warnings": warnings,
             "calibration": calib, "estimators": ests}
 
@@ -91,8 +94,9 @@ def key(name: str) -> str:
 def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
     """The arrays of ``timeseries.npz``.
 
-    ``t`` (K,) s, the times of the updates (row 0: the start), shared by every estimator; per
-    estimator ``<name>_state`` (K, 19) ``[q_wb, r_w, v_w, omega_b, F_h, M_h]``,
+    ``t`` (K,) s, the times of the recorded updates (row 0: the start; every
+    ``record_every``-th update and the last, ``record_every`` (1,)), shared by every estimator;
+    per estimator ``<name>_state`` (K, 19) ``[q_wb, r_w, v_w, omega_b, F_h, M_h]``,
     ``<name>_wrench`` (K, 6) ``[F_h (N, world), M_h (N m, body)]``, ``<name>_wrench_cov``
     (K, 6, 6), ``<name>_nis`` (K, G), ``<name>_innovation`` and ``<name>_innovation_var``
     (K, my), ``<name>_gates`` (G,) (names with ``_`` for ``-``); ``sensor_names`` (G,),
@@ -102,16 +106,17 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
     ``calibration_window`` (2,) s (empty without one fitted on this log); ``windows`` (W, 2) s.
     """
     hs = list(result.histories.values())
-    out: dict[str, np.ndarray] = {"t": hs[0].t, "estimator_names": np.array(list(result.histories), dtype=str)}
+    out: dict[str, np.ndarray] = {"t": hs[0].t_recorded, "record_every": np.array([result.record_every]),
+                                  "estimator_names": np.array(list(result.histories), dtype=str)}
     w = PHYSICAL.slice("F_h").start
     for name, h in result.histories.items():
-        if h.t.shape != hs[0].t.shape or np.any(h.t != hs[0].t):
+        if h.t.shape != hs[0].t.shape or np.any(h.t != hs[0].t) or np.any(h.rows != hs[0].rows):
             raise RuntimeError(f"{name}: its updates are not at the times of the others")
         k = key(name)
         out[f"{k}_state"] = h.physical
         out[f"{k}_wrench"] = h.physical[:, w:]
         out[f"{k}_wrench_cov"] = h.wrench_cov
-        out[f"{k}_nis"] = h.nis
+        out[f"{k}_nis"] = h.nis[h.rows]
         out[f"{k}_innovation"] = h.innovation
         out[f"{k}_innovation_var"] = h.innovation_var
         out[f"{k}_gates"] = h.gates
@@ -147,7 +152,7 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
     with atomic_directory(out_dir) as (tmp, names):
         ts = timeseries(result)
         info = summary(result) if info is None else info
-        np.savez(tmp / "timeseries.npz", **ts)  # type: ignore[arg-type]
+        np.savez_compressed(tmp / "timeseries.npz", **ts)  # type: ignore[arg-type]
         names.append("timeseries.npz")
         write_json_atomic(tmp / "replay.json", info)
         names.append("replay.json")
@@ -173,7 +178,9 @@ def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
              + (f"; {result.input.clipped_rows} rows with a rotor thrust clipped at its limit"
                 if result.input.clipped_rows else ""),
              f"parse {result.parse_s:.3f} s; estimation from t = {result.stream.t0:.3f} s, "
-             f"{result.stream.n_updates} updates, {len(result.stream.events)} events"]
+             f"{result.stream.n_updates} updates, {len(result.stream.events)} events"
+             + (f"; timeseries.npz holds one update in {result.record_every} (--record-every 1: all)"
+                if result.record_every > 1 else "")]
     for n in FUSED:
         lines.append(f"  {n:<9} {c.rows[n]:6d} rows, {c.stale[n]:6d} stale (prediction only), "
                      f"{c.dropped[n]:5d} with NaN (dropped)")

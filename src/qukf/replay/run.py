@@ -9,12 +9,13 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from qukf._jit import compile_tally
+from qukf._memory import check_memory
 from qukf._progress import compiling_notice
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, make_estimator
 from qukf.estimators.fixed_lag import FixedLagSmoother
@@ -25,7 +26,6 @@ from qukf.replay.calibration import (
     Calibration,
     auto_window,
     fit_calibration,
-    hold,
     kinematics,
 )
 from qukf.replay.coverage import Coverage, log_coverage
@@ -41,6 +41,7 @@ from qukf.replay.stream import (
     build_stream,
     log_input,
 )
+from qukf.sensors import UNITS, SensorSet
 from qukf.vehicles import STANDARD_GRAVITY_M_S2, Vehicle
 
 Array = NDArray[np.float64]
@@ -51,53 +52,106 @@ WARM_EVENTS = 8
 
 
 # --- running one estimator ------------------------------------------------------------------------
+def recorded_rows(n_rows: int, record_every: int) -> NDArray[np.int64]:
+    """The rows of a history of ``n_rows`` whose full record is kept: every ``record_every``-th
+    from row 0, and always the last (a series' end is never dropped)."""
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise LogError(f"--record-every: must be a whole number >= 1, got {record_every!r}")
+    rows = np.arange(0, n_rows, record_every, dtype=np.int64)
+    return rows if rows.size == 0 or rows[-1] == n_rows - 1 else np.append(rows, n_rows - 1)
+
+
 @dataclass
 class History:
     """One estimator over a replay, one row per update (row 0: the start).
 
-    ``t`` (K,) s; ``physical`` (K, 19) ``[q_wb, r_w, v_w, omega_b, F_h (N, world), M_h (N m,
-    body)]``; ``x`` (K, nx) the filter's own state and ``P`` (K, n, n) its error covariance
-    after each update (what a fixed-lag smoother needs); ``wrench_cov`` (K, 6, 6); ``nis``
-    (K, G) per sensor (NaN when absent); ``innovation`` and ``innovation_var`` (K, my): the
-    innovation and the diagonal of its covariance ``S`` (NaN for absent sensors);
-    ``gates`` (G,) the chi-square gate of each sensor; ``sensor_names``; ``residual_slices``.
+    At every update: ``t`` (K,) s; ``wrench`` (K, 6) ``[F_h (N, world), M_h (N m, body)]``;
+    ``nis`` (K, G) per sensor (NaN when absent): what the statistics and the self-check are
+    taken on. At the recorded updates ``rows`` (R,) (indices into ``t``: every
+    ``record_every``-th and the last, :func:`recorded_rows`): ``physical`` (R, 19) ``[q_wb,
+    r_w, v_w, omega_b, F_h, M_h]``; ``wrench_cov`` (R, 6, 6); ``innovation`` and
+    ``innovation_var`` (R, my): the innovation and the diagonal of its covariance ``S`` (NaN
+    for absent sensors). ``gates`` (G,) the chi-square gate of each sensor; ``sensor_names``;
+    ``residual_slices``.
     """
 
     t: Array
-    physical: Array
-    x: Array
-    P: Array
-    wrench_cov: Array
+    wrench: Array
     nis: Array
+    rows: NDArray[np.int64]
+    physical: Array
+    wrench_cov: Array
     innovation: Array
     innovation_var: Array
     gates: Array
     sensor_names: tuple[str, ...]
     residual_slices: dict[str, slice]
+    record_every: int = 1
     health: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     smoothed: Smoothed | None = None
 
+    @property
+    def t_recorded(self) -> Array:
+        """(R,) s the times of the recorded updates."""
+        return self.t[self.rows]
+
 
 @dataclass
 class Smoothed:
-    """An estimator's fixed-lag smoothed estimates over a replay (``--smooth-lag``), one row per
-    row of its :class:`History` (the same times): ``physical`` (K, 19), ``future_s`` (K,) the
-    data past each row that its estimate saw (the lag, less over the last ``lag_s`` seconds and
-    across a reset); ``wall_s`` the smoother's share of the replay's time; ``health`` its counters."""
+    """An estimator's fixed-lag smoothed estimates over a replay (``--smooth-lag``) at the rows
+    of its :class:`History`: ``wrench`` (K, 6) at every update; ``physical`` (R, 19) and
+    ``future_s`` (R,) at the recorded ones: the data past each row that its estimate saw (the
+    lag, less over the last ``lag_s`` seconds and across a reset); ``wall_s`` the smoother's
+    share of the replay's time; ``health`` its counters."""
 
     lag_s: float
+    wrench: Array
     physical: Array
     future_s: Array
     wall_s: float
     health: dict[str, Any]
 
 
+def _record_numbers(n_residual: int, smooth: bool) -> int:
+    """The numbers (float64) of one recorded row of a :class:`History`: the state, the wrench's
+    covariance, the innovation and its variance (and the smoothed state and its future)."""
+    return PHYSICAL.nx + 36 + 2 * n_residual + (PHYSICAL.nx + 1 if smooth else 0)
+
+
+def history_bytes(n_updates: int, n_sensors: int, n_residual: int, record_every: int, smooth: bool) -> int:
+    """The bytes one estimator's :class:`History` takes for ``n_updates`` updates: the time,
+    the wrench and the G sensors' NIS at every update, :func:`_record_numbers` at each recorded
+    one; with a lag, the smoother's whole states at every update (what it hands back before
+    they are thinned) and its wrench."""
+    k = n_updates + 1
+    r = k // record_every + 1
+    per_update = 7 + n_sensors + (PHYSICAL.nx + 1 + 6 if smooth else 0)
+    return 8 * (k * per_update + r * _record_numbers(n_residual, smooth))
+
+
+# What the estimators' full records (the state, the wrench's covariance, the innovations, in
+# timeseries.npz) may take in memory by default: a flight of 15 minutes at 100 Hz fits whole;
+# a longer log keeps every N-th (--record-every auto). The statistics see every update anyway.
+RECORD_BUDGET_BYTES = 64 << 20
+# The estimators' own bookkeeping, the window grids and the outputs' temporaries over and above
+# history_bytes (from the measured peak of a 200 MB CSV's replay).
+REPLAY_MEMORY_MARGIN = 1.5
+
+
+def auto_record_every(n_updates: int, n_residual: int, n_estimators: int, smooth: bool,
+                      budget_bytes: int = RECORD_BUDGET_BYTES) -> int:
+    """The smallest ``record_every`` whose full records, for ``n_estimators``, fit in
+    ``budget_bytes`` (1 for one estimator over a log of up to 15 minutes at 100 Hz)."""
+    per_row = 8 * n_estimators * _record_numbers(n_residual, smooth)
+    return max(1, math.ceil((n_updates + 1) * per_row / budget_bytes))
+
+
 def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,
-                  progress: bool = True, smooth_lag_s: float | None = None) -> History:
-    """Run the estimator ``name`` over ``stream`` and record its :class:`History`; with
-    ``smooth_lag_s``, followed by its fixed-lag smoother (:class:`Smoothed`, one smoothed row
-    per recorded row)."""
+                  progress: bool = True, smooth_lag_s: float | None = None, record_every: int = 1) -> History:
+    """Run the estimator ``name`` over ``stream`` and record its :class:`History` (the full
+    record every ``record_every``-th update); with ``smooth_lag_s``, followed by its fixed-lag
+    smoother (:class:`Smoothed`, one smoothed row per update)."""
     est: Estimator = make_estimator(name, params, config, stream.x0, sensors=FUSED, t0=stream.t0)
     sm = FixedLagSmoother(est, smooth_lag_s, mark_all=False) if smooth_lag_s is not None else None
     # The calls that change the estimator go through its smoother when there is one.
@@ -105,34 +159,42 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     smoother_ns = 0
     s = est.sensors
     K = stream.n_updates + 1
-    n = est.P.shape[0]
+    rows = recorded_rows(K, record_every)
+    R = rows.size
     t = np.empty(K)
-    phys = np.empty((K, PHYSICAL.nx))
-    xs = np.empty((K, est.x.shape[0]))
-    Ps = np.empty((K, n, n))
+    wrench = np.empty((K, 6))
     nis = np.full((K, len(s.names)), np.nan)
-    innov = np.full((K, s.my), np.nan)
-    innov_var = np.full((K, s.my), np.nan)
+    phys = np.empty((R, PHYSICAL.nx))
+    wrench_cov = np.empty((R, 6, 6))
+    innov = np.full((R, s.my), np.nan)
+    innov_var = np.full((R, s.my), np.nan)
     res_slices = [s.residual_slices[nm] for nm in s.names]
     W = est.model.wrench_jacobian(est.params)
+    w0 = PHYSICAL.slice("F_h").start
+    row = np.empty(PHYSICAL.nx)
+    j = 0  # the next recorded row (rows[j])
 
     def record(k: int, present: tuple[str, ...]) -> None:
+        nonlocal j
         if sm is not None:
             sm.mark()
         t[k] = est.t
-        est.estimate_into(phys[k])
-        xs[k] = est.x
-        Ps[k] = est.P
+        est.estimate_into(row)
+        wrench[k] = row[w0:]
         if present:
             nis[k] = est.nis
+        if j < R and rows[j] == k:
+            phys[j] = row
+            wrench_cov[j] = W @ est.P @ W.T
             nu, S = est.innovation, est.S
-            if nu is not None and S is not None:
+            if present and nu is not None and S is not None:
                 d = np.diag(S)
                 for g, nm in enumerate(s.names):
                     if nm in present:
                         sl = res_slices[g]
-                        innov[k, sl] = nu[sl]
-                        innov_var[k, sl] = d[sl]
+                        innov[j, sl] = nu[sl]
+                        innov_var[j, sl] = d[sl]
+            j += 1
 
     from tqdm import tqdm
 
@@ -168,8 +230,8 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         for ev in stream.events[:warm]:
             take(ev)
     show = progress and len(stream.events) >= PROGRESS_MIN_EVENTS
-    for ev in tqdm(stream.events[warm:], desc=f"replay {name}", unit="event", disable=not show, mininterval=0.25,
-                   initial=warm, total=len(stream.events)):
+    for ev in tqdm(stream.events.iter_from(warm), desc=f"replay {name}", unit="event", disable=not show,
+                   mininterval=0.25, initial=warm, total=len(stream.events)):
         take(ev)
     smoothed = None
     if sm is not None:
@@ -180,35 +242,45 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         if ts.shape != t.shape or np.any(ts != t):
             raise RuntimeError(f"{name}: the smoothed rows are not at the recorded times")
         assert smooth_lag_s is not None
-        smoothed = Smoothed(smooth_lag_s, x_s, future, smoother_ns * 1e-9, sm.health)
+        smoothed = Smoothed(smooth_lag_s, x_s[:, w0:].copy(), x_s[rows], future[rows], smoother_ns * 1e-9, sm.health)
+        del x_s
     # The wall time of the filter alone: without the smoother's share and numba's compilation.
     wall = (time.perf_counter() - t_start - (smoothed.wall_s if smoothed is not None else 0.0)
             - (compile_tally().seconds - compiled_before.seconds))
-    wrench_cov = np.einsum("ij,kjl,ml->kim", W, Ps, W)
-    return History(t, phys, xs, Ps, wrench_cov, nis, innov, innov_var, s.gates.copy(), s.names,
-                   dict(s.residual_slices), est.health, wall, smoothed)
+    return History(t, wrench, nis, rows, phys, wrench_cov, innov, innov_var, s.gates.copy(), s.names,
+                   dict(s.residual_slices), record_every, est.health, wall, smoothed)
 
 
 # --- statistics -------------------------------------------------------------------------------------
-def on_grid(t: Array, values: Array, t0: float, t1: float, hz: float = WINDOW_GRID_HZ) -> Array:
-    """``values`` (K, ...) recorded at ``t`` (K,) held (zero-order) on a uniform grid over [t0, t1)."""
-    tg = t0 + np.arange(max(math.floor((t1 - t0) * hz), 1)) / hz
-    out, _ = hold(t, values, tg)
-    return out
+def window_grid(t0: float, t1: float, hz: float = WINDOW_GRID_HZ) -> Array:
+    """The uniform grid (s) over [t0, t1) at ``hz`` on which a window's estimates are judged
+    (at least its first point)."""
+    return t0 + np.arange(max(math.floor((t1 - t0) * hz), 1)) / hz
 
 
-def window_stats(h: History, t0: float, t1: float, physical: Array | None = None) -> dict[str, Any]:
+def grid_moments(t: Array, values: Array, t0: float, t1: float, hz: float = WINDOW_GRID_HZ) -> tuple[Array, Array]:
+    """The mean and the mean square (k,) of ``values`` (K, k) recorded at ``t`` (K,), held
+    (zero-order) on :func:`window_grid`, without holding them there: each recorded row weighs
+    as many grid points as it is held over, so memory is that of the K rows, not of the grid."""
+    tg = window_grid(t0, t1, hz)
+    k = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, None)
+    first, last = int(k[0]), int(k[-1])
+    counts = np.bincount(k - first, minlength=last - first + 1).astype(np.float64)
+    rows = values[first : last + 1]
+    n = float(tg.size)
+    return counts @ rows / n, np.einsum("i,ij,ij->j", counts, rows, rows) / n
+
+
+def window_stats(h: History, t0: float, t1: float, wrench: Array | None = None) -> dict[str, Any]:
     """Mean and RMS (about zero) over [t0, t1) of the wrench estimate, in time (held on a grid
     of :data:`WINDOW_GRID_HZ`): force (N, world), torque (N m, body). A window that opens before
     the estimation starts is judged from the start (its ``t0`` says where it was cut).
-    ``physical``: other estimates at ``h``'s times (the smoothed ones; default ``h``'s own)."""
+    ``wrench``: other estimates (K, 6) at ``h``'s times (the smoothed ones; default ``h``'s own)."""
     t0 = max(t0, float(h.t[0]))
-    est = h.physical if physical is None else physical
-    w = on_grid(h.t, est[:, PHYSICAL.slice("F_h").start :], t0, t1)
-    f, m = w[:, :3], w[:, 3:]
-    return {"t0": t0, "t1": t1,
-            "force_mean_n": f.mean(axis=0).tolist(), "force_rms_n": np.sqrt(np.mean(f**2, axis=0)).tolist(),
-            "torque_mean_nm": m.mean(axis=0).tolist(), "torque_rms_nm": np.sqrt(np.mean(m**2, axis=0)).tolist()}
+    mean, ms = grid_moments(h.t, h.wrench if wrench is None else wrench, t0, t1)
+    rms = np.sqrt(ms)
+    return {"t0": t0, "t1": t1, "force_mean_n": mean[:3].tolist(), "force_rms_n": rms[:3].tolist(),
+            "torque_mean_nm": mean[3:].tolist(), "torque_rms_nm": rms[3:].tolist()}
 
 
 def nis_inside_fraction(h: History) -> float:
@@ -224,21 +296,30 @@ def nis_inside_fraction(h: History) -> float:
 
 
 WRENCH_LABELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+# Rows a statistic over a whole replay takes at a time (its temporaries are this long).
+STATS_BLOCK_ROWS = 1 << 16
 
 
-def truth_rmse(h: History, log: FlightLog, physical: Array | None = None) -> dict[str, float] | None:
+def truth_rmse(h: History, log: FlightLog, wrench: Array | None = None) -> dict[str, float] | None:
     """RMSE per wrench component against the log's ``true_wrench`` (held at each update's
-    time), over every update; None when the log has no true wrench. ``physical``: other
-    estimates at ``h``'s times (the smoothed ones; default ``h``'s own)."""
+    time), over every update; None when the log has no true wrench. ``wrench``: other
+    estimates (K, 6) at ``h``'s times (the smoothed ones; default ``h``'s own)."""
     if "true_wrench" not in log:
         return None
     tt, tw = log["true_wrench"].valid_samples()
     # On the estimators' integer-nanosecond clock: a log time such as 0.07000000000000001 s is
     # the instant 70 000 000 ns, the estimate's 0.07 s.
-    truth, defined = hold(_ns(tt).astype(np.float64), tw, _ns(h.t).astype(np.float64))
-    est = h.physical if physical is None else physical
-    err = est[defined, PHYSICAL.slice("F_h").start :] - truth[defined]
-    return dict(zip(WRENCH_LABELS, np.sqrt(np.mean(err**2, axis=0)).tolist(), strict=True))
+    tt_ns = _ns(tt)
+    est = h.wrench if wrench is None else wrench
+    sq = np.zeros(6)
+    n = 0
+    for a in range(0, h.t.size, STATS_BLOCK_ROWS):  # a block at a time: the temporaries stay small
+        k = np.searchsorted(tt_ns, _ns(h.t[a : a + STATS_BLOCK_ROWS]), side="right") - 1
+        defined = k >= 0
+        err = est[a : a + STATS_BLOCK_ROWS][defined] - tw[k[defined]]
+        sq += np.einsum("ij,ij->j", err, err)
+        n += err.shape[0]
+    return dict(zip(WRENCH_LABELS, (np.sqrt(sq / n) if n else np.full(6, np.nan)).tolist(), strict=True))
 
 
 # --- the whole replay ---------------------------------------------------------------------------
@@ -257,6 +338,26 @@ class ReplayResult:
     parse_s: float = 0.0
     params: ModelParams | None = None
     coverage: Coverage | None = None  # what the log covers (qukf.replay.coverage)
+
+    @property
+    def record_every(self) -> int:
+        """Every how many updates the histories hold a full record (the same for each)."""
+        return next(iter(self.histories.values())).record_every if self.histories else 1
+
+
+class Recording(NamedTuple):
+    """What a replay keeps of each estimator: with ``smooth_lag_s``, also its fixed-lag
+    smoothed estimates (``<estimator>-smoothed`` in the summary); the full record of one update
+    in ``record_every`` (default None: :func:`auto_record_every`); ``force``: run even when
+    the records are estimated not to fit in the memory available."""
+
+    smooth_lag_s: float | None = None
+    record_every: int | None = None
+    force: bool = False
+
+
+# The default: no smoothing, the records as auto_record_every says, the memory checked.
+DEFAULT_RECORDING = Recording()
 
 
 def parse_window(text: str, option: str) -> tuple[float, float]:
@@ -285,16 +386,17 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
            calibrate: str | tuple[float, float] | None = None, calibration: Calibration | None = None,
            windows: Sequence[tuple[float, float]] = (), config: EstimatorConfig | None = None,
            gravity_m_s2: float = STANDARD_GRAVITY_M_S2, sample_time_s: float = 0.01, progress: bool = True,
-           fit_drag: bool = True, smooth_lag_s: float | None = None) -> ReplayResult:
+           fit_drag: bool = True, recording: Recording = DEFAULT_RECORDING) -> ReplayResult:
     """Replay ``log`` (already read) with ``vehicle``.
 
     ``calibrate``: ``(t0, t1)`` or ``"auto"`` to fit a calibration on this log
     (:func:`~qukf.replay.calibration.fit_calibration`); or ``calibration``: one to apply
     (from another flight of the same vehicle). ``windows``: the (t0, t1) of the statistics
     (default :func:`default_windows`). ``config``: the estimators' tuning; ``fit_drag`` False
-    keeps the vehicle's drag in a fit; ``smooth_lag_s``: also each estimator's fixed-lag
-    smoothed estimates (``<estimator>-smoothed`` in the summary). Every check of the
-    inputs (vehicle, windows, calibration) happens before the first estimator runs.
+    keeps the vehicle's drag in a fit; ``recording``: what is kept of each estimator
+    (:class:`Recording`). Every check of the inputs (vehicle, windows, calibration, and that
+    the histories fit in the memory available, unless ``recording.force``) happens before the
+    first estimator runs.
     """
     unknown = [e for e in estimators if e not in ESTIMATOR_NAMES]
     if unknown:
@@ -331,8 +433,19 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     params = ModelParams.from_vehicle(vehicle, gravity_m_s2, sample_time_s,
                                       cal.drag_n_per_m_s if cal is not None else None)
     cfg = config if config is not None else EstimatorConfig()
+    smooth_lag_s, record_every, force = recording
     if smooth_lag_s is not None and not (math.isfinite(smooth_lag_s) and smooth_lag_s >= 0.0):
         raise LogError(f"--smooth-lag: must be a finite number of seconds >= 0, got {smooth_lag_s!r}")
-    histories = {name: run_estimator(name, stream, params, cfg, progress, smooth_lag_s) for name in estimators}
+    my = SensorSet(tuple(UNITS[n] for n in FUSED), PHYSICAL).my
+    smooth = smooth_lag_s is not None
+    every = record_every if record_every is not None else auto_record_every(stream.n_updates, my, len(estimators),
+                                                                            smooth)
+    recorded_rows(1, every)  # checks it
+    if not force:
+        need = history_bytes(stream.n_updates, len(FUSED), my, every, smooth) * len(estimators)
+        check_memory(int(REPLAY_MEMORY_MARGIN * need),
+                     f"the replay's records ({stream.n_updates} updates, {len(estimators)} estimators, every "
+                     f"{every} recorded)", "give fewer --estimators or a larger --record-every, or insist with --force")
+    histories = {name: run_estimator(name, stream, params, cfg, progress, smooth_lag_s, every) for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
                         calibration_fitted=calibrate is not None, params=params, coverage=cov)

@@ -6,8 +6,9 @@ measurement events (:class:`ReplayStream`).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -137,7 +138,7 @@ def log_input(log: FlightLog, vehicle: Vehicle) -> LogInput:
             continue
         s = log[name]
         valid = s.valid
-        t, v = s.t[valid], s.values[valid]
+        t, v = s.valid_samples()
         clipped = 0
         if name == "thrust_torque":
             u = body_wrench_from_thrust_torque(v)
@@ -157,7 +158,7 @@ def _last_per_time(t: Array, v: Array) -> tuple[Array, Array]:
     """Rows with equal time stamps reduced to the last (the value held from then on)."""
     keep = np.ones(t.shape, dtype=np.bool_)
     keep[:-1] = np.diff(t) > 0.0
-    return t[keep], v[keep]
+    return (t, v) if keep.all() else (t[keep], v[keep])
 
 
 # --- the measurement events -----------------------------------------------------------------------
@@ -185,17 +186,89 @@ class Event:
     u: Array | None
 
 
+class Events(Sequence[Event]):
+    """The replay's events in time order, built one at a time from the merged sample keys (a
+    list of :class:`Event` s would hold a few hundred bytes per log row; these keys hold 13).
+
+    ``kt`` (E,) the keys' times (ns), ``ko`` (E,) which stream (an index into :data:`FUSED`, or
+    ``len(FUSED)`` for the input), ``kr`` (E,) the row in that stream, in time order (sensors
+    before the input at one instant); ``samples`` each fused sensor's measurements (M, dim) and
+    ``u`` the input (N, 6). Kept: each instant's time and where its keys start, ``ko`` and
+    ``kr``."""
+
+    def __init__(self, kt: NDArray[np.int64], ko: NDArray[np.int8], kr: NDArray[np.int64], samples: Sequence[Array],
+                 u: Array) -> None:
+        starts = np.flatnonzero(np.concatenate([[True], np.diff(kt) > 0])) if kt.size else np.zeros(0, dtype=np.int64)
+        self._t_ns = kt[starts]
+        self._bounds = np.append(starts, kt.size)
+        self._ko = ko
+        self._kr = kr.astype(np.int32) if kr.size and int(kr.max()) < 2**31 else kr
+        self._samples = tuple(samples)
+        self._u = u
+
+    def __len__(self) -> int:
+        return int(self._bounds.size - 1)
+
+    @property
+    def n_updates(self) -> int:
+        """The instants with a sensor's sample (each one update of the estimators)."""
+        if not self._ko.size:
+            return 0
+        per_instant = np.add.reduceat((self._ko < len(FUSED)).astype(np.int64), self._bounds[:-1])
+        return int(np.count_nonzero(per_instant))
+
+    @overload
+    def __getitem__(self, i: int) -> Event: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> Sequence[Event]: ...
+
+    def __getitem__(self, i: int | slice) -> Event | Sequence[Event]:
+        if isinstance(i, slice):
+            return [self._event(j) for j in range(*i.indices(len(self)))]
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"event {i} of {len(self)}")
+        return self._event(i % len(self))
+
+    def __iter__(self) -> Iterator[Event]:
+        return self.iter_from(0)
+
+    def iter_from(self, start: int) -> Iterator[Event]:
+        """The events from the ``start``-th on, built as they are taken."""
+        for j in range(start, len(self)):
+            yield self._event(j)
+
+    def _event(self, j: int) -> Event:
+        a, b = int(self._bounds[j]), int(self._bounds[j + 1])
+        names: list[str] = []
+        parts: list[Array] = []
+        u_new = None
+        for o, r in zip(self._ko[a:b].tolist(), self._kr[a:b].tolist(), strict=True):
+            if o == len(FUSED):
+                u_new = self._u[r]
+            else:
+                names.append(FUSED[o])
+                parts.append(self._samples[o][r])
+        y = np.concatenate(parts) if parts else None
+        return Event(int(self._t_ns[j]) / 1e9, tuple(names), y, u_new)
+
+
 @dataclass(frozen=True)
 class ReplayStream:
     """What the replay runs on: the start (``t0`` s, the physical ``x0`` (19,), the input held
-    from ``t0``) and the events after it, in time order, with the sample counts."""
+    from ``t0``) and the events after it, in time order (:class:`Events`), with the sample
+    counts."""
 
     t0: float
     x0: Array
     u0: Array
-    events: list[Event]
+    events: Events
     counts: SampleCounts
-    n_updates: int
+
+    @property
+    def n_updates(self) -> int:
+        """The events with a sensor's sample (each one update of the estimators)."""
+        return self.events.n_updates
 
 
 def _ns(t: Array) -> NDArray[np.int64]:
@@ -218,7 +291,7 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
         keep = np.ones(tn.shape, dtype=np.bool_)
         keep[1:] = np.diff(tn) > 0  # two samples at one instant: the first is the measurement
         stale[name] += int(np.count_nonzero(~keep))
-        samples[name] = (tn[keep], v[keep])
+        samples[name] = (tn, v) if keep.all() else (tn[keep], v[keep])
     u_t = _ns(u_in.t)
     u = calibration.apply(u_in.u) if calibration is not None else u_in.u
     t0_ns = max(max(int(tn[0]) for tn, _ in samples.values()), int(u_t[0]))
@@ -235,35 +308,22 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
     u0 = u[np.searchsorted(u_t, t0_ns, side="right") - 1]
     # Merge: (time, order, stream index, row); sensors before the input at one instant, so that
     # a sample at t is fused under the input held before t, and the new input holds from t on.
-    keys_t, keys_o, keys_r = [], [], []
+    keys_t: list[NDArray[np.int64]] = []
+    keys_o: list[NDArray[np.int8]] = []
+    keys_r: list[NDArray[np.int64]] = []
     for j, name in enumerate(FUSED):
         tn, _ = samples[name]
         sel = tn > t0_ns
         keys_t.append(tn[sel])
-        keys_o.append(np.full(int(sel.sum()), j))
+        keys_o.append(np.full(int(sel.sum()), j, dtype=np.int8))
         keys_r.append(np.flatnonzero(sel))
     sel = u_t > t0_ns
     keys_t.append(u_t[sel])
-    keys_o.append(np.full(int(sel.sum()), len(FUSED)))
+    keys_o.append(np.full(int(sel.sum()), len(FUSED), dtype=np.int8))
     keys_r.append(np.flatnonzero(sel))
-    kt, ko, kr = (np.concatenate(a) for a in (keys_t, keys_o, keys_r))
+    kt: NDArray[np.int64] = np.concatenate(keys_t)
+    ko: NDArray[np.int8] = np.concatenate(keys_o)
+    kr: NDArray[np.int64] = np.concatenate(keys_r)
     order = np.lexsort((ko, kt))
-    kt, ko, kr = kt[order], ko[order], kr[order]
-    events: list[Event] = []
-    n_updates = 0
-    starts = np.flatnonzero(np.concatenate([[True], np.diff(kt) > 0])) if kt.size else np.zeros(0, dtype=np.int64)
-    bounds = np.append(starts, kt.size)
-    for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-        names: list[str] = []
-        parts: list[Array] = []
-        u_new = None
-        for o, r in zip(ko[a:b].tolist(), kr[a:b].tolist(), strict=True):
-            if o == len(FUSED):
-                u_new = u[r]
-            else:
-                names.append(FUSED[o])
-                parts.append(samples[FUSED[o]][1][r])
-        y = np.concatenate(parts) if parts else None
-        n_updates += y is not None
-        events.append(Event(int(kt[a]) / 1e9, tuple(names), y, u_new))
-    return ReplayStream(t0_ns / 1e9, x0, u0, events, SampleCounts(rows, stale, dropped), n_updates)
+    events = Events(kt[order], ko[order], kr[order], [samples[name][1] for name in FUSED], u)
+    return ReplayStream(t0_ns / 1e9, x0, u0, events, SampleCounts(rows, stale, dropped))

@@ -71,8 +71,9 @@ from tqdm import tqdm
 
 from qukf._io import write_atomic_with
 from qukf._jit import compile_tally, entry_point_after_first_call, jit, jit_inline
+from qukf._memory import RunTooLarge as RunTooLarge  # re-exported: simulate raises it
+from qukf._memory import available_bytes, check_memory
 from qukf._progress import compiling_notice
-from qukf.configio import ConfigError
 from qukf.control.admittance import (
     N_REF,
     REF_PSI,
@@ -690,15 +691,9 @@ class _Setup:
     rotor_limit_n: float
 
 
-# A run may plan to use at most this share of the memory the system has available for it.
-MEMORY_SHARE = 0.8
 # The estimators' own per-step bookkeeping and the temporaries of scoring a run, over and above
 # the records counted by planned_bytes (measured at about 1.1; see the memory test).
 MEMORY_MARGIN = 1.5
-
-
-class RunTooLarge(ConfigError):
-    """A run whose records would not fit in the memory available (its message says by how much)."""
 
 
 def planned_bytes(config: SimConfig, n_estimators: int) -> int:
@@ -720,31 +715,12 @@ def planned_bytes(config: SimConfig, n_estimators: int) -> int:
     return int(MEMORY_MARGIN * 8 * N * per_step)
 
 
-def available_bytes() -> int | None:
-    """The memory the system has available for a new allocation (bytes; Linux's
-    ``MemAvailable``, else the free physical pages), or None when it cannot say."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, ValueError, OSError):
-        return None
-
-
 def check_fits(config: SimConfig, n_estimators: int) -> None:
     """:class:`RunTooLarge` when the run's records (:func:`planned_bytes`) would take more than
-    :data:`MEMORY_SHARE` of the memory available, naming both."""
-    need, have = planned_bytes(config, n_estimators), available_bytes()
-    if have is not None and need > MEMORY_SHARE * have:
-        raise RunTooLarge(f"the run would need about {need / 1e9:.3g} GB for its records ({config.n_steps} steps of "
-                          f"{config.plant.sample_time_s:g} s, {n_estimators} estimators), more than "
-                          f"{100 * MEMORY_SHARE:g} % of the {have / 1e9:.3g} GB available; shorten duration_s, "
-                          f"or insist with --force")
+    :data:`~qukf._memory.MEMORY_SHARE` of the memory available, naming both."""
+    check_memory(planned_bytes(config, n_estimators),
+                 f"the run's records ({config.n_steps} steps of {config.plant.sample_time_s:g} s, {n_estimators} "
+                 f"estimators)", "shorten duration_s, or insist with --force", available_bytes())
 
 
 def _setup(config: SimConfig, scenario: Scenario, n_estimators: int, gen: np.random.Generator) -> _Setup:
