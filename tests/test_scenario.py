@@ -172,3 +172,43 @@ def test_scaled_multiplies_each_component() -> None:
     s = sc.scaled(0.5, (2.0, 3.0, 4.0)).segment[0]
     assert s.wrench == (1.0 * 0.5, -2.0 * 0.5, 3.0 * 0.5, 0.1 * 2.0, 0.2 * 3.0, -0.3 * 4.0)
     assert s.name == "a" and (s.start_s, s.end_s) == (0.0, 3.0)
+
+
+def test_a_segment_with_ramp_0_is_a_step() -> None:
+    sc = Scenario(ramp_s=1.0, segment=(Segment(name="shove", start_s=1.0, end_s=2.0, Fy=3.0, ramp_s=0.0),))
+    t = np.array([0.99, 1.0, 1.0 + 1e-9, 1.5, 2.0 - 1e-9, 2.0, 2.01])
+    np.testing.assert_array_equal(sc.wrench(t)[:, 1], [0.0, 0.0, 3.0, 3.0, 3.0, 0.0, 0.0])
+
+
+def test_a_segment_may_have_its_own_ramp() -> None:
+    sc = Scenario(ramp_s=1.0, segment=(Segment(name="slow", start_s=0.0, end_s=6.0, Mz=0.2, ramp_s=3.0),
+                                       Segment(name="fast", start_s=6.0, end_s=10.0, Mz=0.2)))
+    np.testing.assert_allclose(sc.wrench(np.array([1.5, 3.0, 6.5, 7.0]))[:, 5], [0.1, 0.2, 0.1, 0.2],
+                               atol=EXACT_TOL)
+    with pytest.raises(ConfigError, match=r"'slow' lasts 6 s, shorter than its two 4 s ramps"):
+        Scenario(segment=(Segment(name="slow", start_s=0.0, end_s=6.0, Mz=0.2, ramp_s=4.0),))
+    with pytest.raises(ConfigError, match=r"^ramp_s: must be a finite number of seconds >= 0"):
+        Segment(start_s=0.0, end_s=1.0, ramp_s=-0.1)
+
+
+def test_a_sinusoid_under_its_envelope() -> None:
+    f, ramp = 0.3, 0.5
+    sc = Scenario(ramp_s=1.0, segment=(Segment(name="wave", start_s=2.0, end_s=9.0, Fx=1.5, Mx=-0.1,
+                                               frequency_hz=f, ramp_s=ramp),))
+    t = np.linspace(0.0, 10.0, 1001)
+    envelope = np.array([ramp_profile(x, 2.0, 9.0, ramp) for x in t])
+    wave = np.sin(2.0 * np.pi * f * (t - 2.0)) * envelope
+    w = sc.wrench(t)
+    np.testing.assert_allclose(w[:, 0], 1.5 * wave, atol=EXACT_TOL)
+    np.testing.assert_allclose(w[:, 3], -0.1 * wave, atol=EXACT_TOL)
+    assert np.max(np.abs(w[:, 0])) > 1.4  # it does swing to its amplitude
+    with pytest.raises(ConfigError, match=r"^frequency_hz: must be a finite number of Hz > 0"):
+        Segment(start_s=0.0, end_s=1.0, frequency_hz=0.0)
+
+
+def test_steps_and_sinusoids_round_trip(tmp_path: Path) -> None:
+    sc = Scenario(segment=(Segment(name="step", start_s=0.5, end_s=1.0, Fz=-1.0, ramp_s=0.0),
+                           Segment(name="wave", start_s=1.0, end_s=4.0, My=0.05, frequency_hz=0.7)))
+    path = tmp_path / "s.toml"
+    dump_toml(sc, path)
+    assert load_scenario(path) == sc

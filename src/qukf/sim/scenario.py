@@ -6,6 +6,12 @@ wrench components it names rise over the first ``ramp_s`` seconds by a raised co
 last ``ramp_s`` seconds; outside every segment the wrench is zero. The raised cosine has zero
 slope at both ends, so the wrench is continuous with a continuous first derivative (C1).
 
+A segment may also have its own ``ramp_s`` (instead of the scenario's; ``0`` is a step: the
+wrench jumps at the segment's start and end, no longer C1) and a ``frequency_hz``: then its
+components are the amplitudes of a sinusoid ``sin(2 pi f (t - start_s))`` under the same
+envelope, instead of a held value. Both are left out by default (a held push with the
+scenario's ramps).
+
 Components: ``Fx, Fy, Fz`` are the human force ``F_h`` in the world frame (N); ``Mx, My, Mz``
 the human torque ``M_h`` in the body frame (N m). The wrench array is ``[F_h (3), M_h (3)]``.
 
@@ -47,8 +53,11 @@ if TYPE_CHECKING:
 SCENARIO_REFERENCE_VEHICLE = "transport"
 
 COMPONENTS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-# Columns of the packed segment table: start, end, then the six components.
-TABLE_COLS = 2 + len(COMPONENTS)
+# Columns of the packed segment table: start, end, the six components, the segment's own ramp
+# (s; NaN: the scenario's) and its frequency (Hz; 0: held).
+TABLE_COLS = 2 + len(COMPONENTS) + 2
+COL_RAMP = 2 + len(COMPONENTS)
+COL_FREQUENCY = COL_RAMP + 1
 
 
 @dataclass(frozen=True)
@@ -64,6 +73,10 @@ class Segment:
     Mx: float = 0.0  # body-frame torque (N m)
     My: float = 0.0
     Mz: float = 0.0
+    # Its own rise and fall time (s), instead of the scenario's ramp_s; 0: a step.
+    ramp_s: float | None = None
+    # The components as amplitudes of sin(2 pi f (t - start_s)) at this frequency (Hz); None: held.
+    frequency_hz: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("start_s", "end_s", *COMPONENTS):
@@ -72,6 +85,12 @@ class Segment:
         require(self.start_s >= 0.0, "start_s", f"must be >= 0, got {self.start_s}")
         require(self.end_s >= self.start_s, "end_s",
                 f"negative duration: ends at {self.end_s} s before it starts at {self.start_s} s")
+        if self.ramp_s is not None:
+            require(math.isfinite(self.ramp_s) and self.ramp_s >= 0.0, "ramp_s",
+                    f"must be a finite number of seconds >= 0, got {self.ramp_s!r}")
+        if self.frequency_hz is not None:
+            require(math.isfinite(self.frequency_hz) and self.frequency_hz > 0.0, "frequency_hz",
+                    f"must be a finite number of Hz > 0 (leave it out for a held push), got {self.frequency_hz!r}")
 
     @property
     def wrench(self) -> tuple[float, ...]:
@@ -92,13 +111,18 @@ class Scenario:
             where = f"segment[{i}]"
             active = any(w != 0.0 for w in seg.wrench)
             length = seg.end_s - seg.start_s
-            require(not active or length >= 2.0 * self.ramp_s, where,
-                    f"'{seg.name}' lasts {length:g} s, shorter than its two {self.ramp_s:g} s ramps")
+            ramp = self.ramp_of(seg)
+            require(not active or length >= 2.0 * ramp, where,
+                    f"'{seg.name}' lasts {length:g} s, shorter than its two {ramp:g} s ramps")
             if i > 0:
                 prev = self.segment[i - 1]
                 require(seg.start_s >= prev.end_s, where,
                         f"'{seg.name}' ({seg.start_s:g}-{seg.end_s:g} s) overlaps or precedes "
                         f"segment[{i - 1}] '{prev.name}' ({prev.start_s:g}-{prev.end_s:g} s)")
+
+    def ramp_of(self, seg: Segment) -> float:
+        """The rise and fall time (s) of ``seg``: its own ``ramp_s``, else the scenario's."""
+        return self.ramp_s if seg.ramp_s is None else seg.ramp_s
 
     @property
     def end_s(self) -> float:
@@ -115,13 +139,16 @@ class Scenario:
         return dataclasses.replace(self, segment=tuple(seg(s) for s in self.segment))
 
     def table(self) -> np.ndarray:
-        """The segments packed for the compiled evaluator: (n_segments, 8) float64,
-        columns ``[start_s, end_s, Fx, Fy, Fz, Mx, My, Mz]``."""
+        """The segments packed for the compiled evaluator: (n_segments, 10) float64,
+        columns ``[start_s, end_s, Fx, Fy, Fz, Mx, My, Mz, ramp_s, frequency_hz]`` (the
+        segment's own ramp, NaN for the scenario's; its frequency, 0 for a held push)."""
         tab = np.zeros((len(self.segment), TABLE_COLS))
         for i, seg in enumerate(self.segment):
             tab[i, 0] = seg.start_s
             tab[i, 1] = seg.end_s
-            tab[i, 2:] = seg.wrench
+            tab[i, 2:COL_RAMP] = seg.wrench
+            tab[i, COL_RAMP] = np.nan if seg.ramp_s is None else seg.ramp_s
+            tab[i, COL_FREQUENCY] = 0.0 if seg.frequency_hz is None else seg.frequency_hz
         return tab
 
     def wrench(self, t_s: np.ndarray | float) -> np.ndarray:
@@ -134,9 +161,12 @@ class Scenario:
 
 @jit
 def ramp_profile(t: float, start: float, end: float, ramp: float) -> float:
-    """Envelope in [0, 1] of a segment at time ``t`` (s): raised-cosine up, hold, down; C1."""
+    """Envelope in [0, 1] of a segment at time ``t`` (s): raised-cosine up, hold, down; C1
+    (``ramp`` 0: a step, 1 inside the segment)."""
     if t <= start or t >= end:
         return 0.0
+    if ramp <= 0.0:
+        return 1.0
     rise = (t - start) / ramp
     fall = (end - t) / ramp
     tau = min(rise, fall, 1.0)
@@ -145,11 +175,16 @@ def ramp_profile(t: float, start: float, end: float, ramp: float) -> float:
 
 @jit
 def wrench_at_into(t: float, table: np.ndarray, ramp: float, out: np.ndarray) -> None:
-    """``out`` (6,) = the scenario wrench at time ``t`` (s); ``table`` from :meth:`Scenario.table`."""
+    """``out`` (6,) = the scenario wrench at time ``t`` (s); ``table`` from :meth:`Scenario.table`,
+    ``ramp`` the scenario's ramp (s), for the segments without their own."""
     for c in range(6):
         out[c] = 0.0
     for i in range(table.shape[0]):
-        a = ramp_profile(t, table[i, 0], table[i, 1], ramp)
+        own = table[i, COL_RAMP]
+        a = ramp_profile(t, table[i, 0], table[i, 1], ramp if math.isnan(own) else own)
+        f = table[i, COL_FREQUENCY]
+        if f > 0.0:
+            a *= math.sin(2.0 * math.pi * f * (t - table[i, 0]))
         if a != 0.0:
             for c in range(6):
                 out[c] += a * table[i, 2 + c]
