@@ -137,6 +137,30 @@ def imu_substeps(plant: PlantConfig, imu: ImuConfig) -> int:
 
 
 @dataclass(frozen=True)
+class SensorFaultConfig:
+    """Faults of the simulated sensors sampled every ``T`` (not the IMU's), each sensor on its
+    own (:func:`qukf.sim.sensors.draw_faults`): dropouts, runs of samples in which it measures
+    nothing (NaN), and outliers, samples with a spike added to its noise. The run's first sample
+    (the estimators start from it) is never faulted.
+    """
+
+    # Rate (1/s) at which a dropout starts, per sensor; its length is exponential with mean
+    # dropout_mean_s (at least one sample).
+    dropout_rate_hz: float = 0.0
+    dropout_mean_s: float = 0.0
+    # Probability per sample and sensor of an outlier: outlier_sigma standard deviations of the
+    # sensor's noise (per component) added along a direction uniform on the sphere.
+    outlier_probability: float = 0.0
+    outlier_sigma: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("dropout_rate_hz", "dropout_mean_s", "outlier_sigma"):
+            nonnegative(getattr(self, name), name)
+        p = self.outlier_probability
+        require(math.isfinite(p) and 0.0 <= p <= 1.0, "outlier_probability", f"must lie in [0, 1], got {p!r}")
+
+
+@dataclass(frozen=True)
 class SensorConfig:
     """The simulated sensors: which set, and the truth's noise.
 
@@ -150,12 +174,15 @@ class SensorConfig:
     rotor_speed_var_rad2_s2 : noise variance of each measured rotor speed ((rad/s)^2); 0: the
         rotor speeds are exact.
     imu : the IMU's rate and biases (:class:`ImuConfig`; used by a set with an IMU).
+    faults : dropouts and outliers of the sensors sampled every ``T``
+        (:class:`SensorFaultConfig`); None: none.
     """
 
     set: str = "paper"
     variance: dict[str, tuple[float, ...]] = field(default_factory=dict)
     rotor_speed_var_rad2_s2: float = 0.0
     imu: ImuConfig = field(default_factory=ImuConfig)
+    faults: SensorFaultConfig | None = None
 
     def __post_init__(self) -> None:
         from qukf.sensors import SENSOR_SETS, UNITS
@@ -279,6 +306,7 @@ __all__ = [
     "ImuConfig",
     "PlantConfig",
     "SensorConfig",
+    "SensorFaultConfig",
     "SimConfig",
     "config_from_mapping",
     "imu_substeps",

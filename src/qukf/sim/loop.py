@@ -110,7 +110,16 @@ from qukf.sim.plant import (
     plant_params,
 )
 from qukf.sim.scenario import Scenario, wrench_at_into
-from qukf.sim.sensors import draw_imu, draw_noise, measure_into, measured_input_into, simulated_imu_set, simulated_set
+from qukf.sim.sensors import (
+    draw_faults,
+    draw_imu,
+    draw_noise,
+    measure_into,
+    measured_input_into,
+    simulated_imu_set,
+    simulated_set,
+    with_faults,
+)
 
 # Columns of an estimator's record: the physical layout (qukf.layout.PHYSICAL), q_wb (4), r_w (3),
 # v_w (3), omega_b (3), then the wrench (6: F_h, M_h).
@@ -748,8 +757,8 @@ def check_fits(config: SimConfig, n_estimators: int) -> None:
 
 
 def _setup(config: SimConfig, scenario: Scenario, n_estimators: int, gen: np.random.Generator) -> _Setup:
-    """Draw the run's noise (the sensors' and rotor speeds', then the IMU's, from ``gen``) and
-    allocate its records."""
+    """Draw the run's noise (the sensors' and rotor speeds', then the IMU's, then the sensors'
+    faults, from ``gen``) and allocate its records."""
     plant = config.plant
     vehicle = config.vehicle
     N = config.n_steps
@@ -787,6 +796,9 @@ def _setup(config: SimConfig, scenario: Scenario, n_estimators: int, gen: np.ran
         imu_record = ImuRecord(names=imu_set.names, rate_hz=config.sensors.imu.rate_hz,
                                t=(np.arange(M) + 1) * dt_imu, y=imu.y, x=imu.x, specific_force_b=imu.f,
                                bias=draws.bias)
+    if config.sensors.faults is not None:  # drawn last: the other draws are those of a run without them
+        faults = draw_faults(gen, N, config.sensors, plant.sample_time_s)
+        params = params._replace(noise=with_faults(noise, faults, config.sensors))
     return _Setup(params, records, imu, imu_record, per_step, est_logs, dt_us, float(np.max(alloc.f_max_n)))
 
 

@@ -17,13 +17,19 @@ do); each row holds one sample's standard-normal draws already scaled by their d
 first the sensors' sampled every ``T`` (in the set's order), then one per rotor speed. A set
 with an IMU draws the IMU's biases and noise after that, from the same generator
 (:func:`draw_imu`): the draws of the other sensors are those of the set without the IMU.
+
+Faults (``sensors.faults``, :class:`~qukf.sim.config.SensorFaultConfig`) are drawn last, from
+the same generator (:func:`draw_faults`), so a run without them draws exactly what it drew
+before they existed, and they go into the noise rows (:func:`with_faults`): a dropped sample's
+noise is NaN (its measurement is NaN, which an estimator leaves out), an outlier's is its
+noise plus a spike.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -87,6 +93,63 @@ def draw_imu(rng: np.random.Generator, n_samples: int, sensors: SensorConfig, dt
                                                    * math.sqrt(dt))
     noise = rng.standard_normal((n_samples, s.noise_dim)) * s.simulation_std(sensors.variance)
     return ImuDraws(bias=b0 + np.cumsum(steps, axis=0), noise=noise)
+
+
+class SensorFaults(NamedTuple):
+    """Where a run's sensors sampled every ``T`` fail (rows: the samples, time along axis 0).
+
+    dropped : (N, G) bool, sensor ``g`` (the set's order) measures nothing at sample ``k``;
+    spike : (N, noise_dim) the outliers' spikes added to the noise (zero elsewhere), in the
+        columns of the noise row.
+    """
+
+    dropped: np.ndarray
+    spike: np.ndarray
+
+
+def draw_faults(rng: np.random.Generator, n_steps: int, sensors: SensorConfig, sample_time_s: float) -> SensorFaults:
+    """The dropouts and outliers of ``n_steps`` samples, one every ``sample_time_s``, as
+    ``sensors.faults`` says (none without it); sample 0 is never faulted.
+
+    Per sensor ``g`` and sample ``k >= 1``: a dropout starts with probability ``rate T`` and
+    lasts ``max(1, ceil(L / T))`` samples, ``L`` exponential with mean ``dropout_mean_s``
+    (dropouts that overlap merge); an outlier with probability ``outlier_probability`` adds
+    ``outlier_sigma`` standard deviations (per component) along a direction uniform on the
+    sphere. Drawn from ``rng`` in this order whatever the numbers: the dropouts' starts (N, G),
+    their lengths (N, G), the outliers (N, G), their directions (N, noise_dim).
+    """
+    s = simulated_set(sensors)
+    G = len(s.units)
+    faults = sensors.faults
+    dropped = np.zeros((n_steps, G), dtype=np.bool_)
+    spike = np.zeros((n_steps, s.noise_dim))
+    if faults is None:
+        return SensorFaults(dropped, spike)
+    starts = rng.random((n_steps, G)) < faults.dropout_rate_hz * sample_time_s
+    lengths = np.maximum(1, np.ceil(rng.exponential(1.0, (n_steps, G)) * faults.dropout_mean_s / sample_time_s))
+    outlier = rng.random((n_steps, G)) < faults.outlier_probability
+    direction = rng.standard_normal((n_steps, s.noise_dim))
+    starts[0] = outlier[0] = False
+    for k, g in zip(*np.nonzero(starts), strict=True):
+        dropped[k : k + int(lengths[k, g]), g] = True
+    std = s.simulation_std(sensors.variance)
+    for g, name in enumerate(s.names):
+        cols = s.noise_slices[name]
+        d = direction[:, cols]
+        unit = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), np.finfo(float).tiny)
+        spike[:, cols] = np.where(outlier[:, g : g + 1], faults.outlier_sigma * std[cols] * unit, 0.0)
+    return SensorFaults(dropped, spike)
+
+
+def with_faults(noise: np.ndarray, faults: SensorFaults, sensors: SensorConfig) -> np.ndarray:
+    """The noise rows (:func:`draw_noise`) with ``faults`` in them: NaN in a dropped sensor's
+    columns, the spikes added; the rotor speeds' columns untouched. A new array."""
+    s = simulated_set(sensors)
+    out = noise.copy()
+    out[:, : s.noise_dim] += faults.spike
+    for g, name in enumerate(s.names):
+        out[faults.dropped[:, g], s.noise_slices[name]] = np.nan
+    return out
 
 
 def noise_std(sensors: SensorConfig, n_rotors: int) -> np.ndarray:
