@@ -40,12 +40,28 @@ by a process that has ended is taken over.
 
 The claims and the rules that decide their verdicts are in the section "Claims" below; every
 threshold is a named constant.
+
+**Randomised** (``--randomise``, :attr:`CampaignSpec.randomise`): run ``i`` draws what it flies
+(the vehicle, the sensor noise, the faults, the initial errors, the wrench profile;
+:mod:`qukf.evaluation.randomise`) from :func:`draw_rng` ``(S, i)``, the first child of its seed
+sequence, and flies it with the noise of ``default_rng([S, i])`` as any run. Its record adds
+``randomised`` (what was drawn), ``robustness`` (per estimator scored: non-finite, diverged and
+why, from :mod:`qukf.evaluation.robustness`; and the flight's: a non-finite truth, when the
+vehicle lost control) and ``exception``: an exception inside such a run is caught and recorded
+(``metrics`` is then null), so that it does not end the campaign. ``campaign.json`` adds
+``robustness`` (the counts over the runs and the worst runs, :func:`robustness_summary`); the
+statistics are those of the RMSE and the update time (each run has its own wrench profile, so
+the convergence times and the paper's claims are not judged: ``claims`` is empty and
+``claims_skipped`` says why), and ``robustness.md`` replaces ``claims.md``. ``settings.json``
+records ``randomise``; ``--resume`` refuses to mix the two kinds. :func:`replay_run` flies one
+run of such a campaign again from its directory.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import threading
@@ -62,7 +78,9 @@ import qukf
 from qukf._io import process_alive, write_atomic, write_atomic_with, write_json_atomic
 from qukf.configio import ConfigError, jsonable, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES
+from qukf.evaluation import robustness as rb
 from qukf.evaluation import stats as st
+from qukf.evaluation.randomise import draw_run, segment_at
 from qukf.runs import metrics as mx
 from qukf.runs.report import PAPER_TABLE_III, PAPER_UPDATE_MS
 from qukf.runs.run import (
@@ -74,8 +92,8 @@ from qukf.runs.run import (
     scenario_or_default,
     with_seed,
 )
-from qukf.sim.config import with_vehicle
-from qukf.sim.loop import local_cores
+from qukf.sim.config import config_from_mapping, with_vehicle
+from qukf.sim.loop import SimResult, local_cores
 from qukf.sim.scenario import Scenario
 
 DASK_MISSING = "qukf campaign needs dask: pip install qukf[campaign]"
@@ -104,8 +122,14 @@ SETTINGS_FILE = "settings.json"
 SESSIONS_FILE = "sessions.json"
 LOCK_FILE = "campaign.lock"
 RUNS_DIR = "runs"
-# What a stored run record holds (run_one), and what a session's entry in sessions.json holds.
+# What a stored run record holds (run_one), and what a session's entry in sessions.json holds;
+# a randomised run's record holds RANDOMISED_KEYS too.
 RECORD_KEYS = ("run", "rng", "task_wall_s", "task_cpu_s", "metrics")
+RANDOMISED_KEYS = ("randomised", "robustness", "exception")
+# The fields of a record that are wall times, which differ from one execution to the next.
+TIMING_KEYS = frozenset({"update_us_median", "simulate_wall_s", "compile_s", "task_wall_s", "task_cpu_s"})
+# The folder (inside the campaign's) of a replayed run's outputs: REPLAY_DIR.format(run=i).
+REPLAY_DIR = "replay-run-{run}"
 METRICS_KEYS = ("filters", "closed_loop")
 SESSION_KEYS = ("runs_done", "wall_s", "runs_wall_s", "workers", "runs_total")
 
@@ -135,17 +159,93 @@ def run_rng(seed: int, run: int) -> np.random.Generator:
     return np.random.default_rng([seed, run])
 
 
-def run_one(spec: CampaignSpec, run: int) -> dict[str, Any]:
-    """Run ``run`` of ``spec`` and score it (in a worker): the record stored as its file."""
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+def draw_rng(seed: int, run: int) -> np.random.Generator:
+    """The generator of what randomised run ``run`` flies (:func:`~qukf.evaluation.randomise.draw_run`):
+    the first child of the run's seed sequence, ``SeedSequence([seed, run]).spawn(1)[0]``,
+    independent of :func:`run_rng` (the run's noise)."""
+    return np.random.default_rng(np.random.SeedSequence([seed, run]).spawn(1)[0])
+
+
+def fly(spec: CampaignSpec, run: int, config: RunConfig, scenario: Scenario,
+        progress: bool = False) -> tuple[SimResult, dict[str, Any]]:
+    """Run ``run`` of ``spec`` flying ``config`` and ``scenario``: its result and its metrics
+    (the ``metrics.json`` layout of ``qukf simulate``)."""
     health: dict[str, dict[str, Any]] = {}
     # One thread per run: the campaign's parallelism is over the runs, one worker per core.
-    result, wall_s = run_scenario(spec.config, spec.scenario, spec.in_loop, progress=False, health_out=health,
+    result, wall_s = run_scenario(config, scenario, spec.in_loop, progress=progress, health_out=health,
                                   estimators=list(spec.estimators), rng=run_rng(spec.seed, run), threads=1)
-    metrics = build_metrics(result, spec.config, wall_s, health)
-    metrics.pop("config", None)  # settings.json holds it once
+    return result, build_metrics(result, config, wall_s, health)
+
+
+def run_one(spec: CampaignSpec, run: int) -> dict[str, Any]:
+    """Run ``run`` of ``spec`` and score it (in a worker): the record stored as its file."""
+    if spec.randomise:
+        return fly_randomised(spec, run)[0]
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    _, metrics = fly(spec, run, spec.config, spec.scenario)
     return {"run": run, "rng": [spec.seed, run], "task_wall_s": time.perf_counter() - wall0,
-            "task_cpu_s": time.process_time() - cpu0, "metrics": jsonable(metrics)}
+            "task_cpu_s": time.process_time() - cpu0, "metrics": stored_metrics(metrics)}
+
+
+def stored_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's metrics as its record holds them: without the configuration (``settings.json``
+    holds the campaign's once), JSON-ready."""
+    return jsonable({k: v for k, v in metrics.items() if k != "config"})  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True)
+class Flown:
+    """What a randomised run flew (:func:`fly_randomised`): its configuration and wrench
+    profile as drawn, its result and its metrics (with the configuration)."""
+
+    config: RunConfig
+    scenario: Scenario
+    result: SimResult
+    metrics: dict[str, Any]
+
+
+def robustness_of(result: SimResult, names: Sequence[str], description: Mapping[str, Any]) -> dict[str, Any]:
+    """A randomised run's ``robustness``: the flight's (a non-finite truth, when it lost
+    control) and each estimator's verdict in ``names`` (:func:`qukf.evaluation.robustness.verdict`),
+    its reason followed by what the drawn profile was doing then and whether the vehicle had
+    lost control by then."""
+    ts = result.to_arrays()
+    lost = rb.lost_control_s(ts)
+    out: dict[str, Any] = {}
+    for name in names:
+        entry = rb.verdict(ts, name).record()
+        since = entry["since_s"]
+        if entry["reason"] is not None and since is not None:
+            flight = "" if lost is None or lost > since else f", the vehicle having lost control at t = {lost:.2f} s"
+            entry["reason"] += f" ({segment_at(description, since)}{flight})"
+        out[name] = entry
+    return {"truth_non_finite": rb.truth_non_finite(ts), "lost_control_s": lost, "estimators": out}
+
+
+def fly_randomised(spec: CampaignSpec, run: int, progress: bool = False) -> tuple[dict[str, Any], Flown | None]:
+    """Randomised run ``run`` of ``spec``: draw what it flies from :func:`draw_rng`, fly it, judge
+    its robustness. Returns its record and what it flew; an exception on the way is recorded
+    (``exception``: its type and message; ``metrics`` null) and what it flew is None."""
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    names = scored_estimators(spec)
+    description: dict[str, Any] | None = None
+    try:
+        config, scenario, description = draw_run(draw_rng(spec.seed, run), spec.config)
+        result, metrics = fly(spec, run, config, scenario, progress)
+        robustness = robustness_of(result, names, description)
+        flown: Flown | None = Flown(config, scenario, result, metrics)
+        exception = None
+    except Exception as exc:  # recorded, not raised: the campaign goes on
+        exception = f"{type(exc).__name__}: {exc}"
+        flown, metrics = None, None
+        robustness = {"truth_non_finite": None, "lost_control_s": None, "estimators": {
+            n: {"non_finite": None, "diverged": None, "reason": None, "since_s": None, "exception": exception,
+                "max_attitude_error_deg": None, "max_force_error_n": None} for n in names}}
+    record = {"run": run, "rng": [spec.seed, run], "task_wall_s": time.perf_counter() - wall0,
+              "task_cpu_s": time.process_time() - cpu0,
+              "metrics": None if metrics is None else stored_metrics(metrics),
+              "randomised": jsonable(description), "robustness": jsonable(robustness), "exception": exception}
+    return record, flown
 
 
 def scored_estimators(spec: CampaignSpec) -> list[str]:
@@ -169,6 +269,9 @@ class CampaignSpec:
     in_loop: str = DEFAULT_IN_LOOP
     config: RunConfig = field(default_factory=RunConfig)
     scenario: Scenario = field(default_factory=lambda: scenario_or_default(None))
+    # Each run draws its vehicle, sensor noise, faults, initial errors and wrench profile
+    # (qukf.evaluation.randomise); the scenario is then unused.
+    randomise: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or not 1 <= self.runs <= MAX_RUNS:
@@ -199,10 +302,12 @@ class CampaignSpec:
         return self.config.vehicle.name
 
     def settings(self) -> dict[str, Any]:
-        """What ``settings.json`` holds: every input of a run (not the number of runs)."""
-        return jsonable({"seed": self.seed, "estimators": list(self.estimators), "in_loop": self.in_loop,
-                          "sensors": self.sensors, "vehicle": self.vehicle, "version": qukf.__version__,
-                          "config": to_mapping(self.config), "scenario": to_mapping(self.scenario)})
+        """What ``settings.json`` holds: every input of a run (not the number of runs); a
+        randomised campaign's scenario is null (each run draws its own)."""
+        return jsonable({"seed": self.seed, "randomise": self.randomise, "estimators": list(self.estimators),
+                          "in_loop": self.in_loop, "sensors": self.sensors, "vehicle": self.vehicle,
+                          "version": qukf.__version__, "config": to_mapping(self.config),
+                          "scenario": None if self.randomise else to_mapping(self.scenario)})
 
 
 def settings_differences(stored: Any, current: Any, path: str = "") -> list[str]:
@@ -267,11 +372,12 @@ def record_problem(rec: Any, run: int) -> str | None:
         return f"holds a {type(rec).__name__}, not a run's record"
     if rec.get("run") != run:
         return f"holds run {rec.get('run')!r}, not {run}"
-    missing = [k for k in RECORD_KEYS if k not in rec]
+    randomised = any(k in rec for k in RANDOMISED_KEYS)
+    missing = [k for k in RECORD_KEYS + (RANDOMISED_KEYS if randomised else ()) if k not in rec]
     if not missing and isinstance(rec["metrics"], dict):
         missing = [f"metrics.{k}" for k in METRICS_KEYS if k not in rec["metrics"]]
-    elif not missing:
-        missing = ["metrics"]
+    elif not missing and not (randomised and rec["metrics"] is None and isinstance(rec["exception"], str)):
+        missing = ["metrics"]  # only a randomised run that raised has none
     return f"is incomplete (no {', '.join(missing)})" if missing else None
 
 
@@ -321,6 +427,12 @@ def prepare_directory(spec: CampaignSpec, out_dir: Path, resume: bool, repair: b
             stored = json.loads(settings_path.read_text())
         except json.JSONDecodeError as exc:
             raise CampaignError(f"--resume: {settings_path} is not valid JSON ({exc})") from None
+        if isinstance(stored, dict):
+            stored.setdefault("randomise", False)  # written before randomised campaigns existed
+            if stored["randomise"] != spec.randomise:
+                what = ("a randomised campaign; pass --randomise to resume it" if stored["randomise"] else
+                        "a campaign made without --randomise; leave --randomise out to resume it")
+                raise CampaignError(f"--resume: {out_dir} holds {what}, or choose another directory")
         diffs = settings_differences(stored, spec.settings())
         if diffs:
             more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
@@ -547,13 +659,17 @@ def rmse_matrix(records: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
     return np.array([[_value(r["metrics"]["filters"][name]["rmse"][c]) for c in mx.RMSE_UNITS] for r in records])
 
 
-def estimator_stats(records: Sequence[Mapping[str, Any]], name: str, seed: int) -> dict[str, Any]:
-    """The ``estimators.NAME`` entry of ``campaign.json``."""
+def estimator_stats(records: Sequence[Mapping[str, Any]], name: str, seed: int,
+                    convergence: bool = True) -> dict[str, Any]:
+    """The ``estimators.NAME`` entry of ``campaign.json``; without ``convergence`` (the runs of
+    a randomised campaign, each with its own ramps) no ``t_c`` entries."""
     update = np.array([_value(r["metrics"]["filters"][name]["update_us_median"]) for r in records])
-    return {"rmse": column_stats(rmse_matrix(records, name), list(mx.RMSE_UNITS), seed),
-            "t_c": convergence_stats(records, name, "t_c", seed),
-            "t_c_raw": convergence_stats(records, name, "t_c_raw", seed),
-            "update_us": column_stats(update[:, None], ["median_per_run"], seed)["median_per_run"]}
+    out = {"rmse": column_stats(rmse_matrix(records, name), list(mx.RMSE_UNITS), seed),
+           "update_us": column_stats(update[:, None], ["median_per_run"], seed)["median_per_run"]}
+    if convergence:
+        out |= {"t_c": convergence_stats(records, name, "t_c", seed),
+                "t_c_raw": convergence_stats(records, name, "t_c_raw", seed)}
+    return out
 
 
 def improvements(records: Sequence[Mapping[str, Any]], names: Sequence[str], seed: int) -> dict[str, Any]:
@@ -849,18 +965,21 @@ def summarize_campaign(spec: CampaignSpec, records: Sequence[Mapping[str, Any]],
     if not records:
         raise CampaignError("no run is stored: nothing to summarize")
     names = scored_estimators(spec)
-    estimators = {n: estimator_stats(records, n, spec.seed) for n in names}
-    improvement = improvements(records, names, spec.seed)
+    # The runs with metrics: all of them, but for the randomised runs that raised.
+    scored = [r for r in records if r["metrics"] is not None]
+    estimators = {n: estimator_stats(scored, n, spec.seed, convergence=not spec.randomise) for n in names} \
+        if scored else {}
+    improvement = improvements(scored, names, spec.seed) if scored else {}
     wall_s = float(sum(x["wall_s"] for x in sessions))
     computed = int(sum(x["runs_done"] for x in sessions))
-    sim_s = np.array([float(r["metrics"]["closed_loop"]["simulate_wall_s"]) for r in records])
+    sim_s = np.array([float(r["metrics"]["closed_loop"]["simulate_wall_s"]) for r in scored])
     task_s = np.array([float(r.get("task_wall_s", np.nan)) for r in records])
     cpu_s = np.array([float(r.get("task_cpu_s", np.nan)) for r in records])
-    return {
-        "runs": spec.runs, "completed": len(records), "seed": spec.seed,
+    summary = {
+        "runs": spec.runs, "completed": len(records), "seed": spec.seed, "randomise": spec.randomise,
         "wall_s": wall_s, "per_run_s": wall_s / computed if computed else None,
         "runs_this_session": session.runs_done, "workers": session.workers, "sessions": list(sessions),
-        "simulate_s_median": float(np.median(sim_s)),
+        "simulate_s_median": float(np.median(sim_s)) if scored else None,
         "task_s_median": float(np.median(task_s)), "task_cpu_s_median": float(np.median(cpu_s)),
         "in_loop": spec.in_loop, "estimators_run": names, "sensors": spec.sensors, "vehicle": spec.vehicle,
         "duration_s": spec.config.duration_s, "version": qukf.__version__,
@@ -868,9 +987,105 @@ def summarize_campaign(spec: CampaignSpec, records: Sequence[Mapping[str, Any]],
                       f"{st.BOOTSTRAP_STREAM}])", "interval": "percentile, of the mean over runs"},
         "estimators": estimators,
         "improvement_qukf_over_ekf": improvement,
-        "claims": claims(estimators, improvement, attitude),
+        "claims": [] if spec.randomise else claims(estimators, improvement, attitude),
         "units": {"rmse": mx.RMSE_UNITS, "t_c": "s", "update_us": "µs", "wall_s": "s", "improvement": "%"},
     }
+    if spec.randomise:
+        summary["claims_skipped"] = CLAIMS_SKIPPED
+        summary["robustness"] = robustness_summary(records, names)
+    return summary
+
+
+# Why a randomised campaign does not judge the paper's claims (campaign.json's claims_skipped).
+CLAIMS_SKIPPED = ("the runs are randomised: each flies its own vehicle, sensor noise, faults, initial errors and "
+                  "wrench profile, so the paper's claims (about its scenario, its vehicle and its sensors) are not "
+                  "judged, nor the convergence times; see robustness")
+# campaign.json's robustness.worst_seeds: every run that raised, went non-finite or diverged,
+# and at least this many (run, estimator) pairs in all, the largest force errors filling up.
+WORST_RUNS = 10
+# The order of the verdicts among the worst runs.
+VERDICTS = ("exception", "non-finite", "diverged", "largest force error")
+
+
+def _worst_entry(run: int, name: str | None, verdict: str, entry: Mapping[str, Any],
+                 lost: float | None) -> dict[str, Any]:
+    return {"run": run, "estimator": name, "verdict": verdict, "reason": entry.get("reason") or entry.get("exception"),
+            "max_force_error_n": entry.get("max_force_error_n"),
+            "max_attitude_error_deg": entry.get("max_attitude_error_deg"), "lost_control_s": lost}
+
+
+def robustness_summary(records: Sequence[Mapping[str, Any]], names: Sequence[str]) -> dict[str, Any]:
+    """``campaign.json``'s ``robustness`` from a randomised campaign's records: how many runs
+    raised (``exceptions``), had a non-finite estimate or truth (``non_finite``), had an
+    estimator diverge (``diverged``) or lost control of the vehicle (``lost_control``), the same
+    per estimator, and ``worst_seeds``: the runs (their index under the campaign's seed) that
+    raised, went non-finite or diverged, with the reason, then the largest force errors up to
+    :data:`WORST_RUNS` entries."""
+    per = {n: {"non_finite": 0, "exceptions": 0, "diverged": 0} for n in names}
+    counts = {"non_finite": 0, "exceptions": 0, "diverged": 0, "lost_control": 0}
+    flagged: list[dict[str, Any]] = []
+    rest: list[dict[str, Any]] = []
+    for r in records:
+        rob, run = r["robustness"], int(r["run"])
+        lost = rob["lost_control_s"]
+        ests = rob["estimators"]
+        if r["exception"] is not None:
+            counts["exceptions"] += 1
+            for n in names:
+                per[n]["exceptions"] += 1
+            flagged.append(_worst_entry(run, None, "exception", {"exception": r["exception"]}, lost))
+            continue
+        non_finite = bool(rob["truth_non_finite"])
+        diverged = False
+        for n in names:
+            e = ests[n]
+            verdict = "non-finite" if e["non_finite"] else "diverged" if e["diverged"] else None
+            per[n]["non_finite"] += bool(e["non_finite"])
+            per[n]["diverged"] += bool(e["diverged"])
+            non_finite |= bool(e["non_finite"])
+            diverged |= bool(e["diverged"])
+            (flagged if verdict else rest).append(_worst_entry(run, n, verdict or VERDICTS[-1], e, lost))
+        counts["non_finite"] += non_finite
+        counts["diverged"] += diverged
+        counts["lost_control"] += lost is not None
+
+    def force(e: Mapping[str, Any]) -> float:
+        return -math.inf if e["max_force_error_n"] is None else float(e["max_force_error_n"])
+
+    flagged.sort(key=lambda e: (VERDICTS.index(e["verdict"]), -force(e), e["run"]))
+    rest.sort(key=lambda e: (-force(e), e["run"]))
+    return {"runs": len(records), **counts, "by_estimator": per,
+            "worst_seeds": flagged + rest[: max(0, WORST_RUNS - len(flagged))],
+            "rule": rb.RULE, "lost_control_rule": f"tilt above {rb.LOST_CONTROL_TILT_DEG:g} deg",
+            "seeds": "A seed here is the run index i under the campaign's seed: run i draws what it flies from "
+                     "SeedSequence([seed, i]).spawn(1)[0] and its noise from default_rng([seed, i]); "
+                     "qukf campaign --replay-run i --out DIR flies it again"}
+
+
+def robustness_markdown(summary: Mapping[str, Any]) -> str:
+    """``robustness.md`` of a randomised campaign: the counts per estimator, the rules, the
+    worst runs."""
+    rob = summary["robustness"]
+    head = (f"Randomised robustness campaign: {rob['runs']} runs of {summary['duration_s']:g} s, seed "
+            f"{summary['seed']}, {summary['in_loop']} in the loop, {', '.join(summary['estimators_run'])} scored. "
+            f"{rob['seeds']}.\n\n"
+            f"Runs with an exception: {rob['exceptions']}; with a non-finite state: {rob['non_finite']}; with an "
+            f"estimator diverged: {rob['diverged']}; in which the vehicle lost control: {rob['lost_control']}.\n\n")
+    lines = ["| estimator | non-finite | exceptions | diverged |", "|---|---|---|---|"]
+    for n, c in rob["by_estimator"].items():
+        lines.append(f"| {n} | {c['non_finite']} | {c['exceptions']} | {c['diverged']} |")
+    worst = ["", "| run | estimator | verdict | max force error (N) | max attitude error (deg) | reason |",
+             "|---|---|---|---|---|---|"]
+
+    def num(v: float | None) -> str:
+        return "—" if v is None else f"{v:.3g}"
+
+    for e in rob["worst_seeds"]:
+        worst.append(f"| {e['run']} | {e['estimator'] or '—'} | {e['verdict']} | {num(e['max_force_error_n'])} | "
+                     f"{num(e['max_attitude_error_deg'])} | {e['reason'] or '—'} |")
+    rules = (f"\nDiverged: {rob['rule']}. Lost control: {rob['lost_control_rule']}. "
+             f"{summary['claims_skipped'][0].upper()}{summary['claims_skipped'][1:]}.\n")
+    return head + "\n".join(lines + worst) + "\n" + rules
 
 
 def claims_markdown(summary: Mapping[str, Any]) -> str:
@@ -956,9 +1171,106 @@ def write_summary(spec: CampaignSpec, out_dir: Path, session: Session,
     records = load_records(out_dir, spec.runs)
     summary = summarize_campaign(spec, records, session, attitude, sessions)
     paths = [write_json(out_dir / "campaign.json", summary),
-             write_atomic(out_dir / "claims.md", claims_markdown(summary)),
-             plot_campaign(records, summary, out_dir / "campaign.png")]
+             write_atomic(out_dir / ("robustness.md" if spec.randomise else "claims.md"), summary_markdown(summary))]
+    scored = [r for r in records if r["metrics"] is not None]
+    if scored:
+        paths.append(plot_campaign(scored, summary, out_dir / "campaign.png"))
     return summary, paths
+
+
+def summary_markdown(summary: Mapping[str, Any]) -> str:
+    """What a campaign prints and writes beside ``campaign.json``: the claims, or for a
+    randomised campaign its robustness."""
+    return robustness_markdown(summary) if summary.get("randomise") else claims_markdown(summary)
+
+
+# --------------------------------------------------------------------------------------------
+# A randomised run flown again.
+# --------------------------------------------------------------------------------------------
+
+
+def without_timing(v: Any) -> Any:
+    """A record (or any part of one) without its :data:`TIMING_KEYS`, which differ from one
+    execution to the next."""
+    if isinstance(v, dict):
+        return {k: without_timing(x) for k, x in v.items() if k not in TIMING_KEYS}
+    if isinstance(v, list):
+        return [without_timing(x) for x in v]
+    return v
+
+
+def _read_json(path: Path, option: str) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CampaignError(f"{option}: {path} is not valid JSON ({exc})") from None
+
+
+def campaign_runs(out_dir: Path) -> int:
+    """How many runs the campaign in ``out_dir`` has: its ``campaign.json``'s, else the most
+    that a session of ``sessions.json`` was asked for."""
+    summary = out_dir / "campaign.json"
+    if summary.is_file():
+        data = _read_json(summary, "--replay-run")
+        if isinstance(data, dict) and isinstance(data.get("runs"), int):
+            return int(data["runs"])
+    totals = [int(x["runs_total"]) for x in load_sessions(out_dir, repair=True)]
+    if not totals:
+        raise CampaignError(f"--replay-run: {out_dir}: the campaign has computed no run yet (no campaign.json, "
+                            f"no {SESSIONS_FILE})")
+    return max(totals)
+
+
+def stored_spec(out_dir: Path) -> CampaignSpec:
+    """The :class:`CampaignSpec` of the randomised campaign in ``out_dir``, from its
+    ``settings.json`` (and its number of runs, :func:`campaign_runs`); a one-line
+    :class:`CampaignError` when ``out_dir`` holds no randomised campaign."""
+    path = out_dir / SETTINGS_FILE
+    if not path.is_file():
+        raise CampaignError(f"--replay-run: {out_dir} holds no campaign (no {SETTINGS_FILE})")
+    stored = _read_json(path, "--replay-run")
+    if not isinstance(stored, dict) or not stored.get("randomise"):
+        raise CampaignError(f"--replay-run: {out_dir} holds no randomised campaign (it was made without --randomise)")
+    try:
+        config = config_from_mapping(RunConfig, stored["config"])
+        seed, estimators, in_loop = int(stored["seed"]), tuple(stored["estimators"]), str(stored["in_loop"])
+    except (KeyError, TypeError, ValueError, ConfigError) as exc:
+        raise CampaignError(f"--replay-run: {path}: malformed settings ({exc})") from None
+    return CampaignSpec(runs=campaign_runs(out_dir), seed=seed, estimators=estimators, in_loop=in_loop, config=config,
+                        randomise=True)
+
+
+@dataclass(frozen=True)
+class Replay:
+    """A randomised run flown again (:func:`replay_run`): its record, how it differs from the
+    one stored (timings aside; None when none is stored), the outputs written, and how the
+    campaign's settings differ from what this version of qukf makes of them."""
+
+    record: dict[str, Any]
+    differences: list[str] | None
+    paths: list[Path]
+    settings_differences: list[str]
+
+
+def replay_run(out_dir: Path, run: int, progress: bool = True) -> Replay:
+    """Fly run ``run`` of the randomised campaign in ``out_dir`` again, from its settings: the
+    same draw, the same noise, so the same record (timings aside) as the one stored; its
+    ``qukf simulate`` outputs (``metrics.json``, ``timeseries.npz``, the figures) go into
+    ``out_dir / REPLAY_DIR.format(run=run)``."""
+    spec = stored_spec(out_dir)
+    if isinstance(run, bool) or not isinstance(run, int) or not 0 <= run < spec.runs:
+        raise CampaignError(f"--replay-run: must be one of the campaign's runs 0 .. {spec.runs - 1}, got {run!r}")
+    record, flown = fly_randomised(spec, run, progress)
+    paths: list[Path] = []
+    if flown is not None:
+        from qukf.runs.outputs import write_outputs
+
+        paths = write_outputs(flown.result, flown.metrics, out_dir / REPLAY_DIR.format(run=run))
+    path = run_path(out_dir, run)
+    stored, _ = _read_record(path, run) if path.is_file() else (None, None)
+    diffs = None if stored is None else settings_differences(without_timing(stored), without_timing(record))
+    settings = _read_json(out_dir / SETTINGS_FILE, "--replay-run")
+    return Replay(record, diffs, paths, settings_differences(settings, spec.settings()))
 
 
 def run_campaign(spec: CampaignSpec, out_dir: Path, scheduler: str | None = None, resume: bool = False,
