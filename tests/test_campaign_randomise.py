@@ -25,7 +25,7 @@ from qukf.runs.run import InitialError, RunConfig, run_scenario
 from qukf.sensors import UNITS
 from qukf.sim.scenario import Scenario
 from qukf.vehicles import preset
-from qukf.vehicles.model import authority_warnings, hover_authority
+from qukf.vehicles.model import authority_warnings, check_authority, hover_authority
 
 distributed = pytest.importorskip("distributed", reason="the campaign extra (dask[distributed]) is not installed")
 
@@ -74,8 +74,16 @@ def test_drawn_values_lie_in_their_ranges(seed: int, run: int) -> None:
     assert drawn["thrust_max_factor"] >= drawn["thrust_max_factor_drawn"]
     assert drawn["thrust_max_clamped"] == (drawn["thrust_max_factor"] > drawn["thrust_max_factor_drawn"])
     np.testing.assert_allclose(v.thrust_max_n, base.thrust_max_n * drawn["thrust_max_factor"], rtol=1e-12)
-    # clamped or not, the vehicle keeps the margins qukf vehicles asks for
-    assert authority_warnings(v, config.plant.gravity_m_s2) == []
+    # clamped or not, the vehicle is never refused, and the upper limits leave the margins qukf
+    # vehicles asks for: an axis still marginal is one the lower limits bind (it stays marginal
+    # with twice the thrust), as a light vehicle's yaw can be
+    g = config.plant.gravity_m_s2
+    check_authority(v, g)
+    warned = authority_warnings(v, g)
+    if warned:
+        roomier = dataclasses.replace(v, rotor=tuple(dataclasses.replace(r, thrust_max_n=2 * r.thrust_max_n)
+                                                      for r in v.rotor))
+        assert authority_warnings(roomier, g) == warned
     for name, f in d["noise_std_factors"].items():
         assert _in(f, rz.NOISE_STD_FACTOR)
         np.testing.assert_allclose(config.sensors.variance[name], np.array(UNITS[name].variance) * f * f, rtol=1e-12)

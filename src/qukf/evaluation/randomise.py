@@ -15,7 +15,10 @@ What is drawn (``U(a, b)`` uniform, ``logU(a, b)`` log-uniform: ``exp(U(ln a, ln
   times one factor ``U(0.8, 1.2)``, *clamped* from below (not redrawn) to the smallest factor
   with which the drawn vehicle is marginal on no axis (:func:`thrust_factor_floor`: the
   authority at hover that ``qukf vehicles`` asks for, 2 m/s^2 of thrust and 0.1 rad/s^2 about
-  each axis); the vehicle's own checks (hover, authority) then hold. The estimators and the
+  each axis, as far as the rotors' upper limits set it); the vehicle is then never refused. An
+  axis that the rotors' lower limits bind (the yaw of a light vehicle with a large yaw inertia:
+  the hover thrusts leave little room below) can stay marginal whatever the upper limits: such
+  a vehicle flies, with the warning ``qukf vehicles`` gives it. The estimators and the
   controllers know the drawn vehicle (it is the one flown: what is tested is the estimation,
   not a wrong model);
 * **the sensor noise**: each simulated sensor's noise standard deviation times its own
