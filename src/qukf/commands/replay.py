@@ -87,7 +87,7 @@ def command(args: argparse.Namespace) -> int:
             calibrate = "auto" if args.calibrate == "auto" else parse_window(args.calibrate, "--calibrate")
         elif args.no_drag:
             raise LogError("--no-drag: goes with --calibrate T0:T1|auto")
-        _record_every(args.record_every)  # a bad value is told before the log is read
+        record_every = _record_every(args.record_every)  # a bad value is told before the log is read
         calibration = load_calibration(args.calibration) if args.calibration is not None else None
         inertia = _inertia(args.inertia_kg_m2)
         if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
@@ -102,7 +102,7 @@ def command(args: argparse.Namespace) -> int:
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
                         progress=not args.no_progress, fit_drag=not args.no_drag,
-                        recording=Recording(args.smooth_lag, _record_every(args.record_every), args.force))
+                        recording=Recording(args.smooth_lag, record_every, args.force))
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s

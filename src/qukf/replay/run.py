@@ -26,6 +26,7 @@ from qukf.replay.calibration import (
     Calibration,
     auto_window,
     fit_calibration,
+    hold,
     kinematics,
 )
 from qukf.replay.coverage import Coverage, log_coverage
@@ -39,9 +40,9 @@ from qukf.replay.stream import (
     ReplayStream,
     _ns,
     build_stream,
+    fused_set,
     log_input,
 )
-from qukf.sensors import UNITS, SensorSet
 from qukf.vehicles import STANDARD_GRAVITY_M_S2, Vehicle
 
 Array = NDArray[np.float64]
@@ -52,11 +53,16 @@ WARM_EVENTS = 8
 
 
 # --- running one estimator ------------------------------------------------------------------------
+def check_record_every(record_every: int) -> None:
+    """:class:`LogError` unless ``record_every`` is a whole number >= 1."""
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise LogError(f"--record-every: must be a whole number >= 1, got {record_every!r}")
+
+
 def recorded_rows(n_rows: int, record_every: int) -> NDArray[np.int64]:
     """The rows of a history of ``n_rows`` whose full record is kept: every ``record_every``-th
     from row 0, and always the last (a series' end is never dropped)."""
-    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
-        raise LogError(f"--record-every: must be a whole number >= 1, got {record_every!r}")
+    check_record_every(record_every)
     rows = np.arange(0, n_rows, record_every, dtype=np.int64)
     return rows if rows.size == 0 or rows[-1] == n_rows - 1 else np.append(rows, n_rows - 1)
 
@@ -309,14 +315,13 @@ def truth_rmse(h: History, log: FlightLog, wrench: Array | None = None) -> dict[
     tt, tw = log["true_wrench"].valid_samples()
     # On the estimators' integer-nanosecond clock: a log time such as 0.07000000000000001 s is
     # the instant 70 000 000 ns, the estimate's 0.07 s.
-    tt_ns = _ns(tt)
+    tt_ns = _ns(tt).astype(np.float64)
     est = h.wrench if wrench is None else wrench
     sq = np.zeros(6)
     n = 0
     for a in range(0, h.t.size, STATS_BLOCK_ROWS):  # a block at a time: the temporaries stay small
-        k = np.searchsorted(tt_ns, _ns(h.t[a : a + STATS_BLOCK_ROWS]), side="right") - 1
-        defined = k >= 0
-        err = est[a : a + STATS_BLOCK_ROWS][defined] - tw[k[defined]]
+        truth, defined = hold(tt_ns, tw, _ns(h.t[a : a + STATS_BLOCK_ROWS]).astype(np.float64))
+        err = est[a : a + STATS_BLOCK_ROWS][defined] - truth[defined]
         sq += np.einsum("ij,ij->j", err, err)
         n += err.shape[0]
     return dict(zip(WRENCH_LABELS, (np.sqrt(sq / n) if n else np.full(6, np.nan)).tolist(), strict=True))
@@ -436,11 +441,11 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     smooth_lag_s, record_every, force = recording
     if smooth_lag_s is not None and not (math.isfinite(smooth_lag_s) and smooth_lag_s >= 0.0):
         raise LogError(f"--smooth-lag: must be a finite number of seconds >= 0, got {smooth_lag_s!r}")
-    my = SensorSet(tuple(UNITS[n] for n in FUSED), PHYSICAL).my
+    my = fused_set().my
     smooth = smooth_lag_s is not None
     every = record_every if record_every is not None else auto_record_every(stream.n_updates, my, len(estimators),
                                                                             smooth)
-    recorded_rows(1, every)  # checks it
+    check_record_every(every)
     if not force:
         need = history_bytes(stream.n_updates, len(FUSED), my, every, smooth) * len(estimators)
         check_memory(int(REPLAY_MEMORY_MARGIN * need),

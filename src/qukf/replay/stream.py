@@ -25,6 +25,13 @@ Array = NDArray[np.float64]
 
 
 FUSED: tuple[str, ...] = ("attitude", "position", "rate")
+
+
+def fused_set() -> SensorSet:
+    """The sensor set of the fused streams (their measurement and residual layout)."""
+    return SensorSet(tuple(UNITS[n] for n in FUSED), PHYSICAL)
+
+
 DEFAULT_ESTIMATORS: tuple[str, ...] = ("qukf-coupled",)
 FROM_LOG = "from-log"
 # The default vehicle of each log format (a ULog has none: its vehicle must be named).
@@ -205,17 +212,12 @@ class Events(Sequence[Event]):
         self._kr = kr.astype(np.int32) if kr.size and int(kr.max()) < 2**31 else kr
         self._samples = tuple(samples)
         self._u = u
+        # the instants with a sensor's key: each one update of the estimators
+        self.n_updates = int(np.count_nonzero(np.add.reduceat((ko < len(FUSED)).astype(np.int64), starts))) \
+            if kt.size else 0
 
     def __len__(self) -> int:
         return int(self._bounds.size - 1)
-
-    @property
-    def n_updates(self) -> int:
-        """The instants with a sensor's sample (each one update of the estimators)."""
-        if not self._ko.size:
-            return 0
-        per_instant = np.add.reduceat((self._ko < len(FUSED)).astype(np.int64), self._bounds[:-1])
-        return int(np.count_nonzero(per_instant))
 
     @overload
     def __getitem__(self, i: int) -> Event: ...
@@ -295,7 +297,7 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
     u_t = _ns(u_in.t)
     u = calibration.apply(u_in.u) if calibration is not None else u_in.u
     t0_ns = max(max(int(tn[0]) for tn, _ in samples.values()), int(u_t[0]))
-    sensors = SensorSet(tuple(UNITS[n] for n in FUSED), PHYSICAL)
+    sensors = fused_set()
     y0 = np.empty(sensors.ny)
     for name, (tn, v) in samples.items():
         y0[sensors.y_slices[name]] = v[np.searchsorted(tn, t0_ns, side="right") - 1]
