@@ -73,7 +73,7 @@ def link_for(kind: str, filt: UKF | EKF, args: Array) -> sm.LinkFunction:
     n = filt.Q.shape[0]
     if kind == "ukf":
         assert isinstance(filt, UKF)
-        ws, scratch = sm.ukf_link_workspace(3, n, filt.wm, filt.wc)
+        ws, scratch = sm.ukf_link_workspace(3, n, filt.wm, filt.wc, 0)
         step: Callable[..., int] = python_version(sm.ukf_link_checked)
         pm = ProcessModel(filt.Q, f_lin, None, args, 0, filt.c)
         return lambda r, s: step(r[0][s], r[1][s], EMPTY, pm, ws, scratch, r[2][s], r[3][s], r[4][s])
@@ -360,7 +360,7 @@ def test_smoothing_on_the_manifold_lowers_the_attitude_error(kind: str) -> None:
     if kind == "ukf":
         filt = UKF.from_inplace(InplaceModel(f_att, h_att, args, EMPTY), x0, P0q, Q, R, x_quaternions=1,
                                 y_quaternions=1)
-        ws, scratch = sm.ukf_link_workspace(7, 6, filt.wm, filt.wc)
+        ws, scratch = sm.ukf_link_workspace(7, 6, filt.wm, filt.wc, 0)
         step = python_version(sm.ukf_link_checked)
 
         def link(r: sm.Ring, s: int) -> int:

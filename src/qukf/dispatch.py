@@ -15,6 +15,13 @@ at run time: the lookup happens when numba compiles the step for those types.
   - ``physical(x, p_arr, out)``: the physical state (:data:`qukf.layout.PHYSICAL`, 19) of a
     model state, ``p_arr`` the one-element record array (optional: what a compiled loop that
     records the estimate needs);
+  - ``tail(x, u, p, out)`` with ``tail_from`` (optional): the model's *linear tail*, the
+    error-state directions from ``tail_from`` on, along which its step is affine with the rest
+    of the state held, ``f(x ⊕ e) ⊖ f(x) = J e`` exactly for ``e`` in the tail, with ``J`` free
+    of the tail and zero on the quaternion blocks. ``tail`` writes ``J`` transposed for the
+    last ``k`` directions, ``k = out.shape[0]`` (at most ``n - tail_from``), into ``out``
+    (k, n): row ``j`` the image of direction ``n - k + j``. A UKF then predicts those
+    directions in closed form (:func:`qukf.filters.ukf_core.ukf_predict_end`);
 
   ``p`` is one record of that dtype: the parameters of one step, its length among them.
 * A **sensor unit** is a structured dtype (the offsets of the blocks it reads, its constants),
@@ -68,6 +75,8 @@ class ModelFunctions:
     f: Fn
     F: Fn | None
     physical: Fn | None = None
+    tail: Fn | None = None
+    tail_from: int = -1  # the error offset where the linear tail begins (-1: no tail)
 
 
 @dataclass(frozen=True)
@@ -94,14 +103,18 @@ def _key(dtype: np.dtype[Any]) -> tuple[str, ...]:
     return tuple(names)
 
 
-def register_model(name: str, dtype: np.dtype[Any], f: Fn, F: Fn | None = None, physical: Fn | None = None) -> None:
-    """Bind the process model ``f`` (its Jacobian ``F``, for the EKF, and its map to the
-    physical state ``physical``) to the parameter dtype."""
+def register_model(name: str, dtype: np.dtype[Any], f: Fn, F: Fn | None = None, physical: Fn | None = None,
+                   tail: Fn | None = None, tail_from: int = -1) -> None:
+    """Bind the process model ``f`` (its Jacobian ``F``, for the EKF, its map to the physical
+    state ``physical``, and the transition ``tail`` of its linear tail from the error offset
+    ``tail_from`` on: see the module docstring) to the parameter dtype."""
     key = _key(dtype)
     old = _MODELS.get(key)
     if old is not None and old.name != name:
         raise ValueError(f"model {name!r}: its parameter fields {key} are those of model {old.name!r}")
-    _MODELS[key] = ModelFunctions(name, f, F, physical)
+    if (tail is None) != (tail_from < 0):
+        raise ValueError(f"model {name!r}: a linear tail needs both its transition and where it begins")
+    _MODELS[key] = ModelFunctions(name, f, F, physical, tail, tail_from)
 
 
 def register_sensor(name: str, dtype: np.dtype[Any], ny: int, m: int, noise: int, h: Fn, H: Fn | None = None,
@@ -185,6 +198,13 @@ def process_jacobian(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> N
     _required(fns.F, f"the Jacobian of model {fns.name!r}")(x, u, p, out)
 
 
+def process_tail(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """``out`` (k, n) = the transition of the last ``k`` directions of the linear tail of the
+    model of ``p``, transposed (see the module docstring)."""
+    fns = model_functions(p.dtype)
+    _required(fns.tail, f"the linear tail of model {fns.name!r}")(x, u, p, out)
+
+
 def physical_state(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
     """``out`` (19,) = the physical state of the model state ``x`` of the model of ``p_arr``
     (its one-element record array)."""
@@ -242,6 +262,23 @@ def _process_jacobian_overload(x, u, p, out):  # type: ignore[no-untyped-def]
 
     def impl(x, u, p, out):  # type: ignore[no-untyped-def]
         F(x, u, p, out)
+
+    return impl
+
+
+@overload(process_tail, inline="always")
+def _process_tail_overload(x, u, p, out):  # type: ignore[no-untyped-def]
+    tail = model_functions(_numpy_dtype(p)).tail
+    if tail is None:
+        # A model without a tail: the steps that call this under ``n_lin > 0`` are compiled
+        # for it too, and never reach it (its filters have n_lin = 0).
+        def none(x, u, p, out):  # type: ignore[no-untyped-def]
+            pass
+
+        return none
+
+    def impl(x, u, p, out):  # type: ignore[no-untyped-def]
+        tail(x, u, p, out)
 
     return impl
 

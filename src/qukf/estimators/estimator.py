@@ -239,8 +239,9 @@ class Estimator:
         options: dict[str, Any] = {"groups": s.groups, "gates": s.gates, "strict": True, "input_dim": NU}
         self._filter: UKF | EKF
         if kind == "qukf":
+            n_lin = model.n_linear if config.sigma == "reduced" else 0
             self._filter = UKF.from_model(rec, s.record, x_model, P0, Qk, s.R, config.alpha, config.beta,
-                                          config.kappa, layout.nq, s.nqy, **options)
+                                          config.kappa, layout.nq, s.nqy, linear_tail=n_lin, **options)
         else:
             self._filter = EKF.from_model(rec, s.record, x_model, P0, Qk, s.R, layout.nq, s.nqy, **options)
         self._t_ns = to_ns(t0)

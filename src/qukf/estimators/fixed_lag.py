@@ -76,7 +76,7 @@ def link_function(est: Estimator) -> LinkFunction:
     pm = f.process_model
     ws: Any
     if isinstance(f, UKF):
-        ws, scratch = ukf_link_workspace(f.live_state()[0].shape[0], n, f.wm, f.wc)
+        ws, scratch = ukf_link_workspace(f.live_state()[0].shape[0], n, f.wm, f.wc, f.n_lin)
         slot: Callable[..., int] = ukf_model_link_slot
     else:
         ws, scratch = ekf_link_workspace(n)

@@ -245,6 +245,9 @@ class ManifoldFilter:
     # The squared sigma-point spread of a UKF (ukf_weights), which its steps take; None for a
     # filter without sigma points (it chooses the step of a routine step, qukf.filters.routine).
     c: float | None = None
+    # The directions of the model's linear tail that a UKF's predictions take in closed form
+    # (qukf.filters.ukf_core.ukf_predict_end); 0: every direction through the model.
+    n_lin: int = 0
     # The compiled (or plain-Python) steps a filter calls: set by each filter class.
     _predict: Callable[..., Any]
     _update: Callable[..., Any]
@@ -329,7 +332,7 @@ class ManifoldFilter:
                         self.h_args if h_args is None else as_args(h_args), sensors)
         if not self._measurements:
             f_args = self.f_args if self._records_arg is None else self._records_arg
-            self._process = ProcessModel(self._Q, self.f, self.F_jac, f_args, self.nq, self.c)
+            self._process = ProcessModel(self._Q, self.f, self.F_jac, f_args, self.nq, self.c, self.n_lin)
         self._bind_measurement(m)
         self._bind_calls(m)
         if not self._measurements:

@@ -62,7 +62,10 @@ class ProcessModel(NamedTuple):
     registered model; ``f_args`` their parameters, or the registered model's one-element
     parameter record (:func:`qukf.dispatch.argument`); ``nq`` the quaternion blocks leading
     the state; ``c`` the UKF's squared sigma-point spread
-    (:func:`~qukf.filters.ukf_core.ukf_weights`), ``None`` for an EKF.
+    (:func:`~qukf.filters.ukf_core.ukf_weights`), ``None`` for an EKF; ``n_lin`` the
+    directions of the registered model's linear tail that a UKF prediction takes in closed
+    form (:func:`~qukf.filters.ukf_core.ukf_predict_end`), 0 for all through the model (and
+    always for an EKF or an in-place model).
     """
 
     Q: np.ndarray
@@ -71,6 +74,7 @@ class ProcessModel(NamedTuple):
     f_args: np.ndarray
     nq: int
     c: Any  # float for a UKF, None for an EKF
+    n_lin: int = 0
 
 
 class MeasurementModel(NamedTuple):

@@ -69,6 +69,7 @@ from qukf.filters.manifold import state_boxminus, state_boxplus
 from qukf.filters.records import ProcessModel
 from qukf.filters.ukf_core import Workspace as UKFWorkspace
 from qukf.filters.ukf_core import (
+    model_predict_points,
     ukf_filter_workspace,
     ukf_predict_begin,
     ukf_predict_end,
@@ -128,33 +129,41 @@ def gain_into(CT: np.ndarray, P_p: np.ndarray, A: np.ndarray, GT: np.ndarray) ->
 
 
 @jit
-def ukf_link_workspace(nx: int, n: int, wm: np.ndarray, wc: np.ndarray) -> tuple[UKFWorkspace, np.ndarray]:
-    """``(ws, scratch)`` for the UKF links of a filter with weights ``wm, wc`` (2n+1,): a
-    predict-only workspace of :func:`~qukf.filters.ukf_core.ukf_filter_workspace` (the
-    filter's own is left alone) and ``scratch`` (2n, n)."""
-    ws, _ = ukf_filter_workspace(nx, n, 0, 0, wm, wc, np.zeros(0, dtype=np.int64), np.zeros(0), 0)
+def ukf_link_workspace(nx: int, n: int, wm: np.ndarray, wc: np.ndarray, n_lin: int) -> tuple[UKFWorkspace, np.ndarray]:
+    """``(ws, scratch)`` for the UKF links of a filter with weights ``wm, wc`` (2n+1,) and a
+    linear tail of ``n_lin`` directions: a predict-only workspace of
+    :func:`~qukf.filters.ukf_core.ukf_filter_workspace` (the filter's own is left alone) and
+    ``scratch`` (2n, n)."""
+    ws, _ = ukf_filter_workspace(nx, n, 0, 0, wm, wc, np.zeros(0, dtype=np.int64), np.zeros(0), 0, n_lin)
     return ws, np.zeros((2 * n, n))
 
 
 @jit
-def ukf_link_end(Q: np.ndarray, nq: int, c: float, ws: UKFWorkspace, scratch: np.ndarray, x_p: np.ndarray,
-                 P_p: np.ndarray, GT: np.ndarray) -> int:
-    """A UKF link after the model: the prediction (:func:`~qukf.filters.ukf_core.ukf_predict_end`)
-    into ``x_p`` (nx,), ``P_p`` (n, n), then the cross-covariance from the sigma points left in
-    ``ws`` and the gain into ``GT`` (n, n) (see the module docstring). ``scratch`` (2n, n).
-    Returns 0, or :data:`GAIN_SINGULAR`."""
+def ukf_link_end(Q: np.ndarray, nq: int, c: float, n_lin: int, ws: UKFWorkspace, scratch: np.ndarray,
+                 x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
+    """A UKF link after the model: the prediction (:func:`~qukf.filters.ukf_core.ukf_predict_end`,
+    with a linear tail of ``n_lin`` directions) into ``x_p`` (nx,), ``P_p`` (n, n), then the
+    cross-covariance from the sigma points left in ``ws`` and the gain into ``GT`` (n, n) (see
+    the module docstring). ``scratch`` (2n, n). Returns 0, or :data:`GAIN_SINGULAR`."""
     n = P_p.shape[0]
-    ukf_predict_end(Q, nq, ws, x_p, P_p)
+    ukf_predict_end(Q, nq, n_lin, ws, x_p, P_p)
     v = ukf_views(ws, n, 0, 0, 0)
     L, Dw = v.L, v.Dw
     M, A = scratch[0:n], scratch[n : 2 * n]
-    # M[j] = wc_{1+j} (f(X_{1+j}) ⊖ x_p) - wc_{1+n+j} (f(X_{1+n+j}) ⊖ x_p), the rows of Dw.
-    for j in range(n):
+    s = math.sqrt(c)
+    na = n - n_lin
+    # M[j] = wc_{1+j} (f(X_{1+j}) ⊖ x_p) - wc_{1+na+j} (f(X_{1+na+j}) ⊖ x_p), the rows of Dw,
+    # for the directions through the model; for a tail direction k the two images differ by
+    # 2 s (J L_bb)_k, so that M[na + k] = 2 w s (J L_bb)_k = (J L_bb)_k / s, the tail row that
+    # ukf_predict_end left in Dw after the 2 na + 1 sigma residuals.
+    for j in range(na):
         for b in range(n):
-            M[j, b] = Dw[1 + j, b] - Dw[1 + n + j, b]
+            M[j, b] = Dw[1 + j, b] - Dw[1 + na + j, b]
+    for k in range(n_lin):
+        for b in range(n):
+            M[na + k, b] = Dw[2 * na + 1 + k, b] / s
     # C^T = sqrt(c) M^T L^T: CT[b, a] = sqrt(c) sum_j M[j, b] L[a, j].
     np.dot(M.T, L.T, A)
-    s = math.sqrt(c)
     for b in range(n):
         for a in range(n):
             A[b, a] *= s
@@ -175,14 +184,14 @@ def ukf_link_checked(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, pm: Proces
     Returns the repairs of ``P_f`` (0 or 1), :data:`~qukf.filters.checks.NOT_FINITE` (nothing
     written) or :data:`GAIN_SINGULAR`.
     """
-    status = ukf_predict_begin(x_f, P_f, u, pm.nq, pm.c, ws)
+    status = ukf_predict_begin(x_f, P_f, u, pm.nq, pm.c, 0, ws)
     if status < 0:
         return status
     v = ukf_views(ws, P_f.shape[0], 0, 0, 0)
     X, Xp = v.X, v.Xp
     for i in range(X.shape[0]):
         pm.f(X[i], u, pm.f_args, Xp[i])
-    g = ukf_link_end(pm.Q, pm.nq, pm.c, ws, scratch, x_p, P_p, GT)
+    g = ukf_link_end(pm.Q, pm.nq, pm.c, 0, ws, scratch, x_p, P_p, GT)
     return g if g < 0 else status
 
 
@@ -191,15 +200,11 @@ def ukf_model_link(x_f: np.ndarray, P_f: np.ndarray, u: np.ndarray, pm: ProcessM
                    scratch: np.ndarray, x_p: np.ndarray, P_p: np.ndarray, GT: np.ndarray) -> int:
     """:func:`ukf_link_checked` with the registered model of the parameter record ``pm.f_args``
     (:mod:`qukf.dispatch`), as :func:`~qukf.filters.ukf_core.ukf_model_predict` predicts."""
-    status = ukf_predict_begin(x_f, P_f, u, pm.nq, pm.c, ws)
+    status = ukf_predict_begin(x_f, P_f, u, pm.nq, pm.c, pm.n_lin, ws)
     if status < 0:
         return status
-    v = ukf_views(ws, P_f.shape[0], 0, 0, 0)
-    X, Xp = v.X, v.Xp
-    p = pm.f_args[0]
-    for i in range(X.shape[0]):
-        process(X[i], u, p, Xp[i])
-    g = ukf_link_end(pm.Q, pm.nq, pm.c, ws, scratch, x_p, P_p, GT)
+    model_predict_points(u, pm, ws, P_f.shape[0])
+    g = ukf_link_end(pm.Q, pm.nq, pm.c, pm.n_lin, ws, scratch, x_p, P_p, GT)
     return g if g < 0 else status
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.dispatch import argument
+from qukf.dispatch import argument, model_functions
 from qukf.filters.base import FilterInputError, ManifoldFilter, Measurement, as_args
 from qukf.filters.records import EMPTY, InplaceModel
 from qukf.filters.ukf_core import (
@@ -81,6 +81,11 @@ class UKF(ManifoldFilter):
     R : (m, m) measurement noise covariance, ``m = ny - y_quaternions``.
     alpha, beta, kappa : sigma-point parameters (the paper's phi, gamma, sigma; eq. (52)).
     x_quaternions, y_quaternions : number of leading quaternion blocks in ``x`` and ``y``.
+    linear_tail : (:meth:`from_model` only) the last error-state directions, in which the
+        registered model's step is affine with a transition it declares
+        (:func:`qukf.dispatch.register_model`'s ``tail``): its predictions take them in closed
+        form, with ``2 (n - linear_tail) + 1`` model calls instead of ``2n + 1``, the same
+        filter to round-off (:func:`~qukf.filters.ukf_core.ukf_predict_end`). Default 0.
     groups, gates, strict, input_dim : measurement groups, their chi-square gates, what a
         non-finite sample does, the length of ``u`` (see :class:`~qukf.filters.base.ManifoldFilter`).
 
@@ -169,6 +174,7 @@ class UKF(ManifoldFilter):
         x0, P0, Q, R = moments
         alpha, beta, kappa = spread
         groups, gates = options.pop("groups", None), options.pop("gates", None)
+        n_lin = options.pop("linear_tail", 0)
         self._init_state(x0, P0, Q, quaternions[0], options.pop("strict", True))
         self.input_dim = options.pop("input_dim", None)
         if options:
@@ -180,8 +186,19 @@ class UKF(ManifoldFilter):
             raise FilterInputError(f"alpha^2 (n + kappa) must be > 0, got n={n}, kappa={kappa}")
         self.wm, self.wc, self.c = ukf_weights(n, float(alpha), float(beta), float(kappa))
         sensors = None
+        if not (isinstance(n_lin, int | np.integer) and 0 <= n_lin < n):
+            raise FilterInputError(f"linear_tail must be an integer in [0, {n}), got {n_lin!r}")
+        if n_lin and records is None:
+            raise FilterInputError("linear_tail needs a filter on a registered model (from_model), whose tail's "
+                                   "transition is registered")
         if records is not None:
             params, sensors = records
+            fns = model_functions(params.dtype)
+            if n_lin and (fns.tail is None or n_lin > n - fns.tail_from):
+                raise FilterInputError(f"linear_tail: model {fns.name!r} has a linear tail of "
+                                       f"{max(n - fns.tail_from, 0) if fns.tail is not None else 0} directions, "
+                                       f"got {n_lin}")
+            self.n_lin = int(n_lin)
             self._records = params
             self._records_arg = argument(params)
             self._compiled = is_compiled(ukf_model_predict)
@@ -202,5 +219,5 @@ class UKF(ManifoldFilter):
     def _bind_measurement(self, m: Measurement) -> None:
         n = self._P.shape[0]
         ws, iws = ukf_filter_workspace(self._x.shape[0], n, m.ny, m.my, self.wm, self.wc, m._groups0, m._gates0,
-                                       m.nqy)
+                                       m.nqy, self.n_lin)
         self._bind_buffers(m, ws, iws, ukf_views(ws, n, m.ny, m.my, m.n_groups))

@@ -61,7 +61,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from qukf._jit import is_compiled, jit, jit_inline, jit_uncached, python_version
-from qukf.dispatch import measure, process
+from qukf.dispatch import measure, process, process_tail
 from qukf.filters.checks import (
     MEASUREMENT_NONE_PRESENT,
     MEASUREMENT_OK,
@@ -124,14 +124,16 @@ def ukf_workspace(nx: int, n: int, ny: int, my: int, G: int) -> Workspace:
     ``G`` measurement groups (0, 0, 0 for a workspace that only predicts). One 2-D buffer per
     row width (``n``, ``nx``, ``ny``, ``my``, 1) and one flat buffer, so that every matrix view
     is a slice of whole rows: C-contiguous, as BLAS wants it, and made without ``reshape``
-    (which costs a call into numba's runtime per view). Besides the scratch it holds the
-    filter's weights, gates and last update's outputs, so that a step takes all of them in
-    one argument. About 30 kB for the 19-state transport model.
+    (which costs a call into numba's runtime per view). The views a prediction uses come before
+    those whose offsets depend on ``ny``, ``my`` or ``G``, so that a predict-only view of any
+    workspace finds them. Besides the scratch it holds the filter's weights, gates and last
+    update's outputs, so that a step takes all of them in one argument. About 40 kB for the
+    19-state transport model.
     """
     m = 2 * n + 1
-    return (np.zeros((3 * n + 2 * m + 2 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
+    return (np.zeros((4 * n + 2 * m + 2 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
             np.zeros((2 * m + n + 3 * my, my)), np.zeros((my, 1)),
-            np.zeros(2 * m + n + ny + my + G + ny + my + G))
+            np.zeros(4 * m + n + ny + my + G + ny + my + G))
 
 
 class UKFViews(NamedTuple):
@@ -140,15 +142,17 @@ class UKFViews(NamedTuple):
 
     The scratch of the steps: ``L, Pu, T`` (n, n) Cholesky factor, covariance used and product
     scratch; ``X, Xp`` (m, nx) sigma points and their images under ``f``; ``D, Dw`` (m, n)
-    state residuals, weighted; ``d`` (n,) an offset; ``Y`` (m, ny) the images under ``h``;
-    ``Dy, Dwy`` (m, my) measurement residuals, weighted; ``Pxy`` (n, my); ``Ag, Su`` (my, my)
-    gate block and used innovation covariance; ``KT, Cu`` (my, n) the gain and the
-    cross-covariance, transposed; ``gb`` (my, 1) gate right-hand side; ``ym`` (ny,) predicted
-    measurement; ``nuu`` (my,) used innovation.
+    state residuals, weighted; ``Jt`` (n, n), of which a prediction with a linear tail of
+    ``n_lin`` directions uses the first ``n_lin`` rows (:func:`ukf_predict_end`); ``d`` (n,) an
+    offset; ``Y`` (m, ny) the images under ``h``; ``Dy, Dwy`` (m, my) measurement residuals,
+    weighted; ``Pxy`` (n, my); ``Ag, Su`` (my, my) gate block and used innovation covariance;
+    ``KT, Cu`` (my, n) the gain and the cross-covariance, transposed; ``gb`` (my, 1) gate
+    right-hand side; ``ym`` (ny,) predicted measurement; ``nuu`` (my,) used innovation.
 
-    The filter's own arrays: the weights ``wm, wc`` (m,), the gates (G,), the checked
-    measurement ``y_work`` (ny,), and the last update's innovation ``nu`` (my,), ``nis`` (G,)
-    and ``S`` (my, my).
+    The filter's own arrays: the weights ``wm, wc`` (m,) and the prediction's ``wmp, wcp``
+    (m,: the same, with the central weights raised for a linear tail, see
+    :func:`ukf_filter_workspace`), the gates (G,), the checked measurement ``y_work`` (ny,),
+    and the last update's innovation ``nu`` (my,), ``nis`` (G,) and ``S`` (my, my).
     """
 
     L: np.ndarray
@@ -158,6 +162,7 @@ class UKFViews(NamedTuple):
     Xp: np.ndarray
     D: np.ndarray
     Dw: np.ndarray
+    Jt: np.ndarray
     d: np.ndarray
     Y: np.ndarray
     Dy: np.ndarray
@@ -172,6 +177,8 @@ class UKFViews(NamedTuple):
     nuu: np.ndarray
     wm: np.ndarray
     wc: np.ndarray
+    wmp: np.ndarray
+    wcp: np.ndarray
     gates: np.ndarray
     y_work: np.ndarray
     nu: np.ndarray
@@ -183,74 +190,103 @@ class UKFViews(NamedTuple):
 def ukf_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> UKFViews:
     """The named arrays (:class:`UKFViews`) of a workspace of :func:`ukf_workspace` made for
     ``n`` error-state numbers, ``ny`` measured numbers, ``my`` residual dimensions and ``G``
-    groups. A step that only predicts may give ``ny = my = G = 0``: the weights come first,
-    so that it finds them. Inlined into its compiled callers, where the views that a caller
-    does not read cost nothing.
+    groups. A step that only predicts may give ``ny = my = G = 0``: what it uses comes first,
+    so that it finds it. Inlined into its compiled callers, where the views that a caller does
+    not read cost nothing.
     """
     m = 2 * n + 1
     Wn, Wnx, Wny, Wmy, W1, v = ws
     o = 3 * n
-    o2 = o + 2 * m
-    o3 = 2 * m + n
+    o2 = o + 2 * m + n
+    p3 = 2 * m + n
+    o3 = 4 * m + n
     o4 = o3 + ny + my
     o5 = o4 + G + ny
     return UKFViews(
         L=Wn[0:n], Pu=Wn[n : 2 * n], T=Wn[2 * n : 3 * n],
         X=Wnx[0:m], Xp=Wnx[m : 2 * m],
-        D=Wn[o : o + m], Dw=Wn[o + m : o + 2 * m],
-        d=v[2 * m : o3],
+        D=Wn[o : o + m], Dw=Wn[o + m : o + 2 * m], Jt=Wn[o + 2 * m : o2],
+        d=v[4 * m : o3],
         Y=Wny[0:m, 0:ny],
-        Dy=Wmy[0:m], Dwy=Wmy[m : 2 * m], Pxy=Wmy[2 * m : o3],
-        Ag=Wmy[o3 : o3 + my], Su=Wmy[o3 + my : o3 + 2 * my],
+        Dy=Wmy[0:m], Dwy=Wmy[m : 2 * m], Pxy=Wmy[2 * m : p3],
+        Ag=Wmy[p3 : p3 + my], Su=Wmy[p3 + my : p3 + 2 * my],
         KT=Wn[o2 : o2 + my], Cu=Wn[o2 + my : o2 + 2 * my],
         gb=W1[0:my],
         ym=v[o3 : o3 + ny], nuu=v[o3 + ny : o4],
-        wm=v[0:m], wc=v[m : 2 * m],
+        wm=v[0:m], wc=v[m : 2 * m], wmp=v[2 * m : 3 * m], wcp=v[3 * m : 4 * m],
         gates=v[o4 : o4 + G], y_work=v[o4 + G : o5],
         nu=v[o5 : o5 + my], nis=v[o5 + my : o5 + my + G],
-        S=Wmy[o3 + 2 * my : o3 + 3 * my],
+        S=Wmy[p3 + 2 * my : p3 + 3 * my],
     )
 
 
 @jit
-def sigma_points_into(x: np.ndarray, P: np.ndarray, nq: int, c: float, L: np.ndarray, P_used: np.ndarray,
-                      D: np.ndarray, X: np.ndarray) -> int:
-    """The ``2n + 1`` sigma points (eqs. (48)-(50)) written into ``X`` (2n+1, nx).
+def sigma_points_into(x: np.ndarray, P: np.ndarray, nq: int, c: float, na: int, L: np.ndarray,
+                      P_used: np.ndarray, D: np.ndarray, X: np.ndarray) -> int:
+    """The ``2 na + 1`` sigma points (eqs. (48)-(50)) along the first ``na`` columns of the
+    factor, written into the first rows of ``X`` (m, nx): ``na = n`` for all ``2n + 1``.
 
-    ``X[0] = x``, ``X[1+j] = x ⊕ s_j``, ``X[1+n+j] = x ⊕ (-s_j)``, with ``s_j`` the columns of
+    ``X[0] = x``, ``X[1+j] = x ⊕ s_j``, ``X[1+na+j] = x ⊕ (-s_j)``, with ``s_j`` the columns of
     ``sqrt(c) chol(P)``; their offsets ``0, s_j, -s_j`` are written into the rows of ``D``
-    (2n+1, n): the state residuals ``X_i ⊖ x`` the measurement update needs, exactly (no
-    round trip through ⊖). ``P_used`` (n, n) receives ``P``, or its repair when its Cholesky
-    factorisation failed; ``L`` (n, n) its factor. Returns the number of repairs (0 or 1).
+    (m, n): the state residuals ``X_i ⊖ x`` the measurement update needs, exactly (no round
+    trip through ⊖). ``P_used`` (n, n) receives ``P``, or its repair when its Cholesky
+    factorisation failed; ``L`` (n, n) its whole factor. Returns the number of repairs (0 or 1).
     """
     n = P.shape[0]
     P_used[:, :] = P
     repairs = factor_or_repair(P_used, L)
     s = math.sqrt(c)
     D[0, :] = 0.0
-    for j in range(n):
+    for j in range(na):
         for i in range(n):
             v = s * L[i, j]
             D[1 + j, i] = v
-            D[1 + n + j, i] = -v
-    rows_boxplus(x, D, nq, X)
+            D[1 + na + j, i] = -v
+    m = 2 * na + 1
+    rows_boxplus(x, D[:m], nq, X[:m])
     X[0, :] = x  # exactly x, not x renormalised by ⊕ 0
     return repairs
 
 
 @jit
+def tail_rows_into(L: np.ndarray, Jt: np.ndarray, na: int, D: np.ndarray, Dw: np.ndarray) -> None:
+    """The linear tail's share of the predicted covariance, as ``n_lin`` rows after the
+    ``2 na + 1`` sigma residuals: ``D[2 na + 1 + k] = Dw[2 na + 1 + k] = (J L_bb)[:, k]``.
+
+    ``L`` (n, n) the factor the sigma points were drawn from, ``L_bb = L[na:, na:]`` its tail
+    block (lower triangular); ``Jt`` (n_lin, n) the tail's transition transposed, row ``k`` the
+    derivative of the step's image (in error coordinates) along tail direction ``k``. Each row
+    enters the covariance with weight 1: ``sum_k (J L_bb)_k (J L_bb)_k^T = J L_bb L_bb^T J^T``.
+    """
+    n, nl = L.shape[0], Jt.shape[0]
+    r0 = 2 * na + 1
+    for k in range(nl):
+        for i in range(n):
+            D[r0 + k, i] = 0.0
+        for l in range(k, nl):  # L_bb[l, k] = 0 above the diagonal
+            a = L[na + l, na + k]
+            for i in range(n):
+                D[r0 + k, i] += a * Jt[l, i]
+        for i in range(n):
+            Dw[r0 + k, i] = D[r0 + k, i]
+
+
+@jit
 def predicted_moments_into(Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarray, wc: np.ndarray,
                            D: np.ndarray, Dw: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
-    """Mean and covariance of the propagated sigma points ``Xp`` (m, nx) (eqs. (54)-(56)).
+    """Mean and covariance of the propagated sigma points ``Xp`` (r, nx) (eqs. (54)-(56)).
 
-    The quaternion blocks are averaged by eq. (14), the rest by the weighted sum; the
-    covariance ``sum_i wc_i D_i D_i^T + Q`` is built from the ``⊖`` residuals ``D`` (m, n),
-    ``Q`` (n, n), and symmetrised. ``D, Dw`` are scratch; results in ``x_out`` (nx,),
+    The quaternion blocks are averaged by eq. (14), the rest by the weighted sum, with the
+    weights ``wm`` (first r used); the covariance ``sum_i wc_i D_i D_i^T + Q`` is built from the
+    ``⊖`` residuals in the first ``r`` rows of ``D`` (and ``Dw = wc D``), plus every further row
+    of ``D`` (rows ``r`` on, already weighted in ``Dw``: the linear tail's, see
+    :func:`tail_rows_into`), ``Q`` (n, n), and symmetrised. Results in ``x_out`` (nx,),
     ``P_out`` (n, n).
     """
+    r = Xp.shape[0]
     state_mean(Xp, wm, nq, x_out)
-    rows_boxminus(Xp, x_out, nq, D)
-    scale_rows_into(D, wc, Dw)
+    rows_boxminus(Xp, x_out, nq, D[:r])
+    scale_rows_into(D[:r], wc, Dw[:r])
     np.dot(Dw.T, D, P_out)
     symmetric_sum_into(P_out, Q, 1.0, P_out)
 
@@ -323,36 +359,68 @@ def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, pres
 
 @jit
 def sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, X: np.ndarray) -> tuple[np.ndarray, int]:
-    """Functional form of :func:`sigma_points_into`: fills ``X``, returns ``(P_used, repairs)``."""
+    """Functional form of :func:`sigma_points_into` (all ``2n + 1``): fills ``X``, returns
+    ``(P_used, repairs)``."""
     n = P.shape[0]
     L = np.empty((n, n))
     P_used = np.empty((n, n))
-    repairs = sigma_points_into(x, P, nq, c, L, P_used, np.empty((2 * n + 1, n)), X)
+    repairs = sigma_points_into(x, P, nq, c, n, L, P_used, np.empty((2 * n + 1, n)), X)
     return P_used, repairs
 
 
 @jit
-def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
-    """The time update up to the model: check ``u``, draw the sigma points into ``ws``.
+def prediction_points(n: int, n_lin: int) -> int:
+    """The sigma points a prediction sends through the model: ``2 (n - n_lin) + 1`` for an
+    error state of ``n`` directions whose last ``n_lin`` form a linear tail
+    (:func:`ukf_predict_end`); ``2n + 1`` for ``n_lin = 0``."""
+    return 2 * (n - n_lin) + 1
+
+
+@jit
+def ukf_predict_begin(x: np.ndarray, P: np.ndarray, u: np.ndarray, nq: int, c: float, n_lin: int,
+                      ws: Workspace) -> int:
+    """The time update up to the model: check ``u``, draw the sigma points into ``ws``, along
+    the ``n - n_lin`` directions that go through the model (all of them for ``n_lin = 0``).
 
     Returns the number of repairs of ``P`` (0 or 1), or
     :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``. Then
-    the caller writes ``f(X_i)`` into the ``Xp`` rows (:func:`ukf_views`) and calls
+    the caller writes ``f(X_i)`` into the first :func:`prediction_points` rows of ``Xp``
+    (:func:`ukf_views`), the tail's transition into ``Jt`` when ``n_lin > 0``, and calls
     :func:`ukf_predict_end`.
     """
     if not all_finite(u):
         return NOT_FINITE
-    return ukf_draw_sigma_points(x, P, nq, c, ws)
+    return ukf_draw_sigma_points(x, P, nq, c, P.shape[0] - n_lin, ws)
 
 
 @jit
-def ukf_predict_end(Q: np.ndarray, nq: int, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
+def ukf_predict_end(Q: np.ndarray, nq: int, n_lin: int, ws: Workspace, x_out: np.ndarray, P_out: np.ndarray) -> int:
     """The time update after the model: the moments of the propagated sigma points
     (eqs. (54)-(56)) into ``x_out`` (nx,), ``P_out`` (n, n). Returns 0, or
     :data:`~qukf.filters.checks.NOT_FINITE` when they are not finite
-    (:func:`~qukf.filters.checks.prediction_finite`)."""
-    v = ukf_views(ws, Q.shape[0], 0, 0, 0)
-    predicted_moments_into(v.Xp, Q, nq, v.wm, v.wc, v.D, v.Dw, x_out, P_out)
+    (:func:`~qukf.filters.checks.prediction_finite`).
+
+    The linear tail (``n_lin > 0``), in closed form. Order the error state as ``[a, b]``, ``b``
+    the last ``n_lin`` directions, and let the step be affine in ``b`` with the state ``a``
+    held: ``f(a, b + e) = f(a, b) + J e`` in error coordinates, with ``J`` (n, n_lin) free of
+    ``b`` and nothing on the quaternion blocks (the model declares such a tail, and writes
+    ``J`` transposed into ``Jt``). The factor ``L`` of ``P`` is lower triangular, so its last
+    ``n_lin`` columns move ``b`` alone, by ``±s L_bb[:, k]``, and their sigma points map to
+    ``f(x) ± s J L_bb[:, k]``: no model call needed. Their ``2 n_lin`` images, each of weight
+    ``w = 1 / (2c)``, add ``2 n_lin w f(x)`` to the weighted sums of the mean (the ± parts
+    cancel, also in eq. (14)'s ``sum w q q^T``, where their quaternions are the central one's),
+    and ``2 n_lin w D_0 D_0^T + J L_bb L_bb^T J^T`` to the covariance (``2 w s^2 = 1``). So the
+    central weights grow by ``2 n_lin w`` (``wmp, wcp``), and the tail's share enters as
+    ``n_lin`` rows of weight 1 (:func:`tail_rows_into`): the same filter as all ``2n + 1``
+    points, to round-off.
+    """
+    n = Q.shape[0]
+    v = ukf_views(ws, n, 0, 0, 0)
+    na = n - n_lin
+    r = prediction_points(n, n_lin)
+    if n_lin > 0:
+        tail_rows_into(v.L, v.Jt[:n_lin], na, v.D, v.Dw)
+    predicted_moments_into(v.Xp[:r], Q, nq, v.wmp, v.wcp, v.D[: r + n_lin], v.Dw[: r + n_lin], x_out, P_out)
     return 0 if prediction_finite(x_out, P_out) else NOT_FINITE
 
 
@@ -371,11 +439,11 @@ def ukf_measurement_check(y: np.ndarray, present: np.ndarray, nqy: int, tol: flo
 
 
 @jit
-def ukf_draw_sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, ws: Workspace) -> int:
-    """The sigma points of ``(x, P)`` and their residuals into ``ws`` (for a prediction or an
-    update); returns the number of repairs (0 or 1)."""
+def ukf_draw_sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, na: int, ws: Workspace) -> int:
+    """The sigma points of ``(x, P)`` along its first ``na`` directions (``n`` for an update)
+    and their residuals into ``ws``; returns the number of repairs (0 or 1)."""
     v = ukf_views(ws, P.shape[0], 0, 0, 0)
-    return sigma_points_into(x, P, nq, c, v.L, v.Pu, v.D, v.X)
+    return sigma_points_into(x, P, nq, c, na, v.L, v.Pu, v.D, v.X)
 
 
 @jit
@@ -391,7 +459,7 @@ def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: 
     status = ukf_measurement_check(y, present, nqy, tol, ws, iws, P.shape[0])
     if status != MEASUREMENT_OK:
         return status
-    return ukf_draw_sigma_points(x, P, nq, c, ws)
+    return ukf_draw_sigma_points(x, P, nq, c, P.shape[0], ws)
 
 
 @jit
@@ -429,13 +497,13 @@ def ukf_predict_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, pm: Process
     or :data:`~qukf.filters.checks.NOT_FINITE` (nothing written) for a non-finite ``u``. The
     glue between :func:`ukf_predict_begin`, the model and :func:`ukf_predict_end`.
     """
-    status = ukf_predict_begin(x, P, u, pm.nq, pm.c, ws)
+    status = ukf_predict_begin(x, P, u, pm.nq, pm.c, 0, ws)
     if status >= 0:
         v = ukf_views(ws, P.shape[0], 0, 0, 0)
         X, Xp = v.X, v.Xp
         for i in range(X.shape[0]):
             pm.f(X[i], u, pm.f_args, Xp[i])
-        if ukf_predict_end(pm.Q, pm.nq, ws, x_out, P_out) < 0:
+        if ukf_predict_end(pm.Q, pm.nq, 0, ws, x_out, P_out) < 0:
             return NOT_FINITE
     return status
 
@@ -487,36 +555,47 @@ def ukf_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray,
     sy = ukf_measurement_check(y, present, nqy, mm.tol, ws, iws, n)
     if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
         return 0, sy
-    sp = ukf_predict_begin(x, P, u, nq, c, ws)
+    sp = ukf_predict_begin(x, P, u, nq, c, 0, ws)
     v = ukf_views(ws, n, y.shape[0], 0, 0)
     X, Xp, Y = v.X, v.Xp, v.Y
     for i in range(X.shape[0]):
         pm.f(X[i], u, pm.f_args, Xp[i])
     if sy == MEASUREMENT_NONE_PRESENT:
-        if ukf_predict_end(pm.Q, nq, ws, x_out, P_out) < 0:
+        if ukf_predict_end(pm.Q, nq, 0, ws, x_out, P_out) < 0:
             return NOT_FINITE, sy
         return sp, sy
-    if ukf_predict_end(pm.Q, nq, ws, x_mid, P_mid) < 0:
+    if ukf_predict_end(pm.Q, nq, 0, ws, x_mid, P_mid) < 0:
         return NOT_FINITE, 0
-    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
+    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, n, ws)
     for i in range(X.shape[0]):
         mm.h(X[i], mm.h_args, Y[i])
     ukf_update_end(x_mid, mm.R, nq, nqy, present, ws, iws, x_out, P_out)
     return sp, su
 
 
+@jit_inline
+def model_predict_points(u: np.ndarray, pm: ProcessModel, ws: Workspace, n: int) -> None:
+    """The registered model of ``pm.f_args`` on the prediction's sigma points in ``ws``
+    (:func:`prediction_points` of them, drawn by :func:`ukf_predict_begin`) into ``Xp``, and,
+    for a linear tail (``pm.n_lin > 0``), its transition at the mean ``X[0]`` into ``Jt``
+    (:func:`qukf.dispatch.process_tail`)."""
+    v = ukf_views(ws, n, 0, 0, 0)
+    X, Xp = v.X, v.Xp
+    p = pm.f_args[0]
+    for i in range(prediction_points(n, pm.n_lin)):
+        process(X[i], u, p, Xp[i])
+    if pm.n_lin > 0:
+        process_tail(X[0], u, p, v.Jt[: pm.n_lin])
+
+
 @jit
 def ukf_model_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, pm: ProcessModel, ws: Workspace,
                       x_out: np.ndarray, P_out: np.ndarray) -> int:
     """:func:`ukf_predict_checked` with ``f`` the registered model of the record ``pm.f_args``."""
-    status = ukf_predict_begin(x, P, u, pm.nq, pm.c, ws)
+    status = ukf_predict_begin(x, P, u, pm.nq, pm.c, pm.n_lin, ws)
     if status >= 0:
-        v = ukf_views(ws, P.shape[0], 0, 0, 0)
-        X, Xp = v.X, v.Xp
-        p = pm.f_args[0]
-        for i in range(X.shape[0]):
-            process(X[i], u, p, Xp[i])
-        if ukf_predict_end(pm.Q, pm.nq, ws, x_out, P_out) < 0:
+        model_predict_points(u, pm, ws, P.shape[0])
+        if ukf_predict_end(pm.Q, pm.nq, pm.n_lin, ws, x_out, P_out) < 0:
             return NOT_FINITE
     return status
 
@@ -552,19 +631,18 @@ def ukf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, p
     sy = ukf_measurement_check(y, present, nqy, mm.tol, ws, iws, n)
     if sy != MEASUREMENT_OK and sy != MEASUREMENT_NONE_PRESENT:
         return 0, sy
-    sp = ukf_predict_begin(x, P, u, nq, c, ws)
-    v = ukf_views(ws, n, y.shape[0], 0, 0)
-    X, Xp, Y = v.X, v.Xp, v.Y
-    p, s = pm.f_args[0], mm.h_args[0]
-    for i in range(X.shape[0]):
-        process(X[i], u, p, Xp[i])
+    sp = ukf_predict_begin(x, P, u, nq, c, pm.n_lin, ws)
+    model_predict_points(u, pm, ws, n)
     if sy == MEASUREMENT_NONE_PRESENT:
-        if ukf_predict_end(pm.Q, nq, ws, x_out, P_out) < 0:
+        if ukf_predict_end(pm.Q, nq, pm.n_lin, ws, x_out, P_out) < 0:
             return NOT_FINITE, sy
         return sp, sy
-    if ukf_predict_end(pm.Q, nq, ws, x_mid, P_mid) < 0:
+    if ukf_predict_end(pm.Q, nq, pm.n_lin, ws, x_mid, P_mid) < 0:
         return NOT_FINITE, 0
-    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, ws)
+    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, n, ws)
+    v = ukf_views(ws, n, y.shape[0], 0, 0)
+    X, Y = v.X, v.Y
+    p, s = pm.f_args[0], mm.h_args[0]
     for i in range(X.shape[0]):
         measure(X[i], u, p, s, Y[i])
     ukf_update_end(x_mid, mm.R, nq, nqy, present, ws, iws, x_out, P_out)
@@ -601,14 +679,22 @@ def ukf_model_run(x: np.ndarray, P: np.ndarray, u: np.ndarray, ys: np.ndarray, p
 
 @jit
 def ukf_filter_workspace(nx: int, n: int, ny: int, my: int, wm: np.ndarray, wc: np.ndarray, groups: np.ndarray,
-                         gates: np.ndarray, nqy: int) -> tuple[Workspace, np.ndarray]:
+                         gates: np.ndarray, nqy: int, n_lin: int) -> tuple[Workspace, np.ndarray]:
     """``(ws, iws)`` of a filter: :func:`ukf_workspace` with the weights and gates written in,
-    and :func:`~qukf.filters.checks.int_workspace` with the groups."""
+    and :func:`~qukf.filters.checks.int_workspace` with the groups. ``n_lin`` the directions of
+    the model's linear tail that its predictions take in closed form (0: none): the central
+    weights of the prediction, ``wmp[0]`` and ``wcp[0]``, carry the ``2 n_lin`` sigma points it
+    does not send through the model (:func:`ukf_predict_end`)."""
     G = gates.shape[0]
     ws = ukf_workspace(nx, n, ny, my, G)
     v = ukf_views(ws, n, ny, my, G)
     v.wm[:] = wm
     v.wc[:] = wc
+    v.wmp[:] = wm
+    v.wcp[:] = wc
+    if n_lin > 0:
+        v.wmp[0] += 2 * n_lin * wm[1]
+        v.wcp[0] += 2 * n_lin * wc[1]
     v.gates[:] = gates
     v.nis[:] = np.nan
     return ws, int_workspace(groups, nqy, ny, G)
@@ -626,9 +712,9 @@ def ukf_predict(x: np.ndarray, P: np.ndarray, u: np.ndarray, Q: np.ndarray, f: C
     nx, n = x.shape[0], P.shape[0]
     x_out, P_out = np.empty(nx), np.empty((n, n))
     wm, wc, c = weights
-    ws, _ = ukf_filter_workspace(nx, n, 0, 0, wm, wc, np.zeros(0, dtype=np.int64), np.zeros(0), 0)
+    ws, _ = ukf_filter_workspace(nx, n, 0, 0, wm, wc, np.zeros(0, dtype=np.int64), np.zeros(0), 0, 0)
     step = ukf_predict_checked if is_compiled(f) else python_version(ukf_predict_checked)
-    status = step(x, P, u, ProcessModel(Q, f, None, args, nq, c), ws, x_out, P_out)
+    status = step(x, P, u, ProcessModel(Q, f, None, args, nq, c, 0), ws, x_out, P_out)
     return x_out, P_out, settle_functional_predict(status)
 
 
@@ -649,8 +735,8 @@ def ukf_update_gated(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray,
     my, G = ny - nqy, present.shape[0]
     x_out, P_out = np.empty(nx), np.empty((n, n))
     wm, wc, c = weights
-    ws, iws = ukf_filter_workspace(nx, n, ny, my, wm, wc, groups, gates, nqy)
-    pm = ProcessModel(np.empty((n, n)), None, None, args, nq, c)  # Q: not used by an update
+    ws, iws = ukf_filter_workspace(nx, n, ny, my, wm, wc, groups, gates, nqy, 0)
+    pm = ProcessModel(np.empty((n, n)), None, None, args, nq, c, 0)  # Q: not used by an update
     mm = MeasurementModel(R, h, None, args, nqy, np.inf)
     step = ukf_update_checked if is_compiled(h) else python_version(ukf_update_checked)
     work = StepWork(ws, iws, x_out, P_out)  # an update leaves x_mid, P_mid alone

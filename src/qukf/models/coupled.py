@@ -57,6 +57,11 @@ WRENCH: tuple[Block, ...] = (
     vector("M_h", "N m", "body", sigma0=1.0, q=1e-3, description="human torque, a random walk"),
 )
 LAYOUT = StateLayout("coupled", KINEMATIC_BLOCKS + WRENCH)
+# The linear tail (qukf.dispatch): from the wrench on, the step is affine in these blocks with
+# the kinematic ones held, by a transition that does not depend on them (tail_coupled): the
+# attitude's step reads only the rate at the start of the step, and the wrench enters the
+# accelerations as a sum. So is any random-walk block after it.
+LINEAR_TAIL = "F_h"
 X_F = LAYOUT.offset("F_h")
 X_M = LAYOUT.offset("M_h")
 E_F = LAYOUT.error_offset("F_h")
@@ -102,17 +107,45 @@ def f_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
 
 
 @jit_inline
+def wrench_gains(p: Any) -> tuple[float, float, float]:
+    """``(dt^2/(2m), dt/m, dt)``: how the wrench enters the step (eq. (42)), ``d r_k / d F_h =
+    dt^2/(2m) I``, ``d v_k / d F_h = dt/m I`` and ``d omega_k / d M_h = dt J^-1``."""
+    dt, m = p.dt_s, p.mass_kg
+    return 0.5 * dt * dt / m, dt / m, dt
+
+
+@jit_inline
+def tail_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """The transition of the last ``k = out.shape[0]`` directions of the linear tail
+    (:data:`LINEAR_TAIL` on), transposed, into ``out`` (k, n): row ``j`` the image of direction
+    ``n - k + j``. The wrench's reach the position, velocity and rate by :func:`wrench_gains`
+    and stay (random walks), as any later block's do."""
+    k, n = out.shape
+    out[:, :] = 0.0
+    cr, cv, dt = wrench_gains(p)
+    for j in range(k):
+        d = n - k + j
+        out[j, d] = 1.0
+        if E_F <= d < E_F + 3:
+            out[j, E_R + d - E_F] = cr
+            out[j, E_V + d - E_F] = cv
+        elif E_M <= d < E_M + 3:
+            for i in range(3):
+                out[j, E_OMEGA + i] = dt * p.J_inv[i, d - E_M]
+
+
+@jit_inline
 def F_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
     """Error-state Jacobian of :func:`f_coupled` (n, n): the kinematic blocks'
-    (:func:`~qukf.models.rigid_body.kinematic_jacobian_into`) plus the wrench's:
-    ``d v_k / d F_h = dt/m I``, ``d r_k / d F_h = dt^2/(2m) I``, ``d omega_k / d M_h = dt J^-1``,
-    ``d w_k / d w = I`` (and the identity on any later random-walk block)."""
+    (:func:`~qukf.models.rigid_body.kinematic_jacobian_into`) plus the wrench's columns
+    (:func:`wrench_gains`; ``d w_k / d w = I``, and the identity on any later random-walk
+    block)."""
     kinematic_jacobian_into(x, u, p, out)
-    dt, m = p.dt_s, p.mass_kg
+    cr, cv, dt = wrench_gains(p)
     Ji = p.J_inv
     for i in range(3):
-        out[E_R + i, E_F + i] = 0.5 * dt * dt / m
-        out[E_V + i, E_F + i] = dt / m
+        out[E_R + i, E_F + i] = cr
+        out[E_V + i, E_F + i] = cv
         for j in range(3):
             out[E_OMEGA + i, E_M + j] = dt * Ji[i, j]
 
@@ -124,7 +157,8 @@ def physical_coupled(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
         out[i] = x[i]
 
 
-register_model("coupled", PARAMS, f_coupled, F_coupled, physical_coupled)
+register_model("coupled", PARAMS, f_coupled, F_coupled, physical_coupled, tail_coupled,
+               LAYOUT.error_offset(LINEAR_TAIL))
 
 
 COUPLED = RigidBodyModel("coupled", LAYOUT, PARAMS, f_coupled, F_coupled, physical_coupled, fill)

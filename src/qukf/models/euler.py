@@ -161,7 +161,11 @@ def f_euler(x: np.ndarray, u: np.ndarray, p: object, out: np.ndarray) -> None:
         out[i] = x[i]
 
 
-register_model("euler", PARAMS, f_euler, None)
+# The linear tail, the wrench's (qukf.dispatch): it enters the step as in the coupled model, and
+# the error offsets are the coupled model's, so its transition is too.
+LINEAR_TAIL = "F_h"
+assert all(LAYOUT.error_offset(b) == coupled.LAYOUT.error_offset(b) for b in ("r_w", "v_w", "omega_b", "F_h", "M_h"))
+register_model("euler", PARAMS, f_euler, None, tail=coupled.tail_coupled, tail_from=LAYOUT.error_offset(LINEAR_TAIL))
 
 
 class EulerAttitude(DirectSensor):

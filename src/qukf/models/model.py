@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qukf.dispatch import argument, record
+from qukf.dispatch import argument, model_functions, record
 from qukf.layout import PHYSICAL, WRENCH_BLOCKS, Block, StateLayout
 from qukf.models.params import ModelParams
 from qukf.models.rigid_body import check_kinematic_prefix
@@ -69,6 +69,13 @@ class RigidBodyModel:
         label = name if name is not None else f"{self.name}+{'+'.join(b.name for b in blocks)}"
         return dataclasses.replace(self, name=label, layout=StateLayout(label, self.layout.blocks + tuple(blocks)),
                                    config_key=self.config_key)
+
+    @property
+    def n_linear(self) -> int:
+        """The error-state directions of the model's linear tail (its registered ``tail_from``
+        on, :mod:`qukf.dispatch`), which a UKF may predict in closed form; 0 without one."""
+        fns = model_functions(self.dtype)
+        return self.layout.n - fns.tail_from if fns.tail is not None else 0
 
     def record(self, params: ModelParams, dt: float | None = None, delta: float = 0.0) -> np.ndarray:
         """The one-element parameter record for a step of ``dt`` (default ``params.sample_time_s``) s;

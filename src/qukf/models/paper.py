@@ -58,6 +58,11 @@ LAYOUT = StateLayout("paper", (
     vector("upsilon_f", "N", "world", sigma0=1.0, q=1e-2, description="observer state, force (eq. (32))"),
     vector("upsilon_m", "N m", "body", sigma0=1.0, q=1e-2, description="observer state, torque (eq. (32))"),
 ))
+# The linear tail (qukf.dispatch): from the observer state on, the step is affine in these
+# blocks with the kinematic ones held, by a transition that does not depend on them
+# (tail_paper): Upsilon_k = E Upsilon + (I - E) c, and no kinematic block reads Upsilon. So is
+# any random-walk block after it.
+LINEAR_TAIL = "upsilon_f"
 X_UF = LAYOUT.offset("upsilon_f")
 X_UM = LAYOUT.offset("upsilon_m")
 E_UF = LAYOUT.error_offset("upsilon_f")
@@ -161,6 +166,25 @@ def F_paper(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
     add_product3(out, E_UM, E_OMEGA, -1.0, p.e_torque, D)
 
 
+@jit_inline
+def tail_paper(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
+    """The transition of the last ``k = out.shape[0]`` directions of the linear tail
+    (:data:`LINEAR_TAIL` on), transposed, into ``out`` (k, n): row ``j`` the image of direction
+    ``n - k + j``, ``E = expm(-A dt)``'s column for the observer state (eq. (36)), the
+    direction itself for any later random-walk block."""
+    k, n = out.shape
+    out[:, :] = 0.0
+    for j in range(k):
+        d = n - k + j
+        if E_UF <= d < E_UF + 3:
+            out[j, d] = p.e_force
+        elif E_UM <= d < E_UM + 3:
+            for i in range(3):
+                out[j, E_UM + i] = p.e_torque[i, d - E_UM]
+        else:
+            out[j, d] = 1.0
+
+
 @jit
 def physical_paper(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
     """The physical state (19,) of a paper-model state: the kinematic blocks as they are, the
@@ -173,6 +197,6 @@ def physical_paper(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
         out[X_UM + i] = x[X_UM + i] + delta * x[X_OMEGA + i]
 
 
-register_model("paper", PARAMS, f_paper, F_paper, physical_paper)
+register_model("paper", PARAMS, f_paper, F_paper, physical_paper, tail_paper, LAYOUT.error_offset(LINEAR_TAIL))
 
 PAPER = RigidBodyModel("paper", LAYOUT, PARAMS, f_paper, F_paper, physical_paper, fill, observer_delta=True)

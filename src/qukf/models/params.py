@@ -192,6 +192,11 @@ class FaultConfig:
         require(isinstance(self.strict, bool), "strict", f"must be true or false, got {self.strict!r}")
 
 
+# The QUKF prediction's two forms (EstimatorConfig.sigma): the linear tail in closed form, or
+# every sigma point through the model.
+SIGMA_FORMS = ("reduced", "full")
+
+
 @dataclass(frozen=True)
 class EstimatorConfig:
     """Tuning of the estimators (Table II).
@@ -199,6 +204,11 @@ class EstimatorConfig:
     delta : observer gain of the paper model, ``Gamma = delta chi_dot``, ``A = delta M^-1``
         (eq. (36)); unused by the coupled model.
     alpha, beta, kappa : sigma-point parameters, the paper's ``phi, gamma, sigma`` (eq. (52)).
+    sigma : how the QUKF's predictions treat the model's linear tail (the wrench, the observer
+        state, the IMU biases: blocks in which the step is affine). ``"reduced"`` (default): in
+        closed form, with sigma points only along the other directions; ``"full"``: all
+        ``2n + 1`` sigma points through the model. The same filter to round-off
+        (:func:`qukf.filters.ukf_core.ukf_predict_end`); ``"full"`` is the reference.
     paper, coupled : each model's overrides of its declared noise (:class:`ModelNoise`).
     sensors : the filters' belief about each sensor, by name (:class:`SensorNoise`).
     faults : resets and the stream behaviour (:class:`FaultConfig`).
@@ -208,6 +218,7 @@ class EstimatorConfig:
     alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
+    sigma: str = "reduced"
     paper: ModelNoise = field(default_factory=ModelNoise)
     coupled: ModelNoise = field(default_factory=ModelNoise)
     sensors: dict[str, SensorNoise] = field(default_factory=dict)
@@ -218,6 +229,7 @@ class EstimatorConfig:
         positive(self.alpha, "alpha")
         require(math.isfinite(self.beta), "beta", f"must be finite, got {self.beta!r}")
         require(math.isfinite(self.kappa), "kappa", f"must be finite, got {self.kappa!r}")
+        require(self.sigma in SIGMA_FORMS, "sigma", f"must be one of {list(SIGMA_FORMS)}, got {self.sigma!r}")
 
     @staticmethod
     def tuned(tuning: Tuning, base: EstimatorConfig | None = None) -> EstimatorConfig:
