@@ -185,12 +185,20 @@ def test_the_benchmark_json_has_its_documented_layout() -> None:
                                qukf_coupled_two_calls_us=1.5, ekf_two_calls_us=0.8, ekf_coupled_two_calls_us=0.8)
     assert list(result.to_json()) == list(bench.JSON_KEYS)
     # The first timing rows, in their documented order, then the two-call rows, then the IMU's, then the
-    # cores the simulation rows ran on.
+    # cores the simulation rows ran on, then the QUKF's rows with every sigma point through the model.
     assert list(bench.JSON_KEYS) == ["qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us",
                                      "filterpy_us", "ratio_filterpy_over_qukf", "scaling", "scaling_exponent",
                                      "simulate_s", "peak_rss_mb", "qukf_two_calls_us", "qukf_coupled_two_calls_us",
                                      "ekf_two_calls_us", "ekf_coupled_two_calls_us", "imu_predict_us",
-                                     "imu_sample_us", "simulate_imu_s", "simulate_cores"]
+                                     "imu_sample_us", "simulate_imu_s", "simulate_cores", "qukf_full_us",
+                                     "qukf_coupled_full_us", "imu_predict_full_us"]
+    # The table gives each QUKF's prediction beside its full form, with their ratio; the EKF has one form.
+    result.imu_predict_us = {"qukf-coupled": 6.0, "ekf-coupled": 3.0}
+    result.imu_predict_full_us = {"qukf-coupled": 10.0}
+    result.imu_sample_us = {"qukf-coupled": 12.0, "ekf-coupled": 6.0}
+    lines = bench.table_text(result).splitlines()
+    assert any("qukf-coupled" in line and "10.0 µs full, 0.60 x" in line for line in lines)
+    assert any("ekf-coupled" in line and "(one form)" in line for line in lines)
     # time = c N^p with N = n + 3 is fitted exactly
     pts = [{"n": n, "us": 2.0 * (n + 3) ** 2.5} for n in (25, 50, 100)]
     assert abs(bench.fit_exponent(pts) - 2.5) < 1e-12

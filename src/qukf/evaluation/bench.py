@@ -14,7 +14,11 @@ of one more call from Python). The rows:
 * ``qukf_us`` / ``qukf_coupled_us``: our QUKF (:class:`~qukf.filters.ukf.UKF`) on the
   19-state transport model in the paper and the coupled mode, compiled, exactly as the
   estimators build it (the model-bound cached steps, the three measurement groups and their
-  chi-square gates), through ``step``;
+  chi-square gates), through ``step``; the QUKF's predictions take the model's linear tail in
+  closed form (``[estimator] sigma = "reduced"``, the default);
+* ``qukf_full_us`` / ``qukf_coupled_full_us``: the same, with every sigma point through the
+  model (``sigma = "full"``, the reference form): the same filter to round-off, so that the
+  saving is a ratio from one run;
 * ``qukf_python_us``: the same filter with ``NUMBA_DISABLE_JIT=1`` (every kernel as plain
   Python: the same source), in a child process;
 * ``ekf_us`` / ``ekf_coupled_us``: our error-state EKF on the same model, through ``step``;
@@ -34,9 +38,11 @@ of one more call from Python). The rows:
 * with the IMU (``--sensors paper+imu``, the models with the IMU's bias blocks):
   ``imu_predict_us``, per estimator, one prediction over 1 ms (``predict(u)`` of the filter as
   the estimator builds it, on its model with the biases: 25 numbers, error state 24, for the
-  coupled mode); ``imu_sample_us``, one IMU sample (a 1 ms prediction and the update with the
-  accelerometer and the gyro, or the gyro alone in the paper mode) through
-  ``Estimator.run`` with the ten samples of a 100 Hz step per call (the simulation's path);
+  coupled mode); ``imu_predict_full_us``, the same for the QUKF estimators with
+  ``sigma = "full"`` (the EKF has no sigma points, one form); ``imu_sample_us``, one IMU
+  sample (a 1 ms prediction and the update with the accelerometer and the gyro, or the gyro
+  alone in the paper mode) through ``Estimator.run`` with the ten samples of a 100 Hz step
+  per call (the simulation's path);
   ``simulate_imu_s``, the 65 s closed-loop run with ``--sensors paper+imu`` (four filters at
   1 kHz, 65 000 IMU samples each), compilation excluded, the lowest of
   :data:`SIMULATE_RUNS` runs.
@@ -53,6 +59,7 @@ handling), which is what the simulation records per estimator.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -109,13 +116,14 @@ HOVER_R_M = (0.0, 0.0, 1.0)
 JSON_KEYS = ("qukf_us", "qukf_coupled_us", "qukf_python_us", "ekf_us", "ekf_coupled_us", "filterpy_us",
              "ratio_filterpy_over_qukf", "scaling", "scaling_exponent", "simulate_s", "peak_rss_mb",
              "qukf_two_calls_us", "qukf_coupled_two_calls_us", "ekf_two_calls_us", "ekf_coupled_two_calls_us",
-             "imu_predict_us", "imu_sample_us", "simulate_imu_s", "simulate_cores")
+             "imu_predict_us", "imu_sample_us", "simulate_imu_s", "simulate_cores", "qukf_full_us",
+             "qukf_coupled_full_us", "imu_predict_full_us")
 # The IMU rows: the IMU's sample interval (s), the samples per call of Estimator.run (one 100 Hz
-# step's), and the speed targets (µs per 1 ms prediction, s per 65 s run with four filters).
+# step's), and the speed target (s per 65 s run with four filters).
 IMU_DT_S = 1e-3
 IMU_BLOCK = 10
-IMU_PREDICT_TARGET_US = 5.0
 SIMULATE_IMU_TARGET_S = 3.0
+QUKF_NAMES = ("qukf-paper", "qukf-coupled")
 
 
 @dataclass
@@ -139,10 +147,14 @@ class BenchResult:
     ekf_coupled_two_calls_us: float
     # The IMU rows.
     imu_predict_us: dict[str, float] = field(default_factory=dict)
+    imu_predict_full_us: dict[str, float] = field(default_factory=dict)
     imu_sample_us: dict[str, float] = field(default_factory=dict)
     simulate_imu_s: float = math.nan
     # The cores the two simulation rows ran on (the pin to one core is lifted for them).
     simulate_cores: int = 1
+    # The QUKF rows with every sigma point through the model (sigma = "full").
+    qukf_full_us: float = math.nan
+    qukf_coupled_full_us: float = math.nan
     # For the table only: the estimator layer's time, the machine, the counts.
     estimator_us: dict[str, float] = field(default_factory=dict)
     machine: str = ""
@@ -186,16 +198,17 @@ def measurement_stream(n: int, seed: int = SEED) -> tuple[Array, Array]:
     return np.array([0.0, 0.0, PARAMS.mass_kg * PARAMS.gravity_m_s2, 0.0, 0.0, 0.0]), ys
 
 
-def build_estimator(name: str, sensors: str = "paper") -> Estimator:
+def build_estimator(name: str, sensors: str = "paper", sigma: str = CONFIG.sigma) -> Estimator:
     """The estimator ``name`` (e.g. ``"qukf-paper"``) on the hover, with the sensor set
-    ``sensors`` (default the paper's)."""
-    return make_estimator(name, PARAMS, CONFIG, hover_state(), sensors=sensors)
+    ``sensors`` (default the paper's) and the QUKF's prediction form ``sigma``
+    (:attr:`~qukf.models.params.EstimatorConfig.sigma`, default the default's)."""
+    return make_estimator(name, PARAMS, dataclasses.replace(CONFIG, sigma=sigma), hover_state(), sensors=sensors)
 
 
-def build_filter(name: str) -> UKF | EKF:
+def build_filter(name: str, sigma: str = CONFIG.sigma) -> UKF | EKF:
     """The filter of the estimator ``name``, exactly as the estimators build it: the registered
     model's cached compiled steps, the sensor set's three groups and their gates."""
-    return build_estimator(name)._filter
+    return build_estimator(name, sigma=sigma)._filter
 
 
 def time_pairs(predict: Callable[[Array], None], update: Callable[[Array], None], u: Array, ys: Array,
@@ -233,10 +246,11 @@ def time_steps(step: Callable[[Array, Array], None], u: Array, ys: Array, n: int
     return out
 
 
-def filter_median_us(name: str, n: int, tick: Callable[[int], None] | None = None, two_calls: bool = False) -> float:
-    """Median µs per predict+update of :func:`build_filter` ``(name)``: one ``step(u, y)``, or
-    ``predict(u)`` then ``update(y)`` when ``two_calls``."""
-    f = build_filter(name)
+def filter_median_us(name: str, n: int, tick: Callable[[int], None] | None = None, two_calls: bool = False,
+                     sigma: str = CONFIG.sigma) -> float:
+    """Median µs per predict+update of :func:`build_filter` ``(name, sigma)``: one
+    ``step(u, y)``, or ``predict(u)`` then ``update(y)`` when ``two_calls``."""
+    f = build_filter(name, sigma)
     u, ys = measurement_stream(1000)
     if two_calls:
         return float(np.median(time_pairs(f.predict, f.update, u, ys, n, tick=tick)))
@@ -266,12 +280,13 @@ def estimator_median_us(name: str, n: int, tick: Callable[[int], None] | None = 
 # --- the IMU rows ----------------------------------------------------------------------------
 
 
-def imu_estimator(name: str) -> Estimator:
+def imu_estimator(name: str, sigma: str = CONFIG.sigma) -> Estimator:
     """The estimator ``name`` on the hover with the ``paper+imu`` set (its model carries the
-    IMU's biases), its step set to the IMU's interval :data:`IMU_DT_S`."""
+    IMU's biases) and the prediction form ``sigma``, its step set to the IMU's interval
+    :data:`IMU_DT_S`."""
     from qukf.estimators.estimator import to_ns
 
-    est = build_estimator(name, sensors="paper+imu")
+    est = build_estimator(name, sensors="paper+imu", sigma=sigma)
     est._set_dt(to_ns(IMU_DT_S))
     return est
 
@@ -288,9 +303,10 @@ def imu_stream(n: int, names: tuple[str, ...], seed: int = SEED) -> Array:
     return np.concatenate(cols, axis=1)
 
 
-def imu_predict_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
+def imu_predict_median_us(name: str, n: int, tick: Callable[[int], None] | None = None,
+                          sigma: str = CONFIG.sigma) -> float:
     """Median µs of one 1 ms prediction (``predict(u)`` of the filter of :func:`imu_estimator`)."""
-    f = imu_estimator(name)._filter
+    f = imu_estimator(name, sigma)._filter
     u, ys = measurement_stream(1)
     return float(np.median(time_steps(lambda uu, _y: f.predict(uu), u, ys, n, tick=tick)))
 
@@ -589,8 +605,9 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         if err > 1e-9:
             raise RuntimeError(f"the NumPy model for FilterPy differs from ours by {err:.3g}")
     n_python = updates
-    total = (9 * REPEATS * updates + n_python + (REPEATS * max(updates // REPEATS, 1) if filterpy_ok else 0)
-             + REPEATS * SCALING_UPDATES * len(SCALING_N) + 8 * REPEATS * updates)
+    fp_updates = REPEATS * max(updates // REPEATS, 1) if filterpy_ok else 0
+    total = ((9 + len(QUKF_NAMES)) * REPEATS * updates + n_python + fp_updates
+             + REPEATS * SCALING_UPDATES * len(SCALING_N) + (8 + len(QUKF_NAMES)) * REPEATS * updates)
     bar = tqdm(total=total, disable=not progress, desc="bench", unit="update", mininterval=0.5)
 
     def step(label: str) -> Callable[[int], None]:
@@ -602,6 +619,8 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
     for name in names:
         rows[name] = partial(filter_median_us, name, updates, bar.update)
         rows[f"{name}, two calls"] = partial(filter_median_us, name, updates, bar.update, two_calls=True)
+    for name in QUKF_NAMES:
+        rows[f"{name}, full"] = partial(filter_median_us, name, updates, bar.update, sigma="full")
     for name in ("qukf-paper", "ekf-paper"):
         rows[f"{name} (estimator)"] = partial(estimator_median_us, name, updates // 2, bar.update)
     bar.set_postfix_str(f"our filters, {REPEATS} rounds")
@@ -628,6 +647,8 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
     for name in names:
         imu_rows[f"{name} predict"] = partial(imu_predict_median_us, name, updates, bar.update)
         imu_rows[f"{name} sample"] = partial(imu_sample_median_us, name, updates, bar.update)
+    for name in QUKF_NAMES:
+        imu_rows[f"{name} predict, full"] = partial(imu_predict_median_us, name, updates, bar.update, sigma="full")
     best_imu = best_of_rounds(imu_rows, REPEATS)
     bar.set_postfix_str("simulate 65 s")
     os.sched_setaffinity(0, cores)  # the simulations run as qukf simulate does, on every core
@@ -645,6 +666,8 @@ def run_bench(updates: int = DEFAULT_UPDATES, progress: bool = True,
         imu_predict_us={n: best_imu[f"{n} predict"] for n in names},
         imu_sample_us={n: best_imu[f"{n} sample"] for n in names}, simulate_imu_s=sim_imu_s,
         simulate_cores=len(cores),
+        qukf_full_us=best["qukf-paper, full"], qukf_coupled_full_us=best["qukf-coupled, full"],
+        imu_predict_full_us={n: best_imu[f"{n} predict, full"] for n in QUKF_NAMES},
         estimator_us=est, machine=machine_description(), updates=updates, cpu=cpu)
 
 
@@ -662,6 +685,8 @@ def table_text(r: BenchResult) -> str:
              f"{'filter (19-state transport model, 10 measurements)':<58} {'time':>10}     {'vs QUKF':>8}",
              row("QUKF, paper mode, compiled, step(u, y)", r.qukf_us),
              row("QUKF, coupled mode, compiled, step(u, y)", r.qukf_coupled_us),
+             row("QUKF, paper mode, every sigma point through the model (full)", r.qukf_full_us),
+             row("QUKF, coupled mode, every sigma point through the model (full)", r.qukf_coupled_full_us),
              row("QUKF, paper mode, compiled, predict(u); update(y)", r.qukf_two_calls_us),
              row("QUKF, coupled mode, compiled, predict(u); update(y)", r.qukf_coupled_two_calls_us),
              row("QUKF, paper mode, plain Python (NUMBA_DISABLE_JIT=1)", r.qukf_python_us),
@@ -679,13 +704,14 @@ def table_text(r: BenchResult) -> str:
               f"closed-loop simulate, 65 s (6500 steps, 4 estimators), compiled code cached: {r.simulate_s:.2f} s wall "
               f"(on {r.simulate_cores} cores, as below)",
               "",
-              f"with the IMU (--sensors paper+imu; models with the IMU's biases), per estimator: one 1 ms prediction "
-              f"(target <= {IMU_PREDICT_TARGET_US:g} µs) / one IMU sample, prediction and update, through "
-              f"Estimator.run ({IMU_BLOCK} per call):"]
+              f"with the IMU (--sensors paper+imu; models with the IMU's biases), per estimator: one 1 ms prediction, "
+              f"the same with every sigma point through the model (full) and their ratio / one IMU sample, "
+              f"prediction and update, through Estimator.run ({IMU_BLOCK} per call):"]
     for name in r.imu_predict_us:
         p, smp = r.imu_predict_us[name], r.imu_sample_us[name]
-        lines.append(f"  {name:<14} {p:8.1f} µs{'' if p <= IMU_PREDICT_TARGET_US else ' (above the target)':<20} "
-                     f"{smp:8.1f} µs")
+        full = r.imu_predict_full_us.get(name)
+        vs = f"{full:8.1f} µs full, {p / full:4.2f} x" if full is not None else f"{'(one form)':>26}"
+        lines.append(f"  {name:<14} {p:8.1f} µs {vs:<28} {smp:8.1f} µs")
     lines += [f"closed-loop simulate, 65 s with the IMU (65 000 IMU samples, 4 estimators at 1 kHz): "
               f"{r.simulate_imu_s:.2f} s wall on {r.simulate_cores} cores (target <= {SIMULATE_IMU_TARGET_S:g} s)",
               f"peak resident memory of this process: {r.peak_rss_mb:.0f} MB"]
