@@ -3,8 +3,9 @@ same filter as every sigma point through the model (``sigma = "full"``, the refe
 
 The blocks after the kinematic ones (the wrench, the paper model's observer state, the IMU
 biases) enter each model's step affinely, with a transition the model declares
-(:mod:`qukf.dispatch`, ``tail``). The tests check that declaration against the model itself,
-then that the two forms agree, to :data:`REL_TOL`, step by step over whole seeded runs of the
+(:mod:`qukf.dispatch`, ``tail``), and every sensor's measurement affinely too (its
+``tail_affine``). The tests check those declarations against the model and the sensors
+themselves, then that the two forms agree, to :data:`REL_TOL`, step by step over whole seeded runs of the
 default scenario: the state, the covariance, the NIS and every gate decision of each estimator
 and sensor set, the fixed-lag smoother, and the closed loop that an estimator drives.
 """
@@ -20,7 +21,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qukf import quaternion as qt
-from qukf.dispatch import argument, process, process_jacobian, process_tail
+from qukf.dispatch import (
+    argument,
+    measure,
+    measure_jacobian,
+    process,
+    process_jacobian,
+    process_tail,
+    set_is_tail_affine,
+)
 from qukf.estimators import ESTIMATOR_NAMES, initial_state, make_estimator
 from qukf.filters.manifold import state_boxminus, state_boxplus
 from qukf.models.params import EstimatorConfig, ModelParams
@@ -100,6 +109,36 @@ def test_the_declared_tail_is_the_steps_own(name: str, sensor_set: str, rng: np.
         part = np.empty((2, n))
         process_tail(x, u, p, part)
         np.testing.assert_array_equal(part, Jt[-2:])
+
+
+@pytest.mark.parametrize("name", QUKF_NAMES)
+@pytest.mark.parametrize("sensor_set", SENSOR_SETS)
+def test_every_sensor_is_affine_in_the_tail(name: str, sensor_set: str, rng: np.random.Generator) -> None:
+    """Each unit declares itself affine in the tail (what lets an update take it in closed
+    form): ``h(x ⊕ e) ⊖ h(x) = H_b e`` for tail steps of any size, with ``H_b`` the tail columns
+    of the set's Jacobian."""
+    model, rec, est = _model_and_record(name, sensor_set)
+    sensors = est.sensors
+    assert set_is_tail_affine(sensors.record.dtype)
+    lay = model.layout
+    n, nl = lay.n, model.n_linear
+    p, srec = argument(rec)[0], argument(sensors.record)[0]
+    my = sensors.R.shape[0]
+    for _ in range(5):
+        x = _random_state(model, rng)
+        u = rng.normal(size=6) * [1.0, 1.0, 10.0, 0.1, 0.1, 0.1]
+        H = np.empty((my, n))
+        measure_jacobian(x, u, p, srec, H)
+        y, y_e, x_e, d = np.empty(sensors.ny), np.empty(sensors.ny), np.empty(lay.nx), np.empty(my)
+        measure(x, u, p, srec, y)
+        for scale in (1e-3, 1.0, 1e3):
+            e = np.zeros(n)
+            e[n - nl :] = scale * rng.normal(size=nl)
+            state_boxplus(x, e, lay.nq, x_e)
+            measure(x_e, u, p, srec, y_e)
+            state_boxminus(y_e, y, sensors.nqy, d)
+            np.testing.assert_allclose(d, H[:, n - nl :] @ e[n - nl :], rtol=0,
+                                       atol=AFFINE_TOL * max(1.0, float(np.max(np.abs(y)))) * scale)
 
 
 def _scaled_gap(a: np.ndarray, b: np.ndarray, scale: np.ndarray) -> float:

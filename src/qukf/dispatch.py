@@ -34,6 +34,10 @@ at run time: the lookup happens when numba compiles the step for those types.
   - ``simulate(x_true, noise, s, out, o, k)``: a measurement of the physical truth
     (:data:`qukf.layout.PHYSICAL`, plus what the unit reads beyond it) into ``out[o : o + ny]``,
     from the scaled noise draws ``noise[k : k + noise]``;
+  - ``tail_affine``: True when ``h`` is affine in every block of a model's linear tail (see
+    ``tail`` above) with the other blocks held, so that ``H``'s tail columns are exact (a UKF
+    then updates those directions in closed form,
+    :func:`qukf.filters.ukf_core.update_tail_rows_into`);
 
   ``s`` is one record of the unit's dtype and ``p`` the model's (a unit may need the input or
   the model's constants: an accelerometer does).
@@ -90,6 +94,7 @@ class SensorFunctions:
     h: Fn
     H: Fn | None
     simulate: Fn | None
+    tail_affine: bool = False
 
 
 _MODELS: dict[tuple[str, ...], ModelFunctions] = {}
@@ -118,13 +123,15 @@ def register_model(name: str, dtype: np.dtype[Any], f: Fn, F: Fn | None = None, 
 
 
 def register_sensor(name: str, dtype: np.dtype[Any], ny: int, m: int, noise: int, h: Fn, H: Fn | None = None,
-                    simulate: Fn | None = None) -> None:
+                    simulate: Fn | None = None, tail_affine: bool = False) -> None:
     """Bind a sensor unit's functions and sizes to its record dtype (see the module docstring)."""
     key = _key(dtype)
     old = _SENSORS.get(key)
     if old is not None and old.name != name:
         raise ValueError(f"sensor {name!r}: its fields {key} are those of sensor {old.name!r}")
-    _SENSORS[key] = SensorFunctions(name, ny, m, noise, h, H, simulate)
+    if tail_affine and H is None:
+        raise ValueError(f"sensor {name!r}: affine in a linear tail, it needs its Jacobian")
+    _SENSORS[key] = SensorFunctions(name, ny, m, noise, h, H, simulate, tail_affine)
 
 
 def model_functions(dtype: np.dtype[Any]) -> ModelFunctions:
@@ -230,6 +237,18 @@ def measure_jacobian(x: np.ndarray, u: np.ndarray, p: Any, s: Any, out: np.ndarr
         r += fns.m
 
 
+def set_is_tail_affine(s_dtype: np.dtype[Any]) -> bool:
+    """Whether every unit of the sensor set of ``s_dtype`` is affine in a linear tail."""
+    return all(fns.tail_affine for _, fns in _units(s_dtype))
+
+
+def measure_tail_jacobian(x: np.ndarray, u: np.ndarray, p: Any, s: Any, out: np.ndarray) -> None:
+    """:func:`measure_jacobian`, for a set whose every unit is affine in a linear tail
+    (:func:`set_is_tail_affine`): only its tail columns are used; for another set, nothing."""
+    if set_is_tail_affine(s.dtype):
+        measure_jacobian(x, u, p, s, out)
+
+
 def simulate(x_true: np.ndarray, noise: np.ndarray, s: Any, out: np.ndarray) -> None:
     """A measurement (ny,) of the truth ``x_true`` by the sensor set ``s``, each unit taking
     its share of the scaled noise draws ``noise`` (in order) into ``out``."""
@@ -324,6 +343,17 @@ def _measure_jacobian_overload(x, u, p, s, out):  # type: ignore[no-untyped-def]
     return _unrolled("x, u, p, s, out", "x, u, p, {field}, out, o",
                      lambda f: _required(f.H, f"the Jacobian of sensor {f.name!r}"), lambda f: (f.m, 0), s,
                      zero_out=True)
+
+
+@overload(measure_tail_jacobian, inline="always")
+def _measure_tail_jacobian_overload(x, u, p, s, out):  # type: ignore[no-untyped-def]
+    if not set_is_tail_affine(_numpy_dtype(s)):
+        # Its filters update with every sigma point (n_lin = 0) and never reach this.
+        def none(x, u, p, s, out):  # type: ignore[no-untyped-def]
+            pass
+
+        return none
+    return _measure_jacobian_overload(x, u, p, s, out)
 
 
 @overload(simulate, inline="always")

@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import entry_point_after_first_call
-from qukf.dispatch import argument
+from qukf.dispatch import argument, set_is_tail_affine
 from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, int_views
 from qukf.filters.records import EMPTY, MeasurementModel, ProcessModel, StepWork
 from qukf.filters.routine import StepBuffers
@@ -344,7 +344,8 @@ class ManifoldFilter:
         """Hand ``m`` its records (:mod:`qukf.filters.records`): its measurement model and its
         buffers, the workspace ``ws`` with its named ``views`` and the integer buffer ``iws``."""
         h_args = m.h_args if m.sensors_arg is None else m.sensors_arg
-        model = MeasurementModel(m._R, m.h, self.H_jac, h_args, m.nqy, QUATERNION_NORM_TOLERANCE)
+        n_lin = self.n_lin if m.sensors is not None and set_is_tail_affine(m.sensors.dtype) else 0
+        model = MeasurementModel(m._R, m.h, self.H_jac, h_args, m.nqy, QUATERNION_NORM_TOLERANCE, n_lin)
         m.bind(model, StepWork(ws, iws, self._x_mid, self._P_mid), views)
 
     def _bind_calls(self, m: Measurement) -> None:

@@ -85,7 +85,10 @@ class MeasurementModel(NamedTuple):
     ``h(x, h_args, out)`` and ``H_jac`` its Jacobian (EKF), or ``None`` for a registered sensor
     set; ``h_args`` their parameters, or the sensor set's one-element record; ``nqy`` the
     quaternion blocks leading ``y`` (``ny = my + nqy``); ``tol`` the largest difference from
-    1 of a measured quaternion's norm that is renormalised rather than refused.
+    1 of a measured quaternion's norm that is renormalised rather than refused; ``n_lin`` the
+    directions of the model's linear tail that a UKF update takes in closed form (the
+    prediction's, when every unit of the registered sensor set is affine in it,
+    :func:`qukf.dispatch.set_is_tail_affine`; else 0).
     """
 
     R: np.ndarray
@@ -94,6 +97,7 @@ class MeasurementModel(NamedTuple):
     h_args: np.ndarray
     nqy: int
     tol: float
+    n_lin: int = 0
 
 
 class StepWork(NamedTuple):

@@ -61,7 +61,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from qukf._jit import is_compiled, jit, jit_inline, jit_uncached, python_version
-from qukf.dispatch import measure, process, process_tail
+from qukf.dispatch import measure, measure_tail_jacobian, process, process_tail
 from qukf.filters.checks import (
     MEASUREMENT_NONE_PRESENT,
     MEASUREMENT_OK,
@@ -131,7 +131,7 @@ def ukf_workspace(nx: int, n: int, ny: int, my: int, G: int) -> Workspace:
     19-state transport model.
     """
     m = 2 * n + 1
-    return (np.zeros((4 * n + 2 * m + 2 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
+    return (np.zeros((4 * n + 2 * m + 3 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
             np.zeros((2 * m + n + 3 * my, my)), np.zeros((my, 1)),
             np.zeros(4 * m + n + ny + my + G + ny + my + G))
 
@@ -147,7 +147,9 @@ class UKFViews(NamedTuple):
     offset; ``Y`` (m, ny) the images under ``h``; ``Dy, Dwy`` (m, my) measurement residuals,
     weighted; ``Pxy`` (n, my); ``Ag, Su`` (my, my) gate block and used innovation covariance;
     ``KT, Cu`` (my, n) the gain and the cross-covariance, transposed; ``gb`` (my, 1) gate
-    right-hand side; ``ym`` (ny,) predicted measurement; ``nuu`` (my,) used innovation.
+    right-hand side; ``H`` (my, n) the measurement's Jacobian at the mean, whose tail columns
+    an update with a linear tail uses (:func:`update_tail_rows_into`); ``ym`` (ny,) predicted
+    measurement; ``nuu`` (my,) used innovation.
 
     The filter's own arrays: the weights ``wm, wc`` (m,) and the prediction's ``wmp, wcp``
     (m,: the same, with the central weights raised for a linear tail, see
@@ -172,6 +174,7 @@ class UKFViews(NamedTuple):
     Su: np.ndarray
     KT: np.ndarray
     Cu: np.ndarray
+    H: np.ndarray
     gb: np.ndarray
     ym: np.ndarray
     nuu: np.ndarray
@@ -210,7 +213,7 @@ def ukf_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> UKFViews:
         Y=Wny[0:m, 0:ny],
         Dy=Wmy[0:m], Dwy=Wmy[m : 2 * m], Pxy=Wmy[2 * m : p3],
         Ag=Wmy[p3 : p3 + my], Su=Wmy[p3 + my : p3 + 2 * my],
-        KT=Wn[o2 : o2 + my], Cu=Wn[o2 + my : o2 + 2 * my],
+        KT=Wn[o2 : o2 + my], Cu=Wn[o2 + my : o2 + 2 * my], H=Wn[o2 + 2 * my : o2 + 3 * my],
         gb=W1[0:my],
         ym=v[o3 : o3 + ny], nuu=v[o3 + ny : o4],
         wm=v[0:m], wc=v[m : 2 * m], wmp=v[2 * m : 3 * m], wcp=v[3 * m : 4 * m],
@@ -292,8 +295,47 @@ def predicted_moments_into(Xp: np.ndarray, Q: np.ndarray, nq: int, wm: np.ndarra
 
 
 @jit
-def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.ndarray, ws: Workspace,
-                           iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
+def update_tail_rows_into(L: np.ndarray, H: np.ndarray, na: int, D: np.ndarray, Dy: np.ndarray,
+                          Dwy: np.ndarray) -> int:
+    """The linear tail's share of an update's sums, as rows after the ``r = 2 na + 1`` sigma
+    residuals; returns how many rows the sums take: ``r``, or ``r + n_lin`` when the
+    measurement reads the tail.
+
+    ``L`` (n, n) the factor the sigma points were drawn from, ``L_bb = L[na:, na:]`` its tail
+    block; ``H`` (my, n) the measurement's Jacobian, whose tail columns ``H_b`` are exact (the
+    measurement is affine in the tail). A tail direction's two sigma points have images
+    ``h(x) ± s H_b L_bb[:, k]``: with weight ``w = 1 / (2c)`` each they add
+    ``L_bb[:, k] (H_b L_bb[:, k])^T`` to ``Pxy`` and ``(H_b L_bb)_k (H_b L_bb)_k^T`` to ``S``
+    (``2 w s^2 = 1``), and ``2 w`` to the central weight of the mean (``wmp``, ``wcp``). So
+    row ``r + k`` of ``D`` is ``L[:, na + k]``, and that of ``Dy`` and ``Dwy`` is
+    ``(H_b L_bb)_k``, each of weight 1. A measurement that does not read the tail
+    (``H_b = 0``, the pose sensors) needs no rows.
+    """
+    n, my = L.shape[0], H.shape[0]
+    nl = n - na
+    r = 2 * na + 1
+    reads = False
+    for i in range(my):
+        for l in range(nl):
+            if H[i, na + l] != 0.0:
+                reads = True
+    if not reads:
+        return r
+    for k in range(nl):
+        for i in range(n):
+            D[r + k, i] = L[i, na + k]
+        for i in range(my):
+            t = 0.0
+            for l in range(k, nl):  # L_bb[l, k] = 0 above the diagonal
+                t += H[i, na + l] * L[na + l, na + k]
+            Dy[r + k, i] = t
+            Dwy[r + k, i] = t
+    return r + nl
+
+
+@jit
+def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, n_lin: int, present: np.ndarray,
+                           ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
     """The measurement correction (eqs. (58)-(62)) from sigma points ``X`` and their images ``Y``.
 
     Everything but the state comes from the views of ``ws`` (:func:`ukf_views`, a workspace of
@@ -301,7 +343,10 @@ def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, pres
     were drawn from ``(x, P)``, with ``P`` (n, n) as used in ``Pu`` and the residuals
     ``X_i ⊖ x`` in ``D`` (m, n) (:func:`ukf_draw_sigma_points` writes all three); ``Y`` (m, ny)
     ``= h(X)``; the checked measurement ``y_work`` (ny,) begins with ``nqy`` quaternion
-    blocks; ``R`` (my, my), ``my = ny - nqy``.
+    blocks; ``R`` (my, my), ``my = ny - nqy``. With a linear tail of ``n_lin > 0`` directions
+    (in which the measurement is affine), only the first ``2 (n - n_lin) + 1`` sigma points
+    were drawn and measured, and ``H`` holds the measurement's Jacobian at the mean: the tail
+    enters in closed form (:func:`update_tail_rows_into`), the same correction to round-off.
 
     Gating and partial updates: each residual dimension belongs to a group, ``groups`` (my,)
     of ints in ``0..G-1`` (in ``iws``). A group takes part only if it is ``present`` (G,) and
@@ -318,15 +363,23 @@ def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, pres
     ny = my + nqy
     v = ukf_views(ws, n, ny, my, G)
     groups, _, acc, _, _ = int_views(iws, my, ny, G)
-    P, Y, nu, S = v.Pu, v.Y, v.nu, v.S
-    state_mean(Y, v.wm, nqy, v.ym)
-    rows_boxminus(Y, v.ym, nqy, v.Dy)
+    P, nu, S = v.Pu, v.nu, v.S
+    na = n - n_lin
+    r = prediction_points(n, n_lin)
+    rows = r
+    wm, wc = v.wm, v.wc
+    if n_lin > 0:
+        rows = update_tail_rows_into(v.L, v.H, na, v.D, v.Dy, v.Dwy)
+        wm, wc = v.wmp, v.wcp
+    Y, Dy, Dwy, D = v.Y[:r], v.Dy[:rows], v.Dwy[:rows], v.D[:rows]
+    state_mean(Y, wm, nqy, v.ym)
+    rows_boxminus(Y, v.ym, nqy, Dy[:r])
     # One weighted copy of the measurement residuals serves both sums:
     # S = sum wc_i Dy_i Dy_i^T + R and Pxy = sum wc_i D_i Dy_i^T.
-    scale_rows_into(v.Dy, v.wc, v.Dwy)
-    np.dot(v.Dwy.T, v.Dy, S)
+    scale_rows_into(Dy[:r], wc, Dwy[:r])
+    np.dot(Dwy.T, Dy, S)
     symmetric_sum_into(S, R, 1.0, S)
-    np.dot(v.D.T, v.Dwy, v.Pxy)
+    np.dot(D.T, Dwy, v.Pxy)
     state_boxminus(v.y_work, v.ym, nqy, nu)
 
     gate_groups_into(nu, S, groups, present, v.gates, v.Ag, v.gb, v.nis, acc)
@@ -447,30 +500,33 @@ def ukf_draw_sigma_points(x: np.ndarray, P: np.ndarray, nq: int, c: float, na: i
 
 
 @jit
-def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: int, c: float,
+def ukf_update_begin(x: np.ndarray, P: np.ndarray, y: np.ndarray, nq: int, nqy: int, c: float, n_lin: int,
                      present: np.ndarray, tol: float, ws: Workspace, iws: np.ndarray) -> int:
     """The measurement update up to the model: :func:`ukf_measurement_check`, then, if it
-    passed, the sigma points of ``(x, P)`` drawn afresh (:func:`ukf_draw_sigma_points`).
+    passed, the sigma points of ``(x, P)`` drawn afresh (:func:`ukf_draw_sigma_points`), along
+    the directions outside the linear tail of ``n_lin`` (all for ``n_lin = 0``).
 
     Returns a negative status of :mod:`qukf.filters.checks` (nothing else written), or the
-    number of repairs (0 or 1); then the caller writes ``h(X_i)`` into the ``Y`` rows
-    (:func:`ukf_views`) and calls :func:`ukf_update_end`.
+    number of repairs (0 or 1); then the caller writes ``h(X_i)`` into the first
+    :func:`prediction_points` rows of ``Y`` (:func:`ukf_views`), the Jacobian at ``X[0]`` into
+    ``H`` when ``n_lin > 0``, and calls :func:`ukf_update_end`.
     """
     status = ukf_measurement_check(y, present, nqy, tol, ws, iws, P.shape[0])
     if status != MEASUREMENT_OK:
         return status
-    return ukf_draw_sigma_points(x, P, nq, c, P.shape[0], ws)
+    return ukf_draw_sigma_points(x, P, nq, c, P.shape[0] - n_lin, ws)
 
 
 @jit
-def ukf_update_end(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, present: np.ndarray, ws: Workspace,
-                   iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
-    """The measurement update after the model: the correction (:func:`unscented_correct_into`)
-    into ``x_out``, ``P_out`` and the filter's innovation, ``S``, NIS and acceptances, and the
-    gate counts (:func:`~qukf.filters.gating.tally_gates`)."""
+def ukf_update_end(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, n_lin: int, present: np.ndarray,
+                   ws: Workspace, iws: np.ndarray, x_out: np.ndarray, P_out: np.ndarray) -> None:
+    """The measurement update after the model: the correction (:func:`unscented_correct_into`,
+    with a linear tail of ``n_lin`` directions) into ``x_out``, ``P_out`` and the filter's
+    innovation, ``S``, NIS and acceptances, and the gate counts
+    (:func:`~qukf.filters.gating.tally_gates`)."""
     my, G = R.shape[0], present.shape[0]
     _, _, acc, rejected, consecutive = int_views(iws, my, my + nqy, G)
-    unscented_correct_into(x, R, nq, nqy, present, ws, iws, x_out, P_out)
+    unscented_correct_into(x, R, nq, nqy, n_lin, present, ws, iws, x_out, P_out)
     tally_gates(present, acc, rejected, consecutive)
 
 
@@ -525,13 +581,13 @@ def ukf_update_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarra
     :func:`ukf_update_begin`, the model and :func:`ukf_update_end`.
     """
     ws, iws = work.ws, work.iws
-    status = ukf_update_begin(x, P, y, pm.nq, mm.nqy, pm.c, present, mm.tol, ws, iws)
+    status = ukf_update_begin(x, P, y, pm.nq, mm.nqy, pm.c, 0, present, mm.tol, ws, iws)
     if status >= 0:
         v = ukf_views(ws, P.shape[0], y.shape[0], 0, 0)
         X, Y = v.X, v.Y
         for i in range(X.shape[0]):
             mm.h(X[i], mm.h_args, Y[i])
-        ukf_update_end(x, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
+        ukf_update_end(x, mm.R, pm.nq, mm.nqy, 0, present, ws, iws, x_out, P_out)
     return status
 
 
@@ -569,7 +625,7 @@ def ukf_step_checked(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray,
     su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, n, ws)
     for i in range(X.shape[0]):
         mm.h(X[i], mm.h_args, Y[i])
-    ukf_update_end(x_mid, mm.R, nq, nqy, present, ws, iws, x_out, P_out)
+    ukf_update_end(x_mid, mm.R, nq, nqy, 0, present, ws, iws, x_out, P_out)
     return sp, su
 
 
@@ -586,6 +642,23 @@ def model_predict_points(u: np.ndarray, pm: ProcessModel, ws: Workspace, n: int)
         process(X[i], u, p, Xp[i])
     if pm.n_lin > 0:
         process_tail(X[0], u, p, v.Jt[: pm.n_lin])
+
+
+@jit_inline
+def model_measure_points(u: np.ndarray, pm: ProcessModel, mm: MeasurementModel, ws: Workspace, n: int,
+                         ny: int) -> None:
+    """The registered sensor set of ``mm.h_args`` on an update's sigma points in ``ws``
+    (:func:`prediction_points` of them for its linear tail of ``mm.n_lin`` directions, drawn
+    by :func:`ukf_update_begin`) into ``Y``, and, for a tail, its Jacobian at the mean ``X[0]``
+    into ``H`` (:func:`qukf.dispatch.measure_tail_jacobian`)."""
+    v = ukf_views(ws, n, ny, 0, 0)
+    X, Y = v.X, v.Y
+    p, s = pm.f_args[0], mm.h_args[0]
+    for i in range(prediction_points(n, mm.n_lin)):
+        measure(X[i], u, p, s, Y[i])
+    if mm.n_lin > 0:
+        my = ny - mm.nqy
+        measure_tail_jacobian(X[0], u, p, s, ukf_views(ws, n, ny, my, 0).H)
 
 
 @jit
@@ -606,14 +679,10 @@ def ukf_model_update(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray,
                      P_out: np.ndarray) -> int:
     """:func:`ukf_update_checked` with ``h`` the registered sensor set of the record ``mm.h_args``."""
     ws, iws = work.ws, work.iws
-    status = ukf_update_begin(x, P, y, pm.nq, mm.nqy, pm.c, present, mm.tol, ws, iws)
+    status = ukf_update_begin(x, P, y, pm.nq, mm.nqy, pm.c, mm.n_lin, present, mm.tol, ws, iws)
     if status >= 0:
-        v = ukf_views(ws, P.shape[0], y.shape[0], 0, 0)
-        X, Y = v.X, v.Y
-        p, s = pm.f_args[0], mm.h_args[0]
-        for i in range(X.shape[0]):
-            measure(X[i], u, p, s, Y[i])
-        ukf_update_end(x, mm.R, pm.nq, mm.nqy, present, ws, iws, x_out, P_out)
+        model_measure_points(u, pm, mm, ws, P.shape[0], y.shape[0])
+        ukf_update_end(x, mm.R, pm.nq, mm.nqy, mm.n_lin, present, ws, iws, x_out, P_out)
     return status
 
 
@@ -639,13 +708,9 @@ def ukf_model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, p
         return sp, sy
     if ukf_predict_end(pm.Q, nq, pm.n_lin, ws, x_mid, P_mid) < 0:
         return NOT_FINITE, 0
-    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, n, ws)
-    v = ukf_views(ws, n, y.shape[0], 0, 0)
-    X, Y = v.X, v.Y
-    p, s = pm.f_args[0], mm.h_args[0]
-    for i in range(X.shape[0]):
-        measure(X[i], u, p, s, Y[i])
-    ukf_update_end(x_mid, mm.R, nq, nqy, present, ws, iws, x_out, P_out)
+    su = ukf_draw_sigma_points(x_mid, P_mid, nq, c, n - mm.n_lin, ws)
+    model_measure_points(u, pm, mm, ws, n, y.shape[0])
+    ukf_update_end(x_mid, mm.R, nq, nqy, mm.n_lin, present, ws, iws, x_out, P_out)
     return sp, su
 
 
@@ -737,7 +802,7 @@ def ukf_update_gated(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray,
     wm, wc, c = weights
     ws, iws = ukf_filter_workspace(nx, n, ny, my, wm, wc, groups, gates, nqy, 0)
     pm = ProcessModel(np.empty((n, n)), None, None, args, nq, c, 0)  # Q: not used by an update
-    mm = MeasurementModel(R, h, None, args, nqy, np.inf)
+    mm = MeasurementModel(R, h, None, args, nqy, np.inf, 0)
     step = ukf_update_checked if is_compiled(h) else python_version(ukf_update_checked)
     work = StepWork(ws, iws, x_out, P_out)  # an update leaves x_mid, P_mid alone
     status = step(x, P, np.zeros(0), y, pm, mm, present, work, x_out, P_out)

@@ -125,6 +125,7 @@ class Accelerometer(SensorUnit):
     h = h_accelerometer
     H = H_accelerometer
     simulate = simulate_accelerometer
+    tail_affine = True  # R^T F_h / m + b_a: affine in F_h and the bias with q_wb and v_w held
 
     @classmethod
     def fields(cls, layout: StateLayout, truth: StateLayout = PHYSICAL) -> dict[str, int]:

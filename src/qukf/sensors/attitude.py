@@ -53,6 +53,7 @@ class Attitude(SensorUnit):
     h = h_attitude
     H = H_attitude
     simulate = simulate_attitude
+    tail_affine = True  # it reads q_wb alone, which no linear tail holds
 
 
 Attitude.register()

@@ -53,6 +53,10 @@ class SensorUnit:
         (:mod:`qukf.sensors.imu`); ``reads`` includes them.
     requires : the blocks of the model's own state the unit needs (a model without one of them
         cannot use the unit: the paper model has no ``F_h`` for an accelerometer).
+    tail_affine : True when ``h`` is affine in the blocks of a model's linear tail (those after
+        the kinematic ones: the wrench, the observer state, the biases), with the others held,
+        so that ``H``'s columns there are exact; a UKF then updates those directions in closed
+        form (:mod:`qukf.dispatch`). False (the default) keeps every sigma point.
     """
 
     name: ClassVar[str]
@@ -71,6 +75,7 @@ class SensorUnit:
     imu: ClassVar[bool] = False
     bias_blocks: ClassVar[tuple[Block, ...]] = ()
     requires: ClassVar[tuple[str, ...]] = ()
+    tail_affine: ClassVar[bool] = False
 
     @classmethod
     def usable_on(cls, layout: StateLayout) -> bool:
@@ -92,7 +97,8 @@ class SensorUnit:
     @classmethod
     def register(cls) -> None:
         """Register the unit's functions with :mod:`qukf.dispatch` (once, at import)."""
-        register_sensor(cls.name, cls.dtype, cls.ny, cls.m, cls.noise_dim, cls.h, cls.H, cls.simulate)
+        register_sensor(cls.name, cls.dtype, cls.ny, cls.m, cls.noise_dim, cls.h, cls.H, cls.simulate,
+                        cls.tail_affine)
 
 
 class DirectSensor(SensorUnit):
@@ -104,6 +110,7 @@ class DirectSensor(SensorUnit):
     h = h_direct
     H = H_direct
     simulate = simulate_direct
+    tail_affine = True  # y = x[block]: linear in everything
 
     @classmethod
     def fields(cls, layout: StateLayout, truth: StateLayout = PHYSICAL) -> dict[str, int]:

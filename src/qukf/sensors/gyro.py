@@ -62,6 +62,7 @@ class Gyro(SensorUnit):
     h = h_gyro
     H = H_gyro
     simulate = simulate_gyro
+    tail_affine = True  # omega_b + b_g: the bias enters as a sum
 
     @classmethod
     def fields(cls, layout: StateLayout, truth: StateLayout = PHYSICAL) -> dict[str, int]:
