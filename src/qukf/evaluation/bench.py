@@ -311,10 +311,11 @@ def imu_predict_median_us(name: str, n: int, tick: Callable[[int], None] | None 
     return float(np.median(time_steps(lambda uu, _y: f.predict(uu), u, ys, n, tick=tick)))
 
 
-def imu_sample_median_us(name: str, n: int, tick: Callable[[int], None] | None = None) -> float:
+def imu_sample_median_us(name: str, n: int, tick: Callable[[int], None] | None = None,
+                         sigma: str = CONFIG.sigma) -> float:
     """Median µs per IMU sample (prediction and update) through ``Estimator.run`` taking
     :data:`IMU_BLOCK` samples per call: the call's median time divided by :data:`IMU_BLOCK`."""
-    est = imu_estimator(name)
+    est = imu_estimator(name, sigma)
     names = tuple(u for u in ("accelerometer", "gyro") if u in est.sensors.names)
     stream = imu_stream(IMU_BLOCK * 100, names)
     blocks = stream.reshape(100, IMU_BLOCK, -1)

@@ -16,8 +16,10 @@ The model enters as four functions, the two of the UKF core and their error-stat
 The steps are
 
 * predict: ``x <- f(x, u)``, ``P <- F P F^T + Q``, with ``F`` taken at the prior mean;
-* update: ``nu = y ⊖ h(x)``, ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x <- x ⊕ K nu`` and the
-  Joseph form ``P <- (I - K H) P (I - K H)^T + K R K^T``, symmetrised.
+* update: ``nu = y ⊖ h(x)``, ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x <- x ⊕ K nu`` and
+  ``P <- P - K H P``, symmetrised and checked positive definite (the Joseph form
+  ``(I - K H) P (I - K H)^T + K R K^T`` for this gain, the same matrix: see
+  :func:`ekf_correct_into`).
 
 After the injection ``x ⊕ K nu`` the error state is re-centred on the new mean without the
 reset Jacobian ``I - [K nu]x / 2`` of the rotation block, as usual for a multiplicative EKF
@@ -79,8 +81,8 @@ def ekf_workspace(n: int, ny: int, my: int, G: int) -> Workspace:
     """The float buffers of one EKF, named by :func:`ekf_views` (one
     2-D buffer per row width, as :func:`qukf.filters.ukf_core.ukf_workspace`, and one flat
     buffer, which also holds the gates and the last update's outputs)."""
-    return (np.zeros((4 * n + 5 * my, n)), np.zeros((3 * my, my)), np.zeros((my, 1)),
-            np.zeros(my * my + 2 * n * my + my + ny + G + ny + my + G))
+    return (np.zeros((4 * n + 4 * my, n)), np.zeros((3 * my, my)), np.zeros((my, 1)),
+            np.zeros(my + ny + G + ny + my + G))
 
 
 class EKFViews(NamedTuple):
@@ -88,11 +90,9 @@ class EKFViews(NamedTuple):
 
     The scratch of the steps: ``F`` (n, n) the Jacobian of ``f``, ``T1, T2`` (n, n) product
     scratch, ``L`` (n, n) a Cholesky factor; ``H``, ``HP`` (my, n) the Jacobian of ``h`` and
-    ``H P``; ``KT``, ``Cu``, ``Hu`` (my, n) the gain transposed, the used rows of ``H P`` and
-    of ``H``; ``Ag``, ``Su`` (my, my) gate block and used ``S``; flat ``Rf`` (my * my,),
-    ``Nf``, ``Wf`` (n * my,) for the matrices whose shape depends on how many dimensions are
-    used (reshaped there, so they stay contiguous for BLAS); ``gb`` (my, 1) gate right-hand
-    side, ``nuu`` (my,) used innovation, ``yh`` (ny,) predicted measurement.
+    ``H P``; ``KT``, ``Cu`` (my, n) the gain transposed and the used rows of ``H P``; ``Ag``,
+    ``Su`` (my, my) gate block and used ``S``; ``gb`` (my, 1) gate right-hand side, ``nuu``
+    (my,) used innovation, ``yh`` (ny,) predicted measurement.
 
     The filter's own arrays, as in :class:`qukf.filters.ukf_core.UKFViews`: the gates (G,),
     the checked measurement ``y_work`` (ny,), and the last update's innovation ``nu`` (my,),
@@ -107,12 +107,8 @@ class EKFViews(NamedTuple):
     HP: np.ndarray
     KT: np.ndarray
     Cu: np.ndarray
-    Hu: np.ndarray
     Ag: np.ndarray
     Su: np.ndarray
-    Rf: np.ndarray
-    Nf: np.ndarray
-    Wf: np.ndarray
     gb: np.ndarray
     nuu: np.ndarray
     yh: np.ndarray
@@ -131,18 +127,15 @@ def ekf_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> EKFViews:
     callers, where the views that a caller does not read cost nothing."""
     Wn, Wmy, W1, v = ws
     o = 4 * n
-    o2 = my * my
-    o3 = o2 + 2 * n * my
-    o4 = o3 + my + ny
+    o4 = my + ny
     o5 = o4 + G + ny
     return EKFViews(
         F=Wn[0:n], T1=Wn[n : 2 * n], T2=Wn[2 * n : 3 * n], L=Wn[3 * n : 4 * n],
         H=Wn[o : o + my], HP=Wn[o + my : o + 2 * my], KT=Wn[o + 2 * my : o + 3 * my],
-        Cu=Wn[o + 3 * my : o + 4 * my], Hu=Wn[o + 4 * my : o + 5 * my],
+        Cu=Wn[o + 3 * my : o + 4 * my],
         Ag=Wmy[0:my], Su=Wmy[my : 2 * my],
-        Rf=v[0:o2], Nf=v[o2 : o2 + n * my], Wf=v[o2 + n * my : o3],
         gb=W1[0:my],
-        nuu=v[o3 : o3 + my], yh=v[o3 + my : o4],
+        nuu=v[0:my], yh=v[my:o4],
         gates=v[o4 : o4 + G], y_work=v[o4 + G : o5],
         nu=v[o5 : o5 + my], nis=v[o5 + my : o5 + my + G],
         S=Wmy[2 * my : 3 * my],
@@ -187,15 +180,17 @@ def ekf_correct_into(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: 
 
     ``R`` (my, my), ``nqy`` the quaternion blocks of the measurement (``ny = my + nqy``), the
     groups in ``iws`` (:func:`~qukf.filters.checks.int_views`). ``S = H P H^T + R``,
-    ``K = P H^T S^-1``, ``x <- x ⊕ K nu``, Joseph form
-    ``P_post = (I - K H) P (I - K H)^T + K R K^T``, on the residual dimensions whose group is
-    present and passes its gate (:func:`qukf.filters.gating.gate_groups_into`). Writes
-    ``x_out``, ``P_out``, and into the views ``S`` (that of the full measurement), ``nis``
-    and the acceptances. Should the used ``S`` be exactly singular, nothing is applied and
-    every group counts as rejected.
+    ``K = P H^T S^-1``, ``x <- x ⊕ K nu``, ``P_post = P - K H P``, on the residual dimensions
+    whose group is present and passes its gate (:func:`qukf.filters.gating.gate_groups_into`).
+    Writes ``x_out``, ``P_out``, and into the views ``S`` (that of the full measurement),
+    ``nis`` and the acceptances. Should the used ``S`` be exactly singular, nothing is applied
+    and every group counts as rejected.
 
-    The Joseph form is evaluated as ``M + (K R - M H^T) K^T`` with ``M = P - K H P``: the
-    same sum, expanded, in four matrix products.
+    ``P - K H P`` is the Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` for this gain: that
+    expands to ``P - K H P - (K H P)^T + K S K^T``, and ``K S = P H^T`` makes the last two cancel.
+    One matrix product instead of the Joseph form's four (they were two thirds of the step);
+    the round-off the Joseph form keeps out of ``P`` (asymmetry, a lost direction) is taken
+    out by the symmetrisation and the positive-definite check that follow, as in the UKF.
     """
     n, m, G = P.shape[0], R.shape[0], present.shape[0]
     ny = m + nqy
@@ -222,17 +217,13 @@ def ekf_correct_into(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: 
         P_out[:, :] = P
         return 0
     Kt = KT[:k]
-    Nk = v.Nf[: n * k].reshape((n, k))
-    Wk = v.Wf[: n * k].reshape((n, k))
     if k == m:  # every group used (the usual case): the full matrices, no gathering
-        HPk, Hk, Rk, nuu = HP, H, R, nu
+        HPk, nuu = HP, nu
     else:
-        HPk, Hk, Rk, nuu = v.Cu[:k], v.Hu[:k], v.Rf[: k * k].reshape((k, k)), v.nuu[:k]
+        HPk, nuu = v.Cu[:k], v.nuu[:k]
         gather_used_rows(HP, groups, acc_out, HPk)
-        gather_used_rows(H, groups, acc_out, Hk)
-        gather_used(R, groups, acc_out, Rk)
         gather_used_vector(nu, groups, acc_out, nuu)
-    dx = T2[0]  # scratch row (n,): T2 is free until the last product below
+    dx = T2[0]  # scratch row (n,)
     dx[:] = 0.0
     for l in range(k):
         a = nuu[l]
@@ -240,16 +231,7 @@ def ekf_correct_into(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: 
             dx[i] += a * Kt[l, i]
     state_boxplus(x, dx, nq, x_out)
     np.dot(Kt.T, HPk, T1)  # K H_u P
-    for i in range(n):
-        for j in range(n):
-            T1[i, j] = P[i, j] - T1[i, j]  # M = (I - K H_u) P
-    np.dot(T1, Hk.T, Nk)  # M H_u^T
-    np.dot(Kt.T, Rk, Wk)  # K R_u
-    for i in range(n):
-        for j in range(k):
-            Wk[i, j] -= Nk[i, j]
-    np.dot(Wk, Kt, T2)  # (K R_u - M H_u^T) K^T
-    symmetric_sum_into(T1, T2, 1.0, P_out)
+    symmetric_sum_into(P, T1, -1.0, P_out)
     return factor_or_repair(P_out, v.L)
 
 
