@@ -682,12 +682,14 @@ def table_text(r: BenchResult) -> str:
 
     lines = [f"qukf bench: median of {r.updates} predict+update pairs after {WARMUP_UPDATES} warm-up (all but the "
              f"plain-Python row: the lowest of {REPEATS} medians, in rounds), one core (CPU {r.cpu}); {r.machine}",
+             "the QUKF rows use sigma = reduced (the linear tail in closed form) unless they say sigma = full "
+             "(every sigma point through the model: the same filter to round-off)",
              "",
              f"{'filter (19-state transport model, 10 measurements)':<58} {'time':>10}     {'vs QUKF':>8}",
              row("QUKF, paper mode, compiled, step(u, y)", r.qukf_us),
              row("QUKF, coupled mode, compiled, step(u, y)", r.qukf_coupled_us),
-             row("QUKF, paper mode, every sigma point through the model (full)", r.qukf_full_us),
-             row("QUKF, coupled mode, every sigma point through the model (full)", r.qukf_coupled_full_us),
+             row("QUKF, paper mode, sigma = full, step(u, y)", r.qukf_full_us),
+             row("QUKF, coupled mode, sigma = full, step(u, y)", r.qukf_coupled_full_us),
              row("QUKF, paper mode, compiled, predict(u); update(y)", r.qukf_two_calls_us),
              row("QUKF, coupled mode, compiled, predict(u); update(y)", r.qukf_coupled_two_calls_us),
              row("QUKF, paper mode, plain Python (NUMBA_DISABLE_JIT=1)", r.qukf_python_us),
