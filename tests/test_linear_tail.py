@@ -245,3 +245,17 @@ def test_smoother_and_closed_loop_agree() -> None:
         scale = np.maximum(np.abs(va), 1.0)
         assert np.max(np.abs(va - vb) / scale, initial=0.0) <= REL_TOL, key
     assert any("smoothed" in k for k in a), "the smoothers' series were compared"
+
+
+def test_the_form_is_chosen_in_the_run_configuration(tmp_path: Any) -> None:
+    """``[estimator] sigma`` picks the form; a wrong value is named in one line."""
+    from qukf.configio import ConfigError
+    from qukf.runs.run import load_run_config
+
+    path = tmp_path / "run.toml"
+    path.write_text('[estimator]\nsigma = "full"\n')
+    assert load_run_config(path).estimator.sigma == "full"
+    assert RunConfig().estimator.sigma == "reduced"
+    path.write_text('[estimator]\nsigma = "half"\n')
+    with pytest.raises(ConfigError, match=r"sigma: must be one of \['reduced', 'full'\], got 'half'"):
+        load_run_config(path)
