@@ -29,6 +29,7 @@ from qukf.dispatch import (
     process_jacobian,
     process_tail,
     set_is_tail_affine,
+    tail_size,
 )
 from qukf.estimators import ESTIMATOR_NAMES, initial_state, make_estimator
 from qukf.filters.manifold import state_boxminus, state_boxplus
@@ -139,6 +140,55 @@ def test_every_sensor_is_affine_in_the_tail(name: str, sensor_set: str, rng: np.
             state_boxminus(y_e, y, sensors.nqy, d)
             np.testing.assert_allclose(d, H[:, n - nl :] @ e[n - nl :], rtol=0,
                                        atol=AFFINE_TOL * max(1.0, float(np.max(np.abs(y)))) * scale)
+
+
+def test_the_euler_baselines_tail_is_its_steps_own(rng: np.random.Generator) -> None:
+    """The Euler-angle model declares the coupled model's transition for its wrench (the same
+    error offsets): its step is affine along it, for steps of any size."""
+    from qukf.models import euler as E
+
+    rec = E.record(ModelParams())
+    p = argument(rec)[0]
+    lay = E.LAYOUT
+    n, nl = lay.n, tail_size(E.PARAMS, lay.n)
+    assert nl == 6
+    for _ in range(5):
+        x = rng.normal(size=lay.nx) * 0.5
+        u = rng.normal(size=6) * [1.0, 1.0, 10.0, 0.1, 0.1, 0.1]
+        Jt = np.empty((nl, n))
+        process_tail(x, u, p, Jt)
+        fx, fxe = np.empty(lay.nx), np.empty(lay.nx)
+        process(x, u, p, fx)
+        for scale in (1e-3, 1.0, 1e3):
+            e = scale * rng.normal(size=nl)
+            x_e = x.copy()
+            x_e[n - nl :] += e
+            process(x_e, u, p, fxe)
+            np.testing.assert_allclose(fxe - fx, Jt.T @ e, rtol=0,
+                                       atol=AFFINE_TOL * max(1.0, float(np.max(np.abs(fx)))) * scale)
+
+
+def test_the_euler_baseline_reduced_equals_full(seed0_runs: dict[str, Any]) -> None:
+    """The Euler-angle UKF fed the seed-0 run's samples: both forms agree at every step."""
+    from qukf.estimators.euler import EulerUKF
+
+    result = seed0_runs["paper"]
+    params = model_params(_config("full"))
+    x0 = initial_state(make_estimator("qukf-coupled", params, EstimatorConfig(), _hover()).sensors,
+                       result.y_meas[0])
+    pair = [EulerUKF(params, EstimatorConfig(sigma=s), x0) for s in ("full", "reduced")]
+    assert pair[0]._filter.n_lin == 0 and pair[1]._filter.n_lin == 6
+    worst = 0.0
+    for k in range(1, result.t.shape[0]):
+        for e in pair:
+            e.predict(result.u_measured[k - 1])
+            e.update_all(result.y_meas[k])
+        a, b = (e._filter for e in pair)
+        sd = np.sqrt(np.diag(a.P))
+        worst = max(worst, _scaled_gap(a.x, b.x, np.maximum(np.abs(a.x), sd)),
+                    _scaled_gap(a.P, b.P, np.sqrt(np.outer(sd, sd))))
+        assert pair[0].health == pair[1].health, f"step {k}: a gate decision or a reset differs"
+    assert worst <= REL_TOL
 
 
 def _scaled_gap(a: np.ndarray, b: np.ndarray, scale: np.ndarray) -> float:

@@ -122,6 +122,13 @@ def register_model(name: str, dtype: np.dtype[Any], f: Fn, F: Fn | None = None, 
     _MODELS[key] = ModelFunctions(name, f, F, physical, tail, tail_from)
 
 
+def tail_size(dtype: np.dtype[Any], n: int) -> int:
+    """The directions of the linear tail of the model whose parameters have ``dtype``, in an
+    error state of ``n`` directions (its registered ``tail_from`` on; 0 without a tail)."""
+    fns = model_functions(dtype)
+    return max(n - fns.tail_from, 0) if fns.tail is not None else 0
+
+
 def register_sensor(name: str, dtype: np.dtype[Any], ny: int, m: int, noise: int, h: Fn, H: Fn | None = None,
                     simulate: Fn | None = None, tail_affine: bool = False) -> None:
     """Bind a sensor unit's functions and sizes to its record dtype (see the module docstring)."""

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qukf.dispatch import tail_size
 from qukf.estimators.estimator import sensor_set
 from qukf.filters.ukf import UKF
 from qukf.layout import PHYSICAL
@@ -94,7 +95,7 @@ class EulerUKF:
             E.record(params), s.record, euler_state_from_physical(x0), lay.p0(noise.sigma0),
             np.diag(lay.q_density(noise.q) * params.sample_time_s), s.R, config.alpha, config.beta, config.kappa, 0, 0,
             groups=s.groups, gates=s.gates, strict=True, input_dim=NU_EULER,
-            linear_tail=lay.n - lay.error_offset(E.LINEAR_TAIL) if config.sigma == "reduced" else 0)
+            linear_tail=tail_size(E.PARAMS, lay.n) if config.sigma == "reduced" else 0)
         self._reset_after = config.faults.reset_after
         self._resets = np.zeros(len(GROUP_NAMES), dtype=np.int64)
         self._all = np.ones(len(GROUP_NAMES), dtype=np.bool_)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._jit import is_compiled, python_version
-from qukf.dispatch import argument, model_functions
+from qukf.dispatch import argument, model_functions, tail_size
 from qukf.filters.base import FilterInputError, ManifoldFilter, Measurement, as_args
 from qukf.filters.records import EMPTY, InplaceModel
 from qukf.filters.ukf_core import (
@@ -193,11 +193,10 @@ class UKF(ManifoldFilter):
                                    "transition is registered")
         if records is not None:
             params, sensors = records
-            fns = model_functions(params.dtype)
-            if n_lin and (fns.tail is None or n_lin > n - fns.tail_from):
-                raise FilterInputError(f"linear_tail: model {fns.name!r} has a linear tail of "
-                                       f"{max(n - fns.tail_from, 0) if fns.tail is not None else 0} directions, "
-                                       f"got {n_lin}")
+            tail = tail_size(params.dtype, n)
+            if n_lin > tail:
+                raise FilterInputError(f"linear_tail: model {model_functions(params.dtype).name!r} has a linear "
+                                       f"tail of {tail} directions, got {n_lin}")
             self.n_lin = int(n_lin)
             self._records = params
             self._records_arg = argument(params)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qukf.dispatch import argument, model_functions, record
+from qukf.dispatch import argument, record, tail_size
 from qukf.layout import PHYSICAL, WRENCH_BLOCKS, Block, StateLayout
 from qukf.models.params import ModelParams
 from qukf.models.rigid_body import check_kinematic_prefix
@@ -74,8 +74,7 @@ class RigidBodyModel:
     def n_linear(self) -> int:
         """The error-state directions of the model's linear tail (its registered ``tail_from``
         on, :mod:`qukf.dispatch`), which a UKF may predict in closed form; 0 without one."""
-        fns = model_functions(self.dtype)
-        return self.layout.n - fns.tail_from if fns.tail is not None else 0
+        return tail_size(self.dtype, self.layout.n)
 
     def record(self, params: ModelParams, dt: float | None = None, delta: float = 0.0) -> np.ndarray:
         """The one-element parameter record for a step of ``dt`` (default ``params.sample_time_s``) s;
