@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PINS := constraints.txt
-EXTRAS := test,ulog,campaign
+EXTRAS := test,ulog,campaign,bags,live
 # pytest-xdist's workers: two suit a 2-core machine; `make test WORKERS=0` runs in one process.
 WORKERS ?= 2
 
