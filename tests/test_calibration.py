@@ -249,32 +249,84 @@ def hover_profile(t: np.ndarray, kind: str) -> np.ndarray:
     return np.stack([x, np.zeros_like(t), z], axis=1)
 
 
-def _still_log(kind: str) -> tuple[FlightLog, np.ndarray, np.ndarray]:
-    t = np.arange(0.0, 14.0, 1.0 / RATE_HZ)
+def _still_log(kind: str, t0: float = 0.0, idle_until_s: float = 3.0,
+               thrust_n: float | None = None) -> tuple[FlightLog, np.ndarray, np.ndarray]:
+    """The profile ``kind`` logged from ``t0`` on, with the rotors idle (no thrust) until
+    ``idle_until_s`` and at ``thrust_n`` (default the hover's ``m g``) after: the vehicle stands on
+    the ground with its rotors off, spins them up at 3 s as it climbs."""
+    t = np.arange(t0, 14.0, 1.0 / RATE_HZ)
     q = np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1))
     log = flight_log(t, q, hover_profile(t, kind), np.zeros((t.size, 3)))
-    return log, t, np.tile([0.0, 0.0, X8.mass_kg * G, 0.0, 0.0, 0.0], (t.size, 1))
+    u = np.tile([0.0, 0.0, X8.mass_kg * G if thrust_n is None else thrust_n, 0.0, 0.0, 0.0], (t.size, 1))
+    u[t < idle_until_s, 2] = 0.0
+    return log, t, u
+
+
+WEIGHT_N = X8.mass_kg * G
 
 
 def test_auto_picks_the_first_hover_after_the_take_off_and_its_settling() -> None:
     log, u_t, u = _still_log("hover")
-    (t0, t1), rule = auto_window(log, u_t, u)
+    (t0, t1), rule = auto_window(log, u_t, u, WEIGHT_N)
     # take-off (0.3 m above the ground) at about 3.6 s, the first second after it skipped; the
     # raised-cosine climb decelerates at 1.8 m/s^2 until it stops at 5 s: the smoothed
     # acceleration falls below 0.5 m/s^2 within the filter's half length (0.25 s) after
     assert 3.6 + AUTO_SETTLE_S <= 5.0 <= t0 <= 5.25
     assert 9.5 <= t1 <= 10.3  # until the swing starts (its acceleration exceeds 0.5 m/s^2 at once)
     assert "hover" in rule and "no hover" not in rule
+    assert "ground height 0.050 m" in rule and "take-off at 3.6" in rule
 
 
 def test_auto_falls_back_to_steady_flight_when_the_flight_never_hovers() -> None:
     log, u_t, u = _still_log("climb")
-    (t0, t1), rule = auto_window(log, u_t, u)
+    (t0, t1), rule = auto_window(log, u_t, u, WEIGHT_N)
     assert 5.0 <= t0 <= 5.5 and 8.5 <= t1 <= 9.1
     assert "no hover" in rule
 
 
+def test_auto_on_a_log_that_starts_in_the_air() -> None:
+    # The hover at 1.5 m logged from 6 s on (never landing): no ground stretch, the log's start
+    # is the take-off, and its first second is skipped.
+    log, u_t, u = _still_log("hover", t0=6.0)
+    (t0, t1), rule = auto_window(log, u_t, u, WEIGHT_N)
+    assert 6.0 + AUTO_SETTLE_S <= t0 <= 7.05 and 9.5 <= t1 <= 10.3
+    assert "the rotors above idle, at 6.00 s" in rule and "the log starts in the air" in rule
+
+
+def test_auto_on_a_log_that_takes_off_at_once() -> None:
+    # Rotors idle for 0.3 s only (shorter than a ground stretch) before the climb: the log is
+    # read as starting in the air; the climb is not steady, the hover after it is.
+    log, u_t, u = _still_log("hover", t0=2.7)
+    (t0, t1), rule = auto_window(log, u_t, u, WEIGHT_N)
+    assert 5.0 <= t0 <= 5.25 and 9.5 <= t1 <= 10.3
+    assert "the rotors above idle, at 3.0" in rule  # the rotors spin up at 3 s
+    # with 0.6 s idle on the ground the height is known and the take-off is the climb's 0.3 m
+    log, u_t, u = _still_log("hover", t0=2.4)
+    (t0b, _), rule = auto_window(log, u_t, u, WEIGHT_N)
+    assert t0b == t0 and "take-off at 3.6" in rule and "ground height 0.050 m" in rule
+
+
 def test_auto_needs_a_take_off() -> None:
-    log, u_t, u = _still_log("ground")
-    with pytest.raises(LogError, match="never rises"):
-        auto_window(log, u_t, u)
+    log, u_t, u = _still_log("ground", idle_until_s=14.0)
+    with pytest.raises(LogError, match="never runs its rotors above idle"):
+        auto_window(log, u_t, u, WEIGHT_N)
+    # rotors above idle (0.6 of the weight: too little to lift) while it stands still after a
+    # ground stretch: it never rises
+    log, u_t, u = _still_log("ground", thrust_n=0.6 * WEIGHT_N)
+    with pytest.raises(LogError, match=r"never rises 0\.3 m above its ground height"):
+        auto_window(log, u_t, u, WEIGHT_N)
+    with pytest.raises(LogError, match="weight must be > 0"):
+        auto_window(log, u_t, u, 0.0)
+
+
+def test_auto_names_the_best_candidate_when_none_qualifies() -> None:
+    # The hover lasts 1.6 s (5 s to the swing at 6.6 s): too short.
+    t = np.arange(0.0, 10.0, 1.0 / RATE_HZ)
+    p = hover_profile(t + 3.4 * (t >= 6.6), "hover")  # the swing starts at 6.6 s instead of 10 s
+    p[:, 2] = hover_profile(t, "hover")[:, 2]
+    log = flight_log(t, np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1)), p, np.zeros((t.size, 3)))
+    u = np.tile([0.0, 0.0, WEIGHT_N, 0.0, 0.0, 0.0], (t.size, 1))
+    u[t < 3.0, 2] = 0.0
+    with pytest.raises(LogError, match=r"the best candidate, 5\.\d\d-6\.\d\d s, lasts 1\.\d\d s; over the") as info:
+        auto_window(log, t, u, WEIGHT_N)
+    assert "|a| < 0.5 m/s^2 on" in str(info.value) and "--calibrate T0:T1" in str(info.value)

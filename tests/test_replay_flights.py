@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, SHARED_DATA
-from qukf.logs import FlightLog, read_log
+from qukf.logs import FlightLog, LogError, read_log
 from qukf.replay.outputs import summary
 from qukf.replay.run import replay
 from qukf.replay.stream import replay_vehicle
@@ -119,3 +119,39 @@ def test_the_controller_logs_repeated_odometry_is_counted_stale() -> None:
     assert info["samples"] == sum(log[n].n for n in ("attitude", "position", "rate"))
     assert info["stale_samples"] == sum(log[n].stale_count for n in ("attitude", "position", "rate"))
     assert info["stale_samples"] > 1500  # about a fifth of the 100 Hz rows repeat the odometry
+
+
+def _cut(log: FlightLog, t0: float, t1: float = np.inf) -> FlightLog:
+    """``log`` with only its samples in [t0, t1] (a log that starts, or ends, mid-flight)."""
+    import dataclasses
+
+    streams = {}
+    for name, s in log.streams.items():
+        keep = (s.t >= t0) & (s.t <= t1)
+        streams[name] = dataclasses.replace(s, t=s.t[keep], values=s.values[keep], fresh=s.fresh[keep])
+    return dataclasses.replace(log, streams=streams)
+
+
+def test_auto_calibration_on_real_logs_that_start_in_the_air(nominal: FlightLog) -> None:
+    from qukf.replay.calibration import GRID_HZ, auto_window
+    from qukf.replay.stream import log_input
+
+    vehicle = replay_vehicle("acsl-x8", nominal)
+    weight = vehicle.mass_kg * G
+    u_in = log_input(nominal, vehicle)
+    whole, rule = auto_window(nominal, u_in.t, u_in.u, weight)
+    assert "take-off" in rule
+    # from 13 s on, the X8 is in the air (1.2 m, on its stadium-shaped path) and never lands
+    # in the log: the same hover is found, to a grid step
+    cut = _cut(nominal, 13.0, 27.0)
+    u_cut = log_input(cut, vehicle)
+    window, rule = auto_window(cut, u_cut.t, u_cut.u, weight)
+    assert "the log starts in the air" in rule
+    np.testing.assert_allclose(window, (whole[0], min(whole[1], 27.0)), atol=1.5 / GRID_HZ)
+    # cut before that hover, nothing qualifies (the stadium's turns accelerate it all along):
+    # the message says how often each condition held
+    short = _cut(nominal, 13.0, 20.5)
+    u_short = log_input(short, vehicle)
+    with pytest.raises(LogError, match=r"no sample meets them all; over the 6\.\d s airborne, \|a\| < 0\.5 m/s\^2 "
+                       r"on \d+ %, \|omega\| < 0\.5 rad/s on \d+ %, \|v\| < 1\.0 m/s on \d+ % of the samples"):
+        auto_window(short, u_short.t, u_short.u, weight)

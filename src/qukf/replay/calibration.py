@@ -120,10 +120,15 @@ DRAG_MIN_SPEED_STD_M_S = 0.2
 DRAG_MAX_SE_N_S_M = 0.2
 
 # --- the rule of --calibrate auto (see auto_window) ---
-AUTO_GROUND_S = 2.0  # the ground height is the median height of the first 2 s of valid positions
+# The rotors idle (or are off) below this fraction of the vehicle's weight: a vehicle that does
+# not move with its rotors idle stands on the ground (or is held). On the logs at hand the
+# idle thrust is 0 (ACSL) or 0.3 % of the weight (PX4) and the hover thrust 1.0-2.7 times the
+# weight (the flight stacks' own thrust models), so the threshold sits far from both.
+AUTO_IDLE_WEIGHT_FRACTION = 0.5
+AUTO_GROUND_MIN_S = 0.5  # the shortest still, idle stretch that tells the ground height (s)
 AUTO_AIRBORNE_M = 0.3  # airborne: this far above the ground height (m)
 AUTO_SETTLE_S = 1.0  # skip this long after take-off (the climb's transient), s
-AUTO_HOVER_SPEED_M_S = 0.3  # a hover: speed below this (m/s)
+AUTO_HOVER_SPEED_M_S = 0.3  # a hover: speed below this (m/s); also "still" on the ground
 AUTO_STEADY_SPEED_M_S = 1.0  # the fallback when the flight never hovers: steady flight below this (m/s)
 AUTO_ACCEL_M_S2 = 0.5  # steady: |acceleration| below this (m/s^2; 0.05 g)
 AUTO_RATE_RAD_S = 0.5  # steady: |body rate| below this (rad/s)
@@ -493,50 +498,119 @@ def _runs(mask: BoolArray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
-def auto_window(log: FlightLog, u_t: Array, u: Array, kin: Kinematics | None = None) -> tuple[tuple[float, float], str]:
-    """The window of ``--calibrate auto``: the first steady hover after take-off.
+@dataclass(frozen=True)
+class _Ground:
+    """Where the vehicle stands before it flies: its height (m, world z), the span of the still,
+    idle stretch that tells it (s), or ``None`` for both when the log starts in the air."""
 
-    The rule, on the log resampled as for the fit (:func:`kinematics`):
+    height_m: float | None
+    span_s: tuple[float, float] | None
 
-    1. the ground height is the median height of the first :data:`AUTO_GROUND_S` of valid
-       positions; the vehicle is *airborne* when at least :data:`AUTO_AIRBORNE_M` above it;
-       *take-off* is the first airborne instant; the first :data:`AUTO_SETTLE_S` after it
-       are skipped;
-    2. a grid point is *steady* when the vehicle is airborne, its acceleration is below
+    def describe(self) -> str:
+        if self.height_m is None or self.span_s is None:
+            return "no still stretch with idle rotors: the log starts in the air"
+        return (f"ground height {self.height_m:.3f} m, from the rotors idle and the vehicle still at "
+                f"{self.span_s[0]:.2f}-{self.span_s[1]:.2f} s")
+
+
+def _ground(k: Kinematics, idle: BoolArray, still: BoolArray) -> _Ground:
+    """The first still, idle stretch of at least :data:`AUTO_GROUND_MIN_S` (the median height
+    over it), or none (the vehicle is in the air when the log starts)."""
+    for a, b in _runs(idle & still & k.ok):
+        if b - a >= round(AUTO_GROUND_MIN_S * GRID_HZ):
+            return _Ground(float(np.median(k.r_w[a:b, 2])), (float(k.t[a]), float(k.t[b - 1])))
+    return _Ground(None, None)
+
+
+def _best_candidate(k: Kinematics, airborne: BoolArray, settled: BoolArray, steady_parts: dict[str, BoolArray],
+                    speed_ok: BoolArray) -> str:
+    """Why no window qualified: the longest steady stretch there is, and how often each
+    condition holds over the airborne flight."""
+    flying = airborne & settled
+    n = int(np.count_nonzero(flying))
+    if n == 0:
+        return "no airborne sample after the settling"
+    runs = _runs(flying & speed_ok & np.logical_and.reduce(list(steady_parts.values())))
+    parts = [f"{label} on {100.0 * np.count_nonzero(m & flying) / n:.0f} %"
+             for label, m in {**steady_parts, f"|v| < {AUTO_STEADY_SPEED_M_S} m/s": speed_ok}.items()]
+    held = f"over the {n / GRID_HZ:.1f} s airborne, " + ", ".join(parts) + " of the samples"
+    if not runs:
+        return f"no sample meets them all; {held}"
+    a, b = max(runs, key=lambda r: r[1] - r[0])
+    return (f"the best candidate, {k.t[a]:.2f}-{k.t[b - 1]:.2f} s, lasts {(b - a) / GRID_HZ:.2f} s; {held}")
+
+
+def auto_window(log: FlightLog, u_t: Array, u: Array, weight_n: float,
+                kin: Kinematics | None = None) -> tuple[tuple[float, float], str]:
+    """The window of ``--calibrate auto``: the first steady hover after take-off, or after the
+    log's start when it starts in the air.
+
+    The rule, on the log resampled as for the fit (:func:`kinematics`), with ``weight_n`` the
+    vehicle's weight ``m g`` (N):
+
+    1. the rotors *idle* where the logged body force is below
+       :data:`AUTO_IDLE_WEIGHT_FRACTION` of the weight; the vehicle is *still* where its speed
+       is below :data:`AUTO_HOVER_SPEED_M_S` and its acceleration below
+       :data:`AUTO_ACCEL_M_S2`;
+    2. the *ground height* is the median height over the first still, idle stretch of at least
+       :data:`AUTO_GROUND_MIN_S`. The vehicle is *airborne* where its rotors do not idle and,
+       when there is a ground height, it is at least :data:`AUTO_AIRBORNE_M` above it. A log
+       with no such stretch starts in the air (it may take off at once, before a ground
+       stretch is logged, or never land), and every sample with the rotors above idle counts;
+    3. *take-off* is the first airborne instant; the first :data:`AUTO_SETTLE_S` after it are
+       skipped;
+    4. a grid point is *steady* when the vehicle is airborne, its acceleration is below
        :data:`AUTO_ACCEL_M_S2` and its body rate below :data:`AUTO_RATE_RAD_S` (in norm), and
        every signal has a sample near (:data:`MAX_GAP_S`); it is a *hover* when its speed is
        also below :data:`AUTO_HOVER_SPEED_M_S`;
-    3. the window is the first run of hover points at least :data:`AUTO_MIN_S` long, cut to
+    5. the window is the first run of hover points at least :data:`AUTO_MIN_S` long, cut to
        :data:`AUTO_MAX_S`. A flight that never hovers that long (the PX4 log climbs and
        descends without stopping) gets the first run of steady points with a speed below
        :data:`AUTO_STEADY_SPEED_M_S` instead (a constant-velocity climb or descent), and the
        rule says so.
 
-    Returns ``((t0, t1), rule)``; :class:`LogError` when neither exists.
+    A vehicle that holds its rotors at hover thrust without moving is hovering, at whatever
+    height: a log that never idles its rotors is taken as starting in the air.
+
+    Returns ``((t0, t1), rule)``; :class:`LogError` when neither exists, naming the best
+    candidate and the condition it failed.
     """
+    if not (math.isfinite(weight_n) and weight_n > 0.0):
+        raise LogError(f"--calibrate auto: the vehicle's weight must be > 0 N, got {weight_n!r}")
     k = kin if kin is not None else kinematics(log, u_t, u)
-    tp, p = log.require("position").valid_samples()
-    ground = float(np.median(p[tp <= tp[0] + AUTO_GROUND_S, 2]))
-    height = k.r_w[:, 2] - ground
-    airborne = height >= AUTO_AIRBORNE_M
-    if not np.any(airborne & k.ok):
-        raise LogError(f"{log.path}: --calibrate auto: the vehicle never rises {AUTO_AIRBORNE_M} m above its "
-                       f"ground height ({ground:.3f} m); give the window as --calibrate T0:T1")
-    t_takeoff = float(k.t[np.argmax(airborne & k.ok)])
-    steady = (airborne & k.ok & (k.t >= t_takeoff + AUTO_SETTLE_S)
-              & (np.linalg.norm(k.a_w, axis=1) < AUTO_ACCEL_M_S2)
-              & (np.linalg.norm(k.omega_b, axis=1) < AUTO_RATE_RAD_S))
     speed = np.linalg.norm(k.v_w, axis=1)
+    accel_ok = np.linalg.norm(k.a_w, axis=1) < AUTO_ACCEL_M_S2
+    idle_n = AUTO_IDLE_WEIGHT_FRACTION * weight_n
+    idle = np.linalg.norm(k.u[:, :3], axis=1) < idle_n
+    ground = _ground(k, idle, (speed < AUTO_HOVER_SPEED_M_S) & accel_ok)
+    airborne = ~idle & k.ok
+    if ground.height_m is not None:
+        airborne &= k.r_w[:, 2] - ground.height_m >= AUTO_AIRBORNE_M
+    if not np.any(airborne):
+        why = (f"never rises {AUTO_AIRBORNE_M} m above its ground height ({ground.describe()})"
+               if ground.height_m is not None and np.any(~idle & k.ok) else
+               f"never runs its rotors above idle (a body force of {idle_n:.2f} N, "
+               f"{AUTO_IDLE_WEIGHT_FRACTION:g} of its weight)")
+        raise LogError(f"{log.path}: --calibrate auto: the vehicle {why}; give the window as --calibrate T0:T1")
+    t_takeoff = float(k.t[np.argmax(airborne)])
+    settled = k.t >= t_takeoff + AUTO_SETTLE_S
+    steady_parts = {f"|a| < {AUTO_ACCEL_M_S2} m/s^2": accel_ok,
+                    f"|omega| < {AUTO_RATE_RAD_S} rad/s": np.linalg.norm(k.omega_b, axis=1) < AUTO_RATE_RAD_S}
+    steady = airborne & settled & np.logical_and.reduce(list(steady_parts.values()))
+    start = (f"take-off at {t_takeoff:.2f} s" if ground.height_m is not None
+             else f"the first sample with the rotors above idle, at {t_takeoff:.2f} s")
     min_points = round(AUTO_MIN_S * GRID_HZ)
     max_points = round(AUTO_MAX_S * GRID_HZ)
     for limit, what in ((AUTO_HOVER_SPEED_M_S, "hover"), (AUTO_STEADY_SPEED_M_S, "steady flight (no hover)")):
         for a, b in _runs(steady & (speed < limit)):
             if b - a >= min_points:
                 b = min(b, a + max_points)
-                rule = (f"auto: the first {what} after take-off at {t_takeoff:.2f} s: above {AUTO_AIRBORNE_M} m, "
+                height = f"above {AUTO_AIRBORNE_M} m, " if ground.height_m is not None else ""
+                rule = (f"auto: the first {what} after {start} ({ground.describe()}): rotors above idle, {height}"
                         f"|v| < {limit} m/s, |a| < {AUTO_ACCEL_M_S2} m/s^2, |omega| < {AUTO_RATE_RAD_S} rad/s "
                         f"for at least {AUTO_MIN_S} s (cut at {AUTO_MAX_S} s)")
                 return (float(k.t[a]), float(k.t[b - 1])), rule
-    raise LogError(f"{log.path}: --calibrate auto: no steady stretch of at least {AUTO_MIN_S} s after take-off at "
-                   f"{t_takeoff:.2f} s (|v| < {AUTO_STEADY_SPEED_M_S} m/s, |a| < {AUTO_ACCEL_M_S2} m/s^2, "
-                   f"|omega| < {AUTO_RATE_RAD_S} rad/s); give the window as --calibrate T0:T1")
+    best = _best_candidate(k, airborne, settled, steady_parts, speed < AUTO_STEADY_SPEED_M_S)
+    raise LogError(f"{log.path}: --calibrate auto: no steady stretch of at least {AUTO_MIN_S} s after {start} "
+                   f"(|v| < {AUTO_STEADY_SPEED_M_S} m/s, |a| < {AUTO_ACCEL_M_S2} m/s^2, |omega| < "
+                   f"{AUTO_RATE_RAD_S} rad/s): {best}; give the window as --calibrate T0:T1")

@@ -419,7 +419,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     if calibrate is not None:
         kin = kinematics(log, u_in.t, u_in.u)
         if calibrate == "auto":
-            window, rule = auto_window(log, u_in.t, u_in.u, kin)
+            window, rule = auto_window(log, u_in.t, u_in.u, vehicle.mass_kg * gravity_m_s2, kin)
         elif isinstance(calibrate, tuple):
             window, rule = calibrate, "manual"
             cov.check_window(*window, "--calibrate")
