@@ -13,6 +13,7 @@ import numpy as np
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
+from qukf.replay.reference import band_coverage, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency
 from qukf.replay.stream import FUSED
@@ -33,7 +34,9 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     (attitude, position, rate, summed), the repeats among them, and the fresh ones with a NaN
     field plus the lines the reader skipped (a truncated last line). ``nis_inside_fraction``:
     :func:`nis_inside_fraction`; ``rejected_groups``: sensor samples rejected by their gate;
-    ``windows``: :func:`window_stats`; ``truth_rmse`` only when the log has a true wrench;
+    ``windows``: :func:`window_stats`, each with ``reference``: the independent check of the
+    force estimate and its band (:func:`qukf.replay.reference.band_coverage`; ``reference_error``
+    says why when the log cannot give one); ``truth_rmse`` only when the log has a true wrench;
     ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``consistency`` per
     estimator and sensor: the self-check (:mod:`qukf.replay.selfcheck`); ``warnings``: one line
     for each stream that ends early or has a gap, an implausible calibration and each sensor
@@ -51,6 +54,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ests: dict[str, Any] = {}
     warnings = list(result.coverage.warnings) if result.coverage is not None else []
     warnings += calibration_warnings(cal.thrust_scale if cal is not None else None, result.calibration_fitted)
+    ref, ref_error = try_reference_force(log, result.input, cal, result.params)
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
                                              result.windows) for g, s in enumerate(h.sensor_names)}
@@ -59,6 +63,11 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                                  "rejected_groups": int(sum(h.health["rejected"].values())),
                                  "consistency": consistency,
                                  "windows": [window_stats(h, a, b) for a, b in result.windows]}
+        for w, (a, b) in zip(entry["windows"], result.windows, strict=True):
+            if ref is not None:
+                w["reference"] = band_coverage(h, ref, a, b)
+            else:
+                w["reference_error"] = ref_error
         tr = truth_rmse(h, log)
         if tr is not None:
             entry["truth_rmse"] = tr
@@ -201,6 +210,11 @@ def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
             lines.append(f"  {w['t0']:.2f}..{w['t1']:.2f} s: force mean {_vec(w['force_mean_n'])} N, "
                          f"RMS {_vec(w['force_rms_n'])} N (world); torque mean {_vec(w['torque_mean_nm'], 4)} N m, "
                          f"RMS {_vec(w['torque_rms_nm'], 4)} N m (body)")
+            ref = w.get("reference")
+            if ref is not None and ref["points"]:
+                cover = "/".join(f"{v:.2f}" for v in ref["band_coverage"].values())
+                lines.append(f"    check against m a - R F from the log's own motion: inside the ±{ref['sigmas']:g}σ "
+                             f"band {cover} (x/y/z), estimate minus it RMS {_vec(ref['difference_rms_n'])} N")
         if "truth_rmse" in e:
             lines.append("  RMSE against the true wrench: " + ", ".join(
                 f"{k} {v:.4g} {'N' if k[0] == 'F' else 'N m'}" for k, v in e["truth_rmse"].items()))

@@ -1,0 +1,136 @@
+"""The independent check of a replay's force estimate (qukf.replay.reference): the reference
+force recovers a known applied force from an exact synthetic flight (through the calibration
+and the drag the estimators assume), the band coverage counts what it says, and replay.json
+carries it for every window.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qukf import quaternion as qt
+from qukf.logs import FlightLog
+from qukf.logs.core import make_stream
+from qukf.models.params import ModelParams
+from qukf.replay.calibration import SMOOTH_S, Calibration
+from qukf.replay.reference import BAND_SIGMAS, ReferenceForce, band_coverage, reference_force
+from qukf.replay.run import History
+from qukf.replay.stream import LogInput
+from qukf.vehicles import preset
+
+G = 9.81
+RATE_HZ = 100.0
+X8 = preset("acsl-x8")
+# The Savitzky-Golay derivatives of sinusoids of about 1 rad/s over 0.5 s are exact to a few
+# 1e-4 of the signal; the applied force's 2 rad/s wave loses about 1 % of its amplitude in the
+# smoothing of both sides (N).
+REFERENCE_TOL_N = 0.03
+EDGE_S = SMOOTH_S  # the filter's ends (interpolated, not centred) are left out
+
+
+def _flight(drag: np.ndarray, cal: Calibration) -> tuple[FlightLog, LogInput, np.ndarray, np.ndarray]:
+    """An exact flight under the applied force ``F_ext,w(t)``: the logged input is what the rotors
+    must give, with ``cal``'s inverse applied and the drag ``drag`` (N s/m, body). Returns the
+    log, its input, the grid times and ``F_ext,w`` (N, 3) at them."""
+    t = np.arange(0.0, 12.0, 1.0 / RATE_HZ)
+
+    def r_fn(tt: np.ndarray) -> np.ndarray:
+        return np.stack([1.2 * np.sin(0.8 * tt), 0.9 * np.sin(1.1 * tt + 0.3), 1.0 + 0.5 * np.sin(1.3 * tt)], axis=1)
+
+    def q_fn(tt: np.ndarray) -> np.ndarray:
+        return qt.from_rotvec(np.stack([0.1 * np.sin(0.7 * tt), 0.08 * np.sin(0.9 * tt + 1.0),
+                                        0.5 * np.sin(0.3 * tt)], axis=1))
+
+    def f_ext(tt: np.ndarray) -> np.ndarray:
+        return np.stack([1.5 + 0.5 * np.sin(2.0 * tt), -0.8 * np.ones_like(tt), -3.0 + np.cos(0.5 * tt)], axis=1)
+
+    h = 1e-4
+    r = r_fn(t)
+    v = (r_fn(t + h) - r_fn(t - h)) / (2 * h)
+    a = (r_fn(t + h) - 2 * r + r_fn(t - h)) / h**2
+    q = q_fn(t)
+    R = qt.to_matrix(q)
+    v_b = np.einsum("nji,nj->ni", R, v)
+    # m (a + g e_z) = R F_b' - R (d v_b) + F_ext  ->  F_b' = R^T (m (a + g e_z) - F_ext) + d v_b
+    F_b = np.einsum("nji,nj->ni", R, X8.mass_kg * (a + [0.0, 0.0, G]) - f_ext(t)) + drag * v_b
+    u = np.concatenate([(F_b - np.asarray(cal.force_offset_n)) / cal.thrust_scale, np.zeros((t.size, 3))], axis=1)
+    fresh = np.ones(t.shape, dtype=bool)
+    w = np.zeros((t.size, 3))
+    streams = {n: make_stream(n, t, x, fresh, "synthetic") for n, x in (("attitude", q), ("position", r), ("rate", w))}
+    return FlightLog(path="synthetic", format="csv", streams=streams), LogInput(t, u, "synthetic", "thrust_torque"), \
+        t, f_ext(t)
+
+
+def test_the_reference_recovers_the_applied_force() -> None:
+    drag = np.array([0.6, 0.9, 0.4])
+    cal = Calibration(thrust_scale=0.7, force_offset_n=(0.3, -0.2, 0.0))
+    log, u_in, t, f_true = _flight(drag, cal)
+    params = ModelParams.from_vehicle(X8, G, 0.01, tuple(drag))
+    ref = reference_force(log, u_in, cal, params)
+    inner = ref.ok & (ref.t > EDGE_S) & (ref.t < t[-1] - EDGE_S)
+    f_at = np.stack([np.interp(ref.t, t, f_true[:, k]) for k in range(3)], axis=1)
+    np.testing.assert_allclose(ref.f_w[inner], f_at[inner], atol=REFERENCE_TOL_N)
+    # without the calibration the estimators would have been fed another input: the reference
+    # says so (its error is the calibration's effect, far above the tolerance)
+    uncal = reference_force(log, u_in, None, params)
+    assert np.max(np.abs(uncal.f_w[inner] - f_at[inner])) > 10 * REFERENCE_TOL_N
+    # and without the drag the estimators assume
+    nodrag = reference_force(log, u_in, cal, ModelParams.from_vehicle(X8, G, 0.01, (0.0, 0.0, 0.0)))
+    assert np.max(np.abs(nodrag.f_w[inner] - f_at[inner])) > 10 * REFERENCE_TOL_N
+
+
+def _history(t: np.ndarray, force: np.ndarray, sigma: np.ndarray) -> History:
+    K = t.size
+    wrench = np.concatenate([force, np.zeros((K, 3))], axis=1)
+    cov = np.zeros((K, 6, 6))
+    cov[:, [0, 1, 2], [0, 1, 2]] = sigma**2
+    cov[:, [3, 4, 5], [3, 4, 5]] = 1.0
+    return History(t=t, wrench=wrench, nis=np.full((K, 1), np.nan), rows=np.arange(K), physical=np.zeros((K, 19)),
+                   wrench_cov=cov, innovation=np.zeros((K, 1)), innovation_var=np.zeros((K, 1)), gates=np.ones(1),
+                   sensor_names=("position",), residual_slices={"position": slice(0, 3)})
+
+
+def test_band_coverage_counts_the_points_inside_the_band() -> None:
+    tg = np.arange(0.0, 10.0, 0.01)
+    ref = ReferenceForce(tg, np.zeros((tg.size, 3)), np.ones(tg.size, dtype=bool))
+    sigma = np.array([0.1, 0.2, 0.5])
+    # the estimate is off by 1 sigma before 4 s and by 3 sigma after, along x; y always inside;
+    # z always outside
+    off = np.where(tg[:, None] < 4.0, 1.0, 3.0) * sigma
+    force = np.stack([off[:, 0], 0.5 * sigma[1] * np.ones_like(tg), (BAND_SIGMAS + 0.5) * sigma[2] * np.ones_like(tg)],
+                     axis=1)
+    h = _history(tg, force, np.tile(sigma, (tg.size, 1)))
+    out = band_coverage(h, ref, 2.0, 8.0)
+    assert out["points"] == np.count_nonzero((tg >= 2.0) & (tg < 8.0))
+    assert out["band_coverage"]["Fx"] == pytest.approx(2.0 / 6.0, abs=1.5 / out["points"])
+    assert out["band_coverage"]["Fy"] == 1.0 and out["band_coverage"]["Fz"] == 0.0
+    np.testing.assert_allclose(out["difference_rms_n"][2], (BAND_SIGMAS + 0.5) * sigma[2])
+    # where the reference is undefined nothing is counted; an empty window gives NaN
+    ref_gap = ReferenceForce(tg, ref.f_w, tg >= 5.0)
+    assert band_coverage(h, ref_gap, 2.0, 8.0)["points"] == np.count_nonzero((tg >= 5.0) & (tg < 8.0))
+    empty = band_coverage(h, ref, 20.0, 30.0)
+    assert empty["points"] == 0 and math.isnan(empty["band_coverage"]["Fx"])
+
+
+def test_replay_json_carries_the_reference_for_every_window(tmp_path: Path) -> None:
+    repo = Path(__file__).resolve().parents[1]
+    out = tmp_path / "r"
+    subprocess.run([sys.executable, "-m", "qukf.cli", "replay", str(repo / "examples" / "flight-example.csv"),
+                    "--vehicle", "transport", "--window", "0.5:2", "--window", "2:3.4", "--out", str(out),
+                    "--no-figures", "--no-progress"], check=True, capture_output=True)
+    data = json.loads((out / "replay.json").read_text())
+    for entry in data["estimators"].values():
+        assert len(entry["windows"]) == 2
+        for w in entry["windows"]:
+            ref = w["reference"]
+            assert ref["points"] > 0 and ref["sigmas"] == BAND_SIGMAS
+            assert set(ref["band_coverage"]) == {"Fx", "Fy", "Fz"}
+            assert all(0.0 <= v <= 1.0 for v in ref["band_coverage"].values())
+            assert all(math.isfinite(v) for v in ref["difference_rms_n"] + ref["reference_mean_n"])
