@@ -22,3 +22,22 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 def rng() -> np.random.Generator:
     """A seeded generator: every random draw in the tests comes from one of these."""
     return np.random.default_rng(12345)
+
+
+# The step of the central differences that differentiate an analytic trajectory (s): its
+# truncation error (h^2 times the third derivative) and round-off (1e-16 / h^2 for the second
+# derivative) are both near 1e-8 for motions of about 1 rad/s and 1 m.
+ANALYTIC_STEP_S = 1e-4
+
+
+def analytic_motion(r_fn, q_fn, t: np.ndarray):  # type: ignore[no-untyped-def]
+    """The position ``r_fn(t)`` (N, 3) m, its velocity and acceleration by central differences,
+    the attitude ``q_fn(t)`` (N, 4) and its rotation matrices (N, 3, 3): ``(r, v, a, q, R)``."""
+    from qukf import quaternion as qt
+
+    h = ANALYTIC_STEP_S
+    r = r_fn(t)
+    v = (r_fn(t + h) - r_fn(t - h)) / (2 * h)
+    a = (r_fn(t + h) - 2 * r + r_fn(t - h)) / h**2
+    q = q_fn(t)
+    return r, v, a, q, qt.to_matrix(q)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import analytic_motion
 from qukf import quaternion as qt
 from qukf.logs import FlightLog, LogError
 from qukf.logs.core import make_stream
@@ -85,12 +86,7 @@ def moving_flight(duration_s: float = 20.0, amplitude: float = 1.0) -> tuple[Fli
         return qt.from_rotvec(np.stack([0.1 * np.sin(0.7 * tt), 0.08 * np.sin(0.9 * tt + 1.0),
                                         0.5 * np.sin(0.3 * tt)], axis=1))
 
-    h = 1e-4
-    r = r_fn(t)
-    v = (r_fn(t + h) - r_fn(t - h)) / (2 * h)
-    a = (r_fn(t + h) - 2 * r + r_fn(t - h)) / h**2
-    q = q_fn(t)
-    R = qt.to_matrix(q)
+    r, v, a, q, R = analytic_motion(r_fn, q_fn, t)
     w, w_dot = rate_from_quaternions(q_fn, t)
     m, J = X8.mass_kg, X8.inertia
     s, d, f, tb = TRUE["s"], np.array(TRUE["d"]), np.array(TRUE["f"]), np.array(TRUE["t"])

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import analytic_motion
 from qukf import quaternion as qt
 from qukf.logs import FlightLog
 from qukf.logs.core import make_stream
@@ -51,12 +52,7 @@ def _flight(drag: np.ndarray, cal: Calibration) -> tuple[FlightLog, LogInput, np
     def f_ext(tt: np.ndarray) -> np.ndarray:
         return np.stack([1.5 + 0.5 * np.sin(2.0 * tt), -0.8 * np.ones_like(tt), -3.0 + np.cos(0.5 * tt)], axis=1)
 
-    h = 1e-4
-    r = r_fn(t)
-    v = (r_fn(t + h) - r_fn(t - h)) / (2 * h)
-    a = (r_fn(t + h) - 2 * r + r_fn(t - h)) / h**2
-    q = q_fn(t)
-    R = qt.to_matrix(q)
+    r, v, a, q, R = analytic_motion(r_fn, q_fn, t)
     v_b = np.einsum("nji,nj->ni", R, v)
     # m (a + g e_z) = R F_b' - R (d v_b) + F_ext  ->  F_b' = R^T (m (a + g e_z) - F_ext) + d v_b
     F_b = np.einsum("nji,nj->ni", R, X8.mass_kg * (a + [0.0, 0.0, G]) - f_ext(t)) + drag * v_b
