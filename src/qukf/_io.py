@@ -224,3 +224,20 @@ def check_output_folder(out_dir: str | Path, option: str = "--out") -> Path:
     if not os.access(here, os.W_OK | os.X_OK):
         raise PermissionError(f"{option}: {out_dir}: cannot write into {here}")
     return out_dir
+
+
+def check_output_file(path: str | Path, option: str) -> Path:
+    """``path`` as a :class:`~pathlib.Path`, checked before any work: not a folder, in a folder
+    that exists and can be written into. An :class:`OSError` whose message names ``option``
+    otherwise."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{option}: {path} is a folder, not a file")
+    folder = path.parent
+    if not folder.exists():
+        raise FileNotFoundError(f"{option}: {path}: the folder {folder} does not exist")
+    if not folder.is_dir():
+        raise NotADirectoryError(f"{option}: {path}: {folder} is not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise PermissionError(f"{option}: {path}: cannot write into {folder}")
+    return path

@@ -57,6 +57,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--out", type=Path, help="output directory (default results/replay-<log name>)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("--export-mcap", type=Path, metavar="FILE", help="also write the estimates as an MCAP file of "
+                   "ROS 2 messages (wrench, covariance, odometry, NIS), for Foxglove and PlotJuggler; needs the bags "
+                   "extra")
 
 
 def _inertia(text: str | None) -> tuple[float, float, float] | None:
@@ -74,7 +77,7 @@ def _inertia(text: str | None) -> tuple[float, float, float] | None:
 def command(args: argparse.Namespace) -> int:
     """``qukf replay``: read, check, calibrate, run, write, print. Bad input is a
     :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
-    from qukf._io import check_output_folder
+    from qukf._io import check_output_file, check_output_folder
     from qukf.runs.run import RunConfig, load_run_config
     from qukf.vehicles.text import warn_marginal
 
@@ -92,6 +95,11 @@ def command(args: argparse.Namespace) -> int:
         inertia = _inertia(args.inertia_kg_m2)
         if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
             raise LogError(f"--mass-kg: must be > 0, got {args.mass_kg!r}")
+        if args.export_mcap is not None:  # before the log is read: the extra, then the file
+            from qukf.replay.mcap_export import check_bags
+
+            check_bags()
+            check_output_file(args.export_mcap, "--export-mcap")
         t0 = time.perf_counter()
         log = read_log(args.log, format=args.format, mocap=args.mocap)
         parse_s = time.perf_counter() - t0
@@ -108,6 +116,13 @@ def command(args: argparse.Namespace) -> int:
     result.parse_s = parse_s
     info = summary(result)
     paths = write_outputs(result, out, figures=not args.no_figures, info=info)
+    if args.export_mcap is not None:
+        from qukf.replay.mcap_export import export_mcap
+
+        try:
+            paths.append(export_mcap(result, args.export_mcap))
+        except LogError as exc:
+            raise ConfigError(str(exc)) from None
     for w in info["warnings"]:
         print(f"qukf: warning: {log_name(log)}: {w}", file=sys.stderr)
     print(report_text(result, info))
