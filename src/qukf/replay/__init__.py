@@ -6,7 +6,7 @@ command line is :mod:`qukf.commands.replay`.
 
     qukf replay LOG [--format acsl|csv|ulog] [--vehicle NAME|FILE|from-log [--mass-kg M]] [--mocap FILE]
                     [--calibrate T0:T1 | --calibrate auto | --calibration FILE] [--estimators NAME,...]
-                    [--window T0:T1 ...] [--config FILE] [--out DIR] [--no-progress]
+                    [--window T0:T1 ...] [--config FILE] [--out DIR] [--no-progress] [--export-mcap FILE]
 
 Times are in seconds from the log's first sample (:attr:`qukf.logs.FlightLog.time_origin`).
 
@@ -42,7 +42,9 @@ about 15 minutes at 100 Hz, for one estimator).
 
 Outputs in DIR (written aside and moved in, never half-written): ``timeseries.npz``,
 ``replay.json`` (:func:`summary`), ``calibration.json`` when a calibration is used, and the
-figures of :mod:`qukf.replay.figures`.
+figures of :mod:`qukf.replay.figures`. With ``--export-mcap FILE``, also the estimates as an
+MCAP file of ROS 2 messages for Foxglove and PlotJuggler (:mod:`.mcap_export`, the ``bags``
+extra).
 
 ``qukf simulate --export-csv FILE`` (:func:`export_csv`) writes a simulated run in the CSV
 schema (:mod:`qukf.logs.csvlog`), with the measured input the estimators got and the true
