@@ -42,6 +42,10 @@ RECORD_EVERY = 3
 # against qukf's, a length kept by a rotation.
 ROTATION_RTOL = 1e-12
 ROTATION_ATOL = 1e-12
+# The rotation checks must see something to rotate: somewhere a force component this large
+# (N), and its body and world components this far apart (N, a tilted attitude).
+SOME_FORCE_N = 0.1
+SOME_TILT_N = 1e-3
 NS_PER_S = 1_000_000_000
 X8_DIR = SHARED_DATA / "acsl-x8"
 PAYLOAD = "20240729_163817"
@@ -178,8 +182,8 @@ def _check_state_channels(read: Read, prefix: str, h: History, physical: np.ndar
     np.testing.assert_array_equal(np.array([_vec(m.wrench.force) for m in world]), f_w)
     m_w = np.array([_vec(m.wrench.torque) for m in world])
     np.testing.assert_allclose(rot.inv().apply(m_w), m_b, rtol=ROTATION_RTOL, atol=ROTATION_ATOL)
-    assert np.any(np.abs(f_w) > 0.1), "a wrench of zeros would check no rotation"
-    assert np.any(np.abs(f_b - f_w) > 1e-3), "an attitude of identity would check no rotation"
+    assert np.any(np.abs(f_w) > SOME_FORCE_N), "a wrench of zeros would check no rotation"
+    assert np.any(np.abs(f_b - f_w) > SOME_TILT_N), "an attitude of identity would check no rotation"
 
 
 def _check(read: Read, result: ReplayResult, origin_ns: int) -> None:
@@ -209,6 +213,7 @@ def _check(read: Read, result: ReplayResult, origin_ns: int) -> None:
         np.testing.assert_array_equal(np.array([m.data for m in sig]),
                                       np.sqrt(np.diagonal(h.wrench_cov, axis1=1, axis2=2)))
         assert all([d.size for d in m.layout.dim] == [6] for m in sig)
+        assert np.any(got != got[:1]), "a covariance that never changes would check little"
         for g, s in enumerate(h.sensor_names):
             present = ~np.isnan(h.nis[:, g])
             topic = f"{p}/nis/{s}"
