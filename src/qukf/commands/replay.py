@@ -120,7 +120,7 @@ def command(args: argparse.Namespace) -> int:
         from qukf.replay.mcap_export import export_mcap
 
         try:
-            paths.append(export_mcap(result, args.export_mcap))
+            paths.append(export_mcap(result, args.export_mcap, progress=not args.no_progress))
         except LogError as exc:
             raise ConfigError(str(exc)) from None
     for w in info["warnings"]:

@@ -53,7 +53,7 @@ from qukf.logs import LogError
 from qukf.quaternion import to_matrix
 from qukf.replay.outputs import log_name
 from qukf.replay.run import History, ReplayResult
-from qukf.replay.stream import _ns
+from qukf.replay.stream import PROGRESS_MIN_EVENTS, _ns
 from qukf.runs.smoothed_estimates import smoothed_name
 
 Array = NDArray[np.float64]
@@ -262,8 +262,12 @@ def metadata(result: ReplayResult) -> dict[str, str]:
             "record_every": str(result.record_every)}
 
 
-def _messages(result: ReplayResult, msgs: _Messages, channel: Callable[[str], int]) -> Iterator[tuple[int, int, bytes]]:
-    """``(channel id, stamp ns, data)`` of every message, in time order (update by update)."""
+def _messages(result: ReplayResult, msgs: _Messages, channel: Callable[[str], int],
+              progress: bool = False) -> Iterator[tuple[int, int, bytes]]:
+    """``(channel id, stamp ns, data)`` of every message, in time order (update by update), with
+    a progress bar over the updates when ``progress`` and they are many."""
+    from tqdm import tqdm
+
     ests = _estimates(result)
     h0 = next(iter(result.histories.values()))
     for name, h in result.histories.items():
@@ -282,7 +286,10 @@ def _messages(result: ReplayResult, msgs: _Messages, channel: Callable[[str], in
     sigma = [np.sqrt(np.diagonal(e.wrench_cov, axis1=1, axis2=2)) if e.wrench_cov is not None else None
              for e in ests]
     j = 0
+    bar = tqdm(total=len(ns_all), desc="export mcap", unit="update", mininterval=0.25,
+               disable=not progress or len(ns_all) < PROGRESS_MIN_EVENTS)
     for k, ns in enumerate(ns_all):
+        bar.update()
         recorded = j < len(rows) and rows[j] == k
         for i, e in enumerate(ests):
             if recorded:
@@ -299,24 +306,27 @@ def _messages(result: ReplayResult, msgs: _Messages, channel: Callable[[str], in
                     yield nis_ids[i][g], ns, msgs.scalar(value)
         if recorded:
             j += 1
+    bar.close()
 
 
-def export_mcap(result: ReplayResult, path: str | Path) -> Path:
+def export_mcap(result: ReplayResult, path: str | Path, progress: bool = False) -> Path:
     """Write the estimates of ``result`` to the MCAP file ``path`` (atomically: the file is
-    written beside it and moved into place), the channels of the module docstring. Returns
-    ``path``. :class:`LogError` when the ``bags`` extra is missing."""
+    written beside it and moved into place), the channels of the module docstring, with a
+    progress bar when ``progress`` and the updates are many. Returns ``path``. :class:`LogError`
+    when the ``bags`` extra is missing."""
     writer_cls, store = _bags()
     msgs = _Messages(store)
     types = channel_types(result)
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
-            _write(writer_cls, f, msgs, types, result)
+            _write(writer_cls, f, msgs, types, result, progress)
 
     return write_atomic_with(path, write)
 
 
-def _write(writer_cls: Any, f: BinaryIO, msgs: _Messages, types: dict[str, str], result: ReplayResult) -> None:
+def _write(writer_cls: Any, f: BinaryIO, msgs: _Messages, types: dict[str, str], result: ReplayResult,
+           progress: bool) -> None:
     writer = writer_cls(f)
     writer.start(profile=PROFILE, library=f"qukf {metadata(result)['qukf_version']}")
     schemas = {ty: writer.register_schema(name=ty, encoding=SCHEMA_ENCODING, data=msgs.schema(ty))
@@ -324,7 +334,7 @@ def _write(writer_cls: Any, f: BinaryIO, msgs: _Messages, types: dict[str, str],
     ids = {topic: writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schemas[ty])
            for topic, ty in types.items()}
     seq = dict.fromkeys(ids.values(), 0)
-    for cid, ns, data in _messages(result, msgs, ids.__getitem__):
+    for cid, ns, data in _messages(result, msgs, ids.__getitem__, progress):
         writer.add_message(channel_id=cid, log_time=ns, data=data, publish_time=ns, sequence=seq[cid])
         seq[cid] += 1
     writer.add_metadata(METADATA_NAME, metadata(result))
