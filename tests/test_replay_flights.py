@@ -12,8 +12,9 @@ import pytest
 from conftest import REPO, SHARED_DATA
 from qukf.logs import FlightLog, LogError, read_log
 from qukf.replay.outputs import summary
-from qukf.replay.run import replay
+from qukf.replay.run import Fitting, replay
 from qukf.replay.stream import replay_vehicle
+from qukf.replay.tuning import cut_log
 from qukf.runs.run import load_run_config
 
 X8_DIR = SHARED_DATA / "acsl-x8"
@@ -74,7 +75,8 @@ def test_the_nominal_x8_calibrated_on_its_stadium_is_free_of_force_in_its_hover(
     (raw_hover,), _ = _window(nominal, windows=[HOVER])
     assert raw_hover["force_mean_n"][2] == pytest.approx(m * G - _mean_u1(nominal, HOVER), abs=0.3)
     # the drag term is what keeps the fast leg's force small: without it, twice the RMS along x
-    (fast_nodrag, hover_nodrag), _ = _window(nominal, calibrate=STADIUM, windows=[FAST, HOVER], fit_drag=False)
+    (fast_nodrag, hover_nodrag), _ = _window(nominal, calibrate=STADIUM, windows=[FAST, HOVER],
+                                             fitting=Fitting(fit_drag=False))
     assert fast["force_rms_n"][0] < 0.6 * fast_nodrag["force_rms_n"][0]
     assert np.linalg.norm(hover["force_mean_n"][:2]) < 0.5 * np.linalg.norm(hover_nodrag["force_mean_n"][:2])
 
@@ -121,17 +123,6 @@ def test_the_controller_logs_repeated_odometry_is_counted_stale() -> None:
     assert info["stale_samples"] > 1500  # about a fifth of the 100 Hz rows repeat the odometry
 
 
-def _cut(log: FlightLog, t0: float, t1: float = np.inf) -> FlightLog:
-    """``log`` with only its samples in [t0, t1] (a log that starts, or ends, mid-flight)."""
-    import dataclasses
-
-    streams = {}
-    for name, s in log.streams.items():
-        keep = (s.t >= t0) & (s.t <= t1)
-        streams[name] = dataclasses.replace(s, t=s.t[keep], values=s.values[keep], fresh=s.fresh[keep])
-    return dataclasses.replace(log, streams=streams)
-
-
 def test_auto_calibration_on_real_logs_that_start_in_the_air(nominal: FlightLog) -> None:
     from qukf.replay.calibration import GRID_HZ, auto_window
     from qukf.replay.stream import log_input
@@ -143,14 +134,14 @@ def test_auto_calibration_on_real_logs_that_start_in_the_air(nominal: FlightLog)
     assert "take-off" in rule
     # from 13 s on, the X8 is in the air (1.2 m, on its stadium-shaped path) and never lands
     # in the log: the same hover is found, to a grid step
-    cut = _cut(nominal, 13.0, 27.0)
+    cut = cut_log(nominal, 13.0, 27.0)
     u_cut = log_input(cut, vehicle)
     window, rule = auto_window(cut, u_cut.t, u_cut.u, weight)
     assert "the log starts in the air" in rule
     np.testing.assert_allclose(window, (whole[0], min(whole[1], 27.0)), atol=1.5 / GRID_HZ)
     # cut before that hover, nothing qualifies (the stadium's turns accelerate it all along):
     # the message says how often each condition held
-    short = _cut(nominal, 13.0, 20.5)
+    short = cut_log(nominal, 13.0, 20.5)
     u_short = log_input(short, vehicle)
     with pytest.raises(LogError, match=r"no sample meets them all; over the 6\.\d s airborne, \|a\| < 0\.5 m/s\^2 "
                        r"on \d+ %, \|omega\| < 0\.5 rad/s on \d+ %, \|v\| < 1\.0 m/s on \d+ % of the samples"):

@@ -15,7 +15,7 @@ from qukf.filters.base import FilterInputError
 from qukf.logs import LogError, read_log
 from qukf.replay.calibration import load_calibration
 from qukf.replay.outputs import log_name, report_text, summary, write_outputs
-from qukf.replay.run import Recording, parse_window, replay
+from qukf.replay.run import Fitting, Recording, parse_window, replay
 from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
 from qukf.vehicles import DEFAULT_VEHICLE
 
@@ -40,6 +40,10 @@ def add_parser(sub: Any) -> None:
                    "contact-free window (or the first steady hover after take-off) and apply them")
     g.add_argument("--calibration", type=Path, metavar="FILE", help="apply a calibration.json of another flight "
                    "of the same vehicle")
+    p.add_argument("--tune", choices=("off", "auto"), default="off",
+                   help="auto: fit the wrench's process noise and a scale on each sensor's R to the log, by the "
+                        "innovation likelihood on the calibration window (needs --calibrate); off (default): the "
+                        "configuration's values")
     p.add_argument("--no-drag", action="store_true", help="with --calibrate: fit no drag (it stays the vehicle's)")
     p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
                    help=f"comma-separated, from: {', '.join(ESTIMATOR_NAMES)} (default {','.join(DEFAULT_ESTIMATORS)})")
@@ -109,7 +113,7 @@ def command(args: argparse.Namespace) -> int:
         warn_marginal(vehicle)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=not args.no_progress, fit_drag=not args.no_drag,
+                        progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune),
                         recording=Recording(args.smooth_lag, record_every, args.force))
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None

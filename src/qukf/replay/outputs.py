@@ -37,7 +37,9 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ``windows``: :func:`window_stats`, each with ``reference``: the independent check of the
     force estimate and its band (:func:`qukf.replay.reference.band_coverage`; ``reference_error``
     says why when the log cannot give one); ``truth_rmse`` only when the log has a true wrench;
-    ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``consistency`` per
+    ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``tuning`` per estimator:
+    the noise it ran with, each value's unit and source, and the fit (:mod:`qukf.replay.tuning`);
+    ``consistency`` per
     estimator and sensor: the self-check (:mod:`qukf.replay.selfcheck`); ``warnings``: one line
     for each stream that ends early or has a gap, an implausible calibration and each sensor
     that is not consistent.
@@ -68,6 +70,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                 w["reference"] = band_coverage(h, ref, a, b)
             else:
                 w["reference_error"] = ref_error
+        if name in result.tunings:
+            entry["tuning"] = result.tunings[name].to_json()
         tr = truth_rmse(h, log)
         if tr is not None:
             entry["truth_rmse"] = tr

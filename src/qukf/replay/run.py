@@ -43,6 +43,7 @@ from qukf.replay.stream import (
     fused_set,
     log_input,
 )
+from qukf.replay.tuning import TUNE_MODES, Tuning, tune
 from qukf.vehicles import STANDARD_GRAVITY_M_S2, Vehicle
 
 Array = NDArray[np.float64]
@@ -343,6 +344,7 @@ class ReplayResult:
     parse_s: float = 0.0
     params: ModelParams | None = None
     coverage: Coverage | None = None  # what the log covers (qukf.replay.coverage)
+    tunings: dict[str, Tuning] = field(default_factory=dict)  # each estimator's (qukf.replay.tuning)
 
     @property
     def record_every(self) -> int:
@@ -363,6 +365,18 @@ class Recording(NamedTuple):
 
 # The default: no smoothing, the records as auto_record_every says, the memory checked.
 DEFAULT_RECORDING = Recording()
+
+
+class Fitting(NamedTuple):
+    """What a replay fits to the log besides the calibration's window: ``fit_drag`` False keeps
+    the vehicle's drag in a calibration; ``tune`` ``"auto"`` fits the estimators' noise on the
+    calibration window (:mod:`qukf.replay.tuning`), ``"off"`` keeps the configuration's."""
+
+    fit_drag: bool = True
+    tune: str = "off"
+
+
+DEFAULT_FITTING = Fitting()
 
 
 def parse_window(text: str, option: str) -> tuple[float, float]:
@@ -391,18 +405,23 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
            calibrate: str | tuple[float, float] | None = None, calibration: Calibration | None = None,
            windows: Sequence[tuple[float, float]] = (), config: EstimatorConfig | None = None,
            gravity_m_s2: float = STANDARD_GRAVITY_M_S2, sample_time_s: float = 0.01, progress: bool = True,
-           fit_drag: bool = True, recording: Recording = DEFAULT_RECORDING) -> ReplayResult:
+           fitting: Fitting = DEFAULT_FITTING, recording: Recording = DEFAULT_RECORDING) -> ReplayResult:
     """Replay ``log`` (already read) with ``vehicle``.
 
     ``calibrate``: ``(t0, t1)`` or ``"auto"`` to fit a calibration on this log
     (:func:`~qukf.replay.calibration.fit_calibration`); or ``calibration``: one to apply
     (from another flight of the same vehicle). ``windows``: the (t0, t1) of the statistics
-    (default :func:`default_windows`). ``config``: the estimators' tuning; ``fit_drag`` False
-    keeps the vehicle's drag in a fit; ``recording``: what is kept of each estimator
+    (default :func:`default_windows`). ``config``: the estimators' tuning; ``fitting``: whether
+    a calibration fits drag, and whether the estimators' noise is fitted on its window
+    (:class:`Fitting`); ``recording``: what is kept of each estimator
     (:class:`Recording`). Every check of the inputs (vehicle, windows, calibration, and that
     the histories fit in the memory available, unless ``recording.force``) happens before the
     first estimator runs.
     """
+    if fitting.tune not in TUNE_MODES:
+        raise LogError(f"--tune: expected one of {', '.join(TUNE_MODES)}, got {fitting.tune!r}")
+    if fitting.tune == "auto" and calibrate is None:
+        raise LogError("--tune auto: needs a contact-free window to fit on: give --calibrate T0:T1 or --calibrate auto")
     unknown = [e for e in estimators if e not in ESTIMATOR_NAMES]
     if unknown:
         raise LogError(f"--estimators: unknown estimator {unknown[0]!r} (choose from: {', '.join(ESTIMATOR_NAMES)})")
@@ -425,7 +444,8 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
             cov.check_window(*window, "--calibrate")
         else:
             raise LogError(f"--calibrate: expected T0:T1 or auto, got {calibrate!r}")
-        cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule, kin, fit_drag=fit_drag)
+        cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule, kin,
+                              fit_drag=fitting.fit_drag)
     stream = build_stream(log, u_in, cal)
     t_end = log.span_s[1]
     wins = [tuple(w) for w in windows] if windows else default_windows(stream, cal if calibrate is not None else None,
@@ -451,6 +471,10 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
         check_memory(int(REPLAY_MEMORY_MARGIN * need),
                      f"the replay's records ({stream.n_updates} updates, {len(estimators)} estimators, every "
                      f"{every} recorded)", "give fewer --estimators or a larger --record-every, or insist with --force")
-    histories = {name: run_estimator(name, stream, params, cfg, progress, smooth_lag_s, every) for name in estimators}
+    tune_window = cal.window_s if calibrate is not None and cal is not None else None
+    tunings = {name: tune(name, fitting.tune, log, u_in, cal, params, cfg, tune_window, progress)
+               for name in estimators}
+    histories = {name: run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
+                 for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
-                        calibration_fitted=calibrate is not None, params=params, coverage=cov)
+                        calibration_fitted=calibrate is not None, params=params, coverage=cov, tunings=tunings)

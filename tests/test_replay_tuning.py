@@ -1,0 +1,102 @@
+"""``qukf replay --tune``: the estimators' noise fitted by the innovation likelihood on the
+calibration window (qukf.replay.tuning). On a simulated log whose sensor noise is known, the fit
+recovers each sensor's variance from a configuration four times off; every value the replay ran
+with is in replay.json with its unit and source; bad input is one line.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from qukf.cli import main
+from qukf.models.params import EstimatorConfig, SensorNoise
+from qukf.replay.tuning import SCALE_LIMIT, base_values, scaled_config
+from qukf.sensors import UNITS
+
+# The issue's criterion for the fit: each sensor's variance within 20 % of the simulation's.
+FIT_RECOVERY_RTOL = 0.2
+SENSORS = ("attitude", "position", "rate")
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def simulated_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 12 s simulated run (seed 5) as a CSV; its sensors' noise is the units' declared
+    variance, and the person's first push starts at 5 s (contact-free before)."""
+    d = tmp_path_factory.mktemp("tune")
+    (d / "run.toml").write_text("duration_s = 12.0\nseed = 5\n")
+    csv = d / "run.csv"
+    assert main(["simulate", "--config", str(d / "run.toml"), "--out", str(d / "sim"), "--no-progress",
+                 "--export-csv", str(csv)]) == 0
+    return csv
+
+
+def test_the_fit_recovers_the_sensors_noise_from_a_simulated_log(
+        simulated_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    wrong = tmp_path / "wrong.toml"
+    truth = {s: UNITS[s].variance for s in SENSORS}
+    factor = {"attitude": 4.0, "position": 0.25, "rate": 4.0}
+    wrong.write_text("".join(f"[estimator.sensors.{s}]\nvariance = {[factor[s] * v for v in truth[s]]}\n"
+                             for s in SENSORS))
+    out = tmp_path / "rep"
+    code, _, err = _run(["replay", str(simulated_csv), "--config", str(wrong), "--calibrate", "0.2:4.8",
+                         "--tune", "auto", "--no-progress", "--no-figures", "--out", str(out)], capsys)
+    assert code == 0, err
+    tuning = json.loads((out / "replay.json").read_text())["estimators"]["qukf-coupled"]["tuning"]
+    for s in SENSORS:
+        entry = tuning[f"sensors.{s}.variance"]
+        assert entry["source"] == "fitted" and entry["unit"] == f"({UNITS[s].unit})^2"
+        assert entry["value"] == pytest.approx(truth[s], rel=FIT_RECOVERY_RTOL), s
+        # and the configuration's value was off by the factor: the fit moved it
+        assert abs(entry["value"][0] / (factor[s] * truth[s][0]) - 1.0) > 0.5
+    fit = tuning["fit"]
+    assert fit["window_s"] == [0.2, 4.8] and fit["nll_per_update_after"] < fit["nll_per_update_before"]
+    assert all(1.0 / SCALE_LIMIT <= v <= SCALE_LIMIT for v in fit["scales"].values())
+
+
+def test_tune_off_reports_what_the_run_used_and_where_it_came_from(
+        simulated_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[estimator.coupled.q]\nF_h = [1.0, 1.0, 1.0]\n[estimator.sensors.rate]\n"
+                   "variance = [1e-2, 1e-2, 1e-2]\n")
+    out = tmp_path / "rep"
+    code, _, err = _run(["replay", str(simulated_csv), "--config", str(cfg), "--estimators", "qukf-coupled,ekf-paper",
+                         "--no-progress", "--no-figures", "--out", str(out)], capsys)
+    assert code == 0, err
+    ests = json.loads((out / "replay.json").read_text())["estimators"]
+    t = ests["qukf-coupled"]["tuning"]
+    assert t["F_h.q"] == {"value": [1.0, 1.0, 1.0], "unit": "(N)^2/s", "source": "config"}
+    assert t["sensors.rate.variance"]["source"] == "config" and t["sensors.rate.variance"]["value"] == [1e-2] * 3
+    assert t["sensors.position.variance"] == {"value": list(UNITS["position"].variance), "unit": "(m)^2",
+                                              "source": "default"}
+    assert "fit" not in t
+    assert set(ests["ekf-paper"]["tuning"]) >= {"upsilon_f.q", "upsilon_m.q"}
+
+
+def test_scaled_config_multiplies_the_run_s_values() -> None:
+    cfg = EstimatorConfig(sensors={"rate": SensorNoise((2e-3, 2e-3, 2e-3), 0.99)})
+    base = base_values("qukf-coupled", cfg)
+    out = scaled_config("qukf-coupled", cfg, base, [2.0, 3.0, 4.0, 5.0, 6.0])
+    assert out.coupled.q["F_h"] == tuple(2.0 * v for v in base["F_h.q"].value)
+    assert out.coupled.q["M_h"] == tuple(3.0 * v for v in base["M_h.q"].value)
+    assert out.sensors["rate"].variance == pytest.approx((1.2e-2,) * 3)
+    assert out.sensors["rate"].gate_probability == 0.99  # kept, unless the fit opens the gates
+    fit = scaled_config("qukf-coupled", cfg, base, [1.0] * 5, open_gates=True)
+    assert all(fit.sensors[s].gate_probability == 1.0 for s in SENSORS) and fit.faults.reset_after == 0
+
+
+def test_bad_tuning_input_is_one_line(simulated_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _run(["replay", str(simulated_csv), "--tune", "auto", "--out", str(tmp_path / "a")], capsys)
+    assert code == 2 and "--tune auto: needs a contact-free window" in err and len(err.strip().splitlines()) == 1
+    code, _, err = _run(["replay", str(simulated_csv), "--calibrate", "0.2:1.5", "--tune", "auto", "--no-progress",
+                         "--out", str(tmp_path / "b")], capsys)
+    assert code == 2 and "fewer than 100" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
