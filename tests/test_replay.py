@@ -36,8 +36,8 @@ WRENCH = PHYSICAL.slice("F_h").start
 TOP_KEYS = {"log", "format", "vehicle", "duration_s", "samples", "stale_samples", "dropped_samples", "calibration",
             "estimators", "coverage", "warnings", "updates", "record_every"}
 CALIBRATION_KEYS = {"window_s", "thrust_scale", "drag_n_per_m_s", "force_offset_n", "torque_offset_nm"}
-ESTIMATOR_KEYS = {"wall_s", "nis_inside_fraction", "rejected_groups", "consistency", "windows"}
-WINDOW_KEYS = {"t0", "t1", "force_mean_n", "force_rms_n", "torque_mean_nm", "torque_rms_nm"}
+ESTIMATOR_KEYS = {"wall_s", "nis_inside_fraction", "rejected_groups", "consistency", "windows", "tuning"}
+WINDOW_KEYS = {"t0", "t1", "force_mean_n", "force_rms_n", "torque_mean_nm", "torque_rms_nm", "reference"}
 TRUTH_KEYS = {"Fx", "Fy", "Fz", "Mx", "My", "Mz"}
 
 
@@ -279,7 +279,7 @@ def test_smooth_lag_adds_the_smoothed_estimates_to_the_replay_and_agrees_with_th
     info = json.loads((tmp_path / "rep" / "replay.json").read_text())
     filt, smooth = info["estimators"]["qukf-coupled"], info["estimators"]["qukf-coupled-smoothed"]
     assert smooth["lag_s"] == 0.25 and smooth["rows_in_last_lag"] > 0
-    assert set(smooth["windows"][0]) == WINDOW_KEYS
+    assert set(smooth["windows"][0]) == WINDOW_KEYS - {"reference"}  # no covariance: no band
     metrics = json.loads((tmp_path / "sim" / "metrics.json").read_text())
     sim_smoothed = metrics["filters"]["qukf-coupled-smoothed"]["rmse"]
     for c in ("Fx", "Fy", "Fz"):
