@@ -21,7 +21,16 @@ from qukf.logs import FlightLog
 from qukf.logs.core import make_stream
 from qukf.models.params import ModelParams
 from qukf.replay.calibration import SMOOTH_S, Calibration
-from qukf.replay.reference import BAND_SIGMAS, ReferenceForce, band_coverage, reference_force
+from qukf.replay.reference import (
+    BAND_COVERAGE_MIN,
+    BAND_SIGMAS,
+    ReferenceForce,
+    band_coverage,
+    band_warnings,
+    position_noise_sigma,
+    reference_force,
+    second_derivative_gain,
+)
 from qukf.replay.run import History
 from qukf.replay.stream import LogInput
 from qukf.vehicles import preset
@@ -33,6 +42,9 @@ X8 = preset("acsl-x8")
 # 1e-4 of the signal; the applied force's 2 rad/s wave loses about 1 % of its amplitude in the
 # smoothing of both sides (N).
 REFERENCE_TOL_N = 0.03
+# The robust noise estimate from 2000 samples: the MAD's relative standard error is about
+# 1.65 / sqrt(N), 4 % here; three of them.
+NOISE_RTOL = 0.12
 EDGE_S = SMOOTH_S  # the filter's ends (interpolated, not centred) are left out
 
 
@@ -73,6 +85,11 @@ def test_the_reference_recovers_the_applied_force() -> None:
     inner = ref.ok & (ref.t > EDGE_S) & (ref.t < t[-1] - EDGE_S)
     f_at = np.stack([np.interp(ref.t, t, f_true[:, k]) for k in range(3)], axis=1)
     np.testing.assert_allclose(ref.f_w[inner], f_at[inner], atol=REFERENCE_TOL_N)
+    # noise-free positions: no noise of its own beyond the motion's leak (|a| h^2, m, times the
+    # derivative's gain and the mass: a few mN)
+    r = log["position"].values
+    leak_m = np.max(np.abs(r[2:] - 2 * r[1:-1] + r[:-2]), axis=0)
+    assert np.all(ref.sigma_n <= X8.mass_kg * leak_m * second_derivative_gain(1.0 / RATE_HZ))
     # without the calibration the estimators would have been fed another input: the reference
     # says so (its error is the calibration's effect, far above the tolerance)
     uncal = reference_force(log, u_in, None, params)
@@ -80,6 +97,20 @@ def test_the_reference_recovers_the_applied_force() -> None:
     # and without the drag the estimators assume
     nodrag = reference_force(log, u_in, cal, ModelParams.from_vehicle(X8, G, 0.01, (0.0, 0.0, 0.0)))
     assert np.max(np.abs(nodrag.f_w[inner] - f_at[inner])) > 10 * REFERENCE_TOL_N
+
+
+def test_the_position_noise_is_read_from_the_log_through_the_motion(rng: np.random.Generator) -> None:
+    t = np.arange(0.0, 20.0, 0.01)
+    motion = np.stack([1.5 * np.sin(0.8 * t), 0.9 * np.sin(1.1 * t), 1.0 + 0.5 * np.sin(1.3 * t)], axis=1)
+    sigma = np.array([0.01, 0.003, 0.02])
+    noisy = motion + rng.normal(0.0, 1.0, motion.shape) * sigma
+    np.testing.assert_allclose(position_noise_sigma(t, noisy), sigma, rtol=NOISE_RTOL)
+    # the motion alone leaks in only as its own second difference, |a| h^2 (m)
+    leak = np.max(np.abs(motion[2:] - 2 * motion[1:-1] + motion[:-2]), axis=0)
+    assert np.all(position_noise_sigma(t, motion) <= leak)
+    # a few outliers (lost tracking) barely move it
+    noisy[::200] += 5.0
+    np.testing.assert_allclose(position_noise_sigma(t, noisy), sigma, rtol=2 * NOISE_RTOL)
 
 
 def _history(t: np.ndarray, force: np.ndarray, sigma: np.ndarray) -> History:
@@ -95,7 +126,7 @@ def _history(t: np.ndarray, force: np.ndarray, sigma: np.ndarray) -> History:
 
 def test_band_coverage_counts_the_points_inside_the_band() -> None:
     tg = np.arange(0.0, 10.0, 0.01)
-    ref = ReferenceForce(tg, np.zeros((tg.size, 3)), np.ones(tg.size, dtype=bool))
+    ref = ReferenceForce(tg, np.zeros((tg.size, 3)), np.ones(tg.size, dtype=bool), np.zeros(3))
     sigma = np.array([0.1, 0.2, 0.5])
     # the estimate is off by 1 sigma before 4 s and by 3 sigma after, along x; y always inside;
     # z always outside
@@ -109,10 +140,19 @@ def test_band_coverage_counts_the_points_inside_the_band() -> None:
     assert out["band_coverage"]["Fy"] == 1.0 and out["band_coverage"]["Fz"] == 0.0
     np.testing.assert_allclose(out["difference_rms_n"][2], (BAND_SIGMAS + 0.5) * sigma[2])
     # where the reference is undefined nothing is counted; an empty window gives NaN
-    ref_gap = ReferenceForce(tg, ref.f_w, tg >= 5.0)
+    ref_gap = ReferenceForce(tg, ref.f_w, tg >= 5.0, np.zeros(3))
     assert band_coverage(h, ref_gap, 2.0, 8.0)["points"] == np.count_nonzero((tg >= 5.0) & (tg < 8.0))
     empty = band_coverage(h, ref, 20.0, 30.0)
     assert empty["points"] == 0 and math.isnan(empty["band_coverage"]["Fx"])
+    # the warning names the axes below the share expected, and only those
+    (line,) = band_warnings("qukf-coupled", [{"t0": 2.0, "t1": 8.0, "reference": out}, {"t0": 20.0, "t1": 30.0,
+                                                                                       "reference": empty}])
+    assert out["band_coverage"]["Fx"] < BAND_COVERAGE_MIN and "Fx 33 %" in line and "Fz 0 %" in line
+    assert "Fy" not in line and "2.00..8.00 s" in line
+    # the reference's own noise widens the band: with it as large as the estimate's spread along
+    # z, the estimate 2.5 sigma off lies inside sqrt(2) * 2 sigma
+    wide = band_coverage(h, ReferenceForce(tg, ref.f_w, ref.ok, sigma), 2.0, 8.0)
+    assert wide["band_coverage"]["Fz"] == 1.0 and wide["reference_sigma_n"] == sigma.tolist()
 
 
 def test_replay_json_carries_the_reference_for_every_window(tmp_path: Path) -> None:
@@ -130,3 +170,5 @@ def test_replay_json_carries_the_reference_for_every_window(tmp_path: Path) -> N
             assert set(ref["band_coverage"]) == {"Fx", "Fy", "Fz"}
             assert all(0.0 <= v <= 1.0 for v in ref["band_coverage"].values())
             assert all(math.isfinite(v) for v in ref["difference_rms_n"] + ref["reference_mean_n"])
+            # the example's positions have 10 mm of noise: the reference's own, about 0.1 N per kg
+            assert all(0.0 < v < 2.0 for v in ref["reference_sigma_n"])

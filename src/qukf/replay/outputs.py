@@ -13,7 +13,7 @@ import numpy as np
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
-from qukf.replay.reference import band_coverage, try_reference_force
+from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency
 from qukf.replay.stream import FUSED
@@ -41,8 +41,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     the noise it ran with, each value's unit and source, and the fit (:mod:`qukf.replay.tuning`);
     ``consistency`` per
     estimator and sensor: the self-check (:mod:`qukf.replay.selfcheck`); ``warnings``: one line
-    for each stream that ends early or has a gap, an implausible calibration and each sensor
-    that is not consistent.
+    for each stream that ends early or has a gap, an implausible calibration, each sensor
+    that is not consistent and each window whose force band misses the reference.
     """
     log, cal = result.log, result.calibration
     rows, stale, dropped = result.stream.counts.totals
@@ -70,6 +70,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                 w["reference"] = band_coverage(h, ref, a, b)
             else:
                 w["reference_error"] = ref_error
+        warnings += band_warnings(name, entry["windows"])
         if name in result.tunings:
             entry["tuning"] = result.tunings[name].to_json()
         tr = truth_rmse(h, log)

@@ -14,10 +14,19 @@ the estimators. It is centred (non-causal) and smoothed over
 :data:`~qukf.replay.calibration.SMOOTH_S`, so it follows a force change a little earlier and
 more softly than a causal estimate can; that disagreement counts against the estimate.
 
+The reference has noise of its own: the position's, differentiated twice. Its standard
+deviation per axis, ``sigma_ref = m sigma_r |c|``, takes the position noise ``sigma_r`` from the
+log itself (a robust high-frequency estimate: the median absolute second difference of the
+valid samples, ``sigma_r^2 = (1.4826 MAD)^2 / 6`` for white noise) and ``|c|``, the norm of the
+Savitzky-Golay second-derivative coefficients at the position's own sample interval. With
+motion-capture positions (0.1 mm) it is a few mN; with 10 mm positions at 100 Hz, about 0.1 N
+per kilogram.
+
 :func:`band_coverage` is the share of a window's grid points at which each force component of
-the estimate lies within :data:`BAND_SIGMAS` of its standard deviation from the reference. For a
-consistent estimate and an exact reference it is about 0.95; far below, the estimate is
-overconfident (or biased); at 1.0 with a wide band, the band says little.
+the estimate lies within :data:`BAND_SIGMAS` standard deviations of the reference, the two
+spreads combined (``sqrt(sigma_est^2 + sigma_ref^2)``). For a consistent estimate it is about
+0.95; far below, the estimate is overconfident (or biased); at 1.0 with a wide band, the band
+says little.
 """
 
 from __future__ import annotations
@@ -31,7 +40,7 @@ from numpy.typing import NDArray
 
 from qukf.logs import FlightLog, LogError
 from qukf.models.params import ModelParams
-from qukf.replay.calibration import Calibration, kinematics
+from qukf.replay.calibration import SMOOTH_ORDER, SMOOTH_S, Calibration, kinematics
 from qukf.replay.run import History
 from qukf.replay.stream import LogInput
 
@@ -42,16 +51,50 @@ BoolArray = NDArray[np.bool_]
 # Gaussian error).
 BAND_SIGMAS = 2.0
 FORCE_LABELS = ("Fx", "Fy", "Fz")
+# Below this share inside the band on some axis, a window's band is warned about: the share the
+# self-check asks of the NIS (qukf.replay.selfcheck.INSIDE_MIN) for the same two-sided 95 % band.
+BAND_COVERAGE_MIN = 0.8
+# Windows with fewer grid points are not warned about (0.2 s at 100 Hz).
+BAND_MIN_POINTS = 20
+
+
+# The median absolute deviation of a Gaussian is 1/1.4826 of its standard deviation; the second
+# difference of white noise has 6 times its variance.
+MAD_TO_SIGMA = 1.4826
+SECOND_DIFFERENCE_VARIANCE = 6.0
 
 
 @dataclass(frozen=True)
 class ReferenceForce:
     """The reference force on the calibration's uniform grid: ``t`` (M,) s, ``f_w`` (M, 3) N
-    (world, z up), ``ok`` (M,) True where every signal has a sample near."""
+    (world, z up), ``ok`` (M,) True where every signal has a sample near; ``sigma_n`` (3,) N its
+    own noise's standard deviation per axis (the module docstring)."""
 
     t: Array
     f_w: Array
     ok: BoolArray
+    sigma_n: Array
+
+
+def position_noise_sigma(t: Array, r: Array) -> Array:
+    """(3,) m: the white-noise standard deviation of the positions ``r`` (M, 3) sampled at ``t``
+    (M,), from the median absolute second difference (robust to the motion and to outliers)."""
+    if r.shape[0] < 3:
+        return np.full(3, np.nan)
+    d2 = r[2:] - 2.0 * r[1:-1] + r[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    out: Array = MAD_TO_SIGMA * mad / math.sqrt(SECOND_DIFFERENCE_VARIANCE)
+    return out
+
+
+def second_derivative_gain(dt_s: float) -> float:
+    """The noise gain (1/s^2) of the Savitzky-Golay second derivative (cubic, over
+    :data:`~qukf.replay.calibration.SMOOTH_S`) on samples ``dt_s`` apart: the norm of its
+    coefficients."""
+    from scipy.signal import savgol_coeffs
+
+    n = max(round(SMOOTH_S / dt_s) | 1, (SMOOTH_ORDER + 2) | 1)  # odd, and longer than the cubic
+    return float(np.linalg.norm(savgol_coeffs(n, SMOOTH_ORDER, deriv=2, delta=dt_s)))
 
 
 def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
@@ -67,7 +110,10 @@ def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | N
     body = k.u[:, :3] - d * v_b  # the rotors' force and the drag, body (N)
     thrust_w = k.smooth(np.einsum("mij,mj->mi", k.R, body))
     f = params.mass_kg * (k.a_w + np.array([0.0, 0.0, params.gravity_m_s2])) - thrust_w
-    return ReferenceForce(k.t, f, k.ok)
+    tp, r = log.require("position").valid_samples()
+    dt = float(np.median(np.diff(tp))) if tp.size > 1 else math.nan
+    sigma = params.mass_kg * position_noise_sigma(tp, r) * (second_derivative_gain(dt) if dt > 0 else math.nan)
+    return ReferenceForce(k.t, f, k.ok, sigma)
 
 
 def _held(t: Array, values: Array, tg: Array) -> Array:
@@ -78,20 +124,22 @@ def _held(t: Array, values: Array, tg: Array) -> Array:
 
 def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict[str, Any]:
     """Over the reference's grid points in ``[t0, t1)`` (where it is defined and the estimation
-    has started): ``band_coverage`` per force axis, the share inside ``±BAND_SIGMAS σ``;
-    ``difference_rms_n`` (3,) the RMS of estimate minus reference (N); ``reference_mean_n`` (3,)
-    the reference's mean (N); ``points``. NaN shares when the window has no point."""
+    has started): ``band_coverage`` per force axis, the share inside ``±BAND_SIGMAS`` of the
+    combined spread (the module docstring); ``difference_rms_n`` (3,) the RMS of estimate minus
+    reference (N); ``reference_mean_n`` (3,) the reference's mean and ``reference_sigma_n`` (3,)
+    its noise (N); ``points``. NaN shares when the window has no point."""
     sel = ref.ok & (ref.t >= max(t0, float(h.t[0]))) & (ref.t < t1)
     tg = ref.t[sel]
-    out: dict[str, Any] = {"points": int(tg.size), "sigmas": BAND_SIGMAS}
+    sig_ref = np.nan_to_num(ref.sigma_n, nan=0.0)
+    out: dict[str, Any] = {"points": int(tg.size), "sigmas": BAND_SIGMAS, "reference_sigma_n": ref.sigma_n.tolist()}
     if tg.size == 0:
         out.update({"band_coverage": dict.fromkeys(FORCE_LABELS, math.nan),
                     "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
         return out
     est = _held(h.t, h.wrench[:, :3], tg)
-    sigma = np.sqrt(np.diagonal(_held(h.t_recorded, h.wrench_cov, tg), axis1=1, axis2=2)[:, :3])
+    var_est = np.diagonal(_held(h.t_recorded, h.wrench_cov, tg), axis1=1, axis2=2)[:, :3]
     diff = est - ref.f_w[sel]
-    inside = np.abs(diff) <= BAND_SIGMAS * sigma
+    inside = np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2)
     out.update({"band_coverage": dict(zip(FORCE_LABELS, inside.mean(axis=0).tolist(), strict=True)),
                 "difference_rms_n": np.sqrt(np.mean(diff**2, axis=0)).tolist(),
                 "reference_mean_n": ref.f_w[sel].mean(axis=0).tolist()})
@@ -108,3 +156,21 @@ def try_reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration
         return reference_force(log, u_in, calibration, params), ""
     except LogError as exc:
         return None, str(exc)
+
+
+def band_warnings(estimator: str, windows: list[dict[str, Any]]) -> list[str]:
+    """One line for each window of ``estimator`` (its ``reference`` entries) whose band holds the
+    reference on less than :data:`BAND_COVERAGE_MIN` of its points along some axis."""
+    out = []
+    for w in windows:
+        ref = w.get("reference")
+        if ref is None or ref["points"] < BAND_MIN_POINTS:
+            continue
+        low = {k: v for k, v in ref["band_coverage"].items() if v < BAND_COVERAGE_MIN}
+        if low:
+            axes = ", ".join(f"{k} {100 * v:.0f} %" for k, v in low.items())
+            out.append(f"{estimator}: {w['t0']:.2f}..{w['t1']:.2f} s: the force's ±{ref['sigmas']:g}σ band holds the "
+                       f"force balance of the log's own motion (m a - R F) on only {axes} of the window (at least "
+                       f"{100 * BAND_COVERAGE_MIN:.0f} % expected): the band is too narrow there, or the estimate "
+                       f"biased")
+    return out
