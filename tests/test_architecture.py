@@ -11,7 +11,8 @@ imports point one way, down the layers:
     3           qukf.estimators
     4           qukf.runs (the wiring every command needs)
     5           qukf.replay, qukf.evaluation
-    6           qukf.studies (research, apart from the product)
+    6           qukf.studies (research, apart from the product), qukf.live (live estimation from a
+                MAVLink link, on the replay's own per-event step: above qukf.replay)
     7           qukf.commands (one module per verb)
     8           qukf.cli (dispatch only)
 
@@ -40,7 +41,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("qukf.estimators",),
     ("qukf.runs",),
     ("qukf.replay", "qukf.evaluation"),
-    ("qukf.studies",),
+    ("qukf.studies", "qukf.live"),
     ("qukf.commands",),
     ("qukf.cli",),
 )

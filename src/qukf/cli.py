@@ -17,6 +17,8 @@
 * ``qukf bench`` times the filters (:mod:`qukf.evaluation.bench`);
 * ``qukf replay LOG`` runs the estimators on a flight log, with calibration
   (:mod:`qukf.replay`); ``qukf simulate --export-csv FILE`` writes a run as such a log;
+* ``qukf stream --mavlink URL --vehicle NAME|FILE`` estimates live from a MAVLink link
+  (:mod:`qukf.live`);
 * ``qukf compile`` fills numba's cache with the common runs' kernels, on every core.
 
 Bad input (a missing file, an invalid configuration) prints one line to stderr and exits with
@@ -47,7 +49,7 @@ DESCRIPTION = ("Estimate the state of a multirotor and the force and torque a pe
 
 # The verbs in the order of the help: what a user does first comes first. Each is the module
 # qukf.commands.<verb>, imported only when that verb runs (or the full help is asked for).
-VERBS = ("replay", "simulate", "vehicles", "demo", "compile", "bound", "study", "consistency", "campaign",
+VERBS = ("replay", "stream", "simulate", "vehicles", "demo", "compile", "bound", "study", "consistency", "campaign",
          "bench")
 
 
@@ -58,6 +60,10 @@ def _verb(name: str) -> Any:
         from qukf.commands import replay
 
         return replay
+    if name == "stream":
+        from qukf.commands import stream
+
+        return stream
     if name == "simulate":
         from qukf.commands import simulate
 
@@ -112,7 +118,7 @@ def _runner(name: str) -> Callable[[argparse.Namespace], int]:
 
 
 # The verbs that fly or read a vehicle, and so take --allow-implausible.
-VEHICLE_VERBS = ("vehicles", "simulate", "replay", "campaign", "consistency", "bound")
+VEHICLE_VERBS = ("vehicles", "simulate", "replay", "stream", "campaign", "consistency", "bound")
 # Each subcommand's parser and command; each imports its module when called.
 PARSERS: dict[str, Callable[[Any], None]] = {name: _adder(name) for name in VERBS}
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {name: _runner(name) for name in VERBS}

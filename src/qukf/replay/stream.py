@@ -132,6 +132,13 @@ def _rotor_count_check(log: FlightLog, vehicle: Vehicle, stream: str) -> None:
                        f"has {k} columns ({', '.join(log[stream].columns)})")
 
 
+def command_thrust_n(command: Array, vehicle: Vehicle) -> Array:
+    """The rotor thrusts (N, k) N of normalised motor commands ``command`` (N, k) (0..1, PX4's
+    ``actuator_motors``; a live stream's PWM outputs through the vehicle's ``pwm_min_us`` and
+    ``pwm_max_us``): the linear rule ``clip(command, 0, 1) * thrust_max_n`` of each rotor."""
+    return np.clip(command, 0.0, 1.0) * vehicle.thrust_max_n
+
+
 def log_input(log: FlightLog, vehicle: Vehicle) -> LogInput:
     """The input of the log through the vehicle (see the module docstring for the order of
     preference); :class:`LogError` when the rotor count does not match or the log has none."""
@@ -151,7 +158,7 @@ def log_input(log: FlightLog, vehicle: Vehicle) -> LogInput:
             u = body_wrench_from_thrust_torque(v)
         else:
             top = 1.0 if name == "motor_command" else hi
-            thrust = np.clip(v, 0.0, top) * (hi if name == "motor_command" else 1.0)
+            thrust = command_thrust_n(v, vehicle) if name == "motor_command" else np.clip(v, 0.0, hi)
             clipped = int(np.count_nonzero(np.any((v > top) | (v < 0.0), axis=1)))
             u = thrust @ E.T
         t, u = _last_per_time(t, u)

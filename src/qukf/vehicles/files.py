@@ -1,12 +1,14 @@
 """Vehicle files (TOML) and the presets shipped in the package.
 
-Layout of a vehicle file (every key but ``drag_n_per_m_s``, ``control`` and a rotor's ``uav``
-is required; unknown keys are refused)::
+Layout of a vehicle file (every key but ``drag_n_per_m_s``, ``pwm_min_us``, ``pwm_max_us``,
+``control`` and a rotor's ``uav`` is required; unknown keys are refused)::
 
     name = "my-hexa"
     mass_kg = 2.4
     inertia_kg_m2 = [[0.035, 0.0, 0.0], [0.0, 0.035, 0.0], [0.0, 0.0, 0.062]]
     drag_n_per_m_s = [0.0, 0.0, 0.0]        # optional, N per m/s along each body axis
+    pwm_min_us = 1000.0                     # optional: a motor output's pulse width at command 0
+    pwm_max_us = 2000.0                     # optional: ... at command 1 (qukf stream)
     [[rotor]]                               # one table per rotor
     position_m = [0.25, 0.0, 0.0]           # body frame (FLU), from the centre of mass
     axis = [0.0, 0.0, 1.0]                  # unit thrust direction

@@ -62,6 +62,9 @@ HOVER_TOL_N = 1e-9
 # A multirotor's plausible mass (kg): a vehicle outside is refused unless implausible vehicles
 # are allowed (implausible_vehicles_allowed, the command line's --allow-implausible).
 PLAUSIBLE_MASS_KG = (1e-3, 1e3)
+# The default pulse widths (µs) of a motor output at command 0 and 1 (PX4's and ArduPilot's
+# usual PWM range; a vehicle file's pwm_min_us and pwm_max_us replace them).
+DEFAULT_PWM_US = (1000.0, 2000.0)
 # Control authority at hover (hover_authority), as the acceleration the rotors can add along
 # each commanded axis before one reaches a limit: below the first number a vehicle is refused
 # (it cannot hold hover against the smallest disturbance), below the second it is marginal
@@ -152,6 +155,11 @@ class Vehicle:
     drag_n_per_m_s: Vec3 = (0.0, 0.0, 0.0)
     # Overrides of the controller gains (the [control] table), keys of qukf.control.ControlConfig.
     control: dict[str, Any] = field(default_factory=dict)
+    # The motor outputs' pulse widths (µs) at command 0 and 1: a live stream (qukf.live) reads
+    # a PWM output as the command clip((pwm - pwm_min_us) / (pwm_max_us - pwm_min_us), 0, 1),
+    # the rotor's thrust that command times its thrust_max_n.
+    pwm_min_us: float = DEFAULT_PWM_US[0]
+    pwm_max_us: float = DEFAULT_PWM_US[1]
 
     def __post_init__(self) -> None:
         require(isinstance(self.name, str) and self.name.strip() != "", "name", f"must be a non-empty string, "
@@ -173,6 +181,10 @@ class Vehicle:
         for i, d in enumerate(self.drag_n_per_m_s):
             nonnegative(d, f"drag_n_per_m_s[{i}]")
         require(isinstance(self.control, Mapping), "control", "must be a table")
+        nonnegative(self.pwm_min_us, "pwm_min_us")
+        positive(self.pwm_max_us, "pwm_max_us")
+        require(self.pwm_min_us < self.pwm_max_us, "pwm_max_us",
+                f"{self.pwm_max_us:g} µs must be above pwm_min_us = {self.pwm_min_us:g} µs")
         require(len(self.rotor) > 0, "rotor", "no rotors: give one [[rotor]] table per rotor")
         for i, r in enumerate(self.rotor):
             require(isinstance(r, Rotor), f"rotor[{i}]", f"must be a Rotor, got {type(r).__name__}")
@@ -451,6 +463,8 @@ def describe(v: Vehicle, gravity_m_s2: float = STANDARD_GRAVITY_M_S2) -> dict[st
                    "torque_per_thrust_m": r.torque_per_thrust_m, "thrust_min_n": r.thrust_min_n,
                    "thrust_max_n": r.thrust_max_n, "uav": r.uav} for r in v.rotor],
         "control": dict(v.control),
+        "pwm_min_us": v.pwm_min_us,
+        "pwm_max_us": v.pwm_max_us,
         "n_rotors": v.n_rotors,
         "allocation": ("sub-vehicles (eqs. (19)-(25))" if v.has_sub_vehicles
                        else "minimum-norm rotor thrusts (W = I)"),
@@ -459,5 +473,6 @@ def describe(v: Vehicle, gravity_m_s2: float = STANDARD_GRAVITY_M_S2) -> dict[st
         "hover_thrusts_n": hover_thrusts_n(v, gravity_m_s2).tolist(),
         "units": {"mass_kg": "kg", "inertia_kg_m2": "kg m^2", "drag_n_per_m_s": "N s/m", "position_m": "m",
                   "torque_per_thrust_m": "m", "thrust_min_n": "N", "thrust_max_n": "N",
+                  "pwm_min_us": "µs", "pwm_max_us": "µs",
                   "effectiveness": "N/N (force rows), N m/N (torque rows)", "hover_thrusts_n": "N"},
     }

@@ -1,0 +1,325 @@
+"""A live estimator: samples as they arrive -> the replay's events -> the replay's own step.
+
+:class:`LiveSession` takes :class:`~qukf.live.messages.Sample` s in the order they arrive and
+turns them into what a replay of the same samples would run on:
+
+* **Instants.** Samples with one time stamp form one instant (a group), as a replay groups a
+  log's rows: the group closes when a sample with a later stamp arrives, or when no sample has
+  arrived for ``group_wait_s`` (wall clock) -- the autopilot sends one instant's messages
+  back to back. In a group the first sample of each sensor is its measurement (a second is
+  counted ``duplicate``), the last input holds (a replay's rules). A sample older than the
+  instant last taken is dropped and counted ``late`` (its sensor's measurement at that time
+  is past); one *far* older (more than ``reinit_gap_s``) is the autopilot's clock starting
+  again (a reboot): counted ``clock_restarts``, the stream's time runs on from where it was
+  (so that it never goes back) and the estimator re-initialises.
+* **The start.** Like a replay: at the first instant by which attitude, position, rate and
+  the input have each had a sample, the estimator starts from their latest samples
+  (:func:`qukf.estimators.initial_state`, the velocity from the latest velocity sample,
+  the wrench zero); the instants after it are its events.
+* **Each event** goes through :class:`qukf.replay.run.EventStep`, the replay's step: the
+  update with the sensors sampled then, an estimate out, then the new input held from then on.
+* **Gaps.** A jump of the sample time above :data:`GAP_REPORT_S` between two instants is a
+  gap, reported (``gaps``). Up to ``reinit_gap_s`` (default :data:`REINIT_GAP_S`) the
+  estimator predicts through it under the held input and goes on by its own rules (a sensor
+  whose samples now fail their gate ``reset_after`` times in a row is reset to them,
+  :attr:`qukf.estimators.Estimator.health`); beyond it the estimator is dropped and starts
+  again from the next samples, as at the start (``reinits``).
+
+With ``record`` the samples taken are kept as the rows of a qukf CSV (:meth:`write_csv`): one
+row per instant, in seconds from the first instant (the stream's ``t_s``), so that ``qukf
+replay FILE.csv --vehicle V`` runs the same events through the same step. (After a
+re-initialisation the replay predicts through instead: its estimates differ from then on.)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qukf.estimators import Estimator, initial_state, make_estimator
+from qukf.layout import PHYSICAL
+from qukf.live.messages import Sample
+from qukf.logs import write_csv
+from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.replay.calibration import Calibration
+from qukf.replay.run import EventStep
+from qukf.replay.stream import FUSED, Event, fused_set
+from qukf.vehicles import Vehicle
+
+Array = NDArray[np.float64]
+
+# A jump of the sample time between two instants above this (s) is reported as a gap (the
+# fastest stream PX4 and ArduPilot send by default is above 10 Hz; half a second is a link
+# that stopped).
+GAP_REPORT_S = 0.5
+# Up to this gap (s) the estimator predicts through it under the held input; beyond, it starts
+# again from the next samples. A person holding a vehicle moves it by decimetres in a second:
+# the prediction under the held input, with no sample, has then lost the pose it would be
+# gated against.
+REINIT_GAP_S = 1.0
+# An instant closes when no sample has arrived for this long (s, wall clock) after its last one.
+GROUP_WAIT_S = 0.001
+# The sample kinds a CSV row holds: the fused sensors, the velocity, the rotor thrusts.
+CSV_KINDS = (*FUSED, "velocity", "input")
+WRENCH = PHYSICAL.slice("F_h").start
+
+
+@dataclass
+class _Instant:
+    t_us: int  # the stream's time, µs (the boot clock plus the offset of any clock restart)
+    boot_us: int
+    samples: dict[str, Array]
+    first_ns: int  # the receipt of its first sample (the latency's start)
+    last_ns: int
+
+
+@dataclass
+class Gap:
+    """A gap in the samples: at the stream's ``t_s`` (s, the instant after it), ``length_s``
+    long; ``action``: ``predicted through``, ``re-initialised`` or ``clock restart``."""
+
+    t_s: float
+    length_s: float
+    action: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"t_s": self.t_s, "length_s": self.length_s, "action": self.action}
+
+
+@dataclass
+class Counts:
+    """What a session took and dropped: ``samples`` taken per kind, ``late``, ``duplicate``,
+    ``updates`` (estimates out), ``reinits``, ``clock_restarts``."""
+
+    samples: dict[str, int] = field(default_factory=dict)
+    late: int = 0
+    duplicate: int = 0
+    updates: int = 0
+    reinits: int = 0
+    clock_restarts: int = 0
+
+
+class LiveSession:
+    """The live estimator (see the module docstring).
+
+    ``estimator``: its name (:data:`qukf.estimators.ESTIMATOR_NAMES`); ``vehicle``, ``params``
+    and ``config`` as for a replay (:class:`~qukf.models.params.ModelParams`,
+    :class:`~qukf.models.params.EstimatorConfig`); ``emit(line)``: called with each estimate
+    (:meth:`estimate_line`) and its latency; ``calibration``: applied to the input, as
+    ``qukf replay --calibration``; ``record``: keep the CSV rows; ``clock``: the wall clock, ns.
+    """
+
+    def __init__(self, estimator: str, vehicle: Vehicle, params: ModelParams, config: EstimatorConfig,
+                 emit: Callable[[dict[str, Any]], None], calibration: Calibration | None = None,
+                 reinit_gap_s: float = REINIT_GAP_S, record: bool = False,
+                 clock: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.name = estimator
+        self.vehicle, self.params, self.config = vehicle, params, config
+        self.calibration = calibration
+        self.emit = emit
+        self.reinit_gap_us = round(reinit_gap_s * 1e6)
+        self.clock = clock
+        self.counts = Counts()
+        self.gaps: list[Gap] = []
+        self.latency_us: list[float] = []
+        self.est: Estimator | None = None
+        self.step: EventStep | None = None
+        self._E = vehicle.effectiveness()
+        self._sensors = fused_set()
+        self._latest: dict[str, Array] = {}
+        self._pending: _Instant | None = None
+        self._last_us: int | None = None  # the stream time of the last instant taken
+        self._offset_us = 0
+        self.origin_us: int | None = None
+        self.origin_boot_us: int | None = None
+        self._row = np.empty(PHYSICAL.nx)
+        self._first_ns = 0
+        self._boot_us = 0
+        self._W: Array | None = None
+        self._rows: list[tuple[float, dict[str, Array]]] | None = [] if record else None
+
+    # --- taking samples ---------------------------------------------------------------------
+    def add(self, samples: Sequence[Sample], received_ns: int) -> None:
+        """Take the samples of one message, received at ``received_ns`` (the wall clock, ns)."""
+        for s in samples:
+            if s.kind == "imu":  # read and counted; the estimators do not fuse it
+                self._count(s.kind)
+                continue
+            t = s.t_us + self._offset_us
+            p = self._pending
+            ref = p.t_us if p is not None else self._last_us
+            if p is not None and t == p.t_us:
+                self._join(p, s, received_ns)
+                continue
+            if ref is not None and t <= ref and (p is None or t < p.t_us):
+                if ref - t <= self.reinit_gap_us:
+                    self.counts.late += 1
+                    continue
+                # the autopilot's clock started again: run on from the last instant
+                self.close_instant()
+                assert self._last_us is not None
+                self._offset_us = self._last_us + self.reinit_gap_us + 1 - s.t_us
+                t = s.t_us + self._offset_us
+                self.counts.clock_restarts += 1
+            self.close_instant()
+            self._pending = _Instant(t, s.t_us, {}, received_ns, received_ns)
+            self._join(self._pending, s, received_ns)
+
+    def _count(self, kind: str) -> None:
+        self.counts.samples[kind] = self.counts.samples.get(kind, 0) + 1
+
+    def _join(self, p: _Instant, s: Sample, received_ns: int) -> None:
+        p.last_ns = received_ns
+        if s.kind in p.samples and s.kind != "input":
+            self.counts.duplicate += 1  # one instant, one measurement per sensor: the first
+            return
+        if s.kind == "input" and s.kind in p.samples:
+            self.counts.duplicate += 1  # the last input of an instant holds
+        p.samples[s.kind] = s.value
+        self._count(s.kind)
+
+    def idle(self, now_ns: int, wait_s: float = GROUP_WAIT_S) -> float:
+        """Close the open instant when no sample has come for ``wait_s`` (wall clock); returns
+        how long (s) until the open instant is due (infinity when none is open)."""
+        p = self._pending
+        if p is None:
+            return math.inf
+        left = wait_s - (now_ns - p.last_ns) / 1e9
+        if left <= 0.0:
+            self.close_instant()
+            return math.inf
+        return left
+
+    def close_instant(self) -> None:
+        """Take the open instant (if any) now."""
+        p = self._pending
+        if p is None:
+            return
+        self._pending = None
+        if self.origin_us is None:
+            self.origin_us, self.origin_boot_us = p.t_us, p.boot_us
+        if self._last_us is not None and p.t_us - self._last_us > GAP_REPORT_S * 1e6:
+            length_s = (p.t_us - self._last_us) / 1e6
+            if self.counts.clock_restarts and p.t_us - self._last_us == self.reinit_gap_us + 1:
+                action = "clock restart"
+            elif p.t_us - self._last_us > self.reinit_gap_us:
+                action = "re-initialised"
+            else:
+                action = "predicted through"
+            if action != "predicted through" and self.est is not None:
+                self.est, self.step = None, None
+                self._latest = {}
+                self.counts.reinits += 1
+            self.gaps.append(Gap(self.t_s(p.t_us), length_s, action))
+        self._last_us = p.t_us
+        t_s = self.t_s(p.t_us)
+        if self._rows is not None:
+            self._rows.append((t_s, p.samples))
+        if self.est is None:
+            self._start(p, t_s)
+            return
+        assert self.step is not None
+        names = tuple(n for n in FUSED if n in p.samples)
+        y = np.concatenate([p.samples[n] for n in names]) if names else None
+        u = self._input(p.samples["input"]) if "input" in p.samples else None
+        t_ev = (p.t_us - self.origin_us) * 1000 / 1e9  # the replay's Event time: its ns over 1e9
+        self._first_ns, self._boot_us = p.first_ns, p.boot_us
+        self.step.take(Event(t_ev, names, y, u))
+
+    def t_s(self, t_us: int) -> float:
+        """The stream's time (s from its first instant) of the stream time ``t_us``."""
+        assert self.origin_us is not None
+        return (t_us - self.origin_us) / 1e6
+
+    def _input(self, thrust_n: Array) -> Array:
+        """The body input ``u = [F_b, M_b]`` (6,) of the rotor thrusts (k,) N, as
+        :func:`qukf.replay.stream.log_input` makes it (then calibrated as a replay does)."""
+        u: Array = (thrust_n[None, :] @ self._E.T)
+        if self.calibration is not None:
+            u = self.calibration.apply(u)
+        return u[0]
+
+    def _start(self, p: _Instant, t_s: float) -> None:
+        self._latest.update(p.samples)
+        if not all(k in self._latest for k in (*FUSED, "input")):
+            return
+        s = self._sensors
+        y0 = np.empty(s.ny)
+        for name in FUSED:
+            y0[s.y_slices[name]] = self._latest[name]
+        x0 = initial_state(s, y0)
+        if "velocity" in self._latest:
+            x0[PHYSICAL.slice("v_w")] = self._latest["velocity"]
+        u0 = self._input(self._latest["input"])
+        t0 = (p.t_us - (self.origin_us or 0)) * 1000 / 1e9
+        self.est = make_estimator(self.name, self.params, self.config, x0, sensors=FUSED, t0=t0)
+        self._W = self.est.model.wrench_jacobian(self.est.params)
+        self.step = EventStep(self.est, u0, self._updated)
+        self.step.start(t0)
+
+    # --- estimates out ----------------------------------------------------------------------
+    def _updated(self, names: tuple[str, ...]) -> None:
+        line = self.estimate_line(names)
+        self.counts.updates += 1
+        self.emit(line)
+        self.latency_us.append((self.clock() - self._first_ns) / 1e3)
+
+    def estimate_line(self, names: tuple[str, ...]) -> dict[str, Any]:
+        """The current estimate as a JSON-ready dict: ``t_s`` (s from the first instant),
+        ``t_boot_s`` (the autopilot's boot clock, s), ``wrench`` ``[F_h (N, world), M_h (N m,
+        body)]``, ``wrench_sigma`` their standard deviations, ``nis`` per fused sensor (null
+        for a sensor absent from this update), ``sensors`` the sensors of this update."""
+        est = self.est
+        assert est is not None and self._W is not None
+        est.estimate_into(self._row)
+        cov = self._W @ est.P @ self._W.T
+        nis = est.nis
+        return {"t_s": est.t_ns / 1e9, "t_boot_s": self._boot_us / 1e6, "wrench": self._row[WRENCH:].tolist(),
+                "wrench_sigma": np.sqrt(np.clip(np.diag(cov), 0.0, None)).tolist(),
+                "nis": {n: (float(nis[g]) if n in names and math.isfinite(nis[g]) else None)
+                        for g, n in enumerate(est.sensors.names)},
+                "sensors": list(names)}
+
+    def latency_percentiles(self) -> dict[str, float | None]:
+        """Receipt of an instant's first sample to its estimate out, µs: p50, p90, p99, max."""
+        if not self.latency_us:
+            return {"p50": None, "p90": None, "p99": None, "max": None}
+        a = np.asarray(self.latency_us)
+        p50, p90, p99 = np.percentile(a, [50, 90, 99])
+        return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(a.max())}
+
+    def summary(self) -> dict[str, Any]:
+        """What the session did, JSON-ready."""
+        c = self.counts
+        return {"updates": c.updates, "samples": dict(c.samples), "dropped": {"late": c.late,
+                "duplicate": c.duplicate}, "reinits": c.reinits, "clock_restarts": c.clock_restarts,
+                "gaps": [g.to_json() for g in self.gaps], "latency_us": self.latency_percentiles(),
+                "started": self.est is not None or c.reinits > 0,
+                "health": self.est.health if self.est is not None else None}
+
+    # --- the CSV ------------------------------------------------------------------------------
+    def write_csv(self, path: str | Path) -> int:
+        """Write the instants taken as a qukf CSV (:func:`qukf.logs.write_csv`; rotor thrusts
+        ``T1_n ..``); returns its rows. Nothing when no input was received (the schema needs one)."""
+        assert self._rows is not None, "the session was made without record=True"
+        rows = self._rows
+        n = len(rows)
+        k = self.vehicle.n_rotors
+        widths = {"attitude": 4, "position": 3, "rate": 3, "velocity": 3, "input": k}
+        cols = {kind: np.full((n, w), np.nan) for kind, w in widths.items()}
+        t = np.empty(n)
+        for i, (ti, samples) in enumerate(rows):
+            t[i] = ti
+            for kind, v in samples.items():
+                if kind in cols:
+                    cols[kind][i] = v
+        write_csv(path, t, cols["attitude"], cols["position"], cols["rate"], v_w=cols["velocity"],
+                  rotor_thrust_n=cols["input"])
+        return n
