@@ -25,8 +25,8 @@ from qukf.sensors import SensorSet, units_of
 
 EXACT_TOL = 1e-12
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-SUBCOMMANDS = ("replay", "simulate", "vehicles", "demo", "compile", "bound", "study", "consistency", "campaign",
-               "bench")
+SUBCOMMANDS = ("replay", "stream", "simulate", "vehicles", "demo", "compile", "bound", "study", "consistency",
+               "campaign", "bench")
 ESTIMATORS = ("qukf-coupled", "qukf-paper", "ekf-paper", "ekf-coupled")
 SUBPROCESS_TIMEOUT_S = 300
 

@@ -75,7 +75,7 @@ def command(args: argparse.Namespace) -> int:
 
 
 def _stream(args: argparse.Namespace) -> int:
-    from qukf.live.link import bound_address, check_url, interruptible, open_link, receive_loop
+    from qukf.live.link import bound_address, check_url, interruptible, lost_messages, open_link, receive_loop
     from qukf.live.messages import USED_MESSAGES, Decoder
     from qukf.live.session import LiveSession
     from qukf.models.params import ModelParams
@@ -124,6 +124,7 @@ def _stream(args: argparse.Namespace) -> int:
         nonlocal reported_gaps
         samples = decoder.decode(msg)
         session.add(samples, received_ns)
+        session.idle(received_ns)
         if len(session.gaps) > reported_gaps:
             for g in session.gaps[reported_gaps:]:
                 print(f"qukf stream: a gap of {g.length_s:.3f} s in the samples before t = {g.t_s:.3f} s: {g.action}",
@@ -138,7 +139,8 @@ def _stream(args: argparse.Namespace) -> int:
         with interruptible() as stop:
             end = receive_loop(conn, on_message, session.idle, args.duration, args.max_samples, args.timeout,
                                stop, ready=lambda: session.est is not None or session.counts.reinits > 0)
-            session.close_instant()
+            session.flush()
+        lost = lost_messages(conn)
     finally:
         conn.close()
     if end.reason == "timeout":
@@ -146,7 +148,7 @@ def _stream(args: argparse.Namespace) -> int:
                         f"{_missing(decoder, session)} (see docs/live.md for the streams to enable)")
     rows = session.write_csv(args.csv) if args.csv is not None else None
     info = session.summary()
-    info.update({"end": end.reason, "wall_s": end.wall_s, "messages": dict(decoder.received),
+    info.update({"end": end.reason, "wall_s": end.wall_s, "messages": dict(decoder.received), "lost": lost,
                  "unused": dict(decoder.unused), "invalid": dict(decoder.invalid),
                  "position_source": decoder.position_source, "output_source": decoder.output_source,
                  "csv": str(args.csv) if args.csv is not None else None, "csv_rows": rows,
@@ -155,7 +157,7 @@ def _stream(args: argparse.Namespace) -> int:
     lat_text = ("latency (receipt to estimate) p50 {p50:.0f} µs, p90 {p90:.0f} µs, p99 {p99:.0f} µs, max {max:.0f} µs"
                 .format(**lat) if lat["p50"] is not None else "no estimate")
     print(f"qukf stream: {info['updates']} estimates from {sum(decoder.received.values())} messages in "
-          f"{end.wall_s:.1f} s ({end.reason}); dropped {info['dropped']['late']} late and "
+          f"{end.wall_s:.1f} s ({end.reason}), {lost} lost on the link; dropped {info['dropped']['late']} late and "
           f"{info['dropped']['duplicate']} duplicate samples; {len(session.gaps)} gap(s), {info['reinits']} "
           f"re-initialisation(s); {lat_text}", file=sys.stderr)
     print("qukf stream: summary " + json.dumps(info), file=sys.stderr, flush=True)

@@ -10,8 +10,10 @@ as ``udpin``), ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device's path
 
 from __future__ import annotations
 
+import contextlib
 import select
 import signal
+import socket
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -22,6 +24,9 @@ from typing import Any
 from qukf.live import LiveError, import_mavutil
 
 NETWORK_SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")
+# The receive buffer asked of a UDP socket (bytes; the system may grant less): at ten times real
+# time a PX4 log's 3000 messages a second fill the usual 200 kB while the estimator updates.
+RECEIVE_BUFFER_BYTES = 4 << 20
 # The longest the loop sleeps waiting for a message (s): how soon it sees the end of the run.
 POLL_S = 0.05
 
@@ -49,10 +54,20 @@ def open_link(url: str, baud: int = 57600, source_system: int = 255, source_comp
     check_url(url)
     mavutil: Any = import_mavutil()
     try:
-        return mavutil.mavlink_connection(url, baud=baud, source_system=source_system,
+        conn = mavutil.mavlink_connection(url, baud=baud, source_system=source_system,
                                           source_component=source_component, autoreconnect=False)
     except Exception as exc:  # socket and serial errors of every kind
         raise LiveError(f"--mavlink {url!r}: cannot open the connection: {exc}") from None
+    sock = getattr(conn, "port", None)
+    if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+    return conn
+
+
+def lost_messages(conn: Any) -> int:
+    """Messages lost on the link so far, from the gaps in MAVLink's sequence numbers."""
+    return int(getattr(conn, "mav_loss", 0))
 
 
 def bound_address(conn: Any) -> str | None:

@@ -3,15 +3,16 @@
 :class:`LiveSession` takes :class:`~qukf.live.messages.Sample` s in the order they arrive and
 turns them into what a replay of the same samples would run on:
 
-* **Instants.** Samples with one time stamp form one instant (a group), as a replay groups a
-  log's rows: the group closes when a sample with a later stamp arrives, or when no sample has
-  arrived for ``group_wait_s`` (wall clock) -- the autopilot sends one instant's messages
-  back to back. In a group the first sample of each sensor is its measurement (a second is
-  counted ``duplicate``), the last input holds (a replay's rules). A sample older than the
-  instant last taken is dropped and counted ``late`` (its sensor's measurement at that time
-  is past); one *far* older (more than ``reinit_gap_s``) is the autopilot's clock starting
-  again (a reboot): counted ``clock_restarts``, the stream's time runs on from where it was
-  (so that it never goes back) and the estimator re-initialises.
+* **Instants.** Samples with one time stamp form one instant, as a replay groups a log's
+  rows. An instant is taken once a stamp :data:`REORDER_US` later has arrived (of any
+  message, the IMU's too: the millisecond stamps are floored, so messages within one
+  millisecond may arrive out of order), or when no sample has arrived for ``group_wait_s``
+  (wall clock). In an instant the first sample of each sensor is its measurement (a second
+  is counted ``duplicate``), the last input holds (a replay's rules). A sample not newer
+  than the instant last taken is dropped and counted ``late``; one *far* older (more than
+  ``reinit_gap_s``) is the autopilot's clock starting again (a reboot): counted
+  ``clock_restarts``, the stream's time runs on from where it was (so that it never goes
+  back) and the estimator starts again.
 * **The start.** Like a replay: at the first instant by which attitude, position, rate and
   the input have each had a sample, the estimator starts from their latest samples
   (:func:`qukf.estimators.initial_state`, the velocity from the latest velocity sample,
@@ -64,7 +65,12 @@ GAP_REPORT_S = 0.5
 # the prediction under the held input, with no sample, has then lost the pose it would be
 # gated against.
 REINIT_GAP_S = 1.0
-# An instant closes when no sample has arrived for this long (s, wall clock) after its last one.
+# An instant is taken once a stamp this much later (µs) has arrived: MAVLink's millisecond
+# stamps (time_boot_ms) are floored, so a message stamped T ms was sampled in [T, T + 1) ms
+# and may arrive after one stamped in microseconds within that millisecond.
+REORDER_US = 1000
+# ... or when no sample at all has arrived for this long (s, wall clock): the autopilot sends
+# one instant's messages back to back.
 GROUP_WAIT_S = 0.001
 # The sample kinds a CSV row holds: the fused sensors, the velocity, the rotor thrusts.
 CSV_KINDS = (*FUSED, "velocity", "input")
@@ -134,7 +140,10 @@ class LiveSession:
         self._E = vehicle.effectiveness()
         self._sensors = fused_set()
         self._latest: dict[str, Array] = {}
-        self._pending: _Instant | None = None
+        self._open: dict[int, _Instant] = {}  # the instants not taken yet, by stream time
+        self._newest_us: int | None = None  # the latest stamp seen
+        self._arrival_ns = 0  # the receipt of the last sample
+        self._restarted = False
         self._last_us: int | None = None  # the stream time of the last instant taken
         self._offset_us = 0
         self.origin_us: int | None = None
@@ -149,28 +158,41 @@ class LiveSession:
     def add(self, samples: Sequence[Sample], received_ns: int) -> None:
         """Take the samples of one message, received at ``received_ns`` (the wall clock, ns)."""
         for s in samples:
-            if s.kind == "imu":  # read and counted; the estimators do not fuse it
-                self._count(s.kind)
-                continue
+            self._arrival_ns = received_ns
             t = s.t_us + self._offset_us
-            p = self._pending
-            ref = p.t_us if p is not None else self._last_us
-            if p is not None and t == p.t_us:
-                self._join(p, s, received_ns)
+            if s.kind == "imu":  # read and counted (the estimators do not fuse it); its stamp moves time on
+                self._count(s.kind)
+                self._advance(t)
                 continue
-            if ref is not None and t <= ref and (p is None or t < p.t_us):
-                if ref - t <= self.reinit_gap_us:
+            last = self._last_us
+            if last is not None and t <= last:
+                if last - t <= self.reinit_gap_us:
                     self.counts.late += 1
                     continue
-                # the autopilot's clock started again: run on from the last instant
-                self.close_instant()
+                # the autopilot's clock started again: the stream's time runs on from the last instant
+                self.flush()
                 assert self._last_us is not None
                 self._offset_us = self._last_us + self.reinit_gap_us + 1 - s.t_us
                 t = s.t_us + self._offset_us
+                self._newest_us = t
                 self.counts.clock_restarts += 1
-            self.close_instant()
-            self._pending = _Instant(t, s.t_us, {}, received_ns, received_ns)
-            self._join(self._pending, s, received_ns)
+                self._restarted = True
+            inst = self._open.get(t)
+            if inst is None:
+                inst = self._open[t] = _Instant(t, s.t_us, {}, received_ns, received_ns)
+            self._join(inst, s, received_ns)
+            self._advance(t)
+
+    def _advance(self, t_us: int) -> None:
+        """A stamp ``t_us`` has arrived: take the open instants :data:`REORDER_US` or more before it."""
+        if self._newest_us is None or t_us > self._newest_us:
+            self._newest_us = t_us
+        due = self._newest_us - REORDER_US
+        while self._open:
+            first = min(self._open)
+            if first > due:
+                break
+            self._take(self._open.pop(first))
 
     def _count(self, kind: str) -> None:
         self.counts.samples[kind] = self.counts.samples.get(kind, 0) + 1
@@ -186,38 +208,40 @@ class LiveSession:
         self._count(s.kind)
 
     def idle(self, now_ns: int, wait_s: float = GROUP_WAIT_S) -> float:
-        """Close the open instant when no sample has come for ``wait_s`` (wall clock); returns
-        how long (s) until the open instant is due (infinity when none is open)."""
-        p = self._pending
-        if p is None:
+        """Take the open instants when no sample has come for ``wait_s`` (wall clock); returns
+        how long (s) until they are due (infinity when none is open)."""
+        if not self._open:
             return math.inf
-        left = wait_s - (now_ns - p.last_ns) / 1e9
+        left = wait_s - (now_ns - self._arrival_ns) / 1e9
         if left <= 0.0:
-            self.close_instant()
+            self.flush()
             return math.inf
         return left
 
-    def close_instant(self) -> None:
-        """Take the open instant (if any) now."""
-        p = self._pending
-        if p is None:
-            return
-        self._pending = None
+    def flush(self) -> None:
+        """Take every open instant now, in time order (at the end of a run, after a silence)."""
+        for t in sorted(self._open):
+            self._take(self._open.pop(t))
+
+    def _take(self, p: _Instant) -> None:
+        """Take one instant: a gap before it, the CSV row, the start or the event."""
         if self.origin_us is None:
             self.origin_us, self.origin_boot_us = p.t_us, p.boot_us
         if self._last_us is not None and p.t_us - self._last_us > GAP_REPORT_S * 1e6:
             length_s = (p.t_us - self._last_us) / 1e6
-            if self.counts.clock_restarts and p.t_us - self._last_us == self.reinit_gap_us + 1:
+            if self._restarted:
                 action = "clock restart"
             elif p.t_us - self._last_us > self.reinit_gap_us:
                 action = "re-initialised"
             else:
                 action = "predicted through"
-            if action != "predicted through" and self.est is not None:
+            if action != "predicted through":
+                if self.est is not None:
+                    self.counts.reinits += 1
                 self.est, self.step = None, None
                 self._latest = {}
-                self.counts.reinits += 1
             self.gaps.append(Gap(self.t_s(p.t_us), length_s, action))
+        self._restarted = False
         self._last_us = p.t_us
         t_s = self.t_s(p.t_us)
         if self._rows is not None:
@@ -267,15 +291,19 @@ class LiveSession:
     # --- estimates out ----------------------------------------------------------------------
     def _updated(self, names: tuple[str, ...]) -> None:
         line = self.estimate_line(names)
+        latency_us = (self.clock() - self._first_ns) / 1e3
+        line["latency_us"] = latency_us
         self.counts.updates += 1
+        self.latency_us.append(latency_us)
         self.emit(line)
-        self.latency_us.append((self.clock() - self._first_ns) / 1e3)
 
     def estimate_line(self, names: tuple[str, ...]) -> dict[str, Any]:
         """The current estimate as a JSON-ready dict: ``t_s`` (s from the first instant),
         ``t_boot_s`` (the autopilot's boot clock, s), ``wrench`` ``[F_h (N, world), M_h (N m,
         body)]``, ``wrench_sigma`` their standard deviations, ``nis`` per fused sensor (null
-        for a sensor absent from this update), ``sensors`` the sensors of this update."""
+        for a sensor absent from this update), ``sensors`` the sensors of this update (and,
+        added by the session, ``latency_us``: from the receipt of the instant's first sample to
+        this estimate, before it is written)."""
         est = self.est
         assert est is not None and self._W is not None
         est.estimate_into(self._row)

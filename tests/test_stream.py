@@ -1,0 +1,354 @@
+"""``qukf stream``: live estimation from MAVLink, against a sender of the PX4 SITL ULog over UDP
+on localhost (``python -m qukf.live.sender``).
+
+The stream's estimates are those of ``qukf replay`` of its own CSV (one implementation of the
+per-event step: :class:`qukf.replay.run.EventStep`), and close to the ULog's own replay (the
+difference: MAVLink's float32 fields, its millisecond time stamps, the rates sent with the
+attitude as PX4 sends them, the 1 µs steps of the PWM outputs); a silence in the link is
+survived; SIGINT ends the stream with its files whole; bad input is one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+from qukf.live.messages import command_to_pwm, pwm_to_command
+from qukf.vehicles import preset
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+ULG = SHARED_DATA / "px4-sitl" / "sample_px4_events.ulg"
+VEHICLE = "jmavsim-quad"
+ESTIMATOR = "qukf-coupled"
+# The stream's estimates against qukf replay of its own CSV: the same events through the same
+# step, the CSV holding every number exactly (measured: 2e-13 N, the matrix products' rounding).
+STREAM_VS_CSV_REPLAY = 1e-9
+# The stream's estimates against the replay of the ULog itself, RMS over the flight (N, N m):
+# what MAVLink does to the samples (float32 fields, time_boot_ms floored to the millisecond,
+# the rates sent with each attitude as PX4 sends them, the PWM's 1 µs steps, and the one or two
+# samples a run drops as late where millisecond and microsecond stamps interleave). Measured
+# over three runs at 10x: force 0.00049 to 0.00067 N, torque 0.00064 to 0.00067 N m (the
+# flight's own estimates are 2.7 N and 0.0038 N m RMS); the bounds are three times those.
+ULOG_FORCE_RMS_N = 2e-3
+ULOG_TORQUE_RMS_NM = 2e-3
+# The longest a stream takes to start listening (s): its warm-up loads the compiled filter
+# steps, or compiles them on a cold cache.
+START_TIMEOUT_S = 900.0
+RUN_TIMEOUT_S = 300.0
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def _need_data() -> None:
+    pytest.importorskip("pymavlink", reason="the live extra is not installed")
+    pytest.importorskip("pyulog", reason="the ulog extra is not installed")
+    if not ULG.exists():
+        pytest.skip(f"flight data not found: {ULG} (the shared data folder is absent)")
+
+
+class Stream:
+    """A ``qukf stream`` process listening on a free UDP port of localhost."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "qukf.cli", "stream", "--mavlink", "udpin:127.0.0.1:0", "--vehicle", VEHICLE,
+             "--estimator", ESTIMATOR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+        self.err: list[str] = []
+        self._bound = threading.Event()
+        self.port = 0
+        self._out: list[str] = []
+        threading.Thread(target=self._read_err, daemon=True).start()
+        threading.Thread(target=self._read_out, daemon=True).start()
+        if not self._bound.wait(START_TIMEOUT_S):
+            self.proc.kill()
+            raise AssertionError(f"the stream did not start listening: {self.err}")
+
+    def _read_err(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.err.append(line.rstrip("\n"))
+            if "bound to" in line:
+                self.port = int(line.rsplit(":", 1)[1].rstrip(")\n"))
+                self._bound.set()
+        self._bound.set()
+
+    def _read_out(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self._out.append(line)
+
+    def stop(self) -> int:
+        """SIGINT, then the exit status."""
+        self.proc.send_signal(signal.SIGINT)
+        rc = self.proc.wait(RUN_TIMEOUT_S)
+        time.sleep(0.2)  # the readers take the last lines
+        return rc
+
+    @property
+    def lines(self) -> list[dict[str, Any]]:
+        return [json.loads(s) for s in self._out]
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        tagged = [s for s in self.err if s.startswith("qukf stream: summary ")]
+        assert len(tagged) == 1, self.err
+        return json.loads(tagged[0][len("qukf stream: summary "):])  # type: ignore[no-any-return]
+
+
+@contextmanager
+def stream(*args: str) -> Iterator[Stream]:
+    s = Stream(*args)
+    try:
+        yield s
+    finally:
+        if s.proc.poll() is None:
+            s.proc.kill()
+            s.proc.wait()
+
+
+def send(port: int, *args: str, wait: bool = True) -> subprocess.Popen[str]:
+    """The sender of the ULog to ``port``; waits for it unless ``wait`` is False."""
+    proc = subprocess.Popen([sys.executable, "-m", "qukf.live.sender", str(ULG), "--vehicle", VEHICLE,
+                             "--to", f"127.0.0.1:{port}", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=_env())
+    if wait:
+        out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+        assert proc.returncode == 0, err
+        proc.result = json.loads(out.strip().splitlines()[-1])  # type: ignore[attr-defined]
+    return proc
+
+
+def _replay(log_path: Path) -> Any:
+    from qukf.logs import read_log
+    from qukf.replay.run import replay
+
+    return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False).histories[ESTIMATOR]
+
+
+def _estimates(lines: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = np.array([ln["t_s"] for ln in lines])
+    boot = np.array([ln["t_boot_s"] for ln in lines])
+    w = np.array([ln["wrench"] for ln in lines])
+    return t, boot, w
+
+
+def _check_against_csv_replay(s: Stream, csv: Path) -> None:
+    lines = s.lines
+    assert lines, s.err
+    t, _, w = _estimates(lines)
+    h = _replay(csv)
+    assert h.t.size - 1 == t.size  # row 0 is the replay's start, before the first update
+    np.testing.assert_allclose(h.t[1:], t, rtol=0, atol=STREAM_VS_CSV_REPLAY)
+    np.testing.assert_allclose(h.wrench[1:], w, rtol=0, atol=STREAM_VS_CSV_REPLAY)
+
+
+def _latency_reported(s: Stream) -> None:
+    lat = s.summary["latency_us"]
+    assert all(np.isfinite(lat[k]) and lat[k] >= 0 for k in ("p50", "p90", "p99", "max")), lat
+    assert any("latency (receipt to estimate) p50" in line for line in s.err)
+    assert all(np.isfinite(ln["latency_us"]) for ln in s.lines)
+
+
+# --- end to end over UDP -----------------------------------------------------------------------
+def test_ten_times_real_time_equals_the_replays(tmp_path: Path) -> None:
+    _need_data()
+    from qukf.live.sender import boot_origin_us
+    from qukf.logs import read_ulog
+
+    csv = tmp_path / "stream.csv"
+    with stream("--csv", str(csv)) as s:
+        send(s.port, "--speed", "10")
+        assert s.stop() == 0
+    _check_against_csv_replay(s, csv)
+    _latency_reported(s)
+    info = s.summary
+    assert info["end"] == "interrupted" and info["reinits"] == 0 and info["gaps"] == []
+    assert info["messages"]["ATTITUDE_QUATERNION"] > 500 and info["messages"]["SERVO_OUTPUT_RAW"] > 250
+    assert info["samples"]["imu"] > 5000  # read and counted, not fused
+
+    # against the ULog's own replay, on the ULog's time line (the sender's boot clock)
+    log = read_ulog(ULG)
+    h = _replay(ULG)
+    _, boot, w = _estimates(s.lines)
+    t_log = boot - boot_origin_us(log) / 1e6
+    k = np.searchsorted(h.t, t_log + 1e-9, side="right") - 1  # the ULog replay's estimate held there
+    assert np.all(k >= 1)
+    d = w - h.wrench[k]
+    assert np.sqrt(np.mean(d[:, :3] ** 2)) < ULOG_FORCE_RMS_N
+    assert np.sqrt(np.mean(d[:, 3:] ** 2)) < ULOG_TORQUE_RMS_NM
+
+
+def test_real_time_stretch_interrupted_by_sigint(tmp_path: Path) -> None:
+    _need_data()
+    from qukf.logs import read_csv
+
+    csv = tmp_path / "live.csv"
+    with stream("--csv", str(csv)) as s:
+        sender = send(s.port, "--speed", "1", "--start", "16", "--end", "20", wait=False)
+        time.sleep(3.0)  # mid-flight: the sender is still sending
+        assert sender.poll() is None
+        assert s.stop() == 0
+        sender.kill()
+        sender.wait()
+    assert s.summary["end"] == "interrupted"
+    log = read_csv(csv)  # whole and readable
+    assert log["attitude"].n > 10
+    _check_against_csv_replay(s, csv)
+    _latency_reported(s)
+
+
+@pytest.mark.parametrize(("reinit_gap_s", "action"), [(None, "re-initialised"), ("5", "predicted through")])
+def test_a_silence_of_two_seconds_is_survived(tmp_path: Path, reinit_gap_s: str | None, action: str) -> None:
+    _need_data()
+    extra = ("--reinit-gap", reinit_gap_s, "--publish") if reinit_gap_s is not None else ()
+    with stream(*extra) as s:
+        sender = send(s.port, "--speed", "10", "--silence", "20:2", *(("--listen",) if extra else ()))
+        assert s.stop() == 0
+    info = s.summary
+    if extra:  # --publish: the estimates came back to the sender as NAMED_VALUE_FLOAT
+        assert info["published"] == len(s.lines)
+        assert sender.result["received"].get("NAMED_VALUE_FLOAT", 0) > 0  # type: ignore[attr-defined]
+    assert len(info["gaps"]) == 1, info["gaps"]
+    gap = info["gaps"][0]
+    assert 2.0 <= gap["length_s"] < 2.2 and gap["action"] == action
+    assert info["reinits"] == (1 if action == "re-initialised" else 0)
+    assert any(f"a gap of {gap['length_s']:.3f} s" in line for line in s.err)
+    t, _, w = _estimates(s.lines)
+    assert np.all(np.isfinite(w))
+    after = t > gap["t_s"]
+    assert np.count_nonzero(after) > 100  # the run goes on after the gap
+    assert t[after][-1] > gap["t_s"] + 8.0
+
+
+# --- bad input ------------------------------------------------------------------------------------
+def _run(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "qukf.cli", "stream", *args], capture_output=True, text=True,
+                          env=_env(), timeout=timeout)
+
+
+def _one_line_exit_2(proc: subprocess.CompletedProcess[str], *words: str) -> None:
+    assert proc.returncode == 2, proc.stderr
+    errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("qukf: error:")]
+    assert len(errors) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    for w in words:
+        assert w in errors[0], errors[0]
+
+
+@pytest.mark.parametrize("url", ["udpin:127.0.0.1", "udpin:127.0.0.1:99999", "bogus:1.2.3.4:5", "/no/such/tty"])
+def test_a_bad_url_is_one_line(url: str) -> None:
+    pytest.importorskip("pymavlink", reason="the live extra is not installed")
+    _one_line_exit_2(_run("--mavlink", url, "--vehicle", VEHICLE), "--mavlink", url)
+
+
+def test_a_bad_vehicle_file_is_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    text = (Path(__file__).resolve().parents[1] / "src" / "qukf" / "vehicles" / "presets" / f"{VEHICLE}.toml")
+    bad.write_text("pwm_min_us = 2100.0\n" + text.read_text(encoding="utf-8"), encoding="utf-8")
+    _one_line_exit_2(_run("--mavlink", "udpin:127.0.0.1:0", "--vehicle", str(bad)), "pwm_max_us")
+    _one_line_exit_2(_run("--mavlink", "udpin:127.0.0.1:0", "--vehicle", str(tmp_path / "none.toml")), "none.toml")
+
+
+def test_no_messages_within_the_timeout_is_one_line() -> None:
+    pytest.importorskip("pymavlink", reason="the live extra is not installed")
+    proc = _run("--mavlink", "udpin:127.0.0.1:0", "--vehicle", VEHICLE, "--timeout", "1")
+    _one_line_exit_2(proc, "did not start within 1 s", "no MAVLink message")
+
+
+# --- the PWM mapping -------------------------------------------------------------------------------
+def test_the_pwm_mapping_is_the_vehicle_files(tmp_path: Path) -> None:
+    import dataclasses
+
+    v = dataclasses.replace(preset(VEHICLE), pwm_min_us=1100.0, pwm_max_us=1900.0)
+    assert pwm_to_command([1100.0, 1500.0, 1900.0, 2500.0, 900.0], v).tolist() == [0.0, 0.5, 1.0, 1.0, 0.0]
+    c = np.linspace(0.0, 1.0, 11)
+    np.testing.assert_allclose(pwm_to_command(command_to_pwm(c, v), v), c, rtol=0, atol=1e-15)
+    d = preset(VEHICLE)
+    assert (d.pwm_min_us, d.pwm_max_us) == (1000.0, 2000.0)  # the documented defaults
+
+
+# --- the session, in process (no link) -------------------------------------------------------------
+def _session(record: bool = True) -> tuple[Any, list[dict[str, Any]]]:
+    from qukf.live.session import LiveSession
+    from qukf.models.params import EstimatorConfig, ModelParams
+    from qukf.vehicles import STANDARD_GRAVITY_M_S2
+
+    v = preset(VEHICLE)
+    lines: list[dict[str, Any]] = []
+    params = ModelParams.from_vehicle(v, STANDARD_GRAVITY_M_S2, 0.01)
+    return LiveSession(ESTIMATOR, v, params, EstimatorConfig(), lines.append, record=record), lines
+
+
+def _samples(t_us: int, *kinds: str) -> list[Any]:
+    from qukf.live.messages import Sample
+    from qukf.vehicles import STANDARD_GRAVITY_M_S2
+    from qukf.vehicles.model import hover_thrusts_n
+
+    hover = hover_thrusts_n(preset(VEHICLE), STANDARD_GRAVITY_M_S2)
+    values = {"attitude": np.array([1.0, 0.0, 0.0, 0.0]), "rate": np.array([0.0, 0.0, 0.01 * t_us / 1e6]),
+              "position": np.array([0.0, 0.0, 1.0 + 0.02 * t_us / 1e6]), "velocity": np.zeros(3),
+              "input": hover * (1.0 + 0.01 * np.sin(t_us / 1e5))}
+    return [Sample(k, t_us, values[k]) for k in kinds]
+
+
+def test_the_session_groups_drops_and_replays_as_its_csv(tmp_path: Path) -> None:
+    s, lines = _session()
+    s.add(_samples(0, "attitude", "rate", "position", "velocity", "input"), 0)
+    assert s.est is None  # the instant is still open
+    s.add(_samples(10_000, "attitude", "rate"), 1)  # a later stamp closes t = 0: the start
+    assert s.est is not None and lines == []
+    s.add(_samples(10_000, "position", "input"), 2)  # the same instant
+    s.add(_samples(20_000, "attitude", "rate"), 3)
+    s.add(_samples(20_000, "attitude"), 4)  # a second attitude at one stamp: the first holds
+    s.add(_samples(5_000, "position"), 5)  # older than the instant last taken (10 ms): late
+    s.idle(5 + 10**9)  # no sample for a second: the open instant is taken
+    s.add(_samples(30_000, "position", "input"), 6)
+    s.flush()
+    assert [ln["sensors"] for ln in lines] == [["attitude", "position", "rate"], ["attitude", "rate"], ["position"]]
+    assert (s.counts.late, s.counts.duplicate, s.counts.updates) == (1, 1, 3)
+    csv = tmp_path / "session.csv"
+    assert s.write_csv(csv) == 4
+    h = _replay(csv)
+    np.testing.assert_allclose(h.t[1:], [ln["t_s"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
+    np.testing.assert_allclose(h.wrench[1:], [ln["wrench"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
+
+
+def test_a_long_gap_and_a_clock_restart_start_the_estimator_again() -> None:
+    s, lines = _session(record=False)
+    all_kinds = ("attitude", "rate", "position", "velocity", "input")
+    s.add(_samples(0, *all_kinds), 0)
+    s.add(_samples(10_000, *all_kinds), 1)
+    s.add(_samples(400_000, "attitude", "rate"), 2)  # 0.39 s: no gap
+    s.add(_samples(1_100_000, "attitude", "rate"), 3)  # 0.7 s: predicted through
+    s.add(_samples(2_500_000, "attitude", "rate"), 4)  # 1.4 s: the estimator starts again ...
+    assert s.est is not None
+    s.flush()
+    assert s.est is None and s.counts.reinits == 1
+    s.add(_samples(2_600_000, *all_kinds), 5)  # ... from the samples after it
+    s.add(_samples(2_610_000, *all_kinds), 6)
+    assert s.est is not None
+    s.add(_samples(5_000, *all_kinds), 7)  # the autopilot rebooted: its clock starts again
+    s.add(_samples(15_000, *all_kinds), 8)
+    s.add(_samples(25_000, *all_kinds), 9)
+    s.flush()
+    assert s.counts.clock_restarts == 1 and s.counts.reinits == 2
+    assert [g.action for g in s.gaps] == ["predicted through", "re-initialised", "clock restart"]
+    t = [ln["t_s"] for ln in lines]
+    assert t == sorted(t) and all(np.all(np.isfinite(ln["wrench"])) for ln in lines)
+    assert lines[-1]["t_boot_s"] == pytest.approx(0.025)
