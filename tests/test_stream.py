@@ -38,10 +38,10 @@ ESTIMATOR = "qukf-coupled"
 STREAM_VS_CSV_REPLAY = 1e-9
 # The stream's estimates against the replay of the ULog itself, RMS over the flight (N, N m):
 # what MAVLink does to the samples (float32 fields, time_boot_ms floored to the millisecond,
-# the rates sent with each attitude as PX4 sends them, the PWM's 1 µs steps, and the one or two
-# samples a run drops as late where millisecond and microsecond stamps interleave). Measured
-# over three runs at 10x: force 0.00049 to 0.00067 N, torque 0.00064 to 0.00067 N m (the
-# flight's own estimates are 2.7 N and 0.0038 N m RMS); the bounds are three times those.
+# the rates sent with each attitude as PX4 sends them, the PWM's 1 µs steps). Measured at 10x
+# (two runs, the same to the digits shown): force 0.00067 N, torque 0.00064 N m (the
+# flight's own estimates are 2.7 N and 0.0038 N m RMS; with ACTUATOR_OUTPUT_STATUS's float
+# pulse widths instead of the 1 µs steps, force 0.00049 N); the bounds are three times those.
 ULOG_FORCE_RMS_N = 2e-3
 ULOG_TORQUE_RMS_NM = 2e-3
 # The longest a stream takes to start listening (s): its warm-up loads the compiled filter

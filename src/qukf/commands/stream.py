@@ -23,6 +23,9 @@ DEFAULT_TIMEOUT_S = 10.0
 # The names of the NAMED_VALUE_FLOAT messages --publish sends, one per wrench component.
 PUBLISH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
 PUBLISH_KINDS = ("named", "debug")
+# The exit status of a stream interrupted before it listened (the shell's for SIGINT); once
+# listening, SIGINT ends it cleanly with status 0.
+EXIT_INTERRUPTED = 130
 
 
 def add_parser(sub: Any) -> None:
@@ -72,6 +75,9 @@ def command(args: argparse.Namespace) -> int:
         return _stream(args)
     except (LiveError, LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
+    except KeyboardInterrupt:  # before the link was open (during the warm-up): nothing to close
+        print("qukf stream: interrupted before listening", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 def _stream(args: argparse.Namespace) -> int:

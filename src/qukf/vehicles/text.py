@@ -52,6 +52,7 @@ def vehicle_text(v: Vehicle, source: str, gravity_m_s2: float = STANDARD_GRAVITY
         "                  " + _vec(J[1]),
         "                  " + _vec(J[2]),
         "drag_n_per_m_s    " + _vec(v.drag_n_per_m_s) + "  N per m/s along body x, y, z",
+        f"pwm_min/max_us    {v.pwm_min_us:g} .. {v.pwm_max_us:g} µs  a motor output at command 0 .. 1 (qukf stream)",
         "allocation        " + ("sub-vehicles: each one's thrust and moments about its centre, eqs. (19)-(25)"
                                 if v.has_sub_vehicles else "minimum-norm rotor thrusts (W = I)"),
         f"rotors            {v.n_rotors}",
