@@ -159,6 +159,24 @@ def _check_against_csv_replay(s: Stream, csv: Path) -> None:
     np.testing.assert_allclose(h.wrench[1:], w, rtol=0, atol=STREAM_VS_CSV_REPLAY)
 
 
+def _check_mcap(s: Stream, path: Path) -> None:
+    """The stream's MCAP holds its estimates: one world-frame wrench per estimate, equal to the
+    JSON lines' (the samples taken, replayed), and the file is where the summary says."""
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    topic = f"/qukf/{ESTIMATOR.replace('-', '_')}/wrench_world"
+    with open(path, "rb") as f:
+        msgs = [store.deserialize_cdr(m.data, sch.name) for sch, ch, m in make_reader(f).iter_messages()
+                if ch.topic == topic]
+    w = np.array([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z] for m in msgs])
+    _, _, w_json = _estimates(s.lines)
+    assert w.shape == (len(s.lines) + 1, 3)  # the replay's start row, then one per estimate
+    np.testing.assert_allclose(w[1:], w_json[:, :3], rtol=0, atol=STREAM_VS_CSV_REPLAY)
+    assert s.summary["mcap"] == str(path) and not any(p.name.startswith(".") for p in path.parent.iterdir())
+
+
 def _latency_reported(s: Stream) -> None:
     lat = s.summary["latency_us"]
     assert all(np.isfinite(lat[k]) and lat[k] >= 0 for k in ("p50", "p90", "p99", "max")), lat
@@ -173,11 +191,13 @@ def test_ten_times_real_time_equals_the_replays(tmp_path: Path) -> None:
     from qukf.logs import read_ulog
 
     csv = tmp_path / "stream.csv"
-    with stream("--csv", str(csv)) as s:
+    mcap = tmp_path / "stream.mcap"
+    with stream("--csv", str(csv), "--export-mcap", str(mcap)) as s:
         send(s.port, "--speed", "10")
         assert s.stop() == 0
     _check_against_csv_replay(s, csv)
     _latency_reported(s)
+    _check_mcap(s, mcap)
     info = s.summary
     assert info["end"] == "interrupted" and info["reinits"] == 0 and info["gaps"] == []
     assert info["messages"]["ATTITUDE_QUATERNION"] > 500 and info["messages"]["SERVO_OUTPUT_RAW"] > 250

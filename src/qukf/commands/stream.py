@@ -50,6 +50,9 @@ def add_parser(sub: Any) -> None:
                    help="apply a calibration.json of a replay of the same vehicle to the input")
     p.add_argument("--csv", type=Path, metavar="FILE", help="also write the samples taken as a qukf CSV, which "
                    "`qukf replay FILE --vehicle V` replays to the same estimates")
+    p.add_argument("--export-mcap", type=Path, metavar="FILE",
+                   help="also write the estimates as an MCAP file of ROS 2 messages when the stream ends (the samples "
+                        "taken, replayed: the stream's estimates while it did not re-initialise); needs the bags extra")
     p.add_argument("--publish", nargs="?", const="named", choices=PUBLISH_KINDS,
                    help="send each estimate back over the link: named (default: NAMED_VALUE_FLOAT fx fy fz mx my mz) "
                         "or debug (DEBUG_VECT force, torque)")
@@ -108,6 +111,15 @@ def _stream(args: argparse.Namespace) -> int:
                                       calibration.drag_n_per_m_s if calibration is not None else None)
     if args.csv is not None and (args.csv.is_dir() or not args.csv.absolute().parent.is_dir()):
         raise LiveError(f"--csv {args.csv}: not a file in an existing folder")
+    if args.export_mcap is not None:  # before listening: the extra, then the file
+        from qukf._io import check_output_file
+        from qukf.replay.mcap_export import check_bags
+
+        check_bags()
+        try:
+            check_output_file(args.export_mcap, "--export-mcap")
+        except OSError as exc:
+            raise LiveError(str(exc)) from None
     out: TextIO = sys.stdout
     conn_box: list[Any] = []
     published = [0, 0]  # sent, failed
@@ -120,7 +132,8 @@ def _stream(args: argparse.Namespace) -> int:
 
     _warm_up(args.estimator, vehicle, params, config)
     session = LiveSession(args.estimator, vehicle, params, config.estimator, emit, calibration,
-                          reinit_gap_s=args.reinit_gap, record=args.csv is not None)
+                          reinit_gap_s=args.reinit_gap,
+                          record=args.csv is not None or args.export_mcap is not None)
     decoder = Decoder(vehicle)
     conn = open_link(args.mavlink, baud=args.baud)
     conn_box.append(conn)
@@ -153,11 +166,14 @@ def _stream(args: argparse.Namespace) -> int:
         raise LiveError(f"--mavlink {args.mavlink}: the estimator did not start within {args.timeout:g} s: "
                         f"{_missing(decoder, session)} (see docs/live.md for the streams to enable)")
     rows = session.write_csv(args.csv) if args.csv is not None else None
+    if args.export_mcap is not None:
+        _export_mcap(args.export_mcap, session, args.estimator, vehicle, config, calibration)
     info = session.summary()
     info.update({"end": end.reason, "wall_s": end.wall_s, "messages": dict(decoder.received), "lost": lost,
                  "unused": dict(decoder.unused), "invalid": dict(decoder.invalid),
                  "position_source": decoder.position_source, "output_source": decoder.output_source,
                  "csv": str(args.csv) if args.csv is not None else None, "csv_rows": rows,
+                 "mcap": str(args.export_mcap) if args.export_mcap is not None else None,
                  "published": published[0] if args.publish else None})
     lat = info["latency_us"]
     lat_text = ("latency (receipt to estimate) p50 {p50:.0f} µs, p90 {p90:.0f} µs, p99 {p99:.0f} µs, max {max:.0f} µs"
@@ -168,6 +184,28 @@ def _stream(args: argparse.Namespace) -> int:
           f"re-initialisation(s); {lat_text}", file=sys.stderr)
     print("qukf stream: summary " + json.dumps(info), file=sys.stderr, flush=True)
     return 0
+
+
+def _export_mcap(path: Path, session: Any, estimator: str, vehicle: Any, config: Any, calibration: Any) -> None:
+    """The estimates as MCAP (:func:`qukf.replay.mcap_export.export_mcap`): the samples taken,
+    written as a CSV beside ``path`` (removed after), replayed with the stream's estimator,
+    vehicle, tuning and calibration. Replaying those samples gives the stream's own estimates
+    (to round-off) unless the stream re-initialised."""
+    import tempfile
+
+    from qukf.logs import read_log
+    from qukf.replay.mcap_export import export_mcap
+    from qukf.replay.run import replay
+
+    with tempfile.TemporaryDirectory(prefix=".qukf-stream-", dir=path.absolute().parent) as tmp:
+        csv = Path(tmp) / "samples.csv"
+        if session.write_csv(csv) == 0:
+            raise LiveError("--export-mcap: no sample was taken: nothing to write")
+        result = replay(read_log(csv), vehicle, [estimator], calibration=calibration, config=config.estimator,
+                        gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
+                        progress=False)
+        export_mcap(result, path)
+    print(f"qukf stream: wrote {path}", file=sys.stderr, flush=True)
 
 
 def _missing(decoder: Any, session: Any) -> str:
@@ -188,8 +226,7 @@ def _warm_up(name: str, vehicle: Any, params: Any, config: Any) -> None:
 
     from qukf._progress import compiling_notice
     from qukf.estimators import initial_state, make_estimator
-    from qukf.replay.run import EventStep
-    from qukf.replay.stream import FUSED, Event, fused_set
+    from qukf.replay.stream import FUSED, Event, EventStep, fused_set
     from qukf.vehicles.model import hover_thrusts_n
 
     s = fused_set()

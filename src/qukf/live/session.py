@@ -50,8 +50,7 @@ from qukf.live.messages import Sample
 from qukf.logs import write_csv
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration
-from qukf.replay.run import EventStep
-from qukf.replay.stream import FUSED, Event, fused_set
+from qukf.replay.stream import FUSED, Event, EventStep, fused_set
 from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]

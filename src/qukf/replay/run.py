@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -36,7 +36,7 @@ from qukf.replay.stream import (
     FUSED,
     PROGRESS_MIN_EVENTS,
     WINDOW_GRID_HZ,
-    Event,
+    EventStep,
     LogInput,
     ReplayStream,
     _ns,
@@ -153,50 +153,6 @@ def auto_record_every(n_updates: int, n_residual: int, n_estimators: int, smooth
     ``budget_bytes`` (1 for one estimator over a log of up to 15 minutes at 100 Hz)."""
     per_row = 8 * n_estimators * _record_numbers(n_residual, smooth)
     return max(1, math.ceil((n_updates + 1) * per_row / budget_bytes))
-
-
-class EventStep:
-    """The per-event step of a replay, and of a live stream (:mod:`qukf.live`): one
-    implementation, so that a stream's estimates are a replay's.
-
-    ``driver``: the estimator (or its fixed-lag smoother); ``u0`` (6,) the input held from the
-    start. :meth:`take` an :class:`~qukf.replay.stream.Event`: the update with the sensors
-    sampled at its ``t`` (first predicting to ``t`` under the input held so far), then
-    ``on_update(names)`` (the estimate after it is the update's), then, with a new input, the
-    prediction up to ``t`` under the held one (nothing when just updated) and the new input
-    held from ``t`` on. ``after_call()`` follows each call of the driver (the replay's tally of
-    its smoother's time)."""
-
-    def __init__(self, driver: Any, u0: Array, on_update: Callable[[tuple[str, ...]], None] | None = None,
-                 after_call: Callable[[], None] | None = None) -> None:
-        self.driver = driver
-        self.held = u0
-        self._on_update = on_update
-        self._after = after_call
-
-    def _called(self) -> None:
-        if self._after is not None:
-            self._after()
-
-    def start(self, t0: float) -> None:
-        """Hold ``u0`` from ``t0`` (s), the driver's start."""
-        self.driver.predict_to(t0, self.held)
-        self._called()
-
-    def take(self, ev: Event) -> None:
-        """One event (see the class docstring)."""
-        d = self.driver
-        if ev.y is not None:
-            d.update(ev.names, ev.y, ev.t)
-            self._called()
-            if self._on_update is not None:
-                self._on_update(ev.names)
-        if ev.u is not None:
-            d.predict_to(ev.t, self.held)  # up to t under the input held so far (nothing if just updated)
-            self._called()
-            d.predict_to(ev.t, ev.u)  # zero interval: the new input holds from t on
-            self._called()
-            self.held = ev.u
 
 
 def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,

@@ -6,9 +6,9 @@ measurement events (:class:`ReplayStream`).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import overload
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -336,3 +336,48 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
     order = np.lexsort((ko, kt))
     events = Events(kt[order], ko[order], kr[order], [samples[name][1] for name in FUSED], u)
     return ReplayStream(t0_ns / 1e9, x0, u0, events, SampleCounts(rows, stale, dropped))
+
+
+# --- the step the replay and the live stream share -----------------------------------------------
+class EventStep:
+    """The per-event step of a replay, and of a live stream (:mod:`qukf.live`): one
+    implementation, so that a stream's estimates are a replay's.
+
+    ``driver``: the estimator (or its fixed-lag smoother); ``u0`` (6,) the input held from the
+    start. :meth:`take` an :class:`~qukf.replay.stream.Event`: the update with the sensors
+    sampled at its ``t`` (first predicting to ``t`` under the input held so far), then
+    ``on_update(names)`` (the estimate after it is the update's), then, with a new input, the
+    prediction up to ``t`` under the held one (nothing when just updated) and the new input
+    held from ``t`` on. ``after_call()`` follows each call of the driver (the replay's tally of
+    its smoother's time)."""
+
+    def __init__(self, driver: Any, u0: Array, on_update: Callable[[tuple[str, ...]], None] | None = None,
+                 after_call: Callable[[], None] | None = None) -> None:
+        self.driver = driver
+        self.held = u0
+        self._on_update = on_update
+        self._after = after_call
+
+    def _called(self) -> None:
+        if self._after is not None:
+            self._after()
+
+    def start(self, t0: float) -> None:
+        """Hold ``u0`` from ``t0`` (s), the driver's start."""
+        self.driver.predict_to(t0, self.held)
+        self._called()
+
+    def take(self, ev: Event) -> None:
+        """One event (see the class docstring)."""
+        d = self.driver
+        if ev.y is not None:
+            d.update(ev.names, ev.y, ev.t)
+            self._called()
+            if self._on_update is not None:
+                self._on_update(ev.names)
+        if ev.u is not None:
+            d.predict_to(ev.t, self.held)  # up to t under the input held so far (nothing if just updated)
+            self._called()
+            d.predict_to(ev.t, ev.u)  # zero interval: the new input holds from t on
+            self._called()
+            self.held = ev.u

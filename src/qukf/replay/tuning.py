@@ -48,7 +48,7 @@ from qukf.logs import FlightLog, LogError
 from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelNoise, ModelParams, SensorNoise
 from qukf.replay.calibration import Calibration
-from qukf.replay.stream import FUSED, LogInput, ReplayStream, build_stream
+from qukf.replay.stream import FUSED, EventStep, LogInput, ReplayStream, build_stream
 from qukf.sensors import UNITS
 
 Array = NDArray[np.float64]
@@ -182,27 +182,28 @@ def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, co
     the updates at ``t >= t_from`` of ``estimator`` run over ``stream`` under ``config``."""
     est = make_estimator(estimator, params, config, stream.x0, sensors=FUSED, t0=stream.t0)
     s = est.sensors
-    slices = {name: s.residual_slices[name] for name in s.names}
-    est.predict_to(stream.t0, stream.u0)
-    held = stream.u0
-    nll, n = 0.0, 0
+    rows = {name: np.arange(s.residual_slices[name].start, s.residual_slices[name].stop) for name in s.names}
+    total = [0.0, 0]  # the sum, the updates in it
+
+    def add(names: tuple[str, ...]) -> None:
+        nu, S = est.innovation, est.S
+        if est.t < t_from or nu is None or S is None or not math.isfinite(total[0]):
+            return
+        idx = np.concatenate([rows[m] for m in names])
+        Sp = S[np.ix_(idx, idx)]
+        sign, logdet = np.linalg.slogdet(Sp)
+        if sign <= 0 or not math.isfinite(logdet):
+            total[0] = math.inf
+            return
+        nup = nu[idx]
+        total[0] += 0.5 * (logdet + float(nup @ np.linalg.solve(Sp, nup)))
+        total[1] += 1
+
+    step = EventStep(est, stream.u0, add)
+    step.start(stream.t0)
     for ev in stream.events:
-        if ev.y is not None:
-            est.update(ev.names, ev.y, ev.t)
-            nu, S = est.innovation, est.S
-            if ev.t >= t_from and nu is not None and S is not None:
-                idx = np.concatenate([np.arange(slices[m].start, slices[m].stop) for m in ev.names])
-                Sp = S[np.ix_(idx, idx)]
-                sign, logdet = np.linalg.slogdet(Sp)
-                if sign <= 0 or not math.isfinite(logdet):
-                    return math.inf, n
-                nup = nu[idx]
-                nll += 0.5 * (logdet + float(nup @ np.linalg.solve(Sp, nup)))
-                n += 1
-        if ev.u is not None:
-            est.predict_to(ev.t, held)
-            est.predict_to(ev.t, ev.u)
-            held = ev.u
+        step.take(ev)
+    nll, n = float(total[0]), int(total[1])
     return nll, n
 
 
