@@ -37,13 +37,13 @@ from __future__ import annotations
 
 import contextlib
 import io
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from qukf.logs.core import Array, BoolArray, FlightLog, LogError, make_stream
+from qukf.logs.core import Array, BoolArray, FlightLog, LogError, Stream, make_stream
 from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours, unit_quaternions_or_nan
 from qukf.logs.text import read_bytes
 
@@ -51,6 +51,8 @@ PYULOG_MISSING = "reading ULog needs pyulog: pip install qukf[ulog]"
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 # sensor_combined.accelerometer_timestamp_relative when the accelerometer sample is invalid.
 RELATIVE_TIMESTAMP_INVALID = 2147483647
+# The time key of a topic timed by a bag's receive times (qukf.logs.bag, --stamps receive).
+RECEIVE_KEY = "receive time"
 
 TOPICS = ("vehicle_attitude", "vehicle_local_position", "vehicle_angular_velocity", "sensor_combined",
           "actuator_motors", "vehicle_land_detected")
@@ -68,14 +70,19 @@ def _import_ulog() -> Callable[..., Any]:
     return ULog  # type: ignore[no-any-return]
 
 
-class _Topic:
+class PX4Topic:
     """One topic's fields (``data[name]`` arrays), its sample times (us) and checks."""
 
-    def __init__(self, path: str, name: str, data: dict[str, np.ndarray]) -> None:
+    def __init__(self, path: str, name: str, data: Mapping[str, np.ndarray],
+                 receive_us: np.ndarray | None = None) -> None:
         self.path, self.name, self.data = path, name, data
-        key = "timestamp_sample" if "timestamp_sample" in data else "timestamp"
+        if receive_us is not None:  # a bag's receive times instead of PX4's own (qukf.logs.bag)
+            key = RECEIVE_KEY
+            self.t_us = np.asarray(receive_us, dtype=np.int64)
+        else:
+            key = "timestamp_sample" if "timestamp_sample" in data else "timestamp"
+            self.t_us = np.asarray(data[key]).astype(np.int64)
         self.time_key = key
-        self.t_us = data[key].astype(np.int64)
         back = np.nonzero(np.diff(self.t_us) < 0)[0]
         if back.size:
             k = int(back[0]) + 1
@@ -96,6 +103,99 @@ class _Topic:
         return out
 
 
+# --- the topics into streams (shared with the px4_msgs topics of a ROS 2 bag, qukf.logs.bag) -------
+Raw = dict[str, tuple[Array, BoolArray, str]]  # stream name -> (values, fresh, source)
+LAND_FIELDS = ("landed", "ground_contact", "maybe_landed")
+
+
+def _accelerometer_times(sc: PX4Topic) -> tuple[np.ndarray, np.ndarray]:
+    """sensor_combined's accelerometer times (us) and the rows PX4 marks invalid (N,) bool."""
+    rel = sc.data.get("accelerometer_timestamp_relative")
+    rel_us = np.zeros(sc.t_us.shape, dtype=np.int64) if rel is None else np.asarray(rel).astype(np.int64)
+    invalid = rel_us == RELATIVE_TIMESTAMP_INVALID
+    rel_us[invalid] = 0
+    if sc.time_key == RECEIVE_KEY:  # receive times: every sample of a message at its arrival
+        rel_us[:] = 0
+    return sc.t_us + rel_us, invalid
+
+
+def px4_streams(path: str, found: Mapping[str, PX4Topic], rotor_count: float | None,
+                notes: list[str]) -> tuple[dict[str, np.ndarray], Raw]:
+    """The streams of PX4's topics ``found`` (uORB name -> :class:`PX4Topic`; each one optional):
+    per stream its sample times (us) and ``(values, fresh, source)`` in our conventions (see the
+    module docstring); ``rotor_count`` the motors of ``actuator_motors`` (``CA_ROTOR_COUNT``;
+    None: the motors with a command). What is set to NaN or 0 is appended to ``notes``."""
+    t_us: dict[str, np.ndarray] = {}
+    raw: Raw = {}
+    att = found.get("vehicle_attitude")
+    if att is not None:
+        q, n_bad = unit_quaternions_or_nan(ned_frd_quaternions_to_ours(att.fields([f"q[{i}]" for i in range(4)])),
+                                           normalise=True)
+        if n_bad:
+            notes.append(f"{n_bad} vehicle_attitude quaternion(s) are not unit (norm off by more than 1 %): NaN")
+        t_us["attitude"], raw["attitude"] = att.t_us, (q, att.fresh(), f"vehicle_attitude q[0..3] ({att.time_key})")
+
+    lpos = found.get("vehicle_local_position")
+    if lpos is not None:
+        pos = lpos.fields(["x", "y", "z"])
+        vel = lpos.fields(["vx", "vy", "vz"])
+        for arr, flag_xy, flag_z in ((pos, "xy_valid", "z_valid"), (vel, "v_xy_valid", "v_z_valid")):
+            if flag_xy in lpos.data:
+                arr[np.asarray(lpos.data[flag_xy]) == 0, :2] = np.nan
+            if flag_z in lpos.data:
+                arr[np.asarray(lpos.data[flag_z]) == 0, 2] = np.nan
+        src = f"vehicle_local_position ({lpos.time_key})"
+        t_us["position"], raw["position"] = lpos.t_us, (ned_frd_vectors_to_ours(pos), lpos.fresh(), src + " x y z")
+        t_us["velocity"], raw["velocity"] = lpos.t_us, (ned_frd_vectors_to_ours(vel), lpos.fresh(),
+                                                        src + " vx vy vz")
+
+    rate = found.get("vehicle_angular_velocity")
+    if rate is not None:
+        t_us["rate"], raw["rate"] = rate.t_us, (
+            ned_frd_vectors_to_ours(rate.fields([f"xyz[{i}]" for i in range(3)])), rate.fresh(),
+            f"vehicle_angular_velocity xyz[0..2] ({rate.time_key})")
+
+    motors = found.get("actuator_motors")
+    if motors is not None:
+        if rotor_count is not None:
+            n_rotors = int(rotor_count)
+        else:
+            n_rotors = sum(1 for i in range(16) if f"control[{i}]" in motors.data
+                           and not np.all(np.isnan(np.asarray(motors.data[f"control[{i}]"], dtype=np.float64))))
+            notes.append(f"no CA_ROTOR_COUNT parameter: {n_rotors} motors with commands")
+        cmd = motors.fields([f"control[{i}]" for i in range(n_rotors)])
+        stopped = np.isnan(cmd)
+        if np.any(stopped):
+            notes.append(f"actuator_motors: {int(np.count_nonzero(stopped))} NaN commands (PX4: motor stopped) "
+                         "set to 0")
+            cmd[stopped] = 0.0
+        t_us["motor_command"], raw["motor_command"] = motors.t_us, (
+            cmd, motors.fresh(), f"actuator_motors control[0..{n_rotors - 1}] ({motors.time_key})")
+
+    sc = found.get("sensor_combined")
+    if sc is not None:
+        gyro = ned_frd_vectors_to_ours(sc.fields([f"gyro_rad[{i}]" for i in range(3)]))
+        t_us["gyro"], raw["gyro"] = sc.t_us, (gyro, sc.fresh(), f"sensor_combined gyro_rad[0..2] ({sc.time_key})")
+        acc = ned_frd_vectors_to_ours(sc.fields([f"accelerometer_m_s2[{i}]" for i in range(3)]))
+        t_acc, invalid = _accelerometer_times(sc)
+        acc[invalid] = np.nan
+        if np.any(np.diff(t_acc) < 0):
+            k = int(np.argmax(np.diff(t_acc) < 0)) + 1
+            raise LogError(f"{path}: sensor_combined: accelerometer time goes backwards at message {k}")
+        fresh_acc = np.ones(t_acc.shape, dtype=np.bool_)
+        fresh_acc[1:] = t_acc[1:] > t_acc[:-1]
+        when = "receive time" if sc.time_key == RECEIVE_KEY else "timestamp + accelerometer_timestamp_relative"
+        t_us["accelerometer"], raw["accelerometer"] = t_acc, (
+            acc, fresh_acc, f"sensor_combined accelerometer_m_s2[0..2] ({when})")
+
+    land = found.get("vehicle_land_detected")
+    if land is not None:
+        names = [n for n in LAND_FIELDS if n in land.data]
+        t_us["land_detected"], raw["land_detected"] = land.t_us, (
+            land.fields(names), land.fresh(), f"vehicle_land_detected {' '.join(names)} ({land.time_key})")
+    return t_us, raw
+
+
 def _load(path: str, ulog_class: Callable[..., Any]) -> tuple[Any, str]:
     """The parsed ULog and the first line pyulog printed (it reports damage on stdout)."""
     printed = io.StringIO()
@@ -108,26 +208,55 @@ def _load(path: str, ulog_class: Callable[..., Any]) -> tuple[Any, str]:
     return ulog, lines[0] if lines else ""
 
 
-def _flag_notes(topic: _Topic, origin_us: int) -> list[str]:
+def _flag_notes(topic: PX4Topic, origin_us: int) -> list[str]:
     notes = []
     for counter in RESET_COUNTERS.get(topic.name, ()):
         if counter not in topic.data:
             continue
-        c = topic.data[counter].astype(np.int64)
+        c = np.asarray(topic.data[counter]).astype(np.int64)
         for k in np.nonzero(np.diff(c) != 0)[0]:
             notes.append(f"{topic.name}.{counter} changes at t = {(topic.t_us[k + 1] - origin_us) / 1e6:.3f} s "
                          f"(a reset of PX4's estimator)")
     return notes
 
 
-def _invalid_note(topic: _Topic, flag: str, origin_us: int) -> list[str]:
+def _invalid_note(topic: PX4Topic, flag: str, origin_us: int) -> list[str]:
     if flag not in topic.data:
         return []
-    bad = topic.data[flag] == 0
+    bad = np.asarray(topic.data[flag]) == 0
     if not np.any(bad):
         return []
     t = (topic.t_us[bad] - origin_us) / 1e6
     return [f"{topic.name}.{flag} is 0 on {int(np.count_nonzero(bad))} messages ({t[0]:.3f} .. {t[-1]:.3f} s): NaN"]
+
+
+def px4_make_streams(raw: Raw, t_us: Mapping[str, np.ndarray], origin_us: int,
+                     found: Mapping[str, PX4Topic]) -> dict[str, Stream]:
+    """The :class:`Stream` s of :func:`px4_streams`'s output, timed in seconds from ``origin_us``."""
+    streams = {}
+    for name, (values, fresh, source) in raw.items():
+        cols = unit = frame = None
+        if name == "motor_command":
+            cols = tuple(f"m{i}" for i in range(values.shape[1]))
+        if name == "land_detected":
+            cols = tuple(n for n in LAND_FIELDS if n in found["vehicle_land_detected"].data)
+            unit, frame = "0/1", "PX4 land detector flags"
+        streams[name] = make_stream(name, (t_us[name] - origin_us) / 1e6, values, fresh, source,
+                                    columns=cols, unit=unit, frame=frame)
+    return streams
+
+
+def px4_topic_notes(found: Mapping[str, PX4Topic], origin_us: int) -> list[str]:
+    """The notes of PX4's flags in ``found``: position flagged invalid, estimator resets."""
+    notes: list[str] = []
+    lpos, att = found.get("vehicle_local_position"), found.get("vehicle_attitude")
+    if lpos is not None:
+        notes.extend(_invalid_note(lpos, "xy_valid", origin_us) + _invalid_note(lpos, "z_valid", origin_us))
+    if att is not None:
+        notes.extend(_flag_notes(att, origin_us))
+    if lpos is not None:
+        notes.extend(_flag_notes(lpos, origin_us))
+    return notes
 
 
 def read_ulog(path: str | Path) -> FlightLog:
@@ -139,13 +268,13 @@ def read_ulog(path: str | Path) -> FlightLog:
         raise LogError(f"{path}: not a ULog (the file does not start with the ULog magic bytes)")
     ulog, complaint = _load(path, ulog_class)
     damaged = bool(getattr(ulog, "file_corruption", False))
-    found: dict[str, _Topic] = {}
+    found: dict[str, PX4Topic] = {}
     others: dict[str, int] = {}
     for d in ulog.data_list:
         if d.name not in TOPICS:
             continue
         if d.multi_id == 0:
-            found[d.name] = _Topic(path, d.name, d.data)
+            found[d.name] = PX4Topic(path, d.name, d.data)
         else:
             others[d.name] = others.get(d.name, 0) + 1
     for name in REQUIRED_TOPICS:
@@ -161,84 +290,12 @@ def read_ulog(path: str | Path) -> FlightLog:
     if damaged:
         notes.append(f"pyulog reports a damaged stretch in the file (messages skipped): {complaint}")
 
-    att, lpos = found["vehicle_attitude"], found["vehicle_local_position"]
-    rate, motors = found["vehicle_angular_velocity"], found["actuator_motors"]
-    sc, land = found.get("sensor_combined"), found.get("vehicle_land_detected")
-    t_us: dict[str, np.ndarray] = {}
-    raw: dict[str, tuple[Array, BoolArray, str]] = {}  # name -> (values, fresh, source)
-
-    q, n_bad = unit_quaternions_or_nan(ned_frd_quaternions_to_ours(att.fields([f"q[{i}]" for i in range(4)])),
-                                       normalise=True)
-    if n_bad:
-        notes.append(f"{n_bad} vehicle_attitude quaternion(s) are not unit (norm off by more than 1 %): NaN")
-    t_us["attitude"], raw["attitude"] = att.t_us, (q, att.fresh(), f"vehicle_attitude q[0..3] ({att.time_key})")
-
-    pos = lpos.fields(["x", "y", "z"])
-    vel = lpos.fields(["vx", "vy", "vz"])
-    for arr, flag_xy, flag_z in ((pos, "xy_valid", "z_valid"), (vel, "v_xy_valid", "v_z_valid")):
-        if flag_xy in lpos.data:
-            arr[lpos.data[flag_xy] == 0, :2] = np.nan
-        if flag_z in lpos.data:
-            arr[lpos.data[flag_z] == 0, 2] = np.nan
-    src = f"vehicle_local_position ({lpos.time_key})"
-    t_us["position"], raw["position"] = lpos.t_us, (ned_frd_vectors_to_ours(pos), lpos.fresh(), src + " x y z")
-    t_us["velocity"], raw["velocity"] = lpos.t_us, (ned_frd_vectors_to_ours(vel), lpos.fresh(), src + " vx vy vz")
-
-    t_us["rate"], raw["rate"] = rate.t_us, (ned_frd_vectors_to_ours(rate.fields([f"xyz[{i}]" for i in range(3)])),
-                                            rate.fresh(), f"vehicle_angular_velocity xyz[0..2] ({rate.time_key})")
-
-    if "CA_ROTOR_COUNT" in params:
-        n_rotors = int(params["CA_ROTOR_COUNT"])
-    else:
-        n_rotors = sum(1 for i in range(16) if f"control[{i}]" in motors.data
-                       and not np.all(np.isnan(motors.data[f"control[{i}]"])))
-        notes.append(f"no CA_ROTOR_COUNT parameter: {n_rotors} motors with commands")
-    cmd = motors.fields([f"control[{i}]" for i in range(n_rotors)])
-    stopped = np.isnan(cmd)
-    if np.any(stopped):
-        notes.append(f"actuator_motors: {int(np.count_nonzero(stopped))} NaN commands (PX4: motor stopped) set to 0")
-        cmd[stopped] = 0.0
-    t_us["motor_command"], raw["motor_command"] = motors.t_us, (
-        cmd, motors.fresh(), f"actuator_motors control[0..{n_rotors - 1}] ({motors.time_key})")
-
-    if sc is not None:
-        gyro = ned_frd_vectors_to_ours(sc.fields([f"gyro_rad[{i}]" for i in range(3)]))
-        t_us["gyro"], raw["gyro"] = sc.t_us, (gyro, sc.fresh(), "sensor_combined gyro_rad[0..2] (timestamp)")
-        acc = ned_frd_vectors_to_ours(sc.fields([f"accelerometer_m_s2[{i}]" for i in range(3)]))
-        rel = sc.data.get("accelerometer_timestamp_relative")
-        rel_us = np.zeros(sc.t_us.shape, dtype=np.int64) if rel is None else rel.astype(np.int64)
-        invalid = rel_us == RELATIVE_TIMESTAMP_INVALID
-        acc[invalid] = np.nan
-        rel_us[invalid] = 0
-        t_acc = sc.t_us + rel_us
-        if np.any(np.diff(t_acc) < 0):
-            k = int(np.argmax(np.diff(t_acc) < 0)) + 1
-            raise LogError(f"{path}: sensor_combined: accelerometer time goes backwards at message {k}")
-        fresh_acc = np.ones(t_acc.shape, dtype=np.bool_)
-        fresh_acc[1:] = t_acc[1:] > t_acc[:-1]
-        t_us["accelerometer"], raw["accelerometer"] = t_acc, (
-            acc, fresh_acc, "sensor_combined accelerometer_m_s2[0..2] (timestamp + accelerometer_timestamp_relative)")
-    else:
+    t_us, raw = px4_streams(path, found, params.get("CA_ROTOR_COUNT"), notes)
+    if "sensor_combined" not in found:
         notes.append("no sensor_combined topic: no accelerometer or gyro stream")
-
-    if land is not None:
-        names = [n for n in ("landed", "ground_contact", "maybe_landed") if n in land.data]
-        t_us["land_detected"], raw["land_detected"] = land.t_us, (
-            land.fields(names), land.fresh(), f"vehicle_land_detected {' '.join(names)} ({land.time_key})")
-
     origin_us = int(min(int(t[0]) for t in t_us.values() if t.size))
-    streams = {}
-    for name, (values, fresh, source) in raw.items():
-        cols = unit = frame = None
-        if name == "motor_command":
-            cols = tuple(f"m{i}" for i in range(values.shape[1]))
-        if name == "land_detected":
-            cols = tuple(n for n in ("landed", "ground_contact", "maybe_landed") if n in land.data)  # type: ignore[union-attr]
-            unit, frame = "0/1", "PX4 land detector flags"
-        streams[name] = make_stream(name, (t_us[name] - origin_us) / 1e6, values, fresh, source,
-                                    columns=cols, unit=unit, frame=frame)
-    notes.extend(_invalid_note(lpos, "xy_valid", origin_us) + _invalid_note(lpos, "z_valid", origin_us))
-    notes.extend(_flag_notes(att, origin_us) + _flag_notes(lpos, origin_us))
+    streams = px4_make_streams(raw, t_us, origin_us, found)
+    notes.extend(px4_topic_notes(found, origin_us))
     info = ulog.msg_info_dict
     metadata = {k: str(info[k]) for k in ("ver_hw", "ver_sw", "sys_name") if k in info}
     metadata["start_timestamp_us"] = str(ulog.start_timestamp)
