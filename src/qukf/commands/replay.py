@@ -23,18 +23,26 @@ from qukf.vehicles import DEFAULT_VEHICLE
 # --- the command line ---------------------------------------------------------------------------
 def add_parser(sub: Any) -> None:
     """Add the ``replay`` subcommand to the subparsers ``sub`` of :mod:`qukf.cli`."""
-    p = sub.add_parser("replay", help="run the estimators on a flight log (ACSL, CSV, PX4 ULog), with calibration",
+    p = sub.add_parser("replay", help="run the estimators on a flight log (ACSL, CSV, PX4 ULog, ROS bag), with "
+                       "calibration",
                        description="Replay a flight log through the estimators on the log's own time line. Times are "
                        "in seconds from the log's first sample.")
-    p.add_argument("log", type=Path, help="the flight log (ACSL controller log, qukf CSV or PX4 ULog)")
-    p.add_argument("--format", help="the log's format: acsl, csv or ulog (default: told from the content)")
+    p.add_argument("log", type=Path, help="the flight log (ACSL controller log, qukf CSV, PX4 ULog, or a ROS bag: a "
+                   "rosbag2 folder, a .db3 or .mcap file, a ROS 1 .bag)")
+    p.add_argument("--format", help="the log's format: acsl, csv, ulog or bag (default: told from the content)")
     p.add_argument("--vehicle", help=f"a preset (see `qukf vehicles`), a vehicle file, or {FROM_LOG} (a ULog's "
-                   f"CA_ROTOR* parameters, with --mass-kg); default acsl-x8 for ACSL logs, {DEFAULT_VEHICLE} for CSV")
+                   f"CA_ROTOR* parameters, with --mass-kg); default acsl-x8 for ACSL logs, {DEFAULT_VEHICLE} for CSV, "
+                   "none for a ULog or a bag")
     p.add_argument("--mass-kg", type=float, help=f"the vehicle's mass (kg): needed with {FROM_LOG}, replaces a "
                    "preset's otherwise")
     p.add_argument("--inertia-kg-m2", help="diagonal inertia JXX,JYY,JZZ (kg m^2, body); default with "
                    f"{FROM_LOG}: a uniform disc of the rotors' radius")
     p.add_argument("--mocap", type=Path, help="the ACSL mocap log of the flight, merged by time stamp")
+    p.add_argument("--topics", type=Path, metavar="FILE", help="a ROS bag's topic map (TOML, see docs/ros2.md); "
+                   "default: PX4's /fmu/out topics, else one topic per role by message type")
+    p.add_argument("--stamps", choices=("header", "receive"), default="header",
+                   help="a ROS bag's sample times: the messages' header stamps (PX4's messages: their timestamp "
+                   "fields) or the bag's receive times (default header)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--calibrate", metavar="T0:T1|auto", help="fit thrust scale, drag and offsets over this "
                    "contact-free window (or the first steady hover after take-off) and apply them")
@@ -93,7 +101,7 @@ def command(args: argparse.Namespace) -> int:
         if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
             raise LogError(f"--mass-kg: must be > 0, got {args.mass_kg!r}")
         t0 = time.perf_counter()
-        log = read_log(args.log, format=args.format, mocap=args.mocap)
+        log = read_log(args.log, format=args.format, mocap=args.mocap, topics=args.topics, stamps=args.stamps)
         parse_s = time.perf_counter() - t0
         out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
         check_output_folder(out)  # before the work, not after it

@@ -1,6 +1,6 @@
 """The data a flight-log reader returns: :class:`Stream`, :class:`FlightLog`, :class:`LogError`.
 
-Every reader (ACSL text logs, PX4 ULog, the qukf CSV) turns its format into the same thing: a
+Every reader (ACSL text logs, PX4 ULog, the qukf CSV, ROS bags) turns its format into the same thing: a
 :class:`FlightLog` holding named :class:`Stream` s, each a time series in the project's
 conventions (world z up, body FLU, quaternion scalar first ``q_wb``, SI units). The standard
 stream names and their layouts are :data:`STANDARD_STREAMS`; a reader may add streams of its
@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-LogFormat = Literal["acsl", "csv", "ulog"]
-LOG_FORMATS: tuple[LogFormat, ...] = ("acsl", "csv", "ulog")
+LogFormat = Literal["acsl", "csv", "ulog", "bag"]
+LOG_FORMATS: tuple[LogFormat, ...] = ("acsl", "csv", "ulog", "bag")
 
 
 class LogError(ValueError):
@@ -191,16 +191,16 @@ class StreamCounts:
 class FlightLog:
     """A flight log read into our conventions.
 
-    ``path``: the file read (and the merged files, see ``notes``); ``format``: ``"acsl"``,
-    ``"csv"`` or ``"ulog"``; ``streams``: name -> :class:`Stream` (the standard names of
-    :data:`STANDARD_STREAMS`, and any documented extras); ``parameters``: the log's parameters
-    (PX4's, name -> value), empty when the format has none; ``time_origin``: what ``t = 0``
-    is (a sentence); ``time_origin_unix_us``: the same instant in unix microseconds when the
-    log says so, else ``None``; ``truncated_lines``: incomplete last lines skipped (0 or 1
-    per file read); ``dropped_rows``: rows the reader skipped (for example lines of another
-    tag), explained in ``notes``; ``metadata``: facts of the log as strings (vehicle, software);
-    ``notes``: what the reader found and did, one sentence each (placeholders set to NaN,
-    resets of the flight stack's estimator, ...).
+    ``path``: the file (or rosbag2 folder) read (and the merged files, see ``notes``);
+    ``format``: ``"acsl"``, ``"csv"``, ``"ulog"`` or ``"bag"`` (a ROS bag); ``streams``: name ->
+    :class:`Stream` (the standard names of :data:`STANDARD_STREAMS`, and any documented extras);
+    ``parameters``: the log's parameters (PX4's, name -> value), empty when the format has none;
+    ``time_origin``: what ``t = 0`` is (a sentence); ``time_origin_unix_us``: the same instant
+    in unix microseconds when the log says so, else ``None``; ``truncated_lines``: incomplete
+    last lines skipped (0 or 1 per file read); ``dropped_rows``: rows the reader skipped (for
+    example lines of another tag), explained in ``notes``; ``metadata``: facts of the log as
+    strings (vehicle, software); ``notes``: what the reader found and did, one sentence each
+    (placeholders set to NaN, resets of the flight stack's estimator, ...).
     """
 
     path: str
