@@ -637,3 +637,17 @@ def test_the_px4_msg_definitions_are_package_data() -> None:
     assert set(defs) == set(PX4_TYPES)
     shipped = sorted(p.stem for p in (REPO / "src" / "qukf" / "logs" / "px4_msgs").glob("*.msg"))
     assert sorted(t.rsplit("/", 1)[1] for t in PX4_TYPES) == shipped
+
+
+def test_the_topic_map_of_the_docs_loads_as_it_says(tmp_path: Path) -> None:
+    import re
+
+    from qukf.logs import load_topic_map
+
+    page = (REPO / "docs" / "ros2.md").read_text(encoding="utf-8")
+    (block,) = [b for b in re.findall(r"```text\n(.*?)```", page, flags=re.S) if b.startswith("# a topic map")]
+    tmap = load_topic_map(write_map(tmp_path / "map.toml", block))
+    assert tmap.frame == "enu_flu"
+    assert {(e.key, e.topic, e.frame) for e in tmap.entries} == {
+        ("pose", "/mocap/pose", None), ("imu", "/imu/data", "ned_frd"), ("rate", "/imu/data", "ned_frd"),
+        ("rotor_thrust", "/rotors/thrust", None)}
