@@ -43,7 +43,7 @@ def test_an_unknown_format_is_refused(tmp_path: Path) -> None:
     path.write_text("time,x,y\n0,1,2\n")
     with pytest.raises(LogError, match=r"notes.txt: unknown log format"):
         read_log(path)
-    with pytest.raises(LogError, match=r"unknown log format 'parquet' \(choose from: acsl, csv, ulog\)"):
+    with pytest.raises(LogError, match=r"unknown log format 'parquet' \(choose from: acsl, csv, ulog, bag\)"):
         read_log(path, format="parquet")
 
 

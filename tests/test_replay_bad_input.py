@@ -77,7 +77,8 @@ def test_an_unknown_format(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     junk = tmp_path / "junk.txt"
     junk.write_text("hello,world\n1,2\n")
     _fails([str(junk)], tmp_path / "out", capsys, "unknown log format")
-    _fails([str(EXAMPLE), "--format", "bag"], tmp_path / "out", capsys, "unknown log format 'bag'")
+    _fails([str(EXAMPLE), "--format", "parquet"], tmp_path / "out", capsys, "unknown log format 'parquet'")
+    _fails([str(EXAMPLE), "--format", "bag"], tmp_path / "out", capsys, "not a ROS bag")
 
 
 def test_a_missing_column_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

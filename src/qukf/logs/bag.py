@@ -286,6 +286,8 @@ def bag_kind(path: str | Path) -> str | None:
     p = Path(path)
     if p.is_dir():
         return "rosbag2 folder" if (p / METADATA_FILE).is_file() else None
+    if not p.is_file():  # missing, or a FIFO, a device, a socket: never opened here (it could block)
+        return None
     try:
         with p.open("rb") as f:
             head = f.read(16)
