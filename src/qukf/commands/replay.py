@@ -15,7 +15,7 @@ from qukf.filters.base import FilterInputError
 from qukf.logs import LogError, read_log
 from qukf.replay.calibration import load_calibration
 from qukf.replay.outputs import log_name, report_text, summary, write_outputs
-from qukf.replay.run import Recording, parse_window, replay
+from qukf.replay.run import Fitting, Recording, parse_window, replay
 from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
 from qukf.vehicles import DEFAULT_VEHICLE
 
@@ -48,6 +48,10 @@ def add_parser(sub: Any) -> None:
                    "contact-free window (or the first steady hover after take-off) and apply them")
     g.add_argument("--calibration", type=Path, metavar="FILE", help="apply a calibration.json of another flight "
                    "of the same vehicle")
+    p.add_argument("--tune", choices=("off", "auto"), default="off",
+                   help="auto: fit the wrench's process noise and a scale on each sensor's R to the log, by the "
+                        "innovation likelihood on the calibration window (needs --calibrate); off (default): the "
+                        "configuration's values")
     p.add_argument("--no-drag", action="store_true", help="with --calibrate: fit no drag (it stays the vehicle's)")
     p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
                    help=f"comma-separated, from: {', '.join(ESTIMATOR_NAMES)} (default {','.join(DEFAULT_ESTIMATORS)})")
@@ -65,6 +69,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--out", type=Path, help="output directory (default results/replay-<log name>)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("--export-mcap", type=Path, metavar="FILE", help="also write the estimates as an MCAP file of "
+                   "ROS 2 messages (wrench, covariance, odometry, NIS), for Foxglove and PlotJuggler; needs the bags "
+                   "extra")
 
 
 def _inertia(text: str | None) -> tuple[float, float, float] | None:
@@ -82,7 +89,7 @@ def _inertia(text: str | None) -> tuple[float, float, float] | None:
 def command(args: argparse.Namespace) -> int:
     """``qukf replay``: read, check, calibrate, run, write, print. Bad input is a
     :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
-    from qukf._io import check_output_folder
+    from qukf._io import check_output_file, check_output_folder
     from qukf.runs.run import RunConfig, load_run_config
     from qukf.vehicles.text import warn_marginal
 
@@ -100,6 +107,11 @@ def command(args: argparse.Namespace) -> int:
         inertia = _inertia(args.inertia_kg_m2)
         if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
             raise LogError(f"--mass-kg: must be > 0, got {args.mass_kg!r}")
+        if args.export_mcap is not None:  # before the log is read: the extra, then the file
+            from qukf.replay.mcap_export import check_bags
+
+            check_bags()
+            check_output_file(args.export_mcap, "--export-mcap")
         t0 = time.perf_counter()
         log = read_log(args.log, format=args.format, mocap=args.mocap, topics=args.topics, stamps=args.stamps)
         parse_s = time.perf_counter() - t0
@@ -109,13 +121,20 @@ def command(args: argparse.Namespace) -> int:
         warn_marginal(vehicle)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=not args.no_progress, fit_drag=not args.no_drag,
+                        progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune),
                         recording=Recording(args.smooth_lag, record_every, args.force))
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s
     info = summary(result)
     paths = write_outputs(result, out, figures=not args.no_figures, info=info)
+    if args.export_mcap is not None:
+        from qukf.replay.mcap_export import export_mcap
+
+        try:
+            paths.append(export_mcap(result, args.export_mcap, progress=not args.no_progress))
+        except LogError as exc:
+            raise ConfigError(str(exc)) from None
     for w in info["warnings"]:
         print(f"qukf: warning: {log_name(log)}: {w}", file=sys.stderr)
     print(report_text(result, info))
