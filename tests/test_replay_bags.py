@@ -28,7 +28,7 @@ CONFIG = load_run_config(REPO / "examples" / "replay-real-flights.toml").estimat
 # The bag holds the ULog's numbers as they are (float32 as float32, us as us): the replays are
 # the same numbers.
 AGREE_TOL = 1e-9
-# The bag's receive times: PX4's timestamp on a unix clock.
+# The bag's receive times: PX4's timestamp from the log's start, on a unix clock.
 BASE_NS = 1_766_000_000_000_000_000
 # PX4 publishes a sample within this long of taking it (its timestamp after its timestamp_sample).
 PUBLISH_LAG_US = 100_000
@@ -37,12 +37,14 @@ TOPICS = ("vehicle_attitude", "vehicle_local_position", "vehicle_angular_velocit
 
 
 def ulog_to_bag(ulg: Path, out: Path, kind: str = "mcap") -> Path:
-    """PX4's topics of the ULog ``ulg`` (instance 0) as px4_msgs messages in a rosbag2 at ``out``."""
+    """PX4's topics of the ULog ``ulg`` (instance 0) as px4_msgs messages in a rosbag2 at ``out``,
+    each received at :data:`BASE_NS` plus its ``timestamp`` from the log's start."""
     from pyulog import ULog
     from rosbags.typesys.base import Nodetype
 
     ulog = ULog(str(ulg), list(TOPICS))
     topics: dict[str, tuple[str, list[tuple[int, Any]]]] = {}
+    first_us = ulog.start_timestamp
     for d in ulog.data_list:
         if d.name not in TOPICS or d.multi_id != 0:
             continue
@@ -57,7 +59,7 @@ def ulog_to_bag(ulg: Path, out: Path, kind: str = "mcap") -> Path:
                     columns[name] = np.stack([d.data[f"{name}[{i}]"] for i in range(size)], axis=1)
             elif name in d.data:
                 columns[name] = d.data[name]
-        msgs = [(BASE_NS + int(d.data["timestamp"][k]) * 1000,
+        msgs = [(BASE_NS + (int(d.data["timestamp"][k]) - first_us) * 1000,
                  px4_message(STORE2, msgtype, {name: col[k] for name, col in columns.items()}))
                 for k in range(n_msgs)]
         topics[f"/fmu/out/{d.name}"] = (msgtype, msgs)
@@ -88,7 +90,8 @@ def test_the_bag_of_the_ulog_reads_to_the_same_streams(logs: tuple[FlightLog, Fl
     assert int(bag.metadata["time_origin_ns"]) == origin_us * 1000
     assert "PX4's timestamp fields" in bag.time_origin
     assert bag.time_origin_unix_us is not None
-    assert 0 <= bag.time_origin_unix_us - (BASE_NS // 1000 + origin_us) < PUBLISH_LAG_US
+    start_us = int(ulog.metadata["start_timestamp_us"])
+    assert 0 <= bag.time_origin_unix_us - (BASE_NS // 1000 + origin_us - start_us) < PUBLISH_LAG_US
 
 
 def test_the_bag_of_the_ulog_replays_to_the_ulog_replays_estimates(logs: tuple[FlightLog, FlightLog, Path]) -> None:
@@ -112,3 +115,7 @@ def test_qukf_replay_of_the_bag_needs_a_vehicle_and_runs_with_one(logs: tuple[Fl
                  "--no-figures", "--config", str(REPO / "examples" / "replay-real-flights.toml")])
     assert code == 0, capsys.readouterr().err
     assert (tmp_path / "rep" / "replay.json").exists()
+    mcap = tmp_path / "estimates.mcap"
+    assert main(["replay", str(bag), "--vehicle", "jmavsim-quad", "--out", str(tmp_path / "rep2"), "--no-progress",
+                 "--no-figures", "--export-mcap", str(mcap)]) == 0, capsys.readouterr().err
+    assert mcap.read_bytes().startswith(b"\x89MCAP0\r\n")
