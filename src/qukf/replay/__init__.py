@@ -4,8 +4,9 @@ log (:mod:`qukf.logs`) -> stream (:mod:`.stream`) -> run (:mod:`.run`) -> output
 (:mod:`.outputs`, figures :mod:`.figures`), with the calibration (:mod:`.calibration`); the
 command line is :mod:`qukf.commands.replay`.
 
-    qukf replay LOG [--format acsl|csv|ulog] [--vehicle NAME|FILE|from-log [--mass-kg M]] [--mocap FILE]
-                    [--calibrate T0:T1 | --calibrate auto | --calibration FILE] [--estimators NAME,...]
+    qukf replay LOG [--format acsl|bag|csv|ulog] [--vehicle NAME|FILE|from-log [--mass-kg M]] [--mocap FILE]
+                    [--topics FILE] [--stamps header|receive] [--calibrate T0:T1 | --calibrate auto |
+                    --calibration FILE] [--tune off|auto] [--estimators NAME,...]
                     [--window T0:T1 ...] [--config FILE] [--out DIR] [--no-progress] [--export-mcap FILE]
 
 Times are in seconds from the log's first sample (:attr:`qukf.logs.FlightLog.time_origin`).
