@@ -88,6 +88,7 @@ from numpy.typing import ArrayLike, NDArray
 from qukf._io import write_json_atomic
 from qukf.logs import FlightLog, LogError
 from qukf.quaternion import to_matrix
+from qukf.replay.smoothing import savgol
 from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
@@ -318,10 +319,7 @@ class Kinematics:
 
     def smooth(self, x: Array) -> Array:
         """The Savitzky-Golay smoothing (deriv 0) of ``x`` (M, ...) along the grid."""
-        from scipy.signal import savgol_filter
-
-        out: Array = savgol_filter(x, self.window_points, SMOOTH_ORDER, axis=0, mode="interp")
-        return out
+        return savgol(x, self.window_points, SMOOTH_ORDER)
 
 
 def kinematics(log: FlightLog, u_t: Array, u: Array, span_s: tuple[float, float] | None = None) -> Kinematics:
@@ -329,7 +327,6 @@ def kinematics(log: FlightLog, u_t: Array, u: Array, span_s: tuple[float, float]
     :data:`GRID_HZ` over ``span_s`` (default: where the position has valid samples), with the
     derivatives of the module docstring. :class:`LogError` when there is too little to use."""
     from scipy.interpolate import CubicSpline
-    from scipy.signal import savgol_filter
 
     tp, p = log.require("position").valid_samples()
     tq, q = log.require("attitude").valid_samples()
@@ -347,12 +344,12 @@ def kinematics(log: FlightLog, u_t: Array, u: Array, span_s: tuple[float, float]
     if tg.size < n_win:
         raise LogError(f"{log.path}: {hi - lo:.3f} s of position is too short to calibrate (needs {SMOOTH_S} s)")
     r = CubicSpline(tp, p, axis=0)(tg)
-    v = savgol_filter(r, n_win, SMOOTH_ORDER, deriv=1, delta=h, axis=0, mode="interp")
-    a = savgol_filter(r, n_win, SMOOTH_ORDER, deriv=2, delta=h, axis=0, mode="interp")
+    v = savgol(r, n_win, SMOOTH_ORDER, deriv=1, delta=h)
+    a = savgol(r, n_win, SMOOTH_ORDER, deriv=2, delta=h)
     R = to_matrix(interpolate_quaternions(tq, q, tg))
     omega = np.stack([np.interp(tg, tr, w[:, k]) for k in range(3)], axis=1)
-    omega_s = savgol_filter(omega, n_win, SMOOTH_ORDER, axis=0, mode="interp")
-    omega_dot = savgol_filter(omega, n_win, SMOOTH_ORDER, deriv=1, delta=h, axis=0, mode="interp")
+    omega_s = savgol(omega, n_win, SMOOTH_ORDER)
+    omega_dot = savgol(omega, n_win, SMOOTH_ORDER, deriv=1, delta=h)
     uh, defined = hold(u_t, u, tg)
     ok = near_samples(tp, tg) & near_samples(tq, tg) & near_samples(tr, tg) & defined
     return Kinematics(tg, r, v, a, R, omega_s, omega_dot, uh, ok, n_win)

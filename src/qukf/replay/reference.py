@@ -42,6 +42,7 @@ from qukf.logs import FlightLog, LogError
 from qukf.models.params import ModelParams
 from qukf.replay.calibration import SMOOTH_ORDER, SMOOTH_S, Calibration, kinematics
 from qukf.replay.run import History
+from qukf.replay.smoothing import savgol_weights
 from qukf.replay.stream import LogInput
 
 Array = NDArray[np.float64]
@@ -91,10 +92,8 @@ def second_derivative_gain(dt_s: float) -> float:
     """The noise gain (1/s^2) of the Savitzky-Golay second derivative (cubic, over
     :data:`~qukf.replay.calibration.SMOOTH_S`) on samples ``dt_s`` apart: the norm of its
     coefficients."""
-    from scipy.signal import savgol_coeffs
-
     n = max(round(SMOOTH_S / dt_s) | 1, (SMOOTH_ORDER + 2) | 1)  # odd, and longer than the cubic
-    return float(np.linalg.norm(savgol_coeffs(n, SMOOTH_ORDER, deriv=2, delta=dt_s)))
+    return float(np.linalg.norm(savgol_weights(n, SMOOTH_ORDER, deriv=2, delta=dt_s)))
 
 
 def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,

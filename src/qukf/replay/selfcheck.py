@@ -43,9 +43,9 @@ PLAUSIBLE_THRUST_SCALE = (0.5, 2.0)
 def inside_band_count(nis: np.ndarray, dof: int) -> int:
     """How many of the finite NIS values ``nis`` lie inside the two-sided 95 % chi-square band
     of ``dof`` degrees of freedom (:data:`~qukf.replay.stream.NIS_BAND`)."""
-    from scipy.stats import chi2
+    from scipy.special import gammaincinv  # chi2.ppf(p, k) = 2 gammaincinv(k/2, p), without scipy.stats
 
-    lo, hi = chi2.ppf(NIS_BAND, dof)
+    lo, hi = 2.0 * gammaincinv(0.5 * dof, np.asarray(NIS_BAND))
     return int(np.count_nonzero((nis >= lo) & (nis <= hi)))
 
 
