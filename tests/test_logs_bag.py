@@ -1,7 +1,9 @@
 """ROS bags (``qukf.logs.bag``): bags written here with rosbags (rosbag2 with sqlite3 and MCAP
 storage, bare ``.db3`` and ``.mcap`` files, ROS 1 ``.bag``) from a seeded simulated run, in
 both frame conventions, replay to the estimates of the run's CSV; the float32 messages
-(``Float32MultiArray``, px4_msgs) read back to the float32 values written; header stamps and
+(``Float32MultiArray``, px4_msgs) read back to the float32 values written, and the float32
+thrusts replay to the run's CSV holding the same float32 numbers (px4_msgs replay to the
+ULog's estimates in tests/test_replay_bags.py); header stamps and
 receive times; and the bad input (several candidates, an unknown topic, a damaged bag, no
 pose), each one line."""
 
@@ -369,6 +371,19 @@ def test_float32_thrusts_read_as_the_float32_values_written(run: Run, tmp_path: 
 
 
 # --- px4_msgs ----------------------------------------------------------------------------------------
+def test_float32_thrusts_replay_to_the_csv_of_the_same_numbers(run: Run, tmp_path: Path,
+                                                              rng: np.random.Generator) -> None:
+    # The float32 thrusts carry less than the run's float64 ones; the run's CSV holding the same
+    # float32-rounded thrusts is the reference they replay to, to 1e-9.
+    m = Msgs(ros1=False)
+    topics, _, _ = pose_cov_imu(run, m, "enu_flu", rng)
+    topics["/rotors/thrust"] = thrust_topic(m, run, f32=True)
+    log = read_log(write_bag(tmp_path / "f32", "mcap", topics))
+    thrust32 = run.thrust.astype(np.float32).astype(np.float64)
+    write_csv(tmp_path / "f32.csv", run.t, q_wb=run.q, r_w=run.r, omega_b=run.w, rotor_thrust_n=thrust32)
+    histories_agree(log, read_csv(tmp_path / "f32.csv"))
+
+
 def px4_message(store: Any, msgtype: str, values: Mapping[str, Any]) -> Any:
     """A px4_msgs message: ``values`` by field name (arrays for array fields), every other field 0."""
     from rosbags.typesys.base import Nodetype
