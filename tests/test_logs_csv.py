@@ -237,3 +237,35 @@ def test_a_time_column_in_other_units_is_refused(tmp_path: Path) -> None:
     with pytest.raises(LogError, match=r"micros.csv: column 't_s': the median step between rows is 10000 s; "
                                        r"t_s must be in seconds"):
         read_log(path)
+
+
+def test_the_row_writer_writes_what_write_csv_writes(tmp_path: Path, rng: np.random.Generator) -> None:
+    from qukf.logs.csvlog import CsvWriter
+
+    n, k = 50, 4
+    t = np.cumsum(rng.uniform(0.005, 0.02, n))
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    r, w, v = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    thrust = rng.uniform(0.0, 5.0, (n, k))
+    v[::7] = np.nan  # a group without a sample in some rows: empty cells
+    write_csv(tmp_path / "whole.csv", t, q, r, w, v_w=v, rotor_thrust_n=thrust)
+    with CsvWriter(tmp_path / "rows.csv", ("attitude", "position", "velocity", "rate", "rotor_thrust"), k) as out:
+        for i in range(n):
+            row = {"attitude": q[i], "position": r[i], "rate": w[i], "rotor_thrust": thrust[i]}
+            if not np.isnan(v[i, 0]):
+                row["velocity"] = v[i]
+            out.write(float(t[i]), row)
+        assert not (tmp_path / "rows.csv").exists()  # in place only when closed
+    assert (tmp_path / "rows.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+    # an error inside the block leaves nothing behind; bad rows are one line each
+    with pytest.raises(LogError, match="rotor_thrust must have 4 numbers"):
+        with CsvWriter(tmp_path / "bad.csv", ("attitude", "position", "rate", "rotor_thrust"), k) as out:
+            out.write(0.0, {"rotor_thrust": [1.0]})
+    with pytest.raises(LogError, match="not before the previous row"):
+        with CsvWriter(tmp_path / "bad.csv", ("attitude", "position", "rate", "rotor_thrust"), k) as out:
+            out.write(1.0, {})
+            out.write(0.5, {})
+    with pytest.raises(LogError, match="an input"):
+        CsvWriter(tmp_path / "bad.csv", ("attitude", "position", "rate"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rows.csv", "whole.csv"]

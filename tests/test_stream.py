@@ -304,7 +304,7 @@ def test_the_pwm_mapping_is_the_vehicle_files(tmp_path: Path) -> None:
 
 
 # --- the session, in process (no link) -------------------------------------------------------------
-def _session(record: bool = True) -> tuple[Any, list[dict[str, Any]]]:
+def _session(record: Path | None = None) -> tuple[Any, list[dict[str, Any]]]:
     from qukf.live.session import LiveSession
     from qukf.models.params import EstimatorConfig, ModelParams
     from qukf.vehicles import STANDARD_GRAVITY_M_S2
@@ -328,7 +328,8 @@ def _samples(t_us: int, *kinds: str) -> list[Any]:
 
 
 def test_the_session_groups_drops_and_replays_as_its_csv(tmp_path: Path) -> None:
-    s, lines = _session()
+    csv = tmp_path / "session.csv"
+    s, lines = _session(record=csv)
     s.add(_samples(0, "attitude", "rate", "position", "velocity", "input"), 0)
     assert s.est is None  # the instant is still open
     s.add(_samples(10_000, "attitude", "rate"), 1)  # a later stamp closes t = 0: the start
@@ -342,15 +343,16 @@ def test_the_session_groups_drops_and_replays_as_its_csv(tmp_path: Path) -> None
     s.flush()
     assert [ln["sensors"] for ln in lines] == [["attitude", "position", "rate"], ["attitude", "rate"], ["position"]]
     assert (s.counts.late, s.counts.duplicate, s.counts.updates) == (1, 1, 3)
-    csv = tmp_path / "session.csv"
-    assert s.write_csv(csv) == 4
+    # the rows go to disk as they are taken: nothing at the path until the CSV is closed
+    assert not csv.exists() and len(list(tmp_path.iterdir())) == 1
+    assert s.close_csv() == 4 and [p.name for p in tmp_path.iterdir()] == ["session.csv"]
     h = _replay(csv)
     np.testing.assert_allclose(h.t[1:], [ln["t_s"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
     np.testing.assert_allclose(h.wrench[1:], [ln["wrench"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
 
 
 def test_a_long_gap_and_a_clock_restart_start_the_estimator_again() -> None:
-    s, lines = _session(record=False)
+    s, lines = _session()
     all_kinds = ("attitude", "rate", "position", "velocity", "input")
     s.add(_samples(0, *all_kinds), 0)
     s.add(_samples(10_000, *all_kinds), 1)

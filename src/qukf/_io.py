@@ -46,7 +46,7 @@ def jsonable(v: Any) -> Any:
     return v
 
 
-def _temporary_beside(path: Path) -> Path:
+def temporary_beside(path: Path) -> Path:
     """A hidden name in ``path``'s folder, unique to this process and call, ending with the
     suffix of ``path`` (not created: the writer creates it, with the permissions of any file)."""
     return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}")
@@ -57,7 +57,7 @@ def write_atomic_with(path: str | Path, write: Callable[[Path], Any]) -> Path:
     ``path``; on an error the temporary file is removed and the error raised. ``path``'s folder
     must exist (a missing one is the :class:`OSError` of the write). Returns ``path``."""
     path = Path(path)
-    tmp = _temporary_beside(path)
+    tmp = temporary_beside(path)
     try:
         write(tmp)
         os.replace(tmp, path)

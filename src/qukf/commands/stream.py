@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -84,8 +86,7 @@ def command(args: argparse.Namespace) -> int:
 
 
 def _stream(args: argparse.Namespace) -> int:
-    from qukf.live.link import bound_address, check_url, interruptible, lost_messages, open_link, receive_loop
-    from qukf.live.messages import USED_MESSAGES, Decoder
+    from qukf.live.link import check_url
     from qukf.live.session import LiveSession
     from qukf.models.params import ModelParams
     from qukf.replay.calibration import load_calibration
@@ -131,9 +132,25 @@ def _stream(args: argparse.Namespace) -> int:
             _publish(conn_box[0], args.publish, line, published)
 
     _warm_up(args.estimator, vehicle, params, config)
-    session = LiveSession(args.estimator, vehicle, params, config.estimator, emit, calibration,
-                          reinit_gap_s=args.reinit_gap,
-                          record=args.csv is not None or args.export_mcap is not None)
+    with contextlib.ExitStack() as cleanup:
+        csv_path = args.csv
+        if csv_path is None and args.export_mcap is not None:  # the MCAP is made from a CSV: a spooled one
+            spool = cleanup.enter_context(tempfile.TemporaryDirectory(prefix=".qukf-stream-",
+                                                                      dir=args.export_mcap.absolute().parent))
+            csv_path = Path(spool) / "samples.csv"
+        session = LiveSession(args.estimator, vehicle, params, config.estimator, emit, calibration,
+                              reinit_gap_s=args.reinit_gap, record=csv_path)
+        cleanup.callback(session.abort_csv)  # a no-op once the CSV is in place
+        return _run(args, session, csv_path, conn_box, published, vehicle, config, calibration)
+
+
+def _run(args: argparse.Namespace, session: Any, csv_path: Path | None, conn_box: list[Any], published: list[int],
+         vehicle: Any, config: Any, calibration: Any) -> int:
+    """Listen, estimate, write: the stream once its session is made (the CSV written row by row
+    into ``csv_path``, when given)."""
+    from qukf.live.link import bound_address, interruptible, lost_messages, open_link, receive_loop
+    from qukf.live.messages import USED_MESSAGES, Decoder
+
     decoder = Decoder(vehicle)
     conn = open_link(args.mavlink, baud=args.baud)
     conn_box.append(conn)
@@ -165,14 +182,15 @@ def _stream(args: argparse.Namespace) -> int:
     if end.reason == "timeout":
         raise LiveError(f"--mavlink {args.mavlink}: the estimator did not start within {args.timeout:g} s: "
                         f"{_missing(decoder, session)} (see docs/live.md for the streams to enable)")
-    rows = session.write_csv(args.csv) if args.csv is not None else None
-    if args.export_mcap is not None:
-        _export_mcap(args.export_mcap, session, args.estimator, vehicle, config, calibration)
+    rows = session.close_csv() if csv_path is not None else None
+    if args.export_mcap is not None and csv_path is not None:
+        _export_mcap(args.export_mcap, csv_path, rows or 0, args.estimator, vehicle, config, calibration)
     info = session.summary()
     info.update({"end": end.reason, "wall_s": end.wall_s, "messages": dict(decoder.received), "lost": lost,
                  "unused": dict(decoder.unused), "invalid": dict(decoder.invalid),
                  "position_source": decoder.position_source, "output_source": decoder.output_source,
-                 "csv": str(args.csv) if args.csv is not None else None, "csv_rows": rows,
+                 "csv": str(args.csv) if args.csv is not None else None,
+                 "csv_rows": rows if args.csv is not None else None,
                  "mcap": str(args.export_mcap) if args.export_mcap is not None else None,
                  "published": published[0] if args.publish else None})
     lat = info["latency_us"]
@@ -186,25 +204,21 @@ def _stream(args: argparse.Namespace) -> int:
     return 0
 
 
-def _export_mcap(path: Path, session: Any, estimator: str, vehicle: Any, config: Any, calibration: Any) -> None:
-    """The estimates as MCAP (:func:`qukf.replay.mcap_export.export_mcap`): the samples taken,
-    written as a CSV beside ``path`` (removed after), replayed with the stream's estimator,
-    vehicle, tuning and calibration. Replaying those samples gives the stream's own estimates
-    (to round-off) unless the stream re-initialised."""
-    import tempfile
-
+def _export_mcap(path: Path, csv: Path, rows: int, estimator: str, vehicle: Any, config: Any,
+                 calibration: Any) -> None:
+    """The estimates as MCAP (:func:`qukf.replay.mcap_export.export_mcap`): the CSV of the samples
+    taken, ``csv``, replayed with the stream's estimator, vehicle, tuning and calibration. It gives
+    the stream's own estimates (to round-off) unless the stream re-initialised."""
     from qukf.logs import read_log
     from qukf.replay.mcap_export import export_mcap
     from qukf.replay.run import replay
 
-    with tempfile.TemporaryDirectory(prefix=".qukf-stream-", dir=path.absolute().parent) as tmp:
-        csv = Path(tmp) / "samples.csv"
-        if session.write_csv(csv) == 0:
-            raise LiveError("--export-mcap: no sample was taken: nothing to write")
-        result = replay(read_log(csv), vehicle, [estimator], calibration=calibration, config=config.estimator,
-                        gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=False)
-        export_mcap(result, path)
+    if rows == 0:
+        raise LiveError("--export-mcap: no sample was taken: nothing to write")
+    result = replay(read_log(csv), vehicle, [estimator], calibration=calibration, config=config.estimator,
+                    gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
+                    progress=False)
+    export_mcap(result, path)
     print(f"qukf stream: wrote {path}", file=sys.stderr, flush=True)
 
 

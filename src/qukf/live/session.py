@@ -26,10 +26,11 @@ turns them into what a replay of the same samples would run on:
   :attr:`qukf.estimators.Estimator.health`); beyond it the estimator is dropped and starts
   again from the next samples, as at the start (``reinits``).
 
-With ``record`` the samples taken are kept as the rows of a qukf CSV (:meth:`write_csv`): one
-row per instant, in seconds from the first instant (the stream's ``t_s``), so that ``qukf
-replay FILE.csv --vehicle V`` runs the same events through the same step. (After a
-re-initialisation the replay predicts through instead: its estimates differ from then on.)
+With ``record`` the samples taken are written as the rows of a qukf CSV as they are taken
+(memory does not grow with them; :meth:`close_csv` moves the file into place): one row per
+instant, in seconds from the first instant (the stream's ``t_s``), so that ``qukf replay
+FILE.csv --vehicle V`` runs the same events through the same step. (After a re-initialisation
+the replay predicts through instead: its estimates differ from then on.)
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from numpy.typing import NDArray
 from qukf.estimators import Estimator, initial_state, make_estimator
 from qukf.layout import PHYSICAL
 from qukf.live.messages import Sample
-from qukf.logs import write_csv
+from qukf.logs.csvlog import CsvWriter
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration
 from qukf.replay.stream import FUSED, Event, EventStep, fused_set
@@ -118,12 +119,14 @@ class LiveSession:
     and ``config`` as for a replay (:class:`~qukf.models.params.ModelParams`,
     :class:`~qukf.models.params.EstimatorConfig`); ``emit(line)``: called with each estimate
     (:meth:`estimate_line`) and its latency; ``calibration``: applied to the input, as
-    ``qukf replay --calibration``; ``record``: keep the CSV rows; ``clock``: the wall clock, ns.
+    ``qukf replay --calibration``; ``record``: the path of a qukf CSV to write the samples taken
+    into, row by row as they are taken (:class:`~qukf.logs.csvlog.CsvWriter`; moved into place by
+    :meth:`close_csv`); ``clock``: the wall clock, ns.
     """
 
     def __init__(self, estimator: str, vehicle: Vehicle, params: ModelParams, config: EstimatorConfig,
                  emit: Callable[[dict[str, Any]], None], calibration: Calibration | None = None,
-                 reinit_gap_s: float = REINIT_GAP_S, record: bool = False,
+                 reinit_gap_s: float = REINIT_GAP_S, record: str | Path | None = None,
                  clock: Callable[[], int] = time.perf_counter_ns) -> None:
         self.name = estimator
         self.vehicle, self.params, self.config = vehicle, params, config
@@ -151,7 +154,8 @@ class LiveSession:
         self._first_ns = 0
         self._boot_us = 0
         self._W: Array | None = None
-        self._rows: list[tuple[float, dict[str, Array]]] | None = [] if record else None
+        self._csv = (CsvWriter(record, ("attitude", "position", "velocity", "rate", "rotor_thrust"),
+                               vehicle.n_rotors) if record is not None else None)
 
     # --- taking samples ---------------------------------------------------------------------
     def add(self, samples: Sequence[Sample], received_ns: int) -> None:
@@ -243,8 +247,8 @@ class LiveSession:
         self._restarted = False
         self._last_us = p.t_us
         t_s = self.t_s(p.t_us)
-        if self._rows is not None:
-            self._rows.append((t_s, p.samples))
+        if self._csv is not None:
+            self._csv.write(t_s, {("rotor_thrust" if k == "input" else k): v for k, v in p.samples.items()})
         if self.est is None:
             self._start(p, t_s)
             return
@@ -332,21 +336,12 @@ class LiveSession:
                 "health": self.est.health if self.est is not None else None}
 
     # --- the CSV ------------------------------------------------------------------------------
-    def write_csv(self, path: str | Path) -> int:
-        """Write the instants taken as a qukf CSV (:func:`qukf.logs.write_csv`; rotor thrusts
-        ``T1_n ..``); returns its rows. Nothing when no input was received (the schema needs one)."""
-        assert self._rows is not None, "the session was made without record=True"
-        rows = self._rows
-        n = len(rows)
-        k = self.vehicle.n_rotors
-        widths = {"attitude": 4, "position": 3, "rate": 3, "velocity": 3, "input": k}
-        cols = {kind: np.full((n, w), np.nan) for kind, w in widths.items()}
-        t = np.empty(n)
-        for i, (ti, samples) in enumerate(rows):
-            t[i] = ti
-            for kind, v in samples.items():
-                if kind in cols:
-                    cols[kind][i] = v
-        write_csv(path, t, cols["attitude"], cols["position"], cols["rate"], v_w=cols["velocity"],
-                  rotor_thrust_n=cols["input"])
-        return n
+    def close_csv(self) -> int:
+        """Move the CSV of the samples taken into place (the ``record`` path); returns its rows."""
+        assert self._csv is not None, "the session was made without record"
+        return self._csv.close()
+
+    def abort_csv(self) -> None:
+        """Remove the CSV being written (nothing is left at the ``record`` path)."""
+        if self._csv is not None:
+            self._csv.abort()

@@ -47,14 +47,15 @@ from __future__ import annotations
 
 import io
 import math
+import os
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qukf._io import write_atomic_with
+from qukf._io import temporary_beside, write_atomic_with
 from qukf.logs.core import Array, FlightLog, LogError, make_stream
 from qukf.logs.frames import QUAT_EXACT_TOL, unit_quaternions_or_nan
 from qukf.logs.text import check_time_column, iter_text_chunks, parse_float
@@ -165,9 +166,87 @@ def write_csv(path: str | Path, t_s: ArrayLike, q_wb: ArrayLike, r_w: ArrayLike,
         with tmp.open("w", encoding="utf-8", newline="\n") as f:
             f.write(",".join(header) + "\n")
             for row in table.tolist():
-                f.write(",".join(_format(x, significant_digits) for x in row) + "\n")
+                f.write(_format_row(row, significant_digits))
 
     write_atomic_with(path, write)
+
+
+def _format_row(row: Sequence[float], digits: int | None) -> str:
+    """One line of the CSV (its newline included): the numbers, NaN as an empty cell."""
+    return ",".join(_format(x, digits) for x in row) + "\n"
+
+
+class CsvWriter:
+    """A CSV of the schema written row by row as samples come (a live stream's), so that memory
+    does not grow with the rows: the header of ``t_s`` and the ``groups`` (stream names in
+    :data:`WRITE_ORDER`; ``rotor_thrust`` with ``rotor_count`` columns), then one line per
+    :meth:`write`. The lines go to a temporary file beside ``path`` that :meth:`close` moves into
+    place (never half-written; :meth:`abort`, or an error inside ``with``, removes it).
+    ``significant_digits`` as for :func:`write_csv`."""
+
+    def __init__(self, path: str | Path, groups: Sequence[str], rotor_count: int = 0,
+                 significant_digits: int | None = None) -> None:
+        unknown = [g for g in groups if g not in WRITE_ORDER]
+        if unknown:
+            raise LogError(f"CsvWriter: unknown stream {unknown[0]!r} (choose from: {', '.join(WRITE_ORDER)})")
+        if not any(g in ACTUATION_GROUPS for g in groups) or not all(g in groups for g in REQUIRED_GROUPS):
+            raise LogError(f"CsvWriter: the groups must hold {', '.join(REQUIRED_GROUPS)} and an input "
+                           f"({' or '.join(ACTUATION_GROUPS)}), got {list(groups)}")
+        if "rotor_thrust" in groups and rotor_count < 1:
+            raise LogError(f"CsvWriter: rotor_thrust needs rotor_count >= 1, got {rotor_count}")
+        self.path = Path(path)
+        self.groups = tuple(g for g in WRITE_ORDER if g in groups)
+        self._widths = {g: rotor_count if g == "rotor_thrust" else len(CSV_GROUPS[g]) for g in self.groups}
+        self._digits = significant_digits
+        self._tmp = temporary_beside(self.path)
+        header = [T_COLUMN]
+        for g in self.groups:
+            header.extend(rotor_columns(rotor_count) if g == "rotor_thrust" else CSV_GROUPS[g])
+        self._file = self._tmp.open("w", encoding="utf-8", newline="\n")
+        self._file.write(",".join(header) + "\n")
+        self.rows = 0
+        self._last_t = -math.inf
+
+    def write(self, t_s: float, values: Mapping[str, ArrayLike]) -> None:
+        """One row at ``t_s`` (s, not before the previous row's): each group's numbers from
+        ``values`` (by stream name), NaN (empty cells) for a group it does not hold."""
+        if not (math.isfinite(t_s) and t_s >= self._last_t):
+            raise LogError(f"CsvWriter: t_s must be finite and not before the previous row's, got {t_s!r} after "
+                           f"{self._last_t!r}")
+        row = [float(t_s)]
+        for g in self.groups:
+            w = self._widths[g]
+            v = values.get(g)
+            if v is None:
+                row.extend([math.nan] * w)
+                continue
+            a = np.asarray(v, dtype=np.float64).reshape(-1)
+            if a.size != w:
+                raise LogError(f"CsvWriter: {g} must have {w} numbers, got {a.size}")
+            row.extend(a.tolist())
+        self._file.write(_format_row(row, self._digits))
+        self._last_t = t_s
+        self.rows += 1
+
+    def close(self) -> int:
+        """Move the file into place; returns its rows."""
+        self._file.close()
+        os.replace(self._tmp, self.path)
+        return self.rows
+
+    def abort(self) -> None:
+        """Close and remove the temporary file (nothing is written at ``path``)."""
+        self._file.close()
+        self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> CsvWriter:
+        return self
+
+    def __exit__(self, kind: object, *rest: object) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
 
 
 def _groups_of(header: Sequence[str], path: str) -> tuple[dict[str, list[int]], int]:
