@@ -90,7 +90,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from qukf.logs.core import Array, BoolArray, FlightLog, LogError, Stream, make_stream
+from qukf.logs.core import Array, BoolArray, FlightLog, LogError
 from qukf.logs.frames import (
     QUAT_EXACT_TOL,
     ned_frd_quaternions_to_ours,
@@ -98,7 +98,7 @@ from qukf.logs.frames import (
     unit_quaternions_or_nan,
 )
 from qukf.logs.text import read_bytes
-from qukf.logs.ulog import LAND_FIELDS, PX4Topic, px4_streams, px4_topic_notes
+from qukf.logs.ulog import PX4Topic, px4_streams, px4_topic_notes, streams_from_raw
 
 BAGS_MISSING = "reading ROS bags needs rosbags: pip install qukf[bags]"
 ROS1_MAGIC = b"#ROSBAG V2.0"
@@ -697,16 +697,7 @@ def read_bag(path: str | Path, topics: TopicMap | str | Path | None = None,
 
     origin_stream = min(t_ns, key=lambda s: int(t_ns[s][0]))
     origin_ns = int(t_ns[origin_stream][0])
-    streams: dict[str, Stream] = {}
-    for stream, (values, fresh, source) in raw.items():
-        cols = unit = frame = None
-        if stream == "motor_command":
-            cols = tuple(f"m{i}" for i in range(values.shape[1]))
-        if stream == "land_detected":
-            cols = tuple(n for n in LAND_FIELDS if n in px4_found["vehicle_land_detected"].data)
-            unit, frame = "0/1", "PX4 land detector flags"
-        streams[stream] = make_stream(stream, (t_ns[stream] - origin_ns) / 1e9, values, fresh, source,
-                                      columns=cols, unit=unit, frame=frame)
+    streams = streams_from_raw(raw, {k: (t - origin_ns) / 1e9 for k, t in t_ns.items()}, px4_found)
     notes.extend(px4_topic_notes(px4_found, origin_ns // 1000))
     stale = {s: st.stale_count for s, st in streams.items() if st.stale_count}
     if stale:

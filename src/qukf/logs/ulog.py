@@ -230,9 +230,10 @@ def _invalid_note(topic: PX4Topic, flag: str, origin_us: int) -> list[str]:
     return [f"{topic.name}.{flag} is 0 on {int(np.count_nonzero(bad))} messages ({t[0]:.3f} .. {t[-1]:.3f} s): NaN"]
 
 
-def px4_make_streams(raw: Raw, t_us: Mapping[str, np.ndarray], origin_us: int,
-                     found: Mapping[str, PX4Topic]) -> dict[str, Stream]:
-    """The :class:`Stream` s of :func:`px4_streams`'s output, timed in seconds from ``origin_us``."""
+def streams_from_raw(raw: Raw, t_s: Mapping[str, np.ndarray], found: Mapping[str, PX4Topic]) -> dict[str, Stream]:
+    """The :class:`Stream` s of ``raw`` (name -> values, fresh, source: :func:`px4_streams`'s
+    output, or a bag's streams), each timed by ``t_s[name]`` (s from the log's origin); the PX4
+    topics ``found`` name the land detector's columns."""
     streams = {}
     for name, (values, fresh, source) in raw.items():
         cols = unit = frame = None
@@ -241,8 +242,7 @@ def px4_make_streams(raw: Raw, t_us: Mapping[str, np.ndarray], origin_us: int,
         if name == "land_detected":
             cols = tuple(n for n in LAND_FIELDS if n in found["vehicle_land_detected"].data)
             unit, frame = "0/1", "PX4 land detector flags"
-        streams[name] = make_stream(name, (t_us[name] - origin_us) / 1e6, values, fresh, source,
-                                    columns=cols, unit=unit, frame=frame)
+        streams[name] = make_stream(name, t_s[name], values, fresh, source, columns=cols, unit=unit, frame=frame)
     return streams
 
 
@@ -294,7 +294,7 @@ def read_ulog(path: str | Path) -> FlightLog:
     if "sensor_combined" not in found:
         notes.append("no sensor_combined topic: no accelerometer or gyro stream")
     origin_us = int(min(int(t[0]) for t in t_us.values() if t.size))
-    streams = px4_make_streams(raw, t_us, origin_us, found)
+    streams = streams_from_raw(raw, {k: (t - origin_us) / 1e6 for k, t in t_us.items()}, found)
     notes.extend(px4_topic_notes(found, origin_us))
     info = ulog.msg_info_dict
     metadata = {k: str(info[k]) for k in ("ver_hw", "ver_sw", "sys_name") if k in info}
