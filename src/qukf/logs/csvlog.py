@@ -147,19 +147,14 @@ def write_csv(path: str | Path, t_s: ArrayLike, q_wb: ArrayLike, r_w: ArrayLike,
         "rate": ("omega_b", omega_b), "rotor_thrust": ("rotor_thrust_n", rotor_thrust_n),
         "thrust_torque": ("thrust_torque", thrust_torque), "accelerometer": ("accelerometer", accelerometer),
         "gyro": ("gyro", gyro), "true_wrench": ("true_wrench", true_wrench)}
-    header = [T_COLUMN]
+    groups = [name for name in WRITE_ORDER if given[name][1] is not None]
     blocks = [t[:, None]]
-    for name in WRITE_ORDER:
-        arg, a = given[name]
-        if a is None:
-            continue
-        if name == "rotor_thrust":
-            arr = _as_2d(arg, a, n, None)
-            header.extend(rotor_columns(arr.shape[1]))
-        else:
-            arr = _as_2d(arg, a, n, len(CSV_GROUPS[name]))
-            header.extend(CSV_GROUPS[name])
-        blocks.append(arr)
+    for g in groups:
+        arg, a = given[g]
+        assert a is not None  # the groups are the arrays given
+        blocks.append(_as_2d(arg, a, n, None if g == "rotor_thrust" else len(CSV_GROUPS[g])))
+    rotors = blocks[1 + groups.index("rotor_thrust")].shape[1] if "rotor_thrust" in groups else 0
+    header = _header(groups, rotors)
     table = np.concatenate(blocks, axis=1)
 
     def write(tmp: Path) -> None:
@@ -169,6 +164,14 @@ def write_csv(path: str | Path, t_s: ArrayLike, q_wb: ArrayLike, r_w: ArrayLike,
                 f.write(_format_row(row, significant_digits))
 
     write_atomic_with(path, write)
+
+
+def _header(groups: Sequence[str], rotor_count: int) -> list[str]:
+    """The header's cells: ``t_s``, then each group's columns (``rotor_thrust``: ``rotor_count``)."""
+    out = [T_COLUMN]
+    for g in groups:
+        out.extend(rotor_columns(rotor_count) if g == "rotor_thrust" else CSV_GROUPS[g])
+    return out
 
 
 def _format_row(row: Sequence[float], digits: int | None) -> str:
@@ -199,11 +202,8 @@ class CsvWriter:
         self._widths = {g: rotor_count if g == "rotor_thrust" else len(CSV_GROUPS[g]) for g in self.groups}
         self._digits = significant_digits
         self._tmp = temporary_beside(self.path)
-        header = [T_COLUMN]
-        for g in self.groups:
-            header.extend(rotor_columns(rotor_count) if g == "rotor_thrust" else CSV_GROUPS[g])
         self._file = self._tmp.open("w", encoding="utf-8", newline="\n")
-        self._file.write(",".join(header) + "\n")
+        self._file.write(",".join(_header(self.groups, rotor_count)) + "\n")
         self.rows = 0
         self._last_t = -math.inf
 
