@@ -31,6 +31,7 @@ says little.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -40,7 +41,7 @@ from numpy.typing import NDArray
 
 from qukf.logs import FlightLog, LogError
 from qukf.models.params import ModelParams
-from qukf.replay.calibration import SMOOTH_ORDER, SMOOTH_S, Calibration, kinematics
+from qukf.replay.calibration import SMOOTH_ORDER, SMOOTH_S, Calibration, Kinematics, kinematics
 from qukf.replay.run import History
 from qukf.replay.smoothing import savgol_weights
 from qukf.replay.stream import LogInput
@@ -97,13 +98,16 @@ def second_derivative_gain(dt_s: float) -> float:
 
 
 def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                    params: ModelParams) -> ReferenceForce:
+                    params: ModelParams, kin: Kinematics | None = None) -> ReferenceForce:
     """The reference of the module docstring for the replay of ``log`` with the input ``u_in``
     (calibrated by ``calibration`` when given: the input the estimators were fed) and the mass,
-    gravity and drag of ``params``. :class:`LogError` when the log is too short to
-    differentiate."""
-    u = calibration.apply(u_in.u) if calibration is not None else u_in.u
-    k = kinematics(log, u_in.t, u)
+    gravity and drag of ``params``. ``kin``: the log's :func:`kinematics` with ``u_in``
+    uncalibrated, when the calibration's fit made them already (the calibration, affine row by
+    row, is then applied to the held input: the same numbers as holding the calibrated input).
+    :class:`LogError` when the log is too short to differentiate."""
+    if kin is None:
+        kin = kinematics(log, u_in.t, u_in.u)
+    k = dataclasses.replace(kin, u=calibration.apply(kin.u)) if calibration is not None else kin
     d = np.asarray(params.drag_n_per_m_s, dtype=np.float64)
     v_b = np.einsum("mji,mj->mi", k.R, k.v_w)  # R^T v_w
     body = k.u[:, :3] - d * v_b  # the rotors' force and the drag, body (N)
@@ -146,13 +150,13 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
 
 
 def try_reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                        params: ModelParams | None) -> tuple[ReferenceForce | None, str]:
+                        params: ModelParams | None, kin: Kinematics | None = None) -> tuple[ReferenceForce | None, str]:
     """:func:`reference_force`, or ``(None, why)`` when it cannot be made (no params, a log too
     short to differentiate)."""
     if params is None:
         return None, "no model parameters"
     try:
-        return reference_force(log, u_in, calibration, params), ""
+        return reference_force(log, u_in, calibration, params, kin), ""
     except LogError as exc:
         return None, str(exc)
 

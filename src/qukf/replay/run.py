@@ -24,6 +24,7 @@ from qukf.logs import FlightLog, LogError
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import (
     Calibration,
+    Kinematics,
     auto_window,
     fit_calibration,
     hold,
@@ -342,6 +343,7 @@ class ReplayResult:
     params: ModelParams | None = None
     coverage: Coverage | None = None  # what the log covers (qukf.replay.coverage)
     tunings: dict[str, Tuning] = field(default_factory=dict)  # each estimator's (qukf.replay.tuning)
+    kinematics: Kinematics | None = None  # the log on the calibration's grid, when a fit made it
 
     @property
     def record_every(self) -> int:
@@ -432,6 +434,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     if cal is not None and cal.vehicle and cal.vehicle != vehicle.name:
         raise LogError(f"--calibration: the calibration is of the vehicle {cal.vehicle!r}, this replay's vehicle is "
                        f"{vehicle.name!r}")
+    kin = None
     if calibrate is not None:
         kin = kinematics(log, u_in.t, u_in.u)
         if calibrate == "auto":
@@ -474,4 +477,5 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     histories = {name: run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
                  for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
-                        calibration_fitted=calibrate is not None, params=params, coverage=cov, tunings=tunings)
+                        calibration_fitted=calibrate is not None, params=params, coverage=cov, tunings=tunings,
+                        kinematics=kin)
