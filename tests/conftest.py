@@ -41,3 +41,29 @@ def analytic_motion(r_fn, q_fn, t: np.ndarray):  # type: ignore[no-untyped-def]
     a = (r_fn(t + h) - 2 * r + r_fn(t - h)) / h**2
     q = q_fn(t)
     return r, v, a, q, qt.to_matrix(q)
+
+
+def simulate_to_csv(folder: Path, config_toml: str) -> Path:
+    """``qukf simulate --config`` (the run configuration ``config_toml``) into ``folder``, exported
+    as a flight-log CSV (``--export-csv``): the CSV's path."""
+    from qukf.cli import main
+
+    (folder / "run.toml").write_text(config_toml)
+    csv = folder / "run.csv"
+    assert main(["simulate", "--config", str(folder / "run.toml"), "--out", str(folder / "sim"), "--no-progress",
+                 "--export-csv", str(csv)]) == 0
+    return csv
+
+
+def hide_package(monkeypatch: pytest.MonkeyPatch, package: str) -> None:
+    """Make every import of ``package`` (and its submodules) fail as if it were not installed."""
+    import builtins
+
+    real_import = builtins.__import__
+
+    def hidden(name: str, *args, **kwargs):  # type: ignore[no-untyped-def]
+        if name == package or name.startswith(package + "."):
+            raise ImportError(f"No module named {package!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", hidden)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import REPO, SHARED_DATA
+from conftest import REPO, SHARED_DATA, simulate_to_csv
 from qukf.cli import main
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, read_log
@@ -63,12 +63,7 @@ def _prefix(name: str) -> str:
 @pytest.fixture(scope="module")
 def sim_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 3 s seeded simulation exported as a CSV log."""
-    d = tmp_path_factory.mktemp("sim")
-    (d / "run.toml").write_text("duration_s = 3.0\nseed = 5\n")
-    csv = d / "run.csv"
-    assert main(["simulate", "--config", str(d / "run.toml"), "--out", str(d / "sim"), "--no-progress",
-                 "--export-csv", str(csv)]) == 0
-    return csv
+    return simulate_to_csv(tmp_path_factory.mktemp("sim"), "duration_s = 3.0\nseed = 5\n")
 
 
 @pytest.fixture(scope="module")

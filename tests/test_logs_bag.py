@@ -9,7 +9,6 @@ pose), each one line."""
 
 from __future__ import annotations
 
-import builtins
 import itertools
 import shutil
 from collections.abc import Callable, Mapping
@@ -19,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import REPO
+from conftest import REPO, hide_package, simulate_to_csv
 from qukf.cli import main
 from qukf.logs import BAGS_MISSING, FlightLog, LogError, detect_format, read_csv, read_log, write_csv
 from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours
@@ -50,13 +49,8 @@ KINDS = ("sqlite3", "mcap", "db3-file", "mcap-file", "ros1")
 @pytest.fixture(scope="session")
 def run_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A seeded 5 s simulated run of the 4-rotor jmavsim-quad, as ``qukf simulate --export-csv`` writes it."""
-    d = tmp_path_factory.mktemp("sim")
-    cfg = d / "run.toml"
-    cfg.write_text(f'duration_s = {SIM_SECONDS}\nseed = {SEED}\nvehicle = "jmavsim-quad"\n')
-    csv = d / "run.csv"
-    assert main(["simulate", "--config", str(cfg), "--out", str(d / "out"), "--no-progress",
-                 "--export-csv", str(csv)]) == 0
-    return csv
+    return simulate_to_csv(tmp_path_factory.mktemp("sim"),
+                         f'duration_s = {SIM_SECONDS}\nseed = {SEED}\nvehicle = "jmavsim-quad"\n')
 
 
 class Run:
@@ -632,14 +626,7 @@ def test_formats_are_told_from_the_content(tmp_path: Path, run: Run) -> None:
 
 def test_a_missing_rosbags_gives_the_install_hint(tmp_path: Path, run: Run, monkeypatch: pytest.MonkeyPatch) -> None:
     bag = _pose_bag(tmp_path, run)
-    real_import = builtins.__import__
-
-    def no_rosbags(name: str, *args: Any, **kwargs: Any) -> Any:
-        if name == "rosbags" or name.startswith("rosbags."):
-            raise ImportError("No module named 'rosbags'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_rosbags)
+    hide_package(monkeypatch, "rosbags")
     with pytest.raises(LogError) as exc:
         read_log(bag)
     assert str(exc.value) == BAGS_MISSING == "reading ROS bags needs rosbags: pip install qukf[bags]"

@@ -4,15 +4,13 @@ and the errors (pyulog missing, not a ULog, a damaged file)."""
 
 from __future__ import annotations
 
-import builtins
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
-from conftest import SHARED_DATA
+from conftest import SHARED_DATA, hide_package
 from qukf.logs import PYULOG_MISSING, FlightLog, LogError, px4_rotor_geometry, read_log
 from qukf.logs.ulog import ULOG_MAGIC
 from qukf.quaternion import conjugate, multiply, to_matrix, to_rotvec
@@ -67,14 +65,7 @@ def test_px4_geometry_names_a_missing_parameter() -> None:
 def test_a_missing_pyulog_gives_the_install_hint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "flight.ulg"
     path.write_bytes(ULOG_MAGIC + b"\x01" + bytes(8))
-    real_import = builtins.__import__
-
-    def no_pyulog(name: str, *args: Any, **kwargs: Any) -> Any:
-        if name == "pyulog" or name.startswith("pyulog."):
-            raise ImportError("No module named 'pyulog'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_pyulog)
+    hide_package(monkeypatch, "pyulog")
     with pytest.raises(LogError) as exc:
         read_log(path)
     assert str(exc.value) == PYULOG_MISSING == "reading ULog needs pyulog: pip install qukf[ulog]"

@@ -11,12 +11,13 @@ from pathlib import Path
 
 import pytest
 
+from conftest import simulate_to_csv
 from qukf.cli import main
 from qukf.models.params import EstimatorConfig, SensorNoise
 from qukf.replay.tuning import SCALE_LIMIT, base_values, scaled_config
 from qukf.sensors import UNITS
 
-# The issue's criterion for the fit: each sensor's variance within 20 % of the simulation's.
+# What the fit is held to: each sensor's variance within 20 % of the simulation's.
 FIT_RECOVERY_RTOL = 0.2
 SENSORS = ("attitude", "position", "rate")
 
@@ -31,12 +32,7 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 def simulated_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 12 s simulated run (seed 5) as a CSV; its sensors' noise is the units' declared
     variance, and the person's first push starts at 5 s (contact-free before)."""
-    d = tmp_path_factory.mktemp("tune")
-    (d / "run.toml").write_text("duration_s = 12.0\nseed = 5\n")
-    csv = d / "run.csv"
-    assert main(["simulate", "--config", str(d / "run.toml"), "--out", str(d / "sim"), "--no-progress",
-                 "--export-csv", str(csv)]) == 0
-    return csv
+    return simulate_to_csv(tmp_path_factory.mktemp("tune"), "duration_s = 12.0\nseed = 5\n")
 
 
 def test_the_fit_recovers_the_sensors_noise_from_a_simulated_log(
