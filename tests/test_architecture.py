@@ -33,7 +33,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 ROOT = SRC / "qukf"
 
 FOUNDATION = ("qukf", "qukf._jit", "qukf._clock", "qukf._progress", "qukf._io", "qukf.configio", "qukf._memory",
-              "qukf.dispatch", "qukf.layout")
+              "qukf._chi2", "qukf._figures", "qukf.dispatch", "qukf.layout")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("qukf.quaternion", "qukf.vehicles"),
     ("qukf.filters", "qukf.sensors", "qukf.logs", "qukf.control"),
@@ -46,7 +46,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("qukf.cli",),
 )
 # The figures modules and the only modules that import them (the tests aside).
-FIGURES = {"qukf.runs.figures": {"qukf.runs.outputs"}, "qukf.replay.figures": {"qukf.replay.outputs"}}
+FIGURES = {"qukf.runs.figures": {"qukf.runs.outputs"}, "qukf.replay.figures": {"qukf.replay.outputs"},
+           "qukf._figures": {"qukf.runs.figures", "qukf.replay.figures"}}
 
 
 @cache

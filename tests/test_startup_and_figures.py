@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
+from qukf import _figures as plotting
 from qukf.cli import main
 from qukf.evaluation import consistency as cs
 from qukf.layout import PHYSICAL
@@ -81,6 +82,22 @@ def test_the_simulate_path_avoids_scipy_stats_and_pyplot(tmp_path: Path) -> None
     modules = _modules_after(code)
     assert "matplotlib" in modules  # the figures were drawn ...
     assert _loaded(modules, "scipy.stats", "matplotlib.pyplot") == []  # ... without these
+
+
+def test_a_replay_with_its_reference_check_avoids_scipy(tmp_path: Path) -> None:
+    # the spline, the Savitzky-Golay filter and the chi-square quantiles are qukf's own: a short
+    # replay does not pay for these SciPy imports (a calibration's least-squares fit still uses
+    # scipy.optimize; numba itself loads scipy.linalg's LAPACK)
+    from conftest import simulate_to_csv
+
+    csv = simulate_to_csv(tmp_path, "duration_s = 4.0\nseed = 3\n")
+    code = ("from qukf.cli import main\n"
+            f"assert main(['replay', {str(csv)!r}, '--out', "
+            f"{str(tmp_path / 'out')!r}, '--no-progress', '--no-figures']) == 0")
+    modules = _modules_after(code)
+    assert "qukf.replay.reference" in modules  # the check that differentiates the log ran ...
+    assert _loaded(modules, "scipy.interpolate", "scipy.special", "scipy.optimize", "scipy.signal",
+                   "scipy.stats") == []  # ... without these
 
 
 def test_parsing_a_subcommand_loads_only_its_module() -> None:
@@ -188,7 +205,7 @@ def test_m4_keeps_the_ends_and_every_bins_extremes(rng: np.random.Generator) -> 
     n, bins = 6500, 400
     t = 0.01 * np.arange(n)
     y = np.cumsum(rng.normal(size=n)) + rng.normal(0.0, 3.0, n)
-    tr, yr = figures._m4(t, y, bins)
+    tr, yr = plotting.m4(t, y, bins)
     assert len(yr) <= 4 * bins and len(yr) < n // 3
     assert np.all(np.diff(tr) > 0)  # time order, no repeats
     idx = np.searchsorted(t, tr)
@@ -204,10 +221,10 @@ def test_m4_keeps_the_ends_and_every_bins_extremes(rng: np.random.Generator) -> 
 def test_m4_leaves_short_or_gappy_series_alone() -> None:
     t = np.arange(100.0)
     y = np.sin(t)
-    assert figures._m4(t, y, 80)[1] is y  # fewer than 3 samples a bin
+    assert plotting.m4(t, y, 80)[1] is y  # fewer than 3 samples a bin
     y_gap = np.sin(10 * np.arange(5000.0))
     y_gap[1234] = np.nan
-    assert figures._m4(np.arange(5000.0), y_gap, 100)[1] is y_gap
+    assert plotting.m4(np.arange(5000.0), y_gap, 100)[1] is y_gap
 
 
 def test_visible_ticks_are_the_default_ticks_inside_the_view() -> None:

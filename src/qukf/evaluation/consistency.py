@@ -65,6 +65,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from qukf import quaternion as qt
+from qukf._chi2 import chi2_quantile
 from qukf._io import write_atomic, write_atomic_with
 from qukf._jit import jit, jit_inline
 from qukf.configio import ConfigError
@@ -412,12 +413,8 @@ def model_truth(x_phys: Array, probe: Estimator) -> Array:
 # --- bounds and summary --------------------------------------------------------------------
 def chi2_bounds(runs: int, dof: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Two-sided bounds of the run average of ``runs`` chi-square(``dof``) statistics."""
-    # chi2.ppf(p, k) is 2 gammaincinv(k / 2, p), bit for bit, without importing scipy.stats.
-    from scipy.special import gammaincinv
-
     a = 0.5 * (1.0 - confidence)
-    lo, hi = 2 * gammaincinv((runs * dof) / 2, np.array([a, 1.0 - a])) / runs
-    return float(lo), float(hi)
+    return chi2_quantile(a, runs * dof) / runs, chi2_quantile(1.0 - a, runs * dof) / runs
 
 
 def fraction_inside(mean: Array, bounds: tuple[float, float]) -> float:

@@ -30,7 +30,7 @@ M_h = 0``, so a replay with the calibration applied sees zero external wrench wh
 holds. ``s`` scales every rotor's thrust, so it scales the rotor torques too.
 
 How it is solved (offline, on the whole log at once): the logged position is interpolated
-onto a uniform grid (:data:`GRID_HZ`, a cubic spline through the valid samples) and
+onto a uniform grid (:data:`GRID_HZ`, a not-a-knot cubic spline through the valid samples) and
 **differentiated** by a Savitzky-Golay filter (:data:`SMOOTH_S` long, cubic) into ``v_w``
 and ``a_w``; the logged body rate likewise into ``omega_dot``; the attitude is interpolated
 (normalised linear), the input held (zero-order hold, as logged). Every regressor column is
@@ -89,6 +89,7 @@ from qukf._io import write_json_atomic
 from qukf.logs import FlightLog, LogError
 from qukf.quaternion import to_matrix
 from qukf.replay.smoothing import savgol
+from qukf.replay.spline import MIN_KNOTS, not_a_knot_spline
 from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
@@ -326,16 +327,15 @@ def kinematics(log: FlightLog, u_t: Array, u: Array, span_s: tuple[float, float]
     """The log's position, attitude, rate and input ``(u_t (N,), u (N, 6))`` on a uniform grid of
     :data:`GRID_HZ` over ``span_s`` (default: where the position has valid samples), with the
     derivatives of the module docstring. :class:`LogError` when there is too little to use."""
-    from scipy.interpolate import CubicSpline
-
     tp, p = log.require("position").valid_samples()
     tq, q = log.require("attitude").valid_samples()
     tr, w = log.require("rate").valid_samples()
-    for name, t in (("position", tp), ("attitude", tq), ("rate", tr)):
-        if t.size < 4:
-            raise LogError(f"{log.path}: the {name} stream has {t.size} valid samples, too few to calibrate")
     tp, p = _strictly_increasing(tp, p)
     tr, w = _strictly_increasing(tr, w)
+    for name, t in (("position", tp), ("attitude", tq), ("rate", tr)):
+        if t.size < MIN_KNOTS:
+            raise LogError(f"{log.path}: the {name} stream has {t.size} valid samples at distinct times, "
+                           "too few to calibrate")
     lo, hi = (tp[0], tp[-1]) if span_s is None else span_s
     lo, hi = max(lo, tp[0]), min(hi, tp[-1])
     h = 1.0 / GRID_HZ
@@ -343,7 +343,7 @@ def kinematics(log: FlightLog, u_t: Array, u: Array, span_s: tuple[float, float]
     n_win = round(SMOOTH_S * GRID_HZ) | 1
     if tg.size < n_win:
         raise LogError(f"{log.path}: {hi - lo:.3f} s of position is too short to calibrate (needs {SMOOTH_S} s)")
-    r = CubicSpline(tp, p, axis=0)(tg)
+    r = not_a_knot_spline(tp, p, tg)
     v = savgol(r, n_win, SMOOTH_ORDER, deriv=1, delta=h)
     a = savgol(r, n_win, SMOOTH_ORDER, deriv=2, delta=h)
     R = to_matrix(interpolate_quaternions(tq, q, tg))

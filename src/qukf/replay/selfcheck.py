@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from qukf._chi2 import chi2_quantile
 from qukf.replay.stream import NIS_BAND
 
 # A sensor is consistent when at least this share of its NIS values lies inside their band.
@@ -43,9 +44,7 @@ PLAUSIBLE_THRUST_SCALE = (0.5, 2.0)
 def inside_band_count(nis: np.ndarray, dof: int) -> int:
     """How many of the finite NIS values ``nis`` lie inside the two-sided 95 % chi-square band
     of ``dof`` degrees of freedom (:data:`~qukf.replay.stream.NIS_BAND`)."""
-    from scipy.special import gammaincinv  # chi2.ppf(p, k) = 2 gammaincinv(k/2, p), without scipy.stats
-
-    lo, hi = 2.0 * gammaincinv(0.5 * dof, np.asarray(NIS_BAND))
+    lo, hi = (chi2_quantile(p, dof) for p in NIS_BAND)
     return int(np.count_nonzero((nis >= lo) & (nis <= hi)))
 
 

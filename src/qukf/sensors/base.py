@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from qukf._chi2 import chi2_quantile
 from qukf.dispatch import record, register_sensor, sensor_set_dtype
 from qukf.layout import PHYSICAL, Block, StateLayout
 from qukf.sensors.direct import H_direct, h_direct, simulate_direct
@@ -174,8 +175,6 @@ class SensorSet:
         self.residual_slices: dict[str, slice] = {}
         self.noise_slices: dict[str, slice] = {}
         o = e = k = 0
-        from scipy.special import gammaincinv  # chi2.ppf(p, k) = 2 gammaincinv(k/2, p), bit for bit
-
         for g, u in enumerate(self.units):
             var = tuple(float(v) for v in variance.get(u.name, u.variance))
             if len(var) != u.m or not all(np.isfinite(v) and v > 0.0 for v in var):
@@ -186,7 +185,7 @@ class SensorSet:
             r.extend(var)
             groups.extend([g] * u.m)
             probabilities.append(p)
-            gates.append(float(2.0 * gammaincinv(0.5 * u.m, p)))
+            gates.append(chi2_quantile(p, u.m))
             self.y_slices[u.name] = slice(o, o + u.ny)
             self.residual_slices[u.name] = slice(e, e + u.m)
             self.noise_slices[u.name] = slice(k, k + u.noise_dim)
