@@ -13,24 +13,27 @@ arrays, ``replay.json`` as a dict; see :func:`qukf.replay.outputs.timeseries`).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
 
+from qukf._figures import PNG_OPTIONS, draw_all, line, new_figure, ticks
 from qukf.layout import PHYSICAL
 
 DPI = 90
 COLORS = {"qukf-coupled": "tab:blue", "ekf-coupled": "tab:red", "qukf-paper": "tab:green", "ekf-paper": "tab:orange"}
 CAL_SHADE: dict[str, Any] = {"color": "gold", "alpha": 0.25, "lw": 0, "label": "calibration window"}
 WINDOW_EDGE: dict[str, Any] = {"color": "0.4", "lw": 0.7, "ls": ":"}
-# PNG compression: level 9, the figures are committed to the repository as well.
-PNG_OPTIONS: dict[str, Any] = {"pil_kwargs": {"compress_level": 9}}
-# At most this many points per line (every k-th update): the figures stay small and quick.
+# At most this many points per band and NIS series (every k-th update; the lines are M4-reduced
+# instead): the figures stay small and quick.
 MAX_POINTS = 4000
+# Worker processes that draw the three figures (at most the number of cores; 1 draws here).
+WORKERS = 2
 AXES_LABELS = ("x", "y", "z")
 # The y-range of the wrench panels covers the estimates and their bands from this long after the
 # start on (s): the first second's bands are the initial covariance's (1 N, 1 N m), not news.
@@ -38,9 +41,21 @@ YLIM_AFTER_S = 1.0
 
 
 def _figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), dpi=DPI)
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(width, height, DPI)
+
+
+def _cheap_ticks(axes: np.ndarray) -> None:
+    """Only the visible ticks on every axis of the grid ``axes`` (matplotlib's ``Tick`` objects are
+    most of a figure's drawing time), and on the logarithmic ones no minor ticks and labels
+    without mathtext (``0.01``, ``1e+04``)."""
+    axes.flat[0].xaxis.set_major_locator(ticks())  # shared by all the axes
+    for ax in axes.flat:
+        if ax.get_yscale() == "log":
+            ax.yaxis.set_major_locator(LogLocator(numticks=5))
+            ax.yaxis.set_minor_locator(NullLocator())
+            ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+        else:
+            ax.yaxis.set_major_locator(ticks())
 
 
 def _key(name: str) -> str:
@@ -81,19 +96,18 @@ def wrench_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: P
             ax = axes[j % 3, j // 3]
             ax.fill_between(t[sl], (w[:, j] - 2 * sd[:, j])[sl], (w[:, j] + 2 * sd[:, j])[sl], color=c, alpha=0.2,
                             lw=0, label=f"{name} ±2σ" if j == 0 else None)
-            ax.plot(t[sl], w[sl, j], color=c, lw=0.8, label=name if j == 0 else None)
+            line(ax, t, w[:, j], {"color": c, "lw": 0.8, "label": name if j == 0 else None})
             smoothed = ts.get(f"{k}_smoothed_wrench")
             if smoothed is not None:
-                ax.plot(t[sl], smoothed[sl, j], color=c, lw=0.9, ls="--",
-                        label=f"{name}, smoothed" if j == 0 else None)
+                line(ax, t, smoothed[:, j], {"color": c, "lw": 0.9, "ls": "--",
+                                             "label": f"{name}, smoothed" if j == 0 else None})
             if np.any(late):
                 lo[j] = min(lo[j], float(np.min(w[late, j] - 2 * sd[late, j])))
                 hi[j] = max(hi[j], float(np.max(w[late, j] + 2 * sd[late, j])))
     if "true_wrench" in ts:
         tt, tw = ts["true_wrench_t"], ts["true_wrench"]
-        st = _stride(tt.size)
         for j in range(6):
-            axes[j % 3, j // 3].plot(tt[st], tw[st, j], color="k", lw=0.8, label="true" if j == 0 else None)
+            line(axes[j % 3, j // 3], tt, tw[:, j], {"color": "k", "lw": 0.8, "label": "true" if j == 0 else None})
             lo[j], hi[j] = min(lo[j], float(tw[:, j].min())), max(hi[j], float(tw[:, j].max()))
     for j in range(6):
         ax = axes[j % 3, j // 3]
@@ -112,6 +126,7 @@ def wrench_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: P
                 f"thrust scale {cal['thrust_scale']:.3f}, drag {np.round(cal['drag_n_per_m_s'], 2).tolist()} N s/m")
     fig.suptitle(f"{info['log']} ({info['vehicle']}): external wrench estimate; {cal_text}", fontsize=9)
     axes[0, 0].legend(fontsize=6, loc="upper left", ncol=2)
+    _cheap_ticks(axes)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.08, hspace=0.15, wspace=0.22)
     fig.savefig(path, **PNG_OPTIONS)
     return path
@@ -136,9 +151,9 @@ def innovations_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], pa
         for j in range(a, b):
             c = f"C{j - a}"
             sd = np.sqrt(var[have, j])
-            ax.plot(tt[sl], nu[have, j][sl], color=c, lw=0.6, label=AXES_LABELS[j - a])
-            ax.plot(tt[sl], 2 * sd[sl], color=c, lw=0.5, ls="--")
-            ax.plot(tt[sl], -2 * sd[sl], color=c, lw=0.5, ls="--")
+            line(ax, tt, nu[have, j], {"color": c, "lw": 0.6, "label": AXES_LABELS[j - a]})
+            line(ax, tt, 2 * sd, {"color": c, "lw": 0.5, "ls": "--"})
+            line(ax, tt, -2 * sd, {"color": c, "lw": 0.5, "ls": "--"})
         ax.set_ylabel(f"{s} innovation ({units.get(s, '')})", fontsize=8)
         ax.legend(fontsize=6, loc="upper right", ncol=3, title="dashed: ±2√S", title_fontsize=6)
         ax = axes[g, 1]
@@ -154,6 +169,7 @@ def innovations_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], pa
     for ax in axes[-1]:
         ax.set_xlabel("t (s from the log's first sample)", fontsize=8)
     fig.suptitle(f"{info['log']}: innovations of {name} and their gates", fontsize=9)
+    _cheap_ticks(axes)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.08, hspace=0.15, wspace=0.22)
     fig.savefig(path, **PNG_OPTIONS)
     return path
@@ -185,9 +201,16 @@ def path_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Pat
     return path
 
 
-def write_replay_figures(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], out_dir: Path) -> list[Path]:
-    """The three figures into ``out_dir``; returns their paths."""
+def write_replay_figures(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], out_dir: Path, *,
+                         workers: int | None = None) -> list[Path]:
+    """The three figures into ``out_dir``, drawn by ``workers`` forked processes (default
+    :data:`WORKERS`, at most the number of cores; the files are the same either way); returns
+    their paths."""
+    from qukf.sim.loop import local_cores
+
     out_dir = Path(out_dir)
-    return [wrench_figure(ts, info, out_dir / "replay_wrench.png"),
-            innovations_figure(ts, info, out_dir / "replay_innovations.png"),
-            path_figure(ts, info, out_dir / "replay_path.png")]
+    draws = {"replay_innovations.png": innovations_figure, "replay_wrench.png": wrench_figure,
+             "replay_path.png": path_figure}  # the costliest first
+    n = max(1, min(WORKERS if workers is None else workers, local_cores(), len(draws)))
+    draw_all({str(out_dir / f): partial(draw, ts, info, out_dir / f) for f, draw in draws.items()}, n)
+    return [out_dir / f for f in ("replay_wrench.png", "replay_innovations.png", "replay_path.png")]

@@ -1,31 +1,24 @@
 """Figures 3-6 of the paper, drawn from a run's time series (plotting only reads results).
 
-Drawing is most of the cost of writing a run's outputs, so it is kept cheap: the figures are
-plain :class:`~matplotlib.figure.Figure` objects on the Agg canvas (no pyplot), the margins
-are fixed in inches instead of measured by ``tight_layout``, legends have explicit
-locations, and :func:`write_figures` draws the four figures in forked worker processes, one
-figure per task, when the machine has a second core.
+Drawing is most of the cost of writing a run's outputs, so it is kept cheap by the means of
+:mod:`qukf._figures` (no pyplot, fixed margins, M4-reduced lines, forked workers), and legends
+have explicit locations.
 """
 
 from __future__ import annotations
 
-import gc
-import multiprocessing
-import warnings
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from functools import partial
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
 from qukf import quaternion as qt
+from qukf._figures import PNG_OPTIONS, draw_all, fixed_layout, line, new_figure, ticks
 from qukf._io import write_atomic_with
 from qukf.runs.metrics import key
 from qukf.sim.sensors import measured_set
@@ -49,13 +42,6 @@ TIME_TICKS = 4
 # Grid figures: margins and gaps in inches (room for the tick labels and the axis labels, the
 # title above, the legend row below).
 MARGINS = {"left": 0.8, "right": 0.2, "top": 0.6, "bottom": 0.95, "wspace": 0.8, "hspace": 0.3}
-# Time series are drawn through an M4 reduction (first, min, max and last sample of each of
-# BINS_PER_PIXEL bins per pixel column of the axes): it keeps every extreme, so the lines look
-# the same (only the dashes of a dashed line fall elsewhere) at a fraction of the vertices the
-# rasteriser would stroke for all 6500 samples.
-BINS_PER_PIXEL = 2
-# PNG compression: level 1 writes files about 10 % larger than the default 6, in 2/3 of the time.
-PNG_OPTIONS: dict[str, Any] = {"pil_kwargs": {"compress_level": 1}}
 # Worker processes of write_figures (at most the number of cores; 1 draws in this process).
 WORKERS = 2
 
@@ -70,78 +56,15 @@ def draw_order(names: Sequence[str]) -> list[str]:
     return sorted(names, key=lambda n: rank.index(n) if n in rank else len(rank))
 
 
-def _figure(width: float, height: float) -> Figure:
-    """A figure of ``width`` x ``height`` inches on the Agg canvas, outside pyplot's registry
-    (nothing to close: it is freed with its last reference)."""
-    fig = Figure(figsize=(width, height), dpi=DPI)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _fixed_layout(fig: Figure, nrows: int, ncols: int, *, left: float, right: float, top: float, bottom: float,
-                  wspace: float, hspace: float) -> None:
-    """Margins and gaps fixed in inches: as readable as ``tight_layout`` for these grids, but
-    without measuring every tick label (which took about half of the drawing time)."""
-    w, h = fig.get_size_inches()
-    ax_w = (w - left - right - (ncols - 1) * wspace) / ncols
-    ax_h = (h - top - bottom - (nrows - 1) * hspace) / nrows
-    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
-                        wspace=wspace / ax_w, hspace=hspace / ax_h)
-
-
-class _VisibleTicks(MaxNLocator):
-    """:class:`~matplotlib.ticker.MaxNLocator` returning only the ticks inside the view.
-
-    matplotlib builds a ``Tick`` (the costliest artist) for every location a locator returns,
-    also for the one or two beyond each end that it never draws; leaving those out changes
-    nothing on the page.
-    """
-
-    def __call__(self) -> Any:
-        locs = np.asarray(super().__call__())
-        if self.axis is None or locs.size == 0:
-            return locs
-        lo, hi = sorted(self.axis.get_view_interval())
-        tol = 1e-9 * (hi - lo)
-        return locs[(locs >= lo - tol) & (locs <= hi + tol)]
-
-
-def _ticks(nbins: int | Literal["auto"] = "auto") -> MaxNLocator:
-    """The default locator's ticks (``nbins``, steps 1, 2, 2.5, 5, 10), the visible ones only."""
-    return _VisibleTicks(nbins=nbins, steps=[1, 2, 2.5, 5, 10])
-
-
-def _m4(t: Array, y: Array, bins: int) -> tuple[Array, Array]:
-    """``(t, y)`` reduced to the first, lowest, highest and last sample of each of ``bins``
-    equal runs of samples, in time order; unchanged if short or not all finite (gaps)."""
-    n = len(y)
-    per = -(-n // max(bins, 1))
-    if per < 3 or not np.all(np.isfinite(y)):
-        return t, y
-    nb = -(-n // per)
-    idx = np.minimum(np.arange(nb * per).reshape(nb, per), n - 1)
-    runs = y[idx]
-    rows = np.arange(nb)
-    keep = np.sort(np.stack([idx[:, 0], idx[rows, runs.argmin(axis=1)], idx[rows, runs.argmax(axis=1)],
-                             idx[:, -1]], axis=1), axis=1).ravel()
-    keep = keep[np.r_[True, np.diff(keep) != 0]]
-    return t[keep], y[keep]
-
-
-def _line(ax: Axes, t: Array, y: Array, style: Mapping[str, Any]) -> None:
-    """Plot the time series ``y(t)`` on ``ax`` through :func:`_m4` at the axes' pixel width."""
-    ax.plot(*_m4(t, y, int(BINS_PER_PIXEL * ax.bbox.width)), **style)
-
-
 def _grid_figure(nrows: int, ncols: int, width: float, height: float) -> tuple[Figure, NDArray[Any]]:
     """A figure with an ``nrows`` x ``ncols`` grid of axes sharing the time axis, laid out
     with :data:`MARGINS`."""
-    fig = _figure(width, height)
+    fig = new_figure(width, height, DPI)
     axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False)
-    _fixed_layout(fig, nrows, ncols, **MARGINS)
-    axes[0, 0].xaxis.set_major_locator(_ticks(TIME_TICKS))  # shared by all the axes
+    fixed_layout(fig, nrows, ncols, **MARGINS)
+    axes[0, 0].xaxis.set_major_locator(ticks(TIME_TICKS))  # shared by all the axes
     for ax in axes.flat:
-        ax.yaxis.set_major_locator(_ticks())
+        ax.yaxis.set_major_locator(ticks())
     return fig, axes
 
 
@@ -153,7 +76,7 @@ def _legend(fig: Figure) -> None:
 
 def fig3_trajectory(ts: Mapping[str, Array], names: Sequence[str], path: Path) -> None:
     """3-D path of the payload with the human's force as arrows (paper Fig. 3)."""
-    fig = _figure(7.5, 6.5)
+    fig = new_figure(7.5, 6.5, DPI)
     ax = fig.add_subplot(projection="3d")
     fig.subplots_adjust(left=0.0, right=0.97, bottom=0.02, top=0.95)
     r = ts["r_true"]
@@ -186,11 +109,11 @@ def _component(ax: Axes, axe: Axes, t: Array, truth: Array, meas: Array | None, 
                label: str, unit: str) -> None:
     """One component: measurement, truth and estimates on ``ax``, estimation errors on ``axe``."""
     if meas is not None:
-        _line(ax, t, meas, MEAS)
-    _line(ax, t, truth, TRUTH)
+        line(ax, t, meas, MEAS)
+    line(ax, t, truth, TRUTH)
     for name, est in estimates.items():
-        _line(ax, t, est, _style(name))
-        _line(axe, t, est - truth, _style(name))
+        line(ax, t, est, _style(name))
+        line(axe, t, est - truth, _style(name))
     ax.set_ylabel(f"{label} ({unit})")
     axe.set_ylabel(f"{label} error ({unit})")
     ax.grid(alpha=0.3)
@@ -256,17 +179,17 @@ def fig5_attitude_rates(ts: Mapping[str, Array], names: Sequence[str], path: Pat
         q_est[name] = qe * np.sign(np.sum(qe * q_true, axis=1, keepdims=True))
     for j, comp in enumerate("wxyz"):
         ax = axes[0, j]
-        _line(ax, t, q_meas[:, j], MEAS)
-        _line(ax, t, q_true[:, j], TRUTH)
+        line(ax, t, q_meas[:, j], MEAS)
+        line(ax, t, q_true[:, j], TRUTH)
         for name in names:
-            _line(ax, t, q_est[name][:, j], _style(name))
+            line(ax, t, q_est[name][:, j], _style(name))
         ax.set_ylabel(f"q_{comp} (-)")
         ax.grid(alpha=0.3)
     errors = {name: np.degrees(qt.boxminus(ts[f"{key(name)}_q"], q_true)) for name in names}
     for j, comp in enumerate(("x", "y", "z", "angle")):
         ax = axes[1, j]
         for name, e in errors.items():
-            _line(ax, t, e[:, j] if j < 3 else np.linalg.norm(e, axis=1), _style(name))
+            line(ax, t, e[:, j] if j < 3 else np.linalg.norm(e, axis=1), _style(name))
         ax.set_ylabel(f"attitude error {comp} (deg)")
         ax.grid(alpha=0.3)
     w_true, w_meas = ts["omega_true"], measured(ts, "rate")
@@ -311,24 +234,11 @@ FIGURES = {
 # workers finish at about the same time.
 _BY_COST = ("fig5_attitude_rates.png", "fig4_position_velocity.png", "fig6_wrench.png", "fig3_trajectory.png")
 
-# What the forked workers draw from: set just before they are forked, so that they inherit the
-# time series instead of receiving a pickled copy.
-_JOB: tuple[Mapping[str, Array], Sequence[str], Path] | None = None
 
-
-def _draw(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, fname: str) -> Path:
+def _draw(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, fname: str) -> None:
     """Draw figure ``fname`` of :data:`FIGURES` into ``out_dir``."""
     draw: Callable[[Mapping[str, Array], Sequence[str], Path], None] = FIGURES[fname]
-    path = out_dir / fname
-    draw(ts, names if draw is fig3_trajectory else draw_order(names), path)
-    return path
-
-
-def _draw_job(fname: str) -> Path:
-    """Worker task: draw ``fname`` from the inherited :data:`_JOB`."""
-    if _JOB is None:
-        raise RuntimeError("figure worker started without a job (needs the 'fork' start method)")
-    return _draw(*_JOB, fname)
+    draw(ts, names if draw is fig3_trajectory else draw_order(names), out_dir / fname)
 
 
 def _worker_count(workers: int | None) -> int:
@@ -336,56 +246,6 @@ def _worker_count(workers: int | None) -> int:
     from qukf.sim.loop import local_cores
 
     return max(1, min(WORKERS if workers is None else workers, local_cores(), len(FIGURES)))
-
-
-def _draw_forked(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, workers: int) -> set[str]:
-    """Draw the figures in ``workers`` forked processes; the names of those written.
-
-    An error raised while drawing a figure is raised here, unchanged, with a note naming the
-    figure (and the worker's traceback as its cause). If the pool itself fails (no 'fork'
-    start method, a fork refused, a worker killed), a warning is issued and the figures not
-    yet written are left to the caller.
-    """
-    global _JOB
-    if multiprocessing.current_process().daemon:  # a daemonic process may not have children
-        return set()
-    try:
-        context = multiprocessing.get_context("fork")
-    except ValueError:  # no fork on this platform
-        return set()
-    done: set[str] = set()
-    _JOB = (ts, names, out_dir)
-    # Objects that exist now are left alone by the workers' garbage collector, which would
-    # otherwise touch (and so copy) every page of the inherited heap: ~0.1 s of a 0.9 s draw.
-    gc.freeze()
-    try:
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            try:
-                with warnings.catch_warnings():
-                    # Python >= 3.12 warns when a process with threads forks (here: tqdm's
-                    # monitor). The workers only draw: they take no lock such a thread may hold.
-                    warnings.filterwarnings("ignore", message=".*fork.*", category=DeprecationWarning)
-                    futures: dict[str, Future[Path]] = {fname: pool.submit(_draw_job, fname) for fname in _BY_COST}
-            except (OSError, BrokenProcessPool) as exc:
-                warnings.warn(f"drawing the figures in this process: could not start workers ({exc})",
-                              RuntimeWarning, stacklevel=3)
-                return done
-            for fname in _BY_COST:
-                try:
-                    futures[fname].result()
-                except BrokenProcessPool as exc:
-                    warnings.warn(f"drawing the rest of the figures in this process: a worker died ({exc})",
-                                  RuntimeWarning, stacklevel=3)
-                    return done
-                except BaseException as exc:
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    exc.add_note(f"(while drawing {out_dir / fname} in a worker process)")
-                    raise
-                done.add(fname)
-    finally:
-        gc.unfreeze()
-        _JOB = None
-    return done
 
 
 def write_figures(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, *,
@@ -396,9 +256,6 @@ def write_figures(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, 
     drawn by forked worker processes, one figure per task; the files are the same either way.
     Returns the paths in the order of :data:`FIGURES`.
     """
-    n = _worker_count(workers)
-    done = _draw_forked(ts, names, out_dir, n) if n > 1 else set()
-    for fname in FIGURES:
-        if fname not in done:
-            _draw(ts, names, out_dir, fname)
+    draw_all({str(out_dir / fname): partial(_draw, ts, names, out_dir, fname) for fname in _BY_COST},
+             _worker_count(workers))
     return [out_dir / fname for fname in FIGURES]
