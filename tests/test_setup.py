@@ -119,3 +119,10 @@ def test_this_environment_is_the_pinned_one() -> None:
     assert not off, "installed versions differ from constraints.txt: " + ", ".join(off)
     installed = {canonical(d.metadata["Name"]) for d in metadata.distributions()}
     assert not [t for t in TOOLS if canonical(t) not in installed]
+
+
+def test_the_ros_and_mavlink_extras_are_the_bags_and_live_extras() -> None:
+    extras = tomllib.loads(PYPROJECT.read_text())["project"]["optional-dependencies"]
+    assert extras["ros"] == ["qukf[bags]"] and extras["mavlink"] == ["qukf[live]"]
+    assert {requirement_name(s) for s in extras["bags"]} == {"rosbags", "mcap"}
+    assert {requirement_name(s) for s in extras["live"]} == {"pymavlink"}
