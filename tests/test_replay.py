@@ -56,7 +56,7 @@ def test_a_simulation_replayed_from_its_csv_gives_the_in_loop_estimates_again(
                          "--export-csv", str(csv)], capsys)
     assert code == 0, err
     code, _, err = _run(["replay", str(csv), "--out", str(tmp_path / "rep"), "--no-progress",
-                         "--estimators", "qukf-coupled,ekf-paper"], capsys)
+                         "--estimators", "qukf-coupled,ekf-paper", "--defaults", "simulation"], capsys)
     assert code == 0, err
     metrics = json.loads((tmp_path / "sim" / "metrics.json").read_text())
     info = json.loads((tmp_path / "rep" / "replay.json").read_text())
@@ -273,7 +273,8 @@ def test_smooth_lag_adds_the_smoothed_estimates_to_the_replay_and_agrees_with_th
                          "--export-csv", str(csv), "--smooth-lag", "0.25"], capsys)
     assert code == 0, err
     code, text, err = _run(["replay", str(csv), "--out", str(tmp_path / "rep"), "--no-progress",
-                            "--estimators", "qukf-coupled", "--smooth-lag", "0.25"], capsys)
+                            "--estimators", "qukf-coupled", "--smooth-lag", "0.25", "--defaults", "simulation"],
+                           capsys)
     assert code == 0, err
     assert "qukf-coupled-smoothed: smoothed with a lag of 0.25 s" in text
     info = json.loads((tmp_path / "rep" / "replay.json").read_text())

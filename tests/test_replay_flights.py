@@ -1,5 +1,5 @@
 """``qukf replay`` on the real flights of ``../shared/data/`` (skipped when they are absent),
-with the tuning the README's commands use (``examples/replay-real-flights.toml``). Each
+with the defaults for real flights (:mod:`qukf.replay.defaults`), as the README's commands. Each
 result is checked against a reference computed independently from the log itself (its mean
 thrust against m g, its motor commands times the simulator's thrust coefficient) or from the
 data's README (jMAVSim's 4.0 N per motor), not against numbers typed in from a run."""
@@ -9,18 +9,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import REPO, SHARED_DATA
+from conftest import SHARED_DATA
 from qukf.logs import FlightLog, LogError, read_log
 from qukf.replay.outputs import summary
 from qukf.replay.run import Fitting, replay
 from qukf.replay.stream import replay_vehicle
 from qukf.replay.tuning import cut_log
-from qukf.runs.run import load_run_config
 
 X8_DIR = SHARED_DATA / "acsl-x8"
 ULG = SHARED_DATA / "px4-sitl" / "sample_px4_events.ulg"
 NOMINAL, PAYLOAD = "20240613_115633", "20240729_163817"
-CONFIG = load_run_config(REPO / "examples" / "replay-real-flights.toml").estimator
+CONFIG = None  # the defaults for real flights (qukf.replay.defaults)
 G = 9.81
 # The nominal flight's parts (s): the stadium-shaped trajectory, its fast second half, and the
 # hover after it (README of the data; the heights and speeds are in examples/log_facts.py).
@@ -74,10 +73,12 @@ def test_the_nominal_x8_calibrated_on_its_stadium_is_free_of_force_in_its_hover(
     # without calibration the hover shows the 40 % thrust excess as a downward force
     (raw_hover,), _ = _window(nominal, windows=[HOVER])
     assert raw_hover["force_mean_n"][2] == pytest.approx(m * G - _mean_u1(nominal, HOVER), abs=0.3)
-    # the drag term is what keeps the fast leg's force small: without it, twice the RMS along x
+    # the drag term is what keeps the fast leg's force small: without it, drag is read as a push
+    # along the legs (body x), twice the mean force along x (the mean, not the RMS: how much of
+    # the drag a random walk follows, and so the RMS, depends on the tuning)
     (fast_nodrag, hover_nodrag), _ = _window(nominal, calibrate=STADIUM, windows=[FAST, HOVER],
                                              fitting=Fitting(fit_drag=False))
-    assert fast["force_rms_n"][0] < 0.6 * fast_nodrag["force_rms_n"][0]
+    assert abs(fast["force_mean_n"][0]) < 0.5 * abs(fast_nodrag["force_mean_n"][0])
     assert np.linalg.norm(hover["force_mean_n"][:2]) < 0.5 * np.linalg.norm(hover_nodrag["force_mean_n"][:2])
 
 

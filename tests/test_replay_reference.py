@@ -27,7 +27,6 @@ from qukf.replay.reference import (
     ReferenceForce,
     band_coverage,
     band_warnings,
-    position_noise_sigma,
     reference_force,
     second_derivative_gain,
 )
@@ -42,9 +41,6 @@ X8 = preset("acsl-x8")
 # 1e-4 of the signal; the applied force's 2 rad/s wave loses about 1 % of its amplitude in the
 # smoothing of both sides (N).
 REFERENCE_TOL_N = 0.03
-# The robust noise estimate from 2000 samples: the MAD's relative standard error is about
-# 1.65 / sqrt(N), 4 % here; three of them.
-NOISE_RTOL = 0.12
 EDGE_S = SMOOTH_S  # the filter's ends (interpolated, not centred) are left out
 
 
@@ -101,20 +97,6 @@ def test_the_reference_recovers_the_applied_force() -> None:
     # and without the drag the estimators assume
     nodrag = reference_force(log, u_in, cal, ModelParams.from_vehicle(X8, G, 0.01, (0.0, 0.0, 0.0)))
     assert np.max(np.abs(nodrag.f_w[inner] - f_at[inner])) > 10 * REFERENCE_TOL_N
-
-
-def test_the_position_noise_is_read_from_the_log_through_the_motion(rng: np.random.Generator) -> None:
-    t = np.arange(0.0, 20.0, 0.01)
-    motion = np.stack([1.5 * np.sin(0.8 * t), 0.9 * np.sin(1.1 * t), 1.0 + 0.5 * np.sin(1.3 * t)], axis=1)
-    sigma = np.array([0.01, 0.003, 0.02])
-    noisy = motion + rng.normal(0.0, 1.0, motion.shape) * sigma
-    np.testing.assert_allclose(position_noise_sigma(t, noisy), sigma, rtol=NOISE_RTOL)
-    # the motion alone leaks in only as its own second difference, |a| h^2 (m)
-    leak = np.max(np.abs(motion[2:] - 2 * motion[1:-1] + motion[:-2]), axis=0)
-    assert np.all(position_noise_sigma(t, motion) <= leak)
-    # a few outliers (lost tracking) barely move it
-    noisy[::200] += 5.0
-    np.testing.assert_allclose(position_noise_sigma(t, noisy), sigma, rtol=2 * NOISE_RTOL)
 
 
 def _history(t: np.ndarray, force: np.ndarray, sigma: np.ndarray) -> History:

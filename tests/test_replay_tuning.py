@@ -71,8 +71,12 @@ def test_tune_off_reports_what_the_run_used_and_where_it_came_from(
     t = ests["qukf-coupled"]["tuning"]
     assert t["F_h.q"] == {"value": [1.0, 1.0, 1.0], "unit": "(N)^2/s", "source": "config"}
     assert t["sensors.rate.variance"]["source"] == "config" and t["sensors.rate.variance"]["value"] == [1e-2] * 3
-    assert t["sensors.position.variance"] == {"value": list(UNITS["position"].variance), "unit": "(m)^2",
-                                              "source": "default"}
+    # what the configuration leaves out comes from the log (the sensor's noise, read off its own
+    # samples: the simulation's, within the fit's tolerance) and from the vehicle (the torque)
+    pos = t["sensors.position.variance"]
+    assert pos["source"] == "log" and pos["unit"] == "(m)^2"
+    assert pos["value"] == pytest.approx(UNITS["position"].variance, rel=FIT_RECOVERY_RTOL)
+    assert t["M_h.q"]["source"] == "vehicle" and t["F_h.sigma0"]["source"] == "vehicle"
     assert "fit" not in t
     assert set(ests["ekf-paper"]["tuning"]) >= {"upsilon_f.q", "upsilon_m.q"}
 

@@ -52,6 +52,10 @@ def add_parser(sub: Any) -> None:
                    help="auto: fit the wrench's process noise and a scale on each sensor's R to the log, by the "
                         "innovation likelihood on the calibration window (needs --calibrate); off (default): the "
                         "configuration's values")
+    p.add_argument("--defaults", choices=("flight", "simulation"), default="flight",
+                   help="the values --config leaves out: flight (default): the wrench's noise from the vehicle's "
+                        "weight and inertia, each sensor's variance from the log's own samples; simulation: qukf's "
+                        "simulated scenario's tuning")
     p.add_argument("--no-drag", action="store_true", help="with --calibrate: fit no drag (it stays the vehicle's)")
     p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
                    help=f"comma-separated, from: {', '.join(ESTIMATOR_NAMES)} (default {','.join(DEFAULT_ESTIMATORS)})")
@@ -121,7 +125,7 @@ def command(args: argparse.Namespace) -> int:
         warn_marginal(vehicle)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune),
+                        progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune, args.defaults),
                         recording=Recording(args.smooth_lag, record_every, args.force))
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None

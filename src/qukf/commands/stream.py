@@ -211,13 +211,13 @@ def _export_mcap(path: Path, csv: Path, rows: int, estimator: str, vehicle: Any,
     the stream's own estimates (to round-off) unless the stream re-initialised."""
     from qukf.logs import read_log
     from qukf.replay.mcap_export import export_mcap
-    from qukf.replay.run import replay
+    from qukf.replay.run import Fitting, replay
 
     if rows == 0:
         raise LiveError("--export-mcap: no sample was taken: nothing to write")
     result = replay(read_log(csv), vehicle, [estimator], calibration=calibration, config=config.estimator,
                     gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                    progress=False)
+                    progress=False, fitting=Fitting(defaults="simulation"))  # the stream's own values
     export_mcap(result, path)
     print(f"qukf stream: wrote {path}", file=sys.stderr, flush=True)
 

@@ -211,6 +211,8 @@ def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
             lines.append(f"{name}: {e['wall_s']:.3f} s wall, NIS inside its 95 % band "
                          f"{e['nis_inside_fraction']:.3f}, {e['rejected_groups']} sensor samples rejected by their "
                          "gate")
+        if "tuning" in e:
+            lines.append("  " + tuning_line(e["tuning"]))
         for w in e["windows"]:
             lines.append(f"  {w['t0']:.2f}..{w['t1']:.2f} s: force mean {_vec(w['force_mean_n'])} N, "
                          f"RMS {_vec(w['force_rms_n'])} N (world); torque mean {_vec(w['torque_mean_nm'], 4)} N m, "
@@ -224,6 +226,25 @@ def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
             lines.append("  RMSE against the true wrench: " + ", ".join(
                 f"{k} {v:.4g} {'N' if k[0] == 'F' else 'N m'}" for k, v in e["truth_rmse"].items()))
     return "\n".join(lines)
+
+
+def tuning_line(tuning: Mapping[str, Any]) -> str:
+    """One line of an estimator's ``tuning`` (replay.json): each value's standard deviation (the
+    square root of a variance or density, the largest component) and its source."""
+    parts = []
+    for key, v in tuning.items():
+        if key == "fit" or not isinstance(v, Mapping):
+            continue
+        root = key.endswith((".variance", ".q"))
+        unit = v["unit"]
+        if key.endswith(".q"):
+            unit = unit.removeprefix("(").removesuffix(")^2/s") + "/√s"
+        elif root:
+            unit = unit.removeprefix("(").removesuffix(")^2")
+        value = max(v["value"]) ** 0.5 if root else max(v["value"])
+        label = key.removeprefix("sensors.").replace(".variance", " σ").replace(".q", " walk").replace(".sigma0", " σ0")
+        parts.append(f"{label} {value:.3g} {unit} ({v['source']})")
+    return "tuning: " + ", ".join(parts)
 
 
 def _vec(v: Sequence[float], digits: int = 3) -> str:

@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 from qukf.logs import FlightLog, LogError
 from qukf.models.params import ModelParams
 from qukf.replay.calibration import SMOOTH_ORDER, SMOOTH_S, Calibration, Kinematics, kinematics
+from qukf.replay.defaults import white_noise_sigma
 from qukf.replay.run import History
 from qukf.replay.smoothing import savgol_weights
 from qukf.replay.stream import LogInput
@@ -60,12 +61,6 @@ BAND_COVERAGE_MIN = 0.8
 BAND_MIN_POINTS = 20
 
 
-# The median absolute deviation of a Gaussian is 1/1.4826 of its standard deviation; the second
-# difference of white noise has 6 times its variance.
-MAD_TO_SIGMA = 1.4826
-SECOND_DIFFERENCE_VARIANCE = 6.0
-
-
 @dataclass(frozen=True)
 class ReferenceForce:
     """The reference force on the calibration's uniform grid: ``t`` (M,) s, ``f_w`` (M, 3) N
@@ -76,17 +71,6 @@ class ReferenceForce:
     f_w: Array
     ok: BoolArray
     sigma_n: Array
-
-
-def position_noise_sigma(t: Array, r: Array) -> Array:
-    """(3,) m: the white-noise standard deviation of the positions ``r`` (M, 3) sampled at ``t``
-    (M,), from the median absolute second difference (robust to the motion and to outliers)."""
-    if r.shape[0] < 3:
-        return np.full(3, np.nan)
-    d2 = r[2:] - 2.0 * r[1:-1] + r[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    out: Array = MAD_TO_SIGMA * mad / math.sqrt(SECOND_DIFFERENCE_VARIANCE)
-    return out
 
 
 def second_derivative_gain(dt_s: float) -> float:
@@ -115,7 +99,7 @@ def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | N
     f = params.mass_kg * (k.a_w + np.array([0.0, 0.0, params.gravity_m_s2])) - thrust_w
     tp, r = log.require("position").valid_samples()
     dt = float(np.median(np.diff(tp))) if tp.size > 1 else math.nan
-    sigma = params.mass_kg * position_noise_sigma(tp, r) * (second_derivative_gain(dt) if dt > 0 else math.nan)
+    sigma = params.mass_kg * white_noise_sigma(r) * (second_derivative_gain(dt) if dt > 0 else math.nan)
     return ReferenceForce(k.t, f, k.ok, sigma)
 
 
@@ -140,7 +124,9 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
                     "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
         return out
     est = _held(h.t, h.wrench[:, :3], tg)
-    var_est = np.diagonal(_held(h.t_recorded, h.wrench_cov, tg), axis1=1, axis2=2)[:, :3]
+    # the variance at every update where the history has it (its full records may be thinned)
+    var_est = (_held(h.t, h.wrench_var[:, :3], tg) if h.wrench_var is not None
+               else np.diagonal(_held(h.t_recorded, h.wrench_cov, tg), axis1=1, axis2=2)[:, :3])
     diff = est - ref.f_w[sel]
     inside = np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2)
     out.update({"band_coverage": dict(zip(FORCE_LABELS, inside.mean(axis=0).tolist(), strict=True)),

@@ -31,6 +31,7 @@ from qukf.replay.calibration import (
     kinematics,
 )
 from qukf.replay.coverage import Coverage, log_coverage
+from qukf.replay.defaults import DEFAULTS_MODES, flight_config
 from qukf.replay.selfcheck import inside_band_count
 from qukf.replay.stream import (
     DEFAULT_ESTIMATORS,
@@ -81,7 +82,8 @@ class History:
     r_w, v_w, omega_b, F_h, M_h]``; ``wrench_cov`` (R, 6, 6); ``innovation`` and
     ``innovation_var`` (R, my): the innovation and the diagonal of its covariance ``S`` (NaN
     for absent sensors). ``gates`` (G,) the chi-square gate of each sensor; ``sensor_names``;
-    ``residual_slices``.
+    ``residual_slices``. ``wrench_var`` (K, 6): the diagonal of the wrench's covariance at every
+    update (the reference check's band; None in a history built without it).
     """
 
     t: Array
@@ -99,6 +101,7 @@ class History:
     health: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     smoothed: Smoothed | None = None
+    wrench_var: Array | None = None
 
     @property
     def t_recorded(self) -> Array:
@@ -130,12 +133,12 @@ def _record_numbers(n_residual: int, smooth: bool) -> int:
 
 def history_bytes(n_updates: int, n_sensors: int, n_residual: int, record_every: int, smooth: bool) -> int:
     """The bytes one estimator's :class:`History` takes for ``n_updates`` updates: the time,
-    the wrench and the G sensors' NIS at every update, :func:`_record_numbers` at each recorded
+    the wrench, its variance and the G sensors' NIS at every update, :func:`_record_numbers` at each recorded
     one; with a lag, the smoother's whole states at every update (what it hands back before
     they are thinned) and its wrench."""
     k = n_updates + 1
     r = k // record_every + 1
-    per_update = 7 + n_sensors + (PHYSICAL.nx + 1 + 6 if smooth else 0)
+    per_update = 13 + n_sensors + (PHYSICAL.nx + 1 + 6 if smooth else 0)
     return 8 * (k * per_update + r * _record_numbers(n_residual, smooth))
 
 
@@ -172,6 +175,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     R = rows.size
     t = np.empty(K)
     wrench = np.empty((K, 6))
+    wrench_var = np.empty((K, 6))
     nis = np.full((K, len(s.names)), np.nan)
     phys = np.empty((R, PHYSICAL.nx))
     wrench_cov = np.empty((R, 6, 6))
@@ -190,11 +194,13 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         t[k] = est.t
         est.estimate_into(row)
         wrench[k] = row[w0:]
+        cov = W @ est.P @ W.T
+        wrench_var[k] = np.diag(cov)
         if present:
             nis[k] = est.nis
         if j < R and rows[j] == k:
             phys[j] = row
-            wrench_cov[j] = W @ est.P @ W.T
+            wrench_cov[j] = cov
             nu, S = est.innovation, est.S
             if present and nu is not None and S is not None:
                 d = np.diag(S)
@@ -253,7 +259,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     wall = (time.perf_counter() - t_start - (smoothed.wall_s if smoothed is not None else 0.0)
             - (compile_tally().seconds - compiled_before.seconds))
     return History(t, wrench, nis, rows, phys, wrench_cov, innov, innov_var, s.gates.copy(), s.names,
-                   dict(s.residual_slices), record_every, est.health, wall, smoothed)
+                   dict(s.residual_slices), record_every, est.health, wall, smoothed, wrench_var)
 
 
 # --- statistics -------------------------------------------------------------------------------------
@@ -369,10 +375,14 @@ DEFAULT_RECORDING = Recording()
 class Fitting(NamedTuple):
     """What a replay fits to the log besides the calibration's window: ``fit_drag`` False keeps
     the vehicle's drag in a calibration; ``tune`` ``"auto"`` fits the estimators' noise on the
-    calibration window (:mod:`qukf.replay.tuning`), ``"off"`` keeps the configuration's."""
+    calibration window (:mod:`qukf.replay.tuning`), ``"off"`` keeps the configuration's;
+    ``defaults``: where the values the configuration leaves out come from, ``"flight"`` the
+    rule from the vehicle and the log (:mod:`qukf.replay.defaults`), ``"simulation"`` the
+    declared defaults of qukf's simulated scenario."""
 
     fit_drag: bool = True
     tune: str = "off"
+    defaults: str = "flight"
 
 
 DEFAULT_FITTING = Fitting()
@@ -419,6 +429,8 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     """
     if fitting.tune not in TUNE_MODES:
         raise LogError(f"--tune: expected one of {', '.join(TUNE_MODES)}, got {fitting.tune!r}")
+    if fitting.defaults not in DEFAULTS_MODES:
+        raise LogError(f"--defaults: expected one of {', '.join(DEFAULTS_MODES)}, got {fitting.defaults!r}")
     if fitting.tune == "auto" and calibrate is None:
         raise LogError("--tune auto: needs a contact-free window to fit on: give --calibrate T0:T1 or --calibrate auto")
     unknown = [e for e in estimators if e not in ESTIMATOR_NAMES]
@@ -457,7 +469,8 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
             cov.check_window(a, b, "--window")
     params = ModelParams.from_vehicle(vehicle, gravity_m_s2, sample_time_s,
                                       cal.drag_n_per_m_s if cal is not None else None)
-    cfg = config if config is not None else EstimatorConfig()
+    cfg, sources = flight_config(config if config is not None else EstimatorConfig(), vehicle, gravity_m_s2, log,
+                                 FUSED, fitting.defaults)
     smooth_lag_s, record_every, force = recording
     if smooth_lag_s is not None and not (math.isfinite(smooth_lag_s) and smooth_lag_s >= 0.0):
         raise LogError(f"--smooth-lag: must be a finite number of seconds >= 0, got {smooth_lag_s!r}")
@@ -472,7 +485,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
                      f"the replay's records ({stream.n_updates} updates, {len(estimators)} estimators, every "
                      f"{every} recorded)", "give fewer --estimators or a larger --record-every, or insist with --force")
     tune_window = cal.window_s if calibrate is not None and cal is not None else None
-    tunings = {name: tune(name, fitting.tune, log, u_in, cal, params, cfg, tune_window, progress)
+    tunings = {name: tune(name, fitting.tune, log, u_in, cal, params, cfg, tune_window, progress, sources)
                for name in estimators}
     histories = {name: run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
                  for name in estimators}

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -76,7 +76,8 @@ FIT_FATOL = 1e-4
 class Tuned:
     """One value a replay's estimator used: ``value`` (k,), ``unit``, ``source`` (``"default"``:
     the model's or the sensor's declared value; ``"config"``: the configuration file's;
-    ``"fitted"``: :func:`fit_tuning`'s)."""
+    ``"vehicle"``, ``"log"``: the rule of :mod:`qukf.replay.defaults`; ``"fitted"``:
+    :func:`tune`'s)."""
 
     value: tuple[float, ...]
     unit: str
@@ -89,8 +90,9 @@ class Tuned:
 @dataclass(frozen=True)
 class Tuning:
     """An estimator's tuning: ``config`` (what it runs with), ``values`` (name -> :class:`Tuned`:
-    ``<block>.q`` and ``sensors.<name>.variance``), and with a fit, ``fit``: its window, the
-    scales, the evaluations and the negative log-likelihood per update before and after."""
+    ``<block>.q``, ``sensors.<name>.variance`` and ``<block>.sigma0``), and with a fit, ``fit``:
+    its window, the scales, the evaluations and the negative log-likelihood per update before
+    and after."""
 
     config: EstimatorConfig
     values: dict[str, Tuned]
@@ -109,26 +111,45 @@ def _names(estimator: str) -> tuple[str, tuple[str, str]]:
     return key, WRENCH_BLOCKS[key]
 
 
-def base_values(estimator: str, config: EstimatorConfig) -> dict[str, Tuned]:
-    """The values the estimator runs with under ``config``, with where each comes from: the two
-    wrench blocks' process-noise densities (``<block>.q``, unit^2/s) and each fused sensor's
-    variance (``sensors.<name>.variance``, unit^2)."""
+def _block_values(estimator: str, config: EstimatorConfig, kind: str, src: Mapping[str, str]) -> dict[str, Tuned]:
+    """The two wrench blocks' ``kind`` (``"q"``, unit^2/s, or ``"sigma0"``, unit) under ``config``."""
     _, model = parse_name(estimator)
     key, blocks = _names(estimator)
     layout = MODELS[model].layout
-    noise = config.noise(key)
+    given_all = config.noise(key).q if kind == "q" else config.noise(key).sigma0
     out: dict[str, Tuned] = {}
     for b in blocks:
         blk = layout.block(b)
-        given = noise.q.get(b)
-        out[f"{b}.q"] = Tuned(tuple(given) if given is not None else tuple(blk.q), f"({blk.unit})^2/s",
-                              "config" if given is not None else "default")
+        given = given_all.get(b)
+        declared = blk.q if kind == "q" else blk.sigma0
+        out[f"{b}.{kind}"] = Tuned(tuple(given) if given is not None else tuple(declared),
+                                   f"({blk.unit})^2/s" if kind == "q" else blk.unit,
+                                   src.get(f"{b}.{kind}", "config") if given is not None else "default")
+    return out
+
+
+def base_values(estimator: str, config: EstimatorConfig, sources: Mapping[str, str] | None = None) -> dict[str, Tuned]:
+    """The values the estimator runs with under ``config`` that :func:`tune` may scale, with
+    where each comes from: the two wrench blocks' process-noise densities (``<block>.q``,
+    unit^2/s) and each fused sensor's variance (``sensors.<name>.variance``, unit^2). A value
+    ``config`` holds is ``"config"`` unless ``sources`` names another source for it (the rule of
+    :func:`qukf.replay.defaults.flight_config`)."""
+    src = dict(sources or {})
+    out = _block_values(estimator, config, "q", src)
     for s in FUSED:
         unit = UNITS[s]
         given_var = config.sensors[s].variance if s in config.sensors else None
-        out[f"sensors.{s}.variance"] = Tuned(tuple(given_var) if given_var is not None else tuple(unit.variance),
-                                             f"({unit.unit})^2", "config" if given_var is not None else "default")
+        name = f"sensors.{s}.variance"
+        out[name] = Tuned(tuple(given_var) if given_var is not None else tuple(unit.variance), f"({unit.unit})^2",
+                          src.get(name, "config") if given_var is not None else "default")
     return out
+
+
+def spread_values(estimator: str, config: EstimatorConfig,
+                  sources: Mapping[str, str] | None = None) -> dict[str, Tuned]:
+    """The two wrench blocks' initial spreads (``<block>.sigma0``, their unit) under ``config``,
+    with their source as :func:`base_values` gives it (not fitted)."""
+    return _block_values(estimator, config, "sigma0", dict(sources or {}))
 
 
 def scaled_config(estimator: str, config: EstimatorConfig, base: dict[str, Tuned], scales: Sequence[float],
@@ -209,13 +230,15 @@ def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, co
 
 def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration: Calibration | None,
          params: ModelParams, config: EstimatorConfig, window: tuple[float, float] | None,
-         progress: bool = False) -> Tuning:
+         progress: bool = False, sources: Mapping[str, str] | None = None) -> Tuning:
     """The tuning ``estimator`` runs with: ``mode`` ``"off"``: ``config`` as it is; ``"auto"``:
     the scales of the module docstring fitted on ``window`` (:class:`LogError` without one, or
-    when it holds too few updates)."""
-    base = base_values(estimator, config)
+    when it holds too few updates). ``sources``: where the values ``config`` holds come from,
+    where not from a configuration file (:func:`qukf.replay.defaults.flight_config`)."""
+    base = base_values(estimator, config, sources)
+    spreads = spread_values(estimator, config, sources)
     if mode == "off":
-        return Tuning(config, base)
+        return Tuning(config, {**base, **spreads})
     if mode != "auto":
         raise LogError(f"--tune: expected one of {', '.join(TUNE_MODES)}, got {mode!r}")
     if window is None:
@@ -252,6 +275,7 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
     cfg = scaled_config(estimator, config, base, scales)
     values = {k: Tuned(tuple(s * x for x in v.value), v.unit, "fitted")
               for (k, v), s in zip(base.items(), scales, strict=True)}
+    values.update(spreads)
     fit = {"window_s": [float(window[0]), float(window[1])], "settle_s": FIT_SETTLE_S, "updates": counted[0],
            "scales": dict(zip(base, scales, strict=True)), "evaluations": int(res.nfev) + 1,
            "nll_per_update_before": before, "nll_per_update_after": float(res.fun),
