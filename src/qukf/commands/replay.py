@@ -14,6 +14,7 @@ from qukf.estimators import ESTIMATOR_NAMES
 from qukf.filters.base import FilterInputError
 from qukf.logs import LogError, read_log
 from qukf.replay.calibration import load_calibration
+from qukf.replay.fused import REPLAY_SENSORS, parse_sensors
 from qukf.replay.outputs import log_name, report_text, summary, write_outputs
 from qukf.replay.run import Fitting, Recording, parse_window, replay
 from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
@@ -55,6 +56,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--no-drag", action="store_true", help="with --calibrate: fit no drag (it stays the vehicle's)")
     p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
                    help=f"comma-separated, from: {', '.join(ESTIMATOR_NAMES)} (default {','.join(DEFAULT_ESTIMATORS)})")
+    p.add_argument("--sensors", metavar="LIST",
+                   help=f"the sensors fused, comma-separated, from: {', '.join(REPLAY_SENSORS)} (the IMU's "
+                        "accelerometer and gyro at their own rate, with bias states); default: every one the log has")
     p.add_argument("--window", action="append", default=[], metavar="T0:T1",
                    help="a window of the statistics (repeatable); default: the flight after the calibration window")
     p.add_argument("--config", type=Path, help="run configuration (TOML) whose [estimator] table tunes the "
@@ -97,6 +101,7 @@ def command(args: argparse.Namespace) -> int:
         config = load_run_config(args.config) if args.config is not None else RunConfig()
         estimators = [e.strip() for e in args.estimators.split(",") if e.strip()]
         windows = [parse_window(w, "--window") for w in args.window]
+        sensors = parse_sensors(args.sensors) if args.sensors is not None else None
         calibrate: str | tuple[float, float] | None = None
         if args.calibrate is not None:
             calibrate = "auto" if args.calibrate == "auto" else parse_window(args.calibrate, "--calibrate")
@@ -122,7 +127,7 @@ def command(args: argparse.Namespace) -> int:
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
                         progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune),
-                        recording=Recording(args.smooth_lag, record_every, args.force))
+                        recording=Recording(args.smooth_lag, record_every, args.force), sensors=sensors)
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s

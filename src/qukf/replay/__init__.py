@@ -6,21 +6,23 @@ command line is :mod:`qukf.commands.replay`.
 
     qukf replay LOG [--format acsl|bag|csv|ulog] [--vehicle NAME|FILE|from-log [--mass-kg M]] [--mocap FILE]
                     [--topics FILE] [--stamps header|receive] [--calibrate T0:T1 | --calibrate auto |
-                    --calibration FILE] [--tune off|auto] [--estimators NAME,...]
+                    --calibration FILE] [--tune off|auto] [--estimators NAME,...] [--sensors NAME,...]
                     [--window T0:T1 ...] [--config FILE] [--out DIR] [--no-progress] [--export-mcap FILE]
 
 Times are in seconds from the log's first sample (:attr:`qukf.logs.FlightLog.time_origin`).
 
 What is fed to the estimators
 -----------------------------
-* **Measurements**: the log's ``attitude``, ``position`` and ``rate`` streams (the paper's
-  sensor set, :data:`FUSED`), each sample at its own time stamp, through the asynchronous API
-  (:meth:`~qukf.estimators.Estimator.update`): samples of several sensors with the same time
-  stamp are fused together in one update, the others as they come, so sensors at different
-  rates are fused as they arrive. A repeated (stale) sample is not a measurement: it is skipped
-  (the estimate is only predicted over it) and counted; a sample with a NaN field is dropped
-  and counted. ``velocity`` and ``accelerometer`` stay in the stream but are not fused (no
-  velocity sensor unit exists yet; the accelerometer belongs to the IMU work).
+* **Measurements**: the log's ``attitude``, ``position`` and ``rate`` streams and its IMU,
+  ``accelerometer`` and ``gyro`` (:mod:`.fused`: ``--sensors``, by default every one the log
+  has; the IMU's biases are random-walk states of the model), each sample at its own time
+  stamp, through the asynchronous API (:meth:`~qukf.estimators.Estimator.update`): samples of
+  several sensors with the same time stamp are fused together in one update, the others as
+  they come, so sensors at different rates (an IMU at 250 Hz to 1 kHz beside a pose at tens
+  of Hz) are fused as they arrive. A repeated (stale) sample is not a measurement: it is
+  skipped (the estimate is only predicted over it) and counted; a sample with a NaN field is
+  dropped and counted. ``velocity`` stays in the stream but is not fused (no velocity sensor
+  unit exists yet).
 * **Input** ``u = [F_b, M_b]`` (body), held from each input sample until the next (zero-order
   hold), from the first of: ``rotor_thrust`` (N per rotor, clipped to ``[0, thrust_max_n]``
   of each rotor: a log of the allocation's requests leaves the motors' range when they
@@ -31,7 +33,7 @@ What is fed to the estimators
   (:mod:`qukf.replay.calibration`) is applied to it and its drag replaces the vehicle's.
 * **Discretisation**: every prediction runs over its own interval (``predict_to(t, u)``), so a
   log at irregular rates is integrated on its own time line.
-* **Initial state**: at the first instant every fused sensor has had a valid sample, from the
+* **Initial state**: at the first instant every fused pose sensor has had a valid sample, from the
   latest sample of each (:func:`~qukf.estimators.initial_state`), the velocity from the log's
   ``velocity`` stream when it has one there (else zero), the wrench zero, ``P0`` configured.
 

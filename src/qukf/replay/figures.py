@@ -133,17 +133,20 @@ def wrench_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: P
 
 
 def innovations_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Path) -> Path:
-    """Per sensor: innovations with +-2 sqrt(S_ii), and the NIS against its gate."""
-    sensors = [str(s) for s in ts["sensor_names"].tolist()]
+    """Per sensor the first estimator fused (a row each): innovations with +-2 sqrt(S_ii), and
+    the NIS against its gate."""
     name = _names(ts)[0]
     k = _key(name)
+    prefix = f"{k}_" if f"{k}_sensor_names" in ts else ""
+    sensors = [str(s) for s in ts[f"{prefix}sensor_names"].tolist()]
+    start, stop = ts[f"{prefix}sensor_residual_start"], ts[f"{prefix}sensor_residual_stop"]
     t = ts["t"]
     nu, var, nis, gates = ts[f"{k}_innovation"], ts[f"{k}_innovation_var"], ts[f"{k}_nis"], ts[f"{k}_gates"]
     fig = _figure(10.0, 2.2 * len(sensors) + 0.6)
     axes = fig.subplots(len(sensors), 2, sharex=True, squeeze=False)
-    units = {"attitude": "rad", "position": "m", "rate": "rad/s"}
+    units = {"attitude": "rad", "position": "m", "rate": "rad/s", "accelerometer": "m/s²", "gyro": "rad/s"}
     for g, s in enumerate(sensors):
-        a, b = int(ts["sensor_residual_start"][g]), int(ts["sensor_residual_stop"][g])
+        a, b = int(start[g]), int(stop[g])
         have = np.isfinite(nu[:, a])
         tt = t[have]
         sl = _stride(tt.size)

@@ -16,7 +16,6 @@ from qukf.logs import FlightLog
 from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency
-from qukf.replay.stream import FUSED
 from qukf.runs.smoothed_estimates import smoothed_name
 
 
@@ -31,8 +30,10 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ``updates``: the estimators' updates; ``record_every``: every how many of them
     ``timeseries.npz`` holds (the statistics here are taken on all of them).
     ``samples``, ``stale_samples``, ``dropped_samples``: rows of the fused sensor streams
-    (attitude, position, rate, summed), the repeats among them, and the fresh ones with a NaN
-    field plus the lines the reader skipped (a truncated last line). ``nis_inside_fraction``:
+    (summed; a row without any number of a sensor, in a log of several rates, is none of its
+    rows), the repeats among them, and the fresh ones with a NaN field plus the lines the
+    reader skipped (a truncated last line). Per estimator: ``sensors``, the sensors it fused
+    (the replay's, ``--sensors``, that its model can use); ``nis_inside_fraction``:
     :func:`nis_inside_fraction`; ``rejected_groups``: sensor samples rejected by their gate;
     ``windows``: :func:`window_stats`, each with ``reference``: the independent check of the
     force estimate and its band (:func:`qukf.replay.reference.band_coverage`; ``reference_error``
@@ -61,7 +62,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
                                              result.windows) for g, s in enumerate(h.sensor_names)}
         warnings += consistency_warnings(name, consistency)
-        entry: dict[str, Any] = {"wall_s": h.wall_s, "nis_inside_fraction": nis_inside_fraction(h),
+        entry: dict[str, Any] = {"sensors": list(h.sensor_names), "wall_s": h.wall_s,
+                                 "nis_inside_fraction": nis_inside_fraction(h),
                                  "rejected_groups": int(sum(h.health["rejected"].values())),
                                  "consistency": consistency,
                                  "windows": [window_stats(h, a, b) for a, b in result.windows]}
@@ -113,8 +115,10 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
     per estimator ``<name>_state`` (K, 19) ``[q_wb, r_w, v_w, omega_b, F_h, M_h]``,
     ``<name>_wrench`` (K, 6) ``[F_h (N, world), M_h (N m, body)]``, ``<name>_wrench_cov``
     (K, 6, 6), ``<name>_nis`` (K, G), ``<name>_innovation`` and ``<name>_innovation_var``
-    (K, my), ``<name>_gates`` (G,) (names with ``_`` for ``-``); ``sensor_names`` (G,),
-    ``sensor_residual_start``/``_stop`` (G,); ``u_t`` (N,) s and ``u`` (N, 6) the input fed
+    (K, my), ``<name>_gates`` (G,), ``<name>_sensor_names`` (G,), the sensors it fused, and
+    ``<name>_sensor_residual_start``/``_stop`` (G,) their columns of its innovation (names with
+    ``_`` for ``-``); ``sensor_names``, ``sensor_residual_start``/``_stop``: the first
+    estimator's; ``u_t`` (N,) s and ``u`` (N, 6) the input fed
     (calibrated), ``u_logged`` (N, 6) before calibration; ``position_t``, ``position`` (M, 3)
     the measured position; ``true_wrench_t``, ``true_wrench`` when the log has one;
     ``calibration_window`` (2,) s (empty without one fitted on this log); ``windows`` (W, 2) s.
@@ -134,6 +138,9 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
         out[f"{k}_innovation"] = h.innovation
         out[f"{k}_innovation_var"] = h.innovation_var
         out[f"{k}_gates"] = h.gates
+        out[f"{k}_sensor_names"] = np.array(h.sensor_names, dtype=str)
+        out[f"{k}_sensor_residual_start"] = np.array([h.residual_slices[n].start for n in h.sensor_names])
+        out[f"{k}_sensor_residual_stop"] = np.array([h.residual_slices[n].stop for n in h.sensor_names])
         if h.smoothed is not None:
             ks = key(smoothed_name(name))
             out[f"{ks}_state"] = h.smoothed.physical
@@ -195,8 +202,8 @@ def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
              f"{result.stream.n_updates} updates, {len(result.stream.events)} events"
              + (f"; timeseries.npz holds one update in {result.record_every} (--record-every 1: all)"
                 if result.record_every > 1 else "")]
-    for n in FUSED:
-        lines.append(f"  {n:<9} {c.rows[n]:6d} rows, {c.stale[n]:6d} stale (prediction only), "
+    for n in result.stream.sensors:
+        lines.append(f"  {n:<13} {c.rows[n]:6d} rows, {c.stale[n]:6d} stale (prediction only), "
                      f"{c.dropped[n]:5d} with NaN (dropped)")
     if result.log.truncated_lines:
         lines.append(f"  truncated last line(s) skipped: {result.log.truncated_lines}")
@@ -208,7 +215,7 @@ def report_text(result: ReplayResult, info: Mapping[str, Any]) -> str:
                          f"share); {e['rows_in_last_lag']} rows in the last {e['lag_s']:g} s and "
                          f"{e['smoother']['breaks']} chain breaks (resets) see less than the lag of data")
         else:
-            lines.append(f"{name}: {e['wall_s']:.3f} s wall, NIS inside its 95 % band "
+            lines.append(f"{name} ({'+'.join(e['sensors'])}): {e['wall_s']:.3f} s wall, NIS inside its 95 % band "
                          f"{e['nis_inside_fraction']:.3f}, {e['rejected_groups']} sensor samples rejected by their "
                          "gate")
         for w in e["windows"]:

@@ -31,10 +31,10 @@ from qukf.replay.calibration import (
     kinematics,
 )
 from qukf.replay.coverage import Coverage, log_coverage
+from qukf.replay.fused import estimator_sensors, fused_set, replay_sensors, sensor_noise
 from qukf.replay.selfcheck import inside_band_count
 from qukf.replay.stream import (
     DEFAULT_ESTIMATORS,
-    FUSED,
     PROGRESS_MIN_EVENTS,
     WINDOW_GRID_HZ,
     EventStep,
@@ -42,7 +42,6 @@ from qukf.replay.stream import (
     ReplayStream,
     _ns,
     build_stream,
-    fused_set,
     log_input,
 )
 from qukf.replay.tuning import TUNE_MODES, Tuning, tune
@@ -160,8 +159,11 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
                   progress: bool = True, smooth_lag_s: float | None = None, record_every: int = 1) -> History:
     """Run the estimator ``name`` over ``stream`` and record its :class:`History` (the full
     record every ``record_every``-th update); with ``smooth_lag_s``, followed by its fixed-lag
-    smoother (:class:`Smoothed`, one smoothed row per update)."""
-    est: Estimator = make_estimator(name, params, config, stream.x0, sensors=FUSED, t0=stream.t0)
+    smoother (:class:`Smoothed`, one smoothed row per update). It fuses the stream's sensors
+    that its model can use (:func:`~qukf.replay.fused.estimator_sensors`), and records at every
+    event with a sensor's sample (a prediction only, NIS NaN, where it fuses none of them)."""
+    own = estimator_sensors(name, stream.sensors)
+    est: Estimator = make_estimator(name, params, config, stream.x0, sensors=own, t0=stream.t0)
     sm = FixedLagSmoother(est, smooth_lag_s, mark_all=False) if smooth_lag_s is not None else None
     # The calls that change the estimator go through its smoother when there is one.
     driver: Estimator | FixedLagSmoother = sm if sm is not None else est
@@ -223,7 +225,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         record(k, names)
         k += 1
 
-    step = EventStep(driver, stream.u0, recorded, tally)
+    step = EventStep(driver, stream.u0, recorded, tally, None if own == stream.sensors else own)
     take = step.take
 
     # The first events take every path of the filter (and compile it on a cold cache); the bar
@@ -346,6 +348,12 @@ class ReplayResult:
     kinematics: Kinematics | None = None  # the log on the calibration's grid, when a fit made it
 
     @property
+    def sensors(self) -> tuple[str, ...]:
+        """The sensors the replay fused (each estimator those of them its model can use: its
+        history's ``sensor_names``)."""
+        return self.stream.sensors
+
+    @property
     def record_every(self) -> int:
         """Every how many updates the histories hold a full record (the same for each)."""
         return next(iter(self.histories.values())).record_every if self.histories else 1
@@ -404,7 +412,8 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
            calibrate: str | tuple[float, float] | None = None, calibration: Calibration | None = None,
            windows: Sequence[tuple[float, float]] = (), config: EstimatorConfig | None = None,
            gravity_m_s2: float = STANDARD_GRAVITY_M_S2, sample_time_s: float = 0.01, progress: bool = True,
-           fitting: Fitting = DEFAULT_FITTING, recording: Recording = DEFAULT_RECORDING) -> ReplayResult:
+           fitting: Fitting = DEFAULT_FITTING, recording: Recording = DEFAULT_RECORDING,
+           sensors: Sequence[str] | None = None) -> ReplayResult:
     """Replay ``log`` (already read) with ``vehicle``.
 
     ``calibrate``: ``(t0, t1)`` or ``"auto"`` to fit a calibration on this log
@@ -413,7 +422,8 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     (default :func:`default_windows`). ``config``: the estimators' tuning; ``fitting``: whether
     a calibration fits drag, and whether the estimators' noise is fitted on its window
     (:class:`Fitting`); ``recording``: what is kept of each estimator
-    (:class:`Recording`). Every check of the inputs (vehicle, windows, calibration, and that
+    (:class:`Recording`); ``sensors``: the sensors fused (default every one the log has,
+    :func:`~qukf.replay.fused.replay_sensors`). Every check of the inputs (vehicle, windows, calibration, and that
     the histories fit in the memory available, unless ``recording.force``) happens before the
     first estimator runs.
     """
@@ -428,8 +438,10 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
         raise LogError("--estimators: give at least one estimator")
     if len(set(estimators)) != len(estimators):
         raise LogError(f"--estimators: an estimator is named twice in {','.join(estimators)}")
+    fused = replay_sensors(log, sensors)
+    own = {name: estimator_sensors(name, fused) for name in estimators}
     u_in = log_input(log, vehicle)
-    cov = log_coverage(log, FUSED, u_in.stream, u_in.t)
+    cov = log_coverage(log, fused, u_in.stream, u_in.t)
     cal = calibration
     if cal is not None and cal.vehicle and cal.vehicle != vehicle.name:
         raise LogError(f"--calibration: the calibration is of the vehicle {cal.vehicle!r}, this replay's vehicle is "
@@ -446,7 +458,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
             raise LogError(f"--calibrate: expected T0:T1 or auto, got {calibrate!r}")
         cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule, kin,
                               fit_drag=fitting.fit_drag)
-    stream = build_stream(log, u_in, cal)
+    stream = build_stream(log, u_in, cal, fused)
     t_end = log.span_s[1]
     wins = [tuple(w) for w in windows] if windows else default_windows(stream, cal if calibrate is not None else None,
                                                                        t_end)
@@ -457,22 +469,22 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
             cov.check_window(a, b, "--window")
     params = ModelParams.from_vehicle(vehicle, gravity_m_s2, sample_time_s,
                                       cal.drag_n_per_m_s if cal is not None else None)
-    cfg = config if config is not None else EstimatorConfig()
+    cfg = sensor_noise(config if config is not None else EstimatorConfig(), log, fused)
     smooth_lag_s, record_every, force = recording
     if smooth_lag_s is not None and not (math.isfinite(smooth_lag_s) and smooth_lag_s >= 0.0):
         raise LogError(f"--smooth-lag: must be a finite number of seconds >= 0, got {smooth_lag_s!r}")
-    my = fused_set().my
+    my = {name: fused_set(s).my for name, s in own.items()}
     smooth = smooth_lag_s is not None
-    every = record_every if record_every is not None else auto_record_every(stream.n_updates, my, len(estimators),
-                                                                            smooth)
+    every = record_every if record_every is not None else auto_record_every(stream.n_updates, max(my.values()),
+                                                                            len(estimators), smooth)
     check_record_every(every)
     if not force:
-        need = history_bytes(stream.n_updates, len(FUSED), my, every, smooth) * len(estimators)
+        need = sum(history_bytes(stream.n_updates, len(own[name]), my[name], every, smooth) for name in estimators)
         check_memory(int(REPLAY_MEMORY_MARGIN * need),
                      f"the replay's records ({stream.n_updates} updates, {len(estimators)} estimators, every "
                      f"{every} recorded)", "give fewer --estimators or a larger --record-every, or insist with --force")
     tune_window = cal.window_s if calibrate is not None and cal is not None else None
-    tunings = {name: tune(name, fitting.tune, log, u_in, cal, params, cfg, tune_window, progress)
+    tunings = {name: tune(name, fitting.tune, log, u_in, cal, params, cfg, tune_window, progress, fused)
                for name in estimators}
     histories = {name: run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
                  for name in estimators}

@@ -6,7 +6,7 @@ measurement events (:class:`ReplayStream`).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, overload
 
@@ -18,19 +18,15 @@ from qukf.estimators import initial_state
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError, body_wrench_from_thrust_torque, px4_rotor_geometry
 from qukf.replay.calibration import Calibration
-from qukf.sensors import UNITS, SensorSet
+from qukf.replay.fused import POSE_SENSORS, fused_set
+from qukf.sensors import UNITS
 from qukf.vehicles import DEFAULT_VEHICLE, Rotor, Vehicle, resolve_vehicle
 
 Array = NDArray[np.float64]
 
 
-FUSED: tuple[str, ...] = ("attitude", "position", "rate")
-
-
-def fused_set() -> SensorSet:
-    """The sensor set of the fused streams (their measurement and residual layout)."""
-    return SensorSet(tuple(UNITS[n] for n in FUSED), PHYSICAL)
-
+# The pose sensors: what a live stream fuses (a replay's are its own, ReplayStream.sensors).
+FUSED: tuple[str, ...] = POSE_SENSORS
 
 DEFAULT_ESTIMATORS: tuple[str, ...] = ("qukf-coupled",)
 FROM_LOG = "from-log"
@@ -178,11 +174,14 @@ def _last_per_time(t: Array, v: Array) -> tuple[Array, Array]:
 # --- the measurement events -----------------------------------------------------------------------
 @dataclass(frozen=True)
 class SampleCounts:
-    """Per fused sensor: rows in the log, stale rows (repeats), rows with NaN (dropped)."""
+    """Per fused sensor: rows in the log, stale rows (repeats), rows with NaN (dropped). A
+    fresh row whose every number is NaN holds no sample at all (a CSV of several rates: the
+    rows of the others): it is in none of these counts, only in ``absent``."""
 
     rows: dict[str, int]
     stale: dict[str, int]
     dropped: dict[str, int]
+    absent: dict[str, int] = dataclasses.field(default_factory=dict)
 
     @property
     def totals(self) -> tuple[int, int, int]:
@@ -204,14 +203,15 @@ class Events(Sequence[Event]):
     """The replay's events in time order, built one at a time from the merged sample keys (a
     list of :class:`Event` s would hold a few hundred bytes per log row; these keys hold 13).
 
-    ``kt`` (E,) the keys' times (ns), ``ko`` (E,) which stream (an index into :data:`FUSED`, or
-    ``len(FUSED)`` for the input), ``kr`` (E,) the row in that stream, in time order (sensors
-    before the input at one instant); ``samples`` each fused sensor's measurements (M, dim) and
-    ``u`` the input (N, 6). Kept: each instant's time and where its keys start, ``ko`` and
-    ``kr``."""
+    ``kt`` (E,) the keys' times (ns), ``ko`` (E,) which stream (an index into ``names``, the
+    fused sensors, or ``len(names)`` for the input), ``kr`` (E,) the row in that stream, in time
+    order (sensors before the input at one instant); ``samples`` each fused sensor's
+    measurements (M, dim) and ``u`` the input (N, 6). Kept: each instant's time and where its
+    keys start, ``ko`` and ``kr``."""
 
     def __init__(self, kt: NDArray[np.int64], ko: NDArray[np.int8], kr: NDArray[np.int64], samples: Sequence[Array],
-                 u: Array) -> None:
+                 u: Array, names: Sequence[str] = FUSED) -> None:
+        self.names = tuple(names)
         starts = np.flatnonzero(np.concatenate([[True], np.diff(kt) > 0])) if kt.size else np.zeros(0, dtype=np.int64)
         self._t_ns = kt[starts]
         self._bounds = np.append(starts, kt.size)
@@ -220,7 +220,7 @@ class Events(Sequence[Event]):
         self._samples = tuple(samples)
         self._u = u
         # the instants with a sensor's key: each one update of the estimators
-        self.n_updates = int(np.count_nonzero(np.add.reduceat((ko < len(FUSED)).astype(np.int64), starts))) \
+        self.n_updates = int(np.count_nonzero(np.add.reduceat((ko < len(self.names)).astype(np.int64), starts))) \
             if kt.size else 0
 
     def __len__(self) -> int:
@@ -252,11 +252,12 @@ class Events(Sequence[Event]):
         names: list[str] = []
         parts: list[Array] = []
         u_new = None
+        n_sensors = len(self.names)
         for o, r in zip(self._ko[a:b].tolist(), self._kr[a:b].tolist(), strict=True):
-            if o == len(FUSED):
+            if o == n_sensors:
                 u_new = self._u[r]
             else:
-                names.append(FUSED[o])
+                names.append(self.names[o])
                 parts.append(self._samples[o][r])
         y = np.concatenate(parts) if parts else None
         return Event(int(self._t_ns[j]) / 1e9, tuple(names), y, u_new)
@@ -266,13 +267,14 @@ class Events(Sequence[Event]):
 class ReplayStream:
     """What the replay runs on: the start (``t0`` s, the physical ``x0`` (19,), the input held
     from ``t0``) and the events after it, in time order (:class:`Events`), with the sample
-    counts."""
+    counts; ``sensors``: the fused sensors (the names its events carry)."""
 
     t0: float
     x0: Array
     u0: Array
     events: Events
     counts: SampleCounts
+    sensors: tuple[str, ...] = FUSED
 
     @property
     def n_updates(self) -> int:
@@ -284,15 +286,23 @@ def _ns(t: Array) -> NDArray[np.int64]:
     return np.round(np.asarray(t) * 1e9).astype(np.int64)
 
 
-def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None) -> ReplayStream:
-    """The events of the replay (see the module docstring); :class:`LogError` when a fused
-    sensor has no valid sample."""
-    rows, stale, dropped = {}, {}, {}
+def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
+                 sensors: Sequence[str] = FUSED) -> ReplayStream:
+    """The events of the replay fusing ``sensors`` (see :mod:`qukf.replay`); :class:`LogError`
+    when a fused sensor has no valid sample.
+
+    The start ``t0`` is the first instant at which every fused sensor that measures a state
+    (attitude, position, rate) has had a valid sample, and the input too (the IMU's samples
+    set no state: they are fused from the first after ``t0``; with no other sensor, the start
+    waits for them too)."""
+    names = tuple(sensors)
+    rows, stale, dropped, absent = {}, {}, {}, {}
     samples: dict[str, tuple[NDArray[np.int64], Array]] = {}
-    for name in FUSED:
+    for name in names:
         s = log.require(name)
-        rows[name], stale[name] = s.n, s.stale_count
-        dropped[name] = int(np.count_nonzero(s.fresh & s.nan_mask))
+        empty = int(np.count_nonzero(s.fresh & np.all(np.isnan(s.values), axis=1)))
+        rows[name], stale[name], absent[name] = s.n - empty, s.stale_count, empty
+        dropped[name] = int(np.count_nonzero(s.fresh & s.nan_mask)) - empty
         t, v = s.valid_samples()
         if t.size == 0:
             raise LogError(f"{log.path}: the {name} stream has no valid sample")
@@ -303,12 +313,14 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
         samples[name] = (tn, v) if keep.all() else (tn[keep], v[keep])
     u_t = _ns(u_in.t)
     u = calibration.apply(u_in.u) if calibration is not None else u_in.u
-    t0_ns = max(max(int(tn[0]) for tn, _ in samples.values()), int(u_t[0]))
-    sensors = fused_set()
-    y0 = np.empty(sensors.ny)
-    for name, (tn, v) in samples.items():
-        y0[sensors.y_slices[name]] = v[np.searchsorted(tn, t0_ns, side="right") - 1]
-    x0 = initial_state(sensors, y0)
+    starters = [n for n in names if UNITS[n].measures is not None] or list(names)
+    t0_ns = max(max(int(samples[n][0][0]) for n in starters), int(u_t[0]))
+    layout = fused_set(names)
+    y0 = np.zeros(layout.ny)
+    for name in starters:
+        tn, v = samples[name]
+        y0[layout.y_slices[name]] = v[np.searchsorted(tn, t0_ns, side="right") - 1]
+    x0 = initial_state(layout, y0)
     if "velocity" in log:
         tv, vv = log["velocity"].valid_samples()
         k = np.searchsorted(_ns(tv), t0_ns, side="right") - 1
@@ -320,7 +332,7 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
     keys_t: list[NDArray[np.int64]] = []
     keys_o: list[NDArray[np.int8]] = []
     keys_r: list[NDArray[np.int64]] = []
-    for j, name in enumerate(FUSED):
+    for j, name in enumerate(names):
         tn, _ = samples[name]
         sel = tn > t0_ns
         keys_t.append(tn[sel])
@@ -328,14 +340,14 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
         keys_r.append(np.flatnonzero(sel))
     sel = u_t > t0_ns
     keys_t.append(u_t[sel])
-    keys_o.append(np.full(int(sel.sum()), len(FUSED), dtype=np.int8))
+    keys_o.append(np.full(int(sel.sum()), len(names), dtype=np.int8))
     keys_r.append(np.flatnonzero(sel))
     kt: NDArray[np.int64] = np.concatenate(keys_t)
     ko: NDArray[np.int8] = np.concatenate(keys_o)
     kr: NDArray[np.int64] = np.concatenate(keys_r)
     order = np.lexsort((ko, kt))
-    events = Events(kt[order], ko[order], kr[order], [samples[name][1] for name in FUSED], u)
-    return ReplayStream(t0_ns / 1e9, x0, u0, events, SampleCounts(rows, stale, dropped))
+    events = Events(kt[order], ko[order], kr[order], [samples[name][1] for name in names], u, names)
+    return ReplayStream(t0_ns / 1e9, x0, u0, events, SampleCounts(rows, stale, dropped, absent), names)
 
 
 # --- the step the replay and the live stream share -----------------------------------------------
@@ -349,14 +361,34 @@ class EventStep:
     ``on_update(names)`` (the estimate after it is the update's), then, with a new input, the
     prediction up to ``t`` under the held one (nothing when just updated) and the new input
     held from ``t`` on. ``after_call()`` follows each call of the driver (the replay's tally of
-    its smoother's time)."""
+    its smoother's time). ``sensors``: the sensors the driver fuses, when not every one the
+    events name (a replay's paper model leaves the accelerometer out): an event's others are
+    left out of its update, and an event with none of them is a prediction to its ``t``
+    (``on_update(())`` then, so that every estimator of a replay records at the same instants)."""
 
     def __init__(self, driver: Any, u0: Array, on_update: Callable[[tuple[str, ...]], None] | None = None,
-                 after_call: Callable[[], None] | None = None) -> None:
+                 after_call: Callable[[], None] | None = None, sensors: Collection[str] | None = None) -> None:
         self.driver = driver
         self.held = u0
         self._on_update = on_update
         self._after = after_call
+        self._keep = frozenset(sensors) if sensors is not None else None
+
+    def _own(self, names: tuple[str, ...], y: Array) -> tuple[tuple[str, ...], Array]:
+        """The part of an event's sample ``y`` (of the sensors ``names``) that the driver fuses."""
+        keep = self._keep
+        if keep is None or keep.issuperset(names):
+            return names, y
+        own: list[str] = []
+        parts: list[Array] = []
+        o = 0
+        for n in names:
+            k = UNITS[n].ny
+            if n in keep:
+                own.append(n)
+                parts.append(y[o : o + k])
+            o += k
+        return tuple(own), (np.concatenate(parts) if parts else y[:0])
 
     def _called(self) -> None:
         if self._after is not None:
@@ -371,10 +403,14 @@ class EventStep:
         """One event (see the class docstring)."""
         d = self.driver
         if ev.y is not None:
-            d.update(ev.names, ev.y, ev.t)
+            names, y = self._own(ev.names, ev.y)
+            if names:
+                d.update(names, y, ev.t)
+            else:
+                d.predict_to(ev.t, self.held)
             self._called()
             if self._on_update is not None:
-                self._on_update(ev.names)
+                self._on_update(names)
         if ev.u is not None:
             d.predict_to(ev.t, self.held)  # up to t under the input held so far (nothing if just updated)
             self._called()

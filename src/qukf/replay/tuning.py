@@ -3,7 +3,8 @@
 What is fitted, per estimator: one scale on the process noise of each of the model's two
 wrench blocks (the force's and the torque's random walk, ``F_h`` and ``M_h``; the paper model's
 observer states ``upsilon_f`` and ``upsilon_m``) and one scale on each fused sensor's ``R``
-(attitude, position, rate): five numbers, each multiplying the value the run would otherwise
+(attitude, position, rate, and the accelerometer and the gyro when the IMU is fused): five
+numbers without the IMU, seven with it, each multiplying the value the run would otherwise
 use (the configuration file's, else the model's or the sensor's declared default).
 
 The criterion is the innovation likelihood (the prediction-error decomposition of a Kalman
@@ -48,6 +49,7 @@ from qukf.logs import FlightLog, LogError
 from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelNoise, ModelParams, SensorNoise
 from qukf.replay.calibration import Calibration
+from qukf.replay.fused import estimator_sensors
 from qukf.replay.stream import FUSED, EventStep, LogInput, ReplayStream, build_stream
 from qukf.sensors import UNITS
 
@@ -109,10 +111,10 @@ def _names(estimator: str) -> tuple[str, tuple[str, str]]:
     return key, WRENCH_BLOCKS[key]
 
 
-def base_values(estimator: str, config: EstimatorConfig) -> dict[str, Tuned]:
+def base_values(estimator: str, config: EstimatorConfig, sensors: Sequence[str] = FUSED) -> dict[str, Tuned]:
     """The values the estimator runs with under ``config``, with where each comes from: the two
-    wrench blocks' process-noise densities (``<block>.q``, unit^2/s) and each fused sensor's
-    variance (``sensors.<name>.variance``, unit^2)."""
+    wrench blocks' process-noise densities (``<block>.q``, unit^2/s) and the variance of each
+    sensor of ``sensors`` it fuses (``sensors.<name>.variance``, unit^2)."""
     _, model = parse_name(estimator)
     key, blocks = _names(estimator)
     layout = MODELS[model].layout
@@ -123,7 +125,7 @@ def base_values(estimator: str, config: EstimatorConfig) -> dict[str, Tuned]:
         given = noise.q.get(b)
         out[f"{b}.q"] = Tuned(tuple(given) if given is not None else tuple(blk.q), f"({blk.unit})^2/s",
                               "config" if given is not None else "default")
-    for s in FUSED:
+    for s in estimator_sensors(estimator, sensors):
         unit = UNITS[s]
         given_var = config.sensors[s].variance if s in config.sensors else None
         out[f"sensors.{s}.variance"] = Tuned(tuple(given_var) if given_var is not None else tuple(unit.variance),
@@ -133,16 +135,17 @@ def base_values(estimator: str, config: EstimatorConfig) -> dict[str, Tuned]:
 
 def scaled_config(estimator: str, config: EstimatorConfig, base: dict[str, Tuned], scales: Sequence[float],
                   open_gates: bool = False) -> EstimatorConfig:
-    """``config`` with the values of ``base`` times ``scales`` (5,): the force block's q, the
-    torque block's, then the attitude's, position's and rate's R; with ``open_gates``, every
-    gate open and no resets (the fit's)."""
+    """``config`` with the values of ``base`` times ``scales`` (one per value of ``base``, in its
+    order): the force block's q, the torque block's, then each fused sensor's R; with
+    ``open_gates``, every gate open and no resets (the fit's)."""
     key, blocks = _names(estimator)
     noise = config.noise(key)
     q = dict(noise.q)
     for b, s in zip(blocks, scales[:2], strict=True):
         q[b] = tuple(s * v for v in base[f"{b}.q"].value)
     sensors = dict(config.sensors)
-    for name, s in zip(FUSED, scales[2:], strict=True):
+    fused = [k.split(".")[1] for k in base if k.startswith("sensors.")]
+    for name, s in zip(fused, scales[2:], strict=True):
         old = sensors.get(name, SensorNoise())
         sensors[name] = SensorNoise(tuple(s * v for v in base[f"sensors.{name}.variance"].value),
                                     1.0 if open_gates else old.gate_probability)
@@ -167,27 +170,28 @@ def cut_log(log: FlightLog, t0: float, t1: float = math.inf) -> FlightLog:
 
 
 def _window_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                   window: tuple[float, float]) -> ReplayStream:
+                   window: tuple[float, float], sensors: Sequence[str] = FUSED) -> ReplayStream:
     """The replay's events over ``window`` only, started there from the measurements."""
     cut = cut_log(log, *window)
     k = max(int(np.searchsorted(u_in.t, window[0], side="right")) - 1, 0)  # the input held at the start
     j = int(np.searchsorted(u_in.t, window[1], side="right"))
     u_cut = dataclasses.replace(u_in, t=np.maximum(u_in.t[k:j], window[0]), u=u_in.u[k:j])
-    return build_stream(cut, u_cut, calibration)
+    return build_stream(cut, u_cut, calibration, sensors)
 
 
 def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,
                    t_from: float) -> tuple[float, int]:
     """``(NLL, updates)``: the module docstring's negative log-likelihood of the innovations of
     the updates at ``t >= t_from`` of ``estimator`` run over ``stream`` under ``config``."""
-    est = make_estimator(estimator, params, config, stream.x0, sensors=FUSED, t0=stream.t0)
+    own = estimator_sensors(estimator, stream.sensors)
+    est = make_estimator(estimator, params, config, stream.x0, sensors=own, t0=stream.t0)
     s = est.sensors
     rows = {name: np.arange(s.residual_slices[name].start, s.residual_slices[name].stop) for name in s.names}
     total = [0.0, 0]  # the sum, the updates in it
 
     def add(names: tuple[str, ...]) -> None:
         nu, S = est.innovation, est.S
-        if est.t < t_from or nu is None or S is None or not math.isfinite(total[0]):
+        if not names or est.t < t_from or nu is None or S is None or not math.isfinite(total[0]):
             return
         idx = np.concatenate([rows[m] for m in names])
         Sp = S[np.ix_(idx, idx)]
@@ -199,7 +203,7 @@ def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, co
         total[0] += 0.5 * (logdet + float(nup @ np.linalg.solve(Sp, nup)))
         total[1] += 1
 
-    step = EventStep(est, stream.u0, add)
+    step = EventStep(est, stream.u0, add, sensors=None if own == stream.sensors else own)
     step.start(stream.t0)
     for ev in stream.events:
         step.take(ev)
@@ -209,11 +213,11 @@ def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, co
 
 def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration: Calibration | None,
          params: ModelParams, config: EstimatorConfig, window: tuple[float, float] | None,
-         progress: bool = False) -> Tuning:
+         progress: bool = False, sensors: Sequence[str] = FUSED) -> Tuning:
     """The tuning ``estimator`` runs with: ``mode`` ``"off"``: ``config`` as it is; ``"auto"``:
     the scales of the module docstring fitted on ``window`` (:class:`LogError` without one, or
-    when it holds too few updates)."""
-    base = base_values(estimator, config)
+    when it holds too few updates). ``sensors``: the replay's fused sensors."""
+    base = base_values(estimator, config, sensors)
     if mode == "off":
         return Tuning(config, base)
     if mode != "auto":
@@ -223,7 +227,7 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
     from scipy.optimize import minimize
     from tqdm import tqdm
 
-    stream = _window_stream(log, u_in, calibration, window)
+    stream = _window_stream(log, u_in, calibration, window, sensors)
     t_from = stream.t0 + FIT_SETTLE_S
     limit = math.log(SCALE_LIMIT)
     bar = tqdm(total=FIT_MAX_EVALUATIONS, desc=f"tune {estimator}", unit="run", disable=not progress,
@@ -237,14 +241,15 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
         counted.append(n)
         return nll / n if n else math.inf
 
-    theta0 = np.zeros(5)
+    n_scales = len(base)
+    theta0 = np.zeros(n_scales)
     before = cost(theta0)
     if counted[-1] < FIT_MIN_UPDATES:
         bar.close()
         raise LogError(f"--tune auto: the window {window[0]:.2f}..{window[1]:.2f} s holds {counted[-1]} updates "
                        f"after its first {FIT_SETTLE_S:g} s, fewer than {FIT_MIN_UPDATES}: give a longer --calibrate")
-    simplex = np.vstack([theta0, theta0 + FIT_FIRST_STEP * np.eye(5)])
-    res = minimize(cost, theta0, method="Nelder-Mead", bounds=[(-limit, limit)] * 5,
+    simplex = np.vstack([theta0, theta0 + FIT_FIRST_STEP * np.eye(n_scales)])
+    res = minimize(cost, theta0, method="Nelder-Mead", bounds=[(-limit, limit)] * n_scales,
                    options={"maxfev": FIT_MAX_EVALUATIONS - 1, "xatol": FIT_XATOL, "fatol": FIT_FATOL,
                             "initial_simplex": simplex})
     bar.close()

@@ -1,0 +1,101 @@
+"""Which of a log's sensors a replay fuses (``qukf replay --sensors``), and with what noise.
+
+A replay fuses the log's pose streams, ``attitude``, ``position`` and ``rate`` (the paper's
+sensor set, :data:`POSE_SENSORS`), and its IMU, ``accelerometer`` (specific force, m/s^2,
+body) and ``gyro`` (rate, rad/s, body) (:data:`IMU_SENSORS`), each at its own rate. The
+default is every one of them the log has a valid sample of (:func:`replay_sensors`); an
+estimator fuses those its model can use (:func:`estimator_sensors`: the paper model has no
+external force in its velocity model, so it leaves the accelerometer out and keeps the gyro).
+With the IMU, the model carries the accelerometer's and the gyro's biases as random walks
+(:mod:`qukf.sensors.imu`), and the IMU's noise is :func:`sensor_noise`'s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from qukf.estimators import parse_name
+from qukf.layout import PHYSICAL
+from qukf.logs import FlightLog, LogError
+from qukf.models import MODELS
+from qukf.models.params import EstimatorConfig
+from qukf.sensors import UNITS, SensorSet
+from qukf.sensors.imu import IMU_TRUTH
+
+# The pose sensors (the paper's set): what a live stream fuses, and a replay by default with the IMU.
+POSE_SENSORS: tuple[str, ...] = ("attitude", "position", "rate")
+# The IMU's sensors, fused at their own rate with their biases.
+IMU_SENSORS: tuple[str, ...] = ("accelerometer", "gyro")
+# Every sensor a replay can fuse, in the order its events name them.
+REPLAY_SENSORS: tuple[str, ...] = POSE_SENSORS + IMU_SENSORS
+
+
+def fused_set(names: Sequence[str] = POSE_SENSORS) -> SensorSet:
+    """The sensor set of the fused streams ``names``: their measurement's layout (``ny``,
+    ``y_slices``) and residual's (``my``). On the physical state, or with an IMU unit on the
+    IMU's truth (:data:`qukf.sensors.imu.IMU_TRUTH`: the physical state and the biases)."""
+    units = tuple(UNITS[n] for n in names)
+    layout = IMU_TRUTH if any(u.imu for u in units) else PHYSICAL
+    return SensorSet(units, layout, truth=layout)
+
+
+def parse_sensors(text: str) -> tuple[str, ...]:
+    """``--sensors LIST``: comma-separated names of :data:`REPLAY_SENSORS`, each once, at least one;
+    :class:`LogError` naming what is wrong."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise LogError(f"--sensors: give at least one sensor (from: {', '.join(REPLAY_SENSORS)})")
+    for n in names:
+        if n not in REPLAY_SENSORS:
+            raise LogError(f"--sensors: unknown sensor {n!r} (choose from: {', '.join(REPLAY_SENSORS)})")
+    if len(set(names)) != len(names):
+        raise LogError(f"--sensors: a sensor is named twice in {','.join(names)}")
+    return names
+
+
+def _has_samples(log: FlightLog, name: str) -> bool:
+    return name in log and log[name].valid_samples()[0].size > 0
+
+
+def replay_sensors(log: FlightLog, requested: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The sensors a replay of ``log`` fuses, in the order of :data:`REPLAY_SENSORS`: those
+    ``requested`` (checked as :func:`parse_sensors` does), or by default every one the log has
+    a valid sample of. :class:`LogError` for a requested sensor the log has no stream of, naming
+    it and the log's streams, and for a log with none of them."""
+    if requested is None:
+        names = tuple(n for n in REPLAY_SENSORS if _has_samples(log, n))
+        if not names:
+            raise LogError(f"{log.path}: the log has none of the sensor streams a replay fuses "
+                           f"({', '.join(REPLAY_SENSORS)}); its streams: {', '.join(log.streams) or 'none'}")
+        return names
+    parsed = parse_sensors(",".join(requested))
+    for n in parsed:
+        if n not in log:
+            have = [s for s in REPLAY_SENSORS if s in log]
+            raise LogError(f"{log.path}: --sensors: the log has no {n} stream (its sensor streams: "
+                           f"{', '.join(have) or 'none'}; all its streams: {', '.join(log.streams)})")
+    return tuple(n for n in REPLAY_SENSORS if n in parsed)
+
+
+def estimator_sensors(estimator: str, sensors: Sequence[str]) -> tuple[str, ...]:
+    """The sensors of ``sensors`` the estimator ``estimator`` fuses: those its model's state can
+    use (:meth:`~qukf.sensors.SensorUnit.usable_on`), in the given order; :class:`LogError`
+    when it can use none of them."""
+    _, model = parse_name(estimator)
+    layout = MODELS[model].layout
+    own = tuple(n for n in sensors if UNITS[n].usable_on(layout))
+    if not own:
+        raise LogError(f"--sensors: the {estimator} estimator can fuse none of {', '.join(sensors)} (the {model} "
+                       f"model's state has no {', '.join(sorted({b for n in sensors for b in UNITS[n].requires}))})")
+    return own
+
+
+def sensor_noise(config: EstimatorConfig, log: FlightLog, sensors: Sequence[str]) -> EstimatorConfig:
+    """The estimators' configuration with the noise a replay of ``log`` fuses ``sensors`` with.
+
+    The one place a replay decides its sensors' variances: today those of ``config``
+    (``[estimator.sensors.<name>] variance``), else each unit's declared default (for the
+    IMU, the simulated IMU's: 0.35^2 (m/s^2)^2 and 0.015^2 (rad/s)^2 per axis and sample). A
+    variance taken from the log itself would be set here."""
+    del log, sensors  # not used yet: the configuration's values, else the defaults
+    return config
