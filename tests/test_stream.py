@@ -137,9 +137,12 @@ def send(port: int, *args: str, wait: bool = True) -> subprocess.Popen[str]:
 
 def _replay(log_path: Path) -> Any:
     from qukf.logs import read_log
-    from qukf.replay.run import replay
+    from qukf.replay.run import Fitting, replay
+    from qukf.replay.stream import FUSED
 
-    return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False).histories[ESTIMATOR]
+    # the sensors a live stream fuses (the pose: no IMU)
+    return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False,
+                  fitting=Fitting(sensors=FUSED)).histories[ESTIMATOR]
 
 
 def _estimates(lines: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

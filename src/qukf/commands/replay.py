@@ -126,8 +126,8 @@ def command(args: argparse.Namespace) -> int:
         warn_marginal(vehicle)
         result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
                         gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune),
-                        recording=Recording(args.smooth_lag, record_every, args.force), sensors=sensors)
+                        progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune, sensors),
+                        recording=Recording(args.smooth_lag, record_every, args.force))
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     result.parse_s = parse_s

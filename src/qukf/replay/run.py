@@ -375,12 +375,15 @@ DEFAULT_RECORDING = Recording()
 
 
 class Fitting(NamedTuple):
-    """What a replay fits to the log besides the calibration's window: ``fit_drag`` False keeps
-    the vehicle's drag in a calibration; ``tune`` ``"auto"`` fits the estimators' noise on the
-    calibration window (:mod:`qukf.replay.tuning`), ``"off"`` keeps the configuration's."""
+    """What a replay takes from the log and fits to it besides the calibration's window:
+    ``fit_drag`` False keeps the vehicle's drag in a calibration; ``tune`` ``"auto"`` fits the
+    estimators' noise on the calibration window (:mod:`qukf.replay.tuning`), ``"off"`` keeps
+    the configuration's; ``sensors``: the sensors fused (``--sensors``; default None: every one
+    the log has, :func:`~qukf.replay.fused.replay_sensors`)."""
 
     fit_drag: bool = True
     tune: str = "off"
+    sensors: tuple[str, ...] | None = None
 
 
 DEFAULT_FITTING = Fitting()
@@ -412,8 +415,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
            calibrate: str | tuple[float, float] | None = None, calibration: Calibration | None = None,
            windows: Sequence[tuple[float, float]] = (), config: EstimatorConfig | None = None,
            gravity_m_s2: float = STANDARD_GRAVITY_M_S2, sample_time_s: float = 0.01, progress: bool = True,
-           fitting: Fitting = DEFAULT_FITTING, recording: Recording = DEFAULT_RECORDING,
-           sensors: Sequence[str] | None = None) -> ReplayResult:
+           fitting: Fitting = DEFAULT_FITTING, recording: Recording = DEFAULT_RECORDING) -> ReplayResult:
     """Replay ``log`` (already read) with ``vehicle``.
 
     ``calibrate``: ``(t0, t1)`` or ``"auto"`` to fit a calibration on this log
@@ -422,8 +424,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     (default :func:`default_windows`). ``config``: the estimators' tuning; ``fitting``: whether
     a calibration fits drag, and whether the estimators' noise is fitted on its window
     (:class:`Fitting`); ``recording``: what is kept of each estimator
-    (:class:`Recording`); ``sensors``: the sensors fused (default every one the log has,
-    :func:`~qukf.replay.fused.replay_sensors`). Every check of the inputs (vehicle, windows, calibration, and that
+    (:class:`Recording`). Every check of the inputs (vehicle, windows, calibration, and that
     the histories fit in the memory available, unless ``recording.force``) happens before the
     first estimator runs.
     """
@@ -438,7 +439,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
         raise LogError("--estimators: give at least one estimator")
     if len(set(estimators)) != len(estimators):
         raise LogError(f"--estimators: an estimator is named twice in {','.join(estimators)}")
-    fused = replay_sensors(log, sensors)
+    fused = replay_sensors(log, fitting.sensors)
     own = {name: estimator_sensors(name, fused) for name in estimators}
     u_in = log_input(log, vehicle)
     cov = log_coverage(log, fused, u_in.stream, u_in.t)
