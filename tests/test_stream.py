@@ -138,10 +138,12 @@ def send(port: int, *args: str, wait: bool = True) -> subprocess.Popen[str]:
 def _replay(log_path: Path) -> Any:
     from qukf.logs import read_log
     from qukf.replay.run import Fitting, replay
+    from qukf.replay.stream import FUSED
 
-    # the stream runs with the declared values, as --defaults simulation does
+    # what a live stream runs with: the pose sensors (no IMU) and the declared values (as
+    # --defaults simulation)
     return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False,
-                  fitting=Fitting(defaults="simulation")).histories[ESTIMATOR]
+                  fitting=Fitting(sensors=FUSED, defaults="simulation")).histories[ESTIMATOR]
 
 
 def _estimates(lines: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
