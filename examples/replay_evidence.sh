@@ -11,7 +11,7 @@ X8=../shared/data/acsl-x8
 PX4=../shared/data/px4-sitl/sample_px4_events.ulg
 NOMINAL="$X8/log_20240613_115633.log --mocap $X8/mocap_log_20240613_115633.log"
 PAYLOAD="$X8/log_20240729_163817.log --mocap $X8/mocap_log_20240729_163817.log"
-C="--config examples/replay-real-flights.toml --no-progress"
+C="--no-progress"  # the defaults for real flights: no configuration file
 
 # 1. The nominal X8: calibrated on one part, judged on another, with and without drag.
 $Q replay $NOMINAL $C --out results/replay-x8-nominal-raw --window 16.5:21 --window 20.5:26.5
