@@ -10,6 +10,7 @@ pose), each one line."""
 from __future__ import annotations
 
 import itertools
+import json
 import shutil
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -22,7 +23,8 @@ from conftest import REPO, hide_package, simulate_to_csv
 from qukf.cli import main
 from qukf.logs import BAGS_MISSING, FlightLog, LogError, detect_format, read_csv, read_log, write_csv
 from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours
-from qukf.replay.run import replay
+from qukf.replay.run import Fitting, replay
+from qukf.replay.stream import FUSED
 from qukf.vehicles import preset
 
 pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
@@ -282,8 +284,9 @@ MATRIX = [("pose_twist", "enu_flu", "sqlite3"), ("pose_twist", "ned_frd", "mcap-
 
 
 def histories_agree(a: FlightLog, b: FlightLog) -> None:
-    ra = replay(a, VEHICLE, ["qukf-coupled"], progress=False)
-    rb = replay(b, VEHICLE, ["qukf-coupled"], progress=False)
+    # the pose sensors, what the run's CSV holds (a bag with sensor_msgs/Imu also has the IMU)
+    ra = replay(a, VEHICLE, ["qukf-coupled"], progress=False, fitting=Fitting(sensors=FUSED))
+    rb = replay(b, VEHICLE, ["qukf-coupled"], progress=False, fitting=Fitting(sensors=FUSED))
     ha, hb = ra.histories["qukf-coupled"], rb.histories["qukf-coupled"]
     np.testing.assert_array_equal(np.round(ha.t * 1e9), np.round(hb.t * 1e9))  # the same instants
     np.testing.assert_allclose(ha.physical, hb.physical, rtol=0.0, atol=AGREE_TOL)
@@ -592,9 +595,14 @@ def test_a_bag_without_a_pose_or_a_vehicle_is_one_line(run: Run, tmp_path: Path,
                "no topic gives the attitude", "/imu (Imu)")
     _cli_fails([str(_pose_bag(tmp_path, run)), "--out", str(tmp_path / "o")], capsys, "a bag log names no vehicle",
                "--vehicle")
-    # a pose but no rate: the replay names the stream it misses
-    _cli_fails([str(_pose_bag(tmp_path, run)), "--vehicle", "jmavsim-quad", "--out", str(tmp_path / "o")], capsys,
-               "no 'rate' stream")
+    # a pose but no rate: the replay fuses what the bag has, and a rate asked for is named missing
+    assert main(["replay", str(_pose_bag(tmp_path, run)), "--vehicle", "jmavsim-quad", "--out", str(tmp_path / "p"),
+                 "--no-progress", "--no-figures"]) == 0
+    capsys.readouterr()
+    sensors = json.loads((tmp_path / "p" / "replay.json").read_text())["estimators"]["qukf-coupled"]["sensors"]
+    assert sensors == ["attitude", "position"]
+    _cli_fails([str(_pose_bag(tmp_path, run)), "--vehicle", "jmavsim-quad", "--sensors", "attitude,position,rate",
+                "--out", str(tmp_path / "o")], capsys, "rate")
 
 
 @pytest.mark.parametrize("kind", ["mcap-file", "db3-file", "ros1", "mcap"])

@@ -79,8 +79,10 @@ def test_the_export_writes_the_imu_at_its_rate(imu_run: Path) -> None:
 def test_the_imu_replayed_from_the_csv_gives_the_in_loop_estimates_again(
         imu_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "rep"
-    code, text, err = _replay_cli([str(imu_run / "run.csv"), "--config", str(imu_run / "run.toml"), "--out",
-                                   str(out), "--estimators", "qukf-coupled,ekf-paper"], capsys)
+    # the simulation's own tuning: its configuration, the declared values for the rest
+    code, text, err = _replay_cli([str(imu_run / "run.csv"), "--config", str(imu_run / "run.toml"),
+                                   "--defaults", "simulation", "--out", str(out),
+                                   "--estimators", "qukf-coupled,ekf-paper"], capsys)
     assert code == 0, err
     info = json.loads((out / "replay.json").read_text())
     assert info["estimators"]["qukf-coupled"]["sensors"] == list(ALL)
@@ -211,7 +213,7 @@ def test_the_imu_noise_is_the_configurations(imu_run: Path, tmp_path: Path,
     tuning = json.loads((out / "replay.json").read_text())["estimators"]["qukf-coupled"]["tuning"]
     assert tuning["sensors.accelerometer.variance"] == {"value": [0.5, 0.5, 0.5], "unit": "(m/s^2)^2",
                                                         "source": "config"}
-    assert tuning["sensors.gyro.variance"]["source"] == "default"
+    assert tuning["sensors.gyro.variance"]["source"] == "log"  # what the configuration leaves out
     ts = np.load(out / "timeseries.npz")
     g = ts["qukf_coupled_sensor_names"].tolist().index("accelerometer")
     a = int(ts["qukf_coupled_sensor_residual_start"][g])
