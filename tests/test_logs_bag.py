@@ -661,3 +661,38 @@ def test_the_topic_map_of_the_docs_loads_as_it_says(tmp_path: Path) -> None:
     assert {(e.key, e.topic, e.frame) for e in tmap.entries} == {
         ("pose", "/mocap/pose", None), ("imu", "/imu/data", "ned_frd"), ("rate", "/imu/data", "ned_frd"),
         ("rotor_thrust", "/rotors/thrust", None)}
+
+
+@pytest.mark.parametrize("msgtype", sorted(PX4_TYPES))
+def test_the_fixed_layout_decode_of_a_px4_message_is_rosbags_own(msgtype: str) -> None:
+    # a ROS 2 bag's px4_msgs are decoded all at once through a numpy dtype of their CDR layout:
+    # every field (and every element of an array field) equals rosbags' per-message decode
+    from rosbags.typesys.base import Nodetype
+
+    from qukf.logs.bag import fixed_cdr_dtype
+
+    rng = np.random.default_rng(abs(hash(msgtype)) % 2**32)
+    values: dict[str, Any] = {}
+    for name, (node, detail) in STORE2.fielddefs[msgtype][1]:
+        base = detail[0][1][0] if node == Nodetype.ARRAY else detail[0]
+        n = detail[1] if node == Nodetype.ARRAY else None
+        draw = (lambda size: rng.integers(0, 2, size).astype(bool)) if base == "bool" else \
+            (lambda size: rng.normal(0.0, 100.0, size)) if base.startswith("float") else \
+            (lambda size: rng.integers(0, 120, size))
+        values[name] = draw(n) if n is not None else draw(None)
+    msg = px4_message(STORE2, msgtype, values)
+    raw = bytes(STORE2.serialize_cdr(msg, msgtype))
+    dtype = fixed_cdr_dtype(STORE2, msgtype)
+    assert dtype is not None and dtype.itemsize == len(raw), msgtype
+    table = np.frombuffer(raw * 3, dtype=dtype)  # three messages back to back
+    back = STORE2.deserialize_cdr(raw, msgtype)
+    for name in dtype.names or ():
+        for row in table:
+            np.testing.assert_array_equal(row[name], np.asarray(getattr(back, name)), err_msg=f"{msgtype}.{name}")
+
+
+def test_a_message_type_with_a_string_has_no_fixed_layout() -> None:
+    from qukf.logs.bag import fixed_cdr_dtype
+
+    assert fixed_cdr_dtype(STORE2, "std_msgs/msg/String") is None
+    assert fixed_cdr_dtype(STORE2, "geometry_msgs/msg/PoseStamped") is None  # a header, a nested message

@@ -315,12 +315,53 @@ def _check_name(path: Path) -> None:
 # --- reading one topic ------------------------------------------------------------------------------
 @dataclass
 class _Topic:
-    """One topic's messages: their receive times (ns) and the decoded messages."""
+    """One topic's messages: their receive times (ns) and the decoded messages, or, for a
+    fixed-size px4_msgs type in a ROS 2 bag, ``table``: all of them at once as one numpy
+    structured array (:func:`fixed_cdr_dtype`)."""
 
     name: str
     msgtype: str
     receive_ns: np.ndarray
     messages: list[Any] = field(default_factory=list)
+    table: np.ndarray | None = None
+
+
+# ROS 2's CDR encapsulation header of little-endian plain CDR, before every message's bytes.
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+# The primitive types of ROS messages as little-endian numpy types (CDR's sizes).
+CDR_PRIMITIVES = {"bool": "?", "byte": "u1", "char": "u1", "uint8": "u1", "int8": "i1", "uint16": "<u2",
+                  "int16": "<i2", "uint32": "<u4", "int32": "<i4", "uint64": "<u8", "int64": "<i8",
+                  "float32": "<f4", "float64": "<f8"}
+
+
+def fixed_cdr_dtype(store: Any, msgtype: str) -> np.dtype[Any] | None:
+    """The numpy structured dtype of one little-endian CDR message of ``msgtype`` with its
+    4-byte header, when every field is a primitive or a fixed-size array of one (px4_msgs are):
+    each field at its CDR offset (aligned to its element's size, at most 8, counted from the
+    end of the header). None for a type with strings, sequences or nested messages."""
+    from rosbags.typesys.base import Nodetype
+
+    names: list[str] = []
+    formats: list[Any] = []
+    offsets: list[int] = []
+    pos = 0
+    for name, (node, detail) in store.fielddefs[msgtype][1]:
+        if node == Nodetype.BASE:
+            typ, count = detail[0], 1
+        elif node == Nodetype.ARRAY and detail[0][0] == Nodetype.BASE:
+            typ, count = detail[0][1][0], int(detail[1])
+        else:
+            return None
+        if typ not in CDR_PRIMITIVES:
+            return None
+        base = np.dtype(CDR_PRIMITIVES[typ])
+        align = min(base.itemsize, 8)
+        pos = -(-pos // align) * align
+        names.append(name)
+        formats.append(base if count == 1 else (base, (count,)))
+        offsets.append(len(CDR_LE_HEADER) + pos)
+        pos += base.itemsize * count
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": len(CDR_LE_HEADER) + pos})
 
 
 def _read_topics(path: Path, wanted: Iterable[str], store: Any) -> tuple[dict[str, _Topic], dict[str, str], str]:
@@ -335,16 +376,31 @@ def _read_topics(path: Path, wanted: Iterable[str], store: Any) -> tuple[dict[st
                 return out, types, ""
             conns = [c for c in reader.connections if c.topic in wanted]
             deser: dict[str, Callable[[bytes, str], Any]] = {}
+            # PX4's fixed-size messages in a ROS 2 bag are kept as bytes and decoded all at once
+            # (one numpy view instead of a Python object per message: the same numbers)
+            fixed: dict[str, np.dtype[Any]] = {}
             for c in conns:
                 known = c.msgtype in reader.typestore.fielddefs
                 own = reader.typestore if known else store
                 deser[c.topic] = own.deserialize_cdr if reader.is2 else own.deserialize_ros1
+                dtype = fixed_cdr_dtype(own, c.msgtype) if reader.is2 and c.msgtype in PX4_TYPES else None
+                if dtype is not None:
+                    fixed[c.topic] = dtype
             stamps: dict[str, list[int]] = {t: [] for t in wanted}
             msgs: dict[str, list[Any]] = {t: [] for t in wanted}
+            raws: dict[str, list[bytes]] = {t: [] for t in fixed}
             counts: dict[str, int] = dict.fromkeys(wanted, 0)
             for conn, t_ns, raw in reader.messages(connections=conns):
                 k = counts[conn.topic]
                 counts[conn.topic] = k + 1
+                dtype = fixed.get(conn.topic)
+                if dtype is not None and len(raw) == dtype.itemsize and raw[:4] == CDR_LE_HEADER:
+                    raws[conn.topic].append(bytes(raw))
+                    stamps[conn.topic].append(int(t_ns))
+                    continue
+                if dtype is not None:  # not the layout expected: every message of the topic one by one
+                    del fixed[conn.topic]
+                    msgs[conn.topic] = [deser[conn.topic](r, conn.msgtype) for r in raws.pop(conn.topic)]
                 try:
                     msgs[conn.topic].append(deser[conn.topic](raw, conn.msgtype))
                 except Exception as exc:  # a damaged message: rosbags raises assorted errors
@@ -357,7 +413,8 @@ def _read_topics(path: Path, wanted: Iterable[str], store: Any) -> tuple[dict[st
     except Exception as exc:  # rosbags raises assorted errors on a damaged bag
         raise LogError(f"{path}: cannot read the bag: {type(exc).__name__}: {exc}") from None
     for t in wanted:
-        out[t] = _Topic(t, types[t], np.asarray(stamps[t], dtype=np.int64), msgs[t])
+        table = np.frombuffer(b"".join(raws[t]), dtype=fixed[t]) if t in fixed else None
+        out[t] = _Topic(t, types[t], np.asarray(stamps[t], dtype=np.int64), msgs[t], table)
     return out, types, kind
 
 
@@ -402,6 +459,18 @@ def _decode_ros(topic: _Topic) -> dict[str, Array]:
 
 def _flatten_px4(topic: _Topic) -> dict[str, np.ndarray]:
     """A px4_msgs topic's fields as a ULog's (``q[0]``, ``x``, ``control[3]``: arrays (N,))."""
+    if topic.table is not None:
+        table = topic.table
+        assert table.dtype.names is not None
+        out_t: dict[str, np.ndarray] = {}
+        for n in table.dtype.names:
+            col = table[n]
+            if col.ndim == 2:
+                for i in range(col.shape[1]):
+                    out_t[f"{n}[{i}]"] = np.ascontiguousarray(col[:, i])
+            else:
+                out_t[n] = np.ascontiguousarray(col)
+        return out_t
     if not topic.messages:
         return {}
     first = topic.messages[0]
@@ -616,7 +685,7 @@ def read_bag(path: str | Path, topics: TopicMap | str | Path | None = None,
     wanted = {s.topic for s in chosen.values()}
     read, _, kind = _read_topics(p, wanted, store)
     for name in sorted(wanted):
-        if not read[name].messages:
+        if read[name].receive_ns.size == 0:
             raise LogError(f"{p}: topic {name} has no message")
     unread = sorted(set(types) - wanted)
     if unread:
