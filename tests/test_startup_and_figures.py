@@ -239,3 +239,53 @@ def test_visible_ticks_are_the_default_ticks_inside_the_view() -> None:
     expected = [v for v in default() if lo <= v <= hi]
     np.testing.assert_array_equal(ax.yaxis.get_majorticklocs(), expected)
     assert list(ax.xaxis.get_majorticklocs()) == [0.0, 20.0, 40.0, 60.0]
+
+
+# How long a killed run's figure workers may take to die (s); their state is read from /proc.
+WORKER_DEATH_S = 2.0
+
+
+def _job_that_hangs(folder: Path, name: str) -> None:
+    import os
+    import time
+
+    (folder / f"{name}.pid").write_text(str(os.getpid()))
+    time.sleep(60.0)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states from /proc (Linux)")
+def test_a_killed_run_leaves_no_figure_worker_drawing(tmp_path: Path) -> None:
+    import functools
+    import os
+    import signal
+    import time
+
+    jobs = {n: functools.partial(_job_that_hangs, tmp_path, n) for n in ("a", "b")}
+    pid = os.fork()
+    if pid == 0:  # the run: its two workers start their jobs, and it waits for them
+        try:
+            plotting.draw_all(jobs, 2)
+        finally:
+            os._exit(0)
+    deadline = time.monotonic() + SUBPROCESS_TIMEOUT_S
+    while len(list(tmp_path.glob("*.pid"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = [int(p.read_text()) for p in tmp_path.glob("*.pid")]
+    assert len(workers) == 2
+    os.kill(pid, signal.SIGKILL)
+    os.waitpid(pid, 0)
+
+    def alive(w: int) -> bool:
+        try:
+            state = Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except FileNotFoundError:
+            return False
+        return state != "Z"  # a zombie is dead, waiting for its new parent to reap it
+
+    deadline = time.monotonic() + WORKER_DEATH_S
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    still = [w for w in workers if alive(w)]
+    for w in still:  # do not leave them behind if the check fails
+        os.kill(w, signal.SIGKILL)
+    assert still == []

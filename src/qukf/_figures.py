@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import gc
 import multiprocessing
+import os
 import warnings
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -103,9 +104,28 @@ def line(ax: Axes, t: Array, y: Array, style: Mapping[str, Any]) -> None:
     ax.plot(*m4(t, y, int(BINS_PER_PIXEL * ax.bbox.width)), **style)
 
 
+# prctl's option: the signal a process receives when its parent dies (Linux).
+PR_SET_PDEATHSIG = 1
+
 # What the forked workers draw: set just before they are forked, so that they inherit the jobs
 # (and the time series the jobs draw from) instead of receiving a pickled copy.
 _JOBS: Mapping[str, Callable[[], object]] | None = None
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Worker initialiser: on Linux, ask the kernel to kill this worker when the process that
+    forked it dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a killed ``qukf`` leaves no
+    worker drawing on into its temporary folder; exit at once if it has died already."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
+    except (OSError, AttributeError):  # not Linux: the worker ends when it finds its queue closed
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 def _run_job(name: str) -> None:
@@ -136,7 +156,8 @@ def _draw_forked(jobs: Mapping[str, Callable[[], object]], workers: int) -> set[
     # otherwise touch (and so copy) every page of the inherited heap: ~0.1 s of a 0.9 s draw.
     gc.freeze()
     try:
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             try:
                 with warnings.catch_warnings():
                     # Python >= 3.12 warns when a process with threads forks (here: tqdm's

@@ -32,10 +32,8 @@ WINDOW_EDGE: dict[str, Any] = {"color": "0.4", "lw": 0.7, "ls": ":"}
 # At most this many points per band and NIS series (every k-th update; the lines are M4-reduced
 # instead): the figures stay small and quick.
 MAX_POINTS = 4000
-# Worker processes that draw the three figures (at most the number of cores; 1 draws here). One:
-# a replay killed while its forked workers draw leaves them drawing on (into its temporary
-# folder) for a figure's time, which slows the next run on a 2-core machine; not yet worth it.
-WORKERS = 1
+# Worker processes that draw the three figures (at most the number of cores; 1 draws here).
+WORKERS = 2
 AXES_LABELS = ("x", "y", "z")
 # The y-range of the wrench panels covers the estimates and their bands from this long after the
 # start on (s): the first second's bands are the initial covariance's (1 N, 1 N m), not news.
