@@ -111,6 +111,10 @@ def test_the_configuration_keeps_what_it_gives_and_the_rest_follows_the_rule(sim
     assert sources["sensors.position.variance"] == "log"
     assert cfg.sensors["position"].variance == pytest.approx(UNITS["position"].variance, rel=LOG_NOISE_RTOL)
     assert flight_config(given, vehicle, G, log, SENSORS, "simulation") == (given, {})
+    # the vehicle's values alone: the sensors keep the configuration's or their declared ones
+    cfg_v, sources_v = flight_config(given, vehicle, G, log, SENSORS, "vehicle")
+    assert cfg_v.coupled == cfg.coupled and cfg_v.sensors == given.sensors
+    assert sources_v == {k: v for k, v in sources.items() if not k.startswith("sensors.")}
     # without a log (a live stream) the sensors keep their declared variances
     cfg_live, sources_live = flight_config(EstimatorConfig(), vehicle, G, None, SENSORS)
     assert cfg_live.sensors == {} and not any(k.startswith("sensors.") for k in sources_live)

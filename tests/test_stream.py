@@ -140,10 +140,10 @@ def _replay(log_path: Path) -> Any:
     from qukf.replay.run import Fitting, replay
     from qukf.replay.stream import FUSED
 
-    # what a live stream runs with: the pose sensors (no IMU) and the declared values (as
-    # --defaults simulation)
+    # what a live stream runs with: the pose sensors (no IMU), the wrench's noise from the vehicle
+    # and the sensors' declared variances (as --defaults vehicle)
     return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False,
-                  fitting=Fitting(sensors=FUSED, defaults="simulation")).histories[ESTIMATOR]
+                  fitting=Fitting(sensors=FUSED, defaults="vehicle")).histories[ESTIMATOR]
 
 
 def _estimates(lines: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

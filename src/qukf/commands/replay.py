@@ -53,10 +53,10 @@ def add_parser(sub: Any) -> None:
                    help="auto: fit the wrench's process noise and a scale on each sensor's R to the log, by the "
                         "innovation likelihood on the calibration window (needs --calibrate); off (default): the "
                         "configuration's values")
-    p.add_argument("--defaults", choices=("flight", "simulation"), default="flight",
+    p.add_argument("--defaults", choices=("flight", "vehicle", "simulation"), default="flight",
                    help="the values --config leaves out: flight (default): the wrench's noise from the vehicle's "
-                        "weight and inertia, each sensor's variance from the log's own samples; simulation: qukf's "
-                        "simulated scenario's tuning")
+                        "weight and inertia, each sensor's variance from the log's own samples; vehicle: the "
+                        "wrench's only (what qukf stream runs with); simulation: qukf's simulated scenario's tuning")
     p.add_argument("--no-drag", action="store_true", help="with --calibrate: fit no drag (it stays the vehicle's)")
     p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
                    help=f"comma-separated, from: {', '.join(ESTIMATOR_NAMES)} (default {','.join(DEFAULT_ESTIMATORS)})")

@@ -217,7 +217,7 @@ def _export_mcap(path: Path, csv: Path, rows: int, estimator: str, vehicle: Any,
         raise LiveError("--export-mcap: no sample was taken: nothing to write")
     result = replay(read_log(csv), vehicle, [estimator], calibration=calibration, config=config.estimator,
                     gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                    progress=False, fitting=Fitting(defaults="simulation"))  # the stream's own values
+                    progress=False, fitting=Fitting(defaults="vehicle"))  # the stream's own values
     export_mcap(result, path)
     print(f"qukf stream: wrote {path}", file=sys.stderr, flush=True)
 

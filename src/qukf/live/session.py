@@ -51,6 +51,7 @@ from qukf.live.messages import Sample
 from qukf.logs.csvlog import CsvWriter
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration
+from qukf.replay.defaults import flight_config
 from qukf.replay.stream import FUSED, Event, EventStep, fused_set
 from qukf.vehicles import Vehicle
 
@@ -129,7 +130,10 @@ class LiveSession:
                  reinit_gap_s: float = REINIT_GAP_S, record: str | Path | None = None,
                  clock: Callable[[], int] = time.perf_counter_ns) -> None:
         self.name = estimator
-        self.vehicle, self.params, self.config = vehicle, params, config
+        # the replay's rule for what the configuration leaves out, from the vehicle alone (a
+        # live stream has no log to read its sensors' noise from): replay --defaults vehicle
+        self.vehicle, self.params = vehicle, params
+        self.config, self.tuning_sources = flight_config(config, vehicle, params.gravity_m_s2, None, FUSED, "vehicle")
         self.calibration = calibration
         self.emit = emit
         self.reinit_gap_us = round(reinit_gap_s * 1e6)

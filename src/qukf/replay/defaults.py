@@ -29,9 +29,11 @@ the body's true motion is known, and a variance below the floor would make the f
 beyond what the model can predict.
 
 The paper model's observer states keep their declared values (their scale is the observer
-gain's, not the vehicle's). ``--defaults simulation`` keeps every declared value: the simulated
-scenario's tuning. Either way, ``replay.json`` ``tuning`` gives every value with its source:
-``vehicle``, ``log``, ``config``, ``default`` or ``fitted`` (``--tune auto``).
+gain's, not the vehicle's). ``--defaults vehicle`` takes the wrench's values only (the sensors
+keep their declared variances): what ``qukf stream`` runs with, having no log to read the noise
+from. ``--defaults simulation`` keeps every declared value: the simulated scenario's tuning.
+Whichever it is, ``replay.json`` ``tuning`` gives every value with its source: ``vehicle``,
+``log``, ``config``, ``default`` or ``fitted`` (``--tune auto``).
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
 
-DEFAULTS_MODES = ("flight", "simulation")
+DEFAULTS_MODES = ("flight", "vehicle", "simulation")
 # The force's random walk: this share of the vehicle's weight per sqrt(second) (1/sqrt(s)).
 FORCE_WALK = 0.1
 # The median absolute deviation of a Gaussian is 1/1.4826 of its standard deviation; the second
@@ -127,8 +129,8 @@ def flight_config(config: EstimatorConfig, vehicle: Vehicle, gravity_m_s2: float
     ``"flight"``), and the source of each value so set: ``{"F_h.q": "vehicle", ...,
     "sensors.<name>.variance": "log"}`` (``"<block>.q"``, ``"<block>.sigma0"`` and each fused
     sensor's ``"sensors.<name>.variance"``; a value the configuration gives is not listed).
-    ``mode`` ``"simulation"``: ``config`` as it is, no sources. ``log`` None: the sensors keep
-    their declared variances."""
+    ``mode`` ``"vehicle"`` (or ``log`` None): the sensors keep their declared variances;
+    ``"simulation"``: ``config`` as it is, no sources."""
     if mode not in DEFAULTS_MODES:
         raise LogError(f"--defaults: expected one of {', '.join(DEFAULTS_MODES)}, got {mode!r}")
     if mode == "simulation":
@@ -144,7 +146,7 @@ def flight_config(config: EstimatorConfig, vehicle: Vehicle, gravity_m_s2: float
                 merged[kind][block] = value
                 sources[f"{block}.{kind}"] = "vehicle"
     table = dict(config.sensors)
-    for name in sensors if log is not None else ():
+    for name in sensors if log is not None and mode == "flight" else ():
         old = table.get(name, SensorNoise())
         if old.variance is not None:
             continue
