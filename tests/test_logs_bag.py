@@ -23,8 +23,8 @@ from conftest import REPO, hide_package, simulate_to_csv
 from qukf.cli import main
 from qukf.logs import BAGS_MISSING, FlightLog, LogError, detect_format, read_csv, read_log, write_csv
 from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours
+from qukf.replay.fused import POSE_SENSORS
 from qukf.replay.run import Fitting, replay
-from qukf.replay.stream import FUSED
 from qukf.vehicles import preset
 
 pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
@@ -285,8 +285,8 @@ MATRIX = [("pose_twist", "enu_flu", "sqlite3"), ("pose_twist", "ned_frd", "mcap-
 
 def histories_agree(a: FlightLog, b: FlightLog) -> None:
     # the pose sensors, what the run's CSV holds (a bag with sensor_msgs/Imu also has the IMU)
-    ra = replay(a, VEHICLE, ["qukf-coupled"], progress=False, fitting=Fitting(sensors=FUSED))
-    rb = replay(b, VEHICLE, ["qukf-coupled"], progress=False, fitting=Fitting(sensors=FUSED))
+    ra = replay(a, VEHICLE, ["qukf-coupled"], progress=False, fitting=Fitting(sensors=POSE_SENSORS))
+    rb = replay(b, VEHICLE, ["qukf-coupled"], progress=False, fitting=Fitting(sensors=POSE_SENSORS))
     ha, hb = ra.histories["qukf-coupled"], rb.histories["qukf-coupled"]
     np.testing.assert_array_equal(np.round(ha.t * 1e9), np.round(hb.t * 1e9))  # the same instants
     np.testing.assert_allclose(ha.physical, hb.physical, rtol=0.0, atol=AGREE_TOL)

@@ -18,9 +18,9 @@ from qukf.cli import main
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, read_log
 from qukf.logs.core import make_stream
+from qukf.replay.fused import POSE_SENSORS
 from qukf.replay.outputs import summary, timeseries
 from qukf.replay.run import replay
-from qukf.replay.stream import FUSED
 from qukf.vehicles import preset
 from test_calibration import flight_log
 
@@ -214,7 +214,7 @@ def test_the_start_is_the_first_instant_every_sensor_has_a_sample() -> None:
     np.testing.assert_allclose(x0[10:13], log["rate"].values[k0], atol=1e-12)
     np.testing.assert_array_equal(x0[WRENCH:], 0.0)
     ts = timeseries(r)
-    assert set(ts["sensor_names"].tolist()) == set(FUSED)
+    assert set(ts["sensor_names"].tolist()) == set(POSE_SENSORS)
 
 
 def test_a_vehicle_from_the_logs_px4_parameters() -> None:

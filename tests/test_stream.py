@@ -137,13 +137,13 @@ def send(port: int, *args: str, wait: bool = True) -> subprocess.Popen[str]:
 
 def _replay(log_path: Path) -> Any:
     from qukf.logs import read_log
+    from qukf.replay.fused import POSE_SENSORS
     from qukf.replay.run import Fitting, replay
-    from qukf.replay.stream import FUSED
 
     # what a live stream runs with: the pose sensors (no IMU), the wrench's noise from the vehicle
     # and the sensors' declared variances (as --defaults vehicle)
     return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False,
-                  fitting=Fitting(sensors=FUSED, defaults="vehicle")).histories[ESTIMATOR]
+                  fitting=Fitting(sensors=POSE_SENSORS, defaults="vehicle")).histories[ESTIMATOR]
 
 
 def _estimates(lines: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

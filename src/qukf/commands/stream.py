@@ -240,19 +240,20 @@ def _warm_up(name: str, vehicle: Any, params: Any, config: Any) -> None:
 
     from qukf._progress import compiling_notice
     from qukf.estimators import initial_state, make_estimator
-    from qukf.replay.stream import FUSED, Event, EventStep, fused_set
+    from qukf.replay.fused import POSE_SENSORS, fused_set
+    from qukf.replay.stream import Event, EventStep
     from qukf.vehicles.model import hover_thrusts_n
 
     s = fused_set()
     y = np.zeros(s.ny)
     y[0] = 1.0
-    est = make_estimator(name, params, config.estimator, initial_state(s, y), sensors=FUSED, t0=0.0)
+    est = make_estimator(name, params, config.estimator, initial_state(s, y), sensors=POSE_SENSORS, t0=0.0)
     u = hover_thrusts_n(vehicle, config.plant.gravity_m_s2) @ vehicle.effectiveness().T
     step = EventStep(est, u)
     with compiling_notice(f"the {name} stream", enabled=True):
         step.start(0.0)
-        step.take(Event(0.01, FUSED, y, u))
-        step.take(Event(0.02, FUSED[:1], y[:4], None))
+        step.take(Event(0.01, POSE_SENSORS, y, u))
+        step.take(Event(0.02, POSE_SENSORS[:1], y[:4], None))
         est.estimate_into(np.empty(19))
 
 

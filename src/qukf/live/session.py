@@ -52,7 +52,8 @@ from qukf.logs.csvlog import CsvWriter
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration
 from qukf.replay.defaults import flight_config
-from qukf.replay.stream import FUSED, Event, EventStep, fused_set
+from qukf.replay.fused import POSE_SENSORS, fused_set
+from qukf.replay.stream import Event, EventStep
 from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
@@ -74,7 +75,7 @@ REORDER_US = 1000
 # one instant's messages back to back.
 GROUP_WAIT_S = 0.001
 # The sample kinds a CSV row holds: the fused sensors, the velocity, the rotor thrusts.
-CSV_KINDS = (*FUSED, "velocity", "input")
+CSV_KINDS = (*POSE_SENSORS, "velocity", "input")
 WRENCH = PHYSICAL.slice("F_h").start
 
 
@@ -133,7 +134,7 @@ class LiveSession:
         # the replay's rule for what the configuration leaves out, from the vehicle alone (a
         # live stream has no log to read its sensors' noise from): replay --defaults vehicle
         self.vehicle, self.params = vehicle, params
-        self.config, self.tuning_sources = flight_config(config, vehicle, params.gravity_m_s2, None, FUSED, "vehicle")
+        self.config, _ = flight_config(config, vehicle, params.gravity_m_s2, None, POSE_SENSORS, "vehicle")
         self.calibration = calibration
         self.emit = emit
         self.reinit_gap_us = round(reinit_gap_s * 1e6)
@@ -257,7 +258,7 @@ class LiveSession:
             self._start(p, t_s)
             return
         assert self.step is not None
-        names = tuple(n for n in FUSED if n in p.samples)
+        names = tuple(n for n in POSE_SENSORS if n in p.samples)
         y = np.concatenate([p.samples[n] for n in names]) if names else None
         u = self._input(p.samples["input"]) if "input" in p.samples else None
         t_ev = (p.t_us - self.origin_us) * 1000 / 1e9  # the replay's Event time: its ns over 1e9
@@ -279,18 +280,18 @@ class LiveSession:
 
     def _start(self, p: _Instant, t_s: float) -> None:
         self._latest.update(p.samples)
-        if not all(k in self._latest for k in (*FUSED, "input")):
+        if not all(k in self._latest for k in (*POSE_SENSORS, "input")):
             return
         s = self._sensors
         y0 = np.empty(s.ny)
-        for name in FUSED:
+        for name in POSE_SENSORS:
             y0[s.y_slices[name]] = self._latest[name]
         x0 = initial_state(s, y0)
         if "velocity" in self._latest:
             x0[PHYSICAL.slice("v_w")] = self._latest["velocity"]
         u0 = self._input(self._latest["input"])
         t0 = (p.t_us - (self.origin_us or 0)) * 1000 / 1e9
-        self.est = make_estimator(self.name, self.params, self.config, x0, sensors=FUSED, t0=t0)
+        self.est = make_estimator(self.name, self.params, self.config, x0, sensors=POSE_SENSORS, t0=t0)
         self._W = self.est.model.wrench_jacobian(self.est.params)
         self.step = EventStep(self.est, u0, self._updated)
         self.step.start(t0)

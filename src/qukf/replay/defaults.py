@@ -70,16 +70,21 @@ NOISE_FLOORS = {"attitude": 1e-3, "position": 1e-3, "rate": 1e-2, "accelerometer
 FORCE_BLOCK, TORQUE_BLOCK = "F_h", "M_h"
 
 
+def _sigma_of_second_differences(d2: Array) -> Array:
+    """(k,): the white-noise standard deviation of samples whose second differences are ``d2``
+    (M, k), from their median absolute deviation (see the module docstring)."""
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    out: Array = MAD_TO_SIGMA * mad / math.sqrt(SECOND_DIFFERENCE_VARIANCE)
+    return out
+
+
 def white_noise_sigma(x: Array) -> Array:
     """(k,): the white-noise standard deviation of each column of the samples ``x`` (M, k),
     taken ``M >= 3`` at about even intervals, from the median absolute deviation of their
     second differences (see the module docstring)."""
     if x.shape[0] < 3:
         return np.full(x.shape[1], np.nan)
-    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    out: Array = MAD_TO_SIGMA * mad / math.sqrt(SECOND_DIFFERENCE_VARIANCE)
-    return out
+    return _sigma_of_second_differences(x[2:] - 2.0 * x[1:-1] + x[:-2])
 
 
 def attitude_steps(q_wb: Array) -> Array:
@@ -107,8 +112,7 @@ def sensor_noise_sigma(log: FlightLog, sensor: str) -> Array | None:
         return None
     if sensor == "attitude":
         # the steps' first differences are the attitudes' second differences
-        steps = attitude_steps(v)
-        return white_noise_sigma(np.cumsum(steps, axis=0))
+        return _sigma_of_second_differences(np.diff(attitude_steps(v), axis=0))
     return white_noise_sigma(v)
 
 

@@ -132,12 +132,12 @@ def _record_numbers(n_residual: int, smooth: bool) -> int:
 
 def history_bytes(n_updates: int, n_sensors: int, n_residual: int, record_every: int, smooth: bool) -> int:
     """The bytes one estimator's :class:`History` takes for ``n_updates`` updates: the time,
-    the wrench, its variance and the G sensors' NIS at every update, :func:`_record_numbers` at each recorded
-    one; with a lag, the smoother's whole states at every update (what it hands back before
+    the wrench, its variance and the G sensors' NIS at every update, :func:`_record_numbers` at
+    each recorded one; with a lag, the smoother's whole states at every update (what it hands back before
     they are thinned) and its wrench."""
     k = n_updates + 1
     r = k // record_every + 1
-    per_update = 13 + n_sensors + (PHYSICAL.nx + 1 + 6 if smooth else 0)
+    per_update = 1 + 6 + 6 + n_sensors + (PHYSICAL.nx + 1 + 6 if smooth else 0)
     return 8 * (k * per_update + r * _record_numbers(n_residual, smooth))
 
 
@@ -231,7 +231,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         record(k, names)
         k += 1
 
-    step = EventStep(driver, stream.u0, recorded, tally, None if own == stream.sensors else own)
+    step = EventStep(driver, stream.u0, recorded, tally, own)
     take = step.take
 
     # The first events take every path of the filter (and compile it on a cold cache); the bar
@@ -387,8 +387,8 @@ class Fitting(NamedTuple):
     the configuration's; ``sensors``: the sensors fused (``--sensors``; default None: every one
     the log has, :func:`~qukf.replay.fused.replay_sensors`); ``defaults``: where the values the
     configuration leaves out come from, ``"flight"`` the rule from the vehicle and the log
-    (:mod:`qukf.replay.defaults`), ``"simulation"`` the declared defaults of qukf's simulated
-    scenario."""
+    (:mod:`qukf.replay.defaults`), ``"vehicle"`` its part from the vehicle alone (a live
+    stream's), ``"simulation"`` the declared defaults of qukf's simulated scenario."""
 
     fit_drag: bool = True
     tune: str = "off"

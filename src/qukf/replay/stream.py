@@ -25,9 +25,6 @@ from qukf.vehicles import DEFAULT_VEHICLE, Rotor, Vehicle, resolve_vehicle
 Array = NDArray[np.float64]
 
 
-# The pose sensors: what a live stream fuses (a replay's are its own, ReplayStream.sensors).
-FUSED: tuple[str, ...] = POSE_SENSORS
-
 DEFAULT_ESTIMATORS: tuple[str, ...] = ("qukf-coupled",)
 FROM_LOG = "from-log"
 # The default vehicle of each log format (a ULog has none: its vehicle must be named).
@@ -210,7 +207,7 @@ class Events(Sequence[Event]):
     keys start, ``ko`` and ``kr``."""
 
     def __init__(self, kt: NDArray[np.int64], ko: NDArray[np.int8], kr: NDArray[np.int64], samples: Sequence[Array],
-                 u: Array, names: Sequence[str] = FUSED) -> None:
+                 u: Array, names: Sequence[str] = POSE_SENSORS) -> None:
         self.names = tuple(names)
         starts = np.flatnonzero(np.concatenate([[True], np.diff(kt) > 0])) if kt.size else np.zeros(0, dtype=np.int64)
         self._t_ns = kt[starts]
@@ -274,7 +271,7 @@ class ReplayStream:
     u0: Array
     events: Events
     counts: SampleCounts
-    sensors: tuple[str, ...] = FUSED
+    sensors: tuple[str, ...] = POSE_SENSORS
 
     @property
     def n_updates(self) -> int:
@@ -287,7 +284,7 @@ def _ns(t: Array) -> NDArray[np.int64]:
 
 
 def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                 sensors: Sequence[str] = FUSED) -> ReplayStream:
+                 sensors: Sequence[str] = POSE_SENSORS) -> ReplayStream:
     """The events of the replay fusing ``sensors`` (see :mod:`qukf.replay`); :class:`LogError`
     when a fused sensor has no valid sample.
 
@@ -361,8 +358,8 @@ class EventStep:
     ``on_update(names)`` (the estimate after it is the update's), then, with a new input, the
     prediction up to ``t`` under the held one (nothing when just updated) and the new input
     held from ``t`` on. ``after_call()`` follows each call of the driver (the replay's tally of
-    its smoother's time). ``sensors``: the sensors the driver fuses, when not every one the
-    events name (a replay's paper model leaves the accelerometer out): an event's others are
+    its smoother's time). ``sensors``: the sensors the driver fuses (None: every one the
+    events name; a replay's paper model leaves the accelerometer out): an event's others are
     left out of its update, and an event with none of them is a prediction to its ``t``
     (``on_update(())`` then, so that every estimator of a replay records at the same instants)."""
 

@@ -49,8 +49,8 @@ from qukf.logs import FlightLog, LogError
 from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelNoise, ModelParams, SensorNoise
 from qukf.replay.calibration import Calibration
-from qukf.replay.fused import estimator_sensors
-from qukf.replay.stream import FUSED, EventStep, LogInput, ReplayStream, build_stream
+from qukf.replay.fused import POSE_SENSORS, estimator_sensors
+from qukf.replay.stream import EventStep, LogInput, ReplayStream, build_stream
 from qukf.sensors import UNITS
 
 Array = NDArray[np.float64]
@@ -130,7 +130,7 @@ def _block_values(estimator: str, config: EstimatorConfig, kind: str, src: Mappi
     return out
 
 
-def base_values(estimator: str, config: EstimatorConfig, sensors: Sequence[str] = FUSED,
+def base_values(estimator: str, config: EstimatorConfig, sensors: Sequence[str] = POSE_SENSORS,
                 sources: Mapping[str, str] | None = None) -> dict[str, Tuned]:
     """The values the estimator runs with under ``config`` that :func:`tune` may scale, with
     where each comes from: the two wrench blocks' process-noise densities (``<block>.q``,
@@ -193,7 +193,7 @@ def cut_log(log: FlightLog, t0: float, t1: float = math.inf) -> FlightLog:
 
 
 def _window_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                   window: tuple[float, float], sensors: Sequence[str] = FUSED) -> ReplayStream:
+                   window: tuple[float, float], sensors: Sequence[str] = POSE_SENSORS) -> ReplayStream:
     """The replay's events over ``window`` only, started there from the measurements."""
     cut = cut_log(log, *window)
     k = max(int(np.searchsorted(u_in.t, window[0], side="right")) - 1, 0)  # the input held at the start
@@ -226,7 +226,7 @@ def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, co
         total[0] += 0.5 * (logdet + float(nup @ np.linalg.solve(Sp, nup)))
         total[1] += 1
 
-    step = EventStep(est, stream.u0, add, sensors=None if own == stream.sensors else own)
+    step = EventStep(est, stream.u0, add, sensors=own)
     step.start(stream.t0)
     for ev in stream.events:
         step.take(ev)
@@ -236,7 +236,8 @@ def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, co
 
 def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration: Calibration | None,
          params: ModelParams, config: EstimatorConfig, window: tuple[float, float] | None,
-         progress: bool = False, sensors: Sequence[str] = FUSED, sources: Mapping[str, str] | None = None) -> Tuning:
+         progress: bool = False, sensors: Sequence[str] = POSE_SENSORS,
+         sources: Mapping[str, str] | None = None) -> Tuning:
     """The tuning ``estimator`` runs with: ``mode`` ``"off"``: ``config`` as it is; ``"auto"``:
     the scales of the module docstring fitted on ``window`` (:class:`LogError` without one, or
     when it holds too few updates). ``sensors``: the replay's fused sensors; ``sources``: where
