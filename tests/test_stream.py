@@ -44,6 +44,8 @@ STREAM_VS_CSV_REPLAY = 1e-9
 # pulse widths instead of the 1 µs steps, force 0.00049 N); the bounds are three times those.
 ULOG_FORCE_RMS_N = 2e-3
 ULOG_TORQUE_RMS_NM = 2e-3
+# A --group-wait (s) longer than any pause of a loaded machine: the updates are made by the stamps.
+GROUPED_BY_STAMPS_S = 1.0
 # The longest a stream takes to start listening (s): its warm-up loads the compiled filter
 # steps, or compiles them on a cold cache.
 START_TIMEOUT_S = 900.0
@@ -196,7 +198,9 @@ def test_ten_times_real_time_equals_the_replays(tmp_path: Path) -> None:
 
     csv = tmp_path / "stream.csv"
     mcap = tmp_path / "stream.mcap"
-    with stream("--csv", str(csv), "--export-mcap", str(mcap)) as s:
+    # updates made by the stamps alone (a long --group-wait): a pause of the sender or of the
+    # stream on a loaded machine then drops no sample as late, and the stream sees the ULog's samples
+    with stream("--csv", str(csv), "--export-mcap", str(mcap), "--group-wait", str(GROUPED_BY_STAMPS_S)) as s:
         send(s.port, "--speed", "10")
         assert s.stop() == 0
     _check_against_csv_replay(s, csv)
@@ -204,6 +208,7 @@ def test_ten_times_real_time_equals_the_replays(tmp_path: Path) -> None:
     _check_mcap(s, mcap)
     info = s.summary
     assert info["end"] == "interrupted" and info["reinits"] == 0 and info["gaps"] == []
+    assert info["dropped"] == {"late": 0, "duplicate": 0}
     assert info["messages"]["ATTITUDE_QUATERNION"] > 500 and info["messages"]["SERVO_OUTPUT_RAW"] > 250
     assert info["samples"]["imu"] > 5000  # read and counted, not fused
 

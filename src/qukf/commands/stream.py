@@ -16,7 +16,7 @@ from qukf.configio import ConfigError
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.filters.base import FilterInputError
 from qukf.live import LiveError
-from qukf.live.session import REINIT_GAP_S
+from qukf.live.session import GROUP_WAIT_S, REINIT_GAP_S
 from qukf.logs import LogError
 from qukf.replay.stream import DEFAULT_ESTIMATORS
 
@@ -66,6 +66,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--reinit-gap", type=float, default=REINIT_GAP_S, metavar="S",
                    help=f"a gap in the samples longer than S seconds re-initialises the estimator from the next "
                         f"samples; shorter ones are predicted through (default {REINIT_GAP_S:g})")
+    p.add_argument("--group-wait", type=float, default=GROUP_WAIT_S, metavar="S",
+                   help=f"make an update once no message has come for S seconds (wall clock), when no later stamp "
+                        f"has come first; longer waits drop fewer samples as late on a loaded computer, at that much "
+                        f"more latency (default {GROUP_WAIT_S:g})")
     p.add_argument("--baud", type=int, default=57600, help="a serial device's baud rate (default 57600)")
 
 
@@ -97,7 +101,7 @@ def _stream(args: argparse.Namespace) -> int:
         raise LiveError(f"--estimator: unknown estimator {args.estimator!r} (choose from: "
                         f"{', '.join(ESTIMATOR_NAMES)})")
     for value, option in ((args.duration, "--duration"), (args.timeout, "--timeout"),
-                          (args.reinit_gap, "--reinit-gap")):
+                          (args.reinit_gap, "--reinit-gap"), (args.group_wait, "--group-wait")):
         _positive(value, option)
     if args.max_samples is not None and args.max_samples < 1:
         raise LiveError(f"--max-samples: must be a whole number >= 1, got {args.max_samples}")
@@ -139,7 +143,7 @@ def _stream(args: argparse.Namespace) -> int:
                                                                       dir=args.export_mcap.absolute().parent))
             csv_path = Path(spool) / "samples.csv"
         session = LiveSession(args.estimator, vehicle, params, config.estimator, emit, calibration,
-                              reinit_gap_s=args.reinit_gap, record=csv_path)
+                              reinit_gap_s=args.reinit_gap, record=csv_path, group_wait_s=args.group_wait)
         cleanup.callback(session.abort_csv)  # a no-op once the CSV is in place
         return _run(args, session, csv_path, conn_box, published, vehicle, config, calibration)
 

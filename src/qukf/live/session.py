@@ -72,7 +72,9 @@ REINIT_GAP_S = 1.0
 # and may arrive after one stamped in microseconds within that millisecond.
 REORDER_US = 1000
 # ... or when no sample at all has arrived for this long (s, wall clock): the autopilot sends
-# one instant's messages back to back.
+# one instant's messages back to back. The default for an estimate's latency; on a loaded
+# computer a pause of the sender or of this process longer than it takes an instant before
+# all of its samples have come, and the rest are dropped as late (``--group-wait``).
 GROUP_WAIT_S = 0.001
 # The sample kinds a CSV row holds: the fused sensors, the velocity, the rotor thrusts.
 CSV_KINDS = (*POSE_SENSORS, "velocity", "input")
@@ -129,7 +131,7 @@ class LiveSession:
     def __init__(self, estimator: str, vehicle: Vehicle, params: ModelParams, config: EstimatorConfig,
                  emit: Callable[[dict[str, Any]], None], calibration: Calibration | None = None,
                  reinit_gap_s: float = REINIT_GAP_S, record: str | Path | None = None,
-                 clock: Callable[[], int] = time.perf_counter_ns) -> None:
+                 clock: Callable[[], int] = time.perf_counter_ns, group_wait_s: float = GROUP_WAIT_S) -> None:
         self.name = estimator
         # the replay's rule for what the configuration leaves out, from the vehicle alone (a
         # live stream has no log to read its sensors' noise from): replay --defaults vehicle
@@ -138,6 +140,7 @@ class LiveSession:
         self.calibration = calibration
         self.emit = emit
         self.reinit_gap_us = round(reinit_gap_s * 1e6)
+        self.group_wait_s = group_wait_s
         self.clock = clock
         self.counts = Counts()
         self.gaps: list[Gap] = []
@@ -215,12 +218,12 @@ class LiveSession:
         p.samples[s.kind] = s.value
         self._count(s.kind)
 
-    def idle(self, now_ns: int, wait_s: float = GROUP_WAIT_S) -> float:
-        """Take the open instants when no sample has come for ``wait_s`` (wall clock); returns
-        how long (s) until they are due (infinity when none is open)."""
+    def idle(self, now_ns: int) -> float:
+        """Take the open instants when no sample has come for ``group_wait_s`` (wall clock);
+        returns how long (s) until they are due (infinity when none is open)."""
         if not self._open:
             return math.inf
-        left = wait_s - (now_ns - self._arrival_ns) / 1e9
+        left = self.group_wait_s - (now_ns - self._arrival_ns) / 1e9
         if left <= 0.0:
             self.flush()
             return math.inf
