@@ -34,8 +34,12 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fo
 
 KILL_POINTS = 20  # kills per writer
 SEED = 20261223  # the kill delays' generator
-# Delays are drawn over this multiple of a whole write's time, so that some kills come after it.
+# Delays are drawn over this multiple of a whole write's time (the slowest of WRITE_TIMINGS), so
+# that some kills come after it; one more kill comes at AFTER_SPAN times it, after the write on a
+# machine whose load changes while the test runs (a kill then finds the new set whole).
 DELAY_SPAN = 1.2
+WRITE_TIMINGS = 3
+AFTER_SPAN = 3.0
 PNG_END = b"IEND\xaeB`\x82"  # the last chunk of a complete PNG
 
 
@@ -92,9 +96,9 @@ def _check_kills(write: Callable[[], object], out: Path) -> None:
     names = set(old)
     assert MANIFEST in names and len(names) > 2
     rng = np.random.default_rng(SEED)
-    span = DELAY_SPAN * _whole_write_s(write)
+    span = DELAY_SPAN * max(_whole_write_s(write) for _ in range(WRITE_TIMINGS))
     outcomes = set()
-    for delay in rng.uniform(0.0, span, KILL_POINTS):
+    for delay in [*rng.uniform(0.0, span, KILL_POINTS), AFTER_SPAN * span]:
         before = _inodes(out)
         _kill_after(write, float(delay))
         now = _inodes(out)
