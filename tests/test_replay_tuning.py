@@ -1,12 +1,14 @@
-"""``qukf replay --tune``: the estimators' noise fitted by the innovation likelihood on the
-calibration window (qukf.replay.tuning). On a simulated log whose sensor noise is known, the fit
-recovers each sensor's variance from a configuration four times off; every value the replay ran
-with is in replay.json with its unit and source; bad input is one line.
+"""``qukf replay --tune``: the estimators' noise fitted on the calibration window
+(qukf.replay.tuning), by default with ``--calibrate``. On a simulated log whose sensor noise is
+known, the fit recovers each sensor's variance from a configuration four times off; ``--tune
+full`` fits the wrench's random walk too; a window too short for the default fit is a warning;
+every value the replay ran with is in replay.json with its unit and source; bad input is one line.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -14,7 +16,7 @@ import pytest
 from conftest import simulate_to_csv
 from qukf.cli import main
 from qukf.models.params import EstimatorConfig, SensorNoise
-from qukf.replay.tuning import SCALE_LIMIT, base_values, scaled_config
+from qukf.replay.tuning import MATCH_RTOL, SCALE_LIMIT, WRENCH_XTOL, base_values, lowest_scale, scaled_config
 from qukf.sensors import UNITS
 
 # What the fit is held to: each sensor's variance within 20 % of the simulation's.
@@ -100,3 +102,50 @@ def test_bad_tuning_input_is_one_line(simulated_csv: Path, tmp_path: Path, capsy
                          "--out", str(tmp_path / "b")], capsys)
     assert code == 2 and "fewer than 100" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_calibrated_replay_fits_the_sensors_noise_by_default(
+        simulated_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    runs = {}
+    for label, extra in (("default", []), ("off", ["--tune", "off"]), ("full", ["--tune", "full"])):
+        out = tmp_path / label
+        code, _, err = _run(["replay", str(simulated_csv), "--calibrate", "0.2:4.8", "--no-progress", "--no-figures",
+                             "--estimators", "qukf-coupled", "--out", str(out), *extra], capsys)
+        assert code == 0, err
+        runs[label] = json.loads((out / "replay.json").read_text())["estimators"]["qukf-coupled"]["tuning"]
+    auto, off, full = runs["default"], runs["off"], runs["full"]
+    assert auto["fit"]["mode"] == "auto" and "fit" not in off and full["fit"]["mode"] == "full"
+    for s in SENSORS:  # the sensors' R fitted, from the log's values
+        name = f"sensors.{s}.variance"
+        assert auto[name]["source"] == "fitted" and off[name]["source"] == "log"
+        assert auto[name]["value"] == pytest.approx(
+            [auto["fit"]["scales"][name] * v for v in off[name]["value"]], rel=1e-12)
+        # matched: each sensor's NIS median within the match's tolerance of its law's, on the window
+        assert abs(auto["fit"]["nis_median_over_chi2_median"][s] - 1.0) <= MATCH_RTOL
+    # ... and the wrench's random walk is the rule's unless --tune full
+    assert auto["F_h.q"] == off["F_h.q"] and auto["F_h.q"]["source"] == "vehicle"
+    assert full["F_h.q"]["source"] == "fitted" and full["M_h.q"]["source"] == "fitted"
+    w = full["fit"]["scales"]["F_h.q"]
+    assert w == full["fit"]["scales"]["M_h.q"] and abs(math.log(w)) > math.log(WRENCH_XTOL)  # it moved
+    assert full["fit"]["nll_per_update_after"] < full["fit"]["nll_per_update_before"]
+
+
+def test_a_window_too_short_for_the_default_fit_is_a_warning(
+        simulated_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "short"
+    code, _, err = _run(["replay", str(simulated_csv), "--calibrate", "0.2:1.5", "--no-progress", "--no-figures",
+                         "--estimators", "qukf-coupled", "--out", str(out)], capsys)
+    assert code == 0, err
+    info = json.loads((out / "replay.json").read_text())
+    tuning = info["estimators"]["qukf-coupled"]["tuning"]
+    assert "fewer than 100" in tuning["fit"]["skipped"]
+    assert all(tuning[f"sensors.{s}.variance"]["source"] == "log" for s in SENSORS)
+    lines = [w for w in info["warnings"] if "the noise was not fitted" in w]
+    assert len(lines) == 1 and lines[0] in err
+
+
+def test_the_fit_keeps_each_variance_at_or_above_the_floor() -> None:
+    assert lowest_scale("position", (4e-6, 1e-6, 1e-5)) == pytest.approx(1.0)  # its smallest at the floor (1 mm)^2
+    assert lowest_scale("position", (1e-4,) * 3) == pytest.approx(1e-2)
+    assert lowest_scale("attitude", (1e-8,) * 3) == 1.0  # already below: not raised, not lowered
+    assert lowest_scale("rate", (1e3,) * 3) == 1.0 / SCALE_LIMIT  # far above: the search's own limit

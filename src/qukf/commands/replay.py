@@ -18,6 +18,7 @@ from qukf.replay.fused import REPLAY_SENSORS, parse_sensors
 from qukf.replay.outputs import log_name, report_text, summary, write_outputs
 from qukf.replay.run import Fitting, Recording, parse_window, replay
 from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
+from qukf.replay.tuning import TUNE_MODES
 from qukf.vehicles import DEFAULT_VEHICLE
 
 
@@ -49,10 +50,11 @@ def add_parser(sub: Any) -> None:
                    "contact-free window (or the first steady hover after take-off) and apply them")
     g.add_argument("--calibration", type=Path, metavar="FILE", help="apply a calibration.json of another flight "
                    "of the same vehicle")
-    p.add_argument("--tune", choices=("off", "auto"), default="off",
-                   help="auto: fit the wrench's process noise and a scale on each sensor's R to the log, by the "
-                        "innovation likelihood on the calibration window (needs --calibrate); off (default): the "
-                        "configuration's values")
+    p.add_argument("--tune", choices=TUNE_MODES,
+                   help="auto: fit a scale on each sensor's R on the calibration window, so that its NIS follows its "
+                        "chi-square law; full: the wrench's random walk too, by the innovation likelihood (a "
+                        "contact-free window favours a slow one); off: the configuration's and the defaults' values "
+                        "(default: auto with --calibrate, else off)")
     p.add_argument("--defaults", choices=("flight", "vehicle", "simulation"), default="flight",
                    help="the values --config leaves out: flight (default): the wrench's noise from the vehicle's "
                         "weight and inertia, each sensor's variance from the log's own samples; vehicle: the "

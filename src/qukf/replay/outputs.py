@@ -75,6 +75,10 @@ def summary(result: ReplayResult) -> dict[str, Any]:
         warnings += band_warnings(name, entry["windows"])
         if name in result.tunings:
             entry["tuning"] = result.tunings[name].to_json()
+            fit = result.tunings[name].fit
+            if fit is not None and "skipped" in fit:
+                warnings.append(f"{name}: the noise was not fitted (--tune {fit['mode']}): {fit['skipped']}; it runs "
+                                "with the defaults' values (a longer --calibrate window fits them)")
         tr = truth_rmse(h, log)
         if tr is not None:
             entry["truth_rmse"] = tr

@@ -383,15 +383,17 @@ DEFAULT_RECORDING = Recording()
 class Fitting(NamedTuple):
     """What a replay takes from the log and fits to it besides the calibration's window:
     ``fit_drag`` False keeps the vehicle's drag in a calibration; ``tune`` ``"auto"`` fits the
-    estimators' noise on the calibration window (:mod:`qukf.replay.tuning`), ``"off"`` keeps
-    the configuration's; ``sensors``: the sensors fused (``--sensors``; default None: every one
-    the log has, :func:`~qukf.replay.fused.replay_sensors`); ``defaults``: where the values the
+    sensors' noise on the calibration window, ``"full"`` the wrench's random walk too
+    (:mod:`qukf.replay.tuning`), ``"off"`` keeps the configuration's, None (the default) is
+    ``"auto"`` when the replay fits a calibration (``calibrate``) and ``"off"`` otherwise;
+    ``sensors``: the sensors fused (``--sensors``; default None: every one the log has,
+    :func:`~qukf.replay.fused.replay_sensors`); ``defaults``: where the values the
     configuration leaves out come from, ``"flight"`` the rule from the vehicle and the log
     (:mod:`qukf.replay.defaults`), ``"vehicle"`` its part from the vehicle alone (a live
     stream's), ``"simulation"`` the declared defaults of qukf's simulated scenario."""
 
     fit_drag: bool = True
-    tune: str = "off"
+    tune: str | None = None
     sensors: tuple[str, ...] | None = None
     defaults: str = "flight"
 
@@ -438,12 +440,14 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     the histories fit in the memory available, unless ``recording.force``) happens before the
     first estimator runs.
     """
-    if fitting.tune not in TUNE_MODES:
+    if fitting.tune is not None and fitting.tune not in TUNE_MODES:
         raise LogError(f"--tune: expected one of {', '.join(TUNE_MODES)}, got {fitting.tune!r}")
+    tune_mode = fitting.tune if fitting.tune is not None else ("auto" if calibrate is not None else "off")
     if fitting.defaults not in DEFAULTS_MODES:
         raise LogError(f"--defaults: expected one of {', '.join(DEFAULTS_MODES)}, got {fitting.defaults!r}")
-    if fitting.tune == "auto" and calibrate is None:
-        raise LogError("--tune auto: needs a contact-free window to fit on: give --calibrate T0:T1 or --calibrate auto")
+    if tune_mode != "off" and calibrate is None:
+        raise LogError(f"--tune {tune_mode}: needs a contact-free window to fit on: give --calibrate T0:T1 or "
+                       "--calibrate auto")
     unknown = [e for e in estimators if e not in ESTIMATOR_NAMES]
     if unknown:
         raise LogError(f"--estimators: unknown estimator {unknown[0]!r} (choose from: {', '.join(ESTIMATOR_NAMES)})")
@@ -498,8 +502,8 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
                      f"the replay's records ({stream.n_updates} updates, {len(estimators)} estimators, every "
                      f"{every} recorded)", "give fewer --estimators or a larger --record-every, or insist with --force")
     tune_window = cal.window_s if calibrate is not None and cal is not None else None
-    tunings = {name: tune(name, fitting.tune, log, u_in, cal, params, cfg, tune_window, progress, fused, sources)
-               for name in estimators}
+    tunings = {name: tune(name, tune_mode, log, u_in, cal, params, cfg, tune_window, progress, fused, sources,
+                          required=fitting.tune is not None) for name in estimators}
     histories = {name: run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
                  for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,

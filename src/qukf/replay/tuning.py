@@ -1,33 +1,47 @@
 """``qukf replay --tune auto``: the estimators' noise fitted to the log, on a contact-free window.
 
-What is fitted, per estimator: one scale on the process noise of each of the model's two
-wrench blocks (the force's and the torque's random walk, ``F_h`` and ``M_h``; the paper model's
-observer states ``upsilon_f`` and ``upsilon_m``) and one scale on each fused sensor's ``R``
-(attitude, position, rate, and the accelerometer and the gyro when the IMU is fused): five
-numbers without the IMU, seven with it, each multiplying the value the run would otherwise
-use (the configuration file's, else the model's or the sensor's declared default).
+``--tune auto`` is the default of a replay with ``--calibrate`` (the calibration's window is
+the fit's); ``--tune off`` keeps the values the run would otherwise use.
 
-The criterion is the innovation likelihood (the prediction-error decomposition of a Kalman
-filter's likelihood): over the window's updates, minus the log-likelihood of each update's
-innovation ``nu`` (the stacked residuals of the sensors it fused) under its predicted
-covariance ``S``::
+What is fitted, per estimator: one scale on each fused sensor's ``R`` (attitude, position,
+rate, and the accelerometer and the gyro when the IMU is fused) and one scale on the process
+noise of the model's two wrench blocks together (the force's and the torque's random walk,
+``F_h`` and ``M_h``; the paper model's observer states ``upsilon_f`` and ``upsilon_m``), which
+keeps the ratio of the two that the rule of :mod:`qukf.replay.defaults` gives them. Each
+multiplies the value the run would otherwise use (the configuration file's, else the rule's or
+the declared default).
 
-    NLL = 1/2 sum_k [ log det S_k + nu_k^T S_k^-1 nu_k ]        (constant terms dropped)
+The criterion, in two parts that each answer one question of the data:
 
-It is the likelihood of the data under the filter's own noise model, so its maximum is where
-the filter's predicted spread matches the innovations it meets, sensor by sensor and over time:
-``R`` too small makes ``nu^T S^-1 nu`` large, ``R`` too large makes ``log det S`` large. The
-wrench's process noise and the sensors' ``R`` are told apart by time: the random walk's share of
-``S`` grows with the time since the last correction, and the innovations' correlation from step
-to step is its signature; white sensor noise has none. The window must be contact-free (the
-calibration window, where the external wrench is zero after the calibration): a push there is
-read as process noise.
+* **Each sensor's R: its NIS matched to its law.** A consistent filter's normalised innovation
+  squared of a sensor of ``d`` residual dimensions follows a chi-square law of ``d`` degrees of
+  freedom. The scale on the sensor's ``R`` is chosen so that the *median* of its NIS over the
+  window is that law's median. Where ``R`` makes up the innovation covariance ``S`` this is the
+  innovation likelihood's own condition for a scale on ``R`` (the NIS's mean equal to ``d``),
+  taken on the median instead of the mean: real innovations have heavy tails (a gust, a
+  marker swap), and the replay's self-check judges the share of NIS inside its band, which a
+  few large values should not decide. It is solved by a secant iteration in log space on each
+  scale (the NIS falls with its scale by the share of ``R`` in ``S``, measured from one
+  iteration to the next), to a 2 % match (:data:`MATCH_RTOL`) or :data:`MATCH_MAX_ITER` runs.
+* **The wrench's random walk: the innovation likelihood.** The NIS cannot tell a wrench that
+  wanders from noisy sensors; the likelihood of the innovations (the prediction-error
+  decomposition of a Kalman filter's likelihood) can, by time: the random walk's share of
+  ``S`` grows with the time since the last correction, and the innovations' correlation from
+  step to step is its signature, where white sensor noise has none. Over the window's
+  updates, minus the log-likelihood of each update's innovation ``nu`` (the stacked residuals
+  of the sensors it fused) under its predicted covariance ``S``::
 
-During the fit every gate is open (``gate_probability`` 1, no resets), so that the likelihood
-sees every innovation, and the first :data:`FIT_SETTLE_S` of the window are left out of the sum
-(the filter starts there from the measurements, its velocity unknown). The scales are searched
-in log space by Nelder-Mead, within ``[1/SCALE_LIMIT, SCALE_LIMIT]``, from 1 (the values the run
-would use), for at most :data:`FIT_MAX_EVALUATIONS` runs of the filter over the window.
+      NLL = 1/2 sum_k [ log det S_k + nu_k^T S_k^-1 nu_k ]        (constant terms dropped)
+
+  is minimised over the wrench's log-scale by bounded Brent search (to a factor
+  :data:`WRENCH_XTOL`, at most :data:`WRENCH_MAX_EVALUATIONS` runs), with the sensors' scales
+  matched first at the rule's wrench noise and matched again at the chosen one.
+
+The window must be contact-free (the calibration window, where the external wrench is zero
+after the calibration): a push there is read as process noise. During the fit every gate is
+open (``gate_probability`` 1, no resets), so that every innovation counts, and the first
+:data:`FIT_SETTLE_S` of the window are left out (the filter starts there from the
+measurements, its velocity unknown). Every scale stays within ``[1/SCALE_LIMIT, SCALE_LIMIT]``.
 
 The fit is judged on the rest of the flight by the replay's self-check (``consistency``) and by
 the independent check of the force band (:mod:`qukf.replay.reference`).
@@ -44,18 +58,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from qukf._chi2 import chi2_quantile
 from qukf.estimators import make_estimator, parse_name
 from qukf.logs import FlightLog, LogError
 from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelNoise, ModelParams, SensorNoise
 from qukf.replay.calibration import Calibration
+from qukf.replay.defaults import NOISE_FLOORS
 from qukf.replay.fused import POSE_SENSORS, estimator_sensors
 from qukf.replay.stream import EventStep, LogInput, ReplayStream, build_stream
 from qukf.sensors import UNITS
 
 Array = NDArray[np.float64]
 
-TUNE_MODES = ("off", "auto")
+TUNE_MODES = ("off", "auto", "full")
 # The wrench's process-noise blocks of each model (force, torque).
 WRENCH_BLOCKS = {"coupled": ("F_h", "M_h"), "paper": ("upsilon_f", "upsilon_m")}
 # Left out of the likelihood at the window's start: the filter starts from the measurements,
@@ -63,15 +79,23 @@ WRENCH_BLOCKS = {"coupled": ("F_h", "M_h"), "paper": ("upsilon_f", "upsilon_m")}
 FIT_SETTLE_S = 1.0
 # The fewest updates the likelihood may be taken on.
 FIT_MIN_UPDATES = 100
-# The scales searched: within [1 / SCALE_LIMIT, SCALE_LIMIT] of the values the run would use.
+# Every scale stays within [1 / SCALE_LIMIT, SCALE_LIMIT] of the value the run would use.
 SCALE_LIMIT = 1e3
-# The filter runs the search may make, its first steps (a factor 4 on each scale, in log space)
-# and its tolerances on the log-scales (a 2 % change) and on the negative log-likelihood per
-# update (nats).
-FIT_MAX_EVALUATIONS = 150
-FIT_FIRST_STEP = math.log(4.0)
-FIT_XATOL = 0.02
-FIT_FATOL = 1e-4
+# The sensors' NIS matched to their law's median within this relative error, in at most this
+# many runs of the filter; one step of the secant moves a scale by at most MATCH_MAX_STEP (a
+# factor, in log space), and its measured slope (the share of R in S) is taken no smaller than
+# MATCH_MIN_SLOPE (a sensor whose R is a small part of S: a step 10 times the mismatch at most).
+MATCH_RTOL = 0.02
+MATCH_MAX_ITER = 8
+MATCH_MAX_STEP = math.log(100.0)
+MATCH_MIN_SLOPE = 0.1
+# The wrench's scale: searched within [1 / WRENCH_SEARCH, WRENCH_SEARCH] of the rule's value and
+# found to within the factor WRENCH_XTOL, in at most WRENCH_MAX_EVALUATIONS runs of the filter.
+WRENCH_SEARCH = 100.0
+WRENCH_XTOL = 1.25
+WRENCH_MAX_EVALUATIONS = 12
+# The matching runs after the wrench's search, at its scale.
+REMATCH_MAX_ITER = 3
 
 
 @dataclass(frozen=True)
@@ -202,19 +226,48 @@ def _window_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | No
     return build_stream(cut, u_cut, calibration, sensors)
 
 
-def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,
-                   t_from: float) -> tuple[float, int]:
-    """``(NLL, updates)``: the module docstring's negative log-likelihood of the innovations of
-    the updates at ``t >= t_from`` of ``estimator`` run over ``stream`` under ``config``."""
+@dataclass(frozen=True)
+class WindowRun:
+    """One run of an estimator over the fit's window: ``nll`` (the module docstring's negative
+    log-likelihood over its ``updates`` updates from the settle time on; infinity when a
+    covariance was not positive definite) and ``nis`` (sensor -> the NIS of its updates, (K,))."""
+
+    nll: float
+    updates: int
+    nis: dict[str, Array]
+
+    def median_mismatch(self, dof: Mapping[str, int]) -> dict[str, float]:
+        """Per sensor, ``log(median NIS / chi-square median)``: how far its NIS lies above (>0)
+        or below its law; 0 for a sensor with no update in the window."""
+        out = {}
+        for name, d in dof.items():
+            v = self.nis[name]
+            v = v[np.isfinite(v) & (v > 0)]
+            out[name] = math.log(float(np.median(v)) / chi2_quantile(0.5, d)) if v.size else 0.0
+        return out
+
+
+def window_run(estimator: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,
+               t_from: float, likelihood: bool = True) -> WindowRun:
+    """``estimator`` run over ``stream`` under ``config``: its sensors' NIS at the updates at
+    ``t >= t_from`` (s), and with ``likelihood`` its likelihood there (else ``nll`` is 0)."""
     own = estimator_sensors(estimator, stream.sensors)
     est = make_estimator(estimator, params, config, stream.x0, sensors=own, t0=stream.t0)
     s = est.sensors
     rows = {name: np.arange(s.residual_slices[name].start, s.residual_slices[name].stop) for name in s.names}
+    group = {name: g for g, name in enumerate(s.names)}
+    nis: dict[str, list[float]] = {name: [] for name in s.names}
     total = [0.0, 0]  # the sum, the updates in it
 
     def add(names: tuple[str, ...]) -> None:
         nu, S = est.innovation, est.S
         if not names or est.t < t_from or nu is None or S is None or not math.isfinite(total[0]):
+            return
+        per_group = est.nis
+        for m in names:
+            nis[m].append(float(per_group[group[m]]))
+        total[1] += 1
+        if not likelihood:
             return
         idx = np.concatenate([rows[m] for m in names])
         Sp = S[np.ix_(idx, idx)]
@@ -224,69 +277,145 @@ def innovation_nll(estimator: str, stream: ReplayStream, params: ModelParams, co
             return
         nup = nu[idx]
         total[0] += 0.5 * (logdet + float(nup @ np.linalg.solve(Sp, nup)))
-        total[1] += 1
 
     step = EventStep(est, stream.u0, add, sensors=own)
     step.start(stream.t0)
     for ev in stream.events:
         step.take(ev)
-    nll, n = float(total[0]), int(total[1])
-    return nll, n
+    return WindowRun(float(total[0]), int(total[1]), {k: np.asarray(v) for k, v in nis.items()})
+
+
+def lowest_scale(sensor: str, variance: Sequence[float]) -> float:
+    """The smallest scale the fit may put on ``sensor``'s ``variance`` (its unit squared): the
+    one that brings its smallest component to the defaults' floor
+    (:data:`qukf.replay.defaults.NOISE_FLOORS`, squared), never above 1 (a value already below
+    the floor, from a configuration file, is not raised) nor below ``1 / SCALE_LIMIT``. A
+    logged signal smoother than the floor is most often a flight stack's filtered one: trusting
+    it more than the floor would trust it more than the model predicts (on the X8's mocap the
+    match would go on to a 30 µm position)."""
+    floor = NOISE_FLOORS.get(sensor, 0.0) ** 2
+    least = min(variance)
+    if floor <= 0.0 or least <= 0.0:
+        return 1.0 / SCALE_LIMIT
+    return min(1.0, max(1.0 / SCALE_LIMIT, floor / least))
+
+
+class _Fit:
+    """The fit's runs of one estimator over its window, counted (and shown on ``bar``)."""
+
+    def __init__(self, estimator: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,
+                 base: dict[str, Tuned], bar: Any) -> None:
+        self.estimator, self.stream, self.params, self.config, self.base = estimator, stream, params, config, base
+        self.t_from = stream.t0 + FIT_SETTLE_S
+        self.sensors = [k.split(".")[1] for k in base if k.startswith("sensors.")]
+        self.dof = {name: UNITS[name].m for name in self.sensors}
+        self.low_r = np.log([lowest_scale(name, base[f"sensors.{name}.variance"].value) for name in self.sensors])
+        self.high_r = np.full(len(self.sensors), math.log(SCALE_LIMIT))
+        self.bar = bar
+        self.runs = 0
+
+    def run(self, log_wrench: float, log_r: Array, likelihood: bool) -> WindowRun:
+        """The window under the wrench's log-scale and the sensors' log-scales ``log_r``."""
+        self.runs += 1
+        self.bar.update()
+        scales = [math.exp(log_wrench)] * 2 + np.exp(log_r).tolist()
+        return window_run(self.estimator, self.stream, self.params,
+                          scaled_config(self.estimator, self.config, self.base, scales, open_gates=True), self.t_from,
+                          likelihood)
+
+    def match(self, log_wrench: float, log_r: Array, max_iter: int, likelihood: bool = False,
+              first: WindowRun | None = None) -> tuple[Array, WindowRun]:
+        """The sensors' log-scales whose NIS medians match their law (the module docstring),
+        from ``log_r``, at the wrench's log-scale; with the last run (its likelihood taken with
+        ``likelihood``). ``first``: the run at ``log_r``, when already made."""
+        x = log_r.copy()
+        r = first if first is not None else self.run(log_wrench, x, likelihood)
+        prev: tuple[Array, Array] | None = None
+        for _ in range(max_iter - 1):
+            mis = np.array([m for m in r.median_mismatch(self.dof).values()])
+            pinned = ((x <= self.low_r) & (mis < 0.0)) | ((x >= self.high_r) & (mis > 0.0))  # at a bound, pushed out
+            if np.all(pinned | (np.abs(mis) <= math.log1p(MATCH_RTOL))):
+                break
+            slope = np.ones_like(x)
+            if prev is not None:  # the NIS's fall per log-scale, measured: the share of R in S
+                dx, dm = x - prev[0], mis - prev[1]
+                ok = np.abs(dx) > 1e-12
+                slope[ok] = np.clip(-dm[ok] / dx[ok], MATCH_MIN_SLOPE, 1.0)
+            prev = (x.copy(), mis)
+            x = np.clip(x + np.clip(mis / slope, -MATCH_MAX_STEP, MATCH_MAX_STEP), self.low_r, self.high_r)
+            r = self.run(log_wrench, x, likelihood)
+        return x, r
 
 
 def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration: Calibration | None,
          params: ModelParams, config: EstimatorConfig, window: tuple[float, float] | None,
          progress: bool = False, sensors: Sequence[str] = POSE_SENSORS,
-         sources: Mapping[str, str] | None = None) -> Tuning:
+         sources: Mapping[str, str] | None = None, required: bool = True) -> Tuning:
     """The tuning ``estimator`` runs with: ``mode`` ``"off"``: ``config`` as it is; ``"auto"``:
-    the scales of the module docstring fitted on ``window`` (:class:`LogError` without one, or
-    when it holds too few updates). ``sensors``: the replay's fused sensors; ``sources``: where
-    the values ``config`` holds come from, where not from a configuration file
+    the sensors' scales of the module docstring fitted on ``window``, ``"full"`` the wrench's
+    too (:class:`LogError` without a window, or when it holds too few updates; unless not
+    ``required``, the default's case: then ``config`` as it is, the fit ``skipped`` with the
+    reason). ``sensors``: the replay's fused sensors; ``sources``: where the values ``config``
+    holds come from, where not from a configuration file
     (:func:`qukf.replay.defaults.flight_config`)."""
     base = base_values(estimator, config, sensors, sources)
     spreads = spread_values(estimator, config, sources)
     if mode == "off":
         return Tuning(config, {**base, **spreads})
-    if mode != "auto":
+    if mode not in TUNE_MODES:
         raise LogError(f"--tune: expected one of {', '.join(TUNE_MODES)}, got {mode!r}")
     if window is None:
-        raise LogError("--tune auto: needs a contact-free window to fit on: give --calibrate T0:T1 or --calibrate auto")
-    from scipy.optimize import minimize
+        raise LogError(f"--tune {mode}: needs a contact-free window to fit on: give --calibrate T0:T1 or "
+                       "--calibrate auto")
     from tqdm import tqdm
 
-    stream = _window_stream(log, u_in, calibration, window, sensors)
-    t_from = stream.t0 + FIT_SETTLE_S
-    limit = math.log(SCALE_LIMIT)
-    bar = tqdm(total=FIT_MAX_EVALUATIONS, desc=f"tune {estimator}", unit="run", disable=not progress,
-               mininterval=0.25)
-    counted: list[int] = []
-
-    def cost(theta: Array) -> float:
-        bar.update()
-        cfg = scaled_config(estimator, config, base, np.exp(theta).tolist(), open_gates=True)
-        nll, n = innovation_nll(estimator, stream, params, cfg, t_from)
-        counted.append(n)
-        return nll / n if n else math.inf
-
-    n_scales = len(base)
-    theta0 = np.zeros(n_scales)
-    before = cost(theta0)
-    if counted[-1] < FIT_MIN_UPDATES:
+    with_wrench = mode == "full"
+    total = MATCH_MAX_ITER + (WRENCH_MAX_EVALUATIONS + REMATCH_MAX_ITER if with_wrench else 0)
+    bar = tqdm(total=total, desc=f"tune {estimator}", unit="run", disable=not progress, mininterval=0.25)
+    fit = _Fit(estimator, _window_stream(log, u_in, calibration, window, sensors), params, config, base, bar)
+    n_r = len(fit.sensors)
+    first = fit.run(0.0, np.zeros(n_r), True)
+    if first.updates < FIT_MIN_UPDATES:
         bar.close()
-        raise LogError(f"--tune auto: the window {window[0]:.2f}..{window[1]:.2f} s holds {counted[-1]} updates "
-                       f"after its first {FIT_SETTLE_S:g} s, fewer than {FIT_MIN_UPDATES}: give a longer --calibrate")
-    simplex = np.vstack([theta0, theta0 + FIT_FIRST_STEP * np.eye(n_scales)])
-    res = minimize(cost, theta0, method="Nelder-Mead", bounds=[(-limit, limit)] * n_scales,
-                   options={"maxfev": FIT_MAX_EVALUATIONS - 1, "xatol": FIT_XATOL, "fatol": FIT_FATOL,
-                            "initial_simplex": simplex})
+        why = (f"the window {window[0]:.2f}..{window[1]:.2f} s holds {first.updates} updates after its first "
+               f"{FIT_SETTLE_S:g} s, fewer than {FIT_MIN_UPDATES}")
+        if not required:
+            return Tuning(config, {**base, **spreads}, {"mode": mode, "skipped": why})
+        raise LogError(f"--tune {mode}: {why}: give a longer --calibrate")
+    start = np.clip(np.zeros(n_r), fit.low_r, fit.high_r)
+    log_r, last = fit.match(0.0, start, MATCH_MAX_ITER, likelihood=not with_wrench,
+                            first=first if np.all(start == 0.0) else None)
+    stages = {"match": fit.runs}
+    log_w = 0.0
+    if with_wrench:
+        from scipy.optimize import minimize_scalar
+
+        limit = math.log(WRENCH_SEARCH)
+
+        def cost(lw: float) -> float:
+            r = fit.run(lw, log_r, True)
+            return r.nll / r.updates if r.updates else math.inf
+
+        res = minimize_scalar(cost, bounds=(-limit, limit), method="bounded",
+                              options={"xatol": math.log(WRENCH_XTOL), "maxiter": WRENCH_MAX_EVALUATIONS})
+        log_w = float(res.x)
+        stages["wrench"] = fit.runs - stages["match"]
+        log_r, last = fit.match(log_w, log_r, REMATCH_MAX_ITER, likelihood=True)
+        stages["rematch"] = fit.runs - stages["match"] - stages["wrench"]
     bar.close()
-    scales = np.exp(res.x).tolist()
+    scales = [math.exp(log_w)] * 2 + np.exp(log_r).tolist()
     cfg = scaled_config(estimator, config, base, scales)
-    values = {k: Tuned(tuple(s * x for x in v.value), v.unit, "fitted")
-              for (k, v), s in zip(base.items(), scales, strict=True)}
+    fitted = [k for k in base if with_wrench or k.startswith("sensors.")]
+    values = {k: Tuned(tuple(sc * x for x in v.value), v.unit, "fitted") if k in fitted else v
+              for (k, v), sc in zip(base.items(), scales, strict=True)}
     values.update(spreads)
-    fit = {"window_s": [float(window[0]), float(window[1])], "settle_s": FIT_SETTLE_S, "updates": counted[0],
-           "scales": dict(zip(base, scales, strict=True)), "evaluations": int(res.nfev) + 1,
-           "nll_per_update_before": before, "nll_per_update_after": float(res.fun),
-           "criterion": "innovation likelihood, gates open"}
-    return Tuning(cfg, values, fit)
+    mismatch = last.median_mismatch(fit.dof)
+    info = {"mode": mode, "window_s": [float(window[0]), float(window[1])], "settle_s": FIT_SETTLE_S,
+            "updates": first.updates, "scales": {k: sc for k, sc in zip(base, scales, strict=True) if k in fitted},
+            "evaluations": fit.runs, "evaluations_per_stage": stages,
+            "nll_per_update_before": first.nll / first.updates,
+            "nll_per_update_after": last.nll / last.updates if last.updates else None,
+            "nis_median_over_chi2_median": {k: math.exp(v) for k, v in mismatch.items()},
+            "criterion": "each sensor's NIS median matched to its chi-square law's" + (
+                "; the wrench's random walk by the innovation likelihood" if with_wrench else "") + "; gates open"}
+    return Tuning(cfg, values, info)
