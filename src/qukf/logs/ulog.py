@@ -12,7 +12,13 @@ Topics (instance 0 of each) and the streams they become, all turned from NED/FRD
 * ``vehicle_angular_velocity`` ``xyz[0..2]`` -> ``rate``;
 * ``sensor_combined`` ``gyro_rad[0..2]`` -> ``gyro`` (at ``timestamp``) and
   ``accelerometer_m_s2[0..2]`` -> ``accelerometer`` (specific force, at ``timestamp +
-  accelerometer_timestamp_relative``; NaN where that is PX4's "invalid" marker);
+  accelerometer_timestamp_relative``; NaN where that is PX4's "invalid" marker). Without it,
+  ``vehicle_imu`` (calibrated): ``delta_angle[0..2] / delta_angle_dt`` -> ``gyro`` and
+  ``delta_velocity[0..2] / delta_velocity_dt`` -> ``accelerometer``, the mean over each
+  interval at its end (``timestamp_sample``), as ``sensor_combined`` gives the same samples
+  (a test checks it on the shared PX4 log); without either, ``sensor_accel`` and
+  ``sensor_gyro`` ``x y z`` (the drivers' samples in the body frame, not calibrated: their
+  offsets are the bias states' to find);
 * ``actuator_motors`` ``control[0..n-1]`` -> ``motor_command`` (normalised 0..1, ``n`` =
   ``CA_ROTOR_COUNT``); PX4 writes NaN for a stopped (disarmed) motor: it becomes 0;
 * ``vehicle_land_detected`` ``landed``, ``ground_contact``, ``maybe_landed`` ->
@@ -55,7 +61,8 @@ RELATIVE_TIMESTAMP_INVALID = 2147483647
 RECEIVE_KEY = "receive time"
 
 TOPICS = ("vehicle_attitude", "vehicle_local_position", "vehicle_angular_velocity", "sensor_combined",
-          "actuator_motors", "vehicle_land_detected")
+          "vehicle_imu", "sensor_accel", "sensor_gyro", "actuator_motors", "vehicle_land_detected")
+
 REQUIRED_TOPICS = ("vehicle_attitude", "vehicle_local_position", "vehicle_angular_velocity", "actuator_motors")
 RESET_COUNTERS = {"vehicle_local_position": ("xy_reset_counter", "z_reset_counter", "vxy_reset_counter",
                                              "vz_reset_counter", "heading_reset_counter"),
@@ -173,7 +180,9 @@ def px4_streams(path: str, found: Mapping[str, PX4Topic], rotor_count: float | N
             cmd, motors.fresh(), f"actuator_motors control[0..{n_rotors - 1}] ({motors.time_key})")
 
     sc = found.get("sensor_combined")
-    if sc is not None:
+    if sc is None:
+        _imu_fallback(path, found, t_us, raw, notes)
+    else:
         gyro = ned_frd_vectors_to_ours(sc.fields([f"gyro_rad[{i}]" for i in range(3)]))
         t_us["gyro"], raw["gyro"] = sc.t_us, (gyro, sc.fresh(), f"sensor_combined gyro_rad[0..2] ({sc.time_key})")
         acc = ned_frd_vectors_to_ours(sc.fields([f"accelerometer_m_s2[{i}]" for i in range(3)]))
@@ -194,6 +203,37 @@ def px4_streams(path: str, found: Mapping[str, PX4Topic], rotor_count: float | N
         t_us["land_detected"], raw["land_detected"] = land.t_us, (
             land.fields(names), land.fresh(), f"vehicle_land_detected {' '.join(names)} ({land.time_key})")
     return t_us, raw
+
+
+def _imu_fallback(path: str, found: Mapping[str, PX4Topic], t_us: dict[str, np.ndarray], raw: Raw,
+                  notes: list[str]) -> None:
+    """The accelerometer and gyro streams of a log without ``sensor_combined``: from
+    ``vehicle_imu``'s integrals, else from ``sensor_accel`` and ``sensor_gyro`` (module
+    docstring); added to ``t_us`` and ``raw``, what is left out said in ``notes``."""
+    vi = found.get("vehicle_imu")
+    if vi is not None:
+        for stream, delta in (("gyro", "delta_angle"), ("accelerometer", "delta_velocity")):
+            dt_s = vi.field(f"{delta}_dt") * 1e-6
+            values = vi.fields([f"{delta}[{i}]" for i in range(3)])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                mean = np.where(dt_s[:, None] > 0.0, values / dt_s[:, None], np.nan)
+            t_us[stream], raw[stream] = vi.t_us, (ned_frd_vectors_to_ours(mean), vi.fresh(),
+                                                  f"vehicle_imu {delta}[0..2] / {delta}_dt ({vi.time_key})")
+        notes.append("no sensor_combined topic: the accelerometer and the gyro from vehicle_imu")
+        return
+    taken = []
+    for stream, topic in (("accelerometer", "sensor_accel"), ("gyro", "sensor_gyro")):
+        tp = found.get(topic)
+        if tp is None:
+            continue
+        t_us[stream], raw[stream] = tp.t_us, (ned_frd_vectors_to_ours(tp.fields(["x", "y", "z"])), tp.fresh(),
+                                              f"{topic} x y z ({tp.time_key}; not calibrated)")
+        taken.append(topic)
+    if taken:
+        notes.append(f"no sensor_combined or vehicle_imu topic: the IMU from {' and '.join(taken)} (not calibrated)")
+    else:
+        notes.append("no sensor_combined, vehicle_imu, sensor_accel or sensor_gyro topic: no accelerometer or "
+                     "gyro stream")
 
 
 def _load(path: str, ulog_class: Callable[..., Any]) -> tuple[Any, str]:
@@ -291,8 +331,6 @@ def read_ulog(path: str | Path) -> FlightLog:
         notes.append(f"pyulog reports a damaged stretch in the file (messages skipped): {complaint}")
 
     t_us, raw = px4_streams(path, found, params.get("CA_ROTOR_COUNT"), notes)
-    if "sensor_combined" not in found:
-        notes.append("no sensor_combined topic: no accelerometer or gyro stream")
     origin_us = int(min(int(t[0]) for t in t_us.values() if t.size))
     streams = streams_from_raw(raw, {k: (t - origin_us) / 1e6 for k, t in t_us.items()}, found)
     notes.extend(px4_topic_notes(found, origin_us))
