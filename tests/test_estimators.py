@@ -76,6 +76,8 @@ def test_hover_is_finite_unit_and_wrench_free(rng: np.random.Generator, name: st
     assert est.innovation is not None and est.innovation.shape == (9,)
     assert est.S is not None and est.S.shape == (9, 9)
     assert np.all(np.linalg.eigvalsh(est.wrench_cov) > 0.0)
+    W = est.model.wrench_jacobian(est.params)  # the wrench's covariance is W P W^T, in both modes
+    np.testing.assert_array_equal(est.wrench_cov, W @ est.P @ W.T)
     np.testing.assert_allclose(est.r_w, truth[4:7], atol=5 * SIGMA_POS)
     tail = np.array(wrenches)[HOVER_STEPS // 2 :]
     rms = np.sqrt(np.mean(tail**2, axis=0))

@@ -447,3 +447,21 @@ def test_model_params_from_the_transport_vehicle_are_the_defaults() -> None:
     assert calibrated.drag_n_per_m_s == (0.1, 0.2, 0.3)
     assert calibrated.gravity_m_s2 == 9.80665 and calibrated.sample_time_s == 0.005
     assert calibrated.mass_kg == transport.mass_kg and calibrated.J.tolist() == transport.inertia.tolist()
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_set_dt_gives_the_record_fill_makes(name: str) -> None:
+    """A record rewritten for a new step (``set_dt``, only its fields that depend on the step) is
+    the record ``fill`` makes for that step, field by field, bit for bit; for a full inertia too,
+    and for a model with more blocks (the IMU's biases)."""
+    from qukf.sensors.imu import ACCEL_BIAS, GYRO_BIAS
+
+    rng = np.random.default_rng(11)
+    params = full_inertia(rng)
+    for model in (MODELS[name], MODELS[name].with_blocks((ACCEL_BIAS, GYRO_BIAS))):
+        rec = model.record(params, 0.01, 2.0)
+        for dt in (0.0037, 0.01, 1e-6, 0.25):
+            model.set_dt(rec, params, dt, 2.0)
+            fresh = model.record(params, dt, 2.0)
+            for field in model.dtype.names or ():
+                np.testing.assert_array_equal(rec[0][field], fresh[0][field], err_msg=f"{name}: {field} at dt {dt}")

@@ -263,6 +263,11 @@ class Estimator:
         self._own_rate = np.zeros(G, dtype=np.bool_)
         self._resets = np.zeros(G, dtype=np.int64)
         self._wrench_map = model.wrench_jacobian(rec)
+        # The coupled model's map picks the wrench's own error block: its covariance is that
+        # block of P, which W P W^T computes to the same numbers (products with 1 and 0).
+        cols = np.flatnonzero(np.any(self._wrench_map != 0.0, axis=0))
+        picks = cols.size == 6 and cols[-1] - cols[0] == 5 and np.array_equal(self._wrench_map[:, cols], np.eye(6))
+        self._wrench_block = slice(int(cols[0]), int(cols[0]) + 6) if picks else None
         self._physical = np.empty(PHYSICAL.nx)
         self._p_arg = argument(self._filter.params)  # the filter's record, as compiled code takes it
         # estimate_into's compiled call, through its entry point after the first (qukf._jit): its
@@ -281,7 +286,7 @@ class Estimator:
         dt = dt_ns / NS_PER_S
         f = self._filter
         self._model.set_dt(f.params, self._params, dt, self._delta)
-        f.Q[...] = np.diag(self._q_density * dt)
+        np.fill_diagonal(f.Q, self._q_density * dt)  # Q is diagonal: its off-diagonal zeros stay
         self._dt_ns = dt_ns
 
     # --- the fixed-rate path ------------------------------------------------------------------
@@ -824,8 +829,11 @@ class Estimator:
     @property
     def wrench_cov(self) -> Array:
         """Covariance (6, 6) of :attr:`wrench`, ``W P W^T`` with the linear map ``W`` (6, n)."""
+        P = self._filter.live_state()[1]
+        if self._wrench_block is not None:
+            return P[self._wrench_block, self._wrench_block].copy()
         W = self._wrench_map
-        return W @ self._filter.live_state()[1] @ W.T
+        return W @ P @ W.T
 
     @property
     def innovation(self) -> Array | None:

@@ -161,7 +161,6 @@ class LiveSession:
         self._row = np.empty(PHYSICAL.nx)
         self._first_ns = 0
         self._boot_us = 0
-        self._W: Array | None = None
         self._csv = (CsvWriter(record, ("attitude", "position", "velocity", "rate", "rotor_thrust"),
                                vehicle.n_rotors) if record is not None else None)
 
@@ -295,7 +294,6 @@ class LiveSession:
         u0 = self._input(self._latest["input"])
         t0 = (p.t_us - (self.origin_us or 0)) * 1000 / 1e9
         self.est = make_estimator(self.name, self.params, self.config, x0, sensors=POSE_SENSORS, t0=t0)
-        self._W = self.est.model.wrench_jacobian(self.est.params)
         self.step = EventStep(self.est, u0, self._updated)
         self.step.start(t0)
 
@@ -316,9 +314,9 @@ class LiveSession:
         added by the session, ``latency_us``: from the receipt of the instant's first sample to
         this estimate, before it is written)."""
         est = self.est
-        assert est is not None and self._W is not None
+        assert est is not None
         est.estimate_into(self._row)
-        cov = self._W @ est.P @ self._W.T
+        cov = est.wrench_cov
         nis = est.nis
         return {"t_s": est.t_ns / 1e9, "t_boot_s": self._boot_us / 1e6, "wrench": self._row[WRENCH:].tolist(),
                 "wrench_sigma": np.sqrt(np.clip(np.diag(cov), 0.0, None)).tolist(),

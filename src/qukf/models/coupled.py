@@ -76,6 +76,11 @@ def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) ->
     rec[0]["coupled_wrench"] = 1
 
 
+def fill_dt(rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) -> None:
+    """What of :func:`fill`'s record depends on the step: its length ``dt`` (s)."""
+    rec[0]["dt_s"] = dt
+
+
 @jit_inline
 def f_coupled(x: np.ndarray, u: np.ndarray, p: Any, out: np.ndarray) -> None:
     """One step of the coupled model (eqs. (40)-(42) with the wrench in the dynamics):
@@ -161,7 +166,7 @@ register_model("coupled", PARAMS, f_coupled, F_coupled, physical_coupled, tail_c
                LAYOUT.error_offset(LINEAR_TAIL))
 
 
-COUPLED = RigidBodyModel("coupled", LAYOUT, PARAMS, f_coupled, F_coupled, physical_coupled, fill)
+COUPLED = RigidBodyModel("coupled", LAYOUT, PARAMS, f_coupled, F_coupled, physical_coupled, fill, fill_dt=fill_dt)
 
 
 def with_blocks(name: str, blocks: tuple[Block, ...]) -> RigidBodyModel:

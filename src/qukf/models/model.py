@@ -53,6 +53,9 @@ class RigidBodyModel:
     fill: Callable[[np.ndarray, ModelParams, float, float], None]
     observer_delta: bool = False  # True: the wrench is Upsilon + delta [v, omega] (eq. (35))
     config_key: str = ""  # the table of EstimatorConfig with its noise overrides (default: name)
+    # The part of ``fill`` that depends on the step's length (and delta): what set_dt rewrites
+    # in a record ``fill`` made for the same parameters (None: ``fill`` again).
+    fill_dt: Callable[[np.ndarray, ModelParams, float, float], None] | None = None
 
     def __post_init__(self) -> None:
         check_kinematic_prefix(self.layout)
@@ -84,8 +87,10 @@ class RigidBodyModel:
         return rec
 
     def set_dt(self, rec: np.ndarray, params: ModelParams, dt: float, delta: float = 0.0) -> None:
-        """Rewrite ``rec`` in place for a step of ``dt`` s (the record a filter holds)."""
-        self.fill(rec, params, dt, delta)
+        """Rewrite ``rec`` in place for a step of ``dt`` s (the record a filter holds, filled for
+        ``params``): only its fields that depend on ``dt`` and ``delta`` (``fill_dt``), which
+        gives the record ``fill`` would (a test checks it field by field)."""
+        (self.fill_dt or self.fill)(rec, params, dt, delta)
 
     def physical_state(self, x: Array, rec: np.ndarray) -> Array:
         """The physical state (19,) ``[q_wb, r_w, v_w, omega_b, F_h, M_h]`` of the model state."""

@@ -16,6 +16,7 @@ full, non-diagonal ``J``). ``W u`` holds the known forces: ``-(R(q) F_b + F_drag
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -74,6 +75,18 @@ PARAMS = np.dtype([*RIGID_BODY_FIELDS,
                    ("e_torque", np.float64, (3, 3))])  # expm(-delta dt J^-1): torque block of E
 
 
+@functools.lru_cache(maxsize=16)
+def _inertia_axes(J_flat: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The eigenvalues (3,) and eigenvectors (3, 3) of the symmetric part of the inertia whose
+    nine numbers are ``J_flat`` (row-major, kg m^2): taken once per inertia, not once per step
+    of a new length (a replay's irregular intervals)."""
+    J = np.array(J_flat).reshape(3, 3)
+    lam, V = np.linalg.eigh(0.5 * (J + J.T))
+    lam.flags.writeable = False
+    V.flags.writeable = False
+    return lam, V
+
+
 def upsilon_transition(params: ModelParams, delta: float, dt: float) -> np.ndarray:
     """``E = expm(-A dt)`` (6, 6), ``A = delta M^-1``, ``M = blkdiag(m_s I_3, J)`` (eq. (36)).
 
@@ -85,17 +98,23 @@ def upsilon_transition(params: ModelParams, delta: float, dt: float) -> np.ndarr
     # J is symmetric positive definite (ModelParams checks it), so J = V diag(lam) V^T with V
     # orthogonal and expm(-delta dt J^-1) = V diag(exp(-delta dt / lam)) V^T exactly: no general
     # matrix exponential (and no scipy.linalg import) needed.
-    J = params.J
-    lam, V = np.linalg.eigh(0.5 * (J + J.T))
+    lam, V = _inertia_axes(tuple(np.asarray(params.J, dtype=np.float64).ravel().tolist()))
     E[3:, 3:] = (V * np.exp(-delta * dt / lam)) @ V.T
     return E
 
 
 def fill(rec: np.ndarray, params: ModelParams, dt: float, delta: float) -> None:
     """The parameter record of a step of ``dt`` s with the observer gain ``delta``."""
+    fill_rigid_body(rec, params.mass_kg, params.gravity_m_s2, dt, params.J, params.drag)
+    fill_dt(rec, params, dt, delta)
+
+
+def fill_dt(rec: np.ndarray, params: ModelParams, dt: float, delta: float) -> None:
+    """What of :func:`fill`'s record depends on the step's length ``dt`` (s) and on ``delta``:
+    them, and the observer's transition over the step."""
     if not (math.isfinite(delta) and delta > 0.0):
         raise ValueError(f"delta: the paper model's observer gain must be finite and > 0, got {delta!r}")
-    fill_rigid_body(rec, params.mass_kg, params.gravity_m_s2, dt, params.J, params.drag)
+    rec[0]["dt_s"] = dt
     E = upsilon_transition(params, delta, dt)
     rec[0]["delta"] = delta
     rec[0]["e_force"] = E[0, 0]
@@ -199,4 +218,5 @@ def physical_paper(x: np.ndarray, p_arr: np.ndarray, out: np.ndarray) -> None:
 
 register_model("paper", PARAMS, f_paper, F_paper, physical_paper, tail_paper, LAYOUT.error_offset(LINEAR_TAIL))
 
-PAPER = RigidBodyModel("paper", LAYOUT, PARAMS, f_paper, F_paper, physical_paper, fill, observer_delta=True)
+PAPER = RigidBodyModel("paper", LAYOUT, PARAMS, f_paper, F_paper, physical_paper, fill, observer_delta=True,
+                       fill_dt=fill_dt)

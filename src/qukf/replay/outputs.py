@@ -167,6 +167,22 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
     return out
 
 
+# The deflate level of timeseries.npz: 1, the fastest (numpy's savez_compressed takes zlib's
+# default, 6, for a file 5 to 10 % smaller in a few times the time).
+NPZ_COMPRESSLEVEL = 1
+
+
+def save_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    """``arrays`` as a compressed ``.npz`` at ``path`` (what :func:`numpy.savez_compressed`
+    writes, at deflate level :data:`NPZ_COMPRESSLEVEL`; :func:`numpy.load` reads it)."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=NPZ_COMPRESSLEVEL) as z:
+        for name, a in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
+
+
 def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
                   info: Mapping[str, Any] | None = None) -> list[Path]:
     """``timeseries.npz``, ``replay.json`` (``info``, default :func:`summary` of ``result``),
@@ -177,7 +193,7 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
     with atomic_directory(out_dir) as (tmp, names):
         ts = timeseries(result)
         info = summary(result) if info is None else info
-        np.savez_compressed(tmp / "timeseries.npz", **ts)  # type: ignore[arg-type]
+        save_npz(tmp / "timeseries.npz", ts)
         names.append("timeseries.npz")
         write_json_atomic(tmp / "replay.json", info)
         names.append("replay.json")

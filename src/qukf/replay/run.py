@@ -184,7 +184,6 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     innov = np.full((R, s.my), np.nan)
     innov_var = np.full((R, s.my), np.nan)
     res_slices = [s.residual_slices[nm] for nm in s.names]
-    W = est.model.wrench_jacobian(est.params)
     w0 = PHYSICAL.slice("F_h").start
     row = np.empty(PHYSICAL.nx)
     j = 0  # the next recorded row (rows[j])
@@ -196,7 +195,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         t[k] = est.t
         est.estimate_into(row)
         wrench[k] = row[w0:]
-        cov = W @ est.P @ W.T
+        cov = est.wrench_cov
         wrench_var[k] = np.diag(cov)
         if present:
             nis[k] = est.nis
