@@ -89,6 +89,8 @@ MATCH_RTOL = 0.02
 MATCH_MAX_ITER = 8
 MATCH_MAX_STEP = math.log(100.0)
 MATCH_MIN_SLOPE = 0.1
+# A scale that moved by less than this (in log space) between two runs gives no slope.
+MATCH_MIN_MOVE = 1e-12
 # The wrench's scale: searched within [1 / WRENCH_SEARCH, WRENCH_SEARCH] of the rule's value and
 # found to within the factor WRENCH_XTOL, in at most WRENCH_MAX_EVALUATIONS runs of the filter.
 WRENCH_SEARCH = 100.0
@@ -323,28 +325,41 @@ class _Fit:
                           scaled_config(self.estimator, self.config, self.base, scales, open_gates=True), self.t_from,
                           likelihood)
 
+    def mismatch(self, x: Array, r: WindowRun) -> tuple[Array, float]:
+        """Per sensor, its NIS median's log-ratio to its law's under the log-scales ``x`` (the run
+        ``r``), and the largest of those not held at a bound in the direction they push (0 when
+        every sensor is matched or held)."""
+        mis = np.array(list(r.median_mismatch(self.dof).values()))
+        pinned = ((x <= self.low_r) & (mis < 0.0)) | ((x >= self.high_r) & (mis > 0.0))  # at a bound, pushed out
+        free = np.abs(mis[~pinned])
+        return mis, float(free.max()) if free.size else 0.0
+
     def match(self, log_wrench: float, log_r: Array, max_iter: int, likelihood: bool = False,
               first: WindowRun | None = None) -> tuple[Array, WindowRun]:
         """The sensors' log-scales whose NIS medians match their law (the module docstring),
-        from ``log_r``, at the wrench's log-scale; with the last run (its likelihood taken with
-        ``likelihood``). ``first``: the run at ``log_r``, when already made."""
+        from ``log_r``, at the wrench's log-scale, with their run (its likelihood taken with
+        ``likelihood``): the best-matched of the runs made, should the iteration not converge.
+        ``first``: the run at ``log_r``, when already made."""
         x = log_r.copy()
         r = first if first is not None else self.run(log_wrench, x, likelihood)
+        mis, worst = self.mismatch(x, r)
+        best = (worst, x.copy(), r)
         prev: tuple[Array, Array] | None = None
         for _ in range(max_iter - 1):
-            mis = np.array([m for m in r.median_mismatch(self.dof).values()])
-            pinned = ((x <= self.low_r) & (mis < 0.0)) | ((x >= self.high_r) & (mis > 0.0))  # at a bound, pushed out
-            if np.all(pinned | (np.abs(mis) <= math.log1p(MATCH_RTOL))):
+            if worst <= math.log1p(MATCH_RTOL):
                 break
             slope = np.ones_like(x)
             if prev is not None:  # the NIS's fall per log-scale, measured: the share of R in S
                 dx, dm = x - prev[0], mis - prev[1]
-                ok = np.abs(dx) > 1e-12
-                slope[ok] = np.clip(-dm[ok] / dx[ok], MATCH_MIN_SLOPE, 1.0)
+                moved = np.abs(dx) > MATCH_MIN_MOVE
+                slope[moved] = np.clip(-dm[moved] / dx[moved], MATCH_MIN_SLOPE, 1.0)
             prev = (x.copy(), mis)
             x = np.clip(x + np.clip(mis / slope, -MATCH_MAX_STEP, MATCH_MAX_STEP), self.low_r, self.high_r)
             r = self.run(log_wrench, x, likelihood)
-        return x, r
+            mis, worst = self.mismatch(x, r)
+            if worst < best[0]:
+                best = (worst, x.copy(), r)
+        return best[1], best[2]
 
 
 def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration: Calibration | None,
