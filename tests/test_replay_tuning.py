@@ -149,3 +149,27 @@ def test_the_fit_keeps_each_variance_at_or_above_the_floor() -> None:
     assert lowest_scale("position", (1e-4,) * 3) == pytest.approx(1e-2)
     assert lowest_scale("attitude", (1e-8,) * 3) == 1.0  # already below: not raised, not lowered
     assert lowest_scale("rate", (1e3,) * 3) == 1.0 / SCALE_LIMIT  # far above: the search's own limit
+
+
+def test_the_match_keeps_its_best_run_when_the_nis_does_not_fall_with_the_scale(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A sensor whose NIS rises with its variance's scale (no R of a consistent filter does;
+    a window the model cannot describe might): the iteration moves away, and the match returns
+    the run it started from, the best-matched one, not its last."""
+    import numpy as np
+
+    from qukf.replay import tuning
+
+    law = tuning.chi2_quantile(0.5, 3)
+
+    def fake_run(fit: object, log_wrench: float, log_r: np.ndarray, likelihood: bool) -> tuning.WindowRun:
+        # the median NIS is twice its law's at the start and grows with the scale
+        return tuning.WindowRun(0.0, 200, {"rate": np.full(200, 2.0 * law * math.exp(float(log_r[0])))})
+
+    fit = object.__new__(tuning._Fit)
+    fit.sensors, fit.dof = ["rate"], {"rate": 3}
+    fit.low_r, fit.high_r = np.array([-math.log(SCALE_LIMIT)]), np.array([math.log(SCALE_LIMIT)])
+    monkeypatch.setattr(tuning._Fit, "run", fake_run)
+    x, r = fit.match(0.0, np.zeros(1), tuning.MATCH_MAX_ITER)
+    assert x.tolist() == [0.0]
+    assert np.median(r.nis["rate"]) == pytest.approx(2.0 * law)

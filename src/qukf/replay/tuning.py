@@ -325,28 +325,32 @@ class _Fit:
                           scaled_config(self.estimator, self.config, self.base, scales, open_gates=True), self.t_from,
                           likelihood)
 
-    def mismatch(self, x: Array, r: WindowRun) -> tuple[Array, float]:
+    def mismatch(self, x: Array, r: WindowRun) -> tuple[Array, float, float]:
         """Per sensor, its NIS median's log-ratio to its law's under the log-scales ``x`` (the run
-        ``r``), and the largest of those not held at a bound in the direction they push (0 when
-        every sensor is matched or held)."""
+        ``r``); the sum of their squares (which run matches best: a sensor held at its bound adds
+        the same to every run); and the largest size of those not held at a bound in the
+        direction they push (0 when every sensor is matched or held there: nothing to do)."""
         mis = np.array(list(r.median_mismatch(self.dof).values()))
         pinned = ((x <= self.low_r) & (mis < 0.0)) | ((x >= self.high_r) & (mis > 0.0))  # at a bound, pushed out
         free = np.abs(mis[~pinned])
-        return mis, float(free.max()) if free.size else 0.0
+        return mis, float(np.sum(mis**2)), float(free.max()) if free.size else 0.0
 
     def match(self, log_wrench: float, log_r: Array, max_iter: int, likelihood: bool = False,
               first: WindowRun | None = None) -> tuple[Array, WindowRun]:
         """The sensors' log-scales whose NIS medians match their law (the module docstring),
         from ``log_r``, at the wrench's log-scale, with their run (its likelihood taken with
-        ``likelihood``): the best-matched of the runs made, should the iteration not converge.
-        ``first``: the run at ``log_r``, when already made."""
+        ``likelihood``). Should the iteration not converge, or converge (at a bound) to a worse
+        match than it began with, the best-matched of the runs made (the least sum of squared
+        log-ratios). ``first``: the run at ``log_r``, when already made."""
         x = log_r.copy()
         r = first if first is not None else self.run(log_wrench, x, likelihood)
-        mis, worst = self.mismatch(x, r)
-        best = (worst, x.copy(), r)
+        mis, worst, to_do = self.mismatch(x, r)
+        start = best = (worst, x.copy(), r)
         prev: tuple[Array, Array] | None = None
         for _ in range(max_iter - 1):
-            if worst <= math.log1p(MATCH_RTOL):
+            if to_do <= math.log1p(MATCH_RTOL):
+                if worst <= start[0]:
+                    return x, r  # matched (or held at the bounds), and no worse than where it began
                 break
             slope = np.ones_like(x)
             if prev is not None:  # the NIS's fall per log-scale, measured: the share of R in S
@@ -356,9 +360,11 @@ class _Fit:
             prev = (x.copy(), mis)
             x = np.clip(x + np.clip(mis / slope, -MATCH_MAX_STEP, MATCH_MAX_STEP), self.low_r, self.high_r)
             r = self.run(log_wrench, x, likelihood)
-            mis, worst = self.mismatch(x, r)
+            mis, worst, to_do = self.mismatch(x, r)
             if worst < best[0]:
                 best = (worst, x.copy(), r)
+        if to_do <= math.log1p(MATCH_RTOL) and worst <= start[0]:
+            return x, r
         return best[1], best[2]
 
 
