@@ -154,8 +154,8 @@ def test_the_fit_keeps_each_variance_at_or_above_the_floor() -> None:
 def test_the_match_keeps_its_best_run_when_the_nis_does_not_fall_with_the_scale(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """A sensor whose NIS rises with its variance's scale (no R of a consistent filter does;
-    a window the model cannot describe might): the iteration moves away, and the match returns
-    the run it started from, the best-matched one, not its last."""
+    a window the model cannot describe might): after one step the match holds it where it
+    started and returns the run from there, the best-matched one."""
     import numpy as np
 
     from qukf.replay import tuning
@@ -169,7 +169,8 @@ def test_the_match_keeps_its_best_run_when_the_nis_does_not_fall_with_the_scale(
     fit = object.__new__(tuning._Fit)
     fit.sensors, fit.dof = ["rate"], {"rate": 3}
     fit.low_r, fit.high_r = np.array([-math.log(SCALE_LIMIT)]), np.array([math.log(SCALE_LIMIT)])
+    fit.held = np.zeros(1, dtype=np.bool_)
     monkeypatch.setattr(tuning._Fit, "run", fake_run)
     x, r = fit.match(0.0, np.zeros(1), tuning.MATCH_MAX_ITER)
-    assert x.tolist() == [0.0]
+    assert x.tolist() == [0.0] and fit.held.tolist() == [True]  # held: its R is not what is off
     assert np.median(r.nis["rate"]) == pytest.approx(2.0 * law)

@@ -83,11 +83,15 @@ FIT_MIN_UPDATES = 100
 SCALE_LIMIT = 1e3
 # The sensors' NIS matched to their law's median within this relative error, in at most this
 # many runs of the filter; one step of the secant moves a scale by at most MATCH_MAX_STEP (a
-# factor, in log space), and its measured slope (the share of R in S) is taken no smaller than
-# MATCH_MIN_SLOPE (a sensor whose R is a small part of S: a step 10 times the mismatch at most).
+# factor, in log space).
 MATCH_RTOL = 0.02
 MATCH_MAX_ITER = 8
 MATCH_MAX_STEP = math.log(100.0)
+# A sensor whose NIS falls by less than this per unit of its log-scale (about the share of its R
+# in its innovation covariance S) is not matched: its innovations are the prediction's error, and
+# a larger R would only hide them from the filter. It is held at its starting value. (Measured on
+# the X8's nominal flight with the paper model: the attitude's R at 1000 times left its NIS median
+# 4.8 times its law's, and the hover force's RMS along x went from 0.15 to 0.40 N.)
 MATCH_MIN_SLOPE = 0.1
 # A scale that moved by less than this (in log space) between two runs gives no slope.
 MATCH_MIN_MOVE = 1e-12
@@ -313,6 +317,7 @@ class _Fit:
         self.dof = {name: UNITS[name].m for name in self.sensors}
         self.low_r = np.log([lowest_scale(name, base[f"sensors.{name}.variance"].value) for name in self.sensors])
         self.high_r = np.full(len(self.sensors), math.log(SCALE_LIMIT))
+        self.held = np.zeros(len(self.sensors), dtype=np.bool_)  # not matched (MATCH_MIN_SLOPE)
         self.bar = bar
         self.runs = 0
 
@@ -332,6 +337,7 @@ class _Fit:
         direction they push (0 when every sensor is matched or held there: nothing to do)."""
         mis = np.array(list(r.median_mismatch(self.dof).values()))
         pinned = ((x <= self.low_r) & (mis < 0.0)) | ((x >= self.high_r) & (mis > 0.0))  # at a bound, pushed out
+        pinned |= self.held
         free = np.abs(mis[~pinned])
         return mis, float(np.sum(mis**2)), float(free.max()) if free.size else 0.0
 
@@ -356,9 +362,12 @@ class _Fit:
             if prev is not None:  # the NIS's fall per log-scale, measured: the share of R in S
                 dx, dm = x - prev[0], mis - prev[1]
                 moved = np.abs(dx) > MATCH_MIN_MOVE
-                slope[moved] = np.clip(-dm[moved] / dx[moved], MATCH_MIN_SLOPE, 1.0)
+                slope[moved] = np.minimum(-dm[moved] / dx[moved], 1.0)
+                self.held |= moved & (slope < MATCH_MIN_SLOPE)
             prev = (x.copy(), mis)
-            x = np.clip(x + np.clip(mis / slope, -MATCH_MAX_STEP, MATCH_MAX_STEP), self.low_r, self.high_r)
+            step = np.where(self.held, 0.0, np.clip(mis / np.maximum(slope, MATCH_MIN_SLOPE), -MATCH_MAX_STEP,
+                                                    MATCH_MAX_STEP))
+            x = np.where(self.held, log_r, np.clip(x + step, self.low_r, self.high_r))
             r = self.run(log_wrench, x, likelihood)
             mis, worst, to_do = self.mismatch(x, r)
             if worst < best[0]:
@@ -426,7 +435,8 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
     bar.close()
     scales = [math.exp(log_w)] * 2 + np.exp(log_r).tolist()
     cfg = scaled_config(estimator, config, base, scales)
-    fitted = [k for k in base if with_wrench or k.startswith("sensors.")]
+    held = {f"sensors.{n}.variance" for n, h in zip(fit.sensors, fit.held, strict=True) if bool(h)}
+    fitted = [k for k in base if (with_wrench or k.startswith("sensors.")) and k not in held]
     values = {k: Tuned(tuple(sc * x for x in v.value), v.unit, "fitted") if k in fitted else v
               for (k, v), sc in zip(base.items(), scales, strict=True)}
     values.update(spreads)
@@ -437,6 +447,7 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
             "nll_per_update_before": first.nll / first.updates,
             "nll_per_update_after": last.nll / last.updates if last.updates else None,
             "nis_median_over_chi2_median": {k: math.exp(v) for k, v in mismatch.items()},
+            "not_matched": [n for n, h in zip(fit.sensors, fit.held, strict=True) if bool(h)],
             "criterion": "each sensor's NIS median matched to its chi-square law's" + (
                 "; the wrench's random walk by the innovation likelihood" if with_wrench else "") + "; gates open"}
     return Tuning(cfg, values, info)
