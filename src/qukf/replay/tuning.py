@@ -332,9 +332,9 @@ class _Fit:
 
     def mismatch(self, x: Array, r: WindowRun) -> tuple[Array, float, float]:
         """Per sensor, its NIS median's log-ratio to its law's under the log-scales ``x`` (the run
-        ``r``); the sum of their squares (which run matches best: a sensor held at its bound adds
-        the same to every run); and the largest size of those not held at a bound in the
-        direction they push (0 when every sensor is matched or held there: nothing to do)."""
+        ``r``); the sum of their squares (which run matches best); and the largest size of those
+        neither held nor at a bound in the direction they push (0 when there is nothing left to
+        do)."""
         mis = np.array(list(r.median_mismatch(self.dof).values()))
         pinned = ((x <= self.low_r) & (mis < 0.0)) | ((x >= self.high_r) & (mis > 0.0))  # at a bound, pushed out
         pinned |= self.held
@@ -355,8 +355,6 @@ class _Fit:
         prev: tuple[Array, Array] | None = None
         for _ in range(max_iter - 1):
             if to_do <= math.log1p(MATCH_RTOL):
-                if worst <= start[0]:
-                    return x, r  # matched (or held at the bounds), and no worse than where it began
                 break
             slope = np.ones_like(x)
             if prev is not None:  # the NIS's fall per log-scale, measured: the share of R in S
@@ -373,7 +371,7 @@ class _Fit:
             if worst < best[0]:
                 best = (worst, x.copy(), r)
         if to_do <= math.log1p(MATCH_RTOL) and worst <= start[0]:
-            return x, r
+            return x, r  # matched (or held at the bounds), and no worse than where it began
         return best[1], best[2]
 
 
@@ -412,9 +410,8 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
         if not required:
             return Tuning(config, {**base, **spreads}, {"mode": mode, "skipped": why})
         raise LogError(f"--tune {mode}: {why}: give a longer --calibrate")
-    start = np.clip(np.zeros(n_r), fit.low_r, fit.high_r)
-    log_r, last = fit.match(0.0, start, MATCH_MAX_ITER, likelihood=not with_wrench,
-                            first=first if np.all(start == 0.0) else None)
+    # the first run is at scale 1 on each sensor, which lies within its bounds (lowest_scale <= 1)
+    log_r, last = fit.match(0.0, np.zeros(n_r), MATCH_MAX_ITER, likelihood=not with_wrench, first=first)
     stages = {"match": fit.runs}
     log_w = 0.0
     if with_wrench:
@@ -435,7 +432,8 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
     bar.close()
     scales = [math.exp(log_w)] * 2 + np.exp(log_r).tolist()
     cfg = scaled_config(estimator, config, base, scales)
-    held = {f"sensors.{n}.variance" for n, h in zip(fit.sensors, fit.held, strict=True) if bool(h)}
+    not_matched = [n for n, h in zip(fit.sensors, fit.held, strict=True) if bool(h)]
+    held = {f"sensors.{n}.variance" for n in not_matched}
     fitted = [k for k in base if (with_wrench or k.startswith("sensors.")) and k not in held]
     values = {k: Tuned(tuple(sc * x for x in v.value), v.unit, "fitted") if k in fitted else v
               for (k, v), sc in zip(base.items(), scales, strict=True)}
@@ -447,7 +445,7 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
             "nll_per_update_before": first.nll / first.updates,
             "nll_per_update_after": last.nll / last.updates if last.updates else None,
             "nis_median_over_chi2_median": {k: math.exp(v) for k, v in mismatch.items()},
-            "not_matched": [n for n, h in zip(fit.sensors, fit.held, strict=True) if bool(h)],
+            "not_matched": not_matched,
             "criterion": "each sensor's NIS median matched to its chi-square law's" + (
                 "; the wrench's random walk by the innovation likelihood" if with_wrench else "") + "; gates open"}
     return Tuning(cfg, values, info)
