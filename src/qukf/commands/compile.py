@@ -82,7 +82,9 @@ def run_unit(unit: Unit) -> tuple[Unit, float, int]:
 
 
 def _replay_unit(unit: Unit, config: Any, lag_s: float) -> None:
-    """A short simulation written as a CSV log and replayed, as ``qukf replay`` does."""
+    """A short simulation written as a CSV log and replayed, as ``qukf replay`` does: with its
+    fixed-lag smoother, and without (the routine stretches, :mod:`qukf.replay.routine`, which
+    a replay with a smoother does not take)."""
     import tempfile
 
     from qukf.logs import read_log
@@ -97,7 +99,8 @@ def _replay_unit(unit: Unit, config: Any, lag_s: float) -> None:
         path = Path(folder) / "unit.csv"
         export_csv(result, path)
         log = read_log(path)
-        replay(log, replay_vehicle(None, log), (unit.estimator,), progress=False, recording=Recording(lag_s))
+        for recording in (Recording(lag_s), Recording()):
+            replay(log, replay_vehicle(None, log), (unit.estimator,), progress=False, recording=recording)
 
 
 def precompile(units: Sequence[Unit], jobs: int, stream: TextIO | None = None) -> float:

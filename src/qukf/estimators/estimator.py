@@ -51,6 +51,7 @@ from qukf._jit import entry_point_after_first_call
 from qukf.dispatch import argument
 from qukf.filters.base import FilterInputError, NonFiniteInputError
 from qukf.filters.ekf import EKF
+from qukf.filters.linalg import congruence_into
 from qukf.filters.ukf import UKF
 from qukf.layout import KINEMATIC_BLOCKS, PHYSICAL
 from qukf.models.model import RigidBodyModel
@@ -265,9 +266,7 @@ class Estimator:
         self._wrench_map = model.wrench_jacobian(rec)
         # The coupled model's map picks the wrench's own error block: its covariance is that
         # block of P, which W P W^T computes to the same numbers (products with 1 and 0).
-        cols = np.flatnonzero(np.any(self._wrench_map != 0.0, axis=0))
-        picks = cols.size == 6 and cols[-1] - cols[0] == 5 and np.array_equal(self._wrench_map[:, cols], np.eye(6))
-        self._wrench_block = slice(int(cols[0]), int(cols[0]) + 6) if picks else None
+        self._wrench_work = np.empty_like(self._wrench_map)  # congruence_into's scratch
         self._physical = np.empty(PHYSICAL.nx)
         self._p_arg = argument(self._filter.params)  # the filter's record, as compiled code takes it
         # estimate_into's compiled call, through its entry point after the first (qukf._jit): its
@@ -377,24 +376,30 @@ class Estimator:
         self._after_update(ya, requested, requested)
 
     # --- routine steps in a compiled loop (qukf.filters.routine) ------------------------------
-    def routine_buffers(self) -> Any:
+    def routine_buffers(self, dt_ns: int | None = None) -> Any:
         """The filter's buffers for :func:`qukf.filters.routine.routine_step`, when the next
-        fixed-rate steps (:meth:`step` with every sensor present) may be taken by a compiled
-        loop: the filter is compiled on a registered model, its step is the fixed ``T`` and no
+        steps of ``dt_ns`` each (default the fixed ``T``: :meth:`step`; a replay's samples at a
+        steady interval: :meth:`update` with every sensor present) may be taken by a compiled
+        loop: the filter is compiled on a registered model, it has an input to hold and no
         rejection streak is open (so that the bookkeeping after a routine step has nothing to
-        do). None otherwise: take the next step with :meth:`step`."""
+        do). The model is then discretised over ``dt_ns``. None otherwise: take the next step
+        in Python."""
         f = self._filter
-        if self._dt_ns != self._sample_time_ns or self._streak or bool(np.any(f.consecutive_rejections)):
+        if not self._have_u or self._streak or bool(np.any(f.consecutive_rejections)):
             return None
-        return f.routine_buffers()
+        b = f.routine_buffers()
+        if b is not None:
+            self._set_dt(self._sample_time_ns if dt_ns is None else int(dt_ns))
+        return b
 
     def took_routine_steps(self, steps: int, repairs: int, last_u: Array) -> None:
         """Account for ``steps`` routine steps taken by a compiled loop from the filter's
-        :meth:`~qukf.filters.base.ManifoldFilter.state_pairs`, with ``repairs`` repairs, the
-        last under the input ``last_u`` (6,): what :meth:`step` would have kept."""
+        :meth:`~qukf.filters.base.ManifoldFilter.state_pairs` (each of the interval
+        :meth:`routine_buffers` set), with ``repairs`` repairs, ``last_u`` (6,) the input held
+        from the last one on: what :meth:`step` or :meth:`update` would have kept."""
         self._filter.took_routine_steps(steps, repairs)
         if steps > 0:
-            self._t_ns += steps * self._sample_time_ns
+            self._t_ns += steps * self._dt_ns
             self._last_u[:] = last_u
             self._have_u = True
 
@@ -828,12 +833,17 @@ class Estimator:
 
     @property
     def wrench_cov(self) -> Array:
-        """Covariance (6, 6) of :attr:`wrench`, ``W P W^T`` with the linear map ``W`` (6, n)."""
-        P = self._filter.live_state()[1]
-        if self._wrench_block is not None:
-            return P[self._wrench_block, self._wrench_block].copy()
-        W = self._wrench_map
-        return W @ P @ W.T
+        """Covariance (6, 6) of :attr:`wrench`, ``W P W^T`` with the linear map ``W``
+        (:attr:`wrench_map`), in one compiled call (:func:`~qukf.filters.linalg.congruence_into`;
+        for the coupled model, whose ``W`` picks the wrench's states, ``P``'s block exactly)."""
+        out = np.empty((6, 6))
+        congruence_into(self._wrench_map, self._filter.live_state()[1], self._wrench_work, out)
+        return out
+
+    @property
+    def wrench_map(self) -> Array:
+        """The linear map ``W`` (6, n) from the error state to the wrench (a copy)."""
+        return self._wrench_map.copy()
 
     @property
     def innovation(self) -> Array | None:

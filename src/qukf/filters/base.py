@@ -184,6 +184,12 @@ class Measurement:
         self.gates, self.y_work = views.gates, views.y_work
         self._nu, self._nis, self._S = views.nu, views.nis, views.S
 
+    def live_outputs(self) -> tuple[Array, Array, Array]:
+        """``(nu (my,), S (my, my), nis (G,))``: the buffers into which every update writes its
+        innovation, its covariance and the NIS per group, without copies (for a compiled loop
+        that reads them after each of its steps). Do not modify them."""
+        return self._nu, self._S, self._nis
+
     @property
     def innovation(self) -> Array | None:
         """The last update's innovation ``y ⊖ y_hat`` (my,) (a copy), or None before the first."""

@@ -141,3 +141,30 @@ def scale_rows_into(A: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
         wi = w[i]
         for j in range(A.shape[1]):
             out[i, j] = wi * A[i, j]
+
+
+@jit
+def congruence_into(W: np.ndarray, P: np.ndarray, T: np.ndarray, out: np.ndarray) -> None:
+    """``out = W P W^T`` (k, k) for ``W`` (k, n) and ``P`` (n, n), with ``T`` (k, n) scratch.
+
+    ``W`` is a sparse map (a covariance of a few states, or of a few mixed): the products skip
+    its zeros, so ``W P W^T`` costs its nonzeros times ``n``, and a ``W`` whose rows pick single
+    states with weight 1 returns ``P``'s entries exactly (each sum has one term, added to 0).
+    """
+    k, n = W.shape
+    for i in range(k):
+        for b in range(n):
+            T[i, b] = 0.0
+        for a in range(n):
+            w = W[i, a]
+            if w != 0.0:
+                for b in range(n):
+                    T[i, b] += w * P[a, b]
+    for i in range(k):
+        for j in range(k):
+            s = 0.0
+            for b in range(n):
+                w = W[j, b]
+                if w != 0.0:
+                    s += T[i, b] * w
+            out[i, j] = s

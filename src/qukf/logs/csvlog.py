@@ -58,7 +58,7 @@ from numpy.typing import ArrayLike, NDArray
 from qukf._io import temporary_beside, write_atomic_with
 from qukf.logs.core import Array, FlightLog, LogError, make_stream
 from qukf.logs.frames import QUAT_EXACT_TOL, unit_quaternions_or_nan
-from qukf.logs.text import check_time_column, iter_text_chunks, parse_float
+from qukf.logs.text import check_time_column, count_line_ends, iter_text_chunks, parse_float
 
 T_COLUMN = "t_s"
 # Stream name -> its columns, in the writer's order (rotor_thrust: T1_n .. Tk_n, see ROTOR_COLUMN).
@@ -349,14 +349,31 @@ def read_csv(path: str | Path) -> FlightLog:
     the wrong number of cells, a cell that is not a number, or an empty or decreasing ``t_s``
     (the line named). A last line with fewer cells than the header (a write cut short) is
     skipped and counted in ``truncated_lines``. The file is read a chunk at a time
-    (:func:`~qukf.logs.text.iter_text_chunks`), each parsed by numpy's C parser where it can:
-    memory is the table of numbers and a chunk, time linear in the file's size.
+    (:func:`~qukf.logs.text.iter_text_chunks`), each parsed by numpy's C parser where it can,
+    into each stream's own array, sized beforehand by the file's line count
+    (:func:`~qukf.logs.text.count_line_ends`): memory is the streams' numbers and one chunk,
+    never the table twice, and time is linear in the file's size.
     """
+    capacity = count_line_ends(path) + 1  # at least the data rows: a last line may lack its end
     header: list[str] | None = None
-    blocks: list[Array] = []
-    line_blocks: list[NDArray[np.int64]] = []
+    groups: dict[str, list[int]] = {}
+    t_index = 0
+    t = np.empty(0)
+    line_nos = np.empty(0, dtype=np.int64)
+    columns: dict[str, Array] = {}  # stream -> (capacity, k), filled a chunk at a time
+    n = 0
     truncated = 0
     short_line: tuple[int, int] | None = None  # (line, cells) of a short line, allowed if the file's last
+
+    def store(block: Array, numbers: NDArray[np.int64]) -> None:
+        nonlocal n
+        m = block.shape[0]
+        t[n : n + m] = block[:, t_index]
+        line_nos[n : n + m] = numbers
+        for name, idx in groups.items():
+            columns[name][n : n + m] = block[:, idx]
+        n += m
+
     for chunk in iter_text_chunks(path):
         lines, first = chunk.lines, chunk.first_line
         if header is None:
@@ -365,6 +382,9 @@ def read_csv(path: str | Path) -> FlightLog:
                 continue
             header = [c.strip() for c in lines[i].split(",")]
             groups, t_index = _groups_of(header, str(path))
+            t = np.empty(capacity)
+            line_nos = np.empty(capacity, dtype=np.int64)
+            columns = {name: np.empty((capacity, len(idx))) for name, idx in groups.items()}
             lines, first = lines[i + 1 :], first + i + 1
         if not lines:
             continue
@@ -372,8 +392,7 @@ def read_csv(path: str | Path) -> FlightLog:
             raise LogError(f"{path}: line {short_line[0]}: {short_line[1]} cells, the header has {len(header)}")
         fast = _parse_fast(lines, len(header))
         if fast is not None:
-            blocks.append(fast)
-            line_blocks.append(np.arange(first, first + len(lines), dtype=np.int64))
+            store(fast, np.arange(first, first + len(lines), dtype=np.int64))
             continue
         rows: list[tuple[int, list[str]]] = []
         numbered = [(first + i, ln) for i, ln in enumerate(lines) if ln.strip()]
@@ -385,17 +404,14 @@ def read_csv(path: str | Path) -> FlightLog:
                     continue
                 raise LogError(f"{path}: line {line_no}: {len(cells)} cells, the header has {len(header)}")
             rows.append((line_no, cells))
-        blocks.append(np.array([[parse_float(c, path, ln, header[j]) for j, c in enumerate(cells)]
-                                for ln, cells in rows], dtype=np.float64).reshape(len(rows), len(header)))
-        line_blocks.append(np.array([ln for ln, _ in rows], dtype=np.int64))
+        store(np.array([[parse_float(c, path, ln, header[j]) for j, c in enumerate(cells)]
+                        for ln, cells in rows], dtype=np.float64).reshape(len(rows), len(header)),
+              np.array([ln for ln, _ in rows], dtype=np.int64))
     if header is None:
         raise LogError(f"{path}: empty file")
     if short_line is not None:
         truncated = 1
-    table = np.concatenate(blocks) if blocks else np.zeros((0, len(header)))
-    del blocks
-    line_nos = np.concatenate(line_blocks) if line_blocks else np.zeros(0, dtype=np.int64)
-    t = table[:, t_index]
+    t, line_nos = t[:n], line_nos[:n]
     for j in np.nonzero(np.isnan(t))[0][:1]:
         raise LogError(f"{path}: line {line_nos[j]}: {T_COLUMN} is empty")
     check_time_column(t, line_nos, path, T_COLUMN)
@@ -408,12 +424,12 @@ def read_csv(path: str | Path) -> FlightLog:
     streams = {}
     fresh = np.ones(t.shape, dtype=np.bool_)
     fresh.flags.writeable = False
-    t_rel = t - t0
-    t_rel.flags.writeable = False  # one time column, shared by every stream
+    t -= t0  # in place: the same numbers as t - t0
+    t.flags.writeable = False  # one time column, shared by every stream
     for name in WRITE_ORDER:
         if name not in groups:
             continue
-        values = table[:, groups[name]]
+        values = columns.pop(name)[:n]
         note = _unusable_cells(values, name, [header[j] for j in groups[name]], line_nos)
         if note:
             notes.append(note)
@@ -422,7 +438,7 @@ def read_csv(path: str | Path) -> FlightLog:
             if n_bad:
                 notes.append(f"{n_bad} quaternion(s) are not unit (norm off by more than 1 %): NaN")
         cols = tuple(header[j] for j in groups[name])
-        streams[name] = make_stream(name, t_rel, values, fresh, f"{path}: {', '.join(cols)}",
+        streams[name] = make_stream(name, t, values, fresh, f"{path}: {', '.join(cols)}",
                                     columns=cols if name == "rotor_thrust" else None)
     if t0 != 0.0:
         notes.append(f"the first row's t_s is {t0!r} s: every t is t_s minus that")

@@ -103,6 +103,21 @@ def iter_text_chunks(path: str | Path, chunk_bytes: int | None = None) -> Iterat
         raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
 
 
+def count_line_ends(path: str | Path) -> int:
+    """The ``\\n`` in the regular file, counted a chunk at a time (a bound on its lines, less
+    one when its last line has no end): what a reader sizes its arrays by before it parses, so
+    that it never holds a table twice. :class:`LogError` naming the file when it cannot be read."""
+    p = regular_file(path)
+    n = 0
+    try:
+        with p.open("rb") as f:
+            for block in iter(lambda: f.read(CHUNK_BYTES), b""):
+                n += block.count(b"\n")
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+    return n
+
+
 def read_text_lines(path: str | Path) -> TextLines:
     """The whole file's lines (:func:`iter_text_chunks`)."""
     lines: list[str] = []

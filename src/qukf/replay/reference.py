@@ -59,6 +59,8 @@ FORCE_LABELS = ("Fx", "Fy", "Fz")
 BAND_COVERAGE_MIN = 0.8
 # Windows with fewer grid points are not warned about (0.2 s at 100 Hz).
 BAND_MIN_POINTS = 20
+# The grid points band_coverage takes at a time (its temporaries are this long).
+REFERENCE_BLOCK_POINTS = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -123,15 +125,24 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
         out.update({"band_coverage": dict.fromkeys(FORCE_LABELS, math.nan),
                     "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
         return out
-    est = _held(h.t, h.wrench[:, :3], tg)
-    # the variance at every update where the history has it (its full records may be thinned)
-    var_est = (_held(h.t, h.wrench_var[:, :3], tg) if h.wrench_var is not None
-               else np.diagonal(_held(h.t_recorded, h.wrench_cov, tg), axis1=1, axis2=2)[:, :3])
-    diff = est - ref.f_w[sel]
-    inside = np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2)
-    out.update({"band_coverage": dict(zip(FORCE_LABELS, inside.mean(axis=0).tolist(), strict=True)),
-                "difference_rms_n": np.sqrt(np.mean(diff**2, axis=0)).tolist(),
-                "reference_mean_n": ref.f_w[sel].mean(axis=0).tolist()})
+    inside = np.zeros(3)
+    sq = np.zeros(3)
+    total = np.zeros(3)
+    f_ref = ref.f_w[sel]
+    for a in range(0, tg.size, REFERENCE_BLOCK_POINTS):  # a block at a time: the temporaries stay small
+        tb = tg[a : a + REFERENCE_BLOCK_POINTS]
+        est = _held(h.t, h.wrench[:, :3], tb)
+        # the variance at every update where the history has it (its full records may be thinned)
+        var_est = (_held(h.t, h.wrench_var[:, :3], tb) if h.wrench_var is not None
+                   else np.diagonal(_held(h.t_recorded, h.wrench_cov, tb), axis1=1, axis2=2)[:, :3])
+        fb = f_ref[a : a + REFERENCE_BLOCK_POINTS]
+        diff = est - fb
+        inside += np.count_nonzero(np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2), axis=0)
+        sq += np.einsum("ij,ij->j", diff, diff)
+        total += fb.sum(axis=0)
+    n = float(tg.size)
+    out.update({"band_coverage": dict(zip(FORCE_LABELS, (inside / n).tolist(), strict=True)),
+                "difference_rms_n": np.sqrt(sq / n).tolist(), "reference_mean_n": (total / n).tolist()})
     return out
 
 

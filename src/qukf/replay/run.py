@@ -33,6 +33,7 @@ from qukf.replay.calibration import (
 from qukf.replay.coverage import Coverage, log_coverage
 from qukf.replay.defaults import DEFAULTS_MODES, flight_config
 from qukf.replay.fused import estimator_sensors, fused_set, replay_sensors
+from qukf.replay.routine import HistoryRecords, StretchRunner
 from qukf.replay.selfcheck import inside_band_count
 from qukf.replay.stream import (
     DEFAULT_ESTIMATORS,
@@ -159,12 +160,16 @@ def auto_record_every(n_updates: int, n_residual: int, n_estimators: int, smooth
 
 
 def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: EstimatorConfig,
-                  progress: bool = True, smooth_lag_s: float | None = None, record_every: int = 1) -> History:
+                  progress: bool = True, smooth_lag_s: float | None = None, record_every: int = 1,
+                  stretches: bool = True) -> History:
     """Run the estimator ``name`` over ``stream`` and record its :class:`History` (the full
     record every ``record_every``-th update); with ``smooth_lag_s``, followed by its fixed-lag
     smoother (:class:`Smoothed`, one smoothed row per update). It fuses the stream's sensors
     that its model can use (:func:`~qukf.replay.fused.estimator_sensors`), and records at every
-    event with a sensor's sample (a prediction only, NIS NaN, where it fuses none of them)."""
+    event with a sensor's sample (a prediction only, NIS NaN, where it fuses none of them).
+    ``stretches``: take the routine stretches of events in compiled calls
+    (:mod:`qukf.replay.routine`; the same records, bit for bit; never with a smoother); False
+    takes every event in Python (the reference the tests hold them to)."""
     own = estimator_sensors(name, stream.sensors)
     est: Estimator = make_estimator(name, params, config, stream.x0, sensors=own, t0=stream.t0)
     sm = FixedLagSmoother(est, smooth_lag_s, mark_all=False) if smooth_lag_s is not None else None
@@ -176,13 +181,9 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     rows = recorded_rows(K, record_every)
     R = rows.size
     t = np.empty(K)
-    wrench = np.empty((K, 6))
-    wrench_var = np.empty((K, 6))
-    nis = np.full((K, len(s.names)), np.nan)
-    phys = np.empty((R, PHYSICAL.nx))
-    wrench_cov = np.empty((R, 6, 6))
-    innov = np.full((R, s.my), np.nan)
-    innov_var = np.full((R, s.my), np.nan)
+    rec = HistoryRecords(wrench=np.empty((K, 6)), wrench_var=np.empty((K, 6)), nis=np.full((K, len(s.names)), np.nan),
+                         rows=rows, physical=np.empty((R, PHYSICAL.nx)), wrench_cov=np.empty((R, 6, 6)),
+                         innovation=np.full((R, s.my), np.nan), innovation_var=np.full((R, s.my), np.nan))
     res_slices = [s.residual_slices[nm] for nm in s.names]
     w0 = PHYSICAL.slice("F_h").start
     row = np.empty(PHYSICAL.nx)
@@ -194,22 +195,22 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
             sm.mark()
         t[k] = est.t
         est.estimate_into(row)
-        wrench[k] = row[w0:]
+        rec.wrench[k] = row[w0:]
         cov = est.wrench_cov
-        wrench_var[k] = np.diag(cov)
+        rec.wrench_var[k] = np.diag(cov)
         if present:
-            nis[k] = est.nis
+            rec.nis[k] = est.nis
         if j < R and rows[j] == k:
-            phys[j] = row
-            wrench_cov[j] = cov
+            rec.physical[j] = row
+            rec.wrench_cov[j] = cov
             nu, S = est.innovation, est.S
             if present and nu is not None and S is not None:
                 d = np.diag(S)
                 for g, nm in enumerate(s.names):
                     if nm in present:
                         sl = res_slices[g]
-                        innov[j, sl] = nu[sl]
-                        innov_var[j, sl] = d[sl]
+                        rec.innovation[j, sl] = nu[sl]
+                        rec.innovation_var[j, sl] = d[sl]
             j += 1
 
     from tqdm import tqdm
@@ -232,19 +233,34 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
 
     step = EventStep(driver, stream.u0, recorded, tally, own)
     take = step.take
+    events = stream.events
 
     # The first events take every path of the filter (and compile it on a cold cache); the bar
     # starts after them, so that its rate is the replay's.
-    warm = min(len(stream.events), WARM_EVENTS)
+    warm = min(len(events), WARM_EVENTS)
     with compiling_notice(f"the {name} replay", enabled=progress):
         step.start(stream.t0)
         record(0, ())
-        for ev in stream.events[:warm]:
+        for ev in events[:warm]:
             take(ev)
-    show = progress and len(stream.events) >= PROGRESS_MIN_EVENTS
-    for ev in tqdm(stream.events.iter_from(warm), desc=f"replay {name}", unit="event", disable=not show,
-                   mininterval=0.25, initial=warm, total=len(stream.events)):
-        take(ev)
+    runner = StretchRunner(est, events, rec, t) if stretches and sm is None else None
+    if runner is not None and not runner.full.any():
+        runner = None
+    show = progress and len(events) >= PROGRESS_MIN_EVENTS
+    with tqdm(desc=f"replay {name}", unit="event", disable=not show, mininterval=0.25, initial=warm,
+              total=len(events)) as bar:
+        i = warm
+        while i < len(events):
+            if runner is not None:
+                taken, j = runner.take(i, k, j, step)
+                if taken:
+                    k += taken
+                    i += taken
+                    bar.update(taken)
+                    continue
+            take(events[i])
+            i += 1
+            bar.update(1)
     smoothed = None
     if sm is not None:
         t1 = time.perf_counter_ns()
@@ -259,8 +275,9 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     # The wall time of the filter alone: without the smoother's share and numba's compilation.
     wall = (time.perf_counter() - t_start - (smoothed.wall_s if smoothed is not None else 0.0)
             - (compile_tally().seconds - compiled_before.seconds))
-    return History(t, wrench, nis, rows, phys, wrench_cov, innov, innov_var, s.gates.copy(), s.names,
-                   dict(s.residual_slices), record_every, est.health, wall, smoothed, wrench_var)
+    return History(t, rec.wrench, rec.nis, rows, rec.physical, rec.wrench_cov, rec.innovation, rec.innovation_var,
+                   s.gates.copy(), s.names, dict(s.residual_slices), record_every, est.health, wall, smoothed,
+                   rec.wrench_var)
 
 
 # --- statistics -------------------------------------------------------------------------------------

@@ -244,6 +244,29 @@ class Events(Sequence[Event]):
         for j in range(start, len(self)):
             yield self._event(j)
 
+    @property
+    def t_ns(self) -> NDArray[np.int64]:
+        """(E,) each event's time, ns (the estimators' clock): read it, do not modify it."""
+        return self._t_ns
+
+    @property
+    def samples(self) -> tuple[Array, ...]:
+        """Each fused sensor's measurements (M, dim), in the order of :attr:`names`."""
+        return self._samples
+
+    @property
+    def inputs(self) -> Array:
+        """The input's rows (N, 6), held from each of their keys on."""
+        return self._u
+
+    def keys(self, j0: int, j1: int) -> tuple[NDArray[np.int8], NDArray[np.int64], NDArray[np.int64]]:
+        """The keys of the events ``j0 .. j1 - 1``: ``(stream, row, event)`` (K,) each: the
+        stream (an index into :attr:`names`, or ``len(names)`` for the input), the row in it,
+        and the event of each key counted from ``j0``."""
+        a, b = int(self._bounds[j0]), int(self._bounds[j1])
+        event = np.repeat(np.arange(j1 - j0, dtype=np.int64), np.diff(self._bounds[j0 : j1 + 1]))
+        return self._ko[a:b], self._kr[a:b].astype(np.int64), event
+
     def _event(self, j: int) -> Event:
         a, b = int(self._bounds[j]), int(self._bounds[j + 1])
         names: list[str] = []

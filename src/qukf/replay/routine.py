@@ -1,0 +1,203 @@
+"""Routine stretches of a replay: runs of events that one compiled call takes whole.
+
+A replay takes its events one at a time through :class:`~qukf.replay.stream.EventStep`, whose
+Python (the estimator's checks and bookkeeping, the history's record of the update) costs
+several times the filter's compiled step: a dense log of a million rows spends most of its
+replay there. A run of events needs none of that Python when each event is *routine*:
+
+* it brings a sample of every sensor the estimator fuses,
+* it comes one steady interval after the event before it (so that the model is discretised
+  once for the whole run),
+* and its update is a routine step of the filter (:mod:`qukf.filters.routine`): a finite input
+  held, every sensor present and accepted by its gate.
+
+:meth:`StretchRunner.take` finds the longest such run from an event, takes it in
+:func:`replay_stretch_into` (the filter's routine steps, the prediction over the interval and
+the update in one compiled call each, and the history's records of each update), and hands
+the counts back to the estimator. The first event that is not routine ends the run, with the
+filter as it was before that event, and goes through EventStep, which takes it with every
+check. What a stretch records is what EventStep's path records, bit for bit: the same
+compiled kernels in the same order (``tests/test_replay_routine.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qukf._jit import jit
+from qukf.dispatch import physical_state
+from qukf.estimators import Estimator
+from qukf.filters.linalg import congruence_into
+from qukf.filters.routine import NOT_ROUTINE, routine_step
+from qukf.layout import PHYSICAL
+from qukf.replay.stream import Events, EventStep
+
+Array = NDArray[np.float64]
+
+# The events a stretch looks at first, and at most: it doubles while whole stretches are
+# routine and starts again from the least after one that was not, so that a log with frequent
+# rejections does not build long inputs that it then leaves unused.
+STRETCH_MIN_EVENTS = 64
+STRETCH_MAX_EVENTS = 8192
+# The physical state [q_wb, r_w, v_w, omega_b, F_h, M_h]: its size, and where the wrench starts.
+PHYSICAL_NX = PHYSICAL.nx
+WRENCH_OFFSET = PHYSICAL.offset("F_h")
+
+
+class HistoryRecords(NamedTuple):
+    """The arrays a replay's history fills: at every update ``k``, ``wrench`` (K, 6),
+    ``wrench_var`` (K, 6) the diagonal of its covariance, ``nis`` (K, G); at its recorded
+    updates ``rows`` (R,) (indices into the updates), ``physical`` (R, 19), ``wrench_cov`` (R,
+    6, 6), ``innovation`` and ``innovation_var`` (R, my) (:class:`~qukf.replay.run.History`)."""
+
+    wrench: Array
+    wrench_var: Array
+    nis: Array
+    rows: NDArray[np.int64]
+    physical: Array
+    wrench_cov: Array
+    innovation: Array
+    innovation_var: Array
+
+
+class UpdateOutputs(NamedTuple):
+    """The buffers the filter's update writes (:meth:`~qukf.filters.base.Measurement.live_outputs`):
+    ``nu`` (my,), ``S`` (my, my), ``nis`` (G,)."""
+
+    nu: Array
+    S: Array
+    nis: Array
+
+
+class StretchInput(NamedTuple):
+    """A stretch's events: ``Y`` (L, ny) each one's measurement in the estimator's sensor order,
+    ``U`` (L + 1, 6) the input held over the interval before each (and, last, the one held
+    after the stretch); ``W`` (6, n) the map from the error state to the wrench and ``T`` (6,
+    n) the scratch of its congruence (:func:`~qukf.filters.linalg.congruence_into`)."""
+
+    Y: Array
+    U: Array
+    W: Array
+    T: Array
+
+
+@jit
+def replay_stretch_into(k0: int, j0: int, inp: StretchInput, pairs: tuple[Array, Array, Array, Array], b: Any,
+                        out: UpdateOutputs, rec: HistoryRecords) -> tuple[int, int, int]:
+    """The routine steps of a stretch (:class:`StretchInput`), from the filter's state pairs
+    ``pairs`` ``(x, P, x_spare, P_spare)`` (alternating) with its buffers ``b``, recording
+    update ``k0 + i`` after step ``i`` into ``rec`` (its recorded rows from ``rows[j0]`` on).
+
+    Returns ``(steps, repairs, j)``: the steps taken (all of them, or up to the first that
+    was not routine, left as it was found), the filter's repairs over them and the next
+    recorded row.
+    """
+    x, P, x_spare, P_spare = pairs
+    row = np.empty(PHYSICAL_NX)
+    cov = np.empty((6, 6))
+    rows = rec.rows
+    j = j0
+    repairs = 0
+    for i in range(inp.Y.shape[0]):
+        even = i % 2 == 0
+        x_in, P_in = (x, P) if even else (x_spare, P_spare)
+        x_out, P_out = (x_spare, P_spare) if even else (x, P)
+        s = routine_step(x_in, P_in, inp.U[i], inp.Y[i], b, x_out, P_out)
+        if s == NOT_ROUTINE:
+            return i, repairs, j
+        repairs += s
+        k = k0 + i
+        physical_state(x_out, b.p_arr, row)
+        congruence_into(inp.W, P_out, inp.T, cov)
+        for a in range(6):
+            rec.wrench[k, a] = row[WRENCH_OFFSET + a]
+            rec.wrench_var[k, a] = cov[a, a]
+        rec.nis[k] = out.nis
+        if j < rows.shape[0] and rows[j] == k:
+            rec.physical[j] = row
+            rec.wrench_cov[j] = cov
+            rec.innovation[j] = out.nu
+            for d in range(out.nu.shape[0]):
+                rec.innovation_var[j, d] = out.S[d, d]
+            j += 1
+    return inp.Y.shape[0], repairs, j
+
+
+class StretchRunner:
+    """The routine stretches of one estimator's replay over ``events`` (see the module
+    docstring), recording into ``rec`` and ``t`` (K,) s."""
+
+    def __init__(self, est: Estimator, events: Events, rec: HistoryRecords, t: Array) -> None:
+        self._est, self._events, self._rec, self._t = est, events, rec, t
+        s = est.sensors
+        names = events.names
+        self._columns = [(names.index(n), s.y_slices[n]) for n in s.names]
+        self._own = np.array([names.index(n) for n in s.names], dtype=np.int64)
+        self._input = len(names)
+        self._ny = s.ny
+        W = est.wrench_map
+        self._W, self._T = W, np.empty_like(W)
+        self._out = UpdateOutputs(*est.filter.measurement(0).live_outputs())
+        self._size = STRETCH_MIN_EVENTS
+        self.full = self._full_events()
+
+    def _full_events(self) -> NDArray[np.bool_]:
+        """(E,) which events bring a sample of every sensor the estimator fuses (found a block
+        of events at a time, so that the temporaries stay small)."""
+        ev = self._events
+        out = np.zeros(len(ev), dtype=np.bool_)
+        for a in range(0, len(ev), STRETCH_MAX_EVENTS * 16):
+            b = min(len(ev), a + STRETCH_MAX_EVENTS * 16)
+            stream, _, event = ev.keys(a, b)
+            out[a:b] = np.bincount(event[np.isin(stream, self._own)], minlength=b - a) == self._own.size
+        return out
+
+    def take(self, j: int, k: int, r: int, step: EventStep) -> tuple[int, int]:
+        """Take the routine stretch that starts at event ``j`` (the ``k``-th update, the next
+        recorded row ``r``) and returns ``(events taken, next recorded row)``: 0 events when
+        event ``j`` is not routine (take it through ``step``). ``step.held`` follows the
+        inputs taken, as if ``step`` had taken them."""
+        ev, est = self._events, self._est
+        if j >= len(ev) or not self.full[j]:
+            return 0, r
+        dt_ns = int(ev.t_ns[j]) - est.t_ns
+        b = est.routine_buffers(dt_ns) if dt_ns > 0 else None
+        if b is None:
+            return 0, r
+        j1 = min(len(ev), j + self._size)
+        t_ns = ev.t_ns[j:j1]
+        n = t_ns.size
+        ok = self.full[j:j1].copy()
+        ok[1:] &= np.diff(t_ns) == dt_ns
+        L = n if ok.all() else int(np.argmin(ok))
+        stream, key_row, event = ev.keys(j, j + L)
+        inside = event < L
+        Y = np.empty((L, self._ny))
+        for o, sl in self._columns:
+            Y[:, sl] = ev.samples[o][key_row[inside & (stream == o)]]
+        # The input held before each event: the last finite one of an earlier event of the
+        # stretch, or the estimator's held one (what Estimator.update predicts with).
+        keys = inside & (stream == self._input)
+        u_row = np.full(L, -1, dtype=np.int64)
+        u_row[event[keys]] = key_row[keys]
+        inputs = ev.inputs
+        given = u_row >= 0
+        finite = given.copy()
+        finite[given] = np.isfinite(inputs[u_row[given]]).all(axis=1)
+        last = np.maximum.accumulate(np.where(finite, np.arange(L), -1))
+        U = np.empty((L + 1, 6))
+        U[0] = est.held_input
+        U[1:] = np.where((last >= 0)[:, None], inputs[u_row[np.maximum(last, 0)]], U[0])
+        steps, repairs, r = replay_stretch_into(k, r, StretchInput(Y, U, self._W, self._T), est.filter.state_pairs(),
+                                                b, self._out, self._rec)
+        if steps:
+            est.took_routine_steps(steps, repairs, U[steps])
+            self._t[k : k + steps] = t_ns[:steps] / 1e9
+            held = np.flatnonzero(given[:steps])
+            if held.size:
+                step.held = inputs[u_row[held[-1]]]
+        self._size = min(2 * self._size, STRETCH_MAX_EVENTS) if steps == n else STRETCH_MIN_EVENTS
+        return steps, r
