@@ -380,12 +380,12 @@ class Estimator:
         """The filter's buffers for :func:`qukf.filters.routine.routine_step`, when the next
         steps of ``dt_ns`` each (default the fixed ``T``: :meth:`step`; a replay's samples at a
         steady interval: :meth:`update` with every sensor present) may be taken by a compiled
-        loop: the filter is compiled on a registered model, it has an input to hold and no
-        rejection streak is open (so that the bookkeeping after a routine step has nothing to
-        do). The model is then discretised over ``dt_ns``. None otherwise: take the next step
-        in Python."""
+        loop: the filter is compiled on a registered model, no rejection streak is open (so
+        that the bookkeeping after a routine step has nothing to do) and, given ``dt_ns`` (a
+        loop that predicts under the estimator's held input), it has an input to hold. The
+        model is then discretised over ``dt_ns``. None otherwise: take the next step in Python."""
         f = self._filter
-        if not self._have_u or self._streak or bool(np.any(f.consecutive_rejections)):
+        if (dt_ns is not None and not self._have_u) or self._streak or bool(np.any(f.consecutive_rejections)):
             return None
         b = f.routine_buffers()
         if b is not None:
