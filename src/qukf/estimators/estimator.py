@@ -264,8 +264,6 @@ class Estimator:
         self._own_rate = np.zeros(G, dtype=np.bool_)
         self._resets = np.zeros(G, dtype=np.int64)
         self._wrench_map = model.wrench_jacobian(rec)
-        # The coupled model's map picks the wrench's own error block: its covariance is that
-        # block of P, which W P W^T computes to the same numbers (products with 1 and 0).
         self._wrench_work = np.empty_like(self._wrench_map)  # congruence_into's scratch
         self._physical = np.empty(PHYSICAL.nx)
         self._p_arg = argument(self._filter.params)  # the filter's record, as compiled code takes it

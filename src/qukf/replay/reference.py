@@ -117,30 +117,29 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
     combined spread (the module docstring); ``difference_rms_n`` (3,) the RMS of estimate minus
     reference (N); ``reference_mean_n`` (3,) the reference's mean and ``reference_sigma_n`` (3,)
     its noise (N); ``points``. NaN shares when the window has no point."""
-    sel = ref.ok & (ref.t >= max(t0, float(h.t[0]))) & (ref.t < t1)
-    tg = ref.t[sel]
+    points = np.flatnonzero(ref.ok & (ref.t >= max(t0, float(h.t[0]))) & (ref.t < t1))
     sig_ref = np.nan_to_num(ref.sigma_n, nan=0.0)
-    out: dict[str, Any] = {"points": int(tg.size), "sigmas": BAND_SIGMAS, "reference_sigma_n": ref.sigma_n.tolist()}
-    if tg.size == 0:
+    out: dict[str, Any] = {"points": int(points.size), "sigmas": BAND_SIGMAS, "reference_sigma_n": ref.sigma_n.tolist()}
+    if points.size == 0:
         out.update({"band_coverage": dict.fromkeys(FORCE_LABELS, math.nan),
                     "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
         return out
     inside = np.zeros(3)
     sq = np.zeros(3)
     total = np.zeros(3)
-    f_ref = ref.f_w[sel]
-    for a in range(0, tg.size, REFERENCE_BLOCK_POINTS):  # a block at a time: the temporaries stay small
-        tb = tg[a : a + REFERENCE_BLOCK_POINTS]
+    for a in range(0, points.size, REFERENCE_BLOCK_POINTS):  # a block at a time: the temporaries stay small
+        block = points[a : a + REFERENCE_BLOCK_POINTS]
+        tb = ref.t[block]
         est = _held(h.t, h.wrench[:, :3], tb)
         # the variance at every update where the history has it (its full records may be thinned)
         var_est = (_held(h.t, h.wrench_var[:, :3], tb) if h.wrench_var is not None
                    else np.diagonal(_held(h.t_recorded, h.wrench_cov, tb), axis1=1, axis2=2)[:, :3])
-        fb = f_ref[a : a + REFERENCE_BLOCK_POINTS]
+        fb = ref.f_w[block]
         diff = est - fb
         inside += np.count_nonzero(np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2), axis=0)
         sq += np.einsum("ij,ij->j", diff, diff)
         total += fb.sum(axis=0)
-    n = float(tg.size)
+    n = float(points.size)
     out.update({"band_coverage": dict(zip(FORCE_LABELS, (inside / n).tolist(), strict=True)),
                 "difference_rms_n": np.sqrt(sq / n).tolist(), "reference_mean_n": (total / n).tolist()})
     return out

@@ -174,13 +174,12 @@ class StretchRunner:
         ok[1:] &= np.diff(t_ns) == dt_ns
         L = n if ok.all() else int(np.argmin(ok))
         stream, key_row, event = ev.keys(j, j + L)
-        inside = event < L
         Y = np.empty((L, self._ny))
         for o, sl in self._columns:
-            Y[:, sl] = ev.samples[o][key_row[inside & (stream == o)]]
+            Y[:, sl] = ev.samples[o][key_row[stream == o]]
         # The input held before each event: the last finite one of an earlier event of the
         # stretch, or the estimator's held one (what Estimator.update predicts with).
-        keys = inside & (stream == self._input)
+        keys = stream == self._input
         u_row = np.full(L, -1, dtype=np.int64)
         u_row[event[keys]] = key_row[keys]
         inputs = ev.inputs
