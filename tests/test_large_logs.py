@@ -22,7 +22,7 @@ from qukf.cli import main
 from qukf.logs import LogError, read_log
 from qukf.logs.csvlog import _parse_fast, read_csv
 from qukf.logs.text import parse_float
-from qukf.replay.calibration import hold
+from qukf.replay.kinematics import hold
 from qukf.replay.outputs import summary
 from qukf.replay.run import (
     RECORD_BUDGET_BYTES,

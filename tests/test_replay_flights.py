@@ -125,7 +125,8 @@ def test_the_controller_logs_repeated_odometry_is_counted_stale() -> None:
 
 
 def test_auto_calibration_on_real_logs_that_start_in_the_air(nominal: FlightLog) -> None:
-    from qukf.replay.calibration import GRID_HZ, auto_window
+    from qukf.replay.calibration import auto_window
+    from qukf.replay.kinematics import GRID_HZ
     from qukf.replay.stream import log_input
 
     vehicle = replay_vehicle("acsl-x8", nominal)

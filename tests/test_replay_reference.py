@@ -20,7 +20,8 @@ from qukf import quaternion as qt
 from qukf.logs import FlightLog
 from qukf.logs.core import make_stream
 from qukf.models.params import ModelParams
-from qukf.replay.calibration import SMOOTH_S, Calibration, kinematics
+from qukf.replay.calibration import Calibration
+from qukf.replay.kinematics import SMOOTH_S
 from qukf.replay.reference import (
     BAND_COVERAGE_MIN,
     BAND_SIGMAS,
@@ -78,10 +79,6 @@ def test_the_reference_recovers_the_applied_force() -> None:
     log, u_in, t, f_true = _flight(drag, cal)
     params = ModelParams.from_vehicle(X8, G, 0.01, tuple(drag))
     ref = reference_force(log, u_in, cal, params)
-    # from the calibration fit's kinematics (uncalibrated input), the same numbers
-    again = reference_force(log, u_in, cal, params, kinematics(log, u_in.t, u_in.u))
-    np.testing.assert_array_equal(again.f_w, ref.f_w)
-    np.testing.assert_array_equal(again.ok, ref.ok)
     inner = ref.ok & (ref.t > EDGE_S) & (ref.t < t[-1] - EDGE_S)
     f_at = np.stack([np.interp(ref.t, t, f_true[:, k]) for k in range(3)], axis=1)
     np.testing.assert_allclose(ref.f_w[inner], f_at[inner], atol=REFERENCE_TOL_N)

@@ -26,7 +26,7 @@ from qukf.vehicles import STANDARD_GRAVITY_M_S2, preset
 
 EXAMPLE = REPO / "examples" / "flight-example.csv"
 TRANSPORT = preset("transport")
-FIELDS = ("t", "wrench", "wrench_var", "nis", "rows", "physical", "wrench_cov", "innovation", "innovation_var")
+FIELDS = ("t", "wrench", "force_var", "nis", "rows", "physical", "wrench_cov", "innovation", "innovation_var")
 # The share of the events the stretches must take on these logs (the rest are their faults).
 MIN_STRETCH_SHARE = 0.5
 # Rejections in a row that reset a sensor here (fewer than the default, to fit the example's 3.5 s).

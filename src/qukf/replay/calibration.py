@@ -29,11 +29,9 @@ F_drag + F_h) / m - g e_z``, ``J omega_dot = M_b - omega x J omega + M_h``) with
 M_h = 0``, so a replay with the calibration applied sees zero external wrench where the fit
 holds. ``s`` scales every rotor's thrust, so it scales the rotor torques too.
 
-How it is solved (offline, on the whole log at once): the logged position is interpolated
-onto a uniform grid (:data:`GRID_HZ`, a not-a-knot cubic spline through the valid samples) and
-**differentiated** by a Savitzky-Golay filter (:data:`SMOOTH_S` long, cubic) into ``v_w``
-and ``a_w``; the logged body rate likewise into ``omega_dot``; the attitude is interpolated
-(normalised linear), the input held (zero-order hold, as logged). Every regressor column is
+How it is solved (offline): the log is resampled onto its uniform grid and differentiated
+(:mod:`qukf.replay.kinematics`: position into ``v_w`` and ``a_w``, body rate into
+``omega_dot``, by a centred Savitzky-Golay filter :data:`SMOOTH_S` long). Every regressor column is
 smoothed by the same filter as the left-hand side, so both sides see the same low-pass. The
 force unknowns are solved by bounded linear least squares (``s > 0``, ``d >= 0``) over the
 grid points of the window; then ``t_b`` is the mean over the window of ``J omega_dot + omega x
@@ -87,28 +85,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from qukf._io import write_json_atomic
 from qukf.logs import FlightLog, LogError
-from qukf.quaternion import to_matrix
-from qukf.replay.smoothing import savgol
-from qukf.replay.spline import MIN_KNOTS, not_a_knot_spline
+from qukf.replay.kinematics import GRID_HZ, SMOOTH_S, grid_points, kinematics, kinematics_blocks
 from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 CALIBRATION_VERSION = 1
-# The uniform grid the log is resampled onto for the fit (Hz): the fastest logged input rate
-# (the ACSL controller's 100 Hz); slower logs are interpolated up to it.
-GRID_HZ = 100.0
-# Length of the Savitzky-Golay window that differentiates position and rate (s), cubic: long
-# enough that the second derivative of millimetre-noise mocap positions has a noise below
-# 0.1 m/s^2 (0.2 N on the X8), short against the flights' manoeuvres (seconds).
-SMOOTH_S = 0.5
-SMOOTH_ORDER = 3
-# A grid point is usable when a valid sample of each signal lies within this (s): PX4's
-# position comes at 10 Hz (0.1 s apart), so a point is never farther than 0.05 s from one
-# in a clean stretch; a longer gap (tracking lost, the estimator flagging itself invalid) is
-# left out.
-MAX_GAP_S = 0.15
 # The fewest usable grid points a fit accepts (1 s at GRID_HZ).
 MIN_FIT_POINTS = 100
 # A body axis's drag is a candidate of the fit only when the body velocity along it varies over
@@ -264,104 +247,6 @@ def write_calibration(calibration: Calibration, path: str | Path) -> None:
     write_json_atomic(path, calibration.to_json())
 
 
-# --- the log on a uniform grid ------------------------------------------------------------------
-def interpolate_quaternions(t: Array, q: Array, tg: Array) -> Array:
-    """Unit quaternions (M, 4) at the times ``tg`` (M,) from samples ``(t (N,), q (N, 4))``:
-    normalised linear interpolation between the neighbours (the second one's sign aligned to
-    the first), held at the ends."""
-    k = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, max(t.size - 2, 0))
-    if t.size == 1:
-        return np.repeat(q[:1], tg.size, axis=0)
-    q0, q1 = q[k], q[k + 1]
-    sign = np.where(np.sum(q0 * q1, axis=1) < 0.0, -1.0, 1.0)[:, None]
-    span = t[k + 1] - t[k]
-    w = np.clip((tg - t[k]) / np.where(span > 0.0, span, 1.0), 0.0, 1.0)[:, None]
-    out = (1.0 - w) * q0 + w * sign * q1
-    result: Array = out / np.linalg.norm(out, axis=1, keepdims=True)
-    return result
-
-
-def near_samples(t: Array, tg: Array, max_gap_s: float = MAX_GAP_S) -> BoolArray:
-    """(M,) True where a sample time of ``t`` lies within ``max_gap_s`` of ``tg``."""
-    if t.size == 0:
-        return np.zeros(tg.shape, dtype=np.bool_)
-    k = np.clip(np.searchsorted(t, tg), 1, t.size - 1) if t.size > 1 else np.zeros(tg.shape, dtype=np.int64)
-    d = np.abs(t[k] - tg)
-    if t.size > 1:
-        d = np.minimum(d, np.abs(t[k - 1] - tg))
-    out: BoolArray = d <= max_gap_s
-    return out
-
-
-def hold(t: Array, values: Array, tg: Array) -> tuple[Array, BoolArray]:
-    """Zero-order hold: the last sample at or before each ``tg``; ``(values (M, k), defined (M,))``."""
-    k = np.searchsorted(t, tg, side="right") - 1
-    defined = k >= 0
-    return values[np.clip(k, 0, None)], defined
-
-
-@dataclass(frozen=True)
-class Kinematics:
-    """The log on a uniform grid (see the module docstring): ``t`` (M,) s; ``r_w``, ``v_w``,
-    ``a_w`` (M, 3) world (m, m/s, m/s^2); ``R`` (M, 3, 3) body -> world; ``omega_b``,
-    ``omega_dot_b`` (M, 3) body; ``u`` (M, 6) the logged input held; ``ok`` (M,) every signal
-    has a sample near; ``window_points``: the filter's length in grid points."""
-
-    t: Array
-    r_w: Array
-    v_w: Array
-    a_w: Array
-    R: Array
-    omega_b: Array
-    omega_dot_b: Array
-    u: Array
-    ok: BoolArray
-    window_points: int
-
-    def smooth(self, x: Array) -> Array:
-        """The Savitzky-Golay smoothing (deriv 0) of ``x`` (M, ...) along the grid."""
-        return savgol(x, self.window_points, SMOOTH_ORDER)
-
-
-def kinematics(log: FlightLog, u_t: Array, u: Array, span_s: tuple[float, float] | None = None) -> Kinematics:
-    """The log's position, attitude, rate and input ``(u_t (N,), u (N, 6))`` on a uniform grid of
-    :data:`GRID_HZ` over ``span_s`` (default: where the position has valid samples), with the
-    derivatives of the module docstring. :class:`LogError` when there is too little to use."""
-    tp, p = log.require("position").valid_samples()
-    tq, q = log.require("attitude").valid_samples()
-    tr, w = log.require("rate").valid_samples()
-    tp, p = _strictly_increasing(tp, p)
-    tr, w = _strictly_increasing(tr, w)
-    for name, t in (("position", tp), ("attitude", tq), ("rate", tr)):
-        if t.size < MIN_KNOTS:
-            raise LogError(f"{log.path}: the {name} stream has {t.size} valid samples at distinct times, "
-                           "too few to calibrate")
-    lo, hi = (tp[0], tp[-1]) if span_s is None else span_s
-    lo, hi = max(lo, tp[0]), min(hi, tp[-1])
-    h = 1.0 / GRID_HZ
-    tg = lo + h * np.arange(math.floor((hi - lo) / h) + 1)
-    n_win = round(SMOOTH_S * GRID_HZ) | 1
-    if tg.size < n_win:
-        raise LogError(f"{log.path}: {hi - lo:.3f} s of position is too short to calibrate (needs {SMOOTH_S} s)")
-    r = not_a_knot_spline(tp, p, tg)
-    v = savgol(r, n_win, SMOOTH_ORDER, deriv=1, delta=h)
-    a = savgol(r, n_win, SMOOTH_ORDER, deriv=2, delta=h)
-    R = to_matrix(interpolate_quaternions(tq, q, tg))
-    omega = np.stack([np.interp(tg, tr, w[:, k]) for k in range(3)], axis=1)
-    omega_s = savgol(omega, n_win, SMOOTH_ORDER)
-    omega_dot = savgol(omega, n_win, SMOOTH_ORDER, deriv=1, delta=h)
-    uh, defined = hold(u_t, u, tg)
-    ok = near_samples(tp, tg) & near_samples(tq, tg) & near_samples(tr, tg) & defined
-    return Kinematics(tg, r, v, a, R, omega_s, omega_dot, uh, ok, n_win)
-
-
-def _strictly_increasing(t: Array, v: Array) -> tuple[Array, Array]:
-    """Samples with repeated time stamps merged (the first kept): interpolation needs distinct times."""
-    keep = np.ones(t.shape, dtype=np.bool_)
-    keep[1:] = np.diff(t) > 0.0
-    return t[keep], v[keep]
-
-
 # --- the fit ----------------------------------------------------------------------------------------
 def _effective_fraction(res: Array) -> float:
     """``1 / tau``: the share of independent samples among residuals (M, k) whose integrated
@@ -424,18 +309,17 @@ def _solve_force(lhs: Array, RF: Array, axis_cols: list[Array], drag_cols: list[
 
 
 def fit_calibration(log: FlightLog, u_t: Array, u: Array, vehicle: Vehicle, window_s: tuple[float, float],
-                    gravity_m_s2: float, rule: str = "manual", kin: Kinematics | None = None,
-                    fit_drag: bool = True) -> Calibration:
+                    gravity_m_s2: float, rule: str = "manual", fit_drag: bool = True) -> Calibration:
     """Fit the calibration of the module docstring over ``window_s`` (s from the log's first
     sample), for ``vehicle`` (its mass, inertia and drag) and the logged input ``(u_t (N,),
-    u (N, 6))`` (``[F_b, M_b]``, body). ``kin``: the log on the grid, when already computed;
-    ``fit_drag`` False keeps the vehicle's drag on every axis.
+    u (N, 6))`` (``[F_b, M_b]``, body), on the log's grid points in the window; ``fit_drag``
+    False keeps the vehicle's drag on every axis.
     :class:`LogError` for a window with too few usable samples."""
     w0, w1 = window_s
     if not w0 < w1:
         raise LogError(f"--calibrate: the window must be T0:T1 with T0 < T1, got {w0:g}:{w1:g}")
     pad = SMOOTH_S
-    k = kin if kin is not None else kinematics(log, u_t, u, (w0 - pad, w1 + pad))
+    k = kinematics(log, u_t, u, (w0 - pad, w1 + pad))
     sm = k.smooth
     m, J, g = vehicle.mass_kg, vehicle.inertia, gravity_m_s2
     sel = (k.t >= w0) & (k.t <= w1) & k.ok
@@ -510,16 +394,47 @@ class _Ground:
                 f"{self.span_s[0]:.2f}-{self.span_s[1]:.2f} s")
 
 
-def _ground(k: Kinematics, idle: BoolArray, still: BoolArray) -> _Ground:
+@dataclass(frozen=True)
+class _Features:
+    """What the rule of :func:`auto_window` looks at, on the log's whole grid (M,) each:
+    ``t`` (s); ``speed`` (m/s), ``accel`` (m/s^2) and ``rate`` (rad/s) the norms of the
+    velocity, the acceleration and the body rate; ``force`` the logged body force's norm (N);
+    ``height`` the world z (m); ``ok`` every signal has a sample near."""
+
+    t: Array
+    speed: Array
+    accel: Array
+    rate: Array
+    force: Array
+    height: Array
+    ok: BoolArray
+
+
+def _features(log: FlightLog, u_t: Array, u: Array) -> _Features:
+    """The log's :class:`_Features`, a block of its grid at a time (a long log's whole
+    kinematics would take about 300 bytes per point)."""
+    m = grid_points(log)
+    t, speed, accel, rate, force, height = (np.empty(m) for _ in range(6))
+    f = _Features(t, speed, accel, rate, force, height, np.empty(m, dtype=np.bool_))
+    for k, keep, i in kinematics_blocks(log, u_t, u):
+        k = k.part(keep)
+        own = slice(i, i + k.t.size)
+        f.t[own], f.height[own], f.ok[own] = k.t, k.r_w[:, 2], k.ok
+        for out, x in ((f.speed, k.v_w), (f.accel, k.a_w), (f.rate, k.omega_b), (f.force, k.u[:, :3])):
+            out[own] = np.linalg.norm(x, axis=1)
+    return f
+
+
+def _ground(k: _Features, idle: BoolArray, still: BoolArray) -> _Ground:
     """The first still, idle stretch of at least :data:`AUTO_GROUND_MIN_S` (the median height
     over it), or none (the vehicle is in the air when the log starts)."""
     for a, b in _runs(idle & still & k.ok):
         if b - a >= round(AUTO_GROUND_MIN_S * GRID_HZ):
-            return _Ground(float(np.median(k.r_w[a:b, 2])), (float(k.t[a]), float(k.t[b - 1])))
+            return _Ground(float(np.median(k.height[a:b])), (float(k.t[a]), float(k.t[b - 1])))
     return _Ground(None, None)
 
 
-def _best_candidate(k: Kinematics, airborne: BoolArray, settled: BoolArray, steady_parts: dict[str, BoolArray],
+def _best_candidate(k: _Features, airborne: BoolArray, settled: BoolArray, steady_parts: dict[str, BoolArray],
                     speed_ok: BoolArray) -> str:
     """Why no window qualified: the longest steady stretch there is, and how often each
     condition holds over the airborne flight."""
@@ -537,12 +452,11 @@ def _best_candidate(k: Kinematics, airborne: BoolArray, settled: BoolArray, stea
     return (f"the best candidate, {k.t[a]:.2f}-{k.t[b - 1]:.2f} s, lasts {(b - a) / GRID_HZ:.2f} s; {held}")
 
 
-def auto_window(log: FlightLog, u_t: Array, u: Array, weight_n: float,
-                kin: Kinematics | None = None) -> tuple[tuple[float, float], str]:
+def auto_window(log: FlightLog, u_t: Array, u: Array, weight_n: float) -> tuple[tuple[float, float], str]:
     """The window of ``--calibrate auto``: the first steady hover after take-off, or after the
     log's start when it starts in the air.
 
-    The rule, on the log resampled as for the fit (:func:`kinematics`), with ``weight_n`` the
+    The rule, on the log resampled as for the fit (:mod:`qukf.replay.kinematics`), with ``weight_n`` the
     vehicle's weight ``m g`` (N):
 
     1. the rotors *idle* where the logged body force is below
@@ -558,7 +472,7 @@ def auto_window(log: FlightLog, u_t: Array, u: Array, weight_n: float,
        skipped;
     4. a grid point is *steady* when the vehicle is airborne, its acceleration is below
        :data:`AUTO_ACCEL_M_S2` and its body rate below :data:`AUTO_RATE_RAD_S` (in norm), and
-       every signal has a sample near (:data:`MAX_GAP_S`); it is a *hover* when its speed is
+       every signal has a sample near (:data:`~qukf.replay.kinematics.MAX_GAP_S`); it is a *hover* when its speed is
        also below :data:`AUTO_HOVER_SPEED_M_S`;
     5. the window is the first run of hover points at least :data:`AUTO_MIN_S` long, cut to
        :data:`AUTO_MAX_S`. A flight that never hovers that long (the PX4 log climbs and
@@ -574,15 +488,15 @@ def auto_window(log: FlightLog, u_t: Array, u: Array, weight_n: float,
     """
     if not (math.isfinite(weight_n) and weight_n > 0.0):
         raise LogError(f"--calibrate auto: the vehicle's weight must be > 0 N, got {weight_n!r}")
-    k = kin if kin is not None else kinematics(log, u_t, u)
-    speed = np.linalg.norm(k.v_w, axis=1)
-    accel_ok = np.linalg.norm(k.a_w, axis=1) < AUTO_ACCEL_M_S2
+    k = _features(log, u_t, u)
+    speed = k.speed
+    accel_ok = k.accel < AUTO_ACCEL_M_S2
     idle_n = AUTO_IDLE_WEIGHT_FRACTION * weight_n
-    idle = np.linalg.norm(k.u[:, :3], axis=1) < idle_n
+    idle = k.force < idle_n
     ground = _ground(k, idle, (speed < AUTO_HOVER_SPEED_M_S) & accel_ok)
     airborne = ~idle & k.ok
     if ground.height_m is not None:
-        airborne &= k.r_w[:, 2] - ground.height_m >= AUTO_AIRBORNE_M
+        airborne &= k.height - ground.height_m >= AUTO_AIRBORNE_M
     if not np.any(airborne):
         why = (f"never rises {AUTO_AIRBORNE_M} m above its ground height ({ground.describe()})"
                if ground.height_m is not None and np.any(~idle & k.ok) else
@@ -592,7 +506,7 @@ def auto_window(log: FlightLog, u_t: Array, u: Array, weight_n: float,
     t_takeoff = float(k.t[np.argmax(airborne)])
     settled = k.t >= t_takeoff + AUTO_SETTLE_S
     steady_parts = {f"|a| < {AUTO_ACCEL_M_S2} m/s^2": accel_ok,
-                    f"|omega| < {AUTO_RATE_RAD_S} rad/s": np.linalg.norm(k.omega_b, axis=1) < AUTO_RATE_RAD_S}
+                    f"|omega| < {AUTO_RATE_RAD_S} rad/s": k.rate < AUTO_RATE_RAD_S}
     steady = airborne & settled & np.logical_and.reduce(list(steady_parts.values()))
     start = (f"take-off at {t_takeoff:.2f} s" if ground.height_m is not None
              else f"the first sample with the rotors above idle, at {t_takeoff:.2f} s")

@@ -70,21 +70,28 @@ NOISE_FLOORS = {"attitude": 1e-3, "position": 1e-3, "rate": 1e-2, "accelerometer
 FORCE_BLOCK, TORQUE_BLOCK = "F_h", "M_h"
 
 
-def _sigma_of_second_differences(d2: Array) -> Array:
-    """(k,): the white-noise standard deviation of samples whose second differences are ``d2``
-    (M, k), from their median absolute deviation (see the module docstring)."""
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    out: Array = MAD_TO_SIGMA * mad / math.sqrt(SECOND_DIFFERENCE_VARIANCE)
-    return out
+def _sigma_of_second_difference(d2: Array) -> float:
+    """The white-noise standard deviation of samples whose second differences are ``d2`` (M,),
+    from their median absolute deviation (see the module docstring). ``d2`` is overwritten
+    (a log's column is long: no copy of it is made beyond the median's own)."""
+    d2 -= np.median(d2)
+    np.abs(d2, out=d2)
+    return float(MAD_TO_SIGMA * np.median(d2, overwrite_input=True) / math.sqrt(SECOND_DIFFERENCE_VARIANCE))
 
 
 def white_noise_sigma(x: Array) -> Array:
     """(k,): the white-noise standard deviation of each column of the samples ``x`` (M, k),
     taken ``M >= 3`` at about even intervals, from the median absolute deviation of their
-    second differences (see the module docstring)."""
+    second differences (see the module docstring); a column at a time."""
     if x.shape[0] < 3:
         return np.full(x.shape[1], np.nan)
-    return _sigma_of_second_differences(x[2:] - 2.0 * x[1:-1] + x[:-2])
+    out = np.empty(x.shape[1])
+    for c in range(x.shape[1]):
+        xc = x[:, c]
+        d2 = xc[2:] - 2.0 * xc[1:-1]
+        d2 += xc[:-2]
+        out[c] = _sigma_of_second_difference(d2)
+    return out
 
 
 def attitude_steps(q_wb: Array) -> Array:
@@ -112,7 +119,8 @@ def sensor_noise_sigma(log: FlightLog, sensor: str) -> Array | None:
         return None
     if sensor == "attitude":
         # the steps' first differences are the attitudes' second differences
-        return _sigma_of_second_differences(np.diff(attitude_steps(v), axis=0))
+        steps = attitude_steps(v)
+        return np.array([_sigma_of_second_difference(np.diff(steps[:, c])) for c in range(3)])
     return white_noise_sigma(v)
 
 

@@ -57,7 +57,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ests: dict[str, Any] = {}
     warnings = list(result.coverage.warnings) if result.coverage is not None else []
     warnings += calibration_warnings(cal.thrust_scale if cal is not None else None, result.calibration_fitted)
-    ref, ref_error = try_reference_force(log, result.input, cal, result.params, result.kinematics)
+    ref, ref_error = try_reference_force(log, result.input, cal, result.params)
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
                                              result.windows) for g, s in enumerate(h.sensor_names)}

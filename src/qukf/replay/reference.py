@@ -7,11 +7,11 @@ The reference is the rigid body's force balance with the input the estimators we
     F_ref,w = m (a_w + g e_z) - R F_b' + R (d * v_b)        (N, world; v_b = R^T v_w)
 
 with ``a_w`` and ``v_w`` from the logged position, differentiated offline by the calibration's
-Savitzky-Golay filter (:func:`qukf.replay.calibration.kinematics`), and the input terms
+Savitzky-Golay filter (:mod:`qukf.replay.kinematics`), and the input terms
 smoothed by the same filter, so that both sides see the same low-pass. It uses no filter, no
 process noise and no sensor noise model: it shares only the log and the model's equations with
 the estimators. It is centred (non-causal) and smoothed over
-:data:`~qukf.replay.calibration.SMOOTH_S`, so it follows a force change a little earlier and
+:data:`~qukf.replay.kinematics.SMOOTH_S`, so it follows a force change a little earlier and
 more softly than a causal estimate can; that disagreement counts against the estimate.
 
 The reference has noise of its own: the position's, differentiated twice. Its standard
@@ -31,7 +31,6 @@ says little.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -41,8 +40,16 @@ from numpy.typing import NDArray
 
 from qukf.logs import FlightLog, LogError
 from qukf.models.params import ModelParams
-from qukf.replay.calibration import SMOOTH_ORDER, SMOOTH_S, Calibration, Kinematics, kinematics
+from qukf.replay.calibration import Calibration
 from qukf.replay.defaults import white_noise_sigma
+from qukf.replay.kinematics import (
+    BLOCK_POINTS,
+    SMOOTH_ORDER,
+    SMOOTH_S,
+    WINDOW_POINTS,
+    grid_points,
+    kinematics_blocks,
+)
 from qukf.replay.run import History
 from qukf.replay.smoothing import savgol_weights
 from qukf.replay.stream import LogInput
@@ -77,32 +84,38 @@ class ReferenceForce:
 
 def second_derivative_gain(dt_s: float) -> float:
     """The noise gain (1/s^2) of the Savitzky-Golay second derivative (cubic, over
-    :data:`~qukf.replay.calibration.SMOOTH_S`) on samples ``dt_s`` apart: the norm of its
+    :data:`~qukf.replay.kinematics.SMOOTH_S`) on samples ``dt_s`` apart: the norm of its
     coefficients."""
     n = max(round(SMOOTH_S / dt_s) | 1, (SMOOTH_ORDER + 2) | 1)  # odd, and longer than the cubic
     return float(np.linalg.norm(savgol_weights(n, SMOOTH_ORDER, deriv=2, delta=dt_s)))
 
 
 def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                    params: ModelParams, kin: Kinematics | None = None) -> ReferenceForce:
+                    params: ModelParams, block_points: int = BLOCK_POINTS) -> ReferenceForce:
     """The reference of the module docstring for the replay of ``log`` with the input ``u_in``
-    (calibrated by ``calibration`` when given: the input the estimators were fed) and the mass,
-    gravity and drag of ``params``. ``kin``: the log's :func:`kinematics` with ``u_in``
-    uncalibrated, when the calibration's fit made them already (the calibration, affine row by
-    row, is then applied to the held input: the same numbers as holding the calibrated input).
+    (calibrated by ``calibration`` when given: the input the estimators were fed; the
+    calibration, affine row by row, is applied to the held input, the same numbers as holding
+    the calibrated input) and the mass, gravity and drag of ``params``; on the log's grid,
+    ``block_points`` at a time (the same numbers, to round-off, as the whole grid at once).
     :class:`LogError` when the log is too short to differentiate."""
-    if kin is None:
-        kin = kinematics(log, u_in.t, u_in.u)
-    k = dataclasses.replace(kin, u=calibration.apply(kin.u)) if calibration is not None else kin
     d = np.asarray(params.drag_n_per_m_s, dtype=np.float64)
-    v_b = np.einsum("mji,mj->mi", k.R, k.v_w)  # R^T v_w
-    body = k.u[:, :3] - d * v_b  # the rotors' force and the drag, body (N)
-    thrust_w = k.smooth(np.einsum("mij,mj->mi", k.R, body))
-    f = params.mass_kg * (k.a_w + np.array([0.0, 0.0, params.gravity_m_s2])) - thrust_w
+    g_w = np.array([0.0, 0.0, params.gravity_m_s2])
+    m = grid_points(log)
+    t, f_w, ok = np.empty(m), np.empty((m, 3)), np.empty(m, dtype=np.bool_)
+    # The thrust is smoothed again over the block, so a block carries a window more on each side
+    # than its derivatives need: its own points then see the numbers of the whole grid.
+    for k, keep, i in kinematics_blocks(log, u_in.t, u_in.u, 2 * (WINDOW_POINTS // 2), block_points):
+        u = calibration.apply(k.u) if calibration is not None else k.u
+        v_b = np.einsum("mji,mj->mi", k.R, k.v_w)  # R^T v_w
+        body = u[:, :3] - d * v_b  # the rotors' force and the drag, body (N)
+        thrust_w = k.smooth(np.einsum("mij,mj->mi", k.R, body))
+        own = slice(i, i + keep.stop - keep.start)
+        f_w[own] = params.mass_kg * (k.a_w[keep] + g_w) - thrust_w[keep]
+        t[own], ok[own] = k.t[keep], k.ok[keep]
     tp, r = log.require("position").valid_samples()
     dt = float(np.median(np.diff(tp))) if tp.size > 1 else math.nan
     sigma = params.mass_kg * white_noise_sigma(r) * (second_derivative_gain(dt) if dt > 0 else math.nan)
-    return ReferenceForce(k.t, f, k.ok, sigma)
+    return ReferenceForce(t, f_w, ok, sigma)
 
 
 def _held(t: Array, values: Array, tg: Array) -> Array:
@@ -132,7 +145,7 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
         tb = ref.t[block]
         est = _held(h.t, h.wrench[:, :3], tb)
         # the variance at every update where the history has it (its full records may be thinned)
-        var_est = (_held(h.t, h.wrench_var[:, :3], tb) if h.wrench_var is not None
+        var_est = (_held(h.t, h.force_var, tb) if h.force_var is not None
                    else np.diagonal(_held(h.t_recorded, h.wrench_cov, tb), axis1=1, axis2=2)[:, :3])
         fb = ref.f_w[block]
         diff = est - fb
@@ -146,13 +159,13 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
 
 
 def try_reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                        params: ModelParams | None, kin: Kinematics | None = None) -> tuple[ReferenceForce | None, str]:
+                        params: ModelParams | None) -> tuple[ReferenceForce | None, str]:
     """:func:`reference_force`, or ``(None, why)`` when it cannot be made (no params, a log too
     short to differentiate)."""
     if params is None:
         return None, "no model parameters"
     try:
-        return reference_force(log, u_in, calibration, params, kin), ""
+        return reference_force(log, u_in, calibration, params), ""
     except LogError as exc:
         return None, str(exc)
 

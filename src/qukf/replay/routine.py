@@ -49,12 +49,12 @@ WRENCH_OFFSET = PHYSICAL.offset("F_h")
 
 class HistoryRecords(NamedTuple):
     """The arrays a replay's history fills: at every update ``k``, ``wrench`` (K, 6),
-    ``wrench_var`` (K, 6) the diagonal of its covariance, ``nis`` (K, G); at its recorded
+    ``force_var`` (K, 3) the force's variances (the diagonal of its covariance), ``nis`` (K, G); at its recorded
     updates ``rows`` (R,) (indices into the updates), ``physical`` (R, 19), ``wrench_cov`` (R,
     6, 6), ``innovation`` and ``innovation_var`` (R, my) (:class:`~qukf.replay.run.History`)."""
 
     wrench: Array
-    wrench_var: Array
+    force_var: Array
     nis: Array
     rows: NDArray[np.int64]
     physical: Array
@@ -114,7 +114,8 @@ def replay_stretch_into(k0: int, j0: int, inp: StretchInput, pairs: tuple[Array,
         congruence_into(inp.W, P_out, inp.T, cov)
         for a in range(6):
             rec.wrench[k, a] = row[WRENCH_OFFSET + a]
-            rec.wrench_var[k, a] = cov[a, a]
+        for a in range(3):
+            rec.force_var[k, a] = cov[a, a]
         rec.nis[k] = out.nis
         if j < rows.shape[0] and rows[j] == k:
             rec.physical[j] = row

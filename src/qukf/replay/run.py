@@ -22,17 +22,11 @@ from qukf.estimators.fixed_lag import FixedLagSmoother
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError
 from qukf.models.params import EstimatorConfig, ModelParams
-from qukf.replay.calibration import (
-    Calibration,
-    Kinematics,
-    auto_window,
-    fit_calibration,
-    hold,
-    kinematics,
-)
+from qukf.replay.calibration import Calibration, auto_window, fit_calibration
 from qukf.replay.coverage import Coverage, log_coverage
 from qukf.replay.defaults import DEFAULTS_MODES, flight_config
 from qukf.replay.fused import estimator_sensors, fused_set, replay_sensors
+from qukf.replay.kinematics import hold
 from qukf.replay.routine import HistoryRecords, StretchRunner
 from qukf.replay.selfcheck import inside_band_count
 from qukf.replay.stream import (
@@ -82,8 +76,8 @@ class History:
     r_w, v_w, omega_b, F_h, M_h]``; ``wrench_cov`` (R, 6, 6); ``innovation`` and
     ``innovation_var`` (R, my): the innovation and the diagonal of its covariance ``S`` (NaN
     for absent sensors). ``gates`` (G,) the chi-square gate of each sensor; ``sensor_names``;
-    ``residual_slices``. ``wrench_var`` (K, 6): the diagonal of the wrench's covariance at every
-    update (the reference check's band; None in a history built without it).
+    ``residual_slices``. ``force_var`` (K, 3) N^2: the force's variances (the diagonal of its
+    covariance) at every update (the reference check's band; None in a history built without it).
     """
 
     t: Array
@@ -101,7 +95,7 @@ class History:
     health: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     smoothed: Smoothed | None = None
-    wrench_var: Array | None = None
+    force_var: Array | None = None
 
     @property
     def t_recorded(self) -> Array:
@@ -133,12 +127,12 @@ def _record_numbers(n_residual: int, smooth: bool) -> int:
 
 def history_bytes(n_updates: int, n_sensors: int, n_residual: int, record_every: int, smooth: bool) -> int:
     """The bytes one estimator's :class:`History` takes for ``n_updates`` updates: the time,
-    the wrench, its variance and the G sensors' NIS at every update, :func:`_record_numbers` at
+    the wrench, the force's variances and the G sensors' NIS at every update, :func:`_record_numbers` at
     each recorded one; with a lag, the smoother's whole states at every update (what it hands back before
     they are thinned) and its wrench."""
     k = n_updates + 1
     r = k // record_every + 1
-    per_update = 1 + 6 + 6 + n_sensors + (PHYSICAL.nx + 1 + 6 if smooth else 0)
+    per_update = 1 + 6 + 3 + n_sensors + (PHYSICAL.nx + 1 + 6 if smooth else 0)
     return 8 * (k * per_update + r * _record_numbers(n_residual, smooth))
 
 
@@ -181,7 +175,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     rows = recorded_rows(K, record_every)
     R = rows.size
     t = np.empty(K)
-    rec = HistoryRecords(wrench=np.empty((K, 6)), wrench_var=np.empty((K, 6)), nis=np.full((K, len(s.names)), np.nan),
+    rec = HistoryRecords(wrench=np.empty((K, 6)), force_var=np.empty((K, 3)), nis=np.full((K, len(s.names)), np.nan),
                          rows=rows, physical=np.empty((R, PHYSICAL.nx)), wrench_cov=np.empty((R, 6, 6)),
                          innovation=np.full((R, s.my), np.nan), innovation_var=np.full((R, s.my), np.nan))
     res_slices = [s.residual_slices[nm] for nm in s.names]
@@ -197,7 +191,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         est.estimate_into(row)
         rec.wrench[k] = row[w0:]
         cov = est.wrench_cov
-        rec.wrench_var[k] = np.diag(cov)
+        rec.force_var[k] = cov.diagonal()[:3]
         if present:
             rec.nis[k] = est.nis
         if j < R and rows[j] == k:
@@ -277,7 +271,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
             - (compile_tally().seconds - compiled_before.seconds))
     return History(t, rec.wrench, rec.nis, rows, rec.physical, rec.wrench_cov, rec.innovation, rec.innovation_var,
                    s.gates.copy(), s.names, dict(s.residual_slices), record_every, est.health, wall, smoothed,
-                   rec.wrench_var)
+                   rec.force_var)
 
 
 # --- statistics -------------------------------------------------------------------------------------
@@ -367,7 +361,6 @@ class ReplayResult:
     params: ModelParams | None = None
     coverage: Coverage | None = None  # what the log covers (qukf.replay.coverage)
     tunings: dict[str, Tuning] = field(default_factory=dict)  # each estimator's (qukf.replay.tuning)
-    kinematics: Kinematics | None = None  # the log on the calibration's grid, when a fit made it
 
     @property
     def sensors(self) -> tuple[str, ...]:
@@ -479,17 +472,15 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     if cal is not None and cal.vehicle and cal.vehicle != vehicle.name:
         raise LogError(f"--calibration: the calibration is of the vehicle {cal.vehicle!r}, this replay's vehicle is "
                        f"{vehicle.name!r}")
-    kin = None
     if calibrate is not None:
-        kin = kinematics(log, u_in.t, u_in.u)
         if calibrate == "auto":
-            window, rule = auto_window(log, u_in.t, u_in.u, vehicle.mass_kg * gravity_m_s2, kin)
+            window, rule = auto_window(log, u_in.t, u_in.u, vehicle.mass_kg * gravity_m_s2)
         elif isinstance(calibrate, tuple):
             window, rule = calibrate, "manual"
             cov.check_window(*window, "--calibrate")
         else:
             raise LogError(f"--calibrate: expected T0:T1 or auto, got {calibrate!r}")
-        cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule, kin,
+        cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule,
                               fit_drag=fitting.fit_drag)
     stream = build_stream(log, u_in, cal, fused)
     t_end = log.span_s[1]
@@ -523,5 +514,4 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     histories = {name: run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
                  for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
-                        calibration_fitted=calibrate is not None, params=params, coverage=cov, tunings=tunings,
-                        kinematics=kin)
+                        calibration_fitted=calibrate is not None, params=params, coverage=cov, tunings=tunings)

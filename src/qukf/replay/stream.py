@@ -13,6 +13,7 @@ from typing import Any, overload
 import numpy as np
 from numpy.typing import NDArray
 
+from qukf._jit import jit
 from qukf.configio import ConfigError
 from qukf.estimators import initial_state
 from qukf.layout import PHYSICAL
@@ -206,19 +207,18 @@ class Events(Sequence[Event]):
     measurements (M, dim) and ``u`` the input (N, 6). Kept: each instant's time and where its
     keys start, ``ko`` and ``kr``."""
 
-    def __init__(self, kt: NDArray[np.int64], ko: NDArray[np.int8], kr: NDArray[np.int64], samples: Sequence[Array],
+    def __init__(self, kt: NDArray[np.int64], ko: NDArray[np.int8], kr: NDArray[np.int32], samples: Sequence[Array],
                  u: Array, names: Sequence[str] = POSE_SENSORS) -> None:
         self.names = tuple(names)
         starts = np.flatnonzero(np.concatenate([[True], np.diff(kt) > 0])) if kt.size else np.zeros(0, dtype=np.int64)
         self._t_ns = kt[starts]
         self._bounds = np.append(starts, kt.size)
         self._ko = ko
-        self._kr = kr.astype(np.int32) if kr.size and int(kr.max()) < 2**31 else kr
+        self._kr = kr
         self._samples = tuple(samples)
         self._u = u
         # the instants with a sensor's key: each one update of the estimators
-        self.n_updates = int(np.count_nonzero(np.add.reduceat((ko < len(self.names)).astype(np.int64), starts))) \
-            if kt.size else 0
+        self.n_updates = int(np.count_nonzero(np.logical_or.reduceat(ko < len(self.names), starts))) if kt.size else 0
 
     def __len__(self) -> int:
         return int(self._bounds.size - 1)
@@ -306,6 +306,33 @@ def _ns(t: Array) -> NDArray[np.int64]:
     return np.round(np.asarray(t) * 1e9).astype(np.int64)
 
 
+@jit
+def merge_keys(times: NDArray[np.int64], starts: NDArray[np.int64], heads: NDArray[np.int64],
+               kt: NDArray[np.int64], ko: NDArray[np.int8], kr: NDArray[np.int32]) -> int:
+    """Merge S streams of strictly increasing times, stream ``j`` being ``times[starts[j] :
+    starts[j + 1]]`` (ns) taken from ``heads[j]`` on, into the keys ``kt`` (time), ``ko``
+    (stream) and ``kr`` (row in the stream) in time order, the lower stream first at one
+    instant (the order of a sort by time, then stream). Returns the keys written. One pass over
+    the keys, with no index array or sorted copies: a long log's keys are tens of MB each."""
+    S = starts.size - 1
+    head = heads.copy()
+    n = 0
+    while True:
+        best = -1
+        best_t = 0
+        for j in range(S):
+            if head[j] < starts[j + 1] and (best < 0 or times[head[j]] < best_t):
+                best = j
+                best_t = times[head[j]]
+        if best < 0:
+            return n
+        kt[n] = best_t
+        ko[n] = best
+        kr[n] = head[best] - starts[best]
+        head[best] += 1
+        n += 1
+
+
 def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
                  sensors: Sequence[str] = POSE_SENSORS) -> ReplayStream:
     """The events of the replay fusing ``sensors`` (see :mod:`qukf.replay`); :class:`LogError`
@@ -347,26 +374,19 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
         if k >= 0:
             x0[PHYSICAL.slice("v_w")] = vv[k]
     u0 = u[np.searchsorted(u_t, t0_ns, side="right") - 1]
-    # Merge: (time, order, stream index, row); sensors before the input at one instant, so that
+    # Merge: (time, stream index, row) after t0; sensors before the input at one instant, so that
     # a sample at t is fused under the input held before t, and the new input holds from t on.
-    keys_t: list[NDArray[np.int64]] = []
-    keys_o: list[NDArray[np.int8]] = []
-    keys_r: list[NDArray[np.int64]] = []
-    for j, name in enumerate(names):
-        tn, _ = samples[name]
-        sel = tn > t0_ns
-        keys_t.append(tn[sel])
-        keys_o.append(np.full(int(sel.sum()), j, dtype=np.int8))
-        keys_r.append(np.flatnonzero(sel))
-    sel = u_t > t0_ns
-    keys_t.append(u_t[sel])
-    keys_o.append(np.full(int(sel.sum()), len(names), dtype=np.int8))
-    keys_r.append(np.flatnonzero(sel))
-    kt: NDArray[np.int64] = np.concatenate(keys_t)
-    ko: NDArray[np.int8] = np.concatenate(keys_o)
-    kr: NDArray[np.int64] = np.concatenate(keys_r)
-    order = np.lexsort((ko, kt))
-    events = Events(kt[order], ko[order], kr[order], [samples[name][1] for name in names], u, names)
+    times_of = [samples[name][0] for name in names] + [u_t]
+    starts = np.cumsum([0] + [t.size for t in times_of], dtype=np.int64)
+    heads = starts[:-1] + np.array([np.searchsorted(t, t0_ns, side="right") for t in times_of], dtype=np.int64)
+    total = int(np.sum(starts[1:] - heads))
+    kt = np.empty(total, dtype=np.int64)
+    ko = np.empty(total, dtype=np.int8)
+    if int(np.max(starts[1:] - starts[:-1])) >= 2**31:
+        raise LogError(f"{log.path}: a stream of more than 2**31 samples is beyond a replay")
+    kr = np.empty(total, dtype=np.int32)
+    merge_keys(np.concatenate(times_of), starts, heads, kt, ko, kr)
+    events = Events(kt, ko, kr, [samples[name][1] for name in names], u, names)
     return ReplayStream(t0_ns / 1e9, x0, u0, events, SampleCounts(rows, stale, dropped, absent), names)
 
 
