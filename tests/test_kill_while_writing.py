@@ -35,11 +35,10 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fo
 KILL_POINTS = 20  # kills per writer
 SEED = 20261223  # the kill delays' generator
 # Delays are drawn over this multiple of a whole write's time (the slowest of WRITE_TIMINGS), so
-# that some kills come after it; one more kill comes at AFTER_SPAN times it, after the write on a
-# machine whose load changes while the test runs (a kill then finds the new set whole).
+# that some kills come after it; one more write is left to finish (whatever the machine's load
+# while the test runs), so that a kill after it finds the new set whole.
 DELAY_SPAN = 1.2
 WRITE_TIMINGS = 3
-AFTER_SPAN = 3.0
 PNG_END = b"IEND\xaeB`\x82"  # the last chunk of a complete PNG
 
 
@@ -98,13 +97,17 @@ def _check_kills(write: Callable[[], object], out: Path) -> None:
     rng = np.random.default_rng(SEED)
     span = DELAY_SPAN * max(_whole_write_s(write) for _ in range(WRITE_TIMINGS))
     outcomes = set()
-    for delay in [*rng.uniform(0.0, span, KILL_POINTS), AFTER_SPAN * span]:
+    for delay in [*rng.uniform(0.0, span, KILL_POINTS), None]:
         before = _inodes(out)
-        _kill_after(write, float(delay))
+        if delay is None:  # the kill comes after the write
+            _whole_write_s(write)
+        else:
+            _kill_after(write, float(delay))
         now = _inodes(out)
         assert set(now) == names, (delay, sorted(now))
         kept = {n for n in names if now[n] == before[n]}
-        assert kept in (set(), names), f"a mixture of two sets after a kill at {delay:.3f} s: kept {sorted(kept)}"
+        when = "its end" if delay is None else f"{delay:.3f} s"
+        assert kept in (set(), names), f"a mixture of two sets after a kill at {when}: kept {sorted(kept)}"
         for n in names:
             _complete(out / n)
         outcomes.add("old" if kept else "new")
