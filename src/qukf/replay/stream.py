@@ -199,7 +199,8 @@ class Event:
 
 class Events(Sequence[Event]):
     """The replay's events in time order, built one at a time from the merged sample keys (a
-    list of :class:`Event` s would hold a few hundred bytes per log row; these keys hold 13).
+    list of :class:`Event` s would hold a few hundred bytes per log row; the keys kept hold 5
+    bytes a key and 16 an instant).
 
     ``kt`` (E,) the keys' times (ns), ``ko`` (E,) which stream (an index into ``names``, the
     fused sensors, or ``len(names)`` for the input), ``kr`` (E,) the row in that stream, in time
