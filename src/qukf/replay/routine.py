@@ -48,10 +48,11 @@ WRENCH_OFFSET = PHYSICAL.offset("F_h")
 
 
 class HistoryRecords(NamedTuple):
-    """The arrays a replay's history fills: at every update ``k``, ``wrench`` (K, 6),
-    ``force_var`` (K, 3) the force's variances (the diagonal of its covariance), ``nis`` (K, G); at its recorded
-    updates ``rows`` (R,) (indices into the updates), ``physical`` (R, 19), ``wrench_cov`` (R,
-    6, 6), ``innovation`` and ``innovation_var`` (R, my) (:class:`~qukf.replay.run.History`)."""
+    """The arrays a replay's history fills (the fields of :class:`~qukf.replay.run.History` of
+    the same names): at every update ``k``, ``wrench`` (K, 6), ``force_var`` (K, 3) the force's
+    variances (the diagonal of its covariance), ``nis`` (K, G); at its recorded updates ``rows``
+    (R,) (indices into the updates), ``physical`` (R, 19), ``wrench_cov`` (R, 6, 6),
+    ``innovation`` and ``innovation_var`` (R, my)."""
 
     wrench: Array
     force_var: Array

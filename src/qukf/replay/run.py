@@ -27,7 +27,7 @@ from qukf.replay.coverage import Coverage, log_coverage
 from qukf.replay.defaults import DEFAULTS_MODES, flight_config
 from qukf.replay.fused import estimator_sensors, fused_set, replay_sensors
 from qukf.replay.kinematics import hold
-from qukf.replay.routine import HistoryRecords, StretchRunner
+from qukf.replay.routine import WRENCH_OFFSET, HistoryRecords, StretchRunner
 from qukf.replay.selfcheck import inside_band_count
 from qukf.replay.stream import (
     DEFAULT_ESTIMATORS,
@@ -179,7 +179,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
                          rows=rows, physical=np.empty((R, PHYSICAL.nx)), wrench_cov=np.empty((R, 6, 6)),
                          innovation=np.full((R, s.my), np.nan), innovation_var=np.full((R, s.my), np.nan))
     res_slices = [s.residual_slices[nm] for nm in s.names]
-    w0 = PHYSICAL.slice("F_h").start
+    w0 = WRENCH_OFFSET
     row = np.empty(PHYSICAL.nx)
     j = 0  # the next recorded row (rows[j])
 
@@ -269,9 +269,9 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
     # The wall time of the filter alone: without the smoother's share and numba's compilation.
     wall = (time.perf_counter() - t_start - (smoothed.wall_s if smoothed is not None else 0.0)
             - (compile_tally().seconds - compiled_before.seconds))
-    return History(t, rec.wrench, rec.nis, rows, rec.physical, rec.wrench_cov, rec.innovation, rec.innovation_var,
-                   s.gates.copy(), s.names, dict(s.residual_slices), record_every, est.health, wall, smoothed,
-                   rec.force_var)
+    return History(t=t, **rec._asdict(), gates=s.gates.copy(), sensor_names=s.names,
+                   residual_slices=dict(s.residual_slices), record_every=record_every, health=est.health, wall_s=wall,
+                   smoothed=smoothed)
 
 
 # --- statistics -------------------------------------------------------------------------------------

@@ -260,13 +260,13 @@ class Events(Sequence[Event]):
         """The input's rows (N, 6), held from each of their keys on."""
         return self._u
 
-    def keys(self, j0: int, j1: int) -> tuple[NDArray[np.int8], NDArray[np.int64], NDArray[np.int64]]:
+    def keys(self, j0: int, j1: int) -> tuple[NDArray[np.int8], NDArray[np.int32], NDArray[np.int64]]:
         """The keys of the events ``j0 .. j1 - 1``: ``(stream, row, event)`` (K,) each: the
         stream (an index into :attr:`names`, or ``len(names)`` for the input), the row in it,
         and the event of each key counted from ``j0``."""
         a, b = int(self._bounds[j0]), int(self._bounds[j1])
         event = np.repeat(np.arange(j1 - j0, dtype=np.int64), np.diff(self._bounds[j0 : j1 + 1]))
-        return self._ko[a:b], self._kr[a:b].astype(np.int64), event
+        return self._ko[a:b], self._kr[a:b], event
 
     def _event(self, j: int) -> Event:
         a, b = int(self._bounds[j]), int(self._bounds[j + 1])
@@ -381,10 +381,10 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
     starts = np.cumsum([0] + [t.size for t in times_of], dtype=np.int64)
     heads = starts[:-1] + np.array([np.searchsorted(t, t0_ns, side="right") for t in times_of], dtype=np.int64)
     total = int(np.sum(starts[1:] - heads))
-    kt = np.empty(total, dtype=np.int64)
-    ko = np.empty(total, dtype=np.int8)
     if int(np.max(starts[1:] - starts[:-1])) >= 2**31:
         raise LogError(f"{log.path}: a stream of more than 2**31 samples is beyond a replay")
+    kt = np.empty(total, dtype=np.int64)
+    ko = np.empty(total, dtype=np.int8)
     kr = np.empty(total, dtype=np.int32)
     merge_keys(np.concatenate(times_of), starts, heads, kt, ko, kr)
     events = Events(kt, ko, kr, [samples[name][1] for name in names], u, names)
