@@ -39,17 +39,21 @@ STREAM_VS_CSV_REPLAY = 1e-9
 # The stream's estimates against the replay of the ULog itself, RMS over the flight (N, N m):
 # what MAVLink does to the samples (float32 fields, time_boot_ms floored to the millisecond,
 # the rates sent with each attitude as PX4 sends them, the PWM's 1 µs steps). Measured at 10x
-# (two runs, the same to the digits shown): force 0.00067 N, torque 0.00064 N m (the
-# flight's own estimates are 2.7 N and 0.0038 N m RMS; with ACTUATOR_OUTPUT_STATUS's float
-# pulse widths instead of the 1 µs steps, force 0.00049 N); the bounds are three times those.
+# with the IMU fused (two runs, the same to the digits shown): force 0.00095 N, torque
+# 0.00022 N m (the flight's own estimates are 3.1 N and 0.0044 N m RMS); the bounds are about
+# twice and four times those.
 ULOG_FORCE_RMS_N = 2e-3
-ULOG_TORQUE_RMS_NM = 2e-3
+ULOG_TORQUE_RMS_NM = 1e-3
 # A --group-wait (s) longer than any pause of a loaded machine: the updates are made by the stamps.
 GROUPED_BY_STAMPS_S = 1.0
 # The longest a stream takes to start listening (s): its warm-up loads the compiled filter
 # steps, or compiles them on a cold cache.
 START_TIMEOUT_S = 900.0
 RUN_TIMEOUT_S = 300.0
+# The stream has taken every message sent once its output has not grown for this long (s): at
+# 10x real time it may still be working through the messages queued on its socket when the
+# sender ends (the IMU's 2000 a second, each an update).
+QUIET_S = 2.0
 
 
 def _env() -> dict[str, str]:
@@ -96,6 +100,15 @@ class Stream:
         for line in self.proc.stdout:
             self._out.append(line)
 
+    def drain(self) -> None:
+        """Wait until the stream's output has not grown for :data:`QUIET_S` (it has taken what was sent)."""
+        deadline = time.monotonic() + RUN_TIMEOUT_S
+        seen = -1
+        while len(self._out) != seen:
+            assert time.monotonic() < deadline, "the stream's output kept growing"
+            seen = len(self._out)
+            time.sleep(QUIET_S)
+
     def stop(self) -> int:
         """SIGINT, then the exit status."""
         self.proc.send_signal(signal.SIGINT)
@@ -137,15 +150,14 @@ def send(port: int, *args: str, wait: bool = True) -> subprocess.Popen[str]:
     return proc
 
 
-def _replay(log_path: Path) -> Any:
+def _replay(log_path: Path, sensors: tuple[str, ...] | None = None) -> Any:
     from qukf.logs import read_log
-    from qukf.replay.fused import POSE_SENSORS
     from qukf.replay.run import Fitting, replay
 
-    # what a live stream runs with: the pose sensors (no IMU), the wrench's noise from the vehicle
-    # and the sensors' declared variances (as --defaults vehicle)
+    # what a live stream runs with: the sensors it fused (by default every one the log has), the
+    # wrench's noise from the vehicle and the sensors' declared variances (as --defaults vehicle)
     return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False,
-                  fitting=Fitting(sensors=POSE_SENSORS, defaults="vehicle")).histories[ESTIMATOR]
+                  fitting=Fitting(sensors=sensors, defaults="vehicle")).histories[ESTIMATOR]
 
 
 def _estimates(lines: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -201,7 +213,8 @@ def test_ten_times_real_time_equals_the_replays(tmp_path: Path) -> None:
     # updates made by the stamps alone (a long --group-wait): a pause of the sender or of the
     # stream on a loaded machine then drops no sample as late, and the stream sees the ULog's samples
     with stream("--csv", str(csv), "--export-mcap", str(mcap), "--group-wait", str(GROUPED_BY_STAMPS_S)) as s:
-        send(s.port, "--speed", "10")
+        sent = send(s.port, "--speed", "10").result["sent"]  # type: ignore[attr-defined]
+        s.drain()
         assert s.stop() == 0
     _check_against_csv_replay(s, csv)
     _latency_reported(s)
@@ -209,8 +222,11 @@ def test_ten_times_real_time_equals_the_replays(tmp_path: Path) -> None:
     info = s.summary
     assert info["end"] == "interrupted" and info["reinits"] == 0 and info["gaps"] == []
     assert info["dropped"] == {"late": 0, "duplicate": 0}
+    assert info["messages"] == {k.upper(): n for k, n in sent.items() if k != "heartbeat"}  # every one
     assert info["messages"]["ATTITUDE_QUATERNION"] > 500 and info["messages"]["SERVO_OUTPUT_RAW"] > 250
-    assert info["samples"]["imu"] > 5000  # read and counted, not fused
+    assert info["sensors"] == ["attitude", "position", "rate", "accelerometer", "gyro"]  # the link sent an IMU
+    assert info["samples"]["accelerometer"] > 5000 and info["samples"]["gyro"] > 5000
+    assert any(ln["sensors"] == ["accelerometer", "gyro"] for ln in s.lines)
 
     # against the ULog's own replay, on the ULog's time line (the sender's boot clock)
     log = read_ulog(ULG)
@@ -249,6 +265,7 @@ def test_a_silence_of_two_seconds_is_survived(tmp_path: Path, reinit_gap_s: str 
     extra = ("--reinit-gap", reinit_gap_s, "--publish") if reinit_gap_s is not None else ()
     with stream(*extra) as s:
         sender = send(s.port, "--speed", "10", "--silence", "20:2", *(("--listen",) if extra else ()))
+        s.drain()
         assert s.stop() == 0
     info = s.summary
     if extra:  # --publish: the estimates came back to the sender as NAMED_VALUE_FLOAT
@@ -313,7 +330,7 @@ def test_the_pwm_mapping_is_the_vehicle_files(tmp_path: Path) -> None:
 
 
 # --- the session, in process (no link) -------------------------------------------------------------
-def _session(record: Path | None = None) -> tuple[Any, list[dict[str, Any]]]:
+def _session(record: Path | None = None, sensors: tuple[str, ...] | None = None) -> tuple[Any, list[dict[str, Any]]]:
     from qukf.live.session import LiveSession
     from qukf.models.params import EstimatorConfig, ModelParams
     from qukf.vehicles import STANDARD_GRAVITY_M_S2
@@ -321,7 +338,7 @@ def _session(record: Path | None = None) -> tuple[Any, list[dict[str, Any]]]:
     v = preset(VEHICLE)
     lines: list[dict[str, Any]] = []
     params = ModelParams.from_vehicle(v, STANDARD_GRAVITY_M_S2, 0.01)
-    return LiveSession(ESTIMATOR, v, params, EstimatorConfig(), lines.append, record=record), lines
+    return LiveSession(ESTIMATOR, v, params, EstimatorConfig(), lines.append, record=record, sensors=sensors), lines
 
 
 def _samples(t_us: int, *kinds: str) -> list[Any]:
@@ -332,7 +349,9 @@ def _samples(t_us: int, *kinds: str) -> list[Any]:
     hover = hover_thrusts_n(preset(VEHICLE), STANDARD_GRAVITY_M_S2)
     values = {"attitude": np.array([1.0, 0.0, 0.0, 0.0]), "rate": np.array([0.0, 0.0, 0.01 * t_us / 1e6]),
               "position": np.array([0.0, 0.0, 1.0 + 0.02 * t_us / 1e6]), "velocity": np.zeros(3),
-              "input": hover * (1.0 + 0.01 * np.sin(t_us / 1e5))}
+              "input": hover * (1.0 + 0.01 * np.sin(t_us / 1e5)),
+              "accelerometer": np.array([0.02, -0.01, STANDARD_GRAVITY_M_S2 * (1.0 + 0.01 * np.cos(t_us / 1e5))]),
+              "gyro": np.array([0.001, 0.0, 0.01 * t_us / 1e6])}
     return [Sample(k, t_us, values[k]) for k in kinds]
 
 
@@ -358,6 +377,67 @@ def test_the_session_groups_drops_and_replays_as_its_csv(tmp_path: Path) -> None
     h = _replay(csv)
     np.testing.assert_allclose(h.t[1:], [ln["t_s"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
     np.testing.assert_allclose(h.wrench[1:], [ln["wrench"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
+
+
+POSE = ("attitude", "position", "rate")
+IMU = ("accelerometer", "gyro")
+
+
+def _imu_flight(s: Any, steps: int) -> None:
+    """A pose and input at every 10 ms, and an IMU sample at its own stamps between them (one
+    before the start: the link sends an IMU)."""
+    s.add(_samples(0, *IMU), 0)
+    for k in range(steps):
+        t = 10_000 * k
+        s.add(_samples(t + 321, *IMU), 2 * k)
+        s.add(_samples(t + 5_321, *IMU), 2 * k)
+        s.add(_samples(t + 10_000, "attitude", "rate", "position", "velocity", "input"), 2 * k + 1)
+    s.flush()
+
+
+def test_the_session_fuses_the_imu_the_link_sends_and_replays_as_its_csv(tmp_path: Path) -> None:
+    csv = tmp_path / "imu.csv"
+    s, lines = _session(record=csv)
+    _imu_flight(s, 40)
+    assert s.sensors == POSE + IMU and s.summary()["sensors"] == list(POSE + IMU)
+    assert lines[0]["sensors"] == list(IMU)  # the IMU samples after the start are fused
+    assert {tuple(ln["sensors"]) for ln in lines} == {POSE, IMU}
+    assert all(set(ln["nis"]) == set(POSE + IMU) for ln in lines)
+    assert s.close_csv() == 3 + 1 + len(lines)  # the IMU's 3 instants before the start, the start, the updates
+    h = _replay(csv)  # every sensor the CSV has: the IMU's too
+    np.testing.assert_allclose(h.t[1:], [ln["t_s"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
+    np.testing.assert_allclose(h.wrench[1:], [ln["wrench"] for ln in lines], rtol=0, atol=STREAM_VS_CSV_REPLAY)
+
+    # the pose sensors alone: the IMU's samples are counted, make no update, and are not in the CSV
+    pose_csv = tmp_path / "pose.csv"
+    p, pose_lines = _session(record=pose_csv, sensors=POSE)
+    _imu_flight(p, 40)
+    assert p.sensors == POSE and all(ln["sensors"] == list(POSE) for ln in pose_lines)
+    assert p.counts.samples["accelerometer"] == p.counts.samples["gyro"] == 81
+    p.close_csv()
+    from qukf.logs import read_csv
+
+    log = read_csv(pose_csv)
+    assert "accelerometer" not in log or log["accelerometer"].valid_samples()[0].size == 0
+    # the IMU moved the estimate: the same pose samples give another wrench with it
+    with_imu = np.array([ln["wrench"] for ln in lines if ln["sensors"] == list(POSE)])
+    without = np.array([ln["wrench"] for ln in pose_lines])
+    assert with_imu.shape == without.shape and np.max(np.abs(with_imu - without)) > 1e-3
+
+
+def test_a_sensor_the_session_cannot_fuse_is_one_line() -> None:
+    from qukf.logs import LogError
+
+    with pytest.raises(LogError, match="unknown sensor 'sonar'"):
+        _session(sensors=("attitude", "sonar"))
+    with pytest.raises(LogError, match="qukf-paper estimator can fuse none of accelerometer"):
+        from qukf.live.session import LiveSession
+        from qukf.models.params import EstimatorConfig, ModelParams
+        from qukf.vehicles import STANDARD_GRAVITY_M_S2
+
+        v = preset(VEHICLE)
+        LiveSession("qukf-paper", v, ModelParams.from_vehicle(v, STANDARD_GRAVITY_M_S2, 0.01), EstimatorConfig(),
+                    print, sensors=("accelerometer",))
 
 
 def test_a_long_gap_and_a_clock_restart_start_the_estimator_again() -> None:

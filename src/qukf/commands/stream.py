@@ -35,9 +35,9 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("stream", help="estimate live from a MAVLink connection (PX4, ArduPilot), through pymavlink",
                        description="Estimate the wrench a person applies, live, from an autopilot's MAVLink messages "
                        "(ATTITUDE_QUATERNION, LOCAL_POSITION_NED or ODOMETRY, SERVO_OUTPUT_RAW or "
-                       "ACTUATOR_OUTPUT_STATUS; HIGHRES_IMU or SCALED_IMU counted). One JSON line per estimate on "
-                       "stdout; the summary (latency percentiles, samples dropped, gaps) on stderr at the end. "
-                       "Ctrl-C ends it cleanly. Needs pymavlink: pip install qukf[live].")
+                       "ACTUATOR_OUTPUT_STATUS; HIGHRES_IMU or SCALED_IMU, fused with their biases). One JSON "
+                       "line per estimate on stdout; the summary (latency percentiles, samples dropped, gaps) "
+                       "on stderr at the end. Ctrl-C ends it cleanly. Needs pymavlink: pip install qukf[live].")
     p.add_argument("--mavlink", required=True, metavar="URL",
                    help="pymavlink's connection: udpin:HOST:PORT (listen; e.g. udpin:0.0.0.0:14550), "
                         "udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial device")
@@ -46,6 +46,10 @@ def add_parser(sub: Any) -> None:
                         "motor outputs to thrust")
     p.add_argument("--estimator", default=DEFAULT_ESTIMATORS[0],
                    help=f"one of: {', '.join(ESTIMATOR_NAMES)} (default {DEFAULT_ESTIMATORS[0]})")
+    p.add_argument("--sensors", metavar="LIST",
+                   help="comma-separated sensors to fuse, from: attitude, position, rate, accelerometer, gyro "
+                        "(default: every one the link sends by the estimator's start; the IMU's two when an "
+                        "HIGHRES_IMU or SCALED_IMU has come)")
     p.add_argument("--config", type=Path, help="run configuration (TOML) whose [estimator] table tunes the "
                    "estimator and [plant] gives gravity")
     p.add_argument("--calibration", type=Path, metavar="FILE",
@@ -94,6 +98,7 @@ def _stream(args: argparse.Namespace) -> int:
     from qukf.live.session import LiveSession
     from qukf.models.params import ModelParams
     from qukf.replay.calibration import load_calibration
+    from qukf.replay.fused import parse_sensors
     from qukf.runs.run import RunConfig, load_run_config
     from qukf.vehicles import resolve_vehicle
 
@@ -105,6 +110,7 @@ def _stream(args: argparse.Namespace) -> int:
         _positive(value, option)
     if args.max_samples is not None and args.max_samples < 1:
         raise LiveError(f"--max-samples: must be a whole number >= 1, got {args.max_samples}")
+    sensors = parse_sensors(args.sensors) if args.sensors is not None else None
     check_url(args.mavlink)
     vehicle = resolve_vehicle(args.vehicle)
     config = load_run_config(args.config) if args.config is not None else RunConfig()
@@ -135,7 +141,7 @@ def _stream(args: argparse.Namespace) -> int:
         if args.publish is not None and conn_box:
             _publish(conn_box[0], args.publish, line, published)
 
-    _warm_up(args.estimator, vehicle, params, config)
+    _warm_up(args.estimator, vehicle, params, config, sensors)
     with contextlib.ExitStack() as cleanup:
         csv_path = args.csv
         if csv_path is None and args.export_mcap is not None:  # the MCAP is made from a CSV: a spooled one
@@ -143,7 +149,8 @@ def _stream(args: argparse.Namespace) -> int:
                                                                       dir=args.export_mcap.absolute().parent))
             csv_path = Path(spool) / "samples.csv"
         session = LiveSession(args.estimator, vehicle, params, config.estimator, emit, calibration,
-                              reinit_gap_s=args.reinit_gap, record=csv_path, group_wait_s=args.group_wait)
+                              reinit_gap_s=args.reinit_gap, record=csv_path, group_wait_s=args.group_wait,
+                              sensors=sensors)
         cleanup.callback(session.abort_csv)  # a no-op once the CSV is in place
         return _run(args, session, csv_path, conn_box, published, vehicle, config, calibration)
 
@@ -237,28 +244,35 @@ def _missing(decoder: Any, session: Any) -> str:
     return f"no {', no '.join(lacking)} arrived" if lacking else "no sample became valid"
 
 
-def _warm_up(name: str, vehicle: Any, params: Any, config: Any) -> None:
-    """Take one update and one prediction of a throwaway estimator, so that the filter's compiled
-    steps are loaded (or compiled, on a cold cache) before the first sample arrives."""
+def _warm_up(name: str, vehicle: Any, params: Any, config: Any, sensors: tuple[str, ...] | None) -> None:
+    """Take updates and a prediction of a throwaway estimator for each sensor set the stream may
+    fuse (``sensors``; None: the pose sensors, with and without the IMU), so that the filter's
+    compiled steps are loaded (or compiled, on a cold cache) before the first sample arrives."""
     import numpy as np
 
     from qukf._progress import compiling_notice
     from qukf.estimators import initial_state, make_estimator
-    from qukf.replay.fused import POSE_SENSORS, fused_set
+    from qukf.layout import PHYSICAL
+    from qukf.replay.fused import IMU_SENSORS, POSE_SENSORS, REPLAY_SENSORS, estimator_sensors, fused_set
     from qukf.replay.stream import Event, EventStep
     from qukf.vehicles.model import hover_thrusts_n
 
-    s = fused_set()
-    y = np.zeros(s.ny)
-    y[0] = 1.0
-    est = make_estimator(name, params, config.estimator, initial_state(s, y), sensors=POSE_SENSORS, t0=0.0)
     u = hover_thrusts_n(vehicle, config.plant.gravity_m_s2) @ vehicle.effectiveness().T
-    step = EventStep(est, u)
+    sets = [POSE_SENSORS, POSE_SENSORS + IMU_SENSORS] if sensors is None else [sensors]
     with compiling_notice(f"the {name} stream", enabled=True):
-        step.start(0.0)
-        step.take(Event(0.01, POSE_SENSORS, y, u))
-        step.take(Event(0.02, POSE_SENSORS[:1], y[:4], None))
-        est.estimate_into(np.empty(19))
+        for fused in sets:
+            names = tuple(n for n in REPLAY_SENSORS if n in fused)
+            s = fused_set(names)
+            y = np.zeros(s.ny)
+            if "attitude" in names:
+                y[s.y_slices["attitude"]] = (1.0, 0.0, 0.0, 0.0)
+            own = estimator_sensors(name, names)
+            est = make_estimator(name, params, config.estimator, initial_state(s, y), sensors=own, t0=0.0)
+            step = EventStep(est, u, sensors=own)
+            step.start(0.0)
+            step.take(Event(0.01, names, y, u))
+            step.take(Event(0.02, names[:1], y[s.y_slices[names[0]]], None))
+            est.estimate_into(np.empty(PHYSICAL.nx))
 
 
 def _publish(conn: Any, kind: str, line: dict[str, Any], counter: list[int]) -> None:

@@ -14,8 +14,9 @@ message                     samples
 ``ODOMETRY``                the same, from ``x y z`` (``frame_id`` LOCAL_NED or LOCAL_FRD) and
                             ``vx vy vz`` (``child_frame_id`` BODY_FRD: rotated into the world by
                             the message's ``q``; LOCAL_NED: as they are), at ``time_usec``
-``HIGHRES_IMU``             ``imu`` (m/s^2, rad/s): counted, not fused
-``SCALED_IMU``              ``imu`` (mG, mrad/s): counted, not fused
+``HIGHRES_IMU``             ``accelerometer`` (``xacc yacc zacc``, specific force, m/s^2, body)
+                            and ``gyro`` (``xgyro ygyro zgyro``, rad/s, body), at ``time_usec``
+``SCALED_IMU``              the same from mG and mrad/s, at ``time_boot_ms``
 ``SERVO_OUTPUT_RAW``        ``input``: the rotor thrusts (N) of ``servo1_raw ..`` (µs, one per
                             rotor in the vehicle's rotor order), at ``time_usec`` (32 bits,
                             unwrapped)
@@ -70,7 +71,7 @@ RAD_PER_MRAD = 1e-3
 class Sample:
     """One sensor's (or the input's) sample: ``kind`` (``attitude`` (4,) q_wb, ``rate`` (3,)
     rad/s body, ``position`` (3,) m world, ``velocity`` (3,) m/s world, ``input`` (k,) rotor
-    thrusts N, ``imu`` (6,) specific force m/s^2 and rate rad/s body); ``t_us`` the
+    thrusts N, ``accelerometer`` (3,) specific force m/s^2 body, ``gyro`` (3,) rad/s body); ``t_us`` the
     autopilot's boot clock, µs."""
 
     kind: str
@@ -144,12 +145,11 @@ class Decoder:
         elif kind == "ODOMETRY":
             self._odometry(msg, out)
         elif kind == "HIGHRES_IMU":
-            self._add(out, "imu", int(msg.time_usec), ned_frd_vectors_to_ours(
-                [[msg.xacc, msg.yacc, msg.zacc], [msg.xgyro, msg.ygyro, msg.zgyro]]).ravel())
+            self._imu(out, int(msg.time_usec), [msg.xacc, msg.yacc, msg.zacc], [msg.xgyro, msg.ygyro, msg.zgyro])
         elif kind == "SCALED_IMU":
-            acc = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=np.float64) * STANDARD_GRAVITY_PER_MG
-            gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=np.float64) * RAD_PER_MRAD
-            self._add(out, "imu", int(msg.time_boot_ms) * 1000, ned_frd_vectors_to_ours([acc, gyro]).ravel())
+            self._imu(out, int(msg.time_boot_ms) * 1000,
+                      np.array([msg.xacc, msg.yacc, msg.zacc], dtype=np.float64) * STANDARD_GRAVITY_PER_MG,
+                      np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=np.float64) * RAD_PER_MRAD)
         else:
             self._output(kind, msg, out)
         return out
@@ -160,6 +160,12 @@ class Decoder:
             out.append(Sample(kind, t_us, v))
         else:
             self.invalid[kind] += 1
+
+    def _imu(self, out: list[Sample], t_us: int, acc_frd: ArrayLike, gyro_frd: ArrayLike) -> None:
+        """An IMU message's two samples, ``accelerometer`` and ``gyro``, each checked on its own."""
+        acc, gyro = ned_frd_vectors_to_ours(np.array([acc_frd, gyro_frd], dtype=np.float64))
+        self._add(out, "accelerometer", t_us, acc)
+        self._add(out, "gyro", t_us, gyro)
 
     def _odometry(self, msg: Any, out: list[Sample]) -> None:
         t = int(msg.time_usec)

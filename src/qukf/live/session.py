@@ -13,10 +13,16 @@ turns them into what a replay of the same samples would run on:
   ``reinit_gap_s``) is the autopilot's clock starting again (a reboot): counted
   ``clock_restarts``, the stream's time runs on from where it was (so that it never goes
   back) and the estimator starts again.
-* **The start.** Like a replay: at the first instant by which attitude, position, rate and
-  the input have each had a sample, the estimator starts from their latest samples
-  (:func:`qukf.estimators.initial_state`, the velocity from the latest velocity sample,
-  the wrench zero); the instants after it are its events.
+* **The sensors.** ``sensors`` names those fused (:data:`qukf.replay.fused.REPLAY_SENSORS`);
+  by default (None) the pose sensors, and the IMU's two (``accelerometer``, ``gyro``, with
+  their bias states) when the link has sent an IMU sample by the start: every sensor the link
+  sends, as a replay fuses every sensor its log has. An IMU sample the session does not fuse
+  is counted, and its stamp moves time on.
+* **The start.** Like a replay: at the first instant by which each fused sensor that measures a
+  state (attitude, position, rate) and the input have had a sample, the estimator starts
+  from their latest samples (:func:`qukf.estimators.initial_state`, the velocity from the
+  latest velocity sample, the wrench and the biases zero); the instants after it are its
+  events (the IMU's samples are fused from the first after the start, as in a replay).
 * **Each event** goes through :class:`qukf.replay.run.EventStep`, the replay's step: the
   update with the sensors sampled then, an estimate out, then the new input held from then on.
 * **Gaps.** A jump of the sample time above :data:`GAP_REPORT_S` between two instants is a
@@ -52,8 +58,9 @@ from qukf.logs.csvlog import CsvWriter
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration
 from qukf.replay.defaults import flight_config
-from qukf.replay.fused import POSE_SENSORS, fused_set
+from qukf.replay.fused import IMU_SENSORS, POSE_SENSORS, REPLAY_SENSORS, estimator_sensors, fused_set, parse_sensors
 from qukf.replay.stream import Event, EventStep
+from qukf.sensors import UNITS
 from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
@@ -76,8 +83,9 @@ REORDER_US = 1000
 # computer a pause of the sender or of this process longer than it takes an instant before
 # all of its samples have come, and the rest are dropped as late (``--group-wait``).
 GROUP_WAIT_S = 0.001
-# The sample kinds a CSV row holds: the fused sensors, the velocity, the rotor thrusts.
-CSV_KINDS = (*POSE_SENSORS, "velocity", "input")
+# The streams of the CSV a session writes (the rotor thrusts as the input; the IMU's columns
+# empty where it is not fused).
+CSV_GROUPS = ("attitude", "position", "velocity", "rate", "rotor_thrust", *IMU_SENSORS)
 WRENCH = PHYSICAL.slice("F_h").start
 
 
@@ -125,14 +133,23 @@ class LiveSession:
     (:meth:`estimate_line`) and its latency; ``calibration``: applied to the input, as
     ``qukf replay --calibration``; ``record``: the path of a qukf CSV to write the samples taken
     into, row by row as they are taken (:class:`~qukf.logs.csvlog.CsvWriter`; moved into place by
-    :meth:`close_csv`); ``clock``: the wall clock, ns.
+    :meth:`close_csv`); ``clock``: the wall clock, ns; ``sensors``: the sensors fused (see the
+    module docstring; None: every one the link sends by the start).
     """
 
     def __init__(self, estimator: str, vehicle: Vehicle, params: ModelParams, config: EstimatorConfig,
                  emit: Callable[[dict[str, Any]], None], calibration: Calibration | None = None,
                  reinit_gap_s: float = REINIT_GAP_S, record: str | Path | None = None,
-                 clock: Callable[[], int] = time.perf_counter_ns, group_wait_s: float = GROUP_WAIT_S) -> None:
+                 clock: Callable[[], int] = time.perf_counter_ns, group_wait_s: float = GROUP_WAIT_S,
+                 sensors: Sequence[str] | None = None) -> None:
         self.name = estimator
+        # in the order a replay's events name them
+        self.requested = (tuple(n for n in REPLAY_SENSORS if n in parse_sensors(",".join(sensors)))
+                          if sensors is not None else None)
+        if self.requested is not None:
+            estimator_sensors(estimator, self.requested)  # one it can fuse, or the line that says why not
+        self.sensors: tuple[str, ...] = ()  # those fused since the last start (none before it)
+        self._imu_seen = False
         # the replay's rule for what the configuration leaves out, from the vehicle alone (a
         # live stream has no log to read its sensors' noise from): replay --defaults vehicle
         self.vehicle, self.params = vehicle, params
@@ -148,7 +165,6 @@ class LiveSession:
         self.est: Estimator | None = None
         self.step: EventStep | None = None
         self._E = vehicle.effectiveness()
-        self._sensors = fused_set()
         self._latest: dict[str, Array] = {}
         self._open: dict[int, _Instant] = {}  # the instants not taken yet, by stream time
         self._newest_us: int | None = None  # the latest stamp seen
@@ -161,19 +177,23 @@ class LiveSession:
         self._row = np.empty(PHYSICAL.nx)
         self._first_ns = 0
         self._boot_us = 0
-        self._csv = (CsvWriter(record, ("attitude", "position", "velocity", "rate", "rotor_thrust"),
-                               vehicle.n_rotors) if record is not None else None)
+        self._csv = CsvWriter(record, CSV_GROUPS, vehicle.n_rotors) if record is not None else None
 
     # --- taking samples ---------------------------------------------------------------------
     def add(self, samples: Sequence[Sample], received_ns: int) -> None:
-        """Take the samples of one message, received at ``received_ns`` (the wall clock, ns)."""
+        """Take the samples of one message, received at ``received_ns`` (the wall clock, ns).
+        The instants its stamp makes due are taken after all of its samples have joined, so that
+        a start cannot fall between the two samples of one IMU message."""
+        newest: int | None = None
         for s in samples:
             self._arrival_ns = received_ns
             t = s.t_us + self._offset_us
-            if s.kind == "imu":  # read and counted (the estimators do not fuse it); its stamp moves time on
-                self._count(s.kind)
-                self._advance(t)
-                continue
+            if s.kind in IMU_SENSORS:
+                self._imu_seen = True
+                if not self._fuses(s.kind):  # counted; its stamp moves time on
+                    self._count(s.kind)
+                    newest = t if newest is None else max(newest, t)
+                    continue
             last = self._last_us
             if last is not None and t <= last:
                 if last - t <= self.reinit_gap_us:
@@ -191,7 +211,9 @@ class LiveSession:
             if inst is None:
                 inst = self._open[t] = _Instant(t, s.t_us, {}, received_ns, received_ns)
             self._join(inst, s, received_ns)
-            self._advance(t)
+            newest = t if newest is None else max(newest, t)
+        if newest is not None:
+            self._advance(newest)
 
     def _advance(self, t_us: int) -> None:
         """A stamp ``t_us`` has arrived: take the open instants :data:`REORDER_US` or more before it."""
@@ -203,6 +225,14 @@ class LiveSession:
             if first > due:
                 break
             self._take(self._open.pop(first))
+
+    def _fuses(self, kind: str) -> bool:
+        """Whether an IMU sample of ``kind`` joins the instants: after the start, when the session
+        fuses it; before it, unless ``sensors`` leaves it out (the start decides; the samples
+        before it set no state)."""
+        if self.est is not None:
+            return kind in self.sensors
+        return self.requested is None or kind in self.requested
 
     def _count(self, kind: str) -> None:
         self.counts.samples[kind] = self.counts.samples.get(kind, 0) + 1
@@ -249,7 +279,7 @@ class LiveSession:
                 if self.est is not None:
                     self.counts.reinits += 1
                 self.est, self.step = None, None
-                self._latest = {}
+                self._latest, self._imu_seen = {}, False
             self.gaps.append(Gap(self.t_s(p.t_us), length_s, action))
         self._restarted = False
         self._last_us = p.t_us
@@ -260,7 +290,7 @@ class LiveSession:
             self._start(p, t_s)
             return
         assert self.step is not None
-        names = tuple(n for n in POSE_SENSORS if n in p.samples)
+        names = tuple(n for n in self.sensors if n in p.samples)
         y = np.concatenate([p.samples[n] for n in names]) if names else None
         u = self._input(p.samples["input"]) if "input" in p.samples else None
         t_ev = (p.t_us - self.origin_us) * 1000 / 1e9  # the replay's Event time: its ns over 1e9
@@ -282,19 +312,26 @@ class LiveSession:
 
     def _start(self, p: _Instant, t_s: float) -> None:
         self._latest.update(p.samples)
-        if not all(k in self._latest for k in (*POSE_SENSORS, "input")):
+        if self.requested is not None:
+            fused = self.requested
+        else:
+            fused = POSE_SENSORS + (IMU_SENSORS if self._imu_seen else ())
+        starters = tuple(n for n in fused if UNITS[n].measures is not None) or fused
+        if not all(k in self._latest for k in (*starters, "input")):
             return
-        s = self._sensors
-        y0 = np.empty(s.ny)
-        for name in POSE_SENSORS:
+        s = fused_set(fused)
+        y0 = np.zeros(s.ny)
+        for name in starters:
             y0[s.y_slices[name]] = self._latest[name]
         x0 = initial_state(s, y0)
         if "velocity" in self._latest:
             x0[PHYSICAL.slice("v_w")] = self._latest["velocity"]
         u0 = self._input(self._latest["input"])
         t0 = (p.t_us - (self.origin_us or 0)) * 1000 / 1e9
-        self.est = make_estimator(self.name, self.params, self.config, x0, sensors=POSE_SENSORS, t0=t0)
-        self.step = EventStep(self.est, u0, self._updated)
+        own = estimator_sensors(self.name, fused)
+        self.est = make_estimator(self.name, self.params, self.config, x0, sensors=own, t0=t0)
+        self.sensors = fused
+        self.step = EventStep(self.est, u0, self._updated, sensors=own)
         self.step.start(t0)
 
     # --- estimates out ----------------------------------------------------------------------
@@ -338,7 +375,7 @@ class LiveSession:
         return {"updates": c.updates, "samples": dict(c.samples), "dropped": {"late": c.late,
                 "duplicate": c.duplicate}, "reinits": c.reinits, "clock_restarts": c.clock_restarts,
                 "gaps": [g.to_json() for g in self.gaps], "latency_us": self.latency_percentiles(),
-                "started": self.est is not None or c.reinits > 0,
+                "started": self.est is not None or c.reinits > 0, "sensors": list(self.sensors),
                 "health": self.est.health if self.est is not None else None}
 
     # --- the CSV ------------------------------------------------------------------------------
