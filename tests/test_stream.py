@@ -330,7 +330,8 @@ def test_the_pwm_mapping_is_the_vehicle_files(tmp_path: Path) -> None:
 
 
 # --- the session, in process (no link) -------------------------------------------------------------
-def _session(record: Path | None = None, sensors: tuple[str, ...] | None = None) -> tuple[Any, list[dict[str, Any]]]:
+def _session(record: Path | None = None, sensors: tuple[str, ...] | None = None,
+             config: Any = None) -> tuple[Any, list[dict[str, Any]]]:
     from qukf.live.session import LiveSession
     from qukf.models.params import EstimatorConfig, ModelParams
     from qukf.vehicles import STANDARD_GRAVITY_M_S2
@@ -338,7 +339,8 @@ def _session(record: Path | None = None, sensors: tuple[str, ...] | None = None)
     v = preset(VEHICLE)
     lines: list[dict[str, Any]] = []
     params = ModelParams.from_vehicle(v, STANDARD_GRAVITY_M_S2, 0.01)
-    return LiveSession(ESTIMATOR, v, params, EstimatorConfig(), lines.append, record=record, sensors=sensors), lines
+    return LiveSession(ESTIMATOR, v, params, config if config is not None else EstimatorConfig(), lines.append,
+                       record=record, sensors=sensors), lines
 
 
 def _samples(t_us: int, *kinds: str) -> list[Any]:
@@ -438,6 +440,86 @@ def test_a_sensor_the_session_cannot_fuse_is_one_line() -> None:
         v = preset(VEHICLE)
         LiveSession("qukf-paper", v, ModelParams.from_vehicle(v, STANDARD_GRAVITY_M_S2, 0.01), EstimatorConfig(),
                     print, sensors=("accelerometer",))
+
+
+def _replay_json(csv: Path, out: Path) -> Path:
+    """The replay.json of ``qukf replay CSV --vehicle jmavsim-quad`` (the noise read off the log)."""
+    from qukf.cli import main
+
+    assert main(["replay", str(csv), "--vehicle", VEHICLE, "--estimators", ESTIMATOR, "--out", str(out),
+                 "--no-figures", "--no-progress"]) == 0
+    return out / "replay.json"
+
+
+def test_a_replays_tuning_is_the_sessions_and_a_config_overrides_it(tmp_path: Path) -> None:
+    from qukf.models.params import EstimatorConfig, SensorNoise
+    from qukf.replay.tuning import load_replay_tuning, with_tuning
+
+    first = tmp_path / "first.csv"
+    s, plain = _session(record=first)
+    _imu_flight(s, 60)
+    s.close_csv()
+    path = _replay_json(first, tmp_path / "replay")
+    recorded = json.loads(path.read_text(encoding="utf-8"))["estimators"][ESTIMATOR]["tuning"]
+    values = load_replay_tuning(path, ESTIMATOR, VEHICLE)
+    assert set(values) == set(recorded) - {"fit"} and "sensors.gyro.variance" in values
+    for name, v in values.items():
+        assert list(v.value) == recorded[name]["value"] and v.unit == recorded[name]["unit"]
+    cfg = with_tuning(EstimatorConfig(), ESTIMATOR, values)
+    assert cfg.sensors["accelerometer"].variance == tuple(recorded["sensors.accelerometer.variance"]["value"])
+    assert cfg.coupled.q["F_h"] == tuple(recorded["F_h.q"]["value"])
+    assert cfg.coupled.sigma0["M_h"] == tuple(recorded["M_h.sigma0"]["value"])
+    # a configuration's own value holds over the replay's
+    mine = EstimatorConfig(sensors={"gyro": SensorNoise((1e-4,) * 3, 0.99)})
+    kept = with_tuning(mine, ESTIMATOR, values).sensors
+    assert kept["gyro"] == SensorNoise((1e-4,) * 3, 0.99) and kept["rate"].variance == cfg.sensors["rate"].variance
+
+    # the session with the replay's tuning: its CSV replays to its estimates under that tuning,
+    # and the tuning moved them (the log's noise is not the sensors' declared noise)
+    csv = tmp_path / "tuned.csv"
+    t, tuned = _session(record=csv, config=cfg)
+    _imu_flight(t, 60)
+    t.close_csv()
+    from qukf.logs import read_log
+    from qukf.replay.run import Fitting, replay
+
+    h = replay(read_log(csv), preset(VEHICLE), [ESTIMATOR], config=cfg, progress=False,
+               fitting=Fitting(defaults="vehicle")).histories[ESTIMATOR]
+    np.testing.assert_allclose(h.wrench[1:], [ln["wrench"] for ln in tuned], rtol=0, atol=STREAM_VS_CSV_REPLAY)
+    a = np.array([ln["wrench_sigma"] for ln in plain])
+    b = np.array([ln["wrench_sigma"] for ln in tuned])
+    assert a.shape == b.shape and np.max(np.abs(a - b) / a) > 0.01
+
+
+def test_a_tuning_that_cannot_be_used_is_one_line(tmp_path: Path) -> None:
+    from qukf.logs import LogError
+    from qukf.replay.tuning import load_replay_tuning
+
+    csv = tmp_path / "flight.csv"
+    s, _ = _session(record=csv)
+    _imu_flight(s, 20)
+    s.close_csv()
+    good = json.loads(_replay_json(csv, tmp_path / "replay").read_text(encoding="utf-8"))
+
+    def bad(data: Any, *words: str, estimator: str = ESTIMATOR, vehicle: str = VEHICLE) -> None:
+        f = tmp_path / "bad.json"
+        f.write_text(data if isinstance(data, str) else json.dumps(data), encoding="utf-8")
+        with pytest.raises(LogError) as info:
+            load_replay_tuning(f, estimator, vehicle)
+        assert str(f) in str(info.value) and all(w in str(info.value) for w in words), info.value
+
+    bad("{", "not JSON")
+    bad({"estimators": []}, "no 'estimators' table")
+    bad(good, "the vehicle 'jmavsim-quad', not 'acsl-x8'", vehicle="acsl-x8")
+    bad(good, "no ekf-paper estimator (it ran: qukf-coupled)", estimator="ekf-paper")
+    broken = json.loads(json.dumps(good))
+    broken["estimators"][ESTIMATOR]["tuning"]["sensors.gyro.variance"]["value"] = [1e-4, -1.0, 1e-4]
+    bad(broken, "tuning.sensors.gyro.variance: expected 3 finite numbers > 0 in (rad/s)^2")
+    broken = json.loads(json.dumps(good))
+    broken["estimators"][ESTIMATOR]["tuning"]["upsilon_f.q"] = {"value": [1.0] * 3, "unit": "(N)^2/s"}
+    bad(broken, "'upsilon_f.q' is not a value of the coupled model's tuning")
+    missing = _run("--mavlink", "udpin:127.0.0.1:0", "--vehicle", VEHICLE, "--tuning", str(tmp_path / "none.json"))
+    _one_line_exit_2(missing, "none.json", "cannot read the replay's tuning")
 
 
 def test_a_long_gap_and_a_clock_restart_start_the_estimator_again() -> None:

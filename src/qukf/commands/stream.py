@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import sys
@@ -54,6 +55,10 @@ def add_parser(sub: Any) -> None:
                    "estimator and [plant] gives gravity")
     p.add_argument("--calibration", type=Path, metavar="FILE",
                    help="apply a calibration.json of a replay of the same vehicle to the input")
+    p.add_argument("--tuning", type=Path, metavar="FILE",
+                   help="run with the noise a replay of the same vehicle used (its replay.json: the estimator's "
+                        "wrench noise and each sensor's variance, read off or fitted to that log); a --config "
+                        "value overrides it")
     p.add_argument("--csv", type=Path, metavar="FILE", help="also write the samples taken as a qukf CSV, which "
                    "`qukf replay FILE --vehicle V` replays to the same estimates")
     p.add_argument("--export-mcap", type=Path, metavar="FILE",
@@ -118,6 +123,11 @@ def _stream(args: argparse.Namespace) -> int:
     if calibration is not None and calibration.vehicle and calibration.vehicle != vehicle.name:
         raise LiveError(f"--calibration: the calibration is of the vehicle {calibration.vehicle!r}, this stream's "
                         f"vehicle is {vehicle.name!r}")
+    if args.tuning is not None:
+        from qukf.replay.tuning import load_replay_tuning, with_tuning
+
+        values = load_replay_tuning(args.tuning, args.estimator, vehicle.name)
+        config = dataclasses.replace(config, estimator=with_tuning(config.estimator, args.estimator, values))
     params = ModelParams.from_vehicle(vehicle, config.plant.gravity_m_s2, config.plant.sample_time_s,
                                       calibration.drag_n_per_m_s if calibration is not None else None)
     if args.csv is not None and (args.csv.is_dir() or not args.csv.absolute().parent.is_dir()):

@@ -211,16 +211,22 @@ def _fmt(v: Sequence[float], digits: int = 3) -> str:
     return "[" + ", ".join(f"{x:.{digits}f}" for x in v) + "]"
 
 
+def read_json(path: Path, what: str, kind: str) -> Any:
+    """The JSON document in ``path``; :class:`LogError` naming the file when it cannot be read
+    (``cannot read <what>``) or is not JSON (``not <kind>``)."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise LogError(f"{path}: not {kind} (not JSON: {exc})") from None
+
+
 def load_calibration(path: str | Path) -> Calibration:
     """Read a ``calibration.json`` (written by :func:`write_calibration`); :class:`LogError`
     naming the file and the field when it cannot be used."""
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise LogError(f"{p}: cannot read the calibration: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise LogError(f"{p}: not a calibration file (not JSON: {exc})") from None
+    data = read_json(p, "the calibration", "a calibration file")
     if not isinstance(data, dict):
         raise LogError(f"{p}: not a calibration file (not a JSON object)")
     for key in ("thrust_scale", "drag_n_per_m_s", "force_offset_n", "torque_offset_nm"):

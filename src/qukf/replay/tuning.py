@@ -53,6 +53,7 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -63,7 +64,7 @@ from qukf.estimators import make_estimator, parse_name
 from qukf.logs import FlightLog, LogError
 from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelNoise, ModelParams, SensorNoise
-from qukf.replay.calibration import Calibration
+from qukf.replay.calibration import Calibration, read_json
 from qukf.replay.defaults import NOISE_FLOORS
 from qukf.replay.fused import POSE_SENSORS, estimator_sensors
 from qukf.replay.stream import EventStep, LogInput, ReplayStream, build_stream
@@ -449,3 +450,74 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
             "criterion": "each sensor's NIS median matched to its chi-square law's" + (
                 "; the wrench's random walk by the innovation likelihood" if with_wrench else "") + "; gates open"}
     return Tuning(cfg, values, info)
+
+
+# --- a replay's tuning, reused (qukf stream --tuning replay.json) ---------------------------------
+def load_replay_tuning(path: str | Path, estimator: str, vehicle: str | None = None) -> dict[str, Tuned]:
+    """The values the estimator ``estimator`` ran with in the replay whose ``replay.json`` is
+    ``path`` (``estimators.<name>.tuning``: the wrench blocks' ``q`` and ``sigma0``, each fused
+    sensor's variance, with units and sources; the fit's record is left out). ``vehicle``: the
+    vehicle they are to be used on, refused when the replay's was another. :class:`LogError`,
+    naming the file and what is wrong, for a file that is not a replay's, a replay without that
+    estimator, or a value that is not finite numbers > 0 of the unit its model expects."""
+    p = Path(path)
+    data = read_json(p, "the replay's tuning", "a replay.json")
+    if not isinstance(data, dict) or not isinstance(data.get("estimators"), dict):
+        raise LogError(f"{p}: not a replay.json (no 'estimators' table)")
+    if vehicle is not None and data.get("vehicle") not in (None, "", vehicle):
+        raise LogError(f"{p}: the replay is of the vehicle {data['vehicle']!r}, not {vehicle!r}")
+    entry = data["estimators"].get(estimator)
+    if not isinstance(entry, dict):
+        raise LogError(f"{p}: the replay has no {estimator} estimator (it ran: "
+                       f"{', '.join(map(str, data['estimators'])) or 'none'})")
+    table = entry.get("tuning")
+    if not isinstance(table, dict):
+        raise LogError(f"{p}: the replay's {estimator} has no 'tuning' table")
+    key, blocks = _names(estimator)
+    expected = {**_block_values(estimator, EstimatorConfig(), "q", {}),
+                **_block_values(estimator, EstimatorConfig(), "sigma0", {})}
+    out: dict[str, Tuned] = {}
+    for name, v in table.items():
+        if name == "fit":
+            continue
+        if name.startswith("sensors.") and name.endswith(".variance") and name.split(".")[1] in UNITS:
+            unit = UNITS[name.split(".")[1]]
+            want = (f"({unit.unit})^2", len(unit.variance))
+        elif name in expected:
+            want = (expected[name].unit, len(expected[name].value))
+        else:
+            raise LogError(f"{p}: estimators.{estimator}.tuning: {name!r} is not a value of the {key} model's "
+                           f"tuning (its blocks: {', '.join(blocks)}; or sensors.<name>.variance)")
+        value = v.get("value") if isinstance(v, dict) else None
+        ok = (isinstance(value, list) and len(value) == want[1]
+              and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+                      for x in value))
+        if not ok or v.get("unit") != want[0]:
+            raise LogError(f"{p}: estimators.{estimator}.tuning.{name}: expected {want[1]} finite numbers > 0 in "
+                           f"{want[0]}, got {v!r}")
+        assert isinstance(value, list)
+        out[name] = Tuned(tuple(float(x) for x in value), want[0], str(v.get("source", "")))
+    return out
+
+
+def with_tuning(config: EstimatorConfig, estimator: str, values: Mapping[str, Tuned]) -> EstimatorConfig:
+    """``config`` with each of ``values`` (:func:`load_replay_tuning`) that it does not give
+    itself: a configuration file overrides a reused tuning, which overrides the rule of
+    :mod:`qukf.replay.defaults`. Gate probabilities stay ``config``'s."""
+    key, _ = _names(estimator)
+    noise = config.noise(key)
+    q, sigma0 = dict(noise.q), dict(noise.sigma0)
+    sensors = dict(config.sensors)
+    for name, v in values.items():
+        head, kind = name.rsplit(".", 1)
+        if name.startswith("sensors."):
+            old = sensors.get(head.split(".")[1], SensorNoise())
+            if old.variance is None:
+                sensors[head.split(".")[1]] = SensorNoise(v.value, old.gate_probability)
+        else:
+            table = q if kind == "q" else sigma0
+            table.setdefault(head, v.value)
+    cfg = dataclasses.replace(config, sensors=sensors)
+    if key == "paper":
+        return dataclasses.replace(cfg, paper=ModelNoise(q, sigma0))
+    return dataclasses.replace(cfg, coupled=ModelNoise(q, sigma0))
