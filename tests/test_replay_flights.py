@@ -148,3 +148,15 @@ def test_auto_calibration_on_real_logs_that_start_in_the_air(nominal: FlightLog)
     with pytest.raises(LogError, match=r"no sample meets them all; over the 6\.\d s airborne, \|a\| < 0\.5 m/s\^2 "
                        r"on \d+ %, \|omega\| < 0\.5 rad/s on \d+ %, \|v\| < 1\.0 m/s on \d+ % of the samples"):
         auto_window(short, u_short.t, u_short.u, weight)
+
+
+def test_the_px4_flights_default_window_is_its_time_in_the_air(px4: FlightLog) -> None:
+    # the data's README: on the ground until about 17 s, landed after about 27.5 s
+    wins, res = _window(px4, "jmavsim-quad")
+    assert len(res.windows) == 1 and 17.0 < res.windows[0][0] < res.windows[0][1] < 27.5
+    assert wins[0]["rotors_idle_s"] == 0.0
+    np.testing.assert_allclose(wins[0]["force_mean_n"], 0.0, atol=0.1)  # no push, no ground: no force
+    # the whole log as a window: the ground's reaction (its weight) is in it, and is warned about
+    (whole,), wres = _window(px4, "jmavsim-quad", windows=[(res.stream.t0, 31.0)])
+    assert whole["rotors_idle_s"] > 10.0 and whole["force_mean_n"][2] > 1.0
+    assert any("the rotors idle for" in w for w in summary(wres)["warnings"])

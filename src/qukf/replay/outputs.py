@@ -13,6 +13,7 @@ import numpy as np
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
+from qukf.replay.contact import idle_seconds, idle_warnings
 from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency
@@ -57,6 +58,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ests: dict[str, Any] = {}
     warnings = list(result.coverage.warnings) if result.coverage is not None else []
     warnings += calibration_warnings(cal.thrust_scale if cal is not None else None, result.calibration_fitted)
+    warnings += idle_warnings(result.idle, result.windows)
     ref, ref_error = try_reference_force(log, result.input, cal, result.params)
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
@@ -68,6 +70,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                                  "consistency": consistency,
                                  "windows": [window_stats(h, a, b) for a, b in result.windows]}
         for w, (a, b) in zip(entry["windows"], result.windows, strict=True):
+            w["rotors_idle_s"] = idle_seconds(result.idle, a, b)
             if ref is not None:
                 w["reference"] = band_coverage(h, ref, a, b)
             else:
@@ -91,7 +94,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                 # seconds (the data ends) and the rows before a chain break (a reset; "breaks").
                 "rows_in_last_lag": int(np.count_nonzero(h.t > h.t[-1] - sm.lag_s)),
                 "smoother": sm.health,
-                "windows": [window_stats(h, a, b, sm.wrench) for a, b in result.windows]}
+                "windows": [{**window_stats(h, a, b, sm.wrench), "rotors_idle_s": idle_seconds(result.idle, a, b)}
+                            for a, b in result.windows]}
             tr = truth_rmse(h, log, sm.wrench)
             if tr is not None:
                 sentry["truth_rmse"] = tr
