@@ -96,6 +96,7 @@ def test_a_replay_judges_the_flight_after_the_ground_by_default(tmp_path: Path) 
     first_running = float(log["rotor_thrust"].t[np.searchsorted(log["rotor_thrust"].t, 1.0)])
     assert a == pytest.approx(first_running + CONTACT_MARGIN_S) and b == log.span_s[1]
     info = summary(res)
+    assert info["rotors_idle"] == [[float(log["rotor_thrust"].t[0]), first_running]]
     assert info["estimators"]["qukf-coupled"]["windows"][0]["rotors_idle_s"] == 0.0
     assert not any("rotors idle" in w for w in info["warnings"])
     given = replay(log, preset("transport"), ["qukf-coupled"], progress=False, windows=[(0.0, log.span_s[1])])

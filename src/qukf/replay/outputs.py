@@ -39,7 +39,9 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ``windows``: :func:`window_stats`, each with ``reference``: the independent check of the
     force estimate and its band (:func:`qukf.replay.reference.band_coverage`; ``reference_error``
     says why when the log cannot give one); ``truth_rmse`` only when the log has a true wrench;
-    ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``tuning`` per estimator:
+    ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``rotors_idle``: the spans
+    ``[t0, t1]`` (s) where the rotors idle (:mod:`qukf.replay.contact`), which the default windows
+    leave out, and each window's ``rotors_idle_s`` how long of it; ``tuning`` per estimator:
     the noise it ran with, each value's unit and source, and the fit (:mod:`qukf.replay.tuning`);
     ``consistency`` per
     estimator and sensor: the self-check (:mod:`qukf.replay.selfcheck`); ``warnings``: one line
@@ -105,6 +107,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
             "duration_s": t1 - t0, "samples": rows, "stale_samples": stale,
             "dropped_samples": dropped + log.truncated_lines,
             "coverage": cov.to_json() if cov is not None else {},
+            "rotors_idle": [[a, b] for a, b in result.idle],
             "updates": result.stream.n_updates, "record_every": result.record_every,
             "warnings": warnings,
             "calibration": calib, "estimators": ests}
