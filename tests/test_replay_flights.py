@@ -70,9 +70,12 @@ def test_the_nominal_x8_calibrated_on_its_stadium_is_free_of_force_in_its_hover(
     assert cal.fitted["drag_n_per_m_s"][0]  # the stadium's long legs run along body x
     fast, hover = wins
     np.testing.assert_allclose(hover["force_mean_n"], 0.0, atol=0.3)
-    # without calibration the hover shows the 40 % thrust excess as a downward force
-    (raw_hover,), _ = _window(nominal, windows=[HOVER])
+    # without calibration the hover shows the 40 % thrust excess as a downward force, and the
+    # replay says so (the calibrated one does not)
+    (raw_hover,), raw = _window(nominal, windows=[HOVER])
     assert raw_hover["force_mean_n"][2] == pytest.approx(m * G - _mean_u1(nominal, HOVER), abs=0.3)
+    assert sum("with no calibration" in w for w in summary(raw)["warnings"]) == 1
+    assert not any("with no calibration" in w for w in summary(res)["warnings"])
     # the drag term is what keeps the fast leg's force small: without it, drag is read as a push
     # along the legs (body x), twice the mean force along x (the mean, not the RMS: how much of
     # the drag a random walk follows, and so the RMS, depends on the tuning)
@@ -156,6 +159,7 @@ def test_the_px4_flights_default_window_is_its_time_in_the_air(px4: FlightLog) -
     assert len(res.windows) == 1 and 17.0 < res.windows[0][0] < res.windows[0][1] < 27.5
     assert wins[0]["rotors_idle_s"] == 0.0
     np.testing.assert_allclose(wins[0]["force_mean_n"], 0.0, atol=0.1)  # no push, no ground: no force
+    assert not any("with no calibration" in w for w in summary(res)["warnings"])  # the true thrust model
     # the whole log as a window: the ground's reaction (its weight) is in it, and is warned about
     (whole,), wres = _window(px4, "jmavsim-quad", windows=[(res.stream.t0, 31.0)])
     assert whole["rotors_idle_s"] > 10.0 and whole["force_mean_n"][2] > 1.0

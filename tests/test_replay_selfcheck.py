@@ -11,7 +11,13 @@ import pytest
 
 from conftest import REPO
 from qukf.cli import main
-from qukf.replay.selfcheck import MIN_SAMPLES, calibration_warnings, sensor_consistency
+from qukf.replay.selfcheck import (
+    MIN_SAMPLES,
+    UNCALIBRATED_FORCE_OF_WEIGHT,
+    calibration_warnings,
+    sensor_consistency,
+    uncalibrated_warnings,
+)
 
 EXAMPLE = REPO / "examples" / "flight-example.csv"
 DOF = 3
@@ -56,3 +62,16 @@ def test_a_replay_names_a_sensor_whose_noise_is_mistaken(variance: str, verdict:
     assert c["position"]["dof"] == 3 and c["attitude"]["dof"] == 3
     assert "qukf-coupled: position: NIS inside its 95 % band on" in err and f": {verdict}; " in err, err
     assert any("position: NIS" in w and verdict in w for w in info["warnings"])
+
+
+def test_an_uncalibrated_steady_vertical_force_is_warned_about() -> None:
+    weight = 20.0
+    edge = UNCALIBRATED_FORCE_OF_WEIGHT * weight
+
+    def win(fz: float) -> dict[str, object]:
+        return {"t0": 1.0, "t1": 9.0, "force_mean_n": [3.0, -3.0, fz]}  # a push along x, y is no sign
+
+    assert uncalibrated_warnings("qukf-coupled", [win(0.99 * edge), win(-0.99 * edge)], weight) == []
+    (line,) = uncalibrated_warnings("qukf-coupled", [win(0.0), win(-1.01 * edge)], weight)
+    assert line.startswith(f"qukf-coupled: 1.00..9.00 s: a mean vertical force of {-1.01 * edge:+.2f} N, 10 % of")
+    assert "--calibrate auto" in line

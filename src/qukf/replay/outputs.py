@@ -16,8 +16,9 @@ from qukf.logs import FlightLog
 from qukf.replay.contact import idle_seconds, idle_warnings
 from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
-from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency
+from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
 from qukf.runs.smoothed_estimates import smoothed_name
+from qukf.vehicles import STANDARD_GRAVITY_M_S2
 
 
 def log_name(log: FlightLog) -> str:
@@ -61,6 +62,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     warnings = list(result.coverage.warnings) if result.coverage is not None else []
     warnings += calibration_warnings(cal.thrust_scale if cal is not None else None, result.calibration_fitted)
     warnings += idle_warnings(result.idle, result.windows)
+    weight_n = result.vehicle.mass_kg * (result.params.gravity_m_s2 if result.params is not None
+                                         else STANDARD_GRAVITY_M_S2)
     ref, ref_error = try_reference_force(log, result.input, cal, result.params)
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
@@ -78,6 +81,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
             else:
                 w["reference_error"] = ref_error
         warnings += band_warnings(name, entry["windows"])
+        if cal is None:
+            warnings += uncalibrated_warnings(name, entry["windows"], weight_n)
         if name in result.tunings:
             entry["tuning"] = result.tunings[name].to_json()
             fit = result.tunings[name].fit

@@ -19,7 +19,10 @@ correlated over time and have heavy tails (gate rejections); the mean says which
 
 **Calibration.** A fitted thrust scale outside :data:`PLAUSIBLE_THRUST_SCALE` is warned about:
 the window most likely holds a load or a contact, which the scale absorbs (a payload reads as a
-weaker thrust), or the vehicle file's mass or thrust limits are not the vehicle's.
+weaker thrust), or the vehicle file's mass or thrust limits are not the vehicle's. A replay
+with no calibration whose window's mean vertical force exceeds :data:`UNCALIBRATED_FORCE_OF_WEIGHT`
+of the vehicle's weight is warned about too: that is most often the flight stack's thrust model
+against the vehicle file's mass, not a push, and a calibration removes it.
 """
 
 from __future__ import annotations
@@ -39,6 +42,11 @@ INSIDE_MIN = 0.8
 MIN_SAMPLES = 20
 # A fitted thrust scale outside this range is implausible (-).
 PLAUSIBLE_THRUST_SCALE = (0.5, 2.0)
+# Without a calibration, a window's mean vertical force beyond this share of the vehicle's
+# weight is warned about (-): a flight stack's thrust model off by tens of per cent (the X8's
+# logged hover thrust is 40 % above its weight) reads as a steady vertical force of that size,
+# which a push held over a whole window seldom is.
+UNCALIBRATED_FORCE_OF_WEIGHT = 0.1
 
 
 def inside_band_count(nis: np.ndarray, dof: int) -> int:
@@ -95,3 +103,19 @@ def calibration_warnings(thrust_scale: float | None, fitted: bool) -> list[str]:
     return [f"calibration: the fitted thrust scale {thrust_scale:.3g} is implausible (outside {lo:g} to {hi:g}): the "
             f"window may hold a load or a contact, which the scale absorbs; calibrate on a flight without them and "
             f"apply it here with --calibration FILE, or check the vehicle file's mass and thrust limits"]
+
+
+def uncalibrated_warnings(estimator: str, windows: Sequence[Mapping[str, Any]], weight_n: float) -> list[str]:
+    """For a replay with no calibration: a line for each of ``estimator``'s ``windows``
+    (:func:`~qukf.replay.run.window_stats`) whose mean vertical force (N, world z) exceeds
+    :data:`UNCALIBRATED_FORCE_OF_WEIGHT` of ``weight_n``."""
+    out = []
+    for w in windows:
+        fz = float(w["force_mean_n"][2])
+        if abs(fz) > UNCALIBRATED_FORCE_OF_WEIGHT * weight_n:
+            out.append(f"{estimator}: {w['t0']:.2f}..{w['t1']:.2f} s: a mean vertical force of {fz:+.2f} N, "
+                       f"{100 * abs(fz) / weight_n:.0f} % of the vehicle's weight, with no calibration: most often "
+                       f"the logged thrust and the vehicle file's mass disagree, not a push; calibrate on a "
+                       f"contact-free hover (--calibrate auto, or --calibrate T0:T1), or apply another flight's with "
+                       f"--calibration FILE")
+    return out
