@@ -34,11 +34,11 @@ WRENCH = PHYSICAL.slice("F_h").start
 
 # The layout of replay.json, key for key.
 TOP_KEYS = {"log", "format", "vehicle", "duration_s", "samples", "stale_samples", "dropped_samples", "calibration",
-            "estimators", "coverage", "rotors_idle", "warnings", "updates", "record_every"}
+            "estimators", "coverage", "contact", "warnings", "updates", "record_every"}
 CALIBRATION_KEYS = {"window_s", "thrust_scale", "drag_n_per_m_s", "force_offset_n", "torque_offset_nm"}
 ESTIMATOR_KEYS = {"sensors", "wall_s", "nis_inside_fraction", "rejected_groups", "consistency", "windows", "tuning"}
 WINDOW_KEYS = {"t0", "t1", "force_mean_n", "force_rms_n", "torque_mean_nm", "torque_rms_nm", "reference",
-               "rotors_idle_s"}
+               "contact_s"}
 TRUTH_KEYS = {"Fx", "Fy", "Fz", "Mx", "My", "Mz"}
 
 

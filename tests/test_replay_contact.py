@@ -1,6 +1,7 @@
-"""Where the rotors idle (``qukf.replay.contact``): the spans found from the logged input, the
-default windows that leave them out (with a margin), and the warning for a window that holds
-one; on a log whose first second stands on the ground."""
+"""Where the vehicle is on the ground or held (``qukf.replay.contact``): the spans found from
+the logged input (idle rotors) and the position (the ground height), the default windows that
+leave them out (with a margin) and the calibration window, and the warning for a window that
+holds one; on a log whose first second stands on the ground."""
 
 from __future__ import annotations
 
@@ -14,12 +15,14 @@ from qukf.logs import read_log
 from qukf.replay.calibration import AUTO_IDLE_WEIGHT_FRACTION
 from qukf.replay.contact import (
     CONTACT_MARGIN_S,
-    IDLE_REPORT_S,
+    CONTACT_REPORT_S,
     MIN_FLIGHT_WINDOW_S,
+    contact_seconds,
+    contact_warnings,
     flight_windows,
-    idle_seconds,
     idle_spans,
-    idle_warnings,
+    merge,
+    without,
 )
 from qukf.replay.outputs import summary
 from qukf.replay.run import replay
@@ -49,7 +52,7 @@ def test_the_idle_spans_are_the_inputs_below_half_the_weight_held_to_the_next_sa
     spans = idle_spans(t, u, WEIGHT_N, t_end=6.0)
     assert spans == [(0.0, t[100]), (t[250], t[251]), (t[450], 6.0)]
     assert idle_spans(t[:0], u[:0], WEIGHT_N, 6.0) == []
-    assert idle_seconds(spans, 0.5, 5.0) == pytest.approx((t[100] - 0.5) + DT + (5.0 - t[450]), abs=SECONDS_TOL)
+    assert contact_seconds(spans, 0.5, 5.0) == pytest.approx((t[100] - 0.5) + DT + (5.0 - t[450]), abs=SECONDS_TOL)
 
 
 def test_the_flight_windows_keep_clear_of_the_contact() -> None:
@@ -67,23 +70,36 @@ def test_the_flight_windows_keep_clear_of_the_contact() -> None:
 
 def test_a_window_holding_idle_rotors_is_warned_about() -> None:
     spans = [(0.0, 1.0)]
-    assert idle_warnings(spans, [(1.0, 3.0)]) == []
-    assert idle_warnings(spans, [(1.0 - 0.5 * IDLE_REPORT_S, 3.0)]) == []  # too short to tell
-    (line,) = idle_warnings(spans, [(0.2, 3.0)])
-    assert line.startswith("0.20..3.00 s: the rotors idle for 0.80 s of the window (from 0.20 s)")
+    assert contact_warnings(spans, [(1.0, 3.0)]) == []
+    assert contact_warnings(spans, [(1.0 - 0.5 * CONTACT_REPORT_S, 3.0)]) == []  # too short to tell
+    (line,) = contact_warnings(spans, [(0.2, 3.0)])
+    assert line.startswith("0.20..3.00 s: the vehicle is on the ground or held for 0.80 s of the window (from 0.20 s")
 
 
-def _grounded_copy(path: Path, until_s: float) -> Path:
-    """The example log with its rotors off (every thrust 0) before ``until_s``."""
+def test_spans_merge_and_a_window_loses_them_without_margin() -> None:
+    assert merge([(3.0, 4.0), (0.0, 1.0), (0.5, 2.0), (2.0, 2.5)]) == [(0.0, 2.5), (3.0, 4.0)]
+    assert without((0.0, 10.0), [(2.0, 5.0)]) == [(0.0, 2.0), (5.0, 10.0)]
+    assert without((0.0, 10.0), [(0.5, 9.5)]) == []  # the pieces left are shorter than MIN_FLIGHT_WINDOW_S
+
+
+GROUND_DROP_M = 1.0  # the example hovers at 1 m: this far down is its ground
+
+
+def _grounded_copy(path: Path, until_s: float, landed_s: float = np.inf) -> Path:
+    """The example log standing on the ground, its rotors off (every thrust 0), before
+    ``until_s``, and back at the ground with its rotors running from ``landed_s`` on."""
     with EXAMPLE.open(newline="") as f:
         rows = list(csv.reader(f))
     head = rows[0]
     thrust = [i for i, c in enumerate(head) if (c.startswith("T") and c.endswith("_n")) or c == "thrust_b_z_n"]
+    z = head.index("r_w_z_m")
     assert thrust
     for r in rows[1:]:
         if float(r[0]) < until_s:
             for i in thrust:
                 r[i] = "0"
+        if float(r[0]) < until_s or float(r[0]) >= landed_s:
+            r[z] = repr(float(r[z]) - GROUND_DROP_M)
     with path.open("w", newline="") as f:
         csv.writer(f).writerows(rows)
     return path
@@ -96,11 +112,23 @@ def test_a_replay_judges_the_flight_after_the_ground_by_default(tmp_path: Path) 
     first_running = float(log["rotor_thrust"].t[np.searchsorted(log["rotor_thrust"].t, 1.0)])
     assert a == pytest.approx(first_running + CONTACT_MARGIN_S) and b == log.span_s[1]
     info = summary(res)
-    assert info["rotors_idle"] == [[float(log["rotor_thrust"].t[0]), first_running]]
-    assert info["estimators"]["qukf-coupled"]["windows"][0]["rotors_idle_s"] == 0.0
-    assert not any("rotors idle" in w for w in info["warnings"])
+    assert info["contact"] == [[float(log["rotor_thrust"].t[0]), first_running]]
+    assert info["estimators"]["qukf-coupled"]["windows"][0]["contact_s"] == 0.0
+    assert not any("on the ground or held" in w for w in info["warnings"])
     given = replay(log, preset("transport"), ["qukf-coupled"], progress=False, windows=[(0.0, log.span_s[1])])
     ginfo = summary(given)
     w = ginfo["estimators"]["qukf-coupled"]["windows"][0]
-    assert w["rotors_idle_s"] == pytest.approx(first_running - res.stream.t0, abs=SECONDS_TOL)
-    assert sum("the rotors idle for" in line for line in ginfo["warnings"]) == 1
+    assert w["contact_s"] == pytest.approx(first_running - res.stream.t0, abs=SECONDS_TOL)
+    assert sum("on the ground or held for" in line for line in ginfo["warnings"]) == 1
+
+
+def test_back_at_its_ground_height_with_the_rotors_running_is_contact(tmp_path: Path) -> None:
+    # a flight stack that keeps the rotors running after landing (the X8's): the height tells
+    log = read_log(_grounded_copy(tmp_path / "landed.csv", 1.0, landed_s=3.0))
+    res = replay(log, preset("transport"), ["qukf-coupled"], progress=False)
+    t = log["position"].t
+    landed = float(t[np.searchsorted(t, 3.0)])
+    assert res.contact[-1] == (landed, log.span_s[1])
+    # nothing of at least MIN_FLIGHT_WINDOW_S is left clear of the two contacts: the whole is judged, and warned about
+    assert res.windows == [(res.stream.t0, log.span_s[1])]
+    assert any("on the ground or held for" in line for line in summary(res)["warnings"])

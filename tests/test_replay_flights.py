@@ -157,10 +157,10 @@ def test_the_px4_flights_default_window_is_its_time_in_the_air(px4: FlightLog) -
     # the data's README: on the ground until about 17 s, landed after about 27.5 s
     wins, res = _window(px4, "jmavsim-quad")
     assert len(res.windows) == 1 and 17.0 < res.windows[0][0] < res.windows[0][1] < 27.5
-    assert wins[0]["rotors_idle_s"] == 0.0
+    assert wins[0]["contact_s"] == 0.0
     np.testing.assert_allclose(wins[0]["force_mean_n"], 0.0, atol=0.1)  # no push, no ground: no force
     assert not any("with no calibration" in w for w in summary(res)["warnings"])  # the true thrust model
     # the whole log as a window: the ground's reaction (its weight) is in it, and is warned about
     (whole,), wres = _window(px4, "jmavsim-quad", windows=[(res.stream.t0, 31.0)])
-    assert whole["rotors_idle_s"] > 10.0 and whole["force_mean_n"][2] > 1.0
-    assert any("the rotors idle for" in w for w in summary(wres)["warnings"])
+    assert whole["contact_s"] > 10.0 and whole["force_mean_n"][2] > 1.0
+    assert any("on the ground or held for" in w for w in summary(wres)["warnings"])

@@ -66,8 +66,9 @@ def add_parser(sub: Any) -> None:
                    help=f"the sensors fused, comma-separated, from: {', '.join(REPLAY_SENSORS)} (the IMU's "
                         "accelerometer and gyro at their own rate, with bias states); default: every one the log has")
     p.add_argument("--window", action="append", default=[], metavar="T0:T1",
-                   help="a window of the statistics (repeatable); default: the flight after the start or the "
-                        "calibration window, without the stretches where the rotors idle (on the ground, or held)")
+                   help="a window of the statistics (repeatable); default: the flight from the start, without "
+                        "the stretches on the ground or held (the rotors idle, or the vehicle at its ground height) "
+                        "and without the calibration window")
     p.add_argument("--config", type=Path, help="run configuration (TOML) whose [estimator] table tunes the "
                    "estimators and [plant] gives gravity")
     p.add_argument("--smooth-lag", type=float, metavar="S", help="also each estimator's fixed-lag smoothed "

@@ -1,13 +1,21 @@
-"""Where the rotors idle: the vehicle stands on the ground (or is held), and the external force
-estimated there is that contact's, not a person's push (on the ground, its reaction holds up
-the vehicle's weight: a force of ``m g`` upwards that no one applied).
+"""Where the vehicle is in contact: it stands on the ground (or is held), and the external force
+estimated there is that contact's, not a person's push (on the ground, its reaction holds up the
+vehicle's weight: a force of ``m g`` upwards that no one applied).
 
-The rotors *idle* where the logged body force, held from each input sample to the next, is
-below :data:`~qukf.replay.calibration.AUTO_IDLE_WEIGHT_FRACTION` of the vehicle's weight: the
-rule by which ``--calibrate auto`` finds the ground (:mod:`qukf.replay.calibration`). A replay
-judges its estimates, by default, over the stretches of the flight where the rotors do not
-idle (:func:`flight_windows`), and warns about a window given with ``--window`` that holds
-an idle stretch (:func:`idle_warnings`).
+The vehicle is in *contact* (:func:`contact_spans`) where
+
+* its rotors *idle*: the logged body force, held from each input sample to the next, is below
+  :data:`~qukf.replay.calibration.AUTO_IDLE_WEIGHT_FRACTION` of its weight (the rule by which
+  ``--calibrate auto`` finds the ground, :mod:`qukf.replay.calibration`); or
+* it stands at its *ground height*: less than :data:`~qukf.replay.calibration.AUTO_AIRBORNE_M`
+  above the median height of its first idle stretch of at least
+  :data:`~qukf.replay.calibration.AUTO_GROUND_MIN_S` (a flight stack that keeps its rotors
+  running after landing: the X8's). A log that starts in the air has no ground height: only
+  the first rule applies.
+
+A replay judges its estimates, by default, over the flight without these spans and a margin
+around them (:func:`flight_windows`), and warns about a window given with ``--window`` that
+holds some (:func:`contact_warnings`).
 """
 
 from __future__ import annotations
@@ -17,49 +25,97 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from qukf.replay.calibration import AUTO_GROUND_MIN_S, AUTO_IDLE_WEIGHT_FRACTION, AUTO_SETTLE_S
+from qukf.logs import FlightLog
+from qukf.replay.calibration import AUTO_AIRBORNE_M, AUTO_GROUND_MIN_S, AUTO_IDLE_WEIGHT_FRACTION, AUTO_SETTLE_S
 
 Array = NDArray[np.float64]
 Span = tuple[float, float]
 
-# A window holding more than this much idle time (s) is warned about: the shortest still, idle
+# A window holding more than this much contact (s) is warned about: the shortest still, idle
 # stretch by which --calibrate auto tells the ground.
-IDLE_REPORT_S = AUTO_GROUND_MIN_S
-# A default window is a stretch with the rotors running of at least this long (s); shorter
-# ones (a hop, a bounce on landing) are left out.
+CONTACT_REPORT_S = AUTO_GROUND_MIN_S
+# A default window is a stretch clear of contact of at least this long (s); shorter ones (a
+# hop, a bounce on landing) are left out.
 MIN_FLIGHT_WINDOW_S = 1.0
-# ... and it keeps this far (s) from an idle stretch: the vehicle leaves the ground over the
+# ... and it keeps this far (s) from a contact span: the vehicle leaves the ground over the
 # first second of a take-off and meets it before its rotors idle on landing (the settling time
 # --calibrate auto skips after a take-off).
 CONTACT_MARGIN_S = AUTO_SETTLE_S
 
 
-def idle_spans(t: Array, u: Array, weight_n: float, t_end: float) -> list[Span]:
-    """The spans ``(t0, t1)`` (s) over which the rotors idle: the body force ``|F_b|`` of the
-    input ``u`` (N, 6) ``[F_b (N), M_b (N m)]``, held from ``t[i]`` (s, increasing) until
-    ``t[i + 1]`` (the last until ``t_end``), below ``AUTO_IDLE_WEIGHT_FRACTION * weight_n``."""
+def _spans(t: Array, mask: NDArray[np.bool_], t_end: float) -> list[Span]:
+    """The spans ``(t0, t1)`` (s) over which ``mask`` holds, each sample held from ``t[i]``
+    until ``t[i + 1]`` (the last until ``t_end``)."""
     if t.size == 0:
         return []
-    idle = np.linalg.norm(u[:, :3], axis=1) < AUTO_IDLE_WEIGHT_FRACTION * weight_n
-    edges = np.diff(idle.astype(np.int8), prepend=0, append=0)
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # rows [start, stop) idle
+    edges = np.diff(mask.astype(np.int8), prepend=0, append=0)
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # rows [start, stop)
     ends = np.append(t[1:], max(float(t_end), float(t[-1])))
     return [(float(t[a]), float(ends[b - 1])) for a, b in zip(starts, stops, strict=True)]
 
 
-def idle_seconds(spans: Sequence[Span], t0: float, t1: float) -> float:
-    """How long (s) the rotors idle within ``[t0, t1]``."""
+def idle_spans(t: Array, u: Array, weight_n: float, t_end: float) -> list[Span]:
+    """The spans (s) over which the rotors idle: the body force ``|F_b|`` of the input ``u``
+    (N, 6) ``[F_b (N), M_b (N m)]``, held from ``t[i]`` (s, increasing), below
+    ``AUTO_IDLE_WEIGHT_FRACTION * weight_n``."""
+    return _spans(t, np.linalg.norm(u[:, :3], axis=1) < AUTO_IDLE_WEIGHT_FRACTION * weight_n, t_end)
+
+
+def ground_height(log: FlightLog, idle: Sequence[Span]) -> float | None:
+    """The median height (m, world z) of the logged positions over the first idle span of at
+    least :data:`~qukf.replay.calibration.AUTO_GROUND_MIN_S` holding one, or None (the log
+    starts in the air, or has no position)."""
+    if "position" not in log:
+        return None
+    t, r = log["position"].valid_samples()
+    for a, b in idle:
+        if b - a >= AUTO_GROUND_MIN_S:
+            sel = (t >= a) & (t <= b)
+            if np.any(sel):
+                return float(np.median(r[sel, 2]))
+    return None
+
+
+def merge(spans: Sequence[Span]) -> list[Span]:
+    """The union of ``spans``, as disjoint spans in time order."""
+    out: list[Span] = []
+    for a, b in sorted(spans):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
+def contact_spans(log: FlightLog, t: Array, u: Array, weight_n: float, t_end: float) -> list[Span]:
+    """The spans (s) where the vehicle is in contact (see the module docstring): its rotors
+    idle under the input ``u`` (N, 6) held from ``t`` (s), or it stands at its ground height."""
+    idle = idle_spans(t, u, weight_n, t_end)
+    ground = ground_height(log, idle)
+    if ground is None:
+        return idle
+    tp, r = log["position"].valid_samples()
+    return merge(idle + _spans(tp, r[:, 2] < ground + AUTO_AIRBORNE_M, t_end))
+
+
+def contact_seconds(spans: Sequence[Span], t0: float, t1: float) -> float:
+    """How long (s) the vehicle is in contact within ``[t0, t1]`` (``spans`` disjoint)."""
     return float(sum(max(0.0, min(b, t1) - max(a, t0)) for a, b in spans))
 
 
 def flight_windows(t0: float, t1: float, spans: Sequence[Span]) -> list[Span]:
-    """``[t0, t1]`` without the idle ``spans``, each widened by :data:`CONTACT_MARGIN_S` on
-    either side: the stretches with the rotors running and the vehicle clear of the contact,
-    each at least :data:`MIN_FLIGHT_WINDOW_S` long, in time order (none when there is no such
-    stretch)."""
+    """``[t0, t1]`` without the contact ``spans``, each widened by :data:`CONTACT_MARGIN_S` on
+    either side: the stretches clear of contact, each at least :data:`MIN_FLIGHT_WINDOW_S`
+    long, in time order (none when there is no such stretch; :func:`without`)."""
+    return without((t0, t1), [(s0 - CONTACT_MARGIN_S, s1 + CONTACT_MARGIN_S) for s0, s1 in spans])
+
+
+def without(window: Span, spans: Sequence[Span]) -> list[Span]:
+    """``window`` without ``spans`` (no margin): its pieces of at least
+    :data:`MIN_FLIGHT_WINDOW_S`, in time order."""
     out: list[Span] = []
-    a = t0
-    for s0, s1 in sorted((s0 - CONTACT_MARGIN_S, s1 + CONTACT_MARGIN_S) for s0, s1 in spans):
+    a, t1 = window
+    for s0, s1 in sorted(spans):
         if s1 <= a:
             continue
         if s0 >= t1:
@@ -72,15 +128,15 @@ def flight_windows(t0: float, t1: float, spans: Sequence[Span]) -> list[Span]:
     return out
 
 
-def idle_warnings(spans: Sequence[Span], windows: Sequence[Span]) -> list[str]:
-    """One line for each window that holds more than :data:`IDLE_REPORT_S` of idle rotors."""
+def contact_warnings(spans: Sequence[Span], windows: Sequence[Span]) -> list[str]:
+    """One line for each window that holds more than :data:`CONTACT_REPORT_S` of contact."""
     out = []
     for a, b in windows:
-        s = idle_seconds(spans, a, b)
-        if s > IDLE_REPORT_S:
+        s = contact_seconds(spans, a, b)
+        if s > CONTACT_REPORT_S:
             first = next(max(s0, a) for s0, s1 in sorted(spans) if s1 > a and s0 < b)
-            out.append(f"{a:.2f}..{b:.2f} s: the rotors idle for {s:.2f} s of the window (from {first:.2f} s): the "
-                       f"vehicle stands on the ground or is held there, and the force estimated there is that "
-                       f"contact's (on the ground, its reaction holds up the weight), not a push; a --window in "
-                       f"the air leaves it out")
+            out.append(f"{a:.2f}..{b:.2f} s: the vehicle is on the ground or held for {s:.2f} s of the window (from "
+                       f"{first:.2f} s: its rotors idle, or it stands at its ground height), and the force estimated "
+                       f"there is that contact's (on the ground, its reaction holds up the weight), not a push; a "
+                       f"--window in the air leaves it out")
     return out

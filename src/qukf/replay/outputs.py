@@ -13,7 +13,7 @@ import numpy as np
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
-from qukf.replay.contact import idle_seconds, idle_warnings
+from qukf.replay.contact import contact_seconds, contact_warnings
 from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
@@ -40,9 +40,9 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ``windows``: :func:`window_stats`, each with ``reference``: the independent check of the
     force estimate and its band (:func:`qukf.replay.reference.band_coverage`; ``reference_error``
     says why when the log cannot give one); ``truth_rmse`` only when the log has a true wrench;
-    ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``rotors_idle``: the spans
-    ``[t0, t1]`` (s) where the rotors idle (:mod:`qukf.replay.contact`), which the default windows
-    leave out, and each window's ``rotors_idle_s`` how long of it; ``tuning`` per estimator:
+    ``coverage``: what the log covers (:mod:`qukf.replay.coverage`); ``contact``: the spans
+    ``[t0, t1]`` (s) where the vehicle is on the ground or held (:mod:`qukf.replay.contact`), which
+    the default windows leave out, and each window's ``contact_s`` how long of it; ``tuning`` per estimator:
     the noise it ran with, each value's unit and source, and the fit (:mod:`qukf.replay.tuning`);
     ``consistency`` per
     estimator and sensor: the self-check (:mod:`qukf.replay.selfcheck`); ``warnings``: one line
@@ -61,7 +61,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     ests: dict[str, Any] = {}
     warnings = list(result.coverage.warnings) if result.coverage is not None else []
     warnings += calibration_warnings(cal.thrust_scale if cal is not None else None, result.calibration_fitted)
-    warnings += idle_warnings(result.idle, result.windows)
+    warnings += contact_warnings(result.contact, result.windows)
     weight_n = result.vehicle.mass_kg * (result.params.gravity_m_s2 if result.params is not None
                                          else STANDARD_GRAVITY_M_S2)
     ref, ref_error = try_reference_force(log, result.input, cal, result.params)
@@ -75,7 +75,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                                  "consistency": consistency,
                                  "windows": [window_stats(h, a, b) for a, b in result.windows]}
         for w, (a, b) in zip(entry["windows"], result.windows, strict=True):
-            w["rotors_idle_s"] = idle_seconds(result.idle, a, b)
+            w["contact_s"] = contact_seconds(result.contact, a, b)
             if ref is not None:
                 w["reference"] = band_coverage(h, ref, a, b)
             else:
@@ -101,7 +101,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                 # seconds (the data ends) and the rows before a chain break (a reset; "breaks").
                 "rows_in_last_lag": int(np.count_nonzero(h.t > h.t[-1] - sm.lag_s)),
                 "smoother": sm.health,
-                "windows": [{**window_stats(h, a, b, sm.wrench), "rotors_idle_s": idle_seconds(result.idle, a, b)}
+                "windows": [{**window_stats(h, a, b, sm.wrench), "contact_s": contact_seconds(result.contact, a, b)}
                             for a, b in result.windows]}
             tr = truth_rmse(h, log, sm.wrench)
             if tr is not None:
@@ -112,7 +112,7 @@ def summary(result: ReplayResult) -> dict[str, Any]:
             "duration_s": t1 - t0, "samples": rows, "stale_samples": stale,
             "dropped_samples": dropped + log.truncated_lines,
             "coverage": cov.to_json() if cov is not None else {},
-            "rotors_idle": [[a, b] for a, b in result.idle],
+            "contact": [[a, b] for a, b in result.contact],
             "updates": result.stream.n_updates, "record_every": result.record_every,
             "warnings": warnings,
             "calibration": calib, "estimators": ests}

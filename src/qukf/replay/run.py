@@ -23,7 +23,7 @@ from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration, auto_window, fit_calibration
-from qukf.replay.contact import flight_windows, idle_spans
+from qukf.replay.contact import contact_spans, flight_windows, without
 from qukf.replay.coverage import Coverage, log_coverage
 from qukf.replay.defaults import DEFAULTS_MODES, flight_config
 from qukf.replay.fused import estimator_sensors, fused_set, replay_sensors
@@ -362,7 +362,7 @@ class ReplayResult:
     params: ModelParams | None = None
     coverage: Coverage | None = None  # what the log covers (qukf.replay.coverage)
     tunings: dict[str, Tuning] = field(default_factory=dict)  # each estimator's (qukf.replay.tuning)
-    idle: list[tuple[float, float]] = field(default_factory=list)  # the rotors idle (qukf.replay.contact)
+    contact: list[tuple[float, float]] = field(default_factory=list)  # on the ground or held (qukf.replay.contact)
 
     @property
     def sensors(self) -> tuple[str, ...]:
@@ -427,16 +427,18 @@ def parse_window(text: str, option: str) -> tuple[float, float]:
 
 
 def default_windows(stream: ReplayStream, calibration: Calibration | None, t_end: float,
-                    idle: Sequence[tuple[float, float]] = ()) -> list[tuple[float, float]]:
-    """The flight after the calibration window (or after the start), without the stretches where
-    the rotors idle (``idle``: on the ground, or held; :func:`qukf.replay.contact.flight_windows`):
-    a window per stretch with the rotors running; the whole of it when there is none."""
+                    contact: Sequence[tuple[float, float]] = ()) -> list[tuple[float, float]]:
+    """The flight from the start without the stretches of ``contact`` (on the ground, or held;
+    :func:`qukf.replay.contact.flight_windows`) and without the calibration window fitted on this
+    log (the fit's own data): a window per stretch left, of at least 1 s. When none is left, the
+    flight after the calibration window (or after the start), whole."""
     t0 = stream.t0
-    if calibration is not None and calibration.window_s is not None:
-        t0 = max(t0, calibration.window_s[1])
-    if t_end <= t0:
-        return []
-    return flight_windows(t0, t_end, idle) or [(t0, t_end)]
+    fitted = [calibration.window_s] if calibration is not None and calibration.window_s is not None else []
+    wins = [w for flight in flight_windows(t0, t_end, contact) for w in without(flight, fitted)]
+    if wins:
+        return wins
+    t0 = max([t0] + [b for _, b in fitted])
+    return [(t0, t_end)] if t_end > t0 else []
 
 
 def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT_ESTIMATORS,
@@ -491,9 +493,9 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
                               fit_drag=fitting.fit_drag)
     stream = build_stream(log, u_in, cal, fused)
     t_end = log.span_s[1]
-    idle = idle_spans(u_in.t, u_in.u, vehicle.mass_kg * gravity_m_s2, t_end)
+    contact = contact_spans(log, u_in.t, u_in.u, vehicle.mass_kg * gravity_m_s2, t_end)
     wins = [tuple(w) for w in windows] if windows else default_windows(stream, cal if calibrate is not None else None,
-                                                                       t_end, idle)
+                                                                       t_end, contact)
     for a, b in wins:
         if b <= stream.t0 or a >= t_end:
             raise LogError(f"--window {a:g}:{b:g}: outside the replay ({stream.t0:.3f} .. {t_end:.3f} s)")
@@ -523,4 +525,4 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
                  for name in estimators}
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
                         calibration_fitted=calibrate is not None, params=params, coverage=cov, tunings=tunings,
-                        idle=idle)
+                        contact=contact)
