@@ -378,7 +378,7 @@ def fit_calibration(log: FlightLog, u_t: Array, u: Array, vehicle: Vehicle, wind
 
 
 # --- --calibrate auto ---------------------------------------------------------------------------
-def _runs(mask: BoolArray) -> list[tuple[int, int]]:
+def true_runs(mask: BoolArray) -> list[tuple[int, int]]:
     """``[start, stop)`` index pairs of the runs of True in ``mask``."""
     m = np.concatenate([[False], mask, [False]]).astype(np.int8)
     edges = np.flatnonzero(np.diff(m))
@@ -434,7 +434,7 @@ def _features(log: FlightLog, u_t: Array, u: Array) -> _Features:
 def _ground(k: _Features, idle: BoolArray, still: BoolArray) -> _Ground:
     """The first still, idle stretch of at least :data:`AUTO_GROUND_MIN_S` (the median height
     over it), or none (the vehicle is in the air when the log starts)."""
-    for a, b in _runs(idle & still & k.ok):
+    for a, b in true_runs(idle & still & k.ok):
         if b - a >= round(AUTO_GROUND_MIN_S * GRID_HZ):
             return _Ground(float(np.median(k.height[a:b])), (float(k.t[a]), float(k.t[b - 1])))
     return _Ground(None, None)
@@ -448,7 +448,7 @@ def _best_candidate(k: _Features, airborne: BoolArray, settled: BoolArray, stead
     n = int(np.count_nonzero(flying))
     if n == 0:
         return "no airborne sample after the settling"
-    runs = _runs(flying & speed_ok & np.logical_and.reduce(list(steady_parts.values())))
+    runs = true_runs(flying & speed_ok & np.logical_and.reduce(list(steady_parts.values())))
     parts = [f"{label} on {100.0 * np.count_nonzero(m & flying) / n:.0f} %"
              for label, m in {**steady_parts, f"|v| < {AUTO_STEADY_SPEED_M_S} m/s": speed_ok}.items()]
     held = f"over the {n / GRID_HZ:.1f} s airborne, " + ", ".join(parts) + " of the samples"
@@ -519,7 +519,7 @@ def auto_window(log: FlightLog, u_t: Array, u: Array, weight_n: float) -> tuple[
     min_points = round(AUTO_MIN_S * GRID_HZ)
     max_points = round(AUTO_MAX_S * GRID_HZ)
     for limit, what in ((AUTO_HOVER_SPEED_M_S, "hover"), (AUTO_STEADY_SPEED_M_S, "steady flight (no hover)")):
-        for a, b in _runs(steady & (speed < limit)):
+        for a, b in true_runs(steady & (speed < limit)):
             if b - a >= min_points:
                 b = min(b, a + max_points)
                 height = f"above {AUTO_AIRBORNE_M} m, " if ground.height_m is not None else ""

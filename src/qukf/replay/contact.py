@@ -26,7 +26,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qukf.logs import FlightLog
-from qukf.replay.calibration import AUTO_AIRBORNE_M, AUTO_GROUND_MIN_S, AUTO_IDLE_WEIGHT_FRACTION, AUTO_SETTLE_S
+from qukf.replay.calibration import (
+    AUTO_AIRBORNE_M,
+    AUTO_GROUND_MIN_S,
+    AUTO_IDLE_WEIGHT_FRACTION,
+    AUTO_SETTLE_S,
+    true_runs,
+)
 
 Array = NDArray[np.float64]
 Span = tuple[float, float]
@@ -48,10 +54,8 @@ def _spans(t: Array, mask: NDArray[np.bool_], t_end: float) -> list[Span]:
     until ``t[i + 1]`` (the last until ``t_end``)."""
     if t.size == 0:
         return []
-    edges = np.diff(mask.astype(np.int8), prepend=0, append=0)
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # rows [start, stop)
     ends = np.append(t[1:], max(float(t_end), float(t[-1])))
-    return [(float(t[a]), float(ends[b - 1])) for a, b in zip(starts, stops, strict=True)]
+    return [(float(t[a]), float(ends[b - 1])) for a, b in true_runs(mask)]
 
 
 def idle_spans(t: Array, u: Array, weight_n: float, t_end: float) -> list[Span]:
