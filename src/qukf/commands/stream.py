@@ -263,7 +263,7 @@ def _warm_up(name: str, vehicle: Any, params: Any, config: Any, sensors: tuple[s
     from qukf._progress import compiling_notice
     from qukf.estimators import initial_state, make_estimator
     from qukf.layout import PHYSICAL
-    from qukf.replay.fused import IMU_SENSORS, POSE_SENSORS, REPLAY_SENSORS, estimator_sensors, fused_set
+    from qukf.replay.fused import IMU_SENSORS, POSE_SENSORS, estimator_sensors, fused_set, replay_order
     from qukf.replay.stream import Event, EventStep
     from qukf.vehicles.model import hover_thrusts_n
 
@@ -271,7 +271,7 @@ def _warm_up(name: str, vehicle: Any, params: Any, config: Any, sensors: tuple[s
     sets = [POSE_SENSORS, POSE_SENSORS + IMU_SENSORS] if sensors is None else [sensors]
     with compiling_notice(f"the {name} stream", enabled=True):
         for fused in sets:
-            names = tuple(n for n in REPLAY_SENSORS if n in fused)
+            names = replay_order(fused)
             s = fused_set(names)
             y = np.zeros(s.ny)
             if "attitude" in names:

@@ -58,9 +58,16 @@ from qukf.logs.csvlog import CsvWriter
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration
 from qukf.replay.defaults import flight_config
-from qukf.replay.fused import IMU_SENSORS, POSE_SENSORS, REPLAY_SENSORS, estimator_sensors, fused_set, parse_sensors
+from qukf.replay.fused import (
+    IMU_SENSORS,
+    POSE_SENSORS,
+    estimator_sensors,
+    fused_set,
+    parse_sensors,
+    replay_order,
+    starting_sensors,
+)
 from qukf.replay.stream import Event, EventStep
-from qukf.sensors import UNITS
 from qukf.vehicles import Vehicle
 
 Array = NDArray[np.float64]
@@ -144,8 +151,7 @@ class LiveSession:
                  sensors: Sequence[str] | None = None) -> None:
         self.name = estimator
         # in the order a replay's events name them
-        self.requested = (tuple(n for n in REPLAY_SENSORS if n in parse_sensors(",".join(sensors)))
-                          if sensors is not None else None)
+        self.requested = replay_order(parse_sensors(",".join(sensors))) if sensors is not None else None
         if self.requested is not None:
             estimator_sensors(estimator, self.requested)  # one it can fuse, or the line that says why not
         self.sensors: tuple[str, ...] = ()  # those fused since the last start (none before it)
@@ -316,7 +322,7 @@ class LiveSession:
             fused = self.requested
         else:
             fused = POSE_SENSORS + (IMU_SENSORS if self._imu_seen else ())
-        starters = tuple(n for n in fused if UNITS[n].measures is not None) or fused
+        starters = starting_sensors(fused)
         if not all(k in self._latest for k in (*starters, "input")):
             return
         s = fused_set(fused)

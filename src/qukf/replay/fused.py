@@ -39,6 +39,19 @@ def fused_set(names: Sequence[str] = POSE_SENSORS) -> SensorSet:
     return SensorSet(units, layout, truth=layout)
 
 
+def replay_order(names: Sequence[str]) -> tuple[str, ...]:
+    """``names`` in the order of :data:`REPLAY_SENSORS`, the order a replay's events (and a
+    live stream's) name their sensors in."""
+    return tuple(n for n in REPLAY_SENSORS if n in names)
+
+
+def starting_sensors(names: Sequence[str]) -> tuple[str, ...]:
+    """The sensors of ``names`` whose first samples the estimator waits for and starts from:
+    those that measure a state (attitude, position, rate); every one of ``names`` when none
+    does (the IMU's alone set no state)."""
+    return tuple(n for n in names if UNITS[n].measures is not None) or tuple(names)
+
+
 def parse_sensors(text: str) -> tuple[str, ...]:
     """``--sensors LIST``: comma-separated names of :data:`REPLAY_SENSORS`, each once, at least one;
     :class:`LogError` naming what is wrong."""
@@ -74,7 +87,7 @@ def replay_sensors(log: FlightLog, requested: Sequence[str] | None = None) -> tu
             have = [s for s in REPLAY_SENSORS if s in log]
             raise LogError(f"{log.path}: --sensors: the log has no {n} stream (its sensor streams: "
                            f"{', '.join(have) or 'none'}; all its streams: {', '.join(log.streams)})")
-    return tuple(n for n in REPLAY_SENSORS if n in parsed)
+    return replay_order(parsed)
 
 
 def estimator_sensors(estimator: str, sensors: Sequence[str]) -> tuple[str, ...]:

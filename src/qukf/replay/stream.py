@@ -19,7 +19,7 @@ from qukf.estimators import initial_state
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError, body_wrench_from_thrust_torque, px4_rotor_geometry
 from qukf.replay.calibration import Calibration
-from qukf.replay.fused import POSE_SENSORS, fused_set
+from qukf.replay.fused import POSE_SENSORS, fused_set, starting_sensors
 from qukf.sensors import UNITS
 from qukf.vehicles import DEFAULT_VEHICLE, Rotor, Vehicle, resolve_vehicle
 
@@ -361,7 +361,7 @@ def build_stream(log: FlightLog, u_in: LogInput, calibration: Calibration | None
         samples[name] = (tn, v) if keep.all() else (tn[keep], v[keep])
     u_t = _ns(u_in.t)
     u = calibration.apply(u_in.u) if calibration is not None else u_in.u
-    starters = [n for n in names if UNITS[n].measures is not None] or list(names)
+    starters = starting_sensors(names)
     t0_ns = max(max(int(samples[n][0][0]) for n in starters), int(u_t[0]))
     layout = fused_set(names)
     y0 = np.zeros(layout.ny)
