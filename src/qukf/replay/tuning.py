@@ -187,6 +187,13 @@ def spread_values(estimator: str, config: EstimatorConfig,
     return _block_values(estimator, config, "sigma0", dict(sources or {}))
 
 
+def _with_model_noise(config: EstimatorConfig, key: str, noise: ModelNoise) -> EstimatorConfig:
+    """``config`` with ``noise`` as the model table ``key``'s (``"paper"`` or ``"coupled"``)."""
+    if key == "paper":
+        return dataclasses.replace(config, paper=noise)
+    return dataclasses.replace(config, coupled=noise)
+
+
 def scaled_config(estimator: str, config: EstimatorConfig, base: dict[str, Tuned], scales: Sequence[float],
                   open_gates: bool = False) -> EstimatorConfig:
     """``config`` with the values of ``base`` times ``scales`` (one per value of ``base``, in its
@@ -203,12 +210,7 @@ def scaled_config(estimator: str, config: EstimatorConfig, base: dict[str, Tuned
         old = sensors.get(name, SensorNoise())
         sensors[name] = SensorNoise(tuple(s * v for v in base[f"sensors.{name}.variance"].value),
                                     1.0 if open_gates else old.gate_probability)
-    model_noise = ModelNoise(q, dict(noise.sigma0))
-    cfg = dataclasses.replace(config, sensors=sensors)
-    if key == "paper":
-        cfg = dataclasses.replace(cfg, paper=model_noise)
-    else:
-        cfg = dataclasses.replace(cfg, coupled=model_noise)
+    cfg = _with_model_noise(dataclasses.replace(config, sensors=sensors), key, ModelNoise(q, dict(noise.sigma0)))
     if open_gates:
         cfg = dataclasses.replace(cfg, faults=dataclasses.replace(cfg.faults, reset_after=0))
     return cfg
@@ -517,7 +519,4 @@ def with_tuning(config: EstimatorConfig, estimator: str, values: Mapping[str, Tu
         else:
             table = q if kind == "q" else sigma0
             table.setdefault(head, v.value)
-    cfg = dataclasses.replace(config, sensors=sensors)
-    if key == "paper":
-        return dataclasses.replace(cfg, paper=ModelNoise(q, sigma0))
-    return dataclasses.replace(cfg, coupled=ModelNoise(q, sigma0))
+    return _with_model_noise(dataclasses.replace(config, sensors=sensors), key, ModelNoise(q, sigma0))
