@@ -8,6 +8,7 @@ STAMP := $(VENV)/.installed
 PINS := constraints.txt
 EXTRAS := test,ulog,campaign,bags,live
 # pytest-xdist's workers: two suit a 2-core machine; `make test WORKERS=0` runs in one process.
+# worksteal: an idle worker takes tests queued for the other, so that no long test is left at the end.
 WORKERS ?= 2
 
 .PHONY: demo test lint bench check-latest clean
@@ -31,7 +32,7 @@ lint: $(STAMP)
 # pytest exits 5 when it collected no tests: that is a failure, never a pass.
 test: lint
 	$(BIN)/qukf compile --for all
-	$(BIN)/python -m pytest -q -n $(WORKERS); rc=$$?; \
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist worksteal; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 bench: $(STAMP)

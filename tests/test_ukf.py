@@ -42,25 +42,35 @@ def kalman_filter(F, B, H, Q, R, x, P, us, ys):
     return np.array(xs), np.array(Ps)
 
 
+# One linear model for every weighting below, its f and h defined once: numba compiles the
+# filter's step around a given pair of compiled functions (it cannot cache that step on disk),
+# so a fresh pair per test would compile it again for each.
+LINEAR_SEED = 20261224
+F_LIN, B_LIN, H_LIN, Q_LIN, R_LIN = linear_model(np.random.default_rng(LINEAR_SEED))
+
+
+def f_lin(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    return F_LIN @ x + B_LIN @ u
+
+
+def h_lin(x: np.ndarray) -> np.ndarray:
+    return H_LIN @ x
+
+
+LINEAR_FNS = {False: (f_lin, h_lin), True: (numba.njit(f_lin), numba.njit(h_lin))}
+
+
 @pytest.mark.parametrize(("alpha", "beta", "kappa"), [(1.0, 0.0, 0.0), (1.0, 2.0, 0.0), (0.5, 2.0, 1.0)])
 @pytest.mark.parametrize("compiled", [False, True])
 def test_ukf_equals_kalman_filter_on_linear_model(
     rng: np.random.Generator, alpha: float, beta: float, kappa: float, compiled: bool
 ) -> None:
-    F, B, H, Q, R = linear_model(rng)
+    F, B, H, Q, R = F_LIN, B_LIN, H_LIN, Q_LIN, R_LIN
     x0 = rng.normal(size=4)
     P0 = np.diag(rng.uniform(0.5, 2.0, size=4))
     us = rng.normal(size=(50, 2))
     ys = rng.normal(size=(50, 2))
-
-    def f(x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        return F @ x + B @ u
-
-    def h(x: np.ndarray) -> np.ndarray:
-        return H @ x
-
-    if compiled:
-        f, h = numba.njit(f), numba.njit(h)
+    f, h = LINEAR_FNS[compiled]
     filt = UKF(f, h, x0, P0, Q, R, alpha=alpha, beta=beta, kappa=kappa)
     assert filt.compiled is compiled
     xs, Ps = [], []
@@ -174,3 +184,11 @@ def test_input_of_the_wrong_length_is_refused() -> None:
         filt.predict(np.zeros(3))
     np.testing.assert_array_equal(filt.x, x)
     filt.predict(np.zeros(2))
+
+
+def test_filters_on_the_same_compiled_functions_share_their_compiled_step() -> None:
+    f, h = LINEAR_FNS[True]
+    a = UKF(f, h, np.zeros(4), np.eye(4), Q_LIN, R_LIN)
+    b = UKF(f, h, np.ones(4), 2 * np.eye(4), Q_LIN, R_LIN)
+    assert a.process_model.f is b.process_model.f
+    assert a.measurement(0).h is b.measurement(0).h

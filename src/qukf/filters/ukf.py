@@ -9,6 +9,7 @@ record of a registered model and sensor set (:meth:`UKF.from_model`, see
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -36,15 +37,24 @@ from qukf.filters.ukf_core import (
 Array = NDArray[np.float64]
 
 
+# The compiled adapters made so far, keyed by the user's compiled function: the filter's step is
+# compiled around the adapter (numba cannot cache that step on disk), so a second filter on the
+# same f or h reuses the first's compiled step instead of compiling it again.
+_F_ADAPTERS: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
+_H_ADAPTERS: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
+
+
 def _adapt_f(f: Callable[..., Any]) -> Callable[..., Any]:
     """Turn a user's ``f(x, u) -> x_next`` into the core's in-place ``f(x, u, args, out)``."""
     if is_compiled(f):
+        if f not in _F_ADAPTERS:
 
-        @numba.njit
-        def f_inplace(x, u, args, out):  # type: ignore[no-untyped-def]
-            out[:] = f(x, u)
+            @numba.njit
+            def f_inplace(x, u, args, out):  # type: ignore[no-untyped-def]
+                out[:] = f(x, u)
 
-        return f_inplace  # type: ignore[no-any-return]
+            _F_ADAPTERS[f] = f_inplace
+        return _F_ADAPTERS[f]  # type: ignore[no-any-return]
 
     def f_py(x: Array, u: Any, args: Array, out: Array) -> None:
         out[:] = f(x, None if u is EMPTY or len(u) == 0 else u)
@@ -55,12 +65,14 @@ def _adapt_f(f: Callable[..., Any]) -> Callable[..., Any]:
 def _adapt_h(h: Callable[..., Any]) -> Callable[..., Any]:
     """Turn a user's ``h(x) -> y`` into the core's in-place ``h(x, args, out)``."""
     if is_compiled(h):
+        if h not in _H_ADAPTERS:
 
-        @numba.njit
-        def h_inplace(x, args, out):  # type: ignore[no-untyped-def]
-            out[:] = h(x)
+            @numba.njit
+            def h_inplace(x, args, out):  # type: ignore[no-untyped-def]
+                out[:] = h(x)
 
-        return h_inplace  # type: ignore[no-any-return]
+            _H_ADAPTERS[h] = h_inplace
+        return _H_ADAPTERS[h]  # type: ignore[no-any-return]
 
     def h_py(x: Array, args: Array, out: Array) -> None:
         out[:] = h(x)
