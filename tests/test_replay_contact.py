@@ -17,15 +17,19 @@ from qukf.replay.contact import (
     CONTACT_MARGIN_S,
     CONTACT_REPORT_S,
     MIN_FLIGHT_WINDOW_S,
+    ContactMonitor,
     contact_seconds,
+    contact_spans,
     contact_warnings,
     flight_windows,
+    ground_height,
     idle_spans,
     merge,
     without,
 )
 from qukf.replay.outputs import summary
 from qukf.replay.run import replay
+from qukf.replay.stream import log_input
 from qukf.vehicles import preset
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "flight-example.csv"
@@ -132,3 +136,30 @@ def test_back_at_its_ground_height_with_the_rotors_running_is_contact(tmp_path: 
     # nothing of at least MIN_FLIGHT_WINDOW_S is left clear of the two contacts: the whole is judged, and warned about
     assert res.windows == [(res.stream.t0, log.span_s[1])]
     assert any("on the ground or held for" in line for line in summary(res)["warnings"])
+
+
+@pytest.mark.parametrize("landed_s", [3.0, np.inf])
+def test_the_live_rule_says_contact_where_the_replay_finds_it(tmp_path: Path, landed_s: float) -> None:
+    # the samples in time order, one instant at a time (the input before the height, as a
+    # live session takes an instant), against the spans a replay finds in the whole log
+    log = read_log(_grounded_copy(tmp_path / "log.csv", 1.0, landed_s=landed_s))
+    vehicle = preset("transport")
+    weight_n = vehicle.mass_kg * 9.81
+    u_in = log_input(log, vehicle)
+    t_end = log.span_s[1]
+    spans = contact_spans(log, u_in.t, u_in.u, weight_n, t_end)
+    tp, r = log["position"].valid_samples()
+    inputs, heights = dict(zip(u_in.t.tolist(), u_in.u, strict=True)), dict(zip(tp.tolist(), r[:, 2], strict=True))
+    monitor = ContactMonitor(weight_n)
+    live, offline = [], []
+    for t in sorted(inputs.keys() | heights.keys()):
+        if t in inputs:
+            monitor.input(t, inputs[t])
+        if t in heights:
+            monitor.position(t, float(heights[t]))
+        live.append(monitor.in_contact)
+        # a span holds from its start until its end, and the log's last sample until the log's end
+        offline.append(any(a <= t < b or t == b == t_end for a, b in spans))
+    assert live == offline
+    assert sum(live) > 50 and not all(live)  # both kinds of instant are there
+    assert monitor.ground_m == ground_height(log, idle_spans(u_in.t, u_in.u, weight_n, t_end))

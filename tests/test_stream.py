@@ -150,14 +150,18 @@ def send(port: int, *args: str, wait: bool = True) -> subprocess.Popen[str]:
     return proc
 
 
-def _replay(log_path: Path, sensors: tuple[str, ...] | None = None) -> Any:
+def _replay_result(log_path: Path, sensors: tuple[str, ...] | None = None) -> Any:
     from qukf.logs import read_log
     from qukf.replay.run import Fitting, replay
 
     # what a live stream runs with: the sensors it fused (by default every one the log has), the
     # wrench's noise from the vehicle and the sensors' declared variances (as --defaults vehicle)
     return replay(read_log(log_path), preset(VEHICLE), [ESTIMATOR], progress=False,
-                  fitting=Fitting(sensors=sensors, defaults="vehicle")).histories[ESTIMATOR]
+                  fitting=Fitting(sensors=sensors, defaults="vehicle"))
+
+
+def _replay(log_path: Path, sensors: tuple[str, ...] | None = None) -> Any:
+    return _replay_result(log_path, sensors).histories[ESTIMATOR]
 
 
 def _estimates(lines: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -171,10 +175,16 @@ def _check_against_csv_replay(s: Stream, csv: Path) -> None:
     lines = s.lines
     assert lines, s.err
     t, _, w = _estimates(lines)
-    h = _replay(csv)
+    res = _replay_result(csv)
+    h = res.histories[ESTIMATOR]
     assert h.t.size - 1 == t.size  # row 0 is the replay's start, before the first update
     np.testing.assert_allclose(h.t[1:], t, rtol=0, atol=STREAM_VS_CSV_REPLAY)
     np.testing.assert_allclose(h.wrench[1:], w, rtol=0, atol=STREAM_VS_CSV_REPLAY)
+    # each line's contact flag is the replay's rule on the same samples (its spans hold from
+    # their start to their end, the last until the log's end)
+    t_end = float(h.t[-1])
+    replayed = [any(a <= tk < b or tk == b == t_end for a, b in res.contact) for tk in h.t[1:]]
+    assert [ln["contact"] for ln in lines] == replayed
 
 
 def _check_mcap(s: Stream, path: Path) -> None:
@@ -222,6 +232,11 @@ def test_ten_times_real_time_equals_the_replays(tmp_path: Path) -> None:
     info = s.summary
     assert info["end"] == "interrupted" and info["reinits"] == 0 and info["gaps"] == []
     assert info["dropped"] == {"late": 0, "duplicate": 0}
+    # the flight stands on the ground before it takes off: its first estimates are flagged, and
+    # clear of the ground the mean force is small (the simulated vehicle has no push and no mismatch)
+    assert s.lines[0]["contact"] and not all(ln["contact"] for ln in s.lines)
+    assert info["contact_s"] > 1.0 and info["ground_m"] is not None
+    assert info["warnings"] == [] and not any("warning:" in line for line in s.err)
     assert info["messages"] == {k.upper(): n for k, n in sent.items() if k != "heartbeat"}  # every one
     assert info["messages"]["ATTITUDE_QUATERNION"] > 500 and info["messages"]["SERVO_OUTPUT_RAW"] > 250
     assert info["sensors"] == ["attitude", "position", "rate", "accelerometer", "gyro"]  # the link sent an IMU
@@ -425,6 +440,70 @@ def test_the_session_fuses_the_imu_the_link_sends_and_replays_as_its_csv(tmp_pat
     with_imu = np.array([ln["wrench"] for ln in lines if ln["sensors"] == list(POSE)])
     without = np.array([ln["wrench"] for ln in pose_lines])
     assert with_imu.shape == without.shape and np.max(np.abs(with_imu - without)) > 1e-3
+
+
+GROUND_M = 1.0  # the height (m) a hover that starts on the ground stands at
+CLIMB_M_S = 0.5  # ... and climbs from at take-off (m/s)
+
+
+def _hover(s: Any, steps: int, thrust_scale: float, idle_steps: int = 0) -> list[float]:
+    """A pose and input every 10 ms, the thrusts ``thrust_scale`` times what holds the vehicle up
+    (a thrust or mass the vehicle file has wrong); with ``idle_steps``, on the ground first
+    (rotors off, at :data:`GROUND_M`), then climbing at :data:`CLIMB_M_S`. Returns the heights sent."""
+    heights = []
+    for k in range(steps):
+        samples = _samples(10_000 * k, "attitude", "rate", "position", "velocity", "input")
+        idle = k < idle_steps
+        for x in samples:
+            if x.kind == "input":
+                x.value[:] *= 0.0 if idle else thrust_scale
+            if x.kind == "position" and idle_steps:
+                x.value[2] = GROUND_M + CLIMB_M_S * 0.01 * max(0, k - idle_steps)
+                heights.append(float(x.value[2]))
+        s.add(samples, k)
+    s.flush()
+    return heights
+
+
+# The hover's mean vertical force (N) with the thrusts right: the estimate's start-up transient,
+# well under the tenth of the weight the check warns above.
+RIGHT_THRUST_FZ_N = 0.05
+
+
+@pytest.mark.parametrize("thrust_scale", [1.0, 1.4])
+def test_the_session_warns_of_a_steady_vertical_force_with_no_calibration(thrust_scale: float) -> None:
+    s, lines = _session(sensors=POSE)
+    _hover(s, 400, thrust_scale)
+    info = s.summary()
+    assert info["contact_s"] == 0.0 and not any(ln["contact"] for ln in lines)
+    fz = info["force_mean_n"][2]
+    assert fz == pytest.approx(np.mean([ln["wrench"][2] for ln in lines]))  # every line is clear of contact
+    if thrust_scale == 1.0:
+        assert abs(fz) < RIGHT_THRUST_FZ_N and info["warnings"] == []
+    else:  # 40 % more thrust than the weight: a push downwards of up to 40 % of it, on the mean
+        assert fz < -0.1 * s.weight_n
+        (w,) = info["warnings"]
+        assert "with no calibration" in w and w.startswith(f"{ESTIMATOR}: 0.00..3.99 s: a mean vertical force of")
+
+
+def test_the_session_flags_the_estimates_on_the_ground() -> None:
+    from qukf.replay.calibration import AUTO_AIRBORNE_M
+    from qukf.replay.contact import CONTACT_MARGIN_S
+
+    s, lines = _session(sensors=POSE)
+    z = np.array(_hover(s, 400, 1.0, idle_steps=100))[1:]  # on the ground, rotors off, for the first second
+    t = np.array([ln["t_s"] for ln in lines])  # the updates after the start (at 0 s)
+    flagged = np.array([ln["contact"] for ln in lines])
+    # the rotors idle until 0.99 s; from 1 s they run, and (the ground known) the height tells
+    # until it is AUTO_AIRBORNE_M above the ground
+    airborne = GROUND_M + AUTO_AIRBORNE_M
+    np.testing.assert_array_equal(flagged, (t < 0.995) | (z < airborne))
+    info = s.summary()
+    clear_s = float(t[np.argmax(z >= airborne)])
+    assert info["ground_m"] == GROUND_M and info["contact_s"] == pytest.approx(clear_s, abs=1e-9)
+    assert flagged.sum() > 100 and not flagged[-1]
+    clear = (~flagged) & (t >= clear_s + CONTACT_MARGIN_S - 1e-9)  # the estimates the mean is taken over
+    assert info["force_mean_n"] == pytest.approx(np.mean([ln["wrench"][:3] for ln in np.array(lines)[clear]], axis=0))
 
 
 def test_a_sensor_the_session_cannot_fuse_is_one_line() -> None:

@@ -220,7 +220,10 @@ def _run(args: argparse.Namespace, session: Any, csv_path: Path | None, conn_box
     print(f"qukf stream: {info['updates']} estimates from {sum(decoder.received.values())} messages in "
           f"{end.wall_s:.1f} s ({end.reason}), {lost} lost on the link; dropped {info['dropped']['late']} late and "
           f"{info['dropped']['duplicate']} duplicate samples; {len(session.gaps)} gap(s), {info['reinits']} "
-          f"re-initialisation(s); {lat_text}", file=sys.stderr)
+          f"re-initialisation(s); {info['contact_s']:.1f} s in contact (rotors idle or at the ground height: the "
+          f"lines say \"contact\": true); {lat_text}", file=sys.stderr)
+    for w in info["warnings"]:
+        print(f"qukf stream: warning: {w}", file=sys.stderr)
     print("qukf stream: summary " + json.dumps(info), file=sys.stderr, flush=True)
     return 0
 

@@ -57,6 +57,7 @@ from qukf.live.messages import Sample
 from qukf.logs.csvlog import CsvWriter
 from qukf.models.params import EstimatorConfig, ModelParams
 from qukf.replay.calibration import Calibration
+from qukf.replay.contact import CONTACT_MARGIN_S, ContactMonitor
 from qukf.replay.defaults import flight_config
 from qukf.replay.fused import (
     IMU_SENSORS,
@@ -67,6 +68,7 @@ from qukf.replay.fused import (
     replay_order,
     starting_sensors,
 )
+from qukf.replay.selfcheck import uncalibrated_warnings
 from qukf.replay.stream import Event, EventStep
 from qukf.vehicles import Vehicle
 
@@ -184,6 +186,18 @@ class LiveSession:
         self._first_ns = 0
         self._boot_us = 0
         self._csv = CsvWriter(record, CSV_GROUPS, vehicle.n_rotors) if record is not None else None
+        # contact (a replay's rule, on the uncalibrated input as there): each estimate says
+        # whether its wrench is a contact's; the time in contact, and the mean force (N, world)
+        # of the estimates clear of it by CONTACT_MARGIN_S after its end, as a replay's default
+        # windows are (for the uncalibrated check at the end)
+        self.weight_n = vehicle.mass_kg * params.gravity_m_s2
+        self.contact = ContactMonitor(self.weight_n)
+        self.contact_s = 0.0
+        self._contact_from: float | None = None  # the stream time (s) when the contact under way began
+        self._contact_end_s: float | None = None  # ... and when the last one ended
+        self._force_sum = np.zeros(3)
+        self._force_n = 0
+        self._now_s = 0.0  # the stream time (s) of the last instant taken
 
     # --- taking samples ---------------------------------------------------------------------
     def add(self, samples: Sequence[Sample], received_ns: int) -> None:
@@ -290,6 +304,7 @@ class LiveSession:
         self._restarted = False
         self._last_us = p.t_us
         t_s = self.t_s(p.t_us)
+        self._watch_contact(p, t_s)
         if self._csv is not None:
             self._csv.write(t_s, {("rotor_thrust" if k == "input" else k): v for k, v in p.samples.items()})
         if self.est is None:
@@ -302,6 +317,20 @@ class LiveSession:
         t_ev = (p.t_us - self.origin_us) * 1000 / 1e9  # the replay's Event time: its ns over 1e9
         self._first_ns, self._boot_us = p.first_ns, p.boot_us
         self.step.take(Event(t_ev, names, y, u))
+
+    def _watch_contact(self, p: _Instant, t_s: float) -> None:
+        """The instant's input and height to the contact rule; the contact time (s) summed."""
+        if "input" in p.samples:
+            self.contact.input(t_s, p.samples["input"] @ self._E.T)
+        if "position" in p.samples:
+            self.contact.position(t_s, float(p.samples["position"][2]))
+        now = self.contact.in_contact
+        if now and self._contact_from is None:
+            self._contact_from = t_s
+        elif not now and self._contact_from is not None:
+            self.contact_s += t_s - self._contact_from
+            self._contact_from, self._contact_end_s = None, t_s
+        self._now_s = t_s
 
     def t_s(self, t_us: int) -> float:
         """The stream's time (s from its first instant) of the stream time ``t_us``."""
@@ -343,6 +372,10 @@ class LiveSession:
     # --- estimates out ----------------------------------------------------------------------
     def _updated(self, names: tuple[str, ...]) -> None:
         line = self.estimate_line(names)
+        end = self._contact_end_s
+        if not line["contact"] and (end is None or self._now_s - end >= CONTACT_MARGIN_S):
+            self._force_sum += line["wrench"][:3]
+            self._force_n += 1
         latency_us = (self.clock() - self._first_ns) / 1e3
         line["latency_us"] = latency_us
         self.counts.updates += 1
@@ -353,7 +386,10 @@ class LiveSession:
         """The current estimate as a JSON-ready dict: ``t_s`` (s from the first instant),
         ``t_boot_s`` (the autopilot's boot clock, s), ``wrench`` ``[F_h (N, world), M_h (N m,
         body)]``, ``wrench_sigma`` their standard deviations, ``nis`` per fused sensor (null
-        for a sensor absent from this update), ``sensors`` the sensors of this update (and,
+        for a sensor absent from this update), ``sensors`` the sensors of this update,
+        ``contact`` whether the vehicle is in contact now (its rotors idle, or it stands at its
+        ground height: :class:`~qukf.replay.contact.ContactMonitor`), where the wrench is that
+        contact's and not a push (and,
         added by the session, ``latency_us``: from the receipt of the instant's first sample to
         this estimate, before it is written)."""
         est = self.est
@@ -365,7 +401,7 @@ class LiveSession:
                 "wrench_sigma": np.sqrt(np.clip(np.diag(cov), 0.0, None)).tolist(),
                 "nis": {n: (float(nis[g]) if n in names and math.isfinite(nis[g]) else None)
                         for g, n in enumerate(est.sensors.names)},
-                "sensors": list(names)}
+                "sensors": list(names), "contact": self.contact.in_contact}
 
     def latency_percentiles(self) -> dict[str, float | None]:
         """Receipt of an instant's first sample to its estimate out, µs: p50, p90, p99, max."""
@@ -375,6 +411,26 @@ class LiveSession:
         p50, p90, p99 = np.percentile(a, [50, 90, 99])
         return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(a.max())}
 
+    def contact_seconds(self) -> float:
+        """How long (s of stream time) the vehicle has been in contact so far."""
+        running = self._now_s - self._contact_from if self._contact_from is not None else 0.0
+        return self.contact_s + running
+
+    def force_mean_n(self) -> list[float] | None:
+        """The mean force (N, world) of the estimates clear of contact so far (and
+        :data:`~qukf.replay.contact.CONTACT_MARGIN_S` after its end), or None (none yet)."""
+        return (self._force_sum / self._force_n).tolist() if self._force_n else None
+
+    def warnings(self) -> list[str]:
+        """What the user should know about the estimates: with no calibration, a mean vertical
+        force of the estimates clear of contact above a tenth of the weight (the replay's
+        check, :func:`qukf.replay.selfcheck.uncalibrated_warnings`)."""
+        mean = self.force_mean_n()
+        if self.calibration is not None or mean is None:
+            return []
+        span = {"t0": 0.0, "t1": self._now_s, "force_mean_n": mean}
+        return uncalibrated_warnings(self.name, [span], self.weight_n)
+
     def summary(self) -> dict[str, Any]:
         """What the session did, JSON-ready."""
         c = self.counts
@@ -382,7 +438,9 @@ class LiveSession:
                 "duplicate": c.duplicate}, "reinits": c.reinits, "clock_restarts": c.clock_restarts,
                 "gaps": [g.to_json() for g in self.gaps], "latency_us": self.latency_percentiles(),
                 "started": self.est is not None or c.reinits > 0, "sensors": list(self.sensors),
-                "health": self.est.health if self.est is not None else None}
+                "health": self.est.health if self.est is not None else None,
+                "contact_s": self.contact_seconds(), "ground_m": self.contact.ground_m,
+                "force_mean_n": self.force_mean_n(), "warnings": self.warnings()}
 
     # --- the CSV ------------------------------------------------------------------------------
     def close_csv(self) -> int:

@@ -47,6 +47,9 @@ MIN_FLIGHT_WINDOW_S = 1.0
 # first second of a take-off and meets it before its rotors idle on landing (the settling time
 # --calibrate auto skips after a take-off).
 CONTACT_MARGIN_S = AUTO_SETTLE_S
+# The ground height is the median of at most this many heights (the first of its idle span):
+# a live stream keeps them until the span ends, so its memory stays bounded on the ground.
+MAX_GROUND_HEIGHTS = 100_000
 
 
 def _spans(t: Array, mask: NDArray[np.bool_], t_end: float) -> list[Span]:
@@ -66,18 +69,70 @@ def idle_spans(t: Array, u: Array, weight_n: float, t_end: float) -> list[Span]:
 
 
 def ground_height(log: FlightLog, idle: Sequence[Span]) -> float | None:
-    """The median height (m, world z) of the logged positions over the first idle span of at
-    least :data:`~qukf.replay.calibration.AUTO_GROUND_MIN_S` holding one, or None (the log
-    starts in the air, or has no position)."""
+    """The ground height (m, world z): the median of the logged heights over the first idle span
+    ``(a, b)`` of at least :data:`~qukf.replay.calibration.AUTO_GROUND_MIN_S` holding one (the
+    samples in ``[a, b)``, the first :data:`MAX_GROUND_HEIGHTS` of them); None when there is none
+    (the log starts in the air, or has no position)."""
     if "position" not in log:
         return None
     t, r = log["position"].valid_samples()
     for a, b in idle:
-        if b - a >= AUTO_GROUND_MIN_S:
-            sel = (t >= a) & (t <= b)
-            if np.any(sel):
-                return float(np.median(r[sel, 2]))
+        if b - a < AUTO_GROUND_MIN_S:
+            continue
+        k = np.flatnonzero((t >= a) & (t < b))[:MAX_GROUND_HEIGHTS]
+        if k.size:
+            return float(np.median(r[k, 2]))
     return None
+
+
+class ContactMonitor:
+    """The contact rule of :func:`contact_spans`, applied to samples as they come (a live stream).
+
+    ``weight_n``: the vehicle's weight (N). Give it each input sample (:meth:`input`) and each
+    position sample (:meth:`position`) in time order, the input first at a shared instant;
+    :attr:`in_contact` is then whether the latest instant is in contact: the rotors idle under
+    the latest input, or the latest height is below the ground height plus
+    :data:`~qukf.replay.calibration.AUTO_AIRBORNE_M`. The ground height is
+    :func:`ground_height`'s, learned when that idle span ends (a take-off from the ground: the
+    moment the height rule is needed). From then on the rule says what a replay of the same
+    samples says. Before, only the idle rule applies, where a replay, which sees the whole log,
+    also applies a ground it learns later (a log that starts in the air and lands).
+    """
+
+    def __init__(self, weight_n: float) -> None:
+        self.idle_below_n = AUTO_IDLE_WEIGHT_FRACTION * weight_n
+        self.ground_m: float | None = None
+        self._idle_since: float | None = None  # the start (s) of the idle stretch under way
+        self._heights: list[float] = []  # its heights (m), until the ground is known
+        self._z: float | None = None
+
+    @property
+    def idle(self) -> bool:
+        """Whether the rotors idle under the latest input."""
+        return self._idle_since is not None
+
+    @property
+    def in_contact(self) -> bool:
+        """Whether the latest instant is in contact (see the class docstring)."""
+        grounded = self.ground_m is not None and self._z is not None and self._z < self.ground_m + AUTO_AIRBORNE_M
+        return self.idle or grounded
+
+    def input(self, t_s: float, u: Array) -> None:
+        """The input ``u`` (6,) ``[F_b (N), M_b (N m)]`` held from ``t_s`` (s)."""
+        if float(np.linalg.norm(u[:3])) >= self.idle_below_n:
+            a = self._idle_since
+            if a is not None and t_s - a >= AUTO_GROUND_MIN_S and self.ground_m is None and self._heights:
+                self.ground_m = float(np.median(self._heights))  # a long enough idle span ends here
+            self._idle_since = None
+            self._heights.clear()
+        elif self._idle_since is None:
+            self._idle_since = t_s
+
+    def position(self, t_s: float, z_m: float) -> None:
+        """A height sample ``z_m`` (m, world z up) at ``t_s`` (s)."""
+        self._z = z_m
+        if self.ground_m is None and self._idle_since is not None and len(self._heights) < MAX_GROUND_HEIGHTS:
+            self._heights.append(z_m)
 
 
 def merge(spans: Sequence[Span]) -> list[Span]:
