@@ -506,6 +506,36 @@ def test_the_session_flags_the_estimates_on_the_ground() -> None:
     assert info["force_mean_n"] == pytest.approx(np.mean([ln["wrench"][:3] for ln in np.array(lines)[clear]], axis=0))
 
 
+@pytest.mark.parametrize(("kind", "sent"), [
+    ("named", [("named", "fx"), ("named", "fy"), ("named", "fz"), ("named", "mx"), ("named", "my"),
+               ("named", "mz"), ("named", "contact")]),
+    ("debug", [("debug", "force"), ("debug", "torque"), ("named", "contact")])])
+def test_publish_sends_the_wrench_and_the_contact_flag(kind: str, sent: list[tuple[str, str]]) -> None:
+    from qukf.commands.stream import _publish
+
+    calls: list[tuple[str, str, tuple[float, ...]]] = []
+
+    class Mav:
+        def named_value_float_send(self, boot_ms: int, name: bytes, value: float) -> None:
+            calls.append(("named", name.decode(), (value,)))
+
+        def debug_vect_send(self, name: bytes, usec: int, *xyz: float) -> None:
+            calls.append(("debug", name.decode(), xyz))
+
+    class Conn:
+        mav = Mav()
+
+    w = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    counter = [0, 0]
+    for contact in (True, False):
+        calls.clear()
+        _publish(Conn(), kind, {"wrench": w, "t_boot_s": 12.5, "contact": contact}, counter)
+        assert [c[:2] for c in calls] == sent
+        assert calls[-1][2] == (1.0 if contact else 0.0,)
+        assert [v for c in calls[:-1] for v in c[2]] == w
+    assert counter == [2, 0]
+
+
 def test_a_sensor_the_session_cannot_fuse_is_one_line() -> None:
     from qukf.logs import LogError
 

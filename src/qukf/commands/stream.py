@@ -25,6 +25,7 @@ from qukf.replay.stream import DEFAULT_ESTIMATORS
 DEFAULT_TIMEOUT_S = 10.0
 # The names of the NAMED_VALUE_FLOAT messages --publish sends, one per wrench component.
 PUBLISH_NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
+PUBLISH_CONTACT = "contact"  # and, with either kind, the estimate's contact flag (1 or 0)
 PUBLISH_KINDS = ("named", "debug")
 # The exit status of a stream interrupted before it listened (the shell's for SIGINT); once
 # listening, SIGINT ends it cleanly with status 0.
@@ -300,6 +301,8 @@ def _publish(conn: Any, kind: str, line: dict[str, Any], counter: list[int]) -> 
             usec = round(line["t_boot_s"] * 1e6)
             conn.mav.debug_vect_send(b"force", usec, *map(float, w[:3]))
             conn.mav.debug_vect_send(b"torque", usec, *map(float, w[3:]))
+        # 1 where the wrench is a contact's (on the ground or held), not a push: a controller ignores it there
+        conn.mav.named_value_float_send(boot_ms, PUBLISH_CONTACT.encode(), 1.0 if line["contact"] else 0.0)
         counter[0] += 1
     except Exception:  # a link that cannot send (no peer yet on udpin): counted
         counter[1] += 1
