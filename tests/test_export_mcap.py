@@ -131,6 +131,7 @@ def _expected_topics(result: ReplayResult) -> dict[str, str]:
             ps = _prefix(name + "-smoothed")
             out |= {f"{ps}/wrench": "geometry_msgs/msg/WrenchStamped",
                     f"{ps}/wrench_world": "geometry_msgs/msg/WrenchStamped", f"{ps}/odometry": "nav_msgs/msg/Odometry"}
+    out["/qukf/contact"] = "std_msgs/msg/Bool"
     return out
 
 
@@ -215,6 +216,12 @@ def _check(read: Read, result: ReplayResult, origin_ns: int) -> None:
             assert read.counts[topic] == int(np.count_nonzero(present)) > 0, topic
             np.testing.assert_array_equal(read.times(topic), origin_ns + _ns(h.t[present]))  # no header
             np.testing.assert_array_equal(np.array([m.data for *_, m in read.messages[topic]]), h.nis[present, g])
+    # contact: a flag at every update, true in the replay's contact spans (held to their ends)
+    h = next(iter(result.histories.values()))
+    flags = np.array([m.data for *_, m in read.messages["/qukf/contact"]])
+    np.testing.assert_array_equal(read.times("/qukf/contact"), origin_ns + _ns(h.t))  # no header
+    t_end = result.log.span_s[1]
+    np.testing.assert_array_equal(flags, [any(a <= t < b or t == b == t_end for a, b in result.contact) for t in h.t])
     # The counts of the summary are the messages there are.
     assert {t: len(v) for t, v in read.messages.items()} == {t: n for t, n in read.counts.items() if n}
 
@@ -286,6 +293,8 @@ def test_an_acsl_log_is_stamped_in_unix_time(tmp_path: Path) -> None:
     res = replay(log, replay_vehicle(None, log), ["qukf-coupled"], config=cfg, progress=False)
     read = Read(export_mcap(res, tmp_path / "acsl.mcap"))
     _check(read, res, log.time_origin_unix_us * 1000)
+    flags = {m.data for *_, m in read.messages["/qukf/contact"]}
+    assert flags == {True, False}  # the flight stands on the ground at its ends: the flag checks both
     first = read.stamps("/qukf/qukf_coupled/odometry")[0]
     assert first == log.time_origin_unix_us * 1000 + _ns(np.array([res.stream.t0]))[0]
 

@@ -24,6 +24,7 @@ from qukf.replay.contact import (
     flight_windows,
     ground_height,
     idle_spans,
+    in_contact,
     merge,
     without,
 )
@@ -151,15 +152,23 @@ def test_the_live_rule_says_contact_where_the_replay_finds_it(tmp_path: Path, la
     tp, r = log["position"].valid_samples()
     inputs, heights = dict(zip(u_in.t.tolist(), u_in.u, strict=True)), dict(zip(tp.tolist(), r[:, 2], strict=True))
     monitor = ContactMonitor(weight_n)
-    live, offline = [], []
-    for t in sorted(inputs.keys() | heights.keys()):
+    live = []
+    times = sorted(inputs.keys() | heights.keys())
+    for t in times:
         if t in inputs:
             monitor.input(t, inputs[t])
         if t in heights:
             monitor.position(t, float(heights[t]))
         live.append(monitor.in_contact)
-        # a span holds from its start until its end, and the log's last sample until the log's end
-        offline.append(any(a <= t < b or t == b == t_end for a, b in spans))
+    offline = in_contact(np.array(times), spans, t_end).tolist()
     assert live == offline
     assert sum(live) > 50 and not all(live)  # both kinds of instant are there
     assert monitor.ground_m == ground_height(log, idle_spans(u_in.t, u_in.u, weight_n, t_end))
+
+
+def test_a_time_is_in_contact_from_a_spans_start_until_its_end_and_at_the_logs_end() -> None:
+    spans = [(1.0, 2.0), (3.0, 5.0)]
+    t = np.array([0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.999, 5.0])
+    np.testing.assert_array_equal(in_contact(t, spans, t_end=6.0), [0, 1, 1, 0, 0, 1, 1, 0])
+    np.testing.assert_array_equal(in_contact(t, spans, t_end=5.0), [0, 1, 1, 0, 0, 1, 1, 1])  # held to the log's end
+    assert in_contact(np.array([1.5]), [], 6.0).tolist() == [False]

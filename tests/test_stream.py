@@ -27,6 +27,7 @@ import pytest
 
 from conftest import SHARED_DATA
 from qukf.live.messages import command_to_pwm, pwm_to_command
+from qukf.replay.contact import in_contact
 from qukf.vehicles import preset
 
 SRC = Path(__file__).resolve().parents[1] / "src"
@@ -180,11 +181,8 @@ def _check_against_csv_replay(s: Stream, csv: Path) -> None:
     assert h.t.size - 1 == t.size  # row 0 is the replay's start, before the first update
     np.testing.assert_allclose(h.t[1:], t, rtol=0, atol=STREAM_VS_CSV_REPLAY)
     np.testing.assert_allclose(h.wrench[1:], w, rtol=0, atol=STREAM_VS_CSV_REPLAY)
-    # each line's contact flag is the replay's rule on the same samples (its spans hold from
-    # their start to their end, the last until the log's end)
-    t_end = float(h.t[-1])
-    replayed = [any(a <= tk < b or tk == b == t_end for a, b in res.contact) for tk in h.t[1:]]
-    assert [ln["contact"] for ln in lines] == replayed
+    # each line's contact flag is the replay's rule on the same samples
+    assert [ln["contact"] for ln in lines] == in_contact(h.t[1:], res.contact, res.log.span_s[1]).tolist()
 
 
 def _check_mcap(s: Stream, path: Path) -> None:

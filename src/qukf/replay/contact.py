@@ -157,6 +157,16 @@ def contact_spans(log: FlightLog, t: Array, u: Array, weight_n: float, t_end: fl
     return merge(idle + _spans(tp, r[:, 2] < ground + AUTO_AIRBORNE_M, t_end))
 
 
+def in_contact(t: Array, spans: Sequence[Span], t_end: float) -> NDArray[np.bool_]:
+    """Whether each time of ``t`` (s) lies in one of the disjoint ``spans``: each holds from its
+    start until its end, the one that ends at the log's end ``t_end`` (s) up to it included."""
+    t = np.asarray(t, dtype=np.float64)
+    out = np.zeros(t.shape, dtype=np.bool_)
+    for a, b in spans:
+        out |= (t >= a) & ((t < b) | ((t == b) & (b == t_end)))
+    return out
+
+
 def contact_seconds(spans: Sequence[Span], t0: float, t1: float) -> float:
     """How long (s) the vehicle is in contact within ``[t0, t1]`` (``spans`` disjoint)."""
     return float(sum(max(0.0, min(b, t1) - max(a, t0)) for a, b in spans))

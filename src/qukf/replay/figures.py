@@ -3,7 +3,8 @@ arrays, ``replay.json`` as a dict; see :func:`qukf.replay.outputs.timeseries`).
 
 * ``replay_wrench.png``: each estimator's force (N, world) and torque (N m, body) over the
   flight with its +-2 sigma band (from the wrench covariance), its smoothed estimate dashed
-  (``--smooth-lag``), the calibration window shaded, the statistics windows marked;
+  (``--smooth-lag``), the calibration window and the contact spans (on the ground or held)
+  shaded, the statistics windows marked;
 * ``replay_innovations.png``: per fused sensor, its innovation components with +-2 sqrt(S_ii)
   (the first estimator's), and its NIS against the chi-square gate that rejects a sample;
 * ``replay_path.png``: the measured 3-D path, the first estimator's, the calibration window's
@@ -28,6 +29,7 @@ from qukf.layout import PHYSICAL
 DPI = 90
 COLORS = {"qukf-coupled": "tab:blue", "ekf-coupled": "tab:red", "qukf-paper": "tab:green", "ekf-paper": "tab:orange"}
 CAL_SHADE: dict[str, Any] = {"color": "gold", "alpha": 0.25, "lw": 0, "label": "calibration window"}
+CONTACT_SHADE: dict[str, Any] = {"color": "0.5", "alpha": 0.15, "lw": 0, "label": "on the ground or held"}
 WINDOW_EDGE: dict[str, Any] = {"color": "0.4", "lw": 0.7, "ls": ":"}
 # At most this many points per band and NIS series (every k-th update; the lines are M4-reduced
 # instead): the figures stay small and quick.
@@ -74,6 +76,11 @@ def _mark_windows(ax: Axes, ts: Mapping[str, np.ndarray], label: bool) -> None:
     cw = ts["calibration_window"]
     if cw.size == 2:
         ax.axvspan(float(cw[0]), float(cw[1]), **{**CAL_SHADE, "label": CAL_SHADE["label"] if label else None})
+    # contact: the wrench estimated there is the ground's or a holder's (a file from before has none)
+    t0, t1 = float(ts["t"][0]), float(ts["t"][-1])  # clipped to the estimates: the axes keep their span
+    spans = [(max(a, t0), min(b, t1)) for a, b in (ts["contact"].tolist() if "contact" in ts else [])]
+    for i, (a, b) in enumerate([(a, b) for a, b in spans if b > a]):
+        ax.axvspan(a, b, **{**CONTACT_SHADE, "label": CONTACT_SHADE["label"] if label and i == 0 else None})
     for i, (a, b) in enumerate(ts["windows"].tolist()):
         ax.axvline(a, **WINDOW_EDGE, label="statistics window" if label and i == 0 else None)
         ax.axvline(b, **WINDOW_EDGE)

@@ -24,6 +24,10 @@ Channels, per estimator ``E`` (``-`` written ``_``: a ROS 2 name has none), unde
 * ``nis/<sensor>`` (``std_msgs/msg/Float64``): the sensor's normalised innovation squared, at
   the updates it took part in.
 
+And once for the log, ``/qukf/contact`` (``std_msgs/msg/Bool``), at every update: true where the
+vehicle is on the ground or held (:mod:`qukf.replay.contact`), where the wrench estimated is that
+contact's, not a push.
+
 The wrench, covariance and odometry channels are at the recorded updates (``History.rows``:
 every update with the default ``--record-every auto`` for a log of up to about 15 minutes at
 100 Hz), where the estimated attitude the rotations need is known; the NIS at every update.
@@ -51,6 +55,7 @@ from qukf._io import write_atomic_with
 from qukf.layout import PHYSICAL
 from qukf.logs import LogError
 from qukf.quaternion import to_matrix
+from qukf.replay.contact import in_contact
 from qukf.replay.outputs import log_name
 from qukf.replay.run import History, ReplayResult
 from qukf.replay.stream import PROGRESS_MIN_EVENTS, _ns
@@ -73,6 +78,8 @@ WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 FLOAT64 = "std_msgs/msg/Float64"
+BOOL = "std_msgs/msg/Bool"
+CONTACT_CHANNEL = "contact"  # /qukf/contact, Bool, at every update
 # The channels of one estimator: topic (under /qukf/<E>/) -> message type; the NIS ones are
 # nis/<sensor>, Float64. A smoothed estimate has SMOOTHED_CHANNELS only.
 CHANNELS = {"wrench": WRENCH_STAMPED, "wrench_world": WRENCH_STAMPED, "wrench_covariance": FLOAT64_MULTI_ARRAY,
@@ -163,7 +170,7 @@ class _Messages:
         self._pose_cov, self._twist, self._twist_cov = (t["geometry_msgs/msg/PoseWithCovariance"],
                                                         t["geometry_msgs/msg/Twist"],
                                                         t["geometry_msgs/msg/TwistWithCovariance"])
-        self._odometry, self._float64 = t[ODOMETRY], t[FLOAT64]
+        self._odometry, self._float64, self._bool = t[ODOMETRY], t[FLOAT64], t[BOOL]
         self._array, self._layout, self._dim = (t[FLOAT64_MULTI_ARRAY], t["std_msgs/msg/MultiArrayLayout"],
                                                 t["std_msgs/msg/MultiArrayDimension"])
         self._zeros = np.zeros(ROS_COVARIANCE_SIZE)
@@ -209,6 +216,9 @@ class _Messages:
     def scalar(self, value: float) -> bytes:
         return self.serialize(self._float64(data=value), FLOAT64)
 
+    def flag(self, value: bool) -> bytes:
+        return self.serialize(self._bool(data=value), BOOL)
+
 
 @dataclass
 class _Estimate:
@@ -239,6 +249,7 @@ def channel_types(result: ReplayResult) -> dict[str, str]:
         if e.history is not None:
             for s in e.history.sensor_names:
                 out[f"{e.prefix}/{NIS_CHANNEL}/{s}"] = FLOAT64
+    out[f"{TOPIC_ROOT}/{CONTACT_CHANNEL}"] = BOOL
     return out
 
 
@@ -285,12 +296,15 @@ def _messages(result: ReplayResult, msgs: _Messages, channel: Callable[[str], in
     nis: list[list[list[float]]] = [e.history.nis.tolist() if e.history is not None else [] for e in ests]
     sigma = [np.sqrt(np.diagonal(e.wrench_cov, axis1=1, axis2=2)) if e.wrench_cov is not None else None
              for e in ests]
+    contact_id = channel(f"{TOPIC_ROOT}/{CONTACT_CHANNEL}")
+    contact = in_contact(h0.t, result.contact, result.log.span_s[1]).tolist()
     j = 0
     bar = tqdm(total=len(ns_all), desc="export mcap", unit="update", mininterval=0.25,
                disable=not progress or len(ns_all) < PROGRESS_MIN_EVENTS)
     for k, ns in enumerate(ns_all):
         bar.update()
         recorded = j < len(rows) and rows[j] == k
+        yield contact_id, ns, msgs.flag(contact[k])
         for i, e in enumerate(ests):
             if recorded:
                 v, c = lists[i], ids[i]

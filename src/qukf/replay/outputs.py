@@ -137,7 +137,8 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
     estimator's; ``u_t`` (N,) s and ``u`` (N, 6) the input fed
     (calibrated), ``u_logged`` (N, 6) before calibration; ``position_t``, ``position`` (M, 3)
     the measured position; ``true_wrench_t``, ``true_wrench`` when the log has one;
-    ``calibration_window`` (2,) s (empty without one fitted on this log); ``windows`` (W, 2) s.
+    ``calibration_window`` (2,) s (empty without one fitted on this log); ``windows`` (W, 2) s;
+    ``contact`` (C, 2) s, the spans where the vehicle is on the ground or held.
     """
     hs = list(result.histories.values())
     out: dict[str, np.ndarray] = {"t": hs[0].t_recorded, "record_every": np.array([result.record_every]),
@@ -176,6 +177,7 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
     here = result.calibration_fitted and cal is not None and cal.window_s is not None
     out["calibration_window"] = np.array(cal.window_s if here and cal is not None else [], dtype=np.float64)
     out["windows"] = np.array(result.windows, dtype=np.float64).reshape(-1, 2)
+    out["contact"] = np.array(result.contact, dtype=np.float64).reshape(-1, 2)
     return out
 
 
