@@ -274,7 +274,9 @@ def test_the_cli_writes_it_beside_the_outputs(sim_csv: Path, tmp_path: Path,
     ts = np.load(out / "timeseries.npz")
     assert ts["record_every"][0] == 1  # auto: every update of a short log
     read = Read(mcap_path)
-    assert {t for t in read.channels if t.startswith("/qukf/qukf_coupled/")} == set(read.channels)
+    # one estimator's channels, and the log's contact flag
+    assert {t for t in read.channels if t.startswith("/qukf/qukf_coupled/")} == set(read.channels) - {"/qukf/contact"}
+    assert "/qukf/contact" in read.channels
     world = [m for *_, m in read.messages["/qukf/qukf_coupled/wrench_world"]]
     np.testing.assert_array_equal(np.array([_vec(m.wrench.force) for m in world]),
                                   ts["qukf_coupled_wrench"][:, :3])
