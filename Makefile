@@ -13,10 +13,12 @@ WORKERS ?= 2
 
 .PHONY: demo test lint bench check-latest clean
 
+# --no-compile: pip would byte-compile every module of every package (half of the install's time);
+# Python compiles those a run imports, once, when it first imports them.
 $(STAMP): pyproject.toml $(PINS)
 	test -d $(VENV) || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --constraint $(PINS) pip setuptools wheel
-	$(BIN)/python -m pip install --quiet --constraint $(PINS) --build-constraint $(PINS) -e ".[$(EXTRAS)]"
+	$(BIN)/python -m pip install --quiet --no-compile --constraint $(PINS) pip setuptools wheel
+	$(BIN)/python -m pip install --quiet --no-compile --constraint $(PINS) --build-constraint $(PINS) -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 # `qukf compile` fills numba's cache on every core, once for the sources of the day (it returns
@@ -29,9 +31,14 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests tools
 	$(BIN)/mypy src
 
-# pytest exits 5 when it collected no tests: that is a failure, never a pass.
-test: lint
-	$(BIN)/qukf compile --for all
+# mypy (one core) runs beside `qukf compile` (its output printed after), and a failure of either
+# fails the target. pytest exits 5 when it collected no tests: that is a failure, never a pass.
+test: $(STAMP)
+	$(BIN)/ruff check src tests tools
+	$(BIN)/mypy src > $(VENV)/mypy.log 2>&1 & typing=$$!; \
+	$(BIN)/qukf compile --for all; compiled=$$?; \
+	wait $$typing; typed=$$?; cat $(VENV)/mypy.log; \
+	if [ $$typed -ne 0 ]; then echo "make test: mypy failed" >&2; exit 1; fi; exit $$compiled
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist worksteal; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
