@@ -9,7 +9,6 @@ record of a registered model and sensor set (:meth:`UKF.from_model`, see
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -39,9 +38,10 @@ Array = NDArray[np.float64]
 
 # The compiled adapters made so far, keyed by the user's compiled function: the filter's step is
 # compiled around the adapter (numba cannot cache that step on disk), so a second filter on the
-# same f or h reuses the first's compiled step instead of compiling it again.
-_F_ADAPTERS: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
-_H_ADAPTERS: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
+# same f or h reuses the first's compiled step instead of compiling it again. They live as long
+# as the process, as numba's compiled functions do (an adapter holds its function).
+_F_ADAPTERS: dict[Any, Any] = {}
+_H_ADAPTERS: dict[Any, Any] = {}
 
 
 def _adapt_f(f: Callable[..., Any]) -> Callable[..., Any]:
