@@ -192,7 +192,7 @@ class LiveSession:
         # windows are (for the uncalibrated check at the end)
         self.weight_n = vehicle.mass_kg * params.gravity_m_s2
         self.contact = ContactMonitor(self.weight_n)
-        self.contact_s = 0.0
+        self._contact_done_s = 0.0  # the contact spans ended so far (s)
         self._contact_from: float | None = None  # the stream time (s) when the contact under way began
         self._contact_end_s: float | None = None  # ... and when the last one ended
         self._force_sum = np.zeros(3)
@@ -304,7 +304,8 @@ class LiveSession:
         self._restarted = False
         self._last_us = p.t_us
         t_s = self.t_s(p.t_us)
-        self._watch_contact(p, t_s)
+        u_body = self._body_input(p.samples["input"]) if "input" in p.samples else None
+        self._watch_contact(p, t_s, u_body)
         if self._csv is not None:
             self._csv.write(t_s, {("rotor_thrust" if k == "input" else k): v for k, v in p.samples.items()})
         if self.est is None:
@@ -313,22 +314,23 @@ class LiveSession:
         assert self.step is not None
         names = tuple(n for n in self.sensors if n in p.samples)
         y = np.concatenate([p.samples[n] for n in names]) if names else None
-        u = self._input(p.samples["input"]) if "input" in p.samples else None
+        u = self._calibrated(u_body) if u_body is not None else None
         t_ev = (p.t_us - self.origin_us) * 1000 / 1e9  # the replay's Event time: its ns over 1e9
         self._first_ns, self._boot_us = p.first_ns, p.boot_us
         self.step.take(Event(t_ev, names, y, u))
 
-    def _watch_contact(self, p: _Instant, t_s: float) -> None:
-        """The instant's input and height to the contact rule; the contact time (s) summed."""
-        if "input" in p.samples:
-            self.contact.input(t_s, p.samples["input"] @ self._E.T)
+    def _watch_contact(self, p: _Instant, t_s: float, u_body: Array | None) -> None:
+        """The instant's input (uncalibrated, as a replay's rule takes it) and height to the
+        contact rule; the contact time (s) summed."""
+        if u_body is not None:
+            self.contact.input(t_s, u_body)
         if "position" in p.samples:
             self.contact.position(t_s, float(p.samples["position"][2]))
         now = self.contact.in_contact
         if now and self._contact_from is None:
             self._contact_from = t_s
         elif not now and self._contact_from is not None:
-            self.contact_s += t_s - self._contact_from
+            self._contact_done_s += t_s - self._contact_from
             self._contact_from, self._contact_end_s = None, t_s
         self._now_s = t_s
 
@@ -337,13 +339,18 @@ class LiveSession:
         assert self.origin_us is not None
         return (t_us - self.origin_us) / 1e6
 
-    def _input(self, thrust_n: Array) -> Array:
+    def _body_input(self, thrust_n: Array) -> Array:
         """The body input ``u = [F_b, M_b]`` (6,) of the rotor thrusts (k,) N, as
-        :func:`qukf.replay.stream.log_input` makes it (then calibrated as a replay does)."""
-        u: Array = (thrust_n[None, :] @ self._E.T)
-        if self.calibration is not None:
-            u = self.calibration.apply(u)
-        return u[0]
+        :func:`qukf.replay.stream.log_input` makes it."""
+        u: Array = (thrust_n[None, :] @ self._E.T)[0]  # a row, as the replay's (N, k) @ E^T
+        return u
+
+    def _calibrated(self, u_body: Array) -> Array:
+        """The body input (6,) calibrated as a replay does."""
+        if self.calibration is None:
+            return u_body
+        u: Array = self.calibration.apply(u_body[None, :])[0]
+        return u
 
     def _start(self, p: _Instant, t_s: float) -> None:
         self._latest.update(p.samples)
@@ -361,7 +368,7 @@ class LiveSession:
         x0 = initial_state(s, y0)
         if "velocity" in self._latest:
             x0[PHYSICAL.slice("v_w")] = self._latest["velocity"]
-        u0 = self._input(self._latest["input"])
+        u0 = self._calibrated(self._body_input(self._latest["input"]))
         t0 = (p.t_us - (self.origin_us or 0)) * 1000 / 1e9
         own = estimator_sensors(self.name, fused)
         self.est = make_estimator(self.name, self.params, self.config, x0, sensors=own, t0=t0)
@@ -414,7 +421,7 @@ class LiveSession:
     def contact_seconds(self) -> float:
         """How long (s of stream time) the vehicle has been in contact so far."""
         running = self._now_s - self._contact_from if self._contact_from is not None else 0.0
-        return self.contact_s + running
+        return self._contact_done_s + running
 
     def force_mean_n(self) -> list[float] | None:
         """The mean force (N, world) of the estimates clear of contact so far (and
