@@ -75,7 +75,8 @@ def test_import_cli_loads_no_subcommand_module() -> None:
 
 
 def test_the_simulate_path_avoids_scipy_stats_and_pyplot(tmp_path: Path) -> None:
-    code = ("from qukf.cli import main\n"
+    # the figures drawn in this process (not in workers), so that its imports show what they need
+    code = ("from qukf.cli import main\nfrom qukf.runs import outputs\noutputs.FIGURE_WORKERS = 1\n"
             f"assert main(['simulate', '--config', {str(tmp_path / 'c.toml')!r}, '--out', "
             f"{str(tmp_path / 'out')!r}, '--no-progress']) == 0")
     (tmp_path / "c.toml").write_text("duration_s = 1.0\nseed = 3\n")
@@ -254,7 +255,8 @@ def _job_that_hangs(folder: Path, name: str) -> None:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states from /proc (Linux)")
-def test_a_killed_run_leaves_no_figure_worker_drawing(tmp_path: Path) -> None:
+@pytest.mark.parametrize("started", ["at the drawing", "ahead (a drawing pool)"])
+def test_a_killed_run_leaves_no_figure_worker_drawing(tmp_path: Path, started: str) -> None:
     import functools
     import os
     import signal
@@ -264,7 +266,11 @@ def test_a_killed_run_leaves_no_figure_worker_drawing(tmp_path: Path) -> None:
     pid = os.fork()
     if pid == 0:  # the run: its two workers start their jobs, and it waits for them
         try:
-            plotting.draw_all(jobs, 2)
+            if started == "at the drawing":
+                plotting.draw_all(jobs, 2)
+            else:
+                with plotting.DrawingPool(2) as pool:
+                    plotting.draw_all(jobs, 2, pool)
         finally:
             os._exit(0)
     deadline = time.monotonic() + SUBPROCESS_TIMEOUT_S
@@ -289,3 +295,101 @@ def test_a_killed_run_leaves_no_figure_worker_drawing(tmp_path: Path) -> None:
     for w in still:  # do not leave them behind if the check fails
         os.kill(w, signal.SIGKILL)
     assert still == []
+
+
+# --- figures drawn by a pool forked at the command's start -------------------------------------
+def _write_marker(path: Path, text: str) -> None:
+    path.write_text(text)
+
+
+def _raise_value_error() -> None:
+    raise ValueError("cannot draw this")
+
+
+def test_a_drawing_pool_runs_pickled_jobs_in_its_workers_and_surfaces_their_errors(tmp_path: Path) -> None:
+    import functools
+    import os
+
+    with plotting.DrawingPool(2) as pool:
+        assert pool.started
+        jobs = {n: functools.partial(_write_marker, tmp_path / n, n) for n in ("a", "b", "c")}
+        assert pool.draw(jobs) == {"a", "b", "c"}
+        assert [(tmp_path / n).read_text() for n in "abc"] == ["a", "b", "c"]
+        pid_job = {"pid": functools.partial(_job_pid, tmp_path / "pid")}
+        pool.draw(pid_job)
+        assert int((tmp_path / "pid").read_text()) != os.getpid()  # drawn in a worker
+        with pytest.raises(ValueError, match="cannot draw this") as info:
+            pool.draw({"broken.png": _raise_value_error})
+        assert any("broken.png" in note for note in getattr(info.value, "__notes__", []))
+    assert not pool.started
+
+
+def _job_pid(path: Path) -> None:
+    import os
+
+    path.write_text(str(os.getpid()))
+
+
+def test_one_core_or_one_worker_makes_an_empty_pool_and_the_jobs_are_drawn_here(tmp_path: Path) -> None:
+    import functools
+    import os
+
+    with plotting.DrawingPool(1) as pool:
+        assert not pool.started
+        plotting.draw_all({"pid": functools.partial(_job_pid, tmp_path / "pid")}, 1, pool)
+    assert int((tmp_path / "pid").read_text()) == os.getpid()
+
+
+def test_a_replay_draws_its_figures_without_importing_matplotlib_the_same_as_drawn_here(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from conftest import simulate_to_csv
+    from qukf.replay import outputs
+
+    csv = simulate_to_csv(tmp_path, "duration_s = 3.0\nseed = 3\n")
+    code = ("from qukf.cli import main\n"
+            f"assert main(['replay', {str(csv)!r}, '--out', {str(tmp_path / 'pool')!r}, '--no-progress']) == 0")
+    modules = _modules_after(code)
+    assert "qukf.replay.outputs" in modules and _loaded(modules, "matplotlib") == []
+    monkeypatch.setattr(outputs, "FIGURE_WORKERS", 1)  # an empty pool: every figure drawn in this process
+    assert main(["replay", str(csv), "--out", str(tmp_path / "here"), "--no-progress"]) == 0
+    for name in outputs.FIGURES:
+        data = (tmp_path / "here" / name).read_bytes()
+        assert data[:8] == PNG_MAGIC
+        assert (tmp_path / "pool" / name).read_bytes() == data, f"{name} differs between the pool and this process"
+
+
+def test_the_replay_figures_are_the_ones_its_outputs_name() -> None:
+    from qukf.replay import figures as replay_figures
+    from qukf.replay import outputs
+
+    assert sorted(outputs.FIGURES) == sorted(replay_figures.DRAWS)
+
+
+def test_a_simulation_draws_its_figures_without_importing_matplotlib_the_same_as_drawn_here(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from qukf.runs import outputs
+
+    (tmp_path / "c.toml").write_text("duration_s = 2.0\nseed = 3\n")
+    code = ("from qukf.cli import main\n"
+            f"assert main(['simulate', '--config', {str(tmp_path / 'c.toml')!r}, '--out', {str(tmp_path / 'pool')!r}, "
+            "'--no-progress']) == 0")
+    modules = _modules_after(code)
+    assert "qukf.runs.outputs" in modules and _loaded(modules, "matplotlib") == []
+    monkeypatch.setattr(outputs, "FIGURE_WORKERS", 1)
+    assert main(["simulate", "--config", str(tmp_path / "c.toml"), "--out", str(tmp_path / "here"),
+                 "--no-progress"]) == 0
+    assert sorted(outputs.FIGURES_BY_COST) == sorted(figures.FIGURES)
+    for name in figures.FIGURES:
+        data = (tmp_path / "here" / name).read_bytes()
+        assert data[:8] == PNG_MAGIC
+        assert (tmp_path / "pool" / name).read_bytes() == data, f"{name} differs between the pool and this process"
+
+
+def test_a_pool_leaves_jobs_that_carry_too_much_data_to_workers_forked_at_the_drawing() -> None:
+    from qukf import _figure_workers as fw
+
+    with plotting.DrawingPool(2) as pool:
+        assert pool.takes(3, fw.POOL_MAX_BYTES // 3)
+        assert not pool.takes(3, fw.POOL_MAX_BYTES // 3 + 1)
+    assert not pool.takes(1, 0)  # shut down
+    assert fw.nbytes({"a": np.zeros(10), "b": np.zeros((2, 3), dtype=np.float32), "c": "text"}) == 80 + 24

@@ -8,20 +8,16 @@ most of the cost of writing a run's outputs.
 * time series through an M4 reduction at the axes' pixel width (:func:`line`);
 * PNG compression level 1 (:data:`PNG_OPTIONS`);
 * the figures of one output folder drawn in forked worker processes, one figure per task
-  (:func:`draw_all`), when the machine has a second core; the files are the same either way.
+  (:func:`draw_all`), when the machine has a second core; the files are the same either way;
+* those workers forked at a command's start (:class:`DrawingPool`), so that they import
+  matplotlib while the command computes.
 
 This module knows nothing of drones or of results: it only draws what it is given.
 """
 
 from __future__ import annotations
 
-import gc
-import multiprocessing
-import os
-import warnings
-from collections.abc import Callable, Mapping
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
@@ -30,6 +26,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
+
+from qukf._figure_workers import DrawingPool, draw_all
+
+__all__ = ["BINS_PER_PIXEL", "PNG_OPTIONS", "DrawingPool", "draw_all", "fixed_layout", "line", "m4", "new_figure",
+           "ticks", "warm_up"]
 
 Array = NDArray[np.float64]
 # PNG compression: level 1 writes files about 10 % larger than the default 6, in 2/3 of the time.
@@ -104,93 +105,13 @@ def line(ax: Axes, t: Array, y: Array, style: Mapping[str, Any]) -> None:
     ax.plot(*m4(t, y, int(BINS_PER_PIXEL * ax.bbox.width)), **style)
 
 
-# prctl's option: the signal a process receives when its parent dies (Linux).
-PR_SET_PDEATHSIG = 1
+def warm_up(dpi: float) -> None:
+    """Draw and discard a small figure with text and a line at ``dpi`` (what a figure worker
+    does while its command computes): it loads the fonts and the PNG writer."""
+    import io
 
-# What the forked workers draw: set just before they are forked, so that they inherit the jobs
-# (and the time series the jobs draw from) instead of receiving a pickled copy.
-_JOBS: Mapping[str, Callable[[], object]] | None = None
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """Worker initialiser: on Linux, ask the kernel to kill this worker when the process that
-    forked it dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a killed ``qukf`` leaves no
-    worker drawing on into its temporary folder; exit at once if it has died already."""
-    import ctypes
-    import signal
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
-    except (OSError, AttributeError):  # not Linux: the worker ends when it finds its queue closed
-        pass
-    if os.getppid() != parent_pid:
-        os._exit(1)
-
-
-def _run_job(name: str) -> None:
-    """Worker task: run job ``name`` of the inherited :data:`_JOBS`."""
-    if _JOBS is None:
-        raise RuntimeError("figure worker started without a job (needs the 'fork' start method)")
-    _JOBS[name]()
-
-
-def _draw_forked(jobs: Mapping[str, Callable[[], object]], workers: int) -> set[str]:
-    """Run the jobs in ``workers`` forked processes, in the order given; the names of those done.
-
-    An error raised by a job is raised here, unchanged, with a note naming the job (and the
-    worker's traceback as its cause). If the pool itself fails (no 'fork' start method, a fork
-    refused, a worker killed), a warning is issued and the jobs not yet done are left to the
-    caller.
-    """
-    global _JOBS
-    if multiprocessing.current_process().daemon:  # a daemonic process may not have children
-        return set()
-    try:
-        context = multiprocessing.get_context("fork")
-    except ValueError:  # no fork on this platform
-        return set()
-    done: set[str] = set()
-    _JOBS = jobs
-    # Objects that exist now are left alone by the workers' garbage collector, which would
-    # otherwise touch (and so copy) every page of the inherited heap: ~0.1 s of a 0.9 s draw.
-    gc.freeze()
-    try:
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_die_with_parent,
-                                 initargs=(os.getpid(),)) as pool:
-            try:
-                with warnings.catch_warnings():
-                    # Python >= 3.12 warns when a process with threads forks (here: tqdm's
-                    # monitor). The workers only draw: they take no lock such a thread may hold.
-                    warnings.filterwarnings("ignore", message=".*fork.*", category=DeprecationWarning)
-                    futures: dict[str, Future[None]] = {name: pool.submit(_run_job, name) for name in jobs}
-            except (OSError, BrokenProcessPool) as exc:
-                warnings.warn(f"drawing the figures in this process: could not start workers ({exc})",
-                              RuntimeWarning, stacklevel=3)
-                return done
-            for name in jobs:
-                try:
-                    futures[name].result()
-                except BrokenProcessPool as exc:
-                    warnings.warn(f"drawing the rest of the figures in this process: a worker died ({exc})",
-                                  RuntimeWarning, stacklevel=3)
-                    return done
-                except BaseException as exc:
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    exc.add_note(f"(while drawing {name} in a worker process)")
-                    raise
-                done.add(name)
-    finally:
-        gc.unfreeze()
-        _JOBS = None
-    return done
-
-
-def draw_all(jobs: Mapping[str, Callable[[], object]], workers: int) -> None:
-    """Run every drawing job of ``jobs`` (name -> a function that writes one figure), in
-    ``workers`` forked processes when ``workers > 1`` (the costliest jobs should come first, so
-    that the workers finish at about the same time), and whatever they left in this one."""
-    done = _draw_forked(jobs, workers) if workers > 1 and len(jobs) > 1 else set()
-    for name, job in jobs.items():
-        if name not in done:
-            job()
+    fig = new_figure(1.0, 1.0, dpi)
+    ax = fig.add_subplot()
+    ax.plot([0.0, 1.0], [0.0, 1.0])
+    ax.set_title("qukf", fontsize=9)
+    fig.savefig(io.BytesIO(), format="png", **PNG_OPTIONS)

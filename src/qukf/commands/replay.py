@@ -15,7 +15,7 @@ from qukf.filters.base import FilterInputError
 from qukf.logs import LogError, read_log
 from qukf.replay.calibration import load_calibration
 from qukf.replay.fused import REPLAY_SENSORS, parse_sensors
-from qukf.replay.outputs import log_name, report_text, summary, write_outputs
+from qukf.replay.outputs import drawing_pool, log_name, report_text, summary, write_outputs
 from qukf.replay.run import Fitting, Recording, parse_window, replay
 from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
 from qukf.replay.tuning import TUNE_MODES
@@ -125,30 +125,29 @@ def command(args: argparse.Namespace) -> int:
 
             check_bags()
             check_output_file(args.export_mcap, "--export-mcap")
-        t0 = time.perf_counter()
-        log = read_log(args.log, format=args.format, mocap=args.mocap, topics=args.topics, stamps=args.stamps)
-        parse_s = time.perf_counter() - t0
-        out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
-        check_output_folder(out)  # before the work, not after it
-        vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
-        warn_marginal(vehicle)
-        result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
-                        gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                        progress=not args.no_progress,
-                        fitting=Fitting(not args.no_drag, args.tune, sensors, args.defaults),
-                        recording=Recording(args.smooth_lag, record_every, args.force))
+        # The figures' workers are forked now: they import matplotlib while the log is read and run.
+        with drawing_pool(not args.no_figures) as pool:
+            t0 = time.perf_counter()
+            log = read_log(args.log, format=args.format, mocap=args.mocap, topics=args.topics, stamps=args.stamps)
+            parse_s = time.perf_counter() - t0
+            out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
+            check_output_folder(out)  # before the work, not after it
+            vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
+            warn_marginal(vehicle)
+            result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
+                            gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
+                            progress=not args.no_progress,
+                            fitting=Fitting(not args.no_drag, args.tune, sensors, args.defaults),
+                            recording=Recording(args.smooth_lag, record_every, args.force))
+            result.parse_s = parse_s
+            info = summary(result)
+            paths = write_outputs(result, out, figures=not args.no_figures, info=info, pool=pool)
+            if args.export_mcap is not None:
+                from qukf.replay.mcap_export import export_mcap
+
+                paths.append(export_mcap(result, args.export_mcap, progress=not args.no_progress))
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
-    result.parse_s = parse_s
-    info = summary(result)
-    paths = write_outputs(result, out, figures=not args.no_figures, info=info)
-    if args.export_mcap is not None:
-        from qukf.replay.mcap_export import export_mcap
-
-        try:
-            paths.append(export_mcap(result, args.export_mcap, progress=not args.no_progress))
-        except LogError as exc:
-            raise ConfigError(str(exc)) from None
     for w in info["warnings"]:
         print(f"qukf: warning: {log_name(log)}: {w}", file=sys.stderr)
     print(report_text(result, info))

@@ -58,7 +58,7 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
     configuration's ``smooth_lag_s``. ``sensors`` names the sensor set (default: the
     configuration's). ``force``: run even when the records would not fit in memory."""
     from qukf._io import check_output_folder
-    from qukf.runs.outputs import write_outputs
+    from qukf.runs.outputs import drawing_pool, write_outputs
     from qukf.runs.run import (
         RunConfig,
         build_metrics,
@@ -96,10 +96,12 @@ def run_simulation(config_path: Path | None, scenario_path: Path | None, seed: i
     scenario = scenario_or_default(scenario_path, config)
     health: dict[str, dict[str, Any]] = {}
     smoothing: dict[str, dict[str, Any]] = {}
-    result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health,
-                                  smoothing_out=smoothing, force=force)
-    metrics = build_metrics(result, config, wall_s, health, smoothing)
-    paths = write_outputs(result, metrics, out_dir)
+    # The figures' workers are forked now: they import matplotlib while the run computes.
+    with drawing_pool() as pool:
+        result, wall_s = run_scenario(config, scenario, in_loop, progress=progress, health_out=health,
+                                      smoothing_out=smoothing, force=force)
+        metrics = build_metrics(result, config, wall_s, health, smoothing)
+        paths = write_outputs(result, metrics, out_dir, pool)
     if export_csv is not None:
         from qukf.logs import LogError
         from qukf.replay.export import export_csv as write_run_csv

@@ -14,7 +14,6 @@ arrays, ``replay.json`` as a dict; see :func:`qukf.replay.outputs.timeseries`).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +22,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
 
-from qukf._figures import PNG_OPTIONS, draw_all, line, new_figure, ticks
+from qukf._figures import PNG_OPTIONS, line, new_figure, ticks
+from qukf._figures import warm_up as plotting_warm_up
 from qukf.layout import PHYSICAL
 
 DPI = 90
@@ -34,8 +34,6 @@ WINDOW_EDGE: dict[str, Any] = {"color": "0.4", "lw": 0.7, "ls": ":"}
 # At most this many points per band and NIS series (every k-th update; the lines are M4-reduced
 # instead): the figures stay small and quick.
 MAX_POINTS = 4000
-# Worker processes that draw the three figures (at most the number of cores; 1 draws here).
-WORKERS = 2
 AXES_LABELS = ("x", "y", "z")
 # The y-range of the wrench panels covers the estimates and their bands from this long after the
 # start on (s): the first second's bands are the initial covariance's (1 N, 1 N m), not news.
@@ -211,16 +209,16 @@ def path_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Pat
     return path
 
 
-def write_replay_figures(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], out_dir: Path, *,
-                         workers: int | None = None) -> list[Path]:
-    """The three figures into ``out_dir``, drawn by ``workers`` forked processes (default
-    :data:`WORKERS`, at most the number of cores; the files are the same either way); returns
-    their paths."""
-    from qukf.sim.loop import local_cores
+def warm_up() -> None:
+    """What a figure worker does while the command computes (:func:`qukf._figures.warm_up`)."""
+    plotting_warm_up(DPI)
 
-    out_dir = Path(out_dir)
-    draws = {"replay_innovations.png": innovations_figure, "replay_wrench.png": wrench_figure,
-             "replay_path.png": path_figure}  # the costliest first
-    n = max(1, min(WORKERS if workers is None else workers, local_cores(), len(draws)))
-    draw_all({str(out_dir / f): partial(draw, ts, info, out_dir / f) for f, draw in draws.items()}, n)
-    return [out_dir / f for f in ("replay_wrench.png", "replay_innovations.png", "replay_path.png")]
+
+# Each figure's file and the function that draws it.
+DRAWS = {"replay_wrench.png": wrench_figure, "replay_innovations.png": innovations_figure,
+         "replay_path.png": path_figure}
+
+
+def draw(file: str, ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Path) -> Path:
+    """The figure ``file`` (a key of :data:`DRAWS`) into ``path``."""
+    return DRAWS[file](ts, info, path)

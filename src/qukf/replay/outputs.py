@@ -5,11 +5,13 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qukf._figure_workers import DrawingPool, draw_all, nbytes
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
@@ -19,6 +21,12 @@ from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, windo
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
 from qukf.runs.smoothed_estimates import smoothed_name
 from qukf.vehicles import STANDARD_GRAVITY_M_S2
+
+# Worker processes that draw the three figures (at most the number of cores; 1 draws here).
+FIGURE_WORKERS = 2
+# The figures (qukf.replay.figures), the costliest first: with two workers, one draws the first
+# while the other draws the rest.
+FIGURES = ("replay_innovations.png", "replay_wrench.png", "replay_path.png")
 
 
 def log_name(log: FlightLog) -> str:
@@ -197,12 +205,44 @@ def save_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
                 np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
 
 
+def figure_workers() -> int:
+    """The processes that draw a replay's figures: :data:`FIGURE_WORKERS`, at most the cores
+    this process may use (1: they are drawn in this process)."""
+    from qukf.sim.loop import local_cores
+
+    return max(1, min(FIGURE_WORKERS, local_cores()))
+
+
+def _warm_figures() -> None:
+    """What a :func:`drawing_pool`'s worker does while the replay computes: import the figures'
+    module (and so matplotlib) and draw a throw-away figure."""
+    from qukf.replay.figures import warm_up
+
+    warm_up()
+
+
+def _draw_figure(file: str, ts: Mapping[str, Any], info: Mapping[str, Any], path: Path) -> None:
+    """Draw the figure ``file`` into ``path`` (a job of :func:`write_outputs`: pickled by name to a
+    worker, which imports the figures' module, so that this process need not)."""
+    from qukf.replay.figures import draw
+
+    draw(file, ts, info, path)
+
+
+def drawing_pool(figures: bool = True) -> DrawingPool:
+    """The processes that will draw a replay's figures (:func:`figure_workers`), forked now, so
+    that they import matplotlib while the replay computes; give it to :func:`write_outputs`,
+    and leave it (a context manager) when done. Without ``figures``, an empty pool."""
+    return DrawingPool(figure_workers() if figures else 1, warm=_warm_figures)
+
+
 def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
-                  info: Mapping[str, Any] | None = None) -> list[Path]:
+                  info: Mapping[str, Any] | None = None, pool: DrawingPool | None = None) -> list[Path]:
     """``timeseries.npz``, ``replay.json`` (``info``, default :func:`summary` of ``result``),
-    ``calibration.json`` (with a calibration) and the figures, all written into a folder beside
-    ``out_dir`` and then moved into it: on an error nothing of this replay is left in
-    ``out_dir``. Returns the paths written."""
+    ``calibration.json`` (with a calibration) and the figures (drawn by ``pool``'s workers when
+    it has started, see :func:`drawing_pool`), all written into a folder beside ``out_dir`` and
+    then moved into it: on an error nothing of this replay is left in ``out_dir``. Returns the
+    paths written."""
     out_dir = Path(out_dir)
     with atomic_directory(out_dir) as (tmp, names):
         ts = timeseries(result)
@@ -218,9 +258,11 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
             write_json_atomic(tmp / "calibration.json", cal_json)
             names.append("calibration.json")
         if figures:
-            from qukf.replay.figures import write_replay_figures
-
-            names += [p.name for p in write_replay_figures(ts, info, tmp)]
+            if pool is None or not pool.takes(len(FIGURES), nbytes(ts)):
+                pool = None
+                import qukf.replay.figures  # noqa: F401  (once here, not in each worker forked now)
+            draw_all({f: partial(_draw_figure, f, ts, info, tmp / f) for f in FIGURES}, figure_workers(), pool)
+            names += ["replay_wrench.png", "replay_innovations.png", "replay_path.png"]
     return [out_dir / n for n in names]
 
 

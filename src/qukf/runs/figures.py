@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from qukf import quaternion as qt
 from qukf._figures import PNG_OPTIONS, draw_all, fixed_layout, line, new_figure, ticks
+from qukf._figures import warm_up as plotting_warm_up
 from qukf._io import write_atomic_with
 from qukf.runs.metrics import key
 from qukf.sim.sensors import measured_set
@@ -235,10 +236,16 @@ FIGURES = {
 _BY_COST = ("fig5_attitude_rates.png", "fig4_position_velocity.png", "fig6_wrench.png", "fig3_trajectory.png")
 
 
-def _draw(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, fname: str) -> None:
-    """Draw figure ``fname`` of :data:`FIGURES` into ``out_dir``."""
+def draw_figure(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, fname: str) -> None:
+    """Draw figure ``fname`` of :data:`FIGURES` into ``out_dir``; ``names`` are the estimators,
+    in-loop first."""
     draw: Callable[[Mapping[str, Array], Sequence[str], Path], None] = FIGURES[fname]
     draw(ts, names if draw is fig3_trajectory else draw_order(names), out_dir / fname)
+
+
+def warm_up() -> None:
+    """What a figure worker does while the command computes (:func:`qukf._figures.warm_up`)."""
+    plotting_warm_up(DPI)
 
 
 def _worker_count(workers: int | None) -> int:
@@ -256,6 +263,6 @@ def write_figures(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, 
     drawn by forked worker processes, one figure per task; the files are the same either way.
     Returns the paths in the order of :data:`FIGURES`.
     """
-    draw_all({str(out_dir / fname): partial(_draw, ts, names, out_dir, fname) for fname in _BY_COST},
+    draw_all({str(out_dir / fname): partial(draw_figure, ts, names, out_dir, fname) for fname in _BY_COST},
              _worker_count(workers))
     return [out_dir / fname for fname in FIGURES]

@@ -5,10 +5,12 @@ closed loop, the vehicle, the smoothing table).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
+from qukf._figure_workers import DrawingPool, draw_all, nbytes
 from qukf._io import atomic_directory, write_atomic, write_json_atomic
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.runs import metrics as mx
@@ -21,10 +23,49 @@ from qukf.vehicles import DEFAULT_VEHICLE
 REPORTED_COMPILE_S = 0.5
 
 
-def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
-    """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures into ``out_dir``,
-    as one set (:func:`qukf._io.atomic_directory`): a run killed half-way leaves no half-written
-    file, and no file of an earlier run beside those of this one. Returns the paths written."""
+# Worker processes that draw the four figures (at most the number of cores; 1 draws here).
+FIGURE_WORKERS = 2
+# The figures (those of qukf.runs.figures), the costliest first: the workers take them in turn.
+FIGURES_BY_COST = ("fig5_attitude_rates.png", "fig4_position_velocity.png", "fig6_wrench.png", "fig3_trajectory.png")
+
+
+def figure_workers() -> int:
+    """The processes that draw a run's figures: :data:`FIGURE_WORKERS`, at most the cores this
+    process may use (1: they are drawn in this process)."""
+    from qukf.sim.loop import local_cores
+
+    return max(1, min(FIGURE_WORKERS, local_cores()))
+
+
+def _warm_figures() -> None:
+    """What a :func:`drawing_pool`'s worker does while the run computes: import the figures'
+    module (and so matplotlib) and draw a throw-away figure."""
+    from qukf.runs.figures import warm_up
+
+    warm_up()
+
+
+def drawing_pool() -> DrawingPool:
+    """The processes that will draw a run's figures (:func:`figure_workers`), forked now, so that
+    they import matplotlib while the run computes; give it to :func:`write_outputs`, and leave
+    it (a context manager) when done."""
+    return DrawingPool(figure_workers(), warm=_warm_figures)
+
+
+def _draw_figure(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, fname: str) -> None:
+    """Draw the figure ``fname`` into ``out_dir`` (a job of :func:`write_outputs`: pickled by name
+    to a worker, which imports the figures' module, so that this process need not)."""
+    from qukf.runs.figures import draw_figure
+
+    draw_figure(ts, names, out_dir, fname)
+
+
+def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path,
+                  pool: DrawingPool | None = None) -> list[Path]:
+    """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures (drawn by ``pool``'s
+    workers when it has started, see :func:`drawing_pool`) into ``out_dir``, as one set
+    (:func:`qukf._io.atomic_directory`): a run killed half-way leaves no half-written file, and
+    no file of an earlier run beside those of this one. Returns the paths written."""
     with atomic_directory(out_dir) as (tmp, names):
         result.save_npz(tmp / "timeseries.npz")
         write_json_atomic(tmp / "metrics.json", metrics)
@@ -32,9 +73,12 @@ def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path) -> 
         names += ["timeseries.npz", "metrics.json", "table.md"]
         estimators = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
         estimators += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in estimators]
-        from qukf.runs.figures import write_figures  # matplotlib only when figures are drawn
-
-        names += [p.name for p in write_figures(result.to_arrays(), estimators, tmp)]
+        ts = result.to_arrays()
+        if pool is None or not pool.takes(len(FIGURES_BY_COST), nbytes(ts)):
+            pool = None
+            import qukf.runs.figures  # noqa: F401  (once here, not in each worker forked now)
+        draw_all({f: partial(_draw_figure, ts, estimators, tmp, f) for f in FIGURES_BY_COST}, figure_workers(), pool)
+        names += ["fig3_trajectory.png", "fig4_position_velocity.png", "fig5_attitude_rates.png", "fig6_wrench.png"]
     return [Path(out_dir) / n for n in names]
 
 
