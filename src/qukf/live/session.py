@@ -25,6 +25,11 @@ turns them into what a replay of the same samples would run on:
   events (the IMU's samples are fused from the first after the start, as in a replay).
 * **Each event** goes through :class:`qukf.replay.run.EventStep`, the replay's step: the
   update with the sensors sampled then, an estimate out, then the new input held from then on.
+* **Contact.** Each estimate says whether the vehicle is on the ground or held
+  (:class:`qukf.replay.contact.ContactMonitor`: the replay's rule, applied online, from the
+  instant's own input and height, before its update), so that a controller can tell the
+  ground's reaction from a push; the summary gives the time in contact, the ground height and
+  the mean force clear of contact.
 * **Gaps.** A jump of the sample time above :data:`GAP_REPORT_S` between two instants is a
   gap, reported (``gaps``). Up to ``reinit_gap_s`` (default :data:`REINIT_GAP_S`) the
   estimator predicts through it under the held input and goes on by its own rules (a sensor
