@@ -1,7 +1,8 @@
 """The replay's routine stretches (``qukf.replay.routine``) against the replay of every event in
 Python: the same history, bit for bit, for every estimator, on logs whose events leave the
 stretches often (rejected outliers and the resets they lead to, a sensor's missing sample, a
-stale one, a gap in the rows, the IMU at its own rate), and they must take most events.
+stale one, a gap in the rows, the IMU at its own rate, a PX4 log's five rates), and they must
+take most events.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, simulate_to_csv
+from conftest import REPO, SHARED_DATA, simulate_to_csv
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.logs import FlightLog, read_log
 from qukf.logs.core import make_stream
@@ -25,7 +26,6 @@ from qukf.replay.stream import build_stream, log_input
 from qukf.vehicles import STANDARD_GRAVITY_M_S2, preset
 
 EXAMPLE = REPO / "examples" / "flight-example.csv"
-TRANSPORT = preset("transport")
 FIELDS = ("t", "wrench", "force_var", "nis", "rows", "physical", "wrench_cov", "innovation", "innovation_var")
 # The share of the events the stretches must take on these logs (the rest are their faults).
 MIN_STRETCH_SHARE = 0.5
@@ -33,6 +33,10 @@ MIN_STRETCH_SHARE = 0.5
 RESET_AFTER = 5
 SAMPLE_TIME_S = 0.01  # the example flight's interval
 IMU_RUN = 'duration_s = 3.0\nseed = 5\n[sensors]\nset = "paper+imu"\n'
+# With the IMU at its own rate most events bring only the IMU's samples (a pose sensor's now and
+# then): the stretches take those too, all but the events where a fault or a rejection ends one.
+MIN_IMU_STRETCH_SHARE = 0.9
+PX4_LOG = SHARED_DATA / "px4-sitl" / "sample_px4_events.ulg"
 
 
 def _faulty_example() -> FlightLog:
@@ -55,13 +59,14 @@ def _faulty_example() -> FlightLog:
     return dataclasses.replace(log, streams=streams)
 
 
-def _histories(log: FlightLog, name: str, record_every: int,
-               monkeypatch: pytest.MonkeyPatch) -> tuple[History, History, int]:
+def _histories(log: FlightLog, name: str, record_every: int, monkeypatch: pytest.MonkeyPatch,
+               vehicle_name: str = "transport") -> tuple[History, History, int]:
     """The history with every event in Python, the one with stretches, and the events the
     stretches took."""
+    vehicle = preset(vehicle_name)
     sensors = replay_sensors(log, None)
-    stream = build_stream(log, log_input(log, TRANSPORT), None, sensors)
-    params = ModelParams.from_vehicle(TRANSPORT, STANDARD_GRAVITY_M_S2, SAMPLE_TIME_S)
+    stream = build_stream(log, log_input(log, vehicle), None, sensors)
+    params = ModelParams.from_vehicle(vehicle, STANDARD_GRAVITY_M_S2, SAMPLE_TIME_S)
     config = EstimatorConfig(faults=FaultConfig(reset_after=RESET_AFTER))
     taken = []
 
@@ -98,4 +103,17 @@ def test_the_stretches_with_the_imu_at_its_own_rate(tmp_path: Path, monkeypatch:
     for name in ("qukf-coupled", "ekf-paper"):  # the paper model leaves the accelerometer out
         python, compiled, taken = _histories(log, name, 1, monkeypatch)
         _assert_same(python, compiled)
-        assert taken > 0
+        assert python.health["missing"]["position"] > 0  # counted in the stretches too
+        assert taken >= MIN_IMU_STRETCH_SHARE * python.t.size
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_the_stretches_on_a_px4_log_with_its_imu(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # PX4's topics at five rates, on a 4 ms grid: most events bring a part of the sensors
+    if not PX4_LOG.exists():
+        pytest.skip(f"the PX4 log is not there: {PX4_LOG}")
+    pytest.importorskip("pyulog", reason="the ulog extra (pyulog) is not installed")
+    log = read_log(PX4_LOG)
+    python, compiled, taken = _histories(log, name, 2, monkeypatch, "jmavsim-quad")
+    _assert_same(python, compiled)
+    assert taken >= MIN_STRETCH_SHARE * python.t.size

@@ -390,12 +390,16 @@ class Estimator:
             self._set_dt(self._sample_time_ns if dt_ns is None else int(dt_ns))
         return b
 
-    def took_routine_steps(self, steps: int, repairs: int, last_u: Array) -> None:
+    def took_routine_steps(self, steps: int, repairs: int, last_u: Array,
+                           missing: NDArray[np.int64] | None = None) -> None:
         """Account for ``steps`` routine steps taken by a compiled loop from the filter's
         :meth:`~qukf.filters.base.ManifoldFilter.state_pairs` (each of the interval
         :meth:`routine_buffers` set), with ``repairs`` repairs, ``last_u`` (6,) the input held
-        from the last one on: what :meth:`step` or :meth:`update` would have kept."""
+        from the last one on, ``missing`` (G,) how many of the steps each sensor was absent
+        from (None: none): what :meth:`step` or :meth:`update` would have kept."""
         self._filter.took_routine_steps(steps, repairs)
+        if missing is not None:  # as _after_update counts them: not for a sensor at its own rate
+            self._missing += np.where(self._own_rate, 0, missing)
         if steps > 0:
             self._t_ns += steps * self._dt_ns
             self._last_u[:] = last_u

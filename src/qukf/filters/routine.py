@@ -4,8 +4,9 @@ A filter on a registered model steps in one compiled call (``ukf_model_step``,
 ``ekf_model_step``), but the Python around it (the filter's wrapper, an estimator's
 bookkeeping, a simulation's loop) costs about as much again at the paper's rates. A compiled
 loop can take the steps itself when nothing would happen in that Python: a step is
-*routine* when its input is finite, its measurement is usable, every group is present and
-every group is accepted. Then the wrappers have only to count, which the loop does for them
+*routine* when its input is finite, its measurement is usable, every group it has (the
+buffers' ``present``: every group, or a replay's sensors of that instant) is accepted, and no
+group is in a streak of rejections. Then the wrappers have only to count, which the loop does for them
 and hands back in one call (:meth:`~qukf.filters.base.ManifoldFilter.took_routine_steps`).
 
 :func:`routine_step` takes one step from ``(x, P)`` into ``(x_out, P_out)`` and says whether
@@ -42,10 +43,12 @@ NOT_ROUTINE = -1
 class StepBuffers(NamedTuple):
     """What the filter's compiled step takes besides the state pairs, the input and the
     measurement: the filter's own records (:mod:`qukf.filters.records`; no copies), ``present``
-    every group, ``iws_saved``, scratch of the shape of ``work.iws``, and ``p_arr``, the model's
-    parameter record (``process.f_args``), for a loop that reads the estimate through it. The
-    type of ``process.c``, the UKF's squared sigma-point spread or None for an EKF, chooses the
-    step: ``ukf_model_step`` or ``ekf_model_step``."""
+    (G,) bool the groups the step has (the filter's all-true mask; a loop that steps with
+    fewer puts its own array here and rewrites it before each step), ``iws_saved``, scratch of
+    the shape of ``work.iws``, and ``p_arr``, the model's parameter record
+    (``process.f_args``), for a loop that reads the estimate through it. The type of
+    ``process.c``, the UKF's squared sigma-point spread or None for an EKF, chooses the step:
+    ``ukf_model_step`` or ``ekf_model_step``."""
 
     process: ProcessModel
     measurement: MeasurementModel
@@ -57,8 +60,8 @@ class StepBuffers(NamedTuple):
 
 def model_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, b: Any, x_out: np.ndarray,
                P_out: np.ndarray) -> tuple[int, int]:
-    """The filter's compiled step (predict with ``u``, update with ``y``, every group present)
-    for the buffers ``b``: ``ukf_model_step`` or ``ekf_model_step``. Returns its statuses."""
+    """The filter's compiled step (predict with ``u``, update with ``y``, the groups
+    ``b.present``) for the buffers ``b``: ``ukf_model_step`` or ``ekf_model_step``. Returns its statuses."""
     step = ukf_model_step if b.process.c is not None else ekf_model_step
     return step(x, P, u, y, b.process, b.measurement, b.present, b.work, x_out, P_out)  # type: ignore[no-any-return]
 
@@ -93,8 +96,8 @@ def routine_step(x: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, b: 
         G = b.present.shape[0]
         _, _, accepted, _, consecutive = int_views(iws, b.measurement.R.shape[0], y.shape[0], G)
         routine = True
-        for g in range(G):
-            if accepted[g] != 1 or consecutive[g] != 0:
+        for g in range(G):  # every group present accepted, none in a streak of rejections
+            if (b.present[g] and accepted[g] != 1) or consecutive[g] != 0:
                 routine = False
         if routine:
             return sp + su  # type: ignore[no-any-return]

@@ -5,19 +5,21 @@ Python (the estimator's checks and bookkeeping, the history's record of the upda
 several times the filter's compiled step: a dense log of a million rows spends most of its
 replay there. A run of events needs none of that Python when each event is *routine*:
 
-* it brings a sample of every sensor the estimator fuses,
+* it brings a sample of at least one sensor the estimator fuses (an IMU-rate log's events
+  bring the IMU's and, now and then, a pose sensor's),
 * it comes one steady interval after the event before it (so that the model is discretised
   once for the whole run),
 * and its update is a routine step of the filter (:mod:`qukf.filters.routine`): a finite input
-  held, every sensor present and accepted by its gate.
+  held, every sensor of the event accepted by its gate, no sensor in a streak of rejections.
 
 :meth:`StretchRunner.take` finds the longest such run from an event, takes it in
 :func:`replay_stretch_into` (the filter's routine steps, the prediction over the interval and
 the update in one compiled call each, and the history's records of each update), and hands
-the counts back to the estimator. The first event that is not routine ends the run, with the
-filter as it was before that event, and goes through EventStep, which takes it with every
-check. What a stretch records is what EventStep's path records, bit for bit: the same
-compiled kernels in the same order (``tests/test_replay_routine.py``).
+the counts back to the estimator (the samples each sensor missed among them). The first event
+that is not routine ends the run, with the filter as it was before that event, and goes
+through EventStep, which takes it with every check. What a stretch records is what
+EventStep's path records, bit for bit: the same compiled kernels in the same order
+(``tests/test_replay_routine.py``).
 """
 
 from __future__ import annotations
@@ -74,23 +76,30 @@ class UpdateOutputs(NamedTuple):
 
 
 class StretchInput(NamedTuple):
-    """A stretch's events: ``Y`` (L, ny) each one's measurement in the estimator's sensor order,
-    ``U`` (L + 1, 6) the input held over the interval before each (and, last, the one held
-    after the stretch); ``W`` (6, n) the map from the error state to the wrench and ``T`` (6,
-    n) the scratch of its congruence (:func:`~qukf.filters.linalg.congruence_into`)."""
+    """A stretch's events: ``Y`` (L, ny) each one's measurement in the estimator's sensor order
+    (NaN for a sensor it does not bring), ``present`` (L, G) the sensors it brings, ``U``
+    (L + 1, 6) the input held over the interval before each (and, last, the one held after the
+    stretch); ``W`` (6, n) the map from the error state to the wrench and ``T`` (6, n) the
+    scratch of its congruence (:func:`~qukf.filters.linalg.congruence_into`); ``res_start``,
+    ``res_stop`` (G,) each sensor's dimensions in the residual (``[start, stop)``)."""
 
     Y: Array
+    present: NDArray[np.bool_]
     U: Array
     W: Array
     T: Array
+    res_start: NDArray[np.int64]
+    res_stop: NDArray[np.int64]
 
 
 @jit
 def replay_stretch_into(k0: int, j0: int, inp: StretchInput, pairs: tuple[Array, Array, Array, Array], b: Any,
                         out: UpdateOutputs, rec: HistoryRecords) -> tuple[int, int, int]:
     """The routine steps of a stretch (:class:`StretchInput`), from the filter's state pairs
-    ``pairs`` ``(x, P, x_spare, P_spare)`` (alternating) with its buffers ``b``, recording
-    update ``k0 + i`` after step ``i`` into ``rec`` (its recorded rows from ``rows[j0]`` on).
+    ``pairs`` ``(x, P, x_spare, P_spare)`` (alternating) with its buffers ``b`` (``b.present``
+    rewritten with each event's sensors), recording update ``k0 + i`` after step ``i`` into
+    ``rec`` (its recorded rows from ``rows[j0]`` on; the innovations of the sensors the event
+    brings, as the Python path records them).
 
     Returns ``(steps, repairs, j)``: the steps taken (all of them, or up to the first that
     was not routine, left as it was found), the filter's repairs over them and the next
@@ -106,6 +115,7 @@ def replay_stretch_into(k0: int, j0: int, inp: StretchInput, pairs: tuple[Array,
         even = i % 2 == 0
         x_in, P_in = (x, P) if even else (x_spare, P_spare)
         x_out, P_out = (x_spare, P_spare) if even else (x, P)
+        b.present[:] = inp.present[i]
         s = routine_step(x_in, P_in, inp.U[i], inp.Y[i], b, x_out, P_out)
         if s == NOT_ROUTINE:
             return i, repairs, j
@@ -121,9 +131,11 @@ def replay_stretch_into(k0: int, j0: int, inp: StretchInput, pairs: tuple[Array,
         if j < rows.shape[0] and rows[j] == k:
             rec.physical[j] = row
             rec.wrench_cov[j] = cov
-            rec.innovation[j] = out.nu
-            for d in range(out.nu.shape[0]):
-                rec.innovation_var[j, d] = out.S[d, d]
+            for g in range(inp.res_start.shape[0]):
+                if inp.present[i, g]:
+                    for d in range(inp.res_start[g], inp.res_stop[g]):
+                        rec.innovation[j, d] = out.nu[d]
+                        rec.innovation_var[j, d] = out.S[d, d]
             j += 1
     return inp.Y.shape[0], repairs, j
 
@@ -143,18 +155,21 @@ class StretchRunner:
         W = est.wrench_map
         self._W, self._T = W, np.empty_like(W)
         self._out = UpdateOutputs(*est.filter.measurement(0).live_outputs())
+        self._present = np.empty(len(s.names), dtype=np.bool_)  # the steps' mask, rewritten per event
+        self._res_start = np.array([s.residual_slices[n].start for n in s.names], dtype=np.int64)
+        self._res_stop = np.array([s.residual_slices[n].stop for n in s.names], dtype=np.int64)
         self._size = STRETCH_MIN_EVENTS
-        self.full = self._full_events()
+        self.eligible = self._eligible_events()
 
-    def _full_events(self) -> NDArray[np.bool_]:
-        """(E,) which events bring a sample of every sensor the estimator fuses (found a block
-        of events at a time, so that the temporaries stay small)."""
+    def _eligible_events(self) -> NDArray[np.bool_]:
+        """(E,) which events bring a sample of a sensor the estimator fuses (found a block of
+        events at a time, so that the temporaries stay small)."""
         ev = self._events
         out = np.zeros(len(ev), dtype=np.bool_)
         for a in range(0, len(ev), STRETCH_MAX_EVENTS * 16):
             b = min(len(ev), a + STRETCH_MAX_EVENTS * 16)
             stream, _, event = ev.keys(a, b)
-            out[a:b] = np.bincount(event[np.isin(stream, self._own)], minlength=b - a) == self._own.size
+            out[a:b] = np.bincount(event[np.isin(stream, self._own)], minlength=b - a) > 0
         return out
 
     def take(self, j: int, k: int, r: int, step: EventStep) -> tuple[int, int]:
@@ -163,22 +178,27 @@ class StretchRunner:
         event ``j`` is not routine (take it through ``step``). ``step.held`` follows the
         inputs taken, as if ``step`` had taken them."""
         ev, est = self._events, self._est
-        if j >= len(ev) or not self.full[j]:
+        if j >= len(ev) or not self.eligible[j]:
             return 0, r
         dt_ns = int(ev.t_ns[j]) - est.t_ns
         b = est.routine_buffers(dt_ns) if dt_ns > 0 else None
         if b is None:
             return 0, r
+        b = b._replace(present=self._present)  # the filter's own all-true mask stays as it is
         j1 = min(len(ev), j + self._size)
         t_ns = ev.t_ns[j:j1]
         n = t_ns.size
-        ok = self.full[j:j1].copy()
+        ok = self.eligible[j:j1].copy()
         ok[1:] &= np.diff(t_ns) == dt_ns
         L = n if ok.all() else int(np.argmin(ok))
         stream, key_row, event = ev.keys(j, j + L)
-        Y = np.empty((L, self._ny))
-        for o, sl in self._columns:
-            Y[:, sl] = ev.samples[o][key_row[stream == o]]
+        # Each event's measurement as Estimator.update builds it: NaN where a sensor is absent.
+        Y = np.full((L, self._ny), np.nan)
+        present = np.zeros((L, self._present.size), dtype=np.bool_)
+        for g, (o, sl) in enumerate(self._columns):
+            mine = stream == o
+            Y[event[mine], sl] = ev.samples[o][key_row[mine]]
+            present[event[mine], g] = True
         # The input held before each event: the last finite one of an earlier event of the
         # stretch, or the estimator's held one (what Estimator.update predicts with).
         keys = stream == self._input
@@ -192,10 +212,10 @@ class StretchRunner:
         U = np.empty((L + 1, 6))
         U[0] = est.held_input
         U[1:] = np.where((last >= 0)[:, None], inputs[u_row[np.maximum(last, 0)]], U[0])
-        steps, repairs, r = replay_stretch_into(k, r, StretchInput(Y, U, self._W, self._T), est.filter.state_pairs(),
-                                                b, self._out, self._rec)
+        inp = StretchInput(Y, present, U, self._W, self._T, self._res_start, self._res_stop)
+        steps, repairs, r = replay_stretch_into(k, r, inp, est.filter.state_pairs(), b, self._out, self._rec)
         if steps:
-            est.took_routine_steps(steps, repairs, U[steps])
+            est.took_routine_steps(steps, repairs, U[steps], missing=steps - present[:steps].sum(axis=0))
             self._t[k : k + steps] = t_ns[:steps] / 1e9
             held = np.flatnonzero(given[:steps])
             if held.size:

@@ -239,7 +239,7 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
         for ev in events[:warm]:
             take(ev)
     runner = StretchRunner(est, events, rec, t) if stretches and sm is None else None
-    if runner is not None and not runner.full.any():
+    if runner is not None and not runner.eligible.any():
         runner = None
     show = progress and len(events) >= PROGRESS_MIN_EVENTS
     with tqdm(desc=f"replay {name}", unit="event", disable=not show, mininterval=0.25, initial=warm,
