@@ -117,3 +117,33 @@ def test_the_stretches_on_a_px4_log_with_its_imu(name: str, monkeypatch: pytest.
     python, compiled, taken = _histories(log, name, 2, monkeypatch, "jmavsim-quad")
     _assert_same(python, compiled)
     assert taken >= MIN_STRETCH_SHARE * python.t.size
+
+
+def _steady_runs_by_loop(t: np.ndarray, eligible: np.ndarray) -> np.ndarray:
+    """The reference: from each event on, the eligible events one interval (its own arrival's)
+    apart, counted one by one."""
+    n = t.size
+    out = np.zeros(n, dtype=np.int64)
+    for j in range(n):
+        L = 1
+        while (j + L < n and j + L >= 2 and eligible[j + L] and eligible[j + L - 1]
+               and t[j + L] - t[j + L - 1] == t[j + L - 1] - t[j + L - 2]):
+            L += 1
+        out[j] = L
+    return out
+
+
+def test_a_stretch_is_started_only_where_a_steady_run_of_events_follows(rng: np.random.Generator) -> None:
+    # runs of steady intervals broken by jitter (a motion capture's clock) and ineligible events
+    dt = rng.choice([4_000_000, 4_000_000, 4_000_000, 5_000_000], size=400)
+    t = np.cumsum(dt).astype(np.int64)
+    eligible = rng.random(400) > 0.05
+
+    class Fake:
+        _events = type("E", (), {"t_ns": t})()
+
+    fake = Fake()
+    fake.eligible = eligible  # type: ignore[attr-defined]
+    runs = routine.StretchRunner._steady_runs(fake)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(runs, _steady_runs_by_loop(t, eligible))
+    assert runs.max() >= routine.STRETCH_MIN_RUN and runs.min() == 1

@@ -44,6 +44,10 @@ Array = NDArray[np.float64]
 # rejections does not build long inputs that it then leaves unused.
 STRETCH_MIN_EVENTS = 64
 STRETCH_MAX_EVENTS = 8192
+# The fewest events a stretch is started for: building its inputs costs about what Python
+# takes for one event, so a log whose intervals change at almost every event (a motion
+# capture's jittery clock) is left to Python rather than taken in stretches of one.
+STRETCH_MIN_RUN = 4
 # The physical state [q_wb, r_w, v_w, omega_b, F_h, M_h]: its size, and where the wrench starts.
 PHYSICAL_NX = PHYSICAL.nx
 WRENCH_OFFSET = PHYSICAL.offset("F_h")
@@ -160,6 +164,7 @@ class StretchRunner:
         self._res_stop = np.array([s.residual_slices[n].stop for n in s.names], dtype=np.int64)
         self._size = STRETCH_MIN_EVENTS
         self.eligible = self._eligible_events()
+        self._run = self._steady_runs()
 
     def _eligible_events(self) -> NDArray[np.bool_]:
         """(E,) which events bring a sample of a sensor the estimator fuses (found a block of
@@ -172,13 +177,27 @@ class StretchRunner:
             out[a:b] = np.bincount(event[np.isin(stream, self._own)], minlength=b - a) > 0
         return out
 
+    def _steady_runs(self) -> NDArray[np.int64]:
+        """(E,) the events, from each one on, that are eligible and one interval apart, the
+        interval of its own arrival (the most a stretch started there can take)."""
+        t, e = self._events.t_ns, self.eligible
+        n = t.size
+        goes_on = np.zeros(n, dtype=np.bool_)  # event i continues the run of event i - 1
+        if n > 2:
+            d = np.diff(t)
+            goes_on[2:] = e[2:] & e[1:-1] & (d[1:] == d[:-1])
+        start = np.flatnonzero(~goes_on)  # where each run starts
+        last = np.append(start[1:], n) - 1  # and its last event
+        which = np.cumsum(~goes_on) - 1  # the run of each event
+        return last[which] - np.arange(n) + 1
+
     def take(self, j: int, k: int, r: int, step: EventStep) -> tuple[int, int]:
         """Take the routine stretch that starts at event ``j`` (the ``k``-th update, the next
         recorded row ``r``) and returns ``(events taken, next recorded row)``: 0 events when
         event ``j`` is not routine (take it through ``step``). ``step.held`` follows the
         inputs taken, as if ``step`` had taken them."""
         ev, est = self._events, self._est
-        if j >= len(ev) or not self.eligible[j]:
+        if j >= len(ev) or not self.eligible[j] or self._run[j] < STRETCH_MIN_RUN:
             return 0, r
         dt_ns = int(ev.t_ns[j]) - est.t_ns
         b = est.routine_buffers(dt_ns) if dt_ns > 0 else None
