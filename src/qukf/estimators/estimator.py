@@ -377,7 +377,7 @@ class Estimator:
     def routine_buffers(self, dt_ns: int | None = None) -> Any:
         """The filter's buffers for :func:`qukf.filters.routine.routine_step`, when the next
         steps of ``dt_ns`` each (default the fixed ``T``: :meth:`step`; a replay's samples at a
-        steady interval: :meth:`update` with every sensor present) may be taken by a compiled
+        steady interval: :meth:`update` with any of the sensors) may be taken by a compiled
         loop: the filter is compiled on a registered model, no rejection streak is open (so
         that the bookkeeping after a routine step has nothing to do) and, given ``dt_ns`` (a
         loop that predicts under the estimator's held input), it has an input to hold. The
