@@ -393,3 +393,27 @@ def test_a_pool_leaves_jobs_that_carry_too_much_data_to_workers_forked_at_the_dr
         assert not pool.takes(3, fw.POOL_MAX_BYTES // 3 + 1)
     assert not pool.takes(1, 0)  # shut down
     assert fw.nbytes({"a": np.zeros(10), "b": np.zeros((2, 3), dtype=np.float32), "c": "text"}) == 80 + 24
+
+
+def _warm_for_a_minute() -> None:
+    import time
+
+    time.sleep(60.0)
+
+
+def test_an_error_terminates_the_pools_workers_still_warming_up() -> None:
+    import multiprocessing
+    import time
+
+    before = set(multiprocessing.active_children())
+    with pytest.raises(ValueError, match="a bad log"), plotting.DrawingPool(2, warm=_warm_for_a_minute):
+        deadline = time.monotonic() + SUBPROCESS_TIMEOUT_S
+        while len(set(multiprocessing.active_children()) - before) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        workers = set(multiprocessing.active_children()) - before
+        assert len(workers) == 2
+        raise ValueError("a bad log")
+    deadline = time.monotonic() + WORKER_DEATH_S
+    while any(w.is_alive() for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(w.is_alive() for w in workers)

@@ -206,18 +206,26 @@ class DrawingPool:
         return _collect(pool, lambda name: pool.submit(_call, jobs[name]), list(jobs))
 
     def close(self, wait: bool = True) -> None:
-        """Shut the workers down: idle ones exit at once; a worker still warming up exits when
-        it is done, waited for with ``wait``, else left to end on its own (or with this process)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=wait, cancel_futures=True)
-            self._pool = None
+        """Shut the workers down: idle ones exit at once. With ``wait`` a worker still warming
+        up is waited for; without (an error ends the command), it is terminated, so that a bad
+        input's one line is not followed by a second of matplotlib's import."""
+        pool = self._pool
+        if pool is None:
+            return
+        self._pool = None
+        # concurrent.futures keeps its processes in a private mapping; without it (another
+        # Python) the workers end when they find the pool shut, as with ``wait``.
+        workers = [] if wait else list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=wait, cancel_futures=True)
+        for proc in workers:
+            proc.terminate()
 
     def __enter__(self) -> DrawingPool:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
-        # On an error (a bad log, Ctrl-C) the command ends at once, without waiting for workers
-        # that may still be importing matplotlib.
+        # On an error (a bad log, Ctrl-C) the command ends at once: workers that may still be
+        # importing matplotlib are terminated, not waited for.
         self.close(wait=exc_type is None)
 
 
