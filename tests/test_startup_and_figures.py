@@ -21,6 +21,7 @@ from qukf.cli import main
 from qukf.evaluation import consistency as cs
 from qukf.layout import PHYSICAL
 from qukf.runs import figures
+from qukf.runs import outputs as run_outputs
 from qukf.runs.metrics import key
 from qukf.sensors import SensorSet, units_of
 
@@ -169,10 +170,10 @@ def _series(n: int = 3000, seed: int = 5) -> dict[str, np.ndarray]:
     return ts
 
 
-def test_write_figures_writes_four_pngs_the_same_serial_and_forked(tmp_path: Path) -> None:
+def test_draw_figures_writes_four_pngs_the_same_serial_and_forked(tmp_path: Path) -> None:
     ts = _series()
-    serial = figures.write_figures(ts, ESTIMATORS, _mkdir(tmp_path / "serial"), workers=1)
-    forked = figures.write_figures(ts, ESTIMATORS, _mkdir(tmp_path / "forked"), workers=2)
+    serial = run_outputs.draw_figures(ts, ESTIMATORS, _mkdir(tmp_path / "serial"), workers=1)
+    forked = run_outputs.draw_figures(ts, ESTIMATORS, _mkdir(tmp_path / "forked"), workers=2)
     assert [p.name for p in serial] == [p.name for p in forked] == list(figures.FIGURES)
     for a, b in zip(serial, forked, strict=True):
         data = a.read_bytes()
@@ -192,14 +193,14 @@ def test_an_error_in_a_worker_surfaces_unchanged_with_the_figure_named(tmp_path:
 
     monkeypatch.setitem(figures.FIGURES, "fig4_position_velocity.png", broken)
     with pytest.raises(ValueError, match="cannot draw this") as info:
-        figures.write_figures(_series(600), ESTIMATORS, tmp_path, workers=2)
+        run_outputs.draw_figures(_series(600), ESTIMATORS, tmp_path, workers=2)
     assert any("fig4_position_velocity.png" in note for note in getattr(info.value, "__notes__", []))
 
 
 def test_an_unwritable_output_is_an_os_error(tmp_path: Path) -> None:
     # The command line reports OSError in one line: a worker's must arrive as one too.
     with pytest.raises(OSError, match="missing"):
-        figures.write_figures(_series(600), ESTIMATORS, tmp_path / "missing", workers=2)
+        run_outputs.draw_figures(_series(600), ESTIMATORS, tmp_path / "missing", workers=2)
 
 
 def test_m4_keeps_the_ends_and_every_bins_extremes(rng: np.random.Generator) -> None:

@@ -37,6 +37,7 @@ def nbytes(arrays: Mapping[str, Any]) -> int:
     """The bytes of the arrays among the values of ``arrays`` (what a drawing job carries)."""
     return sum(int(getattr(a, "nbytes", 0)) for a in arrays.values())
 
+
 # prctl's option: the signal a process receives when its parent dies (Linux).
 PR_SET_PDEATHSIG = 1
 
@@ -162,17 +163,16 @@ class DrawingPool:
     computes (``warm``: a function that imports the drawing modules and draws a throw-away
     figure), and then draw the figures given to :func:`draw_all`, which reach them pickled:
     the jobs should be functions that this process has imported (pickled by name) and that
-    import the drawing modules themselves, so that this process never imports matplotlib. The files are the same as
-    drawn in this process. On a machine with one core, without fork, or when the workers
-    cannot start, the pool is empty (:attr:`started` False) and :func:`draw_all` draws as it
-    would without it.
+    import the drawing modules themselves, so that this process never imports matplotlib. The
+    files are the same as drawn in this process. On a machine with one core, without fork, or
+    when the workers cannot start, the pool is empty (:attr:`started` False) and
+    :func:`draw_all` draws as it would without it.
 
     Use it as a context manager around the work: leaving it shuts the workers down (they also
     die with this process, and ignore Ctrl-C, which is this process's to handle).
     """
 
     def __init__(self, workers: int, warm: Callable[[], object] | None = None) -> None:
-        self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
         context = _fork_context() if workers > 1 else None
         if context is None:

@@ -19,6 +19,7 @@ from qukf.replay.contact import contact_seconds, contact_warnings
 from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
+from qukf.runs.outputs import figure_workers
 from qukf.runs.smoothed_estimates import smoothed_name
 from qukf.vehicles import STANDARD_GRAVITY_M_S2
 
@@ -205,14 +206,6 @@ def save_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
                 np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
 
 
-def figure_workers() -> int:
-    """The processes that draw a replay's figures: :data:`FIGURE_WORKERS`, at most the cores
-    this process may use (1: they are drawn in this process)."""
-    from qukf.sim.loop import local_cores
-
-    return max(1, min(FIGURE_WORKERS, local_cores()))
-
-
 def _warm_figures() -> None:
     """What a :func:`drawing_pool`'s worker does while the replay computes: import the figures'
     module (and so matplotlib) and draw a throw-away figure."""
@@ -230,10 +223,11 @@ def _draw_figure(file: str, ts: Mapping[str, Any], info: Mapping[str, Any], path
 
 
 def drawing_pool(figures: bool = True) -> DrawingPool:
-    """The processes that will draw a replay's figures (:func:`figure_workers`), forked now, so
-    that they import matplotlib while the replay computes; give it to :func:`write_outputs`,
-    and leave it (a context manager) when done. Without ``figures``, an empty pool."""
-    return DrawingPool(figure_workers() if figures else 1, warm=_warm_figures)
+    """The processes that will draw a replay's figures (:data:`FIGURE_WORKERS`, at most the
+    cores), forked now, so that they import matplotlib while the replay computes; give it to
+    :func:`write_outputs`, and leave it (a context manager) when done. Without ``figures``, an
+    empty pool."""
+    return DrawingPool(figure_workers(FIGURE_WORKERS) if figures else 1, warm=_warm_figures)
 
 
 def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
@@ -261,7 +255,8 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
             if pool is None or not pool.takes(len(FIGURES), nbytes(ts)):
                 pool = None
                 import qukf.replay.figures  # noqa: F401  (once here, not in each worker forked now)
-            draw_all({f: partial(_draw_figure, f, ts, info, tmp / f) for f in FIGURES}, figure_workers(), pool)
+            draw_all({f: partial(_draw_figure, f, ts, info, tmp / f) for f in FIGURES}, figure_workers(FIGURE_WORKERS),
+                     pool)
             names += ["replay_wrench.png", "replay_innovations.png", "replay_path.png"]
     return [out_dir / n for n in names]
 

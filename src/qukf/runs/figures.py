@@ -8,7 +8,6 @@ have explicit locations.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +17,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from qukf import quaternion as qt
-from qukf._figures import PNG_OPTIONS, draw_all, fixed_layout, line, new_figure, ticks
+from qukf._figures import PNG_OPTIONS, fixed_layout, line, new_figure, ticks
 from qukf._figures import warm_up as plotting_warm_up
 from qukf._io import write_atomic_with
 from qukf.runs.metrics import key
@@ -43,8 +42,6 @@ TIME_TICKS = 4
 # Grid figures: margins and gaps in inches (room for the tick labels and the axis labels, the
 # title above, the legend row below).
 MARGINS = {"left": 0.8, "right": 0.2, "top": 0.6, "bottom": 0.95, "wspace": 0.8, "hspace": 0.3}
-# Worker processes of write_figures (at most the number of cores; 1 draws in this process).
-WORKERS = 2
 
 
 def _style(name: str) -> dict[str, Any]:
@@ -231,9 +228,6 @@ FIGURES = {
     "fig5_attitude_rates.png": fig5_attitude_rates,
     "fig6_wrench.png": fig6_wrench,
 }
-# The order in which the figures are handed to the workers: the slowest first, so that two
-# workers finish at about the same time.
-_BY_COST = ("fig5_attitude_rates.png", "fig4_position_velocity.png", "fig6_wrench.png", "fig3_trajectory.png")
 
 
 def draw_figure(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, fname: str) -> None:
@@ -246,23 +240,3 @@ def draw_figure(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, fn
 def warm_up() -> None:
     """What a figure worker does while the command computes (:func:`qukf._figures.warm_up`)."""
     plotting_warm_up(DPI)
-
-
-def _worker_count(workers: int | None) -> int:
-    """``workers`` (default :data:`WORKERS`), at most the cores this process may use and the figures."""
-    from qukf.sim.loop import local_cores
-
-    return max(1, min(WORKERS if workers is None else workers, local_cores(), len(FIGURES)))
-
-
-def write_figures(ts: Mapping[str, Array], names: Sequence[str], out_dir: Path, *,
-                  workers: int | None = None) -> list[Path]:
-    """Draw the four figures into ``out_dir``; ``names`` are the estimators, in-loop first.
-
-    With ``workers`` > 1 (default :data:`WORKERS`, at most the number of cores) the figures are
-    drawn by forked worker processes, one figure per task; the files are the same either way.
-    Returns the paths in the order of :data:`FIGURES`.
-    """
-    draw_all({str(out_dir / fname): partial(draw_figure, ts, names, out_dir, fname) for fname in _BY_COST},
-             _worker_count(workers))
-    return [out_dir / fname for fname in FIGURES]

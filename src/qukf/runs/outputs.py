@@ -25,16 +25,17 @@ REPORTED_COMPILE_S = 0.5
 
 # Worker processes that draw the four figures (at most the number of cores; 1 draws here).
 FIGURE_WORKERS = 2
-# The figures (those of qukf.runs.figures), the costliest first: the workers take them in turn.
+# The figures (those of qukf.runs.figures), the costliest first, so that two workers finish at
+# about the same time; sorted, they are in the order of the paper (fig3 .. fig6).
 FIGURES_BY_COST = ("fig5_attitude_rates.png", "fig4_position_velocity.png", "fig6_wrench.png", "fig3_trajectory.png")
 
 
-def figure_workers() -> int:
-    """The processes that draw a run's figures: :data:`FIGURE_WORKERS`, at most the cores this
-    process may use (1: they are drawn in this process)."""
+def figure_workers(most: int | None = None) -> int:
+    """The processes that draw a command's figures: ``most`` (default :data:`FIGURE_WORKERS`), at
+    most the cores this process may use (1: they are drawn in this process)."""
     from qukf.sim.loop import local_cores
 
-    return max(1, min(FIGURE_WORKERS, local_cores()))
+    return max(1, min(FIGURE_WORKERS if most is None else most, local_cores()))
 
 
 def _warm_figures() -> None:
@@ -53,7 +54,7 @@ def drawing_pool() -> DrawingPool:
 
 
 def _draw_figure(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, fname: str) -> None:
-    """Draw the figure ``fname`` into ``out_dir`` (a job of :func:`write_outputs`: pickled by name
+    """Draw the figure ``fname`` into ``out_dir`` (a job of :func:`draw_figures`: pickled by name
     to a worker, which imports the figures' module, so that this process need not)."""
     from qukf.runs.figures import draw_figure
 
@@ -73,13 +74,23 @@ def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path,
         names += ["timeseries.npz", "metrics.json", "table.md"]
         estimators = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
         estimators += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in estimators]
-        ts = result.to_arrays()
-        if pool is None or not pool.takes(len(FIGURES_BY_COST), nbytes(ts)):
-            pool = None
-            import qukf.runs.figures  # noqa: F401  (once here, not in each worker forked now)
-        draw_all({f: partial(_draw_figure, ts, estimators, tmp, f) for f in FIGURES_BY_COST}, figure_workers(), pool)
-        names += ["fig3_trajectory.png", "fig4_position_velocity.png", "fig5_attitude_rates.png", "fig6_wrench.png"]
+        names += [p.name for p in draw_figures(result.to_arrays(), estimators, tmp, pool=pool)]
     return [Path(out_dir) / n for n in names]
+
+
+def draw_figures(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, *, workers: int | None = None,
+                 pool: DrawingPool | None = None) -> list[Path]:
+    """Draw the four figures of the time series ``ts`` (:meth:`SimResult.to_arrays`) into
+    ``out_dir``; ``names`` are the estimators, in-loop first. They are drawn by ``pool``'s
+    workers when it has started (and the data fits it), else by ``workers`` processes forked
+    now (default :func:`figure_workers`; 1: in this process); the files are the same either
+    way. Returns the paths in the paper's order."""
+    if pool is None or not pool.takes(len(FIGURES_BY_COST), nbytes(ts)):
+        pool = None
+        import qukf.runs.figures  # noqa: F401  (once here, not in each worker forked now)
+    draw_all({f: partial(_draw_figure, ts, names, out_dir, f) for f in FIGURES_BY_COST}, figure_workers(workers),
+             pool)
+    return [Path(out_dir) / f for f in sorted(FIGURES_BY_COST)]
 
 
 def report_markdown(metrics: Mapping[str, Any]) -> str:
