@@ -91,6 +91,30 @@ def test_a_stream_is_read_only_and_checks_its_shapes() -> None:
                                      "true_wrench", "rotor_thrust", "thrust_torque", "motor_command"}
 
 
+def test_a_log_pickles_read_only_with_its_shared_time(tmp_path: Path) -> None:
+    import pickle
+
+    s = Stream("rate", t=[0.0, 0.1], values=[[1, 2, 3], [4, 5, 6]], fresh=[True, False],
+               columns=("x", "y", "z"), unit="rad/s", frame="body FLU", source="a topic")
+    g = Stream("gyro", t=s.t, values=[[7, 8, 9], [1, 2, 3]], fresh=[True, True],
+               columns=("x", "y", "z"), unit="rad/s", frame="body FLU")
+    log = FlightLog("x.csv", "csv", {"rate": s, "gyro": g}, parameters={"MPC_THR_HOVER": 0.5}, time_origin="first",
+                    time_origin_unix_us=12, truncated_lines=1, dropped_rows=2, metadata={"ver": "1"}, notes=("a note",))
+    back = pickle.loads(pickle.dumps(log))
+    assert (back.path, back.format, back.time_origin, back.time_origin_unix_us, back.truncated_lines,
+            back.dropped_rows, back.notes) == ("x.csv", "csv", "first", 12, 1, 2, ("a note",))
+    assert dict(back.parameters) == {"MPC_THR_HOVER": 0.5} and dict(back.metadata) == {"ver": "1"}
+    for name in ("rate", "gyro"):
+        a, b = log[name], back[name]
+        assert (b.name, b.columns, b.unit, b.frame, b.source) == (a.name, a.columns, a.unit, a.frame, a.source)
+        for field in ("t", "values", "fresh"):
+            np.testing.assert_array_equal(getattr(b, field), getattr(a, field))
+            assert not getattr(b, field).flags.writeable
+    assert back["rate"].t is back["gyro"].t
+    with pytest.raises(TypeError):
+        back.streams["attitude"] = s  # type: ignore[index]
+
+
 def test_the_package_imports_nothing_from_the_filters_models_estimators_or_simulation() -> None:
     code = ("import sys, qukf.logs; "
             "print(','.join(m for m in sys.modules if m.split('.')[:2] in "

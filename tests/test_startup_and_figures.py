@@ -390,9 +390,9 @@ def test_a_pool_leaves_jobs_that_carry_too_much_data_to_workers_forked_at_the_dr
     from qukf import _figure_workers as fw
 
     with plotting.DrawingPool(2) as pool:
-        assert pool.takes(3, fw.POOL_MAX_BYTES // 3)
-        assert not pool.takes(3, fw.POOL_MAX_BYTES // 3 + 1)
-    assert not pool.takes(1, 0)  # shut down
+        assert pool.takes(fw.POOL_MAX_BYTES)
+        assert not pool.takes(fw.POOL_MAX_BYTES + 1)
+    assert not pool.takes(0)  # shut down
     assert fw.nbytes({"a": np.zeros(10), "b": np.zeros((2, 3), dtype=np.float32), "c": "text"}) == 80 + 24
 
 
@@ -402,19 +402,68 @@ def _warm_for_a_minute() -> None:
     time.sleep(60.0)
 
 
-def test_an_error_terminates_the_pools_workers_still_warming_up() -> None:
+def test_an_error_terminates_the_pools_helper_still_warming_up() -> None:
     import multiprocessing
     import time
 
     before = set(multiprocessing.active_children())
     with pytest.raises(ValueError, match="a bad log"), plotting.DrawingPool(2, warm=_warm_for_a_minute):
         deadline = time.monotonic() + SUBPROCESS_TIMEOUT_S
-        while len(set(multiprocessing.active_children()) - before) < 2 and time.monotonic() < deadline:
+        while len(set(multiprocessing.active_children()) - before) < 1 and time.monotonic() < deadline:
             time.sleep(0.05)
         workers = set(multiprocessing.active_children()) - before
-        assert len(workers) == 2
+        assert len(workers) == 1  # one helper: it forks the drawing processes at the drawing
         raise ValueError("a bad log")
     deadline = time.monotonic() + WORKER_DEATH_S
     while any(w.is_alive() for w in workers) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(w.is_alive() for w in workers)
+
+
+def _pid_and(value: int) -> tuple[int, int]:
+    import os
+
+    return os.getpid(), value
+
+
+def _warm_marker(path: Path) -> None:
+    import os
+
+    path.write_text(str(os.getpid()))
+
+
+def _raise_log_error() -> None:
+    from qukf.logs import LogError
+
+    raise LogError("flight.csv: line 3: not a number in column 'x_m'")
+
+
+def test_a_pools_first_task_runs_in_its_helper_before_its_warm_up(tmp_path: Path) -> None:
+    import functools
+    import os
+
+    warm = functools.partial(_warm_marker, tmp_path / "warm")
+    with plotting.DrawingPool(2, warm=warm, first=functools.partial(_pid_and, 7)) as pool:
+        assert pool.started
+        helper, value = pool.first_result()
+        assert value == 7 and helper != os.getpid()
+        assert pool.draw({n: functools.partial(_job_pid, tmp_path / n) for n in ("a", "b")}) == {"a", "b"}
+        # two figures are drawn by two processes the warmed-up helper forked
+        assert int((tmp_path / "warm").read_text()) == helper
+        drawers = {int((tmp_path / n).read_text()) for n in ("a", "b")}
+        assert len(drawers) == 2 and not drawers & {helper, os.getpid()}
+        with pytest.raises(RuntimeError, match="no first task"):
+            pool.first_result()  # taken
+
+
+def test_a_pools_first_task_raises_its_error_here_and_runs_here_without_a_helper() -> None:
+    import functools
+    import os
+
+    from qukf.logs import LogError
+
+    with plotting.DrawingPool(2, first=_raise_log_error) as pool, pytest.raises(LogError, match="line 3"):
+        pool.first_result()
+    with plotting.DrawingPool(1, first=functools.partial(_pid_and, 3)) as pool:
+        assert not pool.started
+        assert pool.first_result() == (os.getpid(), 3)

@@ -4,10 +4,14 @@ matplotlib: a command imports this module without importing matplotlib).
 * :func:`draw_all` runs the drawing jobs of one output folder (name -> a function that writes
   one figure) in processes forked then, one figure per task, when the machine has a second
   core; the jobs are inherited, not pickled;
-* :class:`DrawingPool` forks those workers at a command's start instead, so that they import
-  matplotlib (and draw a throw-away figure, which loads the fonts) on the other core while the
-  command computes; its jobs reach the workers pickled (up to :data:`POOL_MAX_BYTES` of data:
-  a larger run's figures are drawn by workers forked at the drawing).
+* :class:`DrawingPool` forks one helper process at a command's start instead: it imports
+  matplotlib (and draws a throw-away figure, which loads the fonts) on the other core while
+  the command computes, and at the drawing forks the processes that draw, which inherit all
+  that; the jobs reach it pickled (up to :data:`POOL_MAX_BYTES` of data: a larger run's
+  figures are drawn by processes forked by the command at the drawing). The helper may first
+  run one other task, the command's first step (:meth:`DrawingPool.first_result`);
+* :func:`start_drawing` sends the jobs to that helper and returns at once, so that the command
+  writes its other outputs while they are drawn.
 
 Either way the files are the same as drawn in the calling process, which draws whatever the
 workers could not (no fork, one core, a worker that died). A worker dies with the process that
@@ -25,11 +29,11 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-__all__ = ["POOL_MAX_BYTES", "DrawingPool", "draw_all", "nbytes"]
+__all__ = ["POOL_MAX_BYTES", "Drawing", "DrawingPool", "draw_all", "nbytes", "start_drawing"]
 
-# The most data (bytes, summed over the jobs) that a DrawingPool's jobs may carry: each job is
-# pickled whole in this process before it is sent, so a larger run's figures are drawn by
-# workers forked at the drawing instead, which inherit the data without a copy.
+# The most data (bytes) that a DrawingPool's jobs may carry together: they are pickled in this
+# process before they are sent, so a larger run's figures are drawn by workers forked at the
+# drawing instead, which inherit the data without a copy.
 POOL_MAX_BYTES = 48 * 2**20
 
 
@@ -69,24 +73,26 @@ def _run_job(name: str) -> None:
     _JOBS[name]()
 
 
-def _call(job: Callable[[], object]) -> None:
-    """Worker task of a :class:`DrawingPool`: run the (pickled) job."""
-    job()
+def _call(job: Callable[[], Any]) -> Any:
+    """Task of a :class:`DrawingPool`'s helper: run the (pickled) function; its result."""
+    return job()
 
 
-def _start_drawing_worker(parent_pid: int, warm: Callable[[], object] | None, turn: Any) -> None:
-    """Initialiser of a :class:`DrawingPool`'s workers: die with the parent
-    (:func:`_die_with_parent`), leave Ctrl-C to it (the parent shuts the pool; a worker
-    interrupted in its imports would print a traceback of its own), then ``warm()`` holding the
-    lock ``turn``: one worker at a time, so that the workers take one core from the command,
-    not two."""
+def _start_helper(parent_pid: int) -> None:
+    """Initialiser of a :class:`DrawingPool`'s helper process: die with the parent
+    (:func:`_die_with_parent`), and leave Ctrl-C to it (the parent shuts the pool; a helper
+    interrupted in its imports would print a traceback of its own)."""
     import signal
 
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if warm is not None:
-        with turn:
-            warm()
+
+
+def _draw_batch(jobs: Mapping[str, Callable[[], object]], workers: int) -> None:
+    """Task of a :class:`DrawingPool`'s helper: the (unpickled) jobs, drawn by ``workers``
+    processes it forks now (they inherit its imports, its loaded fonts and the jobs' data), and
+    what they left, here (:func:`draw_all`)."""
+    draw_all(jobs, workers)
 
 
 def _fork_context() -> Any:
@@ -155,66 +161,121 @@ def _draw_forked(jobs: Mapping[str, Callable[[], object]], workers: int) -> set[
 
 
 class DrawingPool:
-    """Drawing processes forked *before* the work whose figures they will draw.
+    """A helper process forked *before* the work whose figures it will draw.
 
     A command that writes figures spends about half a second importing matplotlib (and
-    drawing a first figure loads its fonts). Forked at the command's start, ``workers``
-    processes do that, one after the other, on the machine's other core while this one
-    computes (``warm``: a function that imports the drawing modules and draws a throw-away
-    figure), and then draw the figures given to :func:`draw_all`, which reach them pickled:
-    the jobs should be functions that this process has imported (pickled by name) and that
-    import the drawing modules themselves, so that this process never imports matplotlib. The
-    files are the same as drawn in this process. On a machine with one core, without fork, or
-    when the workers cannot start, the pool is empty (:attr:`started` False) and
-    :func:`draw_all` draws as it would without it.
+    drawing a first figure loads its fonts). Forked at the command's start, the helper does
+    that once, on the machine's other core, while this process computes (``warm``: a function
+    that imports the drawing modules and draws a throw-away figure). The figures given to
+    :func:`draw_all` then reach it pickled, in one batch, and it forks ``workers`` processes
+    that draw them in parallel, each inheriting the warm imports. The jobs should be functions
+    that this process has imported (pickled by name) and that import the drawing modules
+    themselves, so that this process never imports matplotlib. The files are the same as drawn
+    in this process.
 
-    Use it as a context manager around the work: leaving it shuts the workers down (they also
-    die with this process, and ignore Ctrl-C, which is this process's to handle).
+    ``first``, a picklable function of no arguments, runs in the helper before it warms up
+    (a command's first step, reading its input, while this process loads its compiler); its
+    result is :meth:`first_result`.
+
+    With one core (``workers`` 1), without fork, or when the helper cannot start, the pool is
+    empty (:attr:`started` False): :func:`draw_all` draws as it would without it, and
+    :meth:`first_result` calls ``first`` here. Use it as a context manager around the work:
+    leaving it shuts the helper down (it also dies with this process, and ignores Ctrl-C,
+    which is this process's to handle).
     """
 
-    def __init__(self, workers: int, warm: Callable[[], object] | None = None) -> None:
+    def __init__(self, workers: int, warm: Callable[[], object] | None = None,
+                 first: Callable[[], Any] | None = None) -> None:
         self._pool: ProcessPoolExecutor | None = None
+        self._workers = workers
+        self._first = first
+        self._first_future: Future[Any] | None = None
         context = _fork_context() if workers > 1 else None
         if context is None:
             return
         try:
-            self._pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_drawing_worker,
-                                             initargs=(os.getpid(), warm, context.Lock()))
-            # With fork, the first task forks every worker at once; each then warms up.
-            self._pool.submit(gc.collect)
+            self._pool = ProcessPoolExecutor(1, mp_context=context, initializer=_start_helper,
+                                             initargs=(os.getpid(),))
+            # The first task forks the helper; it runs its tasks in the order given.
+            if first is not None:
+                self._first_future = self._pool.submit(_call, first)
+            if warm is not None or first is None:
+                self._pool.submit(_call, warm if warm is not None else gc.collect)
         except (OSError, BrokenProcessPool) as exc:
-            warnings.warn(f"the figures will be drawn in this process: could not start workers ({exc})",
+            warnings.warn(f"the figures will be drawn in this process: could not start a helper ({exc})",
                           RuntimeWarning, stacklevel=2)
             self.close()
 
     @property
     def started(self) -> bool:
-        """Whether the workers were started (and not yet shut down)."""
+        """Whether the helper was started (and not yet shut down)."""
         return self._pool is not None
 
-    def takes(self, n_jobs: int, payload_bytes: int) -> bool:
-        """Whether the pool should draw ``n_jobs`` jobs that each carry ``payload_bytes``: it
-        has started, and their pickles stay within :data:`POOL_MAX_BYTES`."""
-        return self.started and n_jobs * payload_bytes <= POOL_MAX_BYTES
+    def first_result(self) -> Any:
+        """What ``first`` returned (in the helper, or here when the pool is empty or the helper
+        died); an error it raised is raised here."""
+        future, self._first_future = self._first_future, None
+        first, self._first = self._first, None
+        if first is None:
+            raise RuntimeError("this DrawingPool was given no first task, or its result was taken")
+        if future is not None:
+            try:
+                return future.result()
+            except BrokenProcessPool:
+                pass
+        return first()
 
-    def draw(self, jobs: Mapping[str, Callable[[], object]]) -> set[str]:
-        """Draw the (picklable) jobs in the workers, in the order given; the names of those done
-        (see :func:`_collect`); none when the pool is not :attr:`started`."""
+    def takes(self, payload_bytes: int) -> bool:
+        """Whether the pool should draw jobs that carry ``payload_bytes`` together: it has
+        started, and their pickle stays within :data:`POOL_MAX_BYTES`."""
+        return self.started and payload_bytes <= POOL_MAX_BYTES
+
+    def start(self, jobs: Mapping[str, Callable[[], object]]) -> Future[None] | None:
+        """Send the (picklable) jobs to the helper, which starts drawing them at once; None when
+        the pool is not :attr:`started` or could not take them. Wait with :meth:`finish`."""
         pool = self._pool
         if pool is None:
+            return None
+        try:
+            return pool.submit(_draw_batch, dict(jobs), self._workers)
+        except (OSError, BrokenProcessPool, RuntimeError) as exc:
+            warnings.warn(f"drawing the figures in this process: the helper is gone ({exc})",
+                          RuntimeWarning, stacklevel=3)
+            return None
+
+    def finish(self, drawing: Future[None] | None, jobs: Mapping[str, Callable[[], object]]) -> set[str]:
+        """Wait for the jobs sent by :meth:`start` (``drawing``); the names of those done: all
+        of them, or none when the helper died (a warning is issued, and the caller draws
+        them). An error raised by a job is raised here, with a note naming the job."""
+        if drawing is None:
             return set()
-        return _collect(pool, lambda name: pool.submit(_call, jobs[name]), list(jobs))
+        try:
+            drawing.result()
+        except BrokenProcessPool as exc:
+            warnings.warn(f"drawing the figures in this process: the helper died ({exc})",
+                          RuntimeWarning, stacklevel=3)
+            return set()
+        except BaseException:
+            self.close(wait=False)
+            raise
+        return set(jobs)
+
+    def draw(self, jobs: Mapping[str, Callable[[], object]]) -> set[str]:
+        """Draw the (picklable) jobs in the helper's processes and wait (:meth:`start`, then
+        :meth:`finish`); the names of those done; none when the pool is not :attr:`started`."""
+        return self.finish(self.start(jobs), jobs)
 
     def close(self, wait: bool = True) -> None:
-        """Shut the workers down: idle ones exit at once. With ``wait`` a worker still warming
-        up is waited for; without (an error ends the command), it is terminated, so that a bad
+        """Shut the helper down: idle, it exits at once. With ``wait`` a helper still busy (warming
+        up) is waited for; without (an error ends the command), it is terminated, so that a bad
         input's one line is not followed by a second of matplotlib's import."""
         pool = self._pool
         if pool is None:
             return
         self._pool = None
+        self._first_future = None
         # concurrent.futures keeps its processes in a private mapping; without it (another
-        # Python) the workers end when they find the pool shut, as with ``wait``.
+        # Python) the helper ends when it finds the pool shut, as with ``wait``.
         workers = [] if wait else list(getattr(pool, "_processes", {}).values())
         pool.shutdown(wait=wait, cancel_futures=True)
         for proc in workers:
@@ -224,20 +285,48 @@ class DrawingPool:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
-        # On an error (a bad log, Ctrl-C) the command ends at once: workers that may still be
-        # importing matplotlib are terminated, not waited for.
+        # On an error (a bad log, Ctrl-C) the command ends at once: a helper that may still be
+        # importing matplotlib is terminated, not waited for.
         self.close(wait=exc_type is None)
 
 
+class Drawing:
+    """Figures being drawn (:func:`start_drawing`): :meth:`finish` waits for them, and draws here
+    whatever the helper could not."""
+
+    def __init__(self, jobs: Mapping[str, Callable[[], object]], workers: int, pool: DrawingPool | None) -> None:
+        self._jobs = jobs
+        self._workers = workers
+        self._pool = pool if pool is not None and pool.started else None
+        self._future = self._pool.start(jobs) if self._pool is not None else None
+
+    def finish(self) -> None:
+        """Wait for the figures; draw here (or in processes forked now) those not drawn."""
+        if self._pool is not None:
+            done = self._pool.finish(self._future, self._jobs)
+        else:
+            jobs, workers = self._jobs, self._workers
+            done = _draw_forked(jobs, workers) if workers > 1 and len(jobs) > 1 else set()
+        for name, job in self._jobs.items():
+            if name not in done:
+                try:
+                    job()
+                except BaseException as exc:
+                    exc.add_note(f"(while drawing {name})")
+                    raise
+
+
+def start_drawing(jobs: Mapping[str, Callable[[], object]], workers: int, pool: DrawingPool | None = None) -> Drawing:
+    """Start drawing ``jobs`` (name -> a function that writes one figure) in ``pool``'s helper
+    when it has started (the jobs are then pickled to it), so that this process may write its
+    other outputs meanwhile; :meth:`Drawing.finish` waits (and, without a pool, draws them in
+    ``workers`` processes forked then, or here)."""
+    return Drawing(jobs, workers, pool)
+
+
 def draw_all(jobs: Mapping[str, Callable[[], object]], workers: int, pool: DrawingPool | None = None) -> None:
-    """Run every drawing job of ``jobs`` (name -> a function that writes one figure): in the
-    workers of ``pool`` when it has started (the jobs are then pickled to them), else in
-    ``workers`` processes forked now when ``workers > 1`` (the costliest jobs should come first,
-    so that the workers finish at about the same time), and whatever they left in this one."""
-    if pool is not None and pool.started:
-        done = pool.draw(jobs)
-    else:
-        done = _draw_forked(jobs, workers) if workers > 1 and len(jobs) > 1 else set()
-    for name, job in jobs.items():
-        if name not in done:
-            job()
+    """Run every drawing job of ``jobs`` (name -> a function that writes one figure): in
+    ``pool``'s helper when it has started (the jobs are then pickled to it), else in ``workers``
+    processes forked now when ``workers > 1`` (the costliest jobs should come first, so that
+    the workers finish at about the same time), and whatever they left in this one."""
+    start_drawing(jobs, workers, pool).finish()

@@ -9,8 +9,8 @@ most of the cost of writing a run's outputs.
 * PNG compression level 1 (:data:`PNG_OPTIONS`);
 * the figures of one output folder drawn in forked worker processes, one figure per task
   (:func:`draw_all`), when the machine has a second core; the files are the same either way;
-* those workers forked at a command's start (:class:`DrawingPool`), so that they import
-  matplotlib while the command computes.
+* or by a helper forked at a command's start (:class:`DrawingPool`), which imports matplotlib
+  while the command computes, and at the drawing forks the processes that draw.
 
 This module knows nothing of drones or of results: it only draws what it is given.
 """
@@ -106,7 +106,7 @@ def line(ax: Axes, t: Array, y: Array, style: Mapping[str, Any]) -> None:
 
 
 def warm_up(dpi: float) -> None:
-    """Draw and discard a small figure with text and a line at ``dpi`` (what a figure worker
+    """Draw and discard a small figure with text and a line at ``dpi`` (what a figure helper
     does while its command computes): it loads the fonts and the PNG writer."""
     import io
 

@@ -225,3 +225,19 @@ def jit_uncached(fn: F) -> F:
     which are cached.
     """
     return _loaded(numba.njit(cache=False, nogil=True, error_model="numpy")(fn))  # type: ignore[no-any-return]
+
+
+@jit
+def _one_more(x: float) -> float:
+    return x + 1.0
+
+
+def load_compiler() -> None:
+    """Load numba's code generator now, by a call to a tiny compiled function.
+
+    A process's first compiled call loads numba's lowering registries (it imports the rest of
+    numba, and SciPy's BLAS for ``np.dot``): about 0.4 s, whichever function it is, cached or
+    not. A command that waits for its input in another process (``qukf replay`` reads its log
+    in the figures' helper) spends that wait here instead of after it.
+    """
+    _one_more(0.0)

@@ -6,13 +6,15 @@ import argparse
 import math
 import sys
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
+from qukf._figure_workers import POOL_MAX_BYTES
 from qukf.configio import ConfigError
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.filters.base import FilterInputError
-from qukf.logs import LogError, read_log
+from qukf.logs import FlightLog, LogError, read_log
 from qukf.replay.calibration import load_calibration
 from qukf.replay.fused import REPLAY_SENSORS, parse_sensors
 from qukf.replay.outputs import drawing_pool, log_name, report_text, summary, write_outputs
@@ -102,6 +104,7 @@ def command(args: argparse.Namespace) -> int:
     """``qukf replay``: read, check, calibrate, run, write, print. Bad input is a
     :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
     from qukf._io import check_output_file, check_output_folder
+    from qukf._jit import load_compiler
     from qukf.runs.run import RunConfig, load_run_config
     from qukf.vehicles.text import warn_marginal
 
@@ -125,11 +128,16 @@ def command(args: argparse.Namespace) -> int:
 
             check_bags()
             check_output_file(args.export_mcap, "--export-mcap")
-        # The figures' workers are forked now: they import matplotlib while the log is read and run.
-        with drawing_pool(not args.no_figures) as pool:
-            t0 = time.perf_counter()
-            log = read_log(args.log, format=args.format, mocap=args.mocap, topics=args.topics, stamps=args.stamps)
-            parse_s = time.perf_counter() - t0
+        reader = partial(_read_log_timed, args.log, args.format, args.mocap, args.topics, args.stamps)
+        ahead = _bytes_on_disk(args.log) + _bytes_on_disk(args.mocap) <= READ_AHEAD_MAX_BYTES
+        # The figures' helper is forked now. It reads a small log while this process loads its
+        # compiler, then imports matplotlib while the replay runs.
+        with drawing_pool(not args.no_figures, first=reader if ahead else None) as pool:
+            if ahead:
+                load_compiler()
+                log, parse_s = pool.first_result()
+            else:
+                log, parse_s = reader()
             out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
             check_output_folder(out)  # before the work, not after it
             vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
@@ -153,6 +161,33 @@ def command(args: argparse.Namespace) -> int:
     print(report_text(result, info))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+# A log of at most this many bytes (a folder's files summed, with its mocap log) is read in the
+# figures' helper, while this process loads its compiler; its arrays come back pickled, so a
+# larger one is read here.
+READ_AHEAD_MAX_BYTES = POOL_MAX_BYTES
+
+
+def _read_log_timed(path: Path, format: str | None, mocap: Path | None, topics: Path | None,
+                    stamps: str) -> tuple[FlightLog, float]:
+    """:func:`~qukf.logs.read_log` and the seconds it took (a task of the figures' helper)."""
+    t0 = time.perf_counter()
+    log = read_log(path, format=format, mocap=mocap, topics=topics, stamps=stamps)
+    return log, time.perf_counter() - t0
+
+
+def _bytes_on_disk(path: Path | None) -> int:
+    """The size of the file ``path``, or of the regular files in the folder ``path`` (a rosbag2);
+    0 for None or what cannot be read (the reader says what is wrong with it)."""
+    if path is None:
+        return 0
+    try:
+        if path.is_dir():
+            return sum(p.stat().st_size for p in path.iterdir() if p.is_file())
+        return path.stat().st_size
+    except OSError:
+        return 0
 
 
 def _record_every(text: str) -> int | None:

@@ -81,6 +81,15 @@ def _readonly(a: ArrayLike, dtype: type) -> NDArray[Any]:
     return out
 
 
+def _unpickled_stream(name: str, t: Array, values: Array, fresh: BoolArray, columns: tuple[str, ...], unit: str,
+                      frame: str, source: str) -> Stream:
+    """A :class:`Stream` from its pickle: its arrays (fresh copies, which only the unpickler
+    holds) made read-only in place, so that streams that shared their time still do."""
+    for a in (t, values, fresh):
+        a.flags.writeable = False
+    return Stream(name, t, values, fresh, columns, unit, frame, source)
+
+
 @dataclass(frozen=True)
 class Stream:
     """One signal of a flight log: ``N`` samples of ``k`` numbers.
@@ -123,6 +132,11 @@ class Stream:
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "values", values)
         object.__setattr__(self, "fresh", fresh)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # Unpickled (a log read in a helper process) through the constructor, read-only again.
+        return (_unpickled_stream, (self.name, self.t, self.values, self.fresh, self.columns, self.unit, self.frame,
+                                    self.source))
 
     @property
     def n(self) -> int:
@@ -226,6 +240,12 @@ class FlightLog:
         object.__setattr__(self, "streams", MappingProxyType(dict(self.streams)))
         object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # Pickled (a log read in a helper process) with plain dicts: a mapping proxy has no pickle.
+        return (FlightLog, (self.path, self.format, dict(self.streams), dict(self.parameters), self.time_origin,
+                            self.time_origin_unix_us, self.truncated_lines, self.dropped_rows, dict(self.metadata),
+                            self.notes))
 
     def __getitem__(self, name: str) -> Stream:
         return self.require(name)

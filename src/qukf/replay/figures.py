@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -31,10 +31,13 @@ COLORS = {"qukf-coupled": "tab:blue", "ekf-coupled": "tab:red", "qukf-paper": "t
 CAL_SHADE: dict[str, Any] = {"color": "gold", "alpha": 0.25, "lw": 0, "label": "calibration window"}
 CONTACT_SHADE: dict[str, Any] = {"color": "0.5", "alpha": 0.15, "lw": 0, "label": "on the ground or held"}
 WINDOW_EDGE: dict[str, Any] = {"color": "0.4", "lw": 0.7, "ls": ":"}
+NOTE_BOX: dict[str, Any] = {"boxstyle": "round", "facecolor": "white", "edgecolor": "0.8", "alpha": 0.8}
 # At most this many points per band and NIS series (every k-th update; the lines are M4-reduced
 # instead): the figures stay small and quick.
 MAX_POINTS = 4000
 AXES_LABELS = ("x", "y", "z")
+# Intervals between the y ticks of an innovation panel (about; a row of the figure is 2.2 in tall).
+INNOVATION_Y_BINS = 5
 # The y-range of the wrench panels covers the estimates and their bands from this long after the
 # start on (s): the first second's bands are the initial covariance's (1 N, 1 N m), not news.
 YLIM_AFTER_S = 1.0
@@ -44,18 +47,21 @@ def _figure(width: float, height: float) -> Figure:
     return new_figure(width, height, DPI)
 
 
-def _cheap_ticks(axes: np.ndarray) -> None:
+def _cheap_ticks(axes: np.ndarray, y_bins: int | Literal["auto"] = "auto") -> None:
     """Only the visible ticks on every axis of the grid ``axes`` (matplotlib's ``Tick`` objects are
-    most of a figure's drawing time), and on the logarithmic ones no minor ticks and labels
-    without mathtext (``0.01``, ``1e+04``)."""
+    most of a figure's drawing time): at most about ``y_bins`` intervals on a linear y-axis,
+    the time axis's ticks on the bottom row only (the rows above share it), and on the
+    logarithmic axes no minor ticks and labels without mathtext (``0.01``, ``1e+04``)."""
     axes.flat[0].xaxis.set_major_locator(ticks())  # shared by all the axes
+    for ax in axes[:-1].flat:
+        ax.xaxis.set_tick_params(which="both", bottom=False, labelbottom=False)
     for ax in axes.flat:
         if ax.get_yscale() == "log":
             ax.yaxis.set_major_locator(LogLocator(numticks=5))
             ax.yaxis.set_minor_locator(NullLocator())
             ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
         else:
-            ax.yaxis.set_major_locator(ticks())
+            ax.yaxis.set_major_locator(ticks(y_bins))
 
 
 def _key(name: str) -> str:
@@ -137,6 +143,17 @@ def wrench_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: P
     return path
 
 
+def _innovation_ylim(ax: Axes, t: np.ndarray, nu: np.ndarray, var: np.ndarray) -> None:
+    """The y-range of an innovation panel: its innovations and +-2 sqrt(S_ii) from
+    :data:`YLIM_AFTER_S` on (the first updates' are the initial covariance's, not news)."""
+    late = t >= t[0] + YLIM_AFTER_S if t.size else t.astype(bool)
+    spread = np.concatenate([np.abs(nu[late]).ravel(), 2.0 * np.sqrt(var[late]).ravel()])
+    spread = spread[np.isfinite(spread)]
+    if spread.size:
+        top = 1.05 * max(float(spread.max()), 1e-12)
+        ax.set_ylim(-top, top)
+
+
 def innovations_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], path: Path) -> Path:
     """Per sensor the first estimator fused (a row each): innovations with +-2 sqrt(S_ii), and
     the NIS against its gate."""
@@ -162,22 +179,26 @@ def innovations_figure(ts: Mapping[str, np.ndarray], info: Mapping[str, Any], pa
             line(ax, tt, nu[have, j], {"color": c, "lw": 0.6, "label": AXES_LABELS[j - a]})
             line(ax, tt, 2 * sd, {"color": c, "lw": 0.5, "ls": "--"})
             line(ax, tt, -2 * sd, {"color": c, "lw": 0.5, "ls": "--"})
+        _innovation_ylim(ax, tt, nu[have, a:b], var[have, a:b])
         ax.set_ylabel(f"{s} innovation ({units.get(s, '')})", fontsize=8)
-        ax.legend(fontsize=6, loc="upper right", ncol=3, title="dashed: ±2√S", title_fontsize=6)
+        if g == 0:  # the colours and the dashes are the same on every row
+            ax.legend(fontsize=6, loc="upper right", ncol=3, title="dashed: ±2√S", title_fontsize=6)
         ax = axes[g, 1]
         v = nis[have, g]
         ax.semilogy(tt[sl], np.clip(v[sl], 1e-4, None), ".", ms=1.5, color="tab:blue")
-        ax.axhline(float(gates[g]), color="tab:red", lw=0.8, label=f"gate {float(gates[g]):.2f}")
+        ax.axhline(float(gates[g]), color="tab:red", lw=0.8)
         n_out = int(np.count_nonzero(v > gates[g]))
         ax.set_ylabel(f"{s} NIS", fontsize=8)
-        ax.legend(fontsize=6, loc="upper right", title=f"{n_out} of {v.size} above", title_fontsize=6)
+        # a text, not a legend: a legend's boxes cost a tenth of the figure
+        ax.text(0.99, 0.97, f"gate (red) {float(gates[g]):.2f}: {n_out} of {v.size} above", transform=ax.transAxes,
+                ha="right", va="top", fontsize=6, bbox=NOTE_BOX)
         for ax in axes[g]:
             _mark_windows(ax, ts, False)
             ax.tick_params(labelsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("t (s from the log's first sample)", fontsize=8)
     fig.suptitle(f"{info['log']}: innovations of {name} and their gates", fontsize=9)
-    _cheap_ticks(axes)
+    _cheap_ticks(axes, y_bins=INNOVATION_Y_BINS)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.93, bottom=0.08, hspace=0.15, wspace=0.22)
     fig.savefig(path, **PNG_OPTIONS)
     return path

@@ -4,14 +4,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from qukf._figure_workers import DrawingPool, draw_all, nbytes
+from qukf._figure_workers import DrawingPool, nbytes, start_drawing
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
@@ -207,7 +207,7 @@ def save_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
 
 
 def _warm_figures() -> None:
-    """What a :func:`drawing_pool`'s worker does while the replay computes: import the figures'
+    """What a :func:`drawing_pool`'s helper does while the replay computes: import the figures'
     module (and so matplotlib) and draw a throw-away figure."""
     from qukf.replay.figures import warm_up
 
@@ -215,32 +215,43 @@ def _warm_figures() -> None:
 
 
 def _draw_figure(file: str, ts: Mapping[str, Any], info: Mapping[str, Any], path: Path) -> None:
-    """Draw the figure ``file`` into ``path`` (a job of :func:`write_outputs`: pickled by name to a
-    worker, which imports the figures' module, so that this process need not)."""
+    """Draw the figure ``file`` into ``path`` (a job of :func:`write_outputs`: pickled by name to the
+    helper, which imports the figures' module, so that this process need not)."""
     from qukf.replay.figures import draw
 
     draw(file, ts, info, path)
 
 
-def drawing_pool(figures: bool = True) -> DrawingPool:
-    """The processes that will draw a replay's figures (:data:`FIGURE_WORKERS`, at most the
-    cores), forked now, so that they import matplotlib while the replay computes; give it to
-    :func:`write_outputs`, and leave it (a context manager) when done. Without ``figures``, an
-    empty pool."""
-    return DrawingPool(figure_workers(FIGURE_WORKERS) if figures else 1, warm=_warm_figures)
+def drawing_pool(figures: bool = True, first: Callable[[], Any] | None = None) -> DrawingPool:
+    """The helper process that will draw a replay's figures (in :data:`FIGURE_WORKERS` processes,
+    at most the cores), forked now, so that it imports matplotlib while the replay computes;
+    give it to :func:`write_outputs`, and leave it (a context manager) when done. ``first`` (a
+    picklable function: reading the log) runs in it before that, its result
+    :meth:`~qukf._figure_workers.DrawingPool.first_result`. Without ``figures`` the helper only
+    runs ``first``; without either, the pool is empty."""
+    if not figures and first is None:
+        return DrawingPool(1)
+    return DrawingPool(figure_workers(FIGURE_WORKERS), warm=_warm_figures if figures else None, first=first)
 
 
 def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
                   info: Mapping[str, Any] | None = None, pool: DrawingPool | None = None) -> list[Path]:
     """``timeseries.npz``, ``replay.json`` (``info``, default :func:`summary` of ``result``),
-    ``calibration.json`` (with a calibration) and the figures (drawn by ``pool``'s workers when
-    it has started, see :func:`drawing_pool`), all written into a folder beside ``out_dir`` and
-    then moved into it: on an error nothing of this replay is left in ``out_dir``. Returns the
-    paths written."""
+    ``calibration.json`` (with a calibration) and the figures (drawn by ``pool``'s helper when
+    it has started, see :func:`drawing_pool`, while the files are written), all written into a
+    folder beside ``out_dir`` and then moved into it: on an error nothing of this replay is
+    left in ``out_dir``. Returns the paths written."""
     out_dir = Path(out_dir)
     with atomic_directory(out_dir) as (tmp, names):
         ts = timeseries(result)
         info = summary(result) if info is None else info
+        drawing = None
+        if figures:
+            if pool is None or not pool.takes(nbytes(ts)):
+                pool = None
+                import qukf.replay.figures  # noqa: F401  (once here, not in each worker forked at the drawing)
+            drawing = start_drawing({f: partial(_draw_figure, f, ts, info, tmp / f) for f in FIGURES},
+                                    figure_workers(FIGURE_WORKERS), pool)
         save_npz(tmp / "timeseries.npz", ts)
         names.append("timeseries.npz")
         write_json_atomic(tmp / "replay.json", info)
@@ -251,12 +262,8 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
                 cal_json["applied_to"] = log_name(result.log)
             write_json_atomic(tmp / "calibration.json", cal_json)
             names.append("calibration.json")
-        if figures:
-            if pool is None or not pool.takes(len(FIGURES), nbytes(ts)):
-                pool = None
-                import qukf.replay.figures  # noqa: F401  (once here, not in each worker forked now)
-            draw_all({f: partial(_draw_figure, f, ts, info, tmp / f) for f in FIGURES}, figure_workers(FIGURE_WORKERS),
-                     pool)
+        if drawing is not None:
+            drawing.finish()
             names += ["replay_wrench.png", "replay_innovations.png", "replay_path.png"]
     return [out_dir / n for n in names]
 

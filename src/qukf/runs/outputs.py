@@ -10,7 +10,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from qukf._figure_workers import DrawingPool, draw_all, nbytes
+from qukf._figure_workers import Drawing, DrawingPool, nbytes, start_drawing
 from qukf._io import atomic_directory, write_atomic, write_json_atomic
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.runs import metrics as mx
@@ -39,7 +39,7 @@ def figure_workers(most: int | None = None) -> int:
 
 
 def _warm_figures() -> None:
-    """What a :func:`drawing_pool`'s worker does while the run computes: import the figures'
+    """What a :func:`drawing_pool`'s helper does while the run computes: import the figures'
     module (and so matplotlib) and draw a throw-away figure."""
     from qukf.runs.figures import warm_up
 
@@ -47,15 +47,15 @@ def _warm_figures() -> None:
 
 
 def drawing_pool() -> DrawingPool:
-    """The processes that will draw a run's figures (:func:`figure_workers`), forked now, so that
-    they import matplotlib while the run computes; give it to :func:`write_outputs`, and leave
-    it (a context manager) when done."""
+    """The helper process that will draw a run's figures (in :func:`figure_workers` processes),
+    forked now, so that it imports matplotlib while the run computes; give it to
+    :func:`write_outputs`, and leave it (a context manager) when done."""
     return DrawingPool(figure_workers(), warm=_warm_figures)
 
 
 def _draw_figure(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, fname: str) -> None:
     """Draw the figure ``fname`` into ``out_dir`` (a job of :func:`draw_figures`: pickled by name
-    to a worker, which imports the figures' module, so that this process need not)."""
+    to the helper, which imports the figures' module, so that this process need not)."""
     from qukf.runs.figures import draw_figure
 
     draw_figure(ts, names, out_dir, fname)
@@ -64,33 +64,45 @@ def _draw_figure(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, fna
 def write_outputs(result: SimResult, metrics: dict[str, Any], out_dir: Path,
                   pool: DrawingPool | None = None) -> list[Path]:
     """``timeseries.npz``, ``metrics.json``, ``table.md`` and the four figures (drawn by ``pool``'s
-    workers when it has started, see :func:`drawing_pool`) into ``out_dir``, as one set
-    (:func:`qukf._io.atomic_directory`): a run killed half-way leaves no half-written file, and
-    no file of an earlier run beside those of this one. Returns the paths written."""
+    helper when it has started, see :func:`drawing_pool`, while the files are written) into
+    ``out_dir``, as one set (:func:`qukf._io.atomic_directory`): a run killed half-way leaves
+    no half-written file, and no file of an earlier run beside those of this one. Returns the
+    paths written."""
     with atomic_directory(out_dir) as (tmp, names):
+        estimators = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
+        estimators += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in estimators]
+        drawing, figures = start_figures(result.to_arrays(), estimators, tmp, pool=pool)
         result.save_npz(tmp / "timeseries.npz")
         write_json_atomic(tmp / "metrics.json", metrics)
         write_atomic(tmp / "table.md", report_markdown(metrics))
         names += ["timeseries.npz", "metrics.json", "table.md"]
-        estimators = [result.in_loop] if result.in_loop in ESTIMATOR_NAMES else []
-        estimators += [n for n in ESTIMATOR_NAMES if n in result.estimates and n not in estimators]
-        names += [p.name for p in draw_figures(result.to_arrays(), estimators, tmp, pool=pool)]
+        drawing.finish()
+        names += [p.name for p in figures]
     return [Path(out_dir) / n for n in names]
+
+
+def start_figures(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, *, workers: int | None = None,
+                  pool: DrawingPool | None = None) -> tuple[Drawing, list[Path]]:
+    """Start drawing the four figures of the time series ``ts`` (:meth:`SimResult.to_arrays`)
+    into ``out_dir``; ``names`` are the estimators, in-loop first. They are drawn by ``pool``'s
+    helper when it has started (and the data fits it), else by ``workers`` processes forked at
+    :meth:`~qukf._figure_workers.Drawing.finish` (default :func:`figure_workers`; 1: in this
+    process); the files are the same either way. Returns the drawing (finish it) and the
+    paths, in the paper's order."""
+    if pool is None or not pool.takes(nbytes(ts)):
+        pool = None
+        import qukf.runs.figures  # noqa: F401  (once here, not in each worker forked at the drawing)
+    drawing = start_drawing({f: partial(_draw_figure, ts, names, out_dir, f) for f in FIGURES_BY_COST},
+                            figure_workers(workers), pool)
+    return drawing, [Path(out_dir) / f for f in sorted(FIGURES_BY_COST)]
 
 
 def draw_figures(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, *, workers: int | None = None,
                  pool: DrawingPool | None = None) -> list[Path]:
-    """Draw the four figures of the time series ``ts`` (:meth:`SimResult.to_arrays`) into
-    ``out_dir``; ``names`` are the estimators, in-loop first. They are drawn by ``pool``'s
-    workers when it has started (and the data fits it), else by ``workers`` processes forked
-    now (default :func:`figure_workers`; 1: in this process); the files are the same either
-    way. Returns the paths in the paper's order."""
-    if pool is None or not pool.takes(len(FIGURES_BY_COST), nbytes(ts)):
-        pool = None
-        import qukf.runs.figures  # noqa: F401  (once here, not in each worker forked now)
-    draw_all({f: partial(_draw_figure, ts, names, out_dir, f) for f in FIGURES_BY_COST}, figure_workers(workers),
-             pool)
-    return [Path(out_dir) / f for f in sorted(FIGURES_BY_COST)]
+    """The four figures of :func:`start_figures`, drawn; their paths, in the paper's order."""
+    drawing, paths = start_figures(ts, names, out_dir, workers=workers, pool=pool)
+    drawing.finish()
+    return paths
 
 
 def report_markdown(metrics: Mapping[str, Any]) -> str:
