@@ -351,8 +351,12 @@ def test_a_replay_draws_its_figures_without_importing_matplotlib_the_same_as_dra
             f"assert main(['replay', {str(csv)!r}, '--out', {str(tmp_path / 'pool')!r}, '--no-progress']) == 0")
     modules = _modules_after(code)
     assert "qukf.replay.outputs" in modules and _loaded(modules, "matplotlib") == []
-    monkeypatch.setattr(outputs, "FIGURE_WORKERS", 1)  # an empty pool: every figure drawn in this process
+    monkeypatch.setattr(outputs, "FIGURE_WORKERS", 1)  # an empty pool: the log read, every figure drawn here
     assert main(["replay", str(csv), "--out", str(tmp_path / "here"), "--no-progress"]) == 0
+    with np.load(tmp_path / "pool" / "timeseries.npz") as a, np.load(tmp_path / "here" / "timeseries.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for key in a.files:  # the log read in the helper replays to the same numbers
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     for name in outputs.FIGURES:
         data = (tmp_path / "here" / name).read_bytes()
         assert data[:8] == PNG_MAGIC
@@ -467,3 +471,25 @@ def test_a_pools_first_task_raises_its_error_here_and_runs_here_without_a_helper
     with plotting.DrawingPool(1, first=functools.partial(_pid_and, 3)) as pool:
         assert not pool.started
         assert pool.first_result() == (os.getpid(), 3)
+
+
+def test_a_log_is_read_ahead_in_the_helper_only_when_it_is_a_small_file_or_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    from qukf.commands import replay as replay_command
+
+    log = tmp_path / "flight.csv"
+    log.write_bytes(b"x" * 100)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "bag_0.mcap").write_bytes(b"y" * 50)
+    assert replay_command._read_ahead(log, None) and replay_command._read_ahead(bag)
+    assert not replay_command._read_ahead(tmp_path / "missing.csv")  # read here: its error at once
+    assert not replay_command._read_ahead(log, tmp_path / "missing_mocap.csv")
+    if hasattr(os, "mkfifo"):
+        os.mkfifo(tmp_path / "fifo")
+        assert not replay_command._read_ahead(tmp_path / "fifo")
+    monkeypatch.setattr(replay_command, "READ_AHEAD_MAX_BYTES", 149)
+    assert replay_command._read_ahead(bag, log) is False  # 150 bytes together
+    assert replay_command._read_ahead(log)

@@ -129,7 +129,7 @@ def command(args: argparse.Namespace) -> int:
             check_bags()
             check_output_file(args.export_mcap, "--export-mcap")
         reader = partial(_read_log_timed, args.log, args.format, args.mocap, args.topics, args.stamps)
-        ahead = _bytes_on_disk(args.log) + _bytes_on_disk(args.mocap) <= READ_AHEAD_MAX_BYTES
+        ahead = _read_ahead(args.log, args.mocap)
         # The figures' helper is forked now. It reads a small log while this process loads its
         # compiler, then imports matplotlib while the replay runs.
         with drawing_pool(not args.no_figures, first=reader if ahead else None) as pool:
@@ -177,17 +177,28 @@ def _read_log_timed(path: Path, format: str | None, mocap: Path | None, topics: 
     return log, time.perf_counter() - t0
 
 
-def _bytes_on_disk(path: Path | None) -> int:
-    """The size of the file ``path``, or of the regular files in the folder ``path`` (a rosbag2);
-    0 for None or what cannot be read (the reader says what is wrong with it)."""
-    if path is None:
-        return 0
+def _read_ahead(*paths: Path | None) -> bool:
+    """Whether to read the log in the figures' helper: each of ``paths`` (None: not given) is a
+    regular file or a folder (a rosbag2, its regular files counted) and together they hold at
+    most :data:`READ_AHEAD_MAX_BYTES`. A log that is missing or not a file is read here, so
+    that the reader's one line comes at once."""
+    import stat
+
+    total = 0
     try:
-        if path.is_dir():
-            return sum(p.stat().st_size for p in path.iterdir() if p.is_file())
-        return path.stat().st_size
+        for path in paths:
+            if path is None:
+                continue
+            mode = path.stat().st_mode
+            if stat.S_ISDIR(mode):
+                total += sum(p.stat().st_size for p in path.iterdir() if p.is_file())
+            elif stat.S_ISREG(mode):
+                total += path.stat().st_size
+            else:
+                return False
     except OSError:
-        return 0
+        return False
+    return total <= READ_AHEAD_MAX_BYTES
 
 
 def _record_every(text: str) -> int | None:
