@@ -355,8 +355,8 @@ def test_a_replay_draws_its_figures_without_importing_matplotlib_the_same_as_dra
     assert main(["replay", str(csv), "--out", str(tmp_path / "here"), "--no-progress"]) == 0
     with np.load(tmp_path / "pool" / "timeseries.npz") as a, np.load(tmp_path / "here" / "timeseries.npz") as b:
         assert sorted(a.files) == sorted(b.files)
-        for key in a.files:  # the log read in the helper replays to the same numbers
-            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+        for field in a.files:  # the log read in the helper replays to the same numbers
+            np.testing.assert_array_equal(a[field], b[field], err_msg=field)
     for name in outputs.FIGURES:
         data = (tmp_path / "here" / name).read_bytes()
         assert data[:8] == PNG_MAGIC
@@ -430,6 +430,20 @@ def _pid_and(value: int) -> tuple[int, int]:
     return os.getpid(), value
 
 
+def _job_pid_meeting(folder: Path, name: str, names: tuple[str, ...]) -> None:
+    """Write this process's pid to ``folder/name.pid``, then wait (at most
+    :data:`SUBPROCESS_TIMEOUT_S`) until every job of ``names`` has written its own."""
+    import os
+    import time
+
+    (folder / f"{name}.pid").write_text(str(os.getpid()))
+    deadline = time.monotonic() + SUBPROCESS_TIMEOUT_S
+    while not all((folder / f"{n}.pid").exists() for n in names):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"job {name}: the others never started")
+        time.sleep(0.01)
+
+
 def _warm_marker(path: Path) -> None:
     import os
 
@@ -451,10 +465,12 @@ def test_a_pools_first_task_runs_in_its_helper_before_its_warm_up(tmp_path: Path
         assert pool.started
         helper, value = pool.first_result()
         assert value == 7 and helper != os.getpid()
-        assert pool.draw({n: functools.partial(_job_pid, tmp_path / n) for n in ("a", "b")}) == {"a", "b"}
-        # two figures are drawn by two processes the warmed-up helper forked
+        # each job waits for the other to start: they are drawn at the same time, in two processes
+        # that the warmed-up helper forked
+        jobs = {n: functools.partial(_job_pid_meeting, tmp_path, n, ("a", "b")) for n in ("a", "b")}
+        assert pool.draw(jobs) == {"a", "b"}
         assert int((tmp_path / "warm").read_text()) == helper
-        drawers = {int((tmp_path / n).read_text()) for n in ("a", "b")}
+        drawers = {int((tmp_path / f"{n}.pid").read_text()) for n in ("a", "b")}
         assert len(drawers) == 2 and not drawers & {helper, os.getpid()}
         with pytest.raises(RuntimeError, match="no first task"):
             pool.first_result()  # taken
