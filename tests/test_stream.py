@@ -55,6 +55,8 @@ RUN_TIMEOUT_S = 300.0
 # 10x real time it may still be working through the messages queued on its socket when the
 # sender ends (the IMU's 2000 a second, each an update).
 QUIET_S = 2.0
+# How much of the flight (s of the log's time) a stream has estimated when it is interrupted.
+MID_FLIGHT_S = 1.0
 
 
 def _env() -> dict[str, str]:
@@ -109,6 +111,16 @@ class Stream:
             assert time.monotonic() < deadline, "the stream's output kept growing"
             seen = len(self._out)
             time.sleep(QUIET_S)
+
+    def wait_for_log_seconds(self, seconds: float) -> None:
+        """Wait until the estimates span ``seconds`` of the log's time (at most :data:`RUN_TIMEOUT_S`)."""
+        deadline = time.monotonic() + RUN_TIMEOUT_S
+        while True:
+            t = [json.loads(s)["t_s"] for s in self._out[:1] + self._out[-1:]]
+            if len(t) == 2 and t[1] - t[0] >= seconds:
+                return
+            assert time.monotonic() < deadline and self.proc.poll() is None, f"no {seconds} s estimated: {self.err}"
+            time.sleep(0.05)
 
     def stop(self) -> int:
         """SIGINT, then the exit status."""
@@ -260,7 +272,9 @@ def test_real_time_stretch_interrupted_by_sigint(tmp_path: Path) -> None:
     csv = tmp_path / "live.csv"
     with stream("--csv", str(csv)) as s:
         sender = send(s.port, "--speed", "1", "--start", "16", "--end", "20", wait=False)
-        time.sleep(3.0)  # mid-flight: the sender is still sending
+        # mid-flight: once the stream has estimated a second of the 4 s sent (the sender's own
+        # start, reading the ULog, takes a while on a loaded machine), the sender still sends
+        s.wait_for_log_seconds(MID_FLIGHT_S)
         assert sender.poll() is None
         assert s.stop() == 0
         sender.kill()
