@@ -88,13 +88,6 @@ def _start_helper(parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _draw_batch(jobs: Mapping[str, Callable[[], object]], workers: int) -> None:
-    """Task of a :class:`DrawingPool`'s helper: the (unpickled) jobs, drawn by ``workers``
-    processes it forks now (they inherit its imports, its loaded fonts and the jobs' data), and
-    what they left, here (:func:`draw_all`)."""
-    draw_all(jobs, workers)
-
-
 def _fork_context() -> Any:
     """multiprocessing's 'fork' context, or None where a process may not fork workers here (no
     fork on this platform; a daemonic process, which may have no children)."""
@@ -106,9 +99,9 @@ def _fork_context() -> Any:
         return None
 
 
-def _collect(pool: ProcessPoolExecutor, submit: Callable[[str], Future[None]], names: list[str]) -> set[str]:
-    """Submit the jobs ``names`` to ``pool`` (``submit(name)``), in that order, and wait for
-    them; the names of those done.
+def _collect(pool: ProcessPoolExecutor, names: list[str]) -> set[str]:
+    """Submit the inherited jobs ``names`` (of :data:`_JOBS`) to ``pool``, in that order, and wait
+    for them; the names of those done.
 
     An error raised by a job is raised here, unchanged, with a note naming the job (and the
     worker's traceback as its cause). If the pool itself fails (a fork refused, a worker
@@ -120,7 +113,7 @@ def _collect(pool: ProcessPoolExecutor, submit: Callable[[str], Future[None]], n
             # Python >= 3.12 warns when a process with threads forks (here: tqdm's
             # monitor). The workers only draw: they take no lock such a thread may hold.
             warnings.filterwarnings("ignore", message=".*fork.*", category=DeprecationWarning)
-            futures: dict[str, Future[None]] = {name: submit(name) for name in names}
+            futures: dict[str, Future[None]] = {name: pool.submit(_run_job, name) for name in names}
     except (OSError, BrokenProcessPool) as exc:
         warnings.warn(f"drawing the figures in this process: could not start workers ({exc})",
                       RuntimeWarning, stacklevel=4)
@@ -154,7 +147,7 @@ def _draw_forked(jobs: Mapping[str, Callable[[], object]], workers: int) -> set[
     try:
         with ProcessPoolExecutor(workers, mp_context=context, initializer=_die_with_parent,
                                  initargs=(os.getpid(),)) as pool:
-            return _collect(pool, lambda name: pool.submit(_run_job, name), list(jobs))
+            return _collect(pool, list(jobs))
     finally:
         gc.unfreeze()
         _JOBS = None
@@ -237,33 +230,35 @@ class DrawingPool:
         if pool is None:
             return None
         try:
-            return pool.submit(_draw_batch, dict(jobs), self._workers)
+            # In the helper, draw_all forks the processes that draw: they inherit its imports, its
+            # loaded fonts and the jobs' (unpickled) data.
+            return pool.submit(draw_all, dict(jobs), self._workers)
         except (OSError, BrokenProcessPool, RuntimeError) as exc:
             warnings.warn(f"drawing the figures in this process: the helper is gone ({exc})",
                           RuntimeWarning, stacklevel=3)
             return None
 
-    def finish(self, drawing: Future[None] | None, jobs: Mapping[str, Callable[[], object]]) -> set[str]:
-        """Wait for the jobs sent by :meth:`start` (``drawing``); the names of those done: all
-        of them, or none when the helper died (a warning is issued, and the caller draws
-        them). An error raised by a job is raised here, with a note naming the job."""
+    def finish(self, drawing: Future[None] | None) -> bool:
+        """Wait for the jobs sent by :meth:`start` (``drawing``); whether the helper drew them
+        all: False when it died or never had them (a warning is issued if it died, and the
+        caller draws them). An error raised by a job is raised here, with a note naming the job."""
         if drawing is None:
-            return set()
+            return False
         try:
             drawing.result()
         except BrokenProcessPool as exc:
             warnings.warn(f"drawing the figures in this process: the helper died ({exc})",
                           RuntimeWarning, stacklevel=3)
-            return set()
+            return False
         except BaseException:
             self.close(wait=False)
             raise
-        return set(jobs)
+        return True
 
     def draw(self, jobs: Mapping[str, Callable[[], object]]) -> set[str]:
         """Draw the (picklable) jobs in the helper's processes and wait (:meth:`start`, then
         :meth:`finish`); the names of those done; none when the pool is not :attr:`started`."""
-        return self.finish(self.start(jobs), jobs)
+        return set(jobs) if self.finish(self.start(jobs)) else set()
 
     def close(self, wait: bool = True) -> None:
         """Shut the helper down: idle, it exits at once. With ``wait`` a helper still busy (warming
@@ -303,7 +298,7 @@ class Drawing:
     def finish(self) -> None:
         """Wait for the figures; draw here (or in processes forked now) those not drawn."""
         if self._pool is not None:
-            done = self._pool.finish(self._future, self._jobs)
+            done = set(self._jobs) if self._pool.finish(self._future) else set()
         else:
             jobs, workers = self._jobs, self._workers
             done = _draw_forked(jobs, workers) if workers > 1 and len(jobs) > 1 else set()

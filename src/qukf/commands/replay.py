@@ -189,11 +189,11 @@ def _read_ahead(*paths: Path | None) -> bool:
         for path in paths:
             if path is None:
                 continue
-            mode = path.stat().st_mode
-            if stat.S_ISDIR(mode):
+            st = path.stat()
+            if stat.S_ISDIR(st.st_mode):
                 total += sum(p.stat().st_size for p in path.iterdir() if p.is_file())
-            elif stat.S_ISREG(mode):
-                total += path.stat().st_size
+            elif stat.S_ISREG(st.st_mode):
+                total += st.st_size
             else:
                 return False
     except OSError:

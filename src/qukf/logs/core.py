@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any, Literal
 
@@ -135,8 +135,7 @@ class Stream:
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         # Unpickled (a log read in a helper process) through the constructor, read-only again.
-        return (_unpickled_stream, (self.name, self.t, self.values, self.fresh, self.columns, self.unit, self.frame,
-                                    self.source))
+        return (_unpickled_stream, tuple(getattr(self, f.name) for f in fields(self)))
 
     @property
     def n(self) -> int:
@@ -243,9 +242,8 @@ class FlightLog:
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         # Pickled (a log read in a helper process) with plain dicts: a mapping proxy has no pickle.
-        return (FlightLog, (self.path, self.format, dict(self.streams), dict(self.parameters), self.time_origin,
-                            self.time_origin_unix_us, self.truncated_lines, self.dropped_rows, dict(self.metadata),
-                            self.notes))
+        values = (getattr(self, f.name) for f in fields(self))
+        return (FlightLog, tuple(dict(v) if isinstance(v, MappingProxyType) else v for v in values))
 
     def __getitem__(self, name: str) -> Stream:
         return self.require(name)

@@ -54,7 +54,7 @@ def drawing_pool() -> DrawingPool:
 
 
 def _draw_figure(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, fname: str) -> None:
-    """Draw the figure ``fname`` into ``out_dir`` (a job of :func:`draw_figures`: pickled by name
+    """Draw the figure ``fname`` into ``out_dir`` (a job of :func:`start_figures`: pickled by name
     to the helper, which imports the figures' module, so that this process need not)."""
     from qukf.runs.figures import draw_figure
 
