@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import REPO
-from qukf.logs import CSV_GROUPS, LogError, read_log, rotor_columns, write_csv
-from qukf.logs.csvlog import T_COLUMN
+from qukf.logs import CSV_GROUPS, LogError, check_log, read_log, rotor_columns, write_csv
+from qukf.logs.csvlog import HEADER_PROBE_BYTES, T_COLUMN
 from qukf.logs.frames import QUAT_EXACT_TOL
 
 EXAMPLE = REPO / "examples" / "flight-example.csv"
@@ -140,6 +140,38 @@ def test_an_unknown_or_repeated_column_is_named(tmp_path: Path) -> None:
         read_log(_csv(tmp_path, HEADER + ",v_w_x_ms\n0" + ROW + ",1\n"))
     with pytest.raises(LogError, match=r"column 'T1_n' appears twice"):
         read_log(_csv(tmp_path, HEADER + ",T1_n\n0" + ROW + ",1\n"))
+
+
+BAD_HEADERS = {
+    "missing": HEADER.replace(",omega_b_y_rad_s", ""),
+    "unknown": HEADER + ",v_w_x_ms",
+    "repeated": HEADER + ",T1_n",
+    "empty": HEADER + ",",
+    "no time": "time," + HEADER[4:],
+    "no thrust": HEADER.replace(",T1_n", ""),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_HEADERS))
+def test_the_header_check_tells_what_the_reader_tells(tmp_path: Path, case: str) -> None:
+    path = _csv(tmp_path, "\ufeff\n" + BAD_HEADERS[case] + "\n0" + ROW + "\n")
+    with pytest.raises(LogError) as read:
+        read_log(path, format="csv")
+    with pytest.raises(LogError) as checked:
+        check_log(path, format="csv")
+    assert str(checked.value) == str(read.value)
+
+
+def test_the_header_check_reads_the_header_alone(tmp_path: Path) -> None:
+    good = _csv(tmp_path, HEADER + "\n0" + ROW + "\n0.01" + ROW.replace(",2,", ",two,") + "\n")
+    assert check_log(good) == "csv"  # the bad cell is the reader's to tell
+    with pytest.raises(LogError, match="line 3: column 'r_w_y_m': not a number"):
+        read_log(good)
+    late = tmp_path / "late.csv"  # a header beyond what the check reads: left to the reader
+    late.write_text("\n" * (HEADER_PROBE_BYTES + 1) + BAD_HEADERS["unknown"] + "\n")
+    assert check_log(late, format="csv") == "csv"
+    with pytest.raises(LogError, match="unknown column 'v_w_x_ms'"):
+        read_log(late, format="csv")
 
 
 def test_a_truncated_last_line_is_skipped_and_counted(tmp_path: Path) -> None:

@@ -489,6 +489,26 @@ def test_a_pools_first_task_raises_its_error_here_and_runs_here_without_a_helper
         assert pool.first_result() == (os.getpid(), 3)
 
 
+def test_a_log_read_in_the_helper_has_its_header_checked_here_first(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    from qukf import _jit
+    from qukf.cli import main
+    from qukf.commands import replay as replay_command
+
+    log = tmp_path / "flight.csv"
+    log.write_text("t_s,x\n1,2\n")
+    assert replay_command._read_ahead(log)
+
+    def too_late(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the header's error waited for the helper or the compiler")
+
+    monkeypatch.setattr(_jit, "load_compiler", too_late)
+    monkeypatch.setattr(replay_command, "drawing_pool", too_late)
+    assert main(["replay", str(log), "--out", str(tmp_path / "out")]) == 2
+    assert "unknown column 'x'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_log_is_read_ahead_in_the_helper_only_when_it_is_a_small_file_or_folder(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import os

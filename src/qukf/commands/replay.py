@@ -14,7 +14,7 @@ from qukf._figure_workers import POOL_MAX_BYTES
 from qukf.configio import ConfigError
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.filters.base import FilterInputError
-from qukf.logs import FlightLog, LogError, read_log
+from qukf.logs import FlightLog, LogError, check_log, read_log
 from qukf.replay.calibration import load_calibration
 from qukf.replay.fused import REPLAY_SENSORS, parse_sensors
 from qukf.replay.outputs import drawing_pool, log_name, report_text, summary, write_outputs
@@ -130,6 +130,8 @@ def command(args: argparse.Namespace) -> int:
             check_output_file(args.export_mcap, "--export-mcap")
         reader = partial(_read_log_timed, args.log, args.format, args.mocap, args.topics, args.stamps)
         ahead = _read_ahead(args.log, args.mocap)
+        if ahead:  # what the reader would tell before any sample, told here at once
+            check_log(args.log, args.format, args.mocap, args.topics, args.stamps)
         # The figures' helper is forked now. It reads a small log while this process loads its
         # compiler, then imports matplotlib while the replay runs.
         with drawing_pool(not args.no_figures, first=reader if ahead else None) as pool:

@@ -37,7 +37,7 @@ from qukf.logs.geometry import (
     body_wrench_from_thrust_torque,
     px4_rotor_geometry,
 )
-from qukf.logs.reader import detect_format, read_log
+from qukf.logs.reader import check_log, detect_format, read_log
 from qukf.logs.ulog import PYULOG_MISSING, read_ulog
 
 __all__ = [
@@ -60,6 +60,7 @@ __all__ = [
     "acsl_x8_inertia_flu",
     "acsl_x8_mixer_frd",
     "body_wrench_from_thrust_torque",
+    "check_log",
     "detect_format",
     "load_topic_map",
     "ned_frd_quaternions_to_ours",

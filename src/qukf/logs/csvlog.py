@@ -75,6 +75,8 @@ CSV_GROUPS: dict[str, tuple[str, ...]] = {
 REQUIRED_GROUPS = ("attitude", "position", "rate")
 ACTUATION_GROUPS = ("rotor_thrust", "thrust_torque")
 ROTOR_COLUMN = re.compile(r"^T([1-9][0-9]*)_n$")
+# What check_csv_header reads: enough for a header of every column of the schema and more.
+HEADER_PROBE_BYTES = 65536
 # The writer's column order: t, then these streams (rotor_thrust's columns after rate's).
 WRITE_ORDER = ("attitude", "position", "velocity", "rate", "rotor_thrust", "thrust_torque",
                "accelerometer", "gyro", "true_wrench")
@@ -342,6 +344,22 @@ def _parse_fast(lines: list[str], width: int) -> Array | None:
     return table if table.shape == (len(lines), width) else None
 
 
+def _header_line(lines: Sequence[str]) -> tuple[int, list[str]] | None:
+    """The index of the first non-blank line of ``lines`` and its cells (the header), or None."""
+    i = next((i for i, ln in enumerate(lines) if ln.strip()), None)
+    return None if i is None else (i, [c.strip() for c in lines[i].split(",")])
+
+
+def check_csv_header(path: str | Path) -> None:
+    """The checks :func:`read_csv` makes on the header (a missing, unknown, empty or repeated
+    column), on the file's first :data:`HEADER_PROBE_BYTES` alone: :class:`LogError` as
+    read_csv's; nothing when they pass or the header lies beyond them (read_csv then tells)."""
+    chunk = next(iter_text_chunks(path, HEADER_PROBE_BYTES), None)
+    found = None if chunk is None else _header_line(chunk.lines)
+    if found is not None:
+        _groups_of(found[1], str(path))
+
+
 def read_csv(path: str | Path) -> FlightLog:
     """Read a flight-log CSV (the schema of this module) into a :class:`FlightLog`.
 
@@ -377,10 +395,10 @@ def read_csv(path: str | Path) -> FlightLog:
     for chunk in iter_text_chunks(path):
         lines, first = chunk.lines, chunk.first_line
         if header is None:
-            i = next((i for i, ln in enumerate(lines) if ln.strip()), None)
-            if i is None:
+            found = _header_line(lines)
+            if found is None:
                 continue
-            header = [c.strip() for c in lines[i].split(",")]
+            i, header = found
             groups, t_index = _groups_of(header, str(path))
             t = np.empty(capacity)
             line_nos = np.empty(capacity, dtype=np.int64)

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from qukf.logs.acsl import ACSL_PREFIX, read_acsl
-from qukf.logs.bag import STAMPS, TopicMap, bag_kind, read_bag
+from qukf.logs.bag import STAMPS, TopicMap, bag_kind, load_topic_map, read_bag
 from qukf.logs.core import LOG_FORMATS, FlightLog, LogError, LogFormat
-from qukf.logs.csvlog import T_COLUMN, read_csv
+from qukf.logs.csvlog import T_COLUMN, check_csv_header, read_csv
 from qukf.logs.text import BYTE_ORDER_MARK, read_bytes
 from qukf.logs.ulog import ULOG_MAGIC, read_ulog
 
@@ -50,6 +50,33 @@ def read_log(path: str | Path, format: str | None = None, mocap: str | Path | No
     and ``stamps`` (``"header"`` or ``"receive"``): how to read a ROS bag (see
     :mod:`qukf.logs.bag`). Errors are :class:`LogError` with one line naming what is wrong.
     """
+    fmt = _format_with_options(path, format, mocap, topics, stamps)
+    if fmt == "bag":
+        return read_bag(path, topics=topics, stamps=stamps)
+    if fmt == "acsl":
+        return read_acsl(path, mocap=mocap)
+    if fmt == "ulog":
+        return read_ulog(path)
+    return read_csv(path)
+
+
+def check_log(path: str | Path, format: str | None = None, mocap: str | Path | None = None,
+              topics: TopicMap | str | Path | None = None, stamps: str = "header") -> LogFormat:
+    """The checks :func:`read_log` makes before it reads any sample, made cheaply (on the
+    file's first KiB): its format, the options that go with it, a bag's topic map and a CSV's
+    header. A command that reads its log in another process calls this first, so that these
+    errors are told at once. Returns the format; :class:`LogError` as read_log's."""
+    fmt = _format_with_options(path, format, mocap, topics, stamps)
+    if fmt == "csv":
+        check_csv_header(path)
+    elif fmt == "bag" and isinstance(topics, (str, Path)):
+        load_topic_map(topics)
+    return fmt
+
+
+def _format_with_options(path: str | Path, format: str | None, mocap: str | Path | None,
+                         topics: TopicMap | str | Path | None, stamps: str) -> LogFormat:
+    """The log's format (``format``, or detected), checked against the options given with it."""
     if format is None:
         fmt = detect_format(path)
     elif format in LOG_FORMATS:
@@ -64,10 +91,4 @@ def read_log(path: str | Path, format: str | None = None, mocap: str | Path | No
         raise LogError(f"--stamps: choose header or receive, got {stamps!r}")
     if fmt != "bag" and stamps != "header":
         raise LogError(f"{path}: --stamps receive goes with a ROS bag, not a {fmt} log")
-    if fmt == "bag":
-        return read_bag(path, topics=topics, stamps=stamps)
-    if fmt == "acsl":
-        return read_acsl(path, mocap=mocap)
-    if fmt == "ulog":
-        return read_ulog(path)
-    return read_csv(path)
+    return fmt
