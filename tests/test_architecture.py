@@ -3,7 +3,7 @@ import, at module level, inside functions and under ``TYPE_CHECKING``) has no cy
 imports point one way, down the layers:
 
     foundation  qukf, qukf._jit, qukf._clock, qukf._progress, qukf._io, qukf.configio, qukf._memory,
-                qukf._chi2, qukf._figures, qukf._figure_workers (the processes that draw, without
+                qukf._cores, qukf._chi2, qukf._figures, qukf._figure_workers (the processes that draw, without
                 matplotlib), qukf.dispatch, qukf.layout
     0           qukf.quaternion, qukf.vehicles
     1           qukf.filters (the filter core: UKF, EKF, RTS, the linear KF), qukf.sensors, qukf.logs,
@@ -34,7 +34,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 ROOT = SRC / "qukf"
 
 FOUNDATION = ("qukf", "qukf._jit", "qukf._clock", "qukf._progress", "qukf._io", "qukf.configio", "qukf._memory",
-              "qukf._chi2", "qukf._figures", "qukf._figure_workers", "qukf.dispatch", "qukf.layout")
+              "qukf._cores", "qukf._chi2", "qukf._figures", "qukf._figure_workers", "qukf.dispatch", "qukf.layout")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("qukf.quaternion", "qukf.vehicles"),
     ("qukf.filters", "qukf.sensors", "qukf.logs", "qukf.control"),

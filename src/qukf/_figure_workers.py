@@ -29,12 +29,20 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from qukf._cores import local_cores
+
 __all__ = ["POOL_MAX_BYTES", "Drawing", "DrawingPool", "draw_all", "nbytes", "start_drawing"]
 
 # The most data (bytes) that a DrawingPool's jobs may carry together: they are pickled in this
 # process before they are sent, so a larger run's figures are drawn by workers forked at the
 # drawing instead, which inherit the data without a copy.
 POOL_MAX_BYTES = 48 * 2**20
+
+
+def figure_workers(most: int) -> int:
+    """The processes that draw a command's figures: ``most``, at most the cores this process may
+    use (1: they are drawn in this process)."""
+    return max(1, min(most, local_cores()))
 
 
 def nbytes(arrays: Mapping[str, Any]) -> int:

@@ -146,7 +146,7 @@ def add_parser(sub: Any) -> None:
 
 def command(args: argparse.Namespace) -> int:
     """``qukf compile``: the units of ``--for`` on ``--jobs`` processes, unless the cache is warm."""
-    from qukf.sim.loop import local_cores
+    from qukf._cores import local_cores
 
     jobs = local_cores() if args.jobs is None else args.jobs
     if jobs < 1:

@@ -75,6 +75,7 @@ from typing import Any
 import numpy as np
 
 import qukf
+from qukf._cores import local_cores
 from qukf._io import process_alive, write_atomic, write_atomic_with, write_json_atomic
 from qukf.configio import ConfigError, jsonable, to_mapping
 from qukf.estimators import ESTIMATOR_NAMES
@@ -93,7 +94,7 @@ from qukf.runs.run import (
     with_seed,
 )
 from qukf.sim.config import config_from_mapping, with_vehicle
-from qukf.sim.loop import SimResult, local_cores
+from qukf.sim.loop import SimResult
 from qukf.sim.scenario import Scenario
 
 DASK_MISSING = "qukf campaign needs dask: pip install qukf[campaign]"

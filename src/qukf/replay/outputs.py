@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from qukf._figure_workers import DrawingPool, nbytes, start_drawing
+from qukf._figure_workers import DrawingPool, figure_workers, nbytes, start_drawing
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
@@ -19,7 +19,6 @@ from qukf.replay.contact import contact_seconds, contact_warnings
 from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
-from qukf.runs.outputs import figure_workers
 from qukf.runs.smoothed_estimates import smoothed_name
 from qukf.vehicles import STANDARD_GRAVITY_M_S2
 
@@ -264,7 +263,7 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
             names.append("calibration.json")
         if drawing is not None:
             drawing.finish()
-            names += ["replay_wrench.png", "replay_innovations.png", "replay_path.png"]
+            names += FIGURES
     return [out_dir / n for n in names]
 
 

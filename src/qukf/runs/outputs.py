@@ -10,7 +10,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from qukf._figure_workers import Drawing, DrawingPool, nbytes, start_drawing
+from qukf._figure_workers import Drawing, DrawingPool, figure_workers, nbytes, start_drawing
 from qukf._io import atomic_directory, write_atomic, write_json_atomic
 from qukf.estimators import ESTIMATOR_NAMES
 from qukf.runs import metrics as mx
@@ -30,14 +30,6 @@ FIGURE_WORKERS = 2
 FIGURES_BY_COST = ("fig5_attitude_rates.png", "fig4_position_velocity.png", "fig6_wrench.png", "fig3_trajectory.png")
 
 
-def figure_workers(most: int | None = None) -> int:
-    """The processes that draw a command's figures: ``most`` (default :data:`FIGURE_WORKERS`), at
-    most the cores this process may use (1: they are drawn in this process)."""
-    from qukf.sim.loop import local_cores
-
-    return max(1, min(FIGURE_WORKERS if most is None else most, local_cores()))
-
-
 def _warm_figures() -> None:
     """What a :func:`drawing_pool`'s helper does while the run computes: import the figures'
     module (and so matplotlib) and draw a throw-away figure."""
@@ -50,7 +42,7 @@ def drawing_pool() -> DrawingPool:
     """The helper process that will draw a run's figures (in :func:`figure_workers` processes),
     forked now, so that it imports matplotlib while the run computes; give it to
     :func:`write_outputs`, and leave it (a context manager) when done."""
-    return DrawingPool(figure_workers(), warm=_warm_figures)
+    return DrawingPool(figure_workers(FIGURE_WORKERS), warm=_warm_figures)
 
 
 def _draw_figure(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, fname: str) -> None:
@@ -86,14 +78,14 @@ def start_figures(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, *,
     """Start drawing the four figures of the time series ``ts`` (:meth:`SimResult.to_arrays`)
     into ``out_dir``; ``names`` are the estimators, in-loop first. They are drawn by ``pool``'s
     helper when it has started (and the data fits it), else by ``workers`` processes forked at
-    :meth:`~qukf._figure_workers.Drawing.finish` (default :func:`figure_workers`; 1: in this
-    process); the files are the same either way. Returns the drawing (finish it) and the
+    :meth:`~qukf._figure_workers.Drawing.finish` (default :data:`FIGURE_WORKERS`; at most the
+    cores; 1: in this process); the files are the same either way. Returns the drawing (finish it) and the
     paths, in the paper's order."""
     if pool is None or not pool.takes(nbytes(ts)):
         pool = None
         import qukf.runs.figures  # noqa: F401  (once here, not in each worker forked at the drawing)
     drawing = start_drawing({f: partial(_draw_figure, ts, names, out_dir, f) for f in FIGURES_BY_COST},
-                            figure_workers(workers), pool)
+                            figure_workers(FIGURE_WORKERS if workers is None else workers), pool)
     return drawing, [Path(out_dir) / f for f in sorted(FIGURES_BY_COST)]
 
 

@@ -16,13 +16,15 @@ prediction, the backward passes, the bookkeeping) as the smoothed series' ``upda
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf.estimators.fixed_lag import FixedLagSmoother
-from qukf.sim.loop import E_Q, E_R, E_V, E_W, E_WRENCH, EstimateSeries, SimResult
+
+if TYPE_CHECKING:
+    from qukf.sim.loop import SimResult
 
 Array = NDArray[np.float64]
 
@@ -129,6 +131,8 @@ def add_smoothed(result: SimResult, wrapped: Sequence[SmoothedRunEstimator]) -> 
     (the filter's ``update_us`` becomes its own share of each call, see the module docstring).
     Returns each smoother's counters (:attr:`FixedLagSmoother.health`) and the data past the
     samples that the estimates saw, keyed by the smoothed name."""
+    from qukf.sim.loop import E_Q, E_R, E_V, E_W, E_WRENCH, EstimateSeries  # here: a replay imports no simulation
+
     n = result.t.shape[0]
     info: dict[str, dict[str, Any]] = {}
     for w in wrapped:

@@ -57,7 +57,6 @@ to ``predict``/``update_all`` are rows of the run's records: read them, do not m
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 import time
@@ -69,6 +68,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 from tqdm import tqdm
 
+from qukf._cores import local_cores
 from qukf._io import write_atomic_with
 from qukf._jit import compile_tally, entry_point_after_first_call, jit, jit_inline
 from qukf._memory import RunTooLarge as RunTooLarge  # re-exported: simulate raises it
@@ -441,14 +441,6 @@ class _Beside:
         self._abort = True
         self._queue.put(None)
         self._thread.join()
-
-
-def local_cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _threads(threads: int | None, n_estimators: int, imu: bool) -> int:
