@@ -65,7 +65,7 @@ def test_an_unreadable_or_empty_file_is_named(tmp_path: Path) -> None:
 def test_mocap_goes_with_acsl_only(tmp_path: Path) -> None:
     csv = tmp_path / "c.csv"
     csv.write_text("t_s,q_wb_w\n")
-    with pytest.raises(LogError, match="mocap= merges an ACSL mocap log"):
+    with pytest.raises(LogError, match="--mocap merges an ACSL mocap log"):
         read_log(csv, mocap=csv)
 
 

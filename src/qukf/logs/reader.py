@@ -84,7 +84,7 @@ def _format_with_options(path: str | Path, format: str | None, mocap: str | Path
     else:
         raise LogError(f"unknown log format {format!r} (choose from: {', '.join(LOG_FORMATS)})")
     if mocap is not None and fmt != "acsl":
-        raise LogError(f"{path}: mocap= merges an ACSL mocap log into an ACSL controller log, not a {fmt} log")
+        raise LogError(f"{path}: --mocap merges an ACSL mocap log into an ACSL controller log, not a {fmt} log")
     if fmt != "bag" and topics is not None:
         raise LogError(f"{path}: --topics names the topics of a ROS bag, not of a {fmt} log")
     if stamps not in STAMPS:
