@@ -105,7 +105,7 @@ def command(args: argparse.Namespace) -> int:
     :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
     from qukf._io import check_output_file, check_output_folder
     from qukf._jit import load_compiler
-    from qukf.runs.run import RunConfig, load_run_config
+    from qukf.runs.config import RunConfig, load_run_config
     from qukf.vehicles.text import warn_marginal
 
     try:

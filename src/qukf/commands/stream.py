@@ -105,7 +105,7 @@ def _stream(args: argparse.Namespace) -> int:
     from qukf.models.params import ModelParams
     from qukf.replay.calibration import load_calibration
     from qukf.replay.fused import parse_sensors
-    from qukf.runs.run import RunConfig, load_run_config
+    from qukf.runs.config import RunConfig, load_run_config
     from qukf.vehicles import resolve_vehicle
 
     if args.estimator not in ESTIMATOR_NAMES:

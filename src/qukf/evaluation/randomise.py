@@ -28,7 +28,7 @@ What is drawn (``U(a, b)`` uniform, ``logU(a, b)`` log-uniform: ``exp(U(ln a, ln
   dropouts starting at ``U(0, 0.2)`` per second per sensor, of mean length ``U(0.02, 0.5)`` s;
   outliers with probability ``U(0, 0.01)`` per sample and sensor, of ``logU(10, 100)`` standard
   deviations;
-* **the initial error** of every estimator (:class:`~qukf.runs.run.InitialError`): an attitude,
+* **the initial error** of every estimator (:class:`~qukf.runs.config.InitialError`): an attitude,
   a position and a velocity offset, each along a direction uniform on the sphere with a
   magnitude ``U(0, 3 deg)``, ``U(0, 0.3 m)``, ``U(0, 0.3 m/s)``;
 * **the wrench profile** (:class:`~qukf.sim.scenario.Scenario`): after a quiet

@@ -1,6 +1,7 @@
-"""The wiring every command needs: one run of the closed loop with the estimators in it and
-beside it (:mod:`.run`: :class:`~qukf.runs.run.RunConfig`,
-:func:`~qukf.runs.run.make_run_estimator`, :func:`~qukf.runs.run.run_scenario`), its metrics
+"""The wiring every command needs: a run's configuration (:mod:`.config`:
+:class:`~qukf.runs.config.RunConfig`), one run of the closed loop with the estimators in it and
+beside it (:mod:`.run`: :func:`~qukf.runs.run.make_run_estimator`,
+:func:`~qukf.runs.run.run_scenario`), its metrics
 (:mod:`.metrics`, :mod:`.report`), its outputs (:mod:`.outputs`, figures :mod:`.figures`), the
 IMU feed (:mod:`.imu_feed`), the fixed-lag smoothed series (:mod:`.smoothed_estimates`) and the
 compiled closed loop (:mod:`.closed_loop`).

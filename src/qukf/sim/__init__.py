@@ -13,9 +13,37 @@ rigidly carrying a beam) guided by a person.
 Nothing here imports the estimator layer (``qukf.filters``, ``qukf.estimators``, ``qukf.models``).
 """
 
-from qukf.sim.config import PlantConfig, SensorConfig, SimConfig, load_sim_config
-from qukf.sim.loop import EstimateSeries, Estimator, SimResult, TruthEstimator, load_npz, simulate
-from qukf.sim.scenario import Scenario, Segment, default_scenario, hover_scenario, load_scenario
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from qukf.sim.config import PlantConfig, SensorConfig, SimConfig, load_sim_config
+    from qukf.sim.loop import EstimateSeries, Estimator, SimResult, TruthEstimator, load_npz, simulate
+    from qukf.sim.scenario import Scenario, Segment, default_scenario, hover_scenario, load_scenario
+
+# Each name of the package's API and its module, imported when the name is first asked for: a
+# module that needs only the configuration (qukf.sim.config) does not load the closed loop.
+_HOMES = {
+    "PlantConfig": "config", "SensorConfig": "config", "SimConfig": "config", "load_sim_config": "config",
+    "EstimateSeries": "loop", "Estimator": "loop", "SimResult": "loop", "TruthEstimator": "loop",
+    "load_npz": "loop", "simulate": "loop",
+    "Scenario": "scenario", "Segment": "scenario", "default_scenario": "scenario", "hover_scenario": "scenario",
+    "load_scenario": "scenario",
+}
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'qukf.sim' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"qukf.sim.{home}"), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "EstimateSeries",
