@@ -352,7 +352,8 @@ def _header_line(lines: Sequence[str]) -> tuple[int, list[str]] | None:
 
 def check_csv_header(path: str | Path) -> None:
     """The checks :func:`read_csv` makes on the header (a missing, unknown, empty or repeated
-    column), on the file's first :data:`HEADER_PROBE_BYTES` alone: :class:`LogError` as
+    column), on the file's first whole lines of about :data:`HEADER_PROBE_BYTES` (one chunk of
+    :func:`~qukf.logs.text.iter_text_chunks`, which reads one more ahead): :class:`LogError` as
     read_csv's; nothing when they pass or the header lies beyond them (read_csv then tells)."""
     chunk = next(iter_text_chunks(path, HEADER_PROBE_BYTES), None)
     found = None if chunk is None else _header_line(chunk.lines)

@@ -63,7 +63,7 @@ def read_log(path: str | Path, format: str | None = None, mocap: str | Path | No
 def check_log(path: str | Path, format: str | None = None, mocap: str | Path | None = None,
               topics: TopicMap | str | Path | None = None, stamps: str = "header") -> LogFormat:
     """The checks :func:`read_log` makes before it reads any sample, made cheaply (on the
-    file's first 64 KiB): its format, the options that go with it, a bag's topic map and a CSV's
+    file's first 64 KiB or so): its format, the options that go with it, a bag's topic map and a CSV's
     header. A command that reads its log in another process calls this first, so that these
     errors are told at once. Returns the format; :class:`LogError` as read_log's."""
     fmt = _format_with_options(path, format, mocap, topics, stamps)

@@ -27,7 +27,7 @@ Vec3 = tuple[float, float, float]
 @dataclass(frozen=True)
 class InitialError:
     """How far every estimator starts from the state its first measurement gives
-    (:class:`InitFromFirstMeasurement`; the truth in the loop has none): the attitude turned by
+    (:class:`~qukf.runs.run.InitFromFirstMeasurement`; the truth in the loop has none): the attitude turned by
     ``exp(attitude_rad) ⊗ q`` (a rotation vector, rad, world frame, as the attitude sensor's
     noise), the position and the velocity offset (m, m/s, world)."""
 

@@ -79,8 +79,8 @@ def start_figures(ts: Mapping[str, Any], names: Sequence[str], out_dir: Path, *,
     into ``out_dir``; ``names`` are the estimators, in-loop first. They are drawn by ``pool``'s
     helper when it has started (and the data fits it), else by ``workers`` processes forked at
     :meth:`~qukf._figure_workers.Drawing.finish` (default :data:`FIGURE_WORKERS`; at most the
-    cores; 1: in this process); the files are the same either way. Returns the drawing (finish it) and the
-    paths, in the paper's order."""
+    cores; 1: in this process); the files are the same either way. Returns the drawing (finish
+    it) and the paths, in the paper's order."""
     if pool is None or not pool.takes(nbytes(ts)):
         pool = None
         import qukf.runs.figures  # noqa: F401  (once here, not in each worker forked at the drawing)

@@ -23,22 +23,19 @@ if TYPE_CHECKING:
     from qukf.sim.loop import EstimateSeries, Estimator, SimResult, TruthEstimator, load_npz, simulate
     from qukf.sim.scenario import Scenario, Segment, default_scenario, hover_scenario, load_scenario
 
-# Each name of the package's API and its module, imported when the name is first asked for: a
-# module that needs only the configuration (qukf.sim.config) does not load the closed loop.
-_HOMES = {
-    "PlantConfig": "config", "SensorConfig": "config", "SimConfig": "config", "load_sim_config": "config",
-    "EstimateSeries": "loop", "Estimator": "loop", "SimResult": "loop", "TruthEstimator": "loop",
-    "load_npz": "loop", "simulate": "loop",
-    "Scenario": "scenario", "Segment": "scenario", "default_scenario": "scenario", "hover_scenario": "scenario",
-    "load_scenario": "scenario",
-}
+# The modules that hold the package's API, searched in this order when one of its names is first
+# asked for: a module that needs only the configuration (qukf.sim.config) does not load the
+# closed loop, which comes last.
+_MODULES = ("config", "scenario", "loop")
 
 
 def __getattr__(name: str) -> Any:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'qukf.sim' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"qukf.sim.{home}"), name)
+    if name in __all__:
+        for home in _MODULES:
+            module = importlib.import_module(f"qukf.sim.{home}")
+            if hasattr(module, name):
+                return getattr(module, name)
+    raise AttributeError(f"module 'qukf.sim' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
