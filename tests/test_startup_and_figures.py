@@ -144,6 +144,27 @@ def test_only_the_program_freezes_its_objects_for_a_quick_exit(monkeypatch: pyte
         gc.unfreeze()
 
 
+def test_the_program_defers_numpys_unused_submodules_until_they_are_used() -> None:
+    # In a fresh interpreter: scipy.linalg (which numba imports when it first loads a kernel)
+    # no longer runs numpy.f2py and numpy.testing, and each still works when a program uses it.
+    probe = ("import sys\n"
+             "from qukf.cli import _defer_unused_numpy_modules\n"
+             "print(_defer_unused_numpy_modules())\n"
+             "import scipy.linalg\n"
+             "print('numpy.f2py.crackfortran' in sys.modules, 'unittest' in sys.modules)\n"
+             "import numpy, numpy.testing\n"
+             "numpy.testing.assert_allclose(1.0, 1.0)\n"
+             "print(callable(numpy.f2py.run_main), 'numpy.f2py.crackfortran' in sys.modules)\n")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                          timeout=SUBPROCESS_TIMEOUT_S)
+    assert proc.stdout.split("\n")[:3] == ["['f2py', 'testing']", "False False", "True True"]
+    # where they are imported already (this process imported numpy.testing), they are left alone
+    import numpy.testing  # noqa: F401
+
+    from qukf.cli import _defer_unused_numpy_modules
+    assert "testing" not in _defer_unused_numpy_modules()
+
+
 # --- figures -----------------------------------------------------------------------------------
 def _series(n: int = 3000, seed: int = 5) -> dict[str, np.ndarray]:
     """A synthetic time series with every key the figures read (noisy, like the paper mode)."""

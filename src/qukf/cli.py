@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib.util
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -152,15 +153,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``qukf`` command; returns the exit status.
 
     Called as the program (``argv`` None: the ``qukf`` script, ``python -m qukf.cli``), it
-    freezes the objects left (:func:`gc.freeze`) before returning: the interpreter's shutdown
-    then does not garbage-collect them (the process's memory is released as a whole anyway),
-    which took ~0.3 s after a simulation.
+    defers numpy's unused submodules (:func:`_defer_unused_numpy_modules`) and freezes the
+    objects left (:func:`gc.freeze`) before returning: the interpreter's shutdown then does not
+    garbage-collect them (the process's memory is released as a whole anyway), which took
+    ~0.3 s after a simulation.
     """
+    if argv is None:
+        _defer_unused_numpy_modules()
     try:
         return _run(sys.argv[1:] if argv is None else list(argv))
     finally:
         if argv is None:
             gc.freeze()
+
+
+# numpy's submodules that SciPy's array-API layer reads (it copies every public attribute of
+# numpy when scipy.linalg is imported, which numba does when it first loads a kernel) and that
+# a command never uses: importing them took ~0.1 s of every command's start (f2py 60 ms,
+# testing 40 ms, on a quiet machine).
+DEFERRED_NUMPY_MODULES = ("f2py", "testing")
+
+
+def _defer_unused_numpy_modules() -> list[str]:
+    """Make each of :data:`DEFERRED_NUMPY_MODULES` that is not imported yet a lazy module
+    (:class:`importlib.util.LazyLoader`): it is bound as numpy's attribute and in
+    :data:`sys.modules`, and runs its code at its first attribute access, so a program that
+    uses it gets the same module, only later. Returns the names deferred. A submodule that
+    numpy cannot find is left alone."""
+    import numpy
+
+    deferred = []
+    for name in DEFERRED_NUMPY_MODULES:
+        full = f"numpy.{name}"
+        if full in sys.modules or name in vars(numpy):
+            continue
+        spec = importlib.util.find_spec(full)
+        if spec is None or spec.loader is None:
+            continue
+        spec.loader = importlib.util.LazyLoader(spec.loader)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[full] = module
+        spec.loader.exec_module(module)  # binds the lazy loader; the module's code runs later
+        setattr(numpy, name, module)
+        deferred.append(name)
+    return deferred
 
 
 def _run(argv: list[str]) -> int:
