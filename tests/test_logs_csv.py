@@ -53,6 +53,7 @@ def test_the_csv_round_trips_exactly(tmp_path: Path, rng: np.random.Generator) -
     for key, name in STREAM_OF.items():
         np.testing.assert_array_equal(log[name].values, a[key], err_msg=name)  # NaN == NaN here
         assert np.all(log[name].fresh)
+        assert log[name].t is log["rate"].t  # one time column in memory, not one per stream
     assert log.counts["position"].nan == 1 and log.counts["accelerometer"].nan == 3
     assert log.counts["attitude"].nan == 1 and log.counts["rate"].nan == 0
     assert log["rotor_thrust"].columns == rotor_columns(8)

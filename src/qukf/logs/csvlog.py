@@ -443,8 +443,11 @@ def read_csv(path: str | Path) -> FlightLog:
     streams = {}
     fresh = np.ones(t.shape, dtype=np.bool_)
     fresh.flags.writeable = False
+    # One time column, shared by every stream: an array of its own (t is a view of the buffer
+    # sized by the line count, which each stream would otherwise copy), read-only.
+    t = np.array(t, copy=True)
     t -= t0  # in place: the same numbers as t - t0
-    t.flags.writeable = False  # one time column, shared by every stream
+    t.flags.writeable = False
     for name in WRITE_ORDER:
         if name not in groups:
             continue
