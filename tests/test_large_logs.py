@@ -272,3 +272,79 @@ def test_the_truth_rmse_block_by_block_is_the_rmse_over_every_update(monkeypatch
     got = run.truth_rmse(h, log)
     assert got is not None
     np.testing.assert_allclose(list(got.values()), want, rtol=MOMENT_RTOL)
+
+
+def test_the_npy_written_in_blocks_is_the_bytes_numpy_writes(rng: np.random.Generator) -> None:
+    import io
+
+    from qukf.replay.outputs import write_npy
+
+    big = rng.normal(size=(103, 19))
+    arrays = [big, big[:, 13:], rng.normal(size=(41, 6, 6)), rng.normal(size=57), np.empty((0, 3)),
+              np.array(["attitude", "gyro"]), np.array([7]), np.array(2.5), np.asfortranarray(big),
+              rng.integers(0, 9, size=(33, 2)).astype(np.int8), big[::3]]
+    for a in arrays:
+        want = io.BytesIO()
+        np.lib.format.write_array(want, a, allow_pickle=False)
+        for block in (1, 64, 1000, 1 << 20):  # one row at a time, a few rows, one block
+            got = io.BytesIO()
+            write_npy(got, a, block_bytes=block)
+            assert got.getvalue() == want.getvalue(), (a.shape, a.dtype, block)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=40, unique=True), st.floats(-1.0, 9.0),
+       st.floats(0.005, 5.0), st.integers(1, 40), st.integers(0, 2**32 - 1))
+def test_the_moments_counted_a_block_at_a_time_are_those_counted_at_once(times: list[float], t0: float,
+                                                                         length: float, block: int, seed: int) -> None:
+    t = np.sort(np.array(times))
+    values = np.random.default_rng(seed).normal(size=(t.size, 6))
+    whole = grid_moments(t, values, t0, t0 + length, block_points=10**9)
+    blocks = grid_moments(t, values, t0, t0 + length, block_points=block)
+    for a, b in zip(whole, blocks, strict=True):
+        np.testing.assert_array_equal(a, b)  # the same counts, so the same numbers
+    grid = window_grid(t0, t0 + length)
+    np.testing.assert_array_equal(np.concatenate([window_grid(t0, t0 + length, points=slice(a, a + block))
+                                                  for a in range(0, grid.size, block)]), grid)
+
+
+def test_whole_nanoseconds_as_floats_are_those_of_the_integer_clock(rng: np.random.Generator) -> None:
+    from qukf.replay.run import _ns_float
+    from qukf.replay.stream import _ns
+
+    t = np.concatenate([rng.uniform(0.0, 1e5, 10_000), np.arange(1000) * 0.01, [0.07000000000000001, 0.5e-9, 1.5e-9]])
+    np.testing.assert_array_equal(_ns_float(t), _ns(t).astype(np.float64))
+
+
+# glibc's mallopt parameter for the size above which malloc maps memory instead of using the heap.
+M_MMAP_THRESHOLD = -3
+FREED_MIB = 160  # twenty 8 MiB arrays
+
+
+def test_releasing_free_memory_gives_the_heaps_holes_back_to_the_system() -> None:
+    import subprocess
+    import sys
+
+    probe = f"""
+import ctypes, os, sys
+import numpy as np
+from qukf._memory import release_free_memory
+libc = ctypes.CDLL(None)
+if not hasattr(libc, "malloc_trim") or not os.path.exists("/proc/self/statm"):
+    print("skip"); sys.exit()
+libc.mallopt({M_MMAP_THRESHOLD}, 64 << 20)  # 8 MiB arrays then come from the heap
+def rss_mib():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+arrays = [np.ones(1 << 20) for _ in range(20)]
+pin = np.ones(1 << 20)  # above them in the heap: freeing them leaves a hole free() cannot trim
+del arrays
+before = rss_mib()
+ok = release_free_memory()
+print(ok, before - rss_mib())
+"""
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
+    if out == ["skip"]:
+        pytest.skip("the C library has no malloc_trim (not glibc), or no /proc")
+    ok, released_mib = out[0] == "True", float(out[1])
+    assert ok and released_mib > 0.8 * FREED_MIB, out

@@ -42,6 +42,8 @@ X8 = preset("acsl-x8")
 # 1e-4 of the signal; the applied force's 2 rad/s wave loses about 1 % of its amplitude in the
 # smoothing of both sides (N).
 REFERENCE_TOL_N = 0.03
+# Sums of the same numbers in another order agree to round-off.
+SUM_ORDER_RTOL = 1e-12
 EDGE_S = SMOOTH_S  # the filter's ends (interpolated, not centred) are left out
 
 
@@ -155,3 +157,22 @@ def test_replay_json_carries_the_reference_for_every_window(tmp_path: Path) -> N
             assert all(math.isfinite(v) for v in ref["difference_rms_n"] + ref["reference_mean_n"])
             # the example's positions have 10 mm of noise: the reference's own, about 0.1 N per kg
             assert all(0.0 < v < 2.0 for v in ref["reference_sigma_n"])
+
+
+def test_band_coverage_a_block_at_a_time_is_that_of_the_window_at_once(monkeypatch: pytest.MonkeyPatch,
+                                                                       rng: np.random.Generator) -> None:
+    import qukf.replay.reference as reference
+
+    tg = np.arange(0.0, 10.0, 0.01)
+    ref = ReferenceForce(tg, rng.normal(size=(tg.size, 3)), rng.uniform(size=tg.size) > 0.2, np.full(3, 0.3))
+    t_est = np.sort(rng.uniform(0.0, 10.0, 700))
+    h = _history(t_est, rng.normal(size=(t_est.size, 3)), rng.uniform(0.5, 1.5, (t_est.size, 3)))
+    whole = band_coverage(h, ref, 1.234, 8.9)
+    sel = ref.ok & (tg >= max(1.234, t_est[0])) & (tg < 8.9)
+    assert whole["points"] == np.count_nonzero(sel)
+    monkeypatch.setattr(reference, "REFERENCE_BLOCK_POINTS", 7)  # many blocks, the last one short
+    blocks = band_coverage(h, ref, 1.234, 8.9)
+    assert blocks["points"] == whole["points"] and blocks["band_coverage"] == whole["band_coverage"]
+    for k in ("difference_rms_n", "reference_mean_n"):
+        np.testing.assert_allclose(blocks[k], whole[k], rtol=SUM_ORDER_RTOL)
+    np.testing.assert_allclose(whole["reference_mean_n"], ref.f_w[sel].mean(axis=0), rtol=SUM_ORDER_RTOL)

@@ -1,9 +1,14 @@
 """How much memory a planned piece of work may take: the system's available memory, and one
-check that refuses work whose records would not fit (its message names both numbers)."""
+check that refuses work whose records would not fit (its message names both numbers); and
+:func:`release_free_memory`, which hands the C heap's free pages back to the system between
+the phases of a long replay."""
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import os
+from collections.abc import Callable
 
 from qukf.configio import ConfigError
 
@@ -40,3 +45,29 @@ def check_memory(need_bytes: int, what: str, remedy: str, have_bytes: int | None
     if have is not None and need_bytes > MEMORY_SHARE * have:
         raise RunTooLarge(f"{what} would need about {need_bytes / 1e9:.3g} GB, more than {100 * MEMORY_SHARE:g} % of "
                           f"the {have / 1e9:.3g} GB available; {remedy}")
+
+
+@functools.cache
+def _malloc_trim() -> Callable[[int], int] | None:
+    """glibc's ``malloc_trim``, or None where the C library has none (macOS, musl)."""
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (AttributeError, OSError):
+        return None
+    trim.argtypes = [ctypes.c_size_t]
+    trim.restype = ctypes.c_int
+    return trim  # type: ignore[no-any-return]
+
+
+def release_free_memory() -> bool:
+    """Return the C heap's free pages to the operating system (glibc's ``malloc_trim(0)``), so
+    that the resident memory is what is in use. numpy's arrays of a few MiB to 32 MiB come
+    from the heap once glibc has raised its mmap threshold, and the holes that their freeing
+    leaves below a live array otherwise stay resident: after a long log's events were built,
+    100 MiB of them. It changes no number, and takes a few milliseconds. Returns whether it
+    could be asked (False where the C library has no ``malloc_trim``)."""
+    trim = _malloc_trim()
+    if trim is None:
+        return False
+    trim(0)
+    return True

@@ -105,6 +105,7 @@ def command(args: argparse.Namespace) -> int:
     :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
     from qukf._io import check_output_file, check_output_folder
     from qukf._jit import load_compiler
+    from qukf._memory import release_free_memory
     from qukf.runs.config import RunConfig, load_run_config
     from qukf.vehicles.text import warn_marginal
 
@@ -151,6 +152,7 @@ def command(args: argparse.Namespace) -> int:
                             recording=Recording(args.smooth_lag, record_every, args.force))
             result.parse_s = parse_s
             info = summary(result)
+            release_free_memory()  # the statistics' temporaries, before the outputs' own
             paths = write_outputs(result, out, figures=not args.no_figures, info=info, pool=pool)
             if args.export_mcap is not None:
                 from qukf.replay.mcap_export import export_mcap

@@ -56,6 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qukf._io import temporary_beside, write_atomic_with
+from qukf._memory import release_free_memory
 from qukf.logs.core import Array, FlightLog, LogError, make_stream
 from qukf.logs.frames import QUAT_EXACT_TOL, unit_quaternions_or_nan
 from qukf.logs.text import check_time_column, count_line_ends, iter_text_chunks, parse_float
@@ -464,6 +465,8 @@ def read_csv(path: str | Path) -> FlightLog:
                                     columns=cols if name == "rotor_thrust" else None)
     if t0 != 0.0:
         notes.append(f"the first row's t_s is {t0!r} s: every t is t_s minus that")
+    columns, line_nos = {}, np.empty(0, dtype=np.int64)  # the line-count-sized buffers go
+    release_free_memory()  # and their pages, and the chunks', to the system
     return FlightLog(path=str(path), format="csv", streams=streams, parameters={},
                      time_origin=f"the first row (t_s = {t0!r} s)", time_origin_unix_us=None,
                      truncated_lines=truncated, dropped_rows=0, notes=tuple(notes))

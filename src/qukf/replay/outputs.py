@@ -194,15 +194,40 @@ def timeseries(result: ReplayResult) -> dict[str, np.ndarray]:
 NPZ_COMPRESSLEVEL = 1
 
 
+# Each array goes into timeseries.npz in blocks of whole rows of about this many bytes: numpy's
+# own writer passes 16 MiB blocks through two copies, which was the largest passing use of
+# memory of a long log's replay (61 MiB for a 910 000-row CSV).
+NPZ_BLOCK_BYTES = 1 << 20
+
+
 def save_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     """``arrays`` as a compressed ``.npz`` at ``path`` (what :func:`numpy.savez_compressed`
-    writes, at deflate level :data:`NPZ_COMPRESSLEVEL`; :func:`numpy.load` reads it)."""
+    writes, at deflate level :data:`NPZ_COMPRESSLEVEL`; :func:`numpy.load` reads it), each
+    array through :func:`write_npy`."""
     import zipfile
 
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=NPZ_COMPRESSLEVEL) as z:
         for name, a in arrays.items():
             with z.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
+                write_npy(f, np.asanyarray(a))
+
+
+def write_npy(f: Any, a: np.ndarray, block_bytes: int = NPZ_BLOCK_BYTES) -> None:
+    """``a`` in the ``.npy`` format into the binary stream ``f``: the bytes
+    :func:`numpy.lib.format.write_array` writes for a C-ordered array, from blocks of whole
+    rows of about ``block_bytes`` (each made contiguous on its own: a view of a contiguous
+    array is not copied). An array of objects or of records goes to numpy's writer."""
+    fmt = np.lib.format
+    fortran = a.flags.f_contiguous and not a.flags.c_contiguous
+    if a.dtype.hasobject or a.dtype.fields is not None or a.ndim == 0 or fortran:
+        fmt.write_array(f, a, allow_pickle=False)
+        return
+    header = fmt.header_data_from_array_1_0(a)
+    fmt.write_array_header_1_0(f, header)
+    row_bytes = a[0].nbytes if a.shape[0] else 0
+    rows = max(1, block_bytes // row_bytes) if row_bytes else max(1, a.shape[0])
+    for i in range(0, a.shape[0], rows):
+        f.write(np.ascontiguousarray(a[i : i + rows]).data)
 
 
 def _warm_figures() -> None:

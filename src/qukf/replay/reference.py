@@ -100,6 +100,11 @@ def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | N
     :class:`LogError` when the log is too short to differentiate."""
     d = np.asarray(params.drag_n_per_m_s, dtype=np.float64)
     g_w = np.array([0.0, 0.0, params.gravity_m_s2])
+    # The noise first: its temporaries (a column's second differences) are gone before the
+    # result's arrays are made.
+    tp, r = log.require("position").valid_samples()
+    dt = float(np.median(np.diff(tp))) if tp.size > 1 else math.nan
+    sigma = params.mass_kg * white_noise_sigma(r) * (second_derivative_gain(dt) if dt > 0 else math.nan)
     m = grid_points(log)
     t, f_w, ok = np.empty(m), np.empty((m, 3)), np.empty(m, dtype=np.bool_)
     # The thrust is smoothed again over the block, so a block carries a window more on each side
@@ -112,9 +117,6 @@ def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | N
         own = slice(i, i + keep.stop - keep.start)
         f_w[own] = params.mass_kg * (k.a_w[keep] + g_w) - thrust_w[keep]
         t[own], ok[own] = k.t[keep], k.ok[keep]
-    tp, r = log.require("position").valid_samples()
-    dt = float(np.median(np.diff(tp))) if tp.size > 1 else math.nan
-    sigma = params.mass_kg * white_noise_sigma(r) * (second_derivative_gain(dt) if dt > 0 else math.nan)
     return ReferenceForce(t, f_w, ok, sigma)
 
 
@@ -130,18 +132,17 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
     combined spread (the module docstring); ``difference_rms_n`` (3,) the RMS of estimate minus
     reference (N); ``reference_mean_n`` (3,) the reference's mean and ``reference_sigma_n`` (3,)
     its noise (N); ``points``. NaN shares when the window has no point."""
-    points = np.flatnonzero(ref.ok & (ref.t >= max(t0, float(h.t[0]))) & (ref.t < t1))
+    # The grid is in time order: the window is one run of its points, taken a block at a time
+    # (the temporaries stay small), each block's points where the reference is defined.
+    i0, i1 = (int(i) for i in np.searchsorted(ref.t, [max(t0, float(h.t[0])), t1], side="left"))
     sig_ref = np.nan_to_num(ref.sigma_n, nan=0.0)
-    out: dict[str, Any] = {"points": int(points.size), "sigmas": BAND_SIGMAS, "reference_sigma_n": ref.sigma_n.tolist()}
-    if points.size == 0:
-        out.update({"band_coverage": dict.fromkeys(FORCE_LABELS, math.nan),
-                    "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
-        return out
     inside = np.zeros(3)
     sq = np.zeros(3)
     total = np.zeros(3)
-    for a in range(0, points.size, REFERENCE_BLOCK_POINTS):  # a block at a time: the temporaries stay small
-        block = points[a : a + REFERENCE_BLOCK_POINTS]
+    n_points = 0
+    for a in range(i0, i1, REFERENCE_BLOCK_POINTS):
+        block = a + np.flatnonzero(ref.ok[a : min(a + REFERENCE_BLOCK_POINTS, i1)])
+        n_points += block.size
         tb = ref.t[block]
         est = _held(h.t, h.wrench[:, :3], tb)
         # the variance at every update where the history has it (its full records may be thinned)
@@ -152,7 +153,12 @@ def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict
         inside += np.count_nonzero(np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2), axis=0)
         sq += np.einsum("ij,ij->j", diff, diff)
         total += fb.sum(axis=0)
-    n = float(points.size)
+    out: dict[str, Any] = {"points": n_points, "sigmas": BAND_SIGMAS, "reference_sigma_n": ref.sigma_n.tolist()}
+    if n_points == 0:
+        out.update({"band_coverage": dict.fromkeys(FORCE_LABELS, math.nan),
+                    "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
+        return out
+    n = float(n_points)
     out.update({"band_coverage": dict(zip(FORCE_LABELS, (inside / n).tolist(), strict=True)),
                 "difference_rms_n": np.sqrt(sq / n).tolist(), "reference_mean_n": (total / n).tolist()})
     return out

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qukf._jit import compile_tally
-from qukf._memory import check_memory
+from qukf._memory import check_memory, release_free_memory
 from qukf._progress import compiling_notice
 from qukf.estimators import ESTIMATOR_NAMES, Estimator, make_estimator
 from qukf.estimators.fixed_lag import FixedLagSmoother
@@ -37,7 +37,6 @@ from qukf.replay.stream import (
     EventStep,
     LogInput,
     ReplayStream,
-    _ns,
     build_stream,
     log_input,
 )
@@ -276,22 +275,31 @@ def run_estimator(name: str, stream: ReplayStream, params: ModelParams, config: 
 
 
 # --- statistics -------------------------------------------------------------------------------------
-def window_grid(t0: float, t1: float, hz: float = WINDOW_GRID_HZ) -> Array:
+def window_grid(t0: float, t1: float, hz: float = WINDOW_GRID_HZ, points: slice = slice(None)) -> Array:
     """The uniform grid (s) over [t0, t1) at ``hz`` on which a window's estimates are judged
-    (at least its first point)."""
-    return t0 + np.arange(max(math.floor((t1 - t0) * hz), 1)) / hz
+    (at least its first point); ``points``: only those of its points (the same numbers)."""
+    return t0 + np.arange(*points.indices(max(math.floor((t1 - t0) * hz), 1))) / hz
 
 
-def grid_moments(t: Array, values: Array, t0: float, t1: float, hz: float = WINDOW_GRID_HZ) -> tuple[Array, Array]:
+def grid_moments(t: Array, values: Array, t0: float, t1: float, hz: float = WINDOW_GRID_HZ,
+                 block_points: int | None = None) -> tuple[Array, Array]:
     """The mean and the mean square (k,) of ``values`` (K, k) recorded at ``t`` (K,), held
     (zero-order) on :func:`window_grid`, without holding them there: each recorded row weighs
-    as many grid points as it is held over, so memory is that of the K rows, not of the grid."""
-    tg = window_grid(t0, t1, hz)
-    k = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, None)
-    first, last = int(k[0]), int(k[-1])
-    counts = np.bincount(k - first, minlength=last - first + 1).astype(np.float64)
+    as many grid points as it is held over (counted ``block_points`` grid points at a time,
+    default :data:`STATS_BLOCK_ROWS`), so memory is that of the K rows, not of the grid."""
+    step = STATS_BLOCK_ROWS if block_points is None else block_points
+    n_grid = max(math.floor((t1 - t0) * hz), 1)
+
+    def held_rows(points: slice) -> NDArray[np.int64]:  # the row each of these grid points holds
+        return np.clip(np.searchsorted(t, window_grid(t0, t1, hz, points), side="right") - 1, 0, None)
+
+    first, last = int(held_rows(slice(0, 1))[0]), int(held_rows(slice(n_grid - 1, n_grid))[0])
+    counts = np.zeros(last - first + 1)
+    for b0 in range(0, n_grid, step):
+        k = held_rows(slice(b0, b0 + step))
+        counts[int(k[0]) - first : int(k[-1]) - first + 1] += np.bincount(k - k[0])
     rows = values[first : last + 1]
-    n = float(tg.size)
+    n = float(n_grid)
     return counts @ rows / n, np.einsum("i,ij,ij->j", counts, rows, rows) / n
 
 
@@ -324,6 +332,13 @@ WRENCH_LABELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 STATS_BLOCK_ROWS = 1 << 16
 
 
+def _ns_float(t_s: Array) -> Array:
+    """The times ``t_s`` (s) in whole nanoseconds, as float64 (the numbers of ``_ns(t_s)``
+    exactly, below 2**53 ns, 104 days), in one array the size of ``t_s``."""
+    out: Array = np.multiply(t_s, 1e9)
+    return np.round(out, out=out)
+
+
 def truth_rmse(h: History, log: FlightLog, wrench: Array | None = None) -> dict[str, float] | None:
     """RMSE per wrench component against the log's ``true_wrench`` (held at each update's
     time), over every update; None when the log has no true wrench. ``wrench``: other
@@ -333,12 +348,12 @@ def truth_rmse(h: History, log: FlightLog, wrench: Array | None = None) -> dict[
     tt, tw = log["true_wrench"].valid_samples()
     # On the estimators' integer-nanosecond clock: a log time such as 0.07000000000000001 s is
     # the instant 70 000 000 ns, the estimate's 0.07 s.
-    tt_ns = _ns(tt).astype(np.float64)
+    tt_ns = _ns_float(tt)
     est = h.wrench if wrench is None else wrench
     sq = np.zeros(6)
     n = 0
     for a in range(0, h.t.size, STATS_BLOCK_ROWS):  # a block at a time: the temporaries stay small
-        truth, defined = hold(tt_ns, tw, _ns(h.t[a : a + STATS_BLOCK_ROWS]).astype(np.float64))
+        truth, defined = hold(tt_ns, tw, _ns_float(h.t[a : a + STATS_BLOCK_ROWS]))
         err = est[a : a + STATS_BLOCK_ROWS][defined] - truth[defined]
         sq += np.einsum("ij,ij->j", err, err)
         n += err.shape[0]
@@ -492,6 +507,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
         cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule,
                               fit_drag=fitting.fit_drag)
     stream = build_stream(log, u_in, cal, fused)
+    release_free_memory()  # the merge's temporaries, freed below the events' arrays
     t_end = log.span_s[1]
     contact = contact_spans(log, u_in.t, u_in.u, vehicle.mass_kg * gravity_m_s2, t_end)
     wins = [tuple(w) for w in windows] if windows else default_windows(stream, cal if calibrate is not None else None,
@@ -521,8 +537,10 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
     tune_window = cal.window_s if calibrate is not None and cal is not None else None
     tunings = {name: tune(name, tune_mode, log, u_in, cal, params, cfg, tune_window, progress, fused, sources,
                           required=fitting.tune is not None) for name in estimators}
-    histories = {name: run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
-                 for name in estimators}
+    histories = {}
+    for name in estimators:
+        histories[name] = run_estimator(name, stream, params, tunings[name].config, progress, smooth_lag_s, every)
+        release_free_memory()
     return ReplayResult(log, vehicle, u_in, stream, cal, [(float(a), float(b)) for a, b in wins], histories,
                         calibration_fitted=calibrate is not None, params=params, coverage=cov, tunings=tunings,
                         contact=contact)
