@@ -28,8 +28,10 @@ from qukf.replay.reference import (
     ReferenceForce,
     band_coverage,
     band_warnings,
+    reference_blocks,
     reference_force,
     second_derivative_gain,
+    try_band_coverages,
 )
 from qukf.replay.run import History
 from qukf.replay.stream import LogInput
@@ -176,3 +178,41 @@ def test_band_coverage_a_block_at_a_time_is_that_of_the_window_at_once(monkeypat
     for k in ("difference_rms_n", "reference_mean_n"):
         np.testing.assert_allclose(blocks[k], whole[k], rtol=SUM_ORDER_RTOL)
     np.testing.assert_allclose(whole["reference_mean_n"], ref.f_w[sel].mean(axis=0), rtol=SUM_ORDER_RTOL)
+
+
+def test_the_coverages_of_the_reference_made_a_block_at_a_time_are_those_of_the_whole(
+        rng: np.random.Generator) -> None:
+    drag = np.array([0.6, 0.9, 0.4])
+    cal = Calibration(thrust_scale=0.7, force_offset_n=(0.3, -0.2, 0.0))
+    log, u_in, t, f_true = _flight(drag, cal)
+    params = ModelParams.from_vehicle(X8, G, 0.01, tuple(drag))
+    ref = reference_force(log, u_in, cal, params)
+    sigma, blocks = reference_blocks(log, u_in, cal, params, block_points=97)
+    pieces = list(blocks)
+    assert len(pieces) > 3 and np.array_equal(sigma, ref.sigma_n)
+    np.testing.assert_array_equal(np.concatenate([b.t for b in pieces]), ref.t)
+    np.testing.assert_array_equal(np.concatenate([b.ok for b in pieces]), ref.ok)
+    t_est = np.sort(rng.uniform(0.0, 12.0, 300))
+    force = np.stack([np.interp(t_est, t, f_true[:, k]) for k in range(3)], axis=1) + rng.normal(0.0, 0.05, (300, 3))
+    h = _history(t_est, force, np.full((t_est.size, 3), 0.05))
+    windows = [(h, 1.0, 11.0), (h, 3.3, 3.9), (h, 20.0, 30.0)]
+    got, why = try_band_coverages(log, u_in, cal, params, windows)
+    assert got is not None and why == ""
+    for (hh, a, b), g in zip(windows, got, strict=True):
+        want = band_coverage(hh, ref, a, b)
+        assert g["points"] == want["points"] and g["band_coverage"] == pytest.approx(want["band_coverage"], nan_ok=True)
+        for k in ("difference_rms_n", "reference_mean_n"):
+            np.testing.assert_allclose(g[k], want[k], rtol=SUM_ORDER_RTOL)
+    assert try_band_coverages(log, u_in, cal, None, windows) == (None, "no model parameters")
+
+
+def test_a_log_too_short_to_differentiate_gives_no_coverage_and_says_why() -> None:
+    cal = Calibration()
+    log, u_in, _, _ = _flight(np.zeros(3), cal)
+    short = FlightLog(path="short", format="csv", streams={n: make_stream(n, s.t[:30], s.values[:30], s.fresh[:30],
+                                                                            "synthetic")
+                                                           for n, s in log.streams.items()})
+    params = ModelParams.from_vehicle(X8, G, 0.01, (0.0, 0.0, 0.0))
+    h = _history(short["position"].t, np.zeros((30, 3)), np.ones((30, 3)))
+    got, why = try_band_coverages(short, u_in, cal, params, [(h, 0.0, 1.0)])
+    assert got is None and "too short" in why and "short" in why

@@ -16,7 +16,7 @@ from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
 from qukf.replay.contact import contact_seconds, contact_warnings
-from qukf.replay.reference import band_coverage, band_warnings, try_reference_force
+from qukf.replay.reference import band_warnings, try_band_coverages
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
 from qukf.runs.smoothed_estimates import smoothed_name
@@ -72,7 +72,9 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     warnings += contact_warnings(result.contact, result.windows)
     weight_n = result.vehicle.mass_kg * (result.params.gravity_m_s2 if result.params is not None
                                          else STANDARD_GRAVITY_M_S2)
-    ref, ref_error = try_reference_force(log, result.input, cal, result.params)
+    coverages, ref_error = try_band_coverages(log, result.input, cal, result.params,
+                                              [(h, a, b) for h in result.histories.values() for a, b in result.windows])
+    coverage_of = iter(coverages) if coverages is not None else None
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
                                              result.windows) for g, s in enumerate(h.sensor_names)}
@@ -84,8 +86,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
                                  "windows": [window_stats(h, a, b) for a, b in result.windows]}
         for w, (a, b) in zip(entry["windows"], result.windows, strict=True):
             w["contact_s"] = contact_seconds(result.contact, a, b)
-            if ref is not None:
-                w["reference"] = band_coverage(h, ref, a, b)
+            if coverage_of is not None:
+                w["reference"] = next(coverage_of)
             else:
                 w["reference_error"] = ref_error
         warnings += band_warnings(name, entry["windows"])

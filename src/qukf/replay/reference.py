@@ -32,6 +32,7 @@ says little.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -90,33 +91,47 @@ def second_derivative_gain(dt_s: float) -> float:
     return float(np.linalg.norm(savgol_weights(n, SMOOTH_ORDER, deriv=2, delta=dt_s)))
 
 
-def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                    params: ModelParams, block_points: int = BLOCK_POINTS) -> ReferenceForce:
+def reference_blocks(log: FlightLog, u_in: LogInput, calibration: Calibration | None, params: ModelParams,
+                     block_points: int = BLOCK_POINTS) -> tuple[Array, Iterator[ReferenceForce]]:
     """The reference of the module docstring for the replay of ``log`` with the input ``u_in``
     (calibrated by ``calibration`` when given: the input the estimators were fed; the
     calibration, affine row by row, is applied to the held input, the same numbers as holding
-    the calibrated input) and the mass, gravity and drag of ``params``; on the log's grid,
-    ``block_points`` at a time (the same numbers, to round-off, as the whole grid at once).
-    :class:`LogError` when the log is too short to differentiate."""
+    the calibrated input) and the mass, gravity and drag of ``params``, on the log's grid:
+    its noise ``sigma_n`` (3,) N, and the reference itself ``block_points`` grid points at a
+    time, in time order (each block a :class:`ReferenceForce` of its own points; together the
+    same numbers, to round-off, as the whole grid at once). :class:`LogError`, when the log is
+    too short to differentiate, comes from the first block."""
     d = np.asarray(params.drag_n_per_m_s, dtype=np.float64)
     g_w = np.array([0.0, 0.0, params.gravity_m_s2])
-    # The noise first: its temporaries (a column's second differences) are gone before the
-    # result's arrays are made.
     tp, r = log.require("position").valid_samples()
     dt = float(np.median(np.diff(tp))) if tp.size > 1 else math.nan
     sigma = params.mass_kg * white_noise_sigma(r) * (second_derivative_gain(dt) if dt > 0 else math.nan)
+
+    def blocks() -> Iterator[ReferenceForce]:
+        # The thrust is smoothed again over the block, so a block carries a window more on each
+        # side than its derivatives need: its own points then see the numbers of the whole grid.
+        for k, keep, _ in kinematics_blocks(log, u_in.t, u_in.u, 2 * (WINDOW_POINTS // 2), block_points):
+            u = calibration.apply(k.u) if calibration is not None else k.u
+            v_b = np.einsum("mji,mj->mi", k.R, k.v_w)  # R^T v_w
+            body = u[:, :3] - d * v_b  # the rotors' force and the drag, body (N)
+            thrust_w = k.smooth(np.einsum("mij,mj->mi", k.R, body))
+            yield ReferenceForce(k.t[keep], params.mass_kg * (k.a_w[keep] + g_w) - thrust_w[keep], k.ok[keep], sigma)
+
+    return sigma, blocks()
+
+
+def reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
+                    params: ModelParams, block_points: int = BLOCK_POINTS) -> ReferenceForce:
+    """:func:`reference_blocks` over the whole grid, in one :class:`ReferenceForce`.
+    :class:`LogError` when the log is too short to differentiate."""
+    sigma, blocks = reference_blocks(log, u_in, calibration, params, block_points)
     m = grid_points(log)
     t, f_w, ok = np.empty(m), np.empty((m, 3)), np.empty(m, dtype=np.bool_)
-    # The thrust is smoothed again over the block, so a block carries a window more on each side
-    # than its derivatives need: its own points then see the numbers of the whole grid.
-    for k, keep, i in kinematics_blocks(log, u_in.t, u_in.u, 2 * (WINDOW_POINTS // 2), block_points):
-        u = calibration.apply(k.u) if calibration is not None else k.u
-        v_b = np.einsum("mji,mj->mi", k.R, k.v_w)  # R^T v_w
-        body = u[:, :3] - d * v_b  # the rotors' force and the drag, body (N)
-        thrust_w = k.smooth(np.einsum("mij,mj->mi", k.R, body))
-        own = slice(i, i + keep.stop - keep.start)
-        f_w[own] = params.mass_kg * (k.a_w[keep] + g_w) - thrust_w[keep]
-        t[own], ok[own] = k.t[keep], k.ok[keep]
+    i = 0
+    for b in blocks:
+        own = slice(i, i + b.t.size)
+        t[own], f_w[own], ok[own] = b.t, b.f_w, b.ok
+        i = own.stop
     return ReferenceForce(t, f_w, ok, sigma)
 
 
@@ -126,54 +141,78 @@ def _held(t: Array, values: Array, tg: Array) -> Array:
     return values[np.clip(np.searchsorted(t, tg, side="right") - 1, 0, None)]
 
 
+class BandTally:
+    """The sums of :func:`band_coverage` for the history ``h`` over ``[t0, t1)`` with the
+    reference's noise ``sigma_n`` (3,) N, taken over the reference's grid in pieces
+    (:meth:`add`, in time order, each piece's points where it is defined and the estimation
+    has started), :meth:`result` at the end."""
+
+    def __init__(self, h: History, t0: float, t1: float, sigma_n: Array) -> None:
+        self.h, self.t0, self.t1 = h, max(t0, float(h.t[0])), t1
+        self.sigma_n = np.asarray(sigma_n, dtype=np.float64)
+        self.inside, self.sq, self.total = np.zeros(3), np.zeros(3), np.zeros(3)
+        self.points = 0
+
+    def add(self, ref: ReferenceForce) -> None:
+        """Count the grid points of ``ref`` (a piece of the grid, in time order) in the window,
+        :data:`REFERENCE_BLOCK_POINTS` at a time (the temporaries stay small)."""
+        h = self.h
+        sig_ref = np.nan_to_num(self.sigma_n, nan=0.0)
+        i0, i1 = (int(i) for i in np.searchsorted(ref.t, [self.t0, self.t1], side="left"))
+        for a in range(i0, i1, REFERENCE_BLOCK_POINTS):
+            block = a + np.flatnonzero(ref.ok[a : min(a + REFERENCE_BLOCK_POINTS, i1)])
+            self.points += block.size
+            tb = ref.t[block]
+            est = _held(h.t, h.wrench[:, :3], tb)
+            # the variance at every update where the history has it (its full records may be thinned)
+            var_est = (_held(h.t, h.force_var, tb) if h.force_var is not None
+                       else np.diagonal(_held(h.t_recorded, h.wrench_cov, tb), axis1=1, axis2=2)[:, :3])
+            fb = ref.f_w[block]
+            diff = est - fb
+            self.inside += np.count_nonzero(np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2), axis=0)
+            self.sq += np.einsum("ij,ij->j", diff, diff)
+            self.total += fb.sum(axis=0)
+
+    def result(self) -> dict[str, Any]:
+        """:func:`band_coverage`'s entry from the pieces added."""
+        out: dict[str, Any] = {"points": self.points, "sigmas": BAND_SIGMAS, "reference_sigma_n": self.sigma_n.tolist()}
+        if self.points == 0:
+            out.update({"band_coverage": dict.fromkeys(FORCE_LABELS, math.nan),
+                        "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
+            return out
+        n = float(self.points)
+        out.update({"band_coverage": dict(zip(FORCE_LABELS, (self.inside / n).tolist(), strict=True)),
+                    "difference_rms_n": np.sqrt(self.sq / n).tolist(), "reference_mean_n": (self.total / n).tolist()})
+        return out
+
+
 def band_coverage(h: History, ref: ReferenceForce, t0: float, t1: float) -> dict[str, Any]:
     """Over the reference's grid points in ``[t0, t1)`` (where it is defined and the estimation
     has started): ``band_coverage`` per force axis, the share inside ``±BAND_SIGMAS`` of the
     combined spread (the module docstring); ``difference_rms_n`` (3,) the RMS of estimate minus
     reference (N); ``reference_mean_n`` (3,) the reference's mean and ``reference_sigma_n`` (3,)
     its noise (N); ``points``. NaN shares when the window has no point."""
-    # The grid is in time order: the window is one run of its points, taken a block at a time
-    # (the temporaries stay small), each block's points where the reference is defined.
-    i0, i1 = (int(i) for i in np.searchsorted(ref.t, [max(t0, float(h.t[0])), t1], side="left"))
-    sig_ref = np.nan_to_num(ref.sigma_n, nan=0.0)
-    inside = np.zeros(3)
-    sq = np.zeros(3)
-    total = np.zeros(3)
-    n_points = 0
-    for a in range(i0, i1, REFERENCE_BLOCK_POINTS):
-        block = a + np.flatnonzero(ref.ok[a : min(a + REFERENCE_BLOCK_POINTS, i1)])
-        n_points += block.size
-        tb = ref.t[block]
-        est = _held(h.t, h.wrench[:, :3], tb)
-        # the variance at every update where the history has it (its full records may be thinned)
-        var_est = (_held(h.t, h.force_var, tb) if h.force_var is not None
-                   else np.diagonal(_held(h.t_recorded, h.wrench_cov, tb), axis1=1, axis2=2)[:, :3])
-        fb = ref.f_w[block]
-        diff = est - fb
-        inside += np.count_nonzero(np.abs(diff) <= BAND_SIGMAS * np.sqrt(var_est + sig_ref**2), axis=0)
-        sq += np.einsum("ij,ij->j", diff, diff)
-        total += fb.sum(axis=0)
-    out: dict[str, Any] = {"points": n_points, "sigmas": BAND_SIGMAS, "reference_sigma_n": ref.sigma_n.tolist()}
-    if n_points == 0:
-        out.update({"band_coverage": dict.fromkeys(FORCE_LABELS, math.nan),
-                    "difference_rms_n": [math.nan] * 3, "reference_mean_n": [math.nan] * 3})
-        return out
-    n = float(n_points)
-    out.update({"band_coverage": dict(zip(FORCE_LABELS, (inside / n).tolist(), strict=True)),
-                "difference_rms_n": np.sqrt(sq / n).tolist(), "reference_mean_n": (total / n).tolist()})
-    return out
+    tally = BandTally(h, t0, t1, ref.sigma_n)
+    tally.add(ref)
+    return tally.result()
 
 
-def try_reference_force(log: FlightLog, u_in: LogInput, calibration: Calibration | None,
-                        params: ModelParams | None) -> tuple[ReferenceForce | None, str]:
-    """:func:`reference_force`, or ``(None, why)`` when it cannot be made (no params, a log too
-    short to differentiate)."""
+def try_band_coverages(log: FlightLog, u_in: LogInput, calibration: Calibration | None, params: ModelParams | None,
+                       windows: Sequence[tuple[History, float, float]]) -> tuple[list[dict[str, Any]] | None, str]:
+    """:func:`band_coverage` of each ``(history, t0, t1)`` of ``windows`` against the reference
+    of :func:`reference_blocks`, made once, a block at a time (it is never held whole), or
+    ``(None, why)`` when it cannot be made (no params, a log too short to differentiate)."""
     if params is None:
         return None, "no model parameters"
     try:
-        return reference_force(log, u_in, calibration, params), ""
+        sigma, blocks = reference_blocks(log, u_in, calibration, params)
+        tallies = [BandTally(h, t0, t1, sigma) for h, t0, t1 in windows]
+        for block in blocks:
+            for tally in tallies:
+                tally.add(block)
     except LogError as exc:
         return None, str(exc)
+    return [tally.result() for tally in tallies], ""
 
 
 def band_warnings(estimator: str, windows: list[dict[str, Any]]) -> list[str]:
