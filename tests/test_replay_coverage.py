@@ -80,3 +80,25 @@ def test_a_log_that_covers_everything_gives_no_warning(tmp_path: Path, capsys: p
     code, err, info = _replay([str(EXAMPLE)], tmp_path / "out", capsys)
     assert code == 0 and "warning" not in err, err
     assert info["warnings"] == [] and set(info["coverage"]) == {"attitude", "position", "rate", "rotor_thrust"}
+
+
+def test_many_gaps_are_told_in_a_few_lines_and_listed_whole_in_the_json() -> None:
+    from qukf.logs import FlightLog
+    from qukf.logs.core import make_stream
+    from qukf.replay.coverage import GAP_LINES_MAX, log_coverage
+
+    t = np.arange(0.0, 30.0, 0.01)
+    lengths = [0.2, 0.3, 0.25, 0.9, 0.4, 0.35, 0.5, 0.45]  # s, one gap starting at each whole 3 s
+    keep = np.ones(t.size, dtype=bool)
+    for k, g in enumerate(lengths):
+        keep &= ~((t > 3.0 * (k + 1)) & (t < 3.0 * (k + 1) + g))
+    pos = make_stream("position", t[keep], np.zeros((int(keep.sum()), 3)), np.ones(int(keep.sum()), dtype=bool), "x")
+    log = FlightLog(path="gappy.csv", format="csv", streams={"position": pos})
+    cov = log_coverage(log, ["position"], "thrust_torque", t)
+    told = [w for w in cov.warnings if "position" in w]
+    assert len(told) == GAP_LINES_MAX + 1, told
+    assert told[0].startswith("the position stream has a gap of 0.200 s (3.000 .. 3.200 s")
+    # from the last sample before a gap to the first after it; the fourth, 0.9 s, is the longest of the rest
+    assert told[-1].startswith(f"the position stream has {len(lengths) - GAP_LINES_MAX} more gaps, the longest "
+                               "0.900 s (12.000 .. 12.900 s)"), told[-1]
+    assert len(cov.to_json()["position"]["gaps"]) == len(lengths)

@@ -28,6 +28,8 @@ from qukf.logs.core import Array
 GAP_INTERVALS = 10.0
 # A window's bound may lie this far (s) outside the covered span (a bound typed rounded).
 WINDOW_EDGE_S = 1e-6
+# A stream's gaps told one line each, at most (the rest in one line: a log can have thousands).
+GAP_LINES_MAX = 3
 
 
 @dataclass(frozen=True)
@@ -99,9 +101,13 @@ def log_coverage(log: FlightLog, sensors: Sequence[str], input_name: str, input_
             held = "the replay holds its last value" if s.name == input_name else "the estimate runs on the model alone"
             warnings.append(f"the {s.name} stream ends at {s.t1:.3f} s, {end - s.t1:.3f} s before the others "
                             f"({end:.3f} s): after it {held}")
-        for a, b in s.gaps:
+        for a, b in s.gaps[:GAP_LINES_MAX]:
             warnings.append(f"the {s.name} stream has a gap of {b - a:.3f} s ({a:.3f} .. {b:.3f} s; its median "
                             f"interval is {s.median_interval_s:.3g} s)")
+        if len(s.gaps) > GAP_LINES_MAX:
+            a, b = max(s.gaps[GAP_LINES_MAX:], key=lambda g: g[1] - g[0])
+            warnings.append(f"the {s.name} stream has {len(s.gaps) - GAP_LINES_MAX} more gaps, the longest "
+                            f"{b - a:.3f} s ({a:.3f} .. {b:.3f} s); replay.json lists each under coverage")
     if any("damaged stretch" in n for n in log.notes):
         warnings.append("the log is damaged or cut short (pyulog skipped messages): its streams may end early or "
                         "have gaps")
