@@ -63,9 +63,10 @@ def release_free_memory() -> bool:
     """Return the C heap's free pages to the operating system (glibc's ``malloc_trim(0)``), so
     that the resident memory is what is in use. numpy's arrays of a few MiB to 32 MiB come
     from the heap once glibc has raised its mmap threshold, and the holes that their freeing
-    leaves below a live array otherwise stay resident: after a long log's events were built,
-    100 MiB of them. It changes no number, and takes a few milliseconds. Returns whether it
-    could be asked (False where the C library has no ``malloc_trim``)."""
+    leaves below a live array otherwise stay resident: after the events of a 910 000-row CSV
+    were built, 75 MiB of them. It changes no number, and takes milliseconds (3.3 ms for 240 MiB
+    of holes).
+    Returns whether it could be asked (False where the C library has no ``malloc_trim``)."""
     trim = _malloc_trim()
     if trim is None:
         return False

@@ -218,7 +218,8 @@ def write_npy(f: Any, a: np.ndarray, block_bytes: int = NPZ_BLOCK_BYTES) -> None
     """``a`` in the ``.npy`` format into the binary stream ``f``: the bytes
     :func:`numpy.lib.format.write_array` writes for a C-ordered array, from blocks of whole
     rows of about ``block_bytes`` (each made contiguous on its own: a view of a contiguous
-    array is not copied). An array of objects or of records goes to numpy's writer."""
+    array is not copied). A 0-d or Fortran-ordered array, or one of objects or records, goes
+    to numpy's writer."""
     fmt = np.lib.format
     fortran = a.flags.f_contiguous and not a.flags.c_contiguous
     if a.dtype.hasobject or a.dtype.fields is not None or a.ndim == 0 or fortran:

@@ -507,7 +507,7 @@ def replay(log: FlightLog, vehicle: Vehicle, estimators: Sequence[str] = DEFAULT
         cal = fit_calibration(log, u_in.t, u_in.u, vehicle, window, gravity_m_s2, rule,
                               fit_drag=fitting.fit_drag)
     stream = build_stream(log, u_in, cal, fused)
-    release_free_memory()  # the merge's temporaries, freed below the events' arrays
+    release_free_memory()  # what building the events freed (the merge's temporaries)
     t_end = log.span_s[1]
     contact = contact_spans(log, u_in.t, u_in.u, vehicle.mass_kg * gravity_m_s2, t_end)
     wins = [tuple(w) for w in windows] if windows else default_windows(stream, cal if calibrate is not None else None,
