@@ -309,11 +309,13 @@ def test_the_moments_counted_a_block_at_a_time_are_those_counted_at_once(times: 
 
 
 def test_whole_nanoseconds_as_floats_are_those_of_the_integer_clock(rng: np.random.Generator) -> None:
-    from qukf.replay.run import _ns_float
-    from qukf.replay.stream import _ns
+    from qukf.replay.stream import _ns, _ns_float
 
     t = np.concatenate([rng.uniform(0.0, 1e5, 10_000), np.arange(1000) * 0.01, [0.07000000000000001, 0.5e-9, 1.5e-9]])
-    np.testing.assert_array_equal(_ns_float(t), _ns(t).astype(np.float64))
+    whole_ns = np.round(t * 1e9).astype(np.int64)  # the clock: seconds rounded to whole nanoseconds
+    assert _ns(t).dtype == np.int64
+    np.testing.assert_array_equal(_ns(t), whole_ns)
+    np.testing.assert_array_equal(_ns_float(t), whole_ns.astype(np.float64))
 
 
 # glibc's mallopt parameter for the size above which malloc maps memory instead of using the heap.

@@ -37,6 +37,7 @@ from qukf.replay.stream import (
     EventStep,
     LogInput,
     ReplayStream,
+    _ns_float,
     build_stream,
     log_input,
 )
@@ -330,13 +331,6 @@ def nis_inside_fraction(h: History) -> float:
 WRENCH_LABELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 # Rows a statistic over a whole replay takes at a time (its temporaries are this long).
 STATS_BLOCK_ROWS = 1 << 16
-
-
-def _ns_float(t_s: Array) -> Array:
-    """The times ``t_s`` (s) in whole nanoseconds, as float64 (the numbers of ``_ns(t_s)``
-    exactly, below 2**53 ns, 104 days), in one array the size of ``t_s``."""
-    out: Array = np.multiply(t_s, 1e9)
-    return np.round(out, out=out)
 
 
 def truth_rmse(h: History, log: FlightLog, wrench: Array | None = None) -> dict[str, float] | None:

@@ -304,7 +304,15 @@ class ReplayStream:
 
 
 def _ns(t: Array) -> NDArray[np.int64]:
-    return np.round(np.asarray(t) * 1e9).astype(np.int64)
+    """The times ``t`` (s) on the estimators' clock: whole nanoseconds."""
+    return _ns_float(t).astype(np.int64)
+
+
+def _ns_float(t: Array) -> Array:
+    """The whole nanoseconds of :func:`_ns` as float64 (exact below 2**53 ns, 104 days), in
+    one array the size of ``t``."""
+    out: Array = np.multiply(t, 1e9)
+    return np.round(out, out=out)
 
 
 @jit
