@@ -4,7 +4,7 @@ imports point one way, down the layers:
 
     foundation  qukf, qukf._jit, qukf._clock, qukf._progress, qukf._io, qukf.configio, qukf._memory,
                 qukf._cores, qukf._chi2, qukf._figures, qukf._figure_workers (the processes that draw, without
-                matplotlib), qukf.dispatch, qukf.layout
+                matplotlib), qukf.dispatch, qukf.layout, qukf.names (the names a command line offers)
     0           qukf.quaternion, qukf.vehicles
     1           qukf.filters (the filter core: UKF, EKF, RTS, the linear KF), qukf.sensors, qukf.logs,
                 qukf.control
@@ -34,7 +34,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 ROOT = SRC / "qukf"
 
 FOUNDATION = ("qukf", "qukf._jit", "qukf._clock", "qukf._progress", "qukf._io", "qukf.configio", "qukf._memory",
-              "qukf._cores", "qukf._chi2", "qukf._figures", "qukf._figure_workers", "qukf.dispatch", "qukf.layout")
+              "qukf._cores", "qukf._chi2", "qukf._figures", "qukf._figure_workers", "qukf.dispatch", "qukf.layout",
+              "qukf.names")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("qukf.quaternion", "qukf.vehicles"),
     ("qukf.filters", "qukf.sensors", "qukf.logs", "qukf.control"),
@@ -47,7 +48,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("qukf.cli",),
 )
 # The figures modules and the only modules that import them (the tests aside).
-FIGURES = {"qukf.runs.figures": {"qukf.runs.outputs"}, "qukf.replay.figures": {"qukf.replay.outputs"},
+FIGURES = {"qukf.runs.figures": {"qukf.runs.outputs"},
+           "qukf.replay.figures": {"qukf.replay.outputs", "qukf.replay.drawing"},
            "qukf._figures": {"qukf.runs.figures", "qukf.replay.figures"}}
 
 

@@ -55,12 +55,12 @@ def test_a_fifo_is_refused_without_blocking(tmp_path: Path, capsys: pytest.Captu
 
 def test_an_out_that_is_a_file_is_refused_before_the_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    import qukf.commands.replay
+    import qukf.replay.run
 
     def no_replay(*args: object, **kwargs: object) -> None:
         raise AssertionError("the replay started")
 
-    monkeypatch.setattr(qukf.commands.replay, "replay", no_replay)
+    monkeypatch.setattr(qukf.replay.run, "replay", no_replay)  # what the command imports when it runs
     (tmp_path / "a_file").write_text("")
     assert main(["replay", str(EXAMPLE), "--out", str(tmp_path / "a_file"), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()

@@ -41,6 +41,13 @@ def _modules_after(code: str) -> set[str]:
     return set(proc.stdout.split())
 
 
+def _printed(probe: str) -> list[str]:
+    """The lines a fresh interpreter prints when it runs ``probe``."""
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                          timeout=SUBPROCESS_TIMEOUT_S)
+    return proc.stdout.split("\n")
+
+
 def _loaded(modules: set[str], *prefixes: str) -> list[str]:
     return sorted(m for m in modules if any(m == p or m.startswith(p + ".") for p in prefixes))
 
@@ -155,14 +162,71 @@ def test_the_program_defers_numpys_unused_submodules_until_they_are_used() -> No
              "import numpy, numpy.testing\n"
              "numpy.testing.assert_allclose(1.0, 1.0)\n"
              "print(callable(numpy.f2py.run_main), 'numpy.f2py.crackfortran' in sys.modules)\n")
-    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
-                          timeout=SUBPROCESS_TIMEOUT_S)
-    assert proc.stdout.split("\n")[:3] == ["['f2py', 'testing']", "False False", "True True"]
+    assert _printed(probe)[:3] == ["['f2py', 'testing']", "False False", "True True"]
     # where they are imported already (this process imported numpy.testing), they are left alone
     import numpy.testing  # noqa: F401
 
     from qukf.cli import _defer_unused_numpy_modules
     assert "testing" not in _defer_unused_numpy_modules()
+
+
+def test_the_program_loads_scipys_blas_for_numba_without_the_rest_of_scipy_linalg() -> None:
+    # In a fresh interpreter: the BLAS module numba calls is loaded alone; numba's np.dot works
+    # on it; a later `import scipy.linalg` runs the real package and finds the same module.
+    probe = ("import sys\n"
+             "from qukf.cli import _load_blas_alone\n"
+             "print(_load_blas_alone(), 'scipy.linalg' in sys.modules, 'scipy.linalg.cython_blas' in sys.modules,\n"
+             "      'scipy._lib._array_api' in sys.modules)\n"
+             "import numba, numpy as np\n"
+             "a = np.arange(9.0).reshape(3, 3)\n"
+             "print(bool((numba.njit(lambda x, y: np.dot(x, y))(a, a.T) == a @ a.T).all()))\n"
+             "import scipy.linalg, scipy.linalg.cython_blas as blas\n"
+             "print(callable(scipy.linalg.solve), blas is sys.modules['scipy.linalg.cython_blas'],\n"
+             "      _load_blas_alone())\n")
+    assert _printed(probe)[:3] == ["True False True False", "True", "True True False"]
+
+
+def test_blas_that_does_not_load_alone_is_left_to_the_usual_import() -> None:
+    probe = ("import importlib, sys\n"
+             "from qukf import cli\n"
+             "usual = importlib.import_module\n"
+             "def refuse(name):\n"
+             "    usual('scipy.linalg._decomp')  # something added under the stand-in, then a failure\n"
+             "    raise ImportError(name)\n"
+             "importlib.import_module = refuse\n"
+             "print(cli._load_blas_alone(), sorted(m for m in sys.modules if m.startswith('scipy.linalg')))\n"
+             "importlib.import_module = usual\n"
+             "import scipy.linalg.cython_blas\n"
+             "print(callable(scipy.linalg.solve))\n")
+    assert _printed(probe)[:2] == ["False []", "True"]
+
+
+def test_parsing_the_replay_command_imports_none_of_the_numerics() -> None:
+    modules = _modules_after("from qukf.cli import _parser\n_parser('replay').parse_args(['replay', 'flight.csv'])")
+    assert "qukf.commands.replay" in modules
+    assert _loaded(modules, "numba", "matplotlib", "scipy", "qukf.estimators", "qukf.filters.base",
+                   "qukf.replay.run", "qukf.replay.outputs") == []
+
+
+def test_a_replay_forks_its_figures_helper_before_it_imports_numba(tmp_path: Path) -> None:
+    from conftest import simulate_to_csv
+
+    csv = simulate_to_csv(tmp_path, "duration_s = 2.0\nseed = 4\n")
+    code = ("import sys\n"
+            "from qukf import _figure_workers\n"
+            "forked = []\n"
+            "init = _figure_workers.DrawingPool.__init__\n"
+            "def spy(self, *args, **kwargs):\n"
+            "    forked.append('numba' in sys.modules)\n"
+            "    init(self, *args, **kwargs)\n"
+            "_figure_workers.DrawingPool.__init__ = spy\n"
+            "from qukf.cli import main\n"
+            f"assert main(['replay', {str(csv)!r}, '--out', {str(tmp_path / 'out')!r}, '--no-progress']) == 0\n"
+            "assert forked == [False], forked\n")
+    modules = _modules_after(code)
+    assert "numba" in modules  # the replay ran, after the fork
+    assert {"replay.json", "timeseries.npz", "replay_innovations.png", "replay_wrench.png", "replay_path.png"} <= {
+        p.name for p in (tmp_path / "out").iterdir()}
 
 
 # --- figures -----------------------------------------------------------------------------------
@@ -365,14 +429,14 @@ def test_one_core_or_one_worker_makes_an_empty_pool_and_the_jobs_are_drawn_here(
 def test_a_replay_draws_its_figures_without_importing_matplotlib_the_same_as_drawn_here(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from conftest import simulate_to_csv
-    from qukf.replay import outputs
+    from qukf.replay import drawing, outputs
 
     csv = simulate_to_csv(tmp_path, "duration_s = 3.0\nseed = 3\n")
     code = ("from qukf.cli import main\n"
             f"assert main(['replay', {str(csv)!r}, '--out', {str(tmp_path / 'pool')!r}, '--no-progress']) == 0")
     modules = _modules_after(code)
     assert "qukf.replay.outputs" in modules and _loaded(modules, "matplotlib") == []
-    monkeypatch.setattr(outputs, "FIGURE_WORKERS", 1)  # an empty pool: the log read, every figure drawn here
+    monkeypatch.setattr(drawing, "FIGURE_WORKERS", 1)  # an empty pool: the log read, every figure drawn here
     assert main(["replay", str(csv), "--out", str(tmp_path / "here"), "--no-progress"]) == 0
     with np.load(tmp_path / "pool" / "timeseries.npz") as a, np.load(tmp_path / "here" / "timeseries.npz") as b:
         assert sorted(a.files) == sorted(b.files)

@@ -32,8 +32,11 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib
 import importlib.util
+import os
 import sys
+import types
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -153,13 +156,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``qukf`` command; returns the exit status.
 
     Called as the program (``argv`` None: the ``qukf`` script, ``python -m qukf.cli``), it
-    defers numpy's unused submodules (:func:`_defer_unused_numpy_modules`) and freezes the
+    defers numpy's unused submodules (:func:`_defer_unused_numpy_modules`), loads SciPy's BLAS
+    for numba without the rest of ``scipy.linalg`` (:func:`_load_blas_alone`) and freezes the
     objects left (:func:`gc.freeze`) before returning: the interpreter's shutdown then does not
     garbage-collect them (the process's memory is released as a whole anyway), which took
     ~0.3 s after a simulation.
     """
     if argv is None:
         _defer_unused_numpy_modules()
+        _load_blas_alone()
     try:
         return _run(sys.argv[1:] if argv is None else list(argv))
     finally:
@@ -197,6 +202,44 @@ def _defer_unused_numpy_modules() -> list[str]:
         setattr(numpy, name, module)
         deferred.append(name)
     return deferred
+
+
+def _load_blas_alone() -> bool:
+    """Import ``scipy.linalg.cython_blas`` without running ``scipy/linalg/__init__.py``; whether
+    it did.
+
+    numba's first kernel load checks for BLAS by importing ``scipy.linalg.cython_blas``, and its
+    compiled ``np.dot`` calls the BLAS that module exports. Importing it the usual way first
+    runs ``scipy.linalg``'s ``__init__``, which builds that package's whole public API (and
+    SciPy's array-API layer): about 0.1 s of every command's start, for a module that itself
+    loads in about 0.01 s. So the submodule is imported under a bare stand-in for its package
+    (a module with the package's ``__path__`` and nothing else), which is then removed: a
+    later ``import scipy.linalg`` runs the real ``__init__`` as it would have, and finds the
+    same ``cython_blas`` in :data:`sys.modules`. Should the submodule not import so (another
+    SciPy), everything it added is removed and numba imports it the usual way.
+    """
+    package, name = "scipy.linalg", "scipy.linalg.cython_blas"
+    if package in sys.modules or name in sys.modules:
+        return False
+    try:
+        import scipy
+    except ImportError:
+        return False
+    before = set(sys.modules)
+    stand_in = types.ModuleType(package)
+    stand_in.__path__ = [os.path.join(path, "linalg") for path in scipy.__path__]
+    sys.modules[package] = stand_in
+    try:
+        importlib.import_module(name)
+    except Exception:  # any failure: leave it to the usual import
+        for added in set(sys.modules) - before:
+            if added == package or added.startswith(package + "."):
+                del sys.modules[added]
+        return False
+    finally:
+        if sys.modules.get(package) is stand_in:
+            del sys.modules[package]
+    return True
 
 
 def _run(argv: list[str]) -> int:

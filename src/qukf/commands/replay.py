@@ -6,21 +6,18 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-from qukf._figure_workers import POOL_MAX_BYTES
+from qukf._figure_workers import POOL_MAX_BYTES, DrawingPool
 from qukf.configio import ConfigError
-from qukf.estimators import ESTIMATOR_NAMES
-from qukf.filters.base import FilterInputError
+from qukf.filters.errors import FilterInputError
 from qukf.logs import FlightLog, LogError, check_log, read_log
-from qukf.replay.calibration import load_calibration
-from qukf.replay.fused import REPLAY_SENSORS, parse_sensors
-from qukf.replay.outputs import drawing_pool, log_name, report_text, summary, write_outputs
-from qukf.replay.run import Fitting, Recording, parse_window, replay
-from qukf.replay.stream import DEFAULT_ESTIMATORS, FROM_LOG, replay_vehicle
-from qukf.replay.tuning import TUNE_MODES
+from qukf.names import DEFAULT_ESTIMATORS, ESTIMATOR_NAMES, FROM_LOG, REPLAY_SENSORS, TUNE_MODES
+from qukf.replay.drawing import drawing_pool
+from qukf.replay.options import parse_sensors, parse_window
 from qukf.vehicles import DEFAULT_VEHICLE
 
 
@@ -102,15 +99,18 @@ def _inertia(text: str | None) -> tuple[float, float, float] | None:
 
 def command(args: argparse.Namespace) -> int:
     """``qukf replay``: read, check, calibrate, run, write, print. Bad input is a
-    :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line)."""
-    from qukf._io import check_output_file, check_output_folder
-    from qukf._jit import load_compiler
-    from qukf._memory import release_free_memory
-    from qukf.runs.config import RunConfig, load_run_config
-    from qukf.vehicles.text import warn_marginal
+    :class:`~qukf.configio.ConfigError` naming it (the CLI prints it in one line).
+
+    The options and the log's header are checked first; then the figures' helper is forked,
+    *before* this process imports numba and the estimators (about a third of a second): it
+    reads a small log meanwhile, then imports matplotlib while the replay runs. Only
+    ``--config``, ``--calibration`` and ``--export-mcap`` need the numerics to be checked, and
+    import them before the fork.
+    """
+    from qukf._io import check_output_file
 
     try:
-        config = load_run_config(args.config) if args.config is not None else RunConfig()
+        config = _load_config(args.config) if args.config is not None else None
         estimators = [e.strip() for e in args.estimators.split(",") if e.strip()]
         windows = [parse_window(w, "--window") for w in args.window]
         sensors = parse_sensors(args.sensors) if args.sensors is not None else None
@@ -120,7 +120,7 @@ def command(args: argparse.Namespace) -> int:
         elif args.no_drag:
             raise LogError("--no-drag: goes with --calibrate T0:T1|auto")
         record_every = _record_every(args.record_every)  # a bad value is told before the log is read
-        calibration = load_calibration(args.calibration) if args.calibration is not None else None
+        calibration = _load_calibration(args.calibration) if args.calibration is not None else None
         inertia = _inertia(args.inertia_kg_m2)
         if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
             raise LogError(f"--mass-kg: must be > 0, got {args.mass_kg!r}")
@@ -133,38 +133,74 @@ def command(args: argparse.Namespace) -> int:
         ahead = _read_ahead(args.log, args.mocap)
         if ahead:  # what the reader would tell before any sample, told here at once
             check_log(args.log, args.format, args.mocap, args.topics, args.stamps)
-        # The figures' helper is forked now. It reads a small log while this process loads its
-        # compiler, then imports matplotlib while the replay runs.
         with drawing_pool(not args.no_figures, first=reader if ahead else None) as pool:
-            if ahead:
-                load_compiler()
-                log, parse_s = pool.first_result()
-            else:
-                log, parse_s = reader()
-            out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
-            check_output_folder(out)  # before the work, not after it
-            vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
-            warn_marginal(vehicle)
-            result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
-                            gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                            progress=not args.no_progress,
-                            fitting=Fitting(not args.no_drag, args.tune, sensors, args.defaults),
-                            recording=Recording(args.smooth_lag, record_every, args.force))
-            result.parse_s = parse_s
-            info = summary(result)
-            release_free_memory()  # the statistics' temporaries, before the outputs' own
-            paths = write_outputs(result, out, figures=not args.no_figures, info=info, pool=pool)
-            if args.export_mcap is not None:
-                from qukf.replay.mcap_export import export_mcap
-
-                paths.append(export_mcap(result, args.export_mcap, progress=not args.no_progress))
+            done = _replay(args, pool, reader if not ahead else None, config, estimators, windows, sensors,
+                           calibrate, calibration, record_every, inertia)
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
+    from qukf.replay.outputs import log_name, report_text
+
+    result, info, paths = done
     for w in info["warnings"]:
-        print(f"qukf: warning: {log_name(log)}: {w}", file=sys.stderr)
+        print(f"qukf: warning: {log_name(result.log)}: {w}", file=sys.stderr)
     print(report_text(result, info))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _replay(args: argparse.Namespace, pool: DrawingPool, reader: Callable[[], tuple[FlightLog, float]] | None,
+            config: Any, estimators: list[str], windows: list[tuple[float, float]], sensors: tuple[str, ...] | None,
+            calibrate: str | tuple[float, float] | None, calibration: Any, record_every: int | None,
+            inertia: tuple[float, float, float] | None) -> tuple[Any, dict[str, Any], list[Path]]:
+    """The work of :func:`command` once its helper is forked (``pool``): import the numerics,
+    load the compiler while the helper reads the log (or read it here with ``reader``), run,
+    write; ``(result, info, paths)``."""
+    from qukf._io import check_output_folder
+    from qukf._jit import load_compiler
+    from qukf._memory import release_free_memory
+    from qukf.replay.outputs import log_name, summary, write_outputs
+    from qukf.replay.run import Fitting, Recording, replay
+    from qukf.replay.stream import replay_vehicle
+    from qukf.runs.config import RunConfig
+    from qukf.vehicles.text import warn_marginal
+
+    if reader is None:
+        load_compiler()
+        log, parse_s = pool.first_result()
+    else:
+        log, parse_s = reader()
+    config = RunConfig() if config is None else config
+    out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
+    check_output_folder(out)  # before the work, not after it
+    vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
+    warn_marginal(vehicle)
+    result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
+                    gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
+                    progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune, sensors, args.defaults),
+                    recording=Recording(args.smooth_lag, record_every, args.force))
+    result.parse_s = parse_s
+    info = summary(result)
+    release_free_memory()  # the statistics' temporaries, before the outputs' own
+    paths = write_outputs(result, out, figures=not args.no_figures, info=info, pool=pool)
+    if args.export_mcap is not None:
+        from qukf.replay.mcap_export import export_mcap
+
+        paths.append(export_mcap(result, args.export_mcap, progress=not args.no_progress))
+    return result, info, paths
+
+
+def _load_config(path: Path) -> Any:
+    """``--config``: the run configuration (:func:`qukf.runs.config.load_run_config`)."""
+    from qukf.runs.config import load_run_config
+
+    return load_run_config(path)
+
+
+def _load_calibration(path: Path) -> Any:
+    """``--calibration``: a calibration.json (:func:`qukf.replay.calibration.load_calibration`)."""
+    from qukf.replay.calibration import load_calibration
+
+    return load_calibration(path)
 
 
 # A log of at most this many bytes (a folder's files summed, with its mocap log) is read in the

@@ -19,7 +19,7 @@ from qukf.filters.base import FilterInputError
 from qukf.live import LiveError
 from qukf.live.session import GROUP_WAIT_S, REINIT_GAP_S
 from qukf.logs import LogError
-from qukf.replay.stream import DEFAULT_ESTIMATORS
+from qukf.names import DEFAULT_ESTIMATORS
 
 # The default wait (s) for the estimator's start: every stream it needs has sent a sample.
 DEFAULT_TIMEOUT_S = 10.0
@@ -267,7 +267,8 @@ def _warm_up(name: str, vehicle: Any, params: Any, config: Any, sensors: tuple[s
     from qukf._progress import compiling_notice
     from qukf.estimators import initial_state, make_estimator
     from qukf.layout import PHYSICAL
-    from qukf.replay.fused import IMU_SENSORS, POSE_SENSORS, estimator_sensors, fused_set, replay_order
+    from qukf.names import IMU_SENSORS, POSE_SENSORS
+    from qukf.replay.fused import estimator_sensors, fused_set, replay_order
     from qukf.replay.stream import Event, EventStep
     from qukf.vehicles.model import hover_thrusts_n
 

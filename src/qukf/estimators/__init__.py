@@ -26,9 +26,9 @@ from qukf.estimators.estimator import (
 )
 from qukf.estimators.fixed_lag import FixedLagSmoother
 from qukf.models import MODELS, EstimatorConfig, ModelParams
+from qukf.names import ESTIMATOR_NAMES
 from qukf.sensors import UNITS, check_set
 
-ESTIMATOR_NAMES: tuple[str, ...] = ("qukf-paper", "qukf-coupled", "ekf-paper", "ekf-coupled")
 DEFAULT_SENSORS = "paper"
 
 

@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from qukf._jit import entry_point_after_first_call
 from qukf.dispatch import argument, set_is_tail_affine
 from qukf.filters.checks import MEASUREMENT_NONE_PRESENT, NOT_FINITE, bad_quaternion_block, int_views
+from qukf.filters.errors import FilterInputError, NonFiniteInputError
 from qukf.filters.records import EMPTY, MeasurementModel, ProcessModel, StepWork
 from qukf.filters.routine import StepBuffers
 
@@ -47,18 +48,6 @@ Array = NDArray[np.float64]
 # A quaternion block whose norm differs from 1 by more than this is refused rather than
 # silently renormalised: it is almost certainly not a quaternion (wrong layout, scalar last...).
 QUATERNION_NORM_TOLERANCE = 1e-6
-
-
-class FilterInputError(ValueError):
-    """A malformed argument of a filter: the message names it; the filter state is unchanged."""
-
-
-class NonFiniteInputError(FilterInputError):
-    """A strict filter's ``u``, or a present group of its ``y``, holds NaN or inf.
-
-    A subclass of :class:`FilterInputError`, so that a caller with its own policy for such
-    samples (drop the bad groups, hold the last input) can catch just this case.
-    """
 
 
 def checked_matrix(a: ArrayLike, name: str, n: int | None) -> Array:

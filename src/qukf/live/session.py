@@ -61,12 +61,11 @@ from qukf.layout import PHYSICAL
 from qukf.live.messages import Sample
 from qukf.logs.csvlog import CsvWriter
 from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.names import IMU_SENSORS, POSE_SENSORS
 from qukf.replay.calibration import Calibration
 from qukf.replay.contact import CONTACT_MARGIN_S, ContactMonitor
 from qukf.replay.defaults import flight_config
 from qukf.replay.fused import (
-    IMU_SENSORS,
-    POSE_SENSORS,
     estimator_sensors,
     fused_set,
     parse_sensors,

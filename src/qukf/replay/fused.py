@@ -1,8 +1,8 @@
 """Which of a log's sensors a replay fuses (``qukf replay --sensors``), and with what noise.
 
 A replay fuses the log's pose streams, ``attitude``, ``position`` and ``rate`` (the paper's
-sensor set, :data:`POSE_SENSORS`), and its IMU, ``accelerometer`` (specific force, m/s^2,
-body) and ``gyro`` (rate, rad/s, body) (:data:`IMU_SENSORS`), each at its own rate. The
+sensor set, :data:`qukf.names.POSE_SENSORS`), and its IMU, ``accelerometer`` (specific force, m/s^2,
+body) and ``gyro`` (rate, rad/s, body) (:data:`qukf.names.IMU_SENSORS`), each at its own rate. The
 default is every one of them the log has a valid sample of (:func:`replay_sensors`); an
 estimator fuses those its model can use (:func:`estimator_sensors`: the paper model has no
 external force in its velocity model, so it leaves the accelerometer out and keeps the gyro).
@@ -19,15 +19,14 @@ from qukf.estimators import parse_name
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError
 from qukf.models import MODELS
+from qukf.names import POSE_SENSORS, REPLAY_SENSORS
+from qukf.replay.options import parse_sensors
 from qukf.sensors import UNITS, SensorSet
 from qukf.sensors.imu import IMU_TRUTH
 
-# The pose sensors (the paper's set): what a live stream fuses, and a replay by default with the IMU.
-POSE_SENSORS: tuple[str, ...] = ("attitude", "position", "rate")
-# The IMU's sensors, fused at their own rate with their biases.
-IMU_SENSORS: tuple[str, ...] = ("accelerometer", "gyro")
-# Every sensor a replay can fuse, in the order its events name them.
-REPLAY_SENSORS: tuple[str, ...] = POSE_SENSORS + IMU_SENSORS
+# The sensors' names (POSE_SENSORS, the paper's set; IMU_SENSORS; REPLAY_SENSORS, both in the order
+# the events name them) are defined in qukf.names, so that the command line offers them without
+# the numerics.
 
 
 def fused_set(names: Sequence[str] = POSE_SENSORS) -> SensorSet:
@@ -50,20 +49,6 @@ def starting_sensors(names: Sequence[str]) -> tuple[str, ...]:
     those that measure a state (attitude, position, rate); every one of ``names`` when none
     does (the IMU's alone set no state)."""
     return tuple(n for n in names if UNITS[n].measures is not None) or tuple(names)
-
-
-def parse_sensors(text: str) -> tuple[str, ...]:
-    """``--sensors LIST``: comma-separated names of :data:`REPLAY_SENSORS`, each once, at least one;
-    :class:`LogError` naming what is wrong."""
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    if not names:
-        raise LogError(f"--sensors: give at least one sensor (from: {', '.join(REPLAY_SENSORS)})")
-    for n in names:
-        if n not in REPLAY_SENSORS:
-            raise LogError(f"--sensors: unknown sensor {n!r} (choose from: {', '.join(REPLAY_SENSORS)})")
-    if len(set(names)) != len(names):
-        raise LogError(f"--sensors: a sensor is named twice in {','.join(names)}")
-    return names
 
 
 def _has_samples(log: FlightLog, name: str) -> bool:

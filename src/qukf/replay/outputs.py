@@ -4,7 +4,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -15,18 +15,14 @@ from qukf._figure_workers import DrawingPool, figure_workers, nbytes, start_draw
 from qukf._io import atomic_directory, write_json_atomic
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog
+from qukf.replay import drawing
 from qukf.replay.contact import contact_seconds, contact_warnings
+from qukf.replay.drawing import FIGURES, draw_figure
 from qukf.replay.reference import band_warnings, try_band_coverages
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
 from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
 from qukf.runs.smoothed_estimates import smoothed_name
 from qukf.vehicles import STANDARD_GRAVITY_M_S2
-
-# Worker processes that draw the three figures (at most the number of cores; 1 draws here).
-FIGURE_WORKERS = 2
-# The figures (qukf.replay.figures), the costliest first: with two workers, one draws the first
-# while the other draws the rest.
-FIGURES = ("replay_innovations.png", "replay_wrench.png", "replay_path.png")
 
 
 def log_name(log: FlightLog) -> str:
@@ -233,52 +229,24 @@ def write_npy(f: Any, a: np.ndarray, block_bytes: int = NPZ_BLOCK_BYTES) -> None
         f.write(np.ascontiguousarray(a[i : i + rows]).data)
 
 
-def _warm_figures() -> None:
-    """What a :func:`drawing_pool`'s helper does while the replay computes: import the figures'
-    module (and so matplotlib) and draw a throw-away figure."""
-    from qukf.replay.figures import warm_up
-
-    warm_up()
-
-
-def _draw_figure(file: str, ts: Mapping[str, Any], info: Mapping[str, Any], path: Path) -> None:
-    """Draw the figure ``file`` into ``path`` (a job of :func:`write_outputs`: pickled by name to the
-    helper, which imports the figures' module, so that this process need not)."""
-    from qukf.replay.figures import draw
-
-    draw(file, ts, info, path)
-
-
-def drawing_pool(figures: bool = True, first: Callable[[], Any] | None = None) -> DrawingPool:
-    """The helper process that will draw a replay's figures (in :data:`FIGURE_WORKERS` processes,
-    at most the cores), forked now, so that it imports matplotlib while the replay computes;
-    give it to :func:`write_outputs`, and leave it (a context manager) when done. ``first`` (a
-    picklable function: reading the log) runs in it before that, its result
-    :meth:`~qukf._figure_workers.DrawingPool.first_result`. Without ``figures`` the helper only
-    runs ``first``; without either, the pool is empty."""
-    if not figures and first is None:
-        return DrawingPool(1)
-    return DrawingPool(figure_workers(FIGURE_WORKERS), warm=_warm_figures if figures else None, first=first)
-
-
 def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
                   info: Mapping[str, Any] | None = None, pool: DrawingPool | None = None) -> list[Path]:
     """``timeseries.npz``, ``replay.json`` (``info``, default :func:`summary` of ``result``),
     ``calibration.json`` (with a calibration) and the figures (drawn by ``pool``'s helper when
-    it has started, see :func:`drawing_pool`, while the files are written), all written into a
-    folder beside ``out_dir`` and then moved into it: on an error nothing of this replay is
-    left in ``out_dir``. Returns the paths written."""
+    it has started, see :func:`qukf.replay.drawing.drawing_pool`, while the files are written),
+    all written into a folder beside ``out_dir`` and then moved into it: on an error nothing of
+    this replay is left in ``out_dir``. Returns the paths written."""
     out_dir = Path(out_dir)
     with atomic_directory(out_dir) as (tmp, names):
         ts = timeseries(result)
         info = summary(result) if info is None else info
-        drawing = None
+        pending = None
         if figures:
             if pool is None or not pool.takes(nbytes(ts)):
                 pool = None
                 import qukf.replay.figures  # noqa: F401  (once here, not in each worker forked at the drawing)
-            drawing = start_drawing({f: partial(_draw_figure, f, ts, info, tmp / f) for f in FIGURES},
-                                    figure_workers(FIGURE_WORKERS), pool)
+            pending = start_drawing({f: partial(draw_figure, f, ts, info, tmp / f) for f in FIGURES},
+                                    figure_workers(drawing.FIGURE_WORKERS), pool)
         save_npz(tmp / "timeseries.npz", ts)
         names.append("timeseries.npz")
         write_json_atomic(tmp / "replay.json", info)
@@ -289,8 +257,8 @@ def write_outputs(result: ReplayResult, out_dir: Path, figures: bool = True,
                 cal_json["applied_to"] = log_name(result.log)
             write_json_atomic(tmp / "calibration.json", cal_json)
             names.append("calibration.json")
-        if drawing is not None:
-            drawing.finish()
+        if pending is not None:
+            pending.finish()
             names += FIGURES
     return [out_dir / n for n in names]
 

@@ -22,6 +22,7 @@ from qukf.estimators.fixed_lag import FixedLagSmoother
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError
 from qukf.models.params import EstimatorConfig, ModelParams
+from qukf.names import DEFAULT_ESTIMATORS
 from qukf.replay.calibration import Calibration, auto_window, fit_calibration
 from qukf.replay.contact import contact_spans, flight_windows, without
 from qukf.replay.coverage import Coverage, log_coverage
@@ -31,7 +32,6 @@ from qukf.replay.kinematics import hold
 from qukf.replay.routine import WRENCH_OFFSET, HistoryRecords, StretchRunner
 from qukf.replay.selfcheck import inside_band_count
 from qukf.replay.stream import (
-    DEFAULT_ESTIMATORS,
     PROGRESS_MIN_EVENTS,
     WINDOW_GRID_HZ,
     EventStep,
@@ -419,20 +419,6 @@ class Fitting(NamedTuple):
 
 
 DEFAULT_FITTING = Fitting()
-
-
-def parse_window(text: str, option: str) -> tuple[float, float]:
-    """``"T0:T1"`` -> ``(T0, T1)`` in s, ``T0 < T1``; :class:`LogError` naming the option."""
-    parts = text.split(":")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        a, b = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise LogError(f"{option}: expected T0:T1 in seconds, got {text!r}") from None
-    if not (math.isfinite(a) and math.isfinite(b) and a < b):
-        raise LogError(f"{option}: expected T0:T1 with T0 < T1, got {text!r}")
-    return a, b
 
 
 def default_windows(stream: ReplayStream, calibration: Calibration | None, t_end: float,

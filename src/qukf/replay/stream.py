@@ -18,6 +18,7 @@ from qukf.configio import ConfigError
 from qukf.estimators import initial_state
 from qukf.layout import PHYSICAL
 from qukf.logs import FlightLog, LogError, body_wrench_from_thrust_torque, px4_rotor_geometry
+from qukf.names import FROM_LOG
 from qukf.replay.calibration import Calibration
 from qukf.replay.fused import POSE_SENSORS, fused_set, starting_sensors
 from qukf.sensors import UNITS
@@ -26,8 +27,6 @@ from qukf.vehicles import DEFAULT_VEHICLE, Rotor, Vehicle, resolve_vehicle
 Array = NDArray[np.float64]
 
 
-DEFAULT_ESTIMATORS: tuple[str, ...] = ("qukf-coupled",)
-FROM_LOG = "from-log"
 # The default vehicle of each log format (a ULog has none: its vehicle must be named).
 DEFAULT_VEHICLES = {"acsl": "acsl-x8", "csv": DEFAULT_VEHICLE}
 # The estimates are resampled on this grid (zero-order hold of the posterior) for the window

@@ -64,6 +64,7 @@ from qukf.estimators import make_estimator, parse_name
 from qukf.logs import FlightLog, LogError
 from qukf.models import MODELS
 from qukf.models.params import EstimatorConfig, ModelNoise, ModelParams, SensorNoise
+from qukf.names import TUNE_MODES
 from qukf.replay.calibration import Calibration, read_json
 from qukf.replay.defaults import NOISE_FLOORS
 from qukf.replay.fused import POSE_SENSORS, estimator_sensors
@@ -72,7 +73,6 @@ from qukf.sensors import UNITS
 
 Array = NDArray[np.float64]
 
-TUNE_MODES = ("off", "auto", "full")
 # The wrench's process-noise blocks of each model (force, torque).
 WRENCH_BLOCKS = {"coupled": ("F_h", "M_h"), "paper": ("upsilon_f", "upsilon_m")}
 # Left out of the likelihood at the window's start: the filter starts from the measurements,
