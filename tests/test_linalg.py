@@ -60,3 +60,66 @@ def test_symmetric_sum(rng: np.random.Generator) -> None:
     C = A - B
     np.testing.assert_array_equal(out, out.T)
     np.testing.assert_allclose(out, 0.5 * (C + C.T), rtol=0, atol=1e-15)
+
+
+def _sparse_map(rng: np.random.Generator, k: int, n: int, share: float) -> np.ndarray:
+    """A (k, n) map with about ``share`` of its entries nonzero (and -0.0 among its zeros)."""
+    W = rng.normal(size=(k, n)) * (rng.random((k, n)) < share)
+    W[W == 0.0] = -0.0 if k % 2 else 0.0
+    return W
+
+
+@pytest.mark.parametrize(("k", "n", "share"), [(18, 18, 0.2), (9, 18, 0.06), (6, 19, 0.5), (18, 18, 1.0),
+                                               (3, 5, 0.0)])
+def test_congruence_sum_is_the_symmetrised_w_p_wt_plus_b_by_either_path(rng: np.random.Generator, k: int, n: int,
+                                                                        share: float) -> None:
+    from qukf.filters.linalg import SPARSE_SHARE_MAX, congruence_sum_into
+
+    W, P, B = _sparse_map(rng, k, n, share), spd(rng, n), spd(rng, k)
+    T, TT, out = np.full((k, n), np.nan), np.full((n, k), np.nan), np.full((k, k), np.nan)
+    congruence_sum_into(W, P, B, T, TT, out)
+    scale = float(np.abs(W).max(initial=1.0)) ** 2 * float(np.abs(P).max()) + float(np.abs(B).max())
+    np.testing.assert_allclose(T, W @ P, rtol=0, atol=LAPACK_TOL * scale)
+    np.testing.assert_allclose(out, W @ P @ W.T + B, rtol=0, atol=LAPACK_TOL * scale)
+    np.testing.assert_array_equal(out, out.T)
+    if np.count_nonzero(W) <= SPARSE_SHARE_MAX * k * n:  # the sparse path: its sums written out
+        C = np.zeros((k, k))
+        for i in range(k):
+            for j in range(k):
+                for b in range(n):
+                    if W[j, b] != 0.0:
+                        C[i, j] += W[j, b] * T[i, b]
+        expected = np.empty((k, k))
+        symmetric_sum_into(C, B, 1.0, expected)
+        np.testing.assert_array_equal(out, expected)
+
+
+def test_congruence_of_a_sparse_map_is_its_sums_written_out(rng: np.random.Generator) -> None:
+    from qukf.filters.linalg import congruence_into
+
+    W, P = _sparse_map(rng, 6, 18, 0.2), spd(rng, 18)
+    T, out = np.full((6, 18), np.nan), np.full((6, 6), np.nan)
+    congruence_into(W, P, T, out)
+    np.testing.assert_allclose(T, W @ P, rtol=0, atol=LAPACK_TOL * float(np.abs(W).max()) ** 2)
+    written_out = np.zeros((6, 6))
+    for i in range(6):
+        for j in range(6):
+            for b in range(18):
+                if W[j, b] != 0.0:
+                    written_out[i, j] += T[i, b] * W[j, b]
+    np.testing.assert_array_equal(out, written_out)
+
+
+def test_a_selection_returns_the_selected_entries_exactly(rng: np.random.Generator) -> None:
+    from qukf.filters.linalg import congruence_into, congruence_sum_into
+
+    P = spd(rng, 18)
+    pick = [3, 0, 17, 9]
+    W = np.zeros((4, 18))
+    W[np.arange(4), pick] = 1.0
+    T, out = np.empty((4, 18)), np.empty((4, 4))
+    congruence_into(W, P, T, out)
+    np.testing.assert_array_equal(T, P[pick])
+    np.testing.assert_array_equal(out, P[np.ix_(pick, pick)])
+    congruence_sum_into(W, P, np.zeros((4, 4)), T, np.empty((18, 4)), out)
+    np.testing.assert_array_equal(out, P[np.ix_(pick, pick)])

@@ -141,6 +141,33 @@ def test_step_refusals_leave_the_state_unchanged(name: str) -> None:
     assert f.skipped == 0
 
 
+@pytest.mark.parametrize("name", ["qukf-paper", "ekf-coupled"])
+def test_inputs_in_any_form_step_as_the_contiguous_float64_vectors_they_stand_for(name: str) -> None:
+    # A contiguous float64 vector is taken as it is; any other form of the same numbers (a
+    # list, a strided view, big-endian, with a present mask) goes through the full checks.
+    u, ys = measurement_stream(40)
+    wide = np.zeros((ys.shape[0], 2 * ys.shape[1]))
+    wide[:, ::2] = ys
+    forms: list[Callable[[int], tuple[Any, Any, Any]]] = [
+        lambda k: (u, ys[k], None),
+        lambda k: (u.tolist(), ys[k].tolist(), None),
+        lambda k: (np.repeat(u, 2)[::2], wide[k, ::2], None),
+        lambda k: (u.astype(">f8"), ys[k].astype(">f8"), None),
+        lambda k: (u, ys[k], np.ones(3, dtype=bool)),
+    ]
+    filters = [build_filter(name) for _ in forms]
+    for k in range(ys.shape[0]):
+        for f, form in zip(filters, forms, strict=True):
+            uk, yk, present = form(k)
+            f.step(uk, yk, present)
+    for f in filters[1:]:
+        assert_same(filters[0], f)
+    with pytest.raises(FilterInputError, match="y must have"):
+        filters[0].step(u, ys[0][:-1])  # a short contiguous vector is still refused
+    with pytest.raises(FilterInputError, match="u must have"):
+        filters[0].step(u[:-1], ys[0])
+
+
 @pytest.mark.parametrize("name", ["qukf-coupled", "ekf-paper"])
 def test_step_skips_like_the_two_calls_when_not_strict(name: str) -> None:
     u, ys = measurement_stream(4)

@@ -31,7 +31,7 @@ views the compiled code names), and every step is called through its entry point
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,6 +44,19 @@ from qukf.filters.records import EMPTY, MeasurementModel, ProcessModel, StepWork
 from qukf.filters.routine import StepBuffers
 
 Array = NDArray[np.float64]
+
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _is_flat_float64(a: object) -> TypeGuard[Array]:
+    """Whether ``a`` is already what the compiled steps take: a contiguous 1-D float64 ndarray
+    (the usual input, which the full checks of :meth:`ManifoldFilter._checked_u` and
+    :meth:`Measurement.checked_y` would then return as it is; this test takes half their time,
+    about 0.3 µs of a step's 1.4 µs of checks in Python). ``is`` on the dtype: numpy's native
+    float64 descriptor is one object; any other float64 (byte-swapped, with metadata) takes
+    the full path."""
+    return type(a) is np.ndarray and a.dtype is _FLOAT64 and a.ndim == 1 and a.flags.c_contiguous
+
 
 # A quaternion block whose norm differs from 1 by more than this is refused rather than
 # silently renormalised: it is almost certainly not a quaternion (wrong layout, scalar last...).
@@ -201,6 +214,8 @@ class Measurement:
 
     def checked_y(self, y: ArrayLike, present: ArrayLike | None) -> tuple[Array, NDArray[np.bool_]]:
         """``y`` as a float64 vector of the right length and ``present`` as (G,) bools."""
+        if present is None and _is_flat_float64(y) and y.shape[0] == self.ny:
+            return y, self.all_present
         ya = np.asarray(y, dtype=np.float64)
         if not ya.flags.c_contiguous:  # the compiled steps take contiguous arrays only
             ya = np.ascontiguousarray(ya)
@@ -547,6 +562,8 @@ class ManifoldFilter:
 
     # --- the per-sample checks, shared by predict, update and step ---------------------------
     def _checked_u(self, u: ArrayLike | None) -> Array:
+        if _is_flat_float64(u) and (self.input_dim is None or u.shape[0] == self.input_dim):
+            return u
         ua = EMPTY if u is None else np.asarray(u, dtype=np.float64)
         if not ua.flags.c_contiguous:  # the compiled steps take contiguous arrays only
             ua = np.ascontiguousarray(ua)

@@ -4,7 +4,9 @@ The filters work on matrices of a few tens of rows (18 x 18 covariances, 9 x 9 i
 covariances, 37 sigma points). At that size LAPACK through numba costs more in copies,
 workspace allocation and call overhead than in arithmetic, so the factorisations and solves
 are written out here; they allocate nothing. Matrix products, where BLAS wins already at
-this size, go to ``np.dot`` with an ``out`` array (see :func:`scale_rows_into`).
+this size, go to ``np.dot`` with an ``out`` array (see :func:`scale_rows_into`), but for the
+products with a sparse map (a Jacobian, a selection of states), which skip its zeros
+(:func:`congruence_into`, :func:`congruence_sum_into`).
 
 Conventions: ``*_into`` functions write their result into their last arguments and never
 allocate; inputs are not modified unless the docstring says "in place". Loops are ordered so
@@ -144,27 +146,84 @@ def scale_rows_into(A: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
 
 
 @jit
-def congruence_into(W: np.ndarray, P: np.ndarray, T: np.ndarray, out: np.ndarray) -> None:
-    """``out = W P W^T`` (k, k) for ``W`` (k, n) and ``P`` (n, n), with ``T`` (k, n) scratch.
-
-    ``W`` is a sparse map (a covariance of a few states, or of a few mixed): the products skip
-    its zeros, so ``W P W^T`` costs its nonzeros times ``n``, and a ``W`` whose rows pick single
-    states with weight 1 returns ``P``'s entries exactly (each sum has one term, added to 0).
-    """
+def sparse_product_into(W: np.ndarray, P: np.ndarray, T: np.ndarray) -> None:
+    """``T = W P`` (k, m) for ``W`` (k, n) and ``P`` (n, m), skipping ``W``'s zeros: each row of
+    ``T`` the sum, in the order of the columns of ``W``, of the rows of ``P`` that it weights
+    (contiguous ``axpy`` loops)."""
     k, n = W.shape
+    m = P.shape[1]
     for i in range(k):
-        for b in range(n):
+        for b in range(m):
             T[i, b] = 0.0
         for a in range(n):
             w = W[i, a]
             if w != 0.0:
-                for b in range(n):
+                for b in range(m):
                     T[i, b] += w * P[a, b]
+
+
+@jit
+def congruence_into(W: np.ndarray, P: np.ndarray, T: np.ndarray, out: np.ndarray) -> None:
+    """``out = W P W^T`` (k, k) for ``W`` (k, n) and ``P`` (n, n), with ``T = W P`` (k, n) written
+    on the way (scratch, or the product itself for a caller that needs it).
+
+    ``W`` is a sparse map (a covariance of a few states, or of a few mixed; a Jacobian): the
+    products skip its zeros, so ``W P W^T`` costs its nonzeros times ``n`` twice, and a ``W``
+    whose rows pick single states with weight 1 returns ``P``'s entries exactly (each sum has
+    one term, added to 0). Both products run over ``W``'s rows: ``T``'s rows as sums of ``P``'s
+    (contiguous), then each column ``j`` of ``out`` as the sum over row ``j``'s nonzeros, each
+    sum in the order of ``b``; the entries are those of ``sum_b T[i, b] W[j, b]`` written out.
+    """
+    k, n = W.shape
+    sparse_product_into(W, P, T)
     for i in range(k):
         for j in range(k):
-            s = 0.0
-            for b in range(n):
-                w = W[j, b]
-                if w != 0.0:
-                    s += T[i, b] * w
-            out[i, j] = s
+            out[i, j] = 0.0
+    for j in range(k):
+        for b in range(n):
+            w = W[j, b]
+            if w != 0.0:
+                for i in range(k):
+                    out[i, j] += T[i, b] * w
+
+
+# A map W with at most this share of nonzero entries is applied by skipping its zeros
+# (congruence_sum_into), a denser one by BLAS's dense products. Measured with an EKF's maps (a
+# 2-core AMD EPYC, compiled loops): its H (9 x 18, one nonzero a row) 0.70 us against BLAS's
+# 1.08 us; its F near hover (18 x 18, 66 nonzero, 0.20 of the entries) 1.84 against 1.96 us,
+# about where the two break even (each short loop over a row costs its own start-up).
+SPARSE_SHARE_MAX = 0.2
+
+
+@jit
+def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarray, TT: np.ndarray,
+                        out: np.ndarray) -> None:
+    """``out = (C + C^T) / 2`` with ``C = W P W^T + B`` (k, k), for ``W`` (k, n), ``P`` (n, n)
+    and ``B`` (k, k) symmetric, and ``T = W P`` (k, n) on the way (a Kalman filter's gain needs
+    it); ``TT`` (n, k) is scratch. As ``np.dot(W, P, T)``, ``np.dot(T, W.T, out)`` then
+    :func:`symmetric_sum_into` ``(out, B, 1, out)``, which is what it does when more than
+    :data:`SPARSE_SHARE_MAX` of ``W``'s entries are nonzero (counted each call: a Jacobian's
+    zeros depend on the state); the two ways agree to round-off.
+
+    A sparser ``W`` (an EKF's ``F = I + dt A``, or an ``H`` that picks states) skips its zeros:
+    ``T``'s rows are sums of ``P``'s rows, ``TT = T^T``, and the rows of ``W TT``, sums of
+    ``TT``'s rows, are the columns of ``W P W^T``: contiguous ``axpy`` loops throughout, and the
+    transposition is undone by the symmetrisation, which treats ``(i, j)`` and ``(j, i)`` alike.
+    """
+    k, n = W.shape
+    nonzero = 0
+    for i in range(k):
+        for a in range(n):
+            if W[i, a] != 0.0:
+                nonzero += 1
+    if nonzero > SPARSE_SHARE_MAX * k * n:
+        np.dot(W, P, T)
+        np.dot(T, W.T, out)
+        symmetric_sum_into(out, B, 1.0, out)
+        return
+    sparse_product_into(W, P, T)
+    for b in range(n):
+        for i in range(k):
+            TT[b, i] = T[i, b]
+    sparse_product_into(W, TT, out)  # the transpose of W P W^T
+    symmetric_sum_into(out, B, 1.0, out)
