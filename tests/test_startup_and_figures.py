@@ -186,6 +186,21 @@ def test_the_program_loads_scipys_blas_for_numba_without_the_rest_of_scipy_linal
     assert _printed(probe)[:3] == ["True False True False", "True", "True True False"]
 
 
+def test_the_program_loads_blas_alone_but_for_the_benchmark(monkeypatch: pytest.MonkeyPatch) -> None:
+    from qukf import cli
+
+    loaded: list[str] = []
+    monkeypatch.setattr(cli, "_load_blas_alone", lambda: loaded.append(sys.argv[1]) or True)
+    monkeypatch.setattr(cli, "_run", lambda argv: 0)
+    for verb in ("replay", "bench", "simulate"):
+        monkeypatch.setattr(sys, "argv", ["qukf", verb])
+        try:
+            assert cli.main() == 0
+        finally:
+            gc.unfreeze()
+    assert loaded == ["replay", "simulate"]  # the bench pins itself to a core before BLAS starts
+
+
 def test_blas_that_does_not_load_alone_is_left_to_the_usual_import() -> None:
     probe = ("import importlib, sys\n"
              "from qukf import cli\n"

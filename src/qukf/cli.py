@@ -157,14 +157,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Called as the program (``argv`` None: the ``qukf`` script, ``python -m qukf.cli``), it
     defers numpy's unused submodules (:func:`_defer_unused_numpy_modules`), loads SciPy's BLAS
-    for numba without the rest of ``scipy.linalg`` (:func:`_load_blas_alone`) and freezes the
-    objects left (:func:`gc.freeze`) before returning: the interpreter's shutdown then does not
-    garbage-collect them (the process's memory is released as a whole anyway), which took
-    ~0.3 s after a simulation.
+    for numba without the rest of ``scipy.linalg`` (:func:`_load_blas_alone`; not for the verbs
+    of :data:`BLAS_LOADED_LATER`) and freezes the objects left (:func:`gc.freeze`) before
+    returning: the interpreter's shutdown then does not garbage-collect them (the process's
+    memory is released as a whole anyway), which took ~0.3 s after a simulation.
     """
     if argv is None:
         _defer_unused_numpy_modules()
-        _load_blas_alone()
+        if _command_of(sys.argv[1:]) not in BLAS_LOADED_LATER:
+            _load_blas_alone()
     try:
         return _run(sys.argv[1:] if argv is None else list(argv))
     finally:
@@ -202,6 +203,13 @@ def _defer_unused_numpy_modules() -> list[str]:
         setattr(numpy, name, module)
         deferred.append(name)
     return deferred
+
+
+# The verbs for which the program leaves SciPy's BLAS to load when numba first needs it: the
+# benchmark pins itself to one core first, and OpenBLAS sizes its pool of threads when it
+# loads, so a BLAS loaded before the pin runs its larger products in threads that share that
+# one core (35 times slower at the scaling rows' 78 x 78).
+BLAS_LOADED_LATER = ("bench",)
 
 
 def _load_blas_alone() -> bool:

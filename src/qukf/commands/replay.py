@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from qukf._figure_workers import POOL_MAX_BYTES, DrawingPool
 from qukf.configio import ConfigError
@@ -19,6 +19,11 @@ from qukf.names import DEFAULT_ESTIMATORS, ESTIMATOR_NAMES, FROM_LOG, REPLAY_SEN
 from qukf.replay.drawing import drawing_pool
 from qukf.replay.options import parse_sensors, parse_window
 from qukf.vehicles import DEFAULT_VEHICLE
+
+if TYPE_CHECKING:  # the numerics, imported only once the figures' helper is forked
+    from qukf.replay.calibration import Calibration
+    from qukf.replay.run import ReplayResult
+    from qukf.runs.config import RunConfig
 
 
 # --- the command line ---------------------------------------------------------------------------
@@ -121,7 +126,8 @@ def command(args: argparse.Namespace) -> int:
             raise LogError("--no-drag: goes with --calibrate T0:T1|auto")
         record_every = _record_every(args.record_every)  # a bad value is told before the log is read
         calibration = _load_calibration(args.calibration) if args.calibration is not None else None
-        inertia = _inertia(args.inertia_kg_m2)
+        opts = _Options(config, estimators, windows, sensors, calibrate, record_every, calibration,
+                        _inertia(args.inertia_kg_m2))
         if args.mass_kg is not None and not (math.isfinite(args.mass_kg) and args.mass_kg > 0):
             raise LogError(f"--mass-kg: must be > 0, got {args.mass_kg!r}")
         if args.export_mcap is not None:  # before the log is read: the extra, then the file
@@ -134,13 +140,11 @@ def command(args: argparse.Namespace) -> int:
         if ahead:  # what the reader would tell before any sample, told here at once
             check_log(args.log, args.format, args.mocap, args.topics, args.stamps)
         with drawing_pool(not args.no_figures, first=reader if ahead else None) as pool:
-            done = _replay(args, pool, reader if not ahead else None, config, estimators, windows, sensors,
-                           calibrate, calibration, record_every, inertia)
+            result, info, paths = _replay(args, opts, pool, reader, ahead)
     except (LogError, FilterInputError) as exc:
         raise ConfigError(str(exc)) from None
     from qukf.replay.outputs import log_name, report_text
 
-    result, info, paths = done
     for w in info["warnings"]:
         print(f"qukf: warning: {log_name(result.log)}: {w}", file=sys.stderr)
     print(report_text(result, info))
@@ -148,13 +152,24 @@ def command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _replay(args: argparse.Namespace, pool: DrawingPool, reader: Callable[[], tuple[FlightLog, float]] | None,
-            config: Any, estimators: list[str], windows: list[tuple[float, float]], sensors: tuple[str, ...] | None,
-            calibrate: str | tuple[float, float] | None, calibration: Any, record_every: int | None,
-            inertia: tuple[float, float, float] | None) -> tuple[Any, dict[str, Any], list[Path]]:
+class _Options(NamedTuple):
+    """The options of ``qukf replay`` that :func:`command` parses and checks before the fork."""
+
+    config: RunConfig | None  # --config (None: the defaults, built after the fork)
+    estimators: list[str]
+    windows: list[tuple[float, float]]  # s
+    sensors: tuple[str, ...] | None
+    calibrate: str | tuple[float, float] | None  # "auto", a window (s), or none
+    record_every: int | None
+    calibration: Calibration | None  # --calibration's file, read
+    inertia: tuple[float, float, float] | None  # kg m^2, body
+
+
+def _replay(args: argparse.Namespace, opts: _Options, pool: DrawingPool, reader: Callable[[], tuple[FlightLog, float]],
+            ahead: bool) -> tuple[ReplayResult, dict[str, Any], list[Path]]:
     """The work of :func:`command` once its helper is forked (``pool``): import the numerics,
-    load the compiler while the helper reads the log (or read it here with ``reader``), run,
-    write; ``(result, info, paths)``."""
+    load the compiler while the helper reads the log (``ahead``; else ``reader`` reads it
+    here), run, write; ``(result, info, paths)``."""
     from qukf._io import check_output_folder
     from qukf._jit import load_compiler
     from qukf._memory import release_free_memory
@@ -164,20 +179,21 @@ def _replay(args: argparse.Namespace, pool: DrawingPool, reader: Callable[[], tu
     from qukf.runs.config import RunConfig
     from qukf.vehicles.text import warn_marginal
 
-    if reader is None:
+    if ahead:
         load_compiler()
         log, parse_s = pool.first_result()
     else:
         log, parse_s = reader()
-    config = RunConfig() if config is None else config
+    config = RunConfig() if opts.config is None else opts.config
     out = args.out if args.out is not None else Path("results") / f"replay-{Path(log_name(log)).stem}"
     check_output_folder(out)  # before the work, not after it
-    vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, inertia)
+    vehicle = replay_vehicle(args.vehicle, log, args.mass_kg, opts.inertia)
     warn_marginal(vehicle)
-    result = replay(log, vehicle, estimators, calibrate, calibration, windows, config.estimator,
+    result = replay(log, vehicle, opts.estimators, opts.calibrate, opts.calibration, opts.windows, config.estimator,
                     gravity_m_s2=config.plant.gravity_m_s2, sample_time_s=config.plant.sample_time_s,
-                    progress=not args.no_progress, fitting=Fitting(not args.no_drag, args.tune, sensors, args.defaults),
-                    recording=Recording(args.smooth_lag, record_every, args.force))
+                    progress=not args.no_progress,
+                    fitting=Fitting(not args.no_drag, args.tune, opts.sensors, args.defaults),
+                    recording=Recording(args.smooth_lag, opts.record_every, args.force))
     result.parse_s = parse_s
     info = summary(result)
     release_free_memory()  # the statistics' temporaries, before the outputs' own
@@ -189,14 +205,14 @@ def _replay(args: argparse.Namespace, pool: DrawingPool, reader: Callable[[], tu
     return result, info, paths
 
 
-def _load_config(path: Path) -> Any:
+def _load_config(path: Path) -> RunConfig:
     """``--config``: the run configuration (:func:`qukf.runs.config.load_run_config`)."""
     from qukf.runs.config import load_run_config
 
     return load_run_config(path)
 
 
-def _load_calibration(path: Path) -> Any:
+def _load_calibration(path: Path) -> Calibration:
     """``--calibration``: a calibration.json (:func:`qukf.replay.calibration.load_calibration`)."""
     from qukf.replay.calibration import load_calibration
 
