@@ -76,8 +76,8 @@ def test_congruence_sum_is_the_symmetrised_w_p_wt_plus_b_by_either_path(rng: np.
     from qukf.filters.linalg import SPARSE_SHARE_MAX, congruence_sum_into
 
     W, P, B = _sparse_map(rng, k, n, share), spd(rng, n), spd(rng, k)
-    T, TT, out = np.full((k, n), np.nan), np.full((n, k), np.nan), np.full((k, k), np.nan)
-    congruence_sum_into(W, P, B, T, TT, out)
+    T, out = np.full((k, n), np.nan), np.full((k, k), np.nan)
+    congruence_sum_into(W, P, B, T, out)
     scale = float(np.abs(W).max(initial=1.0)) ** 2 * float(np.abs(P).max()) + float(np.abs(B).max())
     np.testing.assert_allclose(T, W @ P, rtol=0, atol=LAPACK_TOL * scale)
     np.testing.assert_allclose(out, W @ P @ W.T + B, rtol=0, atol=LAPACK_TOL * scale)
@@ -121,5 +121,5 @@ def test_a_selection_returns_the_selected_entries_exactly(rng: np.random.Generat
     congruence_into(W, P, T, out)
     np.testing.assert_array_equal(T, P[pick])
     np.testing.assert_array_equal(out, P[np.ix_(pick, pick)])
-    congruence_sum_into(W, P, np.zeros((4, 4)), T, np.empty((18, 4)), out)
+    congruence_sum_into(W, P, np.zeros((4, 4)), T, out)
     np.testing.assert_array_equal(out, P[np.ix_(pick, pick)])

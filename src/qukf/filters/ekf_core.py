@@ -152,7 +152,7 @@ def ekf_covariance_predict_into(P: np.ndarray, F: np.ndarray, Q: np.ndarray, ws:
     the ``F`` given)."""
     v = ekf_views(ws, P.shape[0], 0, 0, 0)
     T1, L = v.T1, v.L
-    congruence_sum_into(F, P, Q, T1, v.T2, P_out)  # F = I + dt A: sparse in few states
+    congruence_sum_into(F, P, Q, T1, P_out)  # F = I + dt A: sparse in few states
     if not diagonal_finite(P_out):
         return NOT_FINITE
     return factor_or_repair(P_out, L)
@@ -196,7 +196,7 @@ def ekf_correct_into(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: 
     groups, _, acc_out, _, _ = int_views(iws, m, ny, G)
     nu, H, S_out = v.nu, v.H, v.S
     T1, T2, HP, KT = v.T1, v.T2, v.HP, v.KT
-    congruence_sum_into(H, P, R, HP, T2[:, :m], S_out)  # H P (for the gain) and S; H mostly picks states
+    congruence_sum_into(H, P, R, HP, S_out)  # H P (for the gain) and S; H mostly picks states
     gate_groups_into(nu, S_out, groups, present, v.gates, v.Ag, v.gb, v.nis, acc_out)
     k = count_used(groups, acc_out)
     if k > 0:

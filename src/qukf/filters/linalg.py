@@ -189,26 +189,22 @@ def congruence_into(W: np.ndarray, P: np.ndarray, T: np.ndarray, out: np.ndarray
 
 # A map W with at most this share of nonzero entries is applied by skipping its zeros
 # (congruence_sum_into), a denser one by BLAS's dense products. Measured with an EKF's maps (a
-# 2-core AMD EPYC, compiled loops): its H (9 x 18, one nonzero a row) 0.70 us against BLAS's
-# 1.08 us; its F near hover (18 x 18, 66 nonzero, 0.20 of the entries) 1.84 against 1.96 us,
-# about where the two break even (each short loop over a row costs its own start-up).
+# 2-core AMD EPYC, compiled loops): its H (9 x 18, one nonzero a row) 0.67 us against BLAS's
+# 1.08 us; its F near hover (18 x 18, 66 nonzero, 0.20 of the entries) 2.27-2.31 against
+# 2.31-2.42 us, about where the two break even (each short loop over a row costs its own
+# start-up).
 SPARSE_SHARE_MAX = 0.2
 
 
 @jit
-def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarray, TT: np.ndarray,
-                        out: np.ndarray) -> None:
+def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarray, out: np.ndarray) -> None:
     """``out = (C + C^T) / 2`` with ``C = W P W^T + B`` (k, k), for ``W`` (k, n), ``P`` (n, n)
     and ``B`` (k, k) symmetric, and ``T = W P`` (k, n) on the way (a Kalman filter's gain needs
-    it); ``TT`` (n, k) is scratch. As ``np.dot(W, P, T)``, ``np.dot(T, W.T, out)`` then
-    :func:`symmetric_sum_into` ``(out, B, 1, out)``, which is what it does when more than
+    it): :func:`congruence_into`, which skips ``W``'s zeros (an EKF's ``F = I + dt A``, an ``H``
+    that picks states), then :func:`symmetric_sum_into`. When more than
     :data:`SPARSE_SHARE_MAX` of ``W``'s entries are nonzero (counted each call: a Jacobian's
-    zeros depend on the state); the two ways agree to round-off.
-
-    A sparser ``W`` (an EKF's ``F = I + dt A``, or an ``H`` that picks states) skips its zeros:
-    ``T``'s rows are sums of ``P``'s rows, ``TT = T^T``, and the rows of ``W TT``, sums of
-    ``TT``'s rows, are the columns of ``W P W^T``: contiguous ``axpy`` loops throughout, and the
-    transposition is undone by the symmetrisation, which treats ``(i, j)`` and ``(j, i)`` alike.
+    zeros depend on the state), the products are BLAS's instead (``np.dot(W, P, T)``,
+    ``np.dot(T, W.T, out)``); the two ways agree to round-off.
     """
     k, n = W.shape
     nonzero = 0
@@ -219,11 +215,6 @@ def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarr
     if nonzero > SPARSE_SHARE_MAX * k * n:
         np.dot(W, P, T)
         np.dot(T, W.T, out)
-        symmetric_sum_into(out, B, 1.0, out)
-        return
-    sparse_product_into(W, P, T)
-    for b in range(n):
-        for i in range(k):
-            TT[b, i] = T[i, b]
-    sparse_product_into(W, TT, out)  # the transpose of W P W^T
+    else:
+        congruence_into(W, P, T, out)
     symmetric_sum_into(out, B, 1.0, out)
