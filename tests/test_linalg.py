@@ -69,8 +69,8 @@ def _sparse_map(rng: np.random.Generator, k: int, n: int, share: float) -> np.nd
     return W
 
 
-@pytest.mark.parametrize(("k", "n", "share"), [(18, 18, 0.2), (9, 18, 0.06), (6, 19, 0.5), (18, 18, 1.0),
-                                               (3, 5, 0.0)])
+@pytest.mark.parametrize(("k", "n", "share"), [(18, 18, 0.2), (18, 18, 0.3), (9, 18, 0.06), (6, 19, 0.5),
+                                               (18, 18, 1.0), (3, 5, 0.0)])
 def test_congruence_sum_is_the_symmetrised_w_p_wt_plus_b_by_either_path(rng: np.random.Generator, k: int, n: int,
                                                                         share: float) -> None:
     from qukf.filters.linalg import SPARSE_SHARE_MAX, congruence_sum_into
@@ -83,15 +83,21 @@ def test_congruence_sum_is_the_symmetrised_w_p_wt_plus_b_by_either_path(rng: np.
     np.testing.assert_allclose(out, W @ P @ W.T + B, rtol=0, atol=LAPACK_TOL * scale)
     np.testing.assert_array_equal(out, out.T)
     if np.count_nonzero(W) <= SPARSE_SHARE_MAX * k * n:  # the sparse path: its sums written out
-        C = np.zeros((k, k))
-        for i in range(k):
-            for j in range(k):
+        expected = np.empty((k, k))
+        for j in range(k):
+            for i in range(j + 1):  # the lower triangle, in the order of b, then mirrored
+                c = 0.0
                 for b in range(n):
                     if W[j, b] != 0.0:
-                        C[i, j] += W[j, b] * T[i, b]
-        expected = np.empty((k, k))
-        symmetric_sum_into(C, B, 1.0, expected)
+                        c += T[i, b] * W[j, b]
+                expected[j, i] = expected[i, j] = c + B[j, i]
         np.testing.assert_array_equal(out, expected)
+        written = np.zeros((k, n))  # T as sparse_product_into writes it
+        for i in range(k):
+            for a in range(n):
+                if W[i, a] != 0.0:
+                    written[i] += W[i, a] * P[a]
+        np.testing.assert_array_equal(T, written)
 
 
 def test_congruence_of_a_sparse_map_is_its_sums_written_out(rng: np.random.Generator) -> None:
@@ -123,3 +129,46 @@ def test_a_selection_returns_the_selected_entries_exactly(rng: np.random.Generat
     np.testing.assert_array_equal(out, P[np.ix_(pick, pick)])
     congruence_sum_into(W, P, np.zeros((4, 4)), T, out)
     np.testing.assert_array_equal(out, P[np.ix_(pick, pick)])
+
+
+@pytest.mark.parametrize(("k", "n"), [(1, 1), (3, 18), (9, 18), (6, 24), (18, 18)])
+def test_kalman_correction_is_the_gain_applied(rng: np.random.Generator, k: int, n: int) -> None:
+    """``dx = K nu`` and ``P - K S K^T`` with ``K = C^T S^-1``, against NumPy's solve; the
+    result exactly symmetric, and ``P``'s upper triangle never read."""
+    from qukf.filters.linalg import kalman_correction_into
+
+    A = spd(rng, n + k)  # a joint covariance of state and measurement: S and C consistent with P
+    P, C, S = A[:n, :n], A[n:, :n], A[n:, n:]
+    nu = rng.normal(size=k)
+    K = np.linalg.solve(S, C).T
+    P_upper_garbage = P.copy()
+    P_upper_garbage[np.triu_indices(n, 1)] = np.nan
+    dx, P_out = np.full(n, np.nan), np.full((n, n), np.nan)
+    assert kalman_correction_into(P_upper_garbage, S.copy(), C.copy(), nu.copy(), dx, P_out)
+    scale = float(np.abs(A).max())
+    np.testing.assert_allclose(dx, K @ nu, rtol=0, atol=LAPACK_TOL * scale * float(np.abs(nu).max()))
+    np.testing.assert_allclose(P_out, P - K @ S @ K.T, rtol=0, atol=LAPACK_TOL * scale)
+    np.testing.assert_array_equal(P_out, P_out.T)
+    assert np.all(np.linalg.eigvalsh(P_out) > 0.0)  # a conditional covariance of a positive-definite joint one
+
+
+def test_kalman_correction_refuses_an_s_that_is_not_positive_definite(rng: np.random.Generator) -> None:
+    from qukf.filters.linalg import kalman_correction_into
+
+    P, C = spd(rng, 6), rng.normal(size=(3, 6))
+    S = spd(rng, 3)
+    w, V = np.linalg.eigh(S)
+    w[0] = -1e-6
+    dx, P_out = np.full(6, np.nan), np.full((6, 6), np.nan)
+    assert not kalman_correction_into(P, (V * w) @ V.T, C.copy(), np.ones(3), dx, P_out)
+    assert np.all(np.isnan(dx)) and np.all(np.isnan(P_out))  # nothing written
+
+
+def test_cholesky_in_place_equals_the_factor_into_another_array(rng: np.random.Generator) -> None:
+    for n in (1, 4, 9, 18):
+        A = spd(rng, n)
+        L = np.empty((n, n))
+        assert cholesky_into(A, L)
+        B = A.copy()
+        assert cholesky_into(B, B)
+        np.testing.assert_array_equal(B, L)

@@ -17,7 +17,7 @@ The steps are
 
 * predict: ``x <- f(x, u)``, ``P <- F P F^T + Q``, with ``F`` taken at the prior mean;
 * update: ``nu = y ⊖ h(x)``, ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x <- x ⊕ K nu`` and
-  ``P <- P - K H P``, symmetrised and checked positive definite (the Joseph form
+  ``P <- P - K H P``, exactly symmetric and checked positive definite (the Joseph form
   ``(I - K H) P (I - K H)^T + K R K^T`` for this gain, the same matrix: see
   :func:`ekf_correct_into`).
 
@@ -38,8 +38,8 @@ function arguments by identity, so such an entry is never hit by a later process
 wrapper :class:`qukf.filters.ekf.EKF` allocates the workspace and calls them, with its
 constants and buffers in the named records of :mod:`qukf.filters.records`.
 
-The matrix products go to BLAS through ``np.dot`` with ``out`` arrays: at 18 x 18 a dense
-product there is faster than a loop that skips the zeros of the sparse Jacobians.
+The products with the Jacobians skip their zeros (:func:`~qukf.filters.linalg.congruence_sum_into`,
+which goes to BLAS's dense products for a Jacobian with few zeros).
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ from qukf.filters.gating import (
     gather_used_vector,
     tally_gates,
 )
-from qukf.filters.linalg import congruence_sum_into, lu_solve_into, symmetric_sum_into
+from qukf.filters.linalg import congruence_sum_into, kalman_correction_into
 from qukf.filters.manifold import state_boxminus, state_boxplus
 from qukf.filters.records import MeasurementModel, ProcessModel, StepWork
 
@@ -81,18 +81,19 @@ def ekf_workspace(n: int, ny: int, my: int, G: int) -> Workspace:
     """The float buffers of one EKF, named by :func:`ekf_views` (one
     2-D buffer per row width, as :func:`qukf.filters.ukf_core.ukf_workspace`, and one flat
     buffer, which also holds the gates and the last update's outputs)."""
-    return (np.zeros((4 * n + 4 * my, n)), np.zeros((3 * my, my)), np.zeros((my, 1)),
-            np.zeros(my + ny + G + ny + my + G))
+    return (np.zeros((3 * n + 3 * my, n)), np.zeros((3 * my, my)), np.zeros((my, 1)),
+            np.zeros(my + ny + G + ny + my + G + n))
 
 
 class EKFViews(NamedTuple):
     """The arrays inside a workspace of :func:`ekf_workspace`, by name (views, no copies).
 
-    The scratch of the steps: ``F`` (n, n) the Jacobian of ``f``, ``T1, T2`` (n, n) product
+    The scratch of the steps: ``F`` (n, n) the Jacobian of ``f``, ``T1`` (n, n) product
     scratch, ``L`` (n, n) a Cholesky factor; ``H``, ``HP`` (my, n) the Jacobian of ``h`` and
-    ``H P``; ``KT``, ``Cu`` (my, n) the gain transposed and the used rows of ``H P``; ``Ag``,
-    ``Su`` (my, my) gate block and used ``S``; ``gb`` (my, 1) gate right-hand side, ``nuu``
-    (my,) used innovation, ``yh`` (ny,) predicted measurement.
+    ``H P``; ``Cu`` (my, n) the used rows of ``H P`` (then overwritten by
+    :func:`~qukf.filters.linalg.kalman_correction_into`); ``Ag``, ``Su`` (my, my) gate block
+    and used ``S``; ``gb`` (my, 1) gate right-hand side, ``nuu`` (my,) used innovation,
+    ``yh`` (ny,) predicted measurement, ``dx`` (n,) the correction ``K nu``.
 
     The filter's own arrays, as in :class:`qukf.filters.ukf_core.UKFViews`: the gates (G,),
     the checked measurement ``y_work`` (ny,), and the last update's innovation ``nu`` (my,),
@@ -101,17 +102,16 @@ class EKFViews(NamedTuple):
 
     F: np.ndarray
     T1: np.ndarray
-    T2: np.ndarray
     L: np.ndarray
     H: np.ndarray
     HP: np.ndarray
-    KT: np.ndarray
     Cu: np.ndarray
     Ag: np.ndarray
     Su: np.ndarray
     gb: np.ndarray
     nuu: np.ndarray
     yh: np.ndarray
+    dx: np.ndarray
     gates: np.ndarray
     y_work: np.ndarray
     nu: np.ndarray
@@ -126,18 +126,18 @@ def ekf_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> EKFViews:
     groups (a step that only predicts may give ``ny = my = G = 0``). Inlined into its compiled
     callers, where the views that a caller does not read cost nothing."""
     Wn, Wmy, W1, v = ws
-    o = 4 * n
+    o = 3 * n
     o4 = my + ny
     o5 = o4 + G + ny
+    o6 = o5 + my + G
     return EKFViews(
-        F=Wn[0:n], T1=Wn[n : 2 * n], T2=Wn[2 * n : 3 * n], L=Wn[3 * n : 4 * n],
-        H=Wn[o : o + my], HP=Wn[o + my : o + 2 * my], KT=Wn[o + 2 * my : o + 3 * my],
-        Cu=Wn[o + 3 * my : o + 4 * my],
+        F=Wn[0:n], T1=Wn[n : 2 * n], L=Wn[2 * n : 3 * n],
+        H=Wn[o : o + my], HP=Wn[o + my : o + 2 * my], Cu=Wn[o + 2 * my : o + 3 * my],
         Ag=Wmy[0:my], Su=Wmy[my : 2 * my],
         gb=W1[0:my],
         nuu=v[0:my], yh=v[my:o4],
         gates=v[o4 : o4 + G], y_work=v[o4 + G : o5],
-        nu=v[o5 : o5 + my], nis=v[o5 + my : o5 + my + G],
+        nu=v[o5 : o5 + my], nis=v[o5 + my : o6], dx=v[o6 : o6 + n],
         S=Wmy[2 * my : 3 * my],
     )
 
@@ -181,30 +181,32 @@ def ekf_correct_into(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: 
     ``K = P H^T S^-1``, ``x <- x ⊕ K nu``, ``P_post = P - K H P``, on the residual dimensions
     whose group is present and passes its gate (:func:`qukf.filters.gating.gate_groups_into`).
     Writes ``x_out``, ``P_out``, and into the views ``S`` (that of the full measurement),
-    ``nis`` and the acceptances. Should the used ``S`` be exactly singular, nothing is applied
-    and every group counts as rejected.
+    ``nis`` and the acceptances. Should the used ``S`` not be numerically positive definite
+    (with ``P`` and ``R`` positive definite it is, but for round-off), nothing is applied and
+    every group counts as rejected.
 
     ``P - K H P`` is the Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` for this gain: that
     expands to ``P - K H P - (K H P)^T + K S K^T``, and ``K S = P H^T`` makes the last two cancel.
-    One matrix product instead of the Joseph form's four (they were two thirds of the step);
-    the round-off the Joseph form keeps out of ``P`` (asymmetry, a lost direction) is taken
-    out by the symmetrisation and the positive-definite check that follow, as in the UKF.
+    It is computed as ``P - W^T W`` with ``W = L^-1 H_u P`` and ``S_u = L L^T``
+    (:func:`~qukf.filters.linalg.kalman_correction_into`, the UKF's correction too): exactly
+    symmetric, and the round-off the Joseph form keeps out of ``P`` (a lost direction) is
+    caught by the positive-definite check that follows, as in the UKF.
     """
     n, m, G = P.shape[0], R.shape[0], present.shape[0]
     ny = m + nqy
     v = ekf_views(ws, n, ny, m, G)
     groups, _, acc_out, _, _ = int_views(iws, m, ny, G)
-    nu, H, S_out = v.nu, v.H, v.S
-    T1, T2, HP, KT = v.T1, v.T2, v.HP, v.KT
+    nu, H, S_out, HP = v.nu, v.H, v.S, v.HP
     congruence_sum_into(H, P, R, HP, S_out)  # H P (for the gain) and S; H mostly picks states
     gate_groups_into(nu, S_out, groups, present, v.gates, v.Ag, v.gb, v.nis, acc_out)
     k = count_used(groups, acc_out)
+    dx = v.dx
     if k > 0:
-        Sk, Kt = v.Su[:k, :k], KT[:k]
+        Sk, Ck, nuu = v.Su[:k, :k], v.Cu[:k], v.nuu[:k]
         gather_used(S_out, groups, acc_out, Sk)
-        gather_used_rows(HP, groups, acc_out, Kt)  # (P H_u^T)^T = H_u P
-        # K^T = S_u^-1 H_u P, a solve with S rather than an explicit inverse.
-        if not lu_solve_into(Sk, Kt):
+        gather_used_rows(HP, groups, acc_out, Ck)  # (P H_u^T)^T = H_u P
+        gather_used_vector(nu, groups, acc_out, nuu)
+        if not kalman_correction_into(P, Sk, Ck, nuu, dx, P_out):
             for g in range(acc_out.shape[0]):
                 acc_out[g] = False
             k = 0
@@ -212,22 +214,7 @@ def ekf_correct_into(x: np.ndarray, P: np.ndarray, R: np.ndarray, nq: int, nqy: 
         x_out[:] = x
         P_out[:, :] = P
         return 0
-    Kt = KT[:k]
-    if k == m:  # every group used (the usual case): the full matrices, no gathering
-        HPk, nuu = HP, nu
-    else:
-        HPk, nuu = v.Cu[:k], v.nuu[:k]
-        gather_used_rows(HP, groups, acc_out, HPk)
-        gather_used_vector(nu, groups, acc_out, nuu)
-    dx = T2[0]  # scratch row (n,)
-    dx[:] = 0.0
-    for l in range(k):
-        a = nuu[l]
-        for i in range(n):
-            dx[i] += a * Kt[l, i]
     state_boxplus(x, dx, nq, x_out)
-    np.dot(Kt.T, HPk, T1)  # K H_u P
-    symmetric_sum_into(P, T1, -1.0, P_out)
     return factor_or_repair(P_out, v.L)
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from qukf._jit import jit
-from qukf.filters.linalg import lu_solve_into
+from qukf.filters.linalg import cholesky_into
 
 
 @jit
@@ -31,9 +31,10 @@ def gate_groups_into(
     ``nu`` (m,) innovation, ``S`` (m, m) its covariance, ``groups`` (m,) the group (``0..G-1``)
     of each dimension, ``present`` (G,) bool, ``gates`` (G,) NIS thresholds (``inf``: no gate).
     Writes ``nis`` (G,) (NaN where absent) and ``accepted`` (G,) bool. ``A`` (m, m) and
-    ``b`` (m, 1) are scratch. ``NIS_g = nu_g^T S_gg^-1 nu_g`` comes from a solve with the
-    block ``S_gg`` (partial pivoting, as ``np.linalg.solve``); a singular block gives NaN, and
-    a NaN NIS never passes a gate.
+    ``b`` (m, 1) are scratch. ``NIS_g = nu_g^T S_gg^-1 nu_g = |L^-1 nu_g|^2`` comes from the
+    Cholesky factor ``L`` of the block ``S_gg`` (a principal block of a positive-definite
+    ``S``) and a forward substitution; a block that is not numerically positive definite
+    gives NaN, and a NaN NIS never passes a gate.
     """
     m = nu.shape[0]
     for g in range(present.shape[0]):
@@ -45,21 +46,23 @@ def gate_groups_into(
         for i in range(m):
             if groups[i] == g:
                 col = 0
-                for j in range(m):
+                for j in range(i + 1):  # the lower triangle, which the factor reads
                     if groups[j] == g:
                         A[k, col] = S[i, j]
                         col += 1
                 b[k, 0] = nu[i]
                 k += 1
-        ok = lu_solve_into(A[:k, :k], b[:k])
-        v = 0.0
-        row = 0
-        for i in range(m):
-            if groups[i] == g:
-                v += nu[i] * b[row, 0]
-                row += 1
-        if not ok:
-            v = np.nan
+        Ak = A[:k, :k]
+        v = np.nan
+        if cholesky_into(Ak, Ak):
+            v = 0.0
+            for r in range(k):
+                z = b[r, 0]
+                for c in range(r):
+                    z -= Ak[r, c] * b[c, 0]
+                z /= Ak[r, r]
+                b[r, 0] = z
+                v += z * z
         nis[g] = v
         accepted[g] = np.isfinite(v) and v <= gates[g]
 

@@ -30,7 +30,9 @@ def cholesky_into(A: np.ndarray, L: np.ndarray) -> bool:
 
     Reads only the lower triangle of ``A`` (as LAPACK's ``potrf('L')`` does) and zeroes the
     strict upper triangle of ``L``. Fails (returns False, ``L`` partly written) when a pivot
-    is not positive or is NaN: the matrix is not numerically positive definite.
+    is not positive or is NaN: the matrix is not numerically positive definite. ``L`` may be
+    ``A`` itself (in place): column ``j`` reads ``A``'s entries at or below row ``j`` of that
+    column, which no earlier column wrote.
 
     Left-looking: each entry is a dot product over ``k = 0 .. j-1`` in that order. Its rows
     are done four at a time, four independent sums in flight instead of one chain of
@@ -188,33 +190,117 @@ def congruence_into(W: np.ndarray, P: np.ndarray, T: np.ndarray, out: np.ndarray
 
 
 # A map W with at most this share of nonzero entries is applied by skipping its zeros
-# (congruence_sum_into), a denser one by BLAS's dense products. Measured with an EKF's maps (a
-# 2-core AMD EPYC, compiled loops): its H (9 x 18, one nonzero a row) 0.67 us against BLAS's
-# 1.08 us; its F near hover (18 x 18, 66 nonzero, 0.20 of the entries) 2.27-2.31 against
-# 2.31-2.42 us, about where the two break even (each short loop over a row costs its own
-# start-up).
-SPARSE_SHARE_MAX = 0.2
+# (congruence_sum_into), a denser one by BLAS's dense products. Measured on a 2-core AMD EPYC
+# (compiled loops, the sparse path on the lower triangle only): random maps, each square one
+# plus the identity as an F = I + dt A is, break even at about 0.4 of their entries for
+# 18 x 18 (2.64 against 3.06 us at 0.34, 3.24 against 3.12 at 0.43) and 0.3 for 24 x 24 (4.99
+# against 4.55 us at 0.33); 9 x 18 ones are quicker sparse up to 0.55 (1.59 against 1.69 us).
+SPARSE_SHARE_MAX = 0.3
 
 
 @jit
 def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarray, out: np.ndarray) -> None:
-    """``out = (C + C^T) / 2`` with ``C = W P W^T + B`` (k, k), for ``W`` (k, n), ``P`` (n, n)
-    and ``B`` (k, k) symmetric, and ``T = W P`` (k, n) on the way (a Kalman filter's gain needs
-    it): :func:`congruence_into`, which skips ``W``'s zeros (an EKF's ``F = I + dt A``, an ``H``
-    that picks states), then :func:`symmetric_sum_into`. When more than
-    :data:`SPARSE_SHARE_MAX` of ``W``'s entries are nonzero (counted each call: a Jacobian's
-    zeros depend on the state), the products are BLAS's instead (``np.dot(W, P, T)``,
-    ``np.dot(T, W.T, out)``); the two ways agree to round-off.
+    """``out = W P W^T + B`` (k, k), exactly symmetric, for ``W`` (k, n), ``P`` (n, n) and
+    ``B`` (k, k) symmetric, and ``T = W P`` (k, n) on the way (a Kalman filter's gain needs it).
+
+    When at most :data:`SPARSE_SHARE_MAX` of ``W``'s entries are nonzero (counted each call: a
+    Jacobian's zeros depend on the state), the products skip ``W``'s zeros (an EKF's
+    ``F = I + dt A``, an ``H`` that picks states): ``T`` as in :func:`sparse_product_into`, then
+    only the lower triangle, ``out[j, i] = sum_b T[i, b] W[j, b] + B[j, i]`` for ``i <= j``
+    over row ``j``'s nonzeros in the order of ``b`` (the entry :func:`congruence_into` writes
+    at ``(i, j)``), mirrored into the upper one. The symmetric result needs half the second
+    product, and ``B``'s lower triangle only. A denser ``W`` goes to BLAS (``np.dot(W, P, T)``,
+    ``np.dot(T, W.T, out)``), then ``out`` is symmetrised with ``B``
+    (:func:`symmetric_sum_into`); the two ways agree to round-off.
     """
     k, n = W.shape
+    # W's rows as lists of their nonzero entries, in order: count, columns, values.
+    count = np.empty(k, np.int64)
+    cols = np.empty((k, n), np.int64)
+    vals = np.empty((k, n))
     nonzero = 0
     for i in range(k):
+        c = 0
         for a in range(n):
-            if W[i, a] != 0.0:
-                nonzero += 1
+            w = W[i, a]
+            if w != 0.0:
+                cols[i, c] = a
+                vals[i, c] = w
+                c += 1
+        count[i] = c
+        nonzero += c
     if nonzero > SPARSE_SHARE_MAX * k * n:
         np.dot(W, P, T)
         np.dot(T, W.T, out)
-    else:
-        congruence_into(W, P, T, out)
-    symmetric_sum_into(out, B, 1.0, out)
+        symmetric_sum_into(out, B, 1.0, out)
+        return
+    for i in range(k):  # T = W P: the sums of sparse_product_into, in its order
+        for b in range(n):
+            T[i, b] = 0.0
+        for p in range(count[i]):
+            a, w = cols[i, p], vals[i, p]
+            for b in range(n):
+                T[i, b] += w * P[a, b]
+    for j in range(k):
+        cj, vj = cols[j], vals[j]
+        for i in range(j + 1):
+            s = 0.0
+            for p in range(count[j]):
+                s += T[i, cj[p]] * vj[p]
+            s += B[j, i]
+            out[j, i] = s
+            out[i, j] = s
+
+
+@jit
+def kalman_correction_into(P: np.ndarray, S: np.ndarray, C: np.ndarray, nu: np.ndarray, dx: np.ndarray,
+                           P_out: np.ndarray) -> bool:
+    """The Kalman correction from a measurement's moments, through the Cholesky factor of ``S``.
+
+    ``P`` (n, n) the prior covariance (its lower triangle is read), ``S`` (k, k) the innovation
+    covariance, ``C`` (k, n) the cross-covariance transposed (``Pxy^T``; ``H P`` in an EKF),
+    ``nu`` (k,) the innovation. Writes ``dx = K nu`` (n,) and ``P_out = P - K S K^T`` (n, n,
+    exactly symmetric), with ``K = C^T S^-1``; returns False, with nothing written, when ``S``
+    is not numerically positive definite (its factorisation fails). ``S``, ``C`` and ``nu``
+    are overwritten (``S``'s lower triangle by its factor ``L``, ``C`` by ``W``, ``nu`` by
+    ``z``).
+
+    With ``S = L L^T``, ``W = L^-1 C`` and ``z = L^-1 nu`` (forward substitution, row by row,
+    contiguous ``axpy`` loops): ``K nu = W^T z`` and ``K S K^T = C^T S^-1 C = W^T W``. So the
+    gain is never formed: the factor costs ``k^3 / 6``, the substitution ``k^2 n / 2`` and the
+    symmetric ``W^T W`` ``k n^2 / 2`` (its lower triangle, mirrored), where a solve for
+    ``K^T`` with partial pivoting and the whole product ``K C`` cost ``k^3 / 3 + k^2 n`` and
+    ``k n^2``.
+    """
+    k, n = C.shape
+    if not cholesky_into(S, S):  # in place: column j reads only A's rows >= j, not yet written
+        return False
+    for r in range(k):
+        zr = nu[r]
+        for c in range(r):
+            lrc = S[r, c]
+            zr -= lrc * nu[c]
+            for i in range(n):
+                C[r, i] -= lrc * C[c, i]
+        inv = 1.0 / S[r, r]
+        nu[r] = zr * inv
+        for i in range(n):
+            C[r, i] *= inv
+    for i in range(n):
+        dx[i] = 0.0
+    for r in range(k):
+        a = nu[r]
+        for i in range(n):
+            dx[i] += a * C[r, i]
+    for i in range(n):
+        for j in range(i + 1):
+            P_out[i, j] = P[i, j]
+    for r in range(k):
+        for i in range(n):
+            a = C[r, i]
+            for j in range(i + 1):
+                P_out[i, j] -= a * C[r, j]
+    for i in range(n):
+        for j in range(i):
+            P_out[j, i] = P_out[i, j]
+    return True

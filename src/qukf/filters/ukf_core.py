@@ -46,10 +46,11 @@ Structure, for speed and for numba's cache:
 
 Covariance health: every returned covariance is symmetrised; a covariance whose
 Cholesky factorisation fails is repaired (:mod:`qukf.filters.covariance`) and the repair is
-counted in the steps' ``repairs`` output. The gain is computed with a solve, never an
-explicit inverse: ``K^T = S_u^-1 Pxy_u^T`` by Gaussian elimination with partial pivoting
-(:func:`qukf.filters.linalg.lu_solve_into`); should ``S_u`` be exactly singular, the update
-is not applied and every group counts as rejected.
+counted in the steps' ``repairs`` output. The gain is never formed: the correction goes
+through the Cholesky factor ``L`` of ``S_u`` (``K nu = W^T L^-1 nu`` and ``K S_u K^T = W^T W``
+with ``W = L^-1 Pxy_u^T``, :func:`qukf.filters.linalg.kalman_correction_into`); should ``S_u``
+not be numerically positive definite, the update is not applied and every group counts as
+rejected.
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ from qukf.filters.gating import (
     gather_used_vector,
     tally_gates,
 )
-from qukf.filters.linalg import lu_solve_into, scale_rows_into, symmetric_sum_into
+from qukf.filters.linalg import kalman_correction_into, scale_rows_into, symmetric_sum_into
 from qukf.filters.manifold import rows_boxminus, rows_boxplus, state_boxminus, state_boxplus, state_mean
 from qukf.filters.records import MeasurementModel, ProcessModel, StepWork
 
@@ -131,7 +132,7 @@ def ukf_workspace(nx: int, n: int, ny: int, my: int, G: int) -> Workspace:
     19-state transport model.
     """
     m = 2 * n + 1
-    return (np.zeros((4 * n + 2 * m + 3 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
+    return (np.zeros((3 * n + 2 * m + 2 * my, n)), np.zeros((2 * m, nx)), np.zeros((m, ny)),
             np.zeros((2 * m + n + 3 * my, my)), np.zeros((my, 1)),
             np.zeros(4 * m + n + ny + my + G + ny + my + G))
 
@@ -140,13 +141,14 @@ class UKFViews(NamedTuple):
     """The arrays inside a workspace of :func:`ukf_workspace`, by name (views, no copies), with
     ``m = 2n + 1``.
 
-    The scratch of the steps: ``L, Pu, T`` (n, n) Cholesky factor, covariance used and product
-    scratch; ``X, Xp`` (m, nx) sigma points and their images under ``f``; ``D, Dw`` (m, n)
+    The scratch of the steps: ``L, Pu`` (n, n) Cholesky factor and covariance used; ``X, Xp``
+    (m, nx) sigma points and their images under ``f``; ``D, Dw`` (m, n)
     state residuals, weighted; ``Jt`` (n, n), of which a prediction with a linear tail of
     ``n_lin`` directions uses the first ``n_lin`` rows (:func:`ukf_predict_end`); ``d`` (n,) an
     offset; ``Y`` (m, ny) the images under ``h``; ``Dy, Dwy`` (m, my) measurement residuals,
     weighted; ``Pxy`` (n, my); ``Ag, Su`` (my, my) gate block and used innovation covariance;
-    ``KT, Cu`` (my, n) the gain and the cross-covariance, transposed; ``gb`` (my, 1) gate
+    ``Cu`` (my, n) the used rows of the cross-covariance transposed (then overwritten by
+    :func:`~qukf.filters.linalg.kalman_correction_into`); ``gb`` (my, 1) gate
     right-hand side; ``H`` (my, n) the measurement's Jacobian at the mean, whose tail columns
     an update with a linear tail uses (:func:`update_tail_rows_into`); ``ym`` (ny,) predicted
     measurement; ``nuu`` (my,) used innovation.
@@ -159,7 +161,6 @@ class UKFViews(NamedTuple):
 
     L: np.ndarray
     Pu: np.ndarray
-    T: np.ndarray
     X: np.ndarray
     Xp: np.ndarray
     D: np.ndarray
@@ -172,7 +173,6 @@ class UKFViews(NamedTuple):
     Pxy: np.ndarray
     Ag: np.ndarray
     Su: np.ndarray
-    KT: np.ndarray
     Cu: np.ndarray
     H: np.ndarray
     gb: np.ndarray
@@ -199,21 +199,21 @@ def ukf_views(ws: Workspace, n: int, ny: int, my: int, G: int) -> UKFViews:
     """
     m = 2 * n + 1
     Wn, Wnx, Wny, Wmy, W1, v = ws
-    o = 3 * n
+    o = 2 * n
     o2 = o + 2 * m + n
     p3 = 2 * m + n
     o3 = 4 * m + n
     o4 = o3 + ny + my
     o5 = o4 + G + ny
     return UKFViews(
-        L=Wn[0:n], Pu=Wn[n : 2 * n], T=Wn[2 * n : 3 * n],
+        L=Wn[0:n], Pu=Wn[n : 2 * n],
         X=Wnx[0:m], Xp=Wnx[m : 2 * m],
         D=Wn[o : o + m], Dw=Wn[o + m : o + 2 * m], Jt=Wn[o + 2 * m : o2],
         d=v[4 * m : o3],
         Y=Wny[0:m, 0:ny],
         Dy=Wmy[0:m], Dwy=Wmy[m : 2 * m], Pxy=Wmy[2 * m : p3],
         Ag=Wmy[p3 : p3 + my], Su=Wmy[p3 + my : p3 + 2 * my],
-        KT=Wn[o2 : o2 + my], Cu=Wn[o2 + my : o2 + 2 * my], H=Wn[o2 + 2 * my : o2 + 3 * my],
+        Cu=Wn[o2 : o2 + my], H=Wn[o2 + my : o2 + 2 * my],
         gb=W1[0:my],
         ym=v[o3 : o3 + ny], nuu=v[o3 + ny : o4],
         wm=v[0:m], wc=v[m : 2 * m], wmp=v[2 * m : 3 * m], wcp=v[3 * m : 4 * m],
@@ -357,7 +357,8 @@ def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, n_li
     acceptances (G,).
 
     With ``u`` the used dimensions: ``K = Pxy_u S_u^-1``, ``x_out = x ⊕ K nu_u`` and
-    ``P_out = P - K S_u K^T = P - K Pxy_u^T`` (since ``K S_u = Pxy_u``), symmetrised.
+    ``P_out = P - K S_u K^T = P - K Pxy_u^T`` (since ``K S_u = Pxy_u``), exactly symmetric,
+    through the Cholesky factor of ``S_u`` (:func:`~qukf.filters.linalg.kalman_correction_into`).
     """
     n, my, G = P_out.shape[0], R.shape[0], present.shape[0]
     ny = my + nqy
@@ -384,13 +385,13 @@ def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, n_li
 
     gate_groups_into(nu, S, groups, present, v.gates, v.Ag, v.gb, v.nis, acc)
     k = count_used(groups, acc)
+    d = v.d
     if k > 0:
-        Sk, Kk, Ck = v.Su[:k, :k], v.KT[:k], v.Cu[:k]
+        Sk, Ck, nuu = v.Su[:k, :k], v.Cu[:k], v.nuu[:k]
         gather_used(S, groups, acc, Sk)
-        gather_used_rows(v.Pxy.T, groups, acc, Kk)
-        gather_used_rows(v.Pxy.T, groups, acc, Ck)
-        gather_used_vector(nu, groups, acc, v.nuu)
-        if not lu_solve_into(Sk, Kk):  # Kk = S_u^-1 Pxy_u^T = K^T
+        gather_used_rows(v.Pxy.T, groups, acc, Ck)  # Pxy_u^T
+        gather_used_vector(nu, groups, acc, nuu)
+        if not kalman_correction_into(P, Sk, Ck, nuu, d, P_out):  # d = K nu_u, P - K S_u K^T
             for g in range(acc.shape[0]):
                 acc[g] = False
             k = 0
@@ -398,16 +399,7 @@ def unscented_correct_into(x: np.ndarray, R: np.ndarray, nq: int, nqy: int, n_li
         x_out[:] = x
         P_out[:, :] = P
         return
-    # d = K nu_u, accumulated row by row of K^T.
-    d, nuu = v.d, v.nuu
-    d[:] = 0.0
-    for l in range(k):
-        a = nuu[l]
-        for i in range(n):
-            d[i] += a * Kk[l, i]
     state_boxplus(x, d, nq, x_out)
-    np.dot(Kk.T, Ck, v.T)  # K Pxy_u^T (n, n)
-    symmetric_sum_into(P, v.T, -1.0, P_out)
 
 
 @jit
