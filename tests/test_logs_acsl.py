@@ -178,6 +178,67 @@ def test_lines_of_another_tag_are_dropped_and_counted(tmp_path: Path) -> None:
     assert log.dropped_rows == 1 and log["position"].n == 2
 
 
+def _mixed_log(tmp_path: Path) -> Path:
+    """A controller log with everything a reader meets: blank lines, a short line and a line of
+    another tag in the middle, a cell that is not a number in a column nobody reads, and a
+    last line cut mid-write."""
+    rows = [_ctrl_row(0.05 + 0.01 * i, pos=(1.0 + 0.1 * i, 2.0, -3.0)) for i in range(40)]
+    rows[7][CTRL_COLUMNS.index("Odometry time [s]")] = "wrapped"
+    rows[9][CTRL_COLUMNS.index(CTRL_POS[2])] = ""
+    path = _ctrl(tmp_path, rows)
+    lines = path.read_text().split("\n")
+    lines[12:12] = ["", _line(99, "OtherTag", ["1", "2"]), "   "]
+    lines[30:30] = [_line(98, "OtherTag", _ctrl_row(9.0))]
+    path.write_text("\n".join(lines).rstrip("\n") + "\n" + _line(97, "LogDataTag", _ctrl_row(1.0))[:120])
+    return path
+
+
+def test_a_log_read_a_chunk_at_a_time_is_the_same_table(tmp_path: Path) -> None:
+    """Chunks of one line, of a few lines and the whole file give the same numbers, line
+    numbers, counts and remembered bad cells."""
+    path = _mixed_log(tmp_path)
+    whole = read_acsl_table(path)
+    assert whole.n_rows == 40 and whole.truncated_lines == 1 and whole.dropped_rows == 2
+    for chunk_bytes in (1, 700, 5000):
+        part = read_acsl_table(path, chunk_bytes=chunk_bytes)
+        np.testing.assert_array_equal(part.values, whole.values)
+        np.testing.assert_array_equal(part.line_nos, whole.line_nos)
+        assert (part.columns, part.bad, part.truncated_lines, part.dropped_rows, part.tag) == (
+            whole.columns, whole.bad, whole.truncated_lines, whole.dropped_rows, whole.tag)
+
+
+def test_a_bad_cell_in_a_column_nobody_reads_is_no_error_until_it_is_read(tmp_path: Path) -> None:
+    path = _mixed_log(tmp_path)
+    log = read_log(path)
+    assert log["position"].n == 40 and np.isnan(log["position"].values[9, 2])
+    with pytest.raises(LogError, match=r"line 9: column 'Odometry time \[s\]': not a number: 'wrapped'"):
+        read_acsl_table(path).column("Odometry time [s]")
+
+
+# Beyond the numbers it keeps, a reader holds one chunk of text at a time: the chunk's lines as
+# bytes, the ones read ahead, their join, its text and its lines (7.1 times a chunk, measured on
+# CPython 3.11). On a log of eight chunks, this bound fails a reader that holds every line at
+# once (35 times a chunk, measured with the whole file as one chunk).
+ACSL_PEAK_PER_CHUNK_BYTE = 9.0
+
+
+def test_reading_a_long_log_holds_its_numbers_and_one_chunk(tmp_path: Path) -> None:
+    import tracemalloc
+
+    rows = [_ctrl_row(0.01 * i, pos=(1.0 + 1e-3 * i, 2.0, -3.0)) for i in range(12_000)]
+    path = _ctrl(tmp_path, rows)
+    chunk_bytes = path.stat().st_size // 8
+    tracemalloc.start()
+    try:
+        table = read_acsl_table(path, chunk_bytes=chunk_bytes)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert table.n_rows == 12_000
+    beyond = peak - table.values.base.nbytes  # the numbers' whole buffer, sized by the line ends
+    assert beyond <= ACSL_PEAK_PER_CHUNK_BYTE * chunk_bytes, f"{beyond / chunk_bytes:.2f} x a chunk"
+
+
 def test_only_the_thrust_columns_that_are_not_all_zero_are_read(tmp_path: Path) -> None:
     thrust = tuple(float(i) for i in range(1, 9))
     log = read_log(_ctrl(tmp_path, [_ctrl_row(0.05, thrust=thrust)]))

@@ -5,8 +5,10 @@ then comma-separated values, each line ending in ``", "``; the first line holds 
 names with their units. Lines of another tag than the header's are dropped (and counted); a
 last line with fewer fields than the header is a write cut short by the end of the flight: it
 is skipped and counted (:attr:`FlightLog.truncated_lines`); any other line with the wrong
-number of fields, a cell that is not a number, or a time stamp earlier than the previous
-line's is a :class:`LogError` naming the line. ``nan`` cells are kept as NaN.
+number of fields, a cell that is not a number in a column the reader reads, or a time stamp
+earlier than the previous line's is a :class:`LogError` naming the line. ``nan`` cells are kept
+as NaN. The file is read a chunk at a time into the numbers of the columns it reads; the
+others are skipped unparsed.
 
 Frames: world NED, body FRD, quaternion scalar first (``q0``); turned into ours by
 :mod:`qukf.logs.frames`. Streams of a controller log (``log_*.log``, 100 Hz rows):
@@ -50,15 +52,18 @@ reader notes every jump larger than :data:`POSITION_JUMP_M` between consecutive 
 
 from __future__ import annotations
 
+import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from qukf.logs.core import Array, BoolArray, FlightLog, LogError, Stream, make_stream, repeats_previous
 from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours, unit_quaternions_or_nan
-from qukf.logs.text import check_time_column, parse_float, read_text_lines
+from qukf.logs.text import check_time_column, count_line_ends, iter_text_chunks
 
 # The five bracketed fields that open every ACSL log line: [time] [thread] [tag] [id] [n].
 ACSL_PREFIX = re.compile(r"^\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s?")
@@ -88,77 +93,165 @@ POSITION_JUMP_M = 0.2
 MOCAP_ORIGIN_TOL_US = 1000.0
 # At most this many jumps are listed one by one in the notes.
 MAX_JUMP_NOTES = 5
+# The columns read_log reads (besides the per-motor thrusts, THRUST_COLUMN): only these are
+# parsed and kept.
+READ_COLUMNS = frozenset((CTRL_TIME, CTRL_INITIAL, *CTRL_POS, *CTRL_QUAT, *CTRL_VEL, *CTRL_RATE, *CTRL_U,
+                          MOCAP_STAMP, MOCAP_TIME, *MOCAP_POS, *MOCAP_QUAT))
+
+
+def read_by_reader(name: str) -> bool:
+    """Whether :func:`read_log` reads the column ``name`` (:data:`READ_COLUMNS`, the thrusts)."""
+    return name in READ_COLUMNS or THRUST_COLUMN.match(name) is not None
 
 
 @dataclass(frozen=True)
 class AcslTable:
-    """The lines of one ACSL log that hold data: ``rows[j] = (line number, cells)``."""
+    """The data lines of one ACSL log as numbers: ``values[j]`` the kept columns' numbers of
+    the ``j``-th data line (line ``line_nos[j]`` of the file); ``columns`` maps each kept
+    column's name to its place in a row.
+
+    A cell that is not a number is kept as NaN and remembered, the first of each column in
+    ``bad`` (column index -> line number, text): reading that column names it, as the format
+    says; a column nobody reads may hold anything.
+    """
 
     path: str
     tag: str
     columns: dict[str, int]
-    rows: list[tuple[int, list[str]]]
+    values: Array
+    line_nos: NDArray[np.int64]
+    bad: dict[int, tuple[int, str]]
     truncated_lines: int
     dropped_rows: int
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.line_nos.shape[0])
 
     def has(self, name: str) -> bool:
         return name in self.columns
 
     def column(self, name: str) -> Array:
-        """(N,) the numbers of column ``name``; :class:`LogError` if the log has no such column."""
+        """(N,) the numbers of column ``name``; :class:`LogError` if the log has no such column
+        or one of its cells is not a number (naming the first such line)."""
         if name not in self.columns:
             raise LogError(f"{self.path}: missing column {name!r}")
         i = self.columns[name]
-        return np.array([parse_float(cells[i], self.path, ln, name) for ln, cells in self.rows], dtype=np.float64)
+        if i in self.bad:
+            line_no, cell = self.bad[i]
+            raise LogError(f"{self.path}: line {line_no}: column {name!r}: not a number: {cell!r}")
+        return self.values[:, i].copy()
 
     def columns_of(self, names: tuple[str, ...]) -> Array:
         """(N, len(names)) the numbers of the columns ``names``."""
-        for name in names:  # name the first missing one before parsing anything
+        for name in names:  # name the first missing one before reading anything
             if name not in self.columns:
                 raise LogError(f"{self.path}: missing column {name!r}")
-        return np.stack([self.column(n) for n in names], axis=1) if self.rows else np.zeros((0, len(names)))
+        return np.stack([self.column(n) for n in names], axis=1) if self.n_rows else np.zeros((0, len(names)))
 
     def check_time(self, t: Array, name: str) -> None:
         """``t`` must be finite and never decrease; the error names the line
         (:func:`~qukf.logs.text.check_time_column`)."""
-        check_time_column(t, [row[0] for row in self.rows], self.path, name)
+        check_time_column(t, self.line_nos, self.path, name)
 
 
-def read_acsl_table(path: str | Path) -> AcslTable:
-    """The header and data lines of an ACSL log (see the module docstring for the rules)."""
-    text = read_text_lines(path)
-    numbered = [(i + 1, ln) for i, ln in enumerate(text.lines) if ln.strip()]
-    if not numbered:
-        raise LogError(f"{path}: empty file")
-    head_no, head = numbered[0]
-    m = ACSL_PREFIX.match(head)
-    if m is None:
-        raise LogError(f"{path}: line {head_no}: not an ACSL log line (no five bracketed fields)")
-    tag = m.group(3)
-    header_cells = head[m.end():].split(",")
-    names = [c.strip() for c in header_cells]
-    columns = {name: i for i, name in enumerate(names) if name}
-    n_cells = len(header_cells)
-    rows: list[tuple[int, list[str]]] = []
+class _Rows:
+    """The numbers of an ACSL log's data lines, filled a line at a time into arrays sized once
+    by the file's line ends (:func:`~qukf.logs.text.count_line_ends`), so that the reader
+    never holds the file's text beyond one chunk."""
+
+    def __init__(self, path: str, capacity: int, columns: dict[str, int]) -> None:
+        self.path = path
+        self.index = sorted(columns.values())  # cells to read, in the file's order
+        self.slot = {c: k for k, c in enumerate(self.index)}
+        self.values = np.empty((capacity, len(self.index)))
+        self.line_nos = np.empty(capacity, dtype=np.int64)
+        self.bad: dict[int, tuple[int, str]] = {}
+        self.n = 0
+
+    def add(self, line_no: int, cells: list[str]) -> None:
+        row = self.values[self.n]
+        try:  # the usual line: every cell a number (float() takes the padding spaces)
+            row[:] = [float(cells[c]) for c in self.index]
+        except ValueError:
+            for k, c in enumerate(self.index):
+                text = cells[c].strip()
+                try:
+                    row[k] = float(text) if text else math.nan
+                except ValueError:
+                    row[k] = math.nan
+                    self.bad.setdefault(c, (line_no, text))
+        self.line_nos[self.n] = line_no
+        self.n += 1
+
+    def table(self, tag: str, columns: dict[str, int], truncated: int, dropped: int) -> AcslTable:
+        by_slot = {name: self.slot[c] for name, c in columns.items()}
+        bad = {self.slot[c]: v for c, v in self.bad.items()}
+        return AcslTable(self.path, tag, by_slot, self.values[: self.n], self.line_nos[: self.n], bad,
+                         truncated, dropped)
+
+
+def read_acsl_table(path: str | Path, chunk_bytes: int | None = None,
+                    keep: Callable[[str], bool] | None = None) -> AcslTable:
+    """The header and data lines of an ACSL log (see the module docstring for the rules), read a
+    chunk of about ``chunk_bytes`` at a time (:func:`~qukf.logs.text.iter_text_chunks`); only
+    the columns whose names ``keep`` accepts are parsed and kept (every named one by default)."""
+    capacity = count_line_ends(path, chunk_bytes) + 1
+    head: tuple[int, str] | None = None
+    tag, n_cells = "", 0
+    columns: dict[str, int] = {}
+    rows: _Rows | None = None
     truncated = dropped = 0
-    last_no = numbered[-1][0]
-    for line_no, line in numbered[1:]:
-        m = ACSL_PREFIX.match(line)
-        cells = line[m.end():].split(",") if m is not None else []
-        is_last = line_no == last_no
-        if m is None or len(cells) < n_cells:
-            if is_last:  # the flight stack was stopped mid-line
-                truncated += 1
+    # A line with too few fields (or no ACSL prefix) is a write cut short only when it is the
+    # file's last non-blank line: it waits here until the next non-blank line says otherwise.
+    pending: tuple[int, re.Match[str] | None, list[str]] | None = None
+    for chunk in iter_text_chunks(path, chunk_bytes):
+        for k, line in enumerate(chunk.lines):
+            if not line.strip():
                 continue
-            if m is None:
-                raise LogError(f"{path}: line {line_no}: not an ACSL log line (no five bracketed fields)")
-        if m.group(3) != tag:
-            dropped += 1
-            continue
-        if len(cells) != n_cells:
-            raise LogError(f"{path}: line {line_no}: {len(cells)} fields, the header has {n_cells}")
-        rows.append((line_no, cells))
-    return AcslTable(str(path), tag, columns, rows, truncated, dropped)
+            line_no = chunk.first_line + k
+            m = ACSL_PREFIX.match(line)
+            if head is None:
+                if m is None:
+                    raise LogError(f"{path}: line {line_no}: not an ACSL log line (no five bracketed fields)")
+                head = (line_no, line)
+                tag = m.group(3)
+                header_cells = line[m.end():].split(",")
+                names = [c.strip() for c in header_cells]
+                columns = {name: i for i, name in enumerate(names) if name and (keep is None or keep(name))}
+                n_cells = len(header_cells)
+                rows = _Rows(str(path), capacity, columns)
+                continue
+            assert rows is not None
+            if pending is not None:  # not the last line after all
+                dropped += _not_last(path, pending, tag, n_cells)
+                pending = None
+            cells = line[m.end():].split(",") if m is not None else []
+            if m is None or len(cells) < n_cells:
+                pending = (line_no, m, cells)
+                continue
+            if m.group(3) != tag:
+                dropped += 1
+                continue
+            if len(cells) != n_cells:
+                raise LogError(f"{path}: line {line_no}: {len(cells)} fields, the header has {n_cells}")
+            rows.add(line_no, cells)
+    if head is None or rows is None:
+        raise LogError(f"{path}: empty file")
+    if pending is not None:  # the flight stack was stopped mid-line
+        truncated += 1
+    return rows.table(tag, columns, truncated, dropped)
+
+
+def _not_last(path: str | Path, line: tuple[int, re.Match[str] | None, list[str]], tag: str, n_cells: int) -> int:
+    """A short line that turned out not to be the last: 1 (dropped) if it is of another tag,
+    else the :class:`LogError` naming it."""
+    line_no, m, cells = line
+    if m is None:
+        raise LogError(f"{path}: line {line_no}: not an ACSL log line (no five bracketed fields)")
+    if m.group(3) != tag:
+        return 1
+    raise LogError(f"{path}: line {line_no}: {len(cells)} fields, the header has {n_cells}")
 
 
 def _fresh(values: Array) -> BoolArray:
@@ -222,7 +315,7 @@ def _controller(table: AcslTable, odometry_suffix: str) -> _Part:
     table.check_time(t, CTRL_TIME)
     notes: list[str] = []
     ref_us: int | None = None
-    if table.has(CTRL_INITIAL) and table.rows:
+    if table.has(CTRL_INITIAL) and table.n_rows:
         init = table.column(CTRL_INITIAL)
         ref_us = int(init[0])
         if np.any(init != init[0]):
@@ -305,7 +398,7 @@ def read_acsl(path: str | Path, mocap: str | Path | None = None) -> FlightLog:
     number of fields or time going backwards (the line named), or a mocap log that does not
     overlap the controller log in time.
     """
-    table = read_acsl_table(path)
+    table = read_acsl_table(path, keep=read_by_reader)
     if _is_mocap(table):
         if mocap is not None:
             raise LogError(f"{path}: is a mocap log; give the controller log as the path and this one as mocap=")
@@ -317,7 +410,7 @@ def read_acsl(path: str | Path, mocap: str | Path | None = None) -> FlightLog:
             raise LogError(f"{path}: missing column {CTRL_TIME!r} (neither a controller nor a mocap log)")
         mtable = None
         if mocap is not None:
-            mtable = read_acsl_table(mocap)
+            mtable = read_acsl_table(mocap, keep=read_by_reader)
             if not _is_mocap(mtable):
                 raise LogError(f"{mocap}: not an ACSL mocap log (missing column {MOCAP_STAMP!r})")
         ctrl = _controller(table, "_odometry" if mtable is not None else "")

@@ -15,15 +15,6 @@ from qukf.logs.core import LogError
 
 
 @dataclass(frozen=True)
-class TextLines:
-    """The lines of a text file without their line ends (``lines[i]`` is line ``i + 1``), and
-    whether the file ended with a line end (a writer that stopped mid-line leaves none)."""
-
-    lines: list[str]
-    ends_with_newline: bool
-
-
-@dataclass(frozen=True)
 class TextChunk:
     """Whole lines of a text file, without their line ends: ``lines[i]`` is line
     ``first_line + i``; ``last`` marks the file's last chunk, ``ends_with_newline`` whether the
@@ -103,29 +94,21 @@ def iter_text_chunks(path: str | Path, chunk_bytes: int | None = None) -> Iterat
         raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
 
 
-def count_line_ends(path: str | Path) -> int:
-    """The ``\\n`` in the regular file, counted a chunk at a time (a bound on its lines, less
-    one when its last line has no end): what a reader sizes its arrays by before it parses, so
-    that it never holds a table twice. :class:`LogError` naming the file when it cannot be read."""
+def count_line_ends(path: str | Path, chunk_bytes: int | None = None) -> int:
+    """The ``\\n`` in the regular file, counted ``chunk_bytes`` at a time (default
+    :data:`CHUNK_BYTES`; a bound on its lines, less one when its last line has no end): what a
+    reader sizes its arrays by before it parses, so that it never holds a table twice.
+    :class:`LogError` naming the file when it cannot be read."""
+    size = CHUNK_BYTES if chunk_bytes is None else chunk_bytes
     p = regular_file(path)
     n = 0
     try:
         with p.open("rb") as f:
-            for block in iter(lambda: f.read(CHUNK_BYTES), b""):
+            for block in iter(lambda: f.read(size), b""):
                 n += block.count(b"\n")
     except OSError as exc:
         raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
     return n
-
-
-def read_text_lines(path: str | Path) -> TextLines:
-    """The whole file's lines (:func:`iter_text_chunks`)."""
-    lines: list[str] = []
-    ends = False
-    for chunk in iter_text_chunks(path):
-        lines += chunk.lines
-        ends = chunk.ends_with_newline
-    return TextLines(lines, ends)
 
 
 def parse_float(cell: str, path: str | Path, line_no: int, column: str) -> float:
