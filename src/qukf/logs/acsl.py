@@ -111,8 +111,8 @@ class AcslTable:
     column's name to its place in a row.
 
     A cell that is not a number is kept as NaN and remembered, the first of each column in
-    ``bad`` (column index -> line number, text): reading that column names it, as the format
-    says; a column nobody reads may hold anything.
+    ``bad`` (the column's place in a row -> line number, text): reading that column names it,
+    as the format says; a column nobody reads may hold anything.
     """
 
     path: str
@@ -197,7 +197,6 @@ def read_acsl_table(path: str | Path, chunk_bytes: int | None = None,
     chunk of about ``chunk_bytes`` at a time (:func:`~qukf.logs.text.iter_text_chunks`); only
     the columns whose names ``keep`` accepts are parsed and kept (every named one by default)."""
     capacity = count_line_ends(path, chunk_bytes) + 1
-    head: tuple[int, str] | None = None
     tag, n_cells = "", 0
     columns: dict[str, int] = {}
     rows: _Rows | None = None
@@ -211,10 +210,9 @@ def read_acsl_table(path: str | Path, chunk_bytes: int | None = None,
                 continue
             line_no = chunk.first_line + k
             m = ACSL_PREFIX.match(line)
-            if head is None:
+            if rows is None:  # the header
                 if m is None:
                     raise LogError(f"{path}: line {line_no}: not an ACSL log line (no five bracketed fields)")
-                head = (line_no, line)
                 tag = m.group(3)
                 header_cells = line[m.end():].split(",")
                 names = [c.strip() for c in header_cells]
@@ -222,7 +220,6 @@ def read_acsl_table(path: str | Path, chunk_bytes: int | None = None,
                 n_cells = len(header_cells)
                 rows = _Rows(str(path), capacity, columns)
                 continue
-            assert rows is not None
             if pending is not None:  # not the last line after all
                 dropped += _not_last(path, pending, tag, n_cells)
                 pending = None
@@ -236,7 +233,7 @@ def read_acsl_table(path: str | Path, chunk_bytes: int | None = None,
             if len(cells) != n_cells:
                 raise LogError(f"{path}: line {line_no}: {len(cells)} fields, the header has {n_cells}")
             rows.add(line_no, cells)
-    if head is None or rows is None:
+    if rows is None:
         raise LogError(f"{path}: empty file")
     if pending is not None:  # the flight stack was stopped mid-line
         truncated += 1
