@@ -145,3 +145,26 @@ def test_bad_construction_names_the_argument(kwargs: dict, match: str) -> None:
     base = {"x0": np.r_[1.0, 0, 0, 0, 0, 0, 0], "P0": np.eye(6), "Q": np.eye(6), "R": np.eye(3)} | kwargs
     with pytest.raises(ValueError, match=match):
         EKF.from_inplace(InplaceModel(att_f, att_h, [], [], att_F, att_H), x_quaternions=1, y_quaternions=1, **base)
+
+
+def test_a_joint_s_that_is_not_positive_definite_leaves_the_state_and_rejects_every_group() -> None:
+    """Each group's block of ``S`` passes its gate, but together they are not positive
+    definite (a ``P`` no filter would hold, given to the kernel directly): nothing is applied."""
+    from qukf.filters.checks import int_views
+    from qukf.filters.ekf_core import ekf_correct_into, ekf_filter_workspace, ekf_views
+
+    n, my = 2, 2
+    P = np.array([[1.0, 2.0], [2.0, 1.0]])  # eigenvalues 3 and -1; each diagonal entry positive
+    R = 1e-6 * np.eye(my)
+    groups, gates = np.array([0, 1]), np.full(2, np.inf)
+    ws, iws = ekf_filter_workspace(n, my, my, groups, gates, 0)
+    v = ekf_views(ws, n, my, my, 2)
+    v.H[:, :] = np.eye(2)
+    v.nu[:] = [0.1, -0.2]
+    x, x_out, P_out = np.array([5.0, 6.0]), np.full(2, np.nan), np.full((2, 2), np.nan)
+    present = np.ones(2, dtype=np.bool_)
+    assert ekf_correct_into(x, P, R, 0, 0, present, ws, iws, x_out, P_out) == 0
+    accepted = int_views(iws, my, my, 2)[2]
+    assert np.all(np.isfinite(v.nis)) and not np.any(accepted)  # the gates passed; the update did not
+    np.testing.assert_array_equal(x_out, x)
+    np.testing.assert_array_equal(P_out, P)
