@@ -215,11 +215,11 @@ def test_a_bad_cell_in_a_column_nobody_reads_is_no_error_until_it_is_read(tmp_pa
         read_acsl_table(path).column("Odometry time [s]")
 
 
-# Beyond the numbers it keeps, a reader holds one chunk of text at a time: the chunk's lines as
-# bytes, the ones read ahead, their join, its text and its lines (7.1 times a chunk, measured on
-# CPython 3.11). On a log of eight chunks, this bound fails a reader that holds every line at
-# once (35 times a chunk, measured with the whole file as one chunk).
-ACSL_PEAK_PER_CHUNK_BYTE = 9.0
+# Beyond the numbers it keeps, a reader holds one chunk of text at a time: the chunk's bytes,
+# then its text and its lines, and the lines of the chunk before, which its caller still holds
+# (3.96 times a chunk, measured on CPython 3.11). On a log of eight chunks, this bound fails a
+# reader that holds all the file's lines at once (12.0 times, the whole file as one chunk).
+ACSL_PEAK_PER_CHUNK_BYTE = 6.0
 
 
 def test_reading_a_long_log_holds_its_numbers_and_one_chunk(tmp_path: Path) -> None:

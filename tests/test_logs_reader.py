@@ -121,3 +121,23 @@ def test_the_package_imports_nothing_from_the_filters_models_estimators_or_simul
             "(['qukf', 'filters'], ['qukf', 'models'], ['qukf', 'estimators'], ['qukf', 'sim'])))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.strip() == ""
+
+
+@pytest.mark.parametrize("ending", ["\n", "\r\n"])
+@pytest.mark.parametrize("last_ends", [True, False])
+def test_a_text_log_read_a_chunk_at_a_time_is_its_lines(tmp_path: Path, ending: str, last_ends: bool) -> None:
+    """Chunks of one line, of a few and of the whole file give the file's lines in order, with
+    their numbers, the byte-order mark dropped, the last chunk marked, and whether the file
+    ended with a line end."""
+    from qukf.logs.text import iter_text_chunks
+
+    lines = ["t_s,x", "", "0.0,1.5", "0.1,  é", "0.2,3.5"] + [f"{0.3 + i},{i}" for i in range(30)]
+    path = tmp_path / "log.csv"
+    path.write_bytes(("\ufeff" + ending.join(lines) + (ending if last_ends else "")).encode("utf-8"))
+    for chunk_bytes in (1, 40, 1 << 20):
+        chunks = list(iter_text_chunks(path, chunk_bytes))
+        got = [ln for c in chunks for ln in c.lines]
+        assert got == lines
+        assert [c.first_line for c in chunks] == list(np.cumsum([1] + [len(c.lines) for c in chunks[:-1]]))
+        assert [c.last for c in chunks] == [False] * (len(chunks) - 1) + [True]
+        assert [c.ends_with_newline for c in chunks] == [False] * (len(chunks) - 1) + [last_ends]

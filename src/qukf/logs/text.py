@@ -71,25 +71,31 @@ def iter_text_chunks(path: str | Path, chunk_bytes: int | None = None) -> Iterat
     offset, line_no = 0, 1
     try:
         with p.open("rb") as f:
-            raw = f.readlines(size)
-            while raw:
-                following = f.readlines(size)  # read ahead: is this chunk the last?
-                data = b"".join(raw)
+            # One chunk's bytes, then its text, then its lines, each let go once the next is made:
+            # a reader holds about three times a chunk, and the one its caller still holds.
+            data = b"".join(f.readlines(size))
+            while data:
+                last = not f.peek(1)  # nothing left to read: this chunk is the file's last
                 try:
                     text = data.decode("utf-8")
                 except UnicodeDecodeError as exc:
                     raise LogError(f"{path}: not a text log (byte {offset + exc.start} is not UTF-8)") from None
-                if offset == 0:
+                offset += len(data)
+                del data
+                if line_no == 1:
                     text = text.removeprefix(BYTE_ORDER_MARK)
                 ends = text.endswith("\n")
                 lines = text.split("\n")
+                del text
                 if ends:
                     lines.pop()
-                lines = [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
-                yield TextChunk(line_no, lines, not following, ends and not following)
-                offset += len(data)
+                for i, ln in enumerate(lines):
+                    if ln.endswith("\r"):
+                        lines[i] = ln[:-1]
+                yield TextChunk(line_no, lines, last, ends and last)
                 line_no += len(lines)
-                raw = following
+                del lines
+                data = b"".join(f.readlines(size))
     except OSError as exc:
         raise LogError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
 
