@@ -92,7 +92,7 @@ def test_congruence_sum_is_the_symmetrised_w_p_wt_plus_b_by_either_path(rng: np.
                         c += T[i, b] * W[j, b]
                 expected[j, i] = expected[i, j] = c + B[j, i]
         np.testing.assert_array_equal(out, expected)
-        written = np.zeros((k, n))  # T as sparse_product_into writes it
+        written = np.zeros((k, n))  # T as rows_product_into writes it: the rows of P, in order
         for i in range(k):
             for a in range(n):
                 if W[i, a] != 0.0:

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from qukf._jit import jit
+from qukf._jit import jit, jit_inline
 
 
 @jit
@@ -147,21 +147,41 @@ def scale_rows_into(A: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = wi * A[i, j]
 
 
-@jit
-def sparse_product_into(W: np.ndarray, P: np.ndarray, T: np.ndarray) -> None:
-    """``T = W P`` (k, m) for ``W`` (k, n) and ``P`` (n, m), skipping ``W``'s zeros: each row of
-    ``T`` the sum, in the order of the columns of ``W``, of the rows of ``P`` that it weights
-    (contiguous ``axpy`` loops)."""
+@jit_inline
+def nonzero_rows(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rows of a sparse map ``W`` (k, n) as lists of their nonzero entries, in the order of
+    the columns: ``count`` (k,), and in the first ``count[i]`` places of row ``i`` the columns
+    ``cols`` (k, n) and the values ``vals`` (k, n). One pass over ``W``; the products below
+    then walk the lists instead of testing every entry again."""
     k, n = W.shape
-    m = P.shape[1]
+    count = np.empty(k, np.int64)
+    cols = np.empty((k, n), np.int64)
+    vals = np.empty((k, n))
     for i in range(k):
-        for b in range(m):
-            T[i, b] = 0.0
+        c = 0
         for a in range(n):
             w = W[i, a]
             if w != 0.0:
-                for b in range(m):
-                    T[i, b] += w * P[a, b]
+                cols[i, c] = a
+                vals[i, c] = w
+                c += 1
+        count[i] = c
+    return count, cols, vals
+
+
+@jit
+def rows_product_into(count: np.ndarray, cols: np.ndarray, vals: np.ndarray, P: np.ndarray, T: np.ndarray) -> None:
+    """``T = W P`` (k, m) for ``P`` (n, m) and ``W`` (k, n) given by its nonzero rows
+    (:func:`nonzero_rows`): each row of ``T`` the sum, in the order of the columns of ``W``, of
+    the rows of ``P`` that it weights (contiguous ``axpy`` loops)."""
+    m = P.shape[1]
+    for i in range(count.shape[0]):
+        for b in range(m):
+            T[i, b] = 0.0
+        for p in range(count[i]):
+            a, w = cols[i, p], vals[i, p]
+            for b in range(m):
+                T[i, b] += w * P[a, b]
 
 
 @jit
@@ -170,23 +190,24 @@ def congruence_into(W: np.ndarray, P: np.ndarray, T: np.ndarray, out: np.ndarray
     on the way (scratch, or the product itself for a caller that needs it).
 
     ``W`` is a sparse map (a covariance of a few states, or of a few mixed; a Jacobian): the
-    products skip its zeros, so ``W P W^T`` costs its nonzeros times ``n`` twice, and a ``W``
-    whose rows pick single states with weight 1 returns ``P``'s entries exactly (each sum has
-    one term, added to 0). Both products run over ``W``'s rows: ``T``'s rows as sums of ``P``'s
-    (contiguous), then each column ``j`` of ``out`` as the sum over row ``j``'s nonzeros, each
-    sum in the order of ``b``; the entries are those of ``sum_b T[i, b] W[j, b]`` written out.
+    products skip its zeros (:func:`nonzero_rows`), so ``W P W^T`` costs its nonzeros times
+    ``n`` twice, and a ``W`` whose rows pick single states with weight 1 returns ``P``'s entries
+    exactly (each sum has one term, added to 0). Both products run over ``W``'s rows: ``T``'s
+    rows as sums of ``P``'s (:func:`rows_product_into`), then each column ``j`` of ``out`` as
+    the sum over row ``j``'s nonzeros, each sum in the order of ``b``; the entries are those of
+    ``sum_b T[i, b] W[j, b]`` written out.
     """
-    k, n = W.shape
-    sparse_product_into(W, P, T)
+    k = W.shape[0]
+    count, cols, vals = nonzero_rows(W)
+    rows_product_into(count, cols, vals, P, T)
     for i in range(k):
         for j in range(k):
             out[i, j] = 0.0
     for j in range(k):
-        for b in range(n):
-            w = W[j, b]
-            if w != 0.0:
-                for i in range(k):
-                    out[i, j] += T[i, b] * w
+        for p in range(count[j]):
+            b, w = cols[j, p], vals[j, p]
+            for i in range(k):
+                out[i, j] += T[i, b] * w
 
 
 # A map W with at most this share of nonzero entries is applied by skipping its zeros
@@ -205,7 +226,7 @@ def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarr
 
     When at most :data:`SPARSE_SHARE_MAX` of ``W``'s entries are nonzero (counted each call: a
     Jacobian's zeros depend on the state), the products skip ``W``'s zeros (an EKF's
-    ``F = I + dt A``, an ``H`` that picks states): ``T`` as in :func:`sparse_product_into`, then
+    ``F = I + dt A``, an ``H`` that picks states): ``T`` as in :func:`congruence_into`, then
     only the lower triangle, ``out[j, i] = sum_b T[i, b] W[j, b] + B[j, i]`` for ``i <= j``
     over row ``j``'s nonzeros in the order of ``b`` (the entry :func:`congruence_into` writes
     at ``(i, j)``), mirrored into the upper one. The symmetric result needs half the second
@@ -214,33 +235,16 @@ def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarr
     (:func:`symmetric_sum_into`); the two ways agree to round-off.
     """
     k, n = W.shape
-    # W's rows as lists of their nonzero entries, in order: count, columns, values.
-    count = np.empty(k, np.int64)
-    cols = np.empty((k, n), np.int64)
-    vals = np.empty((k, n))
+    count, cols, vals = nonzero_rows(W)
     nonzero = 0
     for i in range(k):
-        c = 0
-        for a in range(n):
-            w = W[i, a]
-            if w != 0.0:
-                cols[i, c] = a
-                vals[i, c] = w
-                c += 1
-        count[i] = c
-        nonzero += c
+        nonzero += count[i]
     if nonzero > SPARSE_SHARE_MAX * k * n:
         np.dot(W, P, T)
         np.dot(T, W.T, out)
         symmetric_sum_into(out, B, 1.0, out)
         return
-    for i in range(k):  # T = W P: the sums of sparse_product_into, in its order
-        for b in range(n):
-            T[i, b] = 0.0
-        for p in range(count[i]):
-            a, w = cols[i, p], vals[i, p]
-            for b in range(n):
-                T[i, b] += w * P[a, b]
+    rows_product_into(count, cols, vals, P, T)
     for j in range(k):
         cj, vj = cols[j], vals[j]
         for i in range(j + 1):
