@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 
 from qukf.logs.core import Array, BoolArray, FlightLog, LogError, Stream, make_stream, repeats_previous
 from qukf.logs.frames import ned_frd_quaternions_to_ours, ned_frd_vectors_to_ours, unit_quaternions_or_nan
-from qukf.logs.text import check_time_column, count_line_ends, iter_text_chunks
+from qukf.logs.text import check_time_column, count_line_ends, iter_text_chunks, parse_float
 
 # The five bracketed fields that open every ACSL log line: [time] [thread] [tag] [id] [n].
 ACSL_PREFIX = re.compile(r"^\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s*\[([^\]]*)\]\s?")
@@ -111,8 +111,8 @@ class AcslTable:
     column's name to its place in a row.
 
     A cell that is not a number is kept as NaN and remembered, the first of each column in
-    ``bad`` (the column's place in a row -> line number, text): reading that column names it,
-    as the format says; a column nobody reads may hold anything.
+    ``bad`` (the column's place in a row -> the error naming its line, column and text):
+    reading that column raises it, as the format says; a column nobody reads may hold anything.
     """
 
     path: str
@@ -120,7 +120,7 @@ class AcslTable:
     columns: dict[str, int]
     values: Array
     line_nos: NDArray[np.int64]
-    bad: dict[int, tuple[int, str]]
+    bad: dict[int, str]
     truncated_lines: int
     dropped_rows: int
 
@@ -138,8 +138,7 @@ class AcslTable:
             raise LogError(f"{self.path}: missing column {name!r}")
         i = self.columns[name]
         if i in self.bad:
-            line_no, cell = self.bad[i]
-            raise LogError(f"{self.path}: line {line_no}: column {name!r}: not a number: {cell!r}")
+            raise LogError(self.bad[i])
         return self.values[:, i].copy()
 
     def columns_of(self, names: tuple[str, ...]) -> Array:
@@ -164,23 +163,23 @@ class _Rows:
         self.path = path
         self.index = sorted(columns.values())  # cells to read, in the file's order
         self.slot = {c: k for k, c in enumerate(self.index)}
+        self.names = {c: name for name, c in columns.items()}
         self.values = np.empty((capacity, len(self.index)))
         self.line_nos = np.empty(capacity, dtype=np.int64)
-        self.bad: dict[int, tuple[int, str]] = {}
+        self.bad: dict[int, str] = {}
         self.n = 0
 
     def add(self, line_no: int, cells: list[str]) -> None:
         row = self.values[self.n]
         try:  # the usual line: every cell a number (float() takes the padding spaces)
             row[:] = [float(cells[c]) for c in self.index]
-        except ValueError:
+        except ValueError:  # an empty cell, or one that is not a number: each by the format's rule
             for k, c in enumerate(self.index):
-                text = cells[c].strip()
                 try:
-                    row[k] = float(text) if text else math.nan
-                except ValueError:
+                    row[k] = parse_float(cells[c], self.path, line_no, self.names[c])
+                except LogError as exc:
                     row[k] = math.nan
-                    self.bad.setdefault(c, (line_no, text))
+                    self.bad.setdefault(c, str(exc))
         self.line_nos[self.n] = line_no
         self.n += 1
 
