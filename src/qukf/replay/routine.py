@@ -144,6 +144,24 @@ def replay_stretch_into(k0: int, j0: int, inp: StretchInput, pairs: tuple[Array,
     return inp.Y.shape[0], repairs, j
 
 
+@jit
+def steady_runs_into(t_ns: NDArray[np.int64], eligible: NDArray[np.bool_], out: NDArray[np.int64]) -> None:
+    """Into ``out`` (E,): from each event ``i`` on, how many events make one steady run with it.
+    Event ``i`` goes on the run of event ``i - 1`` when both are ``eligible`` and it comes one
+    interval after it, that interval equal to the one before (``t_ns`` (E,) ns); a run's length
+    from ``i`` is then one more than from ``i + 1`` when ``i + 1`` goes on, else 1. One pass
+    from the end: a long log's run lengths need no temporaries the size of its events."""
+    n = t_ns.shape[0]
+    if n == 0:
+        return
+    out[n - 1] = 1
+    for i in range(n - 2, -1, -1):
+        j = i + 1
+        goes_on = (j >= 2 and eligible[j] and eligible[j - 1]
+                   and t_ns[j] - t_ns[j - 1] == t_ns[j - 1] - t_ns[j - 2])
+        out[i] = out[j] + 1 if goes_on else 1
+
+
 class StretchRunner:
     """The routine stretches of one estimator's replay over ``events`` (see the module
     docstring), recording into ``rec`` and ``t`` (K,) s."""
@@ -180,16 +198,10 @@ class StretchRunner:
     def _steady_runs(self) -> NDArray[np.int64]:
         """(E,) the events, from each one on, that are eligible and one interval apart, the
         interval of its own arrival (the most a stretch started there can take)."""
-        t, e = self._events.t_ns, self.eligible
-        n = t.size
-        goes_on = np.zeros(n, dtype=np.bool_)  # event i continues the run of event i - 1
-        if n > 2:
-            d = np.diff(t)
-            goes_on[2:] = e[2:] & e[1:-1] & (d[1:] == d[:-1])
-        start = np.flatnonzero(~goes_on)  # where each run starts
-        last = np.append(start[1:], n) - 1  # and its last event
-        which = np.cumsum(~goes_on) - 1  # the run of each event
-        return last[which] - np.arange(n) + 1
+        t = self._events.t_ns
+        out = np.empty(t.size, dtype=np.int64)
+        steady_runs_into(t, self.eligible, out)
+        return out
 
     def take(self, j: int, k: int, r: int, step: EventStep) -> tuple[int, int]:
         """Take the routine stretch that starts at event ``j`` (the ``k``-th update, the next
