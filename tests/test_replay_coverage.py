@@ -59,7 +59,7 @@ def test_an_input_that_ends_early_is_warned_about_and_bounds_the_windows(tmp_pat
     assert "qukf: warning: edited.csv: the rotor_thrust stream ends at 1.990 s, 1.500 s before the others " \
            "(3.490 s): after it the replay holds its last value" in err, err
     assert info["coverage"]["rotor_thrust"]["t1"] == pytest.approx(1.99)
-    assert info["coverage"]["position"] == {"t0": 0.0, "t1": pytest.approx(3.49), "gaps": []}
+    assert info["coverage"]["position"] == {"t0": 0.0, "t1": pytest.approx(3.49), "gaps": [], "gaps_total": 0}
     assert len(info["warnings"]) == 1
     code, err, _ = _replay([str(log), "--window", "1:3"], tmp_path / "out2", capsys)
     assert code == 2 and "--window 1:3: reaches beyond what every stream the replay needs covers, " \
@@ -99,6 +99,24 @@ def test_many_gaps_are_told_in_a_few_lines_and_listed_whole_in_the_json() -> Non
     assert len(told) == GAP_LINES_MAX + 1, told
     assert told[0].startswith("the position stream has a gap of 0.200 s (3.000 .. 3.200 s")
     # from the last sample before a gap to the first after it; the fourth, 0.9 s, is the longest of the rest
-    assert told[-1].startswith(f"the position stream has {len(lengths) - GAP_LINES_MAX} more gaps, the longest "
-                               "0.900 s (12.000 .. 12.900 s)"), told[-1]
-    assert len(cov.to_json()["position"]["gaps"]) == len(lengths)
+    assert told[-1] == (f"the position stream has {len(lengths) - GAP_LINES_MAX} more gaps, the longest of all "
+                        "0.900 s (12.000 .. 12.900 s); replay.json lists each under coverage"), told[-1]
+    listed = cov.to_json()["position"]
+    assert len(listed["gaps"]) == listed["gaps_total"] == len(lengths)
+
+
+def test_a_bursty_stream_lists_its_first_gaps_and_counts_them_all() -> None:
+    from qukf.replay.coverage import GAPS_LISTED_MAX
+
+    # samples in pairs 1 ms apart, the pairs 20 ms apart: the median interval is 1 ms (one more
+    # short interval than long ones), so every 19 ms stretch is a gap; one of 30 ms late on
+    pairs = np.arange(0.0, 50.0, 0.02)
+    pairs[-10:] += 0.01
+    t = np.sort(np.r_[pairs, pairs + 0.001, pairs[-1] + 0.002])
+    c = stream_coverage("position", t)
+    assert c.median_interval_s == pytest.approx(0.001)
+    assert c.gaps_total == pairs.size - 1 > GAPS_LISTED_MAX
+    assert len(c.gaps) == GAPS_LISTED_MAX and c.gaps[0] == (pytest.approx(0.001), pytest.approx(0.02))
+    a, b = c.longest  # type: ignore[misc]
+    assert (a, b) == (pytest.approx(pairs[-11] + 0.001), pytest.approx(pairs[-10]))
+    assert c.to_json()["gaps_total"] == c.gaps_total

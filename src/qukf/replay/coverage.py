@@ -6,7 +6,9 @@ stream's median interval: the replay predicts through it on the model alone (a s
 the last input (the input). A stream that *ends early* stops more than :data:`GAP_INTERVALS`
 of its intervals before the last sample of the others. Each is a warning line (and, for a ULog
 that pyulog found damaged, so is that), and ``replay.json`` gets ``coverage``:
-``{"<stream>": {"t0", "t1", "gaps": [[t0, t1], ...]}}`` (s).
+``{"<stream>": {"t0", "t1", "gaps": [[t0, t1], ...], "gaps_total"}}`` (s): the first
+:data:`GAPS_LISTED_MAX` gaps and how many there are (a bursty log can have one every other
+sample: hundreds of thousands, whose list would outweigh the rest of the file).
 
 The *covered span* is where every needed stream has samples, each stream reaching
 :data:`GAP_INTERVALS` of its intervals past its first and last sample (less than that is no
@@ -30,18 +32,23 @@ GAP_INTERVALS = 10.0
 WINDOW_EDGE_S = 1e-6
 # A stream's gaps told one line each, at most (the rest in one line: a log can have thousands).
 GAP_LINES_MAX = 3
+# A stream's gaps kept and listed in replay.json, at most (the count and the longest are of all).
+GAPS_LISTED_MAX = 1000
 
 
 @dataclass(frozen=True)
 class StreamCoverage:
     """One stream's valid samples: the first and the last (s), its median interval (s), and its
-    gaps ``(t0, t1)`` (s), each between two valid samples."""
+    gaps ``(t0, t1)`` (s), each between two valid samples: the first :data:`GAPS_LISTED_MAX` of
+    them, ``gaps_total`` in all and the ``longest`` (None without one)."""
 
     name: str
     t0: float
     t1: float
     median_interval_s: float
     gaps: tuple[tuple[float, float], ...]
+    gaps_total: int = 0
+    longest: tuple[float, float] | None = None
 
     @property
     def reach_s(self) -> tuple[float, float]:
@@ -51,16 +58,19 @@ class StreamCoverage:
         return self.t0 - pad, self.t1 + pad
 
     def to_json(self) -> dict[str, object]:
-        return {"t0": self.t0, "t1": self.t1, "gaps": [list(g) for g in self.gaps]}
+        return {"t0": self.t0, "t1": self.t1, "gaps": [list(g) for g in self.gaps], "gaps_total": self.gaps_total}
 
 
 def stream_coverage(name: str, t: Array) -> StreamCoverage:
     """The coverage of the valid sample times ``t`` (N,) s of the stream ``name`` (N >= 1)."""
     dt = np.diff(t)
     median = float(np.median(dt)) if dt.size else 0.0
-    gaps = tuple((float(t[i]), float(t[i + 1])) for i in np.flatnonzero(dt > GAP_INTERVALS * median)) if median > 0 \
-        else ()
-    return StreamCoverage(name, float(t[0]), float(t[-1]), median, gaps)
+    at = np.flatnonzero(dt > GAP_INTERVALS * median) if median > 0 else np.zeros(0, dtype=np.int64)
+    if at.size == 0:
+        return StreamCoverage(name, float(t[0]), float(t[-1]), median, ())
+    gaps = tuple((float(t[i]), float(t[i + 1])) for i in at[:GAPS_LISTED_MAX])
+    k = int(at[np.argmax(dt[at])])  # the first of the longest
+    return StreamCoverage(name, float(t[0]), float(t[-1]), median, gaps, int(at.size), (float(t[k]), float(t[k + 1])))
 
 
 @dataclass(frozen=True)
@@ -104,10 +114,11 @@ def log_coverage(log: FlightLog, sensors: Sequence[str], input_name: str, input_
         for a, b in s.gaps[:GAP_LINES_MAX]:
             warnings.append(f"the {s.name} stream has a gap of {b - a:.3f} s ({a:.3f} .. {b:.3f} s; its median "
                             f"interval is {s.median_interval_s:.3g} s)")
-        if len(s.gaps) > GAP_LINES_MAX:
-            a, b = max(s.gaps[GAP_LINES_MAX:], key=lambda g: g[1] - g[0])
-            warnings.append(f"the {s.name} stream has {len(s.gaps) - GAP_LINES_MAX} more gaps, the longest "
-                            f"{b - a:.3f} s ({a:.3f} .. {b:.3f} s); replay.json lists each under coverage")
+        if s.gaps_total > GAP_LINES_MAX and s.longest is not None:
+            a, b = s.longest
+            listed = "each" if s.gaps_total == len(s.gaps) else f"the first {len(s.gaps)}"
+            warnings.append(f"the {s.name} stream has {s.gaps_total - GAP_LINES_MAX} more gaps, the longest of all "
+                            f"{b - a:.3f} s ({a:.3f} .. {b:.3f} s); replay.json lists {listed} under coverage")
     if any("damaged stretch" in n for n in log.notes):
         warnings.append("the log is damaged or cut short (pyulog skipped messages): its streams may end early or "
                         "have gaps")
