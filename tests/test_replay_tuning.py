@@ -174,3 +174,28 @@ def test_the_match_keeps_its_best_run_when_the_nis_does_not_fall_with_the_scale(
     x, r = fit.match(0.0, np.zeros(1), tuning.MATCH_MAX_ITER)
     assert x.tolist() == [0.0] and fit.held.tolist() == [True]  # held: its R is not what is off
     assert np.median(r.nis["rate"]) == pytest.approx(2.0 * law)
+
+
+def test_a_sensor_held_at_its_floor_is_named_and_its_warning_says_why(
+        simulated_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import qukf.replay.defaults as defaults
+
+    # a floor three times the simulated position noise (0.01 m): the fit would go below it
+    floor = 3.0 * math.sqrt(UNITS["position"].variance[0])
+    monkeypatch.setitem(defaults.NOISE_FLOORS, "position", floor)
+    out = tmp_path / "floored"
+    code, _, err = _run(["replay", str(simulated_csv), "--calibrate", "0.2:4.8", "--no-progress", "--no-figures",
+                         "--estimators", "qukf-coupled", "--out", str(out)], capsys)
+    assert code == 0, err
+    info = json.loads((out / "replay.json").read_text())
+    est = info["estimators"]["qukf-coupled"]
+    held = est["tuning"]["fit"]["held_at_floor"]
+    assert held == {"position": {"sigma": pytest.approx(floor), "unit": "m"}}, held
+    assert est["tuning"]["fit"]["nis_median_over_chi2_median"]["position"] < 1.0 - MATCH_RTOL
+    assert est["consistency"]["position"]["verdict"] == "underconfident"
+    [line] = [w for w in info["warnings"] if "position: NIS" in w]
+    assert line.endswith(f"(the fit holds its noise at the floor σ = {floor:g} m: the log's position is smoother "
+                         "than that, most often a flight stack's filtered signal, which the filter is not let trust "
+                         "further)"), line
+    assert line in err

@@ -74,7 +74,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
                                              result.windows) for g, s in enumerate(h.sensor_names)}
-        warnings += consistency_warnings(name, consistency)
+        fit = result.tunings[name].fit if name in result.tunings else None
+        warnings += consistency_warnings(name, consistency, (fit or {}).get("held_at_floor"))
         entry: dict[str, Any] = {"sensors": list(h.sensor_names), "wall_s": h.wall_s,
                                  "nis_inside_fraction": nis_inside_fraction(h),
                                  "rejected_groups": int(sum(h.health["rejected"].values())),
@@ -91,7 +92,6 @@ def summary(result: ReplayResult) -> dict[str, Any]:
             warnings += uncalibrated_warnings(name, entry["windows"], weight_n)
         if name in result.tunings:
             entry["tuning"] = result.tunings[name].to_json()
-            fit = result.tunings[name].fit
             if fit is not None and "skipped" in fit:
                 warnings.append(f"{name}: the noise was not fitted (--tune {fit['mode']}): {fit['skipped']}; it runs "
                                 "with the defaults' values (a longer --calibrate window fits them)")

@@ -83,15 +83,25 @@ WHAT_IT_MEANS = {
 }
 
 
-def consistency_warnings(estimator: str, consistency: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    """One line for each sensor of ``estimator`` whose verdict is not ``consistent``."""
+def consistency_warnings(estimator: str, consistency: Mapping[str, Mapping[str, Any]],
+                         floored: Mapping[str, Mapping[str, Any]] | None = None) -> list[str]:
+    """One line for each sensor of ``estimator`` whose verdict is not ``consistent``.
+    ``floored``: the sensors whose fitted noise is held at its floor (the fit's
+    ``held_at_floor``: ``{"sigma", "unit"}`` each); an underconfident one's line says so, since
+    the floor, not the fit, sets its band."""
     out = []
     for sensor, c in consistency.items():
         if c["verdict"] in WHAT_IT_MEANS:
-            out.append(f"{estimator}: {sensor}: NIS inside its 95 % band on {100 * c['nis_inside_fraction']:.0f} % "
-                       f"of {c['samples']} samples (at least {100 * INSIDE_MIN:.0f} % expected), mean "
-                       f"{c['nis_mean']:.3g} for {c['dof']} degrees of freedom: {c['verdict']}; "
-                       f"{WHAT_IT_MEANS[c['verdict']]}")
+            line = (f"{estimator}: {sensor}: NIS inside its 95 % band on {100 * c['nis_inside_fraction']:.0f} % "
+                    f"of {c['samples']} samples (at least {100 * INSIDE_MIN:.0f} % expected), mean "
+                    f"{c['nis_mean']:.3g} for {c['dof']} degrees of freedom: {c['verdict']}; "
+                    f"{WHAT_IT_MEANS[c['verdict']]}")
+            floor = (floored or {}).get(sensor)
+            if floor is not None and c["verdict"] == "underconfident":
+                line += (f" (the fit holds its noise at the floor σ = {floor['sigma']:g} {floor['unit']}: the log's "
+                         f"{sensor} is smoother than that, most often a flight stack's filtered signal, which the "
+                         f"filter is not let trust further)")
+            out.append(line)
     return out
 
 

@@ -442,6 +442,9 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
               for (k, v), sc in zip(base.items(), scales, strict=True)}
     values.update(spreads)
     mismatch = last.median_mismatch(fit.dof)
+    # Held at the floor: the lowest scale, with the NIS still below its law (the fit wanted less).
+    floored = {n: NOISE_FLOORS[n] for n, x, lo in zip(fit.sensors, log_r, fit.low_r, strict=True)
+               if n in NOISE_FLOORS and x <= lo and mismatch[n] < 0.0 and f"sensors.{n}.variance" in fitted}
     info = {"mode": mode, "window_s": [float(window[0]), float(window[1])], "settle_s": FIT_SETTLE_S,
             "updates": first.updates, "scales": {k: sc for k, sc in zip(base, scales, strict=True) if k in fitted},
             "evaluations": fit.runs, "evaluations_per_stage": stages,
@@ -449,6 +452,7 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
             "nll_per_update_after": last.nll / last.updates if last.updates else None,
             "nis_median_over_chi2_median": {k: math.exp(v) for k, v in mismatch.items()},
             "not_matched": not_matched,
+            "held_at_floor": {n: {"sigma": sigma, "unit": UNITS[n].unit} for n, sigma in floored.items()},
             "criterion": "each sensor's NIS median matched to its chi-square law's" + (
                 "; the wrench's random walk by the innovation likelihood" if with_wrench else "") + "; gates open"}
     return Tuning(cfg, values, info)
