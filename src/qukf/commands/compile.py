@@ -54,9 +54,12 @@ DEMO_UNITS = (Unit("qukf-coupled", "paper"), Unit("ekf-coupled", "paper"), Unit(
               Unit("qukf-paper", "paper"))
 # And with the IMU fused at its own rate.
 IMU_UNITS = tuple(Unit(u.estimator, "paper+imu") for u in DEMO_UNITS)
-# And smoothed, and replayed (what the test suite and `qukf replay` run besides).
+# And smoothed, and replayed (what the test suite and `qukf replay` run besides): a log of the
+# paper's sensors (a motion capture's, an ACSL flight's), and one with its IMU at its own rate
+# (what a PX4 ULog or a ROS bag brings: without this unit, a first replay of one compiled for
+# about 25 s an estimator).
 SMOOTH_UNITS = tuple(Unit(u.estimator, "paper", "smooth") for u in DEMO_UNITS)
-REPLAY_UNITS = tuple(Unit(u.estimator, "paper", "replay") for u in DEMO_UNITS)
+REPLAY_UNITS = tuple(Unit(u.estimator, s, "replay") for s in ("paper", "paper+imu") for u in DEMO_UNITS)
 TARGETS: dict[str, tuple[Unit, ...]] = {"demo": DEMO_UNITS,
                                         "all": DEMO_UNITS + IMU_UNITS + SMOOTH_UNITS + REPLAY_UNITS}
 UNIT_ORDER = TARGETS["all"]
