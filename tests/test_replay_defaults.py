@@ -54,6 +54,31 @@ def test_the_white_noise_is_read_through_the_motion_and_outliers(rng: np.random.
     np.testing.assert_allclose(white_noise_sigma(noisy), sigma, rtol=2 * NOISE_RTOL)
 
 
+# What white_noise_sigma may hold beyond its input, in columns of it: the one second-difference
+# column it reuses for each column in turn, and the partition's bookkeeping.
+NOISE_PEAK_COLUMNS = 1.3
+
+
+def test_the_noise_of_a_long_log_takes_one_column_of_memory(rng: np.random.Generator) -> None:
+    import tracemalloc
+
+    x = rng.normal(0.0, 1.0, (200_000, 3)) * [0.01, 0.003, 0.02]
+    x[:, 1] += np.linspace(0.0, 5.0, x.shape[0]) ** 2  # a motion, whose second difference is small
+    before = x.copy()
+    tracemalloc.start()
+    try:
+        got = white_noise_sigma(x)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_array_equal(x, before)  # the log's samples are left as they were
+    assert peak <= NOISE_PEAK_COLUMNS * x[:, 0].nbytes, peak / x[:, 0].nbytes
+    # the numbers of the rule written out plainly, bit for bit
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    np.testing.assert_array_equal(got, 1.4826 * mad / np.sqrt(6.0))
+
+
 def test_the_attitude_steps_are_the_rotation_vectors_between_samples(rng: np.random.Generator) -> None:
     q0 = qt.normalize(rng.normal(size=(50, 4)))
     steps = rng.normal(0.0, 1e-3, (50, 3))

@@ -73,8 +73,9 @@ FORCE_BLOCK, TORQUE_BLOCK = "F_h", "M_h"
 def _sigma_of_second_difference(d2: Array) -> float:
     """The white-noise standard deviation of samples whose second differences are ``d2`` (M,),
     from their median absolute deviation (see the module docstring). ``d2`` is overwritten
-    (a log's column is long: no copy of it is made beyond the median's own)."""
-    d2 -= np.median(d2)
+    and no copy of it is made (a log's column is long): each median partitions it in place,
+    which leaves its values, and so the next median, as they were."""
+    d2 -= np.median(d2, overwrite_input=True)
     np.abs(d2, out=d2)
     return float(MAD_TO_SIGMA * np.median(d2, overwrite_input=True) / math.sqrt(SECOND_DIFFERENCE_VARIANCE))
 
@@ -86,9 +87,11 @@ def white_noise_sigma(x: Array) -> Array:
     if x.shape[0] < 3:
         return np.full(x.shape[1], np.nan)
     out = np.empty(x.shape[1])
+    d2 = np.empty(x.shape[0] - 2)  # one array a column long, for every column in turn
     for c in range(x.shape[1]):
         xc = x[:, c]
-        d2 = xc[2:] - 2.0 * xc[1:-1]
+        np.multiply(xc[1:-1], -2.0, out=d2)
+        d2 += xc[2:]
         d2 += xc[:-2]
         out[c] = _sigma_of_second_difference(d2)
     return out
