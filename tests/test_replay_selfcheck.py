@@ -11,10 +11,13 @@ import pytest
 
 from conftest import REPO
 from qukf.cli import main
+from qukf.replay.defaults import NOISE_FLOORS
 from qukf.replay.selfcheck import (
     MIN_SAMPLES,
     UNCALIBRATED_FORCE_OF_WEIGHT,
     calibration_warnings,
+    consistency_warnings,
+    floored_sensors,
     sensor_consistency,
     uncalibrated_warnings,
 )
@@ -75,3 +78,27 @@ def test_an_uncalibrated_steady_vertical_force_is_warned_about() -> None:
     (line,) = uncalibrated_warnings("qukf-coupled", [win(0.0), win(-1.01 * edge)], weight)
     assert line.startswith(f"qukf-coupled: 1.00..9.00 s: a mean vertical force of {-1.01 * edge:+.2f} N, 10 % of")
     assert "--calibrate auto" in line
+
+
+def test_a_sensor_at_its_floor_is_found_from_its_tuning_and_named_when_underconfident() -> None:
+    floor = NOISE_FLOORS["position"]
+
+    def entry(value: float, source: str) -> dict[str, object]:
+        return {"value": [value, 4.0 * value, 9.0 * value], "unit": "(m)^2", "source": source}
+
+    tuning = {"sensors.position.variance": entry(floor**2, "log"),
+              "sensors.attitude.variance": entry(NOISE_FLOORS["attitude"] ** 2 * (1 + 1e-13), "fitted"),
+              "sensors.rate.variance": entry(NOISE_FLOORS["rate"] ** 2, "config"),  # a file's: its own choice
+              "F_h.q": {"value": [1.0] * 3, "unit": "(N)^2/s", "source": "vehicle"}}
+    assert floored_sensors(tuning) == {"position": {"sigma": floor, "unit": "m"},
+                                       "attitude": {"sigma": NOISE_FLOORS["attitude"], "unit": "rad"}}
+    assert floored_sensors({"sensors.position.variance": entry(2.0 * floor**2, "log")}) == {}
+    c = {"dof": 3, "samples": 500, "nis_inside_fraction": 0.1, "nis_mean": 0.2, "verdict": "underconfident"}
+    [line] = consistency_warnings("qukf-coupled", {"position": c}, floored_sensors(tuning))
+    assert line.endswith(f"(its noise is held at the floor, σ >= {floor:g} m: the log's position is smoother than "
+                         "that, most often a flight stack's filtered signal, which the filter is not allowed to "
+                         "trust further)"), line
+    # an overconfident sensor at its floor: the floor is not what makes its band too narrow
+    [line] = consistency_warnings("qukf-coupled", {"position": {**c, "nis_mean": 9.0, "verdict": "overconfident"}},
+                                  floored_sensors(tuning))
+    assert "floor" not in line

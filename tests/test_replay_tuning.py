@@ -195,7 +195,35 @@ def test_a_sensor_held_at_its_floor_is_named_and_its_warning_says_why(
     assert est["tuning"]["fit"]["nis_median_over_chi2_median"]["position"] < 1.0 - MATCH_RTOL
     assert est["consistency"]["position"]["verdict"] == "underconfident"
     [line] = [w for w in info["warnings"] if "position: NIS" in w]
-    assert line.endswith(f"(the fit holds its noise at the floor σ = {floor:g} m: the log's position is smoother "
-                         "than that, most often a flight stack's filtered signal, which the filter is not let trust "
-                         "further)"), line
+    assert line.endswith(f"(its noise is held at the floor, σ >= {floor:g} m: the log's position is smoother "
+                         "than that, most often a flight stack's filtered signal, which the filter is not allowed to "
+                         "trust further)"), line
     assert line in err
+
+
+def test_a_log_whose_noise_lies_below_the_floor_is_named_without_a_fit(
+        simulated_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import qukf.replay.defaults as defaults
+
+    floor = 3.0 * math.sqrt(UNITS["position"].variance[0])  # three times the simulated noise
+    monkeypatch.setitem(defaults.NOISE_FLOORS, "position", floor)
+    out = tmp_path / "floored-log"
+    code, _, err = _run(["replay", str(simulated_csv), "--no-progress", "--no-figures", "--estimators",
+                         "qukf-coupled", "--out", str(out)], capsys)
+    assert code == 0, err
+    est = json.loads((out / "replay.json").read_text())["estimators"]["qukf-coupled"]
+    assert est["tuning"]["sensors.position.variance"]["source"] == "log"
+    assert est["tuning"]["sensors.position.variance"]["value"] == pytest.approx([floor**2] * 3)
+    assert est["consistency"]["position"]["verdict"] == "underconfident"
+    assert f"its noise is held at the floor, σ >= {floor:g} m" in err, err
+
+
+def test_only_the_floor_s_own_bound_counts_as_held_at_the_floor() -> None:
+    from qukf.replay.tuning import _floor_bound
+
+    assert _floor_bound("position", (1e-6, 4e-6, 1e-5))  # its smallest at the floor (1 mm)^2: scale 1
+    assert _floor_bound("position", (1e-4,) * 3)  # the floor is a hundredth of it
+    assert not _floor_bound("position", (1e-8,) * 3)  # a configured value below the floor: held as it is
+    assert not _floor_bound("position", (1e3,) * 3)  # the search's limit comes first
+    assert not _floor_bound("accelerometer", (0.0, 1.0, 1.0))

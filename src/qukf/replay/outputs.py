@@ -20,7 +20,13 @@ from qukf.replay.contact import contact_seconds, contact_warnings
 from qukf.replay.drawing import FIGURES, draw_figure
 from qukf.replay.reference import band_warnings, try_band_coverages
 from qukf.replay.run import ReplayResult, nis_inside_fraction, truth_rmse, window_stats
-from qukf.replay.selfcheck import calibration_warnings, consistency_warnings, sensor_consistency, uncalibrated_warnings
+from qukf.replay.selfcheck import (
+    calibration_warnings,
+    consistency_warnings,
+    floored_sensors,
+    sensor_consistency,
+    uncalibrated_warnings,
+)
 from qukf.runs.smoothed_estimates import smoothed_name
 from qukf.vehicles import STANDARD_GRAVITY_M_S2
 
@@ -74,8 +80,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
                                              result.windows) for g, s in enumerate(h.sensor_names)}
-        fit = result.tunings[name].fit if name in result.tunings else None
-        warnings += consistency_warnings(name, consistency, (fit or {}).get("held_at_floor"))
+        tuning = result.tunings[name] if name in result.tunings else None
+        warnings += consistency_warnings(name, consistency, floored_sensors(tuning.to_json()) if tuning else None)
         entry: dict[str, Any] = {"sensors": list(h.sensor_names), "wall_s": h.wall_s,
                                  "nis_inside_fraction": nis_inside_fraction(h),
                                  "rejected_groups": int(sum(h.health["rejected"].values())),
@@ -90,8 +96,9 @@ def summary(result: ReplayResult) -> dict[str, Any]:
         warnings += band_warnings(name, entry["windows"])
         if cal is None:
             warnings += uncalibrated_warnings(name, entry["windows"], weight_n)
-        if name in result.tunings:
-            entry["tuning"] = result.tunings[name].to_json()
+        if tuning is not None:
+            entry["tuning"] = tuning.to_json()
+            fit = tuning.fit
             if fit is not None and "skipped" in fit:
                 warnings.append(f"{name}: the noise was not fitted (--tune {fit['mode']}): {fit['skipped']}; it runs "
                                 "with the defaults' values (a longer --calibrate window fits them)")

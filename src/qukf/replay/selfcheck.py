@@ -34,12 +34,17 @@ from typing import Any
 import numpy as np
 
 from qukf._chi2 import chi2_quantile
+from qukf.replay.defaults import NOISE_FLOORS
 from qukf.replay.stream import NIS_BAND
+from qukf.sensors import UNITS
 
 # A sensor is consistent when at least this share of its NIS values lies inside their band.
 INSIDE_MIN = 0.8
 # Fewer NIS values than this in the judged windows: no verdict.
 MIN_SAMPLES = 20
+# A variance within this relative distance of its floor sits at it (a fitted one is the floor
+# times a scale and its inverse, to round-off).
+FLOOR_RTOL = 1e-9
 # A fitted thrust scale outside this range is implausible (-).
 PLAUSIBLE_THRUST_SCALE = (0.5, 2.0)
 # Without a calibration, a window's mean vertical force beyond this share of the vehicle's
@@ -83,12 +88,30 @@ WHAT_IT_MEANS = {
 }
 
 
+def floored_sensors(tuning: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The sensors of an estimator's ``tuning`` (``replay.json``'s, :meth:`Tuning.to_json
+    <qukf.replay.tuning.Tuning.to_json>`) whose variance, taken from the log or fitted, sits at
+    its floor (:data:`qukf.replay.defaults.NOISE_FLOORS`, its smallest component within
+    :data:`FLOOR_RTOL`): the log's own noise estimate, or the fit, would have gone below it.
+    ``{sensor: {"sigma", "unit"}}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for key, entry in tuning.items():
+        parts = key.split(".")
+        if len(parts) != 3 or parts[0] != "sensors" or parts[2] != "variance":
+            continue
+        sensor = parts[1]
+        floor = NOISE_FLOORS.get(sensor, 0.0)
+        if floor > 0.0 and entry.get("source") in ("log", "fitted") and min(entry["value"]) <= floor**2 * (
+                1.0 + FLOOR_RTOL):
+            out[sensor] = {"sigma": floor, "unit": UNITS[sensor].unit}
+    return out
+
+
 def consistency_warnings(estimator: str, consistency: Mapping[str, Mapping[str, Any]],
                          floored: Mapping[str, Mapping[str, Any]] | None = None) -> list[str]:
     """One line for each sensor of ``estimator`` whose verdict is not ``consistent``.
-    ``floored``: the sensors whose fitted noise is held at its floor (the fit's
-    ``held_at_floor``: ``{"sigma", "unit"}`` each); an underconfident one's line says so, since
-    the floor, not the fit, sets its band."""
+    ``floored``: the sensors whose noise is held at its floor (:func:`floored_sensors`); an
+    underconfident one's line says so, since the floor, not the log's noise, sets its band."""
     out = []
     for sensor, c in consistency.items():
         if c["verdict"] in WHAT_IT_MEANS:
@@ -98,9 +121,9 @@ def consistency_warnings(estimator: str, consistency: Mapping[str, Mapping[str, 
                     f"{WHAT_IT_MEANS[c['verdict']]}")
             floor = (floored or {}).get(sensor)
             if floor is not None and c["verdict"] == "underconfident":
-                line += (f" (the fit holds its noise at the floor σ = {floor['sigma']:g} {floor['unit']}: the log's "
+                line += (f" (its noise is held at the floor, σ >= {floor['sigma']:g} {floor['unit']}: the log's "
                          f"{sensor} is smoother than that, most often a flight stack's filtered signal, which the "
-                         f"filter is not let trust further)")
+                         f"filter is not allowed to trust further)")
             out.append(line)
     return out
 

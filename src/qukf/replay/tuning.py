@@ -309,6 +309,14 @@ def lowest_scale(sensor: str, variance: Sequence[float]) -> float:
     return min(1.0, max(1.0 / SCALE_LIMIT, floor / least))
 
 
+def _floor_bound(sensor: str, variance: Sequence[float]) -> bool:
+    """Whether :func:`lowest_scale` of ``sensor``'s ``variance`` is the floor's: the scale that
+    brings its smallest component to the floor, within the search's limit and not above 1."""
+    floor = NOISE_FLOORS.get(sensor, 0.0) ** 2
+    least = min(variance)
+    return floor > 0.0 and least > 0.0 and 1.0 / SCALE_LIMIT <= floor / least <= 1.0
+
+
 class _Fit:
     """The fit's runs of one estimator over its window, counted (and shown on ``bar``)."""
 
@@ -442,9 +450,11 @@ def tune(estimator: str, mode: str, log: FlightLog, u_in: LogInput, calibration:
               for (k, v), sc in zip(base.items(), scales, strict=True)}
     values.update(spreads)
     mismatch = last.median_mismatch(fit.dof)
-    # Held at the floor: the lowest scale, with the NIS still below its law (the fit wanted less).
+    # Held at the floor: at the lowest scale, that bound the floor's (not the search's limit, nor
+    # a configured value already below the floor), the NIS still below its law (it wanted less).
     floored = {n: NOISE_FLOORS[n] for n, x, lo in zip(fit.sensors, log_r, fit.low_r, strict=True)
-               if n in NOISE_FLOORS and x <= lo and mismatch[n] < 0.0 and f"sensors.{n}.variance" in fitted}
+               if x <= lo and mismatch[n] < 0.0 and f"sensors.{n}.variance" in fitted
+               and _floor_bound(n, base[f"sensors.{n}.variance"].value)}
     info = {"mode": mode, "window_s": [float(window[0]), float(window[1])], "settle_s": FIT_SETTLE_S,
             "updates": first.updates, "scales": {k: sc for k, sc in zip(base, scales, strict=True) if k in fitted},
             "evaluations": fit.runs, "evaluations_per_stage": stages,
