@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from qukf._jit import jit
-from qukf.filters.linalg import cholesky_into
+from qukf.filters.linalg import cholesky_into, forward_substitute_into
 
 
 @jit
@@ -55,14 +55,11 @@ def gate_groups_into(
         Ak = A[:k, :k]
         v = np.nan
         if cholesky_into(Ak, Ak):
+            z = b[:k, 0]
+            forward_substitute_into(Ak, Ak[:, :0], z)  # z = L^-1 nu_g; no matrix beside it
             v = 0.0
             for r in range(k):
-                z = b[r, 0]
-                for c in range(r):
-                    z -= Ak[r, c] * b[c, 0]
-                z /= Ak[r, r]
-                b[r, 0] = z
-                v += z * z
+                v += z[r] * z[r]
         nis[g] = v
         accepted[g] = np.isfinite(v) and v <= gates[g]
 

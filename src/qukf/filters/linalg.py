@@ -256,6 +256,26 @@ def congruence_sum_into(W: np.ndarray, P: np.ndarray, B: np.ndarray, T: np.ndarr
             out[i, j] = s
 
 
+@jit_inline
+def forward_substitute_into(L: np.ndarray, B: np.ndarray, z: np.ndarray) -> None:
+    """``B <- L^-1 B`` and ``z <- L^-1 z`` in place, in one pass, for ``L`` (k, k) lower
+    triangular (only its lower triangle is read), ``B`` (k, m) (``m`` may be 0) and ``z`` (k,):
+    row by row, each row less the rows above it weighted by ``L``, then times ``1 / L[r, r]``
+    (contiguous ``axpy`` loops over ``B``'s rows)."""
+    k, m = L.shape[0], B.shape[1]
+    for r in range(k):
+        zr = z[r]
+        for c in range(r):
+            lrc = L[r, c]
+            zr -= lrc * z[c]
+            for i in range(m):
+                B[r, i] -= lrc * B[c, i]
+        inv = 1.0 / L[r, r]
+        z[r] = zr * inv
+        for i in range(m):
+            B[r, i] *= inv
+
+
 @jit
 def kalman_correction_into(P: np.ndarray, S: np.ndarray, C: np.ndarray, nu: np.ndarray, dx: np.ndarray,
                            P_out: np.ndarray) -> bool:
@@ -269,8 +289,8 @@ def kalman_correction_into(P: np.ndarray, S: np.ndarray, C: np.ndarray, nu: np.n
     are overwritten (``S``'s lower triangle by its factor ``L``, ``C`` by ``W``, ``nu`` by
     ``z``).
 
-    With ``S = L L^T``, ``W = L^-1 C`` and ``z = L^-1 nu`` (forward substitution, row by row,
-    contiguous ``axpy`` loops): ``K nu = W^T z`` and ``K S K^T = C^T S^-1 C = W^T W``. So the
+    With ``S = L L^T``, ``W = L^-1 C`` and ``z = L^-1 nu`` (:func:`forward_substitute_into`):
+    ``K nu = W^T z`` and ``K S K^T = C^T S^-1 C = W^T W``. So the
     gain is never formed: the factor costs ``k^3 / 6``, the substitution ``k^2 n / 2`` and the
     symmetric ``W^T W`` ``k n^2 / 2`` (its lower triangle, mirrored), where a solve for
     ``K^T`` with partial pivoting and the whole product ``K C`` cost ``k^3 / 3 + k^2 n`` and
@@ -279,17 +299,7 @@ def kalman_correction_into(P: np.ndarray, S: np.ndarray, C: np.ndarray, nu: np.n
     k, n = C.shape
     if not cholesky_into(S, S):  # in place: column j reads only A's rows >= j, not yet written
         return False
-    for r in range(k):
-        zr = nu[r]
-        for c in range(r):
-            lrc = S[r, c]
-            zr -= lrc * nu[c]
-            for i in range(n):
-                C[r, i] -= lrc * C[c, i]
-        inv = 1.0 / S[r, r]
-        nu[r] = zr * inv
-        for i in range(n):
-            C[r, i] *= inv
+    forward_substitute_into(S, C, nu)
     for i in range(n):
         dx[i] = 0.0
     for r in range(k):
