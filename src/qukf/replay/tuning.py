@@ -294,27 +294,31 @@ def window_run(estimator: str, stream: ReplayStream, params: ModelParams, config
     return WindowRun(float(total[0]), int(total[1]), {k: np.asarray(v) for k, v in nis.items()})
 
 
-def lowest_scale(sensor: str, variance: Sequence[float]) -> float:
-    """The smallest scale the fit may put on ``sensor``'s ``variance`` (its unit squared): the
-    one that brings its smallest component to the defaults' floor
-    (:data:`qukf.replay.defaults.NOISE_FLOORS`, squared), never above 1 (a value already below
-    the floor, from a configuration file, is not raised) nor below ``1 / SCALE_LIMIT``. A
-    logged signal smoother than the floor is most often a flight stack's filtered one: trusting
-    it more than the floor would trust it more than the model predicts (on the X8's mocap the
-    match would go on to a 30 µm position)."""
+def _floor_scale(sensor: str, variance: Sequence[float]) -> float | None:
+    """The scale that brings the smallest component of ``sensor``'s ``variance`` to the
+    defaults' floor (:data:`qukf.replay.defaults.NOISE_FLOORS`, squared); None without a floor
+    or a positive variance."""
     floor = NOISE_FLOORS.get(sensor, 0.0) ** 2
     least = min(variance)
-    if floor <= 0.0 or least <= 0.0:
-        return 1.0 / SCALE_LIMIT
-    return min(1.0, max(1.0 / SCALE_LIMIT, floor / least))
+    return floor / least if floor > 0.0 and least > 0.0 else None
+
+
+def lowest_scale(sensor: str, variance: Sequence[float]) -> float:
+    """The smallest scale the fit may put on ``sensor``'s ``variance`` (its unit squared): the
+    one that brings its smallest component to the floor (:func:`_floor_scale`), never above 1
+    (a value already below the floor, from a configuration file, is not raised) nor below
+    ``1 / SCALE_LIMIT``. A logged signal smoother than the floor is most often a flight
+    stack's filtered one: trusting it more than the floor would trust it more than the model
+    predicts (on the X8's mocap the match would go on to a 30 µm position)."""
+    s = _floor_scale(sensor, variance)
+    return 1.0 / SCALE_LIMIT if s is None else min(1.0, max(1.0 / SCALE_LIMIT, s))
 
 
 def _floor_bound(sensor: str, variance: Sequence[float]) -> bool:
-    """Whether :func:`lowest_scale` of ``sensor``'s ``variance`` is the floor's: the scale that
-    brings its smallest component to the floor, within the search's limit and not above 1."""
-    floor = NOISE_FLOORS.get(sensor, 0.0) ** 2
-    least = min(variance)
-    return floor > 0.0 and least > 0.0 and 1.0 / SCALE_LIMIT <= floor / least <= 1.0
+    """Whether :func:`lowest_scale` of ``sensor``'s ``variance`` is the floor's own scale
+    (:func:`_floor_scale`, within the search's limit and not above 1)."""
+    s = _floor_scale(sensor, variance)
+    return s is not None and 1.0 / SCALE_LIMIT <= s <= 1.0
 
 
 class _Fit:
