@@ -80,8 +80,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
     for name, h in result.histories.items():
         consistency = {s: sensor_consistency(h.nis[:, g], h.t, h.residual_slices[s].stop - h.residual_slices[s].start,
                                              result.windows) for g, s in enumerate(h.sensor_names)}
-        tuning = result.tunings[name] if name in result.tunings else None
-        warnings += consistency_warnings(name, consistency, floored_sensors(tuning.to_json()) if tuning else None)
+        tuning = result.tunings[name].to_json() if name in result.tunings else None
+        warnings += consistency_warnings(name, consistency, floored_sensors(tuning) if tuning is not None else None)
         entry: dict[str, Any] = {"sensors": list(h.sensor_names), "wall_s": h.wall_s,
                                  "nis_inside_fraction": nis_inside_fraction(h),
                                  "rejected_groups": int(sum(h.health["rejected"].values())),
@@ -97,8 +97,8 @@ def summary(result: ReplayResult) -> dict[str, Any]:
         if cal is None:
             warnings += uncalibrated_warnings(name, entry["windows"], weight_n)
         if tuning is not None:
-            entry["tuning"] = tuning.to_json()
-            fit = tuning.fit
+            entry["tuning"] = tuning
+            fit = tuning.get("fit")
             if fit is not None and "skipped" in fit:
                 warnings.append(f"{name}: the noise was not fitted (--tune {fit['mode']}): {fit['skipped']}; it runs "
                                 "with the defaults' values (a longer --calibrate window fits them)")
