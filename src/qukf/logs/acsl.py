@@ -146,7 +146,10 @@ class AcslTable:
         for name in names:  # name the first missing one before reading anything
             if name not in self.columns:
                 raise LogError(f"{self.path}: missing column {name!r}")
-        return np.stack([self.column(n) for n in names], axis=1) if self.n_rows else np.zeros((0, len(names)))
+        for name in names:
+            if self.columns[name] in self.bad:
+                raise LogError(self.bad[self.columns[name]])
+        return self.values[:, [self.columns[n] for n in names]]  # one copy, the columns side by side
 
     def check_time(self, t: Array, name: str) -> None:
         """``t`` must be finite and never decrease; the error names the line
